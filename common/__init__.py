@@ -1,0 +1,1 @@
+"""Shared library of the footstep planning framework: data model, messaging, plugins, parameters."""

@@ -1,0 +1,55 @@
+"""Error codes shared by every service (the original's ErrorStatus codes) and the exception that carries them."""
+from __future__ import annotations
+
+from enum import Enum
+from typing import Any
+
+
+class ErrorCode(str, Enum):
+    """Machine-readable error codes of error replies and failed results."""
+
+    INVALID_REQUEST = "INVALID_REQUEST"
+    NO_SOLUTION = "NO_SOLUTION"
+    INVALID_START = "INVALID_START"
+    INVALID_GOAL = "INVALID_GOAL"
+    INVALID_TERRAIN_MODEL = "INVALID_TERRAIN_MODEL"
+    INVALID_STEP = "INVALID_STEP"
+    INCONSISTENT_STEP_PLAN = "INCONSISTENT_STEP_PLAN"
+    INVALID_PARAMETERS = "INVALID_PARAMETERS"
+    NO_PLUGIN_AVAILABLE = "NO_PLUGIN_AVAILABLE"
+    TIMEOUT = "TIMEOUT"
+    CANCELLED = "CANCELLED"
+    BUSY = "BUSY"
+    NOT_FOUND = "NOT_FOUND"
+    CONFLICT = "CONFLICT"
+    INTERNAL = "INTERNAL"
+
+
+class ServiceError(Exception):
+    """An error that becomes an error reply ``{"error": {"code", "message", "path"}}``."""
+
+    def __init__(self, code: ErrorCode | str, message: str, path: str | None = None):
+        super().__init__(message)
+        self.code = ErrorCode(code) if not isinstance(code, ErrorCode) else code
+        self.message = message
+        self.path = path
+
+    def to_dict(self) -> dict[str, Any]:
+        err: dict[str, Any] = {"code": self.code.value, "message": self.message}
+        if self.path is not None:
+            err["path"] = self.path
+        return {"error": err}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "ServiceError":
+        e = d.get("error", d)
+        code = e.get("code", "INTERNAL")
+        try:
+            code = ErrorCode(code)
+        except ValueError:
+            code = ErrorCode.INTERNAL
+        return cls(code, str(e.get("message", "")), e.get("path"))
+
+    def __str__(self) -> str:
+        where = f" (at {self.path})" if self.path else ""
+        return f"{self.code.value}: {self.message}{where}"
