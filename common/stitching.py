@@ -1,0 +1,181 @@
+"""Stitch a new step sequence onto a current one at a pivot step (the step controller's queue and the planner).
+
+The new steps are moved by the rigid transform (x, y, z, yaw) that puts the new plan's pivot step onto the
+current one, the reachability from the pivot to the next step of the other leg is checked, and the result
+replaces every current step after the pivot. Nothing is modified in place: on any error the caller's data is
+untouched and a ``StitchError`` names the step and the problem.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from common import geometry as geo
+from common.errors import ErrorCode, ServiceError
+from common.messages import Foot, Pose, Step
+
+
+class StitchError(ServiceError):
+    """A plan that cannot be stitched (inconsistent, unreachable, or not matching at the pivot)."""
+
+
+@dataclass(frozen=True)
+class ReachLimits:
+    """Allowed placement of the swing foot in the stance foot's frame (defaults: the atlas step polygon's box)."""
+
+    min_x: float = -0.20
+    max_x: float = 0.38
+    min_y: float = 0.20
+    max_y: float = 0.35
+    max_yaw: float = 0.40
+    max_z: float = 0.20
+
+    @classmethod
+    def from_params(cls, params: Any, prefix: str = "stitching/reachability") -> "ReachLimits":
+        """Limits from a ParameterSet (missing keys keep the defaults)."""
+        d = cls()
+        get = params.get_float
+        return cls(get(f"{prefix}/min_x", d.min_x), get(f"{prefix}/max_x", d.max_x),
+                   get(f"{prefix}/min_y", d.min_y), get(f"{prefix}/max_y", d.max_y),
+                   get(f"{prefix}/max_yaw", d.max_yaw), get(f"{prefix}/max_z", d.max_z))
+
+
+@dataclass
+class StitchResult:
+    """The merged steps (sorted by index), the transform applied to the new steps and which indices changed."""
+
+    steps: list[Step]
+    transform: Pose
+    pivot: int
+    replaced: list[int] = field(default_factory=list)
+    added: list[int] = field(default_factory=list)
+    removed: list[int] = field(default_factory=list)
+
+
+def _finite_step(step: Step) -> bool:
+    vals = list(step.foot.pose.position) + list(step.foot.pose.orientation) + [step.step_duration, step.swing_height]
+    return all(math.isfinite(float(v)) for v in vals) and float(np.linalg.norm(step.foot.pose.orientation)) > 1e-9
+
+
+def validate_steps(steps: Iterable[Step], what: str = "plan") -> list[Step]:
+    """The steps if their indices are consecutive, legs alternate and every pose is finite; StitchError otherwise."""
+    out = list(steps)
+    for i, s in enumerate(out):
+        if not _finite_step(s):
+            raise StitchError(ErrorCode.INVALID_STEP, f"{what} step {s.index} has a non-finite pose, step duration "
+                              f"or swing height", f"steps/{i}")
+        if s.step_duration < 0.0:
+            raise StitchError(ErrorCode.INVALID_STEP, f"{what} step {s.index} has a negative step duration",
+                              f"steps/{i}/step_duration")
+    for i, (a, b) in enumerate(zip(out, out[1:])):
+        if b.index != a.index + 1:
+            raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
+                              f"{what} has a gap in its step indices: {a.index} is followed by {b.index}",
+                              f"steps/{i + 1}/index")
+        if a.foot.leg == b.foot.leg:
+            raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
+                              f"{what} steps {a.index} and {b.index} both move the {a.foot.leg} foot",
+                              f"steps/{i + 1}/foot/leg")
+    return out
+
+
+def pivot_transform(target: Pose, source: Pose) -> Pose:
+    """The gravity-aligned transform T (x, y, z, yaw) with T * source = target in position and yaw."""
+    dyaw = float(geo.wrap_angle(target.yaw - source.yaw))
+    q = geo.quat_from_yaw(dyaw)
+    t = target.position - geo.rotate(q, source.position)
+    return Pose(t, q)
+
+
+def apply_transform(transform: Pose, step: Step) -> Step:
+    """A copy of ``step`` with its foot pose moved by ``transform``."""
+    out = step.copy()
+    out.foot = Foot(step.foot.leg, transform.compose(step.foot.pose))
+    return out
+
+
+def check_reachable(stance: Step | Foot, swing: Step | Foot, limits: ReachLimits = ReachLimits()) -> str | None:
+    """Why ``swing`` cannot follow ``stance`` (None if it can): position, yaw and height in the stance frame."""
+    st = stance.foot if isinstance(stance, Step) else stance
+    sw = swing.foot if isinstance(swing, Step) else swing
+    if st.leg == sw.leg:
+        return f"both move the {st.leg} foot"
+    dx, dy, dyaw = (float(v) for v in geo.to_local_2d(st.pose.x, st.pose.y, st.pose.yaw,
+                                                         sw.pose.x, sw.pose.y, sw.pose.yaw))
+    dyaw = float(geo.wrap_angle(dyaw))
+    side_y = dy if sw.leg == "left" else -dy
+    dz = sw.pose.z - st.pose.z
+    if not limits.min_x <= dx <= limits.max_x:
+        return f"dx {dx:.3f} m outside [{limits.min_x}, {limits.max_x}]"
+    if not limits.min_y <= side_y <= limits.max_y:
+        return f"lateral distance {side_y:.3f} m outside [{limits.min_y}, {limits.max_y}] for the {sw.leg} foot"
+    if abs(dyaw) > limits.max_yaw:
+        return f"|dyaw| {abs(dyaw):.3f} rad above {limits.max_yaw}"
+    if abs(dz) > limits.max_z:
+        return f"|dz| {abs(dz):.3f} m above {limits.max_z}"
+    return None
+
+
+def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_changeable: int,
+                 limits: ReachLimits | None = ReachLimits(), what: str = "new plan") -> StitchResult:
+    """Merge ``new_steps`` into ``current`` (steps by index) at pivot max(first_changeable, first new index).
+
+    The current pivot step is kept; the new steps after it are transformed onto it, checked for reachability
+    across the pivot (skipped when ``limits`` is None) and replace every current step after the pivot.
+    Steps before the pivot never change. Raises StitchError without touching the inputs.
+    """
+    new = validate_steps(new_steps, what)
+    if not new:
+        raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN, f"{what} has no steps", "steps")
+    pivot = max(int(first_changeable), new[0].index)
+    new_by_index = {s.index: s for s in new}
+    if pivot not in new_by_index:
+        raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
+                          f"{what} does not contain the pivot step {pivot} (it holds steps {new[0].index}.."
+                          f"{new[-1].index}; steps before {first_changeable} can no longer change)", "steps")
+    if pivot not in current:
+        held = f"{min(current)}..{max(current)}" if current else "none"
+        raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
+                          f"the current steps do not contain the pivot step {pivot} (they hold {held})", "steps")
+    old_pivot, new_pivot = current[pivot], new_by_index[pivot]
+    if old_pivot.foot.leg != new_pivot.foot.leg:
+        raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
+                          f"wrong foot at the pivot step {pivot}: {what} moves the {new_pivot.foot.leg} foot, the "
+                          f"current steps move the {old_pivot.foot.leg} foot", f"steps/{new.index(new_pivot)}/foot/leg")
+    transform = pivot_transform(old_pivot.foot.pose, new_pivot.foot.pose)
+    tail = [apply_transform(transform, s) for s in new if s.index > pivot]
+    if tail and limits is not None:
+        why = check_reachable(old_pivot, tail[0], limits)
+        if why is not None:
+            raise StitchError(ErrorCode.INVALID_STEP,
+                              f"step {tail[0].index} is not reachable from the pivot step {pivot}: {why}",
+                              f"steps/{new.index(new_by_index[tail[0].index])}")
+    kept = [current[i].copy() for i in sorted(current) if i <= pivot]
+    for s in tail:
+        s.modified = s.index in current
+    old_after = {i for i in current if i > pivot}
+    new_after = {s.index for s in tail}
+    return StitchResult(steps=kept + tail, transform=transform, pivot=pivot,
+                        replaced=sorted(old_after & new_after), added=sorted(new_after - old_after),
+                        removed=sorted(old_after - new_after))
+
+
+def stitch_plans(current: Any, new: Any, first_changeable: int, limits: ReachLimits | None = ReachLimits()) -> Any:
+    """A new StepPlan: ``new`` stitched onto ``current`` at the pivot; its goal moved by the same transform."""
+    from common.messages import Feet, StepPlan
+
+    res = stitch_steps({s.index: s for s in validate_steps(current.steps, "current plan")}, new.steps,
+                       first_changeable, limits)
+    goal = None
+    if new.goal is not None:
+        goal = Feet(Foot("left", res.transform.compose(new.goal.left.pose)),
+                    Foot("right", res.transform.compose(new.goal.right.pose)))
+    out = StepPlan.from_dict(new.to_dict())
+    out.start = current.start.copy() if current.start is not None else None
+    out.goal = goal
+    out.steps = res.steps
+    out.cost = float(sum(s.cost for s in res.steps))
+    return out

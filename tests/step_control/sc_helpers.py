@@ -1,0 +1,25 @@
+"""Test helpers for the step controller: straight-walk plans with alternating legs."""
+from __future__ import annotations
+
+from common.messages import Feet, Foot, Pose, Step, StepPlan
+
+STRIDE = 0.25
+SEPARATION = 0.22
+
+
+def straight_plan(n: int, first_index: int = 0, x0: float = 0.0, y0: float = 0.0, first_leg: str = "left",
+                  duration: float = 0.63, plan_id: str = "walk") -> StepPlan:
+    """A straight walk along +x: step k puts its foot 0.25 m further forward than the previous step."""
+    start = Feet(Foot("left", Pose.from_xyz_rpy(x0, y0 + SEPARATION / 2)),
+                 Foot("right", Pose.from_xyz_rpy(x0, y0 - SEPARATION / 2)))
+    steps = []
+    leg = first_leg
+    for k in range(n):
+        y = y0 + (SEPARATION / 2 if leg == "left" else -SEPARATION / 2)
+        steps.append(Step(index=first_index + k, foot=Foot(leg, Pose.from_xyz_rpy(x0 + STRIDE * (k + 1), y)),
+                          step_duration=duration))
+        leg = "right" if leg == "left" else "left"
+    last = steps[-1].foot.pose.x
+    goal = Feet(Foot("left", Pose.from_xyz_rpy(last, y0 + SEPARATION / 2)),
+                Foot("right", Pose.from_xyz_rpy(last, y0 - SEPARATION / 2)))
+    return StepPlan(id=plan_id, start=start, goal=goal, steps=steps)
