@@ -1,0 +1,265 @@
+"""Synthetic worlds with exact ground truth: convex primitives, their top surface, normals and ray hits.
+
+Every primitive is a convex polytope (an intersection of half-spaces n . p <= d), so one vectorised
+ray/polytope routine serves the lidar, the height field (a vertical ray from above) and the normals.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+SKY = 50.0  # z from which vertical rays start when sampling the top surface
+
+
+@dataclass
+class Polytope:
+    """A convex solid: the points p with normals @ p <= offsets (normals are unit vectors)."""
+
+    normals: np.ndarray
+    offsets: np.ndarray
+    name: str = ""
+    bound: tuple[tuple[float, float, float], float] | None = None  # bounding sphere (centre, radius) for culling
+
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Entry distance t (inf on a miss) and the index of the entry face for each ray."""
+        nd = dirs @ self.normals.T
+        no = origins @ self.normals.T
+        gap = self.offsets[None, :] - no
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = gap / nd
+        entering = nd < -1e-12
+        leaving = nd > 1e-12
+        parallel_out = (~entering & ~leaving) & (gap < 0)
+        t_in_all = np.where(entering, t, -np.inf)
+        face = np.argmax(t_in_all, axis=1)
+        t_in = t_in_all[np.arange(len(origins)), face]
+        t_out = np.where(leaving, t, np.inf).min(axis=1)
+        hit = (t_in <= t_out) & (t_in >= 0) & ~parallel_out.any(axis=1)
+        return np.where(hit, t_in, np.inf), face
+
+
+def _rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def box(center: tuple[float, float, float], size: tuple[float, float, float],
+        rpy: tuple[float, float, float] = (0.0, 0.0, 0.0), name: str = "box") -> Polytope:
+    """A box of the given size (x, y, z extents) centred at center, rotated by roll/pitch/yaw."""
+    r = _rotation(*rpy)
+    c = np.asarray(center, np.float64)
+    half = np.asarray(size, np.float64) / 2
+    normals, offsets = [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            n = sign * r[:, axis]
+            normals.append(n)
+            offsets.append(n @ c + half[axis])
+    return Polytope(np.array(normals), np.array(offsets), name, (tuple(c), float(np.linalg.norm(half))))
+
+
+def cinder_block(x: float, y: float, yaw: float = 0.0, z: float = 0.0,
+                 size: tuple[float, float, float] = (0.40, 0.20, 0.15)) -> Polytope:
+    """A cinder block lying flat with its bottom at z, long side along yaw."""
+    return box((x, y, z + size[2] / 2), size, (0.0, 0.0, yaw), name="cinder_block")
+
+
+def ground(z: float = 0.0, extent: float = 100.0) -> Polytope:
+    """The ground: a 1 m thick slab whose top is at z."""
+    return box((0.0, 0.0, z - 0.5), (2 * extent, 2 * extent, 1.0), name="ground")
+
+
+def ramp(x0: float, x1: float, rise: float, width: float, y: float = 0.0, yaw: float = 0.0,
+         x_top_end: float | None = None, x_down_end: float | None = None, base: float = 0.0) -> Polytope:
+    """A ramp up from x0 to x1 by rise, optionally a flat top to x_top_end and down to x_down_end (along yaw)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    fwd = np.array([c, s, 0.0])
+    left = np.array([-s, c, 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    normals = [-up, up, left, -left]
+    offsets = [-base, base + rise, y + width / 2, width / 2 - y]
+    run = x1 - x0
+    n_up = -np.sin(np.arctan2(rise, run)) * fwd + np.cos(np.arctan2(rise, run)) * up
+    normals.append(n_up)
+    offsets.append(n_up @ (x0 * fwd + base * up))
+    end = x_down_end if x_down_end is not None else (x_top_end if x_top_end is not None else x1)
+    if x_down_end is not None:
+        top_end = x_top_end if x_top_end is not None else x1
+        a = np.arctan2(rise, x_down_end - top_end)
+        n_down = np.sin(a) * fwd + np.cos(a) * up
+        normals.append(n_down)
+        offsets.append(n_down @ (x_down_end * fwd + base * up))
+    normals.append(fwd)
+    offsets.append(end)
+    normals.append(-fwd)
+    offsets.append(-x0)
+    mid = 0.5 * (x0 + end) * fwd + y * left + (base + rise / 2) * up
+    radius = 0.5 * float(np.sqrt((end - x0) ** 2 + width ** 2 + rise ** 2))
+    return Polytope(np.array(normals), np.array(offsets, dtype=np.float64), "ramp", (tuple(mid), radius))
+
+
+def step(x0: float, x1: float, height: float, y_range: tuple[float, float] = (-1.0, 1.0)) -> Polytope:
+    """A flat step/plateau of the given height between x0 and x1 over y_range."""
+    return box(((x0 + x1) / 2, (y_range[0] + y_range[1]) / 2, height / 2),
+               (x1 - x0, y_range[1] - y_range[0], height), name="step")
+
+
+def _candidates(part: Polytope, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray | None:
+    """Indices of rays that may hit the part's bounding sphere (None: test every ray)."""
+    if part.bound is None or part.bound[1] > 20.0:
+        return None
+    oc = origins - np.asarray(part.bound[0])
+    b = np.einsum("ij,ij->i", oc, dirs)
+    c = np.einsum("ij,ij->i", oc, oc) - part.bound[1] ** 2
+    disc = b * b - c
+    return np.flatnonzero((disc >= 0) & (b <= np.sqrt(np.maximum(disc, 0.0))))
+
+
+@dataclass
+class World:
+    """A set of convex solids; the terrain is their union's top surface."""
+
+    parts: list[Polytope] = field(default_factory=list)
+    name: str = "world"
+    goal: tuple[float, float, float] = (3.0, 0.0, 0.0)  # x, y, yaw of the goal feet midpoint
+
+    def add(self, *parts: Polytope) -> "World":
+        self.parts.extend(parts)
+        return self
+
+    def raycast(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance to the first hit (inf on a miss) and the unit surface normal there, per ray."""
+        origins = np.atleast_2d(np.asarray(origins, np.float64))
+        dirs = np.atleast_2d(np.asarray(dirs, np.float64))
+        origins = np.broadcast_to(origins, dirs.shape)
+        best = np.full(len(dirs), np.inf)
+        normal = np.full((len(dirs), 3), np.nan)
+        for part in self.parts:
+            idx = _candidates(part, origins, dirs)
+            if idx is None:
+                t, face = part.intersect(origins, dirs)
+                closer = np.flatnonzero(t < best)
+                best[closer] = t[closer]
+                normal[closer] = part.normals[face[closer]]
+            elif idx.size:
+                t, face = part.intersect(origins[idx], dirs[idx])
+                closer = t < best[idx]
+                best[idx[closer]] = t[closer]
+                normal[idx[closer]] = part.normals[face[closer]]
+        return best, normal
+
+    def _vertical(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, np.float64)
+        y = np.asarray(y, np.float64)
+        shape = np.broadcast(x, y).shape
+        xs, ys = np.broadcast_to(x, shape).ravel(), np.broadcast_to(y, shape).ravel()
+        origins = np.column_stack([xs, ys, np.full(xs.size, SKY)])
+        dirs = np.tile([0.0, 0.0, -1.0], (xs.size, 1))
+        t, n = self.raycast(origins, dirs)
+        return (SKY - t).reshape(shape), n.reshape(shape + (3,))
+
+    def height(self, x, y) -> np.ndarray:
+        """Exact top-surface height at (x, y) (-inf where nothing is below)."""
+        return self._vertical(x, y)[0]
+
+    def normal(self, x, y) -> np.ndarray:
+        """Exact unit normal of the top surface at (x, y)."""
+        return self._vertical(x, y)[1]
+
+    def near_edge(self, x, y, probe: float = 0.05) -> np.ndarray:
+        """True where the surface height jumps or the normal changes within `probe` metres (edges, kinks)."""
+        x = np.asarray(x, np.float64)
+        y = np.asarray(y, np.float64)
+        h0, n0 = self._vertical(x, y)
+        near = np.zeros(np.broadcast(x, y).shape, bool)
+        for ang in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+            h, n = self._vertical(x + probe * np.cos(ang), y + probe * np.sin(ang))
+            near |= np.abs(np.einsum("...i,...i->...", n, n0) - 1.0) > 1e-9
+            near |= np.abs(h - h0) > 0.3 * probe
+        return near
+
+
+# ---------------------------------------------------------------------- scenarios (DESIGN section 11)
+BLOCK = (0.40, 0.20, 0.15)
+PITCH_RAMP_ANGLE = np.deg2rad(15.0)
+
+
+def pitch_ramp_parts(x0: float = 0.6) -> list[Polytope]:
+    """15 deg up over 1.0 m, flat top for 0.6 m, 15 deg down over 1.0 m, 1.6 m wide."""
+    rise = np.tan(PITCH_RAMP_ANGLE) * 1.0
+    return [ramp(x0, x0 + 1.0, rise, 1.6, x_top_end=x0 + 1.6, x_down_end=x0 + 2.6)]
+
+
+def chevron(apex_x: float, lane_width: float = 2.0, block: tuple[float, float, float] = BLOCK) -> list[Polytope]:
+    """A V row of cinder blocks at 45 deg to the path, opening back toward the robot, with a 0.4 x 0.4 landing at the apex.
+
+    The landing (two blocks side by side along the path) makes the hurdle walkable on the lane centre for a
+    0.26 x 0.14 foot: the robot steps up 0.15 m onto it and down off it; the arms reach the lane edges.
+    """
+    length, width, _ = block
+    parts = [cinder_block(apex_x, -width / 2, 0.0, size=block), cinder_block(apex_x, width / 2, 0.0, size=block)]
+    half_lane = lane_width / 2
+    for side in (1.0, -1.0):
+        ux, uy = -np.cos(np.pi / 4), side * np.sin(np.pi / 4)  # arm direction: back and outward
+        yaw = float(np.arctan2(uy, ux))
+        # the arm's inner edge starts at the landing's rear outer corner, so the lane centre stays clear
+        corner = np.array([apex_x - length / 2, side * width]) + 0.5 * width * side * np.array([uy, -ux])
+        n_blocks = int(np.ceil((half_lane - width) / (uy * side) / length))
+        for k in range(n_blocks):
+            c = corner + (k + 0.5) * length * np.array([ux, uy])
+            parts.append(cinder_block(float(c[0]), float(c[1]), yaw, size=block))
+    return parts
+
+
+def _flat() -> World:
+    return World([ground()], "flat", goal=(3.0, 0.0, 0.0))
+
+
+def _pitch_ramp() -> World:
+    return World([ground(), *pitch_ramp_parts(0.6)], "pitch_ramp", goal=(3.6, 0.0, 0.0))
+
+
+def _chevron_hurdle() -> World:
+    return World([ground(), *chevron(1.0), *chevron(2.0)], "chevron_hurdle", goal=(3.0, 0.0, 0.0))
+
+
+def _mixed() -> World:
+    return World([ground(), *pitch_ramp_parts(0.6), *chevron(4.2)], "mixed", goal=(5.0, 0.0, 0.0))
+
+
+SCENARIOS: dict[str, Callable[[], World]] = {
+    "flat": _flat, "pitch_ramp": _pitch_ramp, "chevron_hurdle": _chevron_hurdle, "mixed": _mixed,
+}
+
+
+def make_world(name: str) -> World:
+    """One of the named scenarios of DESIGN section 11 (flat, pitch_ramp, chevron_hurdle, mixed)."""
+    try:
+        return SCENARIOS[name]()
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+
+
+def goal_pose(name: str) -> tuple[float, float, float]:
+    """(x, y, yaw) of a scenario's goal feet midpoint on the ground."""
+    return make_world(name).goal
+
+
+def rasterize(world: World, resolution: float, x_range: tuple[float, float], y_range: tuple[float, float]):
+    """A ground-truth ElevationMap of a world: exact heights and normals at cell centres."""
+    from common.terrain_map import ElevationMap
+    m = ElevationMap.empty(resolution, x_range, y_range)
+    h, w = m.shape
+    rows, cols = np.mgrid[0:h, 0:w]
+    x, y = m.cell_centers(rows, cols)
+    z, n = world._vertical(x, y)
+    known = np.isfinite(z)
+    m.height[...] = np.where(known, z, np.nan)
+    m.normal[...] = np.where(known[..., None], n, np.nan)
+    m.variance[...] = np.where(known, 0.0, np.nan)
+    m.mark_changed((0, h), (0, w))
+    return m
