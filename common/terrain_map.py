@@ -308,6 +308,13 @@ class ElevationMap:
             self.tile_versions[r0 // ts:(r1 - 1) // ts + 1, c0 // ts:(c1 - 1) // ts + 1] = self.version
         return self.version
 
+    def mark_cells_changed(self, rows: np.ndarray, cols: np.ndarray) -> int:
+        """Bump the version and stamp only the tiles that contain the given cells; returns the new version."""
+        self.version += 1
+        ts = self.tile_size
+        self.tile_versions[np.asarray(rows) // ts, np.asarray(cols) // ts] = self.version
+        return self.version
+
     def tile_slices(self, row: int, col: int) -> tuple[slice, slice]:
         ts = self.tile_size
         return slice(row * ts, min((row + 1) * ts, self.shape[0])), slice(col * ts, min((col + 1) * ts, self.shape[1]))

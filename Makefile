@@ -1,0 +1,19 @@
+# The two set-up commands of the README: `make demo` and `make test` (each does all the set-up first).
+.PHONY: setup demo test bench clean
+
+setup:
+	./scripts/setup.sh
+
+demo: setup
+	.venv/bin/footstep demo --scenario mixed --rerun save demo.rrd
+
+test: setup
+	.venv/bin/python -m pytest -q
+
+bench: setup
+	.venv/bin/python benchmarks/terrain.py
+	.venv/bin/python benchmarks/planning.py
+	.venv/bin/python benchmarks/services.py
+
+clean:
+	rm -rf .venv var demo.rrd

@@ -1,0 +1,77 @@
+"""One place that opens the Rerun sink for a service: off, save FILE, connect URL or spawn.
+
+All services use application id ``footstep_planning`` and share a recording id (``FOOTSTEP_RECORDING_ID``,
+default derived from the namespace), so one viewer shows one world. With ``off`` nothing is buffered;
+a stream is never left without a sink (rerun would buffer without bound).
+"""
+from __future__ import annotations
+
+import os
+import shlex
+import uuid
+from typing import Any
+
+APP_ID = "footstep_planning"
+
+
+def recording_id(namespace: str = "footstep") -> str:
+    """The shared recording id: ``$FOOTSTEP_RECORDING_ID`` or a stable id of the namespace."""
+    return os.environ.get("FOOTSTEP_RECORDING_ID") or str(uuid.uuid5(uuid.NAMESPACE_URL, f"footstep/{namespace}"))
+
+
+def parse_sink(spec: str | None) -> tuple[str, str | None]:
+    """('off'|'save'|'connect'|'spawn', argument) from a ``--rerun`` value; ValueError on anything else."""
+    if not spec:
+        return "off", None
+    parts = shlex.split(spec) if " " in spec.strip() else spec.split("=", 1) if "=" in spec else [spec]
+    kind = parts[0].lower()
+    arg = parts[1] if len(parts) > 1 else None
+    if kind == "off":
+        return "off", None
+    if kind == "spawn":
+        return "spawn", None
+    if kind in ("save", "connect") and arg:
+        return kind, arg
+    if kind == "connect":
+        return "connect", "rerun+http://127.0.0.1:9876/proxy"
+    raise ValueError(f"--rerun must be 'off', 'save FILE', 'connect URL' or 'spawn', got {spec!r}")
+
+
+def open_recording(spec: str | None, service: str, namespace: str = "footstep") -> Any | None:
+    """A RecordingStream for ``service`` writing to the chosen sink, or None when logging is off.
+
+    With ``save FILE`` several services of one ``footstep up`` write ``FILE`` with the service name inserted
+    before the extension (one file per process; rerun opens them together as one recording).
+    """
+    kind, arg = parse_sink(spec)
+    if kind == "off":
+        return None
+    import rerun as rr
+
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id(namespace))
+    if kind == "save":
+        path = arg if os.environ.get("FOOTSTEP_RERUN_SPLIT") != "1" else _split_path(arg, service)
+        rec.save(path)
+    elif kind == "connect":
+        rec.connect_grpc(arg)
+    else:
+        rec.spawn()
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log("log", rr.TextLog(f"{service} started", level=rr.TextLogLevel.INFO))
+    return rec
+
+
+def _split_path(path: str, service: str) -> str:
+    root, ext = os.path.splitext(path)
+    return f"{root}.{service}{ext or '.rrd'}"
+
+
+def close_recording(rec: Any | None) -> None:
+    """Flush and close a stream (no-op for None)."""
+    if rec is None:
+        return
+    try:
+        rec.flush()
+        rec.disconnect()
+    except Exception:
+        pass

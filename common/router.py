@@ -1,0 +1,37 @@
+"""A Zenoh router in router mode (no zenohd needed): ``footstep router --listen tcp/127.0.0.1:7447``."""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from common.zenoh_session import add_session_args, open_session
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep router",
+                                description="Run a loopback Zenoh router that services and clients connect to.")
+    add_session_args(p, mode="router")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    args.mode = "router"
+    session = open_session(args)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    endpoints = args.listen or ["tcp/127.0.0.1:7447"]
+    print(f"footstep router {session.zid()} listening on {', '.join(endpoints)}", flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,269 @@
+"""The service base: a Zenoh session with validated queryables, publishers, a liveliness token and clean shutdown.
+
+A handler receives the decoded, schema-validated request and returns the reply object; any exception it
+raises becomes an error reply (``{"error": {code, message, path}}`` via ``reply_err``) and the service
+goes on answering. Replies use the request's format (msgpack or JSON).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+import traceback
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import zenoh
+
+from common import codec
+from common.errors import ErrorCode, ServiceError
+from common.params import ParameterError, ParameterSet
+from common.rerun_log import close_recording, open_recording
+from common.schemas import validate
+from common.zenoh_session import SessionOptions, open_session, options_from_args
+
+log = logging.getLogger("footstep")
+
+DEFAULT_MAX_PAYLOAD = 64 * 1024 * 1024
+
+
+@dataclass
+class Reply:
+    """A reply with an explicit key (for queryables on wildcard keys) or several replies to one query."""
+
+    value: Any
+    key: str | None = None
+
+
+Handler = Callable[[Any, zenoh.Query], Any]
+
+
+class Service:
+    """A thin shell around a library: owns the session, declares entities, answers until stopped."""
+
+    def __init__(self, name: str, opts: SessionOptions | argparse.Namespace, *, session: zenoh.Session | None = None):
+        self.name = name
+        self.opts = options_from_args(opts) if isinstance(opts, argparse.Namespace) else opts
+        self.ns = self.opts.namespace.strip("/")
+        self.session = session or open_session(self.opts)
+        self._owns_session = session is None
+        self.rr = open_recording(self.opts.rerun, name, self.ns)
+        self._stop = threading.Event()
+        self._entities: list[Any] = []
+        self._publishers: dict[str, Any] = {}
+        self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix=f"{name}-q")
+        self._closed = False
+        self._token = self.session.liveliness().declare_token(self.key(f"alive/{name}"))
+
+    def key(self, suffix: str) -> str:
+        """The full key of ``suffix`` in this service's namespace."""
+        return f"{self.ns}/{suffix}" if self.ns else suffix
+
+    def queryable(self, suffix: str, handler: Handler, schema: str | None = None, *,
+                  max_payload: int = DEFAULT_MAX_PAYLOAD, concurrent: bool = False) -> Any:
+        """Declare ``{ns}/{suffix}``; ``concurrent`` runs handlers on a worker pool so a slow one blocks nothing."""
+        key = self.key(suffix)
+
+        def answer(q: zenoh.Query) -> None:
+            self._answer(q, key, handler, schema, max_payload)
+
+        def on_query(q: zenoh.Query) -> None:
+            if concurrent:
+                try:
+                    self._pool.submit(answer, q)
+                except RuntimeError:
+                    self._reply_error(q, ServiceError(ErrorCode.BUSY, "service is shutting down"), codec.MSGPACK)
+            else:
+                answer(q)
+
+        qbl = self.session.declare_queryable(key, on_query)
+        self._entities.append(qbl)
+        return qbl
+
+    def _answer(self, q: zenoh.Query, key: str, handler: Handler, schema: str | None, max_payload: int) -> None:
+        fmt = codec.MSGPACK
+        try:
+            payload = q.payload.to_bytes() if q.payload is not None else b""
+            enc = str(q.encoding) if q.payload is not None else None
+            fmt = codec.sniff_format(payload, enc) if payload else _format_from_selector(q)
+            if len(payload) > max_payload:
+                raise ServiceError(ErrorCode.INVALID_REQUEST,
+                                   f"payload of {len(payload)} bytes exceeds the limit of {max_payload}")
+            if payload:
+                request, fmt = codec.decode(payload, enc)
+            else:
+                request = {}
+            if schema is not None:
+                validate(schema, request)
+            result = handler(request, q)
+            replies = result if isinstance(result, list) and result and isinstance(result[0], Reply) else [result]
+            for r in replies:
+                if isinstance(r, Reply):
+                    q.reply(r.key or str(q.key_expr), codec.encode(r.value, fmt),
+                            encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+                else:
+                    q.reply(_reply_key(q, key), codec.encode(r, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+        except ServiceError as e:
+            self._reply_error(q, e, fmt)
+        except codec.DecodeError as e:
+            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, str(e)), fmt)
+        except ParameterError as e:
+            self._reply_error(q, ServiceError(ErrorCode.INVALID_PARAMETERS, str(e)), fmt)
+        except (ValueError, KeyError, TypeError) as e:
+            msg = f"missing field {e}" if isinstance(e, KeyError) else str(e)
+            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, msg), fmt)
+        except Exception as e:  # a bug must not take the service down; the client learns what happened
+            log.error("%s: handler for %s failed:\n%s", self.name, key, traceback.format_exc())
+            self._reply_error(q, ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"), fmt)
+        finally:
+            q.drop()
+
+    def _reply_error(self, q: zenoh.Query, err: ServiceError, fmt: str) -> None:
+        try:
+            q.reply_err(codec.encode(err.to_dict(), fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+        except Exception:
+            log.warning("%s: could not send error reply: %s", self.name, err)
+
+    def publisher(self, suffix: str, **kwargs: Any) -> Any:
+        """A (cached) publisher on ``{ns}/{suffix}``."""
+        if suffix not in self._publishers:
+            pub = self.session.declare_publisher(self.key(suffix), **kwargs)
+            self._publishers[suffix] = pub
+            self._entities.append(pub)
+        return self._publishers[suffix]
+
+    def publish(self, suffix: str, obj: Any, fmt: str = codec.MSGPACK) -> None:
+        """Encode and publish ``obj`` on ``{ns}/{suffix}``."""
+        self.publisher(suffix).put(codec.encode(obj, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+
+    def subscribe(self, suffix: str, callback: Callable[[Any], None], *, raw: bool = False,
+                  handler: Any = None) -> Any:
+        """Subscribe to ``{ns}/{suffix}``; ``callback`` gets the decoded object (or the Sample when ``raw``).
+
+        Undecodable samples are logged and dropped, never raised into Zenoh's thread.
+        """
+        def on_sample(s: zenoh.Sample) -> None:
+            try:
+                if raw:
+                    callback(s)
+                else:
+                    obj, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
+                    callback(obj)
+            except Exception:
+                log.warning("%s: dropped a sample on %s:\n%s", self.name, s.key_expr, traceback.format_exc())
+
+        if handler is not None:
+            sub = self.session.declare_subscriber(self.key(suffix), handler)
+        else:
+            sub = self.session.declare_subscriber(self.key(suffix), on_sample)
+        self._entities.append(sub)
+        return sub
+
+    def on_param_set(self, role: str, callback: Callable[[ParameterSet], None]) -> None:
+        """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change."""
+        def apply(obj: Any) -> None:
+            try:
+                ps = ParameterSet.from_dict(obj["parameter_set"] if "parameter_set" in obj else obj)
+            except (KeyError, TypeError, ValueError):
+                log.warning("%s: ignored a malformed param-set message", self.name)
+                return
+            callback(ps)
+
+        self.subscribe(f"params/active/{role}", apply)
+
+        def fetch() -> None:
+            try:
+                for r in self.session.get(self.key(f"params/active/{role}"), timeout=2.0):
+                    if r.ok is not None:
+                        obj, _ = codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
+                        apply(obj)
+                        break
+            except Exception:
+                log.info("%s: no active %s parameter set yet", self.name, role)
+
+        threading.Thread(target=fetch, name=f"{self.name}-params", daemon=True).start()
+
+    def get(self, suffix: str, request: Any = None, timeout: float = 5.0, fmt: str = codec.MSGPACK) -> Any:
+        """Query ``{ns}/{suffix}`` and return the first reply's object; raises ServiceError on an error reply."""
+        return request_once(self.session, self.key(suffix), request, timeout=timeout, fmt=fmt)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def run(self) -> None:
+        """Block until SIGINT/SIGTERM (or ``stop()``), then close cleanly."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self._stop.set())
+        try:
+            while not self._stop.wait(0.2):
+                pass
+        finally:
+            self.close()
+
+    def wait(self, seconds: float) -> bool:
+        """Sleep up to ``seconds``; True if the service is stopping."""
+        return self._stop.wait(seconds)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        try:
+            self._token.undeclare()
+        except Exception:
+            pass
+        close_recording(self.rr)
+        if self._owns_session:
+            try:
+                self.session.close()
+            except Exception:
+                pass
+
+
+def _reply_key(q: zenoh.Query, key: str) -> str:
+    return key if "*" not in key else str(q.key_expr)
+
+
+def _format_from_selector(q: zenoh.Query) -> str:
+    try:
+        fmt = q.parameters.get("format")
+    except Exception:
+        fmt = None
+    return codec.JSON if fmt == "json" else codec.MSGPACK
+
+
+def request_once(session: zenoh.Session, key: str, request: Any = None, *, timeout: float = 5.0,
+                 fmt: str = codec.MSGPACK) -> Any:
+    """One request/reply; ServiceError(TIMEOUT) when nobody answers, the remote error when it fails."""
+    kwargs: dict[str, Any] = {"timeout": timeout}
+    if request is not None:
+        kwargs["payload"] = codec.encode(request, fmt)
+        kwargs["encoding"] = zenoh.Encoding(codec.zenoh_encoding(fmt))
+    for r in session.get(key, **kwargs):
+        if r.ok is not None:
+            obj, _ = codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
+            return obj
+        body = r.err.payload.to_bytes()
+        if body == b"Timeout":
+            raise ServiceError(ErrorCode.TIMEOUT, f"no reply from {key} within {timeout} s")
+        try:
+            obj, _ = codec.decode(body, str(r.err.encoding))
+            raise ServiceError.from_dict(obj)
+        except codec.DecodeError:
+            raise ServiceError(ErrorCode.INTERNAL, body.decode(errors="replace")) from None
+    raise ServiceError(ErrorCode.TIMEOUT, f"nobody answers {key} (is the service up?)")

@@ -1,0 +1,81 @@
+"""Helpers for tests that run real processes on loopback: free ports, a router, service subprocesses."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import zenoh
+
+from common.zenoh_session import open_session, session_options
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_port(port: int, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+
+
+def spawn(args: list[str], env: dict[str, str] | None = None, **kwargs) -> subprocess.Popen:
+    """Start ``python ARGS`` from the repository root, in its own process group."""
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    e.setdefault("PYTHONUNBUFFERED", "1")
+    if env:
+        e.update(env)
+    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=e, start_new_session=True, **kwargs)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
+    """SIGTERM the process we started, then SIGKILL if it does not exit."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout)
+    return proc.returncode
+
+
+class Router:
+    """A router subprocess on a free loopback port."""
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.proc = spawn(["-m", "common.router", "--listen", self.endpoint], stdout=subprocess.DEVNULL)
+        wait_port(self.port)
+
+    def session(self, mode: str = "client", namespace: str = "footstep") -> zenoh.Session:
+        return open_session(session_options(connect=self.endpoint, mode=mode, namespace=namespace))
+
+    def stop(self) -> None:
+        stop(self.proc)
+
+
+def wait_alive(session: zenoh.Session, key: str, timeout: float = 20.0) -> None:
+    """Wait until a liveliness token ``key`` is up (a service has finished starting)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"liveliness token {key} not up after {timeout} s")
