@@ -1,0 +1,223 @@
+"""Every transition of the step controller's state machine, with the simulated walking controller."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from common.errors import ErrorCode, ServiceError
+from common.params import ParameterSet
+from services.step_control.controller_plugins import SimulatedWalkingController
+from services.step_control.journal import Journal
+from services.step_control.state_machine import ExecutorParams, State, StepExecutor
+from sc_helpers import straight_plan
+
+FAST = 0.02  # speed factor: a 0.63 s step takes 12.6 ms
+
+
+def _sim(speed: float = FAST) -> SimulatedWalkingController:
+    sim = SimulatedWalkingController("sim")
+    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
+    return sim
+
+
+@pytest.fixture
+def run():
+    made = []
+
+    def make(speed: float = FAST, journal: Journal | None = None, params: ExecutorParams | None = None,
+             controller: bool = True):
+        events: list[tuple[str, dict]] = []
+        ex = StepExecutor(params or ExecutorParams(timeout_margin=0.2), journal=journal,
+                          listener=lambda k, d: events.append((k, d)))
+        sim = _sim(speed)
+        if controller:
+            ex.set_controller(sim)
+        made.append(ex)
+        return ex, sim, events
+    yield make
+    for ex in made:
+        ex.close()
+
+
+def _feedbacks(events):
+    return [d["feedback"] for k, d in events if k == "feedback"]
+
+
+def _assert_monotonic(events):
+    by_walk: dict[int, list] = {}
+    for fb in _feedbacks(events):
+        by_walk.setdefault(fb.walk_id, []).append(fb)
+    for fbs in by_walk.values():
+        for a, b in zip(fbs, fbs[1:]):
+            assert b.last_performed >= a.last_performed
+            assert b.currently_executing >= a.currently_executing
+            assert b.first_changeable >= a.first_changeable
+
+
+def test_not_ready_until_a_controller_is_set(run):
+    ex, sim, _ = run(controller=False)
+    assert ex.state == State.NOT_READY
+    with pytest.raises(ServiceError) as e:
+        ex.execute(straight_plan(3))
+    assert e.value.code == ErrorCode.NO_PLUGIN_AVAILABLE
+    ex.set_controller(sim)
+    assert ex.state == State.READY
+
+
+def test_ready_active_finished_and_feet_move(run):
+    ex, sim, events = run()
+    plan = straight_plan(6)
+    reply = ex.execute(plan)
+    assert reply["walk_id"] == 1 and ex.state == State.ACTIVE
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 5)
+    assert fb.last_performed == 5 and fb.queue_size == 0 and not fb.stopped
+    assert sim.executed == list(range(6))
+    feet = ex.feet()
+    assert feet.left.pose.x == pytest.approx(1.25) and feet.right.pose.x == pytest.approx(1.5)
+    _assert_monotonic(events)
+    # FINISHED -> ACTIVE with a new plan
+    ex.execute(straight_plan(2, x0=1.5, plan_id="second"))
+    assert ex.wait_for(lambda f: f.state == "FINISHED" and f.walk_id == 2, 5).plan_id == "second"
+
+
+def test_pause_finishes_current_step_then_holds_and_resume_continues(run):
+    ex, sim, events = run(speed=0.1)
+    ex.execute(straight_plan(8))
+    ex.wait_for(lambda f: f.last_performed >= 1, 5)
+    ex.pause()
+    fb = ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    held = fb.last_performed
+    assert fb.currently_executing == held and fb.first_changeable == held + 1
+    time.sleep(0.3)
+    assert ex.feedback().last_performed == held and sim.executed[-1] == held
+    # updates are accepted while PAUSED
+    res = ex.execute(straight_plan(10, plan_id="longer"))
+    assert res["stitched"] and res["pivot"] == held + 1
+    ex.resume()
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 5)
+    assert fb.last_performed == 9 and sim.executed == list(range(10))
+    _assert_monotonic(events)
+
+
+def test_resume_before_pause_takes_effect_cancels_it(run):
+    ex, _, _ = run(speed=0.2)
+    ex.execute(straight_plan(4))
+    ex.pause()
+    assert ex.feedback().pause_requested
+    ex.resume()
+    assert not ex.feedback().pause_requested
+    assert ex.wait_for(lambda f: f.state in ("FINISHED", "PAUSED"), 5).state == "FINISHED"
+
+
+def test_soft_stop_finishes_current_step(run):
+    ex, sim, _ = run(speed=0.1)
+    ex.execute(straight_plan(10))
+    ex.wait_for(lambda f: f.currently_executing >= 2 and f.last_performed < f.currently_executing, 5)
+    executing = ex.feedback().currently_executing
+    ex.stop()
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 5)
+    assert fb.stopped and fb.last_performed == executing and sim.executed[-1] == executing
+
+
+def test_stop_while_paused_finishes(run):
+    ex, _, _ = run(speed=0.1)
+    ex.execute(straight_plan(10))
+    ex.pause()
+    ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    ex.stop()
+    assert ex.state == State.FINISHED and ex.feedback().stopped
+
+
+def test_emergency_stop_halts_now(run):
+    ex, sim, _ = run(speed=0.5)
+    ex.execute(straight_plan(10))
+    ex.wait_for(lambda f: f.currently_executing == 0, 5)
+    ex.emergency_stop()
+    fb = ex.feedback()
+    assert fb.state == "FAILED" and fb.error_code == "CANCELLED" and fb.last_performed == -1
+    time.sleep(0.5)
+    assert sim.executed == []  # the step in flight was dropped, not finished
+    ex.execute(straight_plan(2))  # FAILED -> ACTIVE
+    assert ex.state == State.ACTIVE
+
+
+def test_step_failure_fails_the_walk(run):
+    ex, sim, _ = run()
+    sim.inject_fault("fail", 3)
+    ex.execute(straight_plan(6))
+    fb = ex.wait_for(lambda f: f.state == "FAILED", 5)
+    assert fb.last_performed == 2 and "step 3 failed" in fb.message and "simulated fault" in fb.message
+
+
+def test_step_never_reported_done_times_out(run):
+    ex, sim, _ = run(params=ExecutorParams(timeout_factor=2.0, timeout_margin=0.1))
+    sim.inject_fault("hang", 2)
+    ex.execute(straight_plan(6))
+    fb = ex.wait_for(lambda f: f.state == "FAILED", 5)
+    assert fb.error_code == "TIMEOUT" and fb.last_performed == 1 and "step 2 was not reported done" in fb.message
+
+
+def test_continuous_walking_update_while_active(run):
+    ex, sim, events = run(speed=0.05)
+    ex.execute(straight_plan(8))
+    ex.wait_for(lambda f: f.last_performed >= 2, 5)
+    fc = ex.feedback().first_changeable
+    leg = "left" if fc % 2 == 0 else "right"
+    new = straight_plan(12, first_index=fc, x0=7.0, y0=-2.0, first_leg=leg, plan_id="extended")
+    res = ex.execute(new)
+    assert res["stitched"] and res["pivot"] >= fc
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 10)
+    assert fb.last_performed == fc + 11 and sim.executed == list(range(fc + 12))
+    assert ex.feet()[("left" if (fc + 11) % 2 == 0 else "right")].pose.x == pytest.approx(0.25 * (fc + 12))
+    states = [d["state"] for k, d in events if k == "state"]
+    assert states == ["READY", "ACTIVE", "FINISHED"]  # never stopped or paused in between
+    _assert_monotonic(events)
+
+
+def test_refused_update_leaves_walk_untouched(run):
+    ex, _, _ = run(speed=0.1)
+    ex.execute(straight_plan(8))
+    ex.pause()
+    ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    before = [s.to_dict() for s in ex.queued_steps()]
+    fc = ex.feedback().first_changeable
+    bad_leg = "right" if fc % 2 == 0 else "left"
+    with pytest.raises(ServiceError, match=f"wrong foot at the pivot step {fc}"):
+        ex.execute(straight_plan(4, first_index=fc, first_leg=bad_leg))
+    gap = straight_plan(5, first_index=fc, first_leg="left" if fc % 2 == 0 else "right")
+    del gap.steps[2]
+    with pytest.raises(ServiceError, match="gap in its step indices"):
+        ex.execute(gap)
+    with pytest.raises(ServiceError) as e:
+        ex.execute(straight_plan(3), mode="new")
+    assert e.value.code == ErrorCode.BUSY
+    assert [s.to_dict() for s in ex.queued_steps()] == before and ex.state == State.PAUSED
+
+
+def test_controller_swap_refused_while_walking(run):
+    ex, _, _ = run(speed=0.2)
+    ex.execute(straight_plan(4))
+    with pytest.raises(ServiceError) as e:
+        ex.set_controller(_sim())
+    assert e.value.code == ErrorCode.BUSY
+
+
+def test_journal_recovery_resumes_without_repeating(tmp_path, run):
+    path = tmp_path / "journal.jsonl"
+    ex, sim, _ = run(speed=0.1, journal=Journal(path))
+    ex.execute(straight_plan(10))
+    ex.wait_for(lambda f: f.last_performed >= 3, 5)
+    ex.close()  # the executor goes away mid-walk without ending it, as in a crash
+    performed_before = list(sim.executed)
+    rec = Journal(path).recover()
+    assert not rec.ended and rec.last_performed == performed_before[-1] and rec.performed == performed_before
+    ex2, sim2, _ = run(speed=FAST, journal=Journal(path), controller=False)
+    assert ex2.state == State.NOT_READY and ex2.feedback().recovered
+    ex2.set_controller(sim2)
+    fb = ex2.feedback()
+    assert fb.state == "PAUSED" and fb.last_performed == rec.last_performed
+    ex2.resume()
+    ex2.wait_for(lambda f: f.state == "FINISHED", 5)
+    assert sim2.executed == list(range(rec.last_performed + 1, 10))
+    assert ex2.feet().right.pose.x == pytest.approx(2.5) and ex2.feet().left.pose.x == pytest.approx(2.25)
