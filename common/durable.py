@@ -1,0 +1,38 @@
+"""Durable writes: temp file, fsync, rename, fsync of the directory, so a crash leaves old or new, never half."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+
+def write_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically and durably before returning."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    dfd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def state_dir(explicit: str | None, service: str) -> Path:
+    """Where a service keeps durable state: ``--state-dir``, ``$FOOTSTEP_STATE_DIR/<service>`` or ``./var/<service>``."""
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("FOOTSTEP_STATE_DIR", "var")
+    return Path(base) / service

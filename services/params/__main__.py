@@ -1,0 +1,29 @@
+"""``python -m services.params`` / ``footstep service params``."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from common.zenoh_session import add_session_args
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep service params",
+                                description="Serve named parameter sets and publish the active set of each role.")
+    add_session_args(p)
+    p.add_argument("--state-dir", default=None, help="where updates and active sets are kept "
+                                                     "(default: $FOOTSTEP_STATE_DIR/params or ./var/params)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s params %(levelname)s %(message)s")
+    from services.params.service import ParamsService
+    ParamsService(args).run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
