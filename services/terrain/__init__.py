@@ -1,0 +1,1 @@
+"""The terrain service: point clouds in, a versioned elevation map with normals out (DESIGN section 8)."""

@@ -1,0 +1,374 @@
+"""The terrain fusion algorithms: validate, crop, voxel filter, outlier removal, top-surface fusion, normals.
+
+Each stage is a plain function on a PointBatch (or the map) so it runs without Zenoh; plugins.py wraps them
+as plugins and ``Pipeline`` runs an ordered list of those plugins.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from common.terrain_map import ElevationMap
+
+MAX_POINTS_DEFAULT = 2_000_000
+
+
+class PointCloudError(ValueError):
+    """A point cloud that cannot be used at all (wrong dtype or shape, too large)."""
+
+
+@dataclass
+class PointBatch:
+    """Points on their way through the pipeline, with the weight (raw point count) each one stands for."""
+
+    points: np.ndarray
+    origin: np.ndarray
+    stamp: float
+    weights: np.ndarray | None = None
+    cells: np.ndarray | None = None  # flat map cell per point, set by stages that sort by (cell, z)
+    stats: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def select(self, mask: np.ndarray) -> "PointBatch":
+        """The batch restricted to a boolean mask (keeps order)."""
+        return PointBatch(self.points[mask], self.origin, self.stamp,
+                          None if self.weights is None else self.weights[mask],
+                          None if self.cells is None else self.cells[mask], self.stats)
+
+    def weight_array(self) -> np.ndarray:
+        return np.ones(len(self.points)) if self.weights is None else self.weights
+
+
+@dataclass
+class FusionResult:
+    """What one scan changed in the map."""
+
+    cells_updated: int = 0
+    rows: tuple[int, int] = (0, 0)
+    cols: tuple[int, int] = (0, 0)
+    version: int = 0
+
+    @property
+    def changed(self) -> bool:
+        return self.cells_updated > 0
+
+
+def validate_points(points: Any, max_points: int = MAX_POINTS_DEFAULT) -> tuple[np.ndarray, int]:
+    """(finite points as float64 (N, 3), number of non-finite rows dropped); PointCloudError on unusable input."""
+    a = np.asarray(points)
+    if a.dtype.kind != "f":
+        raise PointCloudError(f"points must be float32 or float64, got {a.dtype.name}")
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise PointCloudError(f"points must have shape (N, 3), got {list(a.shape)}")
+    if a.shape[0] > max_points:
+        raise PointCloudError(f"{a.shape[0]} points exceed the limit of {max_points} per scan")
+    a = a.astype(np.float64, copy=False)
+    with np.errstate(invalid="ignore", over="ignore"):
+        finite = np.isfinite(a @ np.ones(3))  # NaN and inf propagate through the row sum
+    bad = int(len(a) - np.count_nonzero(finite))
+    return (a[finite] if bad else a), bad
+
+
+def make_batch(points: Any, origin: Any, stamp: float | None = None,
+               max_points: int = MAX_POINTS_DEFAULT) -> PointBatch:
+    """A validated batch; non-finite points are dropped and counted in stats['nonfinite']."""
+    pts, bad = validate_points(points, max_points)
+    o = np.asarray(origin, np.float64).reshape(-1)
+    if o.shape != (3,) or not np.isfinite(o).all():
+        raise PointCloudError("origin must be 3 finite numbers")
+    return PointBatch(pts, o, time.time() if stamp is None else float(stamp),
+                      stats={"points_in": len(pts) + bad, "nonfinite": bad})
+
+
+def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: float,
+             z_min: float, z_max: float, max_range: float | None = None) -> PointBatch:
+    """Keep points within `radius` (xy) of the centre and z in origin_z + [z_min, z_max] (and within range)."""
+    d = batch.points - batch.origin
+    d2 = d * d
+    if center_xy is None:
+        keep = d2 @ np.array([1.0, 1.0, 0.0]) <= radius * radius
+    else:
+        ex = batch.points[:, 0] - center_xy[0]
+        ey = batch.points[:, 1] - center_xy[1]
+        keep = ex * ex + ey * ey <= radius * radius
+    dz = d[:, 2]
+    keep &= (dz >= z_min) & (dz <= z_max)
+    if max_range is not None:
+        keep &= d2 @ np.ones(3) <= max_range * max_range
+    out = batch.select(keep)
+    out.stats["roi_kept"] = len(out)
+    return out
+
+
+def crop_to_map(batch: PointBatch, m: ElevationMap) -> PointBatch:
+    """Drop points outside the map's extent (counted in stats['outside_map'])."""
+    p = batch.points
+    x0, x1 = m.x_range
+    y0, y1 = m.y_range
+    keep = (p[:, 0] >= x0) & (p[:, 0] < x1) & (p[:, 1] >= y0) & (p[:, 1] < y1)
+    out = batch.select(keep)
+    out.stats["outside_map"] = out.stats.get("outside_map", 0) + int(len(batch) - len(out))
+    return out
+
+
+def _cells_of(m: ElevationMap, p: np.ndarray) -> np.ndarray:
+    r, c, _ = m.cell_index(p[:, 0], p[:, 1])
+    np.clip(r, 0, m.shape[0] - 1, out=r)
+    np.clip(c, 0, m.shape[1] - 1, out=c)
+    return r * m.shape[1] + c
+
+
+def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> PointBatch:
+    """Average points per (map cell x leaf_z) voxel; the result is sorted by (cell, z) and weighted by count."""
+    if len(batch) == 0:
+        return batch
+    p = batch.points
+    cells = _cells_of(m, p)
+    z0 = p[:, 2].min()
+    iz = ((p[:, 2] - z0) * (1.0 / leaf_z)).astype(np.int64)
+    nz = int(iz.max()) + 1
+    key = cells.astype(np.int64) * nz + iz
+    order = np.argsort(key)
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    cent = np.empty((len(starts), 3))
+    if batch.weights is None:
+        sw = np.diff(np.r_[starts, len(ks)]).astype(np.float64)
+        cols = p[order].T
+        for j in range(3):
+            cent[:, j] = np.add.reduceat(cols[j], starts) / sw
+    else:
+        w = batch.weights[order]
+        sw = np.add.reduceat(w, starts)
+        cols = p[order].T
+        for j in range(3):
+            cent[:, j] = np.add.reduceat(cols[j] * w, starts) / sw
+    out = PointBatch(cent, batch.origin, batch.stamp, sw, (ks[starts] // nz), batch.stats)
+    out.stats["voxels"] = len(out)
+    return out
+
+
+def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: float = 2.0,
+                    max_cells: int = 4_000_000) -> PointBatch:
+    """Drop isolated points: fewer than `min_neighbors` other points in the surrounding 3x3x3 coarse cells."""
+    n = len(batch)
+    if n == 0:
+        return batch
+    p = batch.points
+    lo = p.min(axis=0)
+    idx = ((p - lo) * (1.0 / cell_size)).astype(np.int64)
+    dims = idx.max(axis=0) + 3
+    if int(np.prod(dims)) > max_cells:
+        cell_size *= float(np.cbrt(np.prod(dims) / max_cells)) * 1.05
+        idx = ((p - lo) * (1.0 / cell_size)).astype(np.int64)
+        dims = idx.max(axis=0) + 3
+    idx += 1
+    lin = (idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0]
+    w = batch.weight_array()
+    occ = np.bincount(lin, weights=w, minlength=int(np.prod(dims))).astype(np.float32)
+    occ = occ.reshape(dims[2], dims[1], dims[0])
+    total = ndimage.uniform_filter(occ, size=3, mode="constant") * 27.0
+    neighbors = total.reshape(-1)[lin] - w
+    keep = neighbors >= min_neighbors - 1e-3
+    out = batch.select(keep)
+    out.stats["outliers"] = out.stats.get("outliers", 0) + int(n - len(out))
+    return out
+
+
+@dataclass
+class FusionState:
+    """Per-cell bookkeeping of the fusion that is not part of the map: consecutive contradicting scans."""
+
+    map_id: str = ""
+    misses: np.ndarray | None = None
+
+    def for_map(self, m: ElevationMap) -> np.ndarray:
+        if self.map_id != m.map_id or self.misses is None or self.misses.shape != m.shape:
+            self.map_id = m.map_id
+            self.misses = np.zeros(m.shape, np.uint8)
+        return self.misses
+
+
+def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | None = None, band: float = 0.05,
+                     sensor_sigma: float = 0.01, gate_sigma: float = 3.0, gate_abs: float = 0.03,
+                     min_variance: float = 4e-6, clear_after: int = 3, min_weight: float = 1.0) -> FusionResult:
+    """Fuse points into the top supporting surface per cell: mean of the points within `band` of the cell's top.
+
+    A higher surface replaces the cell at once, a consistent one is averaged in by inverse variance, a lower
+    one only after `clear_after` consecutive contradicting scans (so a partial view never erodes a block top).
+    """
+    state = state or FusionState()
+    batch = crop_to_map(batch, m)
+    if len(batch) == 0:
+        return FusionResult(version=m.version)
+    p = batch.points
+    w = batch.weight_array()
+    if batch.cells is not None:
+        cells = batch.cells
+        z = p[:, 2]
+    else:
+        cells = _cells_of(m, p)
+        order = np.lexsort((p[:, 2], cells))
+        cells, z, w = cells[order], p[order, 2], w[order]
+    starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
+    ends = np.r_[starts[1:], len(cells)] - 1
+    top = z[ends]
+    group = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(cells)]))
+    wb = np.where(z >= top[group] - band, w, 0.0)
+    sw = np.add.reduceat(wb, starts)
+    swz = np.add.reduceat(wb * z, starts)
+    swzz = np.add.reduceat(wb * z * z, starts)
+    ok = sw >= min_weight
+    ids = cells[starts][ok]
+    sw, swz, swzz = sw[ok], swz[ok], swzz[ok]
+    zm = swz / sw
+    spread = np.maximum(swzz / sw - zm * zm, 0.0)
+    vm = (sensor_sigma ** 2 + spread) / sw + min_variance
+    hf = m.height.reshape(-1)
+    vf = m.variance.reshape(-1)
+    sf = m.stamp.reshape(-1)
+    misses = state.for_map(m).reshape(-1)
+    h0 = hf[ids].astype(np.float64)
+    v0 = vf[ids].astype(np.float64)
+    unknown = ~np.isfinite(h0)
+    v0 = np.where(unknown | ~np.isfinite(v0), 1.0, v0)
+    gate = gate_sigma * np.sqrt(v0 + vm) + gate_abs
+    higher = unknown | (zm > h0 + gate)
+    lower = ~unknown & (zm < h0 - gate)
+    consistent = ~higher & ~lower
+    miss = np.where(lower, misses[ids].astype(np.int64) + 1, 0)
+    replace = higher | (lower & (miss >= clear_after))
+    fused_v = 1.0 / (1.0 / v0 + 1.0 / vm)
+    fused_h = (h0 / v0 + zm / vm) * fused_v
+    new_h = np.where(replace, zm, np.where(consistent, fused_h, h0))
+    new_v = np.maximum(np.where(replace, vm, np.where(consistent, fused_v, v0)), min_variance)
+    misses[ids] = np.where(replace, 0, np.minimum(miss, 255)).astype(np.uint8)
+    changed = replace | consistent
+    cid = ids[changed]
+    hf[cid] = new_h[changed]
+    vf[cid] = new_v[changed]
+    sf[cid] = batch.stamp
+    if cid.size == 0:
+        return FusionResult(version=m.version)
+    rows, cols = np.divmod(cid, m.shape[1])
+    version = m.mark_cells_changed(rows, cols)
+    batch.stats["cells_updated"] = int(cid.size)
+    return FusionResult(int(cid.size), (int(rows.min()), int(rows.max()) + 1), (int(cols.min()), int(cols.max()) + 1),
+                        version)
+
+
+def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, int], radius: float = 0.07,
+                     min_cells: int = 6) -> None:
+    """Plane-fit normals (least squares over the known cells within a (2k+1)^2 window, k = radius / cell)
+    for the cells whose window touches rows x cols, as separable window sums of the height moments."""
+    k = max(1, int(round(radius / m.resolution)))
+    h, w = m.shape
+    r0, r1 = max(rows[0] - k, 0), min(rows[1] + k, h)
+    c0, c1 = max(cols[0] - k, 0), min(cols[1] + k, w)
+    if r1 <= r0 or c1 <= c0:
+        return
+    e0, e1 = max(r0 - k, 0), min(r1 + k, h)
+    f0, f1 = max(c0 - k, 0), min(c1 + k, w)
+    zr = m.height[e0:e1, f0:f1]
+    known = np.isfinite(zr)
+    if not known.any():
+        return
+    kn = known.astype(np.float32)
+    z = np.where(known, zr - np.float32(np.nanmean(zr)), np.float32(0.0))
+    d = (np.arange(-k, k + 1) * m.resolution).astype(np.float32)
+    one = np.ones(2 * k + 1, np.float32)
+    d2 = d * d
+    corr = ndimage.correlate1d
+    k1, kd, kdd = (corr(kn, v, axis=1, mode="constant") for v in (one, d, d2))
+    z1, zd = (corr(z, v, axis=1, mode="constant") for v in (one, d))
+    sl = (slice(r0 - e0, r1 - e0), slice(c0 - f0, c1 - f0))
+
+    def ysum(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return corr(a, v, axis=0, mode="constant")[sl]
+
+    n = ysum(k1, one)
+    sxz = ysum(zd, one)
+    syz = ysum(z1, d)
+    here = np.isfinite(m.height[r0:r1, c0:c1])
+    n_full = float((2 * k + 1) ** 2)
+    var_full = float(d2.sum()) * (2 * k + 1)  # sum of x^2 over a full window
+    a = sxz * np.float32(1.0 / var_full)
+    b = syz * np.float32(1.0 / var_full)
+    part = np.flatnonzero((here & (n < n_full - 0.5)).ravel())
+    if part.size:
+        take = (lambda arr: arr.ravel()[part].astype(np.float64))
+        pn = take(n)
+        sx, sy = take(ysum(kd, one)), take(ysum(k1, d))
+        sxx, syy, sxy = take(ysum(kdd, one)), take(ysum(k1, d2)), take(ysum(kd, d))
+        sz = take(ysum(z1, one))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            inv = 1.0 / pn
+            mx, my, mz = sx * inv, sy * inv, sz * inv
+            cxx = sxx * inv - mx * mx
+            cxy = sxy * inv - mx * my
+            cyy = syy * inv - my * my
+            cxz = take(sxz) * inv - mx * mz
+            cyz = take(syz) * inv - my * mz
+            det = cxx * cyy - cxy * cxy
+            pa = (cyy * cxz - cxy * cyz) / det
+            pb = (cxx * cyz - cxy * cxz) / det
+        res2 = m.resolution * m.resolution
+        good = (pn >= min_cells) & (det > (0.25 * res2) ** 2) & np.isfinite(pa) & np.isfinite(pb)
+        a.ravel()[part] = np.where(good, pa, 0.0)
+        b.ravel()[part] = np.where(good, pb, 0.0)
+    inv_norm = 1.0 / np.sqrt(a * a + b * b + 1.0)
+    out = m.normal[r0:r1, c0:c1]
+    nan = np.float32(np.nan)
+    out[..., 0] = np.where(here, -a * inv_norm, nan)
+    out[..., 1] = np.where(here, -b * inv_norm, nan)
+    out[..., 2] = np.where(here, inv_norm, nan)
+
+
+@dataclass
+class ScanReport:
+    """What processing one scan did: point counts per stage, cells changed, new map version, time taken."""
+
+    stats: dict[str, int]
+    result: FusionResult
+    duration_ms: float
+
+    @property
+    def points_in(self) -> int:
+        return int(self.stats.get("points_in", 0))
+
+    @property
+    def points_kept(self) -> int:
+        return int(self.stats.get("points_kept", 0))
+
+
+class Pipeline:
+    """Runs stages in order: point filters (``filter``), then the fusion (``fuse``), then map updaters (``update``)."""
+
+    def __init__(self, stages: list[Any], max_points: int = MAX_POINTS_DEFAULT):
+        self.filters = [s for s in stages if hasattr(s, "filter")]
+        fusions = [s for s in stages if hasattr(s, "fuse")]
+        if len(fusions) != 1:
+            raise ValueError(f"a terrain pipeline needs exactly one fusion stage, got {len(fusions)}")
+        self.fusion = fusions[0]
+        self.updaters = [s for s in stages if hasattr(s, "update")]
+        self.max_points = max_points
+
+    def process(self, m: ElevationMap, points: Any, origin: Any, stamp: float | None = None) -> ScanReport:
+        """Fuse one scan into `m`; raises PointCloudError (map unchanged) on unusable input."""
+        t0 = time.perf_counter()
+        batch = make_batch(points, origin, stamp, self.max_points)
+        for f in self.filters:
+            if len(batch) == 0:
+                break
+            batch = f.filter(batch, m)
+        batch.stats["points_kept"] = int(batch.weight_array().sum()) if len(batch) else 0
+        result = self.fusion.fuse(m, batch) if len(batch) else FusionResult(version=m.version)
+        for u in self.updaters:
+            u.update(m, result)
+        return ScanReport(dict(batch.stats), result, (time.perf_counter() - t0) * 1000.0)

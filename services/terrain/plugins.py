@@ -1,0 +1,133 @@
+"""Terrain pipeline stages as plugins (as in l3_terrain_modeling), so the `terrain` param set can swap them.
+
+Types: ``PointFilterPlugin`` (point batch in, point batch out; run in set order), ``MapFusionPlugin``
+(singleton: points into the map) and ``MapUpdatePlugin`` (post-fusion work on the changed region, e.g. normals).
+Each stage reads its local params first, then the global ``terrain/...`` parameters, then a default.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from common.params import ParameterSet
+from common.plugins import Plugin, PluginDatabase
+from common.terrain_map import ElevationMap
+from services.terrain import pipeline as P
+
+
+class TerrainPlugin(Plugin):
+    """Base of every terrain stage; `setting()` resolves local param > global terrain param > default."""
+
+    section = ""
+
+    def initialize(self, global_params: ParameterSet) -> None:
+        self._global = global_params
+
+    def setting(self, key: str, default: Any) -> Any:
+        local = self.param(key, None)
+        if local is not None:
+            return local
+        gp = getattr(self, "_global", None)
+        if gp is not None and self.section:
+            return gp.get(f"terrain/{self.section}/{key}", default)
+        return default
+
+
+class PointFilterPlugin(TerrainPlugin):
+    """A stage that transforms a point batch (crop, downsample, clean)."""
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        raise NotImplementedError
+
+
+class MapFusionPlugin(TerrainPlugin):
+    """The stage that writes points into the map (exactly one is active)."""
+
+    singleton = True
+
+    def fuse(self, m: ElevationMap, batch: P.PointBatch) -> P.FusionResult:
+        raise NotImplementedError
+
+
+class MapUpdatePlugin(TerrainPlugin):
+    """A stage that refines the map in the region the fusion changed (normals, ...)."""
+
+    def update(self, m: ElevationMap, result: P.FusionResult) -> None:
+        raise NotImplementedError
+
+
+class RoiCrop(PointFilterPlugin):
+    """Keep points within a radius of the sensor (or robot) and a z band relative to the sensor."""
+
+    section = "roi"
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        return P.crop_roi(batch, None, float(self.setting("radius", 4.0)), float(self.setting("z_min", -3.0)),
+                          float(self.setting("z_max", -0.2)), self.setting("max_range", 8.0))
+
+
+class VoxelGridFilter(PointFilterPlugin):
+    """Average points per map cell and z slice (weights keep the raw counts, so fusion stays unbiased)."""
+
+    section = "voxel"
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        return P.voxel_filter(batch, m, float(self.setting("leaf_z", 0.02)))
+
+
+class GridOutlierFilter(PointFilterPlugin):
+    """Remove isolated points using neighbour counts on a coarse 3D occupancy grid (cheaper than k-NN)."""
+
+    section = "outlier"
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        return P.remove_outliers(batch, float(self.setting("cell_size", 0.06)),
+                                 float(self.setting("min_neighbors", 2.0)))
+
+
+class TopSurfaceFusion(MapFusionPlugin):
+    """Top supporting surface per cell with inverse-variance averaging and gated replacement."""
+
+    section = "fusion"
+
+    def initialize(self, global_params: ParameterSet) -> None:
+        super().initialize(global_params)
+        self.state = P.FusionState()
+
+    def fuse(self, m: ElevationMap, batch: P.PointBatch) -> P.FusionResult:
+        return P.fuse_top_surface(
+            m, batch, self.state, band=float(self.setting("band", 0.05)),
+            sensor_sigma=float(self.setting("sensor_sigma", 0.01)),
+            gate_sigma=float(self.setting("gate_sigma", 3.0)), gate_abs=float(self.setting("gate_abs", 0.03)),
+            min_variance=float(self.setting("min_variance", 4e-6)),
+            clear_after=int(self.setting("clear_after", 3)), min_weight=float(self.setting("min_weight", 1.0)))
+
+
+class PlaneFitNormals(MapUpdatePlugin):
+    """Per-cell normals from a least-squares plane over the cells within `radius` (tied to the foot width)."""
+
+    section = "normals"
+
+    def update(self, m: ElevationMap, result: P.FusionResult) -> None:
+        if result.changed:
+            P.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
+                               int(self.setting("min_cells", 6)))
+
+
+STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
+
+
+def register(db: PluginDatabase) -> PluginDatabase:
+    """Make the terrain stage classes known to a plugin database by class name."""
+    db.register_all(STAGES)
+    return db
+
+
+def default_stages(params: ParameterSet | None = None) -> list[TerrainPlugin]:
+    """The default pipeline's stage instances, initialised with `params` (no plugin manager needed)."""
+    gp = params or ParameterSet("terrain_default")
+    stages: list[TerrainPlugin] = []
+    for cls in STAGES:
+        s = cls(cls.__name__, {})
+        s.initialize(gp)
+        stages.append(s)
+    return stages
