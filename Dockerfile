@@ -1,0 +1,38 @@
+# One image for every footstep service: `docker run IMAGE service planner --connect tcp/router:7447`.
+FROM python:3.11-slim-bookworm
+
+# The shared libraries open3d loads at import time.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 libgl1 libegl1 libx11-6 \
+ && rm -rf /var/lib/apt/lists/*
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+WORKDIR /opt/footstep
+
+# Dependencies first, so a source change does not reinstall numpy, open3d and rerun.
+COPY pyproject.toml README.md ./
+RUN mkdir common services \
+ && touch common/__init__.py services/__init__.py \
+ && pip install . \
+ && pip uninstall -y footstep-planning \
+ && rm -rf common services build *.egg-info
+
+# The code, plus schemas/ and config/ which the services read from beside the packages.
+# (An editable install, because a plain wheel of this project carries neither schemas/ nor config/.)
+COPY common ./common
+COPY services ./services
+COPY schemas ./schemas
+COPY config ./config
+RUN pip install --no-deps -e . && footstep --help >/dev/null
+
+# Durable state (parameter-set updates, active sets, terrain snapshots); a named volume in compose.
+RUN mkdir -p /var/lib/footstep
+ENV FOOTSTEP_STATE_DIR=/var/lib/footstep
+VOLUME ["/var/lib/footstep"]
+
+ENTRYPOINT ["footstep"]
+CMD ["--help"]

@@ -1,0 +1,65 @@
+# A Zenoh router and the four footstep services, each in its own container, all from one image.
+#   docker compose up -d                    # router + terrain, planner, step_control, params
+#   docker compose --profile demo up -d     # ... plus a simulated lidar on the "mixed" course
+#   .venv/bin/footstep plan --connect tcp/127.0.0.1:7447 --goal 5.0 0 0
+# Services are configured only by the flags every footstep command shares (--mode, --connect,
+# --namespace, --rerun) plus --state-dir; see docs/operator_guide.md. For a second robot, copy the
+# four services with another --namespace (e.g. atlas/footstep) against the same router.
+name: footstep
+
+x-service: &service
+  build: .
+  image: footstep:latest
+  init: true
+  restart: unless-stopped
+  stop_grace_period: 10s
+  depends_on:
+    router:
+      condition: service_started
+
+services:
+  router:
+    # The official Zenoh router; keep its version in step with eclipse-zenoh in pyproject.toml.
+    image: eclipse/zenoh:1.10.2
+    init: true
+    restart: unless-stopped
+    command: ["-c", "/etc/zenoh/router.json5", "--no-multicast-scouting"]
+    volumes:
+      - ./config/zenoh/router.json5:/etc/zenoh/router.json5:ro
+    ports:
+      # Host tools (footstep plan, footstep params, Rerun-side clients) reach it on loopback only.
+      - "127.0.0.1:7447:7447"
+
+  terrain:
+    <<: *service
+    command: ["service", "terrain", "--mode", "client", "--connect", "tcp/router:7447",
+              "--namespace", "footstep", "--state-dir", "/var/lib/footstep/terrain"]
+    volumes:
+      - state:/var/lib/footstep
+
+  planner:
+    <<: *service
+    command: ["service", "planner", "--mode", "client", "--connect", "tcp/router:7447",
+              "--namespace", "footstep"]
+
+  step_control:
+    <<: *service
+    command: ["service", "step_control", "--mode", "client", "--connect", "tcp/router:7447",
+              "--namespace", "footstep"]
+
+  params:
+    <<: *service
+    command: ["service", "params", "--mode", "client", "--connect", "tcp/router:7447",
+              "--namespace", "footstep", "--state-dir", "/var/lib/footstep/params"]
+    volumes:
+      - state:/var/lib/footstep
+
+  sim-sensor:
+    <<: *service
+    profiles: ["demo"]
+    command: ["sim-sensor", "--scenario", "mixed", "--rate", "5", "--mode", "client",
+              "--connect", "tcp/router:7447", "--namespace", "footstep"]
+
+volumes:
+  # Parameter-set updates and active sets (params) and terrain state survive container restarts.
+  state: {}
