@@ -10,7 +10,7 @@ from common.params import ParameterSet
 from services.step_control.controller_plugins import SimulatedWalkingController
 from services.step_control.journal import Journal
 from services.step_control.state_machine import ExecutorParams, State, StepExecutor
-from sc_helpers import straight_plan
+from tests.step_control.sc_helpers import straight_plan
 
 FAST = 0.02  # speed factor: a 0.63 s step takes 12.6 ms
 

@@ -8,7 +8,7 @@ import pytest
 from common.messages import Foot, Pose
 from common.step_queue import StepQueue
 from common.stitching import ReachLimits, StitchError, check_reachable, stitch_plans
-from sc_helpers import straight_plan
+from tests.step_control.sc_helpers import straight_plan
 
 
 def _poses(q: StepQueue) -> list[tuple[int, str, float, float]]:

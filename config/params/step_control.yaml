@@ -1,0 +1,28 @@
+# Parameter sets of the step_control role (activate one with the params service, or --param-set).
+parameter_sets:
+  step_control:
+    plugin_set: step_control_sim
+    simulation:
+      speed_factor: 1.0        # a step takes step_duration x speed_factor seconds
+      fail_at_step: -1         # fault injection for tests: -1 = never
+      hang_at_step: -1
+    step_control:
+      lookahead: 1             # steps handed to the controller ahead of the one executing
+      timeout_factor: 2.0      # a step fails if not done within factor x expected duration + margin
+      timeout_margin: 0.5
+      max_queue: 10000
+      feet_rate: 10.0          # Hz of {ns}/robot/feet and periodic feedback
+    stitching:
+      check_reachability: true
+      reachability:            # the atlas step polygon's bounding box, stance-foot frame
+        min_x: -0.20
+        max_x: 0.38
+        min_y: 0.20
+        max_y: 0.35
+        max_yaw: 0.40
+        max_z: 0.20
+  step_control_bridge:
+    inherit: step_control
+    plugin_set: step_control_bridge
+    bridge:
+      time_factor: 1.0         # expected duration = step_duration x time_factor (for the timeout)

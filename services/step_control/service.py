@@ -1,0 +1,196 @@
+"""The step_control service: a thin Zenoh shell around the StepExecutor.
+
+Keys: ``{ns}/step_control/execute`` and ``{ns}/step_control/command`` (queryables), ``{ns}/step_control/feedback``
+and ``{ns}/robot/feet`` (publishers). The ``step_control`` param-set role swaps the controller plugin and the
+executor settings between walks (a walk in progress finishes with what it started with).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from common import config
+from common.errors import ErrorCode, ServiceError
+from common.messages import Feet, Step, StepPlan
+from common.params import ParameterSet
+from common.plugins import PluginDatabase, PluginError, PluginManager
+from common.service import Service
+from common.zenoh_session import add_session_args
+from services.step_control.controller_plugins import (SimulatedWalkingController, StepControllerPlugin,
+                                                      ZenohBridgeController)
+from services.step_control.journal import Journal
+from services.step_control.rerun_view import StepControlView
+from services.step_control.state_machine import WALKING, ExecutorParams, StepExecutor
+
+log = logging.getLogger("footstep.step_control")
+ROLE = "step_control"
+
+
+def default_journal_path(namespace: str) -> Path:
+    """``$FOOTSTEP_STATE_DIR/step_control/<namespace>.journal`` (default state dir ``~/.local/state/footstep``)."""
+    root = Path(os.environ.get("FOOTSTEP_STATE_DIR", Path.home() / ".local" / "state" / "footstep"))
+    return root / "step_control" / (namespace.replace("/", "_") + ".journal")
+
+
+class StepControlService:
+    """Owns the executor, the plugin manager and the Zenoh entities of the step controller."""
+
+    def __init__(self, svc: Service, params: ParameterSet, journal_path: Path):
+        self.svc = svc
+        self.db = PluginDatabase()
+        self.db.register_all([SimulatedWalkingController, ZenohBridgeController])
+        self.db.discover()
+        self.plugins = PluginManager(self.db)
+        self.view = StepControlView(svc.rr)
+        self._pending: ParameterSet | None = None
+        self._lock = threading.Lock()
+        self.feet_rate = 10.0
+        self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
+                                     listener=self._on_event)
+        self.apply_param_set(params)
+        svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
+        svc.queryable("step_control/command", self._command, schema="step_control_command")
+        svc.on_param_set(ROLE, self._on_param_set)
+        self._ticker = threading.Thread(target=self._tick, name="step-control-tick", daemon=True)
+        self._ticker.start()
+
+    # ------------------------------------------------------------ parameters and plugins
+
+    def apply_param_set(self, ps: ParameterSet) -> None:
+        """Load the set's plugin set and settings now (the executor must not be walking)."""
+        exec_params = ExecutorParams.from_params(ps)
+        rate = ps.get_float("step_control/feet_rate", 10.0)
+        if not 0.1 <= rate <= 1000:
+            raise ValueError("step_control/feet_rate must be within [0.1, 1000] Hz")
+        self.plugins.load_set(config.plugin_set(ps.plugin_set, self.db), ps.plugin_set, ps)
+        plugin = self.plugins.get_plugin(StepControllerPlugin)
+        if plugin is None:
+            raise PluginError(f"plugin set {ps.plugin_set!r} has no StepControllerPlugin")
+        self.executor.set_controller(plugin, self.svc.session, self.svc.ns)
+        self.executor.set_params(exec_params)
+        self.feet_rate = rate
+        self.view.text(f"parameter set {ps.name!r} (revision {ps.revision}): controller {plugin.name}")
+        log.info("step_control: parameter set %s, controller %s", ps.name, plugin.name)
+
+    def _on_param_set(self, ps: ParameterSet) -> None:
+        with self._lock:
+            self._pending = ps
+        self._apply_pending()
+
+    def _apply_pending(self) -> None:
+        with self._lock:
+            ps = self._pending
+            if ps is None or self.executor.is_walking():
+                return
+            self._pending = None
+        try:
+            self.apply_param_set(ps)
+        except (PluginError, ValueError, ServiceError) as e:
+            log.warning("step_control: refused parameter set %s: %s", ps.name, e)
+            self.view.text(f"refused parameter set {ps.name!r}: {e}", level="WARN")
+
+    # ------------------------------------------------------------ queryables
+
+    def _execute(self, req: dict[str, Any], _query: Any) -> dict[str, Any]:
+        plan = StepPlan.from_dict(req["plan"])
+        reply = self.executor.execute(plan, str(req.get("mode", "auto")))
+        reply["feedback"] = self.executor.feedback().to_dict()
+        return reply
+
+    def _command(self, req: dict[str, Any], _query: Any) -> dict[str, Any]:
+        cmd = req["command"]
+        ex = self.executor
+        actions = {"pause": ex.pause, "resume": ex.resume, "stop": ex.stop, "emergency_stop": ex.emergency_stop,
+                   "status": lambda: {"accepted": True, "state": ex.state.value, "feedback": ex.feedback().to_dict()}}
+        if cmd not in actions:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown command {cmd!r}", "/command")
+        return actions[cmd]()
+
+    # ------------------------------------------------------------ publishing
+
+    def _on_event(self, kind: str, data: dict[str, Any]) -> None:
+        if kind == "feedback":
+            self.svc.publish("step_control/feedback", data["feedback"].to_dict())
+            self.view.feedback(data["feedback"])
+        elif kind == "performed":
+            self.svc.publish("robot/feet", data["feet"].to_dict())
+            self.view.performed(data["step"], data["feet"])
+        elif kind == "sent":
+            self.view.executing(data["step"])
+        elif kind in ("walk", "update"):
+            self.view.queued(data["steps"])
+        elif kind == "state":
+            self.view.text(f"state {data['state']}: {data['message']}",
+                           level="ERROR" if data["state"] == "FAILED" else "INFO")
+
+    def _tick(self) -> None:
+        last_fb = 0.0
+        while not self.svc.wait(1.0 / self.feet_rate):
+            try:
+                self._apply_pending()
+                self.svc.publish("robot/feet", self.executor.feet().to_dict())
+                now = time.monotonic()
+                if now - last_fb >= 1.0:
+                    self.svc.publish("step_control/feedback", self.executor.feedback().to_dict())
+                    last_fb = now
+            except Exception:  # a publishing hiccup must not end the periodic publishing
+                log.exception("step_control: periodic publish failed")
+
+    def close(self) -> None:
+        self.executor.close()
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``key/path=value`` flags (values parsed as YAML) as a nested dict."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip("/"):
+            raise ValueError(f"--param needs KEY=VALUE, got {item!r}")
+        node = out
+        parts = [p for p in key.strip("/").split("/") if p]
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = yaml.safe_load(raw)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep service step_control",
+                                description="Feed planned steps to the robot's walking controller and report progress.")
+    add_session_args(p)
+    p.add_argument("--param-set", default="step_control", help="parameter set to start with (default: %(default)s)")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter of the start set, e.g. simulation/speed_factor=0.05 (repeatable)")
+    p.add_argument("--journal", default=None, metavar="FILE",
+                   help="journal file (default: $FOOTSTEP_STATE_DIR/step_control/<namespace>.journal)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    args = build_parser().parse_args(argv)
+    sets = config.parameter_sets()
+    if args.param_set not in sets:
+        raise SystemExit(f"unknown parameter set {args.param_set!r} (known: {', '.join(sorted(sets))})")
+    params = sets[args.param_set].merged(parse_overrides(args.param))
+    svc = Service("step_control", args)
+    journal = Path(args.journal) if args.journal else default_journal_path(svc.ns)
+    try:
+        sc = StepControlService(svc, params, journal)
+    except Exception:
+        svc.close()
+        raise
+    log.info("step_control up in namespace %s, journal %s, state %s", svc.ns, journal, sc.executor.state.value)
+    try:
+        svc.run()
+    finally:
+        sc.close()
+    return 0
