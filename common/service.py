@@ -40,6 +40,47 @@ class Reply:
 Handler = Callable[[Any, zenoh.Query], Any]
 
 
+class Responder:
+    """Answers one query later, from any thread (for queued work such as planning); replies exactly once."""
+
+    def __init__(self, query: zenoh.Query, fmt: str, service: "Service"):
+        self.query = query
+        self.fmt = fmt
+        self._service = service
+        self._done = False
+        self._lock = threading.Lock()
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    def reply(self, obj: Any) -> None:
+        with self._lock:
+            if self._done:
+                return
+            self._done = True
+            try:
+                self.query.reply(str(self.query.key_expr), codec.encode(obj, self.fmt),
+                                 encoding=zenoh.Encoding(codec.zenoh_encoding(self.fmt)))
+            finally:
+                self.query.drop()
+
+    def error(self, err: ServiceError, extra: dict[str, Any] | None = None) -> None:
+        with self._lock:
+            if self._done:
+                return
+            self._done = True
+            body = err.to_dict()
+            if extra:
+                body.update(extra)
+            try:
+                self.query.reply_err(codec.encode(body, self.fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(self.fmt)))
+            except Exception:
+                log.warning("could not send error reply: %s", err)
+            finally:
+                self.query.drop()
+
+
 class Service:
     """A thin shell around a library: owns the session, declares entities, answers until stopped."""
 
@@ -62,12 +103,16 @@ class Service:
         return f"{self.ns}/{suffix}" if self.ns else suffix
 
     def queryable(self, suffix: str, handler: Handler, schema: str | None = None, *,
-                  max_payload: int = DEFAULT_MAX_PAYLOAD, concurrent: bool = False) -> Any:
-        """Declare ``{ns}/{suffix}``; ``concurrent`` runs handlers on a worker pool so a slow one blocks nothing."""
+                  max_payload: int = DEFAULT_MAX_PAYLOAD, concurrent: bool = False, deferred: bool = False) -> Any:
+        """Declare ``{ns}/{suffix}``.
+
+        ``concurrent`` runs handlers on a worker pool so a slow one blocks nothing; with ``deferred`` the handler
+        gets a ``Responder`` instead of the query and answers through it whenever it is ready.
+        """
         key = self.key(suffix)
 
         def answer(q: zenoh.Query) -> None:
-            self._answer(q, key, handler, schema, max_payload)
+            self._answer(q, key, handler, schema, max_payload, deferred)
 
         def on_query(q: zenoh.Query) -> None:
             if concurrent:
@@ -82,8 +127,10 @@ class Service:
         self._entities.append(qbl)
         return qbl
 
-    def _answer(self, q: zenoh.Query, key: str, handler: Handler, schema: str | None, max_payload: int) -> None:
+    def _answer(self, q: zenoh.Query, key: str, handler: Handler, schema: str | None, max_payload: int,
+                deferred: bool = False) -> None:
         fmt = codec.MSGPACK
+        handed_over = False
         try:
             payload = q.payload.to_bytes() if q.payload is not None else b""
             enc = str(q.encoding) if q.payload is not None else None
@@ -97,6 +144,10 @@ class Service:
                 request = {}
             if schema is not None:
                 validate(schema, request)
+            if deferred:
+                handler(request, Responder(q, fmt, self))
+                handed_over = True
+                return
             result = handler(request, q)
             replies = result if isinstance(result, list) and result and isinstance(result[0], Reply) else [result]
             for r in replies:
@@ -118,7 +169,8 @@ class Service:
             log.error("%s: handler for %s failed:\n%s", self.name, key, traceback.format_exc())
             self._reply_error(q, ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"), fmt)
         finally:
-            q.drop()
+            if not handed_over:
+                q.drop()
 
     def _reply_error(self, q: zenoh.Query, err: ServiceError, fmt: str) -> None:
         try:

@@ -1,0 +1,272 @@
+"""The planner service: a thin Zenoh shell around ``Planner``, with a request queue, feedback and operator edits.
+
+One plan runs at a time on a worker thread; up to ``queue_size`` more wait, beyond that a request gets BUSY.
+A param-set message for the ``planner`` role is applied between requests: a running plan finishes with the
+plugins it started with, the next one uses the new set.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import logging
+import queue
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from common.config import parameter_sets
+from common.errors import ErrorCode, ServiceError
+from common.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
+from common.params import ParameterSet
+from common.service import Responder, Service
+from common.stitching import ReachLimits, stitch_plans
+from services.planner.planner import Planner
+from services.planner import plan_checks
+from services.planner.rerun_view import PlannerView
+
+log = logging.getLogger("footstep.planner")
+
+
+@dataclass
+class Job:
+    """A queued plan request and who to answer."""
+
+    request: StepPlanRequest
+    responder: Responder
+    cancel: threading.Event = field(default_factory=threading.Event)
+    received: float = field(default_factory=time.monotonic)
+
+
+class PlannerService:
+    """Serves ``{ns}/planner/...``; keeps a terrain replica and the robot's current feet."""
+
+    def __init__(self, args: argparse.Namespace):
+        self.svc = Service("planner", args)
+        self.queue_size = int(getattr(args, "queue_size", 4))
+        self.feedback_rate = float(getattr(args, "feedback_rate", 10.0))
+        self.planner = Planner()
+        self._params_lock = threading.Lock()
+        self._pending_params: ParameterSet | None = None
+        self.params = self._initial_params(getattr(args, "params", "default"))
+        self.planner.load(self.params)
+        self._jobs: queue.Queue[Job] = queue.Queue(maxsize=self.queue_size)
+        self._current: Job | None = None
+        self._queued: collections.OrderedDict[str, Job] = collections.OrderedDict()
+        self._jobs_lock = threading.Lock()
+        self.current_feet: Feet | None = None
+        self.replica = self._make_replica()
+        self.view = PlannerView(self.svc.rr)
+        self.svc.subscribe("robot/feet", self._on_feet)
+        self.svc.on_param_set("planner", self._on_param_set)
+        self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True)
+        self.svc.queryable("planner/cancel", self.on_cancel, schema="planner_cancel")
+        self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True)
+        self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
+        self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
+        self.svc.queryable("planner/status", self.on_status)
+        self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
+        self._worker.start()
+
+    # -- state kept from other services -----------------------------------------------------------------------
+
+    def _initial_params(self, name: str) -> ParameterSet:
+        sets = parameter_sets()
+        if name not in sets:
+            raise SystemExit(f"planner: no parameter set {name!r} in config/params (known: {', '.join(sorted(sets))})")
+        return sets[name]
+
+    def _make_replica(self) -> Any:
+        try:
+            from common.terrain_replica import TerrainReplica
+        except ImportError:
+            return None
+        return TerrainReplica(self.svc.session, self.svc.ns)
+
+    def terrain(self) -> Any:
+        """The latest terrain map (None before the first one arrives)."""
+        if self.replica is None:
+            return None
+        return self.replica.snapshot()
+
+    def _on_feet(self, obj: Any) -> None:
+        try:
+            self.current_feet = Feet.from_dict(obj)
+        except (KeyError, TypeError, ValueError):
+            log.warning("ignored malformed robot/feet message")
+
+    def _on_param_set(self, ps: ParameterSet) -> None:
+        with self._params_lock:
+            self._pending_params = ps
+        if self._current is None and self._jobs.empty():
+            self._apply_pending_params()
+
+    def _apply_pending_params(self) -> None:
+        with self._params_lock:
+            ps, self._pending_params = self._pending_params, None
+        if ps is None:
+            return
+        try:
+            report = self.planner.load(ps)
+            self.params = ps
+            log.info("planner: loaded parameter set %s (revision %d, plugin set %s): created %s, kept %s",
+                     ps.name, ps.revision, ps.plugin_set, report.created, report.kept)
+            self.view.text(f"parameter set {ps.name} r{ps.revision} (plugin set {ps.plugin_set})")
+        except Exception as e:
+            log.error("planner: refused parameter set %s: %s", ps.name, e)
+
+    # -- planning ---------------------------------------------------------------------------------------------
+
+    def on_plan(self, req: dict[str, Any], responder: Responder) -> None:
+        request = StepPlanRequest.from_dict(req)
+        if not request.id:
+            request.id = uuid.uuid4().hex[:12]
+        if request.parameter_set and request.parameter_set not in (self.params.name, ""):
+            sets = parameter_sets()
+            if request.parameter_set not in sets:
+                raise ServiceError(ErrorCode.INVALID_PARAMETERS, f"unknown parameter set {request.parameter_set!r}",
+                                   "/parameter_set")
+        job = Job(request, responder)
+        with self._jobs_lock:
+            try:
+                self._jobs.put_nowait(job)
+            except queue.Full:
+                raise ServiceError(ErrorCode.BUSY, f"{self.queue_size} requests are already waiting; retry later")
+            self._queued[request.id] = job
+
+    def _work(self) -> None:
+        while not self.svc.stopping:
+            try:
+                job = self._jobs.get(timeout=0.2)
+            except queue.Empty:
+                self._apply_pending_params()
+                continue
+            with self._jobs_lock:
+                self._queued.pop(job.request.id, None)
+                self._current = job
+            try:
+                if job.cancel.is_set():
+                    job.responder.error(ServiceError(ErrorCode.CANCELLED, f"request {job.request.id} was cancelled"))
+                    continue
+                self._apply_pending_params()
+                self._run(job)
+            except Exception as e:  # the worker must survive anything a request does
+                log.exception("planner: request %s failed", job.request.id)
+                job.responder.error(ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"))
+            finally:
+                with self._jobs_lock:
+                    self._current = None
+
+    def _run(self, job: Job) -> None:
+        req = job.request
+        params_for_request = self.params
+        if req.parameter_set and req.parameter_set != self.params.name:
+            params_for_request = parameter_sets()[req.parameter_set]
+            self.planner.load(params_for_request)
+        start = req.start or self.current_feet
+        terrain = self.terrain()
+        last_feedback = [0.0]
+        period = 1.0 / self.feedback_rate if self.feedback_rate > 0 else 0.1
+
+        def on_progress(p: dict[str, Any]) -> None:
+            now = time.monotonic()
+            if now - last_feedback[0] < period:
+                return
+            last_feedback[0] = now
+            self.svc.publish("planner/feedback", {"id": req.id, **_plain(p)})
+            self.view.progress(p)
+
+        def on_solution(plan: StepPlan, info: dict[str, Any]) -> None:
+            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **_plain(info)})
+
+        t0 = time.monotonic()
+        try:
+            result: StepPlanResult = self.planner.plan(req, terrain, start=start, cancel=job.cancel,
+                                                       on_progress=on_progress, on_solution=on_solution)
+        finally:
+            if params_for_request is not self.params:
+                self.planner.load(self.params)
+        service_time = time.monotonic() - t0
+        result.stats["service_time"] = service_time
+        result.stats["queue_time"] = t0 - job.received
+        if result.plan is not None:
+            result.plan.id = req.id
+            result.plan.parameter_set = params_for_request.name
+            result.plan.parameter_revision = params_for_request.revision
+            if terrain is not None:
+                result.plan.terrain_version = int(getattr(terrain, "version", -1))
+            self.view.plan(result.plan, result.stats)
+        self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
+                                              "status": result.status.value if result.status else None,
+                                              "stats": _plain(result.stats)})
+        if result.ok:
+            job.responder.reply(result.to_dict())
+        else:
+            job.responder.error(ServiceError(result.status, result.message), {"result": result.to_dict()})
+
+    def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        rid = req["id"]
+        with self._jobs_lock:
+            if self._current is not None and self._current.request.id == rid:
+                self._current.cancel.set()
+                return {"id": rid, "cancelled": True, "was": "running"}
+            job = self._queued.get(rid)
+            if job is not None:
+                job.cancel.set()
+                return {"id": rid, "cancelled": True, "was": "queued"}
+        raise ServiceError(ErrorCode.NOT_FOUND, f"no running or queued request with id {rid!r}", "/id")
+
+    def on_status(self, _req: Any, _q: Any) -> dict[str, Any]:
+        with self._jobs_lock:
+            cur = self._current.request.id if self._current else None
+            queued = list(self._queued)
+        t = self.terrain()
+        return {"running": cur, "queued": queued, "parameter_set": self.params.name,
+                "parameter_revision": self.params.revision, "plugin_set": self.params.plugin_set,
+                "plugins": self.planner.describe() if hasattr(self.planner, "describe") else [],
+                "terrain_version": int(getattr(t, "version", -1)) if t is not None else -1}
+
+    # -- operator interaction ---------------------------------------------------------------------------------
+
+    def on_edit_step(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        plan = StepPlan.from_dict(req["plan"])
+        res = plan_checks.edit_step(plan, int(req["index"]), Pose.from_dict(req["pose"]), self.terrain(),
+                                    self.params, planner=self.planner)
+        self.view.plan(res["plan"] if isinstance(res["plan"], StepPlan) else StepPlan.from_dict(res["plan"]), {})
+        return _plain(res)
+
+    def on_update_plan(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        plan = StepPlan.from_dict(req["plan"])
+        res = plan_checks.update_plan(plan, self.terrain(), self.params, req.get("modes", ["3d", "validity", "cost"]),
+                                      planner=self.planner)
+        return _plain(res)
+
+    def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        current = StepPlan.from_dict(req["plan"])
+        new = StepPlan.from_dict(req["new_plan"])
+        limits = ReachLimits.from_params(self.params)
+        out = stitch_plans(current, new, int(req.get("pivot", new.steps[0].index if new.steps else 0)), limits)
+        return {"plan": out.to_dict()}
+
+    def run(self) -> None:
+        self.svc.run()
+        if self.replica is not None and hasattr(self.replica, "close"):
+            self.replica.close()
+
+
+def _plain(d: Any) -> Any:
+    """Make feedback/stat values encodable (numpy scalars and arrays, data classes)."""
+    if isinstance(d, dict):
+        return {str(k): _plain(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_plain(v) for v in d]
+    if isinstance(d, np.ndarray):
+        return d.astype(np.float32) if d.dtype.kind == "f" else d
+    if isinstance(d, np.generic):
+        return d.item()
+    if hasattr(d, "to_dict"):
+        return d.to_dict()
+    return d
