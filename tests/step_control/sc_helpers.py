@@ -23,3 +23,23 @@ def straight_plan(n: int, first_index: int = 0, x0: float = 0.0, y0: float = 0.0
     goal = Feet(Foot("left", Pose.from_xyz_rpy(last, y0 + SEPARATION / 2)),
                 Foot("right", Pose.from_xyz_rpy(last, y0 - SEPARATION / 2)))
     return StepPlan(id=plan_id, start=start, goal=goal, steps=steps)
+
+
+def call(session, key: str, request, timeout: float = 5.0, raw: bytes | None = None,
+         encoding: str = "application/msgpack") -> tuple[bool, dict]:
+    """One get with a msgpack request (or ``raw`` bytes): (ok, decoded reply or error body)."""
+    import msgpack
+    import zenoh
+
+    payload = raw if raw is not None else msgpack.packb(request)
+    replies = list(session.get(key, payload=payload, encoding=zenoh.Encoding(encoding), timeout=timeout))
+    assert len(replies) == 1, f"expected one reply from {key}, got {len(replies)}"
+    r = replies[0]
+    if r.ok is not None:
+        return True, msgpack.unpackb(r.ok.payload.to_bytes())
+    body = r.err.payload.to_bytes()
+    try:
+        return False, msgpack.unpackb(body)
+    except Exception:
+        import json
+        return False, json.loads(body)
