@@ -1,0 +1,51 @@
+# Atlas-sized humanoid: the original framework's default robot and planner parameters.
+parameter_sets:
+  default:
+    plugin_set: default
+    robot: atlas
+    foot:
+      size: {x: 0.26, y: 0.14, z: 0.0508}
+      separation: 0.22
+    upper_body:
+      size: {x: 0.7, y: 1.1, z: 1.95}
+      origin_shift: {x: -0.1, y: 0.0}
+      min_height: 0.6
+    step_range:
+      x: [0.00, -0.20, -0.17, -0.13, 0.13, 0.20, 0.38]
+      y: [0.20, 0.25, 0.30, 0.35, 0.35, 0.30, 0.20]
+      yaw: [-0.30, 0.40]
+      sampling: 0.04
+    max_step_height: 0.20
+    max_roll: 0.35
+    max_pitch: 0.35
+    collision_check:
+      cell_size: 0.02
+      num_angle_bins: 32
+    step:
+      swing_height: 0.10
+      max_swing_height: 0.35
+      duration: 0.63
+      sway_duration: 0.10
+    foot_contact_support:
+      minimal_support: 0.85
+      max_intrusion_z: 0.01
+      max_ground_clearance: 0.02
+      samples: [6, 4]
+      max_unknown: 0.25
+      unknown_risk: 1.0
+    search:
+      initial_epsilon: 8.0
+      decrease_epsilon: 1.0
+      max_planning_time: 2.0
+      max_risk: 1.0
+      feedback_rate: 10.0
+      region_margin: 1.5
+    goal_tolerance: {xy: 0.05, yaw: 0.1}
+    start_tolerance: {z: 0.05, intrusion: 0.03}
+    const_step_cost_estimator: {step_cost: 0.1}
+  rtr:
+    inherit: default
+    plugin_set: rtr
+  atlas_2d:
+    inherit: default
+    plugin_set: planner_2d

@@ -1,0 +1,54 @@
+# ROBOTIS THOR-MANG 3 with the original's preview_walking parameters.
+parameter_sets:
+  thormang3:
+    plugin_set: thormang3
+    robot: thormang3
+    foot:
+      size: {x: 0.22, y: 0.15, z: 0.015}
+      separation: 0.217
+    upper_body:
+      size: {x: 0.7, y: 1.1, z: 1.5}
+      origin_shift: {x: -0.1, y: 0.0}
+      min_height: 0.5
+    step_range:
+      x: [0.0, -0.10, -0.08, -0.05, 0.05, 0.10, 0.13]
+      y: [0.18, 0.18, 0.25, 0.30, 0.30, 0.25, 0.18]
+      yaw: [-0.05, 0.30]
+      sampling: 0.02
+    max_step_height: 0.20
+    max_roll: 0.25
+    max_pitch: 0.25
+    collision_check:
+      cell_size: 0.01
+      num_angle_bins: 64
+    step:
+      swing_height: 0.10
+      max_swing_height: 0.25
+      duration: 1.0
+      sway_duration: 0.0
+    foot_contact_support:
+      minimal_support: 0.85
+      max_intrusion_z: 0.01
+      max_ground_clearance: 0.02
+      samples: [6, 4]
+      max_unknown: 0.25
+      unknown_risk: 1.0
+    search:
+      initial_epsilon: 8.0
+      decrease_epsilon: 1.0
+      max_planning_time: 5.0
+      max_risk: 1.0
+      feedback_rate: 10.0
+      region_margin: 1.0
+    goal_tolerance: {xy: 0.04, yaw: 0.06}
+    start_tolerance: {z: 0.05, intrusion: 0.03}
+    const_step_cost_estimator: {step_cost: 0.1}
+    boundary_step_cost_estimator:
+      max_diff_z: 0.20
+      long_step_dist: 0.30
+      min_yaw_seperation_enlargement: 0.2
+      yaw_enlarged_min_seperation: 0.23
+      cost_roll_abs: 0.5
+      cost_pitch_abs: 0.3
+      cost_yaw_rel: 2.0
+      cost_height_diff_rel: 0.5

@@ -1,0 +1,211 @@
+"""The planner's plugin types. Every method takes a batch of candidates, so one expansion costs a few numpy calls.
+
+A third-party plugin subclasses one of these, is named in a plugin set (``import: mypkg.mod:MyPlugin``)
+and is called by the planner without any change to it. Life cycle: created on a plugin-set load,
+``configure(params)`` with the request's parameter set, ``prepare(ctx)`` once per request (heavy
+per-request work such as a cost-to-go grid goes here), then the batch methods during the search.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from common.errors import ErrorCode
+from common.messages import Feet, Step, StepPlan
+from common.params import ParameterSet
+from common.plugins import Plugin
+from services.planner.state import FootPose, Lattice, StepBatch
+
+
+class PlanningFailure(Exception):
+    """Raised by a plugin's ``prepare`` when the request cannot succeed (e.g. the goal is not connected)."""
+
+    def __init__(self, code: ErrorCode, message: str):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+@dataclass
+class Robot:
+    """The robot numbers every plugin shares, read once per request from the parameter set."""
+
+    foot_size: tuple[float, float] = (0.26, 0.14)
+    separation: float = 0.22
+    swing_height: float = 0.10
+    step_duration: float = 0.63
+    upper_body_size: tuple[float, float] = (0.7, 1.1)
+    upper_body_shift: tuple[float, float] = (-0.1, 0.0)
+
+    @classmethod
+    def from_params(cls, p: ParameterSet) -> "Robot":
+        return cls(foot_size=(p.get_float("foot/size/x", 0.26), p.get_float("foot/size/y", 0.14)),
+                   separation=p.get_float("foot/separation", 0.22),
+                   swing_height=p.get_float("step/swing_height", 0.10),
+                   step_duration=p.get_float("step/duration", 0.63),
+                   upper_body_size=(p.get_float("upper_body/size/x", 0.7), p.get_float("upper_body/size/y", 1.1)),
+                   upper_body_shift=(p.get_float("upper_body/origin_shift/x", -0.1),
+                                     p.get_float("upper_body/origin_shift/y", 0.0)))
+
+
+@dataclass
+class OccupancyGrid:
+    """A 2D occupancy grid (True = occupied), rows = y, cols = x, ``origin`` the corner of cell [0, 0]."""
+
+    resolution: float
+    origin: tuple[float, float]
+    occupied: np.ndarray
+
+    def occupied_at(self, x: np.ndarray, y: np.ndarray, outside: bool = True) -> np.ndarray:
+        """Occupancy of the cells containing the points; ``outside`` for points off the grid."""
+        c = np.floor((np.asarray(x) - self.origin[0]) / self.resolution).astype(np.int64)
+        r = np.floor((np.asarray(y) - self.origin[1]) / self.resolution).astype(np.int64)
+        h, w = self.occupied.shape
+        inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        vals = self.occupied[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
+        return np.where(inside, vals, outside)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "OccupancyGrid":
+        """From ``{resolution, origin: [x, y], data: (H, W) values}``; a value > ``threshold`` (default 70; bool True) is occupied."""
+        data = np.asarray(d["data"])
+        thr = d.get("threshold", 70)
+        occ = data.astype(bool) if data.dtype == bool else data > thr
+        return cls(float(d["resolution"]), (float(d["origin"][0]), float(d["origin"][1])), occ)
+
+
+@dataclass
+class PlanningContext:
+    """Everything a plugin may read about the current request; built once per request, read-only to plugins."""
+
+    params: ParameterSet
+    robot: Robot
+    mode: str
+    terrain: Any
+    lattice: Lattice
+    start: Feet
+    goal: Feet
+    goal_poses: tuple[FootPose, FootPose]
+    floor_z: float = 0.0
+    occupancy: dict[str, OccupancyGrid] = field(default_factory=dict)
+    cache: dict[str, Any] = field(default_factory=dict)
+
+    def goal_foot(self, leg: int) -> FootPose:
+        return self.goal_poses[leg]
+
+
+class PlannerPlugin(Plugin):
+    """Base of the planner's plugin types: parameter lookup and the per-request hook."""
+
+    def setting(self, params: ParameterSet, key: str, default: Any) -> Any:
+        """``<instance name>/<key>`` of the parameter set, else the plugin set's local param, else ``default``."""
+        return params.get(f"{self.name}/{key}", self.param(key, default))
+
+    def prepare(self, ctx: PlanningContext) -> None:
+        """Called once per request after ``configure``; may raise PlanningFailure."""
+
+
+class StateGeneratorPlugin(PlannerPlugin):
+    """Proposes where the swing foot may go from a stance."""
+
+    def generate(self, ctx: PlanningContext, stance: FootPose, before: FootPose,
+                 leg: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World x, y, yaw arrays of candidate placements of ``leg`` while ``stance`` supports."""
+        raise NotImplementedError
+
+
+class ReachabilityPlugin(PlannerPlugin):
+    """Decides which candidate steps the robot's legs can make (all active plugins must agree)."""
+
+    def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        """(N,) bool."""
+        raise NotImplementedError
+
+
+@dataclass
+class StepCosts:
+    """One estimator's answer for a batch: cost = sum(cost) * prod(cost_mult), risk likewise; ``valid`` False rejects."""
+
+    cost: np.ndarray | float = 0.0
+    risk: np.ndarray | float = 0.0
+    cost_mult: np.ndarray | float = 1.0
+    risk_mult: np.ndarray | float = 1.0
+    valid: np.ndarray | bool = True
+
+
+class StepCostEstimatorPlugin(PlannerPlugin):
+    """Cost and risk of candidate steps (the planner sums costs and combines risks over every estimator)."""
+
+    def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
+        raise NotImplementedError
+
+
+class HeuristicPlugin(PlannerPlugin):
+    """Estimated cost from candidate feet to the goal foot of the same leg (the planner sums heuristics)."""
+
+    def estimate(self, ctx: PlanningContext, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                 yaw: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class CollisionCheckPlugin(PlannerPlugin):
+    """Rejects candidate steps that collide (foot, body, occupancy)."""
+
+    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        """(N,) bool: True where the step is collision-free."""
+        raise NotImplementedError
+
+
+class PostProcessPlugin(PlannerPlugin):
+    """Fills execution data (swing height, duration) for candidate steps and for the final plan."""
+
+    def process_batch(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray | None:
+        """Fill ``batch.swing_height``/``step_duration`` in place; may return a (N,) bool of still-valid steps."""
+        return None
+
+    def process_plan(self, ctx: PlanningContext, plan: StepPlan) -> StepPlan:
+        """Refine the finished plan (its steps are ``Step`` objects with ``data['_before']`` the swing start)."""
+        return plan
+
+
+class StepPlanMsgPlugin(PlannerPlugin):
+    """Fills the robot-specific ``data`` of steps and plans (one per set)."""
+
+    singleton = True
+
+    def fill_step(self, ctx: PlanningContext, step: Step, before: FootPose, stance: FootPose) -> None:
+        """Set ``step.data`` entries for the robot's walking controller."""
+
+    def fill_plan(self, ctx: PlanningContext, plan: StepPlan) -> None:
+        """Set ``plan.data`` entries."""
+
+
+@dataclass
+class Placement:
+    """Feet placed on the terrain (arrays, one entry per foot)."""
+
+    z: np.ndarray
+    roll: np.ndarray
+    pitch: np.ndarray
+    support: np.ndarray
+    unknown: np.ndarray
+    intrusion: np.ndarray
+    valid: np.ndarray
+
+
+class TerrainModelPlugin(PlannerPlugin):
+    """Places feet on the world model: z, roll, pitch and ground contact (one per set)."""
+
+    singleton = True
+
+    def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
+        raise NotImplementedError
+
+
+PLUGIN_TYPES: tuple[type[PlannerPlugin], ...] = (
+    StateGeneratorPlugin, ReachabilityPlugin, StepCostEstimatorPlugin, HeuristicPlugin, CollisionCheckPlugin,
+    PostProcessPlugin, StepPlanMsgPlugin, TerrainModelPlugin)
+
+ProgressCallback = Callable[[dict], None]

@@ -1,0 +1,92 @@
+"""Collision checks: the foot sole on an occupancy grid, the upper body, and the original's cell check."""
+from __future__ import annotations
+
+import numpy as np
+
+from common.params import ParameterSet
+from services.planner.plugin_types import CollisionCheckPlugin, PlanningContext
+from services.planner.state import StepBatch, wrap
+
+
+def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tuple[float, float],
+                      spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) world x, y of a grid over N yawed rectangles, edges included, at most ``spacing`` apart."""
+    nx = max(2, int(np.ceil(size[0] / spacing)) + 1)
+    ny = max(2, int(np.ceil(size[1] / spacing)) + 1)
+    u, v = np.meshgrid(np.linspace(-0.5, 0.5, nx) * size[0], np.linspace(-0.5, 0.5, ny) * size[1], indexing="ij")
+    u, v = u.ravel()[None, :], v.ravel()[None, :]
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v
+
+
+class FootCollisionCheck(CollisionCheckPlugin):
+    """The sole rectangle must not touch an occupied cell of the foot-level grid (no grid: free)."""
+
+    lookup_name = "foot_collision_check"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.size = (params.get_float("foot/size/x", 0.26), params.get_float("foot/size/y", 0.14))
+        self.outside = bool(self.setting(params, "outside_occupied", False))
+
+    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        grid = ctx.occupancy.get("foot")
+        if grid is None:
+            return np.ones(len(batch), bool)
+        px, py = rectangle_samples(batch.x, batch.y, batch.yaw, self.size, grid.resolution)
+        hit = grid.occupied_at(px.ravel(), py.ravel(), self.outside).reshape(px.shape)
+        return ~hit.any(axis=1)
+
+
+class OccupancyGridCollisionCheck(CollisionCheckPlugin):
+    """The original's grid-map check: the cell under the foot centre is free; outside the grid is not."""
+
+    lookup_name = "occupancy_grid_collision_check"
+
+    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        grid = ctx.occupancy.get("foot")
+        if grid is None:
+            return np.ones(len(batch), bool)
+        return ~grid.occupied_at(batch.x, batch.y, True)
+
+
+class UpperBodyCollisionCheck(CollisionCheckPlugin):
+    """The upper-body box, centred between the feet with the wrap-safe mean yaw, must be clear.
+
+    Against the body-level occupancy grid when there is one, else against the terrain: nothing inside the
+    box footprint may rise more than ``min_height`` above the feet.
+    """
+
+    lookup_name = "upper_body_collision_check"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.size = (params.get_float("upper_body/size/x", 0.7), params.get_float("upper_body/size/y", 1.1))
+        self.shift = (params.get_float("upper_body/origin_shift/x", -0.1),
+                      params.get_float("upper_body/origin_shift/y", 0.0))
+        self.min_height = float(self.setting(params, "min_height", params.get_float("upper_body/min_height", 0.6)))
+        self.spacing = float(self.setting(params, "spacing", 0.1))
+
+    def prepare(self, ctx: PlanningContext) -> None:
+        t = ctx.terrain
+        self._flat = True
+        if t is not None and ctx.mode != "2d" and np.isfinite(t.height).any():
+            self._flat = float(np.nanmax(t.height) - np.nanmin(t.height)) < self.min_height
+
+    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        st = batch.stance
+        yaw = st.yaw + 0.5 * wrap(batch.yaw - st.yaw)
+        c, s = np.cos(yaw), np.sin(yaw)
+        cx = 0.5 * (batch.x + st.x) + c * self.shift[0] - s * self.shift[1]
+        cy = 0.5 * (batch.y + st.y) + s * self.shift[0] + c * self.shift[1]
+        px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing)
+        grid = ctx.occupancy.get("body")
+        if grid is not None:
+            return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
+        if self._flat:
+            return np.ones(len(batch), bool)
+        h = ctx.terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
+        feet_z = 0.5 * (batch.z + st.z)
+        with np.errstate(invalid="ignore"):
+            return ~(h > feet_z[:, None] + self.min_height).any(axis=1)
+
+
+PLUGINS = [FootCollisionCheck, OccupancyGridCollisionCheck, UpperBodyCollisionCheck]

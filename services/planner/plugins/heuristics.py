@@ -1,0 +1,168 @@
+"""Heuristics: euclidean, the original's step-cost estimate, and an informed cost-to-go over the terrain."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from common.errors import ErrorCode
+from common.params import ParameterSet
+from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
+from services.planner.state import wrap
+
+
+class EuclideanHeuristic(HeuristicPlugin):
+    """3D distance to the goal foot of the same leg, times ``weight``."""
+
+    lookup_name = "euclidean_heuristic"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.weight = float(self.setting(params, "weight", 1.0))
+
+    def estimate(self, ctx, leg, x, y, z, yaw):
+        g = ctx.goal_foot(leg)
+        return self.weight * np.sqrt((x - g.x) ** 2 + (y - g.y) ** 2 + (z - g.z) ** 2)
+
+
+class StepCostHeuristic(HeuristicPlugin):
+    """The original's estimate: step_cost * |(dx / max_x, dy / max_y)| + diff_angle_cost * |dyaw|, in the foot frame."""
+
+    lookup_name = "step_cost_heuristic"
+
+    def configure(self, params: ParameterSet) -> None:
+        xs = params.get_floats("step_range/x")
+        ys = params.get_floats("step_range/y")
+        sep = params.get_float("foot/separation", 0.22)
+        self.step_cost = float(self.setting(params, "step_cost", 0.1))
+        self.angle_cost = float(self.setting(params, "diff_angle_cost", 0.0))
+        self.max_x = float(self.setting(params, "max_step_dist/x", max(abs(min(xs)), abs(max(xs)))))
+        self.max_y = float(self.setting(params, "max_step_dist/y", max(0.5 * (max(ys) - sep), 1e-3)))
+
+    def estimate(self, ctx, leg, x, y, z, yaw):
+        g = ctx.goal_foot(leg)
+        c, s = np.cos(yaw), np.sin(yaw)
+        ox, oy = g.x - x, g.y - y
+        dx, dy = c * ox + s * oy, -s * ox + c * oy
+        return (self.step_cost * np.sqrt((dx / self.max_x) ** 2 + (dy / self.max_y) ** 2)
+                + self.angle_cost * np.abs(wrap(g.yaw - yaw)))
+
+
+def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
+    """Half of the neighbour offsets within the radius (the graph is undirected)."""
+    r = int(math.floor(radius_cells))
+    out = []
+    for di in range(0, r + 1):
+        for dj in range(-r, r + 1):
+            if (di, dj) <= (0, 0) or di * di + dj * dj > radius_cells * radius_cells:
+                continue
+            if math.gcd(di, abs(dj)) != 1:
+                continue
+            out.append((di, dj))
+    return out
+
+
+class InformedHeuristic(HeuristicPlugin):
+    """Cost-to-go over the terrain's traversable cells, computed once per request.
+
+    A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
+    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
+    Dijkstra from each goal foot gives path lengths D; h = D * (distance_cost + step_cost / max_step) +
+    diff_angle_cost * |dyaw|. A start that is not connected to the goal fails fast with NO_SOLUTION.
+    """
+
+    lookup_name = "informed_heuristic"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.res = float(self.setting(params, "resolution", 0.08))
+        self.edge = float(self.setting(params, "edge_length", 0.30))
+        self.max_dz = params.get_float("max_step_height", 0.20)
+        xs = params.get_floats("step_range/x")
+        self.per_m = float(self.setting(params, "distance_cost", 1.0)) + float(
+            self.setting(params, "step_cost", params.get_float("const_step_cost_estimator/step_cost", 0.1))
+        ) / float(self.setting(params, "max_step", max(xs)))
+        self.angle_cost = float(self.setting(params, "diff_angle_cost", 0.05))
+        self.scale = float(self.setting(params, "scale", 0.95))
+        self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
+
+    def prepare(self, ctx: PlanningContext) -> None:
+        lat = ctx.lattice
+        x0, y0 = lat.ix0 * lat.cell, lat.iy0 * lat.cell
+        w = max(2, int(math.ceil(lat.width * lat.cell / self.res)) + 1)
+        h = max(2, int(math.ceil(lat.height * lat.cell / self.res)) + 1)
+        self.origin = (x0 - 0.5 * self.res, y0 - 0.5 * self.res)
+        cx = x0 + np.arange(w) * self.res
+        cy = y0 + np.arange(h) * self.res
+        gx, gy = np.meshgrid(cx, cy)
+        heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
+        heights, ok = heights.reshape(h, w), ok.reshape(h, w)
+        rows, cols, weights = [], [], []
+        idx = np.arange(h * w).reshape(h, w)
+        for di, dj in _edge_offsets(self.edge / self.res):
+            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
+            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
+            link = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
+            rows.append(idx[a][link])
+            cols.append(idx[b][link])
+            weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))
+        r, c, wt = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
+        graph = coo_matrix((wt, (r, c)), shape=(h * w, h * w)).tocsr()
+        sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
+        if any(s is None for s in sources):
+            raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
+        dist = dijkstra(graph, directed=False, indices=sources)
+        self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
+        self.shape = (h, w)
+        for leg in (0, 1):
+            f = ctx.start[("left", "right")[leg]].pose
+            if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
+                raise PlanningFailure(ErrorCode.NO_SOLUTION,
+                                      "the goal is not connected to the start over traversable terrain "
+                                      "(every route needs a step higher than max_step_height or crosses an obstacle)")
+
+    def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        occ = ctx.occupancy.get("foot")
+        if ctx.mode == "2d" or ctx.terrain is None:
+            free = ~occ.occupied_at(x, y, outside=False) if occ is not None else np.ones(len(x), bool)
+            return np.zeros(len(x)), free
+        z = ctx.terrain.heights_at(np.column_stack([x, y]))
+        ok = np.isfinite(z)
+        return np.where(ok, z, 0.0), ok
+
+    def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:
+        h, w = ok.shape
+        c = int(round((x - self.origin[0]) / self.res - 0.5))
+        r = int(round((y - self.origin[1]) / self.res - 0.5))
+        best = None
+        for rad in range(0, 4):
+            for rr in range(r - rad, r + rad + 1):
+                for cc in range(c - rad, c + rad + 1):
+                    if 0 <= rr < h and 0 <= cc < w and ok[rr, cc]:
+                        d = (rr - r) ** 2 + (cc - c) ** 2
+                        if best is None or d < best[0]:
+                            best = (d, rr * w + cc)
+            if best is not None:
+                return best[1]
+        return None
+
+    def _lookup_around(self, leg: int, x: float, y: float, radius: float) -> float:
+        h, w = self.shape
+        c = int((x - self.origin[0]) / self.res)
+        r = int((y - self.origin[1]) / self.res)
+        k = int(math.ceil(radius / self.res))
+        win = self.dist[leg][max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
+        return float(win.min()) if win.size else float("inf")
+
+    def estimate(self, ctx, leg, x, y, z, yaw):
+        h, w = self.shape
+        c = np.clip(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
+        r = np.clip(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        d = self.dist[leg][r, c]
+        g = ctx.goal_foot(leg)
+        val = self.scale * self.per_m * d + self.angle_cost * np.abs(wrap(g.yaw - yaw))
+        return np.where(np.isfinite(d), val, self.unreachable_cost)
+
+
+PLUGINS = [EuclideanHeuristic, StepCostHeuristic, InformedHeuristic]

@@ -1,0 +1,84 @@
+"""Reachability checks: the step polygon with yaw, height and tilt limits, and the rotate-translate-rotate policy."""
+from __future__ import annotations
+
+import numpy as np
+
+from common.params import ParameterSet
+from common.terrain_map import points_in_polygon
+from services.planner.plugin_types import PlanningContext, ReachabilityPlugin
+from services.planner.plugins.state_generators import step_polygon, yaw_limits
+from services.planner.state import StepBatch
+
+
+def distance_to_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """(N,) distance of points to the polygon's boundary."""
+    a = poly[None, :, :]
+    b = np.roll(poly, -1, axis=0)[None, :, :]
+    p = np.stack([x, y], axis=1)[:, None, :]
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    d = p - (a + t[..., None] * ab)
+    return np.sqrt((d * d).sum(-1)).min(axis=1)
+
+
+def in_step_polygon(dx: np.ndarray, dy: np.ndarray, poly: np.ndarray, tolerance: float) -> np.ndarray:
+    """Inside the polygon or within ``tolerance`` of it (the lattice rounds steps by up to half a cell)."""
+    inside = points_in_polygon(dx, dy, poly)
+    out = ~inside
+    if out.any():
+        near = np.zeros_like(inside)
+        near[out] = distance_to_polygon(dx[out], dy[out], poly) <= tolerance
+        inside = inside | near
+    return inside
+
+
+class ReachabilityPolygon(ReachabilityPlugin):
+    """The original's reachability polygon, plus the yaw range, max step height and roll/pitch limits."""
+
+    lookup_name = "reachability_polygon"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.poly = step_polygon(params)
+        self.yaw_lo, self.yaw_hi = yaw_limits(params)
+        cell = params.get_float("collision_check/cell_size", 0.02)
+        self.tolerance = float(self.setting(params, "tolerance", 0.75 * cell))
+        self.max_dz = params.get_float("max_step_height", 0.20)
+        self.max_roll = params.get_float("max_roll", 0.35)
+        self.max_pitch = params.get_float("max_pitch", 0.35)
+        bins = params.get_int("collision_check/num_angle_bins", 32)
+        self.yaw_tol = 0.51 * 2.0 * np.pi / bins
+
+    def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        ok = ((batch.dyaw >= self.yaw_lo - self.yaw_tol) & (batch.dyaw <= self.yaw_hi + self.yaw_tol)
+              & (np.abs(batch.dz) <= self.max_dz)
+              & (np.abs(batch.roll) <= self.max_roll) & (np.abs(batch.pitch) <= self.max_pitch))
+        if ok.any():
+            ok[ok] = in_step_polygon(batch.dx[ok], batch.dy[ok], self.poly, self.tolerance)
+        return ok
+
+
+class RotateTranslateRotate(ReachabilityPlugin):
+    """A policy that allows a step to rotate or to translate (forward/back or sideways), never both at once.
+
+    Added to a set it turns omnidirectional plans into rotate-translate-rotate ones (the paper's Fig. 7).
+    """
+
+    lookup_name = "rotate_translate_rotate"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.sep = params.get_float("foot/separation", 0.22)
+        cell = params.get_float("collision_check/cell_size", 0.02)
+        self.tol = float(self.setting(params, "tolerance", cell))
+        self.max_rot_shift = float(self.setting(params, "max_rotation_shift", 0.05))
+        self.yaw_eps = 1e-3
+
+    def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        lateral = np.abs(batch.dy - self.sep)
+        forward = np.abs(batch.dx)
+        turning = np.abs(batch.dyaw) > self.yaw_eps
+        translate = ~turning & ((forward <= self.tol) | (lateral <= self.tol))
+        rotate = turning & (forward <= self.max_rot_shift) & (lateral <= self.tol)
+        return translate | rotate
+
+
+PLUGINS = [ReachabilityPolygon, RotateTranslateRotate]

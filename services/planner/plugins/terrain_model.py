@@ -1,0 +1,44 @@
+"""Terrain models: feet on the elevation map (3D) or on a flat floor (2D)."""
+from __future__ import annotations
+
+import numpy as np
+
+from common.params import ParameterSet
+from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+
+
+def flat_placement(n: int, z: float) -> Placement:
+    """Feet flat on a floor at height z, fully supported."""
+    return Placement(z=np.full(n, z), roll=np.zeros(n), pitch=np.zeros(n), support=np.ones(n),
+                     unknown=np.zeros(n), intrusion=np.full(n, -1.0), valid=np.ones(n, bool))
+
+
+class ElevationTerrainModel(TerrainModelPlugin):
+    """z at the sole centre, roll/pitch from the normal, ground-contact support of the tilted sole.
+
+    ``support`` is the fraction of the *known* sole samples in contact; the unknown fraction is reported
+    apart so it can be a risk of its own.
+    """
+
+    lookup_name = "elevation_terrain_model"
+
+    def configure(self, params: ParameterSet) -> None:
+        self.size = (params.get_float("foot/size/x", 0.26), params.get_float("foot/size/y", 0.14))
+        self.clearance = params.get_float("foot_contact_support/max_ground_clearance", 0.02)
+        self.intrusion = params.get_float("foot_contact_support/max_intrusion_z", 0.01)
+        s = params.get("foot_contact_support/samples", [6, 4])
+        self.samples = (int(s[0]), int(s[1]))
+
+    def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
+        if ctx.terrain is None or ctx.mode == "2d":
+            return flat_placement(len(x), ctx.floor_z)
+        fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance,
+                                    max_intrusion=self.intrusion, samples=self.samples)
+        known = np.maximum(1.0 - fp.unknown_fraction, 1e-9)
+        support = np.where(fp.valid_center, np.clip(fp.support / known, 0.0, 1.0), 0.0)
+        intrusion = np.where(np.isfinite(fp.max_intrusion), fp.max_intrusion, 0.0)
+        return Placement(z=fp.z, roll=fp.roll, pitch=fp.pitch, support=support, unknown=fp.unknown_fraction,
+                         intrusion=intrusion, valid=fp.valid_center)
+
+
+PLUGINS = [ElevationTerrainModel]
