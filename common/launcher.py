@@ -1,0 +1,239 @@
+"""``footstep up``: a router and the four services as separate processes on loopback, kept alive.
+
+It waits until every service's liveliness token is up, says which are up, restarts a service that dies
+(and says so), and stops everything it started on Ctrl-C or SIGTERM. With ``--rerun save FILE`` it also runs
+a headless Rerun gRPC proxy that writes FILE, so all services record into one file.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from common.client import FootstepClient
+from common.rerun_log import parse_sink
+from common.zenoh_session import add_session_args, open_session, rerun_spec, session_options
+
+SERVICES = ("params", "terrain", "planner", "step_control")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rerun_binary() -> str | None:
+    """The real rerun CLI binary (not the Python shim, which leaves an orphan on SIGTERM)."""
+    try:
+        import rerun_cli  # type: ignore
+        p = Path(rerun_cli.__file__).parent / "rerun"
+        if p.exists():
+            return str(p)
+    except ImportError:
+        pass
+    return shutil.which("rerun")
+
+
+@dataclass
+class Child:
+    """A process the launcher owns and restarts."""
+
+    name: str
+    args: list[str]
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    log_path: Path | None = None
+    started: float = field(default_factory=time.monotonic)
+
+
+class Launcher:
+    """Starts, watches and stops the router, the services and helpers such as the simulated sensor."""
+
+    def __init__(self, namespace: str = "footstep", listen: str | None = None, rerun: str = "off",
+                 state_dir: str | None = None, log_dir: str | None = None, extra_env: dict[str, str] | None = None,
+                 say: Callable[[str], None] = print):
+        self.ns = namespace
+        self.endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
+        self.say = say
+        self.state_dir = state_dir
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.env = dict(os.environ)
+        self.env["PYTHONPATH"] = str(ROOT) + os.pathsep + self.env.get("PYTHONPATH", "")
+        self.env["PYTHONUNBUFFERED"] = "1"
+        if state_dir:
+            self.env["FOOTSTEP_STATE_DIR"] = state_dir
+        self.env.update(extra_env or {})
+        self.children: dict[str, Child] = {}
+        self.rerun_proc: subprocess.Popen | None = None
+        self.recording: str | None = None
+        self.rerun_arg = self._rerun_sink(rerun)
+        self._stop = threading.Event()
+        self._watch: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def _rerun_sink(self, spec: str) -> str:
+        kind, arg = parse_sink(spec)
+        if kind != "save":
+            return spec if kind != "off" else "off"
+        binary = rerun_binary()
+        if binary is None:
+            raise SystemExit("footstep up: --rerun save needs the rerun CLI (pip install rerun-sdk)")
+        port = free_port()
+        self.recording = str(Path(arg).resolve())
+        self._rerun_binary = binary
+        self._raw_recording = self.recording + ".partial"
+        self.rerun_proc = subprocess.Popen([binary, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
+                                            "--save", self._raw_recording], stdout=subprocess.DEVNULL,
+                                           stderr=subprocess.DEVNULL, start_new_session=True)
+        _wait_port(port, 15.0)
+        return f"connect rerun+http://127.0.0.1:{port}/proxy"
+
+    def common_flags(self) -> list[str]:
+        return ["--connect", self.endpoint, "--namespace", self.ns, "--rerun", *self.rerun_arg.split(" ", 1)]
+
+    def add(self, name: str, module_args: list[str]) -> Child:
+        """Start ``python -m ...`` as a child that is restarted when it dies."""
+        child = Child(name, module_args)
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            child.log_path = self.log_dir / f"{name}.log"
+        self.children[name] = child
+        self._spawn(child)
+        return child
+
+    def _spawn(self, child: Child) -> None:
+        out = open(child.log_path, "ab") if child.log_path else subprocess.DEVNULL
+        child.proc = subprocess.Popen([sys.executable, *child.args], cwd=ROOT, env=self.env, stdout=out,
+                                      stderr=subprocess.STDOUT, start_new_session=True)
+        child.started = time.monotonic()
+        if out is not subprocess.DEVNULL:
+            out.close()
+
+    def start(self) -> None:
+        """The router, then the four services."""
+        host_port = self.endpoint.split("/", 1)[1]
+        self.add("router", ["-m", "common.router", "--listen", self.endpoint])
+        _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
+        for name in SERVICES:
+            self.add(name, ["-m", f"services.{name}", *self.common_flags()])
+        self._watch = threading.Thread(target=self._watchdog, name="launcher-watch", daemon=True)
+        self._watch.start()
+
+    def wait_ready(self, timeout: float = 60.0) -> list[str]:
+        """Wait for every service's liveliness token; returns the missing ones (empty when all are up)."""
+        session = open_session(session_options(connect=self.endpoint, mode="client", namespace=self.ns))
+        try:
+            return FootstepClient(session, self.ns).wait_for(list(SERVICES), timeout, self._stop)
+        finally:
+            session.close()
+
+    def _watchdog(self) -> None:
+        while not self._stop.wait(0.3):
+            with self._lock:
+                for child in self.children.values():
+                    if child.proc is not None and child.proc.poll() is not None and not self._stop.is_set():
+                        code = child.proc.returncode
+                        child.restarts += 1
+                        self.say(f"footstep up: {child.name} exited with code {code}; restarting it "
+                                 f"(restart {child.restarts})")
+                        self._spawn(child)
+
+    def stop(self) -> None:
+        """SIGTERM every child (services first, the router last), SIGKILL what does not exit."""
+        self._stop.set()
+        if self._watch is not None:
+            self._watch.join(2.0)
+        order = [c for n, c in self.children.items() if n != "router"] + (
+            [self.children["router"]] if "router" in self.children else [])
+        for c in order:
+            if c.proc is not None and c.proc.poll() is None:
+                c.proc.send_signal(signal.SIGTERM)
+        for c in order:
+            if c.proc is not None:
+                try:
+                    c.proc.wait(8.0)
+                except subprocess.TimeoutExpired:
+                    c.proc.kill()
+                    c.proc.wait(3.0)
+        if self.rerun_proc is not None and self.rerun_proc.poll() is None:
+            time.sleep(0.5)
+            self.rerun_proc.send_signal(signal.SIGINT)
+            try:
+                self.rerun_proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.rerun_proc.kill()
+            self._finish_recording()
+
+    def _finish_recording(self) -> None:
+        """The proxy's stream has no footer; re-encode it into a complete .rrd (what ``rerun rrd verify`` wants)."""
+        raw = Path(self._raw_recording)
+        if not raw.exists():
+            return
+        r = subprocess.run([self._rerun_binary, "rrd", "optimize", str(raw), "-o", self.recording],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        if r.returncode == 0:
+            raw.unlink()
+        else:
+            self.say(f"footstep up: could not finish the recording ({r.stderr.strip()[-200:]}); raw stream in {raw}")
+
+    def pid(self, name: str) -> int | None:
+        c = self.children.get(name)
+        return c.proc.pid if c and c.proc else None
+
+
+def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on {host}:{port} after {timeout} s")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep up", description="Run a router and the four services on loopback; "
+                                                                "restart any that dies; Ctrl-C stops them all.")
+    add_session_args(p)
+    p.add_argument("--state-dir", default=None, help="durable state of the services (default: ./var)")
+    p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
+    launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        launcher.start()
+        missing = launcher.wait_ready()
+        if missing:
+            print(f"footstep up: not up after 60 s: {', '.join(missing)}", file=sys.stderr)
+        print(f"footstep up: router on {launcher.endpoint}, namespace {args.namespace}; up: "
+              f"{', '.join(s for s in SERVICES if s not in missing)}"
+              + (f"; recording to {launcher.recording}" if launcher.recording else ""), flush=True)
+        print("footstep up: Ctrl-C stops everything", flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        print("footstep up: stopping", flush=True)
+        launcher.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
