@@ -1,0 +1,230 @@
+"""``footstep demo``: the whole pipeline on a simulated DRC course.
+
+Starts everything (``footstep up``), scans the course with the simulated lidar from the robot, plans across
+it, walks the plan with the simulated controller while the sensor keeps scanning, replans from the first
+changeable step halfway and stitches the new plan in without stopping, then prints a summary.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+from common import codec
+from common.client import FootstepClient
+from common.errors import ServiceError
+from common.launcher import Launcher
+from common.messages import Feet, Pose, Step, StepPlan, StepPlanRequest
+from common.sim.worlds import SCENARIOS, goal_pose
+from common.zenoh_session import add_session_args, open_session, rerun_spec, session_options
+
+
+class Demo:
+    """One run of the demo against a running launcher."""
+
+    def __init__(self, launcher: Launcher, scenario: str, speed: float, say=print):
+        self.launcher = launcher
+        self.scenario = scenario
+        self.speed = speed
+        self.say = say
+        self.session = open_session(session_options(connect=launcher.endpoint, mode="client",
+                                                    namespace=launcher.ns))
+        self.client = FootstepClient(self.session, launcher.ns)
+        self.terrain_updates = 0
+        self.feedback: dict[str, Any] = {}
+        self.feedback_seen = threading.Event()
+        self.backwards = 0
+        self.planning: list[dict[str, Any]] = []
+        self._last_idx = (-1, -1)
+        self.session.declare_subscriber(self.client.key("terrain/update"), self._on_update)
+        self.session.declare_subscriber(self.client.key("step_control/feedback"), self._on_feedback)
+
+    def _on_update(self, _s: Any) -> None:
+        self.terrain_updates += 1
+
+    def _on_feedback(self, s: Any) -> None:
+        try:
+            fb, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
+        except codec.DecodeError:
+            return
+        idx = (fb.get("last_performed", -1), fb.get("first_changeable", -1))
+        if fb.get("walk_id") == self.feedback.get("walk_id") and (idx[0] < self._last_idx[0]):
+            self.backwards += 1
+        self._last_idx = idx
+        self.feedback = fb
+        self.feedback_seen.set()
+
+    def configure(self) -> None:
+        """Make the simulated controller walk at the demo's speed (a live parameter update)."""
+        cur = self.client.request("params/sets/step_control")
+        self.client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
+                                              "params": {"simulation": {"speed_factor": self.speed}}})
+
+    def wait_for_terrain(self, min_version: int = 3, timeout: float = 60.0) -> int:
+        """Wait until the planner's replica holds a map built from a few scans."""
+        deadline = time.monotonic() + timeout
+        version = -1
+        while time.monotonic() < deadline:
+            try:
+                version = int(self.client.request("planner/status", timeout=2.0).get("terrain_version", -1))
+            except ServiceError:
+                version = -1
+            if version >= min_version:
+                return version
+            time.sleep(0.3)
+        raise SystemExit(f"footstep demo: the planner has no terrain map after {timeout} s (version {version})")
+
+    def current_feet(self, timeout: float = 10.0) -> Feet:
+        got: list[Feet] = []
+        ev = threading.Event()
+
+        def on(s: Any) -> None:
+            got.append(Feet.from_dict(codec.decode(s.payload.to_bytes(), str(s.encoding))[0]))
+            ev.set()
+
+        sub = self.session.declare_subscriber(self.client.key("robot/feet"), on)
+        try:
+            if not ev.wait(timeout):
+                raise SystemExit("footstep demo: step_control publishes no robot/feet")
+        finally:
+            sub.undeclare()
+        return got[-1]
+
+    def plan(self, start: Feet | None, goal: Pose, label: str, time_budget: float = 2.0) -> StepPlan:
+        req = StepPlanRequest(id=f"{label}-{uuid.uuid4().hex[:6]}", goal=goal, start=start,
+                              max_planning_time=time_budget)
+        t0 = time.monotonic()
+        result = self.client.plan(req)
+        stats = result.get("stats", {})
+        plan = StepPlan.from_dict(result["plan"])
+        self.planning.append({"label": label, "round_trip_s": time.monotonic() - t0, "steps": len(plan.steps),
+                              "planning_time_s": stats.get("planning_time"),
+                              "time_to_first_s": stats.get("time_to_first_solution"),
+                              "epsilon": plan.final_epsilon, "cost": plan.cost})
+        self.say(f"  {label}: {len(plan.steps)} steps, cost {plan.cost:.2f}, planned in "
+                 f"{stats.get('planning_time', float('nan')):.3f} s (first solution "
+                 f"{stats.get('time_to_first_solution', float('nan')):.3f} s), terrain v{plan.terrain_version}")
+        return plan
+
+    def replan_from_first_changeable(self, plan: StepPlan, goal: Pose) -> StepPlan | None:
+        """A new plan that starts at the first changeable step of the walk, for stitching."""
+        fc = int(self.feedback.get("first_changeable", -1))
+        by_index = {s.index: s for s in plan.steps}
+        if fc not in by_index or fc - 1 not in by_index and fc != plan.steps[0].index:
+            return None
+        pivot = by_index[fc]
+        other = by_index.get(fc - 1)
+        other_foot = other.foot if other is not None else plan.start[("left" if pivot.foot.leg == "right" else "right")]
+        stance = Feet(pivot.foot, other_foot) if pivot.foot.leg == "left" else Feet(other_foot, pivot.foot)
+        tail = self.plan(stance, goal, "replan")
+        steps = [pivot.copy()]
+        for i, s in enumerate(tail.steps):
+            s.index = fc + 1 + i
+            steps.append(s)
+        if len(steps) > 1 and steps[1].foot.leg == pivot.foot.leg:
+            return None
+        tail.steps = steps
+        tail.start = plan.start
+        return tail
+
+    def walk(self, plan: StepPlan, goal: Pose, timeout: float = 300.0) -> dict[str, Any]:
+        reply = self.client.request("step_control/execute", {"plan": plan.to_dict()})
+        self.say(f"  walking: walk {reply.get('walk_id')}, {reply.get('queue_size')} steps queued")
+        replanned = False
+        stitched = 0
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            time.sleep(0.1)
+            fb = self.feedback
+            state = fb.get("state")
+            if state in ("FINISHED", "FAILED") and fb.get("walk_id") == reply.get("walk_id"):
+                break
+            if not replanned and fb.get("last_performed", -1) >= len(plan.steps) // 2:
+                replanned = True
+                new = self.replan_from_first_changeable(plan, goal)
+                if new is not None:
+                    try:
+                        up = self.client.request("step_control/execute", {"plan": new.to_dict(), "mode": "update"})
+                        stitched += 1
+                        self.say(f"  stitched the new plan at step {up.get('pivot')} while walking "
+                                 f"({len(up.get('replaced', []))} steps replaced, {len(up.get('added', []))} added)")
+                    except ServiceError as e:
+                        self.say(f"  the new plan was refused: {e}")
+        return {"feedback": self.feedback, "stitched": stitched}
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep demo", description="Scan, plan and walk a simulated DRC course with "
+                                                                  "every service in its own process.")
+    add_session_args(p)
+    p.set_defaults(rerun=["save", "demo.rrd"])
+    p.add_argument("--scenario", default="mixed", choices=sorted(SCENARIOS), help="course (default: %(default)s)")
+    p.add_argument("--speed", type=float, default=0.5, help="simulated walking time per step as a fraction of its "
+                                                            "step_duration (default: %(default)s)")
+    p.add_argument("--state-dir", default=None, help="service state (default: a fresh temporary directory)")
+    p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    state = args.state_dir or tempfile.mkdtemp(prefix="footstep-demo-")
+    log_dir = args.log_dir or str(Path(state) / "logs")
+    listen = args.listen[0] if args.listen else None
+    t_start = time.monotonic()
+    print(f"footstep demo: scenario {args.scenario}; starting the router and the four services", flush=True)
+    launcher = Launcher(args.namespace, listen, rerun_spec(args), state, log_dir)
+    demo = None
+    ok = False
+    try:
+        launcher.start()
+        missing = launcher.wait_ready(90.0)
+        if missing:
+            print(f"footstep demo: services not up: {', '.join(missing)} (logs in {log_dir})", file=sys.stderr)
+            return 1
+        print(f"  up: params, terrain, planner, step_control (router {launcher.endpoint})", flush=True)
+        demo = Demo(launcher, args.scenario, args.speed)
+        demo.configure()
+        launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", args.scenario, "--rate", "5",
+                                    *launcher.common_flags()])
+        version = demo.wait_for_terrain()
+        print(f"  terrain: map version {version} from the simulated lidar", flush=True)
+        gx, gy, gyaw = goal_pose(args.scenario)
+        goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
+        start = demo.current_feet()
+        plan = demo.plan(start, goal, "plan")
+        out = demo.walk(plan, goal)
+        fb = out["feedback"]
+        end = demo.current_feet()
+        centre = end.center()
+        dist = ((centre.x - gx) ** 2 + (centre.y - gy) ** 2) ** 0.5
+        ok = fb.get("state") == "FINISHED" and dist < 0.25
+        print("\nsummary", flush=True)
+        for p in demo.planning:
+            print(f"  {p['label']:<7} {p['steps']:>3} steps  planning {p['planning_time_s'] or float('nan'):.3f} s  "
+                  f"first solution {p['time_to_first_s'] or float('nan'):.3f} s  round trip {p['round_trip_s']:.3f} s")
+        print(f"  walk: {fb.get('state')}, last performed step {fb.get('last_performed')}, "
+              f"{out['stitched']} plan update(s) stitched while walking, feedback went backwards {demo.backwards} times")
+        print(f"  robot ends at ({centre.x:.2f}, {centre.y:.2f}), {dist:.2f} m from the goal ({gx:.2f}, {gy:.2f})")
+        print(f"  terrain updates received: {demo.terrain_updates}")
+        print(f"  total time {time.monotonic() - t_start:.1f} s; logs in {log_dir}")
+    finally:
+        if demo is not None:
+            demo.close()
+        launcher.stop()
+        if launcher.recording:
+            print(f"  recording: {launcher.recording} (open it with: rerun {launcher.recording})")
+    print("footstep demo: " + ("reached the goal" if ok else "did NOT reach the goal"), flush=True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
