@@ -1,0 +1,192 @@
+"""A local replica of the terrain service's map: applies versioned tile updates, resyncs from the snapshot on a gap.
+
+The planner (or any client) keeps one per process: ``TerrainReplica(session, "footstep")``. Updates arrive on
+``{ns}/terrain/update``; a missed version, a new ``map_id`` (service restarted or map replaced) or a late start
+triggers a query of ``{ns}/terrain/map`` (incremental when the map_id still matches, otherwise a full snapshot).
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from typing import Any, Callable
+
+import zenoh
+
+from common import codec
+from common.terrain_map import ElevationMap
+
+log = logging.getLogger("footstep.terrain_replica")
+
+
+class TerrainReplica:
+    """A thread-safe, self-healing copy of the terrain map fed by a Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, namespace: str = "footstep", *, query_timeout: float = 5.0,
+                 retry_interval: float = 0.5, max_pending: int = 64,
+                 on_update: Callable[[ElevationMap], None] | None = None):
+        self.session = session
+        self.ns = namespace.strip("/")
+        self.query_timeout = query_timeout
+        self.retry_interval = retry_interval
+        self.on_update = on_update
+        self.lock = threading.RLock()
+        self._map: ElevationMap | None = None
+        self._changed = threading.Condition(self.lock)
+        self._pending: collections.deque = collections.deque(maxlen=max_pending)
+        self._overflow = False
+        self._need_resync = True
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.stats = {"updates_applied": 0, "resyncs": 0, "gaps": 0, "errors": 0}
+        self._sub = session.declare_subscriber(self._key("terrain/update"), self._on_sample)
+        self._thread = threading.Thread(target=self._run, name="terrain-replica", daemon=True)
+        self._thread.start()
+        self._wake.set()
+
+    def _key(self, suffix: str) -> str:
+        return f"{self.ns}/{suffix}" if self.ns else suffix
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def map(self) -> ElevationMap | None:
+        """The live map (mutated in place by updates: hold ``lock`` for a consistent read, or use snapshot())."""
+        return self._map
+
+    @property
+    def version(self) -> int:
+        """The local map version, -1 before the first sync."""
+        with self.lock:
+            return -1 if self._map is None else self._map.version
+
+    @property
+    def map_id(self) -> str | None:
+        with self.lock:
+            return None if self._map is None else self._map.map_id
+
+    def snapshot(self) -> ElevationMap | None:
+        """A deep copy of the current map that later updates do not touch (None before the first sync)."""
+        with self.lock:
+            return None if self._map is None else self._map.copy()
+
+    def wait_for_version(self, version: int, timeout: float = 5.0, map_id: str | None = None) -> bool:
+        """Block until the local map reaches `version` (of `map_id`, if given); False on timeout."""
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while True:
+                m = self._map
+                if m is not None and m.version >= version and (map_id is None or m.map_id == map_id):
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._changed.wait(left)
+
+    def wait_for_map(self, timeout: float = 5.0) -> bool:
+        """Block until a first map is there."""
+        return self.wait_for_version(0, timeout)
+
+    def request_resync(self) -> None:
+        """Ask for a resync from the service's snapshot at the next opportunity."""
+        self._need_resync = True
+        self._wake.set()
+
+    def close(self) -> None:
+        """Stop the worker and undeclare the subscriber."""
+        self._stop.set()
+        self._wake.set()
+        try:
+            self._sub.undeclare()
+        except Exception:
+            pass
+        self._thread.join(timeout=2.0)
+
+    # ------------------------------------------------------------------ internals
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if len(self._pending) == self._pending.maxlen:
+            self._overflow = True
+        self._pending.append((sample.payload.to_bytes(), str(sample.encoding)))
+        self._wake.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(self.retry_interval)
+            self._wake.clear()
+            if self._stop.is_set():
+                break
+            if self._overflow:
+                self._overflow = False
+                self._pending.clear()
+                self._need_resync = True
+            while self._pending and not self._stop.is_set():
+                payload, enc = self._pending.popleft()
+                try:
+                    update, _ = codec.decode(payload, enc)
+                    self._handle(update)
+                except Exception as e:
+                    self.stats["errors"] += 1
+                    log.warning("terrain replica: bad update dropped (%s)", e)
+                    self._need_resync = True
+            if self._need_resync:
+                self._resync()
+
+    def _handle(self, update: dict[str, Any]) -> None:
+        with self.lock:
+            m = self._map
+            if m is None or update["map_id"] != m.map_id:
+                self._need_resync = True
+                return
+            v, base = int(update["version"]), int(update["base_version"])
+            if v <= m.version and base <= m.version and not update.get("tiles"):
+                return
+            if v <= m.version:
+                return
+            if base != m.version:
+                self.stats["gaps"] += 1
+                self._need_resync = True
+                return
+            m.apply_tiles(update)
+            self.stats["updates_applied"] += 1
+            self._changed.notify_all()
+        self._notify()
+
+    def _resync(self) -> None:
+        with self.lock:
+            m = self._map
+            request = {} if m is None else {"since_version": int(m.version), "map_id": m.map_id}
+        try:
+            reply = self._query(request)
+        except Exception as e:
+            log.debug("terrain replica: snapshot query failed (%s)", e)
+            return
+        if reply is None:
+            return
+        with self.lock:
+            m = self._map
+            if m is not None and reply["map_id"] == m.map_id and not reply.get("full") \
+                    and int(reply["base_version"]) == m.version:
+                if int(reply["version"]) > m.version:
+                    m.apply_tiles(reply)
+            else:
+                self._map = ElevationMap.from_update(reply)
+            self.stats["resyncs"] += 1
+            self._need_resync = False
+            self._changed.notify_all()
+        self._notify()
+
+    def _query(self, request: dict[str, Any]) -> dict[str, Any] | None:
+        replies = self.session.get(self._key("terrain/map"), payload=codec.encode(request),
+                                   encoding=zenoh.Encoding(codec.ENCODING_MSGPACK), timeout=self.query_timeout)
+        for r in replies:
+            if r.ok is not None:
+                obj, _ = codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
+                return obj
+        return None
+
+    def _notify(self) -> None:
+        if self.on_update is not None:
+            try:
+                self.on_update(self._map)
+            except Exception:
+                log.warning("terrain replica: on_update callback failed", exc_info=True)

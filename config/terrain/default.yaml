@@ -1,0 +1,48 @@
+# The terrain service's default plugin set and parameters (role `terrain`).
+# Stages run in the order listed: point filters, then the (single) fusion stage, then map updaters.
+# A stage reads its local `params` first, then `terrain/<section>/<key>` of the active parameter set.
+plugin_sets:
+  terrain_default:
+    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
+    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
+    outlier_filter: {import: "services.terrain.plugins:GridOutlierFilter"}
+    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
+    normals: {import: "services.terrain.plugins:PlaneFitNormals"}
+  terrain_no_outlier:
+    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
+    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
+    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
+    normals: {import: "services.terrain.plugins:PlaneFitNormals"}
+
+parameter_set:
+  name: terrain_default
+  plugin_set: terrain_default
+  terrain:
+    resolution: 0.02            # m per cell
+    tile_size: 64               # cells per tile side in updates
+    max_points: 2000000         # larger scans are rejected (the map stays unchanged)
+    queue_size: 4               # scans waiting to be fused; under overload the oldest are dropped
+    heartbeat: 1.0              # s between version heartbeats on terrain/update
+    map:
+      x_range: [-4.0, 12.0]     # m, world frame
+      y_range: [-6.0, 6.0]
+    roi:                        # region of interest around the sensor
+      radius: 4.0               # m (horizontal)
+      z_min: -3.0               # m relative to the sensor origin
+      z_max: -0.2
+      max_range: 8.0
+    voxel:
+      leaf_z: 0.02              # m; xy leaf = the map cell
+    outlier:
+      cell_size: 0.06           # m, coarse occupancy cell
+      min_neighbors: 2          # other points needed in the 3x3x3 neighbourhood
+    fusion:
+      band: 0.05                # m below a cell's top point that still counts as its top surface
+      sensor_sigma: 0.01        # m, range noise assumed per point
+      gate_sigma: 3.0
+      gate_abs: 0.03            # m
+      min_variance: 4.0e-6      # m^2, keeps old cells adapting
+      clear_after: 3            # consecutive lower scans before a cell may go down
+    normals:
+      radius: 0.07              # m, half the foot width: plane fit over (2k+1)^2 cells
+      min_cells: 6

@@ -1,0 +1,33 @@
+"""``python -m services.terrain`` (and ``footstep service terrain``): run the terrain service."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from common.zenoh_session import add_session_args
+from services.terrain.service import DEFAULT_CONFIG, TerrainService
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep service terrain",
+                                description="Fuse point clouds into a versioned elevation map and serve it.")
+    add_session_args(p)
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="terrain plugin sets and default parameters (YAML)")
+    p.add_argument("--map-file", default=None,
+                   help="load the map from this file at start (if it exists) and save it there on shutdown")
+    p.add_argument("--log-level", default="INFO")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    service = TerrainService(args, config=args.config, map_file=args.map_file)
+    print(f"terrain service up (namespace {service.svc.ns})", flush=True)
+    service.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

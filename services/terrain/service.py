@@ -1,0 +1,388 @@
+"""The terrain service: the thin Zenoh shell around the fusion pipeline and the elevation map.
+
+Scans arrive on ``{ns}/terrain/points`` into a bounded queue (oldest dropped and counted under overload); one
+worker fuses them, publishes the changed tiles on ``{ns}/terrain/update`` and answers ``{ns}/terrain/map``,
+``{ns}/terrain/query``, ``{ns}/terrain/save``, ``{ns}/terrain/load`` and ``{ns}/terrain/status``.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import os
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+import zenoh
+from jsonschema import Draft202012Validator
+
+from common import codec
+from common.config import raw_plugin_sets
+from common.errors import ErrorCode, ServiceError
+from common.params import ParameterSet, deep_merge
+from common.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
+from common.schemas import _registry, validate
+from common.service import Service
+from common.terrain_map import ElevationMap
+from services.terrain.pipeline import Pipeline, PointCloudError
+from services.terrain.plugins import TerrainPlugin, register
+
+log = logging.getLogger("footstep.terrain")
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "terrain" / "default.yaml"
+MAX_QUERY_POSITIONS = 100_000
+
+
+def load_config(path: str | os.PathLike = DEFAULT_CONFIG) -> tuple[dict[str, Any], ParameterSet]:
+    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file."""
+    with open(path, encoding="utf-8") as f:
+        doc = yaml.safe_load(f) or {}
+    ps = doc.get("parameter_set") or {}
+    name = str(ps.get("name", "terrain_default"))
+    data = {k: v for k, v in ps.items() if k != "name"}
+    return dict(doc.get("plugin_sets") or {}), ParameterSet(name, data)
+
+
+def _def_validator(defname: str) -> Draft202012Validator:
+    return Draft202012Validator({"$ref": f"terrain_query.json#/$defs/{defname}"}, registry=_registry())
+
+
+class TerrainService:
+    """Owns the map, the pipeline (from the active plugin set) and the Zenoh entities."""
+
+    def __init__(self, opts: Any, *, config: str | os.PathLike = DEFAULT_CONFIG, map_file: str | None = None,
+                 session: zenoh.Session | None = None):
+        self.svc = Service("terrain", opts, session=session)
+        self.sets, self.defaults = load_config(config)
+        self.db = register(PluginDatabase())
+        self.pm = PluginManager(self.db)
+        self.map_file = map_file
+        self.lock = threading.RLock()
+        self._queue: collections.deque = collections.deque()
+        self._queue_cv = threading.Condition()
+        self._pending_params: ParameterSet | None = None
+        self.metrics = {"scans_received": 0, "scans_fused": 0, "dropped_scans": 0, "rejected_scans": 0,
+                        "empty_scans": 0, "nonfinite_points": 0, "outside_points": 0, "last_error": "",
+                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0}
+        self.params = self.defaults
+        self.pipeline: Pipeline | None = None
+        self.map: ElevationMap | None = None
+        self._apply_params(self.defaults)
+        if map_file and os.path.exists(map_file):
+            try:
+                self.map = load_map(map_file)
+                self.map.map_id = uuid.uuid4().hex[:16]
+                log.info("terrain: loaded %s (version %d)", map_file, self.map.version)
+            except (OSError, ValueError, KeyError) as e:
+                log.warning("terrain: could not load %s: %s", map_file, e)
+        self._map_req = _def_validator("map_request")
+        self._file_req = _def_validator("file_request")
+        self._last_rr = 0.0
+        self.svc.subscribe("terrain/points", self._on_points, raw=True)
+        self.svc.queryable("terrain/map", self._on_map)
+        self.svc.queryable("terrain/query", self._on_query, schema="terrain_query", concurrent=True)
+        self.svc.queryable("terrain/save", self._on_save)
+        self.svc.queryable("terrain/load", self._on_load)
+        self.svc.queryable("terrain/status", lambda req, q: self.status())
+        self.svc.on_param_set("terrain", self._on_params)
+        self._worker = threading.Thread(target=self._run_worker, name="terrain-fuse", daemon=True)
+        self._worker.start()
+        self._beat = threading.Thread(target=self._run_heartbeat, name="terrain-heartbeat", daemon=True)
+        self._beat.start()
+
+    # ------------------------------------------------------------------ parameters and plugins
+    def _plugin_set(self, name: str) -> list:
+        sets = dict(self.sets)
+        try:
+            sets.update({k: v for k, v in raw_plugin_sets().items() if k not in sets})
+        except (OSError, PluginError, yaml.YAMLError):
+            pass
+        if name not in sets and name == "default":
+            name = "terrain_default"
+        if name not in sets:
+            raise PluginError(f"unknown terrain plugin set {name!r} (known: {', '.join(sorted(sets))})")
+        return parse_plugin_set(sets[name], self.db, sets, name)
+
+    def _apply_params(self, ps: ParameterSet) -> None:
+        """Load the set's plugins and parameters; a new resolution or extent starts a new (empty) map."""
+        merged = ParameterSet(ps.name, deep_merge(self.defaults.data, ps.data), ps.revision)
+        self.pm.load_set(self._plugin_set(merged.plugin_set), merged.plugin_set, merged)
+        stages = self.pm.get_plugins(TerrainPlugin)
+        pipeline = Pipeline(stages, int(merged.get("terrain/max_points", 2_000_000)))
+        res = float(merged.get("terrain/resolution", 0.02))
+        xr = tuple(float(v) for v in merged.get("terrain/map/x_range", [-4.0, 12.0]))
+        yr = tuple(float(v) for v in merged.get("terrain/map/y_range", [-6.0, 6.0]))
+        tile = int(merged.get("terrain/tile_size", 64))
+        with self.lock:
+            m = self.map
+            if m is None or abs(m.resolution - res) > 1e-12 or m.tile_size != tile \
+                    or (m.x_range[0], m.y_range[0]) != (xr[0], yr[0]) \
+                    or m.shape != ElevationMap.empty(res, xr, yr, tile).shape:
+                self.map = ElevationMap.empty(res, xr, yr, tile)
+            self.pipeline = pipeline
+            self.params = merged
+        self.queue_size = max(1, int(merged.get("terrain/queue_size", 4)))
+        self.heartbeat = float(merged.get("terrain/heartbeat", 1.0))
+
+    def _on_params(self, ps: ParameterSet) -> None:
+        with self._queue_cv:
+            self._pending_params = ps
+            self._queue_cv.notify()
+
+    # ------------------------------------------------------------------ scans
+    def _on_points(self, sample: zenoh.Sample) -> None:
+        with self._queue_cv:
+            self.metrics["scans_received"] += 1
+            while len(self._queue) >= self.queue_size:
+                self._queue.popleft()
+                self.metrics["dropped_scans"] += 1
+            self._queue.append((sample.payload.to_bytes(), str(sample.encoding), time.perf_counter()))
+            self._queue_cv.notify()
+
+    def _run_worker(self) -> None:
+        while not self.svc.stopping:
+            with self._queue_cv:
+                while not self._queue and self._pending_params is None and not self.svc.stopping:
+                    self._queue_cv.wait(0.2)
+                params, self._pending_params = self._pending_params, None
+                item = self._queue.popleft() if self._queue else None
+            if params is not None:
+                try:
+                    self._apply_params(params)
+                    log.info("terrain: parameter set %s (rev %d) active", params.name, params.revision)
+                except (PluginError, ValueError, TypeError) as e:
+                    self.metrics["last_error"] = f"parameter set {params.name!r} rejected: {e}"
+                    log.warning("terrain: %s", self.metrics["last_error"])
+            if item is not None:
+                self._process(*item)
+
+    def _process(self, payload: bytes, encoding: str, t_arrival: float) -> None:
+        try:
+            msg, _ = codec.decode(payload, encoding)
+            if not isinstance(msg, dict):
+                raise PointCloudError("a point cloud message must be a map")
+            validate("terrain_points", msg)
+            points = codec.unpack_array(msg["points"], name="points")
+            with self.lock:
+                before = self.map.version
+                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"))
+                update = self.map.tile_update(before) if report.result.changed else None
+        except (ServiceError, PointCloudError, ValueError, KeyError, TypeError) as e:
+            self.metrics["rejected_scans"] += 1
+            self.metrics["last_error"] = str(e)
+            log.warning("terrain: scan rejected: %s", e)
+            return
+        st = report.stats
+        self.metrics["nonfinite_points"] += int(st.get("nonfinite", 0))
+        self.metrics["outside_points"] += int(st.get("outside_map", 0))
+        if report.points_in - int(st.get("nonfinite", 0)) == 0:
+            self.metrics["empty_scans"] += 1
+        self.metrics["scans_fused"] += 1
+        if update is not None:
+            update["stamp"] = time.time()
+            self.svc.publish("terrain/update", update)
+        latency = (time.perf_counter() - t_arrival) * 1000.0
+        self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,
+                            last_points_in=report.points_in, last_points_kept=report.points_kept)
+        self._log_rerun(report, latency)
+
+    def _run_heartbeat(self) -> None:
+        while not self.svc.wait(self.heartbeat):
+            try:
+                with self.lock:
+                    beat = self.map.geometry()
+                    beat.update(version=int(self.map.version), base_version=int(self.map.version), full=False,
+                                tiles=[], stamp=time.time())
+                self.svc.publish("terrain/update", beat)
+            except Exception as e:
+                log.debug("terrain: heartbeat failed: %s", e)
+
+    # ------------------------------------------------------------------ queries
+    def _on_map(self, req: Any, query: zenoh.Query) -> dict:
+        err = next(iter(self._map_req.iter_errors(req)), None)
+        if err is not None:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, err.message)
+        with self.lock:
+            m = self.map
+            since = int(req.get("since_version", 0))
+            if req.get("map_id") != m.map_id or since > m.version:
+                since = 0
+            return m.tile_update(since)
+
+    def _on_query(self, req: dict, query: zenoh.Query) -> dict:
+        pos = _positions(req["positions"])
+        fields = req.get("fields") or ["height", "normal", "known"]
+        as_list = req.get("format") == "list"
+        with self.lock:
+            m = self.map
+            out: dict[str, Any] = {"version": int(m.version), "map_id": m.map_id}
+            if "height" in fields:
+                out["height"] = m.heights_at(pos)
+            if "normal" in fields:
+                out["normal"] = m.normals_at(pos)
+            if "known" in fields:
+                out["known"] = m.known_at(pos)
+            if "support" in fields:
+                yaw = req.get("yaw", 0.0)
+                yaw = codec.unpack_array(yaw, name="yaw") if isinstance(yaw, dict) else np.asarray(yaw, float)
+                yaw = np.broadcast_to(np.asarray(yaw, float).reshape(-1) if np.ndim(yaw) else yaw, (len(pos),))
+                fs = req.get("foot_size", [0.26, 0.14])
+                fp = m.align_feet(pos[:, 0], pos[:, 1], yaw, foot_size=(fs[0], fs[1]),
+                                  clearance=float(req.get("clearance", 0.02)),
+                                  max_intrusion=float(req.get("max_intrusion", 0.01)))
+                out["support"] = {"z": fp.z, "roll": fp.roll, "pitch": fp.pitch, "normal": fp.normal,
+                                  "support": fp.support, "max_intrusion": fp.max_intrusion,
+                                  "unknown_fraction": fp.unknown_fraction, "valid_center": fp.valid_center}
+        return _listify(out) if as_list else out
+
+    def _on_save(self, req: Any, query: zenoh.Query) -> dict:
+        path = self._file_arg(req)
+        with self.lock:
+            m = self.map.copy()
+        save_map(m, path)
+        return {"path": path, "version": int(m.version), "map_id": m.map_id}
+
+    def _on_load(self, req: Any, query: zenoh.Query) -> dict:
+        path = self._file_arg(req)
+        try:
+            m = load_map(path)
+        except FileNotFoundError:
+            raise ServiceError(ErrorCode.NOT_FOUND, f"no map file {path}") from None
+        with self.lock:
+            m.map_id = uuid.uuid4().hex[:16]
+            self.map = m
+        return {"path": path, "version": int(m.version), "map_id": m.map_id}
+
+    def _file_arg(self, req: Any) -> str:
+        err = next(iter(self._file_req.iter_errors(req)), None)
+        if err is not None:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, err.message)
+        path = req.get("path") or self.map_file
+        if not path:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, "no path given and the service has no --map-file")
+        return str(path)
+
+    def status(self) -> dict:
+        """Counters and the map's identity, for operators and tests."""
+        with self.lock:
+            m = self.map
+            st = dict(self.metrics, version=int(m.version), map_id=m.map_id, resolution=m.resolution,
+                      shape=list(m.shape), known_cells=int(np.count_nonzero(np.isfinite(m.height))),
+                      parameter_set=self.params.name, revision=int(self.params.revision),
+                      plugin_set=self.pm.loaded_set, plugins=self.pm.names())
+        with self._queue_cv:
+            st["queued_scans"] = len(self._queue)
+        return st
+
+    # ------------------------------------------------------------------ rerun
+    def _log_rerun(self, report: Any, latency_ms: float) -> None:
+        rec = self.svc.rr
+        if rec is None:
+            return
+        import rerun as rr
+        rec.set_time("wall_time", timestamp=time.time())
+        rec.log("metrics/terrain/update_latency_ms", rr.Scalars(latency_ms))
+        rec.log("metrics/terrain/fuse_ms", rr.Scalars(report.duration_ms))
+        rec.log("metrics/terrain/points_in", rr.Scalars(float(report.points_in)))
+        rec.log("metrics/terrain/points_kept", rr.Scalars(float(report.points_kept)))
+        rec.log("metrics/terrain/dropped_scans", rr.Scalars(float(self.metrics["dropped_scans"])))
+        now = time.monotonic()
+        if now - self._last_rr < 1.0:
+            return
+        self._last_rr = now
+        with self.lock:
+            pts, colors = height_points(self.map)
+            version = self.map.version
+        rec.set_time("terrain_version", sequence=int(version))
+        rec.log("world/terrain", rr.Points3D(pts, colors=colors, radii=self.map.resolution * 0.5))
+
+    # ------------------------------------------------------------------ life cycle
+    def run(self) -> None:
+        """Serve until SIGINT/SIGTERM; save the map on the way out if a map file is configured."""
+        try:
+            self.svc.run()
+        finally:
+            self.shutdown()
+
+    def shutdown(self) -> None:
+        self.svc.stop()
+        self._worker.join(timeout=5.0)
+        if self.map_file:
+            try:
+                with self.lock:
+                    save_map(self.map, self.map_file)
+                log.info("terrain: saved %s", self.map_file)
+            except OSError as e:
+                log.error("terrain: could not save %s: %s", self.map_file, e)
+        self.svc.close()
+
+
+def save_map(m: ElevationMap, path: str | os.PathLike) -> None:
+    """Write the map durably: a temp file in the same directory, fsync, rename, fsync the directory."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    d = m.to_dict()
+    arrays = {k: np.asarray(getattr(m, k)) for k in ("height", "normal", "variance", "stamp", "tile_versions")}
+    meta = {k: v for k, v in d.items() if k not in arrays}
+    with open(tmp, "wb") as f:
+        np.savez(f, meta=np.frombuffer(codec.encode(meta, codec.JSON), np.uint8), **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def load_map(path: str | os.PathLike) -> ElevationMap:
+    """Read a map written by save_map (ValueError if the file is not one)."""
+    with np.load(path, allow_pickle=False) as z:
+        meta, _ = codec.decode(z["meta"].tobytes(), codec.ENCODING_JSON)
+        for k in ("height", "normal", "variance", "stamp", "tile_versions"):
+            meta[k] = np.array(z[k])
+    return ElevationMap.from_dict(meta)
+
+
+def height_points(m: ElevationMap, max_points: int = 150_000) -> tuple[np.ndarray, np.ndarray]:
+    """Known cells as (N, 3) points coloured by height (subsampled to max_points), for Rerun."""
+    rows, cols = np.nonzero(np.isfinite(m.height))
+    if rows.size > max_points:
+        step = int(np.ceil(rows.size / max_points))
+        rows, cols = rows[::step], cols[::step]
+    x, y = m.cell_centers(rows, cols)
+    z = m.height[rows, cols]
+    pts = np.column_stack([x, y, z]).astype(np.float32)
+    if z.size:
+        t = (z - z.min()) / max(float(z.max() - z.min()), 1e-6)
+    else:
+        t = z
+    colors = np.column_stack([255 * t, 80 + 120 * (1 - np.abs(2 * t - 1)), 255 * (1 - t)]).astype(np.uint8)
+    return pts, colors
+
+
+def _positions(v: Any) -> np.ndarray:
+    a = codec.unpack_array(v, name="positions") if isinstance(v, dict) else np.asarray(v, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] not in (2, 3):
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"positions must have shape (N, 2) or (N, 3), got {list(a.shape)}",
+                           "/positions")
+    if a.shape[0] > MAX_QUERY_POSITIONS:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"at most {MAX_QUERY_POSITIONS} positions per query", "/positions")
+    a = np.asarray(a, np.float64)
+    if not np.isfinite(a).all():
+        raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be finite", "/positions")
+    return a
+
+
+def _listify(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, dict):
+        return {k: _listify(v) for k, v in o.items()}
+    return o

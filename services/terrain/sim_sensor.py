@@ -1,0 +1,118 @@
+"""``footstep sim-sensor --scenario mixed --rate 5``: publish simulated scans of a scenario on {ns}/terrain/points.
+
+The sensor follows the robot: it sits on the head above the feet last seen on ``{ns}/robot/feet`` (the start
+feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from common import codec
+from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
+from common.sim.worlds import SCENARIOS, make_world
+from common.zenoh_session import add_session_args, open_session, options_from_args
+
+
+def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str) -> dict[str, Any]:
+    """A terrain_points message."""
+    return {"points": np.ascontiguousarray(points, np.float32), "origin": [float(v) for v in origin],
+            "stamp": time.time(), "frame": "world", "sensor": sensor, "seq": int(seq)}
+
+
+class SimSensor:
+    """Scans a world from the pose of the latest feet; `step()` produces the next message."""
+
+    def __init__(self, scenario: str, sensors: tuple[str, ...] = ("lidar", "depth"), noise_scale: float = 1.0,
+                 seed: int = 0):
+        self.world = make_world(scenario)
+        self.feet: Any = (0.0, 0.0, 0.0)
+        self.rng = np.random.default_rng(seed)
+        self.models = []
+        if "lidar" in sensors:
+            lidar = SpinningLidar()
+            lidar.noise *= noise_scale
+            self.models.append(("lidar", lidar))
+        if "depth" in sensors:
+            cam = DepthCamera()
+            cam.noise *= noise_scale
+            self.models.append(("depth", cam))
+        if not self.models:
+            raise ValueError("at least one of lidar, depth")
+        self.seq = 0
+        self.lock = threading.Lock()
+
+    def set_feet(self, feet: Any) -> None:
+        with self.lock:
+            self.feet = feet
+
+    def step(self) -> dict[str, Any]:
+        with self.lock:
+            feet = self.feet
+        name, model = self.models[self.seq % len(self.models)]
+        pts, origin = scan(self.world, sensor_pose_for_feet(feet), model, self.rng, revolution=self.seq)
+        msg = points_message(pts, origin, self.seq, name)
+        self.seq += 1
+        return msg
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="footstep sim-sensor", description=__doc__.splitlines()[0])
+    add_session_args(p)
+    p.add_argument("--scenario", default="mixed", choices=sorted(SCENARIOS))
+    p.add_argument("--rate", type=float, default=5.0, help="scans per second")
+    p.add_argument("--sensors", default="lidar,depth", help="comma-separated: lidar, depth")
+    p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensors' range noise")
+    p.add_argument("--count", type=int, default=0, help="stop after this many scans (0: run until stopped)")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    opts = options_from_args(args)
+    session = open_session(opts)
+    ns = opts.namespace
+    sensor = SimSensor(args.scenario, tuple(s.strip() for s in args.sensors.split(",") if s.strip()),
+                       args.noise_scale, args.seed)
+
+    def on_feet(sample: Any) -> None:
+        try:
+            obj, _ = codec.decode(sample.payload.to_bytes(), str(sample.encoding))
+            sensor.set_feet(obj.get("feet", obj) if isinstance(obj, dict) else obj)
+        except Exception:
+            pass
+
+    sub = session.declare_subscriber(f"{ns}/robot/feet", on_feet)
+    pub = session.declare_publisher(f"{ns}/terrain/points")
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    period = 1.0 / max(args.rate, 1e-3)
+    print(f"sim-sensor: {args.scenario} at {args.rate} Hz on {ns}/terrain/points", flush=True)
+    try:
+        next_t = time.monotonic()
+        while not stop.is_set():
+            msg = sensor.step()
+            pub.put(codec.encode(msg), encoding=zenoh.Encoding(codec.ENCODING_MSGPACK))
+            if args.count and sensor.seq >= args.count:
+                break
+            next_t += period
+            stop.wait(max(0.0, next_t - time.monotonic()))
+    finally:
+        sub.undeclare()
+        pub.undeclare()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
