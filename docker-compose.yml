@@ -3,7 +3,7 @@
 #   docker compose --profile demo up -d     # ... plus a simulated lidar on the "mixed" course
 #   .venv/bin/footstep plan --connect tcp/127.0.0.1:7447 --goal 5.0 0 0
 # Services are configured only by the flags every footstep command shares (--mode, --connect,
-# --namespace, --rerun) plus --state-dir; see docs/operator_guide.md. For a second robot, copy the
+# --namespace, --rerun) plus where each keeps its state on the `state` volume; see docs/operator_guide.md. For a second robot, copy the
 # four services with another --namespace (e.g. atlas/footstep) against the same router.
 name: footstep
 
@@ -33,7 +33,7 @@ services:
   terrain:
     <<: *service
     command: ["service", "terrain", "--mode", "client", "--connect", "tcp/router:7447",
-              "--namespace", "footstep", "--state-dir", "/var/lib/footstep/terrain"]
+              "--namespace", "footstep", "--map-file", "/var/lib/footstep/terrain/footstep.npz"]
     volumes:
       - state:/var/lib/footstep
 
@@ -45,7 +45,9 @@ services:
   step_control:
     <<: *service
     command: ["service", "step_control", "--mode", "client", "--connect", "tcp/router:7447",
-              "--namespace", "footstep"]
+              "--namespace", "footstep", "--journal", "/var/lib/footstep/step_control/footstep.journal"]
+    volumes:
+      - state:/var/lib/footstep
 
   params:
     <<: *service
@@ -61,5 +63,6 @@ services:
               "--connect", "tcp/router:7447", "--namespace", "footstep"]
 
 volumes:
-  # Parameter-set updates and active sets (params) and terrain state survive container restarts.
+  # Parameter-set updates and active sets (params), the step journal (step_control) and terrain state
+  # survive container restarts and image upgrades.
   state: {}

@@ -40,14 +40,15 @@ def command_module(command: list[str]) -> tuple[str, list[str]]:
 
 
 def parser_for(module: str) -> argparse.ArgumentParser | None:
-    """The module's ``build_parser()``, or None while that module does not exist yet."""
+    """The ``build_parser()`` beside the module's ``main``, or None while that module does not exist yet."""
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
         if e.name and module.startswith(e.name):
             return None
         raise
-    return mod.build_parser()
+    home = mod if hasattr(mod, "build_parser") else importlib.import_module(mod.main.__module__)
+    return home.build_parser()
 
 
 SERVICE_NAMES = {"terrain", "planner", "step_control", "params"}
@@ -113,7 +114,7 @@ def test_sim_sensor_only_in_the_demo_profile(doc):
 
 
 def test_stateful_services_keep_state_on_a_named_volume(doc):
-    for name in ("params", "terrain"):
+    for name in ("params", "terrain", "step_control"):
         svc = doc["services"][name]
         mounts = {m.split(":")[1]: m.split(":")[0] for m in svc["volumes"]}
         assert mounts.get(STATE) in doc["volumes"], f"{name} does not mount a named volume at {STATE}"
@@ -132,9 +133,9 @@ def test_command_parses_with_the_service_cli(doc, name):
     assert args.connect == ["tcp/router:7447"]
     assert args.listen == []
     assert args.namespace == "footstep"
-    state_dir = getattr(args, "state_dir", None)
-    if "--state-dir" in argv:
-        assert state_dir.startswith(STATE + "/")
+    for flag in ("--state-dir", "--journal", "--map-file"):
+        if flag in argv:
+            assert getattr(args, flag[2:].replace("-", "_")).startswith(STATE + "/"), f"{flag} is off the volume"
 
 
 def test_router_is_zenohd_matching_the_python_zenoh(doc):
