@@ -3,8 +3,9 @@
 #   docker compose --profile demo up -d     # ... plus a simulated lidar on the "mixed" course
 #   .venv/bin/footstep plan --connect tcp/127.0.0.1:7447 --goal 5.0 0 0
 # Services are configured only by the flags every footstep command shares (--mode, --connect,
-# --namespace, --rerun) plus where each keeps its state on the `state` volume; see docs/operator_guide.md. For a second robot, copy the
-# four services with another --namespace (e.g. atlas/footstep) against the same router.
+# --namespace, --rerun) plus where each keeps its state on the `state` volume; see
+# docs/operator_guide.md. For a second robot, copy the four services with another --namespace
+# (e.g. atlas/footstep) against the same router.
 name: footstep
 
 x-service: &service
