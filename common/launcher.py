@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from common.client import FootstepClient
-from common.rerun_log import parse_sink
+from common.rerun_log import parse_sink, send_blueprint
 from common.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
 SERVICES = ("params", "terrain", "planner", "step_control")
@@ -84,6 +84,8 @@ class Launcher:
 
     def _rerun_sink(self, spec: str) -> str:
         kind, arg = parse_sink(spec)
+        if kind == "connect":
+            send_blueprint(arg, self.ns)
         if kind != "save":
             return spec if kind != "off" else "off"
         binary = rerun_binary()
@@ -97,7 +99,9 @@ class Launcher:
                                             "--save", self._raw_recording], stdout=subprocess.DEVNULL,
                                            stderr=subprocess.DEVNULL, start_new_session=True)
         _wait_port(port, 15.0)
-        return f"connect rerun+http://127.0.0.1:{port}/proxy"
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        send_blueprint(url, self.ns)
+        return f"connect {url}"
 
     def common_flags(self) -> list[str]:
         return ["--connect", self.endpoint, "--namespace", self.ns, "--rerun", *self.rerun_arg.split(" ", 1)]
@@ -226,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"footstep up: router on {launcher.endpoint}, namespace {args.namespace}; up: "
               f"{', '.join(s for s in SERVICES if s not in missing)}"
               + (f"; recording to {launcher.recording}" if launcher.recording else ""), flush=True)
+        print("footstep up: " + ", ".join(f"{n} pid {launcher.pid(n)}" for n in launcher.children), flush=True)
         print("footstep up: Ctrl-C stops everything", flush=True)
         while not stop.wait(0.5):
             pass

@@ -75,3 +75,33 @@ def close_recording(rec: Any | None) -> None:
         rec.disconnect()
     except Exception:
         pass
+
+
+def blueprint() -> Any:
+    """The live view: the 3D world (terrain, plan by risk, feet, expansions), time series and the text log."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="world", origin="/world"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="planner", origin="/metrics/planner"),
+                rrb.TimeSeriesView(name="terrain", origin="/metrics/terrain"),
+                rrb.TimeSeriesView(name="step control", origin="/metrics/step_control"),
+                rrb.TextLogView(name="log", origin="/log"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def send_blueprint(url: str, namespace: str = "footstep") -> None:
+    """Send the default blueprint to a viewer or proxy at ``url`` for the shared recording."""
+    import rerun as rr
+
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id(namespace))
+    rec.connect_grpc(url, default_blueprint=blueprint())
+    rec.log("log", rr.TextLog("footstep planning: live view", level=rr.TextLogLevel.INFO))
+    rec.flush()
+    rec.disconnect()
