@@ -12,6 +12,8 @@ parameter_sets:
       timeout_margin: 0.5
       max_queue: 10000
       feet_rate: 10.0          # Hz of {ns}/robot/feet and periodic feedback
+      start_tolerance: 0.05    # m: a new plan must start from the robot's feet (-1: no check)
+      start_yaw_tolerance: 0.15
     stitching:
       check_reachability: true
       reachability:            # the atlas step polygon's bounding box, stance-foot frame

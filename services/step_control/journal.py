@@ -2,7 +2,8 @@
 
 One JSON object per line: ``walk`` (the plan and start feet; starting a walk compacts the file to this one
 record, atomically), ``update`` (the queue after a stitch), ``sent``, ``performed`` (with the feet after
-the step) and ``end``. A torn last line (a crash mid-write) is ignored on recovery.
+the step) and ``end``. A torn last line (a crash mid-write) is ignored on recovery. The file stays bounded:
+past ``max_records`` lines it is compacted (atomically) to one ``walk`` record holding what is left to do.
 """
 from __future__ import annotations
 
@@ -37,11 +38,13 @@ class Recovery:
 class Journal:
     """The journal file at ``path`` (its directory is created)."""
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, max_records: int = 20000):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.max_records = int(max_records)
         self._lock = threading.Lock()
         self._fh: Any = None
+        self._records = sum(1 for _ in open(self.path, "rb")) if self.path.exists() else 0
 
     def _append(self, rec: dict[str, Any]) -> None:
         rec["t"] = time.time()
@@ -52,17 +55,20 @@ class Journal:
             self._fh.write(line)
             self._fh.flush()
             os.fsync(self._fh.fileno())
+            self._records += 1
+            if self._records <= self.max_records:
+                return
+        self.compact()
 
-    def start_walk(self, walk_id: int, plan: dict[str, Any], feet: dict[str, Any] | None) -> None:
-        """Begin a walk: the file is atomically replaced by this walk's first record."""
-        rec = {"event": "walk", "walk_id": walk_id, "plan": plan, "feet": feet, "t": time.time()}
+    def _rewrite(self, records: list[dict[str, Any]]) -> None:
         tmp = self.path.with_suffix(self.path.suffix + ".tmp")
         with self._lock:
             if self._fh is not None:
                 self._fh.close()
                 self._fh = None
             with open(tmp, "w", encoding="utf-8") as f:
-                f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+                for rec in records:
+                    f.write(json.dumps(rec, separators=(",", ":")) + "\n")
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, self.path)
@@ -71,6 +77,23 @@ class Journal:
                 os.fsync(dfd)
             finally:
                 os.close(dfd)
+            self._records = len(records)
+
+    def start_walk(self, walk_id: int, plan: dict[str, Any], feet: dict[str, Any] | None) -> None:
+        """Begin a walk: the file is atomically replaced by this walk's first record."""
+        self._rewrite([{"event": "walk", "walk_id": walk_id, "plan": plan, "feet": feet, "t": time.time()}])
+
+    def compact(self) -> None:
+        """Replace the file by one record of the last walk's remaining steps and progress."""
+        rec = self.recover()
+        if rec is None:
+            return
+        plan = dict(rec.plan, steps=rec.remaining())
+        out: list[dict[str, Any]] = [{"event": "walk", "walk_id": rec.walk_id, "plan": plan, "feet": rec.feet,
+                                      "last_performed": rec.last_performed, "t": time.time()}]
+        if rec.ended:
+            out.append({"event": "end", "walk_id": rec.walk_id, "state": rec.end_state, "t": time.time()})
+        self._rewrite(out)
 
     def update(self, walk_id: int, steps: list[dict[str, Any]]) -> None:
         self._append({"event": "update", "walk_id": walk_id, "steps": steps})
@@ -105,8 +128,8 @@ class Journal:
             ev = r.get("event")
             if ev == "walk":
                 steps = list(r["plan"].get("steps", []))
-                first = int(steps[0]["index"]) if steps else 0
-                rec = Recovery(int(r["walk_id"]), r["plan"], steps, first - 1, first - 1, r.get("feet"), False)
+                done = int(r.get("last_performed", int(steps[0]["index"]) - 1 if steps else -1))
+                rec = Recovery(int(r["walk_id"]), r["plan"], steps, done, done, r.get("feet"), False)
             elif rec is None or int(r.get("walk_id", -1)) != rec.walk_id:
                 continue
             elif ev == "update":

@@ -8,6 +8,8 @@ States: NOT_READY (no controller plugin) -> READY -> ACTIVE <-> PAUSED -> FINISH
   continues. Updates are accepted while PAUSED.
 - ``stop`` (soft): the step in flight finishes, then the walk ends as FINISHED with ``stopped`` set.
 - ``emergency_stop``: the controller is told to halt at once and the walk ends as FAILED.
+- A new walk whose ``plan.start`` is farther than ``start_tolerance`` from the robot's feet is refused
+  (INVALID_START); a negative tolerance turns the check off.
 - A step not reported done within ``timeout_factor x expected duration + timeout_margin`` fails the walk.
 - Feedback indices never decrease within a walk: ``currently_executing`` is the step in flight, or the last
   performed one while none is in flight; ``first_changeable`` = last sent + 1.
@@ -22,8 +24,11 @@ from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import Any, Callable
 
+import numpy as np
+
+from common import geometry as geo
 from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Foot, Pose, Step, StepPlan
+from common.messages import Feet, Pose, Step, StepPlan
 from common.params import ParameterSet
 from common.step_queue import StepQueue
 from common.stitching import ReachLimits, StitchError
@@ -53,6 +58,8 @@ class ExecutorParams:
     max_queue: int = 10000
     check_reachability: bool = True
     limits: ReachLimits = field(default_factory=ReachLimits)
+    start_tolerance: float = 0.05
+    start_yaw_tolerance: float = 0.15
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> "ExecutorParams":
@@ -62,7 +69,9 @@ class ExecutorParams:
                   timeout_margin=p.get_float("step_control/timeout_margin", 0.5),
                   max_queue=p.get_int("step_control/max_queue", 10000),
                   check_reachability=p.get_bool("stitching/check_reachability", True),
-                  limits=ReachLimits.from_params(p))
+                  limits=ReachLimits.from_params(p),
+                  start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
+                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15))
         if out.lookahead < 1:
             raise ValueError("step_control/lookahead must be >= 1")
         if out.timeout_factor <= 0 or out.timeout_margin < 0:
@@ -190,7 +199,24 @@ class StepExecutor:
                 return self._update(plan)
             return self._start(plan)
 
+    def _check_start(self, plan: StepPlan, feet: Feet) -> None:
+        if plan.start is None or self.params.start_tolerance < 0:
+            return
+        for leg in ("left", "right"):
+            want, have = plan.start[leg].pose, feet[leg].pose
+            dist = float(np.linalg.norm(want.position - have.position))
+            dyaw = abs(float(geo.wrap_angle(want.yaw - have.yaw)))
+            if dist > self.params.start_tolerance or dyaw > self.params.start_yaw_tolerance:
+                raise ServiceError(ErrorCode.INVALID_START,
+                                   f"the plan starts with the {leg} foot at ({want.x:.3f}, {want.y:.3f}, {want.z:.3f}) "
+                                   f"but the robot's {leg} foot is at ({have.x:.3f}, {have.y:.3f}, {have.z:.3f}) "
+                                   f"({dist:.3f} m, {dyaw:.3f} rad away; tolerance {self.params.start_tolerance} m, "
+                                   f"{self.params.start_yaw_tolerance} rad); plan from {{ns}}/robot/feet",
+                                   f"plan/start/{leg}")
+
     def _start(self, plan: StepPlan) -> dict[str, Any]:
+        feet = self._plugin.feet() or self._feet
+        self._check_start(plan, feet)
         indices = self._queue.load(plan.steps)
         first = indices[0]
         self._walk_id += 1
@@ -200,7 +226,6 @@ class StepExecutor:
         self._error_code, self._message = "", ""
         self._reports.clear()
         self._deadline = None
-        feet = self._plugin.feet() or self._feet
         self._feet = feet
         if self.journal is not None:
             self.journal.start_walk(self._walk_id, plan.to_dict(), feet.to_dict())

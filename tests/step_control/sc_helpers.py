@@ -8,9 +8,9 @@ SEPARATION = 0.22
 
 
 def straight_plan(n: int, first_index: int = 0, x0: float = 0.0, y0: float = 0.0, first_leg: str = "left",
-                  duration: float = 0.63, plan_id: str = "walk") -> StepPlan:
+                  duration: float = 0.63, plan_id: str = "walk", start: Feet | None = None) -> StepPlan:
     """A straight walk along +x: step k puts its foot 0.25 m further forward than the previous step."""
-    start = Feet(Foot("left", Pose.from_xyz_rpy(x0, y0 + SEPARATION / 2)),
+    stance = Feet(Foot("left", Pose.from_xyz_rpy(x0, y0 + SEPARATION / 2)),
                  Foot("right", Pose.from_xyz_rpy(x0, y0 - SEPARATION / 2)))
     steps = []
     leg = first_leg
@@ -22,7 +22,7 @@ def straight_plan(n: int, first_index: int = 0, x0: float = 0.0, y0: float = 0.0
     last = steps[-1].foot.pose.x
     goal = Feet(Foot("left", Pose.from_xyz_rpy(last, y0 + SEPARATION / 2)),
                 Foot("right", Pose.from_xyz_rpy(last, y0 - SEPARATION / 2)))
-    return StepPlan(id=plan_id, start=start, goal=goal, steps=steps)
+    return StepPlan(id=plan_id, start=start or stance, goal=goal, steps=steps)
 
 
 def call(session, key: str, request, timeout: float = 5.0, raw: bytes | None = None,

@@ -10,6 +10,7 @@ import pytest
 import zenoh
 
 from common.config import parameter_sets
+from common.messages import Feet
 from tests.step_control.sc_helpers import call, straight_plan
 
 SPEED = ["--param", "simulation/speed_factor=0.08"]  # a 0.63 s step takes 50 ms
@@ -112,7 +113,7 @@ def test_external_controller_through_the_bridge_after_a_param_set_swap(step_cont
         # a controller that stops answering: the step times out and the walk fails
         sub.undeclare()
         sub = None
-        sc.execute(straight_plan(2, x0=1.5))
+        assert sc.execute(straight_plan(2, x0=1.5, start=Feet.from_dict(sc.feet[-1])))[0]
         end = sc.wait(lambda f: f["state"] in ("FINISHED", "FAILED"), 10)
         assert end["state"] == "FAILED" and end["error_code"] == "TIMEOUT"
     finally:
@@ -173,3 +174,16 @@ def test_bad_input_on_every_queryable(step_control):
     ok, reply = sc.command("resume")
     assert ok and sc.wait(lambda f: f["state"] == "FINISHED")["last_performed"] == 9
     assert sc.proc.poll() is None
+
+
+def test_param_set_swap_waits_for_the_walk_to_end(step_control):
+    sc = step_control("--param", "simulation/speed_factor=0.1")
+    assert sc.execute(straight_plan(10))[0]
+    sc.wait(lambda f: f["last_performed"] >= 1)
+    msg = {"role": "step_control", "parameter_set": parameter_sets()["step_control_bridge"].to_dict()}
+    sc.client.put(f"{sc.ns}/params/active/step_control", msgpack.packb(msg))
+    time.sleep(0.2)
+    assert sc.status()["controller"] == "simulated_walking_controller"
+    end = sc.wait(lambda f: f["state"] == "FINISHED")
+    assert end["last_performed"] == 9
+    sc.wait(lambda f: f["controller"] == "zenoh_bridge_controller", 5)

@@ -77,7 +77,7 @@ def test_ready_active_finished_and_feet_move(run):
     assert feet.left.pose.x == pytest.approx(1.25) and feet.right.pose.x == pytest.approx(1.5)
     _assert_monotonic(events)
     # FINISHED -> ACTIVE with a new plan
-    ex.execute(straight_plan(2, x0=1.5, plan_id="second"))
+    ex.execute(straight_plan(2, x0=1.5, plan_id="second", start=ex.feet()))
     assert ex.wait_for(lambda f: f.state == "FINISHED" and f.walk_id == 2, 5).plan_id == "second"
 
 
@@ -221,3 +221,27 @@ def test_journal_recovery_resumes_without_repeating(tmp_path, run):
     ex2.wait_for(lambda f: f.state == "FINISHED", 5)
     assert sim2.executed == list(range(rec.last_performed + 1, 10))
     assert ex2.feet().right.pose.x == pytest.approx(2.5) and ex2.feet().left.pose.x == pytest.approx(2.25)
+
+
+def test_plan_from_another_stance_is_refused(run):
+    ex, _, _ = run()
+    ex.execute(straight_plan(2))
+    ex.wait_for(lambda f: f.state == "FINISHED", 5)
+    with pytest.raises(ServiceError) as e:
+        ex.execute(straight_plan(4))  # starts at the origin, the robot stands 0.5 m further
+    assert e.value.code == ErrorCode.INVALID_START and "left foot" in e.value.message
+    assert ex.state == State.FINISHED and ex.feedback().walk_id == 1
+
+
+def test_journal_stays_bounded_and_recovers_after_compaction(tmp_path):
+    j = Journal(tmp_path / "j.jsonl", max_records=10)
+    plan = straight_plan(30)
+    j.start_walk(1, plan.to_dict(), None)
+    for i in range(20):
+        j.sent(1, i)
+        j.performed(1, i, {"n": i})
+    lines = (tmp_path / "j.jsonl").read_text().splitlines()
+    assert len(lines) <= 11
+    rec = Journal(tmp_path / "j.jsonl").recover()
+    assert rec.last_performed == 19 and rec.feet == {"n": 19} and not rec.ended
+    assert [s["index"] for s in rec.remaining()] == list(range(20, 30))
