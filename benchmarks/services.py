@@ -1,0 +1,91 @@
+"""Service overheads: what Zenoh adds to a plan request, and how fast an activated parameter set takes effect.
+
+Starts a router, the params service and the planner service as separate processes on loopback, then measures
+  zenoh_overhead_ms   round trip of a plan request minus the time the service spent on it (its own clock)
+  activate_to_plan_ms from the activate request to the reply of the first plan made with the new set
+Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from common.client import FootstepClient  # noqa: E402
+from common.messages import Feet, Pose, StepPlanRequest  # noqa: E402
+from tests.procs import Router, spawn, stop, wait_alive  # noqa: E402
+
+NS = "bench"
+
+
+def p95(xs: list[float]) -> float:
+    return sorted(xs)[max(0, int(round(0.95 * len(xs))) - 1)]
+
+
+def plan_request(goal: tuple[float, float, float]) -> dict:
+    start = Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22)
+    return StepPlanRequest(goal=Pose.from_xyz_rpy(goal[0], goal[1], 0, yaw=goal[2]), start=start, mode="2d",
+                           max_planning_time=0.5, first_solution_only=True).to_dict()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    ap.add_argument("--runs", type=int, default=50, help="plan requests for the overhead (default: 50)")
+    ap.add_argument("--swaps", type=int, default=6, help="activations measured (default: 6)")
+    args = ap.parse_args(argv)
+    router = Router()
+    state = tempfile.mkdtemp(prefix="bench-services-")
+    procs = [spawn(["-m", "services.params", "--connect", router.endpoint, "--namespace", NS, "--state-dir", state]),
+             spawn(["-m", "services.planner", "--connect", router.endpoint, "--namespace", NS])]
+    session = router.session()
+    try:
+        wait_alive(session, f"{NS}/alive/params")
+        wait_alive(session, f"{NS}/alive/planner")
+        client = FootstepClient(session, NS)
+        req = plan_request((1.0, 0.0, 0.0))
+        for _ in range(5):
+            client.plan(req)
+        overhead = []
+        for _ in range(args.runs):
+            t0 = time.perf_counter()
+            res = client.plan(req)
+            rt = time.perf_counter() - t0
+            overhead.append((rt - res["stats"]["service_time"]) * 1000.0)
+        swaps = []
+        names = ["rtr", "default"]
+        for i in range(args.swaps):
+            target = names[i % 2]
+            t0 = time.perf_counter()
+            client.request("params/activate", {"role": "planner", "name": target})
+            while True:
+                res = client.plan(req)
+                if res["plan"]["parameter_set"] == target:
+                    break
+            swaps.append((time.perf_counter() - t0) * 1000.0)
+    finally:
+        session.close()
+        for p in procs:
+            stop(p)
+        router.stop()
+    out = {"zenoh_overhead_ms": {"median": statistics.median(overhead), "p95": p95(overhead)},
+           "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}}
+    print("command: .venv/bin/python benchmarks/services.py")
+    print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
+    print(f"{'zenoh_overhead':<22} {out['zenoh_overhead_ms']['median']:>10.2f} {out['zenoh_overhead_ms']['p95']:>10.2f}"
+          f" {'<= 5':>10}")
+    print(f"{'activate_to_plan':<22} {out['activate_to_plan_ms']['median']:>10.1f} "
+          f"{out['activate_to_plan_ms']['p95']:>10.1f} {'<= 200':>10}")
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""The planner and params services over real Zenoh, each in its own process."""
+import json
+import math
+import threading
+import time
+
+import msgpack
+import pytest
+import zenoh
+
+from common import codec
+from common.client import FootstepClient
+from common.errors import ErrorCode, ServiceError
+from common.messages import Feet, Pose, StepPlanRequest
+from tests.procs import spawn, stop, wait_alive
+
+NS = "pltest"
+
+
+def start_feet() -> Feet:
+    return Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22)
+
+
+def request(goal=(2.0, 0.0, 0.0), **kw) -> dict:
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(goal[0], goal[1], 0.0, yaw=goal[2]), start=start_feet(), mode="2d",
+                          max_planning_time=kw.pop("time", 1.0), **kw)
+    return req.to_dict()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    from tests.procs import Router
+    router = Router()
+    state = tmp_path_factory.mktemp("state")
+    procs = [spawn(["-m", "services.params", "--connect", router.endpoint, "--namespace", NS,
+                    "--state-dir", str(state / "params")]),
+             spawn(["-m", "services.planner", "--connect", router.endpoint, "--namespace", NS, "--queue-size", "2"])]
+    session = router.session()
+    wait_alive(session, f"{NS}/alive/params")
+    wait_alive(session, f"{NS}/alive/planner")
+    yield session, FootstepClient(session, NS)
+    session.close()
+    for p in procs:
+        stop(p)
+    router.stop()
+
+
+def test_plan_round_trip_with_feedback(stack):
+    _, client = stack
+    feedback = []
+    req = request(id="rt-1", time=0.5)
+    res = client.plan(req, on_feedback=feedback.append)
+    plan = res["plan"]
+    assert plan["id"] == "rt-1" and len(plan["steps"]) >= 5
+    last = Pose.from_dict(plan["steps"][-1]["foot"]["pose"])
+    assert abs(last.x - 2.0) < 0.1
+    assert plan["parameter_set"] == "default"
+    assert res["stats"]["expansions"] > 0
+    assert any(f.get("done") for f in feedback)
+
+
+def test_plain_json_client_gets_json_plan(stack):
+    session, _ = stack
+    body = json.dumps({"goal": {"position": [1.5, 0.0, 0.0], "orientation": [0, 0, 0, 1]},
+                       "start": start_feet().to_dict(), "mode": "2d", "max_planning_time": 0.5})
+    replies = list(session.get(f"{NS}/planner/plan", payload=body, timeout=10))
+    assert replies[0].ok is not None, replies[0].err.payload.to_string()
+    out = json.loads(replies[0].ok.payload.to_string())
+    assert out["ok"] is True and out["plan"]["steps"]
+
+
+def test_bad_input_on_every_queryable(stack):
+    session, client = stack
+    cases = {
+        "planner/plan": [b"\xc1\xc1", msgpack.packb({"start": start_feet().to_dict()}),
+                         msgpack.packb({**request(), "max_planning_time": "soon"}),
+                         codec.encode({**request(), "goal": {"position": [float("nan"), 0, 0]}}),
+                         msgpack.packb({**request(), "parameter_set": "no_such_set"})],
+        "planner/cancel": [b"\xc1", msgpack.packb({"id": 3}), msgpack.packb({})],
+        "planner/edit_step": [b"\xc1", msgpack.packb({"index": 0})],
+        "planner/update_plan": [msgpack.packb({"plan": {"steps": "none"}})],
+        "planner/stitch": [msgpack.packb({"plan": {"steps": []}})],
+    }
+    for key, payloads in cases.items():
+        for p in payloads:
+            r = list(session.get(f"{NS}/{key}", payload=p, timeout=10))
+            assert r and r[0].err is not None, (key, p)
+            err = codec.decode(r[0].err.payload.to_bytes(), str(r[0].err.encoding))[0]["error"]
+            assert err["code"] in ("INVALID_REQUEST", "INVALID_PARAMETERS"), (key, err)
+            assert err["message"]
+    r = list(session.get(f"{NS}/planner/plan", payload=b"{" + b" " * (17 * 1024 * 1024), timeout=10))
+    assert "exceeds" in json.loads(r[0].err.payload.to_bytes())["error"]["message"]
+    assert client.plan(request(time=0.3))["ok"]
+
+
+def test_cancel_stops_a_long_plan(stack):
+    _, client = stack
+    req = request(goal=(6.0, 3.0, 1.0), id="long-1", time=20.0)
+    req["first_solution_only"] = False
+    out: dict = {}
+
+    def run():
+        try:
+            out["res"] = client.plan(req, timeout=30)
+        except ServiceError as e:
+            out["err"] = e
+
+    t = threading.Thread(target=run)
+    t0 = time.monotonic()
+    t.start()
+    time.sleep(0.8)
+    assert client.request("planner/cancel", {"id": "long-1"})["cancelled"]
+    t.join(15)
+    assert "err" in out and out["err"].code == ErrorCode.CANCELLED
+    assert time.monotonic() - t0 < 10
+
+
+def test_queue_overflow_gets_busy(stack):
+    _, client = stack
+    errors, results = [], []
+
+    def run(i):
+        try:
+            results.append(client.plan(request(goal=(6.0, 3.0, 1.0), id=f"busy-{i}", time=1.5), timeout=30))
+        except ServiceError as e:
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(6)]
+    for th in threads:
+        th.start()
+        time.sleep(0.05)
+    for th in threads:
+        th.join(40)
+    assert any(e.code == ErrorCode.BUSY for e in errors), errors
+    assert results, "the requests that fit in the queue are answered"
+
+
+def test_edit_step_reports_unreachable_and_back(stack):
+    _, client = stack
+    plan = client.plan(request(goal=(1.5, 0.0, 0.0), time=0.5))["plan"]
+    k = len(plan["steps"]) // 2
+    orig = plan["steps"][k]["foot"]["pose"]
+    far = {"position": [orig["position"][0] + 1.0, orig["position"][1], orig["position"][2]],
+           "orientation": orig["orientation"]}
+    out = client.request("planner/edit_step", {"plan": plan, "index": plan["steps"][k]["index"], "pose": far})
+    edited = {s["index"]: s for s in out["plan"]["steps"]}
+    assert edited[plan["steps"][k]["index"]]["valid"] is False
+    back = client.request("planner/edit_step", {"plan": out["plan"], "index": plan["steps"][k]["index"], "pose": orig})
+    assert all(s["valid"] for s in back["plan"]["steps"])
+
+
+def test_activating_rtr_mid_stream_fails_nothing_and_switches_policy(stack):
+    _, client = stack
+    goal = (1.0, 1.0, 1.2)
+    base = len(client.plan(request(goal=goal, time=0.5))["plan"]["steps"])
+    counts, errors = [], []
+    stop_flag = threading.Event()
+
+    def stream():
+        while not stop_flag.is_set():
+            try:
+                res = client.plan(request(goal=goal, time=0.3))
+                counts.append((time.monotonic(), len(res["plan"]["steps"]), res["plan"]["parameter_set"]))
+            except ServiceError as e:
+                errors.append(e)
+
+    t = threading.Thread(target=stream)
+    t.start()
+    time.sleep(1.0)
+    t_act = time.monotonic()
+    client.request("params/activate", {"role": "planner", "name": "rtr"})
+    time.sleep(2.5)
+    stop_flag.set()
+    t.join(20)
+    client.request("params/activate", {"role": "planner", "name": "default"})
+    assert not errors, errors
+    after = [c for c in counts if c[0] > t_act + 0.5]
+    assert after and all(c[2] == "rtr" for c in after)
+    assert all(c[1] > base for c in after), (base, after)
