@@ -217,6 +217,9 @@ class StepExecutor:
     def _start(self, plan: StepPlan) -> dict[str, Any]:
         feet = self._plugin.feet() or self._feet
         self._check_start(plan, feet)
+        StepQueue(self.params.max_queue).load(plan.steps)
+        if self.journal is not None:
+            self.journal.start_walk(self._walk_id + 1, plan.to_dict(), feet.to_dict())
         indices = self._queue.load(plan.steps)
         first = indices[0]
         self._walk_id += 1
@@ -227,8 +230,6 @@ class StepExecutor:
         self._reports.clear()
         self._deadline = None
         self._feet = feet
-        if self.journal is not None:
-            self.journal.start_walk(self._walk_id, plan.to_dict(), feet.to_dict())
         self._plugin.start_walk(feet)
         self._emit("walk", {"walk_id": self._walk_id, "steps": self._queue.steps()})
         self._set_state(State.ACTIVE, f"walk {self._walk_id}: {len(indices)} steps {first}..{indices[-1]}")

@@ -245,3 +245,42 @@ def test_journal_stays_bounded_and_recovers_after_compaction(tmp_path):
     rec = Journal(tmp_path / "j.jsonl").recover()
     assert rec.last_performed == 19 and rec.feet == {"n": 19} and not rec.ended
     assert [s["index"] for s in rec.remaining()] == list(range(20, 30))
+
+
+def test_emergency_stop_while_paused_fails_the_walk(run):
+    ex, _, _ = run(speed=0.1)
+    ex.execute(straight_plan(6))
+    ex.pause()
+    ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    ex.emergency_stop()
+    assert ex.state == State.FAILED and ex.feedback().error_code == "CANCELLED"
+
+
+def test_commands_that_make_no_sense_are_refused_without_change(run):
+    ex, _, _ = run()
+    with pytest.raises(ServiceError, match="cannot pause in state READY"):
+        ex.pause()
+    with pytest.raises(ServiceError, match="nothing to resume in state READY"):
+        ex.resume()
+    with pytest.raises(ServiceError, match="nothing to update"):
+        ex.execute(straight_plan(3), mode="update")
+    assert ex.stop()["state"] == "READY" and ex.emergency_stop()["state"] == "READY"
+    assert ex.state == State.READY and ex.feedback().walk_id == 0
+
+
+def test_a_controller_that_raises_fails_the_walk_not_the_executor(run):
+    class Broken(SimulatedWalkingController):
+        def execute_step(self, step):
+            if step.index == 2:
+                raise RuntimeError("motor driver offline")
+            super().execute_step(step)
+
+    ex, _, _ = run(controller=False)
+    broken = Broken("broken")
+    broken.initialize(ParameterSet("t", {"simulation": {"speed_factor": FAST}}))
+    ex.set_controller(broken)
+    ex.execute(straight_plan(5))
+    fb = ex.wait_for(lambda f: f.state == "FAILED", 5)
+    assert fb.last_performed == 1 and "motor driver offline" in fb.message and fb.error_code == "INTERNAL"
+    ex.execute(straight_plan(1, x0=0.0, start=ex.feet()))
+    assert ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5).state == "FINISHED"
