@@ -18,7 +18,7 @@ import yaml
 
 from common import config
 from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Step, StepPlan
+from common.messages import StepPlan
 from common.params import ParameterSet
 from common.plugins import PluginDatabase, PluginError, PluginManager
 from common.service import Service
@@ -27,7 +27,7 @@ from services.step_control.controller_plugins import (SimulatedWalkingController
                                                       ZenohBridgeController)
 from services.step_control.journal import Journal
 from services.step_control.rerun_view import StepControlView
-from services.step_control.state_machine import WALKING, ExecutorParams, StepExecutor
+from services.step_control.state_machine import ExecutorParams, StepExecutor
 
 log = logging.getLogger("footstep.step_control")
 ROLE = "step_control"
