@@ -35,7 +35,7 @@ parameter_set:
       leaf_z: 0.02              # m; xy leaf = the map cell
     outlier:
       cell_size: 0.06           # m, coarse occupancy cell
-      min_neighbors: 2          # other points needed in the 3x3x3 neighbourhood
+      min_neighbors: 3          # other points needed in the 3x3x3 neighbourhood
     fusion:
       band: 0.05                # m below a cell's top point that still counts as its top surface
       sensor_sigma: 0.01        # m, range noise assumed per point

@@ -154,7 +154,7 @@ def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> Po
     return out
 
 
-def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: float = 2.0,
+def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: float = 3.0,
                     max_cells: int = 4_000_000) -> PointBatch:
     """Drop isolated points: fewer than `min_neighbors` other points in the surrounding 3x3x3 coarse cells."""
     n = len(batch)

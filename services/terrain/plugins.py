@@ -81,7 +81,7 @@ class GridOutlierFilter(PointFilterPlugin):
 
     def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
         return P.remove_outliers(batch, float(self.setting("cell_size", 0.06)),
-                                 float(self.setting("min_neighbors", 2.0)))
+                                 float(self.setting("min_neighbors", 3.0)))
 
 
 class TopSurfaceFusion(MapFusionPlugin):
