@@ -55,3 +55,35 @@ def test_key_table_covers_the_readme_key_space(gen):
     assert len(readme_keys) >= 15, "could not read the README key table"
     missing = readme_keys - ours
     assert not missing, f"keys in the README but not in the generated reference: {sorted(missing)}"
+
+
+
+def guide_commands(*guides: str) -> list[str]:
+    """Every ``footstep ...`` command line in the guides' shell blocks, without comments, pipes and redirects."""
+    out = []
+    for guide in guides:
+        text = (ROOT / "docs" / guide).read_text()
+        for block in re.findall(r"```sh\n(.*?)```", text, re.S):
+            for line in block.splitlines():
+                cmd = re.split(r"\s[#|>&]", " " + line.split("#")[0] + " ")[0].strip()
+                cmd = re.sub(r"^\.venv/bin/", "", cmd)
+                if cmd.startswith("footstep "):
+                    out.append(cmd)
+    return out
+
+
+GUIDE_COMMANDS = guide_commands("operator_guide.md", "integrator_guide.md")
+
+
+def test_guides_show_commands():
+    assert len(GUIDE_COMMANDS) >= 10
+
+
+@pytest.mark.parametrize("command", GUIDE_COMMANDS)
+def test_guide_command_parses_with_the_cli(command):
+    from tests.deploy.test_compose import command_module, parser_for
+    module, argv = command_module(command.split()[1:])
+    parser = parser_for(module)
+    if parser is None:
+        pytest.skip(f"{module} does not exist yet")
+    parser.parse_args(argv)
