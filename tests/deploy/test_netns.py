@@ -7,6 +7,7 @@ iproute2; the namespaces exist only for the test and are removed even when it fa
 """
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
@@ -137,3 +138,62 @@ def test_query_from_one_host_reaches_a_service_on_another_through_the_router(sta
     """)
     assert reply["yaw"] == pytest.approx(0.8)
     assert "INVALID_REQUEST" in reply["bad"]
+
+
+
+def importable(module: str) -> bool:
+    """Whether ``module`` imports (the services are finished by others while this test exists)."""
+    try:
+        importlib.import_module(module)
+        return True
+    except ImportError:
+        return False
+
+
+WALK = """
+    import time
+    from common.client import FootstepClient
+    fs = FootstepClient(session, "nsx")
+    assert not fs.wait_for(SERVICES, timeout=60), fs.alive()
+    pose = lambda x, y: {"position": [x, y, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]}
+    start = {"left": {"leg": "left", "pose": pose(0.0, 0.11)}, "right": {"leg": "right", "pose": pose(0.0, -0.11)}}
+    if "planner" in SERVICES:
+        plan = fs.plan({"start": start, "goal": pose(1.0, 0.0), "mode": "2d", "max_planning_time": 5.0})["plan"]
+    else:
+        legs = [("right", -0.11), ("left", 0.11)] * 2
+        plan = {"id": "hand", "start": start, "steps": [
+            {"index": i, "foot": {"leg": leg, "pose": pose(0.2 * (i + 1), y)}, "step_duration": 0.5}
+            for i, (leg, y) in enumerate(legs)]}
+    fs.request("step_control/execute", {"plan": plan}, timeout=20)
+    deadline, fb = time.monotonic() + 60, {}
+    while time.monotonic() < deadline:
+        fb = fs.request("step_control/command", {"command": "status"})["feedback"]
+        if fb["state"] in ("FINISHED", "FAILED"):
+            break
+        time.sleep(0.2)
+    print(json.dumps({"steps": len(plan["steps"]), "state": fb["state"], "last": fb["last_performed"]}))
+"""
+
+
+def test_plan_and_walk_with_every_service_on_its_own_host():
+    if not (importable("services.params.service") and importable("services.step_control.service")):
+        pytest.skip("params or step_control service cannot be imported yet")
+    services = ["params", "step_control"] + (["planner"] if importable("services.planner.service") else [])
+    s = Star()
+    try:
+        s.create(len(services) + 1)
+        flags = ["--mode", "client", "--connect", ROUTER_EP, "--namespace", "nsx"]
+        state = f"/tmp/{s.tag}-state"
+        extra = {"params": ["--state-dir", f"{state}/params"],
+                 "step_control": ["--journal", f"{state}/walk.journal", "--param", "simulation/speed_factor=0.02"],
+                 "planner": []}
+        s.run(s.router, ["-m", "common.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
+        for host, name in zip(s.hosts, services):
+            s.run(host, ["-m", f"services.{name}", *flags, *extra[name]])
+        result = s.client(s.hosts[-1], f"SERVICES = {services!r}\n" + textwrap.dedent(WALK), timeout=180)
+        assert result["steps"] >= 3
+        assert result["state"] == "FINISHED"
+        assert result["last"] == result["steps"] - 1
+    finally:
+        s.destroy()
+        shutil.rmtree(f"/tmp/{s.tag}-state", ignore_errors=True)
