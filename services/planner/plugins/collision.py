@@ -72,17 +72,17 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._flat = float(np.nanmax(t.height) - np.nanmin(t.height)) < self.min_height
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        grid = ctx.occupancy.get("body")
+        if grid is None and self._flat:
+            return np.ones(len(batch), bool)
         st = batch.stance
         yaw = st.yaw + 0.5 * wrap(batch.yaw - st.yaw)
         c, s = np.cos(yaw), np.sin(yaw)
         cx = 0.5 * (batch.x + st.x) + c * self.shift[0] - s * self.shift[1]
         cy = 0.5 * (batch.y + st.y) + s * self.shift[0] + c * self.shift[1]
         px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing)
-        grid = ctx.occupancy.get("body")
         if grid is not None:
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
-        if self._flat:
-            return np.ones(len(batch), bool)
         h = ctx.terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
         feet_z = 0.5 * (batch.z + st.z)
         with np.errstate(invalid="ignore"):

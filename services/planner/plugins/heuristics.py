@@ -69,8 +69,8 @@ class InformedHeuristic(HeuristicPlugin):
 
     A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
     when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
-    Dijkstra from each goal foot gives path lengths D; h = D * (distance_cost + step_cost / max_step) +
-    diff_angle_cost * |dyaw|. A start that is not connected to the goal fails fast with NO_SOLUTION.
+    Dijkstra from each goal foot gives path lengths D; h = scale * (D * (distance_cost + step_cost / max_step)
+    + step_cost * steps that remain at least) + diff_angle_cost * |dyaw|. A start that is not connected to the goal fails fast with NO_SOLUTION.
     """
 
     lookup_name = "informed_heuristic"
@@ -80,11 +80,14 @@ class InformedHeuristic(HeuristicPlugin):
         self.edge = float(self.setting(params, "edge_length", 0.30))
         self.max_dz = params.get_float("max_step_height", 0.20)
         xs = params.get_floats("step_range/x")
-        self.per_m = float(self.setting(params, "distance_cost", 1.0)) + float(
-            self.setting(params, "step_cost", params.get_float("const_step_cost_estimator/step_cost", 0.1))
-        ) / float(self.setting(params, "max_step", max(xs)))
-        self.angle_cost = float(self.setting(params, "diff_angle_cost", 0.05))
-        self.scale = float(self.setting(params, "scale", 0.95))
+        self.step_cost = float(self.setting(params, "step_cost",
+                                            params.get_float("const_step_cost_estimator/step_cost", 0.1)))
+        self.per_m = float(self.setting(params, "distance_cost", 1.0)) + self.step_cost / float(
+            self.setting(params, "max_step", max(xs)))
+        self.angle_cost = float(self.setting(params, "diff_angle_cost",
+                                             params.get_float("euclidean_step_cost_estimator/rotation_weight", 0.0)))
+        self.scale = float(self.setting(params, "scale", 1.0))
+        self.tol_xy = params.get_float("goal_tolerance/xy", 0.05)
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
 
     def prepare(self, ctx: PlanningContext) -> None:
@@ -159,9 +162,12 @@ class InformedHeuristic(HeuristicPlugin):
         h, w = self.shape
         c = np.clip(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
         r = np.clip(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
-        d = self.dist[leg][r, c]
         g = ctx.goal_foot(leg)
-        val = self.scale * self.per_m * d + self.angle_cost * np.abs(wrap(g.yaw - yaw))
+        e = np.hypot(x - g.x, y - g.y)
+        d = np.maximum(self.dist[leg][r, c], e)
+        steps_left = np.where(e > self.tol_xy, 2.0, 1.0)
+        val = (self.scale * (self.per_m * d + self.step_cost * steps_left)
+               + self.angle_cost * np.abs(wrap(g.yaw - yaw)))
         return np.where(np.isfinite(d), val, self.unreachable_cost)
 
 

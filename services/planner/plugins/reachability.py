@@ -32,6 +32,28 @@ def in_step_polygon(dx: np.ndarray, dy: np.ndarray, poly: np.ndarray, tolerance:
     return inside
 
 
+class PolygonRaster:
+    """A boolean raster of the polygon grown by ``tolerance``, for constant-time point tests."""
+
+    def __init__(self, poly: np.ndarray, tolerance: float, resolution: float = 0.0025):
+        self.res = resolution
+        lo = poly.min(axis=0) - tolerance - 2 * resolution
+        hi = poly.max(axis=0) + tolerance + 2 * resolution
+        self.origin = lo
+        nx, ny = (np.ceil((hi - lo) / resolution).astype(int) + 1)
+        gx = lo[0] + (np.arange(nx) + 0.5) * resolution
+        gy = lo[1] + (np.arange(ny) + 0.5) * resolution
+        px, py = (a.ravel() for a in np.meshgrid(gx, gy, indexing="ij"))
+        self.grid = in_step_polygon(px, py, poly, tolerance).reshape(nx, ny)
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        i = np.floor((x - self.origin[0]) / self.res).astype(np.int64)
+        j = np.floor((y - self.origin[1]) / self.res).astype(np.int64)
+        nx, ny = self.grid.shape
+        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        return inside & self.grid[np.clip(i, 0, nx - 1), np.clip(j, 0, ny - 1)]
+
+
 class ReachabilityPolygon(ReachabilityPlugin):
     """The original's reachability polygon, plus the yaw range, max step height and roll/pitch limits."""
 
@@ -47,14 +69,16 @@ class ReachabilityPolygon(ReachabilityPlugin):
         self.max_pitch = params.get_float("max_pitch", 0.35)
         bins = params.get_int("collision_check/num_angle_bins", 32)
         self.yaw_tol = 0.51 * 2.0 * np.pi / bins
+        key = (self.poly.tobytes(), self.tolerance)
+        if getattr(self, "_raster_key", None) != key:
+            self._raster_key = key
+            self.raster = PolygonRaster(self.poly, self.tolerance)
 
     def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         ok = ((batch.dyaw >= self.yaw_lo - self.yaw_tol) & (batch.dyaw <= self.yaw_hi + self.yaw_tol)
               & (np.abs(batch.dz) <= self.max_dz)
               & (np.abs(batch.roll) <= self.max_roll) & (np.abs(batch.pitch) <= self.max_pitch))
-        if ok.any():
-            ok[ok] = in_step_polygon(batch.dx[ok], batch.dy[ok], self.poly, self.tolerance)
-        return ok
+        return ok & self.raster.contains(batch.dx, batch.dy)
 
 
 class RotateTranslateRotate(ReachabilityPlugin):

@@ -22,17 +22,22 @@ class ConstStepCost(StepCostEstimatorPlugin):
 
 
 class EuclideanStepCost(StepCostEstimatorPlugin):
-    """Half the swing foot's 3D travel (about the body's travel)."""
+    """Half the swing foot's 3D travel (about the body's travel), plus ``rotation_weight`` per radian the
+    swing foot turns (0 by default, as the original; a small value stops plans from wiggling)."""
 
     lookup_name = "euclidean_step_cost_estimator"
 
     def configure(self, params: ParameterSet) -> None:
         self.weight = float(self.setting(params, "weight", 0.5))
+        self.rotation = float(self.setting(params, "rotation_weight", 0.0))
 
     def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
         b = batch.before
         d = np.sqrt((batch.x - b.x) ** 2 + (batch.y - b.y) ** 2 + (batch.z - b.z) ** 2)
-        return StepCosts(cost=self.weight * d)
+        cost = self.weight * d
+        if self.rotation:
+            cost = cost + self.rotation * np.abs(wrap(batch.yaw - b.yaw))
+        return StepCosts(cost=cost)
 
 
 class GroundContactStepCost(StepCostEstimatorPlugin):

@@ -1,0 +1,468 @@
+"""The Planner facade: loads a plugin set, validates a request, runs ARA* over the footstep lattice, builds the plan.
+
+One expansion = one batch: the state generators propose every swing placement at once, placements come
+from a per-request cache (one TerrainModel call for the new cells), then reachability, collision,
+post-processing, costs and heuristics each run once over the surviving arrays.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from common.config import plugin_set
+from common.errors import ErrorCode
+from common.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.params import ParameterError, ParameterSet
+from common.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
+from services.planner.feet_poses import feet_from_pose, first_moving_foot
+from services.planner.placement import (ContactLimits, PlacementCache, check_start, foot_pose, place_goal,
+                                        to_foot)
+from services.planner.plugin_types import (CollisionCheckPlugin, HeuristicPlugin, OccupancyGrid, PlanningContext,
+                                           PlanningFailure, PostProcessPlugin, ReachabilityPlugin, Robot,
+                                           StateGeneratorPlugin, StepCostEstimatorPlugin, StepPlanMsgPlugin,
+                                           TerrainModelPlugin)
+from services.planner.plugins import register_defaults
+from services.planner.search import ARAStar, SearchLimits
+from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
+
+
+@dataclass
+class PluginSnapshot:
+    """The plugin instances one plan runs with, by type, in set order."""
+
+    generators: list[StateGeneratorPlugin]
+    reachability: list[ReachabilityPlugin]
+    costs: list[StepCostEstimatorPlugin]
+    heuristics: list[HeuristicPlugin]
+    collisions: list[CollisionCheckPlugin]
+    post: list[PostProcessPlugin]
+    msg: StepPlanMsgPlugin | None
+    terrain: TerrainModelPlugin | None
+
+    @classmethod
+    def of(cls, m: PluginManager) -> "PluginSnapshot":
+        return cls(m.get_plugins(StateGeneratorPlugin), m.get_plugins(ReachabilityPlugin),
+                   m.get_plugins(StepCostEstimatorPlugin), m.get_plugins(HeuristicPlugin),
+                   m.get_plugins(CollisionCheckPlugin), m.get_plugins(PostProcessPlugin),
+                   m.get_plugin(StepPlanMsgPlugin), m.get_plugin(TerrainModelPlugin))
+
+    def all(self) -> list[Any]:
+        out = (self.generators + self.reachability + self.collisions + self.post + self.costs + self.heuristics
+               + [p for p in (self.msg, self.terrain) if p is not None])
+        seen, uniq = set(), []
+        for p in out:
+            if id(p) not in seen:
+                seen.add(id(p))
+                uniq.append(p)
+        return uniq
+
+    def missing(self) -> list[str]:
+        need = {"StateGeneratorPlugin": self.generators, "TerrainModelPlugin": self.terrain}
+        return [k for k, v in need.items() if not v]
+
+
+class Timer:
+    """Accumulated seconds per plugin instance name."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def add(self, name: str, dt: float) -> None:
+        self.seconds[name] = self.seconds.get(name, 0.0) + dt
+
+
+class FootstepEnvironment:
+    """The search graph: lattice states, batched expansion, the two-foot goal."""
+
+    def __init__(self, ctx: PlanningContext, plugins: PluginSnapshot, start_stance: FootPose,
+                 start_swing: FootPose, goal_tolerance: tuple[float, float]):
+        self.ctx = ctx
+        self.p = plugins
+        self.lat = ctx.lattice
+        self.size = self.lat.size
+        self.goal_key = self.size
+        self.timer = Timer()
+        self.cache = PlacementCache(ctx, plugins.terrain)
+        self.limits = ContactLimits.from_params(ctx.params)
+        self.max_risk = ctx.params.get_float("search/max_risk", 1.0)
+        self.tol_xy, self.tol_yaw = goal_tolerance
+        ix, iy, ib, _ = self.lat.snap(start_stance.x, start_stance.y, start_stance.yaw)
+        self.start_key = int(self.lat.key(ix, iy, ib, start_stance.leg))
+        self.start_stance = start_stance
+        self.start_swing = start_swing
+        self.successors = 0
+
+    def pose(self, key: int) -> FootPose:
+        """The foot of a state (-1: the start's swing foot before its first step)."""
+        if key == self.start_key:
+            return self.start_stance
+        if key < 0:
+            return self.start_swing
+        leg, x, y, yaw, ck = self.lat.decode(key)
+        v = self.cache.values[ck]
+        return FootPose(leg, x, y, float(v[0]), float(v[1]), float(v[2]), yaw, float(v[3]))
+
+    def poses_xy_yaw(self, keys: np.ndarray) -> np.ndarray:
+        """(K, 3) x, y, yaw of states (for progress displays)."""
+        out = np.zeros((len(keys), 3))
+        for i, k in enumerate(keys.tolist()):
+            f = self.pose(int(k)) if k < self.size else self.ctx.goal_poses[0]
+            out[i] = (f.x, f.y, f.yaw)
+        return out
+
+    def at_goal(self, f: FootPose) -> bool:
+        g = self.ctx.goal_foot(f.leg)
+        return (math.hypot(f.x - g.x, f.y - g.y) <= self.tol_xy
+                and abs(float(wrap(f.yaw - g.yaw))) <= self.tol_yaw)
+
+    def evaluate(self, batch: StepBatch) -> StepBatch:
+        """Reachability, collision, post-processing and costs over a batch; returns the valid candidates."""
+        ctx, clock, t = self.ctx, time.perf_counter, self.timer
+        for group in (self.p.reachability, self.p.collisions):
+            for plug in group:
+                if not len(batch):
+                    return batch
+                t0 = clock()
+                ok = plug.reachable(ctx, batch) if group is self.p.reachability else plug.free(ctx, batch)
+                t.add(plug.name, clock() - t0)
+                if not ok.all():
+                    batch = batch.subset(ok)
+        for plug in self.p.post:
+            if not len(batch):
+                return batch
+            t0 = clock()
+            ok = plug.process_batch(ctx, batch)
+            t.add(plug.name, clock() - t0)
+            if ok is not None and not ok.all():
+                batch = batch.subset(ok)
+        if not len(batch):
+            return batch
+        n = len(batch)
+        cost, cmul, risk, rmul = np.zeros(n), np.ones(n), np.zeros(n), np.ones(n)
+        valid = np.ones(n, bool)
+        for plug in self.p.costs:
+            t0 = clock()
+            sc = plug.estimate(ctx, batch)
+            t.add(plug.name, clock() - t0)
+            cost = cost + sc.cost
+            cmul = cmul * sc.cost_mult
+            risk = risk + sc.risk
+            rmul = rmul * sc.risk_mult
+            valid = valid & sc.valid
+        batch.cost = cost * cmul
+        batch.risk = risk * rmul
+        valid = valid & (batch.risk < self.max_risk) & np.isfinite(batch.cost)
+        return batch if valid.all() else batch.subset(valid)
+
+    def heuristic(self, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        h = np.zeros(len(x))
+        clock = time.perf_counter
+        for plug in self.p.heuristics:
+            t0 = clock()
+            h = h + plug.estimate(self.ctx, leg, x, y, z, yaw)
+            self.timer.add(plug.name, clock() - t0)
+        return h
+
+    def closing_batch(self, stance: FootPose, before: FootPose) -> StepBatch:
+        """The final step: the other foot onto its goal pose, beside the stance foot."""
+        g = self.ctx.goal_foot(other(stance.leg))
+        one = lambda v: np.array([v], float)  # noqa: E731
+        return StepBatch.build(g.leg, stance, before, one(g.x), one(g.y), one(g.yaw), one(g.z), one(g.roll),
+                               one(g.pitch), support=one(g.support), key=np.array([self.goal_key]))
+
+    def candidates(self, stance: FootPose, before: FootPose, leg: int) -> StepBatch:
+        """Every generated placement snapped to the lattice, deduplicated, placed and terrain-checked."""
+        clock = time.perf_counter
+        xs, ys, yaws = [], [], []
+        for gen in self.p.generators:
+            t0 = clock()
+            x, y, yaw = gen.generate(self.ctx, stance, before, leg)
+            self.timer.add(gen.name, clock() - t0)
+            xs.append(x), ys.append(y), yaws.append(yaw)
+        x, y, yaw = (np.concatenate(a) for a in (xs, ys, yaws))
+        ix, iy, ib, inside = self.lat.snap(x, y, yaw)
+        ck = self.lat.cell_key(ix[inside], iy[inside], ib[inside])
+        ck, first = np.unique(ck, return_index=True)
+        ix, iy, ib = ix[inside][first], iy[inside][first], ib[inside][first]
+        self.successors += len(ck)
+        x, y, yaw = self.lat.positions(ix, iy, ib)
+        t0 = clock()
+        pl = self.cache.get(ck, x, y, yaw)
+        self.timer.add(self.p.terrain.name, clock() - t0)
+        ok = self.limits.ok(pl)
+        keys = ck + leg * self.lat.cells_per_leg
+        return StepBatch.build(leg, stance, before, x[ok], y[ok], yaw[ok], pl.z[ok], pl.roll[ok], pl.pitch[ok],
+                               support=pl.support[ok], unknown=pl.unknown[ok], intrusion=pl.intrusion[ok],
+                               key=keys[ok])
+
+    def expand(self, state: int, parent: int, depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if state >= self.size:
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        stance, before = self.pose(state), self.pose(parent)
+        leg = other(stance.leg)
+        batch = self.evaluate(self.candidates(stance, before, leg))
+        h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw)
+        keys, cost = batch.key, batch.cost
+        if self.at_goal(stance):
+            close = self.evaluate(self.closing_batch(stance, before))
+            if len(close):
+                keys = np.concatenate([keys, close.key])
+                cost = np.concatenate([cost, close.cost])
+                h = np.concatenate([h, [0.0]])
+        return keys, cost, h
+
+
+def _occupancy(request: StepPlanRequest, ctx: PlanningContext) -> dict[str, OccupancyGrid]:
+    """Occupancy grids from the request (``data.occupancy_grid[_body]``) or, in 2D mode, from the terrain."""
+    out: dict[str, OccupancyGrid] = {}
+    for key, level in (("occupancy_grid", "foot"), ("occupancy_grid_body", "body")):
+        if key in request.data:
+            out[level] = OccupancyGrid.from_dict(request.data[key])
+    t = ctx.terrain
+    if ctx.mode == "2d" and t is not None:
+        with np.errstate(invalid="ignore"):
+            rel = t.height - ctx.floor_z
+        foot_h = ctx.params.get_float("obstacle_height", 0.05)
+        body_h = ctx.params.get_float("upper_body/min_height", 0.6)
+        out.setdefault("foot", OccupancyGrid(t.resolution, t.origin, np.nan_to_num(rel, nan=0.0) > foot_h))
+        out.setdefault("body", OccupancyGrid(t.resolution, t.origin, np.nan_to_num(rel, nan=0.0) > body_h))
+    return out
+
+
+def _failure(code: ErrorCode, message: str, stats: dict[str, Any] | None = None,
+             plan: StepPlan | None = None) -> StepPlanResult:
+    return StepPlanResult(plan=plan, status=code, message=message, stats=stats or {})
+
+
+class Planner:
+    """Footstep planning with the plugins of the loaded parameter set's plugin set."""
+
+    def __init__(self, db: PluginDatabase | None = None):
+        self.db = register_defaults(db or PluginDatabase())
+        self.manager = PluginManager(self.db)
+        self.params: ParameterSet | None = None
+        self._snapshot: PluginSnapshot | None = None
+        self._plan_lock = threading.Lock()
+
+    def load(self, params: ParameterSet) -> LoadReport:
+        """Activate ``params`` and its plugin set (only changed plugins are re-created); all or nothing."""
+        descs = plugin_set(params.plugin_set, self.db)
+        trial = PluginManager(self.db, self.manager.global_params)
+        trial._plugins, trial._descriptions = dict(self.manager._plugins), dict(self.manager._descriptions)
+        report = trial.load_set(descs, params.plugin_set, params)
+        snap = PluginSnapshot.of(trial)
+        if snap.missing():
+            raise PluginError(f"plugin set {params.plugin_set!r} has no {', '.join(snap.missing())}")
+        for plug in snap.all():
+            try:
+                copy.copy(plug).configure(params)
+            except (ParameterError, PluginError):
+                raise
+            except Exception as e:
+                raise ParameterError(f"parameter set {params.name!r} does not suit plugin {plug.name!r}: {e}") from e
+        self.manager = trial
+        self.params = params
+        self._snapshot = snap
+        return report
+
+    def describe(self) -> list[dict[str, Any]]:
+        """The active plugins (introspection)."""
+        return self.manager.describe()
+
+    def plan(self, request: StepPlanRequest, terrain: Any | None, *, start: Feet | None = None,
+             cancel: threading.Event | None = None, on_progress: Callable[[dict], None] | None = None,
+             on_solution: Callable[[StepPlan, dict], None] | None = None) -> StepPlanResult:
+        """Plan from ``start`` (or the request's start) to the request's goal; never raises for bad input."""
+        params, plugins = self.params, self._snapshot
+        if params is None or plugins is None:
+            return _failure(ErrorCode.INVALID_PARAMETERS, "no parameter set loaded (call load() first)")
+        with self._plan_lock:
+            try:
+                return self._plan(request, terrain, start, cancel, on_progress, on_solution, params, plugins)
+            except PlanningFailure as e:
+                return _failure(e.code, e.message)
+            except (ParameterError, PluginError) as e:
+                return _failure(ErrorCode.INVALID_PARAMETERS, str(e))
+            except ValueError as e:
+                return _failure(ErrorCode.INVALID_PARAMETERS, f"bad request or parameters: {e}")
+
+    def _plan(self, request: StepPlanRequest, terrain: Any, start: Feet | None, cancel: threading.Event | None,
+              on_progress: Callable[[dict], None] | None, on_solution: Callable[[StepPlan, dict], None] | None,
+              params: ParameterSet, plugins: PluginSnapshot) -> StepPlanResult:
+        t_start = time.perf_counter()
+        robot = Robot.from_params(params)
+        start = start if start is not None else request.start
+        if start is None:
+            return _failure(ErrorCode.INVALID_START, "no start feet: the request has none and none were given")
+        if request.mode not in ("3d", "2d"):
+            return _failure(ErrorCode.INVALID_PARAMETERS, f"mode must be '3d' or '2d', got {request.mode!r}")
+        if request.start_foot not in ("auto", "left", "right"):
+            return _failure(ErrorCode.INVALID_PARAMETERS, f"start_foot must be auto, left or right")
+        goal_given_z = isinstance(request.goal, Feet)
+        goal = request.goal if isinstance(request.goal, Feet) else feet_from_pose(request.goal, robot.separation)
+        for what, feet in (("start", start), ("goal", goal)):
+            vals = np.concatenate([feet.left.pose.position, feet.right.pose.position,
+                                   feet.left.pose.orientation, feet.right.pose.orientation])
+            if not np.all(np.isfinite(vals)):
+                code = ErrorCode.INVALID_START if what == "start" else ErrorCode.INVALID_GOAL
+                return _failure(code, f"the {what} feet have non-finite coordinates")
+        mode = request.mode
+        floor_z = 0.5 * (start.left.pose.z + start.right.pose.z)
+        lattice = self._region(params, start, goal, terrain if mode == "3d" else None)
+        if lattice is None:
+            return _failure(ErrorCode.INVALID_GOAL, "the goal lies outside the terrain map")
+        placeholder = tuple(FootPose(i, 0.0, 0.0) for i in (0, 1))
+        ctx = PlanningContext(params=params, robot=robot, mode=mode, terrain=terrain, lattice=lattice, start=start,
+                              goal=goal, goal_poses=placeholder, floor_z=floor_z)
+        ctx.occupancy = _occupancy(request, ctx)
+        for plug in plugins.all():
+            plug.configure(params)
+        limits = ContactLimits.from_params(params)
+        why = check_start(ctx, plugins.terrain, start, limits)
+        if why:
+            return _failure(ErrorCode.INVALID_START, why)
+        goal_feet, why = place_goal(ctx, plugins.terrain, goal, limits, goal_given_z)
+        if why:
+            return _failure(ErrorCode.INVALID_GOAL, why)
+        ctx.goal_poses = (goal_feet[0], goal_feet[1])
+        moving = leg_index(first_moving_foot(start, goal, request.start_foot))
+        stance = foot_pose(start[LEG_NAMES[other(moving)]])
+        swing = foot_pose(start[LEG_NAMES[moving]])
+        tol = request.goal_tolerance or {}
+        bins = lattice.bins
+        tol_xy = max(float(tol.get("xy", params.get_float("goal_tolerance/xy", 0.05))), 0.75 * lattice.cell)
+        tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
+        env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw))
+        t_prep = time.perf_counter()
+        for plug in plugins.all():
+            t0 = time.perf_counter()
+            plug.prepare(ctx)
+            env.timer.add(plug.name, time.perf_counter() - t0)
+        prep_time = time.perf_counter() - t_prep
+        why = self._check_goal_collision(env, goal_feet)
+        if why:
+            return _failure(ErrorCode.INVALID_GOAL, why)
+        max_time = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
+            "search/max_planning_time", 2.0)
+        max_time = max(0.0, max_time - (time.perf_counter() - t_start))
+        limits_s = SearchLimits(max_time=max_time, max_expansions=int(request.max_expansions),
+                                max_depth=int(request.max_steps), first_solution_only=request.first_solution_only,
+                                initial_epsilon=params.get_float("search/initial_epsilon", 8.0),
+                                decrease_epsilon=params.get_float("search/decrease_epsilon", 1.0),
+                                progress_period=1.0 / max(params.get_float("search/feedback_rate", 10.0), 1e-3))
+        solutions: list[StepPlan] = []
+
+        def solution_cb(path: list[int], cost: float, eps: float) -> None:
+            if on_solution is None:
+                return
+            plan = self._build_plan(env, path, request, params, plugins, eps, time.perf_counter() - t_start)
+            on_solution(plan, {"cost": cost, "epsilon": eps, "elapsed": time.perf_counter() - t_start,
+                               "steps": len(plan.steps)})
+            solutions.append(plan)
+
+        search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
+        h0 = float(env.heuristic(stance.leg, np.array([stance.x]), np.array([stance.y]), np.array([stance.z]),
+                                 np.array([stance.yaw]))[0])
+        res = search.run(env.start_key, -1, h0)
+        elapsed = time.perf_counter() - t_start
+        stats = {"expansions": res.expansions, "successors_evaluated": env.successors,
+                 "time_to_first_solution": None if res.time_to_first_solution is None
+                 else res.time_to_first_solution + (t_prep - t_start) + prep_time,
+                 "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
+                 "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
+                 "search_status": res.status, "placements_computed": env.cache.computed,
+                 "plugin_time": dict(env.timer.seconds),
+                 "epsilon_times": [(e, t + (t_prep - t_start) + prep_time) for e, t, _ in res.epsilon_times]}
+        if res.path is None:
+            partial = None
+            if res.best_partial and len(res.best_partial) > 1:
+                partial = self._build_plan(env, res.best_partial, request, params, plugins, float("nan"), elapsed)
+                partial.data["partial"] = True
+            if res.status == "cancelled":
+                return _failure(ErrorCode.CANCELLED, "planning was cancelled before a plan was found", stats, partial)
+            if res.status == "timeout":
+                return _failure(ErrorCode.TIMEOUT, f"no plan found within {max_time:.2f} s "
+                                f"({res.expansions} expansions)", stats, partial)
+            if res.status == "expansions":
+                return _failure(ErrorCode.NO_SOLUTION, f"no plan within the budget of {request.max_expansions} "
+                                "expansions", stats, partial)
+            extra = f" within {request.max_steps} steps" if request.max_steps else ""
+            return _failure(ErrorCode.NO_SOLUTION, f"no sequence of valid steps reaches the goal{extra} "
+                            f"({res.expansions} states expanded)", stats, partial)
+        plan = self._build_plan(env, res.path, request, params, plugins, res.epsilon, elapsed)
+        if res.status == "cancelled":
+            return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",
+                            stats, plan)
+        return StepPlanResult(plan=plan, stats=stats)
+
+    def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
+        """The lattice over start and goal plus a margin (inside the map in 3D)."""
+        margin = params.get_float("search/region_margin", 1.5)
+        xs = [start.left.pose.x, start.right.pose.x, goal.left.pose.x, goal.right.pose.x]
+        ys = [start.left.pose.y, start.right.pose.y, goal.left.pose.y, goal.right.pose.y]
+        x0, x1, y0, y1 = min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
+        if terrain is not None:
+            mx, my = terrain.x_range, terrain.y_range
+            x0, x1, y0, y1 = max(x0, mx[0]), min(x1, mx[1]), max(y0, my[0]), min(y1, my[1])
+            if x1 <= x0 or y1 <= y0:
+                return None
+        return Lattice.covering(params.get_float("collision_check/cell_size", 0.02),
+                                params.get_int("collision_check/num_angle_bins", 32), (x0, x1), (y0, y1))
+
+    def _check_goal_collision(self, env: FootstepEnvironment, goal: list[FootPose]) -> str | None:
+        """Each goal foot, with the other as stance, must pass the collision checks."""
+        for leg in (0, 1):
+            g, s = goal[leg], goal[other(leg)]
+            one = lambda v: np.array([v], float)  # noqa: E731
+            b = StepBatch.build(leg, s, g, one(g.x), one(g.y), one(g.yaw), one(g.z), one(g.roll), one(g.pitch))
+            for plug in env.p.collisions:
+                if not plug.free(env.ctx, b).all():
+                    return f"the {LEG_NAMES[leg]} goal foot collides ({plug.name})"
+        return None
+
+    def _build_plan(self, env: FootstepEnvironment, path: list[int], request: StepPlanRequest,
+                    params: ParameterSet, plugins: PluginSnapshot, eps: float, elapsed: float) -> StepPlan:
+        """Steps along a state path, re-evaluated one by one for their cost, risk and swing data."""
+        poses = [env.start_swing, env.pose(path[0])]
+        for k in path[1:]:
+            poses.append(env.ctx.goal_foot(other(poses[-1].leg)) if k >= env.size else env.pose(k))
+        steps: list[Step] = []
+        befores, stances = [], []
+        for i in range(2, len(poses)):
+            before, stance, after = poses[i - 2], poses[i - 1], poses[i]
+            one = lambda v: np.array([v], float)  # noqa: E731
+            b = StepBatch.build(after.leg, stance, before, one(after.x), one(after.y), one(after.yaw), one(after.z),
+                                one(after.roll), one(after.pitch), support=one(after.support))
+            ev = env.evaluate(b)
+            ok = len(ev) == 1
+            src = ev if ok else b
+            step = Step(index=len(steps), foot=to_foot(after), swing_height=float(src.swing_height[0]) or
+                        env.ctx.robot.swing_height, step_duration=float(src.step_duration[0]) or
+                        env.ctx.robot.step_duration, cost=float(src.cost[0]),
+                        risk=float(np.clip(src.risk[0], 0.0, 1.0)), valid=ok, support=float(after.support))
+            step.data["_before"] = [before.x, before.y, before.z]
+            steps.append(step)
+            befores.append(before)
+            stances.append(stance)
+        plan = StepPlan(id=request.id, start=env.ctx.start.copy(),
+                        goal=Feet(to_foot(env.ctx.goal_poses[0]), to_foot(env.ctx.goal_poses[1])), steps=steps,
+                        cost=float(sum(s.cost for s in steps)), parameter_set=params.name,
+                        parameter_revision=params.revision,
+                        terrain_version=int(getattr(env.ctx.terrain, "version", -1)) if env.ctx.terrain is not None
+                        else -1, final_epsilon=eps, planning_time=elapsed)
+        for plug in plugins.post:
+            plan = plug.process_plan(env.ctx, plan)
+        for s, before, stance in zip(plan.steps, befores, stances):
+            s.data.pop("_before", None)
+            if plugins.msg is not None:
+                plugins.msg.fill_step(env.ctx, s, before, stance)
+        if plugins.msg is not None:
+            plugins.msg.fill_plan(env.ctx, plan)
+        plan.data.setdefault("mode", env.ctx.mode)
+        return plan

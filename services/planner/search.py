@@ -1,0 +1,201 @@
+"""ARA*: anytime repairing A* over dense integer state keys, with budgets, cancel and callbacks.
+
+The environment owns the graph: ``expand(state, parent, depth)`` returns successor keys, edge costs and
+their heuristic values as arrays. Keys index flat arrays (g, parent, h, depth, closed stamp) allocated
+zeroed (lazily paged by the OS), so only touched states cost memory. The search tree is kept between
+epsilon iterations; states improved while closed wait in INCONS, as in Likhachev et al. (2003).
+"""
+from __future__ import annotations
+
+import heapq
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+
+class Environment(Protocol):
+    size: int
+
+    def expand(self, state: int, parent: int, depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Successor keys (int64; ``size`` is the goal), edge costs and successor heuristics."""
+
+
+@dataclass
+class SearchLimits:
+    max_time: float = 2.0
+    max_expansions: int = 0
+    max_depth: int = 0
+    first_solution_only: bool = False
+    initial_epsilon: float = 8.0
+    decrease_epsilon: float = 1.0
+    progress_period: float = 0.1
+
+
+@dataclass
+class SearchResult:
+    path: list[int] | None
+    cost: float
+    epsilon: float
+    status: str
+    expansions: int
+    time_to_first_solution: float | None
+    elapsed: float
+    solutions: int
+    best_partial: list[int] | None = None
+    epsilon_times: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+class ARAStar:
+    """Anytime search from one start key to the environment's goal key."""
+
+    RECENT = 256
+
+    def __init__(self, env: Environment, limits: SearchLimits, cancel: threading.Event | None = None,
+                 on_solution: Callable[[list[int], float, float], None] | None = None,
+                 on_progress: Callable[[dict], None] | None = None,
+                 recent_pose: Callable[[np.ndarray], np.ndarray] | None = None):
+        self.env = env
+        self.limits = limits
+        self.cancel = cancel
+        self.on_solution = on_solution
+        self.on_progress = on_progress
+        self.recent_pose = recent_pose
+        n = env.size + 1
+        self.goal = env.size
+        self.g1 = np.zeros(n, np.float64)
+        self.parent = np.zeros(n, np.int64)
+        self.h = np.zeros(n, np.float64)
+        self.depth = np.zeros(n, np.int32)
+        self.closed = np.zeros(n, np.int32)
+        self.recent = np.zeros(self.RECENT, np.int64)
+        self.n_recent = 0
+        self.expansions = 0
+
+    def g(self, s: int) -> float:
+        v = self.g1[s]
+        return v - 1.0 if v > 0 else float("inf")
+
+    def path_to(self, s: int) -> list[int]:
+        out = [s]
+        while self.parent[s] >= 0 and len(out) <= self.env.size:
+            s = int(self.parent[s])
+            out.append(s)
+        return out[::-1]
+
+    def run(self, start: int, start_parent: int, start_h: float) -> SearchResult:
+        lim = self.limits
+        t0 = time.perf_counter()
+        deadline = t0 + lim.max_time if lim.max_time > 0 else float("inf")
+        eps = max(1.0, lim.initial_epsilon)
+        self.g1[start] = 1.0
+        self.parent[start] = start_parent
+        self.h[start] = start_h
+        heap: list[tuple[float, float, int]] = [(eps * start_h, start_h, start)]
+        incons: set[int] = set()
+        iteration = 1
+        status = "exhausted"
+        first: float | None = None
+        best_path, best_cost, best_eps, solutions = None, float("inf"), float("nan"), 0
+        best_partial, best_partial_h = start, start_h
+        next_progress = t0 + lim.progress_period
+        eps_times: list[tuple[float, float]] = []
+        g1, hh, closed, depth, parent = self.g1, self.h, self.closed, self.depth, self.parent
+        goal = self.goal
+        while True:
+            while heap:
+                g_goal = g1[goal] - 1.0 if g1[goal] > 0 else float("inf")
+                if g_goal <= heap[0][0] + 1e-12:
+                    break
+                key, h_s, s = heapq.heappop(heap)
+                if closed[s] == iteration:
+                    continue
+                gs = g1[s] - 1.0
+                if key > gs + eps * hh[s] + 1e-9:
+                    continue
+                closed[s] = iteration
+                now = time.perf_counter()
+                if now > deadline:
+                    status = "timeout"
+                    heapq.heappush(heap, (key, h_s, s))
+                    closed[s] = 0
+                    break
+                if self.cancel is not None and self.cancel.is_set():
+                    status = "cancelled"
+                    break
+                if lim.max_expansions and self.expansions >= lim.max_expansions:
+                    status = "expansions"
+                    break
+                self.expansions += 1
+                self.recent[self.n_recent % self.RECENT] = s
+                self.n_recent += 1
+                if h_s < best_partial_h and s != goal:
+                    best_partial, best_partial_h = s, h_s
+                d = int(depth[s])
+                succ, cost, hsucc = self.env.expand(s, int(parent[s]), d)
+                if lim.max_depth and d + 1 > lim.max_depth:
+                    succ = succ[:0]
+                if len(succ):
+                    newg = gs + cost
+                    cur = g1[succ]
+                    better = (cur == 0.0) | (newg + 1.0 < cur - 1e-12)
+                    if better.any():
+                        succ, newg, hsucc = succ[better], newg[better], hsucc[better]
+                        g1[succ] = newg + 1.0
+                        parent[succ] = s
+                        hh[succ] = hsucc
+                        depth[succ] = d + 1
+                        was_closed = closed[succ] == iteration
+                        if was_closed.any():
+                            incons.update(succ[was_closed].tolist())
+                            keep = ~was_closed
+                            succ, newg, hsucc = succ[keep], newg[keep], hsucc[keep]
+                        keys = newg + eps * hsucc
+                        for k, hv, sv in zip(keys.tolist(), hsucc.tolist(), succ.tolist()):
+                            heapq.heappush(heap, (k, hv, sv))
+                if self.on_progress is not None and now >= next_progress:
+                    next_progress = now + lim.progress_period
+                    self.on_progress(self._progress(eps, best_cost, now - t0))
+            g_goal = g1[goal] - 1.0 if g1[goal] > 0 else float("inf")
+            completed = status not in ("timeout", "cancelled", "expansions")
+            if np.isfinite(g_goal) and (g_goal < best_cost - 1e-9 or best_path is None):
+                best_path, best_cost = self.path_to(goal), g_goal
+                solutions += 1
+                if first is None:
+                    first = time.perf_counter() - t0
+            if np.isfinite(g_goal) and completed:
+                best_eps = eps
+                if self.on_solution is not None and solutions and (not eps_times or best_cost < eps_times[-1][2]):
+                    self.on_solution(best_path, best_cost, eps)
+            if status in ("timeout", "cancelled", "expansions"):
+                break
+            if not np.isfinite(g_goal):
+                status = "exhausted"
+                break
+            eps_times.append((eps, time.perf_counter() - t0, best_cost))
+            if eps <= 1.0 or lim.first_solution_only:
+                status = "optimal" if eps <= 1.0 else "first_solution"
+                break
+            eps = max(1.0, eps - lim.decrease_epsilon)
+            states = {sv for _, _, sv in heap if closed[sv] != iteration} | incons
+            iteration += 1
+            incons = set()
+            heap = [((g1[sv] - 1.0) + eps * hh[sv], hh[sv], sv) for sv in sorted(states)]
+            heapq.heapify(heap)
+            if time.perf_counter() > deadline:
+                status = "timeout"
+                break
+        return SearchResult(path=best_path, cost=best_cost, epsilon=best_eps, status=status,
+                            expansions=self.expansions, time_to_first_solution=first,
+                            elapsed=time.perf_counter() - t0, solutions=solutions,
+                            best_partial=self.path_to(best_partial) if best_path is None else None,
+                            epsilon_times=eps_times)
+
+    def _progress(self, eps: float, best: float, elapsed: float) -> dict:
+        k = min(self.n_recent, self.RECENT)
+        keys = self.recent[:k] if self.n_recent <= self.RECENT else np.roll(self.recent, -(self.n_recent % self.RECENT))
+        recent = self.recent_pose(keys) if self.recent_pose is not None else np.zeros((0, 3))
+        return {"expansions": self.expansions, "epsilon": eps, "best_cost": best if np.isfinite(best) else None,
+                "elapsed": elapsed, "recent": recent}
