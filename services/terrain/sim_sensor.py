@@ -23,7 +23,9 @@ from common.zenoh_session import add_session_args, open_session, options_from_ar
 
 def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str) -> dict[str, Any]:
     """A terrain_points message."""
-    return {"points": np.ascontiguousarray(points, np.float32), "origin": [float(v) for v in origin],
+    pts = np.ascontiguousarray(points, np.float32)
+    packed = pts if pts.size else {"dtype": "float32", "shape": [0, 3], "data": b""}
+    return {"points": packed, "origin": [float(v) for v in origin],
             "stamp": time.time(), "frame": "world", "sensor": sensor, "seq": int(seq)}
 
 

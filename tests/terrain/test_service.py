@@ -1,0 +1,231 @@
+"""The terrain service over real Zenoh, in separate processes: scans in, a replica elsewhere follows, restarts heal."""
+import queue
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from common import codec
+from common.errors import ServiceError
+from common.service import request_once
+from common.terrain_replica import TerrainReplica
+from services.terrain.service import DEFAULT_CONFIG, load_map
+from services.terrain.sim_sensor import SimSensor
+from tests.procs import spawn, stop
+
+pytestmark = pytest.mark.timeout(120)
+
+
+class Lines:
+    """Stdout lines of a subprocess, read on a thread."""
+
+    def __init__(self, proc):
+        self.q = queue.Queue()
+        threading.Thread(target=self._read, args=(proc,), daemon=True).start()
+
+    def _read(self, proc):
+        for line in proc.stdout:
+            self.q.put(line.strip())
+
+    def wait(self, pred, timeout=15.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.q.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            if pred(line.split()):
+                return line.split()
+        raise TimeoutError("no matching line")
+
+
+def start_terrain(router, ns, *extra):
+    proc = spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", ns, *extra],
+                 stdout=subprocess.DEVNULL)
+    return proc
+
+
+def status(session, ns):
+    return request_once(session, f"{ns}/terrain/status", timeout=5.0)
+
+
+def wait_status(session, ns, pred=lambda s: True, timeout=20.0):
+    """The service's status once `pred` holds (retrying while the service is still starting)."""
+    deadline = time.monotonic() + timeout
+    st = None
+    while time.monotonic() < deadline:
+        try:
+            st = status(session, ns)
+        except ServiceError:
+            st = None
+        if st is not None and pred(st):
+            return st
+        time.sleep(0.1)
+    raise TimeoutError(f"status never matched: {st}")
+
+
+def publish_scans(session, ns, n, scenario="mixed", feet=(0.0, 0.0, 0.0)):
+    sensor = SimSensor(scenario)
+    sensor.set_feet(feet)
+    pub = session.declare_publisher(f"{ns}/terrain/points")
+    for _ in range(n):
+        pub.put(codec.encode(sensor.step()))
+        time.sleep(0.05)
+    pub.undeclare()
+
+
+def test_replica_in_another_process_follows_and_survives_a_killed_service(router, tmp_path):
+    ns = "tr1"
+    map_file = tmp_path / "terrain_map.npz"
+    session = router.session()
+    svc = start_terrain(router, ns, "--map-file", str(map_file))
+    rep = spawn(["-m", "tests.terrain.replica_proc", router.endpoint, ns], stdout=subprocess.PIPE, text=True)
+    lines = Lines(rep)
+    try:
+        wait_status(session, ns)
+        publish_scans(session, ns, 3)
+        st = wait_status(session, ns, lambda s: s["scans_fused"] == 3)
+        assert st["known_cells"] > 20_000 and st["rejected_scans"] == 0
+        v1, id1 = st["version"], st["map_id"]
+        got = lines.wait(lambda w: w[1] == id1 and int(w[0]) == v1)
+        assert int(got[2]) == st["known_cells"]  # the replica holds the same map
+
+        q = request_once(session, f"{ns}/terrain/query",
+                         {"positions": [[1.9, 0.0], [1.1, 0.0]], "yaw": 0.0, "fields": ["height", "support"],
+                          "format": "list"})
+        rise = np.tan(np.deg2rad(15))
+        assert q["height"] == pytest.approx([rise, rise / 2], abs=0.01)
+        assert q["support"]["support"][1] > 0.85 and q["support"]["pitch"][1] == pytest.approx(-0.2618, abs=0.05)
+
+        saved = request_once(session, f"{ns}/terrain/save", {})
+        assert saved["version"] == v1 and load_map(map_file).version == v1
+
+        svc.send_signal(signal.SIGKILL)
+        svc.wait(5)
+        svc = start_terrain(router, ns, "--map-file", str(map_file))
+        st2 = wait_status(session, ns, lambda s: s["map_id"] != id1)
+        assert st2["map_id"] != id1 and st2["version"] == v1 and st2["known_cells"] == st["known_cells"]
+        lines.wait(lambda w: w[1] == st2["map_id"])  # resynced to the restarted service's map
+
+        publish_scans(session, ns, 1, feet=(2.0, 0.0, 0.0))
+        st3 = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
+        assert st3["version"] == v1 + 1
+        lines.wait(lambda w: w[1] == st2["map_id"] and int(w[0]) == v1 + 1)
+    finally:
+        stop(rep)
+        assert stop(svc) == 0
+        session.close()
+    assert load_map(map_file).version == v1 + 1  # saved atomically on shutdown
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
+    ns = "tr2"
+    cfg = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    cfg["parameter_set"]["terrain"]["max_points"] = 200_000
+    cfg["parameter_set"]["terrain"]["queue_size"] = 2
+    cfg_path = tmp_path / "terrain.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    session = router.session()
+    svc = start_terrain(router, ns, "--config", str(cfg_path))
+    try:
+        wait_status(session, ns)
+        key = f"{ns}/terrain/points"
+        origin = [0.0, 0.0, 1.6]
+        bad = [
+            codec.encode({"points": np.zeros((10, 3), np.int32), "origin": origin}),
+            codec.encode({"points": np.zeros((10, 2), np.float32), "origin": origin}),
+            codec.encode({"points": np.zeros((250_000, 3), np.float32), "origin": origin}),
+            codec.encode({"points": {"dtype": "float32", "shape": [5, 3], "data": b"\x00" * 7}, "origin": origin}),
+            codec.encode({"points": np.zeros((10, 3), np.float32)}),
+            b"\xc1garbage",
+        ]
+        for payload in bad:
+            session.put(key, payload)
+            time.sleep(0.05)
+        empty = {"dtype": "float32", "shape": [0, 3], "data": b""}
+        harmless = [empty, np.full((50, 3), np.nan, np.float32), np.full((50, 3), 1e4, np.float32)]
+        for pts in harmless:
+            session.put(key, codec.encode({"points": pts, "origin": origin}))
+            time.sleep(0.05)
+        st = wait_status(session, ns, lambda s: s["rejected_scans"] + s["scans_fused"] == 9)
+        assert st["rejected_scans"] == 6 and st["version"] == 0 and st["known_cells"] == 0
+        assert st["nonfinite_points"] == 50 and st["empty_scans"] >= 2 and st["last_error"]
+        q = request_once(session, f"{ns}/terrain/query", {"positions": [[1.0, 0.0]]})
+        assert np.isnan(codec.unpack_array(q["height"]))[0]
+        with pytest.raises(ServiceError) as e:
+            request_once(session, f"{ns}/terrain/query", {"positions": [[1.0, 0.0, 2.0, 3.0]]})
+        assert e.value.code.value == "INVALID_REQUEST"
+
+        # overload: a burst of scans into a queue of 2 drops the oldest and says so
+        sensor = SimSensor("flat")
+        msgs = [codec.encode(sensor.step()) for _ in range(12)]
+        for payload in msgs:
+            session.put(key, payload)
+        st = wait_status(session, ns, lambda s: s["scans_received"] == 21 and s["queued_scans"] == 0
+                         and s["scans_fused"] + s["dropped_scans"] + s["rejected_scans"] == 21)
+        assert st["dropped_scans"] > 0 and st["version"] > 0
+    finally:
+        assert stop(svc) == 0
+        session.close()
+
+
+def test_param_set_swaps_resolution_and_plugins_without_restart(router):
+    ns = "tr3"
+    session = router.session()
+    svc = start_terrain(router, ns)
+    replica = TerrainReplica(session, ns)
+    try:
+        wait_status(session, ns)
+        publish_scans(session, ns, 1, scenario="flat")
+        st = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
+        assert st["resolution"] == 0.02 and "outlier_filter" in st["plugins"]
+        assert replica.wait_for_version(st["version"], 10, map_id=st["map_id"])
+        msg = {"role": "terrain", "parameter_set": {"name": "coarse", "revision": 3, "params": {
+            "plugin_set": "terrain_no_outlier", "terrain": {"resolution": 0.05, "roi": {"radius": 2.5}}}}}
+        session.put(f"{ns}/params/active/terrain", codec.encode(msg))
+        st2 = wait_status(session, ns, lambda s: s["resolution"] == 0.05)
+        assert st2["parameter_set"] == "coarse" and st2["revision"] == 3 and "outlier_filter" not in st2["plugins"]
+        publish_scans(session, ns, 1, scenario="flat")
+        st3 = wait_status(session, ns, lambda s: s["scans_fused"] == 2)
+        assert replica.wait_for_version(st3["version"], 10, map_id=st3["map_id"])
+        m = replica.snapshot()
+        assert m.resolution == 0.05 and np.isnan(m.heights_at([[3.0, 0.0]])[0])  # the new 2.5 m ROI
+        assert m.heights_at([[1.5, 0.0]])[0] == pytest.approx(0.0, abs=0.01)
+    finally:
+        replica.close()
+        stop(svc)
+        session.close()
+
+
+def test_sim_sensor_follows_the_robot_feet(router):
+    ns = "tr4"
+    session = router.session()
+    got = queue.Queue()
+    sub = session.declare_subscriber(f"{ns}/terrain/points", lambda s: got.put(s.payload.to_bytes()))
+    proc = spawn(["-m", "services.terrain.sim_sensor", "--connect", router.endpoint, "--namespace", ns,
+                  "--scenario", "flat", "--rate", "10", "--sensors", "depth"], stdout=subprocess.DEVNULL)
+    try:
+        msg, _ = codec.decode(got.get(timeout=20))
+        from common.schemas import validate
+        validate("terrain_points", msg)
+        assert msg["origin"] == pytest.approx([0.0, 0.0, 1.6])
+        pts = codec.unpack_array(msg["points"], dtype="float32", ndim=2)
+        assert pts.shape[0] > 10_000
+        feet = {"left": {"leg": "left", "pose": {"position": [1.5, 0.11, 0.0], "orientation": [0, 0, 0, 1]}},
+                "right": {"leg": "right", "pose": {"position": [1.5, -0.11, 0.0], "orientation": [0, 0, 0, 1]}}}
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            session.put(f"{ns}/robot/feet", codec.encode(feet))
+            msg, _ = codec.decode(got.get(timeout=5))
+            if msg["origin"][0] == pytest.approx(1.5):
+                break
+        assert msg["origin"] == pytest.approx([1.5, 0.0, 1.6])
+    finally:
+        stop(proc)
+        sub.undeclare()
+        session.close()
