@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import uuid
@@ -24,7 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default="", help="parameter set to plan with (default: the active one)")
     p.add_argument("--time", type=float, default=2.0, help="planning time budget in s (default: %(default)s)")
     p.add_argument("--first", action="store_true", help="stop at the first solution")
-    p.add_argument("--mode", dest="plan_mode", choices=("3d", "2d"), default="3d")
+    p.add_argument("--plan-mode", dest="plan_mode", choices=("3d", "2d"), default="3d",
+                   help="3d: full terrain; 2d: flat floor plus occupancy (default: 3d)")
     p.add_argument("--separation", type=float, default=0.22, help="foot separation for --start/--goal poses")
     p.add_argument("--json", action="store_true", help="print the result as JSON instead of a table")
     return p

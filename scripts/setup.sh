@@ -32,5 +32,11 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q -e ".[dev]"
   touch "$stamp"
 fi
+if ! command -v ip >/dev/null 2>&1 && [ -x /usr/bin/apt-get ]; then
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  echo "setup: installing iproute2 (the separate-hosts test uses network namespaces)"
+  $SUDO apt-get install -y -q --no-install-recommends iproute2 >/dev/null 2>&1 || true
+fi
 .venv/bin/python -c "import open3d, zenoh, rerun" >/dev/null
 echo "setup: ready (.venv/bin/footstep)"
