@@ -46,6 +46,7 @@ class State(str, Enum):
 
 
 WALKING = (State.ACTIVE, State.PAUSED)
+MAX_STEP_STATUS = 64
 
 
 @dataclass
@@ -101,6 +102,7 @@ class Feedback:
     message: str
     controller: str
     stamp: float
+    steps: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -125,7 +127,6 @@ class StepExecutor:
         self._cv = threading.Condition(threading.RLock())
         self._queue = StepQueue(self.params.max_queue)
         self._plugin: StepControllerPlugin | None = None
-        self._plugin_ctx: tuple[Any, str] = (None, "footstep")
         self._state = State.NOT_READY
         self._feet = feet or standing_feet()
         self._walk_id = 0
@@ -155,7 +156,6 @@ class StepExecutor:
                 raise ServiceError(ErrorCode.BUSY, f"cannot swap the controller while {self._state.value}")
             plugin.attach(self._on_report, session, ns)
             old, self._plugin = self._plugin, plugin
-            self._plugin_ctx = (session, ns)
             if self._state == State.NOT_READY and self._recovered:
                 self._set_state(State.PAUSED, self._message)
             elif self._state == State.NOT_READY:
@@ -217,10 +217,11 @@ class StepExecutor:
     def _start(self, plan: StepPlan) -> dict[str, Any]:
         feet = self._plugin.feet() or self._feet
         self._check_start(plan, feet)
-        StepQueue(self.params.max_queue).load(plan.steps)
+        queue = StepQueue(self.params.max_queue)
+        indices = queue.load(plan.steps)
         if self.journal is not None:
             self.journal.start_walk(self._walk_id + 1, plan.to_dict(), feet.to_dict())
-        indices = self._queue.load(plan.steps)
+        self._queue = queue
         first = indices[0]
         self._walk_id += 1
         self._plan_id = plan.id
@@ -321,7 +322,14 @@ class StepExecutor:
                         pause_requested=self._hold == "pause", stop_requested=self._hold == "stop",
                         stopped=self._stopped, recovered=self._recovered, error_code=self._error_code,
                         message=self._message, controller=self._plugin.name if self._plugin else "",
-                        stamp=time.time())
+                        stamp=time.time(), steps=self._step_status())
+
+    def _step_status(self) -> list[dict[str, Any]]:
+        out = []
+        for i in self._queue.indices()[:MAX_STEP_STATUS]:
+            status = ("executing" if i == self._last_performed + 1 else "sent") if i <= self._last_sent else "queued"
+            out.append({"index": i, "status": status})
+        return out
 
     def feet(self) -> Feet:
         """The robot's current feet (from the controller when it knows them)."""

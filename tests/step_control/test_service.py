@@ -54,6 +54,9 @@ def test_update_halfway_walks_on_to_the_new_goal(step_control, tmp_path):
     first_end = next(i for i, s in enumerate(states) if s != "ACTIVE" and i > states.index("ACTIVE"))
     assert set(states[states.index("ACTIVE"):first_end]) == {"ACTIVE"} and states[first_end] == "FINISHED"
     _monotonic(sc.feedback)
+    from common.schemas import validate
+    for fb in sc.feedback:
+        validate("step_control_feedback", fb)
     sc.stop()
     from rerun.chunk import RrdReader
 

@@ -284,3 +284,13 @@ def test_a_controller_that_raises_fails_the_walk_not_the_executor(run):
     assert fb.last_performed == 1 and "motor driver offline" in fb.message and fb.error_code == "INTERNAL"
     ex.execute(straight_plan(1, x0=0.0, start=ex.feet()))
     assert ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5).state == "FINISHED"
+
+
+def test_feedback_matches_its_schema_and_lists_step_status(run):
+    from common.schemas import validate
+
+    ex, _, _ = run(speed=0.2)
+    ex.execute(straight_plan(5))
+    fb = ex.wait_for(lambda f: f.currently_executing == 1 and f.last_performed == 0, 5)
+    validate("step_control_feedback", fb.to_dict())
+    assert fb.steps[:2] == [{"index": 1, "status": "executing"}, {"index": 2, "status": "queued"}]
