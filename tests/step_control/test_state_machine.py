@@ -114,8 +114,7 @@ def test_soft_stop_finishes_current_step(run):
     ex, sim, _ = run(speed=0.1)
     ex.execute(straight_plan(10))
     ex.wait_for(lambda f: f.currently_executing >= 2 and f.last_performed < f.currently_executing, 5)
-    executing = ex.feedback().currently_executing
-    ex.stop()
+    executing = ex.stop()["feedback"]["currently_executing"]
     fb = ex.wait_for(lambda f: f.state == "FINISHED", 5)
     assert fb.stopped and fb.last_performed == executing and sim.executed[-1] == executing
 
