@@ -160,12 +160,13 @@ class FootstepEnvironment:
         valid = valid & (batch.risk < self.max_risk) & np.isfinite(batch.cost)
         return batch if valid.all() else batch.subset(valid)
 
-    def heuristic(self, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    def heuristic(self, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
+                  stance: FootPose | None) -> np.ndarray:
         h = np.zeros(len(x))
         clock = time.perf_counter
         for plug in self.p.heuristics:
             t0 = clock()
-            h = h + plug.estimate(self.ctx, leg, x, y, z, yaw)
+            h = h + plug.estimate(self.ctx, leg, x, y, z, yaw, stance)
             self.timer.add(plug.name, clock() - t0)
         return h
 
@@ -207,7 +208,7 @@ class FootstepEnvironment:
         stance, before = self.pose(state), self.pose(parent)
         leg = other(stance.leg)
         batch = self.evaluate(self.candidates(stance, before, leg))
-        h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw)
+        h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw, stance)
         keys, cost = batch.key, batch.cost
         if self.at_goal(stance):
             close = self.evaluate(self.closing_batch(stance, before))
@@ -368,7 +369,7 @@ class Planner:
 
         search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
         h0 = float(env.heuristic(stance.leg, np.array([stance.x]), np.array([stance.y]), np.array([stance.z]),
-                                 np.array([stance.yaw]))[0])
+                                 np.array([stance.yaw]), swing)[0])
         res = search.run(env.start_key, -1, h0)
         elapsed = time.perf_counter() - t_start
         stats = {"expansions": res.expansions, "successors_evaluated": env.successors,
@@ -400,6 +401,25 @@ class Planner:
             return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",
                             stats, plan)
         return StepPlanResult(plan=plan, stats=stats)
+
+    def environment(self, start: Feet, goal: Feet, terrain: Any | None, mode: str = "3d",
+                    occupancy: dict[str, OccupancyGrid] | None = None) -> FootstepEnvironment:
+        """A configured expansion environment without a search (for checking and editing plans)."""
+        params, plugins = self.params, self._snapshot
+        if params is None or plugins is None:
+            raise PluginError("no parameter set loaded (call load() first)")
+        lattice = self._region(params, start, goal, None)
+        gp = tuple(foot_pose(f) for f in (goal.left, goal.right))
+        ctx = PlanningContext(params=params, robot=Robot.from_params(params), mode=mode, terrain=terrain,
+                              lattice=lattice, start=start, goal=goal, goal_poses=gp,
+                              floor_z=0.5 * (start.left.pose.z + start.right.pose.z))
+        ctx.occupancy = dict(occupancy or {}) or _occupancy(StepPlanRequest(goal=goal), ctx)
+        for plug in plugins.all():
+            plug.configure(params)
+        for plug in plugins.all():
+            if not isinstance(plug, HeuristicPlugin):
+                plug.prepare(ctx)
+        return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left), (0.05, 0.1))
 
     def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
         """The lattice over start and goal plus a margin (inside the map in 3D)."""

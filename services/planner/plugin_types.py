@@ -143,10 +143,14 @@ class StepCostEstimatorPlugin(PlannerPlugin):
 
 
 class HeuristicPlugin(PlannerPlugin):
-    """Estimated cost from candidate feet to the goal foot of the same leg (the planner sums heuristics)."""
+    """Estimated cost-to-go of candidate feet of ``leg`` (the planner sums heuristics).
+
+    ``stance`` is the other foot, standing while the candidates are placed (it still has to reach its own
+    goal foot); heuristics may ignore it, as the original's did.
+    """
 
     def estimate(self, ctx: PlanningContext, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray,
-                 yaw: np.ndarray) -> np.ndarray:
+                 yaw: np.ndarray, stance: FootPose | None = None) -> np.ndarray:
         raise NotImplementedError
 
 

@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import dijkstra
 from common.errors import ErrorCode
 from common.params import ParameterSet
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
-from services.planner.state import wrap
+from services.planner.state import other, wrap
 
 
 class EuclideanHeuristic(HeuristicPlugin):
@@ -22,7 +22,7 @@ class EuclideanHeuristic(HeuristicPlugin):
     def configure(self, params: ParameterSet) -> None:
         self.weight = float(self.setting(params, "weight", 1.0))
 
-    def estimate(self, ctx, leg, x, y, z, yaw):
+    def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         g = ctx.goal_foot(leg)
         return self.weight * np.sqrt((x - g.x) ** 2 + (y - g.y) ** 2 + (z - g.z) ** 2)
 
@@ -41,7 +41,7 @@ class StepCostHeuristic(HeuristicPlugin):
         self.max_x = float(self.setting(params, "max_step_dist/x", max(abs(min(xs)), abs(max(xs)))))
         self.max_y = float(self.setting(params, "max_step_dist/y", max(0.5 * (max(ys) - sep), 1e-3)))
 
-    def estimate(self, ctx, leg, x, y, z, yaw):
+    def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         g = ctx.goal_foot(leg)
         c, s = np.cos(yaw), np.sin(yaw)
         ox, oy = g.x - x, g.y - y
@@ -69,8 +69,9 @@ class InformedHeuristic(HeuristicPlugin):
 
     A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
     when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
-    Dijkstra from each goal foot gives path lengths D; h = scale * (D * (distance_cost + step_cost / max_step)
-    + step_cost * steps that remain at least) + diff_angle_cost * |dyaw|. A start that is not connected to the goal fails fast with NO_SOLUTION.
+    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet, each
+    step moves one foot at most 2 * max_step, so h = scale * ((D(foot) + D(stance)) * (distance_cost / 2 +
+    step_cost / (2 max_step)) + step_cost * steps that remain at least) + diff_angle_cost * |dyaw|. A start that is not connected to the goal fails fast with NO_SOLUTION.
     """
 
     lookup_name = "informed_heuristic"
@@ -82,8 +83,8 @@ class InformedHeuristic(HeuristicPlugin):
         xs = params.get_floats("step_range/x")
         self.step_cost = float(self.setting(params, "step_cost",
                                             params.get_float("const_step_cost_estimator/step_cost", 0.1)))
-        self.per_m = float(self.setting(params, "distance_cost", 1.0)) + self.step_cost / float(
-            self.setting(params, "max_step", max(xs)))
+        self.per_m = 0.5 * float(self.setting(params, "distance_cost", 1.0)) + self.step_cost / (2.0 * float(
+            self.setting(params, "max_step", max(xs))))
         self.angle_cost = float(self.setting(params, "diff_angle_cost",
                                              params.get_float("euclidean_step_cost_estimator/rotation_weight", 0.0)))
         self.scale = float(self.setting(params, "scale", 1.0))
@@ -118,6 +119,7 @@ class InformedHeuristic(HeuristicPlugin):
         dist = dijkstra(graph, directed=False, indices=sources)
         self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
         self.shape = (h, w)
+        self.goal_feet = ctx.goal_poses
         for leg in (0, 1):
             f = ctx.start[("left", "right")[leg]].pose
             if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
@@ -158,13 +160,24 @@ class InformedHeuristic(HeuristicPlugin):
         win = self.dist[leg][max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
         return float(win.min()) if win.size else float("inf")
 
-    def estimate(self, ctx, leg, x, y, z, yaw):
+    def _distance(self, leg: int, x: float, y: float) -> float:
+        h, w = self.shape
+        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
+        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+        g = self.goal_feet[leg]
+        return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
+
+    def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         h, w = self.shape
         c = np.clip(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
         r = np.clip(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
         g = ctx.goal_foot(leg)
         e = np.hypot(x - g.x, y - g.y)
         d = np.maximum(self.dist[leg][r, c], e)
+        if stance is not None:
+            d = d + self._distance(other(leg), stance.x, stance.y)
+        else:
+            d = 2.0 * d
         steps_left = np.where(e > self.tol_xy, 2.0, 1.0)
         val = (self.scale * (self.per_m * d + self.step_cost * steps_left)
                + self.angle_cost * np.abs(wrap(g.yaw - yaw)))

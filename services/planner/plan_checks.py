@@ -1,0 +1,169 @@
+"""Operator interaction on finished plans: re-align, re-validate and re-cost a plan; move one step.
+
+Both functions take a plan as the operator sees it and return a new plan plus a verdict per step; they
+never raise for an invalid plan (that is the answer), only for a parameter set that does not load.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+import numpy as np
+
+from common import geometry as geo
+from common.messages import Feet, Foot, Pose, StepPlan
+from common.params import ParameterSet
+from services.planner.placement import ContactLimits, foot_pose, to_foot
+from services.planner.planner import FootstepEnvironment, Planner
+from services.planner.state import FootPose, StepBatch
+
+MODES = ("3d", "validity", "collision", "cost", "swing")
+
+
+def _planner(params: ParameterSet, planner: Planner | None) -> Planner:
+    if planner is not None and planner.params is not None and planner.params.name == params.name \
+            and planner.params.revision == params.revision:
+        return planner
+    p = Planner()
+    p.load(params)
+    return p
+
+
+def _sequence(plan: StepPlan) -> list[FootPose]:
+    """Swing-before and stance feet in front of the steps: [start mover, start stander, step 0, step 1, ...]."""
+    first = plan.steps[0].foot.leg if plan.steps else "left"
+    start = plan.start
+    stand = "right" if first == "left" else "left"
+    return [foot_pose(start[first]), foot_pose(start[stand])] + [foot_pose(s.foot, s.support) for s in plan.steps]
+
+
+def _realign(env: FootstepEnvironment, fp: FootPose) -> tuple[FootPose, dict[str, float]]:
+    pl = env.p.terrain.place(env.ctx, np.array([fp.x]), np.array([fp.y]), np.array([fp.yaw]))
+    info = {"support": float(pl.support[0]), "unknown": float(pl.unknown[0]), "intrusion": float(pl.intrusion[0]),
+            "known": bool(pl.valid[0])}
+    if not pl.valid[0]:
+        return fp, info
+    return FootPose(fp.leg, fp.x, fp.y, float(pl.z[0]), float(pl.roll[0]), float(pl.pitch[0]), fp.yaw,
+                    float(pl.support[0])), info
+
+
+def _check(env: FootstepEnvironment, before: FootPose, stance: FootPose, after: FootPose,
+           info: dict[str, float] | None, modes: set[str]) -> tuple[bool, bool, str, StepBatch]:
+    """(valid, colliding, why, evaluated batch) of one step."""
+    one = lambda v: np.array([v], float)  # noqa: E731
+    b = StepBatch.build(after.leg, stance, before, one(after.x), one(after.y), one(after.yaw), one(after.z),
+                        one(after.roll), one(after.pitch), support=one(after.support),
+                        unknown=one(info["unknown"]) if info else None,
+                        intrusion=one(info["intrusion"]) if info else None)
+    if after.leg == stance.leg:
+        return False, False, "moves the same leg as the step before", b
+    if info is not None and env.ctx.mode == "3d" and env.ctx.terrain is not None:
+        limits = ContactLimits.from_params(env.ctx.params)
+        if not info["known"]:
+            return False, False, "the foot is over unknown terrain", b
+        if info["support"] < limits.min_support:
+            return False, False, f"ground contact {info['support']:.2f} below {limits.min_support:.2f}", b
+        if info["intrusion"] > limits.max_intrusion:
+            return False, True, f"terrain cuts {info['intrusion']:.3f} m into the sole", b
+        if info["unknown"] > limits.max_unknown:
+            return False, False, f"{info['unknown']:.0%} of the sole is over unknown terrain", b
+    ctx = env.ctx
+    if "validity" in modes:
+        for plug in env.p.reachability:
+            if not plug.reachable(ctx, b).all():
+                return False, False, f"not reachable from the step before ({plug.name})", b
+    if "validity" in modes or "collision" in modes:
+        for plug in env.p.collisions:
+            if not plug.free(ctx, b).all():
+                return False, True, f"collides ({plug.name})", b
+    ev = env.evaluate(b)
+    if not len(ev):
+        return False, False, "rejected by a post-process or cost estimator (too risky or too high a swing)", b
+    return True, False, "", ev
+
+
+def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes: Iterable[str] = ("3d", "validity", "cost"),
+                planner: Planner | None = None) -> dict[str, Any]:
+    """Re-align the steps to the terrain ('3d'), recheck reachability and collision ('validity'), recompute
+    cost and risk ('cost') and swing heights ('swing'); returns {plan, valid, invalid_steps, messages, cost}."""
+    modes = set(modes)
+    unknown = modes - set(MODES)
+    if unknown:
+        raise ValueError(f"unknown update modes {sorted(unknown)} (known: {', '.join(MODES)})")
+    out = StepPlan.from_dict(plan.to_dict())
+    if out.start is None:
+        raise ValueError("the plan has no start feet")
+    mode = str(out.data.get("mode", "3d"))
+    pl = _planner(params, planner)
+    goal = out.goal or out.start
+    env = pl.environment(out.start, goal, terrain, mode)
+    seq = _sequence(out)
+    messages: dict[int, str] = {}
+    ok, why = out.is_consistent()
+    if not ok:
+        messages[-1] = why
+    for i, step in enumerate(out.steps):
+        after = seq[i + 2]
+        info = None
+        if "3d" in modes or "validity" in modes:
+            realigned, info = _realign(env, after)
+            if "3d" in modes and mode == "3d" and terrain is not None:
+                after = realigned
+                seq[i + 2] = after
+                step.foot = to_foot(after)
+                step.support = info["support"]
+        valid, colliding, reason, ev = _check(env, seq[i], seq[i + 1], after, info, modes)
+        step.valid, step.colliding = valid, colliding
+        if "cost" in modes and valid:
+            step.cost, step.risk = float(ev.cost[0]), float(np.clip(ev.risk[0], 0.0, 1.0))
+        if "swing" in modes and valid:
+            step.swing_height = max(step.swing_height, float(ev.swing_height[0]))
+        if not valid:
+            messages[step.index] = reason
+    if "cost" in modes:
+        out.cost = float(sum(s.cost for s in out.steps))
+    return {"plan": out, "valid": not messages, "invalid_steps": sorted(k for k in messages if k >= 0),
+            "messages": {str(k): v for k, v in messages.items()}, "cost": out.cost}
+
+
+def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, params: ParameterSet,
+              planner: Planner | None = None, realign: bool = True) -> dict[str, Any]:
+    """Move step ``index`` to ``new_pose`` (x, y, yaw; z/roll/pitch re-aligned to the terrain in 3D) and report
+    whether it and its neighbours are still valid: {plan, step, valid, neighbours: {index: valid}, messages}."""
+    out = StepPlan.from_dict(plan.to_dict())
+    pos = [i for i, s in enumerate(out.steps) if s.index == index]
+    if not pos:
+        raise ValueError(f"the plan has no step {index}")
+    k = pos[0]
+    step = out.steps[k]
+    r, p, y = new_pose.rpy
+    step.foot = Foot(step.foot.leg, Pose(new_pose.position.copy(), geo.quat_from_rpy(r, p, y)))
+    step.modified = True
+    mode = str(out.data.get("mode", "3d"))
+    pl = _planner(params, planner)
+    env = pl.environment(out.start, out.goal or out.start, terrain, mode)
+    seq = _sequence(out)
+    messages: dict[int, str] = {}
+    verdict: dict[int, bool] = {}
+    for j in (k, k + 1, k + 2):
+        if j >= len(out.steps):
+            continue
+        after = seq[j + 2]
+        realigned, info = _realign(env, after)
+        if j == k and realign and mode == "3d" and terrain is not None:
+            after = realigned
+            seq[j + 2] = after
+            out.steps[j].foot = to_foot(after)
+            out.steps[j].support = info["support"]
+        valid, colliding, reason, ev = _check(env, seq[j], seq[j + 1], after, info, {"validity", "cost"})
+        s = out.steps[j]
+        s.valid, s.colliding = valid, colliding
+        if valid:
+            s.cost, s.risk = float(ev.cost[0]), float(np.clip(ev.risk[0], 0.0, 1.0))
+            s.swing_height = float(ev.swing_height[0]) or s.swing_height
+        else:
+            messages[s.index] = reason
+        verdict[s.index] = valid
+    out.cost = float(sum(s.cost for s in out.steps))
+    return {"plan": out, "step": out.steps[k], "valid": verdict.get(index, False),
+            "neighbours": {str(i): v for i, v in verdict.items() if i != index},
+            "messages": {str(i): m for i, m in messages.items()}}
