@@ -23,9 +23,10 @@ class PointCloudError(ValueError):
 
 @dataclass
 class PointBatch:
-    """Points on their way through the pipeline, with the weight (raw point count) each one stands for."""
+    """Points on their way through the pipeline (column-major (3, N): x, y, z rows, which keeps selections and
+    gathers contiguous), with the weight (raw point count) each one stands for."""
 
-    points: np.ndarray
+    xyz: np.ndarray
     origin: np.ndarray
     stamp: float
     weights: np.ndarray | None = None
@@ -33,16 +34,21 @@ class PointBatch:
     stats: dict[str, int] = field(default_factory=dict)
 
     def __len__(self) -> int:
-        return len(self.points)
+        return self.xyz.shape[1]
+
+    @property
+    def points(self) -> np.ndarray:
+        """(N, 3) view of the points."""
+        return self.xyz.T
 
     def select(self, mask: np.ndarray) -> "PointBatch":
         """The batch restricted to a boolean mask (keeps order)."""
-        return PointBatch(self.points[mask], self.origin, self.stamp,
+        return PointBatch(self.xyz[:, mask], self.origin, self.stamp,
                           None if self.weights is None else self.weights[mask],
                           None if self.cells is None else self.cells[mask], self.stats)
 
     def weight_array(self) -> np.ndarray:
-        return np.ones(len(self.points)) if self.weights is None else self.weights
+        return np.ones(len(self)) if self.weights is None else self.weights
 
 
 @dataclass
@@ -60,7 +66,7 @@ class FusionResult:
 
 
 def validate_points(points: Any, max_points: int = MAX_POINTS_DEFAULT) -> tuple[np.ndarray, int]:
-    """(finite points as float64 (N, 3), number of non-finite rows dropped); PointCloudError on unusable input."""
+    """(finite points as float64 (3, N), number of non-finite rows dropped); PointCloudError on unusable input."""
     a = np.asarray(points)
     if a.dtype.kind != "f":
         raise PointCloudError(f"points must be float32 or float64, got {a.dtype.name}")
@@ -68,11 +74,11 @@ def validate_points(points: Any, max_points: int = MAX_POINTS_DEFAULT) -> tuple[
         raise PointCloudError(f"points must have shape (N, 3), got {list(a.shape)}")
     if a.shape[0] > max_points:
         raise PointCloudError(f"{a.shape[0]} points exceed the limit of {max_points} per scan")
-    a = a.astype(np.float64, copy=False)
+    xyz = np.array(a.T, dtype=np.float64, order="C")
     with np.errstate(invalid="ignore", over="ignore"):
-        finite = np.isfinite(a @ np.ones(3))  # NaN and inf propagate through the row sum
-    bad = int(len(a) - np.count_nonzero(finite))
-    return (a[finite] if bad else a), bad
+        finite = np.isfinite(xyz[0] + xyz[1] + xyz[2])  # NaN and inf propagate through the sum
+    bad = int(len(finite) - np.count_nonzero(finite))
+    return (xyz[:, finite] if bad else xyz), bad
 
 
 def make_batch(points: Any, origin: Any, stamp: float | None = None,
@@ -83,24 +89,25 @@ def make_batch(points: Any, origin: Any, stamp: float | None = None,
     if o.shape != (3,) or not np.isfinite(o).all():
         raise PointCloudError("origin must be 3 finite numbers")
     return PointBatch(pts, o, time.time() if stamp is None else float(stamp),
-                      stats={"points_in": len(pts) + bad, "nonfinite": bad})
+                      stats={"points_in": pts.shape[1] + bad, "nonfinite": bad})
 
 
 def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: float,
              z_min: float, z_max: float, max_range: float | None = None) -> PointBatch:
     """Keep points within `radius` (xy) of the centre and z in origin_z + [z_min, z_max] (and within range)."""
-    d = batch.points - batch.origin
-    d2 = d * d
-    if center_xy is None:
-        keep = d2 @ np.array([1.0, 1.0, 0.0]) <= radius * radius
-    else:
-        ex = batch.points[:, 0] - center_xy[0]
-        ey = batch.points[:, 1] - center_xy[1]
-        keep = ex * ex + ey * ey <= radius * radius
-    dz = d[:, 2]
+    x, y, z = batch.xyz
+    ox, oy, oz = batch.origin
+    cx, cy = (ox, oy) if center_xy is None else center_xy
+    ex, ey = x - cx, y - cy
+    rxy = ex * ex + ey * ey
+    keep = rxy <= radius * radius
+    dz = z - oz
     keep &= (dz >= z_min) & (dz <= z_max)
     if max_range is not None:
-        keep &= d2 @ np.ones(3) <= max_range * max_range
+        if center_xy is not None:
+            ex, ey = x - ox, y - oy
+            rxy = ex * ex + ey * ey
+        keep &= rxy + dz * dz <= max_range * max_range
     out = batch.select(keep)
     out.stats["roi_kept"] = len(out)
     return out
@@ -108,17 +115,19 @@ def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: f
 
 def crop_to_map(batch: PointBatch, m: ElevationMap) -> PointBatch:
     """Drop points outside the map's extent (counted in stats['outside_map'])."""
-    p = batch.points
+    x, y = batch.xyz[0], batch.xyz[1]
     x0, x1 = m.x_range
     y0, y1 = m.y_range
-    keep = (p[:, 0] >= x0) & (p[:, 0] < x1) & (p[:, 1] >= y0) & (p[:, 1] < y1)
+    keep = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+    if keep.all():
+        return batch
     out = batch.select(keep)
     out.stats["outside_map"] = out.stats.get("outside_map", 0) + int(len(batch) - len(out))
     return out
 
 
-def _cells_of(m: ElevationMap, p: np.ndarray) -> np.ndarray:
-    r, c, _ = m.cell_index(p[:, 0], p[:, 1])
+def _cells_of(m: ElevationMap, xyz: np.ndarray) -> np.ndarray:
+    r, c, _ = m.cell_index(xyz[0], xyz[1])
     np.clip(r, 0, m.shape[0] - 1, out=r)
     np.clip(c, 0, m.shape[1] - 1, out=c)
     return r * m.shape[1] + c
@@ -128,27 +137,27 @@ def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> Po
     """Average points per (map cell x leaf_z) voxel; the result is sorted by (cell, z) and weighted by count."""
     if len(batch) == 0:
         return batch
-    p = batch.points
+    p = batch.xyz
     cells = _cells_of(m, p)
-    z0 = p[:, 2].min()
-    iz = ((p[:, 2] - z0) * (1.0 / leaf_z)).astype(np.int64)
+    z0 = p[2].min()
+    iz = ((p[2] - z0) * (1.0 / leaf_z)).astype(np.int64)
     nz = int(iz.max()) + 1
     key = cells.astype(np.int64) * nz + iz
     order = np.argsort(key)
     ks = key[order]
     starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    cent = np.empty((len(starts), 3))
+    cent = np.empty((3, len(starts)))
     if batch.weights is None:
         sw = np.diff(np.r_[starts, len(ks)]).astype(np.float64)
-        cols = p[order].T
+        inv = 1.0 / sw
         for j in range(3):
-            cent[:, j] = np.add.reduceat(cols[j], starts) / sw
+            cent[j] = np.add.reduceat(p[j][order], starts) * inv
     else:
         w = batch.weights[order]
         sw = np.add.reduceat(w, starts)
-        cols = p[order].T
+        inv = 1.0 / sw
         for j in range(3):
-            cent[:, j] = np.add.reduceat(cols[j] * w, starts) / sw
+            cent[j] = np.add.reduceat(p[j][order] * w, starts) * inv
     out = PointBatch(cent, batch.origin, batch.stamp, sw, (ks[starts] // nz), batch.stats)
     out.stats["voxels"] = len(out)
     return out
@@ -160,16 +169,16 @@ def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: f
     n = len(batch)
     if n == 0:
         return batch
-    p = batch.points
-    lo = p.min(axis=0)
+    p = batch.xyz
+    lo = p.min(axis=1, keepdims=True)
     idx = ((p - lo) * (1.0 / cell_size)).astype(np.int64)
-    dims = idx.max(axis=0) + 3
+    dims = idx.max(axis=1) + 3
     if int(np.prod(dims)) > max_cells:
         cell_size *= float(np.cbrt(np.prod(dims) / max_cells)) * 1.05
         idx = ((p - lo) * (1.0 / cell_size)).astype(np.int64)
-        dims = idx.max(axis=0) + 3
+        dims = idx.max(axis=1) + 3
     idx += 1
-    lin = (idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0]
+    lin = (idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]
     w = batch.weight_array()
     occ = np.bincount(lin, weights=w, minlength=int(np.prod(dims))).astype(np.float32)
     occ = occ.reshape(dims[2], dims[1], dims[0])
@@ -207,15 +216,15 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
     batch = crop_to_map(batch, m)
     if len(batch) == 0:
         return FusionResult(version=m.version)
-    p = batch.points
+    p = batch.xyz
     w = batch.weight_array()
     if batch.cells is not None:
         cells = batch.cells
-        z = p[:, 2]
+        z = p[2]
     else:
         cells = _cells_of(m, p)
-        order = np.lexsort((p[:, 2], cells))
-        cells, z, w = cells[order], p[order, 2], w[order]
+        order = np.lexsort((p[2], cells))
+        cells, z, w = cells[order], p[2][order], w[order]
     starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
     ends = np.r_[starts[1:], len(cells)] - 1
     top = z[ends]
@@ -263,6 +272,25 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
                         version)
 
 
+def _sum_rows(a: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted sum over rows i-k..i+k (zero outside) by shifted adds of whole rows: fast on C-ordered arrays."""
+    k = len(weights) // 2
+    out = a * weights[k] if weights[k] != 0 else np.zeros_like(a)
+    n = a.shape[0]
+    tmp = np.empty_like(a)
+    for j in range(1, min(k, n - 1) + 1):
+        for w, dst, src in ((weights[k + j], out[:-j], a[j:]), (weights[k - j], out[j:], a[:-j])):
+            if w == 1:
+                dst += src
+            elif w == -1:
+                dst -= src
+            elif w != 0:
+                t = tmp[:n - j]
+                np.multiply(src, w, out=t)
+                dst += t
+    return out
+
+
 def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, int], radius: float = 0.07,
                      min_cells: int = 6) -> None:
     """Plane-fit normals (least squares over the known cells within a (2k+1)^2 window, k = radius / cell)
@@ -280,48 +308,37 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
     if not known.any():
         return
     kn = known.astype(np.float32)
-    z = np.where(known, zr - np.float32(np.nanmean(zr)), np.float32(0.0))
+    ref = zr.flat[int(np.argmax(known))]  # any known height: centring keeps float32 sums precise
+    z = np.where(known, zr - ref, np.float32(0.0))
     d = (np.arange(-k, k + 1) * m.resolution).astype(np.float32)
     one = np.ones(2 * k + 1, np.float32)
     d2 = d * d
-    corr = ndimage.correlate1d
-    k1, kd, kdd = (corr(kn, v, axis=1, mode="constant") for v in (one, d, d2))
-    z1, zd = (corr(z, v, axis=1, mode="constant") for v in (one, d))
+    knt, zt = np.ascontiguousarray(kn.T), np.ascontiguousarray(z.T)
+    k1, kd, kdd = (np.ascontiguousarray(_sum_rows(knt, v).T) for v in (one, d, d2))
+    z1, zd = (np.ascontiguousarray(_sum_rows(zt, v).T) for v in (one, d))
     sl = (slice(r0 - e0, r1 - e0), slice(c0 - f0, c1 - f0))
 
     def ysum(a: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return corr(a, v, axis=0, mode="constant")[sl]
+        return _sum_rows(a, v)[sl]
 
     n = ysum(k1, one)
-    sxz = ysum(zd, one)
-    syz = ysum(z1, d)
+    sx, sy = ysum(kd, one), ysum(k1, d)
+    sxx, syy, sxy = ysum(kdd, one), ysum(k1, d2), ysum(kd, d)
+    sz, sxz, syz = ysum(z1, one), ysum(zd, one), ysum(z1, d)
     here = np.isfinite(m.height[r0:r1, c0:c1])
-    n_full = float((2 * k + 1) ** 2)
-    var_full = float(d2.sum()) * (2 * k + 1)  # sum of x^2 over a full window
-    a = sxz * np.float32(1.0 / var_full)
-    b = syz * np.float32(1.0 / var_full)
-    part = np.flatnonzero((here & (n < n_full - 0.5)).ravel())
-    if part.size:
-        take = (lambda arr: arr.ravel()[part].astype(np.float64))
-        pn = take(n)
-        sx, sy = take(ysum(kd, one)), take(ysum(k1, d))
-        sxx, syy, sxy = take(ysum(kdd, one)), take(ysum(k1, d2)), take(ysum(kd, d))
-        sz = take(ysum(z1, one))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            inv = 1.0 / pn
-            mx, my, mz = sx * inv, sy * inv, sz * inv
-            cxx = sxx * inv - mx * mx
-            cxy = sxy * inv - mx * my
-            cyy = syy * inv - my * my
-            cxz = take(sxz) * inv - mx * mz
-            cyz = take(syz) * inv - my * mz
-            det = cxx * cyy - cxy * cxy
-            pa = (cyy * cxz - cxy * cyz) / det
-            pb = (cxx * cyz - cxy * cxz) / det
-        res2 = m.resolution * m.resolution
-        good = (pn >= min_cells) & (det > (0.25 * res2) ** 2) & np.isfinite(pa) & np.isfinite(pb)
-        a.ravel()[part] = np.where(good, pa, 0.0)
-        b.ravel()[part] = np.where(good, pb, 0.0)
+    inv = np.float32(1.0) / np.maximum(n, np.float32(1.0))
+    mx, my, mz = sx * inv, sy * inv, sz * inv
+    cxx = sxx * inv - mx * mx
+    cxy = sxy * inv - mx * my
+    cyy = syy * inv - my * my
+    cxz = sxz * inv - mx * mz
+    cyz = syz * inv - my * mz
+    det = cxx * cyy - cxy * cxy
+    res2 = m.resolution * m.resolution
+    ok = (n >= min_cells) & (det > np.float32((0.25 * res2) ** 2))
+    inv_det = np.where(ok, np.float32(1.0) / np.maximum(det, np.float32(1e-30)), np.float32(0.0))
+    a = (cyy * cxz - cxy * cyz) * inv_det
+    b = (cxx * cyz - cxy * cxz) * inv_det
     inv_norm = 1.0 / np.sqrt(a * a + b * b + 1.0)
     out = m.normal[r0:r1, c0:c1]
     nan = np.float32(np.nan)
