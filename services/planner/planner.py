@@ -97,6 +97,9 @@ class FootstepEnvironment:
         self.start_stance = start_stance
         self.start_swing = start_swing
         self.successors = 0
+        self.max_steps = 0
+        poly_r = np.hypot(ctx.params.get_floats("step_range/x"), ctx.params.get_floats("step_range/y")).max()
+        self.reach = 2.0 * float(poly_r) + ctx.lattice.cell
 
     def pose(self, key: int) -> FootPose:
         """The foot of a state (-1: the start's swing foot before its first step)."""
@@ -160,6 +163,16 @@ class FootstepEnvironment:
         valid = valid & (batch.risk < self.max_risk) & np.isfinite(batch.cost)
         return batch if valid.all() else batch.subset(valid)
 
+    def min_steps_left(self, batch: StepBatch, stance: FootPose) -> np.ndarray:
+        """A lower bound on the steps still needed after each candidate (each step moves a foot <= ``reach``)."""
+        g = self.ctx.goal_foot(batch.leg)
+        gs = self.ctx.goal_foot(stance.leg)
+        e = np.maximum(np.hypot(batch.x - g.x, batch.y - g.y) - self.tol_xy, 0.0)
+        es = max(math.hypot(stance.x - gs.x, stance.y - gs.y), 0.0)
+        own = 2 * np.ceil(e / self.reach)
+        other_foot = max(2 * math.ceil(es / self.reach) - 1, 1)
+        return np.maximum(own, other_foot)
+
     def heuristic(self, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
                   stance: FootPose | None) -> np.ndarray:
         h = np.zeros(len(x))
@@ -208,6 +221,8 @@ class FootstepEnvironment:
         stance, before = self.pose(state), self.pose(parent)
         leg = other(stance.leg)
         batch = self.evaluate(self.candidates(stance, before, leg))
+        if self.max_steps and len(batch):
+            batch = batch.subset(depth + 1 + self.min_steps_left(batch, stance) <= self.max_steps)
         h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw, stance)
         keys, cost = batch.key, batch.cost
         if self.at_goal(stance):
@@ -340,6 +355,7 @@ class Planner:
         tol_xy = max(float(tol.get("xy", params.get_float("goal_tolerance/xy", 0.05))), 0.75 * lattice.cell)
         tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
         env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw))
+        env.max_steps = max(0, int(request.max_steps))
         t_prep = time.perf_counter()
         for plug in plugins.all():
             t0 = time.perf_counter()
