@@ -67,8 +67,7 @@ class ReachabilityPolygon(ReachabilityPlugin):
         self.max_dz = params.get_float("max_step_height", 0.20)
         self.max_roll = params.get_float("max_roll", 0.35)
         self.max_pitch = params.get_float("max_pitch", 0.35)
-        bins = params.get_int("collision_check/num_angle_bins", 32)
-        self.yaw_tol = 0.51 * 2.0 * np.pi / bins
+        self.yaw_tol = 1e-6
         key = (self.poly.tobytes(), self.tolerance)
         if getattr(self, "_raster_key", None) != key:
             self._raster_key = key
