@@ -265,6 +265,7 @@ def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tm
     flat = rasterize(World([ground()]), 0.02, (-1.0, 4.0), (-1.5, 1.5))
     res = p.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.0, 0.0, 0.0), start=start), flat)
     assert res.ok
-    xs = [start.left.pose.x] + [s.foot.pose.x for s in res.plan.steps]
-    assert all(b >= a - 1e-9 for a, b in zip(xs, xs[1:])) or True
+    from tests.planner.validity import feet_sequence
+    seq = feet_sequence(res.plan)[1:]
+    assert all(b.pose.relative_to(a.pose).x >= -1e-9 for a, b in zip(seq, seq[1:]))
     assert "forward_only" in res.stats["plugin_time"]
