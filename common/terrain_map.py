@@ -37,13 +37,17 @@ def _new_map_id() -> str:
     return uuid.uuid4().hex[:16]
 
 
-def _as_xy(xy: Any) -> tuple[np.ndarray, np.ndarray]:
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _as_xy2(xy: Any) -> np.ndarray:
+    """(2, N) float64 x and y rows of positions given as (N, 2) or (N, 3)."""
     a = np.asarray(xy, dtype=np.float64)
     if a.ndim == 1:
         a = a.reshape(1, -1)
     if a.ndim != 2 or a.shape[1] < 2:
         raise ValueError(f"positions must have shape (N, 2) or (N, 3), got {a.shape}")
-    return a[:, 0], a[:, 1]
+    return a[:, :2].T
 
 
 @dataclass
@@ -69,6 +73,7 @@ class ElevationMap:
             raise ValueError("layer shapes do not match the height grid")
         if self.tile_versions is None:
             self.tile_versions = np.zeros(self.tile_grid_shape, dtype=np.int64)
+        self._attach_padding()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -128,134 +133,122 @@ class ElevationMap:
         return r, c, inside
 
     # ------------------------------------------------------------------ batch lookups
-    def _flat_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Flat cell index of each point, -1 outside the map."""
-        r, c, inside = self.cell_index(x, y)
-        return np.where(inside, r * self.shape[1] + c, -1)
+    def _padded(self) -> tuple[np.ndarray, np.ndarray]:
+        """Flat views of the NaN-bordered height and normal buffers (re-attached if a layer was reassigned)."""
+        if self.height.base is not self._hpad or self.normal.base is not self._npad:
+            self._attach_padding()
+        return self._hflat, self._nflat
+
+    def _attach_padding(self) -> None:
+        """Keep height/normal as views into buffers with a one-cell NaN border, so lookups never bounds-check."""
+        h, w = self.height.shape
+        hp = np.full((h + 2, w + 2), np.nan, np.float32)
+        hp[1:-1, 1:-1] = self.height
+        npad = np.full((h + 2, w + 2, 3), np.nan, np.float32)
+        npad[1:-1, 1:-1] = self.normal
+        self._hpad, self._npad = hp, npad
+        self._hflat, self._nflat = hp.reshape(-1), npad.reshape(-1, 3)
+        self.height, self.normal = hp[1:-1, 1:-1], npad[1:-1, 1:-1]
+        inv = 1.0 / self.resolution
+        self._inv = inv
+        self._off = np.array([[-self.origin[0] * inv], [-self.origin[1] * inv]])
+        self._qmax = np.array([[w], [h]], np.uintp)
+        self._off3, self._qmax3 = self._off[:, :, None], self._qmax[:, :, None]
+        self._stride = w + 2
+        self._corner_steps = np.array([[0], [1], [w + 2], [w + 3]], np.intp)
+
+    def _grid(self, xy: np.ndarray) -> np.ndarray:
+        """(2, ...) continuous cell coordinates (column, row) of world xy given as (2, ...)."""
+        return xy * self._inv + (self._off if xy.ndim == 2 else self._off3)
+
+    def _padded_index(self, f: np.ndarray) -> np.ndarray:
+        """Padded flat index of integer-valued cell coordinates f (2, ...); anything outside lands on the border."""
+        q = f.astype(np.intp).view(np.uintp)  # negatives wrap to huge values, so one minimum clips both sides
+        np.minimum(q, self._qmax if f.ndim == 2 else self._qmax3, out=q)
+        return (q[1] * self._stride + q[0]).view(np.intp)
+
+    def _cells(self, g: np.ndarray) -> np.ndarray:
+        """Padded flat index of the cell containing each grid coordinate (the NaN border outside the map)."""
+        return self._padded_index(np.floor(g)) + (self._stride + 1)
 
     def _nearest_heights(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        idx = self._flat_index(x, y)
-        h = np.take(self.height.reshape(-1), np.maximum(idx, 0)).astype(np.float64)
-        h[idx < 0] = np.nan
-        return h
+        hf, _ = self._padded()
+        idx = self._cells(self._grid(np.array([np.asarray(x, np.float64), np.asarray(y, np.float64)])))
+        return np.take(hf, idx).astype(np.float64)
 
-    def _bilinear(self, x: np.ndarray, y: np.ndarray):
-        """Corner flat indices, weights and the containing cell's flat index (-1 outside) for bilinear lookups."""
-        h, w = self.shape
-        inv = 1.0 / self.resolution
-        fx = (x - self.origin[0]) * inv
-        fy = (y - self.origin[1]) * inv
-        cx = np.floor(fx).astype(np.intp)
-        cy = np.floor(fy).astype(np.intp)
-        inside = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
-        cell = np.where(inside, cy * w + cx, -1)
-        gx = fx - 0.5
-        gy = fy - 0.5
-        x0 = np.floor(gx).astype(np.intp)
-        y0 = np.floor(gy).astype(np.intp)
-        tx = gx - x0
-        ty = gy - y0
-        full = (x0 >= 0) & (x0 < w - 1) & (y0 >= 0) & (y0 < h - 1)
-        x0 = np.clip(x0, 0, max(w - 2, 0))
-        y0 = np.clip(y0, 0, max(h - 2, 0))
-        i00 = y0 * w + x0
-        x1 = min(1, w - 1)
-        y1 = w if h > 1 else 0
-        corners = (i00, i00 + x1, i00 + y1, i00 + y1 + x1)
-        weights = ((1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty)
-        return corners, weights, full, cell
-
-    def heights_at(self, xy: Any) -> np.ndarray:
-        """(N,) heights: bilinear where all 4 neighbouring cells are known, else the containing cell, else NaN."""
-        x, y = _as_xy(xy)
-        return self._heights(x, y)[0]
-
-    def _heights(self, x: np.ndarray, y: np.ndarray):
-        hf = self.height.reshape(-1)
-        corners, weights, full, cell = self._bilinear(x, y)
-        bil = (np.take(hf, corners[0]) * weights[0] + np.take(hf, corners[1]) * weights[1]
-               + np.take(hf, corners[2]) * weights[2] + np.take(hf, corners[3]) * weights[3])
-        near = np.take(hf, np.maximum(cell, 0)).astype(np.float64)
-        near[cell < 0] = np.nan
-        use_bil = full & np.isfinite(bil)
-        return np.where(use_bil, bil, near), (corners, weights, use_bil, cell)
+    def _lookup(self, xy2: np.ndarray):
+        """Heights at (2, N) points and what normals need: bilinear if all four cells are known, else the cell."""
+        hf, _ = self._padded()
+        g = self._grid(xy2)
+        cell = self._cells(g)
+        gb = g + 0.5
+        fb = np.floor(gb)
+        t = gb - fb
+        corners = self._padded_index(fb) + self._corner_steps  # corner (0, 0) is at padded (row - 1 + 1, col - 1 + 1)
+        tx, ty = t[0], t[1]
+        ux, uy = 1.0 - tx, 1.0 - ty
+        weights = np.array([ux * uy, tx * uy, ux * ty, tx * ty])
+        bil = (np.take(hf, corners) * weights).sum(axis=0)
+        use_bil = np.isfinite(bil)
+        return np.where(use_bil, bil, np.take(hf, cell)), (corners, weights, use_bil, cell)
 
     def _normals(self, lookup) -> np.ndarray:
         corners, weights, use_bil, cell = lookup
-        nf = self.normal.reshape(-1, 3)
-        bil = (np.take(nf, corners[0], axis=0) * weights[0][:, None]
-               + np.take(nf, corners[1], axis=0) * weights[1][:, None]
-               + np.take(nf, corners[2], axis=0) * weights[2][:, None]
-               + np.take(nf, corners[3], axis=0) * weights[3][:, None])
-        near = np.take(nf, np.maximum(cell, 0), axis=0).astype(np.float64)
-        near[cell < 0] = np.nan
-        ok = use_bil & np.isfinite(bil[:, 2])
-        n = np.where(ok[:, None], bil, near)
-        norm = np.sqrt(np.einsum("ij,ij->i", n, n))
+        _, nf = self._padded()
+        bil = (np.take(nf, corners, axis=0) * weights[:, :, None]).sum(axis=0)
+        n = np.where((use_bil & np.isfinite(bil[:, 2]))[:, None], bil, np.take(nf, cell, axis=0))
+        nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
         with np.errstate(invalid="ignore", divide="ignore"):
-            return n / norm[:, None]
+            return n * (1.0 / np.sqrt(nx * nx + ny * ny + nz * nz))[:, None]
+
+    def heights_at(self, xy: Any) -> np.ndarray:
+        """(N,) heights: bilinear where all 4 neighbouring cells are known, else the containing cell, else NaN."""
+        return self._lookup(_as_xy2(xy))[0]
 
     def normals_at(self, xy: Any) -> np.ndarray:
         """(N, 3) unit normals (interpolated like heights_at, re-normalised), NaN where unknown."""
-        x, y = _as_xy(xy)
-        return self._normals(self._heights(x, y)[1])
+        return self._normals(self._lookup(_as_xy2(xy))[1])
 
     def known_at(self, xy: Any) -> np.ndarray:
         """(N,) True where the cell containing the point has a height."""
-        x, y = _as_xy(xy)
-        return np.isfinite(self._nearest_heights(x, y))
+        hf, _ = self._padded()
+        return np.isfinite(np.take(hf, self._cells(self._grid(_as_xy2(xy)))))
 
     # ------------------------------------------------------------------ foot placement
     def align_feet(self, x: Any, y: Any, yaw: Any, foot_size: tuple[float, float] = (0.26, 0.14),
                    clearance: float = 0.02, max_intrusion: float = 0.01,
                    samples: tuple[int, int] = (6, 4)) -> FootPlacement:
-        """Place N soles on the terrain: z and roll/pitch at the centre, then sample the tilted sole for contact."""
-        x = np.atleast_1d(np.asarray(x, np.float64))
-        y = np.atleast_1d(np.asarray(y, np.float64))
-        yaw = np.broadcast_to(np.asarray(yaw, np.float64), x.shape)
-        z, lookup = self._heights(x, y)
-        n = self._normals(lookup)
-        valid = np.isfinite(z) & np.isfinite(n[:, 2])
+        """Place N soles on the terrain: z (bilinear) and roll/pitch from the centre cell's normal at the given yaw,
+        then sample the tilted sole on a grid: terrain more than max_intrusion above a sample is an intrusion,
+        within clearance below it a contact; unknown cells count as unsupported and are reported separately."""
+        xy = np.array([x, y], np.float64).reshape(2, -1)
+        yaw = np.asarray(yaw, np.float64)
+        z, (_, _, _, cell) = self._lookup(xy)
+        hf, nf = self._padded()
+        n = np.take(nf, cell, axis=0).astype(np.float64)
+        nn = np.where(np.isfinite(n[:, 2:3]), n, _UP)
+        nx, ny, nz = nn[:, 0], nn[:, 1], nn[:, 2]
         cy, sy = np.cos(yaw), np.sin(yaw)
-        nx = np.where(valid, n[:, 0], 0.0)
-        ny = np.where(valid, n[:, 1], 0.0)
-        nz = np.where(valid, n[:, 2], 1.0)
-        # normal expressed in the yawed frame
-        lx = cy * nx + sy * ny
-        ly = -sy * nx + cy * ny
+        lx = cy * nx + sy * ny  # the normal in the yawed frame
+        ly = cy * ny - sy * nx
+        cr = np.sqrt(lx * lx + nz * nz)  # cos(roll)
         pitch = np.arctan2(lx, nz)
-        roll = np.arctan2(-ly, np.sqrt(lx * lx + nz * nz))
-        u, v = _sole_offsets(float(foot_size[0]), float(foot_size[1]), int(samples[0]), int(samples[1]))
-        cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-        # R = Rz(yaw) Ry(pitch) Rx(roll) applied to (u, v, 0)
-        r00 = cy * cp
-        r01 = cy * sp * sr - sy * cr
-        r10 = sy * cp
-        r11 = sy * sp * sr + cy * cr
-        r20 = -sp
-        r21 = cp * sr
-        zc = np.where(valid, z, 0.0)
-        px = x[:, None] + r00[:, None] * u + r01[:, None] * v
-        py = y[:, None] + r10[:, None] * u + r11[:, None] * v
-        pz = zc[:, None] + r20[:, None] * u + r21[:, None] * v
-        terrain = self._nearest_heights(px.reshape(-1), py.reshape(-1)).reshape(px.shape)
-        diff = terrain - pz
-        unknown = np.isnan(diff)
-        with np.errstate(invalid="ignore"):
-            contact = (diff >= -clearance) & (diff <= max_intrusion)
-        count = u.size
-        support = contact.sum(axis=1) / count
-        unknown_fraction = unknown.sum(axis=1) / count
-        worst = np.where(unknown, -np.inf, diff).max(axis=1)
-        worst = np.where(np.isfinite(worst), worst, np.nan)
-        support = np.where(valid, support, 0.0)
-        unknown_fraction = np.where(valid, unknown_fraction, 1.0)
-        worst = np.where(valid, worst, np.nan)
-        zero = np.zeros_like(x)
-        return FootPlacement(z=np.where(valid, z, np.nan), roll=np.where(valid, roll, zero),
-                             pitch=np.where(valid, pitch, zero), normal=np.where(valid[:, None], n, np.nan),
-                             support=support, max_intrusion=worst, unknown_fraction=unknown_fraction,
-                             valid_center=valid)
+        roll = np.arctan2(-ly, cr)
+        icr = 1.0 / cr
+        # sole axes in the world, R e_x and R e_y with R = Rz(yaw) Ry(pitch) Rx(roll), written with the normal
+        a = nz * icr
+        q = lx * ly * icr
+        axes = np.array([[cy * a, sy * a, -lx * icr], [-cy * q - sy * cr, -sy * q + cy * cr, -nz * ly * icr]])
+        uv = _sole_offsets(float(foot_size[0]), float(foot_size[1]), int(samples[0]), int(samples[1]))
+        count = uv.shape[0]
+        pts = (uv @ axes.reshape(2, -1)).reshape(count, 3, -1) + np.array([xy[0], xy[1], z])  # (S, 3, N)
+        terrain = np.take(hf, self._cells(self._grid(pts[:, :2].transpose(1, 0, 2))))
+        diff = terrain - pts[:, 2]  # NaN where the sample or the centre is unknown
+        contact = (diff >= -clearance) & (diff <= max_intrusion)
+        inv_count = 1.0 / count
+        return FootPlacement(z=z, roll=roll, pitch=pitch, normal=n, support=contact.sum(axis=0) * inv_count,
+                             max_intrusion=np.fmax.reduce(diff, axis=0),
+                             unknown_fraction=np.isnan(diff).sum(axis=0) * inv_count, valid_center=np.isfinite(z))
 
     # ------------------------------------------------------------------ region queries
     def max_height_along_segment(self, p0: Any, p1: Any, width: float) -> np.ndarray:
@@ -414,18 +407,18 @@ class ElevationMap:
         return m
 
 
-_OFFSET_CACHE: dict[tuple[float, float, int, int], tuple[np.ndarray, np.ndarray]] = {}
+_OFFSET_CACHE: dict[tuple[float, float, int, int], np.ndarray] = {}
 
 
-def _sole_offsets(length: float, width: float, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sole-frame (u, v) sample offsets at the centres of an nx x ny grid over the sole, cached."""
+def _sole_offsets(length: float, width: float, nx: int, ny: int) -> np.ndarray:
+    """(nx*ny, 2) sole-frame (u, v) sample offsets at the centres of an nx x ny grid over the sole, cached."""
     key = (length, width, nx, ny)
     hit = _OFFSET_CACHE.get(key)
     if hit is None:
         us = (np.arange(nx) + 0.5) / nx * length - 0.5 * length
         vs = (np.arange(ny) + 0.5) / ny * width - 0.5 * width
         uu, vv = np.meshgrid(us, vs, indexing="ij")
-        hit = (uu.reshape(1, -1), vv.reshape(1, -1))
+        hit = np.column_stack([uu.ravel(), vv.ravel()])
         if len(_OFFSET_CACHE) > 64:
             _OFFSET_CACHE.clear()
         _OFFSET_CACHE[key] = hit

@@ -239,11 +239,10 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
     zm = swz / sw
     spread = np.maximum(swzz / sw - zm * zm, 0.0)
     vm = (sensor_sigma ** 2 + spread) / sw + min_variance
-    hf = m.height.reshape(-1)
+    rows, cols = np.divmod(ids, m.shape[1])
     vf = m.variance.reshape(-1)
-    sf = m.stamp.reshape(-1)
     misses = state.for_map(m).reshape(-1)
-    h0 = hf[ids].astype(np.float64)
+    h0 = m.height[rows, cols].astype(np.float64)
     v0 = vf[ids].astype(np.float64)
     unknown = ~np.isfinite(h0)
     v0 = np.where(unknown | ~np.isfinite(v0), 1.0, v0)
@@ -260,12 +259,12 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
     misses[ids] = np.where(replace, 0, np.minimum(miss, 255)).astype(np.uint8)
     changed = replace | consistent
     cid = ids[changed]
-    hf[cid] = new_h[changed]
-    vf[cid] = new_v[changed]
-    sf[cid] = batch.stamp
     if cid.size == 0:
         return FusionResult(version=m.version)
-    rows, cols = np.divmod(cid, m.shape[1])
+    rows, cols = rows[changed], cols[changed]
+    m.height[rows, cols] = new_h[changed]
+    vf[cid] = new_v[changed]
+    m.stamp.reshape(-1)[cid] = batch.stamp
     version = m.mark_cells_changed(rows, cols)
     batch.stats["cells_updated"] = int(cid.size)
     return FusionResult(int(cid.size), (int(rows.min()), int(rows.max()) + 1), (int(cols.min()), int(cols.max()) + 1),
