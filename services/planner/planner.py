@@ -390,12 +390,12 @@ class Planner:
         elapsed = time.perf_counter() - t_start
         stats = {"expansions": res.expansions, "successors_evaluated": env.successors,
                  "time_to_first_solution": None if res.time_to_first_solution is None
-                 else res.time_to_first_solution + (t_prep - t_start) + prep_time,
+                 else res.started_at - t_start + res.time_to_first_solution,
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
                  "plugin_time": dict(env.timer.seconds),
-                 "epsilon_times": [(e, t + (t_prep - t_start) + prep_time) for e, t, _ in res.epsilon_times]}
+                 "epsilon_times": [(e, res.started_at - t_start + t) for e, t, _ in res.epsilon_times]}
         if res.path is None:
             partial = None
             if res.best_partial and len(res.best_partial) > 1:

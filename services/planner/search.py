@@ -46,6 +46,7 @@ class SearchResult:
     solutions: int
     best_partial: list[int] | None = None
     epsilon_times: list[tuple[float, float, float]] = field(default_factory=list)
+    started_at: float = 0.0
 
 
 class ARAStar:
@@ -191,7 +192,7 @@ class ARAStar:
                             expansions=self.expansions, time_to_first_solution=first,
                             elapsed=time.perf_counter() - t0, solutions=solutions,
                             best_partial=self.path_to(best_partial) if best_path is None else None,
-                            epsilon_times=eps_times)
+                            epsilon_times=eps_times, started_at=t0)
 
     def _progress(self, eps: float, best: float, elapsed: float) -> dict:
         k = min(self.n_recent, self.RECENT)
