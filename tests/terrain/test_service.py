@@ -174,10 +174,11 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         session.close()
 
 
-def test_param_set_swaps_resolution_and_plugins_without_restart(router):
+def test_param_set_swaps_resolution_and_plugins_without_restart(router, tmp_path):
     ns = "tr3"
+    rrd = tmp_path / "terrain.rrd"
     session = router.session()
-    svc = start_terrain(router, ns)
+    svc = start_terrain(router, ns, "--rerun", "save", str(rrd))
     replica = TerrainReplica(session, ns)
     try:
         wait_status(session, ns)
@@ -185,6 +186,19 @@ def test_param_set_swaps_resolution_and_plugins_without_restart(router):
         st = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
         assert st["resolution"] == 0.02 and "outlier_filter" in st["plugins"]
         assert replica.wait_for_version(st["version"], 10, map_id=st["map_id"])
+        late = TerrainReplica(session, ns)  # a late joiner starts from the snapshot
+        assert late.wait_for_version(st["version"], 10, map_id=st["map_id"])
+        late.close()
+        # an update whose base is ahead of the replica means it missed one: it resyncs from the snapshot
+        resyncs = replica.stats["resyncs"]
+        gap = {"map_id": st["map_id"], "version": st["version"] + 5, "base_version": st["version"] + 4,
+               "resolution": 0.02, "origin": [-4.0, -6.0], "shape": [600, 800], "tile_size": 64, "tiles": []}
+        session.put(f"{ns}/terrain/update", codec.encode(gap))
+        deadline = time.monotonic() + 10
+        while replica.stats["resyncs"] == resyncs and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert replica.stats["gaps"] >= 1 and replica.stats["resyncs"] > resyncs
+        assert replica.version == st["version"]
         msg = {"role": "terrain", "parameter_set": {"name": "coarse", "revision": 3, "params": {
             "plugin_set": "terrain_no_outlier", "terrain": {"resolution": 0.05, "roi": {"radius": 2.5}}}}}
         session.put(f"{ns}/params/active/terrain", codec.encode(msg))
@@ -198,8 +212,12 @@ def test_param_set_swaps_resolution_and_plugins_without_restart(router):
         assert m.heights_at([[1.5, 0.0]])[0] == pytest.approx(0.0, abs=0.01)
     finally:
         replica.close()
-        stop(svc)
+        assert stop(svc) == 0
         session.close()
+    from rerun.chunk import RrdReader
+    entities = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()}
+    assert {"/world/terrain", "/metrics/terrain/update_latency_ms", "/metrics/terrain/points_in",
+            "/metrics/terrain/points_kept"} <= entities
 
 
 def test_sim_sensor_follows_the_robot_feet(router):
