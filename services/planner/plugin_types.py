@@ -16,7 +16,7 @@ from common.errors import ErrorCode
 from common.messages import Feet, Step, StepPlan
 from common.params import ParameterSet
 from common.plugins import Plugin
-from services.planner.state import FootPose, Lattice, StepBatch
+from services.planner.state import FootPose, Lattice, StepBatch, clamp
 
 
 class PlanningFailure(Exception):
@@ -64,7 +64,7 @@ class OccupancyGrid:
         r = np.floor((np.asarray(y) - self.origin[1]) / self.resolution).astype(np.int64)
         h, w = self.occupied.shape
         inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        vals = self.occupied[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
+        vals = self.occupied[clamp(r, 0, h - 1), clamp(c, 0, w - 1)]
         return np.where(inside, vals, outside)
 
     @classmethod

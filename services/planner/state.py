@@ -24,6 +24,11 @@ def other(leg: int) -> int:
     return 1 - leg
 
 
+def clamp(a: np.ndarray, lo, hi) -> np.ndarray:
+    """np.clip without its per-call overhead (it runs several times per expansion)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
 def wrap(a: np.ndarray | float) -> np.ndarray | float:
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi

@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import dijkstra
 from common.errors import ErrorCode
 from common.params import ParameterSet
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
-from services.planner.state import other, wrap
+from services.planner.state import clamp, other, wrap
 
 
 class EuclideanHeuristic(HeuristicPlugin):
@@ -183,8 +183,8 @@ class InformedHeuristic(HeuristicPlugin):
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         h, w = self.shape
-        c = np.clip(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
-        r = np.clip(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
+        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
         g = ctx.goal_foot(leg)
         e = np.hypot(x - g.x, y - g.y)
         d = np.maximum(self.dist[leg][r, c], e)

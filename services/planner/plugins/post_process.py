@@ -7,7 +7,7 @@ from scipy import ndimage
 from common.messages import StepPlan
 from common.params import ParameterSet
 from services.planner.plugin_types import PlanningContext, PostProcessPlugin
-from services.planner.state import StepBatch
+from services.planner.state import StepBatch, clamp
 
 
 class StepDynamicsPostProcess(PostProcessPlugin):
@@ -46,8 +46,8 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         px = x0 + (x1 - x0)[:, None] * t
         py = y0 + (y1 - y0)[:, None] * t
         hh, ww = self._grid.shape
-        c = np.clip(((px - self._origin[0]) / self._res).astype(np.int64), 0, ww - 1)
-        r = np.clip(((py - self._origin[1]) / self._res).astype(np.int64), 0, hh - 1)
+        c = clamp(((px - self._origin[0]) / self._res).astype(np.int64), 0, ww - 1)
+        r = clamp(((py - self._origin[1]) / self._res).astype(np.int64), 0, hh - 1)
         return self._grid[r, c].max(axis=1)
 
     def required(self, top: np.ndarray, z0: np.ndarray | float, z1: np.ndarray) -> np.ndarray:

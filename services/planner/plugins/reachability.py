@@ -7,7 +7,7 @@ from common.params import ParameterSet
 from common.terrain_map import points_in_polygon
 from services.planner.plugin_types import PlanningContext, ReachabilityPlugin
 from services.planner.plugins.state_generators import step_polygon, yaw_limits
-from services.planner.state import StepBatch
+from services.planner.state import StepBatch, clamp
 
 
 def distance_to_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -51,7 +51,7 @@ class PolygonRaster:
         j = np.floor((y - self.origin[1]) / self.res).astype(np.int64)
         nx, ny = self.grid.shape
         inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-        return inside & self.grid[np.clip(i, 0, nx - 1), np.clip(j, 0, ny - 1)]
+        return inside & self.grid[clamp(i, 0, nx - 1), clamp(j, 0, ny - 1)]
 
 
 class ReachabilityPolygon(ReachabilityPlugin):

@@ -6,7 +6,7 @@ import numpy as np
 from common.params import ParameterSet
 from common.plugins import PluginError
 from services.planner.plugin_types import PlanningContext, StepCostEstimatorPlugin, StepCosts
-from services.planner.state import LEFT, StepBatch, wrap
+from services.planner.state import LEFT, StepBatch, clamp, wrap
 
 
 class ConstStepCost(StepCostEstimatorPlugin):
@@ -53,7 +53,7 @@ class GroundContactStepCost(StepCostEstimatorPlugin):
         self.unknown_risk = params.get_float("foot_contact_support/unknown_risk", 1.0)
 
     def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
-        s = np.clip(batch.support, 1e-6, 1.0)
+        s = clamp(batch.support, 1e-6, 1.0)
         mult = np.where(s < 1.0, 1.0 / s, 1.0)
         return StepCosts(cost_mult=mult, risk_mult=mult, risk=self.unknown_risk * batch.unknown,
                          valid=batch.support >= self.min_support)

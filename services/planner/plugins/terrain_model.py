@@ -5,6 +5,7 @@ import numpy as np
 
 from common.params import ParameterSet
 from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+from services.planner.state import clamp
 
 
 def flat_placement(n: int, z: float) -> Placement:
@@ -35,7 +36,7 @@ class ElevationTerrainModel(TerrainModelPlugin):
         fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance,
                                     max_intrusion=self.intrusion, samples=self.samples)
         known = np.maximum(1.0 - fp.unknown_fraction, 1e-9)
-        support = np.where(fp.valid_center, np.clip(fp.support / known, 0.0, 1.0), 0.0)
+        support = np.where(fp.valid_center, clamp(fp.support / known, 0.0, 1.0), 0.0)
         intrusion = np.where(np.isfinite(fp.max_intrusion), fp.max_intrusion, 0.0)
         return Placement(z=fp.z, roll=fp.roll, pitch=fp.pitch, support=support, unknown=fp.unknown_fraction,
                          intrusion=intrusion, valid=fp.valid_center)
