@@ -83,7 +83,10 @@ def test_cells_never_seen_stay_unknown(maps):
         seen = np.zeros(m.shape, bool)
         seen[r[inside], c[inside]] = True
         assert not (np.isfinite(m.height) & ~seen).any(), name
-        assert np.isnan(m.normal[~seen]).all()
+        assert np.isnan(m.normal[~seen]).all() and np.isnan(m.variance[~seen]).all()
+        known = np.isfinite(m.height)
+        assert (m.variance[known] > 0).all() and (m.variance[known] < 1e-3).all()
+        assert set(np.unique(m.stamp[known])) <= {0.0, 1.0, 2.0} and (m.stamp[known] == 2.0).any()
         assert np.isnan(m.heights_at([[-1.9, 2.9], [5.9, -2.9]])).all()  # outside the ROI of every pose
 
 
