@@ -160,6 +160,15 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         with pytest.raises(ServiceError) as e:
             request_once(session, f"{ns}/terrain/query", {"positions": [[1.0, 0.0, 2.0, 3.0]]})
         assert e.value.code.value == "INVALID_REQUEST"
+        as_json = request_once(session, f"{ns}/terrain/query", {"positions": [[1.0, 0.0]], "format": "list"},
+                               fmt="json")
+        assert as_json["height"] == [None] and as_json["known"] == [False]  # JSON has no NaN: unknown is null
+        with pytest.raises(ServiceError) as e:
+            request_once(session, f"{ns}/terrain/load", {"path": str(tmp_path / "missing.npz")})
+        assert e.value.code.value == "NOT_FOUND"
+        with pytest.raises(ServiceError) as e:
+            request_once(session, f"{ns}/terrain/save", {})
+        assert e.value.code.value == "INVALID_REQUEST"  # no --map-file and no path
 
         # overload: a burst of scans into a queue of 2 drops the oldest and says so
         sensor = SimSensor("flat")
@@ -169,6 +178,10 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         st = wait_status(session, ns, lambda s: s["scans_received"] == 21 and s["queued_scans"] == 0
                          and s["scans_fused"] + s["dropped_scans"] + s["rejected_scans"] == 21)
         assert st["dropped_scans"] > 0 and st["version"] > 0
+        saved = request_once(session, f"{ns}/terrain/save", {"path": str(tmp_path / "m.npz")})
+        loaded = request_once(session, f"{ns}/terrain/load", {"path": str(tmp_path / "m.npz")})
+        assert loaded["version"] == saved["version"] == st["version"] and loaded["map_id"] != st["map_id"]
+        assert status(session, ns)["known_cells"] == st["known_cells"]
     finally:
         assert stop(svc) == 0
         session.close()
