@@ -126,6 +126,8 @@ class TerrainService:
             self.pipeline = pipeline
             self.params = merged
         self.queue_size = max(1, int(merged.get("terrain/queue_size", 4)))
+        self.max_points = pipeline.max_points
+        self.max_payload = self.max_points * 24 + 65536
         self.heartbeat = float(merged.get("terrain/heartbeat", 1.0))
 
     def _on_params(self, ps: ParameterSet) -> None:
@@ -135,8 +137,14 @@ class TerrainService:
 
     # ------------------------------------------------------------------ scans
     def _on_points(self, sample: zenoh.Sample) -> None:
+        size = len(sample.payload)
         with self._queue_cv:
             self.metrics["scans_received"] += 1
+            if size > self.max_payload:
+                self.metrics["rejected_scans"] += 1
+                self.metrics["last_error"] = (f"a {size}-byte scan exceeds {self.max_payload} bytes "
+                                              f"({self.max_points} float64 points)")
+                return
             while len(self._queue) >= self.queue_size:
                 self._queue.popleft()
                 self.metrics["dropped_scans"] += 1

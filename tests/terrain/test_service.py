@@ -140,6 +140,7 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
             codec.encode({"points": np.zeros((10, 3), np.int32), "origin": origin}),
             codec.encode({"points": np.zeros((10, 2), np.float32), "origin": origin}),
             codec.encode({"points": np.zeros((250_000, 3), np.float32), "origin": origin}),
+            codec.encode({"points": np.zeros((250_000, 3), np.float64), "origin": origin}),  # refused unread
             codec.encode({"points": {"dtype": "float32", "shape": [5, 3], "data": b"\x00" * 7}, "origin": origin}),
             codec.encode({"points": np.zeros((10, 3), np.float32)}),
             b"\xc1garbage",
@@ -152,8 +153,8 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         for pts in harmless:
             session.put(key, codec.encode({"points": pts, "origin": origin}))
             time.sleep(0.05)
-        st = wait_status(session, ns, lambda s: s["rejected_scans"] + s["scans_fused"] == 9)
-        assert st["rejected_scans"] == 6 and st["version"] == 0 and st["known_cells"] == 0
+        st = wait_status(session, ns, lambda s: s["rejected_scans"] + s["scans_fused"] == 10)
+        assert st["rejected_scans"] == 7 and st["version"] == 0 and st["known_cells"] == 0
         assert st["nonfinite_points"] == 50 and st["empty_scans"] >= 2 and st["last_error"]
         q = request_once(session, f"{ns}/terrain/query", {"positions": [[1.0, 0.0]]})
         assert np.isnan(codec.unpack_array(q["height"]))[0]
@@ -175,8 +176,8 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         msgs = [codec.encode(sensor.step()) for _ in range(12)]
         for payload in msgs:
             session.put(key, payload)
-        st = wait_status(session, ns, lambda s: s["scans_received"] == 21 and s["queued_scans"] == 0
-                         and s["scans_fused"] + s["dropped_scans"] + s["rejected_scans"] == 21)
+        st = wait_status(session, ns, lambda s: s["scans_received"] == 22 and s["queued_scans"] == 0
+                         and s["scans_fused"] + s["dropped_scans"] + s["rejected_scans"] == 22)
         assert st["dropped_scans"] > 0 and st["version"] > 0
         saved = request_once(session, f"{ns}/terrain/save", {"path": str(tmp_path / "m.npz")})
         loaded = request_once(session, f"{ns}/terrain/load", {"path": str(tmp_path / "m.npz")})
