@@ -16,7 +16,7 @@ _LAYERS = ("height", "normal", "variance", "stamp")
 _DTYPES = {"height": np.float32, "normal": np.float32, "variance": np.float32, "stamp": np.float64}
 
 
-@dataclass
+@dataclass(eq=False)
 class FootPlacement:
     """Result of aligning N candidate soles to the terrain; every field holds one entry per candidate."""
 
@@ -50,7 +50,7 @@ def _as_xy2(xy: Any) -> np.ndarray:
     return a[:, :2].T
 
 
-@dataclass
+@dataclass(eq=False)
 class ElevationMap:
     """Top supporting surface per cell (float32, NaN = unknown) with unit normals (+z), variance and stamps."""
 
