@@ -10,7 +10,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from common import geometry as geo
-from common.messages import Feet, Foot, Pose, StepPlan
+from common.messages import Foot, Pose, StepPlan
 from common.params import ParameterSet
 from services.planner.placement import ContactLimits, foot_pose, to_foot
 from services.planner.planner import FootstepEnvironment, Planner

@@ -17,7 +17,7 @@ import numpy as np
 
 from common.config import plugin_set
 from common.errors import ErrorCode
-from common.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
 from common.params import ParameterError, ParameterSet
 from common.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
@@ -319,7 +319,7 @@ class Planner:
         if request.mode not in ("3d", "2d"):
             return _failure(ErrorCode.INVALID_PARAMETERS, f"mode must be '3d' or '2d', got {request.mode!r}")
         if request.start_foot not in ("auto", "left", "right"):
-            return _failure(ErrorCode.INVALID_PARAMETERS, f"start_foot must be auto, left or right")
+            return _failure(ErrorCode.INVALID_PARAMETERS, "start_foot must be auto, left or right")
         goal_given_z = isinstance(request.goal, Feet)
         goal = request.goal if isinstance(request.goal, Feet) else feet_from_pose(request.goal, robot.separation)
         for what, feet in (("start", start), ("goal", goal)):

@@ -1,7 +1,6 @@
 """Operator interaction: re-validating a plan after the terrain changed, and moving one step."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from common.messages import Pose, StepPlanRequest

@@ -146,7 +146,6 @@ def test_informed_heuristic_goes_around_a_wall_and_detects_a_disconnected_goal(p
     ctx = make_ctx(params, terrain)
     h = configured(heuristics.InformedHeuristic, params)
     h.prepare(ctx)
-    e = configured(heuristics.EuclideanHeuristic, params)
     x, y = np.array([0.5]), np.array([0.11])
     informed = h.estimate(ctx, LEFT, x, y, np.zeros(1), np.zeros(1), FootPose(RIGHT, 0.5, -0.11))
     flat_ctx = make_ctx(params, rasterize(World([ground()]), 0.02, (-1.0, 4.0), (-1.5, 1.5)))
