@@ -7,6 +7,7 @@ import sys
 
 from common.zenoh_session import add_session_args
 from services.terrain.service import DEFAULT_CONFIG, TerrainService
+from services.terrain.sim_sensor import default_mode
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,7 +22,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    default_mode(args, argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     service = TerrainService(args, config=args.config, map_file=args.map_file)
     print(f"terrain service up (namespace {service.svc.ns})", flush=True)

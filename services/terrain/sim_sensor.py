@@ -65,6 +65,13 @@ class SimSensor:
         return msg
 
 
+def default_mode(args: argparse.Namespace, argv: list[str]) -> None:
+    """Without an explicit --mode, be a client of the router (peers reach each other through a router only with
+    gossip, which is off), or a peer when only --listen endpoints are given."""
+    if not any(a == "--mode" or a.startswith("--mode=") for a in argv):
+        args.mode = "peer" if args.listen and not args.connect else "client"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="footstep sim-sensor", description=__doc__.splitlines()[0])
     add_session_args(p)
@@ -78,7 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    default_mode(args, argv)
     opts = options_from_args(args)
     session = open_session(opts)
     ns = opts.namespace

@@ -257,6 +257,12 @@ def test_sim_sensor_follows_the_robot_feet(router):
             if msg["origin"][0] == pytest.approx(1.5):
                 break
         assert msg["origin"] == pytest.approx([1.5, 0.0, 1.6])
+        svc = start_terrain(router, ns)  # sensor and service, each its own process, meet through the router
+        try:
+            st = wait_status(session, ns, lambda s: s["scans_fused"] >= 2)
+            assert st["known_cells"] > 10_000 and st["rejected_scans"] == 0
+        finally:
+            assert stop(svc) == 0
     finally:
         stop(proc)
         sub.undeclare()
