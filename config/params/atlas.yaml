@@ -43,6 +43,7 @@ parameter_sets:
     goal_tolerance: {xy: 0.05, yaw: 0.1}
     start_tolerance: {z: 0.05, intrusion: 0.03}
     const_step_cost_estimator: {step_cost: 0.1}
+    informed_heuristic: {heading_cost: 0.3}
     euclidean_step_cost_estimator: {rotation_weight: 0.2}
   rtr:
     inherit: default

@@ -64,14 +64,34 @@ def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
     return out
 
 
+def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.ndarray,
+                    lookahead: float) -> np.ndarray:
+    """(N,) heading from each node to the node ``lookahead`` metres further along its shortest path (NaN if none)."""
+    n = len(dist)
+    ahead = np.arange(n)
+    finite = np.where(np.isfinite(dist), dist, -np.inf)
+    for _ in range(64):
+        nxt = pred[ahead]
+        move = (nxt >= 0) & (finite - finite[ahead] < lookahead)
+        if not move.any():
+            break
+        ahead = np.where(move, nxt, ahead)
+    heading = np.arctan2(cy[ahead] - cy, cx[ahead] - cx)
+    return np.where((ahead != np.arange(n)) & np.isfinite(dist), heading, np.nan)
+
+
 class InformedHeuristic(HeuristicPlugin):
     """Cost-to-go over the terrain's traversable cells, computed once per request.
 
     A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
     when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
-    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet, each
-    step moves one foot at most 2 * max_step, so h = scale * ((D(foot) + D(stance)) * (distance_cost / 2 +
-    step_cost / (2 max_step)) + step_cost * steps that remain at least) + diff_angle_cost * |dyaw|. A start that is not connected to the goal fails fast with NO_SOLUTION.
+    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet and
+    headings; a step moves one foot at most 2 * max_step and turns it at most the yaw range, so with
+    D = D(foot) + D(stance) and T the two feet's remaining turns, h = scale * (distance_cost / 2 * D +
+    step_cost * (max(D / (2 max_step), T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus,
+    when ``heading_cost`` > 0, a pull to face the point ``heading_distance`` ahead on the shortest path while
+    the goal is farther than that (walking
+    forward is the robot's fast gait; this term is not admissible and only shapes the search). A start that is not connected to the goal fails fast with NO_SOLUTION.
     """
 
     lookup_name = "informed_heuristic"
@@ -83,11 +103,15 @@ class InformedHeuristic(HeuristicPlugin):
         xs = params.get_floats("step_range/x")
         self.step_cost = float(self.setting(params, "step_cost",
                                             params.get_float("const_step_cost_estimator/step_cost", 0.1)))
-        self.per_m = 0.5 * float(self.setting(params, "distance_cost", 1.0)) + self.step_cost / (2.0 * float(
-            self.setting(params, "max_step", max(xs))))
+        self.dist_w = 0.5 * float(self.setting(params, "distance_cost", 1.0))
+        self.max_step = float(self.setting(params, "max_step", max(xs)))
+        lo, hi = params.get_floats("step_range/yaw", [-0.30, 0.40])
+        self.max_turn = float(self.setting(params, "max_turn", hi - lo))
         self.angle_cost = float(self.setting(params, "diff_angle_cost",
                                              params.get_float("euclidean_step_cost_estimator/rotation_weight", 0.0)))
         self.scale = float(self.setting(params, "scale", 1.0))
+        self.heading_cost = float(self.setting(params, "heading_cost", 0.0))
+        self.heading_near = float(self.setting(params, "heading_distance", 1.0))
         self.tol_xy = params.get_float("goal_tolerance/xy", 0.05)
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
 
@@ -116,8 +140,10 @@ class InformedHeuristic(HeuristicPlugin):
         sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
         if any(s is None for s in sources):
             raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
-        dist = dijkstra(graph, directed=False, indices=sources)
+        dist, pred = dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
         self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
+        self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
+                        for d, p in zip(dist, pred)] if self.heading_cost else None
         self.shape = (h, w)
         self.goal_feet = ctx.goal_poses
         for leg in (0, 1):
@@ -142,7 +168,7 @@ class InformedHeuristic(HeuristicPlugin):
     def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if ctx.mode == "2d" or ctx.terrain is None:
             rb = ctx.robot
-            body = max(0.0, 0.5 * min(rb.upper_body_size) - 0.5 * rb.separation)
+            body = max(0.0, 0.5 * rb.upper_body_size[1] - 0.5 * rb.separation)
             free = (self._clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
                     & self._clear_of(ctx.occupancy.get("body"), x, y, body))
             return np.zeros(len(x)), free
@@ -188,13 +214,19 @@ class InformedHeuristic(HeuristicPlugin):
         g = ctx.goal_foot(leg)
         e = np.hypot(x - g.x, y - g.y)
         d = np.maximum(self.dist[leg][r, c], e)
+        turn = np.abs(wrap(g.yaw - yaw))
         if stance is not None:
             d = d + self._distance(other(leg), stance.x, stance.y)
+            turn = turn + abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
         else:
-            d = 2.0 * d
-        steps_left = np.where(e > self.tol_xy, 2.0, 1.0)
-        val = (self.scale * (self.per_m * d + self.step_cost * steps_left)
-               + self.angle_cost * np.abs(wrap(g.yaw - yaw)))
+            d, turn = 2.0 * d, 2.0 * turn
+        steps = np.maximum(d / (2.0 * self.max_step), turn / self.max_turn) + np.where(e > self.tol_xy, 2.0, 1.0)
+        val = self.scale * (self.dist_w * d + self.step_cost * steps) + self.angle_cost * turn
+        if self.heading_cost:
+            far = clamp(e / self.heading_near - 0.5, 0.0, 1.0)
+            bearing = self.heading[leg][r, c]
+            bearing = np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
+            val = val + self.heading_cost * far * np.abs(wrap(bearing - yaw))
         return np.where(np.isfinite(d), val, self.unreachable_cost)
 
 
