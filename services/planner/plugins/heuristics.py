@@ -72,7 +72,8 @@ def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.n
     finite = np.where(np.isfinite(dist), dist, -np.inf)
     for _ in range(64):
         nxt = pred[ahead]
-        move = (nxt >= 0) & (finite - finite[ahead] < lookahead)
+        with np.errstate(invalid="ignore"):
+            move = (nxt >= 0) & (finite - finite[ahead] < lookahead)
         if not move.any():
             break
         ahead = np.where(move, nxt, ahead)
