@@ -46,3 +46,5 @@ parameter_set:
     normals:
       radius: 0.07              # m, half the foot width: plane fit over (2k+1)^2 cells
       min_cells: 6
+      edge_band: 0.04           # m; at a step edge only cells this close to the cell's own height are fitted
+      edge_rms: 0.01            # m of plane-fit residual that marks a step edge in the window

@@ -134,30 +134,34 @@ def _cells_of(m: ElevationMap, xyz: np.ndarray) -> np.ndarray:
 
 
 def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> PointBatch:
-    """Average points per (map cell x leaf_z) voxel; the result is sorted by (cell, z) and weighted by count."""
+    """Average points per (map cell x leaf_z) voxel; the result is sorted by (cell, z) and weighted by count.
+
+    Points outside the map are dropped first (counted in stats['outside_map'])."""
     if len(batch) == 0:
         return batch
+    r, c, inside = m.cell_index(batch.xyz[0], batch.xyz[1])
+    if not inside.all():
+        batch.stats["outside_map"] = batch.stats.get("outside_map", 0) + int(inside.size - np.count_nonzero(inside))
+        batch = batch.select(inside)
+        r, c = r[inside], c[inside]
+        if len(batch) == 0:
+            return batch
     p = batch.xyz
-    cells = _cells_of(m, p)
     z0 = p[2].min()
     iz = ((p[2] - z0) * (1.0 / leaf_z)).astype(np.int64)
     nz = int(iz.max()) + 1
-    key = cells.astype(np.int64) * nz + iz
+    key = (r * m.shape[1] + c).astype(np.int64) * nz + iz
     order = np.argsort(key)
     ks = key[order]
     starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    cent = np.empty((3, len(starts)))
+    pg = np.take(p, order, axis=1)
     if batch.weights is None:
         sw = np.diff(np.r_[starts, len(ks)]).astype(np.float64)
-        inv = 1.0 / sw
-        for j in range(3):
-            cent[j] = np.add.reduceat(p[j][order], starts) * inv
     else:
         w = batch.weights[order]
         sw = np.add.reduceat(w, starts)
-        inv = 1.0 / sw
-        for j in range(3):
-            cent[j] = np.add.reduceat(p[j][order] * w, starts) * inv
+        pg *= w
+    cent = np.add.reduceat(pg, starts, axis=1) / sw
     out = PointBatch(cent, batch.origin, batch.stamp, sw, (ks[starts] // nz), batch.stats)
     out.stats["voxels"] = len(out)
     return out
@@ -213,7 +217,8 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
     one only after `clear_after` consecutive contradicting scans (so a partial view never erodes a block top).
     """
     state = state or FusionState()
-    batch = crop_to_map(batch, m)
+    if batch.cells is None:
+        batch = crop_to_map(batch, m)
     if len(batch) == 0:
         return FusionResult(version=m.version)
     p = batch.xyz
@@ -290,10 +295,59 @@ def _sum_rows(a: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return out
 
 
+def _window_basis(k: int, res: float) -> tuple[np.ndarray, np.ndarray]:
+    """(dy, dx) cell offsets of a (2k+1)^2 window and its moment basis [1, x, y, xx, xy, yy] in metres."""
+    dy, dx = np.mgrid[-k:k + 1, -k:k + 1]
+    x, y = (dx.ravel() * res).astype(np.float32), (dy.ravel() * res).astype(np.float32)
+    return np.stack([dy.ravel(), dx.ravel()]), np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
+
+
+def _window_fit(window: np.ndarray, mask: np.ndarray, basis: np.ndarray, res: float, min_cells: int):
+    """Least-squares slopes (a, b) and validity of planes fitted to the masked cells of each window row
+    (M, (2k+1)^2), with one matrix product per moment family."""
+    zm = np.where(mask, window, np.float32(0.0))
+    s6 = mask.astype(np.float32) @ basis
+    s3 = zm @ basis[:, :3]
+    n = s6[:, 0]
+    inv = 1.0 / np.maximum(n, 1.0)
+    mx, my, mz = s6[:, 1] * inv, s6[:, 2] * inv, s3[:, 0] * inv
+    cxx = s6[:, 3] * inv - mx * mx
+    cxy = s6[:, 4] * inv - mx * my
+    cyy = s6[:, 5] * inv - my * my
+    cxz = s3[:, 1] * inv - mx * mz
+    cyz = s3[:, 2] * inv - my * mz
+    det = cxx * cyy - cxy * cxy
+    ok = (n >= min_cells) & (det > (0.25 * res * res) ** 2)
+    inv_det = np.where(ok, 1.0 / np.maximum(det, 1e-30), 0.0)
+    return (cyy * cxz - cxy * cyz) * inv_det, (cxx * cyz - cxy * cxz) * inv_det, ok
+
+
+def _gather_windows(zn: np.ndarray, rows: np.ndarray, cols: np.ndarray, k: int, res: float):
+    """(windows (M, (2k+1)^2), centre heights, basis) of zn around the given cells (NaN outside zn)."""
+    zp = np.pad(zn, k, constant_values=np.nan)
+    wp = zp.shape[1]
+    (dy, dx), basis = _window_basis(k, res)
+    base = (rows + k) * wp + (cols + k)
+    flat = zp.ravel()
+    return flat[base[:, None] + (dy * wp + dx)[None, :]], flat[base], basis
+
+
+def _band_refit(window: np.ndarray, centre: np.ndarray, basis: np.ndarray, res: float, band: float,
+                min_cells: int):
+    """Slopes fitted only to the window cells within `band` of the centre cell's height (step edges)."""
+    with np.errstate(invalid="ignore"):
+        mask = np.abs(window - centre[:, None]) <= band
+    return _window_fit(window, mask, basis, res, min_cells)
+
+
 def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, int], radius: float = 0.07,
-                     min_cells: int = 6) -> None:
+                     min_cells: int = 6, edge_band: float = 0.04, edge_rms: float = 0.01) -> None:
     """Plane-fit normals (least squares over the known cells within a (2k+1)^2 window, k = radius / cell)
-    for the cells whose window touches rows x cols, as separable window sums of the height moments."""
+    for the cells whose window touches rows x cols, as separable window sums of the height moments.
+
+    Where the fit leaves more than `edge_rms` of residual (a step edge in the window), the cell is refitted
+    using only the cells within `edge_band` of its own height, so a block top keeps a vertical normal up to
+    its edge instead of leaning towards the ground."""
     k = max(1, int(round(radius / m.resolution)))
     h, w = m.shape
     r0, r1 = max(rows[0] - k, 0), min(rows[1] + k, h)
@@ -338,6 +392,16 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
     inv_det = np.where(ok, np.float32(1.0) / np.maximum(det, np.float32(1e-30)), np.float32(0.0))
     a = (cyy * cxz - cxy * cyz) * inv_det
     b = (cxx * cyz - cxy * cxz) * inv_det
+    if edge_band > 0:
+        szz = ysum(np.ascontiguousarray(_sum_rows(np.ascontiguousarray((z * z).T), one).T), one)
+        resid = (szz * inv - mz * mz) - a * cxz - b * cyz
+        flagged = np.flatnonzero((here & (n >= min_cells) & (resid > np.float32(edge_rms ** 2))).ravel())
+        if flagged.size:
+            fr, fc = np.divmod(flagged, c1 - c0)
+            window, centre, basis = _gather_windows(zr - ref, fr + (r0 - e0), fc + (c0 - f0), k, m.resolution)
+            ea, eb, eok = _band_refit(window, centre, basis, m.resolution, edge_band, min_cells)
+            np.put(a, flagged[eok], ea[eok])
+            np.put(b, flagged[eok], eb[eok])
     inv_norm = 1.0 / np.sqrt(a * a + b * b + 1.0)
     out = m.normal[r0:r1, c0:c1]
     nan = np.float32(np.nan)

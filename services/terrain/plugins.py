@@ -103,14 +103,16 @@ class TopSurfaceFusion(MapFusionPlugin):
 
 
 class PlaneFitNormals(MapUpdatePlugin):
-    """Per-cell normals from a least-squares plane over the cells within `radius` (tied to the foot width)."""
+    """Per-cell normals from a least-squares plane over the cells within `radius` (tied to the foot width),
+    refitted at step edges with only the cells at the cell's own level."""
 
     section = "normals"
 
     def update(self, m: ElevationMap, result: P.FusionResult) -> None:
         if result.changed:
             P.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
-                               int(self.setting("min_cells", 6)))
+                               int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
+                               float(self.setting("edge_rms", 0.01)))
 
 
 STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
