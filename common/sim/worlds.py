@@ -6,9 +6,12 @@ ray/polytope routine serves the lidar, the height field (a vertical ray from abo
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from common.terrain_map import ElevationMap
 
 SKY = 50.0  # z from which vertical rays start when sampling the top surface
 
@@ -249,7 +252,8 @@ def goal_pose(name: str) -> tuple[float, float, float]:
     return make_world(name).goal
 
 
-def rasterize(world: World, resolution: float, x_range: tuple[float, float], y_range: tuple[float, float]):
+def rasterize(world: World, resolution: float, x_range: tuple[float, float],
+              y_range: tuple[float, float]) -> "ElevationMap":
     """A ground-truth ElevationMap of a world: exact heights and normals at cell centres."""
     from common.terrain_map import ElevationMap
     m = ElevationMap.empty(resolution, x_range, y_range)
