@@ -1,6 +1,7 @@
 """Footstep planning benchmark on the DRC-like scenarios, terrain fused from simulated scans, robot atlas.
 
     python benchmarks/planning.py [--runs 5] [--json] [--parameter-set default] [--scenarios flat,mixed]
+                                  [--budget 5] [--param informed_heuristic/scale=0.9]
 
 Prints a table beside the original framework's Table I (Stumpf et al. 2014); with --json the last line is
 {"scenarios": {NAME: {time_to_first_s, time_to_eps1_s, steps, expansions, successors_per_s, cost}}}.
@@ -17,6 +18,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
+import yaml  # noqa: E402
 
 from common.config import parameter_sets  # noqa: E402
 from common.messages import Feet, Pose, StepPlanRequest  # noqa: E402
@@ -70,9 +72,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parameter-set", default="default")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--budget", type=float, default=5.0, help="max planning time per request (s)")
+    ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a parameter, e.g. informed_heuristic/scale=0.9 (YAML value)")
     args = ap.parse_args(argv)
+    params = parameter_sets()[args.parameter_set].copy()
+    for item in args.param:
+        key, _, value = item.partition("=")
+        params.set(key, yaml.safe_load(value))
     planner = Planner()
-    planner.load(parameter_sets()[args.parameter_set])
+    planner.load(params)
     results = {name: run_scenario(planner, name, args.runs, args.budget) for name in args.scenarios.split(",")}
     cmd = "python benchmarks/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"# {cmd.strip()}  (parameter set {args.parameter_set!r}, median of {args.runs} runs, map from scans)")

@@ -248,6 +248,20 @@ def test_terrain_model_places_feet_and_reports_unknown_apart(params):
     assert flat.valid.all() and (flat.support == 1.0).all()
 
 
+def test_soles_over_an_edge_are_resampled_finely(params):
+    world = World([ground(), step(1.0, 3.0, 0.1, (-2.0, 2.0))])
+    terrain = rasterize(world, 0.02, (-1.0, 4.0), (-1.5, 1.5))
+    ctx = make_ctx(params, terrain)
+    coarse = configured(terrain_model.ElevationTerrainModel, params,
+                        override={"foot_contact_support": {"refine_samples": []}})
+    fine = configured(terrain_model.ElevationTerrainModel, params)
+    x = np.array([1.10])
+    a = coarse.place(ctx, x, np.zeros(1), np.zeros(1))
+    b = fine.place(ctx, x, np.zeros(1), np.zeros(1))
+    assert a.support[0] == pytest.approx(5 / 6)
+    assert b.support[0] == pytest.approx(0.23 / 0.26, abs=0.02) and b.support[0] > a.support[0]
+
+
 def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tmp_path, monkeypatch):
     import yaml
     from common.messages import StepPlanRequest

@@ -8,7 +8,8 @@ import pytest
 from jsonschema import Draft202012Validator
 
 from common.messages import Feet, Pose, StepPlanRequest
-from common.schemas import validator
+from common.errors import ServiceError
+from common.schemas import validate, validator
 
 
 @pytest.mark.parametrize("name", ["step_plan_request", "step_plan_result"])
@@ -32,6 +33,9 @@ def test_request_forms_accepted_and_bad_ones_rejected(start_feet):
                    {**pose_goal, "max_planning_time": -1}, {**pose_goal, "max_stepz": 3},
                    {**pose_goal, "goal": {"position": [1, 2]}}):
         assert not v.is_valid(broken), broken
+    for nan in ({**pose_goal, "max_planning_time": float("nan")}, {**pose_goal, "goal_tolerance": {"xy": float("inf")}}):
+        with pytest.raises(ServiceError):
+            validate("step_plan_request", nan)
     no_leg = copy.deepcopy(feet_goal)
     del no_leg["goal"]["left"]["pose"]["position"]
     assert not v.is_valid(no_leg)

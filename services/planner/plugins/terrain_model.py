@@ -18,7 +18,8 @@ class ElevationTerrainModel(TerrainModelPlugin):
     """z at the sole centre, roll/pitch from the normal, ground-contact support of the tilted sole.
 
     ``support`` is the fraction of the *known* sole samples in contact; the unknown fraction is reported
-    apart so it can be a risk of its own.
+    apart so it can be a risk of its own. Soles near an edge (support between minimal_support - 0.15 and
+    0.95 on the coarse ``samples``) are re-sampled with ``refine_samples``, as the original did.
     """
 
     lookup_name = "elevation_terrain_model"
@@ -29,17 +30,32 @@ class ElevationTerrainModel(TerrainModelPlugin):
         self.intrusion = params.get_float("foot_contact_support/max_intrusion_z", 0.01)
         s = params.get("foot_contact_support/samples", [6, 4])
         self.samples = (int(s[0]), int(s[1]))
+        r = params.get("foot_contact_support/refine_samples", [16, 12])
+        self.refine = (int(r[0]), int(r[1])) if r else None
+        self.refine_band = (params.get_float("foot_contact_support/minimal_support", 0.85) - 0.15, 0.95)
 
     def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         if ctx.terrain is None or ctx.mode == "2d":
             return flat_placement(len(x), ctx.floor_z)
+        pl = self._align(ctx, x, y, yaw, self.samples)
+        if self.refine is not None:
+            edge = pl.valid & (pl.support > self.refine_band[0]) & (pl.support < self.refine_band[1])
+            if edge.any():
+                fine = self._align(ctx, x[edge], y[edge], yaw[edge], self.refine)
+                for name in ("support", "unknown", "intrusion"):
+                    getattr(pl, name)[edge] = getattr(fine, name)
+        return pl
+
+    def _align(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+               samples: tuple[int, int]) -> Placement:
         fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance,
-                                    max_intrusion=self.intrusion, samples=self.samples)
+                                    max_intrusion=self.intrusion, samples=samples)
         known = np.maximum(1.0 - fp.unknown_fraction, 1e-9)
         support = np.where(fp.valid_center, clamp(fp.support / known, 0.0, 1.0), 0.0)
         intrusion = np.where(np.isfinite(fp.max_intrusion), fp.max_intrusion, 0.0)
-        return Placement(z=fp.z, roll=fp.roll, pitch=fp.pitch, support=support, unknown=fp.unknown_fraction,
-                         intrusion=intrusion, valid=fp.valid_center)
+        return Placement(z=fp.z, roll=fp.roll, pitch=fp.pitch, support=support,
+                         unknown=np.asarray(fp.unknown_fraction, float).copy(), intrusion=intrusion,
+                         valid=fp.valid_center)
 
 
 PLUGINS = [ElevationTerrainModel]
