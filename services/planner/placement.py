@@ -45,7 +45,7 @@ class PlacementCache:
         self.model = model
         n = ctx.lattice.cells_per_leg
         self.done = np.zeros(n, bool)
-        self.values = np.zeros((n, len(_FIELDS)), np.float64)
+        self.values = np.zeros((n, len(_FIELDS)), np.float32)
         self.computed = 0
 
     def get(self, cell_key: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
@@ -57,7 +57,7 @@ class PlacementCache:
             self.values[ck] = np.column_stack([z, pl.roll, pl.pitch, pl.support, pl.unknown, pl.intrusion])
             self.done[ck] = True
             self.computed += int(todo.sum())
-        v = self.values[cell_key]
+        v = self.values[cell_key].astype(np.float64)
         return Placement(z=v[:, 0], roll=v[:, 1], pitch=v[:, 2], support=v[:, 3], unknown=v[:, 4],
                          intrusion=v[:, 5], valid=np.isfinite(v[:, 0]))
 

@@ -333,6 +333,10 @@ class Planner:
         lattice = self._region(params, start, goal, terrain if mode == "3d" else None)
         if lattice is None:
             return _failure(ErrorCode.INVALID_GOAL, "the goal lies outside the terrain map")
+        max_states = params.get_int("search/max_states", 50_000_000)
+        if lattice.size > max_states:
+            return _failure(ErrorCode.INVALID_GOAL, f"the goal is too far for one plan: the search region has "
+                            f"{lattice.size} states, more than search/max_states = {max_states}")
         placeholder = tuple(FootPose(i, 0.0, 0.0) for i in (0, 1))
         ctx = PlanningContext(params=params, robot=robot, mode=mode, terrain=terrain, lattice=lattice, start=start,
                               goal=goal, goal_poses=placeholder, floor_z=floor_z)

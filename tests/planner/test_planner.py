@@ -194,6 +194,8 @@ def test_bad_input_is_a_result_not_an_exception(planner, flat_map, start_feet):
     assert planner.plan(request(nan_goal, start_feet), flat_map).status == ErrorCode.INVALID_GOAL
     assert Planner().plan(request(Pose.from_xyz_rpy(1, 0, 0), start_feet), flat_map).status == \
         ErrorCode.INVALID_PARAMETERS
+    far = planner.plan(request(Pose.from_xyz_rpy(400.0, 0.0, 0.0), start_feet, mode="2d"), None)
+    assert far.status == ErrorCode.INVALID_GOAL and "too far" in far.message
 
 
 def test_2d_mode_plans_around_occupied_cells(params, start_feet):
