@@ -19,7 +19,7 @@ from common import codec
 from common.client import FootstepClient
 from common.errors import ServiceError
 from common.launcher import Launcher
-from common.messages import Feet, Pose, Step, StepPlan, StepPlanRequest
+from common.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
 from common.sim.worlds import SCENARIOS, goal_pose
 from common.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
@@ -95,9 +95,10 @@ class Demo:
             sub.undeclare()
         return got[-1]
 
-    def plan(self, start: Feet | None, goal: Pose, label: str, time_budget: float = 2.0) -> StepPlan:
+    def plan(self, start: Feet | None, goal: Pose, label: str, time_budget: float = 2.0,
+             first_leg: str = "auto") -> StepPlan:
         req = StepPlanRequest(id=f"{label}-{uuid.uuid4().hex[:6]}", goal=goal, start=start,
-                              max_planning_time=time_budget)
+                              max_planning_time=time_budget, start_foot=first_leg)
         t0 = time.monotonic()
         result = self.client.plan(req)
         stats = result.get("stats", {})
@@ -121,7 +122,7 @@ class Demo:
         other = by_index.get(fc - 1)
         other_foot = other.foot if other is not None else plan.start[("left" if pivot.foot.leg == "right" else "right")]
         stance = Feet(pivot.foot, other_foot) if pivot.foot.leg == "left" else Feet(other_foot, pivot.foot)
-        tail = self.plan(stance, goal, "replan")
+        tail = self.plan(stance, goal, "replan", first_leg=other_leg(pivot.foot.leg))
         steps = [pivot.copy()]
         for i, s in enumerate(tail.steps):
             s.index = fc + 1 + i

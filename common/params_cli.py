@@ -40,8 +40,6 @@ def _nested(key: str, value: object) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.mode == "peer" and not args.connect and not args.listen:
-        args.mode = "client"
     session = open_session(args)
     client = FootstepClient(session, args.namespace)
     try:

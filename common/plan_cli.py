@@ -43,8 +43,6 @@ def format_plan(plan: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.mode == "peer" and not args.connect and not args.listen:
-        args.mode = "client"
     gx, gy, gyaw = args.goal
     req = StepPlanRequest(id=uuid.uuid4().hex[:12], goal=Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw),
                           parameter_set=args.params, mode=args.plan_mode, max_planning_time=args.time,

@@ -96,7 +96,7 @@ class Service:
         self._publishers: dict[str, Any] = {}
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix=f"{name}-q")
         self._closed = False
-        self._token = self.session.liveliness().declare_token(self.key(f"alive/{name}"))
+        self._token: Any = None
 
     def key(self, suffix: str) -> str:
         """The full key of ``suffix`` in this service's namespace."""
@@ -248,8 +248,14 @@ class Service:
     def stopping(self) -> bool:
         return self._stop.is_set()
 
+    def announce(self) -> None:
+        """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too)."""
+        if self._token is None and not self._closed:
+            self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
+
     def run(self) -> None:
-        """Block until SIGINT/SIGTERM (or ``stop()``), then close cleanly."""
+        """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly."""
+        self.announce()
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self._stop.set())
@@ -275,10 +281,11 @@ class Service:
                 e.undeclare()
             except Exception:
                 pass
-        try:
-            self._token.undeclare()
-        except Exception:
-            pass
+        if self._token is not None:
+            try:
+                self._token.undeclare()
+            except Exception:
+                pass
         close_recording(self.rr)
         if self._owns_session:
             try:

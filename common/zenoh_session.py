@@ -22,7 +22,7 @@ MODES = ("peer", "client", "router")
 class SessionOptions:
     """How to open a session; built from CLI flags or by hand in tests."""
 
-    mode: str = "peer"
+    mode: str = "client"
     connect: list[str] = field(default_factory=list)
     listen: list[str] = field(default_factory=list)
     namespace: str = DEFAULT_NAMESPACE
@@ -31,7 +31,7 @@ class SessionOptions:
     lease_ms: int | None = None
 
 
-def add_session_args(parser: argparse.ArgumentParser, mode: str = "peer") -> argparse.ArgumentParser:
+def add_session_args(parser: argparse.ArgumentParser, mode: str | None = None) -> argparse.ArgumentParser:
     """Add the flags every command that opens a session shares."""
     g = parser.add_argument_group("zenoh and rerun")
     g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -44,7 +44,8 @@ def add_session_args(parser: argparse.ArgumentParser, mode: str = "peer") -> arg
     g.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="a Zenoh JSON5 config file; its own scouting and endpoint settings win "
                         "(default: $ZENOH_CONFIG if set)")
-    g.add_argument("--mode", choices=MODES, default=mode, help="Zenoh session mode (default: %(default)s)")
+    g.add_argument("--mode", choices=MODES, default=mode,
+                   help="Zenoh session mode (default: client of a router; peer when only --listen is given)")
     g.add_argument("--rerun", nargs="+", default=[os.environ.get("FOOTSTEP_RERUN", "off")], metavar="SINK",
                    help="Rerun sink: off | save FILE | connect URL | spawn (default: %(default)s)")
     return parser
@@ -52,7 +53,8 @@ def add_session_args(parser: argparse.ArgumentParser, mode: str = "peer") -> arg
 
 def options_from_args(args: argparse.Namespace) -> SessionOptions:
     """SessionOptions from parsed flags (see ``add_session_args``)."""
-    return SessionOptions(mode=getattr(args, "mode", "peer"), connect=list(args.connect or []),
+    mode = getattr(args, "mode", None) or ("peer" if args.listen and not args.connect else "client")
+    return SessionOptions(mode=mode, connect=list(args.connect or []),
                           listen=list(args.listen or []), namespace=args.namespace.strip("/"),
                           zenoh_config=args.zenoh_config, rerun=rerun_spec(args))
 
@@ -102,7 +104,7 @@ def open_session(opts: SessionOptions | argparse.Namespace) -> zenoh.Session:
 
 
 def session_options(connect: list[str] | str | None = None, listen: list[str] | str | None = None,
-                    mode: str = "peer", namespace: str = DEFAULT_NAMESPACE) -> SessionOptions:
+                    mode: str = "client", namespace: str = DEFAULT_NAMESPACE) -> SessionOptions:
     """Convenience for tests and scripts."""
     as_list = (lambda v: [v] if isinstance(v, str) else list(v or []))
     return SessionOptions(mode=mode, connect=as_list(connect), listen=as_list(listen), namespace=namespace)

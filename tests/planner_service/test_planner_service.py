@@ -95,7 +95,7 @@ def test_bad_input_on_every_queryable(stack):
 
 def test_cancel_stops_a_long_plan(stack):
     _, client = stack
-    req = request(goal=(6.0, 3.0, 1.0), id="long-1", time=20.0)
+    req = request(goal=(15.0, 8.0, 2.0), id="long-1", time=20.0)
     req["first_solution_only"] = False
     out: dict = {}
 
@@ -121,7 +121,7 @@ def test_queue_overflow_gets_busy(stack):
 
     def run(i):
         try:
-            results.append(client.plan(request(goal=(6.0, 3.0, 1.0), id=f"busy-{i}", time=1.5), timeout=30))
+            results.append(client.plan(request(goal=(15.0, 8.0, 2.0), id=f"busy-{i}", time=1.5), timeout=30))
         except ServiceError as e:
             errors.append(e)
 
