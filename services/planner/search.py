@@ -175,15 +175,23 @@ class ARAStar:
             if not np.isfinite(g_goal):
                 status = "exhausted"
                 break
-            eps_times.append((eps, time.perf_counter() - t0, best_cost))
+            states = np.fromiter((sv for _, _, sv in heap), np.int64, len(heap))
+            states = np.unique(np.concatenate([states[closed[states] != iteration],
+                                               np.fromiter(incons, np.int64, len(incons))]))
+            open_f = (g1[states] - 1.0) + hh[states]
+            bound = g_goal / open_f.min() if len(states) and open_f.min() > 0 else 1.0
+            if bound <= 1.0 + 1e-9:
+                eps = 1.0
+            best_eps = min(eps, max(bound, 1.0))
+            eps_times.append((best_eps, time.perf_counter() - t0, best_cost))
             if eps <= 1.0 or lim.first_solution_only:
                 status = "optimal" if eps <= 1.0 else "first_solution"
                 break
-            eps = max(1.0, eps - lim.decrease_epsilon)
-            states = {sv for _, _, sv in heap if closed[sv] != iteration} | incons
+            eps = max(1.0, min(eps - lim.decrease_epsilon, bound))
             iteration += 1
             incons = set()
-            heap = [((g1[sv] - 1.0) + eps * hh[sv], hh[sv], sv) for sv in sorted(states)]
+            keys = open_f + (eps - 1.0) * hh[states]
+            heap = list(zip(keys.tolist(), hh[states].tolist(), states.tolist()))
             heapq.heapify(heap)
             if time.perf_counter() > deadline:
                 status = "timeout"

@@ -155,8 +155,9 @@ class Lattice:
         return ix, iy, ib, inside
 
     def cell_key(self, ix: np.ndarray, iy: np.ndarray, ib: np.ndarray) -> np.ndarray:
-        """Key of a (cell, yaw bin) irrespective of leg: the placement cache's index."""
-        return (ib * self.height + iy) * self.width + ix
+        """Key of a (cell, yaw bin) irrespective of leg: the placement cache's index (yaw bins of a cell adjacent,
+        so the lazily paged arrays touch few pages)."""
+        return (iy * self.width + ix) * self.bins + ib
 
     def key(self, ix: np.ndarray, iy: np.ndarray, ib: np.ndarray, leg: int | np.ndarray) -> np.ndarray:
         return np.asarray(leg, np.int64) * self.cells_per_leg + self.cell_key(ix, iy, ib)
@@ -164,8 +165,8 @@ class Lattice:
     def decode(self, key: int) -> tuple[int, float, float, float, int]:
         """(leg, x, y, yaw, cell key) of a state key, yaw wrapped to [-pi, pi)."""
         leg, ck = divmod(int(key), self.cells_per_leg)
-        rest, ix = divmod(ck, self.width)
-        ib, iy = divmod(rest, self.height)
+        rest, ib = divmod(ck, self.bins)
+        iy, ix = divmod(rest, self.width)
         yaw = float(wrap(ib * self.bin_size))
         return leg, (ix + self.ix0) * self.cell, (iy + self.iy0) * self.cell, yaw, ck
 

@@ -136,8 +136,9 @@ class InformedHeuristic(HeuristicPlugin):
             rows.append(idx[a][link])
             cols.append(idx[b][link])
             weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))
-        r, c, wt = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
-        graph = coo_matrix((wt, (r, c)), shape=(h * w, h * w)).tocsr()
+        r = np.concatenate(rows).astype(np.int32)
+        c = np.concatenate(cols).astype(np.int32)
+        graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
         sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
         if any(s is None for s in sources):
             raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")

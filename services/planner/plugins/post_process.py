@@ -32,11 +32,19 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         self._grid = None
         if t is None or ctx.mode == "2d":
             return
-        h = np.where(np.isfinite(t.height), t.height, -np.inf).astype(np.float32)
+        lat = ctx.lattice
         k = max(1, int(np.ceil(self.width / t.resolution)) + 1)
+        pad = k * t.resolution
+        x0, y0 = lat.ix0 * lat.cell - pad, lat.iy0 * lat.cell - pad
+        c0 = max(0, int((x0 - t.origin[0]) / t.resolution))
+        r0 = max(0, int((y0 - t.origin[1]) / t.resolution))
+        c1 = int((x0 + lat.width * lat.cell + 2 * pad - t.origin[0]) / t.resolution) + 1
+        r1 = int((y0 + lat.height * lat.cell + 2 * pad - t.origin[1]) / t.resolution) + 1
+        crop = t.height[r0:max(r1, r0 + 1), c0:max(c1, c0 + 1)]
+        h = np.where(np.isfinite(crop), crop, -np.inf).astype(np.float32)
         self._grid = ndimage.maximum_filter(h, size=k, mode="nearest")
         self._res = t.resolution
-        self._origin = t.origin
+        self._origin = (t.origin[0] + c0 * t.resolution, t.origin[1] + r0 * t.resolution)
         self._step = 0.5 * k * t.resolution
 
     def _band_max(self, x0: float, y0: float, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
