@@ -62,7 +62,7 @@ def bench_fuse(runs: int) -> dict[str, dict[str, float]]:
         times = []
         for i in range(runs + 3):
             pts = pool[rng.choice(len(pool), n, replace=False)]
-            rep = pipe.process(m, pts, origin, float(i))
+            rep = pipe.process(m, pts, origin, float(i), heading=0.0)
             if i >= 3:
                 times.append(rep.duration_ms)
         out[label] = summary(times)
@@ -115,7 +115,8 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
         times = []
         for i in range(runs + 3):
             pts = pool[rng.choice(len(pool), 50_000, replace=False)]
-            payload = codec.encode({"points": pts, "origin": [float(v) for v in origin], "stamp": time.time()})
+            payload = codec.encode({"points": pts, "origin": [float(v) for v in origin],
+                                    "orientation": [0.0, 0.0, 0.0, 1.0], "stamp": time.time()})
             v0 = replica.version
             t0 = time.perf_counter()
             pub.put(payload)

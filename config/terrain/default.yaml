@@ -26,8 +26,10 @@ parameter_set:
     map:
       x_range: [-4.0, 12.0]     # m, world frame
       y_range: [-6.0, 6.0]
-    roi:                        # region of interest around the sensor
-      radius: 4.0               # m (horizontal)
+    roi:                        # region of interest: an ellipse ahead of the sensor when its heading is known
+      radius: 4.5               # m, forward semi-axis (the circle's radius when the heading is unknown)
+      lateral: 3.0              # m, sideways semi-axis
+      forward_offset: 1.5       # m from the sensor to the ellipse centre along the heading
       z_min: -3.0               # m relative to the sensor origin
       z_max: -0.2
       max_range: 8.0

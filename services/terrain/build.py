@@ -51,5 +51,5 @@ def build_map_from_scans(world: World, sensor_poses: Iterable[Any], params: dict
         for sensor, rev in frames:
             pts, origin = scan(world, pose, sensor, rng, revolution=rev)
             stamp += 0.1
-            pipe.process(m, pts, origin, stamp)
+            pipe.process(m, pts, origin, stamp, pose.yaw)
     return m

@@ -32,6 +32,7 @@ class PointBatch:
     weights: np.ndarray | None = None
     cells: np.ndarray | None = None  # flat map cell per point, set by stages that sort by (cell, z)
     stats: dict[str, int] = field(default_factory=dict)
+    heading: float | None = None  # sensor yaw in the world, when the sender knows it
 
     def __len__(self) -> int:
         return self.xyz.shape[1]
@@ -45,7 +46,7 @@ class PointBatch:
         """The batch restricted to a boolean mask (keeps order)."""
         return PointBatch(self.xyz[:, mask], self.origin, self.stamp,
                           None if self.weights is None else self.weights[mask],
-                          None if self.cells is None else self.cells[mask], self.stats)
+                          None if self.cells is None else self.cells[mask], self.stats, self.heading)
 
     def weight_array(self) -> np.ndarray:
         return np.ones(len(self)) if self.weights is None else self.weights
@@ -82,32 +83,44 @@ def validate_points(points: Any, max_points: int = MAX_POINTS_DEFAULT) -> tuple[
 
 
 def make_batch(points: Any, origin: Any, stamp: float | None = None,
-               max_points: int = MAX_POINTS_DEFAULT) -> PointBatch:
+               max_points: int = MAX_POINTS_DEFAULT, heading: float | None = None) -> PointBatch:
     """A validated batch; non-finite points are dropped and counted in stats['nonfinite']."""
     pts, bad = validate_points(points, max_points)
     o = np.asarray(origin, np.float64).reshape(-1)
     if o.shape != (3,) or not np.isfinite(o).all():
         raise PointCloudError("origin must be 3 finite numbers")
+    if heading is not None and not np.isfinite(heading):
+        raise PointCloudError("heading must be finite")
     return PointBatch(pts, o, time.time() if stamp is None else float(stamp),
-                      stats={"points_in": pts.shape[1] + bad, "nonfinite": bad})
+                      stats={"points_in": pts.shape[1] + bad, "nonfinite": bad},
+                      heading=None if heading is None else float(heading))
 
 
 def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: float,
-             z_min: float, z_max: float, max_range: float | None = None) -> PointBatch:
-    """Keep points within `radius` (xy) of the centre and z in origin_z + [z_min, z_max] (and within range)."""
+             z_min: float, z_max: float, max_range: float | None = None, lateral: float | None = None,
+             forward_offset: float = 0.0) -> PointBatch:
+    """Keep points in the horizontal region of interest, with z in origin_z + [z_min, z_max] and within range.
+
+    With the sensor's heading known (and `lateral` given) the region is an ellipse ahead of the sensor:
+    centred `forward_offset` along the heading, semi-axes `radius` (forward) and `lateral`; otherwise a
+    circle of `radius` around `center_xy` (default: the sensor origin)."""
     x, y, z = batch.xyz
     ox, oy, oz = batch.origin
-    cx, cy = (ox, oy) if center_xy is None else center_xy
-    ex, ey = x - cx, y - cy
-    rxy = ex * ex + ey * ey
-    keep = rxy <= radius * radius
+    if batch.heading is not None and lateral and center_xy is None:
+        ch, sh = np.cos(batch.heading), np.sin(batch.heading)
+        ex, ey = x - (ox + forward_offset * ch), y - (oy + forward_offset * sh)
+        u = (ex * ch + ey * sh) * (1.0 / radius)
+        v = (ey * ch - ex * sh) * (1.0 / lateral)
+        keep = u * u + v * v <= 1.0
+    else:
+        cx, cy = (ox, oy) if center_xy is None else center_xy
+        ex, ey = x - cx, y - cy
+        keep = ex * ex + ey * ey <= radius * radius
     dz = z - oz
     keep &= (dz >= z_min) & (dz <= z_max)
     if max_range is not None:
-        if center_xy is not None:
-            ex, ey = x - ox, y - oy
-            rxy = ex * ex + ey * ey
-        keep &= rxy + dz * dz <= max_range * max_range
+        rx, ry = x - ox, y - oy
+        keep &= rx * rx + ry * ry + dz * dz <= max_range * max_range
     out = batch.select(keep)
     out.stats["roi_kept"] = len(out)
     return out
@@ -439,10 +452,12 @@ class Pipeline:
         self.updaters = [s for s in stages if hasattr(s, "update")]
         self.max_points = max_points
 
-    def process(self, m: ElevationMap, points: Any, origin: Any, stamp: float | None = None) -> ScanReport:
-        """Fuse one scan into `m`; raises PointCloudError (map unchanged) on unusable input."""
+    def process(self, m: ElevationMap, points: Any, origin: Any, stamp: float | None = None,
+                heading: float | None = None) -> ScanReport:
+        """Fuse one scan (world points, sensor origin, optional sensor yaw) into `m`; raises PointCloudError
+        (map unchanged) on unusable input."""
         t0 = time.perf_counter()
-        batch = make_batch(points, origin, stamp, self.max_points)
+        batch = make_batch(points, origin, stamp, self.max_points, heading)
         for f in self.filters:
             if len(batch) == 0:
                 break

@@ -56,13 +56,15 @@ class MapUpdatePlugin(TerrainPlugin):
 
 
 class RoiCrop(PointFilterPlugin):
-    """Keep points within a radius of the sensor (or robot) and a z band relative to the sensor."""
+    """Keep points in an ellipse ahead of the sensor (a circle when its heading is unknown) and a z band
+    relative to the sensor, as the original's ROI ellipse around the feet."""
 
     section = "roi"
 
     def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
-        return P.crop_roi(batch, None, float(self.setting("radius", 4.0)), float(self.setting("z_min", -3.0)),
-                          float(self.setting("z_max", -0.2)), self.setting("max_range", 8.0))
+        return P.crop_roi(batch, None, float(self.setting("radius", 4.5)), float(self.setting("z_min", -3.0)),
+                          float(self.setting("z_max", -0.2)), self.setting("max_range", 8.0),
+                          float(self.setting("lateral", 3.0)), float(self.setting("forward_offset", 1.5)))
 
 
 class VoxelGridFilter(PointFilterPlugin):

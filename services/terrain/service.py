@@ -9,6 +9,7 @@ from __future__ import annotations
 import collections
 import logging
 import os
+import signal
 import threading
 import time
 import uuid
@@ -177,7 +178,7 @@ class TerrainService:
             points = codec.unpack_array(msg["points"], name="points")
             with self.lock:
                 before = self.map.version
-                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"))
+                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"), _heading(msg))
                 update = self.map.tile_update(before) if report.result.changed else None
         except (ServiceError, PointCloudError, ValueError, KeyError, TypeError) as e:
             self.metrics["rejected_scans"] += 1
@@ -310,15 +311,21 @@ class TerrainService:
 
     # ------------------------------------------------------------------ life cycle
     def run(self) -> None:
-        """Serve until SIGINT/SIGTERM; save the map on the way out if a map file is configured."""
+        """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map (if a map file is set), close."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.svc.stop())
         try:
-            self.svc.run()
+            while not self.svc.wait(0.2):
+                pass
         finally:
             self.shutdown()
 
     def shutdown(self) -> None:
+        """Stop the worker before the session closes, so nothing publishes on undeclared publishers."""
         self.svc.stop()
         self._worker.join(timeout=5.0)
+        self._beat.join(timeout=2.0)
         if self.map_file:
             try:
                 with self.lock:
@@ -373,6 +380,17 @@ def height_points(m: ElevationMap, max_points: int = 150_000) -> tuple[np.ndarra
         t = z
     colors = np.column_stack([255 * t, 80 + 120 * (1 - np.abs(2 * t - 1)), 255 * (1 - t)]).astype(np.uint8)
     return pts, colors
+
+
+def _heading(msg: dict) -> float | None:
+    """The sensor's yaw from the message's optional orientation quaternion [qx, qy, qz, qw]."""
+    q = msg.get("orientation")
+    if q is None:
+        return None
+    qx, qy, qz, qw = (float(v) for v in q)
+    if qx * qx + qy * qy + qz * qz + qw * qw < 1e-12:
+        raise PointCloudError("orientation must be a non-zero quaternion")
+    return float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
 
 
 def _positions(v: Any) -> np.ndarray:

@@ -21,11 +21,12 @@ from common.sim.worlds import SCENARIOS, make_world
 from common.zenoh_session import add_session_args, open_session, options_from_args
 
 
-def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str) -> dict[str, Any]:
-    """A terrain_points message."""
+def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str, yaw: float = 0.0) -> dict[str, Any]:
+    """A terrain_points message (the orientation carries the sensor's heading)."""
     pts = np.ascontiguousarray(points, np.float32)
     packed = pts if pts.size else {"dtype": "float32", "shape": [0, 3], "data": b""}
     return {"points": packed, "origin": [float(v) for v in origin],
+            "orientation": [0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))],
             "stamp": time.time(), "frame": "world", "sensor": sensor, "seq": int(seq)}
 
 
@@ -59,8 +60,9 @@ class SimSensor:
         with self.lock:
             feet = self.feet
         name, model = self.models[self.seq % len(self.models)]
-        pts, origin = scan(self.world, sensor_pose_for_feet(feet), model, self.rng, revolution=self.seq)
-        msg = points_message(pts, origin, self.seq, name)
+        pose = sensor_pose_for_feet(feet)
+        pts, origin = scan(self.world, pose, model, self.rng, revolution=self.seq)
+        msg = points_message(pts, origin, self.seq, name, pose.yaw)
         self.seq += 1
         return msg
 

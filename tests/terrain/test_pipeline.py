@@ -25,7 +25,7 @@ def scan_and_fuse(world, poses, seed=0):
         pose = sensor_pose_for_feet(xy)
         for k, sensor in enumerate((SpinningLidar(), SpinningLidar(), DepthCamera())):
             pts, origin = scan(world, pose, sensor, rng, revolution=k)
-            pipe.process(m, pts, origin, stamp=float(i))
+            pipe.process(m, pts, origin, stamp=float(i), heading=pose.yaw)
             raw.append(pts)
     return m, np.concatenate(raw)
 
@@ -180,3 +180,18 @@ def test_parameters_reach_the_stages():
     pts, origin = scan(make_world("flat"), sensor_pose_for_feet((0.0, 0.0)), DepthCamera(), np.random.default_rng(0))
     Pipeline(default_stages(ps)).process(m, pts, origin)
     assert np.isnan(m.heights_at([[1.5, 0.0]])[0]) and np.isfinite(m.heights_at([[0.8, 0.0]])[0])
+
+
+def test_roi_is_an_ellipse_ahead_of_a_sensor_with_known_heading():
+    def seen(m, p):
+        g = np.stack(np.meshgrid(np.linspace(-0.1, 0.1, 11), np.linspace(-0.1, 0.1, 11)), -1).reshape(-1, 2)
+        return m.known_at(g + p).mean()
+
+    for heading, ahead in ((0.0, np.array([4.4, 0.0])), (np.pi / 2, np.array([0.0, 4.4]))):
+        pts = np.column_stack([np.random.default_rng(1).uniform(-7, 7, (200_000, 2)), np.zeros(200_000)])
+        m = ElevationMap.empty(0.02, (-7.0, 7.0), (-7.0, 7.0))
+        Pipeline(default_stages()).process(m, pts.astype(np.float32), [0.0, 0.0, 1.6], heading=heading)
+        side = np.array([-ahead[1], ahead[0]]) * (3.3 / 4.4)
+        assert seen(m, ahead) > 0.2 and seen(m, np.zeros(2)) > 0.2
+        assert seen(m, -ahead * 0.75) == 0.0  # 3.3 m behind: the ellipse reaches 3 m back
+        assert seen(m, side) == 0.0  # and 3 m to the side

@@ -214,7 +214,8 @@ def test_param_set_swaps_resolution_and_plugins_without_restart(router, tmp_path
         assert replica.stats["gaps"] >= 1 and replica.stats["resyncs"] > resyncs
         assert replica.version == st["version"]
         msg = {"role": "terrain", "parameter_set": {"name": "coarse", "revision": 3, "params": {
-            "plugin_set": "terrain_no_outlier", "terrain": {"resolution": 0.05, "roi": {"radius": 2.5}}}}}
+            "plugin_set": "terrain_no_outlier",
+            "terrain": {"resolution": 0.05, "roi": {"radius": 2.5, "lateral": 1.5, "forward_offset": 0.0}}}}}
         session.put(f"{ns}/params/active/terrain", codec.encode(msg))
         st2 = wait_status(session, ns, lambda s: s["resolution"] == 0.05)
         assert st2["parameter_set"] == "coarse" and st2["revision"] == 3 and "outlier_filter" not in st2["plugins"]
