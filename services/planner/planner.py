@@ -452,6 +452,9 @@ class Planner:
             x0, x1, y0, y1 = max(x0, mx[0]), min(x1, mx[1]), max(y0, my[0]), min(y1, my[1])
             if x1 <= x0 or y1 <= y0:
                 return None
+            sx, sy = xs[:2], ys[:2]
+            x0, x1 = min(x0, min(sx) - 0.3), max(x1, max(sx) + 0.3)
+            y0, y1 = min(y0, min(sy) - 0.3), max(y1, max(sy) + 0.3)
         return Lattice.covering(params.get_float("collision_check/cell_size", 0.02),
                                 params.get_int("collision_check/num_angle_bins", 32), (x0, x1), (y0, y1))
 

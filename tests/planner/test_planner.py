@@ -256,3 +256,11 @@ def test_other_robots_plan(params, flat_map):
         longest = max(abs(b.foot.pose.x - a.foot.pose.x) for a, b in zip(res.plan.steps, res.plan.steps[1:]))
         assert longest <= (0.13 if name == "thormang3" else 0.15) + 0.02
     assert res.plan.data["robot"] == "small_humanoid"
+
+
+def test_start_at_the_edge_of_the_map(planner):
+    terrain = rasterize(World([ground()]), 0.02, (0.0, 4.0), (-1.0, 1.0))
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.05, 0.0, 0.0), 0.22)
+    res = planner.plan(request(Pose.from_xyz_rpy(2.0, 0.0, 0.0), start), terrain)
+    assert res.ok, res.message
+    assert check_plan(res.plan, terrain) == []
