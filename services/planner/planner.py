@@ -399,7 +399,7 @@ class Planner:
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
                  "plugin_time": dict(env.timer.seconds),
-                 "epsilon_times": [(e, res.started_at - t_start + t) for e, t, _ in res.epsilon_times]}
+                 "epsilon_times": [[e, res.started_at - t_start + t] for e, t, _ in res.epsilon_times]}
         if res.path is None:
             partial = None
             if res.best_partial and len(res.best_partial) > 1:

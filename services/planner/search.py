@@ -182,7 +182,7 @@ class ARAStar:
             bound = g_goal / open_f.min() if len(states) and open_f.min() > 0 else 1.0
             if bound <= 1.0 + 1e-9:
                 eps = 1.0
-            best_eps = min(eps, max(bound, 1.0))
+            best_eps = float(min(eps, max(bound, 1.0)))
             eps_times.append((best_eps, time.perf_counter() - t0, best_cost))
             if eps <= 1.0 or lim.first_solution_only:
                 status = "optimal" if eps <= 1.0 else "first_solution"
