@@ -53,7 +53,7 @@ plugin_sets:
     travel_time_step_cost_estimator: none
     ground_contact_step_cost_estimator: none
     boundary_step_cost_estimator: none
-    euclidean_heuristic: {import: euclidean_heuristic, params: {weight: 0.5}}
+    euclidean_heuristic: {params: {weight: 0.5}}
     step_dynamics_post_process: none
     default_step_plan_msg: none
   thormang3:

@@ -1,0 +1,59 @@
+"""Loading parameter and plugin sets: diff-based, all or nothing, clear errors; feet from poses."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from common.messages import Feet, Pose, StepPlanRequest
+from common.params import ParameterError
+from common.plugins import PluginError
+from services.planner.feet_poses import feet_from_pose, first_moving_foot
+from services.planner.planner import Planner
+
+
+def test_swapping_sets_recreates_only_what_changed(params):
+    p = Planner()
+    first = p.load(params["default"])
+    assert "reachability_polygon" in first.created
+    report = p.load(params["rtr"])
+    assert report.created == ["rotate_translate_rotate"]
+    assert "reachability_polygon" in report.kept + report.reconfigured
+    back = p.load(params["default"])
+    assert back.removed == ["rotate_translate_rotate"]
+
+
+def test_a_broken_set_is_refused_and_the_old_one_stays(params, flat_map, start_feet):
+    p = Planner()
+    p.load(params["default"])
+    with pytest.raises(PluginError, match="unknown plugin set"):
+        p.load(params["default"].merged({"plugin_set": "no_such_set"}))
+    with pytest.raises(PluginError, match="parabol"):
+        p.load(params["default"].merged({"plugin_set": "travel_time",
+                                         "travel_time_step_cost_estimator": {"swing": {"parabol_a": 0}}}))
+    with pytest.raises(ParameterError):
+        p.load(params["default"].merged({"step_range": {"x": "wide"}}))
+    assert p.params.name == "default"
+    res = p.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.5, 0, 0), start=start_feet), flat_map)
+    assert res.ok
+
+
+def test_travel_time_and_classic_sets_plan(params, flat_map, start_feet):
+    for name in ("travel_time", "classic"):
+        p = Planner()
+        p.load(params["default"].merged({"plugin_set": name}))
+        res = p.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.5, 0, 0), start=start_feet), flat_map)
+        assert res.ok, (name, res.message)
+
+
+def test_feet_from_a_pose_and_the_first_foot():
+    feet = feet_from_pose(Pose.from_xyz_rpy(1.0, 2.0, 0.3, 0.1, 0.2, math.pi / 2), 0.22)
+    assert feet.left.pose.x == pytest.approx(1.0 - 0.11) and feet.right.pose.x == pytest.approx(1.0 + 0.11)
+    assert feet.left.pose.rpy[:2] == pytest.approx([0.0, 0.0]) and feet.left.pose.z == 0.3
+    start = Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22)
+    g = lambda x, y, yaw=0.0: Feet.from_pose(Pose.from_xyz_rpy(x, y, 0, 0, 0, yaw), 0.22)  # noqa: E731
+    assert first_moving_foot(start, g(2, 1)) == "left"
+    assert first_moving_foot(start, g(2, -1)) == "right"
+    assert first_moving_foot(start, g(0, 0, 1.0)) == "left"
+    assert first_moving_foot(start, g(0, 0, -1.0)) == "right"
+    assert first_moving_foot(start, g(2, 1), "right") == "right"
