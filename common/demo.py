@@ -112,6 +112,31 @@ class Demo:
                  f"{stats.get('time_to_first_solution', float('nan')):.3f} s), terrain v{plan.terrain_version}")
         return plan
 
+    def goal_towards(self, final: Pose, origin: Pose) -> Pose:
+        """The stance nearest to ``final`` on the line from ``origin`` whose feet both stand on mapped ground.
+
+        The sensor cannot see behind the ramp from the start, so the first plan goes as far as the map reaches
+        and later replans, made with the map the walking robot keeps scanning, go on to the goal.
+        """
+        dx, dy = final.x - origin.x, final.y - origin.y
+        dist = (dx * dx + dy * dy) ** 0.5
+        fractions = [1.0 - k * 0.1 / dist for k in range(int(dist / 0.1))] if dist > 0.1 else [1.0]
+        cands = [Pose.from_xyz_rpy(origin.x + f * dx, origin.y + f * dy, 0.0, yaw=final.yaw) for f in fractions]
+        pos = []
+        for c in cands:
+            feet = Feet.from_pose(c, 0.22)
+            pos += [[feet.left.pose.x, feet.left.pose.y], [feet.right.pose.x, feet.right.pose.y]]
+        try:
+            out = self.client.request("terrain/query", {"positions": pos, "yaw": final.yaw, "fields": ["support"],
+                                                        "format": "list"})
+        except ServiceError:
+            return final
+        sup, unk = out["support"]["support"], out["support"]["unknown_fraction"]
+        for i, c in enumerate(cands):
+            if all((sup[2 * i + j] or 0) >= 0.95 and (unk[2 * i + j] or 0) == 0 for j in (0, 1)):
+                return c
+        return cands[-1]
+
     def replan_from_first_changeable(self, plan: StepPlan, goal: Pose) -> StepPlan | None:
         """A new plan that starts at the first changeable step of the walk, for stitching."""
         fc = int(self.feedback.get("first_changeable", -1))
@@ -133,33 +158,53 @@ class Demo:
         tail.start = plan.start
         return tail
 
-    def walk(self, plan: StepPlan, goal: Pose, timeout: float = 300.0) -> dict[str, Any]:
+    def walk(self, plan: StepPlan, final: Pose, timeout: float = 300.0, max_replans: int = 6) -> dict[str, Any]:
+        """Execute ``plan``; halfway through what is left, replan from the first changeable step and stitch."""
         reply = self.client.request("step_control/execute", {"plan": plan.to_dict()})
-        self.say(f"  walking: walk {reply.get('walk_id')}, {reply.get('queue_size')} steps queued")
-        replanned = False
+        walk_id = reply.get("walk_id")
+        self.say(f"  walking: walk {walk_id}, {reply.get('queue_size')} steps queued")
         stitched = 0
+        replan_at = plan.steps[0].index + len(plan.steps) // 2
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             time.sleep(0.1)
             fb = self.feedback
-            state = fb.get("state")
-            if state in ("FINISHED", "FAILED") and fb.get("walk_id") == reply.get("walk_id"):
+            if fb.get("walk_id") != walk_id:
+                continue
+            if fb.get("state") in ("FINISHED", "FAILED"):
                 break
-            if not replanned and fb.get("last_performed", -1) >= len(plan.steps) // 2:
-                replanned = True
-                new = self.replan_from_first_changeable(plan, goal)
-                if new is not None:
-                    try:
-                        up = self.client.request("step_control/execute", {"plan": new.to_dict(), "mode": "update"})
-                        stitched += 1
-                        self.say(f"  stitched the new plan at step {up.get('pivot')} while walking "
-                                 f"({len(up.get('replaced', []))} steps replaced, {len(up.get('added', []))} added)")
-                    except ServiceError as e:
-                        self.say(f"  the new plan was refused: {e}")
+            done = fb.get("last_performed", -1)
+            if stitched < max_replans and done >= replan_at and plan.steps[-1].index - done > 3:
+                at_goal = plan.goal is not None and _distance(plan.goal.center(), final) < 0.05
+                if at_goal and stitched > 0:
+                    replan_at = 1 << 30
+                    continue
+                target = final if at_goal else self.goal_towards(final, self.current_feet().center())
+                new = self.replan_from_first_changeable(plan, target)
+                replan_at = done + 2
+                if new is None:
+                    continue
+                try:
+                    up = self.client.request("step_control/execute", {"plan": new.to_dict(), "mode": "update"})
+                except ServiceError as e:
+                    self.say(f"  the new plan was refused: {e}")
+                    continue
+                stitched += 1
+                plan = new
+                plan.goal = Feet.from_pose(target, 0.22)
+                remaining = plan.steps[-1].index - done
+                replan_at = done + max(2, remaining // 2)
+                self.say(f"  stitched a new plan at step {up.get('pivot')} while walking "
+                         f"({len(up.get('replaced', []))} steps replaced, {len(up.get('added', []))} added)"
+                         f" towards ({target.x:.2f}, {target.y:.2f})")
         return {"feedback": self.feedback, "stitched": stitched}
 
     def close(self) -> None:
         self.session.close()
+
+
+def _distance(a: Pose, b: Pose) -> float:
+    return ((a.x - b.x) ** 2 + (a.y - b.y) ** 2) ** 0.5
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -201,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
         gx, gy, gyaw = goal_pose(args.scenario)
         goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
         start = demo.current_feet()
-        plan = demo.plan(start, goal, "plan")
+        first_goal = demo.goal_towards(goal, start.center())
+        plan = demo.plan(start, first_goal, "plan")
+        plan.goal = Feet.from_pose(first_goal, 0.22)
         out = demo.walk(plan, goal)
         fb = out["feedback"]
         end = demo.current_feet()

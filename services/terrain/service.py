@@ -312,6 +312,7 @@ class TerrainService:
     # ------------------------------------------------------------------ life cycle
     def run(self) -> None:
         """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map (if a map file is set), close."""
+        self.svc.announce()
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self.svc.stop())

@@ -24,7 +24,7 @@ def test_demo_reaches_the_goal(demo_run):
     r, _ = demo_run
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "reached the goal" in r.stdout
-    assert "stitched the new plan" in r.stdout
+    assert "stitched a new plan" in r.stdout
     assert "feedback went backwards 0 times" in r.stdout
 
 
