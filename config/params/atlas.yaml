@@ -32,6 +32,7 @@ parameter_sets:
       max_ground_clearance: 0.02
       samples: [6, 4]
       refine_samples: [16, 12]
+      max_settle: 0.02
       max_unknown: 0.25
       unknown_risk: 1.0
     search:
@@ -42,7 +43,7 @@ parameter_sets:
       feedback_rate: 10.0
       region_margin: 1.5
     goal_tolerance: {xy: 0.05, yaw: 0.1}
-    start_tolerance: {z: 0.05, intrusion: 0.03}
+    start_tolerance: {z: 0.12, intrusion: 0.05}   # the robot stands there: trust it over a few cm of map error
     const_step_cost_estimator: {step_cost: 0.1}
     informed_heuristic: {heading_cost: 0.3}
     euclidean_step_cost_estimator: {rotation_weight: 0.2}

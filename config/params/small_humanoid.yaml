@@ -32,6 +32,7 @@ parameter_sets:
       max_ground_clearance: 0.01
       samples: [6, 4]
       refine_samples: [16, 12]
+      max_settle: 0.01
       max_unknown: 0.25
       unknown_risk: 1.0
     search:

@@ -262,6 +262,21 @@ def test_soles_over_an_edge_are_resampled_finely(params):
     assert b.support[0] == pytest.approx(0.23 / 0.26, abs=0.02) and b.support[0] > a.support[0]
 
 
+def test_soles_settle_on_small_bumps_but_not_on_obstacles(params):
+    ctx_for = lambda h: make_ctx(params, rasterize(World([ground(), box((1.1, 0.0, h / 2), (0.04, 0.04, h))]),  # noqa: E731
+                                                   0.02, (-1.0, 4.0), (-1.5, 1.5)))
+    tm = configured(terrain_model.ElevationTerrainModel, params)
+    rigid = configured(terrain_model.ElevationTerrainModel, params,
+                       override={"foot_contact_support": {"max_settle": 0.0}})
+    pebble = ctx_for(0.015)
+    x, y, yaw = np.array([1.0]), np.array([0.0]), np.zeros(1)
+    assert rigid.place(pebble, x, y, yaw).intrusion[0] > 0.01
+    settled = tm.place(pebble, x, y, yaw)
+    assert settled.intrusion[0] <= 0.01 and settled.z[0] == pytest.approx(0.005) and settled.support[0] == 1.0
+    block = tm.place(ctx_for(0.06), x, y, yaw)
+    assert block.intrusion[0] > 0.01
+
+
 def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tmp_path, monkeypatch):
     import yaml
     from common.messages import StepPlanRequest

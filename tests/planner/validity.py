@@ -28,7 +28,7 @@ def feet_sequence(plan: StepPlan):
 
 
 def check_plan(plan: StepPlan, terrain, goal_tol=(0.05, 0.1), max_dz=0.20, min_support=0.85,
-               max_intrusion=0.01, yaw_range=(-0.30, 0.40), bins=32) -> list[str]:
+               max_intrusion=0.01, yaw_range=(-0.30, 0.40), bins=32, max_settle=0.02) -> list[str]:
     """Every violation of the atlas contract in the plan (empty: valid)."""
     errors = []
     seq = feet_sequence(plan)
@@ -57,10 +57,12 @@ def check_plan(plan: StepPlan, terrain, goal_tol=(0.05, 0.1), max_dz=0.20, min_s
             fp = terrain.align_feet(np.array([ap.x]), np.array([ap.y]), np.array([ap.yaw]))
             if not fp.valid_center[0]:
                 errors.append(f"step {i} stands on unknown terrain")
-            elif fp.max_intrusion[0] > max_intrusion + 1e-6:
-                errors.append(f"step {i} terrain intrudes {fp.max_intrusion[0]:.3f} m into the sole")
-            elif abs(fp.z[0] - ap.z) > 1e-6:
-                errors.append(f"step {i} z {ap.z:.3f} is not the terrain's {fp.z[0]:.3f}")
+            else:
+                settle = ap.z - fp.z[0]
+                if not (-1e-6 <= settle <= max_settle + 1e-6):
+                    errors.append(f"step {i} z {ap.z:.3f} is not on the terrain ({fp.z[0]:.3f})")
+                if fp.max_intrusion[0] - settle > max_intrusion + 1e-6:
+                    errors.append(f"step {i} terrain intrudes {fp.max_intrusion[0] - settle:.3f} m into the sole")
             top = terrain.max_height_along_segment(before.pose.position[None], ap.position[None], 0.14)[0]
             if np.isfinite(top) and top > max(before.pose.z, ap.z) + step.swing_height + 1e-6:
                 errors.append(f"step {i} swing {step.swing_height:.3f} does not clear {top:.3f}")

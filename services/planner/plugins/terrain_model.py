@@ -19,7 +19,9 @@ class ElevationTerrainModel(TerrainModelPlugin):
 
     ``support`` is the fraction of the *known* sole samples in contact; the unknown fraction is reported
     apart so it can be a risk of its own. Soles near an edge (support between minimal_support - 0.15 and
-    0.95 on the coarse ``samples``) are re-sampled with ``refine_samples``, as the original did.
+    0.95 on the coarse ``samples``) are re-sampled with ``refine_samples``, as the original did. A sole
+    that terrain pokes into by less than ``max_settle`` beyond the allowed intrusion (map noise, grit) rests
+    on the highest points instead: it is lifted by that much and its contact is counted again.
     """
 
     lookup_name = "elevation_terrain_model"
@@ -33,23 +35,41 @@ class ElevationTerrainModel(TerrainModelPlugin):
         r = params.get("foot_contact_support/refine_samples", [16, 12])
         self.refine = (int(r[0]), int(r[1])) if r else None
         self.refine_band = (params.get_float("foot_contact_support/minimal_support", 0.85) - 0.15, 0.95)
+        self.max_settle = params.get_float("foot_contact_support/max_settle", 0.02)
+        self.settle_step = 0.005
 
     def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         if ctx.terrain is None or ctx.mode == "2d":
             return flat_placement(len(x), ctx.floor_z)
-        pl = self._align(ctx, x, y, yaw, self.samples)
+        pl = self._align(ctx, x, y, yaw, self.samples, 0.0)
+        lift = np.zeros(len(x))
+        over = pl.valid & (pl.intrusion > self.intrusion) & (pl.intrusion <= self.max_settle + self.intrusion)
+        if over.any():
+            lift[over] = np.ceil((pl.intrusion[over] - self.intrusion) / self.settle_step - 1e-9) * self.settle_step
+            self._recount(ctx, pl, x, y, yaw, over, lift, self.samples)
         if self.refine is not None:
             edge = pl.valid & (pl.support > self.refine_band[0]) & (pl.support < self.refine_band[1])
             if edge.any():
-                fine = self._align(ctx, x[edge], y[edge], yaw[edge], self.refine)
-                for name in ("support", "unknown", "intrusion"):
-                    getattr(pl, name)[edge] = getattr(fine, name)
+                self._recount(ctx, pl, x, y, yaw, edge, lift, self.refine)
+        pl.z = pl.z + lift
         return pl
 
+    def _recount(self, ctx: PlanningContext, pl: Placement, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                 mask: np.ndarray, lift: np.ndarray, samples: tuple[int, int]) -> None:
+        """Contact of the masked soles again, each ``lift`` above the terrain's centre height (grouped by lift)."""
+        idx = np.flatnonzero(mask)
+        for d in np.unique(lift[idx]):
+            sel = idx[lift[idx] == d]
+            again = self._align(ctx, x[sel], y[sel], yaw[sel], samples, float(d))
+            pl.support[sel] = again.support
+            pl.unknown[sel] = again.unknown
+            pl.intrusion[sel] = again.intrusion - d
+
     def _align(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
-               samples: tuple[int, int]) -> Placement:
-        fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance,
-                                    max_intrusion=self.intrusion, samples=samples)
+               samples: tuple[int, int], lift: float) -> Placement:
+        """align_feet with the sole ``lift`` above the terrain's centre height (contact band shifted with it)."""
+        fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance - lift,
+                                    max_intrusion=self.intrusion + lift, samples=samples)
         known = np.maximum(1.0 - fp.unknown_fraction, 1e-9)
         support = np.where(fp.valid_center, clamp(fp.support / known, 0.0, 1.0), 0.0)
         intrusion = np.where(np.isfinite(fp.max_intrusion), fp.max_intrusion, 0.0)
