@@ -112,30 +112,37 @@ class Demo:
                  f"{stats.get('time_to_first_solution', float('nan')):.3f} s), terrain v{plan.terrain_version}")
         return plan
 
-    def goal_towards(self, final: Pose, origin: Pose) -> Pose:
+    def goal_towards(self, final: Pose, origin: Pose, attempts: int = 10) -> Pose | None:
         """The stance nearest to ``final`` on the line from ``origin`` whose feet both stand on mapped ground.
 
         The sensor cannot see behind the ramp from the start, so the first plan goes as far as the map reaches
-        and later replans, made with the map the walking robot keeps scanning, go on to the goal.
+        and later replans, made with the map the walking robot keeps scanning, go on to the goal. When nothing
+        ahead is mapped yet (the ground right in front of the feet is in the sensor's blind spot), it waits for
+        a few more scans.
         """
         dx, dy = final.x - origin.x, final.y - origin.y
         dist = (dx * dx + dy * dy) ** 0.5
-        fractions = [1.0 - k * 0.1 / dist for k in range(int(dist / 0.1))] if dist > 0.1 else [1.0]
+        if dist < 0.3:
+            return final
+        fractions = [1.0 - k * 0.1 / dist for k in range(int((dist - 0.3) / 0.1) + 1)]
         cands = [Pose.from_xyz_rpy(origin.x + f * dx, origin.y + f * dy, 0.0, yaw=final.yaw) for f in fractions]
         pos = []
         for c in cands:
             feet = Feet.from_pose(c, 0.22)
             pos += [[feet.left.pose.x, feet.left.pose.y], [feet.right.pose.x, feet.right.pose.y]]
-        try:
-            out = self.client.request("terrain/query", {"positions": pos, "yaw": final.yaw, "fields": ["support"],
-                                                        "format": "list"})
-        except ServiceError:
-            return final
-        sup, unk = out["support"]["support"], out["support"]["unknown_fraction"]
-        for i, c in enumerate(cands):
-            if all((sup[2 * i + j] or 0) >= 0.95 and (unk[2 * i + j] or 0) == 0 for j in (0, 1)):
-                return c
-        return cands[-1]
+        for _ in range(attempts):
+            try:
+                out = self.client.request("terrain/query", {"positions": pos, "yaw": final.yaw,
+                                                            "fields": ["support"], "format": "list"})
+            except ServiceError:
+                return final
+            sup, unk = out["support"]["support"], out["support"]["unknown_fraction"]
+            for i, c in enumerate(cands):
+                if all((sup[2 * i + j] or 0) >= 0.95 and (unk[2 * i + j] if unk[2 * i + j] is not None else 1) < 0.02
+                       for j in (0, 1)):
+                    return c
+            time.sleep(0.5)
+        return None
 
     def replan_from_first_changeable(self, plan: StepPlan, goal: Pose) -> StepPlan | None:
         """A new plan that starts at the first changeable step of the walk, for stitching."""
@@ -159,44 +166,49 @@ class Demo:
         return tail
 
     def walk(self, plan: StepPlan, final: Pose, timeout: float = 300.0, max_replans: int = 6) -> dict[str, Any]:
-        """Execute ``plan``; halfway through what is left, replan from the first changeable step and stitch."""
+        """Execute ``plan``; while walking, replan from the first changeable step (further, as the map grows)
+        and stitch the new plan in without stopping."""
         reply = self.client.request("step_control/execute", {"plan": plan.to_dict()})
         walk_id = reply.get("walk_id")
         self.say(f"  walking: walk {walk_id}, {reply.get('queue_size')} steps queued")
         stitched = 0
-        replan_at = plan.steps[0].index + len(plan.steps) // 2
+        replan_at = plan.steps[0].index + max(1, len(plan.steps) // 3)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            time.sleep(0.1)
+            time.sleep(0.05)
             fb = self.feedback
             if fb.get("walk_id") != walk_id:
                 continue
             if fb.get("state") in ("FINISHED", "FAILED"):
                 break
-            done = fb.get("last_performed", -1)
-            if stitched < max_replans and done >= replan_at and plan.steps[-1].index - done > 3:
-                at_goal = plan.goal is not None and _distance(plan.goal.center(), final) < 0.05
-                if at_goal and stitched > 0:
-                    replan_at = 1 << 30
-                    continue
-                target = final if at_goal else self.goal_towards(final, self.current_feet().center())
-                new = self.replan_from_first_changeable(plan, target)
-                replan_at = done + 2
-                if new is None:
-                    continue
-                try:
-                    up = self.client.request("step_control/execute", {"plan": new.to_dict(), "mode": "update"})
-                except ServiceError as e:
-                    self.say(f"  the new plan was refused: {e}")
-                    continue
-                stitched += 1
-                plan = new
-                plan.goal = Feet.from_pose(target, 0.22)
-                remaining = plan.steps[-1].index - done
-                replan_at = done + max(2, remaining // 2)
-                self.say(f"  stitched a new plan at step {up.get('pivot')} while walking "
-                         f"({len(up.get('replaced', []))} steps replaced, {len(up.get('added', []))} added)"
-                         f" towards ({target.x:.2f}, {target.y:.2f})")
+            done, fc = fb.get("last_performed", -1), fb.get("first_changeable", -1)
+            if stitched >= max_replans or done < replan_at or fc >= plan.steps[-1].index:
+                continue
+            goal_is_final = plan.goal is not None and _distance(plan.goal.center(), final) < 0.05
+            if goal_is_final and stitched > 0:
+                continue
+            target = final if goal_is_final else self.goal_towards(final, self.current_feet().center(), 1)
+            replan_at = done + 1
+            if target is None:
+                continue
+            if not goal_is_final and plan.goal is not None and \
+                    _distance(target, final) > _distance(plan.goal.center(), final) - 0.2 and stitched > 0:
+                continue
+            new = self.replan_from_first_changeable(plan, target)
+            if new is None:
+                continue
+            try:
+                up = self.client.request("step_control/execute", {"plan": new.to_dict(), "mode": "update"})
+            except ServiceError as e:
+                self.say(f"  the new plan was refused: {e}")
+                continue
+            stitched += 1
+            plan = new
+            plan.goal = Feet.from_pose(target, 0.22)
+            replan_at = done + max(1, (plan.steps[-1].index - done) // 2)
+            self.say(f"  stitched a new plan at step {up.get('pivot')} while walking "
+                     f"({len(up.get('replaced', []))} steps replaced, {len(up.get('added', []))} added)"
+                     f" towards ({target.x:.2f}, {target.y:.2f})")
         return {"feedback": self.feedback, "stitched": stitched}
 
     def close(self) -> None:
@@ -245,12 +257,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  terrain: map version {version} from the simulated lidar", flush=True)
         gx, gy, gyaw = goal_pose(args.scenario)
         goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
-        start = demo.current_feet()
-        first_goal = demo.goal_towards(goal, start.center())
-        plan = demo.plan(start, first_goal, "plan")
-        plan.goal = Feet.from_pose(first_goal, 0.22)
-        out = demo.walk(plan, goal)
-        fb = out["feedback"]
+        stitched = 0
+        fb: dict[str, Any] = {}
+        for leg in range(4):
+            start = demo.current_feet()
+            if _distance(start.center(), goal) < 0.15:
+                break
+            target = demo.goal_towards(goal, start.center())
+            if target is None:
+                print(f"  nothing mapped ahead of ({start.center().x:.2f}, {start.center().y:.2f})", flush=True)
+                break
+            try:
+                plan = demo.plan(start, target, "plan" if leg == 0 else f"plan {leg + 1}")
+            except ServiceError as e:
+                print(f"  planning from ({start.center().x:.2f}, {start.center().y:.2f}) failed: {e}", flush=True)
+                break
+            plan.goal = Feet.from_pose(target, 0.22)
+            out = demo.walk(plan, goal)
+            fb = out["feedback"]
+            stitched += out["stitched"]
+            if fb.get("state") != "FINISHED":
+                break
+        out = {"feedback": fb, "stitched": stitched}
         end = demo.current_feet()
         centre = end.center()
         dist = ((centre.x - gx) ** 2 + (centre.y - gy) ** 2) ** 0.5
