@@ -6,6 +6,7 @@ as plugins and ``Pipeline`` runs an ordered list of those plugins.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -360,13 +361,37 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
 
     Where the fit leaves more than `edge_rms` of residual (a step edge in the window), the cell is refitted
     using only the cells within `edge_band` of its own height, so a block top keeps a vertical normal up to
-    its edge instead of leaning towards the ground."""
+    its edge instead of leaning towards the ground. Large regions are split into two row bands computed on
+    two threads (numpy releases the GIL), each writing its own rows."""
     k = max(1, int(round(radius / m.resolution)))
     h, w = m.shape
     r0, r1 = max(rows[0] - k, 0), min(rows[1] + k, h)
     c0, c1 = max(cols[0] - k, 0), min(cols[1] + k, w)
     if r1 <= r0 or c1 <= c0:
         return
+    args = (k, min_cells, edge_band, edge_rms)
+    if r1 - r0 < 64:
+        _normals_block(m, r0, r1, c0, c1, *args)
+        return
+    mid = (r0 + r1) // 2
+    for f in [_pool().submit(_normals_block, m, a, b, c0, c1, *args) for a, b in ((r0, mid), (mid, r1))]:
+        f.result()
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="terrain-normals")
+    return _POOL
+
+
+def _normals_block(m: ElevationMap, r0: int, r1: int, c0: int, c1: int, k: int, min_cells: int,
+                   edge_band: float, edge_rms: float) -> None:
+    """Normals of exactly the cells [r0, r1) x [c0, c1) (see estimate_normals)."""
+    h, w = m.shape
     e0, e1 = max(r0 - k, 0), min(r1 + k, h)
     f0, f1 = max(c0 - k, 0), min(c1 + k, w)
     zr = m.height[e0:e1, f0:f1]
