@@ -8,7 +8,7 @@ per-request work such as a cost-to-go grid goes here), then the batch methods du
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -211,5 +211,3 @@ class TerrainModelPlugin(PlannerPlugin):
 PLUGIN_TYPES: tuple[type[PlannerPlugin], ...] = (
     StateGeneratorPlugin, ReachabilityPlugin, StepCostEstimatorPlugin, HeuristicPlugin, CollisionCheckPlugin,
     PostProcessPlugin, StepPlanMsgPlugin, TerrainModelPlugin)
-
-ProgressCallback = Callable[[dict], None]

@@ -7,7 +7,7 @@ dense integers over a bounded region, so the search can keep g-values in flat ar
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -46,9 +46,6 @@ class FootPose:
     pitch: float = 0.0
     yaw: float = 0.0
     support: float = 1.0
-
-    def xyz(self) -> np.ndarray:
-        return np.array([self.x, self.y, self.z])
 
 
 @dataclass
@@ -174,7 +171,3 @@ class Lattice:
         """Continuous x, y, yaw of lattice indices."""
         return ((ix + self.ix0) * self.cell, (iy + self.iy0) * self.cell, wrap(ib * self.bin_size))
 
-
-def batch_fields() -> list[str]:
-    """Names of the per-candidate arrays of a StepBatch (for plugin authors)."""
-    return [f.name for f in fields(StepBatch) if f.name in StepBatch._ARRAYS]
