@@ -18,6 +18,11 @@ from common.errors import ErrorCode, ServiceError
 from common.messages import Foot, Pose, Step
 
 
+REACH_EPS = 1e-4
+PIVOT_MATCH_XY = 0.05
+PIVOT_MATCH_YAW = 0.15
+
+
 class StitchError(ServiceError):
     """A plan that cannot be stitched (inconsistent, unreachable, or not matching at the pivot)."""
 
@@ -108,13 +113,14 @@ def check_reachable(stance: Step | Foot, swing: Step | Foot, limits: ReachLimits
     dyaw = float(geo.wrap_angle(dyaw))
     side_y = dy if sw.leg == "left" else -dy
     dz = sw.pose.z - st.pose.z
-    if not limits.min_x <= dx <= limits.max_x:
+    eps = REACH_EPS
+    if not limits.min_x - eps <= dx <= limits.max_x + eps:
         return f"dx {dx:.3f} m outside [{limits.min_x}, {limits.max_x}]"
-    if not limits.min_y <= side_y <= limits.max_y:
+    if not limits.min_y - eps <= side_y <= limits.max_y + eps:
         return f"lateral distance {side_y:.3f} m outside [{limits.min_y}, {limits.max_y}] for the {sw.leg} foot"
-    if abs(dyaw) > limits.max_yaw:
+    if abs(dyaw) > limits.max_yaw + eps:
         return f"|dyaw| {abs(dyaw):.3f} rad above {limits.max_yaw}"
-    if abs(dz) > limits.max_z:
+    if abs(dz) > limits.max_z + eps:
         return f"|dz| {abs(dz):.3f} m above {limits.max_z}"
     return None
 
@@ -141,6 +147,14 @@ def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_c
         raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
                           f"the current steps do not contain the pivot step {pivot} (they hold {held})", "steps")
     old_pivot, new_pivot = current[pivot], new_by_index[pivot]
+    if pivot > new[0].index:
+        dxy = float(np.linalg.norm(old_pivot.foot.pose.position[:2] - new_pivot.foot.pose.position[:2]))
+        dyaw = abs(float(geo.wrap_angle(old_pivot.foot.pose.yaw - new_pivot.foot.pose.yaw)))
+        if dxy > PIVOT_MATCH_XY or dyaw > PIVOT_MATCH_YAW:
+            raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
+                              f"{what} starts at step {new[0].index} but steps before {pivot} were already sent, and "
+                              f"its step {pivot} is {dxy:.3f} m / {dyaw:.3f} rad from the queued one, so it is not the "
+                              f"same step; replan from step {pivot}", "steps")
     if old_pivot.foot.leg != new_pivot.foot.leg:
         raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
                           f"wrong foot at the pivot step {pivot}: {what} moves the {new_pivot.foot.leg} foot, the "

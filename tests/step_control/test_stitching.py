@@ -125,3 +125,25 @@ def test_stitch_plans_moves_goal_too():
     assert [s.index for s in out.steps] == list(range(8))
     assert out.goal.left.pose.x == pytest.approx(out.steps[-1].foot.pose.x)
     assert out.is_consistent() == (True, "")
+
+
+def test_plan_overtaken_by_the_walk_is_refused_unless_its_pivot_is_the_queued_step():
+    """A replan that starts at a step already sent must not have another step snapped onto the queued pivot."""
+    q = StepQueue()
+    q.load(straight_plan(8).steps)
+    before = _poses(q)
+    late = straight_plan(5, first_index=3, x0=0.75, first_leg="right")   # step 3 where the queue has it
+    for s in late.steps:
+        s.foot.pose.position[0] += 0.12 * (s.index - 3)   # but longer strides after it
+    with pytest.raises(StitchError, match="not the same step; replan from step 4"):
+        q.stitch(late.steps, first_changeable=4)
+    assert _poses(q) == before
+    same = straight_plan(5, first_index=3, x0=0.75, first_leg="right")  # the queued steps: the prefix is dropped
+    res = q.stitch(same.steps, first_changeable=4)
+    assert res.pivot == 4 and q.indices() == list(range(8))
+
+
+def test_reachability_limits_are_inclusive_despite_rounding():
+    stance = Foot("right", Pose.from_xyz_rpy(0.0, -0.11, 0.0))
+    swing = Foot("left", Pose.from_xyz_rpy(0.38 + 1e-9, 0.11, 0.0))
+    assert check_reachable(stance, swing, ReachLimits()) is None
