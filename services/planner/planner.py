@@ -98,6 +98,8 @@ class FootstepEnvironment:
         self.start_swing = start_swing
         self.successors = 0
         self.max_steps = 0
+        self.pre_reach = [r for r in plugins.reachability if getattr(r, "terrain_free", False)]
+        self.post_reach = [r for r in plugins.reachability if not getattr(r, "terrain_free", False)]
         poly_r = np.hypot(ctx.params.get_floats("step_range/x"), ctx.params.get_floats("step_range/y")).max()
         self.reach = 2.0 * float(poly_r) + ctx.lattice.cell
 
@@ -124,15 +126,18 @@ class FootstepEnvironment:
         return (math.hypot(f.x - g.x, f.y - g.y) <= self.tol_xy
                 and abs(float(wrap(f.yaw - g.yaw))) <= self.tol_yaw)
 
-    def evaluate(self, batch: StepBatch) -> StepBatch:
-        """Reachability, collision, post-processing and costs over a batch; returns the valid candidates."""
+    def evaluate(self, batch: StepBatch, prefiltered: bool = False) -> StepBatch:
+        """Reachability, collision, post-processing and costs over a batch; returns the valid candidates.
+
+        ``prefiltered``: the terrain-free reachability rules already ran (in ``candidates``)."""
         ctx, clock, t = self.ctx, time.perf_counter, self.timer
-        for group in (self.p.reachability, self.p.collisions):
+        reach = self.post_reach if prefiltered else self.p.reachability
+        for group in (reach, self.p.collisions):
             for plug in group:
                 if not len(batch):
                     return batch
                 t0 = clock()
-                ok = plug.reachable(ctx, batch) if group is self.p.reachability else plug.free(ctx, batch)
+                ok = plug.reachable(ctx, batch) if group is reach else plug.free(ctx, batch)
                 t.add(plug.name, clock() - t0)
                 if not ok.all():
                     batch = batch.subset(ok)
@@ -206,6 +211,15 @@ class FootstepEnvironment:
         ix, iy, ib = ix[inside][first], iy[inside][first], ib[inside][first]
         self.successors += len(ck)
         x, y, yaw = self.lat.positions(ix, iy, ib)
+        if self.pre_reach:
+            z0 = np.full(len(ck), stance.z)
+            flat = StepBatch.build(leg, stance, before, x, y, yaw, z0, z0 * 0.0, z0 * 0.0)
+            ok = np.ones(len(ck), bool)
+            for plug in self.pre_reach:
+                t0 = clock()
+                ok &= plug.reachable(self.ctx, flat)
+                self.timer.add(plug.name, clock() - t0)
+            ck, x, y, yaw = ck[ok], x[ok], y[ok], yaw[ok]
         t0 = clock()
         pl = self.cache.get(ck, x, y, yaw)
         self.timer.add(self.p.terrain.name, clock() - t0)
@@ -220,7 +234,7 @@ class FootstepEnvironment:
             return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
         stance, before = self.pose(state), self.pose(parent)
         leg = other(stance.leg)
-        batch = self.evaluate(self.candidates(stance, before, leg))
+        batch = self.evaluate(self.candidates(stance, before, leg), prefiltered=True)
         if self.max_steps and len(batch):
             batch = batch.subset(depth + 1 + self.min_steps_left(batch, stance) <= self.max_steps)
         h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw, stance)

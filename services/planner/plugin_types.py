@@ -117,7 +117,14 @@ class StateGeneratorPlugin(PlannerPlugin):
 
 
 class ReachabilityPlugin(PlannerPlugin):
-    """Decides which candidate steps the robot's legs can make (all active plugins must agree)."""
+    """Decides which candidate steps the robot's legs can make (all active plugins must agree).
+
+    A plugin whose rule ignores z, roll, pitch and ground contact sets ``terrain_free = True``: the planner
+    then applies it before placing the candidates on the terrain, which saves the placement of every step
+    it rejects.
+    """
+
+    terrain_free: bool = False
 
     def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         """(N,) bool."""

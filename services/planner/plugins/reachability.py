@@ -87,6 +87,7 @@ class RotateTranslateRotate(ReachabilityPlugin):
     """
 
     lookup_name = "rotate_translate_rotate"
+    terrain_free = True
 
     def configure(self, params: ParameterSet) -> None:
         self.sep = params.get_float("foot/separation", 0.22)
