@@ -146,8 +146,10 @@ class Demo:
 
     def replan_from_first_changeable(self, plan: StepPlan, goal: Pose) -> StepPlan | None:
         """A new plan that starts at the first changeable step of the walk, for stitching."""
-        fc = int(self.feedback.get("first_changeable", -1))
         by_index = {s.index: s for s in plan.steps}
+        fc = int(self.feedback.get("first_changeable", -1))
+        if fc + 2 in by_index:
+            fc += 1  # planning takes about a step's time: pivot one step later so the walk does not overtake it
         if fc not in by_index or fc - 1 not in by_index and fc != plan.steps[0].index:
             return None
         pivot = by_index[fc]
@@ -259,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
         goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
         stitched = 0
         fb: dict[str, Any] = {}
-        for leg in range(4):
+        for leg in range(12):
             start = demo.current_feet()
             if _distance(start.center(), goal) < 0.15:
                 break

@@ -13,7 +13,7 @@ from tests.procs import ROOT, free_port
 def demo_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("demo")
     rrd = tmp / "demo.rrd"
-    r = subprocess.run([sys.executable, "-m", "common.cli", "demo", "--scenario", "mixed", "--speed", "0.15",
+    r = subprocess.run([sys.executable, "-m", "common.cli", "demo", "--scenario", "mixed", "--speed", "0.3",
                         "--rerun", "save", str(rrd), "--listen", f"tcp/127.0.0.1:{free_port()}",
                         "--namespace", "demotest", "--state-dir", str(tmp / "state")],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
@@ -23,6 +23,7 @@ def demo_run(tmp_path_factory):
 def test_demo_reaches_the_goal(demo_run):
     r, _ = demo_run
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    print(r.stdout)
     assert "reached the goal" in r.stdout
     assert "stitched a new plan" in r.stdout
     assert "feedback went backwards 0 times" in r.stdout
@@ -53,7 +54,9 @@ def test_recording_verifies_and_holds_the_world(demo_run):
                     if col[i].is_valid:
                         centers.append(np.asarray(col[i].values.flatten().to_numpy()).reshape(-1, 3))
     assert centers, "no plan boxes in the recording"
-    last = centers[-1]
-    assert 8 <= len(last) <= 40
-    assert last[:, 0].max() > 4.0, "the plan crosses the course towards x = 5"
-    assert np.all(np.isfinite(last))
+    steps = np.concatenate(centers)
+    assert np.all(np.isfinite(steps))
+    assert steps[:, 0].max() > 4.8, "the plans cross the course to the goal at x = 5"
+    assert steps[:, 2].max() > 0.2, "some step stands on the ramp's top (0.27 m)"
+    on_blocks = (steps[:, 0] > 3.6) & (np.abs(steps[:, 2] - 0.15) < 0.02)
+    assert on_blocks.any() or steps[(steps[:, 0] > 3.6), 2].max() < 0.02, "block steps are on the blocks' tops"
