@@ -308,11 +308,14 @@ class Planner:
     def plan(self, request: StepPlanRequest, terrain: Any | None, *, start: Feet | None = None,
              cancel: threading.Event | None = None, on_progress: Callable[[dict], None] | None = None,
              on_solution: Callable[[StepPlan, dict], None] | None = None) -> StepPlanResult:
-        """Plan from ``start`` (or the request's start) to the request's goal; never raises for bad input."""
-        params, plugins = self.params, self._snapshot
-        if params is None or plugins is None:
-            return _failure(ErrorCode.INVALID_PARAMETERS, "no parameter set loaded (call load() first)")
+        """Plan from ``start`` (or the request's start) to the request's goal; never raises for bad input.
+
+        One plan runs at a time per Planner (concurrent calls wait); ``load`` may run meanwhile: a running plan
+        keeps the plugin instances and parameters it started with."""
         with self._plan_lock:
+            params, plugins = self.params, self._snapshot
+            if params is None or plugins is None:
+                return _failure(ErrorCode.INVALID_PARAMETERS, "no parameter set loaded (call load() first)")
             try:
                 return self._plan(request, terrain, start, cancel, on_progress, on_solution, params, plugins)
             except PlanningFailure as e:
