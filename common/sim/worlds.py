@@ -26,20 +26,23 @@ class Polytope:
     bound: tuple[tuple[float, float, float], float] | None = None  # bounding sphere (centre, radius) for culling
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Entry distance t (inf on a miss) and the index of the entry face for each ray."""
+        """Entry distance t (inf on a miss) and the index of the entry face for each ray.
+
+        `origins` is (N, 3), or (1, 3) when every ray starts at the same point (computed once)."""
         nd = dirs @ self.normals.T
-        no = origins @ self.normals.T
-        gap = self.offsets[None, :] - no
+        gap = self.offsets[None, :] - origins @ self.normals.T
         with np.errstate(divide="ignore", invalid="ignore"):
             t = gap / nd
         entering = nd < -1e-12
         leaving = nd > 1e-12
-        parallel_out = (~entering & ~leaving) & (gap < 0)
         t_in_all = np.where(entering, t, -np.inf)
         face = np.argmax(t_in_all, axis=1)
-        t_in = t_in_all[np.arange(len(origins)), face]
+        t_in = np.take_along_axis(t_in_all, face[:, None], axis=1)[:, 0]
         t_out = np.where(leaving, t, np.inf).min(axis=1)
-        hit = (t_in <= t_out) & (t_in >= 0) & ~parallel_out.any(axis=1)
+        hit = (t_in <= t_out) & (t_in >= 0)
+        parallel = ~(entering | leaving)
+        if parallel.any():
+            hit &= ~(parallel & (gap < 0)).any(axis=1)
         return np.where(hit, t_in, np.inf), face
 
 
@@ -71,9 +74,9 @@ def cinder_block(x: float, y: float, yaw: float = 0.0, z: float = 0.0,
     return box((x, y, z + size[2] / 2), size, (0.0, 0.0, yaw), name="cinder_block")
 
 
-def ground(z: float = 0.0, extent: float = 100.0) -> Polytope:
-    """The ground: a 1 m thick slab whose top is at z."""
-    return box((0.0, 0.0, z - 0.5), (2 * extent, 2 * extent, 1.0), name="ground")
+def ground(z: float = 0.0) -> Polytope:
+    """The ground: an unbounded 1 m thick slab whose top is at z (two faces, so cheap to ray-cast)."""
+    return Polytope(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]), np.array([z, 1.0 - z]), "ground")
 
 
 def ramp(x0: float, x1: float, rise: float, width: float, y: float = 0.0, yaw: float = 0.0,
@@ -116,8 +119,12 @@ def _candidates(part: Polytope, origins: np.ndarray, dirs: np.ndarray) -> np.nda
     if part.bound is None or part.bound[1] > 20.0:
         return None
     oc = origins - np.asarray(part.bound[0])
-    b = np.einsum("ij,ij->i", oc, dirs)
-    c = np.einsum("ij,ij->i", oc, oc) - part.bound[1] ** 2
+    if len(oc) == 1:
+        b = dirs @ oc[0]
+        c = float(oc[0] @ oc[0]) - part.bound[1] ** 2
+    else:
+        b = np.einsum("ij,ij->i", oc, dirs)
+        c = np.einsum("ij,ij->i", oc, oc) - part.bound[1] ** 2
     disc = b * b - c
     return np.flatnonzero((disc >= 0) & (b <= np.sqrt(np.maximum(disc, 0.0))))
 
@@ -138,7 +145,9 @@ class World:
         """Distance to the first hit (inf on a miss) and the unit surface normal there, per ray."""
         origins = np.atleast_2d(np.asarray(origins, np.float64))
         dirs = np.atleast_2d(np.asarray(dirs, np.float64))
-        origins = np.broadcast_to(origins, dirs.shape)
+        shared = len(origins) == 1  # one sensor origin for every ray: computed once per part
+        if not shared:
+            origins = np.broadcast_to(origins, dirs.shape)
         best = np.full(len(dirs), np.inf)
         normal = np.full((len(dirs), 3), np.nan)
         for part in self.parts:
@@ -149,7 +158,7 @@ class World:
                 best[closer] = t[closer]
                 normal[closer] = part.normals[face[closer]]
             elif idx.size:
-                t, face = part.intersect(origins[idx], dirs[idx])
+                t, face = part.intersect(origins if shared else origins[idx], dirs[idx])
                 closer = t < best[idx]
                 best[idx[closer]] = t[closer]
                 normal[idx[closer]] = part.normals[face[closer]]
