@@ -180,7 +180,9 @@ def _resolve_entry(name: str, entries: dict[str, Any], sets: dict[str, dict[str,
     if base is None:
         return _class_ref(name, db, set_name), params
     base = str(base)
-    if base != name and base in entries:
+    if base == name:
+        return _class_ref(base, db, set_name), params
+    if base in entries:
         cls, base_params = _resolve_entry(base, entries, sets, db, set_name, chain + (name,))
         return cls, deep_merge(base_params, params)
     for other_name, other in sets.items():

@@ -150,3 +150,12 @@ def test_entry_point_discovery_skips_nothing_it_can_load(db, monkeypatch):
     monkeypatch.setattr(metadata, "entry_points", lambda group: [EP(), Broken()] if group == "footstep.plugins" else [])
     assert db.discover() == ["EpCircle"]
     assert db.resolve("EpCircle") is Circle
+
+
+def test_an_entry_importing_its_own_name_means_the_class(db):
+    sets = load_plugin_sets({"plugin_sets": {
+        "a": {"Circle": {"import": "Circle", "params": {"radius": 3.0}}},
+        "b": {"Circle": {"import": "Circle", "params": {"radius": 4.0}}, "Image": "none"},
+    }}, db)
+    assert [(d.name, d.cls, d.params) for d in sets["b"]] == [("Circle", "Circle", {"radius": 4.0}),
+                                                              ("Image", "Image", {})]
