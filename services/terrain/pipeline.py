@@ -407,16 +407,11 @@ def _normals_block(m: ElevationMap, r0: int, r1: int, c0: int, c1: int, k: int, 
     knt, zt = np.ascontiguousarray(kn.T), np.ascontiguousarray(z.T)
     k1, kd, kdd = (np.ascontiguousarray(_sum_rows(knt, v).T) for v in (one, d, d2))
     z1, zd = (np.ascontiguousarray(_sum_rows(zt, v).T) for v in (one, d))
-    sl = (slice(r0 - e0, r1 - e0), slice(c0 - f0, c1 - f0))
-
-    def ysum(a: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return _sum_rows(a, v)[sl]
-
+    ysum = _sum_rows  # the y passes run over the whole extended block: contiguous arrays are twice as fast
     n = ysum(k1, one)
     sx, sy = ysum(kd, one), ysum(k1, d)
     sxx, syy, sxy = ysum(kdd, one), ysum(k1, d2), ysum(kd, d)
     sz, sxz, syz = ysum(z1, one), ysum(zd, one), ysum(z1, d)
-    here = np.isfinite(m.height[r0:r1, c0:c1])
     inv = np.float32(1.0) / np.maximum(n, np.float32(1.0))
     mx, my, mz = sx * inv, sy * inv, sz * inv
     cxx = sxx * inv - mx * mx
@@ -430,16 +425,20 @@ def _normals_block(m: ElevationMap, r0: int, r1: int, c0: int, c1: int, k: int, 
     inv_det = np.where(ok, np.float32(1.0) / np.maximum(det, np.float32(1e-30)), np.float32(0.0))
     a = (cyy * cxz - cxy * cyz) * inv_det
     b = (cxx * cyz - cxy * cxz) * inv_det
+    sl = (slice(r0 - e0, r1 - e0), slice(c0 - f0, c1 - f0))
     if edge_band > 0:
         szz = ysum(np.ascontiguousarray(_sum_rows(np.ascontiguousarray((z * z).T), one).T), one)
         resid = (szz * inv - mz * mz) - a * cxz - b * cyz
-        flagged = np.flatnonzero((here & (n >= min_cells) & (resid > np.float32(edge_rms ** 2))).ravel())
+        core = np.zeros_like(known)
+        core[sl] = True
+        flagged = np.flatnonzero((core & known & (n >= min_cells) & (resid > np.float32(edge_rms ** 2))).ravel())
         if flagged.size:
-            fr, fc = np.divmod(flagged, c1 - c0)
-            window, centre, basis = _gather_windows(zr - ref, fr + (r0 - e0), fc + (c0 - f0), k, m.resolution)
+            fr, fc = np.divmod(flagged, f1 - f0)
+            window, centre, basis = _gather_windows(zr - ref, fr, fc, k, m.resolution)
             ea, eb, eok = _band_refit(window, centre, basis, m.resolution, edge_band, min_cells)
             np.put(a, flagged[eok], ea[eok])
             np.put(b, flagged[eok], eb[eok])
+    a, b, here = a[sl], b[sl], known[sl]
     inv_norm = 1.0 / np.sqrt(a * a + b * b + 1.0)
     out = m.normal[r0:r1, c0:c1]
     nan = np.float32(np.nan)
