@@ -33,7 +33,8 @@ def pack_array(a: np.ndarray) -> dict[str, Any]:
         a = a.astype(a.dtype.newbyteorder("<"))
     if not a.flags.c_contiguous:
         a = np.ascontiguousarray(a)
-    return {"dtype": a.dtype.name, "shape": list(a.shape), "data": memoryview(a).cast("B")}
+    data = memoryview(a).cast("B") if a.size else b""
+    return {"dtype": a.dtype.name, "shape": list(a.shape), "data": data}
 
 
 def unpack_array(d: Any, dtype: str | None = None, ndim: int | None = None, shape: tuple | None = None,

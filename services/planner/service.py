@@ -61,6 +61,7 @@ class PlannerService:
         self._jobs_lock = threading.Lock()
         self.current_feet: Feet | None = None
         self.replica = self._make_replica()
+        self._terrain_cache: tuple[Any, Any] | None = None
         self.view = PlannerView(self.svc.rr)
         self.svc.subscribe("robot/feet", self._on_feet)
         self.svc.on_param_set("planner", self._on_param_set)
@@ -93,10 +94,17 @@ class PlannerService:
         return TerrainReplica(self.svc.session, self.svc.ns)
 
     def terrain(self) -> Any:
-        """The latest terrain map (None before the first one arrives)."""
+        """The latest terrain map (None before the first one arrives).
+
+        Copying the replica's map costs milliseconds, so one copy serves every request until the map changes;
+        plans only read it.
+        """
         if self.replica is None:
             return None
-        return self.replica.snapshot()
+        key = (self.replica.map_id, self.replica.version)
+        if self._terrain_cache is None or self._terrain_cache[0] != key:
+            self._terrain_cache = (key, self.replica.snapshot())
+        return self._terrain_cache[1]
 
     def _on_feet(self, obj: Any) -> None:
         try:
@@ -205,13 +213,13 @@ class PlannerService:
             if terrain is not None:
                 result.plan.terrain_version = int(getattr(terrain, "version", -1))
             self.view.plan(result.plan, result.stats)
-        self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
-                                              "status": result.status.value if result.status else None,
-                                              "stats": _plain(result.stats)})
         if result.ok:
             job.responder.reply(result.to_dict())
         else:
             job.responder.error(ServiceError(result.status, result.message), {"result": result.to_dict()})
+        self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
+                                              "status": result.status.value if result.status else None,
+                                              "stats": _plain(result.stats)})
 
     def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         rid = req["id"]
@@ -229,11 +237,10 @@ class PlannerService:
         with self._jobs_lock:
             cur = self._current.request.id if self._current else None
             queued = list(self._queued)
-        t = self.terrain()
         return {"running": cur, "queued": queued, "parameter_set": self.params.name,
                 "parameter_revision": self.params.revision, "plugin_set": self.params.plugin_set,
-                "plugins": self.planner.describe() if hasattr(self.planner, "describe") else [],
-                "terrain_version": int(getattr(t, "version", -1)) if t is not None else -1}
+                "plugins": self.planner.describe(),
+                "terrain_version": self.replica.version if self.replica is not None else -1}
 
     # -- operator interaction ---------------------------------------------------------------------------------
 

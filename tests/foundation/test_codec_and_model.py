@@ -20,6 +20,12 @@ def test_arrays_round_trip_in_both_formats_without_copy_on_decode():
     assert not codec.unpack_array(obj["points"]).flags.owndata
 
 
+def test_empty_arrays_round_trip():
+    for fmt in (codec.MSGPACK, codec.JSON):
+        obj, _ = codec.decode(codec.encode({"points": np.zeros((0, 3), np.float32)}, fmt))
+        assert codec.unpack_array(obj["points"], shape=(None, 3)).shape == (0, 3)
+
+
 def test_bad_arrays_and_payloads_are_named():
     with pytest.raises(ValueError, match="need 12"):
         codec.unpack_array({"dtype": "float32", "shape": [3], "data": b"\0" * 8})
