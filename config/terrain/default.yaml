@@ -1,19 +1,5 @@
-# The terrain service's default plugin set and parameters (role `terrain`).
-# Stages run in the order listed: point filters, then the (single) fusion stage, then map updaters.
-# A stage reads its local `params` first, then `terrain/<section>/<key>` of the active parameter set.
-plugin_sets:
-  terrain_default:
-    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
-    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
-    outlier_filter: {import: "services.terrain.plugins:GridOutlierFilter"}
-    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
-    normals: {import: "services.terrain.plugins:PlaneFitNormals"}
-  terrain_no_outlier:
-    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
-    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
-    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
-    normals: {import: "services.terrain.plugins:PlaneFitNormals"}
-
+# The terrain service's default parameters (role `terrain`); its plugin sets are in config/plugin_sets/terrain.yaml.
+# A parameter set of the terrain role (config/params/terrain.yaml) is merged over these.
 parameter_set:
   name: terrain_default
   plugin_set: terrain_default

@@ -1,0 +1,14 @@
+# Plugin sets of the terrain role. Stages run in the order listed: point filters, then the (single) fusion
+# stage, then map updaters. A stage reads its local `params` first, then `terrain/<section>/<key>`.
+plugin_sets:
+  terrain_default:
+    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
+    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
+    outlier_filter: {import: "services.terrain.plugins:GridOutlierFilter"}
+    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
+    normals: {import: "services.terrain.plugins:PlaneFitNormals"}
+  terrain_no_outlier:
+    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
+    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
+    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
+    normals: {import: "services.terrain.plugins:PlaneFitNormals"}
