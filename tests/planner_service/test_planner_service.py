@@ -56,7 +56,7 @@ def test_plan_round_trip_with_feedback(stack):
     assert abs(last.x - 2.0) < 0.1
     assert plan["parameter_set"] == "default"
     assert res["stats"]["expansions"] > 0
-    assert any(f.get("done") for f in feedback)
+    assert any("plan" in f and f["plan"]["steps"] for f in feedback), "the best plan so far is published while planning"
 
 
 def test_plain_json_client_gets_json_plan(stack):

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+import zenoh
 
 from common import codec
 from common.errors import ServiceError
@@ -71,10 +72,14 @@ def wait_status(session, ns, pred=lambda s: True, timeout=20.0):
 def publish_scans(session, ns, n, scenario="mixed", feet=(0.0, 0.0, 0.0)):
     sensor = SimSensor(scenario)
     sensor.set_feet(feet)
-    pub = session.declare_publisher(f"{ns}/terrain/points")
+    pub = session.declare_publisher(f"{ns}/terrain/points", congestion_control=zenoh.CongestionControl.BLOCK)
+    deadline = time.monotonic() + 10
+    while not pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.02)
     for _ in range(n):
         pub.put(codec.encode(sensor.step()))
         time.sleep(0.05)
+    time.sleep(0.5)  # let the last scan leave before the publisher goes
     pub.undeclare()
 
 
