@@ -14,15 +14,18 @@ from common.zenoh_session import add_session_args, open_session
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="footstep params", description="List, show, change and activate parameter sets.")
-    add_session_args(p)
     sub = p.add_subparsers(dest="action", required=True)
-    sub.add_parser("list", help="names, revisions and plugin sets of all parameter sets, and the active ones")
-    s = sub.add_parser("show", help="one set as YAML")
+
+    def action(name: str, help_text: str) -> argparse.ArgumentParser:
+        return add_session_args(sub.add_parser(name, help=help_text, description=help_text))
+
+    action("list", "names, revisions and plugin sets of all parameter sets, and the active ones")
+    s = action("show", "one set as YAML")
     s.add_argument("name")
-    s = sub.add_parser("set", help="change values of a set: KEY=VALUE (YAML values, '/'-paths)")
+    s = action("set", "change values of a set: KEY=VALUE (YAML values, '/'-paths)")
     s.add_argument("name")
     s.add_argument("values", nargs="+", metavar="KEY=VALUE")
-    s = sub.add_parser("activate", help="make a set the active one of a role")
+    s = action("activate", "make a set the active one of a role")
     s.add_argument("name")
     s.add_argument("--role", default="planner", choices=("planner", "terrain", "step_control"))
     return p

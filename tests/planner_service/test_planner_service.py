@@ -15,6 +15,7 @@ from common.messages import Feet, Pose, StepPlanRequest
 from tests.procs import spawn, stop, wait_alive
 
 NS = "pltest"
+ENDPOINT: dict = {}
 
 
 def start_feet() -> Feet:
@@ -36,6 +37,7 @@ def stack(tmp_path_factory):
                     "--state-dir", str(state / "params")]),
              spawn(["-m", "services.planner", "--connect", router.endpoint, "--namespace", NS, "--queue-size", "2"])]
     session = router.session()
+    ENDPOINT["ep"] = router.endpoint
     wait_alive(session, f"{NS}/alive/params")
     wait_alive(session, f"{NS}/alive/planner")
     yield session, FootstepClient(session, NS)
@@ -177,3 +179,30 @@ def test_activating_rtr_mid_stream_fails_nothing_and_switches_policy(stack):
     after = [c for c in counts if c[0] > t_act + 0.5]
     assert after and all(c[2] == "rtr" for c in after)
     assert all(c[1] > base for c in after), (base, after)
+
+
+def _cli(stack_router, *args):
+    import subprocess
+    import sys
+    from tests.procs import ROOT
+    return subprocess.run([sys.executable, "-m", "common.cli", *args, "--connect", stack_router, "--namespace", NS],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+
+def test_plan_and_params_command_lines(stack):
+    session, client = stack
+    ep = ENDPOINT["ep"]
+    r = _cli(ep, "plan", "--goal", "1.5", "0", "0", "--start", "0", "0", "0", "--plan-mode", "2d", "--time", "0.3")
+    assert r.returncode == 0, r.stderr
+    assert "idx  leg" in r.stdout and "steps, cost" in r.stdout
+    r = _cli(ep, "plan", "--goal", "1.5", "0", "0", "--start", "0", "0", "0", "--plan-mode", "2d", "--json")
+    out = json.loads(r.stdout)
+    assert out["ok"] and Pose.from_dict(out["plan"]["steps"][-1]["foot"]["pose"]).x == pytest.approx(1.5, abs=0.1)
+    r = _cli(ep, "params", "list")
+    assert r.returncode == 0 and "rtr" in r.stdout and "planner" in r.stdout
+    r = _cli(ep, "params", "show", "rtr")
+    assert "plugin_set: rtr" in r.stdout
+    r = _cli(ep, "params", "show", "nope")
+    assert r.returncode == 1 and "NOT_FOUND" in r.stderr
+    r = _cli(ep, "plan", "--goal", "1", "0", "0", "--params", "nope")
+    assert r.returncode == 1 and "INVALID_PARAMETERS" in r.stderr
