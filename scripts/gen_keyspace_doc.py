@@ -31,6 +31,8 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("planner/edit_step", "queryable", "planner", "operator: edit one step, re-aligned to the terrain"),
     ("planner/update_plan", "queryable", "planner", "operator: re-align and re-check a whole plan"),
     ("planner/stitch", "queryable", "planner", "operator: stitch two plans at a pivot step"),
+    ("planner/replan", "queryable", "planner", "operator: replan from and/or to a step, keeping the other steps"),
+    ("planner/status", "queryable", "planner", "running and queued requests, parameter set, plugins, terrain version"),
     ("params/sets/{name}", "queryable", "params", "get one set (`*` lists all)"),
     ("params/update", "queryable", "params", "create/modify a set, durable before the reply"),
     ("params/activate", "queryable", "params", "make a set active for a service role"),

@@ -25,7 +25,7 @@ from common.params import ParameterSet
 from common.service import Responder, Service
 from common.stitching import ReachLimits, stitch_plans
 from services.planner.planner import Planner
-from services.planner import plan_checks
+from services.planner import plan_checks, replan
 from services.planner.rerun_view import PlannerView
 
 log = logging.getLogger("footstep.planner")
@@ -41,6 +41,8 @@ class Job:
     responder: Responder
     cancel: threading.Event = field(default_factory=threading.Event)
     received: float = field(default_factory=time.monotonic)
+    segment: replan.Segment | None = None
+    base_plan: StepPlan | None = None
 
 
 class PlannerService:
@@ -66,6 +68,8 @@ class PlannerService:
         self.svc.subscribe("robot/feet", self._on_feet)
         self.svc.on_param_set("planner", self._on_param_set)
         self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True,
+                           max_payload=MAX_REQUEST)
+        self.svc.queryable("planner/replan", self.on_replan, schema="planner_replan", deferred=True,
                            max_payload=MAX_REQUEST)
         self.svc.queryable("planner/cancel", self.on_cancel, schema="planner_cancel")
         self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True,
@@ -143,7 +147,21 @@ class PlannerService:
             if request.parameter_set not in sets:
                 raise ServiceError(ErrorCode.INVALID_PARAMETERS, f"unknown parameter set {request.parameter_set!r}",
                                    "/parameter_set")
-        job = Job(request, responder)
+        self._enqueue(Job(request, responder))
+
+    def on_replan(self, req: dict[str, Any], responder: Responder) -> None:
+        """Replan from and/or to a step of a plan; the steps outside that range (locked ones too) stay."""
+        plan = StepPlan.from_dict(req["plan"])
+        goal = req.get("goal")
+        goal_obj = (Feet.from_dict(goal) if "left" in goal else Pose.from_dict(goal)) if goal else None
+        seg = replan.segment(plan, req.get("from_index"), req.get("to_index"), goal_obj)
+        request = StepPlanRequest(goal=seg.goal, start=seg.start, id=str(req.get("id") or uuid.uuid4().hex[:12]),
+                                  start_foot=seg.first_leg, mode=str(req.get("mode", "3d")),
+                                  max_planning_time=float(req.get("max_planning_time", 1.0)))
+        self._enqueue(Job(request, responder, segment=seg, base_plan=plan))
+
+    def _enqueue(self, job: Job) -> None:
+        request = job.request
         with self._jobs_lock:
             try:
                 self._jobs.put_nowait(job)
@@ -213,7 +231,19 @@ class PlannerService:
             if terrain is not None:
                 result.plan.terrain_version = int(getattr(terrain, "version", -1))
             self.view.plan(result.plan, result.stats)
-        if result.ok:
+        if result.ok and job.segment is not None and result.plan is not None:
+            try:
+                merged = replan.merge(job.base_plan, job.segment, result.plan.steps)
+            except ServiceError as e:
+                job.responder.error(e)
+                return
+            merged.terrain_version = result.plan.terrain_version
+            merged.parameter_set, merged.parameter_revision = result.plan.parameter_set, result.plan.parameter_revision
+            out = result.to_dict()
+            out["plan"] = merged.to_dict()
+            out["replaced"] = job.segment.replaced
+            job.responder.reply(out)
+        elif result.ok:
             job.responder.reply(result.to_dict())
         else:
             job.responder.error(ServiceError(result.status, result.message), {"result": result.to_dict()})

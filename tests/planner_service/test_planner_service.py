@@ -206,3 +206,26 @@ def test_plan_and_params_command_lines(stack):
     assert r.returncode == 1 and "NOT_FOUND" in r.stderr
     r = _cli(ep, "plan", "--goal", "1", "0", "0", "--params", "nope")
     assert r.returncode == 1 and "INVALID_PARAMETERS" in r.stderr
+
+
+def test_replan_from_and_to_a_step_keeps_the_rest(stack):
+    _, client = stack
+    plan = client.plan(request(goal=(2.5, 0.0, 0.0), time=0.5))["plan"]
+    n = len(plan["steps"])
+    k = 2
+    plan["steps"][k]["locked"] = True
+    out = client.request("planner/replan", {"plan": plan, "from_index": k, "goal": Pose.from_xyz_rpy(2.5, 1.0, 0.0)
+                                            .to_dict(), "mode": "2d", "max_planning_time": 0.5}, timeout=15)
+    new = out["plan"]["steps"]
+    assert [s["foot"] for s in new[:k + 1]] == [s["foot"] for s in plan["steps"][:k + 1]]
+    assert new[k]["locked"] is True
+    assert [s["index"] for s in new] == list(range(len(new)))
+    assert Pose.from_dict(new[-1]["foot"]["pose"]).y == pytest.approx(1.0, abs=0.15)
+    assert all(s["modified"] for s in new[k + 1:])
+
+    with pytest.raises(ServiceError) as e:
+        client.request("planner/replan", {"plan": plan, "from_index": 0, "to_index": n - 1, "mode": "2d"})
+    assert e.value.code == ErrorCode.INVALID_REQUEST and "locked" in e.value.message
+    with pytest.raises(ServiceError) as e:
+        client.request("planner/replan", {"plan": plan, "from_index": 99, "mode": "2d"})
+    assert e.value.path == "/from_index"
