@@ -32,8 +32,9 @@ def test_terrain_and_step_control_follow_their_roles(router, tmp_path):
         st = _until(lambda: (s := client.request("terrain/status"))["resolution"] == 0.04 and s)
         assert st and st["parameter_set"] == "terrain_coarse" and st["plugin_set"] == "terrain_default"
         client.request("params/activate", {"role": "terrain", "name": "terrain_no_outlier"})
-        st = _until(lambda: "outlier_filter" not in (s := client.request("terrain/status"))["plugins"] and s)
-        assert st and st["resolution"] == 0.02
+        st = _until(lambda: "outlier_filter" not in (s := client.request("terrain/status"))["plugins"]
+                    and s["resolution"] == 0.02 and s)
+        assert st and st["parameter_set"] == "terrain_no_outlier"
 
         client.request("params/activate", {"role": "step_control", "name": "step_control_bridge"})
         fb = _until(lambda: (f := client.request("step_control/command", {"command": "status"})["feedback"])
