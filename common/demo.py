@@ -17,7 +17,7 @@ from typing import Any
 
 from common import codec
 from common.client import FootstepClient
-from common.errors import ServiceError
+from common.errors import ErrorCode, ServiceError
 from common.launcher import Launcher
 from common.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
 from common.sim.worlds import SCENARIOS, goal_pose
@@ -44,6 +44,18 @@ class Demo:
         self.session.declare_subscriber(self.client.key("terrain/update"), self._on_update)
         self.session.declare_subscriber(self.client.key("step_control/feedback"), self._on_feedback)
 
+    def call(self, suffix: str, req: Any = None, timeout: float = 10.0, retry_for: float = 30.0) -> Any:
+        """A request that waits out a service being restarted by the launcher (nobody answers, or it times out)."""
+        deadline = time.monotonic() + retry_for
+        while True:
+            try:
+                return self.client.request(suffix, req, timeout=timeout)
+            except ServiceError as e:
+                if e.code not in (ErrorCode.TIMEOUT, ErrorCode.BUSY) or time.monotonic() > deadline:
+                    raise
+                self.say(f"  {suffix}: {e.message}; retrying")
+                time.sleep(0.5)
+
     def _on_update(self, _s: Any) -> None:
         self.terrain_updates += 1
 
@@ -61,8 +73,8 @@ class Demo:
 
     def configure(self) -> None:
         """Make the simulated controller walk at the demo's speed (a live parameter update)."""
-        cur = self.client.request("params/sets/step_control")
-        self.client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
+        cur = self.call("params/sets/step_control")
+        self.call("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
                                               "params": {"simulation": {"speed_factor": self.speed}}})
 
     def wait_for_terrain(self, min_version: int = 3, timeout: float = 60.0) -> int:
@@ -79,7 +91,7 @@ class Demo:
             time.sleep(0.3)
         raise SystemExit(f"footstep demo: the planner has no terrain map after {timeout} s (version {version})")
 
-    def current_feet(self, timeout: float = 10.0) -> Feet:
+    def current_feet(self, timeout: float = 30.0) -> Feet:
         got: list[Feet] = []
         ev = threading.Event()
 
@@ -96,11 +108,11 @@ class Demo:
         return got[-1]
 
     def plan(self, start: Feet | None, goal: Pose, label: str, time_budget: float = 2.0,
-             first_leg: str = "auto") -> StepPlan:
+             first_leg: str = "auto", retry_for: float = 30.0) -> StepPlan:
         req = StepPlanRequest(id=f"{label}-{uuid.uuid4().hex[:6]}", goal=goal, start=start,
                               max_planning_time=time_budget, start_foot=first_leg)
         t0 = time.monotonic()
-        result = self.client.plan(req)
+        result = self.call("planner/plan", req.to_dict(), timeout=time_budget + 10.0, retry_for=retry_for)
         stats = result.get("stats", {})
         plan = StepPlan.from_dict(result["plan"])
         self.planning.append({"label": label, "round_trip_s": time.monotonic() - t0, "steps": len(plan.steps),
@@ -156,7 +168,7 @@ class Demo:
         other = by_index.get(fc - 1)
         other_foot = other.foot if other is not None else plan.start[("left" if pivot.foot.leg == "right" else "right")]
         stance = Feet(pivot.foot, other_foot) if pivot.foot.leg == "left" else Feet(other_foot, pivot.foot)
-        tail = self.plan(stance, goal, "replan", first_leg=other_leg(pivot.foot.leg))
+        tail = self.plan(stance, goal, "replan", first_leg=other_leg(pivot.foot.leg), retry_for=1.0)
         steps = [pivot.copy()]
         for i, s in enumerate(tail.steps):
             s.index = fc + 1 + i
@@ -170,7 +182,7 @@ class Demo:
     def walk(self, plan: StepPlan, final: Pose, timeout: float = 300.0, max_replans: int = 6) -> dict[str, Any]:
         """Execute ``plan``; while walking, replan from the first changeable step (further, as the map grows)
         and stitch the new plan in without stopping."""
-        reply = self.client.request("step_control/execute", {"plan": plan.to_dict()})
+        reply = self.call("step_control/execute", {"plan": plan.to_dict()})
         walk_id = reply.get("walk_id")
         self.say(f"  walking: walk {walk_id}, {reply.get('queue_size')} steps queued")
         stitched = 0
@@ -183,6 +195,11 @@ class Demo:
                 continue
             if fb.get("state") in ("FINISHED", "FAILED"):
                 break
+            if fb.get("state") == "PAUSED" and fb.get("recovered"):
+                self.say("  step_control came back from its journal paused mid-walk: resuming")
+                self.call("step_control/command", {"command": "resume"})
+                time.sleep(0.3)
+                continue
             done, fc = fb.get("last_performed", -1), fb.get("first_changeable", -1)
             if stitched >= max_replans or done < replan_at or fc >= plan.steps[-1].index:
                 continue
@@ -196,7 +213,11 @@ class Demo:
             if not goal_is_final and plan.goal is not None and \
                     _distance(target, final) > _distance(plan.goal.center(), final) - 0.2 and stitched > 0:
                 continue
-            new = self.replan_from_first_changeable(plan, target)
+            try:
+                new = self.replan_from_first_changeable(plan, target)
+            except ServiceError as e:
+                self.say(f"  replanning failed: {e}")
+                continue
             if new is None:
                 continue
             try:
@@ -251,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"footstep demo: services not up: {', '.join(missing)} (logs in {log_dir})", file=sys.stderr)
             return 1
         print(f"  up: params, terrain, planner, step_control (router {launcher.endpoint})", flush=True)
+        print("  pids: " + ", ".join(f"{n} {launcher.pid(n)}" for n in launcher.children), flush=True)
         demo = Demo(launcher, args.scenario, args.speed)
         demo.configure()
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", args.scenario, "--rate", "5",
