@@ -69,6 +69,29 @@ def bench_fuse(runs: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def bench_outlier_filters(runs: int) -> dict[str, dict[str, float]]:
+    """The two outlier stages on the same voxel-filtered 100k-point scan: numpy grid counts vs open3d k-NN."""
+    from common.params import ParameterSet
+    from services.terrain.pipeline import make_batch
+    from services.terrain.plugins import GridOutlierFilter, StatisticalOutlierFilter, VoxelGridFilter
+
+    rng = np.random.default_rng(1)
+    pool, origin = scan_pool(rng)
+    m = ElevationMap.empty(0.02, (-4.0, 12.0), (-6.0, 6.0))
+    batch = VoxelGridFilter("voxel").filter(make_batch(pool[rng.choice(len(pool), 100_000, replace=False)], origin), m)
+    out = {}
+    for name, stage in (("grid", GridOutlierFilter("grid")), ("open3d", StatisticalOutlierFilter("open3d"))):
+        stage.initialize(ParameterSet("bench"))
+        times = []
+        for _ in range(max(3, runs // 4)):
+            t0 = time.perf_counter()
+            stage.filter(batch, m)
+            times.append((time.perf_counter() - t0) * 1000.0)
+        out[name] = summary(times)
+    out["points"] = len(batch)
+    return out
+
+
 def bench_lookups(calls: int = 2000) -> dict[str, float]:
     world = make_world("mixed")
     from services.terrain.build import build_map_from_scans
@@ -142,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     fuse = bench_fuse(args.runs)
     lookups = bench_lookups()
+    filters = bench_outlier_filters(args.runs)
     pub = bench_publish_to_replica(args.runs)
     print("terrain benchmark (2-core machine; reproduce: .venv/bin/python benchmarks/terrain.py"
           f"{' --json' if args.json else ''} --runs {args.runs})")
@@ -152,8 +176,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'publish to replica, 50k pts (ms)':<34}{pub['median']:>10.1f}{pub['p95']:>10.1f}  <= 100 ms")
     print(f"{'align_feet, 100 soles (us/call)':<34}{lookups['align_feet_100_us']:>10.1f}{'':>10}")
     print(f"{'heights_at, 100 points (us/call)':<34}{lookups['heights_at_100_us']:>10.1f}{'':>10}")
+    for name in ("grid", "open3d"):
+        label = f"outlier {name}, {filters['points'] // 1000}k voxels (ms)"
+        print(f"{label:<34}{filters[name]['median']:>10.1f}{filters[name]['p95']:>10.1f}")
     if args.json:
-        print(json.dumps({"fuse_ms": fuse, "publish_to_replica_ms": pub, **lookups}))
+        print(json.dumps({"fuse_ms": fuse, "publish_to_replica_ms": pub, **lookups, "outlier_filter_ms": filters}))
     return 0
 
 

@@ -9,3 +9,5 @@ parameter_sets:
     plugin_set: terrain_default
     terrain:
       resolution: 0.04
+  terrain_open3d:
+    plugin_set: terrain_open3d

@@ -12,3 +12,9 @@ plugin_sets:
     voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
     fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
     normals: {import: "services.terrain.plugins:PlaneFitNormals"}
+  terrain_open3d:                  # open3d's statistical outlier removal instead of the grid filter
+    roi_crop: {import: "services.terrain.plugins:RoiCrop"}
+    voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
+    statistical_outlier: {import: "services.terrain.plugins:StatisticalOutlierFilter", params: {neighbors: 20, std_ratio: 2.0}}
+    fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
+    normals: {import: "services.terrain.plugins:PlaneFitNormals"}

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from common.params import ParameterSet
 from common.plugins import Plugin, PluginDatabase
 from common.terrain_map import ElevationMap
@@ -86,6 +88,36 @@ class GridOutlierFilter(PointFilterPlugin):
                                  float(self.setting("min_neighbors", 3.0)))
 
 
+class StatisticalOutlierFilter(PointFilterPlugin):
+    """Open3D's statistical outlier removal (the original's STATISTICAL_OUTLIER stage): drop points whose mean
+    distance to their k nearest neighbours is more than ``std_ratio`` deviations above the average.
+
+    Slower than ``GridOutlierFilter`` (a k-NN search per point) but it adapts to the point density, which suits
+    sensors with sparse, isolated returns; use it on a voxel-filtered batch.
+    """
+
+    section = "statistical_outlier"
+
+    def initialize(self, global_params: ParameterSet) -> None:
+        super().initialize(global_params)
+        import open3d  # imported here: it takes about a second and only this stage needs it
+
+        self._o3d = open3d
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        k = int(self.setting("neighbors", 20))
+        if len(batch) <= k:
+            return batch
+        o3d = self._o3d
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(batch.points, np.float64)))
+        _, kept = pcd.remove_statistical_outlier(nb_neighbors=k, std_ratio=float(self.setting("std_ratio", 2.0)))
+        mask = np.zeros(len(batch), bool)
+        mask[np.asarray(kept, np.int64)] = True
+        out = batch.select(mask)
+        out.stats["outliers"] = out.stats.get("outliers", 0) + int(len(batch) - len(out))
+        return out
+
+
 class TopSurfaceFusion(MapFusionPlugin):
     """Top supporting surface per cell with inverse-variance averaging and gated replacement."""
 
@@ -117,7 +149,7 @@ class PlaneFitNormals(MapUpdatePlugin):
                                float(self.setting("edge_rms", 0.01)))
 
 
-STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
+STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, StatisticalOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
 
 
 def register(db: PluginDatabase) -> PluginDatabase:
