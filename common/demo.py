@@ -247,9 +247,12 @@ def build_parser() -> argparse.ArgumentParser:
                                                                   "every service in its own process.")
     add_session_args(p)
     p.set_defaults(rerun=["save", "demo.rrd"])
+    p.epilog = ("With --connect ENDPOINT the demo starts nothing but the simulated sensor and uses the services "
+                "already running behind that router (e.g. on other machines or from docker compose).")
     p.add_argument("--scenario", default="mixed", choices=sorted(SCENARIOS), help="course (default: %(default)s)")
-    p.add_argument("--speed", type=float, default=0.5, help="simulated walking time per step as a fraction of its "
-                                                            "step_duration (default: %(default)s)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="simulated walking time per step as a fraction of its step_duration (default: 0.5; with "
+                        "--connect the running step_control's own setting unless given)")
     p.add_argument("--state-dir", default=None, help="service state (default: a fresh temporary directory)")
     p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
     return p
@@ -259,22 +262,30 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     state = args.state_dir or tempfile.mkdtemp(prefix="footstep-demo-")
     log_dir = args.log_dir or str(Path(state) / "logs")
-    listen = args.listen[0] if args.listen else None
+    remote = bool(args.connect)
+    endpoint = args.connect[0] if remote else (args.listen[0] if args.listen else None)
     t_start = time.monotonic()
-    print(f"footstep demo: scenario {args.scenario}; starting the router and the four services", flush=True)
-    launcher = Launcher(args.namespace, listen, rerun_spec(args), state, log_dir)
+    if remote:
+        print(f"footstep demo: scenario {args.scenario}; using the services behind {endpoint} (the recording is "
+              f"up to their own --rerun flags)", flush=True)
+    else:
+        print(f"footstep demo: scenario {args.scenario}; starting the router and the four services", flush=True)
+    launcher = Launcher(args.namespace, endpoint, "off" if remote else rerun_spec(args), state, log_dir)
     demo = None
     ok = False
     try:
-        launcher.start()
+        if not remote:
+            launcher.start()
         missing = launcher.wait_ready(90.0)
         if missing:
             print(f"footstep demo: services not up: {', '.join(missing)} (logs in {log_dir})", file=sys.stderr)
             return 1
         print(f"  up: params, terrain, planner, step_control (router {launcher.endpoint})", flush=True)
-        print("  pids: " + ", ".join(f"{n} {launcher.pid(n)}" for n in launcher.children), flush=True)
-        demo = Demo(launcher, args.scenario, args.speed)
-        demo.configure()
+        if not remote:
+            print("  pids: " + ", ".join(f"{n} {launcher.pid(n)}" for n in launcher.children), flush=True)
+        demo = Demo(launcher, args.scenario, args.speed if args.speed is not None else 0.5)
+        if not remote or args.speed is not None:
+            demo.configure()
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", args.scenario, "--rate", "5",
                                     *launcher.common_flags()])
         version = demo.wait_for_terrain()

@@ -197,3 +197,29 @@ def test_plan_and_walk_with_every_service_on_its_own_host():
     finally:
         s.destroy()
         shutil.rmtree(f"/tmp/{s.tag}-state", ignore_errors=True)
+
+
+def test_demo_across_hosts():
+    """The demo flow with the router, each service and the demo (with its simulated sensor) on six hosts."""
+    services = ["params", "terrain", "planner", "step_control"]
+    s = Star()
+    try:
+        s.create(len(services) + 1)
+        state = f"/tmp/{s.tag}-state"
+        flags = ["--connect", ROUTER_EP, "--namespace", "nsdemo"]
+        extra = {"params": ["--state-dir", f"{state}/params"], "step_control": ["--journal", f"{state}/walk.journal"],
+                 "terrain": [], "planner": []}
+        s.run(s.router, ["-m", "common.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
+        for host, name in zip(s.hosts, services):
+            s.run(host, ["-m", f"services.{name}", *flags, *extra[name]], stdout=subprocess.DEVNULL,
+                  stderr=subprocess.DEVNULL)
+        demo = s.run(s.hosts[-1], ["-m", "common.cli", "demo", *flags, "--scenario", "mixed", "--speed", "0.3",
+                                   "--state-dir", f"{state}/demo"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                     text=True)
+        out, _ = demo.communicate(timeout=300)
+        assert demo.returncode == 0, out[-4000:]
+        assert "using the services behind tcp/10.77.0.1:7447" in out
+        assert "stitched a new plan" in out and "footstep demo: reached the goal" in out, out[-4000:]
+    finally:
+        s.destroy()
+        shutil.rmtree(f"/tmp/{s.tag}-state", ignore_errors=True)
