@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import threading
 from typing import Any
 
 from common.config import ROLES, config_dir, parameter_sets
@@ -27,6 +28,13 @@ class ParamsService:
         self.svc.queryable("params/active/*", self.on_active)
         for role in self.store.active_roles():
             self.publish_active(role)
+        # services that came up first may not be matched yet: say it once more when the routes have settled
+        threading.Timer(1.0, self._republish).start()
+
+    def _republish(self) -> None:
+        if not self.svc.stopping:
+            for role in self.store.active_roles():
+                self.publish_active(role)
 
     def on_get(self, _req: Any, q: Any) -> Any:
         name = str(q.key_expr).rsplit("/", 1)[-1]

@@ -88,9 +88,10 @@ def test_get_list_update_activate(params):
     assert q(s, "params/sets/rtr")["revision"] == 1
     import time
     deadline = time.time() + 3
-    while len(got) < 2 and time.time() < deadline:
+    revisions = lambda: sorted({m["parameter_set"]["revision"] for m in got if m["parameter_set"]["name"] == "rtr"})
+    while revisions() != [0, 1] and time.time() < deadline:
         time.sleep(0.05)
-    assert [m["parameter_set"]["revision"] for m in got[:2]] == [0, 1]
+    assert revisions() == [0, 1]
 
 
 def test_bad_input_changes_nothing_and_service_lives(params):
