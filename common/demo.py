@@ -166,7 +166,7 @@ class Demo:
             return None
         pivot = by_index[fc]
         other = by_index.get(fc - 1)
-        other_foot = other.foot if other is not None else plan.start[("left" if pivot.foot.leg == "right" else "right")]
+        other_foot = other.foot if other is not None else plan.start[other_leg(pivot.foot.leg)]
         stance = Feet(pivot.foot, other_foot) if pivot.foot.leg == "left" else Feet(other_foot, pivot.foot)
         tail = self.plan(stance, goal, "replan", first_leg=other_leg(pivot.foot.leg), retry_for=1.0)
         steps = [pivot.copy()]
