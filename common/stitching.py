@@ -126,12 +126,15 @@ def check_reachable(stance: Step | Foot, swing: Step | Foot, limits: ReachLimits
 
 
 def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_changeable: int,
-                 limits: ReachLimits | None = ReachLimits(), what: str = "new plan") -> StitchResult:
+                 limits: ReachLimits | None = ReachLimits(), what: str = "new plan",
+                 same_pivot_when_overtaken: bool = True) -> StitchResult:
     """Merge ``new_steps`` into ``current`` (steps by index) at pivot max(first_changeable, first new index).
 
     The current pivot step is kept; the new steps after it are transformed onto it, checked for reachability
     across the pivot (skipped when ``limits`` is None) and replace every current step after the pivot.
     Steps before the pivot never change. Raises StitchError without touching the inputs.
+    With ``same_pivot_when_overtaken`` (the step controller's case), a plan whose first steps were already sent
+    is only accepted if its step at the pivot is the queued one: otherwise another step would be snapped onto it.
     """
     new = validate_steps(new_steps, what)
     if not new:
@@ -147,7 +150,7 @@ def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_c
         raise StitchError(ErrorCode.INCONSISTENT_STEP_PLAN,
                           f"the current steps do not contain the pivot step {pivot} (they hold {held})", "steps")
     old_pivot, new_pivot = current[pivot], new_by_index[pivot]
-    if pivot > new[0].index:
+    if same_pivot_when_overtaken and pivot > new[0].index:
         dxy = float(np.linalg.norm(old_pivot.foot.pose.position[:2] - new_pivot.foot.pose.position[:2]))
         dyaw = abs(float(geo.wrap_angle(old_pivot.foot.pose.yaw - new_pivot.foot.pose.yaw)))
         if dxy > PIVOT_MATCH_XY or dyaw > PIVOT_MATCH_YAW:
@@ -178,11 +181,14 @@ def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_c
 
 
 def stitch_plans(current: Any, new: Any, first_changeable: int, limits: ReachLimits | None = ReachLimits()) -> Any:
-    """A new StepPlan: ``new`` stitched onto ``current`` at the pivot; its goal moved by the same transform."""
+    """A new StepPlan: ``new`` stitched onto ``current`` at the pivot; its goal moved by the same transform.
+
+    The operator's stitch: ``new`` may be made in any frame and start before the pivot.
+    """
     from common.messages import Feet, StepPlan
 
     res = stitch_steps({s.index: s for s in validate_steps(current.steps, "current plan")}, new.steps,
-                       first_changeable, limits)
+                       first_changeable, limits, same_pivot_when_overtaken=False)
     goal = None
     if new.goal is not None:
         goal = Feet(Foot("left", res.transform.compose(new.goal.left.pose)),

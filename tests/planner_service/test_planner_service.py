@@ -229,3 +229,25 @@ def test_replan_from_and_to_a_step_keeps_the_rest(stack):
     with pytest.raises(ServiceError) as e:
         client.request("planner/replan", {"plan": plan, "from_index": 99, "mode": "2d"})
     assert e.value.path == "/from_index"
+
+
+def test_update_plan_and_stitch(stack):
+    _, client = stack
+    plan = client.plan(request(goal=(2.0, 0.0, 0.0), time=0.5))["plan"]
+    out = client.request("planner/update_plan", {"plan": plan, "modes": ["validity", "cost"]})
+    assert out["valid"] is True and out["invalid_steps"] == []
+    assert out["cost"] == pytest.approx(plan["cost"], rel=0.05)
+    broken = json.loads(json.dumps(plan))
+    broken["steps"][3]["foot"]["pose"]["position"][1] += 0.6
+    out = client.request("planner/update_plan", {"plan": broken, "modes": ["validity"]})
+    assert out["valid"] is False and broken["steps"][3]["index"] in out["invalid_steps"]
+
+    shifted = json.loads(json.dumps(plan))
+    for s in shifted["steps"]:
+        s["foot"]["pose"]["position"][0] += 5.0   # the same walk made in a frame 5 m away
+    pivot = plan["steps"][2]["index"]
+    out = client.request("planner/stitch", {"plan": plan, "new_plan": shifted, "pivot": pivot})
+    steps = out["plan"]["steps"]
+    assert [s["index"] for s in steps] == [s["index"] for s in plan["steps"]]
+    for a, b in zip(steps, plan["steps"]):
+        assert a["foot"]["pose"]["position"] == pytest.approx(b["foot"]["pose"]["position"], abs=1e-6)
