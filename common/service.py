@@ -253,8 +253,12 @@ class Service:
         if self._token is None and not self._closed:
             self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
 
-    def run(self) -> None:
-        """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly."""
+    def run(self, on_stop: Callable[[], None] | None = None) -> None:
+        """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly.
+
+        ``on_stop`` runs after the stop and before the session closes: the place to finish work that still
+        publishes, or to save state.
+        """
         self.announce()
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -263,7 +267,12 @@ class Service:
             while not self._stop.wait(0.2):
                 pass
         finally:
-            self.close()
+            self._stop.set()
+            try:
+                if on_stop is not None:
+                    on_stop()
+            finally:
+                self.close()
 
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``; True if the service is stopping."""

@@ -7,9 +7,9 @@ worker fuses them, publishes the changed tiles on ``{ns}/terrain/update`` and an
 from __future__ import annotations
 
 import collections
+import io
 import logging
 import os
-import signal
 import threading
 import time
 import uuid
@@ -27,6 +27,7 @@ from common.errors import ErrorCode, ServiceError
 from common.params import ParameterSet, deep_merge
 from common.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
 from common.schemas import _registry, validate
+from common.durable import write_atomic
 from common.service import Service
 from common.terrain_map import ElevationMap
 from services.terrain.pipeline import Pipeline, PointCloudError
@@ -312,19 +313,16 @@ class TerrainService:
     # ------------------------------------------------------------------ life cycle
     def run(self) -> None:
         """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map (if a map file is set), close."""
-        self.svc.announce()
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: self.svc.stop())
-        try:
-            while not self.svc.wait(0.2):
-                pass
-        finally:
-            self.shutdown()
+        self.svc.run(on_stop=self._finish)
 
     def shutdown(self) -> None:
-        """Stop the worker before the session closes, so nothing publishes on undeclared publishers."""
+        """Stop serving now (for embedding and tests): finish, save, close the session."""
         self.svc.stop()
+        self._finish()
+        self.svc.close()
+
+    def _finish(self) -> None:
+        """Stop the worker before the session closes, so nothing publishes on undeclared publishers."""
         self._worker.join(timeout=5.0)
         self._beat.join(timeout=2.0)
         if self.map_file:
@@ -334,27 +332,16 @@ class TerrainService:
                 log.info("terrain: saved %s", self.map_file)
             except OSError as e:
                 log.error("terrain: could not save %s: %s", self.map_file, e)
-        self.svc.close()
 
 
 def save_map(m: ElevationMap, path: str | os.PathLike) -> None:
-    """Write the map durably: a temp file in the same directory, fsync, rename, fsync the directory."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    """Write the map durably (common.durable: temp file, fsync, rename, fsync of the directory)."""
     d = m.to_dict()
     arrays = {k: np.asarray(getattr(m, k)) for k in ("height", "normal", "variance", "stamp", "tile_versions")}
     meta = {k: v for k, v in d.items() if k not in arrays}
-    with open(tmp, "wb") as f:
-        np.savez(f, meta=np.frombuffer(codec.encode(meta, codec.JSON), np.uint8), **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(codec.encode(meta, codec.JSON), np.uint8), **arrays)
+    write_atomic(path, buf.getvalue())
 
 
 def load_map(path: str | os.PathLike) -> ElevationMap:

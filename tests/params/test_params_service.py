@@ -2,11 +2,9 @@
 import json
 import os
 import signal
-import threading
 
 import msgpack
 import pytest
-import zenoh
 
 from common import codec
 from common.errors import ErrorCode, ServiceError

@@ -1,12 +1,10 @@
 """The planner and params services over real Zenoh, each in its own process."""
 import json
-import math
 import threading
 import time
 
 import msgpack
 import pytest
-import zenoh
 
 from common import codec
 from common.client import FootstepClient
