@@ -16,7 +16,6 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 
 from common.config import parameter_sets
 from common.errors import ErrorCode, ServiceError
@@ -208,11 +207,11 @@ class PlannerService:
             if now - last_feedback[0] < period:
                 return
             last_feedback[0] = now
-            self.svc.publish("planner/feedback", {"id": req.id, **_plain(p)})
+            self.svc.publish("planner/feedback", {"id": req.id, **p})
             self.view.progress(p)
 
         def on_solution(plan: StepPlan, info: dict[str, Any]) -> None:
-            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **_plain(info)})
+            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info})
 
         t0 = time.monotonic()
         try:
@@ -249,7 +248,7 @@ class PlannerService:
             job.responder.error(ServiceError(result.status, result.message), {"result": result.to_dict()})
         self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
                                               "status": result.status.value if result.status else None,
-                                              "stats": _plain(result.stats)})
+                                              "stats": result.stats})
 
     def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         rid = req["id"]
@@ -279,13 +278,13 @@ class PlannerService:
         res = plan_checks.edit_step(plan, int(req["index"]), Pose.from_dict(req["pose"]), self.terrain(),
                                     self.params, planner=self.planner)
         self.view.plan(res["plan"] if isinstance(res["plan"], StepPlan) else StepPlan.from_dict(res["plan"]), {})
-        return _plain(res)
+        return res
 
     def on_update_plan(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         plan = StepPlan.from_dict(req["plan"])
         res = plan_checks.update_plan(plan, self.terrain(), self.params, req.get("modes", ["3d", "validity", "cost"]),
                                       planner=self.planner)
-        return _plain(res)
+        return res
 
     def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         current = StepPlan.from_dict(req["plan"])
@@ -298,18 +297,3 @@ class PlannerService:
         self.svc.run()
         if self.replica is not None and hasattr(self.replica, "close"):
             self.replica.close()
-
-
-def _plain(d: Any) -> Any:
-    """Make feedback/stat values encodable (numpy scalars and arrays, data classes)."""
-    if isinstance(d, dict):
-        return {str(k): _plain(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_plain(v) for v in d]
-    if isinstance(d, np.ndarray):
-        return d.astype(np.float32) if d.dtype.kind == "f" else d
-    if isinstance(d, np.generic):
-        return d.item()
-    if hasattr(d, "to_dict"):
-        return d.to_dict()
-    return d
