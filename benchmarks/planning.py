@@ -20,8 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from common.config import parameter_sets  # noqa: E402
-from common.messages import Feet, Pose, StepPlanRequest  # noqa: E402
+from common.pluginlib.config import parameter_sets  # noqa: E402
+from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
 from common.sim.worlds import make_world  # noqa: E402
 from services.planner.planner import Planner  # noqa: E402
 from services.terrain.build import build_map_from_scans  # noqa: E402

@@ -17,8 +17,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.client import FootstepClient  # noqa: E402
-from common.messages import Feet, Pose, StepPlanRequest  # noqa: E402
+from common.runtime.client import FootstepClient  # noqa: E402
+from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
 from tests.procs import Router, spawn, stop, wait_alive  # noqa: E402
 
 NS = "bench"

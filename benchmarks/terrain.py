@@ -23,11 +23,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import codec  # noqa: E402
+from common.model import codec  # noqa: E402
 from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet  # noqa: E402
 from common.sim.worlds import make_world  # noqa: E402
-from common.terrain_map import ElevationMap  # noqa: E402
-from common.terrain_replica import TerrainReplica  # noqa: E402
+from common.terrain.terrain_map import ElevationMap  # noqa: E402
+from common.terrain.terrain_replica import TerrainReplica  # noqa: E402
 from services.terrain.pipeline import Pipeline  # noqa: E402
 from services.terrain.plugins import default_stages  # noqa: E402
 
@@ -71,7 +71,7 @@ def bench_fuse(runs: int) -> dict[str, dict[str, float]]:
 
 def bench_outlier_filters(runs: int) -> dict[str, dict[str, float]]:
     """The two outlier stages on the same voxel-filtered 100k-point scan: numpy grid counts vs open3d k-NN."""
-    from common.params import ParameterSet
+    from common.pluginlib.params import ParameterSet
     from services.terrain.pipeline import make_batch
     from services.terrain.plugins import GridOutlierFilter, StatisticalOutlierFilter, VoxelGridFilter
 
@@ -114,8 +114,8 @@ def bench_lookups(calls: int = 2000) -> dict[str, float]:
 
 def bench_publish_to_replica(runs: int) -> dict[str, float]:
     from tests.procs import Router, spawn, stop
-    from common.service import request_once
-    from common.errors import ServiceError
+    from common.runtime.service import request_once
+    from common.model.errors import ServiceError
     router = Router()
     svc = spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", NS], stdout=subprocess.DEVNULL)
     session = router.session()

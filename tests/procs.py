@@ -11,7 +11,7 @@ from pathlib import Path
 
 import zenoh
 
-from common.zenoh_session import open_session, session_options
+from common.runtime.zenoh_session import open_session, session_options
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -61,7 +61,7 @@ class Router:
     def __init__(self) -> None:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.proc = spawn(["-m", "common.router", "--listen", self.endpoint], stdout=subprocess.DEVNULL)
+        self.proc = spawn(["-m", "common.runtime.router", "--listen", self.endpoint], stdout=subprocess.DEVNULL)
         wait_port(self.port)
 
     def session(self, mode: str = "client", namespace: str = "footstep") -> zenoh.Session:

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 if TYPE_CHECKING:
-    from common.terrain_map import ElevationMap
+    from common.terrain.terrain_map import ElevationMap
 
 SKY = 50.0  # z from which vertical rays start when sampling the top surface
 
@@ -264,7 +264,7 @@ def goal_pose(name: str) -> tuple[float, float, float]:
 def rasterize(world: World, resolution: float, x_range: tuple[float, float],
               y_range: tuple[float, float]) -> "ElevationMap":
     """A ground-truth ElevationMap of a world: exact heights and normals at cell centres."""
-    from common.terrain_map import ElevationMap
+    from common.terrain.terrain_map import ElevationMap
     m = ElevationMap.empty(resolution, x_range, y_range)
     h, w = m.shape
     rows, cols = np.mgrid[0:h, 0:w]

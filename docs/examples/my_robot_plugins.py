@@ -4,8 +4,8 @@ from __future__ import annotations
 import queue
 from typing import Any
 
-from common.messages import Step, StepPlan
-from common.params import ParameterSet
+from common.model.messages import Step, StepPlan
+from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import PlanningContext, StepPlanMsgPlugin
 from services.planner.state import FootPose
 from services.step_control.controller_plugins import StepControllerPlugin

@@ -5,7 +5,7 @@ import argparse
 import logging
 import sys
 
-from common.zenoh_session import add_session_args
+from common.runtime.zenoh_session import add_session_args
 
 
 def build_parser() -> argparse.ArgumentParser:

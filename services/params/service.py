@@ -6,10 +6,10 @@ import logging
 import threading
 from typing import Any
 
-from common.config import ROLES, config_dir, parameter_sets
-from common.durable import state_dir
-from common.errors import ErrorCode, ServiceError
-from common.service import Reply, Service
+from common.pluginlib.config import ROLES, config_dir, parameter_sets
+from common.runtime.durable import state_dir
+from common.model.errors import ErrorCode, ServiceError
+from common.runtime.service import Reply, Service
 from services.params.store import ParameterStore, param_set_message
 
 log = logging.getLogger("footstep.params")

@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common.config import ROLES, raw_plugin_sets
-from common.durable import write_atomic
-from common.errors import ErrorCode, ServiceError
-from common.params import ParameterSet, deep_merge
+from common.pluginlib.config import ROLES, raw_plugin_sets
+from common.runtime.durable import write_atomic
+from common.model.errors import ErrorCode, ServiceError
+from common.pluginlib.params import ParameterSet, deep_merge
 
 DEFAULT_ACTIVE = {"planner": "default", "terrain": "terrain", "step_control": "step_control"}
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from common.messages import Feet, Pose
+from common.model.messages import Feet, Pose
 
 MOVE_THRESHOLD = 0.05
 

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import geometry as geo
-from common.messages import Feet, Foot, Pose
-from common.params import ParameterSet
+from common.model import geometry as geo
+from common.model.messages import Feet, Foot, Pose
+from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
 from services.planner.state import LEG_NAMES, FootPose
 

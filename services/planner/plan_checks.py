@@ -9,9 +9,9 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from common import geometry as geo
-from common.messages import Foot, Pose, StepPlan
-from common.params import ParameterSet
+from common.model import geometry as geo
+from common.model.messages import Foot, Pose, StepPlan
+from common.pluginlib.params import ParameterSet
 from services.planner.placement import ContactLimits, foot_pose, to_foot
 from services.planner.planner import FootstepEnvironment, Planner
 from services.planner.state import FootPose, StepBatch

@@ -15,11 +15,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from common.config import plugin_set
-from common.errors import ErrorCode
-from common.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
-from common.params import ParameterError, ParameterSet
-from common.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
+from common.pluginlib.config import plugin_set
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.pluginlib.params import ParameterError, ParameterSet
+from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
 from services.planner.placement import (ContactLimits, PlacementCache, check_start, foot_pose, place_goal,
                                         to_foot)

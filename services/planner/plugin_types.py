@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from common.errors import ErrorCode
-from common.messages import Feet, Step, StepPlan
-from common.params import ParameterSet
-from common.plugins import Plugin
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Step, StepPlan
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import Plugin
 from services.planner.state import FootPose, Lattice, StepBatch, clamp
 
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Foot, Pose, Step, StepPlan, other_leg
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan, other_leg
 
 
 @dataclass

@@ -5,7 +5,7 @@ from typing import Any
 
 import numpy as np
 
-from common.messages import Feet, StepPlan
+from common.model.messages import Feet, StepPlan
 
 FOOT_HALF = (0.13, 0.07, 0.01)
 

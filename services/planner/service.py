@@ -17,12 +17,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 
-from common.config import parameter_sets
-from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
-from common.params import ParameterSet
-from common.service import Responder, Service
-from common.stitching import ReachLimits, stitch_plans
+from common.pluginlib.config import parameter_sets
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
+from common.pluginlib.params import ParameterSet
+from common.runtime.service import Responder, Service
+from common.walking.stitching import ReachLimits, stitch_plans
 from services.planner.planner import Planner
 from services.planner import plan_checks, replan
 from services.planner.rerun_view import PlannerView
@@ -91,7 +91,7 @@ class PlannerService:
 
     def _make_replica(self) -> Any:
         try:
-            from common.terrain_replica import TerrainReplica
+            from common.terrain.terrain_replica import TerrainReplica
         except ImportError:
             return None
         return TerrainReplica(self.svc.session, self.svc.ns)

@@ -10,10 +10,10 @@ import queue
 import threading
 from typing import Any, Callable
 
-from common import codec
-from common.messages import Feet, Foot, Step
-from common.params import ParameterSet
-from common.plugins import Plugin
+from common.model import codec
+from common.model.messages import Feet, Foot, Step
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import Plugin
 
 StepListener = Callable[[int, bool, str], None]
 

@@ -11,7 +11,7 @@ import time
 from collections import deque
 from typing import Any, Iterable
 
-from common.messages import Feet, Foot, Step
+from common.model.messages import Feet, Foot, Step
 
 FOOT_HALF = (0.13, 0.07, 0.01)
 MAX_EXECUTED = 500

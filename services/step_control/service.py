@@ -16,13 +16,13 @@ from typing import Any
 
 import yaml
 
-from common import config
-from common.errors import ErrorCode, ServiceError
-from common.messages import StepPlan
-from common.params import ParameterSet
-from common.plugins import PluginDatabase, PluginError, PluginManager
-from common.service import Service
-from common.zenoh_session import add_session_args
+from common.pluginlib import config
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import StepPlan
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
+from common.runtime.service import Service
+from common.runtime.zenoh_session import add_session_args
 from services.step_control.controller_plugins import (SimulatedWalkingController, StepControllerPlugin,
                                                       ZenohBridgeController)
 from services.step_control.journal import Journal

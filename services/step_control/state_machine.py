@@ -26,12 +26,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from common import geometry as geo
-from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Pose, Step, StepPlan
-from common.params import ParameterSet
-from common.step_queue import StepQueue
-from common.stitching import ReachLimits, StitchError
+from common.model import geometry as geo
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Pose, Step, StepPlan
+from common.pluginlib.params import ParameterSet
+from common.walking.step_queue import StepQueue
+from common.walking.stitching import ReachLimits, StitchError
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.journal import Journal
 

@@ -5,7 +5,7 @@ import argparse
 import logging
 import sys
 
-from common.zenoh_session import add_session_args
+from common.runtime.zenoh_session import add_session_args
 from services.terrain.service import DEFAULT_CONFIG, TerrainService
 from services.terrain.sim_sensor import default_mode
 

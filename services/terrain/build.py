@@ -5,10 +5,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from common.params import ParameterSet
+from common.pluginlib.params import ParameterSet
 from common.sim.lidar import DepthCamera, SensorPose, SpinningLidar, scan, sensor_pose_for_feet
 from common.sim.worlds import World
-from common.terrain_map import ElevationMap
+from common.terrain.terrain_map import ElevationMap
 from services.terrain.pipeline import Pipeline
 from services.terrain.plugins import default_stages
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from common.terrain_map import ElevationMap
+from common.terrain.terrain_map import ElevationMap
 
 MAX_POINTS_DEFAULT = 2_000_000
 

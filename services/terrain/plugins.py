@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from common.params import ParameterSet
-from common.plugins import Plugin, PluginDatabase
-from common.terrain_map import ElevationMap
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import Plugin, PluginDatabase
+from common.terrain.terrain_map import ElevationMap
 from services.terrain import pipeline as P
 
 

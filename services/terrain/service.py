@@ -21,15 +21,15 @@ import yaml
 import zenoh
 from jsonschema import Draft202012Validator
 
-from common import codec
-from common.config import raw_plugin_sets
-from common.errors import ErrorCode, ServiceError
-from common.params import ParameterSet, deep_merge
-from common.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
-from common.schemas import _registry, validate
-from common.durable import write_atomic
-from common.service import Service
-from common.terrain_map import ElevationMap
+from common.model import codec
+from common.pluginlib.config import raw_plugin_sets
+from common.model.errors import ErrorCode, ServiceError
+from common.pluginlib.params import ParameterSet, deep_merge
+from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
+from common.model.schemas import _registry, validate
+from common.runtime.durable import write_atomic
+from common.runtime.service import Service
+from common.terrain.terrain_map import ElevationMap
 from services.terrain.pipeline import Pipeline, PointCloudError
 from services.terrain.plugins import TerrainPlugin, register
 
@@ -335,7 +335,7 @@ class TerrainService:
 
 
 def save_map(m: ElevationMap, path: str | os.PathLike) -> None:
-    """Write the map durably (common.durable: temp file, fsync, rename, fsync of the directory)."""
+    """Write the map durably (common.runtime.durable: temp file, fsync, rename, fsync of the directory)."""
     d = m.to_dict()
     arrays = {k: np.asarray(getattr(m, k)) for k in ("height", "normal", "variance", "stamp", "tile_versions")}
     meta = {k: v for k, v in d.items() if k not in arrays}

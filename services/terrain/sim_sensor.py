@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from common import codec
+from common.model import codec
 from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
 from common.sim.worlds import SCENARIOS, make_world
-from common.zenoh_session import add_session_args, open_session, options_from_args
+from common.runtime.zenoh_session import add_session_args, open_session, options_from_args
 
 
 def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str, yaw: float = 0.0) -> dict[str, Any]:

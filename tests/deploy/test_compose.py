@@ -13,7 +13,7 @@ import pytest
 import yaml
 import zenoh
 
-from common.cli import COMMANDS, SERVICES
+from common.apps.cli import COMMANDS, SERVICES
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
@@ -31,7 +31,7 @@ def footstep_services(doc: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 
 def command_module(command: list[str]) -> tuple[str, list[str]]:
-    """(module, argv) that ``footstep COMMAND...`` dispatches to, as common.cli does."""
+    """(module, argv) that ``footstep COMMAND...`` dispatches to, as common.apps.cli does."""
     if command[0] == "service":
         assert command[1] in SERVICES, f"unknown service {command[1]!r}"
         return f"services.{command[1]}.__main__", command[2:]

@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from common import config
-from common.messages import Feet, Foot, Pose, Step, StepPlan
-from common.params import ParameterSet, resolve_inheritance
-from common.plugins import PluginDatabase, PluginManager, load_plugin_sets
+from common.pluginlib import config
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan
+from common.pluginlib.params import ParameterSet, resolve_inheritance
+from common.pluginlib.plugins import PluginDatabase, PluginManager, load_plugin_sets
 
 ROOT = Path(__file__).resolve().parents[2]
 GUIDE = ROOT / "docs" / "integrator_guide.md"

@@ -81,8 +81,8 @@ class Star:
         """Run a client snippet in ``ns`` with ``session`` open on the router; return the JSON it prints."""
         prelude = textwrap.dedent(f"""
             import json
-            from common.service import request_once
-            from common.zenoh_session import open_session, session_options
+            from common.runtime.service import request_once
+            from common.runtime.zenoh_session import open_session, session_options
             from tests.procs import wait_alive
             session = open_session(session_options(connect={ROUTER_EP!r}, mode="client"))
         """)
@@ -105,7 +105,7 @@ def star():
     s = Star()
     try:
         s.create(2)
-        s.run(s.router, ["-m", "common.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
+        s.run(s.router, ["-m", "common.runtime.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
         yield s
     finally:
         s.destroy()
@@ -151,7 +151,7 @@ def importable(module: str) -> bool:
 
 WALK = """
     import time
-    from common.client import FootstepClient
+    from common.runtime.client import FootstepClient
     fs = FootstepClient(session, "nsx")
     assert not fs.wait_for(SERVICES, timeout=60), fs.alive()
     pose = lambda x, y: {"position": [x, y, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]}
@@ -186,7 +186,7 @@ def test_plan_and_walk_with_every_service_on_its_own_host():
         extra = {"params": ["--state-dir", f"{state}/params"],
                  "step_control": ["--journal", f"{state}/walk.journal", "--param", "simulation/speed_factor=0.02"],
                  "planner": []}
-        s.run(s.router, ["-m", "common.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
+        s.run(s.router, ["-m", "common.runtime.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
         for host, name in zip(s.hosts, services):
             s.run(host, ["-m", f"services.{name}", *flags, *extra[name]])
         result = s.client(s.hosts[-1], f"SERVICES = {services!r}\n" + textwrap.dedent(WALK), timeout=180)
@@ -208,11 +208,11 @@ def test_demo_across_hosts():
         flags = ["--connect", ROUTER_EP, "--namespace", "nsdemo"]
         extra = {"params": ["--state-dir", f"{state}/params"], "step_control": ["--journal", f"{state}/walk.journal"],
                  "terrain": [], "planner": []}
-        s.run(s.router, ["-m", "common.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
+        s.run(s.router, ["-m", "common.runtime.router", "--listen", ROUTER_EP], stdout=subprocess.DEVNULL)
         for host, name in zip(s.hosts, services):
             s.run(host, ["-m", f"services.{name}", *flags, *extra[name]], stdout=subprocess.DEVNULL,
                   stderr=subprocess.DEVNULL)
-        demo = s.run(s.hosts[-1], ["-m", "common.cli", "demo", *flags, "--scenario", "mixed", "--speed", "0.3",
+        demo = s.run(s.hosts[-1], ["-m", "common.apps.cli", "demo", *flags, "--scenario", "mixed", "--speed", "0.3",
                                    "--state-dir", f"{state}/demo"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                      text=True)
         out, _ = demo.communicate(timeout=300)

@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from common.launcher import rerun_binary
+from common.apps.launcher import rerun_binary
 from tests.procs import ROOT, free_port
 
 
@@ -13,7 +13,7 @@ from tests.procs import ROOT, free_port
 def demo_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("demo")
     rrd = tmp / "demo.rrd"
-    r = subprocess.run([sys.executable, "-m", "common.cli", "demo", "--scenario", "mixed", "--speed", "0.3",
+    r = subprocess.run([sys.executable, "-m", "common.apps.cli", "demo", "--scenario", "mixed", "--speed", "0.3",
                         "--rerun", "save", str(rrd), "--listen", f"tcp/127.0.0.1:{free_port()}",
                         "--namespace", "demotest", "--state-dir", str(tmp / "state")],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)

@@ -14,7 +14,7 @@ from tests.procs import ROOT, free_port
 
 @pytest.mark.parametrize("victim", ["planner", "step_control", "terrain"])
 def test_demo_survives_a_killed_service(victim, tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "common.cli", "demo", "--scenario", "mixed", "--speed", "0.5",
+    proc = subprocess.Popen([sys.executable, "-m", "common.apps.cli", "demo", "--scenario", "mixed", "--speed", "0.5",
                              "--rerun", "off", "--listen", f"tcp/127.0.0.1:{free_port()}", "--namespace", f"kill{victim}",
                              "--state-dir", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)

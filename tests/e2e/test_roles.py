@@ -1,7 +1,7 @@
 """Activating a parameter set through the params service reaches the service of that role, without a restart."""
 import time
 
-from common.client import FootstepClient
+from common.runtime.client import FootstepClient
 from tests.procs import spawn, stop, wait_alive
 
 NS = "roles"

@@ -7,14 +7,14 @@ import threading
 import time
 
 from tests.procs import free_port, spawn, stop
-from common.zenoh_session import open_session, session_options
-from common.client import FootstepClient
+from common.runtime.zenoh_session import open_session, session_options
+from common.runtime.client import FootstepClient
 
 
 def test_up_restarts_a_killed_service_and_stops_everything(tmp_path):
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    proc = spawn(["-m", "common.cli", "up", "--listen", ep, "--namespace", "uptest", "--state-dir", str(tmp_path),
+    proc = spawn(["-m", "common.apps.cli", "up", "--listen", ep, "--namespace", "uptest", "--state-dir", str(tmp_path),
                   "--log-dir", str(tmp_path / "logs")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(l) for l in proc.stdout], daemon=True).start()

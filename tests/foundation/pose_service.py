@@ -2,9 +2,9 @@
 import argparse
 import sys
 
-from common.messages import Pose
-from common.service import Service
-from common.zenoh_session import add_session_args
+from common.model.messages import Pose
+from common.runtime.service import Service
+from common.runtime.zenoh_session import add_session_args
 
 
 def main(argv=None):

@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from common import codec, geometry as geo
-from common.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
-from common.errors import ErrorCode
+from common.model import codec, geometry as geo
+from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.model.errors import ErrorCode
 
 
 def test_arrays_round_trip_in_both_formats_without_copy_on_decode():

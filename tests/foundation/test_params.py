@@ -1,6 +1,6 @@
 import pytest
 
-from common.params import ParameterError, ParameterSet, load_parameter_dir
+from common.pluginlib.params import ParameterError, ParameterSet, load_parameter_dir
 
 
 def test_typed_getters_and_defaults():

@@ -1,8 +1,8 @@
 """The paper's Fig. 1 and the plugin-set semantics of the original's pluginlib."""
 import pytest
 
-from common.params import ParameterSet
-from common.plugins import Plugin, PluginDatabase, PluginError, PluginManager, load_plugin_sets
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import Plugin, PluginDatabase, PluginError, PluginManager, load_plugin_sets
 
 
 class Drawable(Plugin):
@@ -64,7 +64,7 @@ def test_lookup_by_base_class_returns_all_drawables_in_set_order(db):
 
 
 def test_second_singleton_replaces_the_first(db):
-    from common.plugins import PluginDescription
+    from common.pluginlib.plugins import PluginDescription
     pm = PluginManager(db)
     pm.add(PluginDescription("paper", "PaperCanvas"))
     pm.add(PluginDescription("circle", "Circle"))

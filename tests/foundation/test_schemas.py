@@ -4,8 +4,8 @@ import json
 import pytest
 from jsonschema import Draft202012Validator
 
-from common.errors import ServiceError
-from common.schemas import SCHEMA_DIR, validate
+from common.model.errors import ServiceError
+from common.model.schemas import SCHEMA_DIR, validate
 
 SCHEMAS = sorted(p.stem for p in SCHEMA_DIR.glob("*.json"))
 

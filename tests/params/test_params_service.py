@@ -6,9 +6,9 @@ import signal
 import msgpack
 import pytest
 
-from common import codec
-from common.errors import ErrorCode, ServiceError
-from common.service import request_once
+from common.model import codec
+from common.model.errors import ErrorCode, ServiceError
+from common.runtime.service import request_once
 from tests.procs import spawn, stop, wait_alive
 
 NS = "ptest"

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from common.messages import Feet, Pose, StepPlanRequest
-from common.params import ParameterError
-from common.plugins import PluginError
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.pluginlib.params import ParameterError
+from common.pluginlib.plugins import PluginError
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
 from services.planner.planner import Planner
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from common.messages import Pose, StepPlanRequest
+from common.model.messages import Pose, StepPlanRequest
 from common.sim.worlds import World, box, ground, rasterize
 from services.planner import plan_checks
 

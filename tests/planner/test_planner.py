@@ -7,8 +7,8 @@ import threading
 import numpy as np
 import pytest
 
-from common.errors import ErrorCode
-from common.messages import Feet, Pose, StepPlanRequest
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Pose, StepPlanRequest
 from common.sim.worlds import World, box, ground, rasterize, step
 from services.planner.planner import Planner
 from tests.planner.conftest import SCENARIOS

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from common.errors import ErrorCode
-from common.messages import Feet, Pose, Step, StepPlan, Foot
-from common.plugins import PluginError
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Pose, Step, StepPlan, Foot
+from common.pluginlib.plugins import PluginError
 from common.sim.worlds import World, box, ground, rasterize, step
 from services.planner.plugin_types import (OccupancyGrid, PlanningContext, PlanningFailure, Robot)
 from services.planner.plugins import collision, heuristics, post_process, reachability, state_generators
@@ -279,7 +279,7 @@ def test_soles_settle_on_small_bumps_but_not_on_obstacles(params):
 
 def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tmp_path, monkeypatch):
     import yaml
-    from common.messages import StepPlanRequest
+    from common.model.messages import StepPlanRequest
     from services.planner.planner import Planner
     sets = yaml.safe_load(open("config/plugin_sets/planner.yaml"))
     sets["plugin_sets"]["no_right_turns"] = dict(sets["plugin_sets"]["default"])

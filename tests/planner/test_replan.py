@@ -1,8 +1,8 @@
 """Replanning part of a plan: what is planned and how the new steps replace the old ones."""
 import pytest
 
-from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Foot, Pose, Step, StepPlan
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from services.planner.replan import merge, segment
 
 

@@ -7,9 +7,9 @@ import json
 import pytest
 from jsonschema import Draft202012Validator
 
-from common.messages import Feet, Pose, StepPlanRequest
-from common.errors import ServiceError
-from common.schemas import validate, validator
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.model.errors import ServiceError
+from common.model.schemas import validate, validator
 
 
 @pytest.mark.parametrize("name", ["step_plan_request", "step_plan_result"])

@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 
-from common.messages import StepPlan
-from common.terrain_map import points_in_polygon
+from common.model.messages import StepPlan
+from common.terrain.terrain_map import points_in_polygon
 
 POLY = np.array([[0.00, 0.20], [-0.20, 0.25], [-0.17, 0.30], [-0.13, 0.35], [0.13, 0.35], [0.20, 0.30],
                  [0.38, 0.20]])

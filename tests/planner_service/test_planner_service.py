@@ -6,10 +6,10 @@ import time
 import msgpack
 import pytest
 
-from common import codec
-from common.client import FootstepClient
-from common.errors import ErrorCode, ServiceError
-from common.messages import Feet, Pose, StepPlanRequest
+from common.model import codec
+from common.runtime.client import FootstepClient
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Pose, StepPlanRequest
 from tests.procs import spawn, stop, wait_alive
 
 NS = "pltest"
@@ -183,7 +183,7 @@ def _cli(stack_router, *args):
     import subprocess
     import sys
     from tests.procs import ROOT
-    return subprocess.run([sys.executable, "-m", "common.cli", *args, "--connect", stack_router, "--namespace", NS],
+    return subprocess.run([sys.executable, "-m", "common.apps.cli", *args, "--connect", stack_router, "--namespace", NS],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
 
 

@@ -1,7 +1,7 @@
 """Test helpers for the step controller: straight-walk plans with alternating legs."""
 from __future__ import annotations
 
-from common.messages import Feet, Foot, Pose, Step, StepPlan
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 
 STRIDE = 0.25
 SEPARATION = 0.22

@@ -9,8 +9,8 @@ import msgpack
 import pytest
 import zenoh
 
-from common.config import parameter_sets
-from common.messages import Feet
+from common.pluginlib.config import parameter_sets
+from common.model.messages import Feet
 from tests.step_control.sc_helpers import call, straight_plan
 
 SPEED = ["--param", "simulation/speed_factor=0.08"]  # a 0.63 s step takes 50 ms
@@ -54,7 +54,7 @@ def test_update_halfway_walks_on_to_the_new_goal(step_control, tmp_path):
     first_end = next(i for i, s in enumerate(states) if s != "ACTIVE" and i > states.index("ACTIVE"))
     assert set(states[states.index("ACTIVE"):first_end]) == {"ACTIVE"} and states[first_end] == "FINISHED"
     _monotonic(sc.feedback)
-    from common.schemas import validate
+    from common.model.schemas import validate
     for fb in sc.feedback:
         validate("step_control_feedback", fb)
     sc.stop()

@@ -5,8 +5,8 @@ import time
 
 import pytest
 
-from common.errors import ErrorCode, ServiceError
-from common.params import ParameterSet
+from common.model.errors import ErrorCode, ServiceError
+from common.pluginlib.params import ParameterSet
 from services.step_control.controller_plugins import SimulatedWalkingController
 from services.step_control.journal import Journal
 from services.step_control.state_machine import ExecutorParams, State, StepExecutor
@@ -286,7 +286,7 @@ def test_a_controller_that_raises_fails_the_walk_not_the_executor(run):
 
 
 def test_feedback_matches_its_schema_and_lists_step_status(run):
-    from common.schemas import validate
+    from common.model.schemas import validate
 
     ex, _, _ = run(speed=0.2)
     ex.execute(straight_plan(5))

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from common.messages import Foot, Pose
-from common.step_queue import StepQueue
-from common.stitching import ReachLimits, StitchError, check_reachable, stitch_plans
+from common.model.messages import Foot, Pose
+from common.walking.step_queue import StepQueue
+from common.walking.stitching import ReachLimits, StitchError, check_reachable, stitch_plans
 from tests.step_control.sc_helpers import straight_plan
 
 

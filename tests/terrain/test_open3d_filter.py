@@ -1,11 +1,11 @@
 """The open3d statistical outlier stage removes isolated returns and keeps the ground."""
 import numpy as np
 
-from common.config import plugin_set
-from common.params import ParameterSet
-from common.plugins import PluginDatabase, PluginManager
+from common.pluginlib.config import plugin_set
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import PluginDatabase, PluginManager
 from common.sim.worlds import make_world
-from common.terrain_map import ElevationMap
+from common.terrain.terrain_map import ElevationMap
 from services.terrain.pipeline import Pipeline, make_batch
 from services.terrain.plugins import StatisticalOutlierFilter, TerrainPlugin, register
 

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from common.params import ParameterSet
+from common.pluginlib.params import ParameterSet
 from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
 from common.sim.worlds import World, box, ground, make_world
-from common.terrain_map import ElevationMap
+from common.terrain.terrain_map import ElevationMap
 from services.terrain.build import build_map_from_scans
 from services.terrain.pipeline import Pipeline, PointCloudError
 from services.terrain.plugins import default_stages

@@ -10,10 +10,10 @@ import pytest
 import yaml
 import zenoh
 
-from common import codec
-from common.errors import ServiceError
-from common.service import request_once
-from common.terrain_replica import TerrainReplica
+from common.model import codec
+from common.model.errors import ServiceError
+from common.runtime.service import request_once
+from common.terrain.terrain_replica import TerrainReplica
 from services.terrain.service import DEFAULT_CONFIG, load_map
 from services.terrain.sim_sensor import SimSensor
 from tests.procs import spawn, stop
@@ -249,7 +249,7 @@ def test_sim_sensor_follows_the_robot_feet(router):
                   "--scenario", "flat", "--rate", "10", "--sensors", "depth"], stdout=subprocess.DEVNULL)
     try:
         msg, _ = codec.decode(got.get(timeout=20))
-        from common.schemas import validate
+        from common.model.schemas import validate
         validate("terrain_points", msg)
         assert msg["origin"] == pytest.approx([0.0, 0.0, 1.6])
         pts = codec.unpack_array(msg["points"], dtype="float32", ndim=2)

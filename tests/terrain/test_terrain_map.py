@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from common import codec
+from common.model import codec
 from common.sim.worlds import World, cinder_block, ground, make_world, rasterize
-from common.terrain_map import ElevationMap
+from common.terrain.terrain_map import ElevationMap
 
 
 def plane_map(a=0.1, b=-0.05, c=0.3) -> ElevationMap:

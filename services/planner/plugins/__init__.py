@@ -1,7 +1,7 @@
 """The default planner plugins, one module per family, and the registry the Planner loads them from."""
 from __future__ import annotations
 
-from common.plugins import PluginDatabase
+from common.pluginlib.plugins import PluginDatabase
 
 
 def default_plugin_classes() -> list[type]:

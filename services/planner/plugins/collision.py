@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.params import ParameterSet
+from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import CollisionCheckPlugin, PlanningContext
 from services.planner.state import StepBatch, wrap
 

@@ -8,8 +8,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from common.errors import ErrorCode
-from common.params import ParameterSet
+from common.model.errors import ErrorCode
+from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import clamp, other, wrap
 

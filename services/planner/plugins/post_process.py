@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from common.messages import StepPlan
-from common.params import ParameterSet
+from common.model.messages import StepPlan
+from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import PlanningContext, PostProcessPlugin
 from services.planner.state import StepBatch, clamp
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.params import ParameterSet
-from common.terrain_map import points_in_polygon
+from common.pluginlib.params import ParameterSet
+from common.terrain.terrain_map import points_in_polygon
 from services.planner.plugin_types import PlanningContext, ReachabilityPlugin
 from services.planner.plugins.state_generators import step_polygon, yaw_limits
 from services.planner.state import StepBatch, clamp

@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 
-from common.params import ParameterSet
-from common.terrain_map import points_in_polygon
+from common.pluginlib.params import ParameterSet
+from common.terrain.terrain_map import points_in_polygon
 from services.planner.plugin_types import PlanningContext, StateGeneratorPlugin
 from services.planner.state import LEFT, FootPose
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.params import ParameterSet
-from common.plugins import PluginError
+from common.pluginlib.params import ParameterSet
+from common.pluginlib.plugins import PluginError
 from services.planner.plugin_types import PlanningContext, StepCostEstimatorPlugin, StepCosts
 from services.planner.state import LEFT, StepBatch, clamp, wrap
 

@@ -3,15 +3,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.messages import Step, StepPlan
-from common.params import ParameterSet
+from common.model.messages import Step, StepPlan
+from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import PlanningContext, StepPlanMsgPlugin
 from services.planner.state import FootPose
 
 
 def sole_corners(step: Step, size: tuple[float, float]) -> list[list[float]]:
     """World corners of the sole (the ground-contact hull of a fully supported foot)."""
-    from common import geometry as geo
+    from common.model import geometry as geo
     r = geo.rot_matrix_from_quat(step.foot.pose.orientation)
     hx, hy = 0.5 * size[0], 0.5 * size[1]
     pts = np.array([[hx, hy, 0.0], [-hx, hy, 0.0], [-hx, -hy, 0.0], [hx, -hy, 0.0]]) @ r.T + step.foot.pose.position

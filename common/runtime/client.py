@@ -6,9 +6,9 @@ from typing import Any, Callable
 
 import zenoh
 
-from common import codec
-from common.messages import StepPlanRequest
-from common.service import request_once
+from common.model import codec
+from common.model.messages import StepPlanRequest
+from common.runtime.service import request_once
 
 
 class FootstepClient:

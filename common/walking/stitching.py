@@ -13,9 +13,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from common import geometry as geo
-from common.errors import ErrorCode, ServiceError
-from common.messages import Foot, Pose, Step
+from common.model import geometry as geo
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Foot, Pose, Step
 
 
 REACH_EPS = 1e-4
@@ -185,7 +185,7 @@ def stitch_plans(current: Any, new: Any, first_changeable: int, limits: ReachLim
 
     The operator's stitch: ``new`` may be made in any frame and start before the pivot.
     """
-    from common.messages import Feet, StepPlan
+    from common.model.messages import Feet, StepPlan
 
     res = stitch_steps({s.index: s for s in validate_steps(current.steps, "current plan")}, new.steps,
                        first_changeable, limits, same_pivot_when_overtaken=False)

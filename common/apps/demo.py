@@ -15,13 +15,13 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from common import codec
-from common.client import FootstepClient
-from common.errors import ErrorCode, ServiceError
-from common.launcher import Launcher
-from common.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
+from common.model import codec
+from common.runtime.client import FootstepClient
+from common.model.errors import ErrorCode, ServiceError
+from common.apps.launcher import Launcher
+from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
 from common.sim.worlds import SCENARIOS, goal_pose
-from common.zenoh_session import add_session_args, open_session, rerun_spec, session_options
+from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
 
 class Demo:

@@ -18,7 +18,7 @@ from typing import Any, Callable, Iterable, TypeVar
 
 import yaml
 
-from common.params import ParameterSet, deep_merge
+from common.pluginlib.params import ParameterSet, deep_merge
 
 ENTRY_POINT_GROUP = "footstep.plugins"
 T = TypeVar("T", bound="Plugin")

@@ -14,8 +14,8 @@ from typing import Any, Callable
 
 import zenoh
 
-from common import codec
-from common.terrain_map import ElevationMap
+from common.model import codec
+from common.terrain.terrain_map import ElevationMap
 
 log = logging.getLogger("footstep.terrain_replica")
 

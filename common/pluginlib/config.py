@@ -11,8 +11,8 @@ from typing import Any
 
 import yaml
 
-from common.params import ParameterSet, load_parameter_dir
-from common.plugins import PluginDatabase, PluginDescription, PluginError, parse_plugin_set
+from common.pluginlib.params import ParameterSet, load_parameter_dir
+from common.pluginlib.plugins import PluginDatabase, PluginDescription, PluginError, parse_plugin_set
 
 ROLES = ("planner", "terrain", "step_control")
 
@@ -20,7 +20,7 @@ ROLES = ("planner", "terrain", "step_control")
 def config_dir() -> Path:
     """The configuration root (``$FOOTSTEP_CONFIG`` or the repository's ``config/``)."""
     env = os.environ.get("FOOTSTEP_CONFIG")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "config"
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "config"
 
 
 def raw_plugin_sets(root: Path | None = None) -> dict[str, dict[str, Any]]:

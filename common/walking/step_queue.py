@@ -1,16 +1,16 @@
 """A bounded, thread-safe queue of steps keyed by step index, with plan loading and stitching at a pivot.
 
 The step controller keeps the steps still to be performed here; the planner's stitch uses the same merge
-(``common.stitching``). Every mutation is all or nothing: an error leaves the queue exactly as it was.
+(``common.walking.stitching``). Every mutation is all or nothing: an error leaves the queue exactly as it was.
 """
 from __future__ import annotations
 
 import threading
 from typing import Iterable
 
-from common.errors import ErrorCode
-from common.messages import Step
-from common.stitching import ReachLimits, StitchError, StitchResult, stitch_steps, validate_steps
+from common.model.errors import ErrorCode
+from common.model.messages import Step
+from common.walking.stitching import ReachLimits, StitchError, StitchResult, stitch_steps, validate_steps
 
 
 class StepQueue:

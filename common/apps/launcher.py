@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from common.client import FootstepClient
-from common.rerun_log import parse_sink, send_blueprint
-from common.zenoh_session import add_session_args, open_session, rerun_spec, session_options
+from common.runtime.client import FootstepClient
+from common.runtime.rerun_log import parse_sink, send_blueprint
+from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
 SERVICES = ("params", "terrain", "planner", "step_control")
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:
@@ -127,7 +127,7 @@ class Launcher:
     def start(self) -> None:
         """The router, then the four services."""
         host_port = self.endpoint.split("/", 1)[1]
-        self.add("router", ["-m", "common.router", "--listen", self.endpoint])
+        self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
         _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
             self.add(name, ["-m", f"services.{name}", *self.common_flags()])

@@ -6,10 +6,10 @@ import sys
 
 import yaml
 
-from common.client import FootstepClient
-from common.errors import ServiceError
-from common import codec
-from common.zenoh_session import add_session_args, open_session
+from common.runtime.client import FootstepClient
+from common.model.errors import ServiceError
+from common.model import codec
+from common.runtime.zenoh_session import add_session_args, open_session
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.action == "set":
             cur = client.request(f"params/sets/{args.name}")
             change: dict = {}
-            from common.params import deep_merge
+            from common.pluginlib.params import deep_merge
             for kv in args.values:
                 if "=" not in kv:
                     print(f"footstep params: expected KEY=VALUE, got {kv!r}", file=sys.stderr)

@@ -324,7 +324,7 @@ class ElevationMap:
 
     def tile_update(self, since_version: int = 0, tiles: Iterable[tuple[int, int]] | None = None) -> dict:
         """An update message with the tiles changed after since_version (since 0: a full snapshot)."""
-        from common.codec import pack_array
+        from common.model.codec import pack_array
         keys = self.changed_tiles(since_version) if tiles is None else list(tiles)
         out = []
         for row, col in keys:
@@ -339,7 +339,7 @@ class ElevationMap:
 
     def apply_tiles(self, update: dict) -> int:
         """Write an update's tiles into this map (geometry must match); returns the new version."""
-        from common.codec import unpack_array
+        from common.model.codec import unpack_array
         self._check_geometry(update)
         th, tw = self.tile_grid_shape
         for t in update.get("tiles", []):
@@ -379,7 +379,7 @@ class ElevationMap:
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict:
         """The whole map as a plain dict (arrays packed as {dtype, shape, data})."""
-        from common.codec import pack_array
+        from common.model.codec import pack_array
         d = self.geometry()
         d["version"] = int(self.version)
         for name in _LAYERS:
@@ -390,7 +390,7 @@ class ElevationMap:
     @classmethod
     def from_dict(cls, d: dict) -> "ElevationMap":
         """Inverse of to_dict; validates layer shapes and dtypes."""
-        from common.codec import unpack_array
+        from common.model.codec import unpack_array
         layers = {}
         for name in _LAYERS:
             a = unpack_array(d[name]) if isinstance(d[name], dict) else np.asarray(d[name])

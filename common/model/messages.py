@@ -11,8 +11,8 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from common import geometry as geo
-from common.errors import ErrorCode
+from common.model import geometry as geo
+from common.model.errors import ErrorCode
 
 LEGS = ("left", "right")
 

@@ -6,7 +6,7 @@ import signal
 import sys
 import threading
 
-from common.zenoh_session import add_session_args, open_session
+from common.runtime.zenoh_session import add_session_args, open_session
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,12 +17,12 @@ from typing import Any, Callable
 
 import zenoh
 
-from common import codec
-from common.errors import ErrorCode, ServiceError
-from common.params import ParameterError, ParameterSet
-from common.rerun_log import close_recording, open_recording
-from common.schemas import validate
-from common.zenoh_session import SessionOptions, open_session, options_from_args
+from common.model import codec
+from common.model.errors import ErrorCode, ServiceError
+from common.pluginlib.params import ParameterError, ParameterSet
+from common.runtime.rerun_log import close_recording, open_recording
+from common.model.schemas import validate
+from common.runtime.zenoh_session import SessionOptions, open_session, options_from_args
 
 log = logging.getLogger("footstep")
 

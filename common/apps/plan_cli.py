@@ -6,11 +6,11 @@ import sys
 import time
 import uuid
 
-from common import codec
-from common.client import FootstepClient
-from common.errors import ServiceError
-from common.messages import Feet, Pose, StepPlanRequest
-from common.zenoh_session import add_session_args, open_session
+from common.model import codec
+from common.runtime.client import FootstepClient
+from common.model.errors import ServiceError
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.runtime.zenoh_session import add_session_args, open_session
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,12 +9,12 @@ import importlib
 import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "router": ("common.router", "run a loopback Zenoh router"),
+    "router": ("common.runtime.router", "run a loopback Zenoh router"),
     "service": ("", "run one service: footstep service terrain|planner|step_control|params"),
-    "up": ("common.launcher", "start a router and the four services, restart any that dies"),
-    "demo": ("common.demo", "the whole pipeline on a simulated DRC course, with a Rerun recording"),
-    "plan": ("common.plan_cli", "ask the planner for a plan and print it (live progress)"),
-    "params": ("common.params_cli", "list, show, set and activate parameter sets"),
+    "up": ("common.apps.launcher", "start a router and the four services, restart any that dies"),
+    "demo": ("common.apps.demo", "the whole pipeline on a simulated DRC course, with a Rerun recording"),
+    "plan": ("common.apps.plan_cli", "ask the planner for a plan and print it (live progress)"),
+    "params": ("common.apps.params_cli", "list, show, set and activate parameter sets"),
     "sim-sensor": ("services.terrain.sim_sensor", "publish simulated lidar scans of a scenario"),
 }
 SERVICES = ("terrain", "planner", "step_control", "params")

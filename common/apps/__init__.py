@@ -1,0 +1,1 @@
+"""The applications: the footstep CLI, the launcher, the demo."""

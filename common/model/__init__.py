@@ -1,0 +1,1 @@
+"""The data model and its wire form: messages, codec, JSON Schemas, geometry, error codes."""

@@ -1,0 +1,1 @@
+"""Plugins and parameters: the plugin database and sets, parameter sets, where configuration lives."""

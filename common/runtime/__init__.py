@@ -1,0 +1,1 @@
+"""The Zenoh runtime: sessions, the service base, clients, the router, durable files, Rerun sinks."""

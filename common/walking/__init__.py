@@ -1,0 +1,1 @@
+"""Walking logic shared by planner and step controller: the step queue and plan stitching."""
