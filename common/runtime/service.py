@@ -10,7 +10,6 @@ import argparse
 import logging
 import signal
 import threading
-import traceback
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -21,6 +20,7 @@ from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.runtime.rerun_log import close_recording, open_recording
+from common.runtime.supervise import EXIT_WORKER_DIED, Faults, Supervisor
 from common.model.schemas import validate
 from common.runtime.zenoh_session import SessionOptions, open_session, options_from_args
 
@@ -97,6 +97,9 @@ class Service:
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix=f"{name}-q")
         self._closed = False
         self._token: Any = None
+        self._token_lock = threading.Lock()
+        self.faults = Faults(name)
+        self.supervisor = Supervisor(name, lambda: self._stop.is_set(), self._fail)
 
     def key(self, suffix: str) -> str:
         """The full key of ``suffix`` in this service's namespace."""
@@ -166,7 +169,7 @@ class Service:
             msg = f"missing field {e}" if isinstance(e, KeyError) else str(e)
             self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, msg), fmt)
         except Exception as e:  # a bug must not take the service down; the client learns what happened
-            log.error("%s: handler for %s failed:\n%s", self.name, key, traceback.format_exc())
+            self.faults.record(key, e)
             self._reply_error(q, ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"), fmt)
         finally:
             if not handed_over:
@@ -203,8 +206,8 @@ class Service:
                 else:
                     obj, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
                     callback(obj)
-            except Exception:
-                log.warning("%s: dropped a sample on %s:\n%s", self.name, s.key_expr, traceback.format_exc())
+            except Exception as e:
+                self.faults.record(str(s.key_expr), e)
 
         if handler is not None:
             sub = self.session.declare_subscriber(self.key(suffix), handler)
@@ -250,14 +253,43 @@ class Service:
 
     def announce(self) -> None:
         """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too)."""
-        if self._token is None and not self._closed:
-            self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
+        with self._token_lock:
+            if self._token is None and not self._closed and self.supervisor.failure is None:
+                self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
+
+    def _withdraw(self) -> None:
+        """Undeclare the liveliness token: nobody may think the service works once it does not."""
+        with self._token_lock:
+            token, self._token = self._token, None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception:
+                pass
+
+    def worker(self, name: str, target: Callable[[], None], *, restart: bool = False) -> threading.Thread:
+        """Run ``target`` (a loop until ``stopping``) supervised: if it dies, it is restarted in place
+        (``restart``, within a budget) or the service withdraws its token, stops and exits non-zero."""
+        return self.supervisor.start(name, target, restart=restart)
+
+    def _fail(self, reason: str) -> None:
+        self._withdraw()
+        self._stop.set()
+
+    @property
+    def failure(self) -> str | None:
+        """Why the service failed (a supervised worker died), or None."""
+        return self.supervisor.failure
+
+    def health(self) -> dict[str, Any]:
+        """Workers and message faults, for status replies."""
+        return {"workers": self.supervisor.snapshot(), "faults": self.faults.snapshot(), "failure": self.failure}
 
     def run(self, on_stop: Callable[[], None] | None = None) -> None:
         """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly.
 
         ``on_stop`` runs after the stop and before the session closes: the place to finish work that still
-        publishes, or to save state.
+        publishes, or to save state. When a supervised worker died it raises SystemExit(EXIT_WORKER_DIED).
         """
         self.announce()
         if threading.current_thread() is threading.main_thread():
@@ -273,6 +305,8 @@ class Service:
                     on_stop()
             finally:
                 self.close()
+        if self.failure is not None:
+            raise SystemExit(EXIT_WORKER_DIED)
 
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``; True if the service is stopping."""
@@ -284,15 +318,11 @@ class Service:
             return
         self._closed = True
         self._stop.set()
+        self._withdraw()
         self._pool.shutdown(wait=False, cancel_futures=True)
         for e in reversed(self._entities):
             try:
                 e.undeclare()
-            except Exception:
-                pass
-        if self._token is not None:
-            try:
-                self._token.undeclare()
             except Exception:
                 pass
         close_recording(self.rr)

@@ -78,8 +78,7 @@ class PlannerService:
         self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True,
                            max_payload=MAX_REQUEST)
         self.svc.queryable("planner/status", self.on_status)
-        self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
-        self._worker.start()
+        self._worker = self.svc.worker("planner-worker", self._work)
 
     # -- state kept from other services -----------------------------------------------------------------------
 
@@ -185,7 +184,7 @@ class PlannerService:
                 self._apply_pending_params()
                 self._run(job)
             except Exception as e:  # the worker must survive anything a request does
-                log.exception("planner: request %s failed", job.request.id)
+                self.svc.faults.record("planner/plan", e)
                 job.responder.error(ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"))
             finally:
                 with self._jobs_lock:
@@ -269,7 +268,8 @@ class PlannerService:
         return {"running": cur, "queued": queued, "parameter_set": self.params.name,
                 "parameter_revision": self.params.revision, "plugin_set": self.params.plugin_set,
                 "plugins": self.planner.describe(),
-                "terrain_version": self.replica.version if self.replica is not None else -1}
+                "terrain_version": self.replica.version if self.replica is not None else -1,
+                "health": self.svc.health()}
 
     # -- operator interaction ---------------------------------------------------------------------------------
 
@@ -294,6 +294,8 @@ class PlannerService:
         return {"plan": out.to_dict()}
 
     def run(self) -> None:
-        self.svc.run()
-        if self.replica is not None and hasattr(self.replica, "close"):
-            self.replica.close()
+        try:
+            self.svc.run()
+        finally:
+            if self.replica is not None and hasattr(self.replica, "close"):
+                self.replica.close()

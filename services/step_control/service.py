@@ -58,8 +58,10 @@ class StepControlService:
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
-        self._ticker = threading.Thread(target=self._tick, name="step-control-tick", daemon=True)
-        self._ticker.start()
+        self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
+        walker = getattr(self.executor, "_thread", None)
+        if walker is not None:
+            svc.supervisor.watch("step-executor", walker)
 
     # ------------------------------------------------------------ parameters and plugins
 
@@ -108,7 +110,8 @@ class StepControlService:
         cmd = req["command"]
         ex = self.executor
         actions = {"pause": ex.pause, "resume": ex.resume, "stop": ex.stop, "emergency_stop": ex.emergency_stop,
-                   "status": lambda: {"accepted": True, "state": ex.state.value, "feedback": ex.feedback().to_dict()}}
+                   "status": lambda: {"accepted": True, "state": ex.state.value, "feedback": ex.feedback().to_dict(),
+                                      "health": self.svc.health()}}
         if cmd not in actions:
             raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown command {cmd!r}", "/command")
         return actions[cmd]()
@@ -140,8 +143,8 @@ class StepControlService:
                 if now - last_fb >= 1.0:
                     self.svc.publish("step_control/feedback", self.executor.feedback().to_dict())
                     last_fb = now
-            except Exception:  # a publishing hiccup must not end the periodic publishing
-                log.exception("step_control: periodic publish failed")
+            except Exception as e:  # a publishing hiccup must not end the periodic publishing
+                self.svc.faults.record("step_control/tick", e)
 
     def close(self) -> None:
         self.executor.close()

@@ -91,8 +91,7 @@ class TerrainService:
         self.svc.queryable("terrain/load", self._on_load)
         self.svc.queryable("terrain/status", lambda req, q: self.status())
         self.svc.on_param_set("terrain", self._on_params)
-        self._worker = threading.Thread(target=self._run_worker, name="terrain-fuse", daemon=True)
-        self._worker.start()
+        self._worker = self.svc.worker("terrain-fuse", self._run_worker)
         self._beat = threading.Thread(target=self._run_heartbeat, name="terrain-heartbeat", daemon=True)
         self._beat.start()
 
@@ -168,7 +167,8 @@ class TerrainService:
                     self.metrics["last_error"] = f"parameter set {params.name!r} rejected: {e}"
                     log.warning("terrain: %s", self.metrics["last_error"])
             if item is not None:
-                self._process(*item)
+                with self.svc.faults.boundary("terrain/points"):
+                    self._process(*item)
 
     def _process(self, payload: bytes, encoding: str, t_arrival: float) -> None:
         try:
@@ -286,6 +286,7 @@ class TerrainService:
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())
         with self._queue_cv:
             st["queued_scans"] = len(self._queue)
+        st["health"] = self.svc.health()
         return st
 
     # ------------------------------------------------------------------ rerun
