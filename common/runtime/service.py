@@ -10,6 +10,7 @@ import argparse
 import logging
 import signal
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -99,6 +100,10 @@ class Service:
         self._token: Any = None
         self._token_lock = threading.Lock()
         self.faults = Faults(name)
+        self._applied_lock = threading.Lock()
+        self._applied: dict[str, dict[str, Any]] = {}
+        self._running: dict[str, dict[str, Any]] = {}
+        self._applied_qbl: Any = None
         self.supervisor = Supervisor(name, lambda: self._stop.is_set(), self._fail)
 
     def key(self, suffix: str) -> str:
@@ -217,16 +222,25 @@ class Service:
         return sub
 
     def on_param_set(self, role: str, callback: Callable[[ParameterSet], None]) -> None:
-        """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change."""
+        """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change.
+
+        ``callback`` loads the set (now or later) and says how it went with ``report_applied``; a set that
+        cannot be read is reported refused here.
+        """
         def apply(obj: Any) -> None:
             try:
                 ps = ParameterSet.from_dict(obj["parameter_set"] if "parameter_set" in obj else obj)
-            except (KeyError, TypeError, ValueError):
+            except (KeyError, TypeError, ValueError, AttributeError) as e:
                 log.warning("%s: ignored a malformed param-set message", self.name)
+                name = obj.get("parameter_set", {}).get("name", "?") if isinstance(obj, dict) and \
+                    isinstance(obj.get("parameter_set"), dict) else "?"
+                self.report_applied(role, ParameterSet(str(name)), False, f"malformed param-set message: {e}")
                 return
             callback(ps)
 
         self.subscribe(f"params/active/{role}", apply)
+        if self._applied_qbl is None:
+            self._applied_qbl = self.queryable(f"params/applied/{self.name}", self._on_applied_query)
 
         def fetch() -> None:
             try:
@@ -239,6 +253,47 @@ class Service:
                 log.info("%s: no active %s parameter set yet", self.name, role)
 
         threading.Thread(target=fetch, name=f"{self.name}-params", daemon=True).start()
+
+    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None) -> dict[str, Any]:
+        """Say on ``{ns}/params/applied/{service}`` whether the set of a param-set message was loaded, and why not.
+
+        ``running`` in the report is the set the service runs afterwards (the new one, or the one it kept).
+        """
+        with self._applied_lock:
+            if applied:
+                self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
+            report = {"role": role, "service": self.name, "name": ps.name, "revision": int(ps.revision),
+                      "applied": bool(applied), "error": None if applied else str(error or "refused")[:500],
+                      "time": time.time(), "running": self._running.get(role)}
+            self._applied[role] = report
+        if applied:
+            log.info("%s: applied parameter set %s (revision %d) for role %s", self.name, ps.name, ps.revision, role)
+        else:
+            log.warning("%s: refused parameter set %s (revision %d) for role %s: %s", self.name, ps.name,
+                        ps.revision, role, report["error"])
+        try:
+            if not self._closed:
+                self.publish(f"params/applied/{self.name}", report)
+        except Exception as e:
+            log.warning("%s: could not publish the applied report: %s", self.name, e)
+        return report
+
+    def running_set(self, role: str, ps: ParameterSet) -> None:
+        """Record the set a service starts with (before any param-set message), for ``params list``."""
+        with self._applied_lock:
+            self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
+
+    def _on_applied_query(self, _req: Any, _q: Any) -> Any:
+        with self._applied_lock:
+            reports = list(self._applied.values())
+            running = dict(self._running)
+        if not reports:
+            if not running:
+                raise ServiceError(ErrorCode.NOT_FOUND, f"{self.name} has received no parameter set yet")
+            role, cur = next(iter(running.items()))
+            return {"role": role, "service": self.name, "name": cur["name"], "revision": cur["revision"],
+                    "applied": True, "error": None, "time": time.time(), "running": cur, "initial": True}
+        return max(reports, key=lambda r: r["time"])
 
     def get(self, suffix: str, request: Any = None, timeout: float = 5.0, fmt: str = codec.MSGPACK) -> Any:
         """Query ``{ns}/{suffix}`` and return the first reply's object; raises ServiceError on an error reply."""

@@ -7,6 +7,7 @@ import threading
 from typing import Any
 
 from common.pluginlib.config import ROLES, config_dir, parameter_sets
+from common.pluginlib.param_schema import validate_params
 from common.runtime.durable import state_dir
 from common.model.errors import ErrorCode, ServiceError
 from common.runtime.service import Reply, Service
@@ -20,6 +21,7 @@ class ParamsService:
 
     def __init__(self, args: argparse.Namespace):
         root = config_dir()
+        self.config_root = root
         self.store = ParameterStore(parameter_sets(root), state_dir(getattr(args, "state_dir", None), "params"), root)
         self.svc = Service("params", args)
         self.svc.queryable("params/sets/*", self.on_get)
@@ -43,6 +45,7 @@ class ParamsService:
         return self.store.get(name).to_dict()
 
     def on_update(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        validate_params(req["params"], self.config_root)
         ps, roles = self.store.update(req["name"], req["params"], req.get("revision"), bool(req.get("merge", False)))
         for role in roles:
             self.publish_active(role)

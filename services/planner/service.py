@@ -56,6 +56,7 @@ class PlannerService:
         self._pending_params: ParameterSet | None = None
         self.params = self._initial_params(getattr(args, "params", "default"))
         self.planner.load(self.params)
+        self.svc.running_set("planner", self.params)
         self._jobs: queue.Queue[Job] = queue.Queue(maxsize=self.queue_size)
         self._current: Job | None = None
         self._queued: collections.OrderedDict[str, Job] = collections.OrderedDict()
@@ -116,7 +117,10 @@ class PlannerService:
 
     def _on_param_set(self, ps: ParameterSet) -> None:
         with self._params_lock:
-            self._pending_params = ps
+            old, self._pending_params = self._pending_params, ps
+        if old is not None and (old.name, old.revision) != (ps.name, ps.revision):
+            self.svc.report_applied("planner", old, False, f"superseded by {ps.name} revision {ps.revision} "
+                                                           f"before it was loaded")
         if self._current is None and self._jobs.empty():
             self._apply_pending_params()
 
@@ -132,7 +136,13 @@ class PlannerService:
                      ps.name, ps.revision, ps.plugin_set, report.created, report.kept)
             self.view.text(f"parameter set {ps.name} r{ps.revision} (plugin set {ps.plugin_set})")
         except Exception as e:
-            log.error("planner: refused parameter set %s: %s", ps.name, e)
+            self.svc.report_applied("planner", ps, False, f"{type(e).__name__}: {e}")
+            try:
+                self.planner.load(self.params)
+            except Exception:
+                log.exception("planner: could not go back to parameter set %s", self.params.name)
+            return
+        self.svc.report_applied("planner", ps, True)
 
     # -- planning ---------------------------------------------------------------------------------------------
 

@@ -55,6 +55,7 @@ class StepControlService:
         self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
                                      listener=self._on_event)
         self.apply_param_set(params)
+        svc.running_set(ROLE, params)
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
@@ -94,9 +95,11 @@ class StepControlService:
             self._pending = None
         try:
             self.apply_param_set(ps)
-        except (PluginError, ValueError, ServiceError) as e:
-            log.warning("step_control: refused parameter set %s: %s", ps.name, e)
+        except Exception as e:  # whatever the set does wrong, the service keeps the one it runs and says why
+            self.svc.report_applied(ROLE, ps, False, f"{type(e).__name__}: {e}")
             self.view.text(f"refused parameter set {ps.name!r}: {e}", level="WARN")
+            return
+        self.svc.report_applied(ROLE, ps, True)
 
     # ------------------------------------------------------------ queryables
 

@@ -74,6 +74,7 @@ class TerrainService:
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
         self._apply_params(self.defaults)
+        self.svc.running_set("terrain", self.defaults)
         if map_file and os.path.exists(map_file):
             try:
                 self.map = load_map(map_file)
@@ -162,10 +163,10 @@ class TerrainService:
             if params is not None:
                 try:
                     self._apply_params(params)
-                    log.info("terrain: parameter set %s (rev %d) active", params.name, params.revision)
-                except (PluginError, ValueError, TypeError) as e:
+                    self.svc.report_applied("terrain", params, True)
+                except Exception as e:
                     self.metrics["last_error"] = f"parameter set {params.name!r} rejected: {e}"
-                    log.warning("terrain: %s", self.metrics["last_error"])
+                    self.svc.report_applied("terrain", params, False, f"{type(e).__name__}: {e}")
             if item is not None:
                 with self.svc.faults.boundary("terrain/points"):
                     self._process(*item)
