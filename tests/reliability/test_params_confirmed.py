@@ -1,0 +1,99 @@
+"""Confirmed parameter changes (issue finding 5): bad values are refused before storing, and ``params set`` /
+``params activate`` report what the services actually did; ``params list`` shows what each one runs."""
+import pytest
+
+from common.apps import params_cli
+from common.model.errors import ErrorCode, ServiceError
+from common.pluginlib.config import config_dir, parameter_sets
+from common.pluginlib.param_schema import validate_params
+from common.runtime.client import FootstepClient
+from tests.procs import Router, spawn, stop, wait_alive
+
+pytestmark = pytest.mark.timeout(120)
+NS = "pconf"
+
+
+def test_every_shipped_set_satisfies_the_schema():
+    from services.terrain.service import load_config
+    for ps in parameter_sets().values():
+        validate_params(ps.data, config_dir())
+    validate_params(load_config()[1].data, config_dir())
+
+
+@pytest.mark.parametrize("change,needle", [
+    ({"step": {"swing_height": "abc"}}, "must be a number"),
+    ({"step": {"swing_heigth": 0.1}}, "did you mean 'step/swing_height'"),
+    ({"max_planning_time": -5}, "did you mean 'search/max_planning_time'"),
+    ({"search": {"max_planning_time": -5}}, "greater than 0"),
+    ({"collision_check": {"num_angle_bins": 3.5}}, "integer"),
+    ({"step_range": {"yaw": [0.1]}}, "2 items"),
+    ({"step": 3}, "is a section"),
+])
+def test_schema_refuses_with_the_key_and_a_reason(change, needle):
+    with pytest.raises(ServiceError) as e:
+        validate_params(change, config_dir())
+    assert e.value.code == ErrorCode.INVALID_PARAMETERS and needle in e.value.message
+    assert e.value.path.startswith("/params/")
+
+
+def test_plugin_settings_are_free_keys():
+    validate_params({"rotate_translate_rotate": {"anything": 1}, "custom": {"x": "y"}}, config_dir())
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    router = Router()
+    state = tmp_path_factory.mktemp("state")
+    common = ["--connect", router.endpoint, "--namespace", NS]
+    procs = [spawn(["-m", "services.params", *common, "--state-dir", str(state / "params")]),
+             spawn(["-m", "services.planner", *common]),
+             spawn(["-m", "services.step_control", *common, "--journal", str(state / "sc.journal")])]
+    session = router.session(namespace=NS)
+    for s in ("params", "planner", "step_control"):
+        wait_alive(session, f"{NS}/alive/{s}")
+    yield router, FootstepClient(session, NS)
+    session.close()
+    for p in procs:
+        stop(p)
+    router.stop()
+
+
+def cli(router, capsys, *argv):
+    code = params_cli.main([argv[0], *argv[1:], "--connect", router.endpoint, "--namespace", NS])
+    out = capsys.readouterr()
+    return code, out.out + out.err
+
+
+def test_params_set_tells_the_truth(stack, capsys):
+    router, client = stack
+    rev0 = client.request("params/sets/default")["revision"]
+    for bad, needle in [("step/swing_height=abc", "must be a number"),
+                        ("step/swing_heigth=0.1", "did you mean 'step/swing_height'"),
+                        ("max_planning_time=-5", "did you mean 'search/max_planning_time'")]:
+        code, out = cli(router, capsys, "set", "default", bad)
+        assert code == 1 and "INVALID_PARAMETERS" in out and needle in out, out
+        assert "active for" not in out
+    assert client.request("params/sets/default")["revision"] == rev0, "a refused change stores nothing"
+    code, out = cli(router, capsys, "set", "default", "step/swing_height=0.12")
+    assert code == 0, out
+    assert f"planner: applied default revision {rev0 + 1}" in out
+    st = client.request("planner/status")
+    assert st["parameter_revision"] == rev0 + 1
+
+
+def test_activate_refused_by_the_service_exits_1_with_its_reason(stack, capsys):
+    router, client = stack
+    code, out = cli(router, capsys, "activate", "default", "--role", "step_control")
+    assert code == 1, out
+    assert "step_control: REFUSED default" in out and "unknown plugin" in out
+    assert "keeps running step_control" in out
+    code, out = cli(router, capsys, "list")
+    assert code == 0
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("step_control ") and "REFUSED" in ln)
+    assert "step_control r" in line.split("REFUSED")[0], "list shows the set step_control really runs"
+    code, out = cli(router, capsys, "activate", "step_control", "--role", "step_control")
+    assert code == 0 and "step_control: applied step_control" in out, out
+    code, out = cli(router, capsys, "activate", "rtr", "--role", "planner")
+    assert code == 0 and "planner: applied rtr" in out, out
+    code, out = cli(router, capsys, "activate", "default", "--role", "terrain", "--wait", "1")
+    assert code == 3 and "no terrain service is running" in out, out
