@@ -19,31 +19,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SCHEMAS = ROOT / "schemas"
 OUTPUT = ROOT / "docs" / "keyspace.md"
 
-# (key under {ns}, kind, owner, purpose), as in DESIGN section 3 and the README.
-KEYS: list[tuple[str, str, str, str]] = [
-    ("terrain/points", "subscriber", "terrain", "point clouds in (world frame, with sensor origin)"),
-    ("terrain/update", "publisher", "terrain", "incremental map updates (changed tiles, map version)"),
-    ("terrain/map", "queryable", "terrain", "full snapshot for late joiners (versioned)"),
-    ("terrain/query", "queryable", "terrain", "height / normal / support at given positions"),
-    ("planner/plan", "queryable", "planner", "StepPlanRequest -> StepPlanResult"),
-    ("planner/feedback", "publisher", "planner", "progress: expansions, best plan so far, epsilon, time"),
-    ("planner/cancel", "queryable", "planner", "preempt a running request by id"),
-    ("planner/edit_step", "queryable", "planner", "operator: edit one step, re-aligned to the terrain"),
-    ("planner/update_plan", "queryable", "planner", "operator: re-align and re-check a whole plan"),
-    ("planner/stitch", "queryable", "planner", "operator: stitch two plans at a pivot step"),
-    ("planner/replan", "queryable", "planner", "operator: replan from and/or to a step, keeping the other steps"),
-    ("planner/status", "queryable", "planner", "running and queued requests, parameter set, plugins, terrain version"),
-    ("params/sets/{name}", "queryable", "params", "get one set (`*` lists all)"),
-    ("params/update", "queryable", "params", "create/modify a set, durable before the reply"),
-    ("params/activate", "queryable", "params", "make a set active for a service role"),
-    ("params/active/{role}", "publisher + queryable", "params",
-     "the param-set message; roles `planner`, `terrain`, `step_control`"),
-    ("step_control/execute", "queryable", "step_control", "execute or update (stitch) a plan"),
-    ("step_control/command", "queryable", "step_control", "pause, resume, stop"),
-    ("step_control/feedback", "publisher", "step_control", "state, queue, indices, per-step status"),
-    ("robot/feet", "publisher", "step_control", "the robot's current feet (start of the next plan)"),
-    ("alive/{service}", "liveliness token", "each", "who is up"),
-]
+sys.path.insert(0, str(ROOT))
+from common.runtime.keyspace import KEYS  # noqa: E402  (the one key table; the doc is generated from it)
 
 # Payload schemas whose name does not follow the key (a key `a/b` otherwise uses `a_b.json`).
 PAYLOADS: dict[str, list[str]] = {
@@ -145,12 +122,20 @@ def payload_schemas(key: str, schemas: dict[str, dict[str, Any]]) -> list[str]:
     return [n for n in names if n in schemas]
 
 
+def human_bytes(n: int) -> str:
+    """A byte count as the table shows it (KiB/MiB when exact enough)."""
+    for unit, size in (("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= size:
+            return f"{n / size:.4g} {unit}"
+    return f"{n} B"
+
+
 def key_table(schemas: dict[str, dict[str, Any]]) -> list[str]:
     """The key-space table with links to the payload schemas."""
-    rows = ["| key | kind | owner | purpose | payload |", "|---|---|---|---|---|"]
-    for key, kind, owner, purpose in KEYS:
-        links = ", ".join(f"[{n}]({anchor(n)})" for n in payload_schemas(key, schemas))
-        rows.append(f"| `{{ns}}/{key}` | {kind} | {owner} | {purpose} | {links or '-'} |")
+    rows = ["| key | kind | owner | purpose | payload | max bytes |", "|---|---|---|---|---|---|"]
+    for k in KEYS:
+        links = ", ".join(f"[{n}]({anchor(n)})" for n in payload_schemas(k.suffix, schemas))
+        rows.append(f"| `{{ns}}/{k.suffix}` | {k.kind} | {k.owner} | {k.purpose} | {links or '-'} | {human_bytes(k.max_bytes)} |")
     return rows
 
 

@@ -25,10 +25,23 @@ class ErrorCode(str, Enum):
     INTERNAL = "INTERNAL"
 
 
+#: The longest message an error carries; longer ones (which could quote a client's payload) are cut.
+MAX_MESSAGE = 200
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text) - limit} more characters)"
+
+
 class ServiceError(Exception):
-    """An error that becomes an error reply ``{"error": {"code", "message", "path"}}``."""
+    """An error that becomes an error reply ``{"error": {"code", "message", "path"}}``.
+
+    Message and path are cut to ``MAX_MESSAGE`` characters, so no reply echoes more than that of its input.
+    """
 
     def __init__(self, code: ErrorCode | str, message: str, path: str | None = None):
+        message = _clip(str(message), MAX_MESSAGE)
+        path = None if path is None else _clip(str(path), MAX_MESSAGE)
         super().__init__(message)
         self.code = ErrorCode(code) if not isinstance(code, ErrorCode) else code
         self.message = message

@@ -70,4 +70,7 @@ def validate(name: str, obj: Any) -> None:
     err = jsonschema.exceptions.best_match(v.iter_errors(obj))
     if err is not None:
         path = "/" + "/".join(str(p) for p in err.absolute_path)
-        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{path}: {err.message}", path)
+        message = err.message
+        if len(message) > 160:  # jsonschema quotes the offending value whole; say what failed instead
+            message = f"value fails {err.validator!r}: {message[:80]}…"
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{path}: {message}", path)

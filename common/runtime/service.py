@@ -18,6 +18,7 @@ from typing import Any, Callable
 import zenoh
 
 from common.model import codec
+from common.runtime import guard, keyspace
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.runtime.rerun_log import close_recording, open_recording
@@ -26,7 +27,8 @@ from common.runtime.zenoh_session import SessionOptions, open_session, options_f
 
 log = logging.getLogger("footstep")
 
-DEFAULT_MAX_PAYLOAD = 64 * 1024 * 1024
+#: The payload limit of a key that is not in the key space (a plugin's own keys).
+DEFAULT_MAX_PAYLOAD = 1024 * 1024
 
 
 @dataclass
@@ -97,19 +99,22 @@ class Service:
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix=f"{name}-q")
         self._closed = False
         self._token: Any = None
+        self.dropped_samples = 0
 
     def key(self, suffix: str) -> str:
         """The full key of ``suffix`` in this service's namespace."""
         return f"{self.ns}/{suffix}" if self.ns else suffix
 
     def queryable(self, suffix: str, handler: Handler, schema: str | None = None, *,
-                  max_payload: int = DEFAULT_MAX_PAYLOAD, concurrent: bool = False, deferred: bool = False) -> Any:
-        """Declare ``{ns}/{suffix}``.
+                  max_payload: int | None = None, concurrent: bool = False, deferred: bool = False) -> Any:
+        """Declare ``{ns}/{suffix}``; requests pass the decode guard with the key's limit from the key space.
 
         ``concurrent`` runs handlers on a worker pool so a slow one blocks nothing; with ``deferred`` the handler
         gets a ``Responder`` instead of the query and answers through it whenever it is ready.
         """
         key = self.key(suffix)
+        if max_payload is None:
+            max_payload = keyspace.max_bytes(suffix, DEFAULT_MAX_PAYLOAD)
 
         def answer(q: zenoh.Query) -> None:
             self._answer(q, key, handler, schema, max_payload, deferred)
@@ -132,15 +137,18 @@ class Service:
         fmt = codec.MSGPACK
         handed_over = False
         try:
-            payload = q.payload.to_bytes() if q.payload is not None else b""
-            enc = str(q.encoding) if q.payload is not None else None
-            fmt = codec.sniff_format(payload, enc) if payload else _format_from_selector(q)
-            if len(payload) > max_payload:
-                raise ServiceError(ErrorCode.INVALID_REQUEST,
-                                   f"payload of {len(payload)} bytes exceeds the limit of {max_payload}")
-            if payload:
-                request, fmt = codec.decode(payload, enc)
+            payload = q.payload
+            enc = str(q.encoding) if payload is not None else None
+            size = guard.payload_size(payload)
+            if size:
+                # before the copy only the encoding can say; a client that did not say reads JSON best
+                fmt = codec.MSGPACK if enc and "msgpack" in enc.lower() else codec.JSON
+                guard.check_size(size, max_payload, key)
+                data = payload.to_bytes()
+                fmt = codec.sniff_format(data, enc)
+                request, fmt = guard.decode_payload(data, enc, limit=max_payload, key=key)
             else:
+                fmt = _format_from_selector(q)
                 request = {}
             if schema is not None:
                 validate(schema, request)
@@ -159,7 +167,7 @@ class Service:
         except ServiceError as e:
             self._reply_error(q, e, fmt)
         except codec.DecodeError as e:
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, str(e)), fmt)
+            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(str(e))), fmt)
         except ParameterError as e:
             self._reply_error(q, ServiceError(ErrorCode.INVALID_PARAMETERS, str(e)), fmt)
         except (ValueError, KeyError, TypeError) as e:
@@ -191,19 +199,26 @@ class Service:
         self.publisher(suffix).put(codec.encode(obj, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
 
     def subscribe(self, suffix: str, callback: Callable[[Any], None], *, raw: bool = False,
-                  handler: Any = None) -> Any:
-        """Subscribe to ``{ns}/{suffix}``; ``callback`` gets the decoded object (or the Sample when ``raw``).
+                  handler: Any = None, max_payload: int | None = None) -> Any:
+        """Subscribe to ``{ns}/{suffix}``; ``callback`` gets the guarded, decoded object (or the Sample when ``raw``).
 
-        Undecodable samples are logged and dropped, never raised into Zenoh's thread.
+        A sample that fails the guard or the callback is counted in ``dropped_samples``, logged and dropped; it
+        never reaches Zenoh's thread and never ends the subscription.
         """
+        limit = max_payload if max_payload is not None else keyspace.max_bytes(suffix, DEFAULT_MAX_PAYLOAD)
+
         def on_sample(s: zenoh.Sample) -> None:
             try:
                 if raw:
                     callback(s)
                 else:
-                    obj, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
+                    obj, _ = guard.decode_payload(s.payload, str(s.encoding), limit=limit, key=str(s.key_expr))
                     callback(obj)
+            except ServiceError as e:
+                self.dropped_samples += 1
+                log.warning("%s: dropped a sample on %s: %s", self.name, s.key_expr, e)
             except Exception:
+                self.dropped_samples += 1
                 log.warning("%s: dropped a sample on %s:\n%s", self.name, s.key_expr, traceback.format_exc())
 
         if handler is not None:

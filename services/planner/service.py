@@ -29,8 +29,6 @@ from services.planner.rerun_view import PlannerView
 
 log = logging.getLogger("footstep.planner")
 
-MAX_REQUEST = 16 * 1024 * 1024
-
 
 @dataclass
 class Job:
@@ -66,17 +64,12 @@ class PlannerService:
         self.view = PlannerView(self.svc.rr)
         self.svc.subscribe("robot/feet", self._on_feet)
         self.svc.on_param_set("planner", self._on_param_set)
-        self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True,
-                           max_payload=MAX_REQUEST)
-        self.svc.queryable("planner/replan", self.on_replan, schema="planner_replan", deferred=True,
-                           max_payload=MAX_REQUEST)
+        self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True)
+        self.svc.queryable("planner/replan", self.on_replan, schema="planner_replan", deferred=True)
         self.svc.queryable("planner/cancel", self.on_cancel, schema="planner_cancel")
-        self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True,
-                           max_payload=MAX_REQUEST)
-        self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True,
-                           max_payload=MAX_REQUEST)
-        self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True,
-                           max_payload=MAX_REQUEST)
+        self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True)
+        self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
+        self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
         self._worker.start()

@@ -11,6 +11,7 @@ import threading
 from typing import Any, Callable
 
 from common.model import codec
+from common.runtime import guard, keyspace
 from common.model.messages import Feet, Foot, Step
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import Plugin
@@ -191,7 +192,8 @@ class ZenohBridgeController(StepControllerPlugin):
 
     def _on_done(self, sample: Any) -> None:
         try:
-            msg, _ = codec.decode(sample.payload.to_bytes(), str(sample.encoding))
+            msg, _ = guard.decode_payload(sample.payload, str(sample.encoding), key=str(sample.key_expr),
+                                          limit=keyspace.max_bytes("step_control/bridge/done"))
             index = int(msg["index"])
             ok = bool(msg.get("ok", True))
             message = str(msg.get("message", ""))

@@ -51,7 +51,7 @@ def test_key_table_covers_the_readme_key_space(gen):
     section = readme.split("### Key space", 1)[1].split("\n\n", 2)[1]
     readme_keys = {k for row in section.splitlines() if row.startswith("| `")
                    for k in re.findall(r"`([^`]+)`", row.split("|")[1])}
-    ours = {key for key, *_ in gen.KEYS}
+    ours = {k.suffix for k in gen.KEYS}
     assert len(readme_keys) >= 15, "could not read the README key table"
     missing = readme_keys - ours
     assert not missing, f"keys in the README but not in the generated reference: {sorted(missing)}"
