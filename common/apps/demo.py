@@ -7,6 +7,7 @@ changeable step halfway and stitches the new plan in without stopping, then prin
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import tempfile
 import threading
@@ -18,7 +19,7 @@ from typing import Any
 from common.model import codec
 from common.runtime.client import FootstepClient
 from common.model.errors import ErrorCode, ServiceError
-from common.apps.launcher import Launcher
+from common.apps.launcher import Launcher, Stopped, stop_on_signals
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
 from common.sim.worlds import SCENARIOS, goal_pose
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
@@ -270,9 +271,11 @@ def main(argv: list[str] | None = None) -> int:
               f"up to their own --rerun flags)", flush=True)
     else:
         print(f"footstep demo: scenario {args.scenario}; starting the router and the four services", flush=True)
+    stop_on_signals()
     launcher = Launcher(args.namespace, endpoint, "off" if remote else rerun_spec(args), state, log_dir)
     demo = None
     ok = False
+    stopped: Stopped | None = None
     try:
         if not remote:
             launcher.start()
@@ -327,12 +330,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  robot ends at ({centre.x:.2f}, {centre.y:.2f}), {dist:.2f} m from the goal ({gx:.2f}, {gy:.2f})")
         print(f"  terrain updates received: {demo.terrain_updates}")
         print(f"  total time {time.monotonic() - t_start:.1f} s; logs in {log_dir}")
+    except Stopped as e:
+        stopped = e
+        print(f"footstep demo: {e}: stopping everything it started", flush=True)
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)
         if demo is not None:
             demo.close()
         launcher.stop()
         if launcher.recording:
             print(f"  recording: {launcher.recording} (open it with: rerun {launcher.recording})")
+    if stopped is not None:
+        return 128 + stopped.signum
     print("footstep demo: " + ("reached the goal" if ok else "did NOT reach the goal"), flush=True)
     return 0 if ok else 1
 

@@ -1,13 +1,18 @@
 """``footstep up``: a router and the four services as separate processes on loopback, kept alive.
 
 It waits until every service's liveliness token is up, says which are up, restarts a service that dies
-(and says so), and stops everything it started on Ctrl-C or SIGTERM. With ``--rerun save FILE`` it also runs
+(and says so) after a backoff that doubles from 0.5 s to 30 s while it keeps dying (reset once it has run
+60 s), names the last error line of a crash-looping service, and stops everything it started on Ctrl-C,
+SIGTERM, SIGHUP or its own failure (children also get SIGTERM if the launcher itself is killed). With ``--rerun save FILE`` it also runs
 a headless Rerun gRPC proxy that writes FILE, so all services record into one file.
 """
 from __future__ import annotations
 
 import argparse
+import collections
+import ctypes
 import os
+import re
 import shutil
 import signal
 import socket
@@ -25,6 +30,50 @@ from common.runtime.zenoh_session import add_session_args, open_session, rerun_s
 
 SERVICES = ("params", "terrain", "planner", "step_control")
 ROOT = Path(__file__).resolve().parents[2]
+BACKOFF_FIRST = 0.5
+BACKOFF_MAX = 30.0
+HEALTHY_AFTER = 60.0
+CRASH_LOOP = 3  # quick exits in a row that make a crash loop worth a message
+_ERROR_LINE = re.compile(r"(Error|Exception|CRITICAL|ERROR|FAILED|Traceback|error:)")
+_PR_SET_PDEATHSIG = 1
+try:
+    _prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved here: the child between fork and exec only calls it
+except (OSError, AttributeError):
+    _prctl = None
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM when the launcher dies, even by SIGKILL (Linux)."""
+    if _prctl is not None:
+        _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+
+
+class Stopped(Exception):
+    """A stop signal arrived: unwind so that everything started is stopped."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def stop_on_signals() -> None:
+    """SIGINT, SIGTERM and SIGHUP raise Stopped in the main thread once; later ones are ignored while cleaning up."""
+    def handler(signum: int, _frame: object) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)
+        raise Stopped(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, handler)
+
+
+def last_error_line(lines: list[str]) -> str | None:
+    """The last line of a child's output that looks like an error (the exception line of a traceback)."""
+    for line in reversed(lines):
+        line = line.strip()
+        if line and _ERROR_LINE.search(line) and not line.startswith("Traceback"):
+            return line[:300]
+    return None
 
 
 def free_port() -> int:
@@ -55,6 +104,19 @@ class Child:
     restarts: int = 0
     log_path: Path | None = None
     started: float = field(default_factory=time.monotonic)
+    backoff: float = BACKOFF_FIRST
+    quick_exits: int = 0
+    restart_at: float | None = None
+    tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=200))
+    spawned_at: list[float] = field(default_factory=list)
+
+    def recent_output(self) -> list[str]:
+        """The child's last output lines (from its log file when it has one)."""
+        if self.log_path is not None and self.log_path.exists():
+            with open(self.log_path, "rb") as f:
+                f.seek(max(0, self.log_path.stat().st_size - 32768))
+                return f.read().decode(errors="replace").splitlines()[-200:]
+        return list(self.tail)
 
 
 class Launcher:
@@ -81,6 +143,7 @@ class Launcher:
         self._stop = threading.Event()
         self._watch: threading.Thread | None = None
         self._lock = threading.Lock()
+        self.healthy_after = HEALTHY_AFTER
 
     def _rerun_sink(self, spec: str) -> str:
         kind, arg = parse_sink(spec)
@@ -97,7 +160,8 @@ class Launcher:
         self._raw_recording = self.recording + ".partial"
         self.rerun_proc = subprocess.Popen([binary, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
                                             "--save", self._raw_recording], stdout=subprocess.DEVNULL,
-                                           stderr=subprocess.DEVNULL, start_new_session=True)
+                                           stderr=subprocess.DEVNULL, start_new_session=True,
+                                           preexec_fn=_die_with_parent)
         _wait_port(port, 15.0)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         send_blueprint(url, self.ns)
@@ -117,11 +181,16 @@ class Launcher:
         return child
 
     def _spawn(self, child: Child) -> None:
-        out = open(child.log_path, "ab") if child.log_path else subprocess.DEVNULL
+        out = open(child.log_path, "ab") if child.log_path else subprocess.PIPE
         child.proc = subprocess.Popen([sys.executable, *child.args], cwd=ROOT, env=self.env, stdout=out,
-                                      stderr=subprocess.STDOUT, start_new_session=True)
+                                      stderr=subprocess.STDOUT, start_new_session=True,
+                                      preexec_fn=_die_with_parent)
         child.started = time.monotonic()
-        if out is not subprocess.DEVNULL:
+        child.spawned_at.append(time.time())
+        if out is subprocess.PIPE:
+            threading.Thread(target=_drain, args=(child.proc, child.tail), name=f"out-{child.name}",
+                             daemon=True).start()
+        else:
             out.close()
 
     def start(self) -> None:
@@ -131,8 +200,13 @@ class Launcher:
         _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
             self.add(name, ["-m", f"services.{name}", *self.common_flags()])
-        self._watch = threading.Thread(target=self._watchdog, name="launcher-watch", daemon=True)
-        self._watch.start()
+        self.watch()
+
+    def watch(self) -> None:
+        """Start restarting children that die (``start`` does it)."""
+        if self._watch is None:
+            self._watch = threading.Thread(target=self._watchdog, name="launcher-watch", daemon=True)
+            self._watch.start()
 
     def wait_ready(self, timeout: float = 60.0) -> list[str]:
         """Wait for every service's liveliness token; returns the missing ones (empty when all are up)."""
@@ -143,15 +217,38 @@ class Launcher:
             session.close()
 
     def _watchdog(self) -> None:
-        while not self._stop.wait(0.3):
+        while not self._stop.wait(0.1):
             with self._lock:
-                for child in self.children.values():
-                    if child.proc is not None and child.proc.poll() is not None and not self._stop.is_set():
-                        code = child.proc.returncode
-                        child.restarts += 1
-                        self.say(f"footstep up: {child.name} exited with code {code}; restarting it "
-                                 f"(restart {child.restarts})")
-                        self._spawn(child)
+                for child in list(self.children.values()):
+                    if not self._stop.is_set():
+                        self._check(child)
+
+    def _check(self, child: Child) -> None:
+        """Schedule the restart of a child that exited (with backoff), or restart it once its time has come."""
+        now = time.monotonic()
+        if child.restart_at is not None:
+            if now >= child.restart_at:
+                child.restart_at = None
+                child.restarts += 1
+                self._spawn(child)
+            return
+        if child.proc is None or child.proc.poll() is None:
+            return
+        code = child.proc.returncode
+        ran = now - child.started
+        if ran >= self.healthy_after:
+            child.backoff, child.quick_exits = BACKOFF_FIRST, 0
+        delay = child.backoff
+        child.backoff = min(child.backoff * 2.0, BACKOFF_MAX)
+        child.quick_exits += 1
+        child.restart_at = now + delay
+        self.say(f"footstep up: {child.name} exited with code {code}; restarting it in {delay:g} s "
+                 f"(restart {child.restarts + 1})")
+        if child.quick_exits >= CRASH_LOOP:
+            err = last_error_line(child.recent_output())
+            where = f" (log: {child.log_path})" if child.log_path else ""
+            self.say(f"footstep up: {child.name} is crash-looping: {child.quick_exits} exits, each within "
+                     f"{self.healthy_after:g} s of its start; its last error: {err or 'none printed'}{where}")
 
     def stop(self) -> None:
         """SIGTERM every child (services first, the router last), SIGKILL what does not exit."""
@@ -196,6 +293,15 @@ class Launcher:
         return c.proc.pid if c and c.proc else None
 
 
+def _drain(proc: subprocess.Popen, tail: collections.deque) -> None:
+    """Keep the last lines of a child's output (for the crash-loop message) without blocking it."""
+    try:
+        for raw in proc.stdout:
+            tail.append(raw.decode(errors="replace").rstrip())
+    except (OSError, ValueError):
+        pass
+
+
 def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -218,11 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
-    launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals()
+    launcher: Launcher | None = None
     try:
+        launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
         launcher.start()
         missing = launcher.wait_ready()
         if missing:
@@ -232,11 +337,16 @@ def main(argv: list[str] | None = None) -> int:
               + (f"; recording to {launcher.recording}" if launcher.recording else ""), flush=True)
         print("footstep up: " + ", ".join(f"{n} pid {launcher.pid(n)}" for n in launcher.children), flush=True)
         print("footstep up: Ctrl-C stops everything", flush=True)
-        while not stop.wait(0.5):
-            pass
+        while True:
+            time.sleep(0.5)
+    except Stopped as e:
+        print(f"footstep up: {e}", flush=True)
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)
         print("footstep up: stopping", flush=True)
-        launcher.stop()
+        if launcher is not None:
+            launcher.stop()
     return 0
 
 
