@@ -107,6 +107,7 @@ class Service:
         self._applied: dict[str, dict[str, Any]] = {}
         self._running: dict[str, dict[str, Any]] = {}
         self._applied_qbl: Any = None
+        self._handlers: dict[str, _Endpoint] = {}
         self.supervisor = Supervisor(name, lambda: self._stop.is_set(), self._fail)
 
     def key(self, suffix: str) -> str:
@@ -138,6 +139,7 @@ class Service:
 
         qbl = self.session.declare_queryable(key, on_query)
         self._entities.append(qbl)
+        self._handlers[suffix] = _Endpoint(handler, schema, max_payload, deferred)
         return qbl
 
     def _answer(self, q: zenoh.Query, key: str, handler: Handler, schema: str | None, max_payload: int,
@@ -172,21 +174,57 @@ class Service:
                             encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
                 else:
                     q.reply(_reply_key(q, key), codec.encode(r, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
-        except ServiceError as e:
-            self._reply_error(q, e, fmt)
-        except codec.DecodeError as e:
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(str(e))), fmt)
-        except ParameterError as e:
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_PARAMETERS, str(e)), fmt)
-        except (ValueError, KeyError, TypeError) as e:
-            msg = f"missing field {e}" if isinstance(e, KeyError) else str(e)
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, msg), fmt)
         except Exception as e:  # a bug must not take the service down; the client learns what happened
-            self.faults.record(key, e)
-            self._reply_error(q, ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"), fmt)
+            self._reply_error(q, self.error_for(e, key), fmt)
         finally:
             if not handed_over:
                 q.drop()
+
+    def error_for(self, e: Exception, key: str) -> ServiceError:
+        """The error reply for an exception of a handler: client mistakes by type, anything else INTERNAL (counted
+        and logged with its traceback, as it is a bug of ours)."""
+        if isinstance(e, ServiceError):
+            return e
+        if isinstance(e, codec.DecodeError):
+            return ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(str(e)))
+        if isinstance(e, ParameterError):
+            return ServiceError(ErrorCode.INVALID_PARAMETERS, guard.shorten(str(e)))
+        if isinstance(e, (ValueError, KeyError, TypeError)):
+            msg = f"missing field {e}" if isinstance(e, KeyError) else str(e)
+            return ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(msg))
+        self.faults.record(key, e)
+        return ServiceError(ErrorCode.INTERNAL, guard.shorten(f"{type(e).__name__}: {e}"))
+
+    def call(self, suffix: str, request: Any = None, *, payload: bytes | None = None, encoding: str | None = None,
+             key: str | None = None, timeout: float = 30.0) -> Any:
+        """Run the handler of queryable ``suffix`` in-process, exactly as a query would (guard, schema, handler,
+        error mapping), without Zenoh: for tests, fuzzing and embedding. Returns the reply object; raises the
+        ServiceError the client would get. ``payload`` (raw bytes) goes through the decode guard; ``request`` (an
+        object) through the structure checks."""
+        ep = self._handlers[suffix]
+        full = self.key(key or suffix)
+        try:
+            if payload is not None:
+                request, fmt = guard.decode_payload(payload, encoding, limit=ep.max_payload, key=full) \
+                    if payload else ({}, codec.MSGPACK)
+            else:
+                request = {} if request is None else request
+                guard.check_structure(request)
+            if ep.schema is not None:
+                validate(ep.schema, request)
+            q = DirectQuery(full)
+            if ep.deferred:
+                ep.handler(request, q)
+                if not q.event.wait(timeout):
+                    raise ServiceError(ErrorCode.TIMEOUT, f"no reply from {full} within {timeout} s")
+                if q.failed is not None:
+                    raise q.failed
+                return q.value
+            return ep.handler(request, q)
+        except ServiceError:
+            raise
+        except Exception as e:
+            raise self.error_for(e, full) from e
 
     def _reply_error(self, q: zenoh.Query, err: ServiceError, fmt: str) -> None:
         try:
@@ -401,6 +439,40 @@ class Service:
                 self.session.close()
             except Exception:
                 pass
+
+
+@dataclass
+class _Endpoint:
+    handler: Handler
+    schema: str | None
+    max_payload: int
+    deferred: bool
+
+
+class DirectQuery:
+    """What a handler called by ``Service.call`` gets instead of a Zenoh query (and, deferred, a Responder)."""
+
+    def __init__(self, key: str):
+        self.key_expr = key
+        self.parameters: dict[str, str] = {}
+        self.event = threading.Event()
+        self.value: Any = None
+        self.failed: ServiceError | None = None
+        self.fmt = codec.MSGPACK
+
+    @property
+    def done(self) -> bool:
+        return self.event.is_set()
+
+    def reply(self, obj: Any) -> None:
+        if not self.event.is_set():
+            self.value = obj
+            self.event.set()
+
+    def error(self, err: ServiceError, extra: dict[str, Any] | None = None) -> None:
+        if not self.event.is_set():
+            self.failed = err
+            self.event.set()
 
 
 def _reply_key(q: zenoh.Query, key: str) -> str:

@@ -278,6 +278,9 @@ class PlannerService:
 
     def on_edit_step(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         plan = StepPlan.from_dict(req["plan"])
+        if plan.start is None:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, "the plan has no start feet: a step is checked against "
+                                                          "the feet before it", "/plan/start")
         res = plan_checks.edit_step(plan, int(req["index"]), Pose.from_dict(req["pose"]), self.terrain(),
                                     self.params, planner=self.planner)
         self.view.plan(res["plan"] if isinstance(res["plan"], StepPlan) else StepPlan.from_dict(res["plan"]), {})
