@@ -73,6 +73,9 @@ class PlannerService:
         self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = self.svc.worker("planner-worker", self._work)
+        follower = getattr(self.replica, "_thread", None)
+        if follower is not None:
+            self.svc.supervisor.watch("terrain-replica", follower)
 
     # -- state kept from other services -----------------------------------------------------------------------
 

@@ -393,6 +393,8 @@ def _positions(v: Any) -> np.ndarray:
     a = np.asarray(a, np.float64)
     if not np.isfinite(a).all():
         raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be finite", "/positions")
+    if a.size and np.abs(a).max() > 1e6:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be within 1e6 m of the origin", "/positions")
     return a
 
 
