@@ -3,7 +3,9 @@
 Starts a router, the params service and the planner service as separate processes on loopback, then measures
   zenoh_overhead_ms   round trip of a plan request minus the time the service spent on it (its own clock)
   activate_to_plan_ms from the activate request to the reply of the first plan made with the new set
-Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N]
+  load                --load N plan requests sent at once: how many got a plan, BUSY, anything else, or were
+                      lost (no answer), and the median latency of each kind
+Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N] [--load N]
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from common.runtime.client import FootstepClient  # noqa: E402
 from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
 from tests.procs import Router, spawn, stop, wait_alive  # noqa: E402
+from tests.reliability.load import concurrent_plans  # noqa: E402
 
 NS = "bench"
 
@@ -39,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--runs", type=int, default=50, help="plan requests for the overhead (default: 50)")
     ap.add_argument("--swaps", type=int, default=6, help="activations measured (default: 6)")
+    ap.add_argument("--load", type=int, default=100, help="concurrent plan requests of the load test (default: 100)")
     args = ap.parse_args(argv)
     router = Router()
     state = tempfile.mkdtemp(prefix="bench-services-")
@@ -69,19 +73,25 @@ def main(argv: list[str] | None = None) -> int:
                 if res["plan"]["parameter_set"] == target:
                     break
             swaps.append((time.perf_counter() - t0) * 1000.0)
+        load = concurrent_plans(client, plan_request((1.0, 0.0, 0.0)) | {"max_planning_time": 2.0}, args.load)
     finally:
         session.close()
         for p in procs:
             stop(p)
         router.stop()
     out = {"zenoh_overhead_ms": {"median": statistics.median(overhead), "p95": p95(overhead)},
-           "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}}
+           "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}, "load": load}
     print("command: .venv/bin/python benchmarks/services.py")
     print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
     print(f"{'zenoh_overhead':<22} {out['zenoh_overhead_ms']['median']:>10.2f} {out['zenoh_overhead_ms']['p95']:>10.2f}"
           f" {'<= 5':>10}")
     print(f"{'activate_to_plan':<22} {out['activate_to_plan_ms']['median']:>10.1f} "
           f"{out['activate_to_plan_ms']['p95']:>10.1f} {'<= 200':>10}")
+    print(f"\nload: {load['requests']} concurrent plan requests (planner queue 4) in {load['wall_s']:.2f} s, "
+          f"{load['lost']} lost (target 0)")
+    print(f"{'answer':<22} {'count':>10} {'median ms':>10} {'max ms':>10}")
+    for kind, n in sorted(load["counts"].items()):
+        print(f"{kind:<22} {n:>10} {load['median_ms'][kind]:>10.1f} {load['max_ms'][kind]:>10.1f}")
     if args.json:
         print(json.dumps(out))
     return 0
