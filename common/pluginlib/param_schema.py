@@ -155,11 +155,16 @@ def _load(path: str, mtime: float) -> ParamSchema:
         return parse_schema(yaml.safe_load(f) or {})
 
 
+SHIPPED = Path(__file__).resolve().parents[2] / "config" / SCHEMA_FILE
+
+
 def load_schema(config_root: Path) -> ParamSchema | None:
-    """The schema of a config tree (None when the tree declares none: then only types are not checked)."""
+    """The schema of a config tree: its own ``param_schema.yaml``, else the shipped one (None if neither exists)."""
     p = Path(config_root) / SCHEMA_FILE
     if not p.exists():
-        return None
+        p = SHIPPED
+        if not p.exists():
+            return None
     return _load(str(p), p.stat().st_mtime)
 
 

@@ -77,7 +77,7 @@ def test_get_list_update_activate(params):
     late = q(s, "params/active/planner")
     assert late["parameter_set"]["name"] == "rtr"
 
-    upd = q(s, "params/update", {"name": "rtr", "params": {"plugin_set": "rtr", "swing": 0.2}, "revision": 0,
+    upd = q(s, "params/update", {"name": "rtr", "params": {"plugin_set": "rtr", "step": {"swing_height": 0.2}}, "revision": 0,
                                   "merge": True})
     assert upd["parameter_set"]["revision"] == 1 and upd["active_for"] == ["planner"]
     with pytest.raises(ServiceError) as e:
@@ -124,11 +124,11 @@ def test_bad_input_changes_nothing_and_service_lives(params):
 def test_update_survives_kill_9_right_after_reply(params):
     s, proc = params
     for i in range(5):
-        q(s, "params/update", {"name": f"new{i}", "params": {"inherit": "default", "swing": 0.1 * i}, "revision": 0})
+        q(s, "params/update", {"name": f"new{i}", "params": {"inherit": "default", "step": {"swing_height": 0.1 * i}}, "revision": 0})
         q(s, "params/activate", {"role": "terrain", "name": f"new{i}"})
         proc.kill9()
         proc.start()
         got = q(s, f"params/sets/new{i}")
-        assert got["params"]["swing"] == pytest.approx(0.1 * i) and got["revision"] == 1
+        assert got["params"]["step"]["swing_height"] == pytest.approx(0.1 * i) and got["revision"] == 1
         assert got["params"]["foot"]["size"]["y"] == 0.14
         assert q(s, "params/active/terrain")["parameter_set"]["name"] == f"new{i}"

@@ -97,3 +97,20 @@ def test_activate_refused_by_the_service_exits_1_with_its_reason(stack, capsys):
     assert code == 0 and "planner: applied rtr" in out, out
     code, out = cli(router, capsys, "activate", "default", "--role", "terrain", "--wait", "1")
     assert code == 3 and "no terrain service is running" in out, out
+
+
+def test_the_integrator_guides_robot_passes_the_schema():
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    from common.pluginlib.param_schema import load_schema
+    guide = (Path(__file__).resolve().parents[2] / "docs" / "integrator_guide.md").read_text()
+    docs = [yaml.safe_load(b) for b in re.findall(r"```yaml\n(.*?)```", guide, re.S)]
+    sets = next(d for d in docs if "parameter_sets" in d)["parameter_sets"]
+    plugin_sets = next(d for d in docs if "plugin_sets" in d)["plugin_sets"]
+    instances = {name for entries in plugin_sets.values() for name in entries}
+    schema = load_schema(config_dir())
+    for data in sets.values():
+        schema.check(data, instances)
