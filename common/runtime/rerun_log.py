@@ -3,15 +3,32 @@
 All services use application id ``footstep_planning`` and share a recording id (``FOOTSTEP_RECORDING_ID``,
 default derived from the namespace), so one viewer shows one world. With ``off`` nothing is buffered;
 a stream is never left without a sink (rerun would buffer without bound).
+
+Timelines, the same in every service: ``time`` (wall clock, set by ``stamp`` before each log) and the
+sequences ``plan`` (planner requests) and ``step`` (step indices). Rerun's own ``log_time`` is turned off so
+there is one wall clock only.
 """
 from __future__ import annotations
 
 import os
 import shlex
+import time
 import uuid
 from typing import Any
 
 APP_ID = "footstep_planning"
+TIME = "time"
+PLAN = "plan"
+STEP = "step"
+
+
+def stamp(rec: Any, *, plan: int | None = None, step: int | None = None) -> None:
+    """Set the shared timelines for the next logs of this thread (rerun keeps times per thread)."""
+    rec.set_time(TIME, timestamp=time.time())
+    if plan is not None:
+        rec.set_time(PLAN, sequence=int(plan))
+    if step is not None:
+        rec.set_time(STEP, sequence=int(step))
 
 
 def recording_id(namespace: str = "footstep") -> str:
@@ -56,6 +73,8 @@ def open_recording(spec: str | None, service: str, namespace: str = "footstep") 
         rec.connect_grpc(arg)
     else:
         rec.spawn()
+    rec.set_log_time_enabled(False)
+    stamp(rec)
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("log", rr.TextLog(f"{service} started", level=rr.TextLogLevel.INFO))
     return rec
@@ -102,6 +121,8 @@ def send_blueprint(url: str, namespace: str = "footstep") -> None:
 
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id(namespace))
     rec.connect_grpc(url, default_blueprint=blueprint())
+    rec.set_log_time_enabled(False)
+    stamp(rec)
     rec.log("log", rr.TextLog("footstep planning: live view", level=rr.TextLogLevel.INFO))
     rec.flush()
     rec.disconnect()

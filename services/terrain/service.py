@@ -32,6 +32,7 @@ from common.runtime.service import Service
 from common.terrain.terrain_map import ElevationMap
 from services.terrain.pipeline import Pipeline, PointCloudError
 from services.terrain.plugins import TerrainPlugin, register
+from services.terrain.rerun_view import TerrainView
 
 log = logging.getLogger("footstep.terrain")
 
@@ -83,7 +84,7 @@ class TerrainService:
                 log.warning("terrain: could not load %s: %s", map_file, e)
         self._map_req = _def_validator("map_request")
         self._file_req = _def_validator("file_request")
-        self._last_rr = 0.0
+        self.view = TerrainView(self.svc.rr)
         self.svc.subscribe("terrain/points", self._on_points, raw=True)
         self.svc.queryable("terrain/map", self._on_map)
         self.svc.queryable("terrain/query", self._on_query, schema="terrain_query", concurrent=True)
@@ -198,7 +199,7 @@ class TerrainService:
         latency = (time.perf_counter() - t_arrival) * 1000.0
         self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,
                             last_points_in=report.points_in, last_points_kept=report.points_kept)
-        self._log_rerun(report, latency)
+        self.view.scan(self.map, self.lock, report, latency, self.metrics["dropped_scans"])
 
     def _run_heartbeat(self) -> None:
         while not self.svc.wait(self.heartbeat):
@@ -288,28 +289,6 @@ class TerrainService:
             st["queued_scans"] = len(self._queue)
         return st
 
-    # ------------------------------------------------------------------ rerun
-    def _log_rerun(self, report: Any, latency_ms: float) -> None:
-        rec = self.svc.rr
-        if rec is None:
-            return
-        import rerun as rr
-        rec.set_time("wall_time", timestamp=time.time())
-        rec.log("metrics/terrain/update_latency_ms", rr.Scalars(latency_ms))
-        rec.log("metrics/terrain/fuse_ms", rr.Scalars(report.duration_ms))
-        rec.log("metrics/terrain/points_in", rr.Scalars(float(report.points_in)))
-        rec.log("metrics/terrain/points_kept", rr.Scalars(float(report.points_kept)))
-        rec.log("metrics/terrain/dropped_scans", rr.Scalars(float(self.metrics["dropped_scans"])))
-        now = time.monotonic()
-        if now - self._last_rr < 1.0:
-            return
-        self._last_rr = now
-        with self.lock:
-            pts, colors = height_points(self.map)
-            version = self.map.version
-        rec.set_time("terrain_version", sequence=int(version))
-        rec.log("world/terrain", rr.Points3D(pts, colors=colors, radii=self.map.resolution * 0.5))
-
     # ------------------------------------------------------------------ life cycle
     def run(self) -> None:
         """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map (if a map file is set), close."""
@@ -351,23 +330,6 @@ def load_map(path: str | os.PathLike) -> ElevationMap:
         for k in ("height", "normal", "variance", "stamp", "tile_versions"):
             meta[k] = np.array(z[k])
     return ElevationMap.from_dict(meta)
-
-
-def height_points(m: ElevationMap, max_points: int = 150_000) -> tuple[np.ndarray, np.ndarray]:
-    """Known cells as (N, 3) points coloured by height (subsampled to max_points), for Rerun."""
-    rows, cols = np.nonzero(np.isfinite(m.height))
-    if rows.size > max_points:
-        step = int(np.ceil(rows.size / max_points))
-        rows, cols = rows[::step], cols[::step]
-    x, y = m.cell_centers(rows, cols)
-    z = m.height[rows, cols]
-    pts = np.column_stack([x, y, z]).astype(np.float32)
-    if z.size:
-        t = (z - z.min()) / max(float(z.max() - z.min()), 1e-6)
-    else:
-        t = z
-    colors = np.column_stack([255 * t, 80 + 120 * (1 - np.abs(2 * t - 1)), 255 * (1 - t)]).astype(np.uint8)
-    return pts, colors
 
 
 def _heading(msg: dict) -> float | None:

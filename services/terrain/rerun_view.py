@@ -1,0 +1,221 @@
+"""What the terrain service shows in Rerun: the height grid as one Mesh3D per tile, re-logged only when it changed.
+
+Entities: ``world/terrain/tiles/r{row}_c{col}`` (Mesh3D coloured by height or slope, plus the tile's version
+and known fraction as AnyValues) and ``metrics/terrain/*`` (fusion timings and counts). Unknown cells leave
+holes: a mesh quad is drawn only when every cell it spans is known.
+
+The recording's growth is bounded: changed tiles wait in a dirty set and are logged at most every ``period``
+seconds within a byte budget (a token bucket; tiles never drawn first, then the longest undrawn); a tile whose
+mesh moved less than ``min_change`` and gained few known vertices since it was last drawn is not logged again.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from common.runtime.rerun_log import stamp
+
+ROOT = "world/terrain"
+# anchors of a perceptual blue-green-yellow colour map (viridis-like), from low to high
+_ANCHORS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], np.float64)
+
+
+def colormap(t: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours for values in [0, 1] (clipped)."""
+    t = np.clip(np.nan_to_num(np.asarray(t, np.float64), nan=0.0), 0.0, 1.0) * (len(_ANCHORS) - 1)
+    i = np.minimum(t.astype(np.intp), len(_ANCHORS) - 2)
+    f = (t - i)[:, None]
+    return (_ANCHORS[i] * (1 - f) + _ANCHORS[i + 1] * f).round().astype(np.uint8)
+
+
+@dataclass
+class TileMesh:
+    """One tile's mesh: vertices (float32), triangles (uint32 indices) and per-vertex colours (uint8)."""
+
+    positions: np.ndarray
+    triangles: np.ndarray
+    colors: np.ndarray
+    heights: np.ndarray  # the sampled grid (NaN where no quad uses the vertex), to tell later whether it changed
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.positions.nbytes + self.triangles.nbytes + self.colors.nbytes // 3 * 4)
+
+
+def _samples(start: int, stop: int, stride: int) -> np.ndarray:
+    """Grid indices start, start+stride, ... and always the last one, ``stop``."""
+    idx = np.arange(start, stop + 1, stride)
+    return idx if idx[-1] == stop else np.append(idx, stop)
+
+
+def tile_mesh(m: Any, row: int, col: int, stride: int = 1, color: str = "height",
+              z_range: tuple[float, float] = (-0.25, 1.25), max_slope: float = np.radians(45.0)) -> TileMesh:
+    """The mesh of tile (row, col) of an ElevationMap: vertices at cell centres every ``stride`` cells.
+
+    The tile reaches one cell into its right and upper neighbours so adjacent tiles meet without a gap.
+    A quad (two triangles) is kept only when all cells inside it are known, so unknown cells are holes.
+    """
+    h, w = m.shape
+    ts = m.tile_size
+    r0, c0 = row * ts, col * ts
+    r1, c1 = min(r0 + ts, h - 1), min(c0 + ts, w - 1)
+    empty = TileMesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32), np.zeros((0, 3), np.uint8),
+                     np.zeros((0, 0), np.float32))
+    if r1 <= r0 or c1 <= c0:
+        return empty
+    block = np.asarray(m.height[r0:r1 + 1, c0:c1 + 1], np.float32)
+    unknown = ~np.isfinite(block)
+    # integral image of unknown cells: the count inside any cell rectangle in O(1)
+    ii = np.zeros((block.shape[0] + 1, block.shape[1] + 1), np.int32)
+    ii[1:, 1:] = np.cumsum(np.cumsum(unknown, 0, dtype=np.int32), 1, dtype=np.int32)
+    vr = _samples(0, r1 - r0, stride)
+    vc = _samples(0, c1 - c0, stride)
+    a0, a1 = vr[:-1], vr[1:] + 1
+    b0, b1 = vc[:-1], vc[1:] + 1
+    holes = (ii[a1][:, b1] - ii[a0][:, b1] - ii[a1][:, b0] + ii[a0][:, b0])
+    quads = holes == 0
+    z = block[np.ix_(vr, vc)]
+    if not quads.any():
+        return TileMesh(empty.positions, empty.triangles, empty.colors, np.full(z.shape, np.nan, np.float32))
+    nr, nc = len(vr), len(vc)
+    vid = np.arange(nr * nc, dtype=np.int64).reshape(nr, nc)
+    qi, qj = np.nonzero(quads)
+    a, b = vid[qi, qj], vid[qi, qj + 1]
+    c, d = vid[qi + 1, qj], vid[qi + 1, qj + 1]
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)])
+    used = np.zeros(nr * nc, bool)
+    used[tris.ravel()] = True
+    remap = np.cumsum(used) - 1
+    keep = np.nonzero(used)[0]
+    gi, gj = np.divmod(keep, nc)
+    rows, cols = r0 + vr[gi], c0 + vc[gj]
+    x, y = m.cell_centers(rows, cols)
+    zz = z[gi, gj]
+    positions = np.column_stack([x, y, zz]).astype(np.float32)
+    if color == "slope":
+        nz = np.clip(np.asarray(m.normal[rows, cols, 2], np.float64), -1.0, 1.0)
+        t = np.arccos(np.nan_to_num(nz, nan=1.0)) / max_slope
+    else:
+        t = (zz - z_range[0]) / max(z_range[1] - z_range[0], 1e-6)
+    drawn = np.full(nr * nc, np.nan, np.float32)
+    drawn[keep] = zz
+    return TileMesh(positions, remap[tris].astype(np.uint32), colormap(t), drawn.reshape(nr, nc))
+
+
+def mesh_changed(old: np.ndarray | None, new: np.ndarray, min_change: float, min_new_fraction: float) -> bool:
+    """Whether a tile's sampled grid differs enough from what was last drawn to be logged again."""
+    if old is None or old.shape != new.shape:
+        return True
+    ko, kn = np.isfinite(old), np.isfinite(new)
+    if np.count_nonzero(ko & ~kn) or np.count_nonzero(kn & ~ko) > min_new_fraction * new.size:
+        return True
+    both = ko & kn
+    return bool(both.any() and np.max(np.abs(old[both] - new[both])) > min_change)
+
+
+class TerrainView:
+    """Logs the terrain service's map and metrics to a RecordingStream; every method is a no-op without one."""
+
+    def __init__(self, rec: Any | None, *, mesh_spacing: float = 0.04, color: str = "height",
+                 z_range: tuple[float, float] = (-0.25, 1.25), period: float = 1.0, bytes_per_s: float = 40_000.0,
+                 burst_bytes: float = 400_000.0, min_change: float = 0.02, min_new_fraction: float = 0.02):
+        self.rec = rec
+        self.mesh_spacing = mesh_spacing
+        self.color = color
+        self.z_range = z_range
+        self.period = period
+        self.rate = bytes_per_s
+        self.burst = burst_bytes
+        self.min_change = min_change
+        self.min_new_fraction = min_new_fraction
+        self._tokens = burst_bytes
+        self._refill = time.monotonic()
+        self._last_flush = 0.0
+        self._map_key: tuple | None = None
+        self._seen = 0
+        self._dirty: dict[tuple[int, int], int] = {}
+        self._drawn: dict[tuple[int, int], np.ndarray] = {}
+        self._drawn_at: dict[tuple[int, int], float] = {}
+        self.stats = {"tiles_logged": 0, "tiles_skipped_unchanged": 0, "bytes_logged": 0, "flushes": 0}
+
+    def scan(self, m: Any, lock: Any, report: Any, latency_ms: float, dropped_scans: int) -> None:
+        """After a fused scan: the fusion metrics now, the changed tiles when the period and budget allow."""
+        if self.rec is None:
+            return
+        import rerun as rr
+
+        stamp(self.rec)
+        self.rec.log("metrics/terrain/update_latency_ms", rr.Scalars(float(latency_ms)))
+        self.rec.log("metrics/terrain/fuse_ms", rr.Scalars(float(report.duration_ms)))
+        self.rec.log("metrics/terrain/points_in", rr.Scalars(float(report.points_in)))
+        self.rec.log("metrics/terrain/points_kept", rr.Scalars(float(report.points_kept)))
+        self.rec.log("metrics/terrain/dropped_scans", rr.Scalars(float(dropped_scans)))
+        self.update(m, lock)
+
+    def update(self, m: Any, lock: Any, force: bool = False) -> int:
+        """Note the tiles changed since the last call and log what the budget allows; returns tiles logged."""
+        if self.rec is None:
+            return 0
+        with lock:
+            key = (m.map_id, m.shape, m.resolution, m.tile_size, m.origin)
+            if key != self._map_key:
+                self._reset(key)
+            for rc in m.changed_tiles(self._seen):
+                self._dirty[rc] = int(m.tile_versions[rc])
+            self._seen = int(m.version)
+        now = time.monotonic()
+        if not self._dirty or (not force and now - self._last_flush < self.period):
+            return 0
+        self._last_flush = now
+        self._tokens = min(self.burst, self._tokens + (now - self._refill) * self.rate)
+        self._refill = now
+        return self._flush(m, lock, force)
+
+    def _reset(self, key: tuple) -> None:
+        import rerun as rr
+
+        if self._map_key is not None:
+            stamp(self.rec)
+            self.rec.log(f"{ROOT}/tiles", rr.Clear(recursive=True))
+        self._map_key = key
+        self._seen = 0
+        self._dirty.clear()
+        self._drawn.clear()
+        self._drawn_at.clear()
+
+    def _flush(self, m: Any, lock: Any, force: bool) -> int:
+        import rerun as rr
+
+        stride = max(1, int(round(self.mesh_spacing / m.resolution)))
+        logged = 0
+        for rc in sorted(self._dirty, key=lambda k: self._drawn_at.get(k, -1.0)):
+            if not force and self._tokens <= 0:
+                break
+            with lock:
+                mesh = tile_mesh(m, rc[0], rc[1], stride, self.color, self.z_range)
+                version = int(m.tile_versions[rc])
+            del self._dirty[rc]
+            if not mesh_changed(self._drawn.get(rc), mesh.heights, self.min_change, self.min_new_fraction):
+                self.stats["tiles_skipped_unchanged"] += 1
+                continue
+            self._drawn[rc] = mesh.heights
+            self._drawn_at[rc] = time.monotonic()
+            path = f"{ROOT}/tiles/r{rc[0]}_c{rc[1]}"
+            stamp(self.rec)
+            if len(mesh.triangles) == 0:
+                self.rec.log(path, rr.Clear(recursive=False))
+                continue
+            known = float(np.isfinite(mesh.heights).mean())
+            self.rec.log(path, rr.Mesh3D(vertex_positions=mesh.positions, triangle_indices=mesh.triangles,
+                                         vertex_colors=mesh.colors),
+                         rr.AnyValues(tile_row=rc[0], tile_col=rc[1], tile_version=version, known_fraction=known))
+            self._tokens -= mesh.nbytes
+            self.stats["tiles_logged"] += 1
+            self.stats["bytes_logged"] += mesh.nbytes
+            logged += 1
+        self.stats["flushes"] += 1
+        self.rec.log("metrics/terrain/tiles_pending", rr.Scalars(float(len(self._dirty))))
+        return logged
