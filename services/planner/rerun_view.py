@@ -1,4 +1,10 @@
-"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings."""
+"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings.
+
+Foot boxes take the foot size of the parameter set the plan was made with. Each step of
+``world/plan/steps`` carries its index, cost, risk, support, valid and colliding as per-instance AnyValues,
+so selecting a box shows them. Expansions are drawn at the terrain height under them. Logs are on the shared
+``time`` timeline and on ``plan`` (one number per planning request).
+"""
 from __future__ import annotations
 
 from typing import Any
@@ -6,8 +12,11 @@ from typing import Any
 import numpy as np
 
 from common.model.messages import Feet, StepPlan
+from common.runtime.rerun_log import stamp
 
-FOOT_HALF = (0.13, 0.07, 0.01)
+DEFAULT_FOOT_SIZE = (0.26, 0.14)
+SOLE_HALF_THICKNESS = 0.01
+EXPANSION_LIFT = 0.01  # m above the terrain, so the points are not hidden in the surface
 
 
 def risk_colors(risk: np.ndarray) -> np.ndarray:
@@ -16,32 +25,68 @@ def risk_colors(risk: np.ndarray) -> np.ndarray:
     return np.stack([255 * r, 255 * (1 - r), np.full_like(r, 40)], axis=-1).astype(np.uint8)
 
 
+def foot_half_size(params: Any | None) -> tuple[float, float, float]:
+    """Half extents of a foot box from a parameter set's ``foot/size`` (the Atlas size without one)."""
+    x, y = DEFAULT_FOOT_SIZE
+    if params is not None:
+        x, y = params.get_float("foot/size/x", x), params.get_float("foot/size/y", y)
+    return 0.5 * x, 0.5 * y, SOLE_HALF_THICKNESS
+
+
+def expansion_points(recent: Any, terrain: Any | None) -> np.ndarray:
+    """(K, 3) float32 positions of expanded states: x, y and the terrain height there (0 where unknown)."""
+    xy = np.asarray(recent, dtype=np.float64)[:, :2]
+    z = np.zeros(len(xy))
+    if terrain is not None and len(xy):
+        z = np.nan_to_num(np.asarray(terrain.heights_at(xy), np.float64), nan=0.0)
+    return np.column_stack([xy, z + EXPANSION_LIFT]).astype(np.float32)
+
+
 class PlannerView:
     """Logs planner state to a RecordingStream; every method is a no-op without one."""
 
     def __init__(self, rec: Any | None):
         self.rec = rec
         self._plans = 0
+        self._request: str | None = None
+        self.half = foot_half_size(None)
 
-    def _boxes(self, path: str, feet: list[Any], colors: Any, labels: list[str] | None = None) -> None:
+    def _sequence(self, request_id: str | None) -> int:
+        if request_id is None or request_id != self._request:
+            self._plans += 1
+            self._request = request_id
+        return self._plans
+
+    def _boxes(self, path: str, feet: list[Any], colors: Any, labels: list[str] | None = None,
+               values: dict[str, Any] | None = None) -> None:
         import rerun as rr
         if not feet:
             self.rec.log(path, rr.Clear(recursive=False))
             return
         centers = [f.pose.position for f in feet]
         quats = [rr.Quaternion(xyzw=f.pose.orientation) for f in feet]
-        self.rec.log(path, rr.Boxes3D(centers=centers, half_sizes=[FOOT_HALF] * len(feet), quaternions=quats,
-                                      colors=colors, labels=labels, fill_mode="solid"))
+        boxes = rr.Boxes3D(centers=centers, half_sizes=[self.half] * len(feet), quaternions=quats, colors=colors,
+                           labels=labels, fill_mode="solid")
+        if values:
+            self.rec.log(path, boxes, rr.AnyValues(**values))
+        else:
+            self.rec.log(path, boxes)
 
-    def plan(self, plan: StepPlan, stats: dict[str, Any]) -> None:
+    def plan(self, plan: StepPlan, stats: dict[str, Any], params: Any | None = None) -> None:
+        """A finished plan: its steps (with their values), start, goal and path, and the planner's timings."""
         if self.rec is None:
             return
         import rerun as rr
-        self._plans += 1
-        self.rec.set_time("plan", sequence=self._plans)
-        feet = [s.foot for s in plan.steps]
-        self._boxes("world/plan/steps", feet, risk_colors([s.risk for s in plan.steps]),
-                    [f"{s.index} {s.foot.leg[0].upper()}" for s in plan.steps])
+        if params is not None:
+            self.half = foot_half_size(params)
+        stamp(self.rec, plan=self._sequence(plan.id or None))
+        steps = plan.steps
+        feet = [s.foot for s in steps]
+        values = {"index": [int(s.index) for s in steps], "cost": [float(s.cost) for s in steps],
+                  "risk": [float(s.risk) for s in steps], "support": [float(s.support) for s in steps],
+                  "valid": [bool(s.valid) for s in steps], "colliding": [bool(s.colliding) for s in steps]}
+        self._boxes("world/plan/steps", feet, risk_colors([s.risk for s in steps]),
+                    [f"{s.index} {s.foot.leg[0].upper()}" for s in steps], values if steps else None)
         if plan.start is not None:
             self._boxes("world/plan/start", [plan.start.left, plan.start.right], [[80, 80, 255]] * 2)
         if plan.goal is not None:
@@ -51,17 +96,18 @@ class PlannerView:
         for key in ("planning_time", "expansions", "time_to_first_solution"):
             if key in stats and stats[key] is not None:
                 self.rec.log(f"metrics/planner/{key}", rr.Scalars(float(stats[key])))
-        self.rec.log("metrics/planner/steps", rr.Scalars(float(len(plan.steps))))
+        self.rec.log("metrics/planner/steps", rr.Scalars(float(len(steps))))
+        self.rec.log("metrics/planner/cost", rr.Scalars(float(plan.cost)))
 
-    def progress(self, p: dict[str, Any]) -> None:
+    def progress(self, p: dict[str, Any], request_id: str | None = None, terrain: Any | None = None) -> None:
+        """Search progress: the recently expanded states on the terrain, the expansion count."""
         if self.rec is None:
             return
         import rerun as rr
+        stamp(self.rec, plan=self._sequence(request_id))
         recent = p.get("recent")
         if recent is not None and len(recent):
-            pts = np.asarray(recent, dtype=np.float32)[:, :2]
-            z = np.zeros((len(pts), 1), np.float32)
-            self.rec.log("world/planner/expanded", rr.Points3D(np.hstack([pts, z + 0.02]), radii=0.01,
+            self.rec.log("world/planner/expanded", rr.Points3D(expansion_points(recent, terrain), radii=0.01,
                                                                colors=[120, 120, 255]))
         if "expansions" in p:
             self.rec.log("metrics/planner/expansions_live", rr.Scalars(float(p["expansions"])))
@@ -69,8 +115,10 @@ class PlannerView:
     def text(self, msg: str) -> None:
         if self.rec is not None:
             import rerun as rr
+            stamp(self.rec)
             self.rec.log("log/planner", rr.TextLog(msg))
 
     def feet(self, feet: Feet) -> None:
         if self.rec is not None:
+            stamp(self.rec)
             self._boxes("world/plan/start", [feet.left, feet.right], [[80, 80, 255]] * 2)

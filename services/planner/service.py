@@ -208,7 +208,7 @@ class PlannerService:
                 return
             last_feedback[0] = now
             self.svc.publish("planner/feedback", {"id": req.id, **p})
-            self.view.progress(p)
+            self.view.progress(p, req.id, terrain)
 
         def on_solution(plan: StepPlan, info: dict[str, Any]) -> None:
             self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info})
@@ -229,7 +229,7 @@ class PlannerService:
             result.plan.parameter_revision = params_for_request.revision
             if terrain is not None:
                 result.plan.terrain_version = int(getattr(terrain, "version", -1))
-            self.view.plan(result.plan, result.stats)
+            self.view.plan(result.plan, result.stats, params_for_request)
         if result.ok and job.segment is not None and result.plan is not None:
             try:
                 merged = replan.merge(job.base_plan, job.segment, result.plan.steps)

@@ -58,6 +58,7 @@ class StepControlService:
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
+        svc.on_param_set("planner", self.view.set_robot)
         self._ticker = threading.Thread(target=self._tick, name="step-control-tick", daemon=True)
         self._ticker.start()
 

@@ -61,7 +61,7 @@ def test_update_halfway_walks_on_to_the_new_goal(step_control, tmp_path):
     from rerun.chunk import RrdReader
 
     ents = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()}
-    for e in ("/world/robot/steps/queued", "/world/robot/steps/executing", "/world/robot/steps/executed",
+    for e in ("/world/robot/steps/queued", "/world/robot/steps/executing", "/world/robot/steps/executed/b0",
               "/world/robot/feet", "/log/step_control", "/metrics/step_control/queue_size"):
         assert e in ents, f"{e} missing from the recording ({sorted(ents)})"
 

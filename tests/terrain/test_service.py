@@ -236,7 +236,8 @@ def test_param_set_swaps_resolution_and_plugins_without_restart(router, tmp_path
         session.close()
     from rerun.chunk import RrdReader
     entities = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()}
-    assert {"/world/terrain", "/metrics/terrain/update_latency_ms", "/metrics/terrain/points_in",
+    assert any(e.startswith("/world/terrain/tiles/") for e in entities)
+    assert {"/metrics/terrain/update_latency_ms", "/metrics/terrain/points_in",
             "/metrics/terrain/points_kept"} <= entities
 
 
