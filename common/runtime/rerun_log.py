@@ -20,6 +20,7 @@ APP_ID = "footstep_planning"
 TIME = "time"
 PLAN = "plan"
 STEP = "step"
+FLUSH_TICK = 1.0
 
 
 def stamp(rec: Any, *, plan: int | None = None, step: int | None = None) -> None:
@@ -65,7 +66,7 @@ def open_recording(spec: str | None, service: str, namespace: str = "footstep") 
         return None
     import rerun as rr
 
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id(namespace))
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id(namespace), batcher_config=_batcher(rr))
     if kind == "save":
         path = arg if os.environ.get("FOOTSTEP_RERUN_SPLIT") != "1" else _split_path(arg, service)
         rec.save(path)
@@ -78,6 +79,14 @@ def open_recording(spec: str | None, service: str, namespace: str = "footstep") 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("log", rr.TextLog(f"{service} started", level=rr.TextLogLevel.INFO))
     return rec
+
+
+def _batcher(rr: Any) -> Any:
+    """Chunks gathered for ``FLUSH_TICK`` s (unless ``RERUN_FLUSH_TICK_SECS`` says otherwise): every chunk carries
+    its own schema (1-4 kB), so small logs flushed every 0.2 s (rerun's default) made most of a recording."""
+    if os.environ.get("RERUN_FLUSH_TICK_SECS"):
+        return None
+    return rr.ChunkBatcherConfig(flush_tick=FLUSH_TICK)
 
 
 def _split_path(path: str, service: str) -> str:
