@@ -103,7 +103,8 @@ class StepControlView:
         import rerun as rr
 
         if self._last_index is not None and step.index <= self._last_index:
-            self.rec.log("world/robot/steps/executed", rr.Clear(recursive=True))
+            for old in self._blocks:
+                self.rec.log(f"world/robot/steps/executed/b{old}", rr.Clear(recursive=False))
             self._blocks.clear()
         self._last_index = step.index
         n = step.index // BLOCK

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -116,13 +116,19 @@ def mesh_changed(old: np.ndarray | None, new: np.ndarray, min_change: float, min
     return bool(both.any() and np.max(np.abs(old[both] - new[both])) > min_change)
 
 
+def _path(rc: tuple[int, int]) -> str:
+    return f"{ROOT}/tiles/r{rc[0]}_c{rc[1]}"
+
+
 class TerrainView:
     """Logs the terrain service's map and metrics to a RecordingStream; every method is a no-op without one."""
 
     def __init__(self, rec: Any | None, *, mesh_spacing: float = 0.04, color: str = "height",
                  z_range: tuple[float, float] = (-0.25, 1.25), period: float = 1.0, bytes_per_s: float = 40_000.0,
-                 burst_bytes: float = 400_000.0, min_change: float = 0.02, min_new_fraction: float = 0.02):
+                 burst_bytes: float = 400_000.0, min_change: float = 0.02, min_new_fraction: float = 0.02,
+                 clock: Callable[[], float] = time.monotonic):
         self.rec = rec
+        self.clock = clock
         self.mesh_spacing = mesh_spacing
         self.color = color
         self.z_range = z_range
@@ -132,7 +138,7 @@ class TerrainView:
         self.min_change = min_change
         self.min_new_fraction = min_new_fraction
         self._tokens = burst_bytes
-        self._refill = time.monotonic()
+        self._refill = clock()
         self._last_flush = 0.0
         self._map_key: tuple | None = None
         self._seen = 0
@@ -163,10 +169,13 @@ class TerrainView:
             key = (m.map_id, m.shape, m.resolution, m.tile_size, m.origin)
             if key != self._map_key:
                 self._reset(key)
-            for rc in m.changed_tiles(self._seen):
-                self._dirty[rc] = int(m.tile_versions[rc])
+            for r, c in m.changed_tiles(self._seen):
+                self._dirty[(r, c)] = int(m.tile_versions[r, c])
+                for rc in ((r - 1, c), (r, c - 1), (r - 1, c - 1)):  # they reach into this tile's first row/column
+                    if rc in self._drawn:
+                        self._dirty.setdefault(rc, int(m.tile_versions[rc]))
             self._seen = int(m.version)
-        now = time.monotonic()
+        now = self.clock()
         if not self._dirty or (not force and now - self._last_flush < self.period):
             return 0
         self._last_flush = now
@@ -177,9 +186,9 @@ class TerrainView:
     def _reset(self, key: tuple) -> None:
         import rerun as rr
 
-        if self._map_key is not None:
-            stamp(self.rec)
-            self.rec.log(f"{ROOT}/tiles", rr.Clear(recursive=True))
+        stamp(self.rec)
+        for rc in self._drawn:
+            self.rec.log(_path(rc), rr.Clear(recursive=False))
         self._map_key = key
         self._seen = 0
         self._dirty.clear()
@@ -202,8 +211,8 @@ class TerrainView:
                 self.stats["tiles_skipped_unchanged"] += 1
                 continue
             self._drawn[rc] = mesh.heights
-            self._drawn_at[rc] = time.monotonic()
-            path = f"{ROOT}/tiles/r{rc[0]}_c{rc[1]}"
+            self._drawn_at[rc] = self.clock()
+            path = _path(rc)
             stamp(self.rec)
             if len(mesh.triangles) == 0:
                 self.rec.log(path, rr.Clear(recursive=False))
