@@ -3,7 +3,8 @@
 Entities: ``world/robot/steps/queued`` (the next ``MAX_QUEUED``), ``world/robot/steps/executing``,
 ``world/robot/steps/executed/b{n}`` (blocks of ``BLOCK`` steps, so a performed step re-logs one block, not the
 whole trail; the last ``MAX_EXECUTED`` are kept), ``world/robot/feet``, ``log/step_control`` (text),
-``metrics/step_control/queue_size`` and, per performed step, ``metrics/step_control/step/{cost,risk,support}``.
+``metrics/step_control/queue_size`` and, per performed step, ``metrics/step_control/step`` (its cost, risk and
+support as three series).
 Every step box carries its index, cost, risk and support as per-instance AnyValues. Boxes are sized from the
 active robot's ``foot/size`` (the planner role's parameter set). Logs are on the shared ``time`` timeline and,
 for a step, on ``step``. Every call is a no-op without a recording.
@@ -21,6 +22,7 @@ from services.planner.rerun_view import foot_half_size
 BLOCK = 20
 MAX_EXECUTED = 500
 MAX_QUEUED = 100
+STEP_SERIES = "metrics/step_control/step"
 COLORS = {"queued": (120, 160, 255), "executing": (255, 200, 0), "executed": (80, 200, 80), "feet": (230, 230, 230)}
 
 
@@ -39,6 +41,7 @@ class StepControlView:
         self._blocks: OrderedDict[int, list[Step]] = OrderedDict()
         self._last_index: int | None = None
         self._queued: dict[int, Step] = {}
+        self._named = False
         self._lock = threading.Lock()
 
     def set_robot(self, params: Any) -> None:
@@ -93,8 +96,10 @@ class StepControlView:
             stamp(self.rec, step=step.index if step is not None else None)
             if step is not None:
                 self._add_executed(step)
-                for name in ("cost", "risk", "support"):
-                    self.rec.log(f"metrics/step_control/step/{name}", rr.Scalars(float(getattr(step, name))))
+                if not self._named:
+                    self.rec.log(STEP_SERIES, rr.SeriesLines(names=["cost", "risk", "support"]), static=True)
+                    self._named = True
+                self.rec.log(STEP_SERIES, rr.Scalars([float(step.cost), float(step.risk), float(step.support)]))
             self._boxes("world/robot/steps/executing", [], [], COLORS["executing"])
             self._boxes("world/robot/feet", [feet.left, feet.right], ["left", "right"], COLORS["feet"])
 
