@@ -1,0 +1,100 @@
+"""Planner and step_control views in a real recording: foot size of the robot, per-step values, 3D expansions."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan
+from common.pluginlib.config import parameter_sets
+from common.terrain.terrain_map import ElevationMap
+from services.planner.rerun_view import PlannerView
+from services.step_control.rerun_view import BLOCK, StepControlView
+
+
+def recording(path):
+    rec = rr.RecordingStream("footstep_test", recording_id=path.stem)
+    rec.save(str(path))
+    rec.set_log_time_enabled(False)
+    return rec
+
+
+def columns(path, entity: str) -> list[dict]:
+    """Every row logged to ``entity``: {column: value} with list values, in time order."""
+    out = []
+    for c in RrdReader(str(path)).stream().to_chunks():
+        if c.entity_path == entity:
+            rb = c.to_record_batch()
+            names = [n for n in rb.schema.names if n not in ("rerun.controls.RowId", "time")]
+            for i in range(rb.num_rows):
+                row = {n: rb.column(n)[i].as_py() for n in names}
+                row["time"] = rb.column("time").cast("int64")[i].as_py() if "time" in rb.schema.names else None
+                row["row_id"] = rb.column("rerun.controls.RowId")[i].as_py()  # increases with every log call
+                out.append(row)
+    return sorted(out, key=lambda r: (r["time"] or 0, r["row_id"]))
+
+
+def step(i: int, cost: float = 0.5, risk: float = 0.1, support: float = 0.9) -> Step:
+    leg = "left" if i % 2 == 0 else "right"
+    y = 0.11 if leg == "left" else -0.11
+    return Step(i, Foot(leg, Pose.from_xyz_rpy(0.25 * i, y, 0.0)), cost=cost, risk=risk, support=support)
+
+
+def test_plan_boxes_take_the_robots_foot_size_and_carry_step_values(tmp_path):
+    rrd = tmp_path / "planner.rrd"
+    rec = recording(rrd)
+    view = PlannerView(rec)
+    thormang = parameter_sets()["thormang3"]
+    plan = StepPlan(id="p1", steps=[step(0, 0.4, 0.0, 1.0), step(1, 0.7, 0.5, 0.8), step(2, 1.1, 1.0, 0.6)],
+                    start=Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22))
+    terrain = ElevationMap.empty(0.02, (-1.0, 1.0), (-1.0, 1.0), 64)
+    terrain.height[:] = 0.3
+    view.progress({"recent": np.array([[0.5, 0.0, 0.0], [5.0, 0.0, 0.0]]), "expansions": 10}, "p1", terrain)
+    view.plan(plan, {"planning_time": 0.1}, thormang)
+    view.plan(StepPlan(id="p2", steps=[step(0)]), {}, parameter_sets()["small_humanoid"])
+    rec.disconnect()
+    rows = columns(rrd, "/world/plan/steps")
+    assert len(rows) == 2
+    first, second = rows
+    assert first["Boxes3D:half_sizes"] == [pytest.approx([0.11, 0.075, 0.01])] * 3
+    assert second["Boxes3D:half_sizes"] == [pytest.approx([0.06, 0.035, 0.01])]
+    assert first["cost"] == pytest.approx([0.4, 0.7, 1.1]) and first["risk"] == pytest.approx([0.0, 0.5, 1.0])
+    assert first["support"] == pytest.approx([1.0, 0.8, 0.6]) and first["index"] == [0, 1, 2]
+    assert first["valid"] == [True] * 3
+    assert first["plan"] == 1 and second["plan"] == 2
+    expanded = columns(rrd, "/world/planner/expanded")
+    pts = np.array(expanded[0]["Points3D:positions"])
+    assert pts[0] == pytest.approx([0.5, 0.0, 0.31], abs=1e-5)  # on the terrain
+    assert pts[1] == pytest.approx([5.0, 0.0, 0.01], abs=1e-5)  # off the map: on the ground plane
+    assert expanded[0]["plan"] == 1  # the same request as the plan it led to
+
+
+def test_executed_steps_in_blocks_with_values_on_the_step_timeline(tmp_path):
+    rrd = tmp_path / "step_control.rrd"
+    rec = recording(rrd)
+    view = StepControlView(rec)
+    view.set_robot(parameter_sets()["small_humanoid"])
+    n = BLOCK + 5
+    view.queued([step(i) for i in range(n)])
+    for i in range(n):
+        s = step(i, cost=0.1 * i)
+        view.executing(s)
+        view.performed(s, Feet.from_pose(Pose.from_xyz_rpy(0.25 * i, 0, 0), 0.22))
+    view.performed(step(0), Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22))  # a new walk starts over
+    rec.disconnect()
+    b0, b1 = columns(rrd, "/world/robot/steps/executed/b0"), columns(rrd, "/world/robot/steps/executed/b1")
+    # each performed step re-logs its own block only
+    assert [len(r["Boxes3D:centers"] or []) for r in b1 if "Boxes3D:centers" in r] == [1, 2, 3, 4, 5]
+    assert max(len(r.get("Boxes3D:centers") or []) for r in b0) == BLOCK
+    assert b0[-1]["Boxes3D:centers"] == [pytest.approx([0.0, 0.11, 0.0])]  # the new walk's first step
+    assert any(r.get("Clear:is_recursive") is not None for r in b1)  # the old walk's trail is cleared
+    full = next(r for r in b0 if len(r.get("Boxes3D:centers") or []) == BLOCK)
+    assert full["cost"] == pytest.approx([0.1 * i for i in range(BLOCK)]) and full["index"] == list(range(BLOCK))
+    assert full["Boxes3D:half_sizes"] == [pytest.approx([0.06, 0.035, 0.01])] * BLOCK
+    series = columns(rrd, "/metrics/step_control/step")
+    values = [r for r in series if r.get("Scalars:scalars")]
+    assert len(values) == n + 1 and [r["step"] for r in values[:n]] == list(range(n))
+    assert values[3]["Scalars:scalars"] == pytest.approx([0.3, 0.1, 0.9])
+    executing = columns(rrd, "/world/robot/steps/executing")
+    assert any(r.get("risk") == pytest.approx([0.1]) for r in executing)
