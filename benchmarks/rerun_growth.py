@@ -3,7 +3,8 @@
 Starts the router and the four services (the launcher of ``footstep up``, recording through its Rerun proxy),
 the simulated sensor (``footstep sim-sensor``, following the robot's feet) and walks the robot across a
 scenario, planning and replanning as ``footstep demo`` does, for about ``--seconds``. Then it stops everything
-and reports the finished recording's size per minute of run, and the largest chunk per entity group.
+and reports the finished recording's size per minute of run (and the proxy's raw stream before it is compacted),
+and the largest chunk per entity group (uncompressed Arrow bytes, as RrdReader gives them).
 Reproduce: .venv/bin/python benchmarks/rerun_growth.py [--seconds 25] [--scenario flat] [--json]
 """
 from __future__ import annotations
@@ -27,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     r = measure(args.seconds, args.scenario, args.speed)
     print(f"recording {r['recording']}: {r['bytes'] / 1e6:.2f} MB in {r['seconds']} s "
-          f"= {r['mb_per_min']} MB/min (raw proxy stream at most {r['raw_mb_per_min']} MB/min; {r['legs']} walk "
+          f"= {r['mb_per_min']} MB/min (raw proxy stream at the end {r['raw_mb_per_min']} MB/min; {r['legs']} walk "
           f"legs, robot ends at x = {r['end_x']})")
     print(f"{'entity group':<34} {'chunks':>7} {'max chunk':>11} {'total':>11}")
     for g, v in sorted(r["chunks"].items(), key=lambda kv: -kv[1]["total_bytes"]):

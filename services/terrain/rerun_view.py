@@ -147,6 +147,20 @@ class TerrainView:
         self._drawn_at: dict[tuple[int, int], float] = {}
         self.stats = {"tiles_logged": 0, "tiles_skipped_unchanged": 0, "bytes_logged": 0, "flushes": 0}
 
+    @classmethod
+    def from_params(cls, rec: Any | None, params: Any) -> "TerrainView":
+        """A view configured by the terrain parameters ``terrain/rerun/{color,mesh_spacing,z_range,bytes_per_s}``."""
+        color = str(params.get("terrain/rerun/color", "height"))
+        if color not in ("height", "slope"):
+            raise ValueError(f"terrain/rerun/color must be 'height' or 'slope', got {color!r}")
+        z = params.get_floats("terrain/rerun/z_range", [-0.25, 1.25])
+        spacing = params.get_float("terrain/rerun/mesh_spacing", 0.04)
+        rate = params.get_float("terrain/rerun/bytes_per_s", 40_000.0)
+        if len(z) != 2 or not z[0] < z[1] or spacing <= 0 or rate <= 0:
+            raise ValueError("terrain/rerun: z_range must be [low, high] with low < high, mesh_spacing and "
+                             "bytes_per_s positive")
+        return cls(rec, mesh_spacing=spacing, color=color, z_range=(z[0], z[1]), bytes_per_s=rate)
+
     def scan(self, m: Any, lock: Any, report: Any, latency_ms: float, dropped_scans: int) -> None:
         """After a fused scan: the fusion metrics now, the changed tiles when the period and budget allow."""
         if self.rec is None:

@@ -84,7 +84,7 @@ class TerrainService:
                 log.warning("terrain: could not load %s: %s", map_file, e)
         self._map_req = _def_validator("map_request")
         self._file_req = _def_validator("file_request")
-        self.view = TerrainView(self.svc.rr)
+        self.view = TerrainView.from_params(self.svc.rr, self.params)
         self.svc.subscribe("terrain/points", self._on_points, raw=True)
         self.svc.queryable("terrain/map", self._on_map)
         self.svc.queryable("terrain/query", self._on_query, schema="terrain_query", concurrent=True)

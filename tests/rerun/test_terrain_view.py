@@ -160,3 +160,15 @@ def test_the_byte_budget_defers_tiles_and_catches_up(tmp_path):
     clock.t += 1.0
     assert view.update(m2, lock) == 1
     rec.disconnect()
+
+
+def test_the_view_is_configured_by_terrain_parameters():
+    from common.pluginlib.params import ParameterSet
+
+    view = TerrainView.from_params(None, ParameterSet("t", {"terrain": {"rerun": {"color": "slope",
+                                                                                 "z_range": [0, 2]}}}))
+    assert view.color == "slope" and view.z_range == (0.0, 2.0) and view.mesh_spacing == 0.04
+    with pytest.raises(ValueError, match="color"):
+        TerrainView.from_params(None, ParameterSet("t", {"terrain": {"rerun": {"color": "rainbow"}}}))
+    with pytest.raises(ValueError, match="z_range"):
+        TerrainView.from_params(None, ParameterSet("t", {"terrain": {"rerun": {"z_range": [1, 0]}}}))
