@@ -75,6 +75,8 @@ class ParamsService:
         log.info(text)
         if self.svc.rr is not None:
             import rerun as rr
+            from common.runtime.rerun_log import stamp
+            stamp(self.svc.rr)
             self.svc.rr.log("log/params", rr.TextLog(text))
 
     def run(self) -> None:

@@ -54,4 +54,5 @@ def test_one_wall_clock_timeline_and_plan_and_step_sequences(run):
     timelines = set()
     for c in RrdReader(run["recording"]).stream().to_chunks():
         timelines |= set(c.timeline_names)
+        assert c.is_static or "time" in c.timeline_names, f"{c.entity_path} is logged without the wall clock"
     assert timelines == {"time", "plan", "step"}
