@@ -3,7 +3,7 @@
 Starts the router and the four services (the launcher of ``footstep up``, recording through its Rerun proxy),
 the simulated sensor (``footstep sim-sensor``, following the robot's feet) and walks the robot across a
 scenario, planning and replanning as ``footstep demo`` does, for about ``--seconds``. Then it stops everything
-and reports the finished recording's size per minute of run (and the proxy's raw stream before it is compacted),
+and reports the finished recording's size per minute of scanning (and the proxy's raw stream before it is compacted),
 and the largest chunk per entity group (uncompressed Arrow bytes, as RrdReader gives them).
 Reproduce: .venv/bin/python benchmarks/rerun_growth.py [--seconds 25] [--scenario flat] [--json]
 """

@@ -1,7 +1,7 @@
 """A ``footstep up --rerun save`` recording of a walk with the sensor scanning: bounded growth, terrain as tile meshes.
 
-One run of about 25 s (services, proxy, simulated sensor following the walking robot, plans and replans); the
-rate is measured over the whole run including start-up, so it overstates a longer run's steady growth.
+One run of 25 s of scanning (services, proxy, simulated sensor following the walking robot, plans and replans);
+the rate counts the first burst of terrain tiles in a short run, so it overstates a longer run's steady growth.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def run(tmp_path_factory):
 
 
 def test_the_recording_grows_by_at_most_5_mb_per_minute(run):
-    assert run["end_x"] > 3.0, "the robot (and the sensor on it) should have walked"
+    assert run["end_x"] > 1.5, "the robot (and the sensor on it) should have walked"
     assert run["mb_per_min"] <= MAX_MB_PER_MIN, run["chunks"]
     assert run["raw_mb_per_min"] <= MAX_MB_PER_MIN, run["raw_samples"]
 

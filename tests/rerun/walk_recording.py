@@ -56,7 +56,10 @@ def chunk_sizes(path: str) -> dict[str, dict[str, int]]:
 
 def measure(seconds: float = 25.0, scenario: str = "flat", speed: float = 1.0, rate: float = 5.0,
             workdir: str | None = None, say=lambda s: None) -> dict[str, Any]:
-    """Run the walk with a recording; the recording's size, the run's duration and the growth per minute."""
+    """Run the walk with a recording; its size and growth per minute of scanning.
+
+    The clock starts when the sensor does (the recording before that is counted too, so the rate errs high).
+    """
     work = Path(workdir or tempfile.mkdtemp(prefix="rerun-growth-"))
     work.mkdir(parents=True, exist_ok=True)
     rrd = work / "run.rrd"
@@ -81,10 +84,11 @@ def measure(seconds: float = 25.0, scenario: str = "flat", speed: float = 1.0, r
             raise RuntimeError(f"services not up: {missing} (logs in {work / 'logs'})")
         demo = Demo(launcher, scenario, speed, say=say)
         demo.configure()
+        t_sensor = time.monotonic() - t0
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", scenario, "--rate", str(rate),
                                     *launcher.common_flags()])
         demo.wait_for_terrain()
-        legs = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0)))
+        legs = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0 - t_sensor)))
         feet = demo.current_feet()
     finally:
         if demo is not None:
@@ -92,9 +96,10 @@ def measure(seconds: float = 25.0, scenario: str = "flat", speed: float = 1.0, r
         t_end = time.monotonic()
         launcher.stop()
         stop.set()
-    duration = t_end - t0
+    duration = t_end - t0 - t_sensor
     size = rrd.stat().st_size
-    raw = sizes[-1][1] / sizes[-1][0] if sizes else 0.0  # the proxy's stream before it is compacted
+    last = [(t, b) for t, b in sizes if t > t_sensor + 1.0][-1:]
+    raw = last[0][1] / (last[0][0] - t_sensor) if last else 0.0  # the proxy's stream before it is compacted
     return {"seconds": round(duration, 1), "bytes": size, "mb_per_min": round(size / 1e6 / duration * 60.0, 2),
-            "raw_mb_per_min": round(raw / 1e6 * 60.0, 2), "raw_samples": sizes, "legs": legs, "end_x": round(feet.center().x, 2), "recording": str(rrd),
-            "chunks": chunk_sizes(str(rrd))}
+            "raw_mb_per_min": round(raw / 1e6 * 60.0, 2), "raw_samples": sizes, "legs": legs,
+            "end_x": round(feet.center().x, 2), "recording": str(rrd), "chunks": chunk_sizes(str(rrd))}
