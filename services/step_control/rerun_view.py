@@ -42,6 +42,7 @@ class StepControlView:
         self._last_index: int | None = None
         self._queued: dict[int, Step] = {}
         self._named = False
+        self._queue_size: int | None = None
         self._lock = threading.Lock()
 
     def set_robot(self, params: Any) -> None:
@@ -126,6 +127,9 @@ class StepControlView:
             return
         import rerun as rr
 
+        if fb.queue_size == self._queue_size:
+            return
+        self._queue_size = fb.queue_size
         stamp(self.rec)
         self.rec.log("metrics/step_control/queue_size", rr.Scalars(float(fb.queue_size)))
 

@@ -1,8 +1,9 @@
 """What the terrain service shows in Rerun: the height grid as one Mesh3D per tile, re-logged only when it changed.
 
-Entities: ``world/terrain/tiles/r{row}_c{col}`` (Mesh3D coloured by height or slope, plus the tile's version
-and known fraction as AnyValues) and ``metrics/terrain/*`` (fusion timings and counts). Unknown cells leave
-holes: a mesh quad is drawn only when every cell it spans is known.
+Entities: ``world/terrain/tiles/r{row}_c{col}`` (Mesh3D coloured by height or slope, optionally with the map's
+normals for shading, which cost a third more bytes; the tile's version and known fraction as AnyValues) and
+``metrics/terrain/*`` (fusion timings and counts). Unknown cells leave holes: a mesh quad is drawn only when
+every cell it spans is known.
 
 The recording's growth is bounded: changed tiles wait in a dirty set and are logged at most every ``period``
 seconds within a byte budget (a token bucket; tiles never drawn first, then the longest undrawn); a tile whose
@@ -33,16 +34,18 @@ def colormap(t: np.ndarray) -> np.ndarray:
 
 @dataclass
 class TileMesh:
-    """One tile's mesh: vertices (float32), triangles (uint32 indices) and per-vertex colours (uint8)."""
+    """One tile's mesh: vertices and normals (float32), triangles (uint32 indices), per-vertex colours (uint8)."""
 
     positions: np.ndarray
     triangles: np.ndarray
     colors: np.ndarray
     heights: np.ndarray  # the sampled grid (NaN where no quad uses the vertex), to tell later whether it changed
+    normals: np.ndarray | None = None
 
     @property
     def nbytes(self) -> int:
-        return int(self.positions.nbytes + self.triangles.nbytes + self.colors.nbytes // 3 * 4)
+        n = 0 if self.normals is None else self.normals.nbytes
+        return int(self.positions.nbytes + self.triangles.nbytes + self.colors.nbytes // 3 * 4 + n)
 
 
 def _samples(start: int, stop: int, stride: int) -> np.ndarray:
@@ -52,7 +55,8 @@ def _samples(start: int, stop: int, stride: int) -> np.ndarray:
 
 
 def tile_mesh(m: Any, row: int, col: int, stride: int = 1, color: str = "height",
-              z_range: tuple[float, float] = (-0.25, 1.25), max_slope: float = np.radians(45.0)) -> TileMesh:
+              z_range: tuple[float, float] = (-0.25, 1.25), max_slope: float = np.radians(45.0),
+              normals: bool = False) -> TileMesh:
     """The mesh of tile (row, col) of an ElevationMap: vertices at cell centres every ``stride`` cells.
 
     The tile reaches one cell into its right and upper neighbours so adjacent tiles meet without a gap.
@@ -102,7 +106,11 @@ def tile_mesh(m: Any, row: int, col: int, stride: int = 1, color: str = "height"
         t = (zz - z_range[0]) / max(z_range[1] - z_range[0], 1e-6)
     drawn = np.full(nr * nc, np.nan, np.float32)
     drawn[keep] = zz
-    return TileMesh(positions, remap[tris].astype(np.uint32), colormap(t), drawn.reshape(nr, nc))
+    n = None
+    if normals:
+        n = np.asarray(m.normal[rows, cols], np.float32)
+        n = np.where(np.isfinite(n), n, np.float32([0, 0, 1]))
+    return TileMesh(positions, remap[tris].astype(np.uint32), colormap(t), drawn.reshape(nr, nc), n)
 
 
 def mesh_changed(old: np.ndarray | None, new: np.ndarray, min_change: float, min_new_fraction: float) -> bool:
@@ -126,8 +134,9 @@ class TerrainView:
     def __init__(self, rec: Any | None, *, mesh_spacing: float = 0.04, color: str = "height",
                  z_range: tuple[float, float] = (-0.25, 1.25), period: float = 1.0, bytes_per_s: float = 40_000.0,
                  burst_bytes: float = 400_000.0, min_change: float = 0.02, min_new_fraction: float = 0.02,
-                 clock: Callable[[], float] = time.monotonic):
+                 normals: bool = False, clock: Callable[[], float] = time.monotonic):
         self.rec = rec
+        self.normals = normals
         self.clock = clock
         self.mesh_spacing = mesh_spacing
         self.color = color
@@ -143,13 +152,15 @@ class TerrainView:
         self._map_key: tuple | None = None
         self._seen = 0
         self._dirty: dict[tuple[int, int], int] = {}
+        self._pending_logged = -1
         self._drawn: dict[tuple[int, int], np.ndarray] = {}
         self._drawn_at: dict[tuple[int, int], float] = {}
         self.stats = {"tiles_logged": 0, "tiles_skipped_unchanged": 0, "bytes_logged": 0, "flushes": 0}
 
     @classmethod
     def from_params(cls, rec: Any | None, params: Any) -> "TerrainView":
-        """A view configured by the terrain parameters ``terrain/rerun/{color,mesh_spacing,z_range,bytes_per_s}``."""
+        """A view configured by the terrain parameters ``terrain/rerun/{color,z_range,mesh_spacing,bytes_per_s,
+        normals}``."""
         color = str(params.get("terrain/rerun/color", "height"))
         if color not in ("height", "slope"):
             raise ValueError(f"terrain/rerun/color must be 'height' or 'slope', got {color!r}")
@@ -159,7 +170,10 @@ class TerrainView:
         if len(z) != 2 or not z[0] < z[1] or spacing <= 0 or rate <= 0:
             raise ValueError("terrain/rerun: z_range must be [low, high] with low < high, mesh_spacing and "
                              "bytes_per_s positive")
-        return cls(rec, mesh_spacing=spacing, color=color, z_range=(z[0], z[1]), bytes_per_s=rate)
+        normals = params.get("terrain/rerun/normals", False)
+        if not isinstance(normals, bool):
+            raise ValueError(f"terrain/rerun/normals must be true or false, got {normals!r}")
+        return cls(rec, mesh_spacing=spacing, color=color, z_range=(z[0], z[1]), bytes_per_s=rate, normals=normals)
 
     def scan(self, m: Any, lock: Any, report: Any, latency_ms: float, dropped_scans: int) -> None:
         """After a fused scan: the fusion metrics now, the changed tiles when the period and budget allow."""
@@ -218,7 +232,7 @@ class TerrainView:
             if not force and self._tokens <= 0:
                 break
             with lock:
-                mesh = tile_mesh(m, rc[0], rc[1], stride, self.color, self.z_range)
+                mesh = tile_mesh(m, rc[0], rc[1], stride, self.color, self.z_range, normals=self.normals)
                 version = int(m.tile_versions[rc])
             del self._dirty[rc]
             if not mesh_changed(self._drawn.get(rc), mesh.heights, self.min_change, self.min_new_fraction):
@@ -233,12 +247,14 @@ class TerrainView:
                 continue
             known = float(np.isfinite(mesh.heights).mean())
             self.rec.log(path, rr.Mesh3D(vertex_positions=mesh.positions, triangle_indices=mesh.triangles,
-                                         vertex_colors=mesh.colors),
+                                         vertex_colors=mesh.colors, vertex_normals=mesh.normals),
                          rr.AnyValues(tile_row=rc[0], tile_col=rc[1], tile_version=version, known_fraction=known))
             self._tokens -= mesh.nbytes
             self.stats["tiles_logged"] += 1
             self.stats["bytes_logged"] += mesh.nbytes
             logged += 1
         self.stats["flushes"] += 1
-        self.rec.log("metrics/terrain/tiles_pending", rr.Scalars(float(len(self._dirty))))
+        if len(self._dirty) != self._pending_logged:
+            self._pending_logged = len(self._dirty)
+            self.rec.log("metrics/terrain/tiles_pending", rr.Scalars(float(self._pending_logged)))
         return logged

@@ -69,6 +69,9 @@ def test_colours_follow_height_or_slope():
     tilted.normal[:, :32] = [np.sin(0.5), 0.0, np.cos(0.5)]
     slope = tile_mesh(tilted, 0, 0, 2, color="slope")
     assert len(np.unique(slope.colors, axis=0)) == 2
+    shaded = tile_mesh(tilted, 0, 0, 2, normals=True)
+    assert shaded.normals.shape == shaded.positions.shape and shaded.nbytes > slope.nbytes
+    assert np.allclose(shaded.normals[shaded.positions[:, 0] < 0.5], [np.sin(0.5), 0.0, np.cos(0.5)])
 
 
 def test_small_changes_do_not_count_as_changed():
