@@ -19,6 +19,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from tests.rerun.walk_recording import measure  # noqa: E402
 
 
+def mesh_cost(scenario: str = "mixed", runs: int = 3) -> dict[str, float]:
+    """What meshing costs the terrain worker: ms and bytes per tile over a ground-truth map of a scenario."""
+    import time
+
+    import numpy as np
+
+    from common.sim.worlds import make_world, rasterize
+    from services.terrain.rerun_view import tile_mesh
+
+    m = rasterize(make_world(scenario), 0.02, (-4.0, 12.0), (-6.0, 6.0))
+    tiles = [(r, c) for r in range(m.tile_grid_shape[0]) for c in range(m.tile_grid_shape[1])]
+    best = float("inf")
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        meshes = [tile_mesh(m, r, c, 2) for r, c in tiles]
+        best = min(best, time.perf_counter() - t0)
+    sizes = [x.nbytes for x in meshes if len(x.triangles)]
+    return {"tiles": len(tiles), "ms_per_tile": round(best / len(tiles) * 1e3, 3),
+            "kb_per_tile": round(float(np.mean(sizes)) / 1e3, 1) if sizes else 0.0}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=25.0, help="length of the run (default: %(default)s)")
@@ -27,12 +48,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     args = ap.parse_args(argv)
     r = measure(args.seconds, args.scenario, args.speed)
+    r["mesh"] = mesh_cost()
     print(f"recording {r['recording']}: {r['bytes'] / 1e6:.2f} MB in {r['seconds']} s "
           f"= {r['mb_per_min']} MB/min (raw proxy stream at the end {r['raw_mb_per_min']} MB/min; {r['legs']} walk "
           f"legs, robot ends at x = {r['end_x']})")
     print(f"{'entity group':<34} {'chunks':>7} {'max chunk':>11} {'total':>11}")
     for g, v in sorted(r["chunks"].items(), key=lambda kv: -kv[1]["total_bytes"]):
         print(f"{g:<34} {v['chunks']:>7} {v['max_bytes'] / 1e3:>9.1f}kB {v['total_bytes'] / 1e6:>9.2f}MB")
+    print(f"meshing (mixed world, 4 cm mesh): {r['mesh']['ms_per_tile']} ms and {r['mesh']['kb_per_tile']} kB "
+          f"per tile, {r['mesh']['tiles']} tiles")
     print("raw stream (s, MB): " + " ".join(f"{t:.0f}:{b / 1e6:.1f}" for t, b in r["raw_samples"][::5]))
     print(f"reproduce: .venv/bin/python benchmarks/rerun_growth.py --seconds {args.seconds} "
           f"--scenario {args.scenario} --speed {args.speed}")
