@@ -189,7 +189,7 @@ class TerrainView:
         self.rec.log("metrics/terrain/dropped_scans", rr.Scalars(float(dropped_scans)))
         self.update(m, lock)
 
-    def update(self, m: Any, lock: Any, force: bool = False) -> int:
+    def update(self, m: Any, lock: Any) -> int:
         """Note the tiles changed since the last call and log what the budget allows; returns tiles logged."""
         if self.rec is None:
             return 0
@@ -204,12 +204,12 @@ class TerrainView:
                         self._dirty.setdefault(rc, int(m.tile_versions[rc]))
             self._seen = int(m.version)
         now = self.clock()
-        if not self._dirty or (not force and now - self._last_flush < self.period):
+        if not self._dirty or now - self._last_flush < self.period:
             return 0
         self._last_flush = now
         self._tokens = min(self.burst, self._tokens + (now - self._refill) * self.rate)
         self._refill = now
-        return self._flush(m, lock, force)
+        return self._flush(m, lock)
 
     def _reset(self, key: tuple) -> None:
         import rerun as rr
@@ -223,13 +223,13 @@ class TerrainView:
         self._drawn.clear()
         self._drawn_at.clear()
 
-    def _flush(self, m: Any, lock: Any, force: bool) -> int:
+    def _flush(self, m: Any, lock: Any) -> int:
         import rerun as rr
 
         stride = max(1, int(round(self.mesh_spacing / m.resolution)))
         logged = 0
         for rc in sorted(self._dirty, key=lambda k: self._drawn_at.get(k, -1.0)):
-            if not force and self._tokens <= 0:
+            if self._tokens <= 0:
                 break
             with lock:
                 mesh = tile_mesh(m, rc[0], rc[1], stride, self.color, self.z_range, normals=self.normals)
