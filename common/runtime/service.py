@@ -274,17 +274,20 @@ class Service:
         self._entities.append(sub)
         return sub
 
-    def on_param_set(self, role: str, callback: Callable[[ParameterSet], None]) -> None:
+    def on_param_set(self, role: str, callback: Callable[[ParameterSet], None], *, report: bool = True) -> None:
         """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change.
 
         ``callback`` loads the set (now or later) and says how it went with ``report_applied``; a set that
-        cannot be read is reported refused here.
+        cannot be read is reported refused here. ``report=False`` for a role a service only looks at (it
+        does not run that role's set, so it reports nothing about it).
         """
         def apply(obj: Any) -> None:
             try:
                 ps = ParameterSet.from_dict(obj["parameter_set"] if "parameter_set" in obj else obj)
             except (KeyError, TypeError, ValueError, AttributeError) as e:
                 log.warning("%s: ignored a malformed param-set message", self.name)
+                if not report:
+                    return
                 name = obj.get("parameter_set", {}).get("name", "?") if isinstance(obj, dict) and \
                     isinstance(obj.get("parameter_set"), dict) else "?"
                 self.report_applied(role, ParameterSet(str(name)), False, f"malformed param-set message: {e}")
@@ -292,7 +295,7 @@ class Service:
             callback(ps)
 
         self.subscribe(f"params/active/{role}", apply)
-        if self._applied_qbl is None:
+        if report and self._applied_qbl is None:
             self._applied_qbl = self.queryable(f"params/applied/{self.name}", self._on_applied_query)
 
         def fetch() -> None:

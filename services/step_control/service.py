@@ -59,6 +59,7 @@ class StepControlService:
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
+        svc.on_param_set("planner", self.view.set_robot, report=False)
         self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
         walker = getattr(self.executor, "_thread", None)
         if walker is not None:
