@@ -110,7 +110,7 @@ def check(svc, suffix, req=None, payload=None, encoding=None):
         assert len(e.message) <= guard.MAX_ECHO + 40, e.message
 
 
-@settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=1500, deadline=None, database=None, suppress_health_check=list(HealthCheck))
 @given(st.binary(max_size=300) | values.map(lambda v: json.dumps(v, default=repr).encode())
        | values.map(lambda v: msgpack.packb(v, default=repr)), st.sampled_from([None, "application/json",
                                                                               "application/msgpack", "text/plain"]))
