@@ -242,13 +242,14 @@ class Launcher:
         child.backoff = min(child.backoff * 2.0, BACKOFF_MAX)
         child.quick_exits += 1
         child.restart_at = now + delay
-        self.say(f"footstep up: {child.name} exited with code {code}; restarting it in {delay:g} s "
-                 f"(restart {child.restarts + 1})")
+        loop = ""
         if child.quick_exits >= CRASH_LOOP:
             err = last_error_line(child.recent_output())
             where = f" (log: {child.log_path})" if child.log_path else ""
-            self.say(f"footstep up: {child.name} is crash-looping: {child.quick_exits} exits, each within "
-                     f"{self.healthy_after:g} s of its start; its last error: {err or 'none printed'}{where}")
+            loop = (f"; it is crash-looping ({child.quick_exits} exits, each within {self.healthy_after:g} s of its "
+                    f"start), last error: {err or 'none printed'}{where}")
+        self.say(f"footstep up: {child.name} exited with code {code}; restarting it in {delay:g} s "
+                 f"(restart {child.restarts + 1}){loop}")
 
     def stop(self) -> None:
         """SIGTERM every child (services first, the router last), SIGKILL what does not exit."""
