@@ -28,6 +28,8 @@ from common.runtime.zenoh_session import SessionOptions, open_session, options_f
 
 log = logging.getLogger("footstep")
 
+#: Requests of ``concurrent`` queryables running or waiting for the worker pool; more are answered BUSY at once.
+MAX_IN_FLIGHT = 64
 #: The payload limit of a key that is not in the key space (a plugin's own keys).
 DEFAULT_MAX_PAYLOAD = 1024 * 1024
 
@@ -108,6 +110,7 @@ class Service:
         self._running: dict[str, dict[str, Any]] = {}
         self._applied_qbl: Any = None
         self._handlers: dict[str, _Endpoint] = {}
+        self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
         self.supervisor = Supervisor(name, lambda: self._stop.is_set(), self._fail)
 
     def key(self, suffix: str) -> str:
@@ -128,11 +131,23 @@ class Service:
         def answer(q: zenoh.Query) -> None:
             self._answer(q, key, handler, schema, max_payload, deferred)
 
+        def answer_then_release(q: zenoh.Query) -> None:
+            try:
+                answer(q)
+            finally:
+                self._in_flight.release()
+
         def on_query(q: zenoh.Query) -> None:
             if concurrent:
+                if not self._in_flight.acquire(blocking=False):
+                    self._reply_error(q, ServiceError(ErrorCode.BUSY, f"{MAX_IN_FLIGHT} requests are in progress; "
+                                                                      f"retry later"), _format_hint(q))
+                    q.drop()
+                    return
                 try:
-                    self._pool.submit(answer, q)
+                    self._pool.submit(answer_then_release, q)
                 except RuntimeError:
+                    self._in_flight.release()
                     self._reply_error(q, ServiceError(ErrorCode.BUSY, "service is shutting down"), codec.MSGPACK)
             else:
                 answer(q)
@@ -480,6 +495,15 @@ class DirectQuery:
 
 def _reply_key(q: zenoh.Query, key: str) -> str:
     return key if "*" not in key else str(q.key_expr)
+
+
+def _format_hint(q: zenoh.Query) -> str:
+    """The reply format a query asks for, from its encoding alone (the payload is not read)."""
+    try:
+        enc = str(q.encoding) if q.payload is not None else ""
+    except Exception:
+        enc = ""
+    return codec.JSON if "json" in enc.lower() else codec.MSGPACK
 
 
 def _format_from_selector(q: zenoh.Query) -> str:

@@ -51,6 +51,8 @@ class Faults:
             if not quiet:
                 self._logged[where] = now
         if quiet:
+            log.error("%s: a message on %s failed: %s (traceback logged at most every %g s)", self.service, where,
+                      _short(exc), self._log_every)
             return
         log.error("%s: a message on %s failed (%d so far):\n%s", self.service, where, self._counts[where],
                   "".join(traceback.format_exception(exc)))
