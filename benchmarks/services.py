@@ -3,6 +3,7 @@
 Starts a router, the params service and the planner service as separate processes on loopback, then measures
   zenoh_overhead_ms   round trip of a plan request minus the time the service spent on it (its own clock)
   activate_to_plan_ms from the activate request to the reply of the first plan made with the new set
+  activate_to_applied from the activate request to the planner's report on {ns}/params/applied/planner
   load                --load N plan requests sent at once: how many got a plan, BUSY, anything else, or were
                       lost (no answer), and the median latency of each kind
 Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N] [--load N]
@@ -23,6 +24,7 @@ from common.runtime.client import FootstepClient  # noqa: E402
 from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
 from tests.procs import Router, spawn, stop, wait_alive  # noqa: E402
 from tests.reliability.load import concurrent_plans  # noqa: E402
+from common.apps.params_cli import AppliedReports  # noqa: E402
 
 NS = "bench"
 
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             res = client.plan(req)
             rt = time.perf_counter() - t0
             overhead.append((rt - res["stats"]["service_time"]) * 1000.0)
-        swaps = []
+        swaps, confirmed = [], []
         names = ["rtr", "default"]
         for i in range(args.swaps):
             target = names[i % 2]
@@ -73,6 +75,14 @@ def main(argv: list[str] | None = None) -> int:
                 if res["plan"]["parameter_set"] == target:
                     break
             swaps.append((time.perf_counter() - t0) * 1000.0)
+        reports = AppliedReports(client)
+        for i in range(args.swaps):
+            target = names[i % 2]
+            t0 = time.perf_counter()
+            ps = client.request("params/activate", {"role": "planner", "name": target})["parameter_set"]
+            if reports.wait(["planner"], target, int(ps["revision"]), 10.0)["planner"]:
+                confirmed.append((time.perf_counter() - t0) * 1000.0)
+        reports.close()
         load = concurrent_plans(client, plan_request((1.0, 0.0, 0.0)) | {"max_planning_time": 2.0}, args.load)
     finally:
         session.close()
@@ -80,13 +90,20 @@ def main(argv: list[str] | None = None) -> int:
             stop(p)
         router.stop()
     out = {"zenoh_overhead_ms": {"median": statistics.median(overhead), "p95": p95(overhead)},
-           "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}, "load": load}
+           "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}, "load": load,
+           "activate_to_applied_ms": {"median": statistics.median(confirmed) if confirmed else None,
+                                      "p95": p95(confirmed) if confirmed else None, "confirmed": len(confirmed),
+                                      "of": len(swaps)}}
     print("command: .venv/bin/python benchmarks/services.py")
     print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
     print(f"{'zenoh_overhead':<22} {out['zenoh_overhead_ms']['median']:>10.2f} {out['zenoh_overhead_ms']['p95']:>10.2f}"
           f" {'<= 5':>10}")
     print(f"{'activate_to_plan':<22} {out['activate_to_plan_ms']['median']:>10.1f} "
           f"{out['activate_to_plan_ms']['p95']:>10.1f} {'<= 200':>10}")
+    ap_ = out["activate_to_applied_ms"]
+    if ap_["median"] is not None:
+        print(f"{'activate_to_applied':<22} {ap_['median']:>10.1f} {ap_['p95']:>10.1f} {'-':>10}"
+              f"   ({ap_['confirmed']} of {ap_['of']} confirmed by the planner's report)")
     print(f"\nload: {load['requests']} concurrent plan requests (planner queue 4) in {load['wall_s']:.2f} s, "
           f"{load['lost']} lost (target 0)")
     print(f"{'answer':<22} {'count':>10} {'median ms':>10} {'max ms':>10}")

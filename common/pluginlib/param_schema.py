@@ -119,6 +119,8 @@ class ParamSchema:
         """`` (did you mean 'a' or 'b'?)`` for the nearest known keys; empty when none is near."""
         known = list(self.specs)
         near = difflib.get_close_matches(key, known, n=3, cutoff=0.6)
+        if near and difflib.SequenceMatcher(None, key, near[0]).ratio() >= 0.9:
+            return f" (did you mean {near[0]!r}?)"
         last = key.rsplit("/", 1)[-1]
         near += [k for k in known if k.rsplit("/", 1)[-1] == last and k not in near]
         if not near:
