@@ -10,7 +10,7 @@ import time
 import pytest
 
 from common.apps.launcher import BACKOFF_FIRST, Launcher, last_error_line
-from tests.procs import ROOT, free_port, spawn, stop
+from tests.procs import free_port, spawn, stop
 
 pytestmark = pytest.mark.timeout(150)
 
