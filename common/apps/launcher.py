@@ -1,8 +1,8 @@
 """``footstep up``: a router and the four services as separate processes on loopback, kept alive.
 
 It waits until every service's liveliness token is up, says which are up, restarts a service that dies
-(and says so) after a backoff that doubles from 0.5 s to 30 s while it keeps dying (reset once it has run
-60 s), names the last error line of a crash-looping service, and stops everything it started on Ctrl-C,
+(and says so): at once after a single exit, then after a backoff that doubles from 0.5 s to 30 s while it
+keeps dying (reset once it has run 60 s), names the last error line of a crash-looping service, and stops everything it started on Ctrl-C,
 SIGTERM, SIGHUP or its own failure (children also get SIGTERM if the launcher itself is killed). With ``--rerun save FILE`` it also runs
 a headless Rerun gRPC proxy that writes FILE, so all services record into one file.
 """
@@ -238,8 +238,11 @@ class Launcher:
         ran = now - child.started
         if ran >= self.healthy_after:
             child.backoff, child.quick_exits = BACKOFF_FIRST, 0
-        delay = child.backoff
-        child.backoff = min(child.backoff * 2.0, BACKOFF_MAX)
+        if child.quick_exits == 0:  # one crash after a healthy run: back at once (a kill -9 costs no wait)
+            delay = 0.0
+        else:
+            delay = child.backoff
+            child.backoff = min(child.backoff * 2.0, BACKOFF_MAX)
         child.quick_exits += 1
         child.restart_at = now + delay
         loop = ""

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from common.apps.launcher import BACKOFF_FIRST, Launcher, last_error_line
+from common.apps.launcher import Launcher, last_error_line
 from tests.procs import free_port, spawn, stop
 
 pytestmark = pytest.mark.timeout(150)
@@ -38,7 +38,7 @@ def test_crash_loop_backs_off_and_names_the_last_error():
         child = la.add("crasher", ["-c", CRASH])
         la.watch()
         deadline = time.monotonic() + 12
-        while len(child.spawned_at) < 5 and time.monotonic() < deadline:
+        while len(child.spawned_at) < 6 and time.monotonic() < deadline:
             time.sleep(0.05)
     finally:
         la.stop()
@@ -47,7 +47,7 @@ def test_crash_loop_backs_off_and_names_the_last_error():
     print("spawn times:", [round(t - starts[0], 2) for t in starts], "gaps:", [round(g, 2) for g in gaps])
     assert len(starts) >= 5, said
     delays = [float(m.group(1)) for _, text in said for m in [re.search(r"restarting it in ([\d.]+) s", text)] if m]
-    assert delays[:4] == [0.5, 1.0, 2.0, 4.0], said
+    assert delays[:4] == [0.0, 0.5, 1.0, 2.0], said
     for gap, delay in zip(gaps, delays):
         assert gap >= delay, (gaps, delays)
     loop = [text for _, text in said if "crash-looping" in text]
@@ -67,7 +67,7 @@ def test_backoff_resets_after_a_healthy_run():
     finally:
         la.stop()
     delays = [float(m.group(1)) for text in said for m in [re.search(r"restarting it in ([\d.]+) s", text)] if m]
-    assert len(delays) >= 3 and set(delays) == {BACKOFF_FIRST}, said
+    assert len(delays) >= 3 and set(delays) == {0.0}, said
     assert not any("crash-looping" in t for t in said)
 
 
