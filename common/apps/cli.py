@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("common.apps.plan_cli", "ask the planner for a plan and print it (live progress)"),
     "params": ("common.apps.params_cli", "list, show, set and activate parameter sets"),
     "sim-sensor": ("services.terrain.sim_sensor", "publish simulated lidar scans of a scenario"),
+    "secure": ("common.apps.secure_cli", "make certificates and Zenoh configs for a secured deployment"),
 }
 SERVICES = ("terrain", "planner", "step_control", "params")
 

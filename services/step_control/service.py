@@ -1,6 +1,7 @@
 """The step_control service: a thin Zenoh shell around the StepExecutor.
 
-Keys: ``{ns}/step_control/execute`` and ``{ns}/step_control/command`` (queryables), ``{ns}/step_control/feedback``
+Keys: ``{ns}/step_control/execute``, ``.../command``, ``.../emergency_stop`` and ``.../status`` (queryables;
+the last two are keys of their own so access control can grant them alone), ``{ns}/step_control/feedback``
 and ``{ns}/robot/feet`` (publishers). The ``step_control`` param-set role swaps the controller plugin and the
 executor settings between walks (a walk in progress finishes with what it started with).
 """
@@ -54,6 +55,8 @@ class StepControlService:
         self.feet_rate = 10.0
         self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
                                      listener=self._on_event)
+        svc.queryable("step_control/emergency_stop", lambda req, q: self.executor.emergency_stop())
+        svc.queryable("step_control/status", lambda req, q: self._command({"command": "status"}, q))
         self.apply_param_set(params)
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")

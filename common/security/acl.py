@@ -1,0 +1,173 @@
+"""Who may do what on which key: one access table keyed by the key space, turned into Zenoh ``access_control``.
+
+Every key of ``common.runtime.keyspace.KEYS`` has one row here, and every row names every identity (an empty
+tuple is an explicit "nothing"), so a key added to the key space without a decision about its access makes
+``check_complete`` (and its test) fail instead of being silently denied or allowed.
+
+Rights, as seen by the router (which enforces them on the connection of the identity's certificate):
+
+- ``publish``: put (and delete) samples on the key;
+- ``subscribe``: declare a subscriber and receive the samples;
+- ``serve``: declare a queryable, receive the queries and send replies;
+- ``query``: send queries and receive the replies;
+- ``token``: declare a liveliness token;
+- ``watch``: subscribe to and query liveliness tokens.
+
+A ``{service}`` chunk of a key owned by "each" service becomes the identity's own name for the rights
+``publish``, ``serve`` and ``token``: a service may say it is alive, or report what it applied, only as itself.
+"""
+from __future__ import annotations
+
+import re
+from typing import Any
+
+from common.runtime.keyspace import KEYS
+from common.security.certs import IDENTITIES, SERVICES
+
+RIGHTS = ("publish", "subscribe", "serve", "query", "token", "watch")
+_OWN = ("publish", "serve", "token")
+
+#: Zenoh messages and flows (seen from the router) that each right allows.
+MESSAGES: dict[str, list[tuple[str, str]]] = {
+    "publish": [("put", "ingress"), ("delete", "ingress")],
+    "subscribe": [("declare_subscriber", "ingress"), ("put", "egress"), ("delete", "egress")],
+    "serve": [("declare_queryable", "ingress"), ("query", "egress"), ("reply", "ingress")],
+    "query": [("query", "ingress"), ("reply", "egress")],
+    "token": [("liveliness_token", "ingress")],
+    "watch": [("declare_liveliness_subscriber", "ingress"), ("liveliness_query", "ingress"),
+              ("liveliness_token", "egress")],
+}
+
+_SUB, _PUB, _SERVE, _QUERY = ("subscribe",), ("publish",), ("serve",), ("query",)
+_READ_TOPIC, _READ_QUERY = _SUB, _QUERY
+_NONE: tuple[str, ...] = ()
+
+
+def _row(**rights: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """A table row: every identity, with nothing for those not named."""
+    unknown = set(rights) - set(IDENTITIES)
+    if unknown:
+        raise ValueError(f"unknown identities {sorted(unknown)}")
+    return {name: tuple(rights.get(name, _NONE)) for name in IDENTITIES}
+
+
+_FOLLOWERS = {"terrain": _SUB + _QUERY, "planner": _SUB + _QUERY, "step_control": _SUB + _QUERY}
+
+#: key suffix (as in the key space) -> identity -> rights.
+ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
+    "terrain/points": _row(terrain=_SUB, robot=_PUB, operator=_READ_TOPIC),
+    "terrain/update": _row(terrain=_PUB, planner=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "terrain/map": _row(terrain=_SERVE, planner=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "terrain/query": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "terrain/save": _row(terrain=_SERVE, operator=_QUERY),
+    "terrain/load": _row(terrain=_SERVE, operator=_QUERY),
+    "terrain/status": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "planner/plan": _row(planner=_SERVE, operator=_QUERY),
+    "planner/feedback": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "planner/cancel": _row(planner=_SERVE, operator=_QUERY),
+    "planner/edit_step": _row(planner=_SERVE, operator=_QUERY),
+    "planner/update_plan": _row(planner=_SERVE, operator=_QUERY),
+    "planner/stitch": _row(planner=_SERVE, operator=_QUERY),
+    "planner/replan": _row(planner=_SERVE, operator=_QUERY),
+    "planner/status": _row(planner=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "params/sets/{name}": _row(params=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "params/update": _row(params=_SERVE, operator=_QUERY),
+    "params/activate": _row(params=_SERVE, operator=_QUERY),
+    "params/active/{role}": _row(params=_PUB + _SERVE, **_FOLLOWERS, operator=_SUB + _QUERY, viewer=_SUB + _QUERY),
+    "params/applied/{service}": _row(**{s: _PUB + _SERVE for s in ("terrain", "planner", "step_control")},
+                                     operator=_SUB + _QUERY, viewer=_SUB + _QUERY),
+    "step_control/execute": _row(step_control=_SERVE, operator=_QUERY),
+    "step_control/command": _row(step_control=_SERVE, operator=_QUERY),
+    "step_control/emergency_stop": _row(step_control=_SERVE, operator=_QUERY, robot=_QUERY),
+    "step_control/status": _row(step_control=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "step_control/feedback": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "step_control/bridge/step": _row(step_control=_PUB, robot=_SUB, operator=_READ_TOPIC),
+    "step_control/bridge/stop": _row(step_control=_PUB, robot=_SUB, operator=_READ_TOPIC),
+    "step_control/bridge/done": _row(robot=_PUB, step_control=_SUB, operator=_READ_TOPIC),
+    "robot/feet": _row(step_control=_PUB, robot=_PUB + _SUB, planner=_SUB, operator=_READ_TOPIC,
+                       viewer=_READ_TOPIC),
+    "alive/{service}": _row(**{s: ("token",) for s in SERVICES}, operator=("watch",), viewer=("watch",)),
+}
+
+
+class AccessTableError(Exception):
+    """The access table and the key space disagree, or a row is malformed."""
+
+
+def check_complete() -> None:
+    """Every key-space key has a row, every row is a key-space key, names every identity, with known rights."""
+    keys = [k.suffix for k in KEYS]
+    missing = [k for k in keys if k not in ACCESS]
+    extra = [k for k in ACCESS if k not in keys]
+    problems = []
+    if missing:
+        problems.append(f"keys without an access row: {missing}")
+    if extra:
+        problems.append(f"access rows for keys not in the key space: {extra}")
+    for key, row in ACCESS.items():
+        if set(row) != set(IDENTITIES):
+            problems.append(f"{key}: identities {sorted(set(IDENTITIES) ^ set(row))} missing or unknown")
+        bad = {r for rights in row.values() for r in rights if r not in RIGHTS}
+        if bad:
+            problems.append(f"{key}: unknown rights {sorted(bad)}")
+    if problems:
+        raise AccessTableError("; ".join(problems))
+
+
+def _pattern(suffix: str, identity: str, right: str) -> str:
+    if right in _OWN and "{service}" in suffix:
+        suffix = suffix.replace("{service}", identity)
+    return re.sub(r"\{[^}]+\}", "*", suffix)
+
+
+def grants(identity: str) -> dict[str, set[str]]:
+    """right -> key patterns (under the namespace) that ``identity`` holds it on."""
+    out: dict[str, set[str]] = {r: set() for r in RIGHTS}
+    for suffix, row in ACCESS.items():
+        for right in row[identity]:
+            out[right].add(_pattern(suffix, identity, right))
+    return out
+
+
+def _rule_id(identity: str, right: str) -> str:
+    return f"{identity}-{right}"
+
+
+def access_control(namespaces: list[str] | tuple[str, ...] = ("footstep",)) -> dict[str, Any]:
+    """The router's ``access_control`` section: default deny, one subject per identity (by certificate CN)."""
+    check_complete()
+    rules: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    subjects = [{"id": name, "cert_common_names": [name]} for name in IDENTITIES if name != "router"]
+    for subject in subjects:
+        identity = subject["id"]
+        ids = []
+        for right, patterns in grants(identity).items():
+            if not patterns:
+                continue
+            keys = sorted(f"{ns.strip('/')}/{p}" for ns in namespaces for p in patterns)
+            by_flow: dict[str, list[str]] = {}
+            for message, flow in MESSAGES[right]:
+                by_flow.setdefault(flow, []).append(message)
+            for flow, messages in sorted(by_flow.items()):
+                rid = f"{_rule_id(identity, right)}-{flow}"
+                rules.append({"id": rid, "messages": messages, "flows": [flow], "permission": "allow",
+                              "key_exprs": keys})
+                ids.append(rid)
+        if ids:
+            policies.append({"id": f"{identity}-policy", "rules": ids, "subjects": [identity]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def table_markdown() -> str:
+    """The access table as Markdown (identity columns, one key per line), for the docs and the closing note."""
+    names = [n for n in IDENTITIES if n != "router"]
+    short = {"publish": "pub", "subscribe": "sub", "serve": "serve", "query": "query", "token": "token",
+             "watch": "watch"}
+    lines = ["| key | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for suffix, row in ACCESS.items():
+        cells = [", ".join(short[r] for r in row[n]) or "-" for n in names]
+        lines.append(f"| `{{ns}}/{suffix}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
