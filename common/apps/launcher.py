@@ -62,9 +62,10 @@ class Launcher:
 
     def __init__(self, namespace: str = "footstep", listen: str | None = None, rerun: str = "off",
                  state_dir: str | None = None, log_dir: str | None = None, extra_env: dict[str, str] | None = None,
-                 say: Callable[[str], None] = print):
+                 say: Callable[[str], None] = print, secure: str | None = None):
         self.ns = namespace
-        self.endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
+        self.secure = Path(secure).resolve() if secure else None
+        self.endpoint = listen or f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
         self.say = say
         self.state_dir = state_dir
         self.log_dir = Path(log_dir) if log_dir else None
@@ -104,7 +105,12 @@ class Launcher:
         return f"connect {url}"
 
     def common_flags(self) -> list[str]:
-        return ["--connect", self.endpoint, "--namespace", self.ns, "--rerun", *self.rerun_arg.split(" ", 1)]
+        return ["--connect", connect_endpoint(self.endpoint), "--namespace", self.ns, "--rerun",
+                *self.rerun_arg.split(" ", 1)]
+
+    def identity_flags(self, name: str) -> list[str]:
+        """``--zenoh-config DIR/NAME.json5`` when secured: each process runs under its own certificate."""
+        return ["--zenoh-config", str(self.secure / f"{name}.json5")] if self.secure else []
 
     def add(self, name: str, module_args: list[str]) -> Child:
         """Start ``python -m ...`` as a child that is restarted when it dies."""
@@ -127,16 +133,18 @@ class Launcher:
     def start(self) -> None:
         """The router, then the four services."""
         host_port = self.endpoint.split("/", 1)[1]
-        self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
+        self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint, *self.identity_flags("router")])
         _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
-            self.add(name, ["-m", f"services.{name}", *self.common_flags()])
+            self.add(name, ["-m", f"services.{name}", *self.common_flags(), *self.identity_flags(name)])
         self._watch = threading.Thread(target=self._watchdog, name="launcher-watch", daemon=True)
         self._watch.start()
 
     def wait_ready(self, timeout: float = 60.0) -> list[str]:
         """Wait for every service's liveliness token; returns the missing ones (empty when all are up)."""
-        session = open_session(session_options(connect=self.endpoint, mode="client", namespace=self.ns))
+        opts = session_options(connect=connect_endpoint(self.endpoint), mode="client", namespace=self.ns)
+        opts.zenoh_config = str(self.secure / "operator.json5") if self.secure else None
+        session = open_session(opts)
         try:
             return FootstepClient(session, self.ns).wait_for(list(SERVICES), timeout, self._stop)
         finally:
@@ -196,6 +204,13 @@ class Launcher:
         return c.proc.pid if c and c.proc else None
 
 
+def connect_endpoint(listen: str) -> str:
+    """Where local processes reach a router listening on ``listen`` (loopback for an any-address listener)."""
+    proto, _, addr = listen.partition("/")
+    host, _, port = addr.rpartition(":")
+    return f"{proto}/127.0.0.1:{port}" if host in ("0.0.0.0", "[::]", "") else listen
+
+
 def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -212,13 +227,18 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(p)
     p.add_argument("--state-dir", default=None, help="durable state of the services (default: ./var)")
     p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
+    p.add_argument("--secure", default=None, metavar="DIR",
+                   help="run the router (TLS only, access control) and each service under its identity from "
+                        "DIR (made by footstep secure init); default listen tls/127.0.0.1:7447")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
-    launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
+    listen = args.listen[0] if args.listen else f"{'tls' if args.secure else 'tcp'}/127.0.0.1:7447"
+    if args.secure and not (Path(args.secure) / "router.json5").exists():
+        raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
+    launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir, secure=args.secure)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
