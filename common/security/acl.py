@@ -6,10 +6,11 @@ tuple is an explicit "nothing"), so a key added to the key space without a decis
 
 Rights, as seen by the router (which enforces them on the connection of the identity's certificate):
 
-- ``publish``: put (and delete) samples on the key;
+- ``publish``: put (and delete) samples on the key, and learn whether it has subscribers (a declared
+  publisher sends nothing until the router tells it a subscriber matches);
 - ``subscribe``: declare a subscriber and receive the samples;
 - ``serve``: declare a queryable, receive the queries and send replies;
-- ``query``: send queries and receive the replies;
+- ``query``: send queries, receive the replies, and learn which queryables match;
 - ``token``: declare a liveliness token;
 - ``watch``: subscribe to and query liveliness tokens.
 
@@ -29,10 +30,10 @@ _OWN = ("publish", "serve", "token")
 
 #: Zenoh messages and flows (seen from the router) that each right allows.
 MESSAGES: dict[str, list[tuple[str, str]]] = {
-    "publish": [("put", "ingress"), ("delete", "ingress")],
+    "publish": [("put", "ingress"), ("delete", "ingress"), ("declare_subscriber", "egress")],
     "subscribe": [("declare_subscriber", "ingress"), ("put", "egress"), ("delete", "egress")],
     "serve": [("declare_queryable", "ingress"), ("query", "egress"), ("reply", "ingress")],
-    "query": [("query", "ingress"), ("reply", "egress")],
+    "query": [("query", "ingress"), ("reply", "egress"), ("declare_queryable", "egress")],
     "token": [("liveliness_token", "ingress")],
     "watch": [("declare_liveliness_subscriber", "ingress"), ("liveliness_query", "ingress"),
               ("liveliness_token", "egress")],
