@@ -3,7 +3,11 @@
 Starts a router, the params service and the planner service as separate processes on loopback, then measures
   zenoh_overhead_ms   round trip of a plan request minus the time the service spent on it (its own clock)
   activate_to_plan_ms from the activate request to the reply of the first plan made with the new set
-Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N]
+With ``--secure`` it also runs a plain and a secured deployment side by side (TLS with mutual TLS and access
+control, each process under its own certificate) and alternates the same plan request between them, so the two
+  zenoh_overhead medians come from the same minutes of a noisy machine; shared memory is off in both (as
+  between machines), so the plain numbers there are TCP.
+Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N] [--secure]
 """
 from __future__ import annotations
 
@@ -34,11 +38,72 @@ def plan_request(goal: tuple[float, float, float]) -> dict:
                            max_planning_time=0.5, first_solution_only=True).to_dict()
 
 
+def _write_config(path: Path, cfg: dict) -> str:
+    cfg.setdefault("transport", {})["shared_memory"] = {"enabled": False}
+    path.write_text(json.dumps(cfg))
+    return str(path)
+
+
+def tls_vs_plain(runs: int) -> dict:
+    """Median and p95 Zenoh overhead of one plan request, plain TCP and TLS, requests alternating between the two."""
+    from common.runtime.zenoh_session import SessionOptions, open_session
+    from common.security import certs, zenoh_configs
+    from tests.procs import free_port, wait_port
+
+    root = Path(tempfile.mkdtemp(prefix="bench-tls-"))
+    certs.init(root)
+    eps = {"plain": f"tcp/127.0.0.1:{free_port()}", "tls": f"tls/127.0.0.1:{free_port()}"}
+    procs, sessions, clients = [], [], {}
+    try:
+        for kind, ep in eps.items():
+            for name in ("router", "params", "planner", "operator"):
+                if kind == "tls":
+                    cfg = (zenoh_configs.router_config(root, [ep], [NS]) if name == "router"
+                           else zenoh_configs.client_config(root, name, [ep]))
+                else:
+                    cfg = {"mode": "router" if name == "router" else "client",
+                           "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
+                           ("listen" if name == "router" else "connect"): {"endpoints": [ep]}}
+                conf = _write_config(root / f"{kind}-{name}.json5", cfg)
+                if name == "router":
+                    procs.append(spawn(["-m", "common.runtime.router", "--zenoh-config", conf]))
+                    wait_port(int(ep.rsplit(":", 1)[1]))
+                elif name == "operator":
+                    sessions.append(open_session(SessionOptions(namespace=NS, zenoh_config=conf)))
+                    clients[kind] = FootstepClient(sessions[-1], NS)
+                else:
+                    extra = ["--state-dir", str(root / f"{kind}-state")] if name == "params" else []
+                    procs.append(spawn(["-m", f"services.{name}", "--zenoh-config", conf, "--namespace", NS, *extra]))
+        for kind, c in clients.items():
+            wait_alive(c.session, f"{NS}/alive/params", 60)
+            wait_alive(c.session, f"{NS}/alive/planner", 60)
+        req = plan_request((1.0, 0.0, 0.0))
+        for c in clients.values():
+            for _ in range(5):
+                c.plan(req)
+        samples: dict[str, list[float]] = {k: [] for k in clients}
+        for _ in range(runs):
+            for kind, c in clients.items():
+                t0 = time.perf_counter()
+                res = c.plan(req)
+                samples[kind].append((time.perf_counter() - t0 - res["stats"]["service_time"]) * 1000.0)
+    finally:
+        for s in sessions:
+            s.close()
+        for p in reversed(procs):
+            stop(p)
+    out = {k: {"median": statistics.median(v), "p95": p95(v)} for k, v in samples.items()}
+    out["tls_minus_plain_median_ms"] = out["tls"]["median"] - out["plain"]["median"]
+    out["ratio"] = out["tls"]["median"] / out["plain"]["median"]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--runs", type=int, default=50, help="plan requests for the overhead (default: 50)")
     ap.add_argument("--swaps", type=int, default=6, help="activations measured (default: 6)")
+    ap.add_argument("--secure", action="store_true", help="also compare plain and TLS (mTLS + access control)")
     args = ap.parse_args(argv)
     router = Router()
     state = tempfile.mkdtemp(prefix="bench-services-")
@@ -76,12 +141,21 @@ def main(argv: list[str] | None = None) -> int:
         router.stop()
     out = {"zenoh_overhead_ms": {"median": statistics.median(overhead), "p95": p95(overhead)},
            "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}}
-    print("command: .venv/bin/python benchmarks/services.py")
+    if args.secure:
+        out["tls_vs_plain"] = tls_vs_plain(args.runs)
+    print("command: .venv/bin/python benchmarks/services.py" + (" --secure" if args.secure else ""))
     print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
     print(f"{'zenoh_overhead':<22} {out['zenoh_overhead_ms']['median']:>10.2f} {out['zenoh_overhead_ms']['p95']:>10.2f}"
           f" {'<= 5':>10}")
     print(f"{'activate_to_plan':<22} {out['activate_to_plan_ms']['median']:>10.1f} "
           f"{out['activate_to_plan_ms']['p95']:>10.1f} {'<= 200':>10}")
+    if args.secure:
+        cmp = out["tls_vs_plain"]
+        for name in ("plain", "tls"):
+            print(f"{'zenoh_overhead_' + name + '*':<22} {cmp[name]['median']:>10.2f} {cmp[name]['p95']:>10.2f}"
+                  f" {'<= 5':>10}")
+        print(f"* alternating requests, shared memory off; TLS adds {cmp['tls_minus_plain_median_ms']:.2f} ms "
+              f"(median), ratio {cmp['ratio']:.2f}")
     if args.json:
         print(json.dumps(out))
     return 0
