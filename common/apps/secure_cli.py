@@ -26,6 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="extra DNS names / IP addresses the router is reached by (SANs; localhost and "
                         "127.0.0.1 are always included)")
     i.add_argument("--force", action="store_true", help="replace existing keys and certificates")
+    i.add_argument("--skip-existing", action="store_true",
+                   help="do nothing (exit 0) when DIR already holds every certificate, e.g. in a one-shot container")
     i.add_argument("--rotate", action="store_true",
                    help="re-issue every identity certificate with the CA already in DIR (implies --force for them)")
     i.add_argument("--days", type=int, default=certs.DEFAULT_DAYS, help="certificate lifetime (default: %(default)s)")
@@ -51,6 +53,10 @@ def _check_endpoints(eps: list[str]) -> None:
 def init(args: argparse.Namespace) -> int:
     directory = Path(args.dir)
     _check_endpoints(args.listen + args.connect)
+    have = certs.existing_files(directory)
+    if args.skip_existing and len(have) == 2 + 2 * len(certs.IDENTITIES):
+        print(f"footstep secure: {directory} already holds the CA and every identity; keeping them")
+        return 0
     issued = certs.init(directory, args.hosts, days=args.days, force=args.force or args.rotate,
                         reuse_ca=args.rotate)
     cert_dir = Path(args.cert_path) if args.cert_path else directory.resolve()

@@ -27,7 +27,7 @@ def load() -> dict[str, Any]:
 
 def footstep_services(doc: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Every service that runs the footstep image (all but the router)."""
-    return {name: svc for name, svc in doc["services"].items() if name != ROUTER}
+    return {name: svc for name, svc in doc["services"].items() if not svc["image"].startswith("eclipse/zenoh")}
 
 
 def command_module(command: list[str]) -> tuple[str, list[str]]:
