@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
 
-from common.runtime.zenoh_session import add_session_args, open_session
+from common.runtime.zenoh_session import add_session_args, build_config, open_session, options_from_args
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +24,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    endpoints = args.listen or ["tcp/127.0.0.1:7447"]
+    endpoints = args.listen or (json.loads(build_config(options_from_args(args)).get_json("listen/endpoints"))
+                                if args.zenoh_config else ["tcp/127.0.0.1:7447"])
     print(f"footstep router {session.zid()} listening on {', '.join(endpoints)}", flush=True)
     try:
         while not stop.wait(0.5):
