@@ -2,7 +2,8 @@
 
 It waits until every service's liveliness token is up, says which are up, restarts a service that dies
 (and says so), and stops everything it started on Ctrl-C or SIGTERM. With ``--rerun save FILE`` it also runs
-a headless Rerun gRPC proxy that writes FILE, so all services record into one file.
+a headless Rerun gRPC proxy that writes FILE, so all services record into one file. With ``--secure DIR`` (made by
+``footstep secure init``) the router speaks TLS only with access control, and each process runs as its own identity.
 """
 from __future__ import annotations
 
