@@ -2,8 +2,7 @@
 
 It waits until every service's liveliness token is up, says which are up, restarts a service that dies
 (and says so), and stops everything it started on Ctrl-C or SIGTERM. With ``--rerun save FILE`` it also runs
-a headless Rerun gRPC proxy that writes FILE, so all services record into one file. With ``--secure DIR`` (made by
-``footstep secure init``) the router speaks TLS only with access control, and each process runs as its own identity.
+a headless Rerun gRPC proxy that writes FILE, so all services record into one file.
 """
 from __future__ import annotations
 
@@ -32,6 +31,13 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def connect_endpoint(listen: str) -> str:
+    """Where local processes reach a router listening on ``listen`` (loopback for an any-address listener)."""
+    proto, _, addr = listen.partition("/")
+    host, _, port = addr.rpartition(":")
+    return f"{proto}/127.0.0.1:{port}" if host in ("0.0.0.0", "[::]", "") else listen
 
 
 def rerun_binary() -> str | None:
@@ -111,11 +117,12 @@ class Launcher:
 
     def identity_flags(self, name: str) -> list[str]:
         """``--zenoh-config DIR/NAME.json5`` when secured: each process runs under its own certificate."""
-        return ["--zenoh-config", str(self.secure / f"{name}.json5")] if self.secure else []
+        identity = "robot" if name == "sim-sensor" else name
+        return ["--zenoh-config", str(self.secure / f"{identity}.json5")] if self.secure else []
 
     def add(self, name: str, module_args: list[str]) -> Child:
         """Start ``python -m ...`` as a child that is restarted when it dies."""
-        child = Child(name, module_args)
+        child = Child(name, [*module_args, *self.identity_flags(name)])
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             child.log_path = self.log_dir / f"{name}.log"
@@ -134,10 +141,10 @@ class Launcher:
     def start(self) -> None:
         """The router, then the four services."""
         host_port = self.endpoint.split("/", 1)[1]
-        self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint, *self.identity_flags("router")])
+        self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
         _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
-            self.add(name, ["-m", f"services.{name}", *self.common_flags(), *self.identity_flags(name)])
+            self.add(name, ["-m", f"services.{name}", *self.common_flags()])
         self._watch = threading.Thread(target=self._watchdog, name="launcher-watch", daemon=True)
         self._watch.start()
 
@@ -203,13 +210,6 @@ class Launcher:
     def pid(self, name: str) -> int | None:
         c = self.children.get(name)
         return c.proc.pid if c and c.proc else None
-
-
-def connect_endpoint(listen: str) -> str:
-    """Where local processes reach a router listening on ``listen`` (loopback for an any-address listener)."""
-    proto, _, addr = listen.partition("/")
-    host, _, port = addr.rpartition(":")
-    return f"{proto}/127.0.0.1:{port}" if host in ("0.0.0.0", "[::]", "") else listen
 
 
 def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
