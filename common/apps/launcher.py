@@ -71,6 +71,7 @@ class Launcher:
                  state_dir: str | None = None, log_dir: str | None = None, extra_env: dict[str, str] | None = None,
                  say: Callable[[str], None] = print, secure: str | None = None):
         self.ns = namespace
+        secure = secure or os.environ.get("FOOTSTEP_SECURE") or None
         self.secure = Path(secure).resolve() if secure else None
         self.endpoint = listen or f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
         self.say = say
@@ -228,18 +229,21 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(p)
     p.add_argument("--state-dir", default=None, help="durable state of the services (default: ./var)")
     p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
-    p.add_argument("--secure", default=None, metavar="DIR",
+    p.add_argument("--secure", default=os.environ.get("FOOTSTEP_SECURE"), metavar="DIR",
                    help="run the router (TLS only, access control) and each service under its identity from "
-                        "DIR (made by footstep secure init); default listen tls/127.0.0.1:7447")
+                        "DIR (made by footstep secure init; default: $FOOTSTEP_SECURE); default listen tls/127.0.0.1:7447")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    listen = args.listen[0] if args.listen else f"{'tls' if args.secure else 'tcp'}/127.0.0.1:7447"
-    if args.secure and not (Path(args.secure) / "router.json5").exists():
-        raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
-    launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir, secure=args.secure)
+    if args.secure:
+        if not (Path(args.secure) / "router.json5").exists():
+            raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
+        os.environ["FOOTSTEP_SECURE"] = args.secure  # the Launcher reads it (as it would from the environment)
+        args.listen = args.listen or ["tls/127.0.0.1:7447"]
+    listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
+    launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
