@@ -154,6 +154,10 @@ def test_robot_publishes_points_and_emergency_stops_but_cannot_activate(secured)
         s["step_duration"] = 10.0
     assert op.request("step_control/execute", {"plan": slow}, timeout=20)["accepted"]
     assert wait_state(op, {"ACTIVE"}, 10) == "ACTIVE"
+    viewer = secured.session("viewer")
+    for wildcard in (f"{NS}/**", f"{NS}/step_control/*", "**"):  # a wildcard must not reach the stop key
+        assert [r for r in viewer.get(wildcard, timeout=2.0) if r.ok is not None] == []
+    assert state(op) == "ACTIVE"
     stopped = request_once(robot, f"{NS}/step_control/emergency_stop", timeout=5.0)
     assert stopped["state"] == "FAILED"
     assert state(op) == "FAILED"
