@@ -138,6 +138,10 @@ def test_robot_publishes_points_and_emergency_stops_but_cannot_activate(secured)
     while op.request("terrain/status")["scans_received"] < received + 3 and time.monotonic() < deadline:
         time.sleep(0.2)
     assert op.request("terrain/status")["scans_received"] >= received + 3
+    deadline = time.monotonic() + 30  # the planner follows the map through terrain/update (its own rights)
+    while op.request("planner/status")["terrain_version"] < 1 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert op.request("planner/status")["terrain_version"] >= 1
 
     robot = secured.session("robot")
     before = op.request("params/active/planner")["parameter_set"]["name"]
