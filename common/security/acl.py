@@ -1,7 +1,7 @@
 """Who may do what on which key: one access table keyed by the key space, turned into Zenoh ``access_control``.
 
-Every key of ``common.runtime.keyspace.KEYS`` has one row here, and every row names every identity (an empty
-tuple is an explicit "nothing"), so a key added to the key space without a decision about its access makes
+Every key of ``common.runtime.keyspace.KEYS`` has one row here, and every row holds a decision for every identity
+(the identities a row does not name get nothing), so a key added to the key space without a row makes
 ``check_complete`` (and its test) fail instead of being silently denied or allowed.
 
 Rights, as seen by the router (which enforces them on the connection of the identity's certificate):
@@ -40,7 +40,7 @@ MESSAGES: dict[str, list[tuple[str, str]]] = {
 }
 
 _SUB, _PUB, _SERVE, _QUERY = ("subscribe",), ("publish",), ("serve",), ("query",)
-_READ_TOPIC, _READ_QUERY = _SUB, _QUERY
+_READ_TOPIC, _READ_QUERY = _SUB, _QUERY  # the same rights, named for the "every read" of operator and viewer
 _NONE: tuple[str, ...] = ()
 
 
