@@ -74,7 +74,7 @@ def tls_vs_plain(runs: int) -> dict:
                 else:
                     extra = ["--state-dir", str(root / f"{kind}-state")] if name == "params" else []
                     procs.append(spawn(["-m", f"services.{name}", "--zenoh-config", conf, "--namespace", NS, *extra]))
-        for kind, c in clients.items():
+        for c in clients.values():
             wait_alive(c.session, f"{NS}/alive/params", 60)
             wait_alive(c.session, f"{NS}/alive/planner", 60)
         req = plan_request((1.0, 0.0, 0.0))

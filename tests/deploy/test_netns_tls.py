@@ -59,7 +59,7 @@ def test_plan_and_walk_over_tls_with_every_service_on_its_own_host(tmp_path):
                  "planner": []}
         s.run(s.router, ["-m", "common.runtime.router", "--zenoh-config", str(d / "router.json5")],
               stdout=subprocess.DEVNULL)
-        for host, name in zip(s.hosts, services):
+        for host, name in zip(s.hosts, services, strict=False):
             s.run(host, ["-m", f"services.{name}", "--zenoh-config", str(d / f"{name}.json5"), "--namespace", "nsx",
                          *extra[name]], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         walk = client(s, s.hosts[-1], str(d / "operator.json5"), f"SERVICES = {services!r}\n" + textwrap.dedent(WALK))
