@@ -82,8 +82,8 @@ def tls_vs_plain(runs: int) -> dict:
             for _ in range(5):
                 c.plan(req)
         samples: dict[str, list[float]] = {k: [] for k in clients}
-        for _ in range(runs):
-            for kind, c in clients.items():
+        for i in range(runs):
+            for kind, c in (list(clients.items()) if i % 2 == 0 else list(clients.items())[::-1]):
                 t0 = time.perf_counter()
                 res = c.plan(req)
                 samples[kind].append((time.perf_counter() - t0 - res["stats"]["service_time"]) * 1000.0)
@@ -154,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         for name in ("plain", "tls"):
             print(f"{'zenoh_overhead_' + name + '*':<22} {cmp[name]['median']:>10.2f} {cmp[name]['p95']:>10.2f}"
                   f" {'<= 5':>10}")
-        print(f"* alternating requests, shared memory off; TLS adds {cmp['tls_minus_plain_median_ms']:.2f} ms "
+        print(f"* alternating requests (order swapped each round), shared memory off; TLS adds {cmp['tls_minus_plain_median_ms']:.2f} ms "
               f"(median), ratio {cmp['ratio']:.2f}")
     if args.json:
         print(json.dumps(out))
