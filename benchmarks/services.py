@@ -1,13 +1,14 @@
 """Service overheads: what Zenoh adds to a plan request, and how fast an activated parameter set takes effect.
 
+With ``--secure`` it measures only the plan request's Zenoh overhead, in a plain and a secured deployment side by
+side (TLS with mutual TLS and access control, each process under its own certificate), alternating the same
+request between them so both medians come from the same minutes of a noisy machine; shared memory is off in both
+(as between machines): .venv/bin/python benchmarks/services.py --secure [--runs N] [--json]
+
 Starts a router, the params service and the planner service as separate processes on loopback, then measures
   zenoh_overhead_ms   round trip of a plan request minus the time the service spent on it (its own clock)
   activate_to_plan_ms from the activate request to the reply of the first plan made with the new set
-With ``--secure`` it also runs a plain and a secured deployment side by side (TLS with mutual TLS and access
-control, each process under its own certificate) and alternates the same plan request between them, so the two
-  zenoh_overhead medians come from the same minutes of a noisy machine; shared memory is off in both (as
-  between machines), so the plain numbers there are TCP.
-Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N] [--secure]
+Reproduce: .venv/bin/python benchmarks/services.py [--json] [--runs N]
 """
 from __future__ import annotations
 
@@ -98,13 +99,29 @@ def tls_vs_plain(runs: int) -> dict:
     return out
 
 
+def secure_main(args: argparse.Namespace) -> int:
+    """``--secure``: the table and JSON of ``tls_vs_plain``."""
+    cmp = tls_vs_plain(args.runs)
+    print(f"command: .venv/bin/python benchmarks/services.py --secure --runs {args.runs}")
+    print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
+    for name in ("plain", "tls"):
+        print(f"{'zenoh_overhead_' + name:<22} {cmp[name]['median']:>10.2f} {cmp[name]['p95']:>10.2f} {'<= 5':>10}")
+    print(f"{args.runs} requests each, alternating (order swapped each round), shared memory off: TLS adds "
+          f"{cmp['tls_minus_plain_median_ms']:.2f} ms to the median, ratio {cmp['ratio']:.2f}")
+    if args.json:
+        print(json.dumps({"tls_vs_plain": cmp}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    ap.add_argument("--secure", action="store_true", help="only the overhead, plain and TLS side by side")
     ap.add_argument("--runs", type=int, default=50, help="plan requests for the overhead (default: 50)")
     ap.add_argument("--swaps", type=int, default=6, help="activations measured (default: 6)")
-    ap.add_argument("--secure", action="store_true", help="also compare plain and TLS (mTLS + access control)")
     args = ap.parse_args(argv)
+    if args.secure:
+        return secure_main(args)
     router = Router()
     state = tempfile.mkdtemp(prefix="bench-services-")
     procs = [spawn(["-m", "services.params", "--connect", router.endpoint, "--namespace", NS, "--state-dir", state]),
@@ -141,21 +158,12 @@ def main(argv: list[str] | None = None) -> int:
         router.stop()
     out = {"zenoh_overhead_ms": {"median": statistics.median(overhead), "p95": p95(overhead)},
            "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}}
-    if args.secure:
-        out["tls_vs_plain"] = tls_vs_plain(args.runs)
-    print("command: .venv/bin/python benchmarks/services.py" + (" --secure" if args.secure else ""))
+    print("command: .venv/bin/python benchmarks/services.py")
     print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
     print(f"{'zenoh_overhead':<22} {out['zenoh_overhead_ms']['median']:>10.2f} {out['zenoh_overhead_ms']['p95']:>10.2f}"
           f" {'<= 5':>10}")
     print(f"{'activate_to_plan':<22} {out['activate_to_plan_ms']['median']:>10.1f} "
           f"{out['activate_to_plan_ms']['p95']:>10.1f} {'<= 200':>10}")
-    if args.secure:
-        cmp = out["tls_vs_plain"]
-        for name in ("plain", "tls"):
-            print(f"{'zenoh_overhead_' + name + '*':<22} {cmp[name]['median']:>10.2f} {cmp[name]['p95']:>10.2f}"
-                  f" {'<= 5':>10}")
-        print(f"* alternating requests (order swapped each round), shared memory off; TLS adds {cmp['tls_minus_plain_median_ms']:.2f} ms "
-              f"(median), ratio {cmp['ratio']:.2f}")
     if args.json:
         print(json.dumps(out))
     return 0

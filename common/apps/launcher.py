@@ -25,6 +25,7 @@ from common.runtime.zenoh_session import add_session_args, open_session, rerun_s
 
 SERVICES = ("params", "terrain", "planner", "step_control")
 ROOT = Path(__file__).resolve().parents[2]
+_secure_default: str | None = None  # set by ``footstep up --secure DIR``
 
 
 def free_port() -> int:
@@ -71,7 +72,7 @@ class Launcher:
                  state_dir: str | None = None, log_dir: str | None = None, extra_env: dict[str, str] | None = None,
                  say: Callable[[str], None] = print, secure: str | None = None):
         self.ns = namespace
-        secure = secure or os.environ.get("FOOTSTEP_SECURE") or None
+        secure = secure or _secure_default
         self.secure = Path(secure).resolve() if secure else None
         self.endpoint = listen or f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
         self.say = say
@@ -240,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.secure:
         if not (Path(args.secure) / "router.json5").exists():
             raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
-        os.environ["FOOTSTEP_SECURE"] = args.secure  # the Launcher reads it (as it would from the environment)
+        global _secure_default
+        _secure_default = args.secure  # what the Launcher below runs under (the demo's launchers stay open)
         args.listen = args.listen or ["tls/127.0.0.1:7447"]
     listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
     launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
