@@ -25,7 +25,6 @@ from common.runtime.zenoh_session import add_session_args, open_session, rerun_s
 
 SERVICES = ("params", "terrain", "planner", "step_control")
 ROOT = Path(__file__).resolve().parents[2]
-_secure_default: str | None = None  # set by ``footstep up --secure DIR``
 
 
 def free_port() -> int:
@@ -222,6 +221,9 @@ def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
                 return
         time.sleep(0.05)
     raise TimeoutError(f"nothing listens on {host}:{port} after {timeout} s")
+
+
+_secure_default: str | None = None  # what ``footstep up --secure DIR`` runs under; the demo's launchers stay open
 
 
 def build_parser() -> argparse.ArgumentParser:
