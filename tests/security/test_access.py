@@ -11,6 +11,7 @@ import zenoh
 from common.model.errors import ServiceError
 from common.runtime.client import FootstepClient
 from common.runtime.service import request_once
+from tests.procs import stop
 from tests.security.conftest import NS, raw_client
 
 POSE = (lambda x, y: {"position": [x, y, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]})
@@ -132,11 +133,12 @@ def test_robot_publishes_points_and_emergency_stops_but_cannot_activate(secured)
     op = FootstepClient(secured.session("operator"), NS)
     received = op.request("terrain/status")["scans_received"]
     sensor = secured.run(["-m", "services.terrain.sim_sensor", "--zenoh-config", secured.config("robot"),
-                          "--namespace", NS, "--scenario", "flat", "--rate", "5", "--count", "3"])
-    assert sensor.wait(60) == 0
-    deadline = time.monotonic() + 20
+                          "--namespace", NS, "--scenario", "flat", "--rate", "5"])
+    deadline = time.monotonic() + 60
     while op.request("terrain/status")["scans_received"] < received + 3 and time.monotonic() < deadline:
+        assert sensor.poll() is None, "the robot's simulated sensor exited"
         time.sleep(0.2)
+    stop(sensor)
     assert op.request("terrain/status")["scans_received"] >= received + 3
     deadline = time.monotonic() + 30  # the planner follows the map through terrain/update (its own rights)
     while op.request("planner/status")["terrain_version"] < 1 and time.monotonic() < deadline:
