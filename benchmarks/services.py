@@ -46,7 +46,11 @@ def _write_config(path: Path, cfg: dict) -> str:
 
 
 def tls_vs_plain(runs: int) -> dict:
-    """Median and p95 Zenoh overhead of one plan request, plain TCP and TLS, requests alternating between the two."""
+    """Median and p95 Zenoh overhead of one plan request, plain TCP and TLS, requests alternating between the two.
+
+    A ``planner/status`` round trip (small request and reply, no planning) follows each plan request: the least
+    noisy view of what the link itself costs.
+    """
     from common.runtime.zenoh_session import SessionOptions, open_session
     from common.security import certs, zenoh_configs
     from tests.procs import free_port, wait_port
@@ -83,17 +87,22 @@ def tls_vs_plain(runs: int) -> dict:
             for _ in range(5):
                 c.plan(req)
         samples: dict[str, list[float]] = {k: [] for k in clients}
+        status: dict[str, list[float]] = {k: [] for k in clients}
         for i in range(runs):
             for kind, c in (list(clients.items()) if i % 2 == 0 else list(clients.items())[::-1]):
                 t0 = time.perf_counter()
                 res = c.plan(req)
                 samples[kind].append((time.perf_counter() - t0 - res["stats"]["service_time"]) * 1000.0)
+                t0 = time.perf_counter()
+                c.request("planner/status")
+                status[kind].append((time.perf_counter() - t0) * 1000.0)
     finally:
         for s in sessions:
             s.close()
         for p in reversed(procs):
             stop(p)
-    out = {k: {"median": statistics.median(v), "p95": p95(v)} for k, v in samples.items()}
+    out: dict = {k: {"median": statistics.median(v), "p95": p95(v)} for k, v in samples.items()}
+    out["status_round_trip_ms"] = {k: {"median": statistics.median(v), "p95": p95(v)} for k, v in status.items()}
     out["tls_minus_plain_median_ms"] = out["tls"]["median"] - out["plain"]["median"]
     out["ratio"] = out["tls"]["median"] / out["plain"]["median"]
     return out
@@ -106,6 +115,9 @@ def secure_main(args: argparse.Namespace) -> int:
     print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
     for name in ("plain", "tls"):
         print(f"{'zenoh_overhead_' + name:<22} {cmp[name]['median']:>10.2f} {cmp[name]['p95']:>10.2f} {'<= 5':>10}")
+    for name in ("plain", "tls"):
+        st = cmp["status_round_trip_ms"][name]
+        print(f"{'status_round_trip_' + name:<22} {st['median']:>10.2f} {st['p95']:>10.2f} {'-':>10}")
     print(f"{args.runs} requests each, alternating (order swapped each round), shared memory off: TLS adds "
           f"{cmp['tls_minus_plain_median_ms']:.2f} ms to the median, ratio {cmp['ratio']:.2f}")
     if args.json:
