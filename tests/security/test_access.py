@@ -167,3 +167,15 @@ def test_robot_publishes_points_and_emergency_stops_but_cannot_activate(secured)
     stopped = request_once(robot, f"{NS}/step_control/emergency_stop", timeout=5.0)
     assert stopped["state"] == "FAILED"
     assert state(op) == "FAILED"
+
+
+def test_an_operator_cannot_store_a_set_over_one_megabyte(secured):
+    op = FootstepClient(secured.session("operator"), NS)
+    big = {"plugin_set": "default", "blob": "x" * 1_050_000}  # within the request limit, over the stored-set limit
+    with pytest.raises(ServiceError) as e:
+        op.request("params/update", {"name": "huge", "params": big}, timeout=20)
+    assert e.value.code.value == "INVALID_REQUEST" and "limit is 1048576" in e.value.message
+    assert len(e.value.message) < 300
+    with pytest.raises(ServiceError, match="NOT_FOUND|no parameter set"):
+        op.request("params/sets/huge")
+    assert not (secured.state / "params" / "sets" / "huge.json").exists()
