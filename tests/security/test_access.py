@@ -179,3 +179,35 @@ def test_an_operator_cannot_store_a_set_over_one_megabyte(secured):
     with pytest.raises(ServiceError, match="NOT_FOUND|no parameter set"):
         op.request("params/sets/huge")
     assert not (secured.state / "params" / "sets" / "huge.json").exists()
+
+
+def test_the_robot_bridge_walks_the_steps_on_its_own_keys(secured):
+    """step_control's Zenoh bridge sends each step to the robot identity, which reports it done."""
+    from common.model import codec
+    op = FootstepClient(secured.session("operator"), NS)
+    robot = secured.session("robot")
+    done: list[int] = []
+
+    def on_step(sample: zenoh.Sample) -> None:
+        msg, _ = codec.decode(sample.payload.to_bytes(), str(sample.encoding))
+        done.append(int(msg["index"]))
+        robot.put(f"{NS}/step_control/bridge/done", codec.encode({"index": msg["index"], "ok": True}))
+
+    sub = robot.declare_subscriber(f"{NS}/step_control/bridge/step", on_step)
+    try:
+        assert wait_state(op, {"READY", "FINISHED", "FAILED"}) != "ACTIVE"
+        op.request("params/activate", {"role": "step_control", "name": "step_control_bridge"})
+        deadline = time.monotonic() + 20
+        controller = lambda: op.request("step_control/status")["feedback"]["controller"]  # noqa: E731
+        while "bridge" not in controller() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert "bridge" in controller()
+        feet = current_feet(op)
+        x, y = feet["left"]["pose"]["position"][0], feet["left"]["pose"]["position"][1] - 0.11
+        plan = op.plan({"goal": POSE(x + 0.6, y), "mode": "2d", "max_planning_time": 5.0}, timeout=30)["plan"]
+        assert op.request("step_control/execute", {"plan": plan}, timeout=20)["accepted"]
+        assert wait_state(op, {"FINISHED", "FAILED"}, 60) == "FINISHED"
+        assert done == [s["index"] for s in plan["steps"]]
+    finally:
+        sub.undeclare()
+        op.request("params/activate", {"role": "step_control", "name": "step_control"})
