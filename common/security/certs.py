@@ -148,8 +148,8 @@ def init(directory: Path, hosts: list[str] | None = None, *, days: int = DEFAULT
     if days < 1:
         raise CertError("--days must be at least 1")
     all_hosts = list(dict.fromkeys([*DEFAULT_HOSTS, *(hosts or [])]))
-    sans = [_san(h) for h in all_hosts]  # validate before writing anything
-    del sans
+    for host in all_hosts:  # refuse a bad name before anything is written
+        _san(host)
     directory.mkdir(parents=True, exist_ok=True)
     os.chmod(directory, 0o700)
     ca_cert_path, ca_key_path = ca_paths(directory)
