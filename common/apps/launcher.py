@@ -33,6 +33,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def connect_endpoint(listen: str) -> str:
+    """Where local processes reach a router listening on ``listen`` (loopback for an any-address listener)."""
+    proto, _, addr = listen.partition("/")
+    host, _, port = addr.rpartition(":")
+    return f"{proto}/127.0.0.1:{port}" if host in ("0.0.0.0", "[::]", "") else listen
+
+
 def rerun_binary() -> str | None:
     """The real rerun CLI binary (not the Python shim, which leaves an orphan on SIGTERM)."""
     try:
@@ -62,9 +69,11 @@ class Launcher:
 
     def __init__(self, namespace: str = "footstep", listen: str | None = None, rerun: str = "off",
                  state_dir: str | None = None, log_dir: str | None = None, extra_env: dict[str, str] | None = None,
-                 say: Callable[[str], None] = print):
+                 say: Callable[[str], None] = print, secure: str | None = None):
         self.ns = namespace
-        self.endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
+        secure = secure or _secure_default
+        self.secure = Path(secure).resolve() if secure else None
+        self.endpoint = listen or f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
         self.say = say
         self.state_dir = state_dir
         self.log_dir = Path(log_dir) if log_dir else None
@@ -104,11 +113,17 @@ class Launcher:
         return f"connect {url}"
 
     def common_flags(self) -> list[str]:
-        return ["--connect", self.endpoint, "--namespace", self.ns, "--rerun", *self.rerun_arg.split(" ", 1)]
+        return ["--connect", connect_endpoint(self.endpoint), "--namespace", self.ns, "--rerun",
+                *self.rerun_arg.split(" ", 1)]
+
+    def identity_flags(self, name: str) -> list[str]:
+        """``--zenoh-config DIR/NAME.json5`` when secured: each process runs under its own certificate."""
+        identity = "robot" if name == "sim-sensor" else name
+        return ["--zenoh-config", str(self.secure / f"{identity}.json5")] if self.secure else []
 
     def add(self, name: str, module_args: list[str]) -> Child:
         """Start ``python -m ...`` as a child that is restarted when it dies."""
-        child = Child(name, module_args)
+        child = Child(name, [*module_args, *self.identity_flags(name)])
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             child.log_path = self.log_dir / f"{name}.log"
@@ -136,7 +151,9 @@ class Launcher:
 
     def wait_ready(self, timeout: float = 60.0) -> list[str]:
         """Wait for every service's liveliness token; returns the missing ones (empty when all are up)."""
-        session = open_session(session_options(connect=self.endpoint, mode="client", namespace=self.ns))
+        opts = session_options(connect=connect_endpoint(self.endpoint), mode="client", namespace=self.ns)
+        opts.zenoh_config = str(self.secure / "operator.json5") if self.secure else None
+        session = open_session(opts)
         try:
             return FootstepClient(session, self.ns).wait_for(list(SERVICES), timeout, self._stop)
         finally:
@@ -206,17 +223,29 @@ def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
     raise TimeoutError(f"nothing listens on {host}:{port} after {timeout} s")
 
 
+_secure_default: str | None = None  # what ``footstep up --secure DIR`` runs under; the demo's launchers stay open
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="footstep up", description="Run a router and the four services on loopback; "
                                                                 "restart any that dies; Ctrl-C stops them all.")
     add_session_args(p)
     p.add_argument("--state-dir", default=None, help="durable state of the services (default: ./var)")
     p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
+    p.add_argument("--secure", default=os.environ.get("FOOTSTEP_SECURE"), metavar="DIR",
+                   help="run the router (TLS only, access control) and each service under its identity from "
+                        "DIR (made by footstep secure init; default: $FOOTSTEP_SECURE); default listen tls/127.0.0.1:7447")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.secure:
+        if not (Path(args.secure) / "router.json5").exists():
+            raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
+        global _secure_default
+        _secure_default = args.secure  # what the Launcher below runs under (the demo's launchers stay open)
+        args.listen = args.listen or ["tls/127.0.0.1:7447"]
     listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
     launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
     stop = threading.Event()
