@@ -12,9 +12,10 @@ from jsonschema import Draft202012Validator
 from referencing import Registry, Resource
 from referencing.jsonschema import DRAFT202012
 
+from common.data_files import data_dir
 from common.model.errors import ErrorCode, ServiceError
 
-SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
+SCHEMA_DIR = data_dir("schemas")
 
 
 def schema_path(name: str) -> Path:

@@ -8,14 +8,37 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
+import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import zenoh
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 DEFAULT_NAMESPACE = "footstep"
 MODES = ("peer", "client", "router")
+#: How long a client command waits for its router unless ``--timeout`` says otherwise.
+CLIENT_CONNECT_TIMEOUT = 5.0
+#: After this long without a router, a waiting client says what it waits for.
+WAIT_NOTICE_AFTER = 1.0
+_default_connect_timeout: float | None = None
+
+
+class RouterUnreachable(ConnectionError):
+    """No router answered at the client's endpoints within its connect timeout."""
+
+    def __init__(self, endpoints: list[str], timeout: float):
+        self.endpoints = endpoints
+        self.timeout = timeout
+        super().__init__(f"no router at {', '.join(endpoints)} after {timeout:g} s "
+                         "(start one with `footstep up`, or point --connect at yours)")
+
+
+def set_default_connect_timeout(seconds: float | None) -> None:
+    """Make sessions of this process give up on their router after ``seconds`` (None: wait, as services do)."""
+    global _default_connect_timeout
+    _default_connect_timeout = seconds
 
 
 @dataclass
@@ -29,6 +52,7 @@ class SessionOptions:
     zenoh_config: str | None = None
     rerun: str = "off"
     lease_ms: int | None = None
+    connect_timeout: float | None = None  # client mode: give up after this long; None waits for the router
 
 
 def add_session_args(parser: argparse.ArgumentParser, mode: str | None = None) -> argparse.ArgumentParser:
@@ -46,6 +70,13 @@ def add_session_args(parser: argparse.ArgumentParser, mode: str | None = None) -
                         "(default: $ZENOH_CONFIG if set)")
     g.add_argument("--mode", choices=MODES, default=mode,
                    help="Zenoh session mode (default: client of a router; peer when only --listen is given)")
+    g.add_argument("--timeout", dest="connect_timeout", type=float, default=None, metavar="S",
+                   help=f"give up when no router answers within S seconds (default: {CLIENT_CONNECT_TIMEOUT:g} for "
+                        "client commands; services wait)")
+    from common.pluginlib.config import ConfigDirAction
+    parser.add_argument("--config-dir", action=ConfigDirAction, default=[], metavar="DIR",
+                        help="a configuration directory layered over the shipped one and $FOOTSTEP_CONFIG "
+                             "(params/, plugin_sets/, terrain/default.yaml); repeatable, later ones win")
     g.add_argument("--rerun", nargs="+", default=[os.environ.get("FOOTSTEP_RERUN", "off")], metavar="SINK",
                    help="Rerun sink: off | save FILE | connect URL | spawn (default: %(default)s)")
     return parser
@@ -56,7 +87,16 @@ def options_from_args(args: argparse.Namespace) -> SessionOptions:
     mode = getattr(args, "mode", None) or ("peer" if args.listen and not args.connect else "client")
     return SessionOptions(mode=mode, connect=list(args.connect or []),
                           listen=list(args.listen or []), namespace=args.namespace.strip("/"),
-                          zenoh_config=args.zenoh_config, rerun=rerun_spec(args))
+                          zenoh_config=args.zenoh_config, rerun=rerun_spec(args),
+                          connect_timeout=_connect_timeout(getattr(args, "connect_timeout", None)))
+
+
+def _connect_timeout(flag: float | None) -> float | None:
+    if flag is not None:
+        if not flag > 0:
+            raise ValueError("--timeout must be a positive number of seconds")
+        return float(flag)
+    return _default_connect_timeout
 
 
 def rerun_spec(args: argparse.Namespace) -> str:
@@ -89,22 +129,56 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     c["listen"] = {"endpoints": listen}
     if connect:
         c["connect"] = {"endpoints": connect}
-        if opts.mode == "client":
-            c["connect"]["timeout_ms"] = -1
+        if opts.mode == "client" and opts.connect_timeout is None:
+            c["connect"]["timeout_ms"] = -1  # a service waits for its router; a client command retries itself
     if opts.lease_ms:
         c["transport"] = {"link": {"tx": {"lease": int(opts.lease_ms), "keep_alive": 4}}}
     return zenoh.Config.from_json5(json.dumps(c))
 
 
-def open_session(opts: SessionOptions | argparse.Namespace) -> zenoh.Session:
-    """Open a Zenoh session from options or parsed CLI flags."""
+def open_session(opts: SessionOptions | argparse.Namespace,
+                 notice: Callable[[str], None] | None = None) -> zenoh.Session:
+    """Open a Zenoh session from options or parsed CLI flags.
+
+    A client with a ``connect_timeout`` retries until its router answers, says what it waits for after
+    ``WAIT_NOTICE_AFTER`` s (through ``notice``, default stderr) and raises RouterUnreachable at the deadline.
+    """
     if isinstance(opts, argparse.Namespace):
         opts = options_from_args(opts)
-    return zenoh.open(build_config(opts))
+    if opts.mode != "client" or opts.connect_timeout is None:
+        return zenoh.open(build_config(opts))
+    return _open_client(opts, opts.connect_timeout, notice or _stderr)
+
+
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def _open_client(opts: SessionOptions, timeout: float, notice: Callable[[str], None]) -> zenoh.Session:
+    # zenoh's own client open either fails at once or (timeout_ms -1) blocks where Ctrl-C cannot reach it:
+    # retry short attempts instead, so the caller stays interruptible and the deadline is ours
+    start = time.monotonic()
+    deadline = start + timeout
+    said = False
+    while True:
+        try:
+            return zenoh.open(build_config(opts))
+        except zenoh.ZError:
+            pass
+        now = time.monotonic()
+        endpoints = opts.connect or [DEFAULT_ROUTER]
+        if now >= deadline:
+            raise RouterUnreachable(endpoints, timeout)
+        if not said and now - start >= WAIT_NOTICE_AFTER:
+            notice(f"waiting for the router at {', '.join(endpoints)}\u2026 (Ctrl-C to give up)")
+            said = True
+        time.sleep(min(0.1, deadline - now))
 
 
 def session_options(connect: list[str] | str | None = None, listen: list[str] | str | None = None,
-                    mode: str = "client", namespace: str = DEFAULT_NAMESPACE) -> SessionOptions:
+                    mode: str = "client", namespace: str = DEFAULT_NAMESPACE,
+                    connect_timeout: float | None = None) -> SessionOptions:
     """Convenience for tests and scripts."""
     as_list = (lambda v: [v] if isinstance(v, str) else list(v or []))
-    return SessionOptions(mode=mode, connect=as_list(connect), listen=as_list(listen), namespace=namespace)
+    return SessionOptions(mode=mode, connect=as_list(connect), listen=as_list(listen), namespace=namespace,
+                          connect_timeout=connect_timeout)

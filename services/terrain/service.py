@@ -22,7 +22,7 @@ import zenoh
 from jsonschema import Draft202012Validator
 
 from common.model import codec
-from common.pluginlib.config import raw_plugin_sets
+from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
@@ -35,12 +35,14 @@ from services.terrain.plugins import TerrainPlugin, register
 
 log = logging.getLogger("footstep.terrain")
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "terrain" / "default.yaml"
+DEFAULT_CONFIG = default_config_dir() / "terrain" / "default.yaml"
 MAX_QUERY_POSITIONS = 100_000
 
 
-def load_config(path: str | os.PathLike = DEFAULT_CONFIG) -> tuple[dict[str, Any], ParameterSet]:
-    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file."""
+def load_config(path: str | os.PathLike | None = None) -> tuple[dict[str, Any], ParameterSet]:
+    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file (default: the highest
+    configuration layer's ``terrain/default.yaml``)."""
+    path = path or find_file("terrain/default.yaml") or DEFAULT_CONFIG
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f) or {}
     ps = doc.get("parameter_set") or {}
@@ -56,7 +58,7 @@ def _def_validator(defname: str) -> Draft202012Validator:
 class TerrainService:
     """Owns the map, the pipeline (from the active plugin set) and the Zenoh entities."""
 
-    def __init__(self, opts: Any, *, config: str | os.PathLike = DEFAULT_CONFIG, map_file: str | None = None,
+    def __init__(self, opts: Any, *, config: str | os.PathLike | None = None, map_file: str | None = None,
                  session: zenoh.Session | None = None):
         self.svc = Service("terrain", opts, session=session)
         self.sets, self.defaults = load_config(config)
