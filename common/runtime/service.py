@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
+import socket
 import threading
+import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -99,6 +102,7 @@ class Service:
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix=f"{name}-q")
         self._closed = False
         self._token: Any = None
+        self._started = time.time()
         self.dropped_samples = 0
 
     def key(self, suffix: str) -> str:
@@ -264,9 +268,18 @@ class Service:
         return self._stop.is_set()
 
     def announce(self) -> None:
-        """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too)."""
+        """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too).
+
+        ``{ns}/info/{name}`` answers who it is (version, process, uptime) from then on.
+        """
         if self._token is None and not self._closed:
+            self.queryable(f"info/{self.name}", self._on_info)
             self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
+
+    def _on_info(self, _req: Any, _q: zenoh.Query) -> dict[str, Any]:
+        from common.version import version
+        return {"service": self.name, "version": version(), "namespace": self.ns, "pid": os.getpid(),
+                "host": socket.gethostname(), "started": self._started, "uptime": time.time() - self._started}
 
     def run(self, on_stop: Callable[[], None] | None = None) -> None:
         """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly.

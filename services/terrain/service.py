@@ -71,7 +71,7 @@ class TerrainService:
         self._pending_params: ParameterSet | None = None
         self.metrics = {"scans_received": 0, "scans_fused": 0, "dropped_scans": 0, "rejected_scans": 0,
                         "empty_scans": 0, "nonfinite_points": 0, "outside_points": 0, "last_error": "",
-                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0}
+                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0}
         self.params = self.defaults
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
@@ -195,7 +195,7 @@ class TerrainService:
             self.metrics["empty_scans"] += 1
         self.metrics["scans_fused"] += 1
         if update is not None:
-            update["stamp"] = time.time()
+            update["stamp"] = self.metrics["updated"] = time.time()
             self.svc.publish("terrain/update", update)
         latency = (time.perf_counter() - t_arrival) * 1000.0
         self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,

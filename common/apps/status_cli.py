@@ -1,0 +1,137 @@
+"""``footstep status``: which services are up (with versions), what each one runs, the terrain and the walk."""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from common.apps.client_cli import Context, client_command
+
+SERVICES = ("params", "terrain", "planner", "step_control")
+ROLES = ("planner", "terrain", "step_control")
+
+
+def _replies(cx: Context, suffix: str, timeout: float) -> list[dict[str, Any]]:
+    """Every successful reply to a (wildcard) query, decoded."""
+    from common.model import codec
+    out = []
+    for r in cx.session.get(cx.client.key(suffix), timeout=timeout):
+        if r.ok is not None:
+            try:
+                out.append(codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))[0])
+            except codec.DecodeError:
+                pass
+    return out
+
+
+def _one(cx: Context, suffix: str, req: Any = None, timeout: float = 2.0) -> dict[str, Any] | None:
+    from common.model.errors import ServiceError
+    try:
+        return cx.client.request(suffix, req, timeout=timeout)
+    except ServiceError:
+        return None
+
+
+def gather(cx: Context, timeout: float = 2.0) -> dict[str, Any]:
+    """The whole status as one object (the ``--json`` output), the queries run side by side."""
+    jobs = {
+        "alive": lambda: cx.client.alive(timeout=min(timeout, 1.0)),
+        "info": lambda: _replies(cx, "info/*", timeout),
+        "applied": lambda: _replies(cx, "params/applied/*", timeout),
+        "planner": lambda: _one(cx, "planner/status", timeout=timeout),
+        "terrain": lambda: _one(cx, "terrain/status", timeout=timeout),
+        "walk": lambda: _one(cx, "step_control/command", {"command": "status"}, timeout),
+        **{f"active/{r}": (lambda r=r: _one(cx, f"params/active/{r}", timeout=timeout)) for r in ROLES},
+    }
+    with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
+        futures = {k: pool.submit(f) for k, f in jobs.items()}
+        got = {k: f.result() for k, f in futures.items()}
+    now = time.time()
+    alive = set(got["alive"])
+    info = {i.get("service"): i for i in got["info"] if isinstance(i, dict)}
+    applied = {a.get("service"): a for a in got["applied"] if isinstance(a, dict)}
+    services = {}
+    for name in sorted(set(SERVICES) | alive | set(info)):
+        i = info.get(name, {})
+        services[name] = {"alive": name in alive, "version": i.get("version"), "pid": i.get("pid"),
+                          "host": i.get("host"), "uptime": i.get("uptime"), "runs": _runs(name, got, applied)}
+    roles = {}
+    for role in ROLES:
+        msg = got[f"active/{role}"]
+        ps = (msg or {}).get("parameter_set") or {}
+        roles[role] = {"name": ps.get("name"), "revision": ps.get("revision")} if ps else None
+    terrain = got["terrain"] or {}
+    updated = float(terrain.get("updated") or 0.0)
+    walk = (got["walk"] or {}).get("feedback")
+    return {"namespace": cx.namespace, "services": services, "active": roles,
+            "terrain": {"version": terrain.get("version"), "map_id": terrain.get("map_id"),
+                        "known_cells": terrain.get("known_cells"), "scans_fused": terrain.get("scans_fused"),
+                        "age": (now - updated) if updated > 0 else None} if terrain else None,
+            "planner": {k: (got["planner"] or {}).get(k) for k in ("running", "queued", "terrain_version")}
+            if got["planner"] else None,
+            "walk": {k: walk.get(k) for k in ("state", "walk_id", "plan_id", "last_performed", "currently_executing",
+                                              "queue_size", "stopped", "error_code", "message")} if walk else None}
+
+
+def _runs(name: str, got: dict[str, Any], applied: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """The parameter set a service says it runs: its applied report, else its own status."""
+    a = applied.get(name)
+    if a:
+        return {"name": a.get("name"), "revision": a.get("revision"), "applied": a.get("applied"),
+                "error": a.get("error")}
+    st = got.get(name) or {}
+    if name == "planner" and st.get("parameter_set"):
+        return {"name": st["parameter_set"], "revision": st.get("parameter_revision")}
+    if name == "terrain" and st.get("parameter_set"):
+        return {"name": st["parameter_set"], "revision": st.get("revision")}
+    return None
+
+
+def _age(seconds: float | None) -> str:
+    if seconds is None:
+        return "no update yet"
+    if seconds < 120:
+        return f"{seconds:.1f} s ago"
+    return f"{seconds / 60:.1f} min ago"
+
+
+def render(st: dict[str, Any]) -> None:
+    """The status as rich tables on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    t = Table(title=f"footstep services (namespace {st['namespace']})", title_justify="left")
+    for col in ("service", "up", "version", "pid", "uptime", "runs"):
+        t.add_column(col)
+    for name, s in st["services"].items():
+        runs = s["runs"]
+        runs_text = "-" if not runs else (f"{runs['name']} r{runs['revision']}"
+                                         + ("" if runs.get("applied", True) else f" (refused: {runs.get('error')})"))
+        t.add_row(name, "[green]yes[/]" if s["alive"] else "[red]no[/]", s["version"] or "-",
+                  str(s["pid"] or "-"), f"{s['uptime']:.0f} s" if s["uptime"] is not None else "-", runs_text)
+    con.print(t)
+    active = ", ".join(f"{role}: {a['name']} r{a['revision']}" if a else f"{role}: -"
+                       for role, a in st["active"].items())
+    con.print(f"active parameter sets  {active}")
+    tr = st["terrain"]
+    con.print("terrain                " + (f"version {tr['version']}, {tr['known_cells']} known cells, "
+                                         f"{tr['scans_fused']} scans fused, updated {_age(tr['age'])}" if tr
+                                         else "no answer"))
+    pl = st["planner"]
+    con.print("planner                " + (f"running {pl['running'] or '-'}, queued {len(pl['queued'] or [])}, "
+                                         f"terrain version {pl['terrain_version']}" if pl else "no answer"))
+    w = st["walk"]
+    con.print("walk                   " + (f"{w['state']}, walk {w['walk_id']} (plan {w['plan_id'] or '-'}), "
+                                         f"last step performed {w['last_performed']}, {w['queue_size']} queued"
+                                         + (", stopped" if w["stopped"] else "")
+                                         + (f" - {w['message']}" if w["message"] else "") if w else "no answer"))
+
+
+@client_command("status")
+def status(cx: Context) -> dict[str, Any]:
+    """Services alive with their versions, the active sets per service, terrain version and age, walk state."""
+    st = gather(cx)
+    if not cx.json:
+        render(st)
+    return st
