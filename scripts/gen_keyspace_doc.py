@@ -26,6 +26,10 @@ from common.runtime.keyspace import KEYS  # noqa: E402  (the one key table; the 
 PAYLOADS: dict[str, list[str]] = {
     "planner/plan": ["step_plan_request", "step_plan_result", "step_plan"],
     "planner/feedback": ["planner_feedback"],
+    "planner/feedback/json": ["planner_feedback"],
+    "step_control/feedback/json": ["step_control_feedback"],
+    "robot/feet/json": ["feet"],
+    "info/{service}": ["service_info"],
     "terrain/map": ["terrain_map", "terrain_update"],
     "params/sets/{name}": ["parameter_set"],
     "params/active/{role}": ["param_set_message"],

@@ -80,6 +80,12 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("step_control/bridge/done", "bridge", "robot",
             "the external walking controller reports a step done `{index, ok?, message?}`"),
     KeySpec("robot/feet", "publisher", "step_control", "the robot's current feet (start of the next plan)"),
+    KeySpec("planner/feedback/json", "publisher", "planner",
+            "planner/feedback as JSON, published while anyone subscribes", 16 * MIB),
+    KeySpec("step_control/feedback/json", "publisher", "step_control",
+            "step_control/feedback as JSON, published while anyone subscribes", 4 * MIB),
+    KeySpec("robot/feet/json", "publisher", "step_control", "robot/feet as JSON, published while anyone subscribes"),
+    KeySpec("info/{service}", "queryable", "each", "who a service is: version, pid, host, uptime"),
     KeySpec("alive/{service}", "liveliness token", "each", "who is up"),
 )
 

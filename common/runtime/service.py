@@ -198,9 +198,17 @@ class Service:
             self._entities.append(pub)
         return self._publishers[suffix]
 
-    def publish(self, suffix: str, obj: Any, fmt: str = codec.MSGPACK) -> None:
-        """Encode and publish ``obj`` on ``{ns}/{suffix}``."""
+    def publish(self, suffix: str, obj: Any, fmt: str = codec.MSGPACK, *, json_twin: bool = False) -> None:
+        """Encode and publish ``obj`` on ``{ns}/{suffix}``.
+
+        ``json_twin`` also publishes it as JSON on ``{ns}/{suffix}/json`` while anyone subscribes there, so a
+        JSON-only client (zenoh-cli, a browser bridge) can follow feedback without a msgpack decoder.
+        """
         self.publisher(suffix).put(codec.encode(obj, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+        if json_twin:
+            twin = self.publisher(f"{suffix}/json")
+            if twin.matching_status.matching:
+                twin.put(codec.encode(obj, codec.JSON), encoding=zenoh.Encoding(codec.zenoh_encoding(codec.JSON)))
 
     def subscribe(self, suffix: str, callback: Callable[[Any], None], *, raw: bool = False,
                   handler: Any = None, max_payload: int | None = None) -> Any:

@@ -200,11 +200,11 @@ class PlannerService:
             if now - last_feedback[0] < period:
                 return
             last_feedback[0] = now
-            self.svc.publish("planner/feedback", {"id": req.id, **p})
+            self.svc.publish("planner/feedback", {"id": req.id, **p}, json_twin=True)
             self.view.progress(p)
 
         def on_solution(plan: StepPlan, info: dict[str, Any]) -> None:
-            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info})
+            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info}, json_twin=True)
 
         t0 = time.monotonic()
         try:
@@ -241,7 +241,7 @@ class PlannerService:
             job.responder.error(ServiceError(result.status, result.message), {"result": result.to_dict()})
         self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
                                               "status": result.status.value if result.status else None,
-                                              "stats": result.stats})
+                                              "stats": result.stats}, json_twin=True)
 
     def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         rid = req["id"]

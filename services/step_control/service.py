@@ -117,10 +117,10 @@ class StepControlService:
 
     def _on_event(self, kind: str, data: dict[str, Any]) -> None:
         if kind == "feedback":
-            self.svc.publish("step_control/feedback", data["feedback"].to_dict())
+            self.svc.publish("step_control/feedback", data["feedback"].to_dict(), json_twin=True)
             self.view.feedback(data["feedback"])
         elif kind == "performed":
-            self.svc.publish("robot/feet", data["feet"].to_dict())
+            self.svc.publish("robot/feet", data["feet"].to_dict(), json_twin=True)
             self.view.performed(data["step"], data["feet"])
         elif kind == "sent":
             self.view.executing(data["step"])
@@ -135,10 +135,10 @@ class StepControlService:
         while not self.svc.wait(1.0 / self.feet_rate):
             try:
                 self._apply_pending()
-                self.svc.publish("robot/feet", self.executor.feet().to_dict())
+                self.svc.publish("robot/feet", self.executor.feet().to_dict(), json_twin=True)
                 now = time.monotonic()
                 if now - last_fb >= 1.0:
-                    self.svc.publish("step_control/feedback", self.executor.feedback().to_dict())
+                    self.svc.publish("step_control/feedback", self.executor.feedback().to_dict(), json_twin=True)
                     last_fb = now
             except Exception:  # a publishing hiccup must not end the periodic publishing
                 log.exception("step_control: periodic publish failed")
