@@ -1,19 +1,60 @@
+import json
+import signal
 import subprocess
 import sys
+import time
 
 from tests.procs import ROOT, free_port, spawn, stop, wait_port
 
 
+def footstep(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "common.apps.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
 def test_help_lists_the_commands():
-    out = subprocess.run([sys.executable, "-m", "common.apps.cli", "--help"], cwd=ROOT, capture_output=True, text=True,
-                         check=True).stdout
-    for cmd in ("router", "service", "up", "demo", "plan", "params", "sim-sensor"):
+    out = footstep("--help").stdout
+    for cmd in ("router", "service", "up", "demo", "plan", "params", "sim-sensor", "walk", "pause", "resume", "stop",
+                "cancel", "status"):
         assert cmd in out
 
 
-def test_unknown_command_fails_clearly():
-    r = subprocess.run([sys.executable, "-m", "common.apps.cli", "fly"], cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 2 and "unknown command 'fly'" in r.stderr
+def test_version_comes_from_the_package_metadata():
+    from importlib.metadata import version
+    assert footstep("--version").stdout.strip() == f"footstep {version('footstep-planning')}"
+
+
+def test_unknown_command_fails_clearly_with_a_suggestion():
+    r = footstep("stauts")
+    assert r.returncode == 2 and "No such command 'stauts'" in r.stderr and "Did you mean 'status'" in r.stderr
+    r = footstep("fly", "--json")
+    assert r.returncode == 2 and json.loads(r.stdout)["error"]["code"] == "INVALID_REQUEST"
+
+
+def test_client_commands_give_up_on_a_missing_router_and_say_so():
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    t0 = time.monotonic()
+    r = footstep("status", "--connect", ep, "--timeout", "1.5", "--json")
+    took = time.monotonic() - t0
+    err = json.loads(r.stdout)["error"]
+    assert r.returncode == 1 and err["code"] == "TIMEOUT" and ep in err["message"], r
+    assert f"waiting for the router at {ep}" in r.stderr
+    assert took < 15  # bounded by the timeout, not by zenoh (which would wait forever)
+    r = footstep("params", "list", "--connect", ep, "--timeout", "1")
+    assert r.returncode == 1 and "no router at" in r.stderr
+
+
+def test_ctrl_c_ends_a_waiting_client_at_once_with_130():
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    for args in (["plan", "--goal", "1", "0", "0"], ["params", "list"]):
+        p = spawn(["-m", "common.apps.cli", *args, "--connect", ep, "--timeout", "60"], stderr=subprocess.PIPE,
+                  text=True)
+        try:
+            assert "waiting for the router" in p.stderr.readline()
+            p.send_signal(signal.SIGINT)
+            assert p.wait(5) == 130
+        finally:
+            stop(p)
 
 
 def test_router_listens_on_loopback_and_stops_on_sigterm():

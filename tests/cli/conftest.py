@@ -1,0 +1,73 @@
+"""A live stack for the CLI tests: a loopback router and the four services, each its own process."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.procs import ROOT, Router, spawn, stop, wait_alive
+
+NS = "clitest"
+SERVICES = ("params", "terrain", "planner", "step_control")
+
+
+class Stack:
+    def __init__(self, router: Router, session, procs):
+        self.router, self.session, self.procs = router, session, procs
+        self.endpoint = router.endpoint
+
+    def cli(self, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+        """``footstep ARGS`` against this stack."""
+        return subprocess.run([sys.executable, "-m", "common.apps.cli", *args, "--connect", self.endpoint,
+                               "--namespace", NS], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+    def cli_json(self, *args: str, timeout: float = 60) -> tuple[int, dict]:
+        r = self.cli(*args, "--json", timeout=timeout)
+        try:
+            return r.returncode, json.loads(r.stdout)
+        except json.JSONDecodeError:
+            raise AssertionError(f"not JSON: {r.stdout!r} {r.stderr[-2000:]}") from None
+
+    def start_cli(self, *args: str) -> subprocess.Popen:
+        """``footstep ARGS`` in the background (its own process group, stdout and stderr piped)."""
+        return spawn(["-m", "common.apps.cli", *args, "--connect", self.endpoint, "--namespace", NS],
+                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+
+    def walk_state(self) -> dict:
+        from common.runtime.client import FootstepClient
+        return FootstepClient(self.session, NS).request("step_control/command", {"command": "status"})["feedback"]
+
+    def wait_walk(self, predicate, timeout: float = 20.0) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            fb = self.walk_state()
+            if predicate(fb):
+                return fb
+            time.sleep(0.05)
+        raise TimeoutError(f"walk state never matched; last {fb}")
+
+
+@pytest.fixture(scope="package")
+def stack(tmp_path_factory):
+    router = Router()
+    state = tmp_path_factory.mktemp("clistate")
+    common = ["--connect", router.endpoint, "--namespace", NS]
+    procs = [spawn(["-m", "services.params", *common, "--state-dir", str(state / "params")],
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+             spawn(["-m", "services.terrain", *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+             spawn(["-m", "services.planner", *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+             spawn(["-m", "services.step_control", *common, "--journal", str(state / "sc.journal"),
+                    "--param", "simulation/speed_factor=0.4"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    session = router.session(namespace=NS)
+    try:
+        for name in SERVICES:
+            wait_alive(session, f"{NS}/alive/{name}", timeout=60)
+        yield Stack(router, session, procs)
+    finally:
+        session.close()
+        for p in procs:
+            stop(p)
+        router.stop()
