@@ -10,6 +10,15 @@ from common.model.schemas import validator
 from tests.cli.conftest import NS
 
 
+def test_a_query_without_payload_says_format_json_in_its_selector(stack):
+    for key in ("planner/status", "params/sets/*", "info/planner"):
+        replies = list(stack.session.get(f"{NS}/{key}?format=json", timeout=5))
+        assert replies and all(r.ok is not None for r in replies), key
+        for r in replies:
+            assert "json" in str(r.ok.encoding)
+            json.loads(r.ok.payload.to_string())
+
+
 def test_json_client_follows_planner_and_step_control_feedback(stack):
     session = stack.session
     got: dict[str, list] = {"planner": [], "step_control": [], "feet": []}
