@@ -119,6 +119,20 @@ for _name, (_module, _help) in COMMANDS.items():
     _register_module(_name, _module, _help)
 
 
+class VerbParser:
+    """``parse_args(argv)`` for a verb: checks its flags without running it (for tools and the docs tests)."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.command = typer.main.get_command(app).commands[name]
+
+    def parse_args(self, argv: list[str]) -> dict:
+        try:
+            return self.command.make_context(f"footstep {self.name}", list(argv)).params
+        except click_errors.ClickException as e:
+            raise SystemExit(f"footstep {self.name}: {e.format_message()}") from e
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``footstep ARGV``; the exit code. Usage errors are JSON too when ``--json`` is among the arguments."""
     args = list(sys.argv[1:] if argv is None else argv)

@@ -13,7 +13,7 @@ import pytest
 import yaml
 import zenoh
 
-from common.apps.cli import COMMANDS, SERVICES
+from common.apps.cli import COMMANDS, SERVICES, VERBS, VerbParser
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
@@ -35,12 +35,16 @@ def command_module(command: list[str]) -> tuple[str, list[str]]:
     if command[0] == "service":
         assert command[1] in SERVICES, f"unknown service {command[1]!r}"
         return f"services.{command[1]}.__main__", command[2:]
+    if command[0] in VERBS:
+        return f"verb:{command[0]}", command[1:]
     assert command[0] in COMMANDS, f"unknown footstep command {command[0]!r}"
     return COMMANDS[command[0]][0], command[1:]
 
 
 def parser_for(module: str) -> argparse.ArgumentParser | None:
     """The ``build_parser()`` beside the module's ``main``, or None while that module does not exist yet."""
+    if module.startswith("verb:"):
+        return VerbParser(module[5:])
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
