@@ -68,7 +68,7 @@ def test_get_list_update_activate(params):
     ps = q(s, "params/sets/rtr")
     assert ps["params"]["plugin_set"] == "rtr" and ps["params"]["foot"]["size"]["x"] == 0.26
     names = sorted(str(r.ok.key_expr).rsplit("/", 1)[-1] for r in s.get(f"{NS}/params/sets/*", timeout=5) if r.ok)
-    assert names == ["default", "rtr", "terrain"]
+    assert {"default", "rtr", "terrain"} <= set(names)  # this test's layer, over the shipped sets it replaces
 
     got = []
     s.declare_subscriber(f"{NS}/params/active/planner", lambda smp: got.append(msgpack.unpackb(smp.payload.to_bytes())))
