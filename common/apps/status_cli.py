@@ -77,8 +77,9 @@ def _runs(name: str, got: dict[str, Any], applied: dict[str, dict[str, Any]]) ->
     """The parameter set a service says it runs: its applied report, else its own status."""
     a = applied.get(name)
     if a:
-        return {"name": a.get("name"), "revision": a.get("revision"), "applied": a.get("applied"),
-                "error": a.get("error")}
+        running = a.get("running") or {"name": a.get("name"), "revision": a.get("revision")}
+        return {"name": running.get("name"), "revision": running.get("revision"), "applied": a.get("applied"),
+                "error": a.get("error"), "last_change": {"name": a.get("name"), "revision": a.get("revision")}}
     st = got.get(name) or {}
     if name == "planner" and st.get("parameter_set"):
         return {"name": st["parameter_set"], "revision": st.get("parameter_revision")}
@@ -106,8 +107,10 @@ def render(st: dict[str, Any]) -> None:
         t.add_column(col)
     for name, s in st["services"].items():
         runs = s["runs"]
+        refused = runs and runs.get("applied") is False
         runs_text = "-" if not runs else (f"{runs['name']} r{runs['revision']}"
-                                         + ("" if runs.get("applied", True) else f" (refused: {runs.get('error')})"))
+                                         + (f" (refused {runs['last_change']['name']} "
+                                            f"r{runs['last_change']['revision']}: {runs.get('error')})" if refused else ""))
         t.add_row(name, "[green]yes[/]" if s["alive"] else "[red]no[/]", s["version"] or "-",
                   str(s["pid"] or "-"), f"{s['uptime']:.0f} s" if s["uptime"] is not None else "-", runs_text)
     con.print(t)

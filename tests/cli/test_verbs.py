@@ -145,3 +145,26 @@ def test_cancel_a_running_plan_and_json_errors(stack):
     assert code == 1 and out["error"]["code"] == "NOT_FOUND"
     code, out = stack.cli_json("resume")  # nothing to resume: the service's refusal, as JSON
     assert code == 1 and out["error"]["code"] == "INVALID_REQUEST"
+
+
+def test_status_shows_the_terrain_version_and_age_after_a_scan(stack):
+    import numpy as np
+    from common.model import codec
+    code, before = stack.cli_json("status")
+    assert code == 0, before
+    xs, ys = np.meshgrid(np.linspace(0.2, 1.5, 40), np.linspace(-0.5, 0.5, 30))
+    pts = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1).astype(np.float32)
+    pub = stack.session.declare_publisher("clitest/terrain/points")
+    deadline = time.monotonic() + 10
+    while not pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.05)
+    pub.put(codec.encode({"points": pts, "origin": [0.0, 0.0, 1.5], "stamp": time.time()}))
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        code, st = stack.cli_json("status")
+        if st["terrain"]["version"] > (before["terrain"]["version"] or 0):
+            break
+        time.sleep(0.2)
+    assert st["terrain"]["version"] > (before["terrain"]["version"] or 0)
+    assert 0 <= st["terrain"]["age"] < 20 and st["terrain"]["known_cells"] > 0
+    assert "updated" in stack.cli("status").stdout
