@@ -181,27 +181,20 @@ def typing_hints(fn: Callable[..., Any]) -> dict[str, Any]:
 def run_verb(name: str, fn: Callable[..., Any], common: dict[str, Any], kwargs: dict[str, Any],
              on_interrupt: Callable[[Context], bool] | None = None) -> int:
     """Open the session, run the verb interruptibly, print its result; the exit code."""
-    from common.model.errors import ServiceError
     from common.runtime.client import FootstepClient
-    from common.runtime.zenoh_session import RouterUnreachable, SessionOptions, open_session
+    from common.runtime.zenoh_session import SessionOptions, open_session
 
     as_json = bool(common["json_out"])
     opts = SessionOptions(mode=common["mode"], connect=list(common["connect"] or []),
                           namespace=common["namespace"].strip("/"), zenoh_config=common["zenoh_config"],
                           connect_timeout=float(common["timeout"]))
-    holder: dict[str, Context] = {}
+    holder: dict[str, Any] = {}
 
     def work() -> Any:
-        session = open_session(opts)
-        try:
-            cx = Context(session, FootstepClient(session, opts.namespace), opts.namespace, as_json)
-            holder["cx"] = cx
-            return fn(cx, **kwargs)
-        finally:
-            try:
-                session.close()
-            except Exception:
-                pass
+        session = holder["session"] = open_session(opts)
+        cx = Context(session, FootstepClient(session, opts.namespace), opts.namespace, as_json)
+        holder["cx"] = cx
+        return fn(cx, **kwargs)
 
     def interrupted() -> bool:
         cx = holder.get("cx")
@@ -211,26 +204,47 @@ def run_verb(name: str, fn: Callable[..., Any], common: dict[str, Any], kwargs: 
         result = wait_interruptibly(work, interrupted)
     except KeyboardInterrupt:
         report_error(name, as_json, "CANCELLED", "interrupted")
-        hard_exit(EXIT_INTERRUPTED)
+        hard_exit(EXIT_INTERRUPTED)  # not closing: a worker may still sit in a Zenoh call
         return EXIT_INTERRUPTED  # not reached
-    except RouterUnreachable as e:
-        report_error(name, as_json, "TIMEOUT", str(e), endpoints=e.endpoints)
-        return EXIT_FAILED
-    except ServiceError as e:
-        report_error(name, as_json, e.code.value, e.message, e.path)
-        return EXIT_FAILED
-    except CommandFailed as e:
-        report_error(name, as_json, e.code, e.message, **e.details)
-        return e.exit_code
-    except (ValueError, OSError) as e:
-        report_error(name, as_json, "INVALID_REQUEST", str(e))
-        return EXIT_USAGE
+    except Exception as e:
+        _close(holder.get("session"))
+        return _failure(name, as_json, e)
+    # closed here, not in the worker: an interrupt handler may have been using the session until now
+    _close(holder.get("session"))
     exit_code = EXIT_OK
     if isinstance(result, tuple):
         result, exit_code = result
     if as_json and result is not None:
         print_json(result)
     return exit_code
+
+
+def _close(session: Any) -> None:
+    if session is None:
+        return
+    try:
+        session.close()
+    except Exception:
+        pass
+
+
+def _failure(name: str, as_json: bool, e: Exception) -> int:
+    """Report a verb's failure; its exit code (unknown exceptions are bugs and propagate)."""
+    from common.model.errors import ServiceError
+    from common.runtime.zenoh_session import RouterUnreachable
+    if isinstance(e, RouterUnreachable):
+        report_error(name, as_json, "TIMEOUT", str(e), endpoints=e.endpoints)
+        return EXIT_FAILED
+    if isinstance(e, ServiceError):
+        report_error(name, as_json, e.code.value, e.message, e.path)
+        return EXIT_FAILED
+    if isinstance(e, CommandFailed):
+        report_error(name, as_json, e.code, e.message, **e.details)
+        return e.exit_code
+    if isinstance(e, (ValueError, OSError)):
+        report_error(name, as_json, "INVALID_REQUEST", str(e))
+        return EXIT_USAGE
+    raise e
 
 
 def dumps(obj: Any) -> str:

@@ -171,7 +171,13 @@ def ask(cx: Context) -> bool:
 
 
 def _send(cx: Context, command: str) -> None:
-    reply = wait_interruptibly(lambda: cx.client.request("step_control/command", {"command": command}, timeout=3.0))
+    from common.model.errors import ServiceError
+    try:
+        reply = wait_interruptibly(lambda: cx.client.request("step_control/command", {"command": command},
+                                                             timeout=3.0))
+    except ServiceError as e:
+        print(f"{command.replace('_', ' ')}: {e.message} ({e.code.value})", file=sys.stderr, flush=True)
+        return
     print(f"{command.replace('_', ' ')}: step_control is {reply.get('state')}", file=sys.stderr, flush=True)
 
 

@@ -168,3 +168,35 @@ def test_status_shows_the_terrain_version_and_age_after_a_scan(stack):
     assert st["terrain"]["version"] > (before["terrain"]["version"] or 0)
     assert 0 <= st["terrain"]["age"] < 20 and st["terrain"]["known_cells"] > 0
     assert "updated" in stack.cli("status").stdout
+
+
+def test_ctrl_c_on_a_terminal_asks_pause_then_stop(stack):
+    import os
+    import pty
+    import subprocess
+    import sys
+
+    from tests.procs import ROOT
+    stack.wait_walk(idle)
+    master, slave = pty.openpty()
+    walk = subprocess.Popen([sys.executable, "-m", "common.apps.cli", "walk", "--goal", "4.0", "0", "0", *PLAN,
+                             "--connect", stack.endpoint, "--namespace", "clitest"], cwd=ROOT, stdin=slave,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    os.close(slave)
+    try:
+        stack.wait_walk(lambda fb: fb["state"] == "ACTIVE" and fb["last_performed"] >= 0)
+        walk.send_signal(signal.SIGINT)
+        os.write(master, b"p\n")
+        paused = stack.wait_walk(lambda fb: fb["state"] == "PAUSED")
+        assert walk.poll() is None  # still following the paused walk
+        walk.send_signal(signal.SIGINT)
+        os.write(master, b"s\n")
+        rc = walk.wait(20)
+        err = walk.stderr.read()
+        assert rc == 3, err[-3000:]
+        assert "walk interrupted: [p]ause, [s]top" in err and "[r]esume" in err
+        fb = stack.walk_state()
+        assert fb["stopped"] and fb["last_performed"] == paused["last_performed"]
+    finally:
+        os.close(master)
+        stop_proc(walk)
