@@ -42,6 +42,7 @@ class Stack:
 
     def wait_walk(self, predicate, timeout: float = 20.0) -> dict:
         deadline = time.monotonic() + timeout
+        fb: dict = {}
         while time.monotonic() < deadline:
             fb = self.walk_state()
             if predicate(fb):

@@ -100,7 +100,7 @@ def test_pause_resume_and_stop_mid_walk(stack):
 
 def test_ctrl_c_stops_a_walk_without_a_terminal(stack):
     stack.wait_walk(idle)
-    walk = stack.start_cli("walk", "--goal", "2.0", "0", "0", *PLAN)
+    walk = stack.start_cli("walk", "--goal", "4.0", "0", "0", *PLAN)
     try:
         stack.wait_walk(lambda fb: fb["state"] == "ACTIVE" and fb["last_performed"] >= 0)
         walk.send_signal(signal.SIGINT)
@@ -113,7 +113,7 @@ def test_ctrl_c_stops_a_walk_without_a_terminal(stack):
 
 def test_emergency_stop(stack):
     stack.wait_walk(idle)
-    walk = stack.start_cli("walk", "--goal", "2.0", "0", "0", *PLAN, "--json")
+    walk = stack.start_cli("walk", "--goal", "4.0", "0", "0", *PLAN, "--json")
     try:
         stack.wait_walk(lambda fb: fb["state"] == "ACTIVE")
         code, out = stack.cli_json("stop", "--emergency")
