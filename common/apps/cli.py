@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 import sys
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -55,7 +55,7 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def _root(version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True,
+def _root(version: Annotated[bool | None, typer.Option("--version", callback=_version, is_eager=True,
                                                           help="print the installed version and exit")] = None
           ) -> None:
     """3D footstep planning for humanoid robots, as Zenoh services."""
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.exit_code or 0)
     except click_errors.UsageError as e:
         if "--json" in args:
-            from common.apps.client_cli import print_json, error_object
+            from common.apps.client_cli import error_object, print_json
             print_json(error_object("INVALID_REQUEST", e.format_message()))
         else:
             e.show()

@@ -14,8 +14,9 @@ import json
 import os
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Annotated, Any, Callable, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -125,13 +126,13 @@ def hard_exit(code: int) -> None:
 
 # ---------------------------------------------------------------------------------------------- shared flags
 
-ConnectOpt = Annotated[Optional[list[str]], typer.Option(
+ConnectOpt = Annotated[list[str] | None, typer.Option(
     "--connect", metavar="ENDPOINT", help="router endpoint, repeatable (default: tcp/127.0.0.1:7447)",
     rich_help_panel="Session")]
 NamespaceOpt = Annotated[str, typer.Option(
     "--namespace", metavar="NS", envvar="FOOTSTEP_NAMESPACE", help="key-space prefix, e.g. atlas/footstep",
     rich_help_panel="Session")]
-ZenohConfigOpt = Annotated[Optional[str], typer.Option(
+ZenohConfigOpt = Annotated[str | None, typer.Option(
     "--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file (default: $ZENOH_CONFIG)",
     rich_help_panel="Session")]
 ModeOpt = Annotated[str, typer.Option("--mode", help="Zenoh session mode: client or peer", rich_help_panel="Session")]

@@ -8,7 +8,7 @@ import math
 import sys
 import time
 import uuid
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -16,12 +16,12 @@ from common.apps.client_cli import CommandFailed, Context, client_command
 
 Triple = tuple[float, float, float]
 
-GoalOpt = Annotated[Optional[Triple], typer.Option(
+GoalOpt = Annotated[Triple | None, typer.Option(
     "--goal", metavar="X Y YAW", help="goal stance centre and heading (m, m, rad; degrees with --yaw-deg)")]
-StartOpt = Annotated[Optional[Triple], typer.Option(
+StartOpt = Annotated[Triple | None, typer.Option(
     "--start", metavar="X Y YAW", help="start stance centre (default: the robot's current feet)")]
 YawDegOpt = Annotated[bool, typer.Option("--yaw-deg", help="read the YAW of --goal and --start in degrees")]
-SeparationOpt = Annotated[Optional[float], typer.Option(
+SeparationOpt = Annotated[float | None, typer.Option(
     "--separation", metavar="M", min=0.05, max=1.0,
     help="foot separation of the --goal and --start stances (default: the robot's, 0.22 m for --start)")]
 ParamsOpt = Annotated[str, typer.Option("--params", metavar="SET", help="parameter set (default: the active one)")]

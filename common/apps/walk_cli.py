@@ -10,13 +10,24 @@ import queue
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 
 from common.apps.client_cli import EXIT_FAILED, EXIT_OK, CommandFailed, Context, client_command, wait_interruptibly
-from common.apps.plan_cli import (FirstOpt, GoalOpt, ParamsOpt, PlanModeOpt, SeparationOpt, StartOpt, TimeOpt,
-                                  YawDegOpt, build_request, request_plan, summary)
+from common.apps.plan_cli import (
+    FirstOpt,
+    GoalOpt,
+    ParamsOpt,
+    PlanModeOpt,
+    SeparationOpt,
+    StartOpt,
+    TimeOpt,
+    YawDegOpt,
+    build_request,
+    request_plan,
+    summary,
+)
 
 #: Exit code of a walk that ended because someone stopped it.
 EXIT_STOPPED = 3
@@ -183,11 +194,11 @@ def _send(cx: Context, command: str) -> None:
 
 @client_command("walk", on_interrupt=ask)
 def walk(cx: Context,
-         plan_file: Annotated[Optional[str], typer.Argument(metavar="[PLAN.json]",
+         plan_file: Annotated[str | None, typer.Argument(metavar="[PLAN.json]",
                                                             help="a plan (or `footstep plan --json` output)")] = None,
          goal: GoalOpt = None, start: StartOpt = None, yaw_deg: YawDegOpt = False, separation: SeparationOpt = None,
          params: ParamsOpt = "", time_budget: TimeOpt = 2.0, first: FirstOpt = False, plan_mode: PlanModeOpt = "3d",
-         walk_timeout: Annotated[Optional[float], typer.Option(
+         walk_timeout: Annotated[float | None, typer.Option(
              "--walk-timeout", metavar="S", min=0.1, help="give up following after S seconds (the walk goes on)")]
          = None) -> tuple[dict[str, Any], int]:
     """Walk to a goal (planning first) or walk a saved plan, and follow it to FINISHED or stopped."""

@@ -53,7 +53,7 @@ def test_config_dir_flag_layers_on_top_of_the_environment(layer, tmp_path_factor
 
 def test_services_read_the_layers(layer):
     code = ("from services.step_control.service import build_parser; from common.pluginlib import config; "
-            "build_parser().parse_args(['--config-dir', %r]); print(sorted(config.parameter_sets()))" % str(layer))
+            f"build_parser().parse_args(['--config-dir', {str(layer)!r}]); print(sorted(config.parameter_sets()))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "my_robot" in out.stdout

@@ -149,6 +149,7 @@ def test_cancel_a_running_plan_and_json_errors(stack):
 
 def test_status_shows_the_terrain_version_and_age_after_a_scan(stack):
     import numpy as np
+
     from common.model import codec
     code, before = stack.cli_json("status")
     assert code == 0, before
