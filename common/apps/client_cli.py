@@ -151,8 +151,12 @@ _SHARED = (
 )
 
 
-def client_command(name: str, on_interrupt: Callable[[Context], bool] | None = None) -> Callable:
-    """Make ``fn(cx, **options)`` a typer command with the shared flags, run as described in the module doc."""
+def client_command(name: str, on_interrupt: Callable[[Context], bool] | None = None,
+                   check: Callable[..., None] | None = None) -> Callable:
+    """Make ``fn(cx, **options)`` a typer command with the shared flags, run as described in the module doc.
+
+    ``check(**options)`` runs before any session opens and may raise CommandFailed (a usage mistake).
+    """
 
     def decorate(fn: Callable[..., Any]) -> Callable[..., None]:
         sig = inspect.signature(fn)
@@ -164,6 +168,12 @@ def client_command(name: str, on_interrupt: Callable[[Context], bool] | None = N
         @functools.wraps(fn)
         def command(**kwargs: Any) -> None:
             common = {n: kwargs.pop(n) for n, _, _ in _SHARED}
+            if check is not None:
+                try:
+                    check(**kwargs)
+                except CommandFailed as e:
+                    report_error(name, bool(common["json_out"]), e.code, e.message, **e.details)
+                    raise typer.Exit(e.exit_code) from None
             raise typer.Exit(run_verb(name, fn, common, kwargs, on_interrupt))
 
         command.__signature__ = sig.replace(parameters=own + shared, return_annotation=None)

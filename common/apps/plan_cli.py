@@ -148,13 +148,18 @@ def _cancel_on_interrupt(cx: Context) -> bool:
     return False
 
 
-@client_command("plan", on_interrupt=_cancel_on_interrupt)
+def _check(goal: Triple | None = None, plan_mode: str = "3d", **_: Any) -> None:
+    if goal is None:
+        raise CommandFailed("INVALID_REQUEST", "--goal X Y YAW is required", exit_code=2)
+    if plan_mode not in ("3d", "2d"):
+        raise CommandFailed("INVALID_REQUEST", f"--plan-mode must be 3d or 2d, not {plan_mode!r}", exit_code=2)
+
+
+@client_command("plan", on_interrupt=_cancel_on_interrupt, check=_check)
 def plan(cx: Context, goal: GoalOpt = None, start: StartOpt = None, yaw_deg: YawDegOpt = False,
          separation: SeparationOpt = None, params: ParamsOpt = "", time_budget: TimeOpt = 2.0,
          first: FirstOpt = False, plan_mode: PlanModeOpt = "3d") -> dict[str, Any]:
     """Plan footsteps to a goal pose and print the plan (live progress on stderr)."""
-    if goal is None:
-        raise CommandFailed("INVALID_REQUEST", "--goal X Y YAW is required", exit_code=2)
     req = build_request(goal, start, yaw_deg=yaw_deg, separation=separation, params=params, time_budget=time_budget,
                         first=first, plan_mode=plan_mode)
     result = request_plan(cx, req)

@@ -192,7 +192,16 @@ def _send(cx: Context, command: str) -> None:
     print(f"{command.replace('_', ' ')}: step_control is {reply.get('state')}", file=sys.stderr, flush=True)
 
 
-@client_command("walk", on_interrupt=ask)
+def _check(plan_file: str | None = None, goal: Any = None, plan_mode: str = "3d", **_: Any) -> None:
+    if (plan_file is None) == (goal is None):
+        raise CommandFailed("INVALID_REQUEST", "give either PLAN.json or --goal X Y YAW", exit_code=2)
+    if plan_file is not None:
+        load_plan(plan_file)
+    if plan_mode not in ("3d", "2d"):
+        raise CommandFailed("INVALID_REQUEST", f"--plan-mode must be 3d or 2d, not {plan_mode!r}", exit_code=2)
+
+
+@client_command("walk", on_interrupt=ask, check=_check)
 def walk(cx: Context,
          plan_file: Annotated[str | None, typer.Argument(metavar="[PLAN.json]",
                                                             help="a plan (or `footstep plan --json` output)")] = None,
@@ -202,8 +211,6 @@ def walk(cx: Context,
              "--walk-timeout", metavar="S", min=0.1, help="give up following after S seconds (the walk goes on)")]
          = None) -> tuple[dict[str, Any], int]:
     """Walk to a goal (planning first) or walk a saved plan, and follow it to FINISHED or stopped."""
-    if (plan_file is None) == (goal is None):
-        raise CommandFailed("INVALID_REQUEST", "give either PLAN.json or --goal X Y YAW", exit_code=2)
     out: dict[str, Any] = {}
     if plan_file is not None:
         plan = load_plan(plan_file)
