@@ -130,8 +130,7 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     c["listen"] = {"endpoints": listen}
     if connect:
         c["connect"] = {"endpoints": connect}
-        if opts.mode == "client" and opts.connect_timeout is None:
-            c["connect"]["timeout_ms"] = -1  # a service waits for its router; a client command retries itself
+        # no "timeout_ms": -1 (zenoh would block where no signal reaches): open_session retries instead
     if opts.lease_ms:
         c["transport"] = {"link": {"tx": {"lease": int(opts.lease_ms), "keep_alive": 4}}}
     return zenoh.Config.from_json5(json.dumps(c))
@@ -141,12 +140,13 @@ def open_session(opts: SessionOptions | argparse.Namespace,
                  notice: Callable[[str], None] | None = None) -> zenoh.Session:
     """Open a Zenoh session from options or parsed CLI flags.
 
-    A client with a ``connect_timeout`` retries until its router answers, says what it waits for after
-    ``WAIT_NOTICE_AFTER`` s (through ``notice``, default stderr) and raises RouterUnreachable at the deadline.
+    A client retries until its router answers and says what it waits for after ``WAIT_NOTICE_AFTER`` s
+    (through ``notice``, default stderr): a service for as long as it takes, a client command until its
+    ``connect_timeout``, then RouterUnreachable. Ctrl-C reaches it between attempts.
     """
     if isinstance(opts, argparse.Namespace):
         opts = options_from_args(opts)
-    if opts.mode != "client" or opts.connect_timeout is None:
+    if opts.mode != "client":
         return zenoh.open(build_config(opts))
     return _open_client(opts, opts.connect_timeout, notice or _stderr)
 
@@ -155,11 +155,11 @@ def _stderr(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def _open_client(opts: SessionOptions, timeout: float, notice: Callable[[str], None]) -> zenoh.Session:
+def _open_client(opts: SessionOptions, timeout: float | None, notice: Callable[[str], None]) -> zenoh.Session:
     # zenoh's own client open either fails at once or (timeout_ms -1) blocks where Ctrl-C cannot reach it:
-    # retry short attempts instead, so the caller stays interruptible and the deadline is ours
+    # retry short attempts instead, so the caller stays interruptible and the deadline (if any) is ours
     start = time.monotonic()
-    deadline = start + timeout
+    deadline = start + timeout if timeout is not None else float("inf")
     said = False
     while True:
         try:
@@ -169,7 +169,7 @@ def _open_client(opts: SessionOptions, timeout: float, notice: Callable[[str], N
         now = time.monotonic()
         endpoints = opts.connect or [DEFAULT_ROUTER]
         if now >= deadline:
-            raise RouterUnreachable(endpoints, timeout)
+            raise RouterUnreachable(endpoints, float(timeout or 0.0))
         if not said and now - start >= WAIT_NOTICE_AFTER:
             notice(f"waiting for the router at {', '.join(endpoints)}\u2026 (Ctrl-C to give up)")
             said = True

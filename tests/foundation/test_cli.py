@@ -65,3 +65,32 @@ def test_router_listens_on_loopback_and_stops_on_sigterm():
         assert proc.stdout.readline().startswith("footstep router")
     finally:
         assert stop(proc) == 0
+
+
+def test_a_service_waits_for_its_router_and_ctrl_c_reaches_it():
+    from common.runtime.zenoh_session import open_session, session_options
+    from tests.procs import wait_alive
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    waiting = spawn(["-m", "services.params", "--connect", ep, "--namespace", "waittest"], stderr=subprocess.PIPE,
+                    text=True)
+    interrupted = spawn(["-m", "services.params", "--connect", ep, "--namespace", "waittest2"],
+                        stderr=subprocess.PIPE, text=True)
+    router = None
+    try:
+        assert "waiting for the router" in waiting.stderr.readline()
+        assert "waiting for the router" in interrupted.stderr.readline()
+        interrupted.send_signal(signal.SIGINT)
+        interrupted.wait(5)  # ended by Ctrl-C although no router ever came
+        router = spawn(["-m", "common.runtime.router", "--listen", ep], stdout=subprocess.DEVNULL)
+        wait_port(port)
+        s = open_session(session_options(connect=ep))
+        try:
+            wait_alive(s, "waittest/alive/params", timeout=30)  # it connected once the router came
+        finally:
+            s.close()
+    finally:
+        stop(waiting)
+        stop(interrupted)
+        if router is not None:
+            stop(router)
