@@ -14,20 +14,22 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /opt/footstep
 
 # Dependencies first, so a source change does not reinstall numpy, open3d and rerun.
-COPY pyproject.toml README.md ./
-RUN mkdir common services \
+COPY pyproject.toml setup.py README.md LICENSE ./
+RUN mkdir common services schemas config \
  && touch common/__init__.py services/__init__.py \
  && pip install . \
  && pip uninstall -y footstep-planning \
- && rm -rf common services build *.egg-info
+ && rm -rf common services schemas config build *.egg-info
 
-# The code, plus schemas/ and config/ which the services read from beside the packages.
-# (An editable install, because a plain wheel of this project carries neither schemas/ nor config/.)
+# The code; schemas/ and config/ ship inside the package (common/_data), so a plain install is enough
+# and the sources are removed again afterwards.
 COPY common ./common
 COPY services ./services
 COPY schemas ./schemas
 COPY config ./config
-RUN pip install --no-deps -e . && footstep --help >/dev/null
+RUN pip install --no-deps . \
+ && rm -rf common services schemas config build *.egg-info \
+ && footstep --help >/dev/null
 
 # Durable state (parameter-set updates, active sets, terrain snapshots); a named volume in compose.
 RUN mkdir -p /var/lib/footstep
