@@ -14,9 +14,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="footstep service terrain",
                                 description="Fuse point clouds into a versioned elevation map and serve it.")
     add_session_args(p)
-    p.add_argument("--config", default=None,
-                   help="terrain plugin sets and default parameters (YAML; default: terrain/default.yaml of the "
-                        f"highest configuration layer, shipped: {DEFAULT_CONFIG})")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="terrain plugin sets and default parameters (YAML)")
     p.add_argument("--map-file", default=None,
                    help="load the map from this file at start (if it exists) and save it there on shutdown")
     p.add_argument("--log-level", default="INFO")

@@ -41,9 +41,10 @@ MAX_QUERY_POSITIONS = 100_000
 
 
 def load_config(path: str | os.PathLike | None = None) -> tuple[dict[str, Any], ParameterSet]:
-    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file (default: the highest
-    configuration layer's ``terrain/default.yaml``)."""
-    path = path or find_file("terrain/default.yaml") or DEFAULT_CONFIG
+    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file; for the shipped
+    default, the ``terrain/default.yaml`` of the highest configuration layer that has one."""
+    if path is None or Path(path) == DEFAULT_CONFIG:
+        path = find_file("terrain/default.yaml") or DEFAULT_CONFIG
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f) or {}
     ps = doc.get("parameter_set") or {}
@@ -59,7 +60,7 @@ def _def_validator(defname: str) -> Draft202012Validator:
 class TerrainService:
     """Owns the map, the pipeline (from the active plugin set) and the Zenoh entities."""
 
-    def __init__(self, opts: Any, *, config: str | os.PathLike | None = None, map_file: str | None = None,
+    def __init__(self, opts: Any, *, config: str | os.PathLike = DEFAULT_CONFIG, map_file: str | None = None,
                  session: zenoh.Session | None = None):
         self.svc = Service("terrain", opts, session=session)
         self.sets, self.defaults = load_config(config)
@@ -196,11 +197,13 @@ class TerrainService:
             self.metrics["empty_scans"] += 1
         self.metrics["scans_fused"] += 1
         if update is not None:
-            update["stamp"] = self.metrics["updated"] = time.time()
+            update["stamp"] = time.time()
             self.svc.publish("terrain/update", update)
         latency = (time.perf_counter() - t_arrival) * 1000.0
         self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,
                             last_points_in=report.points_in, last_points_kept=report.points_kept)
+        if update is not None:
+            self.metrics["updated"] = time.time()  # the map's age, for footstep status
         self.view.scan(self.map, self.lock, report, latency, self.metrics["dropped_scans"])
 
     def _run_heartbeat(self) -> None:
