@@ -28,9 +28,9 @@ def default_config_dir() -> Path:
     return data_dir("config")
 
 
-def config_dirs() -> list[Path]:
-    """The configuration layers, lowest first: the shipped defaults, then ``$FOOTSTEP_CONFIG`` in order."""
-    layers = [default_config_dir()]
+def config_dirs(base: Path | None = None) -> list[Path]:
+    """The configuration layers, lowest first: ``base`` (default: the shipped one), then ``$FOOTSTEP_CONFIG``."""
+    layers = [Path(base) if base is not None else default_config_dir()]
     for part in os.environ.get(ENV, "").split(os.pathsep):
         if part.strip():
             layers.append(Path(part).expanduser().resolve())
@@ -43,8 +43,8 @@ def config_dirs() -> list[Path]:
 
 
 def config_dir() -> Path:
-    """The highest configuration layer (the shipped ``config/`` when no user directory is set)."""
-    return config_dirs()[-1]
+    """The base configuration layer (the shipped ``config/``); the user layers go on top of it."""
+    return default_config_dir()
 
 
 def add_config_dir(path: str | os.PathLike) -> Path:
@@ -79,11 +79,11 @@ def find_file(relative: str) -> Path | None:
 
 
 def _layers(root: Path | None) -> list[Path]:
-    return [Path(root)] if root is not None else config_dirs()
+    return config_dirs(root)
 
 
 def raw_plugin_sets(root: Path | None = None) -> dict[str, dict[str, Any]]:
-    """Every plugin set under ``<layer>/plugin_sets`` as parsed YAML, by set name (``root``: that layer only)."""
+    """Every plugin set under ``<layer>/plugin_sets`` as parsed YAML, by set name (``root``: the base layer)."""
     sets: dict[str, dict[str, Any]] = {}
     for layer in _layers(root):
         own: dict[str, dict[str, Any]] = {}
@@ -107,8 +107,8 @@ def plugin_set(name: str, db: PluginDatabase, root: Path | None = None) -> list[
 
 
 def parameter_sets(root: Path | None = None) -> dict[str, ParameterSet]:
-    """Every parameter set under ``<layer>/params``, a higher layer replacing a same-named set (``root``: that
-    layer only); ``inherit:`` may name a set of any layer."""
+    """Every parameter set under ``<layer>/params``, a higher layer replacing a same-named set (``root``: the
+    base layer instead of the shipped one); ``inherit:`` may name a set of any layer."""
     sets: dict[str, ParameterSet] = {}
     for layer in _layers(root):
         own: dict[str, ParameterSet] = {}

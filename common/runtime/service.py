@@ -8,11 +8,8 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import signal
-import socket
 import threading
-import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -102,7 +99,6 @@ class Service:
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix=f"{name}-q")
         self._closed = False
         self._token: Any = None
-        self._started = time.time()
         self.dropped_samples = 0
 
     def key(self, suffix: str) -> str:
@@ -276,18 +272,9 @@ class Service:
         return self._stop.is_set()
 
     def announce(self) -> None:
-        """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too).
-
-        ``{ns}/info/{name}`` answers who it is (version, process, uptime) from then on.
-        """
+        """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too)."""
         if self._token is None and not self._closed:
-            self.queryable(f"info/{self.name}", self._on_info)
             self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
-
-    def _on_info(self, _req: Any, _q: zenoh.Query) -> dict[str, Any]:
-        from common.version import version
-        return {"service": self.name, "version": version(), "namespace": self.ns, "pid": os.getpid(),
-                "host": socket.gethostname(), "started": self._started, "uptime": time.time() - self._started}
 
     def run(self, on_stop: Callable[[], None] | None = None) -> None:
         """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly.
@@ -295,6 +282,7 @@ class Service:
         ``on_stop`` runs after the stop and before the session closes: the place to finish work that still
         publishes, or to save state.
         """
+        self._serve_info()
         self.announce()
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -313,6 +301,21 @@ class Service:
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``; True if the service is stopping."""
         return self._stop.wait(seconds)
+
+    def _serve_info(self) -> None:
+        """Answer ``{ns}/info/{name}``: who this service is (version, process, uptime), for ``footstep status``."""
+        import os
+        import socket
+        import time
+
+        from common.version import version
+        started = time.time()
+
+        def info(_req: Any, _q: Any) -> dict[str, Any]:
+            return {"service": self.name, "version": version(), "namespace": self.ns, "pid": os.getpid(),
+                    "host": socket.gethostname(), "started": started, "uptime": time.time() - started}
+
+        self.queryable(f"info/{self.name}", info)
 
     def close(self) -> None:
         """Undeclare everything and close the session (idempotent)."""

@@ -20,7 +20,7 @@ class ParamsService:
 
     def __init__(self, args: argparse.Namespace):
         root = config_dir()
-        self.store = ParameterStore(parameter_sets(), state_dir(getattr(args, "state_dir", None), "params"))
+        self.store = ParameterStore(parameter_sets(root), state_dir(getattr(args, "state_dir", None), "params"), root)
         self.svc = Service("params", args)
         self.svc.queryable("params/sets/*", self.on_get)
         self.svc.queryable("params/update", self.on_update, schema="params_update")
