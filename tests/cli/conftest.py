@@ -36,6 +36,27 @@ class Stack:
         return spawn(["-m", "common.apps.cli", *args, "--connect", self.endpoint, "--namespace", NS],
                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
 
+    def ahead(self, dx: float) -> tuple[str, str, str]:
+        """``--goal`` values ``dx`` metres ahead of where the robot stands now (yaw 0), as strings."""
+        from common.model import codec
+        from common.model.messages import Feet
+        sample = next(iter(self.session.get(f"{NS}/step_control/command", payload=codec.encode(
+            {"command": "status"}), timeout=5)))  # settles the connection before listening
+        assert sample.ok is not None
+        got: list = []
+        sub = self.session.declare_subscriber(f"{NS}/robot/feet", lambda s: got.append(s.payload.to_bytes()))
+        try:
+            deadline = time.monotonic() + 10
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            sub.undeclare()
+        assert got, "no robot/feet"
+        feet = Feet.from_dict(codec.decode(got[-1])[0])
+        x = (feet.left.pose.x + feet.right.pose.x) / 2
+        y = (feet.left.pose.y + feet.right.pose.y) / 2
+        return f"{x + dx:.3f}", f"{y:.3f}", "0"
+
     def walk_state(self) -> dict:
         from common.runtime.client import FootstepClient
         return FootstepClient(self.session, NS).request("step_control/command", {"command": "status"})["feedback"]

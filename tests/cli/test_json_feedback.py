@@ -23,13 +23,14 @@ def test_json_client_follows_planner_and_step_control_feedback(stack):
     session = stack.session
     got: dict[str, list] = {"planner": [], "step_control": [], "feet": []}
     done = threading.Event()
+    ours: dict = {}
 
     def collect(name):
         def on(sample):
             assert "json" in str(sample.encoding)
             msg = json.loads(sample.payload.to_string())  # plain JSON, nothing else needed
             got[name].append(msg)
-            if name == "step_control" and msg.get("state") == "FINISHED":
+            if name == "step_control" and msg.get("state") == "FINISHED" and msg.get("walk_id") == ours.get("walk"):
                 done.set()
         return on
 
@@ -50,13 +51,13 @@ def test_json_client_follows_planner_and_step_control_feedback(stack):
         assert feet is not None, "robot/feet/json never came"
         start = Feet.from_dict(feet)
         goal = Pose.from_xyz_rpy(start.left.pose.x + 1.0, 0.0, 0.0)
-        body = json.dumps({"id": "json-client", "goal": goal.to_dict(), "mode": "2d", "max_planning_time": 0.5})
+        body = json.dumps({"id": "json-client", "goal": goal.to_dict(), "mode": "2d", "max_planning_time": 2.0})
         reply = next(iter(session.get(f"{NS}/planner/plan", payload=body, timeout=15)))
         assert reply.ok is not None, reply.err.payload.to_string()
         plan = json.loads(reply.ok.payload.to_string())["plan"]
         reply = next(iter(session.get(f"{NS}/step_control/execute", payload=json.dumps({"plan": plan}), timeout=10)))
         assert reply.ok is not None, reply.err.payload.to_string()
-        walk_id = json.loads(reply.ok.payload.to_string())["walk_id"]
+        walk_id = ours["walk"] = json.loads(reply.ok.payload.to_string())["walk_id"]
         assert done.wait(30), got["step_control"][-3:]
     finally:
         for s in subs:

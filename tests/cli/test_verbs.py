@@ -13,7 +13,7 @@ from common.model.messages import Pose
 from tests.cli.conftest import SERVICES
 from tests.procs import stop as stop_proc
 
-PLAN = ("--plan-mode", "2d", "--time", "0.5")
+PLAN = ("--plan-mode", "2d", "--time", "2")  # generous: the machine is shared, and 2d plans end early anyway
 
 
 def idle(fb: dict) -> bool:
@@ -56,7 +56,7 @@ def test_progress_numbers_are_rounded(capsys):
 
 def test_walk_to_a_goal_follows_it_to_finished(stack):
     stack.wait_walk(idle)
-    code, out = stack.cli_json("walk", "--goal", "0.8", "0", "0", *PLAN)
+    code, out = stack.cli_json("walk", "--goal", *stack.ahead(0.8), *PLAN)
     assert code == 0, out
     assert out["state"] == "FINISHED" and not out["stopped"] and out["steps"] >= 2
     assert out["last_performed"] == stack.walk_state()["last_performed"]
@@ -64,7 +64,7 @@ def test_walk_to_a_goal_follows_it_to_finished(stack):
 
 def test_walk_a_saved_plan(stack, tmp_path):
     stack.wait_walk(idle)
-    r = stack.cli("plan", "--goal", "0.5", "0", "0", *PLAN, "--json")
+    r = stack.cli("plan", "--goal", *stack.ahead(0.5), *PLAN, "--json")
     assert r.returncode == 0, r.stderr
     path = tmp_path / "plan.json"
     path.write_text(r.stdout)
@@ -75,7 +75,7 @@ def test_walk_a_saved_plan(stack, tmp_path):
 
 def test_pause_resume_and_stop_mid_walk(stack):
     stack.wait_walk(idle)
-    walk = stack.start_cli("walk", "--goal", "4.0", "0", "0", *PLAN, "--json")
+    walk = stack.start_cli("walk", "--goal", *stack.ahead(3.0), *PLAN, "--json")
     try:
         stack.wait_walk(lambda fb: fb["state"] == "ACTIVE" and fb["last_performed"] >= 1)
         code, out = stack.cli_json("pause")
@@ -100,7 +100,7 @@ def test_pause_resume_and_stop_mid_walk(stack):
 
 def test_ctrl_c_stops_a_walk_without_a_terminal(stack):
     stack.wait_walk(idle)
-    walk = stack.start_cli("walk", "--goal", "4.0", "0", "0", *PLAN)
+    walk = stack.start_cli("walk", "--goal", *stack.ahead(3.0), *PLAN)
     try:
         stack.wait_walk(lambda fb: fb["state"] == "ACTIVE" and fb["last_performed"] >= 0)
         walk.send_signal(signal.SIGINT)
@@ -113,7 +113,7 @@ def test_ctrl_c_stops_a_walk_without_a_terminal(stack):
 
 def test_emergency_stop(stack):
     stack.wait_walk(idle)
-    walk = stack.start_cli("walk", "--goal", "4.0", "0", "0", *PLAN, "--json")
+    walk = stack.start_cli("walk", "--goal", *stack.ahead(3.0), *PLAN, "--json")
     try:
         stack.wait_walk(lambda fb: fb["state"] == "ACTIVE")
         code, out = stack.cli_json("stop", "--emergency")
@@ -180,7 +180,7 @@ def test_ctrl_c_on_a_terminal_asks_pause_then_stop(stack):
     from tests.procs import ROOT
     stack.wait_walk(idle)
     master, slave = pty.openpty()
-    walk = subprocess.Popen([sys.executable, "-m", "common.apps.cli", "walk", "--goal", "4.0", "0", "0", *PLAN,
+    walk = subprocess.Popen([sys.executable, "-m", "common.apps.cli", "walk", "--goal", *stack.ahead(3.0), *PLAN,
                              "--connect", stack.endpoint, "--namespace", "clitest"], cwd=ROOT, stdin=slave,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     os.close(slave)
