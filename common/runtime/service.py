@@ -194,9 +194,17 @@ class Service:
             self._entities.append(pub)
         return self._publishers[suffix]
 
-    def publish(self, suffix: str, obj: Any, fmt: str = codec.MSGPACK) -> None:
-        """Encode and publish ``obj`` on ``{ns}/{suffix}``."""
+    def publish(self, suffix: str, obj: Any, fmt: str = codec.MSGPACK, *, json_twin: bool = False) -> None:
+        """Encode and publish ``obj`` on ``{ns}/{suffix}``.
+
+        ``json_twin`` also publishes it as JSON on ``{ns}/{suffix}/json`` while anyone subscribes there, so a
+        JSON-only client (zenoh-cli, a browser bridge) can follow feedback without a msgpack decoder.
+        """
         self.publisher(suffix).put(codec.encode(obj, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+        if json_twin:
+            twin = self.publisher(f"{suffix}/json")
+            if twin.matching_status.matching:
+                twin.put(codec.encode(obj, codec.JSON), encoding=zenoh.Encoding(codec.zenoh_encoding(codec.JSON)))
 
     def subscribe(self, suffix: str, callback: Callable[[Any], None], *, raw: bool = False,
                   handler: Any = None, max_payload: int | None = None) -> Any:
@@ -274,6 +282,7 @@ class Service:
         ``on_stop`` runs after the stop and before the session closes: the place to finish work that still
         publishes, or to save state.
         """
+        self._serve_info()
         self.announce()
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -292,6 +301,21 @@ class Service:
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``; True if the service is stopping."""
         return self._stop.wait(seconds)
+
+    def _serve_info(self) -> None:
+        """Answer ``{ns}/info/{name}``: who this service is (version, process, uptime), for ``footstep status``."""
+        import os
+        import socket
+        import time
+
+        from common.version import version
+        started = time.time()
+
+        def info(_req: Any, _q: Any) -> dict[str, Any]:
+            return {"service": self.name, "version": version(), "namespace": self.ns, "pid": os.getpid(),
+                    "host": socket.gethostname(), "started": started, "uptime": time.time() - started}
+
+        self.queryable(f"info/{self.name}", info)
 
     def close(self) -> None:
         """Undeclare everything and close the session (idempotent)."""

@@ -22,7 +22,7 @@ import zenoh
 from jsonschema import Draft202012Validator
 
 from common.model import codec
-from common.pluginlib.config import raw_plugin_sets
+from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
@@ -36,12 +36,15 @@ from services.terrain.rerun_view import TerrainView
 
 log = logging.getLogger("footstep.terrain")
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "terrain" / "default.yaml"
+DEFAULT_CONFIG = default_config_dir() / "terrain" / "default.yaml"
 MAX_QUERY_POSITIONS = 100_000
 
 
-def load_config(path: str | os.PathLike = DEFAULT_CONFIG) -> tuple[dict[str, Any], ParameterSet]:
-    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file."""
+def load_config(path: str | os.PathLike | None = None) -> tuple[dict[str, Any], ParameterSet]:
+    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file; for the shipped
+    default, the ``terrain/default.yaml`` of the highest configuration layer that has one."""
+    if path is None or Path(path) == DEFAULT_CONFIG:
+        path = find_file("terrain/default.yaml") or DEFAULT_CONFIG
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f) or {}
     ps = doc.get("parameter_set") or {}
@@ -70,7 +73,7 @@ class TerrainService:
         self._pending_params: ParameterSet | None = None
         self.metrics = {"scans_received": 0, "scans_fused": 0, "dropped_scans": 0, "rejected_scans": 0,
                         "empty_scans": 0, "nonfinite_points": 0, "outside_points": 0, "last_error": "",
-                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0}
+                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0}
         self.params = self.defaults
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
@@ -199,6 +202,8 @@ class TerrainService:
         latency = (time.perf_counter() - t_arrival) * 1000.0
         self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,
                             last_points_in=report.points_in, last_points_kept=report.points_kept)
+        if update is not None:
+            self.metrics["updated"] = time.time()  # the map's age, for footstep status
         self.view.scan(self.map, self.lock, report, latency, self.metrics["dropped_scans"])
 
     def _run_heartbeat(self) -> None:
