@@ -73,6 +73,9 @@ KEYS: tuple[KeySpec, ...] = (
             "what a service did with the last param-set message of its role: applied, or refused and why"),
     KeySpec("step_control/execute", "queryable", "step_control", "execute or update (stitch) a plan", 16 * MIB),
     KeySpec("step_control/command", "queryable", "step_control", "pause, resume, stop"),
+    KeySpec("step_control/emergency_stop", "queryable", "step_control",
+            "halt now (a key of its own, so the robot identity may stop the walk and do nothing else)"),
+    KeySpec("step_control/status", "queryable", "step_control", "state and feedback, for read-only clients"),
     KeySpec("step_control/feedback", "publisher", "step_control", "state, queue, indices, per-step status",
             4 * MIB),
     KeySpec("step_control/bridge/step", "bridge", "step_control",
@@ -82,6 +85,12 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("step_control/bridge/done", "bridge", "robot",
             "the external walking controller reports a step done `{index, ok?, message?}`"),
     KeySpec("robot/feet", "publisher", "step_control", "the robot's current feet (start of the next plan)"),
+    KeySpec("planner/feedback/json", "publisher", "planner",
+            "planner/feedback as JSON, published while anyone subscribes", 16 * MIB),
+    KeySpec("step_control/feedback/json", "publisher", "step_control",
+            "step_control/feedback as JSON, published while anyone subscribes", 4 * MIB),
+    KeySpec("robot/feet/json", "publisher", "step_control", "robot/feet as JSON, published while anyone subscribes"),
+    KeySpec("info/{service}", "queryable", "each", "who a service is: version, pid, host, uptime"),
     KeySpec("alive/{service}", "liveliness token", "each", "who is up"),
 )
 
