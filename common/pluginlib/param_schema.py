@@ -157,17 +157,24 @@ def _load(path: str, mtime: float) -> ParamSchema:
         return parse_schema(yaml.safe_load(f) or {})
 
 
-SHIPPED = Path(__file__).resolve().parents[2] / "config" / SCHEMA_FILE
-
-
-def load_schema(config_root: Path) -> ParamSchema | None:
-    """The schema of a config tree: its own ``param_schema.yaml``, else the shipped one (None if neither exists)."""
-    p = Path(config_root) / SCHEMA_FILE
-    if not p.exists():
-        p = SHIPPED
+def load_schema(config_root: Path | None = None) -> ParamSchema | None:
+    """The declared parameters of every configuration layer (``config_root`` or the shipped one, then
+    ``$FOOTSTEP_CONFIG``): a higher layer adds keys and may redeclare one; None when no layer declares any."""
+    from common.pluginlib.config import config_dirs
+    merged: ParamSchema | None = None
+    for layer in config_dirs(config_root):
+        p = Path(layer) / SCHEMA_FILE
         if not p.exists():
-            return None
-    return _load(str(p), p.stat().st_mtime)
+            continue
+        one = _load(str(p), p.stat().st_mtime)
+        if merged is None:
+            merged = ParamSchema(dict(one.specs), set(one.open_sections))
+        else:
+            merged.specs.update(one.specs)
+            merged.open_sections |= one.open_sections
+    if merged is None and config_root is not None:
+        return load_schema(None)
+    return merged
 
 
 def plugin_instances(config_root: Path | None = None) -> set[str]:

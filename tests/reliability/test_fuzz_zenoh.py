@@ -17,8 +17,7 @@ from tests.reliability.payloads import JSON, MSGPACK, generic_bad, key_specific_
 pytestmark = pytest.mark.timeout(240)
 NS = "zfuzz"
 SERVICES = ("params", "planner", "step_control", "terrain")
-CONCRETE = {"params/sets/{name}": "params/sets/default", "params/active/{role}": "params/active/planner",
-            "params/applied/{service}": "params/applied/planner"}
+CONCRETE = {"{name}": "default", "{role}": "planner", "{service}": "planner"}
 # these take client-named file paths: only payloads that carry no usable path are sent (see test_fuzz_handlers)
 PATHLESS = {"terrain/save", "terrain/load"}
 
@@ -69,7 +68,10 @@ def test_every_key_survives_bad_payloads(stack):
     for spec in keyspace.KEYS:
         if spec.kind == "liveliness token":
             continue
-        suffix = CONCRETE.get(spec.suffix, spec.suffix)
+        suffix = spec.suffix
+        for chunk, value in CONCRETE.items():
+            suffix = suffix.replace(chunk, value)
+        assert "{" not in suffix, f"no concrete value for {spec.suffix}"
         key = f"{NS}/{suffix}"
         counts = {"sent": 0, "answered": 0, "internal": 0, "stalls": 0, "max_s": 0.0}
         for payload, enc in payloads_for(spec.suffix):
