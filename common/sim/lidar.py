@@ -79,6 +79,16 @@ class DepthCamera:
 
 SensorModel = SpinningLidar | DepthCamera
 
+FEET_TILT_DEG = 75.0  # the head pitched down: ground from 0.4 m behind the feet to 1.5 m ahead, 1.5 m to each side
+
+
+def head_cameras() -> list[DepthCamera]:
+    """The head's depth camera looking ahead, then pitched down at the feet.
+
+    Looking ahead it sees the ground from 0.31 m in front of the feet (and the lidar from 0.58 m around), so
+    without the look down the ground a short-stepping robot's first steps land on would never be seen."""
+    return [DepthCamera(), DepthCamera(tilt_deg=FEET_TILT_DEG)]
+
 
 def make_sensor(kind: str, **kwargs: Any) -> SensorModel:
     """A sensor model by name: 'lidar' (spinning multi-beam) or 'depth' (depth camera)."""

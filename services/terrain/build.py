@@ -6,7 +6,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
-from common.sim.lidar import DepthCamera, SensorPose, SpinningLidar, scan, sensor_pose_for_feet
+from common.sim.lidar import SensorPose, SpinningLidar, head_cameras, scan, sensor_pose_for_feet
 from common.sim.worlds import World
 from common.terrain.terrain_map import ElevationMap
 from services.terrain.pipeline import Pipeline
@@ -21,7 +21,8 @@ def build_map_from_scans(world: World, sensor_poses: Iterable[Any], params: dict
                          seed: int = 0) -> ElevationMap:
     """Scan `world` from each pose (a SensorPose, Feet, or (x, y[, yaw]) of the feet midpoint) and fuse the scans.
 
-    Each pose contributes `revolutions` spinning-lidar revolutions plus one depth-camera frame (`sensors` picks).
+    Each pose contributes `revolutions` spinning-lidar revolutions plus the head depth camera's two frames, ahead
+    and looking down at the feet (`sensors` picks).
     Params (dict or ParameterSet): terrain/resolution, terrain/map/x_range, terrain/map/y_range,
     terrain/sim/revolutions, terrain/sim/sensors, terrain/sim/noise_scale, plus any stage parameter.
     """
@@ -38,16 +39,17 @@ def build_map_from_scans(world: World, sensor_poses: Iterable[Any], params: dict
     sensors = list(ps.get("terrain/sim/sensors", ["lidar", "depth"]))
     revolutions = int(ps.get("terrain/sim/revolutions", 2))
     noise_scale = float(ps.get("terrain/sim/noise_scale", 1.0))
-    lidar, cam = SpinningLidar(), DepthCamera()
+    lidar, cams = SpinningLidar(), head_cameras()
     lidar.noise *= noise_scale
-    cam.noise *= noise_scale
+    for cam in cams:
+        cam.noise *= noise_scale
     stamp = 0.0
     for pose in poses:
         frames = []
         if "lidar" in sensors:
             frames += [(lidar, k) for k in range(revolutions)]
         if "depth" in sensors:
-            frames.append((cam, 0))
+            frames += [(cam, 0) for cam in cams]
         for sensor, rev in frames:
             pts, origin = scan(world, pose, sensor, rng, revolution=rev)
             stamp += 0.1

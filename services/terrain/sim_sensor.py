@@ -16,7 +16,7 @@ import numpy as np
 import zenoh
 
 from common.model import codec
-from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
+from common.sim.lidar import SpinningLidar, head_cameras, scan, sensor_pose_for_feet
 from common.sim.worlds import SCENARIOS, make_world
 from common.runtime.zenoh_session import add_session_args, open_session, options_from_args
 
@@ -44,9 +44,9 @@ class SimSensor:
             lidar.noise *= noise_scale
             self.models.append(("lidar", lidar))
         if "depth" in sensors:
-            cam = DepthCamera()
-            cam.noise *= noise_scale
-            self.models.append(("depth", cam))
+            for cam in head_cameras():
+                cam.noise *= noise_scale
+                self.models.append(("depth", cam))
         if not self.models:
             raise ValueError("at least one of lidar, depth")
         self.seq = 0
