@@ -21,7 +21,9 @@ class ElevationTerrainModel(TerrainModelPlugin):
     apart so it can be a risk of its own. Soles near an edge (support between minimal_support - 0.15 and
     0.95 on the coarse ``samples``) are re-sampled with ``refine_samples``, as the original did. A sole
     that terrain pokes into by less than ``max_settle`` beyond the allowed intrusion (map noise, grit) rests
-    on the highest points instead: it is lifted by that much and its contact is counted again.
+    on the highest points instead: it is lifted by that much and its contact is counted again. A sole whose
+    centre cell alone has no height (scans leave single-cell holes at range) takes z and tilt from the nearest
+    known cell within ``hole_radius`` of the centre, so a few missing samples never make a foothold unknown.
     """
 
     lookup_name = "elevation_terrain_model"
@@ -37,11 +39,14 @@ class ElevationTerrainModel(TerrainModelPlugin):
         self.refine_band = (params.get_float("foot_contact_support/minimal_support", 0.85) - 0.15, 0.95)
         self.max_settle = params.get_float("foot_contact_support/max_settle", 0.02)
         self.settle_step = 0.005
+        self.hole_radius = float(self.setting(params, "hole_radius", 0.03))
 
     def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         if ctx.terrain is None or ctx.mode == "2d":
             return flat_placement(len(x), ctx.floor_z)
         pl = self._align(ctx, x, y, yaw, self.samples, 0.0)
+        if not pl.valid.all():
+            x, y = self._fill_centre_holes(ctx, pl, x, y, yaw)
         lift = np.zeros(len(x))
         over = pl.valid & (pl.intrusion > self.intrusion) & (pl.intrusion <= self.max_settle + self.intrusion)
         if over.any():
@@ -53,6 +58,33 @@ class ElevationTerrainModel(TerrainModelPlugin):
                 self._recount(ctx, pl, x, y, yaw, edge, lift, self.refine)
         pl.z = pl.z + lift
         return pl
+
+    def _fill_centre_holes(self, ctx: PlanningContext, pl: Placement, x: np.ndarray, y: np.ndarray,
+                           yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Soles with an unknown centre cell, aligned at the nearest known cell within ``hole_radius`` instead;
+        returns the x, y each sole was aligned at."""
+        res = ctx.terrain.resolution
+        k = int(self.hole_radius / res + 1e-9)
+        idx = np.flatnonzero(~pl.valid)
+        if k < 1 or not len(idx):
+            return x, y
+        g = np.arange(-k, k + 1) * res
+        ox, oy = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        order = np.argsort(np.hypot(ox, oy), kind="stable")[1:]
+        ox, oy = ox[order], oy[order]
+        known = ctx.terrain.known_at(np.column_stack([(x[idx, None] + ox).ravel(), (y[idx, None] + oy).ravel()]))
+        known = known.reshape(len(idx), len(ox))
+        has = known.any(axis=1)
+        if not has.any():
+            return x, y
+        sel, first = idx[has], known[has].argmax(axis=1)
+        x, y = x.copy(), y.copy()
+        x[sel] += ox[first]
+        y[sel] += oy[first]
+        again = self._align(ctx, x[sel], y[sel], yaw[sel], self.samples, 0.0)
+        for f in ("z", "roll", "pitch", "support", "unknown", "intrusion", "valid"):
+            getattr(pl, f)[sel] = getattr(again, f)
+        return x, y
 
     def _recount(self, ctx: PlanningContext, pl: Placement, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
                  mask: np.ndarray, lift: np.ndarray, samples: tuple[int, int]) -> None:
