@@ -20,6 +20,7 @@ from common.model.errors import ErrorCode
 from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
+from services.planner import failure_reasons
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
 from services.planner.placement import (ContactLimits, PlacementCache, check_start, foot_pose, place_goal,
                                         to_foot)
@@ -380,7 +381,12 @@ class Planner:
         t_prep = time.perf_counter()
         for plug in plugins.all():
             t0 = time.perf_counter()
-            plug.prepare(ctx)
+            try:
+                plug.prepare(ctx)
+            except PlanningFailure as e:
+                if e.code != ErrorCode.NO_SOLUTION:
+                    raise
+                raise PlanningFailure(e.code, failure_reasons.explain(ctx, params, e.message, True)) from e
             env.timer.add(plug.name, time.perf_counter() - t0)
         prep_time = time.perf_counter() - t_prep
         why = self._check_goal_collision(env, goal_feet)
@@ -425,14 +431,16 @@ class Planner:
             if res.status == "cancelled":
                 return _failure(ErrorCode.CANCELLED, "planning was cancelled before a plan was found", stats, partial)
             if res.status == "timeout":
-                return _failure(ErrorCode.TIMEOUT, f"no plan found within {max_time:.2f} s "
-                                f"({res.expansions} expansions)", stats, partial)
+                return _failure(ErrorCode.TIMEOUT, failure_reasons.explain(
+                    ctx, params, f"no plan found within {max_time:.2f} s ({res.expansions} expansions)", False),
+                    stats, partial)
             if res.status == "expansions":
                 return _failure(ErrorCode.NO_SOLUTION, f"no plan within the budget of {request.max_expansions} "
                                 "expansions", stats, partial)
             extra = f" within {request.max_steps} steps" if request.max_steps else ""
-            return _failure(ErrorCode.NO_SOLUTION, f"no sequence of valid steps reaches the goal{extra} "
-                            f"({res.expansions} states expanded)", stats, partial)
+            return _failure(ErrorCode.NO_SOLUTION, failure_reasons.explain(
+                ctx, params, f"no sequence of valid steps reaches the goal{extra} ({res.expansions} states expanded)",
+                not extra), stats, partial)
         plan = self._build_plan(env, res.path, request, params, plugins, res.epsilon, elapsed)
         if res.status == "cancelled":
             return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",
