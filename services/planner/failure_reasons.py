@@ -53,14 +53,14 @@ def _first_riser(t: np.ndarray, h: np.ndarray, max_dz: float) -> tuple[float, in
             dz = hk[gap:] - hk[:-gap]
             near = (tk[gap:] - tk[:-gap]) <= RISER_RUN
             hit = np.flatnonzero(near & (np.abs(dz) > max_dz))
-            if len(hit) and (best is None or tk[hit[0]] < best[0]):
-                best = (float(tk[hit[0]]), lane, float(dz[hit[0]]))
+            if len(hit) and (best is None or tk[hit[0] + gap] < best[0]):
+                best = (float(tk[hit[0] + gap]), lane, float(dz[hit[0]]))  # the first sample past the face
     if best is None:
         return None
     tb, lane, dz = best
     row = h[lane]
-    before = row[(t > tb - RISER_SIDE) & (t <= tb)]
-    after = row[(t > tb) & (t <= tb + RISER_RUN + RISER_SIDE)]
+    before = row[(t > tb - RISER_RUN - RISER_SIDE) & (t < tb - RISER_RUN)]
+    after = row[(t >= tb) & (t <= tb + RISER_SIDE)]
     before, after = before[np.isfinite(before)], after[np.isfinite(after)]
     if len(before) and len(after):  # the whole face, not the part of it one sample pair spans
         full = (np.percentile(after, 90) if dz > 0 else np.percentile(after, 10)) - np.median(before)
@@ -126,6 +126,17 @@ def route_obstacle(ctx: PlanningContext, params: ParameterSet) -> str | None:
         word = "riser" if riser[2] > 0 else "drop"
         found.append((riser[0], f"a {word} of {abs(riser[2]):.2f} m at {at(riser[0])} exceeds {name}'s "
                                 f"max_step_height {max_dz:.2f} m"))
+    tol = params.get_float("foot_contact_support/max_ground_clearance", 0.02) + params.get_float(
+        "foot_contact_support/max_intrusion_z", 0.01)
+    edge = _first_riser(t, h, tol)
+    if edge and (riser is None or edge[0] < riser[0] - RISER_RUN):
+        sole = ctx.robot.foot_size[0]
+        need = params.get_float("foot_contact_support/minimal_support", 0.85) * sole
+        if need > longest:
+            word = "climbing the" if edge[2] > 0 else "stepping down the"
+            found.append((edge[0], f"{word} {abs(edge[2]):.2f} m {'riser' if edge[2] > 0 else 'drop'} at "
+                                   f"{at(edge[0])} needs a step of at least {need:.2f} m (the {sole:.2f} m sole "
+                                   f"past the edge), more than {name}'s longest step, {longest:.2f} m"))
     normals = ctx.terrain.normals_at(xy).reshape(x.shape + (3,))
     u = (b - a) / float(np.hypot(*(b - a)))
     along = normals[..., 0] * u[0] + normals[..., 1] * u[1]
