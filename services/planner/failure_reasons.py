@@ -8,11 +8,13 @@ walk in, and names the first thing on it that breaks one of the parameter set's 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from services.planner.plugin_types import PlanningContext
+from services.planner.state import StepBatch
 
 RISER_RUN = 0.06  # m along a lane within which a height change counts as one riser (a vertical face)
 RISER_SIDE = 0.10  # m before and after a riser over which the heights of its foot and its top are taken
@@ -156,15 +158,60 @@ def route_obstacle(ctx: PlanningContext, params: ParameterSet) -> str | None:
     return "; then ".join(why for _, why in sorted(found))
 
 
-def explain(ctx: PlanningContext, params: ParameterSet, message: str, exhausted: bool) -> str:
+def first_step_rejections(env: Any, params: ParameterSet) -> str | None:
+    """Why no first step from the start is valid, counted per limit over every step the robot could take."""
+    st, sw = env.start_stance, env.start_swing
+    leg = 1 - st.leg
+    xyz = [g.generate(env.ctx, st, sw, leg) for g in env.p.generators]
+    x, y, yaw = (np.concatenate([v[i] for v in xyz]) for i in range(3))
+    ix, iy, ib, inside = env.lat.snap(x, y, yaw)
+    x, y, yaw = env.lat.positions(ix[inside], iy[inside], ib[inside])
+    n = len(x)
+    if not n:
+        return None
+    pl = env.p.terrain.place(env.ctx, x, y, yaw)
+    lim = env.limits
+    counts: list[tuple[int, str]] = []
+    unknown = ~pl.valid | (pl.unknown > lim.max_unknown)
+    counts.append((int(unknown.sum()), f"have more than {lim.max_unknown:.0%} of the sole over unscanned ground "
+                                       "(foot_contact_support/max_unknown)"))
+    rest = ~unknown
+    low = rest & (pl.support < lim.min_support)
+    counts.append((int(low.sum()), f"have less than {lim.min_support:.0%} of the sole in contact "
+                                   "(foot_contact_support/minimal_support)"))
+    rest &= ~low
+    cut = rest & (pl.intrusion > lim.max_intrusion)
+    counts.append((int(cut.sum()), f"have terrain more than {lim.max_intrusion:.3f} m into the sole "
+                                   "(foot_contact_support/max_intrusion_z)"))
+    rest &= ~cut
+    if rest.any():
+        batch = StepBatch.build(leg, st, sw, x[rest], y[rest], yaw[rest], pl.z[rest], pl.roll[rest], pl.pitch[rest],
+                                support=pl.support[rest], unknown=pl.unknown[rest], intrusion=pl.intrusion[rest])
+        for plug in list(env.p.reachability) + list(env.p.collisions):
+            if not len(batch):
+                break
+            ok = plug.reachable(env.ctx, batch) if hasattr(plug, "reachable") else plug.free(env.ctx, batch)
+            counts.append((int((~ok).sum()), f"are refused by {plug.name}"))
+            batch = batch.subset(ok)
+        if len(batch):
+            counts.append((len(batch) - len(env.evaluate(batch)), "cost too much risk (search/max_risk)"))
+    parts = [f"{c} {why}" for c, why in counts if c]
+    return f"none of the {n} first steps from the start is valid: " + ", ".join(parts) if parts else None
+
+
+def explain(ctx: PlanningContext, params: ParameterSet, message: str, exhausted: bool, start_env: Any = None) -> str:
     """``message`` with the limit that blocks the direct route, if one does.
 
-    ``exhausted``: the search proved no plan exists in its region, so there is also no way around."""
+    ``exhausted``: the search proved no plan exists in its region, so there is also no way around.
+    ``start_env``: the search environment when the start itself had no valid successor."""
+    first = first_step_rejections(start_env, params) if start_env is not None else None
+    if first:
+        message = f"{message}: {first}"
     why = route_obstacle(ctx, params)
     if why is None:
         return message
     if exhausted:
         margin = params.get_float("search/region_margin", 1.5)
-        return (f"{message}: on the direct route {why}, and no way around it lies within the search region "
-                f"(search/region_margin {margin:.2f} m)")
+        return (f"{message}{'; ' if first else ': '}on the direct route {why}, and no way around it lies within the "
+                f"search region (search/region_margin {margin:.2f} m)")
     return f"{message}; on the direct route {why}"

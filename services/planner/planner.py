@@ -440,7 +440,7 @@ class Planner:
             extra = f" within {request.max_steps} steps" if request.max_steps else ""
             return _failure(ErrorCode.NO_SOLUTION, failure_reasons.explain(
                 ctx, params, f"no sequence of valid steps reaches the goal{extra} ({res.expansions} states expanded)",
-                not extra), stats, partial)
+                not extra, env if res.expansions <= 1 else None), stats, partial)
         plan = self._build_plan(env, res.path, request, params, plugins, res.epsilon, elapsed)
         if res.status == "cancelled":
             return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",

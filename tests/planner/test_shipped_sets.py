@@ -139,3 +139,25 @@ def test_sets_that_failed_at_the_start_plan_on_the_live_sensor_map(router, param
             stop(sensor)
         stop(svc)
         session.close()
+
+
+def test_a_start_ringed_by_unscanned_ground_says_so(params):
+    """The issue's symptom, reproduced on purpose: flat ground scanned everywhere but within 0.5 m of the feet.
+    thormang3 cannot get out, and the answer says which limit holds it."""
+    terrain = rasterize(World([ground()]), 0.02, (-1.0, 3.0), (-1.5, 1.5))
+    rows, cols = (a.ravel() for a in np.mgrid[0:terrain.shape[0], 0:terrain.shape[1]])
+    cx, cy = terrain.cell_centers(rows, cols)
+    blind = np.hypot(cx, cy) < 0.5
+    terrain.height[rows[blind], cols[blind]] = np.nan
+    res = plan(params, "thormang3", terrain, (2.0, 0.0, 0.0))
+    assert res.status == ErrorCode.NO_SOLUTION and res.stats["expansions"] <= 1
+    m = re.search(r"none of the (\d+) first steps from the start is valid: (\d+) have more than 25% of the sole "
+                  r"over unscanned ground", res.message)
+    assert m and m.group(1) == m.group(2), res.message
+    soles = (np.abs(cx) <= 0.11) & (np.abs(np.abs(cy) - 0.1085) <= 0.075)
+    terrain.height[rows[soles], cols[soles]] = 0.0  # the ground the robot stands on is known: it can shuffle
+    res = plan(params, "thormang3", terrain, (2.0, 0.0, 0.0))
+    assert res.status == ErrorCode.NO_SOLUTION and res.stats["expansions"] > 1
+    m = re.search(r"(\d\.\d\d) m of the ground from \((\d\.\d\d), 0.00\) has not been scanned", res.message)
+    assert m and float(m.group(1)) > 0.13 and float(m.group(2)) < 0.5, res.message
+    assert "more than thormang3's longest step, 0.13 m" in res.message
