@@ -1,7 +1,8 @@
 """``footstep sim-sensor --scenario mixed --rate 5``: publish simulated scans of a scenario on {ns}/terrain/points.
 
 The sensor follows the robot: it sits on the head above the feet last seen on ``{ns}/robot/feet`` (the start
-feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames.
+feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames, looking ahead
+and looking down at the feet.
 """
 from __future__ import annotations
 

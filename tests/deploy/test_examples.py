@@ -103,3 +103,37 @@ def test_controller_hands_steps_to_the_driver_and_reports_them_done(loaded):
     ctrl.done(0)  # a repeated callback from the driver is ignored
     assert reports == [(0, True, "")]
     assert ctrl.feet().left.pose.position[0] == pytest.approx(0.3)
+
+
+def test_my_robot_plans_in_3d_on_scanned_terrain(tmp_path, monkeypatch):
+    """The guide's sets, dropped into a config tree as its section 1 and 2 say, plan on a map fused from scans."""
+    import shutil
+
+    import numpy as np
+
+    from common.model.messages import StepPlanRequest
+    from common.sim.worlds import make_world
+    from services.planner.planner import Planner
+    from services.terrain.build import build_map_from_scans
+
+    root = tmp_path / "config"
+    shutil.copytree(ROOT / "config", root)
+    for top, folder in (("parameter_sets", "params"), ("plugin_sets", "plugin_sets")):
+        (root / folder / "my_robot.yaml").write_text(yaml.safe_dump(guide_yaml(top)))
+    monkeypatch.setenv("FOOTSTEP_CONFIG", str(root))
+    mine = config.parameter_sets()["my_robot"]
+    world = make_world("chevron_hurdle")
+    terrain = build_map_from_scans(world, [(0.0, 0.0), (1.5, 0.0), (3.0, 0.0)])
+    planner = Planner()
+    planner.load(mine)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), mine.get_float("foot/separation"))
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(3.0, 0.0, 0.0), start=start, max_planning_time=5.0,
+                                       first_solution_only=True), terrain)
+    assert res.ok, res.message
+    assert res.plan.data["mode"] == "3d" and res.plan.data["robot"] == "my_robot"
+    zs = [s.foot.pose.z for s in res.plan.steps]
+    assert max(zs) > 0.1 or max(s.swing_height for s in res.plan.steps) > 0.15  # over or onto the blocks
+    assert max(abs(b - a) for a, b in zip([0.0] + zs, zs)) <= 0.15 + 1e-6  # my_robot's max_step_height
+    for s in res.plan.steps:
+        assert s.data["ankle"][2] == pytest.approx(s.foot.pose.z + 0.07)
+        assert np.isfinite(s.foot.pose.z)
