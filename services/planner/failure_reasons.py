@@ -145,7 +145,7 @@ def route_obstacle(ctx: PlanningContext, params: ParameterSet) -> str | None:
     across = -normals[..., 0] * u[1] + normals[..., 1] * u[0]
     window = max(3, int(ctx.robot.foot_size[0] / (t[1] - t[0] if len(t) > 1 else 1.0)))
     end = riser[0] if riser else math.inf  # the faces of a riser are no slope
-    for what, comp, key in (("pitch", along, "max_pitch"), ("roll", across, "max_roll")):
+    for comp, key in ((along, "max_pitch"), (across, "max_roll")):
         limit = params.get_float(key, 0.35)
         with np.errstate(invalid="ignore"):
             tilt = np.arctan2(comp, normals[..., 2])
