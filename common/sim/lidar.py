@@ -87,7 +87,7 @@ def head_cameras() -> list[DepthCamera]:
 
     Looking ahead it sees the ground from 0.31 m in front of the feet (and the lidar from 0.58 m around), so
     without the look down the ground a short-stepping robot's first steps land on would never be seen."""
-    return [DepthCamera(), DepthCamera(tilt_deg=FEET_TILT_DEG)]
+    return [DepthCamera(), DepthCamera(width=160, height=120, tilt_deg=FEET_TILT_DEG)]  # near: 1 cm per pixel
 
 
 def make_sensor(kind: str, **kwargs: Any) -> SensorModel:
