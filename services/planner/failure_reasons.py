@@ -8,6 +8,7 @@ walk in, and names the first thing on it that breaks one of the parameter set's 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -72,11 +73,12 @@ def _first_riser(t: np.ndarray, h: np.ndarray, max_dz: float) -> tuple[float, in
 
 def _first_slope(t: np.ndarray, tilt: np.ndarray, limit: float, window: int) -> tuple[float, float] | None:
     """(t, angle) where the median tilt over ``window`` samples of the middle lanes first exceeds ``limit``."""
-    mid = np.nanmedian(tilt, axis=0) if np.isfinite(tilt).any() else np.full(len(t), np.nan)
-    if len(mid) < window:
+    if tilt.shape[1] < window:
         return None
-    runs = np.lib.stride_tricks.sliding_window_view(mid, window)
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-unknown columns and windows give NaN, as they should
+        mid = np.nanmedian(tilt, axis=0)
+        runs = np.lib.stride_tricks.sliding_window_view(mid, window)
         med = np.where(np.isfinite(runs).sum(axis=1) >= window // 2, np.nanmedian(runs, axis=1), np.nan)
     hit = np.flatnonzero(np.abs(np.nan_to_num(med)) > limit + SLOPE_MARGIN)
     return (float(t[hit[0]]), float(med[hit[0]])) if len(hit) else None
@@ -137,8 +139,8 @@ def route_obstacle(ctx: PlanningContext, params: ParameterSet) -> str | None:
         if need > longest:
             word = "climbing the" if edge[2] > 0 else "stepping down the"
             found.append((edge[0], f"{word} {abs(edge[2]):.2f} m {'riser' if edge[2] > 0 else 'drop'} at "
-                                   f"{at(edge[0])} needs a step of at least {need:.2f} m (the {sole:.2f} m sole "
-                                   f"past the edge), more than {name}'s longest step, {longest:.2f} m"))
+                                   f"{at(edge[0])} needs a step of at least {need:.2f} m straight across it (the "
+                                   f"{sole:.2f} m sole past the edge), more than {name}'s longest step, {longest:.2f} m"))
     normals = ctx.terrain.normals_at(xy).reshape(x.shape + (3,))
     u = (b - a) / float(np.hypot(*(b - a)))
     along = normals[..., 0] * u[0] + normals[..., 1] * u[1]
