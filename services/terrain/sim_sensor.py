@@ -1,8 +1,8 @@
 """``footstep sim-sensor --scenario mixed --rate 5``: publish simulated scans of a scenario on {ns}/terrain/points.
 
 The sensor follows the robot: it sits on the head above the feet last seen on ``{ns}/robot/feet`` (the start
-feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames, looking ahead
-and looking down at the feet.
+feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames; the head
+pitches between camera frames, looking ahead and then down at the feet.
 """
 from __future__ import annotations
 
@@ -40,13 +40,15 @@ class SimSensor:
         self.feet: Any = (0.0, 0.0, 0.0)
         self.rng = np.random.default_rng(seed)
         self.models = []
-        if "lidar" in sensors:
-            lidar = SpinningLidar()
-            lidar.noise *= noise_scale
-            self.models.append(("lidar", lidar))
-        if "depth" in sensors:
-            for cam in head_cameras():
-                cam.noise *= noise_scale
+        lidar = SpinningLidar()
+        lidar.noise *= noise_scale
+        cams = head_cameras()
+        for cam in cams:
+            cam.noise *= noise_scale
+        for cam in cams if "depth" in sensors else [None]:  # lidar, camera ahead, lidar, camera down
+            if "lidar" in sensors:
+                self.models.append(("lidar", lidar))
+            if cam is not None:
                 self.models.append(("depth", cam))
         if not self.models:
             raise ValueError("at least one of lidar, depth")
