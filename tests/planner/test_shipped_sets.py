@@ -122,10 +122,10 @@ def test_sets_that_failed_at_the_start_plan_on_the_live_sensor_map(router, param
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             st = request_once(session, f"{ns}/terrain/status", timeout=2.0)
-            if st["scans_fused"] >= 9:
+            if st["scans_fused"] >= 16:
                 break
             time.sleep(0.2)
-        assert st and st["scans_fused"] >= 9, st
+        assert st and st["scans_fused"] >= 16, st
         replica = TerrainReplica(session, ns)
         try:
             assert replica.wait_for_version(st["version"], 10, map_id=st["map_id"])
