@@ -87,6 +87,10 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
     "step_control/bridge/done": _row(robot=_PUB, step_control=_SUB, operator=_READ_TOPIC),
     "robot/feet": _row(step_control=_PUB, robot=_PUB + _SUB, planner=_SUB, operator=_READ_TOPIC,
                        viewer=_READ_TOPIC),
+    "planner/feedback/json": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "step_control/feedback/json": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "robot/feet/json": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "info/{service}": _row(**{s: _SERVE for s in SERVICES}, operator=_READ_QUERY, viewer=_READ_QUERY),
     "alive/{service}": _row(**{s: ("token",) for s in SERVICES}, operator=("watch",), viewer=("watch",)),
 }
 
