@@ -1,7 +1,8 @@
 """``footstep sim-sensor --scenario mixed --rate 5``: publish simulated scans of a scenario on {ns}/terrain/points.
 
 The sensor follows the robot: it sits on the head above the feet last seen on ``{ns}/robot/feet`` (the start
-feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames.
+feet at the origin until then) and alternates spinning-lidar revolutions with depth-camera frames; the head
+pitches between camera frames, looking ahead and then down at the feet.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import numpy as np
 import zenoh
 
 from common.model import codec
-from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
+from common.sim.lidar import SpinningLidar, head_cameras, scan, sensor_pose_for_feet
 from common.sim.worlds import SCENARIOS, make_world
 from common.runtime.zenoh_session import add_session_args, open_session, options_from_args
 
@@ -39,14 +40,16 @@ class SimSensor:
         self.feet: Any = (0.0, 0.0, 0.0)
         self.rng = np.random.default_rng(seed)
         self.models = []
-        if "lidar" in sensors:
-            lidar = SpinningLidar()
-            lidar.noise *= noise_scale
-            self.models.append(("lidar", lidar))
-        if "depth" in sensors:
-            cam = DepthCamera()
+        lidar = SpinningLidar()
+        lidar.noise *= noise_scale
+        cams = head_cameras()
+        for cam in cams:
             cam.noise *= noise_scale
-            self.models.append(("depth", cam))
+        for cam in cams if "depth" in sensors else [None]:  # lidar, camera ahead, lidar, camera down
+            if "lidar" in sensors:
+                self.models.append(("lidar", lidar))
+            if cam is not None:
+                self.models.append(("depth", cam))
         if not self.models:
             raise ValueError("at least one of lidar, depth")
         self.seq = 0
