@@ -171,7 +171,7 @@ def test_robot_publishes_points_and_emergency_stops_but_cannot_activate(secured)
 
 def test_an_operator_cannot_store_a_set_over_one_megabyte(secured):
     op = FootstepClient(secured.session("operator"), NS)
-    big = {"plugin_set": "default", "blob": "x" * 1_050_000}  # within the request limit, over the stored-set limit
+    big = {"plugin_set": "default", "custom": {"blob": "x" * 1_050_000}}  # under the request limit, over the set limit
     with pytest.raises(ServiceError) as e:
         op.request("params/update", {"name": "huge", "params": big}, timeout=20)
     assert e.value.code.value == "INVALID_REQUEST" and "limit is 1048576" in e.value.message
