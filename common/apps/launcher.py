@@ -2,9 +2,10 @@
 
 It waits until every service's liveliness token is up, says which are up, restarts a service that dies
 (and says so): at once after a single exit, then after a backoff that doubles from 0.5 s to 30 s while it
-keeps dying (reset once it has run 60 s), names the last error line of a crash-looping service, and stops everything it started on Ctrl-C,
-SIGTERM, SIGHUP or its own failure (children also get SIGTERM if the launcher itself is killed). With ``--rerun save FILE`` it also runs
-a headless Rerun gRPC proxy that writes FILE, so all services record into one file.
+keeps dying (reset once it has run 60 s), naming the last error line of a crash-looping service. It stops
+everything it started on Ctrl-C, SIGTERM, SIGHUP or its own failure (and children get SIGTERM if the
+launcher itself is killed). With ``--rerun save FILE`` it also runs a headless Rerun gRPC proxy that writes
+FILE, so all services record into one file.
 """
 from __future__ import annotations
 
