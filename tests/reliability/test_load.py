@@ -20,8 +20,11 @@ def test_100_concurrent_plan_requests_get_a_plan_or_busy():
         assert out["lost"] == 0 and out["answered"] == 100
         assert set(out["counts"]) <= {"plan", "BUSY"}, out["counts"]
         assert out["counts"].get("plan", 0) >= 5, "the running request and the queued ones are planned"
-        st = FootstepClient(s, "load").request("planner/status")
-        assert st["running"] is None and st["queued"] == [] and st["health"]["faults"]["total"] == 0
+        import time
+        deadline = time.monotonic() + 5  # the worker clears "running" just after its last reply
+        while (st := FootstepClient(s, "load").request("planner/status"))["running"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert st["running"] is None and st["queued"] == [] and st["health"]["faults"]["total"] == 0, st
     finally:
         s.close()
         stop(proc)
