@@ -10,7 +10,7 @@ import argparse
 import logging
 import signal
 import threading
-import traceback
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -22,11 +22,14 @@ from common.runtime import guard, keyspace
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.runtime.rerun_log import close_recording, open_recording
+from common.runtime.supervise import EXIT_WORKER_DIED, Faults, Supervisor
 from common.model.schemas import validate
 from common.runtime.zenoh_session import SessionOptions, open_session, options_from_args
 
 log = logging.getLogger("footstep")
 
+#: Requests of ``concurrent`` queryables running or waiting for the worker pool; more are answered BUSY at once.
+MAX_IN_FLIGHT = 64
 #: The payload limit of a key that is not in the key space (a plugin's own keys).
 DEFAULT_MAX_PAYLOAD = 1024 * 1024
 
@@ -100,6 +103,15 @@ class Service:
         self._closed = False
         self._token: Any = None
         self.dropped_samples = 0
+        self._token_lock = threading.Lock()
+        self.faults = Faults(name)
+        self._applied_lock = threading.Lock()
+        self._applied: dict[str, dict[str, Any]] = {}
+        self._running: dict[str, dict[str, Any]] = {}
+        self._applied_qbl: Any = None
+        self._handlers: dict[str, _Endpoint] = {}
+        self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
+        self.supervisor = Supervisor(name, lambda: self._stop.is_set(), self._fail)
 
     def key(self, suffix: str) -> str:
         """The full key of ``suffix`` in this service's namespace."""
@@ -119,17 +131,30 @@ class Service:
         def answer(q: zenoh.Query) -> None:
             self._answer(q, key, handler, schema, max_payload, deferred)
 
+        def answer_then_release(q: zenoh.Query) -> None:
+            try:
+                answer(q)
+            finally:
+                self._in_flight.release()
+
         def on_query(q: zenoh.Query) -> None:
             if concurrent:
+                if not self._in_flight.acquire(blocking=False):
+                    self._reply_error(q, ServiceError(ErrorCode.BUSY, f"{MAX_IN_FLIGHT} requests are in progress; "
+                                                                      f"retry later"), _format_hint(q))
+                    q.drop()
+                    return
                 try:
-                    self._pool.submit(answer, q)
+                    self._pool.submit(answer_then_release, q)
                 except RuntimeError:
+                    self._in_flight.release()
                     self._reply_error(q, ServiceError(ErrorCode.BUSY, "service is shutting down"), codec.MSGPACK)
             else:
                 answer(q)
 
         qbl = self.session.declare_queryable(key, on_query)
         self._entities.append(qbl)
+        self._handlers[suffix] = _Endpoint(handler, schema, max_payload, deferred)
         return qbl
 
     def _answer(self, q: zenoh.Query, key: str, handler: Handler, schema: str | None, max_payload: int,
@@ -164,21 +189,57 @@ class Service:
                             encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
                 else:
                     q.reply(_reply_key(q, key), codec.encode(r, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
-        except ServiceError as e:
-            self._reply_error(q, e, fmt)
-        except codec.DecodeError as e:
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(str(e))), fmt)
-        except ParameterError as e:
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_PARAMETERS, str(e)), fmt)
-        except (ValueError, KeyError, TypeError) as e:
-            msg = f"missing field {e}" if isinstance(e, KeyError) else str(e)
-            self._reply_error(q, ServiceError(ErrorCode.INVALID_REQUEST, msg), fmt)
         except Exception as e:  # a bug must not take the service down; the client learns what happened
-            log.error("%s: handler for %s failed:\n%s", self.name, key, traceback.format_exc())
-            self._reply_error(q, ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"), fmt)
+            self._reply_error(q, self.error_for(e, key), fmt)
         finally:
             if not handed_over:
                 q.drop()
+
+    def error_for(self, e: Exception, key: str) -> ServiceError:
+        """The error reply for an exception of a handler: client mistakes by type, anything else INTERNAL (counted
+        and logged with its traceback, as it is a bug of ours)."""
+        if isinstance(e, ServiceError):
+            return e
+        if isinstance(e, codec.DecodeError):
+            return ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(str(e)))
+        if isinstance(e, ParameterError):
+            return ServiceError(ErrorCode.INVALID_PARAMETERS, guard.shorten(str(e)))
+        if isinstance(e, (ValueError, KeyError, TypeError)):
+            msg = f"missing field {e}" if isinstance(e, KeyError) else str(e)
+            return ServiceError(ErrorCode.INVALID_REQUEST, guard.shorten(msg))
+        self.faults.record(key, e)
+        return ServiceError(ErrorCode.INTERNAL, guard.shorten(f"{type(e).__name__}: {e}"))
+
+    def call(self, suffix: str, request: Any = None, *, payload: bytes | None = None, encoding: str | None = None,
+             key: str | None = None, timeout: float = 30.0) -> Any:
+        """Run the handler of queryable ``suffix`` in-process, exactly as a query would (guard, schema, handler,
+        error mapping), without Zenoh: for tests, fuzzing and embedding. Returns the reply object; raises the
+        ServiceError the client would get. ``payload`` (raw bytes) goes through the decode guard; ``request`` (an
+        object) through the structure checks."""
+        ep = self._handlers[suffix]
+        full = self.key(key or suffix)
+        try:
+            if payload is not None:
+                request, fmt = guard.decode_payload(payload, encoding, limit=ep.max_payload, key=full) \
+                    if payload else ({}, codec.MSGPACK)
+            else:
+                request = {} if request is None else request
+                guard.check_structure(request)
+            if ep.schema is not None:
+                validate(ep.schema, request)
+            q = DirectQuery(full)
+            if ep.deferred:
+                ep.handler(request, q)
+                if not q.event.wait(timeout):
+                    raise ServiceError(ErrorCode.TIMEOUT, f"no reply from {full} within {timeout} s")
+                if q.failed is not None:
+                    raise q.failed
+                return q.value
+            return ep.handler(request, q)
+        except ServiceError:
+            raise
+        except Exception as e:
+            raise self.error_for(e, full) from e
 
     def _reply_error(self, q: zenoh.Query, err: ServiceError, fmt: str) -> None:
         try:
@@ -225,9 +286,9 @@ class Service:
             except ServiceError as e:
                 self.dropped_samples += 1
                 log.warning("%s: dropped a sample on %s: %s", self.name, s.key_expr, e)
-            except Exception:
+            except Exception as e:
                 self.dropped_samples += 1
-                log.warning("%s: dropped a sample on %s:\n%s", self.name, s.key_expr, traceback.format_exc())
+                self.faults.record(str(s.key_expr), e)
 
         if handler is not None:
             sub = self.session.declare_subscriber(self.key(suffix), handler)
@@ -236,17 +297,29 @@ class Service:
         self._entities.append(sub)
         return sub
 
-    def on_param_set(self, role: str, callback: Callable[[ParameterSet], None]) -> None:
-        """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change."""
+    def on_param_set(self, role: str, callback: Callable[[ParameterSet], None], *, report: bool = True) -> None:
+        """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change.
+
+        ``callback`` loads the set (now or later) and says how it went with ``report_applied``; a set that
+        cannot be read is reported refused here. ``report=False`` for a role a service only looks at (it
+        does not run that role's set, so it reports nothing about it).
+        """
         def apply(obj: Any) -> None:
             try:
                 ps = ParameterSet.from_dict(obj["parameter_set"] if "parameter_set" in obj else obj)
-            except (KeyError, TypeError, ValueError):
+            except (KeyError, TypeError, ValueError, AttributeError) as e:
                 log.warning("%s: ignored a malformed param-set message", self.name)
+                if not report:
+                    return
+                name = obj.get("parameter_set", {}).get("name", "?") if isinstance(obj, dict) and \
+                    isinstance(obj.get("parameter_set"), dict) else "?"
+                self.report_applied(role, ParameterSet(str(name)), False, f"malformed param-set message: {e}")
                 return
             callback(ps)
 
         self.subscribe(f"params/active/{role}", apply)
+        if report and self._applied_qbl is None:
+            self._applied_qbl = self.queryable(f"params/applied/{self.name}", self._on_applied_query)
 
         def fetch() -> None:
             try:
@@ -259,6 +332,47 @@ class Service:
                 log.info("%s: no active %s parameter set yet", self.name, role)
 
         threading.Thread(target=fetch, name=f"{self.name}-params", daemon=True).start()
+
+    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None) -> dict[str, Any]:
+        """Say on ``{ns}/params/applied/{service}`` whether the set of a param-set message was loaded, and why not.
+
+        ``running`` in the report is the set the service runs afterwards (the new one, or the one it kept).
+        """
+        with self._applied_lock:
+            if applied:
+                self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
+            report = {"role": role, "service": self.name, "name": ps.name, "revision": int(ps.revision),
+                      "applied": bool(applied), "error": None if applied else str(error or "refused")[:500],
+                      "time": time.time(), "running": self._running.get(role)}
+            self._applied[role] = report
+        if applied:
+            log.info("%s: applied parameter set %s (revision %d) for role %s", self.name, ps.name, ps.revision, role)
+        else:
+            log.warning("%s: refused parameter set %s (revision %d) for role %s: %s", self.name, ps.name,
+                        ps.revision, role, report["error"])
+        try:
+            if not self._closed:
+                self.publish(f"params/applied/{self.name}", report)
+        except Exception as e:
+            log.warning("%s: could not publish the applied report: %s", self.name, e)
+        return report
+
+    def running_set(self, role: str, ps: ParameterSet) -> None:
+        """Record the set a service starts with (before any param-set message), for ``params list``."""
+        with self._applied_lock:
+            self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
+
+    def _on_applied_query(self, _req: Any, _q: Any) -> Any:
+        with self._applied_lock:
+            reports = list(self._applied.values())
+            running = dict(self._running)
+        if not reports:
+            if not running:
+                raise ServiceError(ErrorCode.NOT_FOUND, f"{self.name} has received no parameter set yet")
+            role, cur = next(iter(running.items()))
+            return {"role": role, "service": self.name, "name": cur["name"], "revision": cur["revision"],
+                    "applied": True, "error": None, "time": time.time(), "running": cur, "initial": True}
+        return max(reports, key=lambda r: r["time"])
 
     def get(self, suffix: str, request: Any = None, timeout: float = 5.0, fmt: str = codec.MSGPACK) -> Any:
         """Query ``{ns}/{suffix}`` and return the first reply's object; raises ServiceError on an error reply."""
@@ -273,14 +387,43 @@ class Service:
 
     def announce(self) -> None:
         """Declare the liveliness token ``{ns}/alive/{name}``: the service is ready (``run`` does it too)."""
-        if self._token is None and not self._closed:
-            self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
+        with self._token_lock:
+            if self._token is None and not self._closed and self.supervisor.failure is None:
+                self._token = self.session.liveliness().declare_token(self.key(f"alive/{self.name}"))
+
+    def _withdraw(self) -> None:
+        """Undeclare the liveliness token: nobody may think the service works once it does not."""
+        with self._token_lock:
+            token, self._token = self._token, None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception:
+                pass
+
+    def worker(self, name: str, target: Callable[[], None], *, restart: bool = False) -> threading.Thread:
+        """Run ``target`` (a loop until ``stopping``) supervised: if it dies, it is restarted in place
+        (``restart``, within a budget) or the service withdraws its token, stops and exits non-zero."""
+        return self.supervisor.start(name, target, restart=restart)
+
+    def _fail(self, reason: str) -> None:
+        self._withdraw()
+        self._stop.set()
+
+    @property
+    def failure(self) -> str | None:
+        """Why the service failed (a supervised worker died), or None."""
+        return self.supervisor.failure
+
+    def health(self) -> dict[str, Any]:
+        """Workers and message faults, for status replies."""
+        return {"workers": self.supervisor.snapshot(), "faults": self.faults.snapshot(), "failure": self.failure}
 
     def run(self, on_stop: Callable[[], None] | None = None) -> None:
         """Announce readiness, block until SIGINT/SIGTERM (or ``stop()``), then close cleanly.
 
         ``on_stop`` runs after the stop and before the session closes: the place to finish work that still
-        publishes, or to save state.
+        publishes, or to save state. When a supervised worker died it raises SystemExit(EXIT_WORKER_DIED).
         """
         self._serve_info()
         self.announce()
@@ -297,6 +440,8 @@ class Service:
                     on_stop()
             finally:
                 self.close()
+        if self.failure is not None:
+            raise SystemExit(EXIT_WORKER_DIED)
 
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``; True if the service is stopping."""
@@ -323,15 +468,11 @@ class Service:
             return
         self._closed = True
         self._stop.set()
+        self._withdraw()
         self._pool.shutdown(wait=False, cancel_futures=True)
         for e in reversed(self._entities):
             try:
                 e.undeclare()
-            except Exception:
-                pass
-        if self._token is not None:
-            try:
-                self._token.undeclare()
             except Exception:
                 pass
         close_recording(self.rr)
@@ -342,8 +483,51 @@ class Service:
                 pass
 
 
+@dataclass
+class _Endpoint:
+    handler: Handler
+    schema: str | None
+    max_payload: int
+    deferred: bool
+
+
+class DirectQuery:
+    """What a handler called by ``Service.call`` gets instead of a Zenoh query (and, deferred, a Responder)."""
+
+    def __init__(self, key: str):
+        self.key_expr = key
+        self.parameters: dict[str, str] = {}
+        self.event = threading.Event()
+        self.value: Any = None
+        self.failed: ServiceError | None = None
+        self.fmt = codec.MSGPACK
+
+    @property
+    def done(self) -> bool:
+        return self.event.is_set()
+
+    def reply(self, obj: Any) -> None:
+        if not self.event.is_set():
+            self.value = obj
+            self.event.set()
+
+    def error(self, err: ServiceError, extra: dict[str, Any] | None = None) -> None:
+        if not self.event.is_set():
+            self.failed = err
+            self.event.set()
+
+
 def _reply_key(q: zenoh.Query, key: str) -> str:
     return key if "*" not in key else str(q.key_expr)
+
+
+def _format_hint(q: zenoh.Query) -> str:
+    """The reply format a query asks for, from its encoding alone (the payload is not read)."""
+    try:
+        enc = str(q.encoding) if q.payload is not None else ""
+    except Exception:
+        enc = ""
+    return codec.JSON if "json" in enc.lower() else codec.MSGPACK
 
 
 def _format_from_selector(q: zenoh.Query) -> str:

@@ -54,6 +54,7 @@ class PlannerService:
         self._pending_params: ParameterSet | None = None
         self.params = self._initial_params(getattr(args, "params", "default"))
         self.planner.load(self.params)
+        self.svc.running_set("planner", self.params)
         self._jobs: queue.Queue[Job] = queue.Queue(maxsize=self.queue_size)
         self._current: Job | None = None
         self._queued: collections.OrderedDict[str, Job] = collections.OrderedDict()
@@ -71,8 +72,10 @@ class PlannerService:
         self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
         self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
-        self._worker = threading.Thread(target=self._work, name="planner-worker", daemon=True)
-        self._worker.start()
+        self._worker = self.svc.worker("planner-worker", self._work)
+        follower = getattr(self.replica, "_thread", None)
+        if follower is not None:
+            self.svc.supervisor.watch("terrain-replica", follower)
 
     # -- state kept from other services -----------------------------------------------------------------------
 
@@ -110,7 +113,10 @@ class PlannerService:
 
     def _on_param_set(self, ps: ParameterSet) -> None:
         with self._params_lock:
-            self._pending_params = ps
+            old, self._pending_params = self._pending_params, ps
+        if old is not None and (old.name, old.revision) != (ps.name, ps.revision):
+            self.svc.report_applied("planner", old, False, f"superseded by {ps.name} revision {ps.revision} "
+                                                           f"before it was loaded")
         if self._current is None and self._jobs.empty():
             self._apply_pending_params()
 
@@ -126,7 +132,13 @@ class PlannerService:
                      ps.name, ps.revision, ps.plugin_set, report.created, report.kept)
             self.view.text(f"parameter set {ps.name} r{ps.revision} (plugin set {ps.plugin_set})")
         except Exception as e:
-            log.error("planner: refused parameter set %s: %s", ps.name, e)
+            self.svc.report_applied("planner", ps, False, f"{type(e).__name__}: {e}")
+            try:
+                self.planner.load(self.params)
+            except Exception:
+                log.exception("planner: could not go back to parameter set %s", self.params.name)
+            return
+        self.svc.report_applied("planner", ps, True)
 
     # -- planning ---------------------------------------------------------------------------------------------
 
@@ -178,7 +190,7 @@ class PlannerService:
                 self._apply_pending_params()
                 self._run(job)
             except Exception as e:  # the worker must survive anything a request does
-                log.exception("planner: request %s failed", job.request.id)
+                self.svc.faults.record("planner/plan", e)
                 job.responder.error(ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"))
             finally:
                 with self._jobs_lock:
@@ -262,12 +274,16 @@ class PlannerService:
         return {"running": cur, "queued": queued, "parameter_set": self.params.name,
                 "parameter_revision": self.params.revision, "plugin_set": self.params.plugin_set,
                 "plugins": self.planner.describe(),
-                "terrain_version": self.replica.version if self.replica is not None else -1}
+                "terrain_version": self.replica.version if self.replica is not None else -1,
+                "health": self.svc.health()}
 
     # -- operator interaction ---------------------------------------------------------------------------------
 
     def on_edit_step(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         plan = StepPlan.from_dict(req["plan"])
+        if plan.start is None:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, "the plan has no start feet: a step is checked against "
+                                                          "the feet before it", "/plan/start")
         res = plan_checks.edit_step(plan, int(req["index"]), Pose.from_dict(req["pose"]), self.terrain(),
                                     self.params, planner=self.planner)
         self.view.plan(res["plan"] if isinstance(res["plan"], StepPlan) else StepPlan.from_dict(res["plan"]), {})
@@ -287,6 +303,8 @@ class PlannerService:
         return {"plan": out.to_dict()}
 
     def run(self) -> None:
-        self.svc.run()
-        if self.replica is not None and hasattr(self.replica, "close"):
-            self.replica.close()
+        try:
+            self.svc.run()
+        finally:
+            if self.replica is not None and hasattr(self.replica, "close"):
+                self.replica.close()
