@@ -1,10 +1,12 @@
-"""Footstep planning benchmark on the DRC-like scenarios, terrain fused from simulated scans, robot atlas.
+"""Footstep planning benchmark, terrain fused from simulated scans, robot atlas, start feet at the origin facing +x.
 
-    python benchmarks/planning.py [--runs 5] [--json] [--parameter-set default] [--scenarios flat,mixed]
-                                  [--budget 5] [--param informed_heuristic/scale=0.9]
+    python benchmarks/planning.py [--suite table1|hard] [--runs 5] [--json] [--parameter-set default]
+                                  [--scenarios flat,mixed] [--budget S] [--param informed_heuristic/scale=0.9]
 
-Prints a table beside the original framework's Table I (Stumpf et al. 2014); with --json the last line is
-{"scenarios": {NAME: {time_to_first_s, time_to_eps1_s, steps, expansions, successors_per_s, cost}}}.
+``--suite table1`` (the default) runs the DRC-like courses beside the original framework's Table I (Stumpf et
+al. 2014); ``--suite hard`` runs turns, sidesteps, a diagonal, an L corridor, stairs, stepping stones and 30 m
+of flat ground. With --json the last line is {"scenarios": {NAME: {time_to_first_s, time_to_eps1_s, steps,
+cost, first_cost, expansions, expansions_per_s, successors_per_s, proven_optimal}}}.
 """
 from __future__ import annotations
 
@@ -22,16 +24,18 @@ import yaml  # noqa: E402
 
 from common.pluginlib.config import parameter_sets  # noqa: E402
 from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
-from common.sim.worlds import make_world  # noqa: E402
+from common.sim.worlds import HARD, TABLE_I, make_world  # noqa: E402
 from services.planner.planner import Planner  # noqa: E402
 from services.terrain.build import build_map_from_scans  # noqa: E402
 
-SCENARIOS = ("flat", "pitch_ramp", "chevron_hurdle", "mixed")
+SUITES = {"table1": TABLE_I, "hard": HARD}
 ORIGINAL = {"pitch_ramp": (3.9, 10), "chevron_hurdle": (4.3, 13), "mixed": (4.4, 14)}
 
 
 def scan_poses(world) -> list[tuple[float, float, float, float]]:
-    """Sensor stops every 1.5 m along the course (x, y, yaw, ground z)."""
+    """Sensor stops every 1.5 m along the course (x, y, yaw, ground z); Table I courses as they were always scanned."""
+    if world.name not in TABLE_I:
+        return world.scan_stops(1.5)
     xs = np.arange(0.0, world.goal[0] + 0.01, 1.5)
     return [(float(x), 0.0, 0.0, float(world.height(np.array([x]), np.array([0.0]))[0])) for x in xs]
 
@@ -42,23 +46,31 @@ def run_scenario(planner: Planner, name: str, runs: int, budget: float) -> dict:
     terrain = build_map_from_scans(world, scan_poses(world))
     map_time = time.perf_counter() - t0
     gx, gy, gyaw = world.goal
+    gz = float(world.height(np.array([gx]), np.array([gy]))[0])
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), planner.params.get_float("foot/separation", 0.22))
-    req = StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, 0.0, 0.0, 0.0, gyaw), start=start, max_planning_time=budget)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, gz, 0.0, 0.0, gyaw), start=start, max_planning_time=budget)
     rows = []
     for _ in range(runs):
-        res = planner.plan(req, terrain)
+        costs: list[float] = []
+        res = planner.plan(req, terrain, on_solution=lambda plan, info: costs.append(info["cost"]))
         if not res.ok:
             return {"error": f"{res.status.value}: {res.message}"}
         st = res.stats
         eps1 = [t for e, t in st["epsilon_times"] if e <= 1.0]
         rows.append({"time_to_first_s": st["time_to_first_solution"], "time_to_eps1_s": eps1[0] if eps1 else None,
-                     "steps": len(res.plan.steps), "expansions": st["expansions"],
+                     "steps": len(res.plan.steps), "cost": res.plan.cost,
+                     "first_cost": costs[0] if costs else res.plan.cost, "expansions": st["expansions"],
+                     "expansions_per_s": st["expansions"] / max(st["search_time"], 1e-9),
                      "successors_per_s": st["successors_evaluated"] / max(st["search_time"], 1e-9),
-                     "cost": res.plan.cost, "final_epsilon": st["final_epsilon"]})
+                     "final_epsilon": st["final_epsilon"],
+                     "proven_optimal": bool(st.get("proven_optimal", False)),
+                     "eps1_runs": 1 if eps1 else 0})
     out = {}
     for key in rows[0]:
         vals = [r[key] for r in rows if r[key] is not None]
-        out[key] = statistics.median(vals) if vals else None
+        out[key] = statistics.median(vals) if vals and key != "eps1_runs" else None
+    out["eps1_runs"] = sum(r["eps1_runs"] for r in rows)
+    out["proven_optimal"] = all(r["proven_optimal"] for r in rows)
     out["steps"] = int(out["steps"])
     out["expansions"] = int(out["expansions"])
     out["map_build_s"] = map_time
@@ -70,8 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--parameter-set", default="default")
-    ap.add_argument("--scenarios", default=",".join(SCENARIOS))
-    ap.add_argument("--budget", type=float, default=5.0, help="max planning time per request (s)")
+    ap.add_argument("--suite", default="table1", choices=sorted(SUITES))
+    ap.add_argument("--scenarios", default=None, help="comma-separated names (default: the suite's)")
+    ap.add_argument("--budget", type=float, default=None, help="max planning time per request (s; default 5, hard 10)")
     ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                     help="override a parameter, e.g. informed_heuristic/scale=0.9 (YAML value)")
     args = ap.parse_args(argv)
@@ -81,24 +94,29 @@ def main(argv: list[str] | None = None) -> int:
         params.set(key, yaml.safe_load(value))
     planner = Planner()
     planner.load(params)
-    results = {name: run_scenario(planner, name, args.runs, args.budget) for name in args.scenarios.split(",")}
+    names = args.scenarios.split(",") if args.scenarios else list(SUITES[args.suite])
+    budget = args.budget if args.budget is not None else (10.0 if args.suite == "hard" else 5.0)
+    results = {name: run_scenario(planner, name, args.runs, budget) for name in names}
     cmd = "python benchmarks/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"# {cmd.strip()}  (parameter set {args.parameter_set!r}, median of {args.runs} runs, map from scans)")
-    head = f"{'scenario':<15}{'first plan':>11}{'eps 1':>9}{'steps':>7}{'expans.':>9}{'succ/s':>10}{'cost':>8}" \
-           f"{'original (Table I)':>22}"
+    head = f"{'scenario':<16}{'first plan':>11}{'eps 1':>10}{'steps':>7}{'expans.':>9}{'exp/s':>8}{'cost':>8}" \
+           f"{'1st cost':>9}{'optimal':>8}{'original (Table I)':>22}"
     print(head)
     print("-" * len(head))
     for name, r in results.items():
         orig = ORIGINAL.get(name)
         o = f"{orig[0]:.1f} s / {orig[1]} steps" if orig else "-"
         if "error" in r:
-            print(f"{name:<15}{r['error']}")
+            print(f"{name:<16}{r['error']}")
             continue
-        e1 = f"{r['time_to_eps1_s'] * 1000:.0f} ms" if r["time_to_eps1_s"] is not None else "-"
-        print(f"{name:<15}{r['time_to_first_s'] * 1000:>8.0f} ms{e1:>9}{r['steps']:>7}{r['expansions']:>9}"
-              f"{r['successors_per_s']:>10.0f}{r['cost']:>8.3f}{o:>22}")
+        e1 = f"{r['time_to_eps1_s'] * 1000:.0f} ms" if r["time_to_eps1_s"] is not None else \
+            f"e={r['final_epsilon']:.2f}"
+        print(f"{name:<16}{r['time_to_first_s'] * 1000:>8.0f} ms{e1:>10}{r['steps']:>7}{r['expansions']:>9}"
+              f"{r['expansions_per_s']:>8.0f}{r['cost']:>8.3f}{r['first_cost']:>9.3f}"
+              f"{'yes' if r['proven_optimal'] else 'no':>8}{o:>22}")
     if args.json:
-        keys = ("time_to_first_s", "time_to_eps1_s", "steps", "expansions", "successors_per_s", "cost")
+        keys = ("time_to_first_s", "time_to_eps1_s", "steps", "cost", "first_cost", "expansions", "expansions_per_s",
+                "successors_per_s", "proven_optimal")
         print(json.dumps({"scenarios": {n: ({k: r[k] for k in keys} if "error" not in r else r)
                                         for n, r in results.items()}}))
     return 0 if all("error" not in r for r in results.values()) else 1

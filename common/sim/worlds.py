@@ -136,6 +136,26 @@ class World:
     parts: list[Polytope] = field(default_factory=list)
     name: str = "world"
     goal: tuple[float, float, float] = (3.0, 0.0, 0.0)  # x, y, yaw of the goal feet midpoint
+    route: list[tuple[float, float]] | None = None  # waypoints a walker follows (None: straight to the goal)
+
+    def scan_stops(self, spacing: float = 1.5) -> list[tuple[float, float, float, float]]:
+        """(x, y, yaw, ground z) every ``spacing`` metres along the route from the origin, goal included: where a
+        robot that walked the course would have scanned from."""
+        pts = [np.zeros(2)] + [np.asarray(p, float) for p in (self.route or [])] + [np.asarray(self.goal[:2], float)]
+        out, carry = [(0.0, 0.0, 0.0)], spacing
+        for a, b in zip(pts[:-1], pts[1:]):
+            seg = float(np.linalg.norm(b - a))
+            if seg < 1e-9:
+                continue
+            yaw = float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+            for d in np.arange(carry, seg + 1e-9, spacing):
+                out.append((*(a + (b - a) * (d / seg)), yaw))
+            carry = carry - seg + spacing * np.ceil((seg - carry + 1e-9) / spacing) if seg >= carry else carry - seg
+        if np.hypot(out[-1][0] - pts[-1][0], out[-1][1] - pts[-1][1]) > 0.3 or len(out) == 1:
+            out.append((*pts[-1], self.goal[2]))
+        xs, ys = np.array([o[0] for o in out]), np.array([o[1] for o in out])
+        z = self.height(xs, ys)
+        return [(float(x), float(y), float(yaw), float(h)) for (x, y, yaw), h in zip(out, z)]
 
     def add(self, *parts: Polytope) -> "World":
         self.parts.extend(parts)
@@ -243,13 +263,67 @@ def _mixed() -> World:
     return World([ground(), *pitch_ramp_parts(0.6), *chevron(4.2)], "mixed", goal=(5.0, 0.0, 0.0))
 
 
+def _free(name: str, goal: tuple[float, float, float]) -> Callable[[], World]:
+    return lambda: World([ground()], name, goal=goal)
+
+
+def _wall(x0: float, y0: float, x1: float, y1: float, height: float = 1.0, thickness: float = 0.1) -> Polytope:
+    """A vertical wall along the segment (x0, y0)-(x1, y1)."""
+    length = float(np.hypot(x1 - x0, y1 - y0))
+    yaw = float(np.arctan2(y1 - y0, x1 - x0))
+    return box(((x0 + x1) / 2, (y0 + y1) / 2, height / 2), (length, thickness, height), (0.0, 0.0, yaw), "wall")
+
+
+def _l_corridor() -> World:
+    """Walls 1.6 m apart (inner faces), closed behind the start; a right turn whose inner corner is 2.3 m ahead;
+    the goal 3 m along the second leg, facing along it."""
+    half, t = 0.8, 0.1
+    inner, outer = 2.3, 2.3 + 2 * half
+    walls = [_wall(-0.6 - t / 2, -half - t, -0.6 - t / 2, half + t),           # behind the start
+             _wall(-0.6, half + t / 2, outer + t, half + t / 2),               # left of leg 1
+             _wall(outer + t / 2, half + t, outer + t / 2, -5.0),              # outer wall of leg 2
+             _wall(-0.6, -half - t / 2, inner - t / 2, -half - t / 2),         # right of leg 1
+             _wall(inner - t / 2, -half - t, inner - t / 2, -5.0)]             # inner wall of leg 2
+    mid = inner + half
+    return World([ground(), *walls], "l_corridor", goal=(mid, -3.0, -np.pi / 2), route=[(mid, 0.0)])
+
+
+def _stairs(tread: float = 0.30, riser: float = 0.15, landing: float = 0.6, x0: float = 0.6,
+            width: float = 3.0) -> World:
+    """Four risers of 0.15 m up, a landing, three down onto a floor 0.15 m up, the goal on it."""
+    parts, x = [ground()], x0
+    levels = [riser * k for k in (1, 2, 3)] + [4 * riser] + [riser * k for k in (3, 2, 1)]
+    lengths = [tread] * 3 + [landing] + [tread] * 2 + [4.0]
+    for h, length in zip(levels, lengths):
+        parts.append(step(x, x + length, h, (-width / 2, width / 2)))
+        x += length
+    return World(parts, "stairs", goal=(x0 + 3 * tread + landing + 2 * tread + 0.7, 0.0, 0.0))
+
+
+def _stepping_stones(size: tuple[float, float] = (0.32, 0.22), depth: float = 0.5) -> World:
+    """Two staggered rows of stones, tops level with the floor, over a pit 0.5 m deep from x 0.8 to 2.75."""
+    top, pit0, pit1, width = 0.0, 0.8, 2.75, 3.0
+    parts = [ground(-depth), box(((pit0 - 4.0) / 2, 0.0, (top - depth) / 2), (pit0 + 4.0, 2 * width, depth), name="floor"),
+             box(((pit1 + 8.0) / 2, 0.0, (top - depth) / 2), (8.0 - pit1, 2 * width, depth), name="floor")]
+    for k, x in enumerate((1.0, 1.3, 1.6, 1.9, 2.2, 2.5)):
+        y = 0.14 if k % 2 == 0 else -0.14
+        parts.append(box((x, y, (top - depth) / 2), (size[0], size[1], depth), name="stone"))
+    return World(parts, "stepping_stones", goal=(3.3, 0.0, 0.0))
+
+
 SCENARIOS: dict[str, Callable[[], World]] = {
     "flat": _flat, "pitch_ramp": _pitch_ramp, "chevron_hurdle": _chevron_hurdle, "mixed": _mixed,
+    "turn_180": _free("turn_180", (0.0, 0.0, np.pi)), "turn_90": _free("turn_90", (2.0, 0.0, -np.pi / 2)),
+    "sidestep_1m": _free("sidestep_1m", (0.0, 1.0, 0.0)), "diagonal_4m": _free("diagonal_4m", (4.0, 4.0, 0.0)),
+    "l_corridor": _l_corridor, "stairs": _stairs, "stepping_stones": _stepping_stones,
+    "long_30m": _free("long_30m", (30.0, 0.0, 0.0)),
 }
+TABLE_I = ("flat", "pitch_ramp", "chevron_hurdle", "mixed")
+HARD = ("turn_180", "turn_90", "sidestep_1m", "diagonal_4m", "l_corridor", "stairs", "stepping_stones", "long_30m")
 
 
 def make_world(name: str) -> World:
-    """One of the named scenarios of DESIGN section 11 (flat, pitch_ramp, chevron_hurdle, mixed)."""
+    """One of the named scenarios: DESIGN section 11's Table I courses and the hard suite (``HARD``)."""
     try:
         return SCENARIOS[name]()
     except KeyError:
