@@ -24,7 +24,7 @@ import yaml  # noqa: E402
 
 from common.pluginlib.config import parameter_sets  # noqa: E402
 from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
-from common.sim.worlds import HARD, TABLE_I, make_world  # noqa: E402
+from common.sim.worlds import HARD, TABLE_I, make_world, rasterize  # noqa: E402
 from services.planner.planner import Planner  # noqa: E402
 from services.terrain.build import build_map_from_scans  # noqa: E402
 
@@ -40,10 +40,18 @@ def scan_poses(world) -> list[tuple[float, float, float, float]]:
     return [(float(x), 0.0, 0.0, float(world.height(np.array([x]), np.array([0.0]))[0])) for x in xs]
 
 
-def run_scenario(planner: Planner, name: str, runs: int, budget: float) -> dict:
+def build_map(world, source: str):
+    """The course's map: fused from simulated scans, or the exact ground truth (``--map truth``)."""
+    if source == "truth":
+        gx, gy = world.goal[:2]
+        return rasterize(world, 0.02, (min(0.0, gx) - 2.0, max(0.0, gx) + 4.0), (min(0.0, gy) - 3.0, max(0.0, gy) + 3.0))
+    return build_map_from_scans(world, scan_poses(world))
+
+
+def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: str = "scans") -> dict:
     world = make_world(name)
     t0 = time.perf_counter()
-    terrain = build_map_from_scans(world, scan_poses(world))
+    terrain = build_map(world, source)
     map_time = time.perf_counter() - t0
     gx, gy, gyaw = world.goal
     gz = float(world.height(np.array([gx]), np.array([gy]))[0])
@@ -85,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite", default="table1", choices=sorted(SUITES))
     ap.add_argument("--scenarios", default=None, help="comma-separated names (default: the suite's)")
     ap.add_argument("--budget", type=float, default=None, help="max planning time per request (s; default 5, hard 10)")
+    ap.add_argument("--map", default="scans", choices=("scans", "truth"), help="map from simulated scans or ground truth")
     ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                     help="override a parameter, e.g. informed_heuristic/scale=0.9 (YAML value)")
     args = ap.parse_args(argv)
@@ -96,9 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     planner.load(params)
     names = args.scenarios.split(",") if args.scenarios else list(SUITES[args.suite])
     budget = args.budget if args.budget is not None else (10.0 if args.suite == "hard" else 5.0)
-    results = {name: run_scenario(planner, name, args.runs, budget) for name in names}
+    results = {name: run_scenario(planner, name, args.runs, budget, args.map) for name in names}
     cmd = "python benchmarks/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(f"# {cmd.strip()}  (parameter set {args.parameter_set!r}, median of {args.runs} runs, map from scans)")
+    print(f"# {cmd.strip()}  (parameter set {args.parameter_set!r}, median of {args.runs} runs, map from {args.map})")
     head = f"{'scenario':<16}{'first plan':>11}{'eps 1':>10}{'steps':>7}{'expans.':>9}{'exp/s':>8}{'cost':>8}" \
            f"{'1st cost':>9}{'optimal':>8}{'original (Table I)':>22}"
     print(head)

@@ -15,7 +15,10 @@ from typing import Any, Callable
 
 import numpy as np
 
+from pathlib import Path
+
 from common.pluginlib.config import plugin_set
+from common.runtime.durable import state_dir
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.params import ParameterError, ParameterSet
@@ -27,7 +30,10 @@ from services.planner.plugin_types import (CollisionCheckPlugin, HeuristicPlugin
                                            PlanningFailure, PostProcessPlugin, ReachabilityPlugin, Robot,
                                            StateGeneratorPlugin, StepCostEstimatorPlugin, StepPlanMsgPlugin,
                                            TerrainModelPlugin)
+from services.planner.cost_bound import combined as combined_cost_bound
 from services.planner.plugins import register_defaults
+from services.planner.plugins.reachability import ReachabilityPolygon
+from services.planner.step_table import StepSet
 from services.planner.search import ARAStar, SearchLimits
 from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
 
@@ -102,6 +108,9 @@ class FootstepEnvironment:
         self.post_reach = [r for r in plugins.reachability if not getattr(r, "terrain_free", False)]
         poly_r = np.hypot(ctx.params.get_floats("step_range/x"), ctx.params.get_floats("step_range/y")).max()
         self.reach = 2.0 * float(poly_r) + ctx.lattice.cell
+        self.shapers = [h for h in plugins.heuristics if callable(getattr(h, "shaping", None))
+                        and getattr(h, "use_guide", True)]
+        self.shapes = bool(self.shapers)
 
     def pose(self, key: int) -> FootPose:
         """The foot of a state (-1: the start's swing foot before its first step)."""
@@ -188,6 +197,32 @@ class FootstepEnvironment:
             self.timer.add(plug.name, clock() - t0)
         return h
 
+    def shaping(self, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
+                stance: FootPose | None) -> np.ndarray | None:
+        """The heuristics' shaping terms (used while epsilon > 1 only), or None when no plugin has one."""
+        if not self.shapers:
+            return None
+        out = np.zeros(len(x))
+        clock = time.perf_counter
+        for plug in self.shapers:
+            t0 = clock()
+            s = plug.shaping(self.ctx, leg, x, y, z, yaw, stance)
+            self.timer.add(plug.name, clock() - t0)
+            if s is not None:
+                out = out + s
+        return out
+
+    def proves_optimality(self) -> bool:
+        """True when the summed heuristic is admissible under the active cost model: one heuristic plugin that
+        says so (a sum of two admissible ones need not be), or none at all with costs known to be >= 0."""
+        hs = self.p.heuristics
+        if not hs:
+            return bool(self.ctx.cache.get("cost_bound") and self.ctx.cache["cost_bound"].exact)
+        if len(hs) != 1:
+            return False
+        fn = getattr(hs[0], "admissible", None)
+        return bool(fn(self.ctx)) if callable(fn) else False
+
     def closing_batch(self, stance: FootPose, before: FootPose) -> StepBatch:
         """The final step: the other foot onto its goal pose, beside the stance foot."""
         g = self.ctx.goal_foot(other(stance.leg))
@@ -229,15 +264,16 @@ class FootstepEnvironment:
                                support=pl.support[ok], unknown=pl.unknown[ok], intrusion=pl.intrusion[ok],
                                key=keys[ok])
 
-    def expand(self, state: int, parent: int, depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def expand(self, state: int, parent: int, depth: int):
         if state >= self.size:
-            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0), None
         stance, before = self.pose(state), self.pose(parent)
         leg = other(stance.leg)
         batch = self.evaluate(self.candidates(stance, before, leg), prefiltered=True)
         if self.max_steps and len(batch):
             batch = batch.subset(depth + 1 + self.min_steps_left(batch, stance) <= self.max_steps)
         h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw, stance)
+        sh = self.shaping(leg, batch.x, batch.y, batch.z, batch.yaw, stance)
         keys, cost = batch.key, batch.cost
         if self.at_goal(stance):
             close = self.evaluate(self.closing_batch(stance, before))
@@ -245,7 +281,8 @@ class FootstepEnvironment:
                 keys = np.concatenate([keys, close.key])
                 cost = np.concatenate([cost, close.cost])
                 h = np.concatenate([h, [0.0]])
-        return keys, cost, h
+                sh = np.concatenate([sh, [0.0]]) if sh is not None else None
+        return keys, cost, h, sh
 
 
 def _occupancy(request: StepPlanRequest, ctx: PlanningContext) -> dict[str, OccupancyGrid]:
@@ -273,8 +310,9 @@ def _failure(code: ErrorCode, message: str, stats: dict[str, Any] | None = None,
 class Planner:
     """Footstep planning with the plugins of the loaded parameter set's plugin set."""
 
-    def __init__(self, db: PluginDatabase | None = None):
+    def __init__(self, db: PluginDatabase | None = None, cache_dir: Path | None = None):
         self.db = register_defaults(db or PluginDatabase())
+        self.cache_dir = cache_dir if cache_dir is not None else state_dir(None, "planner") / "tables"
         self.manager = PluginManager(self.db)
         self.params: ParameterSet | None = None
         self._snapshot: PluginSnapshot | None = None
@@ -375,6 +413,7 @@ class Planner:
         bins = lattice.bins
         tol_xy = max(float(tol.get("xy", params.get_float("goal_tolerance/xy", 0.05))), 0.75 * lattice.cell)
         tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
+        self._fill_bounds(ctx, plugins, (tol_xy, tol_yaw))
         env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw))
         env.max_steps = max(0, int(request.max_steps))
         t_prep = time.perf_counter()
@@ -405,9 +444,10 @@ class Planner:
             solutions.append(plan)
 
         search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
-        h0 = float(env.heuristic(stance.leg, np.array([stance.x]), np.array([stance.y]), np.array([stance.z]),
-                                 np.array([stance.yaw]), swing)[0])
-        res = search.run(env.start_key, -1, h0)
+        one = lambda v: np.array([v])  # noqa: E731
+        h0 = float(env.heuristic(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)[0])
+        s0 = env.shaping(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)
+        res = search.run(env.start_key, -1, h0, float(s0[0]) if s0 is not None else 0.0)
         elapsed = time.perf_counter() - t_start
         stats = {"expansions": res.expansions, "successors_evaluated": env.successors,
                  "time_to_first_solution": None if res.time_to_first_solution is None
@@ -415,6 +455,8 @@ class Planner:
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
+                 "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
+                 "heuristic_admissible": env.proves_optimality(),
                  "plugin_time": dict(env.timer.seconds),
                  "epsilon_times": [[e, res.started_at - t_start + t] for e, t, _ in res.epsilon_times]}
         if res.path is None:
@@ -438,6 +480,18 @@ class Planner:
             return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",
                             stats, plan)
         return StepPlanResult(plan=plan, stats=stats)
+
+    def _fill_bounds(self, ctx: PlanningContext, plugins: PluginSnapshot, tolerance: tuple[float, float]) -> None:
+        """What heuristics may rely on: the step costs' declared lower bound, the step set the reachability
+        polygon enforces (None without one), the goal tolerance and where to cache tables."""
+        ctx.cache["cost_bound"] = combined_cost_bound(plugins.costs)
+        polys = [r for r in plugins.reachability if isinstance(r, ReachabilityPolygon)]
+        if polys:
+            r = polys[0]
+            ctx.cache["step_set"] = StepSet(tuple(map(tuple, np.round(r.poly, 6).tolist())), float(r.tolerance),
+                                            float(r.yaw_lo - r.yaw_tol), float(r.yaw_hi + r.yaw_tol))
+        ctx.cache["goal_tolerance"] = tolerance
+        ctx.cache["cache_dir"] = self.cache_dir
 
     def environment(self, start: Feet, goal: Feet, terrain: Any | None, mode: str = "3d",
                     occupancy: dict[str, OccupancyGrid] | None = None) -> FootstepEnvironment:

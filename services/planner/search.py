@@ -19,8 +19,9 @@ import numpy as np
 class Environment(Protocol):
     size: int
 
-    def expand(self, state: int, parent: int, depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Successor keys (int64; ``size`` is the goal), edge costs and successor heuristics."""
+    def expand(self, state: int, parent: int, depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Successor keys (int64; ``size`` is the goal), edge costs, successor heuristics (admissible part) and
+        shaping terms (None: none), which order the search only while epsilon > 1."""
 
 
 @dataclass
@@ -64,11 +65,13 @@ class ARAStar:
         self.on_solution = on_solution
         self.on_progress = on_progress
         self.recent_pose = recent_pose
+        self.env_shapes = bool(getattr(env, "shapes", False))
         n = env.size + 1
         self.goal = env.size
         self.g1 = np.zeros(n, np.float64)
         self.parent = np.zeros(n, np.int64)
         self.h = np.zeros(n, np.float64)
+        self.shape = np.zeros(n, np.float64)
         self.depth = np.zeros(n, np.int32)
         self.closed = np.zeros(n, np.int32)
         self.recent = np.zeros(self.RECENT, np.int64)
@@ -86,7 +89,7 @@ class ARAStar:
             out.append(s)
         return out[::-1]
 
-    def run(self, start: int, start_parent: int, start_h: float) -> SearchResult:
+    def run(self, start: int, start_parent: int, start_h: float, start_shape: float = 0.0) -> SearchResult:
         lim = self.limits
         t0 = time.perf_counter()
         deadline = t0 + lim.max_time if lim.max_time > 0 else float("inf")
@@ -94,7 +97,9 @@ class ARAStar:
         self.g1[start] = 1.0
         self.parent[start] = start_parent
         self.h[start] = start_h
-        heap: list[tuple[float, float, int]] = [(eps * start_h, start_h, start)]
+        self.shape[start] = start_shape
+        shaped = eps > 1.0
+        heap: list[tuple[float, float, int]] = [(eps * (start_h + (start_shape if shaped else 0.0)), start_h, start)]
         incons: set[int] = set()
         iteration = 1
         status = "exhausted"
@@ -103,7 +108,7 @@ class ARAStar:
         best_partial, best_partial_h = start, start_h
         next_progress = t0 + lim.progress_period
         eps_times: list[tuple[float, float]] = []
-        g1, hh, closed, depth, parent = self.g1, self.h, self.closed, self.depth, self.parent
+        g1, hh, closed, depth, parent, sh = self.g1, self.h, self.closed, self.depth, self.parent, self.shape
         goal = self.goal
         while True:
             while heap:
@@ -114,7 +119,7 @@ class ARAStar:
                 if closed[s] == iteration:
                     continue
                 gs = g1[s] - 1.0
-                if key > gs + eps * hh[s] + 1e-9:
+                if key > gs + eps * (hh[s] + (sh[s] if shaped else 0.0)) + 1e-9:
                     continue
                 closed[s] = iteration
                 now = time.perf_counter()
@@ -135,7 +140,7 @@ class ARAStar:
                 if h_s < best_partial_h and s != goal:
                     best_partial, best_partial_h = s, h_s
                 d = int(depth[s])
-                succ, cost, hsucc = self.env.expand(s, int(parent[s]), d)
+                succ, cost, hsucc, ssucc = self.env.expand(s, int(parent[s]), d)
                 if lim.max_depth and d + 1 > lim.max_depth:
                     succ = succ[:0]
                 if len(succ):
@@ -143,17 +148,22 @@ class ARAStar:
                     cur = g1[succ]
                     better = (cur == 0.0) | (newg + 1.0 < cur - 1e-12)
                     if better.any():
-                        succ, newg, hsucc = succ[better], newg[better], hsucc[better]
+                        if not better.all():
+                            succ, newg, hsucc = succ[better], newg[better], hsucc[better]
+                            ssucc = ssucc[better] if ssucc is not None else None
                         g1[succ] = newg + 1.0
                         parent[succ] = s
                         hh[succ] = hsucc
+                        if ssucc is not None:
+                            sh[succ] = ssucc
                         depth[succ] = d + 1
                         was_closed = closed[succ] == iteration
                         if was_closed.any():
                             incons.update(succ[was_closed].tolist())
                             keep = ~was_closed
                             succ, newg, hsucc = succ[keep], newg[keep], hsucc[keep]
-                        keys = newg + eps * hsucc
+                            ssucc = ssucc[keep] if ssucc is not None else None
+                        keys = newg + eps * (hsucc + ssucc) if shaped and ssucc is not None else newg + eps * hsucc
                         for k, hv, sv in zip(keys.tolist(), hsucc.tolist(), succ.tolist()):
                             heapq.heappush(heap, (k, hv, sv))
                 if self.on_progress is not None and now >= next_progress:
@@ -182,15 +192,17 @@ class ARAStar:
             bound = g_goal / open_f.min() if len(states) and open_f.min() > 0 else 1.0
             if bound <= 1.0 + 1e-9:
                 eps = 1.0
-            best_eps = float(min(eps, max(bound, 1.0)))
+            # with a shaping term the iteration's epsilon bounds nothing; the measured bound still does
+            best_eps = float(max(bound, 1.0)) if shaped and self.env_shapes else float(min(eps, max(bound, 1.0)))
             eps_times.append((best_eps, time.perf_counter() - t0, best_cost))
             if eps <= 1.0 or lim.first_solution_only:
                 status = "optimal" if eps <= 1.0 else "first_solution"
                 break
             eps = max(1.0, min(eps - lim.decrease_epsilon, bound))
+            shaped = eps > 1.0
             iteration += 1
             incons = set()
-            keys = open_f + (eps - 1.0) * hh[states]
+            keys = open_f + (eps - 1.0) * hh[states] + (eps * sh[states] if shaped else 0.0)
             heap = list(zip(keys.tolist(), hh[states].tolist(), states.tolist()))
             heapq.heapify(heap)
             if time.perf_counter() > deadline:

@@ -1,7 +1,9 @@
-"""Heuristics: euclidean, the original's step-cost estimate, and an informed cost-to-go over the terrain."""
+"""Heuristics: euclidean, the original's step-cost estimate, and an admissible, robot-aware cost-to-go."""
 from __future__ import annotations
 
 import math
+import warnings
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
@@ -10,8 +12,11 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
+from services.planner.cost_bound import CostBound
+from services.planner.guide import TerrainGuide
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import clamp, other, wrap
+from services.planner.step_table import StepSet, StepTable, TableSpec
 
 
 class EuclideanHeuristic(HeuristicPlugin):
@@ -50,110 +55,215 @@ class StepCostHeuristic(HeuristicPlugin):
                 + self.angle_cost * np.abs(wrap(g.yaw - yaw)))
 
 
-def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
-    """Half of the neighbour offsets within the radius (the graph is undirected)."""
-    r = int(math.floor(radius_cells))
-    out = []
-    for di in range(0, r + 1):
-        for dj in range(-r, r + 1):
-            if (di, dj) <= (0, 0) or di * di + dj * dj > radius_cells * radius_cells:
-                continue
-            if math.gcd(di, abs(dj)) != 1:
-                continue
-            out.append((di, dj))
-    return out
+_TABLES: dict[str, StepTable] = {}
+_TABLES_MAX = 8
 
 
-def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.ndarray,
-                    lookahead: float) -> np.ndarray:
-    """(N,) heading from each node to the node ``lookahead`` metres further along its shortest path (NaN if none)."""
-    n = len(dist)
-    ahead = np.arange(n)
-    finite = np.where(np.isfinite(dist), dist, -np.inf)
-    for _ in range(64):
-        nxt = pred[ahead]
-        with np.errstate(invalid="ignore"):
-            move = (nxt >= 0) & (finite - finite[ahead] < lookahead)
-        if not move.any():
-            break
-        ahead = np.where(move, nxt, ahead)
-    heading = np.arctan2(cy[ahead] - cy, cx[ahead] - cx)
-    return np.where((ahead != np.arange(n)) & np.isfinite(dist), heading, np.nan)
+def step_table(spec: TableSpec, cache_dir: Path | None) -> StepTable:
+    """The step table of ``spec``: from memory, from ``cache_dir``, or computed (a few seconds, once per step set)."""
+    key = spec.key()
+    tab = _TABLES.get(key)
+    if tab is None:
+        tab = StepTable.load_or_compute(spec, cache_dir)
+        while len(_TABLES) >= _TABLES_MAX:
+            _TABLES.pop(next(iter(_TABLES)))
+        _TABLES[key] = tab
+    return tab
 
 
 class InformedHeuristic(HeuristicPlugin):
-    """Cost-to-go over the terrain's traversable cells, computed once per request.
+    """An admissible cost-to-go built from the robot's step set and the active step costs, plus a shaping pull.
 
-    A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
-    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
-    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet and
-    headings; a step moves one foot at most 2 * max_step and turns it at most the yaw range, so with
-    D = D(foot) + D(stance) and T the two feet's remaining turns, h = scale * (distance_cost / 2 * D +
-    step_cost * (max(D / (2 max_step), T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus,
-    when ``heading_cost`` > 0, a pull to face the point ``heading_distance`` ahead on the shortest path while
-    the goal is farther than that (walking
-    forward is the robot's fast gait; this term is not admissible and only shapes the search). A start that is not connected to the goal fails fast with NO_SOLUTION.
+    The step costs declare what every step costs at least (``cost_bound``): ``per_step + per_metre * travel +
+    per_radian * turn`` of the swing foot. Over the rest of the walk each foot still has to travel to its goal
+    foot and turn to its heading, and the walk still needs some number of steps, so
+
+        h = per_step * N + per_metre * (D_foot + D_stance) + per_radian * (T_foot + T_stance)
+
+    where D is the larger of the straight distance and a terrain-aware grid distance (terrain only adds: a
+    foot can only stand on known cells, and its consecutive footholds differ in height by at most twice the
+    max step height), T is the remaining turn, both less the goal tolerance, and N is the larger of a
+    free-space step table (``step_table``: the fewest steps the robot's own step set needs, by breadth-first
+    search) and what distance and turn alone force. None of the three terms can exceed what the plan will be
+    charged, so their sum cannot either: with ``scale`` <= 1 the heuristic is admissible.
+
+    Shaping, used only while epsilon > 1 (``shaping``): with ``guide`` on (the default), the former informed
+    estimate (``TerrainGuide``: a generous step count and, with ``heading_cost`` > 0, a pull to face the path
+    ``heading_distance`` ahead) raises the heuristic where it is higher, so first plans come in a few
+    expansions; the epsilon = 1 iteration orders by the admissible part alone. A start not connected to the
+    goal fails fast with NO_SOLUTION.
     """
 
     lookup_name = "informed_heuristic"
 
     def configure(self, params: ParameterSet) -> None:
-        self.res = float(self.setting(params, "resolution", 0.08))
-        self.edge = float(self.setting(params, "edge_length", 0.30))
+        self.res = float(self.setting(params, "resolution", 0.15))
         self.max_dz = params.get_float("max_step_height", 0.20)
-        xs = params.get_floats("step_range/x")
-        self.step_cost = float(self.setting(params, "step_cost",
-                                            params.get_float("const_step_cost_estimator/step_cost", 0.1)))
-        self.dist_w = 0.5 * float(self.setting(params, "distance_cost", 1.0))
-        self.max_step = float(self.setting(params, "max_step", max(xs)))
-        lo, hi = params.get_floats("step_range/yaw", [-0.30, 0.40])
-        self.max_turn = float(self.setting(params, "max_turn", hi - lo))
-        self.angle_cost = float(self.setting(params, "diff_angle_cost",
-                                             params.get_float("euclidean_step_cost_estimator/rotation_weight", 0.0)))
+        self.settle = params.get_float("foot_contact_support/max_settle", 0.02)
         self.scale = float(self.setting(params, "scale", 1.0))
-        self.heading_cost = float(self.setting(params, "heading_cost", 0.0))
-        self.heading_near = float(self.setting(params, "heading_distance", 1.0))
-        self.tol_xy = params.get_float("goal_tolerance/xy", 0.05)
+        self.use_guide = bool(self.setting(params, "guide", True))
+        self.guide = TerrainGuide(self.setting)
+        self.guide.configure(params)
+        self.heading_cost = self.guide.heading_cost if self.use_guide else 0.0
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
+        self.table_res = float(self.setting(params, "table/resolution", 0.03))
+        self.table_bins = int(self.setting(params, "table/bins", 48))
+        self.table_radius = float(self.setting(params, "table/radius", 1.8))
+        self.use_table = bool(self.setting(params, "table/enabled", True))
+        self._params = params
+
+    # -- what the bound rests on --------------------------------------------------------------------------------
+
+    def _step_set(self, ctx: PlanningContext) -> tuple[StepSet, bool]:
+        """The step set the active reachability enforces (given by the planner), or one from the parameters."""
+        given = ctx.cache.get("step_set")
+        if given is not None:
+            return given, True
+        p = ctx.params
+        lo, hi = p.get_floats("step_range/yaw", [-0.30, 0.40])
+        poly = tuple(zip(p.get_floats("step_range/x"), p.get_floats("step_range/y")))
+        return StepSet(poly, 0.75 * ctx.lattice.cell, lo, hi), False
+
+    def _cost_bound(self, ctx: PlanningContext) -> CostBound:
+        given = ctx.cache.get("cost_bound")
+        if given is not None:
+            return given
+        p = ctx.params
+        return CostBound(p.get_float("const_step_cost_estimator/step_cost", 0.1),
+                         p.get_float("euclidean_step_cost_estimator/weight", 0.5),
+                         p.get_float("euclidean_step_cost_estimator/rotation_weight", 0.0), exact=False)
+
+    def admissible(self, ctx: PlanningContext) -> bool:
+        return self._admissible
 
     def prepare(self, ctx: PlanningContext) -> None:
-        lat = ctx.lattice
-        x0, y0 = lat.ix0 * lat.cell, lat.iy0 * lat.cell
-        w = max(2, int(math.ceil(lat.width * lat.cell / self.res)) + 1)
-        h = max(2, int(math.ceil(lat.height * lat.cell / self.res)) + 1)
-        self.origin = (x0 - 0.5 * self.res, y0 - 0.5 * self.res)
-        cx = x0 + np.arange(w) * self.res
-        cy = y0 + np.arange(h) * self.res
-        gx, gy = np.meshgrid(cx, cy)
-        heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
-        heights, ok = heights.reshape(h, w), ok.reshape(h, w)
-        rows, cols, weights = [], [], []
-        idx = np.arange(h * w).reshape(h, w)
-        for di, dj in _edge_offsets(self.edge / self.res):
-            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
-            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
-            link = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
-            rows.append(idx[a][link])
-            cols.append(idx[b][link])
-            weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))
-        r = np.concatenate(rows).astype(np.int32)
-        c = np.concatenate(cols).astype(np.int32)
-        graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
-        sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
-        if any(s is None for s in sources):
-            raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
-        dist, pred = dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
-        self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
-        self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
-                        for d, p in zip(dist, pred)] if self.heading_cost else None
-        self.shape = (h, w)
+        steps, steps_known = self._step_set(ctx)
+        self.bound = self._cost_bound(ctx)
+        self.tol_xy, self.tol_yaw = ctx.cache.get("goal_tolerance", (self._params.get_float("goal_tolerance/xy", 0.05),
+                                                                     self._params.get_float("goal_tolerance/yaw", 0.1)))
+        self.reach = steps.max_reach
+        self.swing_reach = 2.0 * steps.max_reach
+        self.swing_turn = 2.0 * steps.max_turn
+        self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
+        self.table = None
+        if self.use_table and self.bound.per_step > 0:
+            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, self.table_bins,
+                             self.table_radius)
+            self.table = step_table(spec, ctx.cache.get("cache_dir"))
         self.goal_feet = ctx.goal_poses
+        self._prepare_grid(ctx)
+        if self.use_guide:
+            self.guide.prepare(ctx)
+        self._last: tuple | None = None
         for leg in (0, 1):
             f = ctx.start[("left", "right")[leg]].pose
             if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
                 raise PlanningFailure(ErrorCode.NO_SOLUTION,
                                       "the goal is not connected to the start over traversable terrain "
                                       "(every route needs a step higher than max_step_height or crosses an obstacle)")
+
+    # -- terrain-aware distance ----------------------------------------------------------------------------------
+
+    def _prepare_grid(self, ctx: PlanningContext) -> None:
+        """Per goal foot, a lower bound on the horizontal distance a foot must still travel (None: straight)."""
+        key = self._grid_key(ctx)
+        cached = ctx.cache.get("heuristic_grid")
+        if cached is not None and cached[0] == key:
+            _, self.origin, self.shape, self.res_used, self.dist = cached
+            return
+        lat = ctx.lattice
+        res = self.res
+        x0, y0 = lat.ix0 * lat.cell - 0.5 * lat.cell, lat.iy0 * lat.cell - 0.5 * lat.cell
+        w = max(2, int(math.ceil(lat.width * lat.cell / res)) + 1)
+        h = max(2, int(math.ceil(lat.height * lat.cell / res)) + 1)
+        t = ctx.terrain
+        if t is not None and ctx.mode != "2d":
+            # align the coarse grid to whole map cells, so a foot's map cell lies inside its coarse cell
+            k = max(1, int(round(res / t.resolution)))
+            res = k * t.resolution
+            c0 = int(math.floor((x0 - t.origin[0]) / res))
+            r0 = int(math.floor((y0 - t.origin[1]) / res))
+            x0, y0 = t.origin[0] + c0 * res, t.origin[1] + r0 * res
+            w = int(math.ceil((lat.ix0 * lat.cell + lat.width * lat.cell - x0) / res)) + 1
+            h = int(math.ceil((lat.iy0 * lat.cell + lat.height * lat.cell - y0) / res)) + 1
+            lo, hi, ok = self._height_bands(t, r0, c0, h, w, k)
+        else:
+            lo = hi = np.zeros((h, w))
+            ok = self._clear_cells(ctx, x0, y0, res, h, w)
+        self.origin, self.shape, self.res_used = (x0, y0), (h, w), res
+        blocked = (~ok).any() or float(np.nanmax(np.where(ok, hi, -np.inf)) - np.nanmin(np.where(ok, lo, np.inf))) \
+            > 2 * self.max_dz
+        self.dist = self._dijkstra(ctx, lo, hi, ok, res) if blocked else None
+        ctx.cache["heuristic_grid"] = (key, self.origin, self.shape, self.res_used, self.dist)
+
+    def _grid_key(self, ctx: PlanningContext) -> tuple:
+        t = ctx.terrain
+        lat = ctx.lattice
+        return (id(t), getattr(t, "map_id", None), getattr(t, "version", None), ctx.mode,
+                tuple((round(g.x, 4), round(g.y, 4)) for g in ctx.goal_poses),
+                (lat.ix0, lat.iy0, lat.width, lat.height), self.res, self.max_dz, self.settle,
+                round(self.swing_reach, 4), round(self.tol_xy, 4))
+
+    def _height_bands(self, t, r0: int, c0: int, h: int, w: int, k: int):
+        """Per coarse cell of k x k map cells: lowest and highest known height, and whether any is known."""
+        H, W = t.height.shape
+        block = np.full((h * k, w * k), np.nan)
+        r_lo, c_lo = r0 * k, c0 * k
+        src_r0, src_c0 = max(0, r_lo), max(0, c_lo)
+        src_r1, src_c1 = min(H, r_lo + h * k), min(W, c_lo + w * k)
+        if src_r1 > src_r0 and src_c1 > src_c0:
+            block[src_r0 - r_lo:src_r1 - r_lo, src_c0 - c_lo:src_c1 - c_lo] = t.height[src_r0:src_r1, src_c0:src_c1]
+        cells = block.reshape(h, k, w, k)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lo = np.nanmin(cells, axis=(1, 3))
+            hi = np.nanmax(cells, axis=(1, 3))
+        ok = np.isfinite(lo)
+        return np.where(ok, lo, 0.0), np.where(ok, hi + self.settle, 0.0), ok
+
+    def _clear_cells(self, ctx: PlanningContext, x0: float, y0: float, res: float, h: int, w: int) -> np.ndarray:
+        """2D: cells where a foot centre may stand (clear of foot-level obstacles by the sole's half width)."""
+        grid = ctx.occupancy.get("foot")
+        if grid is None:
+            return np.ones((h, w), bool)
+        cx = x0 + (np.arange(w) + 0.5) * res
+        cy = y0 + (np.arange(h) + 0.5) * res
+        gx, gy = np.meshgrid(cx, cy)
+        radius = 0.5 * ctx.robot.foot_size[1] - res * math.sqrt(0.5) - grid.resolution
+        return self._clear_of(grid, gx.ravel(), gy.ravel(), radius).reshape(h, w)
+
+    def _dijkstra(self, ctx: PlanningContext, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray, res: float):
+        """Shortest foot travel over cells linked when one step of the swing foot can join them: centres at most
+        swing reach + a cell diagonal apart, heights compatible; each link counts its length less a diagonal."""
+        h, w = ok.shape
+        diag = res * math.sqrt(2.0)
+        radius = (self.swing_reach + diag) / res
+        idx = np.arange(h * w).reshape(h, w)
+        rows, cols, weights = [], [], []
+        for di, dj in _half_offsets(radius):
+            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
+            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
+            gap = np.maximum(lo[b] - hi[a], lo[a] - hi[b])
+            link = ok[a] & ok[b] & (gap <= 2 * self.max_dz)
+            rows.append(idx[a][link])
+            cols.append(idx[b][link])
+            weights.append(np.full(int(link.sum()), max(math.hypot(di, dj) * res - diag, 1e-9)))
+        r = np.concatenate(rows).astype(np.int32)
+        c = np.concatenate(cols).astype(np.int32)
+        graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
+        cx = self.origin[0] + (np.arange(w) + 0.5) * res
+        cy = self.origin[1] + (np.arange(h) + 0.5) * res
+        gx, gy = np.meshgrid(cx, cy)
+        out = []
+        for leg in (0, 1):
+            g = ctx.goal_foot(leg)
+            near = ok & (np.hypot(gx - g.x, gy - g.y) <= self.tol_xy + diag)
+            src = np.flatnonzero(near)
+            if not len(src):
+                raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
+            d = dijkstra(graph, directed=False, indices=src, min_only=True)
+            out.append(d.reshape(h, w))
+        return out
 
     def _clear_of(self, grid, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
         """Points farther than ``radius`` from every occupied cell of ``grid``."""
@@ -167,69 +277,88 @@ class InformedHeuristic(HeuristicPlugin):
         d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
         return ~inside | (d > radius)
 
-    def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if ctx.mode == "2d" or ctx.terrain is None:
-            rb = ctx.robot
-            body = max(0.0, 0.5 * rb.upper_body_size[1] - 0.5 * rb.separation)
-            free = (self._clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
-                    & self._clear_of(ctx.occupancy.get("body"), x, y, body))
-            return np.zeros(len(x)), free
-        z = ctx.terrain.heights_at(np.column_stack([x, y]))
-        ok = np.isfinite(z)
-        return np.where(ok, z, 0.0), ok
-
-    def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:
-        h, w = ok.shape
-        c = int(round((x - self.origin[0]) / self.res - 0.5))
-        r = int(round((y - self.origin[1]) / self.res - 0.5))
-        best = None
-        for rad in range(0, 4):
-            for rr in range(r - rad, r + rad + 1):
-                for cc in range(c - rad, c + rad + 1):
-                    if 0 <= rr < h and 0 <= cc < w and ok[rr, cc]:
-                        d = (rr - r) ** 2 + (cc - c) ** 2
-                        if best is None or d < best[0]:
-                            best = (d, rr * w + cc)
-            if best is not None:
-                return best[1]
-        return None
+    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h, w = self.shape
+        c = clamp(np.floor((x - self.origin[0]) / self.res_used).astype(np.int64), 0, w - 1)
+        r = clamp(np.floor((y - self.origin[1]) / self.res_used).astype(np.int64), 0, h - 1)
+        return r, c
 
     def _lookup_around(self, leg: int, x: float, y: float, radius: float) -> float:
+        if self.dist is None:
+            return 0.0
         h, w = self.shape
-        c = int((x - self.origin[0]) / self.res)
-        r = int((y - self.origin[1]) / self.res)
-        k = int(math.ceil(radius / self.res))
+        r, c = self._cells(np.array([x]), np.array([y]))
+        k = int(math.ceil(radius / self.res_used))
+        r, c = int(r[0]), int(c[0])
         win = self.dist[leg][max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
         return float(win.min()) if win.size else float("inf")
 
-    def _distance(self, leg: int, x: float, y: float) -> float:
-        h, w = self.shape
-        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
-        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+    def travel(self, leg: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Lower bound on the horizontal distance a foot of ``leg`` at (x, y) still travels."""
         g = self.goal_feet[leg]
-        return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
+        d = np.maximum(np.hypot(x - g.x, y - g.y) - self.tol_xy, 0.0)
+        if self.dist is not None:
+            r, c = self._cells(x, y)
+            d = np.maximum(d, self.dist[leg][r, c])
+        return d
+
+    def turn(self, leg: int, yaw: np.ndarray) -> np.ndarray:
+        return np.maximum(np.abs(wrap(self.goal_feet[leg].yaw - yaw)) - self.tol_yaw, 0.0)
+
+    def steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, sx: float, sy: float, syaw: float,
+              d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float) -> np.ndarray:
+        """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing."""
+        own = np.maximum(np.ceil(d_foot / self.swing_reach - 1e-9), np.ceil(t_foot / self.swing_turn - 1e-9))
+        other_own = max(math.ceil(d_stance / self.swing_reach - 1e-9), math.ceil(t_stance / self.swing_turn - 1e-9))
+        n = np.maximum(np.maximum(2 * own, 2 * other_own - 1), 1.0)
+        if self.table is not None:
+            best = None
+            for target in (leg, other(leg)):
+                g = self.goal_feet[target]
+                c, s = math.cos(g.yaw), math.sin(g.yaw)
+                dx, dy = x - g.x, y - g.y
+                rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, wrap(yaw - g.yaw)
+                if target == 1:  # a right target: mirror so the table's target is a left foot
+                    ry, ryaw = -ry, -ryaw
+                v = self.table.steps_to(rx, ry, ryaw, same_leg=(target == leg))
+                best = v if best is None else np.minimum(best, v)
+            n = np.maximum(n, 1.0 + best)
+        return n
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
-        h, w = self.shape
-        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
-        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
-        g = ctx.goal_foot(leg)
-        e = np.hypot(x - g.x, y - g.y)
-        d = np.maximum(self.dist[leg][r, c], e)
-        turn = np.abs(wrap(g.yaw - yaw))
+        b = self.bound
+        d_foot, t_foot = self.travel(leg, x, y), self.turn(leg, yaw)
         if stance is not None:
-            d = d + self._distance(other(leg), stance.x, stance.y)
-            turn = turn + abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+            o = other(leg)
+            d_st = float(self.travel(o, np.array([stance.x]), np.array([stance.y]))[0])
+            t_st = float(self.turn(o, np.array([stance.yaw]))[0])
+            n = self.steps(leg, x, y, yaw, stance.x, stance.y, stance.yaw, d_foot, t_foot, d_st, t_st)
         else:
-            d, turn = 2.0 * d, 2.0 * turn
-        steps = np.maximum(d / (2.0 * self.max_step), turn / self.max_turn) + np.where(e > self.tol_xy, 2.0, 1.0)
-        val = self.scale * (self.dist_w * d + self.step_cost * steps) + self.angle_cost * turn
-        if self.heading_cost:
-            far = clamp(e / self.heading_near - 0.5, 0.0, 1.0)
-            bearing = self.heading[leg][r, c]
-            bearing = np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
-            val = val + self.heading_cost * far * np.abs(wrap(bearing - yaw))
-        return np.where(np.isfinite(d), val, self.unreachable_cost)
+            d_st, t_st = 0.0, 0.0
+            n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0)
+        val = self.scale * (b.per_step * n + b.per_metre * (d_foot + d_st) + b.per_radian * (t_foot + t_st))
+        if self.dist is not None:
+            val = np.where(np.isfinite(d_foot), val, self.unreachable_cost)
+        self._last = (x, y, yaw, leg, val)
+        return val
+
+    def shaping(self, ctx, leg, x, y, z, yaw, stance=None):
+        """How much the guide's estimate exceeds the admissible one (epsilon > 1 only), or None without a guide."""
+        if not self.use_guide:
+            return None
+        last = self._last
+        if last is not None and last[0] is x and last[1] is y and last[2] is yaw and last[3] == leg:
+            h = last[4]
+        else:
+            h = self.estimate(ctx, leg, x, y, z, yaw, stance)
+        return np.maximum(self.guide.estimate(ctx, leg, x, y, z, yaw, stance) - h, 0.0)
+
+
+def _half_offsets(radius_cells: float) -> list[tuple[int, int]]:
+    """Half of the neighbour offsets within the radius (the graph is undirected), every length kept."""
+    r = int(math.floor(radius_cells))
+    return [(di, dj) for di in range(0, r + 1) for dj in range(-r, r + 1)
+            if (di, dj) > (0, 0) and di * di + dj * dj <= radius_cells * radius_cells]
 
 
 PLUGINS = [EuclideanHeuristic, StepCostHeuristic, InformedHeuristic]

@@ -5,6 +5,7 @@ import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginError
+from services.planner.cost_bound import CostBound
 from services.planner.plugin_types import PlanningContext, StepCostEstimatorPlugin, StepCosts
 from services.planner.state import LEFT, StepBatch, clamp, wrap
 
@@ -19,6 +20,9 @@ class ConstStepCost(StepCostEstimatorPlugin):
 
     def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
         return StepCosts(cost=np.full(len(batch), self.step_cost))
+
+    def lower_bound(self) -> CostBound:
+        return CostBound(per_step=self.step_cost, exact=self.step_cost >= 0)
 
 
 class EuclideanStepCost(StepCostEstimatorPlugin):
@@ -39,6 +43,10 @@ class EuclideanStepCost(StepCostEstimatorPlugin):
             cost = cost + self.rotation * np.abs(wrap(batch.yaw - b.yaw))
         return StepCosts(cost=cost)
 
+    def lower_bound(self) -> CostBound:
+        """3D travel >= horizontal travel; the turn is charged as is."""
+        return CostBound(per_metre=self.weight, per_radian=self.rotation, exact=self.weight >= 0 and self.rotation >= 0)
+
 
 class GroundContactStepCost(StepCostEstimatorPlugin):
     """Partly supported soles cost and risk more (x 1/support); below the minimal support they are rejected.
@@ -57,6 +65,10 @@ class GroundContactStepCost(StepCostEstimatorPlugin):
         mult = np.where(s < 1.0, 1.0 / s, 1.0)
         return StepCosts(cost_mult=mult, risk_mult=mult, risk=self.unknown_risk * batch.unknown,
                          valid=batch.support >= self.min_support)
+
+    def lower_bound(self) -> CostBound:
+        """Adds nothing and multiplies by 1 / support >= 1."""
+        return CostBound()
 
 
 class BoundaryStepCost(StepCostEstimatorPlugin):
@@ -87,6 +99,10 @@ class BoundaryStepCost(StepCostEstimatorPlugin):
                 + self.pitch * np.abs(batch.pitch) + self.yaw_rel * grow + self.height * np.abs(batch.dz))
         return StepCosts(cost=risk * risk, risk=risk, valid=valid)
 
+    def lower_bound(self) -> CostBound:
+        """risk squared is never negative."""
+        return CostBound()
+
 
 def _parabola(dx: np.ndarray, dy: np.ndarray, yaw: float, a: float, b: float, const: float) -> np.ndarray:
     """x^2/a + y^2/b + const of a world displacement expressed in a frame with the given yaw."""
@@ -115,6 +131,11 @@ class TravelTimeStepCost(StepCostEstimatorPlugin):
         sway = _parabola(np.full(len(batch), s.x - b.x), np.full(len(batch), s.y - b.y), s.yaw, *self.sway)
         swing = _parabola(batch.x - b.x, batch.y - b.y, s.yaw, *self.swing)
         return StepCosts(cost=sway + swing)
+
+    def lower_bound(self) -> CostBound:
+        """At least the two constant times (the parabolas are never negative)."""
+        c = self.sway[2] + self.swing[2]
+        return CostBound(per_step=max(c, 0.0), exact=c >= 0 and self.sway[2] >= 0 and self.swing[2] >= 0)
 
 
 PLUGINS = [ConstStepCost, EuclideanStepCost, GroundContactStepCost, BoundaryStepCost, TravelTimeStepCost]

@@ -1,0 +1,196 @@
+"""A fast, not admissible cost-to-go guide over the terrain, which orders the search while epsilon > 1.
+
+It overestimates on purpose (it counts the steps still needed generously and pulls the robot to face its
+path), which finds good first plans in a few expansions; the admissible heuristic stays apart for the proof.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from common.model.errors import ErrorCode
+from common.pluginlib.params import ParameterSet
+from services.planner.plugin_types import PlanningContext, PlanningFailure
+from services.planner.state import clamp, other, wrap
+
+
+def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
+    """Half of the neighbour offsets within the radius (the graph is undirected)."""
+    r = int(math.floor(radius_cells))
+    out = []
+    for di in range(0, r + 1):
+        for dj in range(-r, r + 1):
+            if (di, dj) <= (0, 0) or di * di + dj * dj > radius_cells * radius_cells:
+                continue
+            if math.gcd(di, abs(dj)) != 1:
+                continue
+            out.append((di, dj))
+    return out
+
+
+def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.ndarray,
+                    lookahead: float) -> np.ndarray:
+    """(N,) heading from each node to the node ``lookahead`` metres further along its shortest path (NaN if none)."""
+    n = len(dist)
+    ahead = np.arange(n)
+    finite = np.where(np.isfinite(dist), dist, -np.inf)
+    for _ in range(64):
+        nxt = pred[ahead]
+        with np.errstate(invalid="ignore"):
+            move = (nxt >= 0) & (finite - finite[ahead] < lookahead)
+        if not move.any():
+            break
+        ahead = np.where(move, nxt, ahead)
+    heading = np.arctan2(cy[ahead] - cy, cx[ahead] - cx)
+    return np.where((ahead != np.arange(n)) & np.isfinite(dist), heading, np.nan)
+
+
+class TerrainGuide:
+    """The planner's former informed estimate, kept as a guide for the inflated-epsilon phases (not admissible).
+
+    Cost-to-go over the terrain's traversable cells, computed once per request.
+
+    A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
+    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
+    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet and
+    headings; a step moves one foot at most 2 * max_step and turns it at most the yaw range, so with
+    D = D(foot) + D(stance) and T the two feet's remaining turns, h = scale * (distance_cost / 2 * D +
+    step_cost * (max(D / (2 max_step), T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus,
+    when ``heading_cost`` > 0, a pull to face the point ``heading_distance`` ahead on the shortest path while
+    the goal is farther than that (walking
+    forward is the robot's fast gait; this term is not admissible and only shapes the search).     """
+
+    def __init__(self, setting: Callable[[ParameterSet, str, Any], Any]):
+        self.setting = setting
+
+    def configure(self, params: ParameterSet) -> None:
+        self.res = float(self.setting(params, "guide/resolution", 0.08))
+        self.edge = float(self.setting(params, "guide/edge_length", 0.30))
+        self.max_dz = params.get_float("max_step_height", 0.20)
+        xs = params.get_floats("step_range/x")
+        self.step_cost = float(self.setting(params, "step_cost",
+                                            params.get_float("const_step_cost_estimator/step_cost", 0.1)))
+        self.dist_w = 0.5 * float(self.setting(params, "distance_cost", 1.0))
+        self.max_step = float(self.setting(params, "max_step", max(xs)))
+        lo, hi = params.get_floats("step_range/yaw", [-0.30, 0.40])
+        self.max_turn = float(self.setting(params, "max_turn", hi - lo))
+        self.angle_cost = float(self.setting(params, "diff_angle_cost",
+                                             params.get_float("euclidean_step_cost_estimator/rotation_weight", 0.0)))
+        self.scale = float(self.setting(params, "guide/scale", 1.0))
+        self.heading_cost = float(self.setting(params, "heading_cost", 0.0))
+        self.heading_near = float(self.setting(params, "heading_distance", 1.0))
+        self.tol_xy = params.get_float("goal_tolerance/xy", 0.05)
+        self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
+
+    def prepare(self, ctx: PlanningContext) -> None:
+        lat = ctx.lattice
+        x0, y0 = lat.ix0 * lat.cell, lat.iy0 * lat.cell
+        w = max(2, int(math.ceil(lat.width * lat.cell / self.res)) + 1)
+        h = max(2, int(math.ceil(lat.height * lat.cell / self.res)) + 1)
+        self.origin = (x0 - 0.5 * self.res, y0 - 0.5 * self.res)
+        cx = x0 + np.arange(w) * self.res
+        cy = y0 + np.arange(h) * self.res
+        gx, gy = np.meshgrid(cx, cy)
+        heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
+        heights, ok = heights.reshape(h, w), ok.reshape(h, w)
+        rows, cols, weights = [], [], []
+        idx = np.arange(h * w).reshape(h, w)
+        for di, dj in _edge_offsets(self.edge / self.res):
+            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
+            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
+            link = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
+            rows.append(idx[a][link])
+            cols.append(idx[b][link])
+            weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))
+        r = np.concatenate(rows).astype(np.int32)
+        c = np.concatenate(cols).astype(np.int32)
+        graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
+        sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
+        if any(s is None for s in sources):
+            raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
+        dist, pred = dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
+        self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
+        self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
+                        for d, p in zip(dist, pred)] if self.heading_cost else None
+        self.shape = (h, w)
+        self.goal_feet = ctx.goal_poses
+    def _clear_of(self, grid, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
+        """Points farther than ``radius`` from every occupied cell of ``grid``."""
+        if grid is None:
+            return np.ones(len(x), bool)
+        dist = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
+        h, w = dist.shape
+        c = np.floor((x - grid.origin[0]) / grid.resolution).astype(np.int64)
+        r = np.floor((y - grid.origin[1]) / grid.resolution).astype(np.int64)
+        inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
+        return ~inside | (d > radius)
+
+    def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if ctx.mode == "2d" or ctx.terrain is None:
+            rb = ctx.robot
+            body = max(0.0, 0.5 * rb.upper_body_size[1] - 0.5 * rb.separation)
+            free = (self._clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
+                    & self._clear_of(ctx.occupancy.get("body"), x, y, body))
+            return np.zeros(len(x)), free
+        z = ctx.terrain.heights_at(np.column_stack([x, y]))
+        ok = np.isfinite(z)
+        return np.where(ok, z, 0.0), ok
+
+    def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:
+        h, w = ok.shape
+        c = int(round((x - self.origin[0]) / self.res - 0.5))
+        r = int(round((y - self.origin[1]) / self.res - 0.5))
+        best = None
+        for rad in range(0, 4):
+            for rr in range(r - rad, r + rad + 1):
+                for cc in range(c - rad, c + rad + 1):
+                    if 0 <= rr < h and 0 <= cc < w and ok[rr, cc]:
+                        d = (rr - r) ** 2 + (cc - c) ** 2
+                        if best is None or d < best[0]:
+                            best = (d, rr * w + cc)
+            if best is not None:
+                return best[1]
+        return None
+
+    def _lookup_around(self, leg: int, x: float, y: float, radius: float) -> float:
+        h, w = self.shape
+        c = int((x - self.origin[0]) / self.res)
+        r = int((y - self.origin[1]) / self.res)
+        k = int(math.ceil(radius / self.res))
+        win = self.dist[leg][max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
+        return float(win.min()) if win.size else float("inf")
+
+    def _distance(self, leg: int, x: float, y: float) -> float:
+        h, w = self.shape
+        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
+        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+        g = self.goal_feet[leg]
+        return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
+
+    def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
+        h, w = self.shape
+        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
+        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        g = ctx.goal_foot(leg)
+        e = np.hypot(x - g.x, y - g.y)
+        d = np.maximum(self.dist[leg][r, c], e)
+        turn = np.abs(wrap(g.yaw - yaw))
+        if stance is not None:
+            d = d + self._distance(other(leg), stance.x, stance.y)
+            turn = turn + abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+        else:
+            d, turn = 2.0 * d, 2.0 * turn
+        steps = np.maximum(d / (2.0 * self.max_step), turn / self.max_turn) + np.where(e > self.tol_xy, 2.0, 1.0)
+        val = self.scale * (self.dist_w * d + self.step_cost * steps) + self.angle_cost * turn
+        if self.heading_cost:
+            far = clamp(e / self.heading_near - 0.5, 0.0, 1.0)
+            bearing = self.heading[leg][r, c]
+            bearing = np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
+            val = val + self.heading_cost * far * np.abs(wrap(bearing - yaw))
+        return np.where(np.isfinite(d), val, self.unreachable_cost)

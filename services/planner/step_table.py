@@ -1,0 +1,223 @@
+"""A free-space lower bound on the number of steps to a goal foot, from the robot's own step set.
+
+``StepTable`` holds, for a foot just placed, the fewest steps after which a foot of a given leg can stand
+within the goal tolerance of a target pose, as a table over the pose relative to that target (x, y, yaw,
+same or other leg). It is computed once per step set by a backward breadth-first search and cached on disk.
+
+Why it is a lower bound (for the planner's steps, on any terrain): every step the planner accepts has its
+pose relative to the stance inside the reachability polygon grown by its tolerance, with the yaw change in
+the yaw range (``StepSet``). The table's graph is over cells of ``res`` metres and ``2 pi / bins`` radians;
+cell A links to cell B when *some* pose in A can make *some* step of that continuous set and land in B
+(offsets are grown by the sampling gap), so the graph has every move the robot has and more, and its
+distances are never larger than the robot's. Paths may leave the table: a cell's value is capped by the
+steps needed to leave and come back (``radius``, ``max_reach``), and by the turn still to do.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from common.runtime.durable import write_atomic
+
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class StepSet:
+    """The continuous steps a robot may make: (dx, dy) in ``polygon`` grown by ``tolerance`` (relative to the
+    stance, swing foot on the +y side), yaw change in [yaw_lo, yaw_hi] (mirrored for the right foot)."""
+
+    polygon: tuple[tuple[float, float], ...]
+    tolerance: float
+    yaw_lo: float
+    yaw_hi: float
+
+    def samples(self, spacing: float) -> tuple[np.ndarray, float]:
+        """(K, 2) points of the grown polygon at ``spacing``, and the largest distance from a point of it to a sample."""
+        from services.planner.plugins.reachability import in_step_polygon
+        poly = np.asarray(self.polygon, float)
+        lo, hi = poly.min(axis=0) - self.tolerance - spacing, poly.max(axis=0) + self.tolerance + spacing
+        gx = np.arange(lo[0], hi[0] + spacing, spacing)
+        gy = np.arange(lo[1], hi[1] + spacing, spacing)
+        px, py = (a.ravel() for a in np.meshgrid(gx, gy, indexing="ij"))
+        grown = in_step_polygon(px, py, poly, self.tolerance + spacing)
+        return np.column_stack([px[grown], py[grown]]), spacing * math.sqrt(0.5)
+
+    @property
+    def max_reach(self) -> float:
+        """Largest distance from the stance to the swing foot."""
+        poly = np.asarray(self.polygon, float)
+        return float(np.hypot(poly[:, 0], poly[:, 1]).max()) + self.tolerance
+
+    @property
+    def max_turn(self) -> float:
+        """Largest yaw change of a placed foot relative to its stance."""
+        return max(abs(self.yaw_lo), abs(self.yaw_hi))
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """What determines a table (its cache key)."""
+
+    steps: StepSet
+    tol_xy: float
+    tol_yaw: float
+    res: float = 0.04
+    bins: int = 32
+    radius: float = 2.0
+
+    def key(self) -> str:
+        blob = json.dumps({"v": VERSION, **asdict(self)}, sort_keys=True, default=list)
+        return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _offsets(spec: TableSpec, k: int, sign: float) -> np.ndarray:
+    """(M, 2) integer cell offsets a foot in yaw cell ``k`` may land at (swing on the ``sign`` side)."""
+    res, b = spec.res, 2 * math.pi / spec.bins
+    pts, gap = spec.steps.samples(0.005)
+    reach = spec.steps.max_reach
+    n_th = 9
+    ths = k * b + np.linspace(-b / 2, b / 2, n_th)
+    gap += reach * (b / (n_th - 1)) / 2 + 1e-6
+    dx, dy = pts[:, 0], sign * pts[:, 1]
+    c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
+    qx, qy = (c * dx - s * dy).ravel(), (s * dx + c * dy).ravel()
+    out = set()
+    for lo_x, hi_x, lo_y, hi_y in zip(np.ceil((qx - res - gap) / res).astype(int), np.floor((qx + res + gap) / res).astype(int),
+                                      np.ceil((qy - res - gap) / res).astype(int), np.floor((qy + res + gap) / res).astype(int)):
+        for i in range(lo_x, hi_x + 1):
+            for j in range(lo_y, hi_y + 1):
+                out.add((i, j))
+    return np.array(sorted(out), np.int64)
+
+
+def _yaw_offsets(spec: TableSpec, sign: float) -> list[int]:
+    """Yaw cell offsets a step may change the placed foot's yaw cell by."""
+    b = 2 * math.pi / spec.bins
+    lo, hi = (spec.steps.yaw_lo, spec.steps.yaw_hi) if sign > 0 else (-spec.steps.yaw_hi, -spec.steps.yaw_lo)
+    return [d for d in range(-spec.bins, spec.bins + 1) if lo / b - 1 < d < hi / b + 1]
+
+
+def compute(spec: TableSpec) -> np.ndarray:
+    """(2, N, N, bins) uint8 step counts: [0] the current foot is the target's leg, [1] the other leg.
+
+    The target is a left foot at the origin facing +x; a right target is looked up mirrored."""
+    res, bins = spec.res, spec.bins
+    half = int(math.ceil(spec.radius / res))
+    n = 2 * half + 1
+    b = 2 * math.pi / bins
+    idx = (np.arange(n) - half) * res
+    gx, gy = np.meshgrid(idx, idx, indexing="ij")
+    th = np.arange(bins) * b
+    th = (th + math.pi) % (2 * math.pi) - math.pi
+    # cells touching the goal region: distance from the cell box to the origin <= tol
+    bx = np.maximum(np.abs(gx) - res / 2, 0.0)
+    by = np.maximum(np.abs(gy) - res / 2, 0.0)
+    near_xy = np.hypot(bx, by) <= spec.tol_xy
+    near_th = np.maximum(np.abs(th) - b / 2, 0.0) <= spec.tol_yaw
+    reached = np.zeros((2, n, n, bins), bool)
+    reached[0] = near_xy[:, :, None] & near_th[None, None, :]
+    dist = np.full((2, n, n, bins), 255, np.uint8)
+    dist[reached] = 0
+    # leg layer L: the current foot is the target's leg (0, a left foot) or not (1, a right foot); its next
+    # step is made by the other leg, so from layer L it lands in layer 1 - L
+    kernels, yaw_sets, offs = {}, {}, {}
+    for layer in (0, 1):
+        sign = -1.0 if layer == 0 else 1.0  # a left stance swings the right foot (on its -y side)
+        yaw_sets[layer] = _yaw_offsets(spec, sign)
+        for k in range(bins):
+            offs[layer, k] = _offsets(spec, k, sign)
+    reach_cells = max(int(np.abs(o).max()) for o in offs.values())
+    size = 1 << int(math.ceil(math.log2(n + 2 * reach_cells + 1)))
+    for layer in (0, 1):
+        for k in range(bins):
+            off = offs[layer, k]
+            ker = np.zeros((size, size))
+            ker[(-off[:, 0]) % size, (-off[:, 1]) % size] = 1.0  # correlation: A reached if A + o reached
+            kernels[layer, k] = np.fft.rfft2(ker)
+    max_steps = 250
+    for step_n in range(1, max_steps):
+        new = np.zeros_like(reached)
+        for layer in (0, 1):
+            src = reached[1 - layer]
+            for k in range(bins):
+                acc = np.zeros((n, n), bool)
+                for d in yaw_sets[layer]:
+                    acc |= src[:, :, (k + d) % bins]
+                if not acc.any():
+                    continue
+                pad = np.zeros((size, size))
+                pad[:n, :n] = acc
+                conv = np.fft.irfft2(np.fft.rfft2(pad) * kernels[layer, k], s=(size, size))[:n, :n]
+                new[layer, :, :, k] = conv > 0.5
+        fresh = new & ~reached
+        if not fresh.any():
+            break
+        dist[fresh] = step_n
+        reached |= fresh
+    return dist
+
+
+class StepTable:
+    """Lookup of the step lower bound, with the leave-and-return and turning caps applied."""
+
+    def __init__(self, spec: TableSpec, counts: np.ndarray):
+        self.spec = spec
+        self.half = (counts.shape[1] - 1) // 2
+        self.counts = counts.astype(np.float64)
+        reach = spec.steps.max_reach
+        self.reach = reach
+        self.turn = spec.steps.max_turn
+
+    @classmethod
+    def load_or_compute(cls, spec: TableSpec, cache_dir: Path | None) -> "StepTable":
+        """From ``cache_dir/step_table-<key>.npy`` if there, else computed and written there (atomically)."""
+        path = cache_dir / f"step_table-{spec.key()}.npy" if cache_dir is not None else None
+        if path is not None and path.exists():
+            try:
+                counts = np.load(path, allow_pickle=False)
+                if counts.ndim == 4 and counts.shape[0] == 2 and counts.shape[3] == spec.bins:
+                    return cls(spec, counts)
+            except (OSError, ValueError):
+                pass
+        counts = compute(spec)
+        if path is not None:
+            buf = io.BytesIO()
+            np.save(buf, counts, allow_pickle=False)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_atomic(path, buf.getvalue())
+            except OSError:
+                pass
+        return cls(spec, counts)
+
+    def floor_steps(self, dist: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
+        """Steps that no path can beat, from the distance and turn to the target alone."""
+        far = np.maximum(dist - self.spec.tol_xy, 0.0) / self.reach
+        turn = np.maximum(np.abs(dyaw) - self.spec.tol_yaw, 0.0) / self.turn
+        return np.ceil(np.maximum(far, turn) - 1e-9)
+
+    def steps_to(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, same_leg: bool) -> np.ndarray:
+        """Fewest steps until a foot of the target's leg stands on the target, for current feet at (x, y, yaw)
+        in the target's frame (target a left foot; mirror y and yaw for a right one)."""
+        sp = self.spec
+        dist = np.hypot(x, y)
+        dyaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+        floor = self.floor_steps(dist, dyaw)
+        i = np.rint(x / sp.res).astype(np.int64) + self.half
+        j = np.rint(y / sp.res).astype(np.int64) + self.half
+        k = np.rint(dyaw / (2 * math.pi / sp.bins)).astype(np.int64) % sp.bins
+        n = self.counts.shape[1]
+        inside = (i >= 0) & (i < n) & (j >= 0) & (j < n)
+        val = self.counts[0 if same_leg else 1, np.clip(i, 0, n - 1), np.clip(j, 0, n - 1), k]
+        # a path that leaves the table: out to its edge and back again
+        leave = np.ceil(np.maximum(sp.radius - sp.res - dist, 0.0) / self.reach - 1e-9) \
+            + np.ceil(np.maximum(sp.radius - sp.res - sp.tol_xy, 0.0) / self.reach - 1e-9)
+        table = np.where(inside, np.minimum(val, np.maximum(leave, floor)), floor)
+        return np.maximum(table, floor)
