@@ -53,6 +53,9 @@ def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.n
 class TerrainGuide:
     """The planner's former informed estimate, kept as a guide for the inflated-epsilon phases (not admissible).
 
+    Its grid also answers NO_SOLUTION early when start and goal are not connected over cells whose sampled
+    heights differ by at most the max step height (as the planner always did).
+
     Cost-to-go over the terrain's traversable cells, computed once per request.
 
     A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
@@ -119,6 +122,13 @@ class TerrainGuide:
                         for d, p in zip(dist, pred)] if self.heading_cost else None
         self.shape = (h, w)
         self.goal_feet = ctx.goal_poses
+        for leg in (0, 1):
+            f = ctx.start[("left", "right")[leg]].pose
+            if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
+                raise PlanningFailure(ErrorCode.NO_SOLUTION,
+                                      "the goal is not connected to the start over traversable terrain "
+                                      "(every route needs a step higher than max_step_height or crosses an obstacle)")
+
     def _clear_of(self, grid, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
         """Points farther than ``radius`` from every occupied cell of ``grid``."""
         if grid is None:

@@ -494,8 +494,10 @@ class Planner:
         ctx.cache["cache_dir"] = self.cache_dir
 
     def environment(self, start: Feet, goal: Feet, terrain: Any | None, mode: str = "3d",
-                    occupancy: dict[str, OccupancyGrid] | None = None) -> FootstepEnvironment:
-        """A configured expansion environment without a search (for checking and editing plans)."""
+                    occupancy: dict[str, OccupancyGrid] | None = None,
+                    heuristics: bool = False) -> FootstepEnvironment:
+        """A configured expansion environment without a search (for checking and editing plans; with
+        ``heuristics`` also the heuristics, prepared as for a plan)."""
         params, plugins = self.params, self._snapshot
         if params is None or plugins is None:
             raise PluginError("no parameter set loaded (call load() first)")
@@ -507,10 +509,14 @@ class Planner:
         ctx.occupancy = dict(occupancy or {}) or _occupancy(StepPlanRequest(goal=goal), ctx)
         for plug in plugins.all():
             plug.configure(params)
+        tol = (max(params.get_float("goal_tolerance/xy", 0.05), 0.75 * lattice.cell),
+               max(params.get_float("goal_tolerance/yaw", 0.1), 0.51 * lattice.bin_size))
+        self._fill_bounds(ctx, plugins, tol)
         for plug in plugins.all():
-            if not isinstance(plug, HeuristicPlugin):
+            if heuristics or not isinstance(plug, HeuristicPlugin):
                 plug.prepare(ctx)
-        return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left), (0.05, 0.1))
+        return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left),
+                                   tol if heuristics else (0.05, 0.1))
 
     def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
         """The lattice over start and goal plus a margin (inside the map in 3D)."""

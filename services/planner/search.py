@@ -140,7 +140,9 @@ class ARAStar:
                 if h_s < best_partial_h and s != goal:
                     best_partial, best_partial_h = s, h_s
                 d = int(depth[s])
-                succ, cost, hsucc, ssucc = self.env.expand(s, int(parent[s]), d)
+                out = self.env.expand(s, int(parent[s]), d)
+                succ, cost, hsucc = out[0], out[1], out[2]
+                ssucc = out[3] if len(out) > 3 else None
                 if lim.max_depth and d + 1 > lim.max_depth:
                     succ = succ[:0]
                 if len(succ):

@@ -29,7 +29,9 @@ def test_every_scenario_gives_a_valid_plan(name, planner, scanned_maps, start_fe
     plan = res.plan
     assert check_plan(plan, terrain) == []
     assert plan.terrain_version == terrain.version
-    assert plan.final_epsilon == 1.0
+    # the reported epsilon is the measured bound g(goal) / min f over OPEN with the admissible heuristic
+    assert 1.0 <= plan.final_epsilon <= 1.1
+    assert res.stats["proven_optimal"] == (res.stats["search_status"] == "optimal")
     assert all(0.0 <= s.risk <= 1.0 and s.step_duration == pytest.approx(0.63) for s in plan.steps)
     assert plan.cost == pytest.approx(sum(s.cost for s in plan.steps))
     original = {"flat": 10, "pitch_ramp": 10, "chevron_hurdle": 13, "mixed": 14}[name]

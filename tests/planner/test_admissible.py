@@ -1,0 +1,115 @@
+"""The robot-aware heuristic never exceeds the exact cost-to-go, and proven_optimal says only what is proven."""
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+import pytest
+
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.sim.worlds import World, ground, rasterize
+from services.planner.planner import Planner
+from services.planner.state import other
+
+
+def exact_optimum(env, stance, swing, max_expansions=30000):
+    """Uniform-cost search over two-foot states (placed foot, the foot before it): the search graph without
+    the single-foot state merging, so its costs are exact. Returns the optimal sequence of (state, parent, g)."""
+    start = (env.start_key, -1)
+    best = {start: 0.0}
+    back = {start: None}
+    heap = [(0.0, start)]
+    n = 0
+    while heap:
+        g, pair = heapq.heappop(heap)
+        if g > best.get(pair, math.inf) + 1e-12:
+            continue
+        s, p = pair
+        if s == env.size:
+            path = []
+            while pair is not None:
+                path.append((pair[0], pair[1], best[pair]))
+                pair = back[pair]
+            return path[::-1]
+        n += 1
+        assert n <= max_expansions, "instance too large for the exhaustive search"
+        keys, cost, _, _ = env.expand(s, p, 0)
+        for k, c in zip(keys.tolist(), cost.tolist()):
+            nxt = (k, s)
+            if g + c < best.get(nxt, math.inf) - 1e-12:
+                best[nxt] = g + c
+                back[nxt] = pair
+                heapq.heappush(heap, (g + c, nxt))
+    raise AssertionError("no path")
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return rasterize(World([ground()]), 0.02, (-1.5, 2.0), (-1.5, 1.5))
+
+
+@pytest.mark.parametrize("goal", [(0.3, 0.0, 0.0), (0.0, 0.0, 0.4), (0.0, 0.15, 0.0)],
+                         ids=["forward", "turn", "sidestep"])
+def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, tmp_path):
+    ps = params["default"].copy()
+    # a small instance: a coarse step set and 16 yaw bins keep the two-foot state space exhaustible
+    ps.set("search/region_margin", 0.3)
+    ps.set("step_range/sampling", 0.1)
+    ps.set("collision_check/num_angle_bins", 16)
+    ps.set("informed_heuristic/table/bins", 16)
+    ps.set("informed_heuristic/table/radius", 0.8)
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(ps)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, goal[2]), 0.22)
+    env = planner.environment(start, goal_feet, flat, heuristics=True)
+    env.ctx.goal_poses = tuple(env.ctx.goal_poses)
+    assert env.proves_optimality()
+    path = exact_optimum(env, env.start_stance, env.start_swing)
+    total = path[-1][2]
+    checked = 0
+    for (s, p, g), (t, _, _) in zip(path[:-1], path[1:]):
+        if t >= env.size:
+            continue
+        foot, stance = env.pose(t), env.pose(s)
+        h = env.heuristic(foot.leg, np.array([foot.x]), np.array([foot.y]), np.array([foot.z]),
+                          np.array([foot.yaw]), stance)[0]
+        g_t = next(gg for tt, pp, gg in path if tt == t and pp == s)
+        assert h <= total - g_t + 1e-9, (h, total - g_t)
+        checked += 1
+    assert checked >= 1
+    # the heuristic is informative, not zero: at the first placed foot it covers a share of the cost
+    first = path[1]
+    f, st = env.pose(first[0]), env.pose(path[0][0])
+    h1 = env.heuristic(f.leg, np.array([f.x]), np.array([f.y]), np.array([f.z]), np.array([f.yaw]), st)[0]
+    assert h1 >= 0.3 * (total - first[2])
+
+
+def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
+    ps = params["default"].copy()
+    if plugin_set:
+        ps.set("plugin_set", plugin_set)
+    for k, v in overrides.items():
+        ps.set(k, v)
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(ps)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(0.6, 0.0, 0.0), start=start, max_planning_time=8.0)
+    res = planner.plan(req, flat)
+    assert res.ok, res.message
+    return res
+
+
+def test_proven_optimal_only_with_an_admissible_heuristic(params, flat, tmp_path):
+    res = plan_short(params, flat, tmp_path)
+    assert res.stats["search_status"] == "optimal" and res.plan.final_epsilon == 1.0
+    assert res.stats["proven_optimal"] is True
+    # a shaping term inside the epsilon = 1 heuristic (inflated) proves nothing, even when the search ends at 1
+    inflated = plan_short(params, flat, tmp_path, **{"informed_heuristic/scale": 1.5})
+    assert inflated.stats["search_status"] == "optimal"
+    assert inflated.stats["proven_optimal"] is False
+    assert inflated.plan.cost >= res.plan.cost - 1e-9
+    # the original's heuristics (euclidean + step cost, summed) are not admissible either
+    classic = plan_short(params, flat, tmp_path, plugin_set="classic")
+    assert classic.stats["proven_optimal"] is False
