@@ -37,29 +37,107 @@ class ContactLimits:
                 & (pl.unknown <= self.max_unknown))
 
 
-class PlacementCache:
-    """Placements of lattice cells, computed on first use."""
+class PlacementStore:
+    """Placements of lattice cells over a whole terrain map, kept from one request to the next.
 
-    def __init__(self, ctx: PlanningContext, model: TerrainModelPlugin):
+    A placement depends on the map near the foot, the terrain model and its parameters only, so a replan on
+    the same map reuses every placement already computed; when the map changed (a later version of the same
+    map id), only the cells near its changed tiles are placed again. Indexed by world lattice cell (x cell,
+    y cell, yaw bin) over the map's extent; the arrays are zero-allocated, so untouched cells cost no memory.
+    """
+
+    def __init__(self) -> None:
+        self.key: tuple | None = None
+        self.version = -1
+        self.reused = 0
+
+    def attach(self, ctx: PlanningContext, model: TerrainModelPlugin, margin: float) -> tuple[int, int, int]:
+        """Make the store fit this request (reset, invalidate changed tiles or keep); returns (ix0, iy0, width)
+        of its world lattice in cells."""
+        t, lat = ctx.terrain, ctx.lattice
+        if t is None or ctx.mode == "2d":
+            geo_key = ("flat", lat.cell, lat.bins, lat.ix0, lat.iy0, lat.width, lat.height, round(ctx.floor_z, 6))
+            ix0, iy0, w, h = lat.ix0, lat.iy0, lat.width, lat.height
+        else:
+            (x0, x1), (y0, y1) = t.x_range, t.y_range
+            ix0, iy0 = int(np.floor(x0 / lat.cell)) - 2, int(np.floor(y0 / lat.cell)) - 2
+            w, h = int(np.ceil(x1 / lat.cell)) + 3 - ix0, int(np.ceil(y1 / lat.cell)) + 3 - iy0
+            geo_key = (t.map_id, t.resolution, t.origin, t.shape, lat.cell, lat.bins)
+        key = (geo_key, id(model), ctx.params.name, ctx.params.revision, ctx.params.plugin_set)
+        version = int(getattr(t, "version", -1)) if t is not None else -1
+        if key != self.key or (t is not None and version < self.version):
+            self.key, self.version = key, version
+            self.ix0, self.iy0, self.width, self.height, self.bins = ix0, iy0, w, h, lat.bins
+            n = w * h * lat.bins
+            self.done = np.zeros(n, bool)
+            self.values = np.zeros((n, len(_FIELDS)), np.float32)
+        elif t is not None and version != self.version:
+            self._invalidate(t, lat.cell, margin)
+            self.version = version
+        return self.ix0, self.iy0, self.width
+
+    def _invalidate(self, t, cell: float, margin: float) -> None:
+        """Forget placements whose sole may touch a tile changed since the stored version."""
+        tiles = t.changed_tiles(self.version)
+        if not tiles:
+            return
+        done = self.done.reshape(self.height, self.width, self.bins)
+        for row, col in tiles:
+            rs, cs = t.tile_slices(row, col)
+            x0 = t.origin[0] + cs.start * t.resolution - margin
+            x1 = t.origin[0] + cs.stop * t.resolution + margin
+            y0 = t.origin[1] + rs.start * t.resolution - margin
+            y1 = t.origin[1] + rs.stop * t.resolution + margin
+            c0 = max(int(np.floor(x0 / cell)) - self.ix0, 0)
+            c1 = min(int(np.ceil(x1 / cell)) - self.ix0 + 1, self.width)
+            r0 = max(int(np.floor(y0 / cell)) - self.iy0, 0)
+            r1 = min(int(np.ceil(y1 / cell)) - self.iy0 + 1, self.height)
+            if c1 > c0 and r1 > r0:
+                done[r0:r1, c0:c1, :] = False
+
+
+class PlacementCache:
+    """Placements of the request's lattice cells, computed on first use (in a ``PlacementStore`` that may
+    outlive the request)."""
+
+    def __init__(self, ctx: PlanningContext, model: TerrainModelPlugin, store: PlacementStore | None = None):
         self.ctx = ctx
         self.model = model
-        n = ctx.lattice.cells_per_leg
-        self.done = np.zeros(n, bool)
-        self.values = np.zeros((n, len(_FIELDS)), np.float32)
+        self.store = store if store is not None else PlacementStore()
+        fx, fy = ctx.robot.foot_size
+        margin = 0.5 * float(np.hypot(fx, fy)) + 2 * ctx.lattice.cell
+        ix0, iy0, width = self.store.attach(ctx, model, margin)
+        lat = ctx.lattice
+        # request cell key (iy * W + ix) * B + b  ->  store key ((iy + dy) * W' + ix + dx) * B + b
+        self._dx, self._dy, self._w = lat.ix0 - ix0, lat.iy0 - iy0, width
+        self._req_w = lat.width
+        self.done, self.values = self.store.done, self.store.values
         self.computed = 0
+        self.reused_start = int(np.count_nonzero(self.done))
+
+    def world_key(self, cell_key: np.ndarray) -> np.ndarray:
+        b = self.ctx.lattice.bins
+        rest, ib = np.divmod(cell_key, b)
+        iy, ix = np.divmod(rest, self._req_w)
+        return ((iy + self._dy) * self._w + ix + self._dx) * b + ib
 
     def get(self, cell_key: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
-        todo = ~self.done[cell_key]
+        wk = self.world_key(cell_key)
+        todo = ~self.done[wk]
         if todo.any():
-            ck = cell_key[todo]
+            ck = wk[todo]
             pl = self.model.place(self.ctx, x[todo], y[todo], yaw[todo])
             z = np.where(pl.valid, pl.z, np.nan)
             self.values[ck] = np.column_stack([z, pl.roll, pl.pitch, pl.support, pl.unknown, pl.intrusion])
             self.done[ck] = True
             self.computed += int(todo.sum())
-        v = self.values[cell_key].astype(np.float64)
+        v = self.values[wk].astype(np.float64)
         return Placement(z=v[:, 0], roll=v[:, 1], pitch=v[:, 2], support=v[:, 3], unknown=v[:, 4],
                          intrusion=v[:, 5], valid=np.isfinite(v[:, 0]))
+
+    def row(self, cell_key: int) -> np.ndarray:
+        """The stored placement (z, roll, pitch, support, unknown, intrusion) of one request cell."""
+        return self.values[int(self.world_key(np.array([cell_key]))[0])]
 
 
 def foot_pose(foot: Foot, support: float = 1.0) -> FootPose:

@@ -24,8 +24,8 @@ from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPla
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
-from services.planner.placement import (ContactLimits, PlacementCache, check_start, foot_pose, place_goal,
-                                        to_foot)
+from services.planner.placement import (ContactLimits, PlacementCache, PlacementStore, check_start, foot_pose,
+                                        place_goal, to_foot)
 from services.planner.plugin_types import (CollisionCheckPlugin, HeuristicPlugin, OccupancyGrid, PlanningContext,
                                            PlanningFailure, PostProcessPlugin, ReachabilityPlugin, Robot,
                                            StateGeneratorPlugin, StepCostEstimatorPlugin, StepPlanMsgPlugin,
@@ -87,14 +87,14 @@ class FootstepEnvironment:
     """The search graph: lattice states, batched expansion, the two-foot goal."""
 
     def __init__(self, ctx: PlanningContext, plugins: PluginSnapshot, start_stance: FootPose,
-                 start_swing: FootPose, goal_tolerance: tuple[float, float]):
+                 start_swing: FootPose, goal_tolerance: tuple[float, float], store: PlacementStore | None = None):
         self.ctx = ctx
         self.p = plugins
         self.lat = ctx.lattice
         self.size = self.lat.size
         self.goal_key = self.size
         self.timer = Timer()
-        self.cache = PlacementCache(ctx, plugins.terrain)
+        self.cache = PlacementCache(ctx, plugins.terrain, store)
         self.limits = ContactLimits.from_params(ctx.params)
         self.max_risk = ctx.params.get_float("search/max_risk", 1.0)
         self.tol_xy, self.tol_yaw = goal_tolerance
@@ -119,7 +119,7 @@ class FootstepEnvironment:
         if key < 0:
             return self.start_swing
         leg, x, y, yaw, ck = self.lat.decode(key)
-        v = self.cache.values[ck]
+        v = self.cache.row(ck)
         return FootPose(leg, x, y, float(v[0]), float(v[1]), float(v[2]), yaw, float(v[3]))
 
     def poses_xy_yaw(self, keys: np.ndarray) -> np.ndarray:
@@ -317,6 +317,7 @@ class Planner:
         self.params: ParameterSet | None = None
         self._snapshot: PluginSnapshot | None = None
         self._plan_lock = threading.Lock()
+        self.placements = PlacementStore()  # kept across requests (only by plan(), which holds the lock)
 
     def load(self, params: ParameterSet) -> LoadReport:
         """Activate ``params`` and its plugin set (only changed plugins are re-created); all or nothing."""
@@ -414,7 +415,8 @@ class Planner:
         tol_xy = max(float(tol.get("xy", params.get_float("goal_tolerance/xy", 0.05))), 0.75 * lattice.cell)
         tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
         self._fill_bounds(ctx, plugins, (tol_xy, tol_yaw))
-        env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw))
+        env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw), self.placements)
+        reused = int(env.cache.reused_start)
         env.max_steps = max(0, int(request.max_steps))
         t_prep = time.perf_counter()
         for plug in plugins.all():
@@ -455,6 +457,7 @@ class Planner:
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
+                 "placements_cached_at_start": reused,
                  "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
                  "heuristic_admissible": env.proves_optimality(),
                  "plugin_time": dict(env.timer.seconds),
