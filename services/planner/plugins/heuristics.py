@@ -308,7 +308,9 @@ class InformedHeuristic(HeuristicPlugin):
     def steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, sx: float, sy: float, syaw: float,
               d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float) -> np.ndarray:
         """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing."""
-        own = np.maximum(np.ceil(d_foot / self.swing_reach - 1e-9), np.ceil(t_foot / self.swing_turn - 1e-9))
+        own = np.maximum(np.ceil(np.minimum(d_foot, 1e6) / self.swing_reach - 1e-9),
+                         np.ceil(t_foot / self.swing_turn - 1e-9))
+        d_stance = min(d_stance, 1e6)
         other_own = max(math.ceil(d_stance / self.swing_reach - 1e-9), math.ceil(t_stance / self.swing_turn - 1e-9))
         n = np.maximum(np.maximum(2 * own, 2 * other_own - 1), 1.0)
         if self.table is not None:
@@ -338,7 +340,7 @@ class InformedHeuristic(HeuristicPlugin):
             n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0)
         val = self.scale * (b.per_step * n + b.per_metre * (d_foot + d_st) + b.per_radian * (t_foot + t_st))
         if self.dist is not None:
-            val = np.where(np.isfinite(d_foot), val, self.unreachable_cost)
+            val = np.where(np.isfinite(d_foot) & math.isfinite(d_st), val, self.unreachable_cost)
         self._last = (x, y, yaw, leg, val)
         return val
 
