@@ -171,9 +171,11 @@ class StepTable:
         self.spec = spec
         self.half = (counts.shape[1] - 1) // 2
         self.counts = counts.astype(np.float64)
-        reach = spec.steps.max_reach
-        self.reach = reach
+        self.flat = self.counts.ravel()
+        self.reach = spec.steps.max_reach
         self.turn = spec.steps.max_turn
+        self.edge = spec.radius - spec.res
+        self.back = math.ceil(max(self.edge - spec.tol_xy, 0.0) / self.reach - 1e-9)
 
     @classmethod
     def load_or_compute(cls, spec: TableSpec, cache_dir: Path | None) -> "StepTable":
@@ -197,27 +199,22 @@ class StepTable:
                 pass
         return cls(spec, counts)
 
-    def floor_steps(self, dist: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
-        """Steps that no path can beat, from the distance and turn to the target alone."""
-        far = np.maximum(dist - self.spec.tol_xy, 0.0) / self.reach
-        turn = np.maximum(np.abs(dyaw) - self.spec.tol_yaw, 0.0) / self.turn
-        return np.ceil(np.maximum(far, turn) - 1e-9)
-
-    def steps_to(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, same_leg: bool) -> np.ndarray:
+    def steps_to(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, same_leg: bool | np.ndarray) -> np.ndarray:
         """Fewest steps until a foot of the target's leg stands on the target, for current feet at (x, y, yaw)
-        in the target's frame (target a left foot; mirror y and yaw for a right one)."""
+        in the target's frame (target a left foot; mirror y and yaw for a right one); ``same_leg`` per foot."""
         sp = self.spec
         dist = np.hypot(x, y)
         dyaw = (yaw + math.pi) % (2 * math.pi) - math.pi
-        floor = self.floor_steps(dist, dyaw)
-        i = np.rint(x / sp.res).astype(np.int64) + self.half
-        j = np.rint(y / sp.res).astype(np.int64) + self.half
-        k = np.rint(dyaw / (2 * math.pi / sp.bins)).astype(np.int64) % sp.bins
+        floor = np.ceil(np.maximum(np.maximum(dist - sp.tol_xy, 0.0) / self.reach,
+                                   (np.abs(dyaw) - sp.tol_yaw) / self.turn) - 1e-9)
         n = self.counts.shape[1]
+        i = np.rint(x * (1.0 / sp.res)).astype(np.int64) + self.half
+        j = np.rint(y * (1.0 / sp.res)).astype(np.int64) + self.half
+        k = np.rint(dyaw * (sp.bins / (2 * math.pi))).astype(np.int64) % sp.bins
         inside = (i >= 0) & (i < n) & (j >= 0) & (j < n)
-        val = self.counts[0 if same_leg else 1, np.clip(i, 0, n - 1), np.clip(j, 0, n - 1), k]
+        layer = np.where(same_leg, 0, 1)
+        flat = ((layer * n + np.where(inside, i, 0)) * n + np.where(inside, j, 0)) * sp.bins + k
+        val = self.flat[flat]
         # a path that leaves the table: out to its edge and back again
-        leave = np.ceil(np.maximum(sp.radius - sp.res - dist, 0.0) / self.reach - 1e-9) \
-            + np.ceil(np.maximum(sp.radius - sp.res - sp.tol_xy, 0.0) / self.reach - 1e-9)
-        table = np.where(inside, np.minimum(val, np.maximum(leave, floor)), floor)
-        return np.maximum(table, floor)
+        leave = np.ceil(np.maximum(self.edge - dist, 0.0) / self.reach - 1e-9) + self.back
+        return np.where(inside, np.maximum(np.minimum(val, np.maximum(leave, floor)), floor), floor)

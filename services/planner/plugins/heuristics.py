@@ -314,17 +314,19 @@ class InformedHeuristic(HeuristicPlugin):
         other_own = max(math.ceil(d_stance / self.swing_reach - 1e-9), math.ceil(t_stance / self.swing_turn - 1e-9))
         n = np.maximum(np.maximum(2 * own, 2 * other_own - 1), 1.0)
         if self.table is not None:
-            best = None
-            for target in (leg, other(leg)):
-                g = self.goal_feet[target]
-                c, s = math.cos(g.yaw), math.sin(g.yaw)
-                dx, dy = x - g.x, y - g.y
-                rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, wrap(yaw - g.yaw)
-                if target == 1:  # a right target: mirror so the table's target is a left foot
-                    ry, ryaw = -ry, -ryaw
-                v = self.table.steps_to(rx, ry, ryaw, same_leg=(target == leg))
-                best = v if best is None else np.minimum(best, v)
-            n = np.maximum(n, 1.0 + best)
+            gl, gr = self.goal_feet
+            m = len(x)
+            xs, ys, yaws = np.concatenate([x, x]), np.concatenate([y, y]), np.concatenate([yaw, yaw])
+            gx = np.repeat([gl.x, gr.x], m)
+            gy = np.repeat([gl.y, gr.y], m)
+            gyaw = np.repeat([gl.yaw, gr.yaw], m)
+            c, s = np.cos(gyaw), np.sin(gyaw)
+            dx, dy = xs - gx, ys - gy
+            mirror = np.repeat([1.0, -1.0], m)  # a right target is looked up mirrored, as a left one
+            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaws - gyaw)
+            same = np.repeat([leg == 0, leg == 1], m)
+            v = self.table.steps_to(rx, ry, ryaw, same)
+            n = np.maximum(n, 1.0 + np.minimum(v[:m], v[m:]))
         return n
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
