@@ -65,7 +65,6 @@ class ARAStar:
         self.on_solution = on_solution
         self.on_progress = on_progress
         self.recent_pose = recent_pose
-        self.env_shapes = bool(getattr(env, "shapes", False))
         n = env.size + 1
         self.goal = env.size
         self.g1 = np.zeros(n, np.float64)
@@ -191,14 +190,18 @@ class ARAStar:
             states = np.unique(np.concatenate([states[closed[states] != iteration],
                                                np.fromiter(incons, np.int64, len(incons))]))
             open_f = (g1[states] - 1.0) + hh[states]
-            bound = g_goal / open_f.min() if len(states) and open_f.min() > 0 else 1.0
-            if bound <= 1.0 + 1e-9:
-                eps = 1.0
-            # with a shaping term the iteration's epsilon bounds nothing; the measured bound still does
-            best_eps = float(max(bound, 1.0)) if shaped and self.env_shapes else float(min(eps, max(bound, 1.0)))
+            # the measured bound: every cheaper path passes through OPEN or INCONS with an f below g(goal) (any
+            # expansion order, any admissible heuristic, consistent or not); epsilon itself bounds nothing once a
+            # shaping term or an inconsistent heuristic ordered the iteration
+            if not len(states):
+                bound = 1.0
+            else:
+                bound = g_goal / max(float(open_f.min()), 1e-12)
+            proven = bound <= 1.0 + 1e-9
+            best_eps = 1.0 if proven else float(bound)
             eps_times.append((best_eps, time.perf_counter() - t0, best_cost))
-            if eps <= 1.0 or lim.first_solution_only:
-                status = "optimal" if eps <= 1.0 else "first_solution"
+            if proven or lim.first_solution_only:
+                status = "optimal" if proven else "first_solution"
                 break
             eps = max(1.0, min(eps - lim.decrease_epsilon, bound))
             shaped = eps > 1.0
