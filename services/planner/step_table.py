@@ -80,7 +80,7 @@ class TableSpec:
 def _offsets(spec: TableSpec, k: int, sign: float) -> np.ndarray:
     """(M, 2) integer cell offsets a foot in yaw cell ``k`` may land at (swing on the ``sign`` side)."""
     res, b = spec.res, 2 * math.pi / spec.bins
-    pts, gap = spec.steps.samples(0.005)
+    pts, gap = _samples(spec.steps)
     reach = spec.steps.max_reach
     n_th = 9
     ths = k * b + np.linspace(-b / 2, b / 2, n_th)
@@ -88,13 +88,27 @@ def _offsets(spec: TableSpec, k: int, sign: float) -> np.ndarray:
     dx, dy = pts[:, 0], sign * pts[:, 1]
     c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
     qx, qy = (c * dx - s * dy).ravel(), (s * dx + c * dy).ravel()
-    out = set()
-    for lo_x, hi_x, lo_y, hi_y in zip(np.ceil((qx - res - gap) / res).astype(int), np.floor((qx + res + gap) / res).astype(int),
-                                      np.ceil((qy - res - gap) / res).astype(int), np.floor((qy + res + gap) / res).astype(int)):
-        for i in range(lo_x, hi_x + 1):
-            for j in range(lo_y, hi_y + 1):
-                out.add((i, j))
-    return np.array(sorted(out), np.int64)
+    lo_i, hi_i = np.ceil((qx - res - gap) / res).astype(np.int64), np.floor((qx + res + gap) / res).astype(np.int64)
+    lo_j, hi_j = np.ceil((qy - res - gap) / res).astype(np.int64), np.floor((qy + res + gap) / res).astype(np.int64)
+    span_i, span_j = int((hi_i - lo_i).max()) + 1, int((hi_j - lo_j).max()) + 1
+    off, m = 1 << 12, 1 << 13
+    found = []
+    for a in range(span_i):
+        for b in range(span_j):
+            ok = (lo_i + a <= hi_i) & (lo_j + b <= hi_j)
+            found.append((lo_i[ok] + a + off) * m + (lo_j[ok] + b + off))
+    code = np.unique(np.concatenate(found))
+    return np.column_stack([code // m - off, code % m - off])
+
+
+_SAMPLES: dict[StepSet, tuple[np.ndarray, float]] = {}
+
+
+def _samples(steps: StepSet) -> tuple[np.ndarray, float]:
+    if steps not in _SAMPLES:
+        _SAMPLES.clear()
+        _SAMPLES[steps] = steps.samples(0.005)
+    return _SAMPLES[steps]
 
 
 def _yaw_offsets(spec: TableSpec, sign: float) -> list[int]:
