@@ -46,6 +46,8 @@ class PlacementStore:
     y cell, yaw bin) over the map's extent; the arrays are zero-allocated, so untouched cells cost no memory.
     """
 
+    MAX_CELLS = 64_000_000
+
     def __init__(self) -> None:
         self.key: tuple | None = None
         self.version = -1
@@ -55,14 +57,18 @@ class PlacementStore:
         """Make the store fit this request (reset, invalidate changed tiles or keep); returns (ix0, iy0, width)
         of its world lattice in cells."""
         t, lat = ctx.terrain, ctx.lattice
+        own = ("request", lat.ix0, lat.iy0, lat.width, lat.height)
         if t is None or ctx.mode == "2d":
-            geo_key = ("flat", lat.cell, lat.bins, lat.ix0, lat.iy0, lat.width, lat.height, round(ctx.floor_z, 6))
+            geo_key = ("flat", lat.cell, lat.bins, round(ctx.floor_z, 6)) + own
             ix0, iy0, w, h = lat.ix0, lat.iy0, lat.width, lat.height
         else:
             (x0, x1), (y0, y1) = t.x_range, t.y_range
             ix0, iy0 = int(np.floor(x0 / lat.cell)) - 2, int(np.floor(y0 / lat.cell)) - 2
             w, h = int(np.ceil(x1 / lat.cell)) + 3 - ix0, int(np.ceil(y1 / lat.cell)) + 3 - iy0
             geo_key = (t.map_id, t.resolution, t.origin, t.shape, lat.cell, lat.bins)
+            if w * h * lat.bins > self.MAX_CELLS:  # a map too large to keep whole: this request's region only
+                ix0, iy0, w, h = lat.ix0, lat.iy0, lat.width, lat.height
+                geo_key = geo_key + own
         key = (geo_key, id(model), ctx.params.name, ctx.params.revision, ctx.params.plugin_set)
         version = int(getattr(t, "version", -1)) if t is not None else -1
         if key != self.key or (t is not None and version < self.version):
