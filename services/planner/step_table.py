@@ -185,7 +185,7 @@ class StepTable:
         self.spec = spec
         self.half = (counts.shape[1] - 1) // 2
         self.counts = counts.astype(np.float64)
-        self.flat = self.counts.ravel()
+        self.flat = np.ascontiguousarray(self.counts.ravel(), np.float64)
         self.reach = spec.steps.max_reach
         self.turn = spec.steps.max_turn
         self.edge = spec.radius - spec.res

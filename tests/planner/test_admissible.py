@@ -113,3 +113,23 @@ def test_proven_optimal_only_with_an_admissible_heuristic(params, flat, tmp_path
     # the original's heuristics (euclidean + step cost, summed) are not admissible either
     classic = plan_short(params, flat, tmp_path, plugin_set="classic")
     assert classic.stats["proven_optimal"] is False
+
+
+def test_compiled_heuristic_matches_its_numpy_reference(params, tmp_path):
+    from common.sim.worlds import step
+    from services.planner.state import FootPose
+    terrain = rasterize(World([ground(), step(1.0, 1.6, 0.6, (-0.4, 0.4))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal = Feet.from_pose(Pose.from_xyz_rpy(2.2, 0.3, 0.0, 0.0, 0.0, 0.8), 0.22)
+    env = planner.environment(start, goal, terrain, heuristics=True)
+    plug = env.p.heuristics[0]
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-1.0, 2.8, 400), rng.uniform(-1.2, 1.2, 400)
+    yaw = rng.uniform(-np.pi, np.pi, 400)
+    for leg in (0, 1):
+        stance = FootPose(1 - leg, 0.3, -0.2, 0.0, 0.0, 0.0, 0.5)
+        fast = plug.estimate(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
+        ref = plug.estimate_reference(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
+        assert np.allclose(fast, ref, atol=1e-9)

@@ -13,9 +13,10 @@ from scipy.sparse.csgraph import dijkstra
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
 from services.planner.cost_bound import CostBound
+from services.planner import heuristic_kernel
 from services.planner.guide import TerrainGuide
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
-from services.planner.state import clamp, other, wrap
+from services.planner.state import FootPose, clamp, other, wrap
 from services.planner.step_table import StepSet, StepTable, TableSpec
 
 
@@ -155,6 +156,8 @@ class InformedHeuristic(HeuristicPlugin):
         if self.use_guide:
             self.guide.prepare(ctx)
         self._last: tuple | None = None
+        self._kernel_args = None
+        self._pack()
         for leg in (0, 1):
             f = ctx.start[("left", "right")[leg]].pose
             if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
@@ -330,6 +333,41 @@ class InformedHeuristic(HeuristicPlugin):
         return n
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
+        if self._kernel_args is None:
+            val = self.estimate_reference(ctx, leg, x, y, z, yaw, stance)
+        else:
+            st = stance if stance is not None else FootPose(other(leg), 0.0, 0.0)
+            val = heuristic_kernel.admissible(
+                np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
+                np.ascontiguousarray(yaw, np.float64), int(leg), float(st.x), float(st.y), float(st.yaw),
+                stance is not None, *self._kernel_args)
+        self._last = (x, y, yaw, leg, val)
+        return val
+
+    def _pack(self) -> None:
+        """The kernel's arguments for this request (what ``estimate_reference`` reads, as arrays)."""
+        b = self.bound
+        goal = np.array([[g.x, g.y, g.yaw] for g in self.goal_feet], np.float64)
+        tab = self.table
+        if tab is not None:
+            sp = tab.spec
+            tab_args = np.array([tab.counts.shape[1], tab.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw, tab.reach,
+                                 tab.turn, tab.edge, tab.back], np.float64)
+            flat = tab.flat
+        else:
+            tab_args, flat = np.zeros(10), np.zeros(1)
+        use_grid = self.dist is not None
+        d0 = self.dist[0] if use_grid else np.zeros((1, 1))
+        d1 = self.dist[1] if use_grid else np.zeros((1, 1))
+        grid = np.array([self.origin[0], self.origin[1], self.res_used], np.float64)
+        self._kernel_args = (goal, float(self.tol_xy), float(self.tol_yaw),
+                             np.array([b.per_step, b.per_metre, b.per_radian, self.scale], np.float64),
+                             float(self.swing_reach), float(self.swing_turn), tab is not None, flat, tab_args,
+                             use_grid, np.ascontiguousarray(d0, np.float64), np.ascontiguousarray(d1, np.float64),
+                             grid, float(self.unreachable_cost))
+
+    def estimate_reference(self, ctx, leg, x, y, z, yaw, stance=None):
+        """The same bound in numpy (the compiled kernel is checked against it)."""
         b = self.bound
         d_foot, t_foot = self.travel(leg, x, y), self.turn(leg, yaw)
         if stance is not None:
@@ -343,7 +381,6 @@ class InformedHeuristic(HeuristicPlugin):
         val = self.scale * (b.per_step * n + b.per_metre * (d_foot + d_st) + b.per_radian * (t_foot + t_st))
         if self.dist is not None:
             val = np.where(np.isfinite(d_foot) & math.isfinite(d_st), val, self.unreachable_cost)
-        self._last = (x, y, yaw, leg, val)
         return val
 
     def shaping(self, ctx, leg, x, y, z, yaw, stance=None):

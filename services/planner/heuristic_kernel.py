@@ -1,0 +1,84 @@
+"""The admissible heuristic's per-candidate arithmetic, compiled (numba): one call per expansion instead of
+some fifty small numpy calls. ``InformedHeuristic`` documents what it computes and why it is a lower bound."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True)
+def _travel(px, py, gx, gy, tol, use_grid, dist, ox, oy, gres):
+    d = max(math.hypot(px - gx, py - gy) - tol, 0.0)
+    if use_grid:
+        h, w = dist.shape
+        c = min(max(int(math.floor((px - ox) / gres)), 0), w - 1)
+        r = min(max(int(math.floor((py - oy) / gres)), 0), h - 1)
+        d = max(d, dist[r, c])
+    return d
+
+
+@njit(cache=True)
+def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge, back):
+    dist = math.hypot(rx, ry)
+    dyaw = _wrap(ryaw)
+    floor = math.ceil(max(max(dist - tol_xy, 0.0) / reach, (abs(dyaw) - tol_yaw) / turn) - 1e-9)
+    i = int(np.rint(rx / res)) + half
+    j = int(np.rint(ry / res)) + half
+    k = int(np.rint(dyaw * bins / TWO_PI)) % bins
+    if i < 0 or i >= n or j < 0 or j >= n:
+        return floor
+    val = flat[((layer * n + i) * n + j) * bins + k]
+    leave = math.ceil(max(edge - dist, 0.0) / reach - 1e-9) + back
+    return max(min(val, max(leave, floor)), floor)
+
+
+@njit(cache=True)
+def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, swing_reach, swing_turn,
+               table, flat, tab, use_grid, dist0, dist1, grid, unreachable):
+    """h per candidate foot (x, y, yaw) of ``leg`` with the other foot at (sx, sy, syaw).
+
+    goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); tab: (n, half, res,
+    bins, tol_xy, tol_yaw, reach, turn, edge, back); grid: (ox, oy, res)."""
+    m = len(x)
+    out = np.empty(m)
+    o = 1 - leg
+    gd = dist0 if leg == 0 else dist1
+    od = dist1 if leg == 0 else dist0
+    d_st, t_st, other_own = 0.0, 0.0, 0.0
+    if has_stance:
+        d_st = _travel(sx, sy, goal[o, 0], goal[o, 1], tol_xy, use_grid, od, grid[0], grid[1], grid[2])
+        t_st = max(abs(_wrap(goal[o, 2] - syaw)) - tol_yaw, 0.0)
+        other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
+    n_t, half, res, bins = int(tab[0]), int(tab[1]), tab[2], int(tab[3])
+    for q in range(m):
+        d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
+        t_f = max(abs(_wrap(goal[leg, 2] - yaw[q])) - tol_yaw, 0.0)
+        own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / swing_turn - 1e-9))
+        steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
+        if table:
+            best = 1e18
+            for target in range(2):
+                gx, gy, gyaw = goal[target, 0], goal[target, 1], goal[target, 2]
+                c, s = math.cos(gyaw), math.sin(gyaw)
+                dx, dy = x[q] - gx, y[q] - gy
+                rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, yaw[q] - gyaw
+                if target == 1:
+                    ry, ryaw = -ry, -ryaw
+                v = _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, n_t, half, res, bins, tab[4],
+                                 tab[5], tab[6], tab[7], tab[8], tab[9])
+                best = min(best, v)
+            steps = max(steps, 1.0 + best)
+        val = cost[3] * (cost[0] * steps + cost[1] * (d_f + d_st) + cost[2] * (t_f + t_st))
+        if use_grid and not (math.isfinite(d_f) and math.isfinite(d_st)):
+            val = unreachable
+        out[q] = val
+    return out
