@@ -15,6 +15,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
+from services.planner import heuristic_kernel
 from services.planner.plugin_types import PlanningContext, PlanningFailure
 from services.planner.state import clamp, other, wrap
 
@@ -184,6 +185,21 @@ class TerrainGuide:
         return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
+        g = ctx.goal_foot(leg)
+        d_o, t_o = 0.0, 0.0
+        if stance is not None:
+            d_o = self._distance(other(leg), stance.x, stance.y)
+            t_o = abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+        heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
+        k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
+                      self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
+        return heuristic_kernel.guide(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
+                                      np.ascontiguousarray(yaw, np.float64), g.x, g.y, g.yaw, self.dist[leg],
+                                      heading, bool(self.heading_cost), self.origin[0], self.origin[1], self.res,
+                                      d_o, t_o, stance is not None, k)
+
+    def estimate_reference(self, ctx, leg, x, y, z, yaw, stance=None):
+        """The same estimate in numpy (the compiled one is checked against it)."""
         h, w = self.shape
         c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
         r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)

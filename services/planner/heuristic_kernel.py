@@ -82,3 +82,33 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
             val = unreachable
         out[q] = val
     return out
+
+
+@njit(cache=True)
+def guide(x, y, yaw, gx, gy, gyaw, dist, heading, use_heading, ox, oy, res, d_other, t_other, has_stance, k):
+    """The guide's estimate per candidate (``TerrainGuide.estimate``). k: (scale, dist_w, step_cost, max_step,
+    max_turn, angle_cost, tol_xy, heading_cost, heading_near, unreachable)."""
+    m = len(x)
+    out = np.empty(m)
+    h, w = dist.shape
+    for q in range(m):
+        c = min(max(int((x[q] - ox) / res), 0), w - 1)
+        r = min(max(int((y[q] - oy) / res), 0), h - 1)
+        e = math.hypot(x[q] - gx, y[q] - gy)
+        d = max(dist[r, c], e)
+        turn = abs(_wrap(gyaw - yaw[q]))
+        if has_stance:
+            d += d_other
+            turn += t_other
+        else:
+            d, turn = 2.0 * d, 2.0 * turn
+        steps = max(d / (2.0 * k[3]), turn / k[4]) + (2.0 if e > k[6] else 1.0)
+        val = k[0] * (k[1] * d + k[2] * steps) + k[5] * turn
+        if use_heading:
+            far = min(max(e / k[8] - 0.5, 0.0), 1.0)
+            bearing = heading[r, c]
+            if not math.isfinite(bearing):
+                bearing = math.atan2(gy - y[q], gx - x[q])
+            val += k[7] * far * abs(_wrap(bearing - yaw[q]))
+        out[q] = val if math.isfinite(d) else k[9]
+    return out

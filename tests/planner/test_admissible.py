@@ -115,7 +115,7 @@ def test_proven_optimal_only_with_an_admissible_heuristic(params, flat, tmp_path
     assert classic.stats["proven_optimal"] is False
 
 
-def test_compiled_heuristic_matches_its_numpy_reference(params, tmp_path):
+def test_compiled_heuristics_match_their_numpy_reference(params, tmp_path):
     from common.sim.worlds import step
     from services.planner.state import FootPose
     terrain = rasterize(World([ground(), step(1.0, 1.6, 0.6, (-0.4, 0.4))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
@@ -132,4 +132,7 @@ def test_compiled_heuristic_matches_its_numpy_reference(params, tmp_path):
         stance = FootPose(1 - leg, 0.3, -0.2, 0.0, 0.0, 0.0, 0.5)
         fast = plug.estimate(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
         ref = plug.estimate_reference(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
+        assert np.allclose(fast, ref, atol=1e-9)
+        fast = plug.guide.estimate(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
+        ref = plug.guide.estimate_reference(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
         assert np.allclose(fast, ref, atol=1e-9)
