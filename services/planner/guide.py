@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
-from services.planner import heuristic_kernel
+from services.planner import kernels
 from services.planner.plugin_types import PlanningContext, PlanningFailure
 from services.planner.state import clamp, other, wrap
 
@@ -193,7 +193,7 @@ class TerrainGuide:
         heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
         k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
                       self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
-        return heuristic_kernel.guide(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
+        return kernels.guide(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
                                       np.ascontiguousarray(yaw, np.float64), g.x, g.y, g.yaw, self.dist[leg],
                                       heading, bool(self.heading_cost), self.origin[0], self.origin[1], self.res,
                                       d_o, t_o, stance is not None, k)

@@ -143,7 +143,10 @@ class PlacementCache:
 
     def row(self, cell_key: int) -> np.ndarray:
         """The stored placement (z, roll, pitch, support, unknown, intrusion) of one request cell."""
-        return self.values[int(self.world_key(np.array([cell_key]))[0])]
+        b = self.ctx.lattice.bins
+        rest, ib = divmod(int(cell_key), b)
+        iy, ix = divmod(rest, self._req_w)
+        return self.values[((iy + self._dy) * self._w + ix + self._dx) * b + ib]
 
 
 def foot_pose(foot: Foot, support: float = 1.0) -> FootPose:

@@ -136,3 +136,18 @@ def test_compiled_heuristics_match_their_numpy_reference(params, tmp_path):
         fast = plug.guide.estimate(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
         ref = plug.guide.estimate_reference(env.ctx, leg, x, y, np.zeros(400), yaw, stance)
         assert np.allclose(fast, ref, atol=1e-9)
+
+
+def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
+    from common.sim.worlds import box
+    terrain = rasterize(World([ground(), box((1.0, 0.0, 0.2), (0.3, 2.0, 0.4))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    env = planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22), terrain)
+    post = env.p.post[0]
+    rng = np.random.default_rng(2)
+    x1, y1 = rng.uniform(0.0, 2.0, 300), rng.uniform(-0.5, 0.5, 300)
+    fast = post._band_max(0.5, 0.1, x1, y1)
+    ref = post._band_max_reference(0.5, 0.1, x1, y1)
+    assert np.mean(np.isclose(fast, ref)) > 0.98 and fast.max() > 0.3

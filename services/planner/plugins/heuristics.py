@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import dijkstra
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
 from services.planner.cost_bound import CostBound
-from services.planner import heuristic_kernel
+from services.planner import kernels
 from services.planner.guide import TerrainGuide
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import FootPose, clamp, other, wrap
@@ -337,7 +337,7 @@ class InformedHeuristic(HeuristicPlugin):
             val = self.estimate_reference(ctx, leg, x, y, z, yaw, stance)
         else:
             st = stance if stance is not None else FootPose(other(leg), 0.0, 0.0)
-            val = heuristic_kernel.admissible(
+            val = kernels.admissible(
                 np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
                 np.ascontiguousarray(yaw, np.float64), int(leg), float(st.x), float(st.y), float(st.yaw),
                 stance is not None, *self._kernel_args)

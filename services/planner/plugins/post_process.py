@@ -6,6 +6,7 @@ from scipy import ndimage
 
 from common.model.messages import StepPlan
 from common.pluginlib.params import ParameterSet
+from services.planner import kernels
 from services.planner.plugin_types import PlanningContext, PostProcessPlugin
 from services.planner.state import StepBatch, clamp
 
@@ -48,6 +49,11 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         self._step = 0.5 * k * t.resolution
 
     def _band_max(self, x0: float, y0: float, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
+        return kernels.band_max(self._grid, self._origin[0], self._origin[1], self._res, self._step,
+                                         float(x0), float(y0), np.ascontiguousarray(x1, np.float64),
+                                         np.ascontiguousarray(y1, np.float64))
+
+    def _band_max_reference(self, x0: float, y0: float, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
         length = np.hypot(x1 - x0, y1 - y0)
         n = int(np.ceil(length.max(initial=0.0) / self._step)) + 2
         t = np.linspace(0.0, 1.0, n)[None, :]

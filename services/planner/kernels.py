@@ -1,5 +1,5 @@
-"""The admissible heuristic's per-candidate arithmetic, compiled (numba): one call per expansion instead of
-some fifty small numpy calls. ``InformedHeuristic`` documents what it computes and why it is a lower bound."""
+"""Per-candidate arithmetic of the hot plugins, compiled (numba): one call per expansion instead of
+dozens of small numpy calls. ``InformedHeuristic`` documents why its bound is admissible."""
 from __future__ import annotations
 
 import math
@@ -111,4 +111,30 @@ def guide(x, y, yaw, gx, gy, gyaw, dist, heading, use_heading, ox, oy, res, d_ot
                 bearing = math.atan2(gy - y[q], gx - x[q])
             val += k[7] * far * abs(_wrap(bearing - yaw[q]))
         out[q] = val if math.isfinite(d) else k[9]
+    return out
+
+
+@njit(cache=True)
+def band_max(grid, ox, oy, res, step, x0, y0, x1, y1):
+    """Highest value of ``grid`` sampled along each segment (x0, y0) -> (x1[i], y1[i]), ``step`` apart (the swing
+    clearance of ``StepDynamicsPostProcess``)."""
+    m = len(x1)
+    out = np.empty(m)
+    longest = 0.0
+    for i in range(m):
+        longest = max(longest, math.hypot(x1[i] - x0, y1[i] - y0))
+    n = int(math.ceil(longest / step)) + 2
+    hh, ww = grid.shape
+    for i in range(m):
+        best = -np.inf
+        for k in range(n):
+            t = k / (n - 1)
+            px = x0 + (x1[i] - x0) * t
+            py = y0 + (y1[i] - y0) * t
+            c = min(max(int((px - ox) / res), 0), ww - 1)
+            r = min(max(int((py - oy) / res), 0), hh - 1)
+            v = grid[r, c]
+            if v > best:
+                best = v
+        out[i] = best
     return out
