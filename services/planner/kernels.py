@@ -138,3 +138,39 @@ def band_max(grid, ox, oy, res, step, x0, y0, x1, y1):
                 best = v
         out[i] = best
     return out
+
+
+@njit(cache=True)
+def _height(hpad, inv, ox, oy, px, py):
+    """``ElevationMap.heights_at`` of one point: bilinear where the four cells are known, else the cell, else NaN."""
+    h, w = hpad.shape[0] - 2, hpad.shape[1] - 2
+    gx, gy = (px - ox) * inv, (py - oy) * inv
+    cx, cy = int(math.floor(gx)), int(math.floor(gy))
+    cx = w if cx < 0 or cx > w else cx
+    cy = h if cy < 0 or cy > h else cy
+    fx, fy = math.floor(gx + 0.5), math.floor(gy + 0.5)
+    tx, ty = gx + 0.5 - fx, gy + 0.5 - fy
+    bx, by = int(fx), int(fy)
+    bx = w if bx < 0 or bx > w else bx
+    by = h if by < 0 or by > h else by
+    v = ((1 - tx) * (1 - ty) * hpad[by, bx] + tx * (1 - ty) * hpad[by, bx + 1]
+         + (1 - tx) * ty * hpad[by + 1, bx] + tx * ty * hpad[by + 1, bx + 1])
+    if math.isfinite(v):
+        return v
+    return hpad[cy + 1, cx + 1]
+
+
+@njit(cache=True)
+def box_clear(hpad, inv, ox, oy, cx, cy, yaw, u, v, limit):
+    """Per box (centre cx, cy, heading yaw, sample offsets u, v in its frame): no sampled terrain above
+    ``limit`` (the upper-body check against the terrain)."""
+    m = len(cx)
+    out = np.ones(m, np.bool_)
+    for i in range(m):
+        c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        for k in range(len(u)):
+            hgt = _height(hpad, inv, ox, oy, cx[i] + c * u[k] - s * v[k], cy[i] + s * u[k] + c * v[k])
+            if hgt > limit[i]:
+                out[i] = False
+                break
+    return out

@@ -151,3 +151,30 @@ def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
     fast = post._band_max(0.5, 0.1, x1, y1)
     ref = post._band_max_reference(0.5, 0.1, x1, y1)
     assert np.mean(np.isclose(fast, ref)) > 0.98 and fast.max() > 0.3
+
+
+def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
+    from common.sim.worlds import box
+    from services.planner.plugins.collision import rectangle_samples
+    from services.planner.state import FootPose, StepBatch, wrap
+    terrain = rasterize(World([ground(), box((1.0, 0.6, 0.5), (0.4, 0.3, 1.0))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    env = planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22), terrain)
+    body = next(c for c in env.p.collisions if c.name == "upper_body_collision_check")
+    rng = np.random.default_rng(3)
+    n = 500
+    stance = FootPose(1, 0.8, 0.0, 0.0, 0.0, 0.0, 0.3)
+    x, y, yaw = rng.uniform(0.3, 1.6, n), rng.uniform(-0.4, 0.6, n), rng.uniform(-0.5, 0.8, n)
+    b = StepBatch.build(0, stance, stance, x, y, yaw, np.zeros(n), np.zeros(n), np.zeros(n))
+    fast = body.free(env.ctx, b)
+    mid = stance.yaw + 0.5 * wrap(yaw - stance.yaw)
+    c, s = np.cos(mid), np.sin(mid)
+    cx = 0.5 * (x + stance.x) + c * body.shift[0] - s * body.shift[1]
+    cy = 0.5 * (y + stance.y) + s * body.shift[0] + c * body.shift[1]
+    px, py = rectangle_samples(cx, cy, mid, body.size, body.spacing)
+    h = terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
+    with np.errstate(invalid="ignore"):
+        ref = ~(h > body.min_height).any(axis=1)
+    assert (fast == ref).mean() > 0.99 and (~ref).sum() > 20

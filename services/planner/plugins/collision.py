@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
+from services.planner import kernels
 from services.planner.plugin_types import CollisionCheckPlugin, PlanningContext
 from services.planner.state import StepBatch, wrap
 
@@ -70,6 +71,10 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         self._flat = True
         if t is not None and ctx.mode != "2d" and np.isfinite(t.height).any():
             self._flat = float(np.nanmax(t.height) - np.nanmin(t.height)) < self.min_height
+        if not self._flat:
+            self._hpad = np.pad(np.asarray(t.height, np.float64), 1, constant_values=np.nan)
+            u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), self.size, self.spacing)
+            self._u, self._v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         grid = ctx.occupancy.get("body")
@@ -80,13 +85,14 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         c, s = np.cos(yaw), np.sin(yaw)
         cx = 0.5 * (batch.x + st.x) + c * self.shift[0] - s * self.shift[1]
         cy = 0.5 * (batch.y + st.y) + s * self.shift[0] + c * self.shift[1]
-        px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing)
         if grid is not None:
+            px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing)
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
-        h = ctx.terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
-        feet_z = 0.5 * (batch.z + st.z)
-        with np.errstate(invalid="ignore"):
-            return ~(h > feet_z[:, None] + self.min_height).any(axis=1)
+        t = ctx.terrain
+        limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
+        return kernels.box_clear(self._hpad, 1.0 / t.resolution, t.origin[0], t.origin[1],
+                                 np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
+                                 np.ascontiguousarray(yaw, np.float64), self._u, self._v, limit)
 
 
 PLUGINS = [FootCollisionCheck, OccupancyGridCollisionCheck, UpperBodyCollisionCheck]
