@@ -59,6 +59,8 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         t_st = max(abs(_wrap(goal[o, 2] - syaw)) - tol_yaw, 0.0)
         other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
     n_t, half, res, bins = int(tab[0]), int(tab[1]), tab[2], int(tab[3])
+    cg = np.cos(goal[:, 2])
+    sg = np.sin(goal[:, 2])
     for q in range(m):
         d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
         t_f = max(abs(_wrap(goal[leg, 2] - yaw[q])) - tol_yaw, 0.0)
@@ -68,7 +70,7 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
             best = 1e18
             for target in range(2):
                 gx, gy, gyaw = goal[target, 0], goal[target, 1], goal[target, 2]
-                c, s = math.cos(gyaw), math.sin(gyaw)
+                c, s = cg[target], sg[target]
                 dx, dy = x[q] - gx, y[q] - gy
                 rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, yaw[q] - gyaw
                 if target == 1:
