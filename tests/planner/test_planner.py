@@ -256,7 +256,7 @@ def test_other_robots_plan(params, flat_map):
         res = p.plan(request(Pose.from_xyz_rpy(1.0, 0.0, 0.0), start), flat_map)
         assert res.ok, (name, res.message)
         longest = max(abs(b.foot.pose.x - a.foot.pose.x) for a, b in zip(res.plan.steps, res.plan.steps[1:]))
-        assert longest <= (0.13 if name == "thormang3" else 0.15) + 0.02
+        assert longest <= (0.13 if name == "thormang3" else 0.15) + 0.02 + 1e-9  # one lattice cell of rounding
     assert res.plan.data["robot"] == "small_humanoid"
 
 
