@@ -75,6 +75,7 @@ class TerrainGuide:
     def configure(self, params: ParameterSet) -> None:
         self.res = float(self.setting(params, "guide/resolution", 0.08))
         self.edge = float(self.setting(params, "guide/edge_length", 0.30))
+        self.swing_clear = params.get_float("step/max_swing_height", 0.35) - 0.05
         self.max_dz = params.get_float("max_step_height", 0.20)
         xs = params.get_floats("step_range/x")
         self.step_cost = float(self.setting(params, "step_cost",
@@ -102,12 +103,19 @@ class TerrainGuide:
         gx, gy = np.meshgrid(cx, cy)
         heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
+        tall = np.where(ok, heights, -np.inf)
         rows, cols, weights = [], [], []
         idx = np.arange(h * w).reshape(h, w)
         for di, dj in _edge_offsets(self.edge / self.res):
             a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
             b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
             link = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
+            top = np.maximum(heights[a], heights[b]) + self.swing_clear
+            n_mid = max(abs(di), abs(dj))
+            for k in range(1, n_mid):  # the cells an edge passes over must be low enough to swing a foot over
+                si, sj = int(round(k * di / n_mid)), int(round(k * dj / n_mid))
+                mid = (slice(si, h - di + si), slice(max(0, -dj) + sj, w - max(0, dj) + sj))
+                link &= tall[mid] <= top
             rows.append(idx[a][link])
             cols.append(idx[b][link])
             weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))

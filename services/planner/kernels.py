@@ -176,3 +176,21 @@ def box_clear(hpad, inv, ox, oy, cx, cy, yaw, u, v, limit):
                 out[i] = False
                 break
     return out
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel once, so no plan pays for it."""
+    global _WARM
+    if _WARM:
+        return
+    one, z2 = np.zeros(1), np.zeros((1, 1))
+    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), 0.8, 0.8, True,
+               np.zeros(8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
+               np.array([0.0, 0.0, 0.1]), 1000.0)
+    guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
+    band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
+    box_clear(np.zeros((3, 3)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    _WARM = True

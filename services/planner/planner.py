@@ -30,6 +30,7 @@ from services.planner.plugin_types import (CollisionCheckPlugin, HeuristicPlugin
                                            PlanningFailure, PostProcessPlugin, ReachabilityPlugin, Robot,
                                            StateGeneratorPlugin, StepCostEstimatorPlugin, StepPlanMsgPlugin,
                                            TerrainModelPlugin)
+from services.planner import kernels
 from services.planner.cost_bound import combined as combined_cost_bound
 from services.planner.plugins import register_defaults
 from services.planner.plugins.reachability import ReachabilityPolygon
@@ -338,6 +339,7 @@ class Planner:
         self.manager = trial
         self.params = params
         self._snapshot = snap
+        kernels.warm_up()
         return report
 
     def describe(self) -> list[dict[str, Any]]:
