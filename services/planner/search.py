@@ -67,8 +67,10 @@ class ARAStar:
         self.recent_pose = recent_pose
         n = env.size + 1
         self.goal = env.size
+        # zero-allocated, so only touched pages cost memory; kept narrow, since a far goal's region has tens of
+        # millions of states and every first touch of a page is a page fault
         self.g1 = np.zeros(n, np.float64)
-        self.parent = np.zeros(n, np.int64)
+        self.parent = np.zeros(n, np.int32 if n < 2**31 - 1 else np.int64)
         self.h = np.zeros(n, np.float64)
         self.shape = np.zeros(n, np.float64)
         self.depth = np.zeros(n, np.int32)
