@@ -73,8 +73,8 @@ class TerrainGuide:
         self.setting = setting
 
     def configure(self, params: ParameterSet) -> None:
-        self.res = float(self.setting(params, "guide/resolution", 0.08))
-        self.edge = float(self.setting(params, "guide/edge_length", 0.30))
+        self.res = float(self.setting(params, "resolution", 0.08))
+        self.edge = float(self.setting(params, "edge_length", 0.30))
         self.swing_clear = params.get_float("step/max_swing_height", 0.35) - 0.05
         self.max_dz = params.get_float("max_step_height", 0.20)
         xs = params.get_floats("step_range/x")

@@ -98,7 +98,7 @@ class InformedHeuristic(HeuristicPlugin):
     lookup_name = "informed_heuristic"
 
     def configure(self, params: ParameterSet) -> None:
-        self.res = float(self.setting(params, "resolution", 0.15))
+        self.res = float(self.setting(params, "bound_resolution", 0.15))
         self.max_dz = params.get_float("max_step_height", 0.20)
         self.settle = params.get_float("foot_contact_support/max_settle", 0.02)
         self.scale = float(self.setting(params, "scale", 1.0))
