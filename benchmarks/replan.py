@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from common.model.messages import Feet, Foot, Pose, StepPlanRequest, other_leg  # noqa: E402
+from common.model.messages import Feet, Pose, StepPlanRequest, other_leg  # noqa: E402
 from common.pluginlib.config import parameter_sets  # noqa: E402
 from common.pluginlib.params import ParameterSet  # noqa: E402
 from common.sim import lidar  # noqa: E402

@@ -10,7 +10,6 @@ import pytest
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.sim.worlds import World, ground, rasterize
 from services.planner.planner import Planner
-from services.planner.state import other
 
 
 def exact_optimum(env, stance, swing, max_expansions=30000):
