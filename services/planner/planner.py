@@ -15,20 +15,27 @@ from typing import Any, Callable
 
 import numpy as np
 
+from pathlib import Path
+
 from common.pluginlib.config import plugin_set
+from common.runtime.durable import state_dir
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from services.planner import failure_reasons
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
-from services.planner.placement import (ContactLimits, PlacementCache, check_start, foot_pose, place_goal,
-                                        to_foot)
+from services.planner.placement import (ContactLimits, PlacementCache, PlacementStore, check_start, foot_pose,
+                                        place_goal, to_foot)
 from services.planner.plugin_types import (CollisionCheckPlugin, HeuristicPlugin, OccupancyGrid, PlanningContext,
                                            PlanningFailure, PostProcessPlugin, ReachabilityPlugin, Robot,
                                            StateGeneratorPlugin, StepCostEstimatorPlugin, StepPlanMsgPlugin,
                                            TerrainModelPlugin)
+from services.planner import kernels
+from services.planner.cost_bound import combined as combined_cost_bound
 from services.planner.plugins import register_defaults
+from services.planner.plugins.reachability import ReachabilityPolygon
+from services.planner.step_table import StepSet
 from services.planner.search import ARAStar, SearchLimits
 from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
 
@@ -82,14 +89,14 @@ class FootstepEnvironment:
     """The search graph: lattice states, batched expansion, the two-foot goal."""
 
     def __init__(self, ctx: PlanningContext, plugins: PluginSnapshot, start_stance: FootPose,
-                 start_swing: FootPose, goal_tolerance: tuple[float, float]):
+                 start_swing: FootPose, goal_tolerance: tuple[float, float], store: PlacementStore | None = None):
         self.ctx = ctx
         self.p = plugins
         self.lat = ctx.lattice
         self.size = self.lat.size
         self.goal_key = self.size
         self.timer = Timer()
-        self.cache = PlacementCache(ctx, plugins.terrain)
+        self.cache = PlacementCache(ctx, plugins.terrain, store)
         self.limits = ContactLimits.from_params(ctx.params)
         self.max_risk = ctx.params.get_float("search/max_risk", 1.0)
         self.tol_xy, self.tol_yaw = goal_tolerance
@@ -103,6 +110,9 @@ class FootstepEnvironment:
         self.post_reach = [r for r in plugins.reachability if not getattr(r, "terrain_free", False)]
         poly_r = np.hypot(ctx.params.get_floats("step_range/x"), ctx.params.get_floats("step_range/y")).max()
         self.reach = 2.0 * float(poly_r) + ctx.lattice.cell
+        self.shapers = [h for h in plugins.heuristics if callable(getattr(h, "shaping", None))
+                        and getattr(h, "use_guide", True)]
+        self.shapes = bool(self.shapers)
 
     def pose(self, key: int) -> FootPose:
         """The foot of a state (-1: the start's swing foot before its first step)."""
@@ -111,7 +121,7 @@ class FootstepEnvironment:
         if key < 0:
             return self.start_swing
         leg, x, y, yaw, ck = self.lat.decode(key)
-        v = self.cache.values[ck]
+        v = self.cache.row(ck)
         return FootPose(leg, x, y, float(v[0]), float(v[1]), float(v[2]), yaw, float(v[3]))
 
     def poses_xy_yaw(self, keys: np.ndarray) -> np.ndarray:
@@ -189,6 +199,32 @@ class FootstepEnvironment:
             self.timer.add(plug.name, clock() - t0)
         return h
 
+    def shaping(self, leg: int, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
+                stance: FootPose | None) -> np.ndarray | None:
+        """The heuristics' shaping terms (used while epsilon > 1 only), or None when no plugin has one."""
+        if not self.shapers:
+            return None
+        out = np.zeros(len(x))
+        clock = time.perf_counter
+        for plug in self.shapers:
+            t0 = clock()
+            s = plug.shaping(self.ctx, leg, x, y, z, yaw, stance)
+            self.timer.add(plug.name, clock() - t0)
+            if s is not None:
+                out = out + s
+        return out
+
+    def proves_optimality(self) -> bool:
+        """True when the summed heuristic is admissible under the active cost model: one heuristic plugin that
+        says so (a sum of two admissible ones need not be), or none at all with costs known to be >= 0."""
+        hs = self.p.heuristics
+        if not hs:
+            return bool(self.ctx.cache.get("cost_bound") and self.ctx.cache["cost_bound"].exact)
+        if len(hs) != 1:
+            return False
+        fn = getattr(hs[0], "admissible", None)
+        return bool(fn(self.ctx)) if callable(fn) else False
+
     def closing_batch(self, stance: FootPose, before: FootPose) -> StepBatch:
         """The final step: the other foot onto its goal pose, beside the stance foot."""
         g = self.ctx.goal_foot(other(stance.leg))
@@ -230,15 +266,16 @@ class FootstepEnvironment:
                                support=pl.support[ok], unknown=pl.unknown[ok], intrusion=pl.intrusion[ok],
                                key=keys[ok])
 
-    def expand(self, state: int, parent: int, depth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def expand(self, state: int, parent: int, depth: int):
         if state >= self.size:
-            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0), None
         stance, before = self.pose(state), self.pose(parent)
         leg = other(stance.leg)
         batch = self.evaluate(self.candidates(stance, before, leg), prefiltered=True)
         if self.max_steps and len(batch):
             batch = batch.subset(depth + 1 + self.min_steps_left(batch, stance) <= self.max_steps)
         h = self.heuristic(leg, batch.x, batch.y, batch.z, batch.yaw, stance)
+        sh = self.shaping(leg, batch.x, batch.y, batch.z, batch.yaw, stance)
         keys, cost = batch.key, batch.cost
         if self.at_goal(stance):
             close = self.evaluate(self.closing_batch(stance, before))
@@ -246,7 +283,8 @@ class FootstepEnvironment:
                 keys = np.concatenate([keys, close.key])
                 cost = np.concatenate([cost, close.cost])
                 h = np.concatenate([h, [0.0]])
-        return keys, cost, h
+                sh = np.concatenate([sh, [0.0]]) if sh is not None else None
+        return keys, cost, h, sh
 
 
 def _occupancy(request: StepPlanRequest, ctx: PlanningContext) -> dict[str, OccupancyGrid]:
@@ -274,12 +312,14 @@ def _failure(code: ErrorCode, message: str, stats: dict[str, Any] | None = None,
 class Planner:
     """Footstep planning with the plugins of the loaded parameter set's plugin set."""
 
-    def __init__(self, db: PluginDatabase | None = None):
+    def __init__(self, db: PluginDatabase | None = None, cache_dir: Path | None = None):
         self.db = register_defaults(db or PluginDatabase())
+        self.cache_dir = cache_dir if cache_dir is not None else state_dir(None, "planner") / "tables"
         self.manager = PluginManager(self.db)
         self.params: ParameterSet | None = None
         self._snapshot: PluginSnapshot | None = None
         self._plan_lock = threading.Lock()
+        self.placements = PlacementStore()  # kept across requests (only by plan(), which holds the lock)
 
     def load(self, params: ParameterSet) -> LoadReport:
         """Activate ``params`` and its plugin set (only changed plugins are re-created); all or nothing."""
@@ -300,6 +340,7 @@ class Planner:
         self.manager = trial
         self.params = params
         self._snapshot = snap
+        kernels.warm_up()
         return report
 
     def describe(self) -> list[dict[str, Any]]:
@@ -376,7 +417,9 @@ class Planner:
         bins = lattice.bins
         tol_xy = max(float(tol.get("xy", params.get_float("goal_tolerance/xy", 0.05))), 0.75 * lattice.cell)
         tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
-        env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw))
+        self._fill_bounds(ctx, plugins, (tol_xy, tol_yaw))
+        env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw), self.placements)
+        reused = int(env.cache.reused_start)
         env.max_steps = max(0, int(request.max_steps))
         t_prep = time.perf_counter()
         for plug in plugins.all():
@@ -411,9 +454,10 @@ class Planner:
             solutions.append(plan)
 
         search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
-        h0 = float(env.heuristic(stance.leg, np.array([stance.x]), np.array([stance.y]), np.array([stance.z]),
-                                 np.array([stance.yaw]), swing)[0])
-        res = search.run(env.start_key, -1, h0)
+        one = lambda v: np.array([v])  # noqa: E731
+        h0 = float(env.heuristic(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)[0])
+        s0 = env.shaping(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)
+        res = search.run(env.start_key, -1, h0, float(s0[0]) if s0 is not None else 0.0)
         elapsed = time.perf_counter() - t_start
         stats = {"expansions": res.expansions, "successors_evaluated": env.successors,
                  "time_to_first_solution": None if res.time_to_first_solution is None
@@ -421,6 +465,9 @@ class Planner:
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
+                 "placements_cached_at_start": reused,
+                 "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
+                 "heuristic_admissible": env.proves_optimality(),
                  "plugin_time": dict(env.timer.seconds),
                  "epsilon_times": [[e, res.started_at - t_start + t] for e, t, _ in res.epsilon_times]}
         if res.path is None:
@@ -447,9 +494,23 @@ class Planner:
                             stats, plan)
         return StepPlanResult(plan=plan, stats=stats)
 
+    def _fill_bounds(self, ctx: PlanningContext, plugins: PluginSnapshot, tolerance: tuple[float, float]) -> None:
+        """What heuristics may rely on: the step costs' declared lower bound, the step set the reachability
+        polygon enforces (None without one), the goal tolerance and where to cache tables."""
+        ctx.cache["cost_bound"] = combined_cost_bound(plugins.costs)
+        polys = [r for r in plugins.reachability if isinstance(r, ReachabilityPolygon)]
+        if polys:
+            r = polys[0]
+            ctx.cache["step_set"] = StepSet(tuple(map(tuple, np.round(r.poly, 6).tolist())), float(r.tolerance),
+                                            float(r.yaw_lo - r.yaw_tol), float(r.yaw_hi + r.yaw_tol))
+        ctx.cache["goal_tolerance"] = tolerance
+        ctx.cache["cache_dir"] = self.cache_dir
+
     def environment(self, start: Feet, goal: Feet, terrain: Any | None, mode: str = "3d",
-                    occupancy: dict[str, OccupancyGrid] | None = None) -> FootstepEnvironment:
-        """A configured expansion environment without a search (for checking and editing plans)."""
+                    occupancy: dict[str, OccupancyGrid] | None = None,
+                    heuristics: bool = False) -> FootstepEnvironment:
+        """A configured expansion environment without a search (for checking and editing plans; with
+        ``heuristics`` also the heuristics, prepared as for a plan)."""
         params, plugins = self.params, self._snapshot
         if params is None or plugins is None:
             raise PluginError("no parameter set loaded (call load() first)")
@@ -461,10 +522,14 @@ class Planner:
         ctx.occupancy = dict(occupancy or {}) or _occupancy(StepPlanRequest(goal=goal), ctx)
         for plug in plugins.all():
             plug.configure(params)
+        tol = (max(params.get_float("goal_tolerance/xy", 0.05), 0.75 * lattice.cell),
+               max(params.get_float("goal_tolerance/yaw", 0.1), 0.51 * lattice.bin_size))
+        self._fill_bounds(ctx, plugins, tol)
         for plug in plugins.all():
-            if not isinstance(plug, HeuristicPlugin):
+            if heuristics or not isinstance(plug, HeuristicPlugin):
                 plug.prepare(ctx)
-        return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left), (0.05, 0.1))
+        return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left),
+                                   tol if heuristics else (0.05, 0.1))
 
     def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
         """The lattice over start and goal plus a margin (inside the map in 3D)."""

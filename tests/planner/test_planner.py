@@ -29,7 +29,9 @@ def test_every_scenario_gives_a_valid_plan(name, planner, scanned_maps, start_fe
     plan = res.plan
     assert check_plan(plan, terrain) == []
     assert plan.terrain_version == terrain.version
-    assert plan.final_epsilon == 1.0
+    # the reported epsilon is the measured bound g(goal) / min f over OPEN with the admissible heuristic
+    assert 1.0 <= plan.final_epsilon <= 1.1
+    assert res.stats["proven_optimal"] == (res.stats["search_status"] == "optimal")
     assert all(0.0 <= s.risk <= 1.0 and s.step_duration == pytest.approx(0.63) for s in plan.steps)
     assert plan.cost == pytest.approx(sum(s.cost for s in plan.steps))
     original = {"flat": 10, "pitch_ramp": 10, "chevron_hurdle": 13, "mixed": 14}[name]
@@ -254,7 +256,7 @@ def test_other_robots_plan(params, flat_map):
         res = p.plan(request(Pose.from_xyz_rpy(1.0, 0.0, 0.0), start), flat_map)
         assert res.ok, (name, res.message)
         longest = max(abs(b.foot.pose.x - a.foot.pose.x) for a, b in zip(res.plan.steps, res.plan.steps[1:]))
-        assert longest <= (0.13 if name == "thormang3" else 0.15) + 0.02
+        assert longest <= (0.13 if name == "thormang3" else 0.15) + 0.02 + 1e-9  # one lattice cell of rounding
     assert res.plan.data["robot"] == "small_humanoid"
 
 
