@@ -12,6 +12,7 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Feet, Foot, Pose
 from common.pluginlib.params import ParameterSet
+from services.planner.lazy_array import lazy_zeros
 from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
 from services.planner.state import LEG_NAMES, FootPose
 
@@ -75,8 +76,8 @@ class PlacementStore:
             self.key, self.version = key, version
             self.ix0, self.iy0, self.width, self.height, self.bins = ix0, iy0, w, h, lat.bins
             n = w * h * lat.bins
-            self.done = np.zeros(n, bool)
-            self.values = np.zeros((n, len(_FIELDS)), np.float32)
+            self.done = lazy_zeros(n, bool)
+            self.values = lazy_zeros((n, len(_FIELDS)), np.float32)
         elif t is not None and version != self.version:
             self._invalidate(t, lat.cell, margin)
             self.version = version

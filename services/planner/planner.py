@@ -435,10 +435,11 @@ class Planner:
         why = self._check_goal_collision(env, goal_feet)
         if why:
             return _failure(ErrorCode.INVALID_GOAL, why)
-        max_time = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
+        budget = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
             "search/max_planning_time", 2.0)
-        max_time = max(0.0, max_time - (time.perf_counter() - t_start))
-        limits_s = SearchLimits(max_time=max_time, max_expansions=int(request.max_expansions),
+        max_time = max(0.0, budget - (time.perf_counter() - t_start))
+        limits_s = SearchLimits(max_time=max_time, deadline=t_start + budget,
+                                max_expansions=int(request.max_expansions),
                                 max_depth=int(request.max_steps), first_solution_only=request.first_solution_only,
                                 initial_epsilon=params.get_float("search/initial_epsilon", 8.0),
                                 decrease_epsilon=params.get_float("search/decrease_epsilon", 1.0),
@@ -479,7 +480,8 @@ class Planner:
                 return _failure(ErrorCode.CANCELLED, "planning was cancelled before a plan was found", stats, partial)
             if res.status == "timeout":
                 return _failure(ErrorCode.TIMEOUT, failure_reasons.explain(
-                    ctx, params, f"no plan found within {max_time:.2f} s ({res.expansions} expansions)", False),
+                    ctx, params, f"no plan found within {budget:.2f} s ({res.expansions} expansions, "
+                    f"{res.started_at - t_start:.2f} s before the search)", False),
                     stats, partial)
             if res.status == "expansions":
                 return _failure(ErrorCode.NO_SOLUTION, f"no plan within the budget of {request.max_expansions} "

@@ -15,6 +15,8 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from services.planner.lazy_array import lazy_zeros
+
 
 class Environment(Protocol):
     size: int
@@ -26,6 +28,9 @@ class Environment(Protocol):
 
 @dataclass
 class SearchLimits:
+    """Budgets of one search: ``max_time`` seconds (0 or less: none left, it stops at once; ``inf``: no limit),
+    or until ``deadline`` (a ``time.perf_counter()`` value) when one is given, whichever comes first."""
+
     max_time: float = 2.0
     max_expansions: int = 0
     max_depth: int = 0
@@ -33,6 +38,7 @@ class SearchLimits:
     initial_epsilon: float = 8.0
     decrease_epsilon: float = 1.0
     progress_period: float = 0.1
+    deadline: float | None = None
 
 
 @dataclass
@@ -67,14 +73,14 @@ class ARAStar:
         self.recent_pose = recent_pose
         n = env.size + 1
         self.goal = env.size
-        # zero-allocated, so only touched pages cost memory; kept narrow, since a far goal's region has tens of
-        # millions of states and every first touch of a page is a page fault
-        self.g1 = np.zeros(n, np.float64)
-        self.parent = np.zeros(n, np.int32 if n < 2**31 - 1 else np.int64)
-        self.h = np.zeros(n, np.float64)
-        self.shape = np.zeros(n, np.float64)
-        self.depth = np.zeros(n, np.int32)
-        self.closed = np.zeros(n, np.int32)
+        # zero-allocated without huge pages, so only touched 4 KiB pages cost memory; kept narrow, since a far
+        # goal's region has tens of millions of states and every first touch of a page is a page fault
+        self.g1 = lazy_zeros(n, np.float64)
+        self.parent = lazy_zeros(n, np.int32 if n < 2**31 - 1 else np.int64)
+        self.h = lazy_zeros(n, np.float64)
+        self.shape = lazy_zeros(n, np.float64)
+        self.depth = lazy_zeros(n, np.int32)
+        self.closed = lazy_zeros(n, np.int32)
         self.recent = np.zeros(self.RECENT, np.int64)
         self.n_recent = 0
         self.expansions = 0
@@ -93,7 +99,9 @@ class ARAStar:
     def run(self, start: int, start_parent: int, start_h: float, start_shape: float = 0.0) -> SearchResult:
         lim = self.limits
         t0 = time.perf_counter()
-        deadline = t0 + lim.max_time if lim.max_time > 0 else float("inf")
+        deadline = t0 + max(lim.max_time, 0.0)
+        if lim.deadline is not None:
+            deadline = min(deadline, lim.deadline)
         eps = max(1.0, lim.initial_epsilon)
         self.g1[start] = 1.0
         self.parent[start] = start_parent
