@@ -25,6 +25,11 @@ from common.sim.worlds import SCENARIOS, goal_pose
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
 
+#: Errors a restart causes and a retry cures: no answer, a full queue, a planner whose terrain replica has not
+#: synced yet.
+RETRYABLE = (ErrorCode.TIMEOUT, ErrorCode.BUSY, ErrorCode.INVALID_TERRAIN_MODEL)
+
+
 class Demo:
     """One run of the demo against a running launcher."""
 
@@ -46,13 +51,14 @@ class Demo:
         self.session.declare_subscriber(self.client.key("step_control/feedback"), self._on_feedback)
 
     def call(self, suffix: str, req: Any = None, timeout: float = 10.0, retry_for: float = 30.0) -> Any:
-        """A request that waits out a service being restarted by the launcher (nobody answers, or it times out)."""
+        """A request that waits out a service being restarted by the launcher (nobody answers, it times out, or a
+        restarted planner has no terrain map yet)."""
         deadline = time.monotonic() + retry_for
         while True:
             try:
                 return self.client.request(suffix, req, timeout=timeout)
             except ServiceError as e:
-                if e.code not in (ErrorCode.TIMEOUT, ErrorCode.BUSY) or time.monotonic() > deadline:
+                if e.code not in RETRYABLE or time.monotonic() > deadline:
                     raise
                 self.say(f"  {suffix}: {e.message}; retrying")
                 time.sleep(0.5)

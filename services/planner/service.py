@@ -203,7 +203,18 @@ class PlannerService:
             params_for_request = parameter_sets()[req.parameter_set]
             self.planner.load(params_for_request)
         start = req.start or self.current_feet
-        terrain = self.terrain()
+        terrain, waited = self._terrain_for(job, params_for_request)
+        if terrain is None and req.mode == "3d":
+            if params_for_request is not self.params:
+                self.planner.load(self.params)
+            err = ServiceError(ErrorCode.CANCELLED, f"request {req.id} was cancelled while waiting for the terrain "
+                               "map") if job.cancel.is_set() else ServiceError(
+                ErrorCode.INVALID_TERRAIN_MODEL, f"the planner has no terrain map yet (waited {waited:.2f} s for the "
+                "terrain service's first snapshot); retry shortly, or plan in 2d mode")
+            job.responder.error(err)
+            self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": False, "status": err.code.value,
+                                                  "stats": {"terrain_wait": waited}}, json_twin=True)
+            return
         last_feedback = [0.0]
         period = 1.0 / self.feedback_rate if self.feedback_rate > 0 else 0.1
 
@@ -225,9 +236,10 @@ class PlannerService:
         finally:
             if params_for_request is not self.params:
                 self.planner.load(self.params)
-        service_time = time.monotonic() - t0
+        service_time = time.monotonic() - t0 + waited
         result.stats["service_time"] = service_time
-        result.stats["queue_time"] = t0 - job.received
+        result.stats["queue_time"] = t0 - waited - job.received
+        result.stats["terrain_wait"] = waited
         if result.plan is not None:
             result.plan.id = req.id
             result.plan.parameter_set = params_for_request.name
@@ -254,6 +266,32 @@ class PlannerService:
         self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
                                               "status": result.status.value if result.status else None,
                                               "stats": result.stats}, json_twin=True)
+
+    def _terrain_for(self, job: Job, params: ParameterSet) -> tuple[Any, float]:
+        """The map a request plans on, and the seconds spent waiting for it.
+
+        A 3D request that arrives before the replica's first sync (the planner has just started) waits up to half
+        its own budget for the terrain service's snapshot, so it neither plans on an empty map nor overruns; the
+        search then gets what is left of the budget.
+        """
+        terrain = self.terrain()
+        req = job.request
+        if terrain is not None or req.mode != "3d" or self.replica is None:
+            return terrain, 0.0
+        budget = req.max_planning_time if req.max_planning_time > 0 else params.get_float(
+            "search/max_planning_time", 2.0)
+        t0 = time.monotonic()
+        deadline = t0 + 0.5 * budget
+        while not job.cancel.is_set() and not self.svc.stopping:
+            left = deadline - time.monotonic()
+            if left <= 0 or self.replica.wait_for_map(min(left, 0.05)):
+                break
+        waited = time.monotonic() - t0
+        terrain = self.terrain()
+        if terrain is not None:
+            req.max_planning_time = max(budget - waited, 1e-3)
+            log.info("planner: request %s waited %.2f s for the first terrain map", req.id, waited)
+        return terrain, waited
 
     def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         rid = req["id"]

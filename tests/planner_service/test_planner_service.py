@@ -116,14 +116,17 @@ def test_cancel_stops_a_long_plan(stack):
 
 
 def test_queue_overflow_gets_busy(stack):
+    """With one plan running and the queue (2) full, more requests get BUSY at once; none is lost: every request
+    gets exactly one answer, and each one the queue took is answered by the planner (a plan, or its own TIMEOUT
+    when a loaded machine leaves the far goal unreached), never left to the client's timeout."""
     _, client = stack
-    errors, results = [], []
+    answers: dict[int, object] = {}
 
     def run(i):
         try:
-            results.append(client.plan(request(goal=(15.0, 8.0, 2.0), id=f"busy-{i}", time=1.5), timeout=30))
+            answers[i] = client.plan(request(goal=(15.0, 8.0, 2.0), id=f"busy-{i}", time=1.5), timeout=30)
         except ServiceError as e:
-            errors.append(e)
+            answers[i] = e
 
     threads = [threading.Thread(target=run, args=(i,)) for i in range(6)]
     for th in threads:
@@ -131,8 +134,18 @@ def test_queue_overflow_gets_busy(stack):
         time.sleep(0.05)
     for th in threads:
         th.join(40)
-    assert any(e.code == ErrorCode.BUSY for e in errors), errors
-    assert results, "the requests that fit in the queue are answered"
+    assert sorted(answers) == list(range(6)), answers
+    busy = [i for i, a in answers.items() if isinstance(a, ServiceError) and a.code == ErrorCode.BUSY]
+    taken = {i: a for i, a in answers.items() if i not in busy}
+    assert busy, answers
+    assert 1 <= len(taken) <= 3, answers
+    for i, a in taken.items():
+        if isinstance(a, ServiceError):
+            assert a.code == ErrorCode.TIMEOUT and a.message.startswith("no plan found within"), (i, a)
+        else:
+            assert a["plan"]["id"] == f"busy-{i}" and a["stats"]["queue_time"] >= 0
+    status = client.request("planner/status")
+    assert status["running"] is None and status["queued"] == []
 
 
 def test_edit_step_reports_unreachable_and_back(stack):
@@ -249,3 +262,39 @@ def test_update_plan_and_stitch(stack):
     assert [s["index"] for s in steps] == [s["index"] for s in plan["steps"]]
     for a, b in zip(steps, plan["steps"]):
         assert a["foot"]["pose"]["position"] == pytest.approx(b["foot"]["pose"]["position"], abs=1e-6)
+
+
+def test_3d_plan_before_the_first_terrain_map_waits_then_errs_clearly(stack):
+    """No terrain service: a 3D request is refused with INVALID_TERRAIN_MODEL after at most half its budget, not
+    planned on an empty map; once a terrain map answers while a request waits, that request plans on it."""
+    import zenoh
+    from common.sim.worlds import make_world, rasterize
+    session, client = stack
+    req = {**request(goal=(1.0, 0.0, 0.0), id="t3d-none", time=1.0), "mode": "3d"}
+    with pytest.raises(ServiceError) as e:
+        client.plan(req, timeout=20)
+    assert e.value.code == ErrorCode.INVALID_TERRAIN_MODEL and "no terrain map yet" in e.value.message
+    assert client.plan(request(time=0.3))["ok"], "2D planning does not need the map"
+
+    terrain = rasterize(make_world("flat"), 0.02, (-1.5, 3.0), (-1.5, 1.5))
+    snapshot = codec.encode(terrain.tile_update(0))
+    out: dict = {}
+
+    def run():
+        try:
+            out["res"] = client.plan({**req, "id": "t3d-later", "max_planning_time": 8.0}, timeout=30)
+        except ServiceError as err:
+            out["err"] = err
+
+    t = threading.Thread(target=run)
+    t.start()
+    time.sleep(0.5)
+    qable = session.declare_queryable(f"{NS}/terrain/map", lambda q: q.reply(
+        q.key_expr, snapshot, encoding=zenoh.Encoding(codec.ENCODING_MSGPACK)))
+    try:
+        t.join(30)
+    finally:
+        qable.undeclare()
+    assert "res" in out, out
+    assert out["res"]["plan"]["terrain_version"] == terrain.version
+    assert out["res"]["stats"]["terrain_wait"] > 0
