@@ -421,6 +421,8 @@ class Planner:
         env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw), self.placements)
         reused = int(env.cache.reused_start)
         env.max_steps = max(0, int(request.max_steps))
+        budget = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
+            "search/max_planning_time", 2.0)
         t_prep = time.perf_counter()
         for plug in plugins.all():
             t0 = time.perf_counter()
@@ -431,12 +433,13 @@ class Planner:
                     raise
                 raise PlanningFailure(e.code, failure_reasons.explain(ctx, params, e.message, True)) from e
             env.timer.add(plug.name, time.perf_counter() - t0)
+            if time.perf_counter() - t_start >= budget:
+                return _failure(ErrorCode.TIMEOUT, f"the budget of {budget:.2f} s ran out while preparing the plan "
+                                f"({plug.name}: {time.perf_counter() - t0:.2f} s)")
         prep_time = time.perf_counter() - t_prep
         why = self._check_goal_collision(env, goal_feet)
         if why:
             return _failure(ErrorCode.INVALID_GOAL, why)
-        budget = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
-            "search/max_planning_time", 2.0)
         max_time = max(0.0, budget - (time.perf_counter() - t_start))
         limits_s = SearchLimits(max_time=max_time, deadline=t_start + budget,
                                 max_expansions=int(request.max_expansions),

@@ -21,16 +21,16 @@ def test_no_time_left_stops_the_search_at_once():
 
 
 def test_a_budget_smaller_than_the_preparation_is_a_timeout(params, flat_map, start_feet):
-    """Preparing a request (placing the goal, the heuristic's tables) takes far more than 0.1 ms: the search gets
-    no time and the answer is TIMEOUT, not an unbounded search (the expansion cap only ends a regression)."""
+    """Preparing a request (placing the goal, the heuristic's tables) takes far more than 0.1 ms: the answer is
+    TIMEOUT once the budget is gone, not an unbounded search (the expansion cap only ends a regression)."""
     p = Planner()
     p.load(params["default"].merged({"informed_heuristic": {"scale": 0.3}}))
     req = StepPlanRequest(goal=Pose.from_xyz_rpy(3.0, 0.0, 0.0), start=start_feet, max_planning_time=1e-4,
                           max_expansions=3000)
     res = p.plan(req, flat_map)
     assert res.status == ErrorCode.TIMEOUT, (res.status, res.stats.get("search_status"))
-    assert res.stats["search_status"] == "timeout" and res.stats["expansions"] == 0
-    assert "before the search" in res.message
+    assert res.stats.get("expansions", 0) == 0 and res.plan is None
+    assert "ran out while preparing" in res.message
 
 
 def test_lazy_zeros_are_zero_and_writable():
