@@ -7,6 +7,7 @@ post-processing, costs and heuristics each run once over the surviving arrays.
 from __future__ import annotations
 
 import copy
+import logging
 import math
 import threading
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 from common.pluginlib.config import plugin_set
 from common.runtime.durable import state_dir
 from common.model.errors import ErrorCode
-from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from services.planner import failure_reasons
@@ -38,6 +39,8 @@ from services.planner.plugins.reachability import ReachabilityPolygon
 from services.planner.step_table import StepSet
 from services.planner.search import ARAStar, SearchLimits
 from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
+
+log = logging.getLogger("footstep.planner")
 
 
 @dataclass
@@ -341,7 +344,18 @@ class Planner:
         self.params = params
         self._snapshot = snap
         kernels.warm_up()
+        self._warm_up(params)
         return report
+
+    def _warm_up(self, params: ParameterSet) -> None:
+        """Prepare the plugins once for a 1 m walk, so what they build once per parameter set (a heuristic's step
+        table: seconds when not cached on disk) is not paid out of the first request's time budget."""
+        sep = Robot.from_params(params).separation
+        start, goal = (Feet.from_pose(Pose.from_xyz_rpy(x, 0.0, 0.0), sep) for x in (0.0, 1.0))
+        try:
+            self.environment(start, goal, None, "2d", heuristics=True)
+        except Exception:  # only costs the first request time
+            log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
 
     def describe(self) -> list[dict[str, Any]]:
         """The active plugins (introspection)."""

@@ -24,7 +24,6 @@ from common.pluginlib.params import ParameterSet
 from common.runtime.service import Responder, Service
 from common.walking.stitching import ReachLimits, stitch_plans
 from services.planner.planner import Planner
-from services.planner.plugin_types import Robot
 from services.planner import plan_checks, replan
 from services.planner.rerun_view import PlannerView
 
@@ -55,7 +54,6 @@ class PlannerService:
         self._pending_params: ParameterSet | None = None
         self.params = self._initial_params(getattr(args, "params", "default"))
         self.planner.load(self.params)
-        self._needs_warm_up = True
         self.svc.running_set("planner", self.params)
         self._jobs: queue.Queue[Job] = queue.Queue(maxsize=self.queue_size)
         self._current: Job | None = None
@@ -130,7 +128,6 @@ class PlannerService:
         try:
             report = self.planner.load(ps)
             self.params = ps
-            self._needs_warm_up = True
             log.info("planner: loaded parameter set %s (revision %d, plugin set %s): created %s, kept %s",
                      ps.name, ps.revision, ps.plugin_set, report.created, report.kept)
             self.view.text(f"parameter set {ps.name} r{ps.revision} (plugin set {ps.plugin_set})")
@@ -178,9 +175,6 @@ class PlannerService:
 
     def _work(self) -> None:
         while not self.svc.stopping:
-            if self._needs_warm_up:
-                self._needs_warm_up = False
-                self._warm_up()
             try:
                 job = self._jobs.get(timeout=0.2)
             except queue.Empty:
@@ -194,9 +188,6 @@ class PlannerService:
                     job.responder.error(ServiceError(ErrorCode.CANCELLED, f"request {job.request.id} was cancelled"))
                     continue
                 self._apply_pending_params()
-                if self._needs_warm_up:
-                    self._needs_warm_up = False
-                    self._warm_up()
                 self._run(job)
             except Exception as e:  # the worker must survive anything a request does
                 self.svc.faults.record("planner/plan", e)
@@ -204,22 +195,6 @@ class PlannerService:
             finally:
                 with self._jobs_lock:
                     self._current = None
-
-    def _warm_up(self) -> None:
-        """Plan one short 2D walk, so what a plugin set builds once (a heuristic's step table takes seconds when it
-        is not cached on disk) is built before a request would pay for it out of its own budget."""
-        feet = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), Robot.from_params(self.params).separation)
-        req = StepPlanRequest(goal=Pose.from_xyz_rpy(1.0, 0.0, 0.0), start=feet, mode="2d", max_planning_time=30.0,
-                              first_solution_only=True, id="warm-up")
-        t0 = time.monotonic()
-        try:
-            res = self.planner.plan(req, None)
-        except Exception:  # a warm-up failure only costs the first request time
-            log.warning("planner: warm-up plan failed", exc_info=True)
-            return
-        log.info("planner: warm-up plan for %s: %s in %.2f s", self.params.name,
-                 "ok" if res.ok else f"{res.status.value if res.status else '?'} ({res.message})",
-                 time.monotonic() - t0)
 
     def _run(self, job: Job) -> None:
         req = job.request
