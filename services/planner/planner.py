@@ -349,11 +349,15 @@ class Planner:
 
     def _warm_up(self, params: ParameterSet) -> None:
         """Prepare the plugins once for a 1 m walk, so what they build once per parameter set (a heuristic's step
-        table: seconds when not cached on disk) is not paid out of the first request's time budget."""
+        table: seconds when not cached on disk) is not paid out of the first request's time budget.
+
+        It waits for a running plan: plugins kept from the old set are shared with it, and preparing reconfigures
+        them."""
         sep = Robot.from_params(params).separation
         start, goal = (Feet.from_pose(Pose.from_xyz_rpy(x, 0.0, 0.0), sep) for x in (0.0, 1.0))
         try:
-            self.environment(start, goal, None, "2d", heuristics=True)
+            with self._plan_lock:
+                self.environment(start, goal, None, "2d", heuristics=True)
         except Exception:  # only costs the first request time
             log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
 
