@@ -144,8 +144,10 @@ def test_queue_overflow_gets_busy(stack):
             assert a.code == ErrorCode.TIMEOUT and a.message.startswith("no plan found within"), (i, a)
         else:
             assert a["plan"]["id"] == f"busy-{i}" and a["stats"]["queue_time"] >= 0
-    status = client.request("planner/status")
-    assert status["running"] is None and status["queued"] == []
+    deadline = time.monotonic() + 10  # the worker clears its running request just after the reply went out
+    while (status := client.request("planner/status"))["running"] is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert status["running"] is None and status["queued"] == [], status
 
 
 def test_edit_step_reports_unreachable_and_back(stack):
