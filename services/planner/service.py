@@ -49,6 +49,8 @@ class PlannerService:
         self.svc = Service("planner", args)
         self.queue_size = int(getattr(args, "queue_size", 4))
         self.feedback_rate = float(getattr(args, "feedback_rate", 10.0))
+        self.replica = self._make_replica()  # first, so its first sync overlaps loading the plugin set
+        self._terrain_cache: tuple[Any, Any] | None = None
         self.planner = Planner()
         self._params_lock = threading.Lock()
         self._pending_params: ParameterSet | None = None
@@ -60,8 +62,6 @@ class PlannerService:
         self._queued: collections.OrderedDict[str, Job] = collections.OrderedDict()
         self._jobs_lock = threading.Lock()
         self.current_feet: Feet | None = None
-        self.replica = self._make_replica()
-        self._terrain_cache: tuple[Any, Any] | None = None
         self.view = PlannerView(self.svc.rr)
         self.svc.subscribe("robot/feet", self._on_feet)
         self.svc.on_param_set("planner", self._on_param_set)
