@@ -8,6 +8,7 @@ change, 3 when a service did not confirm within ``--wait`` seconds (or none runs
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import threading
 import time
@@ -30,7 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="action", required=True)
 
     def action(name: str, help_text: str) -> argparse.ArgumentParser:
-        return add_session_args(sub.add_parser(name, help=help_text, description=help_text))
+        a = add_session_args(sub.add_parser(name, help=help_text, description=help_text))
+        a.add_argument("--json", action="store_true", help="print the result (or the error) as one JSON object")
+        return a
 
     action("list", "names, revisions and plugin sets of all parameter sets, the active ones, and what each "
                    "service actually runs")
@@ -137,8 +140,11 @@ class AppliedReports:
 
 
 def confirm(reports: AppliedReports, client: FootstepClient, roles: list[str], name: str, revision: int,
-            timeout: float, out=print) -> int:
-    """Wait for the services of ``roles`` to report on ``name`` r``revision``; print what each did; the exit code."""
+            timeout: float, out=print, result: dict[str, Any] | None = None) -> int:
+    """Wait for the services of ``roles`` to report on ``name`` r``revision``; print what each did; the exit code.
+
+    ``result`` (when given) gets ``services``: each role's report, or None where none came.
+    """
     up = set(client.alive(1.0))
     services = [r for r in roles if r in up]
     code = 0
@@ -147,6 +153,8 @@ def confirm(reports: AppliedReports, client: FootstepClient, roles: list[str], n
             out(f"  {role}: no {role} service is running; it will load {name} revision {revision} when it starts")
             code = EXIT_UNCONFIRMED
     got = reports.wait(services, name, revision, timeout) if services else {}
+    if result is not None:
+        result["services"] = {role: got.get(role) for role in roles}
     for svc, r in got.items():
         if r is None:
             out(f"  {svc}: no confirmation within {timeout:g} s (is it busy, e.g. walking?); the change is stored "
@@ -162,8 +170,11 @@ def confirm(reports: AppliedReports, client: FootstepClient, roles: list[str], n
     return code
 
 
-def list_sets(client: FootstepClient, out=print) -> None:
-    """Print every set with its revision, plugin set and roles, then what each service reports running."""
+def list_sets(client: FootstepClient, out=print) -> dict[str, Any]:
+    """Print every set with its revision, plugin set and roles, then what each service reports running.
+
+    Returns the same as data: ``{sets, active, services}``.
+    """
     session = client.session
     rows = []
     for r in session.get(client.key("params/sets/*"), timeout=5.0):
@@ -198,10 +209,16 @@ def list_sets(client: FootstepClient, out=print) -> None:
         else:
             last = f"REFUSED {r['name']} r{r['revision']}: {r.get('error')}"
         out(f"  {str(r.get('service')):<14} {str(r.get('role')):<13} {runs:<28} {last}")
+    return {"sets": [{"name": ps["name"], "revision": ps["revision"], "plugin_set": ps["params"].get("plugin_set"),
+                      "active_for": active.get(ps["name"], [])} for ps in sorted(rows, key=lambda d: d["name"])],
+            "active": {role: name for name, roles in active.items() for role in roles},
+            "services": sorted(reports, key=lambda d: str(d.get("service")))}
 
 
-def set_values(client: FootstepClient, name: str, change: dict, wait: float, out=print) -> int:
+def set_values(client: FootstepClient, name: str, change: dict, wait: float, out=print,
+               result: dict[str, Any] | None = None) -> int:
     """Merge ``change`` into set ``name`` and wait for the services that run it to confirm; the exit code."""
+    result = {} if result is None else result
     reports = AppliedReports(client)
     try:
         cur = client.request(f"params/sets/{name}")
@@ -209,55 +226,76 @@ def set_values(client: FootstepClient, name: str, change: dict, wait: float, out
                                                "merge": True})
         rev = int(res["parameter_set"]["revision"])
         roles = list(res.get("active_for") or [])
+        result.update(name=name, revision=rev, roles=roles, services={})
         if not roles:
             out(f"{name} is now at revision {rev}; it is not active for any role, so no service loads it")
             return 0
         out(f"{name} is now at revision {rev} (active for {', '.join(roles)}); waiting for the services")
-        return confirm(reports, client, roles, name, rev, wait, out)
+        return confirm(reports, client, roles, name, rev, wait, out, result)
     finally:
         reports.close()
 
 
-def activate_set(client: FootstepClient, name: str, role: str, wait: float, out=print) -> int:
+def activate_set(client: FootstepClient, name: str, role: str, wait: float, out=print,
+                 result: dict[str, Any] | None = None) -> int:
     """Make ``name`` the active set of ``role`` and wait for the role's service to confirm; the exit code."""
+    result = {} if result is None else result
     reports = AppliedReports(client)
     try:
         res = client.request("params/activate", {"role": role, "name": name})
         ps = res["parameter_set"]
+        result.update(name=ps["name"], revision=int(ps["revision"]), roles=[role], services={})
         out(f"{role} is to use {ps['name']} (revision {ps['revision']}); waiting for the {role} service")
-        return confirm(reports, client, [role], ps["name"], int(ps["revision"]), wait, out)
+        return confirm(reports, client, [role], ps["name"], int(ps["revision"]), wait, out, result)
     finally:
         reports.close()
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    as_json = bool(args.json)
+
+    def out(line: str) -> None:
+        if not as_json:
+            print(line)
+
+    def fail(code: str, message: str, exit_code: int, text: str | None = None) -> int:
+        if as_json:
+            print(json.dumps({"error": {"code": code, "message": message}}, separators=(",", ":")))
+        else:
+            print(f"footstep params: {text or message}", file=sys.stderr)
+        return exit_code
+
     change: dict = {}
     if args.action == "set":
         try:
             change = parse_values(args.values)
         except ValueError as e:
-            print(f"footstep params: {e}", file=sys.stderr)
-            return 2
+            return fail("INVALID_REQUEST", str(e), 2)
     session = open_session(args)
     client = FootstepClient(session, args.namespace)
+    result: dict[str, Any] = {}
+    code = 0
     try:
         if args.action == "list":
-            list_sets(client)
+            result = list_sets(client, out)
         elif args.action == "show":
-            ps = client.request(f"params/sets/{args.name}")
-            print(f"# {ps['name']} (revision {ps['revision']})")
-            print(yaml.safe_dump(ps["params"], sort_keys=False).rstrip())
+            result = client.request(f"params/sets/{args.name}")
+            out(f"# {result['name']} (revision {result['revision']})")
+            out(yaml.safe_dump(result["params"], sort_keys=False).rstrip())
         elif args.action == "set":
-            return set_values(client, args.name, change, args.wait)
+            code = set_values(client, args.name, change, args.wait, out, result)
         else:
-            return activate_set(client, args.name, args.role, args.wait)
+            code = activate_set(client, args.name, args.role, args.wait, out, result)
     except ServiceError as e:
-        print(f"footstep params: {e}", file=sys.stderr)
-        return EXIT_REFUSED
+        return fail(e.code.value, e.message, EXIT_REFUSED, str(e))
     finally:
         session.close()
-    return 0
+    if as_json:
+        if args.action in ("set", "activate"):
+            result["confirmed"] = code == 0
+        print(json.dumps(result, separators=(",", ":"), default=str))
+    return code
 
 
 if __name__ == "__main__":

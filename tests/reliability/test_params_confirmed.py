@@ -114,3 +114,24 @@ def test_the_integrator_guides_robot_passes_the_schema():
     schema = load_schema(config_dir())
     for data in sets.values():
         schema.check(data, instances)
+
+
+def test_params_json_output_and_errors(stack, capsys):
+    import json
+    router, client = stack
+    code, out = cli(router, capsys, "list", "--json")
+    listing = json.loads(out)
+    assert code == 0 and any(s["name"] == "default" for s in listing["sets"])
+    assert listing["active"]["planner"] and {r["service"] for r in listing["services"]} >= {"planner"}
+    code, out = cli(router, capsys, "set", "default", "step/swing_heigth=0.1", "--json")
+    err = json.loads(out)["error"]
+    assert code == 1 and err["code"] == "INVALID_PARAMETERS" and "swing_height" in err["message"]
+    name = listing["active"]["planner"]
+    rev = client.request(f"params/sets/{name}")["revision"]
+    code, out = cli(router, capsys, "set", name, "step/swing_height=0.11", "--json")
+    res = json.loads(out)
+    assert res["revision"] == rev + 1 and "planner" in res["roles"], res
+    assert res["services"]["planner"]["applied"] is True
+    assert res["confirmed"] == (code == 0), "confirmed only when every role's service applied it"
+    code, out = cli(router, capsys, "show", "nope", "--json")
+    assert code == 1 and json.loads(out)["error"]["code"] == "NOT_FOUND"
