@@ -135,6 +135,9 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
         rng = np.random.default_rng(2)
         pool, origin = scan_pool(rng)
         pub = session.declare_publisher(f"{NS}/terrain/points")
+        deadline = time.monotonic() + 10
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.02)
         times = []
         for i in range(runs + 3):
             pts = pool[rng.choice(len(pool), 50_000, replace=False)]

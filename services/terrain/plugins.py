@@ -150,6 +150,9 @@ class PlaneFitNormals(MapUpdatePlugin):
 
 
 STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, StatisticalOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
+# The stages of the `terrain_default` plugin set (config/plugin_sets/terrain.yaml), in its order; the open3d
+# outlier stage is an alternative to the grid one, not an addition.
+DEFAULT_STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
 
 
 def register(db: PluginDatabase) -> PluginDatabase:
@@ -159,10 +162,10 @@ def register(db: PluginDatabase) -> PluginDatabase:
 
 
 def default_stages(params: ParameterSet | None = None) -> list[TerrainPlugin]:
-    """The default pipeline's stage instances, initialised with `params` (no plugin manager needed)."""
+    """The `terrain_default` pipeline's stage instances, initialised with `params` (no plugin manager needed)."""
     gp = params or ParameterSet("terrain_default")
     stages: list[TerrainPlugin] = []
-    for cls in STAGES:
+    for cls in DEFAULT_STAGES:
         s = cls(cls.__name__, {})
         s.initialize(gp)
         stages.append(s)
