@@ -64,6 +64,7 @@ class ElevationMap:
     tile_size: int = DEFAULT_TILE_SIZE
     map_id: str = field(default_factory=_new_map_id)
     tile_versions: np.ndarray | None = None
+    cell_version: np.ndarray | None = None  # (H, W) int32: the map version that last changed each cell
 
     def __post_init__(self) -> None:
         self.resolution = float(self.resolution)
@@ -73,6 +74,12 @@ class ElevationMap:
             raise ValueError("layer shapes do not match the height grid")
         if self.tile_versions is None:
             self.tile_versions = np.zeros(self.tile_grid_shape, dtype=np.int64)
+        if self.cell_version is None:
+            ts = self.tile_size
+            tv = np.repeat(np.repeat(self.tile_versions, ts, axis=0), ts, axis=1)[:h, :w]
+            self.cell_version = np.where(np.isfinite(self.height), tv, 0).astype(np.int32)
+        elif self.cell_version.shape != (h, w):
+            raise ValueError("cell_version shape does not match the height grid")
         self._attach_padding()
 
     # ------------------------------------------------------------------ construction
@@ -94,7 +101,7 @@ class ElevationMap:
         """A deep copy (same map_id and version)."""
         return ElevationMap(self.resolution, self.origin, self.height.copy(), self.normal.copy(),
                             self.variance.copy(), self.stamp.copy(), self.version, self.tile_size,
-                            self.map_id, self.tile_versions.copy())
+                            self.map_id, self.tile_versions.copy(), self.cell_version.copy())
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -299,6 +306,7 @@ class ElevationMap:
         c0, c1 = max(cols[0], 0), min(cols[1], self.shape[1])
         if r1 > r0 and c1 > c0:
             self.tile_versions[r0 // ts:(r1 - 1) // ts + 1, c0 // ts:(c1 - 1) // ts + 1] = self.version
+            self.cell_version[r0:r1, c0:c1] = self.version
         return self.version
 
     def mark_cells_changed(self, rows: np.ndarray, cols: np.ndarray) -> int:
@@ -306,6 +314,7 @@ class ElevationMap:
         self.version += 1
         ts = self.tile_size
         self.tile_versions[np.asarray(rows) // ts, np.asarray(cols) // ts] = self.version
+        self.cell_version[rows, cols] = self.version
         return self.version
 
     def tile_slices(self, row: int, col: int) -> tuple[slice, slice]:
@@ -322,39 +331,33 @@ class ElevationMap:
         return {"map_id": self.map_id, "resolution": self.resolution, "origin": list(self.origin),
                 "shape": list(self.shape), "tile_size": self.tile_size}
 
-    def tile_update(self, since_version: int = 0, tiles: Iterable[tuple[int, int]] | None = None) -> dict:
-        """An update message with the tiles changed after since_version (since 0: a full snapshot)."""
-        from common.model.codec import pack_array
+    def tile_update(self, since_version: int = 0, tiles: Iterable[tuple[int, int]] | None = None,
+                    compress: bool = True) -> dict:
+        """An update with the cells changed after since_version (since 0: a snapshot of every known cell), in
+        the compact format of common.terrain.update_codec."""
+        from common.terrain.update_codec import encode_tiles
         keys = self.changed_tiles(since_version) if tiles is None else list(tiles)
-        out = []
-        for row, col in keys:
-            rs, cs = self.tile_slices(row, col)
-            out.append({"row": int(row), "col": int(col), "version": int(self.tile_versions[row, col]),
-                        **{name: pack_array(np.ascontiguousarray(getattr(self, name)[rs, cs]))
-                           for name in _LAYERS}})
         msg = self.geometry()
-        msg.update({"version": int(self.version), "base_version": int(since_version),
-                    "full": since_version == 0, "tiles": out})
+        msg.update({"version": int(self.version), "base_version": int(since_version), "full": since_version == 0})
+        msg.update(encode_tiles(self, keys, since_version, compress))
         return msg
 
     def apply_tiles(self, update: dict) -> int:
-        """Write an update's tiles into this map (geometry must match); returns the new version."""
-        from common.model.codec import unpack_array
+        """Write an update's changed cells into this map (geometry must match); returns the new version.
+
+        The update is decoded and checked whole before any cell is written, so a bad one changes nothing."""
+        from common.terrain.update_codec import decode
         self._check_geometry(update)
-        th, tw = self.tile_grid_shape
-        for t in update.get("tiles", []):
-            row, col = int(t["row"]), int(t["col"])
-            if not (0 <= row < th and 0 <= col < tw):
-                raise ValueError(f"tile ({row}, {col}) outside the {th}x{tw} tile grid")
-            rs, cs = self.tile_slices(row, col)
-            shape = (rs.stop - rs.start, cs.stop - cs.start)
-            for name in _LAYERS:
-                a = unpack_array(t[name]) if isinstance(t[name], dict) else np.asarray(t[name])
-                want = shape + ((3,) if name == "normal" else ())
-                if a.shape != want:
-                    raise ValueError(f"tile ({row}, {col}) layer {name}: shape {a.shape}, expected {want}")
-                getattr(self, name)[rs, cs] = a
-            self.tile_versions[row, col] = int(t.get("version", update["version"]))
+        if update.get("tiles"):
+            d = decode(update)
+            r, c = d["rows"], d["cols"]
+            self.height[r, c] = d["height"]
+            self.normal[r, c] = d["normal"]
+            self.variance[r, c] = d["variance"]
+            self.stamp[r, c] = d["stamp"]
+            self.cell_version[r, c] = int(update["version"])
+            for row, col, v in d["tiles"]:
+                self.tile_versions[row, col] = v
         self.version = int(update["version"])
         return self.version
 
@@ -385,6 +388,7 @@ class ElevationMap:
         for name in _LAYERS:
             d[name] = pack_array(np.ascontiguousarray(getattr(self, name)))
         d["tile_versions"] = pack_array(self.tile_versions)
+        d["cell_version"] = pack_array(self.cell_version)
         return d
 
     @classmethod
@@ -397,9 +401,11 @@ class ElevationMap:
             layers[name] = np.array(a, dtype=_DTYPES[name])
         tv = d.get("tile_versions")
         tv = None if tv is None else np.array(unpack_array(tv) if isinstance(tv, dict) else tv, np.int64)
+        cv = d.get("cell_version")
+        cv = None if cv is None else np.array(unpack_array(cv) if isinstance(cv, dict) else cv, np.int32)
         m = cls(resolution=float(d["resolution"]), origin=tuple(d["origin"]), version=int(d.get("version", 0)),
                 tile_size=int(d.get("tile_size", DEFAULT_TILE_SIZE)), map_id=str(d.get("map_id") or _new_map_id()),
-                tile_versions=tv, **layers)
+                tile_versions=tv, cell_version=cv, **layers)
         if list(m.shape) != [int(v) for v in d.get("shape", m.shape)]:
             raise ValueError("map shape does not match its layers")
         if m.tile_versions.shape != m.tile_grid_shape:

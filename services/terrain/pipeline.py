@@ -6,16 +6,16 @@ as plugins and ``Pipeline`` runs an ordered list of those plugins.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from common.terrain.terrain_map import ElevationMap
+from services.terrain import kernels
 
 MAX_POINTS_DEFAULT = 2_000_000
+NORMAL_TOLERANCE = 0.5 / 32767  # half the update's normal quantisation step: smaller moves are not resent
 
 
 class PointCloudError(ValueError):
@@ -61,6 +61,8 @@ class FusionResult:
     rows: tuple[int, int] = (0, 0)
     cols: tuple[int, int] = (0, 0)
     version: int = 0
+    cells: np.ndarray | None = None  # flat ids of the cells the fusion wrote
+    moved: np.ndarray | None = None  # those whose height moved enough to refit the normals around them
 
     @property
     def changed(self) -> bool:
@@ -105,23 +107,13 @@ def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: f
     With the sensor's heading known (and `lateral` given) the region is an ellipse ahead of the sensor:
     centred `forward_offset` along the heading, semi-axes `radius` (forward) and `lateral`; otherwise a
     circle of `radius` around `center_xy` (default: the sensor origin)."""
-    x, y, z = batch.xyz
-    ox, oy, oz = batch.origin
-    if batch.heading is not None and lateral and center_xy is None:
-        ch, sh = np.cos(batch.heading), np.sin(batch.heading)
-        ex, ey = x - (ox + forward_offset * ch), y - (oy + forward_offset * sh)
-        u = (ex * ch + ey * sh) * (1.0 / radius)
-        v = (ey * ch - ex * sh) * (1.0 / lateral)
-        keep = u * u + v * v <= 1.0
-    else:
-        cx, cy = (ox, oy) if center_xy is None else center_xy
-        ex, ey = x - cx, y - cy
-        keep = ex * ex + ey * ey <= radius * radius
-    dz = z - oz
-    keep &= (dz >= z_min) & (dz <= z_max)
-    if max_range is not None:
-        rx, ry = x - ox, y - oy
-        keep &= rx * rx + ry * ry + dz * dz <= max_range * max_range
+    ox, oy, oz = (float(v) for v in batch.origin)
+    ellipse = bool(batch.heading is not None and lateral and center_xy is None)
+    ch, sh = (np.cos(batch.heading), np.sin(batch.heading)) if ellipse else (1.0, 0.0)
+    cx, cy = (ox, oy) if center_xy is None else (float(center_xy[0]), float(center_xy[1]))
+    keep = kernels.roi_mask(batch.xyz, ox, oy, oz, ellipse, float(ch), float(sh), float(forward_offset),
+                            float(radius), float(lateral or 0.0), cx, cy, float(z_min), float(z_max),
+                            -1.0 if max_range is None else float(max_range))
     out = batch.select(keep)
     out.stats["roi_kept"] = len(out)
     return out
@@ -153,30 +145,13 @@ def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> Po
     Points outside the map are dropped first (counted in stats['outside_map'])."""
     if len(batch) == 0:
         return batch
-    r, c, inside = m.cell_index(batch.xyz[0], batch.xyz[1])
-    if not inside.all():
-        batch.stats["outside_map"] = batch.stats.get("outside_map", 0) + int(inside.size - np.count_nonzero(inside))
-        batch = batch.select(inside)
-        r, c = r[inside], c[inside]
-        if len(batch) == 0:
-            return batch
-    p = batch.xyz
-    z0 = p[2].min()
-    iz = ((p[2] - z0) * (1.0 / leaf_z)).astype(np.int64)
-    nz = int(iz.max()) + 1
-    key = (r * m.shape[1] + c).astype(np.int64) * nz + iz
-    order = np.argsort(key)
-    ks = key[order]
-    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    pg = np.take(p, order, axis=1)
-    if batch.weights is None:
-        sw = np.diff(np.r_[starts, len(ks)]).astype(np.float64)
-    else:
-        w = batch.weights[order]
-        sw = np.add.reduceat(w, starts)
-        pg *= w
-    cent = np.add.reduceat(pg, starts, axis=1) / sw
-    out = PointBatch(cent, batch.origin, batch.stamp, sw, (ks[starts] // nz), batch.stats)
+    has_w = batch.weights is not None
+    w = batch.weights if has_w else np.empty(0)
+    cent, sw, cells, outside = kernels.voxel_grid(batch.xyz, w, has_w, m.origin[0], m.origin[1],
+                                                  1.0 / m.resolution, m.shape[0], m.shape[1], float(leaf_z))
+    if outside:
+        batch.stats["outside_map"] = batch.stats.get("outside_map", 0) + int(outside)
+    out = PointBatch(cent, batch.origin, batch.stamp, sw, cells, batch.stats, batch.heading)
     out.stats["voxels"] = len(out)
     return out
 
@@ -187,21 +162,9 @@ def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: f
     n = len(batch)
     if n == 0:
         return batch
-    p = batch.xyz
-    lo = p.min(axis=1, keepdims=True)
-    idx = ((p - lo) * (1.0 / cell_size)).astype(np.int64)
-    dims = idx.max(axis=1) + 3
-    if int(np.prod(dims)) > max_cells:
-        cell_size *= float(np.cbrt(np.prod(dims) / max_cells)) * 1.05
-        idx = ((p - lo) * (1.0 / cell_size)).astype(np.int64)
-        dims = idx.max(axis=1) + 3
-    idx += 1
-    lin = (idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]
-    w = batch.weight_array()
-    occ = np.bincount(lin, weights=w, minlength=int(np.prod(dims))).astype(np.float32)
-    occ = occ.reshape(dims[2], dims[1], dims[0])
-    total = ndimage.uniform_filter(occ, size=3, mode="constant") * 27.0
-    neighbors = total.reshape(-1)[lin] - w
+    has_w = batch.weights is not None
+    neighbors = kernels.grid_neighbors(batch.xyz, batch.weights if has_w else np.empty(0), has_w,
+                                       float(cell_size), int(max_cells))
     keep = neighbors >= min_neighbors - 1e-3
     out = batch.select(keep)
     out.stats["outliers"] = out.stats.get("outliers", 0) + int(n - len(out))
@@ -224,11 +187,14 @@ class FusionState:
 
 def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | None = None, band: float = 0.05,
                      sensor_sigma: float = 0.01, gate_sigma: float = 3.0, gate_abs: float = 0.03,
-                     min_variance: float = 4e-6, clear_after: int = 3, min_weight: float = 1.0) -> FusionResult:
+                     min_variance: float = 4e-6, clear_after: int = 3, min_weight: float = 1.0,
+                     normal_trigger: float = 0.002) -> FusionResult:
     """Fuse points into the top supporting surface per cell: mean of the points within `band` of the cell's top.
 
     A higher surface replaces the cell at once, a consistent one is averaged in by inverse variance, a lower
     one only after `clear_after` consecutive contradicting scans (so a partial view never erodes a block top).
+    Cells whose height moved by more than `normal_trigger` are listed in the result's `moved` (normals are
+    refitted around those only: re-averaging noise below that does not tilt a plane fit measurably).
     """
     state = state or FusionState()
     if batch.cells is None:
@@ -238,213 +204,48 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
     p = batch.xyz
     w = batch.weight_array()
     if batch.cells is not None:
-        cells = batch.cells
-        z = p[2]
+        cells, z = batch.cells, p[2]
     else:
         cells = _cells_of(m, p)
         order = np.lexsort((p[2], cells))
         cells, z, w = cells[order], p[2][order], w[order]
-    starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
-    ends = np.r_[starts[1:], len(cells)] - 1
-    top = z[ends]
-    group = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(cells)]))
-    wb = np.where(z >= top[group] - band, w, 0.0)
-    sw = np.add.reduceat(wb, starts)
-    swz = np.add.reduceat(wb * z, starts)
-    swzz = np.add.reduceat(wb * z * z, starts)
-    ok = sw >= min_weight
-    ids = cells[starts][ok]
-    sw, swz, swzz = sw[ok], swz[ok], swzz[ok]
-    zm = swz / sw
-    spread = np.maximum(swzz / sw - zm * zm, 0.0)
-    vm = (sensor_sigma ** 2 + spread) / sw + min_variance
-    rows, cols = np.divmod(ids, m.shape[1])
-    vf = m.variance.reshape(-1)
-    misses = state.for_map(m).reshape(-1)
-    h0 = m.height[rows, cols].astype(np.float64)
-    v0 = vf[ids].astype(np.float64)
-    unknown = ~np.isfinite(h0)
-    v0 = np.where(unknown | ~np.isfinite(v0), 1.0, v0)
-    gate = gate_sigma * np.sqrt(v0 + vm) + gate_abs
-    higher = unknown | (zm > h0 + gate)
-    lower = ~unknown & (zm < h0 - gate)
-    consistent = ~higher & ~lower
-    miss = np.where(lower, misses[ids].astype(np.int64) + 1, 0)
-    replace = higher | (lower & (miss >= clear_after))
-    fused_v = 1.0 / (1.0 / v0 + 1.0 / vm)
-    fused_h = (h0 / v0 + zm / vm) * fused_v
-    new_h = np.where(replace, zm, np.where(consistent, fused_h, h0))
-    new_v = np.maximum(np.where(replace, vm, np.where(consistent, fused_v, v0)), min_variance)
-    misses[ids] = np.where(replace, 0, np.minimum(miss, 255)).astype(np.uint8)
-    changed = replace | consistent
-    cid = ids[changed]
-    if cid.size == 0:
+    misses = state.for_map(m)
+    version = m.version + 1
+    changed, moved = kernels.fuse_cells(np.ascontiguousarray(cells, np.int64), np.ascontiguousarray(z, np.float64),
+                                 np.ascontiguousarray(w, np.float64), m.height, m.variance, m.stamp, misses,
+                                 m.cell_version, m.tile_versions, m.tile_size, version, float(batch.stamp),
+                                 band, sensor_sigma ** 2, gate_sigma, gate_abs, min_variance, int(clear_after),
+                                 min_weight, normal_trigger)
+    if changed.size == 0:
         return FusionResult(version=m.version)
-    rows, cols = rows[changed], cols[changed]
-    m.height[rows, cols] = new_h[changed]
-    vf[cid] = new_v[changed]
-    m.stamp.reshape(-1)[cid] = batch.stamp
-    version = m.mark_cells_changed(rows, cols)
-    batch.stats["cells_updated"] = int(cid.size)
-    return FusionResult(int(cid.size), (int(rows.min()), int(rows.max()) + 1), (int(cols.min()), int(cols.max()) + 1),
-                        version)
-
-
-def _sum_rows(a: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted sum over rows i-k..i+k (zero outside) by shifted adds of whole rows: fast on C-ordered arrays."""
-    k = len(weights) // 2
-    out = a * weights[k] if weights[k] != 0 else np.zeros_like(a)
-    n = a.shape[0]
-    tmp = np.empty_like(a)
-    for j in range(1, min(k, n - 1) + 1):
-        for w, dst, src in ((weights[k + j], out[:-j], a[j:]), (weights[k - j], out[j:], a[:-j])):
-            if w == 1:
-                dst += src
-            elif w == -1:
-                dst -= src
-            elif w != 0:
-                t = tmp[:n - j]
-                np.multiply(src, w, out=t)
-                dst += t
-    return out
-
-
-def _window_basis(k: int, res: float) -> tuple[np.ndarray, np.ndarray]:
-    """(dy, dx) cell offsets of a (2k+1)^2 window and its moment basis [1, x, y, xx, xy, yy] in metres."""
-    dy, dx = np.mgrid[-k:k + 1, -k:k + 1]
-    x, y = (dx.ravel() * res).astype(np.float32), (dy.ravel() * res).astype(np.float32)
-    return np.stack([dy.ravel(), dx.ravel()]), np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
-
-
-def _window_fit(window: np.ndarray, mask: np.ndarray, basis: np.ndarray, res: float, min_cells: int):
-    """Least-squares slopes (a, b) and validity of planes fitted to the masked cells of each window row
-    (M, (2k+1)^2), with one matrix product per moment family."""
-    zm = np.where(mask, window, np.float32(0.0))
-    s6 = mask.astype(np.float32) @ basis
-    s3 = zm @ basis[:, :3]
-    n = s6[:, 0]
-    inv = 1.0 / np.maximum(n, 1.0)
-    mx, my, mz = s6[:, 1] * inv, s6[:, 2] * inv, s3[:, 0] * inv
-    cxx = s6[:, 3] * inv - mx * mx
-    cxy = s6[:, 4] * inv - mx * my
-    cyy = s6[:, 5] * inv - my * my
-    cxz = s3[:, 1] * inv - mx * mz
-    cyz = s3[:, 2] * inv - my * mz
-    det = cxx * cyy - cxy * cxy
-    ok = (n >= min_cells) & (det > (0.25 * res * res) ** 2)
-    inv_det = np.where(ok, 1.0 / np.maximum(det, 1e-30), 0.0)
-    return (cyy * cxz - cxy * cyz) * inv_det, (cxx * cyz - cxy * cxz) * inv_det, ok
-
-
-def _gather_windows(zn: np.ndarray, rows: np.ndarray, cols: np.ndarray, k: int, res: float):
-    """(windows (M, (2k+1)^2), centre heights, basis) of zn around the given cells (NaN outside zn)."""
-    zp = np.pad(zn, k, constant_values=np.nan)
-    wp = zp.shape[1]
-    (dy, dx), basis = _window_basis(k, res)
-    base = (rows + k) * wp + (cols + k)
-    flat = zp.ravel()
-    return flat[base[:, None] + (dy * wp + dx)[None, :]], flat[base], basis
-
-
-def _band_refit(window: np.ndarray, centre: np.ndarray, basis: np.ndarray, res: float, band: float,
-                min_cells: int):
-    """Slopes fitted only to the window cells within `band` of the centre cell's height (step edges)."""
-    with np.errstate(invalid="ignore"):
-        mask = np.abs(window - centre[:, None]) <= band
-    return _window_fit(window, mask, basis, res, min_cells)
+    m.version = version
+    rows, cols = np.divmod(changed, m.shape[1])
+    batch.stats["cells_updated"] = int(changed.size)
+    return FusionResult(int(changed.size), (int(rows.min()), int(rows.max()) + 1),
+                        (int(cols.min()), int(cols.max()) + 1), version, changed, moved)
 
 
 def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, int], radius: float = 0.07,
-                     min_cells: int = 6, edge_band: float = 0.04, edge_rms: float = 0.01) -> None:
+                     min_cells: int = 6, edge_band: float = 0.04, edge_rms: float = 0.01,
+                     cells: np.ndarray | None = None) -> int:
     """Plane-fit normals (least squares over the known cells within a (2k+1)^2 window, k = radius / cell)
-    for the cells whose window touches rows x cols, as separable window sums of the height moments.
+    for the cells whose window touches rows x cols, from summed-area tables of the height moments.
 
     Where the fit leaves more than `edge_rms` of residual (a step edge in the window), the cell is refitted
     using only the cells within `edge_band` of its own height, so a block top keeps a vertical normal up to
-    its edge instead of leaning towards the ground. Large regions are split into two row bands computed on
-    two threads (numpy releases the GIL), each writing its own rows."""
+    its edge instead of leaning towards the ground. Cells whose normal moved by more than the update's
+    quantisation step are stamped with the map version; returns how many. With `cells` (flat ids of the
+    cells that changed) only the cells whose window holds one of them are refitted."""
     k = max(1, int(round(radius / m.resolution)))
     h, w = m.shape
     r0, r1 = max(rows[0] - k, 0), min(rows[1] + k, h)
     c0, c1 = max(cols[0] - k, 0), min(cols[1] + k, w)
     if r1 <= r0 or c1 <= c0:
-        return
-    args = (k, min_cells, edge_band, edge_rms)
-    if r1 - r0 < 64:
-        _normals_block(m, r0, r1, c0, c1, *args)
-        return
-    mid = (r0 + r1) // 2
-    for f in [_pool().submit(_normals_block, m, a, b, c0, c1, *args) for a, b in ((r0, mid), (mid, r1))]:
-        f.result()
-
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _pool() -> ThreadPoolExecutor:
-    global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="terrain-normals")
-    return _POOL
-
-
-def _normals_block(m: ElevationMap, r0: int, r1: int, c0: int, c1: int, k: int, min_cells: int,
-                   edge_band: float, edge_rms: float) -> None:
-    """Normals of exactly the cells [r0, r1) x [c0, c1) (see estimate_normals)."""
-    h, w = m.shape
-    e0, e1 = max(r0 - k, 0), min(r1 + k, h)
-    f0, f1 = max(c0 - k, 0), min(c1 + k, w)
-    zr = m.height[e0:e1, f0:f1]
-    known = np.isfinite(zr)
-    if not known.any():
-        return
-    kn = known.astype(np.float32)
-    ref = zr.flat[int(np.argmax(known))]  # any known height: centring keeps float32 sums precise
-    z = np.where(known, zr - ref, np.float32(0.0))
-    d = (np.arange(-k, k + 1) * m.resolution).astype(np.float32)
-    one = np.ones(2 * k + 1, np.float32)
-    d2 = d * d
-    knt, zt = np.ascontiguousarray(kn.T), np.ascontiguousarray(z.T)
-    k1, kd, kdd = (np.ascontiguousarray(_sum_rows(knt, v).T) for v in (one, d, d2))
-    z1, zd = (np.ascontiguousarray(_sum_rows(zt, v).T) for v in (one, d))
-    ysum = _sum_rows  # the y passes run over the whole extended block: contiguous arrays are twice as fast
-    n = ysum(k1, one)
-    sx, sy = ysum(kd, one), ysum(k1, d)
-    sxx, syy, sxy = ysum(kdd, one), ysum(k1, d2), ysum(kd, d)
-    sz, sxz, syz = ysum(z1, one), ysum(zd, one), ysum(z1, d)
-    inv = np.float32(1.0) / np.maximum(n, np.float32(1.0))
-    mx, my, mz = sx * inv, sy * inv, sz * inv
-    cxx = sxx * inv - mx * mx
-    cxy = sxy * inv - mx * my
-    cyy = syy * inv - my * my
-    cxz = sxz * inv - mx * mz
-    cyz = syz * inv - my * mz
-    det = cxx * cyy - cxy * cxy
-    res2 = m.resolution * m.resolution
-    ok = (n >= min_cells) & (det > np.float32((0.25 * res2) ** 2))
-    inv_det = np.where(ok, np.float32(1.0) / np.maximum(det, np.float32(1e-30)), np.float32(0.0))
-    a = (cyy * cxz - cxy * cyz) * inv_det
-    b = (cxx * cyz - cxy * cxz) * inv_det
-    sl = (slice(r0 - e0, r1 - e0), slice(c0 - f0, c1 - f0))
-    if edge_band > 0:
-        szz = ysum(np.ascontiguousarray(_sum_rows(np.ascontiguousarray((z * z).T), one).T), one)
-        resid = (szz * inv - mz * mz) - a * cxz - b * cyz
-        core = np.zeros_like(known)
-        core[sl] = True
-        flagged = np.flatnonzero((core & known & (n >= min_cells) & (resid > np.float32(edge_rms ** 2))).ravel())
-        if flagged.size:
-            fr, fc = np.divmod(flagged, f1 - f0)
-            window, centre, basis = _gather_windows(zr - ref, fr, fc, k, m.resolution)
-            ea, eb, eok = _band_refit(window, centre, basis, m.resolution, edge_band, min_cells)
-            np.put(a, flagged[eok], ea[eok])
-            np.put(b, flagged[eok], eb[eok])
-    a, b, here = a[sl], b[sl], known[sl]
-    inv_norm = 1.0 / np.sqrt(a * a + b * b + 1.0)
-    out = m.normal[r0:r1, c0:c1]
-    nan = np.float32(np.nan)
-    out[..., 0] = np.where(here, -a * inv_norm, nan)
-    out[..., 1] = np.where(here, -b * inv_norm, nan)
-    out[..., 2] = np.where(here, inv_norm, nan)
+        return 0
+    return int(kernels.plane_normals(m.height, m.normal, m.cell_version, m.tile_versions, m.tile_size,
+                                     int(m.version), r0, r1, c0, c1, k, float(m.resolution), int(min_cells),
+                                     float(edge_band), float(edge_rms), NORMAL_TOLERANCE,
+                                     np.empty(0, np.int64) if cells is None else np.asarray(cells, np.int64)))
 
 
 @dataclass

@@ -133,7 +133,8 @@ class TopSurfaceFusion(MapFusionPlugin):
             sensor_sigma=float(self.setting("sensor_sigma", 0.01)),
             gate_sigma=float(self.setting("gate_sigma", 3.0)), gate_abs=float(self.setting("gate_abs", 0.03)),
             min_variance=float(self.setting("min_variance", 4e-6)),
-            clear_after=int(self.setting("clear_after", 3)), min_weight=float(self.setting("min_weight", 1.0)))
+            clear_after=int(self.setting("clear_after", 3)), min_weight=float(self.setting("min_weight", 1.0)),
+            normal_trigger=float(self.setting("normal_trigger", 0.002)))
 
 
 class PlaneFitNormals(MapUpdatePlugin):
@@ -143,10 +144,10 @@ class PlaneFitNormals(MapUpdatePlugin):
     section = "normals"
 
     def update(self, m: ElevationMap, result: P.FusionResult) -> None:
-        if result.changed:
+        if result.changed and (result.moved is None or result.moved.size):
             P.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
                                int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
-                               float(self.setting("edge_rms", 0.01)))
+                               float(self.setting("edge_rms", 0.01)), result.moved)
 
 
 STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, StatisticalOutlierFilter, TopSurfaceFusion, PlaneFitNormals)

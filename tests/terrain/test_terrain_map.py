@@ -97,17 +97,18 @@ def test_max_height_along_segment_sees_a_block_between_footholds():
 def test_tiles_round_trip_through_the_codec():
     src = rasterize(make_world("mixed"), 0.02, (0.0, 3.0), (-1.0, 1.0))
     dst = ElevationMap.from_update(codec.decode(codec.encode(src.tile_update(0)))[0])
-    np.testing.assert_array_equal(dst.height, src.height)
-    np.testing.assert_array_equal(dst.normal, src.normal)
+    np.testing.assert_allclose(dst.height, src.height, atol=5e-4 + 1e-6)  # the 1 mm quantisation
+    np.testing.assert_allclose(dst.normal, src.normal, atol=1e-3)
     assert dst.version == src.version and dst.map_id == src.map_id
     before = src.version
     src.height[10:12, 70:72] = 0.5
-    src.mark_cells_changed(np.array([10, 11]), np.array([70, 71]))
+    src.mark_cells_changed(np.array([10, 10, 11, 11]), np.array([70, 71, 70, 71]))
     upd = src.tile_update(before)
     assert [(t["row"], t["col"]) for t in upd["tiles"]] == [(0, 1)] and upd["base_version"] == before
+    assert [t["count"] for t in upd["tiles"]] == [4]  # only the changed cells travel
     dst.apply_tiles(codec.decode(codec.encode(upd))[0])
-    np.testing.assert_array_equal(dst.height, src.height)
-    assert dst.version == src.version
+    np.testing.assert_allclose(dst.height, src.height, atol=5e-4 + 1e-6)
+    assert dst.height[10, 70] == pytest.approx(0.5, abs=1e-6) and dst.version == src.version
 
 
 def test_apply_tiles_refuses_another_geometry():

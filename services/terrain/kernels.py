@@ -1,0 +1,437 @@
+"""Compiled (numba) inner loops of the terrain pipeline: region-of-interest mask, voxel grid, top-surface fusion
+and plane-fit normals. Each one replaces a chain of numpy temporaries with one or two passes over the data.
+
+They are compiled on first use (cached on disk where the package directory is writable); ``warm_up()`` compiles
+them all on a tiny input, so a service can pay that once at start rather than on its first scan.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_OPTS = {"cache": True, "nogil": True, "fastmath": False}
+_SMALL_GROUP = 24  # cells with more points than this are sorted with np.argsort instead of insertion sort
+
+
+@nb.njit(**_OPTS)
+def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy, z_min, z_max, max_range):
+    """Boolean keep-mask of (3, N) points: ellipse ahead of the sensor (or circle), z band, range."""
+    n = xyz.shape[1]
+    keep = np.empty(n, np.bool_)
+    inv_r = 1.0 / radius
+    inv_l = 1.0 / lateral if lateral > 0 else 0.0
+    r2 = radius * radius
+    mr2 = max_range * max_range
+    ex0, ey0 = ox + fwd * ch, oy + fwd * sh
+    for i in range(n):
+        x, y, z = xyz[0, i], xyz[1, i], xyz[2, i]
+        if use_ellipse:
+            ex, ey = x - ex0, y - ey0
+            u = (ex * ch + ey * sh) * inv_r
+            v = (ey * ch - ex * sh) * inv_l
+            k = u * u + v * v <= 1.0
+        else:
+            ex, ey = x - cx, y - cy
+            k = ex * ex + ey * ey <= r2
+        dz = z - oz
+        k = k and dz >= z_min and dz <= z_max
+        if k and max_range > 0:
+            rx, ry = x - ox, y - oy
+            k = rx * rx + ry * ry + dz * dz <= mr2
+        keep[i] = k
+    return keep
+
+
+@nb.njit(**_OPTS)
+def _sort_group_by_z(order, z, s, e):
+    """Sort order[s:e] by z (insertion sort for the usual few points, argsort for crowded cells)."""
+    if e - s > _SMALL_GROUP:
+        seg = order[s:e].copy()
+        zs = np.empty(e - s)
+        for t in range(e - s):
+            zs[t] = z[seg[t]]
+        o = np.argsort(zs, kind="mergesort")
+        for t in range(e - s):
+            order[s + t] = seg[o[t]]
+        return
+    for a in range(s + 1, e):
+        v = order[a]
+        zv = z[v]
+        b = a - 1
+        while b >= s and z[order[b]] > zv:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = v
+
+
+@nb.njit(**_OPTS)
+def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
+    """Average points per (map cell x leaf_z slice) voxel.
+
+    Returns (centroids (3, M), weights (M,), cells (M,), outside): sorted by (cell, z); points outside the map
+    are dropped and counted."""
+    n = xyz.shape[1]
+    cell = np.empty(n, np.int64)
+    outside = 0
+    zmin = np.inf
+    kmin, kmax = h * w, -1
+    for i in range(n):
+        c = math.floor((xyz[0, i] - ox) * inv_res)
+        r = math.floor((xyz[1, i] - oy) * inv_res)
+        if c < 0 or c >= w or r < 0 or r >= h:
+            cell[i] = -1
+            outside += 1
+            continue
+        k = r * w + c
+        cell[i] = k
+        kmin = min(kmin, k)
+        kmax = max(kmax, k)
+        if xyz[2, i] < zmin:
+            zmin = xyz[2, i]
+    m = n - outside
+    span = max(kmax - kmin + 1, 0)  # counting sort over the occupied range of cell ids only
+    counts = np.zeros(span + 1, np.int64)
+    for i in range(n):
+        if cell[i] >= 0:
+            counts[cell[i] - kmin + 1] += 1
+    for k in range(span):
+        counts[k + 1] += counts[k]
+    order = np.empty(m, np.int64)
+    fill = counts[:-1].copy()
+    for i in range(n):
+        k = cell[i]
+        if k >= 0:
+            order[fill[k - kmin]] = i
+            fill[k - kmin] += 1
+    z = xyz[2]
+    # walk the occupied cells in order (only where points landed: the counts array is not scanned again)
+    out = np.empty((3, m))
+    ow = np.empty(m)
+    oc = np.empty(m, np.int64)
+    nv = 0
+    inv_leaf = 1.0 / leaf_z
+    s = 0
+    while s < m:
+        k = cell[order[s]]
+        e = counts[k - kmin + 1]
+        _sort_group_by_z(order, z, s, e)
+        a = s
+        while a < e:
+            iz = math.floor((z[order[a]] - zmin) * inv_leaf)
+            sx = sy = sz = sw = 0.0
+            b = a
+            while b < e:
+                p = order[b]
+                if math.floor((z[p] - zmin) * inv_leaf) != iz:
+                    break
+                wp = weights[p] if has_weights else 1.0
+                sx += xyz[0, p] * wp
+                sy += xyz[1, p] * wp
+                sz += z[p] * wp
+                sw += wp
+                b += 1
+            out[0, nv] = sx / sw
+            out[1, nv] = sy / sw
+            out[2, nv] = sz / sw
+            ow[nv] = sw
+            oc[nv] = k
+            nv += 1
+            a = b
+        s = e
+    return out[:, :nv], ow[:nv], oc[:nv], outside
+
+
+@nb.njit(**_OPTS)
+def grid_neighbors(xyz, weights, has_weights, cell_size, max_cells):
+    """Weight of the other points in each point's 3x3x3 block of coarse cells (a dense grid over the points'
+    bounding box; the cell grows when the box would need more than max_cells cells)."""
+    n = xyz.shape[1]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = np.inf
+        hi[a] = -np.inf
+    for i in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], xyz[a, i])
+            hi[a] = max(hi[a], xyz[a, i])
+    cs = cell_size
+    dims = np.empty(3, np.int64)
+    for _ in range(8):
+        for a in range(3):
+            dims[a] = math.floor((hi[a] - lo[a]) / cs) + 3
+        total = dims[0] * dims[1] * dims[2]
+        if total <= max_cells:
+            break
+        cs *= (total / max_cells) ** (1.0 / 3.0) * 1.05
+    inv = 1.0 / cs
+    occ = np.zeros((dims[2], dims[1], dims[0]), np.float32)
+    idx = np.empty((3, n), np.int64)
+    for i in range(n):
+        for a in range(3):
+            idx[a, i] = math.floor((xyz[a, i] - lo[a]) * inv) + 1
+        occ[idx[2, i], idx[1, i], idx[0, i]] += weights[i] if has_weights else 1.0
+    out = np.empty(n)
+    for i in range(n):
+        x, y, z = idx[0, i], idx[1, i], idx[2, i]
+        acc = 0.0
+        for dz in range(-1, 2):
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    acc += occ[z + dz, y + dy, x + dx]
+        out[i] = acc - (weights[i] if has_weights else 1.0)
+    return out
+
+
+@nb.njit(**_OPTS)
+def fuse_cells(cells, z, wts, height, variance, stamp, misses, cell_version, tile_versions, tile_size, version,
+               stamp_now, band, sensor_var, gate_sigma, gate_abs, min_variance, clear_after, min_weight, trigger):
+    """Top-surface fusion of points sorted by (cell, z) into the map layers, in place.
+
+    Per cell: the weighted mean of the points within `band` of the cell's top point; a higher surface replaces
+    the cell, a consistent one is averaged by inverse variance, a lower one only after `clear_after`
+    consecutive contradicting scans. Returns the flat ids of the cells written (stamped with `version`) and of
+    those among them whose height moved by more than `trigger` (or became known)."""
+    n = len(cells)
+    w = height.shape[1]
+    changed = np.empty(n, np.int64)
+    moved = np.empty(n, np.int64)
+    nc = nm = 0
+    s = 0
+    while s < n:
+        k = cells[s]
+        e = s + 1
+        while e < n and cells[e] == k:
+            e += 1
+        top = z[e - 1]
+        sw = swz = swzz = 0.0
+        for i in range(s, e):
+            if z[i] >= top - band:
+                sw += wts[i]
+                swz += wts[i] * z[i]
+                swzz += wts[i] * z[i] * z[i]
+        s = e
+        if sw < min_weight:
+            continue
+        r = k // w
+        c = k - r * w
+        zm = swz / sw
+        spread = max(swzz / sw - zm * zm, 0.0)
+        vm = (sensor_var + spread) / sw + min_variance
+        h0 = np.float64(height[r, c])
+        v0 = np.float64(variance[r, c])
+        unknown = not math.isfinite(h0)
+        if unknown or not math.isfinite(v0):
+            v0 = 1.0
+        gate = gate_sigma * math.sqrt(v0 + vm) + gate_abs
+        higher = unknown or zm > h0 + gate
+        lower = (not unknown) and zm < h0 - gate
+        if higher:
+            new_h, new_v = zm, vm
+            misses[r, c] = 0
+        elif lower:
+            mc = misses[r, c] + 1
+            if mc >= clear_after:
+                new_h, new_v = zm, vm
+                misses[r, c] = 0
+            else:
+                misses[r, c] = min(mc, 255)
+                continue
+        else:
+            fv = 1.0 / (1.0 / v0 + 1.0 / vm)
+            new_h = (h0 / v0 + zm / vm) * fv
+            new_v = fv
+            misses[r, c] = 0
+        height[r, c] = new_h
+        variance[r, c] = max(new_v, min_variance)
+        stamp[r, c] = stamp_now
+        cell_version[r, c] = version
+        tile_versions[r // tile_size, c // tile_size] = version
+        changed[nc] = k
+        nc += 1
+        if unknown or abs(new_h - h0) > trigger:
+            moved[nm] = k
+            nm += 1
+    return changed[:nc], moved[:nm]
+
+
+@nb.njit(**_OPTS)
+def _integral(zr, known, ref):
+    """Summed-area tables (he+1, we+1, 10) of the window moments: 1, u, v, uu, uv, vv, z, zu, zv, zz."""
+    he, we = zr.shape
+    t = np.zeros((he + 1, we + 1, 10))
+    for i in range(he):
+        fi = np.float64(i)
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
+        for j in range(we):
+            if known[i, j]:
+                fj = np.float64(j)
+                zz = np.float64(zr[i, j]) - ref
+                a0 += 1.0
+                a1 += fj
+                a2 += fi
+                a3 += fj * fj
+                a4 += fj * fi
+                a5 += fi * fi
+                a6 += zz
+                a7 += zz * fj
+                a8 += zz * fi
+                a9 += zz * zz
+            t[i + 1, j + 1, 0] = t[i, j + 1, 0] + a0
+            t[i + 1, j + 1, 1] = t[i, j + 1, 1] + a1
+            t[i + 1, j + 1, 2] = t[i, j + 1, 2] + a2
+            t[i + 1, j + 1, 3] = t[i, j + 1, 3] + a3
+            t[i + 1, j + 1, 4] = t[i, j + 1, 4] + a4
+            t[i + 1, j + 1, 5] = t[i, j + 1, 5] + a5
+            t[i + 1, j + 1, 6] = t[i, j + 1, 6] + a6
+            t[i + 1, j + 1, 7] = t[i, j + 1, 7] + a7
+            t[i + 1, j + 1, 8] = t[i, j + 1, 8] + a8
+            t[i + 1, j + 1, 9] = t[i, j + 1, 9] + a9
+    return t
+
+
+@nb.njit(inline="always", **_OPTS)
+def _box(t, q, ia, ib, ja, jb):
+    return t[ib, jb, q] - t[ia, jb, q] - t[ib, ja, q] + t[ia, ja, q]
+
+
+@nb.njit(**_OPTS)
+def _band_fit(zr, known, i, j, k, res, band, min_cells):
+    """(ok, a, b) of a plane fitted to the window cells within `band` of cell (i, j)'s height."""
+    he, we = zr.shape
+    zc = np.float64(zr[i, j])
+    n = sx = sy = sxx = sxy = syy = sz = sxz = syz = 0.0
+    for u in range(max(i - k, 0), min(i + k + 1, he)):
+        y = (u - i) * res
+        for v in range(max(j - k, 0), min(j + k + 1, we)):
+            if not known[u, v]:
+                continue
+            zz = np.float64(zr[u, v]) - zc
+            if abs(zz) > band:
+                continue
+            x = (v - j) * res
+            n += 1.0
+            sx += x
+            sy += y
+            sxx += x * x
+            sxy += x * y
+            syy += y * y
+            sz += zz
+            sxz += x * zz
+            syz += y * zz
+    if n < min_cells:
+        return False, 0.0, 0.0
+    mx, my, mz = sx / n, sy / n, sz / n
+    cxx = sxx / n - mx * mx
+    cxy = sxy / n - mx * my
+    cyy = syy / n - my * my
+    cxz = sxz / n - mx * mz
+    cyz = syz / n - my * mz
+    det = cxx * cyy - cxy * cxy
+    if det <= (0.25 * res * res) ** 2:
+        return False, 0.0, 0.0
+    return True, (cyy * cxz - cxy * cyz) / det, (cxx * cyz - cxy * cxz) / det
+
+
+@nb.njit(**_OPTS)
+def plane_normals(height, normal, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
+                  min_cells, edge_band, edge_rms, tol, changed):
+    """Plane-fit normals of cells [r0, r1) x [c0, c1) from their (2k+1)^2 windows (summed-area tables), with the
+    step-edge refit; only cells within k of a `changed` flat cell id are refitted (all when it is empty).
+    Cells whose normal moved by more than `tol` (per component) are stamped with `version`; returns how many."""
+    hh, ww = height.shape
+    e0, e1 = max(r0 - k, 0), min(r1 + k, hh)
+    f0, f1 = max(c0 - k, 0), min(c1 + k, ww)
+    zr = height[e0:e1, f0:f1]
+    he, we = zr.shape
+    known = np.empty((he, we), np.bool_)
+    ref = 0.0
+    have_ref = False
+    for i in range(he):
+        for j in range(we):
+            known[i, j] = math.isfinite(zr[i, j])
+            if known[i, j] and not have_ref:
+                ref = np.float64(zr[i, j])
+                have_ref = True
+    if not have_ref:
+        return 0
+    t = _integral(zr, known, ref)
+    near = np.zeros((he + 1, we + 1), np.int32)  # summed-area table of the changed cells
+    if changed.size:
+        for q in range(changed.size):
+            rr, cc = changed[q] // ww - e0, changed[q] % ww - f0
+            if 0 <= rr < he and 0 <= cc < we:
+                near[rr + 1, cc + 1] += 1
+        for i in range(he):
+            acc = 0
+            for j in range(we):
+                acc += near[i + 1, j + 1]
+                near[i + 1, j + 1] = near[i, j + 1] + acc
+    det_min = (0.25 * res * res) ** 2
+    rms2 = edge_rms * edge_rms
+    res2 = res * res
+    counts = np.zeros(r1 - r0, np.int64)
+    for ri in range(r1 - r0):
+        i = r0 - e0 + ri
+        ia, ib = max(i - k, 0), min(i + k + 1, he)
+        cnt = 0
+        for j in range(c0 - f0, c1 - f0):
+            r, c = e0 + i, f0 + j
+            ja, jb = max(j - k, 0), min(j + k + 1, we)
+            if changed.size and near[ib, jb] - near[ia, jb] - near[ib, ja] + near[ia, ja] == 0:
+                continue
+            if not known[i, j]:
+                nx = ny = nz = np.nan
+            else:
+                n = _box(t, 0, ia, ib, ja, jb)
+                inv = 1.0 / max(n, 1.0)
+                mu, mv, mz = _box(t, 1, ia, ib, ja, jb) * inv, _box(t, 2, ia, ib, ja, jb) * inv, \
+                    _box(t, 6, ia, ib, ja, jb) * inv
+                cxx = (_box(t, 3, ia, ib, ja, jb) * inv - mu * mu) * res2
+                cxy = (_box(t, 4, ia, ib, ja, jb) * inv - mu * mv) * res2
+                cyy = (_box(t, 5, ia, ib, ja, jb) * inv - mv * mv) * res2
+                cxz = (_box(t, 7, ia, ib, ja, jb) * inv - mu * mz) * res
+                cyz = (_box(t, 8, ia, ib, ja, jb) * inv - mv * mz) * res
+                det = cxx * cyy - cxy * cxy
+                a = b = 0.0
+                if n >= min_cells and det > det_min:
+                    a = (cyy * cxz - cxy * cyz) / det
+                    b = (cxx * cyz - cxy * cxz) / det
+                if edge_band > 0 and n >= min_cells:
+                    resid = (_box(t, 9, ia, ib, ja, jb) * inv - mz * mz) - a * cxz - b * cyz
+                    if resid > rms2:
+                        ok, ea, eb = _band_fit(zr, known, i, j, k, res, edge_band, min_cells)
+                        if ok:
+                            a, b = ea, eb
+                inv_norm = 1.0 / math.sqrt(a * a + b * b + 1.0)
+                nx, ny, nz = -a * inv_norm, -b * inv_norm, inv_norm
+            ox, oy = normal[r, c, 0], normal[r, c, 1]
+            moved = (math.isfinite(nx) != math.isfinite(ox)) or (
+                math.isfinite(nx) and (abs(nx - ox) > tol or abs(ny - oy) > tol))
+            normal[r, c, 0] = nx
+            normal[r, c, 1] = ny
+            normal[r, c, 2] = nz
+            if moved:
+                cell_version[r, c] = version
+                tile_versions[r // tile_size, c // tile_size] = version
+                cnt += 1
+        counts[ri] = cnt
+    return counts.sum()
+
+
+def warm_up() -> None:
+    """Compile every kernel on a tiny input (a no-op when the disk cache is already there)."""
+    xyz = np.array([[0.01, 0.03, 0.05], [0.01, 0.01, 0.03], [0.0, 0.01, 0.02]])
+    roi_mask(xyz, 0.0, 0.0, 1.0, True, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, -3.0, 0.0, 8.0)
+    pts, wts, cells, _ = voxel_grid(xyz, np.ones(3), False, 0.0, 0.0, 50.0, 4, 4, 0.02)
+    grid_neighbors(pts, wts, True, 0.06, 1000)
+    h = np.full((4, 4), np.nan, np.float32)
+    v = np.full((4, 4), np.nan, np.float32)
+    cv = np.zeros((4, 4), np.int32)
+    tv = np.zeros((1, 1), np.int64)
+    fuse_cells(cells, pts[2], wts, h, v, np.zeros((4, 4)), np.zeros((4, 4), np.uint8), cv, tv, 64, 1, 0.0,
+               0.05, 1e-4, 3.0, 0.03, 4e-6, 3, 1.0, 0.002)
+    plane_normals(h, np.full((4, 4, 3), np.nan, np.float32), cv, tv, 64, 1, 0, 4, 0, 4, 1, 0.02, 1, 0.04, 0.01,
+                  1e-5, cells)
