@@ -1,8 +1,8 @@
 """Compiled (numba) inner loops of the terrain pipeline: region-of-interest mask, voxel grid, top-surface fusion
 and plane-fit normals. Each one replaces a chain of numpy temporaries with one or two passes over the data.
 
-They are compiled on first use (cached on disk where the package directory is writable); ``warm_up()`` compiles
-them all on a tiny input, so a service can pay that once at start rather than on its first scan.
+They are compiled on first use (cached on disk where the package directory is writable);
+``pipeline.warm_up()`` compiles them all on a tiny map, so a service pays that at start, not on its first scan.
 """
 from __future__ import annotations
 
@@ -140,7 +140,7 @@ def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
             nv += 1
             a = b
         s = e
-    return out[:, :nv], ow[:nv], oc[:nv], outside
+    return out[:, :nv].copy(), ow[:nv].copy(), oc[:nv].copy(), outside
 
 
 @nb.njit(**_OPTS)
@@ -419,19 +419,3 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
                 cnt += 1
         counts[ri] = cnt
     return counts.sum()
-
-
-def warm_up() -> None:
-    """Compile every kernel on a tiny input (a no-op when the disk cache is already there)."""
-    xyz = np.array([[0.01, 0.03, 0.05], [0.01, 0.01, 0.03], [0.0, 0.01, 0.02]])
-    roi_mask(xyz, 0.0, 0.0, 1.0, True, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, -3.0, 0.0, 8.0)
-    pts, wts, cells, _ = voxel_grid(xyz, np.ones(3), False, 0.0, 0.0, 50.0, 4, 4, 0.02)
-    grid_neighbors(pts, wts, True, 0.06, 1000)
-    h = np.full((4, 4), np.nan, np.float32)
-    v = np.full((4, 4), np.nan, np.float32)
-    cv = np.zeros((4, 4), np.int32)
-    tv = np.zeros((1, 1), np.int64)
-    fuse_cells(cells, pts[2], wts, h, v, np.zeros((4, 4)), np.zeros((4, 4), np.uint8), cv, tv, 64, 1, 0.0,
-               0.05, 1e-4, 3.0, 0.03, 4e-6, 3, 1.0, 0.002)
-    plane_normals(h, np.full((4, 4, 3), np.nan, np.float32), cv, tv, 64, 1, 0, 4, 0, 4, 1, 0.02, 1, 0.04, 0.01,
-                  1e-5, cells)

@@ -163,7 +163,7 @@ def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: f
     if n == 0:
         return batch
     has_w = batch.weights is not None
-    neighbors = kernels.grid_neighbors(batch.xyz, batch.weights if has_w else np.empty(0), has_w,
+    neighbors = kernels.grid_neighbors(np.ascontiguousarray(batch.xyz), batch.weights if has_w else np.empty(0), has_w,
                                        float(cell_size), int(max_cells))
     keep = neighbors >= min_neighbors - 1e-3
     out = batch.select(keep)
@@ -292,3 +292,20 @@ class Pipeline:
         for u in self.updaters:
             u.update(m, result)
         return ScanReport(dict(batch.stats), result, (time.perf_counter() - t0) * 1000.0)
+
+
+def warm_up() -> float:
+    """Compile the numba kernels with the argument types a real map gives them; returns the seconds it took."""
+    t0 = time.perf_counter()
+    m = ElevationMap.empty(0.02, (0.0, 0.4), (0.0, 0.4))
+    g = np.linspace(0.01, 0.39, 12)
+    xx, yy = np.meshgrid(g, g)
+    pts = np.column_stack([xx.ravel(), yy.ravel(), 0.01 * xx.ravel()])
+    for heading in (None, 0.0):
+        batch = crop_roi(make_batch(pts, [0.2, 0.2, 1.0], 0.0, heading=heading), None, 4.0, -3.0, -0.2, 8.0,
+                         3.0 if heading is not None else None, 0.0)
+        batch = remove_outliers(voxel_filter(batch, m), 0.06, 1.0)
+        result = fuse_top_surface(m, batch)
+        estimate_normals(m, result.rows, result.cols, cells=result.moved)
+        estimate_normals(m, result.rows, result.cols)
+    return time.perf_counter() - t0
