@@ -1,8 +1,10 @@
 """A local replica of the terrain service's map: applies versioned tile updates, resyncs from the snapshot on a gap.
 
 The planner (or any client) keeps one per process: ``TerrainReplica(session, "footstep")``. Updates arrive on
-``{ns}/terrain/update``; a missed version, a new ``map_id`` (service restarted or map replaced) or a late start
-triggers a query of ``{ns}/terrain/map`` (incremental when the map_id still matches, otherwise a full snapshot).
+``{ns}/terrain/update``; a missed version, a new ``map_id`` (map replaced) or a late start triggers a query of
+``{ns}/terrain/map`` (incremental when the map_id still matches, otherwise a full snapshot). A restarted service
+keeps its map_id and versions but has a new ``run_id``: a replica at its version goes on without a resync; one
+that is ahead (updates lost in a crash) takes a full snapshot.
 """
 from __future__ import annotations
 
@@ -37,6 +39,8 @@ class TerrainReplica:
         self._pending: collections.deque = collections.deque(maxlen=max_pending)
         self._overflow = False
         self._need_resync = True
+        self._full_resync = False
+        self._run_id: str | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.stats = {"updates_applied": 0, "resyncs": 0, "gaps": 0, "errors": 0}
@@ -138,6 +142,14 @@ class TerrainReplica:
                 self._need_resync = True
                 return
             v, base = int(update["version"]), int(update["base_version"])
+            run = update.get("run_id")
+            if run is not None and self._run_id is not None and run != self._run_id:
+                if base == m.version or (v == m.version and not update.get("tiles")):
+                    self._run_id = run  # the restarted service goes on from our version: no gap
+                else:
+                    self.stats["gaps"] += 1
+                    self._need_resync = self._full_resync = True
+                    return
             if v <= m.version and base <= m.version and not update.get("tiles"):
                 return
             if v <= m.version:
@@ -154,7 +166,8 @@ class TerrainReplica:
     def _resync(self) -> None:
         with self.lock:
             m = self._map
-            request = {} if m is None else {"since_version": int(m.version), "map_id": m.map_id}
+            full = m is None or self._full_resync
+            request = {} if full else {"since_version": int(m.version), "map_id": m.map_id}
         try:
             reply = self._query(request)
         except Exception as e:
@@ -170,8 +183,9 @@ class TerrainReplica:
                     m.apply_tiles(reply)
             else:
                 self._map = ElevationMap.from_update(reply)
+            self._run_id = reply.get("run_id", self._run_id)
             self.stats["resyncs"] += 1
-            self._need_resync = False
+            self._need_resync = self._full_resync = False
             self._changed.notify_all()
         self._notify()
 

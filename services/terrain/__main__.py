@@ -15,8 +15,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Fuse point clouds into a versioned elevation map and serve it.")
     add_session_args(p)
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="terrain plugin sets and default parameters (YAML)")
+    p.add_argument("--state-dir", default=None,
+                   help="the service's own files: its durable map and the maps saved by name "
+                        "(default: the --map-file's directory, else $FOOTSTEP_STATE_DIR/terrain or ./var/terrain)")
     p.add_argument("--map-file", default=None,
-                   help="load the map from this file at start (if it exists) and save it there on shutdown")
+                   help="the durable map (default: STATE_DIR/map.fmap): loaded at start, saved periodically and "
+                        "on shutdown")
     p.add_argument("--log-level", default="INFO")
     return p
 
@@ -26,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     default_mode(args, argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    service = TerrainService(args, config=args.config, map_file=args.map_file)
+    service = TerrainService(args, config=args.config, map_file=args.map_file, state_dir=args.state_dir)
     print(f"terrain service up (namespace {service.svc.ns})", flush=True)
     service.run()
     return 0

@@ -1,13 +1,13 @@
 """The terrain service: the thin Zenoh shell around the fusion pipeline and the elevation map.
 
 Scans arrive on ``{ns}/terrain/points`` into a bounded queue (oldest dropped and counted under overload); one
-worker fuses them, publishes the changed tiles on ``{ns}/terrain/update`` and answers ``{ns}/terrain/map``,
-``{ns}/terrain/query``, ``{ns}/terrain/save``, ``{ns}/terrain/load`` and ``{ns}/terrain/status``.
+worker fuses them, publishes the changed cells on ``{ns}/terrain/update`` and answers ``{ns}/terrain/map``,
+``{ns}/terrain/query``, ``{ns}/terrain/save``, ``{ns}/terrain/load`` and ``{ns}/terrain/status``. The map is
+saved in the state directory periodically and on stop, and reloaded at start (same map id, versions go on).
 """
 from __future__ import annotations
 
 import collections
-import io
 import logging
 import os
 import threading
@@ -27,10 +27,11 @@ from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
 from common.model.schemas import _registry, validate
-from common.runtime.durable import write_atomic
+from common.runtime.durable import state_dir as default_state_dir
 from common.runtime.service import Service
 from common.terrain.terrain_map import ElevationMap
-from services.terrain.pipeline import Pipeline, PointCloudError
+from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F401 (load_map, save_map: API)
+from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
 from services.terrain.plugins import TerrainPlugin, register
 
 log = logging.getLogger("footstep.terrain")
@@ -57,13 +58,19 @@ class TerrainService:
     """Owns the map, the pipeline (from the active plugin set) and the Zenoh entities."""
 
     def __init__(self, opts: Any, *, config: str | os.PathLike = DEFAULT_CONFIG, map_file: str | None = None,
-                 session: zenoh.Session | None = None):
+                 state_dir: str | os.PathLike | None = None, session: zenoh.Session | None = None):
+        warm_up()  # compile the fusion kernels before the first scan can arrive
         self.svc = Service("terrain", opts, session=session)
         self.sets, self.defaults = load_config(config)
         self.db = register(PluginDatabase())
         self.pm = PluginManager(self.db)
-        self.map_file = map_file
+        if state_dir is None:
+            state_dir = Path(map_file).parent if map_file else default_state_dir(None, "terrain")
+        self.store = MapStore(state_dir, map_file)
+        self.run_id = uuid.uuid4().hex[:16]  # tells replicas that a restarted service may have lost updates
         self.lock = threading.RLock()
+        self._save_lock = threading.Lock()
+        self.saved_version = -1
         self._queue: collections.deque = collections.deque()
         self._queue_cv = threading.Condition()
         self._pending_params: ParameterSet | None = None
@@ -74,13 +81,16 @@ class TerrainService:
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
         self._apply_params(self.defaults)
-        if map_file and os.path.exists(map_file):
-            try:
-                self.map = load_map(map_file)
-                self.map.map_id = uuid.uuid4().hex[:16]
-                log.info("terrain: loaded %s (version %d)", map_file, self.map.version)
-            except (OSError, ValueError, KeyError) as e:
-                log.warning("terrain: could not load %s: %s", map_file, e)
+        try:
+            saved = self.store.load_durable()
+        except (OSError, ValueError, KeyError) as e:
+            saved = None
+            log.warning("terrain: could not load %s: %s", self.store.durable_path, e)
+        if saved is not None:
+            self.map = saved
+            self.saved_version = saved.version
+            log.info("terrain: map %s version %d loaded from %s", saved.map_id, saved.version,
+                     self.store.durable_path)
         self._map_req = _def_validator("map_request")
         self._file_req = _def_validator("file_request")
         self._last_rr = 0.0
@@ -95,6 +105,8 @@ class TerrainService:
         self._worker.start()
         self._beat = threading.Thread(target=self._run_heartbeat, name="terrain-heartbeat", daemon=True)
         self._beat.start()
+        self._saver = threading.Thread(target=self._run_saver, name="terrain-save", daemon=True)
+        self._saver.start()
 
     # ------------------------------------------------------------------ parameters and plugins
     def _plugin_set(self, name: str) -> list:
@@ -131,6 +143,7 @@ class TerrainService:
         self.max_points = pipeline.max_points
         self.max_payload = self.max_points * 24 + 65536
         self.heartbeat = float(merged.get("terrain/heartbeat", 1.0))
+        self.save_period = max(0.1, float(merged.get("terrain/save_period", 2.0)))
 
     def _on_params(self, ps: ParameterSet) -> None:
         with self._queue_cv:
@@ -193,8 +206,10 @@ class TerrainService:
             self.metrics["empty_scans"] += 1
         self.metrics["scans_fused"] += 1
         if update is not None:
-            update["stamp"] = time.time()
-            self.svc.publish("terrain/update", update)
+            update.update(stamp=time.time(), run_id=self.run_id)
+            payload = codec.encode(update)
+            self.svc.publisher("terrain/update").put(payload, encoding=zenoh.Encoding(codec.ENCODING_MSGPACK))
+            self.metrics["last_update_bytes"] = len(payload)
         latency = (time.perf_counter() - t_arrival) * 1000.0
         self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,
                             last_points_in=report.points_in, last_points_kept=report.points_kept)
@@ -206,7 +221,7 @@ class TerrainService:
                 with self.lock:
                     beat = self.map.geometry()
                     beat.update(version=int(self.map.version), base_version=int(self.map.version), full=False,
-                                tiles=[], stamp=time.time())
+                                tiles=[], stamp=time.time(), run_id=self.run_id)
                 self.svc.publish("terrain/update", beat)
             except Exception as e:
                 log.debug("terrain: heartbeat failed: %s", e)
@@ -221,7 +236,9 @@ class TerrainService:
             since = int(req.get("since_version", 0))
             if req.get("map_id") != m.map_id or since > m.version:
                 since = 0
-            return m.tile_update(since)
+            out = m.tile_update(since)
+        out.update(stamp=time.time(), run_id=self.run_id)
+        return out
 
     def _on_query(self, req: dict, query: zenoh.Query) -> dict:
         pos = _positions(req["positions"])
@@ -250,37 +267,63 @@ class TerrainService:
         return _listify(out) if as_list else out
 
     def _on_save(self, req: Any, query: zenoh.Query) -> dict:
-        path = self._file_arg(req)
+        """Save the map under a name in the state directory (no name: the durable map, now)."""
+        name = self._name_arg(req)
+        if name is None:
+            version = self.save_now()
+            return {"name": None, "version": version, "map_id": self.map.map_id}
+        path = self.store.named_path(name)
         with self.lock:
             m = self.map.copy()
-        save_map(m, path)
-        return {"path": path, "version": int(m.version), "map_id": m.map_id}
+        self.store.save_named(m, name)
+        return {"name": path.stem, "version": int(m.version), "map_id": m.map_id}
 
     def _on_load(self, req: Any, query: zenoh.Query) -> dict:
-        path = self._file_arg(req)
-        try:
-            m = load_map(path)
-        except FileNotFoundError:
-            raise ServiceError(ErrorCode.NOT_FOUND, f"no map file {path}") from None
+        """Replace the map by one saved under a name; it gets a new map id, so replicas resync."""
+        name = self._name_arg(req)
+        if name is None:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, "name the map to load (see terrain/status: maps)", "/name")
+        m = self.store.load_named(name)
+        m.map_id = uuid.uuid4().hex[:16]
         with self.lock:
-            m.map_id = uuid.uuid4().hex[:16]
             self.map = m
-        return {"path": path, "version": int(m.version), "map_id": m.map_id}
+        return {"name": name, "version": int(m.version), "map_id": m.map_id}
 
-    def _file_arg(self, req: Any) -> str:
+    def _name_arg(self, req: Any) -> str | None:
         err = next(iter(self._file_req.iter_errors(req)), None)
         if err is not None:
-            raise ServiceError(ErrorCode.INVALID_REQUEST, err.message)
-        path = req.get("path") or self.map_file
-        if not path:
-            raise ServiceError(ErrorCode.INVALID_REQUEST, "no path given and the service has no --map-file")
-        return str(path)
+            where = "/" + "/".join(str(p) for p in err.absolute_path)
+            raise ServiceError(ErrorCode.INVALID_REQUEST, err.message, where)
+        name = req.get("name")
+        return None if name is None else self.store.named_path(name).stem
+
+    # ------------------------------------------------------------------ durability
+    def save_now(self) -> int:
+        """Write the map to the durable file if it changed since the last save; returns the saved version."""
+        with self._save_lock:
+            with self.lock:
+                if self.map.version == self.saved_version and self.store.durable_path.exists():
+                    return self.saved_version
+                m = self.map.copy()
+            self.store.save_durable(m)
+            self.saved_version = int(m.version)
+            self.metrics["saved_at"] = time.time()
+            return self.saved_version
+
+    def _run_saver(self) -> None:
+        while not self.svc.wait(self.save_period):
+            try:
+                self.save_now()
+            except OSError as e:
+                self.metrics["last_error"] = f"could not save the map: {e}"
+                log.error("terrain: %s", self.metrics["last_error"])
 
     def status(self) -> dict:
         """Counters and the map's identity, for operators and tests."""
         with self.lock:
             m = self.map
-            st = dict(self.metrics, version=int(m.version), map_id=m.map_id, resolution=m.resolution,
+            st = dict(self.metrics, version=int(m.version), map_id=m.map_id, run_id=self.run_id,
+                      saved_version=int(self.saved_version), maps=self.store.names(), resolution=m.resolution,
                       shape=list(m.shape), known_cells=int(np.count_nonzero(np.isfinite(m.height))),
                       parameter_set=self.params.name, revision=int(self.params.revision),
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())
@@ -312,7 +355,7 @@ class TerrainService:
 
     # ------------------------------------------------------------------ life cycle
     def run(self) -> None:
-        """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map (if a map file is set), close."""
+        """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map, close."""
         self.svc.run(on_stop=self._finish)
 
     def shutdown(self) -> None:
@@ -325,32 +368,12 @@ class TerrainService:
         """Stop the worker before the session closes, so nothing publishes on undeclared publishers."""
         self._worker.join(timeout=5.0)
         self._beat.join(timeout=2.0)
-        if self.map_file:
-            try:
-                with self.lock:
-                    save_map(self.map, self.map_file)
-                log.info("terrain: saved %s", self.map_file)
-            except OSError as e:
-                log.error("terrain: could not save %s: %s", self.map_file, e)
-
-
-def save_map(m: ElevationMap, path: str | os.PathLike) -> None:
-    """Write the map durably (common.runtime.durable: temp file, fsync, rename, fsync of the directory)."""
-    d = m.to_dict()
-    arrays = {k: np.asarray(getattr(m, k)) for k in ("height", "normal", "variance", "stamp", "tile_versions")}
-    meta = {k: v for k, v in d.items() if k not in arrays}
-    buf = io.BytesIO()
-    np.savez(buf, meta=np.frombuffer(codec.encode(meta, codec.JSON), np.uint8), **arrays)
-    write_atomic(path, buf.getvalue())
-
-
-def load_map(path: str | os.PathLike) -> ElevationMap:
-    """Read a map written by save_map (ValueError if the file is not one)."""
-    with np.load(path, allow_pickle=False) as z:
-        meta, _ = codec.decode(z["meta"].tobytes(), codec.ENCODING_JSON)
-        for k in ("height", "normal", "variance", "stamp", "tile_versions"):
-            meta[k] = np.array(z[k])
-    return ElevationMap.from_dict(meta)
+        self._saver.join(timeout=5.0)
+        try:
+            version = self.save_now()
+            log.info("terrain: saved version %d to %s", version, self.store.durable_path)
+        except OSError as e:
+            log.error("terrain: could not save %s: %s", self.store.durable_path, e)
 
 
 def height_points(m: ElevationMap, max_points: int = 150_000) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,7 @@
 import queue
 import signal
 import subprocess
+import tempfile
 import threading
 import time
 
@@ -14,7 +15,8 @@ from common.model import codec
 from common.model.errors import ServiceError
 from common.runtime.service import request_once
 from common.terrain.terrain_replica import TerrainReplica
-from services.terrain.service import DEFAULT_CONFIG, load_map
+from services.terrain.map_store import load_map
+from services.terrain.service import DEFAULT_CONFIG
 from services.terrain.sim_sensor import SimSensor
 from tests.procs import spawn, stop
 
@@ -44,10 +46,11 @@ class Lines:
         raise TimeoutError("no matching line")
 
 
-def start_terrain(router, ns, *extra):
-    proc = spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", ns, *extra],
-                 stdout=subprocess.DEVNULL)
-    return proc
+def start_terrain(router, ns, *extra, state_dir=None):
+    """The terrain service in its own process, with its own state directory (a fresh one unless given)."""
+    state = str(state_dir) if state_dir is not None else tempfile.mkdtemp(prefix="terrain-state-")
+    return spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", ns,
+                  "--state-dir", state, *extra], stdout=subprocess.DEVNULL)
 
 
 def status(session, ns):
@@ -85,9 +88,9 @@ def publish_scans(session, ns, n, scenario="mixed", feet=(0.0, 0.0, 0.0)):
 
 def test_replica_in_another_process_follows_and_survives_a_killed_service(router, tmp_path):
     ns = "tr1"
-    map_file = tmp_path / "terrain_map.npz"
+    map_file = tmp_path / "map.fmap"
     session = router.session()
-    svc = start_terrain(router, ns, "--map-file", str(map_file))
+    svc = start_terrain(router, ns, state_dir=tmp_path)
     rep = spawn(["-m", "tests.terrain.replica_proc", router.endpoint, ns], stdout=subprocess.PIPE, text=True)
     lines = Lines(rep)
     try:
@@ -106,26 +109,26 @@ def test_replica_in_another_process_follows_and_survives_a_killed_service(router
         assert q["height"] == pytest.approx([rise, rise / 2], abs=0.01)
         assert q["support"]["support"][1] > 0.85 and q["support"]["pitch"][1] == pytest.approx(-0.2618, abs=0.05)
 
-        saved = request_once(session, f"{ns}/terrain/save", {})
+        saved = request_once(session, f"{ns}/terrain/save", {})  # the durable map, now
         assert saved["version"] == v1 and load_map(map_file).version == v1
 
         svc.send_signal(signal.SIGKILL)
         svc.wait(5)
-        svc = start_terrain(router, ns, "--map-file", str(map_file))
-        st2 = wait_status(session, ns, lambda s: s["map_id"] != id1)
-        assert st2["map_id"] != id1 and st2["version"] == v1 and st2["known_cells"] == st["known_cells"]
-        lines.wait(lambda w: w[1] == st2["map_id"])  # resynced to the restarted service's map
+        svc = start_terrain(router, ns, state_dir=tmp_path)
+        st2 = wait_status(session, ns, lambda s: s["run_id"] != st["run_id"])
+        # the same map, at once: same id, same version, same cells
+        assert st2["map_id"] == id1 and st2["version"] == v1 and st2["known_cells"] == st["known_cells"]
 
         publish_scans(session, ns, 1, feet=(2.0, 0.0, 0.0))
         st3 = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
         assert st3["version"] == v1 + 1
-        lines.wait(lambda w: w[1] == st2["map_id"] and int(w[0]) == v1 + 1)
+        lines.wait(lambda w: w[1] == id1 and int(w[0]) == v1 + 1)  # the replica went on without a gap
     finally:
         stop(rep)
         assert stop(svc) == 0
         session.close()
     assert load_map(map_file).version == v1 + 1  # saved atomically on shutdown
-    assert not list(tmp_path.glob(".*.tmp"))
+    assert not list(tmp_path.glob(".map.fmap.*"))
 
 
 def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
@@ -136,7 +139,7 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
     cfg_path = tmp_path / "terrain.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
     session = router.session()
-    svc = start_terrain(router, ns, "--config", str(cfg_path))
+    svc = start_terrain(router, ns, "--config", str(cfg_path), state_dir=tmp_path / "state")
     try:
         wait_status(session, ns)
         key = f"{ns}/terrain/points"
@@ -170,11 +173,16 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
                                fmt="json")
         assert as_json["height"] == [None] and as_json["known"] == [False]  # JSON has no NaN: unknown is null
         with pytest.raises(ServiceError) as e:
-            request_once(session, f"{ns}/terrain/load", {"path": str(tmp_path / "missing.npz")})
+            request_once(session, f"{ns}/terrain/load", {"name": "missing"})
         assert e.value.code.value == "NOT_FOUND"
-        with pytest.raises(ServiceError) as e:
-            request_once(session, f"{ns}/terrain/save", {})
-        assert e.value.code.value == "INVALID_REQUEST"  # no --map-file and no path
+        outside = tmp_path / "outside.fmap"
+        for req in ({"path": str(outside)}, {"name": "../outside"}, {"name": "a/b"}, {"name": "x\x00y"},
+                    {"name": "n" * 65}, {"name": ".."}, {"name": 5}):
+            for verb in ("save", "load"):
+                with pytest.raises(ServiceError) as e:
+                    request_once(session, f"{ns}/terrain/{verb}", req)
+                assert e.value.code.value == "INVALID_REQUEST", (verb, req)
+        assert not outside.exists() and {p.name for p in tmp_path.iterdir()} <= {"state", "terrain.yaml"}
 
         # overload: a burst of scans into a queue of 2 drops the oldest and says so
         sensor = SimSensor("flat")
@@ -184,8 +192,9 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         st = wait_status(session, ns, lambda s: s["scans_received"] == 22 and s["queued_scans"] == 0
                          and s["scans_fused"] + s["dropped_scans"] + s["rejected_scans"] == 22)
         assert st["dropped_scans"] > 0 and st["version"] > 0
-        saved = request_once(session, f"{ns}/terrain/save", {"path": str(tmp_path / "m.npz")})
-        loaded = request_once(session, f"{ns}/terrain/load", {"path": str(tmp_path / "m.npz")})
+        saved = request_once(session, f"{ns}/terrain/save", {"name": "course_a"})
+        assert (tmp_path / "state" / "maps" / "course_a.fmap").exists() and status(session, ns)["maps"] == ["course_a"]
+        loaded = request_once(session, f"{ns}/terrain/load", {"name": "course_a"})
         assert loaded["version"] == saved["version"] == st["version"] and loaded["map_id"] != st["map_id"]
         assert status(session, ns)["known_cells"] == st["known_cells"]
     finally:
