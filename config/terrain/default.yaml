@@ -9,6 +9,7 @@ parameter_set:
     max_points: 2000000         # larger scans are rejected (the map stays unchanged)
     queue_size: 4               # scans waiting to be fused; under overload the oldest are dropped
     heartbeat: 1.0              # s between version heartbeats on terrain/update
+    save_period: 2.0            # s between saves of the durable map (STATE_DIR/map.fmap) while it changes
     map:
       x_range: [-4.0, 12.0]     # m, world frame
       y_range: [-6.0, 6.0]
@@ -31,6 +32,7 @@ parameter_set:
       gate_abs: 0.03            # m
       min_variance: 4.0e-6      # m^2, keeps old cells adapting
       clear_after: 3            # consecutive lower scans before a cell may go down
+      normal_trigger: 0.002     # m a cell must move before the normals around it are refitted
     normals:
       radius: 0.07              # m, half the foot width: plane fit over (2k+1)^2 cells
       min_cells: 6
