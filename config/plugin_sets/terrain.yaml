@@ -5,9 +5,11 @@ plugin_sets:
     roi_crop: {import: "services.terrain.plugins:RoiCrop"}
     voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
     outlier_filter: {import: "services.terrain.plugins:GridOutlierFilter"}
+    support_filter: {import: "services.terrain.plugins:SurfaceSupportFilter"}
+    veil_filter: {import: "services.terrain.plugins:VeilFilter"}
     fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
     normals: {import: "services.terrain.plugins:PlaneFitNormals"}
-  terrain_no_outlier:
+  terrain_no_outlier:               # no artefact filtering at all: for clean simulated sensors only
     roi_crop: {import: "services.terrain.plugins:RoiCrop"}
     voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
     fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
@@ -16,5 +18,7 @@ plugin_sets:
     roi_crop: {import: "services.terrain.plugins:RoiCrop"}
     voxel_filter: {import: "services.terrain.plugins:VoxelGridFilter"}
     statistical_outlier: {import: "services.terrain.plugins:StatisticalOutlierFilter", params: {neighbors: 20, std_ratio: 2.0}}
+    support_filter: {import: "services.terrain.plugins:SurfaceSupportFilter"}
+    veil_filter: {import: "services.terrain.plugins:VeilFilter"}
     fusion: {import: "services.terrain.plugins:TopSurfaceFusion"}
     normals: {import: "services.terrain.plugins:PlaneFitNormals"}

@@ -20,11 +20,23 @@ parameter_set:
       z_min: -3.0               # m relative to the sensor origin
       z_max: -0.2
       max_range: 8.0
+      min_range: 0.6            # m; nearer returns are dust or the robot itself
     voxel:
       leaf_z: 0.02              # m; xy leaf = the map cell
     outlier:
       cell_size: 0.06           # m, coarse occupancy cell
       min_neighbors: 3          # other points needed in the 3x3x3 neighbourhood
+    support:                    # a cell's top needs neighbours at its height (drops dust and spikes)
+      radius: 0.04              # m around the cell
+      dz: 0.04                  # m of height difference that still confirms
+      min_support: 2            # confirming cells (or the cell's own mapped height)
+      wall_band: 0.05           # m; a cell whose points run 2 bands below its top, with under
+      wall_fraction: 0.6        #   this share of their weight in the top band, holds a wall face: dropped
+    veil:                       # mixed pixels behind depth discontinuities, returns from behind a surface
+      jump: 0.02                # m an occluding surface must stand above the point
+      eps: 0.02                 # m of ray clearance above that surface that still counts as grazing it
+      footprint: 0.005          # rad one return averages over (beam divergence), unless the scan says
+      max_walk: 1.5             # m searched back along the ray
     fusion:
       band: 0.05                # m below a cell's top point that still counts as its top surface
       sensor_sigma: 0.01        # m, range noise assumed per point
@@ -32,6 +44,8 @@ parameter_set:
       gate_abs: 0.03            # m
       min_variance: 4.0e-6      # m^2, keeps old cells adapting
       clear_after: 3            # consecutive lower scans before a cell may go down
+      confirm_weight: 3         # points a higher surface needs to replace a known cell at once (else: next scan)
+      confirm_new: 1            # the same for a cell not known yet (1: the support filter vouches for it)
       normal_trigger: 0.002     # m a cell must move before the normals around it are refitted
     normals:
       radius: 0.07              # m, half the foot width: plane fit over (2k+1)^2 cells

@@ -16,14 +16,16 @@ _SMALL_GROUP = 24  # cells with more points than this are sorted with np.argsort
 
 
 @nb.njit(**_OPTS)
-def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy, z_min, z_max, max_range):
-    """Boolean keep-mask of (3, N) points: ellipse ahead of the sensor (or circle), z band, range."""
+def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy, z_min, z_max, max_range,
+             min_range):
+    """Boolean keep-mask of (3, N) points: ellipse ahead of the sensor (or circle), z band, range band."""
     n = xyz.shape[1]
     keep = np.empty(n, np.bool_)
     inv_r = 1.0 / radius
     inv_l = 1.0 / lateral if lateral > 0 else 0.0
     r2 = radius * radius
     mr2 = max_range * max_range
+    nr2 = min_range * min_range
     ex0, ey0 = ox + fwd * ch, oy + fwd * sh
     for i in range(n):
         x, y, z = xyz[0, i], xyz[1, i], xyz[2, i]
@@ -37,9 +39,10 @@ def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy,
             k = ex * ex + ey * ey <= r2
         dz = z - oz
         k = k and dz >= z_min and dz <= z_max
-        if k and max_range > 0:
+        if k and (max_range > 0 or min_range > 0):
             rx, ry = x - ox, y - oy
-            k = rx * rx + ry * ry + dz * dz <= mr2
+            d2 = rx * rx + ry * ry + dz * dz
+            k = (max_range <= 0 or d2 <= mr2) and d2 >= nr2
         keep[i] = k
     return keep
 
@@ -186,13 +189,15 @@ def grid_neighbors(xyz, weights, has_weights, cell_size, max_cells):
 
 
 @nb.njit(**_OPTS)
-def fuse_cells(cells, z, wts, height, variance, stamp, misses, cell_version, tile_versions, tile_size, version,
-               stamp_now, band, sensor_var, gate_sigma, gate_abs, min_variance, clear_after, min_weight, trigger):
+def fuse_cells(cells, z, wts, height, variance, stamp, misses, pending, cell_version, tile_versions, tile_size,
+               version, stamp_now, band, sensor_var, gate_sigma, gate_abs, min_variance, clear_after, min_weight,
+               trigger, confirm_weight, confirm_new):
     """Top-surface fusion of points sorted by (cell, z) into the map layers, in place.
 
     Per cell: the weighted mean of the points within `band` of the cell's top point; a higher surface replaces
-    the cell, a consistent one is averaged by inverse variance, a lower one only after `clear_after`
-    consecutive contradicting scans. Returns the flat ids of the cells written (stamped with `version`) and of
+    the cell (at once when it rests on at least `confirm_weight` points, or `confirm_new` for a cell not
+    known yet, else when the next scan confirms it, so a stray return invents nothing), a consistent one is averaged by inverse variance, a lower one only
+    after `clear_after` consecutive contradicting scans. Returns the flat ids of the cells written (stamped with `version`) and of
     those among them whose height moved by more than `trigger` (or became known)."""
     n = len(cells)
     w = height.shape[1]
@@ -229,6 +234,11 @@ def fuse_cells(cells, z, wts, height, variance, stamp, misses, cell_version, til
         higher = unknown or zm > h0 + gate
         lower = (not unknown) and zm < h0 - gate
         if higher:
+            pz = pending[r, c]
+            weak = sw < (confirm_new if unknown else confirm_weight)
+            if weak and not (math.isfinite(pz) and abs(zm - pz) <= gate):
+                pending[r, c] = zm
+                continue
             new_h, new_v = zm, vm
             misses[r, c] = 0
         elif lower:
@@ -244,6 +254,7 @@ def fuse_cells(cells, z, wts, height, variance, stamp, misses, cell_version, til
             new_h = (h0 / v0 + zm / vm) * fv
             new_v = fv
             misses[r, c] = 0
+        pending[r, c] = np.nan
         height[r, c] = new_h
         variance[r, c] = max(new_v, min_variance)
         stamp[r, c] = stamp_now
@@ -419,3 +430,204 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
                 cnt += 1
         counts[ri] = cnt
     return counts.sum()
+
+
+@nb.njit(**_OPTS)
+def _cell_ranges(cells, r0, c0, bh, bw, w):
+    """start/end index of each bbox cell's points in a cell-sorted batch (-1 where it has none)."""
+    start = np.full((bh, bw), -1, np.int64)
+    end = np.full((bh, bw), -1, np.int64)
+    n = len(cells)
+    for i in range(n):
+        r = cells[i] // w - r0
+        c = cells[i] % w - c0
+        if start[r, c] < 0:
+            start[r, c] = i
+        end[r, c] = i + 1
+    return start, end
+
+
+@nb.njit(**_OPTS)
+def _bbox(cells, w):
+    r0 = c0 = 1 << 62
+    r1 = c1 = -1
+    for i in range(len(cells)):
+        r = cells[i] // w
+        c = cells[i] % w
+        r0, r1, c0, c1 = min(r0, r), max(r1, r), min(c0, c), max(c1, c)
+    return r0, r1 + 1, c0, c1 + 1
+
+
+@nb.njit(**_OPTS)
+def wall_cells(z, wts, cells, band, fraction):
+    """Keep-mask without the cells that hold a wall face: points running more than 2 * band below the cell's
+    top with less than `fraction` of the weight within `band` of it (a vertical side, spilled into the cell
+    beside an edge by range noise, would otherwise lend it the top's height)."""
+    n = len(cells)
+    keep = np.ones(n, np.bool_)
+    s = 0
+    while s < n:
+        e = s + 1
+        while e < n and cells[e] == cells[s]:
+            e += 1
+        top = z[e - 1]
+        if top - z[s] > 2.0 * band:
+            sw = sw_all = 0.0
+            for i in range(s, e):
+                sw_all += wts[i]
+                if z[i] >= top - band:
+                    sw += wts[i]
+            if sw < fraction * sw_all:
+                for i in range(s, e):
+                    keep[i] = False
+        s = e
+    return keep
+
+
+@nb.njit(**_OPTS)
+def surface_support(z, cells, height, radius, dz, min_support):
+    """Keep-mask of cell-sorted points: from each cell's top down, a point needs `min_support` neighbouring cells
+    (within `radius` cells) holding a point or a mapped height within `dz` of it, or its own cell's mapped height
+    within `dz`; unsupported tops (dust, spikes) are dropped until a supported point is reached."""
+    n = len(cells)
+    keep = np.ones(n, np.bool_)
+    if n == 0:
+        return keep
+    h, w = height.shape
+    r0, r1, c0, c1 = _bbox(cells, w)
+    r0, c0 = max(r0 - radius, 0), max(c0 - radius, 0)
+    r1, c1 = min(r1 + radius, h), min(c1 + radius, w)
+    start, end = _cell_ranges(cells, r0, c0, r1 - r0, c1 - c0, w)
+    s = 0
+    while s < n:
+        k = cells[s]
+        e = s + 1
+        while e < n and cells[e] == k:
+            e += 1
+        r, c = k // w, k % w
+        h0 = height[r, c]
+        for i in range(e - 1, s - 1, -1):
+            zi = z[i]
+            if math.isfinite(h0) and abs(h0 - zi) <= dz:
+                break
+            count = 0
+            for rr in range(max(r - radius, 0), min(r + radius + 1, h)):
+                for cc in range(max(c - radius, 0), min(c + radius + 1, w)):
+                    if rr == r and cc == c:
+                        continue
+                    hm = height[rr, cc]
+                    hit = math.isfinite(hm) and abs(hm - zi) <= dz
+                    if not hit:
+                        a = start[rr - r0, cc - c0]
+                        if a >= 0:
+                            for j in range(a, end[rr - r0, cc - c0]):
+                                if abs(z[j] - zi) <= dz:
+                                    hit = True
+                                    break
+                    if hit:
+                        count += 1
+                if count >= min_support:
+                    break
+            if count >= min_support:
+                break
+            keep[i] = False
+        s = e
+    return keep
+
+
+@nb.njit(**_OPTS)
+def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_walk):
+    """Keep-mask against mixed pixels and returns from behind a surface: a point is dropped when the ray from
+    the sensor (sx, sy, sz) to it passes within eps of, or below, a surface of this scan that stands more than
+    `jump` above the point (eps = eps0 + the width of one return's footprint `delta` at that range). Surfaces are
+    the batch's cell tops that neighbouring tops confirm, widened by one cell; a coarse max grid lets the walk
+    skip where nothing is high."""
+    n = len(cells)
+    keep = np.ones(n, np.bool_)
+    if n == 0:
+        return keep
+    r0, r1, c0, c1 = _bbox(cells, w)
+    sc, sr = int(math.floor((sx - ox) / res)), int(math.floor((sy - oy) / res))
+    r0, r1, c0, c1 = min(r0, sr) - 2, max(r1, sr + 1) + 2, min(c0, sc) - 2, max(c1, sc + 1) + 2
+    bh, bw = r1 - r0, c1 - c0
+    top = np.full((bh, bw), -np.inf)
+    zmax = -np.inf
+    for i in range(n):
+        r = cells[i] // w - r0
+        c = cells[i] % w - c0
+        if xyz[2, i] > top[r, c]:
+            top[r, c] = xyz[2, i]
+        zmax = max(zmax, xyz[2, i])
+    solid = np.full((bh, bw), -np.inf)  # tops that two neighbouring tops confirm: a lone return shadows nothing
+    for r in range(1, bh - 1):
+        for c in range(1, bw - 1):
+            t0 = top[r, c]
+            if t0 == -np.inf:
+                continue
+            k = 0
+            for a in range(-1, 2):
+                for b in range(-1, 2):
+                    if (a != 0 or b != 0) and top[r + a, c + b] >= t0 - jump:
+                        k += 1
+            if k >= 2:
+                solid[r, c] = t0
+    wide = np.full((bh, bw), -np.inf)
+    for r in range(1, bh - 1):
+        for c in range(1, bw - 1):
+            m = solid[r, c]
+            for a in range(-1, 2):
+                for b in range(-1, 2):
+                    if solid[r + a, c + b] > m:
+                        m = solid[r + a, c + b]
+            wide[r, c] = m
+    B = 8  # coarse block (cells); the coarse grid holds the max of `wide` over each block and its neighbours
+    ch, cw = bh // B + 1, bw // B + 1
+    blk = np.full((ch, cw), -np.inf)
+    for r in range(bh):
+        for c in range(bw):
+            if wide[r, c] > blk[r // B, c // B]:
+                blk[r // B, c // B] = wide[r, c]
+    coarse = np.full((ch, cw), -np.inf)
+    for r in range(ch):
+        for c in range(cw):
+            m = -np.inf
+            for a in range(max(r - 1, 0), min(r + 2, ch)):
+                for b in range(max(c - 1, 0), min(c + 2, cw)):
+                    m = max(m, blk[a, b])
+            coarse[r, c] = m
+    inv = 1.0 / res
+    fine, skip = 0.5 * res, 0.5 * B * res
+    for i in range(n):
+        px, py, pz = xyz[0, i], xyz[1, i], xyz[2, i]
+        if zmax - pz <= jump:
+            continue
+        dx, dy = px - sx, py - sy
+        d = math.sqrt(dx * dx + dy * dy)
+        if d < 3.0 * res:
+            continue
+        slope = (sz - pz) / d
+        if slope <= 0.0:
+            continue
+        sec = math.sqrt(1.0 + slope * slope)
+        length = min(max_walk, d - res, (zmax - pz + eps0 + delta * d * sec * 2.0) / slope)
+        ux, uy = -dx / d, -dy / d
+        own = cells[i]
+        t = res
+        while t <= length:
+            qx, qy = px + ux * t, py + uy * t
+            c = int(math.floor((qx - ox) * inv)) - c0
+            r = int(math.floor((qy - oy) * inv)) - r0
+            zr = pz + t * slope
+            dq = d - t
+            eps = eps0 + delta * math.sqrt(dq * dq + (sz - zr) * (sz - zr)) * sec
+            cm = coarse[r // B, c // B]
+            if cm < pz + jump or cm < zr - eps:
+                t += skip
+                continue
+            if (r + r0) * w + (c + c0) != own:
+                sq = wide[r, c]
+                if sq >= pz + jump and sq >= zr - eps:
+                    keep[i] = False
+                    break
+            t += fine
+    return keep

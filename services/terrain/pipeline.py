@@ -34,6 +34,7 @@ class PointBatch:
     cells: np.ndarray | None = None  # flat map cell per point, set by stages that sort by (cell, z)
     stats: dict[str, int] = field(default_factory=dict)
     heading: float | None = None  # sensor yaw in the world, when the sender knows it
+    footprint: float | None = None  # rad one return averages over (beam divergence), when the sender says
 
     def __len__(self) -> int:
         return self.xyz.shape[1]
@@ -47,7 +48,8 @@ class PointBatch:
         """The batch restricted to a boolean mask (keeps order)."""
         return PointBatch(self.xyz[:, mask], self.origin, self.stamp,
                           None if self.weights is None else self.weights[mask],
-                          None if self.cells is None else self.cells[mask], self.stats, self.heading)
+                          None if self.cells is None else self.cells[mask], self.stats, self.heading,
+                          self.footprint)
 
     def weight_array(self) -> np.ndarray:
         return np.ones(len(self)) if self.weights is None else self.weights
@@ -86,7 +88,8 @@ def validate_points(points: Any, max_points: int = MAX_POINTS_DEFAULT) -> tuple[
 
 
 def make_batch(points: Any, origin: Any, stamp: float | None = None,
-               max_points: int = MAX_POINTS_DEFAULT, heading: float | None = None) -> PointBatch:
+               max_points: int = MAX_POINTS_DEFAULT, heading: float | None = None,
+               footprint: float | None = None) -> PointBatch:
     """A validated batch; non-finite points are dropped and counted in stats['nonfinite']."""
     pts, bad = validate_points(points, max_points)
     o = np.asarray(origin, np.float64).reshape(-1)
@@ -94,15 +97,19 @@ def make_batch(points: Any, origin: Any, stamp: float | None = None,
         raise PointCloudError("origin must be 3 finite numbers")
     if heading is not None and not np.isfinite(heading):
         raise PointCloudError("heading must be finite")
+    if footprint is not None and not 0.0 < footprint <= 0.5:
+        raise PointCloudError("footprint must be in (0, 0.5] rad")
     return PointBatch(pts, o, time.time() if stamp is None else float(stamp),
                       stats={"points_in": pts.shape[1] + bad, "nonfinite": bad},
-                      heading=None if heading is None else float(heading))
+                      heading=None if heading is None else float(heading),
+                      footprint=None if footprint is None else float(footprint))
 
 
 def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: float,
              z_min: float, z_max: float, max_range: float | None = None, lateral: float | None = None,
-             forward_offset: float = 0.0) -> PointBatch:
-    """Keep points in the horizontal region of interest, with z in origin_z + [z_min, z_max] and within range.
+             forward_offset: float = 0.0, min_range: float = 0.0) -> PointBatch:
+    """Keep points in the horizontal region of interest, with z in origin_z + [z_min, z_max] and a range from the
+    sensor in [min_range, max_range] (returns close to the sensor are dust or the robot, not terrain).
 
     With the sensor's heading known (and `lateral` given) the region is an ellipse ahead of the sensor:
     centred `forward_offset` along the heading, semi-axes `radius` (forward) and `lateral`; otherwise a
@@ -113,7 +120,7 @@ def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: f
     cx, cy = (ox, oy) if center_xy is None else (float(center_xy[0]), float(center_xy[1]))
     keep = kernels.roi_mask(batch.xyz, ox, oy, oz, ellipse, float(ch), float(sh), float(forward_offset),
                             float(radius), float(lateral or 0.0), cx, cy, float(z_min), float(z_max),
-                            -1.0 if max_range is None else float(max_range))
+                            -1.0 if max_range is None else float(max_range), float(min_range))
     out = batch.select(keep)
     out.stats["roi_kept"] = len(out)
     return out
@@ -151,7 +158,8 @@ def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> Po
                                                   1.0 / m.resolution, m.shape[0], m.shape[1], float(leaf_z))
     if outside:
         batch.stats["outside_map"] = batch.stats.get("outside_map", 0) + int(outside)
-    out = PointBatch(cent, batch.origin, batch.stamp, sw, cells, batch.stats, batch.heading)
+    out = PointBatch(cent, batch.origin, batch.stamp, sw, cells, batch.stats, batch.heading,
+                     batch.footprint)
     out.stats["voxels"] = len(out)
     return out
 
@@ -171,28 +179,86 @@ def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: f
     return out
 
 
+def _sorted_by_cell(batch: PointBatch, m: ElevationMap) -> PointBatch:
+    """The batch with map cells, sorted by (cell, z) (as the voxel filter leaves it); points off the map go."""
+    if batch.cells is not None:
+        return batch
+    batch = crop_to_map(batch, m)
+    cells = _cells_of(m, batch.xyz)
+    order = np.lexsort((batch.xyz[2], cells))
+    return PointBatch(np.ascontiguousarray(batch.xyz[:, order]), batch.origin, batch.stamp,
+                      None if batch.weights is None else batch.weights[order], cells[order], batch.stats,
+                      batch.heading, batch.footprint)
+
+
+def remove_unsupported(batch: PointBatch, m: ElevationMap, radius: float = 0.04, dz: float = 0.04,
+                       min_support: int = 2, wall_band: float = 0.05, wall_fraction: float = 0.6) -> PointBatch:
+    """Drop points that stand alone at their height (dust, spikes): a cell's top needs `min_support` cells
+    within `radius` holding a point or a mapped height within `dz` of it (or its own mapped height there).
+    First, cells that hold a wall face (kernels.wall_cells) are dropped for this scan: their top is a side's
+    upper rim spilled beside an edge, not a surface."""
+    if len(batch) == 0:
+        return batch
+    batch = _sorted_by_cell(batch, m)
+    if wall_fraction > 0:
+        walls = kernels.wall_cells(np.ascontiguousarray(batch.xyz[2]), batch.weight_array(), batch.cells,
+                                   float(wall_band), float(wall_fraction))
+        if not walls.all():
+            n = len(batch)
+            batch = batch.select(walls)
+            batch.stats["wall_cells"] = batch.stats.get("wall_cells", 0) + int(n - len(batch))
+    keep = kernels.surface_support(np.ascontiguousarray(batch.xyz[2]), batch.cells, m.height,
+                                   max(1, int(round(radius / m.resolution))), float(dz), int(min_support))
+    out = batch.select(keep)
+    out.stats["unsupported"] = out.stats.get("unsupported", 0) + int(len(batch) - len(out))
+    return out
+
+
+def remove_veil(batch: PointBatch, m: ElevationMap, jump: float = 0.02, eps: float = 0.02,
+                footprint: float = 0.005, max_walk: float = 1.5) -> PointBatch:
+    """Drop mixed pixels and returns from behind a surface: points whose ray from the sensor passes within
+    one return's footprint (the batch's, else the given one) at that range of a surface of this scan standing
+    more than `jump` above them, or below it. Points in such a surface's shadow become unknown, not veil."""
+    if len(batch) == 0:
+        return batch
+    batch = _sorted_by_cell(batch, m)
+    delta = batch.footprint if batch.footprint is not None else footprint
+    ox, oy, oz = (float(v) for v in batch.origin)
+    keep = kernels.veil_mask(np.ascontiguousarray(batch.xyz), batch.cells, m.shape[1], m.origin[0], m.origin[1],
+                             m.resolution, ox, oy, oz, float(jump), float(eps), float(delta), float(max_walk))
+    out = batch.select(keep)
+    out.stats["veil"] = out.stats.get("veil", 0) + int(len(batch) - len(out))
+    return out
+
+
 @dataclass
 class FusionState:
-    """Per-cell bookkeeping of the fusion that is not part of the map: consecutive contradicting scans."""
+    """Per-cell bookkeeping of the fusion that is not part of the map: consecutive contradicting scans, and the
+    height of a weakly seen higher surface waiting for the next scan to confirm it."""
 
     map_id: str = ""
     misses: np.ndarray | None = None
+    pending: np.ndarray | None = None
 
-    def for_map(self, m: ElevationMap) -> np.ndarray:
+    def for_map(self, m: ElevationMap) -> tuple[np.ndarray, np.ndarray]:
         if self.map_id != m.map_id or self.misses is None or self.misses.shape != m.shape:
             self.map_id = m.map_id
             self.misses = np.zeros(m.shape, np.uint8)
-        return self.misses
+            self.pending = np.full(m.shape, np.nan, np.float32)
+        return self.misses, self.pending
 
 
 def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | None = None, band: float = 0.05,
                      sensor_sigma: float = 0.01, gate_sigma: float = 3.0, gate_abs: float = 0.03,
                      min_variance: float = 4e-6, clear_after: int = 3, min_weight: float = 1.0,
-                     normal_trigger: float = 0.002) -> FusionResult:
+                     normal_trigger: float = 0.002, confirm_weight: float = 3.0,
+                     confirm_new: float = 1.0) -> FusionResult:
     """Fuse points into the top supporting surface per cell: mean of the points within `band` of the cell's top.
 
     A higher surface replaces the cell at once, a consistent one is averaged in by inverse variance, a lower
     one only after `clear_after` consecutive contradicting scans (so a partial view never erodes a block top).
+    A higher surface seen on fewer than `confirm_weight` points (`confirm_new` in a cell not known yet) waits
+    for the next scan to confirm it.
     Cells whose height moved by more than `normal_trigger` are listed in the result's `moved` (normals are
     refitted around those only: re-averaging noise below that does not tilt a plane fit measurably).
     """
@@ -209,13 +275,14 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
         cells = _cells_of(m, p)
         order = np.lexsort((p[2], cells))
         cells, z, w = cells[order], p[2][order], w[order]
-    misses = state.for_map(m)
+    misses, pending = state.for_map(m)
     version = m.version + 1
     changed, moved = kernels.fuse_cells(np.ascontiguousarray(cells, np.int64), np.ascontiguousarray(z, np.float64),
                                  np.ascontiguousarray(w, np.float64), m.height, m.variance, m.stamp, misses,
-                                 m.cell_version, m.tile_versions, m.tile_size, version, float(batch.stamp),
-                                 band, sensor_sigma ** 2, gate_sigma, gate_abs, min_variance, int(clear_after),
-                                 min_weight, normal_trigger)
+                                 pending, m.cell_version, m.tile_versions, m.tile_size, version,
+                                 float(batch.stamp), band, sensor_sigma ** 2, gate_sigma, gate_abs, min_variance,
+                                 int(clear_after), min_weight, normal_trigger, float(confirm_weight),
+                                 float(confirm_new))
     if changed.size == 0:
         return FusionResult(version=m.version)
     m.version = version
@@ -278,11 +345,11 @@ class Pipeline:
         self.max_points = max_points
 
     def process(self, m: ElevationMap, points: Any, origin: Any, stamp: float | None = None,
-                heading: float | None = None) -> ScanReport:
-        """Fuse one scan (world points, sensor origin, optional sensor yaw) into `m`; raises PointCloudError
-        (map unchanged) on unusable input."""
+                heading: float | None = None, footprint: float | None = None) -> ScanReport:
+        """Fuse one scan (world points, sensor origin, optional sensor yaw and beam footprint) into `m`; raises
+        PointCloudError (map unchanged) on unusable input."""
         t0 = time.perf_counter()
-        batch = make_batch(points, origin, stamp, self.max_points, heading)
+        batch = make_batch(points, origin, stamp, self.max_points, heading, footprint)
         for f in self.filters:
             if len(batch) == 0:
                 break
@@ -305,6 +372,7 @@ def warm_up() -> float:
         batch = crop_roi(make_batch(pts, [0.2, 0.2, 1.0], 0.0, heading=heading), None, 4.0, -3.0, -0.2, 8.0,
                          3.0 if heading is not None else None, 0.0)
         batch = remove_outliers(voxel_filter(batch, m), 0.06, 1.0)
+        batch = remove_veil(remove_unsupported(batch, m, min_support=1), m)
         result = fuse_top_surface(m, batch)
         estimate_normals(m, result.rows, result.cols, cells=result.moved)
         estimate_normals(m, result.rows, result.cols)

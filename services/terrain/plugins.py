@@ -66,7 +66,8 @@ class RoiCrop(PointFilterPlugin):
     def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
         return P.crop_roi(batch, None, float(self.setting("radius", 4.5)), float(self.setting("z_min", -3.0)),
                           float(self.setting("z_max", -0.2)), self.setting("max_range", 8.0),
-                          float(self.setting("lateral", 3.0)), float(self.setting("forward_offset", 1.5)))
+                          float(self.setting("lateral", 3.0)), float(self.setting("forward_offset", 1.5)),
+                          float(self.setting("min_range", 0.6)))
 
 
 class VoxelGridFilter(PointFilterPlugin):
@@ -86,6 +87,29 @@ class GridOutlierFilter(PointFilterPlugin):
     def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
         return P.remove_outliers(batch, float(self.setting("cell_size", 0.06)),
                                  float(self.setting("min_neighbors", 3.0)))
+
+
+class SurfaceSupportFilter(PointFilterPlugin):
+    """Drop points that no neighbouring cell confirms at their height (dust, spikes, spurious returns above the
+    surface), keeping the highest supported point of each cell, and the cells that hold a wall face."""
+
+    section = "support"
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        return P.remove_unsupported(batch, m, float(self.setting("radius", 0.04)), float(self.setting("dz", 0.04)),
+                                    int(self.setting("min_support", 2)), float(self.setting("wall_band", 0.05)),
+                                    float(self.setting("wall_fraction", 0.6)))
+
+
+class VeilFilter(PointFilterPlugin):
+    """Drop mixed pixels strung behind depth discontinuities (the veil) and returns from behind a surface,
+    so the map leaves an edge's shadow unknown instead of inventing a slope there."""
+
+    section = "veil"
+
+    def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        return P.remove_veil(batch, m, float(self.setting("jump", 0.02)), float(self.setting("eps", 0.02)),
+                             float(self.setting("footprint", 0.005)), float(self.setting("max_walk", 1.5)))
 
 
 class StatisticalOutlierFilter(PointFilterPlugin):
@@ -134,7 +158,9 @@ class TopSurfaceFusion(MapFusionPlugin):
             gate_sigma=float(self.setting("gate_sigma", 3.0)), gate_abs=float(self.setting("gate_abs", 0.03)),
             min_variance=float(self.setting("min_variance", 4e-6)),
             clear_after=int(self.setting("clear_after", 3)), min_weight=float(self.setting("min_weight", 1.0)),
-            normal_trigger=float(self.setting("normal_trigger", 0.002)))
+            normal_trigger=float(self.setting("normal_trigger", 0.002)),
+            confirm_weight=float(self.setting("confirm_weight", 3.0)),
+            confirm_new=float(self.setting("confirm_new", 1.0)))
 
 
 class PlaneFitNormals(MapUpdatePlugin):
@@ -150,10 +176,12 @@ class PlaneFitNormals(MapUpdatePlugin):
                                float(self.setting("edge_rms", 0.01)), result.moved)
 
 
-STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, StatisticalOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
+STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, SurfaceSupportFilter, VeilFilter, StatisticalOutlierFilter,
+          TopSurfaceFusion, PlaneFitNormals)
 # The stages of the `terrain_default` plugin set (config/plugin_sets/terrain.yaml), in its order; the open3d
 # outlier stage is an alternative to the grid one, not an addition.
-DEFAULT_STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, TopSurfaceFusion, PlaneFitNormals)
+DEFAULT_STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, SurfaceSupportFilter, VeilFilter, TopSurfaceFusion,
+                  PlaneFitNormals)
 
 
 def register(db: PluginDatabase) -> PluginDatabase:

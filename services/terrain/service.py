@@ -192,7 +192,8 @@ class TerrainService:
             points = codec.unpack_array(msg["points"], name="points")
             with self.lock:
                 before = self.map.version
-                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"), _heading(msg))
+                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"), _heading(msg),
+                                               msg.get("footprint"))
                 update = self.map.tile_update(before) if report.result.changed else None
         except (ServiceError, PointCloudError, ValueError, KeyError, TypeError) as e:
             self.metrics["rejected_scans"] += 1

@@ -16,25 +16,29 @@ import numpy as np
 import zenoh
 
 from common.model import codec
-from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
+from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet, with_artefacts
 from common.sim.worlds import SCENARIOS, make_world
 from common.runtime.zenoh_session import add_session_args, open_session, options_from_args
 
 
-def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str, yaw: float = 0.0) -> dict[str, Any]:
+def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str, yaw: float = 0.0,
+                   footprint: float | None = None) -> dict[str, Any]:
     """A terrain_points message (the orientation carries the sensor's heading)."""
     pts = np.ascontiguousarray(points, np.float32)
     packed = pts if pts.size else {"dtype": "float32", "shape": [0, 3], "data": b""}
-    return {"points": packed, "origin": [float(v) for v in origin],
-            "orientation": [0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))],
-            "stamp": time.time(), "frame": "world", "sensor": sensor, "seq": int(seq)}
+    msg = {"points": packed, "origin": [float(v) for v in origin],
+           "orientation": [0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2))],
+           "stamp": time.time(), "frame": "world", "sensor": sensor, "seq": int(seq)}
+    if footprint is not None:
+        msg["footprint"] = float(footprint)
+    return msg
 
 
 class SimSensor:
     """Scans a world from the pose of the latest feet; `step()` produces the next message."""
 
     def __init__(self, scenario: str, sensors: tuple[str, ...] = ("lidar", "depth"), noise_scale: float = 1.0,
-                 seed: int = 0):
+                 seed: int = 0, artefacts: float = 0.0):
         self.world = make_world(scenario)
         self.feet: Any = (0.0, 0.0, 0.0)
         self.rng = np.random.default_rng(seed)
@@ -49,6 +53,8 @@ class SimSensor:
             self.models.append(("depth", cam))
         if not self.models:
             raise ValueError("at least one of lidar, depth")
+        if artefacts > 0:
+            self.models = [(n, with_artefacts(m, spurious=artefacts)) for n, m in self.models]
         self.seq = 0
         self.lock = threading.Lock()
 
@@ -62,7 +68,7 @@ class SimSensor:
         name, model = self.models[self.seq % len(self.models)]
         pose = sensor_pose_for_feet(feet)
         pts, origin = scan(self.world, pose, model, self.rng, revolution=self.seq)
-        msg = points_message(pts, origin, self.seq, name, pose.yaw)
+        msg = points_message(pts, origin, self.seq, name, pose.yaw, model.footprint)
         self.seq += 1
         return msg
 
@@ -81,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=5.0, help="scans per second")
     p.add_argument("--sensors", default="lidar,depth", help="comma-separated: lidar, depth")
     p.add_argument("--noise-scale", type=float, default=1.0, help="multiplies the sensors' range noise")
+    p.add_argument("--artefacts", type=float, default=0.0, metavar="FRACTION",
+                   help="add real-sensor artefacts: this fraction of spurious returns (dust, reflections) and "
+                        "mixed pixels at depth discontinuities (0: off; try 0.02)")
     p.add_argument("--count", type=int, default=0, help="stop after this many scans (0: run until stopped)")
     p.add_argument("--seed", type=int, default=0)
     return p
@@ -94,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     session = open_session(opts)
     ns = opts.namespace
     sensor = SimSensor(args.scenario, tuple(s.strip() for s in args.sensors.split(",") if s.strip()),
-                       args.noise_scale, args.seed)
+                       args.noise_scale, args.seed, args.artefacts)
 
     def on_feet(sample: Any) -> None:
         try:

@@ -130,7 +130,8 @@ def test_new_object_replaces_cells_and_removal_needs_repeated_evidence():
         return m.heights_at([[1.5, 0.0]])[0]
 
     assert look(flat) == pytest.approx(0.0, abs=0.01)
-    assert look(block) == pytest.approx(0.2, abs=0.01)  # a higher surface wins at once
+    look(block)  # a higher surface wins at once where 3 points show it, elsewhere when the next scan agrees
+    assert look(block) == pytest.approx(0.2, abs=0.01)
     assert look(flat) == pytest.approx(0.2, abs=0.01)  # one contradicting view does not erase it
     look(flat)
     assert look(flat) == pytest.approx(0.0, abs=0.01)  # the third one does
