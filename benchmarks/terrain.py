@@ -1,12 +1,18 @@
 """Terrain speed: fusing scans into the map, batch lookups for the planner, and publish-to-replica latency.
 
   fuse_ms                 one scan of 10k / 50k / 100k points (mixed scenario) through the default pipeline
-                          (validate, ROI crop, voxel, outliers, top-surface fusion, normals), into a map already
-                          holding earlier scans
+                          (validate, ROI crop, voxel, outliers, surface support, veil, top-surface fusion,
+                          normals), into a map already holding earlier scans
+  update_bytes_per_scan   the encoded terrain/update message each 100k-point scan of `mixed` produces
   align_feet_us           ElevationMap.align_feet for 100 candidate soles (6 x 4 samples), per call
   heights_at_us           ElevationMap.heights_at for 100 positions, per call
   publish_to_replica_ms   a 50k-point scan put on {ns}/terrain/points until a TerrainReplica in this process holds
                           the map version it produced (router, terrain service: separate processes)
+  raycast_ms              one simulated depth frame / lidar revolution of `mixed`: the numpy polytope routine
+                          against open3d's RaycastingScene (same rays, same run), and their largest disagreement
+  edges                   the `gap` world (two 0.3 m platforms, 0.2 m apart) scanned with 2 % artefacts: share of
+                          known cells within 6 cm of an edge that are within 2 cm of the truth, and cells of the
+                          gap given a surface (the same scans without artefacts beside it)
 Reproduce: .venv/bin/python benchmarks/terrain.py [--json] [--runs N]
 """
 from __future__ import annotations
@@ -52,20 +58,68 @@ def scan_pool(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(parts), pose.position
 
 
-def bench_fuse(runs: int) -> dict[str, dict[str, float]]:
+def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
+    """(fuse_ms per size, update_bytes_per_scan of the 100k scans)."""
+    from services.terrain.pipeline import warm_up
+    warm_up()
     rng = np.random.default_rng(0)
     pool, origin = scan_pool(rng)
-    out = {}
+    out, sizes = {}, []
     for label, n in SIZES.items():
         m = ElevationMap.empty(0.02, (-4.0, 12.0), (-6.0, 6.0))
         pipe = Pipeline(default_stages())
         times = []
         for i in range(runs + 3):
             pts = pool[rng.choice(len(pool), n, replace=False)]
+            before = m.version
             rep = pipe.process(m, pts, origin, float(i), heading=0.0)
             if i >= 3:
                 times.append(rep.duration_ms)
+                if n == 100_000:
+                    sizes.append(len(codec.encode(m.tile_update(before))) / 1e6)
         out[label] = summary(times)
+    return out, summary(sizes)
+
+
+def bench_raycast(runs: int) -> dict[str, float]:
+    from common.sim.lidar import _rot_z, cast_rays
+    world, pose = make_world("mixed"), sensor_pose_for_feet((0.0, 0.0, 0.0))
+    origin = np.asarray(pose.position, float)
+    out: dict[str, float] = {}
+    for name, sensor in (("depth", DepthCamera()), ("lidar", SpinningLidar())):
+        dirs = sensor.directions(0) @ _rot_z(pose.yaw).T
+        cast_rays(world, origin, dirs)
+        tn, to = [], []
+        for _ in range(max(5, runs // 2)):
+            t0 = time.perf_counter()
+            a = world.raycast(origin[None, :], dirs)[0]
+            tn.append((time.perf_counter() - t0) * 1000.0)
+            t0 = time.perf_counter()
+            b = cast_rays(world, origin, dirs)
+            to.append((time.perf_counter() - t0) * 1000.0)
+        ok = np.isfinite(a) & (a <= sensor.max_range)
+        out[f"{name}_numpy"] = round(statistics.median(tn), 2)
+        out[f"{name}_open3d"] = round(statistics.median(to), 2)
+        out[f"{name}_max_diff_m"] = float(f"{np.abs(a[ok] - b[ok]).max():.2e}")
+    return out
+
+
+def bench_edges() -> dict[str, float]:
+    from common.sim.worlds import World, box, ground
+    from services.terrain.build import build_map_from_scans, map_errors
+    world = World([ground(), box((1.6, 0.0, 0.15), (0.8, 1.6, 0.3)), box((2.7, 0.0, 0.15), (1.0, 1.6, 0.3))])
+    poses = [(0.0, 0.0, 0.0), (0.6, 0.0, 0.0)]
+    out = {}
+    for label, art in (("clean", 0.0), ("artefacts", 0.02)):
+        m = build_map_from_scans(world, poses, {"terrain/sim/artefacts": art}, seed=1)
+        err = map_errors(world, m)
+        r, c = np.mgrid[0:m.shape[0], 0:m.shape[1]]
+        x, y = m.cell_centers(r, c)
+        gap = (x > 2.03) & (x < 2.17) & (np.abs(y) < 0.7)
+        out[f"{label}_edge_ok"] = round(err["edge_ok_fraction"], 4)
+        out[f"{label}_gap_surface_cells"] = int((np.isfinite(m.height) & gap & (m.height > 0.02)).sum())
+        out[f"{label}_wild_cells"] = err["wild"]
+        out[f"{label}_known_cells"] = err["known"]
     return out
 
 
@@ -166,7 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--runs", type=int, default=20, help="measurements per row (default: 20)")
     args = ap.parse_args(argv)
-    fuse = bench_fuse(args.runs)
+    fuse, update_bytes = bench_fuse(args.runs)
+    ray = bench_raycast(args.runs)
+    edges = bench_edges()
     lookups = bench_lookups()
     filters = bench_outlier_filters(args.runs)
     pub = bench_publish_to_replica(args.runs)
@@ -174,16 +230,25 @@ def main(argv: list[str] | None = None) -> int:
           f"{' --json' if args.json else ''} --runs {args.runs})")
     print(f"{'measure':<34}{'median':>10}{'p95':>10}  target")
     for label in SIZES:
-        target = "<= 50 ms" if label == "100k" else ""
+        target = {"100k": "<= 25 ms", "10k": "<= 5 ms"}.get(label, "")
         print(f"{'fuse ' + label + ' points (ms)':<34}{fuse[label]['median']:>10.1f}{fuse[label]['p95']:>10.1f}  {target}")
-    print(f"{'publish to replica, 50k pts (ms)':<34}{pub['median']:>10.1f}{pub['p95']:>10.1f}  <= 100 ms")
+    print(f"{'update bytes per 100k scan (MB)':<34}{update_bytes['median']:>10.3f}{update_bytes['p95']:>10.3f}  <= 0.5 MB")
+    print(f"{'publish to replica, 50k pts (ms)':<34}{pub['median']:>10.1f}{pub['p95']:>10.1f}  <= 50 ms")
+    for name in ("depth", "lidar"):
+        print(f"{'raycast ' + name + ' numpy / open3d (ms)':<34}{ray[name + '_numpy']:>10.1f}{ray[name + '_open3d']:>10.1f}"
+              f"  max diff {ray[name + '_max_diff_m']:.1e} m")
+    for label in ("clean", "artefacts"):
+        print(f"{'edges ok / gap cells, ' + label:<34}{edges[label + '_edge_ok']:>10.3f}"
+              f"{edges[label + '_gap_surface_cells']:>10d}  wild {edges[label + '_wild_cells']}")
     print(f"{'align_feet, 100 soles (us/call)':<34}{lookups['align_feet_100_us']:>10.1f}{'':>10}")
     print(f"{'heights_at, 100 points (us/call)':<34}{lookups['heights_at_100_us']:>10.1f}{'':>10}")
     for name in ("grid", "open3d"):
         label = f"outlier {name}, {filters['points'] // 1000}k voxels (ms)"
         print(f"{label:<34}{filters[name]['median']:>10.1f}{filters[name]['p95']:>10.1f}")
     if args.json:
-        print(json.dumps({"fuse_ms": fuse, "publish_to_replica_ms": pub, **lookups, "outlier_filter_ms": filters}))
+        print(json.dumps({"fuse_ms": fuse, "update_bytes_per_scan": {k: round(v * 1e6) for k, v in update_bytes.items()},
+                          "publish_to_replica_ms": pub, "raycast_ms": ray, "edges": edges, **lookups,
+                          "outlier_filter_ms": filters}))
     return 0
 
 

@@ -25,7 +25,7 @@ FORMAT = "cells/1"
 HEIGHT_STEP = 0.001
 NORMAL_SCALE = 32767.0
 UNKNOWN_Q = -32768
-_ZSTD_LEVEL = 3
+_ZSTD_LEVEL = 1
 _CCTX = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
 
 
@@ -62,68 +62,72 @@ def _unarr(d: Any, dtype: str, shape: tuple[int, ...], name: str) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
+def _gather(a: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(T, ts, ts, ...) cells of a map layer at the tile index grids (T, ts) x (T, ts)."""
+    return a[rows[:, :, None], cols[:, None, :]]
+
+
 def encode_tiles(m: Any, tiles: list[tuple[int, int]], since_version: int, compress: bool = True) -> dict[str, Any]:
     """The cell arrays of the given tiles' cells changed after since_version (a dict to merge into an update)."""
     ts = m.tile_size
     h, w = m.shape
-    masks, metas, rows, cols = [], [], [], []
-    for row, col in tiles:
-        rs, cs = m.tile_slices(row, col)
-        sub = m.cell_version[rs, cs] > since_version
-        if since_version == 0:
-            sub &= np.isfinite(m.height[rs, cs])
-        if not sub.any():
-            continue
-        full = np.zeros((ts, ts), bool)
-        full[:sub.shape[0], :sub.shape[1]] = sub
-        masks.append(np.packbits(full.reshape(-1)))
-        r, c = np.nonzero(sub)
-        rows.append(r + rs.start)
-        cols.append(c + cs.start)
-        metas.append({"row": int(row), "col": int(col), "version": int(m.tile_versions[row, col]),
-                      "count": int(r.size)})
-    nt = len(metas)
-    rr = np.concatenate(rows) if rows else np.zeros(0, np.intp)
-    cc = np.concatenate(cols) if cols else np.zeros(0, np.intp)
-    counts = np.array([t["count"] for t in metas], np.int64)
-    hv = m.height[rr, cc].astype(np.float64)
+    tr = np.array([t[0] for t in tiles], np.intp)
+    tc = np.array([t[1] for t in tiles], np.intp)
+    span = np.arange(ts)
+    rows, cols = tr[:, None] * ts + span, tc[:, None] * ts + span  # (T, ts): the tiles' cell indices
+    inside = (rows < h)[:, :, None] & (cols < w)[:, None, :]
+    rows, cols = np.minimum(rows, h - 1), np.minimum(cols, w - 1)
+    mask = inside & (_gather(m.cell_version, rows, cols) > since_version)
+    height = _gather(m.height, rows, cols)
+    if since_version == 0:
+        mask &= np.isfinite(height)
+    counts = mask.sum(axis=(1, 2))
+    keep = counts > 0
+    tr, tc, rows, cols, height, mask, counts = (a[keep] for a in (tr, tc, rows, cols, height, mask, counts))
+    nt = len(tr)
+    t_i, i_i, j_i = np.nonzero(mask)
+    rr, cc = rows[t_i, i_i], cols[t_i, j_i]  # the changed cells, tile after tile, row-major in each
+    hv = height[mask].astype(np.float64)
+    tile_of = np.repeat(np.arange(nt), counts)
     known = np.isfinite(hv)
-    step = np.full(nt, HEIGHT_STEP, np.float64)
-    qabs = np.zeros(rr.size, np.int64)
+    step = np.full(nt, HEIGHT_STEP)
+    q = np.zeros(hv.size, np.int64)
     base = np.zeros(nt, np.int64)
-    if rr.size:
-        starts = np.r_[0, np.cumsum(counts)[:-1]]
-        for t in range(nt):  # per tile: coarsen the step until the tile's height range fits in int16
-            sl = slice(starts[t], starts[t] + counts[t])
-            kv = hv[sl][known[sl]]
+    if hv.size:
+        qk = np.round(np.where(known, hv, 0.0) / HEIGHT_STEP).astype(np.int64)
+        lo = np.full(nt, np.iinfo(np.int64).max)
+        hi = np.full(nt, np.iinfo(np.int64).min)
+        np.minimum.at(lo, tile_of[known], qk[known])
+        np.maximum.at(hi, tile_of[known], qk[known])
+        lo, hi = np.where(lo > hi, 0, lo), np.where(lo > hi, 0, hi)
+        for t in np.flatnonzero(hi - lo > 65534):  # a tile spanning more than 65 m: coarsen its step
+            sel = (tile_of == t) & known
             while True:
-                q = np.round(kv / step[t]).astype(np.int64)
-                lo, hi = (int(q.min()), int(q.max())) if q.size else (0, 0)
-                if hi - lo <= 65534 or step[t] > 1e6:
-                    break
                 step[t] *= 2.0
-            base[t] = (lo + hi) // 2 if hi - lo <= 65534 else lo
-            qk = np.clip(q - base[t], -32767, 32767)
-            block = np.full(counts[t], UNKNOWN_Q, np.int64)
-            block[known[sl]] = qk
-            qabs[sl] = block
+                qt = np.round(hv[sel] / step[t]).astype(np.int64)
+                if qt.max() - qt.min() <= 65534 or step[t] > 1e6:
+                    break
+            qk[sel], lo[t], hi[t] = qt, qt.min(), qt.max()
+        base = (lo + hi) // 2
+        q = np.where(known, np.clip(qk - base[tile_of], -32767, 32767), UNKNOWN_Q)
     nv = m.normal[rr, cc].astype(np.float64)
     nknown = np.isfinite(nv[:, 0]) & np.isfinite(nv[:, 1])
-    qn = np.full((rr.size, 2), UNKNOWN_Q, np.int64)
+    qn = np.full((hv.size, 2), UNKNOWN_Q, np.int64)
     qn[nknown] = np.clip(np.round(nv[nknown, :2] * NORMAL_SCALE), -32767, 32767)
     var = m.variance[rr, cc].astype(np.float64)
     with np.errstate(invalid="ignore"):
         sigma = np.sqrt(np.where(var >= 0, var, np.nan)).astype(np.float16)
     st = m.stamp[rr, cc]
     stamp_base = float(st.min()) if st.size else 0.0
+    metas = [{"row": int(r), "col": int(c), "version": int(m.tile_versions[r, c]), "count": int(n)}
+             for r, c, n in zip(tr, tc, counts)]
     return {
         "format": FORMAT, "compression": "zstd" if compress else "none", "normal_scale": int(NORMAL_SCALE),
         "unknown": UNKNOWN_Q, "tiles": metas,
-        "mask": _arr(np.stack(masks) if masks else np.zeros((0, ts * ts // 8 + (ts * ts % 8 > 0)), np.uint8),
-                     compress),
+        "mask": _arr(np.packbits(mask.reshape(nt, ts * ts), axis=1), compress),
         "height_base": _arr(base.astype(np.int32), compress),
         "height_step": _arr(step.astype(np.float32), compress),
-        "height": _arr(qabs.astype(np.int16), compress),
+        "height": _arr(q.astype(np.int16), compress),
         "normal": _arr(qn.astype(np.int16), compress),
         "sigma": _arr(sigma, compress),
         "stamp_base": stamp_base,
@@ -139,37 +143,33 @@ def decode(update: dict[str, Any]) -> dict[str, Any]:
     tiles = update.get("tiles") or []
     nt = len(tiles)
     counts = np.array([int(t["count"]) for t in tiles], np.int64)
+    tr = np.array([int(t["row"]) for t in tiles], np.int64)
+    tc = np.array([int(t["col"]) for t in tiles], np.int64)
+    th, tw = -(-h // ts), -(-w // ts)
+    if nt and (tr.min() < 0 or tc.min() < 0 or tr.max() >= th or tc.max() >= tw):
+        raise ValueError(f"a tile lies outside the {th}x{tw} tile grid")
     n = int(counts.sum())
     nbytes = (ts * ts + 7) // 8
     mask = _unarr(update["mask"], "uint8", (nt, nbytes), "mask")
+    bits = np.unpackbits(mask, axis=1, count=ts * ts).reshape(nt, ts, ts).astype(bool)
+    if not np.array_equal(bits.sum(axis=(1, 2)), counts):
+        raise ValueError("a tile's mask and its count disagree")
     base = _unarr(update["height_base"], "int32", (nt,), "height_base").astype(np.float64)
     step = _unarr(update["height_step"], "float32", (nt,), "height_step").astype(np.float64)
     q = _unarr(update["height"], "int16", (n,), "height")
     qn = _unarr(update["normal"], "int16", (n, 2), "normal")
     sigma = _unarr(update["sigma"], "float16", (n,), "sigma").astype(np.float64)
-    stamp = _unarr(update["stamp_offset"], "float32", (n,), "stamp_offset").astype(np.float64) + float(update["stamp_base"])
-    rows, cols = np.empty(n, np.int64), np.empty(n, np.int64)
-    at = 0
-    th, tw = -(-h // ts), -(-w // ts)
-    for t, meta in enumerate(tiles):
-        tr, tc = int(meta["row"]), int(meta["col"])
-        if not (0 <= tr < th and 0 <= tc < tw):
-            raise ValueError(f"tile ({tr}, {tc}) outside the {th}x{tw} tile grid")
-        bits = np.unpackbits(mask[t])[:ts * ts].reshape(ts, ts)
-        r, c = np.nonzero(bits)
-        if r.size != counts[t]:
-            raise ValueError(f"tile ({tr}, {tc}): mask has {r.size} cells, count says {counts[t]}")
-        r, c = r + tr * ts, c + tc * ts
-        if r.size and (r.max() >= h or c.max() >= w):
-            raise ValueError(f"tile ({tr}, {tc}): mask covers cells outside the map")
-        rows[at:at + r.size], cols[at:at + r.size] = r, c
-        at += r.size
-    tile_of = np.repeat(np.arange(nt), counts)
-    height = np.where(q == UNKNOWN_Q, np.nan, (base[tile_of] + q) * step[tile_of])
+    stamp = _unarr(update["stamp_offset"], "float32", (n,), "stamp_offset").astype(np.float64) \
+        + float(update["stamp_base"])
+    t, i, j = np.nonzero(bits)
+    rows, cols = tr[t] * ts + i, tc[t] * ts + j
+    if n and (rows.max() >= h or cols.max() >= w):
+        raise ValueError("a mask covers cells outside the map")
+    height = np.where(q == UNKNOWN_Q, np.nan, (base[t] + q) * step[t])
     nxy = qn.astype(np.float64) / NORMAL_SCALE
     nz = np.sqrt(np.maximum(0.0, 1.0 - (nxy * nxy).sum(axis=1)))
     normal = np.column_stack([nxy, nz])
     normal[(qn == UNKNOWN_Q).any(axis=1)] = np.nan
     return {"rows": rows, "cols": cols, "height": height, "normal": normal, "variance": sigma * sigma,
-            "stamp": stamp, "tiles": [(int(t["row"]), int(t["col"]), int(t.get("version", update["version"])))
-                                      for t in tiles]}
+            "stamp": stamp, "tiles": [(int(a["row"]), int(a["col"]), int(a.get("version", update["version"])))
+                                      for a in tiles]}

@@ -559,34 +559,23 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
             top[r, c] = xyz[2, i]
         zmax = max(zmax, xyz[2, i])
     solid = np.full((bh, bw), -np.inf)  # tops that two neighbouring tops confirm: a lone return shadows nothing
-    for r in range(1, bh - 1):
-        for c in range(1, bw - 1):
-            t0 = top[r, c]
-            if t0 == -np.inf:
-                continue
-            k = 0
-            for a in range(-1, 2):
-                for b in range(-1, 2):
-                    if (a != 0 or b != 0) and top[r + a, c + b] >= t0 - jump:
-                        k += 1
-            if k >= 2:
-                solid[r, c] = t0
-    wide = np.full((bh, bw), -np.inf)
-    for r in range(1, bh - 1):
-        for c in range(1, bw - 1):
-            m = solid[r, c]
-            for a in range(-1, 2):
-                for b in range(-1, 2):
-                    if solid[r + a, c + b] > m:
-                        m = solid[r + a, c + b]
-            wide[r, c] = m
-    B = 8  # coarse block (cells); the coarse grid holds the max of `wide` over each block and its neighbours
+    B = 8  # coarse block (cells); `coarse` holds the max of `solid` over each block and its neighbours
     ch, cw = bh // B + 1, bw // B + 1
     blk = np.full((ch, cw), -np.inf)
-    for r in range(bh):
-        for c in range(bw):
-            if wide[r, c] > blk[r // B, c // B]:
-                blk[r // B, c // B] = wide[r, c]
+    for i in range(n):
+        r = cells[i] // w - r0
+        c = cells[i] % w - c0
+        t0 = top[r, c]
+        if solid[r, c] == t0 or xyz[2, i] != t0:
+            continue
+        k = 0
+        for a in range(-1, 2):
+            for b in range(-1, 2):
+                if (a != 0 or b != 0) and top[r + a, c + b] >= t0 - jump:
+                    k += 1
+        if k >= 2:
+            solid[r, c] = t0
+            blk[r // B, c // B] = max(blk[r // B, c // B], t0)
     coarse = np.full((ch, cw), -np.inf)
     for r in range(ch):
         for c in range(cw):
@@ -625,7 +614,10 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
                 t += skip
                 continue
             if (r + r0) * w + (c + c0) != own:
-                sq = wide[r, c]
+                sq = -np.inf  # the surface here: the highest confirmed top within one cell
+                for a in range(-1, 2):
+                    for b in range(-1, 2):
+                        sq = max(sq, solid[r + a, c + b])
                 if sq >= pz + jump and sq >= zr - eps:
                     keep[i] = False
                     break
