@@ -43,7 +43,8 @@ class KeySpec:
 KEYS: tuple[KeySpec, ...] = (
     KeySpec("terrain/points", "subscriber", "terrain", "point clouds in (world frame, with sensor origin)",
             DEFAULT_MAX_POINTS * 16 + POINTS_OVERHEAD),
-    KeySpec("terrain/update", "publisher", "terrain", "incremental map updates (changed tiles, map version)",
+    KeySpec("terrain/update", "publisher", "terrain",
+            "incremental map updates (changed cells, quantised and compressed; map version)",
             64 * MIB),
     KeySpec("terrain/map", "queryable", "terrain", "full snapshot for late joiners (versioned)"),
     KeySpec("terrain/query", "queryable", "terrain", "height / normal / support at given positions", 4 * MIB),
