@@ -1,5 +1,10 @@
 """Service overheads: what Zenoh adds to a plan request, and how fast an activated parameter set takes effect.
 
+With ``--secure`` it measures only the plan request's Zenoh overhead, in a plain and a secured deployment side by
+side (TLS with mutual TLS and access control, each process under its own certificate), alternating the same
+request between them so both medians come from the same minutes of a noisy machine; shared memory is off in both
+(as between machines): .venv/bin/python benchmarks/services.py --secure [--runs N] [--json]
+
 Starts a router, the params service and the planner service as separate processes on loopback, then measures
   zenoh_overhead_ms   round trip of a plan request minus the time the service spent on it (its own clock)
   activate_to_plan_ms from the activate request to the reply of the first plan made with the new set
@@ -34,12 +39,101 @@ def plan_request(goal: tuple[float, float, float]) -> dict:
                            max_planning_time=0.5, first_solution_only=True).to_dict()
 
 
+def _write_config(path: Path, cfg: dict) -> str:
+    cfg.setdefault("transport", {})["shared_memory"] = {"enabled": False}
+    path.write_text(json.dumps(cfg))
+    return str(path)
+
+
+def tls_vs_plain(runs: int) -> dict:
+    """Median and p95 Zenoh overhead of one plan request, plain TCP and TLS, requests alternating between the two.
+
+    A ``planner/status`` round trip (small request and reply, no planning) follows each plan request: the least
+    noisy view of what the link itself costs.
+    """
+    from common.runtime.zenoh_session import SessionOptions, open_session
+    from common.security import certs, zenoh_configs
+    from tests.procs import free_port, wait_port
+
+    root = Path(tempfile.mkdtemp(prefix="bench-tls-"))
+    certs.init(root)
+    eps = {"plain": f"tcp/127.0.0.1:{free_port()}", "tls": f"tls/127.0.0.1:{free_port()}"}
+    procs, sessions, clients = [], [], {}
+    try:
+        for kind, ep in eps.items():
+            for name in ("router", "params", "planner", "operator"):
+                if kind == "tls":
+                    cfg = (zenoh_configs.router_config(root, [ep], [NS]) if name == "router"
+                           else zenoh_configs.client_config(root, name, [ep]))
+                else:
+                    cfg = {"mode": "router" if name == "router" else "client",
+                           "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "delay": 0},
+                           ("listen" if name == "router" else "connect"): {"endpoints": [ep]}}
+                conf = _write_config(root / f"{kind}-{name}.json5", cfg)
+                if name == "router":
+                    procs.append(spawn(["-m", "common.runtime.router", "--zenoh-config", conf]))
+                    wait_port(int(ep.rsplit(":", 1)[1]))
+                elif name == "operator":
+                    sessions.append(open_session(SessionOptions(namespace=NS, zenoh_config=conf)))
+                    clients[kind] = FootstepClient(sessions[-1], NS)
+                else:
+                    extra = ["--state-dir", str(root / f"{kind}-state")] if name == "params" else []
+                    procs.append(spawn(["-m", f"services.{name}", "--zenoh-config", conf, "--namespace", NS, *extra]))
+        for c in clients.values():
+            wait_alive(c.session, f"{NS}/alive/params", 60)
+            wait_alive(c.session, f"{NS}/alive/planner", 60)
+        req = plan_request((1.0, 0.0, 0.0))
+        for c in clients.values():
+            for _ in range(5):
+                c.plan(req)
+        samples: dict[str, list[float]] = {k: [] for k in clients}
+        status: dict[str, list[float]] = {k: [] for k in clients}
+        for i in range(runs):
+            for kind, c in (list(clients.items()) if i % 2 == 0 else list(clients.items())[::-1]):
+                t0 = time.perf_counter()
+                res = c.plan(req)
+                samples[kind].append((time.perf_counter() - t0 - res["stats"]["service_time"]) * 1000.0)
+                t0 = time.perf_counter()
+                c.request("planner/status")
+                status[kind].append((time.perf_counter() - t0) * 1000.0)
+    finally:
+        for s in sessions:
+            s.close()
+        for p in reversed(procs):
+            stop(p)
+    out: dict = {k: {"median": statistics.median(v), "p95": p95(v)} for k, v in samples.items()}
+    out["status_round_trip_ms"] = {k: {"median": statistics.median(v), "p95": p95(v)} for k, v in status.items()}
+    out["tls_minus_plain_median_ms"] = out["tls"]["median"] - out["plain"]["median"]
+    out["ratio"] = out["tls"]["median"] / out["plain"]["median"]
+    return out
+
+
+def secure_main(args: argparse.Namespace) -> int:
+    """``--secure``: the table and JSON of ``tls_vs_plain``."""
+    cmp = tls_vs_plain(args.runs)
+    print(f"command: .venv/bin/python benchmarks/services.py --secure --runs {args.runs}")
+    print(f"{'metric':<22} {'median ms':>10} {'p95 ms':>10} {'target':>10}")
+    for name in ("plain", "tls"):
+        print(f"{'zenoh_overhead_' + name:<22} {cmp[name]['median']:>10.2f} {cmp[name]['p95']:>10.2f} {'<= 5':>10}")
+    for name in ("plain", "tls"):
+        st = cmp["status_round_trip_ms"][name]
+        print(f"{'status_round_trip_' + name:<22} {st['median']:>10.2f} {st['p95']:>10.2f} {'-':>10}")
+    print(f"{args.runs} requests each, alternating (order swapped each round), shared memory off: TLS adds "
+          f"{cmp['tls_minus_plain_median_ms']:.2f} ms to the median, ratio {cmp['ratio']:.2f}")
+    if args.json:
+        print(json.dumps({"tls_vs_plain": cmp}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    ap.add_argument("--secure", action="store_true", help="only the overhead, plain and TLS side by side")
     ap.add_argument("--runs", type=int, default=50, help="plan requests for the overhead (default: 50)")
     ap.add_argument("--swaps", type=int, default=6, help="activations measured (default: 6)")
     args = ap.parse_args(argv)
+    if args.secure:
+        return secure_main(args)
     router = Router()
     state = tempfile.mkdtemp(prefix="bench-services-")
     procs = [spawn(["-m", "services.params", "--connect", router.endpoint, "--namespace", NS, "--state-dir", state]),

@@ -200,11 +200,11 @@ class PlannerService:
             if now - last_feedback[0] < period:
                 return
             last_feedback[0] = now
-            self.svc.publish("planner/feedback", {"id": req.id, **p})
-            self.view.progress(p)
+            self.svc.publish("planner/feedback", {"id": req.id, **p}, json_twin=True)
+            self.view.progress(p, req.id, terrain)
 
         def on_solution(plan: StepPlan, info: dict[str, Any]) -> None:
-            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info})
+            self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info}, json_twin=True)
 
         t0 = time.monotonic()
         try:
@@ -222,7 +222,7 @@ class PlannerService:
             result.plan.parameter_revision = params_for_request.revision
             if terrain is not None:
                 result.plan.terrain_version = int(getattr(terrain, "version", -1))
-            self.view.plan(result.plan, result.stats)
+            self.view.plan(result.plan, result.stats, params_for_request)
         if result.ok and job.segment is not None and result.plan is not None:
             try:
                 merged = replan.merge(job.base_plan, job.segment, result.plan.steps)
@@ -241,7 +241,7 @@ class PlannerService:
             job.responder.error(ServiceError(result.status, result.message), {"result": result.to_dict()})
         self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": result.ok,
                                               "status": result.status.value if result.status else None,
-                                              "stats": result.stats})
+                                              "stats": result.stats}, json_twin=True)
 
     def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         rid = req["id"]

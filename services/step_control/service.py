@@ -1,6 +1,7 @@
 """The step_control service: a thin Zenoh shell around the StepExecutor.
 
-Keys: ``{ns}/step_control/execute`` and ``{ns}/step_control/command`` (queryables), ``{ns}/step_control/feedback``
+Keys: ``{ns}/step_control/execute``, ``.../command``, ``.../emergency_stop`` and ``.../status`` (queryables;
+the last two are keys of their own so access control can grant them alone), ``{ns}/step_control/feedback``
 and ``{ns}/robot/feet`` (publishers). The ``step_control`` param-set role swaps the controller plugin and the
 executor settings between walks (a walk in progress finishes with what it started with).
 """
@@ -54,10 +55,13 @@ class StepControlService:
         self.feet_rate = 10.0
         self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
                                      listener=self._on_event)
+        svc.queryable("step_control/emergency_stop", lambda req, q: self.executor.emergency_stop())
+        svc.queryable("step_control/status", lambda req, q: self._command({"command": "status"}, q))
         self.apply_param_set(params)
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
+        svc.on_param_set("planner", self.view.set_robot)
         self._ticker = threading.Thread(target=self._tick, name="step-control-tick", daemon=True)
         self._ticker.start()
 
@@ -117,10 +121,10 @@ class StepControlService:
 
     def _on_event(self, kind: str, data: dict[str, Any]) -> None:
         if kind == "feedback":
-            self.svc.publish("step_control/feedback", data["feedback"].to_dict())
+            self.svc.publish("step_control/feedback", data["feedback"].to_dict(), json_twin=True)
             self.view.feedback(data["feedback"])
         elif kind == "performed":
-            self.svc.publish("robot/feet", data["feet"].to_dict())
+            self.svc.publish("robot/feet", data["feet"].to_dict(), json_twin=True)
             self.view.performed(data["step"], data["feet"])
         elif kind == "sent":
             self.view.executing(data["step"])
@@ -135,10 +139,10 @@ class StepControlService:
         while not self.svc.wait(1.0 / self.feet_rate):
             try:
                 self._apply_pending()
-                self.svc.publish("robot/feet", self.executor.feet().to_dict())
+                self.svc.publish("robot/feet", self.executor.feet().to_dict(), json_twin=True)
                 now = time.monotonic()
                 if now - last_fb >= 1.0:
-                    self.svc.publish("step_control/feedback", self.executor.feedback().to_dict())
+                    self.svc.publish("step_control/feedback", self.executor.feedback().to_dict(), json_twin=True)
                     last_fb = now
             except Exception:  # a publishing hiccup must not end the periodic publishing
                 log.exception("step_control: periodic publish failed")

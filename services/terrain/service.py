@@ -22,7 +22,7 @@ import zenoh
 from jsonschema import Draft202012Validator
 
 from common.model import codec
-from common.pluginlib.config import raw_plugin_sets
+from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
@@ -33,15 +33,19 @@ from common.terrain.terrain_map import ElevationMap
 from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F401 (load_map, save_map: API)
 from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
 from services.terrain.plugins import TerrainPlugin, register
+from services.terrain.rerun_view import TerrainView
 
 log = logging.getLogger("footstep.terrain")
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "terrain" / "default.yaml"
+DEFAULT_CONFIG = default_config_dir() / "terrain" / "default.yaml"
 MAX_QUERY_POSITIONS = 100_000
 
 
-def load_config(path: str | os.PathLike = DEFAULT_CONFIG) -> tuple[dict[str, Any], ParameterSet]:
-    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file."""
+def load_config(path: str | os.PathLike | None = None) -> tuple[dict[str, Any], ParameterSet]:
+    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file; for the shipped
+    default, the ``terrain/default.yaml`` of the highest configuration layer that has one."""
+    if path is None or Path(path) == DEFAULT_CONFIG:
+        path = find_file("terrain/default.yaml") or DEFAULT_CONFIG
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f) or {}
     ps = doc.get("parameter_set") or {}
@@ -76,7 +80,7 @@ class TerrainService:
         self._pending_params: ParameterSet | None = None
         self.metrics = {"scans_received": 0, "scans_fused": 0, "dropped_scans": 0, "rejected_scans": 0,
                         "empty_scans": 0, "nonfinite_points": 0, "outside_points": 0, "last_error": "",
-                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0}
+                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0}
         self.params = self.defaults
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
@@ -93,7 +97,7 @@ class TerrainService:
                      self.store.durable_path)
         self._map_req = _def_validator("map_request")
         self._file_req = _def_validator("file_request")
-        self._last_rr = 0.0
+        self.view = TerrainView.from_params(self.svc.rr, self.params)
         self.svc.subscribe("terrain/points", self._on_points, raw=True)
         self.svc.queryable("terrain/map", self._on_map)
         self.svc.queryable("terrain/query", self._on_query, schema="terrain_query", concurrent=True)
@@ -214,7 +218,9 @@ class TerrainService:
         latency = (time.perf_counter() - t_arrival) * 1000.0
         self.metrics.update(last_latency_ms=latency, last_fuse_ms=report.duration_ms,
                             last_points_in=report.points_in, last_points_kept=report.points_kept)
-        self._log_rerun(report, latency)
+        if update is not None:
+            self.metrics["updated"] = time.time()  # the map's age, for footstep status
+        self.view.scan(self.map, self.lock, report, latency, self.metrics["dropped_scans"])
 
     def _run_heartbeat(self) -> None:
         while not self.svc.wait(self.heartbeat):
@@ -332,28 +338,6 @@ class TerrainService:
             st["queued_scans"] = len(self._queue)
         return st
 
-    # ------------------------------------------------------------------ rerun
-    def _log_rerun(self, report: Any, latency_ms: float) -> None:
-        rec = self.svc.rr
-        if rec is None:
-            return
-        import rerun as rr
-        rec.set_time("wall_time", timestamp=time.time())
-        rec.log("metrics/terrain/update_latency_ms", rr.Scalars(latency_ms))
-        rec.log("metrics/terrain/fuse_ms", rr.Scalars(report.duration_ms))
-        rec.log("metrics/terrain/points_in", rr.Scalars(float(report.points_in)))
-        rec.log("metrics/terrain/points_kept", rr.Scalars(float(report.points_kept)))
-        rec.log("metrics/terrain/dropped_scans", rr.Scalars(float(self.metrics["dropped_scans"])))
-        now = time.monotonic()
-        if now - self._last_rr < 1.0:
-            return
-        self._last_rr = now
-        with self.lock:
-            pts, colors = height_points(self.map)
-            version = self.map.version
-        rec.set_time("terrain_version", sequence=int(version))
-        rec.log("world/terrain", rr.Points3D(pts, colors=colors, radii=self.map.resolution * 0.5))
-
     # ------------------------------------------------------------------ life cycle
     def run(self) -> None:
         """Serve until SIGINT/SIGTERM; then finish the scan in hand, save the map, close."""
@@ -375,23 +359,6 @@ class TerrainService:
             log.info("terrain: saved version %d to %s", version, self.store.durable_path)
         except OSError as e:
             log.error("terrain: could not save %s: %s", self.store.durable_path, e)
-
-
-def height_points(m: ElevationMap, max_points: int = 150_000) -> tuple[np.ndarray, np.ndarray]:
-    """Known cells as (N, 3) points coloured by height (subsampled to max_points), for Rerun."""
-    rows, cols = np.nonzero(np.isfinite(m.height))
-    if rows.size > max_points:
-        step = int(np.ceil(rows.size / max_points))
-        rows, cols = rows[::step], cols[::step]
-    x, y = m.cell_centers(rows, cols)
-    z = m.height[rows, cols]
-    pts = np.column_stack([x, y, z]).astype(np.float32)
-    if z.size:
-        t = (z - z.min()) / max(float(z.max() - z.min()), 1e-6)
-    else:
-        t = z
-    colors = np.column_stack([255 * t, 80 + 120 * (1 - np.abs(2 * t - 1)), 255 * (1 - t)]).astype(np.uint8)
-    return pts, colors
 
 
 def _heading(msg: dict) -> float | None:
