@@ -351,11 +351,14 @@ class ElevationMap:
         if update.get("tiles"):
             d = decode(update)
             r, c = d["rows"], d["cols"]
-            self.height[r, c] = d["height"]
-            self.normal[r, c] = d["normal"]
-            self.variance[r, c] = d["variance"]
-            self.stamp[r, c] = d["stamp"]
-            self.cell_version[r, c] = int(update["version"])
+            self._padded()
+            padded = (r + 1) * self._stride + (c + 1)  # flat writes into the NaN-bordered buffers: fastest
+            self._hflat[padded] = d["height"]
+            self._nflat[padded] = d["normal"]
+            flat = r * self.shape[1] + c
+            self.variance.reshape(-1)[flat] = d["variance"]
+            self.stamp.reshape(-1)[flat] = d["stamp"]
+            self.cell_version.reshape(-1)[flat] = int(update["version"])
             for row, col, v in d["tiles"]:
                 self.tile_versions[row, col] = v
         self.version = int(update["version"])

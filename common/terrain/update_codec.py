@@ -62,74 +62,34 @@ def _unarr(d: Any, dtype: str, shape: tuple[int, ...], name: str) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
-def _gather(a: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(T, ts, ts, ...) cells of a map layer at the tile index grids (T, ts) x (T, ts)."""
-    return a[rows[:, :, None], cols[:, None, :]]
-
-
 def encode_tiles(m: Any, tiles: list[tuple[int, int]], since_version: int, compress: bool = True) -> dict[str, Any]:
     """The cell arrays of the given tiles' cells changed after since_version (a dict to merge into an update)."""
+    from common.terrain import update_kernels as K
     ts = m.tile_size
-    h, w = m.shape
-    tr = np.array([t[0] for t in tiles], np.intp)
-    tc = np.array([t[1] for t in tiles], np.intp)
-    span = np.arange(ts)
-    rows, cols = tr[:, None] * ts + span, tc[:, None] * ts + span  # (T, ts): the tiles' cell indices
-    inside = (rows < h)[:, :, None] & (cols < w)[:, None, :]
-    rows, cols = np.minimum(rows, h - 1), np.minimum(cols, w - 1)
-    mask = inside & (_gather(m.cell_version, rows, cols) > since_version)
-    height = _gather(m.height, rows, cols)
-    if since_version == 0:
-        mask &= np.isfinite(height)
-    counts = mask.sum(axis=(1, 2))
+    tr = np.array([t[0] for t in tiles], np.int64)
+    tc = np.array([t[1] for t in tiles], np.int64)
+    step = np.full(len(tr), HEIGHT_STEP)
+    while True:
+        counts, mask, base, q, qn, sigma, st, wide = K.gather(tr, tc, ts, int(since_version), since_version == 0,
+                                                             m.height, m.normal, m.variance, m.stamp,
+                                                             m.cell_version, step)
+        if not wide.any() or step.max() > 1e6:
+            break
+        step[wide] *= 2.0  # those tiles span more than 65 m at their step: coarsen them (rare: redo the gather)
     keep = counts > 0
-    tr, tc, rows, cols, height, mask, counts = (a[keep] for a in (tr, tc, rows, cols, height, mask, counts))
-    nt = len(tr)
-    t_i, i_i, j_i = np.nonzero(mask)
-    rr, cc = rows[t_i, i_i], cols[t_i, j_i]  # the changed cells, tile after tile, row-major in each
-    hv = height[mask].astype(np.float64)
-    tile_of = np.repeat(np.arange(nt), counts)
-    known = np.isfinite(hv)
-    step = np.full(nt, HEIGHT_STEP)
-    q = np.zeros(hv.size, np.int64)
-    base = np.zeros(nt, np.int64)
-    if hv.size:
-        qk = np.round(np.where(known, hv, 0.0) / HEIGHT_STEP).astype(np.int64)
-        lo = np.full(nt, np.iinfo(np.int64).max)
-        hi = np.full(nt, np.iinfo(np.int64).min)
-        np.minimum.at(lo, tile_of[known], qk[known])
-        np.maximum.at(hi, tile_of[known], qk[known])
-        lo, hi = np.where(lo > hi, 0, lo), np.where(lo > hi, 0, hi)
-        for t in np.flatnonzero(hi - lo > 65534):  # a tile spanning more than 65 m: coarsen its step
-            sel = (tile_of == t) & known
-            while True:
-                step[t] *= 2.0
-                qt = np.round(hv[sel] / step[t]).astype(np.int64)
-                if qt.max() - qt.min() <= 65534 or step[t] > 1e6:
-                    break
-            qk[sel], lo[t], hi[t] = qt, qt.min(), qt.max()
-        base = (lo + hi) // 2
-        q = np.where(known, np.clip(qk - base[tile_of], -32767, 32767), UNKNOWN_Q)
-    nv = m.normal[rr, cc].astype(np.float64)
-    nknown = np.isfinite(nv[:, 0]) & np.isfinite(nv[:, 1])
-    qn = np.full((hv.size, 2), UNKNOWN_Q, np.int64)
-    qn[nknown] = np.clip(np.round(nv[nknown, :2] * NORMAL_SCALE), -32767, 32767)
-    var = m.variance[rr, cc].astype(np.float64)
-    with np.errstate(invalid="ignore"):
-        sigma = np.sqrt(np.where(var >= 0, var, np.nan)).astype(np.float16)
-    st = m.stamp[rr, cc]
+    tr, tc, counts, mask, base, step = tr[keep], tc[keep], counts[keep], mask[keep], base[keep], step[keep]
     stamp_base = float(st.min()) if st.size else 0.0
     metas = [{"row": int(r), "col": int(c), "version": int(m.tile_versions[r, c]), "count": int(n)}
              for r, c, n in zip(tr, tc, counts)]
     return {
         "format": FORMAT, "compression": "zstd" if compress else "none", "normal_scale": int(NORMAL_SCALE),
         "unknown": UNKNOWN_Q, "tiles": metas,
-        "mask": _arr(np.packbits(mask.reshape(nt, ts * ts), axis=1), compress),
+        "mask": _arr(mask, compress),
         "height_base": _arr(base.astype(np.int32), compress),
         "height_step": _arr(step.astype(np.float32), compress),
-        "height": _arr(q.astype(np.int16), compress),
-        "normal": _arr(qn.astype(np.int16), compress),
-        "sigma": _arr(sigma, compress),
+        "height": _arr(q, compress),
+        "normal": _arr(qn, compress),
+        "sigma": _arr(sigma.astype(np.float16), compress),
         "stamp_base": stamp_base,
         "stamp_offset": _arr((st - stamp_base).astype(np.float32), compress),
     }
@@ -151,9 +111,7 @@ def decode(update: dict[str, Any]) -> dict[str, Any]:
     n = int(counts.sum())
     nbytes = (ts * ts + 7) // 8
     mask = _unarr(update["mask"], "uint8", (nt, nbytes), "mask")
-    bits = np.unpackbits(mask, axis=1, count=ts * ts).reshape(nt, ts, ts).astype(bool)
-    if not np.array_equal(bits.sum(axis=(1, 2)), counts):
-        raise ValueError("a tile's mask and its count disagree")
+
     base = _unarr(update["height_base"], "int32", (nt,), "height_base").astype(np.float64)
     step = _unarr(update["height_step"], "float32", (nt,), "height_step").astype(np.float64)
     q = _unarr(update["height"], "int16", (n,), "height")
@@ -161,15 +119,17 @@ def decode(update: dict[str, Any]) -> dict[str, Any]:
     sigma = _unarr(update["sigma"], "float16", (n,), "sigma").astype(np.float64)
     stamp = _unarr(update["stamp_offset"], "float32", (n,), "stamp_offset").astype(np.float64) \
         + float(update["stamp_base"])
-    t, i, j = np.nonzero(bits)
-    rows, cols = tr[t] * ts + i, tc[t] * ts + j
-    if n and (rows.max() >= h or cols.max() >= w):
-        raise ValueError("a mask covers cells outside the map")
+    from common.terrain.update_kernels import cells
+    rows, cols = cells(mask, tr, tc, ts, h, w, counts)
+    if rows.size != n:
+        raise ValueError("a tile's mask disagrees with its count or covers cells outside the map")
+    t = np.repeat(np.arange(nt), counts)
     height = np.where(q == UNKNOWN_Q, np.nan, (base[t] + q) * step[t])
-    nxy = qn.astype(np.float64) / NORMAL_SCALE
-    nz = np.sqrt(np.maximum(0.0, 1.0 - (nxy * nxy).sum(axis=1)))
-    normal = np.column_stack([nxy, nz])
-    normal[(qn == UNKNOWN_Q).any(axis=1)] = np.nan
+    nx, ny = qn[:, 0] * (1.0 / NORMAL_SCALE), qn[:, 1] * (1.0 / NORMAL_SCALE)
+    normal = np.empty((n, 3))
+    normal[:, 0], normal[:, 1] = nx, ny
+    normal[:, 2] = np.sqrt(np.maximum(0.0, 1.0 - nx * nx - ny * ny))
+    normal[(qn[:, 0] == UNKNOWN_Q) | (qn[:, 1] == UNKNOWN_Q)] = np.nan
     return {"rows": rows, "cols": cols, "height": height, "normal": normal, "variance": sigma * sigma,
             "stamp": stamp, "tiles": [(int(a["row"]), int(a["col"]), int(a.get("version", update["version"])))
                                       for a in tiles]}

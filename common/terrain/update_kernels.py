@@ -1,0 +1,120 @@
+"""Compiled (numba) gather and scatter of the changed cells of a compact terrain update (update_codec)."""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_OPTS = {"cache": True, "nogil": True}
+UNKNOWN_Q = -32768
+NORMAL_SCALE = 32767.0
+
+
+@nb.njit(**_OPTS)
+def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_version, step):
+    """The changed cells of tiles (tr, tc) in update order: (counts, mask bytes, base, q, qn, sigma, stamps,
+    wide): `wide` flags the tiles whose heights span more than int16 steps (the caller coarsens their step)."""
+    h, w = height.shape
+    nt = tr.size
+    nbytes = (ts * ts + 7) // 8
+    counts = np.zeros(nt, np.int64)
+    for t in range(nt):
+        for i in range(ts):
+            r = tr[t] * ts + i
+            if r >= h:
+                break
+            for j in range(ts):
+                c = tc[t] * ts + j
+                if c >= w:
+                    break
+                if cell_version[r, c] > since and (not only_known or math.isfinite(height[r, c])):
+                    counts[t] += 1
+    n = counts.sum()
+    mask = np.zeros((nt, nbytes), np.uint8)
+    base = np.zeros(nt, np.int64)
+    q = np.empty(n, np.int16)
+    qn = np.empty((n, 2), np.int16)
+    sigma = np.empty(n, np.float32)
+    stamps = np.empty(n)
+    wide = np.zeros(nt, np.bool_)
+    at = 0
+    for t in range(nt):
+        lo, hi = np.iinfo(np.int64).max, np.iinfo(np.int64).min
+        start = at
+        for i in range(ts):
+            r = tr[t] * ts + i
+            if r >= h:
+                break
+            for j in range(ts):
+                c = tc[t] * ts + j
+                if c >= w:
+                    break
+                hv = height[r, c]
+                if not (cell_version[r, c] > since and (not only_known or math.isfinite(hv))):
+                    continue
+                k = i * ts + j
+                mask[t, k >> 3] |= np.uint8(128 >> (k & 7))
+                if math.isfinite(hv):
+                    v = np.int64(round(hv / step[t]))
+                    lo, hi = min(lo, v), max(hi, v)
+                nx, ny = normal[r, c, 0], normal[r, c, 1]
+                if math.isfinite(nx) and math.isfinite(ny):
+                    qn[at, 0] = np.int16(max(-32767.0, min(32767.0, round(nx * NORMAL_SCALE))))
+                    qn[at, 1] = np.int16(max(-32767.0, min(32767.0, round(ny * NORMAL_SCALE))))
+                else:
+                    qn[at, 0] = qn[at, 1] = UNKNOWN_Q
+                var = variance[r, c]
+                sigma[at] = math.sqrt(var) if var >= 0 else np.nan
+                stamps[at] = stamp[r, c]
+                at += 1
+        if lo > hi:
+            lo = hi = 0
+        if hi - lo > 65534:
+            wide[t] = True
+        b = (lo + hi) // 2
+        base[t] = b
+        at2 = start
+        for i in range(ts):
+            r = tr[t] * ts + i
+            if r >= h:
+                break
+            for j in range(ts):
+                c = tc[t] * ts + j
+                if c >= w:
+                    break
+                hv = height[r, c]
+                if not (cell_version[r, c] > since and (not only_known or math.isfinite(hv))):
+                    continue
+                if math.isfinite(hv):
+                    q[at2] = np.int16(max(-32767, min(32767, np.int64(round(hv / step[t])) - b)))
+                else:
+                    q[at2] = UNKNOWN_Q
+                at2 += 1
+    return counts, mask, base, q, qn, sigma, stamps, wide
+
+
+@nb.njit(**_OPTS)
+def cells(mask, tr, tc, ts, h, w, counts):
+    """(rows, cols) of the set mask bits, tile after tile; (-1, -1) arrays when a count disagrees or a cell
+    falls outside the map."""
+    nt = tr.size
+    n = counts.sum()
+    rows = np.empty(n, np.int64)
+    cols = np.empty(n, np.int64)
+    at = 0
+    bad = (np.full(0, -1, np.int64), np.full(0, -1, np.int64))
+    for t in range(nt):
+        k0 = at
+        for k in range(ts * ts):
+            if mask[t, k >> 3] & (128 >> (k & 7)):
+                if at >= n:
+                    return bad
+                r, c = tr[t] * ts + k // ts, tc[t] * ts + k % ts
+                if r >= h or c >= w:
+                    return bad
+                rows[at], cols[at] = r, c
+                at += 1
+        if at - k0 != counts[t]:
+            return bad
+    return rows, cols
