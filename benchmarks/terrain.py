@@ -170,8 +170,11 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
     from tests.procs import Router, spawn, stop
     from common.runtime.service import request_once
     from common.model.errors import ServiceError
+    import tempfile
     router = Router()
-    svc = spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", NS], stdout=subprocess.DEVNULL)
+    state = tempfile.mkdtemp(prefix="bench-terrain-")  # a fresh map: not the one a previous run saved
+    svc = spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", NS, "--state-dir", state],
+                stdout=subprocess.DEVNULL)
     session = router.session()
     replica = None
     try:
@@ -213,6 +216,8 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
         session.close()
         stop(svc)
         router.stop()
+        import shutil
+        shutil.rmtree(state, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> int:

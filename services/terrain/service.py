@@ -318,11 +318,12 @@ class TerrainService:
             return self.saved_version
 
     def _run_saver(self) -> None:
+        """Save while the map changes; a failed save is reported and retried next period, never ends the loop."""
         while not self.svc.wait(self.save_period):
             try:
                 self.save_now()
-            except OSError as e:
-                self.metrics["last_error"] = f"could not save the map: {e}"
+            except Exception as e:  # a full disk or a bug: say so in the status and keep trying
+                self.metrics["last_error"] = f"could not save the map: {type(e).__name__}: {e}"[:300]
                 log.error("terrain: %s", self.metrics["last_error"])
 
     def status(self) -> dict:
