@@ -540,8 +540,8 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
     """Keep-mask against mixed pixels and returns from behind a surface: a point is dropped when the ray from
     the sensor (sx, sy, sz) to it passes within eps of, or below, a surface of this scan that stands more than
     `jump` above the point (eps = eps0 + the width of one return's footprint `delta` at that range). Surfaces are
-    the batch's cell tops that neighbouring tops confirm, widened by one cell; a coarse max grid lets the walk
-    skip where nothing is high."""
+    the batch's cell tops that neighbouring tops confirm (widened by one cell within 3 cells of the point, where
+    a mixed pixel just behind a rim lies); a coarse max grid lets the walk skip where nothing is high."""
     n = len(cells)
     keep = np.ones(n, np.bool_)
     if n == 0:
@@ -614,10 +614,11 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
                 t += skip
                 continue
             if (r + r0) * w + (c + c0) != own:
-                sq = -np.inf  # the surface here: the highest confirmed top within one cell
-                for a in range(-1, 2):
-                    for b in range(-1, 2):
-                        sq = max(sq, solid[r + a, c + b])
+                sq = solid[r, c]  # the surface the ray passes over here; near the point, within one cell
+                if t <= 3.0 * res:
+                    for a in range(-1, 2):
+                        for b in range(-1, 2):
+                            sq = max(sq, solid[r + a, c + b])
                 if sq >= pz + jump and sq >= zr - eps:
                     keep[i] = False
                     break

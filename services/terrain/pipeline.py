@@ -192,7 +192,7 @@ def _sorted_by_cell(batch: PointBatch, m: ElevationMap) -> PointBatch:
 
 
 def remove_unsupported(batch: PointBatch, m: ElevationMap, radius: float = 0.04, dz: float = 0.04,
-                       min_support: int = 2, wall_band: float = 0.05, wall_fraction: float = 0.6) -> PointBatch:
+                       min_support: int = 2, wall_band: float = 0.05, wall_fraction: float = 0.35) -> PointBatch:
     """Drop points that stand alone at their height (dust, spikes): a cell's top needs `min_support` cells
     within `radius` holding a point or a mapped height within `dz` of it (or its own mapped height there).
     First, cells that hold a wall face (kernels.wall_cells) are dropped for this scan: their top is a side's

@@ -98,7 +98,7 @@ class SurfaceSupportFilter(PointFilterPlugin):
     def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
         return P.remove_unsupported(batch, m, float(self.setting("radius", 0.04)), float(self.setting("dz", 0.04)),
                                     int(self.setting("min_support", 2)), float(self.setting("wall_band", 0.05)),
-                                    float(self.setting("wall_fraction", 0.6)))
+                                    float(self.setting("wall_fraction", 0.35)))
 
 
 class VeilFilter(PointFilterPlugin):

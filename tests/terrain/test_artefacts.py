@@ -64,7 +64,7 @@ def test_with_artefacts_the_cells_next_to_edges_stay_within_2_cm(maps):
     err = map_errors(w, m["filtered"])
     assert err["edge_known"] > 1000
     clean = map_errors(w, m["clean"])
-    # measured 94 % with artefacts and without: the rest is the rim cell that range noise spills a top into
+    # measured 97 % with artefacts and without: the rest is the rim cell that range noise spills a top into
     assert err["edge_ok_fraction"] >= 0.92 and err["edge_ok_fraction"] >= clean["edge_ok_fraction"] - 0.015, err
     assert err["wild"] <= 0.001 * err["known"] and err["known"] >= 0.97 * clean["known"], (err, clean)
     bare = map_errors(w, m["unfiltered"])
