@@ -33,6 +33,7 @@ PAYLOADS: dict[str, list[str]] = {
     "terrain/map": ["terrain_map", "terrain_update"],
     "params/sets/{name}": ["parameter_set"],
     "params/active/{role}": ["param_set_message"],
+    "params/applied/{service}": ["param_applied"],
     "robot/feet": ["feet"],
 }
 CONSTRAINTS = ("minimum", "exclusiveMinimum", "maximum", "exclusiveMaximum", "minLength", "maxLength",

@@ -58,12 +58,15 @@ class StepControlService:
         svc.queryable("step_control/emergency_stop", lambda req, q: self.executor.emergency_stop())
         svc.queryable("step_control/status", lambda req, q: self._command({"command": "status"}, q))
         self.apply_param_set(params)
+        svc.running_set(ROLE, params)
         svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
-        svc.on_param_set("planner", self.view.set_robot)
-        self._ticker = threading.Thread(target=self._tick, name="step-control-tick", daemon=True)
-        self._ticker.start()
+        svc.on_param_set("planner", self.view.set_robot, report=False)
+        self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
+        walker = getattr(self.executor, "_thread", None)
+        if walker is not None:
+            svc.supervisor.watch("step-executor", walker)
 
     # ------------------------------------------------------------ parameters and plugins
 
@@ -96,9 +99,11 @@ class StepControlService:
             self._pending = None
         try:
             self.apply_param_set(ps)
-        except (PluginError, ValueError, ServiceError) as e:
-            log.warning("step_control: refused parameter set %s: %s", ps.name, e)
+        except Exception as e:  # whatever the set does wrong, the service keeps the one it runs and says why
+            self.svc.report_applied(ROLE, ps, False, f"{type(e).__name__}: {e}")
             self.view.text(f"refused parameter set {ps.name!r}: {e}", level="WARN")
+            return
+        self.svc.report_applied(ROLE, ps, True)
 
     # ------------------------------------------------------------ queryables
 
@@ -112,7 +117,8 @@ class StepControlService:
         cmd = req["command"]
         ex = self.executor
         actions = {"pause": ex.pause, "resume": ex.resume, "stop": ex.stop, "emergency_stop": ex.emergency_stop,
-                   "status": lambda: {"accepted": True, "state": ex.state.value, "feedback": ex.feedback().to_dict()}}
+                   "status": lambda: {"accepted": True, "state": ex.state.value, "feedback": ex.feedback().to_dict(),
+                                      "health": self.svc.health()}}
         if cmd not in actions:
             raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown command {cmd!r}", "/command")
         return actions[cmd]()
@@ -144,8 +150,8 @@ class StepControlService:
                 if now - last_fb >= 1.0:
                     self.svc.publish("step_control/feedback", self.executor.feedback().to_dict(), json_twin=True)
                     last_fb = now
-            except Exception:  # a publishing hiccup must not end the periodic publishing
-                log.exception("step_control: periodic publish failed")
+            except Exception as e:  # a publishing hiccup must not end the periodic publishing
+                self.svc.faults.record("step_control/tick", e)
 
     def close(self) -> None:
         self.executor.close()

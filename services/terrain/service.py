@@ -85,6 +85,7 @@ class TerrainService:
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
         self._apply_params(self.defaults)
+        self.svc.running_set("terrain", self.defaults)
         try:
             saved = self.store.load_durable()
         except (OSError, ValueError, KeyError) as e:
@@ -105,12 +106,10 @@ class TerrainService:
         self.svc.queryable("terrain/load", self._on_load)
         self.svc.queryable("terrain/status", lambda req, q: self.status())
         self.svc.on_param_set("terrain", self._on_params)
-        self._worker = threading.Thread(target=self._run_worker, name="terrain-fuse", daemon=True)
-        self._worker.start()
+        self._worker = self.svc.worker("terrain-fuse", self._run_worker)
         self._beat = threading.Thread(target=self._run_heartbeat, name="terrain-heartbeat", daemon=True)
         self._beat.start()
-        self._saver = threading.Thread(target=self._run_saver, name="terrain-save", daemon=True)
-        self._saver.start()
+        self._saver = self.svc.worker("terrain-save", self._run_saver, restart=True)
 
     # ------------------------------------------------------------------ parameters and plugins
     def _plugin_set(self, name: str) -> list:
@@ -180,12 +179,13 @@ class TerrainService:
             if params is not None:
                 try:
                     self._apply_params(params)
-                    log.info("terrain: parameter set %s (rev %d) active", params.name, params.revision)
-                except (PluginError, ValueError, TypeError) as e:
+                    self.svc.report_applied("terrain", params, True)
+                except Exception as e:
                     self.metrics["last_error"] = f"parameter set {params.name!r} rejected: {e}"
-                    log.warning("terrain: %s", self.metrics["last_error"])
+                    self.svc.report_applied("terrain", params, False, f"{type(e).__name__}: {e}")
             if item is not None:
-                self._process(*item)
+                with self.svc.faults.boundary("terrain/points"):
+                    self._process(*item)
 
     def _process(self, payload: bytes, encoding: str, t_arrival: float) -> None:
         try:
@@ -337,6 +337,7 @@ class TerrainService:
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())
         with self._queue_cv:
             st["queued_scans"] = len(self._queue)
+        st["health"] = self.svc.health()
         return st
 
     # ------------------------------------------------------------------ life cycle
@@ -383,6 +384,8 @@ def _positions(v: Any) -> np.ndarray:
     a = np.asarray(a, np.float64)
     if not np.isfinite(a).all():
         raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be finite", "/positions")
+    if a.size and np.abs(a).max() > 1e6:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be within 1e6 m of the origin", "/positions")
     return a
 
 

@@ -1,0 +1,196 @@
+"""Per-candidate arithmetic of the hot plugins, compiled (numba): one call per expansion instead of
+dozens of small numpy calls. ``InformedHeuristic`` documents why its bound is admissible."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True)
+def _travel(px, py, gx, gy, tol, use_grid, dist, ox, oy, gres):
+    d = max(math.hypot(px - gx, py - gy) - tol, 0.0)
+    if use_grid:
+        h, w = dist.shape
+        c = min(max(int(math.floor((px - ox) / gres)), 0), w - 1)
+        r = min(max(int(math.floor((py - oy) / gres)), 0), h - 1)
+        d = max(d, dist[r, c])
+    return d
+
+
+@njit(cache=True)
+def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge, back):
+    dist = math.hypot(rx, ry)
+    dyaw = _wrap(ryaw)
+    floor = math.ceil(max(max(dist - tol_xy, 0.0) / reach, (abs(dyaw) - tol_yaw) / turn) - 1e-9)
+    i = int(np.rint(rx / res)) + half
+    j = int(np.rint(ry / res)) + half
+    k = int(np.rint(dyaw * bins / TWO_PI)) % bins
+    if i < 0 or i >= n or j < 0 or j >= n:
+        return floor
+    val = flat[((layer * n + i) * n + j) * bins + k]
+    leave = math.ceil(max(edge - dist, 0.0) / reach - 1e-9) + back
+    return max(min(val, max(leave, floor)), floor)
+
+
+@njit(cache=True)
+def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, swing_reach, swing_turn,
+               table, flat, tab, use_grid, dist0, dist1, grid, unreachable):
+    """h per candidate foot (x, y, yaw) of ``leg`` with the other foot at (sx, sy, syaw).
+
+    goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); tab: (n, half, res,
+    bins, tol_xy, tol_yaw, reach, turn, edge, back); grid: (ox, oy, res)."""
+    m = len(x)
+    out = np.empty(m)
+    o = 1 - leg
+    gd = dist0 if leg == 0 else dist1
+    od = dist1 if leg == 0 else dist0
+    d_st, t_st, other_own = 0.0, 0.0, 0.0
+    if has_stance:
+        d_st = _travel(sx, sy, goal[o, 0], goal[o, 1], tol_xy, use_grid, od, grid[0], grid[1], grid[2])
+        t_st = max(abs(_wrap(goal[o, 2] - syaw)) - tol_yaw, 0.0)
+        other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
+    n_t, half, res, bins = int(tab[0]), int(tab[1]), tab[2], int(tab[3])
+    cg = np.cos(goal[:, 2])
+    sg = np.sin(goal[:, 2])
+    for q in range(m):
+        d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
+        t_f = max(abs(_wrap(goal[leg, 2] - yaw[q])) - tol_yaw, 0.0)
+        own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / swing_turn - 1e-9))
+        steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
+        if table:
+            best = 1e18
+            for target in range(2):
+                gx, gy, gyaw = goal[target, 0], goal[target, 1], goal[target, 2]
+                c, s = cg[target], sg[target]
+                dx, dy = x[q] - gx, y[q] - gy
+                rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, yaw[q] - gyaw
+                if target == 1:
+                    ry, ryaw = -ry, -ryaw
+                v = _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, n_t, half, res, bins, tab[4],
+                                 tab[5], tab[6], tab[7], tab[8], tab[9])
+                best = min(best, v)
+            steps = max(steps, 1.0 + best)
+        val = cost[3] * (cost[0] * steps + cost[1] * (d_f + d_st) + cost[2] * (t_f + t_st))
+        if use_grid and not (math.isfinite(d_f) and math.isfinite(d_st)):
+            val = unreachable
+        out[q] = val
+    return out
+
+
+@njit(cache=True)
+def guide(x, y, yaw, gx, gy, gyaw, dist, heading, use_heading, ox, oy, res, d_other, t_other, has_stance, k):
+    """The guide's estimate per candidate (``TerrainGuide.estimate``). k: (scale, dist_w, step_cost, max_step,
+    max_turn, angle_cost, tol_xy, heading_cost, heading_near, unreachable)."""
+    m = len(x)
+    out = np.empty(m)
+    h, w = dist.shape
+    for q in range(m):
+        c = min(max(int((x[q] - ox) / res), 0), w - 1)
+        r = min(max(int((y[q] - oy) / res), 0), h - 1)
+        e = math.hypot(x[q] - gx, y[q] - gy)
+        d = max(dist[r, c], e)
+        turn = abs(_wrap(gyaw - yaw[q]))
+        if has_stance:
+            d += d_other
+            turn += t_other
+        else:
+            d, turn = 2.0 * d, 2.0 * turn
+        steps = max(d / (2.0 * k[3]), turn / k[4]) + (2.0 if e > k[6] else 1.0)
+        val = k[0] * (k[1] * d + k[2] * steps) + k[5] * turn
+        if use_heading:
+            far = min(max(e / k[8] - 0.5, 0.0), 1.0)
+            bearing = heading[r, c]
+            if not math.isfinite(bearing):
+                bearing = math.atan2(gy - y[q], gx - x[q])
+            val += k[7] * far * abs(_wrap(bearing - yaw[q]))
+        out[q] = val if math.isfinite(d) else k[9]
+    return out
+
+
+@njit(cache=True)
+def band_max(grid, ox, oy, res, step, x0, y0, x1, y1):
+    """Highest value of ``grid`` sampled along each segment (x0, y0) -> (x1[i], y1[i]), ``step`` apart (the swing
+    clearance of ``StepDynamicsPostProcess``)."""
+    m = len(x1)
+    out = np.empty(m)
+    longest = 0.0
+    for i in range(m):
+        longest = max(longest, math.hypot(x1[i] - x0, y1[i] - y0))
+    n = int(math.ceil(longest / step)) + 2
+    hh, ww = grid.shape
+    for i in range(m):
+        best = -np.inf
+        for k in range(n):
+            t = k / (n - 1)
+            px = x0 + (x1[i] - x0) * t
+            py = y0 + (y1[i] - y0) * t
+            c = min(max(int((px - ox) / res), 0), ww - 1)
+            r = min(max(int((py - oy) / res), 0), hh - 1)
+            v = grid[r, c]
+            if v > best:
+                best = v
+        out[i] = best
+    return out
+
+
+@njit(cache=True)
+def _height(hpad, inv, ox, oy, px, py):
+    """``ElevationMap.heights_at`` of one point: bilinear where the four cells are known, else the cell, else NaN."""
+    h, w = hpad.shape[0] - 2, hpad.shape[1] - 2
+    gx, gy = (px - ox) * inv, (py - oy) * inv
+    cx, cy = int(math.floor(gx)), int(math.floor(gy))
+    cx = w if cx < 0 or cx > w else cx
+    cy = h if cy < 0 or cy > h else cy
+    fx, fy = math.floor(gx + 0.5), math.floor(gy + 0.5)
+    tx, ty = gx + 0.5 - fx, gy + 0.5 - fy
+    bx, by = int(fx), int(fy)
+    bx = w if bx < 0 or bx > w else bx
+    by = h if by < 0 or by > h else by
+    v = ((1 - tx) * (1 - ty) * hpad[by, bx] + tx * (1 - ty) * hpad[by, bx + 1]
+         + (1 - tx) * ty * hpad[by + 1, bx] + tx * ty * hpad[by + 1, bx + 1])
+    if math.isfinite(v):
+        return v
+    return hpad[cy + 1, cx + 1]
+
+
+@njit(cache=True)
+def box_clear(hpad, inv, ox, oy, cx, cy, yaw, u, v, limit):
+    """Per box (centre cx, cy, heading yaw, sample offsets u, v in its frame): no sampled terrain above
+    ``limit`` (the upper-body check against the terrain)."""
+    m = len(cx)
+    out = np.ones(m, np.bool_)
+    for i in range(m):
+        c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        for k in range(len(u)):
+            hgt = _height(hpad, inv, ox, oy, cx[i] + c * u[k] - s * v[k], cy[i] + s * u[k] + c * v[k])
+            if hgt > limit[i]:
+                out[i] = False
+                break
+    return out
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel once, so no plan pays for it."""
+    global _WARM
+    if _WARM:
+        return
+    one, z2 = np.zeros(1), np.zeros((1, 1))
+    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), 0.8, 0.8, True,
+               np.zeros(8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
+               np.array([0.0, 0.0, 0.1]), 1000.0)
+    guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
+    band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
+    box_clear(np.zeros((3, 3)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    _WARM = True
