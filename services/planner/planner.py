@@ -452,8 +452,11 @@ class Planner:
                 raise PlanningFailure(e.code, failure_reasons.explain(ctx, params, e.message, True)) from e
             env.timer.add(plug.name, time.perf_counter() - t0)
             if time.perf_counter() - t_start >= budget:
+                now = time.perf_counter()
                 return _failure(ErrorCode.TIMEOUT, f"the budget of {budget:.2f} s ran out while preparing the plan "
-                                f"({plug.name}: {time.perf_counter() - t0:.2f} s)")
+                                f"({plug.name}: {now - t0:.2f} s)",
+                                {"expansions": 0, "planning_time": now - t_start, "preparation_time": now - t_prep,
+                                 "search_status": "not_started", "plugin_time": dict(env.timer.seconds)})
         prep_time = time.perf_counter() - t_prep
         why = self._check_goal_collision(env, goal_feet)
         if why:

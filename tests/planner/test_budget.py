@@ -29,7 +29,7 @@ def test_a_budget_smaller_than_the_preparation_is_a_timeout(params, flat_map, st
                           max_expansions=3000)
     res = p.plan(req, flat_map)
     assert res.status == ErrorCode.TIMEOUT, (res.status, res.stats.get("search_status"))
-    assert res.stats.get("expansions", 0) == 0 and res.plan is None
+    assert res.stats["expansions"] == 0 and res.stats["planning_time"] > 0 and res.plan is None
     assert "ran out while preparing" in res.message
 
 
