@@ -56,9 +56,9 @@ class ScannedMap:
             self.pipe.process(self.map, pts, origin, self.stamp, pose.yaw)
 
 
-def mapped_goal(m: ElevationMap, final: Pose, origin: Pose, sep: float) -> Pose:
+def mapped_goal(m: ElevationMap, final: Pose, origin: Pose, sep: float) -> Pose | None:
     """The stance nearest to ``final`` on the line from ``origin`` whose feet stand on mapped ground (the demo's
-    rule: plan as far as the map reaches)."""
+    rule: plan as far as the map reaches); None when no such stance lies 0.3 m or more ahead of ``origin``."""
     dx, dy = final.x - origin.x, final.y - origin.y
     dist = float(np.hypot(dx, dy))
     for k in range(int(max(dist - 0.3, 0.0) / 0.1) + 1):
@@ -68,9 +68,9 @@ def mapped_goal(m: ElevationMap, final: Pose, origin: Pose, sep: float) -> Pose:
         xs = np.array([feet.left.pose.x, feet.right.pose.x])
         ys = np.array([feet.left.pose.y, feet.right.pose.y])
         fp = m.align_feet(xs, ys, np.full(2, final.yaw))
-        if np.all(fp.valid_center) and np.all(fp.unknown_fraction < 0.02) and np.all(fp.support >= 0.95):
+        if np.all(fp.valid_center) and np.all(fp.unknown_fraction < 0.1) and np.all(fp.support >= 0.9):
             return cand
-    return final
+    return None
 
 
 def walk(name: str, seed: int, every: float, budget: float, params) -> list[tuple[float, float]]:
@@ -84,11 +84,12 @@ def walk(name: str, seed: int, every: float, budget: float, params) -> list[tupl
     sm.scan(feet)
     gx, gy, gyaw = world.goal
     final = Pose.from_xyz_rpy(gx, gy, 0.0, 0.0, 0.0, gyaw)
-    req = StepPlanRequest(goal=mapped_goal(sm.map, final, Pose.from_xyz_rpy(0, 0, 0), sep), start=feet,
+    req = StepPlanRequest(goal=mapped_goal(sm.map, final, Pose.from_xyz_rpy(0, 0, 0), sep) or final, start=feet,
                           max_planning_time=2.0)
     res = planner.plan(req, sm.map.copy())
     if not res.ok:
-        raise SystemExit(f"{name}: first plan failed: {res.status.value}: {res.message}")
+        print(f"# walk {seed}: first plan failed: {res.status.value}: {res.message}", file=sys.stderr)
+        return []
     steps = list(res.plan.steps)
     out = []
     walked, since_scan, last = 0.0, 0.0, np.zeros(2)
@@ -114,6 +115,8 @@ def walk(name: str, seed: int, every: float, budget: float, params) -> list[tupl
         stance = Feet(pivot.foot, before.foot) if pivot.foot.leg == "left" else Feet(before.foot, pivot.foot)
         origin = Pose(np.asarray(pivot.foot.pose.position), np.asarray(pivot.foot.pose.orientation))
         goal = mapped_goal(sm.map, final, origin, sep)
+        if goal is None:  # nothing mapped far enough ahead yet: walk on (and scan) along the current plan
+            continue
         terrain = sm.map.copy()
         rq = StepPlanRequest(goal=goal, start=stance, start_foot=other_leg(pivot.foot.leg),
                              max_planning_time=budget, first_solution_only=True)
