@@ -82,6 +82,13 @@ class PlacementStore:
             self.version = version
         return self.ix0, self.iy0, self.width
 
+    def filled(self) -> int:
+        """How many placements the store holds (a running count: counting the flags of a whole map costs about
+        a millisecond a request)."""
+        if getattr(self, "_count_of", None) is not self.done:
+            self._count_of, self._count = self.done, int(np.count_nonzero(self.done))
+        return self._count
+
     def _invalidate(self, t, cell: float, margin: float) -> None:
         """Forget placements whose sole may touch a tile changed since the stored version."""
         tiles = t.changed_tiles(self.version)
@@ -99,6 +106,7 @@ class PlacementStore:
             r0 = max(int(np.floor(y0 / cell)) - self.iy0, 0)
             r1 = min(int(np.ceil(y1 / cell)) - self.iy0 + 1, self.height)
             if c1 > c0 and r1 > r0:
+                self._count = self.filled() - int(np.count_nonzero(done[r0:r1, c0:c1, :]))
                 done[r0:r1, c0:c1, :] = False
 
 
@@ -119,7 +127,7 @@ class PlacementCache:
         self._req_w = lat.width
         self.done, self.values = self.store.done, self.store.values
         self.computed = 0
-        self.reused_start = int(np.count_nonzero(self.done))
+        self.reused_start = self.store.filled()
 
     def world_key(self, cell_key: np.ndarray) -> np.ndarray:
         b = self.ctx.lattice.bins
@@ -135,6 +143,7 @@ class PlacementCache:
             pl = self.model.place(self.ctx, x[todo], y[todo], yaw[todo])
             z = np.where(pl.valid, pl.z, np.nan)
             self.values[ck] = np.column_stack([z, pl.roll, pl.pitch, pl.support, pl.unknown, pl.intrusion])
+            self.store._count = self.store.filled() + len(ck)
             self.done[ck] = True
             self.computed += int(todo.sum())
         v = self.values[wk].astype(np.float64)

@@ -56,13 +56,14 @@ class StepCostHeuristic(HeuristicPlugin):
                 + self.angle_cost * np.abs(wrap(g.yaw - yaw)))
 
 
-_TABLES: dict[str, StepTable] = {}
+_TABLES: dict[TableSpec, StepTable] = {}
 _TABLES_MAX = 8
 
 
 def step_table(spec: TableSpec, cache_dir: Path | None) -> StepTable:
-    """The step table of ``spec``: from memory, from ``cache_dir``, or computed (a few seconds, once per step set)."""
-    key = spec.key()
+    """The step table of ``spec``: from memory (keyed by the spec itself: hashing its JSON costs every request
+    half a millisecond), from ``cache_dir``, or computed (a few seconds, once per step set)."""
+    key = spec
     tab = _TABLES.get(key)
     if tab is None:
         tab = StepTable.load_or_compute(spec, cache_dir)
