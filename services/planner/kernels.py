@@ -162,17 +162,34 @@ def _height(hpad, inv, ox, oy, px, py):
     return hpad[cy + 1, cx + 1]
 
 
+def cell_block_max(hpad: np.ndarray) -> np.ndarray:
+    """(H + 1, W + 1) highest known height of each 2 x 2 block of ``hpad`` (-inf where none is known): a
+    bound on ``_height`` at any point whose bilinear cells are that block (its fallback cell is one of them)."""
+    with np.errstate(invalid="ignore"):
+        q = np.stack([hpad[:-1, :-1], hpad[1:, :-1], hpad[:-1, 1:], hpad[1:, 1:]])
+        return np.where(np.isnan(q), -np.inf, q).max(axis=0)
+
+
 @njit(cache=True)
-def box_clear(hpad, inv, ox, oy, cx, cy, yaw, u, v, limit):
+def box_clear(hpad, bmax, inv, ox, oy, cx, cy, yaw, u, v, limit):
     """Per box (centre cx, cy, heading yaw, sample offsets u, v in its frame): no sampled terrain above
-    ``limit`` (the upper-body check against the terrain)."""
+    ``limit`` (the upper-body check against the terrain). ``bmax`` (``cell_block_max``) bounds each sample
+    with one read; only samples whose bound exceeds the limit are interpolated, so the answer is the same."""
     m = len(cx)
     out = np.ones(m, np.bool_)
+    h, w = hpad.shape[0] - 2, hpad.shape[1] - 2
     for i in range(m):
         c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        lim = limit[i]
         for k in range(len(u)):
-            hgt = _height(hpad, inv, ox, oy, cx[i] + c * u[k] - s * v[k], cy[i] + s * u[k] + c * v[k])
-            if hgt > limit[i]:
+            px, py = cx[i] + c * u[k] - s * v[k], cy[i] + s * u[k] + c * v[k]
+            bx = int(math.floor((px - ox) * inv + 0.5))
+            by = int(math.floor((py - oy) * inv + 0.5))
+            bx = w if bx < 0 or bx > w else bx
+            by = h if by < 0 or by > h else by
+            if bmax[by, bx] <= lim:
+                continue
+            if _height(hpad, inv, ox, oy, px, py) > lim:
                 out[i] = False
                 break
     return out
@@ -192,5 +209,5 @@ def warm_up() -> None:
                np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
-    box_clear(np.zeros((3, 3)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    box_clear(np.zeros((3, 3)), np.zeros((2, 2)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
     _WARM = True
