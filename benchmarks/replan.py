@@ -5,9 +5,10 @@
 A simulated robot walks its plan, its head scanning every 0.5 m walked (the map, one map id, gets new
 versions); after each ``--every`` metres walked (or when the plan, which reaches only as far as the map did,
 is about to end) it replans towards the goal from the demo's stitching point: the step after the first
-changeable one, with the foot before it as the other stance foot. Each replan is a first-solution
-request to the same Planner, which keeps what the earlier requests built (placements of unchanged map tiles,
-the step table); the same request to a fresh Planner is timed beside it ("cold"). With --json the last line
+changeable one, with the foot before it as the other stance foot, towards the farthest stance on the line to
+the goal whose feet stand on mapped ground (none 0.3 m ahead yet: no replan, the robot walks on). Each replan
+is a first-solution request to the same Planner, which keeps what the earlier requests built (placements of
+unchanged map tiles, the step table); the same request to a fresh Planner is timed beside it ("cold"). With --json the last line
 is {"replan_ms": {"median", "p95"}, "cold_ms": {"median", "p95"}, "replans": N}.
 """
 from __future__ import annotations
