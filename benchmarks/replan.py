@@ -69,7 +69,7 @@ def mapped_goal(m: ElevationMap, final: Pose, origin: Pose, sep: float) -> Pose 
         xs = np.array([feet.left.pose.x, feet.right.pose.x])
         ys = np.array([feet.left.pose.y, feet.right.pose.y])
         fp = m.align_feet(xs, ys, np.full(2, final.yaw))
-        if np.all(fp.valid_center) and np.all(fp.unknown_fraction < 0.1) and np.all(fp.support >= 0.9):
+        if np.all(fp.valid_center) and np.all(fp.unknown_fraction < 0.02) and np.all(fp.support >= 0.95):
             return cand
     return None
 
