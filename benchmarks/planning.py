@@ -2,6 +2,7 @@
 
     python benchmarks/planning.py [--suite table1|hard] [--runs 5] [--json] [--parameter-set default]
                                   [--scenarios flat,mixed] [--budget S] [--param informed_heuristic/scale=0.9]
+                                  [--max-expansions N]  (a fixed amount of search: compare expansions_per_s)
 
 ``--suite table1`` (the default) runs the DRC-like courses beside the original framework's Table I (Stumpf et
 al. 2014); ``--suite hard`` runs turns, sidesteps, a diagonal, an L corridor, stairs, stepping stones and 30 m
@@ -48,7 +49,8 @@ def build_map(world, source: str):
     return build_map_from_scans(world, scan_poses(world))
 
 
-def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: str = "scans") -> dict:
+def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: str = "scans",
+                 max_expansions: int = 0) -> dict:
     world = make_world(name)
     t0 = time.perf_counter()
     terrain = build_map(world, source)
@@ -56,18 +58,20 @@ def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: 
     gx, gy, gyaw = world.goal
     gz = float(world.height(np.array([gx]), np.array([gy]))[0])
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), planner.params.get_float("foot/separation", 0.22))
-    req = StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, gz, 0.0, 0.0, gyaw), start=start, max_planning_time=budget)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, gz, 0.0, 0.0, gyaw), start=start, max_planning_time=budget,
+                          max_expansions=max_expansions)
     rows = []
     for _ in range(runs):
         costs: list[float] = []
         res = planner.plan(req, terrain, on_solution=lambda plan, info: costs.append(info["cost"]))
-        if not res.ok:
+        if not res.ok and not (max_expansions and res.stats.get("search_status") == "expansions"):
             return {"error": f"{res.status.value}: {res.message}"}
         st = res.stats
         eps1 = [t for e, t in st["epsilon_times"] if e <= 1.0]
         rows.append({"time_to_first_s": st["time_to_first_solution"], "time_to_eps1_s": eps1[0] if eps1 else None,
-                     "steps": len(res.plan.steps), "cost": res.plan.cost,
-                     "first_cost": costs[0] if costs else res.plan.cost, "expansions": st["expansions"],
+                     "steps": len(res.plan.steps) if res.plan else 0, "cost": res.plan.cost if res.plan else None,
+                     "first_cost": costs[0] if costs else (res.plan.cost if res.plan else None),
+                     "expansions": st["expansions"],
                      "expansions_per_s": st["expansions"] / max(st["search_time"], 1e-9),
                      "successors_per_s": st["successors_evaluated"] / max(st["search_time"], 1e-9),
                      "final_epsilon": st["final_epsilon"],
@@ -92,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parameter-set", default="default")
     ap.add_argument("--suite", default="table1", choices=sorted(SUITES))
     ap.add_argument("--scenarios", default=None, help="comma-separated names (default: the suite's)")
+    ap.add_argument("--max-expansions", type=int, default=0, help="stop each request after N expansions (0: no limit)")
     ap.add_argument("--budget", type=float, default=None, help="max planning time per request (s; default 5, hard 10)")
     ap.add_argument("--map", default="scans", choices=("scans", "truth"), help="map from simulated scans or ground truth")
     ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
@@ -105,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     planner.load(params)
     names = args.scenarios.split(",") if args.scenarios else list(SUITES[args.suite])
     budget = args.budget if args.budget is not None else (10.0 if args.suite == "hard" else 5.0)
-    results = {name: run_scenario(planner, name, args.runs, budget, args.map) for name in names}
+    results = {name: run_scenario(planner, name, args.runs, budget, args.map, args.max_expansions) for name in names}
     cmd = "python benchmarks/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"# {cmd.strip()}  (parameter set {args.parameter_set!r}, median of {args.runs} runs, map from {args.map})")
     head = f"{'scenario':<16}{'first plan':>11}{'eps 1':>10}{'steps':>7}{'expans.':>9}{'exp/s':>8}{'cost':>8}" \
