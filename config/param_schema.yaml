@@ -112,6 +112,26 @@ parameters:
   terrain/normals/min_cells: {type: integer, min: 3, max: 10000}
   terrain/normals/edge_band: {type: number, min: 0, max: 1}
   terrain/normals/edge_rms: {type: number, min: 0, max: 1}
+  terrain/save_period: {type: number, exclusive_min: 0, max: 3600}
+  terrain/roi/min_range: {type: number, min: 0, max: 100}
+  terrain/support/radius: {type: number, min: 0, max: 1}
+  terrain/support/dz: {type: number, min: 0, max: 1}
+  terrain/support/min_support: {type: integer, min: 0, max: 1000}
+  terrain/support/wall_band: {type: number, exclusive_min: 0, max: 1}
+  terrain/support/wall_fraction: {type: number, min: 0, max: 1}
+  terrain/veil/jump: {type: number, min: 0, max: 1}
+  terrain/veil/eps: {type: number, min: 0, max: 1}
+  terrain/veil/footprint: {type: number, min: 0, max: 0.5}
+  terrain/veil/max_walk: {type: number, min: 0, max: 20}
+  terrain/fusion/confirm_weight: {type: number, min: 0, max: 1000}
+  terrain/fusion/confirm_new: {type: number, min: 0, max: 1000}
+  terrain/fusion/normal_trigger: {type: number, min: 0, max: 1}
+  terrain/rerun/color: {type: string}
+  terrain/rerun/z_range: {type: numbers, items: 2, min: -1000, max: 1000}
+  terrain/rerun/mesh_spacing: {type: number, exclusive_min: 0, max: 1}
+  terrain/rerun/bytes_per_s: {type: number, exclusive_min: 0, max: 1.0e9}
+  terrain/rerun/normals: {type: boolean}
+  terrain/sim/artefacts: {type: number, min: 0, max: 0.5}
   terrain/sim/sensors: {type: strings}
   terrain/sim/revolutions: {type: integer, min: 1, max: 100}
   terrain/sim/noise_scale: {type: number, min: 0, max: 10}

@@ -6,6 +6,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -14,6 +15,31 @@ import zenoh
 from common.runtime.zenoh_session import open_session, session_options
 
 ROOT = Path(__file__).resolve().parent.parent
+
+# Every test process keeps its state under one throw-away directory, never in the checkout's ./var or a
+# developer's own FOOTSTEP_STATE_DIR; caches keyed by content (the planner's step tables) are shared within it.
+STATE_ROOT = tempfile.mkdtemp(prefix="footstep-test-state-")
+os.environ["FOOTSTEP_STATE_DIR"] = STATE_ROOT
+
+_STATEFUL = {"services.terrain": "terrain", "services.params": "params", "services.step_control": "step_control"}
+
+
+def _own_state(args: list[str]) -> list[str]:
+    """``args`` plus a fresh state directory (or journal) for a stateful service that was not given one.
+
+    A terrain map, a parameter store or a walk journal left by one test must never be picked up by the next.
+    """
+    service = None
+    if len(args) >= 2 and args[0] == "-m":
+        service = _STATEFUL.get(args[1])
+        if args[1] == "common.apps.cli" and len(args) >= 4 and args[2] == "service":
+            service = args[3] if args[3] in _STATEFUL.values() else None
+    if service is None:
+        return args
+    fresh = tempfile.mkdtemp(prefix=f"{service}-", dir=STATE_ROOT)
+    if service == "step_control":
+        return args if "--journal" in args else [*args, "--journal", str(Path(fresh) / "walk.journal")]
+    return args if "--state-dir" in args or "--map-file" in args else [*args, "--state-dir", fresh]
 
 
 def free_port() -> int:
@@ -40,7 +66,8 @@ def spawn(args: list[str], env: dict[str, str] | None = None, **kwargs) -> subpr
     e.setdefault("PYTHONUNBUFFERED", "1")
     if env:
         e.update(env)
-    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=e, start_new_session=True, **kwargs)
+    return subprocess.Popen([sys.executable, *_own_state(list(args))], cwd=ROOT, env=e, start_new_session=True,
+                            **kwargs)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
