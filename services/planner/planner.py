@@ -7,6 +7,7 @@ post-processing, costs and heuristics each run once over the surviving arrays.
 from __future__ import annotations
 
 import copy
+import logging
 import math
 import threading
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 from common.pluginlib.config import plugin_set
 from common.runtime.durable import state_dir
 from common.model.errors import ErrorCode
-from common.model.messages import Feet, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from services.planner import failure_reasons
@@ -38,6 +39,8 @@ from services.planner.plugins.reachability import ReachabilityPolygon
 from services.planner.step_table import StepSet
 from services.planner.search import ARAStar, SearchLimits
 from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
+
+log = logging.getLogger("footstep.planner")
 
 
 @dataclass
@@ -341,7 +344,22 @@ class Planner:
         self.params = params
         self._snapshot = snap
         kernels.warm_up()
+        self._warm_up(params)
         return report
+
+    def _warm_up(self, params: ParameterSet) -> None:
+        """Prepare the plugins once for a 1 m walk, so what they build once per parameter set (a heuristic's step
+        table: seconds when not cached on disk) is not paid out of the first request's time budget.
+
+        It waits for a running plan: plugins kept from the old set are shared with it, and preparing reconfigures
+        them."""
+        sep = Robot.from_params(params).separation
+        start, goal = (Feet.from_pose(Pose.from_xyz_rpy(x, 0.0, 0.0), sep) for x in (0.0, 1.0))
+        try:
+            with self._plan_lock:
+                self.environment(start, goal, None, "2d", heuristics=True)
+        except Exception:  # only costs the first request time
+            log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
 
     def describe(self) -> list[dict[str, Any]]:
         """The active plugins (introspection)."""
@@ -421,6 +439,8 @@ class Planner:
         env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw), self.placements)
         reused = int(env.cache.reused_start)
         env.max_steps = max(0, int(request.max_steps))
+        budget = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
+            "search/max_planning_time", 2.0)
         t_prep = time.perf_counter()
         for plug in plugins.all():
             t0 = time.perf_counter()
@@ -431,14 +451,19 @@ class Planner:
                     raise
                 raise PlanningFailure(e.code, failure_reasons.explain(ctx, params, e.message, True)) from e
             env.timer.add(plug.name, time.perf_counter() - t0)
+            if time.perf_counter() - t_start >= budget:
+                now = time.perf_counter()
+                return _failure(ErrorCode.TIMEOUT, f"the budget of {budget:.2f} s ran out while preparing the plan "
+                                f"({plug.name}: {now - t0:.2f} s)",
+                                {"expansions": 0, "planning_time": now - t_start, "preparation_time": now - t_prep,
+                                 "search_status": "not_started", "plugin_time": dict(env.timer.seconds)})
         prep_time = time.perf_counter() - t_prep
         why = self._check_goal_collision(env, goal_feet)
         if why:
             return _failure(ErrorCode.INVALID_GOAL, why)
-        max_time = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
-            "search/max_planning_time", 2.0)
-        max_time = max(0.0, max_time - (time.perf_counter() - t_start))
-        limits_s = SearchLimits(max_time=max_time, max_expansions=int(request.max_expansions),
+        max_time = max(0.0, budget - (time.perf_counter() - t_start))
+        limits_s = SearchLimits(max_time=max_time, deadline=t_start + budget,
+                                max_expansions=int(request.max_expansions),
                                 max_depth=int(request.max_steps), first_solution_only=request.first_solution_only,
                                 initial_epsilon=params.get_float("search/initial_epsilon", 8.0),
                                 decrease_epsilon=params.get_float("search/decrease_epsilon", 1.0),
@@ -479,7 +504,8 @@ class Planner:
                 return _failure(ErrorCode.CANCELLED, "planning was cancelled before a plan was found", stats, partial)
             if res.status == "timeout":
                 return _failure(ErrorCode.TIMEOUT, failure_reasons.explain(
-                    ctx, params, f"no plan found within {max_time:.2f} s ({res.expansions} expansions)", False),
+                    ctx, params, f"no plan found within {budget:.2f} s ({res.expansions} expansions, "
+                    f"{res.started_at - t_start:.2f} s before the search)", False),
                     stats, partial)
             if res.status == "expansions":
                 return _failure(ErrorCode.NO_SOLUTION, f"no plan within the budget of {request.max_expansions} "
