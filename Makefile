@@ -1,5 +1,5 @@
 # The two set-up commands of the README: `make demo` and `make test` (each does all the set-up first).
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test lint bench clean
 
 setup:
 	./scripts/setup.sh
@@ -9,6 +9,9 @@ demo: setup
 
 test: setup
 	.venv/bin/python -m pytest -q
+
+lint: setup
+	.venv/bin/ruff check .
 
 bench: setup
 	.venv/bin/python benchmarks/terrain.py

@@ -55,7 +55,7 @@ def main() -> None:
         out[variant] = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"{'variant':8} {'20k scattered writes x6 arrays (s)':>36} {'far plan expansions in 1.5 s':>30} {'ok':>4}")
     for v, o in out.items():
-        print(f"{v:8} {o['touch_s']:36.3f} {o['expansions']:30d} {str(o['ok']):>4}")
+        print(f"{v:8} {o['touch_s']:36.3f} {o['expansions']:30d} {o['ok']!s:>4}")
     print("reproduce: python benchmarks/lazy_array.py --json")
     if args.json:
         print(json.dumps({"touch_s": {v: o["touch_s"] for v, o in out.items()},

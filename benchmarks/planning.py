@@ -20,14 +20,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
+import numpy as np
+import yaml
 
-from common.pluginlib.config import parameter_sets  # noqa: E402
-from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
-from common.sim.worlds import HARD, TABLE_I, make_world, rasterize  # noqa: E402
-from services.planner.planner import Planner  # noqa: E402
-from services.terrain.build import build_map_from_scans  # noqa: E402
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.pluginlib.config import parameter_sets
+from common.sim.worlds import HARD, TABLE_I, make_world, rasterize
+from services.planner.planner import Planner
+from services.terrain.build import build_map_from_scans
 
 SUITES = {"table1": TABLE_I, "hard": HARD}
 ORIGINAL = {"pitch_ramp": (3.9, 10), "chevron_hurdle": (4.3, 13), "mixed": (4.4, 14)}
@@ -63,7 +63,7 @@ def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: 
     rows = []
     for _ in range(runs):
         costs: list[float] = []
-        res = planner.plan(req, terrain, on_solution=lambda plan, info: costs.append(info["cost"]))
+        res = planner.plan(req, terrain, on_solution=lambda plan, info: costs.append(info["cost"]))  # noqa: B023 (called in this iteration)
         if not res.ok and not (max_expansions and res.stats.get("search_status") == "expansions"):
             return {"error": f"{res.status.value}: {res.message}"}
         st = res.stats

@@ -22,17 +22,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from common.model.messages import Feet, Pose, StepPlanRequest, other_leg  # noqa: E402
-from common.pluginlib.config import parameter_sets  # noqa: E402
-from common.pluginlib.params import ParameterSet  # noqa: E402
-from common.sim import lidar  # noqa: E402
-from common.sim.worlds import make_world  # noqa: E402
-from common.terrain.terrain_map import ElevationMap  # noqa: E402
-from services.planner.planner import Planner  # noqa: E402
-from services.terrain.pipeline import Pipeline  # noqa: E402
-from services.terrain.plugins import default_stages  # noqa: E402
+from common.model.messages import Feet, Pose, StepPlanRequest, other_leg
+from common.pluginlib.config import parameter_sets
+from common.pluginlib.params import ParameterSet
+from common.sim import lidar
+from common.sim.worlds import make_world
+from common.terrain.terrain_map import ElevationMap
+from services.planner.planner import Planner
+from services.terrain.pipeline import Pipeline
+from services.terrain.plugins import default_stages
 
 
 class ScannedMap:

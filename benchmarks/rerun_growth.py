@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.rerun.walk_recording import measure  # noqa: E402
+from tests.rerun.walk_recording import measure
 
 
 def mesh_cost(scenario: str = "mixed", runs: int = 3) -> dict[str, float]:

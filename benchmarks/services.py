@@ -25,11 +25,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.runtime.client import FootstepClient  # noqa: E402
-from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
-from tests.procs import Router, spawn, stop, wait_alive  # noqa: E402
-from tests.reliability.load import concurrent_plans  # noqa: E402
-from common.apps.params_cli import AppliedReports  # noqa: E402
+from common.apps.params_cli import AppliedReports
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.runtime.client import FootstepClient
+from tests.procs import Router, spawn, stop, wait_alive
+from tests.reliability.load import concurrent_plans
 
 NS = "bench"
 

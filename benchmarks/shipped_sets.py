@@ -23,14 +23,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
+import numpy as np
+import yaml
 
-from common.model.messages import Feet, Pose, StepPlanRequest  # noqa: E402
-from common.pluginlib.config import parameter_sets  # noqa: E402
-from common.sim.worlds import make_world  # noqa: E402
-from services.planner.planner import Planner  # noqa: E402
-from services.terrain.build import build_map_from_scans  # noqa: E402
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.pluginlib.config import parameter_sets
+from common.sim.worlds import make_world
+from services.planner.planner import Planner
+from services.terrain.build import build_map_from_scans
 
 SETS = ("default", "rtr", "atlas_2d", "thormang3", "small_humanoid", "my_robot")
 SCENARIOS = ("flat", "pitch_ramp", "chevron_hurdle", "mixed")

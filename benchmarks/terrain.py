@@ -29,13 +29,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.model import codec  # noqa: E402
-from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet  # noqa: E402
-from common.sim.worlds import make_world  # noqa: E402
-from common.terrain.terrain_map import ElevationMap  # noqa: E402
-from common.terrain.terrain_replica import TerrainReplica  # noqa: E402
-from services.terrain.pipeline import Pipeline  # noqa: E402
-from services.terrain.plugins import default_stages  # noqa: E402
+from common.model import codec
+from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
+from common.sim.worlds import make_world
+from common.terrain.terrain_map import ElevationMap
+from common.terrain.terrain_replica import TerrainReplica
+from services.terrain.pipeline import Pipeline
+from services.terrain.plugins import default_stages
 
 NS = "bench_terrain"
 SIZES = {"10k": 10_000, "50k": 50_000, "100k": 100_000}
@@ -167,10 +167,11 @@ def bench_lookups(calls: int = 2000) -> dict[str, float]:
 
 
 def bench_publish_to_replica(runs: int) -> dict[str, float]:
-    from tests.procs import Router, spawn, stop
-    from common.runtime.service import request_once
-    from common.model.errors import ServiceError
     import tempfile
+
+    from common.model.errors import ServiceError
+    from common.runtime.service import request_once
+    from tests.procs import Router, spawn, stop
     router = Router()
     state = tempfile.mkdtemp(prefix="bench-terrain-")  # a fresh map: not the one a previous run saved
     svc = spawn(["-m", "services.terrain", "--connect", router.endpoint, "--namespace", NS, "--state-dir", state],

@@ -20,7 +20,7 @@ SCHEMAS = ROOT / "schemas"
 OUTPUT = ROOT / "docs" / "keyspace.md"
 
 sys.path.insert(0, str(ROOT))
-from common.runtime.keyspace import KEYS  # noqa: E402  (the one key table; the doc is generated from it)
+from common.runtime.keyspace import KEYS
 
 # Payload schemas whose name does not follow the key (a key `a/b` otherwise uses `a_b.json`).
 PAYLOADS: dict[str, list[str]] = {

@@ -16,14 +16,13 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from common.model import codec
-from common.runtime.client import FootstepClient
-from common.model.errors import ErrorCode, ServiceError
 from common.apps.launcher import Launcher, Stopped, stop_on_signals
+from common.model import codec
+from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
-from common.sim.worlds import SCENARIOS, goal_pose
+from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
-
+from common.sim.worlds import SCENARIOS, goal_pose
 
 #: Errors a restart causes and a retry cures: no answer, a full queue, a planner whose terrain replica has not
 #: synced yet.
@@ -169,7 +168,7 @@ class Demo:
         fc = int(self.feedback.get("first_changeable", -1))
         if fc + 2 in by_index:
             fc += 1  # planning takes about a step's time: pivot one step later so the walk does not overtake it
-        if fc not in by_index or fc - 1 not in by_index and fc != plan.steps[0].index:
+        if fc not in by_index or (fc - 1 not in by_index and fc != plan.steps[0].index):
             return None
         pivot = by_index[fc]
         other = by_index.get(fc - 1)

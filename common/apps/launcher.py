@@ -21,9 +21,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from common.runtime.client import FootstepClient
 from common.runtime.rerun_log import parse_sink, send_blueprint

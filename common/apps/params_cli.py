@@ -189,7 +189,7 @@ def list_sets(client: FootstepClient, out=print) -> dict[str, Any]:
             pass
     out(f"  {'name':<22} {'rev':>4}  {'plugin set':<20} active for")
     for ps in sorted(rows, key=lambda d: d["name"]):
-        out(f"  {ps['name']:<22} {ps['revision']:>4}  {str(ps['params'].get('plugin_set', '-')):<20} "
+        out(f"  {ps['name']:<22} {ps['revision']:>4}  {ps['params'].get('plugin_set', '-')!s:<20} "
             f"{', '.join(active.get(ps['name'], []))}")
     reports = []
     for r in session.get(client.key("params/applied/*"), timeout=3.0):
@@ -208,7 +208,7 @@ def list_sets(client: FootstepClient, out=print) -> dict[str, Any]:
             last = f"applied {r['name']} r{r['revision']}"
         else:
             last = f"REFUSED {r['name']} r{r['revision']}: {r.get('error')}"
-        out(f"  {str(r.get('service')):<14} {str(r.get('role')):<13} {runs:<28} {last}")
+        out(f"  {r.get('service')!s:<14} {r.get('role')!s:<13} {runs:<28} {last}")
     return {"sets": [{"name": ps["name"], "revision": ps["revision"], "plugin_set": ps["params"].get("plugin_set"),
                       "active_for": active.get(ps["name"], [])} for ps in sorted(rows, key=lambda d: d["name"])],
             "active": {role: name for name, roles in active.items() for role in roles},

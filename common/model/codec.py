@@ -66,9 +66,8 @@ def unpack_array(d: Any, dtype: str | None = None, ndim: int | None = None, shap
         raise ValueError(f"{name}: dtype must be {dtype}, got {a.dtype.name}")
     if ndim is not None and a.ndim != ndim:
         raise ValueError(f"{name}: expected {ndim} dimensions, got shape {list(a.shape)}")
-    if shape is not None:
-        if a.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, a.shape)):
-            raise ValueError(f"{name}: expected shape {list(shape)}, got {list(a.shape)}")
+    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, a.shape))):
+        raise ValueError(f"{name}: expected shape {list(shape)}, got {list(a.shape)}")
     return a
 
 

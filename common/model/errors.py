@@ -54,7 +54,7 @@ class ServiceError(Exception):
         return {"error": err}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ServiceError":
+    def from_dict(cls, d: dict[str, Any]) -> ServiceError:
         e = d.get("error", d)
         code = e.get("code", "INTERNAL")
         try:

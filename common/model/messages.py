@@ -6,8 +6,9 @@ msgpack or JSON and that ``schemas/`` describes. Poses are position + quaternion
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class Pose:
 
     @classmethod
     def from_xyz_rpy(cls, x: float, y: float, z: float = 0.0, roll: float = 0.0, pitch: float = 0.0,
-                     yaw: float = 0.0) -> "Pose":
+                     yaw: float = 0.0) -> Pose:
         return cls(np.array([x, y, z]), geo.quat_from_rpy(roll, pitch, yaw))
 
     @property
@@ -65,16 +66,16 @@ class Pose:
     def yaw(self) -> float:
         return float(geo.yaw_from_quat(self.orientation))
 
-    def compose(self, other: "Pose") -> "Pose":
+    def compose(self, other: Pose) -> Pose:
         """self * other: ``other`` given in this pose's frame, returned in the world frame."""
         p, q = geo.compose(self.position, self.orientation, other.position, other.orientation)
         return Pose(p, q)
 
-    def inverse(self) -> "Pose":
+    def inverse(self) -> Pose:
         p, q = geo.inverse(self.position, self.orientation)
         return Pose(p, q)
 
-    def relative_to(self, frame: "Pose") -> "Pose":
+    def relative_to(self, frame: Pose) -> Pose:
         """This pose expressed in ``frame``."""
         return frame.inverse().compose(self)
 
@@ -83,14 +84,14 @@ class Pose:
                 "orientation": [float(v) for v in self.orientation]}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Pose":
+    def from_dict(cls, d: dict[str, Any]) -> Pose:
         pos = _finite(d["position"], "position")
         q = _finite(d.get("orientation", [0.0, 0.0, 0.0, 1.0]), "orientation")
         if len(pos) != 3 or len(q) != 4:
             raise ValueError("a pose needs position [x, y, z] and orientation [qx, qy, qz, qw]")
         return cls(np.array(pos), geo.normalize_quat(q))
 
-    def copy(self) -> "Pose":
+    def copy(self) -> Pose:
         return Pose(self.position.copy(), self.orientation.copy())
 
 
@@ -109,10 +110,10 @@ class Foot:
         return {"leg": self.leg, "pose": self.pose.to_dict()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Foot":
+    def from_dict(cls, d: dict[str, Any]) -> Foot:
         return cls(d["leg"], Pose.from_dict(d["pose"]))
 
-    def copy(self) -> "Foot":
+    def copy(self) -> Foot:
         return Foot(self.leg, self.pose.copy())
 
 
@@ -127,7 +128,7 @@ class Feet:
         return self.left if leg == "left" else self.right
 
     @classmethod
-    def from_pose(cls, pose: Pose, separation: float = 0.22) -> "Feet":
+    def from_pose(cls, pose: Pose, separation: float = 0.22) -> Feet:
         """Feet standing side by side about ``pose`` (the stance centre), as the original's feet pose generator."""
         yaw = pose.yaw
         off = np.array([-math.sin(yaw), math.cos(yaw), 0.0]) * (separation / 2.0)
@@ -145,13 +146,13 @@ class Feet:
         return {"left": self.left.to_dict(), "right": self.right.to_dict()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Feet":
+    def from_dict(cls, d: dict[str, Any]) -> Feet:
         left, right = Foot.from_dict(d["left"]), Foot.from_dict(d["right"])
         if left.leg != "left" or right.leg != "right":
             raise ValueError("feet.left must be the left leg and feet.right the right leg")
         return cls(left, right)
 
-    def copy(self) -> "Feet":
+    def copy(self) -> Feet:
         return Feet(self.left.copy(), self.right.copy())
 
 
@@ -179,7 +180,7 @@ class Step:
                 "modified": bool(self.modified), "support": float(self.support), "data": dict(self.data)}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Step":
+    def from_dict(cls, d: dict[str, Any]) -> Step:
         return cls(index=int(d["index"]), foot=Foot.from_dict(d["foot"]),
                    swing_height=float(d.get("swing_height", 0.10)), step_duration=float(d.get("step_duration", 0.63)),
                    cost=float(d.get("cost", 0.0)), risk=float(d.get("risk", 0.0)), valid=bool(d.get("valid", True)),
@@ -187,7 +188,7 @@ class Step:
                    modified=bool(d.get("modified", False)), support=float(d.get("support", 1.0)),
                    data=dict(d.get("data", {})))
 
-    def copy(self) -> "Step":
+    def copy(self) -> Step:
         s = Step.from_dict(self.to_dict())
         return s
 
@@ -221,7 +222,7 @@ class StepPlan:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "StepPlan":
+    def from_dict(cls, d: dict[str, Any]) -> StepPlan:
         eps = d.get("final_epsilon")
         return cls(id=str(d.get("id", "")),
                    start=Feet.from_dict(d["start"]) if d.get("start") else None,
@@ -283,7 +284,7 @@ class StepPlanRequest:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "StepPlanRequest":
+    def from_dict(cls, d: dict[str, Any]) -> StepPlanRequest:
         g = d["goal"]
         goal: Feet | Pose = Feet.from_dict(g) if "left" in g else Pose.from_dict(g)
         return cls(goal=goal, start=Feet.from_dict(d["start"]) if d.get("start") else None,
@@ -318,7 +319,7 @@ class StepPlanResult:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "StepPlanResult":
+    def from_dict(cls, d: dict[str, Any]) -> StepPlanResult:
         st = d.get("status")
         return cls(plan=StepPlan.from_dict(d["plan"]) if d.get("plan") else None,
                    status=ErrorCode(st) if st else None, message=str(d.get("message", "")),

@@ -22,7 +22,7 @@ def schema_path(name: str) -> Path:
     return SCHEMA_DIR / f"{name}.json"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _registry() -> Registry:
     resources = []
     for p in sorted(SCHEMA_DIR.glob("*.json")):
@@ -35,7 +35,7 @@ def _registry() -> Registry:
     return Registry().with_resources(resources)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def validator(name: str) -> Draft202012Validator:
     """A cached validator for ``schemas/<name>.json``."""
     with open(schema_path(name), encoding="utf-8") as f:

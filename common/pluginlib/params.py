@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import yaml
 
@@ -93,7 +94,7 @@ class ParameterSet:
             raise ParameterError(f"parameter {key!r} of set {self.name!r} must be a list of numbers, got {v!r}")
         return [float(x) for x in v]
 
-    def subset(self, prefix: str) -> "ParameterSet":
+    def subset(self, prefix: str) -> ParameterSet:
         """The parameters under ``prefix`` as their own set (empty when absent)."""
         sub = self.get(prefix, {})
         return ParameterSet(f"{self.name}/{prefix.strip('/')}", copy.deepcopy(sub) if isinstance(sub, dict) else {},
@@ -107,7 +108,7 @@ class ParameterSet:
             node = node.setdefault(part, {})
         node[parts[-1]] = value
 
-    def merged(self, over: dict[str, Any], name: str | None = None) -> "ParameterSet":
+    def merged(self, over: dict[str, Any], name: str | None = None) -> ParameterSet:
         """A copy with ``over`` merged in."""
         return ParameterSet(name or self.name, deep_merge(self.data, over), self.revision)
 
@@ -130,10 +131,10 @@ class ParameterSet:
         return {"name": self.name, "revision": int(self.revision), "params": copy.deepcopy(self.data)}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ParameterSet":
+    def from_dict(cls, d: dict[str, Any]) -> ParameterSet:
         return cls(str(d["name"]), copy.deepcopy(dict(d.get("params", {}))), int(d.get("revision", 0)))
 
-    def copy(self) -> "ParameterSet":
+    def copy(self) -> ParameterSet:
         return ParameterSet(self.name, copy.deepcopy(self.data), self.revision)
 
 

@@ -12,9 +12,10 @@ from __future__ import annotations
 import copy
 import importlib
 import threading
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from importlib import metadata
-from typing import Any, Callable, Iterable, TypeVar
+from typing import Any, TypeVar
 
 import yaml
 

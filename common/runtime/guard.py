@@ -56,12 +56,10 @@ def check_structure(obj: Any, max_depth: int = MAX_DEPTH) -> None:
                                    shorten(path or "/"))
             for i, v in enumerate(value):
                 stack.append((v, f"{path}/{i}", depth + 1))
-        elif isinstance(value, float):
-            if not math.isfinite(value):
-                raise ServiceError(ErrorCode.INVALID_REQUEST, f"non-finite number at {path or '/'}", path or "/")
-        elif isinstance(value, int) and not isinstance(value, bool):
-            if not -_INT_LIMIT <= value < _INT_LIMIT:
-                raise ServiceError(ErrorCode.INVALID_REQUEST, f"integer out of range at {path or '/'}", path or "/")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ServiceError(ErrorCode.INVALID_REQUEST, f"non-finite number at {path or '/'}", path or "/")
+        elif isinstance(value, int) and not isinstance(value, bool) and not -_INT_LIMIT <= value < _INT_LIMIT:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, f"integer out of range at {path or '/'}", path or "/")
 
 
 def payload_size(payload: Any) -> int:

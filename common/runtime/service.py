@@ -11,19 +11,20 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import zenoh
 
 from common.model import codec
-from common.runtime import guard, keyspace
 from common.model.errors import ErrorCode, ServiceError
+from common.model.schemas import validate
 from common.pluginlib.params import ParameterError, ParameterSet
+from common.runtime import guard, keyspace
 from common.runtime.rerun_log import close_recording, open_recording
 from common.runtime.supervise import EXIT_WORKER_DIED, Faults, Supervisor
-from common.model.schemas import validate
 from common.runtime.zenoh_session import SessionOptions, open_session, options_from_args
 
 log = logging.getLogger("footstep")
@@ -48,7 +49,7 @@ Handler = Callable[[Any, zenoh.Query], Any]
 class Responder:
     """Answers one query later, from any thread (for queued work such as planning); replies exactly once."""
 
-    def __init__(self, query: zenoh.Query, fmt: str, service: "Service"):
+    def __init__(self, query: zenoh.Query, fmt: str, service: Service):
         self.query = query
         self.fmt = fmt
         self._service = service
@@ -306,7 +307,7 @@ class Service:
         """
         def apply(obj: Any) -> None:
             try:
-                ps = ParameterSet.from_dict(obj["parameter_set"] if "parameter_set" in obj else obj)
+                ps = ParameterSet.from_dict(obj.get("parameter_set", obj))
             except (KeyError, TypeError, ValueError, AttributeError) as e:
                 log.warning("%s: ignored a malformed param-set message", self.name)
                 if not report:

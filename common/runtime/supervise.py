@@ -16,8 +16,9 @@ import logging
 import threading
 import time
 import traceback
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator
+from typing import Any
 
 log = logging.getLogger("footstep.supervise")
 
@@ -130,7 +131,7 @@ class Supervisor:
                 w.state = "stopped"
                 return
             reason = "returned while the service was running"
-        except BaseException as e:  # noqa: BLE001 - a worker's death of any kind must be noticed
+        except BaseException as e:
             if self._stopping():
                 w.state = "stopped"
                 return

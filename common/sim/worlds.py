@@ -5,8 +5,9 @@ ray/polytope routine serves the lidar, the height field (a vertical ray from abo
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -157,7 +158,7 @@ class World:
         z = self.height(xs, ys)
         return [(float(x), float(y), float(yaw), float(h)) for (x, y, yaw), h in zip(out, z)]
 
-    def add(self, *parts: Polytope) -> "World":
+    def add(self, *parts: Polytope) -> World:
         self.parts.extend(parts)
         return self
 
@@ -336,7 +337,7 @@ def goal_pose(name: str) -> tuple[float, float, float]:
 
 
 def rasterize(world: World, resolution: float, x_range: tuple[float, float],
-              y_range: tuple[float, float]) -> "ElevationMap":
+              y_range: tuple[float, float]) -> ElevationMap:
     """A ground-truth ElevationMap of a world: exact heights and normals at cell centres."""
     from common.terrain.terrain_map import ElevationMap
     m = ElevationMap.empty(resolution, x_range, y_range)

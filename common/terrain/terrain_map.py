@@ -6,8 +6,9 @@ index = x; cell [r, c] covers x in origin[0] + [c, c+1) * resolution and y in or
 from __future__ import annotations
 
 import uuid
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -85,7 +86,7 @@ class ElevationMap:
     # ------------------------------------------------------------------ construction
     @classmethod
     def empty(cls, resolution: float, x_range: tuple[float, float], y_range: tuple[float, float],
-              tile_size: int = DEFAULT_TILE_SIZE) -> "ElevationMap":
+              tile_size: int = DEFAULT_TILE_SIZE) -> ElevationMap:
         """An all-unknown map covering x_range x y_range (metres) at the given cell size."""
         if resolution <= 0:
             raise ValueError("resolution must be > 0")
@@ -97,7 +98,7 @@ class ElevationMap:
                    variance=np.full((h, w), np.nan, np.float32),
                    stamp=np.zeros((h, w), np.float64), tile_size=tile_size)
 
-    def copy(self) -> "ElevationMap":
+    def copy(self) -> ElevationMap:
         """A deep copy (same map_id and version)."""
         return ElevationMap(self.resolution, self.origin, self.height.copy(), self.normal.copy(),
                             self.variance.copy(), self.stamp.copy(), self.version, self.tile_size,
@@ -372,7 +373,7 @@ class ElevationMap:
             raise ValueError("tile update geometry does not match the map")
 
     @classmethod
-    def from_update(cls, update: dict) -> "ElevationMap":
+    def from_update(cls, update: dict) -> ElevationMap:
         """A map built from a full snapshot update (tiles not in it are unknown)."""
         h, w = (int(v) for v in update["shape"])
         res = float(update["resolution"])
@@ -395,7 +396,7 @@ class ElevationMap:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ElevationMap":
+    def from_dict(cls, d: dict) -> ElevationMap:
         """Inverse of to_dict; validates layer shapes and dtypes."""
         from common.model.codec import unpack_array
         layers = {}

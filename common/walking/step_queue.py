@@ -6,7 +6,7 @@ The step controller keeps the steps still to be performed here; the planner's st
 from __future__ import annotations
 
 import threading
-from typing import Iterable
+from collections.abc import Iterable
 
 from common.model.errors import ErrorCode
 from common.model.messages import Step

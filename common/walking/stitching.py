@@ -8,15 +8,15 @@ untouched and a ``StitchError`` names the step and the problem.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
 from common.model import geometry as geo
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Foot, Pose, Step
-
 
 REACH_EPS = 1e-4
 PIVOT_MATCH_XY = 0.05
@@ -39,7 +39,7 @@ class ReachLimits:
     max_z: float = 0.20
 
     @classmethod
-    def from_params(cls, params: Any, prefix: str = "stitching/reachability") -> "ReachLimits":
+    def from_params(cls, params: Any, prefix: str = "stitching/reachability") -> ReachLimits:
         """Limits from a ParameterSet (missing keys keep the defaults)."""
         d = cls()
         get = params.get_float

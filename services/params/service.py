@@ -6,10 +6,10 @@ import logging
 import threading
 from typing import Any
 
+from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.config import ROLES, config_dir, parameter_sets
 from common.pluginlib.param_schema import validate_params
 from common.runtime.durable import state_dir
-from common.model.errors import ErrorCode, ServiceError
 from common.runtime.service import Reply, Service
 from services.params.store import ParameterStore, param_set_message
 
@@ -78,6 +78,7 @@ class ParamsService:
         log.info(text)
         if self.svc.rr is not None:
             import rerun as rr
+
             from common.runtime.rerun_log import stamp
             stamp(self.svc.rr)
             self.svc.rr.log("log/params", rr.TextLog(text))

@@ -16,11 +16,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.config import ROLES, raw_plugin_sets
+from common.pluginlib.params import ParameterSet, deep_merge
 from common.runtime import guard
 from common.runtime.durable import write_atomic
-from common.model.errors import ErrorCode, ServiceError
-from common.pluginlib.params import ParameterSet, deep_merge
 
 DEFAULT_ACTIVE = {"planner": "default", "terrain": "terrain", "step_control": "step_control"}
 MAX_SET_BYTES = 1024 * 1024

@@ -7,8 +7,8 @@ makes the sum unknown (``exact`` False), and a heuristic built on it no longer p
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 
 @dataclass(frozen=True)
@@ -20,7 +20,7 @@ class CostBound:
     per_radian: float = 0.0
     exact: bool = True
 
-    def __add__(self, other: "CostBound") -> "CostBound":
+    def __add__(self, other: CostBound) -> CostBound:
         return CostBound(self.per_step + other.per_step, self.per_metre + other.per_metre,
                          self.per_radian + other.per_radian, self.exact and other.exact)
 

@@ -6,7 +6,8 @@ path), which finds good first plans in a few expansions; the admissible heuristi
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy import ndimage

@@ -28,7 +28,7 @@ class ContactLimits:
     max_unknown: float = 0.25
 
     @classmethod
-    def from_params(cls, p: ParameterSet) -> "ContactLimits":
+    def from_params(cls, p: ParameterSet) -> ContactLimits:
         return cls(p.get_float("foot_contact_support/minimal_support", 0.85),
                    p.get_float("foot_contact_support/max_intrusion_z", 0.01),
                    p.get_float("foot_contact_support/max_unknown", 0.25))

@@ -5,7 +5,8 @@ never raise for an invalid plan (that is the answer), only for a parameter set t
 """
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +50,7 @@ def _realign(env: FootstepEnvironment, fp: FootPose) -> tuple[FootPose, dict[str
 def _check(env: FootstepEnvironment, before: FootPose, stance: FootPose, after: FootPose,
            info: dict[str, float] | None, modes: set[str]) -> tuple[bool, bool, str, StepBatch]:
     """(valid, colliding, why, evaluated batch) of one step."""
-    one = lambda v: np.array([v], float)  # noqa: E731
+    one = lambda v: np.array([v], float)
     b = StepBatch.build(after.leg, stance, before, one(after.x), one(after.y), one(after.yaw), one(after.z),
                         one(after.roll), one(after.pitch), support=one(after.support),
                         unknown=one(info["unknown"]) if info else None,

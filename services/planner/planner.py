@@ -11,34 +11,50 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from pathlib import Path
-
-from common.pluginlib.config import plugin_set
-from common.runtime.durable import state_dir
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
-from services.planner import failure_reasons
-from services.planner.feet_poses import feet_from_pose, first_moving_foot
-from services.planner.placement import (ContactLimits, PlacementCache, PlacementStore, check_start, foot_pose,
-                                        place_goal, to_foot)
-from services.planner.plugin_types import (CollisionCheckPlugin, HeuristicPlugin, OccupancyGrid, PlanningContext,
-                                           PlanningFailure, PostProcessPlugin, ReachabilityPlugin, Robot,
-                                           StateGeneratorPlugin, StepCostEstimatorPlugin, StepPlanMsgPlugin,
-                                           TerrainModelPlugin)
-from services.planner import kernels
+from common.runtime.durable import state_dir
+from services.planner import failure_reasons, kernels
 from services.planner.cost_bound import combined as combined_cost_bound
+from services.planner.feet_poses import feet_from_pose, first_moving_foot
+from services.planner.placement import (
+    ContactLimits,
+    PlacementCache,
+    PlacementStore,
+    check_start,
+    foot_pose,
+    place_goal,
+    to_foot,
+)
+from services.planner.plugin_types import (
+    CollisionCheckPlugin,
+    HeuristicPlugin,
+    OccupancyGrid,
+    PlanningContext,
+    PlanningFailure,
+    PostProcessPlugin,
+    ReachabilityPlugin,
+    Robot,
+    StateGeneratorPlugin,
+    StepCostEstimatorPlugin,
+    StepPlanMsgPlugin,
+    TerrainModelPlugin,
+)
 from services.planner.plugins import register_defaults
 from services.planner.plugins.reachability import ReachabilityPolygon
-from services.planner.step_table import StepSet
 from services.planner.search import ARAStar, SearchLimits
 from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
+from services.planner.step_table import StepSet
 
 log = logging.getLogger("footstep.planner")
 
@@ -57,7 +73,7 @@ class PluginSnapshot:
     terrain: TerrainModelPlugin | None
 
     @classmethod
-    def of(cls, m: PluginManager) -> "PluginSnapshot":
+    def of(cls, m: PluginManager) -> PluginSnapshot:
         return cls(m.get_plugins(StateGeneratorPlugin), m.get_plugins(ReachabilityPlugin),
                    m.get_plugins(StepCostEstimatorPlugin), m.get_plugins(HeuristicPlugin),
                    m.get_plugins(CollisionCheckPlugin), m.get_plugins(PostProcessPlugin),
@@ -231,7 +247,7 @@ class FootstepEnvironment:
     def closing_batch(self, stance: FootPose, before: FootPose) -> StepBatch:
         """The final step: the other foot onto its goal pose, beside the stance foot."""
         g = self.ctx.goal_foot(other(stance.leg))
-        one = lambda v: np.array([v], float)  # noqa: E731
+        one = lambda v: np.array([v], float)
         return StepBatch.build(g.leg, stance, before, one(g.x), one(g.y), one(g.yaw), one(g.z), one(g.roll),
                                one(g.pitch), support=one(g.support), key=np.array([self.goal_key]))
 
@@ -479,7 +495,7 @@ class Planner:
             solutions.append(plan)
 
         search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
-        one = lambda v: np.array([v])  # noqa: E731
+        one = lambda v: np.array([v])
         h0 = float(env.heuristic(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)[0])
         s0 = env.shaping(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)
         res = search.run(env.start_key, -1, h0, float(s0[0]) if s0 is not None else 0.0)
@@ -578,7 +594,7 @@ class Planner:
         """Each goal foot, with the other as stance, must pass the collision checks."""
         for leg in (0, 1):
             g, s = goal[leg], goal[other(leg)]
-            one = lambda v: np.array([v], float)  # noqa: E731
+            one = lambda v: np.array([v], float)
             b = StepBatch.build(leg, s, g, one(g.x), one(g.y), one(g.yaw), one(g.z), one(g.roll), one(g.pitch))
             for plug in env.p.collisions:
                 if not plug.free(env.ctx, b).all():
@@ -595,7 +611,7 @@ class Planner:
         befores, stances = [], []
         for i in range(2, len(poses)):
             before, stance, after = poses[i - 2], poses[i - 1], poses[i]
-            one = lambda v: np.array([v], float)  # noqa: E731
+            one = lambda v: np.array([v], float)
             b = StepBatch.build(after.leg, stance, before, one(after.x), one(after.y), one(after.yaw), one(after.z),
                                 one(after.roll), one(after.pitch), support=one(after.support))
             ev = env.evaluate(b)

@@ -40,7 +40,7 @@ class Robot:
     upper_body_shift: tuple[float, float] = (-0.1, 0.0)
 
     @classmethod
-    def from_params(cls, p: ParameterSet) -> "Robot":
+    def from_params(cls, p: ParameterSet) -> Robot:
         return cls(foot_size=(p.get_float("foot/size/x", 0.26), p.get_float("foot/size/y", 0.14)),
                    separation=p.get_float("foot/separation", 0.22),
                    swing_height=p.get_float("step/swing_height", 0.10),
@@ -68,7 +68,7 @@ class OccupancyGrid:
         return np.where(inside, vals, outside)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "OccupancyGrid":
+    def from_dict(cls, d: dict[str, Any]) -> OccupancyGrid:
         """From ``{resolution, origin: [x, y], data: (H, W) values}``; a value > ``threshold`` (default 70; bool True) is occupied."""
         data = np.asarray(d["data"])
         thr = d.get("threshold", 70)

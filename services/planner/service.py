@@ -16,15 +16,14 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
-
-from common.pluginlib.config import parameter_sets
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
+from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.runtime.service import Responder, Service
 from common.walking.stitching import ReachLimits, stitch_plans
-from services.planner.planner import Planner
 from services.planner import plan_checks, replan
+from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
 
 log = logging.getLogger("footstep.planner")
@@ -170,7 +169,7 @@ class PlannerService:
             try:
                 self._jobs.put_nowait(job)
             except queue.Full:
-                raise ServiceError(ErrorCode.BUSY, f"{self.queue_size} requests are already waiting; retry later")
+                raise ServiceError(ErrorCode.BUSY, f"{self.queue_size} requests are already waiting; retry later") from None
             self._queued[request.id] = job
 
     def _work(self) -> None:

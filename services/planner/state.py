@@ -88,7 +88,7 @@ class StepBatch:
     def build(cls, leg: int, stance: FootPose, before: FootPose, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
               z: np.ndarray, roll: np.ndarray, pitch: np.ndarray, support: np.ndarray | None = None,
               unknown: np.ndarray | None = None, intrusion: np.ndarray | None = None,
-              key: np.ndarray | None = None) -> "StepBatch":
+              key: np.ndarray | None = None) -> StepBatch:
         """A batch with the relative pose computed and cost, risk, swing and duration zeroed."""
         n = len(x)
         c, s = math.cos(stance.yaw), math.sin(stance.yaw)
@@ -103,7 +103,7 @@ class StepBatch:
                    dz=z - stance.z, cost=zeros.copy(), risk=zeros.copy(), swing_height=zeros.copy(),
                    step_duration=zeros.copy(), key=np.full(n, -1, np.int64) if key is None else key)
 
-    def subset(self, mask: np.ndarray) -> "StepBatch":
+    def subset(self, mask: np.ndarray) -> StepBatch:
         """The candidates where ``mask`` is true (or at the given indices)."""
         return replace(self, **{f: getattr(self, f)[mask] for f in self._ARRAYS})
 
@@ -124,7 +124,7 @@ class Lattice:
     height: int
 
     @classmethod
-    def covering(cls, cell: float, bins: int, x_range: tuple[float, float], y_range: tuple[float, float]) -> "Lattice":
+    def covering(cls, cell: float, bins: int, x_range: tuple[float, float], y_range: tuple[float, float]) -> Lattice:
         ix0 = int(math.floor(x_range[0] / cell))
         iy0 = int(math.floor(y_range[0] / cell))
         return cls(cell, bins, ix0, iy0, int(math.ceil(x_range[1] / cell)) - ix0 + 1,

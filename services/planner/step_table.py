@@ -192,7 +192,7 @@ class StepTable:
         self.back = math.ceil(max(self.edge - spec.tol_xy, 0.0) / self.reach - 1e-9)
 
     @classmethod
-    def load_or_compute(cls, spec: TableSpec, cache_dir: Path | None) -> "StepTable":
+    def load_or_compute(cls, spec: TableSpec, cache_dir: Path | None) -> StepTable:
         """From ``cache_dir/step_table-<key>.npy`` if there, else computed and written there (atomically)."""
         path = cache_dir / f"step_table-{spec.key()}.npy" if cache_dir is not None else None
         if path is not None and path.exists():

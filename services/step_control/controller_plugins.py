@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import queue
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from common.model import codec
-from common.runtime import guard, keyspace
 from common.model.messages import Feet, Foot, Step
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import Plugin
+from common.runtime import guard, keyspace
 
 StepListener = Callable[[int, bool, str], None]
 

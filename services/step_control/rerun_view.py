@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 from common.model.messages import Feet, Foot, Step
 from common.runtime.rerun_log import stamp

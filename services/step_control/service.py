@@ -17,15 +17,18 @@ from typing import Any
 
 import yaml
 
-from common.pluginlib import config
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import StepPlan
+from common.pluginlib import config
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
 from common.runtime.service import Service
 from common.runtime.zenoh_session import add_session_args
-from services.step_control.controller_plugins import (SimulatedWalkingController, StepControllerPlugin,
-                                                      ZenohBridgeController)
+from services.step_control.controller_plugins import (
+    SimulatedWalkingController,
+    StepControllerPlugin,
+    ZenohBridgeController,
+)
 from services.step_control.journal import Journal
 from services.step_control.rerun_view import StepControlView
 from services.step_control.state_machine import ExecutorParams, StepExecutor

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from enum import Enum
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -63,7 +64,7 @@ class ExecutorParams:
     start_yaw_tolerance: float = 0.15
 
     @classmethod
-    def from_params(cls, p: ParameterSet) -> "ExecutorParams":
+    def from_params(cls, p: ParameterSet) -> ExecutorParams:
         """Read and check the settings; ValueError names a bad one."""
         out = cls(lookahead=p.get_int("step_control/lookahead", 1),
                   timeout_factor=p.get_float("step_control/timeout_factor", 2.0),

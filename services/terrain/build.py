@@ -1,7 +1,8 @@
 """Build an ElevationMap from simulated scans of a world without Zenoh (for planner tests and benchmarks)."""
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 

@@ -44,7 +44,7 @@ class PointBatch:
         """(N, 3) view of the points."""
         return self.xyz.T
 
-    def select(self, mask: np.ndarray) -> "PointBatch":
+    def select(self, mask: np.ndarray) -> PointBatch:
         """The batch restricted to a boolean mask (keeps order)."""
         return PointBatch(self.xyz[:, mask], self.origin, self.stamp,
                           None if self.weights is None else self.weights[mask],

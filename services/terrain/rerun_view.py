@@ -12,8 +12,9 @@ mesh moved less than ``min_change`` and gained few known vertices since it was l
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -158,7 +159,7 @@ class TerrainView:
         self.stats = {"tiles_logged": 0, "tiles_skipped_unchanged": 0, "bytes_logged": 0, "flushes": 0}
 
     @classmethod
-    def from_params(cls, rec: Any | None, params: Any) -> "TerrainView":
+    def from_params(cls, rec: Any | None, params: Any) -> TerrainView:
         """A view configured by the terrain parameters ``terrain/rerun/{color,z_range,mesh_spacing,bytes_per_s,
         normals}``."""
         color = str(params.get("terrain/rerun/color", "height"))

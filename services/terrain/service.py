@@ -22,11 +22,11 @@ import zenoh
 from jsonschema import Draft202012Validator
 
 from common.model import codec
-from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
 from common.model.errors import ErrorCode, ServiceError
+from common.model.schemas import _registry, validate
+from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
-from common.model.schemas import _registry, validate
 from common.runtime.durable import state_dir as default_state_dir
 from common.runtime.service import Service
 from common.terrain.terrain_map import ElevationMap

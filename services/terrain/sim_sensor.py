@@ -17,9 +17,9 @@ import numpy as np
 import zenoh
 
 from common.model import codec
+from common.runtime.zenoh_session import add_session_args, open_session, options_from_args
 from common.sim.lidar import SpinningLidar, head_cameras, scan, sensor_pose_for_feet, with_artefacts
 from common.sim.worlds import SCENARIOS, make_world
-from common.runtime.zenoh_session import add_session_args, open_session, options_from_args
 
 
 def points_message(points: np.ndarray, origin: np.ndarray, seq: int, sensor: str, yaw: float = 0.0,

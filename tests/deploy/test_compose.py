@@ -101,7 +101,7 @@ def test_references_resolve(doc):
 
 def test_one_container_per_service_from_one_image(doc):
     mine = footstep_services(doc)
-    assert SERVICE_NAMES <= set(mine)
+    assert set(mine) >= SERVICE_NAMES
     assert {svc["image"] for svc in mine.values()} == {"footstep:latest"}
     assert {svc["build"] for svc in mine.values()} == {"."}
     for name in SERVICE_NAMES:

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from common.pluginlib import config
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan
+from common.pluginlib import config
 from common.pluginlib.params import ParameterSet, resolve_inheritance
 from common.pluginlib.plugins import PluginDatabase, PluginManager, load_plugin_sets
 

@@ -6,9 +6,9 @@ import subprocess
 import threading
 import time
 
-from tests.procs import free_port, spawn, stop
-from common.runtime.zenoh_session import open_session, session_options
 from common.runtime.client import FootstepClient
+from common.runtime.zenoh_session import open_session, session_options
+from tests.procs import free_port, spawn, stop
 
 
 def test_up_restarts_a_killed_service_and_stops_everything(tmp_path):

@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from common.model import codec, geometry as geo
-from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
+from common.model import codec
+from common.model import geometry as geo
 from common.model.errors import ErrorCode
+from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, StepPlanResult
 
 
 def test_arrays_round_trip_in_both_formats_without_copy_on_decode():
@@ -80,5 +81,5 @@ def test_data_model_round_trips_and_checks():
     assert StepPlanResult.from_dict(res.to_dict()).status == ErrorCode.NO_SOLUTION
     with pytest.raises(ValueError, match="finite"):
         Pose.from_dict({"position": [float("nan"), 0, 0]})
-    with pytest.raises(ValueError, match="left or right|'left' or 'right'"):
+    with pytest.raises(ValueError, match=r"left or right|'left' or 'right'"):
         Feet.from_dict({"left": {"leg": "up", "pose": feet.left.pose.to_dict()}, "right": feet.right.to_dict()})

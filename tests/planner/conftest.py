@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.pluginlib.config import parameter_sets
 from common.model.messages import Feet, Pose
+from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world, rasterize
 
 SCENARIOS = ("flat", "pitch_ramp", "chevron_hurdle", "mixed")

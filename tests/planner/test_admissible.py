@@ -68,7 +68,7 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, tmp_pa
     path = exact_optimum(env, env.start_stance, env.start_swing)
     total = path[-1][2]
     checked = 0
-    for (s, p, g), (t, _, _) in zip(path[:-1], path[1:]):
+    for (s, _p, _g), (t, _, _) in zip(path[:-1], path[1:]):
         if t >= env.size:
             continue
         foot, stance = env.pose(t), env.pose(s)

@@ -51,7 +51,7 @@ def test_feet_from_a_pose_and_the_first_foot():
     assert feet.left.pose.x == pytest.approx(1.0 - 0.11) and feet.right.pose.x == pytest.approx(1.0 + 0.11)
     assert feet.left.pose.rpy[:2] == pytest.approx([0.0, 0.0]) and feet.left.pose.z == 0.3
     start = Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22)
-    g = lambda x, y, yaw=0.0: Feet.from_pose(Pose.from_xyz_rpy(x, y, 0, 0, 0, yaw), 0.22)  # noqa: E731
+    g = lambda x, y, yaw=0.0: Feet.from_pose(Pose.from_xyz_rpy(x, y, 0, 0, 0, yaw), 0.22)
     assert first_moving_foot(start, g(2, 1)) == "left"
     assert first_moving_foot(start, g(2, -1)) == "right"
     assert first_moving_foot(start, g(0, 0, 1.0)) == "left"

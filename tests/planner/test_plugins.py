@@ -7,12 +7,20 @@ import numpy as np
 import pytest
 
 from common.model.errors import ErrorCode
-from common.model.messages import Feet, Pose, Step, StepPlan, Foot
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from common.pluginlib.plugins import PluginError
 from common.sim.worlds import World, box, ground, rasterize, step
-from services.planner.plugin_types import (OccupancyGrid, PlanningContext, PlanningFailure, Robot)
-from services.planner.plugins import collision, heuristics, post_process, reachability, state_generators
-from services.planner.plugins import step_costs, step_plan_msg, terrain_model
+from services.planner.plugin_types import OccupancyGrid, PlanningContext, PlanningFailure, Robot
+from services.planner.plugins import (
+    collision,
+    heuristics,
+    post_process,
+    reachability,
+    state_generators,
+    step_costs,
+    step_plan_msg,
+    terrain_model,
+)
 from services.planner.state import LEFT, RIGHT, FootPose, Lattice, StepBatch
 
 
@@ -37,7 +45,7 @@ def batch_of(steps, leg=LEFT, stance=None, before=None, z=None, roll=None, pitch
     x = stance.x + c * a[:, 0] - s * sign * a[:, 1]
     y = stance.y + s * a[:, 0] + c * sign * a[:, 1]
     n = len(a)
-    f = lambda v, d: np.full(n, d) if v is None else np.asarray(v, float)  # noqa: E731
+    f = lambda v, d: np.full(n, d) if v is None else np.asarray(v, float)
     return StepBatch.build(leg, stance, before, x, y, stance.yaw + sign * a[:, 2], f(z, stance.z), f(roll, 0.0),
                            f(pitch, 0.0), support=f(support, 1.0))
 
@@ -259,7 +267,7 @@ def test_soles_over_an_edge_are_resampled_finely(params):
 
 
 def test_soles_settle_on_small_bumps_but_not_on_obstacles(params):
-    ctx_for = lambda h: make_ctx(params, rasterize(World([ground(), box((1.1, 0.0, h / 2), (0.04, 0.04, h))]),  # noqa: E731
+    ctx_for = lambda h: make_ctx(params, rasterize(World([ground(), box((1.1, 0.0, h / 2), (0.04, 0.04, h))]),
                                                    0.02, (-1.0, 4.0), (-1.5, 1.5)))
     tm = configured(terrain_model.ElevationTerrainModel, params)
     rigid = configured(terrain_model.ElevationTerrainModel, params,
@@ -275,6 +283,7 @@ def test_soles_settle_on_small_bumps_but_not_on_obstacles(params):
 
 def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tmp_path, monkeypatch):
     import yaml
+
     from common.model.messages import StepPlanRequest
     from services.planner.planner import Planner
     sets = yaml.safe_load(open("config/plugin_sets/planner.yaml"))

@@ -7,8 +7,8 @@ import json
 import pytest
 from jsonschema import Draft202012Validator
 
-from common.model.messages import Feet, Pose, StepPlanRequest
 from common.model.errors import ServiceError
+from common.model.messages import Feet, Pose, StepPlanRequest
 from common.model.schemas import validate, validator
 
 

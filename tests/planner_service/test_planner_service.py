@@ -7,9 +7,9 @@ import msgpack
 import pytest
 
 from common.model import codec
-from common.runtime.client import FootstepClient
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlanRequest
+from common.runtime.client import FootstepClient
 from tests.procs import spawn, stop, wait_alive
 
 NS = "pltest"
@@ -197,6 +197,7 @@ def test_activating_rtr_mid_stream_fails_nothing_and_switches_policy(stack):
 def _cli(stack_router, *args):
     import subprocess
     import sys
+
     from tests.procs import ROOT
     return subprocess.run([sys.executable, "-m", "common.apps.cli", *args, "--connect", stack_router, "--namespace", NS],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
@@ -270,6 +271,7 @@ def test_3d_plan_before_the_first_terrain_map_waits_then_errs_clearly(stack):
     """No terrain service: a 3D request is refused with INVALID_TERRAIN_MODEL after at most half its budget, not
     planned on an empty map; once a terrain map answers while a request waits, that request plans on it."""
     import zenoh
+
     from common.sim.worlds import make_world, rasterize
     session, client = stack
     req = {**request(goal=(1.0, 0.0, 0.0), id="t3d-none", time=1.0), "mode": "3d"}

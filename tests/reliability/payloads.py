@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import copy
 import json
-from typing import Iterator
+from collections.abc import Iterator
 
 import msgpack
 

@@ -24,7 +24,7 @@ def refused(svc, suffix, req=None, payload=None, encoding=None) -> ServiceError:
 
 
 def test_deep_json_on_every_queryable(services):
-    for name, s in services.items():
+    for _name, s in services.items():
         for suffix in s.svc._handlers:
             if suffix in ("terrain/save", "terrain/load"):
                 continue

@@ -136,9 +136,9 @@ def test_every_handler_survives_mutated_requests(services):
                   suppress_health_check=list(HealthCheck))
         @given(st.data())
         def run(data):
-            seed = data.draw(st.sampled_from(seeds))
+            seed = data.draw(st.sampled_from(seeds))  # noqa: B023 (run() is called in this iteration)
             req = data.draw(st.just(seed) | st.builds(lambda: None).map(lambda _: mutate(seed, data)) | values)
-            check(svc, suffix, tame(suffix, req))
+            check(svc, suffix, tame(suffix, req))  # noqa: B023
 
         run()
     for name, s in services.items():

@@ -44,7 +44,7 @@ def test_planner_rss_plateaus_over_5000_requests():
         answered = 0
         for i in range(5000):
             key, payload, enc = next(big) if i % 250 == 249 else next(stream)
-            for rep in s.get(f"{NS}/{key}", payload=payload, encoding=zenoh.Encoding(enc), timeout=10):
+            for _rep in s.get(f"{NS}/{key}", payload=payload, encoding=zenoh.Encoding(enc), timeout=10):
                 answered += 1
             if i in (1000, 2000, 3000, 4000, 4999):
                 marks.append(rss_mb(proc.pid))

@@ -112,7 +112,7 @@ def test_viewer_reads_but_cannot_execute_activate_or_update(secured):
     assert state(op) == before_state
     assert op.request("step_control/status")["feedback"].get("plan_id") != "viewer"
     assert op.request("params/active/planner")["parameter_set"]["name"] == before_active
-    with pytest.raises(ServiceError, match="NOT_FOUND|no parameter set"):
+    with pytest.raises(ServiceError, match=r"NOT_FOUND|no parameter set"):
         op.request("params/sets/viewer_set")
 
 
@@ -176,7 +176,7 @@ def test_an_operator_cannot_store_a_set_over_one_megabyte(secured):
         op.request("params/update", {"name": "huge", "params": big}, timeout=20)
     assert e.value.code.value == "INVALID_REQUEST" and "limit is 1048576" in e.value.message
     assert len(e.value.message) < 300
-    with pytest.raises(ServiceError, match="NOT_FOUND|no parameter set"):
+    with pytest.raises(ServiceError, match=r"NOT_FOUND|no parameter set"):
         op.request("params/sets/huge")
     assert not (secured.state / "params" / "sets" / "huge.json").exists()
 
@@ -198,7 +198,7 @@ def test_the_robot_bridge_walks_the_steps_on_its_own_keys(secured):
         assert wait_state(op, {"READY", "FINISHED", "FAILED"}) != "ACTIVE"
         op.request("params/activate", {"role": "step_control", "name": "step_control_bridge"})
         deadline = time.monotonic() + 20
-        controller = lambda: op.request("step_control/status")["feedback"]["controller"]  # noqa: E731
+        controller = lambda: op.request("step_control/status")["feedback"]["controller"]
         while "bridge" not in controller() and time.monotonic() < deadline:
             time.sleep(0.2)
         assert "bridge" in controller()

@@ -9,8 +9,8 @@ import msgpack
 import pytest
 import zenoh
 
-from common.pluginlib.config import parameter_sets
 from common.model.messages import Feet
+from common.pluginlib.config import parameter_sets
 from tests.step_control.sc_helpers import call, straight_plan
 
 SPEED = ["--param", "simulation/speed_factor=0.08"]  # a 0.63 s step takes 50 ms

@@ -5,8 +5,8 @@ import time
 
 import numpy as np
 
-from common.terrain.terrain_replica import TerrainReplica
 from common.runtime.zenoh_session import open_session, session_options
+from common.terrain.terrain_replica import TerrainReplica
 
 
 def main() -> None:

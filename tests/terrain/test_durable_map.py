@@ -69,6 +69,7 @@ def test_kill_9_under_footstep_up_keeps_the_map(tmp_path):
 def test_a_replica_ahead_of_a_crashed_service_takes_its_snapshot(router, tmp_path):
     """Updates fused after the last save die with the process; a replica that has them must not keep them."""
     import yaml
+
     from services.terrain.service import DEFAULT_CONFIG
     from tests.terrain.test_service import start_terrain
 

@@ -87,7 +87,7 @@ def test_block_tops_keep_level_normals_up_to_their_edges(maps):
 
 
 def test_cells_never_seen_stay_unknown(maps):
-    for name, (w, m, raw) in maps.items():
+    for name, (_w, m, raw) in maps.items():
         r, c, inside = m.cell_index(raw[:, 0], raw[:, 1])
         seen = np.zeros(m.shape, bool)
         seen[r[inside], c[inside]] = True

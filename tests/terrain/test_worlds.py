@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from common.sim.lidar import DepthCamera, SensorPose, SpinningLidar, scan, sensor_pose_for_feet
-from common.sim.worlds import World, box, cinder_block, goal_pose, ground, make_world, rasterize, ramp
+from common.sim.worlds import World, box, cinder_block, goal_pose, ground, make_world, ramp, rasterize
 
 RISE = np.tan(np.deg2rad(15.0))
 

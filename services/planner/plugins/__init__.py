@@ -6,8 +6,16 @@ from common.pluginlib.plugins import PluginDatabase
 
 def default_plugin_classes() -> list[type]:
     """Every default planner plugin class."""
-    from services.planner.plugins import (collision, heuristics, post_process, reachability, state_generators,
-                                          step_costs, step_plan_msg, terrain_model)
+    from services.planner.plugins import (
+        collision,
+        heuristics,
+        post_process,
+        reachability,
+        state_generators,
+        step_costs,
+        step_plan_msg,
+        terrain_model,
+    )
     mods = (state_generators, reachability, step_costs, heuristics, collision, post_process, step_plan_msg,
             terrain_model)
     return [c for m in mods for c in m.PLUGINS]

@@ -12,8 +12,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
-from services.planner.cost_bound import CostBound
 from services.planner import kernels
+from services.planner.cost_bound import CostBound
 from services.planner.guide import TerrainGuide
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import FootPose, clamp, other, wrap

@@ -78,7 +78,7 @@ class BoundaryStepCost(StepCostEstimatorPlugin):
     lookup_name = "boundary_step_cost_estimator"
 
     def configure(self, params: ParameterSet) -> None:
-        g = lambda k, d: float(self.setting(params, k, d))  # noqa: E731
+        g = lambda k, d: float(self.setting(params, k, d))
         self.max_diff_z = g("max_diff_z", 0.20)
         self.long_step = g("long_step_dist", 0.30)
         self.min_yaw_sep = g("min_yaw_seperation_enlargement", 0.2)
