@@ -52,6 +52,19 @@ def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.n
     return np.where((ahead != np.arange(n)) & np.isfinite(dist), heading, np.nan)
 
 
+def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
+    """Points farther than ``radius`` from every occupied cell of an occupancy ``grid`` (all, without one)."""
+    if grid is None:
+        return np.ones(len(x), bool)
+    dist = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
+    h, w = dist.shape
+    c = np.floor((x - grid.origin[0]) / grid.resolution).astype(np.int64)
+    r = np.floor((y - grid.origin[1]) / grid.resolution).astype(np.int64)
+    inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+    d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
+    return ~inside | (d > radius)
+
+
 class TerrainGuide:
     """The planner's former informed estimate, kept as a guide for the inflated-epsilon phases (not admissible).
 
@@ -139,24 +152,12 @@ class TerrainGuide:
                                       "the goal is not connected to the start over traversable terrain "
                                       "(every route needs a step higher than max_step_height or crosses an obstacle)")
 
-    def _clear_of(self, grid, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
-        """Points farther than ``radius`` from every occupied cell of ``grid``."""
-        if grid is None:
-            return np.ones(len(x), bool)
-        dist = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
-        h, w = dist.shape
-        c = np.floor((x - grid.origin[0]) / grid.resolution).astype(np.int64)
-        r = np.floor((y - grid.origin[1]) / grid.resolution).astype(np.int64)
-        inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
-        return ~inside | (d > radius)
-
     def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if ctx.mode == "2d" or ctx.terrain is None:
             rb = ctx.robot
             body = max(0.0, 0.5 * rb.upper_body_size[1] - 0.5 * rb.separation)
-            free = (self._clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
-                    & self._clear_of(ctx.occupancy.get("body"), x, y, body))
+            free = (clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
+                    & clear_of(ctx.occupancy.get("body"), x, y, body))
             return np.zeros(len(x)), free
         z = ctx.terrain.heights_at(np.column_stack([x, y]))
         ok = np.isfinite(z)

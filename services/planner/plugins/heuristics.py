@@ -6,7 +6,6 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -14,7 +13,7 @@ from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
 from services.planner import kernels
 from services.planner.cost_bound import CostBound
-from services.planner.guide import TerrainGuide
+from services.planner.guide import TerrainGuide, clear_of
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import FootPose, clamp, other, wrap
 from services.planner.step_table import StepSet, StepTable, TableSpec
@@ -234,7 +233,7 @@ class InformedHeuristic(HeuristicPlugin):
         cy = y0 + (np.arange(h) + 0.5) * res
         gx, gy = np.meshgrid(cx, cy)
         radius = 0.5 * ctx.robot.foot_size[1] - res * math.sqrt(0.5) - grid.resolution
-        return self._clear_of(grid, gx.ravel(), gy.ravel(), radius).reshape(h, w)
+        return clear_of(grid, gx.ravel(), gy.ravel(), radius).reshape(h, w)
 
     def _dijkstra(self, ctx: PlanningContext, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray, res: float):
         """Shortest foot travel over cells linked when one step of the swing foot can join them: centres at most
@@ -268,18 +267,6 @@ class InformedHeuristic(HeuristicPlugin):
             d = dijkstra(graph, directed=False, indices=src, min_only=True)
             out.append(d.reshape(h, w))
         return out
-
-    def _clear_of(self, grid, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
-        """Points farther than ``radius`` from every occupied cell of ``grid``."""
-        if grid is None:
-            return np.ones(len(x), bool)
-        dist = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
-        h, w = dist.shape
-        c = np.floor((x - grid.origin[0]) / grid.resolution).astype(np.int64)
-        r = np.floor((y - grid.origin[1]) / grid.resolution).astype(np.int64)
-        inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
-        return ~inside | (d > radius)
 
     def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, w = self.shape
