@@ -52,6 +52,16 @@ def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.n
     return np.where((ahead != np.arange(n)) & np.isfinite(dist), heading, np.nan)
 
 
+def require_connected(ctx: PlanningContext, lookup_around: Callable[[int, float, float, float], float]) -> None:
+    """NO_SOLUTION unless both start feet reach the goal in a distance grid (``lookup_around(leg, x, y, r)``)."""
+    for leg in (0, 1):
+        f = ctx.start[("left", "right")[leg]].pose
+        if not np.isfinite(lookup_around(leg, f.x, f.y, 0.5)):
+            raise PlanningFailure(ErrorCode.NO_SOLUTION,
+                                  "the goal is not connected to the start over traversable terrain "
+                                  "(every route needs a step higher than max_step_height or crosses an obstacle)")
+
+
 def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
     """Points farther than ``radius`` from every occupied cell of an occupancy ``grid`` (all, without one)."""
     if grid is None:
@@ -145,12 +155,7 @@ class TerrainGuide:
                         for d, p in zip(dist, pred)] if self.heading_cost else None
         self.shape = (h, w)
         self.goal_feet = ctx.goal_poses
-        for leg in (0, 1):
-            f = ctx.start[("left", "right")[leg]].pose
-            if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
-                raise PlanningFailure(ErrorCode.NO_SOLUTION,
-                                      "the goal is not connected to the start over traversable terrain "
-                                      "(every route needs a step higher than max_step_height or crosses an obstacle)")
+        require_connected(ctx, self._lookup_around)
 
     def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if ctx.mode == "2d" or ctx.terrain is None:

@@ -13,7 +13,7 @@ from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
 from services.planner import kernels
 from services.planner.cost_bound import CostBound
-from services.planner.guide import TerrainGuide, clear_of
+from services.planner.guide import TerrainGuide, clear_of, require_connected
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import FootPose, clamp, other, wrap
 from services.planner.step_table import StepSet, StepTable, TableSpec
@@ -158,12 +158,7 @@ class InformedHeuristic(HeuristicPlugin):
         self._last: tuple | None = None
         self._kernel_args = None
         self._pack()
-        for leg in (0, 1):
-            f = ctx.start[("left", "right")[leg]].pose
-            if not np.isfinite(self._lookup_around(leg, f.x, f.y, 0.5)):
-                raise PlanningFailure(ErrorCode.NO_SOLUTION,
-                                      "the goal is not connected to the start over traversable terrain "
-                                      "(every route needs a step higher than max_step_height or crosses an obstacle)")
+        require_connected(ctx, self._lookup_around)
 
     # -- terrain-aware distance ----------------------------------------------------------------------------------
 
