@@ -556,7 +556,16 @@ class Planner:
         params, plugins = self.params, self._snapshot
         if params is None or plugins is None:
             raise PluginError("no parameter set loaded (call load() first)")
+        for what, feet in (("start", start), ("goal", goal)):
+            vals = np.concatenate([feet.left.pose.position, feet.right.pose.position,
+                                   feet.left.pose.orientation, feet.right.pose.orientation])
+            if not np.all(np.isfinite(vals)):
+                raise ValueError(f"the {what} feet have non-finite coordinates")
         lattice = self._region(params, start, goal, None)
+        max_states = params.get_int("search/max_states", 50_000_000)
+        if lattice.size > max_states:
+            raise ValueError(f"the plan spans too large a region: {lattice.size} states over its start and goal, "
+                             f"more than search/max_states = {max_states}")
         gp = tuple(foot_pose(f) for f in (goal.left, goal.right))
         ctx = PlanningContext(params=params, robot=Robot.from_params(params), mode=mode, terrain=terrain,
                               lattice=lattice, start=start, goal=goal, goal_poses=gp,

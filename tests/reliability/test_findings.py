@@ -79,3 +79,15 @@ def test_packed_positions_far_away_are_refused(services):
     packed["data"] = bytes(packed["data"])
     err = refused(services["terrain"].svc, "terrain/query", {"positions": packed})
     assert err.code == ErrorCode.INVALID_REQUEST and err.path == "/positions"
+
+
+@pytest.mark.parametrize("suffix", ["planner/update_plan", "planner/edit_step"])
+def test_plan_spanning_kilometres_is_refused_not_allocated(services, suffix):
+    """A start 4 km from the goal (a fuzzed plan in CI) once asked for a 25 GB placement store: ENOMEM, INTERNAL."""
+    plan = small_plan()
+    plan["start"]["left"]["pose"]["position"] = [4036.0, 0.11, 0.0]
+    req = {"plan": plan}
+    if suffix == "planner/edit_step":
+        req.update(index=plan["steps"][0]["index"], pose=plan["steps"][0]["foot"]["pose"])
+    err = refused(services["planner"].svc, suffix, req)
+    assert err.code == ErrorCode.INVALID_REQUEST and "search/max_states" in err.message, err

@@ -5,6 +5,7 @@ means a bug of ours), within a bounded time, and the service goes on serving.
 """
 import copy
 import json
+import os
 
 import msgpack
 import pytest
@@ -17,6 +18,11 @@ from tests.reliability.payloads import plan_request, small_plan
 from tests.reliability.services_inproc import build_services, close_services, examples
 
 pytestmark = pytest.mark.timeout(300)
+
+# CI runs a fixed sequence of cases (a red run must mean a regression, not a lucky draw); explore with
+# FOOTSTEP_FUZZ_RANDOM=1 FOOTSTEP_FUZZ_SCALE=10 to draw fresh and more cases.
+RANDOM = os.environ.get("FOOTSTEP_FUZZ_RANDOM") == "1"
+SCALE = float(os.environ.get("FOOTSTEP_FUZZ_SCALE", "1"))
 
 # terrain/save and terrain/load take a client-named file path (DESIGN §13 says they should not): fuzzing them
 # would write files wherever a generated path points, so they get only the fixed cases of the Zenoh fuzz.
@@ -110,7 +116,8 @@ def check(svc, suffix, req=None, payload=None, encoding=None):
         assert len(e.message) <= guard.MAX_ECHO + 40, e.message
 
 
-@settings(max_examples=1500, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=int(1500 * SCALE), deadline=None, database=None, derandomize=not RANDOM,
+          suppress_health_check=list(HealthCheck))
 @given(st.binary(max_size=300) | values.map(lambda v: json.dumps(v, default=repr).encode())
        | values.map(lambda v: msgpack.packb(v, default=repr)), st.sampled_from([None, "application/json",
                                                                               "application/msgpack", "text/plain"]))
@@ -132,8 +139,8 @@ def test_every_handler_survives_mutated_requests(services):
         svc = services[name].svc
         seeds = seeds_for(svc, suffix)
 
-        @settings(max_examples=CASES.get(suffix, DEFAULT_CASES), deadline=None, database=None,
-                  suppress_health_check=list(HealthCheck))
+        @settings(max_examples=int(CASES.get(suffix, DEFAULT_CASES) * SCALE), deadline=None, database=None,
+                  derandomize=not RANDOM, suppress_health_check=list(HealthCheck))
         @given(st.data())
         def run(data):
             seed = data.draw(st.sampled_from(seeds))  # noqa: B023 (run() is called in this iteration)
