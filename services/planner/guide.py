@@ -115,6 +115,15 @@ class TerrainGuide:
         self.heading_near = float(self.setting(params, "heading_distance", 1.0))
         self.tol_xy = params.get_float("goal_tolerance/xy", 0.05)
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
+        ys = params.get_floats("step_range/y")
+        sep = params.get_float("foot/separation", 0.22)
+        bx, by = params.get_float("upper_body/size/x", 0.7), params.get_float("upper_body/size/y", 1.1)
+        self.body_half = 0.5 * by
+        self.body_turn = max(math.hypot(0.5 * bx + abs(params.get_float("upper_body/origin_shift/x", -0.1)),
+                                        0.5 * by + abs(params.get_float("upper_body/origin_shift/y", 0.0))),
+                             self.body_half + 1e-6)
+        self.body_min = params.get_float("upper_body/min_height", 0.6)
+        self.narrow_factor = max(1.0, max(xs) / max(max(ys) - sep, 1e-3))
 
     def prepare(self, ctx: PlanningContext) -> None:
         lat = ctx.lattice
@@ -128,6 +137,7 @@ class TerrainGuide:
         heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
         tall = np.where(ok, heights, -np.inf)
+        slow = self._narrow_factor(ctx, heights, ok)
         rows, cols, weights = [], [], []
         idx = np.arange(h * w).reshape(h, w)
         for di, dj in _edge_offsets(self.edge / self.res):
@@ -142,7 +152,7 @@ class TerrainGuide:
                 link &= tall[mid] <= top
             rows.append(idx[a][link])
             cols.append(idx[b][link])
-            weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))
+            weights.append(math.hypot(di, dj) * self.res * 0.5 * (slow[a][link] + slow[b][link]))
         r = np.concatenate(rows).astype(np.int32)
         c = np.concatenate(cols).astype(np.int32)
         graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
@@ -156,6 +166,28 @@ class TerrainGuide:
         self.shape = (h, w)
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
+
+    def _narrow_factor(self, ctx: PlanningContext, heights: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Per cell, how many times slower the robot walks there, from its clearance to what blocks the upper body.
+
+        1 where the body can turn (clearance at least its circumradius ``body_turn``), ``narrow_factor``
+        (forward over sideways reach) where it cannot even walk facing along the path (clearance under half its
+        width: only a sidestepping body fits), linear between. So the path keeps to the middle of corridors
+        and swings wide round corners, where a robot walking forward goes. A cell blocks the body when it rises
+        more than ``upper_body/min_height`` above the lowest known ground within ``body_turn``. In 2D mode
+        ``_grid`` already keeps feet clear of the body-level obstacles."""
+        slow = np.ones(ok.shape)
+        if ctx.mode == "2d" or ctx.terrain is None or self.narrow_factor <= 1.0 or self.body_half <= 0.0:
+            return slow
+        k = 2 * int(math.ceil(self.body_turn / self.res)) + 1
+        ground = ndimage.minimum_filter(np.where(ok, heights, np.inf), size=k, mode="nearest")
+        with np.errstate(invalid="ignore"):
+            blocks = ok & (heights - ground > self.body_min)
+        if not blocks.any():
+            return slow
+        clearance = ndimage.distance_transform_edt(~blocks) * self.res
+        tight = np.clip((self.body_turn - clearance) / (self.body_turn - self.body_half), 0.0, 1.0)
+        return slow + (self.narrow_factor - 1.0) * tight
 
     def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if ctx.mode == "2d" or ctx.terrain is None:
@@ -199,12 +231,34 @@ class TerrainGuide:
         g = self.goal_feet[leg]
         return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
 
+    def _bearing(self, leg: int, r: np.ndarray, c: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The carrot heading at cells (r, c), or the straight bearing to the goal foot where there is none."""
+        g = self.goal_feet[leg]
+        bearing = self.heading[leg][r, c]
+        return np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
+
+    def _turn_left(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Turn a foot still makes, and how far it faces away from its path: far from the goal, turn to face the
+        path, then turn with it to the goal heading (rotate-translate-rotate, so turning early gains nothing)."""
+        g = self.goal_feet[leg]
+        turn = np.abs(wrap(g.yaw - yaw))
+        if not self.heading_cost:
+            return turn, np.zeros_like(turn)
+        h, w = self.shape
+        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
+        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        far = clamp(np.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0, 1.0)
+        bearing = self._bearing(leg, r, c, x, y)
+        off = np.abs(wrap(bearing - yaw))
+        return turn + far * (off + np.abs(wrap(g.yaw - bearing)) - turn), far * off
+
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         g = ctx.goal_foot(leg)
         d_o, t_o = 0.0, 0.0
         if stance is not None:
             d_o = self._distance(other(leg), stance.x, stance.y)
-            t_o = abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+            t_o = float(self._turn_left(other(leg), np.array([stance.x]), np.array([stance.y]),
+                                        np.array([stance.yaw]))[0][0])
         heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
         k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
                       self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
@@ -221,17 +275,15 @@ class TerrainGuide:
         g = ctx.goal_foot(leg)
         e = np.hypot(x - g.x, y - g.y)
         d = np.maximum(self.dist[leg][r, c], e)
-        turn = np.abs(wrap(g.yaw - yaw))
+        turn, off = self._turn_left(leg, x, y, yaw)
         if stance is not None:
             d = d + self._distance(other(leg), stance.x, stance.y)
-            turn = turn + abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+            turn = turn + self._turn_left(other(leg), np.array([stance.x]), np.array([stance.y]),
+                                          np.array([stance.yaw]))[0][0]
         else:
             d, turn = 2.0 * d, 2.0 * turn
         steps = np.maximum(d / (2.0 * self.max_step), turn / self.max_turn) + np.where(e > self.tol_xy, 2.0, 1.0)
         val = self.scale * (self.dist_w * d + self.step_cost * steps) + self.angle_cost * turn
         if self.heading_cost:
-            far = clamp(e / self.heading_near - 0.5, 0.0, 1.0)
-            bearing = self.heading[leg][r, c]
-            bearing = np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
-            val = val + self.heading_cost * far * np.abs(wrap(bearing - yaw))
+            val = val + self.heading_cost * off
         return np.where(np.isfinite(d), val, self.unreachable_cost)

@@ -99,19 +99,22 @@ def guide(x, y, yaw, gx, gy, gyaw, dist, heading, use_heading, ox, oy, res, d_ot
         e = math.hypot(x[q] - gx, y[q] - gy)
         d = max(dist[r, c], e)
         turn = abs(_wrap(gyaw - yaw[q]))
+        pull = 0.0
+        if use_heading:
+            far = min(max(e / k[8] - 0.5, 0.0), 1.0)
+            bearing = heading[r, c]
+            if not math.isfinite(bearing):
+                bearing = math.atan2(gy - y[q], gx - x[q])
+            off = abs(_wrap(bearing - yaw[q]))
+            turn += far * (off + abs(_wrap(gyaw - bearing)) - turn)
+            pull = k[7] * far * off
         if has_stance:
             d += d_other
             turn += t_other
         else:
             d, turn = 2.0 * d, 2.0 * turn
         steps = max(d / (2.0 * k[3]), turn / k[4]) + (2.0 if e > k[6] else 1.0)
-        val = k[0] * (k[1] * d + k[2] * steps) + k[5] * turn
-        if use_heading:
-            far = min(max(e / k[8] - 0.5, 0.0), 1.0)
-            bearing = heading[r, c]
-            if not math.isfinite(bearing):
-                bearing = math.atan2(gy - y[q], gx - x[q])
-            val += k[7] * far * abs(_wrap(bearing - yaw[q]))
+        val = k[0] * (k[1] * d + k[2] * steps) + k[5] * turn + pull
         out[q] = val if math.isfinite(d) else k[9]
     return out
 
