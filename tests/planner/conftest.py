@@ -6,13 +6,16 @@ import pytest
 
 from common.model.messages import Feet, Pose
 from common.pluginlib.config import parameter_sets
-from common.sim.worlds import make_world, rasterize
+from common.sim.worlds import TABLE_I, make_world, rasterize
 
 SCENARIOS = ("flat", "pitch_ramp", "chevron_hurdle", "mixed")
 
 
 def scan_poses(world) -> list[tuple[float, float, float, float]]:
-    """Sensor stops every 1.5 m along the course (x, y, yaw, ground z), as a robot that walked it would have."""
+    """Sensor stops every 1.5 m along the course (x, y, yaw, ground z), as a robot that walked it would have (as
+    ``benchmarks/planning.py`` scans: Table I courses straight ahead, the others along their route)."""
+    if world.name not in TABLE_I:
+        return world.scan_stops(1.5)
     gx = world.goal[0]
     xs = np.arange(0.0, gx + 0.01, 1.5)
     return [(float(x), 0.0, 0.0, float(world.height(np.array([x]), np.array([0.0]))[0])) for x in xs]
