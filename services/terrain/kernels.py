@@ -268,39 +268,39 @@ def fuse_cells(cells, z, wts, height, variance, stamp, misses, pending, cell_ver
     return changed[:nc], moved[:nm]
 
 
-@nb.njit(**_OPTS)
-def _integral(zr, known, ref):
-    """Summed-area tables (he+1, we+1, 10) of the window moments: 1, u, v, uu, uv, vv, z, zu, zv, zz."""
-    he, we = zr.shape
-    t = np.zeros((he + 1, we + 1, 10))
-    for i in range(he):
-        fi = np.float64(i)
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
-        for j in range(we):
-            if known[i, j]:
-                fj = np.float64(j)
-                zz = np.float64(zr[i, j]) - ref
-                a0 += 1.0
-                a1 += fj
-                a2 += fi
-                a3 += fj * fj
-                a4 += fj * fi
-                a5 += fi * fi
-                a6 += zz
-                a7 += zz * fj
-                a8 += zz * fi
-                a9 += zz * zz
-            t[i + 1, j + 1, 0] = t[i, j + 1, 0] + a0
-            t[i + 1, j + 1, 1] = t[i, j + 1, 1] + a1
-            t[i + 1, j + 1, 2] = t[i, j + 1, 2] + a2
-            t[i + 1, j + 1, 3] = t[i, j + 1, 3] + a3
-            t[i + 1, j + 1, 4] = t[i, j + 1, 4] + a4
-            t[i + 1, j + 1, 5] = t[i, j + 1, 5] + a5
-            t[i + 1, j + 1, 6] = t[i, j + 1, 6] + a6
-            t[i + 1, j + 1, 7] = t[i, j + 1, 7] + a7
-            t[i + 1, j + 1, 8] = t[i, j + 1, 8] + a8
-            t[i + 1, j + 1, 9] = t[i, j + 1, 9] + a9
-    return t
+@nb.njit(inline="always", **_OPTS)
+def _integral_row(t, slots, zr, ref, i):
+    """Row i + 1 of the summed-area tables of the window moments (1, u, v, uu, uv, vv, z, zu, zv, zz), written
+    into ring slot (i + 1) % slots from slot i % slots: the tables are streamed a row at a time, so the working
+    set is 2k + 2 rows (cache-resident) instead of the whole bounding box."""
+    we = zr.shape[1]
+    src, dst = i % slots, (i + 1) % slots
+    fi = np.float64(i)
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
+    for j in range(we):
+        if math.isfinite(zr[i, j]):
+            fj = np.float64(j)
+            zz = np.float64(zr[i, j]) - ref
+            a0 += 1.0
+            a1 += fj
+            a2 += fi
+            a3 += fj * fj
+            a4 += fj * fi
+            a5 += fi * fi
+            a6 += zz
+            a7 += zz * fj
+            a8 += zz * fi
+            a9 += zz * zz
+        t[dst, j + 1, 0] = t[src, j + 1, 0] + a0
+        t[dst, j + 1, 1] = t[src, j + 1, 1] + a1
+        t[dst, j + 1, 2] = t[src, j + 1, 2] + a2
+        t[dst, j + 1, 3] = t[src, j + 1, 3] + a3
+        t[dst, j + 1, 4] = t[src, j + 1, 4] + a4
+        t[dst, j + 1, 5] = t[src, j + 1, 5] + a5
+        t[dst, j + 1, 6] = t[src, j + 1, 6] + a6
+        t[dst, j + 1, 7] = t[src, j + 1, 7] + a7
+        t[dst, j + 1, 8] = t[src, j + 1, 8] + a8
+        t[dst, j + 1, 9] = t[src, j + 1, 9] + a9
 
 
 @nb.njit(inline="always", **_OPTS)
@@ -309,7 +309,7 @@ def _box(t, q, ia, ib, ja, jb):
 
 
 @nb.njit(**_OPTS)
-def _band_fit(zr, known, i, j, k, res, band, min_cells):
+def _band_fit(zr, i, j, k, res, band, min_cells):
     """(ok, a, b) of a plane fitted to the window cells within `band` of cell (i, j)'s height."""
     he, we = zr.shape
     zc = np.float64(zr[i, j])
@@ -317,7 +317,7 @@ def _band_fit(zr, known, i, j, k, res, band, min_cells):
     for u in range(max(i - k, 0), min(i + k + 1, he)):
         y = (u - i) * res
         for v in range(max(j - k, 0), min(j + k + 1, we)):
-            if not known[u, v]:
+            if not math.isfinite(zr[u, v]):
                 continue
             zz = np.float64(zr[u, v]) - zc
             if abs(zz) > band:
@@ -357,18 +357,16 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
     f0, f1 = max(c0 - k, 0), min(c1 + k, ww)
     zr = height[e0:e1, f0:f1]
     he, we = zr.shape
-    known = np.empty((he, we), np.bool_)
-    ref = 0.0
-    have_ref = False
-    for i in range(he):
-        for j in range(we):
-            known[i, j] = math.isfinite(zr[i, j])
-            if known[i, j] and not have_ref:
-                ref = np.float64(zr[i, j])
-                have_ref = True
-    if not have_ref:
+    ref = np.nan  # the first known height: moments about it keep their precision
+    for q in range(he * we):
+        if math.isfinite(zr[q // we, q % we]):
+            ref = np.float64(zr[q // we, q % we])
+            break
+    if not math.isfinite(ref):
         return 0
-    t = _integral(zr, known, ref)
+    slots = 2 * k + 2
+    t = np.zeros((slots, we + 1, 10))
+    done = 0  # summed-area rows 0..done are in the ring
     near = np.zeros((he + 1, we + 1), np.int32)  # summed-area table of the changed cells
     if changed.size:
         for q in range(changed.size):
@@ -387,33 +385,37 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
     for ri in range(r1 - r0):
         i = r0 - e0 + ri
         ia, ib = max(i - k, 0), min(i + k + 1, he)
+        while done < ib:
+            _integral_row(t, slots, zr, ref, done)
+            done += 1
+        sa, sb = ia % slots, ib % slots
         cnt = 0
         for j in range(c0 - f0, c1 - f0):
             r, c = e0 + i, f0 + j
             ja, jb = max(j - k, 0), min(j + k + 1, we)
             if changed.size and near[ib, jb] - near[ia, jb] - near[ib, ja] + near[ia, ja] == 0:
                 continue
-            if not known[i, j]:
+            if not math.isfinite(zr[i, j]):
                 nx = ny = nz = np.nan
             else:
-                n = _box(t, 0, ia, ib, ja, jb)
+                n = _box(t, 0, sa, sb, ja, jb)
                 inv = 1.0 / max(n, 1.0)
-                mu, mv, mz = _box(t, 1, ia, ib, ja, jb) * inv, _box(t, 2, ia, ib, ja, jb) * inv, \
-                    _box(t, 6, ia, ib, ja, jb) * inv
-                cxx = (_box(t, 3, ia, ib, ja, jb) * inv - mu * mu) * res2
-                cxy = (_box(t, 4, ia, ib, ja, jb) * inv - mu * mv) * res2
-                cyy = (_box(t, 5, ia, ib, ja, jb) * inv - mv * mv) * res2
-                cxz = (_box(t, 7, ia, ib, ja, jb) * inv - mu * mz) * res
-                cyz = (_box(t, 8, ia, ib, ja, jb) * inv - mv * mz) * res
+                mu, mv, mz = _box(t, 1, sa, sb, ja, jb) * inv, _box(t, 2, sa, sb, ja, jb) * inv, \
+                    _box(t, 6, sa, sb, ja, jb) * inv
+                cxx = (_box(t, 3, sa, sb, ja, jb) * inv - mu * mu) * res2
+                cxy = (_box(t, 4, sa, sb, ja, jb) * inv - mu * mv) * res2
+                cyy = (_box(t, 5, sa, sb, ja, jb) * inv - mv * mv) * res2
+                cxz = (_box(t, 7, sa, sb, ja, jb) * inv - mu * mz) * res
+                cyz = (_box(t, 8, sa, sb, ja, jb) * inv - mv * mz) * res
                 det = cxx * cyy - cxy * cxy
                 a = b = 0.0
                 if n >= min_cells and det > det_min:
                     a = (cyy * cxz - cxy * cyz) / det
                     b = (cxx * cyz - cxy * cxz) / det
                 if edge_band > 0 and n >= min_cells:
-                    resid = (_box(t, 9, ia, ib, ja, jb) * inv - mz * mz) - a * cxz - b * cyz
+                    resid = (_box(t, 9, sa, sb, ja, jb) * inv - mz * mz) - a * cxz - b * cyz
                     if resid > rms2:
-                        ok, ea, eb = _band_fit(zr, known, i, j, k, res, edge_band, min_cells)
+                        ok, ea, eb = _band_fit(zr, i, j, k, res, edge_band, min_cells)
                         if ok:
                             a, b = ea, eb
                 inv_norm = 1.0 / math.sqrt(a * a + b * b + 1.0)
