@@ -70,6 +70,39 @@ def _sort_group_by_z(order, z, s, e):
 
 
 @nb.njit(**_OPTS)
+def _stable_order_by_cell(cell, m, kmin, kmax):
+    """Indices of the m points with cell >= 0, stably sorted by cell: a counting sort over the occupied range
+    of cell ids, or a merge sort when that range is much wider than the points (a sparse scan over a large
+    map, where zeroing and summing the counts would cost more than sorting)."""
+    n = len(cell)
+    span = max(kmax - kmin + 1, 0)
+    if span > 64 * m:
+        valid = np.empty(m, np.int64)
+        q = 0
+        for i in range(n):
+            if cell[i] >= 0:
+                valid[q] = i
+                q += 1
+        keys = np.empty(m, np.int64)
+        for q in range(m):
+            keys[q] = cell[valid[q]]
+        return valid[np.argsort(keys, kind="mergesort")]
+    counts = np.zeros(span + 1, np.int64)
+    for i in range(n):
+        if cell[i] >= 0:
+            counts[cell[i] - kmin + 1] += 1
+    for k in range(span):
+        counts[k + 1] += counts[k]
+    order = np.empty(m, np.int64)
+    for i in range(n):
+        k = cell[i]
+        if k >= 0:
+            order[counts[k - kmin]] = i
+            counts[k - kmin] += 1
+    return order
+
+
+@nb.njit(**_OPTS)
 def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
     """Average points per (map cell x leaf_z slice) voxel.
 
@@ -94,20 +127,7 @@ def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
         if xyz[2, i] < zmin:
             zmin = xyz[2, i]
     m = n - outside
-    span = max(kmax - kmin + 1, 0)  # counting sort over the occupied range of cell ids only
-    counts = np.zeros(span + 1, np.int64)
-    for i in range(n):
-        if cell[i] >= 0:
-            counts[cell[i] - kmin + 1] += 1
-    for k in range(span):
-        counts[k + 1] += counts[k]
-    order = np.empty(m, np.int64)
-    fill = counts[:-1].copy()
-    for i in range(n):
-        k = cell[i]
-        if k >= 0:
-            order[fill[k - kmin]] = i
-            fill[k - kmin] += 1
+    order = _stable_order_by_cell(cell, m, kmin, kmax)
     z = xyz[2]
     # walk the occupied cells in order (only where points landed: the counts array is not scanned again)
     out = np.empty((3, m))
@@ -118,7 +138,9 @@ def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
     s = 0
     while s < m:
         k = cell[order[s]]
-        e = counts[k - kmin + 1]
+        e = s + 1
+        while e < m and cell[order[e]] == k:
+            e += 1
         _sort_group_by_z(order, z, s, e)
         a = s
         while a < e:
