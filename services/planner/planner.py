@@ -89,6 +89,18 @@ class PluginSnapshot:
                 uniq.append(p)
         return uniq
 
+    def private(self) -> PluginSnapshot:
+        """The same plugins as shallow copies: configuring and preparing them leaves the shared instances (which
+        a running plan may be using) untouched."""
+        copies: dict[int, Any] = {}
+
+        def own(p: Any) -> Any:
+            return copies.setdefault(id(p), copy.copy(p)) if p is not None else None
+
+        return PluginSnapshot(*([own(p) for p in group] for group in (self.generators, self.reachability, self.costs,
+                                                                     self.heuristics, self.collisions, self.post)),
+                              own(self.msg), own(self.terrain))
+
     def missing(self) -> list[str]:
         need = {"StateGeneratorPlugin": self.generators, "TerrainModelPlugin": self.terrain}
         return [k for k, v in need.items() if not v]
@@ -373,7 +385,7 @@ class Planner:
         start, goal = (Feet.from_pose(Pose.from_xyz_rpy(x, 0.0, 0.0), sep) for x in (0.0, 1.0))
         try:
             with self._plan_lock:
-                self.environment(start, goal, None, "2d", heuristics=True)
+                self.environment(start, goal, None, "2d", heuristics=True, shared=True)
         except Exception:  # only costs the first request time
             log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
 
@@ -550,12 +562,15 @@ class Planner:
 
     def environment(self, start: Feet, goal: Feet, terrain: Any | None, mode: str = "3d",
                     occupancy: dict[str, OccupancyGrid] | None = None,
-                    heuristics: bool = False) -> FootstepEnvironment:
+                    heuristics: bool = False, shared: bool = False) -> FootstepEnvironment:
         """A configured expansion environment without a search (for checking and editing plans; with
-        ``heuristics`` also the heuristics, prepared as for a plan)."""
+        ``heuristics`` also the heuristics, prepared as for a plan). It runs on private copies of the plugins, so
+        it may run beside a plan; ``shared`` prepares the shared instances (the warm-up, under the plan lock)."""
         params, plugins = self.params, self._snapshot
         if params is None or plugins is None:
             raise PluginError("no parameter set loaded (call load() first)")
+        if not shared:
+            plugins = plugins.private()
         for what, feet in (("start", start), ("goal", goal)):
             vals = np.concatenate([feet.left.pose.position, feet.right.pose.position,
                                    feet.left.pose.orientation, feet.right.pose.orientation])

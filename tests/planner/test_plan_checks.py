@@ -56,3 +56,18 @@ def test_edit_of_a_missing_step_and_unknown_mode_are_errors(params, planned, fla
         plan_checks.edit_step(planned, 99, Pose(), flat_map, params["default"])
     with pytest.raises(ValueError):
         plan_checks.update_plan(planned, flat_map, params["default"], ["teleport"])
+
+
+def test_checking_a_plan_leaves_the_plugins_of_a_running_plan_alone(planner, params, planned, flat_map):
+    """edit_step and update_plan run beside plans: preparing them for another map must not swap, say, the map
+    a running plan's collision check reads."""
+    shared = planner._snapshot.all()
+    before = [dict(vars(p)) for p in shared]
+    world = World([ground(), box((1.5, 0.0, 0.05), (1.0, 2.0, 0.1))])
+    other_map = rasterize(world, 0.02, (-1.5, 4.5), (-2.0, 2.0))
+    plan_checks.update_plan(planned, other_map, params["default"], planner=planner)
+    plan_checks.edit_step(planned, planned.steps[1].index, planned.steps[1].foot.pose, other_map, params["default"],
+                          planner=planner)
+    for p, old in zip(shared, before, strict=True):
+        changed = [k for k, v in vars(p).items() if k not in old or old[k] is not v]
+        assert not changed, f"{p.name}: {changed}"
