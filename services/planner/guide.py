@@ -252,13 +252,30 @@ class TerrainGuide:
         off = np.abs(wrap(bearing - yaw))
         return turn + far * (off + np.abs(wrap(g.yaw - bearing)) - turn), far * off
 
+    def _stance_turn(self, leg: int, x: float, y: float, yaw: float) -> float:
+        """``_turn_left`` of one foot in plain floats (once per expansion; numpy's overhead would cost 5%)."""
+        def angle(a: float) -> float:
+            return abs((a + math.pi) % (2.0 * math.pi) - math.pi)
+
+        g = self.goal_feet[leg]
+        turn = angle(g.yaw - yaw)
+        if not self.heading_cost:
+            return turn
+        h, w = self.shape
+        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
+        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+        far = min(max(math.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0), 1.0)
+        bearing = float(self.heading[leg][r, c])
+        if not math.isfinite(bearing):
+            bearing = math.atan2(g.y - y, g.x - x)
+        return turn + far * (angle(bearing - yaw) + angle(g.yaw - bearing) - turn)
+
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         g = ctx.goal_foot(leg)
         d_o, t_o = 0.0, 0.0
         if stance is not None:
             d_o = self._distance(other(leg), stance.x, stance.y)
-            t_o = float(self._turn_left(other(leg), np.array([stance.x]), np.array([stance.y]),
-                                        np.array([stance.yaw]))[0][0])
+            t_o = self._stance_turn(other(leg), stance.x, stance.y, stance.yaw)
         heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
         k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
                       self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
