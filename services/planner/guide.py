@@ -84,14 +84,18 @@ class TerrainGuide:
     Cost-to-go over the terrain's traversable cells, computed once per request.
 
     A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
-    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
-    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet and
-    headings; a step moves one foot at most 2 * max_step and turns it at most the yaw range, so with
-    D = D(foot) + D(stance) and T the two feet's remaining turns, h = scale * (distance_cost / 2 * D +
-    step_cost * (max(D / (2 max_step), T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus,
-    when ``heading_cost`` > 0, a pull to face the point ``heading_distance`` ahead on the shortest path while
-    the goal is farther than that (walking
-    forward is the robot's fast gait; this term is not admissible and only shapes the search).     """
+    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). Each link
+    is longer by how much slower the robot walks where the terrain crowds its upper body (``_narrow_factor``),
+    so the path keeps to the middle of corridors and swings wide round corners. A Dijkstra from each goal
+    foot gives path lengths D. Both feet still have to get to their goal feet and headings; a step moves one
+    foot at most 2 * max_step and turns it at most the yaw range, so with D = D(foot) + D(stance) and T the
+    two feet's remaining turns, h = scale * (distance_cost / 2 * D + step_cost * (max(D / (2 max_step),
+    T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus, when ``heading_cost`` > 0, a
+    pull to face the point ``heading_distance`` ahead on the shortest path while the goal is farther than
+    that. There T counts rotate-translate-rotate turns (face the path, then turn with it to the goal
+    heading), so turning towards the goal heading before the path does gains nothing (walking forward is the
+    robot's fast gait; these terms are not admissible and only shape the search).
+    """
 
     def __init__(self, setting: Callable[[ParameterSet, str, Any], Any]):
         self.setting = setting
@@ -123,7 +127,7 @@ class TerrainGuide:
                                         0.5 * by + abs(params.get_float("upper_body/origin_shift/y", 0.0))),
                              self.body_half + 1e-6)
         self.body_min = params.get_float("upper_body/min_height", 0.6)
-        self.narrow_factor = max(1.0, max(xs) / max(max(ys) - sep, 1e-3))
+        self.narrow_factor = min(max(1.0, max(xs) / max(max(ys) - sep, 1e-3)), 4.0)  # more changes no path: 4 already avoids them
 
     def prepare(self, ctx: PlanningContext) -> None:
         lat = ctx.lattice
