@@ -127,7 +127,7 @@ class TerrainGuide:
                                         0.5 * by + abs(params.get_float("upper_body/origin_shift/y", 0.0))),
                              self.body_half + 1e-6)
         self.body_min = params.get_float("upper_body/min_height", 0.6)
-        self.narrow_factor = min(max(1.0, max(xs) / max(max(ys) - sep, 1e-3)), 4.0)  # more changes no path: 4 already avoids them
+        self.narrow_factor = min(max(1.0, max(xs) / max(max(ys) - sep, 1e-3)), 4.0)  # capped: a robot that hardly sidesteps still gets a sane path
 
     def prepare(self, ctx: PlanningContext) -> None:
         lat = ctx.lattice
