@@ -62,17 +62,22 @@ def require_connected(ctx: PlanningContext, lookup_around: Callable[[int, float,
                                   "(every route needs a step higher than max_step_height or crosses an obstacle)")
 
 
-def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
-    """Points farther than ``radius`` from every occupied cell of an occupancy ``grid`` (all, without one)."""
-    if grid is None:
-        return np.ones(len(x), bool)
+def clearance(grid: Any, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance from each point's cell to the nearest occupied cell of an occupancy ``grid`` (inf off the grid,
+    without one, or when nothing is occupied)."""
+    if grid is None or not grid.occupied.any():
+        return np.full(len(x), np.inf)
     dist = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
     h, w = dist.shape
     c = np.floor((x - grid.origin[0]) / grid.resolution).astype(np.int64)
     r = np.floor((y - grid.origin[1]) / grid.resolution).astype(np.int64)
     inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-    d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
-    return ~inside | (d > radius)
+    return np.where(inside, dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)], np.inf)
+
+
+def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
+    """Points farther than ``radius`` from every occupied cell of an occupancy ``grid`` (all, without one)."""
+    return clearance(grid, x, y) > radius
 
 
 class TerrainGuide:
@@ -138,10 +143,10 @@ class TerrainGuide:
         cx = x0 + np.arange(w) * self.res
         cy = y0 + np.arange(h) * self.res
         gx, gy = np.meshgrid(cx, cy)
-        heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
+        heights, ok, room = self._grid(ctx, gx.ravel(), gy.ravel())
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
         tall = np.where(ok, heights, -np.inf)
-        slow = self._narrow_factor(ctx, heights, ok)
+        slow = self._narrow_factor(self._body_room(ctx, heights, ok) if room is None else room.reshape(h, w))
         rows, cols, weights = [], [], []
         idx = np.arange(h * w).reshape(h, w)
         for di, dj in _edge_offsets(self.edge / self.res):
@@ -171,38 +176,49 @@ class TerrainGuide:
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
 
-    def _narrow_factor(self, ctx: PlanningContext, heights: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """Per cell, how many times slower the robot walks there, from its clearance to what blocks the upper body.
-
-        1 where the body can turn (clearance at least its circumradius ``body_turn``), ``narrow_factor``
-        (forward over sideways reach) where it cannot even walk facing along the path (clearance under half its
-        width: only a sidestepping body fits), linear between. So the path keeps to the middle of corridors
-        and swings wide round corners, where a robot walking forward goes. A cell blocks the body when it rises
-        more than ``upper_body/min_height`` above the lowest known ground within ``body_turn``. In 2D mode
-        ``_grid`` already keeps feet clear of the body-level obstacles."""
-        slow = np.ones(ok.shape)
-        if ctx.mode == "2d" or ctx.terrain is None or self.narrow_factor <= 1.0 or self.body_half <= 0.0:
-            return slow
+    def _body_room(self, ctx: PlanningContext, heights: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Per cell, the distance to the nearest cell that blocks the upper body: one that rises more than
+        ``upper_body/min_height`` above the lowest known ground within ``body_turn`` (inf: none)."""
+        if ctx.terrain is None or self.body_half <= 0.0:
+            return np.full(ok.shape, np.inf)
         k = 2 * int(math.ceil(self.body_turn / self.res)) + 1
         ground = ndimage.minimum_filter(np.where(ok, heights, np.inf), size=k, mode="nearest")
         with np.errstate(invalid="ignore"):
             blocks = ok & (heights - ground > self.body_min)
         if not blocks.any():
-            return slow
-        clearance = ndimage.distance_transform_edt(~blocks) * self.res
-        tight = np.clip((self.body_turn - clearance) / (self.body_turn - self.body_half), 0.0, 1.0)
-        return slow + (self.narrow_factor - 1.0) * tight
+            return np.full(ok.shape, np.inf)
+        return ndimage.distance_transform_edt(~blocks) * self.res
 
-    def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _narrow_factor(self, room: np.ndarray) -> np.ndarray:
+        """Per cell, how many times slower the robot walks there, from its clearance ``room`` to what blocks the
+        upper body: 1 where the body can turn (clearance at least its circumradius ``body_turn``),
+        ``narrow_factor`` (forward over sideways reach) where it cannot even walk facing along the path
+        (clearance under half its width: only a sidestepping body fits), linear between. So the path keeps to
+        the middle of corridors and swings wide round corners, where a robot walking forward goes."""
+        if self.narrow_factor <= 1.0 or self.body_half <= 0.0:
+            return np.ones(room.shape)
+        with np.errstate(invalid="ignore"):
+            tight = np.clip((self.body_turn - room) / (self.body_turn - self.body_half), 0.0, 1.0)
+        return 1.0 + (self.narrow_factor - 1.0) * np.nan_to_num(tight)
+
+    def _grid(self, ctx: PlanningContext, x: np.ndarray,
+              y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Per point: ground height, whether a foot may stand there, and (2D: from the body-level occupancy
+        grid; None: work it out from the heights) the clearance to what blocks the upper body."""
+        grid = ctx.occupancy.get("body")
+        room = clearance(grid, x, y) if grid is not None else None
         if ctx.mode == "2d" or ctx.terrain is None:
             rb = ctx.robot
             body = max(0.0, 0.5 * rb.upper_body_size[1] - 0.5 * rb.separation)
-            free = (clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
-                    & clear_of(ctx.occupancy.get("body"), x, y, body))
-            return np.zeros(len(x)), free
+            free = clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
+            if room is None:
+                room = np.full(len(x), np.inf)
+            else:
+                free &= room > body
+            return np.zeros(len(x)), free, room
         z = ctx.terrain.heights_at(np.column_stack([x, y]))
         ok = np.isfinite(z)
-        return np.where(ok, z, 0.0), ok
+        return np.where(ok, z, 0.0), ok, room
 
     def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:
         h, w = ok.shape
