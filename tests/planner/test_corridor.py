@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from common.model.messages import Pose, StepPlanRequest
+from services.planner.planner import Planner
 
 CORNER_X, HALF = 2.3, 0.8  # the inner corner of the turn and half the corridor's width (common/sim/worlds.py)
 
@@ -35,15 +37,19 @@ def step_motion(plan) -> list[tuple[float, float]]:
     return out
 
 
-def test_first_corridor_plan_walks_forward_turns_and_walks_on(planner, params, scanned_maps, start_feet):
+@pytest.mark.parametrize("name", ["default", "atlas_2d"])
+def test_first_corridor_plan_walks_forward_turns_and_walks_on(name, params, scanned_maps, start_feet):
+    """In 3D the walls block the upper body as terrain; in 2D as the body-level occupancy grid."""
     world, terrain = scanned_maps("l_corridor")
     gx, gy, gyaw = world.goal
+    planner = Planner()
+    planner.load(params[name])
     req = StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, 0.0, 0.0, 0.0, gyaw), start=start_feet,
-                          max_planning_time=5.0, first_solution_only=True)
+                          max_planning_time=5.0, first_solution_only=True, mode="2d" if name == "atlas_2d" else "3d")
     res = planner.plan(req, terrain)
     assert res.ok, (res.status, res.message)
     steps = res.plan.steps
-    bound = step_bound(params["default"], world.goal)
+    bound = step_bound(params[name], world.goal)
     assert len(steps) <= bound, f"{len(steps)} steps, more than the {bound} a forward walk needs"
     motion = step_motion(res.plan)
     sideways = [i for i, (f, s) in enumerate(motion) if abs(s) > abs(f) and abs(s) > 0.05]
