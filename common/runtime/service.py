@@ -7,6 +7,7 @@ goes on answering. Replies use the request's format (msgpack or JSON).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import threading
@@ -406,6 +407,11 @@ class Service:
         """Run ``target`` (a loop until ``stopping``) supervised: if it dies, it is restarted in place
         (``restart``, within a budget) or the service withdraws its token, stops and exits non-zero."""
         return self.supervisor.start(name, target, restart=restart)
+
+    def busy(self, name: str, limit: float, what: str) -> contextlib.AbstractContextManager[None]:
+        """Mark one unit of worker ``name``'s work; past ``limit`` seconds the worker counts as hung and the
+        service fails as if it had died (so a launcher restarts it)."""
+        return self.supervisor.busy(name, limit, what)
 
     def _fail(self, reason: str) -> None:
         self._withdraw()

@@ -5,6 +5,10 @@ exception, or returns while the service is not stopping, the supervisor either r
 budget) or declares the service failed: it logs one clear line, calls ``on_fail`` (the service drops its
 liveliness token and stops) and the process then exits with ``EXIT_WORKER_DIED`` so a launcher restarts it.
 
+A worker that hangs instead of dying is caught too: it marks each unit of work with ``Supervisor.busy(name,
+limit, what)``, and a watchdog thread fails the service (same exit code) when one runs past its limit. A hung
+thread cannot be stopped from outside, so a restart of the process is the only way out.
+
 Exceptions from a single message are caught at the message boundary (``Faults.boundary``), counted per key
 and reported (``Faults.snapshot``, shown in status replies); they never end a loop.
 """
@@ -13,6 +17,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
+import sys
 import threading
 import time
 import traceback
@@ -29,6 +34,12 @@ MAX_ERROR_TEXT = 200
 def _short(exc: BaseException) -> str:
     text = f"{type(exc).__name__}: {exc}"
     return text if len(text) <= MAX_ERROR_TEXT else text[:MAX_ERROR_TEXT] + "..."
+
+
+def _stack_of(thread: threading.Thread | None) -> str:
+    """Where ``thread`` is stuck (its current Python stack), for the log line of a hung worker."""
+    frame = sys._current_frames().get(thread.ident) if thread is not None and thread.ident else None
+    return "".join(traceback.format_stack(frame)) if frame is not None else "(no stack)"
 
 
 class Faults:
@@ -89,6 +100,7 @@ class Worker:
     state: str = "starting"
     last_error: str | None = None
     deaths: collections.deque = field(default_factory=lambda: collections.deque(maxlen=16))
+    busy: tuple[float, float, str] | None = None  # (monotonic start, limit s, what) of the unit of work it runs
 
 
 class Supervisor:
@@ -104,6 +116,7 @@ class Supervisor:
         self._workers: dict[str, Worker] = {}
         self._lock = threading.Lock()
         self.failure: str | None = None
+        self._watchdog: threading.Thread | None = None
 
     def start(self, name: str, target: Callable[[], None], *, restart: bool = False) -> threading.Thread:
         """Run ``target`` (a loop that returns only when the service stops) on a supervised daemon thread."""
@@ -113,6 +126,40 @@ class Supervisor:
                 raise ValueError(f"a worker named {name!r} already runs")
             self._workers[name] = w
         return self._launch(w)
+
+    @contextlib.contextmanager
+    def busy(self, name: str, limit: float, what: str) -> Iterator[None]:
+        """Mark one unit of work of worker ``name``: if it runs longer than ``limit`` seconds the worker counts
+        as hung and the service fails (the watchdog checks about twice a second)."""
+        w = self._workers.get(name)
+        if w is None:
+            raise KeyError(f"no worker named {name!r}")
+        w.busy = (time.monotonic(), float(limit), what)
+        self._ensure_watchdog()
+        try:
+            yield
+        finally:
+            w.busy = None
+
+    def _ensure_watchdog(self) -> None:
+        with self._lock:
+            if self._watchdog is None:
+                self._watchdog = threading.Thread(target=self._watch_loop, name=f"{self.service}-watchdog",
+                                                  daemon=True)
+                self._watchdog.start()
+
+    def _watch_loop(self) -> None:
+        while self.failure is None and not self._stopping():
+            now = time.monotonic()
+            for w in list(self._workers.values()):
+                b = w.busy
+                if b is not None and now - b[0] > b[1]:
+                    w.state = "hung"
+                    w.last_error = f"hung: {b[2]} has run for {now - b[0]:.1f} s (limit {b[1]:g} s)"
+                    log.critical("%s: worker %s %s\n%s", self.service, w.name, w.last_error, _stack_of(w.thread))
+                    self.fail(f"worker {w.name} {w.last_error}")
+                    return
+            time.sleep(0.5)
 
     def watch(self, name: str, thread: threading.Thread) -> threading.Thread:
         """Supervise a thread somebody else started: its end while the service runs fails the service."""
@@ -173,8 +220,11 @@ class Supervisor:
     def snapshot(self) -> dict[str, Any]:
         """``{name: {state, restarts, last_error}}`` for status replies."""
         with self._lock:
+            now = time.monotonic()
             return {n: {"state": w.state if w.state != "running" or (w.thread and w.thread.is_alive()) else "dead",
-                        "restarts": w.restarts, "last_error": w.last_error} for n, w in self._workers.items()}
+                        "restarts": w.restarts, "last_error": w.last_error,
+                        "busy_s": None if w.busy is None else round(now - w.busy[0], 3)}
+                    for n, w in self._workers.items()}
 
     def join(self, timeout: float = 5.0) -> None:
         """Wait for every worker to end (after the service was told to stop)."""

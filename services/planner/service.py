@@ -41,6 +41,13 @@ class Job:
     base_plan: StepPlan | None = None
 
 
+def hang_limit(max_planning_time: float) -> float:
+    """How long one plan request may hold the worker before it counts as hung: its budget three times over (a
+    terrain wait, loading a parameter set and building the result come on top of the search) plus a minute."""
+    budget = max_planning_time if max_planning_time > 0 else 10.0
+    return 60.0 + 3.0 * budget
+
+
 class PlannerService:
     """Serves ``{ns}/planner/...``; keeps a terrain replica and the robot's current feet."""
 
@@ -187,7 +194,9 @@ class PlannerService:
                     job.responder.error(ServiceError(ErrorCode.CANCELLED, f"request {job.request.id} was cancelled"))
                     continue
                 self._apply_pending_params()
-                self._run(job)
+                with self.svc.busy("planner-worker", hang_limit(job.request.max_planning_time),
+                                   f"plan request {job.request.id!r}"):
+                    self._run(job)
             except Exception as e:  # the worker must survive anything a request does
                 self.svc.faults.record("planner/plan", e)
                 job.responder.error(ServiceError(ErrorCode.INTERNAL, f"{type(e).__name__}: {e}"))

@@ -35,6 +35,7 @@ from services.step_control.state_machine import ExecutorParams, StepExecutor
 
 log = logging.getLogger("footstep.step_control")
 ROLE = "step_control"
+TICK_HANG_LIMIT = 10.0  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
 
 
 def default_journal_path(namespace: str) -> Path:
@@ -147,12 +148,13 @@ class StepControlService:
         last_fb = 0.0
         while not self.svc.wait(1.0 / self.feet_rate):
             try:
-                self._apply_pending()
-                self.svc.publish("robot/feet", self.executor.feet().to_dict(), json_twin=True)
-                now = time.monotonic()
-                if now - last_fb >= 1.0:
-                    self.svc.publish("step_control/feedback", self.executor.feedback().to_dict(), json_twin=True)
-                    last_fb = now
+                with self.svc.busy("step-control-tick", TICK_HANG_LIMIT, "a feet and feedback tick"):
+                    self._apply_pending()
+                    self.svc.publish("robot/feet", self.executor.feet().to_dict(), json_twin=True)
+                    now = time.monotonic()
+                    if now - last_fb >= 1.0:
+                        self.svc.publish("step_control/feedback", self.executor.feedback().to_dict(), json_twin=True)
+                        last_fb = now
             except Exception as e:  # a publishing hiccup must not end the periodic publishing
                 self.svc.faults.record("step_control/tick", e)
 

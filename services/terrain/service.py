@@ -39,6 +39,9 @@ log = logging.getLogger("footstep.terrain")
 
 DEFAULT_CONFIG = default_config_dir() / "terrain" / "default.yaml"
 MAX_QUERY_POSITIONS = 100_000
+# One scan holding the fusion worker this long means it hangs (a scan takes milliseconds; numba compiles its
+# kernels once at start, before the worker runs).
+SCAN_HANG_LIMIT = 60.0
 
 
 def load_config(path: str | os.PathLike | None = None) -> tuple[dict[str, Any], ParameterSet]:
@@ -184,7 +187,8 @@ class TerrainService:
                     self.metrics["last_error"] = f"parameter set {params.name!r} rejected: {e}"
                     self.svc.report_applied("terrain", params, False, f"{type(e).__name__}: {e}")
             if item is not None:
-                with self.svc.faults.boundary("terrain/points"):
+                with self.svc.faults.boundary("terrain/points"), \
+                        self.svc.busy("terrain-fuse", SCAN_HANG_LIMIT, "fusing a point cloud"):
                     self._process(*item)
 
     def _process(self, payload: bytes, encoding: str, t_arrival: float) -> None:

@@ -62,6 +62,50 @@ def test_a_dead_worker_withdraws_the_token_and_fails_the_service(router):
         obs.close()
 
 
+def test_a_hung_worker_fails_the_service_like_a_dead_one(router):
+    svc = Service("sup_hung", opts(router, "sup5"))
+    release = threading.Event()
+
+    def work():
+        while not svc.stopping:
+            with svc.busy("w", 0.5, "a stuck job"):
+                release.wait(30)  # a deadlock, as far as anyone can tell from outside
+
+    svc.worker("w", work)
+    t, out = run_in_thread(svc)
+    obs = router.session(namespace="sup5")
+    try:
+        wait_alive(obs, "sup5/alive/sup_hung")
+        t.join(10)
+        assert not t.is_alive(), "a hung worker must end the service"
+        assert out["code"] == EXIT_WORKER_DIED
+        assert "hung: a stuck job has run for" in svc.failure
+        assert svc.health()["workers"]["w"]["state"] == "hung"
+        assert not alive(obs, "sup5/alive/sup_hung")
+    finally:
+        release.set()
+        obs.close()
+
+
+def test_busy_work_within_its_limit_is_not_hung():
+    from common.runtime.supervise import Supervisor
+    failed, stop = [], threading.Event()
+    sup = Supervisor("x", stop.is_set, failed.append)
+    done = threading.Event()
+
+    def work():
+        for _ in range(6):
+            with sup.busy("w", 0.4, "short job"):
+                time.sleep(0.2)
+        done.wait(5)
+
+    sup.start("w", work)
+    time.sleep(1.6)
+    assert failed == [] and sup.snapshot()["w"]["state"] == "running"
+    stop.set()
+    done.set()
+
+
 def test_a_worker_that_returns_early_also_fails_the_service(router):
     svc = Service("sup_ret", opts(router, "sup2"))
     svc.worker("w", lambda: None)
