@@ -122,7 +122,7 @@ class AppliedReports:
                 for r in self.reports:
                     if r.get("service") in found and match(r):
                         found[r["service"]] = r
-                if all(found.values()):
+                if all(found.values()):  # a pending report answers too: the walk it waits for may take minutes
                     return found
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -162,6 +162,10 @@ def confirm(reports: AppliedReports, client: FootstepClient, roles: list[str], n
             code = code or EXIT_UNCONFIRMED
         elif r.get("applied"):
             out(f"  {svc}: applied {name} revision {revision}")
+        elif r.get("pending"):
+            out(f"  {svc}: PENDING {name} revision {revision}: the service holds it and loads it "
+                f"once it is free (step_control: when the walk ends); `footstep params list` shows when it runs it")
+            code = code or EXIT_UNCONFIRMED
         else:
             running = r.get("running") or {}
             keeps = f"; it keeps running {running['name']} revision {running['revision']}" if running else ""

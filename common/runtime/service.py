@@ -335,19 +335,28 @@ class Service:
 
         threading.Thread(target=fetch, name=f"{self.name}-params", daemon=True).start()
 
-    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None) -> dict[str, Any]:
+    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None,
+                       pending: bool = False) -> dict[str, Any]:
         """Say on ``{ns}/params/applied/{service}`` whether the set of a param-set message was loaded, and why not.
 
         ``running`` in the report is the set the service runs afterwards (the new one, or the one it kept).
+        ``pending`` says the service holds the set and loads it once it is free (step_control, after a walk); a
+        report with ``applied`` true or false follows then.
         """
         with self._applied_lock:
             if applied:
                 self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
             report = {"role": role, "service": self.name, "name": ps.name, "revision": int(ps.revision),
-                      "applied": bool(applied), "error": None if applied else str(error or "refused")[:500],
+                      "applied": bool(applied),
+                      "error": None if applied or pending else str(error or "refused")[:500],
                       "time": time.time(), "running": self._running.get(role)}
+            if pending:
+                report["pending"] = True
             self._applied[role] = report
-        if applied:
+        if pending:
+            log.info("%s: parameter set %s (revision %d) for role %s is pending: %s", self.name, ps.name, ps.revision,
+                     role, error or "it is applied once the service is free")
+        elif applied:
             log.info("%s: applied parameter set %s (revision %d) for role %s", self.name, ps.name, ps.revision, role)
         else:
             log.warning("%s: refused parameter set %s (revision %d) for role %s: %s", self.name, ps.name,

@@ -93,6 +93,10 @@ class StepControlService:
     def _on_param_set(self, ps: ParameterSet) -> None:
         with self._lock:
             self._pending = ps
+            walking = self.executor.is_walking()
+        if walking:
+            self.svc.report_applied(ROLE, ps, False, "a walk is running; the set is loaded when it ends",
+                                    pending=True)
         self._apply_pending()
 
     def _apply_pending(self) -> None:

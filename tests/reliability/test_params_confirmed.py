@@ -135,3 +135,30 @@ def test_params_json_output_and_errors(stack, capsys):
     assert res["confirmed"] == (code == 0), "confirmed only when every role's service applied it"
     code, out = cli(router, capsys, "show", "nope", "--json")
     assert code == 1 and json.loads(out)["error"]["code"] == "NOT_FOUND"
+
+
+def test_a_set_for_a_walking_step_control_is_pending_then_applied(stack, capsys):
+    import time
+
+    from tests.step_control.sc_helpers import straight_plan
+    router, client = stack
+    code, out = cli(router, capsys, "activate", "step_control", "--role", "step_control")
+    assert code == 0, out
+    plan = straight_plan(40, plan_id="pending-walk")  # about 25 s at 0.63 s a step: far longer than the test
+    client.request("step_control/execute", {"plan": plan.to_dict()}, timeout=10)
+    rev = client.request("params/sets/step_control")["revision"]
+    try:
+        code, out = cli(router, capsys, "set", "step_control", "simulation/speed_factor=0.9", "--wait", "5")
+        assert code == 3, out
+        assert f"step_control: PENDING step_control revision {rev + 1}" in out and "walk ends" in out, out
+        assert "applied" not in out.split("PENDING")[1].split("walk ends")[0]
+    finally:
+        client.request("step_control/command", {"command": "stop"}, timeout=10)
+    deadline = time.monotonic() + 15
+    report = None
+    while time.monotonic() < deadline:
+        report = client.request("params/applied/step_control", timeout=2)
+        if report.get("revision") == rev + 1 and report.get("applied"):
+            break
+        time.sleep(0.2)
+    assert report and report["applied"] and report["revision"] == rev + 1 and not report.get("pending"), report
