@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import jsonschema
+import jsonschema_rs
 from jsonschema import Draft202012Validator
 from referencing import Registry, Resource
 from referencing.jsonschema import DRAFT202012
@@ -23,16 +24,21 @@ def schema_path(name: str) -> Path:
 
 
 @functools.cache
-def _registry() -> Registry:
-    resources = []
+def _schema_docs() -> list[tuple[str, Any]]:
+    out = []
     for p in sorted(SCHEMA_DIR.glob("*.json")):
         with open(p, encoding="utf-8") as f:
             doc = json.load(f)
-        res = Resource.from_contents(doc, default_specification=DRAFT202012)
-        resources.append((p.name, res))
+        out.append((p.name, doc))
         if "$id" in doc:
-            resources.append((doc["$id"], res))
-    return Registry().with_resources(resources)
+            out.append((doc["$id"], doc))
+    return out
+
+
+@functools.cache
+def _registry() -> Registry:
+    return Registry().with_resources([(uri, Resource.from_contents(doc, default_specification=DRAFT202012))
+                                      for uri, doc in _schema_docs()])
 
 
 @functools.cache
@@ -41,6 +47,34 @@ def validator(name: str) -> Draft202012Validator:
     with open(schema_path(name), encoding="utf-8") as f:
         schema = json.load(f)
     return Draft202012Validator(schema, registry=_registry())
+
+
+@functools.cache
+def fast_validator(name: str) -> Any:
+    """A cached compiled (Rust) validator for ``schemas/<name>.json``: a few hundred times faster than
+    ``validator``, so a 10,000-step plan is checked in milliseconds, not seconds."""
+    with open(schema_path(name), encoding="utf-8") as f:
+        schema = json.load(f)
+    return jsonschema_rs.Draft202012Validator(schema, registry=jsonschema_rs.Registry(_schema_docs()))
+
+
+#: Up to this many values in a message, a refusal names the best-matching error (jsonschema's ``best_match``,
+#: which walks every error); a bigger message gets the fast validator's first error, so a huge bad payload
+#: cannot cost seconds of CPU.
+BEST_MATCH_MAX_NODES = 20_000
+
+
+def _count_nodes(obj: Any, limit: int) -> int:
+    """How many values ``obj`` holds (counting stops past ``limit``)."""
+    n, stack = 0, [obj]
+    while stack and n <= limit:
+        o = stack.pop()
+        n += 1
+        if isinstance(o, dict):
+            stack.extend(o.values())
+        elif isinstance(o, list):
+            stack.extend(o)
+    return n
 
 
 def _has_nonfinite(obj: Any, path: str = "") -> str | None:
@@ -67,8 +101,16 @@ def validate(name: str, obj: Any) -> None:
     bad = _has_nonfinite(obj)
     if bad:
         raise ServiceError(ErrorCode.INVALID_REQUEST, f"non-finite number at {bad}", bad)
-    v = validator(name)
-    err = jsonschema.exceptions.best_match(v.iter_errors(obj))
+    fast = fast_validator(name)
+    if fast.is_valid(obj):
+        return
+    if _count_nodes(obj, BEST_MATCH_MAX_NODES) > BEST_MATCH_MAX_NODES:
+        first = next(iter(fast.iter_errors(obj)))
+        path = "/" + "/".join(str(p) for p in first.instance_path)
+        keyword = first.schema_path[-1] if first.schema_path else type(first.kind).__name__
+        message = first.message if len(first.message) <= 160 else f"value fails {keyword!r}: …{first.message[-80:]}"
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{path}: {message}", path)
+    err = jsonschema.exceptions.best_match(validator(name).iter_errors(obj))
     if err is not None:
         path = "/" + "/".join(str(p) for p in err.absolute_path)
         message = err.message

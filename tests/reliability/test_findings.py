@@ -91,3 +91,14 @@ def test_plan_spanning_kilometres_is_refused_not_allocated(services, suffix):
         req.update(index=plan["steps"][0]["index"], pose=plan["steps"][0]["foot"]["pose"])
     err = refused(services["planner"].svc, suffix, req)
     assert err.code == ErrorCode.INVALID_REQUEST and "search/max_states" in err.message, err
+
+
+def test_a_plan_of_fifty_thousand_steps_is_refused_quickly(services):
+    """jsonschema's best_match walked every error of such a plan: 12 s of CPU per request."""
+    import time
+    plan = small_plan()
+    plan["steps"] = [dict(plan["steps"][0], index=i) for i in range(50_000)]
+    t0 = time.process_time()
+    err = refused(services["planner"].svc, "planner/update_plan", {"plan": plan})
+    assert err.code == ErrorCode.INVALID_REQUEST and err.path == "/plan/steps" and "10000" in err.message
+    assert time.process_time() - t0 < 5.0, "refusing a too-long plan must not cost seconds of CPU"
