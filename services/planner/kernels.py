@@ -210,4 +210,6 @@ def warm_up() -> None:
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    from common.terrain.terrain_map import ElevationMap
+    ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2)).align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
     _WARM = True

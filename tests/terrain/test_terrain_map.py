@@ -126,3 +126,22 @@ def test_to_dict_from_dict_via_json_and_msgpack():
         back = ElevationMap.from_dict(codec.decode(codec.encode(m.to_dict(), fmt))[0])
         np.testing.assert_array_equal(back.height, m.height)
         assert back.resolution == m.resolution and back.origin == m.origin
+
+
+def test_compiled_align_feet_matches_the_numpy_reference_on_a_scanned_map():
+    from common.sim.lidar import SpinningLidar, scan, sensor_pose_for_feet
+    from common.sim.worlds import make_world
+    from services.terrain.pipeline import Pipeline
+    from services.terrain.plugins import default_stages
+    world = make_world("chevron_hurdle")
+    m = ElevationMap.empty(0.02, (-1.0, 4.0), (-1.5, 1.5))
+    pts, origin = scan(world, sensor_pose_for_feet((0.0, 0.0)), SpinningLidar(), np.random.default_rng(0))
+    Pipeline(default_stages()).process(m, pts, origin, 0.0, heading=0.0)
+    rng = np.random.default_rng(4)
+    n = 3000  # soles over scan holes, block edges and past the map's border
+    x, y, yaw = rng.uniform(-1.3, 4.3, n), rng.uniform(-1.8, 1.8, n), rng.uniform(-np.pi, np.pi, n)
+    for kw in ({}, {"foot_size": (0.2, 0.1), "clearance": 0.03, "max_intrusion": 0.0, "samples": (4, 3)}):
+        got, ref = m.align_feet(x, y, yaw, **kw), m.align_feet_reference(x, y, yaw, **kw)
+        assert 0.05 < got.valid_center.mean() < 0.9
+        for field in ("z", "roll", "pitch", "normal", "support", "max_intrusion", "unknown_fraction", "valid_center"):
+            np.testing.assert_allclose(getattr(got, field), getattr(ref, field), atol=1e-12, err_msg=field)
