@@ -7,6 +7,7 @@ goes on answering. Replies use the request's format (msgpack or JSON).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import threading
@@ -334,19 +335,28 @@ class Service:
 
         threading.Thread(target=fetch, name=f"{self.name}-params", daemon=True).start()
 
-    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None) -> dict[str, Any]:
+    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None,
+                       pending: bool = False) -> dict[str, Any]:
         """Say on ``{ns}/params/applied/{service}`` whether the set of a param-set message was loaded, and why not.
 
         ``running`` in the report is the set the service runs afterwards (the new one, or the one it kept).
+        ``pending`` says the service holds the set and loads it once it is free (step_control, after a walk); a
+        report with ``applied`` true or false follows then.
         """
         with self._applied_lock:
             if applied:
                 self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
             report = {"role": role, "service": self.name, "name": ps.name, "revision": int(ps.revision),
-                      "applied": bool(applied), "error": None if applied else str(error or "refused")[:500],
+                      "applied": bool(applied),
+                      "error": None if applied or pending else str(error or "refused")[:500],
                       "time": time.time(), "running": self._running.get(role)}
+            if pending:
+                report["pending"] = True
             self._applied[role] = report
-        if applied:
+        if pending:
+            log.info("%s: parameter set %s (revision %d) for role %s is pending: %s", self.name, ps.name, ps.revision,
+                     role, error or "it is applied once the service is free")
+        elif applied:
             log.info("%s: applied parameter set %s (revision %d) for role %s", self.name, ps.name, ps.revision, role)
         else:
             log.warning("%s: refused parameter set %s (revision %d) for role %s: %s", self.name, ps.name,
@@ -406,6 +416,11 @@ class Service:
         """Run ``target`` (a loop until ``stopping``) supervised: if it dies, it is restarted in place
         (``restart``, within a budget) or the service withdraws its token, stops and exits non-zero."""
         return self.supervisor.start(name, target, restart=restart)
+
+    def busy(self, name: str, limit: float, what: str) -> contextlib.AbstractContextManager[None]:
+        """Mark one unit of worker ``name``'s work; past ``limit`` seconds the worker counts as hung and the
+        service fails as if it had died (so a launcher restarts it)."""
+        return self.supervisor.busy(name, limit, what)
 
     def _fail(self, reason: str) -> None:
         self._withdraw()
