@@ -212,4 +212,6 @@ def warm_up() -> None:
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
     from common.terrain.terrain_map import ElevationMap
     ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2)).align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
+    from services.planner.state import Lattice
+    Lattice.covering(0.02, 32, (0.0, 0.2), (0.0, 0.2)).snap_unique(one, one, one)
     _WARM = True

@@ -272,13 +272,9 @@ class FootstepEnvironment:
             x, y, yaw = gen.generate(self.ctx, stance, before, leg)
             self.timer.add(gen.name, clock() - t0)
             xs.append(x), ys.append(y), yaws.append(yaw)
-        x, y, yaw = (np.concatenate(a) for a in (xs, ys, yaws))
-        ix, iy, ib, inside = self.lat.snap(x, y, yaw)
-        ck = self.lat.cell_key(ix[inside], iy[inside], ib[inside])
-        ck, first = np.unique(ck, return_index=True)
-        ix, iy, ib = ix[inside][first], iy[inside][first], ib[inside][first]
+        x, y, yaw = (np.concatenate(a) for a in (xs, ys, yaws)) if len(xs) > 1 else (xs[0], ys[0], yaws[0])
+        ck, x, y, yaw = self.lat.snap_unique(x, y, yaw)
         self.successors += len(ck)
-        x, y, yaw = self.lat.positions(ix, iy, ib)
         if self.pre_reach:
             z0 = np.full(len(ck), stance.z)
             flat = StepBatch.build(leg, stance, before, x, y, yaw, z0, z0 * 0.0, z0 * 0.0)

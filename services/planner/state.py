@@ -151,6 +151,14 @@ class Lattice:
         inside = (ix >= 0) & (ix < self.width) & (iy >= 0) & (iy < self.height)
         return ix, iy, ib, inside
 
+    def snap_unique(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray):
+        """(cell keys ascending, x, y, yaw) of the distinct cells that poses inside the region snap to (compiled:
+        ``snap``, ``cell_key``, ``np.unique`` and ``positions`` in one pass)."""
+        from services.planner.lattice_kernels import snap_unique
+        return snap_unique(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
+                           np.ascontiguousarray(yaw, np.float64), float(self.cell), float(self.bin_size),
+                           int(self.bins), int(self.ix0), int(self.iy0), int(self.width), int(self.height))
+
     def cell_key(self, ix: np.ndarray, iy: np.ndarray, ib: np.ndarray) -> np.ndarray:
         """Key of a (cell, yaw bin) irrespective of leg: the placement cache's index (yaw bins of a cell adjacent,
         so the lazily paged arrays touch few pages)."""

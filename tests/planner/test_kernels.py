@@ -22,3 +22,17 @@ def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sam
     every_sample = kernels.box_clear(hpad, np.full_like(bmax, np.inf), *args)
     assert np.array_equal(bounded, every_sample)
     assert 0.2 < bounded.mean() < 0.95  # both answers occur
+
+
+def test_snap_unique_matches_snap_cell_key_unique_and_positions():
+    from services.planner.state import Lattice
+    lat = Lattice.covering(0.02, 32, (-2.0, 6.0), (-3.0, 3.0))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x, y, yaw = rng.uniform(-2.5, 6.5, 150), rng.uniform(-3.5, 3.5, 150), rng.uniform(-7.0, 7.0, 150)
+        x[:30] = np.round(x[:30] / 0.01) * 0.01  # half-cell ties round to even, as np.rint does
+        ix, iy, ib, inside = lat.snap(x, y, yaw)
+        ck, first = np.unique(lat.cell_key(ix[inside], iy[inside], ib[inside]), return_index=True)
+        want = (ck, *lat.positions(ix[inside][first], iy[inside][first], ib[inside][first]))
+        for got, ref in zip(lat.snap_unique(x, y, yaw), want, strict=True):
+            np.testing.assert_array_equal(got, ref)
