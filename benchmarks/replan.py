@@ -118,17 +118,19 @@ def walk(name: str, seed: int, every: float, budget: float, params) -> list[tupl
         goal = mapped_goal(sm.map, final, origin, sep)
         if goal is None:  # nothing mapped far enough ahead yet: walk on (and scan) along the current plan
             continue
-        terrain = sm.map.copy()
         rq = StepPlanRequest(goal=goal, start=stance, start_foot=other_leg(pivot.foot.leg),
                              max_planning_time=budget, first_solution_only=True)
-        t0 = time.perf_counter()
-        warm = planner.plan(rq, terrain)
-        warm_ms = (time.perf_counter() - t0) * 1000
         fresh = Planner()
         fresh.load(params)
-        t0 = time.perf_counter()
-        cold = fresh.plan(rq, terrain)
-        cold_ms = (time.perf_counter() - t0) * 1000
+        timed = {}
+        # each on its own copy of the map (what one caches on it must not help the other), in alternating order
+        # (whichever runs first pays for cold CPU caches and fresh pages)
+        for who in (("warm", "cold") if len(out) % 2 == 0 else ("cold", "warm")):
+            terrain = sm.map.copy()
+            t0 = time.perf_counter()
+            res = (planner if who == "warm" else fresh).plan(rq, terrain)
+            timed[who] = (res, (time.perf_counter() - t0) * 1000)
+        (warm, warm_ms), (cold, cold_ms) = timed["warm"], timed["cold"]
         if not warm.ok:
             print(f"# replan at step {pivot.index} failed: {warm.status.value}: {warm.message}", file=sys.stderr)
             continue

@@ -76,39 +76,49 @@ class PlacementStore:
             self.key, self.version = key, version
             self.ix0, self.iy0, self.width, self.height, self.bins = ix0, iy0, w, h, lat.bins
             n = w * h * lat.bins
-            self.done = lazy_zeros(n, bool)
+            # placed: the stamp (map version + 2) a cell's placement was computed at, 0 for none; dirty: per (x, y)
+            # lattice cell, the stamp of the map version that last changed the terrain under it. A placement is
+            # current while placed >= dirty, so invalidating costs a 2D write, not one per yaw bin.
+            self.placed = lazy_zeros(n, np.int32)
+            self.dirty = np.ones(w * h, np.int32)
             self.values = lazy_zeros((n, len(_FIELDS)), np.float32)
         elif t is not None and version != self.version:
-            self._invalidate(t, lat.cell, margin)
+            self._invalidate(t, lat.cell, margin, version + 2)
             self.version = version
         return self.ix0, self.iy0, self.width
 
-    def filled(self) -> int:
-        """How many placements the store holds (a running count: counting the flags of a whole map costs about
-        a millisecond a request)."""
-        if getattr(self, "_count_of", None) is not self.done:
-            self._count_of, self._count = self.done, int(np.count_nonzero(self.done))
-        return self._count
+    @property
+    def stamp(self) -> int:
+        """The stamp placements computed now get (never 0, which means 'not placed')."""
+        return self.version + 2
 
-    def _invalidate(self, t, cell: float, margin: float) -> None:
-        """Forget placements whose sole may touch a tile changed since the stored version."""
+    def _invalidate(self, t, cell: float, margin: float, stamp: int) -> None:
+        """Forget placements whose sole may touch a cell changed since the stored version: per changed tile, the
+        box around the cells in it that changed (often a small part of the tile: the edge of a scan's view)."""
         tiles = t.changed_tiles(self.version)
         if not tiles:
             return
-        done = self.done.reshape(self.height, self.width, self.bins)
+        dirty = self.dirty.reshape(self.height, self.width)
+        cv = getattr(t, "cell_version", None)
         for row, col in tiles:
             rs, cs = t.tile_slices(row, col)
-            x0 = t.origin[0] + cs.start * t.resolution - margin
-            x1 = t.origin[0] + cs.stop * t.resolution + margin
-            y0 = t.origin[1] + rs.start * t.resolution - margin
-            y1 = t.origin[1] + rs.stop * t.resolution + margin
+            ra, rb, ca, cb = rs.start, rs.stop, cs.start, cs.stop
+            if cv is not None:
+                newer = cv[rs, cs] > self.version
+                rr, cc = np.flatnonzero(newer.any(axis=1)), np.flatnonzero(newer.any(axis=0))
+                if not len(rr):
+                    continue
+                ra, rb, ca, cb = rs.start + rr[0], rs.start + rr[-1] + 1, cs.start + cc[0], cs.start + cc[-1] + 1
+            x0 = t.origin[0] + ca * t.resolution - margin
+            x1 = t.origin[0] + cb * t.resolution + margin
+            y0 = t.origin[1] + ra * t.resolution - margin
+            y1 = t.origin[1] + rb * t.resolution + margin
             c0 = max(int(np.floor(x0 / cell)) - self.ix0, 0)
             c1 = min(int(np.ceil(x1 / cell)) - self.ix0 + 1, self.width)
             r0 = max(int(np.floor(y0 / cell)) - self.iy0, 0)
             r1 = min(int(np.ceil(y1 / cell)) - self.iy0 + 1, self.height)
             if c1 > c0 and r1 > r0:
-                self._count = self.filled() - int(np.count_nonzero(done[r0:r1, c0:c1, :]))
-                done[r0:r1, c0:c1, :] = False
+                dirty[r0:r1, c0:c1] = stamp
 
 
 class PlacementCache:
@@ -126,9 +136,10 @@ class PlacementCache:
         # request cell key (iy * W + ix) * B + b  ->  store key ((iy + dy) * W' + ix + dx) * B + b
         self._dx, self._dy, self._w = lat.ix0 - ix0, lat.iy0 - iy0, width
         self._req_w = lat.width
-        self.done, self.values = self.store.done, self.store.values
+        self.placed, self.dirty, self.values = self.store.placed, self.store.dirty, self.store.values
+        self.stamp = np.int32(self.store.stamp)
         self.computed = 0
-        self.reused_start = self.store.filled()
+        self.reused = 0  # lookups answered from the store (placed earlier in this request or by an earlier one)
 
     def world_key(self, cell_key: np.ndarray) -> np.ndarray:
         b = self.ctx.lattice.bins
@@ -138,14 +149,15 @@ class PlacementCache:
 
     def get(self, cell_key: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         wk = self.world_key(cell_key)
-        todo = ~self.done[wk]
+        pv = self.placed[wk]
+        todo = pv < self.dirty[wk // self.ctx.lattice.bins]
+        self.reused += int(len(wk) - np.count_nonzero(todo))
         if todo.any():
             ck = wk[todo]
             pl = self.model.place(self.ctx, x[todo], y[todo], yaw[todo])
             z = np.where(pl.valid, pl.z, np.nan)
             self.values[ck] = np.column_stack([z, pl.roll, pl.pitch, pl.support, pl.unknown, pl.intrusion])
-            self.store._count = self.store.filled() + len(ck)
-            self.done[ck] = True
+            self.placed[ck] = self.stamp
             self.computed += int(todo.sum())
         v = self.values[wk].astype(np.float64)
         return Placement(z=v[:, 0], roll=v[:, 1], pitch=v[:, 2], support=v[:, 3], unknown=v[:, 4],

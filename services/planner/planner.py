@@ -461,7 +461,6 @@ class Planner:
         tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
         self._fill_bounds(ctx, plugins, (tol_xy, tol_yaw))
         env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw), self.placements)
-        reused = int(env.cache.reused_start)
         env.max_steps = max(0, int(request.max_steps))
         budget = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
             "search/max_planning_time", 2.0)
@@ -514,7 +513,7 @@ class Planner:
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
-                 "placements_cached_at_start": reused,
+                 "placements_reused": env.cache.reused,
                  "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
                  "heuristic_admissible": env.proves_optimality(),
                  "plugin_time": dict(env.timer.seconds),

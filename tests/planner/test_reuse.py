@@ -23,7 +23,8 @@ def test_placements_are_reused_and_changed_tiles_placed_again(params, tmp_path):
     first = planner.plan(req, terrain)
     again = planner.plan(req, terrain)
     assert first.ok and again.ok
-    assert again.stats["placements_cached_at_start"] >= first.stats["placements_computed"] > 0
+    assert first.stats["placements_computed"] > 0
+    assert again.stats["placements_reused"] > first.stats["placements_reused"]
     assert again.stats["placements_computed"] < first.stats["placements_computed"]
     assert steps_of(again) == steps_of(first)
 
