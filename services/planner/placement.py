@@ -12,6 +12,7 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Feet, Foot, Pose
 from common.pluginlib.params import ParameterSet
+from services.planner import placement_kernels
 from services.planner.lazy_array import lazy_zeros
 from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
 from services.planner.state import LEG_NAMES, FootPose
@@ -141,27 +142,21 @@ class PlacementCache:
         self.computed = 0
         self.reused = 0  # lookups answered from the store (placed earlier in this request or by an earlier one)
 
-    def world_key(self, cell_key: np.ndarray) -> np.ndarray:
-        b = self.ctx.lattice.bins
-        rest, ib = np.divmod(cell_key, b)
-        iy, ix = np.divmod(rest, self._req_w)
-        return ((iy + self._dy) * self._w + ix + self._dx) * b + ib
-
     def get(self, cell_key: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
-        wk = self.world_key(cell_key)
-        pv = self.placed[wk]
-        todo = pv < self.dirty[wk // self.ctx.lattice.bins]
-        self.reused += int(len(wk) - np.count_nonzero(todo))
-        if todo.any():
-            ck = wk[todo]
+        wk, todo = placement_kernels.lookup(np.asarray(cell_key, np.int64), self.ctx.lattice.bins, self._req_w,
+                                            self._dx, self._dy, self._w, self.placed, self.dirty)
+        fresh = int(np.count_nonzero(todo))
+        self.reused += len(wk) - fresh
+        if fresh:
             pl = self.model.place(self.ctx, x[todo], y[todo], yaw[todo])
-            z = np.where(pl.valid, pl.z, np.nan)
-            self.values[ck] = np.column_stack([z, pl.roll, pl.pitch, pl.support, pl.unknown, pl.intrusion])
-            self.placed[ck] = self.stamp
-            self.computed += int(todo.sum())
-        v = self.values[wk].astype(np.float64)
-        return Placement(z=v[:, 0], roll=v[:, 1], pitch=v[:, 2], support=v[:, 3], unknown=v[:, 4],
-                         intrusion=v[:, 5], valid=np.isfinite(v[:, 0]))
+            f64 = lambda a: np.ascontiguousarray(a, np.float64)
+            placement_kernels.put(self.values, self.placed, wk[todo], self.stamp, f64(pl.z),
+                                  np.ascontiguousarray(pl.valid, np.bool_), f64(pl.roll), f64(pl.pitch),
+                                  f64(pl.support), f64(pl.unknown), f64(pl.intrusion))
+            self.computed += fresh
+        z, roll, pitch, support, unknown, intrusion, valid = placement_kernels.gather(self.values, wk)
+        return Placement(z=z, roll=roll, pitch=pitch, support=support, unknown=unknown, intrusion=intrusion,
+                         valid=valid)
 
     def row(self, cell_key: int) -> np.ndarray:
         """The stored placement (z, roll, pitch, support, unknown, intrusion) of one request cell."""

@@ -1,0 +1,51 @@
+"""Compiled (numba) look-ups in the placement store: request cell keys to store keys, what still needs placing,
+and the stored placements gathered back, each one pass instead of a dozen small numpy calls per expansion."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def lookup(ck, bins, req_w, dx, dy, w, placed, dirty):
+    """(store keys, needs placing) of request cell keys: a cell needs placing when it was never placed or the
+    terrain under it changed after (its stamp is below its (x, y) cell's dirty stamp)."""
+    n = ck.size
+    wk = np.empty(n, np.int64)
+    todo = np.empty(n, np.bool_)
+    for i in range(n):
+        rest, ib = divmod(ck[i], bins)
+        iy, ix = divmod(rest, req_w)
+        k = ((iy + dy) * w + ix + dx) * bins + ib
+        wk[i] = k
+        todo[i] = placed[k] < dirty[k // bins]
+    return wk, todo
+
+
+@njit(cache=True, nogil=True)
+def put(values, placed, keys, stamp, z, valid, roll, pitch, support, unknown, intrusion):
+    """Store new placements (z NaN where the placement is invalid) under ``keys``, stamped ``stamp``."""
+    for i in range(keys.size):
+        k = keys[i]
+        values[k, 0] = z[i] if valid[i] else np.nan
+        values[k, 1] = roll[i]
+        values[k, 2] = pitch[i]
+        values[k, 3] = support[i]
+        values[k, 4] = unknown[i]
+        values[k, 5] = intrusion[i]
+        placed[k] = stamp
+
+
+@njit(cache=True, nogil=True)
+def gather(values, keys):
+    """(z, roll, pitch, support, unknown, intrusion, valid) of the stored placements under ``keys``."""
+    n = keys.size
+    out = np.empty((6, n))
+    valid = np.empty(n, np.bool_)
+    for i in range(n):
+        for f in range(6):
+            out[f, i] = values[keys[i], f]
+        valid[i] = math.isfinite(out[0, i])
+    return out[0], out[1], out[2], out[3], out[4], out[5], valid
