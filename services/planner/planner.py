@@ -272,13 +272,9 @@ class FootstepEnvironment:
             x, y, yaw = gen.generate(self.ctx, stance, before, leg)
             self.timer.add(gen.name, clock() - t0)
             xs.append(x), ys.append(y), yaws.append(yaw)
-        x, y, yaw = (np.concatenate(a) for a in (xs, ys, yaws))
-        ix, iy, ib, inside = self.lat.snap(x, y, yaw)
-        ck = self.lat.cell_key(ix[inside], iy[inside], ib[inside])
-        ck, first = np.unique(ck, return_index=True)
-        ix, iy, ib = ix[inside][first], iy[inside][first], ib[inside][first]
+        x, y, yaw = (np.concatenate(a) for a in (xs, ys, yaws)) if len(xs) > 1 else (xs[0], ys[0], yaws[0])
+        ck, x, y, yaw = self.lat.snap_unique(x, y, yaw)
         self.successors += len(ck)
-        x, y, yaw = self.lat.positions(ix, iy, ib)
         if self.pre_reach:
             z0 = np.full(len(ck), stance.z)
             flat = StepBatch.build(leg, stance, before, x, y, yaw, z0, z0 * 0.0, z0 * 0.0)
@@ -465,7 +461,6 @@ class Planner:
         tol_yaw = max(float(tol.get("yaw", params.get_float("goal_tolerance/yaw", 0.1))), 0.51 * 2 * math.pi / bins)
         self._fill_bounds(ctx, plugins, (tol_xy, tol_yaw))
         env = FootstepEnvironment(ctx, plugins, stance, swing, (tol_xy, tol_yaw), self.placements)
-        reused = int(env.cache.reused_start)
         env.max_steps = max(0, int(request.max_steps))
         budget = request.max_planning_time if request.max_planning_time > 0 else params.get_float(
             "search/max_planning_time", 2.0)
@@ -518,7 +513,7 @@ class Planner:
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,
                  "search_time": res.elapsed, "preparation_time": prep_time, "solutions": res.solutions,
                  "search_status": res.status, "placements_computed": env.cache.computed,
-                 "placements_cached_at_start": reused,
+                 "placements_reused": env.cache.reused,
                  "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
                  "heuristic_admissible": env.proves_optimality(),
                  "plugin_time": dict(env.timer.seconds),
