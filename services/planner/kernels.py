@@ -42,6 +42,18 @@ def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw,
 
 
 @njit(cache=True)
+def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
+    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed."""
+    c, s = math.cos(goal[target, 2]), math.sin(goal[target, 2])
+    dx, dy = px - goal[target, 0], py - goal[target, 1]
+    rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, pyaw - goal[target, 2]
+    if target == 1:
+        ry, ryaw = -ry, -ryaw
+    return _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, int(tab[0]), int(tab[1]), tab[2],
+                        int(tab[3]), tab[4], tab[5], tab[6], tab[7], tab[8], tab[9])
+
+
+@njit(cache=True)
 def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, swing_reach, swing_turn,
                table, flat, tab, use_grid, dist0, dist1, grid, unreachable):
     """h per candidate foot (x, y, yaw) of ``leg`` with the other foot at (sx, sy, syaw).
@@ -58,27 +70,20 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         d_st = _travel(sx, sy, goal[o, 0], goal[o, 1], tol_xy, use_grid, od, grid[0], grid[1], grid[2])
         t_st = max(abs(_wrap(goal[o, 2] - syaw)) - tol_yaw, 0.0)
         other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
-    n_t, half, res, bins = int(tab[0]), int(tab[1]), tab[2], int(tab[3])
-    cg = np.cos(goal[:, 2])
-    sg = np.sin(goal[:, 2])
+    s_own, s_other = 0.0, 0.0
+    if table and has_stance:
+        # the stance was placed one step before: what it still needs, less that step
+        s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab) - 1.0
+        s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab) - 1.0
     for q in range(m):
         d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
         t_f = max(abs(_wrap(goal[leg, 2] - yaw[q])) - tol_yaw, 0.0)
         own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / swing_turn - 1e-9))
         steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
         if table:
-            best = 1e18
-            for target in range(2):
-                gx, gy, gyaw = goal[target, 0], goal[target, 1], goal[target, 2]
-                c, s = cg[target], sg[target]
-                dx, dy = x[q] - gx, y[q] - gy
-                rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, yaw[q] - gyaw
-                if target == 1:
-                    ry, ryaw = -ry, -ryaw
-                v = _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, n_t, half, res, bins, tab[4],
-                                 tab[5], tab[6], tab[7], tab[8], tab[9])
-                best = min(best, v)
-            steps = max(steps, 1.0 + best)
+            v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab), s_other)
+            v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab), s_own)
+            steps = max(steps, max(max(v_own, v_other), min(v_own, v_other) + 1.0))
         val = cost[3] * (cost[0] * steps + cost[1] * (d_f + d_st) + cost[2] * (t_f + t_st))
         if use_grid and not (math.isfinite(d_f) and math.isfinite(d_st)):
             val = unreachable

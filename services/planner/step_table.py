@@ -60,6 +60,26 @@ class StepSet:
         """Largest yaw change of a placed foot relative to its stance."""
         return max(abs(self.yaw_lo), abs(self.yaw_hi))
 
+    @property
+    def pair_reach(self) -> float:
+        """Largest distance one foot moves over two consecutive steps (the other foot's, then its own).
+
+        The move is o1 + R(d1) o2, o1 in the mirrored polygon, o2 in the polygon, d1 the other foot's turn: its
+        length is convex in o1 and o2, so the largest is at polygon vertices (each grown by the tolerance)."""
+        poly = np.asarray(self.polygon, float)
+        d1 = np.linspace(-self.yaw_hi, -self.yaw_lo, 721)
+        c, s = np.cos(d1)[:, None, None], np.sin(d1)[:, None, None]
+        o1x, o1y = poly[None, :, None, 0], -poly[None, :, None, 1]
+        o2x, o2y = poly[None, None, :, 0], poly[None, None, :, 1]
+        r = np.hypot(o1x + c * o2x - s * o2y, o1y + s * o2x + c * o2y).max()
+        gap = float(np.hypot(poly[:, 0], poly[:, 1]).max()) * (d1[1] - d1[0])
+        return float(r) + 2.0 * self.tolerance + gap
+
+    @property
+    def pair_turn(self) -> float:
+        """Largest yaw change of one foot over two consecutive steps (its mirrored range plus its own)."""
+        return self.yaw_hi - self.yaw_lo
+
 
 @dataclass(frozen=True)
 class TableSpec:

@@ -143,8 +143,8 @@ class InformedHeuristic(HeuristicPlugin):
         self.tol_xy, self.tol_yaw = ctx.cache.get("goal_tolerance", (self._params.get_float("goal_tolerance/xy", 0.05),
                                                                      self._params.get_float("goal_tolerance/yaw", 0.1)))
         self.reach = steps.max_reach
-        self.swing_reach = 2.0 * steps.max_reach
-        self.swing_turn = 2.0 * steps.max_turn
+        self.swing_reach = steps.pair_reach
+        self.swing_turn = steps.pair_turn
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
         if self.use_table and self.bound.per_step > 0:
@@ -292,28 +292,37 @@ class InformedHeuristic(HeuristicPlugin):
         return np.maximum(np.abs(wrap(self.goal_feet[leg].yaw - yaw)) - self.tol_yaw, 0.0)
 
     def steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, sx: float, sy: float, syaw: float,
-              d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float) -> np.ndarray:
-        """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing."""
+              d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float,
+              has_stance: bool = True) -> np.ndarray:
+        """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing
+        at (sx, sy, syaw) (placed one step before; ``has_stance`` False: unknown)."""
         own = np.maximum(np.ceil(np.minimum(d_foot, 1e6) / self.swing_reach - 1e-9),
                          np.ceil(t_foot / self.swing_turn - 1e-9))
         d_stance = min(d_stance, 1e6)
         other_own = max(math.ceil(d_stance / self.swing_reach - 1e-9), math.ceil(t_stance / self.swing_turn - 1e-9))
         n = np.maximum(np.maximum(2 * own, 2 * other_own - 1), 1.0)
         if self.table is not None:
-            gl, gr = self.goal_feet
-            m = len(x)
-            xs, ys, yaws = np.concatenate([x, x]), np.concatenate([y, y]), np.concatenate([yaw, yaw])
-            gx = np.repeat([gl.x, gr.x], m)
-            gy = np.repeat([gl.y, gr.y], m)
-            gyaw = np.repeat([gl.yaw, gr.yaw], m)
-            c, s = np.cos(gyaw), np.sin(gyaw)
-            dx, dy = xs - gx, ys - gy
-            mirror = np.repeat([1.0, -1.0], m)  # a right target is looked up mirrored, as a left one
-            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaws - gyaw)
-            same = np.repeat([leg == 0, leg == 1], m)
-            v = self.table.steps_to(rx, ry, ryaw, same)
-            n = np.maximum(n, 1.0 + np.minimum(v[:m], v[m:]))
+            v_own, v_other = self._table_steps(leg, x, y, yaw)
+            if has_stance:
+                # the stance was placed one step before: what it still needs, less that step
+                s_own, s_other = self._table_steps(other(leg), np.array([sx]), np.array([sy]), np.array([syaw]))
+                v_own = np.maximum(v_own, s_other[0] - 1.0)
+                v_other = np.maximum(v_other, s_own[0] - 1.0)
+            n = np.maximum(n, finish_steps(v_own, v_other))
         return n
+
+    def _table_steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Table steps until a foot of ``leg``, and until one of the other leg, stands on its goal foot, from a
+        foot of ``leg`` just placed at (x, y, yaw)."""
+        out = []
+        for target in (leg, other(leg)):
+            g = self.goal_feet[target]
+            c, s = math.cos(g.yaw), math.sin(g.yaw)
+            dx, dy = x - g.x, y - g.y
+            mirror = 1.0 if target == 0 else -1.0  # a right target is looked up mirrored, as a left one
+            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaw - g.yaw)
+            out.append(self.table.steps_to(rx, ry, ryaw, target == leg))
+        return out[0], out[1]
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         if self._kernel_args is None:
@@ -360,7 +369,7 @@ class InformedHeuristic(HeuristicPlugin):
             n = self.steps(leg, x, y, yaw, stance.x, stance.y, stance.yaw, d_foot, t_foot, d_st, t_st)
         else:
             d_st, t_st = 0.0, 0.0
-            n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0)
+            n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0, has_stance=False)
         val = self.scale * (b.per_step * n + b.per_metre * (d_foot + d_st) + b.per_radian * (t_foot + t_st))
         if self.dist is not None:
             val = np.where(np.isfinite(d_foot) & math.isfinite(d_st), val, self.unreachable_cost)
@@ -376,6 +385,12 @@ class InformedHeuristic(HeuristicPlugin):
         else:
             h = self.estimate(ctx, leg, x, y, z, yaw, stance)
         return np.maximum(self.guide.estimate(ctx, leg, x, y, z, yaw, stance) - h, 0.0)
+
+
+def finish_steps(v_own: np.ndarray, v_other: np.ndarray) -> np.ndarray:
+    """Steps still needed when each leg's foot needs at least v steps to stand on its goal foot: both must, and
+    the foot standing when the closing step moves the other stood there one step before the end."""
+    return np.maximum(np.maximum(v_own, v_other), np.minimum(v_own, v_other) + 1.0)
 
 
 def _half_offsets(radius_cells: float) -> list[tuple[int, int]]:
