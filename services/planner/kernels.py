@@ -30,11 +30,12 @@ def _travel(px, py, gx, gy, tol, use_grid, dist, ox, oy, gres):
 def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge, back):
     dist = math.hypot(rx, ry)
     dyaw = _wrap(ryaw)
-    floor = math.ceil(max(max(dist - tol_xy, 0.0) / reach, (abs(dyaw) - tol_yaw) / turn) - 1e-9)
+    floor = math.ceil(max(max(dist - tol_xy, 0.0) / reach, (abs(dyaw) - tol_yaw - math.pi / bins) / turn) - 1e-9)
     i = int(np.rint(rx / res)) + half
     j = int(np.rint(ry / res)) + half
-    k = int(np.rint(dyaw * bins / TWO_PI)) % bins
-    if i < 0 or i >= n or j < 0 or j >= n:
+    kf = dyaw * bins / TWO_PI
+    k = int(np.rint(kf)) % bins
+    if i < 0 or i >= n or j < 0 or j >= n or abs(kf - np.rint(kf)) >= 1e-3:
         return floor
     val = flat[((layer * n + i) * n + j) * bins + k]
     leave = math.ceil(max(edge - dist, 0.0) / reach - 1e-9) + back
@@ -43,10 +44,13 @@ def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw,
 
 @njit(cache=True)
 def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
-    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed."""
-    c, s = math.cos(goal[target, 2]), math.sin(goal[target, 2])
+    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed (in the
+    frame of the goal foot's yaw bin)."""
+    b = TWO_PI / tab[3]
+    gyaw = np.rint(goal[target, 2] / b) * b
+    c, s = math.cos(gyaw), math.sin(gyaw)
     dx, dy = px - goal[target, 0], py - goal[target, 1]
-    rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, pyaw - goal[target, 2]
+    rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, pyaw - gyaw
     if target == 1:
         ry, ryaw = -ry, -ryaw
     return _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, int(tab[0]), int(tab[1]), tab[2],

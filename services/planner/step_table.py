@@ -6,11 +6,15 @@ same or other leg). It is computed once per step set by a backward breadth-first
 
 Why it is a lower bound (for the planner's steps, on any terrain): every step the planner accepts has its
 pose relative to the stance inside the reachability polygon grown by its tolerance, with the yaw change in
-the yaw range (``StepSet``). The table's graph is over cells of ``res`` metres and ``2 pi / bins`` radians;
-cell A links to cell B when *some* pose in A can make *some* step of that continuous set and land in B
-(offsets are grown by the sampling gap), so the graph has every move the robot has and more, and its
-distances are never larger than the robot's. Paths may leave the table: a cell's value is capped by the
-steps needed to leave and come back (``radius``, ``max_reach``), and by the turn still to do.
+the yaw range (``StepSet``). Every foot the planner places has a yaw of its lattice (``bins`` yaw bins), so
+the table's yaw axis is those bins, counted from the goal foot's bin, and a step changes it by exactly the
+whole bins the yaw range allows (no rounding slack, which would let each step turn up to a bin too far). Its
+position axes are cells of ``res`` metres in the frame of the goal foot's bin: cell A links to cell B when
+*some* position in A can make *some* step of the continuous set and land in B (offsets grown by the sampling
+gap), so the graph has every move the robot has and more, and its distances are never larger than the
+robot's. The goal region is the cells within the goal tolerance and the bins ``goal_bins`` (those within the
+yaw tolerance of the goal's exact yaw). Paths may leave the table: a cell's value is capped by the steps
+needed to leave and come back (``radius``, ``max_reach``), and by the turn still to do.
 """
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ import numpy as np
 
 from common.runtime.durable import write_atomic
 
-VERSION = 1
+VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -91,6 +95,7 @@ class TableSpec:
     res: float = 0.04
     bins: int = 32
     radius: float = 2.0
+    goal_bins: tuple[int, int] = (0, 0)
 
     def key(self) -> str:
         blob = json.dumps({"v": VERSION, **asdict(self)}, sort_keys=True, default=list)
@@ -98,13 +103,11 @@ class TableSpec:
 
 
 def _offsets(spec: TableSpec, k: int, sign: float) -> np.ndarray:
-    """(M, 2) integer cell offsets a foot in yaw cell ``k`` may land at (swing on the ``sign`` side)."""
+    """(M, 2) integer cell offsets a foot of yaw bin ``k`` may land at (swing on the ``sign`` side)."""
     res, b = spec.res, 2 * math.pi / spec.bins
     pts, gap = _samples(spec.steps)
-    reach = spec.steps.max_reach
-    n_th = 9
-    ths = k * b + np.linspace(-b / 2, b / 2, n_th)
-    gap += reach * (b / (n_th - 1)) / 2 + 1e-6
+    ths = np.array([k * b])
+    gap += 1e-6
     dx, dy = pts[:, 0], sign * pts[:, 1]
     c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
     qx, qy = (c * dx - s * dy).ravel(), (s * dx + c * dy).ravel()
@@ -132,10 +135,10 @@ def _samples(steps: StepSet) -> tuple[np.ndarray, float]:
 
 
 def _yaw_offsets(spec: TableSpec, sign: float) -> list[int]:
-    """Yaw cell offsets a step may change the placed foot's yaw cell by."""
+    """Whole yaw bins a step may turn the placed foot by (the lattice's yaws differ by whole bins)."""
     b = 2 * math.pi / spec.bins
     lo, hi = (spec.steps.yaw_lo, spec.steps.yaw_hi) if sign > 0 else (-spec.steps.yaw_hi, -spec.steps.yaw_lo)
-    return [d for d in range(-spec.bins, spec.bins + 1) if lo / b - 1 < d < hi / b + 1]
+    return [d for d in range(-spec.bins, spec.bins + 1) if lo - 1e-9 <= d * b <= hi + 1e-9]
 
 
 def compute(spec: TableSpec) -> np.ndarray:
@@ -154,7 +157,8 @@ def compute(spec: TableSpec) -> np.ndarray:
     bx = np.maximum(np.abs(gx) - res / 2, 0.0)
     by = np.maximum(np.abs(gy) - res / 2, 0.0)
     near_xy = np.hypot(bx, by) <= spec.tol_xy
-    near_th = np.maximum(np.abs(th) - b / 2, 0.0) <= spec.tol_yaw
+    k_rel = (np.arange(bins) + bins // 2) % bins - bins // 2
+    near_th = (k_rel >= spec.goal_bins[0]) & (k_rel <= spec.goal_bins[1])
     reached = np.zeros((2, n, n, bins), bool)
     reached[0] = near_xy[:, :, None] & near_th[None, None, :]
     dist = np.full((2, n, n, bins), 255, np.uint8)
@@ -208,6 +212,7 @@ class StepTable:
         self.flat = np.ascontiguousarray(self.counts.ravel(), np.float64)
         self.reach = spec.steps.max_reach
         self.turn = spec.steps.max_turn
+        self.bin = 2 * math.pi / spec.bins
         self.edge = spec.radius - spec.res
         self.back = math.ceil(max(self.edge - spec.tol_xy, 0.0) / self.reach - 1e-9)
 
@@ -235,17 +240,19 @@ class StepTable:
 
     def steps_to(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, same_leg: bool | np.ndarray) -> np.ndarray:
         """Fewest steps until a foot of the target's leg stands on the target, for current feet at (x, y, yaw)
-        in the target's frame (target a left foot; mirror y and yaw for a right one); ``same_leg`` per foot."""
+        in the frame of the target's yaw bin (target a left foot; mirror y and yaw for a right one); ``same_leg``
+        per foot. A yaw off the lattice's bins gets the distance and turn floor only."""
         sp = self.spec
         dist = np.hypot(x, y)
         dyaw = (yaw + math.pi) % (2 * math.pi) - math.pi
         floor = np.ceil(np.maximum(np.maximum(dist - sp.tol_xy, 0.0) / self.reach,
-                                   (np.abs(dyaw) - sp.tol_yaw) / self.turn) - 1e-9)
+                                   (np.abs(dyaw) - sp.tol_yaw - self.bin / 2) / self.turn) - 1e-9)
         n = self.counts.shape[1]
         i = np.rint(x * (1.0 / sp.res)).astype(np.int64) + self.half
         j = np.rint(y * (1.0 / sp.res)).astype(np.int64) + self.half
-        k = np.rint(dyaw * (sp.bins / (2 * math.pi))).astype(np.int64) % sp.bins
-        inside = (i >= 0) & (i < n) & (j >= 0) & (j < n)
+        kf = dyaw * (sp.bins / (2 * math.pi))
+        k = np.rint(kf).astype(np.int64) % sp.bins
+        inside = (i >= 0) & (i < n) & (j >= 0) & (j < n) & (np.abs(kf - np.rint(kf)) < 1e-3)
         layer = np.where(same_leg, 0, 1)
         flat = ((layer * n + np.where(inside, i, 0)) * n + np.where(inside, j, 0)) * sp.bins + k
         val = self.flat[flat]

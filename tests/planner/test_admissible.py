@@ -56,7 +56,6 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, tmp_pa
     ps.set("search/region_margin", 0.3)
     ps.set("step_range/sampling", 0.1)
     ps.set("collision_check/num_angle_bins", 16)
-    ps.set("informed_heuristic/table/bins", 16)
     ps.set("informed_heuristic/table/radius", 0.8)
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)

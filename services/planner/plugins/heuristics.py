@@ -108,7 +108,6 @@ class InformedHeuristic(HeuristicPlugin):
         self.heading_cost = self.guide.heading_cost if self.use_guide else 0.0
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
         self.table_res = float(self.setting(params, "table/resolution", 0.03))
-        self.table_bins = int(self.setting(params, "table/bins", 48))
         self.table_radius = float(self.setting(params, "table/radius", 1.8))
         self.use_table = bool(self.setting(params, "table/enabled", True))
         self._params = params
@@ -147,11 +146,12 @@ class InformedHeuristic(HeuristicPlugin):
         self.swing_turn = steps.pair_turn
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
-        if self.use_table and self.bound.per_step > 0:
-            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, self.table_bins,
-                             self.table_radius)
-            self.table = step_table(spec, ctx.cache.get("cache_dir"))
         self.goal_feet = ctx.goal_poses
+        if self.use_table and self.bound.per_step > 0:
+            bins = ctx.lattice.bins
+            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, bins,
+                             self.table_radius, goal_bins(self.goal_feet, bins, self.tol_yaw))
+            self.table = step_table(spec, ctx.cache.get("cache_dir"))
         self._prepare_grid(ctx)
         if self.use_guide:
             self.guide.prepare(ctx)
@@ -315,12 +315,14 @@ class InformedHeuristic(HeuristicPlugin):
         """Table steps until a foot of ``leg``, and until one of the other leg, stands on its goal foot, from a
         foot of ``leg`` just placed at (x, y, yaw)."""
         out = []
+        b = 2 * math.pi / self.table.spec.bins
         for target in (leg, other(leg)):
             g = self.goal_feet[target]
-            c, s = math.cos(g.yaw), math.sin(g.yaw)
+            gyaw = round(g.yaw / b) * b  # the table's frame: the goal foot's yaw bin
+            c, s = math.cos(gyaw), math.sin(gyaw)
             dx, dy = x - g.x, y - g.y
             mirror = 1.0 if target == 0 else -1.0  # a right target is looked up mirrored, as a left one
-            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaw - g.yaw)
+            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaw - gyaw)
             out.append(self.table.steps_to(rx, ry, ryaw, target == leg))
         return out[0], out[1]
 
@@ -385,6 +387,18 @@ class InformedHeuristic(HeuristicPlugin):
         else:
             h = self.estimate(ctx, leg, x, y, z, yaw, stance)
         return np.maximum(self.guide.estimate(ctx, leg, x, y, z, yaw, stance) - h, 0.0)
+
+
+def goal_bins(goal_feet, bins: int, tol_yaw: float) -> tuple[int, int]:
+    """The yaw bins, counted from each goal foot's own bin (the right one mirrored), within ``tol_yaw`` of its
+    exact yaw: where the table's walk may end (one range for both feet, so one table serves both)."""
+    b = 2 * math.pi / bins
+    ks = []
+    for g in goal_feet:
+        off = g.yaw - round(g.yaw / b) * b
+        off = off if g.leg == 0 else -off
+        ks += [k for k in range(-bins // 2, bins // 2 + 1) if abs(k * b - off) <= tol_yaw + 1e-9]
+    return (min(ks), max(ks)) if ks else (0, 0)
 
 
 def finish_steps(v_own: np.ndarray, v_other: np.ndarray) -> np.ndarray:
