@@ -58,21 +58,25 @@ def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
 
 
 @njit(cache=True)
-def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, swing_reach, swing_turn,
-               table, flat, tab, use_grid, dist0, dist1, grid, unreachable):
+def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, reach, table, flat, tab,
+               use_grid, dist0, dist1, grid, unreachable):
     """h per candidate foot (x, y, yaw) of ``leg`` with the other foot at (sx, sy, syaw).
 
-    goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); tab: (n, half, res,
-    bins, tol_xy, tol_yaw, reach, turn, edge, back); grid: (ox, oy, res)."""
+    goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); reach: (two-step reach,
+    two-step turn, two-step turn on the lattice); tab: (n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge,
+    back); grid: (ox, oy, res)."""
     m = len(x)
     out = np.empty(m)
     o = 1 - leg
     gd = dist0 if leg == 0 else dist1
     od = dist1 if leg == 0 else dist0
-    d_st, t_st, other_own = 0.0, 0.0, 0.0
+    swing_reach, swing_turn, own_turn = reach[0], reach[1], reach[2]
+    d_st, t_st, other_own, e_st, u_st = 0.0, 0.0, 0.0, 0.0, 0.0
     if has_stance:
         d_st = _travel(sx, sy, goal[o, 0], goal[o, 1], tol_xy, use_grid, od, grid[0], grid[1], grid[2])
-        t_st = max(abs(_wrap(goal[o, 2] - syaw)) - tol_yaw, 0.0)
+        u_st = abs(_wrap(goal[o, 2] - syaw))
+        t_st = max(u_st - tol_yaw, 0.0)
+        e_st = max(math.hypot(sx - goal[o, 0], sy - goal[o, 1]), d_st)
         other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
     s_own, s_other = 0.0, 0.0
     if table and has_stance:
@@ -81,14 +85,21 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab) - 1.0
     for q in range(m):
         d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
-        t_f = max(abs(_wrap(goal[leg, 2] - yaw[q])) - tol_yaw, 0.0)
-        own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / swing_turn - 1e-9))
+        u_f = abs(_wrap(goal[leg, 2] - yaw[q]))
+        t_f = max(u_f - tol_yaw, 0.0)
+        own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / own_turn - 1e-9))
         steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
         if table:
             v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab), s_other)
             v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab), s_own)
             steps = max(steps, max(max(v_own, v_other), min(v_own, v_other) + 1.0))
-        val = cost[3] * (cost[0] * steps + cost[1] * (d_f + d_st) + cost[2] * (t_f + t_st))
+        if has_stance:
+            # the closing step puts one foot exactly on its goal foot: that foot's tolerance is not free
+            e_f = max(math.hypot(x[q] - goal[leg, 0], y[q] - goal[leg, 1]), d_f)
+            motion = min(cost[1] * (e_f + d_st) + cost[2] * (u_f + t_st), cost[1] * (d_f + e_st) + cost[2] * (t_f + u_st))
+        else:
+            motion = cost[1] * d_f + cost[2] * t_f
+        val = cost[3] * (cost[0] * steps + motion)
         if use_grid and not (math.isfinite(d_f) and math.isfinite(d_st)):
             val = unreachable
         out[q] = val
@@ -213,7 +224,7 @@ def warm_up() -> None:
     if _WARM:
         return
     one, z2 = np.zeros(1), np.zeros((1, 1))
-    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), 0.8, 0.8, True,
+    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), np.full(3, 0.8), True,
                np.zeros(8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
                np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))

@@ -48,8 +48,9 @@ def flat():
     return rasterize(World([ground()]), 0.02, (-1.5, 2.0), (-1.5, 1.5))
 
 
-@pytest.mark.parametrize("goal", [(0.3, 0.0, 0.0), (0.0, 0.0, 0.4), (0.0, 0.15, 0.0)],
-                         ids=["forward", "turn", "sidestep"])
+@pytest.mark.parametrize("goal", [(0.3, 0.0, 0.0), (0.0, 0.0, 0.4), (0.0, 0.15, 0.0), (0.0, 0.0, -0.5),
+                                  (0.15, -0.1, 0.2)],
+                         ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin"])
 def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, tmp_path):
     ps = params["default"].copy()
     # a small instance: a coarse step set and 16 yaw bins keep the two-foot state space exhaustible

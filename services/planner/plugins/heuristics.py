@@ -144,6 +144,9 @@ class InformedHeuristic(HeuristicPlugin):
         self.reach = steps.max_reach
         self.swing_reach = steps.pair_reach
         self.swing_turn = steps.pair_turn
+        # a foot of the lattice turns by whole bins: over two steps at most the bins the yaw range holds
+        b = ctx.lattice.bin_size
+        self.own_turn = min(steps.pair_turn, (math.floor(steps.yaw_hi / b + 1e-9) - math.ceil(steps.yaw_lo / b - 1e-9)) * b)
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
         self.goal_feet = ctx.goal_poses
@@ -289,7 +292,15 @@ class InformedHeuristic(HeuristicPlugin):
         return d
 
     def turn(self, leg: int, yaw: np.ndarray) -> np.ndarray:
-        return np.maximum(np.abs(wrap(self.goal_feet[leg].yaw - yaw)) - self.tol_yaw, 0.0)
+        return np.maximum(self.turn_exact(leg, yaw) - self.tol_yaw, 0.0)
+
+    def travel_exact(self, leg: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Lower bound on the travel of a foot that must end exactly on its goal foot (the closing step's)."""
+        g = self.goal_feet[leg]
+        return np.maximum(np.hypot(x - g.x, y - g.y), self.travel(leg, x, y))
+
+    def turn_exact(self, leg: int, yaw: np.ndarray) -> np.ndarray:
+        return np.abs(wrap(self.goal_feet[leg].yaw - yaw))
 
     def steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, sx: float, sy: float, syaw: float,
               d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float,
@@ -297,7 +308,7 @@ class InformedHeuristic(HeuristicPlugin):
         """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing
         at (sx, sy, syaw) (placed one step before; ``has_stance`` False: unknown)."""
         own = np.maximum(np.ceil(np.minimum(d_foot, 1e6) / self.swing_reach - 1e-9),
-                         np.ceil(t_foot / self.swing_turn - 1e-9))
+                         np.ceil(t_foot / self.own_turn - 1e-9))
         d_stance = min(d_stance, 1e6)
         other_own = max(math.ceil(d_stance / self.swing_reach - 1e-9), math.ceil(t_stance / self.swing_turn - 1e-9))
         n = np.maximum(np.maximum(2 * own, 2 * other_own - 1), 1.0)
@@ -356,7 +367,8 @@ class InformedHeuristic(HeuristicPlugin):
         grid = np.array([self.origin[0], self.origin[1], self.res_used], np.float64)
         self._kernel_args = (goal, float(self.tol_xy), float(self.tol_yaw),
                              np.array([b.per_step, b.per_metre, b.per_radian, self.scale], np.float64),
-                             float(self.swing_reach), float(self.swing_turn), tab is not None, flat, tab_args,
+                             np.array([self.swing_reach, self.swing_turn, self.own_turn], np.float64),
+                             tab is not None, flat, tab_args,
                              use_grid, np.ascontiguousarray(d0, np.float64), np.ascontiguousarray(d1, np.float64),
                              grid, float(self.unreachable_cost))
 
@@ -369,10 +381,17 @@ class InformedHeuristic(HeuristicPlugin):
             d_st = float(self.travel(o, np.array([stance.x]), np.array([stance.y]))[0])
             t_st = float(self.turn(o, np.array([stance.yaw]))[0])
             n = self.steps(leg, x, y, yaw, stance.x, stance.y, stance.yaw, d_foot, t_foot, d_st, t_st)
+            # the closing step puts one foot exactly on its goal foot: that foot's tolerance is not free
+            e_st = float(self.travel_exact(o, np.array([stance.x]), np.array([stance.y]))[0])
+            u_st = float(self.turn_exact(o, np.array([stance.yaw]))[0])
+            motion = np.minimum(b.per_metre * (self.travel_exact(leg, x, y) + d_st)
+                                + b.per_radian * (self.turn_exact(leg, yaw) + t_st),
+                                b.per_metre * (d_foot + e_st) + b.per_radian * (t_foot + u_st))
         else:
             d_st, t_st = 0.0, 0.0
             n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0, has_stance=False)
-        val = self.scale * (b.per_step * n + b.per_metre * (d_foot + d_st) + b.per_radian * (t_foot + t_st))
+            motion = b.per_metre * d_foot + b.per_radian * t_foot
+        val = self.scale * (b.per_step * n + motion)
         if self.dist is not None:
             val = np.where(np.isfinite(d_foot) & math.isfinite(d_st), val, self.unreachable_cost)
         return val
