@@ -37,7 +37,7 @@ def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw,
     k = int(np.rint(kf)) % bins
     if i < 0 or i >= n or j < 0 or j >= n or abs(kf - np.rint(kf)) >= 1e-3:
         return floor
-    val = flat[((layer * n + i) * n + j) * bins + k]
+    val = float(flat[((layer * n + i) * n + j) * bins + k])
     leave = math.ceil(max(edge - dist, 0.0) / reach - 1e-9) + back
     return max(min(val, max(leave, floor)), floor)
 
@@ -225,7 +225,7 @@ def warm_up() -> None:
         return
     one, z2 = np.zeros(1), np.zeros((1, 1))
     admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), np.full(3, 0.8), True,
-               np.zeros(8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
+               np.zeros(8, np.uint8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
                np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)

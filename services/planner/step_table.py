@@ -208,8 +208,8 @@ class StepTable:
     def __init__(self, spec: TableSpec, counts: np.ndarray):
         self.spec = spec
         self.half = (counts.shape[1] - 1) // 2
-        self.counts = counts.astype(np.float64)
-        self.flat = np.ascontiguousarray(self.counts.ravel(), np.float64)
+        self.counts = counts
+        self.flat = np.ascontiguousarray(counts.ravel(), np.uint8)
         self.reach = spec.steps.max_reach
         self.turn = spec.steps.max_turn
         self.bin = 2 * math.pi / spec.bins

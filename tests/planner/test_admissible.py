@@ -48,10 +48,12 @@ def flat():
     return rasterize(World([ground()]), 0.02, (-1.5, 2.0), (-1.5, 1.5))
 
 
-@pytest.mark.parametrize("goal", [(0.3, 0.0, 0.0), (0.0, 0.0, 0.4), (0.0, 0.15, 0.0), (0.0, 0.0, -0.5),
-                                  (0.15, -0.1, 0.2)],
+# share: how much of the exact cost-to-go the bound covers at the first placed foot (the bound before the yaw-exact
+# table, both feet's step counts and the closing step's full travel covered 0.90, 0.41, 0.89, 0.77 and 0.75)
+@pytest.mark.parametrize("goal, share", [((0.3, 0.0, 0.0), 0.93), ((0.0, 0.0, 0.4), 0.45), ((0.0, 0.15, 0.0), 0.95),
+                                         ((0.0, 0.0, -0.5), 0.85), ((0.15, -0.1, 0.2), 0.85)],
                          ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin"])
-def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, tmp_path):
+def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share, tmp_path):
     ps = params["default"].copy()
     # a small instance: a coarse step set and 16 yaw bins keep the two-foot state space exhaustible
     ps.set("search/region_margin", 0.3)
@@ -78,11 +80,11 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, tmp_pa
         assert h <= total - g_t + 1e-9, (h, total - g_t)
         checked += 1
     assert checked >= 1
-    # the heuristic is informative, not zero: at the first placed foot it covers a share of the cost
+    # the heuristic is informative, not zero: at the first placed foot it covers most of the cost
     first = path[1]
     f, st = env.pose(first[0]), env.pose(path[0][0])
     h1 = env.heuristic(f.leg, np.array([f.x]), np.array([f.y]), np.array([f.z]), np.array([f.yaw]), st)[0]
-    assert h1 >= 0.3 * (total - first[2])
+    assert h1 >= share * (total - first[2]), h1 / (total - first[2])
 
 
 def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
@@ -177,3 +179,23 @@ def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     with np.errstate(invalid="ignore"):
         ref = ~(h > body.min_height).any(axis=1)
     assert (fast == ref).mean() > 0.99 and (~ref).sum() > 20
+
+
+def test_step_table_turns_by_whole_lattice_bins(params, tmp_path):
+    """Turning in place by 180 degrees: each foot turns at most the three bins its two steps allow (default set,
+    32 bins), so at least six moves per foot, twelve steps; the rounding slack of a table over its own yaw
+    cells would let it turn a bin further per step and count fewer."""
+    from services.planner.step_table import StepSet, StepTable, TableSpec
+    p = params["default"]
+    poly = tuple(zip(p.get_floats("step_range/x"), p.get_floats("step_range/y")))
+    lo, hi = p.get_floats("step_range/yaw")
+    spec = TableSpec(StepSet(poly, 0.015, lo - 1e-6, hi + 1e-6), 0.05, 0.1, 0.03, 32, 2.7)
+    tab = StepTable.load_or_compute(spec, tmp_path)
+    assert list(tmp_path.glob("step_table-*.npy"))
+    # a left foot beside its goal, facing back; the goal's right foot then needs as many
+    same = tab.steps_to(np.array([0.0]), np.array([0.0]), np.array([math.pi]), True)[0]
+    other_leg = tab.steps_to(np.array([0.0]), np.array([-0.22]), np.array([math.pi]), False)[0]
+    assert same >= 12 and other_leg >= 11
+    # off the lattice's yaws the table claims nothing beyond the distance and turn floor
+    off = tab.steps_to(np.array([0.0]), np.array([0.0]), np.array([math.pi - 0.05]), True)[0]
+    assert off < same

@@ -108,7 +108,7 @@ class InformedHeuristic(HeuristicPlugin):
         self.heading_cost = self.guide.heading_cost if self.use_guide else 0.0
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
         self.table_res = float(self.setting(params, "table/resolution", 0.03))
-        self.table_radius = float(self.setting(params, "table/radius", 1.8))
+        self.table_radius = float(self.setting(params, "table/radius", 3.3))
         self.use_table = bool(self.setting(params, "table/enabled", True))
         self._params = params
 
@@ -360,7 +360,7 @@ class InformedHeuristic(HeuristicPlugin):
                                  tab.turn, tab.edge, tab.back], np.float64)
             flat = tab.flat
         else:
-            tab_args, flat = np.zeros(10), np.zeros(1)
+            tab_args, flat = np.zeros(10), np.zeros(1, np.uint8)
         use_grid = self.dist is not None
         d0 = self.dist[0] if use_grid else np.zeros((1, 1))
         d1 = self.dist[1] if use_grid else np.zeros((1, 1))
