@@ -83,10 +83,15 @@ class InformedHeuristic(HeuristicPlugin):
 
     where D is the larger of the straight distance and a terrain-aware grid distance (terrain only adds: a
     foot can only stand on known cells, and its consecutive footholds differ in height by at most twice the
-    max step height), T is the remaining turn, both less the goal tolerance, and N is the larger of a
-    free-space step table (``step_table``: the fewest steps the robot's own step set needs, by breadth-first
-    search) and what distance and turn alone force. None of the three terms can exceed what the plan will be
-    charged, so their sum cannot either: with ``scale`` <= 1 the heuristic is admissible.
+    max step height), T is the remaining turn, both less the goal tolerance for one foot and in full for the
+    other (the closing step puts one foot exactly on its goal foot; the smaller of the two choices is taken),
+    and N is the larger of what distance and turn alone force (a foot moves at most ``StepSet.pair_reach``
+    and turns at most the whole lattice bins of two steps per move) and a free-space step table
+    (``step_table``: the fewest steps the robot's own step set needs until each leg's foot stands on its goal
+    foot, by breadth-first search, looked up from the placed foot and from the stance one step earlier; both
+    feet must arrive, and the one standing at the closing step a step before the end: ``finish_steps``). None
+    of the three terms can exceed what the plan will be charged, so their sum cannot either: with ``scale``
+    <= 1 the heuristic is admissible.
 
     Shaping, used only while epsilon > 1 (``shaping``): with ``guide`` on (the default), the former informed
     estimate (``TerrainGuide``: a generous step count and, with ``heading_cost`` > 0, a pull to face the path
