@@ -26,7 +26,7 @@ from services.planner.placement import foot_pose
 from services.planner.planner import Planner
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from planning import build_map  # noqa: E402
+from planning import build_map
 
 
 def gap(planner: Planner, name: str, budget: float, source: str) -> dict:
@@ -46,7 +46,7 @@ def gap(planner: Planner, name: str, budget: float, source: str) -> dict:
     shares, hs, rests = [], [], []
     for i in range(1, len(feet) - 1):  # the start stance's h orders nothing; the last foot is the goal
         f, s = feet[i], feet[i - 1]
-        a = lambda v: np.array([v])  # noqa: E731
+        a = lambda v: np.array([v])
         h = float(env.heuristic(f.leg, a(f.x), a(f.y), a(f.z), a(f.yaw), s)[0])
         rest = float(sum(costs[i + 1:]))
         hs.append(h), rests.append(rest), shares.append(h / max(rest, 1e-9))
