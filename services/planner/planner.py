@@ -378,12 +378,18 @@ class Planner:
         It waits for a running plan: plugins kept from the old set are shared with it, and preparing reconfigures
         them."""
         sep = Robot.from_params(params).separation
-        start, goal = (Feet.from_pose(Pose.from_xyz_rpy(x, 0.0, 0.0), sep) for x in (0.0, 1.0))
-        try:
-            with self._plan_lock:
-                self.environment(start, goal, None, "2d", heuristics=True, shared=True)
-        except Exception:  # only costs the first request time
-            log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
+        start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), sep)
+        # a goal yaw on a lattice bin, and one half a bin off it: the heuristic's table differs where the yaw
+        # tolerance reaches the neighbouring bins (with the default tolerance, yaws within ~2 mrad of a half bin)
+        half_bin = math.pi / max(params.get_int("collision_check/num_angle_bins", 32), 1)
+        for yaw in (0.0, half_bin):
+            goal = Feet.from_pose(Pose.from_xyz_rpy(1.0, 0.0, 0.0, 0.0, 0.0, yaw), sep)
+            try:
+                with self._plan_lock:
+                    self.environment(start, goal, None, "2d", heuristics=True, shared=True)
+            except Exception:  # only costs the first request time
+                log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
+                return
 
     def describe(self) -> list[dict[str, Any]]:
         """The active plugins (introspection)."""

@@ -57,3 +57,24 @@ def test_feet_from_a_pose_and_the_first_foot():
     assert first_moving_foot(start, g(0, 0, 1.0)) == "left"
     assert first_moving_foot(start, g(0, 0, -1.0)) == "right"
     assert first_moving_foot(start, g(2, 1), "right") == "right"
+
+
+def test_loading_builds_the_table_a_goal_between_two_yaw_bins_needs(params, flat_map, start_feet, tmp_path,
+                                                                    monkeypatch):
+    """Such a goal once built its own step table (about 1.2 s) inside the request's budget."""
+    from common.model.messages import Pose, StepPlanRequest
+    from services.planner import step_table
+    from services.planner.planner import Planner
+    from services.planner.plugins import heuristics
+    monkeypatch.setattr(heuristics, "_TABLES", {})
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+
+    def refuse(spec):
+        raise AssertionError(f"a request built a step table (goal bins {spec.goal_bins})")
+    monkeypatch.setattr(step_table, "compute", refuse)
+    half_bin = 3.141592653589793 / 32
+    for yaw in (0.0, half_bin - 0.0005, -half_bin + 0.0005):
+        res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.2, 0.0, 0.0, 0.0, 0.0, yaw), start=start_feet,
+                                           first_solution_only=True, max_planning_time=2.0), flat_map)
+        assert res.ok, (yaw, res.message)
