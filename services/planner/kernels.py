@@ -30,56 +30,76 @@ def _travel(px, py, gx, gy, tol, use_grid, dist, ox, oy, gres):
 def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge, back):
     dist = math.hypot(rx, ry)
     dyaw = _wrap(ryaw)
-    floor = math.ceil(max(max(dist - tol_xy, 0.0) / reach, (abs(dyaw) - tol_yaw) / turn) - 1e-9)
+    floor = math.ceil(max(max(dist - tol_xy, 0.0) / reach, (abs(dyaw) - tol_yaw - math.pi / bins) / turn) - 1e-9)
     i = int(np.rint(rx / res)) + half
     j = int(np.rint(ry / res)) + half
-    k = int(np.rint(dyaw * bins / TWO_PI)) % bins
-    if i < 0 or i >= n or j < 0 or j >= n:
+    kf = dyaw * bins / TWO_PI
+    k = int(np.rint(kf)) % bins
+    if i < 0 or i >= n or j < 0 or j >= n or abs(kf - np.rint(kf)) >= 1e-3:
         return floor
-    val = flat[((layer * n + i) * n + j) * bins + k]
+    val = float(flat[((layer * n + i) * n + j) * bins + k])
     leave = math.ceil(max(edge - dist, 0.0) / reach - 1e-9) + back
     return max(min(val, max(leave, floor)), floor)
 
 
 @njit(cache=True)
-def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, swing_reach, swing_turn,
-               table, flat, tab, use_grid, dist0, dist1, grid, unreachable):
+def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
+    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed (in the
+    frame of the goal foot's yaw bin)."""
+    b = TWO_PI / tab[3]
+    gyaw = np.rint(goal[target, 2] / b) * b
+    c, s = math.cos(gyaw), math.sin(gyaw)
+    dx, dy = px - goal[target, 0], py - goal[target, 1]
+    rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, pyaw - gyaw
+    if target == 1:
+        ry, ryaw = -ry, -ryaw
+    return _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, int(tab[0]), int(tab[1]), tab[2],
+                        int(tab[3]), tab[4], tab[5], tab[6], tab[7], tab[8], tab[9])
+
+
+@njit(cache=True)
+def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, reach, table, flat, tab,
+               use_grid, dist0, dist1, grid, unreachable):
     """h per candidate foot (x, y, yaw) of ``leg`` with the other foot at (sx, sy, syaw).
 
-    goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); tab: (n, half, res,
-    bins, tol_xy, tol_yaw, reach, turn, edge, back); grid: (ox, oy, res)."""
+    goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); reach: (two-step reach,
+    two-step turn, two-step turn on the lattice); tab: (n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge,
+    back); grid: (ox, oy, res)."""
     m = len(x)
     out = np.empty(m)
     o = 1 - leg
     gd = dist0 if leg == 0 else dist1
     od = dist1 if leg == 0 else dist0
-    d_st, t_st, other_own = 0.0, 0.0, 0.0
+    swing_reach, swing_turn, own_turn = reach[0], reach[1], reach[2]
+    d_st, t_st, other_own, e_st, u_st = 0.0, 0.0, 0.0, 0.0, 0.0
     if has_stance:
         d_st = _travel(sx, sy, goal[o, 0], goal[o, 1], tol_xy, use_grid, od, grid[0], grid[1], grid[2])
-        t_st = max(abs(_wrap(goal[o, 2] - syaw)) - tol_yaw, 0.0)
+        u_st = abs(_wrap(goal[o, 2] - syaw))
+        t_st = max(u_st - tol_yaw, 0.0)
+        e_st = max(math.hypot(sx - goal[o, 0], sy - goal[o, 1]), d_st)
         other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
-    n_t, half, res, bins = int(tab[0]), int(tab[1]), tab[2], int(tab[3])
-    cg = np.cos(goal[:, 2])
-    sg = np.sin(goal[:, 2])
+    s_own, s_other = 0.0, 0.0
+    if table and has_stance:
+        # the stance was placed one step before: what it still needs, less that step
+        s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab) - 1.0
+        s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab) - 1.0
     for q in range(m):
         d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
-        t_f = max(abs(_wrap(goal[leg, 2] - yaw[q])) - tol_yaw, 0.0)
-        own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / swing_turn - 1e-9))
+        u_f = abs(_wrap(goal[leg, 2] - yaw[q]))
+        t_f = max(u_f - tol_yaw, 0.0)
+        own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / own_turn - 1e-9))
         steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
         if table:
-            best = 1e18
-            for target in range(2):
-                gx, gy, gyaw = goal[target, 0], goal[target, 1], goal[target, 2]
-                c, s = cg[target], sg[target]
-                dx, dy = x[q] - gx, y[q] - gy
-                rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, yaw[q] - gyaw
-                if target == 1:
-                    ry, ryaw = -ry, -ryaw
-                v = _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, n_t, half, res, bins, tab[4],
-                                 tab[5], tab[6], tab[7], tab[8], tab[9])
-                best = min(best, v)
-            steps = max(steps, 1.0 + best)
-        val = cost[3] * (cost[0] * steps + cost[1] * (d_f + d_st) + cost[2] * (t_f + t_st))
+            v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab), s_other)
+            v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab), s_own)
+            steps = max(steps, max(max(v_own, v_other), min(v_own, v_other) + 1.0))
+        if has_stance:
+            # the closing step puts one foot exactly on its goal foot: that foot's tolerance is not free
+            e_f = max(math.hypot(x[q] - goal[leg, 0], y[q] - goal[leg, 1]), d_f)
+            motion = min(cost[1] * (e_f + d_st) + cost[2] * (u_f + t_st), cost[1] * (d_f + e_st) + cost[2] * (t_f + u_st))
+        else:
+            motion = cost[1] * d_f + cost[2] * t_f
+        val = cost[3] * (cost[0] * steps + motion)
         if use_grid and not (math.isfinite(d_f) and math.isfinite(d_st)):
             val = unreachable
         out[q] = val
@@ -207,8 +227,8 @@ def warm_up() -> None:
     if _WARM:
         return
     one, z2 = np.zeros(1), np.zeros((1, 1))
-    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), 0.8, 0.8, True,
-               np.zeros(8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
+    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), np.full(3, 0.8), True,
+               np.zeros(8, np.uint8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
                np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)

@@ -83,10 +83,15 @@ class InformedHeuristic(HeuristicPlugin):
 
     where D is the larger of the straight distance and a terrain-aware grid distance (terrain only adds: a
     foot can only stand on known cells, and its consecutive footholds differ in height by at most twice the
-    max step height), T is the remaining turn, both less the goal tolerance, and N is the larger of a
-    free-space step table (``step_table``: the fewest steps the robot's own step set needs, by breadth-first
-    search) and what distance and turn alone force. None of the three terms can exceed what the plan will be
-    charged, so their sum cannot either: with ``scale`` <= 1 the heuristic is admissible.
+    max step height), T is the remaining turn, both less the goal tolerance for one foot and in full for the
+    other (the closing step puts one foot exactly on its goal foot; the smaller of the two choices is taken),
+    and N is the larger of what distance and turn alone force (a foot moves at most ``StepSet.pair_reach``
+    and turns at most the whole lattice bins of two steps per move) and a free-space step table
+    (``step_table``: the fewest steps the robot's own step set needs until each leg's foot stands on its goal
+    foot, by breadth-first search, looked up from the placed foot and from the stance one step earlier; both
+    feet must arrive, and the one standing at the closing step a step before the end: ``finish_steps``). None
+    of the three terms can exceed what the plan will be charged, so their sum cannot either: with ``scale``
+    <= 1 the heuristic is admissible.
 
     Shaping, used only while epsilon > 1 (``shaping``): with ``guide`` on (the default), the former informed
     estimate (``TerrainGuide``: a generous step count and, with ``heading_cost`` > 0, a pull to face the path
@@ -108,8 +113,7 @@ class InformedHeuristic(HeuristicPlugin):
         self.heading_cost = self.guide.heading_cost if self.use_guide else 0.0
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
         self.table_res = float(self.setting(params, "table/resolution", 0.03))
-        self.table_bins = int(self.setting(params, "table/bins", 48))
-        self.table_radius = float(self.setting(params, "table/radius", 1.8))
+        self.table_radius = float(self.setting(params, "table/radius", 3.3))
         self.use_table = bool(self.setting(params, "table/enabled", True))
         self._params = params
 
@@ -143,15 +147,19 @@ class InformedHeuristic(HeuristicPlugin):
         self.tol_xy, self.tol_yaw = ctx.cache.get("goal_tolerance", (self._params.get_float("goal_tolerance/xy", 0.05),
                                                                      self._params.get_float("goal_tolerance/yaw", 0.1)))
         self.reach = steps.max_reach
-        self.swing_reach = 2.0 * steps.max_reach
-        self.swing_turn = 2.0 * steps.max_turn
+        self.swing_reach = steps.pair_reach
+        self.swing_turn = steps.pair_turn
+        # a foot of the lattice turns by whole bins: over two steps at most the bins the yaw range holds
+        b = ctx.lattice.bin_size
+        self.own_turn = min(steps.pair_turn, (math.floor(steps.yaw_hi / b + 1e-9) - math.ceil(steps.yaw_lo / b - 1e-9)) * b)
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
-        if self.use_table and self.bound.per_step > 0:
-            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, self.table_bins,
-                             self.table_radius)
-            self.table = step_table(spec, ctx.cache.get("cache_dir"))
         self.goal_feet = ctx.goal_poses
+        if self.use_table and self.bound.per_step > 0:
+            bins = ctx.lattice.bins
+            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, bins,
+                             self.table_radius, goal_bins(self.goal_feet, bins, self.tol_yaw))
+            self.table = step_table(spec, ctx.cache.get("cache_dir"))
         self._prepare_grid(ctx)
         if self.use_guide:
             self.guide.prepare(ctx)
@@ -289,31 +297,50 @@ class InformedHeuristic(HeuristicPlugin):
         return d
 
     def turn(self, leg: int, yaw: np.ndarray) -> np.ndarray:
-        return np.maximum(np.abs(wrap(self.goal_feet[leg].yaw - yaw)) - self.tol_yaw, 0.0)
+        return np.maximum(self.turn_exact(leg, yaw) - self.tol_yaw, 0.0)
+
+    def travel_exact(self, leg: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Lower bound on the travel of a foot that must end exactly on its goal foot (the closing step's)."""
+        g = self.goal_feet[leg]
+        return np.maximum(np.hypot(x - g.x, y - g.y), self.travel(leg, x, y))
+
+    def turn_exact(self, leg: int, yaw: np.ndarray) -> np.ndarray:
+        return np.abs(wrap(self.goal_feet[leg].yaw - yaw))
 
     def steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, sx: float, sy: float, syaw: float,
-              d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float) -> np.ndarray:
-        """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing."""
+              d_foot: np.ndarray, t_foot: np.ndarray, d_stance: float, t_stance: float,
+              has_stance: bool = True) -> np.ndarray:
+        """Lower bound on the steps left after placing a foot of ``leg`` at (x, y, yaw), the other foot standing
+        at (sx, sy, syaw) (placed one step before; ``has_stance`` False: unknown)."""
         own = np.maximum(np.ceil(np.minimum(d_foot, 1e6) / self.swing_reach - 1e-9),
-                         np.ceil(t_foot / self.swing_turn - 1e-9))
+                         np.ceil(t_foot / self.own_turn - 1e-9))
         d_stance = min(d_stance, 1e6)
         other_own = max(math.ceil(d_stance / self.swing_reach - 1e-9), math.ceil(t_stance / self.swing_turn - 1e-9))
         n = np.maximum(np.maximum(2 * own, 2 * other_own - 1), 1.0)
         if self.table is not None:
-            gl, gr = self.goal_feet
-            m = len(x)
-            xs, ys, yaws = np.concatenate([x, x]), np.concatenate([y, y]), np.concatenate([yaw, yaw])
-            gx = np.repeat([gl.x, gr.x], m)
-            gy = np.repeat([gl.y, gr.y], m)
-            gyaw = np.repeat([gl.yaw, gr.yaw], m)
-            c, s = np.cos(gyaw), np.sin(gyaw)
-            dx, dy = xs - gx, ys - gy
-            mirror = np.repeat([1.0, -1.0], m)  # a right target is looked up mirrored, as a left one
-            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaws - gyaw)
-            same = np.repeat([leg == 0, leg == 1], m)
-            v = self.table.steps_to(rx, ry, ryaw, same)
-            n = np.maximum(n, 1.0 + np.minimum(v[:m], v[m:]))
+            v_own, v_other = self._table_steps(leg, x, y, yaw)
+            if has_stance:
+                # the stance was placed one step before: what it still needs, less that step
+                s_own, s_other = self._table_steps(other(leg), np.array([sx]), np.array([sy]), np.array([syaw]))
+                v_own = np.maximum(v_own, s_other[0] - 1.0)
+                v_other = np.maximum(v_other, s_own[0] - 1.0)
+            n = np.maximum(n, finish_steps(v_own, v_other))
         return n
+
+    def _table_steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Table steps until a foot of ``leg``, and until one of the other leg, stands on its goal foot, from a
+        foot of ``leg`` just placed at (x, y, yaw)."""
+        out = []
+        b = 2 * math.pi / self.table.spec.bins
+        for target in (leg, other(leg)):
+            g = self.goal_feet[target]
+            gyaw = round(g.yaw / b) * b  # the table's frame: the goal foot's yaw bin
+            c, s = math.cos(gyaw), math.sin(gyaw)
+            dx, dy = x - g.x, y - g.y
+            mirror = 1.0 if target == 0 else -1.0  # a right target is looked up mirrored, as a left one
+            rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaw - gyaw)
+            out.append(self.table.steps_to(rx, ry, ryaw, target == leg))
+        return out[0], out[1]
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         if self._kernel_args is None:
@@ -338,14 +365,15 @@ class InformedHeuristic(HeuristicPlugin):
                                  tab.turn, tab.edge, tab.back], np.float64)
             flat = tab.flat
         else:
-            tab_args, flat = np.zeros(10), np.zeros(1)
+            tab_args, flat = np.zeros(10), np.zeros(1, np.uint8)
         use_grid = self.dist is not None
         d0 = self.dist[0] if use_grid else np.zeros((1, 1))
         d1 = self.dist[1] if use_grid else np.zeros((1, 1))
         grid = np.array([self.origin[0], self.origin[1], self.res_used], np.float64)
         self._kernel_args = (goal, float(self.tol_xy), float(self.tol_yaw),
                              np.array([b.per_step, b.per_metre, b.per_radian, self.scale], np.float64),
-                             float(self.swing_reach), float(self.swing_turn), tab is not None, flat, tab_args,
+                             np.array([self.swing_reach, self.swing_turn, self.own_turn], np.float64),
+                             tab is not None, flat, tab_args,
                              use_grid, np.ascontiguousarray(d0, np.float64), np.ascontiguousarray(d1, np.float64),
                              grid, float(self.unreachable_cost))
 
@@ -358,10 +386,17 @@ class InformedHeuristic(HeuristicPlugin):
             d_st = float(self.travel(o, np.array([stance.x]), np.array([stance.y]))[0])
             t_st = float(self.turn(o, np.array([stance.yaw]))[0])
             n = self.steps(leg, x, y, yaw, stance.x, stance.y, stance.yaw, d_foot, t_foot, d_st, t_st)
+            # the closing step puts one foot exactly on its goal foot: that foot's tolerance is not free
+            e_st = float(self.travel_exact(o, np.array([stance.x]), np.array([stance.y]))[0])
+            u_st = float(self.turn_exact(o, np.array([stance.yaw]))[0])
+            motion = np.minimum(b.per_metre * (self.travel_exact(leg, x, y) + d_st)
+                                + b.per_radian * (self.turn_exact(leg, yaw) + t_st),
+                                b.per_metre * (d_foot + e_st) + b.per_radian * (t_foot + u_st))
         else:
             d_st, t_st = 0.0, 0.0
-            n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0)
-        val = self.scale * (b.per_step * n + b.per_metre * (d_foot + d_st) + b.per_radian * (t_foot + t_st))
+            n = self.steps(leg, x, y, yaw, 0.0, 0.0, 0.0, d_foot, t_foot, 0.0, 0.0, has_stance=False)
+            motion = b.per_metre * d_foot + b.per_radian * t_foot
+        val = self.scale * (b.per_step * n + motion)
         if self.dist is not None:
             val = np.where(np.isfinite(d_foot) & math.isfinite(d_st), val, self.unreachable_cost)
         return val
@@ -376,6 +411,24 @@ class InformedHeuristic(HeuristicPlugin):
         else:
             h = self.estimate(ctx, leg, x, y, z, yaw, stance)
         return np.maximum(self.guide.estimate(ctx, leg, x, y, z, yaw, stance) - h, 0.0)
+
+
+def goal_bins(goal_feet, bins: int, tol_yaw: float) -> tuple[int, int]:
+    """The yaw bins, counted from each goal foot's own bin (the right one mirrored), within ``tol_yaw`` of its
+    exact yaw: where the table's walk may end (one range for both feet, so one table serves both)."""
+    b = 2 * math.pi / bins
+    ks = []
+    for g in goal_feet:
+        off = g.yaw - round(g.yaw / b) * b
+        off = off if g.leg == 0 else -off
+        ks += [k for k in range(-bins // 2, bins // 2 + 1) if abs(k * b - off) <= tol_yaw + 1e-9]
+    return (min(ks), max(ks)) if ks else (0, 0)
+
+
+def finish_steps(v_own: np.ndarray, v_other: np.ndarray) -> np.ndarray:
+    """Steps still needed when each leg's foot needs at least v steps to stand on its goal foot: both must, and
+    the foot standing when the closing step moves the other stood there one step before the end."""
+    return np.maximum(np.maximum(v_own, v_other), np.minimum(v_own, v_other) + 1.0)
 
 
 def _half_offsets(radius_cells: float) -> list[tuple[int, int]]:
