@@ -62,17 +62,22 @@ def require_connected(ctx: PlanningContext, lookup_around: Callable[[int, float,
                                   "(every route needs a step higher than max_step_height or crosses an obstacle)")
 
 
-def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
-    """Points farther than ``radius`` from every occupied cell of an occupancy ``grid`` (all, without one)."""
-    if grid is None:
-        return np.ones(len(x), bool)
+def clearance(grid: Any, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance from each point's cell to the nearest occupied cell of an occupancy ``grid`` (inf off the grid,
+    without one, or when nothing is occupied)."""
+    if grid is None or not grid.occupied.any():
+        return np.full(len(x), np.inf)
     dist = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
     h, w = dist.shape
     c = np.floor((x - grid.origin[0]) / grid.resolution).astype(np.int64)
     r = np.floor((y - grid.origin[1]) / grid.resolution).astype(np.int64)
     inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-    d = dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
-    return ~inside | (d > radius)
+    return np.where(inside, dist[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)], np.inf)
+
+
+def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
+    """Points farther than ``radius`` from every occupied cell of an occupancy ``grid`` (all, without one)."""
+    return clearance(grid, x, y) > radius
 
 
 class TerrainGuide:
@@ -84,14 +89,18 @@ class TerrainGuide:
     Cost-to-go over the terrain's traversable cells, computed once per request.
 
     A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
-    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). A
-    Dijkstra from each goal foot gives path lengths D. Both feet still have to get to their goal feet and
-    headings; a step moves one foot at most 2 * max_step and turns it at most the yaw range, so with
-    D = D(foot) + D(stance) and T the two feet's remaining turns, h = scale * (distance_cost / 2 * D +
-    step_cost * (max(D / (2 max_step), T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus,
-    when ``heading_cost`` > 0, a pull to face the point ``heading_distance`` ahead on the shortest path while
-    the goal is farther than that (walking
-    forward is the robot's fast gait; this term is not admissible and only shapes the search).     """
+    when their heights differ by at most the max step height (in 2D mode: when neither is occupied). Each link
+    is longer by how much slower the robot walks where the terrain crowds its upper body (``_narrow_factor``),
+    so the path keeps to the middle of corridors and swings wide round corners. A Dijkstra from each goal
+    foot gives path lengths D. Both feet still have to get to their goal feet and headings; a step moves one
+    foot at most 2 * max_step and turns it at most the yaw range, so with D = D(foot) + D(stance) and T the
+    two feet's remaining turns, h = scale * (distance_cost / 2 * D + step_cost * (max(D / (2 max_step),
+    T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus, when ``heading_cost`` > 0, a
+    pull to face the point ``heading_distance`` ahead on the shortest path while the goal is farther than
+    that. There T counts rotate-translate-rotate turns (face the path, then turn with it to the goal
+    heading), so turning towards the goal heading before the path does gains nothing (walking forward is the
+    robot's fast gait; these terms are not admissible and only shape the search).
+    """
 
     def __init__(self, setting: Callable[[ParameterSet, str, Any], Any]):
         self.setting = setting
@@ -115,6 +124,15 @@ class TerrainGuide:
         self.heading_near = float(self.setting(params, "heading_distance", 1.0))
         self.tol_xy = params.get_float("goal_tolerance/xy", 0.05)
         self.unreachable_cost = float(self.setting(params, "unreachable_cost", 1000.0))
+        ys = params.get_floats("step_range/y")
+        sep = params.get_float("foot/separation", 0.22)
+        bx, by = params.get_float("upper_body/size/x", 0.7), params.get_float("upper_body/size/y", 1.1)
+        self.body_half = 0.5 * by
+        self.body_turn = max(math.hypot(0.5 * bx + abs(params.get_float("upper_body/origin_shift/x", -0.1)),
+                                        0.5 * by + abs(params.get_float("upper_body/origin_shift/y", 0.0))),
+                             self.body_half + 1e-6)
+        self.body_min = params.get_float("upper_body/min_height", 0.6)
+        self.narrow_factor = min(max(1.0, max(xs) / max(max(ys) - sep, 1e-3)), 4.0)  # capped: a robot that hardly sidesteps still gets a sane path
 
     def prepare(self, ctx: PlanningContext) -> None:
         lat = ctx.lattice
@@ -125,9 +143,10 @@ class TerrainGuide:
         cx = x0 + np.arange(w) * self.res
         cy = y0 + np.arange(h) * self.res
         gx, gy = np.meshgrid(cx, cy)
-        heights, ok = self._grid(ctx, gx.ravel(), gy.ravel())
+        heights, ok, room = self._grid(ctx, gx.ravel(), gy.ravel())
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
         tall = np.where(ok, heights, -np.inf)
+        slow = self._narrow_factor(self._body_room(ctx, heights, ok) if room is None else room.reshape(h, w))
         rows, cols, weights = [], [], []
         idx = np.arange(h * w).reshape(h, w)
         for di, dj in _edge_offsets(self.edge / self.res):
@@ -142,7 +161,7 @@ class TerrainGuide:
                 link &= tall[mid] <= top
             rows.append(idx[a][link])
             cols.append(idx[b][link])
-            weights.append(np.full(int(link.sum()), math.hypot(di, dj) * self.res))
+            weights.append(math.hypot(di, dj) * self.res * 0.5 * (slow[a][link] + slow[b][link]))
         r = np.concatenate(rows).astype(np.int32)
         c = np.concatenate(cols).astype(np.int32)
         graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
@@ -157,16 +176,49 @@ class TerrainGuide:
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
 
-    def _grid(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _body_room(self, ctx: PlanningContext, heights: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Per cell, the distance to the nearest cell that blocks the upper body: one that rises more than
+        ``upper_body/min_height`` above the lowest known ground within ``body_turn`` (inf: none)."""
+        if ctx.terrain is None or self.body_half <= 0.0:
+            return np.full(ok.shape, np.inf)
+        k = 2 * int(math.ceil(self.body_turn / self.res)) + 1
+        ground = ndimage.minimum_filter(np.where(ok, heights, np.inf), size=k, mode="nearest")
+        with np.errstate(invalid="ignore"):
+            blocks = ok & (heights - ground > self.body_min)
+        if not blocks.any():
+            return np.full(ok.shape, np.inf)
+        return ndimage.distance_transform_edt(~blocks) * self.res
+
+    def _narrow_factor(self, room: np.ndarray) -> np.ndarray:
+        """Per cell, how many times slower the robot walks there, from its clearance ``room`` to what blocks the
+        upper body: 1 where the body can turn (clearance at least its circumradius ``body_turn``),
+        ``narrow_factor`` (forward over sideways reach) where it cannot even walk facing along the path
+        (clearance under half its width: only a sidestepping body fits), linear between. So the path keeps to
+        the middle of corridors and swings wide round corners, where a robot walking forward goes."""
+        if self.narrow_factor <= 1.0 or self.body_half <= 0.0:
+            return np.ones(room.shape)
+        with np.errstate(invalid="ignore"):
+            tight = np.clip((self.body_turn - room) / (self.body_turn - self.body_half), 0.0, 1.0)
+        return 1.0 + (self.narrow_factor - 1.0) * np.nan_to_num(tight)
+
+    def _grid(self, ctx: PlanningContext, x: np.ndarray,
+              y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Per point: ground height, whether a foot may stand there, and (2D: from the body-level occupancy
+        grid; None: work it out from the heights) the clearance to what blocks the upper body."""
+        grid = ctx.occupancy.get("body")
+        room = clearance(grid, x, y) if grid is not None else None
         if ctx.mode == "2d" or ctx.terrain is None:
             rb = ctx.robot
             body = max(0.0, 0.5 * rb.upper_body_size[1] - 0.5 * rb.separation)
-            free = (clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
-                    & clear_of(ctx.occupancy.get("body"), x, y, body))
-            return np.zeros(len(x)), free
+            free = clear_of(ctx.occupancy.get("foot"), x, y, 0.5 * rb.foot_size[1])
+            if room is None:
+                room = np.full(len(x), np.inf)
+            else:
+                free &= room > body
+            return np.zeros(len(x)), free, room
         z = ctx.terrain.heights_at(np.column_stack([x, y]))
         ok = np.isfinite(z)
-        return np.where(ok, z, 0.0), ok
+        return np.where(ok, z, 0.0), ok, room
 
     def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:
         h, w = ok.shape
@@ -199,12 +251,51 @@ class TerrainGuide:
         g = self.goal_feet[leg]
         return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
 
+    def _bearing(self, leg: int, r: np.ndarray, c: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The carrot heading at cells (r, c), or the straight bearing to the goal foot where there is none."""
+        g = self.goal_feet[leg]
+        bearing = self.heading[leg][r, c]
+        return np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
+
+    def _turn_left(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Turn a foot still makes, and how far it faces away from its path: far from the goal, turn to face the
+        path, then turn with it to the goal heading (rotate-translate-rotate, so turning early gains nothing)."""
+        g = self.goal_feet[leg]
+        turn = np.abs(wrap(g.yaw - yaw))
+        if not self.heading_cost:
+            return turn, np.zeros_like(turn)
+        h, w = self.shape
+        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
+        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        far = clamp(np.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0, 1.0)
+        bearing = self._bearing(leg, r, c, x, y)
+        off = np.abs(wrap(bearing - yaw))
+        return turn + far * (off + np.abs(wrap(g.yaw - bearing)) - turn), far * off
+
+    def _stance_turn(self, leg: int, x: float, y: float, yaw: float) -> float:
+        """``_turn_left`` of one foot in plain floats (once per expansion; numpy's overhead would cost 5%)."""
+        def angle(a: float) -> float:
+            return abs((a + math.pi) % (2.0 * math.pi) - math.pi)
+
+        g = self.goal_feet[leg]
+        turn = angle(g.yaw - yaw)
+        if not self.heading_cost:
+            return turn
+        h, w = self.shape
+        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
+        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+        far = min(max(math.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0), 1.0)
+        bearing = float(self.heading[leg][r, c])
+        if not math.isfinite(bearing):
+            bearing = math.atan2(g.y - y, g.x - x)
+        return turn + far * (angle(bearing - yaw) + angle(g.yaw - bearing) - turn)
+
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         g = ctx.goal_foot(leg)
         d_o, t_o = 0.0, 0.0
         if stance is not None:
             d_o = self._distance(other(leg), stance.x, stance.y)
-            t_o = abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+            t_o = self._stance_turn(other(leg), stance.x, stance.y, stance.yaw)
         heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
         k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
                       self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
@@ -221,17 +312,15 @@ class TerrainGuide:
         g = ctx.goal_foot(leg)
         e = np.hypot(x - g.x, y - g.y)
         d = np.maximum(self.dist[leg][r, c], e)
-        turn = np.abs(wrap(g.yaw - yaw))
+        turn, off = self._turn_left(leg, x, y, yaw)
         if stance is not None:
             d = d + self._distance(other(leg), stance.x, stance.y)
-            turn = turn + abs(float(wrap(self.goal_feet[other(leg)].yaw - stance.yaw)))
+            turn = turn + self._turn_left(other(leg), np.array([stance.x]), np.array([stance.y]),
+                                          np.array([stance.yaw]))[0][0]
         else:
             d, turn = 2.0 * d, 2.0 * turn
         steps = np.maximum(d / (2.0 * self.max_step), turn / self.max_turn) + np.where(e > self.tol_xy, 2.0, 1.0)
         val = self.scale * (self.dist_w * d + self.step_cost * steps) + self.angle_cost * turn
         if self.heading_cost:
-            far = clamp(e / self.heading_near - 0.5, 0.0, 1.0)
-            bearing = self.heading[leg][r, c]
-            bearing = np.where(np.isfinite(bearing), bearing, np.arctan2(g.y - y, g.x - x))
-            val = val + self.heading_cost * far * np.abs(wrap(bearing - yaw))
+            val = val + self.heading_cost * off
         return np.where(np.isfinite(d), val, self.unreachable_cost)
