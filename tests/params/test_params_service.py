@@ -2,6 +2,7 @@
 import json
 import os
 import signal
+import time
 
 import msgpack
 import pytest
@@ -61,6 +62,19 @@ def params(router, config_root, tmp_path):
 
 def q(session, key, req=None, fmt=codec.MSGPACK):
     return request_once(session, f"{NS}/{key}", req, timeout=5.0, fmt=fmt)
+
+
+def q_after_restart(session, key, req=None, wait=5.0):
+    """``q`` right after a restart: its token can be seen a moment before this session's queries reach the new
+    queryable (seen once in CI: zero replies), so "nobody answers" is retried for a few seconds."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return q(session, key, req)
+        except ServiceError as e:
+            if "nobody answers" not in e.message or time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def test_get_list_update_activate(params):
@@ -128,7 +142,7 @@ def test_update_survives_kill_9_right_after_reply(params):
         q(s, "params/activate", {"role": "terrain", "name": f"new{i}"})
         proc.kill9()
         proc.start()
-        got = q(s, f"params/sets/new{i}")
+        got = q_after_restart(s, f"params/sets/new{i}")
         assert got["params"]["step"]["swing_height"] == pytest.approx(0.1 * i) and got["revision"] == 1
         assert got["params"]["foot"]["size"]["y"] == 0.14
         assert q(s, "params/active/terrain")["parameter_set"]["name"] == f"new{i}"
