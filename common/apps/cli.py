@@ -74,17 +74,17 @@ def run_module(module: str, argv: list[str]) -> int:
 
 def run_client_module(module: str, argv: list[str]) -> int:
     """A client COMMAND: bounded connect, and Ctrl-C ends it at once (exit 130) even inside a Zenoh call."""
-    from common.apps.client_cli import EXIT_INTERRUPTED, hard_exit, wait_interruptibly
+    from common.apps.client_cli import EXIT_INTERRUPTED, finish, hard_exit, wait_interruptibly
     from common.runtime.zenoh_session import CLIENT_CONNECT_TIMEOUT, RouterUnreachable, set_default_connect_timeout
     set_default_connect_timeout(CLIENT_CONNECT_TIMEOUT)
     try:
-        return int(wait_interruptibly(lambda: run_module(module, argv)) or 0)
+        return finish(int(wait_interruptibly(lambda: run_module(module, argv)) or 0))
     except KeyboardInterrupt:
         print("footstep: interrupted", file=sys.stderr)
         hard_exit(EXIT_INTERRUPTED)
     except RouterUnreachable as e:
         print(f"footstep: {e}", file=sys.stderr)
-    return 1
+    return finish(1)
 
 
 def _service(argv: list[str]) -> int:
@@ -155,5 +155,12 @@ def main(argv: list[str] | None = None) -> int:
     return int(rc or 0)
 
 
-if __name__ == "__main__":
+def run() -> None:
+    """The ``footstep`` console entry point: ``main`` with client commands ending hard (``client_cli.EXIT_HARD``)."""
+    from common.apps import client_cli
+    client_cli.EXIT_HARD = True
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    run()

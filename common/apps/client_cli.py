@@ -124,6 +124,19 @@ def hard_exit(code: int) -> None:
     os._exit(code)
 
 
+#: Set by the console entry point (``cli.run``): a client command then ends its process with ``os._exit`` once
+#: its output is flushed. Interpreter shutdown with Zenoh's threads still running aborts now and then (SIGABRT,
+#: "FATAL: exception not rethrown"), which turned a clean exit 1 into -6 in CI. In-process callers keep returns.
+EXIT_HARD = False
+
+
+def finish(code: int) -> int:
+    """A client command's exit code: returned, or (from the console entry point) the process ends with it."""
+    if EXIT_HARD:
+        hard_exit(code)
+    return code
+
+
 # ---------------------------------------------------------------------------------------------- shared flags
 
 ConnectOpt = Annotated[list[str] | None, typer.Option(
@@ -219,7 +232,7 @@ def run_verb(name: str, fn: Callable[..., Any], common: dict[str, Any], kwargs: 
         return EXIT_INTERRUPTED  # not reached
     except Exception as e:
         _close(holder.get("session"))
-        return _failure(name, as_json, e)
+        return finish(_failure(name, as_json, e))
     # closed here, not in the worker: an interrupt handler may have been using the session until now
     _close(holder.get("session"))
     exit_code = EXIT_OK
@@ -227,7 +240,7 @@ def run_verb(name: str, fn: Callable[..., Any], common: dict[str, Any], kwargs: 
         result, exit_code = result
     if as_json and result is not None:
         print_json(result)
-    return exit_code
+    return finish(exit_code)
 
 
 def _close(session: Any) -> None:
