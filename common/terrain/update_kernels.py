@@ -38,6 +38,8 @@ def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_
     sigma = np.empty(n, np.float32)
     stamps = np.empty(n)
     wide = np.zeros(nt, np.bool_)
+    steps = np.empty(n, np.int64)  # each cell's height in steps of its tile (before the tile base is known)
+    known = np.empty(n, np.bool_)
     at = 0
     for t in range(nt):
         lo, hi = np.iinfo(np.int64).max, np.iinfo(np.int64).min
@@ -55,8 +57,10 @@ def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_
                     continue
                 k = i * ts + j
                 mask[t, k >> 3] |= np.uint8(128 >> (k & 7))
-                if math.isfinite(hv):
+                known[at] = math.isfinite(hv)
+                if known[at]:
                     v = np.int64(round(hv / step[t]))
+                    steps[at] = v
                     lo, hi = min(lo, v), max(hi, v)
                 nx, ny = normal[r, c, 0], normal[r, c, 1]
                 if math.isfinite(nx) and math.isfinite(ny):
@@ -74,23 +78,8 @@ def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_
             wide[t] = True
         b = (lo + hi) // 2
         base[t] = b
-        at2 = start
-        for i in range(ts):
-            r = tr[t] * ts + i
-            if r >= h:
-                break
-            for j in range(ts):
-                c = tc[t] * ts + j
-                if c >= w:
-                    break
-                hv = height[r, c]
-                if not (cell_version[r, c] > since and (not only_known or math.isfinite(hv))):
-                    continue
-                if math.isfinite(hv):
-                    q[at2] = np.int16(max(-32767, min(32767, np.int64(round(hv / step[t])) - b)))
-                else:
-                    q[at2] = UNKNOWN_Q
-                at2 += 1
+        for a in range(start, at):
+            q[a] = np.int16(max(-32767, min(32767, steps[a] - b))) if known[a] else UNKNOWN_Q
     return counts, mask, base, q, qn, sigma, stamps, wide
 
 
