@@ -53,7 +53,6 @@ class PlacementStore:
     def __init__(self) -> None:
         self.key: tuple | None = None
         self.version = -1
-        self.reused = 0
 
     def attach(self, ctx: PlanningContext, model: TerrainModelPlugin, margin: float) -> tuple[int, int, int]:
         """Make the store fit this request (reset, invalidate changed tiles or keep); returns (ix0, iy0, width)
@@ -84,8 +83,8 @@ class PlacementStore:
             self.dirty = np.ones(w * h, np.int32)
             self.values = lazy_zeros((n, len(_FIELDS)), np.float32)
         elif t is not None and version != self.version:
-            self._invalidate(t, lat.cell, margin, version + 2)
-            self.version = version
+            since, self.version = self.version, version
+            self._invalidate(t, lat.cell, margin, since)
         return self.ix0, self.iy0, self.width
 
     @property
@@ -93,19 +92,20 @@ class PlacementStore:
         """The stamp placements computed now get (never 0, which means 'not placed')."""
         return self.version + 2
 
-    def _invalidate(self, t, cell: float, margin: float, stamp: int) -> None:
+    def _invalidate(self, t, cell: float, margin: float, since: int) -> None:
         """Forget placements whose sole may touch a cell changed since the stored version: per changed tile, the
         box around the cells in it that changed (often a small part of the tile: the edge of a scan's view)."""
-        tiles = t.changed_tiles(self.version)
+        tiles = t.changed_tiles(since)
         if not tiles:
             return
         dirty = self.dirty.reshape(self.height, self.width)
+        stamp = self.stamp
         cv = getattr(t, "cell_version", None)
         for row, col in tiles:
             rs, cs = t.tile_slices(row, col)
             ra, rb, ca, cb = rs.start, rs.stop, cs.start, cs.stop
             if cv is not None:
-                newer = cv[rs, cs] > self.version
+                newer = cv[rs, cs] > since
                 rr, cc = np.flatnonzero(newer.any(axis=1)), np.flatnonzero(newer.any(axis=0))
                 if not len(rr):
                     continue

@@ -11,6 +11,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from services.planner.lattice_kernels import snap_unique
+
 LEFT, RIGHT = 0, 1
 LEG_NAMES = ("left", "right")
 
@@ -154,7 +156,6 @@ class Lattice:
     def snap_unique(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray):
         """(cell keys ascending, x, y, yaw) of the distinct cells that poses inside the region snap to (compiled:
         ``snap``, ``cell_key``, ``np.unique`` and ``positions`` in one pass)."""
-        from services.planner.lattice_kernels import snap_unique
         return snap_unique(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
                            np.ascontiguousarray(yaw, np.float64), float(self.cell), float(self.bin_size),
                            int(self.bins), int(self.ix0), int(self.iy0), int(self.width), int(self.height))

@@ -139,13 +139,18 @@ def test_compiled_heuristics_match_their_numpy_reference(params, tmp_path):
         assert np.allclose(fast, ref, atol=1e-9)
 
 
-def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
-    from common.sim.worlds import box
-    terrain = rasterize(World([ground(), box((1.0, 0.0, 0.2), (0.3, 2.0, 0.4))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
+def walk_2m_env(params, tmp_path, world):
+    """The default set's environment for a 2 m walk from the origin over ``world`` (rasterised)."""
+    terrain = rasterize(world, 0.02, (-1.5, 3.0), (-1.5, 1.5))
     planner = Planner(cache_dir=tmp_path)
     planner.load(params["default"])
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    env = planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22), terrain)
+    return planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22), terrain)
+
+
+def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
+    from common.sim.worlds import box
+    env = walk_2m_env(params, tmp_path, World([ground(), box((1.0, 0.0, 0.2), (0.3, 2.0, 0.4))]))
     post = env.p.post[0]
     rng = np.random.default_rng(2)
     x1, y1 = rng.uniform(0.0, 2.0, 300), rng.uniform(-0.5, 0.5, 300)
@@ -158,11 +163,7 @@ def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     from common.sim.worlds import box
     from services.planner.plugins.collision import rectangle_samples
     from services.planner.state import FootPose, StepBatch, wrap
-    terrain = rasterize(World([ground(), box((1.0, 0.6, 0.5), (0.4, 0.3, 1.0))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
-    planner = Planner(cache_dir=tmp_path)
-    planner.load(params["default"])
-    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    env = planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22), terrain)
+    env = walk_2m_env(params, tmp_path, World([ground(), box((1.0, 0.6, 0.5), (0.4, 0.3, 1.0))]))
     body = next(c for c in env.p.collisions if c.name == "upper_body_collision_check")
     rng = np.random.default_rng(3)
     n = 500
@@ -175,7 +176,7 @@ def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     cx = 0.5 * (x + stance.x) + c * body.shift[0] - s * body.shift[1]
     cy = 0.5 * (y + stance.y) + s * body.shift[0] + c * body.shift[1]
     px, py = rectangle_samples(cx, cy, mid, body.size, body.spacing)
-    h = terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
+    h = env.ctx.terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
     with np.errstate(invalid="ignore"):
         ref = ~(h > body.min_height).any(axis=1)
     assert (fast == ref).mean() > 0.99 and (~ref).sum() > 20
