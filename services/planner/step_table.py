@@ -15,6 +15,20 @@ gap), so the graph has every move the robot has and more, and its distances are 
 robot's. The goal region is the cells within the goal tolerance and the bins ``goal_bins`` (those within the
 yaw tolerance of the goal's exact yaw). Paths may leave the table: a cell's value is capped by the steps
 needed to leave and come back (``radius``, ``max_reach``), and by the turn still to do.
+
+The closing step is the one step that is not a lattice move: it puts a foot exactly on its goal foot, off the
+lattice's cells and yaw bins (a turn of m bins plus the goal yaw's offset from its bin). The last step into the
+goal region is therefore counted with the whole-bin turns m such a step may make (``close_bins``, from the
+goal feet) and, in a lattice table, offsets grown by half a cell diagonal, so it covers that step too.
+
+A *lattice* table (``TableSpec.lattice``) drops the cell slack, which otherwise adds up over the walk (each step
+of a coarse table may gain up to a cell in x and in y): its cells are the planner's own lattice cells, in world
+axes, relative to the lattice cell G nearest the goal foot, and a step links two of them exactly when their
+integer offset passes the reachability polygon (grown by its tolerance and the polygon raster's sampling) in
+the stance's frame; so its moves are the planner's moves. The goal region is the cells within the goal
+tolerance plus half a cell diagonal of G (the goal lies that close to G). The lattice is invariant under
+quarter turns and under the y mirror, so one table per target yaw bin modulo a quarter turn (``goal_class``)
+serves every goal; a foot off the lattice's cells or bins (the start feet) gets no value from it.
 """
 from __future__ import annotations
 
@@ -26,10 +40,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.fft import irfft2, next_fast_len, rfft2
 
 from common.runtime.durable import write_atomic
 
-VERSION = 2
+VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -96,18 +111,32 @@ class TableSpec:
     bins: int = 32
     radius: float = 2.0
     goal_bins: tuple[int, int] = (0, 0)
+    lattice: bool = False
+    goal_class: int = 0
+    close_bins: tuple[int, int] | None = None
+
+    @property
+    def goal_tol(self) -> float:
+        """Radius of the goal region around the table's origin (a lattice table's origin is G, near the goal)."""
+        return self.tol_xy + (self.res * math.sqrt(0.5) if self.lattice else 0.0)
 
     def key(self) -> str:
         blob = json.dumps({"v": VERSION, **asdict(self)}, sort_keys=True, default=list)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def _offsets(spec: TableSpec, k: int, sign: float) -> np.ndarray:
-    """(M, 2) integer cell offsets a foot of yaw bin ``k`` may land at (swing on the ``sign`` side)."""
+RASTER_SLACK = 0.002  # ReachabilityPolygon tests a raster of 2.5 mm cells: a point up to 1.8 mm out may pass
+
+
+def _offsets(spec: TableSpec, k: int, sign: float, grow: float = 0.0) -> np.ndarray:
+    """(M, 2) integer cell offsets a foot of yaw bin ``k`` may land at (swing on the ``sign`` side), each step
+    grown by ``grow`` metres."""
+    if spec.lattice:
+        return _lattice_offsets(spec, k, sign, grow)
     res, b = spec.res, 2 * math.pi / spec.bins
     pts, gap = _samples(spec.steps)
     ths = np.array([k * b])
-    gap += 1e-6
+    gap += 1e-6 + grow
     dx, dy = pts[:, 0], sign * pts[:, 1]
     c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
     qx, qy = (c * dx - s * dy).ravel(), (s * dx + c * dy).ravel()
@@ -122,6 +151,19 @@ def _offsets(spec: TableSpec, k: int, sign: float) -> np.ndarray:
             found.append((lo_i[ok] + a + off) * m + (lo_j[ok] + b + off))
     code = np.unique(np.concatenate(found))
     return np.column_stack([code // m - off, code % m - off])
+
+
+def _lattice_offsets(spec: TableSpec, k: int, sign: float, grow: float) -> np.ndarray:
+    """(M, 2) integer lattice offsets whose step, in the frame of a stance of yaw bin ``k``, passes the polygon."""
+    from services.planner.plugins.reachability import in_step_polygon
+    res, b = spec.res, 2 * math.pi / spec.bins
+    r = int(math.ceil((spec.steps.max_reach + RASTER_SLACK + grow) / res)) + 1
+    ii, jj = (a.ravel() for a in np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij"))
+    c, s = math.cos(k * b), math.sin(k * b)
+    dx, dy = ii * res, jj * res
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    ok = in_step_polygon(u, sign * v, np.asarray(spec.steps.polygon, float), spec.steps.tolerance + RASTER_SLACK + grow)
+    return np.column_stack([ii[ok], jj[ok]])
 
 
 _SAMPLES: dict[StepSet, tuple[np.ndarray, float]] = {}
@@ -144,55 +186,62 @@ def _yaw_offsets(spec: TableSpec, sign: float) -> list[int]:
 def compute(spec: TableSpec) -> np.ndarray:
     """(2, N, N, bins) uint8 step counts: [0] the current foot is the target's leg, [1] the other leg.
 
-    The target is a left foot at the origin facing +x; a right target is looked up mirrored."""
+    The target is a left foot at the origin (a lattice table: G) facing bin ``goal_class`` (a coarse table: +x,
+    in the goal bin's frame); a right target is looked up mirrored."""
     res, bins = spec.res, spec.bins
     half = int(math.ceil(spec.radius / res))
     n = 2 * half + 1
-    b = 2 * math.pi / bins
     idx = (np.arange(n) - half) * res
     gx, gy = np.meshgrid(idx, idx, indexing="ij")
-    th = np.arange(bins) * b
-    th = (th + math.pi) % (2 * math.pi) - math.pi
-    # cells touching the goal region: distance from the cell box to the origin <= tol
-    bx = np.maximum(np.abs(gx) - res / 2, 0.0)
-    by = np.maximum(np.abs(gy) - res / 2, 0.0)
-    near_xy = np.hypot(bx, by) <= spec.tol_xy
-    k_rel = (np.arange(bins) + bins // 2) % bins - bins // 2
+    if spec.lattice:
+        near_xy = np.hypot(gx, gy) <= spec.goal_tol + 1e-9
+    else:
+        # cells touching the goal region: distance from the cell box to the origin <= tol
+        bx = np.maximum(np.abs(gx) - res / 2, 0.0)
+        by = np.maximum(np.abs(gy) - res / 2, 0.0)
+        near_xy = np.hypot(bx, by) <= spec.tol_xy
+    k_rel = (np.arange(bins) - spec.goal_class + bins // 2) % bins - bins // 2
     near_th = (k_rel >= spec.goal_bins[0]) & (k_rel <= spec.goal_bins[1])
     reached = np.zeros((2, n, n, bins), bool)
     reached[0] = near_xy[:, :, None] & near_th[None, None, :]
     dist = np.full((2, n, n, bins), 255, np.uint8)
     dist[reached] = 0
     # leg layer L: the current foot is the target's leg (0, a left foot) or not (1, a right foot); its next
-    # step is made by the other leg, so from layer L it lands in layer 1 - L
+    # step is made by the other leg, so from layer L it lands in layer 1 - L. The step into the goal region
+    # (the first of this backward search) may be the closing step: offsets grown by G's distance to the goal,
+    # and the whole-bin turns ``close_bins`` that land on the goal bin when the goal yaw lies off it
+    grow = res * math.sqrt(0.5) if spec.lattice else 0.0
     kernels, yaw_sets, offs = {}, {}, {}
-    for layer in (0, 1):
-        sign = -1.0 if layer == 0 else 1.0  # a left stance swings the right foot (on its -y side)
-        yaw_sets[layer] = _yaw_offsets(spec, sign)
-        for k in range(bins):
-            offs[layer, k] = _offsets(spec, k, sign)
+    for first in (False, True):
+        for layer in (0, 1):
+            sign = -1.0 if layer == 0 else 1.0  # a left stance swings the right foot (on its -y side)
+            yaw_sets[first, layer] = _yaw_offsets(spec, sign)
+            if first and layer == 1 and spec.close_bins is not None:
+                yaw_sets[first, layer] = sorted(set(yaw_sets[first, layer]) | set(range(spec.close_bins[0],
+                                                                                        spec.close_bins[1] + 1)))
+            for k in range(bins):
+                offs[first, layer, k] = _offsets(spec, k, sign, grow if first else 0.0)
     reach_cells = max(int(np.abs(o).max()) for o in offs.values())
-    size = 1 << int(math.ceil(math.log2(n + 2 * reach_cells + 1)))
-    for layer in (0, 1):
-        for k in range(bins):
-            off = offs[layer, k]
-            ker = np.zeros((size, size))
-            ker[(-off[:, 0]) % size, (-off[:, 1]) % size] = 1.0  # correlation: A reached if A + o reached
-            kernels[layer, k] = np.fft.rfft2(ker)
+    size = next_fast_len(n + 2 * reach_cells + 1, real=True)
+    for key, off in offs.items():
+        ker = np.zeros((size, size))
+        ker[(-off[:, 0]) % size, (-off[:, 1]) % size] = 1.0  # correlation: A reached if A + o reached
+        kernels[key] = rfft2(ker)
     max_steps = 250
     for step_n in range(1, max_steps):
+        first = step_n == 1
         new = np.zeros_like(reached)
         for layer in (0, 1):
             src = reached[1 - layer]
             for k in range(bins):
                 acc = np.zeros((n, n), bool)
-                for d in yaw_sets[layer]:
+                for d in yaw_sets[first, layer]:
                     acc |= src[:, :, (k + d) % bins]
                 if not acc.any():
                     continue
                 pad = np.zeros((size, size))
                 pad[:n, :n] = acc
-                conv = np.fft.irfft2(np.fft.rfft2(pad) * kernels[layer, k], s=(size, size))[:n, :n]
+                conv = irfft2(rfft2(pad) * kernels[first, layer, k], s=(size, size))[:n, :n]
                 new[layer, :, :, k] = conv > 0.5
         fresh = new & ~reached
         if not fresh.any():
@@ -200,6 +249,17 @@ def compute(spec: TableSpec) -> np.ndarray:
         dist[fresh] = step_n
         reached |= fresh
     return dist
+
+
+def lattice_class(gyaw: float, bins: int, mirror: bool) -> tuple[int, int]:
+    """(goal_class, quarter turns q) of a target's yaw bin (negated when mirrored): bin = goal_class + q * bins / 4."""
+    b = 2 * math.pi / bins
+    kg = int(np.rint(gyaw / b))
+    kg = -kg if mirror else kg
+    if bins % 4:
+        return kg % bins, 0
+    quarter = bins // 4
+    return kg % quarter, (kg // quarter) % 4
 
 
 class StepTable:
@@ -214,11 +274,12 @@ class StepTable:
         self.turn = spec.steps.max_turn
         self.bin = 2 * math.pi / spec.bins
         self.edge = spec.radius - spec.res
-        self.back = math.ceil(max(self.edge - spec.tol_xy, 0.0) / self.reach - 1e-9)
+        self.back = math.ceil(max(self.edge - spec.goal_tol, 0.0) / self.reach - 1e-9)
 
     @classmethod
-    def load_or_compute(cls, spec: TableSpec, cache_dir: Path | None) -> StepTable:
-        """From ``cache_dir/step_table-<key>.npy`` if there, else computed and written there (atomically)."""
+    def load_or_compute(cls, spec: TableSpec, cache_dir: Path | None, compute_missing: bool = True) -> StepTable | None:
+        """From ``cache_dir/step_table-<key>.npy`` if there, else computed and written there (atomically); None
+        when it is not there and not ``compute_missing``."""
         path = cache_dir / f"step_table-{spec.key()}.npy" if cache_dir is not None else None
         if path is not None and path.exists():
             try:
@@ -227,6 +288,8 @@ class StepTable:
                     return cls(spec, counts)
             except (OSError, ValueError):
                 pass
+        if not compute_missing:
+            return None
         counts = compute(spec)
         if path is not None:
             buf = io.BytesIO()
@@ -259,3 +322,28 @@ class StepTable:
         # a path that leaves the table: out to its edge and back again
         leave = np.ceil(np.maximum(self.edge - dist, 0.0) / self.reach - 1e-9) + self.back
         return np.where(inside, np.maximum(np.minimum(val, np.maximum(leave, floor)), floor), floor)
+
+    def lattice_steps(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, gx: float, gy: float, q: int,
+                      mirror: bool, same_leg: bool, floor: np.ndarray) -> np.ndarray:
+        """A lattice table's steps for feet at world (x, y, yaw) towards a target at (gx, gy) whose yaw bin is q
+        quarter turns from ``goal_class`` (``lattice_class``; ``floor``: the caller's distance and turn floor);
+        0 where it says nothing (off the lattice's cells or bins, outside the table)."""
+        sp = self.spec
+        gi, gj = int(np.rint(gx / sp.res)), int(np.rint(gy / sp.res))
+        fi, fj, kf = x / sp.res, y / sp.res, yaw / self.bin
+        ci, cj, ck = np.rint(fi), np.rint(fj), np.rint(kf)
+        on = (np.abs(fi - ci) <= 1e-6) & (np.abs(fj - cj) <= 1e-6) & (np.abs(kf - ck) <= 1e-3)
+        di, dj, k = ci.astype(np.int64) - gi, cj.astype(np.int64) - gj, ck.astype(np.int64)
+        if mirror:
+            dj, k = -dj, -k
+        for _ in range(q):  # a quarter turn back: (i, j) -> (j, -i)
+            di, dj = dj, -di
+        k = (k - q * (sp.bins // 4)) % sp.bins
+        n = self.counts.shape[1]
+        i, j = di + self.half, dj + self.half
+        inside = on & (i >= 0) & (i < n) & (j >= 0) & (j < n)
+        layer = 0 if same_leg else 1
+        flat = ((layer * n + np.where(inside, i, 0)) * n + np.where(inside, j, 0)) * sp.bins + k
+        val = self.flat[flat].astype(np.float64)
+        leave = np.ceil(np.maximum(self.edge - np.hypot(di, dj) * sp.res, 0.0) / self.reach - 1e-9) + self.back
+        return np.where(inside, np.maximum(np.minimum(val, np.maximum(leave, floor)), floor), 0.0)

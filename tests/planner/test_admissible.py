@@ -48,12 +48,18 @@ def flat():
     return rasterize(World([ground()]), 0.02, (-1.5, 2.0), (-1.5, 1.5))
 
 
-# share: how much of the exact cost-to-go the bound covers at the first placed foot (the bound before the yaw-exact
-# table, both feet's step counts and the closing step's full travel covered 0.90, 0.41, 0.89, 0.77 and 0.75)
-@pytest.mark.parametrize("goal, share", [((0.3, 0.0, 0.0), 0.93), ((0.0, 0.0, 0.4), 0.45), ((0.0, 0.15, 0.0), 0.95),
-                                         ((0.0, 0.0, -0.5), 0.85), ((0.15, -0.1, 0.2), 0.85)],
-                         ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin"])
-def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share, tmp_path):
+# share: how much of the exact cost-to-go the bound covers at the first placed foot (the coarse table alone, before
+# the lattice table, covered 0.90, 0.41, 0.89, 0.77 and 0.75 of the first five). start_yaw turns the whole instance
+# (goal position in world axes, goal yaw relative to the start's): the lattice table is then looked up a quarter
+# or half turn round, and for the right goal foot mirrored as well
+@pytest.mark.parametrize("goal, share, start_yaw",
+                         [((0.3, 0.0, 0.0), 0.95, 0.0), ((0.0, 0.0, 0.4), 0.45, 0.0), ((0.0, 0.15, 0.0), 0.97, 0.0),
+                          ((0.0, 0.0, -0.5), 0.90, 0.0), ((0.15, -0.1, 0.2), 0.90, 0.0),
+                          ((0.0, 0.3, 0.0), 0.95, 0.0), ((-0.3, 0.15, 0.0), 0.85, math.pi / 2),
+                          ((-0.3, 0.0, 0.0), 0.95, math.pi)],
+                         ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin", "sidestep_two",
+                              "facing_left", "facing_back"])
+def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share, start_yaw, tmp_path):
     ps = params["default"].copy()
     # a small instance: a coarse step set and 16 yaw bins keep the two-foot state space exhaustible
     ps.set("search/region_margin", 0.3)
@@ -62,12 +68,15 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share,
     ps.set("informed_heuristic/table/radius", 0.8)
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)
-    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, goal[2]), 0.22)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, start_yaw), 0.22)
+    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, start_yaw + goal[2]), 0.22)
     env = planner.environment(start, goal_feet, flat, heuristics=True)
     env.ctx.goal_poses = tuple(env.ctx.goal_poses)
+    # goal yaws a quarter turn from +x use the lattice table (the others the coarse table alone)
+    on_class = abs(math.remainder(start_yaw + goal[2], math.pi / 2)) < math.pi / 16
+    assert (None not in env.p.heuristics[0].lattice_tables) == on_class
     assert env.proves_optimality()
-    path = exact_optimum(env, env.start_stance, env.start_swing)
+    path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
     total = path[-1][2]
     checked = 0
     for (s, _p, _g), (t, _, _) in zip(path[:-1], path[1:]):

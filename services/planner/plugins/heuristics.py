@@ -16,7 +16,7 @@ from services.planner.cost_bound import CostBound
 from services.planner.guide import TerrainGuide, clear_of, require_connected
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import FootPose, clamp, other, wrap
-from services.planner.step_table import StepSet, StepTable, TableSpec
+from services.planner.step_table import StepSet, StepTable, TableSpec, lattice_class
 
 
 class EuclideanHeuristic(HeuristicPlugin):
@@ -59,17 +59,37 @@ _TABLES: dict[TableSpec, StepTable] = {}
 _TABLES_MAX = 8
 
 
-def step_table(spec: TableSpec, cache_dir: Path | None) -> StepTable:
+def step_table(spec: TableSpec, cache_dir: Path | None, compute: bool = True) -> StepTable | None:
     """The step table of ``spec``: from memory (keyed by the spec itself: hashing its JSON costs every request
-    half a millisecond), from ``cache_dir``, or computed (a few seconds, once per step set)."""
+    half a millisecond), from ``cache_dir``, or computed (a few seconds, once per step set; None when not
+    ``compute``)."""
     key = spec
     tab = _TABLES.get(key)
     if tab is None:
-        tab = StepTable.load_or_compute(spec, cache_dir)
+        tab = StepTable.load_or_compute(spec, cache_dir, compute)
+        if tab is None:
+            return None
         while len(_TABLES) >= _TABLES_MAX:
             _TABLES.pop(next(iter(_TABLES)))
         _TABLES[key] = tab
     return tab
+
+
+def covering_table(spec: TableSpec) -> StepTable | None:
+    """A table in memory that differs from ``spec`` only by a goal region containing its own (a larger
+    tolerance, more goal bins): it counts steps into a larger region, never more than ``spec``'s would."""
+    best = None
+    for other_spec, tab in _TABLES.items():
+        if (other_spec.steps, other_spec.res, other_spec.bins, other_spec.radius, other_spec.lattice,
+                other_spec.goal_class) != (spec.steps, spec.res, spec.bins, spec.radius, spec.lattice, spec.goal_class):
+            continue
+        wider = other_spec.close_bins is None or (spec.close_bins is not None and other_spec.close_bins[0]
+                                                   <= spec.close_bins[0] and other_spec.close_bins[1] >= spec.close_bins[1])
+        if (other_spec.tol_xy >= spec.tol_xy and other_spec.tol_yaw >= spec.tol_yaw and wider
+                and other_spec.goal_bins[0] <= spec.goal_bins[0] and other_spec.goal_bins[1] >= spec.goal_bins[1]):
+            if best is None or other_spec.tol_xy < best.spec.tol_xy:
+                best = tab
+    return best
 
 
 class InformedHeuristic(HeuristicPlugin):
@@ -115,6 +135,8 @@ class InformedHeuristic(HeuristicPlugin):
         self.table_res = float(self.setting(params, "table/resolution", 0.03))
         self.table_radius = float(self.setting(params, "table/radius", 3.3))
         self.use_table = bool(self.setting(params, "table/enabled", True))
+        self.use_lattice = bool(self.setting(params, "table/lattice", True))
+        self.lattice_radius = float(self.setting(params, "table/lattice_radius", 3.3))
         self._params = params
 
     # -- what the bound rests on --------------------------------------------------------------------------------
@@ -154,12 +176,10 @@ class InformedHeuristic(HeuristicPlugin):
         self.own_turn = min(steps.pair_turn, (math.floor(steps.yaw_hi / b + 1e-9) - math.ceil(steps.yaw_lo / b - 1e-9)) * b)
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
+        self.lattice_tables: tuple = (None, None)
         self.goal_feet = ctx.goal_poses
         if self.use_table and self.bound.per_step > 0:
-            bins = ctx.lattice.bins
-            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, bins,
-                             self.table_radius, goal_bins(self.goal_feet, bins, self.tol_yaw))
-            self.table = step_table(spec, ctx.cache.get("cache_dir"))
+            self._prepare_tables(ctx, steps)
         self._prepare_grid(ctx)
         if self.use_guide:
             self.guide.prepare(ctx)
@@ -167,6 +187,41 @@ class InformedHeuristic(HeuristicPlugin):
         self._kernel_args = None
         self._pack()
         require_connected(ctx, self._lookup_around)
+
+    def _prepare_tables(self, ctx: PlanningContext, steps: StepSet) -> None:
+        """The coarse table and, per goal foot, a lattice table, never computed inside a request: for the
+        parameter set's own goal tolerance the first prepare (the load's warm-up) builds the coarse tables of a
+        goal on a yaw bin and of one half a bin off it, and the lattice table of a goal yaw a quarter turn from +x
+        (it serves goal yaws within about 0.47 bins of one); a request takes its own from memory or disk, or one
+        with a larger goal region (``covering_table``: the half-bin one covers every goal yaw), or none."""
+        lat, cache_dir = ctx.lattice, ctx.cache.get("cache_dir")
+        bins = lat.bins
+        tol = (round(self.tol_xy, 4), round(self.tol_yaw, 4))
+        own = (round(max(self._params.get_float("goal_tolerance/xy", 0.05), 0.75 * lat.cell), 4),
+               round(max(self._params.get_float("goal_tolerance/yaw", 0.1), 0.51 * lat.bin_size), 4))
+
+        def specs(feet, lattice_class_: int | None) -> TableSpec:
+            gb, cb = goal_bins(feet, bins, self.tol_yaw), close_bins(feet, bins, steps.yaw_lo, steps.yaw_hi)
+            if lattice_class_ is None:
+                return TableSpec(steps, *tol, self.table_res, bins, self.table_radius, gb, close_bins=cb)
+            return TableSpec(steps, *tol, lat.cell, bins, self.lattice_radius, gb, True, lattice_class_, cb)
+        if tol == own:
+            for yaw in (0.0, 0.5 * lat.bin_size):
+                feet = (FootPose(0, 0.0, 0.0, yaw=yaw), FootPose(1, 0.0, 0.0, yaw=yaw))
+                step_table(specs(feet, None), cache_dir)
+                if self.use_lattice and yaw == 0.0:
+                    step_table(specs(feet, 0), cache_dir)
+
+        def find(spec: TableSpec) -> StepTable | None:
+            return step_table(spec, cache_dir, compute=False) or covering_table(spec)
+        self.table = find(specs(self.goal_feet, None))
+        if self.use_lattice:
+            out = []
+            for target, g in enumerate(self.goal_feet):
+                goal_class, q = lattice_class(g.yaw, bins, target == 1)
+                tab = find(specs(self.goal_feet, goal_class))
+                out.append((tab, q) if tab is not None else None)
+            self.lattice_tables = tuple(out)
 
     # -- terrain-aware distance ----------------------------------------------------------------------------------
 
@@ -329,7 +384,7 @@ class InformedHeuristic(HeuristicPlugin):
 
     def _table_steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Table steps until a foot of ``leg``, and until one of the other leg, stands on its goal foot, from a
-        foot of ``leg`` just placed at (x, y, yaw)."""
+        foot of ``leg`` just placed at (x, y, yaw): the larger of the coarse and the lattice table's counts."""
         out = []
         b = 2 * math.pi / self.table.spec.bins
         for target in (leg, other(leg)):
@@ -339,7 +394,15 @@ class InformedHeuristic(HeuristicPlugin):
             dx, dy = x - g.x, y - g.y
             mirror = 1.0 if target == 0 else -1.0  # a right target is looked up mirrored, as a left one
             rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaw - gyaw)
-            out.append(self.table.steps_to(rx, ry, ryaw, target == leg))
+            v = self.table.steps_to(rx, ry, ryaw, target == leg)
+            lt = self.lattice_tables[target]
+            if lt is not None:
+                tab, q = lt
+                sp = tab.spec
+                floor = np.ceil(np.maximum(np.maximum(np.hypot(dx, dy) - sp.tol_xy, 0.0) / tab.reach,
+                                           (np.abs(wrap(yaw - gyaw)) - sp.tol_yaw - tab.bin / 2) / tab.turn) - 1e-9)
+                v = np.maximum(v, tab.lattice_steps(x, y, yaw, g.x, g.y, q, target == 1, target == leg, floor))
+            out.append(v)
         return out[0], out[1]
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
@@ -375,7 +438,17 @@ class InformedHeuristic(HeuristicPlugin):
                              np.array([self.swing_reach, self.swing_turn, self.own_turn], np.float64),
                              tab is not None, flat, tab_args,
                              use_grid, np.ascontiguousarray(d0, np.float64), np.ascontiguousarray(d1, np.float64),
-                             grid, float(self.unreachable_cost))
+                             grid, float(self.unreachable_cost), *self._lattice_args(0), *self._lattice_args(1))
+
+    def _lattice_args(self, target: int) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's (flat, lt) of a goal foot's lattice table (``kernels._lattice_steps``; use 0: none)."""
+        lt = self.lattice_tables[target] if self.table is not None else None
+        if lt is None:
+            return np.zeros(1, np.uint8), np.zeros(12)
+        tab, q = lt
+        sp = tab.spec
+        return tab.flat, np.array([1.0, tab.counts.shape[1], tab.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw,
+                                   tab.reach, tab.turn, tab.edge, tab.back, q], np.float64)
 
     def estimate_reference(self, ctx, leg, x, y, z, yaw, stance=None):
         """The same bound in numpy (the compiled kernel is checked against it)."""
@@ -423,6 +496,18 @@ def goal_bins(goal_feet, bins: int, tol_yaw: float) -> tuple[int, int]:
         off = off if g.leg == 0 else -off
         ks += [k for k in range(-bins // 2, bins // 2 + 1) if abs(k * b - off) <= tol_yaw + 1e-9]
     return (min(ks), max(ks)) if ks else (0, 0)
+
+
+def close_bins(goal_feet, bins: int, yaw_lo: float, yaw_hi: float) -> tuple[int, int]:
+    """The whole-bin turns m of a closing step onto a goal foot (the right one mirrored), from a stance on a bin:
+    it turns m bins plus the goal yaw's offset from its bin, within [yaw_lo, yaw_hi]."""
+    b = 2 * math.pi / bins
+    ms = []
+    for g in goal_feet:
+        off = g.yaw - round(g.yaw / b) * b
+        off = off if g.leg == 0 else -off
+        ms += [math.ceil((yaw_lo - off) / b - 1e-9), math.floor((yaw_hi - off) / b + 1e-9)]
+    return min(ms), max(ms)
 
 
 def finish_steps(v_own: np.ndarray, v_other: np.ndarray) -> np.ndarray:
