@@ -96,6 +96,47 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share,
     assert h1 >= share * (total - first[2]), h1 / (total - first[2])
 
 
+@pytest.mark.parametrize("goal, tol_xy", [((0.45, 0.0, 0.0), 0.16), ((0.0, 0.3, 0.0), 0.12), ((0.3, 0.0, 0.0), 0.03)],
+                         ids=["forward_loose", "sidestep_loose", "forward_tight"])
+def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(params, flat, goal, tol_xy, tmp_path,
+                                                                              monkeypatch):
+    """A request's own goal tolerance gets tables derived from those the load built (a looser one widened by a
+    minimum over target shifts), in a fraction of a second instead of a new breadth-first search."""
+    from services.planner import step_table
+    from services.planner.plugins import heuristics
+    monkeypatch.setattr(heuristics, "_TABLES", {})
+    ps = params["default"].copy()
+    ps.set("search/region_margin", 0.3)
+    ps.set("step_range/sampling", 0.1)
+    ps.set("collision_check/num_angle_bins", 16)
+    ps.set("informed_heuristic/table/radius", 0.8)
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(ps)
+
+    def refuse(spec):
+        raise AssertionError("a request built a step table")
+    monkeypatch.setattr(step_table, "compute", refuse)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, goal[2]), 0.22)
+    env = planner.environment(start, goal_feet, flat, heuristics=True)
+    env.ctx.goal_poses = tuple(env.ctx.goal_poses)
+    plug = env.p.heuristics[0]
+    env.tol_xy = tol_xy
+    env.ctx.cache["goal_tolerance"] = (tol_xy, env.tol_yaw)
+    plug.prepare(env.ctx)
+    assert plug.table.spec.tol_xy == tol_xy and all(t is not None and t[0].spec.tol_xy == tol_xy
+                                                    for t in plug.lattice_tables)
+    path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
+    total = path[-1][2]
+    for (s, _p, _g), (t, _, g_t) in zip(path[:-1], path[1:]):
+        if t >= env.size:
+            continue
+        foot, stance = env.pose(t), env.pose(s)
+        h = env.heuristic(foot.leg, np.array([foot.x]), np.array([foot.y]), np.array([foot.z]),
+                          np.array([foot.yaw]), stance)[0]
+        assert h <= total - g_t + 1e-9, (h, total - g_t)
+
+
 def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
     ps = params["default"].copy()
     if plugin_set:

@@ -6,6 +6,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -56,7 +57,7 @@ class StepCostHeuristic(HeuristicPlugin):
 
 
 _TABLES: dict[TableSpec, StepTable] = {}
-_TABLES_MAX = 8
+_TABLES_MAX = 16
 
 
 def step_table(spec: TableSpec, cache_dir: Path | None, compute: bool = True) -> StepTable | None:
@@ -76,20 +77,42 @@ def step_table(spec: TableSpec, cache_dir: Path | None, compute: bool = True) ->
 
 
 def covering_table(spec: TableSpec) -> StepTable | None:
-    """A table in memory that differs from ``spec`` only by a goal region containing its own (a larger
-    tolerance, more goal bins): it counts steps into a larger region, never more than ``spec``'s would."""
+    """``spec``'s table derived from one in memory of the same geometry whose goal yaws contain ``spec``'s
+    (goal and closing bins), built in a fraction of a second: it counts steps into a region containing
+    ``spec``'s, so never more. A smaller goal tolerance t than ``spec``'s T is widened by a minimum over
+    target shifts: the disc of radius T is covered by discs of radius t centred within T - t of the goal (a
+    lattice table's, of a lattice cell within T - t + sqrt(2) cells; a coarse table's, of a cell within
+    T - t + 1 cell per axis), and a target shifted by c counts at p what the table holds at p - c (cells
+    beyond the table count 0). The result carries ``spec`` itself, so its distance and turn floor is the
+    request's."""
     best = None
     for other_spec, tab in _TABLES.items():
         if (other_spec.steps, other_spec.res, other_spec.bins, other_spec.radius, other_spec.lattice,
                 other_spec.goal_class) != (spec.steps, spec.res, spec.bins, spec.radius, spec.lattice, spec.goal_class):
             continue
-        wider = other_spec.close_bins is None or (spec.close_bins is not None and other_spec.close_bins[0]
-                                                   <= spec.close_bins[0] and other_spec.close_bins[1] >= spec.close_bins[1])
-        if (other_spec.tol_xy >= spec.tol_xy and other_spec.tol_yaw >= spec.tol_yaw and wider
-                and other_spec.goal_bins[0] <= spec.goal_bins[0] and other_spec.goal_bins[1] >= spec.goal_bins[1]):
-            if best is None or other_spec.tol_xy < best.spec.tol_xy:
-                best = tab
-    return best
+        # the closing turns a table counts are its whole-bin turns plus close_bins (None: none more)
+        wider = spec.close_bins is None or (other_spec.close_bins is not None and other_spec.close_bins[0]
+                                            <= spec.close_bins[0] and other_spec.close_bins[1] >= spec.close_bins[1])
+        if wider and other_spec.goal_bins[0] <= spec.goal_bins[0] and other_spec.goal_bins[1] >= spec.goal_bins[1]:
+            # the smallest tolerance at least spec's, else the largest below it (the least widening)
+            t = other_spec.tol_xy
+            score = (1, -t) if t >= spec.tol_xy else (0, t)
+            if best is None or score > best[0]:
+                best = (score, tab)
+    if best is None:
+        return None
+    best = best[1]
+    counts = best.counts
+    grow = spec.tol_xy - best.spec.tol_xy
+    if grow > 0:
+        half = int(math.ceil(grow / spec.res + (math.sqrt(2.0) if spec.lattice else 1.0) - 1e-9))
+        for axis in (1, 2):
+            counts = minimum_filter1d(counts, 2 * half + 1, axis=axis, mode="constant", cval=0)
+    tab = StepTable(spec, counts)
+    while len(_TABLES) >= _TABLES_MAX:
+        _TABLES.pop(next(iter(_TABLES)))
+    _TABLES[spec] = tab
+    return tab
 
 
 class InformedHeuristic(HeuristicPlugin):
