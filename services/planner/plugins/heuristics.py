@@ -129,12 +129,16 @@ class InformedHeuristic(HeuristicPlugin):
     max step height), T is the remaining turn, both less the goal tolerance for one foot and in full for the
     other (the closing step puts one foot exactly on its goal foot; the smaller of the two choices is taken),
     and N is the larger of what distance and turn alone force (a foot moves at most ``StepSet.pair_reach``
-    and turns at most the whole lattice bins of two steps per move) and a free-space step table
+    and turns at most the whole lattice bins of two steps per move) and free-space step tables
     (``step_table``: the fewest steps the robot's own step set needs until each leg's foot stands on its goal
     foot, by breadth-first search, looked up from the placed foot and from the stance one step earlier; both
-    feet must arrive, and the one standing at the closing step a step before the end: ``finish_steps``). None
-    of the three terms can exceed what the plan will be charged, so their sum cannot either: with ``scale``
-    <= 1 the heuristic is admissible.
+    feet must arrive, and the one standing at the closing step a step before the end: ``finish_steps``). Two
+    tables, the larger count taken: a coarse one (``table/resolution``, any goal yaw) and, for goal yaws near a
+    quarter turn from +x, a lattice table over the planner's own cells and moves (``table/lattice``,
+    ``table/lattice_radius``), whose counts carry no per-step cell slack. A request with a goal tolerance of its
+    own derives its tables from the loaded ones (``covering_table``), never computing one. None of the three
+    terms can exceed what the plan will be charged, so their sum cannot either: with ``scale`` <= 1 the
+    heuristic is admissible.
 
     Shaping, used only while epsilon > 1 (``shaping``): with ``guide`` on (the default), the former informed
     estimate (``TerrainGuide``: a generous step count and, with ``heading_cost`` > 0, a pull to face the path
