@@ -45,6 +45,7 @@ from scipy.fft import irfft2, next_fast_len, rfft2
 from common.runtime.durable import write_atomic
 
 VERSION = 3
+RASTER_SLACK = 0.002  # ReachabilityPolygon tests a raster of 2.5 mm cells: a point up to 1.8 mm out may pass
 
 
 @dataclass(frozen=True)
@@ -70,9 +71,9 @@ class StepSet:
 
     @property
     def max_reach(self) -> float:
-        """Largest distance from the stance to the swing foot."""
+        """Largest distance from the stance to the swing foot (the polygon raster's sampling included)."""
         poly = np.asarray(self.polygon, float)
-        return float(np.hypot(poly[:, 0], poly[:, 1]).max()) + self.tolerance
+        return float(np.hypot(poly[:, 0], poly[:, 1]).max()) + self.tolerance + RASTER_SLACK
 
     @property
     def max_turn(self) -> float:
@@ -92,7 +93,7 @@ class StepSet:
         o2x, o2y = poly[None, None, :, 0], poly[None, None, :, 1]
         r = np.hypot(o1x + c * o2x - s * o2y, o1y + s * o2x + c * o2y).max()
         gap = float(np.hypot(poly[:, 0], poly[:, 1]).max()) * (d1[1] - d1[0])
-        return float(r) + 2.0 * self.tolerance + gap
+        return float(r) + 2.0 * (self.tolerance + RASTER_SLACK) + gap
 
     @property
     def pair_turn(self) -> float:
@@ -125,9 +126,6 @@ class TableSpec:
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-RASTER_SLACK = 0.002  # ReachabilityPolygon tests a raster of 2.5 mm cells: a point up to 1.8 mm out may pass
-
-
 def _offsets(spec: TableSpec, k: int, sign: float, grow: float = 0.0) -> np.ndarray:
     """(M, 2) integer cell offsets a foot of yaw bin ``k`` may land at (swing on the ``sign`` side), each step
     grown by ``grow`` metres."""
@@ -157,7 +155,7 @@ def _lattice_offsets(spec: TableSpec, k: int, sign: float, grow: float) -> np.nd
     """(M, 2) integer lattice offsets whose step, in the frame of a stance of yaw bin ``k``, passes the polygon."""
     from services.planner.plugins.reachability import in_step_polygon
     res, b = spec.res, 2 * math.pi / spec.bins
-    r = int(math.ceil((spec.steps.max_reach + RASTER_SLACK + grow) / res)) + 1
+    r = int(math.ceil((spec.steps.max_reach + grow) / res)) + 1
     ii, jj = (a.ravel() for a in np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij"))
     c, s = math.cos(k * b), math.sin(k * b)
     dx, dy = ii * res, jj * res
