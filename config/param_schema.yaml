@@ -50,6 +50,7 @@ parameters:
   search/feedback_rate: {type: number, min: 0, max: 1000}
   search/region_margin: {type: number, min: 0, max: 100}
   search/max_states: {type: integer, min: 1, max: 100000000}
+  search/compiled: {type: boolean}
   goal_tolerance/xy: {type: number, min: 0, max: 10}
   goal_tolerance/yaw: {type: number, min: 0, max: 3.15}
   start_tolerance/z: {type: number, min: 0, max: 1}

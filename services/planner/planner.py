@@ -27,6 +27,8 @@ from common.runtime.durable import state_dir
 from services.planner import failure_reasons, kernels
 from services.planner.cost_bound import combined as combined_cost_bound
 from services.planner.feet_poses import feet_from_pose, first_moving_foot
+from services.planner.fused_model import fused_model, why_not
+from services.planner.fused_search import FusedSearch
 from services.planner.placement import (
     ContactLimits,
     PlacementCache,
@@ -507,7 +509,11 @@ class Planner:
                                "steps": len(plan.steps)})
             solutions.append(plan)
 
-        search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
+        model = fused_model(env, limits_s.max_depth) if params.get_bool("search/compiled", True) else None
+        if model is not None:
+            search: ARAStar = FusedSearch(env, model, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
+        else:
+            search = ARAStar(env, limits_s, cancel, solution_cb, on_progress, env.poses_xy_yaw)
         one = lambda v: np.array([v])
         h0 = float(env.heuristic(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)[0])
         s0 = env.shaping(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)
@@ -523,6 +529,7 @@ class Planner:
                  "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
                  "heuristic_admissible": env.proves_optimality(),
                  "plugin_time": dict(env.timer.seconds),
+                 "search_kernel": "compiled" if model is not None else f"python: {why_not(env) or 'search/compiled is off'}",
                  "epsilon_times": [[e, res.started_at - t_start + t] for e, t, _ in res.epsilon_times]}
         if res.path is None:
             partial = None

@@ -57,6 +57,27 @@ class SearchResult:
     started_at: float = 0.0
 
 
+def measured_bound(g_goal: float, states: np.ndarray, g1: np.ndarray, hh: np.ndarray) -> tuple[np.ndarray, float]:
+    """(f of the open and inconsistent ``states``, the bound g(goal) / min f on how far the plan can be above the
+    optimum). Every cheaper path passes through OPEN or INCONS with an f below g(goal) (any expansion order, any
+    admissible heuristic, consistent or not); epsilon itself bounds nothing once a shaping term or an
+    inconsistent heuristic ordered the iteration."""
+    open_f = (g1[states] - 1.0) + hh[states]
+    if not len(states):
+        return open_f, 1.0
+    return open_f, g_goal / max(float(open_f.min()), 1e-12)
+
+
+def next_epsilon(eps: float, lim: SearchLimits, bound: float) -> float:
+    return max(1.0, min(eps - lim.decrease_epsilon, bound))
+
+
+def reopen_keys(open_f: np.ndarray, states: np.ndarray, hh: np.ndarray, sh: np.ndarray, eps: float,
+                shaped: bool) -> np.ndarray:
+    """Heap keys of the states carried into the next iteration, at its epsilon."""
+    return open_f + (eps - 1.0) * hh[states] + (eps * sh[states] if shaped else 0.0)
+
+
 class ARAStar:
     """Anytime search from one start key to the environment's goal key."""
 
@@ -109,78 +130,17 @@ class ARAStar:
         self.h[start] = start_h
         self.shape[start] = start_shape
         shaped = eps > 1.0
-        heap: list[tuple[float, float, int]] = [(eps * (start_h + (start_shape if shaped else 0.0)), start_h, start)]
-        incons: set[int] = set()
+        self._begin(eps * (start_h + (start_shape if shaped else 0.0)), start_h, start)
+        self.best_partial, self.best_partial_h = start, start_h
+        self.t0, self.deadline, self.next_progress = t0, deadline, t0 + lim.progress_period
         iteration = 1
         status = "exhausted"
         first: float | None = None
         best_path, best_cost, best_eps, solutions = None, float("inf"), float("nan"), 0
-        best_partial, best_partial_h = start, start_h
-        next_progress = t0 + lim.progress_period
-        eps_times: list[tuple[float, float]] = []
-        g1, hh, closed, depth, parent, sh = self.g1, self.h, self.closed, self.depth, self.parent, self.shape
-        goal = self.goal
+        eps_times: list[tuple[float, float, float]] = []
+        g1, hh, sh, goal = self.g1, self.h, self.shape, self.goal
         while True:
-            while heap:
-                g_goal = g1[goal] - 1.0 if g1[goal] > 0 else float("inf")
-                if g_goal <= heap[0][0] + 1e-12:
-                    break
-                key, h_s, s = heapq.heappop(heap)
-                if closed[s] == iteration:
-                    continue
-                gs = g1[s] - 1.0
-                if key > gs + eps * (hh[s] + (sh[s] if shaped else 0.0)) + 1e-9:
-                    continue
-                closed[s] = iteration
-                now = time.perf_counter()
-                if now > deadline:
-                    status = "timeout"
-                    heapq.heappush(heap, (key, h_s, s))
-                    closed[s] = 0
-                    break
-                if self.cancel is not None and self.cancel.is_set():
-                    status = "cancelled"
-                    break
-                if lim.max_expansions and self.expansions >= lim.max_expansions:
-                    status = "expansions"
-                    break
-                self.expansions += 1
-                self.recent[self.n_recent % self.RECENT] = s
-                self.n_recent += 1
-                if h_s < best_partial_h and s != goal:
-                    best_partial, best_partial_h = s, h_s
-                d = int(depth[s])
-                out = self.env.expand(s, int(parent[s]), d)
-                succ, cost, hsucc = out[0], out[1], out[2]
-                ssucc = out[3] if len(out) > 3 else None
-                if lim.max_depth and d + 1 > lim.max_depth:
-                    succ = succ[:0]
-                if len(succ):
-                    newg = gs + cost
-                    cur = g1[succ]
-                    better = (cur == 0.0) | (newg + 1.0 < cur - 1e-12)
-                    if better.any():
-                        if not better.all():
-                            succ, newg, hsucc = succ[better], newg[better], hsucc[better]
-                            ssucc = ssucc[better] if ssucc is not None else None
-                        g1[succ] = newg + 1.0
-                        parent[succ] = s
-                        hh[succ] = hsucc
-                        if ssucc is not None:
-                            sh[succ] = ssucc
-                        depth[succ] = d + 1
-                        was_closed = closed[succ] == iteration
-                        if was_closed.any():
-                            incons.update(succ[was_closed].tolist())
-                            keep = ~was_closed
-                            succ, newg, hsucc = succ[keep], newg[keep], hsucc[keep]
-                            ssucc = ssucc[keep] if ssucc is not None else None
-                        keys = newg + eps * (hsucc + ssucc) if shaped and ssucc is not None else newg + eps * hsucc
-                        for k, hv, sv in zip(keys.tolist(), hsucc.tolist(), succ.tolist()):
-                            heapq.heappush(heap, (k, hv, sv))
-                if self.on_progress is not None and now >= next_progress:
-                    next_progress = now + lim.progress_period
-                    self.on_progress(self._progress(eps, best_cost, now - t0))
+            status = self._improve(eps, shaped, iteration, best_cost) or status
             g_goal = g1[goal] - 1.0 if g1[goal] > 0 else float("inf")
             completed = status not in ("timeout", "cancelled", "expansions")
             if np.isfinite(g_goal) and (g_goal < best_cost - 1e-9 or best_path is None):
@@ -197,38 +157,108 @@ class ARAStar:
             if not np.isfinite(g_goal):
                 status = "exhausted"
                 break
-            states = np.fromiter((sv for _, _, sv in heap), np.int64, len(heap))
-            states = np.unique(np.concatenate([states[closed[states] != iteration],
-                                               np.fromiter(incons, np.int64, len(incons))]))
-            open_f = (g1[states] - 1.0) + hh[states]
-            # the measured bound: every cheaper path passes through OPEN or INCONS with an f below g(goal) (any
-            # expansion order, any admissible heuristic, consistent or not); epsilon itself bounds nothing once a
-            # shaping term or an inconsistent heuristic ordered the iteration
-            if not len(states):
-                bound = 1.0
-            else:
-                bound = g_goal / max(float(open_f.min()), 1e-12)
+            states = self._open_states(iteration)
+            open_f, bound = measured_bound(g_goal, states, g1, hh)
             proven = bound <= 1.0 + 1e-9
             best_eps = 1.0 if proven else float(bound)
             eps_times.append((best_eps, time.perf_counter() - t0, best_cost))
             if proven or lim.first_solution_only:
                 status = "optimal" if proven else "first_solution"
                 break
-            eps = max(1.0, min(eps - lim.decrease_epsilon, bound))
+            eps = next_epsilon(eps, lim, bound)
             shaped = eps > 1.0
             iteration += 1
-            incons = set()
-            keys = open_f + (eps - 1.0) * hh[states] + (eps * sh[states] if shaped else 0.0)
-            heap = list(zip(keys.tolist(), hh[states].tolist(), states.tolist()))
-            heapq.heapify(heap)
+            self._reopen(reopen_keys(open_f, states, hh, sh, eps, shaped), hh[states], states)
             if time.perf_counter() > deadline:
                 status = "timeout"
                 break
         return SearchResult(path=best_path, cost=best_cost, epsilon=best_eps, status=status,
                             expansions=self.expansions, time_to_first_solution=first,
                             elapsed=time.perf_counter() - t0, solutions=solutions,
-                            best_partial=self.path_to(best_partial) if best_path is None else None,
+                            best_partial=self.path_to(self.best_partial) if best_path is None else None,
                             epsilon_times=eps_times, started_at=t0)
+
+    def _begin(self, key: float, h: float, state: int) -> None:
+        """OPEN holds the start alone; INCONS is empty."""
+        self.heap: list[tuple[float, float, int]] = [(key, h, state)]
+        self.incons: set[int] = set()
+
+    def _open_states(self, iteration: int) -> np.ndarray:
+        """The distinct states of OPEN (not closed in this iteration) and INCONS."""
+        states = np.fromiter((sv for _, _, sv in self.heap), np.int64, len(self.heap))
+        return np.unique(np.concatenate([states[self.closed[states] != iteration],
+                                         np.fromiter(self.incons, np.int64, len(self.incons))]))
+
+    def _reopen(self, keys: np.ndarray, hs: np.ndarray, states: np.ndarray) -> None:
+        """OPEN for the next iteration: ``states`` under their new keys; INCONS emptied."""
+        self.heap = list(zip(keys.tolist(), hs.tolist(), states.tolist()))
+        heapq.heapify(self.heap)
+        self.incons = set()
+
+    def _improve(self, eps: float, shaped: bool, iteration: int, best_cost: float) -> str | None:
+        """Expand until no open state can improve the goal (None), or until the deadline, a cancel or the
+        expansion budget stops the search (its status)."""
+        lim, heap, incons = self.limits, self.heap, self.incons
+        g1, hh, closed, depth, parent, sh = self.g1, self.h, self.closed, self.depth, self.parent, self.shape
+        goal, deadline = self.goal, self.deadline
+        while heap:
+            g_goal = g1[goal] - 1.0 if g1[goal] > 0 else float("inf")
+            if g_goal <= heap[0][0] + 1e-12:
+                return None
+            key, h_s, s = heapq.heappop(heap)
+            if closed[s] == iteration:
+                continue
+            gs = g1[s] - 1.0
+            if key > gs + eps * (hh[s] + (sh[s] if shaped else 0.0)) + 1e-9:
+                continue
+            closed[s] = iteration
+            now = time.perf_counter()
+            if now > deadline:
+                heapq.heappush(heap, (key, h_s, s))
+                closed[s] = 0
+                return "timeout"
+            if self.cancel is not None and self.cancel.is_set():
+                return "cancelled"
+            if lim.max_expansions and self.expansions >= lim.max_expansions:
+                return "expansions"
+            self.expansions += 1
+            self.recent[self.n_recent % self.RECENT] = s
+            self.n_recent += 1
+            if h_s < self.best_partial_h and s != goal:
+                self.best_partial, self.best_partial_h = s, h_s
+            d = int(depth[s])
+            out = self.env.expand(s, int(parent[s]), d)
+            succ, cost, hsucc = out[0], out[1], out[2]
+            ssucc = out[3] if len(out) > 3 else None
+            if lim.max_depth and d + 1 > lim.max_depth:
+                succ = succ[:0]
+            if len(succ):
+                newg = gs + cost
+                cur = g1[succ]
+                better = (cur == 0.0) | (newg + 1.0 < cur - 1e-12)
+                if better.any():
+                    if not better.all():
+                        succ, newg, hsucc = succ[better], newg[better], hsucc[better]
+                        ssucc = ssucc[better] if ssucc is not None else None
+                    g1[succ] = newg + 1.0
+                    parent[succ] = s
+                    hh[succ] = hsucc
+                    if ssucc is not None:
+                        sh[succ] = ssucc
+                    depth[succ] = d + 1
+                    was_closed = closed[succ] == iteration
+                    if was_closed.any():
+                        incons.update(succ[was_closed].tolist())
+                        keep = ~was_closed
+                        succ, newg, hsucc = succ[keep], newg[keep], hsucc[keep]
+                        ssucc = ssucc[keep] if ssucc is not None else None
+                    keys = newg + eps * (hsucc + ssucc) if shaped and ssucc is not None else newg + eps * hsucc
+                    for k, hv, sv in zip(keys.tolist(), hsucc.tolist(), succ.tolist()):
+                        heapq.heappush(heap, (k, hv, sv))
+            if self.on_progress is not None and now >= self.next_progress:
+                self.next_progress = now + lim.progress_period
+                self.on_progress(self._progress(eps, best_cost, now - self.t0))
+        return None
 
     def _progress(self, eps: float, best: float, elapsed: float) -> dict:
         k = min(self.n_recent, self.RECENT)

@@ -78,7 +78,7 @@ def test_every_set_plans_each_scenario_it_can_on_scanned_maps(name, params, scan
 
 def test_a_riser_above_the_step_height_is_named_with_both_numbers(params):
     """thormang3 facing a 0.15 m riser across the whole map: the reason names the limit, with both numbers
-    (whether the search proves there is no plan in time or runs out of time)."""
+    (whether the search proves there is no plan in time or runs out of time); a too short step is named too."""
     world = World([ground(), step(1.0, 6.0, 0.15, (-6.0, 6.0))], "riser", goal=(2.0, 0.0, 0.0))
     terrain = rasterize(world, 0.02, (-1.0, 3.0), (-1.5, 1.5))
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.217)
@@ -91,9 +91,16 @@ def test_a_riser_above_the_step_height_is_named_with_both_numbers(params):
     assert m, res.message
     assert float(m.group(1)) == pytest.approx(0.15, abs=0.01) and float(m.group(2)) == pytest.approx(1.0, abs=0.05)
     assert "exceeds thormang3's max_step_height 0.10 m" in res.message, res.message
-    p.load(params["thormang3"])  # its shipped 0.20 m is high enough, but its 0.13 m steps are too short
-    res = p.plan(StepPlanRequest(goal=goal, start=start, max_planning_time=1.5), terrain)
-    assert not res.ok and "max_step_height" not in res.message
+    p.load(params["thormang3"])  # its shipped 0.20 m is high enough: it climbs with its feet turned across the edge
+    res = p.plan(StepPlanRequest(goal=goal, start=start, max_planning_time=10.0, first_solution_only=True), terrain)
+    assert res.ok, res.message
+    assert res.plan.steps[-1].foot.pose.z == pytest.approx(0.15, abs=0.02)
+    # feet that cannot turn (a yaw range inside one lattice bin) must cross straight, and 0.13 m steps are too short:
+    # the search proves there is no plan
+    p.load(params["thormang3"].merged({"step_range": {"yaw": [-0.05, 0.05]}}))
+    res = p.plan(StepPlanRequest(goal=goal, start=start, max_planning_time=30.0), terrain)
+    assert res.status == ErrorCode.NO_SOLUTION and res.stats["search_status"] == "exhausted", res.message
+    assert "max_step_height" not in res.message
     assert "riser at (1.0" in res.message and "needs a step of at least 0.19 m" in res.message, res.message
     assert "more than thormang3's longest step, 0.13 m" in res.message, res.message
 

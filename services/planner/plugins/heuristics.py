@@ -152,6 +152,8 @@ class InformedHeuristic(HeuristicPlugin):
         # a foot of the lattice turns by whole bins: over two steps at most the bins the yaw range holds
         b = ctx.lattice.bin_size
         self.own_turn = min(steps.pair_turn, (math.floor(steps.yaw_hi / b + 1e-9) - math.ceil(steps.yaw_lo / b - 1e-9)) * b)
+        # a yaw range narrower than a lattice bin cannot turn a foot at all: any turn left needs endless steps
+        self.own_turn, self.swing_turn = max(self.own_turn, 1e-9), max(self.swing_turn, 1e-9)
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
         self.goal_feet = ctx.goal_poses

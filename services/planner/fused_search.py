@@ -1,0 +1,132 @@
+"""ARA* with the compiled kernel: ``ARAStar``'s epsilon schedule and bound, its inner loop in ``fused_kernel``.
+
+OPEN is three arrays kept as a binary heap in (key, h, state) order, the order Python gives the tuples
+``ARAStar`` pushes, so both expand the same states in the same order. The kernel runs up to ``CHUNK``
+expansions per call; between calls this driver checks the deadline and cancel, reports progress and places
+the cells the kernel asked for through the terrain model plugin.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from services.planner import fused_kernel as fk
+from services.planner import placement_kernels
+from services.planner.fused_model import FusedModel
+from services.planner.search import ARAStar, SearchLimits
+
+CHUNK = 256  # expansions per kernel call: a few milliseconds, the grain of deadline, cancel and progress
+
+
+class FusedSearch(ARAStar):
+    """``ARAStar`` over a ``FootstepEnvironment`` whose plugins ``fused_model`` expressed as ``model``."""
+
+    def __init__(self, env: Any, model: FusedModel, limits: SearchLimits, cancel: threading.Event | None = None,
+                 on_solution: Callable[[list[int], float, float], None] | None = None,
+                 on_progress: Callable[[dict], None] | None = None,
+                 recent_pose: Callable[[np.ndarray], np.ndarray] | None = None):
+        super().__init__(env, limits, cancel, on_solution, on_progress, recent_pose)
+        self.model = model
+        self.ctl = np.zeros(8, np.int64)
+        self.fctl = np.zeros(2)
+        n = model.prims.shape[0]
+        self.miss_k = np.empty(n, np.int64)
+        self.miss_x = np.empty((3, n))
+        self.kernel_time = 0.0
+
+    def _begin(self, key: float, h: float, state: int) -> None:
+        cap = 1 << 14
+        self.hk, self.hv, self.hs = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
+        self.incons_buf = np.empty(cap, np.int64)
+        self.ctl[fk.C_HEAP] = fk.heap_push(self.hk, self.hv, self.hs, 0, key, h, state)
+        self.ctl[fk.C_PARTIAL] = state
+        self.fctl[fk.F_PARTIAL_H] = h
+
+    def _open_states(self, iteration: int) -> np.ndarray:
+        states = self.hs[:self.ctl[fk.C_HEAP]]
+        return np.unique(np.concatenate([states[self.closed[states] != iteration],
+                                         self.incons_buf[:self.ctl[fk.C_INCONS]]]))
+
+    def _reopen(self, keys: np.ndarray, hs: np.ndarray, states: np.ndarray) -> None:
+        n = len(states)
+        self._grow(n + self.model.prims.shape[0] + 2)
+        self.hk[:n], self.hv[:n], self.hs[:n] = keys, hs, states
+        fk.heapify(self.hk, self.hv, self.hs, n)
+        self.ctl[fk.C_HEAP] = n
+        self.ctl[fk.C_INCONS] = 0
+
+    def _grow(self, need: int) -> None:
+        """Room for ``need`` heap entries and as many INCONS states (doubling)."""
+        room = self.model.prims.shape[0] + 2
+        if self.hk.size < max(need, self.ctl[fk.C_HEAP] + room):
+            cap = 2 * max(need, self.hk.size)
+            for name in ("hk", "hv", "hs"):
+                old = getattr(self, name)
+                new = np.empty(cap, old.dtype)
+                new[:old.size] = old
+                setattr(self, name, new)
+        if self.incons_buf.size < self.ctl[fk.C_INCONS] + room:
+            new = np.empty(2 * self.incons_buf.size, np.int64)
+            new[:self.incons_buf.size] = self.incons_buf
+            self.incons_buf = new
+
+    def _place_misses(self) -> None:
+        """Place the cells the kernel asked for (through the terrain model plugin) and store them."""
+        env, n = self.env, int(self.ctl[fk.C_MISSES])
+        keys, first = np.unique(self.miss_k[:n], return_index=True)
+        x, y, yaw = (np.ascontiguousarray(self.miss_x[i, first]) for i in range(3))
+        t0 = time.perf_counter()
+        pl = env.p.terrain.place(env.ctx, x, y, yaw)
+        env.timer.add(env.p.terrain.name, time.perf_counter() - t0)
+        cache = env.cache
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)
+        placement_kernels.put(cache.values, cache.placed, keys, cache.stamp, f64(pl.z),
+                              np.ascontiguousarray(pl.valid, np.bool_), f64(pl.roll), f64(pl.pitch), f64(pl.support),
+                              f64(pl.unknown), f64(pl.intrusion))
+        cache.computed += len(keys)
+
+    def _improve(self, eps: float, shaped: bool, iteration: int, best_cost: float) -> str | None:
+        lim, env, ctl = self.limits, self.env, self.ctl
+        self.fctl[fk.F_EPS] = eps
+        cache = env.cache
+        args = self.model.args(cache.placed, cache.dirty, cache.values)
+        try:
+            while True:
+                t0 = time.perf_counter()
+                r = fk.improve(ctl, self.fctl, iteration, shaped, CHUNK, int(lim.max_expansions), self.g1,
+                               self.parent, self.h, self.shape, self.depth, self.closed, self.hk, self.hv, self.hs,
+                               self.incons_buf, self.recent, self.miss_k, self.miss_x, *args)
+                now = time.perf_counter()
+                self.kernel_time += now - t0
+                if r == fk.DONE:
+                    return None
+                if r == fk.LIMIT:
+                    return "expansions"
+                if r == fk.NEED:
+                    self._place_misses()
+                elif r == fk.GROW:
+                    self._grow(0)
+                now = time.perf_counter()
+                if now > self.deadline:
+                    return "timeout"
+                if self.cancel is not None and self.cancel.is_set():
+                    return "cancelled"
+                if self.on_progress is not None and now >= self.next_progress:
+                    self._sync()
+                    self.next_progress = now + lim.progress_period
+                    self.on_progress(self._progress(eps, best_cost, now - self.t0))
+        finally:
+            self._sync()
+
+    def _sync(self) -> None:
+        """Counters the kernel keeps, where ``ARAStar`` and the environment keep them."""
+        ctl = self.ctl
+        self.expansions = int(ctl[fk.C_EXPANSIONS])
+        self.n_recent = int(ctl[fk.C_RECENT])
+        self.best_partial, self.best_partial_h = int(ctl[fk.C_PARTIAL]), float(self.fctl[fk.F_PARTIAL_H])
+        self.env.successors = int(ctl[fk.C_SUCCESSORS])
+        self.env.cache.reused = max(int(ctl[fk.C_LOOKUPS]) - self.env.cache.computed, 0)

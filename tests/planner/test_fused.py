@@ -1,0 +1,87 @@
+"""The compiled search kernel plans exactly what the Python search plans, for every set it can express."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Pose, StepPlanRequest
+from services.planner.planner import Planner
+
+
+def run(params, name: str, compiled: bool, terrain, goal, **kw):
+    p = params[name].copy()
+    p.set("search/compiled", compiled)
+    planner = Planner()
+    planner.load(p)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), p.get_float("foot/separation"))
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(goal[0], goal[1], goal[2], 0.0, 0.0, goal[3]), start=start,
+                          max_planning_time=60.0, **kw)
+    return planner.plan(req, terrain)
+
+
+def same_plan(a, b) -> None:
+    assert a.status == b.status, (a.message, b.message)
+    for key in ("expansions", "successors_evaluated", "placements_computed", "search_status"):
+        assert a.stats[key] == b.stats[key], key
+    assert a.stats["final_epsilon"] == pytest.approx(b.stats["final_epsilon"], abs=1e-9)
+    pa = np.array([s.foot.pose.position for s in a.plan.steps])
+    pb = np.array([s.foot.pose.position for s in b.plan.steps])
+    assert [s.foot.leg for s in a.plan.steps] == [s.foot.leg for s in b.plan.steps]
+    np.testing.assert_allclose(pa, pb, atol=1e-9)
+    assert a.plan.cost == pytest.approx(b.plan.cost, abs=1e-9)
+
+
+@pytest.mark.parametrize("name,scenario,kw", [
+    ("default", "stairs", {"max_expansions": 1500}),  # upper body against the terrain, swing clearance, climbing
+    ("default", "turn_180", {"max_expansions": 1500}),  # closing steps (the goal is within reach at once)
+    ("rtr", "sidestep_1m", {"max_expansions": 600}),  # terrain-free reachability before placement
+    ("thormang3", "stairs", {"max_expansions": 600}),  # the boundary cost's risk and limits
+    ("small_humanoid", "turn_90", {"max_expansions": 600, "max_steps": 14}),  # step bound and depth limit
+])
+def test_compiled_search_matches_python_search_on_scanned_maps(params, scanned_maps, name, scenario, kw):
+    world, terrain = scanned_maps(scenario)
+    gx, gy, gyaw = world.goal
+    goal = (gx, gy, float(world.height(np.array([gx]), np.array([gy]))[0]), gyaw)
+    py = run(params, name, False, terrain, goal, **kw)
+    fused = run(params, name, True, terrain, goal, **kw)
+    assert fused.stats["search_kernel"] == "compiled"
+    assert py.stats["search_kernel"].startswith("python")
+    assert py.stats["expansions"] > 100
+    same_plan(py, fused)
+
+
+def test_a_set_the_kernel_cannot_express_says_why_and_still_plans(params, flat_map):
+    p = params["default"].copy()
+    p.data["plugin_set"] = "classic"
+    planner = Planner()
+    planner.load(p)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.5, 0.0, 0.0), start=start, max_planning_time=5.0,
+                                       first_solution_only=True), flat_map)
+    assert res.ok, res.message
+    assert res.stats["search_kernel"].startswith("python: plugin 'euclidean_heuristic'")
+
+
+def test_compiled_search_is_cancelled_and_keeps_its_best_plan(params, scanned_maps):
+    """A cancel from another thread ends a long compiled search within a kernel chunk, with the plan so far."""
+    world, terrain = scanned_maps("diagonal_4m")  # epsilon 1 takes far longer than the test waits
+    gx, gy, gyaw = world.goal
+    planner = Planner()
+    planner.load(params["default"])
+    cancel = threading.Event()
+    first = threading.Event()
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, 0.0, 0.0, 0.0, gyaw), start=start, max_planning_time=60.0)
+    timer = threading.Timer(0.0, lambda: first.wait(30) and cancel.set())
+    timer.start()
+    try:
+        res = planner.plan(req, terrain, cancel=cancel, on_solution=lambda plan, info: first.set())
+    finally:
+        timer.cancel()
+    assert res.status == ErrorCode.CANCELLED, res.message
+    assert res.plan is not None and res.plan.steps
+    assert res.stats["search_kernel"] == "compiled"
+    assert res.stats["planning_time"] < 30.0
