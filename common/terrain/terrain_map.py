@@ -242,6 +242,13 @@ class ElevationMap:
         return FootPlacement(z=z, roll=roll, pitch=pitch, normal=n, support=support, max_intrusion=intrusion,
                              unknown_fraction=unknown, valid_center=valid)
 
+    def sole_buffers(self) -> tuple[np.ndarray, np.ndarray, float, float, float, int, int, int]:
+        """What ``align_kernel.align_soles`` reads of this map: (flat padded heights, normals, 1 / resolution,
+        column and row offsets, width, height, row stride), for compiled callers that place soles themselves."""
+        hf, nf = self._padded()
+        h, w = self.shape
+        return hf, nf, float(self._inv), float(self._off[0, 0]), float(self._off[1, 0]), w, h, int(self._stride)
+
     def align_feet_reference(self, x: Any, y: Any, yaw: Any, foot_size: tuple[float, float] = (0.26, 0.14),
                              clearance: float = 0.02, max_intrusion: float = 0.01,
                              samples: tuple[int, int] = (6, 4)) -> FootPlacement:

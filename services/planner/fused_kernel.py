@@ -40,8 +40,8 @@ K_CONST, K_EUCLID, K_CONTACT, K_BOUNDARY = 0, 1, 2, 3
 FP_SIZE = 51
 # ip (int64 parameters) slots
 (I_BINS, I_IX0, I_IY0, I_W, I_H, I_STORE_DX, I_STORE_DY, I_STORE_W, I_HAS_POLY, I_HAS_RTR, I_BODY, I_HAS_DYN,
- I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY) = range(18)
-IP_SIZE = 18
+ I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH) = range(19)
+IP_SIZE = 19
 
 
 @njit(cache=True, nogil=True)
@@ -131,7 +131,7 @@ def _candidates(st, leg, fp, ip, prims, placed, dirty):
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, bu, bv, dyn):
+def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn):
     """(surviving columns, cost) after reachability, collision, post-processing and the step costs, in the order
     ``FootstepEnvironment.evaluate`` applies them."""
     n = b.shape[1]
@@ -164,7 +164,8 @@ def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, bu
             cy[i] = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
             cyaw[i] = yaw
             lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
-        free = kernels.box_clear(hpad, bmax, fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY], cx, cy, cyaw, bu, bv, lim)
+        free = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY], cx,
+                                 cy, cyaw, bu, bv, lim)
         b = b[:, np.flatnonzero(free)]
         n = b.shape[1]
     bx, by, bz, byaw = bf[1], bf[2], bf[3], bf[6]
@@ -236,8 +237,8 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 
 @njit(cache=True, nogil=True)
-def _expand(st, bf, depth, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, bu, bv, dyn, adm, gdist,
-            ghead, gk):
+def _expand(st, bf, depth, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn, adm,
+            gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``) from its candidates
     (``_candidates``, every cell placed): ``FootstepEnvironment.expand``."""
     leg = 1 - int(st[0])
@@ -256,7 +257,7 @@ def _expand(st, bf, depth, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raste
                  and b[UNK, i] <= fp[P_MAX_UNK])
     b = b[:, np.flatnonzero(ok)]
     _relative(b, st[1], st[2], st[6], st[3], sign)
-    b, cost = _evaluate(b, True, st, bf, leg, fp, ip, costs, raster, hpad, bmax, bu, bv, dyn)
+    b, cost = _evaluate(b, True, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn)
     n = b.shape[1]
     if ip[I_MAX_STEPS] and n:
         g, gs = leg, int(st[0])
@@ -293,7 +294,7 @@ def _expand(st, bf, depth, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raste
     cb[X, 0], cb[Y, 0], cb[Z, 0], cb[ROLL, 0] = goal[gl, 1], goal[gl, 2], goal[gl, 3], goal[gl, 4]
     cb[PITCH, 0], cb[YAW, 0], cb[SUP, 0], cb[UNK, 0], cb[INTR, 0] = goal[gl, 5], goal[gl, 6], goal[gl, 7], 0.0, -1.0
     _relative(cb, st[1], st[2], st[6], st[3], 1.0 if gl == 0 else -1.0)
-    cb, ccost = _evaluate(cb, False, st, bf, gl, fp, ip, costs, raster, hpad, bmax, bu, bv, dyn)
+    cb, ccost = _evaluate(cb, False, st, bf, gl, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn)
     if cb.shape[1] == 0:
         return keys[:n], cost, h, sh
     keys[n] = 2 * cpl
@@ -371,7 +372,7 @@ def heapify(hk, hh, hs, n):
 @njit(cache=True, nogil=True)
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
             incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
-            bmax, bu, bv, dyn, adm, gdist, ghead, gk):
+            bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk):
     """ARA*'s ImprovePath (``ARAStar.run``'s inner loop) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
@@ -436,7 +437,8 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
             fctl[F_PARTIAL_H] = h_s
         d = depth[s]
         succ, cost, hsucc, ssucc = _expand(st, _pose(parent[s], fp, ip, start, values), d, ck, x, y, yaw, wk, fp, ip,
-                                           goal, values, costs, raster, hpad, bmax, bu, bv, dyn, adm, gdist, ghead, gk)
+                                           goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn, adm, gdist, ghead,
+                                           gk)
         ctl[C_SUCCESSORS] += m
         ctl[C_LOOKUPS] += wk.size
         if ip[I_MAX_DEPTH] and d + 1 > ip[I_MAX_DEPTH]:

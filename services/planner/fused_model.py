@@ -42,6 +42,7 @@ class FusedModel:
     raster: np.ndarray
     hpad: np.ndarray
     bmax: np.ndarray
+    wmax: np.ndarray
     bu: np.ndarray
     bv: np.ndarray
     dyn: np.ndarray
@@ -52,7 +53,7 @@ class FusedModel:
 
     def args(self, placed: np.ndarray, dirty: np.ndarray, values: np.ndarray) -> tuple:
         return (self.fp, self.ip, self.start, self.goal, self.prims, placed, dirty, values, self.costs, self.raster,
-                self.hpad, self.bmax, self.bu, self.bv, self.dyn, self.adm, self.gdist, self.ghead, self.gk)
+                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.dyn, self.adm, self.gdist, self.ghead, self.gk)
 
 
 def _pose_row(f: Any) -> list[float]:
@@ -117,14 +118,15 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     if rtr is not None:
         ip[fk.I_HAS_RTR] = 1
         fp[[fk.P_RTR_SEP, fk.P_RTR_TOL, fk.P_RTR_SHIFT, fk.P_RTR_EPS]] = rtr.sep, rtr.tol, rtr.max_rot_shift, rtr.yaw_eps
-    hpad, bmax, bu, bv = np.zeros((3, 3)), np.zeros((2, 2)), np.zeros(1), np.zeros(1)
+    hpad, bmax, wmax, bu, bv = np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(1), np.zeros(1)
     body, _ = _one(p.collisions, UpperBodyCollisionCheck, "")
     if body is not None and not body._flat:
         t = ctx.terrain
         ip[fk.I_BODY] = 1
         fp[[fk.P_BODY_X, fk.P_BODY_Y, fk.P_BODY_MIN]] = body.shift[0], body.shift[1], body.min_height
         fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, t.origin[0], t.origin[1]
-        hpad, bmax, bu, bv = body._hpad, body._bmax, body._u, body._v
+        hpad, bmax, wmax, bu, bv = body._hpad, body._bmax, body._wmax, body._u, body._v
+        ip[fk.I_BODY_REACH] = body._reach
     dyn = np.zeros((1, 1), np.float32)
     post, _ = _one(p.post, StepDynamicsPostProcess, "")
     if post is not None:
@@ -166,5 +168,6 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     goal = np.array([_pose_row(f) for f in ctx.goal_poses], np.float64)
     prims = np.ascontiguousarray(p.generators[0]._prims, np.float64)
     return FusedModel(fp, ip, start, goal, prims, costs, raster, np.ascontiguousarray(hpad, np.float64),
-                      np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(bu, np.float64),
+                      np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(wmax, np.float64),
+                      np.ascontiguousarray(bu, np.float64),
                       np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk)

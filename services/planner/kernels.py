@@ -193,17 +193,30 @@ def cell_block_max(hpad: np.ndarray) -> np.ndarray:
         return np.where(np.isnan(q), -np.inf, q).max(axis=0)
 
 
+def box_window_max(bmax: np.ndarray, u: np.ndarray, v: np.ndarray, inv: float) -> tuple[np.ndarray, int]:
+    """(``bmax`` maximum-filtered over a square of half-width r, r): r block cells reach every sample of a box
+    (offsets u, v round its centre, 1 / resolution ``inv``), so one read at the centre bounds the whole box."""
+    from scipy import ndimage
+    r = int(math.ceil(float(np.hypot(u, v).max(initial=0.0)) * inv)) + 1
+    return ndimage.maximum_filter(bmax, size=2 * r + 1, mode="nearest"), r
+
+
 @njit(cache=True)
-def box_clear(hpad, bmax, inv, ox, oy, cx, cy, yaw, u, v, limit):
+def box_clear(hpad, bmax, wmax, r, inv, ox, oy, cx, cy, yaw, u, v, limit):
     """Per box (centre cx, cy, heading yaw, sample offsets u, v in its frame): no sampled terrain above
-    ``limit`` (the upper-body check against the terrain). ``bmax`` (``cell_block_max``) bounds each sample
-    with one read; only samples whose bound exceeds the limit are interpolated, so the answer is the same."""
+    ``limit`` (the upper-body check against the terrain). ``wmax`` (``box_window_max``) bounds a whole box
+    away from the map's edges with one read, ``bmax`` (``cell_block_max``) each sample; only samples whose
+    bound exceeds the limit are interpolated, so the answer is the same."""
     m = len(cx)
     out = np.ones(m, np.bool_)
     h, w = hpad.shape[0] - 2, hpad.shape[1] - 2
     for i in range(m):
-        c, s = math.cos(yaw[i]), math.sin(yaw[i])
         lim = limit[i]
+        gx = int(math.floor((cx[i] - ox) * inv + 0.5))
+        gy = int(math.floor((cy[i] - oy) * inv + 0.5))
+        if gx - r >= 0 and gx + r <= w and gy - r >= 0 and gy + r <= h and wmax[gy, gx] <= lim:
+            continue
+        c, s = math.cos(yaw[i]), math.sin(yaw[i])
         for k in range(len(u)):
             px, py = cx[i] + c * u[k] - s * v[k], cy[i] + s * u[k] + c * v[k]
             bx = int(math.floor((px - ox) * inv + 0.5))
@@ -232,7 +245,7 @@ def warm_up() -> None:
                np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
-    box_clear(np.zeros((3, 3)), np.zeros((2, 2)), 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
     from common.terrain.terrain_map import ElevationMap
     ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2)).align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
     from services.planner.state import Lattice

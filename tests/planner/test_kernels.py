@@ -1,4 +1,5 @@
-"""The compiled upper-body check's block bound never changes its answer, holes and map edges included."""
+"""The compiled kernels' shortcuts never change an answer: the upper-body check's window and block bounds (holes
+and map edges included), snapping, and sole placement."""
 import numpy as np
 
 from services.planner import kernels
@@ -17,10 +18,14 @@ def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sam
     yaw = rng.uniform(-np.pi, np.pi, n)
     u, v = (a.ravel() for a in np.meshgrid(np.linspace(-0.35, 0.35, 8), np.linspace(-0.55, 0.55, 12)))
     limit = rng.uniform(0.0, 1.5, n)
-    args = (50.0, -0.01, -0.01, cx, cy, yaw, np.ascontiguousarray(u), np.ascontiguousarray(v), limit)
-    bounded = kernels.box_clear(hpad, bmax, *args)
-    every_sample = kernels.box_clear(hpad, np.full_like(bmax, np.inf), *args)
+    u, v = np.ascontiguousarray(u), np.ascontiguousarray(v)
+    args = (50.0, -0.01, -0.01, cx, cy, yaw, u, v, limit)
+    wmax, r = kernels.box_window_max(bmax, u, v, 50.0)
+    bounded = kernels.box_clear(hpad, bmax, wmax, r, *args)
+    no_window = np.full_like(bmax, np.inf)
+    every_sample = kernels.box_clear(hpad, np.full_like(bmax, np.inf), no_window, r, *args)
     assert np.array_equal(bounded, every_sample)
+    assert np.array_equal(kernels.box_clear(hpad, bmax, no_window, r, *args), every_sample)
     assert 0.2 < bounded.mean() < 0.95  # both answers occur
 
 
@@ -36,3 +41,23 @@ def test_snap_unique_matches_snap_cell_key_unique_and_positions():
         want = (ck, *lat.positions(ix[inside][first], iy[inside][first], ib[inside][first]))
         for got, ref in zip(lat.snap_unique(x, y, yaw), want, strict=True):
             np.testing.assert_array_equal(got, ref)
+
+
+def test_compiled_sole_placement_matches_the_numpy_one_on_a_scanned_map(params, scanned_maps):
+    """Soles anywhere on a scanned staircase (unknown centres, edges to settle and refine, off the map): the
+    compiled ``place`` gives every field bit for bit as ``place_reference``."""
+    from types import SimpleNamespace
+
+    from services.planner.plugins.terrain_model import ElevationTerrainModel
+    _, terrain = scanned_maps("stairs")
+    model = ElevationTerrainModel("elevation_terrain_model")
+    model.configure(params["default"])
+    ctx = SimpleNamespace(terrain=terrain, mode="3d", floor_z=0.0)
+    rng = np.random.default_rng(7)
+    (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
+    n = 6000
+    x, y, yaw = rng.uniform(x0 - 0.2, x1 + 0.2, n), rng.uniform(y0 - 0.2, y1 + 0.2, n), rng.uniform(-3.2, 3.2, n)
+    fast, ref = model.place(ctx, x, y, yaw), model.place_reference(ctx, x, y, yaw)
+    assert 0.3 < fast.valid.mean() < 0.98 and (fast.support < 0.95).any() and (fast.intrusion > 0).any()
+    for f in ("z", "roll", "pitch", "support", "unknown", "intrusion", "valid"):
+        assert np.array_equal(getattr(fast, f), getattr(ref, f), equal_nan=True), f

@@ -76,6 +76,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._bmax = kernels.cell_block_max(self._hpad)
             u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), self.size, self.spacing)
             self._u, self._v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+            self._wmax, self._reach = kernels.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         grid = ctx.occupancy.get("body")
@@ -91,7 +92,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
         t = ctx.terrain
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
-        return kernels.box_clear(self._hpad, self._bmax, 1.0 / t.resolution, t.origin[0], t.origin[1],
+        return kernels.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution, t.origin[0], t.origin[1],
                                  np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
                                  np.ascontiguousarray(yaw, np.float64), self._u, self._v, limit)
 

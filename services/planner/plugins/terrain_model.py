@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
+from common.terrain.terrain_map import _sole_offsets
 from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+from services.planner.plugins.elevation_place_kernel import place_soles
 from services.planner.state import clamp
 
 
@@ -12,6 +14,17 @@ def flat_placement(n: int, z: float) -> Placement:
     """Feet flat on a floor at height z, fully supported."""
     return Placement(z=np.full(n, z), roll=np.zeros(n), pitch=np.zeros(n), support=np.ones(n),
                      unknown=np.zeros(n), intrusion=np.full(n, -1.0), valid=np.ones(n, bool))
+
+
+def hole_offsets(res: float, radius: float) -> np.ndarray:
+    """(K, 2) whole-cell offsets within ``radius`` (a square of cells), nearest first, the centre left out."""
+    k = int(radius / res + 1e-9)
+    if k < 1:
+        return np.zeros((0, 2))
+    g = np.arange(-k, k + 1) * res
+    ox, oy = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    order = np.argsort(np.hypot(ox, oy), kind="stable")[1:]
+    return np.ascontiguousarray(np.column_stack([ox[order], oy[order]]))
 
 
 class ElevationTerrainModel(TerrainModelPlugin):
@@ -44,6 +57,25 @@ class ElevationTerrainModel(TerrainModelPlugin):
     def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         if ctx.terrain is None or ctx.mode == "2d":
             return flat_placement(len(x), ctx.floor_z)
+        buffers = getattr(ctx.terrain, "sole_buffers", None)
+        if buffers is None:
+            return self.place_reference(ctx, x, y, yaw)
+        res = ctx.terrain.resolution
+        key = (res, self.size, self.samples, self.refine, self.hole_radius)
+        if getattr(self, "_kernel_key", None) != key:
+            self._kernel_key = key
+            self._uv = _sole_offsets(self.size[0], self.size[1], *self.samples)
+            self._uv_refine = _sole_offsets(self.size[0], self.size[1], *(self.refine or self.samples))
+            self._holes = hole_offsets(res, self.hole_radius)
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)
+        out, valid = place_soles(buffers(), f64(x), f64(y), f64(yaw), self._uv, self._uv_refine, self.refine is not None,
+                                 self.clearance, self.intrusion, self.max_settle, self.settle_step,
+                                 self.refine_band[0], self.refine_band[1], self._holes)
+        return Placement(z=out[0], roll=out[1], pitch=out[2], support=out[3], unknown=out[4], intrusion=out[5],
+                         valid=valid)
+
+    def place_reference(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
+        """``place`` in numpy, for any terrain with ``align_feet`` (the compiled form is checked against it)."""
         pl = self._align(ctx, x, y, yaw, self.samples, 0.0)
         if not pl.valid.all():
             x, y = self._fill_centre_holes(ctx, pl, x, y, yaw)
@@ -63,15 +95,11 @@ class ElevationTerrainModel(TerrainModelPlugin):
                            yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Soles with an unknown centre cell, aligned at the nearest known cell within ``hole_radius`` instead;
         returns the x, y each sole was aligned at."""
-        res = ctx.terrain.resolution
-        k = int(self.hole_radius / res + 1e-9)
         idx = np.flatnonzero(~pl.valid)
-        if k < 1 or not len(idx):
+        holes = hole_offsets(ctx.terrain.resolution, self.hole_radius)
+        if not len(holes) or not len(idx):
             return x, y
-        g = np.arange(-k, k + 1) * res
-        ox, oy = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
-        order = np.argsort(np.hypot(ox, oy), kind="stable")[1:]
-        ox, oy = ox[order], oy[order]
+        ox, oy = holes[:, 0], holes[:, 1]
         known = ctx.terrain.known_at(np.column_stack([(x[idx, None] + ox).ravel(), (y[idx, None] + oy).ravel()]))
         known = known.reshape(len(idx), len(ox))
         has = known.any(axis=1)
