@@ -392,6 +392,12 @@ class Planner:
             except Exception:  # only costs the first request time
                 log.warning("planner: warming up parameter set %s failed", params.name, exc_info=True)
                 return
+        # one short plan, so the compiled search kernel is loaded (about 50 ms from numba's cache) before a request
+        goal = Feet.from_pose(Pose.from_xyz_rpy(0.5, 0.0, 0.0), sep)
+        res = self.plan(StepPlanRequest(goal=goal, start=start, mode="2d", max_planning_time=5.0,
+                                        first_solution_only=True), None)
+        if not res.ok:
+            log.warning("planner: the warm-up plan of parameter set %s failed: %s", params.name, res.message)
 
     def describe(self) -> list[dict[str, Any]]:
         """The active plugins (introspection)."""
