@@ -16,13 +16,15 @@ from numba import njit
 
 from services.planner import kernels
 from services.planner.lattice_kernels import snap_unique
+from services.planner.plugins.elevation_place_kernel import place_soles
 
 TWO_PI = 2.0 * math.pi
 
 # what ``improve`` returns
 DONE, CHUNK, NEED, GROW, LIMIT = 0, 1, 2, 3, 4
 # ctl (int64) slots
-C_HEAP, C_INCONS, C_EXPANSIONS, C_RECENT, C_SUCCESSORS, C_LOOKUPS, C_MISSES, C_PARTIAL = range(8)
+C_HEAP, C_INCONS, C_EXPANSIONS, C_RECENT, C_SUCCESSORS, C_LOOKUPS, C_MISSES, C_PARTIAL, C_PLACED = range(9)
+CTL_SIZE = 9
 # fctl (float64) slots
 F_EPS, F_PARTIAL_H = 0, 1
 # batch rows
@@ -40,8 +42,8 @@ K_CONST, K_EUCLID, K_CONTACT, K_BOUNDARY = 0, 1, 2, 3
 FP_SIZE = 51
 # ip (int64 parameters) slots
 (I_BINS, I_IX0, I_IY0, I_W, I_H, I_STORE_DX, I_STORE_DY, I_STORE_W, I_HAS_POLY, I_HAS_RTR, I_BODY, I_HAS_DYN,
- I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH) = range(19)
-IP_SIZE = 19
+ I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP) = range(22)
+IP_SIZE = 22
 
 
 @njit(cache=True, nogil=True)
@@ -372,12 +374,14 @@ def heapify(hk, hh, hs, n):
 @njit(cache=True, nogil=True)
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
             incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
-            bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk):
+            bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
     """ARA*'s ImprovePath (``ARAStar.run``'s inner loop) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
     expansion meets unplaced cells: ``ctl[C_MISSES]`` of them are in ``miss_k``/``miss_x``), GROW (the heap or
-    INCONS buffer is full) or LIMIT (``max_expansions`` reached)."""
+    INCONS buffer is full) or LIMIT (``max_expansions`` reached). With ``ip[I_PLACE]`` (the elevation terrain
+    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``)
+    and never returns NEED."""
     goal_key = g1.size - 1
     eps = fctl[F_EPS]
     n = ctl[C_HEAP]
@@ -422,7 +426,17 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                 miss_k[n_miss] = wk[i]
                 miss_x[0, n_miss], miss_x[1, n_miss], miss_x[2, n_miss] = x[i], y[i], yaw[i]
                 n_miss += 1
-        if n_miss:
+        if n_miss and ip[I_PLACE]:
+            out, valid = place_soles(pbuf, miss_x[0, :n_miss], miss_x[1, :n_miss], miss_x[2, :n_miss], puv, puvr,
+                                     ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes)
+            for j in range(n_miss):
+                q = miss_k[j]
+                values[q, 0] = out[0, j] if valid[j] else np.nan
+                for f in range(1, 6):
+                    values[q, f] = out[f, j]
+                placed[q] = ip[I_STAMP]
+            ctl[C_PLACED] += n_miss
+        elif n_miss:
             ctl[C_MISSES] = n_miss
             ctl[C_HEAP] = n
             return NEED

@@ -24,6 +24,7 @@ from services.planner.plugins.step_costs import (
     EuclideanStepCost,
     GroundContactStepCost,
 )
+from services.planner.plugins.terrain_model import ElevationTerrainModel
 
 COST_KINDS = {ConstStepCost: fk.K_CONST, EuclideanStepCost: fk.K_EUCLID, GroundContactStepCost: fk.K_CONTACT,
               BoundaryStepCost: fk.K_BOUNDARY}
@@ -50,10 +51,12 @@ class FusedModel:
     gdist: np.ndarray
     ghead: np.ndarray
     gk: np.ndarray
+    place: tuple
 
     def args(self, placed: np.ndarray, dirty: np.ndarray, values: np.ndarray) -> tuple:
         return (self.fp, self.ip, self.start, self.goal, self.prims, placed, dirty, values, self.costs, self.raster,
-                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.dyn, self.adm, self.gdist, self.ghead, self.gk)
+                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.dyn, self.adm, self.gdist, self.ghead, self.gk,
+                *self.place)
 
 
 def _pose_row(f: Any) -> list[float]:
@@ -164,10 +167,27 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
             ghead = np.ascontiguousarray(np.stack(g.heading), np.float64)
         gk = np.array([g.scale, g.dist_w, g.step_cost, g.max_step, g.max_turn, g.angle_cost, g.tol_xy, g.heading_cost,
                        g.heading_near, g.unreachable_cost], np.float64)
+    place = _placement_inputs(env, ip)
     start = np.array([_pose_row(env.start_stance), _pose_row(env.start_swing)], np.float64)
     goal = np.array([_pose_row(f) for f in ctx.goal_poses], np.float64)
     prims = np.ascontiguousarray(p.generators[0]._prims, np.float64)
     return FusedModel(fp, ip, start, goal, prims, costs, raster, np.ascontiguousarray(hpad, np.float64),
                       np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(wmax, np.float64),
                       np.ascontiguousarray(bu, np.float64),
-                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk)
+                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, place)
+
+
+def _placement_inputs(env: Any, ip: np.ndarray) -> tuple:
+    """The elevation model's ``place_soles`` inputs, so the kernel places cells itself (``ip[I_PLACE]``); for
+    any other terrain model placeholders of the same types (the kernel then asks the driver)."""
+    model, ctx = env.p.terrain, env.ctx
+    got = model.kernel_inputs(ctx) if type(model) is ElevationTerrainModel and ctx.mode != "2d" else None
+    if got is None:
+        buf = (np.zeros(1, np.float32), np.zeros((1, 3), np.float32), 0.0, 0.0, 0.0, 0, 0, 0)
+        return buf, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(6), np.zeros((0, 2))
+    buf, uv, uv_refine, refine, k, holes = got
+    ip[fk.I_PLACE], ip[fk.I_REFINE], ip[fk.I_STAMP] = 1, int(refine), int(env.cache.stamp)
+    hf, nf, inv, offx, offy, w, h, stride = buf
+    buf = (hf, nf, float(inv), float(offx), float(offy), int(w), int(h), int(stride))
+    return (buf, np.ascontiguousarray(uv, np.float64), np.ascontiguousarray(uv_refine, np.float64),
+            np.ascontiguousarray(k, np.float64), np.ascontiguousarray(holes, np.float64))

@@ -31,7 +31,8 @@ class FusedSearch(ARAStar):
                  recent_pose: Callable[[np.ndarray], np.ndarray] | None = None):
         super().__init__(env, limits, cancel, on_solution, on_progress, recent_pose)
         self.model = model
-        self.ctl = np.zeros(8, np.int64)
+        self.ctl = np.zeros(fk.CTL_SIZE, np.int64)
+        self.placed_by_python = 0
         self.fctl = np.zeros(2)
         n = model.prims.shape[0]
         self.miss_k = np.empty(n, np.int64)
@@ -39,6 +40,7 @@ class FusedSearch(ARAStar):
         self.kernel_time = 0.0
 
     def _begin(self, key: float, h: float, state: int) -> None:
+        self.computed_before = self.env.cache.computed
         cap = 1 << 14
         self.hk, self.hv, self.hs = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
         self.incons_buf = np.empty(cap, np.int64)
@@ -87,7 +89,7 @@ class FusedSearch(ARAStar):
         placement_kernels.put(cache.values, cache.placed, keys, cache.stamp, f64(pl.z),
                               np.ascontiguousarray(pl.valid, np.bool_), f64(pl.roll), f64(pl.pitch), f64(pl.support),
                               f64(pl.unknown), f64(pl.intrusion))
-        cache.computed += len(keys)
+        self.placed_by_python += len(keys)
 
     def _improve(self, eps: float, shaped: bool, iteration: int, best_cost: float) -> str | None:
         lim, env, ctl = self.limits, self.env, self.ctl
@@ -129,4 +131,6 @@ class FusedSearch(ARAStar):
         self.n_recent = int(ctl[fk.C_RECENT])
         self.best_partial, self.best_partial_h = int(ctl[fk.C_PARTIAL]), float(self.fctl[fk.F_PARTIAL_H])
         self.env.successors = int(ctl[fk.C_SUCCESSORS])
-        self.env.cache.reused = max(int(ctl[fk.C_LOOKUPS]) - self.env.cache.computed, 0)
+        cache = self.env.cache
+        cache.computed = self.computed_before + self.placed_by_python + int(ctl[fk.C_PLACED])
+        cache.reused = max(int(ctl[fk.C_LOOKUPS]) - (cache.computed - self.computed_before), 0)

@@ -57,9 +57,23 @@ class ElevationTerrainModel(TerrainModelPlugin):
     def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         if ctx.terrain is None or ctx.mode == "2d":
             return flat_placement(len(x), ctx.floor_z)
+        args = self.kernel_inputs(ctx)
+        if args is None:
+            return self.place_reference(ctx, x, y, yaw)
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)
+        buf, uv, uv_refine, refine, k, holes = args
+        out, valid = place_soles(buf, f64(x), f64(y), f64(yaw), uv, uv_refine, refine, k[0], k[1], k[2], k[3], k[4],
+                                 k[5], holes)
+        return Placement(z=out[0], roll=out[1], pitch=out[2], support=out[3], unknown=out[4], intrusion=out[5],
+                         valid=valid)
+
+    def kernel_inputs(self, ctx: PlanningContext) -> tuple | None:
+        """What ``place_soles`` needs besides the soles: (map buffers, sample offsets, refined offsets, refine?,
+        (clearance, max intrusion, max settle, settle step, refine band low, high), hole offsets); None for a
+        terrain without ``sole_buffers``."""
         buffers = getattr(ctx.terrain, "sole_buffers", None)
         if buffers is None:
-            return self.place_reference(ctx, x, y, yaw)
+            return None
         res = ctx.terrain.resolution
         key = (res, self.size, self.samples, self.refine, self.hole_radius)
         if getattr(self, "_kernel_key", None) != key:
@@ -67,12 +81,8 @@ class ElevationTerrainModel(TerrainModelPlugin):
             self._uv = _sole_offsets(self.size[0], self.size[1], *self.samples)
             self._uv_refine = _sole_offsets(self.size[0], self.size[1], *(self.refine or self.samples))
             self._holes = hole_offsets(res, self.hole_radius)
-        f64 = lambda a: np.ascontiguousarray(a, np.float64)
-        out, valid = place_soles(buffers(), f64(x), f64(y), f64(yaw), self._uv, self._uv_refine, self.refine is not None,
-                                 self.clearance, self.intrusion, self.max_settle, self.settle_step,
-                                 self.refine_band[0], self.refine_band[1], self._holes)
-        return Placement(z=out[0], roll=out[1], pitch=out[2], support=out[3], unknown=out[4], intrusion=out[5],
-                         valid=valid)
+        k = np.array([self.clearance, self.intrusion, self.max_settle, self.settle_step, *self.refine_band], np.float64)
+        return buffers(), self._uv, self._uv_refine, self.refine is not None, k, self._holes
 
     def place_reference(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
         """``place`` in numpy, for any terrain with ``align_feet`` (the compiled form is checked against it)."""
