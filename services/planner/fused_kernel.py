@@ -239,10 +239,11 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 
 @njit(cache=True, nogil=True)
-def _expand(st, bf, depth, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn, adm,
-            gdist, ghead, gk):
-    """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``) from its candidates
-    (``_candidates``, every cell placed): ``FootstepEnvironment.expand``."""
+def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn,
+            adm, gdist, ghead, gk):
+    """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
+    from its candidates (``_candidates``, every cell placed): ``FootstepEnvironment.expand``, less the successors
+    whose g it would not lower (the search skips those: they need no heuristic)."""
     leg = 1 - int(st[0])
     sign = 1.0 if leg == 0 else -1.0
     k = ck.size
@@ -272,6 +273,13 @@ def _expand(st, bf, depth, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raste
         idx = np.flatnonzero(keep)
         b, cost = b[:, idx], cost[idx]
         n = b.shape[1]
+    better = np.empty(n, np.bool_)
+    for i in range(n):
+        cur = g1[np.int64(b[KEY, i])]
+        better[i] = cur == 0.0 or gs + cost[i] + 1.0 < cur - 1e-12
+    idx = np.flatnonzero(better)
+    b, cost = b[:, idx], cost[idx]
+    n = b.shape[1]
     bx, by, byaw = np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]), np.ascontiguousarray(b[YAW])
     h = kernels.admissible(bx, by, byaw, leg, st[1], st[2], st[6], True, adm[0], adm[1], adm[2], adm[3], adm[4],
                            adm[5], adm[6], adm[7], adm[8], adm[9], adm[10], adm[11], adm[12])
@@ -450,9 +458,9 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
             ctl[C_PARTIAL] = s
             fctl[F_PARTIAL_H] = h_s
         d = depth[s]
-        succ, cost, hsucc, ssucc = _expand(st, _pose(parent[s], fp, ip, start, values), d, ck, x, y, yaw, wk, fp, ip,
-                                           goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn, adm, gdist, ghead,
-                                           gk)
+        bf = _pose(parent[s], fp, ip, start, values)
+        succ, cost, hsucc, ssucc = _expand(st, bf, d, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster,
+                                           hpad, bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk)
         ctl[C_SUCCESSORS] += m
         ctl[C_LOOKUPS] += wk.size
         if ip[I_MAX_DEPTH] and d + 1 > ip[I_MAX_DEPTH]:
