@@ -42,6 +42,9 @@ parameter_sets:
       max_risk: 1.0
       feedback_rate: 10.0
       region_margin: 1.0
+      # its 1 cm x 64-bin lattice has 4x atlas's states per square metre: a 30 m walk's region holds 91M
+      # (measured: 0.77 GB resident planning it; the search arrays are paged in only where touched)
+      max_states: 100000000
     goal_tolerance: {xy: 0.04, yaw: 0.06}
     start_tolerance: {z: 0.05, intrusion: 0.03}
     const_step_cost_estimator: {step_cost: 0.1}
