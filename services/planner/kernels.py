@@ -45,7 +45,7 @@ def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw,
 @njit(cache=True)
 def _lattice_steps(px, py, pyaw, same, gx, gy, gyaw, mirror, flat, lt):
     """A lattice table's steps (``StepTable.lattice_steps``), 0 where it says nothing. lt: (use, n, half, res,
-    bins, tol_xy, tol_yaw, reach, turn, edge, back, q)."""
+    bins, tol_xy, tol_yaw, reach, turn, edge, back, q, offset of its counts in ``flat``)."""
     if lt[0] == 0.0:
         return 0.0
     n, half, res, bins = int(lt[1]), int(lt[2]), lt[3], int(lt[4])
@@ -70,15 +70,16 @@ def _lattice_steps(px, py, pyaw, same, gx, gy, gyaw, mirror, flat, lt):
     if i < 0 or i >= n or j < 0 or j >= n:
         return 0.0
     layer = 0 if same else 1
-    val = float(flat[((layer * n + i) * n + j) * bins + k])
+    val = float(flat[int(lt[12]) + ((layer * n + i) * n + j) * bins + k])
     leave = math.ceil(max(lt[9] - math.hypot(di, dj) * res, 0.0) / lt[7] - 1e-9) + lt[10]
     return max(min(val, max(leave, floor)), floor)
 
 
 @njit(cache=True)
-def _lookup(px, py, pyaw, leg, target, goal, flat, tab, lflat0, lt0, lflat1, lt1):
+def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
     """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed: the
-    coarse table (in the frame of the goal foot's yaw bin) and the target's lattice table, the larger."""
+    coarse table (in the frame of the goal foot's yaw bin) and the target's lattice table (``tab[10 + 13 *
+    target:]``, its counts after the coarse ones in ``flat``), the larger."""
     b = TWO_PI / tab[3]
     gyaw = np.rint(goal[target, 2] / b) * b
     c, s = math.cos(gyaw), math.sin(gyaw)
@@ -88,22 +89,20 @@ def _lookup(px, py, pyaw, leg, target, goal, flat, tab, lflat0, lt0, lflat1, lt1
         ry, ryaw = -ry, -ryaw
     v = _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, int(tab[0]), int(tab[1]), tab[2],
                      int(tab[3]), tab[4], tab[5], tab[6], tab[7], tab[8], tab[9])
-    if target == 0:
-        lv = _lattice_steps(px, py, pyaw, target == leg, goal[0, 0], goal[0, 1], gyaw, False, lflat0, lt0)
-    else:
-        lv = _lattice_steps(px, py, pyaw, target == leg, goal[1, 0], goal[1, 1], gyaw, True, lflat1, lt1)
+    lv = _lattice_steps(px, py, pyaw, target == leg, goal[target, 0], goal[target, 1], gyaw, target == 1, flat,
+                        tab[10 + 13 * target:23 + 13 * target])
     return max(v, lv)
 
 
 @njit(cache=True)
 def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, cost, reach, table, flat, tab,
-               use_grid, dist0, dist1, grid, unreachable, lflat0, lt0, lflat1, lt1):
+               use_grid, dist0, dist1, grid, unreachable):
     """h per candidate foot (x, y, yaw) of ``leg`` with the other foot at (sx, sy, syaw).
 
     goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); reach: (two-step reach,
     two-step turn, two-step turn on the lattice); tab: (n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge,
-    back); grid: (ox, oy, res); lflat0, lt0 / lflat1, lt1: the left / right goal foot's lattice table
-    (``_lattice_steps``)."""
+    back, then per goal foot 13 of its lattice table: ``_lattice_steps``); flat: the coarse table's counts, then
+    the lattice tables'; grid: (ox, oy, res)."""
     m = len(x)
     out = np.empty(m)
     o = 1 - leg
@@ -120,8 +119,8 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
     s_own, s_other = 0.0, 0.0
     if table and has_stance:
         # the stance was placed one step before: what it still needs, less that step
-        s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab, lflat0, lt0, lflat1, lt1) - 1.0
-        s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab, lflat0, lt0, lflat1, lt1) - 1.0
+        s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab) - 1.0
+        s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab) - 1.0
     for q in range(m):
         d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
         u_f = abs(_wrap(goal[leg, 2] - yaw[q]))
@@ -129,8 +128,8 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / own_turn - 1e-9))
         steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
         if table:
-            v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab, lflat0, lt0, lflat1, lt1), s_other)
-            v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab, lflat0, lt0, lflat1, lt1), s_own)
+            v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab), s_other)
+            v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab), s_own)
             steps = max(steps, max(max(v_own, v_other), min(v_own, v_other) + 1.0))
         if has_stance:
             # the closing step puts one foot exactly on its goal foot: that foot's tolerance is not free
@@ -280,9 +279,8 @@ def warm_up() -> None:
         return
     one, z2 = np.zeros(1), np.zeros((1, 1))
     admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), np.full(3, 0.8), True,
-               np.zeros(8, np.uint8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
-               np.array([0.0, 0.0, 0.1]), 1000.0, np.zeros(1, np.uint8), np.zeros(12), np.zeros(1, np.uint8),
-               np.zeros(12))
+               np.zeros(8, np.uint8), np.concatenate([[2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0],
+                                                      np.zeros(26)]), True, z2, z2, np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)

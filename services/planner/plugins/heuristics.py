@@ -58,6 +58,7 @@ class StepCostHeuristic(HeuristicPlugin):
 
 _TABLES: dict[TableSpec, StepTable] = {}
 _TABLES_MAX = 16
+_FLATS: dict[str, tuple] = {}  # the kernel's counts of the last request's tables, concatenated (reused while they are)
 
 
 def step_table(spec: TableSpec, cache_dir: Path | None, compute: bool = True) -> StepTable | None:
@@ -455,9 +456,10 @@ class InformedHeuristic(HeuristicPlugin):
             sp = tab.spec
             tab_args = np.array([tab.counts.shape[1], tab.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw, tab.reach,
                                  tab.turn, tab.edge, tab.back], np.float64)
-            flat = tab.flat
+            flat, lat_args = self._flat_with_lattice()
+            tab_args = np.concatenate([tab_args, lat_args])
         else:
-            tab_args, flat = np.zeros(10), np.zeros(1, np.uint8)
+            tab_args, flat = np.zeros(36), np.zeros(1, np.uint8)
         use_grid = self.dist is not None
         d0 = self.dist[0] if use_grid else np.zeros((1, 1))
         d1 = self.dist[1] if use_grid else np.zeros((1, 1))
@@ -467,17 +469,34 @@ class InformedHeuristic(HeuristicPlugin):
                              np.array([self.swing_reach, self.swing_turn, self.own_turn], np.float64),
                              tab is not None, flat, tab_args,
                              use_grid, np.ascontiguousarray(d0, np.float64), np.ascontiguousarray(d1, np.float64),
-                             grid, float(self.unreachable_cost), *self._lattice_args(0), *self._lattice_args(1))
+                             grid, float(self.unreachable_cost))
 
-    def _lattice_args(self, target: int) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's (flat, lt) of a goal foot's lattice table (``kernels._lattice_steps``; use 0: none)."""
-        lt = self.lattice_tables[target] if self.table is not None else None
-        if lt is None:
-            return np.zeros(1, np.uint8), np.zeros(12)
-        tab, q = lt
-        sp = tab.spec
-        return tab.flat, np.array([1.0, tab.counts.shape[1], tab.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw,
-                                   tab.reach, tab.turn, tab.edge, tab.back, q], np.float64)
+    def _flat_with_lattice(self) -> tuple[np.ndarray, np.ndarray]:
+        """The coarse table's counts followed by the goal feet's lattice tables' (one copy per combination of
+        tables, the last one kept), and per goal foot the 13 numbers ``kernels._lattice_steps`` reads (use 0:
+        none)."""
+        lats = [lt[0] if lt is not None else None for lt in self.lattice_tables]
+        hit = _FLATS.get("last")
+        if hit is None or hit[0] is not self.table or any(a is not b for a, b in zip(hit[1], lats)):
+            parts, offsets, at = [self.table.flat], {}, self.table.flat.size
+            for t in lats:
+                if t is not None and id(t) not in offsets:
+                    offsets[id(t)] = at
+                    parts.append(t.flat)
+                    at += t.flat.size
+            hit = (self.table, lats, np.concatenate(parts), offsets)
+            _FLATS["last"] = hit
+        _, _, flat, offsets = hit
+        args = []
+        for lt in self.lattice_tables:
+            if lt is None:
+                args.append(np.zeros(13))
+                continue
+            t, q = lt
+            sp = t.spec
+            args.append(np.array([1.0, t.counts.shape[1], t.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw, t.reach,
+                                  t.turn, t.edge, t.back, q, offsets[id(t)]], np.float64))
+        return flat, np.concatenate(args)
 
     def estimate_reference(self, ctx, leg, x, y, z, yaw, stance=None):
         """The same bound in numpy (the compiled kernel is checked against it)."""
