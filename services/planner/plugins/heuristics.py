@@ -165,6 +165,7 @@ class InformedHeuristic(HeuristicPlugin):
         self.use_table = bool(self.setting(params, "table/enabled", True))
         self.use_lattice = bool(self.setting(params, "table/lattice", True))
         self.lattice_radius = float(self.setting(params, "table/lattice_radius", 3.3))
+        self.lattice_cells = float(self.setting(params, "table/lattice_cells", 3.6e6))
         self._params = params
 
     # -- what the bound rests on --------------------------------------------------------------------------------
@@ -230,11 +231,14 @@ class InformedHeuristic(HeuristicPlugin):
         own = (round(max(self._params.get_float("goal_tolerance/xy", 0.05), 0.75 * lat.cell), 4),
                round(max(self._params.get_float("goal_tolerance/yaw", 0.1), 0.51 * lat.bin_size), 4))
 
+        # a finer lattice gets a smaller lattice table: at most ``table/lattice_cells`` cells and bins per leg layer
+        radius = round(min(self.lattice_radius, 0.5 * lat.cell * math.sqrt(self.lattice_cells / bins)), 3)
+
         def specs(feet, lattice_class_: int | None) -> TableSpec:
             gb, cb = goal_bins(feet, bins, self.tol_yaw), close_bins(feet, bins, steps.yaw_lo, steps.yaw_hi)
             if lattice_class_ is None:
                 return TableSpec(steps, *tol, self.table_res, bins, self.table_radius, gb, close_bins=cb)
-            return TableSpec(steps, *tol, lat.cell, bins, self.lattice_radius, gb, True, lattice_class_, cb)
+            return TableSpec(steps, *tol, lat.cell, bins, radius, gb, True, lattice_class_, cb)
         if tol == own:
             for yaw in (0.0, 0.5 * lat.bin_size):
                 feet = (FootPose(0, 0.0, 0.0, yaw=yaw), FootPose(1, 0.0, 0.0, yaw=yaw))
