@@ -61,6 +61,9 @@ parameters:
   informed_heuristic/edge_length: {type: number, exclusive_min: 0, max: 10}
   informed_heuristic/resolution: {type: number, exclusive_min: 0, max: 10}
   informed_heuristic/step_cost: {type: number, min: 0, max: 100}
+  informed_heuristic/table/lattice: {type: boolean}
+  informed_heuristic/table/lattice_radius: {type: number, exclusive_min: 0, max: 10}
+  informed_heuristic/table/lattice_cells: {type: number, min: 1000, max: 100000000}
   boundary_step_cost_estimator/max_diff_z: {type: number, min: 0, max: 2}
   boundary_step_cost_estimator/long_step_dist: {type: number, min: 0, max: 2}
   boundary_step_cost_estimator/min_yaw_seperation_enlargement: {type: number, min: 0, max: 3.15}
