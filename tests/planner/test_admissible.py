@@ -250,3 +250,36 @@ def test_step_table_turns_by_whole_lattice_bins(params, tmp_path):
     # off the lattice's yaws the table claims nothing beyond the distance and turn floor
     off = tab.steps_to(np.array([0.0]), np.array([0.0]), np.array([math.pi - 0.05]), True)[0]
     assert off < same
+
+
+def test_lattice_table_moves_contain_every_step_the_planner_accepts(params, flat_map, tmp_path):
+    """The lattice table's claim to no slack rests on this: every successor the planner accepts (generated, snapped,
+    checked by the reachability raster) from a stance on the lattice is one of the table's integer moves."""
+    from services.planner.state import FootPose, other
+    from services.planner.step_table import TableSpec, _lattice_offsets, _yaw_offsets
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    env = planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(1.0, 0.0, 0.0), 0.22), flat_map)
+    lat = env.lat
+    steps = env.ctx.cache["step_set"]
+    spec = TableSpec(steps, 0.05, 0.1, lat.cell, lat.bins, 1.0, lattice=True)
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(12):
+        leg, k = int(rng.integers(2)), int(rng.integers(lat.bins))
+        stance = FootPose(leg, 0.5 + 0.02 * int(rng.integers(-5, 5)), 0.02 * int(rng.integers(-5, 5)), 0.0, 0.0, 0.0,
+                          float(math.remainder(k * lat.bin_size, 2 * math.pi)))
+        before = FootPose(other(leg), stance.x, stance.y + (0.22 if leg == 1 else -0.22), yaw=stance.yaw)
+        batch = env.evaluate(env.candidates(stance, before, other(leg)), prefiltered=True)
+        sign = 1.0 if other(leg) == 0 else -1.0  # a left swing lands on the stance's +y side
+        allowed = {tuple(o) for o in _lattice_offsets(spec, k, sign, 0.0).tolist()}
+        turns = set(_yaw_offsets(spec, sign))
+        di = np.rint((batch.x - stance.x) / lat.cell).astype(int)
+        dj = np.rint((batch.y - stance.y) / lat.cell).astype(int)
+        dk = np.rint((batch.yaw - stance.yaw) / lat.bin_size).astype(int)
+        dk = (dk + lat.bins // 2) % lat.bins - lat.bins // 2
+        assert all((a, b) in allowed for a, b in zip(di.tolist(), dj.tolist()))
+        assert set(dk.tolist()) <= turns
+        checked += len(batch)
+    assert checked > 1000
