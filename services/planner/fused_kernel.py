@@ -127,6 +127,8 @@ def _candidates(st, leg, fp, ip, prims, placed, dirty):
         rest, ib = divmod(ck[i], bins)
         iy, ix = divmod(rest, ip[I_W])
         key = ((iy + ip[I_STORE_DY]) * ip[I_STORE_W] + ix + ip[I_STORE_DX]) * bins + ib
+        if key < 0 or key >= placed.size:  # numba does not check bounds: a region past the store is a bug, not UB
+            raise IndexError("a lattice cell lies outside the placement store")
         wk[i] = key
         todo[i] = placed[key] < dirty[key // bins]
     return m, ck, x, y, yaw, wk, todo

@@ -65,8 +65,11 @@ class PlacementStore:
         else:
             (x0, x1), (y0, y1) = t.x_range, t.y_range
             ix0, iy0 = int(np.floor(x0 / lat.cell)) - 2, int(np.floor(y0 / lat.cell)) - 2
-            w, h = int(np.ceil(x1 / lat.cell)) + 3 - ix0, int(np.ceil(y1 / lat.cell)) + 3 - iy0
-            geo_key = (t.map_id, t.resolution, t.origin, t.shape, lat.cell, lat.bins)
+            ix1, iy1 = int(np.ceil(x1 / lat.cell)) + 3, int(np.ceil(y1 / lat.cell)) + 3
+            # the region reaches past the map round start feet standing off it: the store covers the region too
+            ix0, iy0 = min(ix0, lat.ix0), min(iy0, lat.iy0)
+            w, h = max(ix1, lat.ix0 + lat.width) - ix0, max(iy1, lat.iy0 + lat.height) - iy0
+            geo_key = (t.map_id, t.resolution, t.origin, t.shape, lat.cell, lat.bins, ix0, iy0, w, h)
             if w * h * lat.bins > self.MAX_CELLS:  # a map too large to keep whole: this request's region only
                 ix0, iy0, w, h = lat.ix0, lat.iy0, lat.width, lat.height
                 geo_key = geo_key + own

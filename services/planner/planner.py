@@ -394,7 +394,7 @@ class Planner:
                 return
         # one short plan, so the compiled search kernel is loaded (about 50 ms from numba's cache) before a request
         goal = Feet.from_pose(Pose.from_xyz_rpy(0.5, 0.0, 0.0), sep)
-        res = self.plan(StepPlanRequest(goal=goal, start=start, mode="2d", max_planning_time=5.0,
+        res = self.plan(StepPlanRequest(goal=goal, start=start, mode="2d", max_planning_time=120.0,
                                         first_solution_only=True), None)
         if not res.ok:
             log.warning("planner: the warm-up plan of parameter set %s failed: %s", params.name, res.message)

@@ -85,3 +85,22 @@ def test_compiled_search_is_cancelled_and_keeps_its_best_plan(params, scanned_ma
     assert res.plan is not None and res.plan.steps
     assert res.stats["search_kernel"] == "compiled"
     assert res.stats["planning_time"] < 30.0
+
+
+def test_start_feet_off_the_map_plan_the_same_in_both_searches(params):
+    """The region reaches past the map round start feet standing off its edge: the placement store covers it (it
+    once indexed outside its arrays there: silently wrong in numpy, undefined in the compiled search)."""
+    from common.sim.worlds import make_world, rasterize
+    terrain = rasterize(make_world("flat"), 0.02, (0.0, 3.0), (-1.0, 1.0))
+    start = Feet.from_pose(Pose.from_xyz_rpy(-0.25, 0.0, 0.0), 0.22)
+    out = []
+    for compiled in (False, True):
+        p = params["default"].copy()
+        p.set("search/compiled", compiled)
+        planner = Planner()
+        planner.load(p)
+        out.append(planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.5, 0.0, 0.0), start=start,
+                                                max_planning_time=30.0, max_expansions=400), terrain))
+    assert out[0].ok, out[0].message
+    assert all(s.foot.pose.x > -0.05 for s in out[0].plan.steps)  # every foothold on the map
+    same_plan(*out)
