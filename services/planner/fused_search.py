@@ -1,8 +1,8 @@
 """ARA* with the compiled kernel: ``ARAStar``'s epsilon schedule and bound, its inner loop in ``fused_kernel``.
 
 OPEN is three arrays kept as a binary heap in (key, h, state) order, the order Python gives the tuples
-``ARAStar`` pushes, so both expand the same states in the same order. The kernel runs up to ``CHUNK``
-expansions per call; between calls this driver checks the deadline and cancel, reports progress and places
+``ARAStar`` pushes, so both expand the same states in the same order. The kernel runs a chunk of
+expansions per call (sized to take about ``SLICE`` seconds); between calls this driver checks the deadline and cancel, reports progress and places
 the cells the kernel asked for through the terrain model plugin.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ from services.planner import placement_kernels
 from services.planner.fused_model import FusedModel
 from services.planner.search import ARAStar, SearchLimits
 
-CHUNK = 256  # expansions per kernel call: a few milliseconds, the grain of deadline, cancel and progress
+SLICE = 0.005  # seconds per kernel call: the grain of deadline, cancel and progress
 
 
 class FusedSearch(ARAStar):
@@ -38,6 +38,7 @@ class FusedSearch(ARAStar):
         self.miss_k = np.empty(n, np.int64)
         self.miss_x = np.empty((3, n))
         self.kernel_time = 0.0
+        self.chunk = 64
 
     def _begin(self, key: float, h: float, state: int) -> None:
         self.computed_before = self.env.cache.computed
@@ -99,11 +100,13 @@ class FusedSearch(ARAStar):
         try:
             while True:
                 t0 = time.perf_counter()
-                r = fk.improve(ctl, self.fctl, iteration, shaped, CHUNK, int(lim.max_expansions), self.g1,
+                r = fk.improve(ctl, self.fctl, iteration, shaped, self.chunk, int(lim.max_expansions), self.g1,
                                self.parent, self.h, self.shape, self.depth, self.closed, self.hk, self.hv, self.hs,
                                self.incons_buf, self.recent, self.miss_k, self.miss_x, *args)
                 now = time.perf_counter()
                 self.kernel_time += now - t0
+                if r == fk.CHUNK:  # the next chunk sized to take SLICE seconds at this chunk's pace
+                    self.chunk = int(min(max(self.chunk * SLICE / max(now - t0, 1e-6), 16), 8192))
                 if r == fk.DONE:
                     return None
                 if r == fk.LIMIT:
