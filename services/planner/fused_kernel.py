@@ -135,9 +135,10 @@ def _candidates(st, leg, fp, ip, prims, placed, dirty):
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn):
-    """(surviving columns, cost) after reachability, collision, post-processing and the step costs, in the order
-    ``FootstepEnvironment.evaluate`` applies them."""
+def _reach_and_cost(b, prefiltered, st, bf, leg, fp, ip, costs, raster):
+    """(surviving columns, cost) after the reachability rules and the step costs of
+    ``FootstepEnvironment.evaluate`` (its collision and swing checks are ``_clear``: every rule is decided per
+    column, so the order they run in changes nothing)."""
     n = b.shape[1]
     keep = np.ones(n, np.bool_)
     rx, ry, rres = fp[P_RAST_X], fp[P_RAST_Y], fp[P_RAST_RES]
@@ -158,30 +159,8 @@ def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wm
         keep[i] = ok
     b = b[:, np.flatnonzero(keep)]
     n = b.shape[1]
-    sx, sy, sz, syaw = st[1], st[2], st[3], st[6]
-    if n and ip[I_BODY]:
-        cx, cy, cyaw, lim = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        for i in range(n):
-            yaw = syaw + 0.5 * _wrap(b[YAW, i] - syaw)
-            c, s = math.cos(yaw), math.sin(yaw)
-            cx[i] = 0.5 * (b[X, i] + sx) + c * fp[P_BODY_X] - s * fp[P_BODY_Y]
-            cy[i] = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
-            cyaw[i] = yaw
-            lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
-        free = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY], cx,
-                                 cy, cyaw, bu, bv, lim)
-        b = b[:, np.flatnonzero(free)]
-        n = b.shape[1]
+    syaw = st[6]
     bx, by, bz, byaw = bf[1], bf[2], bf[3], bf[6]
-    if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
-        top = kernels.band_max(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], bx, by,
-                               np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]))
-        ok = np.empty(n, np.bool_)
-        for i in range(n):
-            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN] if math.isfinite(top[i]) else 0.0
-            ok[i] = max(fp[P_SWING], need) <= fp[P_MAX_SWING]
-        b = b[:, np.flatnonzero(ok)]
-        n = b.shape[1]
     cost = np.empty(n)
     keep = np.ones(n, np.bool_)
     sign = 1.0 if leg == 0 else -1.0
@@ -219,6 +198,34 @@ def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wm
         keep[i] = ok and r * rm < fp[P_MAX_RISK] and math.isfinite(cost[i])
     idx = np.flatnonzero(keep)
     return b[:, idx], cost[idx]
+
+
+@njit(cache=True, nogil=True)
+def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn):
+    """Which columns pass the upper-body check and the swing clearance (``evaluate``'s collision and
+    post-processing plugins)."""
+    n = b.shape[1]
+    ok = np.ones(n, np.bool_)
+    if n and ip[I_BODY]:
+        sx, sy, sz, syaw = st[1], st[2], st[3], st[6]
+        cx, cy, cyaw, lim = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        for i in range(n):
+            yaw = syaw + 0.5 * _wrap(b[YAW, i] - syaw)
+            c, s = math.cos(yaw), math.sin(yaw)
+            cx[i] = 0.5 * (b[X, i] + sx) + c * fp[P_BODY_X] - s * fp[P_BODY_Y]
+            cy[i] = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
+            cyaw[i] = yaw
+            lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
+        ok = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY], cx,
+                               cy, cyaw, bu, bv, lim)
+    if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
+        bx, by, bz = bf[1], bf[2], bf[3]
+        top = kernels.band_max(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], bx, by,
+                               np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]))
+        for i in range(n):
+            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN] if math.isfinite(top[i]) else 0.0
+            ok[i] = ok[i] and max(fp[P_SWING], need) <= fp[P_MAX_SWING]
+    return ok
 
 
 @njit(cache=True, nogil=True)
@@ -262,7 +269,7 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
                  and b[UNK, i] <= fp[P_MAX_UNK])
     b = b[:, np.flatnonzero(ok)]
     _relative(b, st[1], st[2], st[6], st[3], sign)
-    b, cost = _evaluate(b, True, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn)
+    b, cost = _reach_and_cost(b, True, st, bf, leg, fp, ip, costs, raster)
     n = b.shape[1]
     if ip[I_MAX_STEPS] and n:
         g, gs = leg, int(st[0])
@@ -280,6 +287,8 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
         cur = g1[np.int64(b[KEY, i])]
         better[i] = cur == 0.0 or gs + cost[i] + 1.0 < cur - 1e-12
     idx = np.flatnonzero(better)
+    b, cost = b[:, idx], cost[idx]
+    idx = np.flatnonzero(_clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn))
     b, cost = b[:, idx], cost[idx]
     n = b.shape[1]
     bx, by, byaw = np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]), np.ascontiguousarray(b[YAW])
@@ -306,8 +315,8 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
     cb[X, 0], cb[Y, 0], cb[Z, 0], cb[ROLL, 0] = goal[gl, 1], goal[gl, 2], goal[gl, 3], goal[gl, 4]
     cb[PITCH, 0], cb[YAW, 0], cb[SUP, 0], cb[UNK, 0], cb[INTR, 0] = goal[gl, 5], goal[gl, 6], goal[gl, 7], 0.0, -1.0
     _relative(cb, st[1], st[2], st[6], st[3], 1.0 if gl == 0 else -1.0)
-    cb, ccost = _evaluate(cb, False, st, bf, gl, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn)
-    if cb.shape[1] == 0:
+    cb, ccost = _reach_and_cost(cb, False, st, bf, gl, fp, ip, costs, raster)
+    if cb.shape[1] == 0 or not _clear(cb, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn)[0]:
         return keys[:n], cost, h, sh
     keys[n] = 2 * cpl
     return keys, np.append(cost, ccost[0]), np.append(h, 0.0), np.append(sh, 0.0)

@@ -54,14 +54,15 @@ class StepDynamicsPostProcess(PostProcessPlugin):
                                          np.ascontiguousarray(y1, np.float64))
 
     def _band_max_reference(self, x0: float, y0: float, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
-        length = np.hypot(x1 - x0, y1 - y0)
-        n = int(np.ceil(length.max(initial=0.0) / self._step)) + 2
-        t = np.linspace(0.0, 1.0, n)[None, :]
+        n = np.ceil(np.hypot(x1 - x0, y1 - y0) / self._step).astype(np.int64) + 2  # per segment
+        k = np.arange(n.max(initial=2))[None, :]
+        t = np.minimum(k, n[:, None] - 1) / (n[:, None] - 1)  # past a segment's own samples: its end again
         px = x0 + (x1 - x0)[:, None] * t
         py = y0 + (y1 - y0)[:, None] * t
         hh, ww = self._grid.shape
-        c = clamp(((px - self._origin[0]) / self._res).astype(np.int64), 0, ww - 1)
-        r = clamp(((py - self._origin[1]) / self._res).astype(np.int64), 0, hh - 1)
+        inv = 1.0 / self._res
+        c = clamp(((px - self._origin[0]) * inv).astype(np.int64), 0, ww - 1)
+        r = clamp(((py - self._origin[1]) * inv).astype(np.int64), 0, hh - 1)
         return self._grid[r, c].max(axis=1)
 
     def required(self, top: np.ndarray, z0: np.ndarray | float, z1: np.ndarray) -> np.ndarray:
