@@ -38,12 +38,12 @@ K_CONST, K_EUCLID, K_CONTACT, K_BOUNDARY = 0, 1, 2, 3
  P_BODY_MIN, P_BODY_INV, P_BODY_OX, P_BODY_OY, P_DYN_OX, P_DYN_OY, P_DYN_RES, P_DYN_STEP, P_SWING, P_MARGIN,
  P_MAX_SWING, P_STEP_COST, P_EUC_W, P_EUC_ROT, P_CONTACT_MIN, P_UNKNOWN_RISK, P_B_DZ, P_B_LONG, P_B_YAW_SEP,
  P_B_MIN_SEP, P_B_ROLL, P_B_PITCH, P_B_YAW_REL, P_B_HEIGHT, P_TOL_XY, P_TOL_YAW, P_REACH, P_GUIDE_OX, P_GUIDE_OY,
- P_GUIDE_RES) = range(51)
-FP_SIZE = 51
+ P_GUIDE_RES, P_FLOOR_Z) = range(52)
+FP_SIZE = 52
 # ip (int64 parameters) slots
 (I_BINS, I_IX0, I_IY0, I_W, I_H, I_STORE_DX, I_STORE_DY, I_STORE_W, I_HAS_POLY, I_HAS_RTR, I_BODY, I_HAS_DYN,
- I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP) = range(22)
-IP_SIZE = 22
+ I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP, I_FLAT) = range(23)
+IP_SIZE = 23
 
 
 @njit(cache=True, nogil=True)
@@ -399,8 +399,8 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
     expansion meets unplaced cells: ``ctl[C_MISSES]`` of them are in ``miss_k``/``miss_x``), GROW (the heap or
     INCONS buffer is full) or LIMIT (``max_expansions`` reached). With ``ip[I_PLACE]`` (the elevation terrain
-    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``)
-    and never returns NEED."""
+    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``),
+    with ``ip[I_FLAT]`` on its flat floor, and never returns NEED."""
     goal_key = g1.size - 1
     eps = fctl[F_EPS]
     n = ctl[C_HEAP]
@@ -445,7 +445,14 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                 miss_k[n_miss] = wk[i]
                 miss_x[0, n_miss], miss_x[1, n_miss], miss_x[2, n_miss] = x[i], y[i], yaw[i]
                 n_miss += 1
-        if n_miss and ip[I_PLACE]:
+        if n_miss and ip[I_FLAT]:  # the terrain model's flat floor (2D mode, or no map)
+            for j in range(n_miss):
+                q = miss_k[j]
+                values[q, 0], values[q, 1], values[q, 2] = fp[P_FLOOR_Z], 0.0, 0.0
+                values[q, 3], values[q, 4], values[q, 5] = 1.0, 0.0, -1.0
+                placed[q] = ip[I_STAMP]
+            ctl[C_PLACED] += n_miss
+        elif n_miss and ip[I_PLACE]:
             out, valid = place_soles(pbuf, miss_x[0, :n_miss], miss_x[1, :n_miss], miss_x[2, :n_miss], puv, puvr,
                                      ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes)
             for j in range(n_miss):

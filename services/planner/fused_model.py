@@ -103,7 +103,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     p, ctx, lat = env.p, env.ctx, env.lat
     fp = np.zeros(fk.FP_SIZE)
     ip = np.zeros(fk.IP_SIZE, np.int64)
-    fp[fk.P_CELL], fp[fk.P_BIN] = lat.cell, lat.bin_size
+    fp[fk.P_CELL], fp[fk.P_BIN], fp[fk.P_FLOOR_Z] = lat.cell, lat.bin_size, ctx.floor_z
     ip[[fk.I_BINS, fk.I_IX0, fk.I_IY0, fk.I_W, fk.I_H]] = lat.bins, lat.ix0, lat.iy0, lat.width, lat.height
     ip[[fk.I_STORE_DX, fk.I_STORE_DY, fk.I_STORE_W]] = env.cache._dx, env.cache._dy, env.cache._w
     lim = env.limits
@@ -181,8 +181,12 @@ def _placement_inputs(env: Any, ip: np.ndarray) -> tuple:
     """The elevation model's ``place_soles`` inputs, so the kernel places cells itself (``ip[I_PLACE]``); for
     any other terrain model placeholders of the same types (the kernel then asks the driver)."""
     model, ctx = env.p.terrain, env.ctx
-    got = model.kernel_inputs(ctx) if type(model) is ElevationTerrainModel and ctx.mode != "2d" else None
+    elevation = type(model) is ElevationTerrainModel
+    flat = elevation and (ctx.terrain is None or ctx.mode == "2d")
+    got = model.kernel_inputs(ctx) if elevation and not flat else None
     if got is None:
+        if flat:  # ``flat_placement``
+            ip[fk.I_FLAT], ip[fk.I_STAMP] = 1, int(env.cache.stamp)
         buf = (np.zeros(1, np.float32), np.zeros((1, 3), np.float32), 0.0, 0.0, 0.0, 0, 0, 0)
         return buf, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(6), np.zeros((0, 2))
     buf, uv, uv_refine, refine, k, holes = got

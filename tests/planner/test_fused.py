@@ -104,3 +104,12 @@ def test_start_feet_off_the_map_plan_the_same_in_both_searches(params):
     assert out[0].ok, out[0].message
     assert all(s.foot.pose.x > -0.05 for s in out[0].plan.steps)  # every foothold on the map
     same_plan(*out)
+
+
+def test_compiled_search_matches_python_search_in_2d(params):
+    """2D mode on the floor (no map): the flat placements the kernel writes itself are the terrain model's."""
+    out = [run(params, "default", compiled, None, (1.5, 1.0, 0.0, 1.2), mode="2d", max_expansions=800)
+           for compiled in (False, True)]
+    assert out[1].stats["search_kernel"] == "compiled"
+    assert out[0].stats["expansions"] > 100
+    same_plan(*out)
