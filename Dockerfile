@@ -22,14 +22,16 @@ RUN mkdir common services schemas config \
  && rm -rf common services schemas config build *.egg-info
 
 # The code; schemas/ and config/ ship inside the package (common/_data), so a plain install is enough
-# and the sources are removed again afterwards.
+# and the sources are removed again afterwards. The planner's numba kernels are compiled into the image (numba's
+# cache beside the installed sources), so no container start spends ~20 s compiling them.
 COPY common ./common
 COPY services ./services
 COPY schemas ./schemas
 COPY config ./config
 RUN pip install --no-deps . \
  && rm -rf common services schemas config build *.egg-info \
- && footstep --help >/dev/null
+ && footstep --help >/dev/null \
+ && python -m services.planner.precompile
 
 # Durable state (parameter-set updates, active sets, terrain snapshots); a named volume in compose.
 RUN mkdir -p /var/lib/footstep
