@@ -38,12 +38,13 @@ K_CONST, K_EUCLID, K_CONTACT, K_BOUNDARY = 0, 1, 2, 3
  P_BODY_MIN, P_BODY_INV, P_BODY_OX, P_BODY_OY, P_DYN_OX, P_DYN_OY, P_DYN_RES, P_DYN_STEP, P_SWING, P_MARGIN,
  P_MAX_SWING, P_STEP_COST, P_EUC_W, P_EUC_ROT, P_CONTACT_MIN, P_UNKNOWN_RISK, P_B_DZ, P_B_LONG, P_B_YAW_SEP,
  P_B_MIN_SEP, P_B_ROLL, P_B_PITCH, P_B_YAW_REL, P_B_HEIGHT, P_TOL_XY, P_TOL_YAW, P_REACH, P_GUIDE_OX, P_GUIDE_OY,
- P_GUIDE_RES, P_FLOOR_Z) = range(52)
-FP_SIZE = 52
+ P_GUIDE_RES, P_FLOOR_Z, P_FOOT_OX, P_FOOT_OY, P_FOOT_RES, P_BODYG_OX, P_BODYG_OY, P_BODYG_RES) = range(58)
+FP_SIZE = 58
 # ip (int64 parameters) slots
 (I_BINS, I_IX0, I_IY0, I_W, I_H, I_STORE_DX, I_STORE_DY, I_STORE_W, I_HAS_POLY, I_HAS_RTR, I_BODY, I_HAS_DYN,
- I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP, I_FLAT) = range(23)
-IP_SIZE = 23
+ I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP, I_FLAT, I_FOOT_GRID, I_CENTRE_GRID,
+ I_BODY_GRID, I_FOOT_OUTSIDE) = range(27)
+IP_SIZE = 27
 
 
 @njit(cache=True, nogil=True)
@@ -201,11 +202,60 @@ def _reach_and_cost(b, prefiltered, st, bf, leg, fp, ip, costs, raster):
 
 
 @njit(cache=True, nogil=True)
-def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn):
-    """Which columns pass the upper-body check and the swing clearance (``evaluate``'s collision and
+def _occupied(grid, ox, oy, res, x, y, outside):
+    """``OccupancyGrid.occupied_at`` of one point."""
+    c = np.int64(math.floor((x - ox) / res))
+    r = np.int64(math.floor((y - oy) / res))
+    h, w = grid.shape
+    if c < 0 or c >= w or r < 0 or r >= h:
+        return outside
+    return grid[r, c]
+
+
+@njit(cache=True, nogil=True)
+def _rect_hits(grid, ox, oy, res, cx, cy, yaw, u, v, outside):
+    """Whether any sample (offsets u, v) of a yawed rectangle lies on an occupied cell (``rectangle_samples``)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    for k in range(u.size):
+        if _occupied(grid, ox, oy, res, cx + c * u[k] - s * v[k], cy + s * u[k] + c * v[k], outside):
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _grids_clear(b, st, fp, ip, grids, ok):
+    """The occupancy-grid collision checks: the sole (``FootCollisionCheck``), the sole's centre
+    (``OccupancyGridCollisionCheck``) and the upper body on the body-level grid (``UpperBodyCollisionCheck``)."""
+    foot, body, fu, fv, gu, gv = grids
+    sx, sy, syaw = st[1], st[2], st[6]
+    for i in range(b.shape[1]):
+        if not ok[i]:
+            continue
+        if ip[I_FOOT_GRID] and _rect_hits(foot, fp[P_FOOT_OX], fp[P_FOOT_OY], fp[P_FOOT_RES], b[X, i], b[Y, i],
+                                          b[YAW, i], fu, fv, ip[I_FOOT_OUTSIDE] != 0):
+            ok[i] = False
+            continue
+        if ip[I_CENTRE_GRID] and _occupied(foot, fp[P_FOOT_OX], fp[P_FOOT_OY], fp[P_FOOT_RES], b[X, i], b[Y, i],
+                                           True):
+            ok[i] = False
+            continue
+        if ip[I_BODY_GRID]:
+            yaw = syaw + 0.5 * _wrap(b[YAW, i] - syaw)
+            c, s = math.cos(yaw), math.sin(yaw)
+            cx = 0.5 * (b[X, i] + sx) + c * fp[P_BODY_X] - s * fp[P_BODY_Y]
+            cy = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
+            if _rect_hits(body, fp[P_BODYG_OX], fp[P_BODYG_OY], fp[P_BODYG_RES], cx, cy, yaw, gu, gv, False):
+                ok[i] = False
+
+
+@njit(cache=True, nogil=True)
+def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
+    """Which columns pass the collision checks and the swing clearance (``evaluate``'s collision and
     post-processing plugins)."""
     n = b.shape[1]
     ok = np.ones(n, np.bool_)
+    if n and (ip[I_FOOT_GRID] or ip[I_CENTRE_GRID] or ip[I_BODY_GRID]):
+        _grids_clear(b, st, fp, ip, grids, ok)
     if n and ip[I_BODY]:
         sx, sy, sz, syaw = st[1], st[2], st[3], st[6]
         cx, cy, cyaw, lim = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
@@ -216,8 +266,10 @@ def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn):
             cy[i] = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
             cyaw[i] = yaw
             lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
-        ok = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY], cx,
-                               cy, cyaw, bu, bv, lim)
+        free = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY],
+                                 cx, cy, cyaw, bu, bv, lim)
+        for i in range(n):
+            ok[i] = ok[i] and free[i]
     if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
         bx, by, bz = bf[1], bf[2], bf[3]
         top = kernels.band_max(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], bx, by,
@@ -249,7 +301,7 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 @njit(cache=True, nogil=True)
 def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn,
-            adm, gdist, ghead, gk):
+            grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
     from its candidates (``_candidates``, every cell placed): ``FootstepEnvironment.expand``, less the successors
     whose g it would not lower (the search skips those: they need no heuristic)."""
@@ -288,7 +340,7 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
         better[i] = cur == 0.0 or gs + cost[i] + 1.0 < cur - 1e-12
     idx = np.flatnonzero(better)
     b, cost = b[:, idx], cost[idx]
-    idx = np.flatnonzero(_clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn))
+    idx = np.flatnonzero(_clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids))
     b, cost = b[:, idx], cost[idx]
     n = b.shape[1]
     bx, by, byaw = np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]), np.ascontiguousarray(b[YAW])
@@ -316,7 +368,7 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
     cb[PITCH, 0], cb[YAW, 0], cb[SUP, 0], cb[UNK, 0], cb[INTR, 0] = goal[gl, 5], goal[gl, 6], goal[gl, 7], 0.0, -1.0
     _relative(cb, st[1], st[2], st[6], st[3], 1.0 if gl == 0 else -1.0)
     cb, ccost = _reach_and_cost(cb, False, st, bf, gl, fp, ip, costs, raster)
-    if cb.shape[1] == 0 or not _clear(cb, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn)[0]:
+    if cb.shape[1] == 0 or not _clear(cb, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids)[0]:
         return keys[:n], cost, h, sh
     keys[n] = 2 * cpl
     return keys, np.append(cost, ccost[0]), np.append(h, 0.0), np.append(sh, 0.0)
@@ -393,7 +445,7 @@ def heapify(hk, hh, hs, n):
 @njit(cache=True, nogil=True)
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
             incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
-            bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
+            bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
     """ARA*'s ImprovePath (``ARAStar.run``'s inner loop) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
@@ -478,7 +530,7 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
         d = depth[s]
         bf = _pose(parent[s], fp, ip, start, values)
         succ, cost, hsucc, ssucc = _expand(st, bf, d, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster,
-                                           hpad, bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk)
+                                           hpad, bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk)
         ctl[C_SUCCESSORS] += m
         ctl[C_LOOKUPS] += wk.size
         if ip[I_MAX_DEPTH] and d + 1 > ip[I_MAX_DEPTH]:

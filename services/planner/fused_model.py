@@ -1,8 +1,8 @@
 """What the compiled search kernel needs of a prepared environment: the stock plugins' settings as arrays.
 
 ``fused_model`` answers None (with the reason) for any plugin set it cannot express exactly: a plugin class it
-does not know (a subclass counts as unknown: it may override anything), two of a kind where the kernel has
-one slot, or occupancy grids in the request. The planner then runs the Python search, which every plugin
+does not know (a subclass counts as unknown: it may override anything), or two of a kind where the kernel has
+one slot. The planner then runs the Python search, which every plugin
 set can use; the two give the same plans (tests/planner/test_fused.py).
 """
 from __future__ import annotations
@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 
 from services.planner import fused_kernel as fk
-from services.planner.plugins.collision import UpperBodyCollisionCheck
+from services.planner.plugins.collision import (
+    FootCollisionCheck,
+    OccupancyGridCollisionCheck,
+    UpperBodyCollisionCheck,
+    rectangle_samples,
+)
 from services.planner.plugins.heuristics import InformedHeuristic
 from services.planner.plugins.post_process import StepDynamicsPostProcess
 from services.planner.plugins.reachability import ReachabilityPolygon, RotateTranslateRotate
@@ -51,12 +56,13 @@ class FusedModel:
     gdist: np.ndarray
     ghead: np.ndarray
     gk: np.ndarray
+    grids: tuple
     place: tuple
 
     def args(self, placed: np.ndarray, dirty: np.ndarray, values: np.ndarray) -> tuple:
         return (self.fp, self.ip, self.start, self.goal, self.prims, placed, dirty, values, self.costs, self.raster,
-                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.dyn, self.adm, self.gdist, self.ghead, self.gk,
-                *self.place)
+                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.dyn, self.grids, self.adm, self.gdist,
+                self.ghead, self.gk, *self.place)
 
 
 def _pose_row(f: Any) -> list[float]:
@@ -73,10 +79,8 @@ def _one(plugins: list, cls: type, what: str) -> tuple[Any | None, str | None]:
 def why_not(env: Any) -> str | None:
     """Why the kernel cannot run this environment's plugin set, or None when it can."""
     p = env.p
-    if env.ctx.occupancy:
-        return "the request carries occupancy grids"
     known = (ReachabilityStateGenerator, ReachabilityPolygon, RotateTranslateRotate, UpperBodyCollisionCheck,
-             StepDynamicsPostProcess, InformedHeuristic, *COST_KINDS)
+             FootCollisionCheck, OccupancyGridCollisionCheck, StepDynamicsPostProcess, InformedHeuristic, *COST_KINDS)
     for plug in [*p.generators, *p.reachability, *p.collisions, *p.post, *p.costs, *p.heuristics]:
         if type(plug) not in known:
             return f"plugin {plug.name!r} ({type(plug).__name__}) has no compiled form"
@@ -87,6 +91,8 @@ def why_not(env: Any) -> str | None:
     for group, cls, what in ((p.reachability, ReachabilityPolygon, "polygon"),
                              (p.reachability, RotateTranslateRotate, "rotate-translate-rotate"),
                              (p.collisions, UpperBodyCollisionCheck, "upper body"),
+                             (p.collisions, FootCollisionCheck, "sole grid"),
+                             (p.collisions, OccupancyGridCollisionCheck, "centre cell grid"),
                              (p.post, StepDynamicsPostProcess, "step dynamics")):
         if _one(group, cls, what)[1]:
             return _one(group, cls, what)[1]
@@ -123,7 +129,8 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         fp[[fk.P_RTR_SEP, fk.P_RTR_TOL, fk.P_RTR_SHIFT, fk.P_RTR_EPS]] = rtr.sep, rtr.tol, rtr.max_rot_shift, rtr.yaw_eps
     hpad, bmax, wmax, bu, bv = np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(1), np.zeros(1)
     body, _ = _one(p.collisions, UpperBodyCollisionCheck, "")
-    if body is not None and not body._flat:
+    grids = _grid_inputs(env, fp, ip, body)
+    if body is not None and ctx.occupancy.get("body") is None and not body._flat:
         t = ctx.terrain
         ip[fk.I_BODY] = 1
         fp[[fk.P_BODY_X, fk.P_BODY_Y, fk.P_BODY_MIN]] = body.shift[0], body.shift[1], body.min_height
@@ -174,7 +181,35 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     return FusedModel(fp, ip, start, goal, prims, costs, raster, np.ascontiguousarray(hpad, np.float64),
                       np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(wmax, np.float64),
                       np.ascontiguousarray(bu, np.float64),
-                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, place)
+                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids, place)
+
+
+def _grid_inputs(env: Any, fp: np.ndarray, ip: np.ndarray, body: Any) -> tuple:
+    """(foot grid, body grid, sole sample offsets u, v, body sample offsets u, v) of the occupancy-grid checks,
+    placeholders where a check or its grid is absent."""
+    p, occ = env.p, env.ctx.occupancy
+    empty, none = np.zeros((1, 1), np.bool_), np.zeros(1)
+    out = [empty, empty, none, none, none, none]
+    foot = occ.get("foot")
+    sole, _ = _one(p.collisions, FootCollisionCheck, "")
+    centre, _ = _one(p.collisions, OccupancyGridCollisionCheck, "")
+    if foot is not None and (sole is not None or centre is not None):
+        out[0] = np.ascontiguousarray(foot.occupied, np.bool_)
+        fp[[fk.P_FOOT_OX, fk.P_FOOT_OY, fk.P_FOOT_RES]] = foot.origin[0], foot.origin[1], foot.resolution
+        ip[fk.I_CENTRE_GRID] = int(centre is not None)
+        if sole is not None:
+            ip[fk.I_FOOT_GRID], ip[fk.I_FOOT_OUTSIDE] = 1, int(sole.outside)
+            u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), sole.size, foot.resolution)
+            out[2], out[3] = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+    grid = occ.get("body")
+    if grid is not None and body is not None:
+        out[1] = np.ascontiguousarray(grid.occupied, np.bool_)
+        ip[fk.I_BODY_GRID] = 1
+        fp[[fk.P_BODYG_OX, fk.P_BODYG_OY, fk.P_BODYG_RES]] = grid.origin[0], grid.origin[1], grid.resolution
+        fp[[fk.P_BODY_X, fk.P_BODY_Y]] = body.shift[0], body.shift[1]
+        u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), body.size, body.spacing)
+        out[4], out[5] = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+    return tuple(out)
 
 
 def _placement_inputs(env: Any, ip: np.ndarray) -> tuple:

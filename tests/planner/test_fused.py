@@ -40,6 +40,7 @@ def same_plan(a, b) -> None:
     ("rtr", "sidestep_1m", {"max_expansions": 600}),  # terrain-free reachability before placement
     ("thormang3", "stairs", {"max_expansions": 600}),  # the boundary cost's risk and limits
     ("small_humanoid", "turn_90", {"max_expansions": 600, "max_steps": 14}),  # step bound and depth limit
+    ("atlas_2d", "l_corridor", {"max_expansions": 800, "mode": "2d"}),  # sole, centre and body occupancy grids
 ])
 def test_compiled_search_matches_python_search_on_scanned_maps(params, scanned_maps, name, scenario, kw):
     world, terrain = scanned_maps(scenario)
