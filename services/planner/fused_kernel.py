@@ -1,11 +1,13 @@
 """The search loop and the expansion of the stock plugins, compiled into one numba kernel.
 
 ``FusedSearch`` (fused_search.py) runs ARA* through ``improve`` when every plugin of the active set is one
-that ``fused_model`` can express; the kernel then reproduces, step for step, what ``FootstepEnvironment``
-and ``ARAStar`` compute in Python (the same candidates, filters in the same order, the same float
-arithmetic, the same heap order), without a Python call per expansion. Placements stay the terrain model
-plugin's job: when an expansion meets cells not placed yet, the kernel returns them (with those of the next
-few open states) and the driver places them through the plugin, then resumes.
+that ``fused_model`` can express. The kernel computes what ``FootstepEnvironment`` and ``ARAStar`` compute
+in Python (the same candidates, the same per-candidate rules and float arithmetic, the same heap order), so
+both expand the same states and return the same plan, without a Python call per expansion. Every rule is
+decided per candidate, so the kernel may run the cheap ones first and check the upper body and the swing
+only for successors that would lower a g. Placements stay the terrain model's: the elevation model's compiled
+``place_soles`` (or its flat floor) is called here; for any other terrain model the kernel returns the
+unplaced cells and the driver places them through the plugin, then resumes.
 """
 from __future__ import annotations
 
@@ -42,8 +44,8 @@ K_CONST, K_EUCLID, K_CONTACT, K_BOUNDARY = 0, 1, 2, 3
 FP_SIZE = 58
 # ip (int64 parameters) slots
 (I_BINS, I_IX0, I_IY0, I_W, I_H, I_STORE_DX, I_STORE_DY, I_STORE_W, I_HAS_POLY, I_HAS_RTR, I_BODY, I_HAS_DYN,
- I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP, I_FLAT, I_FOOT_GRID, I_CENTRE_GRID,
- I_BODY_GRID, I_FOOT_OUTSIDE) = range(27)
+ I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE,
+ I_STAMP, I_FLAT, I_FOOT_GRID, I_CENTRE_GRID, I_BODY_GRID, I_FOOT_OUTSIDE) = range(27)
 IP_SIZE = 27
 
 
@@ -300,8 +302,8 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 
 @njit(cache=True, nogil=True)
-def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn,
-            grids, adm, gdist, ghead, gk):
+def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv,
+            dyn, grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
     from its candidates (``_candidates``, every cell placed): ``FootstepEnvironment.expand``, less the successors
     whose g it would not lower (the search skips those: they need no heuristic)."""

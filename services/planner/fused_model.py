@@ -126,7 +126,8 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     rtr, _ = _one(p.reachability, RotateTranslateRotate, "")
     if rtr is not None:
         ip[fk.I_HAS_RTR] = 1
-        fp[[fk.P_RTR_SEP, fk.P_RTR_TOL, fk.P_RTR_SHIFT, fk.P_RTR_EPS]] = rtr.sep, rtr.tol, rtr.max_rot_shift, rtr.yaw_eps
+        fp[[fk.P_RTR_SEP, fk.P_RTR_TOL, fk.P_RTR_SHIFT, fk.P_RTR_EPS]] = (rtr.sep, rtr.tol, rtr.max_rot_shift,
+                                                                         rtr.yaw_eps)
     hpad, bmax, wmax, bu, bv = np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(1), np.zeros(1)
     body, _ = _one(p.collisions, UpperBodyCollisionCheck, "")
     grids = _grid_inputs(env, fp, ip, body)
@@ -181,7 +182,8 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     return FusedModel(fp, ip, start, goal, prims, costs, raster, np.ascontiguousarray(hpad, np.float64),
                       np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(wmax, np.float64),
                       np.ascontiguousarray(bu, np.float64),
-                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids, place)
+                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids,
+                      place)
 
 
 def _grid_inputs(env: Any, fp: np.ndarray, ip: np.ndarray, body: Any) -> tuple:

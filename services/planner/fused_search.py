@@ -1,9 +1,9 @@
 """ARA* with the compiled kernel: ``ARAStar``'s epsilon schedule and bound, its inner loop in ``fused_kernel``.
 
 OPEN is three arrays kept as a binary heap in (key, h, state) order, the order Python gives the tuples
-``ARAStar`` pushes, so both expand the same states in the same order. The kernel runs a chunk of
-expansions per call (sized to take about ``SLICE`` seconds); between calls this driver checks the deadline and cancel, reports progress and places
-the cells the kernel asked for through the terrain model plugin.
+``ARAStar`` pushes, so both expand the same states in the same order. The kernel runs a chunk of expansions
+per call (sized to take about ``SLICE`` seconds); between calls this driver checks the deadline and cancel,
+reports progress and places the cells the kernel asked for through the terrain model plugin.
 """
 from __future__ import annotations
 
