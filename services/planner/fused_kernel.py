@@ -1,11 +1,13 @@
 """The search loop and the expansion of the stock plugins, compiled into one numba kernel.
 
 ``FusedSearch`` (fused_search.py) runs ARA* through ``improve`` when every plugin of the active set is one
-that ``fused_model`` can express; the kernel then reproduces, step for step, what ``FootstepEnvironment``
-and ``ARAStar`` compute in Python (the same candidates, filters in the same order, the same float
-arithmetic, the same heap order), without a Python call per expansion. Placements stay the terrain model
-plugin's job: when an expansion meets cells not placed yet, the kernel returns them (with those of the next
-few open states) and the driver places them through the plugin, then resumes.
+that ``fused_model`` can express. The kernel computes what ``FootstepEnvironment`` and ``ARAStar`` compute
+in Python (the same candidates, the same per-candidate rules and float arithmetic, the same heap order), so
+both expand the same states and return the same plan, without a Python call per expansion. Every rule is
+decided per candidate, so the kernel may run the cheap ones first and check the upper body and the swing
+only for successors that would lower a g. Placements stay the terrain model's: the elevation model's compiled
+``place_soles`` (or its flat floor) is called here; for any other terrain model the kernel returns the
+unplaced cells and the driver places them through the plugin, then resumes.
 """
 from __future__ import annotations
 
@@ -38,12 +40,13 @@ K_CONST, K_EUCLID, K_CONTACT, K_BOUNDARY = 0, 1, 2, 3
  P_BODY_MIN, P_BODY_INV, P_BODY_OX, P_BODY_OY, P_DYN_OX, P_DYN_OY, P_DYN_RES, P_DYN_STEP, P_SWING, P_MARGIN,
  P_MAX_SWING, P_STEP_COST, P_EUC_W, P_EUC_ROT, P_CONTACT_MIN, P_UNKNOWN_RISK, P_B_DZ, P_B_LONG, P_B_YAW_SEP,
  P_B_MIN_SEP, P_B_ROLL, P_B_PITCH, P_B_YAW_REL, P_B_HEIGHT, P_TOL_XY, P_TOL_YAW, P_REACH, P_GUIDE_OX, P_GUIDE_OY,
- P_GUIDE_RES) = range(51)
-FP_SIZE = 51
+ P_GUIDE_RES, P_FLOOR_Z, P_FOOT_OX, P_FOOT_OY, P_FOOT_RES, P_BODYG_OX, P_BODYG_OY, P_BODYG_RES) = range(58)
+FP_SIZE = 58
 # ip (int64 parameters) slots
 (I_BINS, I_IX0, I_IY0, I_W, I_H, I_STORE_DX, I_STORE_DY, I_STORE_W, I_HAS_POLY, I_HAS_RTR, I_BODY, I_HAS_DYN,
- I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE, I_STAMP) = range(22)
-IP_SIZE = 22
+ I_DYN_GRID, I_USE_GUIDE, I_USE_HEADING, I_MAX_STEPS, I_MAX_DEPTH, I_START_KEY, I_BODY_REACH, I_PLACE, I_REFINE,
+ I_STAMP, I_FLAT, I_FOOT_GRID, I_CENTRE_GRID, I_BODY_GRID, I_FOOT_OUTSIDE) = range(27)
+IP_SIZE = 27
 
 
 @njit(cache=True, nogil=True)
@@ -127,15 +130,18 @@ def _candidates(st, leg, fp, ip, prims, placed, dirty):
         rest, ib = divmod(ck[i], bins)
         iy, ix = divmod(rest, ip[I_W])
         key = ((iy + ip[I_STORE_DY]) * ip[I_STORE_W] + ix + ip[I_STORE_DX]) * bins + ib
+        if key < 0 or key >= placed.size:  # numba does not check bounds: a region past the store is a bug, not UB
+            raise IndexError("a lattice cell lies outside the placement store")
         wk[i] = key
         todo[i] = placed[key] < dirty[key // bins]
     return m, ck, x, y, yaw, wk, todo
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn):
-    """(surviving columns, cost) after reachability, collision, post-processing and the step costs, in the order
-    ``FootstepEnvironment.evaluate`` applies them."""
+def _reach_and_cost(b, prefiltered, st, bf, leg, fp, ip, costs, raster):
+    """(surviving columns, cost) after the reachability rules and the step costs of
+    ``FootstepEnvironment.evaluate`` (its collision and swing checks are ``_clear``: every rule is decided per
+    column, so the order they run in changes nothing)."""
     n = b.shape[1]
     keep = np.ones(n, np.bool_)
     rx, ry, rres = fp[P_RAST_X], fp[P_RAST_Y], fp[P_RAST_RES]
@@ -156,30 +162,8 @@ def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wm
         keep[i] = ok
     b = b[:, np.flatnonzero(keep)]
     n = b.shape[1]
-    sx, sy, sz, syaw = st[1], st[2], st[3], st[6]
-    if n and ip[I_BODY]:
-        cx, cy, cyaw, lim = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        for i in range(n):
-            yaw = syaw + 0.5 * _wrap(b[YAW, i] - syaw)
-            c, s = math.cos(yaw), math.sin(yaw)
-            cx[i] = 0.5 * (b[X, i] + sx) + c * fp[P_BODY_X] - s * fp[P_BODY_Y]
-            cy[i] = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
-            cyaw[i] = yaw
-            lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
-        free = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY], cx,
-                                 cy, cyaw, bu, bv, lim)
-        b = b[:, np.flatnonzero(free)]
-        n = b.shape[1]
+    syaw = st[6]
     bx, by, bz, byaw = bf[1], bf[2], bf[3], bf[6]
-    if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
-        top = kernels.band_max(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], bx, by,
-                               np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]))
-        ok = np.empty(n, np.bool_)
-        for i in range(n):
-            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN] if math.isfinite(top[i]) else 0.0
-            ok[i] = max(fp[P_SWING], need) <= fp[P_MAX_SWING]
-        b = b[:, np.flatnonzero(ok)]
-        n = b.shape[1]
     cost = np.empty(n)
     keep = np.ones(n, np.bool_)
     sign = 1.0 if leg == 0 else -1.0
@@ -220,6 +204,85 @@ def _evaluate(b, prefiltered, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wm
 
 
 @njit(cache=True, nogil=True)
+def _occupied(grid, ox, oy, res, x, y, outside):
+    """``OccupancyGrid.occupied_at`` of one point."""
+    c = np.int64(math.floor((x - ox) / res))
+    r = np.int64(math.floor((y - oy) / res))
+    h, w = grid.shape
+    if c < 0 or c >= w or r < 0 or r >= h:
+        return outside
+    return grid[r, c]
+
+
+@njit(cache=True, nogil=True)
+def _rect_hits(grid, ox, oy, res, cx, cy, yaw, u, v, outside):
+    """Whether any sample (offsets u, v) of a yawed rectangle lies on an occupied cell (``rectangle_samples``)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    for k in range(u.size):
+        if _occupied(grid, ox, oy, res, cx + c * u[k] - s * v[k], cy + s * u[k] + c * v[k], outside):
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _grids_clear(b, st, fp, ip, grids, ok):
+    """The occupancy-grid collision checks: the sole (``FootCollisionCheck``), the sole's centre
+    (``OccupancyGridCollisionCheck``) and the upper body on the body-level grid (``UpperBodyCollisionCheck``)."""
+    foot, body, fu, fv, gu, gv = grids
+    sx, sy, syaw = st[1], st[2], st[6]
+    for i in range(b.shape[1]):
+        if not ok[i]:
+            continue
+        if ip[I_FOOT_GRID] and _rect_hits(foot, fp[P_FOOT_OX], fp[P_FOOT_OY], fp[P_FOOT_RES], b[X, i], b[Y, i],
+                                          b[YAW, i], fu, fv, ip[I_FOOT_OUTSIDE] != 0):
+            ok[i] = False
+            continue
+        if ip[I_CENTRE_GRID] and _occupied(foot, fp[P_FOOT_OX], fp[P_FOOT_OY], fp[P_FOOT_RES], b[X, i], b[Y, i],
+                                           True):
+            ok[i] = False
+            continue
+        if ip[I_BODY_GRID]:
+            yaw = syaw + 0.5 * _wrap(b[YAW, i] - syaw)
+            c, s = math.cos(yaw), math.sin(yaw)
+            cx = 0.5 * (b[X, i] + sx) + c * fp[P_BODY_X] - s * fp[P_BODY_Y]
+            cy = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
+            if _rect_hits(body, fp[P_BODYG_OX], fp[P_BODYG_OY], fp[P_BODYG_RES], cx, cy, yaw, gu, gv, False):
+                ok[i] = False
+
+
+@njit(cache=True, nogil=True)
+def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
+    """Which columns pass the collision checks and the swing clearance (``evaluate``'s collision and
+    post-processing plugins)."""
+    n = b.shape[1]
+    ok = np.ones(n, np.bool_)
+    if n and (ip[I_FOOT_GRID] or ip[I_CENTRE_GRID] or ip[I_BODY_GRID]):
+        _grids_clear(b, st, fp, ip, grids, ok)
+    if n and ip[I_BODY]:
+        sx, sy, sz, syaw = st[1], st[2], st[3], st[6]
+        cx, cy, cyaw, lim = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        for i in range(n):
+            yaw = syaw + 0.5 * _wrap(b[YAW, i] - syaw)
+            c, s = math.cos(yaw), math.sin(yaw)
+            cx[i] = 0.5 * (b[X, i] + sx) + c * fp[P_BODY_X] - s * fp[P_BODY_Y]
+            cy[i] = 0.5 * (b[Y, i] + sy) + s * fp[P_BODY_X] + c * fp[P_BODY_Y]
+            cyaw[i] = yaw
+            lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
+        free = kernels.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY],
+                                 cx, cy, cyaw, bu, bv, lim)
+        for i in range(n):
+            ok[i] = ok[i] and free[i]
+    if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
+        bx, by, bz = bf[1], bf[2], bf[3]
+        top = kernels.band_max(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], bx, by,
+                               np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]))
+        for i in range(n):
+            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN] if math.isfinite(top[i]) else 0.0
+            ok[i] = ok[i] and max(fp[P_SWING], need) <= fp[P_MAX_SWING]
+    return ok
+
+
+@njit(cache=True, nogil=True)
 def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
     """``TerrainGuide._distance`` and ``_stance_turn`` of the foot of ``leg`` at (x, y, yaw)."""
     h, w = gdist.shape[1], gdist.shape[2]
@@ -239,8 +302,8 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 
 @njit(cache=True, nogil=True)
-def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv, dyn,
-            adm, gdist, ghead, gk):
+def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv,
+            dyn, grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
     from its candidates (``_candidates``, every cell placed): ``FootstepEnvironment.expand``, less the successors
     whose g it would not lower (the search skips those: they need no heuristic)."""
@@ -260,7 +323,7 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
                  and b[UNK, i] <= fp[P_MAX_UNK])
     b = b[:, np.flatnonzero(ok)]
     _relative(b, st[1], st[2], st[6], st[3], sign)
-    b, cost = _evaluate(b, True, st, bf, leg, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn)
+    b, cost = _reach_and_cost(b, True, st, bf, leg, fp, ip, costs, raster)
     n = b.shape[1]
     if ip[I_MAX_STEPS] and n:
         g, gs = leg, int(st[0])
@@ -278,6 +341,8 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
         cur = g1[np.int64(b[KEY, i])]
         better[i] = cur == 0.0 or gs + cost[i] + 1.0 < cur - 1e-12
     idx = np.flatnonzero(better)
+    b, cost = b[:, idx], cost[idx]
+    idx = np.flatnonzero(_clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids))
     b, cost = b[:, idx], cost[idx]
     n = b.shape[1]
     bx, by, byaw = np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]), np.ascontiguousarray(b[YAW])
@@ -304,8 +369,8 @@ def _expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, cost
     cb[X, 0], cb[Y, 0], cb[Z, 0], cb[ROLL, 0] = goal[gl, 1], goal[gl, 2], goal[gl, 3], goal[gl, 4]
     cb[PITCH, 0], cb[YAW, 0], cb[SUP, 0], cb[UNK, 0], cb[INTR, 0] = goal[gl, 5], goal[gl, 6], goal[gl, 7], 0.0, -1.0
     _relative(cb, st[1], st[2], st[6], st[3], 1.0 if gl == 0 else -1.0)
-    cb, ccost = _evaluate(cb, False, st, bf, gl, fp, ip, costs, raster, hpad, bmax, wmax, bu, bv, dyn)
-    if cb.shape[1] == 0:
+    cb, ccost = _reach_and_cost(cb, False, st, bf, gl, fp, ip, costs, raster)
+    if cb.shape[1] == 0 or not _clear(cb, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids)[0]:
         return keys[:n], cost, h, sh
     keys[n] = 2 * cpl
     return keys, np.append(cost, ccost[0]), np.append(h, 0.0), np.append(sh, 0.0)
@@ -382,14 +447,14 @@ def heapify(hk, hh, hs, n):
 @njit(cache=True, nogil=True)
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
             incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
-            bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
+            bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
     """ARA*'s ImprovePath (``ARAStar.run``'s inner loop) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
     expansion meets unplaced cells: ``ctl[C_MISSES]`` of them are in ``miss_k``/``miss_x``), GROW (the heap or
     INCONS buffer is full) or LIMIT (``max_expansions`` reached). With ``ip[I_PLACE]`` (the elevation terrain
-    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``)
-    and never returns NEED."""
+    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``),
+    with ``ip[I_FLAT]`` on its flat floor, and never returns NEED."""
     goal_key = g1.size - 1
     eps = fctl[F_EPS]
     n = ctl[C_HEAP]
@@ -434,7 +499,14 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                 miss_k[n_miss] = wk[i]
                 miss_x[0, n_miss], miss_x[1, n_miss], miss_x[2, n_miss] = x[i], y[i], yaw[i]
                 n_miss += 1
-        if n_miss and ip[I_PLACE]:
+        if n_miss and ip[I_FLAT]:  # the terrain model's flat floor (2D mode, or no map)
+            for j in range(n_miss):
+                q = miss_k[j]
+                values[q, 0], values[q, 1], values[q, 2] = fp[P_FLOOR_Z], 0.0, 0.0
+                values[q, 3], values[q, 4], values[q, 5] = 1.0, 0.0, -1.0
+                placed[q] = ip[I_STAMP]
+            ctl[C_PLACED] += n_miss
+        elif n_miss and ip[I_PLACE]:
             out, valid = place_soles(pbuf, miss_x[0, :n_miss], miss_x[1, :n_miss], miss_x[2, :n_miss], puv, puvr,
                                      ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes)
             for j in range(n_miss):
@@ -460,7 +532,7 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
         d = depth[s]
         bf = _pose(parent[s], fp, ip, start, values)
         succ, cost, hsucc, ssucc = _expand(st, bf, d, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster,
-                                           hpad, bmax, wmax, bu, bv, dyn, adm, gdist, ghead, gk)
+                                           hpad, bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk)
         ctl[C_SUCCESSORS] += m
         ctl[C_LOOKUPS] += wk.size
         if ip[I_MAX_DEPTH] and d + 1 > ip[I_MAX_DEPTH]:
