@@ -43,9 +43,43 @@ def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw,
 
 
 @njit(cache=True)
+def _lattice_steps(px, py, pyaw, same, gx, gy, gyaw, mirror, flat, lt):
+    """A lattice table's steps (``StepTable.lattice_steps``), 0 where it says nothing. lt: (use, n, half, res,
+    bins, tol_xy, tol_yaw, reach, turn, edge, back, q, offset of its counts in ``flat``)."""
+    if lt[0] == 0.0:
+        return 0.0
+    n, half, res, bins = int(lt[1]), int(lt[2]), lt[3], int(lt[4])
+    b = TWO_PI / bins
+    dyaw = _wrap(pyaw - gyaw)
+    floor = math.ceil(max(max(math.hypot(px - gx, py - gy) - lt[5], 0.0) / lt[7],
+                          (abs(dyaw) - lt[6] - b / 2) / lt[8]) - 1e-9)
+    fi, fj, kf = px / res, py / res, pyaw / b
+    ci, cj, ck = np.rint(fi), np.rint(fj), np.rint(kf)
+    if abs(fi - ci) > 1e-6 or abs(fj - cj) > 1e-6 or abs(kf - ck) > 1e-3:
+        return 0.0
+    di = int(ci) - int(np.rint(gx / res))
+    dj = int(cj) - int(np.rint(gy / res))
+    k = int(ck)
+    if mirror:
+        dj, k = -dj, -k
+    q = int(lt[11])
+    for _ in range(q):
+        di, dj = dj, -di
+    k = (k - q * (bins // 4)) % bins
+    i, j = di + half, dj + half
+    if i < 0 or i >= n or j < 0 or j >= n:
+        return 0.0
+    layer = 0 if same else 1
+    val = float(flat[int(lt[12]) + ((layer * n + i) * n + j) * bins + k])
+    leave = math.ceil(max(lt[9] - math.hypot(di, dj) * res, 0.0) / lt[7] - 1e-9) + lt[10]
+    return max(min(val, max(leave, floor)), floor)
+
+
+@njit(cache=True)
 def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
-    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed (in the
-    frame of the goal foot's yaw bin)."""
+    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed: the
+    coarse table (in the frame of the goal foot's yaw bin) and the target's lattice table (``tab[10 + 13 *
+    target:]``, its counts after the coarse ones in ``flat``), the larger."""
     b = TWO_PI / tab[3]
     gyaw = np.rint(goal[target, 2] / b) * b
     c, s = math.cos(gyaw), math.sin(gyaw)
@@ -53,8 +87,11 @@ def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
     rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, pyaw - gyaw
     if target == 1:
         ry, ryaw = -ry, -ryaw
-    return _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, int(tab[0]), int(tab[1]), tab[2],
-                        int(tab[3]), tab[4], tab[5], tab[6], tab[7], tab[8], tab[9])
+    v = _table_steps(rx, ry, ryaw, 0 if target == leg else 1, flat, int(tab[0]), int(tab[1]), tab[2],
+                     int(tab[3]), tab[4], tab[5], tab[6], tab[7], tab[8], tab[9])
+    lv = _lattice_steps(px, py, pyaw, target == leg, goal[target, 0], goal[target, 1], gyaw, target == 1, flat,
+                        tab[10 + 13 * target:23 + 13 * target])
+    return max(v, lv)
 
 
 @njit(cache=True)
@@ -64,7 +101,8 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
 
     goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); reach: (two-step reach,
     two-step turn, two-step turn on the lattice); tab: (n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge,
-    back); grid: (ox, oy, res)."""
+    back, then per goal foot 13 of its lattice table: ``_lattice_steps``); flat: the coarse table's counts, then
+    the lattice tables'; grid: (ox, oy, res)."""
     m = len(x)
     out = np.empty(m)
     o = 1 - leg
@@ -240,8 +278,8 @@ def warm_up() -> None:
         return
     one, z2 = np.zeros(1), np.zeros((1, 1))
     admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), np.full(3, 0.8), True,
-               np.zeros(8, np.uint8), np.array([2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0]), True, z2, z2,
-               np.array([0.0, 0.0, 0.1]), 1000.0)
+               np.zeros(8, np.uint8), np.concatenate([[2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0],
+                                                      np.zeros(26)]), True, z2, z2, np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)

@@ -48,12 +48,18 @@ def flat():
     return rasterize(World([ground()]), 0.02, (-1.5, 2.0), (-1.5, 1.5))
 
 
-# share: how much of the exact cost-to-go the bound covers at the first placed foot (the bound before the yaw-exact
-# table, both feet's step counts and the closing step's full travel covered 0.90, 0.41, 0.89, 0.77 and 0.75)
-@pytest.mark.parametrize("goal, share", [((0.3, 0.0, 0.0), 0.93), ((0.0, 0.0, 0.4), 0.45), ((0.0, 0.15, 0.0), 0.95),
-                                         ((0.0, 0.0, -0.5), 0.85), ((0.15, -0.1, 0.2), 0.85)],
-                         ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin"])
-def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share, tmp_path):
+# share: how much of the exact cost-to-go the bound covers at the first placed foot (the coarse table alone, before
+# the lattice table, covered 0.90, 0.41, 0.89, 0.77 and 0.75 of the first five). start_yaw turns the whole instance
+# (goal position in world axes, goal yaw relative to the start's): the lattice table is then looked up a quarter
+# or half turn round, and for the right goal foot mirrored as well
+@pytest.mark.parametrize("goal, share, start_yaw",
+                         [((0.3, 0.0, 0.0), 0.95, 0.0), ((0.0, 0.0, 0.4), 0.45, 0.0), ((0.0, 0.15, 0.0), 0.97, 0.0),
+                          ((0.0, 0.0, -0.5), 0.90, 0.0), ((0.15, -0.1, 0.2), 0.90, 0.0),
+                          ((0.0, 0.3, 0.0), 0.95, 0.0), ((-0.3, 0.15, 0.0), 0.85, math.pi / 2),
+                          ((-0.3, 0.0, 0.0), 0.95, math.pi)],
+                         ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin", "sidestep_two",
+                              "facing_left", "facing_back"])
+def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share, start_yaw, tmp_path):
     ps = params["default"].copy()
     # a small instance: a coarse step set and 16 yaw bins keep the two-foot state space exhaustible
     ps.set("search/region_margin", 0.3)
@@ -62,12 +68,15 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share,
     ps.set("informed_heuristic/table/radius", 0.8)
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)
-    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, goal[2]), 0.22)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, start_yaw), 0.22)
+    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, start_yaw + goal[2]), 0.22)
     env = planner.environment(start, goal_feet, flat, heuristics=True)
     env.ctx.goal_poses = tuple(env.ctx.goal_poses)
+    # goal yaws a quarter turn from +x use the lattice table (the others the coarse table alone)
+    on_class = abs(math.remainder(start_yaw + goal[2], math.pi / 2)) < math.pi / 16
+    assert (None not in env.p.heuristics[0].lattice_tables) == on_class
     assert env.proves_optimality()
-    path = exact_optimum(env, env.start_stance, env.start_swing)
+    path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
     total = path[-1][2]
     checked = 0
     for (s, _p, _g), (t, _, _) in zip(path[:-1], path[1:]):
@@ -85,6 +94,47 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share,
     f, st = env.pose(first[0]), env.pose(path[0][0])
     h1 = env.heuristic(f.leg, np.array([f.x]), np.array([f.y]), np.array([f.z]), np.array([f.yaw]), st)[0]
     assert h1 >= share * (total - first[2]), h1 / (total - first[2])
+
+
+@pytest.mark.parametrize("goal, tol_xy", [((0.45, 0.0, 0.0), 0.16), ((0.0, 0.3, 0.0), 0.12), ((0.3, 0.0, 0.0), 0.03)],
+                         ids=["forward_loose", "sidestep_loose", "forward_tight"])
+def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(params, flat, goal, tol_xy, tmp_path,
+                                                                              monkeypatch):
+    """A request's own goal tolerance gets tables derived from those the load built (a looser one widened by a
+    minimum over target shifts), in a fraction of a second instead of a new breadth-first search."""
+    from services.planner import step_table
+    from services.planner.plugins import heuristics
+    monkeypatch.setattr(heuristics, "_TABLES", {})
+    ps = params["default"].copy()
+    ps.set("search/region_margin", 0.3)
+    ps.set("step_range/sampling", 0.1)
+    ps.set("collision_check/num_angle_bins", 16)
+    ps.set("informed_heuristic/table/radius", 0.8)
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(ps)
+
+    def refuse(spec):
+        raise AssertionError("a request built a step table")
+    monkeypatch.setattr(step_table, "compute", refuse)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal_feet = Feet.from_pose(Pose.from_xyz_rpy(goal[0], goal[1], 0.0, 0.0, 0.0, goal[2]), 0.22)
+    env = planner.environment(start, goal_feet, flat, heuristics=True)
+    env.ctx.goal_poses = tuple(env.ctx.goal_poses)
+    plug = env.p.heuristics[0]
+    env.tol_xy = tol_xy
+    env.ctx.cache["goal_tolerance"] = (tol_xy, env.tol_yaw)
+    plug.prepare(env.ctx)
+    assert plug.table.spec.tol_xy == tol_xy and all(t is not None and t[0].spec.tol_xy == tol_xy
+                                                    for t in plug.lattice_tables)
+    path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
+    total = path[-1][2]
+    for (s, _p, _g), (t, _, g_t) in zip(path[:-1], path[1:]):
+        if t >= env.size:
+            continue
+        foot, stance = env.pose(t), env.pose(s)
+        h = env.heuristic(foot.leg, np.array([foot.x]), np.array([foot.y]), np.array([foot.z]),
+                          np.array([foot.yaw]), stance)[0]
+        assert h <= total - g_t + 1e-9, (h, total - g_t)
 
 
 def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
@@ -200,3 +250,36 @@ def test_step_table_turns_by_whole_lattice_bins(params, tmp_path):
     # off the lattice's yaws the table claims nothing beyond the distance and turn floor
     off = tab.steps_to(np.array([0.0]), np.array([0.0]), np.array([math.pi - 0.05]), True)[0]
     assert off < same
+
+
+def test_lattice_table_moves_contain_every_step_the_planner_accepts(params, flat_map, tmp_path):
+    """The lattice table's claim to no slack rests on this: every successor the planner accepts (generated, snapped,
+    checked by the reachability raster) from a stance on the lattice is one of the table's integer moves."""
+    from services.planner.state import FootPose, other
+    from services.planner.step_table import TableSpec, _lattice_offsets, _yaw_offsets
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    env = planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(1.0, 0.0, 0.0), 0.22), flat_map)
+    lat = env.lat
+    steps = env.ctx.cache["step_set"]
+    spec = TableSpec(steps, 0.05, 0.1, lat.cell, lat.bins, 1.0, lattice=True)
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(12):
+        leg, k = int(rng.integers(2)), int(rng.integers(lat.bins))
+        stance = FootPose(leg, 0.5 + 0.02 * int(rng.integers(-5, 5)), 0.02 * int(rng.integers(-5, 5)), 0.0, 0.0, 0.0,
+                          float(math.remainder(k * lat.bin_size, 2 * math.pi)))
+        before = FootPose(other(leg), stance.x, stance.y + (0.22 if leg == 1 else -0.22), yaw=stance.yaw)
+        batch = env.evaluate(env.candidates(stance, before, other(leg)), prefiltered=True)
+        sign = 1.0 if other(leg) == 0 else -1.0  # a left swing lands on the stance's +y side
+        allowed = {tuple(o) for o in _lattice_offsets(spec, k, sign, 0.0).tolist()}
+        turns = set(_yaw_offsets(spec, sign))
+        di = np.rint((batch.x - stance.x) / lat.cell).astype(int)
+        dj = np.rint((batch.y - stance.y) / lat.cell).astype(int)
+        dk = np.rint((batch.yaw - stance.yaw) / lat.bin_size).astype(int)
+        dk = (dk + lat.bins // 2) % lat.bins - lat.bins // 2
+        assert all((a, b) in allowed for a, b in zip(di.tolist(), dj.tolist()))
+        assert set(dk.tolist()) <= turns
+        checked += len(batch)
+    assert checked > 1000

@@ -6,6 +6,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -16,7 +17,7 @@ from services.planner.cost_bound import CostBound
 from services.planner.guide import TerrainGuide, clear_of, require_connected
 from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.state import FootPose, clamp, other, wrap
-from services.planner.step_table import StepSet, StepTable, TableSpec
+from services.planner.step_table import StepSet, StepTable, TableSpec, lattice_class
 
 
 class EuclideanHeuristic(HeuristicPlugin):
@@ -56,19 +57,62 @@ class StepCostHeuristic(HeuristicPlugin):
 
 
 _TABLES: dict[TableSpec, StepTable] = {}
-_TABLES_MAX = 8
+_TABLES_MAX = 16
+_FLATS: dict[str, tuple] = {}  # the kernel's counts of the last request's tables, concatenated (reused while they are)
 
 
-def step_table(spec: TableSpec, cache_dir: Path | None) -> StepTable:
+def step_table(spec: TableSpec, cache_dir: Path | None, compute: bool = True) -> StepTable | None:
     """The step table of ``spec``: from memory (keyed by the spec itself: hashing its JSON costs every request
-    half a millisecond), from ``cache_dir``, or computed (a few seconds, once per step set)."""
+    half a millisecond), from ``cache_dir``, or computed (a few seconds, once per step set; None when not
+    ``compute``)."""
     key = spec
     tab = _TABLES.get(key)
     if tab is None:
-        tab = StepTable.load_or_compute(spec, cache_dir)
+        tab = StepTable.load_or_compute(spec, cache_dir, compute)
+        if tab is None:
+            return None
         while len(_TABLES) >= _TABLES_MAX:
             _TABLES.pop(next(iter(_TABLES)))
         _TABLES[key] = tab
+    return tab
+
+
+def covering_table(spec: TableSpec) -> StepTable | None:
+    """``spec``'s table derived from one in memory of the same geometry whose goal yaws contain ``spec``'s
+    (goal and closing bins), built in a fraction of a second: it counts steps into a region containing
+    ``spec``'s, so never more. A smaller goal tolerance t than ``spec``'s T is widened by a minimum over
+    target shifts: the disc of radius T is covered by discs of radius t centred within T - t of the goal (a
+    lattice table's, of a lattice cell within T - t + sqrt(2) cells; a coarse table's, of a cell within
+    T - t + 1 cell per axis), and a target shifted by c counts at p what the table holds at p - c (cells
+    beyond the table count 0). The result carries ``spec`` itself, so its distance and turn floor is the
+    request's."""
+    best = None
+    for other_spec, tab in _TABLES.items():
+        if (other_spec.steps, other_spec.res, other_spec.bins, other_spec.radius, other_spec.lattice,
+                other_spec.goal_class) != (spec.steps, spec.res, spec.bins, spec.radius, spec.lattice, spec.goal_class):
+            continue
+        # the closing turns a table counts are its whole-bin turns plus close_bins (None: none more)
+        wider = spec.close_bins is None or (other_spec.close_bins is not None and other_spec.close_bins[0]
+                                            <= spec.close_bins[0] and other_spec.close_bins[1] >= spec.close_bins[1])
+        if wider and other_spec.goal_bins[0] <= spec.goal_bins[0] and other_spec.goal_bins[1] >= spec.goal_bins[1]:
+            # the smallest tolerance at least spec's, else the largest below it (the least widening)
+            t = other_spec.tol_xy
+            score = (1, -t) if t >= spec.tol_xy else (0, t)
+            if best is None or score > best[0]:
+                best = (score, tab)
+    if best is None:
+        return None
+    best = best[1]
+    counts = best.counts
+    grow = spec.tol_xy - best.spec.tol_xy
+    if grow > 0:
+        half = int(math.ceil(grow / spec.res + (math.sqrt(2.0) if spec.lattice else 1.0) - 1e-9))
+        for axis in (1, 2):
+            counts = minimum_filter1d(counts, 2 * half + 1, axis=axis, mode="constant", cval=0)
+    tab = StepTable(spec, counts)
+    while len(_TABLES) >= _TABLES_MAX:
+        _TABLES.pop(next(iter(_TABLES)))
+    _TABLES[spec] = tab
     return tab
 
 
@@ -86,12 +130,16 @@ class InformedHeuristic(HeuristicPlugin):
     max step height), T is the remaining turn, both less the goal tolerance for one foot and in full for the
     other (the closing step puts one foot exactly on its goal foot; the smaller of the two choices is taken),
     and N is the larger of what distance and turn alone force (a foot moves at most ``StepSet.pair_reach``
-    and turns at most the whole lattice bins of two steps per move) and a free-space step table
+    and turns at most the whole lattice bins of two steps per move) and free-space step tables
     (``step_table``: the fewest steps the robot's own step set needs until each leg's foot stands on its goal
     foot, by breadth-first search, looked up from the placed foot and from the stance one step earlier; both
-    feet must arrive, and the one standing at the closing step a step before the end: ``finish_steps``). None
-    of the three terms can exceed what the plan will be charged, so their sum cannot either: with ``scale``
-    <= 1 the heuristic is admissible.
+    feet must arrive, and the one standing at the closing step a step before the end: ``finish_steps``). Two
+    tables, the larger count taken: a coarse one (``table/resolution``, any goal yaw) and, for goal yaws near a
+    quarter turn from +x, a lattice table over the planner's own cells and moves (``table/lattice``,
+    ``table/lattice_radius``), whose counts carry no per-step cell slack. A request with a goal tolerance of its
+    own derives its tables from the loaded ones (``covering_table``), never computing one. None of the three
+    terms can exceed what the plan will be charged, so their sum cannot either: with ``scale`` <= 1 the
+    heuristic is admissible.
 
     Shaping, used only while epsilon > 1 (``shaping``): with ``guide`` on (the default), the former informed
     estimate (``TerrainGuide``: a generous step count and, with ``heading_cost`` > 0, a pull to face the path
@@ -115,6 +163,9 @@ class InformedHeuristic(HeuristicPlugin):
         self.table_res = float(self.setting(params, "table/resolution", 0.03))
         self.table_radius = float(self.setting(params, "table/radius", 3.3))
         self.use_table = bool(self.setting(params, "table/enabled", True))
+        self.use_lattice = bool(self.setting(params, "table/lattice", True))
+        self.lattice_radius = float(self.setting(params, "table/lattice_radius", 3.3))
+        self.lattice_cells = float(self.setting(params, "table/lattice_cells", 3.6e6))
         self._params = params
 
     # -- what the bound rests on --------------------------------------------------------------------------------
@@ -156,12 +207,10 @@ class InformedHeuristic(HeuristicPlugin):
         self.own_turn, self.swing_turn = max(self.own_turn, 1e-9), max(self.swing_turn, 1e-9)
         self._admissible = steps_known and self.bound.exact and self.scale <= 1.0
         self.table = None
+        self.lattice_tables: tuple = (None, None)
         self.goal_feet = ctx.goal_poses
         if self.use_table and self.bound.per_step > 0:
-            bins = ctx.lattice.bins
-            spec = TableSpec(steps, round(self.tol_xy, 4), round(self.tol_yaw, 4), self.table_res, bins,
-                             self.table_radius, goal_bins(self.goal_feet, bins, self.tol_yaw))
-            self.table = step_table(spec, ctx.cache.get("cache_dir"))
+            self._prepare_tables(ctx, steps)
         self._prepare_grid(ctx)
         if self.use_guide:
             self.guide.prepare(ctx)
@@ -169,6 +218,44 @@ class InformedHeuristic(HeuristicPlugin):
         self._kernel_args = None
         self._pack()
         require_connected(ctx, self._lookup_around)
+
+    def _prepare_tables(self, ctx: PlanningContext, steps: StepSet) -> None:
+        """The coarse table and, per goal foot, a lattice table, never computed inside a request: for the
+        parameter set's own goal tolerance the first prepare (the load's warm-up) builds the coarse tables of a
+        goal on a yaw bin and of one half a bin off it, and the lattice table of a goal yaw a quarter turn from +x
+        (it serves goal yaws within about 0.47 bins of one); a request takes its own from memory or disk, or one
+        with a larger goal region (``covering_table``: the half-bin one covers every goal yaw), or none."""
+        lat, cache_dir = ctx.lattice, ctx.cache.get("cache_dir")
+        bins = lat.bins
+        tol = (round(self.tol_xy, 4), round(self.tol_yaw, 4))
+        own = (round(max(self._params.get_float("goal_tolerance/xy", 0.05), 0.75 * lat.cell), 4),
+               round(max(self._params.get_float("goal_tolerance/yaw", 0.1), 0.51 * lat.bin_size), 4))
+
+        # a finer lattice gets a smaller lattice table: at most ``table/lattice_cells`` cells and bins per leg layer
+        radius = round(min(self.lattice_radius, 0.5 * lat.cell * math.sqrt(self.lattice_cells / bins)), 3)
+
+        def specs(feet, lattice_class_: int | None) -> TableSpec:
+            gb, cb = goal_bins(feet, bins, self.tol_yaw), close_bins(feet, bins, steps.yaw_lo, steps.yaw_hi)
+            if lattice_class_ is None:
+                return TableSpec(steps, *tol, self.table_res, bins, self.table_radius, gb, close_bins=cb)
+            return TableSpec(steps, *tol, lat.cell, bins, radius, gb, True, lattice_class_, cb)
+        if tol == own:
+            for yaw in (0.0, 0.5 * lat.bin_size):
+                feet = (FootPose(0, 0.0, 0.0, yaw=yaw), FootPose(1, 0.0, 0.0, yaw=yaw))
+                step_table(specs(feet, None), cache_dir)
+                if self.use_lattice and yaw == 0.0:
+                    step_table(specs(feet, 0), cache_dir)
+
+        def find(spec: TableSpec) -> StepTable | None:
+            return step_table(spec, cache_dir, compute=False) or covering_table(spec)
+        self.table = find(specs(self.goal_feet, None))
+        if self.use_lattice:
+            out = []
+            for target, g in enumerate(self.goal_feet):
+                goal_class, q = lattice_class(g.yaw, bins, target == 1)
+                tab = find(specs(self.goal_feet, goal_class))
+                out.append((tab, q) if tab is not None else None)
+            self.lattice_tables = tuple(out)
 
     # -- terrain-aware distance ----------------------------------------------------------------------------------
 
@@ -331,7 +418,7 @@ class InformedHeuristic(HeuristicPlugin):
 
     def _table_steps(self, leg: int, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Table steps until a foot of ``leg``, and until one of the other leg, stands on its goal foot, from a
-        foot of ``leg`` just placed at (x, y, yaw)."""
+        foot of ``leg`` just placed at (x, y, yaw): the larger of the coarse and the lattice table's counts."""
         out = []
         b = 2 * math.pi / self.table.spec.bins
         for target in (leg, other(leg)):
@@ -341,7 +428,15 @@ class InformedHeuristic(HeuristicPlugin):
             dx, dy = x - g.x, y - g.y
             mirror = 1.0 if target == 0 else -1.0  # a right target is looked up mirrored, as a left one
             rx, ry, ryaw = c * dx + s * dy, mirror * (-s * dx + c * dy), mirror * (yaw - gyaw)
-            out.append(self.table.steps_to(rx, ry, ryaw, target == leg))
+            v = self.table.steps_to(rx, ry, ryaw, target == leg)
+            lt = self.lattice_tables[target]
+            if lt is not None:
+                tab, q = lt
+                sp = tab.spec
+                floor = np.ceil(np.maximum(np.maximum(np.hypot(dx, dy) - sp.tol_xy, 0.0) / tab.reach,
+                                           (np.abs(wrap(yaw - gyaw)) - sp.tol_yaw - tab.bin / 2) / tab.turn) - 1e-9)
+                v = np.maximum(v, tab.lattice_steps(x, y, yaw, g.x, g.y, q, target == 1, target == leg, floor))
+            out.append(v)
         return out[0], out[1]
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
@@ -365,9 +460,10 @@ class InformedHeuristic(HeuristicPlugin):
             sp = tab.spec
             tab_args = np.array([tab.counts.shape[1], tab.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw, tab.reach,
                                  tab.turn, tab.edge, tab.back], np.float64)
-            flat = tab.flat
+            flat, lat_args = self._flat_with_lattice()
+            tab_args = np.concatenate([tab_args, lat_args])
         else:
-            tab_args, flat = np.zeros(10), np.zeros(1, np.uint8)
+            tab_args, flat = np.zeros(36), np.zeros(1, np.uint8)
         use_grid = self.dist is not None
         d0 = self.dist[0] if use_grid else np.zeros((1, 1))
         d1 = self.dist[1] if use_grid else np.zeros((1, 1))
@@ -378,6 +474,33 @@ class InformedHeuristic(HeuristicPlugin):
                              tab is not None, flat, tab_args,
                              use_grid, np.ascontiguousarray(d0, np.float64), np.ascontiguousarray(d1, np.float64),
                              grid, float(self.unreachable_cost))
+
+    def _flat_with_lattice(self) -> tuple[np.ndarray, np.ndarray]:
+        """The coarse table's counts followed by the goal feet's lattice tables' (one copy per combination of
+        tables, the last one kept), and per goal foot the 13 numbers ``kernels._lattice_steps`` reads (use 0:
+        none)."""
+        lats = [lt[0] if lt is not None else None for lt in self.lattice_tables]
+        hit = _FLATS.get("last")
+        if hit is None or hit[0] is not self.table or any(a is not b for a, b in zip(hit[1], lats)):
+            parts, offsets, at = [self.table.flat], {}, self.table.flat.size
+            for t in lats:
+                if t is not None and id(t) not in offsets:
+                    offsets[id(t)] = at
+                    parts.append(t.flat)
+                    at += t.flat.size
+            hit = (self.table, lats, np.concatenate(parts), offsets)
+            _FLATS["last"] = hit
+        _, _, flat, offsets = hit
+        args = []
+        for lt in self.lattice_tables:
+            if lt is None:
+                args.append(np.zeros(13))
+                continue
+            t, q = lt
+            sp = t.spec
+            args.append(np.array([1.0, t.counts.shape[1], t.half, sp.res, sp.bins, sp.tol_xy, sp.tol_yaw, t.reach,
+                                  t.turn, t.edge, t.back, q, offsets[id(t)]], np.float64))
+        return flat, np.concatenate(args)
 
     def estimate_reference(self, ctx, leg, x, y, z, yaw, stance=None):
         """The same bound in numpy (the compiled kernel is checked against it)."""
@@ -425,6 +548,18 @@ def goal_bins(goal_feet, bins: int, tol_yaw: float) -> tuple[int, int]:
         off = off if g.leg == 0 else -off
         ks += [k for k in range(-bins // 2, bins // 2 + 1) if abs(k * b - off) <= tol_yaw + 1e-9]
     return (min(ks), max(ks)) if ks else (0, 0)
+
+
+def close_bins(goal_feet, bins: int, yaw_lo: float, yaw_hi: float) -> tuple[int, int]:
+    """The whole-bin turns m of a closing step onto a goal foot (the right one mirrored), from a stance on a bin:
+    it turns m bins plus the goal yaw's offset from its bin, within [yaw_lo, yaw_hi]."""
+    b = 2 * math.pi / bins
+    ms = []
+    for g in goal_feet:
+        off = g.yaw - round(g.yaw / b) * b
+        off = off if g.leg == 0 else -off
+        ms += [math.ceil((yaw_lo - off) / b - 1e-9), math.floor((yaw_hi - off) / b + 1e-9)]
+    return min(ms), max(ms)
 
 
 def finish_steps(v_own: np.ndarray, v_other: np.ndarray) -> np.ndarray:
