@@ -555,3 +555,16 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                 continue
             kv = newg + eps * (hsucc[i] + ssucc[i]) if use_shape else newg + eps * hsucc[i]
             n = heap_push(hk, hv, hs, n, kv, hsucc[i], t)
+
+
+def _flush_stale_cache() -> None:
+    import sys
+
+    from common.terrain import align_kernel
+    from services.planner import kernel_cache, lattice_kernels
+    from services.planner.plugins import elevation_place_kernel
+    kernel_cache.flush_if_changed(improve, (sys.modules[__name__], kernels, lattice_kernels, elevation_place_kernel,
+                                            align_kernel))
+
+
+_flush_stale_cache()

@@ -76,13 +76,19 @@ def _lattice_steps(px, py, pyaw, same, gx, gy, gyaw, mirror, flat, lt):
 
 
 @njit(cache=True)
-def _lookup(px, py, pyaw, leg, target, goal, flat, tab):
-    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed: the
-    coarse table (in the frame of the goal foot's yaw bin) and the target's lattice table (``tab[10 + 13 *
-    target:]``, its counts after the coarse ones in ``flat``), the larger."""
+def _frame(goal, target, tab):
+    """(yaw, cos, sin) of the goal foot's yaw bin: the frame ``_lookup`` looks the coarse table up in."""
     b = TWO_PI / tab[3]
     gyaw = np.rint(goal[target, 2] / b) * b
-    c, s = math.cos(gyaw), math.sin(gyaw)
+    return gyaw, math.cos(gyaw), math.sin(gyaw)
+
+
+@njit(cache=True)
+def _lookup(px, py, pyaw, leg, target, goal, flat, tab, frame):
+    """Table steps until a foot of ``target`` stands on its goal foot, from a foot of ``leg`` just placed: the
+    coarse table (in the frame of the goal foot's yaw bin, ``_frame``) and the target's lattice table
+    (``tab[10 + 13 * target:]``, its counts after the coarse ones in ``flat``), the larger."""
+    gyaw, c, s = frame
     dx, dy = px - goal[target, 0], py - goal[target, 1]
     rx, ry, ryaw = c * dx + s * dy, -s * dx + c * dy, pyaw - gyaw
     if target == 1:
@@ -117,10 +123,11 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         e_st = max(math.hypot(sx - goal[o, 0], sy - goal[o, 1]), d_st)
         other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
     s_own, s_other = 0.0, 0.0
+    f_leg, f_o = _frame(goal, leg, tab), _frame(goal, o, tab)
     if table and has_stance:
         # the stance was placed one step before: what it still needs, less that step
-        s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab) - 1.0
-        s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab) - 1.0
+        s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab, f_o) - 1.0
+        s_other = _lookup(sx, sy, syaw, o, leg, goal, flat, tab, f_leg) - 1.0
     for q in range(m):
         d_f = _travel(x[q], y[q], goal[leg, 0], goal[leg, 1], tol_xy, use_grid, gd, grid[0], grid[1], grid[2])
         u_f = abs(_wrap(goal[leg, 2] - yaw[q]))
@@ -128,8 +135,8 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         own = max(math.ceil(min(d_f, 1e6) / swing_reach - 1e-9), math.ceil(t_f / own_turn - 1e-9))
         steps = max(max(2.0 * own, 2.0 * other_own - 1.0), 1.0)
         if table:
-            v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab), s_other)
-            v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab), s_own)
+            v_own = max(_lookup(x[q], y[q], yaw[q], leg, leg, goal, flat, tab, f_leg), s_other)
+            v_other = max(_lookup(x[q], y[q], yaw[q], leg, o, goal, flat, tab, f_o), s_own)
             steps = max(steps, max(max(v_own, v_other), min(v_own, v_other) + 1.0))
         if has_stance:
             # the closing step puts one foot exactly on its goal foot: that foot's tolerance is not free
