@@ -7,7 +7,9 @@
 ``--suite table1`` (the default) runs the DRC-like courses beside the original framework's Table I (Stumpf et
 al. 2014); ``--suite hard`` runs turns, sidesteps, a diagonal, an L corridor, stairs, stepping stones and 30 m
 of flat ground. With --json the last line is {"scenarios": {NAME: {time_to_first_s, time_to_eps1_s, steps,
-cost, first_cost, expansions, expansions_per_s, successors_per_s, proven_optimal}}}.
+cost, first_cost, expansions, expansions_per_s, successors_per_s, proven_optimal, optimal_in_search}}}.
+The 'optimal' column: 'proof' (proven_optimal), 'search' (epsilon 1 over the search's one-foot states, which
+keep only their cheapest way in: the stock step costs read the foot before, so this is a bound, not a proof), 'no'.
 """
 from __future__ import annotations
 
@@ -76,6 +78,7 @@ def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: 
                      "successors_per_s": st["successors_evaluated"] / max(st["search_time"], 1e-9),
                      "final_epsilon": st["final_epsilon"],
                      "proven_optimal": bool(st.get("proven_optimal", False)),
+                     "optimal_in_search": bool(st.get("optimal_in_search", False)),
                      "eps1_runs": 1 if eps1 else 0})
     out = {}
     for key in rows[0]:
@@ -83,6 +86,7 @@ def run_scenario(planner: Planner, name: str, runs: int, budget: float, source: 
         out[key] = statistics.median(vals) if vals and key != "eps1_runs" else None
     out["eps1_runs"] = sum(r["eps1_runs"] for r in rows)
     out["proven_optimal"] = all(r["proven_optimal"] for r in rows)
+    out["optimal_in_search"] = all(r["optimal_in_search"] for r in rows)
     out["steps"] = int(out["steps"])
     out["expansions"] = int(out["expansions"])
     out["map_build_s"] = map_time
@@ -127,10 +131,10 @@ def main(argv: list[str] | None = None) -> int:
             f"e={r['final_epsilon']:.2f}"
         print(f"{name:<16}{r['time_to_first_s'] * 1000:>8.0f} ms{e1:>10}{r['steps']:>7}{r['expansions']:>9}"
               f"{r['expansions_per_s']:>8.0f}{r['cost']:>8.3f}{r['first_cost']:>9.3f}"
-              f"{'yes' if r['proven_optimal'] else 'no':>8}{o:>22}")
+              f"{'proof' if r['proven_optimal'] else 'search' if r['optimal_in_search'] else 'no':>8}{o:>22}")
     if args.json:
         keys = ("time_to_first_s", "time_to_eps1_s", "steps", "cost", "first_cost", "expansions", "expansions_per_s",
-                "successors_per_s", "proven_optimal")
+                "successors_per_s", "proven_optimal", "optimal_in_search")
         print(json.dumps({"scenarios": {n: ({k: r[k] for k in keys} if "error" not in r else r)
                                         for n, r in results.items()}}))
     return 0 if all("error" not in r for r in results.values()) else 1

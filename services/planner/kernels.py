@@ -123,7 +123,9 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
         e_st = max(math.hypot(sx - goal[o, 0], sy - goal[o, 1]), d_st)
         other_own = max(math.ceil(min(d_st, 1e6) / swing_reach - 1e-9), math.ceil(t_st / swing_turn - 1e-9))
     s_own, s_other = 0.0, 0.0
-    f_leg, f_o = _frame(goal, leg, tab), _frame(goal, o, tab)
+    f_leg = f_o = (0.0, 1.0, 0.0)
+    if table:
+        f_leg, f_o = _frame(goal, leg, tab), _frame(goal, o, tab)
     if table and has_stance:
         # the stance was placed one step before: what it still needs, less that step
         s_own = _lookup(sx, sy, syaw, o, o, goal, flat, tab, f_o) - 1.0

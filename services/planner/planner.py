@@ -248,6 +248,15 @@ class FootstepEnvironment:
         return out
 
     def proves_optimality(self) -> bool:
+        """True when epsilon 1 proves the plan optimal: the heuristic is admissible (``heuristic_admissible``)
+        and no search-stage plugin reads where the swing foot starts. A state is one foot pose that keeps only
+        its cheapest way in; when a step's cost or validity depends on the foot before, a dearer way in may lead
+        on more cheaply, and the bound holds only over the states as merged (``optimal_in_search``)."""
+        p = self.p
+        stages = [*p.generators, *p.reachability, *p.collisions, *p.post, *p.costs]
+        return self.heuristic_admissible() and not any(plug.reads_swing_start(self.ctx) for plug in stages)
+
+    def heuristic_admissible(self) -> bool:
         """True when the summed heuristic is admissible under the active cost model: one heuristic plugin that
         says so (a sum of two admissible ones need not be), or none at all with costs known to be >= 0."""
         hs = self.p.heuristics
@@ -533,7 +542,9 @@ class Planner:
                  "search_status": res.status, "placements_computed": env.cache.computed,
                  "placements_reused": env.cache.reused,
                  "proven_optimal": bool(res.path is not None and res.status == "optimal" and env.proves_optimality()),
-                 "heuristic_admissible": env.proves_optimality(),
+                 "optimal_in_search": bool(res.path is not None and res.status == "optimal"
+                                           and env.heuristic_admissible()),
+                 "heuristic_admissible": env.heuristic_admissible(),
                  "plugin_time": dict(env.timer.seconds),
                  "search_kernel": "compiled" if model is not None else f"python: {why_not(env) or 'search/compiled is off'}",
                  "epsilon_times": [[e, res.started_at - t_start + t] for e, t, _ in res.epsilon_times]}

@@ -106,6 +106,13 @@ class PlannerPlugin(Plugin):
     def prepare(self, ctx: PlanningContext) -> None:
         """Called once per request after ``configure``; may raise PlanningFailure."""
 
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        """Whether what this plugin decides about a step (valid or not, its cost) depends on where the swing foot
+        starts (``batch.before``). A search state is one foot pose that keeps only its cheapest way in, so
+        with such a plugin a plan the search proves optimal may still be beaten (``proven_optimal`` stays
+        false). Unknown plugins are assumed to: override with False where it holds."""
+        return True
+
 
 class StateGeneratorPlugin(PlannerPlugin):
     """Proposes where the swing foot may go from a stance."""

@@ -75,7 +75,7 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share,
     # goal yaws a quarter turn from +x use the lattice table (the others the coarse table alone)
     on_class = abs(math.remainder(start_yaw + goal[2], math.pi / 2)) < math.pi / 16
     assert (None not in env.p.heuristics[0].lattice_tables) == on_class
-    assert env.proves_optimality()
+    assert env.heuristic_admissible()
     path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
     total = path[-1][2]
     checked = 0
@@ -137,7 +137,7 @@ def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(para
         assert h <= total - g_t + 1e-9, (h, total - g_t)
 
 
-def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
+def plan_short(params, flat, tmp_path, plugin_set=None, mode="3d", **overrides):
     ps = params["default"].copy()
     if plugin_set:
         ps.set("plugin_set", plugin_set)
@@ -146,7 +146,7 @@ def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    req = StepPlanRequest(goal=Pose.from_xyz_rpy(0.6, 0.0, 0.0), start=start, max_planning_time=8.0)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(0.6, 0.0, 0.0), start=start, max_planning_time=8.0, mode=mode)
     res = planner.plan(req, flat)
     assert res.ok, res.message
     return res
@@ -155,15 +155,22 @@ def plan_short(params, flat, tmp_path, plugin_set=None, **overrides):
 def test_proven_optimal_only_with_an_admissible_heuristic(params, flat, tmp_path):
     res = plan_short(params, flat, tmp_path)
     assert res.stats["search_status"] == "optimal" and res.plan.final_epsilon == 1.0
-    assert res.stats["proven_optimal"] is True
+    assert res.stats["optimal_in_search"] is True
+    # the euclidean cost and the swing clearance read where the swing foot starts, which a one-foot state
+    # forgets: epsilon 1 is a bound over the search's states, not a proof
+    assert res.stats["proven_optimal"] is False
+    # without them (2D, no map: no clearance; step costs that do not depend on the foot before) it is one
+    markov = plan_short(params, flat, tmp_path, mode="2d", **{"euclidean_step_cost_estimator/weight": 0.0,
+                                                             "euclidean_step_cost_estimator/rotation_weight": 0.0})
+    assert markov.stats["search_status"] == "optimal" and markov.stats["proven_optimal"] is True
     # a shaping term inside the epsilon = 1 heuristic (inflated) proves nothing, even when the search ends at 1
     inflated = plan_short(params, flat, tmp_path, **{"informed_heuristic/scale": 1.5})
     assert inflated.stats["search_status"] == "optimal"
-    assert inflated.stats["proven_optimal"] is False
+    assert inflated.stats["proven_optimal"] is False and inflated.stats["optimal_in_search"] is False
     assert inflated.plan.cost >= res.plan.cost - 1e-9
     # the original's heuristics (euclidean + step cost, summed) are not admissible either
     classic = plan_short(params, flat, tmp_path, plugin_set="classic")
-    assert classic.stats["proven_optimal"] is False
+    assert classic.stats["proven_optimal"] is False and classic.stats["optimal_in_search"] is False
 
 
 def test_compiled_heuristics_match_their_numpy_reference(params, tmp_path):

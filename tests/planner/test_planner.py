@@ -31,7 +31,8 @@ def test_every_scenario_gives_a_valid_plan(name, planner, scanned_maps, start_fe
     assert plan.terrain_version == terrain.version
     # the reported epsilon is the measured bound g(goal) / min f over OPEN with the admissible heuristic
     assert 1.0 <= plan.final_epsilon <= 1.1
-    assert res.stats["proven_optimal"] == (res.stats["search_status"] == "optimal")
+    assert res.stats["optimal_in_search"] == (res.stats["search_status"] == "optimal")
+    assert res.stats["proven_optimal"] is False  # the euclidean cost reads the swing foot's start
     assert all(0.0 <= s.risk <= 1.0 and s.step_duration == pytest.approx(0.63) for s in plan.steps)
     assert plan.cost == pytest.approx(sum(s.cost for s in plan.steps))
     original = {"flat": 10, "pitch_ramp": 10, "chevron_hurdle": 13, "mixed": 14}[name]

@@ -29,6 +29,9 @@ class FootCollisionCheck(CollisionCheckPlugin):
         self.size = (params.get_float("foot/size/x", 0.26), params.get_float("foot/size/y", 0.14))
         self.outside = bool(self.setting(params, "outside_occupied", False))
 
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
+
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         grid = ctx.occupancy.get("foot")
         if grid is None:
@@ -42,6 +45,9 @@ class OccupancyGridCollisionCheck(CollisionCheckPlugin):
     """The original's grid-map check: the cell under the foot centre is free; outside the grid is not."""
 
     lookup_name = "occupancy_grid_collision_check"
+
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         grid = ctx.occupancy.get("foot")
@@ -77,6 +83,9 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), self.size, self.spacing)
             self._u, self._v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
             self._wmax, self._reach = kernels.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
+
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         grid = ctx.occupancy.get("body")

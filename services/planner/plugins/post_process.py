@@ -70,6 +70,10 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         need = np.where(np.isfinite(top), top - np.maximum(z0, z1) + self.margin, 0.0)
         return np.maximum(self.swing, need)
 
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        """The swing clearance, along the segment from where the swing foot starts (with a map)."""
+        return self._grid is not None
+
     def process_batch(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray | None:
         batch.step_duration[:] = self.duration
         if self._grid is None:

@@ -73,6 +73,9 @@ class ReachabilityPolygon(ReachabilityPlugin):
             self._raster_key = key
             self.raster = PolygonRaster(self.poly, self.tolerance)
 
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
+
     def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         ok = ((batch.dyaw >= self.yaw_lo - self.yaw_tol) & (batch.dyaw <= self.yaw_hi + self.yaw_tol)
               & (np.abs(batch.dz) <= self.max_dz)
@@ -95,6 +98,9 @@ class RotateTranslateRotate(ReachabilityPlugin):
         self.tol = float(self.setting(params, "tolerance", cell))
         self.max_rot_shift = float(self.setting(params, "max_rotation_shift", 0.05))
         self.yaw_eps = 1e-3
+
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
 
     def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         lateral = np.abs(batch.dy - self.sep)

@@ -60,6 +60,9 @@ class ReachabilityStateGenerator(StateGeneratorPlugin):
             self._key = key
             self._prims = primitives(step_polygon(p), yaw_limits(p), spacing, ctx.lattice.bin_size)
 
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
+
     def generate(self, ctx: PlanningContext, stance: FootPose, before: FootPose,
                  leg: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sign = 1.0 if leg == LEFT else -1.0

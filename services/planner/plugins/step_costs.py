@@ -18,6 +18,9 @@ class ConstStepCost(StepCostEstimatorPlugin):
     def configure(self, params: ParameterSet) -> None:
         self.step_cost = float(self.setting(params, "step_cost", 0.1))
 
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
+
     def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
         return StepCosts(cost=np.full(len(batch), self.step_cost))
 
@@ -34,6 +37,10 @@ class EuclideanStepCost(StepCostEstimatorPlugin):
     def configure(self, params: ParameterSet) -> None:
         self.weight = float(self.setting(params, "weight", 0.5))
         self.rotation = float(self.setting(params, "rotation_weight", 0.0))
+
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        """The swing foot's travel from where it starts."""
+        return self.weight != 0.0 or self.rotation != 0.0
 
     def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
         b = batch.before
@@ -59,6 +66,9 @@ class GroundContactStepCost(StepCostEstimatorPlugin):
     def configure(self, params: ParameterSet) -> None:
         self.min_support = params.get_float("foot_contact_support/minimal_support", 0.85)
         self.unknown_risk = params.get_float("foot_contact_support/unknown_risk", 1.0)
+
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
 
     def estimate(self, ctx: PlanningContext, batch: StepBatch) -> StepCosts:
         s = clamp(batch.support, 1e-6, 1.0)
