@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -19,6 +20,11 @@ ROOT = Path(__file__).resolve().parent.parent
 # Every test process keeps its state under one throw-away directory, never in the checkout's ./var or a
 # developer's own FOOTSTEP_STATE_DIR; caches keyed by content (the planner's step tables) are shared within it.
 STATE_ROOT = tempfile.mkdtemp(prefix="footstep-test-state-")
+# seeded with the step tables setup built (python -m services.planner.precompile): keyed by content, so a copy
+# is the same table; the tests never write to the source
+_TABLES = Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))) / "planner" / "tables"
+if _TABLES.is_dir():
+    shutil.copytree(_TABLES, Path(STATE_ROOT) / "planner" / "tables")
 os.environ["FOOTSTEP_STATE_DIR"] = STATE_ROOT
 
 _STATEFUL = {"services.terrain": "terrain", "services.params": "params", "services.step_control": "step_control"}

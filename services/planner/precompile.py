@@ -1,9 +1,11 @@
-"""Compile the planner's numba kernels into numba's on-disk cache, so no service start or plan pays for it.
+"""Compile the planner's numba kernels into numba's on-disk cache, and build the shipped robots' step tables,
+so no service start or plan pays for either.
 
     python -m services.planner.precompile
 
-The first run on a machine compiles (about 20-30 s on 2 cores); later runs load the cache in well under a
-second. ``scripts/setup.sh`` runs it, so the demo and the tests start from a warm cache.
+The first run on a machine compiles and builds (about a minute on 2 cores); later runs load both caches in
+about a second. ``scripts/setup.sh`` runs it, so the demo and the tests start warm (the tests copy the tables
+from the default state directory, ``$FOOTSTEP_STATE_DIR`` or ``./var``, into their own).
 """
 from __future__ import annotations
 
@@ -15,11 +17,17 @@ from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world, rasterize
 from services.planner.planner import Planner
 
+SHIPPED = ("thormang3", "small_humanoid", "rtr", "atlas_2d")
+
 
 def main() -> int:
     t0 = time.perf_counter()
     planner = Planner()
-    planner.load(parameter_sets()["default"])  # the kernels' warm-up and a 2D plan through the compiled search
+    sets = parameter_sets()
+    for name in SHIPPED:  # each load builds (or loads) the set's step tables
+        if name in sets:
+            planner.load(sets[name])
+    planner.load(sets["default"])  # the kernels' warm-up and a 2D plan through the compiled search
     terrain = rasterize(make_world("flat"), 0.02, (-1.0, 2.0), (-1.0, 1.0))
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
     res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.0, 0.0, 0.0), start=start, max_planning_time=120.0,
