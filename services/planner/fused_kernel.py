@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from services.planner import kernels
+from services.planner import kernels, placement_kernels
 from services.planner.lattice_kernels import snap_unique
 from services.planner.plugins.elevation_place_kernel import place_soles
 
@@ -122,18 +122,8 @@ def _candidates(st, leg, fp, ip, prims, placed, dirty):
             keep[i] = _rtr(flat, i, fp)
         idx = np.flatnonzero(keep)
         ck, x, y, yaw = ck[idx], x[idx], y[idx], yaw[idx]
-    bins = ip[I_BINS]
-    k = ck.size
-    wk = np.empty(k, np.int64)
-    todo = np.empty(k, np.bool_)
-    for i in range(k):
-        rest, ib = divmod(ck[i], bins)
-        iy, ix = divmod(rest, ip[I_W])
-        key = ((iy + ip[I_STORE_DY]) * ip[I_STORE_W] + ix + ip[I_STORE_DX]) * bins + ib
-        if key < 0 or key >= placed.size:  # numba does not check bounds: a region past the store is a bug, not UB
-            raise IndexError("a lattice cell lies outside the placement store")
-        wk[i] = key
-        todo[i] = placed[key] < dirty[key // bins]
+    wk, todo = placement_kernels.lookup(ck, ip[I_BINS], ip[I_W], ip[I_STORE_DX], ip[I_STORE_DY], ip[I_STORE_W],
+                                        placed, dirty)
     return m, ck, x, y, yaw, wk, todo
 
 
@@ -408,11 +398,8 @@ def heap_push(hk, hh, hs, n, key, hv, s):
 
 
 @njit(cache=True, nogil=True)
-def heap_pop(hk, hh, hs, n):
-    """Remove the smallest of ``n`` entries; returns the new size."""
-    n -= 1
-    hk[0], hh[0], hs[0] = hk[n], hh[n], hs[n]
-    i = 0
+def _sift_down(hk, hh, hs, i, n):
+    """Move entry ``i`` down a heap of ``n`` entries to its place."""
     while True:
         a, c = 2 * i + 1, 2 * i + 2
         m = i
@@ -421,27 +408,25 @@ def heap_pop(hk, hh, hs, n):
         if c < n and _less(hk, hh, hs, c, m):
             m = c
         if m == i:
-            return n
+            return
         _swap(hk, hh, hs, i, m)
         i = m
+
+
+@njit(cache=True, nogil=True)
+def heap_pop(hk, hh, hs, n):
+    """Remove the smallest of ``n`` entries; returns the new size."""
+    n -= 1
+    hk[0], hh[0], hs[0] = hk[n], hh[n], hs[n]
+    _sift_down(hk, hh, hs, 0, n)
+    return n
 
 
 @njit(cache=True, nogil=True)
 def heapify(hk, hh, hs, n):
     """Order ``n`` entries into a heap."""
     for i in range(n // 2 - 1, -1, -1):
-        j = i
-        while True:
-            a, c = 2 * j + 1, 2 * j + 2
-            m = j
-            if a < n and _less(hk, hh, hs, a, m):
-                m = a
-            if c < n and _less(hk, hh, hs, c, m):
-                m = c
-            if m == j:
-                break
-            _swap(hk, hh, hs, j, m)
-            j = m
+        _sift_down(hk, hh, hs, i, n)
 
 
 @njit(cache=True, nogil=True)
@@ -499,22 +484,17 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                 miss_k[n_miss] = wk[i]
                 miss_x[0, n_miss], miss_x[1, n_miss], miss_x[2, n_miss] = x[i], y[i], yaw[i]
                 n_miss += 1
-        if n_miss and ip[I_FLAT]:  # the terrain model's flat floor (2D mode, or no map)
-            for j in range(n_miss):
-                q = miss_k[j]
-                values[q, 0], values[q, 1], values[q, 2] = fp[P_FLOOR_Z], 0.0, 0.0
-                values[q, 3], values[q, 4], values[q, 5] = 1.0, 0.0, -1.0
-                placed[q] = ip[I_STAMP]
-            ctl[C_PLACED] += n_miss
-        elif n_miss and ip[I_PLACE]:
-            out, valid = place_soles(pbuf, miss_x[0, :n_miss], miss_x[1, :n_miss], miss_x[2, :n_miss], puv, puvr,
-                                     ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes)
-            for j in range(n_miss):
-                q = miss_k[j]
-                values[q, 0] = out[0, j] if valid[j] else np.nan
-                for f in range(1, 6):
-                    values[q, f] = out[f, j]
-                placed[q] = ip[I_STAMP]
+        if n_miss and (ip[I_FLAT] or ip[I_PLACE]):
+            keys = miss_k[:n_miss]
+            if ip[I_FLAT]:  # the terrain model's flat floor (2D mode, or no map): ``flat_placement``
+                zero, one = np.zeros(n_miss), np.ones(n_miss)
+                placement_kernels.put(values, placed, keys, ip[I_STAMP], np.full(n_miss, fp[P_FLOOR_Z]),
+                                      np.ones(n_miss, np.bool_), zero, zero, one, zero, -one)
+            else:
+                out, valid = place_soles(pbuf, miss_x[0, :n_miss], miss_x[1, :n_miss], miss_x[2, :n_miss], puv,
+                                         puvr, ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes)
+                placement_kernels.put(values, placed, keys, ip[I_STAMP], out[0], valid, out[1], out[2], out[3],
+                                      out[4], out[5])
             ctl[C_PLACED] += n_miss
         elif n_miss:
             ctl[C_MISSES] = n_miss
@@ -563,8 +543,8 @@ def _flush_stale_cache() -> None:
     from common.terrain import align_kernel
     from services.planner import kernel_cache, lattice_kernels
     from services.planner.plugins import elevation_place_kernel
-    kernel_cache.flush_if_changed(improve, (sys.modules[__name__], kernels, lattice_kernels, elevation_place_kernel,
-                                            align_kernel))
+    kernel_cache.flush_if_changed(improve, (sys.modules[__name__], kernels, lattice_kernels, placement_kernels,
+                                            elevation_place_kernel, align_kernel))
 
 
 _flush_stale_cache()

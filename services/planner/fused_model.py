@@ -94,8 +94,9 @@ def why_not(env: Any) -> str | None:
                              (p.collisions, FootCollisionCheck, "sole grid"),
                              (p.collisions, OccupancyGridCollisionCheck, "centre cell grid"),
                              (p.post, StepDynamicsPostProcess, "step dynamics")):
-        if _one(group, cls, what)[1]:
-            return _one(group, cls, what)[1]
+        why = _one(group, cls, what)[1]
+        if why:
+            return why
     kinds = [COST_KINDS[type(c)] for c in p.costs]
     if len(set(kinds)) != len(kinds):
         return "two step cost plugins of one kind"

@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 
 from services.planner import fused_kernel as fk
-from services.planner import placement_kernels
 from services.planner.fused_model import FusedModel
 from services.planner.search import ARAStar, SearchLimits
 
@@ -83,13 +82,8 @@ class FusedSearch(ARAStar):
         keys, first = np.unique(self.miss_k[:n], return_index=True)
         x, y, yaw = (np.ascontiguousarray(self.miss_x[i, first]) for i in range(3))
         t0 = time.perf_counter()
-        pl = env.p.terrain.place(env.ctx, x, y, yaw)
+        env.cache.place(keys, x, y, yaw)
         env.timer.add(env.p.terrain.name, time.perf_counter() - t0)
-        cache = env.cache
-        f64 = lambda a: np.ascontiguousarray(a, np.float64)
-        placement_kernels.put(cache.values, cache.placed, keys, cache.stamp, f64(pl.z),
-                              np.ascontiguousarray(pl.valid, np.bool_), f64(pl.roll), f64(pl.pitch), f64(pl.support),
-                              f64(pl.unknown), f64(pl.intrusion))
         self.placed_by_python += len(keys)
 
     def _improve(self, eps: float, shaped: bool, iteration: int, best_cost: float) -> str | None:
@@ -113,9 +107,9 @@ class FusedSearch(ARAStar):
                     return "expansions"
                 if r == fk.NEED:
                     self._place_misses()
+                    now = time.perf_counter()
                 elif r == fk.GROW:
                     self._grow(0)
-                now = time.perf_counter()
                 if now > self.deadline:
                     return "timeout"
                 if self.cancel is not None and self.cancel.is_set():

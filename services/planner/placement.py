@@ -151,15 +151,19 @@ class PlacementCache:
         fresh = int(np.count_nonzero(todo))
         self.reused += len(wk) - fresh
         if fresh:
-            pl = self.model.place(self.ctx, x[todo], y[todo], yaw[todo])
-            f64 = lambda a: np.ascontiguousarray(a, np.float64)
-            placement_kernels.put(self.values, self.placed, wk[todo], self.stamp, f64(pl.z),
-                                  np.ascontiguousarray(pl.valid, np.bool_), f64(pl.roll), f64(pl.pitch),
-                                  f64(pl.support), f64(pl.unknown), f64(pl.intrusion))
+            self.place(wk[todo], x[todo], y[todo], yaw[todo])
             self.computed += fresh
         z, roll, pitch, support, unknown, intrusion, valid = placement_kernels.gather(self.values, wk)
         return Placement(z=z, roll=roll, pitch=pitch, support=support, unknown=unknown, intrusion=intrusion,
                          valid=valid)
+
+    def place(self, store_keys: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> None:
+        """Place cells through the terrain model and store them under their store keys."""
+        pl = self.model.place(self.ctx, x, y, yaw)
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)
+        placement_kernels.put(self.values, self.placed, np.asarray(store_keys, np.int64), self.stamp, f64(pl.z),
+                              np.ascontiguousarray(pl.valid, np.bool_), f64(pl.roll), f64(pl.pitch), f64(pl.support),
+                              f64(pl.unknown), f64(pl.intrusion))
 
     def row(self, cell_key: int) -> np.ndarray:
         """The stored placement (z, roll, pitch, support, unknown, intrusion) of one request cell."""

@@ -19,6 +19,8 @@ def lookup(ck, bins, req_w, dx, dy, w, placed, dirty):
         rest, ib = divmod(ck[i], bins)
         iy, ix = divmod(rest, req_w)
         k = ((iy + dy) * w + ix + dx) * bins + ib
+        if k < 0 or k >= placed.size:  # numba does not check bounds: a region past the store is a bug, not UB
+            raise IndexError("a lattice cell lies outside the placement store")
         wk[i] = k
         todo[i] = placed[k] < dirty[k // bins]
     return wk, todo

@@ -52,6 +52,16 @@ def flat():
 # the lattice table, covered 0.90, 0.41, 0.89, 0.77 and 0.75 of the first five). start_yaw turns the whole instance
 # (goal position in world axes, goal yaw relative to the start's): the lattice table is then looked up a quarter
 # or half turn round, and for the right goal foot mirrored as well
+def small_instance(params):
+    """The default set on a small instance: a coarse step set and 16 yaw bins keep the two-foot state space
+    exhaustible."""
+    ps = params["default"].copy()
+    for key, value in (("search/region_margin", 0.3), ("step_range/sampling", 0.1),
+                       ("collision_check/num_angle_bins", 16), ("informed_heuristic/table/radius", 0.8)):
+        ps.set(key, value)
+    return ps
+
+
 @pytest.mark.parametrize("goal, share, start_yaw",
                          [((0.3, 0.0, 0.0), 0.95, 0.0), ((0.0, 0.0, 0.4), 0.45, 0.0), ((0.0, 0.15, 0.0), 0.97, 0.0),
                           ((0.0, 0.0, -0.5), 0.90, 0.0), ((0.15, -0.1, 0.2), 0.90, 0.0),
@@ -60,12 +70,7 @@ def flat():
                          ids=["forward", "turn", "sidestep", "turn_right_off_bin", "diagonal_off_bin", "sidestep_two",
                               "facing_left", "facing_back"])
 def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share, start_yaw, tmp_path):
-    ps = params["default"].copy()
-    # a small instance: a coarse step set and 16 yaw bins keep the two-foot state space exhaustible
-    ps.set("search/region_margin", 0.3)
-    ps.set("step_range/sampling", 0.1)
-    ps.set("collision_check/num_angle_bins", 16)
-    ps.set("informed_heuristic/table/radius", 0.8)
+    ps = small_instance(params)
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, start_yaw), 0.22)
@@ -105,11 +110,7 @@ def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(para
     from services.planner import step_table
     from services.planner.plugins import heuristics
     monkeypatch.setattr(heuristics, "_TABLES", {})
-    ps = params["default"].copy()
-    ps.set("search/region_margin", 0.3)
-    ps.set("step_range/sampling", 0.1)
-    ps.set("collision_check/num_angle_bins", 16)
-    ps.set("informed_heuristic/table/radius", 0.8)
+    ps = small_instance(params)
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)
 
