@@ -156,7 +156,10 @@ class Launcher:
         self.healthy_after = HEALTHY_AFTER
 
     def _rerun_sink(self, spec: str) -> str:
-        kind, arg = parse_sink(spec)
+        try:
+            kind, arg = parse_sink(spec)
+        except ValueError as e:
+            raise SystemExit(f"footstep: {e}") from None
         if kind == "connect":
             send_blueprint(arg, self.ns)
         if kind != "save":

@@ -201,3 +201,13 @@ def test_ctrl_c_on_a_terminal_asks_pause_then_stop(stack):
     finally:
         os.close(master)
         stop_proc(walk)
+
+
+def test_a_bad_rerun_sink_is_a_clear_error_before_anything_starts():
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "common.apps.cli", "demo", "--rerun", "none"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 1, out.stderr
+    assert "--rerun must be 'off', 'save FILE', 'connect URL' or 'spawn', got 'none'" in out.stderr
+    assert "Traceback" not in out.stderr
