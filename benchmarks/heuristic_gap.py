@@ -1,7 +1,7 @@
 """How much of the real cost-to-go the admissible heuristic covers, along a plan searched to epsilon = 1.
 
     python benchmarks/heuristic_gap.py [--scenarios sidestep_1m,turn_180,turn_90] [--budget 20] [--map truth]
-                                       [--proof] [--json]
+                                       [--param KEY=VALUE ...] [--proof] [--json]
 
 Per scenario: the plan's cost and whether it is proven optimal, then h / (cost still to pay) at the first
 placed foot and averaged over the plan's feet, and the steps the bound counts against the steps left. A
@@ -28,6 +28,7 @@ from unittest import mock
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
+import yaml
 
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
@@ -128,14 +129,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", type=float, default=20.0)
     ap.add_argument("--map", choices=("scans", "truth"), default="truth")
     ap.add_argument("--parameter-set", default="default")
+    ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a parameter, e.g. informed_heuristic/table/lattice_radius=5 (YAML value)")
     ap.add_argument("--proof", action="store_true", help="split the gap by term and count the proof's states by slack")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    params = parameter_sets()[args.parameter_set].copy()
+    for item in args.param:
+        key, _, value = item.partition("=")
+        params.set(key, yaml.safe_load(value))
     planner = Planner()
-    planner.load(parameter_sets()[args.parameter_set])
+    planner.load(params)
     out = {}
     print(f"# python benchmarks/heuristic_gap.py --scenarios {args.scenarios} --budget {args.budget:g} "
-          f"--map {args.map}" + (" --proof" if args.proof else ""))
+          f"--map {args.map}" + "".join(f" --param {p}" for p in args.param) + (" --proof" if args.proof else ""))
     print(f"{'scenario':16s} {'cost':>7s} {'optimal':>8s} {'h first':>8s} {'rest':>7s} {'share':>6s} "
           f"{'mean':>6s} {'over':>5s}")
     for name in args.scenarios.split(","):
