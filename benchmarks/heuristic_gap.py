@@ -28,7 +28,6 @@ from unittest import mock
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
-import yaml
 
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
@@ -36,11 +35,12 @@ from common.sim.worlds import make_world
 from services.planner.fused_search import FusedSearch
 from services.planner.placement import foot_pose
 from services.planner.planner import Planner
+from services.planner.plugins.heuristics import InformedHeuristic
 from services.planner.search import ARAStar
 from services.planner.state import wrap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from planning import build_map
+from planning import build_map, with_overrides
 
 
 def _kept_search(held: list):
@@ -68,9 +68,12 @@ def proof_slack(search: ARAStar, cost: float) -> dict:
     return out
 
 
-def gap_by_term(env, feet: list, costs: list, i: int) -> dict:
-    """Cost still to pay less the informed heuristic's bound, per term, for the plan's foot ``i``."""
-    plug = next(p for p in env.p.heuristics if hasattr(p, "travel") and hasattr(p, "bound"))
+def gap_by_term(env, feet: list, i: int) -> dict:
+    """Cost still to pay less the informed heuristic's bound, per term, for the plan's foot ``i`` (NaN without
+    an informed heuristic in the set)."""
+    plug = next((p for p in env.p.heuristics if isinstance(p, InformedHeuristic)), None)
+    if plug is None:
+        return {"gap_steps": math.nan, "gap_travel": math.nan, "gap_turn": math.nan}
     b = plug.bound
     f, s = feet[i], feet[i - 1]
     a = lambda v: np.array([v])
@@ -118,7 +121,7 @@ def gap(planner: Planner, name: str, budget: float, source: str, proof: bool = F
            "violations": int(sum(h > r + 1e-9 for h, r in zip(hs, rests))), "h_first": hs[0],
            "rest_first": rests[0]}
     if proof and held:
-        out.update(gap_by_term(env, feet, costs, 1))
+        out.update(gap_by_term(env, feet, 1))
         out.update(proof_slack(held[-1], res.plan.cost))
     return out
 
@@ -134,12 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--proof", action="store_true", help="split the gap by term and count the proof's states by slack")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    params = parameter_sets()[args.parameter_set].copy()
-    for item in args.param:
-        key, _, value = item.partition("=")
-        params.set(key, yaml.safe_load(value))
     planner = Planner()
-    planner.load(params)
+    planner.load(with_overrides(parameter_sets()[args.parameter_set], args.param))
     out = {}
     print(f"# python benchmarks/heuristic_gap.py --scenarios {args.scenarios} --budget {args.budget:g} "
           f"--map {args.map}" + "".join(f" --param {p}" for p in args.param) + (" --proof" if args.proof else ""))

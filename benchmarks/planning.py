@@ -43,6 +43,15 @@ def scan_poses(world) -> list[tuple[float, float, float, float]]:
     return [(float(x), 0.0, 0.0, float(world.height(np.array([x]), np.array([0.0]))[0])) for x in xs]
 
 
+def with_overrides(params, items: list[str]):
+    """A copy of ``params`` with each ``KEY=VALUE`` of ``items`` set (the value read as YAML)."""
+    out = params.copy()
+    for item in items:
+        key, _, value = item.partition("=")
+        out.set(key, yaml.safe_load(value))
+    return out
+
+
 def build_map(world, source: str):
     """The course's map: fused from simulated scans, or the exact ground truth (``--map truth``)."""
     if source == "truth":
@@ -106,12 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                     help="override a parameter, e.g. informed_heuristic/scale=0.9 (YAML value)")
     args = ap.parse_args(argv)
-    params = parameter_sets()[args.parameter_set].copy()
-    for item in args.param:
-        key, _, value = item.partition("=")
-        params.set(key, yaml.safe_load(value))
     planner = Planner()
-    planner.load(params)
+    planner.load(with_overrides(parameter_sets()[args.parameter_set], args.param))
     names = args.scenarios.split(",") if args.scenarios else list(SUITES[args.suite])
     budget = args.budget if args.budget is not None else (10.0 if args.suite == "hard" else 5.0)
     results = {name: run_scenario(planner, name, args.runs, budget, args.map, args.max_expansions) for name in names}
