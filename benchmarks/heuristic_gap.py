@@ -32,7 +32,6 @@ import numpy as np
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world
-from services.planner.fused_search import FusedSearch
 from services.planner.placement import foot_pose
 from services.planner.planner import Planner
 from services.planner.plugins.heuristics import InformedHeuristic
@@ -44,15 +43,14 @@ from planning import build_map, with_overrides
 
 
 def _kept_search(held: list):
-    """Patches both searches' ``run`` to keep the search object (its g, h and closed arrays) in ``held``."""
-    def wrap_run(cls):
-        original = cls.run
+    """Patches ``ARAStar.run`` (the compiled search's too) to keep the search object (its g, h and closed arrays)
+    in ``held``."""
+    original = ARAStar.run
 
-        def run(self, *args, **kwargs):
-            held.append(self)
-            return original(self, *args, **kwargs)
-        return mock.patch.object(cls, "run", run)
-    return wrap_run(FusedSearch), wrap_run(ARAStar)
+    def run(self, *args, **kwargs):
+        held.append(self)
+        return original(self, *args, **kwargs)
+    return mock.patch.object(ARAStar, "run", run)
 
 
 def proof_slack(search: ARAStar, cost: float) -> dict:
@@ -101,8 +99,7 @@ def gap(planner: Planner, name: str, budget: float, source: str, proof: bool = F
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), sep)
     goal = Pose.from_xyz_rpy(gx, gy, gz, 0.0, 0.0, gyaw)
     held: list = []
-    fused, python = _kept_search(held)
-    with fused, python:
+    with _kept_search(held):
         res = planner.plan(StepPlanRequest(goal=goal, start=start, max_planning_time=budget), terrain)
     if not res.ok:
         return {"error": f"{res.status.value}: {res.message}"}

@@ -43,6 +43,22 @@ def exact_optimum(env, stance, swing, max_expansions=30000):
     raise AssertionError("no path")
 
 
+def assert_below_cost_to_go(env, path) -> int:
+    """Assert the heuristic at every placed foot of ``path`` (exact_optimum's) is at most the exact cost still to
+    pay; returns how many feet were checked."""
+    total = path[-1][2]
+    checked = 0
+    for (s, _p, _g), (t, _, g_t) in zip(path[:-1], path[1:]):
+        if t >= env.size:
+            continue
+        foot, stance = env.pose(t), env.pose(s)
+        h = env.heuristic(foot.leg, np.array([foot.x]), np.array([foot.y]), np.array([foot.z]),
+                          np.array([foot.yaw]), stance)[0]
+        assert h <= total - g_t + 1e-9, (h, total - g_t)
+        checked += 1
+    return checked
+
+
 @pytest.fixture(scope="module")
 def flat():
     return rasterize(World([ground()]), 0.02, (-1.5, 2.0), (-1.5, 1.5))
@@ -83,17 +99,7 @@ def test_heuristic_never_exceeds_the_exact_cost_to_go(params, flat, goal, share,
     assert env.heuristic_admissible()
     path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
     total = path[-1][2]
-    checked = 0
-    for (s, _p, _g), (t, _, _) in zip(path[:-1], path[1:]):
-        if t >= env.size:
-            continue
-        foot, stance = env.pose(t), env.pose(s)
-        h = env.heuristic(foot.leg, np.array([foot.x]), np.array([foot.y]), np.array([foot.z]),
-                          np.array([foot.yaw]), stance)[0]
-        g_t = next(gg for tt, pp, gg in path if tt == t and pp == s)
-        assert h <= total - g_t + 1e-9, (h, total - g_t)
-        checked += 1
-    assert checked >= 1
+    assert assert_below_cost_to_go(env, path) >= 1
     # the heuristic is informative, not zero: at the first placed foot it covers most of the cost
     first = path[1]
     f, st = env.pose(first[0]), env.pose(path[0][0])
@@ -128,14 +134,7 @@ def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(para
     assert plug.table.spec.tol_xy == tol_xy and all(t is not None and t[0].spec.tol_xy == tol_xy
                                                     for t in plug.lattice_tables)
     path = exact_optimum(env, env.start_stance, env.start_swing, 60000)
-    total = path[-1][2]
-    for (s, _p, _g), (t, _, g_t) in zip(path[:-1], path[1:]):
-        if t >= env.size:
-            continue
-        foot, stance = env.pose(t), env.pose(s)
-        h = env.heuristic(foot.leg, np.array([foot.x]), np.array([foot.y]), np.array([foot.z]),
-                          np.array([foot.yaw]), stance)[0]
-        assert h <= total - g_t + 1e-9, (h, total - g_t)
+    assert_below_cost_to_go(env, path)
 
 
 def plan_short(params, flat, tmp_path, plugin_set=None, mode="3d", **overrides):
