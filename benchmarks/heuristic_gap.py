@@ -32,11 +32,11 @@ import numpy as np
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world
-from services.planner.placement import foot_pose
+from services.planner.core.state import wrap
+from services.planner.placement.store import foot_pose
 from services.planner.planner import Planner
 from services.planner.plugins.heuristics import InformedHeuristic
-from services.planner.search import ARAStar
-from services.planner.state import wrap
+from services.planner.search.ara_star import ARAStar
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from planning import build_map, with_overrides

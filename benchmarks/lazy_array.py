@@ -20,7 +20,9 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[2])
-from services.planner import lazy_array, placement, search
+from services.planner.core import lazy_array
+from services.planner.placement import store as placement
+from services.planner.search import ara_star as search
 if sys.argv[1] == "numpy":
     search.lazy_zeros = placement.lazy_zeros = np.zeros
 zeros = np.zeros if sys.argv[1] == "numpy" else lazy_array.lazy_zeros

@@ -6,8 +6,8 @@ from typing import Any
 
 from common.model.messages import Step, StepPlan
 from common.pluginlib.params import ParameterSet
-from services.planner.plugin_types import PlanningContext, StepPlanMsgPlugin
-from services.planner.state import FootPose
+from services.planner.core.plugin_types import PlanningContext, StepPlanMsgPlugin
+from services.planner.core.state import FootPose
 from services.step_control.controller_plugins import StepControllerPlugin
 
 

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
-from services.planner.plugin_types import PlanningContext
-from services.planner.state import StepBatch
+from services.planner.core.plugin_types import PlanningContext
+from services.planner.core.state import StepBatch
 
 RISER_RUN = 0.06  # m along a lane within which a height change counts as one riser (a vertical face)
 RISER_SIDE = 0.10  # m before and after a riser over which the heights of its foot and its top are taken

@@ -13,9 +13,9 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Foot, Pose, StepPlan
 from common.pluginlib.params import ParameterSet
-from services.planner.placement import ContactLimits, foot_pose, to_foot
+from services.planner.core.state import FootPose, StepBatch
+from services.planner.placement.store import ContactLimits, foot_pose, to_foot
 from services.planner.planner import FootstepEnvironment, Planner
-from services.planner.state import FootPose, StepBatch
 
 MODES = ("3d", "validity", "collision", "cost", "swing")
 

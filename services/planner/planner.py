@@ -24,21 +24,9 @@ from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
 from common.runtime.durable import state_dir
-from services.planner import failure_reasons, kernels
-from services.planner.cost_bound import combined as combined_cost_bound
-from services.planner.feet_poses import feet_from_pose, first_moving_foot
-from services.planner.fused_model import fused_model, why_not
-from services.planner.fused_search import FusedSearch
-from services.planner.placement import (
-    ContactLimits,
-    PlacementCache,
-    PlacementStore,
-    check_start,
-    foot_pose,
-    place_goal,
-    to_foot,
-)
-from services.planner.plugin_types import (
+from services.planner import failure_reasons
+from services.planner.core import kernels
+from services.planner.core.plugin_types import (
     CollisionCheckPlugin,
     HeuristicPlugin,
     OccupancyGrid,
@@ -52,11 +40,24 @@ from services.planner.plugin_types import (
     StepPlanMsgPlugin,
     TerrainModelPlugin,
 )
+from services.planner.core.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
+from services.planner.heuristic.cost_bound import combined as combined_cost_bound
+from services.planner.heuristic.step_table import StepSet
+from services.planner.placement.feet_poses import feet_from_pose, first_moving_foot
+from services.planner.placement.store import (
+    ContactLimits,
+    PlacementCache,
+    PlacementStore,
+    check_start,
+    foot_pose,
+    place_goal,
+    to_foot,
+)
 from services.planner.plugins import register_defaults
 from services.planner.plugins.reachability import ReachabilityPolygon
-from services.planner.search import ARAStar, SearchLimits
-from services.planner.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other, wrap
-from services.planner.step_table import StepSet
+from services.planner.search.ara_star import ARAStar, SearchLimits
+from services.planner.search.fused import FusedSearch
+from services.planner.search.fused_model import fused_model, why_not
 
 log = logging.getLogger("footstep.planner")
 

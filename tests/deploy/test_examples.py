@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parents[2]
 GUIDE = ROOT / "docs" / "integrator_guide.md"
 EXAMPLE = ROOT / "docs" / "examples" / "my_robot_plugins.py"
 
-plugin_types = pytest.importorskip("services.planner.plugin_types", reason="planner plugin types not there yet")
+plugin_types = pytest.importorskip("services.planner.core.plugin_types", reason="planner plugin types not there yet")
 controllers = pytest.importorskip("services.step_control.controller_plugins", reason="step controllers not there yet")
-state = pytest.importorskip("services.planner.state", reason="planner state not there yet")
+state = pytest.importorskip("services.planner.core.state", reason="planner state not there yet")
 examples = importlib.import_module("docs.examples.my_robot_plugins")
 
 

@@ -113,7 +113,7 @@ def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(para
                                                                               monkeypatch):
     """A request's own goal tolerance gets tables derived from those the load built (a looser one widened by a
     minimum over target shifts), in a fraction of a second instead of a new breadth-first search."""
-    from services.planner import step_table
+    from services.planner.heuristic import step_table
     from services.planner.plugins import heuristics
     monkeypatch.setattr(heuristics, "_TABLES", {})
     ps = small_instance(params)
@@ -175,7 +175,7 @@ def test_proven_optimal_only_with_an_admissible_heuristic(params, flat, tmp_path
 
 def test_compiled_heuristics_match_their_numpy_reference(params, tmp_path):
     from common.sim.worlds import step
-    from services.planner.state import FootPose
+    from services.planner.core.state import FootPose
     terrain = rasterize(World([ground(), step(1.0, 1.6, 0.6, (-0.4, 0.4))]), 0.02, (-1.5, 3.0), (-1.5, 1.5))
     planner = Planner(cache_dir=tmp_path)
     planner.load(params["default"])
@@ -218,8 +218,8 @@ def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
 
 def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     from common.sim.worlds import box
+    from services.planner.core.state import FootPose, StepBatch, wrap
     from services.planner.plugins.collision import rectangle_samples
-    from services.planner.state import FootPose, StepBatch, wrap
     env = walk_2m_env(params, tmp_path, World([ground(), box((1.0, 0.6, 0.5), (0.4, 0.3, 1.0))]))
     body = next(c for c in env.p.collisions if c.name == "upper_body_collision_check")
     rng = np.random.default_rng(3)
@@ -243,7 +243,7 @@ def test_step_table_turns_by_whole_lattice_bins(params, tmp_path):
     """Turning in place by 180 degrees: each foot turns at most the three bins its two steps allow (default set,
     32 bins), so at least six moves per foot, twelve steps; the rounding slack of a table over its own yaw
     cells would let it turn a bin further per step and count fewer."""
-    from services.planner.step_table import StepSet, StepTable, TableSpec
+    from services.planner.heuristic.step_table import StepSet, StepTable, TableSpec
     p = params["default"]
     poly = tuple(zip(p.get_floats("step_range/x"), p.get_floats("step_range/y")))
     lo, hi = p.get_floats("step_range/yaw")
@@ -262,8 +262,8 @@ def test_step_table_turns_by_whole_lattice_bins(params, tmp_path):
 def test_lattice_table_moves_contain_every_step_the_planner_accepts(params, flat_map, tmp_path):
     """The lattice table's claim to no slack rests on this: every successor the planner accepts (generated, snapped,
     checked by the reachability raster) from a stance on the lattice is one of the table's integer moves."""
-    from services.planner.state import FootPose, other
-    from services.planner.step_table import TableSpec, _lattice_offsets, _yaw_offsets
+    from services.planner.core.state import FootPose, other
+    from services.planner.heuristic.step_table import TableSpec, _lattice_offsets, _yaw_offsets
     planner = Planner(cache_dir=tmp_path)
     planner.load(params["default"])
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)

@@ -7,9 +7,9 @@ import numpy as np
 
 from common.model.errors import ErrorCode
 from common.model.messages import Pose, StepPlanRequest
-from services.planner.lazy_array import lazy_zeros
+from services.planner.core.lazy_array import lazy_zeros
 from services.planner.planner import Planner
-from services.planner.search import ARAStar, SearchLimits
+from services.planner.search.ara_star import ARAStar, SearchLimits
 from tests.planner.test_search import Grid
 
 

@@ -22,7 +22,7 @@ import sys
 sys.path[:0] = [{tmp!r}, {root!r}]
 import caller, callee
 if {flush}:
-    from services.planner.kernel_cache import flush_if_changed
+    from services.planner.core.kernel_cache import flush_if_changed
     flush_if_changed(caller.g, (caller, callee))
 print(caller.g())
 """

@@ -2,7 +2,7 @@
 and map edges included), snapping, and sole placement."""
 import numpy as np
 
-from services.planner import kernels
+from services.planner.core import kernels
 
 
 def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sample():
@@ -30,7 +30,7 @@ def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sam
 
 
 def test_snap_unique_matches_snap_cell_key_unique_and_positions():
-    from services.planner.state import Lattice
+    from services.planner.core.state import Lattice
     lat = Lattice.covering(0.02, 32, (-2.0, 6.0), (-3.0, 3.0))
     rng = np.random.default_rng(0)
     for _ in range(50):

@@ -8,7 +8,7 @@ import pytest
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.params import ParameterError
 from common.pluginlib.plugins import PluginError
-from services.planner.feet_poses import feet_from_pose, first_moving_foot
+from services.planner.placement.feet_poses import feet_from_pose, first_moving_foot
 from services.planner.planner import Planner
 
 
@@ -63,7 +63,7 @@ def test_loading_builds_the_table_a_goal_between_two_yaw_bins_needs(params, flat
                                                                     monkeypatch):
     """Such a goal once built its own step table (about 1.2 s) inside the request's budget."""
     from common.model.messages import Pose, StepPlanRequest
-    from services.planner import step_table
+    from services.planner.heuristic import step_table
     from services.planner.planner import Planner
     from services.planner.plugins import heuristics
     monkeypatch.setattr(heuristics, "_TABLES", {})

@@ -10,7 +10,8 @@ from common.model.errors import ErrorCode
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from common.pluginlib.plugins import PluginError
 from common.sim.worlds import World, box, ground, rasterize, step
-from services.planner.plugin_types import OccupancyGrid, PlanningContext, PlanningFailure, Robot
+from services.planner.core.plugin_types import OccupancyGrid, PlanningContext, PlanningFailure, Robot
+from services.planner.core.state import LEFT, RIGHT, FootPose, Lattice, StepBatch
 from services.planner.plugins import (
     collision,
     heuristics,
@@ -21,7 +22,6 @@ from services.planner.plugins import (
     step_plan_msg,
     terrain_model,
 )
-from services.planner.state import LEFT, RIGHT, FootPose, Lattice, StepBatch
 
 
 def make_ctx(params, terrain=None, mode="3d", goal=(3.0, 0.0, 0.0), occupancy=None):

@@ -5,7 +5,7 @@ import threading
 
 import numpy as np
 
-from services.planner.search import ARAStar, SearchLimits
+from services.planner.search.ara_star import ARAStar, SearchLimits
 
 
 class Grid:

@@ -1,7 +1,7 @@
 """A plugin as a robot team would write it: its own reachability rule, no planner code touched."""
 from __future__ import annotations
 
-from services.planner.plugin_types import ReachabilityPlugin
+from services.planner.core.plugin_types import ReachabilityPlugin
 
 
 class ForwardOnly(ReachabilityPlugin):

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
-from services.planner import kernels
-from services.planner.plugin_types import CollisionCheckPlugin, PlanningContext
-from services.planner.state import StepBatch, wrap
+from services.planner.core import kernels
+from services.planner.core.plugin_types import CollisionCheckPlugin, PlanningContext
+from services.planner.core.state import StepBatch, wrap
 
 
 def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tuple[float, float],

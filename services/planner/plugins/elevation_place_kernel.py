@@ -71,7 +71,7 @@ def _flush_stale_cache() -> None:
     import sys
 
     from common.terrain import align_kernel
-    from services.planner import kernel_cache
+    from services.planner.core import kernel_cache
     kernel_cache.flush_if_changed(place_soles, (sys.modules[__name__], align_kernel))
 
 

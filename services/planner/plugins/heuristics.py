@@ -12,12 +12,12 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
-from services.planner import kernels
-from services.planner.cost_bound import CostBound
-from services.planner.guide import TerrainGuide, clear_of, require_connected
-from services.planner.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
-from services.planner.state import FootPose, clamp, other, wrap
-from services.planner.step_table import StepSet, StepTable, TableSpec, lattice_class
+from services.planner.core import kernels
+from services.planner.core.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
+from services.planner.core.state import FootPose, clamp, other, wrap
+from services.planner.heuristic.cost_bound import CostBound
+from services.planner.heuristic.guide import TerrainGuide, clear_of, require_connected
+from services.planner.heuristic.step_table import StepSet, StepTable, TableSpec, lattice_class
 
 
 class EuclideanHeuristic(HeuristicPlugin):

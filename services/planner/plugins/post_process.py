@@ -6,9 +6,9 @@ from scipy import ndimage
 
 from common.model.messages import StepPlan
 from common.pluginlib.params import ParameterSet
-from services.planner import kernels
-from services.planner.plugin_types import PlanningContext, PostProcessPlugin
-from services.planner.state import StepBatch, clamp
+from services.planner.core import kernels
+from services.planner.core.plugin_types import PlanningContext, PostProcessPlugin
+from services.planner.core.state import StepBatch, clamp
 
 
 class StepDynamicsPostProcess(PostProcessPlugin):

@@ -5,9 +5,9 @@ import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from common.terrain.terrain_map import points_in_polygon
-from services.planner.plugin_types import PlanningContext, ReachabilityPlugin
+from services.planner.core.plugin_types import PlanningContext, ReachabilityPlugin
+from services.planner.core.state import StepBatch, clamp
 from services.planner.plugins.state_generators import step_polygon, yaw_limits
-from services.planner.state import StepBatch, clamp
 
 
 def distance_to_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:

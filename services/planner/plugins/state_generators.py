@@ -7,8 +7,8 @@ import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from common.terrain.terrain_map import points_in_polygon
-from services.planner.plugin_types import PlanningContext, StateGeneratorPlugin
-from services.planner.state import LEFT, FootPose
+from services.planner.core.plugin_types import PlanningContext, StateGeneratorPlugin
+from services.planner.core.state import LEFT, FootPose
 
 
 def step_polygon(params: ParameterSet) -> np.ndarray:

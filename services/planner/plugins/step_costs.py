@@ -5,9 +5,9 @@ import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginError
-from services.planner.cost_bound import CostBound
-from services.planner.plugin_types import PlanningContext, StepCostEstimatorPlugin, StepCosts
-from services.planner.state import LEFT, StepBatch, clamp, wrap
+from services.planner.core.plugin_types import PlanningContext, StepCostEstimatorPlugin, StepCosts
+from services.planner.core.state import LEFT, StepBatch, clamp, wrap
+from services.planner.heuristic.cost_bound import CostBound
 
 
 class ConstStepCost(StepCostEstimatorPlugin):

@@ -5,8 +5,8 @@ import numpy as np
 
 from common.model.messages import Step, StepPlan
 from common.pluginlib.params import ParameterSet
-from services.planner.plugin_types import PlanningContext, StepPlanMsgPlugin
-from services.planner.state import FootPose
+from services.planner.core.plugin_types import PlanningContext, StepPlanMsgPlugin
+from services.planner.core.state import FootPose
 
 
 def sole_corners(step: Step, size: tuple[float, float]) -> list[list[float]]:

@@ -5,9 +5,9 @@ import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from common.terrain.terrain_map import _sole_offsets
-from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+from services.planner.core.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+from services.planner.core.state import clamp
 from services.planner.plugins.elevation_place_kernel import place_soles
-from services.planner.state import clamp
 
 
 def flat_placement(n: int, z: float) -> Placement:

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from services.planner import fused_kernel as fk
-from services.planner.fused_model import FusedModel
-from services.planner.search import ARAStar, SearchLimits
+from services.planner.search import fused_kernel as fk
+from services.planner.search.ara_star import ARAStar, SearchLimits
+from services.planner.search.fused_model import FusedModel
 
 SLICE = 0.005  # seconds per kernel call: the grain of deadline, cancel and progress
 

@@ -12,10 +12,10 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Feet, Foot, Pose
 from common.pluginlib.params import ParameterSet
-from services.planner import placement_kernels
-from services.planner.lazy_array import lazy_zeros
-from services.planner.plugin_types import Placement, PlanningContext, TerrainModelPlugin
-from services.planner.state import LEG_NAMES, FootPose
+from services.planner.core.lazy_array import lazy_zeros
+from services.planner.core.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+from services.planner.core.state import LEG_NAMES, FootPose
+from services.planner.placement import store_kernels as placement_kernels
 
 _FIELDS = ("z", "roll", "pitch", "support", "unknown", "intrusion")
 

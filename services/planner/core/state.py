@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from services.planner.lattice_kernels import snap_unique
+from services.planner.core.lattice_kernels import snap_unique
 
 LEFT, RIGHT = 0, 1
 LEG_NAMES = ("left", "right")

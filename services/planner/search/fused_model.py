@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from services.planner import fused_kernel as fk
 from services.planner.plugins.collision import (
     FootCollisionCheck,
     OccupancyGridCollisionCheck,
@@ -30,6 +29,7 @@ from services.planner.plugins.step_costs import (
     GroundContactStepCost,
 )
 from services.planner.plugins.terrain_model import ElevationTerrainModel
+from services.planner.search import fused_kernel as fk
 
 COST_KINDS = {ConstStepCost: fk.K_CONST, EuclideanStepCost: fk.K_EUCLID, GroundContactStepCost: fk.K_CONTACT,
               BoundaryStepCost: fk.K_BOUNDARY}

@@ -16,9 +16,9 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
-from services.planner import kernels
-from services.planner.plugin_types import PlanningContext, PlanningFailure
-from services.planner.state import clamp, other, wrap
+from services.planner.core import kernels
+from services.planner.core.plugin_types import PlanningContext, PlanningFailure
+from services.planner.core.state import clamp, other, wrap
 
 
 def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:

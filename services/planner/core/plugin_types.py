@@ -16,7 +16,7 @@ from common.model.errors import ErrorCode
 from common.model.messages import Feet, Step, StepPlan
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import Plugin
-from services.planner.state import FootPose, Lattice, StepBatch, clamp
+from services.planner.core.state import FootPose, Lattice, StepBatch, clamp
 
 
 class PlanningFailure(Exception):

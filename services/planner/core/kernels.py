@@ -294,9 +294,9 @@ def warm_up() -> None:
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
     from common.terrain.terrain_map import ElevationMap
     ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2)).align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
-    from services.planner.state import Lattice
+    from services.planner.core.state import Lattice
     Lattice.covering(0.02, 32, (0.0, 0.2), (0.0, 0.2)).snap_unique(one, one, one)
-    from services.planner import placement_kernels as pk
+    from services.planner.placement import store_kernels as pk
     keys, values, placed = np.zeros(1, np.int64), np.zeros((1, 6), np.float32), np.zeros(1, np.int32)
     pk.lookup(keys, 1, 1, 0, 0, 1, placed, np.ones(1, np.int32))
     pk.put(values, placed, keys, np.int32(1), one, np.ones(1, np.bool_), one, one, one, one, one)

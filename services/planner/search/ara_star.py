@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from services.planner.lazy_array import lazy_zeros
+from services.planner.core.lazy_array import lazy_zeros
 
 
 class Environment(Protocol):

@@ -16,8 +16,9 @@ import math
 import numpy as np
 from numba import njit
 
-from services.planner import kernels, placement_kernels
-from services.planner.lattice_kernels import snap_unique
+from services.planner.core import kernels
+from services.planner.core.lattice_kernels import snap_unique
+from services.planner.placement import store_kernels as placement_kernels
 from services.planner.plugins.elevation_place_kernel import place_soles
 
 TWO_PI = 2.0 * math.pi
@@ -541,7 +542,7 @@ def _flush_stale_cache() -> None:
     import sys
 
     from common.terrain import align_kernel
-    from services.planner import kernel_cache, lattice_kernels
+    from services.planner.core import kernel_cache, lattice_kernels
     from services.planner.plugins import elevation_place_kernel
     kernel_cache.flush_if_changed(improve, (sys.modules[__name__], kernels, lattice_kernels, placement_kernels,
                                             elevation_place_kernel, align_kernel))

@@ -1,0 +1,1 @@
+"""The planner's foundation: foot poses, candidate batches and the lattice, the plugin types, shared numba kernels."""

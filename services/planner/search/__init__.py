@@ -1,0 +1,1 @@
+"""The searches: ARA* over the footstep lattice, and the same search with its inner loop compiled (numba)."""
