@@ -35,7 +35,7 @@ from common.sim.worlds import make_world
 from services.planner.core.state import wrap
 from services.planner.placement.store import foot_pose
 from services.planner.planner import Planner
-from services.planner.plugins.heuristics import InformedHeuristic
+from services.planner.plugins.informed_heuristic import InformedHeuristic
 from services.planner.search.ara_star import ARAStar
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -15,7 +15,8 @@ from common.model.messages import Foot, Pose, StepPlan
 from common.pluginlib.params import ParameterSet
 from services.planner.core.state import FootPose, StepBatch
 from services.planner.placement.store import ContactLimits, foot_pose, to_foot
-from services.planner.planner import FootstepEnvironment, Planner
+from services.planner.planner import Planner
+from services.planner.search.environment import FootstepEnvironment
 
 MODES = ("3d", "validity", "collision", "cost", "swing")
 

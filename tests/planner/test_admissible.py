@@ -113,9 +113,8 @@ def test_a_goal_tolerance_of_its_own_is_admissible_without_building_a_table(para
                                                                               monkeypatch):
     """A request's own goal tolerance gets tables derived from those the load built (a looser one widened by a
     minimum over target shifts), in a fraction of a second instead of a new breadth-first search."""
-    from services.planner.heuristic import step_table
-    from services.planner.plugins import heuristics
-    monkeypatch.setattr(heuristics, "_TABLES", {})
+    from services.planner.heuristic import step_table, table_cache
+    monkeypatch.setattr(table_cache, "_TABLES", {})
     ps = small_instance(params)
     planner = Planner(cache_dir=tmp_path)
     planner.load(ps)

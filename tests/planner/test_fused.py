@@ -1,4 +1,10 @@
-"""The compiled search kernel plans exactly what the Python search plans, for every set it can express."""
+"""The compiled search plans exactly what the Python search plans, for every set it can express.
+
+The two are services/planner/search/fused.py (driver), fused_kernel.py (loop) and fused_expand.py (the stock
+plugins' rules, restated in numba) against services/planner/search/ara_star.py over
+services/planner/search/environment.py with the plugins of services/planner/plugins/. Which kernel function
+restates which plugin: ``fused_model.COMPILED_RULES`` (each plugin's docstring names it too).
+"""
 from __future__ import annotations
 
 import threading

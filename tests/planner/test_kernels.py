@@ -2,7 +2,7 @@
 and map edges included), snapping, and sole placement."""
 import numpy as np
 
-from services.planner.core import kernels
+from services.planner.plugins import collision_kernel
 
 
 def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sample():
@@ -12,7 +12,7 @@ def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sam
     height[rng.random(height.shape) < 0.15] = np.nan  # scan holes
     height[:, :5] = np.nan  # an unseen strip at the map edge
     hpad = np.pad(height, 1, constant_values=np.nan)
-    bmax = kernels.cell_block_max(hpad)
+    bmax = collision_kernel.cell_block_max(hpad)
     n = 3000
     cx, cy = rng.uniform(-0.3, 1.9, n), rng.uniform(-0.3, 1.5, n)  # some boxes reach past the map
     yaw = rng.uniform(-np.pi, np.pi, n)
@@ -20,12 +20,12 @@ def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sam
     limit = rng.uniform(0.0, 1.5, n)
     u, v = np.ascontiguousarray(u), np.ascontiguousarray(v)
     args = (50.0, -0.01, -0.01, cx, cy, yaw, u, v, limit)
-    wmax, r = kernels.box_window_max(bmax, u, v, 50.0)
-    bounded = kernels.box_clear(hpad, bmax, wmax, r, *args)
+    wmax, r = collision_kernel.box_window_max(bmax, u, v, 50.0)
+    bounded = collision_kernel.box_clear(hpad, bmax, wmax, r, *args)
     no_window = np.full_like(bmax, np.inf)
-    every_sample = kernels.box_clear(hpad, np.full_like(bmax, np.inf), no_window, r, *args)
+    every_sample = collision_kernel.box_clear(hpad, np.full_like(bmax, np.inf), no_window, r, *args)
     assert np.array_equal(bounded, every_sample)
-    assert np.array_equal(kernels.box_clear(hpad, bmax, no_window, r, *args), every_sample)
+    assert np.array_equal(collision_kernel.box_clear(hpad, bmax, no_window, r, *args), every_sample)
     assert 0.2 < bounded.mean() < 0.95  # both answers occur
 
 

@@ -63,10 +63,9 @@ def test_loading_builds_the_table_a_goal_between_two_yaw_bins_needs(params, flat
                                                                     monkeypatch):
     """Such a goal once built its own step table (about 1.2 s) inside the request's budget."""
     from common.model.messages import Pose, StepPlanRequest
-    from services.planner.heuristic import step_table
+    from services.planner.heuristic import step_table, table_cache
     from services.planner.planner import Planner
-    from services.planner.plugins import heuristics
-    monkeypatch.setattr(heuristics, "_TABLES", {})
+    monkeypatch.setattr(table_cache, "_TABLES", {})
     planner = Planner(cache_dir=tmp_path)
     planner.load(params["default"])
 

@@ -15,6 +15,7 @@ from services.planner.core.state import LEFT, RIGHT, FootPose, Lattice, StepBatc
 from services.planner.plugins import (
     collision,
     heuristics,
+    informed_heuristic,
     post_process,
     reachability,
     state_generators,
@@ -151,7 +152,7 @@ def test_euclidean_and_step_cost_heuristics(params):
 def test_informed_heuristic_bounds_travel_and_detects_a_disconnected_goal(params):
     x, y = np.array([0.5]), np.array([0.11])
     flat_ctx = make_ctx(params, rasterize(World([ground()]), 0.02, (-1.0, 4.0), (-1.5, 1.5)))
-    h_flat = configured(heuristics.InformedHeuristic, params)
+    h_flat = configured(informed_heuristic.InformedHeuristic, params)
     h_flat.prepare(flat_ctx)
     straight = h_flat.estimate(flat_ctx, LEFT, x, y, np.zeros(1), np.zeros(1), FootPose(RIGHT, 0.5, -0.11))
     # admissible in the open: both feet still travel 2.5 m less the goal tolerance at 0.5 per metre, plus steps
@@ -161,7 +162,7 @@ def test_informed_heuristic_bounds_travel_and_detects_a_disconnected_goal(params
     cliff = World([ground(), step(2.0, 4.5, 0.6, (-3.0, 3.0))])
     cctx = make_ctx(params, rasterize(cliff, 0.02, (-1.0, 4.0), (-1.5, 1.5)))
     with pytest.raises(PlanningFailure) as err:
-        configured(heuristics.InformedHeuristic, params).prepare(cctx)
+        configured(informed_heuristic.InformedHeuristic, params).prepare(cctx)
     assert err.value.code == ErrorCode.NO_SOLUTION
 
 

@@ -16,9 +16,9 @@ from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
-from services.planner.core import kernels
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
 from services.planner.core.state import clamp, other, wrap
+from services.planner.heuristic import guide_kernel
 
 
 def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
@@ -85,6 +85,9 @@ class TerrainGuide:
 
     Its grid also answers NO_SOLUTION early when start and goal are not connected over cells whose sampled
     heights differ by at most the max step height (as the planner always did).
+
+    Compiled search: ``estimate`` is ``heuristic/guide_kernel.guide`` in both searches (one copy); the other foot's
+    term (``_distance``, ``_stance_turn``) is restated in ``search/fused_expand._guide_other``.
 
     Cost-to-go over the terrain's traversable cells, computed once per request.
 
@@ -299,7 +302,7 @@ class TerrainGuide:
         heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
         k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
                       self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
-        return kernels.guide(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
+        return guide_kernel.guide(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
                                       np.ascontiguousarray(yaw, np.float64), g.x, g.y, g.yaw, self.dist[leg],
                                       heading, bool(self.heading_cost), self.origin[0], self.origin[1], self.res,
                                       d_o, t_o, stance is not None, k)

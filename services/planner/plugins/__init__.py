@@ -9,6 +9,7 @@ def default_plugin_classes() -> list[type]:
     from services.planner.plugins import (
         collision,
         heuristics,
+        informed_heuristic,
         post_process,
         reachability,
         state_generators,
@@ -16,7 +17,7 @@ def default_plugin_classes() -> list[type]:
         step_plan_msg,
         terrain_model,
     )
-    mods = (state_generators, reachability, step_costs, heuristics, collision, post_process, step_plan_msg,
+    mods = (state_generators, reachability, step_costs, heuristics, informed_heuristic, collision, post_process, step_plan_msg,
             terrain_model)
     return [c for m in mods for c in m.PLUGINS]
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
-from services.planner.core import kernels
 from services.planner.core.plugin_types import CollisionCheckPlugin, PlanningContext
 from services.planner.core.state import StepBatch, wrap
+from services.planner.plugins import collision_kernel
 
 
 def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tuple[float, float],
@@ -21,7 +21,10 @@ def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tup
 
 
 class FootCollisionCheck(CollisionCheckPlugin):
-    """The sole rectangle must not touch an occupied cell of the foot-level grid (no grid: free)."""
+    """The sole rectangle must not touch an occupied cell of the foot-level grid (no grid: free).
+
+    Compiled search: restated in ``search/fused_expand._grids_clear``; a change to this rule goes there too.
+    """
 
     lookup_name = "foot_collision_check"
 
@@ -42,7 +45,10 @@ class FootCollisionCheck(CollisionCheckPlugin):
 
 
 class OccupancyGridCollisionCheck(CollisionCheckPlugin):
-    """The original's grid-map check: the cell under the foot centre is free; outside the grid is not."""
+    """The original's grid-map check: the cell under the foot centre is free; outside the grid is not.
+
+    Compiled search: restated in ``search/fused_expand._grids_clear``; a change to this rule goes there too.
+    """
 
     lookup_name = "occupancy_grid_collision_check"
 
@@ -61,6 +67,8 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
 
     Against the body-level occupancy grid when there is one, else against the terrain: nothing inside the
     box footprint may rise more than ``min_height`` above the feet.
+
+    Compiled search: calls ``plugins/collision_kernel.box_clear`` too (one copy of the arithmetic).
     """
 
     lookup_name = "upper_body_collision_check"
@@ -79,10 +87,10 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._flat = float(np.nanmax(t.height) - np.nanmin(t.height)) < self.min_height
         if not self._flat:
             self._hpad = np.pad(np.asarray(t.height, np.float64), 1, constant_values=np.nan)
-            self._bmax = kernels.cell_block_max(self._hpad)
+            self._bmax = collision_kernel.cell_block_max(self._hpad)
             u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), self.size, self.spacing)
             self._u, self._v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
-            self._wmax, self._reach = kernels.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
+            self._wmax, self._reach = collision_kernel.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
 
     def reads_swing_start(self, ctx: PlanningContext) -> bool:
         return False
@@ -101,7 +109,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
         t = ctx.terrain
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
-        return kernels.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution, t.origin[0], t.origin[1],
+        return collision_kernel.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution, t.origin[0], t.origin[1],
                                  np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
                                  np.ascontiguousarray(yaw, np.float64), self._u, self._v, limit)
 

@@ -6,9 +6,9 @@ from scipy import ndimage
 
 from common.model.messages import StepPlan
 from common.pluginlib.params import ParameterSet
-from services.planner.core import kernels
 from services.planner.core.plugin_types import PlanningContext, PostProcessPlugin
 from services.planner.core.state import StepBatch, clamp
+from services.planner.plugins import post_process_kernel
 
 
 class StepDynamicsPostProcess(PostProcessPlugin):
@@ -17,6 +17,8 @@ class StepDynamicsPostProcess(PostProcessPlugin):
     During the search a max-filtered copy of the map is sampled along each swing (cheap and conservative);
     steps that would need more than ``max_swing_height`` are rejected. The final plan is then checked with the
     exact band maximum between each pair of footholds.
+
+    Compiled search: calls ``plugins/post_process_kernel.band_max`` too (one copy of the arithmetic).
     """
 
     lookup_name = "step_dynamics_post_process"
@@ -49,7 +51,7 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         self._step = 0.5 * k * t.resolution
 
     def _band_max(self, x0: float, y0: float, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
-        return kernels.band_max(self._grid, self._origin[0], self._origin[1], self._res, self._step,
+        return post_process_kernel.band_max(self._grid, self._origin[0], self._origin[1], self._res, self._step,
                                          float(x0), float(y0), np.ascontiguousarray(x1, np.float64),
                                          np.ascontiguousarray(y1, np.float64))
 

@@ -55,7 +55,10 @@ class PolygonRaster:
 
 
 class ReachabilityPolygon(ReachabilityPlugin):
-    """The original's reachability polygon, plus the yaw range, max step height and roll/pitch limits."""
+    """The original's reachability polygon, plus the yaw range, max step height and roll/pitch limits.
+
+    Compiled search: restated in ``search/fused_expand._reach_and_cost``; a change to this rule goes there too.
+    """
 
     lookup_name = "reachability_polygon"
 
@@ -87,6 +90,8 @@ class RotateTranslateRotate(ReachabilityPlugin):
     """A policy that allows a step to rotate or to translate (forward/back or sideways), never both at once.
 
     Added to a set it turns omnidirectional plans into rotate-translate-rotate ones (the paper's Fig. 7).
+
+    Compiled search: restated in ``search/fused_expand._rtr``; a change to this rule goes there too.
     """
 
     lookup_name = "rotate_translate_rotate"

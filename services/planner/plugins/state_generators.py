@@ -45,7 +45,10 @@ def primitives(poly: np.ndarray, yaw_range: tuple[float, float], spacing: float,
 
 
 class ReachabilityStateGenerator(StateGeneratorPlugin):
-    """Every step of the reachability polygon sampled at ``step_range/sampling``, for every allowed yaw bin."""
+    """Every step of the reachability polygon sampled at ``step_range/sampling``, for every allowed yaw bin.
+
+    Compiled search: restated in ``search/fused_expand.candidate_cells``; a change to this rule goes there too.
+    """
 
     lookup_name = "reachability_state_generator"
 

@@ -11,7 +11,10 @@ from services.planner.heuristic.cost_bound import CostBound
 
 
 class ConstStepCost(StepCostEstimatorPlugin):
-    """A fixed cost per step, so plans prefer fewer steps."""
+    """A fixed cost per step, so plans prefer fewer steps.
+
+    Compiled search: restated in ``search/fused_expand._reach_and_cost``; a change to this rule goes there too.
+    """
 
     lookup_name = "const_step_cost_estimator"
 
@@ -30,7 +33,10 @@ class ConstStepCost(StepCostEstimatorPlugin):
 
 class EuclideanStepCost(StepCostEstimatorPlugin):
     """Half the swing foot's 3D travel (about the body's travel), plus ``rotation_weight`` per radian the
-    swing foot turns (0 by default, as the original; a small value stops plans from wiggling)."""
+    swing foot turns (0 by default, as the original; a small value stops plans from wiggling).
+
+    Compiled search: restated in ``search/fused_expand._reach_and_cost``; a change to this rule goes there too.
+    """
 
     lookup_name = "euclidean_step_cost_estimator"
 
@@ -59,6 +65,8 @@ class GroundContactStepCost(StepCostEstimatorPlugin):
     """Partly supported soles cost and risk more (x 1/support); below the minimal support they are rejected.
 
     Unknown terrain under the sole adds its own risk (``unknown_risk`` per unit of unknown fraction).
+
+    Compiled search: restated in ``search/fused_expand._reach_and_cost``; a change to this rule goes there too.
     """
 
     lookup_name = "ground_contact_step_cost_estimator"
@@ -83,7 +91,10 @@ class GroundContactStepCost(StepCostEstimatorPlugin):
 
 class BoundaryStepCost(StepCostEstimatorPlugin):
     """The original's boundary estimator: hard limits on height change and narrow turning stances, risk from
-    long steps, tilt, increasing turn rate and height change; cost = risk squared."""
+    long steps, tilt, increasing turn rate and height change; cost = risk squared.
+
+    Compiled search: restated in ``search/fused_expand._reach_and_cost``; a change to this rule goes there too.
+    """
 
     lookup_name = "boundary_step_cost_estimator"
 

@@ -37,6 +37,8 @@ class ElevationTerrainModel(TerrainModelPlugin):
     on the highest points instead: it is lifted by that much and its contact is counted again. A sole whose
     centre cell alone has no height (scans leave single-cell holes at range) takes z and tilt from the nearest
     known cell within ``hole_radius`` of the centre, so a few missing samples never make a foothold unknown.
+
+    Compiled search: calls ``plugins/elevation_place_kernel.place_soles`` too (one copy of the arithmetic).
     """
 
     lookup_name = "elevation_terrain_model"

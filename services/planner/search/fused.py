@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from services.planner.search import fused_kernel as fk
+from services.planner.search import fused_layout as lay
 from services.planner.search.ara_star import ARAStar, SearchLimits
 from services.planner.search.fused_model import FusedModel
 
@@ -30,7 +31,7 @@ class FusedSearch(ARAStar):
                  recent_pose: Callable[[np.ndarray], np.ndarray] | None = None):
         super().__init__(env, limits, cancel, on_solution, on_progress, recent_pose)
         self.model = model
-        self.ctl = np.zeros(fk.CTL_SIZE, np.int64)
+        self.ctl = np.zeros(lay.CTL_SIZE, np.int64)
         self.placed_by_python = 0
         self.fctl = np.zeros(2)
         n = model.prims.shape[0]
@@ -44,41 +45,41 @@ class FusedSearch(ARAStar):
         cap = 1 << 14
         self.hk, self.hv, self.hs = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
         self.incons_buf = np.empty(cap, np.int64)
-        self.ctl[fk.C_HEAP] = fk.heap_push(self.hk, self.hv, self.hs, 0, key, h, state)
-        self.ctl[fk.C_PARTIAL] = state
-        self.fctl[fk.F_PARTIAL_H] = h
+        self.ctl[lay.C_HEAP] = fk.heap_push(self.hk, self.hv, self.hs, 0, key, h, state)
+        self.ctl[lay.C_PARTIAL] = state
+        self.fctl[lay.F_PARTIAL_H] = h
 
     def _open_states(self, iteration: int) -> np.ndarray:
-        states = self.hs[:self.ctl[fk.C_HEAP]]
+        states = self.hs[:self.ctl[lay.C_HEAP]]
         return np.unique(np.concatenate([states[self.closed[states] != iteration],
-                                         self.incons_buf[:self.ctl[fk.C_INCONS]]]))
+                                         self.incons_buf[:self.ctl[lay.C_INCONS]]]))
 
     def _reopen(self, keys: np.ndarray, hs: np.ndarray, states: np.ndarray) -> None:
         n = len(states)
         self._grow(n + self.model.prims.shape[0] + 2)
         self.hk[:n], self.hv[:n], self.hs[:n] = keys, hs, states
         fk.heapify(self.hk, self.hv, self.hs, n)
-        self.ctl[fk.C_HEAP] = n
-        self.ctl[fk.C_INCONS] = 0
+        self.ctl[lay.C_HEAP] = n
+        self.ctl[lay.C_INCONS] = 0
 
     def _grow(self, need: int) -> None:
         """Room for ``need`` heap entries and as many INCONS states (doubling)."""
         room = self.model.prims.shape[0] + 2
-        if self.hk.size < max(need, self.ctl[fk.C_HEAP] + room):
+        if self.hk.size < max(need, self.ctl[lay.C_HEAP] + room):
             cap = 2 * max(need, self.hk.size)
             for name in ("hk", "hv", "hs"):
                 old = getattr(self, name)
                 new = np.empty(cap, old.dtype)
                 new[:old.size] = old
                 setattr(self, name, new)
-        if self.incons_buf.size < self.ctl[fk.C_INCONS] + room:
+        if self.incons_buf.size < self.ctl[lay.C_INCONS] + room:
             new = np.empty(2 * self.incons_buf.size, np.int64)
             new[:self.incons_buf.size] = self.incons_buf
             self.incons_buf = new
 
     def _place_misses(self) -> None:
         """Place the cells the kernel asked for (through the terrain model plugin) and store them."""
-        env, n = self.env, int(self.ctl[fk.C_MISSES])
+        env, n = self.env, int(self.ctl[lay.C_MISSES])
         keys, first = np.unique(self.miss_k[:n], return_index=True)
         x, y, yaw = (np.ascontiguousarray(self.miss_x[i, first]) for i in range(3))
         t0 = time.perf_counter()
@@ -88,7 +89,7 @@ class FusedSearch(ARAStar):
 
     def _improve(self, eps: float, shaped: bool, iteration: int, best_cost: float) -> str | None:
         lim, env, ctl = self.limits, self.env, self.ctl
-        self.fctl[fk.F_EPS] = eps
+        self.fctl[lay.F_EPS] = eps
         cache = env.cache
         args = self.model.args(cache.placed, cache.dirty, cache.values)
         try:
@@ -99,16 +100,16 @@ class FusedSearch(ARAStar):
                                self.incons_buf, self.recent, self.miss_k, self.miss_x, *args)
                 now = time.perf_counter()
                 self.kernel_time += now - t0
-                if r == fk.CHUNK:  # the next chunk sized to take SLICE seconds at this chunk's pace
+                if r == lay.CHUNK:  # the next chunk sized to take SLICE seconds at this chunk's pace
                     self.chunk = int(min(max(self.chunk * SLICE / max(now - t0, 1e-6), 16), 8192))
-                if r == fk.DONE:
+                if r == lay.DONE:
                     return None
-                if r == fk.LIMIT:
+                if r == lay.LIMIT:
                     return "expansions"
-                if r == fk.NEED:
+                if r == lay.NEED:
                     self._place_misses()
                     now = time.perf_counter()
-                elif r == fk.GROW:
+                elif r == lay.GROW:
                     self._grow(0)
                 if now > self.deadline:
                     return "timeout"
@@ -124,10 +125,10 @@ class FusedSearch(ARAStar):
     def _sync(self) -> None:
         """Counters the kernel keeps, where ``ARAStar`` and the environment keep them."""
         ctl = self.ctl
-        self.expansions = int(ctl[fk.C_EXPANSIONS])
-        self.n_recent = int(ctl[fk.C_RECENT])
-        self.best_partial, self.best_partial_h = int(ctl[fk.C_PARTIAL]), float(self.fctl[fk.F_PARTIAL_H])
-        self.env.successors = int(ctl[fk.C_SUCCESSORS])
+        self.expansions = int(ctl[lay.C_EXPANSIONS])
+        self.n_recent = int(ctl[lay.C_RECENT])
+        self.best_partial, self.best_partial_h = int(ctl[lay.C_PARTIAL]), float(self.fctl[lay.F_PARTIAL_H])
+        self.env.successors = int(ctl[lay.C_SUCCESSORS])
         cache = self.env.cache
-        cache.computed = self.computed_before + self.placed_by_python + int(ctl[fk.C_PLACED])
-        cache.reused = max(int(ctl[fk.C_LOOKUPS]) - (cache.computed - self.computed_before), 0)
+        cache.computed = self.computed_before + self.placed_by_python + int(ctl[lay.C_PLACED])
+        cache.reused = max(int(ctl[lay.C_LOOKUPS]) - (cache.computed - self.computed_before), 0)

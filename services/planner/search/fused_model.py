@@ -18,7 +18,7 @@ from services.planner.plugins.collision import (
     UpperBodyCollisionCheck,
     rectangle_samples,
 )
-from services.planner.plugins.heuristics import InformedHeuristic
+from services.planner.plugins.informed_heuristic import InformedHeuristic
 from services.planner.plugins.post_process import StepDynamicsPostProcess
 from services.planner.plugins.reachability import ReachabilityPolygon, RotateTranslateRotate
 from services.planner.plugins.state_generators import ReachabilityStateGenerator
@@ -29,10 +29,29 @@ from services.planner.plugins.step_costs import (
     GroundContactStepCost,
 )
 from services.planner.plugins.terrain_model import ElevationTerrainModel
-from services.planner.search import fused_kernel as fk
+from services.planner.search import fused_layout as fk
 
 COST_KINDS = {ConstStepCost: fk.K_CONST, EuclideanStepCost: fk.K_EUCLID, GroundContactStepCost: fk.K_CONTACT,
               BoundaryStepCost: fk.K_BOUNDARY}
+
+# Every plugin class the compiled search knows, and the kernel function that restates its rule (module.function,
+# under services/planner). Each class's docstring names its function, so an edit of one rule finds the other copy;
+# tests/planner/test_fused.py compares the two searches.
+COMPILED_RULES: dict[type, str] = {
+    ReachabilityStateGenerator: "search/fused_expand.candidate_cells",
+    ReachabilityPolygon: "search/fused_expand._reach_and_cost",
+    RotateTranslateRotate: "search/fused_expand._rtr",
+    ConstStepCost: "search/fused_expand._reach_and_cost",
+    EuclideanStepCost: "search/fused_expand._reach_and_cost",
+    GroundContactStepCost: "search/fused_expand._reach_and_cost",
+    BoundaryStepCost: "search/fused_expand._reach_and_cost",
+    FootCollisionCheck: "search/fused_expand._grids_clear",
+    OccupancyGridCollisionCheck: "search/fused_expand._grids_clear",
+    UpperBodyCollisionCheck: "plugins/collision_kernel.box_clear",
+    StepDynamicsPostProcess: "plugins/post_process_kernel.band_max",
+    InformedHeuristic: "plugins/informed_heuristic_kernel.admissible",
+    ElevationTerrainModel: "plugins/elevation_place_kernel.place_soles",
+}
 
 
 @dataclass
@@ -79,10 +98,8 @@ def _one(plugins: list, cls: type, what: str) -> tuple[Any | None, str | None]:
 def why_not(env: Any) -> str | None:
     """Why the kernel cannot run this environment's plugin set, or None when it can."""
     p = env.p
-    known = (ReachabilityStateGenerator, ReachabilityPolygon, RotateTranslateRotate, UpperBodyCollisionCheck,
-             FootCollisionCheck, OccupancyGridCollisionCheck, StepDynamicsPostProcess, InformedHeuristic, *COST_KINDS)
     for plug in [*p.generators, *p.reachability, *p.collisions, *p.post, *p.costs, *p.heuristics]:
-        if type(plug) not in known:
+        if type(plug) not in COMPILED_RULES:
             return f"plugin {plug.name!r} ({type(plug).__name__}) has no compiled form"
     if len(p.generators) != 1:
         return "not exactly one state generator"

@@ -1,0 +1,35 @@
+"""Compile (or load from numba's cache) every kernel the searches call, once per process."""
+from __future__ import annotations
+
+import numpy as np
+
+from services.planner.heuristic.guide_kernel import guide
+from services.planner.plugins.collision_kernel import box_clear
+from services.planner.plugins.informed_heuristic_kernel import admissible
+from services.planner.plugins.post_process_kernel import band_max
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel once, so no plan pays for it."""
+    global _WARM
+    if _WARM:
+        return
+    one, z2 = np.zeros(1), np.zeros((1, 1))
+    admissible(one, one, one, 0, 0.0, 0.0, 0.0, True, np.zeros((2, 3)), 0.05, 0.1, np.ones(4), np.full(3, 0.8), True,
+               np.zeros(8, np.uint8), np.concatenate([[2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0],
+                                                      np.zeros(26)]), True, z2, z2, np.array([0.0, 0.0, 0.1]), 1000.0)
+    guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
+    band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
+    box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    from common.terrain.terrain_map import ElevationMap
+    ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2)).align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
+    from services.planner.core.state import Lattice
+    Lattice.covering(0.02, 32, (0.0, 0.2), (0.0, 0.2)).snap_unique(one, one, one)
+    from services.planner.placement import store_kernels as pk
+    keys, values, placed = np.zeros(1, np.int64), np.zeros((1, 6), np.float32), np.zeros(1, np.int32)
+    pk.lookup(keys, 1, 1, 0, 0, 1, placed, np.ones(1, np.int32))
+    pk.put(values, placed, keys, np.int32(1), one, np.ones(1, np.bool_), one, one, one, one, one)
+    pk.gather(values, keys)
+    _WARM = True
