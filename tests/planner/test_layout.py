@@ -108,3 +108,12 @@ def test_every_rule_the_compiled_search_restates_names_its_copy(cls):
     module, func = where.rsplit(".", 1)
     mod = importlib.import_module("services.planner." + module.replace("/", "."))
     assert callable(getattr(mod, func, None)), f"{where} does not exist"
+
+
+def test_the_architecture_page_names_only_modules_that_exist():
+    import re
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    named = set(re.findall(r"(?<![\w/])((?:[a-z_]+/)*[a-z_]+\.py)\b", text))
+    missing = [n for n in named if not (PLANNER / n).exists() and not (ROOT / n).exists()
+               and not any(PLANNER.rglob(n)) and not any(ROOT.glob(f"*/{n}"))]
+    assert not missing, missing
