@@ -84,12 +84,7 @@ parameters:
   step_control/start_tolerance: {type: number, min: -1, max: 10}
   step_control/start_yaw_tolerance: {type: number, min: -1, max: 3.15}
   stitching/check_reachability: {type: boolean}
-  stitching/reachability/min_x: {type: number, min: -2, max: 2}
-  stitching/reachability/max_x: {type: number, min: -2, max: 2}
-  stitching/reachability/min_y: {type: number, min: -2, max: 2}
-  stitching/reachability/max_y: {type: number, min: -2, max: 2}
-  stitching/reachability/max_yaw: {type: number, min: 0, max: 3.15}
-  stitching/reachability/max_z: {type: number, min: 0, max: 2}
+  reachability_polygon/tolerance: {type: number, min: 0, max: 0.2}
   terrain/resolution: {type: number, min: 0.005, max: 1}
   terrain/tile_size: {type: integer, min: 8, max: 1024}
   terrain/max_points: {type: integer, min: 1, max: 50000000}

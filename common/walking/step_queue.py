@@ -10,7 +10,8 @@ from collections.abc import Iterable
 
 from common.model.errors import ErrorCode
 from common.model.messages import Step
-from common.walking.stitching import ReachLimits, StitchError, StitchResult, stitch_steps, validate_steps
+from common.walking.reachability import ReachabilityModel
+from common.walking.stitching import StitchError, StitchResult, stitch_steps, validate_steps
 
 
 class StepQueue:
@@ -44,11 +45,12 @@ class StepQueue:
             self._steps = {s.index: s.copy() for s in new}
             return sorted(self._steps)
 
-    def stitch(self, steps: Iterable[Step], first_changeable: int,
-               limits: ReachLimits | None = ReachLimits()) -> StitchResult:
-        """Stitch ``steps`` in at the pivot max(first_changeable, their first index); steps before it never change."""
+    def stitch(self, steps: Iterable[Step], first_changeable: int, reach: ReachabilityModel | None) -> StitchResult:
+        """Stitch ``steps`` in at the pivot max(first_changeable, their first index); steps before it never change.
+
+        Every new step from the pivot on must be reachable by ``reach`` (None: not checked)."""
         with self._lock:
-            res = stitch_steps(self._steps, steps, first_changeable, limits)
+            res = stitch_steps(self._steps, steps, first_changeable, reach)
             self._check_size(len(res.steps))
             self._steps = {s.index: s for s in res.steps}
             return res

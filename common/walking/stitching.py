@@ -1,8 +1,9 @@
 """Stitch a new step sequence onto a current one at a pivot step (the step controller's queue and the planner).
 
 The new steps are moved by the rigid transform (x, y, z, yaw) that puts the new plan's pivot step onto the
-current one, the reachability from the pivot to the next step of the other leg is checked, and the result
-replaces every current step after the pivot. Nothing is modified in place: on any error the caller's data is
+current one, each new step is checked to be reachable from the one before it (from the pivot on) with the
+reachability model of the plan's parameter set (``common.walking.reachability``, the planner's own rule), and
+the result replaces every current step after the pivot. Nothing is modified in place: on any error the caller's data is
 untouched and a ``StitchError`` names the step and the problem.
 """
 from __future__ import annotations
@@ -16,36 +17,15 @@ import numpy as np
 
 from common.model import geometry as geo
 from common.model.errors import ErrorCode, ServiceError
-from common.model.messages import Foot, Pose, Step
+from common.model.messages import Feet, Foot, Pose, Step, other_leg
+from common.walking.reachability import ReachabilityModel
 
-REACH_EPS = 1e-4
 PIVOT_MATCH_XY = 0.05
 PIVOT_MATCH_YAW = 0.15
 
 
 class StitchError(ServiceError):
     """A plan that cannot be stitched (inconsistent, unreachable, or not matching at the pivot)."""
-
-
-@dataclass(frozen=True)
-class ReachLimits:
-    """Allowed placement of the swing foot in the stance foot's frame (defaults: the atlas step polygon's box)."""
-
-    min_x: float = -0.20
-    max_x: float = 0.38
-    min_y: float = 0.20
-    max_y: float = 0.35
-    max_yaw: float = 0.40
-    max_z: float = 0.20
-
-    @classmethod
-    def from_params(cls, params: Any, prefix: str = "stitching/reachability") -> ReachLimits:
-        """Limits from a ParameterSet (missing keys keep the defaults)."""
-        d = cls()
-        get = params.get_float
-        return cls(get(f"{prefix}/min_x", d.min_x), get(f"{prefix}/max_x", d.max_x),
-                   get(f"{prefix}/min_y", d.min_y), get(f"{prefix}/max_y", d.max_y),
-                   get(f"{prefix}/max_yaw", d.max_yaw), get(f"{prefix}/max_z", d.max_z))
 
 
 @dataclass
@@ -102,36 +82,39 @@ def apply_transform(transform: Pose, step: Step) -> Step:
     return out
 
 
-def check_reachable(stance: Step | Foot, swing: Step | Foot, limits: ReachLimits = ReachLimits()) -> str | None:
-    """Why ``swing`` cannot follow ``stance`` (None if it can): position, yaw and height in the stance frame."""
-    st = stance.foot if isinstance(stance, Step) else stance
-    sw = swing.foot if isinstance(swing, Step) else swing
-    if st.leg == sw.leg:
-        return f"both move the {st.leg} foot"
-    dx, dy, dyaw = (float(v) for v in geo.to_local_2d(st.pose.x, st.pose.y, st.pose.yaw,
-                                                         sw.pose.x, sw.pose.y, sw.pose.yaw))
-    dyaw = float(geo.wrap_angle(dyaw))
-    side_y = dy if sw.leg == "left" else -dy
-    dz = sw.pose.z - st.pose.z
-    eps = REACH_EPS
-    if not limits.min_x - eps <= dx <= limits.max_x + eps:
-        return f"dx {dx:.3f} m outside [{limits.min_x}, {limits.max_x}]"
-    if not limits.min_y - eps <= side_y <= limits.max_y + eps:
-        return f"lateral distance {side_y:.3f} m outside [{limits.min_y}, {limits.max_y}] for the {sw.leg} foot"
-    if abs(dyaw) > limits.max_yaw + eps:
-        return f"|dyaw| {abs(dyaw):.3f} rad above {limits.max_yaw}"
-    if abs(dz) > limits.max_z + eps:
-        return f"|dz| {abs(dz):.3f} m above {limits.max_z}"
-    return None
+def check_reachable(stance: Step | Foot, swing: Step | Foot, reach: ReachabilityModel) -> str | None:
+    """Why ``swing`` cannot follow ``stance`` (None if it can), by the parameter set's reachability model."""
+    return reach.why_not(stance, swing)
+
+
+def check_steps_reachable(steps: list[Step], reach: ReachabilityModel, start: Feet | None = None,
+                          what: str = "plan", stance: Step | None = None, first_path: int = 0) -> None:
+    """StitchError (INVALID_STEP) naming the first step that cannot follow the one before it.
+
+    The first step is checked from ``stance`` (a queued pivot) or else from the other foot of ``start``;
+    ``first_path`` is the position of ``steps[0]`` in the request's ``steps`` (for the error's path)."""
+    if not steps:
+        return
+    first = stance if stance is not None else (start[other_leg(steps[0].foot.leg)] if start is not None else None)
+    bad = reach.first_unreachable(steps, first)
+    if bad is None:
+        return
+    pos, why = bad
+    if pos > 0:
+        src = f"step {steps[pos - 1].index}"
+    else:
+        src = f"the pivot step {stance.index}" if stance is not None else "the start stance"
+    raise StitchError(ErrorCode.INVALID_STEP, f"{what} step {steps[pos].index} is not reachable from {src}: {why}",
+                      f"steps/{first_path + pos}")
 
 
 def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_changeable: int,
-                 limits: ReachLimits | None = ReachLimits(), what: str = "new plan",
+                 reach: ReachabilityModel | None, what: str = "new plan",
                  same_pivot_when_overtaken: bool = True) -> StitchResult:
     """Merge ``new_steps`` into ``current`` (steps by index) at pivot max(first_changeable, first new index).
 
     The current pivot step is kept; the new steps after it are transformed onto it, checked for reachability
-    across the pivot (skipped when ``limits`` is None) and replace every current step after the pivot.
+    from the pivot on with ``reach`` (None: not checked) and replace every current step after the pivot.
     Steps before the pivot never change. Raises StitchError without touching the inputs.
     With ``same_pivot_when_overtaken`` (the step controller's case), a plan whose first steps were already sent
     is only accepted if its step at the pivot is the queued one: otherwise another step would be snapped onto it.
@@ -164,12 +147,9 @@ def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_c
                           f"current steps move the {old_pivot.foot.leg} foot", f"steps/{new.index(new_pivot)}/foot/leg")
     transform = pivot_transform(old_pivot.foot.pose, new_pivot.foot.pose)
     tail = [apply_transform(transform, s) for s in new if s.index > pivot]
-    if tail and limits is not None:
-        why = check_reachable(old_pivot, tail[0], limits)
-        if why is not None:
-            raise StitchError(ErrorCode.INVALID_STEP,
-                              f"step {tail[0].index} is not reachable from the pivot step {pivot}: {why}",
-                              f"steps/{new.index(new_by_index[tail[0].index])}")
+    if tail and reach is not None:
+        check_steps_reachable(tail, reach, what=what, stance=old_pivot,
+                              first_path=new.index(new_by_index[tail[0].index]))
     kept = [current[i].copy() for i in sorted(current) if i <= pivot]
     for s in tail:
         s.modified = s.index in current
@@ -180,15 +160,15 @@ def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_c
                         removed=sorted(old_after - new_after))
 
 
-def stitch_plans(current: Any, new: Any, first_changeable: int, limits: ReachLimits | None = ReachLimits()) -> Any:
+def stitch_plans(current: Any, new: Any, first_changeable: int, reach: ReachabilityModel | None) -> Any:
     """A new StepPlan: ``new`` stitched onto ``current`` at the pivot; its goal moved by the same transform.
 
     The operator's stitch: ``new`` may be made in any frame and start before the pivot.
     """
-    from common.model.messages import Feet, StepPlan
+    from common.model.messages import StepPlan
 
     res = stitch_steps({s.index: s for s in validate_steps(current.steps, "current plan")}, new.steps,
-                       first_changeable, limits, same_pivot_when_overtaken=False)
+                       first_changeable, reach, same_pivot_when_overtaken=False)
     goal = None
     if new.goal is not None:
         goal = Feet(Foot("left", res.transform.compose(new.goal.left.pose)),

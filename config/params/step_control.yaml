@@ -15,14 +15,8 @@ parameter_sets:
       start_tolerance: 0.05    # m: a new plan must start from the robot's feet (-1: no check)
       start_yaw_tolerance: 0.15
     stitching:
-      check_reachability: true
-      reachability:            # the atlas step polygon's bounding box, stance-foot frame
-        min_x: -0.20
-        max_x: 0.38
-        min_y: 0.20
-        max_y: 0.35
-        max_yaw: 0.40
-        max_z: 0.20
+      check_reachability: true # every step of a plan is checked with the reachability model (step polygon,
+                               # yaw, height, tilt) of the parameter set it was planned with: the planner's rule
   step_control_bridge:
     inherit: step_control
     plugin_set: step_control_bridge

@@ -21,7 +21,8 @@ from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPla
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.runtime.service import Responder, Service
-from common.walking.stitching import ReachLimits, stitch_plans
+from common.walking.reachability import ReachabilityModel
+from common.walking.stitching import stitch_plans
 from services.planner import plan_checks, replan
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
@@ -344,8 +345,8 @@ class PlannerService:
     def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         current = StepPlan.from_dict(req["plan"])
         new = StepPlan.from_dict(req["new_plan"])
-        limits = ReachLimits.from_params(self.params)
-        out = stitch_plans(current, new, int(req.get("pivot", new.steps[0].index if new.steps else 0)), limits)
+        reach = ReachabilityModel.from_params(self.params)
+        out = stitch_plans(current, new, int(req.get("pivot", new.steps[0].index if new.steps else 0)), reach)
         return {"plan": out.to_dict()}
 
     def run(self) -> None:

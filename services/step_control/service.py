@@ -30,6 +30,7 @@ from services.step_control.controller_plugins import (
     ZenohBridgeController,
 )
 from services.step_control.journal import Journal
+from services.step_control.reach_sets import ReachabilitySets, params_fetcher
 from services.step_control.rerun_view import StepControlView
 from services.step_control.state_machine import ExecutorParams, StepExecutor
 
@@ -57,16 +58,18 @@ class StepControlService:
         self._pending: ParameterSet | None = None
         self._lock = threading.Lock()
         self.feet_rate = 10.0
+        self.reach = ReachabilitySets(params_fetcher(svc.get), config.parameter_sets)
         self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
-                                     listener=self._on_event)
+                                     listener=self._on_event, reachability=self.reach.model_for)
         svc.queryable("step_control/emergency_stop", lambda req, q: self.executor.emergency_stop())
         svc.queryable("step_control/status", lambda req, q: self._command({"command": "status"}, q))
         self.apply_param_set(params)
         svc.running_set(ROLE, params)
-        svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
+        # concurrent: checking a plan made with another parameter set than the planner's may ask params for it
+        svc.queryable("step_control/execute", self._execute, schema="step_control_execute", concurrent=True)
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
-        svc.on_param_set("planner", self.view.set_robot, report=False)
+        svc.on_param_set("planner", self._on_planner_set, report=False)
         self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
         walker = getattr(self.executor, "_thread", None)
         if walker is not None:
@@ -89,6 +92,14 @@ class StepControlService:
         self.feet_rate = rate
         self.view.text(f"parameter set {ps.name!r} (revision {ps.revision}): controller {plugin.name}")
         log.info("step_control: parameter set %s, controller %s", ps.name, plugin.name)
+
+    def _on_planner_set(self, ps: ParameterSet) -> None:
+        """The planner's set: the robot drawn, and the reachability that plans naming no set are checked with."""
+        self.view.set_robot(ps)
+        try:
+            self.reach.follow(ps)
+        except (ValueError, TypeError) as e:
+            log.warning("step_control: planner set %s has no usable reachability model: %s", ps.name, e)
 
     def _on_param_set(self, ps: ParameterSet) -> None:
         with self._lock:

@@ -31,8 +31,9 @@ from common.model import geometry as geo
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan
 from common.pluginlib.params import ParameterSet
+from common.walking.reachability import ReachabilityModel
 from common.walking.step_queue import StepQueue
-from common.walking.stitching import ReachLimits, StitchError
+from common.walking.stitching import StitchError, check_steps_reachable
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.journal import Journal
 
@@ -59,7 +60,6 @@ class ExecutorParams:
     timeout_margin: float = 0.5
     max_queue: int = 10000
     check_reachability: bool = True
-    limits: ReachLimits = field(default_factory=ReachLimits)
     start_tolerance: float = 0.05
     start_yaw_tolerance: float = 0.15
 
@@ -71,7 +71,6 @@ class ExecutorParams:
                   timeout_margin=p.get_float("step_control/timeout_margin", 0.5),
                   max_queue=p.get_int("step_control/max_queue", 10000),
                   check_reachability=p.get_bool("stitching/check_reachability", True),
-                  limits=ReachLimits.from_params(p),
                   start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
                   start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15))
         if out.lookahead < 1:
@@ -115,14 +114,30 @@ def standing_feet(separation: float = 0.22) -> Feet:
 
 
 EventListener = Callable[[str, dict[str, Any]], None]
+#: The reachability model to check a plan with (the one of the parameter set it was planned with).
+ReachabilityFor = Callable[[StepPlan], ReachabilityModel]
+
+
+def shipped_reachability(plan: StepPlan) -> ReachabilityModel:
+    """The reachability of the shipped parameter set the plan names (``default`` when it names none)."""
+    from common.pluginlib.config import parameter_sets
+
+    name = plan.parameter_set or "default"
+    sets = parameter_sets()
+    if name not in sets:
+        raise ServiceError(ErrorCode.INVALID_PARAMETERS, f"the plan was made with parameter set {name!r}, which "
+                           f"step control does not know, so it cannot check its reachability", "plan/parameter_set")
+    return ReachabilityModel.from_params(sets[name])
 
 
 class StepExecutor:
     """Runs walks on one worker thread; every public method is thread-safe and returns promptly."""
 
     def __init__(self, params: ExecutorParams | None = None, journal: Journal | None = None,
-                 feet: Feet | None = None, listener: EventListener | None = None):
+                 feet: Feet | None = None, listener: EventListener | None = None,
+                 reachability: ReachabilityFor = shipped_reachability):
         self.params = params or ExecutorParams()
+        self.reachability = reachability
         self.journal = journal
         self._listener = listener
         self._cv = threading.Condition(threading.RLock())
@@ -184,7 +199,11 @@ class StepExecutor:
     # ----------------------------------------------------------------- requests
 
     def execute(self, plan: StepPlan, mode: str = "auto") -> dict[str, Any]:
-        """Start a walk with ``plan`` or stitch it into the running one; ServiceError if refused (nothing changes)."""
+        """Start a walk with ``plan`` or stitch it into the running one; ServiceError if refused (nothing changes).
+
+        Every step is checked with the reachability of the plan's parameter set (``stitching/check_reachability``
+        turns it off): a new walk from its start stance on, an update from the queued pivot on."""
+        reach = self.reachability(plan) if self.params.check_reachability else None  # may ask params: no lock
         with self._cv:
             if mode not in ("auto", "new", "update"):
                 raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown mode {mode!r}", "mode")
@@ -197,8 +216,8 @@ class StepExecutor:
                 raise ServiceError(ErrorCode.INVALID_REQUEST, f"nothing to update: the state is {self._state.value}",
                                    "mode")
             if walking:
-                return self._update(plan)
-            return self._start(plan)
+                return self._update(plan, reach)
+            return self._start(plan, reach)
 
     def _check_start(self, plan: StepPlan, feet: Feet) -> None:
         if plan.start is None or self.params.start_tolerance < 0:
@@ -215,11 +234,13 @@ class StepExecutor:
                                    f"{self.params.start_yaw_tolerance} rad); plan from {{ns}}/robot/feet",
                                    f"plan/start/{leg}")
 
-    def _start(self, plan: StepPlan) -> dict[str, Any]:
+    def _start(self, plan: StepPlan, reach: ReachabilityModel | None) -> dict[str, Any]:
         feet = self._plugin.feet() or self._feet
         self._check_start(plan, feet)
         queue = StepQueue(self.params.max_queue)
         indices = queue.load(plan.steps)
+        if reach is not None:
+            check_steps_reachable(queue.steps(), reach, plan.start if plan.start is not None else feet)
         if self.journal is not None:
             self.journal.start_walk(self._walk_id + 1, plan.to_dict(), feet.to_dict())
         self._queue = queue
@@ -238,9 +259,8 @@ class StepExecutor:
         return {"accepted": True, "walk_id": self._walk_id, "stitched": False, "first_index": first,
                 "last_index": indices[-1], "queue_size": len(self._queue)}
 
-    def _update(self, plan: StepPlan) -> dict[str, Any]:
-        limits = self.params.limits if self.params.check_reachability else None
-        res = self._queue.stitch(plan.steps, self._last_sent + 1, limits)
+    def _update(self, plan: StepPlan, reach: ReachabilityModel | None) -> dict[str, Any]:
+        res = self._queue.stitch(plan.steps, self._last_sent + 1, reach)
         if plan.id:
             self._plan_id = plan.id
         if self.journal is not None:

@@ -281,7 +281,7 @@ def test_a_controller_that_raises_fails_the_walk_not_the_executor(run):
     ex.execute(straight_plan(5))
     fb = ex.wait_for(lambda f: f.state == "FAILED", 5)
     assert fb.last_performed == 1 and "motor driver offline" in fb.message and fb.error_code == "INTERNAL"
-    ex.execute(straight_plan(1, x0=0.0, start=ex.feet()))
+    ex.execute(straight_plan(1, x0=float(ex.feet().center().x), start=ex.feet()))
     assert ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5).state == "FINISHED"
 
 

@@ -6,9 +6,13 @@ import math
 import pytest
 
 from common.model.messages import Foot, Pose
+from common.pluginlib.config import parameter_sets
+from common.walking.reachability import ReachabilityModel
 from common.walking.step_queue import StepQueue
-from common.walking.stitching import ReachLimits, StitchError, check_reachable, stitch_plans
+from common.walking.stitching import StitchError, check_reachable, stitch_plans
 from tests.step_control.sc_helpers import straight_plan
+
+REACH = ReachabilityModel.from_params(parameter_sets()["default"])
 
 
 def _poses(q: StepQueue) -> list[tuple[int, str, float, float]]:
@@ -27,7 +31,7 @@ def test_stitch_moves_new_plan_onto_queued_pivot():
     q = StepQueue()
     q.load(straight_plan(8).steps)
     new = straight_plan(6, first_index=4, x0=10.0, y0=3.0)  # same legs at the same indices, far away
-    res = q.stitch(new.steps, first_changeable=4)
+    res = q.stitch(new.steps, first_changeable=4, reach=REACH)
     assert res.pivot == 4
     assert q.indices() == list(range(10))
     assert _poses(q)[:5] == [(i, s.foot.leg, round(s.foot.pose.x, 6), round(s.foot.pose.y, 6))
@@ -47,7 +51,7 @@ def test_stitch_with_yaw_rotates_the_tail():
     for s in new.steps:  # rotate the whole new plan by 90 degrees about the origin
         p = s.foot.pose
         s.foot = Foot(s.foot.leg, Pose.from_xyz_rpy(-p.y, p.x, 0.0, yaw=math.pi / 2))
-    q.stitch(new.steps, first_changeable=2)
+    q.stitch(new.steps, first_changeable=2, reach=REACH)
     s3 = q.get(3)
     assert s3.foot.pose.x == pytest.approx(1.0) and s3.foot.pose.yaw == pytest.approx(0.0, abs=1e-9)
 
@@ -55,14 +59,14 @@ def test_stitch_with_yaw_rotates_the_tail():
 def test_shorter_plan_drops_queued_steps_beyond_it():
     q = StepQueue()
     q.load(straight_plan(10).steps)
-    res = q.stitch(straight_plan(3, first_index=3, first_leg="right").steps, first_changeable=3)
+    res = q.stitch(straight_plan(3, first_index=3, first_leg="right").steps, first_changeable=3, reach=REACH)
     assert q.indices() == [0, 1, 2, 3, 4, 5] and res.removed == [6, 7, 8, 9]
 
 
 def test_plan_starting_before_first_changeable_pivots_at_first_changeable():
     q = StepQueue()
     q.load(straight_plan(8).steps)
-    res = q.stitch(straight_plan(10).steps, first_changeable=5)
+    res = q.stitch(straight_plan(10).steps, first_changeable=5, reach=REACH)
     assert res.pivot == 5 and q.indices() == list(range(10))
 
 
@@ -81,7 +85,7 @@ def test_bad_plans_are_refused_and_queue_unchanged(mutate, message):
     new = straight_plan(6, first_index=4)
     mutate(new)
     with pytest.raises(StitchError) as e:
-        q.stitch(new.steps, first_changeable=4)
+        q.stitch(new.steps, first_changeable=4, reach=REACH)
     assert message in e.value.message
     assert _poses(q) == before
 
@@ -93,10 +97,11 @@ def test_unreachable_step_across_pivot_is_refused():
     new = straight_plan(6, first_index=4)
     new.steps[1].foot.pose.position[0] += 0.5  # a 0.75 m stride after the pivot
     with pytest.raises(StitchError) as e:
-        q.stitch(new.steps, first_changeable=4)
-    assert "step 5 is not reachable from the pivot step 4" in e.value.message and "dx" in e.value.message
+        q.stitch(new.steps, first_changeable=4, reach=REACH)
+    assert "step 5 is not reachable from the pivot step 4" in e.value.message
+    assert "outside the step polygon of parameter set 'default'" in e.value.message
     assert _poses(q) == before
-    q.stitch(new.steps, first_changeable=4, limits=ReachLimits(max_x=1.0))
+    q.stitch(new.steps, first_changeable=4, reach=None)  # unchecked: stitching/check_reachability false
     assert q.get(5).foot.pose.x == pytest.approx(2.0)
 
 
@@ -104,24 +109,24 @@ def test_pivot_missing_from_plan_or_queue():
     q = StepQueue()
     q.load(straight_plan(4).steps)
     with pytest.raises(StitchError, match="does not contain the pivot step 6"):
-        q.stitch(straight_plan(3, first_index=2).steps, first_changeable=6)
+        q.stitch(straight_plan(3, first_index=2).steps, first_changeable=6, reach=REACH)
     with pytest.raises(StitchError, match="current steps do not contain the pivot step 5"):
-        q.stitch(straight_plan(3, first_index=5, first_leg="right").steps, first_changeable=5)
+        q.stitch(straight_plan(3, first_index=5, first_leg="right").steps, first_changeable=5, reach=REACH)
     assert q.indices() == [0, 1, 2, 3]
 
 
 def test_reachability_limits():
     stance = Foot("right", Pose.from_xyz_rpy(0, -0.11))
-    assert check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, 0.11))) is None
-    assert "lateral" in check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, -0.2)))
-    assert "dyaw" in check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, 0.11, yaw=0.6)))
-    assert "dz" in check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, 0.11, 0.3)))
+    assert check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, 0.11)), REACH) is None
+    assert "step polygon" in check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, -0.2)), REACH)
+    assert "relative yaw" in check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, 0.11, yaw=0.6)), REACH)
+    assert "step height" in check_reachable(stance, Foot("left", Pose.from_xyz_rpy(0.25, 0.11, 0.3)), REACH)
 
 
 def test_stitch_plans_moves_goal_too():
     cur = straight_plan(6)
     new = straight_plan(5, first_index=3, x0=5.0, first_leg="right")
-    out = stitch_plans(cur, new, 3)
+    out = stitch_plans(cur, new, 3, REACH)
     assert [s.index for s in out.steps] == list(range(8))
     assert out.goal.left.pose.x == pytest.approx(out.steps[-1].foot.pose.x)
     assert out.is_consistent() == (True, "")
@@ -136,14 +141,14 @@ def test_plan_overtaken_by_the_walk_is_refused_unless_its_pivot_is_the_queued_st
     for s in late.steps:
         s.foot.pose.position[0] += 0.12 * (s.index - 3)   # but longer strides after it
     with pytest.raises(StitchError, match="not the same step; replan from step 4"):
-        q.stitch(late.steps, first_changeable=4)
+        q.stitch(late.steps, first_changeable=4, reach=REACH)
     assert _poses(q) == before
     same = straight_plan(5, first_index=3, x0=0.75, first_leg="right")  # the queued steps: the prefix is dropped
-    res = q.stitch(same.steps, first_changeable=4)
+    res = q.stitch(same.steps, first_changeable=4, reach=REACH)
     assert res.pivot == 4 and q.indices() == list(range(8))
 
 
 def test_reachability_limits_are_inclusive_despite_rounding():
     stance = Foot("right", Pose.from_xyz_rpy(0.0, -0.11, 0.0))
-    swing = Foot("left", Pose.from_xyz_rpy(0.38 + 1e-9, 0.11, 0.0))
-    assert check_reachable(stance, swing, ReachLimits()) is None
+    swing = Foot("left", Pose.from_xyz_rpy(0.38 + 1e-9, -0.11 + 0.20, 0.0))   # the polygon's front vertex
+    assert check_reachable(stance, swing, REACH) is None

@@ -60,7 +60,7 @@ class StepSet:
 
     def samples(self, spacing: float) -> tuple[np.ndarray, float]:
         """(K, 2) points of the grown polygon at ``spacing``, and the largest distance from a point of it to a sample."""
-        from services.planner.plugins.reachability import in_step_polygon
+        from common.walking.reachability import in_step_polygon
         poly = np.asarray(self.polygon, float)
         lo, hi = poly.min(axis=0) - self.tolerance - spacing, poly.max(axis=0) + self.tolerance + spacing
         gx = np.arange(lo[0], hi[0] + spacing, spacing)
@@ -153,7 +153,7 @@ def _offsets(spec: TableSpec, k: int, sign: float, grow: float = 0.0) -> np.ndar
 
 def _lattice_offsets(spec: TableSpec, k: int, sign: float, grow: float) -> np.ndarray:
     """(M, 2) integer lattice offsets whose step, in the frame of a stance of yaw bin ``k``, passes the polygon."""
-    from services.planner.plugins.reachability import in_step_polygon
+    from common.walking.reachability import in_step_polygon
     res, b = spec.res, 2 * math.pi / spec.bins
     r = int(math.ceil((spec.steps.max_reach + grow) / res)) + 1
     ii, jj = (a.ravel() for a in np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij"))

@@ -1,57 +1,16 @@
-"""Reachability checks: the step polygon with yaw, height and tilt limits, and the rotate-translate-rotate policy."""
+"""Reachability checks: the step polygon with yaw, height and tilt limits, and the rotate-translate-rotate policy.
+
+The polygon rule itself lives in ``common.walking.reachability`` (step control checks plans with it too); the
+plugin is a thin batch wrapper around it.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from common.pluginlib.params import ParameterSet
-from common.terrain.terrain_map import points_in_polygon
+from common.walking.reachability import YAW_TOL, ReachabilityModel
 from services.planner.core.plugin_types import PlanningContext, ReachabilityPlugin
-from services.planner.core.state import StepBatch, clamp
-from services.planner.plugins.state_generators import step_polygon, yaw_limits
-
-
-def distance_to_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """(N,) distance of points to the polygon's boundary."""
-    a = poly[None, :, :]
-    b = np.roll(poly, -1, axis=0)[None, :, :]
-    p = np.stack([x, y], axis=1)[:, None, :]
-    ab = b - a
-    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
-    d = p - (a + t[..., None] * ab)
-    return np.sqrt((d * d).sum(-1)).min(axis=1)
-
-
-def in_step_polygon(dx: np.ndarray, dy: np.ndarray, poly: np.ndarray, tolerance: float) -> np.ndarray:
-    """Inside the polygon or within ``tolerance`` of it (the lattice rounds steps by up to half a cell)."""
-    inside = points_in_polygon(dx, dy, poly)
-    out = ~inside
-    if out.any():
-        near = np.zeros_like(inside)
-        near[out] = distance_to_polygon(dx[out], dy[out], poly) <= tolerance
-        inside = inside | near
-    return inside
-
-
-class PolygonRaster:
-    """A boolean raster of the polygon grown by ``tolerance``, for constant-time point tests."""
-
-    def __init__(self, poly: np.ndarray, tolerance: float, resolution: float = 0.0025):
-        self.res = resolution
-        lo = poly.min(axis=0) - tolerance - 2 * resolution
-        hi = poly.max(axis=0) + tolerance + 2 * resolution
-        self.origin = lo
-        nx, ny = (np.ceil((hi - lo) / resolution).astype(int) + 1)
-        gx = lo[0] + (np.arange(nx) + 0.5) * resolution
-        gy = lo[1] + (np.arange(ny) + 0.5) * resolution
-        px, py = (a.ravel() for a in np.meshgrid(gx, gy, indexing="ij"))
-        self.grid = in_step_polygon(px, py, poly, tolerance).reshape(nx, ny)
-
-    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        i = np.floor((x - self.origin[0]) / self.res).astype(np.int64)
-        j = np.floor((y - self.origin[1]) / self.res).astype(np.int64)
-        nx, ny = self.grid.shape
-        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-        return inside & self.grid[clamp(i, 0, nx - 1), clamp(j, 0, ny - 1)]
+from services.planner.core.state import StepBatch
 
 
 class ReachabilityPolygon(ReachabilityPlugin):
@@ -60,27 +19,19 @@ class ReachabilityPolygon(ReachabilityPlugin):
     lookup_name = "reachability_polygon"
 
     def configure(self, params: ParameterSet) -> None:
-        self.poly = step_polygon(params)
-        self.yaw_lo, self.yaw_hi = yaw_limits(params)
-        cell = params.get_float("collision_check/cell_size", 0.02)
-        self.tolerance = float(self.setting(params, "tolerance", 0.75 * cell))
-        self.max_dz = params.get_float("max_step_height", 0.20)
-        self.max_roll = params.get_float("max_roll", 0.35)
-        self.max_pitch = params.get_float("max_pitch", 0.35)
-        self.yaw_tol = 1e-6
-        key = (self.poly.tobytes(), self.tolerance)
-        if getattr(self, "_raster_key", None) != key:
-            self._raster_key = key
-            self.raster = PolygonRaster(self.poly, self.tolerance)
+        tol = self.setting(params, "tolerance", None)
+        self.model = ReachabilityModel.from_params(params, None if tol is None else float(tol))
+        m = self.model
+        self.poly, self.yaw_lo, self.yaw_hi, self.tolerance = m.polygon, m.yaw_lo, m.yaw_hi, m.tolerance
+        self.max_dz, self.max_roll, self.max_pitch = m.max_dz, m.max_roll, m.max_pitch
+        self.yaw_tol = YAW_TOL
+        self.raster = m.raster
 
     def reads_swing_start(self, ctx: PlanningContext) -> bool:
         return False
 
     def reachable(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
-        ok = ((batch.dyaw >= self.yaw_lo - self.yaw_tol) & (batch.dyaw <= self.yaw_hi + self.yaw_tol)
-              & (np.abs(batch.dz) <= self.max_dz)
-              & (np.abs(batch.roll) <= self.max_roll) & (np.abs(batch.pitch) <= self.max_pitch))
-        return ok & self.raster.contains(batch.dx, batch.dy)
+        return self.model.reachable(batch.dx, batch.dy, batch.dyaw, batch.dz, batch.roll, batch.pitch)
 
 
 class RotateTranslateRotate(ReachabilityPlugin):

@@ -7,24 +7,9 @@ import numpy as np
 
 from common.pluginlib.params import ParameterSet
 from common.terrain.terrain_map import points_in_polygon
+from common.walking.reachability import step_polygon, yaw_limits
 from services.planner.core.plugin_types import PlanningContext, StateGeneratorPlugin
 from services.planner.core.state import LEFT, FootPose
-
-
-def step_polygon(params: ParameterSet) -> np.ndarray:
-    """The reachability polygon (M, 2) relative to the stance foot, swing foot on the +y side."""
-    xs = params.get_floats("step_range/x")
-    ys = params.get_floats("step_range/y")
-    if len(xs) != len(ys) or len(xs) < 3:
-        raise ValueError("step_range/x and step_range/y must be equally long lists of at least 3 numbers")
-    return np.column_stack([xs, ys])
-
-
-def yaw_limits(params: ParameterSet) -> tuple[float, float]:
-    lo, hi = params.get_floats("step_range/yaw", [-0.30, 0.40])
-    if lo > hi:
-        raise ValueError("step_range/yaw must be [min, max]")
-    return lo, hi
 
 
 def primitives(poly: np.ndarray, yaw_range: tuple[float, float], spacing: float, bin_size: float) -> np.ndarray:
