@@ -1,28 +1,31 @@
 """``footstep demo``: the whole pipeline on a simulated DRC course.
 
-Starts everything (``footstep up``), scans the course with the simulated lidar from the robot, plans across
-it, walks the plan with the simulated controller while the sensor keeps scanning, replans from the first
-changeable step halfway and stitches the new plan in without stopping, then prints a summary.
+Starts everything (``footstep up``), scans the course with the simulated lidar from the robot and walks it to
+its goal with the navigation library (``common.walking.navigation``, the same loop as ``footstep walk
+--goal``): it plans as far as the map reaches, replans while walking as the sensor keeps scanning and stitches
+every replan in without stopping, then prints a summary (``--json``: and one JSON line of it).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import tempfile
 import threading
 import time
-import uuid
 from pathlib import Path
 from typing import Any
 
 from common.apps.launcher import Launcher, Stopped, stop_on_signals
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
-from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, other_leg
+from common.model.messages import Pose
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 from common.sim.worlds import SCENARIOS, goal_pose
+from common.walking.navigation import NavigationSettings, Navigator
+from common.walking.zenoh_link import ZenohNavigationLink
 
 #: Errors a restart causes and a retry cures: no answer, a full queue, a planner whose terrain replica has not
 #: synced yet.
@@ -97,155 +100,8 @@ class Demo:
             time.sleep(0.3)
         raise SystemExit(f"footstep demo: the planner has no terrain map after {timeout} s (version {version})")
 
-    def current_feet(self, timeout: float = 30.0) -> Feet:
-        got: list[Feet] = []
-        ev = threading.Event()
-
-        def on(s: Any) -> None:
-            got.append(Feet.from_dict(codec.decode(s.payload.to_bytes(), str(s.encoding))[0]))
-            ev.set()
-
-        sub = self.session.declare_subscriber(self.client.key("robot/feet"), on)
-        try:
-            if not ev.wait(timeout):
-                raise SystemExit("footstep demo: step_control publishes no robot/feet")
-        finally:
-            sub.undeclare()
-        return got[-1]
-
-    def plan(self, start: Feet | None, goal: Pose, label: str, time_budget: float = 2.0,
-             first_leg: str = "auto", retry_for: float = 30.0) -> StepPlan:
-        req = StepPlanRequest(id=f"{label}-{uuid.uuid4().hex[:6]}", goal=goal, start=start,
-                              max_planning_time=time_budget, start_foot=first_leg)
-        t0 = time.monotonic()
-        result = self.call("planner/plan", req.to_dict(), timeout=time_budget + 10.0, retry_for=retry_for)
-        stats = result.get("stats", {})
-        plan = StepPlan.from_dict(result["plan"])
-        self.planning.append({"label": label, "round_trip_s": time.monotonic() - t0, "steps": len(plan.steps),
-                              "planning_time_s": stats.get("planning_time"),
-                              "time_to_first_s": stats.get("time_to_first_solution"),
-                              "epsilon": plan.final_epsilon, "cost": plan.cost})
-        self.say(f"  {label}: {len(plan.steps)} steps, cost {plan.cost:.2f}, planned in "
-                 f"{stats.get('planning_time', float('nan')):.3f} s (first solution "
-                 f"{stats.get('time_to_first_solution', float('nan')):.3f} s), terrain v{plan.terrain_version}")
-        return plan
-
-    def goal_towards(self, final: Pose, origin: Pose, attempts: int = 10) -> Pose | None:
-        """The stance nearest to ``final`` on the line from ``origin`` whose feet both stand on mapped ground.
-
-        The sensor cannot see behind the ramp from the start, so the first plan goes as far as the map reaches
-        and later replans, made with the map the walking robot keeps scanning, go on to the goal. When nothing
-        ahead is mapped yet (the ground right in front of the feet is in the sensor's blind spot), it waits for
-        a few more scans.
-        """
-        dx, dy = final.x - origin.x, final.y - origin.y
-        dist = (dx * dx + dy * dy) ** 0.5
-        if dist < 0.3:
-            return final
-        fractions = [1.0 - k * 0.1 / dist for k in range(int((dist - 0.3) / 0.1) + 1)]
-        cands = [Pose.from_xyz_rpy(origin.x + f * dx, origin.y + f * dy, 0.0, yaw=final.yaw) for f in fractions]
-        pos = []
-        for c in cands:
-            feet = Feet.from_pose(c, 0.22)
-            pos += [[feet.left.pose.x, feet.left.pose.y], [feet.right.pose.x, feet.right.pose.y]]
-        for _ in range(attempts):
-            try:
-                out = self.client.request("terrain/query", {"positions": pos, "yaw": final.yaw,
-                                                            "fields": ["support"], "format": "list"})
-            except ServiceError:
-                return final
-            sup, unk = out["support"]["support"], out["support"]["unknown_fraction"]
-            for i, c in enumerate(cands):
-                if all((sup[2 * i + j] or 0) >= 0.95 and (unk[2 * i + j] if unk[2 * i + j] is not None else 1) < 0.02
-                       for j in (0, 1)):
-                    return c
-            time.sleep(0.5)
-        return None
-
-    def replan_from_first_changeable(self, plan: StepPlan, goal: Pose) -> StepPlan | None:
-        """A new plan that starts at the first changeable step of the walk, for stitching."""
-        by_index = {s.index: s for s in plan.steps}
-        fc = int(self.feedback.get("first_changeable", -1))
-        if fc + 2 in by_index:
-            fc += 1  # planning takes about a step's time: pivot one step later so the walk does not overtake it
-        if fc not in by_index or (fc - 1 not in by_index and fc != plan.steps[0].index):
-            return None
-        pivot = by_index[fc]
-        other = by_index.get(fc - 1)
-        other_foot = other.foot if other is not None else plan.start[other_leg(pivot.foot.leg)]
-        stance = Feet(pivot.foot, other_foot) if pivot.foot.leg == "left" else Feet(other_foot, pivot.foot)
-        tail = self.plan(stance, goal, "replan", first_leg=other_leg(pivot.foot.leg), retry_for=1.0)
-        steps = [pivot.copy()]
-        for i, s in enumerate(tail.steps):
-            s.index = fc + 1 + i
-            steps.append(s)
-        if len(steps) > 1 and steps[1].foot.leg == pivot.foot.leg:
-            return None
-        tail.steps = steps
-        tail.start = plan.start
-        return tail
-
-    def walk(self, plan: StepPlan, final: Pose, timeout: float = 300.0, max_replans: int = 6) -> dict[str, Any]:
-        """Execute ``plan``; while walking, replan from the first changeable step (further, as the map grows)
-        and stitch the new plan in without stopping."""
-        reply = self.call("step_control/execute", {"plan": plan.to_dict()})
-        walk_id = reply.get("walk_id")
-        self.say(f"  walking: walk {walk_id}, {reply.get('queue_size')} steps queued")
-        stitched = 0
-        replan_at = plan.steps[0].index + max(1, len(plan.steps) // 3)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            time.sleep(0.05)
-            fb = self.feedback
-            if fb.get("walk_id") != walk_id:
-                continue
-            if fb.get("state") in ("FINISHED", "FAILED"):
-                break
-            if fb.get("state") == "PAUSED" and fb.get("recovered"):
-                self.say("  step_control came back from its journal paused mid-walk: resuming")
-                self.call("step_control/command", {"command": "resume"})
-                time.sleep(0.3)
-                continue
-            done, fc = fb.get("last_performed", -1), fb.get("first_changeable", -1)
-            if stitched >= max_replans or done < replan_at or fc >= plan.steps[-1].index:
-                continue
-            goal_is_final = plan.goal is not None and _distance(plan.goal.center(), final) < 0.05
-            if goal_is_final and stitched > 0:
-                continue
-            target = final if goal_is_final else self.goal_towards(final, self.current_feet().center(), 1)
-            replan_at = done + 1
-            if target is None:
-                continue
-            if not goal_is_final and plan.goal is not None and \
-                    _distance(target, final) > _distance(plan.goal.center(), final) - 0.2 and stitched > 0:
-                continue
-            try:
-                new = self.replan_from_first_changeable(plan, target)
-            except ServiceError as e:
-                self.say(f"  replanning failed: {e}")
-                continue
-            if new is None:
-                continue
-            try:
-                up = self.client.request("step_control/execute", {"plan": new.to_dict(), "mode": "update"})
-            except ServiceError as e:
-                self.say(f"  the new plan was refused: {e}")
-                continue
-            stitched += 1
-            plan = new
-            plan.goal = Feet.from_pose(target, 0.22)
-            replan_at = done + max(1, (plan.steps[-1].index - done) // 2)
-            self.say(f"  stitched a new plan at step {up.get('pivot')} while walking "
-                     f"({len(up.get('replaced', []))} steps replaced, {len(up.get('added', []))} added)"
-                     f" towards ({target.x:.2f}, {target.y:.2f})")
-        return {"feedback": self.feedback, "stitched": stitched}
-
     def close(self) -> None:
         self.session.close()
-
-
-def _distance(a: Pose, b: Pose) -> float:
-    return ((a.x - b.x) ** 2 + (a.y - b.y) ** 2) ** 0.5
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -261,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "--connect the running step_control's own setting unless given)")
     p.add_argument("--state-dir", default=None, help="service state (default: a fresh temporary directory)")
     p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
+    p.add_argument("--parameter-set", default=None, metavar="NAME",
+                   help="planner parameter set (robot) to walk with, e.g. thormang3 (default: the planner's own)")
+    p.add_argument("--json", action="store_true", help="end with one JSON line: the navigation report")
     return p
 
 
@@ -294,47 +153,40 @@ def main(argv: list[str] | None = None) -> int:
         demo = Demo(launcher, args.scenario, args.speed if args.speed is not None else 0.5)
         if not remote or args.speed is not None:
             demo.configure()
+        if args.parameter_set:
+            from common.apps.params_cli import activate_set
+            if activate_set(demo.client, args.parameter_set, "planner", 120.0, out=lambda m: print(f"  {m}")) != 0:
+                print(f"footstep demo: the planner did not load parameter set {args.parameter_set}", file=sys.stderr)
+                return 1
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", args.scenario, "--rate", "5",
                                     *launcher.common_flags()])
         version = demo.wait_for_terrain()
         print(f"  terrain: map version {version} from the simulated lidar", flush=True)
         gx, gy, gyaw = goal_pose(args.scenario)
         goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
-        stitched = 0
-        fb: dict[str, Any] = {}
-        for leg in range(12):
-            start = demo.current_feet()
-            if _distance(start.center(), goal) < 0.15:
-                break
-            target = demo.goal_towards(goal, start.center())
-            if target is None:
-                print(f"  nothing mapped ahead of ({start.center().x:.2f}, {start.center().y:.2f})", flush=True)
-                break
-            try:
-                plan = demo.plan(start, target, "plan" if leg == 0 else f"plan {leg + 1}")
-            except ServiceError as e:
-                print(f"  planning from ({start.center().x:.2f}, {start.center().y:.2f}) failed: {e}", flush=True)
-                break
-            plan.goal = Feet.from_pose(target, 0.22)
-            out = demo.walk(plan, goal)
-            fb = out["feedback"]
-            stitched += out["stitched"]
-            if fb.get("state") != "FINISHED":
-                break
-        out = {"feedback": fb, "stitched": stitched}
-        end = demo.current_feet()
-        centre = end.center()
-        dist = ((centre.x - gx) ** 2 + (centre.y - gy) ** 2) ** 0.5
-        ok = fb.get("state") == "FINISHED" and dist < 0.25
+        link = ZenohNavigationLink(demo.session, launcher.ns)
+        try:
+            nav = Navigator(link, NavigationSettings(), say=lambda m: print(f"  {m}", flush=True))
+            rep = nav.walk_to(goal)
+        finally:
+            link.close()
+        ok = rep.reached
         print("\nsummary", flush=True)
-        for p in demo.planning:
-            print(f"  {p['label']:<7} {p['steps']:>3} steps  planning {p['planning_time_s'] or float('nan'):.3f} s  "
-                  f"first solution {p['time_to_first_s'] or float('nan'):.3f} s  round trip {p['round_trip_s']:.3f} s")
-        print(f"  walk: {fb.get('state')}, last performed step {fb.get('last_performed')}, "
-              f"{out['stitched']} plan update(s) stitched while walking, feedback went backwards {demo.backwards} times")
-        print(f"  robot ends at ({centre.x:.2f}, {centre.y:.2f}), {dist:.2f} m from the goal ({gx:.2f}, {gy:.2f})")
+        ms = sorted(rep.replan_ms)
+        if ms:
+            print(f"  replans while walking: {len(ms)}, round trip median {ms[len(ms) // 2]:.0f} ms, "
+                  f"max {ms[-1]:.0f} ms", flush=True)
+        print(f"  walk: {demo.feedback.get('state')}, last performed step {demo.feedback.get('last_performed')}, "
+              f"{rep.walks} walk(s), {rep.stitched} plan update(s) stitched while walking ({rep.refused} refused, "
+              f"{rep.failed} failed, {rep.skipped} skipped), {rep.waits} wait(s) standing ({rep.wait_s:.2f} s), "
+              f"feedback went backwards {demo.backwards} times", flush=True)
+        print(f"  robot ends {rep.goal_error_m:.3f} m from the goal ({gx:.2f}, {gy:.2f})", flush=True)
         print(f"  terrain updates received: {demo.terrain_updates}")
         print(f"  total time {time.monotonic() - t_start:.1f} s; logs in {log_dir}")
+        if args.json:
+            report = rep.to_dict()
+            report["backwards"] = demo.backwards
+            print(json.dumps(report), flush=True)
     except Stopped as e:
         stopped = e
         print(f"footstep demo: {e}: stopping everything it started", flush=True)

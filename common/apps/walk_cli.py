@@ -1,5 +1,8 @@
-"""``footstep walk [PLAN.json | --goal X Y YAW]``: plan if needed, execute, follow the walk to its end.
+"""``footstep walk [PLAN.json | --goal X Y YAW [--once]]``: walk to a goal (navigating) or walk a plan.
 
+``--goal`` navigates (``common.walking.navigation``): it plans as far as the map reaches, replans while walking
+as the map grows and stitches every replan in, until the robot stands at the goal; a line shows the replans,
+waits and the distance still to go. ``--once`` plans one time and walks that plan. A PLAN.json is walked as is.
 Ctrl-C while walking asks what to do: pause, stop, emergency stop, keep watching, or leave the robot walking.
 Without a terminal to ask on, Ctrl-C stops the walk (the step in flight finishes) and exits 130.
 """
@@ -157,7 +160,8 @@ def follow(cx: Context, walk_id: int, total: int, first: int, walk_timeout: floa
 
 def ask(cx: Context) -> bool:
     """Ctrl-C during a walk: what now? True keeps following the walk."""
-    fb = cx.extra.get("feedback") or {}
+    live = cx.extra.get("latest_feedback")
+    fb = (live() if live is not None else None) or cx.extra.get("feedback") or {}
     if "walk_id" not in cx.extra:  # still planning or sending: nothing walks yet
         from common.apps.plan_cli import _cancel_on_interrupt
         return _cancel_on_interrupt(cx)
@@ -192,9 +196,67 @@ def _send(cx: Context, command: str) -> None:
     print(f"{command.replace('_', ' ')}: step_control is {reply.get('state')}", file=sys.stderr, flush=True)
 
 
-def _check(plan_file: str | None = None, goal: Any = None, plan_mode: str = "3d", **_: Any) -> None:
+def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = "3d", time_budget: float = 2.0,
+             walk_timeout: float | None = None) -> tuple[dict[str, Any], int]:
+    """Walk to ``goal`` with the navigation library; its report, and the exit code."""
+    import math
+
+    from common.model.messages import Pose
+    from common.walking.navigation import NavigationSettings, Navigator
+    from common.walking.zenoh_link import ZenohNavigationLink
+
+    gx, gy, gyaw = goal
+    pose = Pose.from_xyz_rpy(float(gx), float(gy), 0.0, yaw=math.radians(gyaw) if yaw_deg else float(gyaw))
+    settings = NavigationSettings(mode=plan_mode, first_budget=time_budget)
+    if walk_timeout:
+        settings.timeout = float(walk_timeout)
+    link = ZenohNavigationLink(cx.session, cx.namespace)
+    cx.extra["latest_feedback"] = link.latest_feedback
+    last_line = [0.0, ""]
+    nav: Navigator
+
+    def on_progress(rep: Any) -> None:
+        if rep.walk_id >= 0:
+            cx.extra["walk_id"] = rep.walk_id
+            cx.extra["feedback"] = dict(nav.fb)
+        line = rep.line()
+        now = time.monotonic()
+        if line != last_line[1] and now - last_line[0] >= 1.0:
+            last_line[:] = [now, line]
+            cx.say(line)
+
+    nav = Navigator(link, settings, say=lambda m: cx.say(f"  {m}"), on_progress=on_progress)
+    try:
+        rep = nav.walk_to(pose, cx.stop)
+    finally:
+        link.close()
+    nav_out = rep.to_dict()
+    nav_out.pop("events", None)
+    fb = nav.fb
+    out = {k: fb.get(k) for k in ("walk_id", "plan_id", "state", "last_performed", "error_code", "message")}
+    out["stopped"] = bool(fb.get("stopped"))
+    out["steps"] = (max(nav.steps) - min(nav.steps) + 1) if nav.steps else 0
+    out["navigation"] = nav_out
+    if not cx.json:
+        print(f"{rep.state}: {rep.line()}; {rep.walks} walk(s), ends "
+              + (f"{rep.goal_error_m:.3f} m from the goal" if rep.goal_error_m is not None else "where unknown"))
+    if rep.reached:
+        return out, EXIT_OK
+    if fb.get("state") == "FAILED":
+        return out, EXIT_FAILED
+    if fb.get("stopped") or rep.state == "STOPPED":
+        return out, EXIT_STOPPED
+    return out, EXIT_FAILED
+
+
+def _check(plan_file: str | None = None, goal: Any = None, plan_mode: str = "3d", once: bool = False,
+           start: Any = None, params: str = "", separation: Any = None, first: bool = False, **_: Any) -> None:
     if (plan_file is None) == (goal is None):
         raise CommandFailed("INVALID_REQUEST", "give either PLAN.json or --goal X Y YAW", exit_code=2)
+    if goal is not None and not once and (start is not None or params or separation is not None or first):
+        raise CommandFailed("INVALID_REQUEST", "--start, --params, --separation and --first plan one time: add "
+                            "--once (navigation plans from the robot's feet with the planner's active set)",
+                            exit_code=2)
     if plan_file is not None:
         load_plan(plan_file)
     if plan_mode not in ("3d", "2d"):
@@ -209,9 +271,15 @@ def walk(cx: Context,
          params: ParamsOpt = "", time_budget: TimeOpt = 2.0, first: FirstOpt = False, plan_mode: PlanModeOpt = "3d",
          walk_timeout: Annotated[float | None, typer.Option(
              "--walk-timeout", metavar="S", min=0.1, help="give up following after S seconds (the walk goes on)")]
-         = None) -> tuple[dict[str, Any], int]:
-    """Walk to a goal (planning first) or walk a saved plan, and follow it to FINISHED or stopped."""
+         = None,
+         once: Annotated[bool, typer.Option(
+             "--once", help="with --goal: plan one time and walk that plan (no replanning)")] = False
+         ) -> tuple[dict[str, Any], int]:
+    """Walk to a goal, replanning as the map grows (--once: plan one time), or walk a saved plan."""
     out: dict[str, Any] = {}
+    if plan_file is None and not once:
+        return navigate(cx, goal, yaw_deg=yaw_deg, plan_mode=plan_mode, time_budget=time_budget,
+                        walk_timeout=walk_timeout)
     if plan_file is not None:
         plan = load_plan(plan_file)
     else:

@@ -62,6 +62,8 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("planner/stitch", "queryable", "planner", "operator: stitch two plans at a pivot step", 16 * MIB),
     KeySpec("planner/replan", "queryable", "planner",
             "operator: replan from and/or to a step, keeping the other steps", 16 * MIB),
+    KeySpec("planner/check_goal", "queryable", "planner",
+            "which candidate goals a plan would accept now (navigation picks the farthest)", 1 * MIB),
     KeySpec("planner/status", "queryable", "planner",
             "running and queued requests, parameter set, plugins, terrain version"),
     KeySpec("params/sets/{name}", "queryable", "params", "get one set (`*` lists all)"),
@@ -77,6 +79,9 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("step_control/emergency_stop", "queryable", "step_control",
             "halt now (a key of its own, so the robot identity may stop the walk and do nothing else)"),
     KeySpec("step_control/status", "queryable", "step_control", "state and feedback, for read-only clients"),
+    KeySpec("step_control/navigation", "subscriber", "step_control",
+            "progress of the client walking the robot to a goal (replans, waits, distance to go), repeated in "
+            "the feedback", 64 * KIB),
     KeySpec("step_control/feedback", "publisher", "step_control", "state, queue, indices, per-step status",
             4 * MIB),
     KeySpec("step_control/bridge/step", "bridge", "step_control",

@@ -23,7 +23,7 @@ from common.pluginlib.params import ParameterSet
 from common.runtime.service import Responder, Service
 from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import stitch_plans
-from services.planner import plan_checks, replan
+from services.planner import goal_check, plan_checks, replan
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
 
@@ -78,6 +78,7 @@ class PlannerService:
         self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True)
         self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
         self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
+        self.svc.queryable("planner/check_goal", self.on_check_goal, schema="planner_check_goal", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = self.svc.worker("planner-worker", self._work)
         follower = getattr(self.replica, "_thread", None)
@@ -313,6 +314,24 @@ class PlannerService:
                 job.cancel.set()
                 return {"id": rid, "cancelled": True, "was": "queued"}
         raise ServiceError(ErrorCode.NOT_FOUND, f"no running or queued request with id {rid!r}", "/id")
+
+    def on_check_goal(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        """The goal checks of a plan request for each candidate goal (beside a running plan: no queue)."""
+        start = Feet.from_dict(req["start"]) if req.get("start") else self.current_feet
+        if start is None:
+            raise ServiceError(ErrorCode.INVALID_START, "no start feet: none given and no robot/feet received yet",
+                               "/start")
+        goals = [Feet.from_dict(g) if "left" in g else Pose.from_dict(g) for g in req["goals"]]
+        terrain = self.terrain()
+        mode = str(req.get("mode", "3d"))
+        if terrain is None and mode == "3d":
+            raise ServiceError(ErrorCode.INVALID_TERRAIN_MODEL, "the planner has no terrain map yet")
+        try:
+            results = goal_check.check_goals(self.planner, terrain, start, goals, mode)
+        except ValueError as e:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, str(e), "/goals") from None
+        return {"results": [r.to_dict() for r in results], "parameter_set": self.params.name,
+                "terrain_version": int(getattr(terrain, "version", -1)) if terrain is not None else -1}
 
     def on_status(self, _req: Any, _q: Any) -> dict[str, Any]:
         with self._jobs_lock:

@@ -24,19 +24,22 @@ from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
 from common.runtime.service import Service
 from common.runtime.zenoh_session import add_session_args
+from common.walking.reachability_sets import ReachabilitySets, params_fetcher
 from services.step_control.controller_plugins import (
     SimulatedWalkingController,
     StepControllerPlugin,
     ZenohBridgeController,
 )
 from services.step_control.journal import Journal
-from services.step_control.reach_sets import ReachabilitySets, params_fetcher
 from services.step_control.rerun_view import StepControlView
 from services.step_control.state_machine import ExecutorParams, StepExecutor
 
 log = logging.getLogger("footstep.step_control")
 ROLE = "step_control"
-TICK_HANG_LIMIT = 10.0  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
+TICK_HANG_LIMIT = 10.0
+#: What step control repeats of a navigating client's progress (``{ns}/step_control/navigation``).
+NAVIGATION_FIELDS = ("state", "goal", "distance_to_go_m", "replans", "stitched", "refused", "failed", "skipped",
+                     "walks", "waits", "wait_s", "message")  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
 
 
 def default_journal_path(namespace: str) -> Path:
@@ -70,6 +73,7 @@ class StepControlService:
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
         svc.on_param_set("planner", self._on_planner_set, report=False)
+        svc.subscribe("step_control/navigation", self._on_navigation)
         self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
         walker = getattr(self.executor, "_thread", None)
         if walker is not None:
@@ -141,6 +145,17 @@ class StepControlService:
         if cmd not in actions:
             raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown command {cmd!r}", "/command")
         return actions[cmd]()
+
+    def _on_navigation(self, obj: Any) -> None:
+        """Progress of the client navigating the robot: kept (known fields, plain values) and repeated in feedback."""
+        if not isinstance(obj, dict):
+            return
+        keep = {k: v for k, v in obj.items() if k in NAVIGATION_FIELDS and (v is None or isinstance(
+            v, (str, int, float, bool)) or (isinstance(v, list) and len(v) <= 3 and
+                                            all(isinstance(x, (int, float)) for x in v)))}
+        if isinstance(keep.get("message"), str):
+            keep["message"] = keep["message"][:300]
+        self.executor.set_navigation(keep)
 
     # ------------------------------------------------------------ publishing
 

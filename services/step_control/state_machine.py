@@ -18,6 +18,7 @@ States: NOT_READY (no controller plugin) -> READY -> ACTIVE <-> PAUSED -> FINISH
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable
@@ -103,6 +104,7 @@ class Feedback:
     controller: str
     stamp: float
     steps: list[dict[str, Any]] = field(default_factory=list)
+    navigation: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -120,14 +122,20 @@ ReachabilityFor = Callable[[StepPlan], ReachabilityModel]
 
 def shipped_reachability(plan: StepPlan) -> ReachabilityModel:
     """The reachability of the shipped parameter set the plan names (``default`` when it names none)."""
-    from common.pluginlib.config import parameter_sets
-
     name = plan.parameter_set or "default"
-    sets = parameter_sets()
-    if name not in sets:
+    model = _shipped_model(name)
+    if model is None:
         raise ServiceError(ErrorCode.INVALID_PARAMETERS, f"the plan was made with parameter set {name!r}, which "
                            f"step control does not know, so it cannot check its reachability", "plan/parameter_set")
-    return ReachabilityModel.from_params(sets[name])
+    return model
+
+
+@functools.lru_cache(maxsize=32)
+def _shipped_model(name: str) -> ReachabilityModel | None:
+    from common.pluginlib.config import parameter_sets
+
+    sets = parameter_sets()
+    return ReachabilityModel.from_params(sets[name]) if name in sets else None
 
 
 class StepExecutor:
@@ -157,6 +165,7 @@ class StepExecutor:
         self._seq = 0
         self._deadline: float | None = None
         self._reports: dict[int, tuple[bool, str]] = {}
+        self._navigation: dict[str, Any] = {}
         self._closed = False
         if journal is not None:
             self._recover(journal)
@@ -251,6 +260,7 @@ class StepExecutor:
         self._hold, self._stopped, self._recovered = None, False, False
         self._error_code, self._message = "", ""
         self._reports.clear()
+        self._navigation = {}
         self._deadline = None
         self._feet = feet
         self._plugin.start_walk(feet)
@@ -343,7 +353,7 @@ class StepExecutor:
                         pause_requested=self._hold == "pause", stop_requested=self._hold == "stop",
                         stopped=self._stopped, recovered=self._recovered, error_code=self._error_code,
                         message=self._message, controller=self._plugin.name if self._plugin else "",
-                        stamp=time.time(), steps=self._step_status())
+                        stamp=time.time(), steps=self._step_status(), navigation=dict(self._navigation))
 
     def _step_status(self) -> list[dict[str, Any]]:
         out = []
@@ -351,6 +361,12 @@ class StepExecutor:
             status = ("executing" if i == self._last_performed + 1 else "sent") if i <= self._last_sent else "queued"
             out.append({"index": i, "status": status})
         return out
+
+    def set_navigation(self, progress: dict[str, Any]) -> None:
+        """The navigating client's progress (replans, waits, distance to go), repeated in the feedback."""
+        with self._cv:
+            self._navigation = dict(progress)
+            self._publish()
 
     def feet(self) -> Feet:
         """The robot's current feet (from the controller when it knows them)."""

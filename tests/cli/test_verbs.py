@@ -75,7 +75,7 @@ def test_walk_a_saved_plan(stack, tmp_path):
 
 def test_pause_resume_and_stop_mid_walk(stack):
     stack.wait_walk(idle)
-    walk = stack.start_cli("walk", "--goal", *stack.ahead(3.0), *PLAN, "--json")
+    walk = stack.start_cli("walk", "--goal", *stack.ahead(5.0), *PLAN, "--json")  # long: a CLI takes a second
     try:
         stack.wait_walk(lambda fb: fb["state"] == "ACTIVE" and fb["last_performed"] >= 1)
         code, out = stack.cli_json("pause")
@@ -90,7 +90,7 @@ def test_pause_resume_and_stop_mid_walk(stack):
         stack.wait_walk(lambda fb: fb["last_performed"] > paused["last_performed"])
         code, out = stack.cli_json("stop")
         assert code == 0 and out["accepted"], out
-        assert walk.wait(30) == 3  # the walk ended because it was stopped
+        assert walk.wait(30) == 3, walk.stdout.read()[-3000:]  # the walk ended because it was stopped
         result = json.loads(walk.stdout.read())
         assert result["state"] == "FINISHED" and result["stopped"]
         assert result["last_performed"] < result["steps"] - 1

@@ -18,13 +18,13 @@ from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.sim.worlds import make_world, rasterize
 from common.walking.reachability import ReachabilityModel, in_step_polygon
+from common.walking.reachability_sets import ReachabilitySets
 from common.walking.stitching import StitchError, check_steps_reachable
 from services.planner.core.state import FootPose, StepBatch
 from services.planner.placement.store import to_foot
 from services.planner.planner import Planner
 from services.planner.plugins.reachability import ReachabilityPolygon
 from services.step_control.controller_plugins import SimulatedWalkingController
-from services.step_control.reach_sets import ReachabilitySets
 from services.step_control.state_machine import ExecutorParams, StepExecutor, shipped_reachability
 from tests.step_control.sc_helpers import straight_plan
 

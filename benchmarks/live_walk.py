@@ -1,0 +1,189 @@
+"""The live loop, whole system: router, four services and the simulated sensor, walking courses to their goals.
+
+    python benchmarks/live_walk.py [--json] [--runs 3] [--courses mixed,pitch_ramp,...] [--set default]
+                                   [--checkout DIR] [--speed 0.5] [--timeout 300]
+
+Each run is one ``footstep demo --scenario COURSE`` (a fresh stack in a fresh state directory, seeded with the
+step tables setup built), whose goal lies beyond the first scan's view: the robot plans as far as the map
+reaches and replans while it walks. ``--checkout DIR`` runs another tree's demo (e.g. an export of an older
+commit, to measure "before"); a demo that prints no JSON summary (older trees) is read from its text output,
+and what that output does not say is left empty. Every process is stopped by its pid, on Ctrl-C too.
+
+The table has one row per course; with --json the last line is
+{"courses": {NAME: {"runs", "reached", "goal_error_m": {"max"}, "replans", "stitched", "refused", "failed",
+"walks", "wait_s": {"total"}, "replan_ms": {"median", "p95"}, "duration_s"}}}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+COURSES = ("mixed", "pitch_ramp", "chevron_hurdle", "stairs", "stepping_stones")
+
+
+def seed_state(state: Path) -> None:
+    """The step tables setup built (content-keyed), so a fresh planner does not spend a minute building them."""
+    src = Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))) / "planner" / "tables"
+    if src.is_dir():
+        shutil.copytree(src, state / "planner" / "tables", dirs_exist_ok=True)
+
+
+def parse_text(out: str) -> dict[str, Any]:
+    """What an older demo's text output says about its run."""
+    ends = re.search(r"robot ends at \(([-\d.]+), ([-\d.]+)\), ([\d.]+) m from the goal", out)
+    total = re.search(r"total time ([\d.]+) s", out)
+    replan_ms = [1000 * float(m) for m in re.findall(r"^\s+replan: .*? planned in ([\d.]+) s", out, re.M)]
+    failed = len(re.findall(r"replanning failed", out))
+    return {"reached": "footstep demo: reached the goal" in out,
+            "goal_error_m": float(ends.group(3)) if ends else None,
+            "replans": len(replan_ms) + failed, "stitched": len(re.findall(r"stitched a new plan", out)),
+            "refused": len(re.findall(r"the new plan was refused", out)), "failed": failed,
+            "walks": len(re.findall(r"^\s+walking: walk", out, re.M)), "wait_s": None,
+            "replan_ms": replan_ms, "duration_s": float(total.group(1)) if total else None}
+
+
+def stop(proc: subprocess.Popen, grace: float = 30.0) -> None:
+    """Ctrl-C the demo (it stops what it started), then kill its process group if it lingers."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.kill(proc.pid, signal.SIGINT)
+        proc.wait(grace)
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(5)
+    except ProcessLookupError:
+        pass
+
+
+def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path) -> dict[str, Any]:
+    state = Path(tempfile.mkdtemp(prefix=f"live-walk-{course}-"))
+    seed_state(state)
+    cmd = [sys.executable, "-m", "common.apps.demo", "--scenario", course, "--rerun", "off",
+           "--state-dir", str(state), "--speed", str(args.speed)]
+    if args.set != "default":
+        cmd += ["--parameter-set", args.set]
+    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(state))
+    t0 = time.monotonic()
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(cmd + ["--json"] if (checkout / "common/walking/navigation.py").exists() else cmd,
+                                cwd=str(state), env=env, stdout=subprocess.PIPE, stderr=fh, text=True,
+                                start_new_session=True)
+        try:
+            out, _ = proc.communicate(timeout=args.timeout)
+        except subprocess.TimeoutExpired:
+            stop(proc)
+            out = proc.stdout.read() if proc.stdout else ""
+            print(f"  {course}: no end within {args.timeout:g} s", file=sys.stderr, flush=True)
+        except BaseException:
+            stop(proc)
+            raise
+        fh.write("\n--- stdout ---\n" + (out or ""))
+    res: dict[str, Any] | None = None
+    for line in reversed((out or "").splitlines()):
+        if line.startswith("{"):
+            try:
+                res = json.loads(line)
+                break
+            except json.JSONDecodeError:
+                pass
+    if res is None:
+        res = parse_text(out or "")
+    res.setdefault("duration_s", time.monotonic() - t0)
+    shutil.rmtree(state, ignore_errors=True)
+    return res
+
+
+def pct(vals: list[float], q: float) -> float | None:
+    if not vals:
+        return None
+    v = sorted(vals)
+    k = (len(v) - 1) * q / 100.0
+    lo = int(k)
+    hi = min(lo + 1, len(v) - 1)
+    return v[lo] + (v[hi] - v[lo]) * (k - lo)
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    def total(k: str) -> int:
+        return int(sum(r.get(k) or 0 for r in runs))
+    errs = [r["goal_error_m"] for r in runs if r.get("goal_error_m") is not None]
+    waits = [r["wait_s"] for r in runs if r.get("wait_s") is not None]
+    ms = [m for r in runs for m in (r.get("replan_ms") or [])]
+    return {"runs": len(runs), "reached": sum(1 for r in runs if r.get("reached")),
+            "goal_error_m": {"max": max(errs) if errs else None},
+            "replans": total("replans"), "stitched": total("stitched"), "refused": total("refused"),
+            "failed": total("failed"), "skipped": total("skipped"), "walks": total("walks"),
+            "wait_s": {"total": sum(waits) if waits else None, "max_run": max(waits) if waits else None},
+            "replan_ms": {"median": statistics.median(ms) if ms else None, "p95": pct(ms, 95)},
+            "duration_s": statistics.mean([r["duration_s"] for r in runs if r.get("duration_s") is not None] or [0])}
+
+
+def fmt(v: Any, spec: str) -> str:
+    return format(v, spec) if isinstance(v, (int, float)) else "-"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="end with one JSON line of the results")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--courses", default=",".join(COURSES))
+    ap.add_argument("--set", default="default", help="planner parameter set (robot) to walk with")
+    ap.add_argument("--checkout", default=str(ROOT), help="the tree whose demo runs (default: this one)")
+    ap.add_argument("--speed", type=float, default=0.5, help="simulated step time / step_duration")
+    ap.add_argument("--timeout", type=float, default=300.0, help="seconds one run may take")
+    ap.add_argument("--log-dir", default=None, help="keep each run's log here (default: a temporary directory)")
+    args = ap.parse_args(argv)
+    checkout = Path(args.checkout).resolve()
+    logs = Path(args.log_dir or tempfile.mkdtemp(prefix="live-walk-logs-"))
+    logs.mkdir(parents=True, exist_ok=True)
+    courses = [c for c in args.courses.split(",") if c]
+    results: dict[str, Any] = {}
+    t_all = time.monotonic()
+    try:
+        for course in courses:
+            runs = []
+            for k in range(args.runs):
+                print(f"# {course} run {k + 1}/{args.runs} ...", file=sys.stderr, flush=True)
+                r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log")
+                runs.append(r)
+                print(f"#   reached {r.get('reached')}, error {fmt(r.get('goal_error_m'), '.3f')} m, walks "
+                      f"{r.get('walks')}, replans {r.get('replans')} (stitched {r.get('stitched')}, refused "
+                      f"{r.get('refused')}, failed {r.get('failed')}), wait {fmt(r.get('wait_s'), '.2f')} s, "
+                      f"{fmt(r.get('duration_s'), '.0f')} s", file=sys.stderr, flush=True)
+            results[course] = summarise(runs)
+    except KeyboardInterrupt:
+        print("# interrupted: every demo was stopped", file=sys.stderr)
+        return 130
+    cmd = "python benchmarks/live_walk.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
+          f"{time.monotonic() - t_all:.0f} s)")
+    print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"
+          f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}")
+    for name, r in results.items():
+        print(f"{name:<16}{r['reached']:>5}/{r['runs']:<2}{fmt(r['goal_error_m']['max'], '9.3f')}{r['walks']:>6}"
+              f"{r['replans']:>8}{r['stitched']:>7}{r['refused']:>7}{r['failed']:>5}{r['skipped']:>5}"
+              f"{fmt(r['wait_s']['total'], '7.2f')}{fmt(r['replan_ms']['median'], '8.1f')}"
+              f"{fmt(r['replan_ms']['p95'], '8.1f')}{fmt(r['duration_s'], '7.0f')}")
+    if args.json:
+        print(json.dumps({"courses": results}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

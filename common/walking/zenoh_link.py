@@ -1,0 +1,205 @@
+"""The navigation loop's service calls over Zenoh (``NavigationLink``), and ``walk_to``: navigation in one call.
+
+    from common.walking.zenoh_link import walk_to
+    report = walk_to(session, "footstep", Pose.from_xyz_rpy(5.0, 0.0, 0.0))
+
+Every call has a timeout; the subscriptions are undeclared by ``close``.
+"""
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from common.model import codec
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
+from common.pluginlib.config import parameter_sets
+from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome, error_outcome
+from common.walking.reachability import ReachabilityModel
+from common.walking.reachability_sets import ReachabilitySets, params_fetcher
+
+#: Seconds a plan request may take beyond its planning budget (queue, terrain wait, the reply).
+PLAN_SLACK = 5.0
+#: Most navigation progress messages a second.
+REPORT_RATE = 5.0
+
+
+class ZenohNavigationLink:
+    """The planner, step control and params of one namespace, for the navigation loop."""
+
+    def __init__(self, session: zenoh.Session, namespace: str = "footstep"):
+        self.session = session
+        self.ns = namespace.strip("/")
+        self._lock = threading.Condition()
+        self._feet: Feet | None = None
+        self._fb: dict[str, Any] | None = None
+        self._fb_new = False
+        self._updates = 0
+        self._last_report = 0.0
+        self._report_pub = session.declare_publisher(self._key("step_control/navigation"))
+        self._subs = [session.declare_subscriber(self._key("robot/feet"), self._on_feet),
+                      session.declare_subscriber(self._key("step_control/feedback"), self._on_feedback),
+                      session.declare_subscriber(self._key("terrain/update"), self._on_update)]
+        self.reach = ReachabilitySets(params_fetcher(self.get), parameter_sets)
+
+    def _key(self, suffix: str) -> str:
+        return f"{self.ns}/{suffix}"
+
+    # -- subscriptions ------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _decode(s: zenoh.Sample) -> Any:
+        return codec.decode(s.payload.to_bytes(), str(s.encoding))[0]
+
+    def _on_feet(self, s: zenoh.Sample) -> None:
+        try:
+            feet = Feet.from_dict(self._decode(s))
+        except (codec.DecodeError, KeyError, TypeError, ValueError):
+            return
+        with self._lock:
+            self._feet = feet
+            self._lock.notify_all()
+
+    def _on_feedback(self, s: zenoh.Sample) -> None:
+        try:
+            fb = self._decode(s)
+        except codec.DecodeError:
+            return
+        if not isinstance(fb, dict):
+            return
+        with self._lock:
+            if self._fb is None or int(fb.get("seq", 0)) >= int(self._fb.get("seq", 0)) \
+                    or fb.get("walk_id") != self._fb.get("walk_id"):
+                self._fb = fb
+                self._fb_new = True
+                self._lock.notify_all()
+
+    def _on_update(self, _s: zenoh.Sample) -> None:
+        with self._lock:
+            self._updates += 1
+
+    # -- requests -------------------------------------------------------------------------------------------
+
+    def get(self, suffix: str, request: Any = None, timeout: float = 5.0) -> Any:
+        """The reply object of ``{ns}/{suffix}``; ServiceError for an error reply or none in time."""
+        ok, obj = self._get(suffix, request, timeout)
+        if not ok:
+            raise ServiceError.from_dict(obj)
+        return obj
+
+    def _get(self, suffix: str, request: Any, timeout: float) -> tuple[bool, Any]:
+        kwargs: dict[str, Any] = {"timeout": timeout}
+        if request is not None:
+            kwargs["payload"] = codec.encode(request, codec.MSGPACK)
+            kwargs["encoding"] = zenoh.Encoding(codec.zenoh_encoding(codec.MSGPACK))
+        key = self._key(suffix)
+        for r in self.session.get(key, **kwargs):
+            if r.ok is not None:
+                return True, codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))[0]
+            body = r.err.payload.to_bytes()
+            if body == b"Timeout":
+                return False, {"error": {"code": "TIMEOUT", "message": f"no reply from {key} within {timeout:g} s"}}
+            try:
+                return False, codec.decode(body, str(r.err.encoding))[0]
+            except codec.DecodeError:
+                return False, {"error": {"code": "INTERNAL", "message": body.decode(errors="replace")[:300]}}
+        return False, {"error": {"code": "TIMEOUT", "message": f"nobody answers {key} (is the service up?)"}}
+
+    # -- NavigationLink -----------------------------------------------------------------------------------
+
+    def feet(self, timeout: float = 10.0) -> Feet:
+        end = time.monotonic() + timeout
+        with self._lock:
+            while self._feet is None:
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise ServiceError(ErrorCode.TIMEOUT, f"no {self.ns}/robot/feet within {timeout:g} s (is "
+                                                          "step_control up?)")
+                self._lock.wait(left)
+            return self._feet.copy()
+
+    def feedback(self, timeout: float) -> dict[str, Any] | None:
+        end = time.monotonic() + timeout
+        with self._lock:
+            while not self._fb_new:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._lock.wait(left)
+            self._fb_new = False
+            return dict(self._fb or {})
+
+    def latest_feedback(self) -> dict[str, Any]:
+        """The newest step_control feedback received (empty before the first), without waiting."""
+        with self._lock:
+            return dict(self._fb or {})
+
+    def map_version(self) -> int:
+        with self._lock:
+            return self._updates
+
+    def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[bool, str]]:
+        ok, obj = self._get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in goals],
+                                                   "mode": mode}, 5.0)
+        if not ok:
+            why = obj.get("error", {}).get("message", "no answer")
+            return [(False, why)] * len(goals)
+        return [(bool(r.get("ok")), str(r.get("reason", ""))) for r in obj.get("results", [])]
+
+    def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
+             mode: str) -> PlanOutcome:
+        req = StepPlanRequest(id=f"nav-{uuid.uuid4().hex[:8]}", goal=goal, start=start, start_foot=first_leg,
+                              max_planning_time=budget, first_solution_only=first_solution_only, mode=mode)
+        t0 = time.monotonic()
+        ok, obj = self._get("planner/plan", req.to_dict(), budget + PLAN_SLACK)
+        t = time.monotonic() - t0
+        if ok:
+            return PlanOutcome(StepPlan.from_dict(obj["plan"]), stats=obj.get("stats", {}), round_trip_s=t)
+        return error_outcome(ServiceError.from_dict(obj), t, obj.get("result"))
+
+    def reachability(self, plan: StepPlan) -> ReachabilityModel:
+        return self.reach.model_for(plan)
+
+    def execute(self, plan: StepPlan, mode: str) -> dict[str, Any]:
+        return self.get("step_control/execute", {"plan": plan.to_dict(), "mode": mode}, 10.0)
+
+    def command(self, command: str) -> dict[str, Any]:
+        return self.get("step_control/command", {"command": command}, 3.0)
+
+    def report(self, progress: dict[str, Any]) -> None:
+        now = time.monotonic()
+        final = progress.get("state") in ("REACHED", "FAILED", "STOPPED")
+        if not final and now - self._last_report < 1.0 / REPORT_RATE:
+            return
+        self._last_report = now
+        self._report_pub.put(codec.encode(progress, codec.MSGPACK),
+                             encoding=zenoh.Encoding(codec.zenoh_encoding(codec.MSGPACK)))
+
+    def close(self) -> None:
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        try:
+            self._report_pub.undeclare()
+        except Exception:
+            pass
+
+
+def walk_to(session: zenoh.Session, namespace: str, goal: Pose, *, settings: NavigationSettings | None = None,
+            stop: threading.Event | None = None, say: Callable[[str], None] | None = None,
+            on_progress: Callable[[NavigationReport], None] | None = None) -> NavigationReport:
+    """Walk the robot of ``namespace`` to ``goal`` (a stance-centre pose in the world frame) and return what
+    happened. Blocks until the goal is reached, navigation gives up, or ``stop`` is set (the walk itself is
+    left to the caller to stop or pause; step control keeps it safe)."""
+    link = ZenohNavigationLink(session, namespace)
+    try:
+        return Navigator(link, settings, say=say, on_progress=on_progress).walk_to(goal, stop)
+    finally:
+        link.close()

@@ -1,0 +1,65 @@
+"""The planner's own goal check, for many candidate goals at once (``{ns}/planner/check_goal``).
+
+Navigation asks it which stances on the way to a far goal the planner would accept as a goal now: the same
+region, placement (support, intrusion, unknown) and collision checks a plan request runs before its search, on
+the same map, so a goal it picks is never refused as INVALID_GOAL by the plan that follows.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Pose
+from services.planner.core.plugin_types import Robot
+from services.planner.placement.feet_poses import feet_from_pose
+from services.planner.placement.store import ContactLimits, place_goal
+
+#: Most candidates one request may ask about.
+MAX_GOALS = 256
+
+
+@dataclass
+class GoalVerdict:
+    """Whether a plan to this goal would pass the planner's goal checks, and why not."""
+
+    ok: bool
+    code: str = ""
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"ok": self.ok, "code": self.code, "reason": self.reason}
+
+
+def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet], mode: str = "3d") -> list[GoalVerdict]:
+    """A verdict per goal, from the checks ``Planner.plan`` makes before it searches (with its loaded set)."""
+    params = planner.params
+    if params is None:
+        raise ValueError("no parameter set loaded")
+    if len(goals) > MAX_GOALS:
+        raise ValueError(f"at most {MAX_GOALS} goals per request, got {len(goals)}")
+    sep = Robot.from_params(params).separation
+    feet = [g if isinstance(g, Feet) else feet_from_pose(g, sep) for g in goals]
+    out: list[GoalVerdict | None] = [None] * len(feet)
+    max_states = params.get_int("search/max_states", 50_000_000)
+    candidates = []
+    for i, f in enumerate(feet):
+        lattice = planner._region(params, start, f, terrain if mode == "3d" else None)
+        if lattice is None:
+            out[i] = GoalVerdict(False, ErrorCode.INVALID_GOAL.value, "the goal lies outside the terrain map")
+        elif lattice.size > max_states:
+            out[i] = GoalVerdict(False, ErrorCode.INVALID_GOAL.value, "the goal is too far for one plan")
+        else:
+            candidates.append(i)
+    if not candidates:
+        return out  # type: ignore[return-value]
+    far = max(candidates, key=lambda i: (feet[i].center().x - start.center().x) ** 2
+              + (feet[i].center().y - start.center().y) ** 2)
+    env = planner.environment(start, feet[far], terrain, mode)
+    limits = ContactLimits.from_params(params)
+    for i in candidates:
+        placed, why = place_goal(env.ctx, env.p.terrain, feet[i], limits, isinstance(goals[i], Feet))
+        if why is None:
+            why = planner._check_goal_collision(env, placed)
+        out[i] = GoalVerdict(why is None, "" if why is None else ErrorCode.INVALID_GOAL.value, why or "")
+    return out  # type: ignore[return-value]

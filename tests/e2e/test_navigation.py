@@ -1,0 +1,72 @@
+"""Navigation through the real services: a goal beyond the first scan's view is walked in one walk, every
+replan stitched, and step control's feedback carries the navigation's progress."""
+from __future__ import annotations
+
+import tempfile
+import threading
+import time
+
+import pytest
+
+from common.apps.launcher import Launcher
+from common.model import codec
+from common.model.messages import Pose
+from common.runtime.client import FootstepClient
+from common.runtime.zenoh_session import open_session, session_options
+from common.walking.navigation import NavigationSettings
+from common.walking.zenoh_link import walk_to
+from tests.procs import STATE_ROOT
+
+
+@pytest.fixture(scope="module")
+def stack():
+    state = tempfile.mkdtemp(prefix="nav-", dir=STATE_ROOT)
+    launcher = Launcher("navtest", None, "off", state, f"{state}/logs")
+    launcher.start()
+    session = None
+    try:
+        missing = launcher.wait_ready(120.0)
+        assert not missing, f"services not up: {missing} (logs in {state}/logs)"
+        session = open_session(session_options(connect=launcher.endpoint, mode="client", namespace="navtest"))
+        client = FootstepClient(session, "navtest")
+        cur = client.request("params/sets/step_control")
+        client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
+                                         "params": {"simulation": {"speed_factor": 0.25}}})
+        launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", "mixed", "--rate", "5",
+                                    *launcher.common_flags()])
+        yield launcher, session
+    finally:
+        if session is not None:
+            session.close()
+        launcher.stop()
+
+
+@pytest.mark.timeout(180)
+def test_walks_the_mixed_course_to_a_goal_it_could_not_see(stack):
+    launcher, session = stack
+    seen: list[dict] = []
+
+    def on_fb(s):
+        fb, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
+        if fb.get("navigation"):
+            seen.append(fb["navigation"])
+
+    sub = session.declare_subscriber("navtest/step_control/feedback", on_fb)
+    lines: list[str] = []
+    try:
+        rep = walk_to(session, "navtest", Pose.from_xyz_rpy(5.0, 0.0, 0.0), settings=NavigationSettings(timeout=120),
+                      say=lines.append, stop=threading.Event())
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and not (seen and seen[-1]["state"] == "REACHED"):
+            time.sleep(0.05)
+    finally:
+        sub.undeclare()
+    text = "\n".join(lines)
+    assert rep.reached and rep.goal_error_m <= 0.05, text
+    assert "short of the goal" in lines[0] or any("short of the goal" in line for line in lines), \
+        f"the first plan reached the goal: it was in view after all\n{text}"
+    assert rep.walks == 1, text
+    assert rep.stitched >= 1 and rep.refused == 0, text
+    assert rep.wait_s <= 0.5, text
+    assert seen and seen[-1]["state"] == "REACHED" and seen[-1]["stitched"] == rep.stitched, seen[-3:]
+    assert any(s.get("distance_to_go_m") is not None for s in seen)
