@@ -135,7 +135,11 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def fmt(v: Any, spec: str) -> str:
-    return format(v, spec) if isinstance(v, (int, float)) else "-"
+    """``v`` formatted, or a dash as wide as the spec's width when there is no value."""
+    if isinstance(v, (int, float)):
+        return format(v, spec)
+    width = re.match(r"\d*", spec).group(0)
+    return "-".rjust(int(width)) if width else "-"
 
 
 def main(argv: list[str] | None = None) -> int:
