@@ -24,6 +24,7 @@ from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
 from common.runtime.service import Service
 from common.runtime.zenoh_session import add_session_args
+from common.walking.reachability_sets import ReachabilitySets, params_fetcher
 from services.step_control.controller_plugins import (
     SimulatedWalkingController,
     StepControllerPlugin,
@@ -35,7 +36,10 @@ from services.step_control.state_machine import ExecutorParams, StepExecutor
 
 log = logging.getLogger("footstep.step_control")
 ROLE = "step_control"
-TICK_HANG_LIMIT = 10.0  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
+TICK_HANG_LIMIT = 10.0
+#: What step control repeats of a navigating client's progress (``{ns}/step_control/navigation``).
+NAVIGATION_FIELDS = ("state", "goal", "distance_to_go_m", "replans", "stitched", "refused", "failed", "skipped",
+                     "walks", "waits", "wait_s", "message")  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
 
 
 def default_journal_path(namespace: str) -> Path:
@@ -57,16 +61,19 @@ class StepControlService:
         self._pending: ParameterSet | None = None
         self._lock = threading.Lock()
         self.feet_rate = 10.0
+        self.reach = ReachabilitySets(params_fetcher(svc.get), config.parameter_sets)
         self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
-                                     listener=self._on_event)
+                                     listener=self._on_event, reachability=self.reach.model_for)
         svc.queryable("step_control/emergency_stop", lambda req, q: self.executor.emergency_stop())
         svc.queryable("step_control/status", lambda req, q: self._command({"command": "status"}, q))
         self.apply_param_set(params)
         svc.running_set(ROLE, params)
-        svc.queryable("step_control/execute", self._execute, schema="step_control_execute")
+        # concurrent: checking a plan made with another parameter set than the planner's may ask params for it
+        svc.queryable("step_control/execute", self._execute, schema="step_control_execute", concurrent=True)
         svc.queryable("step_control/command", self._command, schema="step_control_command")
         svc.on_param_set(ROLE, self._on_param_set)
-        svc.on_param_set("planner", self.view.set_robot, report=False)
+        svc.on_param_set("planner", self._on_planner_set, report=False)
+        svc.subscribe("step_control/navigation", self._on_navigation)
         self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
         walker = getattr(self.executor, "_thread", None)
         if walker is not None:
@@ -89,6 +96,14 @@ class StepControlService:
         self.feet_rate = rate
         self.view.text(f"parameter set {ps.name!r} (revision {ps.revision}): controller {plugin.name}")
         log.info("step_control: parameter set %s, controller %s", ps.name, plugin.name)
+
+    def _on_planner_set(self, ps: ParameterSet) -> None:
+        """The planner's set: the robot drawn, and the reachability that plans naming no set are checked with."""
+        self.view.set_robot(ps)
+        try:
+            self.reach.follow(ps)
+        except (ValueError, TypeError) as e:
+            log.warning("step_control: planner set %s has no usable reachability model: %s", ps.name, e)
 
     def _on_param_set(self, ps: ParameterSet) -> None:
         with self._lock:
@@ -130,6 +145,17 @@ class StepControlService:
         if cmd not in actions:
             raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown command {cmd!r}", "/command")
         return actions[cmd]()
+
+    def _on_navigation(self, obj: Any) -> None:
+        """Progress of the client navigating the robot: kept (known fields, plain values) and repeated in feedback."""
+        if not isinstance(obj, dict):
+            return
+        keep = {k: v for k, v in obj.items() if k in NAVIGATION_FIELDS and (v is None or isinstance(
+            v, (str, int, float, bool)) or (isinstance(v, list) and len(v) <= 3 and
+                                            all(isinstance(x, (int, float)) for x in v)))}
+        if isinstance(keep.get("message"), str):
+            keep["message"] = keep["message"][:300]
+        self.executor.set_navigation(keep)
 
     # ------------------------------------------------------------ publishing
 

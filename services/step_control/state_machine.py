@@ -18,6 +18,7 @@ States: NOT_READY (no controller plugin) -> READY -> ACTIVE <-> PAUSED -> FINISH
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable
@@ -31,8 +32,9 @@ from common.model import geometry as geo
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan
 from common.pluginlib.params import ParameterSet
+from common.walking.reachability import ReachabilityModel
 from common.walking.step_queue import StepQueue
-from common.walking.stitching import ReachLimits, StitchError
+from common.walking.stitching import StitchError, check_steps_reachable
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.journal import Journal
 
@@ -59,7 +61,6 @@ class ExecutorParams:
     timeout_margin: float = 0.5
     max_queue: int = 10000
     check_reachability: bool = True
-    limits: ReachLimits = field(default_factory=ReachLimits)
     start_tolerance: float = 0.05
     start_yaw_tolerance: float = 0.15
 
@@ -71,7 +72,6 @@ class ExecutorParams:
                   timeout_margin=p.get_float("step_control/timeout_margin", 0.5),
                   max_queue=p.get_int("step_control/max_queue", 10000),
                   check_reachability=p.get_bool("stitching/check_reachability", True),
-                  limits=ReachLimits.from_params(p),
                   start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
                   start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15))
         if out.lookahead < 1:
@@ -104,6 +104,7 @@ class Feedback:
     controller: str
     stamp: float
     steps: list[dict[str, Any]] = field(default_factory=list)
+    navigation: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,14 +116,36 @@ def standing_feet(separation: float = 0.22) -> Feet:
 
 
 EventListener = Callable[[str, dict[str, Any]], None]
+#: The reachability model to check a plan with (the one of the parameter set it was planned with).
+ReachabilityFor = Callable[[StepPlan], ReachabilityModel]
+
+
+def shipped_reachability(plan: StepPlan) -> ReachabilityModel:
+    """The reachability of the shipped parameter set the plan names (``default`` when it names none)."""
+    name = plan.parameter_set or "default"
+    model = _shipped_model(name)
+    if model is None:
+        raise ServiceError(ErrorCode.INVALID_PARAMETERS, f"the plan was made with parameter set {name!r}, which "
+                           f"step control does not know, so it cannot check its reachability", "plan/parameter_set")
+    return model
+
+
+@functools.lru_cache(maxsize=32)
+def _shipped_model(name: str) -> ReachabilityModel | None:
+    from common.pluginlib.config import parameter_sets
+
+    sets = parameter_sets()
+    return ReachabilityModel.from_params(sets[name]) if name in sets else None
 
 
 class StepExecutor:
     """Runs walks on one worker thread; every public method is thread-safe and returns promptly."""
 
     def __init__(self, params: ExecutorParams | None = None, journal: Journal | None = None,
-                 feet: Feet | None = None, listener: EventListener | None = None):
+                 feet: Feet | None = None, listener: EventListener | None = None,
+                 reachability: ReachabilityFor = shipped_reachability):
         self.params = params or ExecutorParams()
+        self.reachability = reachability
         self.journal = journal
         self._listener = listener
         self._cv = threading.Condition(threading.RLock())
@@ -142,6 +165,7 @@ class StepExecutor:
         self._seq = 0
         self._deadline: float | None = None
         self._reports: dict[int, tuple[bool, str]] = {}
+        self._navigation: dict[str, Any] = {}
         self._closed = False
         if journal is not None:
             self._recover(journal)
@@ -184,7 +208,11 @@ class StepExecutor:
     # ----------------------------------------------------------------- requests
 
     def execute(self, plan: StepPlan, mode: str = "auto") -> dict[str, Any]:
-        """Start a walk with ``plan`` or stitch it into the running one; ServiceError if refused (nothing changes)."""
+        """Start a walk with ``plan`` or stitch it into the running one; ServiceError if refused (nothing changes).
+
+        Every step is checked with the reachability of the plan's parameter set (``stitching/check_reachability``
+        turns it off): a new walk from its start stance on, an update from the queued pivot on."""
+        reach = self.reachability(plan) if self.params.check_reachability else None  # may ask params: no lock
         with self._cv:
             if mode not in ("auto", "new", "update"):
                 raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown mode {mode!r}", "mode")
@@ -197,8 +225,8 @@ class StepExecutor:
                 raise ServiceError(ErrorCode.INVALID_REQUEST, f"nothing to update: the state is {self._state.value}",
                                    "mode")
             if walking:
-                return self._update(plan)
-            return self._start(plan)
+                return self._update(plan, reach)
+            return self._start(plan, reach)
 
     def _check_start(self, plan: StepPlan, feet: Feet) -> None:
         if plan.start is None or self.params.start_tolerance < 0:
@@ -215,11 +243,13 @@ class StepExecutor:
                                    f"{self.params.start_yaw_tolerance} rad); plan from {{ns}}/robot/feet",
                                    f"plan/start/{leg}")
 
-    def _start(self, plan: StepPlan) -> dict[str, Any]:
+    def _start(self, plan: StepPlan, reach: ReachabilityModel | None) -> dict[str, Any]:
         feet = self._plugin.feet() or self._feet
         self._check_start(plan, feet)
         queue = StepQueue(self.params.max_queue)
         indices = queue.load(plan.steps)
+        if reach is not None:
+            check_steps_reachable(queue.steps(), reach, plan.start if plan.start is not None else feet)
         if self.journal is not None:
             self.journal.start_walk(self._walk_id + 1, plan.to_dict(), feet.to_dict())
         self._queue = queue
@@ -230,6 +260,7 @@ class StepExecutor:
         self._hold, self._stopped, self._recovered = None, False, False
         self._error_code, self._message = "", ""
         self._reports.clear()
+        self._navigation = {}
         self._deadline = None
         self._feet = feet
         self._plugin.start_walk(feet)
@@ -238,9 +269,8 @@ class StepExecutor:
         return {"accepted": True, "walk_id": self._walk_id, "stitched": False, "first_index": first,
                 "last_index": indices[-1], "queue_size": len(self._queue)}
 
-    def _update(self, plan: StepPlan) -> dict[str, Any]:
-        limits = self.params.limits if self.params.check_reachability else None
-        res = self._queue.stitch(plan.steps, self._last_sent + 1, limits)
+    def _update(self, plan: StepPlan, reach: ReachabilityModel | None) -> dict[str, Any]:
+        res = self._queue.stitch(plan.steps, self._last_sent + 1, reach)
         if plan.id:
             self._plan_id = plan.id
         if self.journal is not None:
@@ -323,7 +353,7 @@ class StepExecutor:
                         pause_requested=self._hold == "pause", stop_requested=self._hold == "stop",
                         stopped=self._stopped, recovered=self._recovered, error_code=self._error_code,
                         message=self._message, controller=self._plugin.name if self._plugin else "",
-                        stamp=time.time(), steps=self._step_status())
+                        stamp=time.time(), steps=self._step_status(), navigation=dict(self._navigation))
 
     def _step_status(self) -> list[dict[str, Any]]:
         out = []
@@ -331,6 +361,12 @@ class StepExecutor:
             status = ("executing" if i == self._last_performed + 1 else "sent") if i <= self._last_sent else "queued"
             out.append({"index": i, "status": status})
         return out
+
+    def set_navigation(self, progress: dict[str, Any]) -> None:
+        """The navigating client's progress (replans, waits, distance to go), repeated in the feedback."""
+        with self._cv:
+            self._navigation = dict(progress)
+            self._publish()
 
     def feet(self) -> Feet:
         """The robot's current feet (from the controller when it knows them)."""

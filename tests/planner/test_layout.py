@@ -17,10 +17,7 @@ PLANNER = ROOT / "services" / "planner"
 # bottom to top; a module may import its own package and any package of a lower rank
 RANKS = {"core": 0, "placement": 1, "heuristic": 1, "plugins": 2, "search": 3, "": 4}
 # imports that still run upward, each with the reason and what removes it
-KNOWN_UPWARD = {
-    ("heuristic.step_table", "plugins.reachability"):
-        "the step polygon test is the reachability plugin's; it moves to common/ with the shared reachability rule",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 MAX_LINES = 470
 
 
