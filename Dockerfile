@@ -23,7 +23,10 @@ RUN mkdir common services schemas config \
 
 # The code; schemas/ and config/ ship inside the package (common/_data), so a plain install is enough
 # and the sources are removed again afterwards. The planner's numba kernels are compiled into the image (numba's
-# cache beside the installed sources), so no container start spends ~20 s compiling them.
+# cache beside the installed sources), and the shipped robots' step tables built into the shared cache
+# (FOOTSTEP_CACHE_DIR, not the state volume: they depend only on code and parameters), so no container start or
+# first plan spends seconds on either.
+ENV FOOTSTEP_CACHE_DIR=/opt/footstep/cache
 COPY common ./common
 COPY services ./services
 COPY schemas ./schemas
@@ -33,7 +36,8 @@ RUN pip install --no-deps . \
  && footstep --help >/dev/null \
  && python -m services.planner.precompile
 
-# Durable state (parameter-set updates, active sets, terrain snapshots); a named volume in compose.
+# Durable state, per namespace (STATE/{namespace}/{service}: parameter-set updates, active sets, terrain maps);
+# a named volume in compose.
 RUN mkdir -p /var/lib/footstep
 ENV FOOTSTEP_STATE_DIR=/var/lib/footstep
 VOLUME ["/var/lib/footstep"]

@@ -117,6 +117,7 @@ parameters:
   terrain/normals/edge_band: {type: number, min: 0, max: 1}
   terrain/normals/edge_rms: {type: number, min: 0, max: 1}
   terrain/save_period: {type: number, exclusive_min: 0, max: 3600}
+  terrain/resume_window: {type: number, min: 0, max: 31536000}
   terrain/roi/min_range: {type: number, min: 0, max: 100}
   terrain/support/radius: {type: number, min: 0, max: 1}
   terrain/support/dz: {type: number, min: 0, max: 1}

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -14,17 +13,18 @@ from pathlib import Path
 import zenoh
 
 from common.runtime.zenoh_session import open_session, session_options
+from services.planner.heuristic.step_table import default_cache_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 
 # Every test process keeps its state under one throw-away directory, never in the checkout's ./var or a
-# developer's own FOOTSTEP_STATE_DIR; caches keyed by content (the planner's step tables) are shared within it.
+# developer's own FOOTSTEP_STATE_DIR. Caches are not state: the step tables come from the real shared cache
+# (FOOTSTEP_CACHE_DIR, else the user cache dir, built by setup's `python -m services.planner.precompile`), so the
+# suite never builds them; the Planner facade's own default (STATE/planner/tables) is pointed at that cache too.
 STATE_ROOT = tempfile.mkdtemp(prefix="footstep-test-state-")
-# seeded with the step tables setup built (python -m services.planner.precompile): keyed by content, so a copy
-# is the same table; the tests never write to the source
-_TABLES = Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))) / "planner" / "tables"
-if _TABLES.is_dir():
-    shutil.copytree(_TABLES, Path(STATE_ROOT) / "planner" / "tables")
+(Path(STATE_ROOT) / "planner").mkdir()
+default_cache_dir().mkdir(parents=True, exist_ok=True)
+(Path(STATE_ROOT) / "planner" / "tables").symlink_to(default_cache_dir(), target_is_directory=True)
 os.environ["FOOTSTEP_STATE_DIR"] = STATE_ROOT
 
 _STATEFUL = {"services.terrain": "terrain", "services.params": "params", "services.step_control": "step_control"}

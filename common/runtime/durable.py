@@ -31,8 +31,9 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> None:
 
 
 def state_dir(explicit: str | None, service: str) -> Path:
-    """Where a service keeps durable state: ``--state-dir``, ``$FOOTSTEP_STATE_DIR/<service>`` or ``./var/<service>``."""
+    """``explicit``, else ``STATE/<service>`` with no namespace: the layout before per-namespace state, left for the
+    planner facade's default step-table directory; services use ``common.runtime.state.service_dir``."""
     if explicit:
         return Path(explicit)
-    base = os.environ.get("FOOTSTEP_STATE_DIR", "var")
-    return Path(base) / service
+    from common.runtime.state import state_root
+    return state_root() / service

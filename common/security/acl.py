@@ -62,6 +62,7 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
     "terrain/query": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
     "terrain/save": _row(terrain=_SERVE, operator=_QUERY),
     "terrain/load": _row(terrain=_SERVE, operator=_QUERY),
+    "terrain/clear": _row(terrain=_SERVE, operator=_QUERY),
     "terrain/status": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
     "planner/plan": _row(planner=_SERVE, operator=_QUERY),
     "planner/feedback": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),

@@ -10,6 +10,8 @@ parameter_set:
     queue_size: 4               # scans waiting to be fused; under overload the oldest are dropped
     heartbeat: 1.0              # s between version heartbeats on terrain/update
     save_period: 2.0            # s between saves of the durable map (STATE_DIR/map.fmap) while it changes
+    resume_window: 60.0         # s: a restart within this of the last save (a supervisor's restart) continues
+                                #   the map; a later, cold start begins empty and keeps the old one as maps/previous
     map:
       x_range: [-4.0, 12.0]     # m, world frame
       y_range: [-6.0, 6.0]

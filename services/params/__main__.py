@@ -13,7 +13,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Serve named parameter sets and publish the active set of each role.")
     add_session_args(p)
     p.add_argument("--state-dir", default=None, help="where updates and active sets are kept "
-                                                     "(default: $FOOTSTEP_STATE_DIR/params or ./var/params)")
+                                                     "(default: STATE/NAMESPACE/params, STATE being "
+                                                     "$FOOTSTEP_STATE_DIR or ./var)")
     return p
 
 

@@ -9,8 +9,8 @@ from typing import Any
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.config import ROLES, config_dir, parameter_sets
 from common.pluginlib.param_schema import validate_params
-from common.runtime.durable import state_dir
 from common.runtime.service import Reply, Service
+from common.runtime.state import service_dir
 from services.params.store import ParameterStore, param_set_message
 
 log = logging.getLogger("footstep.params")
@@ -22,7 +22,8 @@ class ParamsService:
     def __init__(self, args: argparse.Namespace):
         root = config_dir()
         self.config_root = root
-        self.store = ParameterStore(parameter_sets(root), state_dir(getattr(args, "state_dir", None), "params"), root)
+        where = service_dir("params", args.namespace, getattr(args, "state_dir", None))
+        self.store = ParameterStore(parameter_sets(root), where, root)
         self.svc = Service("params", args)
         self.svc.queryable("params/sets/*", self.on_get)
         self.svc.queryable("params/update", self.on_update, schema="params_update")

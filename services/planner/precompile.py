@@ -4,8 +4,9 @@ so no service start or plan pays for either.
     python -m services.planner.precompile
 
 The first run on a machine compiles and builds (about a minute on 2 cores); later runs load both caches in
-about a second. ``scripts/setup.sh`` runs it, so the demo and the tests start warm (the tests copy the tables
-from the default state directory, ``$FOOTSTEP_STATE_DIR`` or ``./var``, into their own).
+about a second. ``scripts/setup.sh`` runs it, so the demo and the tests start warm. The tables go to the shared
+cache (``$FOOTSTEP_CACHE_DIR/step_tables``, else the user cache dir), which every namespace and state directory
+finds; tables an older version kept in ``STATE/planner/tables`` are copied there first.
 """
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ import time
 
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
+from common.runtime.state import state_root
 from common.sim.worlds import make_world, rasterize
+from services.planner.heuristic.step_table import adopt_tables, default_cache_dir
 from services.planner.planner import Planner
 
 SHIPPED = ("thormang3", "small_humanoid", "rtr", "atlas_2d")
@@ -22,7 +25,11 @@ SHIPPED = ("thormang3", "small_humanoid", "rtr", "atlas_2d")
 
 def main() -> int:
     t0 = time.perf_counter()
-    planner = Planner()
+    cache = default_cache_dir()
+    copied = adopt_tables(state_root() / "planner" / "tables", cache)
+    if copied:
+        print(f"precompile: copied {copied} step tables from {state_root() / 'planner' / 'tables'} to {cache}")
+    planner = Planner(cache_dir=cache)
     sets = parameter_sets()
     for name in SHIPPED:  # each load builds (or loads) the set's step tables
         if name in sets:
@@ -35,7 +42,8 @@ def main() -> int:
     if not res.ok:
         print(f"precompile: the 3D plan failed: {res.message}", file=sys.stderr)
         return 1
-    print(f"precompile: planner kernels ready in {time.perf_counter() - t0:.1f} s ({res.stats['search_kernel']} search)")
+    print(f"precompile: planner kernels ready in {time.perf_counter() - t0:.1f} s ({res.stats['search_kernel']} search); "
+          f"step tables in {cache}")
     return 0
 
 

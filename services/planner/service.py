@@ -23,6 +23,7 @@ from common.pluginlib.params import ParameterSet
 from common.runtime.service import Responder, Service
 from common.walking.stitching import ReachLimits, stitch_plans
 from services.planner import plan_checks, replan
+from services.planner.heuristic.step_table import default_cache_dir
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
 
@@ -57,7 +58,7 @@ class PlannerService:
         self.feedback_rate = float(getattr(args, "feedback_rate", 10.0))
         self.replica = self._make_replica()  # first, so its first sync overlaps loading the plugin set
         self._terrain_cache: tuple[Any, Any] | None = None
-        self.planner = Planner()
+        self.planner = Planner(cache_dir=default_cache_dir())
         self._params_lock = threading.Lock()
         self._pending_params: ParameterSet | None = None
         self.params = self._initial_params(getattr(args, "params", "default"))

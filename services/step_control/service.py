@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -23,6 +23,7 @@ from common.pluginlib import config
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
 from common.runtime.service import Service
+from common.runtime.state import service_dir, state_root
 from common.runtime.zenoh_session import add_session_args
 from services.step_control.controller_plugins import (
     SimulatedWalkingController,
@@ -39,9 +40,21 @@ TICK_HANG_LIMIT = 10.0  # a feet/feedback tick (milliseconds of work) that holds
 
 
 def default_journal_path(namespace: str) -> Path:
-    """``$FOOTSTEP_STATE_DIR/step_control/<namespace>.journal`` (default state dir ``~/.local/state/footstep``)."""
-    root = Path(os.environ.get("FOOTSTEP_STATE_DIR", Path.home() / ".local" / "state" / "footstep"))
-    return root / "step_control" / (namespace.replace("/", "_") + ".journal")
+    """``STATE/{namespace}/step_control/walk.journal``; a journal of the layout before namespaces
+    (``{state}/step_control/{namespace}.journal``, state then defaulting to ``~/.local/state/footstep``) is named
+    for its namespace, so it is moved there."""
+    path = service_dir("step_control", namespace) / "walk.journal"
+    if not path.exists():
+        legacy = namespace.strip("/").replace("/", "_") + ".journal"
+        for root in (state_root(), Path.home() / ".local" / "state" / "footstep"):
+            old = root / "step_control" / legacy
+            if old.is_file():
+                path.parent.mkdir(parents=True, exist_ok=True)
+                shutil.move(str(old), str(path))
+                log.warning("step_control: moved the walk journal %s to %s (state is kept per namespace now)",
+                            old, path)
+                break
+    return path
 
 
 class StepControlService:
@@ -189,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter of the start set, e.g. simulation/speed_factor=0.05 (repeatable)")
     p.add_argument("--journal", default=None, metavar="FILE",
-                   help="journal file (default: $FOOTSTEP_STATE_DIR/step_control/<namespace>.journal)")
+                   help="journal file (default: STATE/NAMESPACE/step_control/walk.journal, STATE being "
+                        "$FOOTSTEP_STATE_DIR or ./var)")
     return p
 
 

@@ -79,6 +79,28 @@ class MapStore:
     def save_durable(self, m: ElevationMap) -> None:
         save_map(m, self.durable_path)
 
+    def saved_at(self, path: Path | None = None) -> float | None:
+        """When the durable map (or ``path``) was last saved or confirmed by a running service (its mtime)."""
+        try:
+            return (path or self.durable_path).stat().st_mtime
+        except FileNotFoundError:
+            return None
+
+    def confirm_durable(self) -> None:
+        """Say the durable map is still the running service's map (unchanged since its save): bumps ``saved_at``,
+        so a restart right after a quiet hour still counts as a restart, not a cold start."""
+        try:
+            os.utime(self.durable_path)
+        except FileNotFoundError:
+            pass
+
+    def keep_as_snapshot(self, name: str) -> Path:
+        """Move the durable map to ``maps/NAME`` (replacing an older one of that name), atomically."""
+        path = self.named_path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(self.durable_path, path)
+        return path
+
     def load_durable(self) -> ElevationMap | None:
         """The map saved by the last run, or None when there is none."""
         try:

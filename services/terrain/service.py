@@ -27,8 +27,9 @@ from common.model.schemas import _registry, validate
 from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
-from common.runtime.durable import state_dir as default_state_dir
+from common.runtime import guard
 from common.runtime.service import Service
+from common.runtime.state import service_dir
 from common.terrain.terrain_map import ElevationMap
 from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F401 (load_map, save_map: API)
 from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
@@ -65,19 +66,23 @@ class TerrainService:
     """Owns the map, the pipeline (from the active plugin set) and the Zenoh entities."""
 
     def __init__(self, opts: Any, *, config: str | os.PathLike = DEFAULT_CONFIG, map_file: str | None = None,
-                 state_dir: str | os.PathLike | None = None, session: zenoh.Session | None = None):
+                 state_dir: str | os.PathLike | None = None, session: zenoh.Session | None = None,
+                 resume_map: bool = False):
         warm_up()  # compile the fusion kernels before the first scan can arrive
         self.svc = Service("terrain", opts, session=session)
         self.sets, self.defaults = load_config(config)
         self.db = register(PluginDatabase())
         self.pm = PluginManager(self.db)
         if state_dir is None:
-            state_dir = Path(map_file).parent if map_file else default_state_dir(None, "terrain")
+            state_dir = Path(map_file).parent if map_file else service_dir("terrain", self.svc.ns)
         self.store = MapStore(state_dir, map_file)
         self.run_id = uuid.uuid4().hex[:16]  # tells replicas that a restarted service may have lost updates
         self.lock = threading.RLock()
         self._save_lock = threading.Lock()
         self.saved_version = -1
+        self._saved_key: tuple[str, int] | None = None  # (map id, version) of what the durable file holds
+        self.restored: dict[str, Any] | None = None  # where the map being served came from, when not from scans
+        self.snapshot: dict[str, Any] | None = None  # a stale map set aside at a cold start
         self._queue: collections.deque = collections.deque()
         self._queue_cv = threading.Condition()
         self._pending_params: ParameterSet | None = None
@@ -89,16 +94,7 @@ class TerrainService:
         self.map: ElevationMap | None = None
         self._apply_params(self.defaults)
         self.svc.running_set("terrain", self.defaults)
-        try:
-            saved = self.store.load_durable()
-        except (OSError, ValueError, KeyError) as e:
-            saved = None
-            log.warning("terrain: could not load %s: %s", self.store.durable_path, e)
-        if saved is not None:
-            self.map = saved
-            self.saved_version = saved.version
-            log.info("terrain: map %s version %d loaded from %s", saved.map_id, saved.version,
-                     self.store.durable_path)
+        self._restore(resume_map)
         self._map_req = _def_validator("map_request")
         self._file_req = _def_validator("file_request")
         self.view = TerrainView.from_params(self.svc.rr, self.params)
@@ -107,12 +103,51 @@ class TerrainService:
         self.svc.queryable("terrain/query", self._on_query, schema="terrain_query", concurrent=True)
         self.svc.queryable("terrain/save", self._on_save)
         self.svc.queryable("terrain/load", self._on_load)
+        self.svc.queryable("terrain/clear", self._on_clear, schema="terrain_clear")
         self.svc.queryable("terrain/status", lambda req, q: self.status())
         self.svc.on_param_set("terrain", self._on_params)
         self._worker = self.svc.worker("terrain-fuse", self._run_worker)
         self._beat = threading.Thread(target=self._run_heartbeat, name="terrain-heartbeat", daemon=True)
         self._beat.start()
         self._saver = self.svc.worker("terrain-save", self._run_saver, restart=True)
+
+    # ------------------------------------------------------------------ restore at start
+    def _restore(self, resume: bool) -> None:
+        """Continue the durable map after a restart within ``terrain/resume_window`` of its last save (or with
+        ``resume``); after a cold start begin empty and keep it as the snapshot ``maps/previous``: after a reboot
+        the robot's world frame is rarely the one the map was built in, and a stale surface is a ghost obstacle,
+        or ground where there is now a hole."""
+        path = self.store.durable_path
+        try:
+            saved = self.store.load_durable()
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("terrain: could not load %s: %s", path, e)
+            return
+        if saved is None:
+            return
+        saved_at = self.store.saved_at() or time.time()
+        age = max(0.0, time.time() - saved_at)
+        window = float(self.params.get("terrain/resume_window", 60.0))
+        cells = _known_cells(saved)
+        if resume or age <= window:
+            self.map = saved
+            self.saved_version, self._saved_key = int(saved.version), (saved.map_id, int(saved.version))
+            self.restored = {"from": str(path), "saved_at": saved_at, "cells": cells, "map_id": saved.map_id,
+                             "version": int(saved.version), "why": "--resume-map" if resume and age > window
+                             else f"saved {age:.0f} s ago, within terrain/resume_window ({window:g} s)"}
+            log.info("terrain: map %s version %d (%d cells, saved %.0f s ago) continued from %s", saved.map_id,
+                     saved.version, cells, age, path)
+            return
+        try:
+            kept = self.store.keep_as_snapshot("previous")
+        except OSError as e:
+            log.error("terrain: could not keep the stale map %s as maps/previous: %s; starting empty", path, e)
+            return
+        self.snapshot = {"name": "previous", "path": str(kept), "saved_at": saved_at, "cells": cells,
+                         "map_id": saved.map_id, "version": int(saved.version)}
+        log.warning("terrain: the map in %s was saved %.0f s ago, past terrain/resume_window (%g s): starting "
+                    "empty; it is kept as maps/previous (terrain/load {name: previous} or --resume-map brings "
+                    "it back)", path, age, window)
 
     # ------------------------------------------------------------------ parameters and plugins
     def _plugin_set(self, name: str) -> list:
@@ -193,7 +228,7 @@ class TerrainService:
 
     def _process(self, payload: bytes, encoding: str, t_arrival: float) -> None:
         try:
-            msg, _ = codec.decode(payload, encoding)
+            msg, _ = guard.decode_payload(payload, encoding, limit=self.max_payload, key=self.svc.key("terrain/points"))
             if not isinstance(msg, dict):
                 raise PointCloudError("a point cloud message must be a map")
             validate("terrain_points", msg)
@@ -228,14 +263,18 @@ class TerrainService:
 
     def _run_heartbeat(self) -> None:
         while not self.svc.wait(self.heartbeat):
-            try:
-                with self.lock:
-                    beat = self.map.geometry()
-                    beat.update(version=int(self.map.version), base_version=int(self.map.version), full=False,
-                                tiles=[], stamp=time.time(), run_id=self.run_id)
-                self.svc.publish("terrain/update", beat)
-            except Exception as e:
-                log.debug("terrain: heartbeat failed: %s", e)
+            self._beat_now()
+
+    def _beat_now(self) -> None:
+        """Publish the map's identity and version (no tiles): a replica of another map id resyncs."""
+        try:
+            with self.lock:
+                beat = self.map.geometry()
+                beat.update(version=int(self.map.version), base_version=int(self.map.version), full=False,
+                            tiles=[], stamp=time.time(), run_id=self.run_id)
+            self.svc.publish("terrain/update", beat)
+        except Exception as e:
+            log.debug("terrain: heartbeat failed: %s", e)
 
     # ------------------------------------------------------------------ queries
     def _on_map(self, req: Any, query: zenoh.Query) -> dict:
@@ -296,9 +335,27 @@ class TerrainService:
             raise ServiceError(ErrorCode.INVALID_REQUEST, "name the map to load (see terrain/status: maps)", "/name")
         m = self.store.load_named(name)
         m.map_id = uuid.uuid4().hex[:16]
+        path = self.store.named_path(name)
         with self.lock:
             self.map = m
+            self.restored = {"from": f"maps/{name}", "saved_at": self.store.saved_at(path) or time.time(),
+                             "cells": _known_cells(m), "map_id": m.map_id, "version": int(m.version),
+                             "why": "terrain/load"}
+        self._beat_now()
         return {"name": name, "version": int(m.version), "map_id": m.map_id}
+
+    def _on_clear(self, _req: Any, _query: zenoh.Query) -> dict:
+        """Empty the map (same geometry, a new map id, so every replica resyncs) and save that at once."""
+        with self.lock:
+            old = self.map
+            cleared = _known_cells(old)
+            self.map = ElevationMap.empty(old.resolution, old.x_range, old.y_range, old.tile_size)
+            self.restored = None
+            m = self.map
+        self._beat_now()
+        self.save_now()
+        log.info("terrain: map cleared (%d cells), new map id %s", cleared, m.map_id)
+        return {"map_id": m.map_id, "version": int(m.version), "cleared_cells": cleared}
 
     def _name_arg(self, req: Any) -> str | None:
         err = next(iter(self._file_req.iter_errors(req)), None)
@@ -313,11 +370,12 @@ class TerrainService:
         """Write the map to the durable file if it changed since the last save; returns the saved version."""
         with self._save_lock:
             with self.lock:
-                if self.map.version == self.saved_version and self.store.durable_path.exists():
+                if (self.map.map_id, int(self.map.version)) == self._saved_key and self.store.durable_path.exists():
+                    self.store.confirm_durable()
                     return self.saved_version
                 m = self.map.copy()
             self.store.save_durable(m)
-            self.saved_version = int(m.version)
+            self.saved_version, self._saved_key = int(m.version), (m.map_id, int(m.version))
             self.metrics["saved_at"] = time.time()
             return self.saved_version
 
@@ -336,7 +394,8 @@ class TerrainService:
             m = self.map
             st = dict(self.metrics, version=int(m.version), map_id=m.map_id, run_id=self.run_id,
                       saved_version=int(self.saved_version), maps=self.store.names(), resolution=m.resolution,
-                      shape=list(m.shape), known_cells=int(np.count_nonzero(np.isfinite(m.height))),
+                      shape=list(m.shape), known_cells=_known_cells(m),
+                      restored=_aged(self.restored), snapshot=_aged(self.snapshot),
                       parameter_set=self.params.name, revision=int(self.params.revision),
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())
         with self._queue_cv:
@@ -365,6 +424,17 @@ class TerrainService:
             log.info("terrain: saved version %d to %s", version, self.store.durable_path)
         except OSError as e:
             log.error("terrain: could not save %s: %s", self.store.durable_path, e)
+
+
+def _known_cells(m: ElevationMap) -> int:
+    return int(np.count_nonzero(np.isfinite(m.height)))
+
+
+def _aged(record: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A restore record with its age now (``age_s``: how old the data it brought back is)."""
+    if record is None:
+        return None
+    return {**record, "age_s": round(max(0.0, time.time() - float(record["saved_at"])), 3)}
 
 
 def _heading(msg: dict) -> float | None:

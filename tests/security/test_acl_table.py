@@ -46,7 +46,7 @@ def test_viewer_only_reads_and_robot_only_feeds_and_stops():
         assert set(row["viewer"]) <= {"subscribe", "query", "watch"}, key
         assert not row["router"], key
     writes = {"step_control/execute", "step_control/command", "params/update", "params/activate", "planner/plan",
-              "terrain/save", "terrain/load"}
+              "terrain/save", "terrain/load", "terrain/clear"}
     for key in writes:
         assert not acl.ACCESS[key]["viewer"] and not acl.ACCESS[key]["robot"], key
         assert acl.ACCESS[key]["operator"] == ("query",), key

@@ -49,7 +49,7 @@ def test_kill_9_under_footstep_up_keeps_the_map(tmp_path):
         assert after["scans_received"] == 0
         assert (after["map_id"], after["version"], after["known_cells"]) == \
             (before["map_id"], before["version"], before["known_cells"])
-        assert os.path.exists(tmp_path / "terrain" / "map.fmap")
+        assert os.path.exists(tmp_path / ns / "terrain" / "map.fmap")  # STATE/{namespace}/{service}
 
         publish_scans(session, ns, 1, feet=(1.0, 0.0, 0.0))
         st = wait_status(session, ns, lambda s: s["scans_fused"] == 1)

@@ -260,6 +260,30 @@ def lattice_class(gyaw: float, bins: int, mirror: bool) -> tuple[int, int]:
     return kg % quarter, (kg // quarter) % 4
 
 
+#: The kind of the shared cache the step tables live in (``common.runtime.state.cache_dir``).
+CACHE_KIND = "step_tables"
+
+
+def default_cache_dir() -> Path:
+    """Where step tables are kept: the shared, content-keyed cache (``$FOOTSTEP_CACHE_DIR/step_tables``, else
+    the user cache dir), whatever the state directory and namespace; setup builds the shipped robots' tables."""
+    from common.runtime.state import cache_dir
+    return cache_dir(CACHE_KIND)
+
+
+def adopt_tables(source: Path, cache: Path) -> int:
+    """Copy the tables in ``source`` (the state directory they were kept in before) that ``cache`` lacks; they are
+    named by their content key, so a copy is the same table. Returns how many were copied."""
+    if not source.is_dir() or source.resolve() == cache.resolve():
+        return 0
+    n = 0
+    for p in sorted(source.glob("step_table-*.npy")):
+        if not (cache / p.name).exists():
+            write_atomic(cache / p.name, p.read_bytes())
+            n += 1
+    return n
+
+
 class StepTable:
     """Lookup of the step lower bound, with the leave-and-return and turning caps applied."""
 
