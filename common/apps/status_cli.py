@@ -66,7 +66,9 @@ def gather(cx: Context, timeout: float = 2.0) -> dict[str, Any]:
     return {"namespace": cx.namespace, "services": services, "active": roles,
             "terrain": {"version": terrain.get("version"), "map_id": terrain.get("map_id"),
                         "known_cells": terrain.get("known_cells"), "scans_fused": terrain.get("scans_fused"),
-                        "age": (now - updated) if updated > 0 else None} if terrain else None,
+                        "age": (now - updated) if updated > 0 else None,
+                        "restored": _restore_record(terrain.get("restored")),
+                        "snapshot": _restore_record(terrain.get("snapshot"))} if terrain else None,
             "planner": {k: (got["planner"] or {}).get(k) for k in ("running", "queued", "terrain_version")}
             if got["planner"] else None,
             "walk": {k: walk.get(k) for k in ("state", "walk_id", "plan_id", "last_performed", "currently_executing",
@@ -88,12 +90,32 @@ def _runs(name: str, got: dict[str, Any], applied: dict[str, dict[str, Any]]) ->
     return None
 
 
+def _restore_record(r: Any) -> dict[str, Any] | None:
+    """What ``footstep status`` shows of a restored map or a set-aside snapshot: from, saved_at, age_s, cells."""
+    if not isinstance(r, dict):
+        return None
+    return {k: r.get(k) for k in ("from", "name", "saved_at", "age_s", "cells")}
+
+
+def _restore_line(tr: dict[str, Any]) -> str:
+    r, snap = tr.get("restored"), tr.get("snapshot")
+    if r:
+        return (f"restored {r['cells']} cells from {r['from']}, saved {_age(r['age_s'])}: "
+                "their world frame is the one of that run")
+    if snap:
+        return (f"started empty; the map saved {_age(snap['age_s'])} ({snap['cells']} cells) is kept as maps/"
+                f"{snap['name']} (terrain/load {{\"name\": \"{snap['name']}\"}} brings it back)")
+    return "restored: none"
+
+
 def _age(seconds: float | None) -> str:
     if seconds is None:
         return "no update yet"
     if seconds < 120:
         return f"{seconds:.1f} s ago"
-    return f"{seconds / 60:.1f} min ago"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min ago"
+    return f"{seconds / 3600:.1f} h ago"
 
 
 def render(st: dict[str, Any]) -> None:
@@ -119,8 +141,8 @@ def render(st: dict[str, Any]) -> None:
     con.print(f"active parameter sets  {active}")
     tr = st["terrain"]
     con.print("terrain                " + (f"version {tr['version']}, {tr['known_cells']} known cells, "
-                                         f"{tr['scans_fused']} scans fused, updated {_age(tr['age'])}" if tr
-                                         else "no answer"))
+                                         f"{tr['scans_fused']} scans fused, updated {_age(tr['age'])}; "
+                                         f"{_restore_line(tr)}" if tr else "no answer"))
     pl = st["planner"]
     con.print("planner                " + (f"running {pl['running'] or '-'}, queued {len(pl['queued'] or [])}, "
                                          f"terrain version {pl['terrain_version']}" if pl else "no answer"))
