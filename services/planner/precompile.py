@@ -19,6 +19,7 @@ from common.runtime.state import state_root
 from common.sim.worlds import make_world, rasterize
 from services.planner.heuristic.step_table import adopt_tables, default_cache_dir
 from services.planner.planner import Planner
+from services.planner.set_loader import record_load_time
 
 SHIPPED = ("thormang3", "small_humanoid", "rtr", "atlas_2d")
 
@@ -33,7 +34,9 @@ def main() -> int:
     sets = parameter_sets()
     for name in SHIPPED:  # each load builds (or loads) the set's step tables
         if name in sets:
+            t = time.perf_counter()
             planner.load(sets[name])
+            record_load_time(cache, name, time.perf_counter() - t)
     planner.load(sets["default"])  # the kernels' warm-up and a 2D plan through the compiled search
     terrain = rasterize(make_world("flat"), 0.02, (-1.0, 2.0), (-1.0, 1.0))
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)

@@ -26,6 +26,7 @@ from services.planner import plan_checks, replan
 from services.planner.heuristic.step_table import default_cache_dir
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
+from services.planner.set_loader import SetLoader
 
 log = logging.getLogger("footstep.planner")
 
@@ -40,6 +41,12 @@ class Job:
     received: float = field(default_factory=time.monotonic)
     segment: replan.Segment | None = None
     base_plan: StepPlan | None = None
+
+
+#: The least search time a request gets after waiting for its parameter set (it may then find no plan).
+MIN_SEARCH_TIME = 0.05
+#: Seconds before a request's budget ends at which a wait for its parameter set gives up, to answer in time.
+ANSWER_MARGIN = 0.2
 
 
 def hang_limit(max_planning_time: float) -> float:
@@ -59,10 +66,12 @@ class PlannerService:
         self.replica = self._make_replica()  # first, so its first sync overlaps loading the plugin set
         self._terrain_cache: tuple[Any, Any] | None = None
         self.planner = Planner(cache_dir=default_cache_dir())
+        self.loader = SetLoader(lambda: Planner(cache_dir=default_cache_dir()), default_cache_dir())
         self._params_lock = threading.Lock()
         self._pending_params: ParameterSet | None = None
         self.params = self._initial_params(getattr(args, "params", "default"))
         self.planner.load(self.params)
+        self.loader.mark_ready(self.params)
         self.svc.running_set("planner", self.params)
         self._jobs: queue.Queue[Job] = queue.Queue(maxsize=self.queue_size)
         self._current: Job | None = None
@@ -135,6 +144,7 @@ class PlannerService:
         try:
             report = self.planner.load(ps)
             self.params = ps
+            self.loader.mark_ready(ps)
             log.info("planner: loaded parameter set %s (revision %d, plugin set %s): created %s, kept %s",
                      ps.name, ps.revision, ps.plugin_set, report.created, report.kept)
             self.view.text(f"parameter set {ps.name} r{ps.revision} (plugin set {ps.plugin_set})")
@@ -206,16 +216,77 @@ class PlannerService:
                     self._current = None
 
     def _run(self, job: Job) -> None:
+        """Plan one request with its parameter set (loaded for it, the active one restored after the reply)."""
         req = job.request
         params_for_request = self.params
         if req.parameter_set and req.parameter_set != self.params.name:
             params_for_request = parameter_sets()[req.parameter_set]
+            if not self._wait_for_set(job, params_for_request):
+                return
+            t0 = time.monotonic()
             self.planner.load(params_for_request)
+            if req.max_planning_time > 0:  # loading it counts against the request's budget
+                req.max_planning_time = max(req.max_planning_time - (time.monotonic() - t0), MIN_SEARCH_TIME)
+        try:
+            self._plan(job, params_for_request)
+        finally:
+            if params_for_request is not self.params:
+                self.planner.load(self.params)
+
+    def _wait_for_set(self, job: Job, ps: ParameterSet) -> bool:
+        """Whether ``ps`` is ready to plan with. A set not loaded yet is loaded in the background (into the shared
+        step-table cache) while the request's feedback says what it waits for and about how long; the request waits
+        at most its budget: True when the load finished in time (the budget left is what the search gets), else
+        the request is answered BUSY with ``retry_after`` (or the load's error) and False."""
+        if self.loader.ready(ps):
+            return True
+        req = job.request
+        budget = req.max_planning_time if req.max_planning_time > 0 else ps.get_float("search/max_planning_time", 2.0)
+        t0 = time.monotonic()
+        deadline = t0 + budget - ANSWER_MARGIN
+        load = self.loader.start(ps)
+        estimate = self.loader.estimate(ps)
+        what = "building step tables" if estimate > 5.0 else "reading its step tables"
+        said = -1.0
+        while not load.done.is_set() and not job.cancel.is_set() and not self.svc.stopping:
+            now = time.monotonic()
+            if now - said >= 1.0:
+                left = max(estimate - load.elapsed(), 1.0)
+                self.svc.publish("planner/feedback", {
+                    "id": req.id, "elapsed": now - t0, "message": f"loading {ps.name}: {what}, about {left:.0f} s",
+                    "loading": {"parameter_set": ps.name, "what": what, "elapsed_s": round(load.elapsed(), 2),
+                                "estimate_s": round(estimate, 1)}}, json_twin=True)
+                said = now
+            if now >= deadline:
+                break
+            load.done.wait(min(0.1, max(deadline - now, 0.0)))
+        if load.done.is_set() and load.error is None:
+            if req.max_planning_time > 0:
+                req.max_planning_time = max(budget - (time.monotonic() - t0), MIN_SEARCH_TIME)
+            return True
+        if job.cancel.is_set():
+            err = ServiceError(ErrorCode.CANCELLED, f"request {req.id} was cancelled while {ps.name} was loading")
+            extra = None
+        elif load.error is not None:
+            err = ServiceError(ErrorCode.INVALID_PARAMETERS, f"parameter set {ps.name} could not be loaded: "
+                                                             f"{load.error}", "/parameter_set")
+            extra = None
+        else:
+            retry = max(estimate - load.elapsed(), 1.0)
+            err = ServiceError(ErrorCode.BUSY, f"parameter set {ps.name} is loading ({what}, {load.elapsed():.0f} s "
+                                               f"so far, about {retry:.0f} s to go); retry after {retry:.0f} s",
+                               "/parameter_set")
+            extra = {"retry_after": round(retry, 1)}
+        job.responder.error(err, extra)
+        self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": False, "status": err.code.value,
+                                              "stats": {"set_wait": time.monotonic() - t0}}, json_twin=True)
+        return False
+
+    def _plan(self, job: Job, params_for_request: ParameterSet) -> None:
+        req = job.request
         start = req.start or self.current_feet
         terrain, waited = self._terrain_for(job, params_for_request)
         if terrain is None and req.mode == "3d":
-            if params_for_request is not self.params:
-                self.planner.load(self.params)
             err = ServiceError(ErrorCode.CANCELLED, f"request {req.id} was cancelled while waiting for the terrain "
                                "map") if job.cancel.is_set() else ServiceError(
                 ErrorCode.INVALID_TERRAIN_MODEL, f"the planner has no terrain map yet (waited {waited:.2f} s for the "
@@ -239,12 +310,8 @@ class PlannerService:
             self.svc.publish("planner/feedback", {"id": req.id, "plan": plan.to_dict(), **info}, json_twin=True)
 
         t0 = time.monotonic()
-        try:
-            result: StepPlanResult = self.planner.plan(req, terrain, start=start, cancel=job.cancel,
-                                                       on_progress=on_progress, on_solution=on_solution)
-        finally:
-            if params_for_request is not self.params:
-                self.planner.load(self.params)
+        result: StepPlanResult = self.planner.plan(req, terrain, start=start, cancel=job.cancel,
+                                                   on_progress=on_progress, on_solution=on_solution)
         service_time = time.monotonic() - t0 + waited
         result.stats["service_time"] = service_time
         result.stats["queue_time"] = t0 - waited - job.received
