@@ -132,11 +132,13 @@ class Launcher:
 
     def __init__(self, namespace: str = "footstep", listen: str | None = None, rerun: str = "off",
                  state_dir: str | None = None, log_dir: str | None = None, extra_env: dict[str, str] | None = None,
-                 say: Callable[[str], None] = print, secure: str | None = None):
+                 say: Callable[[str], None] = print, secure: str | None = None,
+                 router_connect: list[str] | None = None):
         self.ns = namespace
         secure = secure or _secure_default
         self.secure = Path(secure).resolve() if secure else None
-        self.endpoint = listen or f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
+        self.remote = list(router_connect or [])  # services against these routers; no router of our own
+        self.endpoint = self.remote[0] if self.remote else listen or f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_port()}"
         self.say = say
         self.state_dir = state_dir
         self.log_dir = Path(log_dir) if log_dir else None
@@ -181,8 +183,8 @@ class Launcher:
         return f"connect {url}"
 
     def common_flags(self) -> list[str]:
-        return ["--connect", connect_endpoint(self.endpoint), "--namespace", self.ns, "--rerun",
-                *self.rerun_arg.split(" ", 1)]
+        connect = [f for ep in self.remote for f in ("--connect", ep)] or ["--connect", connect_endpoint(self.endpoint)]
+        return [*connect, "--namespace", self.ns, "--rerun", *self.rerun_arg.split(" ", 1)]
 
     def identity_flags(self, name: str) -> list[str]:
         """``--zenoh-config DIR/NAME.json5`` when secured: each process runs under its own certificate."""
@@ -213,10 +215,11 @@ class Launcher:
             out.close()
 
     def start(self) -> None:
-        """The router, then the four services."""
-        host_port = self.endpoint.split("/", 1)[1]
-        self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
-        _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
+        """The router (unless the services use a remote one), then the four services."""
+        if not self.remote:
+            host_port = self.endpoint.split("/", 1)[1]
+            self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
+            _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
             self.add(name, ["-m", f"services.{name}", *self.common_flags()])
         self.watch()
@@ -229,7 +232,8 @@ class Launcher:
 
     def wait_ready(self, timeout: float = 60.0) -> list[str]:
         """Wait for every service's liveliness token; returns the missing ones (empty when all are up)."""
-        opts = session_options(connect=connect_endpoint(self.endpoint), mode="client", namespace=self.ns)
+        opts = session_options(connect=self.remote or connect_endpoint(self.endpoint), mode="client",
+                               namespace=self.ns)
         opts.zenoh_config = str(self.secure / "operator.json5") if self.secure else None
         session = open_session(opts)
         try:
@@ -346,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(p)
     p.add_argument("--state-dir", default=None, help="durable state of the services (default: ./var)")
     p.add_argument("--log-dir", default=None, help="write each process's output to DIR/NAME.log")
+    p.add_argument("--router-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="start no router: run the services against the router at ENDPOINT (repeatable), e.g. one "
+                        "joined to a mesh with `footstep router --connect` (see docs/deploy.md)")
     p.add_argument("--secure", default=os.environ.get("FOOTSTEP_SECURE"), metavar="DIR",
                    help="run the router (TLS only, access control) and each service under its identity from "
                         "DIR (made by footstep secure init; default: $FOOTSTEP_SECURE); default listen tls/127.0.0.1:7447")
@@ -359,17 +366,22 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
         global _secure_default
         _secure_default = args.secure  # what the Launcher below runs under (the demo's launchers stay open)
-        args.listen = args.listen or ["tls/127.0.0.1:7447"]
+        if not args.router_connect:
+            args.listen = args.listen or ["tls/127.0.0.1:7447"]
     listen = args.listen[0] if args.listen else "tcp/127.0.0.1:7447"
+    if args.router_connect and args.listen:
+        raise SystemExit("footstep up: --router-connect runs no router of its own, so it takes no --listen")
     stop_on_signals()
     launcher: Launcher | None = None
     try:
-        launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
+        launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir,
+                            router_connect=args.router_connect)
         launcher.start()
         missing = launcher.wait_ready()
         if missing:
             print(f"footstep up: not up after 60 s: {', '.join(missing)}", file=sys.stderr)
-        print(f"footstep up: router on {launcher.endpoint}, namespace {args.namespace}; up: "
+        where = f"router on {launcher.endpoint}" if not launcher.remote else f"remote router {launcher.endpoint}"
+        print(f"footstep up: {where}, namespace {args.namespace}; up: "
               f"{', '.join(s for s in SERVICES if s not in missing)}"
               + (f"; recording to {launcher.recording}" if launcher.recording else ""), flush=True)
         print("footstep up: " + ", ".join(f"{n} pid {launcher.pid(n)}" for n in launcher.children), flush=True)

@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"router listen endpoint (default: {zenoh_configs.DEFAULT_ENDPOINT})")
     i.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help=f"endpoint the clients connect to (default: {zenoh_configs.DEFAULT_ENDPOINT})")
+    i.add_argument("--mesh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="also write mesh-router.json5: a second router (the operator side of a mesh) that listens "
+                        "on ENDPOINT and joins the first at the --connect endpoint, under the router certificate")
     i.add_argument("--namespace", action="append", default=[], metavar="NS",
                    help="namespace(s) the access rules cover, repeatable (default: footstep)")
     i.add_argument("--cert-path", default=None, metavar="PATH",
@@ -52,7 +55,7 @@ def _check_endpoints(eps: list[str]) -> None:
 
 def init(args: argparse.Namespace) -> int:
     directory = Path(args.dir)
-    _check_endpoints(args.listen + args.connect)
+    _check_endpoints(args.listen + args.connect + args.mesh_listen)
     have = certs.existing_files(directory)
     if args.skip_existing and len(have) == 2 + 2 * len(certs.IDENTITIES):
         print(f"footstep secure: {directory} already holds the CA and every identity; keeping them")
@@ -61,7 +64,8 @@ def init(args: argparse.Namespace) -> int:
                         reuse_ca=args.rotate)
     cert_dir = Path(args.cert_path) if args.cert_path else directory.resolve()
     configs = zenoh_configs.write_all(directory, cert_dir, listen=args.listen or None, connect=args.connect or None,
-                                      namespaces=[n.strip("/") for n in args.namespace] or None)
+                                      namespaces=[n.strip("/") for n in args.namespace] or None,
+                                      mesh_listen=args.mesh_listen or None)
     ca = issued[0]
     print(f"footstep secure: CA {ca.cert} (key {ca.key.name}, 0600), valid until {ca.not_after:%Y-%m-%d %H:%M} UTC"
           + (" (kept)" if args.rotate else ""))
@@ -73,6 +77,9 @@ def init(args: argparse.Namespace) -> int:
     print(f"footstep secure: Zenoh configs {', '.join(p.name for p in configs)} in {directory}")
     print(f"  router: footstep router --zenoh-config {directory / 'router.json5'}   (or: footstep up --secure "
           f"{directory})")
+    if args.mesh_listen:
+        print(f"  second router: footstep router --zenoh-config {directory / 'mesh-router.json5'}   (its clients: "
+              f"--zenoh-config NAME.json5 --connect {args.mesh_listen[0]})")
     print(f"  a service: footstep service planner --zenoh-config {directory / 'planner.json5'}")
     print(f"  a client:  footstep plan --zenoh-config {directory / 'operator.json5'} ...")
     print("  copy only ca.pem, NAME.pem, NAME-key.pem and NAME.json5 to the machine that runs NAME; ca-key.pem "

@@ -1,4 +1,8 @@
-"""A Zenoh router in router mode (no zenohd needed): ``footstep router --listen tcp/127.0.0.1:7447``."""
+"""A Zenoh router in router mode (no zenohd needed): ``footstep router --listen tcp/127.0.0.1:7447``.
+
+With ``--connect tcp/OTHER:PORT`` it joins another router: the two form a mesh and Zenoh routes between them (a
+robot-side router with the services, an operator-side one with the operator's clients; see docs/deploy.md).
+"""
 from __future__ import annotations
 
 import argparse
@@ -12,7 +16,8 @@ from common.runtime.zenoh_session import add_session_args, build_config, open_se
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="footstep router",
-                                description="Run a loopback Zenoh router that services and clients connect to.")
+                                description="Run a loopback Zenoh router that services and clients connect to; "
+                                            "--connect ENDPOINT joins another router (a mesh).")
     add_session_args(p, mode="router")
     return p
 
@@ -26,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     endpoints = args.listen or (json.loads(build_config(options_from_args(args)).get_json("listen/endpoints"))
                                 if args.zenoh_config else ["tcp/127.0.0.1:7447"])
-    print(f"footstep router {session.zid()} listening on {', '.join(endpoints)}", flush=True)
+    joined = f"; joined {', '.join(args.connect)}" if args.connect else ""
+    print(f"footstep router {session.zid()} listening on {', '.join(endpoints)}{joined}", flush=True)
     try:
         while not stop.wait(0.5):
             pass

@@ -39,6 +39,9 @@ MESSAGES: dict[str, list[tuple[str, str]]] = {
               ("liveliness_token", "egress")],
 }
 
+#: Every message kind: what one router of a mesh may exchange with another.
+MESH_MESSAGES = sorted({m for pairs in MESSAGES.values() for m, _ in pairs})
+
 _SUB, _PUB, _SERVE, _QUERY = ("subscribe",), ("publish",), ("serve",), ("query",)
 _READ_TOPIC, _READ_QUERY = _SUB, _QUERY  # the same rights, named for the "every read" of operator and viewer
 _NONE: tuple[str, ...] = ()
@@ -162,6 +165,16 @@ def access_control(namespaces: list[str] | tuple[str, ...] = ("footstep",)) -> d
                 ids.append(rid)
         if ids:
             policies.append({"id": f"{identity}-policy", "rules": ids, "subjects": [identity]})
+    # another router of the deployment (a mesh: robot-side and operator-side routers, both holding the router
+    # certificate) relays what its own clients may do, which it checks itself: it gets every message on the
+    # namespaces, both ways
+    subjects.append({"id": "router", "cert_common_names": ["router"]})
+    mesh = sorted(f"{ns.strip('/')}/**" for ns in namespaces)
+    for flow in ("ingress", "egress"):
+        rules.append({"id": f"router-mesh-{flow}", "messages": MESH_MESSAGES, "flows": [flow], "permission": "allow",
+                      "key_exprs": mesh})
+    policies.append({"id": "router-policy", "rules": ["router-mesh-ingress", "router-mesh-egress"],
+                     "subjects": ["router"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -40,6 +40,14 @@ def router_config(cert_dir: Path, listen: list[str], namespaces: list[str]) -> d
     }
 
 
+def mesh_router_config(cert_dir: Path, listen: list[str], connect: list[str], namespaces: list[str]) -> dict[str, Any]:
+    """A second router (the operator side of a mesh): its own listeners and access control for its own clients,
+    joined to the first router over mutual TLS under the router certificate (``connect``)."""
+    cfg = router_config(cert_dir, listen, namespaces)
+    cfg["connect"] = {"endpoints": list(connect)}
+    return cfg
+
+
 def client_config(cert_dir: Path, name: str, connect: list[str]) -> dict[str, Any]:
     """A client of the router under identity ``name``; it waits for the router like the loopback default."""
     return {
@@ -59,8 +67,10 @@ def _header(name: str) -> str:
 
 
 def write_all(out_dir: Path, cert_dir: Path, *, listen: list[str] | None = None, connect: list[str] | None = None,
-              namespaces: list[str] | None = None, names: tuple[str, ...] = IDENTITIES) -> list[Path]:
-    """Write ``out_dir/NAME.json5`` for every identity; paths inside point at ``cert_dir``."""
+              namespaces: list[str] | None = None, names: tuple[str, ...] = IDENTITIES,
+              mesh_listen: list[str] | None = None) -> list[Path]:
+    """Write ``out_dir/NAME.json5`` for every identity; paths inside point at ``cert_dir``. With ``mesh_listen``,
+    also ``mesh-router.json5``: a second router listening there and joined to the first (at ``connect``)."""
     connect = list(connect or [DEFAULT_ENDPOINT])
     listen = list(listen or connect)
     namespaces = list(namespaces or ["footstep"])
@@ -70,6 +80,15 @@ def write_all(out_dir: Path, cert_dir: Path, *, listen: list[str] | None = None,
         path = out_dir / f"{name}.json5"
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(_header(name) + json.dumps(cfg, indent=2) + "\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+        written.append(path)
+    if mesh_listen:
+        path = out_dir / "mesh-router.json5"
+        cfg = mesh_router_config(cert_dir, mesh_listen, connect, namespaces)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(_header("router").replace("the router:", "a second router of a mesh (joined to the first "
+                                                 "over mutual TLS):") + json.dumps(cfg, indent=2) + "\n")
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
         written.append(path)

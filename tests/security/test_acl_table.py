@@ -66,7 +66,7 @@ def test_a_service_speaks_for_itself_only():
 def test_the_router_section_is_default_deny_with_subjects_by_common_name_and_zenoh_accepts_it():
     ac = acl.access_control(["footstep", "atlas/footstep"])
     assert ac["enabled"] is True and ac["default_permission"] == "deny"
-    assert {s["id"]: s["cert_common_names"] for s in ac["subjects"]} == {n: [n] for n in IDENTITIES if n != "router"}
+    assert {s["id"]: s["cert_common_names"] for s in ac["subjects"]} == {n: [n] for n in IDENTITIES}
     rule_ids = {r["id"] for r in ac["rules"]}
     assert all(set(p["rules"]) <= rule_ids for p in ac["policies"])
     plan_rules = [r for r in ac["rules"] if "footstep/planner/plan" in r["key_exprs"]]
