@@ -20,7 +20,7 @@ except ImportError:  # pragma: no cover - older typer on the real click
 # name: (module with main(argv), one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("common.runtime.router", "run a loopback Zenoh router"),
-    "service": ("", "run one service: footstep service terrain|planner|step_control|params"),
+    "service": ("", "run one service: footstep service terrain|planner|step_control|params|ros2"),
     "up": ("common.apps.launcher", "start a router and the four services, restart any that dies"),
     "demo": ("common.apps.demo", "the whole pipeline on a simulated DRC course, with a Rerun recording"),
     "params": ("common.apps.params_cli", "list, show, set and activate parameter sets"),
@@ -39,7 +39,7 @@ VERBS: dict[str, str] = {
 }
 #: COMMANDS that are clients of running services: they get the client connect timeout and Ctrl-C handling
 CLIENT_COMMANDS = {"params"}
-SERVICES = ("terrain", "planner", "step_control", "params")
+SERVICES = ("terrain", "planner", "step_control", "params", "ros2")
 PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []}
 
 app = typer.Typer(name="footstep", no_args_is_help=True, add_completion=False, suggest_commands=True,

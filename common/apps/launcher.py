@@ -212,13 +212,15 @@ class Launcher:
         else:
             out.close()
 
-    def start(self) -> None:
-        """The router, then the four services."""
+    def start(self, ros2: list[str] | None = None) -> None:
+        """The router, then the four services; with ``ros2`` (its extra flags) the ROS 2 gateway too."""
         host_port = self.endpoint.split("/", 1)[1]
         self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
         _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
             self.add(name, ["-m", f"services.{name}", *self.common_flags()])
+        if ros2 is not None:
+            self.add("ros2", ["-m", "services.ros2", *self.common_flags(), *ros2])
         self.watch()
 
     def watch(self) -> None:
@@ -233,7 +235,8 @@ class Launcher:
         opts.zenoh_config = str(self.secure / "operator.json5") if self.secure else None
         session = open_session(opts)
         try:
-            return FootstepClient(session, self.ns).wait_for(list(SERVICES), timeout, self._stop)
+            wanted = [*SERVICES, *(["ros2"] if "ros2" in self.children else [])]
+            return FootstepClient(session, self.ns).wait_for(wanted, timeout, self._stop)
         finally:
             session.close()
 
@@ -349,11 +352,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", default=os.environ.get("FOOTSTEP_SECURE"), metavar="DIR",
                    help="run the router (TLS only, access control) and each service under its identity from "
                         "DIR (made by footstep secure init; default: $FOOTSTEP_SECURE); default listen tls/127.0.0.1:7447")
+    p.add_argument("--ros2", action="store_true", help="also run the ROS 2 gateway (rmw_zenoh; see docs/ros2.md)")
+    p.add_argument("--ros2-domain", type=int, default=None, metavar="ID", help="the gateway's ROS_DOMAIN_ID")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.secure and args.ros2:
+        raise SystemExit("footstep up: --ros2 does not run under --secure yet (the gateway has no identity and the "
+                         "access rules do not cover ROS 2 keys); see docs/ros2.md")
     if args.secure:
         if not (Path(args.secure) / "router.json5").exists():
             raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
@@ -365,12 +373,13 @@ def main(argv: list[str] | None = None) -> int:
     launcher: Launcher | None = None
     try:
         launcher = Launcher(args.namespace, listen, rerun_spec(args), args.state_dir, args.log_dir)
-        launcher.start()
+        launcher.start(ros2=(["--ros2-domain", str(args.ros2_domain)] if args.ros2_domain is not None else [])
+                       if args.ros2 else None)
         missing = launcher.wait_ready()
         if missing:
             print(f"footstep up: not up after 60 s: {', '.join(missing)}", file=sys.stderr)
         print(f"footstep up: router on {launcher.endpoint}, namespace {args.namespace}; up: "
-              f"{', '.join(s for s in SERVICES if s not in missing)}"
+              f"{', '.join(s for s in launcher.children if s != 'router' and s not in missing)}"
               + (f"; recording to {launcher.recording}" if launcher.recording else ""), flush=True)
         print("footstep up: " + ", ".join(f"{n} pid {launcher.pid(n)}" for n in launcher.children), flush=True)
         print("footstep up: Ctrl-C stops everything", flush=True)

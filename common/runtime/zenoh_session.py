@@ -54,6 +54,7 @@ class SessionOptions:
     rerun: str = "off"
     lease_ms: int | None = None
     connect_timeout: float | None = None  # client mode: give up after this long; None waits for the router
+    timestamping: bool = False  # stamp every sample (what Zenoh's AdvancedPublisher cache needs; the ROS 2 gateway)
 
 
 def add_session_args(parser: argparse.ArgumentParser, mode: str | None = None) -> argparse.ArgumentParser:
@@ -116,6 +117,8 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
             cfg.insert_json5("connect/endpoints", json.dumps(opts.connect))
         if opts.listen:
             cfg.insert_json5("listen/endpoints", json.dumps(opts.listen))
+        if opts.timestamping:
+            cfg.insert_json5("timestamping/enabled", "true")
         return cfg
     c: dict[str, Any] = {
         "mode": opts.mode,
@@ -131,6 +134,8 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     if connect:
         c["connect"] = {"endpoints": connect}
         # no "timeout_ms": -1 (zenoh would block where no signal reaches): open_session retries instead
+    if opts.timestamping:
+        c["timestamping"] = {"enabled": True}
     if opts.lease_ms:
         c["transport"] = {"link": {"tx": {"lease": int(opts.lease_ms), "keep_alive": 4}}}
     return zenoh.Config.from_json5(json.dumps(c))

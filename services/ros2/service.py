@@ -1,0 +1,265 @@
+"""The ros2 service: the gateway's thin Zenoh shell. It joins the ROS 2 graph as a node (rmw_zenoh's wire format)
+and translates; the planner, step_control and terrain do the work, reached over Zenoh like any client does.
+
+ROS side: PointCloud2 in (``/points``) goes to ``{ns}/terrain/points``; a PoseStamped on ``/goal_pose`` is planned
+(and walked, with ``goal_action: walk``); every plan goes out as a nav_msgs/Path and a latched MarkerArray; the
+walk's progress as a std_msgs/String of JSON; the PlanFootsteps action plans on request. Project side:
+``{ns}/ros2/status`` answers the counters (clouds forwarded, samples dropped and why, goal latencies).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from common.model.errors import ServiceError
+from common.model.messages import Feet, StepPlanRequest
+from common.runtime import keyspace
+from common.runtime.client import FootstepClient
+from common.runtime.service import Service
+from common.runtime.zenoh_session import options_from_args
+from services.ros2 import types, wire
+from services.ros2.action import PlanAction
+from services.ros2.gateway import GatewayConfig, Refused, Translator
+from services.ros2.node import RosNode
+
+log = logging.getLogger("footstep.ros2")
+#: A PointCloud2 may carry up to the terrain's point limit at up to 48 bytes a point (x, y, z, rgb, normals, ...).
+CLOUD_LIMIT = keyspace.DEFAULT_MAX_POINTS * 48 + keyspace.POINTS_OVERHEAD
+GOAL_LIMIT = 64 * 1024
+EXECUTE_TIMEOUT = 10.0
+
+
+def navigate(client: FootstepClient, request: StepPlanRequest, walk: bool,
+             on_plan: Any = None, on_feedback: Any = None) -> tuple[dict[str, Any], int]:
+    """Plan to ``request``'s goal and, with ``walk``, execute the plan: (planner result, walk id or -1).
+
+    The one place the gateway walks; the navigation library of the live loop (DESIGN §16) replaces its body.
+    ``on_plan(result)`` runs as soon as the plan exists, before it is executed. Raises ServiceError.
+    """
+    result = client.plan(request, on_feedback=on_feedback)
+    if not result.get("ok", True) or not (result.get("plan") or {}).get("steps"):
+        return result, -1
+    if on_plan is not None:
+        on_plan(result)
+    if not walk:
+        return result, -1
+    reply = client.request("step_control/execute", {"plan": result["plan"]}, timeout=EXECUTE_TIMEOUT)
+    return result, int(reply.get("walk_id", -1))
+
+
+class LatestSlot:
+    """Hands the newest item to one worker; an item not yet taken is replaced (and counted) by a newer one."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._item: Any = None
+        self.replaced = 0
+
+    def put(self, item: Any) -> None:
+        with self._cv:
+            if self._item is not None:
+                self.replaced += 1
+            self._item = item
+            self._cv.notify()
+
+    def take(self, timeout: float) -> Any:
+        with self._cv:
+            if self._item is None:
+                self._cv.wait(timeout)
+            item, self._item = self._item, None
+            return item
+
+
+class Ros2Gateway:
+    """The node, its endpoints and the workers that move messages between ROS 2 and the services."""
+
+    def __init__(self, svc: Service, cfg: GatewayConfig):
+        self.svc, self.cfg = svc, cfg
+        self.tr = Translator(cfg)
+        self.client = FootstepClient(svc.session, svc.ns)
+        self.node = RosNode(svc.session, domain=cfg.domain, namespace=cfg.namespace, name=cfg.node,
+                            enclave=cfg.enclave, distro=cfg.distro)
+        self._feet_centre: np.ndarray | None = None
+        self._clouds, self._goals = LatestSlot(), LatestSlot()
+        self._running_goal: str | None = None
+        self.stats: dict[str, Any] = {"clouds": 0, "goals": 0, "plans_published": 0, "last_goal": None}
+        self._lock = threading.Lock()
+        self.path_pub = self.node.publisher(cfg.path_topic, types.PATH, wire.QoS(depth=10))
+        self.markers_pub = self.node.publisher(cfg.markers_topic, types.MARKERS, wire.QOS_LATCHED)
+        self.state_pub = self.node.publisher(cfg.walk_state_topic, types.STRING, wire.QoS(depth=10))
+        self.node.subscription(cfg.points_topic, types.POINTS, self._on_cloud, max_bytes=CLOUD_LIMIT,
+                               qos=wire.QOS_SENSOR)
+        self.node.subscription(cfg.goal_topic, types.POSE, self._on_goal, max_bytes=GOAL_LIMIT)
+        self.action = PlanAction(self.node, self.tr, cfg.action, self._run_action_goal)
+        svc.subscribe("robot/feet", self._on_feet)
+        svc.subscribe("step_control/feedback", self._on_walk_feedback)
+        svc.queryable("ros2/status", lambda _req, _q: self.status())
+        svc.worker("ros2-clouds", self._cloud_loop, restart=True)
+        svc.worker("ros2-goals", self._goal_loop, restart=True)
+        log.info("ros2: node %s in namespace %s, domain %d (%s); clouds %s, goals %s (%s), action %s",
+                 cfg.node, cfg.namespace, cfg.domain, cfg.distro, self.node.qualified(cfg.points_topic),
+                 self.node.qualified(cfg.goal_topic), cfg.goal_action, self.node.qualified(cfg.action))
+
+    # ------------------------------------------------------------ ROS in
+
+    def _on_cloud(self, data: bytes, att: wire.Attachment) -> None:
+        self._clouds.put((time.monotonic(), data))
+
+    def _on_goal(self, data: bytes, att: wire.Attachment) -> None:
+        self._goals.put((time.monotonic(), data))
+        running = self._running_goal
+        if running is not None:  # a newer goal preempts the one being planned
+            try:
+                self.client.request("planner/cancel", {"id": running}, timeout=1.0)
+            except ServiceError:
+                pass
+
+    def _cloud_loop(self) -> None:
+        while not self.svc.stopping:
+            item = self._clouds.take(0.5)
+            if item is None:
+                continue
+            _t, data = item
+            try:
+                msg = self.tr.decode(data, types.POINTS)
+                points = self.tr.cloud_to_points(msg, self._origin(), seq=self.stats["clouds"])
+            except Refused as e:
+                self.node.count("clouds refused", str(e))
+                continue
+            self.svc.publish("terrain/points", points)
+            self.stats["clouds"] += 1
+
+    def _origin(self) -> np.ndarray:
+        centre = self._feet_centre if self._feet_centre is not None else np.zeros(3)
+        return centre + np.array([0.0, 0.0, self.cfg.sensor_height])
+
+    def _goal_loop(self) -> None:
+        while not self.svc.stopping:
+            item = self._goals.take(0.5)
+            if item is not None:
+                self.stats["last_goal"] = self.handle_goal(*item)
+
+    def handle_goal(self, t_sample: float, data: bytes) -> dict[str, Any] | None:
+        """Plan (and walk) to one PoseStamped; its timing: plan_s after the sample, path_after_plan_s after that."""
+        try:
+            request = self.tr.goal_to_request(self.tr.decode(data, types.POSE))
+        except Refused as e:
+            self.node.count("goals refused", str(e))
+            return self.stats["last_goal"]
+        self.stats["goals"] += 1
+        self._running_goal = request.id
+        timing: dict[str, Any] = {"id": request.id, "action": self.cfg.goal_action}
+
+        def on_plan(result: dict[str, Any]) -> None:
+            timing["plan_s"] = time.monotonic() - t_sample
+            self.publish_plan(result["plan"])
+            timing["path_after_plan_s"] = time.monotonic() - t_sample - timing["plan_s"]
+
+        try:
+            result, walk_id = navigate(self.client, request, self.cfg.goal_action == "walk", on_plan)
+            timing.update(ok="plan_s" in timing, walk_id=walk_id,
+                          planning_time=(result.get("stats") or {}).get("planning_time"))
+            if "plan_s" not in timing:
+                err = result.get("error") or {}
+                timing["error"] = f"{result.get('status') or err.get('code')}: " \
+                                  f"{result.get('message') or err.get('message', '')}"
+        except ServiceError as e:
+            timing.update(ok=False, error=f"{e.code.value}: {e.message}")
+        finally:
+            self._running_goal = None
+        if timing.get("ok"):
+            log.info("ros2: goal %s planned %.0f ms after its sample, path out %.1f ms later%s", request.id,
+                     timing["plan_s"] * 1e3, timing["path_after_plan_s"] * 1e3,
+                     f", walk {timing['walk_id']}" if timing.get("walk_id", -1) >= 0 else "")
+        else:
+            log.warning("ros2: goal %s failed: %s", request.id, timing.get("error"))
+        return timing
+
+    def _run_action_goal(self, request: StepPlanRequest, execute: bool, on_feedback: Any,
+                         cancel: threading.Event) -> tuple[dict[str, Any] | None, tuple[str, str] | None, int]:
+        done = threading.Event()
+
+        def watch_cancel() -> None:
+            while not done.is_set():
+                if cancel.wait(0.1):
+                    try:
+                        self.client.request("planner/cancel", {"id": request.id}, timeout=1.0)
+                    except ServiceError:
+                        pass
+                    return
+
+        threading.Thread(target=watch_cancel, name="ros2-cancel", daemon=True).start()
+        try:
+            result, walk_id = navigate(self.client, request, execute and not cancel.is_set(),
+                                       lambda r: self.publish_plan(r["plan"]), on_feedback)
+            return result, None, walk_id
+        except ServiceError as e:
+            return None, (e.code.value, e.message), -1
+        finally:
+            done.set()
+
+    # ------------------------------------------------------------ project in, ROS out
+
+    def publish_plan(self, plan: dict[str, Any]) -> None:
+        """The plan as a Path and as markers (the markers latched for a late RViz)."""
+        now = time.time_ns()
+        self.path_pub.put(self.tr.encode(self.tr.plan_to_path(plan, now), types.PATH))
+        self.markers_pub.put(self.tr.encode(self.tr.plan_to_markers(plan, now), types.MARKERS))
+        self.stats["plans_published"] += 1
+
+    def _on_feet(self, obj: Any) -> None:
+        try:
+            self._feet_centre = np.asarray(Feet.from_dict(obj.get("feet", obj)).center().position, dtype=float)
+        except (KeyError, TypeError, ValueError, AttributeError):
+            self.node.count("robot/feet unreadable", str(obj)[:120])
+
+    def _on_walk_feedback(self, obj: Any) -> None:
+        self.state_pub.put(self.tr.encode(self.tr.walk_state(obj), types.STRING))
+
+    def status(self) -> dict[str, Any]:
+        """Counters and the last goal's timing, for ``{ns}/ros2/status``."""
+        return {"node": self.node.node_token, "domain": self.cfg.domain, "distro": self.cfg.distro,
+                **self.stats, "clouds_replaced": self._clouds.replaced, "goals_replaced": self._goals.replaced,
+                "dropped": dict(self.node.counters), "health": self.svc.health()}
+
+    def close(self) -> None:
+        self.action.close()
+        self.node.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from common.runtime.zenoh_session import add_session_args
+    p = argparse.ArgumentParser(prog="footstep service ros2",
+                                description="Join a ROS 2 graph (rmw_zenoh) as a node: PointCloud2 and goal poses in, "
+                                            "footstep plans, markers and walk state out, a PlanFootsteps action.")
+    add_session_args(p)
+    p.add_argument("--ros2-config", default=None, metavar="FILE",
+                   help="the gateway's YAML (default: ros2/default.yaml of the configuration directories)")
+    p.add_argument("--ros2-domain", type=int, default=None, metavar="ID", help="ROS_DOMAIN_ID (default: from the config)")
+    p.add_argument("--ros2-namespace", default=None, metavar="NS", help="the node's ROS namespace (default: from the config)")
+    p.add_argument("--goal-action", choices=("walk", "plan"), default=None,
+                   help="what a goal on the goal topic does (default: from the config)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s ros2 %(levelname)s %(message)s")
+    try:
+        cfg = GatewayConfig.load(args.ros2_config, domain=args.ros2_domain, namespace=args.ros2_namespace,
+                                 goal_action=args.goal_action)
+    except (OSError, ValueError, TypeError) as e:
+        raise SystemExit(f"footstep service ros2: {e}") from None
+    opts = options_from_args(args)
+    opts.timestamping = True  # transient-local topics need Zenoh's AdvancedPublisher cache, as rmw_zenoh has it
+    svc = Service("ros2", opts)
+    gateway = Ros2Gateway(svc, cfg)
+    svc.run(on_stop=gateway.close)
+    return 0
+
+

@@ -1,0 +1,114 @@
+"""A stand-in for a ROS 2 node on rmw_zenoh, for the tests: it publishes, subscribes and calls services the way
+rmw_zenoh does (keys with type hashes, 33-byte attachments, tokens), built from the gateway's wire and types
+modules. What it checks on the way in (attachments, CDR through rosbags) is what a ROS subscriber checks."""
+from __future__ import annotations
+
+import queue
+import time
+from typing import Any
+
+import numpy as np
+import zenoh
+import zenoh.ext as zext
+
+from services.ros2 import types, wire
+
+WORLD = "world"
+
+
+class RosPeer:
+    """One ROS node ("rviz2") on its own Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, domain: int, name: str = "rviz2"):
+        self.session = session
+        self.domain = domain
+        self.ts = types.typestore()
+        self.T = self.ts.types
+        self.info = wire.NodeInfo(domain, str(session.info.zid()), 0, "/", name)
+        self._eid = 0
+        self._keep: list[Any] = [session.liveliness().declare_token(wire.node_token(self.info))]
+
+    def _endpoint(self, kind: str, name: str, type_name: str, qos: wire.QoS) -> tuple[str, wire.Sequencer]:
+        self._eid += 1
+        h = types.type_hash(type_name)
+        token = wire.endpoint_token(self.info, self._eid, kind, name, type_name, h, qos)
+        self._keep.append(self.session.liveliness().declare_token(token))
+        return wire.data_key(self.domain, name, type_name, h), wire.Sequencer(wire.gid(token))
+
+    def publisher(self, name: str, type_name: str, qos: wire.QoS = wire.QOS_DEFAULT):
+        key, seq = self._endpoint("MP", name, type_name, qos)
+        pub = self.session.declare_publisher(key)
+        self._keep.append(pub)
+
+        def put(msg: Any, attach: bool = True) -> None:
+            raw = bytes(self.ts.serialize_cdr(msg, type_name))
+            if attach:
+                pub.put(raw, attachment=seq.next())
+            else:
+                pub.put(raw)
+        return put
+
+    def subscription(self, name: str, type_name: str, qos: wire.QoS = wire.QOS_DEFAULT) -> queue.Queue:
+        """Decoded messages that arrive with a valid attachment (a transient-local one also gets the history)."""
+        key, _ = self._endpoint("MS", name, type_name, qos)
+        q: queue.Queue = queue.Queue()
+
+        def on_sample(s: zenoh.Sample) -> None:
+            att = wire.Attachment.parse(s.attachment.to_bytes() if s.attachment is not None else None)
+            q.put((att, self.ts.deserialize_cdr(s.payload.to_bytes(), type_name)))
+
+        if qos.transient_local:
+            sub = zext.declare_advanced_subscriber(self.session, key, on_sample,
+                                                   history=zext.HistoryConfig(detect_late_publishers=True),
+                                                   subscriber_detection=True)
+        else:
+            sub = self.session.declare_subscriber(key, on_sample)
+        self._keep.append(sub)
+        return q
+
+    def client(self, name: str, srv_type: str):
+        """A service client: call(request) -> (reply attachment, response), as rmw_zenoh queries (ALL_COMPLETE)."""
+        key, seq = self._endpoint("SC", name, srv_type, wire.QoS(depth=10))
+
+        def call(request: Any, timeout: float = 20.0) -> tuple[wire.Attachment, Any, wire.Attachment]:
+            att = seq.next()
+            replies = list(self.session.get(key, payload=bytes(self.ts.serialize_cdr(request, f"{srv_type}_Request")),
+                                            attachment=att, target=zenoh.QueryTarget.ALL_COMPLETE, timeout=timeout))
+            assert replies and replies[0].ok is not None, f"no reply on {key}"
+            r = replies[0].ok
+            return (wire.Attachment.parse(att), self.ts.deserialize_cdr(r.payload.to_bytes(), f"{srv_type}_Response"),
+                    wire.Attachment.parse(r.attachment.to_bytes()))
+        return call
+
+    # ------------------------------------------------------------ messages
+
+    def header(self, frame: str = WORLD) -> Any:
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+        return self.T["std_msgs/msg/Header"](stamp=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
+                                             frame_id=frame)
+
+    def pose_stamped(self, x: float, y: float, yaw: float = 0.0, frame: str = WORLD) -> Any:
+        T = self.T
+        pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
+                                           orientation=T["geometry_msgs/msg/Quaternion"](
+                                               x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))))
+        return T[types.POSE](header=self.header(frame), pose=pose)
+
+    def cloud(self, points: np.ndarray, frame: str = WORLD, pad: int = 4) -> Any:
+        """A PointCloud2 of float32 x, y, z with ``pad`` bytes after each point (as drivers add intensity)."""
+        T = self.T
+        n = len(points)
+        step = 12 + pad
+        buf = np.zeros((n, step), dtype=np.uint8)
+        buf[:, :12] = np.ascontiguousarray(points, dtype="<f4").view(np.uint8).reshape(n, 12)
+        F = T["sensor_msgs/msg/PointField"]
+        fields = [F(name=c, offset=4 * i, datatype=F.FLOAT32, count=1) for i, c in enumerate("xyz")]
+        return T[types.POINTS](header=self.header(frame), height=1, width=n, fields=fields, is_bigendian=False,
+                               point_step=step, row_step=step * n, data=buf.reshape(-1), is_dense=True)
+
+    def close(self) -> None:
+        for e in reversed(self._keep):
+            try:
+                e.undeclare()
+            except Exception:
+                pass
