@@ -115,6 +115,19 @@ class Translator:
         self.ts = types.typestore(cfg.distro)
         self.T = self.ts.types
 
+    def warm_up(self) -> None:
+        """Serialise and read one message of every type once: rosbags generates its (de)serialisers on first use,
+        which costs tens of milliseconds a type, and the first plan of a session should not pay it."""
+        step = {"index": 0, "foot": {"leg": "left", "pose": Pose().to_dict()}}
+        plan = {"steps": [step]}
+        out = [(self.plan_to_path(plan, 0), types.PATH), (self.plan_to_markers(plan, 0), types.MARKERS),
+               (self.walk_state({}), types.STRING), (self.action_result({"plan": plan}), f"{types.ACTION}_Result"),
+               (self.action_feedback({}, 0.0), f"{types.ACTION}_Feedback")]
+        for msg, type_name in out:
+            self.decode(self.encode(msg, type_name), type_name)
+        for type_name in (types.POINTS, types.POSE):
+            self.ts.get_msgdef(type_name)
+
     # ------------------------------------------------------------ CDR
 
     def encode(self, msg: Any, type_name: str) -> bytes:

@@ -81,6 +81,7 @@ class Ros2Gateway:
     def __init__(self, svc: Service, cfg: GatewayConfig):
         self.svc, self.cfg = svc, cfg
         self.tr = Translator(cfg)
+        self.tr.warm_up()
         self.client = FootstepClient(svc.session, svc.ns)
         self.node = RosNode(svc.session, domain=cfg.domain, namespace=cfg.namespace, name=cfg.node,
                             enclave=cfg.enclave, distro=cfg.distro)

@@ -16,14 +16,45 @@ from services.ros2 import types, wire
 WORLD = "world"
 
 
-class RosPeer:
+class RosMessages:
+    """The ROS messages a driver or RViz sends, built with rosbags."""
+
+    def __init__(self) -> None:
+        self.ts = types.typestore()
+        self.T = self.ts.types
+
+    def header(self, frame: str = WORLD) -> Any:
+        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+        return self.T["std_msgs/msg/Header"](stamp=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
+                                             frame_id=frame)
+
+    def pose_stamped(self, x: float, y: float, yaw: float = 0.0, frame: str = WORLD) -> Any:
+        T = self.T
+        pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
+                                           orientation=T["geometry_msgs/msg/Quaternion"](
+                                               x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))))
+        return T[types.POSE](header=self.header(frame), pose=pose)
+
+    def cloud(self, points: np.ndarray, frame: str = WORLD, pad: int = 4) -> Any:
+        """A PointCloud2 of float32 x, y, z with ``pad`` bytes after each point (as drivers add intensity)."""
+        T = self.T
+        n = len(points)
+        step = 12 + pad
+        buf = np.zeros((n, step), dtype=np.uint8)
+        buf[:, :12] = np.ascontiguousarray(points, dtype="<f4").view(np.uint8).reshape(n, 12)
+        F = T["sensor_msgs/msg/PointField"]
+        fields = [F(name=c, offset=4 * i, datatype=F.FLOAT32, count=1) for i, c in enumerate("xyz")]
+        return T[types.POINTS](header=self.header(frame), height=1, width=n, fields=fields, is_bigendian=False,
+                               point_step=step, row_step=step * n, data=buf.reshape(-1), is_dense=True)
+
+
+class RosPeer(RosMessages):
     """One ROS node ("rviz2") on its own Zenoh session."""
 
     def __init__(self, session: zenoh.Session, domain: int, name: str = "rviz2"):
+        super().__init__()
         self.session = session
         self.domain = domain
-        self.ts = types.typestore()
-        self.T = self.ts.types
         self.info = wire.NodeInfo(domain, str(session.info.zid()), 0, "/", name)
         self._eid = 0
         self._keep: list[Any] = [session.liveliness().declare_token(wire.node_token(self.info))]
@@ -79,32 +110,6 @@ class RosPeer:
             return (wire.Attachment.parse(att), self.ts.deserialize_cdr(r.payload.to_bytes(), f"{srv_type}_Response"),
                     wire.Attachment.parse(r.attachment.to_bytes()))
         return call
-
-    # ------------------------------------------------------------ messages
-
-    def header(self, frame: str = WORLD) -> Any:
-        sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        return self.T["std_msgs/msg/Header"](stamp=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
-                                             frame_id=frame)
-
-    def pose_stamped(self, x: float, y: float, yaw: float = 0.0, frame: str = WORLD) -> Any:
-        T = self.T
-        pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
-                                           orientation=T["geometry_msgs/msg/Quaternion"](
-                                               x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))))
-        return T[types.POSE](header=self.header(frame), pose=pose)
-
-    def cloud(self, points: np.ndarray, frame: str = WORLD, pad: int = 4) -> Any:
-        """A PointCloud2 of float32 x, y, z with ``pad`` bytes after each point (as drivers add intensity)."""
-        T = self.T
-        n = len(points)
-        step = 12 + pad
-        buf = np.zeros((n, step), dtype=np.uint8)
-        buf[:, :12] = np.ascontiguousarray(points, dtype="<f4").view(np.uint8).reshape(n, 12)
-        F = T["sensor_msgs/msg/PointField"]
-        fields = [F(name=c, offset=4 * i, datatype=F.FLOAT32, count=1) for i, c in enumerate("xyz")]
-        return T[types.POINTS](header=self.header(frame), height=1, width=n, fields=fields, is_bigendian=False,
-                               point_step=step, row_step=step * n, data=buf.reshape(-1), is_dense=True)
 
     def close(self) -> None:
         for e in reversed(self._keep):
