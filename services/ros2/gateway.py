@@ -145,7 +145,7 @@ class Translator:
     def header(self, stamp_ns: int, frame: str | None = None) -> Any:
         sec, nsec = stamp(stamp_ns)
         return self.T["std_msgs/msg/Header"](stamp=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
-                                             frame_id=frame or self.cfg.world_frame)
+                                             frame_id=self.cfg.world_frame if frame is None else frame)
 
     def pose(self, p: Pose) -> Any:
         x, y, z = (float(v) for v in p.position)
