@@ -162,7 +162,10 @@ class PlanAction:
             waiting, goal.waiting = goal.waiting, []
         self._publish_status()
         for q, att in waiting:
-            self._answer_result(q, att, status, msg)
+            try:
+                self._answer_result(q, att, status, msg)
+            except Exception as e:  # that client gave up waiting; the others still get their answer
+                self.node.count("action: result not delivered", f"{type(e).__name__}: {e}")
 
     def _answer_result(self, q: zenoh.Query, att: wire.Attachment, status: int, result: Any) -> None:
         a = types.ACTION

@@ -19,6 +19,7 @@ import yaml
 
 from common.model.codec import pack_array
 from common.model.messages import Feet, Foot, Pose, StepPlanRequest
+from common.runtime import keyspace
 from services.ros2 import types, wire
 
 GOAL_ACTIONS = ("walk", "plan")
@@ -187,6 +188,9 @@ class Translator:
         if set(offsets) != {"x", "y", "z"}:
             raise Refused(f"the cloud has fields {[f.name for f in msg.fields]}; it needs x, y and z")
         width, height, step, row = int(msg.width), int(msg.height), int(msg.point_step), int(msg.row_step)
+        if width * height > keyspace.DEFAULT_MAX_POINTS:
+            raise Refused(f"the cloud has {width * height} points; the terrain takes at most "
+                          f"{keyspace.DEFAULT_MAX_POINTS}")
         data = np.asarray(msg.data, dtype=np.uint8)
         if step <= 0 or row < width * step or data.size < row * max(height - 1, 0) + width * step:
             raise Refused(f"cloud layout is inconsistent: {width}x{height} points, point_step {step}, row_step {row}, "

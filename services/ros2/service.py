@@ -114,11 +114,14 @@ class Ros2Gateway:
     def _on_goal(self, data: bytes, att: wire.Attachment) -> None:
         self._goals.put((time.monotonic(), data))
         running = self._running_goal
-        if running is not None:  # a newer goal preempts the one being planned
-            try:
-                self.client.request("planner/cancel", {"id": running}, timeout=1.0)
-            except ServiceError:
-                pass
+        if running is not None:  # a newer goal preempts the one being planned (not from Zenoh's own thread)
+            threading.Thread(target=self._cancel_plan, args=(running,), name="ros2-preempt", daemon=True).start()
+
+    def _cancel_plan(self, request_id: str) -> None:
+        try:
+            self.client.request("planner/cancel", {"id": request_id}, timeout=1.0)
+        except ServiceError as e:
+            log.info("ros2: could not cancel plan request %s: %s", request_id, e.message)
 
     def _cloud_loop(self) -> None:
         while not self.svc.stopping:
@@ -188,10 +191,7 @@ class Ros2Gateway:
         def watch_cancel() -> None:
             while not done.is_set():
                 if cancel.wait(0.1):
-                    try:
-                        self.client.request("planner/cancel", {"id": request.id}, timeout=1.0)
-                    except ServiceError:
-                        pass
+                    self._cancel_plan(request.id)
                     return
 
         threading.Thread(target=watch_cancel, name="ros2-cancel", daemon=True).start()

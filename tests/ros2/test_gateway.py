@@ -82,6 +82,10 @@ def test_bad_clouds_are_refused_with_a_reason(tr, ros):
     short.width = 40
     with pytest.raises(Refused, match="inconsistent"):
         tr.cloud_to_points(short, np.zeros(3))
+    huge = ros.cloud(np.zeros((4, 3)))
+    huge.width, huge.height = 2000, 2000
+    with pytest.raises(Refused, match="at most"):
+        tr.cloud_to_points(huge, np.zeros(3))
     big = ros.cloud(np.zeros((4, 3)))
     big.is_bigendian = True
     with pytest.raises(Refused, match="big-endian"):

@@ -174,3 +174,17 @@ def test_plan_footsteps_action(stack):
     uuid2 = T["unique_identifier_msgs/msg/UUID"](uuid=np.full(16, 9, dtype=np.uint8))
     assert not send(T[f"{a}_SendGoal_Request"](goal_id=uuid2, goal=bad))[1].accepted
     assert result(T[f"{a}_GetResult_Request"](goal_id=uuid2))[1].status == 0
+    # cancelling: a finished goal is terminated, an unknown one unknown (CancelGoal's return codes)
+    cancel = peer.client("/plan_footsteps/_action/cancel_goal", types.CANCEL)
+    info = T["action_msgs/msg/GoalInfo"]
+    zero = T["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
+    assert cancel(T[f"{types.CANCEL}_Request"](goal_info=info(goal_id=uuid, stamp=zero)))[1].return_code == 3
+    assert cancel(T[f"{types.CANCEL}_Request"](goal_info=info(goal_id=uuid2, stamp=zero)))[1].return_code == 2
+    # a late action client reads the goal's final status from the latched status topic
+    late = RosPeer(peer.session, DOMAIN, name="late_action_client")
+    try:
+        _, statuses = late.subscription("/plan_footsteps/_action/status", types.STATUS, wire.QOS_LATCHED).get(timeout=10)
+    finally:
+        late.close()
+    mine = [st for st in statuses.status_list if bytes(st.goal_info.goal_id.uuid) == bytes(range(16))]
+    assert [st.status for st in mine] == [4]
