@@ -1,9 +1,12 @@
-"""The gateway end to end over a real router, with the terrain, planner and step_control services: a ROS node
+"""The gateway end to end under ``footstep up --ros2`` (a real router, params, terrain, planner, step_control): a ROS node
 (tests/ros2/rospeer.py, speaking rmw_zenoh's wire format) feeds simulated lidar scans as PointCloud2, sends a goal
 the way RViz does, and sees the robot walk, the Path and the latched MarkerArray, the walk state, the graph tokens,
 and the PlanFootsteps action; samples without an attachment or in another frame are dropped and counted."""
 import json
+import os
+import re
 import subprocess
+import threading
 import time
 
 import msgpack
@@ -13,9 +16,10 @@ import pytest
 from common.model.codec import unpack_array
 from common.model.messages import Pose
 from common.runtime.client import FootstepClient
+from common.runtime.zenoh_session import open_session, session_options
 from services.ros2 import types, wire
 from services.terrain.sim_sensor import SimSensor
-from tests.procs import Router, spawn, stop, wait_alive
+from tests.procs import free_port, spawn, stop
 from tests.ros2.rospeer import RosPeer
 
 NS = "r2e2e"
@@ -24,26 +28,36 @@ DOMAIN = 7
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    router = Router()
-    logs = tmp_path_factory.mktemp("ros2-logs")  # each service's output, for a failure's post-mortem
-    flags = ["--connect", router.endpoint, "--namespace", NS]
-    procs = [spawn(["-m", f"services.{name}", *flags, *extra], stdout=(logs / f"{name}.log").open("w"),
-                   stderr=subprocess.STDOUT)
-             for name, extra in (("terrain", []), ("planner", []),
-                                 ("step_control", ["--param", "simulation/speed_factor=0.05"]),
-                                 ("ros2", ["--ros2-domain", str(DOMAIN)]))]
-    session = router.session()
+    """``footstep up --ros2`` on a free port (router, params, terrain, planner, step_control, the gateway)."""
+    tmp = tmp_path_factory.mktemp("up-ros2")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    proc = spawn(["-m", "common.apps.cli", "up", "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
+                  "--namespace", NS, "--state-dir", str(tmp / "state"), "--log-dir", str(tmp / "logs")],
+                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(l) for l in proc.stdout], daemon=True).start()
+    session = None
     try:
-        for name in ("terrain", "planner", "step_control", "ros2"):
-            wait_alive(session, f"{NS}/alive/{name}", timeout=60)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not any("Ctrl-C" in l for l in lines):
+            assert proc.poll() is None, "".join(lines)
+            time.sleep(0.2)
+        session = open_session(session_options(connect=ep, mode="client", namespace=NS))
         peer = RosPeer(session, DOMAIN)
-        yield session, peer, FootstepClient(session, NS)
+        yield session, peer, FootstepClient(session, NS), lines, tmp
         peer.close()
     finally:
-        session.close()
-        for p in procs:
-            stop(p)
-        router.stop()
+        if session is not None:
+            session.close()
+        rc = stop(proc, timeout=30)
+    assert rc == 0, "".join(lines)
+    pids = {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) pid (\d+)", "".join(lines))}
+    for name, pid in pids.items():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        raise AssertionError(f"{name} (pid {pid}) outlived footstep up")
 
 
 def gateway_status(client):
@@ -74,7 +88,9 @@ def feed_scans(peer, client, count=8):
 
 
 def test_graph_tokens_parse_by_rmw_zenohs_rules(stack):
-    session, _, _ = stack
+    session, _, _, lines, tmp = stack
+    assert "up: params, terrain, planner, step_control, ros2" in "".join(lines), "".join(lines)
+    assert f"domain {DOMAIN}" in (tmp / "logs" / "ros2.log").read_text()
     tokens = wait_for(lambda: [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**",
                                                                                      timeout=2.0) if r.ok], 10, "tokens")
     parsed = [wire.parse_token(t) for t in tokens]  # raises on any that rmw_zenoh would drop
@@ -97,7 +113,7 @@ def test_graph_tokens_parse_by_rmw_zenohs_rules(stack):
 
 
 def test_samples_without_attachment_or_in_another_frame_are_dropped_and_counted(stack):
-    _, peer, client = stack
+    _, peer, client, _, _ = stack
     goal = peer.publisher("/goal_pose", types.POSE)
     before = gateway_status(client)
     goal(peer.pose_stamped(1.0, 0.0), attach=False)
@@ -111,7 +127,7 @@ def test_samples_without_attachment_or_in_another_frame_are_dropped_and_counted(
 
 
 def test_a_goal_from_rviz_plans_publishes_and_walks(stack):
-    session, peer, client = stack
+    session, peer, client, _, _ = stack
     feed_scans(peer, client)
     paths = peer.subscription("/footstep_plan", types.PATH)
     state = peer.subscription("/footstep_walk_state", types.STRING)
@@ -149,7 +165,7 @@ def test_a_goal_from_rviz_plans_publishes_and_walks(stack):
 
 
 def test_plan_footsteps_action(stack):
-    _, peer, client = stack
+    _, peer, client, _, _ = stack
     T = peer.T
     a = types.ACTION
     send = peer.client("/plan_footsteps/_action/send_goal", f"{a}_SendGoal")
