@@ -30,7 +30,7 @@ MARKERS = "visualization_msgs/msg/MarkerArray"
 STRING = "std_msgs/msg/String"
 CANCEL = "action_msgs/srv/CancelGoal"
 STATUS = "action_msgs/msg/GoalStatusArray"
-DISTROS = {"jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED, "humble": Stores.ROS2_JAZZY}
+DISTROS = {"jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED, "humble": Stores.ROS2_HUMBLE}
 _SERVICE_EVENT_INFO = "service_msgs/msg/ServiceEventInfo"
 
 
@@ -135,8 +135,32 @@ def typestore(distro: str = "jazzy") -> Typestore:
                                     "int8 ERROR_NONE=0\nint8 ERROR_REJECTED=1\nint8 ERROR_UNKNOWN_GOAL_ID=2\n"
                                     "int8 ERROR_GOAL_TERMINATED=3\nint8 return_code\n"
                                     "action_msgs/msg/GoalInfo[] goals_canceling"))
-    ts.register({k: v for k, v in defs.items() if k not in ts.fielddefs})
+    ts.register(_resolvable({k: v for k, v in defs.items() if k not in ts.fielddefs}, set(ts.fielddefs)))
     return ts
+
+
+def _resolvable(defs: dict[str, Any], known: set[str]) -> dict[str, Any]:
+    """``defs`` without the types that name a type nobody defines (Humble has no ``service_msgs``, so no service
+    Event types, and no service or action hash either: it only needs the request, response and action parts)."""
+    defs = dict(defs)
+    while True:
+        names = known | set(defs)
+        missing = [k for k, (_, fields) in defs.items() if any(t not in names for t in _nested(fields))]
+        if not missing:
+            return defs
+        for k in missing:
+            del defs[k]
+
+
+def _nested(value: Any) -> list[str]:
+    """The message type names a rosbags field list refers to."""
+    out: list[str] = []
+    if isinstance(value, (list, tuple)):
+        if len(value) == 2 and getattr(value[0], "name", None) == "NAME" and isinstance(value[1], str):
+            return [value[1]]
+        for v in value:
+            out.extend(_nested(v))
+    return out
 
 
 def type_hash(type_name: str, distro: str = "jazzy") -> str:
