@@ -5,6 +5,7 @@ import json
 import pytest
 
 from services.ros2 import types
+from services.ros2.gateway import GatewayConfig, Translator
 
 # from the message packages' generated JSON (ros-jazzy-* 2025-10/11 wheels) and rmw_zenoh's design document
 GOLDEN = {
@@ -69,7 +70,6 @@ def test_humble_writes_the_placeholder():
     assert types.type_hash(types.POSE, "humble") == "TypeHashNotSupported"
     ts = types.typestore("humble")  # Humble's own definitions; no service Event types (it has no service_msgs)
     assert f"{types.ACTION}_SendGoal_Request" in ts.fielddefs and f"{types.ACTION}_SendGoal_Event" not in ts.fielddefs
-    from services.ros2.gateway import GatewayConfig, Translator
     Translator(GatewayConfig(distro="humble")).warm_up()  # every message the gateway writes serialises
     with pytest.raises(ValueError, match="distro"):
         types.typestore("rolling-ish")
