@@ -31,8 +31,11 @@ def stack(tmp_path_factory):
     """``footstep up --ros2`` on a free port (router, params, terrain, planner, step_control, the gateway)."""
     tmp = tmp_path_factory.mktemp("up-ros2")
     ep = f"tcp/127.0.0.1:{free_port()}"
+    # no --state-dir: the services keep their state under the test session's own FOOTSTEP_STATE_DIR
+    # (tests/procs.py), which holds the planner's prebuilt step tables; without them its start can outlast the
+    # launcher's 60 s wait on a loaded machine
     proc = spawn(["-m", "common.apps.cli", "up", "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
-                  "--namespace", NS, "--state-dir", str(tmp / "state"), "--log-dir", str(tmp / "logs")],
+                  "--namespace", NS, "--log-dir", str(tmp / "logs")],
                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(l) for l in proc.stdout], daemon=True).start()
