@@ -19,24 +19,34 @@ FINALS = {"flat": (9.0, 0.0, 0.0)}
 
 
 def _walk_for(demo: Demo, scenario: str, seconds: float) -> int:
-    """Plan and walk towards the scenario's goal (legs of a few metres) until ``seconds`` have passed."""
+    """Walk towards the scenario's far goal with the navigation library, as the demo does, for ``seconds``; the
+    number of walks and stitched replans (the plans that reached the robot)."""
     from common.sim.worlds import goal_pose
+    from common.walking.navigation import NavigationSettings, Navigator
+    from common.walking.zenoh_link import ZenohNavigationLink
 
     gx, gy, gyaw = FINALS.get(scenario) or goal_pose(scenario)
     goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
-    deadline = time.monotonic() + seconds
-    legs = 0
-    while time.monotonic() < deadline:
-        start = demo.current_feet()
-        target = demo.goal_towards(goal, start.center())
-        if target is None or ((start.center().x - gx) ** 2 + (start.center().y - gy) ** 2) ** 0.5 < 0.15:
-            time.sleep(0.5)
-            continue
-        plan = demo.plan(start, target, f"leg {legs + 1}")
-        plan.goal = Feet.from_pose(target, 0.22)
-        demo.walk(plan, goal, timeout=max(1.0, deadline - time.monotonic()))
-        legs += 1
-    return legs
+    stop = threading.Event()
+    timer = threading.Timer(seconds, stop.set)
+    timer.start()
+    link = ZenohNavigationLink(demo.session, demo.launcher.ns)
+    try:
+        rep = Navigator(link, NavigationSettings()).walk_to(goal, stop)
+    finally:
+        timer.cancel()
+        link.close()
+    return rep.walks + rep.stitched
+
+
+def _current_feet(demo: Demo) -> Feet:
+    from common.walking.zenoh_link import ZenohNavigationLink
+
+    link = ZenohNavigationLink(demo.session, demo.launcher.ns)
+    try:
+        return link.feet()
+    finally:
+        link.close()
 
 
 def chunk_sizes(path: str) -> dict[str, dict[str, int]]:
@@ -89,7 +99,7 @@ def measure(seconds: float = 25.0, scenario: str = "flat", speed: float = 1.0, r
                                     *launcher.common_flags()])
         demo.wait_for_terrain()
         legs = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0 - t_sensor)))
-        feet = demo.current_feet()
+        feet = _current_feet(demo)
     finally:
         if demo is not None:
             demo.close()
