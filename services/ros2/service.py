@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from common.model.errors import ServiceError
-from common.model.messages import Feet, StepPlanRequest
+from common.model.messages import Feet, Pose, StepPlanRequest
 from common.runtime import keyspace
 from common.runtime.client import FootstepClient
 from common.runtime.service import Service
@@ -26,6 +26,7 @@ from services.ros2 import types, wire
 from services.ros2.action import PlanAction
 from services.ros2.gateway import GatewayConfig, Refused, Translator
 from services.ros2.node import RosNode
+from services.ros2.walking import GoalWalker
 
 log = logging.getLogger("footstep.ros2")
 #: A PointCloud2 may carry up to the terrain's point limit at up to 48 bytes a point (x, y, z, rgb, normals, ...).
@@ -35,12 +36,18 @@ EXECUTE_TIMEOUT = 10.0
 
 
 def navigate(client: FootstepClient, request: StepPlanRequest, walk: bool,
-             on_plan: Any = None, on_feedback: Any = None) -> tuple[dict[str, Any], int]:
-    """Plan to ``request``'s goal and, with ``walk``, execute the plan: (planner result, walk id or -1).
+             on_plan: Any = None, on_feedback: Any = None,
+             walker: GoalWalker | None = None) -> tuple[dict[str, Any], int]:
+    """Plan to ``request``'s goal, or with ``walk`` walk there: (planner result, walk id or -1).
 
-    The one place the gateway walks; the navigation library of the live loop (DESIGN §16) replaces its body.
-    ``on_plan(result)`` runs as soon as the plan exists, before it is executed. Raises ServiceError.
+    The one place the gateway walks. Walking goes through the live loop's navigation library (``walker``): it plans
+    to the farthest stance on mapped ground and stitches replans in as the map grows, so a goal the sensor has not
+    seen yet is walked to, not refused. ``on_plan(result)`` runs as soon as a plan exists (for a walk: when step
+    control took it). Raises ServiceError.
     """
+    if walk and walker is not None:
+        goal = request.goal if isinstance(request.goal, Pose) else request.goal.center()
+        return walker.walk(goal, first_plan=on_plan)
     result = client.plan(request, on_feedback=on_feedback)
     if not result.get("ok", True) or not (result.get("plan") or {}).get("steps"):
         return result, -1
@@ -83,6 +90,7 @@ class Ros2Gateway:
         self.tr = Translator(cfg)
         self.tr.warm_up()
         self.client = FootstepClient(svc.session, svc.ns)
+        self.walker = GoalWalker(svc.session, svc.ns, lambda r: self.publish_plan(r["plan"]))
         self.node = RosNode(svc.session, domain=cfg.domain, namespace=cfg.namespace, name=cfg.node,
                             enclave=cfg.enclave, distro=cfg.distro)
         self._feet_centre: np.ndarray | None = None
@@ -165,7 +173,8 @@ class Ros2Gateway:
             timing["path_after_plan_s"] = time.monotonic() - t_sample - timing["plan_s"]
 
         try:
-            result, walk_id = navigate(self.client, request, self.cfg.goal_action == "walk", on_plan)
+            result, walk_id = navigate(self.client, request, self.cfg.goal_action == "walk", on_plan,
+                                       walker=self.walker)
             timing.update(ok="plan_s" in timing, walk_id=walk_id,
                           planning_time=(result.get("stats") or {}).get("planning_time"))
             if "plan_s" not in timing:
@@ -197,7 +206,7 @@ class Ros2Gateway:
         threading.Thread(target=watch_cancel, name="ros2-cancel", daemon=True).start()
         try:
             result, walk_id = navigate(self.client, request, execute and not cancel.is_set(),
-                                       lambda r: self.publish_plan(r["plan"]), on_feedback)
+                                       lambda r: self.publish_plan(r["plan"]), on_feedback, walker=self.walker)
             return result, None, walk_id
         except ServiceError as e:
             return None, (e.code.value, e.message), -1
@@ -226,9 +235,11 @@ class Ros2Gateway:
         """Counters and the last goal's timing, for ``{ns}/ros2/status``."""
         return {"node": self.node.node_token, "domain": self.cfg.domain, "distro": self.cfg.distro,
                 **self.stats, "clouds_replaced": self._clouds.replaced, "goals_replaced": self._goals.replaced,
-                "dropped": dict(self.node.counters), "health": self.svc.health()}
+                "dropped": dict(self.node.counters), "health": self.svc.health(),
+                "navigation": self.walker.last_report.progress() if self.walker.last_report else None}
 
     def close(self) -> None:
+        self.walker.stop(stop_walk=False)
         self.action.close()
         self.node.close()
 
