@@ -36,6 +36,7 @@ class TerrainReplica:
         self.on_update = on_update
         self.lock = threading.RLock()
         self._map: ElevationMap | None = None
+        self._lent = False  # the live map was handed out by shared_snapshot(): copy it before changing it
         self._changed = threading.Condition(self.lock)
         self._pending: collections.deque = collections.deque(maxlen=max_pending)
         self._overflow = False
@@ -74,6 +75,22 @@ class TerrainReplica:
         """A deep copy of the current map that later updates do not touch (None before the first sync)."""
         with self.lock:
             return None if self._map is None else self._map.copy()
+
+    def shared_snapshot(self) -> ElevationMap | None:
+        """The current map without copying it, for readers that never write to it (the planner): the replica
+        copies it before its next change instead (on its own thread, once per change), so a request never waits
+        for a copy of the whole map. None before the first sync."""
+        with self.lock:
+            if self._map is not None:
+                self._lent = True
+            return self._map
+
+    def _own(self) -> ElevationMap:
+        """The live map, copied first if it was lent out since its last change (hold ``lock``)."""
+        if self._lent:
+            self._map = self._map.copy()
+            self._lent = False
+        return self._map
 
     def wait_for_version(self, version: int, timeout: float = 5.0, map_id: str | None = None) -> bool:
         """Block until the local map reaches `version` (of `map_id`, if given); False on timeout."""
@@ -159,7 +176,7 @@ class TerrainReplica:
                 self.stats["gaps"] += 1
                 self._need_resync = True
                 return
-            m.apply_tiles(update)
+            self._own().apply_tiles(update)
             self.stats["updates_applied"] += 1
             self._changed.notify_all()
         self._notify()
@@ -181,9 +198,10 @@ class TerrainReplica:
             if m is not None and reply["map_id"] == m.map_id and not reply.get("full") \
                     and int(reply["base_version"]) == m.version:
                 if int(reply["version"]) > m.version:
-                    m.apply_tiles(reply)
+                    self._own().apply_tiles(reply)
             else:
                 self._map = ElevationMap.from_update(reply)
+                self._lent = False
             self._run_id = reply.get("run_id", self._run_id)
             self.stats["resyncs"] += 1
             self._need_resync = self._full_resync = False

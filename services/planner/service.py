@@ -64,7 +64,6 @@ class PlannerService:
         self.queue_size = int(getattr(args, "queue_size", 4))
         self.feedback_rate = float(getattr(args, "feedback_rate", 10.0))
         self.replica = self._make_replica()  # first, so its first sync overlaps loading the plugin set
-        self._terrain_cache: tuple[Any, Any] | None = None
         self.planner = Planner(cache_dir=default_cache_dir())
         self.loader = SetLoader(lambda: Planner(cache_dir=default_cache_dir()), default_cache_dir())
         self._params_lock = threading.Lock()
@@ -111,15 +110,13 @@ class PlannerService:
     def terrain(self) -> Any:
         """The latest terrain map (None before the first one arrives).
 
-        Copying the replica's map costs milliseconds, so one copy serves every request until the map changes;
-        plans only read it.
+        Plans only read it, so it is the replica's own map, lent without a copy (a copy of a 16 x 12 m map costs
+        30-50 ms, which a request would wait for after every map change): the replica copies it before it next
+        changes it, on its own thread.
         """
         if self.replica is None:
             return None
-        key = (self.replica.map_id, self.replica.version)
-        if self._terrain_cache is None or self._terrain_cache[0] != key:
-            self._terrain_cache = (key, self.replica.snapshot())
-        return self._terrain_cache[1]
+        return self.replica.shared_snapshot()
 
     def _on_feet(self, obj: Any) -> None:
         try:

@@ -82,10 +82,16 @@ def test_restore_policy_resume_cold_start_snapshot_load_and_clear(router, tmp_pa
             request_once(session, f"{ns}/terrain/clear", {"path": "/etc"}, timeout=5.0)
         assert bad.value.code == ErrorCode.INVALID_REQUEST
 
-        # --resume-map continues a map however old it is
+        # a map lent without a copy (what the planner plans on) does not change under its reader
+        lent = replica.shared_snapshot()
         publish_scans(session, ns, 1)
         fused = wait_status(session, ns, lambda s: s["scans_fused"] >= 1 and s["saved_version"] == s["version"]
                             and s["known_cells"] > 0)
+        assert replica.wait_for_version(fused["version"], 10, map_id=fused["map_id"])
+        assert lent.version == cleared["version"] and not np.isfinite(lent.height).any()
+        assert np.isfinite(replica.snapshot().height).sum() == fused["known_cells"]
+
+        # --resume-map continues a map however old it is
         stop(proc)
         age_saved_map(durable, TWO_HOURS)
         proc = start_terrain(router, ns, "--resume-map", state_dir=state)
