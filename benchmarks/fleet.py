@@ -18,7 +18,8 @@ Per N and topology:
   router_cpu_per_plan  CPU seconds of the routers on the path (A; A and B for mesh) per plan, from /proc, less
                        what they spend on the scans alone (measured for 4 s before each phase, scans flowing, no
                        plans); router_cpu_per_plan_with_scans keeps that part
-  shell_p50_ms         the service's time for a request beyond the planner's planning_time
+  shell_p50_ms         the service's time for a request beyond the planner's planning_time (building the plan)
+  status_rtt_p50_ms    round trip of a planner/status query sent right after each plan: the link alone, now
   cpu_share            where the machine's CPU went during the phase (planners, terrain, routers, rest)
   crosstalk            samples or replies in a robot's namespace that another robot produced (must be 0):
                        feedback for ids its client never sent, terrain updates of a map id its own terrain service
@@ -300,6 +301,7 @@ class Fleet:
         over = [x["rtt"] - x["planning_time"] for x in results]
         zen = [x["rtt"] - x["service_time"] for x in results]
         shell = [x["service_time"] - x["planning_time"] for x in results]
+        status = [x["status_rtt"] for x in results]
         plans = len(results)
         return {"robots": n, "plans": plans, "failed": len(failures), "failures": sorted(set(failures))[:3],
                 "wall_s": round(wall, 2), "plans_per_s": round(plans / wall, 3) if wall > 0 else 0.0,
@@ -308,6 +310,7 @@ class Fleet:
                 "zenoh_p50_ms": round(1e3 * pct(zen, 0.5), 2), "zenoh_p95_ms": round(1e3 * pct(zen, 0.95), 2),
                 "planning_p50_ms": round(1e3 * pct([x["planning_time"] for x in results], 0.5), 1),
                 "shell_p50_ms": round(1e3 * pct(shell, 0.5), 2),
+                "status_rtt_p50_ms": round(1e3 * pct(status, 0.5), 2),
                 "router_cpu_per_plan_s": round(for_plans / plans, 4) if plans else None,
                 "router_cpu_per_plan_with_scans_s": round(routers / plans, 4) if plans else None,
                 "router_cpu_s": round(routers, 2), "router_idle_cpu_per_s": round(idle, 4),
@@ -341,7 +344,10 @@ class Fleet:
         if (res.get("plan") or {}).get("id") != rid:
             r.crosstalk += 1
         st = res["stats"]
-        return {"rtt": rtt, "planning_time": float(st["planning_time"]), "service_time": float(st["service_time"])}
+        t0 = time.perf_counter()  # a small query to the same planner right after: what the link alone costs now
+        list(session.get(f"{r.ns}/planner/status", timeout=10.0))
+        return {"rtt": rtt, "planning_time": float(st["planning_time"]), "service_time": float(st["service_time"]),
+                "status_rtt": time.perf_counter() - t0}
 
     def close(self) -> None:
         for r in self.robots:
@@ -400,12 +406,12 @@ def _wait(pred, timeout: float, what: str) -> None:
 
 def table(out: dict) -> str:
     cols = ("plans_per_s", "planning_p50_ms", "rtt_p50_ms", "rtt_p95_ms", "overhead_p50_ms", "overhead_p95_ms",
-            "zenoh_p50_ms", "shell_p50_ms", "router_cpu_per_plan_s", "router_cpu_per_plan_with_scans_s", "crosstalk",
+            "zenoh_p50_ms", "shell_p50_ms", "status_rtt_p50_ms", "router_cpu_per_plan_s", "router_cpu_per_plan_with_scans_s", "crosstalk",
             "failed")
     lines = ["| topology | N | plans/s | planning p50 ms | RTT p50 ms | RTT p95 ms | overhead p50 ms | overhead p95 ms "
-             "| Zenoh p50 ms | shell p50 ms | router CPU s/plan | (with scans) | cross-talk | failed "
+             "| Zenoh p50 ms | shell p50 ms | status RTT p50 ms | router CPU s/plan | (with scans) | cross-talk | failed "
              "| CPU: planners/terrain/routers/rest |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for topo, per_n in out["topologies"].items():
         for n, row in per_n.items():
             share = row["cpu_share"]

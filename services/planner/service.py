@@ -134,10 +134,18 @@ class PlannerService:
             self._apply_pending_params()
 
     def _apply_pending_params(self) -> None:
+        """Swap to the set of the last param-set message, once it is ready: a set not loaded yet loads in the
+        background first (its step tables may take half a minute to build), and requests go on with the running
+        set meanwhile; it is reported applied only when it is."""
         with self._params_lock:
-            ps, self._pending_params = self._pending_params, None
-        if ps is None:
-            return
+            ps = self._pending_params
+            if ps is None:
+                return
+            if not self.loader.ready(ps):
+                load = self.loader.start(ps, retry_failed=False)
+                if not load.done.is_set():
+                    return
+            self._pending_params = None
         try:
             report = self.planner.load(ps)
             self.params = ps

@@ -65,12 +65,12 @@ class SetLoader:
         with self._lock:
             return self.key(ps) in self._ready
 
-    def start(self, ps: ParameterSet) -> Load:
-        """The running (or a new) background load of ``ps``; a failed one is started again."""
+    def start(self, ps: ParameterSet, *, retry_failed: bool = True) -> Load:
+        """The running (or a new) background load of ``ps``; a failed one is started again if ``retry_failed``."""
         k = self.key(ps)
         with self._lock:
             load = self._loads.get(k)
-            if load is not None and (not load.done.is_set() or load.error is None):
+            if load is not None and (not load.done.is_set() or load.error is None or not retry_failed):
                 return load
             load = self._loads[k] = Load(k)
         threading.Thread(target=self._run, args=(ps, load), name=f"load-{ps.name}", daemon=True).start()

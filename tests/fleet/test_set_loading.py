@@ -8,6 +8,7 @@ import pytest
 from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
+from common.runtime.service import request_once
 from services.planner.heuristic.step_table import default_cache_dir
 from tests.procs import spawn, stop, wait_alive
 
@@ -86,6 +87,15 @@ def test_a_set_that_is_not_loaded_is_answered_within_its_budget_with_feedback(ro
         # a second request for the loading set waits its own budget again, no longer
         took, ok, body = ask(session, f"{ns}/planner/plan", walk_request("thormang3", 1.0, "cold-2"))
         assert took <= 1.0 + 1.0, (took, body)
+        # activating it (a param-set message) does not hold the worker either: the swap waits for the load
+        ps = parameter_sets()["thormang3"]
+        session.put(f"{ns}/params/active/planner", codec.encode({"role": "planner", "parameter_set": ps.to_dict(),
+                                                                  "stamp": time.time()}))
+        time.sleep(0.5)
+        took, ok, body = ask(session, f"{ns}/planner/plan", walk_request("default", 1.0, "warm-2"))
+        assert ok and took < 1.0 + 1.0, (took, body)
+        st = request_once(session, f"{ns}/planner/status", timeout=5.0)
+        assert st["parameter_set"] == "default"  # not applied before it is loaded
     finally:
         sub.undeclare()
         session.close()
