@@ -1,5 +1,5 @@
 """Fleet: N robots (namespaces), each running its four services fed by a replay of recorded scans, each planning a
-2 m walk again and again from its own client, on one router and through a mesh of two routers.
+2 m walk again and again from its own client process, on one router and through a mesh of two routers.
 
 Router A carries every robot's services. Router B is a second ``footstep router --connect A`` (Zenoh's own
 router-to-router routing). ``one_router``: the robots' clients on A. ``mesh``: the clients (the operator side) on B,
@@ -19,8 +19,10 @@ Per N and topology:
                        what they spend on the scans alone (measured for 4 s before each phase, scans flowing, no
                        plans); router_cpu_per_plan_with_scans keeps that part
   shell_p50_ms         the service's time for a request beyond the planner's planning_time (building the plan)
+  queue_p50_ms         in the service from the query's arrival to the start of its planning (part of Zenoh p50)
   status_rtt_p50_ms    round trip of a planner/status query sent right after each plan: the link alone, now
-  cpu_share            where the machine's CPU went during the phase (planners, terrain, routers, rest)
+  cpu_share            where the CPU of the processes it started went during the phase (planners, terrain,
+                       routers, the robots' clients, the rest: params, step_control, the replays and watchers)
   crosstalk            samples or replies in a robot's namespace that another robot produced (must be 0):
                        feedback for ids its client never sent, terrain updates of a map id its own terrain service
                        does not have, plan replies for another request
@@ -94,20 +96,24 @@ class Procs:
         self.env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                         PYTHONUNBUFFERED="1", FOOTSTEP_STATE_DIR=str(workdir / "state"))
 
-    def start(self, role: str, args: list[str], log_name: str) -> subprocess.Popen:
+    def start(self, role: str, args: list[str], log_name: str, pipes: bool = False) -> subprocess.Popen:
         log = open(self.workdir / f"{log_name}.log", "ab")
         try:
-            p = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=self.env, stdout=log,
-                                 stderr=subprocess.STDOUT, start_new_session=True)
+            p = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=self.env,
+                                 stdout=subprocess.PIPE if pipes else log, stdin=subprocess.PIPE if pipes else None,
+                                 stderr=log, start_new_session=True, text=pipes)
         finally:
             log.close()
         self.items.append((role, p))
         return p
 
-    def cpu_by_role(self) -> dict[str, float]:
-        out: dict[str, float] = {}
+    def cpu_by_role(self) -> dict:
+        """CPU seconds so far by role (``"client"`` processes by ``("pid", PID)`` instead: they end within a
+        phase, and their total comes from ``reap``), plus this process's own (``bench``)."""
+        out: dict = {}
         for role, p in self.items:
-            out[role] = out.get(role, 0.0) + cpu_seconds(p.pid)
+            key = ("pid", p.pid) if role == "client" else role
+            out[key] = out.get(key, 0.0) + cpu_seconds(p.pid)
         out["bench"] = sum(os.times()[:2])
         return out
 
@@ -127,6 +133,20 @@ class Procs:
                 p.wait(5)
 
 
+def reap(p: subprocess.Popen, timeout: float = 30.0) -> float:
+    """Wait for a child that is ending and return the CPU seconds it used in all (from its rusage)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            p.returncode = os.waitstatus_to_exitcode(status)
+            return usage.ru_utime + usage.ru_stime
+        time.sleep(0.02)
+    p.kill()
+    p.wait(5)
+    return 0.0
+
+
 def zenoh_config(path: Path, mode: str, listen: list[str] | None = None, connect: list[str] | None = None) -> str:
     cfg: dict = {"mode": mode, "scouting": _NO_SCOUT, "transport": {"shared_memory": {"enabled": False}}}
     if listen:
@@ -135,6 +155,22 @@ def zenoh_config(path: Path, mode: str, listen: list[str] | None = None, connect
         cfg["connect"] = {"endpoints": connect}
     path.write_text(json.dumps(cfg))
     return str(path)
+
+
+def first_field(payload: bytes, name: str) -> object:
+    """The value of ``name`` in a msgpack map without decoding the rest (the tiles of a map update)."""
+    import msgpack
+    u = msgpack.Unpacker(raw=False, strict_map_key=False)
+    u.feed(payload)
+    try:
+        for _ in range(u.read_map_header()):
+            key = u.unpack()
+            if key == name:
+                return u.unpack()
+            u.skip()
+    except (msgpack.OutOfData, msgpack.UnpackValueError, ValueError, TypeError):
+        pass
+    return None
 
 
 def record_scans(n: int) -> list[bytes]:
@@ -151,7 +187,6 @@ class Robot:
 
     ns: str
     map_ids: set[str] = field(default_factory=set)
-    sent: set[str] = field(default_factory=set)
     crosstalk: int = 0
     subs: list = field(default_factory=list)
     stop: threading.Event = field(default_factory=threading.Event)
@@ -238,62 +273,57 @@ class Fleet:
         pub.undeclare()
 
     def _watch(self, r: Robot) -> None:
-        """Count what arrives in the robot's namespace that is not the robot's own: feedback on both routers, map
-        updates on A (where the planners take them)."""
-        def counter(field_name: str, own: set[str]):
-            def on_sample(sample: zenoh.Sample) -> None:
-                try:
-                    obj, _ = codec.decode(sample.payload.to_bytes(), str(sample.encoding))
-                    mine = isinstance(obj, dict) and obj.get(field_name) in own
-                except codec.DecodeError:
-                    mine = False
-                if not mine:
-                    r.crosstalk += 1
-            return on_sample
+        """Count what arrives in the robot's namespace that is not the robot's own: feedback for requests its
+        client did not send (on both routers), map updates of another map id (on A, where the planners take them)."""
+        prefix = f"{r.ns}-"
+
+        def on_feedback(sample: zenoh.Sample) -> None:
+            try:
+                rid = codec.decode(sample.payload.to_bytes(), str(sample.encoding))[0].get("id")
+            except (codec.DecodeError, AttributeError):
+                rid = None
+            if not (isinstance(rid, str) and rid.startswith(prefix)):
+                r.crosstalk += 1
+
+        def on_update(sample: zenoh.Sample) -> None:
+            if first_field(sample.payload.to_bytes(), "map_id") not in r.map_ids:
+                r.crosstalk += 1
         for where in ("A-watch", "B-watch"):
-            r.subs.append(self.session(where).declare_subscriber(f"{r.ns}/planner/feedback", counter("id", r.sent)))
-        r.subs.append(self.session("A-watch").declare_subscriber(f"{r.ns}/terrain/update",
-                                                                 counter("map_id", r.map_ids)))
+            r.subs.append(self.session(where).declare_subscriber(f"{r.ns}/planner/feedback", on_feedback))
+        r.subs.append(self.session("A-watch").declare_subscriber(f"{r.ns}/terrain/update", on_update))
 
     def phase(self, n: int, topology: str) -> dict:
-        """Every one of the first ``n`` robots plans ``--plans`` times from its own client on A or B."""
+        """Every one of the first ``n`` robots plans ``--plans`` times from its own client process on A or B."""
         robots = self.robots[:n]
-        side = "A" if topology == "one_router" else "B"
-        clients = {r.ns: self.session(f"{side}-client-{r.ns}") for r in robots}
-        for r in robots:  # unmeasured plans until one succeeds: the map reaches the goal, routes settled
-            deadline = time.monotonic() + 60
-            k = 0
-            while "error" in self._plan(clients[r.ns], r, f"{r.ns}-{topology}-warm{k}") and \
-                    time.monotonic() < deadline:
-                k += 1
-                time.sleep(0.5)
+        ep = self.ep_a if topology == "one_router" else self.ep_b
+        cfg = zenoh_config(self.workdir / f"client-{topology}.json5", "client", connect=[ep])
+        clients = [self.procs.start("client", [str(Path(__file__).resolve()), "--client", r.ns, "--endpoint", ep,
+                                               "--zenoh-config", cfg, "--plans", str(self.args.plans),
+                                               "--tag", f"{topology}-{n}"], f"{r.ns}-client", pipes=True)
+                   for r in robots]
+        for c, r in zip(clients, robots):  # each plans until one succeeds (the map reaches the goal), then waits
+            line = c.stdout.readline().strip()
+            if line != "ready":
+                raise RuntimeError(f"{r.ns}'s client did not get ready: {line!r}")
         idle = self._idle_router_rate(topology)
         for r in robots:
             r.crosstalk = 0
-        results: list[dict] = []
-        failures: list[str] = []
-        lock = threading.Lock()
-
-        def loop(r: Robot) -> None:
-            for k in range(self.args.plans):
-                out = self._plan(clients[r.ns], r, f"{r.ns}-{topology}-{n}-{k}")
-                with lock:
-                    if "error" in out:
-                        failures.append(out["error"])
-                    else:
-                        results.append(out)
-
         cpu0 = self.procs.cpu_by_role()
         t0 = time.monotonic()
-        threads = [threading.Thread(target=loop, args=(r,), name=f"client-{r.ns}") for r in robots]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        for c in clients:
+            c.stdin.write("go\n")
+            c.stdin.flush()
+        outs = [json.loads(c.stdout.readline()) for c in clients]
+        client_cpu = sum(reap(c) - cpu0.get(("pid", c.pid), 0.0) for c in clients)
+        self.procs.items = [(role, p) for role, p in self.procs.items if p not in clients]
+        results = [x for o in outs for x in o["results"]]
+        failures = [e for o in outs for e in o["failures"]]
+        for o, r in zip(outs, robots):
+            r.crosstalk += o["crosstalk"]
         wall = time.monotonic() - t0
         time.sleep(0.3)  # the last feedback and updates reach the watchers
-        cpu1 = self.procs.cpu_by_role()
-        used = {k: cpu1.get(k, 0.0) - cpu0.get(k, 0.0) for k in cpu1}
+        used = {k: v - cpu0.get(k, 0.0) for k, v in self.procs.cpu_by_role().items() if isinstance(k, str)}
+        used["client"] = client_cpu
         routers = used.get("router_a", 0.0) + (used.get("router_b", 0.0) if topology == "mesh" else 0.0)
         for_plans = max(0.0, routers - idle * wall)
         total = sum(used.values()) or 1.0
@@ -311,6 +341,7 @@ class Fleet:
                 "planning_p50_ms": round(1e3 * pct([x["planning_time"] for x in results], 0.5), 1),
                 "shell_p50_ms": round(1e3 * pct(shell, 0.5), 2),
                 "status_rtt_p50_ms": round(1e3 * pct(status, 0.5), 2),
+                "queue_p50_ms": round(1e3 * pct([x["queue_time"] for x in results], 0.5), 2),
                 "router_cpu_per_plan_s": round(for_plans / plans, 4) if plans else None,
                 "router_cpu_per_plan_with_scans_s": round(routers / plans, 4) if plans else None,
                 "router_cpu_s": round(routers, 2), "router_idle_cpu_per_s": round(idle, 4),
@@ -324,30 +355,6 @@ class Fleet:
         c0 = sum(cpu_seconds(p) for p in pids)
         time.sleep(seconds)
         return (sum(cpu_seconds(p) for p in pids) - c0) / seconds
-
-    def _plan(self, session: zenoh.Session, r: Robot, rid: str) -> dict:
-        r.sent.add(rid)
-        t0 = time.perf_counter()
-        replies = list(session.get(f"{r.ns}/planner/plan", payload=codec.encode(walk_request(rid)),
-                                   encoding=zenoh.Encoding(codec.ENCODING_MSGPACK), timeout=30.0))
-        rtt = time.perf_counter() - t0
-        if len(replies) != 1:
-            r.crosstalk += max(0, len(replies) - 1)
-        if not replies or replies[0].ok is None:
-            body = replies[0].err.payload.to_bytes() if replies else b"no reply"
-            try:
-                err = codec.decode(body)[0]["error"]["code"]
-            except Exception:
-                err = body[:40].decode(errors="replace")
-            return {"error": str(err)}
-        res, _ = codec.decode(replies[0].ok.payload.to_bytes(), str(replies[0].ok.encoding))
-        if (res.get("plan") or {}).get("id") != rid:
-            r.crosstalk += 1
-        st = res["stats"]
-        t0 = time.perf_counter()  # a small query to the same planner right after: what the link alone costs now
-        list(session.get(f"{r.ns}/planner/status", timeout=10.0))
-        return {"rtt": rtt, "planning_time": float(st["planning_time"]), "service_time": float(st["service_time"]),
-                "status_rtt": time.perf_counter() - t0}
 
     def close(self) -> None:
         for r in self.robots:
@@ -370,9 +377,58 @@ class Fleet:
             shutil.rmtree(self.workdir, ignore_errors=True)
 
 
+def plan_once(session: zenoh.Session, ns: str, rid: str) -> tuple[dict, int]:
+    """One plan request and, right after, one planner/status query: (timings or {"error": code}, cross-talk)."""
+    t0 = time.perf_counter()
+    replies = list(session.get(f"{ns}/planner/plan", payload=codec.encode(walk_request(rid)),
+                               encoding=zenoh.Encoding(codec.ENCODING_MSGPACK), timeout=30.0))
+    rtt = time.perf_counter() - t0
+    foreign = max(0, len(replies) - 1)
+    if not replies or replies[0].ok is None:
+        body = replies[0].err.payload.to_bytes() if replies else b"no reply"
+        try:
+            err = codec.decode(body)[0]["error"]["code"]
+        except Exception:
+            err = body[:40].decode(errors="replace")
+        return {"error": str(err)}, foreign
+    res, _ = codec.decode(replies[0].ok.payload.to_bytes(), str(replies[0].ok.encoding))
+    if (res.get("plan") or {}).get("id") != rid:
+        foreign += 1
+    st = res["stats"]
+    t0 = time.perf_counter()  # a small query to the same planner right after: what the link alone costs now
+    list(session.get(f"{ns}/planner/status", timeout=10.0))
+    return {"rtt": rtt, "planning_time": float(st["planning_time"]), "service_time": float(st["service_time"]),
+            "queue_time": float(st.get("queue_time", 0.0)), "status_rtt": time.perf_counter() - t0}, foreign
+
+
+def client_main(args: argparse.Namespace) -> int:
+    """One robot's client (a process of its own): plans until one succeeds, says ``ready``, waits for ``go``, plans
+    ``--plans`` times, prints one JSON line."""
+    session = open_session(SessionOptions(mode="client", zenoh_config=args.zenoh_config, connect=[args.endpoint]))
+    try:
+        deadline = time.monotonic() + 90
+        k = 0
+        while "error" in plan_once(session, args.client, f"{args.client}-{args.tag}-warm{k}")[0] and \
+                time.monotonic() < deadline:
+            k += 1
+            time.sleep(0.5)
+        print("ready", flush=True)
+        sys.stdin.readline()
+        results, failures, foreign = [], [], 0
+        for k in range(args.plans):
+            out, f = plan_once(session, args.client, f"{args.client}-{args.tag}-{k}")
+            foreign += f
+            (failures.append(out["error"]) if "error" in out else results.append(out))
+        print(json.dumps({"results": results, "failures": failures, "crosstalk": foreign}), flush=True)
+    finally:
+        session.close()
+    return 0
+
+
 def _group(used: dict[str, float]) -> dict[str, float]:
     out = {"planners": used.get("planner", 0.0), "terrain": used.get("terrain", 0.0),
            "routers": used.get("router_a", 0.0) + used.get("router_b", 0.0),
+           "clients": used.get("client", 0.0),
            "rest": used.get("params", 0.0) + used.get("step_control", 0.0) + used.get("bench", 0.0)}
     return out
 
@@ -406,18 +462,18 @@ def _wait(pred, timeout: float, what: str) -> None:
 
 def table(out: dict) -> str:
     cols = ("plans_per_s", "planning_p50_ms", "rtt_p50_ms", "rtt_p95_ms", "overhead_p50_ms", "overhead_p95_ms",
-            "zenoh_p50_ms", "shell_p50_ms", "status_rtt_p50_ms", "router_cpu_per_plan_s", "router_cpu_per_plan_with_scans_s", "crosstalk",
+            "zenoh_p50_ms", "queue_p50_ms", "shell_p50_ms", "status_rtt_p50_ms", "router_cpu_per_plan_s", "router_cpu_per_plan_with_scans_s", "crosstalk",
             "failed")
     lines = ["| topology | N | plans/s | planning p50 ms | RTT p50 ms | RTT p95 ms | overhead p50 ms | overhead p95 ms "
-             "| Zenoh p50 ms | shell p50 ms | status RTT p50 ms | router CPU s/plan | (with scans) | cross-talk | failed "
-             "| CPU: planners/terrain/routers/rest |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| Zenoh p50 ms | queue p50 ms | shell p50 ms | status RTT p50 ms | router CPU s/plan | (with scans) | cross-talk | failed "
+             "| CPU: planners/terrain/routers/clients/rest |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for topo, per_n in out["topologies"].items():
         for n, row in per_n.items():
             share = row["cpu_share"]
             lines.append(f"| {topo} | {n} | " + " | ".join(str(row[c]) for c in cols)
                          + f" | {share['planners']:.0%}/{share['terrain']:.0%}/{share['routers']:.0%}/"
-                           f"{share['rest']:.0%} |")
+                           f"{share['clients']:.0%}/{share['rest']:.0%} |")
     return "\n".join(lines)
 
 
@@ -428,7 +484,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=2.0, help="scans per second per robot (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print only the JSON line on stdout")
     p.add_argument("--keep", action="store_true", help="keep the work directory (logs, per-namespace state)")
+    p.add_argument("--client", default=None, help=argparse.SUPPRESS)  # a robot's client process: its namespace
+    p.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--zenoh-config", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--tag", default="", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.client:
+        return client_main(args)
     sizes = sorted({int(x) for x in args.robots.split(",") if x.strip()})
     fleet = Fleet(args)
 
