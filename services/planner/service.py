@@ -45,6 +45,8 @@ class Job:
 
 #: The least search time a request gets after waiting for its parameter set (it may then find no plan).
 MIN_SEARCH_TIME = 0.05
+#: A set whose last load here took at most this long is swapped in between two requests, not in the background.
+QUICK_LOAD = 5.0
 #: Seconds before a request's budget ends at which a wait for its parameter set gives up, to answer in time.
 ANSWER_MARGIN = 0.2
 
@@ -134,14 +136,14 @@ class PlannerService:
             self._apply_pending_params()
 
     def _apply_pending_params(self) -> None:
-        """Swap to the set of the last param-set message, once it is ready: a set not loaded yet loads in the
-        background first (its step tables may take half a minute to build), and requests go on with the running
-        set meanwhile; it is reported applied only when it is."""
+        """Swap to the set of the last param-set message before the next request. A set whose load is slow here
+        (its step tables not built: half a minute) loads in the background first, requests going on with the
+        running set meanwhile, and is swapped (and reported applied) once it is ready."""
         with self._params_lock:
             ps = self._pending_params
             if ps is None:
                 return
-            if not self.loader.ready(ps):
+            if not self.loader.ready(ps) and self.loader.estimate(ps) > QUICK_LOAD:
                 load = self.loader.start(ps, retry_failed=False)
                 if not load.done.is_set():
                     return
