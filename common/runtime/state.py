@@ -19,7 +19,7 @@ import shutil
 from collections.abc import Iterable
 from pathlib import Path
 
-from common.model.errors import ServiceError
+from common.model.errors import ErrorCode, ServiceError
 from common.runtime.names import safe_name
 
 log = logging.getLogger("footstep.state")
@@ -41,8 +41,9 @@ def state_root() -> Path:
 
 
 def namespace_path(namespace: str) -> Path:
-    """The relative directory of a namespace (``atlas/footstep`` -> ``atlas/footstep``); ValueError for a chunk
-    that could not be a plain directory name (``..``, a leading ``.``, a wildcard)."""
+    """The relative directory of a namespace (``atlas/footstep`` -> ``atlas/footstep``). A chunk that could not be
+    a plain directory name (``..``, a leading ``.``, a wildcard) ends the service at start with a one-line
+    SystemExit: its state would land outside STATE."""
     ns = namespace.strip("/")
     if not ns:
         return Path("_root")
@@ -50,10 +51,11 @@ def namespace_path(namespace: str) -> Path:
     for part in parts:
         try:
             safe_name(part)
+            if any(ch in part for ch in "*$?#"):
+                raise ServiceError(ErrorCode.INVALID_REQUEST, "is a wildcard")
         except ServiceError as e:
-            raise ValueError(f"namespace {namespace!r} cannot name a state directory: {e}") from None
-        if any(ch in part for ch in "*$?#"):
-            raise ValueError(f"namespace {namespace!r} cannot name a state directory: wildcard in {part!r}")
+            raise SystemExit(f"footstep: namespace {namespace!r} cannot name a state directory "
+                             f"(chunk {part!r}: {e.message})") from None
     return Path(*parts)
 
 
