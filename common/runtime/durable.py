@@ -28,12 +28,3 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> None:
         os.fsync(dfd)
     finally:
         os.close(dfd)
-
-
-def state_dir(explicit: str | None, service: str) -> Path:
-    """``explicit``, else ``STATE/<service>`` with no namespace: the layout before per-namespace state, left for the
-    planner facade's default step-table directory; services use ``common.runtime.state.service_dir``."""
-    if explicit:
-        return Path(explicit)
-    from common.runtime.state import state_root
-    return state_root() / service

@@ -23,7 +23,6 @@ from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, S
 from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
-from common.runtime.durable import state_dir
 from services.planner import failure_reasons
 from services.planner.core.plugin_types import (
     HeuristicPlugin,
@@ -34,7 +33,7 @@ from services.planner.core.plugin_types import (
 )
 from services.planner.core.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other
 from services.planner.heuristic.cost_bound import combined as combined_cost_bound
-from services.planner.heuristic.step_table import StepSet
+from services.planner.heuristic.step_table import StepSet, default_cache_dir
 from services.planner.placement.feet_poses import feet_from_pose, first_moving_foot
 from services.planner.placement.store import (
     ContactLimits,
@@ -65,7 +64,7 @@ class Planner:
 
     def __init__(self, db: PluginDatabase | None = None, cache_dir: Path | None = None):
         self.db = register_defaults(db or PluginDatabase())
-        self.cache_dir = cache_dir if cache_dir is not None else state_dir(None, "planner") / "tables"
+        self.cache_dir = cache_dir if cache_dir is not None else default_cache_dir()
         self.manager = PluginManager(self.db)
         self.params: ParameterSet | None = None
         self._snapshot: PluginSnapshot | None = None

@@ -46,6 +46,8 @@ class Job:
 
 #: The least search time a request gets after waiting for its parameter set (it may then find no plan).
 MIN_SEARCH_TIME = 0.05
+#: A set whose last load here took at most this long is swapped in between two requests, not in the background.
+QUICK_LOAD = 5.0
 #: Seconds before a request's budget ends at which a wait for its parameter set gives up, to answer in time.
 ANSWER_MARGIN = 0.2
 
@@ -65,7 +67,6 @@ class PlannerService:
         self.queue_size = int(getattr(args, "queue_size", 4))
         self.feedback_rate = float(getattr(args, "feedback_rate", 10.0))
         self.replica = self._make_replica()  # first, so its first sync overlaps loading the plugin set
-        self._terrain_cache: tuple[Any, Any] | None = None
         self.planner = Planner(cache_dir=default_cache_dir())
         self.loader = SetLoader(lambda: Planner(cache_dir=default_cache_dir()), default_cache_dir())
         self._params_lock = threading.Lock()
@@ -113,15 +114,13 @@ class PlannerService:
     def terrain(self) -> Any:
         """The latest terrain map (None before the first one arrives).
 
-        Copying the replica's map costs milliseconds, so one copy serves every request until the map changes;
-        plans only read it.
+        Plans only read it, so it is the replica's own map, lent without a copy (a copy of a 16 x 12 m map costs
+        30-50 ms, which a request would wait for after every map change): the replica copies it before it next
+        changes it, on its own thread.
         """
         if self.replica is None:
             return None
-        key = (self.replica.map_id, self.replica.version)
-        if self._terrain_cache is None or self._terrain_cache[0] != key:
-            self._terrain_cache = (key, self.replica.snapshot())
-        return self._terrain_cache[1]
+        return self.replica.shared_snapshot()
 
     def _on_feet(self, obj: Any) -> None:
         try:
@@ -139,10 +138,18 @@ class PlannerService:
             self._apply_pending_params()
 
     def _apply_pending_params(self) -> None:
+        """Swap to the set of the last param-set message before the next request. A set whose load is slow here
+        (its step tables not built: half a minute) loads in the background first, requests going on with the
+        running set meanwhile, and is swapped (and reported applied) once it is ready."""
         with self._params_lock:
-            ps, self._pending_params = self._pending_params, None
-        if ps is None:
-            return
+            ps = self._pending_params
+            if ps is None:
+                return
+            if not self.loader.ready(ps) and self.loader.estimate(ps) > QUICK_LOAD:
+                load = self.loader.start(ps, retry_failed=False)
+                if not load.done.is_set():
+                    return
+            self._pending_params = None
         try:
             report = self.planner.load(ps)
             self.params = ps
