@@ -51,6 +51,7 @@ import zenoh
 
 from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
+from common.runtime.router import wait_port
 from common.runtime.service import request_once
 from common.runtime.zenoh_session import SessionOptions, open_session
 
@@ -227,7 +228,7 @@ class Fleet:
         self.router_b = self.procs.start("router_b", ["-m", "common.runtime.router", "--zenoh-config", self.cfg_b],
                                          "router-b")
         for ep in (self.ep_a, self.ep_b):
-            _wait_port(int(ep.rsplit(":", 1)[1]))
+            wait_port(int(ep.rsplit(":", 1)[1]), 15.0)
 
     def add_robots(self, n: int) -> None:
         """Start robots until there are ``n``: four services each (per-namespace state, no --state-dir), a replay."""
@@ -431,17 +432,6 @@ def _group(used: dict[str, float]) -> dict[str, float]:
            "clients": used.get("client", 0.0),
            "rest": used.get("params", 0.0) + used.get("step_control", 0.0) + used.get("bench", 0.0)}
     return out
-
-
-def _wait_port(port: int, timeout: float = 15.0) -> None:
-    import socket
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
 def _wait_alive(s: zenoh.Session, key: str, timeout: float) -> None:

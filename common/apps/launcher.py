@@ -27,6 +27,7 @@ from pathlib import Path
 
 from common.runtime.client import FootstepClient
 from common.runtime.rerun_log import parse_sink, send_blueprint
+from common.runtime.router import wait_port
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
 SERVICES = ("params", "terrain", "planner", "step_control")
@@ -177,7 +178,7 @@ class Launcher:
                                             "--save", self._raw_recording], stdout=subprocess.DEVNULL,
                                            stderr=subprocess.DEVNULL, start_new_session=True,
                                            preexec_fn=_die_with_parent)
-        _wait_port(port, 15.0)
+        wait_port(port, 15.0)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         send_blueprint(url, self.ns)
         return f"connect {url}"
@@ -220,7 +221,7 @@ class Launcher:
         if not self.remote:
             host_port = self.endpoint.split("/", 1)[1]
             self.add("router", ["-m", "common.runtime.router", "--listen", self.endpoint])
-            _wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
+            wait_port(int(host_port.rsplit(":", 1)[1]), 15.0, host_port.rsplit(":", 1)[0])
         for name in SERVICES:
             self.add(name, ["-m", f"services.{name}", *self.common_flags()])
         if ros2 is not None:
@@ -333,16 +334,6 @@ def _drain(proc: subprocess.Popen, tail: collections.deque) -> None:
             tail.append(raw.decode(errors="replace").rstrip())
     except (OSError, ValueError):
         pass
-
-
-def _wait_port(port: int, timeout: float, host: str = "127.0.0.1") -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex((host, port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on {host}:{port} after {timeout} s")
 
 
 _secure_default: str | None = None  # what ``footstep up --secure DIR`` runs under; the demo's launchers stay open

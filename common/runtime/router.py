@@ -8,10 +8,24 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import socket
 import sys
 import threading
+import time
 
 from common.runtime.zenoh_session import add_session_args, build_config, open_session, options_from_args
+
+
+def wait_port(port: int, timeout: float = 10.0, host: str = "127.0.0.1") -> None:
+    """Return once something listens on ``host:port`` (a router that has bound its port); TimeoutError after
+    ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on {host}:{port} after {timeout} s")
 
 
 def build_parser() -> argparse.ArgumentParser:
