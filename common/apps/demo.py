@@ -32,6 +32,10 @@ from common.walking.zenoh_link import ZenohNavigationLink
 RETRYABLE = (ErrorCode.TIMEOUT, ErrorCode.BUSY, ErrorCode.INVALID_TERRAIN_MODEL)
 
 
+#: how long the demo waits for the services it started (a cold numba cache takes a minute or more)
+SERVICES_UP_TIMEOUT = 240.0
+
+
 class Demo:
     """One run of the demo against a running launcher."""
 
@@ -143,7 +147,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not remote:
             launcher.start()
-        missing = launcher.wait_ready(90.0)
+        missing = launcher.wait_ready(30.0)
+        waited = 30.0
+        while missing and waited < SERVICES_UP_TIMEOUT and not launcher.stopping:
+            print(f"  waiting for {', '.join(missing)} ({waited:.0f} s; the first start after an install compiles "
+                  "the planner's kernels, about a minute)", flush=True)
+            missing = launcher.wait_ready(30.0)
+            waited += 30.0
         if missing:
             print(f"footstep demo: services not up: {', '.join(missing)} (logs in {log_dir})", file=sys.stderr)
             return 1

@@ -234,6 +234,11 @@ class Launcher:
             self._watch = threading.Thread(target=self._watchdog, name="launcher-watch", daemon=True)
             self._watch.start()
 
+    @property
+    def stopping(self) -> bool:
+        """True once ``stop`` began (a signal, or the caller)."""
+        return self._stop.is_set()
+
     def wait_ready(self, timeout: float = 60.0) -> list[str]:
         """Wait for every service's liveliness token; returns the missing ones (empty when all are up)."""
         opts = session_options(connect=self.remote or connect_endpoint(self.endpoint), mode="client",
