@@ -3,6 +3,10 @@
   fuse_ms                 one scan of 10k / 50k / 100k points (mixed scenario) through the default pipeline
                           (validate, ROI crop, voxel, outliers, surface support, veil, top-surface fusion,
                           normals), into a map already holding earlier scans
+  baseline_ms, fuse_ratio a fixed numpy pass over the same points (cell of each point, sort by cell, mean height
+                          per cell), timed just before each fusion: this machine's speed at that moment, and
+                          fusion as a multiple of it (the ratio means the same from run to run while the
+                          milliseconds drift 2x with the machine's load)
   update_bytes_per_scan   the encoded terrain/update message each 100k-point scan of `mixed` produces
   align_feet_us           ElevationMap.align_feet for 100 candidate soles (6 x 4 samples), per call
   heights_at_us           ElevationMap.heights_at for 100 positions, per call
@@ -13,7 +17,7 @@
   edges                   the `gap` world (two 0.3 m platforms, 0.2 m apart) scanned with 2 % artefacts: share of
                           known cells within 6 cm of an edge that are within 2 cm of the truth, and cells of the
                           gap given a surface (the same scans without artefacts beside it)
-Reproduce: .venv/bin/python benchmarks/terrain.py [--json] [--runs N]
+Reproduce: .venv/bin/python benchmarks/terrain.py [--json] [--runs N] [--fuse-only]
 """
 from __future__ import annotations
 
@@ -58,27 +62,46 @@ def scan_pool(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(parts), pose.position
 
 
-def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
-    """(fuse_ms per size, update_bytes_per_scan of the 100k scans)."""
+def baseline_pass(pts: np.ndarray, resolution: float = 0.02) -> np.ndarray:
+    """A fixed numpy workload over the points, of the kind fusion does: the cell of each point, a stable sort by
+    cell and the mean height per cell. Its time is the machine's speed in this run (it changes only with numpy)."""
+    cell = np.floor(pts[:, :2] / resolution).astype(np.int64)
+    key = cell[:, 0] * 1_000_003 + cell[:, 1]
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    sums = np.add.reduceat(pts[order, 2].astype(np.float64), starts)
+    return sums / np.diff(np.r_[starts, len(k)])
+
+
+def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float], dict[str, dict[str, float]],
+                                   dict[str, dict[str, float]]]:
+    """(fuse_ms per size, update_bytes_per_scan of the 100k scans, baseline_ms per size, fuse_ratio per size:
+    each scan's fusion time over the baseline pass on the same points timed just before it)."""
     from services.terrain.pipeline import warm_up
     warm_up()
     rng = np.random.default_rng(0)
     pool, origin = scan_pool(rng)
-    out, sizes = {}, []
+    out, sizes, base, ratio = {}, [], {}, {}
     for label, n in SIZES.items():
         m = ElevationMap.empty(0.02, (-4.0, 12.0), (-6.0, 6.0))
         pipe = Pipeline(default_stages())
-        times = []
+        times, bases, ratios = [], [], []
         for i in range(runs + 3):
             pts = pool[rng.choice(len(pool), n, replace=False)]
+            t0 = time.perf_counter()
+            baseline_pass(pts)
+            b = (time.perf_counter() - t0) * 1000.0
             before = m.version
             rep = pipe.process(m, pts, origin, float(i), heading=0.0)
             if i >= 3:
                 times.append(rep.duration_ms)
+                bases.append(b)
+                ratios.append(rep.duration_ms / b)
                 if n == 100_000:
                     sizes.append(len(codec.encode(m.tile_update(before))) / 1e6)
-        out[label] = summary(times)
-    return out, summary(sizes)
+        out[label], base[label], ratio[label] = summary(times), summary(bases), summary(ratios)
+    return out, summary(sizes), base, ratio
 
 
 def bench_raycast(runs: int) -> dict[str, float]:
@@ -221,23 +244,35 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
         shutil.rmtree(state, ignore_errors=True)
 
 
+def print_fuse(args: argparse.Namespace, fuse: dict, base: dict, ratio: dict) -> None:
+    """The table's head and its fusion rows: milliseconds, and beside them the multiple of the same run's baseline."""
+    print("terrain benchmark (2-core machine; reproduce: .venv/bin/python benchmarks/terrain.py"
+          f"{' --json' if args.json else ''} --runs {args.runs}{' --fuse-only' if args.fuse_only else ''})")
+    print(f"{'measure':<34}{'median':>10}{'p95':>10}  {'x baseline':>10}{'baseline ms':>12}  target")
+    for label in SIZES:
+        target = {"100k": "<= 25 ms", "10k": "<= 5 ms"}.get(label, "")
+        print(f"{'fuse ' + label + ' points (ms)':<34}{fuse[label]['median']:>10.1f}{fuse[label]['p95']:>10.1f}  "
+              f"{ratio[label]['median']:>10.2f}{base[label]['median']:>12.2f}  {target}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--runs", type=int, default=20, help="measurements per row (default: 20)")
+    ap.add_argument("--fuse-only", action="store_true", help="only the fusion rows (with their baseline)")
     args = ap.parse_args(argv)
-    fuse, update_bytes = bench_fuse(args.runs)
+    fuse, update_bytes, base, ratio = bench_fuse(args.runs)
+    if args.fuse_only:
+        print_fuse(args, fuse, base, ratio)
+        if args.json:
+            print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio}))
+        return 0
     ray = bench_raycast(args.runs)
     edges = bench_edges()
     lookups = bench_lookups()
     filters = bench_outlier_filters(args.runs)
     pub = bench_publish_to_replica(args.runs)
-    print("terrain benchmark (2-core machine; reproduce: .venv/bin/python benchmarks/terrain.py"
-          f"{' --json' if args.json else ''} --runs {args.runs})")
-    print(f"{'measure':<34}{'median':>10}{'p95':>10}  target")
-    for label in SIZES:
-        target = {"100k": "<= 25 ms", "10k": "<= 5 ms"}.get(label, "")
-        print(f"{'fuse ' + label + ' points (ms)':<34}{fuse[label]['median']:>10.1f}{fuse[label]['p95']:>10.1f}  {target}")
+    print_fuse(args, fuse, base, ratio)
     print(f"{'update bytes per 100k scan (MB)':<34}{update_bytes['median']:>10.3f}{update_bytes['p95']:>10.3f}  <= 0.5 MB")
     print(f"{'publish to replica, 50k pts (ms)':<34}{pub['median']:>10.1f}{pub['p95']:>10.1f}  <= 50 ms")
     for name in ("depth", "lidar"):
@@ -252,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         label = f"outlier {name}, {filters['points'] // 1000}k voxels (ms)"
         print(f"{label:<34}{filters[name]['median']:>10.1f}{filters[name]['p95']:>10.1f}")
     if args.json:
-        print(json.dumps({"fuse_ms": fuse, "update_bytes_per_scan": {k: round(v * 1e6) for k, v in update_bytes.items()},
+        print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "update_bytes_per_scan": {k: round(v * 1e6) for k, v in update_bytes.items()},
                           "publish_to_replica_ms": pub, "raycast_ms": ray, "edges": edges, **lookups,
                           "outlier_filter_ms": filters}))
     return 0

@@ -116,6 +116,10 @@ parameters:
   terrain/normals/min_cells: {type: integer, min: 3, max: 10000}
   terrain/normals/edge_band: {type: number, min: 0, max: 1}
   terrain/normals/edge_rms: {type: number, min: 0, max: 1}
+  terrain/normals/noise: {type: number, min: 0, max: 0.1}
+  terrain/normals/min_spread: {type: number, exclusive_min: 0, max: 1}
+  terrain/normals/kink: {type: number, min: 1, max: 100}
+  terrain/normals/agree: {type: number, min: 1, max: 100}
   terrain/save_period: {type: number, exclusive_min: 0, max: 3600}
   terrain/roi/min_range: {type: number, min: 0, max: 100}
   terrain/support/radius: {type: number, min: 0, max: 1}

@@ -195,6 +195,10 @@ class World:
         t, n = self.raycast(origins, dirs)
         return (SKY - t).reshape(shape), n.reshape(shape + (3,))
 
+    def surface(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """Exact top-surface height (-inf where nothing is below) and unit normal at (x, y), from one ray cast."""
+        return self._vertical(x, y)
+
     def height(self, x, y) -> np.ndarray:
         """Exact top-surface height at (x, y) (-inf where nothing is below)."""
         return self._vertical(x, y)[0]

@@ -52,3 +52,8 @@ parameter_set:
       min_cells: 6
       edge_band: 0.04           # m; at a step edge only cells this close to the cell's own height are fitted
       edge_rms: 0.01            # m of plane-fit residual that marks a step edge in the window
+      # Windows around each cell compete: the facet a cell is on fits best, so crests and toes keep their slopes
+      noise: 0.002              # m of height noise per cell assumed at least when telling a kink from noise
+      min_spread: 0.25          # a window must pin the slope this well (share of a full window's n * spread) or is too sparse
+      kink: 1.5                 # a window leaving more than this times the least residual (rms) around holds a kink: out
+      agree: 2.0                # windows scoring within this factor of the best are averaged

@@ -368,15 +368,79 @@ def _band_fit(zr, i, j, k, res, band, min_cells):
     return True, (cyy * cxz - cxy * cyz) / det, (cxx * cyz - cxy * cxz) / det
 
 
+@nb.njit(inline="always", **_OPTS)
+def _window_fit(t, sa, sb, ja, jb, qi, qj, res, res2, det_min, min_cells):
+    """(ok, a, b, z, s2, q) of the least-squares plane z = a x + b y + c over the known cells of a summed-area
+    box: z its height at cell (qi, qj) (about the moments' reference), s2 the residual variance per cell (m^2,
+    n - 3 degrees of freedom), q = n * the smallest eigenvalue of the cells' xy covariance (m^2): the noise
+    variance over q is the variance of the fitted slope in its worst direction."""
+    n = _box(t, 0, sa, sb, ja, jb)
+    if n < min_cells:
+        return False, 0.0, 0.0, 0.0, np.inf, 0.0
+    inv = 1.0 / n
+    mu, mv, mz = _box(t, 1, sa, sb, ja, jb) * inv, _box(t, 2, sa, sb, ja, jb) * inv, _box(t, 6, sa, sb, ja, jb) * inv
+    cxx = (_box(t, 3, sa, sb, ja, jb) * inv - mu * mu) * res2
+    cxy = (_box(t, 4, sa, sb, ja, jb) * inv - mu * mv) * res2
+    cyy = (_box(t, 5, sa, sb, ja, jb) * inv - mv * mv) * res2
+    det = cxx * cyy - cxy * cxy
+    if det <= det_min:
+        return False, 0.0, 0.0, 0.0, np.inf, 0.0
+    cxz = (_box(t, 7, sa, sb, ja, jb) * inv - mu * mz) * res
+    cyz = (_box(t, 8, sa, sb, ja, jb) * inv - mv * mz) * res
+    a = (cyy * cxz - cxy * cyz) / det
+    b = (cxx * cyz - cxy * cxz) / det
+    resid = max((_box(t, 9, sa, sb, ja, jb) * inv - mz * mz) - a * cxz - b * cyz, 0.0)
+    half = 0.5 * (cxx + cyy)
+    lam = half - math.sqrt(max(half * half - det, 0.0))
+    zq = mz + (a * (qj - mu) + b * (qi - mv)) * res
+    return True, a, b, zq, resid * n / max(n - 3.0, 1.0), n * lam
+
+
+@nb.njit(inline="always", **_OPTS)
+def _consensus(ok, a, b, s2, z, zc, s2_max, agree):
+    """(residual, a, b) of the candidate windows that fit the cell's facet: among those `ok` with a residual
+    variance within s2_max, scored by that residual plus the square of the plane's miss of the cell's
+    neighbourhood height zc, the mean slope of those scoring within `agree` times the best (residual inf when
+    none qualifies)."""
+    best = np.inf
+    for q in range(9):
+        if ok[q] and s2[q] <= s2_max:
+            best = min(best, s2[q] + (zc - z[q]) * (zc - z[q]))
+    if not best < np.inf:
+        return np.inf, 0.0, 0.0
+    sw = sa = sb = sr = 0.0
+    for q in range(9):
+        if ok[q] and s2[q] <= s2_max:
+            sc = s2[q] + (zc - z[q]) * (zc - z[q])
+            if sc <= agree * best:
+                wq = 1.0 / max(sc, 1e-12)
+                sw += wq
+                sa += wq * a[q]
+                sb += wq * b[q]
+                sr += wq * s2[q]
+    return sr / sw, sa / sw, sb / sw
+
+
 @nb.njit(**_OPTS)
 def plane_normals(height, normal, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
-                  min_cells, edge_band, edge_rms, tol, changed):
-    """Plane-fit normals of cells [r0, r1) x [c0, c1) from their (2k+1)^2 windows (summed-area tables), with the
-    step-edge refit; only cells within k of a `changed` flat cell id are refitted (all when it is empty).
+                  min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree):
+    """Normals of cells [r0, r1) x [c0, c1) from plane fits over the facet each cell is on (summed-area tables).
+
+    A cell's candidates are the (2k+1)^2 windows centred on it and on the cells k away in each of the eight
+    directions (each window holds the cell); of those whose fitted slope is pinned to within `slope_sigma` (its
+    standard error from the residual, at least `noise` per cell, and the cells' spread), the one with the
+    smallest residual wins: at a crest or a toe a window that stays on the cell's own facet fits better than
+    one straddling the kink, so the normal reads that facet's slope instead of a blend. Where no window of
+    radius k pins the slope (sparse scan lines, seen at grazing incidence), windows of radius 2k, 2k apart, are
+    tried; failing both, the normal stays unknown (NaN: the height is known, its slope is not). A winner that still leaves more than `edge_rms` of residual
+    (a step edge) is refitted with only the cells within `edge_band` of the cell's height. Only cells within 4k
+    of a `changed` flat cell id are refitted (all when it is empty): the farthest height a cell's fit reads.
     Cells whose normal moved by more than `tol` (per component) are stamped with `version`; returns how many."""
     hh, ww = height.shape
-    e0, e1 = max(r0 - k, 0), min(r1 + k, hh)
-    f0, f1 = max(c0 - k, 0), min(c1 + k, ww)
+    k2 = 2 * k
+    reach = 2 * k2
+    e0, e1 = max(r0 - reach, 0), min(r1 + reach, hh)
+    f0, f1 = max(c0 - reach, 0), min(c1 + reach, ww)
     zr = height[e0:e1, f0:f1]
     he, we = zr.shape
     ref = np.nan  # the first known height: moments about it keep their precision
@@ -386,11 +450,12 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
             break
     if not math.isfinite(ref):
         return 0
-    slots = 2 * k + 2
+    slots = 2 * reach + 2
     t = np.zeros((slots, we + 1, 10))
     done = 0  # summed-area rows 0..done are in the ring
     near = np.zeros((he + 1, we + 1), np.int32)  # summed-area table of the changed cells
-    if changed.size:
+    anywhere = changed.size == 0
+    if not anywhere:
         for q in range(changed.size):
             rr, cc = changed[q] // ww - e0, changed[q] % ww - f0
             if 0 <= rr < he and 0 <= cc < we:
@@ -400,48 +465,102 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
             for j in range(we):
                 acc += near[i + 1, j + 1]
                 near[i + 1, j + 1] = near[i, j + 1] + acc
+    fs = 2 * k + 1  # ring of radius-k fits centred on rows i - k .. i + k
+    fa = np.zeros((fs, we))
+    fb = np.zeros((fs, we))
+    fz = np.zeros((fs, we))  # the plane's height at the window's centre cell
+    fr = np.full((fs, we), np.inf)  # residual variance (inf: no fit)
+    fq = np.zeros((fs, we))
+    fdone = -1  # fits of rows .. fdone are in their ring
+    w_ok = np.zeros(9, np.bool_)  # the radius-2k candidates of one cell
+    w_a, w_b, w_s, w_z = np.zeros(9), np.zeros(9), np.zeros(9), np.zeros(9)
     det_min = (0.25 * res * res) ** 2
     rms2 = edge_rms * edge_rms
     res2 = res * res
+    noise2 = noise * noise
+    side = 2 * k + 1  # a window of radius k with every cell known pins the slope with n * var = q_full:
+    q_min = min_spread * side * side * res2 * (side * side - 1) / 12.0  # less than this share of it: too sparse
+    kink2 = kink * kink
+    jc0, jc1 = max(c0 - f0 - k, 0), min(c1 - f0 + k, we)
     counts = np.zeros(r1 - r0, np.int64)
     for ri in range(r1 - r0):
         i = r0 - e0 + ri
-        ia, ib = max(i - k, 0), min(i + k + 1, he)
-        while done < ib:
+        while done < min(i + reach + 1, he):
             _integral_row(t, slots, zr, ref, done)
             done += 1
-        sa, sb = ia % slots, ib % slots
+        if fdone < i - k - 1:
+            fdone = i - k - 1
+        while fdone < min(i + k, he - 1):
+            fdone += 1
+            g = fdone
+            slot = g % fs
+            ia, ib = max(g - k, 0), min(g + k + 1, he)
+            sa, sb = ia % slots, ib % slots
+            na, nb_ = max(g - reach - k, 0), min(g + reach + k + 1, he)
+            for j in range(jc0, jc1):
+                fr[slot, j] = np.inf
+                if not anywhere:
+                    ja, jb = max(j - reach - k, 0), min(j + reach + k + 1, we)
+                    if near[nb_, jb] - near[na, jb] - near[nb_, ja] + near[na, ja] == 0:
+                        continue
+                ok, a, b, zq, s2, q = _window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res, res2,
+                                                  det_min, min_cells)
+                if ok:
+                    fa[slot, j], fb[slot, j], fz[slot, j], fr[slot, j], fq[slot, j] = a, b, zq, s2, q
+        ia4, ib4 = max(i - reach, 0), min(i + reach + 1, he)
         cnt = 0
         for j in range(c0 - f0, c1 - f0):
             r, c = e0 + i, f0 + j
-            ja, jb = max(j - k, 0), min(j + k + 1, we)
-            if changed.size and near[ib, jb] - near[ia, jb] - near[ib, ja] + near[ia, ja] == 0:
-                continue
+            if not anywhere:
+                ja, jb = max(j - reach, 0), min(j + reach + 1, we)
+                if near[ib4, jb] - near[ia4, jb] - near[ib4, ja] + near[ia4, ja] == 0:
+                    continue
             if not math.isfinite(zr[i, j]):
                 nx = ny = nz = np.nan
             else:
-                n = _box(t, 0, sa, sb, ja, jb)
-                inv = 1.0 / max(n, 1.0)
-                mu, mv, mz = _box(t, 1, sa, sb, ja, jb) * inv, _box(t, 2, sa, sb, ja, jb) * inv, \
-                    _box(t, 6, sa, sb, ja, jb) * inv
-                cxx = (_box(t, 3, sa, sb, ja, jb) * inv - mu * mu) * res2
-                cxy = (_box(t, 4, sa, sb, ja, jb) * inv - mu * mv) * res2
-                cyy = (_box(t, 5, sa, sb, ja, jb) * inv - mv * mv) * res2
-                cxz = (_box(t, 7, sa, sb, ja, jb) * inv - mu * mz) * res
-                cyz = (_box(t, 8, sa, sb, ja, jb) * inv - mv * mz) * res
-                det = cxx * cyy - cxy * cxy
-                a = b = 0.0
-                if n >= min_cells and det > det_min:
-                    a = (cyy * cxz - cxy * cyz) / det
-                    b = (cxx * cyz - cxy * cxz) / det
-                if edge_band > 0 and n >= min_cells:
-                    resid = (_box(t, 9, sa, sb, ja, jb) * inv - mz * mz) - a * cxz - b * cyz
-                    if resid > rms2:
-                        ok, ea, eb = _band_fit(zr, i, j, k, res, edge_band, min_cells)
+                # the 3 x 3 cells around the cell: a candidate plane must pass through their mean height
+                la, lb = (i - 1 if i > 0 else 0) % slots, min(i + 2, he) % slots
+                lja, ljb = max(j - 1, 0), min(j + 2, we)
+                inv3 = 1.0 / _box(t, 0, la, lb, lja, ljb)
+                zc = _box(t, 6, la, lb, lja, ljb) * inv3
+                uc, vc = _box(t, 1, la, lb, lja, ljb) * inv3, _box(t, 2, la, lb, lja, ljb) * inv3
+                floor = np.inf  # the least residual of any window: the noise a window on one facet leaves
+                for q2 in range(9):
+                    g, h = i + (q2 // 3 - 1) * k, j + (q2 % 3 - 1) * k
+                    w_ok[q2] = False
+                    if 0 <= g < he and 0 <= h < we:
+                        gs = g % fs
+                        s2 = fr[gs, h]
+                        floor = min(floor, s2)
+                        if s2 < np.inf:
+                            w_a[q2], w_b[q2], w_s[q2] = fa[gs, h], fb[gs, h], s2
+                            w_z[q2] = fz[gs, h] + (fa[gs, h] * (uc - h) + fb[gs, h] * (vc - g)) * res
+                            w_ok[q2] = fq[gs, h] >= q_min
+                best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
+                if not best < np.inf:
+                    for q2 in range(9):
+                        g, h = i + (q2 // 3 - 1) * k2, j + (q2 % 3 - 1) * k2
+                        w_ok[q2] = False
+                        if g < 0 or g >= he or h < 0 or h >= we:
+                            continue
+                        ok, wa, wb, zq, s2, q = _window_fit(t, max(g - k2, 0) % slots, min(g + k2 + 1, he) % slots,
+                                                               max(h - k2, 0), min(h + k2 + 1, we), vc, uc, res, res2,
+                                                               det_min, min_cells)
                         if ok:
-                            a, b = ea, eb
-                inv_norm = 1.0 / math.sqrt(a * a + b * b + 1.0)
-                nx, ny, nz = -a * inv_norm, -b * inv_norm, inv_norm
+                            floor = min(floor, s2)
+                            w_ok[q2] = q >= q_min
+                            w_a[q2], w_b[q2], w_s[q2], w_z[q2] = wa, wb, s2, zq
+                    best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
+                if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < fr[i % fs, j] < np.inf)):
+                    # a step edge: in the windows that fit best, or (none fitting) in the cell's own window
+                    ok, ea, eb = _band_fit(zr, i, j, k, res, edge_band, min_cells)
+                    if ok:
+                        best, a, b = 0.0, ea, eb
+                if best < np.inf:
+                    inv_norm = 1.0 / math.sqrt(a * a + b * b + 1.0)
+                    nx, ny, nz = -a * inv_norm, -b * inv_norm, inv_norm
+                else:  # no window pins the slope (a lone scan line): the height is known, its slope is not
+                    nx = ny = nz = np.nan
             ox, oy = normal[r, c, 0], normal[r, c, 1]
             moved = (math.isfinite(nx) != math.isfinite(ox)) or (
                 math.isfinite(nx) and (abs(nx - ox) > tol or abs(ny - oy) > tol))

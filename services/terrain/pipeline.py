@@ -294,25 +294,30 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
 
 def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, int], radius: float = 0.07,
                      min_cells: int = 6, edge_band: float = 0.04, edge_rms: float = 0.01,
-                     cells: np.ndarray | None = None) -> int:
-    """Plane-fit normals (least squares over the known cells within a (2k+1)^2 window, k = radius / cell)
-    for the cells whose window touches rows x cols, from summed-area tables of the height moments.
+                     cells: np.ndarray | None = None, noise: float = 0.002, min_spread: float = 0.25,
+                     kink: float = 1.5, agree: float = 2.0) -> int:
+    """Normals from plane fits over the facet each cell is on (kernels.plane_normals: of the windows of radius
+    k = radius / cell around the cell, those that fit it best, wider windows where scan lines are sparse) for
+    the cells whose fits read rows x cols.
 
-    Where the fit leaves more than `edge_rms` of residual (a step edge in the window), the cell is refitted
-    using only the cells within `edge_band` of its own height, so a block top keeps a vertical normal up to
-    its edge instead of leaning towards the ground. Cells whose normal moved by more than the update's
-    quantisation step are stamped with the map version; returns how many. With `cells` (flat ids of the
-    cells that changed) only the cells whose window holds one of them are refitted."""
+    At a crest or a toe the normal reads the slope of the facet under the cell, not a blend of both; where a
+    fit still leaves more than `edge_rms` of residual (a step edge) the cell is refitted using only the cells
+    within `edge_band` of its own height, so a block top keeps a vertical normal up to its edge. A cell whose
+    slope no window pins keeps its height and gets no normal (NaN). Cells whose normal moved by more than the
+    update's quantisation step are stamped with the map version; returns how many. With `cells` (flat ids of
+    the cells that changed) only the cells whose fits read one are refitted."""
     k = max(1, int(round(radius / m.resolution)))
+    reach = 4 * k  # the farthest cell a normal reads: a radius-2k window centred 2k away
     h, w = m.shape
-    r0, r1 = max(rows[0] - k, 0), min(rows[1] + k, h)
-    c0, c1 = max(cols[0] - k, 0), min(cols[1] + k, w)
+    r0, r1 = max(rows[0] - reach, 0), min(rows[1] + reach, h)
+    c0, c1 = max(cols[0] - reach, 0), min(cols[1] + reach, w)
     if r1 <= r0 or c1 <= c0:
         return 0
     return int(kernels.plane_normals(m.height, m.normal, m.cell_version, m.tile_versions, m.tile_size,
                                      int(m.version), r0, r1, c0, c1, k, float(m.resolution), int(min_cells),
                                      float(edge_band), float(edge_rms), NORMAL_TOLERANCE,
-                                     np.empty(0, np.int64) if cells is None else np.asarray(cells, np.int64)))
+                                     np.empty(0, np.int64) if cells is None else np.asarray(cells, np.int64),
+                                     float(noise), float(min_spread), float(kink), float(agree)))
 
 
 @dataclass

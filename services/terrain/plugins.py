@@ -164,8 +164,9 @@ class TopSurfaceFusion(MapFusionPlugin):
 
 
 class PlaneFitNormals(MapUpdatePlugin):
-    """Per-cell normals from a least-squares plane over the cells within `radius` (tied to the foot width),
-    refitted at step edges with only the cells at the cell's own level."""
+    """Per-cell normals from a least-squares plane over the facet the cell is on: the best-fitting window of
+    `radius` (tied to the foot width) around the cell, wider where scan lines are sparse, refitted at step
+    edges with only the cells at the cell's own level."""
 
     section = "normals"
 
@@ -173,7 +174,9 @@ class PlaneFitNormals(MapUpdatePlugin):
         if result.changed and (result.moved is None or result.moved.size):
             P.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
                                int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
-                               float(self.setting("edge_rms", 0.01)), result.moved)
+                               float(self.setting("edge_rms", 0.01)), result.moved,
+                               float(self.setting("noise", 0.002)), float(self.setting("min_spread", 0.25)),
+                               float(self.setting("kink", 1.5)), float(self.setting("agree", 2.0)))
 
 
 STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, SurfaceSupportFilter, VeilFilter, StatisticalOutlierFilter,

@@ -99,7 +99,8 @@ def decode_like_an_outside_client(payload: bytes) -> dict:
     q = arr(msg["height"]).astype(float)
     h = (arr(msg["height_base"])[tile_of] + q) * arr(msg["height_step"])[tile_of]
     h[q == msg["unknown"]] = np.nan
-    nxy = arr(msg["normal"]) / msg["normal_scale"]
+    qn = arr(msg["normal"])
+    nxy = np.where(qn == msg["unknown"], np.nan, qn / msg["normal_scale"])  # unknown in either component: no normal
     n = np.column_stack([nxy, np.sqrt(1 - (nxy ** 2).sum(axis=1))])
     grid = np.full(msg["shape"], np.nan)
     grid[rows, cols] = h
