@@ -684,7 +684,10 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
     the sensor (sx, sy, sz) to it passes within eps of, or below, a surface of this scan that stands more than
     `jump` above the point (eps = eps0 + the width of one return's footprint `delta` at that range). Surfaces are
     the batch's cell tops that neighbouring tops confirm (widened by one cell within 3 cells of the point, where
-    a mixed pixel just behind a rim lies); a coarse max grid lets the walk skip where nothing is high."""
+    a mixed pixel just behind a rim lies); a coarse max grid lets the walk skip where nothing is high. A surface
+    the ray only grazes counts when it is an edge: the batch's tops two cells nearer the point stand more than
+    `jump` below it (or are not seen); a slope that rises there as well is the point's own surface, seen at
+    grazing incidence (the far side of a crest), not an occluder."""
     n = len(cells)
     keep = np.ones(n, np.bool_)
     if n == 0:
@@ -763,7 +766,20 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
                         for b in range(-1, 2):
                             sq = max(sq, solid[r + a, c + b])
                 if sq >= pz + jump and sq >= zr - eps:
-                    keep[i] = False
-                    break
+                    if sq > zr or t <= 3.0 * res:
+                        keep[i] = False  # the ray passes below the surface, or grazes it right beside the point
+                        break
+                    # the ray grazes it: an edge (mixed pixels behind it) when the surface two cells nearer the
+                    # point stands a jump lower or is not seen, a slope seen at grazing incidence when it rises
+                    # there as well (those points are the surface itself)
+                    bc = int(math.floor((qx - ux * 2.0 * res - ox) * inv)) - c0
+                    br = int(math.floor((qy - uy * 2.0 * res - oy) * inv)) - r0
+                    before = -np.inf
+                    for a in range(-1, 2):
+                        for b in range(-1, 2):
+                            before = max(before, top[br + a, bc + b])
+                    if before < sq - jump:
+                        keep[i] = False
+                        break
             t += fine
     return keep
