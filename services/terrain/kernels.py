@@ -472,6 +472,11 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
     fr = np.full((fs, we), np.inf)  # residual variance (inf: no fit)
     fq = np.zeros((fs, we))
     fdone = -1  # fits of rows .. fdone are in their ring
+    fs2 = 2 * k2 + 1  # radius-2k fits, made when a cell first needs them, for rows i - 2k .. i + 2k
+    m_row = np.full(fs2, -1, np.int64)
+    m_done = np.zeros((fs2, we), np.bool_)
+    m_a, m_b, m_z = np.zeros((fs2, we)), np.zeros((fs2, we)), np.zeros((fs2, we))
+    m_s, m_q = np.full((fs2, we), np.inf), np.zeros((fs2, we))
     w_ok = np.zeros(9, np.bool_)  # the radius-2k candidates of one cell
     w_a, w_b, w_s, w_z = np.zeros(9), np.zeros(9), np.zeros(9), np.zeros(9)
     det_min = (0.25 * res * res) ** 2
@@ -543,13 +548,24 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
                         w_ok[q2] = False
                         if g < 0 or g >= he or h < 0 or h >= we:
                             continue
-                        ok, wa, wb, zq, s2, q = _window_fit(t, max(g - k2, 0) % slots, min(g + k2 + 1, he) % slots,
-                                                               max(h - k2, 0), min(h + k2 + 1, we), vc, uc, res, res2,
-                                                               det_min, min_cells)
-                        if ok:
+                        gs = g % fs2
+                        if m_row[gs] != g:  # the slot held an older row: forget its fits
+                            m_row[gs] = g
+                            m_done[gs, :] = False
+                        if not m_done[gs, h]:
+                            ok, wa, wb, zq, s2, q = _window_fit(t, max(g - k2, 0) % slots,
+                                                                min(g + k2 + 1, he) % slots, max(h - k2, 0),
+                                                                min(h + k2 + 1, we), g, h, res, res2, det_min,
+                                                                min_cells)
+                            m_done[gs, h] = True
+                            m_s[gs, h] = s2 if ok else np.inf
+                            m_a[gs, h], m_b[gs, h], m_z[gs, h], m_q[gs, h] = wa, wb, zq, q
+                        s2 = m_s[gs, h]
+                        if s2 < np.inf:
                             floor = min(floor, s2)
-                            w_ok[q2] = q >= q_min
-                            w_a[q2], w_b[q2], w_s[q2], w_z[q2] = wa, wb, s2, zq
+                            w_ok[q2] = m_q[gs, h] >= q_min
+                            w_a[q2], w_b[q2], w_s[q2] = m_a[gs, h], m_b[gs, h], s2
+                            w_z[q2] = m_z[gs, h] + (m_a[gs, h] * (uc - h) + m_b[gs, h] * (vc - g)) * res
                     best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
                 if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < fr[i % fs, j] < np.inf)):
                     # a step edge: in the windows that fit best, or (none fitting) in the cell's own window
