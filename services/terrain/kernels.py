@@ -422,20 +422,27 @@ def _consensus(ok, a, b, s2, z, zc, s2_max, agree):
 
 
 @nb.njit(**_OPTS)
-def plane_normals(height, normal, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
+def plane_normals(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
                   min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree):
     """Normals of cells [r0, r1) x [c0, c1) from plane fits over the facet each cell is on (summed-area tables).
 
     A cell's candidates are the (2k+1)^2 windows centred on it and on the cells k away in each of the eight
-    directions (each window holds the cell); of those whose fitted slope is pinned to within `slope_sigma` (its
-    standard error from the residual, at least `noise` per cell, and the cells' spread), the one with the
-    smallest residual wins: at a crest or a toe a window that stays on the cell's own facet fits better than
-    one straddling the kink, so the normal reads that facet's slope instead of a blend. Where no window of
-    radius k pins the slope (sparse scan lines, seen at grazing incidence), windows of radius 2k, 2k apart, are
-    tried; failing both, the normal stays unknown (NaN: the height is known, its slope is not). A winner that still leaves more than `edge_rms` of residual
-    (a step edge) is refitted with only the cells within `edge_band` of the cell's height. Only cells within 4k
-    of a `changed` flat cell id are refitted (all when it is empty): the farthest height a cell's fit reads.
-    Cells whose normal moved by more than `tol` (per component) are stamped with `version`; returns how many."""
+    directions (each window holds the cell). A window is out when its cells spread too little to pin a slope
+    (n times the smallest eigenvalue of their xy covariance below `min_spread` of a full window's) or when it
+    holds a kink (a residual more than `kink` times, in rms, the least residual of the cell's windows, or
+    `noise`). The rest are scored by residual variance plus the square of the plane's miss of the cell's 3 x 3
+    mean height, and the slopes of those within `agree` times the best score are averaged (by inverse score):
+    at a crest or a toe the windows on the cell's own facet fit best, so the normal reads that facet's slope
+    rather than a blend. Where no radius-k window qualifies (sparse scan lines at grazing incidence), windows
+    of radius 2k, 2k apart, are tried; failing both, the normal stays unknown (NaN: the height is known, its
+    slope is not). A winner leaving more than `edge_rms` of residual (a step edge) is refitted with the cells
+    within `edge_band` of the cell's height.
+
+    `level` (per cell, kept by the caller between calls on one map) records which windows gave the normal: 0
+    radius k, 1 radius 2k or none, 2 not known. A cell is refitted when a `changed` flat cell id lies within
+    2k of it (the farthest a radius-k candidate reads), or within 4k unless its level is 0 (all cells when
+    `changed` is empty): that gives what a full refit gives. Cells whose normal moved by more than `tol` (per
+    component) are stamped with `version`; returns how many."""
     hh, ww = height.shape
     k2 = 2 * k
     reach = 2 * k2
@@ -513,13 +520,19 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
                 if ok:
                     fa[slot, j], fb[slot, j], fz[slot, j], fr[slot, j], fq[slot, j] = a, b, zq, s2, q
         ia4, ib4 = max(i - reach, 0), min(i + reach + 1, he)
+        ia2, ib2 = max(i - k2, 0), min(i + k2 + 1, he)
         cnt = 0
         for j in range(c0 - f0, c1 - f0):
             r, c = e0 + i, f0 + j
             if not anywhere:
-                ja, jb = max(j - reach, 0), min(j + reach + 1, we)
-                if near[ib4, jb] - near[ia4, jb] - near[ib4, ja] + near[ia4, ja] == 0:
-                    continue
+                ja, jb = max(j - k2, 0), min(j + k2 + 1, we)
+                if near[ib2, jb] - near[ia2, jb] - near[ib2, ja] + near[ia2, ja] == 0:
+                    if level[r, c] == 0:
+                        continue
+                    ja, jb = max(j - reach, 0), min(j + reach + 1, we)
+                    if near[ib4, jb] - near[ia4, jb] - near[ib4, ja] + near[ia4, ja] == 0:
+                        continue
+            lv = 0
             if not math.isfinite(zr[i, j]):
                 nx = ny = nz = np.nan
             else:
@@ -543,6 +556,7 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
                             w_ok[q2] = fq[gs, h] >= q_min
                 best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
                 if not best < np.inf:
+                    lv = 1
                     for q2 in range(9):
                         g, h = i + (q2 // 3 - 1) * k2, j + (q2 % 3 - 1) * k2
                         w_ok[q2] = False
@@ -577,6 +591,7 @@ def plane_normals(height, normal, cell_version, tile_versions, tile_size, versio
                     nx, ny, nz = -a * inv_norm, -b * inv_norm, inv_norm
                 else:  # no window pins the slope (a lone scan line): the height is known, its slope is not
                     nx = ny = nz = np.nan
+            level[r, c] = lv
             ox, oy = normal[r, c, 0], normal[r, c, 1]
             moved = (math.isfinite(nx) != math.isfinite(ox)) or (
                 math.isfinite(nx) and (abs(nx - ox) > tol or abs(ny - oy) > tol))

@@ -295,7 +295,7 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
 def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, int], radius: float = 0.07,
                      min_cells: int = 6, edge_band: float = 0.04, edge_rms: float = 0.01,
                      cells: np.ndarray | None = None, noise: float = 0.002, min_spread: float = 0.25,
-                     kink: float = 1.5, agree: float = 2.0) -> int:
+                     kink: float = 1.5, agree: float = 2.0, level: np.ndarray | None = None) -> int:
     """Normals from plane fits over the facet each cell is on (kernels.plane_normals: of the windows of radius
     k = radius / cell around the cell, those that fit it best, wider windows where scan lines are sparse) for
     the cells whose fits read rows x cols.
@@ -305,7 +305,8 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
     within `edge_band` of its own height, so a block top keeps a vertical normal up to its edge. A cell whose
     slope no window pins keeps its height and gets no normal (NaN). Cells whose normal moved by more than the
     update's quantisation step are stamped with the map version; returns how many. With `cells` (flat ids of
-    the cells that changed) only the cells whose fits read one are refitted."""
+    the cells that changed) only the cells whose fits read one are refitted; `level` (NormalsState's, kept
+    between calls on one map) lets that skip the cells whose normals read only windows near them."""
     k = max(1, int(round(radius / m.resolution)))
     reach = 4 * k  # the farthest cell a normal reads: a radius-2k window centred 2k away
     h, w = m.shape
@@ -313,11 +314,28 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
     c0, c1 = max(cols[0] - reach, 0), min(cols[1] + reach, w)
     if r1 <= r0 or c1 <= c0:
         return 0
-    return int(kernels.plane_normals(m.height, m.normal, m.cell_version, m.tile_versions, m.tile_size,
+    if level is None or level.shape != m.shape:
+        level = np.full(m.shape, 2, np.uint8)
+    return int(kernels.plane_normals(m.height, m.normal, level, m.cell_version, m.tile_versions, m.tile_size,
                                      int(m.version), r0, r1, c0, c1, k, float(m.resolution), int(min_cells),
                                      float(edge_band), float(edge_rms), NORMAL_TOLERANCE,
                                      np.empty(0, np.int64) if cells is None else np.asarray(cells, np.int64),
                                      float(noise), float(min_spread), float(kink), float(agree)))
+
+
+@dataclass
+class NormalsState:
+    """Per cell, which windows gave its normal (kernels.plane_normals' `level`: 0 radius k, 1 wider or none,
+    2 not known), for the map it was made on."""
+
+    map_id: str = ""
+    level: np.ndarray | None = None
+
+    def for_map(self, m: ElevationMap) -> np.ndarray:
+        if self.map_id != m.map_id or self.level is None or self.level.shape != m.shape:
+            self.map_id = m.map_id
+            self.level = np.full(m.shape, 2, np.uint8)  # not known: refitted as if it read the wide windows
+        return self.level
 
 
 @dataclass

@@ -170,13 +170,18 @@ class PlaneFitNormals(MapUpdatePlugin):
 
     section = "normals"
 
+    def initialize(self, global_params: ParameterSet) -> None:
+        super().initialize(global_params)
+        self.state = P.NormalsState()
+
     def update(self, m: ElevationMap, result: P.FusionResult) -> None:
         if result.changed and (result.moved is None or result.moved.size):
             P.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
                                int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
                                float(self.setting("edge_rms", 0.01)), result.moved,
                                float(self.setting("noise", 0.002)), float(self.setting("min_spread", 0.25)),
-                               float(self.setting("kink", 1.5)), float(self.setting("agree", 2.0)))
+                               float(self.setting("kink", 1.5)), float(self.setting("agree", 2.0)),
+                               level=self.state.for_map(m))
 
 
 STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, SurfaceSupportFilter, VeilFilter, StatisticalOutlierFilter,

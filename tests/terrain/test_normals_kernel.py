@@ -1,5 +1,6 @@
 """The facet-seeking plane-fit normals (kernels.plane_normals) on synthetic height fields with a known answer."""
 import numpy as np
+import pytest
 
 from common.terrain.terrain_map import ElevationMap
 from services.terrain.pipeline import estimate_normals
@@ -58,13 +59,13 @@ def test_at_a_crest_each_cell_reads_the_facet_it_is_on():
 
 
 def test_sparse_scan_lines_read_their_slope_or_no_normal_never_a_flat_one():
-    """A 15 deg slope seen as 2-cell-wide scan lines 12 cm apart (a lidar at grazing incidence): no radius-k
-    window spans two lines, so wider windows pin the slope; a cell with no pinned slope gets no normal."""
+    """A 15 deg slope seen as 2-cell-wide scan lines 20 cm apart (a lidar at grazing incidence): a radius-k
+    window holds one line, which pins no slope across it, so wider windows pin it."""
     rng = np.random.default_rng(1)
     h, w = 40, 80
     rows, cols = np.mgrid[0:h, 0:w]
     z = cols * 0.02 * np.tan(RAMP) + rng.normal(0.0, 0.002, (h, w))
-    z[(cols % 6) >= 2] = np.nan
+    z[(cols % 10) >= 2] = np.nan
     m = _map(z)
     estimate_normals(m, (0, h), (0, w))
     inner = np.zeros((h, w), bool)
@@ -83,20 +84,28 @@ def test_a_lone_scan_line_keeps_its_height_without_a_normal():
     assert np.isfinite(m.height[:, 15]).all() and np.isnan(m.normal[:, 15]).all()
 
 
-def test_refitting_around_changed_cells_gives_the_full_refit():
+@pytest.mark.parametrize("surface", ["crest", "scan_lines"])
+def test_refitting_around_changed_cells_gives_the_full_refit(surface):
+    """Incremental refits (with the per-cell level the normals plugin keeps between scans, and without) equal a
+    full refit, on a dense crest and on sparse scan lines (whose normals read the radius-2k windows)."""
     z, _ = _crest(0.002, seed=4)
+    if surface == "scan_lines":
+        z[:, (np.arange(z.shape[1]) % 10) >= 2] = np.nan
     z[5:12, 40:50] = np.nan
-    m = _map(z)
-    estimate_normals(m, (0, z.shape[0]), (0, z.shape[1]))
+    h, w = z.shape
     rng = np.random.default_rng(5)
-    changed = rng.choice(z.size, 12, replace=False)
-    m.height.reshape(-1)[changed] += rng.normal(0.0, 0.01, changed.size).astype(np.float32)
-    m.height[8, 44] = 0.15  # a hole filled in
-    changed = np.append(changed, 8 * z.shape[1] + 44)
-    rows, cols = np.divmod(changed, z.shape[1])
-    estimate_normals(m, (int(rows.min()), int(rows.max()) + 1), (int(cols.min()), int(cols.max()) + 1),
-                     cells=changed)
-    full = _map(m.height.copy())
-    estimate_normals(full, (0, z.shape[0]), (0, z.shape[1]))
-    np.testing.assert_array_equal(np.isnan(m.normal), np.isnan(full.normal))
-    np.testing.assert_allclose(np.nan_to_num(m.normal), np.nan_to_num(full.normal), atol=1e-6)
+    changed = np.append(rng.choice(z.size, 12, replace=False), 8 * w + 44)  # and a hole filled in
+    after = z.copy()
+    after.reshape(-1)[changed[:-1]] += rng.normal(0.0, 0.01, changed.size - 1)
+    after[8, 44] = 0.15
+    full = _map(after)
+    estimate_normals(full, (0, h), (0, w))
+    rows, cols = np.divmod(changed, w)
+    for kept in (None, np.full((h, w), 2, np.uint8)):
+        m = _map(z)
+        estimate_normals(m, (0, h), (0, w), level=kept)
+        m.height[:] = after.astype(np.float32)
+        estimate_normals(m, (int(rows.min()), int(rows.max()) + 1), (int(cols.min()), int(cols.max()) + 1),
+                         cells=changed, level=kept)
+        np.testing.assert_array_equal(np.isnan(m.normal), np.isnan(full.normal))
+        np.testing.assert_allclose(np.nan_to_num(m.normal), np.nan_to_num(full.normal), atol=1e-6)
