@@ -9,7 +9,12 @@ reaches and replans while it walks. ``--checkout DIR`` runs another tree's demo 
 commit, to measure "before"); a demo that prints no JSON summary (older trees) is read from its text output,
 and what that output does not say is left empty. Every process is stopped by its pid, on Ctrl-C too.
 
-The table has one row per course; with --json the last line is
+Columns: runs that reached the goal (feet centre within 0.05 m for the navigation demo; an older demo's own
+verdict), the largest goal error, walks started, replans asked for while walking and what became of them,
+the seconds the robot stood waiting for a replan, the replan times (the navigation demo: round trip of each
+replan request; an older demo: the planning time it printed), the walk's duration (navigation: from the
+first plan to the end; an older demo: its total) and the wall time of the whole demo process.
+With --json the last line is
 {"courses": {NAME: {"runs", "reached", "goal_error_m": {"max"}, "replans", "stitched", "refused", "failed",
 "walks", "wait_s": {"total"}, "replan_ms": {"median", "p95"}, "duration_s"}}}.
 """
@@ -105,6 +110,7 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path) ->
     if res is None:
         res = parse_text(out or "")
     res.setdefault("duration_s", time.monotonic() - t0)
+    res["wall_s"] = time.monotonic() - t0
     shutil.rmtree(state, ignore_errors=True)
     return res
 
@@ -131,7 +137,8 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "failed": total("failed"), "skipped": total("skipped"), "walks": total("walks"),
             "wait_s": {"total": sum(waits) if waits else None, "max_run": max(waits) if waits else None},
             "replan_ms": {"median": statistics.median(ms) if ms else None, "p95": pct(ms, 95)},
-            "duration_s": statistics.mean([r["duration_s"] for r in runs if r.get("duration_s") is not None] or [0])}
+            "duration_s": statistics.mean([r["duration_s"] for r in runs if r.get("duration_s") is not None] or [0]),
+            "wall_s": statistics.mean([r["wall_s"] for r in runs if r.get("wall_s") is not None] or [0])}
 
 
 def fmt(v: Any, spec: str) -> str:
@@ -178,12 +185,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
           f"{time.monotonic() - t_all:.0f} s)")
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"
-          f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}")
+          f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}{'wall s':>7}")
     for name, r in results.items():
         print(f"{name:<16}{r['reached']:>5}/{r['runs']:<2}{fmt(r['goal_error_m']['max'], '9.3f')}{r['walks']:>6}"
               f"{r['replans']:>8}{r['stitched']:>7}{r['refused']:>7}{r['failed']:>5}{r['skipped']:>5}"
               f"{fmt(r['wait_s']['total'], '7.2f')}{fmt(r['replan_ms']['median'], '8.1f')}"
-              f"{fmt(r['replan_ms']['p95'], '8.1f')}{fmt(r['duration_s'], '7.0f')}")
+              f"{fmt(r['replan_ms']['p95'], '8.1f')}{fmt(r['duration_s'], '7.0f')}{fmt(r['wall_s'], '7.0f')}")
     if args.json:
         print(json.dumps({"courses": results}))
     return 0

@@ -29,6 +29,8 @@ from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import StitchError, stitch_steps
 
 ENDED = ("FINISHED", "FAILED")
+#: Most accepted stances one replan tries, farthest first, when the planner finds the farther ones cut off.
+MAX_TARGETS = 4
 #: Errors a service restart causes and a retry cures.
 RETRYABLE = (ErrorCode.TIMEOUT, ErrorCode.BUSY, ErrorCode.INVALID_TERRAIN_MODEL)
 
@@ -43,7 +45,7 @@ class NavigationSettings:
     min_gain: float = 0.2             # m: a replan that gets no nearer than this to the goal than the plan is skipped
     first_budget: float = 2.0         # s: the first plan (the robot stands)
     max_budget: float = 1.0           # s: most a replan may take
-    min_budget: float = 0.05          # s: least a replan is worth starting with
+    min_budget: float = 0.25          # s: least a replan gets (a new map version costs the planner ~0.1 s to prepare)
     margin: float = 0.15              # s: kept between a replan's deadline and the pivot step being sent
     standing_budget: float = 1.0      # s: a replan while the robot waits standing
     max_wait: float = 30.0            # s: how long to stand waiting for the map before ending the walk short
@@ -211,6 +213,34 @@ class WalkClock:
         return t
 
 
+class _Pending:
+    """A replan running on its own thread, so the loop keeps watching the walk meanwhile."""
+
+    def __init__(self, pivot: int, budget: float):
+        self.pivot = pivot
+        self.budget = budget
+        self.result: Any = None
+        self.error: str | None = None
+        self._done = threading.Event()
+        self.thread: threading.Thread | None = None
+
+    def start(self, work: Callable[[], Any]) -> None:
+        def run() -> None:
+            try:
+                self.result = work()
+            except ServiceError as e:
+                self.error = f"{e.code.value} {e.message}"
+            except Exception as e:  # a replan that breaks must not end the walk: it is reported, the walk goes on
+                self.error = f"{type(e).__name__}: {e}"
+            finally:
+                self._done.set()
+        self.thread = threading.Thread(target=run, name="navigation-replan", daemon=True)
+        self.thread.start()
+
+    def done(self) -> bool:
+        return self._done.is_set()
+
+
 class Navigator:
     """Walks the robot to a goal through a NavigationLink; ``walk_to`` blocks until the walk ends."""
 
@@ -232,6 +262,8 @@ class Navigator:
         self._wait_started: float | None = None
         self._skipped_version = -2
         self._reach: ReachabilityModel | None = None
+        self._pending: _Pending | None = None
+        self._gave_up = False
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
         self._planning_s: list[float] = []   # recent planning times
@@ -253,6 +285,12 @@ class Navigator:
             pass
         if self.on_progress is not None:
             self.on_progress(rep)
+
+    def _targets(self, stance: Feet, final: Pose) -> list[tuple[Pose, bool]]:
+        """The candidates the planner's goal check accepts from ``stance``, farthest first (and which is the goal)."""
+        cands = candidates(stance.center(), final, self.cfg.spacing, self.cfg.min_advance)
+        verdicts = self.link.check_goals(stance, cands, self.cfg.mode)
+        return [(cands[i], i == 0) for i, (ok, _why) in enumerate(verdicts) if ok]
 
     def _target(self, stance: Feet, final: Pose, exclude: set[int] | None = None) -> tuple[Pose, bool] | None:
         """The farthest candidate the planner's goal check accepts from ``stance`` (and whether it is the goal)."""
@@ -350,6 +388,9 @@ class Navigator:
             self.start = plan.start.copy() if plan.start is not None else feet.copy()
             self.plan_goal, self.plan_final = target, final
             self._reach = None
+            self._gave_up = False
+            self._paused_by_us = False
+            self._pending = None  # a replan of the last walk still running is of no use to this one
             self.clock = WalkClock(self.clock.ratio)
             self.fb = dict(reply.get("feedback") or {})
             rep.walk_id = int(reply.get("walk_id", -1))
@@ -392,6 +433,7 @@ class Navigator:
                 self._event(rep, f"waiting standing after step {fb.get('last_performed')} for a replan")
             if self._wait_started is not None and now - self._wait_started > self.cfg.max_wait:
                 self._event(rep, f"no replan for {self.cfg.max_wait:g} s: the walk ends at its last step")
+                self._gave_up = True
                 self._resume(rep, now)
             else:
                 self._maybe_replan(goal, rep, now)
@@ -440,7 +482,7 @@ class Navigator:
         fc = int(fb.get("first_changeable", 0))
         last = max(self.steps)
         need = (self._expected(self._check_s, 0.05) + self._expected(self._overhead_s, 0.1)
-                + max(self.cfg.min_budget, self._expected(self._planning_s, 0.1)) + self.cfg.margin)
+                + max(self.cfg.min_budget, self._expected(self._planning_s, self.cfg.min_budget)) + self.cfg.margin)
         for i in range(fc, last + 1):
             if i not in self.steps:
                 continue
@@ -450,56 +492,96 @@ class Navigator:
         return None, 0.0
 
     def _maybe_replan(self, goal: Pose, rep: NavigationReport, now: float) -> None:
+        """Start a replan when the map grew (or the queue runs low), or look after the one running."""
         fb = self.fb
         if not self.steps or fb.get("state") not in ("ACTIVE", "PAUSED"):
             return
+        if self._pending is not None:
+            self._tend_pending(rep, now)
+            return
         version = self.link.map_version()
         if self.plan_final:
-            if version != self._skipped_version and version != self._tried_version:
-                self._skipped_version = version
+            done = int(fb.get("last_performed", -1))
+            if version != self._tried_version and done != self._skipped_version:
+                self._skipped_version = done  # one skipped replan per step walked on a grown map
                 rep.skipped += 1
             if self._paused_by_us:
                 self._resume(rep, now)
+            return
+        if self._gave_up:
             return
         fc = int(fb.get("first_changeable", 0))
         last = max(self.steps)
         if fc > last:
             return  # every step is sent: this walk ends at its last step
         pivot, t_sent = self._choose_pivot(fb, now)
-        low = pivot is None or pivot == last
         if version == self._tried_version:
-            if low:  # this map gave no replan and the queue is running out: stand before the last step
-                self._pause(rep, last)
+            # this map gave no replan: walk on as far as the queue goes, then stand before the last step until
+            # the map grows (a replan can still be stitched at it)
+            self._hold_before(rep, last, fb, now)
             return
-        if pivot is None:
-            # no unsent step leaves time: stand before the last one and replan there
-            self._pause(rep, last)
-            pivot, t_sent = last, math.inf
         self._tried_version = version
-        assert self.start is not None
-        stance = stance_after(self.steps, pivot, self.start)
-        t_check = time.monotonic()
-        got = self._target(stance, goal)
-        self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
+        if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
+            pivot, t_sent = last, self.clock.until_sent(last, fb, self.steps, now)
         if math.isinf(t_sent):
             budget = self.cfg.standing_budget
         else:
-            left = t_sent - (time.monotonic() - now) - self.cfg.margin - self._expected(self._overhead_s, 0.1)
+            left = t_sent - self.cfg.margin - self._expected(self._overhead_s, 0.1) - self._expected(self._check_s, 0.05)
             budget = min(self.cfg.max_budget, left)
         budget = max(budget, self.cfg.min_budget)
-        if got is None:
-            if low:
-                self._pause(rep, last)
-            return
-        target, final = got
-        if not final and self.plan_goal is not None and \
-                distance(target, goal) > distance(self.plan_goal, goal) - self.cfg.min_gain:
-            if low:
-                self._pause(rep, last)
-            return
-        rep.replans += 1
+        assert self.start is not None
+        stance = stance_after(self.steps, pivot, self.start)
         first_leg = other_leg(self.steps[pivot].foot.leg)
-        out = self.link.plan(stance, target, first_leg, budget, True, self.cfg.mode)
+        plan_goal = self.plan_goal
+        cfg = self.cfg
+
+        def work() -> tuple[Pose, bool, PlanOutcome] | None:
+            """The farthest accepted stance the planner connects to (a goal it finds cut off by unmapped or
+            impassable ground gives way to the next nearer one, while the budget lasts)."""
+            t_check = time.monotonic()
+            found = self._targets(stance, goal)
+            self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
+            out = None
+            for k, (target, final) in enumerate(found[:MAX_TARGETS]):
+                if not final and plan_goal is not None and \
+                        distance(target, goal) > distance(plan_goal, goal) - cfg.min_gain:
+                    break
+                spent = time.monotonic() - t_check
+                left = budget if math.isinf(t_sent) else budget - spent
+                if k > 0 and left < cfg.min_budget:
+                    break
+                out = self.link.plan(stance, target, first_leg, max(left, cfg.min_budget), True, cfg.mode)
+                if out.plan is not None or out.code != ErrorCode.NO_SOLUTION.value:
+                    return target, final, out
+            return (target, final, out) if out is not None else None
+
+        self._pending = _Pending(pivot, budget)
+        self._pending.start(work)
+
+    def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
+        """Pause the walk before step ``index`` is sent, when it would be sent within the margin."""
+        if self._paused_by_us or fb.get("state") == "PAUSED":
+            return
+        if 0 <= self.clock.until_sent(index, fb, self.steps, now) <= self.cfg.margin:
+            self._pause(rep, index)
+
+    def _tend_pending(self, rep: NavigationReport, now: float) -> None:
+        """While a replan runs, keep its pivot from being sent (pause just before); when it is done, stitch it."""
+        pend = self._pending
+        assert pend is not None
+        if not pend.done():
+            self._hold_before(rep, pend.pivot, self.fb, now)
+            return
+        self._pending = None
+        if pend.error is not None:
+            rep.failed += 1
+            self._event(rep, f"replan from step {pend.pivot} failed: {pend.error}")
+            return
+        if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
+            return
+        target, final, out = pend.result
+        pivot = pend.pivot
+        rep.replans += 1
         rep.replan_ms.append(1000.0 * out.round_trip_s)
         planning = float(out.stats.get("planning_time") or 0.0)
         if planning > 0:
@@ -515,10 +597,10 @@ class Navigator:
         latest = self.link.feedback(0.0)
         if latest is not None and int(latest.get("walk_id", -1)) == rep.walk_id:
             self.fb = latest
-        if int(self.fb.get("first_changeable", 0)) > pivot:
+        if int(self.fb.get("first_changeable", 0)) > pivot or self.fb.get("state") in ENDED:
             rep.failed += 1
-            self._event(rep, f"the replan came late: step {pivot} was sent (budget {1000 * budget:.0f} ms, round "
-                             f"trip {1000 * out.round_trip_s:.0f} ms, planning {1000 * planning:.0f} ms)")
+            self._event(rep, f"the replan came late: step {pivot} was sent (budget {1000 * pend.budget:.0f} ms, "
+                             f"round trip {1000 * out.round_trip_s:.0f} ms, planning {1000 * planning:.0f} ms)")
             return
         try:
             reach = self.link.reachability(new)
@@ -530,8 +612,12 @@ class Navigator:
         try:
             reply = self.link.execute(new, "update")
         except ServiceError as e:
-            rep.refused += 1
-            self._event(rep, f"step control refused the replan: {e.message} ({e.code.value})")
+            if e.code in RETRYABLE:  # no answer (a restart): not a refusal
+                rep.failed += 1
+                self._event(rep, f"step control did not take the replan: {e.message} ({e.code.value})")
+            else:
+                rep.refused += 1
+                self._event(rep, f"step control refused the replan: {e.message} ({e.code.value})")
             return
         self.steps = {s.index: s for s in merged.steps}
         self.plan_goal, self.plan_final = (target if not out.partial else self._end_pose(new)), \

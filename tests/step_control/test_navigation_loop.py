@@ -1,0 +1,172 @@
+"""The navigation loop over the real planner and the real step executor, in one process: a map that grows with
+the robot's walk, replans stitched at unsent pivots, and a replan slower than the queue makes the robot wait
+standing (one walk), never run dry."""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
+from common.pluginlib.config import parameter_sets
+from common.pluginlib.params import ParameterSet
+from common.sim.worlds import make_world, rasterize
+from common.terrain.terrain_map import ElevationMap
+from common.walking.navigation import NavigationSettings, Navigator, PlanOutcome, WalkClock, candidates, stance_after
+from common.walking.reachability import ReachabilityModel
+from services.planner.goal_check import check_goals
+from services.planner.planner import Planner
+from services.step_control.controller_plugins import SimulatedWalkingController
+from services.step_control.state_machine import ExecutorParams, StepExecutor
+from tests.step_control.sc_helpers import straight_plan
+
+SIGHT = 1.6  # m of ground mapped ahead of the robot's feet
+
+
+class InProcessLink:
+    """A NavigationLink over a Planner and a StepExecutor; the map is known up to SIGHT ahead of the robot."""
+
+    def __init__(self, speed: float, replan_delay: float = 0.0):
+        self.params = parameter_sets()["default"]
+        self.planner = Planner()
+        self.planner.load(self.params)
+        self.world = rasterize(make_world("flat"), 0.02, (-1.0, 6.0), (-1.5, 1.5))
+        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05))
+        sim = SimulatedWalkingController("sim")
+        sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
+        self.ex.set_controller(sim)
+        self.replan_delay = replan_delay
+        self.horizon = -1.0
+        self.version = 0
+        self._seq = -1
+        self.reports: list[dict] = []
+        self._current = None
+        self.lock = threading.Lock()
+
+    def _map(self):
+        """The world as mapped so far: a new map (own id) each time the horizon moves 0.2 m."""
+        x = float(self.ex.feet().center().x)
+        if x + SIGHT > self.horizon + 0.2 or self._current is None:
+            self.horizon = x + SIGHT
+            self.version += 1
+            w = self.world
+            rows, cols = np.mgrid[0:w.shape[0], 0:w.shape[1]]
+            cx, _ = w.cell_centers(rows, cols)
+            hidden = cx > self.horizon
+            height, normal, var = w.height.copy(), w.normal.copy(), w.variance.copy()
+            height[hidden], normal[hidden], var[hidden] = np.nan, np.nan, np.nan
+            self._current = ElevationMap(w.resolution, w.origin, height, normal, var, w.stamp.copy())
+        return self._current
+
+    def feet(self) -> Feet:
+        return self.ex.feet()
+
+    def feedback(self, timeout: float):
+        try:
+            fb = self.ex.wait_for(lambda f: f.seq > self._seq, timeout)
+        except TimeoutError:
+            return None
+        self._seq = fb.seq
+        return fb.to_dict()
+
+    def map_version(self) -> int:
+        with self.lock:
+            self._map()
+            return self.version
+
+    def check_goals(self, start, goals, mode):
+        with self.lock:
+            terrain = self._map()
+        return [(v.ok, v.reason) for v in check_goals(self.planner, terrain, start, goals, mode)]
+
+    def plan(self, start, goal, first_leg, budget, first_solution_only, mode) -> PlanOutcome:
+        with self.lock:
+            terrain = self._map()
+        t0 = time.monotonic()
+        if first_solution_only and self.replan_delay:
+            time.sleep(self.replan_delay)  # a replan far slower than the walk
+        res = self.planner.plan(StepPlanRequest(goal=goal, start=start, start_foot=first_leg, mode=mode,
+                                                max_planning_time=budget, first_solution_only=first_solution_only),
+                                terrain)
+        t = time.monotonic() - t0
+        if res.ok:
+            return PlanOutcome(res.plan, stats=res.stats, round_trip_s=t)
+        return PlanOutcome(None, res.status.value, res.message, res.stats, round_trip_s=t)
+
+    def reachability(self, plan: StepPlan) -> ReachabilityModel:
+        return ReachabilityModel.from_params(self.params)
+
+    def execute(self, plan: StepPlan, mode: str) -> dict:
+        return self.ex.execute(plan, mode)
+
+    def command(self, command: str) -> dict:
+        return getattr(self.ex, command)()
+
+    def report(self, progress: dict) -> None:
+        self.reports.append(progress)
+
+    def close(self) -> None:
+        self.ex.close()
+
+
+def test_candidates_run_from_the_goal_back_to_the_minimum_advance():
+    c = candidates(Pose.from_xyz_rpy(0, 0, 0), Pose.from_xyz_rpy(1.0, 0, 0, yaw=0.3), 0.1, 0.3)
+    assert c[0].x == pytest.approx(1.0) and c[-1].x == pytest.approx(0.3) and len(c) == 8
+    assert all(p.yaw == pytest.approx(0.3) for p in c)
+
+
+def test_stance_after_a_step_takes_the_other_foot_from_before_it():
+    plan = straight_plan(4)
+    steps = {s.index: s for s in plan.steps}
+    st = stance_after(steps, 2, plan.start)
+    assert st.left.pose.x == pytest.approx(0.75) and st.right.pose.x == pytest.approx(0.5)
+    st0 = stance_after(steps, 0, plan.start)
+    assert st0.right.pose.x == pytest.approx(0.0)
+
+
+def test_clock_counts_the_time_until_a_queued_step_is_sent():
+    steps = {s.index: s for s in straight_plan(6, duration=1.0).steps}
+    clock = WalkClock(initial_ratio=0.5)
+    fb = {"state": "ACTIVE", "first_changeable": 3, "last_performed": 1}
+    clock.observe(fb, steps, now=10.0)  # step 2 seen in flight at t = 10
+    assert clock.until_sent(3, fb, steps, 10.2) == pytest.approx(0.3)   # what is left of step 2
+    assert clock.until_sent(5, fb, steps, 10.2) == pytest.approx(1.3)   # + steps 3 and 4
+    assert clock.until_sent(2, fb, steps, 10.2) < 0                    # already sent
+    assert clock.until_sent(4, dict(fb, pause_requested=True), steps, 10.2) == float("inf")
+
+
+@pytest.fixture
+def link_factory():
+    made = []
+
+    def make(**kw):
+        link = InProcessLink(**kw)
+        made.append(link)
+        return link
+    yield make
+    for link in made:
+        link.close()
+
+
+def test_walks_to_a_goal_beyond_sight_in_one_walk(link_factory):
+    link = link_factory(speed=0.3)
+    lines: list[str] = []
+    rep = Navigator(link, NavigationSettings(timeout=90), say=lines.append).walk_to(Pose.from_xyz_rpy(4.0, 0, 0))
+    text = "\n".join(lines)
+    assert rep.reached and rep.goal_error_m <= 0.05, text
+    assert "short of the goal" in lines[0], text
+    assert rep.walks == 1 and rep.stitched >= 1 and rep.refused == 0 and rep.failed == 0, text
+    assert link.reports[-1]["state"] == "REACHED" and link.reports[-1]["stitched"] == rep.stitched
+
+
+def test_a_replan_slower_than_the_queue_makes_the_robot_wait_standing_not_stop(link_factory):
+    link = link_factory(speed=0.1, replan_delay=1.0)
+    lines: list[str] = []
+    rep = Navigator(link, NavigationSettings(timeout=120), say=lines.append).walk_to(Pose.from_xyz_rpy(4.0, 0, 0))
+    text = "\n".join(lines)
+    assert rep.reached, text
+    assert rep.walks == 1, text                       # never ran dry: paused, stitched, resumed
+    assert rep.waits >= 1 and rep.wait_s > 0.3, text  # and said it waited
+    assert "waiting standing" in text and rep.refused == 0, text
