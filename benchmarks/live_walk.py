@@ -4,7 +4,8 @@
                                    [--checkout DIR] [--speed 0.5] [--timeout 300]
 
 Each run is one ``footstep demo --scenario COURSE`` (a fresh stack in a fresh state directory, seeded with the
-step tables setup built), whose goal lies beyond the first scan's view: the robot plans as far as the map
+step tables setup built; the checkout is warmed up once as setup does), whose goal lies beyond the first scan's
+view: the robot plans as far as the map
 reaches and replans while it walks. ``--checkout DIR`` runs another tree's demo (e.g. an export of an older
 commit, to measure "before"); a demo that prints no JSON summary (older trees) is read from its text output,
 and what that output does not say is left empty. Every process is stopped by its pid, on Ctrl-C too.
@@ -38,11 +39,22 @@ ROOT = Path(__file__).resolve().parent.parent
 COURSES = ("mixed", "pitch_ramp", "chevron_hurdle", "stairs", "stepping_stones")
 
 
-def seed_state(state: Path) -> None:
+def seed_state(state: Path, seed: Path) -> None:
     """The step tables setup built (content-keyed), so a fresh planner does not spend a minute building them."""
-    src = Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))) / "planner" / "tables"
+    src = seed / "planner" / "tables"
     if src.is_dir():
         shutil.copytree(src, state / "planner" / "tables", dirs_exist_ok=True)
+
+
+def warm_up(checkout: Path, seed: Path) -> None:
+    """What setup does for a checkout (``services.planner.precompile``: numba's cache and the step tables), so no
+    run pays for compiling; a tree without it is left as it is."""
+    if not (checkout / "services/planner/precompile.py").exists():
+        return
+    print(f"# warming up {checkout} (numba cache, step tables) ...", file=sys.stderr, flush=True)
+    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(seed))
+    subprocess.run([sys.executable, "-m", "services.planner.precompile"], cwd=str(checkout), env=env,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900, check=False)
 
 
 def parse_text(out: str) -> dict[str, Any]:
@@ -76,9 +88,9 @@ def stop(proc: subprocess.Popen, grace: float = 30.0) -> None:
         pass
 
 
-def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path) -> dict[str, Any]:
+def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, seed: Path) -> dict[str, Any]:
     state = Path(tempfile.mkdtemp(prefix=f"live-walk-{course}-"))
-    seed_state(state)
+    seed_state(state, seed)
     cmd = [sys.executable, "-m", "common.apps.demo", "--scenario", course, "--rerun", "off",
            "--state-dir", str(state), "--speed", str(args.speed)]
     if args.set != "default":
@@ -160,18 +172,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds one run may take")
     ap.add_argument("--log-dir", default=None, help="keep each run's log here (default: a temporary directory)")
     args = ap.parse_args(argv)
+
+    def interrupted(_sig: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, interrupted)   # also when started in the background (SIGINT ignored there)
+    signal.signal(signal.SIGTERM, interrupted)  # a kill cleans up too
     checkout = Path(args.checkout).resolve()
     logs = Path(args.log_dir or tempfile.mkdtemp(prefix="live-walk-logs-"))
     logs.mkdir(parents=True, exist_ok=True)
     courses = [c for c in args.courses.split(",") if c]
     results: dict[str, Any] = {}
     t_all = time.monotonic()
+    seed = Path(tempfile.mkdtemp(prefix="live-walk-seed-"))
+    seed_state(seed, Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))))
     try:
+        warm_up(checkout, seed)
         for course in courses:
             runs = []
             for k in range(args.runs):
                 print(f"# {course} run {k + 1}/{args.runs} ...", file=sys.stderr, flush=True)
-                r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log")
+                r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log", seed)
                 runs.append(r)
                 print(f"#   reached {r.get('reached')}, error {fmt(r.get('goal_error_m'), '.3f')} m, walks "
                       f"{r.get('walks')}, replans {r.get('replans')} (stitched {r.get('stitched')}, refused "
@@ -181,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("# interrupted: every demo was stopped", file=sys.stderr)
         return 130
+    finally:
+        shutil.rmtree(seed, ignore_errors=True)
     cmd = "python benchmarks/live_walk.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
           f"{time.monotonic() - t_all:.0f} s)")
