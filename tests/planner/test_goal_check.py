@@ -1,0 +1,30 @@
+"""planner/check_goal's verdicts are the plan request's own: a goal it accepts is never refused as INVALID_GOAL,
+and one it refuses is refused by the plan too, with the same reason (on a course half mapped, with obstacles)."""
+from __future__ import annotations
+
+import numpy as np
+
+from common.model.errors import ErrorCode
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.sim.worlds import make_world, rasterize
+from services.planner.goal_check import check_goals
+
+
+def test_goal_check_agrees_with_the_plan_request(planner):
+    world = make_world("mixed")
+    terrain = rasterize(world, 0.02, (-1.0, 6.0), (-1.5, 1.5))
+    rows, cols = (a.ravel() for a in np.mgrid[0:terrain.shape[0], 0:terrain.shape[1]])
+    cx, _ = terrain.cell_centers(rows, cols)
+    hide = cx > 4.6  # the far end is not mapped yet
+    terrain.height[rows[hide], cols[hide]] = np.nan
+    start = Feet.from_pose(Pose.from_xyz_rpy(3.0, 0.0, 0.0), 0.22)
+    goals = [Pose.from_xyz_rpy(x, y, 0.0) for x in np.arange(3.5, 5.3, 0.1) for y in (0.0, 0.35)]
+    verdicts = check_goals(planner, terrain, start, goals)
+    assert any(v.ok for v in verdicts) and not all(v.ok for v in verdicts)
+    for goal, v in zip(goals, verdicts):
+        res = planner.plan(StepPlanRequest(goal=goal, start=start, max_planning_time=0.3, first_solution_only=True),
+                           terrain)
+        refused = res.status == ErrorCode.INVALID_GOAL
+        assert v.ok != refused, (goal.x, goal.y, v, res.message)
+        if refused:
+            assert res.message == v.reason
