@@ -29,7 +29,7 @@ from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import StitchError, stitch_steps
 
 ENDED = ("FINISHED", "FAILED")
-#: Most accepted stances one replan tries, farthest first, when the planner finds the farther ones cut off.
+#: Most stretches of accepted stances one plan tries, farthest first, when the planner finds the farther cut off.
 MAX_TARGETS = 4
 #: Errors a service restart causes and a retry cures.
 RETRYABLE = (ErrorCode.TIMEOUT, ErrorCode.BUSY, ErrorCode.INVALID_TERRAIN_MODEL)
@@ -287,19 +287,19 @@ class Navigator:
             self.on_progress(rep)
 
     def _targets(self, stance: Feet, final: Pose) -> list[tuple[Pose, bool]]:
-        """The candidates the planner's goal check accepts from ``stance``, farthest first (and which is the goal)."""
+        """One candidate per stretch of accepted stances on the line to the goal, farthest stretch first (its
+        farthest stance, and whether it is the goal). A stretch ends where the goal check refuses a stance (an
+        obstacle, unmapped ground): when the planner finds a stance cut off, the stances right behind it are
+        too, and the next stretch nearer is the one to try."""
         cands = candidates(stance.center(), final, self.cfg.spacing, self.cfg.min_advance)
         verdicts = self.link.check_goals(stance, cands, self.cfg.mode)
-        return [(cands[i], i == 0) for i, (ok, _why) in enumerate(verdicts) if ok]
-
-    def _target(self, stance: Feet, final: Pose, exclude: set[int] | None = None) -> tuple[Pose, bool] | None:
-        """The farthest candidate the planner's goal check accepts from ``stance`` (and whether it is the goal)."""
-        cands = candidates(stance.center(), final, self.cfg.spacing, self.cfg.min_advance)
-        verdicts = self.link.check_goals(stance, cands, self.cfg.mode)
+        out: list[tuple[Pose, bool]] = []
+        prev_ok = False
         for i, (ok, _why) in enumerate(verdicts):
-            if ok and not (exclude and i in exclude):
-                return cands[i], i == 0
-        return None
+            if ok and not prev_ok:
+                out.append((cands[i], i == 0))
+            prev_ok = ok
+        return out
 
     def _feet(self, fallback: Feet | None) -> Feet:
         """The robot's feet, waiting out a step_control restart (the fallback, if any, after that)."""
@@ -358,23 +358,19 @@ class Navigator:
         """Plan from the standing robot to the farthest accepted stance and start the walk; False if it cannot."""
         rep.state = "PLANNING"
         wait_until = time.monotonic() + self.cfg.max_wait
-        exclude: set[int] = set()
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
-            got = self._target(feet, goal, exclude)
-            if got is None:
+            chosen = None
+            for cand in self._targets(feet, goal)[:MAX_TARGETS]:
+                out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
+                if out.plan is not None and out.plan.steps:
+                    chosen = cand, out.plan
+                    break
+                self._event(rep, f"planning to ({cand[0].x:.2f}, {cand[0].y:.2f}) failed: {out.code} {out.message}")
+            if chosen is None:
                 self._publish(rep)
                 stop.wait(0.5)
-                exclude.clear()
                 continue
-            target, final = got
-            out = self.link.plan(feet, target, "auto", self.cfg.first_budget, False, self.cfg.mode)
-            if out.plan is None or not out.plan.steps:
-                self._event(rep, f"planning to ({target.x:.2f}, {target.y:.2f}) failed: {out.code} {out.message}")
-                cands = candidates(feet.center(), goal, self.cfg.spacing, self.cfg.min_advance)
-                exclude.add(next((i for i, c in enumerate(cands) if distance(c, target) < 1e-6), 0))
-                stop.wait(0.3)
-                continue
-            plan = out.plan
+            (target, final), plan = chosen
             try:
                 reply = self.link.execute(plan, "new")
             except ServiceError as e:
