@@ -371,6 +371,9 @@ class Navigator:
                 stop.wait(0.5)
                 continue
             (target, final), plan = chosen
+            partial = bool(plan.data.get("partial"))
+            if partial:  # the planner's best so far when its time ran out: walk it, replan from it
+                target, final = self._end_pose(plan), False
             try:
                 reply = self.link.execute(plan, "new")
             except ServiceError as e:
@@ -393,7 +396,7 @@ class Navigator:
             rep.walks += 1
             rep.state = "WALKING"
             self._event(rep, f"walking: walk {rep.walk_id}, {len(plan.steps)} steps to ({target.x:.2f}, "
-                             f"{target.y:.2f})"
+                             f"{target.y:.2f})" + (" (a partial plan)" if partial else "")
                              + (" (the goal)" if final else f", {distance(target, goal):.2f} m short of the goal"))
             return True
         self._event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")

@@ -145,7 +145,7 @@ class ZenohNavigationLink:
 
     def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[bool, str]]:
         ok, obj = self._get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in goals],
-                                                   "mode": mode}, 5.0)
+                                                   "mode": mode, "connected": True}, 5.0)
         if not ok:
             why = obj.get("error", {}).get("message", "no answer")
             return [(False, why)] * len(goals)

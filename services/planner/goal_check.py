@@ -11,9 +11,9 @@ from typing import Any
 
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose
-from services.planner.core.plugin_types import Robot
+from services.planner.core.plugin_types import PlanningFailure, Robot
 from services.planner.placement.feet_poses import feet_from_pose
-from services.planner.placement.store import ContactLimits, place_goal
+from services.planner.placement.store import ContactLimits, place_goal, to_foot
 
 #: Most candidates one request may ask about.
 MAX_GOALS = 256
@@ -31,8 +31,14 @@ class GoalVerdict:
         return {"ok": self.ok, "code": self.code, "reason": self.reason}
 
 
-def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet], mode: str = "3d") -> list[GoalVerdict]:
-    """A verdict per goal, from the checks ``Planner.plan`` makes before it searches (with its loaded set)."""
+def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet], mode: str = "3d",
+                connected: bool = False) -> list[GoalVerdict]:
+    """A verdict per goal, from the checks ``Planner.plan`` makes before it searches (with its loaded set).
+
+    With ``connected``, the accepted goals are taken as stretches of consecutive ones, in the order given, and
+    the first goal of each stretch also gets the plan's connectivity check (the heuristics' preparation: is the
+    goal reachable over traversable, mapped ground?) until one passes; a stretch whose first goal is cut off is
+    refused whole (NO_SOLUTION), since the goals right behind it are cut off by the same gap."""
     params = planner.params
     if params is None:
         raise ValueError("no parameter set loaded")
@@ -57,9 +63,35 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
               + (feet[i].center().y - start.center().y) ** 2)
     env = planner.environment(start, feet[far], terrain, mode)
     limits = ContactLimits.from_params(params)
+    placed_feet: dict[int, Feet] = {}
     for i in candidates:
         placed, why = place_goal(env.ctx, env.p.terrain, feet[i], limits, isinstance(goals[i], Feet))
         if why is None:
             why = planner._check_goal_collision(env, placed)
+        if why is None:
+            placed_feet[i] = Feet(to_foot(placed[0]), to_foot(placed[1]))
         out[i] = GoalVerdict(why is None, "" if why is None else ErrorCode.INVALID_GOAL.value, why or "")
+    if connected:
+        _check_connected(planner, terrain, start, placed_feet, out, mode)  # type: ignore[arg-type]
     return out  # type: ignore[return-value]
+
+
+def _check_connected(planner: Any, terrain: Any, start: Feet, feet: dict[int, Feet], out: list[GoalVerdict],
+                     mode: str) -> None:
+    """``feet``: the accepted goals as placed on the terrain (the heuristics read the goal feet's height)."""
+    stretches: list[list[int]] = []
+    for i, v in enumerate(out):
+        if v.ok:
+            if stretches and stretches[-1][-1] == i - 1:
+                stretches[-1].append(i)
+            else:
+                stretches.append([i])
+    for stretch in stretches:
+        try:
+            planner.environment(start, feet[stretch[0]], terrain, mode, heuristics=True)
+            return
+        except PlanningFailure as e:
+            if e.code != ErrorCode.NO_SOLUTION:
+                return
+            for i in stretch:
+                out[i] = GoalVerdict(False, ErrorCode.NO_SOLUTION.value, e.message)

@@ -327,7 +327,7 @@ class PlannerService:
         if terrain is None and mode == "3d":
             raise ServiceError(ErrorCode.INVALID_TERRAIN_MODEL, "the planner has no terrain map yet")
         try:
-            results = goal_check.check_goals(self.planner, terrain, start, goals, mode)
+            results = goal_check.check_goals(self.planner, terrain, start, goals, mode, bool(req.get("connected")))
         except ValueError as e:
             raise ServiceError(ErrorCode.INVALID_REQUEST, str(e), "/goals") from None
         return {"results": [r.to_dict() for r in results], "parameter_set": self.params.name,

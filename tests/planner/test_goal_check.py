@@ -28,3 +28,22 @@ def test_goal_check_agrees_with_the_plan_request(planner):
         assert v.ok != refused, (goal.x, goal.y, v, res.message)
         if refused:
             assert res.message == v.reason
+
+
+def test_connected_refuses_a_stretch_cut_off_by_unscanned_ground(planner):
+    """The stairs as scanned from below: the landing's far half and the steps down are unseen, the floor beyond
+    is seen. Those far goals pass the goal checks, but the plan finds them cut off; ``connected`` says so."""
+    terrain = rasterize(make_world("stairs"), 0.02, (-1.0, 5.0), (-1.5, 1.5))
+    rows, cols = (a.ravel() for a in np.mgrid[0:terrain.shape[0], 0:terrain.shape[1]])
+    cx, _ = terrain.cell_centers(rows, cols)
+    gap = (cx > 1.9) & (cx < 2.9)
+    terrain.height[rows[gap], cols[gap]] = np.nan
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goals = [Pose.from_xyz_rpy(x, 0.0, 0.0) for x in (3.4, 3.3, 2.4, 1.7, 1.6)]  # 2.4: in the gap
+    plain = check_goals(planner, terrain, start, goals)
+    assert [v.ok for v in plain] == [True, True, False, True, True], plain
+    far = planner.plan(StepPlanRequest(goal=goals[0], start=start, max_planning_time=1.0), terrain)
+    assert far.status == ErrorCode.NO_SOLUTION, far.message
+    checked = check_goals(planner, terrain, start, goals, connected=True)
+    assert [v.ok for v in checked] == [False, False, False, True, True], checked
+    assert checked[0].code == "NO_SOLUTION" and "not connected" in checked[0].reason

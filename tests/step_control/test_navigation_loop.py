@@ -79,7 +79,7 @@ class InProcessLink:
     def check_goals(self, start, goals, mode):
         with self.lock:
             terrain = self._map()
-        return [(v.ok, v.reason) for v in check_goals(self.planner, terrain, start, goals, mode)]
+        return [(v.ok, v.reason) for v in check_goals(self.planner, terrain, start, goals, mode, connected=True)]
 
     def plan(self, start, goal, first_leg, budget, first_solution_only, mode) -> PlanOutcome:
         with self.lock:
