@@ -47,7 +47,6 @@ class Demo:
         self.feedback: dict[str, Any] = {}
         self.feedback_seen = threading.Event()
         self.backwards = 0
-        self.planning: list[dict[str, Any]] = []
         self._last_idx = (-1, -1)
         self.session.declare_subscriber(self.client.key("terrain/update"), self._on_update)
         self.session.declare_subscriber(self.client.key("step_control/feedback"), self._on_feedback)

@@ -18,25 +18,27 @@ from common.model.messages import Feet, Pose
 FINALS = {"flat": (9.0, 0.0, 0.0)}
 
 
-def _walk_for(demo: Demo, scenario: str, seconds: float) -> int:
-    """Plan and walk towards the scenario's goal (legs of a few metres) until ``seconds`` have passed."""
+def _walk_for(demo: Demo, scenario: str, seconds: float) -> tuple[int, Feet]:
+    """Navigate towards the scenario's goal (the demo's loop: plans and replans as the map grows) until
+    ``seconds`` have passed; the walks it started and where the feet are then."""
     from common.sim.worlds import goal_pose
+    from common.walking.navigation import NavigationSettings, Navigator
+    from common.walking.zenoh_link import ZenohNavigationLink
 
     gx, gy, gyaw = FINALS.get(scenario) or goal_pose(scenario)
     goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
-    deadline = time.monotonic() + seconds
-    legs = 0
-    while time.monotonic() < deadline:
-        start = demo.current_feet()
-        target = demo.goal_towards(goal, start.center())
-        if target is None or ((start.center().x - gx) ** 2 + (start.center().y - gy) ** 2) ** 0.5 < 0.15:
-            time.sleep(0.5)
-            continue
-        plan = demo.plan(start, target, f"leg {legs + 1}")
-        plan.goal = Feet.from_pose(target, 0.22)
-        demo.walk(plan, goal, timeout=max(1.0, deadline - time.monotonic()))
-        legs += 1
-    return legs
+    stop = threading.Event()
+    timer = threading.Timer(seconds, stop.set)
+    timer.start()
+    link = ZenohNavigationLink(demo.session, demo.launcher.ns)
+    try:
+        rep = Navigator(link, NavigationSettings(timeout=seconds)).walk_to(goal, stop)
+        stop.wait(seconds)  # the goal reached early: the sensor keeps scanning until the time is up
+        feet = link.feet()
+    finally:
+        timer.cancel()
+        link.close()
+    return rep.walks, feet
 
 
 def chunk_sizes(path: str) -> dict[str, dict[str, int]]:
@@ -88,8 +90,7 @@ def measure(seconds: float = 25.0, scenario: str = "flat", speed: float = 1.0, r
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", scenario, "--rate", str(rate),
                                     *launcher.common_flags()])
         demo.wait_for_terrain()
-        legs = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0 - t_sensor)))
-        feet = demo.current_feet()
+        legs, feet = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0 - t_sensor)))
     finally:
         if demo is not None:
             demo.close()
