@@ -4,12 +4,18 @@
                                    [--checkout DIR] [--speed 0.5] [--timeout 300]
 
 Each run is one ``footstep demo --scenario COURSE`` (a fresh stack in a fresh state directory, seeded with the
-step tables setup built), whose goal lies beyond the first scan's view: the robot plans as far as the map
+step tables setup built; the checkout is warmed up once as setup does), whose goal lies beyond the first scan's
+view: the robot plans as far as the map
 reaches and replans while it walks. ``--checkout DIR`` runs another tree's demo (e.g. an export of an older
 commit, to measure "before"); a demo that prints no JSON summary (older trees) is read from its text output,
 and what that output does not say is left empty. Every process is stopped by its pid, on Ctrl-C too.
 
-The table has one row per course; with --json the last line is
+Columns: runs that reached the goal (feet centre within 0.05 m for the navigation demo; an older demo's own
+verdict), the largest goal error, walks started, replans asked for while walking and what became of them,
+the seconds the robot stood waiting for a replan, the replan times (the navigation demo: round trip of each
+replan request; an older demo: the planning time it printed), the walk's duration (navigation: from the
+first plan to the end; an older demo: its total) and the wall time of the whole demo process.
+With --json the last line is
 {"courses": {NAME: {"runs", "reached", "goal_error_m": {"max"}, "replans", "stitched", "refused", "failed",
 "walks", "wait_s": {"total"}, "replan_ms": {"median", "p95"}, "duration_s"}}}.
 """
@@ -33,11 +39,22 @@ ROOT = Path(__file__).resolve().parent.parent
 COURSES = ("mixed", "pitch_ramp", "chevron_hurdle", "stairs", "stepping_stones")
 
 
-def seed_state(state: Path) -> None:
+def seed_state(state: Path, seed: Path) -> None:
     """The step tables setup built (content-keyed), so a fresh planner does not spend a minute building them."""
-    src = Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))) / "planner" / "tables"
+    src = seed / "planner" / "tables"
     if src.is_dir():
         shutil.copytree(src, state / "planner" / "tables", dirs_exist_ok=True)
+
+
+def warm_up(checkout: Path, seed: Path) -> None:
+    """What setup does for a checkout (``services.planner.precompile``: numba's cache and the step tables), so no
+    run pays for compiling; a tree without it is left as it is."""
+    if not (checkout / "services/planner/precompile.py").exists():
+        return
+    print(f"# warming up {checkout} (numba cache, step tables) ...", file=sys.stderr, flush=True)
+    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(seed))
+    subprocess.run([sys.executable, "-m", "services.planner.precompile"], cwd=str(checkout), env=env,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=900, check=False)
 
 
 def parse_text(out: str) -> dict[str, Any]:
@@ -71,9 +88,9 @@ def stop(proc: subprocess.Popen, grace: float = 30.0) -> None:
         pass
 
 
-def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path) -> dict[str, Any]:
+def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, seed: Path) -> dict[str, Any]:
     state = Path(tempfile.mkdtemp(prefix=f"live-walk-{course}-"))
-    seed_state(state)
+    seed_state(state, seed)
     cmd = [sys.executable, "-m", "common.apps.demo", "--scenario", course, "--rerun", "off",
            "--state-dir", str(state), "--speed", str(args.speed)]
     if args.set != "default":
@@ -105,6 +122,7 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path) ->
     if res is None:
         res = parse_text(out or "")
     res.setdefault("duration_s", time.monotonic() - t0)
+    res["wall_s"] = time.monotonic() - t0
     shutil.rmtree(state, ignore_errors=True)
     return res
 
@@ -131,7 +149,8 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "failed": total("failed"), "skipped": total("skipped"), "walks": total("walks"),
             "wait_s": {"total": sum(waits) if waits else None, "max_run": max(waits) if waits else None},
             "replan_ms": {"median": statistics.median(ms) if ms else None, "p95": pct(ms, 95)},
-            "duration_s": statistics.mean([r["duration_s"] for r in runs if r.get("duration_s") is not None] or [0])}
+            "duration_s": statistics.mean([r["duration_s"] for r in runs if r.get("duration_s") is not None] or [0]),
+            "wall_s": statistics.mean([r["wall_s"] for r in runs if r.get("wall_s") is not None] or [0])}
 
 
 def fmt(v: Any, spec: str) -> str:
@@ -153,18 +172,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds one run may take")
     ap.add_argument("--log-dir", default=None, help="keep each run's log here (default: a temporary directory)")
     args = ap.parse_args(argv)
+
+    def interrupted(_sig: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, interrupted)   # also when started in the background (SIGINT ignored there)
+    signal.signal(signal.SIGTERM, interrupted)  # a kill cleans up too
     checkout = Path(args.checkout).resolve()
     logs = Path(args.log_dir or tempfile.mkdtemp(prefix="live-walk-logs-"))
     logs.mkdir(parents=True, exist_ok=True)
     courses = [c for c in args.courses.split(",") if c]
     results: dict[str, Any] = {}
     t_all = time.monotonic()
+    seed = Path(tempfile.mkdtemp(prefix="live-walk-seed-"))
+    seed_state(seed, Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))))
     try:
+        warm_up(checkout, seed)
         for course in courses:
             runs = []
             for k in range(args.runs):
                 print(f"# {course} run {k + 1}/{args.runs} ...", file=sys.stderr, flush=True)
-                r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log")
+                r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log", seed)
                 runs.append(r)
                 print(f"#   reached {r.get('reached')}, error {fmt(r.get('goal_error_m'), '.3f')} m, walks "
                       f"{r.get('walks')}, replans {r.get('replans')} (stitched {r.get('stitched')}, refused "
@@ -174,16 +201,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("# interrupted: every demo was stopped", file=sys.stderr)
         return 130
+    finally:
+        shutil.rmtree(seed, ignore_errors=True)
     cmd = "python benchmarks/live_walk.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
           f"{time.monotonic() - t_all:.0f} s)")
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"
-          f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}")
+          f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}{'wall s':>7}")
     for name, r in results.items():
         print(f"{name:<16}{r['reached']:>5}/{r['runs']:<2}{fmt(r['goal_error_m']['max'], '9.3f')}{r['walks']:>6}"
               f"{r['replans']:>8}{r['stitched']:>7}{r['refused']:>7}{r['failed']:>5}{r['skipped']:>5}"
               f"{fmt(r['wait_s']['total'], '7.2f')}{fmt(r['replan_ms']['median'], '8.1f')}"
-              f"{fmt(r['replan_ms']['p95'], '8.1f')}{fmt(r['duration_s'], '7.0f')}")
+              f"{fmt(r['replan_ms']['p95'], '8.1f')}{fmt(r['duration_s'], '7.0f')}{fmt(r['wall_s'], '7.0f')}")
     if args.json:
         print(json.dumps({"courses": results}))
     return 0

@@ -18,9 +18,9 @@ from common.model.messages import Feet, Pose
 FINALS = {"flat": (9.0, 0.0, 0.0)}
 
 
-def _walk_for(demo: Demo, scenario: str, seconds: float) -> int:
-    """Walk towards the scenario's far goal with the navigation library, as the demo does, for ``seconds``; the
-    number of walks and stitched replans (the plans that reached the robot)."""
+def _walk_for(demo: Demo, scenario: str, seconds: float) -> tuple[int, Feet]:
+    """Navigate towards the scenario's goal (the demo's loop: plans and replans as the map grows) until
+    ``seconds`` have passed; the walks it started and where the feet are then."""
     from common.sim.worlds import goal_pose
     from common.walking.navigation import NavigationSettings, Navigator
     from common.walking.zenoh_link import ZenohNavigationLink
@@ -32,21 +32,13 @@ def _walk_for(demo: Demo, scenario: str, seconds: float) -> int:
     timer.start()
     link = ZenohNavigationLink(demo.session, demo.launcher.ns)
     try:
-        rep = Navigator(link, NavigationSettings()).walk_to(goal, stop)
+        rep = Navigator(link, NavigationSettings(timeout=seconds)).walk_to(goal, stop)
+        stop.wait(seconds)  # the goal reached early: the sensor keeps scanning until the time is up
+        feet = link.feet()
     finally:
         timer.cancel()
         link.close()
-    return rep.walks + rep.stitched
-
-
-def _current_feet(demo: Demo) -> Feet:
-    from common.walking.zenoh_link import ZenohNavigationLink
-
-    link = ZenohNavigationLink(demo.session, demo.launcher.ns)
-    try:
-        return link.feet()
-    finally:
-        link.close()
+    return rep.walks, feet
 
 
 def chunk_sizes(path: str) -> dict[str, dict[str, int]]:
@@ -98,8 +90,7 @@ def measure(seconds: float = 25.0, scenario: str = "flat", speed: float = 1.0, r
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", scenario, "--rate", str(rate),
                                     *launcher.common_flags()])
         demo.wait_for_terrain()
-        legs = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0 - t_sensor)))
-        feet = _current_feet(demo)
+        legs, feet = _walk_for(demo, scenario, max(1.0, seconds - (time.monotonic() - t0 - t_sensor)))
     finally:
         if demo is not None:
             demo.close()
