@@ -51,7 +51,7 @@ import zenoh
 
 from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
-from common.runtime.router import wait_port
+from common.runtime.router import free_port, wait_port
 from common.runtime.service import request_once
 from common.runtime.zenoh_session import SessionOptions, open_session
 
@@ -69,13 +69,6 @@ def pct(xs: list[float], q: float) -> float:
         return float("nan")
     s = sorted(xs)
     return s[min(len(s) - 1, max(0, int(round(q * len(s))) - 1))]
-
-
-def free_port() -> int:
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def cpu_seconds(pid: int) -> float:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -12,7 +11,7 @@ from pathlib import Path
 
 import zenoh
 
-from common.runtime.router import wait_port
+from common.runtime.router import free_port, wait_port
 from common.runtime.zenoh_session import open_session, session_options
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,13 +42,6 @@ def _own_state(args: list[str]) -> list[str]:
     if service == "step_control":
         return args if "--journal" in args else [*args, "--journal", str(Path(fresh) / "walk.journal")]
     return args if "--state-dir" in args or "--map-file" in args else [*args, "--state-dir", fresh]
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def spawn(args: list[str], env: dict[str, str] | None = None, **kwargs) -> subprocess.Popen:

@@ -24,8 +24,7 @@ from common.model.messages import Pose
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 from common.sim.worlds import SCENARIOS, goal_pose
-from common.walking.navigation import NavigationSettings, Navigator
-from common.walking.zenoh_link import ZenohNavigationLink
+from common.walking.zenoh_link import walk_to
 
 #: Errors a restart causes and a retry cures: no answer, a full queue, a planner whose terrain replica has not
 #: synced yet.
@@ -173,12 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  terrain: map version {version} from the simulated lidar", flush=True)
         gx, gy, gyaw = goal_pose(args.scenario)
         goal = Pose.from_xyz_rpy(gx, gy, 0.0, yaw=gyaw)
-        link = ZenohNavigationLink(demo.session, launcher.ns)
-        try:
-            nav = Navigator(link, NavigationSettings(), say=lambda m: print(f"  {m}", flush=True))
-            rep = nav.walk_to(goal)
-        finally:
-            link.close()
+        rep = walk_to(demo.session, launcher.ns, goal, say=lambda m: print(f"  {m}", flush=True))
         ok = rep.reached
         print("\nsummary", flush=True)
         ms = sorted(rep.replan_ms)
@@ -189,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{rep.walks} walk(s), {rep.stitched} plan update(s) stitched while walking ({rep.refused} refused, "
               f"{rep.failed} failed, {rep.skipped} skipped), {rep.waits} wait(s) standing ({rep.wait_s:.2f} s), "
               f"feedback went backwards {demo.backwards} times", flush=True)
-        print(f"  robot ends {rep.goal_error_m:.3f} m from the goal ({gx:.2f}, {gy:.2f})", flush=True)
+        ends = f"{rep.goal_error_m:.3f} m" if rep.goal_error_m is not None else "an unknown distance (no feet)"
+        print(f"  robot ends {ends} from the goal ({gx:.2f}, {gy:.2f})", flush=True)
         print(f"  terrain updates received: {demo.terrain_updates}")
         print(f"  total time {time.monotonic() - t_start:.1f} s; logs in {log_dir}")
         if args.json:

@@ -16,7 +16,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -27,7 +26,7 @@ from pathlib import Path
 
 from common.runtime.client import FootstepClient
 from common.runtime.rerun_log import parse_sink, send_blueprint
-from common.runtime.router import wait_port
+from common.runtime.router import free_port, wait_port
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
 
 SERVICES = ("params", "terrain", "planner", "step_control")
@@ -76,12 +75,6 @@ def last_error_line(lines: list[str]) -> str | None:
         if line and _ERROR_LINE.search(line) and not line.startswith("Traceback"):
             return line[:300]
     return None
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def connect_endpoint(listen: str) -> str:

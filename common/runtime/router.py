@@ -16,6 +16,13 @@ import time
 from common.runtime.zenoh_session import add_session_args, build_config, open_session, options_from_args
 
 
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def wait_port(port: int, timeout: float = 10.0, host: str = "127.0.0.1") -> None:
     """Return once something listens on ``host:port`` (a router that has bound its port); TimeoutError after
     ``timeout`` seconds."""

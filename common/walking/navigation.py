@@ -90,6 +90,11 @@ class NavigationLink(Protocol):
     def report(self, progress: dict[str, Any]) -> None: ...
 
 
+#: the fields of a navigation's progress (``NavigationReport.progress``), which step control repeats in its feedback
+PROGRESS_FIELDS = ("state", "goal", "distance_to_go_m", "replans", "stitched", "refused", "failed", "skipped", "walks",
+                   "waits", "wait_s", "message")
+
+
 @dataclass
 class NavigationReport:
     """What a navigation did: the counts the feedback and the CLI show, and how it ended."""
@@ -122,8 +127,7 @@ class NavigationReport:
 
     def progress(self) -> dict[str, Any]:
         """The short form for ``step_control/feedback`` and the CLI line."""
-        return {k: getattr(self, k) for k in ("state", "goal", "distance_to_go_m", "replans", "stitched", "refused",
-                                              "failed", "skipped", "walks", "waits", "wait_s", "message")}
+        return {k: getattr(self, k) for k in PROGRESS_FIELDS}
 
     def line(self) -> str:
         togo = f"{self.distance_to_go_m:.2f} m to go" if self.distance_to_go_m is not None else "distance unknown"
@@ -222,7 +226,6 @@ class _Pending:
         self.result: Any = None
         self.error: str | None = None
         self._done = threading.Event()
-        self.thread: threading.Thread | None = None
 
     def start(self, work: Callable[[], Any]) -> None:
         def run() -> None:
@@ -234,8 +237,7 @@ class _Pending:
                 self.error = f"{type(e).__name__}: {e}"
             finally:
                 self._done.set()
-        self.thread = threading.Thread(target=run, name="navigation-replan", daemon=True)
-        self.thread.start()
+        threading.Thread(target=run, name="navigation-replan", daemon=True).start()
 
     def done(self) -> bool:
         return self._done.is_set()
@@ -261,7 +263,6 @@ class Navigator:
         self._paused_by_us = False
         self._wait_started: float | None = None
         self._skipped_version = -2
-        self._reach: ReachabilityModel | None = None
         self._pending: _Pending | None = None
         self._gave_up = False
         self._check_s: list[float] = []      # recent goal-check round trips
@@ -386,7 +387,6 @@ class Navigator:
             self.steps = {s.index: s.copy() for s in plan.steps}
             self.start = plan.start.copy() if plan.start is not None else feet.copy()
             self.plan_goal, self.plan_final = target, final
-            self._reach = None
             self._gave_up = False
             self._paused_by_us = False
             self._pending = None  # a replan of the last walk still running is of no use to this one

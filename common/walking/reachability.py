@@ -89,7 +89,7 @@ class PolygonRaster:
         j = np.floor((y - self.origin[1]) / self.res).astype(np.int64)
         nx, ny = self.grid.shape
         inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-        return inside & self.grid[np.clip(i, 0, nx - 1), np.clip(j, 0, ny - 1)]
+        return inside & self.grid[np.minimum(np.maximum(i, 0), nx - 1), np.minimum(np.maximum(j, 0), ny - 1)]
 
     def contains(self, x: np.ndarray, y: np.ndarray, slack: float = 0.0) -> np.ndarray:
         """Whether each point's cell is in the grown polygon; with ``slack``, any cell within ``slack`` of it."""
@@ -169,11 +169,6 @@ class ReachabilityModel:
         return cls(step_polygon(params), lo, hi, float(tolerance), params.get_float("max_step_height", 0.20),
                    params.get_float("max_roll", 0.35), params.get_float("max_pitch", 0.35),
                    str(getattr(params, "name", "")), int(getattr(params, "revision", 0) or 0))
-
-    @property
-    def key(self) -> tuple[bytes, float]:
-        """What the raster depends on (for callers that cache on it)."""
-        return self.polygon.tobytes(), float(self.tolerance)
 
     def reachable(self, dx: np.ndarray, dy: np.ndarray, dyaw: np.ndarray, dz: np.ndarray, roll: np.ndarray,
                   pitch: np.ndarray, slack: float = 0.0) -> np.ndarray:

@@ -47,14 +47,11 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
     sep = Robot.from_params(params).separation
     feet = [g if isinstance(g, Feet) else feet_from_pose(g, sep) for g in goals]
     out: list[GoalVerdict | None] = [None] * len(feet)
-    max_states = params.get_int("search/max_states", 50_000_000)
     candidates = []
     for i, f in enumerate(feet):
-        lattice = planner._region(params, start, f, terrain if mode == "3d" else None)
-        if lattice is None:
-            out[i] = GoalVerdict(False, ErrorCode.INVALID_GOAL.value, "the goal lies outside the terrain map")
-        elif lattice.size > max_states:
-            out[i] = GoalVerdict(False, ErrorCode.INVALID_GOAL.value, "the goal is too far for one plan")
+        _, why = planner.search_region(params, start, f, terrain, mode)
+        if why:
+            out[i] = GoalVerdict(False, ErrorCode.INVALID_GOAL.value, why)
         else:
             candidates.append(i)
     if not candidates:

@@ -166,13 +166,9 @@ class Planner:
                 return _failure(code, f"the {what} feet have non-finite coordinates")
         mode = request.mode
         floor_z = 0.5 * (start.left.pose.z + start.right.pose.z)
-        lattice = self._region(params, start, goal, terrain if mode == "3d" else None)
-        if lattice is None:
-            return _failure(ErrorCode.INVALID_GOAL, "the goal lies outside the terrain map")
-        max_states = params.get_int("search/max_states", 50_000_000)
-        if lattice.size > max_states:
-            return _failure(ErrorCode.INVALID_GOAL, f"the goal is too far for one plan: the search region has "
-                            f"{lattice.size} states, more than search/max_states = {max_states}")
+        lattice, why = self.search_region(params, start, goal, terrain, mode)
+        if why:
+            return _failure(ErrorCode.INVALID_GOAL, why)
         placeholder = tuple(FootPose(i, 0.0, 0.0) for i in (0, 1))
         ctx = PlanningContext(params=params, robot=robot, mode=mode, terrain=terrain, lattice=lattice, start=start,
                               goal=goal, goal_poses=placeholder, floor_z=floor_z)
@@ -333,6 +329,19 @@ class Planner:
                 plug.prepare(ctx)
         return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left),
                                    tol if heuristics else (0.05, 0.1))
+
+    def search_region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any,
+                      mode: str) -> tuple[Lattice | None, str | None]:
+        """The lattice a plan from ``start`` to ``goal`` searches, or why the goal is out of reach of one plan
+        (off the map, or a region larger than ``search/max_states``). Plan requests and goal checks share it."""
+        lattice = self._region(params, start, goal, terrain if mode == "3d" else None)
+        if lattice is None:
+            return None, "the goal lies outside the terrain map"
+        max_states = params.get_int("search/max_states", 50_000_000)
+        if lattice.size > max_states:
+            return None, (f"the goal is too far for one plan: the search region has {lattice.size} states, more "
+                          f"than search/max_states = {max_states}")
+        return lattice, None
 
     def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
         """The lattice over start and goal plus a margin (inside the map in 3D)."""

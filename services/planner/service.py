@@ -24,7 +24,6 @@ from common.runtime.service import Responder, Service
 from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import stitch_plans
 from services.planner import goal_check, plan_checks, replan
-from services.planner.heuristic.step_table import default_cache_dir
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
 from services.planner.set_loader import SetLoader
@@ -67,8 +66,8 @@ class PlannerService:
         self.queue_size = int(getattr(args, "queue_size", 4))
         self.feedback_rate = float(getattr(args, "feedback_rate", 10.0))
         self.replica = self._make_replica()  # first, so its first sync overlaps loading the plugin set
-        self.planner = Planner(cache_dir=default_cache_dir())
-        self.loader = SetLoader(lambda: Planner(cache_dir=default_cache_dir()), default_cache_dir())
+        self.planner = Planner()
+        self.loader = SetLoader(Planner, self.planner.cache_dir)
         self._params_lock = threading.Lock()
         self._pending_params: ParameterSet | None = None
         self.params = self._initial_params(getattr(args, "params", "default"))

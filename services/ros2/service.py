@@ -32,12 +32,10 @@ log = logging.getLogger("footstep.ros2")
 #: A PointCloud2 may carry up to the terrain's point limit at up to 48 bytes a point (x, y, z, rgb, normals, ...).
 CLOUD_LIMIT = keyspace.DEFAULT_MAX_POINTS * 48 + keyspace.POINTS_OVERHEAD
 GOAL_LIMIT = 64 * 1024
-EXECUTE_TIMEOUT = 10.0
 
 
-def navigate(client: FootstepClient, request: StepPlanRequest, walk: bool,
-             on_plan: Any = None, on_feedback: Any = None,
-             walker: GoalWalker | None = None) -> tuple[dict[str, Any], int]:
+def navigate(client: FootstepClient, walker: GoalWalker, request: StepPlanRequest, walk: bool,
+             on_plan: Any = None, on_feedback: Any = None) -> tuple[dict[str, Any], int]:
     """Plan to ``request``'s goal, or with ``walk`` walk there: (planner result, walk id or -1).
 
     The one place the gateway walks. Walking goes through the live loop's navigation library (``walker``): it plans
@@ -45,18 +43,13 @@ def navigate(client: FootstepClient, request: StepPlanRequest, walk: bool,
     seen yet is walked to, not refused. ``on_plan(result)`` runs as soon as a plan exists (for a walk: when step
     control took it). Raises ServiceError.
     """
-    if walk and walker is not None:
+    if walk:
         goal = request.goal if isinstance(request.goal, Pose) else request.goal.center()
         return walker.walk(goal, first_plan=on_plan)
     result = client.plan(request, on_feedback=on_feedback)
-    if not result.get("ok", True) or not (result.get("plan") or {}).get("steps"):
-        return result, -1
-    if on_plan is not None:
+    if on_plan is not None and result.get("ok", True) and (result.get("plan") or {}).get("steps"):
         on_plan(result)
-    if not walk:
-        return result, -1
-    reply = client.request("step_control/execute", {"plan": result["plan"]}, timeout=EXECUTE_TIMEOUT)
-    return result, int(reply.get("walk_id", -1))
+    return result, -1
 
 
 class LatestSlot:
@@ -90,14 +83,13 @@ class Ros2Gateway:
         self.tr = Translator(cfg)
         self.tr.warm_up()
         self.client = FootstepClient(svc.session, svc.ns)
-        self.walker = GoalWalker(svc.session, svc.ns, lambda r: self.publish_plan(r["plan"]))
+        self.walker = GoalWalker(self.client, lambda r: self.publish_plan(r["plan"]))
         self.node = RosNode(svc.session, domain=cfg.domain, namespace=cfg.namespace, name=cfg.node,
                             enclave=cfg.enclave, distro=cfg.distro)
         self._feet_centre: np.ndarray | None = None
         self._clouds, self._goals = LatestSlot(), LatestSlot()
         self._running_goal: str | None = None
         self.stats: dict[str, Any] = {"clouds": 0, "goals": 0, "plans_published": 0, "last_goal": None}
-        self._lock = threading.Lock()
         self.path_pub = self.node.publisher(cfg.path_topic, types.PATH, wire.QoS(depth=10))
         self.markers_pub = self.node.publisher(cfg.markers_topic, types.MARKERS, wire.QOS_LATCHED)
         self.state_pub = self.node.publisher(cfg.walk_state_topic, types.STRING, wire.QoS(depth=10))
@@ -173,8 +165,8 @@ class Ros2Gateway:
             timing["path_after_plan_s"] = time.monotonic() - t_sample - timing["plan_s"]
 
         try:
-            result, walk_id = navigate(self.client, request, self.cfg.goal_action == "walk", on_plan,
-                                       walker=self.walker)
+            result, walk_id = navigate(self.client, self.walker, request, self.cfg.goal_action == "walk",
+                                       on_plan)
             timing.update(ok="plan_s" in timing, walk_id=walk_id,
                           planning_time=(result.get("stats") or {}).get("planning_time"))
             if "plan_s" not in timing:
@@ -205,8 +197,8 @@ class Ros2Gateway:
 
         threading.Thread(target=watch_cancel, name="ros2-cancel", daemon=True).start()
         try:
-            result, walk_id = navigate(self.client, request, execute and not cancel.is_set(),
-                                       lambda r: self.publish_plan(r["plan"]), on_feedback, walker=self.walker)
+            result, walk_id = navigate(self.client, self.walker, request, execute and not cancel.is_set(),
+                                       lambda r: self.publish_plan(r["plan"]), on_feedback)
             return result, None, walk_id
         except ServiceError as e:
             return None, (e.code.value, e.message), -1

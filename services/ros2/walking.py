@@ -11,10 +11,9 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-import zenoh
-
 from common.model.errors import ServiceError
 from common.model.messages import Pose, StepPlan
+from common.runtime.client import FootstepClient
 from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome
 from common.walking.zenoh_link import ZenohNavigationLink
 
@@ -53,9 +52,9 @@ class PublishingLink:
 class GoalWalker:
     """One navigation at a time for the gateway; a new goal stops the one before it (after the step in flight)."""
 
-    def __init__(self, session: zenoh.Session, namespace: str, on_plan: Callable[[dict[str, Any]], None],
+    def __init__(self, client: FootstepClient, on_plan: Callable[[dict[str, Any]], None],
                  settings: NavigationSettings | None = None):
-        self.session, self.namespace = session, namespace
+        self.client = client
         self.on_plan = on_plan
         self.settings = settings
         self._lock = threading.Lock()
@@ -74,7 +73,7 @@ class GoalWalker:
         thread.join(STOP_JOIN)
         if stop_walk:
             try:
-                ZenohNavigationLink(self.session, self.namespace).command("stop")
+                self.client.request("step_control/command", {"command": "stop"}, timeout=3.0)
             except ServiceError as e:
                 log.info("ros2: stopping the previous walk: %s", e.message)
 
@@ -100,7 +99,7 @@ class GoalWalker:
         stop = threading.Event()
 
         def run() -> None:
-            link = ZenohNavigationLink(self.session, self.namespace)
+            link = ZenohNavigationLink(self.client.session, self.client.ns)
             try:
                 rep = Navigator(PublishingLink(link, on_executed), self.settings,
                                 say=lambda m: log.info("ros2: %s", m)).walk_to(goal, stop)

@@ -25,6 +25,7 @@ from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
 from common.runtime.service import Service
 from common.runtime.state import service_dir, state_root
 from common.runtime.zenoh_session import add_session_args
+from common.walking.navigation import PROGRESS_FIELDS
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
 from services.step_control.controller_plugins import (
     SimulatedWalkingController,
@@ -37,10 +38,7 @@ from services.step_control.state_machine import ExecutorParams, StepExecutor
 
 log = logging.getLogger("footstep.step_control")
 ROLE = "step_control"
-TICK_HANG_LIMIT = 10.0
-#: What step control repeats of a navigating client's progress (``{ns}/step_control/navigation``).
-NAVIGATION_FIELDS = ("state", "goal", "distance_to_go_m", "replans", "stitched", "refused", "failed", "skipped",
-                     "walks", "waits", "wait_s", "message")  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
+TICK_HANG_LIMIT = 10.0  # a feet/feedback tick (milliseconds of work) that holds the ticker this long hangs
 
 
 def default_journal_path(namespace: str) -> Path:
@@ -163,7 +161,7 @@ class StepControlService:
         """Progress of the client navigating the robot: kept (known fields, plain values) and repeated in feedback."""
         if not isinstance(obj, dict):
             return
-        keep = {k: v for k, v in obj.items() if k in NAVIGATION_FIELDS and (v is None or isinstance(
+        keep = {k: v for k, v in obj.items() if k in PROGRESS_FIELDS and (v is None or isinstance(
             v, (str, int, float, bool)) or (isinstance(v, list) and len(v) <= 3 and
                                             all(isinstance(x, (int, float)) for x in v)))}
         if isinstance(keep.get("message"), str):
