@@ -47,3 +47,29 @@ def test_connected_refuses_a_stretch_cut_off_by_unscanned_ground(planner):
     checked = check_goals(planner, terrain, start, goals, connected=True)
     assert [v.ok for v in checked] == [False, False, False, True, True], checked
     assert checked[0].code == "NO_SOLUTION" and "not connected" in checked[0].reason
+
+
+def test_scan_stripes_no_foot_fits_on_do_not_connect(planner):
+    """Seen from the landing, the steps down are scan stripes a few cells wide with gaps between: their heights
+    are known, yet no sole fits at any heading. A goal beyond them is cut off now (at once, not after the whole
+    budget), and connects once the treads are filled in."""
+    terrain = rasterize(make_world("stairs"), 0.02, (-1.0, 5.0), (-1.5, 1.5))
+    full = terrain.height.copy()
+    rows, cols = (a.ravel() for a in np.mgrid[0:terrain.shape[0], 0:terrain.shape[1]])
+    cx, _ = terrain.cell_centers(rows, cols)
+    stripe = (np.floor((cx - 2.1) / 0.02).astype(int) % 12) < 3  # 6 cm seen of every 24 cm
+    gap = (cx > 2.1) & (cx < 2.9) & ~stripe
+    terrain.height[rows[gap], cols[gap]] = np.nan
+    start = Feet.from_pose(Pose.from_xyz_rpy(1.9, 0.0, 0.6), 0.22)
+    goals = [Pose.from_xyz_rpy(x, 0.0, 0.0) for x in (3.4, 3.2, 2.5, 2.0)]  # 2.5: between stripes
+    checked = check_goals(planner, terrain, start, goals, connected=True)
+    assert [v.ok for v in checked] == [False, False, False, True], checked
+    res = planner.plan(StepPlanRequest(goal=goals[0], start=start, max_planning_time=2.0), terrain)
+    assert res.status == ErrorCode.NO_SOLUTION, res.message
+    assert "not mapped enough to stand on" in res.message and not res.stats.get("expansions")
+    terrain.height[:] = full
+    terrain.mark_changed((0, terrain.shape[0]), (0, terrain.shape[1]))
+    assert check_goals(planner, terrain, start, goals[:1], connected=True)[0].ok
+    res = planner.plan(StepPlanRequest(goal=goals[0], start=start, max_planning_time=2.0, first_solution_only=True),
+                       terrain)
+    assert res.ok, res.message

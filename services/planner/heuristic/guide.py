@@ -19,6 +19,7 @@ from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
 from services.planner.core.state import clamp, other, wrap
 from services.planner.heuristic import guide_kernel
+from services.planner.heuristic.footholds import could_stand
 
 
 def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
@@ -59,7 +60,8 @@ def require_connected(ctx: PlanningContext, lookup_around: Callable[[int, float,
         if not np.isfinite(lookup_around(leg, f.x, f.y, 0.5)):
             raise PlanningFailure(ErrorCode.NO_SOLUTION,
                                   "the goal is not connected to the start over traversable terrain "
-                                  "(every route needs a step higher than max_step_height or crosses an obstacle)")
+                                  "(every route needs a step higher than max_step_height, crosses an obstacle or "
+                                  "crosses ground not mapped enough to stand on)")
 
 
 def clearance(grid: Any, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -83,8 +85,9 @@ def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarr
 class TerrainGuide:
     """The planner's former informed estimate, kept as a guide for the inflated-epsilon phases (not admissible).
 
-    Its grid also answers NO_SOLUTION early when start and goal are not connected over cells whose sampled
-    heights differ by at most the max step height (as the planner always did).
+    Its grid also answers NO_SOLUTION early when start and goal are not connected over foothold cells (known, and
+    with enough known map round them for a sole: ``footholds``) whose sampled heights differ by at most the max
+    step height.
 
     Compiled search: ``estimate`` is ``heuristic/guide_kernel.guide`` in both searches (one copy); the other foot's
     term (``_distance``, ``_stance_turn``) is restated in ``search/fused_expand._guide_other``.
@@ -135,6 +138,10 @@ class TerrainGuide:
                                         0.5 * by + abs(params.get_float("upper_body/origin_shift/y", 0.0))),
                              self.body_half + 1e-6)
         self.body_min = params.get_float("upper_body/min_height", 0.6)
+        self.foot = (params.get_float("foot/size/x", 0.26), params.get_float("foot/size/y", 0.14))
+        self.max_unknown = params.get_float("foot_contact_support/max_unknown", 0.25)
+        n = params.get("foot_contact_support/samples", [6, 4])
+        self.sole_samples = (int(n[0]), int(n[1]))
         self.narrow_factor = min(max(1.0, max(xs) / max(max(ys) - sep, 1e-3)), 4.0)  # capped: a robot that hardly sidesteps still gets a sane path
 
     def prepare(self, ctx: PlanningContext) -> None:
@@ -221,6 +228,7 @@ class TerrainGuide:
             return np.zeros(len(x)), free, room
         z = ctx.terrain.heights_at(np.column_stack([x, y]))
         ok = np.isfinite(z)
+        ok[ok] = could_stand(ctx.terrain, x[ok], y[ok], self.foot, self.max_unknown, self.sole_samples)
         return np.where(ok, z, 0.0), ok, room
 
     def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:

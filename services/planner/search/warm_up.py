@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.planner.heuristic.footholds_kernel import samples_fit
 from services.planner.heuristic.guide_kernel import guide
 from services.planner.plugins.collision_kernel import box_clear
 from services.planner.plugins.informed_heuristic_kernel import admissible
@@ -21,6 +22,7 @@ def warm_up() -> None:
                np.zeros(8, np.uint8), np.concatenate([[2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0],
                                                       np.zeros(26)]), True, z2, z2, np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
+    samples_fit(np.ones((2, 2), np.bool_), one, one, z2, z2, 1)
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
     from common.terrain.terrain_map import ElevationMap
