@@ -18,6 +18,10 @@ first plan to the end; an older demo: its total) and the wall time of the whole 
 With --json the last line is
 {"courses": {NAME: {"runs", "reached", "goal_error_m": {"max"}, "replans", "stitched", "refused", "failed",
 "walks", "wait_s": {"total"}, "replan_ms": {"median", "p95"}, "duration_s"}}}.
+
+A robot whose limits do not allow a course (no plan on the course's ground-truth map within ``--gt-budget``,
+e.g. small_humanoid's 5 cm steps against the stairs) does not walk it: the table says why, and the JSON has
+{"walkable": false, "why": ...} for it.
 """
 from __future__ import annotations
 
@@ -127,6 +131,27 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, se
     return res
 
 
+def ground_truth(course: str, set_name: str, budget: float) -> str | None:
+    """Why ``set_name``'s robot cannot walk ``course`` at all (no plan from the start to the goal on the course's
+    ground-truth map, with this tree's planner), or None when it can."""
+    sys.path.insert(0, str(ROOT))
+    from common.model.messages import Feet, Pose, StepPlanRequest
+    from common.pluginlib.config import parameter_sets
+    from common.sim.worlds import make_world, rasterize
+    from services.planner.planner import Planner
+    params = parameter_sets()[set_name]
+    world = make_world(course)
+    gx, gy = world.goal[0], world.goal[1]
+    terrain = rasterize(world, 0.02, (min(0.0, gx) - 2.0, max(0.0, gx) + 4.0),
+                        (min(0.0, gy) - 3.0, max(0.0, gy) + 3.0))
+    planner = Planner()
+    planner.load(params)
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), params.get_float("foot/separation", 0.2))
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(*world.goal), start=start, max_planning_time=budget,
+                                       first_solution_only=True), terrain)
+    return None if res.ok else f"{res.status.value}: {res.message}"
+
+
 def pct(vals: list[float], q: float) -> float | None:
     if not vals:
         return None
@@ -143,7 +168,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     errs = [r["goal_error_m"] for r in runs if r.get("goal_error_m") is not None]
     waits = [r["wait_s"] for r in runs if r.get("wait_s") is not None]
     ms = [m for r in runs for m in (r.get("replan_ms") or [])]
-    return {"runs": len(runs), "reached": sum(1 for r in runs if r.get("reached")),
+    return {"walkable": True, "runs": len(runs), "reached": sum(1 for r in runs if r.get("reached")),
             "goal_error_m": {"max": max(errs) if errs else None},
             "replans": total("replans"), "stitched": total("stitched"), "refused": total("refused"),
             "failed": total("failed"), "skipped": total("skipped"), "walks": total("walks"),
@@ -170,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkout", default=str(ROOT), help="the tree whose demo runs (default: this one)")
     ap.add_argument("--speed", type=float, default=0.5, help="simulated step time / step_duration")
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds one run may take")
+    ap.add_argument("--gt-budget", type=float, default=5.0,
+                    help="seconds a plan on a course's ground-truth map may take before the robot is taken to be "
+                         "unable to walk it")
     ap.add_argument("--log-dir", default=None, help="keep each run's log here (default: a temporary directory)")
     args = ap.parse_args(argv)
 
@@ -188,6 +216,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         warm_up(checkout, seed)
         for course in courses:
+            why = ground_truth(course, args.set, args.gt_budget)
+            if why is not None:
+                print(f"# {course}: not walkable by {args.set} ({why[:160]})", file=sys.stderr, flush=True)
+                results[course] = {"walkable": False, "why": why}
+                continue
             runs = []
             for k in range(args.runs):
                 print(f"# {course} run {k + 1}/{args.runs} ...", file=sys.stderr, flush=True)
@@ -209,6 +242,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"
           f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}{'wall s':>7}")
     for name, r in results.items():
+        if not r.get("walkable", True):
+            print(f"{name:<16}  beyond {args.set}'s limits: {r['why'][:90]}")
+            continue
         print(f"{name:<16}{r['reached']:>5}/{r['runs']:<2}{fmt(r['goal_error_m']['max'], '9.3f')}{r['walks']:>6}"
               f"{r['replans']:>8}{r['stitched']:>7}{r['refused']:>7}{r['failed']:>5}{r['skipped']:>5}"
               f"{fmt(r['wait_s']['total'], '7.2f')}{fmt(r['replan_ms']['median'], '8.1f')}"
