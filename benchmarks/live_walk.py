@@ -243,7 +243,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}{'wall s':>7}")
     for name, r in results.items():
         if not r.get("walkable", True):
-            print(f"{name:<16}  beyond {args.set}'s limits: {r['why'][:90]}")
+            why = r["why"]
+            print(f"{name:<16}  beyond {args.set}'s limits: {why[why.find('on the direct route'):][:90]}")
             continue
         print(f"{name:<16}{r['reached']:>5}/{r['runs']:<2}{fmt(r['goal_error_m']['max'], '9.3f')}{r['walks']:>6}"
               f"{r['replans']:>8}{r['stitched']:>7}{r['refused']:>7}{r['failed']:>5}{r['skipped']:>5}"
