@@ -18,7 +18,6 @@ States: NOT_READY (no controller plugin) -> READY -> ACTIVE <-> PAUSED -> FINISH
 """
 from __future__ import annotations
 
-import functools
 import threading
 import time
 from collections.abc import Callable
@@ -33,6 +32,7 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan
 from common.pluginlib.params import ParameterSet
 from common.walking.reachability import ReachabilityModel
+from common.walking.reachability_sets import ReachabilitySets
 from common.walking.step_queue import StepQueue
 from common.walking.stitching import StitchError, check_steps_reachable
 from services.step_control.controller_plugins import StepControllerPlugin
@@ -120,22 +120,11 @@ EventListener = Callable[[str, dict[str, Any]], None]
 ReachabilityFor = Callable[[StepPlan], ReachabilityModel]
 
 
-def shipped_reachability(plan: StepPlan) -> ReachabilityModel:
-    """The reachability of the shipped parameter set the plan names (``default`` when it names none)."""
-    name = plan.parameter_set or "default"
-    model = _shipped_model(name)
-    if model is None:
-        raise ServiceError(ErrorCode.INVALID_PARAMETERS, f"the plan was made with parameter set {name!r}, which "
-                           f"step control does not know, so it cannot check its reachability", "plan/parameter_set")
-    return model
-
-
-@functools.lru_cache(maxsize=32)
-def _shipped_model(name: str) -> ReachabilityModel | None:
+def shipped_reachability() -> ReachabilityFor:
+    """Reachability by the shipped parameter set a plan names (``default`` when it names none), for an executor
+    without a params service: the same lookup the service makes, without the fetch."""
     from common.pluginlib.config import parameter_sets
-
-    sets = parameter_sets()
-    return ReachabilityModel.from_params(sets[name]) if name in sets else None
+    return ReachabilitySets(shipped=parameter_sets).model_for
 
 
 class StepExecutor:
@@ -143,9 +132,9 @@ class StepExecutor:
 
     def __init__(self, params: ExecutorParams | None = None, journal: Journal | None = None,
                  feet: Feet | None = None, listener: EventListener | None = None,
-                 reachability: ReachabilityFor = shipped_reachability):
+                 reachability: ReachabilityFor | None = None):
         self.params = params or ExecutorParams()
-        self.reachability = reachability
+        self.reachability = reachability or shipped_reachability()
         self.journal = journal
         self._listener = listener
         self._cv = threading.Condition(threading.RLock())

@@ -62,7 +62,7 @@ def test_plans_of_every_shipped_set_pass_step_controls_check(sets, name):
         assert res.ok, (name, gx, gy, res.message)
         plan = _round_trip(res.plan)
         assert plan.parameter_set == name
-        reach = shipped_reachability(plan)
+        reach = shipped_reachability()(plan)
         check_steps_reachable(plan.steps, reach, plan.start)  # raises StitchError if refused
         assert reach.set_name == name  # the executor's default resolver: the plan's own set
 
