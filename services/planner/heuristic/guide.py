@@ -85,9 +85,9 @@ def clear_of(grid: Any, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarr
 class TerrainGuide:
     """The planner's former informed estimate, kept as a guide for the inflated-epsilon phases (not admissible).
 
-    Its grid also answers NO_SOLUTION early when start and goal are not connected over foothold cells (known, and
-    with enough known map round them for a sole: ``footholds``) whose sampled heights differ by at most the max
-    step height.
+    Its grid also answers NO_SOLUTION early when start and goal are not connected over foothold cells (a sole fits
+    there at some heading with at most ``max_unknown`` of its samples unknown: ``footholds``) whose sampled
+    heights differ by at most the max step height.
 
     Compiled search: ``estimate`` is ``heuristic/guide_kernel.guide`` in both searches (one copy); the other foot's
     term (``_distance``, ``_stance_turn``) is restated in ``search/fused_expand._guide_other``.
