@@ -20,6 +20,8 @@ from typing import Annotated, Any
 
 import typer
 
+from common.runtime.interrupts import allow_interrupt
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
@@ -92,6 +94,7 @@ def wait_interruptibly(work: Callable[[], Any], on_interrupt: Callable[[], bool]
     ``on_interrupt`` (if any) is asked after a Ctrl-C whether to keep waiting (True) or give up (False, raising
     KeyboardInterrupt); a second Ctrl-C while it asks gives up too.
     """
+    allow_interrupt()
     box: dict[str, Any] = {}
     done = threading.Event()
 

@@ -16,6 +16,8 @@ from typing import Any
 
 import zenoh
 
+from common.runtime.interrupts import allow_interrupt
+
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 DEFAULT_NAMESPACE = "footstep"
 MODES = ("peer", "client", "router")
@@ -149,6 +151,7 @@ def open_session(opts: SessionOptions | argparse.Namespace,
     (through ``notice``, default stderr): a service for as long as it takes, a client command until its
     ``connect_timeout``, then RouterUnreachable. Ctrl-C reaches it between attempts.
     """
+    allow_interrupt()
     if isinstance(opts, argparse.Namespace):
         opts = options_from_args(opts)
     if opts.mode != "client":

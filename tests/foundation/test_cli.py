@@ -57,6 +57,25 @@ def test_ctrl_c_ends_a_waiting_client_at_once_with_130():
             stop(p)
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_ctrl_c_works_in_processes_started_with_sigint_ignored():
+    """A shell script's ``footstep ... &`` starts with SIGINT ignored: Ctrl-C still ends a client and a service."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    for args, want in ((["-m", "common.apps.cli", "params", "list", "--connect", ep, "--timeout", "60"], 130),
+                       (["-m", "services.params", "--connect", ep, "--namespace", "sigign"], None)):
+        p = spawn(args, stderr=subprocess.PIPE, text=True, preexec_fn=_ignore_sigint)
+        try:
+            assert "waiting for the router" in p.stderr.readline()
+            p.send_signal(signal.SIGINT)
+            rc = p.wait(5)  # ended by the Ctrl-C (a service's exit code is its own)
+            assert want is None or rc == want, (args, rc)
+        finally:
+            stop(p)
+
+
 def test_router_listens_on_loopback_and_stops_on_sigterm():
     port = free_port()
     proc = spawn(["-m", "common.apps.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
