@@ -359,6 +359,7 @@ class Navigator:
         """Plan from the standing robot to the farthest accepted stance and start the walk; False if it cannot."""
         rep.state = "PLANNING"
         wait_until = time.monotonic() + self.cfg.max_wait
+        last_failure = ""
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
             chosen = None
             for cand in self._targets(feet, goal)[:MAX_TARGETS]:
@@ -366,7 +367,10 @@ class Navigator:
                 if out.plan is not None and out.plan.steps:
                     chosen = cand, out.plan
                     break
-                self._event(rep, f"planning to ({cand[0].x:.2f}, {cand[0].y:.2f}) failed: {out.code} {out.message}")
+                failure = f"planning to ({cand[0].x:.2f}, {cand[0].y:.2f}) failed: {out.code} {out.message}"
+                if failure != last_failure:  # a retry that fails the same way is not news
+                    self._event(rep, failure)
+                last_failure = failure
             if chosen is None:
                 self._publish(rep)
                 stop.wait(0.5)
@@ -399,7 +403,11 @@ class Navigator:
                              f"{target.y:.2f})" + (" (a partial plan)" if partial else "")
                              + (" (the goal)" if final else f", {distance(target, goal):.2f} m short of the goal"))
             return True
-        self._event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")
+        if last_failure:
+            self._event(rep, f"no plan from here to a stance ahead within {self.cfg.max_wait:g} s (last: "
+                             f"{last_failure})")
+        else:
+            self._event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")
         return False
 
     def _follow(self, goal: Pose, rep: NavigationReport, stop: threading.Event, deadline: float) -> None:

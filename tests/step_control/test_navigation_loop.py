@@ -170,3 +170,20 @@ def test_a_replan_slower_than_the_queue_makes_the_robot_wait_standing_not_stop(l
     assert rep.walks == 1, text                       # never ran dry: paused, stitched, resumed
     assert rep.waits >= 1 and rep.wait_s > 0.3, text  # and said it waited
     assert "waiting standing" in text and rep.refused == 0, text
+
+
+def test_a_goal_the_planner_never_connects_ends_saying_why_once(link_factory):
+    """Stances ahead are accepted, yet no plan reaches one (a stance the robot's reach cannot make): the robot
+    stays standing, the same failure is reported once however often it is retried, and the end says why."""
+    link = link_factory(speed=0.3)
+
+    def no_plan(start, goal, *args) -> PlanOutcome:
+        return PlanOutcome(None, "NO_SOLUTION", "no sequence of valid steps reaches the goal")
+    link.plan = no_plan
+    lines: list[str] = []
+    rep = Navigator(link, NavigationSettings(timeout=30, max_wait=1.5), say=lines.append).walk_to(
+        Pose.from_xyz_rpy(1.0, 0, 0))
+    text = "\n".join(lines)
+    assert not rep.reached and rep.walks == 0, text
+    assert sum(x.startswith("planning to (1.00, 0.00) failed: NO_SOLUTION") for x in lines) == 1, text
+    assert "no plan from here to a stance ahead within 1.5 s (last: planning to (1.00, 0.00) failed" in text, text
