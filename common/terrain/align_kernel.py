@@ -24,6 +24,16 @@ def _clip_index(f, limit):
 
 
 @nb.njit(**_OPTS)
+def known_cell(buf, x, y):
+    """Whether the map cell containing (x, y) has a height (``ElevationMap.known_at``), on the map's
+    ``sole_buffers()``; off the map is unknown."""
+    hf, _, inv, offx, offy, w, h, stride = buf
+    cell = (_clip_index(math.floor(y * inv + offy), h) * stride + _clip_index(math.floor(x * inv + offx), w)
+            + stride + 1)
+    return math.isfinite(hf[cell])
+
+
+@nb.njit(**_OPTS)
 def align_soles(hf, nf, inv, offx, offy, w, h, stride, x, y, yaw, uv, clearance, max_intrusion):
     """(z, roll, pitch, normal, support, max_intrusion, unknown_fraction, valid_center) of soles centred at
     (x, y) with heading yaw, on the NaN-bordered flat height/normal buffers hf (H+2)(W+2) and nf (.., 3)."""

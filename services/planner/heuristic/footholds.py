@@ -21,13 +21,11 @@ def could_stand(terrain: Any, x: np.ndarray, y: np.ndarray, foot_size: tuple[flo
     """(N,) whether a sole centred at each point has at most ``max_unknown`` of its ``samples`` grid on unknown
     cells at one of ``headings`` yaws (spanning half a turn: the sole is symmetric), each sample counting the
     cell it falls in, as ``ElevationMap.known_at`` does. 16 headings move a sole's tip by under a map cell."""
-    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     uv = _sole_offsets(foot_size[0], foot_size[1], *samples)
-    res = float(terrain.resolution)
     yaw = np.arange(headings) * (math.pi / headings)
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    du = np.ascontiguousarray((c * uv[None, :, 0] - s * uv[None, :, 1]) / res)
-    dv = np.ascontiguousarray((s * uv[None, :, 0] + c * uv[None, :, 1]) / res)
+    du = np.ascontiguousarray(c * uv[None, :, 0] - s * uv[None, :, 1])
+    dv = np.ascontiguousarray(s * uv[None, :, 0] + c * uv[None, :, 1])
     need = int(math.ceil((1.0 - max_unknown) * len(uv) - 1e-9))
-    return footholds_kernel.samples_fit(np.isfinite(terrain.height), (x - terrain.origin[0]) / res,
-                                        (y - terrain.origin[1]) / res, du, dv, need)
+    return footholds_kernel.samples_fit(terrain.sole_buffers(), np.ascontiguousarray(x, np.float64),
+                                        np.ascontiguousarray(y, np.float64), du, dv, need)

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from common.terrain.align_kernel import _clip_index, align_soles
+from common.terrain.align_kernel import align_soles, known_cell
 
 
 @njit(cache=True, nogil=True)
@@ -28,15 +28,6 @@ def _align_one(buf, x, y, yaw, uv, clearance, max_intrusion, lift):
 
 
 @njit(cache=True, nogil=True)
-def _known(buf, x, y):
-    """Whether the map cell containing (x, y) has a height (``ElevationMap.known_at``)."""
-    hf, _, inv, offx, offy, w, h, stride = buf
-    cell = (_clip_index(math.floor(y * inv + offy), h) * stride + _clip_index(math.floor(x * inv + offx), w)
-            + stride + 1)
-    return math.isfinite(hf[cell])
-
-
-@njit(cache=True, nogil=True)
 def place_soles(buf, x, y, yaw, uv, uv_refine, refine, clearance, max_intrusion, max_settle, settle_step,
                 refine_lo, refine_hi, holes):
     """(z, roll, pitch, support, unknown, intrusion, valid) of soles at (x, y, yaw); ``holes`` (K, 2): the offsets
@@ -49,7 +40,7 @@ def place_soles(buf, x, y, yaw, uv, uv_refine, refine, clearance, max_intrusion,
         z, roll, pitch, sup, unk, intr, ok = _align_one(buf, px, py, yaw[i], uv, clearance, max_intrusion, 0.0)
         if not ok:
             for j in range(holes.shape[0]):
-                if _known(buf, px + holes[j, 0], py + holes[j, 1]):
+                if known_cell(buf, px + holes[j, 0], py + holes[j, 1]):
                     px, py = px + holes[j, 0], py + holes[j, 1]
                     z, roll, pitch, sup, unk, intr, ok = _align_one(buf, px, py, yaw[i], uv, clearance,
                                                                     max_intrusion, 0.0)

@@ -22,11 +22,12 @@ def warm_up() -> None:
                np.zeros(8, np.uint8), np.concatenate([[2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0],
                                                       np.zeros(26)]), True, z2, z2, np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
-    samples_fit(np.ones((2, 2), np.bool_), one, one, z2, z2, 1)
     band_max(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.1, 0.0, 0.0, one, one)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
     from common.terrain.terrain_map import ElevationMap
-    ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2)).align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
+    small = ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2))
+    small.align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
+    samples_fit(small.sole_buffers(), one, one, z2, z2, 1)
     from services.planner.core.state import Lattice
     Lattice.covering(0.02, 32, (0.0, 0.2), (0.0, 0.2)).snap_unique(one, one, one)
     from services.planner.placement import store_kernels as pk
