@@ -26,6 +26,7 @@ e.g. small_humanoid's 5 cm steps against the stairs) does not walk it: the table
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import re
@@ -131,21 +132,30 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, se
     return res
 
 
+@functools.lru_cache(maxsize=4)
+def _planner(set_name: str) -> Any:
+    """A planner with ``set_name`` loaded, once per set for all the courses."""
+    sys.path.insert(0, str(ROOT))
+    from common.pluginlib.config import parameter_sets
+    from services.planner.planner import Planner
+    planner = Planner()
+    planner.load(parameter_sets()[set_name])
+    return planner
+
+
 def ground_truth(course: str, set_name: str, budget: float) -> str | None:
     """Why ``set_name``'s robot cannot walk ``course`` at all (no plan from the start to the goal on the course's
     ground-truth map, with this tree's planner), or None when it can."""
     sys.path.insert(0, str(ROOT))
+    from planning import build_map
+
     from common.model.messages import Feet, Pose, StepPlanRequest
     from common.pluginlib.config import parameter_sets
-    from common.sim.worlds import make_world, rasterize
-    from services.planner.planner import Planner
+    from common.sim.worlds import make_world
     params = parameter_sets()[set_name]
     world = make_world(course)
-    gx, gy = world.goal[0], world.goal[1]
-    terrain = rasterize(world, 0.02, (min(0.0, gx) - 2.0, max(0.0, gx) + 4.0),
-                        (min(0.0, gy) - 3.0, max(0.0, gy) + 3.0))
-    planner = Planner()
-    planner.load(params)
+    terrain = build_map(world, "truth")
+    planner = _planner(set_name)
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), params.get_float("foot/separation", 0.2))
     res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(*world.goal), start=start, max_planning_time=budget,
                                        first_solution_only=True), terrain)
