@@ -37,6 +37,8 @@ class ServiceError(Exception):
     """An error that becomes an error reply ``{"error": {"code", "message", "path"}}``.
 
     Message and path are cut to ``MAX_MESSAGE`` characters, so no reply echoes more than that of its input.
+    One made from a received reply (``from_dict``) keeps that reply as ``reply``, for what it carries beside the
+    error (a failed plan's partial plan, say).
     """
 
     def __init__(self, code: ErrorCode | str, message: str, path: str | None = None):
@@ -46,6 +48,7 @@ class ServiceError(Exception):
         self.code = ErrorCode(code) if not isinstance(code, ErrorCode) else code
         self.message = message
         self.path = path
+        self.reply: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         err: dict[str, Any] = {"code": self.code.value, "message": self.message}
@@ -61,7 +64,9 @@ class ServiceError(Exception):
             code = ErrorCode(code)
         except ValueError:
             code = ErrorCode.INTERNAL
-        return cls(code, str(e.get("message", "")), e.get("path"))
+        err = cls(code, str(e.get("message", "")), e.get("path"))
+        err.reply = d
+        return err
 
     def __str__(self) -> str:
         where = f" (at {self.path})" if self.path else ""

@@ -19,6 +19,7 @@ from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
 from common.pluginlib.config import parameter_sets
+from common.runtime.service import request_once
 from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome, error_outcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
@@ -86,29 +87,9 @@ class ZenohNavigationLink:
     # -- requests -------------------------------------------------------------------------------------------
 
     def get(self, suffix: str, request: Any = None, timeout: float = 5.0) -> Any:
-        """The reply object of ``{ns}/{suffix}``; ServiceError for an error reply or none in time."""
-        ok, obj = self._get(suffix, request, timeout)
-        if not ok:
-            raise ServiceError.from_dict(obj)
-        return obj
-
-    def _get(self, suffix: str, request: Any, timeout: float) -> tuple[bool, Any]:
-        kwargs: dict[str, Any] = {"timeout": timeout}
-        if request is not None:
-            kwargs["payload"] = codec.encode(request, codec.MSGPACK)
-            kwargs["encoding"] = zenoh.Encoding(codec.zenoh_encoding(codec.MSGPACK))
-        key = self._key(suffix)
-        for r in self.session.get(key, **kwargs):
-            if r.ok is not None:
-                return True, codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))[0]
-            body = r.err.payload.to_bytes()
-            if body == b"Timeout":
-                return False, {"error": {"code": "TIMEOUT", "message": f"no reply from {key} within {timeout:g} s"}}
-            try:
-                return False, codec.decode(body, str(r.err.encoding))[0]
-            except codec.DecodeError:
-                return False, {"error": {"code": "INTERNAL", "message": body.decode(errors="replace")[:300]}}
-        return False, {"error": {"code": "TIMEOUT", "message": f"nobody answers {key} (is the service up?)"}}
+        """The reply object of ``{ns}/{suffix}``; ServiceError for an error reply (kept as its ``reply``) or none
+        in time."""
+        return request_once(self.session, self._key(suffix), request, timeout=timeout)
 
     # -- NavigationLink -----------------------------------------------------------------------------------
 
@@ -144,11 +125,11 @@ class ZenohNavigationLink:
             return self._updates
 
     def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[bool, str]]:
-        ok, obj = self._get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in goals],
-                                                   "mode": mode, "connected": True}, 5.0)
-        if not ok:
-            why = obj.get("error", {}).get("message", "no answer")
-            return [(False, why)] * len(goals)
+        try:
+            obj = self.get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in goals],
+                                                  "mode": mode, "connected": True}, 5.0)
+        except ServiceError as e:
+            return [(False, e.message)] * len(goals)
         return [(bool(r.get("ok")), str(r.get("reason", ""))) for r in obj.get("results", [])]
 
     def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
@@ -156,11 +137,12 @@ class ZenohNavigationLink:
         req = StepPlanRequest(id=f"nav-{uuid.uuid4().hex[:8]}", goal=goal, start=start, start_foot=first_leg,
                               max_planning_time=budget, first_solution_only=first_solution_only, mode=mode)
         t0 = time.monotonic()
-        ok, obj = self._get("planner/plan", req.to_dict(), budget + PLAN_SLACK)
-        t = time.monotonic() - t0
-        if ok:
-            return PlanOutcome(StepPlan.from_dict(obj["plan"]), stats=obj.get("stats", {}), round_trip_s=t)
-        return error_outcome(ServiceError.from_dict(obj), t, obj.get("result"))
+        try:
+            obj = self.get("planner/plan", req.to_dict(), budget + PLAN_SLACK)
+        except ServiceError as e:
+            return error_outcome(e, time.monotonic() - t0, (e.reply or {}).get("result"))
+        return PlanOutcome(StepPlan.from_dict(obj["plan"]), stats=obj.get("stats", {}),
+                           round_trip_s=time.monotonic() - t0)
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel:
         return self.reach.model_for(plan)
