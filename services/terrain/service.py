@@ -79,7 +79,6 @@ class TerrainService:
         self.run_id = uuid.uuid4().hex[:16]  # tells replicas that a restarted service may have lost updates
         self.lock = threading.RLock()
         self._save_lock = threading.Lock()
-        self.saved_version = -1
         self._saved_key: tuple[str, int] | None = None  # (map id, version) of what the durable file holds
         self.restored: dict[str, Any] | None = None  # where the map being served came from, when not from scans
         self.snapshot: dict[str, Any] | None = None  # a stale map set aside at a cold start
@@ -131,7 +130,7 @@ class TerrainService:
         cells = _known_cells(saved)
         if resume or age <= window:
             self.map = saved
-            self.saved_version, self._saved_key = int(saved.version), (saved.map_id, int(saved.version))
+            self._saved_key = (saved.map_id, int(saved.version))
             self.restored = {"from": str(path), "saved_at": saved_at, "cells": cells, "map_id": saved.map_id,
                              "version": int(saved.version), "why": "--resume-map" if resume and age > window
                              else f"saved {age:.0f} s ago, within terrain/resume_window ({window:g} s)"}
@@ -366,6 +365,11 @@ class TerrainService:
         return None if name is None else self.store.named_path(name).stem
 
     # ------------------------------------------------------------------ durability
+    @property
+    def saved_version(self) -> int:
+        """The map version the durable file holds (-1: none written or read by this run)."""
+        return self._saved_key[1] if self._saved_key is not None else -1
+
     def save_now(self) -> int:
         """Write the map to the durable file if it changed since the last save; returns the saved version."""
         with self._save_lock:
@@ -375,7 +379,7 @@ class TerrainService:
                     return self.saved_version
                 m = self.map.copy()
             self.store.save_durable(m)
-            self.saved_version, self._saved_key = int(m.version), (m.map_id, int(m.version))
+            self._saved_key = (m.map_id, int(m.version))
             self.metrics["saved_at"] = time.time()
             return self.saved_version
 
