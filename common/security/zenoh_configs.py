@@ -6,10 +6,10 @@ the CA, the identity's certificate and key, and the router endpoint; nothing in 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
+from common.runtime.durable import write_atomic
 from common.security import acl
 from common.security.certs import IDENTITIES, ca_paths, identity_paths
 
@@ -66,6 +66,12 @@ def _header(name: str) -> str:
             "`footstep secure init`; regenerate rather than edit.\n")
 
 
+def _write(path: Path, header: str, cfg: dict[str, Any]) -> Path:
+    """One config file, readable by every program that uses it, replaced atomically."""
+    write_atomic(path, (header + json.dumps(cfg, indent=2) + "\n").encode(), mode=0o644)
+    return path
+
+
 def write_all(out_dir: Path, cert_dir: Path, *, listen: list[str] | None = None, connect: list[str] | None = None,
               namespaces: list[str] | None = None, names: tuple[str, ...] = IDENTITIES,
               mesh_listen: list[str] | None = None) -> list[Path]:
@@ -77,19 +83,10 @@ def write_all(out_dir: Path, cert_dir: Path, *, listen: list[str] | None = None,
     written = []
     for name in names:
         cfg = router_config(cert_dir, listen, namespaces) if name == "router" else client_config(cert_dir, name, connect)
-        path = out_dir / f"{name}.json5"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(_header(name) + json.dumps(cfg, indent=2) + "\n")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-        written.append(path)
+        written.append(_write(out_dir / f"{name}.json5", _header(name), cfg))
     if mesh_listen:
-        path = out_dir / "mesh-router.json5"
-        cfg = mesh_router_config(cert_dir, mesh_listen, connect, namespaces)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(_header("router").replace("the router:", "a second router of a mesh (joined to the first "
-                                                 "over mutual TLS):") + json.dumps(cfg, indent=2) + "\n")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-        written.append(path)
+        header = _header("router").replace("the router:", "a second router of a mesh (joined to the first over "
+                                           "mutual TLS):")
+        written.append(_write(out_dir / "mesh-router.json5", header,
+                              mesh_router_config(cert_dir, mesh_listen, connect, namespaces)))
     return written
