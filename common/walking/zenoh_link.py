@@ -20,9 +20,11 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.runtime.service import request_once
-from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome, error_outcome
+from common.walking.navigation_link import NavigationSettings, PlanOutcome, error_outcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
+from common.walking.walk_driver import Navigator
+from common.walking.walk_report import NavigationReport
 
 #: Seconds a plan request may take beyond its planning budget (queue, terrain wait, the reply).
 PLAN_SLACK = 5.0

@@ -25,8 +25,8 @@ from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager
 from common.runtime.service import Service
 from common.runtime.state import service_dir, state_root
 from common.runtime.zenoh_session import add_session_args
-from common.walking.navigation import PROGRESS_FIELDS
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
+from common.walking.walk_report import PROGRESS_FIELDS
 from services.step_control.controller_plugins import (
     SimulatedWalkingController,
     StepControllerPlugin,

@@ -13,7 +13,7 @@ from common.model import codec
 from common.model.messages import Pose
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import open_session, session_options
-from common.walking.navigation import NavigationSettings
+from common.walking.navigation_link import NavigationSettings
 from common.walking.zenoh_link import walk_to
 from tests.procs import STATE_ROOT
 

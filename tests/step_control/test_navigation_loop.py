@@ -14,8 +14,11 @@ from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.sim.worlds import make_world, rasterize
 from common.terrain.terrain_map import ElevationMap
-from common.walking.navigation import NavigationSettings, Navigator, PlanOutcome, WalkClock, candidates, stance_after
+from common.walking.goal_choice import candidates, stance_after
+from common.walking.navigation_link import NavigationSettings, PlanOutcome
 from common.walking.reachability import ReachabilityModel
+from common.walking.replanning import WalkClock
+from common.walking.walk_driver import Navigator
 from services.planner.goal_check import check_goals
 from services.planner.planner import Planner
 from services.step_control.controller_plugins import SimulatedWalkingController

@@ -1,0 +1,83 @@
+"""What the navigation loop needs and is told: the service calls (``NavigationLink``), its settings and a plan answer.
+
+The Zenoh implementation of the link is ``common.walking.zenoh_link``; tests use an in-process one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Feet, Pose, StepPlan
+from common.walking.reachability import ReachabilityModel
+
+ENDED = ("FINISHED", "FAILED")
+#: Errors a service restart causes and a retry cures.
+RETRYABLE = (ErrorCode.TIMEOUT, ErrorCode.BUSY, ErrorCode.INVALID_TERRAIN_MODEL)
+
+
+@dataclass
+class NavigationSettings:
+    """How the loop plans and replans (defaults suit the shipped robots and the simulated controller)."""
+
+    goal_tolerance: float = 0.05      # m: the walk reached the goal when the feet centre is this close
+    spacing: float = 0.1              # m between candidate goals on the line to the goal
+    min_advance: float = 0.3          # m: a candidate nearer than this to the stance is no progress
+    min_gain: float = 0.2             # m: a replan that gets no nearer than this to the goal than the plan is skipped
+    first_budget: float = 2.0         # s: the first plan (the robot stands)
+    max_budget: float = 1.0           # s: most a replan may take
+    min_budget: float = 0.25          # s: least a replan gets (a new map version costs the planner ~0.1 s to prepare)
+    margin: float = 0.15              # s: kept between a replan's deadline and the pivot step being sent
+    standing_budget: float = 1.0      # s: a replan while the robot waits standing
+    max_wait: float = 30.0            # s: how long to stand waiting for the map before ending the walk short
+    timeout: float = 900.0            # s: the whole navigation
+    mode: str = "3d"
+    max_walks: int = 4                # walks started (a walk that ended short is followed by a new one)
+
+
+@dataclass
+class PlanOutcome:
+    """A plan answer: the plan (a partial one on TIMEOUT, when the planner found one) or the error."""
+
+    plan: StepPlan | None
+    code: str = ""
+    message: str = ""
+    stats: dict[str, Any] = field(default_factory=dict)
+    partial: bool = False
+    round_trip_s: float = 0.0
+
+
+class NavigationLink(Protocol):
+    """What the loop needs from the services (a Zenoh implementation, or an in-process one for tests)."""
+
+    def feet(self) -> Feet: ...
+
+    def feedback(self, timeout: float) -> dict[str, Any] | None:
+        """The next step_control feedback (None when none came within ``timeout``)."""
+
+    def map_version(self) -> int: ...
+
+    def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[bool, str]]: ...
+
+    def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
+             mode: str) -> PlanOutcome: ...
+
+    def reachability(self, plan: StepPlan) -> ReachabilityModel: ...
+
+    def execute(self, plan: StepPlan, mode: str) -> dict[str, Any]: ...
+
+    def command(self, command: str) -> dict[str, Any]: ...
+
+    def report(self, progress: dict[str, Any]) -> None: ...
+
+
+def error_outcome(e: ServiceError, t: float, result: dict[str, Any] | None = None) -> PlanOutcome:
+    """A PlanOutcome for an error reply, keeping a partial plan the planner handed over with it."""
+    plan = None
+    partial = False
+    if result and result.get("plan") and e.code in (ErrorCode.TIMEOUT, ErrorCode.CANCELLED):
+        plan = StepPlan.from_dict(result["plan"])
+        partial = True
+        if len(plan.steps) < 1:
+            plan = None
+    return PlanOutcome(plan, e.code.value, e.message, (result or {}).get("stats", {}), partial, t)

@@ -1,0 +1,293 @@
+"""The replan loop of a walk: when each queued step will be sent (``WalkClock``), the pivot a replan starts from
+and its budget, the replan running on its own thread, and stitching its plan in (DESIGN section 16).
+
+A replan starts from a pivot step not sent yet, chosen so that the time until it is sent covers the replan; it is
+checked with the rule step control applies (``stitch_steps``) and sent as an update. While it runs the pivot is
+held back (the robot stands before it if need be); once the plan ends at the goal, replans are skipped.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Pose, Step, StepPlan, other_leg
+from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
+from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
+from common.walking.stitching import StitchError, stitch_steps
+from common.walking.walk_report import NavigationReport
+
+if TYPE_CHECKING:
+    from common.walking.walk_driver import Navigator
+
+
+class WalkClock:
+    """When each queued step will be sent, from the feedback: the in-flight step's start and the observed pace
+    (real step time / planned step_duration, which a simulated controller scales by its speed factor)."""
+
+    def __init__(self, initial_ratio: float = 0.5):
+        self.ratio = initial_ratio
+        self.samples = 0
+        self.flight: tuple[int, float] | None = None  # (index, time it was seen sent)
+        self._performed: tuple[int, float] | None = None
+
+    def observe(self, fb: dict[str, Any], steps: dict[int, Step], now: float) -> None:
+        last_sent = int(fb.get("first_changeable", 0)) - 1
+        done = int(fb.get("last_performed", -1))
+        if last_sent > done and (self.flight is None or self.flight[0] != done + 1):
+            self.flight = (done + 1, now)
+        if self._performed is not None and done > self._performed[0] and done in steps:
+            period = (now - self._performed[1]) / max(done - self._performed[0], 1)
+            nominal = max(steps[done].step_duration, 1e-3)
+            sample = min(max(period / nominal, 0.02), 5.0)
+            self.ratio = sample if self.samples == 0 else 0.5 * self.ratio + 0.5 * sample
+            self.samples += 1
+        if self._performed is None or done != self._performed[0]:
+            self._performed = (done, now)
+
+    def restart(self) -> None:
+        """The robot stood still: the next step period says nothing about the pace."""
+        self._performed = None
+
+    def duration(self, step: Step) -> float:
+        return step.step_duration * self.ratio
+
+    def until_sent(self, index: int, fb: dict[str, Any], steps: dict[int, Step], now: float) -> float:
+        """Seconds until step ``index`` (not sent yet) is sent (lookahead 1: when the step before it is done)."""
+        if fb.get("state") == "PAUSED" or fb.get("pause_requested"):
+            return math.inf
+        fc = int(fb.get("first_changeable", 0))
+        done = int(fb.get("last_performed", -1))
+        if index < fc:
+            return -1.0
+        t = 0.0
+        if fc - 1 > done and self.flight is not None and self.flight[0] == fc - 1 and fc - 1 in steps:
+            t = max(0.0, self.flight[1] + self.duration(steps[fc - 1]) - now)
+        for i in range(fc, index):
+            if i in steps:
+                t += self.duration(steps[i])
+        return t
+
+
+class PendingReplan:
+    """A replan running on its own thread, so the loop keeps watching the walk meanwhile."""
+
+    def __init__(self, pivot: int, budget: float):
+        self.pivot = pivot
+        self.budget = budget
+        self.result: Any = None
+        self.error: str | None = None
+        self._done = threading.Event()
+
+    def start(self, work: Callable[[], Any]) -> None:
+        def run() -> None:
+            try:
+                self.result = work()
+            except ServiceError as e:
+                self.error = f"{e.code.value} {e.message}"
+            except Exception as e:  # a replan that breaks must not end the walk: it is reported, the walk goes on
+                self.error = f"{type(e).__name__}: {e}"
+            finally:
+                self._done.set()
+        threading.Thread(target=run, name="navigation-replan", daemon=True).start()
+
+    def done(self) -> bool:
+        return self._done.is_set()
+
+class Replanner:
+    """Replans the walk a Navigator follows: it reads and updates the navigator's queued steps, plan goal and
+    feedback, and keeps what the replans themselves need (the map versions tried, the replan running, timings)."""
+
+    def __init__(self, nav: Navigator):
+        self.nav = nav
+        self.link = nav.link
+        self.cfg = nav.cfg
+        self.tried_version = -2
+        self.skipped_version = -2
+        self.pending: PendingReplan | None = None
+        self.gave_up = False
+        self._check_s: list[float] = []      # recent goal-check round trips
+        self._overhead_s: list[float] = []   # recent plan round trips less their planning time
+        self._planning_s: list[float] = []   # recent planning times
+
+    def _pause(self, rep: NavigationReport, before: int) -> None:
+        if self.nav.paused_by_us:
+            return
+        try:
+            self.link.command("pause")
+            self.nav.paused_by_us = True
+            self.nav.event(rep, f"pausing before step {before}: the replan must come before the queue runs dry")
+        except ServiceError as e:
+            self.nav.event(rep, f"pause refused: {e.message}")
+
+    def _expected(self, which: list[float], default: float) -> float:
+        return max(which[-5:]) if which else default
+
+    def _choose_pivot(self, fb: dict[str, Any], now: float) -> tuple[int | None, float]:
+        """The first unsent step whose send time leaves room for a replan (the goal check, the request's own
+        overhead and at least ``min_budget`` of planning, as the last few replans took), and that time."""
+        fc = int(fb.get("first_changeable", 0))
+        last = max(self.nav.steps)
+        need = (self._expected(self._check_s, 0.05) + self._expected(self._overhead_s, 0.1)
+                + max(self.cfg.min_budget, self._expected(self._planning_s, self.cfg.min_budget)) + self.cfg.margin)
+        for i in range(fc, last + 1):
+            if i not in self.nav.steps:
+                continue
+            t = self.nav.clock.until_sent(i, fb, self.nav.steps, now)
+            if t >= need:
+                return i, t
+        return None, 0.0
+
+    def maybe_replan(self, goal: Pose, rep: NavigationReport, now: float) -> None:
+        """Start a replan when the map grew (or the queue runs low), or look after the one running."""
+        fb = self.nav.fb
+        if not self.nav.steps or fb.get("state") not in ("ACTIVE", "PAUSED"):
+            return
+        if self.pending is not None:
+            self._tend_pending(rep, now)
+            return
+        version = self.link.map_version()
+        if self.nav.plan_final:
+            done = int(fb.get("last_performed", -1))
+            if version != self.tried_version and done != self.skipped_version:
+                self.skipped_version = done  # one skipped replan per step walked on a grown map
+                rep.skipped += 1
+            if self.nav.paused_by_us:
+                self.nav.resume(rep, now)
+            return
+        if self.gave_up:
+            return
+        fc = int(fb.get("first_changeable", 0))
+        last = max(self.nav.steps)
+        if fc > last:
+            return  # every step is sent: this walk ends at its last step
+        pivot, t_sent = self._choose_pivot(fb, now)
+        if version == self.tried_version:
+            # this map gave no replan: walk on as far as the queue goes, then stand before the last step until
+            # the map grows (a replan can still be stitched at it)
+            self._hold_before(rep, last, fb, now)
+            return
+        self.tried_version = version
+        if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
+            pivot, t_sent = last, self.nav.clock.until_sent(last, fb, self.nav.steps, now)
+        if math.isinf(t_sent):
+            budget = self.cfg.standing_budget
+        else:
+            left = t_sent - self.cfg.margin - self._expected(self._overhead_s, 0.1) - self._expected(self._check_s, 0.05)
+            budget = min(self.cfg.max_budget, left)
+        budget = max(budget, self.cfg.min_budget)
+        assert self.nav.start is not None
+        stance = stance_after(self.nav.steps, pivot, self.nav.start)
+        first_leg = other_leg(self.nav.steps[pivot].foot.leg)
+        plan_goal = self.nav.plan_goal
+        cfg = self.cfg
+
+        def work() -> tuple[Pose, bool, PlanOutcome] | None:
+            """The farthest accepted stance the planner connects to (a goal it finds cut off by unmapped or
+            impassable ground gives way to the next nearer one, while the budget lasts)."""
+            t_check = time.monotonic()
+            found = accepted_targets(self.link, cfg, stance, goal)
+            self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
+            out = None
+            for k, (target, final) in enumerate(found[:MAX_TARGETS]):
+                if not final and plan_goal is not None and \
+                        distance(target, goal) > distance(plan_goal, goal) - cfg.min_gain:
+                    break
+                spent = time.monotonic() - t_check
+                left = budget if math.isinf(t_sent) else budget - spent
+                if k > 0 and left < cfg.min_budget:
+                    break
+                out = self.link.plan(stance, target, first_leg, max(left, cfg.min_budget), True, cfg.mode)
+                if out.plan is not None or out.code != ErrorCode.NO_SOLUTION.value:
+                    return target, final, out
+            return (target, final, out) if out is not None else None
+
+        self.pending = PendingReplan(pivot, budget)
+        self.pending.start(work)
+
+    def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
+        """Pause the walk before step ``index`` is sent, when it would be sent within the margin."""
+        if self.nav.paused_by_us or fb.get("state") == "PAUSED":
+            return
+        if 0 <= self.nav.clock.until_sent(index, fb, self.nav.steps, now) <= self.cfg.margin:
+            self._pause(rep, index)
+
+    def _tend_pending(self, rep: NavigationReport, now: float) -> None:
+        """While a replan runs, keep its pivot from being sent (pause just before); when it is done, stitch it."""
+        pend = self.pending
+        assert pend is not None
+        if not pend.done():
+            self._hold_before(rep, pend.pivot, self.nav.fb, now)
+            return
+        self.pending = None
+        if pend.error is not None:
+            rep.failed += 1
+            self.nav.event(rep, f"replan from step {pend.pivot} failed: {pend.error}")
+            return
+        if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
+            return
+        target, final, out = pend.result
+        pivot = pend.pivot
+        rep.replans += 1
+        rep.replan_ms.append(1000.0 * out.round_trip_s)
+        planning = float(out.stats.get("planning_time") or 0.0)
+        if planning > 0:
+            self._planning_s = (self._planning_s + [planning])[-10:]
+            self._overhead_s = (self._overhead_s + [max(out.round_trip_s - planning, 0.0)])[-10:]
+        if out.plan is None or not out.plan.steps:
+            rep.failed += 1
+            self.nav.event(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
+            return
+        if out.partial:
+            rep.partial_plans += 1
+        new = self._renumbered(out.plan, pivot)
+        latest = self.link.feedback(0.0)
+        if latest is not None and int(latest.get("walk_id", -1)) == rep.walk_id:
+            self.nav.fb = latest
+        if int(self.nav.fb.get("first_changeable", 0)) > pivot or self.nav.fb.get("state") in ENDED:
+            rep.failed += 1
+            self.nav.event(rep, f"the replan came late: step {pivot} was sent (budget {1000 * pend.budget:.0f} ms, "
+                                 f"round trip {1000 * out.round_trip_s:.0f} ms, planning {1000 * planning:.0f} ms)")
+            return
+        try:
+            reach = self.link.reachability(new)
+            merged = stitch_steps(self.nav.steps, new.steps, pivot, reach)
+        except (StitchError, ServiceError) as e:
+            rep.failed += 1
+            self.nav.event(rep, f"the replan does not pass step control's check: {e.message}")
+            return
+        try:
+            reply = self.link.execute(new, "update")
+        except ServiceError as e:
+            if e.code in RETRYABLE:  # no answer (a restart): not a refusal
+                rep.failed += 1
+                self.nav.event(rep, f"step control did not take the replan: {e.message} ({e.code.value})")
+            else:
+                rep.refused += 1
+                self.nav.event(rep, f"step control refused the replan: {e.message} ({e.code.value})")
+            return
+        self.nav.steps = {s.index: s for s in merged.steps}
+        self.nav.plan_goal, self.nav.plan_final = (target if not out.partial else end_pose(new)), \
+            (final and not out.partial)
+        rep.stitched += 1
+        self.nav.event(rep, f"stitched a new plan at step {reply.get('pivot', pivot)} ({len(out.plan.steps)} steps, "
+                             f"{1000 * out.round_trip_s:.0f} ms{', partial' if out.partial else ''}) towards "
+                             f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
+        if self.nav.paused_by_us:
+            self.nav.resume(rep, time.monotonic())
+
+    def _renumbered(self, plan: StepPlan, pivot: int) -> StepPlan:
+        """The replan as an update: the queued pivot step, then the new steps numbered after it."""
+        out = StepPlan.from_dict(plan.to_dict())
+        steps = [self.nav.steps[pivot].copy()]
+        for i, s in enumerate(plan.steps):
+            s = s.copy()
+            s.index = pivot + 1 + i
+            steps.append(s)
+        out.steps = steps
+        out.start = self.nav.start.copy() if self.nav.start is not None else None
+        return out
+

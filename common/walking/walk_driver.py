@@ -1,0 +1,226 @@
+"""The walk driver: ``Navigator.walk_to`` plans from the standing robot to the farthest stance on the line to the
+goal that the planner's goal check accepts, starts the walk, follows its feedback (the replans are the
+``Replanner``'s) and starts a new walk when one ends short, until the goal is reached or it cannot be.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from common.model.errors import ServiceError
+from common.model.messages import Feet, Pose, Step
+from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
+from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
+from common.walking.replanning import Replanner, WalkClock
+from common.walking.walk_report import NavigationReport
+
+
+class Navigator:
+    """Walks the robot to a goal through a NavigationLink; ``walk_to`` blocks until the walk ends."""
+
+    def __init__(self, link: NavigationLink, settings: NavigationSettings | None = None,
+                 say: Callable[[str], None] | None = None,
+                 on_progress: Callable[[NavigationReport], None] | None = None):
+        self.link = link
+        self.cfg = settings or NavigationSettings()
+        self.say = say or (lambda _m: None)
+        self.on_progress = on_progress
+        self.steps: dict[int, Step] = {}
+        self.start: Feet | None = None
+        self.plan_goal: Pose | None = None
+        self.plan_final = False
+        self.clock = WalkClock()
+        self.fb: dict[str, Any] = {}
+        self.paused_by_us = False
+        self._wait_started: float | None = None
+        self.replanner = Replanner(self)
+
+    # ------------------------------------------------------------------ helpers
+
+    def event(self, rep: NavigationReport, text: str) -> None:
+        """Record ``text`` as the navigation's latest message, tell the user and publish the progress."""
+        rep.message = text
+        rep.events.append(text)
+        if len(rep.events) > 200:
+            del rep.events[:100]
+        self.say(text)
+        self._publish(rep)
+
+    def _publish(self, rep: NavigationReport) -> None:
+        try:
+            self.link.report(rep.progress())
+        except Exception:  # progress is best effort; the walk goes on without it
+            pass
+        if self.on_progress is not None:
+            self.on_progress(rep)
+
+    def _feet(self, fallback: Feet | None) -> Feet:
+        """The robot's feet, waiting out a step_control restart (the fallback, if any, after that)."""
+        for _ in range(6):
+            try:
+                return self.link.feet()
+            except ServiceError:
+                if fallback is not None:
+                    return fallback
+        return self.link.feet()
+
+    # ------------------------------------------------------------------ the loop
+
+    def walk_to(self, goal: Pose, stop: threading.Event | None = None) -> NavigationReport:
+        """Walk until the feet centre is within ``goal_tolerance`` of ``goal`` (or it cannot, or ``stop`` is set)."""
+        stop = stop or threading.Event()
+        rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw])
+        t0 = time.monotonic()
+        deadline = t0 + self.cfg.timeout
+        try:
+            while not stop.is_set() and time.monotonic() < deadline:
+                feet = self._feet(None)
+                rep.distance_to_go_m = distance(feet.center(), goal)
+                if rep.distance_to_go_m <= self.cfg.goal_tolerance:
+                    break
+                if rep.walks >= self.cfg.max_walks:
+                    self.event(rep, f"gave up after {rep.walks} walks")
+                    break
+                if not self._start_walk(feet, goal, rep, stop, deadline):
+                    break
+                self._follow(goal, rep, stop, deadline)
+                if self.fb.get("state") == "FAILED" or self.fb.get("stopped"):
+                    break
+        finally:
+            try:
+                feet = self.link.feet()
+            except ServiceError:
+                feet = None
+            rep.goal_error_m = distance(feet.center(), goal) if feet is not None else None
+            rep.distance_to_go_m = rep.goal_error_m
+            rep.reached = rep.goal_error_m is not None and rep.goal_error_m <= self.cfg.goal_tolerance
+            rep.duration_s = time.monotonic() - t0
+            if stop.is_set():
+                rep.state = "STOPPED"
+            elif rep.reached:
+                rep.state = "REACHED"
+            else:
+                rep.state = "FAILED"
+            err = f"{rep.goal_error_m:.3f} m" if rep.goal_error_m is not None else "unknown distance"
+            self.event(rep, f"navigation {rep.state.lower()}: {err} from the goal after "
+                            f"{rep.walks} walk(s), {rep.stitched} replan(s) stitched")
+        return rep
+
+    def _start_walk(self, feet: Feet, goal: Pose, rep: NavigationReport, stop: threading.Event,
+                    deadline: float) -> bool:
+        """Plan from the standing robot to the farthest accepted stance and start the walk; False if it cannot."""
+        rep.state = "PLANNING"
+        wait_until = time.monotonic() + self.cfg.max_wait
+        last_failure = ""
+        while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
+            chosen = None
+            for cand in accepted_targets(self.link, self.cfg, feet, goal)[:MAX_TARGETS]:
+                out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
+                if out.plan is not None and out.plan.steps:
+                    chosen = cand, out.plan
+                    break
+                failure = f"planning to ({cand[0].x:.2f}, {cand[0].y:.2f}) failed: {out.code} {out.message}"
+                if failure != last_failure:  # a retry that fails the same way is not news
+                    self.event(rep, failure)
+                last_failure = failure
+            if chosen is None:
+                self._publish(rep)
+                stop.wait(0.5)
+                continue
+            (target, final), plan = chosen
+            partial = bool(plan.data.get("partial"))
+            if partial:  # the planner's best so far when its time ran out: walk it, replan from it
+                target, final = end_pose(plan), False
+            try:
+                reply = self.link.execute(plan, "new")
+            except ServiceError as e:
+                self.event(rep, f"step control refused the plan: {e.message} ({e.code.value})")
+                if e.code in RETRYABLE:
+                    stop.wait(0.5)
+                    feet = self._feet(feet)
+                    continue
+                return False
+            self.steps = {s.index: s.copy() for s in plan.steps}
+            self.start = plan.start.copy() if plan.start is not None else feet.copy()
+            self.plan_goal, self.plan_final = target, final
+            self.replanner.gave_up = False
+            self.paused_by_us = False
+            self.replanner.pending = None  # a replan of the last walk still running is of no use to this one
+            self.clock = WalkClock(self.clock.ratio)
+            self.fb = dict(reply.get("feedback") or {})
+            rep.walk_id = int(reply.get("walk_id", -1))
+            rep.walks += 1
+            rep.state = "WALKING"
+            self.event(rep, f"walking: walk {rep.walk_id}, {len(plan.steps)} steps to ({target.x:.2f}, "
+                            f"{target.y:.2f})" + (" (a partial plan)" if partial else "")
+                            + (" (the goal)" if final else f", {distance(target, goal):.2f} m short of the goal"))
+            return True
+        if last_failure:
+            self.event(rep, f"no plan from here to a stance ahead within {self.cfg.max_wait:g} s (last: "
+                            f"{last_failure})")
+        else:
+            self.event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")
+        return False
+
+    def _follow(self, goal: Pose, rep: NavigationReport, stop: threading.Event, deadline: float) -> None:
+        """Follow the walk to its end, replanning and stitching on the way."""
+        last_pub = 0.0
+        while not stop.is_set() and time.monotonic() < deadline:
+            fb = self.link.feedback(0.05)
+            now = time.monotonic()
+            if fb is not None:
+                if int(fb.get("walk_id", -1)) != rep.walk_id:
+                    continue
+                self.fb = fb
+                self.clock.observe(fb, self.steps, now)
+            fb = self.fb
+            if fb.get("state") in ENDED:
+                self._end_wait(rep, now)
+                self.event(rep, f"walk {rep.walk_id} {fb.get('state')} after step {fb.get('last_performed')}: "
+                                f"{fb.get('message', '')}")
+                return
+            if fb.get("state") == "PAUSED" and fb.get("recovered"):
+                self.event(rep, "step control came back from its journal paused mid-walk: resuming")
+                self.paused_by_us = True
+                self.resume(rep, now)
+                self.fb = dict(fb, recovered=False)
+                continue
+            if fb.get("state") == "PAUSED" and self.paused_by_us and self._wait_started is None:
+                self._wait_started = now
+                rep.waits += 1
+                rep.state = "WAITING"
+                self.event(rep, f"waiting standing after step {fb.get('last_performed')} for a replan")
+            if self._wait_started is not None and now - self._wait_started > self.cfg.max_wait:
+                self.event(rep, f"no replan for {self.cfg.max_wait:g} s: the walk ends at its last step")
+                self.replanner.gave_up = True
+                self.resume(rep, now)
+            else:
+                self.replanner.maybe_replan(goal, rep, now)
+            if now - last_pub > 0.5:
+                done = int(fb.get("last_performed", -1))
+                if done in self.steps and self.start is not None:
+                    rep.distance_to_go_m = distance(stance_after(self.steps, done, self.start).center(), goal)
+                self._publish(rep)
+                last_pub = now
+
+    def _end_wait(self, rep: NavigationReport, now: float) -> None:
+        if self._wait_started is not None:
+            w = now - self._wait_started
+            rep.wait_s += w
+            rep.max_wait_s = max(rep.max_wait_s, w)
+            self._wait_started = None
+
+    def resume(self, rep: NavigationReport, now: float) -> None:
+        """Resume a walk this navigator paused, ending the wait it counts."""
+        if not self.paused_by_us:
+            return
+        self.paused_by_us = False
+        try:
+            self.link.command("resume")
+        except ServiceError as e:
+            self.event(rep, f"resume refused: {e.message}")
+        self._end_wait(rep, now)
+        self.clock.restart()
+        rep.state = "WALKING"
