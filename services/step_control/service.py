@@ -32,9 +32,10 @@ from services.step_control.controller_plugins import (
     StepControllerPlugin,
     ZenohBridgeController,
 )
+from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
 from services.step_control.rerun_view import StepControlView
-from services.step_control.state_machine import ExecutorParams, StepExecutor
+from services.step_control.state_machine import StepExecutor
 
 log = logging.getLogger("footstep.step_control")
 ROLE = "step_control"

@@ -22,7 +22,8 @@ from common.walking.walk_driver import Navigator
 from services.planner.goal_check import check_goals
 from services.planner.planner import Planner
 from services.step_control.controller_plugins import SimulatedWalkingController
-from services.step_control.state_machine import ExecutorParams, StepExecutor
+from services.step_control.executor_params import ExecutorParams
+from services.step_control.state_machine import StepExecutor
 from tests.step_control.sc_helpers import straight_plan
 
 SIGHT = 1.6  # m of ground mapped ahead of the robot's feet

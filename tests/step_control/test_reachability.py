@@ -25,7 +25,8 @@ from services.planner.placement.store import to_foot
 from services.planner.planner import Planner
 from services.planner.plugins.reachability import ReachabilityPolygon
 from services.step_control.controller_plugins import SimulatedWalkingController
-from services.step_control.state_machine import ExecutorParams, StepExecutor, shipped_reachability
+from services.step_control.executor_params import ExecutorParams, shipped_reachability
+from services.step_control.state_machine import StepExecutor
 from tests.step_control.sc_helpers import straight_plan
 
 SETS = ("default", "rtr", "thormang3", "small_humanoid", "atlas_2d")

@@ -8,8 +8,10 @@ import pytest
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.params import ParameterSet
 from services.step_control.controller_plugins import SimulatedWalkingController
+from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
-from services.step_control.state_machine import ExecutorParams, State, StepExecutor
+from services.step_control.state_machine import StepExecutor
+from services.step_control.walk_feedback import State
 from tests.step_control.sc_helpers import straight_plan
 
 FAST = 0.02  # speed factor: a 0.63 s step takes 12.6 ms

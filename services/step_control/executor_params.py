@@ -1,0 +1,52 @@
+"""The executor's settings (``step_control/*`` and ``stitching/*`` of the parameter set) and where it finds the
+reachability model to check a plan with."""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from common.model.messages import StepPlan
+from common.pluginlib.params import ParameterSet
+from common.walking.reachability import ReachabilityModel
+from common.walking.reachability_sets import ReachabilitySets
+
+
+@dataclass
+class ExecutorParams:
+    """Timing and safety settings of the executor (``step_control/*`` and ``stitching/*`` of the parameter set)."""
+
+    lookahead: int = 1
+    timeout_factor: float = 2.0
+    timeout_margin: float = 0.5
+    max_queue: int = 10000
+    check_reachability: bool = True
+    start_tolerance: float = 0.05
+    start_yaw_tolerance: float = 0.15
+
+    @classmethod
+    def from_params(cls, p: ParameterSet) -> ExecutorParams:
+        """Read and check the settings; ValueError names a bad one."""
+        out = cls(lookahead=p.get_int("step_control/lookahead", 1),
+                  timeout_factor=p.get_float("step_control/timeout_factor", 2.0),
+                  timeout_margin=p.get_float("step_control/timeout_margin", 0.5),
+                  max_queue=p.get_int("step_control/max_queue", 10000),
+                  check_reachability=p.get_bool("stitching/check_reachability", True),
+                  start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
+                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15))
+        if out.lookahead < 1:
+            raise ValueError("step_control/lookahead must be >= 1")
+        if out.timeout_factor <= 0 or out.timeout_margin < 0:
+            raise ValueError("step_control/timeout_factor must be > 0 and timeout_margin >= 0")
+        return out
+
+
+#: The reachability model to check a plan with (the one of the parameter set it was planned with).
+ReachabilityFor = Callable[[StepPlan], ReachabilityModel]
+
+
+def shipped_reachability() -> ReachabilityFor:
+    """Reachability by the shipped parameter set a plan names (``default`` when it names none), for an executor
+    without a params service: the same lookup the service makes, without the fetch."""
+    from common.pluginlib.config import parameter_sets
+    return ReachabilitySets(shipped=parameter_sets).model_for
+

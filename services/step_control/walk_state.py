@@ -1,0 +1,134 @@
+"""The state of the executor's walk, shared under one lock by the request side and the worker thread, and the
+transitions that publish it: feedback, state changes, the end of a walk and recovery from the journal."""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+from common.model.messages import Feet, Pose, Step
+from common.walking.step_queue import StepQueue
+from common.walking.stitching import StitchError
+from services.step_control.controller_plugins import StepControllerPlugin
+from services.step_control.executor_params import ExecutorParams
+from services.step_control.journal import Journal
+from services.step_control.walk_feedback import MAX_STEP_STATUS, EventListener, Feedback, State
+
+
+def standing_feet(separation: float = 0.22) -> Feet:
+    """Feet side by side at the origin facing +x (where a simulated robot starts)."""
+    return Feet.from_pose(Pose(), separation)
+
+
+class WalkState:
+    """One walk's progress (the queue, the indices sent and performed, the hold, the feet) and the executor's
+    state; the caller holds ``cv`` around every use."""
+
+    def __init__(self, params: ExecutorParams, journal: Journal | None, feet: Feet, listener: EventListener | None):
+        self.params = params
+        self.journal = journal
+        self.listener = listener
+        self.cv = threading.Condition(threading.RLock())
+        self.queue = StepQueue(self.params.max_queue)
+        self.plugin: StepControllerPlugin | None = None
+        self.state = State.NOT_READY
+        self.feet = feet
+        self.walk_id = 0
+        self.plan_id = ""
+        self.last_performed = -1
+        self.last_sent = -1
+        self.hold: str | None = None
+        self.stopped = False
+        self.recovered = False
+        self.error_code = ""
+        self.message = ""
+        self.seq = 0
+        self.deadline: float | None = None
+        self.reports: dict[int, tuple[bool, str]] = {}
+        self.navigation: dict[str, Any] = {}
+        self.closed = False
+
+    def ack(self) -> dict[str, Any]:
+        """A request's answer: accepted, with the state and the feedback."""
+        return {"accepted": True, "state": self.state.value, "feedback": self.feedback().to_dict()}
+
+    def feedback(self) -> Feedback:
+        """The feedback as it stands now."""
+        q = self.queue
+        return Feedback(seq=self.seq, state=self.state.value, walk_id=self.walk_id, plan_id=self.plan_id,
+                        last_performed=self.last_performed,
+                        currently_executing=min(self.last_sent, self.last_performed + 1),
+                        first_changeable=self.last_sent + 1, queue_size=len(q),
+                        queue_first=q.first_index if q.first_index is not None else -1,
+                        queue_last=q.last_index if q.last_index is not None else -1,
+                        pause_requested=self.hold == "pause", stop_requested=self.hold == "stop",
+                        stopped=self.stopped, recovered=self.recovered, error_code=self.error_code,
+                        message=self.message, controller=self.plugin.name if self.plugin else "",
+                        stamp=time.time(), steps=self._step_status(), navigation=dict(self.navigation))
+
+    def _step_status(self) -> list[dict[str, Any]]:
+        out = []
+        for i in self.queue.indices()[:MAX_STEP_STATUS]:
+            status = ("executing" if i == self.last_performed + 1 else "sent") if i <= self.last_sent else "queued"
+            out.append({"index": i, "status": status})
+        return out
+
+    def emit(self, kind: str, data: dict[str, Any]) -> None:
+        """Tell the listener (logging, publishing) of an event; a listener that raises is ignored."""
+        if self.listener is not None:
+            try:
+                self.listener(kind, data)
+            except Exception:  # an observer (logging, publishing) must never break execution
+                pass
+
+    def publish(self, message: str | None = None) -> None:
+        """Publish new feedback (with ``message`` as its message, if given) and wake the waiters."""
+        if message is not None:
+            self.message = message
+        self.seq += 1
+        self.emit("feedback", {"feedback": self.feedback()})
+        self.cv.notify_all()
+
+    def set_state(self, state: State, message: str) -> None:
+        """Enter ``state`` and publish it."""
+        self.state = state
+        self.emit("state", {"state": state.value, "message": message})
+        self.publish(message)
+
+    def finish_walk(self, state: State, message: str, stopped: bool = False, code: str = "") -> None:
+        """End the walk in ``state`` (FINISHED or FAILED), journal the end and publish it."""
+        self.hold, self.stopped, self.recovered = None, stopped, False
+        self.error_code = code
+        self.deadline = None
+        if self.journal is not None:
+            self.journal.end(self.walk_id, state.value, message)
+        self.set_state(state, message)
+
+    def recover(self, journal: Journal) -> None:
+        """Take up the journal's last walk after a restart: an unfinished one comes back as PAUSED and ``recovered``."""
+        rec = journal.recover()
+        if rec is None:
+            return
+        if rec.feet:
+            try:
+                self.feet = Feet.from_dict(rec.feet)
+            except (KeyError, ValueError, TypeError):
+                pass
+        self.walk_id = rec.walk_id
+        self.plan_id = str(rec.plan.get("id", ""))
+        self.last_performed = self.last_sent = rec.last_performed
+        if rec.ended:
+            self.message = f"last walk {rec.walk_id} ended {rec.end_state} after step {rec.last_performed}"
+            return
+        remaining = [Step.from_dict(s) for s in rec.remaining()]
+        if not remaining:
+            self.message = f"recovered walk {rec.walk_id}: every step was performed"
+            return
+        try:
+            self.queue.load(remaining)
+        except StitchError:
+            return
+        self.recovered = True
+        self.hold = None
+        self.message = (f"recovered walk {rec.walk_id} after a restart: last performed step {rec.last_performed}, "
+                        f"{len(remaining)} steps left; send resume to continue")
