@@ -44,7 +44,8 @@ def stance_after(steps: dict[int, Step], index: int, start: Feet) -> Feet:
     return Feet(pivot, other) if pivot.leg == "left" else Feet(other, pivot)
 
 
-def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet, final: Pose) -> list[tuple[Pose, bool]]:
+def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet,
+                     final: Pose) -> list[tuple[Pose, bool]]:
     """One candidate per stretch of accepted stances on the line to the goal, farthest stretch first (its
     farthest stance, and whether it is the goal). A stretch ends where the goal check refuses a stance (an
     obstacle, unmapped ground): when the planner finds a stance cut off, the stances right behind it are
