@@ -51,8 +51,8 @@ import zenoh
 
 from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
+from common.runtime.client import request_once
 from common.runtime.router import free_port, wait_port
-from common.runtime.service import request_once
 from common.runtime.zenoh_session import SessionOptions, open_session
 
 SERVICES = ("params", "terrain", "planner", "step_control")

@@ -193,7 +193,7 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
     import tempfile
 
     from common.model.errors import ServiceError
-    from common.runtime.service import request_once
+    from common.runtime.client import request_once
     from tests.procs import Router, spawn, stop
     router = Router()
     state = tempfile.mkdtemp(prefix="bench-terrain-")  # a fresh map: not the one a previous run saved

@@ -8,8 +8,30 @@ from typing import Any
 import zenoh
 
 from common.model import codec
+from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import StepPlanRequest
-from common.runtime.service import request_once
+
+
+def request_once(session: zenoh.Session, key: str, request: Any = None, *, timeout: float = 5.0,
+                 fmt: str = codec.MSGPACK) -> Any:
+    """One request/reply; ServiceError(TIMEOUT) when nobody answers, the remote error when it fails."""
+    kwargs: dict[str, Any] = {"timeout": timeout}
+    if request is not None:
+        kwargs["payload"] = codec.encode(request, fmt)
+        kwargs["encoding"] = zenoh.Encoding(codec.zenoh_encoding(fmt))
+    for r in session.get(key, **kwargs):
+        if r.ok is not None:
+            obj, _ = codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
+            return obj
+        body = r.err.payload.to_bytes()
+        if body == b"Timeout":
+            raise ServiceError(ErrorCode.TIMEOUT, f"no reply from {key} within {timeout} s")
+        try:
+            obj, _ = codec.decode(body, str(r.err.encoding))
+            raise ServiceError.from_dict(obj)
+        except codec.DecodeError:
+            raise ServiceError(ErrorCode.INTERNAL, body.decode(errors="replace")) from None
+    raise ServiceError(ErrorCode.TIMEOUT, f"nobody answers {key} (is the service up?)")
 
 
 class FootstepClient:

@@ -22,8 +22,11 @@ import zenoh
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.schemas import validate
-from common.pluginlib.params import ParameterError, ParameterSet
+from common.pluginlib.params import ParameterError
 from common.runtime import guard, keyspace
+from common.runtime.client import request_once
+from common.runtime.param_reports import ParamSetReports
+from common.runtime.replies import DirectQuery, Reply, Responder, format_from_selector, format_hint, reply_key
 from common.runtime.rerun_log import close_recording, open_recording
 from common.runtime.supervise import EXIT_WORKER_DIED, Faults, Supervisor
 from common.runtime.zenoh_session import SessionOptions, open_session, options_from_args
@@ -36,59 +39,10 @@ MAX_IN_FLIGHT = 64
 DEFAULT_MAX_PAYLOAD = 1024 * 1024
 
 
-@dataclass
-class Reply:
-    """A reply with an explicit key (for queryables on wildcard keys) or several replies to one query."""
-
-    value: Any
-    key: str | None = None
-
-
 Handler = Callable[[Any, zenoh.Query], Any]
 
 
-class Responder:
-    """Answers one query later, from any thread (for queued work such as planning); replies exactly once."""
-
-    def __init__(self, query: zenoh.Query, fmt: str, service: Service):
-        self.query = query
-        self.fmt = fmt
-        self._service = service
-        self._done = False
-        self._lock = threading.Lock()
-
-    @property
-    def done(self) -> bool:
-        return self._done
-
-    def reply(self, obj: Any) -> None:
-        with self._lock:
-            if self._done:
-                return
-            self._done = True
-            try:
-                self.query.reply(str(self.query.key_expr), codec.encode(obj, self.fmt),
-                                 encoding=zenoh.Encoding(codec.zenoh_encoding(self.fmt)))
-            finally:
-                self.query.drop()
-
-    def error(self, err: ServiceError, extra: dict[str, Any] | None = None) -> None:
-        with self._lock:
-            if self._done:
-                return
-            self._done = True
-            body = err.to_dict()
-            if extra:
-                body.update(extra)
-            try:
-                self.query.reply_err(codec.encode(body, self.fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(self.fmt)))
-            except Exception:
-                log.warning("could not send error reply: %s", err)
-            finally:
-                self.query.drop()
-
-
-class Service:
+class Service(ParamSetReports):
     """A thin shell around a library: owns the session, declares entities, answers until stopped."""
 
     def __init__(self, name: str, opts: SessionOptions | argparse.Namespace, *, session: zenoh.Session | None = None):
@@ -143,7 +97,7 @@ class Service:
             if concurrent:
                 if not self._in_flight.acquire(blocking=False):
                     self._reply_error(q, ServiceError(ErrorCode.BUSY, f"{MAX_IN_FLIGHT} requests are in progress; "
-                                                                      f"retry later"), _format_hint(q))
+                                                                      f"retry later"), format_hint(q))
                     q.drop()
                     return
                 try:
@@ -175,7 +129,7 @@ class Service:
                 fmt = codec.sniff_format(data, enc)
                 request, fmt = guard.decode_payload(data, enc, limit=max_payload, key=key)
             else:
-                fmt = _format_from_selector(q)
+                fmt = format_from_selector(q)
                 request = {}
             if schema is not None:
                 validate(schema, request)
@@ -190,7 +144,7 @@ class Service:
                     q.reply(r.key or str(q.key_expr), codec.encode(r.value, fmt),
                             encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
                 else:
-                    q.reply(_reply_key(q, key), codec.encode(r, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
+                    q.reply(reply_key(q, key), codec.encode(r, fmt), encoding=zenoh.Encoding(codec.zenoh_encoding(fmt)))
         except Exception as e:  # a bug must not take the service down; the client learns what happened
             self._reply_error(q, self.error_for(e, key), fmt)
         finally:
@@ -299,92 +253,6 @@ class Service:
         self._entities.append(sub)
         return sub
 
-    def on_param_set(self, role: str, callback: Callable[[ParameterSet], None], *, report: bool = True) -> None:
-        """Follow the active parameter set of ``role``: now (by query, for late joiners) and on every change.
-
-        ``callback`` loads the set (now or later) and says how it went with ``report_applied``; a set that
-        cannot be read is reported refused here. ``report=False`` for a role a service only looks at (it
-        does not run that role's set, so it reports nothing about it).
-        """
-        def apply(obj: Any) -> None:
-            try:
-                ps = ParameterSet.from_dict(obj.get("parameter_set", obj))
-            except (KeyError, TypeError, ValueError, AttributeError) as e:
-                log.warning("%s: ignored a malformed param-set message", self.name)
-                if not report:
-                    return
-                name = obj.get("parameter_set", {}).get("name", "?") if isinstance(obj, dict) and \
-                    isinstance(obj.get("parameter_set"), dict) else "?"
-                self.report_applied(role, ParameterSet(str(name)), False, f"malformed param-set message: {e}")
-                return
-            callback(ps)
-
-        self.subscribe(f"params/active/{role}", apply)
-        if report and self._applied_qbl is None:
-            self._applied_qbl = self.queryable(f"params/applied/{self.name}", self._on_applied_query)
-
-        def fetch() -> None:
-            try:
-                for r in self.session.get(self.key(f"params/active/{role}"), timeout=2.0):
-                    if r.ok is not None:
-                        obj, _ = codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
-                        apply(obj)
-                        break
-            except Exception:
-                log.info("%s: no active %s parameter set yet", self.name, role)
-
-        threading.Thread(target=fetch, name=f"{self.name}-params", daemon=True).start()
-
-    def report_applied(self, role: str, ps: ParameterSet, applied: bool, error: str | None = None,
-                       pending: bool = False) -> dict[str, Any]:
-        """Say on ``{ns}/params/applied/{service}`` whether the set of a param-set message was loaded, and why not.
-
-        ``running`` in the report is the set the service runs afterwards (the new one, or the one it kept).
-        ``pending`` says the service holds the set and loads it once it is free (step_control, after a walk); a
-        report with ``applied`` true or false follows then.
-        """
-        with self._applied_lock:
-            if applied:
-                self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
-            report = {"role": role, "service": self.name, "name": ps.name, "revision": int(ps.revision),
-                      "applied": bool(applied),
-                      "error": None if applied or pending else str(error or "refused")[:500],
-                      "time": time.time(), "running": self._running.get(role)}
-            if pending:
-                report["pending"] = True
-            self._applied[role] = report
-        if pending:
-            log.info("%s: parameter set %s (revision %d) for role %s is pending: %s", self.name, ps.name, ps.revision,
-                     role, error or "it is applied once the service is free")
-        elif applied:
-            log.info("%s: applied parameter set %s (revision %d) for role %s", self.name, ps.name, ps.revision, role)
-        else:
-            log.warning("%s: refused parameter set %s (revision %d) for role %s: %s", self.name, ps.name,
-                        ps.revision, role, report["error"])
-        try:
-            if not self._closed:
-                self.publish(f"params/applied/{self.name}", report)
-        except Exception as e:
-            log.warning("%s: could not publish the applied report: %s", self.name, e)
-        return report
-
-    def running_set(self, role: str, ps: ParameterSet) -> None:
-        """Record the set a service starts with (before any param-set message), for ``params list``."""
-        with self._applied_lock:
-            self._running[role] = {"name": ps.name, "revision": int(ps.revision)}
-
-    def _on_applied_query(self, _req: Any, _q: Any) -> Any:
-        with self._applied_lock:
-            reports = list(self._applied.values())
-            running = dict(self._running)
-        if not reports:
-            if not running:
-                raise ServiceError(ErrorCode.NOT_FOUND, f"{self.name} has received no parameter set yet")
-            role, cur = next(iter(running.items()))
-            return {"role": role, "service": self.name, "name": cur["name"], "revision": cur["revision"],
-                    "applied": True, "error": None, "time": time.time(), "running": cur, "initial": True}
-        return max(reports, key=lambda r: r["time"])
-
     def get(self, suffix: str, request: Any = None, timeout: float = 5.0, fmt: str = codec.MSGPACK) -> Any:
         """Query ``{ns}/{suffix}`` and return the first reply's object; raises ServiceError on an error reply."""
         return request_once(self.session, self.key(suffix), request, timeout=timeout, fmt=fmt)
@@ -467,7 +335,6 @@ class Service:
         """Answer ``{ns}/info/{name}``: who this service is (version, process, uptime), for ``footstep status``."""
         import os
         import socket
-        import time
 
         from common.version import version
         started = time.time()
@@ -505,72 +372,3 @@ class _Endpoint:
     schema: str | None
     max_payload: int
     deferred: bool
-
-
-class DirectQuery:
-    """What a handler called by ``Service.call`` gets instead of a Zenoh query (and, deferred, a Responder)."""
-
-    def __init__(self, key: str):
-        self.key_expr = key
-        self.parameters: dict[str, str] = {}
-        self.event = threading.Event()
-        self.value: Any = None
-        self.failed: ServiceError | None = None
-        self.fmt = codec.MSGPACK
-
-    @property
-    def done(self) -> bool:
-        return self.event.is_set()
-
-    def reply(self, obj: Any) -> None:
-        if not self.event.is_set():
-            self.value = obj
-            self.event.set()
-
-    def error(self, err: ServiceError, extra: dict[str, Any] | None = None) -> None:
-        if not self.event.is_set():
-            self.failed = err
-            self.event.set()
-
-
-def _reply_key(q: zenoh.Query, key: str) -> str:
-    return key if "*" not in key else str(q.key_expr)
-
-
-def _format_hint(q: zenoh.Query) -> str:
-    """The reply format a query asks for, from its encoding alone (the payload is not read)."""
-    try:
-        enc = str(q.encoding) if q.payload is not None else ""
-    except Exception:
-        enc = ""
-    return codec.JSON if "json" in enc.lower() else codec.MSGPACK
-
-
-def _format_from_selector(q: zenoh.Query) -> str:
-    try:
-        fmt = q.parameters.get("format")
-    except Exception:
-        fmt = None
-    return codec.JSON if fmt == "json" else codec.MSGPACK
-
-
-def request_once(session: zenoh.Session, key: str, request: Any = None, *, timeout: float = 5.0,
-                 fmt: str = codec.MSGPACK) -> Any:
-    """One request/reply; ServiceError(TIMEOUT) when nobody answers, the remote error when it fails."""
-    kwargs: dict[str, Any] = {"timeout": timeout}
-    if request is not None:
-        kwargs["payload"] = codec.encode(request, fmt)
-        kwargs["encoding"] = zenoh.Encoding(codec.zenoh_encoding(fmt))
-    for r in session.get(key, **kwargs):
-        if r.ok is not None:
-            obj, _ = codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
-            return obj
-        body = r.err.payload.to_bytes()
-        if body == b"Timeout":
-            raise ServiceError(ErrorCode.TIMEOUT, f"no reply from {key} within {timeout} s")
-        try:
-            obj, _ = codec.decode(body, str(r.err.encoding))
-            raise ServiceError.from_dict(obj)
-        except codec.DecodeError:
-            raise ServiceError(ErrorCode.INTERNAL, body.decode(errors="replace")) from None
-    raise ServiceError(ErrorCode.TIMEOUT, f"nobody answers {key} (is the service up?)")

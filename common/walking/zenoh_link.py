@@ -19,7 +19,7 @@ from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
 from common.pluginlib.config import parameter_sets
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome, error_outcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher

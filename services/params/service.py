@@ -9,7 +9,8 @@ from typing import Any
 from common.model.errors import ErrorCode, ServiceError
 from common.pluginlib.config import ROLES, config_dir, parameter_sets
 from common.pluginlib.param_schema import validate_params
-from common.runtime.service import Reply, Service
+from common.runtime.replies import Reply
+from common.runtime.service import Service
 from common.runtime.state import service_dir
 from services.params.store import ParameterStore, param_set_message
 

@@ -20,7 +20,8 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
-from common.runtime.service import Responder, Service
+from common.runtime.replies import Responder
+from common.runtime.service import Service
 from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import stitch_plans
 from services.planner import goal_check, plan_checks, replan

@@ -81,7 +81,7 @@ class Star:
         """Run a client snippet in ``ns`` with ``session`` open on the router; return the JSON it prints."""
         prelude = textwrap.dedent(f"""
             import json
-            from common.runtime.service import request_once
+            from common.runtime.client import request_once
             from common.runtime.zenoh_session import open_session, session_options
             from tests.procs import wait_alive
             session = open_session(session_options(connect={ROUTER_EP!r}, mode="client"))

@@ -67,7 +67,7 @@ def test_plan_and_walk_over_tls_with_every_service_on_its_own_host(tmp_path):
 
         refused = client(s, s.hosts[-1], str(d / "viewer.json5"), """
             import zenoh
-            from common.runtime.service import request_once
+            from common.runtime.client import request_once
             out = {"status": request_once(session, "nsx/step_control/status", timeout=10)["state"]}
             try:
                 request_once(session, "nsx/params/activate", {"role": "planner", "name": "default"}, timeout=3)

@@ -6,7 +6,7 @@ import time
 import pytest
 import zenoh
 
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from tests.procs import spawn, stop, wait_alive
 
 pytestmark = pytest.mark.timeout(120)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.model.errors import ServiceError
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from services.terrain.map_store import load_map
 from tests.fleet.plain import start_plain
 from tests.procs import stop, wait_alive

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from common.model.errors import ErrorCode, ServiceError
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from common.terrain.terrain_replica import TerrainReplica
 from tests.procs import ROOT, stop
 from tests.terrain.test_service import publish_scans, start_terrain, wait_status

@@ -8,7 +8,7 @@ import pytest
 from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from services.planner.heuristic.step_table import default_cache_dir
 from tests.procs import spawn, stop, wait_alive
 

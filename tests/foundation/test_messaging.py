@@ -8,7 +8,7 @@ import zenoh
 
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from tests.procs import spawn, stop, wait_alive
 
 POSE = {"position": [1.0, 2.0, 0.0], "orientation": [0.0, 0.0, math.sin(0.25), math.cos(0.25)]}

@@ -9,7 +9,7 @@ import pytest
 
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from tests.procs import spawn, stop, wait_alive
 
 NS = "ptest"

@@ -10,7 +10,7 @@ import zenoh
 
 from common.model import codec
 from common.runtime import keyspace
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from tests.procs import Router, spawn, stop, wait_alive
 from tests.reliability.payloads import JSON, MSGPACK, generic_bad, key_specific_bad, plan_request
 

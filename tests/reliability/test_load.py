@@ -36,7 +36,8 @@ def test_a_flood_of_slow_concurrent_requests_is_bounded_and_all_answered(router)
     import time
 
     from common.model.errors import ServiceError
-    from common.runtime.service import MAX_IN_FLIGHT, Service, request_once
+    from common.runtime.client import request_once
+    from common.runtime.service import MAX_IN_FLIGHT, Service
     from common.runtime.zenoh_session import session_options
 
     svc = Service("slow", session_options(connect=router.endpoint, mode="peer", namespace="flood"))

@@ -9,7 +9,8 @@ import pytest
 import zenoh
 
 from common.model import codec
-from common.runtime.service import Service, request_once
+from common.runtime.client import request_once
+from common.runtime.service import Service
 from common.runtime.supervise import EXIT_WORKER_DIED, Faults
 from common.runtime.zenoh_session import session_options
 from tests.procs import spawn, stop, wait_alive

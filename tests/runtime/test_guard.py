@@ -8,7 +8,7 @@ import pytest
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.runtime import guard, keyspace
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from tests.foundation.test_messaging import POSE, pose_service  # noqa: F401 (fixture)
 
 HOSTILE = [

@@ -9,8 +9,7 @@ import pytest
 import zenoh
 
 from common.model.errors import ServiceError
-from common.runtime.client import FootstepClient
-from common.runtime.service import request_once
+from common.runtime.client import FootstepClient, request_once
 from tests.procs import stop
 from tests.security.conftest import NS, raw_client
 

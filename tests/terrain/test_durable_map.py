@@ -85,7 +85,7 @@ def test_a_replica_ahead_of_a_crashed_service_takes_its_snapshot(router, tmp_pat
         wait_status(session, ns)
         publish_scans(session, ns, 1)
         saved = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
-        from common.runtime.service import request_once
+        from common.runtime.client import request_once
         request_once(session, f"{ns}/terrain/save", {})
         publish_scans(session, ns, 2, feet=(2.0, 0.0, 0.0))  # fused, published, never saved
         lost = wait_status(session, ns, lambda s: s["scans_fused"] == 3)

@@ -13,7 +13,7 @@ import zenoh
 
 from common.model import codec
 from common.model.errors import ServiceError
-from common.runtime.service import request_once
+from common.runtime.client import request_once
 from common.terrain.terrain_replica import TerrainReplica
 from services.terrain.map_store import load_map
 from services.terrain.service import DEFAULT_CONFIG
