@@ -23,7 +23,6 @@ from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, S
 from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
-from services.planner import failure_reasons
 from services.planner.core.plugin_types import (
     HeuristicPlugin,
     OccupancyGrid,
@@ -50,6 +49,7 @@ from services.planner.search.ara_star import ARAStar, SearchLimits
 from services.planner.search.environment import FootstepEnvironment, PluginSnapshot, occupancy_grids
 from services.planner.search.fused import FusedSearch
 from services.planner.search.fused_model import fused_model, why_not
+from services.planner.verdicts import failure_reasons
 
 log = logging.getLogger("footstep.planner")
 

@@ -24,10 +24,11 @@ from common.runtime.replies import Responder
 from common.runtime.service import Service
 from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import stitch_plans
-from services.planner import goal_check, plan_checks, replan
+from services.planner import plan_checks, replan
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
 from services.planner.set_loader import SetLoader
+from services.planner.verdicts import goal_check
 
 log = logging.getLogger("footstep.planner")
 

@@ -7,7 +7,7 @@ import numpy as np
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.sim.worlds import make_world, rasterize
-from services.planner.goal_check import check_goals
+from services.planner.verdicts.goal_check import check_goals
 
 
 def test_goal_check_agrees_with_the_plan_request(planner):

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PLANNER = ROOT / "services" / "planner"
 
 # bottom to top; a module may import its own package and any package of a lower rank
-RANKS = {"core": 0, "placement": 1, "heuristic": 1, "plugins": 2, "search": 3, "": 4}
+RANKS = {"core": 0, "placement": 1, "heuristic": 1, "plugins": 2, "verdicts": 2, "search": 3, "": 4}
 # imports that still run upward, each with the reason and what removes it
 KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 MAX_LINES = 470

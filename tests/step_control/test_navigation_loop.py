@@ -16,8 +16,8 @@ from common.sim.worlds import make_world, rasterize
 from common.terrain.terrain_map import ElevationMap
 from common.walking.navigation import NavigationSettings, Navigator, PlanOutcome, WalkClock, candidates, stance_after
 from common.walking.reachability import ReachabilityModel
-from services.planner.goal_check import check_goals
 from services.planner.planner import Planner
+from services.planner.verdicts.goal_check import check_goals
 from services.step_control.controller_plugins import SimulatedWalkingController
 from services.step_control.state_machine import ExecutorParams, StepExecutor
 from tests.step_control.sc_helpers import straight_plan
