@@ -393,21 +393,7 @@ class PlannerService:
 
     def on_check_goal(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         """The goal checks of a plan request for each candidate goal (beside a running plan: no queue)."""
-        start = Feet.from_dict(req["start"]) if req.get("start") else self.current_feet
-        if start is None:
-            raise ServiceError(ErrorCode.INVALID_START, "no start feet: none given and no robot/feet received yet",
-                               "/start")
-        goals = [Feet.from_dict(g) if "left" in g else Pose.from_dict(g) for g in req["goals"]]
-        terrain = self.terrain()
-        mode = str(req.get("mode", "3d"))
-        if terrain is None and mode == "3d":
-            raise ServiceError(ErrorCode.INVALID_TERRAIN_MODEL, "the planner has no terrain map yet")
-        try:
-            results = goal_check.check_goals(self.planner, terrain, start, goals, mode, bool(req.get("connected")))
-        except ValueError as e:
-            raise ServiceError(ErrorCode.INVALID_REQUEST, str(e), "/goals") from None
-        return {"results": [r.to_dict() for r in results], "parameter_set": self.params.name,
-                "terrain_version": int(getattr(terrain, "version", -1)) if terrain is not None else -1}
+        return goal_check.check_goal_reply(req, self.planner, self.terrain(), self.current_feet, self.params.name)
 
     def on_status(self, _req: Any, _q: Any) -> dict[str, Any]:
         with self._jobs_lock:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from common.model.errors import ErrorCode
+from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose
 from services.planner.core.plugin_types import PlanningFailure, Robot
 from services.planner.placement.feet_poses import feet_from_pose
@@ -71,6 +71,26 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
     if connected:
         _check_connected(planner, terrain, start, placed_feet, out, mode)  # type: ignore[arg-type]
     return out  # type: ignore[return-value]
+
+
+def check_goal_reply(req: dict[str, Any], planner: Any, terrain: Any, current_feet: Feet | None,
+                     set_name: str) -> dict[str, Any]:
+    """The reply to a ``planner/check_goal`` request: a verdict per goal, from the request's start feet or else
+    the robot's current ones; a request the checks cannot run on is refused with the field at fault."""
+    start = Feet.from_dict(req["start"]) if req.get("start") else current_feet
+    if start is None:
+        raise ServiceError(ErrorCode.INVALID_START, "no start feet: none given and no robot/feet received yet",
+                           "/start")
+    goals = [Feet.from_dict(g) if "left" in g else Pose.from_dict(g) for g in req["goals"]]
+    mode = str(req.get("mode", "3d"))
+    if terrain is None and mode == "3d":
+        raise ServiceError(ErrorCode.INVALID_TERRAIN_MODEL, "the planner has no terrain map yet")
+    try:
+        results = check_goals(planner, terrain, start, goals, mode, bool(req.get("connected")))
+    except ValueError as e:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, str(e), "/goals") from None
+    return {"results": [r.to_dict() for r in results], "parameter_set": set_name,
+            "terrain_version": int(getattr(terrain, "version", -1)) if terrain is not None else -1}
 
 
 def _check_connected(planner: Any, terrain: Any, start: Feet, feet: dict[int, Feet], out: list[GoalVerdict],
