@@ -19,8 +19,8 @@ from common.walking.navigation_link import NavigationSettings, PlanOutcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.replanning import WalkClock
 from common.walking.walk_driver import Navigator
-from services.planner.goal_check import check_goals
 from services.planner.planner import Planner
+from services.planner.verdicts.goal_check import check_goals
 from services.step_control.controller_plugins import SimulatedWalkingController
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.state_machine import StepExecutor
