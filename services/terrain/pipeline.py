@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from common.terrain.terrain_map import ElevationMap
-from services.terrain import kernels
+from services.terrain import filter_kernels, fusion_kernels, normal_kernels
 
 MAX_POINTS_DEFAULT = 2_000_000
 NORMAL_TOLERANCE = 0.5 / 32767  # half the update's normal quantisation step: smaller moves are not resent
@@ -118,7 +118,7 @@ def crop_roi(batch: PointBatch, center_xy: tuple[float, float] | None, radius: f
     ellipse = bool(batch.heading is not None and lateral and center_xy is None)
     ch, sh = (np.cos(batch.heading), np.sin(batch.heading)) if ellipse else (1.0, 0.0)
     cx, cy = (ox, oy) if center_xy is None else (float(center_xy[0]), float(center_xy[1]))
-    keep = kernels.roi_mask(batch.xyz, ox, oy, oz, ellipse, float(ch), float(sh), float(forward_offset),
+    keep = filter_kernels.roi_mask(batch.xyz, ox, oy, oz, ellipse, float(ch), float(sh), float(forward_offset),
                             float(radius), float(lateral or 0.0), cx, cy, float(z_min), float(z_max),
                             -1.0 if max_range is None else float(max_range), float(min_range))
     out = batch.select(keep)
@@ -154,7 +154,7 @@ def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> Po
         return batch
     has_w = batch.weights is not None
     w = batch.weights if has_w else np.empty(0)
-    cent, sw, cells, outside = kernels.voxel_grid(batch.xyz, w, has_w, m.origin[0], m.origin[1],
+    cent, sw, cells, outside = filter_kernels.voxel_grid(batch.xyz, w, has_w, m.origin[0], m.origin[1],
                                                   1.0 / m.resolution, m.shape[0], m.shape[1], float(leaf_z))
     if outside:
         batch.stats["outside_map"] = batch.stats.get("outside_map", 0) + int(outside)
@@ -171,7 +171,7 @@ def remove_outliers(batch: PointBatch, cell_size: float = 0.06, min_neighbors: f
     if n == 0:
         return batch
     has_w = batch.weights is not None
-    neighbors = kernels.grid_neighbors(np.ascontiguousarray(batch.xyz), batch.weights if has_w else np.empty(0), has_w,
+    neighbors = filter_kernels.grid_neighbors(np.ascontiguousarray(batch.xyz), batch.weights if has_w else np.empty(0), has_w,
                                        float(cell_size), int(max_cells))
     keep = neighbors >= min_neighbors - 1e-3
     out = batch.select(keep)
@@ -195,19 +195,19 @@ def remove_unsupported(batch: PointBatch, m: ElevationMap, radius: float = 0.04,
                        min_support: int = 2, wall_band: float = 0.05, wall_fraction: float = 0.35) -> PointBatch:
     """Drop points that stand alone at their height (dust, spikes): a cell's top needs `min_support` cells
     within `radius` holding a point or a mapped height within `dz` of it (or its own mapped height there).
-    First, cells that hold a wall face (kernels.wall_cells) are dropped for this scan: their top is a side's
+    First, cells that hold a wall face (filter_kernels.wall_cells) are dropped for this scan: their top is a side's
     upper rim spilled beside an edge, not a surface."""
     if len(batch) == 0:
         return batch
     batch = _sorted_by_cell(batch, m)
     if wall_fraction > 0:
-        walls = kernels.wall_cells(np.ascontiguousarray(batch.xyz[2]), batch.weight_array(), batch.cells,
+        walls = filter_kernels.wall_cells(np.ascontiguousarray(batch.xyz[2]), batch.weight_array(), batch.cells,
                                    float(wall_band), float(wall_fraction))
         if not walls.all():
             n = len(batch)
             batch = batch.select(walls)
             batch.stats["wall_cells"] = batch.stats.get("wall_cells", 0) + int(n - len(batch))
-    keep = kernels.surface_support(np.ascontiguousarray(batch.xyz[2]), batch.cells, m.height,
+    keep = filter_kernels.surface_support(np.ascontiguousarray(batch.xyz[2]), batch.cells, m.height,
                                    max(1, int(round(radius / m.resolution))), float(dz), int(min_support))
     out = batch.select(keep)
     out.stats["unsupported"] = out.stats.get("unsupported", 0) + int(len(batch) - len(out))
@@ -224,7 +224,7 @@ def remove_veil(batch: PointBatch, m: ElevationMap, jump: float = 0.02, eps: flo
     batch = _sorted_by_cell(batch, m)
     delta = batch.footprint if batch.footprint is not None else footprint
     ox, oy, oz = (float(v) for v in batch.origin)
-    keep = kernels.veil_mask(np.ascontiguousarray(batch.xyz), batch.cells, m.shape[1], m.origin[0], m.origin[1],
+    keep = filter_kernels.veil_mask(np.ascontiguousarray(batch.xyz), batch.cells, m.shape[1], m.origin[0], m.origin[1],
                              m.resolution, ox, oy, oz, float(jump), float(eps), float(delta), float(max_walk))
     out = batch.select(keep)
     out.stats["veil"] = out.stats.get("veil", 0) + int(len(batch) - len(out))
@@ -277,7 +277,7 @@ def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | No
         cells, z, w = cells[order], p[2][order], w[order]
     misses, pending = state.for_map(m)
     version = m.version + 1
-    changed, moved = kernels.fuse_cells(np.ascontiguousarray(cells, np.int64), np.ascontiguousarray(z, np.float64),
+    changed, moved = fusion_kernels.fuse_cells(np.ascontiguousarray(cells, np.int64), np.ascontiguousarray(z, np.float64),
                                  np.ascontiguousarray(w, np.float64), m.height, m.variance, m.stamp, misses,
                                  pending, m.cell_version, m.tile_versions, m.tile_size, version,
                                  float(batch.stamp), band, sensor_sigma ** 2, gate_sigma, gate_abs, min_variance,
@@ -296,7 +296,7 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
                      min_cells: int = 6, edge_band: float = 0.04, edge_rms: float = 0.01,
                      cells: np.ndarray | None = None, noise: float = 0.002, min_spread: float = 0.25,
                      kink: float = 1.5, agree: float = 2.0, level: np.ndarray | None = None) -> int:
-    """Normals from plane fits over the facet each cell is on (kernels.plane_normals: of the windows of radius
+    """Normals from plane fits over the facet each cell is on (normal_kernels.plane_normals: of the windows of radius
     k = radius / cell around the cell, those that fit it best, wider windows where scan lines are sparse) for
     the cells whose fits read rows x cols.
 
@@ -316,7 +316,7 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
         return 0
     if level is None or level.shape != m.shape:
         level = np.full(m.shape, 2, np.uint8)
-    return int(kernels.plane_normals(m.height, m.normal, level, m.cell_version, m.tile_versions, m.tile_size,
+    return int(normal_kernels.plane_normals(m.height, m.normal, level, m.cell_version, m.tile_versions, m.tile_size,
                                      int(m.version), r0, r1, c0, c1, k, float(m.resolution), int(min_cells),
                                      float(edge_band), float(edge_rms), NORMAL_TOLERANCE,
                                      np.empty(0, np.int64) if cells is None else np.asarray(cells, np.int64),
@@ -325,7 +325,7 @@ def estimate_normals(m: ElevationMap, rows: tuple[int, int], cols: tuple[int, in
 
 @dataclass
 class NormalsState:
-    """Per cell, which windows gave its normal (kernels.plane_normals' `level`: 0 radius k, 1 wider or none,
+    """Per cell, which windows gave its normal (normal_kernels.plane_normals' `level`: 0 radius k, 1 wider or none,
     2 not known), for the map it was made on."""
 
     map_id: str = ""

@@ -1,4 +1,4 @@
-"""The facet-seeking plane-fit normals (kernels.plane_normals) on synthetic height fields with a known answer."""
+"""The facet-seeking plane-fit normals (normal_kernels.plane_normals) on synthetic height fields with a known answer."""
 import numpy as np
 import pytest
 
