@@ -49,6 +49,7 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh
 
+from benchmarks.stats import percentile_ms
 from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.runtime.client import request_once
@@ -62,13 +63,6 @@ _NO_SCOUT = {"multicast": {"enabled": False}, "gossip": {"enabled": False}, "del
 
 def say(text: str) -> None:
     print(f"fleet: {text}", file=sys.stderr, flush=True)
-
-
-def pct(xs: list[float], q: float) -> float:
-    if not xs:
-        return float("nan")
-    s = sorted(xs)
-    return s[min(len(s) - 1, max(0, int(round(q * len(s))) - 1))]
 
 
 def cpu_seconds(pid: int) -> float:
@@ -329,13 +323,13 @@ class Fleet:
         plans = len(results)
         return {"robots": n, "plans": plans, "failed": len(failures), "failures": sorted(set(failures))[:3],
                 "wall_s": round(wall, 2), "plans_per_s": round(plans / wall, 3) if wall > 0 else 0.0,
-                "rtt_p50_ms": round(1e3 * pct(rtt, 0.5), 2), "rtt_p95_ms": round(1e3 * pct(rtt, 0.95), 2),
-                "overhead_p50_ms": round(1e3 * pct(over, 0.5), 2), "overhead_p95_ms": round(1e3 * pct(over, 0.95), 2),
-                "zenoh_p50_ms": round(1e3 * pct(zen, 0.5), 2), "zenoh_p95_ms": round(1e3 * pct(zen, 0.95), 2),
-                "planning_p50_ms": round(1e3 * pct([x["planning_time"] for x in results], 0.5), 1),
-                "shell_p50_ms": round(1e3 * pct(shell, 0.5), 2),
-                "status_rtt_p50_ms": round(1e3 * pct(status, 0.5), 2),
-                "queue_p50_ms": round(1e3 * pct([x["queue_time"] for x in results], 0.5), 2),
+                "rtt_p50_ms": percentile_ms(rtt, 50, 2), "rtt_p95_ms": percentile_ms(rtt, 95, 2),
+                "overhead_p50_ms": percentile_ms(over, 50, 2), "overhead_p95_ms": percentile_ms(over, 95, 2),
+                "zenoh_p50_ms": percentile_ms(zen, 50, 2), "zenoh_p95_ms": percentile_ms(zen, 95, 2),
+                "planning_p50_ms": percentile_ms([x["planning_time"] for x in results], 50, 1),
+                "shell_p50_ms": percentile_ms(shell, 50, 2),
+                "status_rtt_p50_ms": percentile_ms(status, 50, 2),
+                "queue_p50_ms": percentile_ms([x["queue_time"] for x in results], 50, 2),
                 "router_cpu_per_plan_s": round(for_plans / plans, 4) if plans else None,
                 "router_cpu_per_plan_with_scans_s": round(routers / plans, 4) if plans else None,
                 "router_cpu_s": round(routers, 2), "router_idle_cpu_per_s": round(idle, 4),

@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 
+from benchmarks.stats import percentile
 from common.model.messages import Feet, Pose, StepPlanRequest, other_leg
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
@@ -139,9 +140,8 @@ def walk(name: str, seed: int, every: float, budget: float, params) -> list[tupl
     return out
 
 
-def pct(vals: list[float], q: float) -> float:
-    v = sorted(vals)
-    return float(np.percentile(v, q)) if v else float("nan")
+def _nan(v: float | None) -> float:
+    return float("nan") if v is None else v
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -164,12 +164,12 @@ def main(argv: list[str] | None = None) -> int:
           "walks, map from scans)")
     print(f"{'':<22}{'median':>10}{'p95':>10}")
     print(f"{'replan (reusing)':<22}{statistics.median(warm) if warm else float('nan'):>8.1f}ms"
-          f"{pct(warm, 95):>8.1f}ms")
+          f"{_nan(percentile(warm, 95)):>8.1f}ms")
     print(f"{'replan (fresh planner)':<22}{statistics.median(cold) if cold else float('nan'):>8.1f}ms"
-          f"{pct(cold, 95):>8.1f}ms")
+          f"{_nan(percentile(cold, 95)):>8.1f}ms")
     if args.json:
-        print(json.dumps({"replan_ms": {"median": statistics.median(warm) if warm else None, "p95": pct(warm, 95)},
-                          "cold_ms": {"median": statistics.median(cold) if cold else None, "p95": pct(cold, 95)},
+        print(json.dumps({"replan_ms": {"median": statistics.median(warm) if warm else None, "p95": percentile(warm, 95)},
+                          "cold_ms": {"median": statistics.median(cold) if cold else None, "p95": percentile(cold, 95)},
                           "replans": len(rows)}))
     return 0 if rows else 1
 

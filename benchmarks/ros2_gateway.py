@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from benchmarks.stats import summary
 from common.model import codec
 from common.model.codec import pack_array, unpack_array
 from common.model.messages import Pose, StepPlanRequest
@@ -39,12 +40,6 @@ from tests.ros2.rospeer import RosMessages, RosPeer
 
 NS = "bench_ros2"
 DOMAIN = 11
-
-
-def summary(xs: list[float]) -> dict[str, float]:
-    s = sorted(xs)
-    return {"median": round(statistics.median(s), 3), "p95": round(s[max(0, int(round(0.95 * len(s))) - 1)], 3),
-            "n": len(s)}
 
 
 def bench_in_process(runs: int) -> dict:
@@ -73,8 +68,8 @@ def bench_in_process(runs: int) -> dict:
         tr.encode(tr.plan_to_path(plan, time.time_ns()), types.PATH)
         tr.encode(tr.plan_to_markers(plan, time.time_ns()), types.MARKERS)
         out.append((time.perf_counter() - t0) * 1e3)
-    return {"cloud_bytes": len(raw), "cloud_ms": summary(gw), "cloud_baseline_ms": summary(base),
-            "cloud_ratio": round(statistics.median(gw) / statistics.median(base), 2), "plan_out_ms": summary(out)}
+    return {"cloud_bytes": len(raw), "cloud_ms": summary(gw, 3), "cloud_baseline_ms": summary(base, 3),
+            "cloud_ratio": round(statistics.median(gw) / statistics.median(base), 2), "plan_out_ms": summary(out, 3)}
 
 
 def cpu_seconds(pid: int) -> float:
@@ -147,9 +142,9 @@ def bench_live(runs: int, seconds: float) -> dict:
         peer.close()
         return {"live_cloud_cpu_ms": round(cloud_cpu, 2), "live_clouds": forwarded, "live_clouds_sent": n,
                 "idle_cpu_ms_per_s": round(idle * 1e3, 2),
-                "goal_sample_to_path_ms": summary(e2e), "goal_sample_to_plan_ms": summary(plan_s),
-                "goal_plan_to_path_put_ms": summary(out_s), "goal_planner_planning_ms": summary(planning),
-                "goal_direct_plan_round_trip_ms": summary(direct),
+                "goal_sample_to_path_ms": summary(e2e, 3), "goal_sample_to_plan_ms": summary(plan_s, 3),
+                "goal_plan_to_path_put_ms": summary(out_s, 3), "goal_planner_planning_ms": summary(planning, 3),
+                "goal_direct_plan_round_trip_ms": summary(direct, 3),
                 "goal_overhead_ms": round(statistics.median(e2e) - statistics.median(direct), 1)}
     finally:
         session.close()

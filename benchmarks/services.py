@@ -25,6 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from benchmarks.stats import p95
 from common.apps.params_cli import AppliedReports
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.runtime.client import FootstepClient
@@ -32,10 +33,6 @@ from tests.procs import Router, spawn, stop, wait_alive
 from tests.reliability.load import concurrent_plans
 
 NS = "bench"
-
-
-def p95(xs: list[float]) -> float:
-    return sorted(xs)[max(0, int(round(0.95 * len(xs))) - 1)]
 
 
 def plan_request(goal: tuple[float, float, float]) -> dict:

@@ -1,0 +1,1 @@
+"""Benchmarks: each module is a script that prints a table (and, with --json, one JSON line) of what it measured."""
