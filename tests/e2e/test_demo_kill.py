@@ -1,4 +1,5 @@
-"""A kill -9 of a service during the demo: footstep up reports it and restarts it, and the demo still arrives."""
+"""A kill -9 of the planner, step control and terrain at once during the demo: the launcher reports and restarts
+each, and the demo still arrives (one demo for the three: each victim's recovery is the same behaviour)."""
 import os
 import re
 import signal
@@ -7,15 +8,14 @@ import sys
 import threading
 import time
 
-import pytest
-
 from tests.procs import ROOT, free_port
 
+VICTIMS = ("planner", "step_control", "terrain")
 
-@pytest.mark.parametrize("victim", ["planner", "step_control", "terrain"])
-def test_demo_survives_a_killed_service(victim, tmp_path):
+
+def test_demo_survives_killed_services(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "common.apps.cli", "demo", "--scenario", "mixed", "--speed", "0.5",
-                             "--rerun", "off", "--listen", f"tcp/127.0.0.1:{free_port()}", "--namespace", f"kill{victim}",
+                             "--rerun", "off", "--listen", f"tcp/127.0.0.1:{free_port()}", "--namespace", "killed",
                              "--state-dir", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
     lines: list[str] = []
@@ -28,7 +28,8 @@ def test_demo_survives_a_killed_service(victim, tmp_path):
             time.sleep(0.05)
         pids = dict(re.findall(r"(\w+) (\d+)", next(l for l in lines if l.strip().startswith("pids:")).split(":", 1)[1]))
         time.sleep(0.6)
-        os.kill(int(pids[victim]), signal.SIGKILL)
+        for victim in VICTIMS:
+            os.kill(int(pids[victim]), signal.SIGKILL)
         proc.wait(300)
     finally:
         if proc.poll() is None:
@@ -36,7 +37,8 @@ def test_demo_survives_a_killed_service(victim, tmp_path):
             proc.wait(10)
     reader.join(5)
     out = "".join(lines)
-    assert f"{victim} exited with code -9; restarting" in out, out
+    for victim in VICTIMS:
+        assert f"{victim} exited with code -9; restarting" in out, out
     assert "footstep demo: reached the goal" in out, out
     assert proc.returncode == 0
     print(out)
