@@ -12,26 +12,12 @@ from typing import Any
 
 import numpy as np
 
+from common.terrain.foot_placement import FootPlacement, _sole_offsets
+from common.terrain.polygon import points_in_polygon
+
 DEFAULT_TILE_SIZE = 64
 _LAYERS = ("height", "normal", "variance", "stamp")
 _DTYPES = {"height": np.float32, "normal": np.float32, "variance": np.float32, "stamp": np.float64}
-
-
-@dataclass(eq=False)
-class FootPlacement:
-    """Result of aligning N candidate soles to the terrain; every field holds one entry per candidate."""
-
-    z: np.ndarray
-    roll: np.ndarray
-    pitch: np.ndarray
-    normal: np.ndarray
-    support: np.ndarray
-    max_intrusion: np.ndarray
-    unknown_fraction: np.ndarray
-    valid_center: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.z)
 
 
 def _new_map_id() -> str:
@@ -439,32 +425,3 @@ class ElevationMap:
         if m.tile_versions.shape != m.tile_grid_shape:
             raise ValueError("tile_versions shape does not match the tile grid")
         return m
-
-
-_OFFSET_CACHE: dict[tuple[float, float, int, int], np.ndarray] = {}
-
-
-def _sole_offsets(length: float, width: float, nx: int, ny: int) -> np.ndarray:
-    """(nx*ny, 2) sole-frame (u, v) sample offsets at the centres of an nx x ny grid over the sole, cached."""
-    key = (length, width, nx, ny)
-    hit = _OFFSET_CACHE.get(key)
-    if hit is None:
-        us = (np.arange(nx) + 0.5) / nx * length - 0.5 * length
-        vs = (np.arange(ny) + 0.5) / ny * width - 0.5 * width
-        uu, vv = np.meshgrid(us, vs, indexing="ij")
-        hit = np.column_stack([uu.ravel(), vv.ravel()])
-        if len(_OFFSET_CACHE) > 64:
-            _OFFSET_CACHE.clear()
-        _OFFSET_CACHE[key] = hit
-    return hit
-
-
-def points_in_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Even-odd rule test of points against a simple polygon (M, 2), vectorised over points."""
-    x = np.asarray(x, np.float64)[:, None]
-    y = np.asarray(y, np.float64)[:, None]
-    xi, yi = poly[:, 0][None, :], poly[:, 1][None, :]
-    xj, yj = np.roll(poly[:, 0], 1)[None, :], np.roll(poly[:, 1], 1)[None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cross = ((yi > y) != (yj > y)) & (x < (xj - xi) * (y - yi) / (yj - yi) + xi)
-    return (np.count_nonzero(cross, axis=1) % 2) == 1

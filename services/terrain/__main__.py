@@ -6,7 +6,8 @@ import logging
 import sys
 
 from common.runtime.zenoh_session import add_session_args
-from services.terrain.service import DEFAULT_CONFIG, TerrainService
+from services.terrain.config import DEFAULT_CONFIG
+from services.terrain.service import TerrainService
 from services.terrain.sim_sensor import default_mode
 
 

@@ -19,18 +19,19 @@ from typing import Any
 import numpy as np
 import yaml
 import zenoh
-from jsonschema import Draft202012Validator
 
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
-from common.model.schemas import _registry, validate
-from common.pluginlib.config import default_config_dir, find_file, raw_plugin_sets
+from common.model.schemas import validate
+from common.pluginlib.config import raw_plugin_sets
 from common.pluginlib.params import ParameterSet, deep_merge
 from common.pluginlib.plugins import PluginDatabase, PluginError, PluginManager, parse_plugin_set
 from common.runtime import guard
 from common.runtime.service import Service
 from common.runtime.state import service_dir
 from common.terrain.terrain_map import ElevationMap
+from services.terrain import messages
+from services.terrain.config import DEFAULT_CONFIG, load_config
 from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F401 (load_map, save_map: API)
 from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
 from services.terrain.plugins import TerrainPlugin, register
@@ -38,28 +39,9 @@ from services.terrain.rerun_view import TerrainView
 
 log = logging.getLogger("footstep.terrain")
 
-DEFAULT_CONFIG = default_config_dir() / "terrain" / "default.yaml"
-MAX_QUERY_POSITIONS = 100_000
 # One scan holding the fusion worker this long means it hangs (a scan takes milliseconds; numba compiles its
 # kernels once at start, before the worker runs).
 SCAN_HANG_LIMIT = 60.0
-
-
-def load_config(path: str | os.PathLike | None = None) -> tuple[dict[str, Any], ParameterSet]:
-    """(plugin sets as parsed YAML, the default parameter set) of a terrain config file; for the shipped
-    default, the ``terrain/default.yaml`` of the highest configuration layer that has one."""
-    if path is None or Path(path) == DEFAULT_CONFIG:
-        path = find_file("terrain/default.yaml") or DEFAULT_CONFIG
-    with open(path, encoding="utf-8") as f:
-        doc = yaml.safe_load(f) or {}
-    ps = doc.get("parameter_set") or {}
-    name = str(ps.get("name", "terrain_default"))
-    data = {k: v for k, v in ps.items() if k != "name"}
-    return dict(doc.get("plugin_sets") or {}), ParameterSet(name, data)
-
-
-def _def_validator(defname: str) -> Draft202012Validator:
-    return Draft202012Validator({"$ref": f"terrain_query.json#/$defs/{defname}"}, registry=_registry())
 
 
 class TerrainService:
@@ -94,8 +76,8 @@ class TerrainService:
         self._apply_params(self.defaults)
         self.svc.running_set("terrain", self.defaults)
         self._restore(resume_map)
-        self._map_req = _def_validator("map_request")
-        self._file_req = _def_validator("file_request")
+        self._map_req = messages.request_validator("map_request")
+        self._file_req = messages.request_validator("file_request")
         self.view = TerrainView.from_params(self.svc.rr, self.params)
         self.svc.subscribe("terrain/points", self._on_points, raw=True)
         self.svc.queryable("terrain/map", self._on_map)
@@ -127,7 +109,7 @@ class TerrainService:
         saved_at = self.store.saved_at() or time.time()
         age = max(0.0, time.time() - saved_at)
         window = float(self.params.get("terrain/resume_window", 60.0))
-        cells = _known_cells(saved)
+        cells = messages.known_cells(saved)
         if resume or age <= window:
             self.map = saved
             self._saved_key = (saved.map_id, int(saved.version))
@@ -234,8 +216,8 @@ class TerrainService:
             points = codec.unpack_array(msg["points"], name="points")
             with self.lock:
                 before = self.map.version
-                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"), _heading(msg),
-                                               msg.get("footprint"))
+                report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"),
+                                               messages.heading(msg), msg.get("footprint"))
                 update = self.map.tile_update(before) if report.result.changed else None
         except (ServiceError, PointCloudError, ValueError, KeyError, TypeError) as e:
             self.metrics["rejected_scans"] += 1
@@ -290,7 +272,7 @@ class TerrainService:
         return out
 
     def _on_query(self, req: dict, query: zenoh.Query) -> dict:
-        pos = _positions(req["positions"])
+        pos = messages.positions(req["positions"])
         fields = req.get("fields") or ["height", "normal", "known"]
         as_list = req.get("format") == "list"
         with self.lock:
@@ -313,7 +295,7 @@ class TerrainService:
                 out["support"] = {"z": fp.z, "roll": fp.roll, "pitch": fp.pitch, "normal": fp.normal,
                                   "support": fp.support, "max_intrusion": fp.max_intrusion,
                                   "unknown_fraction": fp.unknown_fraction, "valid_center": fp.valid_center}
-        return _listify(out) if as_list else out
+        return messages.listify(out) if as_list else out
 
     def _on_save(self, req: Any, query: zenoh.Query) -> dict:
         """Save the map under a name in the state directory (no name: the durable map, now)."""
@@ -338,7 +320,7 @@ class TerrainService:
         with self.lock:
             self.map = m
             self.restored = {"from": f"maps/{name}", "saved_at": self.store.saved_at(path) or time.time(),
-                             "cells": _known_cells(m), "map_id": m.map_id, "version": int(m.version),
+                             "cells": messages.known_cells(m), "map_id": m.map_id, "version": int(m.version),
                              "why": "terrain/load"}
         self._beat_now()
         return {"name": name, "version": int(m.version), "map_id": m.map_id}
@@ -347,7 +329,7 @@ class TerrainService:
         """Empty the map (same geometry, a new map id, so every replica resyncs) and save that at once."""
         with self.lock:
             old = self.map
-            cleared = _known_cells(old)
+            cleared = messages.known_cells(old)
             self.map = ElevationMap.empty(old.resolution, old.x_range, old.y_range, old.tile_size)
             self.restored = None
             m = self.map
@@ -398,8 +380,8 @@ class TerrainService:
             m = self.map
             st = dict(self.metrics, version=int(m.version), map_id=m.map_id, run_id=self.run_id,
                       saved_version=int(self.saved_version), maps=self.store.names(), resolution=m.resolution,
-                      shape=list(m.shape), known_cells=_known_cells(m),
-                      restored=_aged(self.restored), snapshot=_aged(self.snapshot),
+                      shape=list(m.shape), known_cells=messages.known_cells(m),
+                      restored=messages.aged(self.restored), snapshot=messages.aged(self.snapshot),
                       parameter_set=self.params.name, revision=int(self.params.revision),
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())
         with self._queue_cv:
@@ -428,48 +410,3 @@ class TerrainService:
             log.info("terrain: saved version %d to %s", version, self.store.durable_path)
         except OSError as e:
             log.error("terrain: could not save %s: %s", self.store.durable_path, e)
-
-
-def _known_cells(m: ElevationMap) -> int:
-    return int(np.count_nonzero(np.isfinite(m.height)))
-
-
-def _aged(record: dict[str, Any] | None) -> dict[str, Any] | None:
-    """A restore record with its age now (``age_s``: how old the data it brought back is)."""
-    if record is None:
-        return None
-    return {**record, "age_s": round(max(0.0, time.time() - float(record["saved_at"])), 3)}
-
-
-def _heading(msg: dict) -> float | None:
-    """The sensor's yaw from the message's optional orientation quaternion [qx, qy, qz, qw]."""
-    q = msg.get("orientation")
-    if q is None:
-        return None
-    qx, qy, qz, qw = (float(v) for v in q)
-    if qx * qx + qy * qy + qz * qz + qw * qw < 1e-12:
-        raise PointCloudError("orientation must be a non-zero quaternion")
-    return float(np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
-
-
-def _positions(v: Any) -> np.ndarray:
-    a = codec.unpack_array(v, name="positions") if isinstance(v, dict) else np.asarray(v, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] not in (2, 3):
-        raise ServiceError(ErrorCode.INVALID_REQUEST, f"positions must have shape (N, 2) or (N, 3), got {list(a.shape)}",
-                           "/positions")
-    if a.shape[0] > MAX_QUERY_POSITIONS:
-        raise ServiceError(ErrorCode.INVALID_REQUEST, f"at most {MAX_QUERY_POSITIONS} positions per query", "/positions")
-    a = np.asarray(a, np.float64)
-    if not np.isfinite(a).all():
-        raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be finite", "/positions")
-    if a.size and np.abs(a).max() > 1e6:
-        raise ServiceError(ErrorCode.INVALID_REQUEST, "positions must be within 1e6 m of the origin", "/positions")
-    return a
-
-
-def _listify(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, dict):
-        return {k: _listify(v) for k, v in o.items()}
-    return o

@@ -70,7 +70,7 @@ def test_a_replica_ahead_of_a_crashed_service_takes_its_snapshot(router, tmp_pat
     """Updates fused after the last save die with the process; a replica that has them must not keep them."""
     import yaml
 
-    from services.terrain.service import DEFAULT_CONFIG
+    from services.terrain.config import DEFAULT_CONFIG
     from tests.terrain.test_service import start_terrain
 
     ns = "crash"

@@ -15,8 +15,8 @@ from common.model import codec
 from common.model.errors import ServiceError
 from common.runtime.service import request_once
 from common.terrain.terrain_replica import TerrainReplica
+from services.terrain.config import DEFAULT_CONFIG
 from services.terrain.map_store import load_map
-from services.terrain.service import DEFAULT_CONFIG
 from services.terrain.sim_sensor import SimSensor
 from tests.procs import spawn, stop
 
