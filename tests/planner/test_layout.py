@@ -1,5 +1,6 @@
 """The planner's package layout holds: each layer imports only layers below it, no module imports itself back
-through others, no module grows past its size, and every rule the compiled search restates names its copy."""
+through others, no module grows past its size, every rule the compiled search restates names its copy, and
+docs/architecture.md's tree names exactly the modules there are."""
 from __future__ import annotations
 
 import ast
@@ -107,6 +108,19 @@ def test_every_rule_the_compiled_search_restates_names_its_copy(cls):
     assert callable(getattr(mod, func, None)), f"{where} does not exist"
 
 
+def _tree(text: str) -> set[str]:
+    """The modules the page's tree of ``services/planner/`` names, as paths relative to it (``search/fused.py``)."""
+    lines = text.split("```\nservices/planner/\n", 1)[1].split("```", 1)[0].splitlines()
+    named, folder = set(), ""
+    for line in lines:
+        entry = line.split()[0]
+        if not line.startswith("    "):
+            folder = entry if entry.endswith("/") else ""
+        if entry.endswith(".py"):
+            named.add(folder + entry)
+    return named
+
+
 def test_the_architecture_page_names_only_modules_that_exist():
     import re
     text = (ROOT / "docs" / "architecture.md").read_text()
@@ -114,3 +128,12 @@ def test_the_architecture_page_names_only_modules_that_exist():
     missing = [n for n in named if not (PLANNER / n).exists() and not (ROOT / n).exists()
                and not any(PLANNER.rglob(n)) and not any(ROOT.glob(f"*/{n}"))]
     assert not missing, missing
+    gone = sorted(n for n in _tree(text) if not (PLANNER / n).is_file())
+    assert not gone, f"docs/architecture.md's tree names modules that do not exist: {gone}"
+
+
+def test_the_architecture_page_names_every_module():
+    named = _tree((ROOT / "docs" / "architecture.md").read_text())
+    modules = {str(p.relative_to(PLANNER)) for p in PLANNER.rglob("*.py") if p.name != "__init__.py"}
+    unnamed = sorted(modules - named)
+    assert not unnamed, f"docs/architecture.md's tree of services/planner/ leaves out: {unnamed}"
