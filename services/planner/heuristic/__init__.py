@@ -1,1 +1,2 @@
-"""Cost-to-go: the step tables, what step costs charge at least, and the terrain guide."""
+"""Cost-to-go: the step tables, what step costs charge at least, the terrain guide, and the cell grid it and the
+admissible heuristic find distances on."""

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
@@ -19,21 +18,8 @@ from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
 from services.planner.core.state import clamp, other, wrap
 from services.planner.heuristic import guide_kernel
+from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.footholds import could_stand
-
-
-def _edge_offsets(radius_cells: float) -> list[tuple[int, int]]:
-    """Half of the neighbour offsets within the radius (the graph is undirected)."""
-    r = int(math.floor(radius_cells))
-    out = []
-    for di in range(0, r + 1):
-        for dj in range(-r, r + 1):
-            if (di, dj) <= (0, 0) or di * di + dj * dj > radius_cells * radius_cells:
-                continue
-            if math.gcd(di, abs(dj)) != 1:
-                continue
-            out.append((di, dj))
-    return out
 
 
 def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.ndarray,
@@ -149,32 +135,24 @@ class TerrainGuide:
         x0, y0 = lat.ix0 * lat.cell, lat.iy0 * lat.cell
         w = max(2, int(math.ceil(lat.width * lat.cell / self.res)) + 1)
         h = max(2, int(math.ceil(lat.height * lat.cell / self.res)) + 1)
-        self.origin = (x0 - 0.5 * self.res, y0 - 0.5 * self.res)
-        cx = x0 + np.arange(w) * self.res
-        cy = y0 + np.arange(h) * self.res
-        gx, gy = np.meshgrid(cx, cy)
-        heights, ok, room = self._grid(ctx, gx.ravel(), gy.ravel())
+        self.grid = CellGrid((x0 - 0.5 * self.res, y0 - 0.5 * self.res), (h, w), self.res)
+        # the cells' centres, counted from the lattice's first cell (the terrain is sampled exactly there)
+        gx, gy = np.meshgrid(x0 + np.arange(w) * self.res, y0 + np.arange(h) * self.res)
+        heights, ok, room = self._sample(ctx, gx.ravel(), gy.ravel())
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
         tall = np.where(ok, heights, -np.inf)
         slow = self._narrow_factor(self._body_room(ctx, heights, ok) if room is None else room.reshape(h, w))
-        rows, cols, weights = [], [], []
-        idx = np.arange(h * w).reshape(h, w)
-        for di, dj in _edge_offsets(self.edge / self.res):
-            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
-            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
-            link = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
+
+        def link(a: tuple[slice, slice], b: tuple[slice, slice], di: int, dj: int) -> tuple[np.ndarray, np.ndarray]:
+            joined = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
             top = np.maximum(heights[a], heights[b]) + self.swing_clear
             n_mid = max(abs(di), abs(dj))
             for k in range(1, n_mid):  # the cells an edge passes over must be low enough to swing a foot over
                 si, sj = int(round(k * di / n_mid)), int(round(k * dj / n_mid))
                 mid = (slice(si, h - di + si), slice(max(0, -dj) + sj, w - max(0, dj) + sj))
-                link &= tall[mid] <= top
-            rows.append(idx[a][link])
-            cols.append(idx[b][link])
-            weights.append(math.hypot(di, dj) * self.res * 0.5 * (slow[a][link] + slow[b][link]))
-        r = np.concatenate(rows).astype(np.int32)
-        c = np.concatenate(cols).astype(np.int32)
-        graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
+                joined &= tall[mid] <= top
+            return joined, math.hypot(di, dj) * self.res * 0.5 * (slow[a][joined] + slow[b][joined])
+        graph = self.grid.graph(neighbour_offsets(self.edge / self.res, primitive=True), link)
         sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
         if any(s is None for s in sources):
             raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
@@ -182,9 +160,13 @@ class TerrainGuide:
         self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
         self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
                         for d, p in zip(dist, pred)] if self.heading_cost else None
-        self.shape = (h, w)
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
+
+    @property
+    def origin(self) -> tuple[float, float]:
+        """The lower-left corner of the guide's grid (the compiled search reads it)."""
+        return self.grid.origin
 
     def _body_room(self, ctx: PlanningContext, heights: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """Per cell, the distance to the nearest cell that blocks the upper body: one that rises more than
@@ -211,8 +193,8 @@ class TerrainGuide:
             tight = np.clip((self.body_turn - room) / (self.body_turn - self.body_half), 0.0, 1.0)
         return 1.0 + (self.narrow_factor - 1.0) * np.nan_to_num(tight)
 
-    def _grid(self, ctx: PlanningContext, x: np.ndarray,
-              y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    def _sample(self, ctx: PlanningContext, x: np.ndarray,
+                y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Per point: ground height, whether a foot may stand there, and (2D: from the body-level occupancy
         grid; None: work it out from the heights) the clearance to what blocks the upper body."""
         grid = ctx.occupancy.get("body")
@@ -233,8 +215,8 @@ class TerrainGuide:
 
     def _nearest_ok(self, x: float, y: float, ok: np.ndarray) -> int | None:
         h, w = ok.shape
-        c = int(round((x - self.origin[0]) / self.res - 0.5))
-        r = int(round((y - self.origin[1]) / self.res - 0.5))
+        c = int(round((x - self.grid.origin[0]) / self.res - 0.5))
+        r = int(round((y - self.grid.origin[1]) / self.res - 0.5))
         best = None
         for rad in range(0, 4):
             for rr in range(r - rad, r + rad + 1):
@@ -248,17 +230,10 @@ class TerrainGuide:
         return None
 
     def _lookup_around(self, leg: int, x: float, y: float, radius: float) -> float:
-        h, w = self.shape
-        c = int((x - self.origin[0]) / self.res)
-        r = int((y - self.origin[1]) / self.res)
-        k = int(math.ceil(radius / self.res))
-        win = self.dist[leg][max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
-        return float(win.min()) if win.size else float("inf")
+        return self.grid.window_min(self.dist[leg], x, y, radius)
 
     def _distance(self, leg: int, x: float, y: float) -> float:
-        h, w = self.shape
-        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
-        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+        r, c = self.grid.cell(x, y)
         g = self.goal_feet[leg]
         return max(float(self.dist[leg][r, c]), math.hypot(x - g.x, y - g.y))
 
@@ -275,9 +250,7 @@ class TerrainGuide:
         turn = np.abs(wrap(g.yaw - yaw))
         if not self.heading_cost:
             return turn, np.zeros_like(turn)
-        h, w = self.shape
-        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
-        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        r, c = self.grid.cells(x, y)
         far = clamp(np.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0, 1.0)
         bearing = self._bearing(leg, r, c, x, y)
         off = np.abs(wrap(bearing - yaw))
@@ -292,9 +265,7 @@ class TerrainGuide:
         turn = angle(g.yaw - yaw)
         if not self.heading_cost:
             return turn
-        h, w = self.shape
-        c = min(max(int((x - self.origin[0]) / self.res), 0), w - 1)
-        r = min(max(int((y - self.origin[1]) / self.res), 0), h - 1)
+        r, c = self.grid.cell(x, y)
         far = min(max(math.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0), 1.0)
         bearing = float(self.heading[leg][r, c])
         if not math.isfinite(bearing):
@@ -310,16 +281,14 @@ class TerrainGuide:
         heading = self.heading[leg] if self.heading_cost else np.zeros((1, 1))
         k = np.array([self.scale, self.dist_w, self.step_cost, self.max_step, self.max_turn, self.angle_cost,
                       self.tol_xy, self.heading_cost, self.heading_near, self.unreachable_cost])
+        ox, oy = self.grid.origin
         return guide_kernel.guide(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
-                                      np.ascontiguousarray(yaw, np.float64), g.x, g.y, g.yaw, self.dist[leg],
-                                      heading, bool(self.heading_cost), self.origin[0], self.origin[1], self.res,
-                                      d_o, t_o, stance is not None, k)
+                                  np.ascontiguousarray(yaw, np.float64), g.x, g.y, g.yaw, self.dist[leg], heading,
+                                  bool(self.heading_cost), ox, oy, self.grid.res, d_o, t_o, stance is not None, k)
 
     def estimate_reference(self, ctx, leg, x, y, z, yaw, stance=None):
         """The same estimate in numpy (the compiled one is checked against it)."""
-        h, w = self.shape
-        c = clamp(((x - self.origin[0]) / self.res).astype(np.int64), 0, w - 1)
-        r = clamp(((y - self.origin[1]) / self.res).astype(np.int64), 0, h - 1)
+        r, c = self.grid.cells(x, y)
         g = ctx.goal_foot(leg)
         e = np.hypot(x - g.x, y - g.y)
         d = np.maximum(self.dist[leg][r, c], e)

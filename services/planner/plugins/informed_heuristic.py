@@ -9,13 +9,13 @@ import math
 import warnings
 
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
-from services.planner.core.state import FootPose, clamp, other, wrap
+from services.planner.core.state import FootPose, other, wrap
+from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.cost_bound import CostBound
 from services.planner.heuristic.guide import TerrainGuide, clear_of, require_connected
 from services.planner.heuristic.step_table import StepSet
@@ -135,7 +135,7 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
         key = self._grid_key(ctx)
         cached = ctx.cache.get("heuristic_grid")
         if cached is not None and cached[0] == key:
-            _, self.origin, self.shape, self.res_used, self.dist = cached
+            _, self.grid, self.dist = cached
             return
         lat = ctx.lattice
         res = self.res
@@ -152,15 +152,16 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
             x0, y0 = t.origin[0] + c0 * res, t.origin[1] + r0 * res
             w = int(math.ceil((lat.ix0 * lat.cell + lat.width * lat.cell - x0) / res)) + 1
             h = int(math.ceil((lat.iy0 * lat.cell + lat.height * lat.cell - y0) / res)) + 1
+            self.grid = CellGrid((x0, y0), (h, w), res)
             lo, hi, ok = self._height_bands(t, r0, c0, h, w, k)
         else:
+            self.grid = CellGrid((x0, y0), (h, w), res)
             lo = hi = np.zeros((h, w))
-            ok = self._clear_cells(ctx, x0, y0, res, h, w)
-        self.origin, self.shape, self.res_used = (x0, y0), (h, w), res
+            ok = self._clear_cells(ctx, self.grid)
         blocked = (~ok).any() or float(np.nanmax(np.where(ok, hi, -np.inf)) - np.nanmin(np.where(ok, lo, np.inf))) \
             > 2 * self.max_dz
-        self.dist = self._dijkstra(ctx, lo, hi, ok, res) if blocked else None
-        ctx.cache["heuristic_grid"] = (key, self.origin, self.shape, self.res_used, self.dist)
+        self.dist = self._dijkstra(ctx, self.grid, lo, hi, ok) if blocked else None
+        ctx.cache["heuristic_grid"] = (key, self.grid, self.dist)
 
     def _grid_key(self, ctx: PlanningContext) -> tuple:
         t = ctx.terrain
@@ -187,39 +188,26 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
         ok = np.isfinite(lo)
         return np.where(ok, lo, 0.0), np.where(ok, hi + self.settle, 0.0), ok
 
-    def _clear_cells(self, ctx: PlanningContext, x0: float, y0: float, res: float, h: int, w: int) -> np.ndarray:
+    def _clear_cells(self, ctx: PlanningContext, cells: CellGrid) -> np.ndarray:
         """2D: cells where a foot centre may stand (clear of foot-level obstacles by the sole's half width)."""
         grid = ctx.occupancy.get("foot")
         if grid is None:
-            return np.ones((h, w), bool)
-        cx = x0 + (np.arange(w) + 0.5) * res
-        cy = y0 + (np.arange(h) + 0.5) * res
-        gx, gy = np.meshgrid(cx, cy)
-        radius = 0.5 * ctx.robot.foot_size[1] - res * math.sqrt(0.5) - grid.resolution
-        return clear_of(grid, gx.ravel(), gy.ravel(), radius).reshape(h, w)
+            return np.ones(cells.shape, bool)
+        gx, gy = cells.centres()
+        radius = 0.5 * ctx.robot.foot_size[1] - cells.res * math.sqrt(0.5) - grid.resolution
+        return clear_of(grid, gx.ravel(), gy.ravel(), radius).reshape(cells.shape)
 
-    def _dijkstra(self, ctx: PlanningContext, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray, res: float):
+    def _dijkstra(self, ctx: PlanningContext, grid: CellGrid, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray):
         """Shortest foot travel over cells linked when one step of the swing foot can join them: centres at most
         swing reach + a cell diagonal apart, heights compatible; each link counts its length less a diagonal."""
-        h, w = ok.shape
+        res = grid.res
         diag = res * math.sqrt(2.0)
-        radius = (self.swing_reach + diag) / res
-        idx = np.arange(h * w).reshape(h, w)
-        rows, cols, weights = [], [], []
-        for di, dj in _half_offsets(radius):
-            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
-            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
-            gap = np.maximum(lo[b] - hi[a], lo[a] - hi[b])
-            link = ok[a] & ok[b] & (gap <= 2 * self.max_dz)
-            rows.append(idx[a][link])
-            cols.append(idx[b][link])
-            weights.append(np.full(int(link.sum()), max(math.hypot(di, dj) * res - diag, 1e-9)))
-        r = np.concatenate(rows).astype(np.int32)
-        c = np.concatenate(cols).astype(np.int32)
-        graph = coo_matrix((np.concatenate(weights), (r, c)), shape=(h * w, h * w)).tocsr()
-        cx = self.origin[0] + (np.arange(w) + 0.5) * res
-        cy = self.origin[1] + (np.arange(h) + 0.5) * res
-        gx, gy = np.meshgrid(cx, cy)
+
+        def link(a: tuple[slice, slice], b: tuple[slice, slice], di: int, dj: int) -> tuple[np.ndarray, np.ndarray]:
+            joined = ok[a] & ok[b] & (np.maximum(lo[b] - hi[a], lo[a] - hi[b]) <= 2 * self.max_dz)
+            return joined, np.full(int(joined.sum()), max(math.hypot(di, dj) * res - diag, 1e-9))
+        graph = grid.graph(neighbour_offsets((self.swing_reach + diag) / res), link)
+        gx, gy = grid.centres()
         out = []
         for leg in (0, 1):
             g = ctx.goal_foot(leg)
@@ -228,31 +216,18 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
             if not len(src):
                 raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
             d = dijkstra(graph, directed=False, indices=src, min_only=True)
-            out.append(d.reshape(h, w))
+            out.append(d.reshape(grid.shape))
         return out
 
-    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        h, w = self.shape
-        c = clamp(np.floor((x - self.origin[0]) / self.res_used).astype(np.int64), 0, w - 1)
-        r = clamp(np.floor((y - self.origin[1]) / self.res_used).astype(np.int64), 0, h - 1)
-        return r, c
-
     def _lookup_around(self, leg: int, x: float, y: float, radius: float) -> float:
-        if self.dist is None:
-            return 0.0
-        h, w = self.shape
-        r, c = self._cells(np.array([x]), np.array([y]))
-        k = int(math.ceil(radius / self.res_used))
-        r, c = int(r[0]), int(c[0])
-        win = self.dist[leg][max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
-        return float(win.min()) if win.size else float("inf")
+        return 0.0 if self.dist is None else self.grid.window_min(self.dist[leg], x, y, radius)
 
     def travel(self, leg: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Lower bound on the horizontal distance a foot of ``leg`` at (x, y) still travels."""
         g = self.goal_feet[leg]
         d = np.maximum(np.hypot(x - g.x, y - g.y) - self.tol_xy, 0.0)
         if self.dist is not None:
-            r, c = self._cells(x, y)
+            r, c = self.grid.cells(x, y)
             d = np.maximum(d, self.dist[leg][r, c])
         return d
 
@@ -295,7 +270,7 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
         use_grid = self.dist is not None
         d0 = self.dist[0] if use_grid else np.zeros((1, 1))
         d1 = self.dist[1] if use_grid else np.zeros((1, 1))
-        grid = np.array([self.origin[0], self.origin[1], self.res_used], np.float64)
+        grid = np.array([self.grid.origin[0], self.grid.origin[1], self.grid.res], np.float64)
         self._kernel_args = (goal, float(self.tol_xy), float(self.tol_yaw),
                              np.array([b.per_step, b.per_metre, b.per_radian, self.scale], np.float64),
                              np.array([self.swing_reach, self.swing_turn, self.own_turn], np.float64),
@@ -337,13 +312,6 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
         else:
             h = self.estimate(ctx, leg, x, y, z, yaw, stance)
         return np.maximum(self.guide.estimate(ctx, leg, x, y, z, yaw, stance) - h, 0.0)
-
-
-def _half_offsets(radius_cells: float) -> list[tuple[int, int]]:
-    """Half of the neighbour offsets within the radius (the graph is undirected), every length kept."""
-    r = int(math.floor(radius_cells))
-    return [(di, dj) for di in range(0, r + 1) for dj in range(-r, r + 1)
-            if (di, dj) > (0, 0) and di * di + dj * dj <= radius_cells * radius_cells]
 
 
 PLUGINS = [InformedHeuristic]
