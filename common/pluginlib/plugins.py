@@ -80,10 +80,6 @@ class PluginDescription:
         return {"name": self.name, "class": self.cls, "params": copy.deepcopy(self.params)}
 
 
-def class_path(cls: type) -> str:
-    return f"{cls.__module__}:{cls.__qualname__}"
-
-
 class PluginDatabase:
     """Plugin classes by lookup name."""
 
@@ -331,10 +327,6 @@ class PluginManager:
         """Introspection: the active instances, their classes, types and params."""
         with self._lock:
             return [p.describe() for p in self._plugins.values()]
-
-    def configure_all(self, params: ParameterSet) -> None:
-        for p in list(self._plugins.values()):
-            p.configure(params)
 
     def call(self, base: type[T], fn: Callable[[T], Any]) -> list[Any]:
         return [fn(p) for p in self.get_plugins(base)]

@@ -115,15 +115,6 @@ def head_cameras() -> list[DepthCamera]:
     return [DepthCamera(), DepthCamera(width=160, height=120, tilt_deg=FEET_TILT_DEG)]  # near: 1 cm per pixel
 
 
-def make_sensor(kind: str, **kwargs: Any) -> SensorModel:
-    """A sensor model by name: 'lidar' (spinning multi-beam) or 'depth' (depth camera)."""
-    if kind in ("lidar", "spinning_lidar"):
-        return SpinningLidar(**kwargs)
-    if kind in ("depth", "depth_camera"):
-        return DepthCamera(**kwargs)
-    raise ValueError(f"unknown sensor kind {kind!r} (lidar, depth)")
-
-
 def with_artefacts(sensor: SensorModel, spurious: float = 0.02, mixed_pixels: float = 0.5) -> SensorModel:
     """A copy of the sensor that returns mixed pixels at depth discontinuities and spurious points."""
     if not 0.0 <= spurious <= 0.5 or not 0.0 <= mixed_pixels <= 1.0:

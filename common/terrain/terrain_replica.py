@@ -109,11 +109,6 @@ class TerrainReplica:
         """Block until a first map is there."""
         return self.wait_for_version(0, timeout)
 
-    def request_resync(self) -> None:
-        """Ask for a resync from the service's snapshot at the next opportunity."""
-        self._need_resync = True
-        self._wake.set()
-
     def close(self) -> None:
         """Stop the worker and undeclare the subscriber."""
         self._stop.set()
