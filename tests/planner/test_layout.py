@@ -21,14 +21,6 @@ RANKS = {"core": 0, "placement": 1, "heuristic": 1, "plugins": 2, "verdicts": 2,
 KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 #: the most lines a module of services/ or common/ may have
 MAX_LINES = 450
-#: modules still over MAX_LINES whose split lands on another branch; the lead empties this after merging them
-SPLIT_ON_OTHER_BRANCHES: dict[str, str] = {
-    "services/terrain/kernels.py": "split on branch terrain",
-    "services/terrain/service.py": "split on branch terrain",
-    "common/terrain/terrain_map.py": "split on branch terrain",
-    "common/walking/navigation.py": "split on branch walking",
-    "services/step_control/state_machine.py": "split on branch walking",
-}
 #: the most top-level modules services/planner may have (``__init__.py`` counted)
 MAX_TOP_LEVEL = 10
 
@@ -112,14 +104,9 @@ def _line_counts() -> dict[str, int]:
 
 
 def test_modules_stay_small():
-    big = {m: n for m, n in _line_counts().items() if n > MAX_LINES and m not in SPLIT_ON_OTHER_BRANCHES}
+    big = {m: n for m, n in _line_counts().items() if n > MAX_LINES}
     assert not big, f"modules over {MAX_LINES} lines: {big}"
 
-
-def test_the_split_list_holds_only_modules_still_too_big():
-    counts = _line_counts()
-    done = sorted(m for m in SPLIT_ON_OTHER_BRANCHES if counts.get(m, 0) <= MAX_LINES)
-    assert not done, f"split already (or gone): remove from SPLIT_ON_OTHER_BRANCHES: {done}"
 
 
 def test_the_planner_keeps_few_top_level_modules():
