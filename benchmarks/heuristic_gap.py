@@ -29,10 +29,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world
-from services.planner.core.state import wrap
 from services.planner.placement.store import foot_pose
 from services.planner.planner import Planner
 from services.planner.plugins.informed_heuristic import InformedHeuristic
@@ -84,7 +84,7 @@ def gap_by_term(env, feet: list, i: int) -> dict:
     for j in range(i + 1, len(feet)):
         prev = last[feet[j].leg]
         travel += math.hypot(feet[j].x - prev.x, feet[j].y - prev.y)
-        turn += abs(float(wrap(feet[j].yaw - prev.yaw)))
+        turn += abs(float(wrap_angle(feet[j].yaw - prev.yaw)))
         last[feet[j].leg] = feet[j]
     return {"gap_steps": b.per_step * (len(feet) - 1 - i - n), "gap_travel": b.per_metre * (travel - d_f - d_s),
             "gap_turn": b.per_radian * (turn - t_f - t_s)}

@@ -11,8 +11,9 @@ TWO_PI = 2.0 * np.pi
 
 
 def wrap_angle(a):
-    """Wrap angle(s) to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % TWO_PI - np.pi
+    """Angle(s) wrapped to [-pi, pi): the one wrap of the project. Plain arithmetic, so it takes a float or an
+    array and the compiled kernels compile this same function (``services.planner.core.numba_math.wrap_angle``)."""
+    return (a + np.pi) % TWO_PI - np.pi
 
 
 def quat_from_rpy(roll, pitch, yaw) -> np.ndarray:

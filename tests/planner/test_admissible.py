@@ -216,8 +216,9 @@ def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
 
 
 def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
+    from common.model.geometry import wrap_angle
     from common.sim.worlds import box
-    from services.planner.core.state import FootPose, StepBatch, wrap
+    from services.planner.core.state import FootPose, StepBatch
     from services.planner.plugins.collision import rectangle_samples
     env = walk_2m_env(params, tmp_path, World([ground(), box((1.0, 0.6, 0.5), (0.4, 0.3, 1.0))]))
     body = next(c for c in env.p.collisions if c.name == "upper_body_collision_check")
@@ -227,7 +228,7 @@ def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     x, y, yaw = rng.uniform(0.3, 1.6, n), rng.uniform(-0.4, 0.6, n), rng.uniform(-0.5, 0.8, n)
     b = StepBatch.build(0, stance, stance, x, y, yaw, np.zeros(n), np.zeros(n), np.zeros(n))
     fast = body.free(env.ctx, b)
-    mid = stance.yaw + 0.5 * wrap(yaw - stance.yaw)
+    mid = stance.yaw + 0.5 * wrap_angle(yaw - stance.yaw)
     c, s = np.cos(mid), np.sin(mid)
     cx = 0.5 * (x + stance.x) + c * body.shift[0] - s * body.shift[1]
     cy = 0.5 * (y + stance.y) + s * body.shift[0] + c * body.shift[1]

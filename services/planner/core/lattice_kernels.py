@@ -6,6 +6,8 @@ import math
 import numpy as np
 from numba import njit
 
+from services.planner.core.numba_math import wrap_angle
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -32,5 +34,5 @@ def snap_unique(x, y, yaw, cell, bin_size, bins, ix0, iy0, width, height):
         iy, ix = divmod(rest, width)
         xs[j] = (ix + ix0) * cell
         ys[j] = (iy + iy0) * cell
-        yaws[j] = (ib * bin_size + math.pi) % TWO_PI - math.pi
+        yaws[j] = wrap_angle(ib * bin_size)
     return ck, xs, ys, yaws

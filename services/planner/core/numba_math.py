@@ -5,10 +5,10 @@ import math
 
 from numba import njit
 
+from common.model import geometry
+
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
-def wrap_angle(a):
-    """``a`` wrapped to [-pi, pi)."""
-    return (a + math.pi) % TWO_PI - math.pi
+#: ``common.model.geometry.wrap_angle``, compiled: one definition for numpy and the kernels.
+wrap_angle = njit(cache=True)(geometry.wrap_angle)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from services.planner.core.lattice_kernels import snap_unique
 
 LEFT, RIGHT = 0, 1
@@ -29,11 +30,6 @@ def other(leg: int) -> int:
 def clamp(a: np.ndarray, lo, hi) -> np.ndarray:
     """np.clip without its per-call overhead (it runs several times per expansion)."""
     return np.minimum(np.maximum(a, lo), hi)
-
-
-def wrap(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass
@@ -101,7 +97,7 @@ class StepBatch:
                    support=np.ones(n) if support is None else support,
                    unknown=zeros.copy() if unknown is None else unknown,
                    intrusion=np.full(n, -1.0) if intrusion is None else intrusion,
-                   dx=c * ox + s * oy, dy=sign * (-s * ox + c * oy), dyaw=sign * wrap(yaw - stance.yaw),
+                   dx=c * ox + s * oy, dy=sign * (-s * ox + c * oy), dyaw=sign * wrap_angle(yaw - stance.yaw),
                    dz=z - stance.z, cost=zeros.copy(), risk=zeros.copy(), swing_height=zeros.copy(),
                    step_duration=zeros.copy(), key=np.full(n, -1, np.int64) if key is None else key)
 
@@ -173,10 +169,10 @@ class Lattice:
         leg, ck = divmod(int(key), self.cells_per_leg)
         rest, ib = divmod(ck, self.bins)
         iy, ix = divmod(rest, self.width)
-        yaw = float(wrap(ib * self.bin_size))
+        yaw = float(wrap_angle(ib * self.bin_size))
         return leg, (ix + self.ix0) * self.cell, (iy + self.iy0) * self.cell, yaw, ck
 
     def positions(self, ix: np.ndarray, iy: np.ndarray, ib: np.ndarray):
         """Continuous x, y, yaw of lattice indices."""
-        return ((ix + self.ix0) * self.cell, (iy + self.iy0) * self.cell, wrap(ib * self.bin_size))
+        return ((ix + self.ix0) * self.cell, (iy + self.iy0) * self.cell, wrap_angle(ib * self.bin_size))
 

@@ -14,9 +14,10 @@ from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
+from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
-from services.planner.core.state import clamp, other, wrap
+from services.planner.core.state import clamp, other
 from services.planner.heuristic import guide_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.footholds import could_stand
@@ -247,19 +248,19 @@ class TerrainGuide:
         """Turn a foot still makes, and how far it faces away from its path: far from the goal, turn to face the
         path, then turn with it to the goal heading (rotate-translate-rotate, so turning early gains nothing)."""
         g = self.goal_feet[leg]
-        turn = np.abs(wrap(g.yaw - yaw))
+        turn = np.abs(wrap_angle(g.yaw - yaw))
         if not self.heading_cost:
             return turn, np.zeros_like(turn)
         r, c = self.grid.cells(x, y)
         far = clamp(np.hypot(x - g.x, y - g.y) / self.heading_near - 0.5, 0.0, 1.0)
         bearing = self._bearing(leg, r, c, x, y)
-        off = np.abs(wrap(bearing - yaw))
-        return turn + far * (off + np.abs(wrap(g.yaw - bearing)) - turn), far * off
+        off = np.abs(wrap_angle(bearing - yaw))
+        return turn + far * (off + np.abs(wrap_angle(g.yaw - bearing)) - turn), far * off
 
     def _stance_turn(self, leg: int, x: float, y: float, yaw: float) -> float:
         """``_turn_left`` of one foot in plain floats (once per expansion; numpy's overhead would cost 5%)."""
         def angle(a: float) -> float:
-            return abs((a + math.pi) % (2.0 * math.pi) - math.pi)
+            return abs(wrap_angle(a))
 
         g = self.goal_feet[leg]
         turn = angle(g.yaw - yaw)

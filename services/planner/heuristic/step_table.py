@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 from scipy.fft import irfft2, next_fast_len, rfft2
 
+from common.model.geometry import wrap_angle
 from common.runtime.durable import write_atomic
 
 VERSION = 3
@@ -329,7 +330,7 @@ class StepTable:
         per foot. A yaw off the lattice's bins gets the distance and turn floor only."""
         sp = self.spec
         dist = np.hypot(x, y)
-        dyaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+        dyaw = wrap_angle(yaw)
         floor = np.ceil(np.maximum(np.maximum(dist - sp.tol_xy, 0.0) / self.reach,
                                    (np.abs(dyaw) - sp.tol_yaw - self.bin / 2) / self.turn) - 1e-9)
         n = self.counts.shape[1]

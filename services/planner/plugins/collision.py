@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import CollisionCheckPlugin, PlanningContext
-from services.planner.core.state import StepBatch, wrap
+from services.planner.core.state import StepBatch
 from services.planner.plugins import collision_kernel
 
 
@@ -100,7 +101,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         if grid is None and self._flat:
             return np.ones(len(batch), bool)
         st = batch.stance
-        yaw = st.yaw + 0.5 * wrap(batch.yaw - st.yaw)
+        yaw = st.yaw + 0.5 * wrap_angle(batch.yaw - st.yaw)
         c, s = np.cos(yaw), np.sin(yaw)
         cx = 0.5 * (batch.x + st.x) + c * self.shift[0] - s * self.shift[1]
         cy = 0.5 * (batch.y + st.y) + s * self.shift[0] + c * self.shift[1]

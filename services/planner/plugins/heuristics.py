@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import HeuristicPlugin
-from services.planner.core.state import wrap
 
 
 class EuclideanHeuristic(HeuristicPlugin):
@@ -41,7 +41,7 @@ class StepCostHeuristic(HeuristicPlugin):
         ox, oy = g.x - x, g.y - y
         dx, dy = c * ox + s * oy, -s * ox + c * oy
         return (self.step_cost * np.sqrt((dx / self.max_x) ** 2 + (dy / self.max_y) ** 2)
-                + self.angle_cost * np.abs(wrap(g.yaw - yaw)))
+                + self.angle_cost * np.abs(wrap_angle(g.yaw - yaw)))
 
 
 PLUGINS = [EuclideanHeuristic, StepCostHeuristic]

@@ -12,9 +12,10 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
+from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
-from services.planner.core.state import FootPose, other, wrap
+from services.planner.core.state import FootPose, other
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.cost_bound import CostBound
 from services.planner.heuristic.guide import TerrainGuide, clear_of, require_connected
@@ -240,7 +241,7 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
         return np.maximum(np.hypot(x - g.x, y - g.y), self.travel(leg, x, y))
 
     def turn_exact(self, leg: int, yaw: np.ndarray) -> np.ndarray:
-        return np.abs(wrap(self.goal_feet[leg].yaw - yaw))
+        return np.abs(wrap_angle(self.goal_feet[leg].yaw - yaw))
 
     def estimate(self, ctx, leg, x, y, z, yaw, stance=None):
         if self._kernel_args is None:

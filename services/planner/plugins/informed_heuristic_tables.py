@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from services.planner.core.plugin_types import PlanningContext
-from services.planner.core.state import FootPose, other, wrap
+from services.planner.core.state import FootPose, other
 from services.planner.heuristic.step_table import StepSet, StepTable, TableSpec, lattice_class
 from services.planner.heuristic.table_cache import close_bins, covering_table, goal_bins, step_table
 
@@ -93,7 +94,7 @@ class StepTableBound:
                 tab, q = lt
                 sp = tab.spec
                 floor = np.ceil(np.maximum(np.maximum(np.hypot(dx, dy) - sp.tol_xy, 0.0) / tab.reach,
-                                           (np.abs(wrap(yaw - gyaw)) - sp.tol_yaw - tab.bin / 2) / tab.turn) - 1e-9)
+                                           (np.abs(wrap_angle(yaw - gyaw)) - sp.tol_yaw - tab.bin / 2) / tab.turn) - 1e-9)
                 v = np.maximum(v, tab.lattice_steps(x, y, yaw, g.x, g.y, q, target == 1, target == leg, floor))
             out.append(v)
         return out[0], out[1]

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import PluginError
 from services.planner.core.plugin_types import PlanningContext, StepCostEstimatorPlugin, StepCosts
-from services.planner.core.state import LEFT, StepBatch, clamp, wrap
+from services.planner.core.state import LEFT, StepBatch, clamp
 from services.planner.heuristic.cost_bound import CostBound
 
 
@@ -53,7 +54,7 @@ class EuclideanStepCost(StepCostEstimatorPlugin):
         d = np.sqrt((batch.x - b.x) ** 2 + (batch.y - b.y) ** 2 + (batch.z - b.z) ** 2)
         cost = self.weight * d
         if self.rotation:
-            cost = cost + self.rotation * np.abs(wrap(batch.yaw - b.yaw))
+            cost = cost + self.rotation * np.abs(wrap_angle(batch.yaw - b.yaw))
         return StepCosts(cost=cost)
 
     def lower_bound(self) -> CostBound:
@@ -113,7 +114,7 @@ class BoundaryStepCost(StepCostEstimatorPlugin):
         valid = (np.abs(batch.dz) < self.max_diff_z) & ~(
             (np.abs(batch.dyaw) >= self.min_yaw_sep) & (np.abs(batch.dy) <= self.yaw_min_sep))
         sign = 1.0 if batch.leg == LEFT else -1.0
-        prev = -sign * float(wrap(batch.stance.yaw - batch.before.yaw))
+        prev = -sign * float(wrap_angle(batch.stance.yaw - batch.before.yaw))
         cur = batch.dyaw
         grow = np.where((np.sign(cur) == np.sign(prev)) | (prev == 0.0), np.maximum(np.abs(cur) - abs(prev), 0.0), 0.0)
         risk = (np.maximum(0.0, batch.dx - self.long_step) + self.roll * np.abs(batch.roll)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from common.model.geometry import wrap_angle
 from common.model.messages import StepPlanRequest
 from common.pluginlib.plugins import PluginManager
 from services.planner.core.plugin_types import (
@@ -31,7 +32,7 @@ from services.planner.core.plugin_types import (
     StepPlanMsgPlugin,
     TerrainModelPlugin,
 )
-from services.planner.core.state import FootPose, StepBatch, other, wrap
+from services.planner.core.state import FootPose, StepBatch, other
 from services.planner.placement.store import (
     ContactLimits,
     PlacementCache,
@@ -148,7 +149,7 @@ class FootstepEnvironment:
     def at_goal(self, f: FootPose) -> bool:
         g = self.ctx.goal_foot(f.leg)
         return (math.hypot(f.x - g.x, f.y - g.y) <= self.tol_xy
-                and abs(float(wrap(f.yaw - g.yaw))) <= self.tol_yaw)
+                and abs(float(wrap_angle(f.yaw - g.yaw))) <= self.tol_yaw)
 
     def evaluate(self, batch: StepBatch, prefiltered: bool = False) -> StepBatch:
         """Reachability, collision, post-processing and costs over a batch; returns the valid candidates.

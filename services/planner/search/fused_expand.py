@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from services.planner.core.lattice_kernels import snap_unique
-from services.planner.core.numba_math import TWO_PI, wrap_angle
+from services.planner.core.numba_math import wrap_angle
 from services.planner.heuristic import guide_kernel
 from services.planner.placement import store_kernels as placement_kernels
 from services.planner.plugins import collision_kernel, informed_heuristic_kernel, post_process_kernel
@@ -351,15 +351,14 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
     r = min(max(int((y - fp[P_GUIDE_OY]) / fp[P_GUIDE_RES]), 0), h - 1)
     gx, gy, gyaw = goal[leg, 1], goal[leg, 2], goal[leg, 6]
     d = max(float(gdist[leg, r, c]), math.hypot(x - gx, y - gy))
-    turn = abs((gyaw - yaw + math.pi) % TWO_PI - math.pi)
+    turn = abs(wrap_angle(gyaw - yaw))
     if not ip[I_USE_HEADING]:
         return d, turn
     far = min(max(math.hypot(x - gx, y - gy) / gk[8] - 0.5, 0.0), 1.0)
     bearing = float(ghead[leg, r, c])
     if not math.isfinite(bearing):
         bearing = math.atan2(gy - y, gx - x)
-    return d, turn + far * (abs((bearing - yaw + math.pi) % TWO_PI - math.pi)
-                            + abs((gyaw - bearing + math.pi) % TWO_PI - math.pi) - turn)
+    return d, turn + far * (abs(wrap_angle(bearing - yaw)) + abs(wrap_angle(gyaw - bearing)) - turn)
 
 
 @njit(cache=True, nogil=True)
