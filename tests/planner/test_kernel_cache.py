@@ -210,14 +210,14 @@ if {numba_first}:
     import numba
 from numba.core.registry import CPUDispatcher
 from common.runtime.kernel_cache import ROOT, kernel_dir, kernel_modules
-bad, seen = [], 0
+bad, seen, where = [], 0, str(kernel_dir())
 for path in kernel_modules(ROOT):
     name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
     mod = importlib.import_module(name)
     for obj in vars(mod).values():
         if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == name and obj._cache.__class__.__name__ != "NullCache":
             seen += 1
-            if not obj._cache._cache_path.startswith(str(kernel_dir())):
+            if not obj._cache._cache_path.startswith(where):
                 bad.append((name, obj.py_func.__name__, obj._cache._cache_path))
 print(json.dumps({{"seen": seen, "bad": bad}}))
 '''

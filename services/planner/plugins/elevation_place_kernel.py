@@ -56,14 +56,3 @@ def place_soles(buf, x, y, yaw, uv, uv_refine, refine, clearance, max_intrusion,
         out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i] = z + lift, roll, pitch, sup, unk, intr
         valid[i] = ok
     return out, valid
-
-
-def _flush_stale_cache() -> None:
-    import sys
-
-    from common.terrain import align_kernel
-    from services.planner.core import kernel_cache
-    kernel_cache.flush_if_changed(place_soles, (sys.modules[__name__], align_kernel))
-
-
-_flush_stale_cache()

@@ -14,9 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from services.planner.heuristic import guide_kernel
 from services.planner.placement import store_kernels as placement_kernels
-from services.planner.plugins import collision_kernel, informed_heuristic_kernel, post_process_kernel
 from services.planner.plugins.elevation_place_kernel import place_soles
 from services.planner.search.fused_expand import candidate_cells, expand, state_pose
 from services.planner.search.fused_layout import (
@@ -215,17 +213,3 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                 continue
             kv = newg + eps * (hsucc[i] + ssucc[i]) if use_shape else newg + eps * hsucc[i]
             n = heap_push(hk, hv, hs, n, kv, hsucc[i], t)
-
-
-def _flush_stale_cache() -> None:
-    import sys
-
-    from common.terrain import align_kernel
-    from services.planner.core import kernel_cache, lattice_kernels, numba_math
-    from services.planner.plugins import elevation_place_kernel
-    kernel_cache.flush_if_changed(improve, (sys.modules[__name__], numba_math, lattice_kernels, placement_kernels,
-                                            collision_kernel, guide_kernel, informed_heuristic_kernel,
-                                            post_process_kernel, elevation_place_kernel, align_kernel))
-
-
-_flush_stale_cache()
