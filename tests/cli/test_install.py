@@ -3,7 +3,10 @@
 Lean on purpose: the package is built into a wheel and installed without dependencies into a fresh venv; the
 heavy dependencies (numpy, open3d, rerun, zenoh) come from the running interpreter's site-packages through a
 ``.pth`` line, so nothing is downloaded twice. What the test checks is the package itself: its code, the
-schemas and the default configuration that ship inside the wheel, and the console script.
+schemas and the default configuration that ship inside the wheel, and the console script. The installed copy
+caches its compiled kernels under the same content key as the work tree (``common/runtime/kernel_cache.py``), so
+the demo loads what the tree's runs compiled (``scripts/setup.sh``'s precompile, the other tests) instead of
+compiling every kernel again.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from common.runtime.kernel_cache import kernel_dir
 from tests.procs import ROOT, free_port
 
 SHIP = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "common", "services", "schemas", "config")
@@ -69,6 +73,17 @@ def test_the_wheel_is_used_not_the_work_tree(installed):
     r = subprocess.run([str(env_dir / "bin" / "footstep"), "--version"], cwd=empty, env=env, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.startswith("footstep 0."), r
+
+
+def test_the_wheel_shares_the_work_tree_s_compiled_kernels(installed):
+    env_dir, empty, env = installed
+    r = subprocess.run([str(env_dir / "bin" / "python"), "-c",
+                        "from common.runtime import kernel_cache as k; print(k.ROOT); print(k.kernel_dir())"],
+                       cwd=empty, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    root, where = r.stdout.split()
+    assert str(env_dir) in root
+    assert where == str(kernel_dir())
 
 
 def test_demo_runs_from_an_empty_directory(installed):
