@@ -39,6 +39,7 @@ if ! command -v ip >/dev/null 2>&1 && [ -x /usr/bin/apt-get ]; then
   $SUDO apt-get install -y -q --no-install-recommends iproute2 >/dev/null 2>&1 || true
 fi
 .venv/bin/python -c "import open3d, zenoh, rerun" >/dev/null
-echo "setup: compiling the planner's kernels into numba's cache and building the shipped robots' step tables into the shared cache (FOOTSTEP_CACHE_DIR, else ~/.cache/footstep; about a minute the first time)"
+echo "setup: compiling the planner's and the terrain's kernels and building the shipped robots' step tables into the shared cache (FOOTSTEP_CACHE_DIR, else ~/.cache/footstep: numba/ and step_tables/; a minute or two the first time)"
 .venv/bin/python -m services.planner.precompile
+.venv/bin/python -c "from services.terrain.pipeline import warm_up; warm_up()"
 echo "setup: ready (.venv/bin/footstep)"
