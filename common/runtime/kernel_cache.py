@@ -129,21 +129,29 @@ def _configure() -> None:
 
 
 class _AfterNumbaImport:
-    """A meta-path finder that runs ``_configure`` right after numba's own ``__init__``, the first time numba is
-    imported, and then leaves ``sys.meta_path``."""
+    """A meta-path finder that runs ``_configure`` right after numba's own ``__init__`` has run, then leaves
+    ``sys.meta_path``. A spec asked for without importing (``importlib.util.find_spec``) changes nothing."""
+
+    def __init__(self) -> None:
+        self._finding = False
 
     def find_spec(self, name: str, path: object = None, target: object = None) -> object:
         """numba's own spec, whose loader configures the cache after running numba's ``__init__``."""
-        if name != "numba":
+        if name != "numba" or self._finding:
             return None
-        sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(name)
+        self._finding = True
+        try:
+            spec = importlib.util.find_spec(name)  # the finders after this one
+        finally:
+            self._finding = False
         if spec is None or spec.loader is None:
             return spec
         run = spec.loader.exec_module
 
         def exec_module(module: object) -> None:
             run(module)
+            if self in sys.meta_path:
+                sys.meta_path.remove(self)
             _configure()
 
         spec.loader.exec_module = exec_module

@@ -205,9 +205,12 @@ def test_the_key_follows_a_new_kernel_module_and_what_it_imports(tmp_path):
 
 
 CHECK = '''
-import importlib, json, sys
-if {numba_first}:
+import importlib, importlib.util, json, sys
+if {first!r} == "numba":
     import numba
+elif {first!r} == "probe":  # a library asking whether numba is there, before anyone imports it
+    import common
+    assert importlib.util.find_spec("numba") is not None and "numba" not in sys.modules
 from numba.core.registry import CPUDispatcher
 from common.runtime.kernel_cache import ROOT, kernel_dir, kernel_modules
 bad, seen, where = [], 0, str(kernel_dir())
@@ -223,11 +226,11 @@ print(json.dumps({{"seen": seen, "bad": bad}}))
 '''
 
 
-@pytest.mark.parametrize("numba_first", [False, True], ids=["project-first", "numba-first"])
-def test_every_cached_kernel_of_the_repository_is_kept_under_the_key(tmp_path, numba_first):
+@pytest.mark.parametrize("first", ["project", "numba", "probe"])
+def test_every_cached_kernel_of_the_repository_is_kept_under_the_key(tmp_path, first):
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
     env.update(PYTHONPATH=str(ROOT), FOOTSTEP_CACHE_DIR=str(tmp_path))
-    r = subprocess.run([sys.executable, "-c", CHECK.format(numba_first=numba_first)], cwd=tmp_path, env=env,
+    r = subprocess.run([sys.executable, "-c", CHECK.format(first=first)], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
