@@ -9,6 +9,7 @@ from common.model import codec
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.runtime.client import request_once
+from common.runtime.state import cache_root
 from services.planner.heuristic.step_table import default_cache_dir
 from tests.procs import spawn, stop, wait_alive
 
@@ -65,6 +66,10 @@ def test_empty_state_dir_finds_the_shipped_tables(router, tmp_path):
 def test_a_set_that_is_not_loaded_is_answered_within_its_budget_with_feedback(router, tmp_path):
     ns = "coldset"
     empty_cache = tmp_path / "cache"
+    # no step tables, but the compiled kernels the rest of the suite shares: this test is about tables, and
+    # compiling every kernel again would only add a minute
+    empty_cache.mkdir()
+    (empty_cache / "numba").symlink_to(cache_root() / "numba", target_is_directory=True)
     proc = spawn(["-m", "services.planner", "--connect", router.endpoint, "--namespace", ns],
                  env={"FOOTSTEP_CACHE_DIR": str(empty_cache)})
     session = router.session()
