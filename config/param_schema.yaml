@@ -75,6 +75,11 @@ parameters:
   simulation/speed_factor: {type: number, min: 0, max: 100}
   simulation/fail_at_step: {type: integer, min: -1}
   simulation/hang_at_step: {type: integer, min: -1}
+  simulation/seed: {type: integer, min: 0, max: 4294967295}
+  simulation/landing/sigma: {type: numbers, items: 3, min: 0, max: 1}
+  simulation/landing/bias: {type: numbers, items: 4, min: -1, max: 1}
+  simulation/landing/slip_rate: {type: number, min: 0, max: 1}
+  simulation/landing/slip_distance: {type: number, min: 0, max: 1}
   bridge/time_factor: {type: number, exclusive_min: 0, max: 100}
   step_control/lookahead: {type: integer, min: 1, max: 1000}
   step_control/timeout_factor: {type: number, exclusive_min: 0, max: 100}
@@ -83,6 +88,7 @@ parameters:
   step_control/feet_rate: {type: number, min: 0.1, max: 1000}
   step_control/start_tolerance: {type: number, min: -1, max: 10}
   step_control/start_yaw_tolerance: {type: number, min: -1, max: 3.15}
+  step_control/landing_tolerance: {type: numbers, items: 3, min: 0, max: 1}
   stitching/check_reachability: {type: boolean}
   reachability_polygon/tolerance: {type: number, min: 0, max: 0.2}
   terrain/resolution: {type: number, min: 0.005, max: 1}

@@ -6,6 +6,12 @@ parameter_sets:
       speed_factor: 1.0        # a step takes step_duration x speed_factor seconds
       fail_at_step: -1         # fault injection for tests: -1 = never
       hang_at_step: -1
+      seed: 0                  # seeds the landing error below: the same seed walks the same way
+      landing:                 # where a simulated foot lands: the planned pose plus (in the step's foot frame)
+        sigma: [0.0, 0.0, 0.0] # Gaussian noise: [position m (each horizontal axis), yaw rad, height m]
+        bias: [0.0, 0.0, 0.0, 0.0]  # constant [dx, dy, dz, dyaw], e.g. [0, 0.01, 0, 0]: 1 cm to the left
+        slip_rate: 0.0         # share of the steps that slip ...
+        slip_distance: 0.0     # ... this much further (m, a random direction)
     step_control:
       lookahead: 1             # steps handed to the controller ahead of the one executing
       timeout_factor: 2.0      # a step fails if not done within factor x expected duration + margin
@@ -14,6 +20,8 @@ parameter_sets:
       feet_rate: 10.0          # Hz of {ns}/robot/feet and periodic feedback
       start_tolerance: 0.05    # m: a new plan must start from the robot's feet (-1: no check)
       start_yaw_tolerance: 0.15
+      landing_tolerance: [0.04, 0.10, 0.04]  # [position m, yaw rad, height m]: a landing this close to its plan
+                               # is on plan; a farther one is reported off and the navigation re-anchors on it
     stitching:
       check_reachability: true # every step of a plan is checked with the reachability model (step polygon,
                                # yaw, height, tilt) of the parameter set it was planned with: the planner's rule

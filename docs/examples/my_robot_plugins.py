@@ -4,7 +4,7 @@ from __future__ import annotations
 import queue
 from typing import Any
 
-from common.model.messages import Step, StepPlan
+from common.model.messages import Foot, Step, StepPlan
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, StepPlanMsgPlugin
 from services.planner.core.state import FootPose
@@ -43,8 +43,8 @@ class MyRobotController(StepControllerPlugin):
         self.pending[step.index] = step.copy()
         self.outbox.put_nowait({"index": step.index, "ankle": step.data.get("ankle"), "duration": step.step_duration})
 
-    def done(self, index: int, ok: bool = True, message: str = "") -> None:
-        """The driver's callback: the robot finished (or failed) step ``index``."""
+    def done(self, index: int, ok: bool = True, message: str = "", foot: Foot | None = None) -> None:
+        """The driver's callback: step ``index`` ended; ``foot``: where it actually landed (None: as planned)."""
         step = self.pending.pop(index, None)
         if step is not None:
-            self.report(step, ok, message)
+            self.report(step, ok, message, foot)

@@ -3,12 +3,13 @@ reachability model to check a plan with."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from common.model.messages import StepPlan
 from common.pluginlib.params import ParameterSet
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets
+from services.step_control.landings import LandingTolerance
 
 
 @dataclass
@@ -22,6 +23,7 @@ class ExecutorParams:
     check_reachability: bool = True
     start_tolerance: float = 0.05
     start_yaw_tolerance: float = 0.15
+    landing_tolerance: LandingTolerance = field(default_factory=LandingTolerance)
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ExecutorParams:
@@ -32,7 +34,9 @@ class ExecutorParams:
                   max_queue=p.get_int("step_control/max_queue", 10000),
                   check_reachability=p.get_bool("stitching/check_reachability", True),
                   start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
-                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15))
+                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15),
+                  landing_tolerance=LandingTolerance.from_list(
+                      p.get_floats("step_control/landing_tolerance", [0.04, 0.10, 0.04])))
         if out.lookahead < 1:
             raise ValueError("step_control/lookahead must be >= 1")
         if out.timeout_factor <= 0 or out.timeout_margin < 0:

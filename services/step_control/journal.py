@@ -1,9 +1,10 @@
 """An append-only, fsynced journal of walks so a restarted step controller knows what was executed.
 
 One JSON object per line: ``walk`` (the plan and start feet; starting a walk compacts the file to this one
-record, atomically), ``update`` (the queue after a stitch), ``sent``, ``performed`` (with the feet after
-the step) and ``end``. A torn last line (a crash mid-write) is ignored on recovery. The file stays bounded:
-past ``max_records`` lines it is compacted (atomically) to one ``walk`` record holding what is left to do.
+record, atomically), ``update`` (the queue after a stitch), ``sent``, ``performed`` (with the feet after the
+step and its ``landing``: the planned and the actual pose and the error between them) and ``end``. A torn last
+line (a crash mid-write) is ignored on recovery. The file stays bounded: past ``max_records`` lines it is
+compacted (atomically) to one ``walk`` record holding what is left to do.
 """
 from __future__ import annotations
 
@@ -101,8 +102,14 @@ class Journal:
     def sent(self, walk_id: int, index: int) -> None:
         self._append({"event": "sent", "walk_id": walk_id, "index": index})
 
-    def performed(self, walk_id: int, index: int, feet: dict[str, Any] | None) -> None:
-        self._append({"event": "performed", "walk_id": walk_id, "index": index, "feet": feet})
+    def performed(self, walk_id: int, index: int, feet: dict[str, Any] | None,
+                  landing: dict[str, Any] | None = None) -> None:
+        """Step ``index`` was performed; ``feet`` are the robot's feet after it, ``landing`` its planned and actual
+        pose and the error between them."""
+        rec: dict[str, Any] = {"event": "performed", "walk_id": walk_id, "index": index, "feet": feet}
+        if landing is not None:
+            rec["landing"] = landing
+        self._append(rec)
 
     def end(self, walk_id: int, state: str, message: str = "") -> None:
         self._append({"event": "end", "walk_id": walk_id, "state": state, "message": message})

@@ -153,10 +153,17 @@ class StepControlService:
         ex = self.executor
         actions = {"pause": ex.pause, "resume": ex.resume, "stop": ex.stop, "emergency_stop": ex.emergency_stop,
                    "status": lambda: {"accepted": True, "state": ex.state.value, "feedback": ex.feedback().to_dict(),
-                                      "health": self.svc.health()}}
+                                      "controller": self._controller_status(), "health": self.svc.health()}}
         if cmd not in actions:
             raise ServiceError(ErrorCode.INVALID_REQUEST, f"unknown command {cmd!r}", "/command")
         return actions[cmd]()
+
+    def _controller_status(self) -> dict[str, Any]:
+        """The controller plugin, whether it reports where feet land, and the bad messages it dropped."""
+        plugin = self.executor.controller
+        fb = self.executor.feedback()
+        return {"name": plugin.name if plugin is not None else "", "landed_poses": fb.landed_poses,
+                "faults": dict(getattr(plugin, "faults", {})), "last_fault": str(getattr(plugin, "last_fault", ""))}
 
     def _on_navigation(self, obj: Any) -> None:
         """Progress of the client navigating the robot: kept (known fields, plain values) and repeated in feedback."""

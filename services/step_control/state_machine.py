@@ -65,6 +65,8 @@ class StepExecutor:
                 raise ServiceError(ErrorCode.BUSY, f"cannot swap the controller while {self.walk.state.value}")
             plugin.attach(self._feeder.on_report, session, ns)
             old, self.walk.plugin = self.walk.plugin, plugin
+            if old is not plugin:
+                self.walk.landed_reported = None
             if self.walk.state == State.NOT_READY and self.walk.recovered:
                 self.walk.set_state(State.PAUSED, self.walk.message)
             elif self.walk.state == State.NOT_READY:
@@ -145,6 +147,7 @@ class StepExecutor:
         self.walk.hold, self.walk.stopped, self.walk.recovered = None, False, False
         self.walk.error_code, self.walk.message = "", ""
         self.walk.reports.clear()
+        self.walk.landings.clear()
         self.walk.navigation = {}
         self.walk.deadline = None
         self.walk.feet = feet

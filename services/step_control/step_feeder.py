@@ -5,7 +5,8 @@ from __future__ import annotations
 import time
 
 from common.model.errors import ErrorCode
-from common.model.messages import Feet, Step
+from common.model.messages import Foot, Step
+from services.step_control.landings import Landing
 from services.step_control.walk_feedback import WALKING, State
 from services.step_control.walk_state import WalkState
 
@@ -20,11 +21,12 @@ class StepFeeder:
         params = self.walk.params
         return self.walk.plugin.expected_duration(step) * params.timeout_factor + params.timeout_margin
 
-    def on_report(self, index: int, ok: bool, message: str) -> None:
-        """The controller's done report for step ``index`` (taken while it is in flight in the active walk)."""
+    def on_report(self, index: int, ok: bool, message: str, foot: Foot | None = None) -> None:
+        """The controller's done report for step ``index`` (taken while it is in flight in the active walk), with
+        the foot as it landed when the controller knows it."""
         with self.walk.cv:
             if self.walk.state == State.ACTIVE and self.walk.last_performed < index <= self.walk.last_sent:
-                self.walk.reports[index] = (ok, message)
+                self.walk.reports[index] = (ok, message, foot)
                 self.walk.cv.notify_all()
 
     def run(self) -> None:
@@ -61,8 +63,8 @@ class StepFeeder:
                 self.walk.cv.wait(0.05)
             return
         if nxt in self.walk.reports:
-            ok, message = self.walk.reports.pop(nxt)
-            self._performed(nxt, ok, message)
+            ok, message, foot = self.walk.reports.pop(nxt)
+            self._performed(nxt, ok, message, foot)
             return
         left = (self.walk.deadline or 0.0) - time.monotonic()
         if left <= 0:
@@ -86,7 +88,7 @@ class StepFeeder:
             self.walk.emit("sent", {"step": step})
             self.walk.publish(f"step {step.index} sent")
 
-    def _performed(self, index: int, ok: bool, message: str) -> None:
+    def _performed(self, index: int, ok: bool, message: str, foot: Foot | None) -> None:
         step = self.walk.queue.get(index)
         if not ok:
             self.walk.plugin.stop(True)
@@ -94,16 +96,18 @@ class StepFeeder:
                                   code=ErrorCode.INVALID_STEP.value)
             return
         self.walk.last_performed = index
+        landing = None
         if step is not None:
-            f = self.walk.plugin.feet()
-            old = self.walk.feet
-            self.walk.feet = f if f is not None else Feet(step.foot if step.foot.leg == "left" else old.left,
-                                                          step.foot if step.foot.leg == "right" else old.right)
+            landing = Landing.of(index, step.foot, foot, self.walk.params.landing_tolerance)
+            self.walk.land(landing)
         if self.walk.journal is not None:
-            self.walk.journal.performed(self.walk.walk_id, index, self.walk.feet.to_dict())
+            self.walk.journal.performed(self.walk.walk_id, index, self.walk.feet.to_dict(),
+                                        landing.to_dict() if landing is not None else None)
         self.walk.queue.remove_through(index)
         nxt = self.walk.queue.get(index + 1)
         self.walk.deadline = time.monotonic() + self._timeout_for(nxt) if nxt is not None and \
             nxt.index <= self.walk.last_sent else None
-        self.walk.emit("performed", {"step": step, "feet": self.walk.feet.copy()})
-        self.walk.publish(f"step {index} performed")
+        self.walk.emit("performed", {"step": step, "feet": self.walk.feet.copy(), "landing": landing})
+        self.walk.publish(f"step {index} performed" + (f", landed {landing.position_error:.3f} m / "
+                                                        f"{abs(landing.yaw_error):.3f} rad off its plan"
+                                                        if landing is not None and landing.off else ""))

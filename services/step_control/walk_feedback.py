@@ -18,6 +18,8 @@ class State(str, Enum):
 
 WALKING = (State.ACTIVE, State.PAUSED)
 MAX_STEP_STATUS = 64
+#: The latest performed steps whose planned and actual poses the feedback lists.
+MAX_LANDINGS = 8
 
 @dataclass
 class Feedback:
@@ -43,6 +45,8 @@ class Feedback:
     stamp: float
     steps: list[dict[str, Any]] = field(default_factory=list)
     navigation: dict[str, Any] = field(default_factory=dict)
+    landed_poses: str = ""
+    landings: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -2,17 +2,19 @@
 transitions that publish it: feedback, state changes, the end of a walk and recovery from the journal."""
 from __future__ import annotations
 
+import collections
 import threading
 import time
 from typing import Any
 
-from common.model.messages import Feet, Pose, Step
+from common.model.messages import Feet, Foot, Pose, Step
 from common.walking.step_queue import StepQueue
 from common.walking.stitching import StitchError
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
-from services.step_control.walk_feedback import MAX_STEP_STATUS, EventListener, Feedback, State
+from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED, Landing
+from services.step_control.walk_feedback import MAX_LANDINGS, MAX_STEP_STATUS, EventListener, Feedback, State
 
 
 def standing_feet(separation: float = 0.22) -> Feet:
@@ -44,7 +46,9 @@ class WalkState:
         self.message = ""
         self.seq = 0
         self.deadline: float | None = None
-        self.reports: dict[int, tuple[bool, str]] = {}
+        self.reports: dict[int, tuple[bool, str, Foot | None]] = {}
+        self.landings: collections.deque[Landing] = collections.deque(maxlen=MAX_LANDINGS)
+        self.landed_reported: bool | None = None  # whether the latest performed step came with its landed pose
         self.navigation: dict[str, Any] = {}
         self.closed = False
 
@@ -64,7 +68,22 @@ class WalkState:
                         pause_requested=self.hold == "pause", stop_requested=self.hold == "stop",
                         stopped=self.stopped, recovered=self.recovered, error_code=self.error_code,
                         message=self.message, controller=self.plugin.name if self.plugin else "",
-                        stamp=time.time(), steps=self._step_status(), navigation=dict(self.navigation))
+                        stamp=time.time(), steps=self._step_status(), navigation=dict(self.navigation),
+                        landed_poses=self.landed_poses(), landings=[r.to_dict() for r in self.landings])
+
+    def landed_poses(self) -> str:
+        """Whether ``feet`` (and ``robot/feet``) are where the feet landed, as the controller measured them."""
+        if self.landed_reported is None:
+            return NOT_YET
+        return REPORTED if self.landed_reported else PLANNED_ONLY
+
+    def land(self, landing: Landing) -> None:
+        """Step ``landing.index`` was performed: its foot is where it actually landed."""
+        self.landings.append(landing)
+        self.landed_reported = landing.reported
+        foot = landing.actual
+        self.feet = Feet(foot.copy() if foot.leg == "left" else self.feet.left,
+                         foot.copy() if foot.leg == "right" else self.feet.right)
 
     def _step_status(self) -> list[dict[str, Any]]:
         out = []

@@ -1,0 +1,88 @@
+"""Landed poses through the executor: the robot's feet are where each foot actually landed, the feedback and the
+journal keep planned against actual, and a controller that reports no pose keeps the planned feet and says so."""
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+
+from common.model.messages import Step
+from common.pluginlib.params import ParameterSet
+from services.step_control.controller_plugins import SimulatedWalkingController, StepControllerPlugin
+from services.step_control.executor_params import ExecutorParams
+from services.step_control.journal import Journal
+from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED
+from services.step_control.state_machine import StepExecutor
+from tests.step_control.sc_helpers import straight_plan
+
+
+class NoPoseController(StepControllerPlugin):
+    """Reports every step done a moment later, without saying where the foot landed."""
+
+    def execute_step(self, step: Step) -> None:
+        threading.Timer(0.01, self.report, (step,)).start()
+
+
+def _sim(**landing) -> SimulatedWalkingController:
+    sim = SimulatedWalkingController("sim")
+    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": 0.02, "seed": 5, "landing": landing}}))
+    return sim
+
+
+@pytest.fixture
+def executor(tmp_path):
+    made = []
+
+    def make(plugin: StepControllerPlugin) -> tuple[StepExecutor, Journal]:
+        journal = Journal(tmp_path / f"walk{len(made)}.journal")
+        ex = StepExecutor(ExecutorParams(timeout_margin=0.3), journal=journal)
+        ex.set_controller(plugin)
+        made.append(ex)
+        return ex, journal
+    yield make
+    for ex in made:
+        ex.close()
+
+
+def test_feet_feedback_and_journal_keep_the_actual_landing(executor):
+    ex, journal = executor(_sim(bias=[0.0, 0.02, 0.0, 0.0]))
+    assert ex.feedback().landed_poses == NOT_YET
+    plan = straight_plan(6)
+    ex.execute(plan)
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 10)
+    assert fb.last_performed == 5 and fb.landed_poses == REPORTED
+    feet = ex.feet()
+    # every foot landed 2 cm to its own left: the feet the robot stands on, not the planned ones
+    assert feet.left.pose.y == pytest.approx(0.11 + 0.02) and feet.right.pose.y == pytest.approx(-0.11 + 0.02)
+    assert feet.right.pose.x == pytest.approx(1.5)
+    assert [r["index"] for r in fb.landings] == [0, 1, 2, 3, 4, 5]
+    for rec in fb.landings:
+        planned = plan.steps[rec["index"]].foot.pose
+        assert rec["planned"]["position"] == pytest.approx(list(planned.position))
+        assert rec["actual"]["position"][1] == pytest.approx(planned.y + 0.02)
+        assert rec["error"]["position_m"] == pytest.approx(0.02) and rec["error"]["yaw_rad"] == pytest.approx(0.0)
+        assert rec["reported"] and not rec["off"]  # 2 cm is within the default landing tolerance
+    performed = [json.loads(line) for line in journal.path.read_text().splitlines()
+                 if json.loads(line)["event"] == "performed"]
+    assert len(performed) == 6
+    last = performed[-1]
+    assert last["landing"]["actual"]["position"][1] == pytest.approx(-0.09)
+    assert last["landing"]["error"]["position_m"] == pytest.approx(0.02)
+    assert last["feet"]["right"]["pose"]["position"][1] == pytest.approx(-0.09)
+
+
+def test_a_landing_beyond_the_tolerance_is_marked_off(executor):
+    ex, _ = executor(_sim(bias=[0.0, 0.0, 0.0, 0.2]))
+    ex.execute(straight_plan(2))
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 10)
+    assert all(r["off"] and r["error"]["yaw_rad"] == pytest.approx(0.2) for r in fb.landings)
+
+
+def test_a_controller_that_reports_no_pose_keeps_the_planned_feet_and_says_so(executor):
+    ex, _ = executor(NoPoseController("no_pose"))
+    ex.execute(straight_plan(4))
+    fb = ex.wait_for(lambda f: f.state == "FINISHED", 10)
+    assert fb.last_performed == 3 and fb.landed_poses == PLANNED_ONLY
+    assert ex.feet().right.pose.y == pytest.approx(-0.11) and ex.feet().right.pose.x == pytest.approx(1.0)
+    assert all(not r["reported"] and r["error"]["position_m"] == 0.0 for r in fb.landings)
