@@ -45,14 +45,20 @@ class StepQueue:
             self._steps = {s.index: s.copy() for s in new}
             return sorted(self._steps)
 
-    def stitch(self, steps: Iterable[Step], first_changeable: int, reach: ReachabilityModel | None) -> StitchResult:
+    def stitch(self, steps: Iterable[Step], first_changeable: int, reach: ReachabilityModel | None,
+               anchor: Step | None = None) -> StitchResult:
         """Stitch ``steps`` in at the pivot max(first_changeable, their first index); steps before it never change.
 
-        Every new step from the pivot on must be reachable by ``reach`` (None: not checked)."""
+        Every new step from the pivot on must be reachable by ``reach`` (None: not checked). ``anchor`` is a step
+        already performed (no longer queued) that may serve as the pivot, as it actually landed; it is not queued."""
         with self._lock:
-            res = stitch_steps(self._steps, steps, first_changeable, reach)
-            self._check_size(len(res.steps))
-            self._steps = {s.index: s for s in res.steps}
+            current = dict(self._steps)
+            if anchor is not None:
+                current[anchor.index] = anchor
+            res = stitch_steps(current, steps, first_changeable, reach)
+            kept = [s for s in res.steps if anchor is None or s.index != anchor.index]
+            self._check_size(len(kept))
+            self._steps = {s.index: s for s in kept}
             return res
 
     def get(self, index: int) -> Step | None:

@@ -13,7 +13,8 @@ parameter_sets:
         slip_rate: 0.0         # share of the steps that slip ...
         slip_distance: 0.0     # ... this much further (m, a random direction)
     step_control:
-      lookahead: 1             # steps handed to the controller ahead of the one executing
+      lookahead: 1             # steps handed to the controller ahead of the one executing (replaceable until
+                               # the controller starts them, if it announces starts)
       timeout_factor: 2.0      # a step fails if not done within factor x expected duration + margin
       timeout_margin: 0.5
       max_queue: 10000
@@ -22,6 +23,8 @@ parameter_sets:
       start_yaw_tolerance: 0.15
       landing_tolerance: [0.04, 0.10, 0.04]  # [position m, yaw rad, height m]: a landing this close to its plan
                                # is on plan; a farther one is reported off and the navigation re-anchors on it
+      max_hold: 30.0           # s: a step held (the actual stance cannot reach it, the map rejects it) that no
+                               # stitched plan replaces within this long ends the walk FAILED, saying why
     stitching:
       check_reachability: true # every step of a plan is checked with the reachability model (step polygon,
                                # yaw, height, tilt) of the parameter set it was planned with: the planner's rule

@@ -184,6 +184,10 @@ class SimulatedWalkingController(StepControllerPlugin):
             self._closed = True
             self._cv.notify_all()
 
+    def land(self, step: Step) -> Foot:
+        """Where the foot of ``step`` lands (the landing error drawn from the seeded generator)."""
+        return self.noise.land(step.foot, self._rng)
+
     def _next(self) -> Step | None:
         with self._cv:
             while not self._pending and not self._closed:
@@ -209,7 +213,7 @@ class SimulatedWalkingController(StepControllerPlugin):
             if step.index in self.fail_at:
                 self.report(step, False, f"simulated fault at step {step.index}")
                 continue
-            landed = self.noise.land(step.foot, self._rng)
+            landed = self.land(step)
             self.executed.append(step.index)
             self.landed.append(landed)
             self.report(step, True, "", landed)

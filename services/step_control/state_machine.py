@@ -30,7 +30,7 @@ import numpy as np
 
 from common.model import geometry as geo
 from common.model.errors import ErrorCode, ServiceError
-from common.model.messages import Feet, Step, StepPlan
+from common.model.messages import Feet, Step, StepPlan, other_leg
 from common.walking.reachability import ReachabilityModel
 from common.walking.step_queue import StepQueue
 from common.walking.stitching import check_steps_reachable
@@ -38,6 +38,7 @@ from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams, ReachabilityFor, shipped_reachability
 from services.step_control.journal import Journal
 from services.step_control.step_feeder import StepFeeder
+from services.step_control.step_gate import HoldStats
 from services.step_control.walk_feedback import WALKING, EventListener, Feedback, State
 from services.step_control.walk_state import WalkState, standing_feet
 
@@ -63,7 +64,7 @@ class StepExecutor:
         with self.walk.cv:
             if self.walk.state in WALKING:
                 raise ServiceError(ErrorCode.BUSY, f"cannot swap the controller while {self.walk.state.value}")
-            plugin.attach(self._feeder.on_report, session, ns)
+            plugin.attach(self._feeder.on_report, session, ns, on_start=self._feeder.on_started)
             old, self.walk.plugin = self.walk.plugin, plugin
             if old is not plugin:
                 self.walk.landed_reported = None
@@ -143,8 +144,14 @@ class StepExecutor:
         first = indices[0]
         self.walk.walk_id += 1
         self.walk.plan_id = plan.id
-        self.walk.last_performed = self.walk.last_sent = first - 1
-        self.walk.hold, self.walk.stopped, self.walk.recovered = None, False, False
+        self.walk.last_performed = self.walk.last_sent = self.walk.last_started = first - 1
+        self.walk.first_index = first
+        self.walk.handed.clear()
+        self.walk.sent_versions.clear()
+        self.walk.reach = reach
+        self.walk.hold = None
+        self.walk.hold_stats = HoldStats()
+        self.walk.requested, self.walk.stopped, self.walk.recovered = None, False, False
         self.walk.error_code, self.walk.message = "", ""
         self.walk.reports.clear()
         self.walk.landings.clear()
@@ -158,11 +165,27 @@ class StepExecutor:
                 "last_index": indices[-1], "queue_size": len(self.walk.queue)}
 
     def _update(self, plan: StepPlan, reach: ReachabilityModel | None) -> dict[str, Any]:
-        res = self.walk.queue.stitch(plan.steps, self.walk.last_sent + 1, reach)
+        """Stitch ``plan`` in at the first changeable step, or at the last started one when the plan starts there
+        (its steps from the first changeable one on replace the queued ones; a performed pivot is taken where it
+        actually landed, so the new steps are moved onto the actual foot, never back onto its plan)."""
+        w = self.walk
+        fc = w.last_started + 1
+        pivot_ok, anchor = fc, None
+        if plan.steps and plan.steps[0].index == fc - 1:
+            if fc - 1 in w.queue:
+                pivot_ok = fc - 1
+            else:
+                anchor = w.landed_step(fc - 1)
+                if anchor is None and fc == w.first_index and w.queue.get(fc) is not None:
+                    anchor = Step(index=fc - 1, foot=w.feet[other_leg(w.queue.get(fc).foot.leg)].copy())
+                pivot_ok = fc - 1 if anchor is not None else fc
+        res = w.queue.stitch(plan.steps, pivot_ok, reach, anchor=anchor)
+        if reach is not None:
+            w.reach = reach
         if plan.id:
             self.walk.plan_id = plan.id
         if self.walk.journal is not None:
-            self.walk.journal.update(self.walk.walk_id, [s.to_dict() for s in res.steps])
+            self.walk.journal.update(self.walk.walk_id, [s.to_dict() for s in res.steps if s.index > w.last_performed])
         self.walk.emit("update", {"walk_id": self.walk.walk_id, "steps": self.walk.queue.steps(), "pivot": res.pivot})
         self.walk.publish(f"plan stitched at step {res.pivot}")
         self.walk.cv.notify_all()
@@ -175,7 +198,7 @@ class StepExecutor:
         """Finish the steps in flight, then hold (PAUSED)."""
         with self.walk.cv:
             if self.walk.state == State.ACTIVE:
-                self.walk.hold = "pause"
+                self.walk.requested = "pause"
                 self.walk.publish("pause requested")
                 self.walk.cv.notify_all()
             elif self.walk.state != State.PAUSED:
@@ -189,10 +212,10 @@ class StepExecutor:
                 if self.walk.recovered:
                     self.walk.plugin.start_walk(self.walk.feet)
                     self.walk.recovered = False
-                self.walk.hold = None
+                self.walk.requested = None
                 self.walk.set_state(State.ACTIVE, "resumed")
-            elif self.walk.state == State.ACTIVE and self.walk.hold == "pause":
-                self.walk.hold = None
+            elif self.walk.state == State.ACTIVE and self.walk.requested == "pause":
+                self.walk.requested = None
                 self.walk.publish("pause cancelled")
             elif self.walk.state != State.ACTIVE:
                 raise ServiceError(ErrorCode.INVALID_REQUEST, f"nothing to resume in state {self.walk.state.value}")
@@ -203,7 +226,7 @@ class StepExecutor:
         """Soft stop: the step in flight finishes, then the walk ends as FINISHED (``stopped``)."""
         with self.walk.cv:
             if self.walk.state == State.ACTIVE:
-                self.walk.hold = "stop"
+                self.walk.requested = "stop"
                 self.walk.publish("stop requested")
             elif self.walk.state == State.PAUSED:
                 self.walk.finish_walk(State.FINISHED, "stopped while paused", stopped=True)

@@ -1,5 +1,12 @@
-"""The executor's worker thread: sends queued steps to the controller plugin up to the lookahead, takes its done
-reports, times out a step not reported in time and ends the walk when the queue runs out or a hold asks it to."""
+"""The executor's worker thread: sends queued steps to the controller plugin up to the lookahead, takes its start
+and done reports, times out a step not reported in time and ends the walk when the queue runs out or a request
+asks it to.
+
+Every step passes the ``StepGate`` before it is sent; one that fails holds the queue at it (the steps handed ahead
+from it on are withdrawn from a controller that can have them replaced) until a stitched plan replaces it, or
+``step_control/max_hold`` runs out and the walk fails saying why. A step handed ahead and replaced in the queue
+before the controller started it is sent again: the controller takes the newer one.
+"""
 from __future__ import annotations
 
 import time
@@ -7,6 +14,7 @@ import time
 from common.model.errors import ErrorCode
 from common.model.messages import Foot, Step
 from services.step_control.landings import Landing
+from services.step_control.step_gate import StepGate, same_step
 from services.step_control.walk_feedback import WALKING, State
 from services.step_control.walk_state import WalkState
 
@@ -16,6 +24,7 @@ class StepFeeder:
 
     def __init__(self, walk: WalkState):
         self.walk = walk
+        self.gate = StepGate(walk)
 
     def _timeout_for(self, step: Step) -> float:
         params = self.walk.params
@@ -28,6 +37,21 @@ class StepFeeder:
             if self.walk.state == State.ACTIVE and self.walk.last_performed < index <= self.walk.last_sent:
                 self.walk.reports[index] = (ok, message, foot)
                 self.walk.cv.notify_all()
+
+    def on_started(self, index: int) -> None:
+        """The controller started step ``index``: from now on it can no longer be replaced."""
+        w = self.walk
+        with w.cv:
+            if w.state not in WALKING or index <= w.last_started:
+                return
+            version = w.handed.pop(index, None) or w.sent_versions.get(index)
+            if version is None:
+                return
+            for i in [i for i in w.handed if i < index]:
+                del w.handed[i]
+            w.last_started = index
+            w.last_sent = max(w.last_sent, index)
+            w.publish(f"step {index} started")
 
     def run(self) -> None:
         """The worker thread: cycle while a walk is ACTIVE, until the executor closes."""
@@ -44,70 +68,120 @@ class StepFeeder:
                                               code=ErrorCode.INTERNAL.value)
 
     def _cycle(self) -> None:
+        w = self.walk
         self._send_ready_steps()
-        if self.walk.state != State.ACTIVE:
+        if w.state != State.ACTIVE:
             return
-        nxt = self.walk.last_performed + 1
-        if self.walk.last_sent < nxt:
-            if self.walk.hold == "pause":
-                self.walk.hold = None
-                self.walk.set_state(State.PAUSED, f"paused after step {self.walk.last_performed}")
-            elif self.walk.hold == "stop":
-                self.walk.plugin.stop(False)
-                self.walk.finish_walk(State.FINISHED, f"stopped after step {self.walk.last_performed}", stopped=True)
-            elif nxt not in self.walk.queue:
-                self.walk.plugin.stop(False)
-                self.walk.finish_walk(State.FINISHED,
-                                      f"walk {self.walk.walk_id} finished at step {self.walk.last_performed}")
+        nxt = w.last_performed + 1
+        if not w.in_flight():
+            if w.requested == "pause":
+                w.requested = None
+                w.end_hold()
+                w.set_state(State.PAUSED, f"paused after step {w.last_performed}")
+            elif w.requested == "stop":
+                w.plugin.stop(False)
+                w.finish_walk(State.FINISHED, f"stopped after step {w.last_performed}", stopped=True)
+            elif nxt not in w.queue:
+                w.plugin.stop(False)
+                w.finish_walk(State.FINISHED, f"walk {w.walk_id} finished at step {w.last_performed}")
+            elif w.hold is not None and w.hold.age() > w.params.max_hold:
+                hold = w.hold
+                w.plugin.stop(False)
+                w.finish_walk(State.FAILED, f"held before step {hold.index} for {hold.age():.1f} s and no plan "
+                                            f"replaced it: {hold.reason}", code=ErrorCode.INVALID_STEP.value)
             else:
-                self.walk.cv.wait(0.05)
+                w.cv.wait(0.05)
             return
-        if nxt in self.walk.reports:
-            ok, message, foot = self.walk.reports.pop(nxt)
+        if nxt in w.reports:
+            ok, message, foot = w.reports.pop(nxt)
             self._performed(nxt, ok, message, foot)
             return
-        left = (self.walk.deadline or 0.0) - time.monotonic()
+        left = (w.deadline or 0.0) - time.monotonic()
         if left <= 0:
-            self.walk.plugin.stop(True)
-            self.walk.finish_walk(State.FAILED, f"step {nxt} was not reported done in time",
-                                  code=ErrorCode.TIMEOUT.value)
+            w.plugin.stop(True)
+            w.finish_walk(State.FAILED, f"step {nxt} was not reported done in time", code=ErrorCode.TIMEOUT.value)
             return
-        self.walk.cv.wait(left)
+        w.cv.wait(min(left, 0.25))
 
     def _send_ready_steps(self) -> None:
-        while self.walk.hold is None and self.walk.last_sent < self.walk.last_performed + self.walk.params.lookahead:
-            step = self.walk.queue.get(self.walk.last_sent + 1)
+        """Send (or replace) every step up to the lookahead that passes the gate; hold at the first that does not."""
+        w = self.walk
+        i = w.last_started + 1
+        while i <= w.last_performed + w.params.lookahead:
+            step = w.queue.get(i)
             if step is None:
+                self._withdraw(i - 1)
+                break
+            sent = w.handed.get(i)
+            if sent is None and w.requested is not None:
+                break
+            why = self.gate.why_not(step)
+            if why is not None:
+                self._withdraw(i - 1)
+                w.start_hold(i, *why)
                 return
-            if self.walk.journal is not None:
-                self.walk.journal.sent(self.walk.walk_id, step.index)
-            self.walk.last_sent = step.index
-            if step.index == self.walk.last_performed + 1:
-                self.walk.deadline = time.monotonic() + self._timeout_for(step)
-            self.walk.plugin.execute_step(step)
-            self.walk.emit("sent", {"step": step})
-            self.walk.publish(f"step {step.index} sent")
+            if sent is None or not same_step(sent, step):
+                self._send(step, replaced=sent is not None)
+            i += 1
+        if w.hold is not None and w.hold.index < i:
+            held = w.hold.index
+            w.end_hold()
+            w.publish(f"step {held} is no longer held")
+
+    def _send(self, step: Step, replaced: bool) -> None:
+        w = self.walk
+        if w.journal is not None and not replaced:
+            w.journal.sent(w.walk_id, step.index)
+        if w.plugin.replaces_until_started:
+            w.handed[step.index] = step.copy()
+        else:
+            w.last_started = step.index
+        w.sent_versions[step.index] = step.copy()
+        w.last_sent = max(w.last_sent, step.index)
+        if step.index == w.last_performed + 1 and w.deadline is None:
+            w.deadline = time.monotonic() + self._timeout_for(step)
+        w.plugin.execute_step(step)
+        w.emit("sent", {"step": step, "replaced": replaced})
+        w.publish(f"step {step.index} {'replaced' if replaced else 'sent'}")
+
+    def _withdraw(self, after: int) -> None:
+        """Take back the steps handed ahead with an index above ``after`` that have not started."""
+        w = self.walk
+        gone = sorted(i for i in w.handed if i > after)
+        if not gone:
+            return
+        for i in gone:
+            del w.handed[i]
+        w.plugin.withdraw(after)
+        w.last_sent = max([w.last_started, *w.handed])
+        if not w.in_flight():
+            w.deadline = None
+        w.publish(f"step{'s' if len(gone) > 1 else ''} {', '.join(map(str, gone))} withdrawn")
 
     def _performed(self, index: int, ok: bool, message: str, foot: Foot | None) -> None:
-        step = self.walk.queue.get(index)
+        w = self.walk
+        step = w.queue.get(index)
         if not ok:
-            self.walk.plugin.stop(True)
-            self.walk.finish_walk(State.FAILED, f"step {index} failed: {message or 'reported by the controller'}",
-                                  code=ErrorCode.INVALID_STEP.value)
+            w.plugin.stop(True)
+            w.finish_walk(State.FAILED, f"step {index} failed: {message or 'reported by the controller'}",
+                          code=ErrorCode.INVALID_STEP.value)
             return
-        self.walk.last_performed = index
+        w.handed.pop(index, None)
+        w.last_started = max(w.last_started, index)
+        w.last_performed = index
         landing = None
         if step is not None:
-            landing = Landing.of(index, step.foot, foot, self.walk.params.landing_tolerance)
-            self.walk.land(landing)
-        if self.walk.journal is not None:
-            self.walk.journal.performed(self.walk.walk_id, index, self.walk.feet.to_dict(),
-                                        landing.to_dict() if landing is not None else None)
-        self.walk.queue.remove_through(index)
-        nxt = self.walk.queue.get(index + 1)
-        self.walk.deadline = time.monotonic() + self._timeout_for(nxt) if nxt is not None and \
-            nxt.index <= self.walk.last_sent else None
-        self.walk.emit("performed", {"step": step, "feet": self.walk.feet.copy(), "landing": landing})
-        self.walk.publish(f"step {index} performed" + (f", landed {landing.position_error:.3f} m / "
-                                                        f"{abs(landing.yaw_error):.3f} rad off its plan"
-                                                        if landing is not None and landing.off else ""))
+            landing = Landing.of(index, step.foot, foot, w.params.landing_tolerance)
+            w.land(landing)
+        if w.journal is not None:
+            w.journal.performed(w.walk_id, index, w.feet.to_dict(), landing.to_dict() if landing is not None else None)
+        w.queue.remove_through(index)
+        for i in [i for i in w.sent_versions if i <= index]:
+            del w.sent_versions[i]
+        nxt = w.queue.get(index + 1)
+        w.deadline = time.monotonic() + self._timeout_for(nxt) if nxt is not None and \
+            nxt.index <= w.last_sent else None
+        w.emit("performed", {"step": step, "feet": w.feet.copy(), "landing": landing})
+        w.publish(f"step {index} performed" + (f", landed {landing.position_error:.3f} m / "
+                                                f"{abs(landing.yaw_error):.3f} rad off its plan"
+                                                if landing is not None and landing.off else ""))

@@ -47,6 +47,8 @@ class Feedback:
     navigation: dict[str, Any] = field(default_factory=dict)
     landed_poses: str = ""
     landings: list[dict[str, Any]] = field(default_factory=list)
+    hold: dict[str, Any] | None = None
+    holds: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -8,12 +8,14 @@ import time
 from typing import Any
 
 from common.model.messages import Feet, Foot, Pose, Step
+from common.walking.reachability import ReachabilityModel
 from common.walking.step_queue import StepQueue
 from common.walking.stitching import StitchError
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
 from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED, Landing
+from services.step_control.step_gate import Hold, HoldStats
 from services.step_control.walk_feedback import MAX_LANDINGS, MAX_STEP_STATUS, EventListener, Feedback, State
 
 
@@ -23,8 +25,12 @@ def standing_feet(separation: float = 0.22) -> Feet:
 
 
 class WalkState:
-    """One walk's progress (the queue, the indices sent and performed, the hold, the feet) and the executor's
-    state; the caller holds ``cv`` around every use."""
+    """One walk's progress (the queue, the indices sent, started and performed, the hold, the feet) and the
+    executor's state; the caller holds ``cv`` around every use.
+
+    ``last_started`` is the last step the controller started (a controller that cannot have a step replaced
+    starts it when it is sent), ``handed`` the steps sent ahead and not started (replaceable), ``last_sent`` the
+    highest of both; ``first_changeable`` is ``last_started + 1``."""
 
     def __init__(self, params: ExecutorParams, journal: Journal | None, feet: Feet, listener: EventListener | None):
         self.params = params
@@ -39,7 +45,14 @@ class WalkState:
         self.plan_id = ""
         self.last_performed = -1
         self.last_sent = -1
-        self.hold: str | None = None
+        self.last_started = -1
+        self.first_index = 0
+        self.handed: dict[int, Step] = {}
+        self.sent_versions: dict[int, Step] = {}
+        self.reach: ReachabilityModel | None = None
+        self.hold: Hold | None = None
+        self.hold_stats = HoldStats()
+        self.requested: str | None = None
         self.stopped = False
         self.recovered = False
         self.error_code = ""
@@ -61,15 +74,61 @@ class WalkState:
         q = self.queue
         return Feedback(seq=self.seq, state=self.state.value, walk_id=self.walk_id, plan_id=self.plan_id,
                         last_performed=self.last_performed,
-                        currently_executing=min(self.last_sent, self.last_performed + 1),
-                        first_changeable=self.last_sent + 1, queue_size=len(q),
+                        currently_executing=self.last_performed + 1 if self.last_started > self.last_performed
+                        else self.last_performed,
+                        first_changeable=self.last_started + 1, queue_size=len(q),
                         queue_first=q.first_index if q.first_index is not None else -1,
                         queue_last=q.last_index if q.last_index is not None else -1,
-                        pause_requested=self.hold == "pause", stop_requested=self.hold == "stop",
+                        pause_requested=self.requested == "pause", stop_requested=self.requested == "stop",
                         stopped=self.stopped, recovered=self.recovered, error_code=self.error_code,
                         message=self.message, controller=self.plugin.name if self.plugin else "",
                         stamp=time.time(), steps=self._step_status(), navigation=dict(self.navigation),
-                        landed_poses=self.landed_poses(), landings=[r.to_dict() for r in self.landings])
+                        landed_poses=self.landed_poses(), landings=[r.to_dict() for r in self.landings],
+                        hold=self.hold.to_dict() if self.hold is not None else None,
+                        holds=self.hold_stats.to_dict())
+
+    def in_flight(self) -> bool:
+        """A step was sent and not performed yet (started, or handed ahead)."""
+        return self.last_sent > self.last_performed
+
+    def stance_before(self, index: int) -> Feet:
+        """Both feet just before step ``index`` swings: each leg's latest step before it that is not performed yet
+        (planned), else the robot's actual foot."""
+        out = {}
+        for leg in ("left", "right"):
+            foot = self.feet[leg]
+            for i in range(index - 1, self.last_performed, -1):
+                s = self.queue.get(i)
+                if s is not None and s.foot.leg == leg:
+                    foot = s.foot
+                    break
+            out[leg] = foot
+        return Feet(out["left"], out["right"])
+
+    def landed_step(self, index: int) -> Step | None:
+        """Performed step ``index`` as it actually landed (None when it is not among the latest landings)."""
+        for rec in self.landings:
+            if rec.index == index:
+                return Step(index=index, foot=rec.actual.copy())
+        return None
+
+    def start_hold(self, index: int, kind: str, reason: str) -> None:
+        """Hold the queue before step ``index``; a hold at the same step keeps its start and takes the new reason."""
+        if self.hold is not None and self.hold.index == index:
+            if (self.hold.kind, self.hold.reason) != (kind, reason):
+                self.hold.kind, self.hold.reason = kind, reason
+                self.publish(f"holding before step {index}: {reason}")
+            return
+        self.end_hold()
+        self.hold = Hold(index, kind, reason)
+        self.emit("hold", {"hold": self.hold.to_dict()})
+        self.publish(f"holding before step {index}: {reason}")
+
+    def end_hold(self) -> None:
+        """The hold (if any) is over: count how long it lasted."""
+        if self.hold is not None:
+            self.hold_stats.add(self.hold.age())
+            self.hold = None
 
     def landed_poses(self) -> str:
         """Whether ``feet`` (and ``robot/feet``) are where the feet landed, as the controller measured them."""
@@ -88,7 +147,10 @@ class WalkState:
     def _step_status(self) -> list[dict[str, Any]]:
         out = []
         for i in self.queue.indices()[:MAX_STEP_STATUS]:
-            status = ("executing" if i == self.last_performed + 1 else "sent") if i <= self.last_sent else "queued"
+            if i <= self.last_sent and (i <= self.last_started or i in self.handed):
+                status = "executing" if i == self.last_performed + 1 and i <= self.last_started else "sent"
+            else:
+                status = "queued"
             out.append({"index": i, "status": status})
         return out
 
@@ -116,7 +178,9 @@ class WalkState:
 
     def finish_walk(self, state: State, message: str, stopped: bool = False, code: str = "") -> None:
         """End the walk in ``state`` (FINISHED or FAILED), journal the end and publish it."""
-        self.hold, self.stopped, self.recovered = None, stopped, False
+        self.end_hold()
+        self.handed.clear()
+        self.requested, self.stopped, self.recovered = None, stopped, False
         self.error_code = code
         self.deadline = None
         if self.journal is not None:
@@ -135,7 +199,8 @@ class WalkState:
                 pass
         self.walk_id = rec.walk_id
         self.plan_id = str(rec.plan.get("id", ""))
-        self.last_performed = self.last_sent = rec.last_performed
+        self.last_performed = self.last_sent = self.last_started = rec.last_performed
+        self.first_index = int(rec.steps[0]["index"]) if rec.steps else rec.last_performed + 1
         if rec.ended:
             self.message = f"last walk {rec.walk_id} ended {rec.end_state} after step {rec.last_performed}"
             return
@@ -148,6 +213,6 @@ class WalkState:
         except StitchError:
             return
         self.recovered = True
-        self.hold = None
+        self.requested = None
         self.message = (f"recovered walk {rec.walk_id} after a restart: last performed step {rec.last_performed}, "
                         f"{len(remaining)} steps left; send resume to continue")

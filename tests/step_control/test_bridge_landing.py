@@ -3,6 +3,7 @@ pose, a malformed foot is dropped and counted, and a done message without one ke
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 import msgpack
@@ -93,5 +94,123 @@ def test_bridge_done_without_a_foot_walks_on_the_planned_feet(step_control):
         assert status["controller"]["landed_poses"] == PLANNED_ONLY and status["controller"]["faults"] == {}
         time.sleep(0.3)
         assert sc.feet[-1]["right"]["pose"]["position"] == pytest.approx([1.0, -0.11, 0.0])
+    finally:
+        ctrl.close()
+
+
+class LookaheadController:
+    """An outside controller that takes steps ahead: it announces each start, lets a newer step message replace a
+    step it has not started and drops the not-started ones above ``after`` on a stop."""
+
+    def __init__(self, sc, offsets: dict[int, float], transfer: float = 0.08, swing: float = 0.04):
+        self.sc, self.offsets, self.transfer, self.swing = sc, offsets, transfer, swing
+        self.session = sc.router.session()
+        self.pending: dict[int, dict] = {}
+        self.started: list[tuple[int, float]] = []  # (index, planned y) as started
+        self.stops: list[dict] = []
+        self.lock = threading.Condition()
+        self.closed = False
+        self.subs = [self.session.declare_subscriber(f"{sc.ns}/step_control/bridge/step", self._on_step),
+                     self.session.declare_subscriber(f"{sc.ns}/step_control/bridge/stop", self._on_stop)]
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _on_step(self, sample) -> None:
+        m = msgpack.unpackb(sample.payload.to_bytes())
+        with self.lock:
+            self.pending[m["index"]] = m["step"]
+            self.lock.notify_all()
+
+    def _on_stop(self, sample) -> None:
+        m = msgpack.unpackb(sample.payload.to_bytes())
+        with self.lock:
+            self.stops.append(m)
+            for i in [i for i in self.pending if "after" in m and i > m["after"]]:
+                del self.pending[i]
+
+    def _put(self, msg: dict) -> None:
+        self.session.put(f"{self.sc.ns}/step_control/bridge/done", msgpack.packb(msg),
+                         encoding=zenoh.Encoding("application/msgpack"))
+
+    def _run(self) -> None:
+        while not self.closed:
+            with self.lock:
+                if not self.pending:
+                    self.lock.wait(0.05)
+                    continue
+                index = min(self.pending)
+            time.sleep(self.transfer)
+            with self.lock:
+                step = self.pending.pop(index, None)  # the newest version, unless dropped
+            if step is None:
+                continue
+            self.started.append((index, step["foot"]["pose"]["position"][1]))
+            self._put({"index": index, "started": True})
+            time.sleep(self.swing)
+            self._put({"index": index, "ok": True, **_left_by(step, self.offsets.get(index, 0.0))})
+
+    def close(self) -> None:
+        self.closed = True
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+
+
+def _lookahead_bridge(sc, lookahead: int) -> None:
+    bridge_set = parameter_sets()["step_control_bridge"].merged({"step_control": {"lookahead": lookahead}})
+    msg = {"role": "step_control", "parameter_set": bridge_set.to_dict(), "stamp": time.time()}
+    sc.client.put(f"{sc.ns}/params/active/step_control", msgpack.packb(msg),
+                  encoding=zenoh.Encoding("application/msgpack"))
+    sc.wait(lambda f: f["controller"] == "zenoh_bridge_controller", 10)
+
+
+def test_bridge_replaces_a_step_handed_ahead_until_the_controller_starts_it(step_control):
+    sc = step_control()
+    _lookahead_bridge(sc, 3)
+    ctrl = LookaheadController(sc, {})
+    try:
+        assert sc.execute(straight_plan(10))[0]
+        fb = sc.wait(lambda f: f["last_performed"] >= 2 and any(s["status"] == "sent" for s in f["steps"]), 10)
+        fc = fb["first_changeable"]
+        leg = "left" if fc % 2 == 0 else "right"
+        # steps fc.. are handed over, not started: an update from the last started step replaces them
+        new = straight_plan(6, first_index=fc - 1, x0=0.25 * (fc - 1), first_leg="right" if leg == "left" else "left",
+                            plan_id="moved")
+        for s in new.steps[1:]:
+            s.foot.pose.position[1] += 0.02
+        ok, reply = sc.execute(new)
+        assert ok and reply["stitched"], reply
+        end = sc.wait(lambda f: f["state"] in ("FINISHED", "FAILED"), 10)
+        assert end["state"] == "FINISHED", end["message"]
+        started = dict(ctrl.started)
+        moved = [i for i in range(fc, fc + 5) if i in started]
+        assert moved and all(started[i] == pytest.approx((0.11 if i % 2 == 0 else -0.11) + 0.02) for i in moved)
+        assert sorted(started) == list(range(fc + 5))  # every step started once, in order
+    finally:
+        ctrl.close()
+
+
+def test_bridge_withdraws_a_step_handed_ahead_that_a_landing_made_unreachable(step_control):
+    sc = step_control()
+    _lookahead_bridge(sc, 2)
+    ctrl = LookaheadController(sc, {2: -0.07})  # step 2 (left) slips 7 cm toward the right foot
+    try:
+        assert sc.execute(straight_plan(8))[0]
+        held = sc.wait(lambda f: f["hold"] is not None, 10)
+        assert held["hold"]["index"] == 3 and held["hold"]["kind"] == "landing" and held["last_performed"] == 2
+        time.sleep(0.3)
+        assert {"emergency": False, "after": 2} in ctrl.stops
+        assert [i for i, _ in ctrl.started] == [0, 1, 2]  # step 3 was taken back before it started
+        landed = sc.feet[-1]["left"]
+        pivot = straight_plan(8).steps[2]
+        pivot.foot.pose.position[:] = landed["pose"]["position"]
+        steps = [pivot] + [s for s in straight_plan(8).steps[3:]]
+        for s in steps[1:]:
+            s.foot.pose.position[1] -= 0.07
+        ok, reply = sc.execute({"id": "re-anchored", "steps": [s.to_dict() for s in steps]})
+        assert ok and reply["pivot"] == 2, reply
+        end = sc.wait(lambda f: f["state"] in ("FINISHED", "FAILED"), 10)
+        assert end["state"] == "FINISHED" and end["holds"]["count"] == 1
+        assert dict(ctrl.started)[3] == pytest.approx(-0.18)
     finally:
         ctrl.close()

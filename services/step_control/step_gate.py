@@ -1,0 +1,80 @@
+"""What a step must pass before it goes to the controller, and the hold of the queue when it does not.
+
+A step is sent only if the robot's actual stance can reach it: the stance foot is where the step before it
+really landed (the planned pose while that step is still in flight), checked with the walk's reachability model
+(``common.walking.reachability``, the planner's rule). A step that fails holds the queue at it: nothing after it
+is sent, the robot stands, and the feedback's ``hold`` says which step and why until a stitched plan replaces it.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from common.model.messages import Step, other_leg
+
+if TYPE_CHECKING:
+    from services.step_control.walk_state import WalkState
+
+#: Kinds of hold: the actual stance cannot reach the step; the current map rejects it; its check against the
+#: newest map is not in yet.
+LANDING, MAP, MAP_CHECK = "landing", "map", "map_check"
+
+
+@dataclass
+class Hold:
+    """The queue holds before step ``index`` (``kind``, ``reason``) since ``since`` (wall clock)."""
+
+    index: int
+    kind: str
+    reason: str
+    since: float = field(default_factory=time.time)
+    t0: float = field(default_factory=time.monotonic)
+
+    def age(self) -> float:
+        return time.monotonic() - self.t0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"index": self.index, "kind": self.kind, "reason": self.reason, "since": self.since,
+                "held_s": round(self.age(), 4)}
+
+
+@dataclass
+class HoldStats:
+    """The holds of one walk: how many, the longest and their sum (s)."""
+
+    count: int = 0
+    max_s: float = 0.0
+    total_s: float = 0.0
+
+    def add(self, seconds: float) -> None:
+        self.count += 1
+        self.max_s = max(self.max_s, seconds)
+        self.total_s += seconds
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"count": self.count, "max_s": round(self.max_s, 4), "total_s": round(self.total_s, 4)}
+
+
+def same_step(a: Step, b: Step) -> bool:
+    """Whether two versions of a step ask the controller for the same thing."""
+    return a.to_dict() == b.to_dict()
+
+
+class StepGate:
+    """The checks of one WalkState's steps before they are sent (the caller holds the walk's lock)."""
+
+    def __init__(self, walk: WalkState):
+        self.walk = walk
+
+    def why_not(self, step: Step) -> tuple[str, str] | None:
+        """(kind, reason) why ``step`` must not be sent now, or None."""
+        walk = self.walk
+        if walk.reach is not None:
+            stance = walk.stance_before(step.index)[other_leg(step.foot.leg)]
+            why = walk.reach.why_not(stance, step)
+            if why is not None:
+                landed = "where the step before it actually landed" if step.index - 1 <= walk.last_performed \
+                    else "the stance"
+                return LANDING, f"step {step.index} is not reachable from {landed}: {why}"
+        return None
