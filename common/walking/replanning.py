@@ -3,7 +3,10 @@ and its budget, the replan running on its own thread, and stitching its plan in 
 
 A replan starts from a pivot step not sent yet, chosen so that the time until it is sent covers the replan; it is
 checked with the rule step control applies (``stitch_steps``) and sent as an update. While it runs the pivot is
-held back (the robot stands before it if need be); once the plan ends at the goal, replans are skipped.
+held back (the robot stands before it if need be); once the plan ends at the goal, replans for a grown map are
+skipped. Whatever the plan's goal, a held step, a queued step the newest map rejects and a landing off its plan
+are replanned for at once (``reanchoring``), from the stance as the feet actually landed; a held step's replan
+starts at the step before it (the last performed one, where it landed) and replaces the held step itself.
 """
 from __future__ import annotations
 
@@ -13,10 +16,13 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from common.model.errors import ErrorCode, ServiceError
-from common.model.messages import Pose, Step, StepPlan, other_leg
+from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
 from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
+from common.walking.reanchoring import Urgent, overlay_landings, pivot_step, urgent_replan
 from common.walking.stitching import StitchError, stitch_steps
 from common.walking.walk_report import NavigationReport
 
@@ -73,11 +79,15 @@ class WalkClock:
 
 
 class PendingReplan:
-    """A replan running on its own thread, so the loop keeps watching the walk meanwhile."""
+    """A replan running on its own thread, so the loop keeps watching the walk meanwhile: from ``pivot_step`` (as
+    it was when the replan started), changing steps from ``first_new`` on (the pivot itself when it was not sent
+    yet, else the step after it)."""
 
-    def __init__(self, pivot: int, budget: float):
+    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int):
         self.pivot = pivot
         self.budget = budget
+        self.pivot_step = pivot_step
+        self.first_new = first_new
         self.result: Any = None
         self.error: str | None = None
         self._done = threading.Event()
@@ -109,9 +119,18 @@ class Replanner:
         self.skipped_version = -2
         self.pending: PendingReplan | None = None
         self.gave_up = False
+        self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
+        self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
         self._planning_s: list[float] = []   # recent planning times
+
+    def new_walk(self) -> None:
+        """A new walk starts: what the last one's replans knew is of no use to it."""
+        self.gave_up = False
+        self.pending = None
+        self.last_off = -1
+        self.done_key = None
 
     def _pause(self, rep: NavigationReport, before: int) -> None:
         if self.nav.paused_by_us:
@@ -126,13 +145,17 @@ class Replanner:
     def _expected(self, which: list[float], default: float) -> float:
         return max(which[-5:]) if which else default
 
-    def _choose_pivot(self, fb: dict[str, Any], now: float) -> tuple[int | None, float]:
-        """The first unsent step whose send time leaves room for a replan (the goal check, the request's own
-        overhead and at least ``min_budget`` of planning, as the last few replans took), and that time."""
-        fc = int(fb.get("first_changeable", 0))
-        last = max(self.nav.steps)
-        need = (self._expected(self._check_s, 0.05) + self._expected(self._overhead_s, 0.1)
+    def _need(self) -> float:
+        """Seconds a replan takes, as the last few did: the goal check, the request's overhead, the planning."""
+        return (self._expected(self._check_s, 0.05) + self._expected(self._overhead_s, 0.1)
                 + max(self.cfg.min_budget, self._expected(self._planning_s, self.cfg.min_budget)) + self.cfg.margin)
+
+    def _choose_pivot(self, fb: dict[str, Any], now: float, before: int | None = None) -> tuple[int | None, float]:
+        """The first unsent step (before step ``before``, if given) whose send time leaves room for a replan, and
+        that time."""
+        fc = int(fb.get("first_changeable", 0))
+        last = max(self.nav.steps) if before is None else min(max(self.nav.steps), before - 1)
+        need = self._need()
         for i in range(fc, last + 1):
             if i not in self.nav.steps:
                 continue
@@ -141,13 +164,25 @@ class Replanner:
                 return i, t
         return None, 0.0
 
+    def _budget(self, t_sent: float) -> float:
+        if math.isinf(t_sent):
+            budget = self.cfg.standing_budget
+        else:
+            left = t_sent - self.cfg.margin - self._expected(self._overhead_s, 0.1) - self._expected(self._check_s, 0.05)
+            budget = min(self.cfg.max_budget, left)
+        return max(budget, self.cfg.min_budget)
+
     def maybe_replan(self, goal: Pose, rep: NavigationReport, now: float) -> None:
-        """Start a replan when the map grew (or the queue runs low), or look after the one running."""
+        """Start a replan when a step is held, the map rejects a queued step, a landing is off its plan or the map
+        grew (or the queue runs low), or look after the one running."""
         fb = self.nav.fb
         if not self.nav.steps or fb.get("state") not in ("ACTIVE", "PAUSED"):
             return
         if self.pending is not None:
             self._tend_pending(rep, now)
+            return
+        urgent = urgent_replan(fb, self.last_off)
+        if urgent is not None and urgent.key != self.done_key and self._replan_now(goal, rep, fb, now, urgent):
             return
         version = self.link.map_version()
         if self.nav.plan_final:
@@ -173,27 +208,65 @@ class Replanner:
         self.tried_version = version
         if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
             pivot, t_sent = last, self.nav.clock.until_sent(last, fb, self.nav.steps, now)
-        if math.isinf(t_sent):
-            budget = self.cfg.standing_budget
+        self._launch(goal, pivot, t_sent, self._budget(t_sent), fc)
+
+    def _replan_now(self, goal: Pose, rep: NavigationReport, fb: dict[str, Any], now: float, urgent: Urgent) -> bool:
+        """Start the replan ``urgent`` calls for (True), or say why there is none to start (False)."""
+        fc = int(fb.get("first_changeable", 0))
+        if urgent.kind == "landing":
+            self.last_off = urgent.key[1]
+        if urgent.kind == "hold":
+            feet = stance_after_landed(self.nav, urgent.pivot)
+            if distance(feet.center(), goal) <= self.cfg.goal_tolerance:
+                self.done_key = urgent.key
+                self.nav.event(rep, f"{urgent.why}; the robot stands at the goal: stopping the walk")
+                try:
+                    self.link.command("stop")
+                except ServiceError as e:
+                    self.nav.event(rep, f"stop refused: {e.message}")
+                return True
+            pivot, t_sent, budget = urgent.pivot, math.inf, self.cfg.hold_budget
+            self.last_off = max(self.last_off, pivot)  # this replan re-anchors on the landing before the hold
         else:
-            left = t_sent - self.cfg.margin - self._expected(self._overhead_s, 0.1) - self._expected(self._check_s, 0.05)
-            budget = min(self.cfg.max_budget, left)
-        budget = max(budget, self.cfg.min_budget)
+            pivot, t_sent = self._choose_pivot(fb, now, urgent.before)
+            if pivot is None:
+                if urgent.kind == "landing":
+                    return False  # no time to re-anchor before the next step: walk on, it was checked
+                pivot, t_sent = fc - 1, self.nav.clock.until_sent(fc, fb, self.nav.steps, now)
+            budget = self._budget(t_sent)
+        if pivot < fc - 1 or (pivot not in self.nav.steps and pivot != min(self.nav.steps) - 1):
+            return False
+        self.done_key = urgent.key
+        self.nav.event(rep, f"replanning from step {pivot} on the actual stance: {urgent.why}")
+        self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.kind == "hold", forced=True)
+        return True
+
+    def _launch(self, goal: Pose, pivot: int, t_sent: float, budget: float, fc: int, fixed: bool = False,
+                forced: bool = False) -> None:
+        """Run a replan from the stance after step ``pivot`` (as the steps actually landed) on its own thread.
+
+        ``fixed``: to the plan's own goal first (a held step: the same goal, from where the robot stands);
+        ``forced``: even a goal no nearer than the plan's (the plan must change, not improve)."""
         assert self.nav.start is not None
-        stance = stance_after(self.nav.steps, pivot, self.nav.start)
-        first_leg = other_leg(self.nav.steps[pivot].foot.leg)
-        plan_goal = self.nav.plan_goal
+        pivot_foot = pivot_step(self.nav.steps, pivot, self.nav.start)
+        stance = stance_after_landed(self.nav, pivot)
+        first_leg = other_leg(pivot_foot.foot.leg)
+        plan_goal, plan_final = self.nav.plan_goal, self.nav.plan_final
         cfg = self.cfg
 
         def work() -> tuple[Pose, bool, PlanOutcome] | None:
             """The farthest accepted stance the planner connects to (a goal it finds cut off by unmapped or
             impassable ground gives way to the next nearer one, while the budget lasts)."""
             t_check = time.monotonic()
+            if fixed and plan_goal is not None:
+                out = self.link.plan(stance, plan_goal, first_leg, budget, True, cfg.mode)
+                if out.plan is not None and out.plan.steps:
+                    return plan_goal, plan_final, out
             found = accepted_targets(self.link, cfg, stance, goal)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
             for k, (target, final) in enumerate(found[:MAX_TARGETS]):
-                if not final and plan_goal is not None and \
+                if not forced and not final and plan_goal is not None and \
                         distance(target, goal) > distance(plan_goal, goal) - cfg.min_gain:
                     break
                 spent = time.monotonic() - t_check
@@ -205,29 +278,39 @@ class Replanner:
                     return target, final, out
             return (target, final, out) if out is not None else None
 
-        self.pending = PendingReplan(pivot, budget)
+        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1)
         self.pending.start(work)
 
     def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
-        """Pause the walk before step ``index`` is sent, when it would be sent within the margin."""
+        """Pause the walk before step ``index`` is sent, when it would be sent within the margin (step control
+        holding at it, or before it, already keeps it from being sent)."""
         if self.nav.paused_by_us or fb.get("state") == "PAUSED":
+            return
+        hold = fb.get("hold")
+        if isinstance(hold, dict) and int(hold.get("index", index + 1)) <= index:
             return
         if 0 <= self.nav.clock.until_sent(index, fb, self.nav.steps, now) <= self.cfg.margin:
             self._pause(rep, index)
 
+    def _failed(self, rep: NavigationReport, text: str) -> None:
+        rep.failed += 1
+        self.done_key = None  # the cause of an urgent replan is still there: try again
+        self.nav.event(rep, text)
+
     def _tend_pending(self, rep: NavigationReport, now: float) -> None:
-        """While a replan runs, keep its pivot from being sent (pause just before); when it is done, stitch it."""
+        """While a replan runs, keep the first step it changes from being sent (pause just before); when it is
+        done, stitch it."""
         pend = self.pending
         assert pend is not None
         if not pend.done():
-            self._hold_before(rep, pend.pivot, self.nav.fb, now)
+            self._hold_before(rep, pend.first_new, self.nav.fb, now)
             return
         self.pending = None
         if pend.error is not None:
-            rep.failed += 1
-            self.nav.event(rep, f"replan from step {pend.pivot} failed: {pend.error}")
+            self._failed(rep, f"replan from step {pend.pivot} failed: {pend.error}")
             return
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
+            self.done_key = None
             return
         target, final, out = pend.result
         pivot = pend.pivot
@@ -238,30 +321,32 @@ class Replanner:
             self._planning_s = (self._planning_s + [planning])[-10:]
             self._overhead_s = (self._overhead_s + [max(out.round_trip_s - planning, 0.0)])[-10:]
         if out.plan is None or not out.plan.steps:
-            rep.failed += 1
-            self.nav.event(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
+            self._failed(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
             return
         if out.partial:
             rep.partial_plans += 1
-        new = self._renumbered(out.plan, pivot)
+        new = self._renumbered(out.plan, pend.pivot_step)
         latest = self.link.feedback(0.0)
         if latest is not None and int(latest.get("walk_id", -1)) == rep.walk_id:
             self.nav.fb = latest
-        if int(self.nav.fb.get("first_changeable", 0)) > pivot or self.nav.fb.get("state") in ENDED:
-            rep.failed += 1
-            self.nav.event(rep, f"the replan came late: step {pivot} was sent (budget {1000 * pend.budget:.0f} ms, "
-                                 f"round trip {1000 * out.round_trip_s:.0f} ms, planning {1000 * planning:.0f} ms)")
+            overlay_landings(self.nav.steps, latest)
+        if int(self.nav.fb.get("first_changeable", 0)) > pend.first_new or self.nav.fb.get("state") in ENDED:
+            self._failed(rep, f"the replan came late: step {pend.first_new} was sent (budget "
+                              f"{1000 * pend.budget:.0f} ms, round trip {1000 * out.round_trip_s:.0f} ms, planning "
+                              f"{1000 * planning:.0f} ms)")
             return
+        current = dict(self.nav.steps)
+        current.setdefault(pivot, pend.pivot_step)
         try:
             reach = self.link.reachability(new)
-            merged = stitch_steps(self.nav.steps, new.steps, pivot, reach)
+            merged = stitch_steps(current, new.steps, pivot, reach)
         except (StitchError, ServiceError) as e:
-            rep.failed += 1
-            self.nav.event(rep, f"the replan does not pass step control's check: {e.message}")
+            self._failed(rep, f"the replan does not pass step control's check: {e.message}")
             return
         try:
             reply = self.link.execute(new, "update")
         except ServiceError as e:
+            self.done_key = None
             if e.code in RETRYABLE:  # no answer (a restart): not a refusal
                 rep.failed += 1
                 self.nav.event(rep, f"step control did not take the replan: {e.message} ({e.code.value})")
@@ -270,8 +355,9 @@ class Replanner:
                 self.nav.event(rep, f"step control refused the replan: {e.message} ({e.code.value})")
             return
         self.nav.steps = {s.index: s for s in merged.steps}
+        moved = float(np.linalg.norm(merged.transform.position[:2])) > 1e-3 or abs(merged.transform.yaw) > 1e-3
         self.nav.plan_goal, self.nav.plan_final = (target if not out.partial else end_pose(new)), \
-            (final and not out.partial)
+            (final and not out.partial and not moved)
         rep.stitched += 1
         self.nav.event(rep, f"stitched a new plan at step {reply.get('pivot', pivot)} ({len(out.plan.steps)} steps, "
                              f"{1000 * out.round_trip_s:.0f} ms{', partial' if out.partial else ''}) towards "
@@ -279,15 +365,23 @@ class Replanner:
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
 
-    def _renumbered(self, plan: StepPlan, pivot: int) -> StepPlan:
-        """The replan as an update: the queued pivot step, then the new steps numbered after it."""
+    def _renumbered(self, plan: StepPlan, pivot_step: Step) -> StepPlan:
+        """The replan as an update: the pivot step as the replan started from it, then the new steps after it."""
         out = StepPlan.from_dict(plan.to_dict())
-        steps = [self.nav.steps[pivot].copy()]
+        steps = [pivot_step.copy()]
         for i, s in enumerate(plan.steps):
             s = s.copy()
-            s.index = pivot + 1 + i
+            s.index = pivot_step.index + 1 + i
             steps.append(s)
         out.steps = steps
         out.start = self.nav.start.copy() if self.nav.start is not None else None
         return out
 
+
+def stance_after_landed(nav: Navigator, pivot: int) -> Feet:
+    """Both feet once step ``pivot`` is done, each as it actually landed when it did (the walk's steps carry the
+    feedback's landings), the pivot itself planned while it is in flight."""
+    assert nav.start is not None
+    steps = dict(nav.steps)
+    steps.setdefault(pivot, pivot_step(nav.steps, pivot, nav.start))
+    return stance_after(steps, pivot, nav.start)

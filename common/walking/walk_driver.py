@@ -13,6 +13,7 @@ from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
 from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
+from common.walking.reanchoring import overlay_landings
 from common.walking.replanning import Replanner, WalkClock
 from common.walking.walk_report import NavigationReport
 
@@ -145,9 +146,8 @@ class Navigator:
             self.steps = {s.index: s.copy() for s in plan.steps}
             self.start = plan.start.copy() if plan.start is not None else feet.copy()
             self.plan_goal, self.plan_final = target, final
-            self.replanner.gave_up = False
+            self.replanner.new_walk()  # a replan of the last walk still running is of no use to this one
             self.paused_by_us = False
-            self.replanner.pending = None  # a replan of the last walk still running is of no use to this one
             self.clock = WalkClock(self.clock.ratio)
             self.fb = dict(reply.get("feedback") or {})
             rep.walk_id = int(reply.get("walk_id", -1))
@@ -174,6 +174,7 @@ class Navigator:
                 if int(fb.get("walk_id", -1)) != rep.walk_id:
                     continue
                 self.fb = fb
+                overlay_landings(self.steps, fb)
                 self.clock.observe(fb, self.steps, now)
             fb = self.fb
             if fb.get("state") in ENDED:

@@ -17,17 +17,21 @@ from tests.step_control.sc_helpers import straight_plan
 
 
 class ScriptedLandings(SimulatedWalkingController):
-    """Lands step ``i`` off by ``offsets[i]`` = (dx, dy) in the world; every other step on its plan."""
+    """Lands step ``i`` off by ``offsets[i]``: (dx, dy) in the world, or a number: that far toward the other foot;
+    every other step on its plan."""
 
-    def __init__(self, offsets: dict[int, tuple[float, float]], speed: float = 0.05, transfer: float = 0.25):
+    def __init__(self, offsets: dict[int, tuple[float, float] | float], speed: float = 0.05, transfer: float = 0.25):
         super().__init__("scripted", {"transfer_share": transfer})
         self.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
         self.offsets = offsets
         self.asked: list[tuple[int, float]] = []  # (index, y) of every step started
+        self.swung: list[Step] = []
 
     def land(self, step: Step) -> Foot:
         self.asked.append((step.index, step.foot.pose.y))
-        dx, dy = self.offsets.get(step.index, (0.0, 0.0))
+        self.swung.append(step.copy())
+        off = self.offsets.get(step.index, (0.0, 0.0))
+        dx, dy = off if isinstance(off, tuple) else (0.0, -off if step.foot.leg == "left" else off)
         return Foot(step.foot.leg, Pose(step.foot.pose.position + np.array([dx, dy, 0.0]),
                                         step.foot.pose.orientation.copy()))
 

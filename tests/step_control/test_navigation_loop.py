@@ -32,14 +32,15 @@ SIGHT = 1.6  # m of ground mapped ahead of the robot's feet
 class InProcessLink:
     """A NavigationLink over a Planner and a StepExecutor; the map is known up to SIGHT ahead of the robot."""
 
-    def __init__(self, speed: float, replan_delay: float = 0.0):
+    def __init__(self, speed: float, replan_delay: float = 0.0, controller: SimulatedWalkingController | None = None):
         self.params = parameter_sets()["default"]
         self.planner = Planner()
         self.planner.load(self.params)
         self.world = rasterize(make_world("flat"), 0.02, (-1.0, 6.0), (-1.5, 1.5))
         self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05))
-        sim = SimulatedWalkingController("sim")
-        sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
+        sim = controller or SimulatedWalkingController("sim")
+        if controller is None:
+            sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
         self.ex.set_controller(sim)
         self.replan_delay = replan_delay
         self.horizon = -1.0

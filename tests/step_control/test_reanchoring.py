@@ -1,0 +1,77 @@
+"""Re-anchoring through the navigation loop (real planner, real executor, in one process): a slip that makes the
+next step unreachable holds the queue, a replan from where the feet actually landed replaces the held step, and
+the walk ends in one walk with the actual feet at the goal; the pieces of the re-anchoring on their own."""
+from __future__ import annotations
+
+import pytest
+
+from common.model.messages import Feet, Pose
+from common.pluginlib.config import parameter_sets
+from common.walking.navigation_link import NavigationSettings
+from common.walking.reachability import ReachabilityModel
+from common.walking.reanchoring import overlay_landings, pivot_step, urgent_replan
+from common.walking.walk_driver import Navigator
+from tests.step_control.sc_helpers import straight_plan
+from tests.step_control.test_holds import ScriptedLandings
+from tests.step_control.test_navigation_loop import InProcessLink
+
+
+@pytest.fixture
+def link_factory():
+    made = []
+
+    def make(**kw):
+        link = InProcessLink(**kw)
+        made.append(link)
+        return link
+    yield make
+    for link in made:
+        link.close()
+
+
+def test_a_slip_that_makes_the_next_step_unreachable_is_replanned_from_the_actual_stance(link_factory):
+    ctrl = ScriptedLandings({2: 0.07, 3: 0.07}, speed=0.3)  # two feet slip 7 cm toward the other one
+    link = link_factory(speed=0.3, controller=ctrl)
+    lines: list[str] = []
+    rep = Navigator(link, NavigationSettings(timeout=60), say=lines.append).walk_to(Pose.from_xyz_rpy(2.5, 0, 0))
+    text = "\n".join(lines)
+    assert rep.reached and rep.goal_error_m <= 0.05, text
+    assert rep.walks == 1 and rep.refused == 0, text
+    fb = link.ex.feedback()
+    assert fb.holds["count"] >= 1 and fb.holds["max_s"] <= 1.0, (fb.holds, text)
+    assert "is held" in text and "replanning from step" in text, text
+    # the held step was replaced: every step swung is reachable from where the one before it actually landed
+    reach = ReachabilityModel.from_params(parameter_sets()["default"])
+    assert [s.index for s in ctrl.swung] == list(range(len(ctrl.swung)))
+    for before, step in zip(ctrl.landed, ctrl.swung[1:]):
+        assert reach.why_not(before, step) is None, (step.index, reach.why_not(before, step))
+    feet = link.ex.feet()
+    assert abs(feet.center().x - 2.5) <= 0.05 and abs(feet.center().y) <= 0.05
+
+
+def test_the_landings_are_laid_over_the_planned_steps():
+    steps = {s.index: s for s in straight_plan(4).steps}
+    fb = {"landings": [{"index": 1, "leg": "right", "actual": {"position": [0.5, -0.08, 0.0],
+                                                                 "orientation": [0, 0, 0, 1]}},
+                       {"index": 9, "leg": "left", "actual": {"position": [9, 9, 9], "orientation": [0, 0, 0, 1]}},
+                       {"index": 2, "leg": "right", "actual": {"position": [0.75, 0.11, 0.0],
+                                                                 "orientation": [0, 0, 0, 1]}}]}
+    assert overlay_landings(steps, fb) == 1  # step 9 is not the walk's, step 2 moves the other leg
+    assert steps[1].foot.pose.y == pytest.approx(-0.08) and steps[2].foot.pose.y == pytest.approx(0.11)
+    start = Feet.from_pose(Pose(), 0.22)
+    before_first = pivot_step(steps, -1, start)
+    assert before_first.index == -1 and before_first.foot.leg == "right"  # step 0 moves the left foot
+
+
+def test_what_calls_for_a_replan_now():
+    hold = {"index": 5, "kind": "landing", "reason": "not reachable", "since": 1.0}
+    u = urgent_replan({"hold": hold, "first_changeable": 5}, -1)
+    assert u.kind == "hold" and u.pivot == 4
+    assert urgent_replan({"hold": dict(hold, kind="map_check")}, -1) is None  # a check in flight: wait for it
+    u = urgent_replan({"first_changeable": 3, "invalid_steps": [{"index": 2, "reason": "old", "version": 4},
+                                                                {"index": 7, "reason": "box", "version": 5}]}, -1)
+    assert u.kind == "map" and u.before == 7 and u.pivot is None
+    landings = [{"index": 3, "off": True}, {"index": 4, "off": False}]
+    assert urgent_replan({"first_changeable": 6, "landings": landings}, -1).key == ("landing", 3)
+    assert urgent_replan({"first_changeable": 6, "landings": landings}, 3) is None
+    assert urgent_replan({"first_changeable": 6, "landings": [dict(r, off=False) for r in landings]}, -1) is None
