@@ -90,6 +90,8 @@ parameters:
   step_control/start_yaw_tolerance: {type: number, min: -1, max: 3.15}
   step_control/landing_tolerance: {type: numbers, items: 3, min: 0, max: 1}
   step_control/max_hold: {type: number, exclusive_min: 0, max: 3600}
+  step_control/map_check: {type: boolean}
+  step_control/map_check_timeout: {type: number, exclusive_min: 0, max: 60}
   stitching/check_reachability: {type: boolean}
   reachability_polygon/tolerance: {type: number, min: 0, max: 0.2}
   terrain/resolution: {type: number, min: 0.005, max: 1}

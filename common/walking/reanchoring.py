@@ -45,13 +45,15 @@ def pivot_step(steps: dict[int, Step], pivot: int, start: Feet) -> Step:
 @dataclass(frozen=True)
 class Urgent:
     """A replan the feedback calls for now: from ``pivot`` (None: the first unsent step with time enough, before
-    ``before``), ``why`` (for the user), and ``key`` (the same key is not replanned twice)."""
+    ``before``), ``why`` (for the user), and ``key`` (the same key is not replanned twice); ``fixed``: to the
+    plan's own goal first (the map did not change, only where the robot stands)."""
 
     kind: str
     why: str
     key: tuple
     pivot: int | None = None
     before: int | None = None
+    fixed: bool = False
 
 
 def urgent_replan(fb: dict[str, Any], last_off: int) -> Urgent | None:
@@ -62,7 +64,8 @@ def urgent_replan(fb: dict[str, Any], last_off: int) -> Urgent | None:
     if isinstance(hold, dict) and hold.get("kind") in ("landing", "map"):
         i = int(hold["index"])
         return Urgent("hold", f"step {i} is held: {hold.get('reason', '')}", ("hold", i, hold.get("since"),
-                                                                            hold.get("reason")), pivot=i - 1)
+                                                                            hold.get("reason")), pivot=i - 1,
+                      fixed=hold.get("kind") == "landing")
     fc = int(fb.get("first_changeable", 0))
     bad = [b for b in fb.get("invalid_steps") or [] if int(b.get("index", -1)) >= fc]
     if bad:

@@ -238,7 +238,7 @@ class Replanner:
             return False
         self.done_key = urgent.key
         self.nav.event(rep, f"replanning from step {pivot} on the actual stance: {urgent.why}")
-        self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.kind == "hold", forced=True)
+        self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
         return True
 
     def _launch(self, goal: Pose, pivot: int, t_sent: float, budget: float, fc: int, fixed: bool = False,

@@ -25,6 +25,9 @@ parameter_sets:
                                # is on plan; a farther one is reported off and the navigation re-anchors on it
       max_hold: 30.0           # s: a step held (the actual stance cannot reach it, the map rejects it) that no
                                # stitched plan replaces within this long ends the walk FAILED, saying why
+      map_check: true          # every new {ns}/terrain/update version re-checks the queued steps with the
+                               # planner's own checks (planner/update_plan); a step it rejects is never sent
+      map_check_timeout: 1.0   # s a check may take (the planner's map catching up, then the check)
     stitching:
       check_reachability: true # every step of a plan is checked with the reachability model (step polygon,
                                # yaw, height, tilt) of the parameter set it was planned with: the planner's rule

@@ -2,7 +2,8 @@
 
 Keys: ``{ns}/step_control/execute``, ``.../command``, ``.../emergency_stop`` and ``.../status`` (queryables;
 the last two are keys of their own so access control can grant them alone), ``{ns}/step_control/feedback``
-and ``{ns}/robot/feet`` (publishers). The ``step_control`` param-set role swaps the controller plugin and the
+and ``{ns}/robot/feet`` (publishers); it follows ``{ns}/terrain/update`` (only the map's id and version) and asks
+``{ns}/planner/status`` and ``.../update_plan`` to check the queued steps against each new map version. The ``step_control`` param-set role swaps the controller plugin and the
 executor settings between walks (a walk in progress finishes with what it started with).
 """
 from __future__ import annotations
@@ -34,6 +35,7 @@ from services.step_control.controller_plugins import (
 )
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
+from services.step_control.map_checks import planner_check
 from services.step_control.rerun_view import StepControlView
 from services.step_control.state_machine import StepExecutor
 
@@ -75,7 +77,8 @@ class StepControlService:
         self.feet_rate = 10.0
         self.reach = ReachabilitySets(params_fetcher(svc.get), config.parameter_sets)
         self.executor = StepExecutor(ExecutorParams.from_params(params), journal=Journal(journal_path),
-                                     listener=self._on_event, reachability=self.reach.model_for)
+                                     listener=self._on_event, reachability=self.reach.model_for,
+                                     plan_check=planner_check(svc.get, lambda: self.executor.walk.params.map_check_timeout))
         svc.queryable("step_control/emergency_stop", lambda req, q: self.executor.emergency_stop())
         svc.queryable("step_control/status", lambda req, q: self._command({"command": "status"}, q))
         self.apply_param_set(params)
@@ -86,6 +89,7 @@ class StepControlService:
         svc.on_param_set(ROLE, self._on_param_set)
         svc.on_param_set("planner", self._on_planner_set, report=False)
         svc.subscribe("step_control/navigation", self._on_navigation)
+        svc.subscribe("terrain/update", self._on_terrain)
         self._ticker = svc.worker("step-control-tick", self._tick, restart=True)
         walker = getattr(self.executor, "_thread", None)
         if walker is not None:
@@ -164,6 +168,11 @@ class StepControlService:
         fb = self.executor.feedback()
         return {"name": plugin.name if plugin is not None else "", "landed_poses": fb.landed_poses,
                 "faults": dict(getattr(plugin, "faults", {})), "last_fault": str(getattr(plugin, "last_fault", ""))}
+
+    def _on_terrain(self, obj: Any) -> None:
+        """A terrain update or heartbeat: only its map id and version are read (the queued steps' checks use it)."""
+        if isinstance(obj, dict) and isinstance(obj.get("version"), int):
+            self.executor.note_terrain(str(obj.get("map_id", "")), int(obj["version"]))
 
     def _on_navigation(self, obj: Any) -> None:
         """Progress of the client navigating the robot: kept (known fields, plain values) and repeated in feedback."""

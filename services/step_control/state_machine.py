@@ -37,6 +37,7 @@ from common.walking.stitching import check_steps_reachable
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams, ReachabilityFor, shipped_reachability
 from services.step_control.journal import Journal
+from services.step_control.map_checks import PlanCheck, QueueChecks
 from services.step_control.step_feeder import StepFeeder
 from services.step_control.step_gate import HoldStats
 from services.step_control.walk_feedback import WALKING, EventListener, Feedback, State
@@ -48,7 +49,7 @@ class StepExecutor:
 
     def __init__(self, params: ExecutorParams | None = None, journal: Journal | None = None,
                  feet: Feet | None = None, listener: EventListener | None = None,
-                 reachability: ReachabilityFor | None = None):
+                 reachability: ReachabilityFor | None = None, plan_check: PlanCheck | None = None):
         self.walk = WalkState(params or ExecutorParams(), journal, feet or standing_feet(), listener)
         self.reachability = reachability or shipped_reachability()
         if journal is not None:
@@ -56,6 +57,13 @@ class StepExecutor:
         self._feeder = StepFeeder(self.walk)
         self._thread = threading.Thread(target=self._feeder.run, name="step-executor", daemon=True)
         self._thread.start()
+        self.map_checks = QueueChecks(self.walk, plan_check)
+        self._checker: threading.Thread | None = None
+        if plan_check is not None:
+            self.walk.checks_available = True
+            self._checker = threading.Thread(target=self.map_checks.run, args=(lambda: self.walk.closed,),
+                                             name="step-map-checks", daemon=True)
+            self._checker.start()
 
     # ----------------------------------------------------------------- configuration
 
@@ -75,6 +83,10 @@ class StepExecutor:
             self.walk.emit("controller", {"name": plugin.name})
         if old is not None and old is not plugin:
             old.close()
+
+    def note_terrain(self, map_id: str, version: int) -> None:
+        """The terrain service published map ``version`` (of ``map_id``): queued steps are checked against it."""
+        self.map_checks.note_version(map_id, version)
 
     def set_params(self, params: ExecutorParams) -> None:
         """New executor settings, used from the next walk or update on."""
@@ -151,6 +163,9 @@ class StepExecutor:
         self.walk.reach = reach
         self.walk.hold = None
         self.walk.hold_stats = HoldStats()
+        self.walk.mode = str(plan.data.get("mode", "3d"))
+        self.walk.verdicts.clear()
+        self.walk.inherit_verdicts(queue.steps(), plan.terrain_version)
         self.walk.requested, self.walk.stopped, self.walk.recovered = None, False, False
         self.walk.error_code, self.walk.message = "", ""
         self.walk.reports.clear()
@@ -182,6 +197,8 @@ class StepExecutor:
         res = w.queue.stitch(plan.steps, pivot_ok, reach, anchor=anchor)
         if reach is not None:
             w.reach = reach
+        moved = float(np.linalg.norm(res.transform.position)) > 1e-4 or abs(res.transform.yaw) > 1e-4
+        w.inherit_verdicts([s for s in res.steps if s.index > res.pivot], -1 if moved else plan.terrain_version)
         if plan.id:
             self.walk.plan_id = plan.id
         if self.walk.journal is not None:
@@ -283,6 +300,8 @@ class StepExecutor:
             self.walk.closed = True
             self.walk.cv.notify_all()
         self._thread.join(timeout=2.0)
+        if self._checker is not None:
+            self._checker.join(timeout=2.0)
         if self.walk.plugin is not None:
             self.walk.plugin.close()
         if self.walk.journal is not None:

@@ -14,7 +14,7 @@ import time
 from common.model.errors import ErrorCode
 from common.model.messages import Foot, Step
 from services.step_control.landings import Landing
-from services.step_control.step_gate import StepGate, same_step
+from services.step_control.step_gate import MAP_CHECK, StepGate, same_step
 from services.step_control.walk_feedback import WALKING, State
 from services.step_control.walk_state import WalkState
 
@@ -116,6 +116,8 @@ class StepFeeder:
             if sent is None and w.requested is not None:
                 break
             why = self.gate.why_not(step)
+            if why is not None and why[0] == MAP_CHECK and sent is not None:
+                break  # handed on the last version's verdict: kept while the newest one's check is out
             if why is not None:
                 self._withdraw(i - 1)
                 w.start_hold(i, *why)

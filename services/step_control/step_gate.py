@@ -2,8 +2,10 @@
 
 A step is sent only if the robot's actual stance can reach it: the stance foot is where the step before it
 really landed (the planned pose while that step is still in flight), checked with the walk's reachability model
-(``common.walking.reachability``, the planner's rule). A step that fails holds the queue at it: nothing after it
-is sent, the robot stands, and the feedback's ``hold`` says which step and why until a stitched plan replaces it.
+(``common.walking.reachability``, the planner's rule); and, once step control knows a terrain version, only if
+the planner's own checks accept it on the newest version (``map_checks``). A step that fails holds the queue at
+it: nothing after it is sent, the robot stands, and the feedback's ``hold`` says which step and why until a
+stitched plan replaces it.
 """
 from __future__ import annotations
 
@@ -56,6 +58,20 @@ class HoldStats:
         return {"count": self.count, "max_s": round(self.max_s, 4), "total_s": round(self.total_s, 4)}
 
 
+@dataclass(frozen=True)
+class Verdict:
+    """The planner's verdict on one queued step (``key``: the step as it was checked) at map ``version``."""
+
+    version: int
+    ok: bool
+    reason: str
+    key: dict[str, Any]
+
+    def holds_for(self, step: Step, version: int) -> bool:
+        """Whether this verdict is about ``step`` as it is queued now, on map ``version`` or a newer one."""
+        return self.version >= version and self.key == step.to_dict()
+
+
 def same_step(a: Step, b: Step) -> bool:
     """Whether two versions of a step ask the controller for the same thing."""
     return a.to_dict() == b.to_dict()
@@ -77,4 +93,13 @@ class StepGate:
                 landed = "where the step before it actually landed" if step.index - 1 <= walk.last_performed \
                     else "the stance"
                 return LANDING, f"step {step.index} is not reachable from {landed}: {why}"
+        if walk.terrain is not None and walk.params.map_check and walk.checks_available:
+            version = walk.terrain[1]
+            v = walk.verdicts.get(step.index)
+            if v is None or not v.holds_for(step, version):
+                walk.cv.notify_all()  # the map checks' thread takes it up at once
+                error = f" ({walk.check_error})" if walk.check_error else ""
+                return MAP_CHECK, f"step {step.index} waits for its check against map version {version}{error}"
+            if not v.ok:
+                return MAP, f"map version {v.version} rejects step {step.index}: {v.reason}"
         return None

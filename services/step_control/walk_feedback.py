@@ -49,6 +49,8 @@ class Feedback:
     landings: list[dict[str, Any]] = field(default_factory=list)
     hold: dict[str, Any] | None = None
     holds: dict[str, Any] = field(default_factory=dict)
+    terrain_version: int = -1
+    invalid_steps: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -15,7 +15,7 @@ from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
 from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED, Landing
-from services.step_control.step_gate import Hold, HoldStats
+from services.step_control.step_gate import Hold, HoldStats, Verdict
 from services.step_control.walk_feedback import MAX_LANDINGS, MAX_STEP_STATUS, EventListener, Feedback, State
 
 
@@ -52,6 +52,12 @@ class WalkState:
         self.reach: ReachabilityModel | None = None
         self.hold: Hold | None = None
         self.hold_stats = HoldStats()
+        self.mode = "3d"
+        self.terrain: tuple[str, int] | None = None  # (map id, version) of the newest terrain update seen
+        self.verdicts: dict[int, Verdict] = {}
+        self.checks_available = False  # a map check thread runs (the service's; none in a bare executor)
+        self.check_error = ""
+        self.check_ms = 0.0
         self.requested: str | None = None
         self.stopped = False
         self.recovered = False
@@ -85,8 +91,29 @@ class WalkState:
                         stamp=time.time(), steps=self._step_status(), navigation=dict(self.navigation),
                         landed_poses=self.landed_poses(), landings=[r.to_dict() for r in self.landings],
                         hold=self.hold.to_dict() if self.hold is not None else None,
-                        holds=self.hold_stats.to_dict())
+                        holds=self.hold_stats.to_dict(),
+                        terrain_version=self.terrain[1] if self.terrain is not None else -1,
+                        invalid_steps=self.invalid_steps())
 
+    def invalid_steps(self) -> list[dict[str, Any]]:
+        """The queued steps not started that the newest check rejects, with why."""
+        out = []
+        for i in sorted(self.verdicts):
+            v = self.verdicts[i]
+            step = self.queue.get(i) if i > self.last_started else None
+            if step is not None and not v.ok and v.key == step.to_dict():
+                out.append({"index": i, "reason": v.reason, "version": v.version})
+        return out[:MAX_STEP_STATUS]
+
+    def inherit_verdicts(self, steps: list[Step], terrain_version: int) -> None:
+        """Steps the planner just planned on map ``terrain_version`` passed its checks there: no check needed
+        unless the map is newer."""
+        for s in steps:
+            self.verdicts.pop(s.index, None)
+        if terrain_version < 0 or (self.terrain is not None and terrain_version < self.terrain[1]):
+            return
+        for s in steps:
+            self.verdicts[s.index] = Verdict(terrain_version, True, "", s.to_dict())
     def in_flight(self) -> bool:
         """A step was sent and not performed yet (started, or handed ahead)."""
         return self.last_sent > self.last_performed

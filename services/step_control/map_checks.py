@@ -1,0 +1,127 @@
+"""Queued steps follow the map: on every new terrain version, each queued step not started yet is re-checked with
+the planner's own checks (``{ns}/planner/update_plan``, mode ``validity``: ground contact, collision, reachability,
+the cost estimators' limits), and the verdicts go to the walk so that the step gate sends no step the current map
+rejects (DESIGN section 18).
+
+Step control asks the planner over Zenoh (services never import each other) and first makes sure the planner's
+own map has reached the version to check (``{ns}/planner/status``). A walk's steps planned on the newest version
+need no check; the checks run on their own thread, as soon as a version arrives or new steps are queued.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Step, StepPlan
+from services.step_control.step_gate import Verdict
+from services.step_control.walk_feedback import WALKING
+from services.step_control.walk_state import WalkState
+
+log = logging.getLogger("footstep.step_control")
+
+#: Most queued steps one check sends (the ones further ahead are checked once these are).
+MAX_CHECKED = 24
+
+
+#: ``check(plan, version) -> (checked version, {index: why invalid})``: the planner's checks of every step of
+#: ``plan`` on a map of ``version`` or newer; ServiceError when they cannot be had.
+PlanCheck = Callable[[StepPlan, int], tuple[int, dict[int, str]]]
+
+
+def planner_check(get: Callable[..., Any], timeout: Callable[[], float]) -> PlanCheck:
+    """A PlanCheck asking the planner of the namespace through ``get(suffix, request, timeout)`` (a Service's),
+    within ``timeout()`` seconds."""
+
+    def check(plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
+        limit = timeout()
+        deadline = time.monotonic() + limit
+        while True:
+            status = get("planner/status", None, limit)
+            have = int(status.get("terrain_version", -1))
+            if have >= version:
+                break
+            if time.monotonic() >= deadline:
+                raise ServiceError(ErrorCode.TIMEOUT, f"the planner's map is at version {have}, not yet at {version}")
+            time.sleep(0.01)
+        left = max(deadline - time.monotonic(), 0.1)
+        reply = get("planner/update_plan", {"plan": plan.to_dict(), "modes": ["validity"]}, left)
+        bad = {int(k): str(v) for k, v in (reply.get("messages") or {}).items() if int(k) >= 0}
+        return have, bad
+    return check
+
+
+class QueueChecks:
+    """Keeps one WalkState's queued steps checked against the newest map version (``run`` is its thread)."""
+
+    def __init__(self, walk: WalkState, check: PlanCheck | None):
+        self.walk = walk
+        self.check = check
+
+    def note_version(self, map_id: str, version: int) -> None:
+        """A terrain update (or heartbeat) told the map's id and version."""
+        w = self.walk
+        with w.cv:
+            if w.terrain is not None and w.terrain == (map_id, version):
+                return
+            if w.terrain is not None and w.terrain[0] != map_id:
+                w.verdicts.clear()  # another map: its versions say nothing of the old one's
+            w.terrain = (map_id, int(version))
+            w.publish()
+
+    def _job(self) -> tuple[int, StepPlan, list[Step]] | None:
+        """(version, plan, steps) of the next check to run, or None when every step not started is checked."""
+        w = self.walk
+        if self.check is None or not w.params.map_check or w.terrain is None or w.state not in WALKING:
+            return None
+        version = w.terrain[1]
+        first = None
+        for i in w.queue.indices():
+            if i <= w.last_started:
+                continue
+            v = w.verdicts.get(i)
+            step = w.queue.get(i)
+            if step is not None and (v is None or not v.holds_for(step, version)):
+                first = i
+                break
+        if first is None:
+            return None
+        steps = [s for s in (w.queue.get(i) for i in range(first, first + MAX_CHECKED)) if s is not None]
+        plan = StepPlan(id=f"step-control-check-{w.walk_id}", start=w.stance_before(first), steps=steps,
+                        data={"mode": w.mode})
+        return version, plan, steps
+
+    def run(self, stopping: Callable[[], bool]) -> None:
+        """Check whatever needs it, until ``stopping()``; a check that fails is retried and said in the feedback."""
+        w = self.walk
+        while not stopping():
+            with w.cv:
+                job = self._job()
+                if job is None:
+                    w.cv.wait(0.2)
+                    continue
+            version, plan, steps = job
+            t0 = time.monotonic()
+            try:
+                checked, bad = self.check(plan, version)
+            except Exception as e:  # no planner, a timeout: the steps stay unchecked (held), the reason is told
+                msg = e.message if isinstance(e, ServiceError) else f"{type(e).__name__}: {e}"
+                with w.cv:
+                    if w.check_error != msg:
+                        w.check_error = msg
+                        w.publish(f"the check of the queued steps against map version {version} failed: {msg}")
+                time.sleep(0.2)
+                continue
+            with w.cv:
+                w.check_error = ""
+                w.check_ms = 1000.0 * (time.monotonic() - t0)
+                rejected = []
+                for s in steps:
+                    if w.queue.get(s.index) is not None and w.queue.get(s.index).to_dict() == s.to_dict():
+                        w.verdicts[s.index] = Verdict(checked, s.index not in bad, bad.get(s.index, ""), s.to_dict())
+                        if s.index in bad:
+                            rejected.append(s.index)
+                w.publish(f"map version {checked} rejects queued step{'s' if len(rejected) > 1 else ''} "
+                          f"{', '.join(map(str, rejected))}" if rejected else None)

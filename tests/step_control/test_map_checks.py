@@ -1,0 +1,143 @@
+"""Queued steps follow the map: the executor with the planner's own checks (in process) holds before a step that a
+new map version rejects, never sends it, and walks on once a stitched plan goes around; a check it cannot get
+holds too, saying why."""
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from common.model.errors import ErrorCode, ServiceError
+from common.model.messages import Step, StepPlan
+from common.pluginlib.config import parameter_sets
+from common.pluginlib.params import ParameterSet
+from common.sim.worlds import World, box, ground, rasterize
+from services.planner import plan_checks
+from services.planner.planner import Planner
+from services.step_control.controller_plugins import SimulatedWalkingController
+from services.step_control.executor_params import ExecutorParams
+from services.step_control.state_machine import StepExecutor
+from tests.step_control.sc_helpers import straight_plan
+
+
+class PlannerChecks:
+    """The planner's own update_plan checks on a map the test changes (``put_box``), as step control asks for."""
+
+    def __init__(self):
+        self.params = parameter_sets()["default"]
+        self.planner = Planner()
+        self.planner.load(self.params)
+        self.parts = [ground()]
+        self.version = 1
+        self.map = self._raster()
+        self.calls: list[tuple[int, list[int]]] = []
+        self.lock = threading.Lock()
+
+    def _raster(self):
+        m = rasterize(World(list(self.parts)), 0.02, (-1.0, 5.0), (-1.5, 1.5))
+        m.version = self.version
+        return m
+
+    def put_box(self, x: float, y: float, size: float = 0.3, height: float = 0.35) -> int:
+        with self.lock:
+            self.parts.append(box((x, y, height / 2), (size, size, height)))
+            self.version += 1
+            self.map = self._raster()
+            return self.version
+
+    def __call__(self, plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
+        with self.lock:
+            terrain = self.map
+        assert terrain.version >= version
+        res = plan_checks.update_plan(plan, terrain, self.params, ["validity"], planner=self.planner)
+        self.calls.append((terrain.version, [s.index for s in plan.steps]))
+        return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
+
+
+def _sim(speed: float = 0.1) -> SimulatedWalkingController:
+    sim = SimulatedWalkingController("sim")
+    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
+    return sim
+
+
+@pytest.fixture
+def executor():
+    made = []
+
+    def make(check, **params) -> tuple[StepExecutor, SimulatedWalkingController]:
+        ex = StepExecutor(ExecutorParams(timeout_margin=0.3, **params), plan_check=check)
+        sim = _sim()
+        ex.set_controller(sim)
+        made.append(ex)
+        return ex, sim
+    yield make
+    for ex in made:
+        ex.close()
+
+
+def test_a_box_on_a_queued_step_holds_before_it_until_a_replan_goes_around(executor):
+    checks = PlannerChecks()
+    ex, sim = executor(checks)
+    ex.note_terrain("m", checks.version)
+    plan = straight_plan(10)
+    plan.terrain_version = checks.version  # planned on this map: no check needed until it changes
+    ex.execute(plan)
+    ex.wait_for(lambda f: f.last_performed >= 1, 5)
+    target = plan.steps[6].foot.pose
+    t_box = time.monotonic()
+    ex.note_terrain("m", checks.put_box(target.x + 0.1, target.y, size=0.2))
+    fb = ex.wait_for(lambda f: any(b["index"] == 6 for b in f.invalid_steps), 2)
+    found_s = time.monotonic() - t_box
+    assert found_s < 0.5 and fb.terrain_version == checks.version
+    assert "ground contact" in next(b["reason"] for b in fb.invalid_steps if b["index"] == 6)
+    held = ex.wait_for(lambda f: f.hold is not None and f.hold["kind"] == "map", 5)
+    assert held.hold["index"] == 6 and held.hold["kind"] == "map" and held.last_performed == 5
+    time.sleep(0.2)
+    assert 6 not in sim.executed and max(sim.executed) == 5
+    # a replan from the last performed step that squares up short of the box replaces the held step
+    pivot = Step(index=5, foot=ex.feet()[plan.steps[5].foot.leg])
+    short = plan.steps[6].copy()
+    short.foot.pose.position[0] = pivot.foot.pose.x
+    res = ex.execute(StepPlan(id="short", steps=[pivot, short]))
+    assert res["stitched"] and res["pivot"] == 5 and res["removed"] == [7, 8, 9]
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FINISHED" and end.last_performed == 6, end.message
+    assert sim.landed[-1].pose.x == pytest.approx(pivot.foot.pose.x)
+    assert end.holds["count"] >= 1 and end.holds["max_s"] > 0.2
+
+
+def test_steps_planned_on_the_newest_map_need_no_check_and_a_new_version_checks_them_once(executor):
+    checks = PlannerChecks()
+    ex, _ = executor(checks)
+    ex.note_terrain("m", checks.version)
+    plan = straight_plan(8)
+    plan.terrain_version = checks.version
+    ex.execute(plan)
+    ex.wait_for(lambda f: f.last_performed >= 1, 5)
+    assert checks.calls == []
+    ex.note_terrain("m", checks.put_box(4.5, 1.2))  # far off the path
+    ex.wait_for(lambda f: f.state == "FINISHED", 10)
+    assert len(checks.calls) >= 1 and all(v == checks.version for v, _ in checks.calls)
+    assert ex.feedback().holds["max_s"] < 0.5
+
+
+def test_a_check_that_cannot_be_had_holds_and_says_why(executor):
+    def no_planner(plan, version):
+        raise ServiceError(ErrorCode.TIMEOUT, "no reply from footstep/planner/status within 1 s")
+    ex, sim = executor(no_planner, max_hold=0.5)
+    ex.note_terrain("m", 3)
+    ex.execute(straight_plan(4))  # made by hand: no terrain version, so every step needs a check
+    held = ex.wait_for(lambda f: f.hold is not None and "no reply" in f.hold["reason"], 3)
+    assert held.hold["kind"] == "map_check" and held.hold["index"] == 0
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5)
+    assert end.state == "FAILED" and "waits for its check against map version 3" in end.message
+    assert sim.executed == []
+
+
+def test_map_checks_off_walk_as_before(executor):
+    ex, sim = executor(lambda plan, version: (_ for _ in ()).throw(AssertionError("no check wanted")),
+                       map_check=False)
+    ex.note_terrain("m", 3)
+    ex.execute(straight_plan(4))
+    assert ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5).state == "FINISHED"
