@@ -3,12 +3,13 @@ reachability model to check a plan with."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from common.model.messages import StepPlan
 from common.pluginlib.params import ParameterSet
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets
+from services.step_control.landings import LandingTolerance
 
 
 @dataclass
@@ -22,6 +23,10 @@ class ExecutorParams:
     check_reachability: bool = True
     start_tolerance: float = 0.05
     start_yaw_tolerance: float = 0.15
+    landing_tolerance: LandingTolerance = field(default_factory=LandingTolerance)
+    max_hold: float = 30.0
+    map_check: bool = True
+    map_check_timeout: float = 1.0
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ExecutorParams:
@@ -32,11 +37,18 @@ class ExecutorParams:
                   max_queue=p.get_int("step_control/max_queue", 10000),
                   check_reachability=p.get_bool("stitching/check_reachability", True),
                   start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
-                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15))
+                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15),
+                  landing_tolerance=LandingTolerance.from_list(
+                      p.get_floats("step_control/landing_tolerance", [0.04, 0.10, 0.04])),
+                  max_hold=p.get_float("step_control/max_hold", 30.0),
+                  map_check=p.get_bool("step_control/map_check", True),
+                  map_check_timeout=p.get_float("step_control/map_check_timeout", 1.0))
         if out.lookahead < 1:
             raise ValueError("step_control/lookahead must be >= 1")
         if out.timeout_factor <= 0 or out.timeout_margin < 0:
             raise ValueError("step_control/timeout_factor must be > 0 and timeout_margin >= 0")
+        if not out.max_hold > 0 or not out.map_check_timeout > 0:
+            raise ValueError("step_control/max_hold and step_control/map_check_timeout must be > 0 s")
         return out
 
 
