@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -131,13 +131,72 @@ def _candidates(part: Polytope, origins: np.ndarray, dirs: np.ndarray) -> np.nda
 
 
 @dataclass
+class LateObstacle:
+    """A box that appears during a walk, once ``after_steps`` steps have landed or ``after_s`` seconds have
+    passed (whichever comes first; None: never by that rule). ``xy`` is its centre, ``base`` the height of its
+    bottom; ``jitter`` shifts it sideways (along its own y) by up to that much, the same for the same seed."""
+
+    xy: tuple[float, float]
+    size: tuple[float, float, float]
+    base: float = 0.0
+    yaw: float = 0.0
+    after_steps: int | None = None
+    after_s: float | None = None
+    jitter: float = 0.0
+    name: str = "late_box"
+
+    def triggered(self, steps: int, elapsed: float) -> bool:
+        """Whether the box is there after ``steps`` landed steps and ``elapsed`` seconds."""
+        return ((self.after_steps is not None and steps >= self.after_steps)
+                or (self.after_s is not None and elapsed >= self.after_s))
+
+    def center(self, seed: int = 0, index: int = 0) -> tuple[float, float, float]:
+        """The box centre for a seed (``index``: the obstacle's place in its world, so two boxes differ)."""
+        shift = float(np.random.default_rng([int(seed), int(index)]).uniform(-1.0, 1.0)) * self.jitter
+        return (self.xy[0] - np.sin(self.yaw) * shift, self.xy[1] + np.cos(self.yaw) * shift,
+                self.base + self.size[2] / 2)
+
+    def part(self, seed: int = 0, index: int = 0) -> Polytope:
+        return box(self.center(seed, index), self.size, (0.0, 0.0, self.yaw), name=self.name)
+
+    def footprint(self, seed: int = 0, index: int = 0) -> np.ndarray:
+        """(4, 2) corners of the box seen from above, counter-clockwise."""
+        cx, cy, _ = self.center(seed, index)
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        hx, hy = self.size[0] / 2, self.size[1] / 2
+        local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+        return local @ np.array([[c, s], [-s, c]]) + [cx, cy]
+
+    def describe(self, seed: int = 0, index: int = 0) -> dict[str, Any]:
+        """What the box is and when it appears, as plain data (for logs and reports)."""
+        return {"name": self.name, "center": [round(float(v), 4) for v in self.center(seed, index)],
+                "size": list(self.size), "yaw": self.yaw, "after_steps": self.after_steps, "after_s": self.after_s}
+
+
+@dataclass
 class World:
-    """A set of convex solids; the terrain is their union's top surface."""
+    """A set of convex solids; the terrain is their union's top surface (``late``: boxes that appear later,
+    not in ``parts`` until ``at`` adds them)."""
 
     parts: list[Polytope] = field(default_factory=list)
     name: str = "world"
     goal: tuple[float, float, float] = (3.0, 0.0, 0.0)  # x, y, yaw of the goal feet midpoint
     route: list[tuple[float, float]] | None = None  # waypoints a walker follows (None: straight to the goal)
+    late: list[LateObstacle] = field(default_factory=list)
+
+    def appeared(self, steps: int, elapsed: float) -> list[int]:
+        """Indices into ``late`` of the boxes there after ``steps`` landed steps and ``elapsed`` seconds."""
+        return [i for i, ob in enumerate(self.late) if ob.triggered(steps, elapsed)]
+
+    def at(self, steps: int = 0, elapsed: float = 0.0, seed: int = 0) -> World:
+        """The ground truth after ``steps`` landed steps and ``elapsed`` seconds: this world with the late boxes
+        that have appeared by then (placed for ``seed``)."""
+        return self.with_late(self.appeared(steps, elapsed), seed)
+
+    def with_late(self, indices: list[int], seed: int = 0) -> World:
+        """This world with the late boxes ``indices`` added to its parts."""
+        extra = [self.late[i].part(seed, i) for i in indices]
+        return World(self.parts + extra, self.name, self.goal, self.route, self.late)
 
     def scan_stops(self, spacing: float = 1.5) -> list[tuple[float, float, float, float]]:
         """(x, y, yaw, ground z) every ``spacing`` metres along the route from the origin, goal included: where a
@@ -323,16 +382,69 @@ SCENARIOS: dict[str, Callable[[], World]] = {
     "l_corridor": _l_corridor, "stairs": _stairs, "stepping_stones": _stepping_stones,
     "long_30m": _free("long_30m", (30.0, 0.0, 0.0)),
 }
+LATE_BOX = (0.30, 0.50, 0.35)  # a box 0.35 m high, wide enough to cover both feet's lanes
+
+
+def _flat_late_box() -> World:
+    """Flat ground; after the second step a box appears on the path 1.45 m out, about three steps ahead."""
+    w = _flat()
+    w.name = "flat_late_box"
+    w.late = [LateObstacle((1.45, 0.0), LATE_BOX, after_steps=2, jitter=0.04)]
+    return w
+
+
+def _mixed_late_box() -> World:
+    """``mixed``; after the third step a box appears on the ramp's flat top, about four steps ahead."""
+    w = _mixed()
+    w.name = "mixed_late_box"
+    w.late = [LateObstacle((1.9, 0.0), (0.30, 0.45, 0.35), base=float(np.tan(PITCH_RAMP_ANGLE)), after_steps=3,
+                           jitter=0.04)]
+    return w
+
+
+def _pen(center: tuple[float, float], inner: float = 1.4, height: float = 0.5, thickness: float = 0.1) -> list[Polytope]:
+    """Four walls closing a square of ``inner`` metres (inner faces) round ``center``: no way in."""
+    cx, cy = center
+    h = inner / 2 + thickness / 2
+    return [_wall(cx - h - thickness / 2, cy - h, cx + h + thickness / 2, cy - h, height, thickness),
+            _wall(cx - h - thickness / 2, cy + h, cx + h + thickness / 2, cy + h, height, thickness),
+            _wall(cx - h, cy - h, cx - h, cy + h, height, thickness),
+            _wall(cx + h, cy - h, cx + h, cy + h, height, thickness)]
+
+
+def _pen_goal() -> World:
+    """An unreachable goal: inside a closed pen, walls 0.5 m high (too high to step over), 1.4 m across."""
+    return World([ground(), *_pen((3.0, 0.0))], "pen_goal", goal=(3.0, 0.0, 0.0))
+
+
+def _cliff_goal() -> World:
+    """An unreachable goal: the start's ground ends in a 1 m drop at x 1.8; the goal is on the ground below."""
+    return World([ground(-1.0), box((-1.1, 0.0, -0.5), (5.8, 8.0, 1.0), name="plateau")], "cliff_goal",
+                 goal=(3.0, 0.0, 0.0))
+
+
+#: Worlds that go wrong on purpose (a box that appears on the path, a goal no robot can reach), apart from the
+#: courses so that what walks or checks every course does not take them for one.
+PERTURBED: dict[str, Callable[[], World]] = {
+    "flat_late_box": _flat_late_box, "mixed_late_box": _mixed_late_box, "pen_goal": _pen_goal,
+    "cliff_goal": _cliff_goal,
+}
 TABLE_I = ("flat", "pitch_ramp", "chevron_hurdle", "mixed")
 HARD = ("turn_180", "turn_90", "sidestep_1m", "diagonal_4m", "l_corridor", "stairs", "stepping_stones", "long_30m")
 
 
+def scenario_names() -> list[str]:
+    """Every scenario by name, courses and perturbed worlds, sorted (the choices of ``--scenario``)."""
+    return sorted({**SCENARIOS, **PERTURBED})
+
+
 def make_world(name: str) -> World:
-    """One of the named scenarios: DESIGN section 11's Table I courses and the hard suite (``HARD``)."""
-    try:
-        return SCENARIOS[name]()
-    except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+    """One of the named scenarios: DESIGN section 11's Table I courses, the hard suite (``HARD``) and the
+    perturbed worlds (``PERTURBED``)."""
+    make = SCENARIOS.get(name) or PERTURBED.get(name)
+    if make is None:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(scenario_names())}")
+    return make()
 
 
 def goal_pose(name: str) -> tuple[float, float, float]:

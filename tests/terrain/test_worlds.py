@@ -1,9 +1,12 @@
 """Synthetic worlds and simulated sensors: exact ground truth a planner test can rely on."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from common.sim.lidar import DepthCamera, SensorPose, SpinningLidar, scan, sensor_pose_for_feet
 from common.sim.worlds import World, box, cinder_block, goal_pose, ground, make_world, ramp, rasterize
+from services.terrain.sim_sensor import SimSensor
 
 RISE = np.tan(np.deg2rad(15.0))
 
@@ -93,3 +96,45 @@ def test_rasterize_is_ground_truth():
     x, y = m.cell_centers(rows, cols)
     np.testing.assert_allclose(m.height[rows, cols], w.height(x, y), atol=1e-6)
     assert m.heights_at([[4.2, 0.0]])[0] == pytest.approx(0.15, abs=1e-6)
+
+
+def _feet_at(x: float) -> dict:
+    return {leg: {"leg": leg, "pose": {"position": [x, y, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]}}
+            for leg, y in (("left", 0.11), ("right", -0.11))}
+
+
+def test_a_late_box_appears_on_its_trigger_the_same_for_the_same_seed():
+    w = make_world("flat_late_box")
+    assert w.height(1.45, 0.0) == 0.0 and w.appeared(1, 100.0) == [] and w.appeared(2, 0.0) == [0]
+    truth = w.at(steps=2, seed=5)
+    box = w.late[0]
+    cx, cy, _ = box.center(5)
+    assert truth.height(cx, cy) == pytest.approx(0.35) and abs(cy) <= box.jitter
+    assert box.center(5) == w.late[0].center(5) and box.center(5) != box.center(6)
+    corners = box.footprint(5)
+    assert corners[:, 0].min() == pytest.approx(cx - 0.15) and corners[:, 1].max() == pytest.approx(cy + 0.25)
+    timed = World([ground()], late=[replace(box, after_steps=None, after_s=1.5)])
+    assert timed.appeared(50, 1.4) == [] and timed.appeared(0, 1.5) == [0]
+    top = make_world("mixed_late_box").at(3)
+    assert top.height(1.9, 0.1) == pytest.approx(RISE + 0.35)
+
+
+def test_the_sim_sensor_sees_the_late_box_once_the_robot_has_taken_its_steps():
+    sensor = SimSensor("flat_late_box", sensors=("depth",), noise_scale=0.0, seed=1)
+    cx, cy, _ = sensor.base.late[0].center(1)
+
+    def box_points() -> int:
+        """Points on the box's top over one frame of each camera (ahead, then down at the feet)."""
+        pts = np.vstack([np.asarray(sensor.step()["points"]) for _ in sensor.models])
+        near = (np.abs(pts[:, 0] - cx) < 0.2) & (np.abs(pts[:, 1] - cy) < 0.3)
+        return int((near & (pts[:, 2] > 0.3)).sum())
+
+    sensor.set_feet(_feet_at(0.0))
+    sensor.set_feet(_feet_at(0.0))  # robot/feet repeats the stance between steps: no step
+    sensor.set_feet(_feet_at(0.2))
+    assert sensor.steps == 1 and box_points() == 0 and not sensor.appeared
+    sensor.set_feet(_feet_at(0.2))
+    sensor.set_feet(_feet_at(0.0))
+    assert sensor.steps == 2
+    assert box_points() > 100
+    assert [a["steps"] for a in sensor.appeared] == [2] and sensor.appeared[0]["center"][1] == pytest.approx(cy, abs=1e-4)
