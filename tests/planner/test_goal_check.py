@@ -2,11 +2,13 @@
 and one it refuses is refused by the plan too, with the same reason (on a course half mapped, with obstacles)."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose, StepPlanRequest
-from common.sim.worlds import make_world, rasterize
+from common.sim.worlds import World, box, ground, make_world, rasterize
 from services.planner.verdicts.goal_check import check_goals
 
 
@@ -73,3 +75,64 @@ def test_scan_stripes_no_foot_fits_on_do_not_connect(planner):
     res = planner.plan(StepPlanRequest(goal=goals[0], start=start, max_planning_time=2.0, first_solution_only=True),
                        terrain)
     assert res.ok, res.message
+
+
+def _timed_check(planner, terrain, start, goals, **kw):
+    """The verdicts and the seconds they took, against twice the planning budget (the reason must come by then)."""
+    t = time.perf_counter()
+    out = check_goals(planner, terrain, start, goals, connected=True, **kw)
+    took = time.perf_counter() - t
+    assert took <= 2 * planner.params.get_float("search/max_planning_time", 2.0), took
+    return out
+
+
+def test_an_unreachable_goal_gets_its_reason_word_at_once(planner):
+    """Enclosed (inside a closed pen), off the map, no foothold (a box on the goal), no path (beyond a cliff):
+    each refused with its reason word and whether scans could change it, well within twice the budget."""
+    start = Feet.from_pose(Pose.from_xyz_rpy(1.2, 0.0, 0.0), 0.22)
+    pen = rasterize(make_world("pen_goal"), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    v = _timed_check(planner, pen, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0), Pose.from_xyz_rpy(9.0, 0.0, 0.0),
+                                           Pose.from_xyz_rpy(1.8, 0.0, 0.0)])
+    assert (v[0].ok, v[0].code, v[0].reason_code, v[0].final) == (False, "NO_SOLUTION", "ENCLOSED", True), v[0]
+    assert "enclosed" in v[0].reason and "max_step_height" in v[0].reason
+    assert (v[1].reason_code, v[1].final) == ("OFF_MAP", True) and v[2].ok and v[2].reason_code == ""
+    boxed = rasterize(World([ground(), box((3.0, 0.0, 0.2), (0.3, 0.16, 0.4))]), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    v = _timed_check(planner, boxed, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)])
+    assert (v[0].code, v[0].reason_code, v[0].final) == ("INVALID_GOAL", "NO_FOOTHOLD", True), v[0]
+    cliff = rasterize(make_world("cliff_goal"), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    near = Feet.from_pose(Pose.from_xyz_rpy(0.3, 0.0, 0.0), 0.22)
+    v = _timed_check(planner, cliff, near, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)])
+    assert (v[0].code, v[0].reason_code, v[0].final) == ("NO_SOLUTION", "NO_PATH", True), v[0]
+    assert "cut off" in v[0].reason
+
+
+def test_unmapped_ground_leaves_the_verdict_open_and_diagnose_sees_past_a_near_edge(planner):
+    """A goal on ground not scanned yet is refused, not for good; a cliff seen only from afar might still be a
+    slope. At the cliff's edge the connectivity check counts the start as on both sides: ``diagnose`` does not."""
+    cliff = rasterize(make_world("cliff_goal"), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    rows, cols = (a.ravel() for a in np.mgrid[0:cliff.shape[0], 0:cliff.shape[1]])
+    cx, _ = cliff.cell_centers(rows, cols)
+    hidden = cliff.copy()
+    drop = (cx > 1.8) & (cx < 2.5)  # the foot of the cliff, as wide as the lane: unscanned
+    hidden.height[rows[drop], cols[drop]] = np.nan
+    near = Feet.from_pose(Pose.from_xyz_rpy(0.3, 0.0, 0.0), 0.22)
+    v = _timed_check(planner, hidden, near, [Pose.from_xyz_rpy(3.0, 0.0, -1.0), Pose.from_xyz_rpy(2.2, 0.0, -1.0)])
+    assert (v[0].reason_code, v[0].final) == ("NO_PATH", False), v[0]
+    assert (v[1].reason_code, v[1].final) == ("UNMAPPED", False), v[1]
+    edge = Feet.from_pose(Pose.from_xyz_rpy(1.5, 0.0, 0.0), 0.22)
+    assert _timed_check(planner, cliff, edge, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)])[0].ok
+    v = _timed_check(planner, cliff, edge, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)], diagnose=True)
+    assert (v[0].ok, v[0].reason_code, v[0].final) == (False, "NO_PATH", True), v[0]
+
+
+def test_a_pen_scanned_on_the_way_is_enclosed_despite_the_shadows_of_its_walls(planner):
+    """Scanned on the way to the stance nearest the goal, 0.3 m before the pen, the walls hide strips of ground
+    inside and behind the pen (stairs could hide there); the goal is still found closed in."""
+    from services.terrain.build import build_map_from_scans
+    world = make_world("pen_goal")
+    terrain = build_map_from_scans(world, [(0.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (1.9, 0.0, 0.0, 0.0)])
+    behind = np.isnan(terrain.heights_at([[x, 0.0] for x in np.arange(3.8, 4.4, 0.02)]))
+    assert behind.mean() > 0.5  # the shadow behind the far wall
+    start = Feet.from_pose(Pose.from_xyz_rpy(1.9, 0.0, 0.0), 0.22)
+    v = _timed_check(planner, terrain, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)], diagnose=True)
+    assert (v[0].reason_code, v[0].final) == ("ENCLOSED", True), v[0]

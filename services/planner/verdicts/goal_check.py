@@ -3,6 +3,9 @@
 Navigation asks it which stances on the way to a far goal the planner would accept as a goal now: the same
 region, placement (support, intrusion, unknown) and collision checks a plan request runs before its search, on
 the same map, so a goal it picks is never refused as INVALID_GOAL by the plan that follows.
+
+Each refusal also says, in one machine-readable word, why (``REASONS``), and whether only a change of what is
+already mapped can undo it (``final``), so a walk gives up on a goal nothing can reach instead of waiting for scans.
 """
 from __future__ import annotations
 
@@ -13,32 +16,71 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose
 from services.planner.core.plugin_types import PlanningFailure, Robot
 from services.planner.placement.feet_poses import feet_from_pose
-from services.planner.placement.store import ContactLimits, place_goal, to_foot
+from services.planner.placement.store import ContactLimits, place_feet, place_goal, to_foot
+from services.planner.verdicts.enclosure import CutOff, cut_off
 
 #: Most candidates one request may ask about.
 MAX_GOALS = 256
 
+#: Why a goal is refused (``reason_code``), and whether the reason is final: scans of unmapped ground cannot undo it.
+REASONS = {
+    "OFF_MAP": True,       # the goal lies outside the terrain map
+    "TOO_FAR": False,      # the search region over start and goal is too large for one plan
+    "UNMAPPED": False,     # the goal feet stand on ground not mapped (enough) yet
+    "NO_FOOTHOLD": True,   # the mapped ground at the goal cannot carry a foot (support, intrusion, collision)
+    "ENCLOSED": True,      # the goal's ground is closed in on every side
+    "NO_PATH": False,      # not connected to the start (final when no unmapped ground could connect them)
+}
+
 
 @dataclass
 class GoalVerdict:
-    """Whether a plan to this goal would pass the planner's goal checks, and why not."""
+    """Whether a plan to this goal would pass the planner's goal checks, and why not (a word and a sentence)."""
 
     ok: bool
     code: str = ""
     reason: str = ""
+    reason_code: str = ""
+    final: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {"ok": self.ok, "code": self.code, "reason": self.reason}
+        return {"ok": self.ok, "code": self.code, "reason": self.reason, "reason_code": self.reason_code,
+                "final": self.final}
+
+
+def _refused(reason_code: str, reason: str, code: ErrorCode = ErrorCode.INVALID_GOAL,
+             final: bool | None = None) -> GoalVerdict:
+    return GoalVerdict(False, code.value, reason, reason_code, REASONS[reason_code] if final is None else final)
+
+
+def _off_map(terrain: Any, goal: Feet) -> bool:
+    """Whether a goal foot lies outside the terrain map's extent."""
+    if terrain is None:
+        return False
+    (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
+    return any(not (x0 <= f.pose.x < x1 and y0 <= f.pose.y < y1) for f in (goal.left, goal.right))
+
+
+def _placement_reason(env: Any, terrain: Any, goal: Feet, limits: ContactLimits) -> str:
+    """The reason word of a goal its placement or collision check refused: off the map, unmapped or no foothold."""
+    _, pl = place_feet(env.ctx, env.p.terrain, goal)
+    if not pl.valid.all():
+        return "OFF_MAP" if _off_map(terrain, goal) else "UNMAPPED"
+    return "UNMAPPED" if (pl.unknown > limits.max_unknown).any() else "NO_FOOTHOLD"
 
 
 def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet], mode: str = "3d",
-                connected: bool = False) -> list[GoalVerdict]:
+                connected: bool = False, diagnose: bool = False) -> list[GoalVerdict]:
     """A verdict per goal, from the checks ``Planner.plan`` makes before it searches (with its loaded set).
 
     With ``connected``, the accepted goals are taken as stretches of consecutive ones, in the order given, and
     the first goal of each stretch also gets the plan's connectivity check (the heuristics' preparation: is the
     goal reachable over traversable, mapped ground?) until one passes; a stretch whose first goal is cut off is
-    refused whole (NO_SOLUTION), since the goals right behind it are cut off by the same gap."""
+    refused whole (NO_SOLUTION), since the goals right behind it are cut off by the same gap.
+
+    With ``diagnose``, a first goal that passes every check is also looked at for being cut off for good
+    (``enclosure.cut_off``: the connectivity check counts a start within half a metre of a wall or a cliff's edge
+    as on both sides of it); only a final verdict refuses it. For a walk deciding whether to give up."""
     params = planner.params
     if params is None:
         raise ValueError("no parameter set loaded")
@@ -51,7 +93,7 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
     for i, f in enumerate(feet):
         _, why = planner.search_region(params, start, f, terrain, mode)
         if why:
-            out[i] = GoalVerdict(False, ErrorCode.INVALID_GOAL.value, why)
+            out[i] = _refused("OFF_MAP" if _off_map(terrain if mode == "3d" else None, f) else "TOO_FAR", why)
         else:
             candidates.append(i)
     if not candidates:
@@ -67,9 +109,17 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
             why = planner._check_goal_collision(env, placed)
         if why is None:
             placed_feet[i] = Feet(to_foot(placed[0]), to_foot(placed[1]))
-        out[i] = GoalVerdict(why is None, "" if why is None else ErrorCode.INVALID_GOAL.value, why or "")
+            out[i] = GoalVerdict(True)
+        else:
+            out[i] = _refused(_placement_reason(env, terrain, feet[i], limits) if mode == "3d" and terrain is not None
+                              else "NO_FOOTHOLD", why)
     if connected:
         _check_connected(planner, terrain, start, placed_feet, out, mode)  # type: ignore[arg-type]
+    first = out[0]
+    if diagnose and first is not None and first.ok and 0 in placed_feet:
+        why = _cut_off(planner, terrain, start, placed_feet[0], mode)
+        if why is not None and why.final:
+            out[0] = _refused(why.code, why.message, ErrorCode.NO_SOLUTION, True)
     return out  # type: ignore[return-value]
 
 
@@ -86,7 +136,8 @@ def check_goal_reply(req: dict[str, Any], planner: Any, terrain: Any, current_fe
     if terrain is None and mode == "3d":
         raise ServiceError(ErrorCode.INVALID_TERRAIN_MODEL, "the planner has no terrain map yet")
     try:
-        results = check_goals(planner, terrain, start, goals, mode, bool(req.get("connected")))
+        results = check_goals(planner, terrain, start, goals, mode, bool(req.get("connected")),
+                              bool(req.get("diagnose")))
     except ValueError as e:
         raise ServiceError(ErrorCode.INVALID_REQUEST, str(e), "/goals") from None
     return {"results": [r.to_dict() for r in results], "parameter_set": set_name,
@@ -104,11 +155,25 @@ def _check_connected(planner: Any, terrain: Any, start: Feet, feet: dict[int, Fe
             else:
                 stretches.append([i])
     for stretch in stretches:
+        first = feet[stretch[0]]
         try:
-            planner.environment(start, feet[stretch[0]], terrain, mode, heuristics=True)
+            planner.environment(start, first, terrain, mode, heuristics=True)
             return
         except PlanningFailure as e:
             if e.code != ErrorCode.NO_SOLUTION:
                 return
+            why = _cut_off(planner, terrain, start, first, mode)
+            verdict = _refused("NO_PATH", e.message, ErrorCode.NO_SOLUTION) if why is None else \
+                _refused(why.code, f"{why.message} ({e.message})", ErrorCode.NO_SOLUTION, why.final)
             for i in stretch:
-                out[i] = GoalVerdict(False, ErrorCode.NO_SOLUTION.value, e.message)
+                out[i] = verdict
+
+
+def _cut_off(planner: Any, terrain: Any, start: Feet, goal: Feet, mode: str) -> CutOff | None:
+    """How the goal is cut off (enclosure.cut_off over the plan's search region), or None in 2D."""
+    if terrain is None or mode != "3d":
+        return None
+    lattice, _ = planner.search_region(planner.params, start, goal, terrain, mode)
+    x0, y0 = lattice.ix0 * lattice.cell, lattice.iy0 * lattice.cell
+    bounds = (x0, x0 + lattice.width * lattice.cell, y0, y0 + lattice.height * lattice.cell)
+    return cut_off(terrain, planner.params, bounds, start, goal)
