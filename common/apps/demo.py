@@ -4,6 +4,10 @@ Starts everything (``footstep up``), scans the course with the simulated lidar f
 its goal with the navigation library (``common.walking.navigation``, the same loop as ``footstep walk
 --goal``): it plans as far as the map reaches, replans while walking as the sensor keeps scanning and stitches
 every replan in without stopping, then prints a summary (``--json``: and one JSON line of it).
+
+``--sim KEY=VALUE`` sets the simulated robot's imperfections in step control's parameter set (under
+``simulation/``, e.g. ``--sim landing/sigma=[0.01,0.035,0.0]``) and ``--seed`` seeds them and the simulated
+sensor (where a late box lands); a scenario such as ``flat_late_box`` makes the world itself change mid-walk.
 """
 from __future__ import annotations
 
@@ -23,7 +27,7 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Pose
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import add_session_args, open_session, rerun_spec, session_options
-from common.sim.worlds import SCENARIOS, goal_pose
+from common.sim.worlds import goal_pose, scenario_names
 from common.walking.zenoh_link import walk_to
 
 #: Errors a restart causes and a retry cures: no answer, a full queue, a planner whose terrain replica has not
@@ -88,6 +92,17 @@ class Demo:
         self.call("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
                                               "params": {"simulation": {"speed_factor": self.speed}}})
 
+    def perturb(self, simulation: dict[str, Any]) -> str | None:
+        """Merge ``simulation`` (landing noise, slips, the seed) into step control's set; why not, if the params
+        service refuses it (a step control that does not know the keys)."""
+        cur = self.call("params/sets/step_control")
+        try:
+            self.call("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
+                                        "params": {"simulation": simulation}})
+        except ServiceError as e:
+            return e.message
+        return None
+
     def wait_for_terrain(self, min_version: int = 3, timeout: float = 60.0) -> int:
         """Wait until the planner's replica holds a map built from a few scans."""
         deadline = time.monotonic() + timeout
@@ -113,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(rerun=["save", "demo.rrd"])
     p.epilog = ("With --connect ENDPOINT the demo starts nothing but the simulated sensor and uses the services "
                 "already running behind that router (e.g. on other machines or from docker compose).")
-    p.add_argument("--scenario", default="mixed", choices=sorted(SCENARIOS), help="course (default: %(default)s)")
+    p.add_argument("--scenario", default="mixed", choices=scenario_names(), help="course (default: %(default)s)")
     p.add_argument("--speed", type=float, default=None,
                    help="simulated walking time per step as a fraction of its step_duration (default: 0.5; with "
                         "--connect the running step_control's own setting unless given)")
@@ -122,7 +137,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parameter-set", default=None, metavar="NAME",
                    help="planner parameter set (robot) to walk with, e.g. thormang3 (default: the planner's own)")
     p.add_argument("--json", action="store_true", help="end with one JSON line: the navigation report")
+    p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
+                   help="a simulated imperfection in step control's set under simulation/, e.g. "
+                        "landing/sigma=[0.01,0.035,0.0] or landing/bias=[0,0.01,0,0] (repeatable)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the simulated imperfections (simulation/seed) and of the simulated sensor")
     return p
+
+
+def simulation_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--sim`` and ``--seed`` settings as a nested ``simulation`` section."""
+    from services.step_control.service import parse_overrides
+    out = parse_overrides(args.sim)
+    if args.seed is not None:
+        out["seed"] = int(args.seed)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -161,13 +190,19 @@ def main(argv: list[str] | None = None) -> int:
         demo = Demo(launcher, args.scenario, args.speed if args.speed is not None else 0.5)
         if not remote or args.speed is not None:
             demo.configure()
+        simulation = simulation_overrides(args)
+        refused = demo.perturb(simulation) if simulation else None
+        if simulation:
+            print(f"  simulation: {json.dumps(simulation)}" + (f" NOT applied: {refused}" if refused else ""),
+                  flush=True)
         if args.parameter_set:
             from common.apps.params_cli import activate_set
             if activate_set(demo.client, args.parameter_set, "planner", 120.0, out=lambda m: print(f"  {m}")) != 0:
                 print(f"footstep demo: the planner did not load parameter set {args.parameter_set}", file=sys.stderr)
                 return 1
+        seed = ["--seed", str(args.seed)] if args.seed is not None else []
         launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", args.scenario, "--rate", "5",
-                                    *launcher.common_flags()])
+                                    *seed, *launcher.common_flags()])
         version = demo.wait_for_terrain()
         print(f"  terrain: map version {version} from the simulated lidar", flush=True)
         gx, gy, gyaw = goal_pose(args.scenario)
@@ -190,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             report = rep.to_dict()
             report["backwards"] = demo.backwards
+            report["simulation"] = {"settings": simulation, "applied": not refused, "refused": refused or ""}
             print(json.dumps(report), flush=True)
     except Stopped as e:
         stopped = e

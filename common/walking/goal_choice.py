@@ -1,8 +1,11 @@
 """Where a plan or a replan heads: candidate stances on the line to the goal, the ones the planner's goal check
-accepts, and the stance a step sequence leaves the robot in."""
+accepts, the stance a step sequence leaves the robot in, and when a goal is beyond reach (``unreachable``)."""
 from __future__ import annotations
 
+import inspect
 import math
+from dataclasses import dataclass
+from typing import Any
 
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
 from common.walking.navigation_link import NavigationLink, NavigationSettings
@@ -54,7 +57,8 @@ def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet
     verdicts = link.check_goals(stance, cands, cfg.mode)
     out: list[tuple[Pose, bool]] = []
     prev_ok = False
-    for i, (ok, _why) in enumerate(verdicts):
+    for i, verdict in enumerate(verdicts):
+        ok = bool(verdict[0])
         if ok and not prev_ok:
             out.append((cands[i], i == 0))
         prev_ok = ok
@@ -65,3 +69,48 @@ def end_pose(plan: StepPlan) -> Pose:
     """The feet centre after the plan's last two steps, with the last step's yaw."""
     a, b = plan.steps[-1].foot.pose, plan.steps[-2].foot.pose if len(plan.steps) > 1 else plan.steps[-1].foot.pose
     return Pose.from_xyz_rpy(0.5 * (a.x + b.x), 0.5 * (a.y + b.y), 0.0, yaw=a.yaw)
+
+
+@dataclass
+class GoalStatus:
+    """The goal check's verdict on the goal itself: accepted, or why not (a sentence, a word, and whether scans
+    of unmapped ground could still change it)."""
+
+    ok: bool
+    reason: str = ""
+    reason_code: str = ""
+    final: bool = False
+
+    @classmethod
+    def of(cls, verdict: tuple[Any, ...]) -> GoalStatus:
+        """From a link's verdict tuple: (ok, reason) or (ok, reason, reason_code, final)."""
+        ok, reason = bool(verdict[0]), str(verdict[1]) if len(verdict) > 1 else ""
+        code = str(verdict[2]) if len(verdict) > 2 else ""
+        return cls(ok, reason, code, bool(verdict[3]) if len(verdict) > 3 else False)
+
+
+def goal_status(link: NavigationLink, stance: Feet, goal: Pose, mode: str) -> GoalStatus:
+    """The goal check's verdict on ``goal`` from ``stance``, diagnosed for being cut off for good where the link
+    can ask for that (``diagnose``)."""
+    params = inspect.signature(link.check_goals).parameters
+    kw = {"diagnose": True} if "diagnose" in params else {}
+    verdicts = link.check_goals(stance, [goal], mode, **kw)
+    return GoalStatus.of(verdicts[0]) if verdicts else GoalStatus(False, "no answer from the goal check")
+
+
+def unreachable(link: NavigationLink, cfg: NavigationSettings, stance: Feet, goal: Pose, standing_s: float,
+                last_failure: str = "") -> GoalStatus | None:
+    """Why a robot standing at ``stance``, with no farther stance it can plan to, should give the goal up now, or
+    None to keep trying: at once when the goal check's reason is final (enclosed, off the map, no foothold, cut
+    off whatever the unmapped ground holds); after one planning budget (``first_budget``) standing when the goal
+    is not connected or every plan failed, since the map a standing robot sees no longer grows."""
+    status = goal_status(link, stance, goal, cfg.mode)
+    if not status.ok and status.final:
+        return status
+    if standing_s < cfg.first_budget:
+        return None
+    if not status.ok and status.reason_code == "NO_PATH":
+        return status
+    if last_failure:
+        return GoalStatus(False, f"no plan found: {last_failure}", "NO_PATH", False)
+    return None

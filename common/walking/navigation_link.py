@@ -57,7 +57,9 @@ class NavigationLink(Protocol):
 
     def map_version(self) -> int: ...
 
-    def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[bool, str]]: ...
+    def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[Any, ...]]:
+        """A verdict per goal: (ok, reason), or (ok, reason, reason_code, final); a link that can also diagnose
+        takes ``diagnose`` (see planner/check_goal)."""
 
     def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
              mode: str) -> PlanOutcome: ...

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Pose, Step, StepPlan, other_leg
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
+from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, goal_status, stance_after
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
 from common.walking.stitching import StitchError, stitch_steps
 from common.walking.walk_report import NavigationReport
@@ -109,6 +109,7 @@ class Replanner:
         self.skipped_version = -2
         self.pending: PendingReplan | None = None
         self.gave_up = False
+        self._reach_checked_version = -2
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
         self._planning_s: list[float] = []   # recent planning times
@@ -228,6 +229,7 @@ class Replanner:
             self.nav.event(rep, f"replan from step {pend.pivot} failed: {pend.error}")
             return
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
+            self._stop_holding_if_unreachable(rep)
             return
         target, final, out = pend.result
         pivot = pend.pivot
@@ -240,6 +242,7 @@ class Replanner:
         if out.plan is None or not out.plan.steps:
             rep.failed += 1
             self.nav.event(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
+            self._stop_holding_if_unreachable(rep)
             return
         if out.partial:
             rep.partial_plans += 1
@@ -278,6 +281,26 @@ class Replanner:
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
+
+    def _stop_holding_if_unreachable(self, rep: NavigationReport) -> None:
+        """While the robot stands held for a replan that brings nothing, ask whether the goal is beyond reach for
+        good from where the queue ends (``goal_choice.goal_status``, once per map version); if so, stop replanning
+        and let the walk end at its last step, the nearest stance it can reach."""
+        version = self.link.map_version()
+        if not self.nav.paused_by_us or not self.nav.steps or self.nav.start is None or \
+                version == self._reach_checked_version:
+            return
+        self._reach_checked_version = version
+        goal = Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2])
+        status = goal_status(self.link, stance_after(self.nav.steps, max(self.nav.steps), self.nav.start), goal,
+                             self.cfg.mode)
+        if status.ok or not status.final:
+            return
+        self.gave_up = True
+        rep.unreachable = status.reason_code
+        self.nav.event(rep, f"the goal cannot be reached ({status.reason_code}): {status.reason}; the walk ends "
+                            "at its last step, the nearest stance reached")
+        self.nav.resume(rep, time.monotonic())
 
     def _renumbered(self, plan: StepPlan, pivot: int) -> StepPlan:
         """The replan as an update: the queued pivot step, then the new steps numbered after it."""

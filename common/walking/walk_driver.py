@@ -11,7 +11,7 @@ from typing import Any
 
 from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
+from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after, unreachable
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
 from common.walking.replanning import Replanner, WalkClock
 from common.walking.walk_report import NavigationReport
@@ -86,7 +86,7 @@ class Navigator:
                 if not self._start_walk(feet, goal, rep, stop, deadline):
                     break
                 self._follow(goal, rep, stop, deadline)
-                if self.fb.get("state") == "FAILED" or self.fb.get("stopped"):
+                if self.fb.get("state") == "FAILED" or self.fb.get("stopped") or rep.unreachable:
                     break
         finally:
             try:
@@ -112,7 +112,8 @@ class Navigator:
                     deadline: float) -> bool:
         """Plan from the standing robot to the farthest accepted stance and start the walk; False if it cannot."""
         rep.state = "PLANNING"
-        wait_until = time.monotonic() + self.cfg.max_wait
+        standing_since = time.monotonic()
+        wait_until = standing_since + self.cfg.max_wait
         last_failure = ""
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
             chosen = None
@@ -126,6 +127,8 @@ class Navigator:
                     self.event(rep, failure)
                 last_failure = failure
             if chosen is None:
+                if self._gave_up_unreachable(rep, feet, goal, time.monotonic() - standing_since, last_failure):
+                    return False
                 self._publish(rep)
                 stop.wait(0.5)
                 continue
@@ -163,6 +166,18 @@ class Navigator:
         else:
             self.event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")
         return False
+
+    def _gave_up_unreachable(self, rep: NavigationReport, feet: Feet, goal: Pose, standing_s: float,
+                             last_failure: str) -> bool:
+        """Give the goal up, saying why, when the robot standing on ``feet`` can get no nearer and the goal check
+        says it is beyond reach (``goal_choice.unreachable``); True if it did."""
+        why = unreachable(self.link, self.cfg, feet, goal, standing_s, last_failure)
+        if why is None:
+            return False
+        rep.unreachable = why.reason_code or "NO_PATH"
+        self.event(rep, f"the goal cannot be reached ({rep.unreachable}): {why.reason}; stopping at the nearest "
+                        f"stance reached, {distance(feet.center(), goal):.2f} m from the goal")
+        return True
 
     def _follow(self, goal: Pose, rep: NavigationReport, stop: threading.Event, deadline: float) -> None:
         """Follow the walk to its end, replanning and stitching on the way."""

@@ -31,6 +31,7 @@ class NavigationReport:
     replan_ms: list[float] = field(default_factory=list)
     partial_plans: int = 0
     walk_id: int = -1
+    unreachable: str = ""             # why the goal was given up as beyond reach (the goal check's reason word)
     duration_s: float = 0.0
     events: list[str] = field(default_factory=list)
 

@@ -126,13 +126,15 @@ class ZenohNavigationLink:
         with self._lock:
             return self._updates
 
-    def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[bool, str]]:
+    def check_goals(self, start: Feet, goals: list[Pose], mode: str,
+                    diagnose: bool = False) -> list[tuple[bool, str, str, bool]]:
         try:
             obj = self.get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in goals],
-                                                  "mode": mode, "connected": True}, 5.0)
+                                                  "mode": mode, "connected": True, "diagnose": diagnose}, 5.0)
         except ServiceError as e:
-            return [(False, e.message)] * len(goals)
-        return [(bool(r.get("ok")), str(r.get("reason", ""))) for r in obj.get("results", [])]
+            return [(False, e.message, "", False)] * len(goals)
+        return [(bool(r.get("ok")), str(r.get("reason", "")), str(r.get("reason_code", "")), bool(r.get("final")))
+                for r in obj.get("results", [])]
 
     def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
              mode: str) -> PlanOutcome:
