@@ -93,6 +93,37 @@ def stop(proc: subprocess.Popen, grace: float = 30.0) -> None:
         pass
 
 
+def run_demo(cmd: list[str], checkout: Path, state: Path, log: Path, timeout: float, label: str) -> str:
+    """Run one demo process in ``state`` with ``checkout``'s code, its stderr and then its stdout in ``log``; its
+    stdout (what it printed before ``timeout``, after which it is stopped)."""
+    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(state))
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(cmd, cwd=str(state), env=env, stdout=subprocess.PIPE, stderr=fh, text=True,
+                                start_new_session=True)
+        try:
+            out, _ = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            stop(proc)
+            out = proc.stdout.read() if proc.stdout else ""
+            print(f"  {label}: no end within {timeout:g} s", file=sys.stderr, flush=True)
+        except BaseException:
+            stop(proc)
+            raise
+        fh.write("\n--- stdout ---\n" + (out or ""))
+    return out or ""
+
+
+def last_json(out: str) -> dict[str, Any] | None:
+    """The last line of ``out`` that is a JSON object (the demo's summary), or None."""
+    for line in reversed(out.splitlines()):
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except json.JSONDecodeError:
+                pass
+    return None
+
+
 def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, seed: Path) -> dict[str, Any]:
     state = Path(tempfile.mkdtemp(prefix=f"live-walk-{course}-"))
     seed_state(state, seed)
@@ -100,32 +131,12 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, se
            "--state-dir", str(state), "--speed", str(args.speed)]
     if args.set != "default":
         cmd += ["--parameter-set", args.set]
-    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(state))
     t0 = time.monotonic()
-    with open(log, "w") as fh:
-        proc = subprocess.Popen(cmd + ["--json"] if (checkout / "common/walking/navigation.py").exists() else cmd,
-                                cwd=str(state), env=env, stdout=subprocess.PIPE, stderr=fh, text=True,
-                                start_new_session=True)
-        try:
-            out, _ = proc.communicate(timeout=args.timeout)
-        except subprocess.TimeoutExpired:
-            stop(proc)
-            out = proc.stdout.read() if proc.stdout else ""
-            print(f"  {course}: no end within {args.timeout:g} s", file=sys.stderr, flush=True)
-        except BaseException:
-            stop(proc)
-            raise
-        fh.write("\n--- stdout ---\n" + (out or ""))
-    res: dict[str, Any] | None = None
-    for line in reversed((out or "").splitlines()):
-        if line.startswith("{"):
-            try:
-                res = json.loads(line)
-                break
-            except json.JSONDecodeError:
-                pass
+    out = run_demo(cmd + ["--json"] if (checkout / "common/walking/navigation.py").exists() else cmd, checkout, state,
+                   log, args.timeout, course)
+    res = last_json(out)
     if res is None:
-        res = parse_text(out or "")
+        res = parse_text(out)
     res.setdefault("duration_s", time.monotonic() - t0)
     res["wall_s"] = time.monotonic() - t0
     shutil.rmtree(state, ignore_errors=True)
