@@ -130,6 +130,13 @@ def _candidates(part: Polytope, origins: np.ndarray, dirs: np.ndarray) -> np.nda
     return np.flatnonzero((disc >= 0) & (b <= np.sqrt(np.maximum(disc, 0.0))))
 
 
+def rectangle(cx: float, cy: float, length: float, width: float, yaw: float) -> np.ndarray:
+    """(4, 2) corners, counter-clockwise, of a length x width rectangle centred at (cx, cy), long side along yaw."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]]) * [length / 2, width / 2]
+    return local @ np.array([[c, s], [-s, c]]) + [cx, cy]
+
+
 @dataclass
 class LateObstacle:
     """A box that appears during a walk, once ``after_steps`` steps have landed or ``after_s`` seconds have
@@ -162,10 +169,7 @@ class LateObstacle:
     def footprint(self, seed: int = 0, index: int = 0) -> np.ndarray:
         """(4, 2) corners of the box seen from above, counter-clockwise."""
         cx, cy, _ = self.center(seed, index)
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        hx, hy = self.size[0] / 2, self.size[1] / 2
-        local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-        return local @ np.array([[c, s], [-s, c]]) + [cx, cy]
+        return rectangle(cx, cy, self.size[0], self.size[1], self.yaw)
 
     def describe(self, seed: int = 0, index: int = 0) -> dict[str, Any]:
         """What the box is and when it appears, as plain data (for logs and reports)."""

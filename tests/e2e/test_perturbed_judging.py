@@ -1,0 +1,70 @@
+"""The perturbed benchmark's judging, without services: landed feet against the simulator's ground truth (a late
+box that had appeared, a stair edge, a riser too high), and the counts a case sums up."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks.walk_judge import Appearance, Landing, Limits, judge_walk, on_boxes, overlaps, settle
+from common.sim.worlds import make_world, rectangle
+
+LIMITS = Limits()
+
+
+def _foot(x: float, y: float, z: float = 0.0, yaw: float = 0.0, leg: str = "left") -> dict:
+    return {"leg": leg, "pose": {"position": [x, y, z], "orientation": [0.0, 0.0, math.sin(yaw / 2),
+                                                                          math.cos(yaw / 2)]}}
+
+
+def test_a_landing_reads_its_pose_from_the_foot_form():
+    land = Landing.from_foot(_foot(1.0, 0.2, 0.05, yaw=0.5, leg="right"), number=3)
+    assert (land.leg, land.number) == ("right", 3)
+    assert (land.x, land.y, land.z) == pytest.approx((1.0, 0.2, 0.05)) and land.yaw == pytest.approx(0.5)
+    assert land.roll == pytest.approx(0.0, abs=1e-12) and land.pitch == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_foot_flat_on_the_ground_is_valid_and_one_over_a_stair_edge_is_not():
+    flat = settle(make_world("flat"), Landing("left", 1.0, 0.11, 0.0, 0.3), LIMITS)
+    assert flat.faults == [] and flat.support == 1.0 and flat.settled_z == pytest.approx(0.0)
+    stairs = make_world("stairs")  # the first riser (0.15 m) at x 0.6
+    half = settle(stairs, Landing("left", 0.6, 0.11, 0.15, 0.0), LIMITS)
+    assert any(f.startswith("support") for f in half.faults), half
+    tread = settle(stairs, Landing("left", 0.75, 0.11, 0.15, 0.0), LIMITS)
+    assert tread.faults == [], tread
+    low = settle(stairs, Landing("left", 0.75, 0.11, 0.0, 0.0), LIMITS)  # planned at ground level, a tread under it
+    assert low.faults and "into the sole" in low.faults[0] and low.settled_z == pytest.approx(0.15)
+
+
+def test_rectangles_overlap_only_with_area():
+    a = rectangle(0.0, 0.0, 0.26, 0.14, 0.0)
+    assert overlaps(a, rectangle(0.25, 0.0, 0.26, 0.14, 0.0))
+    assert not overlaps(a, rectangle(0.27, 0.0, 0.26, 0.14, 0.0))
+    assert overlaps(a, rectangle(0.16, 0.10, 0.1, 0.1, np.pi / 4))      # a turned corner reaches in
+    assert not overlaps(a, rectangle(0.18, 0.12, 0.1, 0.1, np.pi / 4))  # beside the corner: only the boxes round them meet
+
+
+def test_a_walk_over_a_late_box_counts_the_landings_after_it_appeared():
+    world = make_world("flat_late_box")
+    box = world.late[0]
+    cx, cy, cz = box.center(seed=1)
+    appeared = [Appearance((cx, cy, cz), box.size, box.yaw, after_landings=2)]
+    landings = [Landing("left", cx, cy + 0.11, 0.0, 0.0, number=2),        # before the box: fine
+                Landing("right", cx - 0.6, cy - 0.11, 0.0, 0.0, number=3),  # clear of it
+                Landing("left", cx, cy + 0.11, 0.0, 0.0, number=4),         # on it
+                Landing("right", cx + 0.2, cy - 0.11, 0.0, 0.0, number=5)]  # its heel over the box's far edge
+    res = judge_walk(world, landings, appeared, LIMITS)
+    assert (res["landings"], res["on_obstacle"], res["invalid"]) == (4, 2, 2), res["faults"]
+    assert res["faults"][0].startswith("landing 4") and "on the late box" in res["faults"][0]
+    assert on_boxes(landings[2], appeared, LIMITS.foot) and not on_boxes(landings[1], appeared, LIMITS.foot)
+
+
+def test_a_riser_between_the_feet_higher_than_the_robot_steps_is_counted():
+    stairs = make_world("stairs")
+    ok = judge_walk(stairs, [Landing("left", 0.3, 0.11, 0.0, 0.0, number=1),
+                             Landing("right", 0.75, -0.11, 0.15, 0.0, number=2)], [], LIMITS)
+    assert ok["invalid"] == 0, ok["faults"]
+    tall = judge_walk(stairs, [Landing("left", 0.3, 0.11, 0.0, 0.0, number=1),
+                               Landing("right", 1.05, -0.11, 0.30, 0.0, number=2)], [], LIMITS)
+    assert tall["invalid"] == 1 and "other foot" in tall["faults"][0]
