@@ -2,6 +2,8 @@
 
     python benchmarks/live_walk.py [--json] [--runs 3] [--courses mixed,pitch_ramp,...] [--set default]
                                    [--checkout DIR] [--speed 0.5] [--timeout 300]
+    python benchmarks/live_walk.py --perturb [--quick] ...   (benchmarks/live_walk_perturbed.py: landing noise,
+                                   a late box, an unreachable goal)
 
 Each run is one ``footstep demo --scenario COURSE`` (a fresh stack in a fresh state directory, seeded with the
 step tables setup built; the checkout is warmed up once as setup does), whose goal lies beyond the first scan's
@@ -208,6 +210,11 @@ def fmt(v: Any, spec: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--perturb" in argv:  # the imperfect robot and changing world: benchmarks/live_walk_perturbed.py
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from live_walk_perturbed import main as perturbed
+        return perturbed([a for a in argv if a != "--perturb"])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="end with one JSON line of the results")
     ap.add_argument("--runs", type=int, default=3)
@@ -257,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         shutil.rmtree(seed, ignore_errors=True)
-    cmd = "python benchmarks/live_walk.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python benchmarks/live_walk.py " + " ".join(argv)
     print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
           f"{time.monotonic() - t_all:.0f} s)")
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"

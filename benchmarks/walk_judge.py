@@ -3,8 +3,8 @@
 A landing is a foot pose (x, y, z, yaw, roll, pitch) the robot reported on ``robot/feet``. Its sole, a rigid
 rectangle of the robot's foot size, is settled onto the true terrain (``World.height``) at its own tilt: it rests
 on the highest ground beneath it. The landing is invalid when, on that true terrain:
-- ground rises into the sole: it settles more than ``HEIGHT_SLACK`` above where the robot thought it would be
-  (a box or a riser under it);
+- ground rises into the sole: it settles more than ``max_ground_clearance`` plus ``HEIGHT_SLACK`` above where
+  the robot thought it would be (a box or a riser under it);
 - too little of the sole bears on the ground (``foot_contact_support/minimal_support`` less ``SUPPORT_SLACK``;
   a foot half over an edge), or there is no ground under it at all;
 - the ground under it is steeper than ``max_pitch`` / ``max_roll`` (plus ``SLOPE_SLACK``) in the foot's frame;
@@ -105,7 +105,7 @@ def settle(world: World, land: Landing, limits: Limits) -> Verdict:
     gap = plane + lift - h
     support = float(np.mean(gap <= limits.clearance + HEIGHT_SLACK))
     out = Verdict(land, land.z + lift, support)
-    if lift > HEIGHT_SLACK:
+    if lift > limits.clearance + HEIGHT_SLACK:
         out.faults.append(f"ground {lift:.3f} m into the sole")
     if support < limits.min_support - SUPPORT_SLACK:
         out.faults.append(f"support {support:.2f}")

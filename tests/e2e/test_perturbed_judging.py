@@ -68,3 +68,34 @@ def test_a_riser_between_the_feet_higher_than_the_robot_steps_is_counted():
     tall = judge_walk(stairs, [Landing("left", 0.3, 0.11, 0.0, 0.0, number=1),
                                Landing("right", 1.05, -0.11, 0.30, 0.0, number=2)], [], LIMITS)
     assert tall["invalid"] == 1 and "other foot" in tall["faults"][0]
+
+
+def _feet(lx: float, rx: float, ly: float = 0.11, ry: float = -0.11) -> dict:
+    return {"left": _foot(lx, ly), "right": _foot(rx, ry, leg="right")}
+
+
+def test_the_benchmark_counts_landings_holds_and_sums_a_case():
+    from benchmarks.live_walk_perturbed import appearances, held_max, landing_errors, landings_from_feet, summarise
+    stream = [(0.0, _feet(0.0, 0.0)), (0.1, _feet(0.0, 0.0)), (0.4, _feet(0.3, 0.0)), (0.5, _feet(0.3, 0.0)),
+              (0.8, _feet(0.3, 0.6))]
+    lands = landings_from_feet(stream)
+    assert [(x.leg, x.number, x.x, x.t) for x in lands] == [("left", 1, 0.3, 0.4), ("right", 2, 0.6, 0.8)]
+    fb = [(0.0, {"state": "ACTIVE"}), (1.0, {"state": "PAUSED"}), (1.4, {"state": "ACTIVE", "hold": True}),
+          (2.5, {"state": "ACTIVE"}), (3.0, {"state": "PAUSED"})]
+    assert held_max(fb) == pytest.approx(1.5) and held_max(fb, end=5.0) == pytest.approx(2.0)
+    planned, actual = _foot(1.0, 0.11), _foot(1.0, 0.13)
+    fb = [(0.0, {"walk_id": 1, "steps": [{"index": 3, "planned": planned, "actual": actual}, {"index": 4}]})]
+    assert landing_errors(fb) == [pytest.approx(0.02)] and landing_errors([(0.0, {"steps": [{"index": 1}]})]) == []
+    log = ('sim-sensor: flat_late_box at 5.0 Hz\nsim-sensor: appeared {"name": "late_box", "center": [1.45, 0.01, '
+           '0.175], "size": [0.3, 0.5, 0.35], "yaw": 0.0, "steps": 2, "elapsed_s": 3.0}\n')
+    (box,) = appearances(log)
+    assert box.after_landings == 2 and box.center == (1.45, 0.01, 0.175)
+    row = summarise([{"reached": True, "goal_error_m": 0.02, "invalid": 1, "on_obstacle": 1, "held_s": 0.4,
+                      "replans": 2, "stitched": 1, "refused": 0, "give_up_s": None, "landings": 9, "applied": True},
+                     {"reached": False, "goal_error_m": 0.9, "invalid": 0, "on_obstacle": 2, "held_s": 1.2,
+                      "replans": 1, "stitched": 1, "refused": 1, "give_up_s": 0.3, "unreachable": "ENCLOSED",
+                      "landings": 5, "applied": True, "landing_errors": [0.01, 0.03]}])
+    assert row["runs"] == 2 and row["reached"] == 1 and row["goal_error_m"]["max"] == 0.9
+    assert (row["invalid_steps_executed"], row["steps_on_obstacle"], row["refused"]) == (1, 3, 1)
+    assert row["held_s"]["max"] == 1.2 and row["give_up_s"] == 0.3 and row["unreachable"] == ["ENCLOSED"]
+    assert row["landing_error_m"]["max"] == 0.03 and row["perturbation_applied"]
