@@ -2,6 +2,8 @@
 
     python benchmarks/live_walk.py [--json] [--runs 3] [--courses mixed,pitch_ramp,...] [--set default]
                                    [--checkout DIR] [--speed 0.5] [--timeout 300]
+    python benchmarks/live_walk.py --perturb [--quick] ...   (benchmarks/live_walk_perturbed.py: landing noise,
+                                   a late box, an unreachable goal)
 
 Each run is one ``footstep demo --scenario COURSE`` (a fresh stack in a fresh state directory, seeded with the
 step tables setup built; the checkout is warmed up once as setup does), whose goal lies beyond the first scan's
@@ -93,6 +95,37 @@ def stop(proc: subprocess.Popen, grace: float = 30.0) -> None:
         pass
 
 
+def run_demo(cmd: list[str], checkout: Path, state: Path, log: Path, timeout: float, label: str) -> str:
+    """Run one demo process in ``state`` with ``checkout``'s code, its stderr and then its stdout in ``log``; its
+    stdout (what it printed before ``timeout``, after which it is stopped)."""
+    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(state))
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(cmd, cwd=str(state), env=env, stdout=subprocess.PIPE, stderr=fh, text=True,
+                                start_new_session=True)
+        try:
+            out, _ = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            stop(proc)
+            out = proc.stdout.read() if proc.stdout else ""
+            print(f"  {label}: no end within {timeout:g} s", file=sys.stderr, flush=True)
+        except BaseException:
+            stop(proc)
+            raise
+        fh.write("\n--- stdout ---\n" + (out or ""))
+    return out or ""
+
+
+def last_json(out: str) -> dict[str, Any] | None:
+    """The last line of ``out`` that is a JSON object (the demo's summary), or None."""
+    for line in reversed(out.splitlines()):
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except json.JSONDecodeError:
+                pass
+    return None
+
+
 def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, seed: Path) -> dict[str, Any]:
     state = Path(tempfile.mkdtemp(prefix=f"live-walk-{course}-"))
     seed_state(state, seed)
@@ -100,32 +133,12 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, se
            "--state-dir", str(state), "--speed", str(args.speed)]
     if args.set != "default":
         cmd += ["--parameter-set", args.set]
-    env = dict(os.environ, PYTHONPATH=str(checkout), FOOTSTEP_STATE_DIR=str(state))
     t0 = time.monotonic()
-    with open(log, "w") as fh:
-        proc = subprocess.Popen(cmd + ["--json"] if (checkout / "common/walking/navigation.py").exists() else cmd,
-                                cwd=str(state), env=env, stdout=subprocess.PIPE, stderr=fh, text=True,
-                                start_new_session=True)
-        try:
-            out, _ = proc.communicate(timeout=args.timeout)
-        except subprocess.TimeoutExpired:
-            stop(proc)
-            out = proc.stdout.read() if proc.stdout else ""
-            print(f"  {course}: no end within {args.timeout:g} s", file=sys.stderr, flush=True)
-        except BaseException:
-            stop(proc)
-            raise
-        fh.write("\n--- stdout ---\n" + (out or ""))
-    res: dict[str, Any] | None = None
-    for line in reversed((out or "").splitlines()):
-        if line.startswith("{"):
-            try:
-                res = json.loads(line)
-                break
-            except json.JSONDecodeError:
-                pass
+    out = run_demo(cmd + ["--json"] if (checkout / "common/walking/navigation.py").exists() else cmd, checkout, state,
+                   log, args.timeout, course)
+    res = last_json(out)
     if res is None:
-        res = parse_text(out or "")
+        res = parse_text(out)
     res.setdefault("duration_s", time.monotonic() - t0)
     res["wall_s"] = time.monotonic() - t0
     shutil.rmtree(state, ignore_errors=True)
@@ -197,6 +210,11 @@ def fmt(v: Any, spec: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--perturb" in argv:  # the imperfect robot and changing world: benchmarks/live_walk_perturbed.py
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from live_walk_perturbed import main as perturbed
+        return perturbed([a for a in argv if a != "--perturb"])
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="end with one JSON line of the results")
     ap.add_argument("--runs", type=int, default=3)
@@ -246,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         shutil.rmtree(seed, ignore_errors=True)
-    cmd = "python benchmarks/live_walk.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python benchmarks/live_walk.py " + " ".join(argv)
     print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
           f"{time.monotonic() - t_all:.0f} s)")
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"

@@ -20,7 +20,7 @@ import numpy as np
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after
+from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, goal_status, stance_after
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
 from common.walking.reanchoring import Urgent, overlay_landings, pivot_step, urgent_replan
 from common.walking.stitching import StitchError, stitch_steps
@@ -121,6 +121,7 @@ class Replanner:
         self.gave_up = False
         self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
         self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
+        self._reach_checked_version = -2
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
         self._planning_s: list[float] = []   # recent planning times
@@ -311,6 +312,7 @@ class Replanner:
             return
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
             self.done_key = None
+            self._stop_holding_if_unreachable(rep)
             return
         target, final, out = pend.result
         pivot = pend.pivot
@@ -322,6 +324,7 @@ class Replanner:
             self._overhead_s = (self._overhead_s + [max(out.round_trip_s - planning, 0.0)])[-10:]
         if out.plan is None or not out.plan.steps:
             self._failed(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
+            self._stop_holding_if_unreachable(rep)
             return
         if out.partial:
             rep.partial_plans += 1
@@ -364,6 +367,26 @@ class Replanner:
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
+
+    def _stop_holding_if_unreachable(self, rep: NavigationReport) -> None:
+        """While the robot stands held for a replan that brings nothing, ask whether the goal is beyond reach for
+        good from where the queue ends (``goal_choice.goal_status``, once per map version); if so, stop replanning
+        and let the walk end at its last step, the nearest stance it can reach."""
+        version = self.link.map_version()
+        if not self.nav.paused_by_us or not self.nav.steps or self.nav.start is None or \
+                version == self._reach_checked_version:
+            return
+        self._reach_checked_version = version
+        goal = Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2])
+        status = goal_status(self.link, stance_after(self.nav.steps, max(self.nav.steps), self.nav.start), goal,
+                             self.cfg.mode)
+        if status.ok or not status.final:
+            return
+        self.gave_up = True
+        rep.unreachable = status.reason_code
+        self.nav.event(rep, f"the goal cannot be reached ({status.reason_code}): {status.reason}; the walk ends "
+                            "at its last step, the nearest stance reached")
+        self.nav.resume(rep, time.monotonic())
 
     def _renumbered(self, plan: StepPlan, pivot_step: Step) -> StepPlan:
         """The replan as an update: the pivot step as the replan started from it, then the new steps after it."""
