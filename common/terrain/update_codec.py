@@ -95,6 +95,54 @@ def encode_tiles(m: Any, tiles: list[tuple[int, int]], since_version: int, compr
     }
 
 
+def gather_reference(tr: np.ndarray, tc: np.ndarray, ts: int, since: int, only_known: bool, height: np.ndarray,
+                     normal: np.ndarray, variance: np.ndarray, stamp: np.ndarray, cell_version: np.ndarray,
+                     step: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``update_kernels.gather`` in numpy: the cells of tiles (tr, tc) changed after ``since`` (known ones only
+    with ``only_known``), quantised as the layout above says: (counts, mask bytes, base, q, qn, sigma, stamps,
+    wide: the tiles whose heights span more than int16 steps of their ``step``)."""
+    h, w = height.shape
+    span = np.arange(ts)
+    rows, cols = tr[:, None] * ts + span, tc[:, None] * ts + span  # (T, ts): the tiles' cell indices
+    inside = (rows < h)[:, :, None] & (cols < w)[:, None, :]
+    rows, cols = np.minimum(rows, h - 1), np.minimum(cols, w - 1)
+    mask = inside & (cell_version[rows[:, :, None], cols[:, None, :]] > since)
+    if only_known:
+        mask &= np.isfinite(height[rows[:, :, None], cols[:, None, :]])
+    t, i, j = np.nonzero(mask)  # the changed cells, tile after tile, row-major in each
+    rr, cc = rows[t, i], cols[t, j]
+    hv = height[rr, cc].astype(np.float64)
+    known = np.isfinite(hv)
+    steps = np.round(np.where(known, hv, 0.0) / step[t]).astype(np.int64)
+    lo, hi = np.full(len(tr), np.iinfo(np.int64).max), np.full(len(tr), np.iinfo(np.int64).min)
+    np.minimum.at(lo, t[known], steps[known])
+    np.maximum.at(hi, t[known], steps[known])
+    none = lo > hi
+    lo[none], hi[none] = 0, 0
+    base = (lo + hi) // 2
+    q = np.where(known, np.clip(steps - base[t], -32767, 32767), UNKNOWN_Q).astype(np.int16)
+    nv = normal[rr, cc, :2].astype(np.float64)
+    qn = np.where(np.isfinite(nv).all(axis=1)[:, None], np.clip(np.round(nv * NORMAL_SCALE), -32767, 32767),
+                  UNKNOWN_Q).astype(np.int16)
+    var = variance[rr, cc].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        sigma = np.sqrt(np.where(var >= 0, var, np.nan)).astype(np.float32)
+    packed = np.packbits(mask.reshape(len(tr), ts * ts), axis=1)
+    return mask.sum(axis=(1, 2)), packed, base, q, qn, sigma, stamp[rr, cc], hi - lo > 65534
+
+
+def cells_reference(mask: np.ndarray, tr: np.ndarray, tc: np.ndarray, ts: int, h: int, w: int,
+                    counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``update_kernels.cells`` in numpy: (rows, cols) of the set mask bits, tile after tile, row-major in each;
+    empty arrays when a tile's bits disagree with its count or a bit lies outside the (h, w) map."""
+    bits = np.unpackbits(mask, axis=1, count=ts * ts).astype(bool)
+    t, k = np.nonzero(bits)
+    rows, cols = tr[t] * ts + k // ts, tc[t] * ts + k % ts
+    if not np.array_equal(bits.sum(axis=1), counts) or (rows >= h).any() or (cols >= w).any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return rows.astype(np.int64), cols.astype(np.int64)
+
+
 def decode(update: dict[str, Any]) -> dict[str, Any]:
     """The changed cells of an update as arrays: rows, cols, height, normal (N, 3), variance, stamp, and per
     tile (row, col, version). Uses only numpy and zstandard."""

@@ -212,7 +212,8 @@ def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
     x1, y1 = rng.uniform(0.0, 2.0, 300), rng.uniform(-0.5, 0.5, 300)
     fast = post._band_max(0.5, 0.1, x1, y1)
     ref = post._band_max_reference(0.5, 0.1, x1, y1)
-    assert np.mean(np.isclose(fast, ref)) > 0.98 and fast.max() > 0.3
+    np.testing.assert_array_equal(fast, ref)
+    assert fast.max() > 0.3
 
 
 def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):

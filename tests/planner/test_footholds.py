@@ -39,3 +39,26 @@ def test_a_narrow_strip_fits_a_sole_only_along_it():
     narrow = _map(np.abs(rows - 50) < 2)  # 0.06 m: not even along it, at most 1/4 of the sole unknown
     assert not could_stand(narrow, np.array([1.01]), np.array([1.01]), FOOT, 0.25)[0]
     assert could_stand(narrow, np.array([1.01]), np.array([1.01]), FOOT, 0.5)[0]
+
+
+def test_compiled_could_stand_matches_its_numpy_reference():
+    """Random known patches, stripes and holes, points round and past the map, several unknown shares: the
+    compiled early-exit search over headings gives exactly what counting every sample does."""
+    from services.planner.heuristic.footholds import could_stand_reference
+    rng = np.random.default_rng(5)
+    h, w = 120, 140
+    rows, cols = np.mgrid[0:h, 0:w]
+    blobs = np.zeros((h, w))
+    for _ in range(12):
+        r, c, s = rng.uniform(0, h), rng.uniform(0, w), rng.uniform(3, 15)
+        blobs += np.exp(-((rows - r) ** 2 + (cols - c) ** 2) / (2 * s * s))
+    known = (blobs > 0.3) & (rng.random((h, w)) > 0.08) & (cols % 17 > 2)
+    m = _map(known)
+    n = 4000
+    x, y = rng.uniform(-0.2, w * 0.02 + 0.2, n), rng.uniform(-0.2, h * 0.02 + 0.2, n)
+    for max_unknown, samples, headings in ((0.25, (6, 4), 16), (0.0, (6, 4), 16), (0.5, (4, 3), 8),
+                                           (1.0, (3, 2), 4)):
+        got = could_stand(m, x, y, FOOT, max_unknown, samples, headings)
+        want = could_stand_reference(m, x, y, FOOT, max_unknown, samples, headings)
+        np.testing.assert_array_equal(got, want)
+        assert max_unknown == 1.0 or (want.any() and not want.all())  # both answers occur

@@ -1,5 +1,8 @@
-"""The compiled kernels' shortcuts never change an answer: the upper-body check's window and block bounds (holes
-and map edges included), snapping, and sole placement."""
+"""The compiled kernels give what their numpy references give, and their shortcuts never change an answer: the
+upper-body check (its window and block bounds, holes and map edges included), snapping, sole placement, the
+placement store and the search's heap."""
+import heapq
+
 import numpy as np
 
 from services.planner.plugins import collision_kernel
@@ -36,10 +39,7 @@ def test_snap_unique_matches_snap_cell_key_unique_and_positions():
     for _ in range(50):
         x, y, yaw = rng.uniform(-2.5, 6.5, 150), rng.uniform(-3.5, 3.5, 150), rng.uniform(-7.0, 7.0, 150)
         x[:30] = np.round(x[:30] / 0.01) * 0.01  # half-cell ties round to even, as np.rint does
-        ix, iy, ib, inside = lat.snap(x, y, yaw)
-        ck, first = np.unique(lat.cell_key(ix[inside], iy[inside], ib[inside]), return_index=True)
-        want = (ck, *lat.positions(ix[inside][first], iy[inside][first], ib[inside][first]))
-        for got, ref in zip(lat.snap_unique(x, y, yaw), want, strict=True):
+        for got, ref in zip(lat.snap_unique(x, y, yaw), lat.snap_unique_reference(x, y, yaw), strict=True):
             np.testing.assert_array_equal(got, ref)
 
 
@@ -61,3 +61,106 @@ def test_compiled_sole_placement_matches_the_numpy_one_on_a_scanned_map(params, 
     assert 0.3 < fast.valid.mean() < 0.98 and (fast.support < 0.95).any() and (fast.intrusion > 0).any()
     for f in ("z", "roll", "pitch", "support", "unknown", "intrusion", "valid"):
         assert np.array_equal(getattr(fast, f), getattr(ref, f), equal_nan=True), f
+
+
+def test_compiled_upper_body_check_matches_its_numpy_reference():
+    """Boxes over a wall, scan holes and past the map's edges, with the bounds the plugin builds: the same
+    answer as looking every sample up with ``heights_at``."""
+    from common.terrain.terrain_map import ElevationMap
+    from services.planner.plugins.collision import boxes_clear_reference, rectangle_samples
+    rng = np.random.default_rng(11)
+    m = ElevationMap.empty(0.02, (-0.4, 1.2), (-0.2, 1.0))
+    height = rng.normal(0.0, 0.02, m.shape)
+    height[25:35, 30:36] = 1.1  # a wall
+    height[rng.random(m.shape) < 0.15] = np.nan  # scan holes
+    height[:, :4] = np.nan  # an unseen strip at the map edge
+    m.height[...] = height
+    hpad = np.pad(np.asarray(m.height, np.float64), 1, constant_values=np.nan)
+    bmax = collision_kernel.cell_block_max(hpad)
+    u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), (0.5, 0.7), 0.1)
+    u, v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+    wmax, r = collision_kernel.box_window_max(bmax, u, v, 1.0 / m.resolution)
+    n = 3000
+    cx, cy = rng.uniform(-0.7, 1.5, n), rng.uniform(-0.5, 1.3, n)
+    yaw, limit = rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.05, 1.3, n)
+    got = collision_kernel.box_clear(hpad, bmax, wmax, r, 1.0 / m.resolution, m.origin[0], m.origin[1], cx, cy, yaw,
+                                     u, v, limit)
+    want = boxes_clear_reference(m, cx, cy, yaw, u, v, limit)
+    np.testing.assert_array_equal(got, want)
+    assert 0.2 < want.mean() < 0.9
+
+
+def _store(rng, w=23, h=17, bins=8):
+    """A placement store's arrays, some cells placed at stamps 2 to 5 and some (x, y) cells dirtied after."""
+    n = w * h * bins
+    placed = np.where(rng.random(n) < 0.6, rng.integers(2, 6, n), 0).astype(np.int32)
+    dirty = rng.integers(1, 6, w * h).astype(np.int32)
+    values = rng.normal(0.0, 1.0, (n, 6)).astype(np.float32)
+    values[rng.random(n) < 0.2, 0] = np.nan
+    return values, placed, dirty
+
+
+def test_compiled_placement_store_lookup_put_and_gather_match_their_numpy_references():
+    from services.planner.placement import store_kernels
+    from services.planner.placement.store import gather_reference, lookup_reference, put_reference
+    rng = np.random.default_rng(12)
+    w, h, bins, req_w, req_h, dx, dy = 23, 17, 8, 9, 6, 5, 4
+    values, placed, dirty = _store(rng, w, h, bins)
+    ck = rng.integers(0, req_w * req_h * bins, 500)
+    got, want = store_kernels.lookup(ck, bins, req_w, dx, dy, w, placed, dirty), \
+        lookup_reference(ck, bins, req_w, dx, dy, w, placed, dirty)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert 0.2 < want[1].mean() < 0.9
+    for run in (store_kernels.lookup, lookup_reference):  # a region past the store is refused, not read
+        with np.testing.assert_raises(IndexError):
+            run(np.array([req_w * req_h * bins - 1]), bins, req_w, w, h, w, placed, dirty)
+
+    keys = rng.choice(values.shape[0], 300, replace=False)
+    z, roll, pitch, support, unknown, intrusion = rng.normal(0.0, 1.0, (6, 300))
+    valid = rng.random(300) < 0.8
+    stores = [(values.copy(), placed.copy()) for _ in range(2)]
+    store_kernels.put(*stores[0], keys, np.int32(7), z, valid, roll, pitch, support, unknown, intrusion)
+    put_reference(*stores[1], keys, np.int32(7), z, valid, roll, pitch, support, unknown, intrusion)
+    np.testing.assert_array_equal(stores[0][0], stores[1][0])
+    np.testing.assert_array_equal(stores[0][1], stores[1][1])
+
+    keys = rng.integers(0, values.shape[0], 400)
+    got, want = store_kernels.gather(stores[0][0], keys), gather_reference(stores[0][0], keys)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert 0.5 < want[-1].mean() < 1.0
+
+
+def test_compiled_heap_pops_in_the_order_heapq_does():
+    """(key, h, state) entries with tied keys and tied h, pushed, heapified and popped: the order Python's heapq
+    gives the tuples ``ARAStar`` pushes."""
+    from services.planner.search import fused_kernel
+    rng = np.random.default_rng(13)
+    n = 2000
+    entries = [(float(k), float(hv), int(s)) for k, hv, s in
+               zip(rng.integers(0, 40, n) * 0.5, rng.integers(0, 5, n) * 0.25, rng.permutation(n))]
+    hk, hv, hs = np.empty(n), np.empty(n), np.empty(n, np.int64)
+    size, ref = 0, []
+    for e in entries[:n // 2]:
+        size = fused_kernel.heap_push(hk, hv, hs, size, *e)
+        heapq.heappush(ref, e)
+    popped, want = [], []
+    for i in range(n // 2, n):  # pushes and pops interleaved
+        size = fused_kernel.heap_push(hk, hv, hs, size, *entries[i])
+        heapq.heappush(ref, entries[i])
+        if i % 3 == 0:
+            popped.append((hk[0], hv[0], int(hs[0])))
+            size = fused_kernel.heap_pop(hk, hv, hs, size)
+            want.append(heapq.heappop(ref))
+    assert popped == want
+    while size:
+        popped.append((hk[0], hv[0], int(hs[0])))
+        size = fused_kernel.heap_pop(hk, hv, hs, size)
+    assert popped == want + sorted(ref)
+
+    hk[:n], hv[:n], hs[:n] = zip(*entries)
+    fused_kernel.heapify(hk, hv, hs, n)
+    ref = list(entries)
+    heapq.heapify(ref)
+    assert list(zip(hk.tolist(), hv.tolist(), hs.tolist())) == ref  # the very same layout as heapq's

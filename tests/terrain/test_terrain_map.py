@@ -145,3 +145,19 @@ def test_compiled_align_feet_matches_the_numpy_reference_on_a_scanned_map():
         assert 0.05 < got.valid_center.mean() < 0.9
         for field in ("z", "roll", "pitch", "normal", "support", "max_intrusion", "unknown_fraction", "valid_center"):
             np.testing.assert_allclose(getattr(got, field), getattr(ref, field), atol=1e-12, err_msg=field)
+
+
+def test_compiled_known_cell_matches_known_at():
+    """Points on cell edges, in holes and past every border of the map: the compiled cell test (what sole
+    kernels read the map's ``sole_buffers`` with) says what ``known_at`` says."""
+    from common.terrain.align_kernel import known_cell
+    rng = np.random.default_rng(9)
+    m = ElevationMap.empty(0.02, (-0.5, 1.5), (0.3, 1.3))
+    m.height[...] = np.where(rng.random(m.shape) < 0.3, np.nan, rng.normal(0.0, 0.1, m.shape))
+    x, y = rng.uniform(-0.7, 1.7, 3000), rng.uniform(0.1, 1.5, 3000)
+    x[:500], y[:500] = np.round(x[:500] / 0.02) * 0.02, np.round(y[:500] / 0.02) * 0.02  # on cell edges
+    buf = m.sole_buffers()
+    got = np.array([known_cell(buf, a, b) for a, b in zip(x, y)])
+    want = m.known_at(np.column_stack([x, y]))
+    np.testing.assert_array_equal(got, want)
+    assert 0.2 < want.mean() < 0.6

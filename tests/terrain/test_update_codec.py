@@ -170,3 +170,47 @@ def test_a_bad_update_is_refused_and_changes_nothing():
             dst.apply_tiles(bad)
         np.testing.assert_array_equal(dst.height, before)
         assert dst.version == 0
+
+
+def test_compiled_gather_and_cells_match_their_numpy_references():
+    """Whole and incremental updates of rough maps with partial edge tiles, a tile too tall for int16 steps and
+    corrupt masks: every array the compiled gather and scatter give, bit for bit as the numpy ones."""
+    from common.terrain import update_kernels
+    from common.terrain.update_codec import HEIGHT_STEP, cells_reference, gather_reference
+    rng = np.random.default_rng(21)
+    tall = random_map(8)
+    tall.height[10, 10], tall.height[20, 30] = -40.0, 45.0  # one tile spans 85 m: wide at a 1 mm step
+    for m in (random_map(6), tall):
+        since_all = m.version
+        rows, cols = rng.integers(0, m.shape[0], 300), rng.integers(0, m.shape[1], 300)
+        m.height[rows[:100], cols[:100]] = np.nan  # some changed cells became unknown
+        m.mark_cells_changed(rows, cols)
+        tiles = m.changed_tiles(0)
+        tr, tc = np.array([t[0] for t in tiles], np.int64), np.array([t[1] for t in tiles], np.int64)
+        for since in (0, since_all):
+            step = np.where(rng.random(len(tr)) < 0.3, 0.004, HEIGHT_STEP)
+            step[(tr == 0) & (tc == 0)] = HEIGHT_STEP  # the tall tile's
+            args = (tr, tc, m.tile_size, since, since == 0, m.height, m.normal, m.variance, m.stamp,
+                    m.cell_version, step)
+            got, want = update_kernels.gather(*args), gather_reference(*args)
+            for name, a, b in zip(("counts", "mask", "base", "q", "qn", "sigma", "stamps", "wide"), got, want,
+                                  strict=True):
+                assert a.dtype == b.dtype, name
+                np.testing.assert_array_equal(a, b, err_msg=name)
+            counts, mask = want[0], want[1]
+            assert (m is tall and since == 0) == bool(want[-1].any()) and 0 < counts.sum() < m.height.size
+            h, w = m.shape
+            bad_count = counts.copy()
+            bad_count[0] += 1
+            off_map = tr.copy()
+            off_map[-1] += 10
+            extra = mask.copy()
+            extra[0, -1] |= 1  # a bit past the tile's ts * ts cells: not read
+            for cargs in ((mask, tr, tc, h, w, counts), (mask, tr, tc, h, w, bad_count),
+                          (mask, off_map, tc, h, w, counts), (extra, tr, tc, h, w, counts),
+                          (mask, tr, tc, h - 5, w, counts)):
+                mk, a, b, hh, ww, n = cargs
+                got = update_kernels.cells(mk, a, b, m.tile_size, hh, ww, n)
+                want_cells = cells_reference(mk, a, b, m.tile_size, hh, ww, n)
+                for x, y in zip(got, want_cells, strict=True):
+                    np.testing.assert_array_equal(x, y)

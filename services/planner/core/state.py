@@ -156,6 +156,14 @@ class Lattice:
                            np.ascontiguousarray(yaw, np.float64), float(self.cell), float(self.bin_size),
                            int(self.bins), int(self.ix0), int(self.iy0), int(self.width), int(self.height))
 
+    def snap_unique_reference(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray):
+        """``snap_unique`` in numpy (``snap``, ``cell_key``, ``np.unique`` and ``positions``): the specification
+        its compiled kernel is tested against."""
+        ix, iy, ib, inside = self.snap(x, y, yaw)
+        ix, iy, ib = ix[inside], iy[inside], ib[inside]
+        ck, first = np.unique(self.cell_key(ix, iy, ib), return_index=True)
+        return (ck, *self.positions(ix[first], iy[first], ib[first]))
+
     def cell_key(self, ix: np.ndarray, iy: np.ndarray, ib: np.ndarray) -> np.ndarray:
         """Key of a (cell, yaw bin) irrespective of leg: the placement cache's index (yaw bins of a cell adjacent,
         so the lazily paged arrays touch few pages)."""

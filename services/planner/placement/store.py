@@ -173,6 +173,32 @@ class PlacementCache:
         return self.values[((iy + self._dy) * self._w + ix + self._dx) * b + ib]
 
 
+def lookup_reference(ck: np.ndarray, bins: int, req_w: int, dx: int, dy: int, w: int, placed: np.ndarray,
+                     dirty: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``store_kernels.lookup`` in numpy: (store keys, needs placing) of request cell keys, the request's cell
+    (ix, iy) shifted by (dx, dy) into the store's ``w`` cells wide (as ``PlacementCache.row`` reads it)."""
+    rest, ib = np.divmod(np.asarray(ck, np.int64), bins)
+    iy, ix = np.divmod(rest, req_w)
+    wk = ((iy + dy) * w + ix + dx) * bins + ib
+    if wk.size and (wk.min() < 0 or wk.max() >= placed.size):
+        raise IndexError("a lattice cell lies outside the placement store")
+    return wk, placed[wk] < dirty[wk // bins]
+
+
+def put_reference(values: np.ndarray, placed: np.ndarray, keys: np.ndarray, stamp: int, z: np.ndarray,
+                  valid: np.ndarray, roll: np.ndarray, pitch: np.ndarray, support: np.ndarray, unknown: np.ndarray,
+                  intrusion: np.ndarray) -> None:
+    """``store_kernels.put`` in numpy: the ``_FIELDS`` of new placements (z NaN where invalid) under ``keys``."""
+    values[keys] = np.column_stack([np.where(valid, z, np.nan), roll, pitch, support, unknown, intrusion])
+    placed[keys] = stamp
+
+
+def gather_reference(values: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``store_kernels.gather`` in numpy: the ``_FIELDS`` stored under ``keys``, and valid (z known)."""
+    rows = values[keys].astype(np.float64)
+    return (*rows.T, np.isfinite(rows[:, 0]))
+
+
 def foot_pose(foot: Foot, support: float = 1.0) -> FootPose:
     r, p, y = foot.pose.rpy
     return FootPose(LEG_NAMES.index(foot.leg), foot.pose.x, foot.pose.y, foot.pose.z, float(r), float(p), float(y),

@@ -1,6 +1,8 @@
 """Collision checks: the foot sole on an occupancy grid, the upper body, and the original's cell check."""
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from common.model.geometry import wrap_angle
@@ -19,6 +21,17 @@ def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tup
     u, v = u.ravel()[None, :], v.ravel()[None, :]
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     return cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v
+
+
+def boxes_clear_reference(terrain: Any, cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, u: np.ndarray, v: np.ndarray,
+                          limit: np.ndarray) -> np.ndarray:
+    """``collision_kernel.box_clear`` in numpy: per box (centre cx, cy, heading yaw), no terrain
+    (``ElevationMap.heights_at``) above its ``limit`` at any sample (offsets u, v in the box's frame)."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px, py = cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v
+    h = terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
+    with np.errstate(invalid="ignore"):
+        return ~(h > np.asarray(limit)[:, None]).any(axis=1)
 
 
 class FootCollisionCheck(CollisionCheckPlugin):
