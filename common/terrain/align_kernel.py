@@ -2,7 +2,7 @@
 
 The planner places every new candidate foot through it. Written out per sole it avoids the thirty-odd small
 numpy temporaries the vectorised form needs per call, which dominate at the few dozen soles an expansion asks
-for. The arithmetic follows the vectorised reference step by step (tests compare the two).
+for. The arithmetic follows the vectorised reference (``ElevationMap.align_feet_reference``) step by step.
 """
 from __future__ import annotations
 
@@ -25,8 +25,10 @@ def _clip_index(f, limit):
 
 @nb.njit(**_OPTS)
 def known_cell(buf, x, y):
-    """Whether the map cell containing (x, y) has a height (``ElevationMap.known_at``), on the map's
-    ``sole_buffers()``; off the map is unknown."""
+    """Whether the map cell containing (x, y) has a height, on the map's ``sole_buffers()``; off the map is
+    unknown.
+
+    Reference: common.terrain.terrain_map:ElevationMap.known_at"""
     hf, _, inv, offx, offy, w, h, stride = buf
     cell = (_clip_index(math.floor(y * inv + offy), h) * stride + _clip_index(math.floor(x * inv + offx), w)
             + stride + 1)
@@ -36,7 +38,9 @@ def known_cell(buf, x, y):
 @nb.njit(**_OPTS)
 def align_soles(hf, nf, inv, offx, offy, w, h, stride, x, y, yaw, uv, clearance, max_intrusion):
     """(z, roll, pitch, normal, support, max_intrusion, unknown_fraction, valid_center) of soles centred at
-    (x, y) with heading yaw, on the NaN-bordered flat height/normal buffers hf (H+2)(W+2) and nf (.., 3)."""
+    (x, y) with heading yaw, on the NaN-bordered flat height/normal buffers hf (H+2)(W+2) and nf (.., 3).
+
+    Reference: common.terrain.terrain_map:ElevationMap.align_feet_reference"""
     n = x.size
     count = uv.shape[0]
     inv_count = 1.0 / count

@@ -14,7 +14,9 @@ NORMAL_SCALE = 32767.0
 @nb.njit(**_OPTS)
 def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_version, step):
     """The changed cells of tiles (tr, tc) in update order: (counts, mask bytes, base, q, qn, sigma, stamps,
-    wide): `wide` flags the tiles whose heights span more than int16 steps (the caller coarsens their step)."""
+    wide): `wide` flags the tiles whose heights span more than int16 steps (the caller coarsens their step).
+
+    Reference: common.terrain.update_codec:gather_reference"""
     h, w = height.shape
     nt = tr.size
     nbytes = (ts * ts + 7) // 8
@@ -85,8 +87,10 @@ def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_
 
 @nb.njit(**_OPTS)
 def cells(mask, tr, tc, ts, h, w, counts):
-    """(rows, cols) of the set mask bits, tile after tile; (-1, -1) arrays when a count disagrees or a cell
-    falls outside the map."""
+    """(rows, cols) of the set mask bits, tile after tile; empty arrays when a count disagrees or a cell falls
+    outside the map.
+
+    Reference: common.terrain.update_codec:cells_reference"""
     nt = tr.size
     n = counts.sum()
     rows = np.empty(n, np.int64)

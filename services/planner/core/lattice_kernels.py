@@ -14,7 +14,9 @@ TWO_PI = 2.0 * math.pi
 @njit(cache=True, nogil=True)
 def snap_unique(x, y, yaw, cell, bin_size, bins, ix0, iy0, width, height):
     """(cell keys ascending, x, y, yaw) of the distinct lattice cells (cell, yaw bin) that poses snap to inside
-    the region: ``Lattice.snap``, ``cell_key``, ``np.unique`` and ``positions`` fused."""
+    the region, in one pass.
+
+    Reference: services.planner.core.state:Lattice.snap_unique_reference"""
     n = x.size
     keys = np.empty(n, np.int64)
     m = 0

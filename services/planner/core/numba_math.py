@@ -11,4 +11,5 @@ TWO_PI = 2.0 * math.pi
 
 
 #: ``common.model.geometry.wrap_angle``, compiled: one definition for numpy and the kernels.
+#: Reference: common.model.geometry:wrap_angle
 wrap_angle = njit(cache=True)(geometry.wrap_angle)

@@ -11,7 +11,9 @@ from common.terrain.align_kernel import known_cell
 @njit(cache=True, nogil=True)
 def samples_fit(buf, x, y, du, dv, need):
     """buf: the map's ``sole_buffers()``; x, y: (N,) points; du, dv: (headings, samples) world offsets of the
-    sole samples per heading; need: known samples a sole needs. (N,) bool."""
+    sole samples per heading; need: known samples a sole needs. (N,) bool.
+
+    Reference: services.planner.heuristic.footholds:could_stand_reference"""
     n_head, n_samp = du.shape
     out = np.zeros(x.size, np.bool_)
     for i in range(x.size):

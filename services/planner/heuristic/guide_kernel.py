@@ -1,5 +1,5 @@
 """``TerrainGuide.estimate`` compiled (numba): the guide's cost-to-go per candidate. Shared by the Python search
-(through the guide) and the compiled search (``fused_kernel.expand``)."""
+(through the guide) and the compiled search (``fused_expand.expand``)."""
 from __future__ import annotations
 
 import math
@@ -12,8 +12,10 @@ from services.planner.core.numba_math import wrap_angle
 
 @njit(cache=True)
 def guide(x, y, yaw, gx, gy, gyaw, dist, heading, use_heading, ox, oy, res, d_other, t_other, has_stance, k):
-    """The guide's estimate per candidate (``TerrainGuide.estimate``). k: (scale, dist_w, step_cost, max_step,
-    max_turn, angle_cost, tol_xy, heading_cost, heading_near, unreachable)."""
+    """The guide's estimate per candidate. k: (scale, dist_w, step_cost, max_step, max_turn, angle_cost,
+    tol_xy, heading_cost, heading_near, unreachable).
+
+    Reference: services.planner.heuristic.guide:TerrainGuide.estimate_reference"""
     m = len(x)
     out = np.empty(m)
     h, w = dist.shape

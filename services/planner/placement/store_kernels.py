@@ -11,7 +11,9 @@ from numba import njit
 @njit(cache=True, nogil=True)
 def lookup(ck, bins, req_w, dx, dy, w, placed, dirty):
     """(store keys, needs placing) of request cell keys: a cell needs placing when it was never placed or the
-    terrain under it changed after (its stamp is below its (x, y) cell's dirty stamp)."""
+    terrain under it changed after (its stamp is below its (x, y) cell's dirty stamp).
+
+    Reference: services.planner.placement.store:lookup_reference"""
     n = ck.size
     wk = np.empty(n, np.int64)
     todo = np.empty(n, np.bool_)
@@ -28,7 +30,9 @@ def lookup(ck, bins, req_w, dx, dy, w, placed, dirty):
 
 @njit(cache=True, nogil=True)
 def put(values, placed, keys, stamp, z, valid, roll, pitch, support, unknown, intrusion):
-    """Store new placements (z NaN where the placement is invalid) under ``keys``, stamped ``stamp``."""
+    """Store new placements (z NaN where the placement is invalid) under ``keys``, stamped ``stamp``.
+
+    Reference: services.planner.placement.store:put_reference"""
     for i in range(keys.size):
         k = keys[i]
         values[k, 0] = z[i] if valid[i] else np.nan
@@ -42,7 +46,9 @@ def put(values, placed, keys, stamp, z, valid, roll, pitch, support, unknown, in
 
 @njit(cache=True, nogil=True)
 def gather(values, keys):
-    """(z, roll, pitch, support, unknown, intrusion, valid) of the stored placements under ``keys``."""
+    """(z, roll, pitch, support, unknown, intrusion, valid) of the stored placements under ``keys``.
+
+    Reference: services.planner.placement.store:gather_reference"""
     n = keys.size
     out = np.empty((6, n))
     valid = np.empty(n, np.bool_)

@@ -1,5 +1,5 @@
 """``UpperBodyCollisionCheck``'s terrain check compiled (numba): no sampled terrain above the body's lowest point.
-Shared by the Python search (through the plugin) and the compiled search (``fused_kernel._clear``)."""
+Shared by the Python search (through the plugin) and the compiled search (``fused_expand._clear``)."""
 from __future__ import annotations
 
 import math
@@ -10,7 +10,9 @@ from numba import njit
 
 @njit(cache=True)
 def _height(hpad, inv, ox, oy, px, py):
-    """``ElevationMap.heights_at`` of one point: bilinear where the four cells are known, else the cell, else NaN."""
+    """The height at one point: bilinear where the four cells are known, else the cell, else NaN.
+
+    Reference: common.terrain.terrain_map:ElevationMap.heights_at"""
     h, w = hpad.shape[0] - 2, hpad.shape[1] - 2
     gx, gy = (px - ox) * inv, (py - oy) * inv
     cx, cy = int(math.floor(gx)), int(math.floor(gy))
@@ -49,7 +51,9 @@ def box_clear(hpad, bmax, wmax, r, inv, ox, oy, cx, cy, yaw, u, v, limit):
     """Per box (centre cx, cy, heading yaw, sample offsets u, v in its frame): no sampled terrain above
     ``limit`` (the upper-body check against the terrain). ``wmax`` (``box_window_max``) bounds a whole box
     away from the map's edges with one read, ``bmax`` (``cell_block_max``) each sample; only samples whose
-    bound exceeds the limit are interpolated, so the answer is the same."""
+    bound exceeds the limit are interpolated, so the answer is the same.
+
+    Reference: services.planner.plugins.collision:boxes_clear_reference"""
     m = len(cx)
     out = np.ones(m, np.bool_)
     h, w = hpad.shape[0] - 2, hpad.shape[1] - 2

@@ -15,8 +15,9 @@ from common.terrain.align_kernel import align_soles, known_cell
 
 @njit(cache=True, nogil=True)
 def _align_one(buf, x, y, yaw, uv, clearance, max_intrusion, lift):
-    """(z, roll, pitch, support, unknown, intrusion, valid) of one sole ``lift`` above the centre height
-    (``ElevationTerrainModel._align``)."""
+    """(z, roll, pitch, support, unknown, intrusion, valid) of one sole ``lift`` above the centre height.
+
+    Reference: services.planner.plugins.terrain_model:ElevationTerrainModel._align"""
     hf, nf, inv, offx, offy, w, h, stride = buf
     z, roll, pitch, _, sup, intr, unk, valid = align_soles(
         hf, nf, inv, offx, offy, w, h, stride, np.array([x]), np.array([y]), np.array([yaw]), uv, clearance - lift,
@@ -31,7 +32,9 @@ def _align_one(buf, x, y, yaw, uv, clearance, max_intrusion, lift):
 def place_soles(buf, x, y, yaw, uv, uv_refine, refine, clearance, max_intrusion, max_settle, settle_step,
                 refine_lo, refine_hi, holes):
     """(z, roll, pitch, support, unknown, intrusion, valid) of soles at (x, y, yaw); ``holes`` (K, 2): the offsets
-    tried, nearest first, for a sole whose centre cell has no height."""
+    tried, nearest first, for a sole whose centre cell has no height.
+
+    Reference: services.planner.plugins.terrain_model:ElevationTerrainModel.place_reference"""
     n = x.size
     out = np.empty((6, n))
     valid = np.empty(n, np.bool_)

@@ -1,5 +1,5 @@
 """``InformedHeuristic.estimate`` compiled (numba): the admissible cost-to-go per candidate, one call per
-expansion. Shared by the Python search (through the plugin) and the compiled search (``fused_kernel.expand``);
+expansion. Shared by the Python search (through the plugin) and the compiled search (``fused_expand.expand``);
 ``InformedHeuristic`` documents why the bound is admissible."""
 from __future__ import annotations
 
@@ -40,8 +40,10 @@ def _table_steps(rx, ry, ryaw, layer, flat, n, half, res, bins, tol_xy, tol_yaw,
 
 @njit(cache=True)
 def _lattice_steps(px, py, pyaw, same, gx, gy, gyaw, mirror, flat, lt):
-    """A lattice table's steps (``StepTable.lattice_steps``), 0 where it says nothing. lt: (use, n, half, res,
-    bins, tol_xy, tol_yaw, reach, turn, edge, back, q, offset of its counts in ``flat``)."""
+    """A lattice table's steps, 0 where it says nothing. lt: (use, n, half, res, bins, tol_xy, tol_yaw, reach,
+    turn, edge, back, q, offset of its counts in ``flat``).
+
+    Reference: services.planner.heuristic.step_table:StepTable.lattice_steps"""
     if lt[0] == 0.0:
         return 0.0
     n, half, res, bins = int(lt[1]), int(lt[2]), lt[3], int(lt[4])
@@ -104,7 +106,9 @@ def admissible(x, y, yaw, leg, sx, sy, syaw, has_stance, goal, tol_xy, tol_yaw, 
     goal: (2, 3) goal feet x, y, yaw; cost: (per_step, per_metre, per_radian, scale); reach: (two-step reach,
     two-step turn, two-step turn on the lattice); tab: (n, half, res, bins, tol_xy, tol_yaw, reach, turn, edge,
     back, then per goal foot 13 of its lattice table: ``_lattice_steps``); flat: the coarse table's counts, then
-    the lattice tables'; grid: (ox, oy, res)."""
+    the lattice tables'; grid: (ox, oy, res).
+
+    Reference: services.planner.plugins.informed_heuristic:InformedHeuristic.estimate_reference"""
     m = len(x)
     out = np.empty(m)
     o = 1 - leg

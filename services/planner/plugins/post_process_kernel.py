@@ -1,5 +1,5 @@
 """``StepDynamicsPostProcess``'s swing clearance compiled (numba): the highest terrain under each swing segment.
-Shared by the Python search (through the plugin) and the compiled search (``fused_kernel._clear``)."""
+Shared by the Python search (through the plugin) and the compiled search (``fused_expand._clear``)."""
 from __future__ import annotations
 
 import math
@@ -11,8 +11,10 @@ from numba import njit
 @njit(cache=True)
 def band_max(grid, ox, oy, res, step, x0, y0, x1, y1):
     """Highest value of ``grid`` sampled along each segment (x0, y0) -> (x1[i], y1[i]), at most ``step`` apart
-    (the swing clearance of ``StepDynamicsPostProcess``; each segment sampled on its own, so a candidate's
-    answer does not depend on the others in its batch)."""
+    (the swing clearance; each segment sampled on its own, so a candidate's answer does not depend on the
+    others in its batch).
+
+    Reference: services.planner.plugins.post_process:StepDynamicsPostProcess._band_max_reference"""
     m = len(x1)
     out = np.empty(m)
     hh, ww = grid.shape

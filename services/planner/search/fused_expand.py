@@ -8,7 +8,7 @@ checks that both searches expand the same states and return the same plan):
 - ``_grids_clear``: ``FootCollisionCheck`` and ``OccupancyGridCollisionCheck``;
 - ``_clear``: ``UpperBodyCollisionCheck`` (``collision_kernel.box_clear``, shared) and
   ``StepDynamicsPostProcess``'s swing limit (``post_process_kernel.band_max``, shared);
-- ``_expand``: ``FootstepEnvironment.expand``, with ``InformedHeuristic`` (``informed_heuristic_kernel.admissible``,
+- ``expand``: ``FootstepEnvironment.expand``, with ``InformedHeuristic`` (``informed_heuristic_kernel.admissible``,
   shared) and ``TerrainGuide`` (``guide_kernel.guide``, shared).
 A change to one of those plugins' rules belongs here too.
 """
@@ -127,7 +127,9 @@ from services.planner.search.fused_layout import (
 
 @njit(cache=True, nogil=True)
 def state_pose(key, fp, ip, start, values):
-    """(leg, x, y, z, roll, pitch, yaw, support) of a state (``FootstepEnvironment.pose``)."""
+    """(leg, x, y, z, roll, pitch, yaw, support) of a state.
+
+    Reference: services.planner.search.environment:FootstepEnvironment.pose"""
     if key == ip[I_START_KEY]:
         return start[0, 0], start[0, 1], start[0, 2], start[0, 3], start[0, 4], start[0, 5], start[0, 6], start[0, 7]
     if key < 0:
@@ -158,7 +160,9 @@ def _relative(b, sx, sy, syaw, sz, sign):
 
 @njit(cache=True, nogil=True)
 def _rtr(b, i, fp):
-    """``RotateTranslateRotate.reachable`` of one column."""
+    """Whether one column's step rotates or translates, not both.
+
+    Reference: services.planner.plugins.reachability:RotateTranslateRotate.reachable"""
     lateral = abs(b[DY, i] - fp[P_RTR_SEP])
     forward = abs(b[DX, i])
     if abs(b[DYAW, i]) > fp[P_RTR_EPS]:
@@ -169,7 +173,9 @@ def _rtr(b, i, fp):
 @njit(cache=True, nogil=True)
 def candidate_cells(st, leg, fp, ip, prims, placed, dirty):
     """Generated, snapped, terrain-free-filtered candidates of a stance: (cell keys, x, y, yaw, store keys, needs
-    placing) (``FootstepEnvironment.candidates`` up to the placement look-up)."""
+    placing), what the reference computes up to the placement look-up.
+
+    Reference: services.planner.search.environment:FootstepEnvironment.candidates"""
     sign = 1.0 if leg == 0 else -1.0
     sx, sy, syaw = st[1], st[2], st[6]
     c, s = math.cos(syaw), math.sin(syaw)
@@ -266,7 +272,9 @@ def _reach_and_cost(b, prefiltered, st, bf, leg, fp, ip, costs, raster):
 
 @njit(cache=True, nogil=True)
 def _occupied(grid, ox, oy, res, x, y, outside):
-    """``OccupancyGrid.occupied_at`` of one point."""
+    """Occupancy of the grid cell containing one point; ``outside`` off the grid.
+
+    Reference: services.planner.core.plugin_types:OccupancyGrid.occupied_at"""
     c = np.int64(math.floor((x - ox) / res))
     r = np.int64(math.floor((y - oy) / res))
     h, w = grid.shape
@@ -365,8 +373,10 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv,
             dyn, grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
-    from its candidates (``candidate_cells``, every cell placed): ``FootstepEnvironment.expand``, less the successors
-    whose g it would not lower (the search skips those: they need no heuristic)."""
+    from its candidates (``candidate_cells``, every cell placed), less the successors whose g it would not lower
+    (the search skips those: they need no heuristic).
+
+    Reference: services.planner.search.environment:FootstepEnvironment.expand"""
     leg = 1 - int(st[0])
     sign = 1.0 if leg == 0 else -1.0
     k = ck.size

@@ -63,7 +63,9 @@ def _swap(hk, hh, hs, i, j):
 
 @njit(cache=True, nogil=True)
 def heap_push(hk, hh, hs, n, key, hv, s):
-    """Push onto a heap of ``n`` entries (the arrays have room); returns the new size."""
+    """Push onto a heap of ``n`` entries (the arrays have room); returns the new size.
+
+    Reference: heapq:heappush"""
     hk[n], hh[n], hs[n] = key, hv, s
     i = n
     while i > 0:
@@ -93,7 +95,9 @@ def _sift_down(hk, hh, hs, i, n):
 
 @njit(cache=True, nogil=True)
 def heap_pop(hk, hh, hs, n):
-    """Remove the smallest of ``n`` entries; returns the new size."""
+    """Remove the smallest of ``n`` entries; returns the new size.
+
+    Reference: heapq:heappop"""
     n -= 1
     hk[0], hh[0], hs[0] = hk[n], hh[n], hs[n]
     _sift_down(hk, hh, hs, 0, n)
@@ -102,7 +106,9 @@ def heap_pop(hk, hh, hs, n):
 
 @njit(cache=True, nogil=True)
 def heapify(hk, hh, hs, n):
-    """Order ``n`` entries into a heap."""
+    """Order ``n`` entries into a heap.
+
+    Reference: heapq:heapify"""
     for i in range(n // 2 - 1, -1, -1):
         _sift_down(hk, hh, hs, i, n)
 
@@ -111,13 +117,15 @@ def heapify(hk, hh, hs, n):
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
             incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
             bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
-    """ARA*'s ImprovePath (``ARAStar.run``'s inner loop) for up to ``chunk`` expansions.
+    """ARA*'s ImprovePath (the inner loop of ``ARAStar.run``) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
     expansion meets unplaced cells: ``ctl[C_MISSES]`` of them are in ``miss_k``/``miss_x``), GROW (the heap or
     INCONS buffer is full) or LIMIT (``max_expansions`` reached). With ``ip[I_PLACE]`` (the elevation terrain
     model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``),
-    with ``ip[I_FLAT]`` on its flat floor, and never returns NEED."""
+    with ``ip[I_FLAT]`` on its flat floor, and never returns NEED.
+
+    Reference: services.planner.search.ara_star:ARAStar._improve"""
     goal_key = g1.size - 1
     eps = fctl[F_EPS]
     n = ctl[C_HEAP]
