@@ -8,6 +8,7 @@ restates which plugin: ``fused_model.COMPILED_RULES`` (each plugin's docstring n
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ import pytest
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose, StepPlanRequest
 from services.planner.planner import Planner
+from services.planner.search import fused_kernel
+from services.planner.search.ara_star import ARAStar
 
 
 def run(params, name: str, compiled: bool, terrain, goal, **kw):
@@ -26,6 +29,14 @@ def run(params, name: str, compiled: bool, terrain, goal, **kw):
     req = StepPlanRequest(goal=Pose.from_xyz_rpy(goal[0], goal[1], goal[2], 0.0, 0.0, goal[3]), start=start,
                           max_planning_time=60.0, **kw)
     return planner.plan(req, terrain)
+
+
+def counted(fn: Callable, loops: dict[str, int], name: str) -> Callable:
+    """``fn``, counting its calls in ``loops[name]``."""
+    def call(*args, **kw):
+        loops[name] += 1
+        return fn(*args, **kw)
+    return call
 
 
 def same_plan(a, b) -> None:
@@ -48,12 +59,21 @@ def same_plan(a, b) -> None:
     ("small_humanoid", "turn_180", {"max_expansions": 600, "max_steps": 14}),  # step bound and depth limit
     ("atlas_2d", "l_corridor", {"max_expansions": 800, "mode": "2d"}),  # sole, centre and body occupancy grids
 ])
-def test_compiled_search_matches_python_search_on_scanned_maps(params, scanned_maps, name, scenario, kw):
+def test_compiled_search_matches_python_search_on_scanned_maps(params, scanned_maps, monkeypatch, name, scenario,
+                                                               kw):
+    """``fused_kernel.improve`` (and the expansion it runs) plans as ``ARAStar._improve`` over the plugins: each
+    run counts which of the two loops it really ran."""
     world, terrain = scanned_maps(scenario)
     gx, gy, gyaw = world.goal
     goal = (gx, gy, float(world.height(np.array([gx]), np.array([gy]))[0]), gyaw)
+    loops = {"compiled": 0, "python": 0}
+    monkeypatch.setattr(fused_kernel, "improve", counted(fused_kernel.improve, loops, "compiled"))
+    monkeypatch.setattr(ARAStar, "_improve", counted(ARAStar._improve, loops, "python"))
     py = run(params, name, False, terrain, goal, **kw)
+    python_loops = loops["python"]
+    assert python_loops > 0 and loops["compiled"] == 0
     fused = run(params, name, True, terrain, goal, **kw)
+    assert loops["compiled"] > 0 and loops["python"] == python_loops
     assert fused.stats["search_kernel"] == "compiled"
     assert py.stats["search_kernel"].startswith("python")
     assert py.stats["expansions"] > 100
