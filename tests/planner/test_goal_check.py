@@ -77,10 +77,11 @@ def test_scan_stripes_no_foot_fits_on_do_not_connect(planner):
     assert res.ok, res.message
 
 
-def _timed_check(planner, terrain, start, goals, **kw):
-    """The verdicts and the seconds they took, against twice the planning budget (the reason must come by then)."""
+def _timed_check(planner, terrain, start, goals, diagnose=True):
+    """The verdicts (``diagnose``, as a walk deciding whether to give up asks), against twice the planning budget
+    (the reason must come by then)."""
     t = time.perf_counter()
-    out = check_goals(planner, terrain, start, goals, connected=True, **kw)
+    out = check_goals(planner, terrain, start, goals, connected=True, diagnose=diagnose)
     took = time.perf_counter() - t
     assert took <= 2 * planner.params.get_float("search/max_planning_time", 2.0), took
     return out
@@ -93,6 +94,8 @@ def test_an_unreachable_goal_gets_its_reason_word_at_once(planner):
     pen = rasterize(make_world("pen_goal"), 0.02, (-1.0, 5.0), (-2.0, 2.0))
     v = _timed_check(planner, pen, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0), Pose.from_xyz_rpy(9.0, 0.0, 0.0),
                                            Pose.from_xyz_rpy(1.8, 0.0, 0.0)])
+    plain = check_goals(planner, pen, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)], connected=True)[0]
+    assert (plain.reason_code, plain.final) == ("NO_PATH", False)  # without diagnose: cheap, not final
     assert (v[0].ok, v[0].code, v[0].reason_code, v[0].final) == (False, "NO_SOLUTION", "ENCLOSED", True), v[0]
     assert "enclosed" in v[0].reason and "max_step_height" in v[0].reason
     assert (v[1].reason_code, v[1].final) == ("OFF_MAP", True) and v[2].ok and v[2].reason_code == ""
@@ -120,8 +123,8 @@ def test_unmapped_ground_leaves_the_verdict_open_and_diagnose_sees_past_a_near_e
     assert (v[0].reason_code, v[0].final) == ("NO_PATH", False), v[0]
     assert (v[1].reason_code, v[1].final) == ("UNMAPPED", False), v[1]
     edge = Feet.from_pose(Pose.from_xyz_rpy(1.5, 0.0, 0.0), 0.22)
-    assert _timed_check(planner, cliff, edge, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)])[0].ok
-    v = _timed_check(planner, cliff, edge, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)], diagnose=True)
+    assert _timed_check(planner, cliff, edge, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)], diagnose=False)[0].ok
+    v = _timed_check(planner, cliff, edge, [Pose.from_xyz_rpy(3.0, 0.0, -1.0)])
     assert (v[0].ok, v[0].reason_code, v[0].final) == (False, "NO_PATH", True), v[0]
 
 
@@ -134,5 +137,5 @@ def test_a_pen_scanned_on_the_way_is_enclosed_despite_the_shadows_of_its_walls(p
     behind = np.isnan(terrain.heights_at([[x, 0.0] for x in np.arange(3.8, 4.4, 0.02)]))
     assert behind.mean() > 0.5  # the shadow behind the far wall
     start = Feet.from_pose(Pose.from_xyz_rpy(1.9, 0.0, 0.0), 0.22)
-    v = _timed_check(planner, terrain, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)], diagnose=True)
+    v = _timed_check(planner, terrain, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)])
     assert (v[0].reason_code, v[0].final) == ("ENCLOSED", True), v[0]

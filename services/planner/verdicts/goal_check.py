@@ -78,9 +78,11 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
     goal reachable over traversable, mapped ground?) until one passes; a stretch whose first goal is cut off is
     refused whole (NO_SOLUTION), since the goals right behind it are cut off by the same gap.
 
-    With ``diagnose``, a first goal that passes every check is also looked at for being cut off for good
-    (``enclosure.cut_off``: the connectivity check counts a start within half a metre of a wall or a cliff's edge
-    as on both sides of it); only a final verdict refuses it. For a walk deciding whether to give up."""
+    A stretch refused so is NO_PATH, not final. With ``diagnose`` the first goal, once placed, is looked at for
+    being cut off for good (``enclosure.cut_off``, about 0.1 s): refused as not connected, it learns whether it is
+    ENCLOSED or cut off whatever the unmapped ground holds; accepted, only a final verdict refuses it (the
+    connectivity check counts a start within half a metre of a wall or a cliff's edge as on both sides of it).
+    For a walk deciding whether to give up."""
     params = planner.params
     if params is None:
         raise ValueError("no parameter set loaded")
@@ -116,10 +118,11 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
     if connected:
         _check_connected(planner, terrain, start, placed_feet, out, mode)  # type: ignore[arg-type]
     first = out[0]
-    if diagnose and first is not None and first.ok and 0 in placed_feet:
+    if diagnose and first is not None and 0 in placed_feet and (first.ok or first.reason_code == "NO_PATH"):
         why = _cut_off(planner, terrain, start, placed_feet[0], mode)
-        if why is not None and why.final:
-            out[0] = _refused(why.code, why.message, ErrorCode.NO_SOLUTION, True)
+        if why is not None and (why.final or not first.ok):
+            out[0] = _refused(why.code, why.message if first.ok else f"{why.message} ({first.reason})",
+                              ErrorCode.NO_SOLUTION, why.final)
     return out  # type: ignore[return-value]
 
 
@@ -162,9 +165,7 @@ def _check_connected(planner: Any, terrain: Any, start: Feet, feet: dict[int, Fe
         except PlanningFailure as e:
             if e.code != ErrorCode.NO_SOLUTION:
                 return
-            why = _cut_off(planner, terrain, start, first, mode)
-            verdict = _refused("NO_PATH", e.message, ErrorCode.NO_SOLUTION) if why is None else \
-                _refused(why.code, f"{why.message} ({e.message})", ErrorCode.NO_SOLUTION, why.final)
+            verdict = _refused("NO_PATH", e.message, ErrorCode.NO_SOLUTION)
             for i in stretch:
                 out[i] = verdict
 
