@@ -164,6 +164,7 @@ class Replanner:
         fc = int(fb.get("first_changeable", 0))
         last = max(self.nav.steps)
         if fc > last:
+            self._stop_holding_if_unreachable(rep)
             return  # every step is sent: this walk ends at its last step
         pivot, t_sent = self._choose_pivot(fb, now)
         if version == self.tried_version:

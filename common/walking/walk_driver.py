@@ -11,7 +11,15 @@ from typing import Any
 
 from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, stance_after, unreachable
+from common.walking.goal_choice import (
+    MAX_TARGETS,
+    accepted_targets,
+    distance,
+    end_pose,
+    goal_status,
+    stance_after,
+    unreachable,
+)
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
 from common.walking.replanning import Replanner, WalkClock
 from common.walking.walk_report import NavigationReport
@@ -115,9 +123,12 @@ class Navigator:
         standing_since = time.monotonic()
         wait_until = standing_since + self.cfg.max_wait
         last_failure = ""
+        beyond = self._beyond_reach(feet, goal) if rep.walks else False
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
             chosen = None
             for cand in accepted_targets(self.link, self.cfg, feet, goal)[:MAX_TARGETS]:
+                if beyond and cand[1]:
+                    continue  # the goal itself, which the goal check says no plan reaches: only nearer stances
                 out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
                 if out.plan is not None and out.plan.steps:
                     chosen = cand, out.plan
@@ -166,6 +177,12 @@ class Navigator:
         else:
             self.event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")
         return False
+
+    def _beyond_reach(self, feet: Feet, goal: Pose) -> bool:
+        """Whether the goal check says, for good, that no plan from ``feet`` reaches the goal (after a walk that
+        ended short: the next one then heads only for nearer stances, never into the goal's partial plans)."""
+        status = goal_status(self.link, feet, goal, self.cfg.mode)
+        return not status.ok and status.final
 
     def _gave_up_unreachable(self, rep: NavigationReport, feet: Feet, goal: Pose, standing_s: float,
                              last_failure: str) -> bool:

@@ -9,6 +9,7 @@ from common.sim.worlds import make_world, rasterize
 from common.walking.navigation_link import NavigationSettings
 from common.walking.walk_driver import Navigator
 from services.planner.verdicts.goal_check import check_goals
+from tests.step_control import test_navigation_loop
 from tests.step_control.test_navigation_loop import InProcessLink
 
 
@@ -27,7 +28,8 @@ class DiagnosingLink(InProcessLink):
                 for v in check_goals(self.planner, terrain, start, goals, mode, connected=True, diagnose=diagnose)]
 
 
-def test_a_goal_in_a_closed_pen_is_given_up_at_the_nearest_stance_saying_why():
+def test_a_goal_in_a_closed_pen_is_given_up_at_the_nearest_stance_saying_why(monkeypatch):
+    monkeypatch.setattr(test_navigation_loop, "SIGHT", 2.6)  # from before the pen, its far wall is mapped too
     link = DiagnosingLink(speed=0.2)
     lines: list[str] = []
     try:
