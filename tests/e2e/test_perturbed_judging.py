@@ -99,3 +99,23 @@ def test_the_benchmark_counts_landings_holds_and_sums_a_case():
     assert (row["invalid_steps_executed"], row["steps_on_obstacle"], row["refused"]) == (1, 3, 1)
     assert row["held_s"]["max"] == 1.2 and row["give_up_s"] == 0.3 and row["unreachable"] == ["ENCLOSED"]
     assert row["landing_error_m"]["max"] == 0.03 and row["perturbation_applied"]
+
+
+def test_a_plan_on_the_ground_truth_map_passes_the_judge():
+    """The judge and the planner agree on the truth: every step of a plan made on the stairs' exact map is valid
+    (so a fault counted in a walk comes from where the feet went, not from the judge)."""
+    from common.model.messages import Feet, Pose, StepPlanRequest
+    from common.pluginlib.config import parameter_sets
+    from common.sim.worlds import rasterize
+    from services.planner.planner import Planner
+    params = parameter_sets()["default"]
+    planner = Planner()
+    planner.load(params)
+    world = make_world("stairs")
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(*world.goal[:2], 0.0), start=Feet.from_pose(Pose(), 0.22),
+                                       max_planning_time=5.0, first_solution_only=True),
+                       rasterize(world, 0.02, (-1.0, 5.0), (-2.0, 2.0)))
+    assert res.ok, res.message
+    landings = [Landing.from_foot(s.foot.to_dict(), i + 1) for i, s in enumerate(res.plan.steps)]
+    out = judge_walk(world, landings, [], Limits.from_params(params))
+    assert out["landings"] >= 8 and out["invalid"] == 0, out["faults"]
