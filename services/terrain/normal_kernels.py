@@ -54,70 +54,73 @@ def _box(t, q, ia, ib, ja, jb):
     return t[ib, jb, q] - t[ia, jb, q] - t[ib, ja, q] + t[ia, ja, q]
 
 
-@nb.njit(**_OPTS)
-def _band_fit(zr, i, j, k, res, band, min_cells):
-    """(ok, a, b) of a plane fitted to the window cells within `band` of cell (i, j)'s height."""
-    he, we = zr.shape
-    zc = np.float64(zr[i, j])
-    n = sx = sy = sxx = sxy = syy = sz = sxz = syz = 0.0
-    for u in range(max(i - k, 0), min(i + k + 1, he)):
-        y = (u - i) * res
-        for v in range(max(j - k, 0), min(j + k + 1, we)):
-            if not math.isfinite(zr[u, v]):
-                continue
-            zz = np.float64(zr[u, v]) - zc
-            if abs(zz) > band:
-                continue
-            x = (v - j) * res
-            n += 1.0
-            sx += x
-            sy += y
-            sxx += x * x
-            sxy += x * y
-            syy += y * y
-            sz += zz
-            sxz += x * zz
-            syz += y * zz
-    if n < min_cells:
-        return False, 0.0, 0.0
-    mx, my, mz = sx / n, sy / n, sz / n
-    cxx = sxx / n - mx * mx
-    cxy = sxy / n - mx * my
-    cyy = syy / n - my * my
-    cxz = sxz / n - mx * mz
-    cyz = syz / n - my * mz
-    det = cxx * cyy - cxy * cxy
-    if det <= (0.25 * res * res) ** 2:
-        return False, 0.0, 0.0
-    return True, (cyy * cxz - cxy * cyz) / det, (cxx * cyz - cxy * cxz) / det
-
-
 @nb.njit(inline="always", **_OPTS)
-def _window_fit(t, sa, sb, ja, jb, qi, qj, res, res2, det_min, min_cells):
-    """(ok, a, b, z, s2, q) of the least-squares plane z = a x + b y + c over the known cells of a summed-area
-    box: z its height at cell (qi, qj) (about the moments' reference), s2 the residual variance per cell (m^2,
-    n - 3 degrees of freedom), q = n * the smallest eigenvalue of the cells' xy covariance (m^2): the noise
-    variance over q is the variance of the fitted slope in its worst direction."""
-    n = _box(t, 0, sa, sb, ja, jb)
+def _solve(n, su, sv, suu, suv, svv, sz, szu, szv, szz, qi, qj, res, res2, det_min, min_cells):
+    """(ok, a, b, z, s2, q) of the least-squares plane z = a x + b y + c through cells given by their moments
+    (n and the sums of u, v, uu, uv, vv, z, zu, zv, zz; u, v column and row in cells, z about a reference): z its
+    height at cell (qi, qj), s2 the residual variance per cell (m^2, n - 3 degrees of freedom), q = n * the
+    smallest eigenvalue of the cells' xy covariance (m^2): the noise variance over q is the variance of the
+    fitted slope in its worst direction."""
     if n < min_cells:
         return False, 0.0, 0.0, 0.0, np.inf, 0.0
     inv = 1.0 / n
-    mu, mv, mz = _box(t, 1, sa, sb, ja, jb) * inv, _box(t, 2, sa, sb, ja, jb) * inv, _box(t, 6, sa, sb, ja, jb) * inv
-    cxx = (_box(t, 3, sa, sb, ja, jb) * inv - mu * mu) * res2
-    cxy = (_box(t, 4, sa, sb, ja, jb) * inv - mu * mv) * res2
-    cyy = (_box(t, 5, sa, sb, ja, jb) * inv - mv * mv) * res2
+    mu, mv, mz = su * inv, sv * inv, sz * inv
+    cxx = (suu * inv - mu * mu) * res2
+    cxy = (suv * inv - mu * mv) * res2
+    cyy = (svv * inv - mv * mv) * res2
     det = cxx * cyy - cxy * cxy
     if det <= det_min:
         return False, 0.0, 0.0, 0.0, np.inf, 0.0
-    cxz = (_box(t, 7, sa, sb, ja, jb) * inv - mu * mz) * res
-    cyz = (_box(t, 8, sa, sb, ja, jb) * inv - mv * mz) * res
+    cxz = (szu * inv - mu * mz) * res
+    cyz = (szv * inv - mv * mz) * res
     a = (cyy * cxz - cxy * cyz) / det
     b = (cxx * cyz - cxy * cxz) / det
-    resid = max((_box(t, 9, sa, sb, ja, jb) * inv - mz * mz) - a * cxz - b * cyz, 0.0)
+    resid = max((szz * inv - mz * mz) - a * cxz - b * cyz, 0.0)
     half = 0.5 * (cxx + cyy)
     lam = half - math.sqrt(max(half * half - det, 0.0))
     zq = mz + (a * (qj - mu) + b * (qi - mv)) * res
     return True, a, b, zq, resid * n / max(n - 3.0, 1.0), n * lam
+
+
+@nb.njit(inline="always", **_OPTS)
+def _window_fit(t, sa, sb, ja, jb, qi, qj, res, res2, det_min, min_cells):
+    """_solve over the known cells of the summed-area box of ring rows sa..sb and columns ja..jb."""
+    n = _box(t, 0, sa, sb, ja, jb)
+    if n < min_cells:
+        return False, 0.0, 0.0, 0.0, np.inf, 0.0
+    return _solve(n, _box(t, 1, sa, sb, ja, jb), _box(t, 2, sa, sb, ja, jb), _box(t, 3, sa, sb, ja, jb),
+                  _box(t, 4, sa, sb, ja, jb), _box(t, 5, sa, sb, ja, jb), _box(t, 6, sa, sb, ja, jb),
+                  _box(t, 7, sa, sb, ja, jb), _box(t, 8, sa, sb, ja, jb), _box(t, 9, sa, sb, ja, jb), qi, qj, res,
+                  res2, det_min, min_cells)
+
+
+@nb.njit(**_OPTS)
+def _band_fit(zr, i, j, k, res, res2, band, det_min, min_cells):
+    """(ok, a, b): _solve over the cells of cell (i, j)'s radius-k window within `band` of its height."""
+    he, we = zr.shape
+    zc = np.float64(zr[i, j])
+    n = su = sv = suu = suv = svv = sz = szu = szv = szz = 0.0
+    for r in range(max(i - k, 0), min(i + k + 1, he)):
+        fv = np.float64(r - i)
+        for c in range(max(j - k, 0), min(j + k + 1, we)):
+            if not math.isfinite(zr[r, c]):
+                continue
+            zz = np.float64(zr[r, c]) - zc
+            if abs(zz) > band:
+                continue
+            fu = np.float64(c - j)
+            n += 1.0
+            su += fu
+            sv += fv
+            suu += fu * fu
+            suv += fu * fv
+            svv += fv * fv
+            sz += zz
+            szu += zz * fu
+            szv += zz * fv
+            szz += zz * zz
+    ok, a, b, _, _, _ = _solve(n, su, sv, suu, suv, svv, sz, szu, szv, szz, 0.0, 0.0, res, res2, det_min, min_cells)
+    return ok, a, b
 
 
 @nb.njit(inline="always", **_OPTS)
@@ -143,6 +146,62 @@ def _consensus(ok, a, b, s2, z, zc, s2_max, agree):
                 sb += wq * b[q]
                 sr += wq * s2[q]
     return sr / sw, sa / sw, sb / sw
+
+
+_A, _B, _Z, _S, _Q = 0, 1, 2, 3, 4  # the fields of a cached window fit (_S inf: no fit)
+
+
+@nb.njit(inline="always", **_OPTS)
+def _ring_slot(tag, done, lv, g, radius):
+    """The slot of row g in level lv's ring of window fits, which holds the 2 * radius + 1 rows of window
+    centres the candidates of one row of cells span (a slot taken over from an older row forgets its fits)."""
+    s = g % (2 * radius + 1)
+    if tag[lv, s] != g:
+        tag[lv, s] = g
+        done[lv, s, :] = False
+    return s
+
+
+@nb.njit(inline="always", **_OPTS)
+def _fit_window(fits, done, lv, s, g, h, radius, t, slots, he, we, res, res2, det_min, min_cells):
+    """Fit the window of `radius` cells centred on (g, h) into slot s of level lv's ring."""
+    done[lv, s, h] = True
+    ok, a, b, zq, s2, q = _window_fit(t, max(g - radius, 0) % slots, min(g + radius + 1, he) % slots,
+                                      max(h - radius, 0), min(h + radius + 1, we), g, h, res, res2, det_min,
+                                      min_cells)
+    fits[lv, s, h, _A], fits[lv, s, h, _B], fits[lv, s, h, _Z] = a, b, zq
+    fits[lv, s, h, _S], fits[lv, s, h, _Q] = (s2 if ok else np.inf), q
+
+
+@nb.njit(**_OPTS)
+def _fit_candidates(fits, tag, done, lv, radius, i, j, t, slots, he, we, res, res2, det_min, min_cells):
+    """Fit the candidate windows of cell (i, j) at level lv that its ring does not hold yet."""
+    for q2 in range(9):
+        g, h = i + (q2 // 3 - 1) * radius, j + (q2 % 3 - 1) * radius
+        if 0 <= g < he and 0 <= h < we:
+            s = _ring_slot(tag, done, lv, g, radius)
+            if not done[lv, s, h]:
+                _fit_window(fits, done, lv, s, g, h, radius, t, slots, he, we, res, res2, det_min, min_cells)
+
+
+@nb.njit(inline="always", **_OPTS)
+def _gather(fits, lv, radius, i, j, uc, vc, floor, q_min, w_ok, w_a, w_b, w_s, w_z, he, we, res):
+    """The candidates of cell (i, j) at level lv into w_*: the fits of the windows of `radius` centred on it and
+    `radius` cells away in the eight directions, with their plane's height at the 3 x 3 centroid (uc, vc);
+    returns `floor` lowered to the least residual among them."""
+    for q2 in range(9):
+        g, h = i + (q2 // 3 - 1) * radius, j + (q2 % 3 - 1) * radius
+        w_ok[q2] = False
+        if 0 <= g < he and 0 <= h < we:
+            s = g % (2 * radius + 1)
+            s2 = fits[lv, s, h, _S]
+            if s2 < np.inf:
+                floor = min(floor, s2)
+                fa, fb = fits[lv, s, h, _A], fits[lv, s, h, _B]
+                w_a[q2], w_b[q2], w_s[q2] = fa, fb, s2
+                w_z[q2] = fits[lv, s, h, _Z] + (fa * (uc - h) + fb * (vc - g)) * res
+                w_ok[q2] = fits[lv, s, h, _Q] >= q_min
+    return floor
 
 
 @nb.njit(**_OPTS)
@@ -183,7 +242,7 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
         return 0
     slots = 2 * reach + 2
     t = np.zeros((slots, we + 1, 10))
-    done = 0  # summed-area rows 0..done are in the ring
+    rows_in = 0  # summed-area rows 0..rows_in are in the ring
     near = np.zeros((he + 1, we + 1), np.int32)  # summed-area table of the changed cells
     anywhere = changed.size == 0
     if not anywhere:
@@ -196,19 +255,10 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
             for j in range(we):
                 acc += near[i + 1, j + 1]
                 near[i + 1, j + 1] = near[i, j + 1] + acc
-    fs = 2 * k + 1  # ring of radius-k fits centred on rows i - k .. i + k
-    fa = np.zeros((fs, we))
-    fb = np.zeros((fs, we))
-    fz = np.zeros((fs, we))  # the plane's height at the window's centre cell
-    fr = np.full((fs, we), np.inf)  # residual variance (inf: no fit)
-    fq = np.zeros((fs, we))
-    fdone = -1  # fits of rows .. fdone are in their ring
-    fs2 = 2 * k2 + 1  # radius-2k fits, made when a cell first needs them, for rows i - 2k .. i + 2k
-    m_row = np.full(fs2, -1, np.int64)
-    m_done = np.zeros((fs2, we), np.bool_)
-    m_a, m_b, m_z = np.zeros((fs2, we)), np.zeros((fs2, we)), np.zeros((fs2, we))
-    m_s, m_q = np.full((fs2, we), np.inf), np.zeros((fs2, we))
-    w_ok = np.zeros(9, np.bool_)  # the radius-2k candidates of one cell
+    fits = np.empty((2, 2 * k2 + 1, we, 5))  # rings of window fits: level 0 radius k, level 1 radius 2k
+    tag = np.full((2, 2 * k2 + 1), -1, np.int64)
+    done = np.zeros((2, 2 * k2 + 1, we), np.bool_)
+    w_ok = np.zeros(9, np.bool_)  # the candidates of one cell
     w_a, w_b, w_s, w_z = np.zeros(9), np.zeros(9), np.zeros(9), np.zeros(9)
     det_min = (0.25 * res * res) ** 2
     rms2 = edge_rms * edge_rms
@@ -217,32 +267,30 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
     side = 2 * k + 1  # a window of radius k with every cell known pins the slope with n * var = q_full:
     q_min = min_spread * side * side * res2 * (side * side - 1) / 12.0  # less than this share of it: too sparse
     kink2 = kink * kink
-    jc0, jc1 = max(c0 - f0 - k, 0), min(c1 - f0 + k, we)
+    jc0, jc1 = max(c0 - f0 - k, 0), min(c1 - f0 + k, we)  # the centres of the candidates of cells c0..c1
+    fitted = max(r0 - e0 - k, 0) - 1  # radius-k fits of rows ..fitted are made
     counts = np.zeros(r1 - r0, np.int64)
     for ri in range(r1 - r0):
         i = r0 - e0 + ri
-        while done < min(i + reach + 1, he):
-            _integral_row(t, slots, zr, ref, done)
-            done += 1
-        if fdone < i - k - 1:
-            fdone = i - k - 1
-        while fdone < min(i + k, he - 1):
-            fdone += 1
-            g = fdone
-            slot = g % fs
-            ia, ib = max(g - k, 0), min(g + k + 1, he)
-            sa, sb = ia % slots, ib % slots
+        while rows_in < min(i + reach + 1, he):
+            _integral_row(t, slots, zr, ref, rows_in)
+            rows_in += 1
+        while fitted < min(i + k, he - 1):  # the radius-k fits, a row ahead (every refitted cell reads them)
+            fitted += 1
+            g = fitted
+            s = _ring_slot(tag, done, 0, g, k)
             na, nb_ = max(g - reach - k, 0), min(g + reach + k + 1, he)
             for j in range(jc0, jc1):
-                fr[slot, j] = np.inf
                 if not anywhere:
                     ja, jb = max(j - reach - k, 0), min(j + reach + k + 1, we)
                     if near[nb_, jb] - near[na, jb] - near[nb_, ja] + near[na, ja] == 0:
+                        fits[0, s, j, _S] = np.inf  # no cell that reads it is refitted
                         continue
-                ok, a, b, zq, s2, q = _window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res, res2,
-                                                  det_min, min_cells)
+                ok, a, b, zq, s2, q = _window_fit(t, max(g - k, 0) % slots, min(g + k + 1, he) % slots, max(j - k, 0),
+                                                  min(j + k + 1, we), g, j, res, res2, det_min, min_cells)
+                fits[0, s, j, _S] = s2 if ok else np.inf
                 if ok:
-                    fa[slot, j], fb[slot, j], fz[slot, j], fr[slot, j], fq[slot, j] = a, b, zq, s2, q
+                    fits[0, s, j, _A], fits[0, s, j, _B], fits[0, s, j, _Z], fits[0, s, j, _Q] = a, b, zq, q
         ia4, ib4 = max(i - reach, 0), min(i + reach + 1, he)
         ia2, ib2 = max(i - k2, 0), min(i + k2 + 1, he)
         cnt = 0
@@ -266,48 +314,18 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
                 inv3 = 1.0 / _box(t, 0, la, lb, lja, ljb)
                 zc = _box(t, 6, la, lb, lja, ljb) * inv3
                 uc, vc = _box(t, 1, la, lb, lja, ljb) * inv3, _box(t, 2, la, lb, lja, ljb) * inv3
-                floor = np.inf  # the least residual of any window: the noise a window on one facet leaves
-                for q2 in range(9):
-                    g, h = i + (q2 // 3 - 1) * k, j + (q2 % 3 - 1) * k
-                    w_ok[q2] = False
-                    if 0 <= g < he and 0 <= h < we:
-                        gs = g % fs
-                        s2 = fr[gs, h]
-                        floor = min(floor, s2)
-                        if s2 < np.inf:
-                            w_a[q2], w_b[q2], w_s[q2] = fa[gs, h], fb[gs, h], s2
-                            w_z[q2] = fz[gs, h] + (fa[gs, h] * (uc - h) + fb[gs, h] * (vc - g)) * res
-                            w_ok[q2] = fq[gs, h] >= q_min
+                # floor: the least residual of any window, the noise a window on one facet leaves
+                floor = _gather(fits, 0, k, i, j, uc, vc, np.inf, q_min, w_ok, w_a, w_b, w_s, w_z, he, we, res)
                 best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
-                if not best < np.inf:
+                if not best < np.inf:  # no radius-k window qualifies: the radius-2k ones, fitted as cells ask
                     lv = 1
-                    for q2 in range(9):
-                        g, h = i + (q2 // 3 - 1) * k2, j + (q2 % 3 - 1) * k2
-                        w_ok[q2] = False
-                        if g < 0 or g >= he or h < 0 or h >= we:
-                            continue
-                        gs = g % fs2
-                        if m_row[gs] != g:  # the slot held an older row: forget its fits
-                            m_row[gs] = g
-                            m_done[gs, :] = False
-                        if not m_done[gs, h]:
-                            ok, wa, wb, zq, s2, q = _window_fit(t, max(g - k2, 0) % slots,
-                                                                min(g + k2 + 1, he) % slots, max(h - k2, 0),
-                                                                min(h + k2 + 1, we), g, h, res, res2, det_min,
-                                                                min_cells)
-                            m_done[gs, h] = True
-                            m_s[gs, h] = s2 if ok else np.inf
-                            m_a[gs, h], m_b[gs, h], m_z[gs, h], m_q[gs, h] = wa, wb, zq, q
-                        s2 = m_s[gs, h]
-                        if s2 < np.inf:
-                            floor = min(floor, s2)
-                            w_ok[q2] = m_q[gs, h] >= q_min
-                            w_a[q2], w_b[q2], w_s[q2] = m_a[gs, h], m_b[gs, h], s2
-                            w_z[q2] = m_z[gs, h] + (m_a[gs, h] * (uc - h) + m_b[gs, h] * (vc - g)) * res
+                    _fit_candidates(fits, tag, done, 1, k2, i, j, t, slots, he, we, res, res2, det_min, min_cells)
+                    floor = _gather(fits, 1, k2, i, j, uc, vc, floor, q_min, w_ok, w_a, w_b, w_s, w_z, he, we, res)
                     best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
-                if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < fr[i % fs, j] < np.inf)):
+                own = fits[0, i % (2 * k + 1), j, _S]  # the residual of the cell's own radius-k window
+                if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < own < np.inf)):
                     # a step edge: in the windows that fit best, or (none fitting) in the cell's own window
-                    ok, ea, eb = _band_fit(zr, i, j, k, res, edge_band, min_cells)
+                    ok, ea, eb = _band_fit(zr, i, j, k, res, res2, edge_band, det_min, min_cells)
                     if ok:
                         best, a, b = 0.0, ea, eb
                 if best < np.inf:
