@@ -17,6 +17,31 @@ _SMALL_GROUP = 24  # cells with more points than this are sorted with np.argsort
 
 
 @nb.njit(**_OPTS)
+def select_points(xyz, weights, has_weights, cells, has_cells, keep):
+    """(xyz (3, M), weights (M,), cells (M,)) of the points where `keep` is True, in their order: one pass over
+    a batch's arrays instead of a numpy boolean index per array (weights, cells empty where the batch has none).
+
+    Reference: services.terrain.filter_reference:select_points"""
+    n = keep.size
+    m = 0
+    for i in range(n):
+        m += keep[i]
+    out = np.empty((3, m))
+    ow = np.empty(m if has_weights else 0)
+    oc = np.empty(m if has_cells else 0, np.int64)
+    q = 0
+    for i in range(n):
+        if keep[i]:
+            out[0, q], out[1, q], out[2, q] = xyz[0, i], xyz[1, i], xyz[2, i]
+            if has_weights:
+                ow[q] = weights[i]
+            if has_cells:
+                oc[q] = cells[i]
+            q += 1
+    return out, ow, oc
+
+
+@nb.njit(**_OPTS)
 def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy, z_min, z_max, max_range,
              min_range):
     """Boolean keep-mask of (3, N) points: ellipse ahead of the sensor (or circle), z band, range band."""

@@ -16,6 +16,7 @@ from services.terrain import filter_kernels, fusion_kernels, normal_kernels
 
 MAX_POINTS_DEFAULT = 2_000_000
 NORMAL_TOLERANCE = 0.5 / 32767  # half the update's normal quantisation step: smaller moves are not resent
+_NONE_F, _NONE_I = np.empty(0), np.empty(0, np.int64)  # what a kernel gets for a batch's absent weights or cells
 
 
 class PointCloudError(ValueError):
@@ -46,10 +47,12 @@ class PointBatch:
 
     def select(self, mask: np.ndarray) -> PointBatch:
         """The batch restricted to a boolean mask (keeps order)."""
-        return PointBatch(self.xyz[:, mask], self.origin, self.stamp,
-                          None if self.weights is None else self.weights[mask],
-                          None if self.cells is None else self.cells[mask], self.stats, self.heading,
-                          self.footprint)
+        has_w, has_c = self.weights is not None, self.cells is not None
+        xyz, w, c = filter_kernels.select_points(self.xyz, self.weights if has_w else _NONE_F, has_w,
+                                                 self.cells if has_c else _NONE_I, has_c,
+                                                 np.asarray(mask, np.bool_))
+        return PointBatch(xyz, self.origin, self.stamp, w if has_w else None, c if has_c else None, self.stats,
+                          self.heading, self.footprint)
 
     def weight_array(self) -> np.ndarray:
         return np.ones(len(self)) if self.weights is None else self.weights
