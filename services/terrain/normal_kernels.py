@@ -422,7 +422,10 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
     radius k, 1 radius 2k or none, 2 not known. A cell is refitted when a `changed` flat cell id lies within
     2k of it (the farthest a radius-k candidate reads), or within 4k unless its level is 0 (all cells when
     `changed` is empty): that gives what a full refit gives. Cells whose normal moved by more than `tol` (per
-    component) are stamped with `version`; returns how many."""
+    component) are stamped with `version`; returns how many. The changed cells are refitted in groups, each in
+    a box around it (groups lie more than twice a refit's reach apart).
+
+    Reference: services.terrain.normal_reference:plane_normals"""
     if changed.size == 0:
         return _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1,
                           k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree)
