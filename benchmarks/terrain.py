@@ -7,6 +7,8 @@
                           per cell), timed just before each fusion: this machine's speed at that moment, and
                           fusion as a multiple of it (the ratio means the same from run to run while the
                           milliseconds drift 2x with the machine's load)
+  flat_height_mm          the `flat` world fused from scans at three poses 1 m apart (build_map_from_scans):
+                          median and p95 of |height - truth| over the known cells, in mm
   update_bytes_per_scan   the encoded terrain/update message each 100k-point scan of `mixed` produces
   align_feet_us           ElevationMap.align_feet for 100 candidate soles (6 x 4 samples), per call
   heights_at_us           ElevationMap.heights_at for 100 positions, per call
@@ -102,6 +104,20 @@ def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float]
                     sizes.append(len(codec.encode(m.tile_update(before))) / 1e6)
         out[label], base[label], ratio[label] = summary(times), summary(bases), summary(ratios)
     return out, summary(sizes), base, ratio
+
+
+def bench_flat_height() -> dict[str, float]:
+    """Median and p95 (mm) of the height error of the known cells of the `flat` world fused from scans at three
+    poses 1 m apart: how exactly the fusion finds a plane it sees from the robot's first steps."""
+    from services.terrain.build import build_map_from_scans
+    world = make_world("flat")
+    m = build_map_from_scans(world, [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (2.0, 0.0, 0.0)])
+    r, c = np.mgrid[0:m.shape[0], 0:m.shape[1]]
+    x, y = m.cell_centers(r, c)
+    known = np.isfinite(m.height)
+    err = np.abs(m.height[known] - world.height(x[known], y[known])) * 1000.0
+    return {"median": round(float(np.percentile(err, 50)), 2), "p95": round(float(np.percentile(err, 95)), 2),
+            "cells": int(known.sum())}
 
 
 def bench_raycast(runs: int) -> dict[str, float]:
@@ -244,35 +260,38 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
         shutil.rmtree(state, ignore_errors=True)
 
 
-def print_fuse(args: argparse.Namespace, fuse: dict, base: dict, ratio: dict) -> None:
-    """The table's head and its fusion rows: milliseconds, and beside them the multiple of the same run's baseline."""
+def print_fuse(args: argparse.Namespace, fuse: dict, base: dict, ratio: dict, flat: dict) -> None:
+    """The table's head, its fusion rows (milliseconds, and beside them the multiple of the same run's baseline)
+    and the flat world's height error."""
     print("terrain benchmark (2-core machine; reproduce: .venv/bin/python benchmarks/terrain.py"
           f"{' --json' if args.json else ''} --runs {args.runs}{' --fuse-only' if args.fuse_only else ''})")
     print(f"{'measure':<34}{'median':>10}{'p95':>10}  {'x baseline':>10}{'baseline ms':>12}  target")
     for label in SIZES:
-        target = {"100k": "<= 25 ms", "10k": "<= 5 ms"}.get(label, "")
+        target = {"100k": "<= 20 ms", "10k": "<= 5 ms"}.get(label, "")
         print(f"{'fuse ' + label + ' points (ms)':<34}{fuse[label]['median']:>10.1f}{fuse[label]['p95']:>10.1f}  "
               f"{ratio[label]['median']:>10.2f}{base[label]['median']:>12.2f}  {target}")
+    print(f"{'flat height error (mm)':<34}{flat['median']:>10.2f}{flat['p95']:>10.2f}  {flat['cells']:>10d} cells")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--runs", type=int, default=20, help="measurements per row (default: 20)")
-    ap.add_argument("--fuse-only", action="store_true", help="only the fusion rows (with their baseline)")
+    ap.add_argument("--fuse-only", action="store_true", help="only the fusion rows (with their baseline) and the flat height error")
     args = ap.parse_args(argv)
     fuse, update_bytes, base, ratio = bench_fuse(args.runs)
+    flat = bench_flat_height()
     if args.fuse_only:
-        print_fuse(args, fuse, base, ratio)
+        print_fuse(args, fuse, base, ratio, flat)
         if args.json:
-            print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio}))
+            print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "flat_height_mm": flat}))
         return 0
     ray = bench_raycast(args.runs)
     edges = bench_edges()
     lookups = bench_lookups()
     filters = bench_outlier_filters(args.runs)
     pub = bench_publish_to_replica(args.runs)
-    print_fuse(args, fuse, base, ratio)
+    print_fuse(args, fuse, base, ratio, flat)
     print(f"{'update bytes per 100k scan (MB)':<34}{update_bytes['median']:>10.3f}{update_bytes['p95']:>10.3f}  <= 0.5 MB")
     print(f"{'publish to replica, 50k pts (ms)':<34}{pub['median']:>10.1f}{pub['p95']:>10.1f}  <= 50 ms")
     for name in ("depth", "lidar"):
@@ -287,7 +306,8 @@ def main(argv: list[str] | None = None) -> int:
         label = f"outlier {name}, {filters['points'] // 1000}k voxels (ms)"
         print(f"{label:<34}{filters[name]['median']:>10.1f}{filters[name]['p95']:>10.1f}")
     if args.json:
-        print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "update_bytes_per_scan": {k: round(v * 1e6) for k, v in update_bytes.items()},
+        print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "flat_height_mm": flat,
+                          "update_bytes_per_scan": {k: round(v * 1e6) for k, v in update_bytes.items()},
                           "publish_to_replica_ms": pub, "raycast_ms": ray, "edges": edges, **lookups,
                           "outlier_filter_ms": filters}))
     return 0
