@@ -12,116 +12,9 @@ import math
 import numba as nb
 import numpy as np
 
+from services.terrain.plane_fit_kernels import band_fit, box_sum, moment_row, window_fit
+
 _OPTS = {"cache": True, "nogil": True, "fastmath": False}
-
-
-@nb.njit(inline="always", **_OPTS)
-def _integral_row(t, slots, zr, ref, i):
-    """Row i + 1 of the summed-area tables of the window moments (1, u, v, uu, uv, vv, z, zu, zv, zz), written
-    into ring slot (i + 1) % slots from slot i % slots: the tables are streamed a row at a time, so the working
-    set is 2k + 2 rows (cache-resident) instead of the whole bounding box."""
-    we = zr.shape[1]
-    src, dst = i % slots, (i + 1) % slots
-    fi = np.float64(i)
-    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
-    for j in range(we):
-        if math.isfinite(zr[i, j]):
-            fj = np.float64(j)
-            zz = np.float64(zr[i, j]) - ref
-            a0 += 1.0
-            a1 += fj
-            a2 += fi
-            a3 += fj * fj
-            a4 += fj * fi
-            a5 += fi * fi
-            a6 += zz
-            a7 += zz * fj
-            a8 += zz * fi
-            a9 += zz * zz
-        t[dst, j + 1, 0] = t[src, j + 1, 0] + a0
-        t[dst, j + 1, 1] = t[src, j + 1, 1] + a1
-        t[dst, j + 1, 2] = t[src, j + 1, 2] + a2
-        t[dst, j + 1, 3] = t[src, j + 1, 3] + a3
-        t[dst, j + 1, 4] = t[src, j + 1, 4] + a4
-        t[dst, j + 1, 5] = t[src, j + 1, 5] + a5
-        t[dst, j + 1, 6] = t[src, j + 1, 6] + a6
-        t[dst, j + 1, 7] = t[src, j + 1, 7] + a7
-        t[dst, j + 1, 8] = t[src, j + 1, 8] + a8
-        t[dst, j + 1, 9] = t[src, j + 1, 9] + a9
-
-
-@nb.njit(inline="always", **_OPTS)
-def _box(t, q, ia, ib, ja, jb):
-    return t[ib, jb, q] - t[ia, jb, q] - t[ib, ja, q] + t[ia, ja, q]
-
-
-@nb.njit(inline="always", **_OPTS)
-def _solve(n, su, sv, suu, suv, svv, sz, szu, szv, szz, qi, qj, res, res2, det_min, min_cells):
-    """(ok, a, b, z, s2, q) of the least-squares plane z = a x + b y + c through cells given by their moments
-    (n and the sums of u, v, uu, uv, vv, z, zu, zv, zz; u, v column and row in cells, z about a reference): z its
-    height at cell (qi, qj), s2 the residual variance per cell (m^2, n - 3 degrees of freedom), q = n * the
-    smallest eigenvalue of the cells' xy covariance (m^2): the noise variance over q is the variance of the
-    fitted slope in its worst direction."""
-    if n < min_cells:
-        return False, 0.0, 0.0, 0.0, np.inf, 0.0
-    inv = 1.0 / n
-    mu, mv, mz = su * inv, sv * inv, sz * inv
-    cxx = (suu * inv - mu * mu) * res2
-    cxy = (suv * inv - mu * mv) * res2
-    cyy = (svv * inv - mv * mv) * res2
-    det = cxx * cyy - cxy * cxy
-    if det <= det_min:
-        return False, 0.0, 0.0, 0.0, np.inf, 0.0
-    cxz = (szu * inv - mu * mz) * res
-    cyz = (szv * inv - mv * mz) * res
-    a = (cyy * cxz - cxy * cyz) / det
-    b = (cxx * cyz - cxy * cxz) / det
-    resid = max((szz * inv - mz * mz) - a * cxz - b * cyz, 0.0)
-    half = 0.5 * (cxx + cyy)
-    lam = half - math.sqrt(max(half * half - det, 0.0))
-    zq = mz + (a * (qj - mu) + b * (qi - mv)) * res
-    return True, a, b, zq, resid * n / max(n - 3.0, 1.0), n * lam
-
-
-@nb.njit(inline="always", **_OPTS)
-def _window_fit(t, sa, sb, ja, jb, qi, qj, res, res2, det_min, min_cells):
-    """_solve over the known cells of the summed-area box of ring rows sa..sb and columns ja..jb."""
-    n = _box(t, 0, sa, sb, ja, jb)
-    if n < min_cells:
-        return False, 0.0, 0.0, 0.0, np.inf, 0.0
-    return _solve(n, _box(t, 1, sa, sb, ja, jb), _box(t, 2, sa, sb, ja, jb), _box(t, 3, sa, sb, ja, jb),
-                  _box(t, 4, sa, sb, ja, jb), _box(t, 5, sa, sb, ja, jb), _box(t, 6, sa, sb, ja, jb),
-                  _box(t, 7, sa, sb, ja, jb), _box(t, 8, sa, sb, ja, jb), _box(t, 9, sa, sb, ja, jb), qi, qj, res,
-                  res2, det_min, min_cells)
-
-
-@nb.njit(**_OPTS)
-def _band_fit(zr, i, j, k, res, res2, band, det_min, min_cells):
-    """(ok, a, b): _solve over the cells of cell (i, j)'s radius-k window within `band` of its height."""
-    he, we = zr.shape
-    zc = np.float64(zr[i, j])
-    n = su = sv = suu = suv = svv = sz = szu = szv = szz = 0.0
-    for r in range(max(i - k, 0), min(i + k + 1, he)):
-        fv = np.float64(r - i)
-        for c in range(max(j - k, 0), min(j + k + 1, we)):
-            if not math.isfinite(zr[r, c]):
-                continue
-            zz = np.float64(zr[r, c]) - zc
-            if abs(zz) > band:
-                continue
-            fu = np.float64(c - j)
-            n += 1.0
-            su += fu
-            sv += fv
-            suu += fu * fu
-            suv += fu * fv
-            svv += fv * fv
-            sz += zz
-            szu += zz * fu
-            szv += zz * fv
-            szz += zz * zz
-    ok, a, b, _, _, _ = _solve(n, su, sv, suu, suv, svv, sz, szu, szv, szz, 0.0, 0.0, res, res2, det_min, min_cells)
-    return ok, a, b
 
 
 _A, _B, _Z, _S, _SQ = 0, 1, 2, 3, 4  # fields of a ring of window fits (_S inf: no fit; _SQ: _S, or inf when
@@ -213,7 +106,7 @@ def _fit_candidates(fits, tag, done, lv, radius, i, j, pad, t, slots, he, we, re
             h = j + (dc - 1) * radius
             if 0 <= h < we and not done[lv, s, h]:
                 done[lv, s, h] = True
-                ok, a, b, zq, s2, q = _window_fit(t, max(g - radius, 0) % slots, min(g + radius + 1, he) % slots,
+                ok, a, b, zq, s2, q = window_fit(t, max(g - radius, 0) % slots, min(g + radius + 1, he) % slots,
                                                   max(h - radius, 0), min(h + radius + 1, we), g, h, res, res2,
                                                   det_min, min_cells)
                 _keep_fit(fits, lv, s, pad + h, ok, a, b, zq, s2, q, q_min)
@@ -243,9 +136,9 @@ def _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, ti
         else:
             # the 3 x 3 cells around the cell: a candidate plane must pass through their mean height
             lja, ljb = max(j - 1, 0), min(j + 2, we)
-            inv3 = 1.0 / _box(t, 0, la, lb, lja, ljb)
-            zc = _box(t, 6, la, lb, lja, ljb) * inv3
-            uc, vc = _box(t, 1, la, lb, lja, ljb) * inv3, _box(t, 2, la, lb, lja, ljb) * inv3
+            inv3 = 1.0 / box_sum(t, 0, la, lb, lja, ljb)
+            zc = box_sum(t, 6, la, lb, lja, ljb) * inv3
+            uc, vc = box_sum(t, 1, la, lb, lja, ljb) * inv3, box_sum(t, 2, la, lb, lja, ljb) * inv3
             # floor: the least residual of any window, the noise a window on one facet leaves
             floor, best, a, b = _consensus(fits, 0, s0a, s0b, s0c, i, j, k, pad, uc, vc, zc, np.inf, kink2,
                                            noise2, agree, res)
@@ -260,7 +153,7 @@ def _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, ti
             own_s2 = fits[0, _S, s0b, pad + j]  # the residual of the cell's own radius-k window
             if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < own_s2 < np.inf)):
                 # a step edge: in the windows that fit best, or (none fitting) in the cell's own window
-                ok, ea, eb = _band_fit(zr, i, j, k, res, res2, edge_band, det_min, min_cells)
+                ok, ea, eb = band_fit(zr, i, j, k, res, res2, edge_band, det_min, min_cells)
                 if ok:
                     best, a, b = 0.0, ea, eb
             if best < np.inf:
@@ -324,7 +217,7 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
     for ri in range(r1 - r0):
         i = r0 - e0 + ri
         while rows_in < min(i + reach + 1, he):
-            _integral_row(t, slots, zr, ref, rows_in)
+            moment_row(t, slots, zr, ref, rows_in)
             rows_in += 1
         while fitted < min(i + k, he - 1):  # the radius-k fits a refitted cell reads, a row ahead
             fitted += 1
@@ -333,7 +226,7 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
             sa, sb = max(g - k, 0) % slots, min(g + k + 1, he) % slots
             for j in range(jc0, jc1):
                 if _read_by_refit(visit, g, j, k, he, we):
-                    ok, fa, fb, zq, s2, q = _window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res,
+                    ok, fa, fb, zq, s2, q = window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res,
                                                         res2, det_min, min_cells)
                     _keep_fit(fits, 0, s, pad + j, ok, fa, fb, zq, s2, q, q_min)
                 else:

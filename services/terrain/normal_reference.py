@@ -9,7 +9,22 @@ from __future__ import annotations
 import numpy as np
 
 
-def _window_sums(sat: np.ndarray, g: np.ndarray, h: np.ndarray, radius: int) -> np.ndarray:
+def moment_tables(zr: np.ndarray, ref: float) -> np.ndarray:
+    """(10, H + 1, W + 1) summed-area tables of the moments (1, u, v, uu, uv, vv, z, zu, zv, zz) of the known
+    cells of zr (u, v their column and row, z their height about ref)."""
+    zr = np.asarray(zr, np.float64)
+    known = np.isfinite(zr)
+    he, we = zr.shape
+    v, u = np.mgrid[0:he, 0:we].astype(np.float64)
+    z = np.where(known, zr - ref, 0.0)
+    one = known.astype(np.float64)
+    moments = np.array([one, one * u, one * v, one * u * u, one * u * v, one * v * v, z, z * u, z * v, z * z])
+    sat = np.zeros((10, he + 1, we + 1))
+    sat[:, 1:, 1:] = moments.cumsum(axis=2).cumsum(axis=1)
+    return sat
+
+
+def box_sums(sat: np.ndarray, g: np.ndarray, h: np.ndarray, radius: int) -> np.ndarray:
     """(10, ...) moment sums over the windows of `radius` centred on cells (g, h), clipped to the box."""
     he, we = sat.shape[1] - 1, sat.shape[2] - 1
     ia, ib = np.clip(g - radius, 0, he), np.clip(g + radius + 1, 0, he)
@@ -17,8 +32,8 @@ def _window_sums(sat: np.ndarray, g: np.ndarray, h: np.ndarray, radius: int) -> 
     return sat[:, ib, jb] - sat[:, ia, jb] - sat[:, ib, ja] + sat[:, ia, ja]
 
 
-def _solve(m: np.ndarray, qi: np.ndarray, qj: np.ndarray, res: float, min_cells: int
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def solve_plane(m: np.ndarray, qi: np.ndarray, qj: np.ndarray, res: float, min_cells: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(ok, a, b, z, s2, q) of the least-squares planes through cells given by their moments m (10, ...)."""
     n, su, sv, suu, suv, svv, sz, szu, szv, szz = m
     res2 = res * res
@@ -52,7 +67,7 @@ def _consensus(sat: np.ndarray, i: np.ndarray, j: np.ndarray, radius: int, res: 
         for dc in (-1, 0, 1):
             g, h = i + dr * radius, j + dc * radius
             inside = (g >= 0) & (g < he) & (h >= 0) & (h < we)
-            ok, a, b, zq, s2, q = _solve(_window_sums(sat, g, h, radius), g, h, res, min_cells)
+            ok, a, b, zq, s2, q = window_fit(sat, g, h, radius, res, min_cells)
             s2 = np.where(inside, s2, np.inf)
             floor = np.minimum(floor, s2)
             cand.append((g, h, np.where(q >= q_min, s2, np.inf), a, b, zq))
@@ -79,8 +94,14 @@ def _consensus(sat: np.ndarray, i: np.ndarray, j: np.ndarray, radius: int, res: 
         return floor, np.where(found, sr / sw, np.inf), np.where(found, sa / sw, 0.0), np.where(found, sb / sw, 0.0)
 
 
-def _band_fit(zr: np.ndarray, i: int, j: int, k: int, res: float, band: float, min_cells: int
-              ) -> tuple[bool, float, float]:
+def window_fit(sat: np.ndarray, g: np.ndarray, h: np.ndarray, radius: int, res: float, min_cells: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """solve_plane over the windows of `radius` centred on cells (g, h)."""
+    return solve_plane(box_sums(sat, g, h, radius), g, h, res, min_cells)
+
+
+def band_fit(zr: np.ndarray, i: int, j: int, k: int, res: float, band: float, min_cells: int
+             ) -> tuple[bool, float, float]:
     """(ok, a, b) of the plane through the cells of (i, j)'s radius-k window within `band` of its height."""
     he, we = zr.shape
     rows, cols = np.mgrid[max(i - k, 0):min(i + k + 1, he), max(j - k, 0):min(j + k + 1, we)]
@@ -89,8 +110,8 @@ def _band_fit(zr: np.ndarray, i: int, j: int, k: int, res: float, band: float, m
     fu, fv, zz = (cols[sel] - j).astype(float), (rows[sel] - i).astype(float), dz[sel]
     m = np.array([[sel.sum()], [fu.sum()], [fv.sum()], [(fu * fu).sum()], [(fu * fv).sum()], [(fv * fv).sum()],
                   [zz.sum()], [(zz * fu).sum()], [(zz * fv).sum()], [(zz * zz).sum()]], float)
-    ok, a, b, _, _, _ = _solve(m, np.zeros(1), np.zeros(1), res, min_cells)
-    return bool(ok[0]), float(a[0]), float(b[0])
+    ok, a, b, _, _, _ = solve_plane(m, np.zeros(1), np.zeros(1), res, min_cells)
+    return (True, float(a[0]), float(b[0])) if ok[0] else (False, 0.0, 0.0)
 
 
 def _box_count(marks: np.ndarray, radius: int) -> np.ndarray:
@@ -99,7 +120,7 @@ def _box_count(marks: np.ndarray, radius: int) -> np.ndarray:
     sat[1:, 1:] = marks.cumsum(axis=1).cumsum(axis=0)
     he, we = marks.shape
     g, h = np.mgrid[0:he, 0:we]
-    return _window_sums(sat[None], g, h, radius)[0]
+    return box_sums(sat[None], g, h, radius)[0]
 
 
 def plane_normals(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cell_version: np.ndarray,
@@ -117,12 +138,7 @@ def plane_normals(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cel
         return 0
     ref = zr[known][0]
     he, we = zr.shape
-    v, u = np.mgrid[0:he, 0:we].astype(np.float64)
-    z = np.where(known, zr - ref, 0.0)
-    one = known.astype(np.float64)
-    moments = np.array([one, one * u, one * v, one * u * u, one * u * v, one * v * v, z, z * u, z * v, z * z])
-    sat = np.zeros((10, he + 1, we + 1))
-    sat[:, 1:, 1:] = moments.cumsum(axis=2).cumsum(axis=1)
+    sat = moment_tables(zr, ref)
     target = np.zeros((he, we), bool)
     target[r0 - e0:r1 - e0, c0 - f0:c1 - f0] = True
     if changed.size:
@@ -133,7 +149,7 @@ def plane_normals(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cel
         lv_box = level[e0:e1, f0:f1]
         target &= (_box_count(marks, k2) > 0) | ((_box_count(marks, reach) > 0) & (lv_box != 0))
     i, j = np.nonzero(target & known)
-    three = _window_sums(sat, i, j, 1)
+    three = box_sums(sat, i, j, 1)
     zc, uc, vc = three[6] / three[0], three[1] / three[0], three[2] / three[0]
     side = 2 * k + 1
     q_min = min_spread * side * side * res * res * (side * side - 1) / 12.0
@@ -144,12 +160,12 @@ def plane_normals(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cel
         _, best_w, a_w, b_w = _consensus(sat, i[wide], j[wide], k2, res, min_cells, q_min, zc[wide], uc[wide],
                                          vc[wide], floor[wide], kink * kink, noise * noise, agree)
         best[wide], a[wide], b[wide] = best_w, a_w, b_w
-    own = _solve(_window_sums(sat, i, j, k), i, j, res, min_cells)[4]
+    own = window_fit(sat, i, j, k, res, min_cells)[4]
     rms2 = edge_rms * edge_rms
     if edge_band > 0:
         edge = ((rms2 < best) & (best < np.inf)) | (~(best < np.inf) & (rms2 < own) & (own < np.inf))
         for q in np.flatnonzero(edge):
-            ok, ea, eb = _band_fit(zr, int(i[q]), int(j[q]), k, res, edge_band, min_cells)
+            ok, ea, eb = band_fit(zr, int(i[q]), int(j[q]), k, res, edge_band, min_cells)
             if ok:
                 best[q], a[q], b[q] = 0.0, ea, eb
     found = best < np.inf

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from services.terrain import filter_kernels, filter_reference, normal_kernels, normal_reference
+from services.terrain import filter_kernels, filter_reference, normal_kernels, normal_reference, plane_fit_kernels
 
 RAMP = np.deg2rad(15.0)
 ARGS = dict(k=4, res=0.02, min_cells=6, edge_band=0.04, edge_rms=0.01, tol=0.5 / 32767, noise=0.002,
@@ -19,6 +19,41 @@ def test_select_points_keeps_what_boolean_indexing_keeps(with_weights, with_cell
             with_cells, keep)
     for got, want in zip(filter_kernels.select_points(*args), filter_reference.select_points(*args)):
         np.testing.assert_array_equal(got, want)
+
+
+def test_plane_fit_kernels_equal_their_references():
+    """The streamed summed-area tables, their box sums, the window fits (some too sparse or too narrow to fit)
+    and the band fit at a step give what the whole-box numpy statements give."""
+    z = _surface("crest", seed=2).astype(np.float64)
+    z[:, 60:] = np.nan
+    z[20:, 30] = 0.4  # a step one cell wide
+    he, we = z.shape
+    ref = float(z[np.isfinite(z)][0])
+    t = np.zeros((he + 1, we + 1, 10))  # a ring with a slot per row: every row stays
+    for i in range(he):
+        plane_fit_kernels.moment_row(t, he + 1, z, ref, i)
+    sat = normal_reference.moment_tables(z, ref)
+    np.testing.assert_array_equal(t.transpose(2, 0, 1), sat)
+    res, k = 0.02, 4
+    g, h = np.mgrid[0:he, 0:we]
+    want = normal_reference.window_fit(sat, g, h, k, res, 6)
+    assert 0 < want[0].sum() < want[0].size
+    got = np.zeros((6,) + g.shape)
+    for i in range(he):
+        for j in range(we):
+            ia, ib, ja, jb = max(i - k, 0), min(i + k + 1, he), max(j - k, 0), min(j + k + 1, we)
+            assert plane_fit_kernels.box_sum(t, 6, ia, ib, ja, jb) == normal_reference.box_sums(sat, i, j, k)[6]
+            got[:, i, j] = plane_fit_kernels.window_fit(t, ia, ib, ja, jb, i, j, res, res * res,
+                                                        (0.25 * res * res) ** 2, 6)
+    ok = want[0]
+    np.testing.assert_array_equal(got[0].astype(bool), ok)
+    for q in range(1, 6):
+        np.testing.assert_allclose(got[q][ok], want[q][ok], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(got[4][~ok], np.inf)
+    cells = [(25, 30)] + [(20 + a, 26 + b) for a, b in zip(*np.nonzero(np.isfinite(z[20:24, 26:30])))]
+    for i, j in cells:  # on the step (too narrow to fit) and beside it
+        kernel = plane_fit_kernels.band_fit(z, i, j, k, res, res * res, 0.04, (0.25 * res * res) ** 2, 6)
+        np.testing.assert_allclose(kernel, normal_reference.band_fit(z, i, j, k, res, 0.04, 6), atol=1e-12)
 
 
 def _surface(kind: str, seed: int = 0) -> np.ndarray:
