@@ -1,5 +1,6 @@
 """Compiled (numba) plane-fit normals: per cell, the best-fitting of the plane windows around it, from
-summed-area tables of the window moments streamed a row at a time.
+summed-area tables of the window moments streamed a row at a time, over boxes around the groups of cells that
+changed.
 
 They are compiled on first use (cached on disk where the package directory is writable);
 ``pipeline.warm_up()`` compiles them all on a tiny map, so a service pays that at start, not on its first scan.
@@ -11,138 +12,286 @@ import math
 import numba as nb
 import numpy as np
 
+from services.terrain.plane_fit_kernels import band_fit, box_sum, moment_row, window_fit
+
 _OPTS = {"cache": True, "nogil": True, "fastmath": False}
 
 
-@nb.njit(inline="always", **_OPTS)
-def _integral_row(t, slots, zr, ref, i):
-    """Row i + 1 of the summed-area tables of the window moments (1, u, v, uu, uv, vv, z, zu, zv, zz), written
-    into ring slot (i + 1) % slots from slot i % slots: the tables are streamed a row at a time, so the working
-    set is 2k + 2 rows (cache-resident) instead of the whole bounding box."""
-    we = zr.shape[1]
-    src, dst = i % slots, (i + 1) % slots
-    fi = np.float64(i)
-    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = a8 = a9 = 0.0
-    for j in range(we):
-        if math.isfinite(zr[i, j]):
-            fj = np.float64(j)
-            zz = np.float64(zr[i, j]) - ref
-            a0 += 1.0
-            a1 += fj
-            a2 += fi
-            a3 += fj * fj
-            a4 += fj * fi
-            a5 += fi * fi
-            a6 += zz
-            a7 += zz * fj
-            a8 += zz * fi
-            a9 += zz * zz
-        t[dst, j + 1, 0] = t[src, j + 1, 0] + a0
-        t[dst, j + 1, 1] = t[src, j + 1, 1] + a1
-        t[dst, j + 1, 2] = t[src, j + 1, 2] + a2
-        t[dst, j + 1, 3] = t[src, j + 1, 3] + a3
-        t[dst, j + 1, 4] = t[src, j + 1, 4] + a4
-        t[dst, j + 1, 5] = t[src, j + 1, 5] + a5
-        t[dst, j + 1, 6] = t[src, j + 1, 6] + a6
-        t[dst, j + 1, 7] = t[src, j + 1, 7] + a7
-        t[dst, j + 1, 8] = t[src, j + 1, 8] + a8
-        t[dst, j + 1, 9] = t[src, j + 1, 9] + a9
+_A, _B, _Z, _S, _SQ = 0, 1, 2, 3, 4  # fields of a ring of window fits (_S inf: no fit; _SQ: _S, or inf when
+# the window's cells spread too little to pin its slope)
 
 
 @nb.njit(inline="always", **_OPTS)
-def _box(t, q, ia, ib, ja, jb):
-    return t[ib, jb, q] - t[ia, jb, q] - t[ib, ja, q] + t[ia, ja, q]
+def _keep_fit(fits, lv, s, p, ok, a, b, zq, s2, q, q_min):
+    """Store one window fit at slot s, padded column p of level lv's ring (zeros and inf when there is none)."""
+    if ok:
+        fits[lv, _A, s, p], fits[lv, _B, s, p], fits[lv, _Z, s, p] = a, b, zq
+        fits[lv, _S, s, p], fits[lv, _SQ, s, p] = s2, (s2 if q >= q_min else np.inf)
+    else:
+        fits[lv, _A, s, p] = fits[lv, _B, s, p] = fits[lv, _Z, s, p] = 0.0
+        fits[lv, _S, s, p] = fits[lv, _SQ, s, p] = np.inf
+
+
+@nb.njit(inline="always", **_OPTS)
+def _consensus(fits, lv, sa, sb, sc, i, j, radius, pad, uc, vc, zc, floor, kink2, noise2, agree, res):
+    """(floor, residual, a, b) of cell (i, j) at level lv: its candidates are the windows of `radius` centred on
+    it and `radius` cells away in the eight directions, in ring slots sa, sb, sc (rows i - radius, i,
+    i + radius; a ring's empty slot where a row is off the box) and padded columns. `floor` is lowered to the
+    least residual among them; a candidate qualifies with a residual within kink2 * max(floor, noise2) and a
+    slope its cells pin, and is scored by that residual plus the square of its plane's miss of the 3 x 3 mean
+    height zc at their centroid (uc, vc); the result is the mean slope of those scoring within `agree` times
+    the best (inverse score weights; residual inf when none qualifies)."""
+    for dr in range(3):
+        s = sa if dr == 0 else (sb if dr == 1 else sc)
+        for dc in range(3):
+            floor = min(floor, fits[lv, _S, s, pad + j + (dc - 1) * radius])
+    s2_max = kink2 * max(floor, noise2)
+    best = np.inf
+    for dr in range(3):
+        s = sa if dr == 0 else (sb if dr == 1 else sc)
+        g = np.float64(i + (dr - 1) * radius)
+        for dc in range(3):
+            h = j + (dc - 1) * radius
+            p = pad + h
+            s2 = fits[lv, _SQ, s, p]
+            miss = zc - (fits[lv, _Z, s, p] + (fits[lv, _A, s, p] * (uc - h) + fits[lv, _B, s, p] * (vc - g)) * res)
+            score = s2 + miss * miss
+            best = min(best, score if s2 <= s2_max and s2 < np.inf else np.inf)
+    if not best < np.inf:
+        return floor, np.inf, 0.0, 0.0
+    sw = sa_ = sb_ = sr = 0.0
+    for dr in range(3):
+        s = sa if dr == 0 else (sb if dr == 1 else sc)
+        g = np.float64(i + (dr - 1) * radius)
+        for dc in range(3):
+            h = j + (dc - 1) * radius
+            p = pad + h
+            s2 = fits[lv, _SQ, s, p]
+            fa, fb = fits[lv, _A, s, p], fits[lv, _B, s, p]
+            miss = zc - (fits[lv, _Z, s, p] + (fa * (uc - h) + fb * (vc - g)) * res)
+            score = s2 + miss * miss
+            if s2 <= s2_max and s2 < np.inf and score <= agree * best:
+                wq = 1.0 / max(score, 1e-12)
+                sw += wq
+                sa_ += wq * fa
+                sb_ += wq * fb
+                sr += wq * s2
+    return floor, sr / sw, sa_ / sw, sb_ / sw
+
+
+@nb.njit(inline="always", **_OPTS)
+def _ring_slot(tag, done, lv, g, radius, he, empty):
+    """The slot of row g in level lv's ring of window fits, which holds the 2 * radius + 1 rows of window centres
+    that the candidates of one row of cells span (`empty`, all inf, for a row off the box; a slot taken over
+    from an older row forgets its fits)."""
+    if g < 0 or g >= he:
+        return empty
+    s = g % (2 * radius + 1)
+    if tag[lv, s] != g:
+        tag[lv, s] = g
+        done[lv, s, :] = False
+    return s
 
 
 @nb.njit(**_OPTS)
-def _band_fit(zr, i, j, k, res, band, min_cells):
-    """(ok, a, b) of a plane fitted to the window cells within `band` of cell (i, j)'s height."""
+def _fit_candidates(fits, tag, done, lv, radius, i, j, pad, t, slots, he, we, res, res2, det_min, min_cells, q_min,
+                    empty):
+    """Fit the candidate windows of cell (i, j) at level lv that its ring does not hold yet."""
+    for dr in range(3):
+        g = i + (dr - 1) * radius
+        s = _ring_slot(tag, done, lv, g, radius, he, empty)
+        if s == empty:
+            continue
+        for dc in range(3):
+            h = j + (dc - 1) * radius
+            if 0 <= h < we and not done[lv, s, h]:
+                done[lv, s, h] = True
+                ok, a, b, zq, s2, q = window_fit(t, max(g - radius, 0) % slots, min(g + radius + 1, he) % slots,
+                                                  max(h - radius, 0), min(h + radius + 1, we), g, h, res, res2,
+                                                  det_min, min_cells)
+                _keep_fit(fits, lv, s, pad + h, ok, a, b, zq, s2, q, q_min)
+
+
+_SKIP, _UNKNOWN, _REFIT = 0, 1, 2  # what the refit of a box does with a cell
+
+
+@nb.njit(**_OPTS)
+def _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, tile_versions, tile_size, tile_col, version,
+               e0, f0, c0, c1, he, we, k, k2, slots, pad, empty, n0, res, res2, det_min, min_cells, q_min, kink2,
+               noise2, agree, edge_band, rms2, tol):
+    """Refit the cells of row i of the box that `visit` marks; returns how many normals moved."""
+    cnt = 0
+    la, lb = (i - 1 if i > 0 else 0) % slots, min(i + 2, he) % slots
+    s0a, s0b, s0c = (i - k) % n0 if i >= k else empty, i % n0, (i + k) % n0 if i + k < he else empty
+    r = e0 + i
+    tile_row = r // tile_size
+    for j in range(c0 - f0, c1 - f0):
+        what = visit[i, j]
+        if what == _SKIP:
+            continue
+        c = f0 + j
+        lv = 0
+        if what == _UNKNOWN:
+            nx = ny = nz = np.nan
+        else:
+            # the 3 x 3 cells around the cell: a candidate plane must pass through their mean height
+            lja, ljb = max(j - 1, 0), min(j + 2, we)
+            inv3 = 1.0 / box_sum(t, 0, la, lb, lja, ljb)
+            zc = box_sum(t, 6, la, lb, lja, ljb) * inv3
+            uc, vc = box_sum(t, 1, la, lb, lja, ljb) * inv3, box_sum(t, 2, la, lb, lja, ljb) * inv3
+            # floor: the least residual of any window, the noise a window on one facet leaves
+            floor, best, a, b = _consensus(fits, 0, s0a, s0b, s0c, i, j, k, pad, uc, vc, zc, np.inf, kink2,
+                                           noise2, agree, res)
+            if not best < np.inf:  # no radius-k window qualifies: the radius-2k ones, fitted as cells ask
+                lv = 1
+                _fit_candidates(fits, tag, done, 1, k2, i, j, pad, t, slots, he, we, res, res2, det_min,
+                                min_cells, q_min, empty)
+                s1a = (i - k2) % empty if i >= k2 else empty
+                s1c = (i + k2) % empty if i + k2 < he else empty
+                floor, best, a, b = _consensus(fits, 1, s1a, i % empty, s1c, i, j, k2, pad, uc, vc, zc, floor,
+                                               kink2, noise2, agree, res)
+            own_s2 = fits[0, _S, s0b, pad + j]  # the residual of the cell's own radius-k window
+            if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < own_s2 < np.inf)):
+                # a step edge: in the windows that fit best, or (none fitting) in the cell's own window
+                ok, ea, eb = band_fit(zr, i, j, k, res, res2, edge_band, det_min, min_cells)
+                if ok:
+                    best, a, b = 0.0, ea, eb
+            if best < np.inf:
+                inv_norm = 1.0 / math.sqrt(a * a + b * b + 1.0)
+                nx, ny, nz = -a * inv_norm, -b * inv_norm, inv_norm
+            else:  # no window pins the slope (a lone scan line): the height is known, its slope is not
+                nx = ny = nz = np.nan
+        level[r, c] = lv
+        ox, oy = normal[r, c, 0], normal[r, c, 1]
+        moved = (math.isfinite(nx) != math.isfinite(ox)) or (
+            math.isfinite(nx) and (abs(nx - ox) > tol or abs(ny - oy) > tol))
+        normal[r, c, 0] = nx
+        normal[r, c, 1] = ny
+        normal[r, c, 2] = nz
+        if moved:
+            cell_version[r, c] = version
+            tile_versions[tile_row, tile_col[c - c0]] = version
+            cnt += 1
+    return cnt
+
+
+@nb.njit(**_OPTS)
+def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
+               min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree):
+    """plane_normals over the box of cells [r0, r1) x [c0, c1) and the changed cells given (all when none)."""
+    hh, ww = height.shape
+    k2 = 2 * k
+    reach = 2 * k2
+    e0, e1 = max(r0 - reach, 0), min(r1 + reach, hh)
+    f0, f1 = max(c0 - reach, 0), min(c1 + reach, ww)
+    zr = height[e0:e1, f0:f1]
     he, we = zr.shape
-    zc = np.float64(zr[i, j])
-    n = sx = sy = sxx = sxy = syy = sz = sxz = syz = 0.0
-    for u in range(max(i - k, 0), min(i + k + 1, he)):
-        y = (u - i) * res
-        for v in range(max(j - k, 0), min(j + k + 1, we)):
-            if not math.isfinite(zr[u, v]):
-                continue
-            zz = np.float64(zr[u, v]) - zc
-            if abs(zz) > band:
-                continue
-            x = (v - j) * res
-            n += 1.0
-            sx += x
-            sy += y
-            sxx += x * x
-            sxy += x * y
-            syy += y * y
-            sz += zz
-            sxz += x * zz
-            syz += y * zz
-    if n < min_cells:
-        return False, 0.0, 0.0
-    mx, my, mz = sx / n, sy / n, sz / n
-    cxx = sxx / n - mx * mx
-    cxy = sxy / n - mx * my
-    cyy = syy / n - my * my
-    cxz = sxz / n - mx * mz
-    cyz = syz / n - my * mz
-    det = cxx * cyy - cxy * cxy
-    if det <= (0.25 * res * res) ** 2:
-        return False, 0.0, 0.0
-    return True, (cyy * cxz - cxy * cyz) / det, (cxx * cyz - cxy * cxz) / det
+    ref = _first_known(zr)  # moments about it keep their precision
+    if not math.isfinite(ref):
+        return 0
+    visit = _visits(zr, level, changed, e0, f0, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k2, reach, ww)
+    slots = 2 * reach + 2
+    t = np.zeros((slots, we + 1, 10))
+    rows_in = 0  # summed-area rows 0..rows_in are in the ring
+    pad = k2  # columns either side of the rings of fits, inf: windows off the box
+    empty = 2 * k2 + 1  # the ring slot of rows off the box
+    fits = np.zeros((2, 5, empty + 1, we + 2 * pad))  # level 0: windows of radius k, level 1: radius 2k
+    fits[:, _S] = np.inf
+    fits[:, _SQ] = np.inf
+    tag = np.full((2, empty), -1, np.int64)
+    done = np.zeros((2, empty, we), np.bool_)
+    det_min = (0.25 * res * res) ** 2
+    rms2 = edge_rms * edge_rms
+    res2 = res * res
+    noise2 = noise * noise
+    side = 2 * k + 1  # a window of radius k with every cell known pins the slope with n * var = q_full:
+    q_min = min_spread * side * side * res2 * (side * side - 1) / 12.0  # less than this share of it: too sparse
+    kink2 = kink * kink
+    jc0, jc1 = max(c0 - f0 - k, 0), min(c1 - f0 + k, we)  # the centres of the candidates of cells c0..c1
+    fitted = max(r0 - e0 - k, 0) - 1  # radius-k fits of rows ..fitted are made
+    tile_col = np.empty(c1 - c0, np.int64)
+    for j in range(c1 - c0):
+        tile_col[j] = (c0 + j) // tile_size
+    n0 = 2 * k + 1  # the slots of level 0's ring
+    cnt = 0
+    for ri in range(r1 - r0):
+        i = r0 - e0 + ri
+        while rows_in < min(i + reach + 1, he):
+            moment_row(t, slots, zr, ref, rows_in)
+            rows_in += 1
+        while fitted < min(i + k, he - 1):  # the radius-k fits a refitted cell reads, a row ahead
+            fitted += 1
+            g = fitted
+            s = _ring_slot(tag, done, 0, g, k, he, empty)
+            sa, sb = max(g - k, 0) % slots, min(g + k + 1, he) % slots
+            for j in range(jc0, jc1):
+                if _read_by_refit(visit, g, j, k, he, we):
+                    ok, fa, fb, zq, s2, q = window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res,
+                                                        res2, det_min, min_cells)
+                    _keep_fit(fits, 0, s, pad + j, ok, fa, fb, zq, s2, q, q_min)
+                else:
+                    _keep_fit(fits, 0, s, pad + j, False, 0.0, 0.0, 0.0, np.inf, 0.0, q_min)
+        cnt += _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, tile_versions, tile_size,
+                          tile_col, version, e0, f0, c0, c1, he, we, k, k2, slots, pad, empty, n0, res, res2, det_min,
+                          min_cells, q_min, kink2, noise2, agree, edge_band, rms2, tol)
+    return cnt
+
+
+@nb.njit(**_OPTS)
+def _first_known(zr):
+    """The first known height of zr in row order (NaN when none is)."""
+    for i in range(zr.shape[0]):
+        for j in range(zr.shape[1]):
+            if math.isfinite(zr[i, j]):
+                return np.float64(zr[i, j])
+    return np.nan
+
+
+@nb.njit(**_OPTS)
+def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww):
+    """Per cell of the box zr (at e0, f0 in the map): _REFIT or _UNKNOWN where rows i0..i1, columns j0..j1 hold
+    a cell a changed cell lies within 2k of, or within 4k of unless its level is 0 (all when none is given),
+    and _SKIP elsewhere."""
+    he, we = zr.shape
+    visit = np.zeros((he, we), np.uint8)
+    anywhere = changed.size == 0
+    near = np.zeros((1, 1), np.int32)
+    if not anywhere:
+        near = np.zeros((he + 1, we + 1), np.int32)  # summed-area table of the changed cells
+        for q in range(changed.size):
+            rr, cc = changed[q] // ww - e0, changed[q] % ww - f0
+            if 0 <= rr < he and 0 <= cc < we:
+                near[rr + 1, cc + 1] += 1
+        for i in range(he):
+            acc = 0
+            for j in range(we):
+                acc += near[i + 1, j + 1]
+                near[i + 1, j + 1] = near[i, j + 1] + acc
+    for i in range(i0, i1):
+        ia4, ib4 = max(i - reach, 0), min(i + reach + 1, he)
+        ia2, ib2 = max(i - k2, 0), min(i + k2 + 1, he)
+        for j in range(j0, j1):
+            if not anywhere:
+                ja, jb = max(j - k2, 0), min(j + k2 + 1, we)
+                if near[ib2, jb] - near[ia2, jb] - near[ib2, ja] + near[ia2, ja] == 0:
+                    if level[e0 + i, f0 + j] == 0:
+                        continue
+                    ja, jb = max(j - reach, 0), min(j + reach + 1, we)
+                    if near[ib4, jb] - near[ia4, jb] - near[ib4, ja] + near[ia4, ja] == 0:
+                        continue
+            visit[i, j] = _REFIT if math.isfinite(zr[i, j]) else _UNKNOWN
+    return visit
 
 
 @nb.njit(inline="always", **_OPTS)
-def _window_fit(t, sa, sb, ja, jb, qi, qj, res, res2, det_min, min_cells):
-    """(ok, a, b, z, s2, q) of the least-squares plane z = a x + b y + c over the known cells of a summed-area
-    box: z its height at cell (qi, qj) (about the moments' reference), s2 the residual variance per cell (m^2,
-    n - 3 degrees of freedom), q = n * the smallest eigenvalue of the cells' xy covariance (m^2): the noise
-    variance over q is the variance of the fitted slope in its worst direction."""
-    n = _box(t, 0, sa, sb, ja, jb)
-    if n < min_cells:
-        return False, 0.0, 0.0, 0.0, np.inf, 0.0
-    inv = 1.0 / n
-    mu, mv, mz = _box(t, 1, sa, sb, ja, jb) * inv, _box(t, 2, sa, sb, ja, jb) * inv, _box(t, 6, sa, sb, ja, jb) * inv
-    cxx = (_box(t, 3, sa, sb, ja, jb) * inv - mu * mu) * res2
-    cxy = (_box(t, 4, sa, sb, ja, jb) * inv - mu * mv) * res2
-    cyy = (_box(t, 5, sa, sb, ja, jb) * inv - mv * mv) * res2
-    det = cxx * cyy - cxy * cxy
-    if det <= det_min:
-        return False, 0.0, 0.0, 0.0, np.inf, 0.0
-    cxz = (_box(t, 7, sa, sb, ja, jb) * inv - mu * mz) * res
-    cyz = (_box(t, 8, sa, sb, ja, jb) * inv - mv * mz) * res
-    a = (cyy * cxz - cxy * cyz) / det
-    b = (cxx * cyz - cxy * cxz) / det
-    resid = max((_box(t, 9, sa, sb, ja, jb) * inv - mz * mz) - a * cxz - b * cyz, 0.0)
-    half = 0.5 * (cxx + cyy)
-    lam = half - math.sqrt(max(half * half - det, 0.0))
-    zq = mz + (a * (qj - mu) + b * (qi - mv)) * res
-    return True, a, b, zq, resid * n / max(n - 3.0, 1.0), n * lam
-
-
-@nb.njit(inline="always", **_OPTS)
-def _consensus(ok, a, b, s2, z, zc, s2_max, agree):
-    """(residual, a, b) of the candidate windows that fit the cell's facet: among those `ok` with a residual
-    variance within s2_max, scored by that residual plus the square of the plane's miss of the cell's
-    neighbourhood height zc, the mean slope of those scoring within `agree` times the best (residual inf when
-    none qualifies)."""
-    best = np.inf
-    for q in range(9):
-        if ok[q] and s2[q] <= s2_max:
-            best = min(best, s2[q] + (zc - z[q]) * (zc - z[q]))
-    if not best < np.inf:
-        return np.inf, 0.0, 0.0
-    sw = sa = sb = sr = 0.0
-    for q in range(9):
-        if ok[q] and s2[q] <= s2_max:
-            sc = s2[q] + (zc - z[q]) * (zc - z[q])
-            if sc <= agree * best:
-                wq = 1.0 / max(sc, 1e-12)
-                sw += wq
-                sa += wq * a[q]
-                sb += wq * b[q]
-                sr += wq * s2[q]
-    return sr / sw, sa / sw, sb / sw
+def _read_by_refit(visit, g, h, k, he, we):
+    """Whether a refitted cell has the radius-k window centred on (g, h) among its candidates."""
+    for dr in range(-k, k + 1, k):
+        for dc in range(-k, k + 1, k):
+            u, v = g + dr, h + dc
+            if 0 <= u < he and 0 <= v < we and visit[u, v] == _REFIT:
+                return True
+    return False
 
 
 @nb.njit(**_OPTS)
@@ -166,165 +315,61 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
     radius k, 1 radius 2k or none, 2 not known. A cell is refitted when a `changed` flat cell id lies within
     2k of it (the farthest a radius-k candidate reads), or within 4k unless its level is 0 (all cells when
     `changed` is empty): that gives what a full refit gives. Cells whose normal moved by more than `tol` (per
-    component) are stamped with `version`; returns how many."""
+    component) are stamped with `version`; returns how many. The changed cells are refitted in groups, each in
+    a box around it (groups lie more than twice a refit's reach apart).
+
+    Reference: services.terrain.normal_reference:plane_normals"""
+    if changed.size == 0:
+        return _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1,
+                          k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree)
     hh, ww = height.shape
-    k2 = 2 * k
-    reach = 2 * k2
-    e0, e1 = max(r0 - reach, 0), min(r1 + reach, hh)
-    f0, f1 = max(c0 - reach, 0), min(c1 + reach, ww)
-    zr = height[e0:e1, f0:f1]
-    he, we = zr.shape
-    ref = np.nan  # the first known height: moments about it keep their precision
-    for q in range(he * we):
-        if math.isfinite(zr[q // we, q % we]):
-            ref = np.float64(zr[q // we, q % we])
-            break
-    if not math.isfinite(ref):
-        return 0
-    slots = 2 * reach + 2
-    t = np.zeros((slots, we + 1, 10))
-    done = 0  # summed-area rows 0..done are in the ring
-    near = np.zeros((he + 1, we + 1), np.int32)  # summed-area table of the changed cells
-    anywhere = changed.size == 0
-    if not anywhere:
-        for q in range(changed.size):
-            rr, cc = changed[q] // ww - e0, changed[q] % ww - f0
-            if 0 <= rr < he and 0 <= cc < we:
-                near[rr + 1, cc + 1] += 1
-        for i in range(he):
-            acc = 0
-            for j in range(we):
-                acc += near[i + 1, j + 1]
-                near[i + 1, j + 1] = near[i, j + 1] + acc
-    fs = 2 * k + 1  # ring of radius-k fits centred on rows i - k .. i + k
-    fa = np.zeros((fs, we))
-    fb = np.zeros((fs, we))
-    fz = np.zeros((fs, we))  # the plane's height at the window's centre cell
-    fr = np.full((fs, we), np.inf)  # residual variance (inf: no fit)
-    fq = np.zeros((fs, we))
-    fdone = -1  # fits of rows .. fdone are in their ring
-    fs2 = 2 * k2 + 1  # radius-2k fits, made when a cell first needs them, for rows i - 2k .. i + 2k
-    m_row = np.full(fs2, -1, np.int64)
-    m_done = np.zeros((fs2, we), np.bool_)
-    m_a, m_b, m_z = np.zeros((fs2, we)), np.zeros((fs2, we)), np.zeros((fs2, we))
-    m_s, m_q = np.full((fs2, we), np.inf), np.zeros((fs2, we))
-    w_ok = np.zeros(9, np.bool_)  # the radius-2k candidates of one cell
-    w_a, w_b, w_s, w_z = np.zeros(9), np.zeros(9), np.zeros(9), np.zeros(9)
-    det_min = (0.25 * res * res) ** 2
-    rms2 = edge_rms * edge_rms
-    res2 = res * res
-    noise2 = noise * noise
-    side = 2 * k + 1  # a window of radius k with every cell known pins the slope with n * var = q_full:
-    q_min = min_spread * side * side * res2 * (side * side - 1) / 12.0  # less than this share of it: too sparse
-    kink2 = kink * kink
-    jc0, jc1 = max(c0 - f0 - k, 0), min(c1 - f0 + k, we)
-    counts = np.zeros(r1 - r0, np.int64)
-    for ri in range(r1 - r0):
-        i = r0 - e0 + ri
-        while done < min(i + reach + 1, he):
-            _integral_row(t, slots, zr, ref, done)
-            done += 1
-        if fdone < i - k - 1:
-            fdone = i - k - 1
-        while fdone < min(i + k, he - 1):
-            fdone += 1
-            g = fdone
-            slot = g % fs
-            ia, ib = max(g - k, 0), min(g + k + 1, he)
-            sa, sb = ia % slots, ib % slots
-            na, nb_ = max(g - reach - k, 0), min(g + reach + k + 1, he)
-            for j in range(jc0, jc1):
-                fr[slot, j] = np.inf
-                if not anywhere:
-                    ja, jb = max(j - reach - k, 0), min(j + reach + k + 1, we)
-                    if near[nb_, jb] - near[na, jb] - near[nb_, ja] + near[na, ja] == 0:
-                        continue
-                ok, a, b, zq, s2, q = _window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res, res2,
-                                                  det_min, min_cells)
-                if ok:
-                    fa[slot, j], fb[slot, j], fz[slot, j], fr[slot, j], fq[slot, j] = a, b, zq, s2, q
-        ia4, ib4 = max(i - reach, 0), min(i + reach + 1, he)
-        ia2, ib2 = max(i - k2, 0), min(i + k2 + 1, he)
-        cnt = 0
-        for j in range(c0 - f0, c1 - f0):
-            r, c = e0 + i, f0 + j
-            if not anywhere:
-                ja, jb = max(j - k2, 0), min(j + k2 + 1, we)
-                if near[ib2, jb] - near[ia2, jb] - near[ib2, ja] + near[ia2, ja] == 0:
-                    if level[r, c] == 0:
-                        continue
-                    ja, jb = max(j - reach, 0), min(j + reach + 1, we)
-                    if near[ib4, jb] - near[ia4, jb] - near[ib4, ja] + near[ia4, ja] == 0:
-                        continue
-            lv = 0
-            if not math.isfinite(zr[i, j]):
-                nx = ny = nz = np.nan
-            else:
-                # the 3 x 3 cells around the cell: a candidate plane must pass through their mean height
-                la, lb = (i - 1 if i > 0 else 0) % slots, min(i + 2, he) % slots
-                lja, ljb = max(j - 1, 0), min(j + 2, we)
-                inv3 = 1.0 / _box(t, 0, la, lb, lja, ljb)
-                zc = _box(t, 6, la, lb, lja, ljb) * inv3
-                uc, vc = _box(t, 1, la, lb, lja, ljb) * inv3, _box(t, 2, la, lb, lja, ljb) * inv3
-                floor = np.inf  # the least residual of any window: the noise a window on one facet leaves
-                for q2 in range(9):
-                    g, h = i + (q2 // 3 - 1) * k, j + (q2 % 3 - 1) * k
-                    w_ok[q2] = False
-                    if 0 <= g < he and 0 <= h < we:
-                        gs = g % fs
-                        s2 = fr[gs, h]
-                        floor = min(floor, s2)
-                        if s2 < np.inf:
-                            w_a[q2], w_b[q2], w_s[q2] = fa[gs, h], fb[gs, h], s2
-                            w_z[q2] = fz[gs, h] + (fa[gs, h] * (uc - h) + fb[gs, h] * (vc - g)) * res
-                            w_ok[q2] = fq[gs, h] >= q_min
-                best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
-                if not best < np.inf:
-                    lv = 1
-                    for q2 in range(9):
-                        g, h = i + (q2 // 3 - 1) * k2, j + (q2 % 3 - 1) * k2
-                        w_ok[q2] = False
-                        if g < 0 or g >= he or h < 0 or h >= we:
-                            continue
-                        gs = g % fs2
-                        if m_row[gs] != g:  # the slot held an older row: forget its fits
-                            m_row[gs] = g
-                            m_done[gs, :] = False
-                        if not m_done[gs, h]:
-                            ok, wa, wb, zq, s2, q = _window_fit(t, max(g - k2, 0) % slots,
-                                                                min(g + k2 + 1, he) % slots, max(h - k2, 0),
-                                                                min(h + k2 + 1, we), g, h, res, res2, det_min,
-                                                                min_cells)
-                            m_done[gs, h] = True
-                            m_s[gs, h] = s2 if ok else np.inf
-                            m_a[gs, h], m_b[gs, h], m_z[gs, h], m_q[gs, h] = wa, wb, zq, q
-                        s2 = m_s[gs, h]
-                        if s2 < np.inf:
-                            floor = min(floor, s2)
-                            w_ok[q2] = m_q[gs, h] >= q_min
-                            w_a[q2], w_b[q2], w_s[q2] = m_a[gs, h], m_b[gs, h], s2
-                            w_z[q2] = m_z[gs, h] + (m_a[gs, h] * (uc - h) + m_b[gs, h] * (vc - g)) * res
-                    best, a, b = _consensus(w_ok, w_a, w_b, w_s, w_z, zc, kink2 * max(floor, noise2), agree)
-                if edge_band > 0 and (rms2 < best < np.inf or (not best < np.inf and rms2 < fr[i % fs, j] < np.inf)):
-                    # a step edge: in the windows that fit best, or (none fitting) in the cell's own window
-                    ok, ea, eb = _band_fit(zr, i, j, k, res, edge_band, min_cells)
-                    if ok:
-                        best, a, b = 0.0, ea, eb
-                if best < np.inf:
-                    inv_norm = 1.0 / math.sqrt(a * a + b * b + 1.0)
-                    nx, ny, nz = -a * inv_norm, -b * inv_norm, inv_norm
-                else:  # no window pins the slope (a lone scan line): the height is known, its slope is not
-                    nx = ny = nz = np.nan
-            level[r, c] = lv
-            ox, oy = normal[r, c, 0], normal[r, c, 1]
-            moved = (math.isfinite(nx) != math.isfinite(ox)) or (
-                math.isfinite(nx) and (abs(nx - ox) > tol or abs(ny - oy) > tol))
-            normal[r, c, 0] = nx
-            normal[r, c, 1] = ny
-            normal[r, c, 2] = nz
-            if moved:
-                cell_version[r, c] = version
-                tile_versions[r // tile_size, c // tile_size] = version
-                cnt += 1
-        counts[ri] = cnt
-    return counts.sum()
+    reach = 4 * k
+    group, groups = _groups(changed, hh, ww, 2 * reach)
+    cnt = 0
+    for q in range(groups):
+        members = changed[group == q]
+        g0, g1, h0, h1 = hh, -1, ww, -1
+        for m in members:
+            g0, g1, h0, h1 = min(g0, m // ww), max(g1, m // ww), min(h0, m % ww), max(h1, m % ww)
+        b0, b1 = max(g0 - reach, r0), min(g1 + reach + 1, r1)
+        d0, d1 = max(h0 - reach, c0), min(h1 + reach + 1, c1)
+        if b0 < b1 and d0 < d1:
+            cnt += _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, b0, b1, d0,
+                              d1, k, res, min_cells, edge_band, edge_rms, tol, members, noise, min_spread, kink,
+                              agree)
+    return cnt
+
+
+@nb.njit(**_OPTS)
+def _groups(changed, hh, ww, gap):
+    """(group of each changed cell, how many groups): cells in blocks of `gap` cells that touch (8-neighbours)
+    share a group, so cells of different groups lie more than `gap` apart and their refits touch no common cell
+    when gap is twice the farthest a refit reaches."""
+    bh, bw = hh // gap + 1, ww // gap + 1
+    block = np.full((bh, bw), -2, np.int64)  # -2: no changed cell, -1: not labelled yet, else its group
+    for m in changed:
+        block[(m // ww) // gap, (m % ww) // gap] = -1
+    stack = np.empty(bh * bw, np.int64)
+    groups = 0
+    for start in range(bh * bw):
+        if block[start // bw, start % bw] != -1:
+            continue
+        block[start // bw, start % bw] = groups
+        top = 0
+        stack[0] = start
+        while top >= 0:
+            cur = stack[top]
+            top -= 1
+            u, v = cur // bw, cur % bw
+            for du in range(-1, 2):
+                for dv in range(-1, 2):
+                    x, y = u + du, v + dv
+                    if 0 <= x < bh and 0 <= y < bw and block[x, y] == -1:
+                        block[x, y] = groups
+                        top += 1
+                        stack[top] = x * bw + y
+        groups += 1
+    group = np.empty(changed.size, np.int64)
+    for q in range(changed.size):
+        group[q] = block[(changed[q] // ww) // gap, (changed[q] % ww) // gap]
+    return group, groups
