@@ -42,7 +42,6 @@ PENDING_ON_BRANCH_TERRAIN = {
     "services.terrain.filter_kernels:surface_support",
     "services.terrain.filter_kernels:veil_mask",
     "services.terrain.fusion_kernels:fuse_cells",
-    "services.terrain.normal_kernels:plane_normals",
 }
 
 
