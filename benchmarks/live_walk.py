@@ -175,17 +175,10 @@ def ground_truth(course: str, set_name: str, budget: float) -> str | None:
     return None if res.ok else f"{res.status.value}: {res.message}"
 
 
-def pct(vals: list[float], q: float) -> float | None:
-    if not vals:
-        return None
-    v = sorted(vals)
-    k = (len(v) - 1) * q / 100.0
-    lo = int(k)
-    hi = min(lo + 1, len(v) - 1)
-    return v[lo] + (v[hi] - v[lo]) * (k - lo)
-
-
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.stats import p50, p95
+
     def total(k: str) -> int:
         return int(sum(r.get(k) or 0 for r in runs))
     errs = [r["goal_error_m"] for r in runs if r.get("goal_error_m") is not None]
@@ -196,7 +189,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "replans": total("replans"), "stitched": total("stitched"), "refused": total("refused"),
             "failed": total("failed"), "skipped": total("skipped"), "walks": total("walks"),
             "wait_s": {"total": sum(waits) if waits else None, "max_run": max(waits) if waits else None},
-            "replan_ms": {"median": statistics.median(ms) if ms else None, "p95": pct(ms, 95)},
+            "replan_ms": {"median": p50(ms), "p95": p95(ms)},
             "duration_s": statistics.mean([r["duration_s"] for r in runs if r.get("duration_s") is not None] or [0]),
             "wall_s": statistics.mean([r["wall_s"] for r in runs if r.get("wall_s") is not None] or [0])}
 

@@ -35,6 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from benchmarks import stats
 from common.model import codec
 from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_feet
 from common.sim.worlds import make_world
@@ -47,12 +48,8 @@ NS = "bench_terrain"
 SIZES = {"10k": 10_000, "50k": 50_000, "100k": 100_000}
 
 
-def p95(xs: list[float]) -> float:
-    return sorted(xs)[max(0, int(round(0.95 * len(xs))) - 1)]
-
-
-def summary(xs: list[float]) -> dict[str, float]:
-    return {"median": round(statistics.median(xs), 3), "p95": round(p95(xs), 3)}
+def summary(xs: list[float]) -> dict[str, float | int | None]:
+    return stats.summary(xs, 3)
 
 
 def scan_pool(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
