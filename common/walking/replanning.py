@@ -225,20 +225,25 @@ class Replanner:
                 except ServiceError as e:
                     self.nav.event(rep, f"stop refused: {e.message}")
                 return True
-            pivot, t_sent, budget = urgent.pivot, math.inf, self.cfg.hold_budget
+            pivot, t_sent, budget, stand = urgent.pivot, math.inf, self.cfg.hold_budget, False
             self.last_off = max(self.last_off, pivot)  # this replan re-anchors on the landing before the hold
         else:
             pivot, t_sent = self._choose_pivot(fb, now, urgent.before)
+            stand = False
             if pivot is None:
                 if urgent.kind == "landing":
                     return False  # no time to re-anchor before the next step: walk on, it was checked
-                pivot, t_sent = fc - 1, self.nav.clock.until_sent(fc, fb, self.nav.steps, now)
+                # no step before the rejected one leaves time: replan from the last started one and stand after
+                # it, rather than walk on towards what the map rejects
+                pivot, t_sent, stand = fc - 1, math.inf, True
             budget = self._budget(t_sent)
         if pivot < fc - 1 or (pivot not in self.nav.steps and pivot != min(self.nav.steps) - 1):
             return False
         self.done_key = urgent.key
         self.nav.event(rep, f"replanning from step {pivot} on the actual stance: {urgent.why}")
         self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
+        if urgent.kind == "map" and stand:
+            self._pause(rep, fc)
         return True
 
     def _launch(self, goal: Pose, pivot: int, t_sent: float, budget: float, fc: int, fixed: bool = False,
