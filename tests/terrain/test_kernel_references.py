@@ -2,7 +2,11 @@
 import numpy as np
 import pytest
 
-from services.terrain import filter_kernels, filter_reference, normal_kernels, normal_reference, plane_fit_kernels
+from common.sim.lidar import SpinningLidar, scan, sensor_pose_for_feet, with_artefacts
+from common.sim.worlds import make_world
+from common.terrain.terrain_map import ElevationMap
+from services.terrain import (filter_kernels, filter_reference, fusion_kernels, fusion_reference, normal_kernels,
+                              normal_reference, pipeline, plane_fit_kernels)
 
 RAMP = np.deg2rad(15.0)
 ARGS = dict(k=4, res=0.02, min_cells=6, edge_band=0.04, edge_rms=0.01, tol=0.5 / 32767, noise=0.002,
@@ -125,3 +129,119 @@ def test_plane_normals_around_changed_cells_equal_the_numpy_reference(kind):
     n_want = _run(normal_reference.plane_normals, after, want, changed)
     assert n_got == n_want > 0
     _assert_same(got, want)
+
+
+@pytest.fixture(scope="module")
+def scans():
+    """Two seeded lidar scans (with mixed pixels and spurious returns) of the `mixed` world from the start and
+    from 1.2 m on, each as its batch after the region of interest, and the 2 cm map they fall on."""
+    world, rng = make_world("mixed"), np.random.default_rng(3)
+    sensor = with_artefacts(SpinningLidar(beams=24, azimuth_steps=600))
+    out = []
+    for k, x in enumerate((0.0, 1.2)):
+        pose = sensor_pose_for_feet((x, 0.0))
+        pts, origin = scan(world, pose, sensor, rng, revolution=k)
+        batch = pipeline.make_batch(pts, origin, float(k), heading=pose.yaw, footprint=sensor.footprint)
+        out.append(pipeline.crop_roi(batch, None, 4.5, -3.0, -0.2, 8.0, 3.0, 1.5, 0.6))
+    return out, ElevationMap.empty(0.02, (-0.5, 5.0), (-2.5, 2.5))
+
+
+def _filtered(batch: pipeline.PointBatch, m: ElevationMap) -> pipeline.PointBatch:
+    return pipeline.remove_outliers(pipeline.voxel_filter(batch, m))
+
+
+@pytest.mark.parametrize("ellipse", [True, False])
+def test_roi_mask_keeps_what_the_numpy_statement_keeps(scans, ellipse):
+    """Raw points of a scan in the ellipse ahead (or the circle), the z band and the range band (and without
+    a range band)."""
+    world, rng = make_world("mixed"), np.random.default_rng(5)
+    pose = sensor_pose_for_feet((0.5, 0.2, 0.3))
+    pts, (ox, oy, oz) = scan(world, pose, SpinningLidar(beams=16, azimuth_steps=400), rng)
+    xyz = np.ascontiguousarray(pts.T, np.float64)
+    for max_range, min_range in ((8.0, 0.6), (-1.0, 0.0), (-1.0, 1.0)):
+        args = (xyz, ox, oy, oz, ellipse, float(np.cos(0.3)), float(np.sin(0.3)), 1.5, 3.5, 2.0 if ellipse else 0.0,
+                ox + 0.5, oy, -1.5, -0.2, max_range, min_range)
+        got = filter_kernels.roi_mask(*args)
+        assert 0 < got.sum() < got.size
+        np.testing.assert_array_equal(got, filter_reference.roi_mask(*args))
+
+
+@pytest.mark.parametrize("with_weights", [True, False])
+def test_voxel_grid_averages_what_the_numpy_grouping_averages(scans, with_weights):
+    """Voxels of a scan on a map that leaves part of it outside: same voxels in the same (cell, z) order, same
+    weights and outside count, centroids equal up to summation order."""
+    (batch, _), m = scans
+    rng = np.random.default_rng(1)
+    w = rng.integers(1, 4, len(batch)).astype(np.float64) if with_weights else np.empty(0)
+    args = (batch.xyz, w, with_weights, m.origin[0], m.origin[1], 1.0 / m.resolution, m.shape[0], m.shape[1], 0.02)
+    got, want = filter_kernels.voxel_grid(*args), filter_reference.voxel_grid(*args)
+    assert got[3] == want[3] > 0 and len(got[2]) > 1000
+    np.testing.assert_array_equal(got[2], want[2])
+    np.testing.assert_array_equal(got[1], want[1])
+    np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("with_weights, max_cells", [(True, 4_000_000), (False, 4_000_000), (True, 20_000)])
+def test_grid_neighbors_counts_what_the_dense_numpy_grid_counts(scans, with_weights, max_cells):
+    """Neighbour weights of a scan's voxels, on the requested coarse grid and on one grown to fit max_cells."""
+    (batch, _), m = scans
+    vox = pipeline.voxel_filter(batch, m)
+    args = (np.ascontiguousarray(vox.xyz), vox.weights if with_weights else np.empty(0), with_weights, 0.06,
+            max_cells)
+    got = filter_kernels.grid_neighbors(*args)
+    assert (got < 2.0).any() and (got > 10.0).any()
+    np.testing.assert_array_equal(got, filter_reference.grid_neighbors(*args))
+
+
+def test_wall_and_support_masks_equal_the_numpy_statements(scans):
+    """Wall cells and surface support of the second scan's voxels, on a map the first scan made (so mapped
+    heights support points as well as the batch's own)."""
+    (first, second), m = scans
+    m = m.copy()
+    pipeline.fuse_top_surface(m, _filtered(first, m))
+    batch = _filtered(second, m)
+    z, wts = np.ascontiguousarray(batch.xyz[2]), batch.weight_array()
+    walls = filter_kernels.wall_cells(z, wts, batch.cells, 0.05, 0.35)
+    assert 0 < (~walls).sum()
+    np.testing.assert_array_equal(walls, filter_reference.wall_cells(z, wts, batch.cells, 0.05, 0.35))
+    for radius, min_support in ((2, 2), (1, 3)):
+        got = filter_kernels.surface_support(z, batch.cells, m.height, radius, 0.04, min_support)
+        assert 0 < (~got).sum()
+        np.testing.assert_array_equal(got, filter_reference.surface_support(z, batch.cells, m.height, radius, 0.04,
+                                                                            min_support))
+
+
+def test_veil_mask_equals_the_numpy_ray_walk(scans):
+    """The veil of a scan with mixed pixels behind the ramp and the chevron's blocks."""
+    (batch, _), m = scans
+    batch = pipeline.remove_unsupported(_filtered(batch, m), m)
+    ox, oy, oz = batch.origin
+    args = (np.ascontiguousarray(batch.xyz), batch.cells, m.shape[1], m.origin[0], m.origin[1], m.resolution, ox, oy,
+            oz, 0.02, 0.02, batch.footprint, 1.5)
+    got = filter_kernels.veil_mask(*args)
+    assert 0 < (~got).sum()
+    np.testing.assert_array_equal(got, filter_reference.veil_mask(*args))
+
+
+def test_fuse_cells_writes_what_the_numpy_fusion_writes(scans):
+    """Three scans fused in turn (new cells, confirmed and waiting surfaces, averaged and contradicted cells)
+    write the same cells and layers."""
+    (first, second), m = scans
+    got, want = m.copy(), m.copy()
+    states = [(np.zeros(m.shape, np.uint8), np.full(m.shape, np.nan, np.float32)) for _ in range(2)]
+    for v, batch in enumerate((first, second, first), start=1):
+        b = _filtered(batch, m)
+        for fn, mm, (misses, pending) in ((fusion_kernels.fuse_cells, got, states[0]),
+                                          (fusion_reference.fuse_cells, want, states[1])):
+            out = fn(b.cells, np.ascontiguousarray(b.xyz[2]), b.weight_array(), mm.height, mm.variance, mm.stamp,
+                     misses, pending, mm.cell_version, mm.tile_versions, mm.tile_size, v, float(v), 0.05, 1e-4, 3.0,
+                     0.03, 4e-6, 3, 1.0, 0.002, 3.0, 1.0)
+            mm.changed_moved = out
+        for g, w in zip(got.changed_moved, want.changed_moved):
+            assert len(g) > 0
+            np.testing.assert_array_equal(g, w)
+        np.testing.assert_allclose(got.height, want.height, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got.variance, want.variance, rtol=1e-6)
+        for g, w in ((got.stamp, want.stamp), (got.cell_version, want.cell_version),
+                     (got.tile_versions, want.tile_versions), *zip(*states)):
+            np.testing.assert_array_equal(g, w)
