@@ -1,10 +1,9 @@
-"""Compiled (numba) point filters of the terrain pipeline: region-of-interest mask, voxel grid, outlier
-neighbour weights, wall cells, surface support and the veil mask. Each one replaces a chain of numpy
-temporaries with one or two passes over the data.
+"""Compiled (numba) point filters of the terrain pipeline: region-of-interest mask, voxel grid, outlier neighbour
+weights, wall cells, surface support and the veil mask, each one or two passes over the data instead of a chain of
+numpy temporaries, and each equal to the plain numpy statement of its rule in filter_reference.
 
-They are compiled on first use (cached on disk where the package directory is writable);
-``pipeline.warm_up()`` compiles them all on a tiny map, so a service pays that at start, not on its first scan.
-"""
+Compiled on first use (cached on disk where the package directory is writable); ``pipeline.warm_up()`` compiles
+them all on a tiny map, so a service pays that at start, not on its first scan."""
 from __future__ import annotations
 
 import math
@@ -44,7 +43,8 @@ def select_points(xyz, weights, has_weights, cells, has_cells, keep):
 @nb.njit(**_OPTS)
 def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy, z_min, z_max, max_range,
              min_range):
-    """Boolean keep-mask of (3, N) points: ellipse ahead of the sensor (or circle), z band, range band."""
+    """Boolean keep-mask of (3, N) points: ellipse ahead of the sensor (or circle), z band, range band.
+    Reference: services.terrain.filter_reference:roi_mask"""
     n = xyz.shape[1]
     keep = np.empty(n, np.bool_)
     inv_r = 1.0 / radius
@@ -130,10 +130,9 @@ def _stable_order_by_cell(cell, m, kmin, kmax):
 
 @nb.njit(**_OPTS)
 def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
-    """Average points per (map cell x leaf_z slice) voxel.
-
-    Returns (centroids (3, M), weights (M,), cells (M,), outside): sorted by (cell, z); points outside the map
-    are dropped and counted."""
+    """Average points per (map cell x leaf_z slice) voxel: (centroids (3, M), weights (M,), cells (M,), outside),
+    sorted by (cell, z); points outside the map are dropped and counted.
+    Reference: services.terrain.filter_reference:voxel_grid"""
     n = xyz.shape[1]
     cell = np.empty(n, np.int64)
     outside = 0
@@ -197,7 +196,8 @@ def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
 @nb.njit(**_OPTS)
 def grid_neighbors(xyz, weights, has_weights, cell_size, max_cells):
     """Weight of the other points in each point's 3x3x3 block of coarse cells (a dense grid over the points'
-    bounding box; the cell grows when the box would need more than max_cells cells)."""
+    bounding box; the cell grows when the box would need more than max_cells cells).
+    Reference: services.terrain.filter_reference:grid_neighbors"""
     n = xyz.shape[1]
     lo = np.empty(3)
     hi = np.empty(3)
@@ -266,7 +266,8 @@ def _bbox(cells, w):
 def wall_cells(z, wts, cells, band, fraction):
     """Keep-mask without the cells that hold a wall face: points running more than 2 * band below the cell's
     top with less than `fraction` of the weight within `band` of it (a vertical side, spilled into the cell
-    beside an edge by range noise, would otherwise lend it the top's height)."""
+    beside an edge by range noise, would otherwise lend it the top's height).
+    Reference: services.terrain.filter_reference:wall_cells"""
     n = len(cells)
     keep = np.ones(n, np.bool_)
     s = 0
@@ -292,7 +293,8 @@ def wall_cells(z, wts, cells, band, fraction):
 def surface_support(z, cells, height, radius, dz, min_support):
     """Keep-mask of cell-sorted points: from each cell's top down, a point needs `min_support` neighbouring cells
     (within `radius` cells) holding a point or a mapped height within `dz` of it, or its own cell's mapped height
-    within `dz`; unsupported tops (dust, spikes) are dropped until a supported point is reached."""
+    within `dz`; unsupported tops (dust, spikes) are dropped until a supported point is reached.
+    Reference: services.terrain.filter_reference:surface_support"""
     n = len(cells)
     keep = np.ones(n, np.bool_)
     if n == 0:
@@ -348,7 +350,8 @@ def veil_mask(xyz, cells, w, ox, oy, res, sx, sy, sz, jump, eps0, delta, max_wal
     a mixed pixel just behind a rim lies); a coarse max grid lets the walk skip where nothing is high. A surface
     the ray only grazes counts when it is an edge: the batch's tops two cells nearer the point stand more than
     `jump` below it (or are not seen); a slope that rises there as well is the point's own surface, seen at
-    grazing incidence (the far side of a crest), not an occluder."""
+    grazing incidence (the far side of a crest), not an occluder.
+    Reference: services.terrain.filter_reference:veil_mask"""
     n = len(cells)
     keep = np.ones(n, np.bool_)
     if n == 0:

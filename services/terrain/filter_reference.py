@@ -97,27 +97,28 @@ def surface_support(z: np.ndarray, cells: np.ndarray, height: np.ndarray, radius
     """filter_kernels.surface_support: in each cell, the points above its highest supported one go; a point is
     supported by its own cell's mapped height within dz, or by `min_support` other cells within `radius` whose
     mapped height or any point of the batch lies within dz of it."""
-    keep = np.ones(len(cells), np.bool_)
-    if len(cells) == 0:
-        return keep
+    n = len(cells)
+    if n == 0:
+        return np.ones(0, np.bool_)
     h, w = height.shape
+    rows, cols = cells // w, cells % w
+    key = cells * n + np.unique(z, return_inverse=True)[1]  # (cell, z) order as one exact integer, sorted
+    count = np.zeros(n, np.int64)
+    for dr, dc in np.ndindex(2 * radius + 1, 2 * radius + 1):
+        rr, cc = rows + dr - radius, cols + dc - radius
+        on = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w) & ((rr != rows) | (cc != cols))
+        hm = height[np.clip(rr, 0, h - 1), np.clip(cc, 0, w - 1)]
+        hit = np.isfinite(hm) & (np.abs(hm - z) <= dz)
+        other = rr * w + cc
+        at = np.searchsorted(key, other * n + (key - cells * n))
+        for j in (np.minimum(at, n - 1), np.maximum(at - 1, 0)):  # the batch's nearest z above and below, there
+            hit |= (cells[j] == other) & (np.abs(z[j] - z) <= dz)
+        count += on & hit
+    own = height[rows, cols]
+    supported = (np.isfinite(own) & (np.abs(own - z) <= dz)) | (count >= min_support)
     start, end = _groups(cells)
-    segment = {int(cells[s]): (s, e) for s, e in zip(start, end)}
-    for s, e in zip(start, end):
-        r, c = divmod(int(cells[s]), w)
-        zi = z[s:e]
-        count = np.zeros(e - s, np.int64)
-        for rr in range(max(r - radius, 0), min(r + radius + 1, h)):
-            for cc in range(max(c - radius, 0), min(c + radius + 1, w)):
-                if (rr, cc) != (r, c):
-                    hit = np.isfinite(height[rr, cc]) & (np.abs(height[rr, cc] - zi) <= dz)
-                    a, b = segment.get(rr * w + cc, (0, 0))
-                    hit |= (np.abs(z[a:b][None, :] - zi[:, None]) <= dz).any(axis=1)
-                    count += hit
-        supported = (np.isfinite(height[r, c]) & (np.abs(height[r, c] - zi) <= dz)) | (count >= min_support)
-        highest = np.flatnonzero(supported)
-        keep[s + (highest[-1] + 1 if len(highest) else 0):e] = False
-    return keep
+    highest = np.maximum.reduceat(np.where(supported, np.arange(n), -1), start)
+    return np.arange(n) <= np.repeat(highest, end - start)
 
 
 def _max3(a: np.ndarray) -> np.ndarray:

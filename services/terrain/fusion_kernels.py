@@ -23,7 +23,9 @@ def fuse_cells(cells, z, wts, height, variance, stamp, misses, pending, cell_ver
     the cell (at once when it rests on at least `confirm_weight` points, or `confirm_new` for a cell not
     known yet, else when the next scan confirms it, so a stray return invents nothing), a consistent one is averaged by inverse variance, a lower one only
     after `clear_after` consecutive contradicting scans. Returns the flat ids of the cells written (stamped with `version`) and of
-    those among them whose height moved by more than `trigger` (or became known)."""
+    those among them whose height moved by more than `trigger` (or became known).
+
+    Reference: services.terrain.fusion_reference:fuse_cells"""
     n = len(cells)
     w = height.shape[1]
     changed = np.empty(n, np.int64)

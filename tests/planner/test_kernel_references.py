@@ -31,20 +31,6 @@ FORM = re.compile(r"^\s([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*):([A-Za-z_]\w*(?:\.[A-Za
 #: numba's other ways to compile a function, which this test would not see as kernels.
 OTHER_COMPILERS = {"jit", "generated_jit", "vectorize", "guvectorize", "cfunc", "stencil"}
 
-#: Kernels whose docstrings branch ``terrain`` is putting in this form now (services/terrain is edited there):
-#: the lead empties this after merging it. A kernel listed here that is in the form already fails
-#: ``test_pending_kernels_are_still_pending``, so the list cannot outlive the merge.
-PENDING_ON_BRANCH_TERRAIN = {
-    "services.terrain.filter_kernels:roi_mask",
-    "services.terrain.filter_kernels:voxel_grid",
-    "services.terrain.filter_kernels:grid_neighbors",
-    "services.terrain.filter_kernels:wall_cells",
-    "services.terrain.filter_kernels:surface_support",
-    "services.terrain.filter_kernels:veil_mask",
-    "services.terrain.fusion_kernels:fuse_cells",
-}
-
-
 @dataclass
 class Source:
     """One parsed file: its module name, tree and the module each imported name stands for."""
@@ -226,7 +212,7 @@ def proof(key: str, seen: frozenset[str] = frozenset()) -> str | None:
     return None
 
 
-CHECKED = sorted(set(kernels()) - PENDING_ON_BRANCH_TERRAIN)
+CHECKED = sorted(kernels())
 
 
 @pytest.mark.parametrize("key", CHECKED)
@@ -267,10 +253,3 @@ def test_discovery_sees_every_compiled_function():
             f"{src.module} uses njit {names.count('numba.njit')} times, {found.get(src.module, 0)} kernels found"
     assert len(CHECKED) > 30
 
-
-def test_pending_kernels_are_still_pending():
-    """``PENDING_ON_BRANCH_TERRAIN`` lists only kernels that exist and are not in the form yet."""
-    for key in sorted(PENDING_ON_BRANCH_TERRAIN):
-        assert key in kernels(), f"{key} is no kernel (renamed?): drop it from PENDING_ON_BRANCH_TERRAIN"
-        assert not REFERENCE_LINE.search(kernels()[key].doc), \
-            f"{key} names its reference now: drop it from PENDING_ON_BRANCH_TERRAIN"

@@ -5,8 +5,16 @@ import pytest
 from common.sim.lidar import SpinningLidar, scan, sensor_pose_for_feet, with_artefacts
 from common.sim.worlds import make_world
 from common.terrain.terrain_map import ElevationMap
-from services.terrain import (filter_kernels, filter_reference, fusion_kernels, fusion_reference, normal_kernels,
-                              normal_reference, pipeline, plane_fit_kernels)
+from services.terrain import (
+    filter_kernels,
+    filter_reference,
+    fusion_kernels,
+    fusion_reference,
+    normal_kernels,
+    normal_reference,
+    pipeline,
+    plane_fit_kernels,
+)
 
 RAMP = np.deg2rad(15.0)
 ARGS = dict(k=4, res=0.02, min_cells=6, edge_band=0.04, edge_rms=0.01, tol=0.5 / 32767, noise=0.002,
@@ -151,7 +159,7 @@ def _filtered(batch: pipeline.PointBatch, m: ElevationMap) -> pipeline.PointBatc
 
 
 @pytest.mark.parametrize("ellipse", [True, False])
-def test_roi_mask_keeps_what_the_numpy_statement_keeps(scans, ellipse):
+def test_roi_mask_keeps_what_the_numpy_statement_keeps(ellipse):
     """Raw points of a scan in the ellipse ahead (or the circle), the z band and the range band (and without
     a range band)."""
     world, rng = make_world("mixed"), np.random.default_rng(5)
@@ -193,20 +201,22 @@ def test_grid_neighbors_counts_what_the_dense_numpy_grid_counts(scans, with_weig
     np.testing.assert_array_equal(got, filter_reference.grid_neighbors(*args))
 
 
-def test_wall_and_support_masks_equal_the_numpy_statements(scans):
-    """Wall cells and surface support of the second scan's voxels, on a map the first scan made (so mapped
-    heights support points as well as the batch's own)."""
+@pytest.mark.parametrize("voxels, band", [(False, 0.05), (True, 0.01)])
+def test_wall_and_support_masks_equal_the_numpy_statements(scans, voxels, band):
+    """Wall cells and surface support of the second scan's points (sorted by cell as the support filter sorts a
+    batch the voxel grid has not, or its voxels), on a map the first scan made (so mapped heights support points
+    as well as the batch's own)."""
     (first, second), m = scans
     m = m.copy()
     pipeline.fuse_top_surface(m, _filtered(first, m))
-    batch = _filtered(second, m)
+    batch = _filtered(second, m) if voxels else pipeline._sorted_by_cell(second, m)
     z, wts = np.ascontiguousarray(batch.xyz[2]), batch.weight_array()
-    walls = filter_kernels.wall_cells(z, wts, batch.cells, 0.05, 0.35)
-    assert 0 < (~walls).sum()
-    np.testing.assert_array_equal(walls, filter_reference.wall_cells(z, wts, batch.cells, 0.05, 0.35))
+    walls = filter_kernels.wall_cells(z, wts, batch.cells, band, 0.35)
+    assert (~walls).sum() > 0
+    np.testing.assert_array_equal(walls, filter_reference.wall_cells(z, wts, batch.cells, band, 0.35))
     for radius, min_support in ((2, 2), (1, 3)):
         got = filter_kernels.surface_support(z, batch.cells, m.height, radius, 0.04, min_support)
-        assert 0 < (~got).sum()
+        assert (~got).sum() > 0
         np.testing.assert_array_equal(got, filter_reference.surface_support(z, batch.cells, m.height, radius, 0.04,
                                                                             min_support))
 
@@ -219,7 +229,7 @@ def test_veil_mask_equals_the_numpy_ray_walk(scans):
     args = (np.ascontiguousarray(batch.xyz), batch.cells, m.shape[1], m.origin[0], m.origin[1], m.resolution, ox, oy,
             oz, 0.02, 0.02, batch.footprint, 1.5)
     got = filter_kernels.veil_mask(*args)
-    assert 0 < (~got).sum()
+    assert (~got).sum() > 0
     np.testing.assert_array_equal(got, filter_reference.veil_mask(*args))
 
 
@@ -231,13 +241,12 @@ def test_fuse_cells_writes_what_the_numpy_fusion_writes(scans):
     states = [(np.zeros(m.shape, np.uint8), np.full(m.shape, np.nan, np.float32)) for _ in range(2)]
     for v, batch in enumerate((first, second, first), start=1):
         b = _filtered(batch, m)
-        for fn, mm, (misses, pending) in ((fusion_kernels.fuse_cells, got, states[0]),
-                                          (fusion_reference.fuse_cells, want, states[1])):
-            out = fn(b.cells, np.ascontiguousarray(b.xyz[2]), b.weight_array(), mm.height, mm.variance, mm.stamp,
-                     misses, pending, mm.cell_version, mm.tile_versions, mm.tile_size, v, float(v), 0.05, 1e-4, 3.0,
-                     0.03, 4e-6, 3, 1.0, 0.002, 3.0, 1.0)
-            mm.changed_moved = out
-        for g, w in zip(got.changed_moved, want.changed_moved):
+        written = [fn(b.cells, np.ascontiguousarray(b.xyz[2]), b.weight_array(), mm.height, mm.variance, mm.stamp,
+                      misses, pending, mm.cell_version, mm.tile_versions, mm.tile_size, v, float(v), 0.05, 1e-4, 3.0,
+                      0.03, 4e-6, 3, 1.0, 0.002, 3.0, 1.0)
+                   for fn, mm, (misses, pending) in ((fusion_kernels.fuse_cells, got, states[0]),
+                                                     (fusion_reference.fuse_cells, want, states[1]))]
+        for g, w in zip(*written):
             assert len(g) > 0
             np.testing.assert_array_equal(g, w)
         np.testing.assert_allclose(got.height, want.height, rtol=0, atol=1e-6)
