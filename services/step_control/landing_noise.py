@@ -14,6 +14,7 @@ import numpy as np
 
 from common.model import geometry as geo
 from common.model.messages import Foot, Pose
+from common.pluginlib.params import ParameterSet
 
 
 @dataclass(frozen=True)
@@ -28,13 +29,12 @@ class LandingNoise:
     slip_distance: float = 0.0
 
     @classmethod
-    def from_params(cls, params: object) -> LandingNoise:
+    def from_params(cls, params: ParameterSet) -> LandingNoise:
         """The model of a ParameterSet's ``simulation/landing/*``; ValueError names a bad value."""
-        get = params.get_floats  # type: ignore[attr-defined]
-        sigma = get("simulation/landing/sigma", [0.0, 0.0, 0.0])
-        bias = get("simulation/landing/bias", [0.0, 0.0, 0.0, 0.0])
-        rate = params.get_float("simulation/landing/slip_rate", 0.0)  # type: ignore[attr-defined]
-        dist = params.get_float("simulation/landing/slip_distance", 0.0)  # type: ignore[attr-defined]
+        sigma = params.get_floats("simulation/landing/sigma", [0.0, 0.0, 0.0])
+        bias = params.get_floats("simulation/landing/bias", [0.0, 0.0, 0.0, 0.0])
+        rate = params.get_float("simulation/landing/slip_rate", 0.0)
+        dist = params.get_float("simulation/landing/slip_distance", 0.0)
         if len(sigma) != 3 or min(sigma) < 0:
             raise ValueError(f"simulation/landing/sigma must be [position m, yaw rad, height m] >= 0, got {sigma}")
         if len(bias) != 4:

@@ -58,6 +58,7 @@ class Landing:
         return cls(index, planned.copy(), landed.copy(), actual is not None, pos, yaw, height, off)
 
     def error(self) -> dict[str, float]:
+        """Actual against planned: horizontal distance, yaw and height difference."""
         return {"position_m": self.position_error, "yaw_rad": self.yaw_error, "height_m": self.height_error}
 
     def to_dict(self) -> dict[str, Any]:

@@ -3,7 +3,8 @@
 States: NOT_READY (no controller plugin) -> READY -> ACTIVE <-> PAUSED -> FINISHED | FAILED.
 
 - ``execute`` in READY, FINISHED or FAILED starts a new walk; in ACTIVE or PAUSED it stitches the plan into
-  the queue at the first changeable step (steps already sent never change).
+  the queue at the first changeable step, or at the last started one when the plan starts there (steps the
+  controller started never change; a performed pivot is taken where its foot actually landed).
 - ``pause``: no further step is sent; once the steps in flight are done the state is PAUSED. ``resume``
   continues. Updates are accepted while PAUSED.
 - ``stop`` (soft): the step in flight finishes, then the walk ends as FINISHED with ``stopped`` set.
@@ -11,8 +12,11 @@ States: NOT_READY (no controller plugin) -> READY -> ACTIVE <-> PAUSED -> FINISH
 - A new walk whose ``plan.start`` is farther than ``start_tolerance`` from the robot's feet is refused
   (INVALID_START); a negative tolerance turns the check off.
 - A step not reported done within ``timeout_factor x expected duration + timeout_margin`` fails the walk.
+- A step is sent only if the actual stance can reach it and the newest map's check accepts it (``step_gate``,
+  ``map_checks``); otherwise the queue holds at it until a stitched plan replaces it, or ``max_hold`` runs out.
 - Feedback indices never decrease within a walk: ``currently_executing`` is the step in flight, or the last
-  performed one while none is in flight; ``first_changeable`` = last sent + 1.
+  performed one while none is in flight; ``first_changeable`` = last started + 1 (a step handed ahead to a
+  controller that replaces steps until it starts them stays changeable).
 - A journal (optional) records every walk, update, sent and performed step; after a crash an unfinished walk
   comes back as PAUSED with ``recovered`` set, and ``resume`` continues after the last performed step.
 

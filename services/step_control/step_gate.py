@@ -34,9 +34,11 @@ class Hold:
     t0: float = field(default_factory=time.monotonic)
 
     def age(self) -> float:
+        """Seconds the hold has lasted."""
         return time.monotonic() - self.t0
 
     def to_dict(self) -> dict[str, Any]:
+        """The feedback's ``hold``."""
         return {"index": self.index, "kind": self.kind, "reason": self.reason, "since": self.since,
                 "held_s": round(self.age(), 4)}
 
@@ -50,11 +52,13 @@ class HoldStats:
     total_s: float = 0.0
 
     def add(self, seconds: float) -> None:
+        """Count a hold that lasted ``seconds``."""
         self.count += 1
         self.max_s = max(self.max_s, seconds)
         self.total_s += seconds
 
     def to_dict(self) -> dict[str, Any]:
+        """The feedback's ``holds``."""
         return {"count": self.count, "max_s": round(self.max_s, 4), "total_s": round(self.total_s, 4)}
 
 
