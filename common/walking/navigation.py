@@ -12,11 +12,15 @@ The loop (DESIGN section 16), as pure logic over a small ``NavigationLink`` (the
 - the queue never runs dry while a replan is pending: when no unsent step leaves time enough, the walk is
   paused before its last step (the robot stands, one walk), the replan is stitched and the walk resumed; the
   wait is reported;
-- once the plan ends at the goal no more replans are made (counted as skipped).
+- once the plan ends at the goal no more replans are made for a grown map (counted as skipped);
+- every replan starts from the stance as the feet actually landed (step control's ``landings``), and a step
+  step control holds, a queued step the newest map rejects and a landing off its plan are replanned for at
+  once, whatever the plan's goal (DESIGN section 18).
 
 The pieces: ``navigation_link`` (the link, the settings, a plan answer), ``goal_choice`` (where a plan heads),
-``replanning`` (the replan loop and ``WalkClock``), ``walk_driver`` (``Navigator``) and ``walk_report``
-(``NavigationReport``). This module is the public entry: it names what a caller needs.
+``replanning`` (the replan loop and ``WalkClock``), ``reanchoring`` (the actual landings and what calls for a
+replan now), ``walk_driver`` (``Navigator``) and ``walk_report`` (``NavigationReport``). This module is the
+public entry: it names what a caller needs.
 """
 from __future__ import annotations
 
