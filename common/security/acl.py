@@ -60,7 +60,7 @@ _FOLLOWERS = {"terrain": _SUB + _QUERY, "planner": _SUB + _QUERY, "step_control"
 #: key suffix (as in the key space) -> identity -> rights.
 ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
     "terrain/points": _row(terrain=_SUB, robot=_PUB, operator=_READ_TOPIC),
-    "terrain/update": _row(terrain=_PUB, planner=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "terrain/update": _row(terrain=_PUB, planner=_SUB, step_control=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "terrain/map": _row(terrain=_SERVE, planner=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
     "terrain/query": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
     "terrain/save": _row(terrain=_SERVE, operator=_QUERY),
@@ -71,11 +71,11 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
     "planner/feedback": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "planner/cancel": _row(planner=_SERVE, operator=_QUERY),
     "planner/edit_step": _row(planner=_SERVE, operator=_QUERY),
-    "planner/update_plan": _row(planner=_SERVE, operator=_QUERY),
+    "planner/update_plan": _row(planner=_SERVE, step_control=_QUERY, operator=_QUERY),
     "planner/stitch": _row(planner=_SERVE, operator=_QUERY),
     "planner/replan": _row(planner=_SERVE, operator=_QUERY),
     "planner/check_goal": _row(planner=_SERVE, operator=_QUERY),
-    "planner/status": _row(planner=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "planner/status": _row(planner=_SERVE, step_control=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
     "params/sets/{name}": _row(params=_SERVE, step_control=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
     "params/update": _row(params=_SERVE, operator=_QUERY),
     "params/activate": _row(params=_SERVE, operator=_QUERY),
