@@ -178,7 +178,7 @@ def test_every_module_that_uses_numba_is_read_by_the_cache_key():
     discovered = {p.relative_to(ROOT).as_posix() for p in kernel_modules(ROOT)}
     assert found - discovered == set()
     assert {"services/planner/search/fused_kernel.py", "services/planner/plugins/collision_kernel.py",
-            "services/terrain/kernels.py", "common/terrain/align_kernel.py"} <= discovered
+            "services/terrain/normal_kernels.py", "common/terrain/align_kernel.py"} <= discovered
 
 
 def test_the_key_follows_a_new_kernel_module_and_what_it_imports(tmp_path):
