@@ -88,12 +88,15 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("step_control/feedback", "publisher", "step_control", "state, queue, indices, per-step status",
             4 * MIB),
     KeySpec("step_control/bridge/step", "bridge", "step_control",
-            "the Zenoh bridge controller: the next step for an external walking controller", 1 * MIB),
+            "the Zenoh bridge controller: the next step for an external walking controller (a newer one with the same "
+            "index replaces it until the controller starts it)", 1 * MIB),
     KeySpec("step_control/bridge/stop", "bridge", "step_control",
-            "the Zenoh bridge controller: stop (or emergency stop) the external walking controller"),
+            "the Zenoh bridge controller: stop (or emergency stop) the external walking controller, or withdraw the "
+            "steps after `after` that it has not started"),
     KeySpec("step_control/bridge/done", "bridge", "robot",
-            "the external walking controller reports a step done `{index, ok?, message?}`"),
-    KeySpec("robot/feet", "publisher", "step_control", "the robot's current feet (start of the next plan)"),
+            "the external walking controller reports a step started `{index, started: true}` or done "
+            "`{index, ok?, message?, foot?}` (`foot`: where it actually landed)"),
+    KeySpec("robot/feet", "publisher", "step_control", "the robot's current feet as they actually landed (start of the next plan)"),
     KeySpec("planner/feedback/json", "publisher", "planner",
             "planner/feedback as JSON, published while anyone subscribes", 16 * MIB),
     KeySpec("step_control/feedback/json", "publisher", "step_control",
