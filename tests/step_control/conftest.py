@@ -95,3 +95,18 @@ def step_control(router, tmp_path):
     yield make
     for sp in made:
         sp.close()
+
+
+@pytest.fixture
+def link_factory():
+    """In-process navigation links (tests/step_control/test_navigation_loop.InProcessLink), closed after the test."""
+    from tests.step_control.test_navigation_loop import InProcessLink
+    made = []
+
+    def make(**kw):
+        link = InProcessLink(**kw)
+        made.append(link)
+        return link
+    yield make
+    for link in made:
+        link.close()

@@ -142,19 +142,6 @@ def test_clock_counts_the_time_until_a_queued_step_is_sent():
     assert clock.until_sent(4, dict(fb, pause_requested=True), steps, 10.2) == float("inf")
 
 
-@pytest.fixture
-def link_factory():
-    made = []
-
-    def make(**kw):
-        link = InProcessLink(**kw)
-        made.append(link)
-        return link
-    yield make
-    for link in made:
-        link.close()
-
-
 def test_walks_to_a_goal_beyond_sight_in_one_walk(link_factory):
     link = link_factory(speed=0.3)
     lines: list[str] = []

@@ -13,20 +13,6 @@ from common.walking.reanchoring import overlay_landings, pivot_step, urgent_repl
 from common.walking.walk_driver import Navigator
 from tests.step_control.sc_helpers import straight_plan
 from tests.step_control.test_holds import ScriptedLandings
-from tests.step_control.test_navigation_loop import InProcessLink
-
-
-@pytest.fixture
-def link_factory():
-    made = []
-
-    def make(**kw):
-        link = InProcessLink(**kw)
-        made.append(link)
-        return link
-    yield make
-    for link in made:
-        link.close()
 
 
 def test_a_slip_that_makes_the_next_step_unreachable_is_replanned_from_the_actual_stance(link_factory):
