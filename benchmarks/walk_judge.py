@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from common.model import geometry as geo
 from common.sim.worlds import Polytope, World, box, rectangle
 
 HEIGHT_SLACK = 0.01    # m
@@ -65,10 +66,7 @@ class Landing:
     def from_foot(cls, foot: dict[str, Any], number: int = 1, t: float = 0.0) -> Landing:
         """From the project's Foot form ``{leg, pose: {position, orientation}}``."""
         px, py, pz = (float(v) for v in foot["pose"]["position"][:3])
-        qx, qy, qz, qw = (float(v) for v in foot["pose"]["orientation"])
-        roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-        pitch = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
-        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        roll, pitch, yaw = (float(a) for a in geo.rpy_from_quat(foot["pose"]["orientation"]))
         return cls(str(foot.get("leg", "")), px, py, pz, yaw, roll, pitch, number, t)
 
 
@@ -88,9 +86,9 @@ def _sole(land: Landing, foot: tuple[float, float]) -> tuple[np.ndarray, np.ndar
     u = np.linspace(-foot[0] / 2, foot[0] / 2, SOLE_SAMPLES[0])
     v = np.linspace(-foot[1] / 2, foot[1] / 2, SOLE_SAMPLES[1])
     uu, vv = (a.ravel() for a in np.meshgrid(u, v))
-    c, s = math.cos(land.yaw), math.sin(land.yaw)
     rise = -uu * math.sin(land.pitch) + vv * math.sin(land.roll)  # small-angle plane of the tilted sole
-    return land.x + c * uu - s * vv, land.y + s * uu + c * vv, rise
+    dx, dy = geo.rotate_2d(uu, vv, land.yaw)
+    return land.x + dx, land.y + dy, rise
 
 
 def settle(world: World, land: Landing, limits: Limits) -> Verdict:
@@ -111,8 +109,7 @@ def settle(world: World, land: Landing, limits: Limits) -> Verdict:
         out.faults.append(f"support {support:.2f}")
     bear = gap <= limits.clearance + HEIGHT_SLACK
     if bear.sum() >= 3:
-        c, s = math.cos(land.yaw), math.sin(land.yaw)
-        du, dv = c * (x - land.x) + s * (y - land.y), -s * (x - land.x) + c * (y - land.y)
+        du, dv = geo.rotate_2d(x - land.x, y - land.y, -land.yaw)
         a = np.column_stack([du[bear], dv[bear], np.ones(int(bear.sum()))])
         coef, *_ = np.linalg.lstsq(a, h[bear], rcond=None)
         pitch, roll = abs(math.atan(coef[0])), abs(math.atan(coef[1]))
