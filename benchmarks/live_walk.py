@@ -202,6 +202,21 @@ def fmt(v: Any, spec: str) -> str:
     return "-".rjust(int(width)) if width else "-"
 
 
+def stop_on_signals() -> None:
+    """Ctrl-C and a kill raise KeyboardInterrupt, so every demo started is stopped (also when started in the
+    background, where SIGINT is ignored)."""
+    def interrupted(_sig: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, interrupted)
+    signal.signal(signal.SIGTERM, interrupted)
+
+
+def header(script: str, argv: list[str], details: str, t0: float) -> str:
+    """The table's first line: the command as run, what it ran with, and the seconds since ``t0``."""
+    cmd = f"python benchmarks/{script} " + " ".join(argv)
+    return f"# {cmd.strip()}  ({details}, {time.monotonic() - t0:.0f} s)"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--perturb" in argv:  # the imperfect robot and changing world: benchmarks/live_walk_perturbed.py
@@ -222,10 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log-dir", default=None, help="keep each run's log here (default: a temporary directory)")
     args = ap.parse_args(argv)
 
-    def interrupted(_sig: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGINT, interrupted)   # also when started in the background (SIGINT ignored there)
-    signal.signal(signal.SIGTERM, interrupted)  # a kill cleans up too
+    stop_on_signals()
     checkout = Path(args.checkout).resolve()
     logs = Path(args.log_dir or tempfile.mkdtemp(prefix="live-walk-logs-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -257,9 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         shutil.rmtree(seed, ignore_errors=True)
-    cmd = "python benchmarks/live_walk.py " + " ".join(argv)
-    print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}, "
-          f"{time.monotonic() - t_all:.0f} s)")
+    print(header("live_walk.py", argv, f"checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}", t_all))
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"
           f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}{'wall s':>7}")
     for name, r in results.items():

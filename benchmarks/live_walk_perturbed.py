@@ -28,7 +28,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import sys
 import tempfile
 import threading
@@ -40,7 +39,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 
-from live_walk import fmt, last_json, run_demo, seed_state, warm_up
+from live_walk import fmt, header, last_json, run_demo, seed_state, stop_on_signals, warm_up
 from walk_judge import Appearance, Landing, Limits, judge_walk
 
 GOAL_TOLERANCE = 0.05  # m: NavigationSettings.goal_tolerance
@@ -317,10 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown case(s) {', '.join(unknown)}; known: {', '.join(CASES)}")
 
-    def interrupted(_sig: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGINT, interrupted)
-    signal.signal(signal.SIGTERM, interrupted)
+    stop_on_signals()
     checkout = Path(args.checkout).resolve()
     logs = Path(args.log_dir or tempfile.mkdtemp(prefix="perturbed-logs-"))
     logs.mkdir(parents=True, exist_ok=True)
@@ -347,9 +343,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         shutil.rmtree(tables, ignore_errors=True)
-    cmd = "python benchmarks/live_walk_perturbed.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(f"# {cmd.strip()}  (checkout {checkout}, set {args.set}, speed {args.speed}, seeds "
-          f"{','.join(map(str, seeds))}, logs {logs}, {time.monotonic() - t_all:.0f} s)")
+    print(header("live_walk_perturbed.py", argv if argv is not None else sys.argv[1:],
+                 f"checkout {checkout}, set {args.set}, speed {args.speed}, seeds {','.join(map(str, seeds))}, "
+                 f"logs {logs}", t_all))
     for line in table(results):
         print(line)
     print(json.dumps({"cases": results}))
