@@ -8,6 +8,9 @@ import time
 import msgpack
 import pytest
 
+from services.step_control.controller_plugins import StepControllerPlugin
+from services.step_control.executor_params import ExecutorParams
+from services.step_control.state_machine import StepExecutor
 from tests.procs import spawn, stop, wait_alive
 from tests.step_control.sc_helpers import call
 
@@ -95,6 +98,21 @@ def step_control(router, tmp_path):
     yield make
     for sp in made:
         sp.close()
+
+
+@pytest.fixture
+def executors():
+    """In-process StepExecutors on a given controller, closed after the test."""
+    made = []
+
+    def make(controller: StepControllerPlugin, params: ExecutorParams, **kw) -> StepExecutor:
+        ex = StepExecutor(params, **kw)
+        ex.set_controller(controller)
+        made.append(ex)
+        return ex
+    yield make
+    for ex in made:
+        ex.close()
 
 
 @pytest.fixture

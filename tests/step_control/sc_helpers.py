@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan
+from common.pluginlib.params import ParameterSet
+from services.step_control.controller_plugins import SimulatedWalkingController
 
 STRIDE = 0.25
 SEPARATION = 0.22
@@ -23,6 +25,13 @@ def straight_plan(n: int, first_index: int = 0, x0: float = 0.0, y0: float = 0.0
     goal = Feet(Foot("left", Pose.from_xyz_rpy(last, y0 + SEPARATION / 2)),
                 Foot("right", Pose.from_xyz_rpy(last, y0 - SEPARATION / 2)))
     return StepPlan(id=plan_id, start=start or stance, goal=goal, steps=steps)
+
+
+def simulated(**simulation) -> SimulatedWalkingController:
+    """A simulated walking controller with these ``simulation`` parameters (speed_factor, seed, landing, ...)."""
+    sim = SimulatedWalkingController("sim")
+    sim.initialize(ParameterSet("t", {"simulation": simulation}))
+    return sim
 
 
 def call(session, key: str, request, timeout: float = 5.0, raw: bytes | None = None,

@@ -37,17 +37,10 @@ class ScriptedLandings(SimulatedWalkingController):
 
 
 @pytest.fixture
-def executor():
-    made = []
-
+def executor(executors):
     def make(ctrl: SimulatedWalkingController, **params) -> StepExecutor:
-        ex = StepExecutor(ExecutorParams(timeout_margin=0.3, **params))
-        ex.set_controller(ctrl)
-        made.append(ex)
-        return ex
-    yield make
-    for ex in made:
-        ex.close()
+        return executors(ctrl, ExecutorParams(timeout_margin=0.3, **params))
+    return make
 
 
 def _replan(ex: StepExecutor, pivot: Step, first_y: float, n: int = 3) -> StepPlan:

@@ -8,13 +8,12 @@ import threading
 import pytest
 
 from common.model.messages import Step
-from common.pluginlib.params import ParameterSet
 from services.step_control.controller_plugins import SimulatedWalkingController, StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
 from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED
 from services.step_control.state_machine import StepExecutor
-from tests.step_control.sc_helpers import straight_plan
+from tests.step_control.sc_helpers import simulated, straight_plan
 
 
 class NoPoseController(StepControllerPlugin):
@@ -25,24 +24,18 @@ class NoPoseController(StepControllerPlugin):
 
 
 def _sim(**landing) -> SimulatedWalkingController:
-    sim = SimulatedWalkingController("sim")
-    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": 0.02, "seed": 5, "landing": landing}}))
-    return sim
+    return simulated(speed_factor=0.02, seed=5, landing=landing)
 
 
 @pytest.fixture
-def executor(tmp_path):
+def executor(tmp_path, executors):
     made = []
 
     def make(plugin: StepControllerPlugin) -> tuple[StepExecutor, Journal]:
         journal = Journal(tmp_path / f"walk{len(made)}.journal")
-        ex = StepExecutor(ExecutorParams(timeout_margin=0.3), journal=journal)
-        ex.set_controller(plugin)
-        made.append(ex)
-        return ex, journal
-    yield make
-    for ex in made:
-        ex.close()
+        made.append(journal)
+        return executors(plugin, ExecutorParams(timeout_margin=0.3), journal=journal), journal
+    return make
 
 
 def test_feet_feedback_and_journal_keep_the_actual_landing(executor):

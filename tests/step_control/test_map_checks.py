@@ -11,14 +11,13 @@ import pytest
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Step, StepPlan
 from common.pluginlib.config import parameter_sets
-from common.pluginlib.params import ParameterSet
 from common.sim.worlds import World, box, ground, rasterize
 from services.planner import plan_checks
 from services.planner.planner import Planner
 from services.step_control.controller_plugins import SimulatedWalkingController
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.state_machine import StepExecutor
-from tests.step_control.sc_helpers import straight_plan
+from tests.step_control.sc_helpers import simulated, straight_plan
 
 
 class PlannerChecks:
@@ -55,25 +54,12 @@ class PlannerChecks:
         return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
 
 
-def _sim(speed: float = 0.1) -> SimulatedWalkingController:
-    sim = SimulatedWalkingController("sim")
-    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
-    return sim
-
-
 @pytest.fixture
-def executor():
-    made = []
-
+def executor(executors):
     def make(check, **params) -> tuple[StepExecutor, SimulatedWalkingController]:
-        ex = StepExecutor(ExecutorParams(timeout_margin=0.3, **params), plan_check=check)
-        sim = _sim()
-        ex.set_controller(sim)
-        made.append(ex)
-        return ex, sim
-    yield make
-    for ex in made:
-        ex.close()
+        sim = simulated(speed_factor=0.1)
+        return executors(sim, ExecutorParams(timeout_margin=0.3, **params), plan_check=check), sim
+    return make
 
 
 def test_a_box_on_a_queued_step_holds_before_it_until_a_replan_goes_around(executor):
