@@ -2,7 +2,6 @@
 accepts, the stance a step sequence leaves the robot in, and when a goal is beyond reach (``unreachable``)."""
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -90,11 +89,8 @@ class GoalStatus:
 
 
 def goal_status(link: NavigationLink, stance: Feet, goal: Pose, mode: str) -> GoalStatus:
-    """The goal check's verdict on ``goal`` from ``stance``, diagnosed for being cut off for good where the link
-    can ask for that (``diagnose``)."""
-    params = inspect.signature(link.check_goals).parameters
-    kw = {"diagnose": True} if "diagnose" in params else {}
-    verdicts = link.check_goals(stance, [goal], mode, **kw)
+    """The goal check's verdict on ``goal`` from ``stance``, diagnosed for being cut off for good (``diagnose``)."""
+    verdicts = link.check_goals(stance, [goal], mode, diagnose=True)
     return GoalStatus.of(verdicts[0]) if verdicts else GoalStatus(False, "no answer from the goal check")
 
 

@@ -58,9 +58,10 @@ class NavigationLink(Protocol):
 
     def map_version(self) -> int: ...
 
-    def check_goals(self, start: Feet, goals: list[Pose], mode: str) -> list[tuple[Any, ...]]:
-        """A verdict per goal: (ok, reason), or (ok, reason, reason_code, final); a link that can also diagnose
-        takes ``diagnose`` (see planner/check_goal)."""
+    def check_goals(self, start: Feet, goals: list[Pose], mode: str,
+                    diagnose: bool = False) -> list[tuple[Any, ...]]:
+        """A verdict per goal: (ok, reason), or (ok, reason, reason_code, final); ``diagnose`` asks whether a goal
+        cut off is cut off for good (see planner/check_goal); a link that cannot tell ignores it."""
 
     def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
              mode: str) -> PlanOutcome: ...

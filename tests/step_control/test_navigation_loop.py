@@ -81,7 +81,7 @@ class InProcessLink:
             self._map()
             return self.version
 
-    def check_goals(self, start, goals, mode):
+    def check_goals(self, start, goals, mode, diagnose=False):  # the in-process link cannot diagnose
         with self.lock:
             terrain = self._map()
         return [(v.ok, v.reason) for v in check_goals(self.planner, terrain, start, goals, mode, connected=True)]
