@@ -16,6 +16,13 @@ _OPTS = {"cache": True, "nogil": True, "fastmath": False}
 
 
 @nb.njit(inline="always", **_OPTS)
+def _add_cell(n, su, sv, suu, suv, svv, sz, szu, szv, szz, fu, fv, zz):
+    """The moments (1, u, v, uu, uv, vv, z, zu, zv, zz) with one more cell, at column fu, row fv, height zz."""
+    return (n + 1.0, su + fu, sv + fv, suu + fu * fu, suv + fu * fv, svv + fv * fv, sz + zz, szu + zz * fu,
+            szv + zz * fv, szz + zz * zz)
+
+
+@nb.njit(inline="always", **_OPTS)
 def moment_row(t, slots, zr, ref, i):
     """Row i + 1 of the summed-area tables of the window moments (1, u, v, uu, uv, vv, z, zu, zv, zz), written
     into ring slot (i + 1) % slots from slot i % slots: the tables are streamed a row at a time through a ring of
@@ -30,16 +37,7 @@ def moment_row(t, slots, zr, ref, i):
         if math.isfinite(zr[i, j]):
             fj = np.float64(j)
             zz = np.float64(zr[i, j]) - ref
-            a0 += 1.0
-            a1 += fj
-            a2 += fi
-            a3 += fj * fj
-            a4 += fj * fi
-            a5 += fi * fi
-            a6 += zz
-            a7 += zz * fj
-            a8 += zz * fi
-            a9 += zz * zz
+            a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = _add_cell(a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, fj, fi, zz)
         t[dst, j + 1, 0] = t[src, j + 1, 0] + a0
         t[dst, j + 1, 1] = t[src, j + 1, 1] + a1
         t[dst, j + 1, 2] = t[src, j + 1, 2] + a2
@@ -121,15 +119,7 @@ def band_fit(zr, i, j, k, res, res2, band, det_min, min_cells):
             if abs(zz) > band:
                 continue
             fu = np.float64(c - j)
-            n += 1.0
-            su += fu
-            sv += fv
-            suu += fu * fu
-            suv += fu * fv
-            svv += fv * fv
-            sz += zz
-            szu += zz * fu
-            szv += zz * fv
-            szz += zz * zz
+            n, su, sv, suu, suv, svv, sz, szu, szv, szz = _add_cell(n, su, sv, suu, suv, svv, sz, szu, szv, szz, fu,
+                                                                    fv, zz)
     ok, a, b, _, _, _ = solve_plane(n, su, sv, suu, suv, svv, sz, szu, szv, szz, 0.0, 0.0, res, res2, det_min, min_cells)
     return ok, a, b
