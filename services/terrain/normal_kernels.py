@@ -33,6 +33,16 @@ def _keep_fit(fits, lv, s, p, ok, a, b, zq, s2, q, q_min):
 
 
 @nb.njit(inline="always", **_OPTS)
+def _candidate(fits, lv, s, p, g, h, uc, vc, zc, res):
+    """(residual, a, b, score) of the window fit at slot s, padded column p of level lv's ring, centred on row g,
+    column h: its score is the residual plus the square of its plane's miss of height zc at (uc, vc)."""
+    s2 = fits[lv, _SQ, s, p]
+    fa, fb = fits[lv, _A, s, p], fits[lv, _B, s, p]
+    miss = zc - (fits[lv, _Z, s, p] + (fa * (uc - h) + fb * (vc - g)) * res)
+    return s2, fa, fb, s2 + miss * miss
+
+
+@nb.njit(inline="always", **_OPTS)
 def _consensus(fits, lv, sa, sb, sc, i, j, radius, pad, uc, vc, zc, floor, kink2, noise2, agree, res):
     """(floor, residual, a, b) of cell (i, j) at level lv: its candidates are the windows of `radius` centred on
     it and `radius` cells away in the eight directions, in ring slots sa, sb, sc (rows i - radius, i,
@@ -52,10 +62,7 @@ def _consensus(fits, lv, sa, sb, sc, i, j, radius, pad, uc, vc, zc, floor, kink2
         g = np.float64(i + (dr - 1) * radius)
         for dc in range(3):
             h = j + (dc - 1) * radius
-            p = pad + h
-            s2 = fits[lv, _SQ, s, p]
-            miss = zc - (fits[lv, _Z, s, p] + (fits[lv, _A, s, p] * (uc - h) + fits[lv, _B, s, p] * (vc - g)) * res)
-            score = s2 + miss * miss
+            s2, _, _, score = _candidate(fits, lv, s, pad + h, g, h, uc, vc, zc, res)
             best = min(best, score if s2 <= s2_max and s2 < np.inf else np.inf)
     if not best < np.inf:
         return floor, np.inf, 0.0, 0.0
@@ -65,11 +72,7 @@ def _consensus(fits, lv, sa, sb, sc, i, j, radius, pad, uc, vc, zc, floor, kink2
         g = np.float64(i + (dr - 1) * radius)
         for dc in range(3):
             h = j + (dc - 1) * radius
-            p = pad + h
-            s2 = fits[lv, _SQ, s, p]
-            fa, fb = fits[lv, _A, s, p], fits[lv, _B, s, p]
-            miss = zc - (fits[lv, _Z, s, p] + (fa * (uc - h) + fb * (vc - g)) * res)
-            score = s2 + miss * miss
+            s2, fa, fb, score = _candidate(fits, lv, s, pad + h, g, h, uc, vc, zc, res)
             if s2 <= s2_max and s2 < np.inf and score <= agree * best:
                 wq = 1.0 / max(score, 1e-12)
                 sw += wq
