@@ -1,6 +1,7 @@
 """``footstep status``: which services are up (with versions), what each one runs, the terrain and the walk."""
 from __future__ import annotations
 
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -63,6 +64,7 @@ def gather(cx: Context, timeout: float = 2.0) -> dict[str, Any]:
     terrain = got["terrain"] or {}
     updated = float(terrain.get("updated") or 0.0)
     walk = (got["walk"] or {}).get("feedback")
+    controller = (got["walk"] or {}).get("controller") or {}
     return {"namespace": cx.namespace, "services": services, "active": roles,
             "terrain": {"version": terrain.get("version"), "map_id": terrain.get("map_id"),
                         "known_cells": terrain.get("known_cells"), "scans_fused": terrain.get("scans_fused"),
@@ -72,7 +74,19 @@ def gather(cx: Context, timeout: float = 2.0) -> dict[str, Any]:
             "planner": {k: (got["planner"] or {}).get(k) for k in ("running", "queued", "terrain_version")}
             if got["planner"] else None,
             "walk": {k: walk.get(k) for k in ("state", "walk_id", "plan_id", "last_performed", "currently_executing",
-                                              "queue_size", "stopped", "error_code", "message")} if walk else None}
+                                              "queue_size", "stopped", "error_code", "message")}
+            | _landing_status(walk, controller) if walk else None}
+
+
+def _landing_status(walk: dict[str, Any], controller: dict[str, Any]) -> dict[str, Any]:
+    """Where the feet landed: whether the controller reports poses, the hold now, the holds so far, the last error."""
+    landings = walk.get("landings") or []
+    last = landings[-1] if landings else None
+    return {"controller": controller.get("name") or walk.get("controller") or None,
+            "landed_poses": walk.get("landed_poses") or controller.get("landed_poses") or None,
+            "hold": walk.get("hold"), "holds": walk.get("holds") or None,
+            "last_landing": {"index": last.get("index"), "off": last.get("off"), **(last.get("error") or {})}
+            if isinstance(last, dict) else None}
 
 
 def _runs(name: str, got: dict[str, Any], applied: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
@@ -151,6 +165,22 @@ def render(st: dict[str, Any]) -> None:
                                          f"last step performed {w['last_performed']}, {w['queue_size']} queued"
                                          + (", stopped" if w["stopped"] else "")
                                          + (f" - {w['message']}" if w["message"] else "") if w else "no answer"))
+    if w:
+        con.print("feet                   " + _landing_line(w))
+
+
+def _landing_line(w: dict[str, Any]) -> str:
+    """One line on landings: reported or planned poses, the last landing's error, the hold in force."""
+    text = f"landed poses {w['landed_poses'] or '-'}"
+    last = w["last_landing"]
+    if last:
+        text += (f"; step {last['index']} landed {100 * float(last.get('position_m') or 0):.1f} cm, "
+                 f"{math.degrees(float(last.get('yaw_rad') or 0)):.1f} deg off the plan"
+                 + (" (beyond tolerance)" if last.get("off") else ""))
+    if w["hold"]:
+        h = w["hold"]
+        text += f"; holding before step {h.get('index')} for {float(h.get('held_s') or 0):.1f} s: {h.get('reason')}"
+    return text
 
 
 @client_command("status")

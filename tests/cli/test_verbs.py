@@ -60,6 +60,10 @@ def test_walk_to_a_goal_follows_it_to_finished(stack):
     assert code == 0, out
     assert out["state"] == "FINISHED" and not out["stopped"] and out["steps"] >= 2
     assert out["last_performed"] == stack.walk_state()["last_performed"]
+    code, st = stack.cli_json("status")  # where the feet landed is part of the status after a walk
+    assert code == 0 and st["walk"]["landed_poses"] == "reported", st["walk"]
+    assert st["walk"]["last_landing"]["index"] == out["last_performed"] and st["walk"]["hold"] is None
+    assert "landed poses reported; step" in stack.cli("status").stdout
 
 
 def test_walk_a_saved_plan(stack, tmp_path):
