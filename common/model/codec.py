@@ -146,6 +146,8 @@ def decode(payload: bytes | bytearray | memoryview, encoding: str | None = None)
         return msgpack.unpackb(payload, raw=False, strict_map_key=False), MSGPACK
     except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, UnicodeDecodeError) as e:
         raise DecodeError(f"malformed {fmt} payload: {e}") from None
+    except TypeError as e:  # a msgpack map keyed by an array or a map: valid msgpack, no Python dict holds it
+        raise DecodeError(f"malformed {fmt} payload: a map key must be a string or a number ({e})") from None
 
 
 def zenoh_encoding(fmt: str) -> str:

@@ -9,7 +9,7 @@ import os
 
 import msgpack
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from common.model.errors import ErrorCode, ServiceError
@@ -121,6 +121,7 @@ def check(svc, suffix, req=None, payload=None, encoding=None):
 @given(st.binary(max_size=300) | values.map(lambda v: json.dumps(v, default=repr).encode())
        | values.map(lambda v: msgpack.packb(v, default=repr)), st.sampled_from([None, "application/json",
                                                                               "application/msgpack", "text/plain"]))
+@example(b"\x81\x90\x00", None)  # a map keyed by an empty array: msgpack parses it, no dict can hold it
 def test_decode_guard_maps_every_payload_to_an_object_or_invalid_request(payload, encoding):
     try:
         obj, fmt = guard.decode_payload(payload, encoding, limit=1 << 20, key="fuzz/key")
