@@ -8,7 +8,7 @@ demo: setup
 	.venv/bin/footstep demo --scenario mixed --rerun save demo.rrd
 
 test: setup
-	.venv/bin/python -m pytest -q
+	.venv/bin/python -m pytest -q -n 3 --dist loadscope
 
 lint: setup
 	.venv/bin/ruff check .
