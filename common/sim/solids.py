@@ -110,6 +110,17 @@ def step(x0: float, x1: float, height: float, y_range: tuple[float, float] = (-1
                (x1 - x0, y_range[1] - y_range[0], height), name="step")
 
 
+def placed(part: Polytope, x: float, y: float, yaw: float) -> Polytope:
+    """The part turned by ``yaw`` about the vertical axis through the origin, then moved by (x, y): how a feature
+    built along +x from the origin is laid on a leg of a course that starts at (x, y) heading ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    shift = np.array([x, y, 0.0])
+    normals = part.normals @ rot.T
+    bound = None if part.bound is None else (tuple(rot @ np.asarray(part.bound[0]) + shift), part.bound[1])
+    return Polytope(normals, part.offsets + normals @ shift, part.name, bound)
+
+
 def ray_candidates(part: Polytope, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray | None:
     """Indices of rays that may hit the part's bounding sphere (None: test every ray)."""
     if part.bound is None or part.bound[1] > 20.0:

@@ -256,12 +256,17 @@ def _stepping_stones(size: tuple[float, float] = (0.32, 0.22), depth: float = 0.
     return World(parts, "stepping_stones", goal=(3.3, 0.0, 0.0))
 
 
+def _long_trail() -> World:
+    from common.sim.long_trail import long_trail  # it builds on this module's features
+    return long_trail()
+
+
 SCENARIOS: dict[str, Callable[[], World]] = {
     "flat": _flat, "pitch_ramp": _pitch_ramp, "chevron_hurdle": _chevron_hurdle, "mixed": _mixed,
     "turn_180": _free("turn_180", (0.0, 0.0, np.pi)), "turn_90": _free("turn_90", (2.0, 0.0, -np.pi / 2)),
     "sidestep_1m": _free("sidestep_1m", (0.0, 1.0, 0.0)), "diagonal_4m": _free("diagonal_4m", (4.0, 4.0, 0.0)),
     "l_corridor": _l_corridor, "stairs": _stairs, "stepping_stones": _stepping_stones,
-    "long_30m": _free("long_30m", (30.0, 0.0, 0.0)),
+    "long_30m": _free("long_30m", (30.0, 0.0, 0.0)), "long_trail": _long_trail,
 }
 LATE_BOX = (0.30, 0.50, 0.35)  # a box 0.35 m high, wide enough to cover both feet's lanes
 
