@@ -138,3 +138,13 @@ def test_the_sim_sensor_sees_the_late_box_once_the_robot_has_taken_its_steps():
     assert sensor.steps == 2
     assert box_points() > 100
     assert [a["steps"] for a in sensor.appeared] == [2] and sensor.appeared[0]["center"][1] == pytest.approx(cy, abs=1e-4)
+
+
+def test_flat_ground_reaches_far_beyond_a_20_m_walk():
+    """``footstep walk --goal 20 0 0`` on ``flat`` (issue 28): the ground is there, and seen, at 20 m and past it."""
+    w = make_world("flat")
+    assert np.all(w.height(np.array([20.0, 24.0, 24.0, 100.0]), np.array([0.0, 6.0, -6.0, 50.0])) == 0.0)
+    pts, origin = scan(w, SensorPose(np.array([20.0, 0.0, 1.6]), 0.0), SpinningLidar(noise=0.0))
+    far = pts[np.linalg.norm(pts[:, :2] - origin[:2], axis=1) > 10.0]
+    bearing = np.degrees(np.arctan2(far[:, 1], far[:, 0] - 20.0)) % 360
+    assert np.abs(far[:, 2]).max() < 1e-4 and len(np.unique((bearing // 30).astype(int))) == 12
