@@ -1,8 +1,8 @@
 """The long course, whole system: router, four services and the simulated sensor following the robot, walking
 ``long_trail`` (50 m, winding, a dead end; ``common.sim.long_trail``) to its goal with ``footstep walk --goal``.
 
-    python benchmarks/long_walk.py [--runs 3] [--via X,Y[,YAW] ...] [--set default] [--speed 0.5]
-                                   [--timeout 900] [--log-dir DIR]
+    python benchmarks/long_walk.py [--runs 3] [--via X,Y[,YAW] ...] [--goal X Y YAW] [--set default]
+                                   [--speed 0.5] [--timeout 900] [--log-dir DIR]
 
 Each run starts a fresh stack in a fresh state directory (``common.apps.launcher``, as the demo that
 benchmarks/live_walk.py runs does; seeded with the step tables setup built, the checkout warmed up once), adds
@@ -201,6 +201,8 @@ def one_run(k: int, args: argparse.Namespace, logs: Path, tables: Path) -> dict[
                         say=lambda m: print(f"#   launcher: {m}", file=sys.stderr, flush=True))
     observer, memory, session = TrailObserver(endpoint), None, None
     world = make_world(SCENARIO)
+    if args.goal:
+        world.goal = tuple(args.goal)
     out: dict[str, Any] = {"reached": False, "error": ""}
     try:
         launcher.start()
@@ -340,10 +342,13 @@ def parse_via(value: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    from common.sim.worlds import make_world
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--via", action="append", default=[], type=parse_via, metavar="X,Y[,YAW]",
                     help="a waypoint the walk passes through, in order (repeatable; footstep walk --via)")
+    ap.add_argument("--goal", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
+                    help="walk to this goal instead of the trail's end (e.g. part of the way)")
     ap.add_argument("--set", default="default", help="planner parameter set (robot) to walk with")
     ap.add_argument("--speed", type=float, default=0.5, help="simulated step time / step_duration")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds one walk may take")
@@ -375,7 +380,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(tables, ignore_errors=True)
     total = summarise(runs)
-    print(header("long_walk.py", argv, f"checkout {ROOT}, set {args.set}, speed {args.speed}, via "
+    goal = " ".join(f"{v:g}" for v in (args.goal or make_world(SCENARIO).goal))
+    print(header("long_walk.py", argv, f"checkout {ROOT}, set {args.set}, speed {args.speed}, goal {goal}, via "
                  f"{' '.join(args.via) or 'none'}, logs {logs}", t_all))
     print(f"# sim-sensor scan: flat {scans['flat']:.1f} ms, {SCENARIO} {scans[SCENARIO]:.1f} ms (median of 8, "
           "this process)")
