@@ -238,7 +238,9 @@ def one_run(k: int, args: argparse.Namespace, logs: Path, tables: Path) -> dict[
         (run_logs / "walk.json").write_text(stdout)
         rep = last_json(stdout) or {}
         if not rep.get("navigation"):
-            out["error"] = out["error"] or str(rep.get("error") or rep.get("message") or "the walk printed no report")[:200]
+            failed = rep.get("error") if isinstance(rep.get("error"), dict) else {"message": rep.get("error")}
+            why = f"{failed.get('code') or 'walk'}: {failed.get('message') or 'printed no report'}"
+            out["error"] = out["error"] or why[:200]
         out.update(judge(world, rep.get("navigation") or {}, observer, parameter_sets()[args.set]))
     except RuntimeError as e:
         out["error"] = str(e)
