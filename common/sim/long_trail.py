@@ -2,13 +2,13 @@
 
 The corridor is 2 m wide between walls 2 m high (above the head sensor, so nothing beyond a wall is ever seen),
 laid on a floor over a drop of 0.5 m (the stepping stones' pit is a gap in that floor). From the start at the
-origin facing +x (right-handed turns: L = left, R = right):
+origin facing +x:
 
-- leg A, +x 10 m: the pitch ramp (15 deg up, flat top, 15 deg down, full width); turn L
-- leg B, +y  8 m: a chevron hurdle (two chevrons); turn R
-- leg C, +x 10 m: a stair, four risers of 0.15 m up, a landing, four down; turn R
-- leg D, -y  8 m: stepping stones over the pit; turn L
-- leg E, +x 10 m: one more chevron; turn L
+- leg A, +x 10 m: the pitch ramp (15 deg up, flat top, 15 deg down, full width); turn left
+- leg B, +y  8 m: a chevron hurdle (two chevrons); turn right
+- leg C, +x 10 m: a stair, four risers of 0.15 m up, a landing, four down; turn right
+- leg D, -y  8 m: stepping stones over the pit; turn left
+- leg E, +x 10 m: one more chevron; turn left
 - leg F, +y  4 m: the goal (30, 4), facing +y, 1 m before the end wall.
 
 The dead end: where leg C turns right, the corridor also goes straight on towards the goal, 6 m, then turns
