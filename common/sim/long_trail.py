@@ -13,7 +13,7 @@ origin facing +x:
 
 The dead end: where leg C turns right, the corridor also goes straight on towards the goal, 6 m, then turns
 right towards it too and is closed 3.5 m further. From leg C it looks like the shortcut; its closing wall is
-around that turn, so it is seen only from inside the branch, about 4 m past the junction.
+around that turn, so it is seen only from inside the branch, 4.5 m past the junction at (20, 8).
 """
 from __future__ import annotations
 

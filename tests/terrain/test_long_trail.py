@@ -146,9 +146,10 @@ def _cap_points(world, x: float, y: float, yaw: float) -> int:
 
 def test_the_dead_end_is_closed_out_of_sight_until_the_robot_is_inside_it(world):
     # from leg C, looking down the branch that heads for the goal, and from the junction itself: nothing of its end
-    for x in (12.0, 16.0, 20.0, 22.0):
+    for x in (12.0, 16.0, 20.0, 22.0, 24.0):
         assert _cap_points(world, x, 8.0, 0.0) == 0, x
-    assert _cap_points(world, 26.0, 7.5, -np.pi / 2) > 100  # round the branch's corner it is plain
+    assert _cap_points(world, 25.0, 8.0, 0.0) > 100  # 4.5 m past the junction, at the branch's corner
+    assert _cap_points(world, 26.0, 7.5, -np.pi / 2) > 100
 
 
 def test_scan_stops_follow_the_trail_and_see_its_whole_centre_line(world):
