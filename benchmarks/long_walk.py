@@ -274,7 +274,8 @@ def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any)
             "walks": nav.get("walks"), "wait_total_s": nav.get("wait_s"), "wait_max_s": nav.get("max_wait_s"),
             "replan_ms": [float(v) for v in nav.get("replan_ms") or []], "body_path_ms": body,
             "landings": judged["landings"], "invalid": judged["invalid"], "faults": judged["faults"][:10],
-            "state": nav.get("state"), "message": str(nav.get("message") or "")[:160]}
+            "state": nav.get("state"), "unreachable": nav.get("unreachable") or "",
+            "message": str(nav.get("message") or "")[:160]}
 
 
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -320,7 +321,7 @@ def table(runs: list[dict[str, Any]], total: dict[str, Any]) -> list[str]:
                      f"{fmt(r.get('wait_total_s'), '7.2f')}{fmt(r.get('wait_max_s'), '6.2f')}{fmt(p50(rp), '8.1f')}"
                      f"{fmt(p95(rp), '8.1f')}{fmt(p95(bp), '8.1f')}{fmt(r.get('invalid'), '8d')}  "
                      f"{mb(r.get('terrain_rss_mb', {})):<12}{mb(r.get('planner_rss_mb', {})):<12}"
-                     f"{r.get('error') or (str(r.get('state')) + ': ' + r.get('message', ''))[:70]}")
+                     f"{r.get('error') or ended(r)}")
     lines.append(f"{'all':<6}{total['reached']:>5}/{total['runs']:<2}{fmt(total['goal_error_m'], '8.3f')}"
                  f"{fmt(total['distance_m'], '8.1f')}{fmt(total['duration_s'], '7.0f')}{total['walks']:>6}"
                  f"{fmt(total['waits_s']['total'], '7.2f')}{fmt(total['waits_s']['max'], '6.2f')}"
@@ -328,6 +329,12 @@ def table(runs: list[dict[str, Any]], total: dict[str, Any]) -> list[str]:
                  f"{fmt(total['body_path_ms']['p95'], '8.1f')}{'':>8}  {mb(total['terrain_rss_mb']):<12}"
                  f"{mb(total['planner_rss_mb']):<12}")
     return lines
+
+
+def ended(run: dict[str, Any]) -> str:
+    """How a run's navigation ended, short: its state, why the goal was given up, its message."""
+    why = f" ({run['unreachable']})" if run.get("unreachable") else ""
+    return f"{run.get('state')}{why}: {run.get('message', '')}"[:90]
 
 
 def parse_via(value: str) -> str:
