@@ -14,9 +14,9 @@ Per run: reached (the simulator's last reported feet, their centre within 0.05 m
 goal error, the distance the feet centre walked, the navigation's duration, walks started, the seconds it stood
 waiting for a replan (total, longest), replan round trips, body path times (the planner's ``elapsed_ms`` on
 ``planner/body_path/result``, or a ``body_path_ms`` list in the navigation report; none on a tree without
-either), landings the true terrain rejects (``walk_judge``), and the resident memory (``VmRSS`` of
-``/proc/PID/status``) of the terrain and planner processes once the robot has walked its first metre and at its
-last landing. The table's header also gives a sim-sensor scan's time on ``long_trail`` against ``flat``.
+either), landings the true terrain rejects (``walk_judge``), waypoints passed of those given, and the resident
+memory (``VmRSS`` of ``/proc/PID/status``) of the terrain and planner processes once the robot has walked its first
+metre and at the walk's end. The table's header also gives a sim-sensor scan's time on ``long_trail`` against ``flat``.
 
 The last line is one JSON object: {"runs", "reached", "goal_error_m" (the worst run), "distance_m",
 "duration_s" (means), "walks" (total), "waits_s": {"total", "max"}, "replan_ms": {"median", "p95"},
@@ -274,7 +274,7 @@ def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any)
             "walks": nav.get("walks"), "wait_total_s": nav.get("wait_s"), "wait_max_s": nav.get("max_wait_s"),
             "replan_ms": [float(v) for v in nav.get("replan_ms") or []], "body_path_ms": body,
             "landings": judged["landings"], "invalid": judged["invalid"], "faults": judged["faults"][:10],
-            "state": nav.get("state"), "unreachable": nav.get("unreachable") or "",
+            "waypoints": nav.get("waypoints"), "state": nav.get("state"), "unreachable": nav.get("unreachable") or "",
             "message": str(nav.get("message") or "")[:160]}
 
 
@@ -313,22 +313,29 @@ def table(runs: list[dict[str, Any]], total: dict[str, Any]) -> list[str]:
     def mb(span: dict[str, Any]) -> str:
         return f"{fmt(span.get('start'), '5.0f')}>{fmt(span.get('end'), '<5.0f')}"
     lines = [f"{'run':<6}{'reached':>8}{'err m':>8}{'dist m':>8}{'dur s':>7}{'walks':>6}{'wait s':>7}{'max s':>6}"
-             f"{'rp med':>8}{'rp p95':>8}{'bp p95':>8}{'invalid':>8}  {'terrain MB':<12}{'planner MB':<12}ended"]
+             f"{'rp med':>8}{'rp p95':>8}{'bp p95':>8}{'invalid':>8}{'via':>6}  {'terrain MB':<12}{'planner MB':<12}ended"]
     for k, r in enumerate(runs, 1):
         rp, bp = r.get("replan_ms", []), r.get("body_path_ms", [])
         lines.append(f"{k:<6}{'yes' if r.get('reached') else 'no':>8}{fmt(r.get('goal_error_m'), '8.3f')}"
                      f"{fmt(r.get('distance_m'), '8.1f')}{fmt(r.get('duration_s'), '7.0f')}{fmt(r.get('walks'), '6d')}"
                      f"{fmt(r.get('wait_total_s'), '7.2f')}{fmt(r.get('wait_max_s'), '6.2f')}{fmt(p50(rp), '8.1f')}"
-                     f"{fmt(p95(rp), '8.1f')}{fmt(p95(bp), '8.1f')}{fmt(r.get('invalid'), '8d')}  "
+                     f"{fmt(p95(rp), '8.1f')}{fmt(p95(bp), '8.1f')}{fmt(r.get('invalid'), '8d')}{passed(r):>6}  "
                      f"{mb(r.get('terrain_rss_mb', {})):<12}{mb(r.get('planner_rss_mb', {})):<12}"
                      f"{r.get('error') or ended(r)}")
     lines.append(f"{'all':<6}{total['reached']:>5}/{total['runs']:<2}{fmt(total['goal_error_m'], '8.3f')}"
                  f"{fmt(total['distance_m'], '8.1f')}{fmt(total['duration_s'], '7.0f')}{total['walks']:>6}"
                  f"{fmt(total['waits_s']['total'], '7.2f')}{fmt(total['waits_s']['max'], '6.2f')}"
                  f"{fmt(total['replan_ms']['median'], '8.1f')}{fmt(total['replan_ms']['p95'], '8.1f')}"
-                 f"{fmt(total['body_path_ms']['p95'], '8.1f')}{'':>8}  {mb(total['terrain_rss_mb']):<12}"
+                 f"{fmt(total['body_path_ms']['p95'], '8.1f')}{'':>14}  {mb(total['terrain_rss_mb']):<12}"
                  f"{mb(total['planner_rss_mb']):<12}")
     return lines
+
+
+def passed(run: dict[str, Any]) -> str:
+    """Waypoints passed of those given, from the navigation report (``-``: none given, or a tree without them)."""
+    wp = run.get("waypoints") or {}
+    given = len(wp.get("done", [])) + len(wp.get("remaining", [])) + len(wp.get("missed", []))
+    return f"{len(wp.get('done', []))}/{given}" if given else "-"
 
 
 def ended(run: dict[str, Any]) -> str:
