@@ -26,9 +26,15 @@ def walked():
         if (name, variant) not in cache:
             w = make_world(name)
             params = {"terrain/sim/artefacts": 0.02} if variant == "artefacts" else parameter_sets()[variant]
-            cache[name, variant] = (w, build_map_from_scans(w, w.scan_stops(1.5), params))
+            cache[name, variant] = (w, build_map_from_scans(w, _near_ramps(w, w.scan_stops(1.5)), params))
         return cache[name, variant]
     return get
+
+
+def _near_ramps(world, stops: list, radius: float = 4.0) -> list:
+    """The scan stops within ``radius`` of a ramp: a long course (long_trail) needs only the stretch by its ramp."""
+    centres = np.array([p.bound[0][:2] for p in world.parts if p.name == "ramp"])
+    return [s for s in stops if np.hypot(*(centres - np.asarray(s[:2])).T).min() <= radius]
 
 
 def _assert_within(report: dict, where: str) -> None:
