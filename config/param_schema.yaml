@@ -2,7 +2,7 @@
 # each change against this before storing it (unknown keys are refused with a did-you-mean).
 #   type: number | integer | boolean | string | numbers | integers   (numbers/integers: a list)
 #   min / max: inclusive bounds (of each item for lists); exclusive_min: the bound itself is refused
-#   items / min_items: list length
+#   items / min_items: list length; enum: the strings a string may be
 # Keys under the instance name of any plugin of a plugin set (config/plugin_sets) are that plugin's own
 # settings (``<instance>/<key>``) and are accepted; they are type-checked only when declared here.
 # A robot team's own config tree (FOOTSTEP_CONFIG) carries its own copy of this file.
@@ -101,6 +101,9 @@ parameters:
   terrain/heartbeat: {type: number, exclusive_min: 0, max: 3600}
   terrain/map/x_range: {type: numbers, items: 2, min: -1000000, max: 1000000}
   terrain/map/y_range: {type: numbers, items: 2, min: -1000000, max: 1000000}
+  terrain/map/mode: {type: string, enum: [rolling, fixed]}
+  terrain/map/size: {type: numbers, items: 2, exclusive_min: 0, max: 1000}
+  terrain/map/recenter: {type: number, min: 0, max: 1000}
   terrain/roi/radius: {type: number, exclusive_min: 0, max: 100}
   terrain/roi/lateral: {type: number, exclusive_min: 0, max: 100}
   terrain/roi/forward_offset: {type: number, min: -100, max: 100}

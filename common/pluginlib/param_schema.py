@@ -45,6 +45,7 @@ class Spec:
     exclusive_min: float | None = None
     items: int | None = None
     min_items: int | None = None
+    enum: tuple | None = None  # the values allowed (strings: the modes of a setting)
 
     def problem(self, v: Any) -> str | None:
         """Why ``v`` is not a valid value, or None."""
@@ -64,7 +65,9 @@ class Spec:
         if self.type == "boolean":
             return None if isinstance(v, bool) else f"must be true or false, got {_show(v)}"
         if self.type == "string":
-            return None if isinstance(v, str) else f"must be a string, got {_show(v)}"
+            if not isinstance(v, str):
+                return f"must be a string, got {_show(v)}"
+            return None if self.enum is None or v in self.enum else f"must be one of {', '.join(self.enum)}, got {_show(v)}"
         if self.type == "integer" and not _is_integer(v):
             return f"must be an integer, got {_show(v)}"
         if not _is_number(v):
@@ -147,8 +150,10 @@ def parse_schema(doc: dict[str, Any]) -> ParamSchema:
     for key, d in (doc.get("parameters") or {}).items():
         if not isinstance(d, dict) or d.get("type") not in _TYPES:
             raise ValueError(f"parameter {key!r}: type must be one of {', '.join(_TYPES)}")
-        specs[str(key).strip("/")] = Spec(**{k: d[k] for k in ("type", "min", "max", "exclusive_min", "items",
-                                                                "min_items") if k in d})
+        spec = {k: d[k] for k in ("type", "min", "max", "exclusive_min", "items", "min_items") if k in d}
+        if "enum" in d:
+            spec["enum"] = tuple(str(v) for v in d["enum"])
+        specs[str(key).strip("/")] = Spec(**spec)
     return ParamSchema(specs, set(doc.get("open_sections") or []))
 
 

@@ -143,6 +143,11 @@ class ElevationMap:
         self._hpad, self._npad = hp, npad
         self._hflat, self._nflat = hp.reshape(-1), npad.reshape(-1, 3)
         self.height, self.normal = hp[1:-1, 1:-1], npad[1:-1, 1:-1]
+        self._place()
+
+    def _place(self) -> None:
+        """The lookups' offsets and bounds for the current origin and shape."""
+        h, w = self.height.shape
         inv = 1.0 / self.resolution
         self._inv = inv
         self._off = np.array([[-self.origin[0] * inv], [-self.origin[1] * inv]])
@@ -308,6 +313,17 @@ class ElevationMap:
             return float("nan"), float("nan"), 0
         return float(vals.min()), float(vals.max()), int(vals.size)
 
+    # ------------------------------------------------------------------ moving the window
+    def move(self, origin: tuple[float, float], stamp: float = 0.0) -> bool:
+        """Move the window to ``origin``, a whole number of tiles away, as grid_map's ``move()``
+        (common.terrain.map_window.move_map); False when already there."""
+        from common.terrain.map_window import move_map
+        self._padded()
+        if not move_map(self, origin, stamp):
+            return False
+        self._place()
+        return True
+
     # ------------------------------------------------------------------ versioning and tiles
     def mark_changed(self, rows: tuple[int, int], cols: tuple[int, int]) -> int:
         """Bump the version and stamp the tiles overlapping cell rows [r0, r1) x cols [c0, c1); returns it."""
@@ -359,8 +375,9 @@ class ElevationMap:
         The update is decoded and checked whole before any cell is written, so a bad one changes nothing."""
         from common.terrain.update_codec import decode
         self._check_geometry(update)
-        if update.get("tiles"):
-            d = decode(update)
+        d = decode(update) if update.get("tiles") else None
+        self.move(tuple(update["origin"]), float(update.get("stamp", 0.0)))
+        if d is not None:
             r, c = d["rows"], d["cols"]
             self._padded()
             padded = (r + 1) * self._stride + (c + 1)  # flat writes into the NaN-bordered buffers: fastest
@@ -376,11 +393,16 @@ class ElevationMap:
         return self.version
 
     def _check_geometry(self, update: dict) -> None:
+        """ValueError unless the update is of this grid, its origin here or whole tiles away (a moved window)."""
+        from common.terrain.map_window import shift_cells
         if (abs(float(update["resolution"]) - self.resolution) > 1e-12
                 or [int(v) for v in update["shape"]] != list(self.shape)
-                or int(update.get("tile_size", self.tile_size)) != self.tile_size
-                or any(abs(float(a) - b) > 1e-9 for a, b in zip(update["origin"], self.origin))):
+                or int(update.get("tile_size", self.tile_size)) != self.tile_size):
             raise ValueError("tile update geometry does not match the map")
+        try:
+            shift_cells(self.origin, tuple(update["origin"]), self.resolution, self.tile_size)
+        except ValueError as e:
+            raise ValueError(f"tile update geometry does not match the map: {e}") from None
 
     @classmethod
     def from_update(cls, update: dict) -> ElevationMap:

@@ -4,7 +4,9 @@ The planner (or any client) keeps one per process: ``TerrainReplica(session, "fo
 ``{ns}/terrain/update``; a missed version, a new ``map_id`` (map replaced) or a late start triggers a query of
 ``{ns}/terrain/map`` (incremental when the map_id still matches, otherwise a full snapshot). A restarted service
 keeps its map_id and versions but has a new ``run_id``: a replica at its version goes on without a resync; one
-that is ahead (updates lost in a crash) takes a full snapshot.
+that is ahead (updates lost in a crash) takes a full snapshot. A rolling map's window moves in whole tiles: an
+update (or an incremental snapshot) with another origin shifts the replica's arrays first (ElevationMap.move), as
+the service did; one it cannot follow is answered with a full snapshot.
 """
 from __future__ import annotations
 
@@ -171,7 +173,12 @@ class TerrainReplica:
                 self.stats["gaps"] += 1
                 self._need_resync = True
                 return
-            self._own().apply_tiles(update)
+            try:
+                self._own().apply_tiles(update)
+            except ValueError as e:
+                log.info("terrain replica: %s; taking a full snapshot", e)
+                self._need_resync = self._full_resync = True
+                return
             self.stats["updates_applied"] += 1
             self._changed.notify_all()
         self._notify()
@@ -193,7 +200,12 @@ class TerrainReplica:
             if m is not None and reply["map_id"] == m.map_id and not reply.get("full") \
                     and int(reply["base_version"]) == m.version:
                 if int(reply["version"]) > m.version:
-                    self._own().apply_tiles(reply)
+                    try:
+                        self._own().apply_tiles(reply)  # follows a moved window
+                    except ValueError as e:  # a grid this map cannot follow: take the whole snapshot next
+                        log.info("terrain replica: %s; taking a full snapshot", e)
+                        self._full_resync = True
+                        return
             else:
                 self._map = ElevationMap.from_update(reply)
                 self._lent = False

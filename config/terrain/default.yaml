@@ -13,7 +13,13 @@ parameter_set:
     resume_window: 60.0         # s: a restart within this of the last save (a supervisor's restart) continues
                                 #   the map; a later, cold start begins empty and keeps the old one as maps/previous
     map:
-      x_range: [-4.0, 12.0]     # m, world frame
+      mode: rolling             # rolling: a robot-centred window that moves with the sensor (grid_map's move());
+                                #   fixed: the world window x_range x y_range
+      size: [12.0, 12.0]        # m (x, y) of the rolling window; it moves in whole tiles (tile_size cells), so
+                                #   tile boundaries stay fixed in the world; cells that leave are dropped
+      recenter: 1.0             # m the sensor may stray from the window's centre (per axis) before it re-centres
+                                #   (at least half a tile); a scan with points near the sensor outside it moves it too
+      x_range: [-4.0, 12.0]     # m, world frame (fixed mode)
       y_range: [-6.0, 6.0]
     roi:                        # region of interest: an ellipse ahead of the sensor when its heading is known
       radius: 4.5               # m, forward semi-axis (the circle's radius when the heading is unknown)

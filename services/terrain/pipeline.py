@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from common.terrain.map_window import shift_cells, shift_grid
 from common.terrain.terrain_map import ElevationMap
 from services.terrain import filter_kernels, fusion_kernels, normal_kernels
 
@@ -242,13 +243,21 @@ class FusionState:
     map_id: str = ""
     misses: np.ndarray | None = None
     pending: np.ndarray | None = None
+    origin: tuple[float, float] | None = None
 
     def for_map(self, m: ElevationMap) -> tuple[np.ndarray, np.ndarray]:
-        if self.map_id != m.map_id or self.misses is None or self.misses.shape != m.shape:
-            self.map_id = m.map_id
+        if self.map_id != m.map_id or self.misses is None or self.misses.shape != m.shape or self.origin != m.origin:
+            self.map_id, self.origin = m.map_id, m.origin
             self.misses = np.zeros(m.shape, np.uint8)
             self.pending = np.full(m.shape, np.nan, np.float32)
         return self.misses, self.pending
+
+    def follow(self, m: ElevationMap, dr: int, dc: int) -> None:
+        """Shift the bookkeeping with the map's window, moved by (dr, dc) cells to ``m.origin``."""
+        if self.misses is not None and self.map_id == m.map_id and self.misses.shape == m.shape:
+            shift_grid(self.misses, dr, dc, 0)
+            shift_grid(self.pending, dr, dc, np.nan)
+            self.origin = m.origin
 
 
 def fuse_top_surface(m: ElevationMap, batch: PointBatch, state: FusionState | None = None, band: float = 0.05,
@@ -333,12 +342,19 @@ class NormalsState:
 
     map_id: str = ""
     level: np.ndarray | None = None
+    origin: tuple[float, float] | None = None
 
     def for_map(self, m: ElevationMap) -> np.ndarray:
-        if self.map_id != m.map_id or self.level is None or self.level.shape != m.shape:
-            self.map_id = m.map_id
+        if self.map_id != m.map_id or self.level is None or self.level.shape != m.shape or self.origin != m.origin:
+            self.map_id, self.origin = m.map_id, m.origin
             self.level = np.full(m.shape, 2, np.uint8)  # not known: refitted as if it read the wide windows
         return self.level
+
+    def follow(self, m: ElevationMap, dr: int, dc: int) -> None:
+        """Shift the levels with the map's window, moved by (dr, dc) cells to ``m.origin``."""
+        if self.level is not None and self.map_id == m.map_id and self.level.shape == m.shape:
+            shift_grid(self.level, dr, dc, 2)
+            self.origin = m.origin
 
 
 @dataclass
@@ -371,11 +387,15 @@ class Pipeline:
         self.max_points = max_points
 
     def process(self, m: ElevationMap, points: Any, origin: Any, stamp: float | None = None,
-                heading: float | None = None, footprint: float | None = None) -> ScanReport:
-        """Fuse one scan (world points, sensor origin, optional sensor yaw and beam footprint) into `m`; raises
-        PointCloudError (map unchanged) on unusable input."""
+                heading: float | None = None, footprint: float | None = None, window: Any = None) -> ScanReport:
+        """Fuse one scan (world points, sensor origin, optional sensor yaw and beam footprint) into `m`, first
+        moving `m` where a rolling `window` (services.terrain.rolling) says; raises PointCloudError (map
+        unchanged) on unusable input."""
         t0 = time.perf_counter()
         batch = make_batch(points, origin, stamp, self.max_points, heading, footprint)
+        target = window.target(m, batch.origin, batch.xyz) if window is not None else None
+        if target is not None and self.move(m, target, batch.stamp):
+            batch.stats["moved"] = 1
         for f in self.filters:
             if len(batch) == 0:
                 break
@@ -385,6 +405,17 @@ class Pipeline:
         for u in self.updaters:
             u.update(m, result)
         return ScanReport(dict(batch.stats), result, (time.perf_counter() - t0) * 1000.0)
+
+    def move(self, m: ElevationMap, origin: tuple[float, float], stamp: float = 0.0) -> bool:
+        """Move `m`'s window to `origin` (whole tiles away) and every stage's per-cell state with it."""
+        old = m.origin
+        if not m.move(origin, stamp):
+            return False
+        dr, dc = shift_cells(old, m.origin, m.resolution, m.tile_size)
+        for s in (*self.filters, self.fusion, *self.updaters):
+            if hasattr(s, "moved"):
+                s.moved(m, dr, dc)
+        return True
 
 
 def warm_up() -> float:

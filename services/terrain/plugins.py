@@ -162,6 +162,9 @@ class TopSurfaceFusion(MapFusionPlugin):
             confirm_weight=float(self.setting("confirm_weight", 3.0)),
             confirm_new=float(self.setting("confirm_new", 1.0)))
 
+    def moved(self, m: ElevationMap, dr: int, dc: int) -> None:
+        self.state.follow(m, dr, dc)
+
 
 class PlaneFitNormals(MapUpdatePlugin):
     """Per-cell normals from a least-squares plane over the facet the cell is on: the best-fitting window of
@@ -182,6 +185,9 @@ class PlaneFitNormals(MapUpdatePlugin):
                                float(self.setting("noise", 0.002)), float(self.setting("min_spread", 0.25)),
                                float(self.setting("kink", 1.5)), float(self.setting("agree", 2.0)),
                                level=self.state.for_map(m))
+
+    def moved(self, m: ElevationMap, dr: int, dc: int) -> None:
+        self.state.follow(m, dr, dc)
 
 
 STAGES = (RoiCrop, VoxelGridFilter, GridOutlierFilter, SurfaceSupportFilter, VeilFilter, StatisticalOutlierFilter,

@@ -35,6 +35,7 @@ from services.terrain.config import DEFAULT_CONFIG, load_config
 from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F401 (load_map, save_map: API)
 from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
 from services.terrain.plugins import TerrainPlugin, register
+from services.terrain.rolling import RollingWindow
 from services.terrain.rerun_view import TerrainView
 
 log = logging.getLogger("footstep.terrain")
@@ -69,10 +70,13 @@ class TerrainService:
         self._pending_params: ParameterSet | None = None
         self.metrics = {"scans_received": 0, "scans_fused": 0, "dropped_scans": 0, "rejected_scans": 0,
                         "empty_scans": 0, "nonfinite_points": 0, "outside_points": 0, "last_error": "",
-                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0}
+                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0,
+                        "moves": 0}
         self.params = self.defaults
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
+        self.window: RollingWindow | None = None  # None: a fixed world window
+        self._sensor_xy = (0.0, 0.0)  # where the last scan was taken: a new rolling window is centred there
         self._apply_params(self.defaults)
         self.svc.running_set("terrain", self.defaults)
         self._restore(resume_map)
@@ -144,7 +148,8 @@ class TerrainService:
         return parse_plugin_set(sets[name], self.db, sets, name)
 
     def _apply_params(self, ps: ParameterSet) -> None:
-        """Load the set's plugins and parameters; a new resolution or extent starts a new (empty) map."""
+        """Load the set's plugins and parameters; a new resolution, tile size or extent (a fixed window's, or a
+        rolling one's size) starts a new (empty) map."""
         merged = ParameterSet(ps.name, deep_merge(self.defaults.data, ps.data), ps.revision)
         self.pm.load_set(self._plugin_set(merged.plugin_set), merged.plugin_set, merged)
         stages = self.pm.get_plugins(TerrainPlugin)
@@ -153,12 +158,17 @@ class TerrainService:
         xr = tuple(float(v) for v in merged.get("terrain/map/x_range", [-4.0, 12.0]))
         yr = tuple(float(v) for v in merged.get("terrain/map/y_range", [-6.0, 6.0]))
         tile = int(merged.get("terrain/tile_size", 64))
+        window = RollingWindow.from_params(merged)
         with self.lock:
             m = self.map
-            if m is None or abs(m.resolution - res) > 1e-12 or m.tile_size != tile \
+            if window is not None:
+                if m is None or not window.fits(m, res, tile):
+                    self.map = window.empty_map(res, tile, *self._sensor_xy)
+            elif m is None or abs(m.resolution - res) > 1e-12 or m.tile_size != tile \
                     or (m.x_range[0], m.y_range[0]) != (xr[0], yr[0]) \
                     or m.shape != ElevationMap.empty(res, xr, yr, tile).shape:
                 self.map = ElevationMap.empty(res, xr, yr, tile)
+            self.window = window
             self.pipeline = pipeline
             self.params = merged
         self.queue_size = max(1, int(merged.get("terrain/queue_size", 4)))
@@ -217,8 +227,9 @@ class TerrainService:
             with self.lock:
                 before = self.map.version
                 report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"),
-                                               messages.heading(msg), msg.get("footprint"))
-                update = self.map.tile_update(before) if report.result.changed else None
+                                               messages.heading(msg), msg.get("footprint"), self.window)
+                update = self.map.tile_update(before) if self.map.version != before else None
+                self._sensor_xy = (float(msg["origin"][0]), float(msg["origin"][1]))
         except (ServiceError, PointCloudError, ValueError, KeyError, TypeError) as e:
             self.metrics["rejected_scans"] += 1
             self.metrics["last_error"] = str(e)
@@ -230,6 +241,7 @@ class TerrainService:
         if report.points_in - int(st.get("nonfinite", 0)) == 0:
             self.metrics["empty_scans"] += 1
         self.metrics["scans_fused"] += 1
+        self.metrics["moves"] += int(st.get("moved", 0))
         if update is not None:
             update.update(stamp=time.time(), run_id=self.run_id)
             payload = codec.encode(update)
@@ -380,7 +392,8 @@ class TerrainService:
             m = self.map
             st = dict(self.metrics, version=int(m.version), map_id=m.map_id, run_id=self.run_id,
                       saved_version=int(self.saved_version), maps=self.store.names(), resolution=m.resolution,
-                      shape=list(m.shape), known_cells=messages.known_cells(m),
+                      shape=list(m.shape), origin=list(m.origin), known_cells=messages.known_cells(m),
+                      mode="fixed" if self.window is None else "rolling",
                       restored=messages.aged(self.restored), snapshot=messages.aged(self.snapshot),
                       parameter_set=self.params.name, revision=int(self.params.revision),
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())
