@@ -35,8 +35,8 @@ from services.terrain.config import DEFAULT_CONFIG, load_config
 from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F401 (load_map, save_map: API)
 from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
 from services.terrain.plugins import TerrainPlugin, register
-from services.terrain.rolling import RollingWindow
 from services.terrain.rerun_view import TerrainView
+from services.terrain.rolling import RollingWindow
 
 log = logging.getLogger("footstep.terrain")
 
