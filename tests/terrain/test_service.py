@@ -121,13 +121,15 @@ def test_replica_in_another_process_follows_and_survives_a_killed_service(router
 
         publish_scans(session, ns, 1, feet=(2.0, 0.0, 0.0))
         st3 = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
-        assert st3["version"] == v1 + 1
-        lines.wait(lambda w: w[1] == id1 and int(w[0]) == v1 + 1)  # the replica went on without a gap
+        # 2 m ahead the rolling window moved before fusing the scan (a version of its own), then the scan's
+        v2 = st3["version"]
+        assert st3["moves"] == 1 and v2 == v1 + 2 and st3["origin"][0] > st2["origin"][0]
+        lines.wait(lambda w: w[1] == id1 and int(w[0]) == v2)  # the replica went on, across the move
     finally:
         stop(rep)
         assert stop(svc) == 0
         session.close()
-    assert load_map(map_file).version == v1 + 1  # saved atomically on shutdown
+    assert load_map(map_file).version == v2  # saved atomically on shutdown
     assert not list(tmp_path.glob(".map.fmap.*"))
 
 
