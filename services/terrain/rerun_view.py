@@ -5,6 +5,10 @@ normals for shading, which cost a third more bytes; the tile's version and known
 ``metrics/terrain/*`` (fusion timings and counts). Unknown cells leave holes: a mesh quad is drawn only when
 every cell it spans is known.
 
+A rolling map's window moves in whole tiles: entity paths count tiles in the world (from where the view first saw
+the map), so a tile that stays in the window keeps its entity; tiles that leave are cleared, and the tiles at the
+window's far edges are drawn again (their meshes reached into cells now gone).
+
 The recording's growth is bounded: changed tiles wait in a dirty set and are logged at most every ``period``
 seconds within a byte budget (a token bucket; tiles never drawn first, then the longest undrawn); a tile whose
 mesh moved less than ``min_change`` and gained few known vertices since it was last drawn is not logged again.
@@ -19,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from common.runtime.rerun_log import stamp
+from common.terrain.map_window import shift_cells
 
 ROOT = "world/terrain"
 # anchors of a perceptual blue-green-yellow colour map (viridis-like), from low to high
@@ -151,6 +156,8 @@ class TerrainView:
         self._refill = clock()
         self._last_flush = 0.0
         self._map_key: tuple | None = None
+        self._origin: tuple[float, float] | None = None
+        self._offset = (0, 0)  # world tile of the window's tile (0, 0), counted from the first origin seen
         self._seen = 0
         self._dirty: dict[tuple[int, int], int] = {}
         self._pending_logged = -1
@@ -195,14 +202,15 @@ class TerrainView:
         if self.rec is None:
             return 0
         with lock:
-            key = (m.map_id, m.shape, m.resolution, m.tile_size, m.origin)
-            if key != self._map_key:
-                self._reset(key)
+            key = (m.map_id, m.shape, m.resolution, m.tile_size)
+            if key != self._map_key or not self._follow(m):
+                self._reset(key, m.origin)
+            r0, c0 = self._offset
             for r, c in m.changed_tiles(self._seen):
-                self._dirty[(r, c)] = int(m.tile_versions[r, c])
+                self._dirty[(r + r0, c + c0)] = int(m.tile_versions[r, c])
                 for rc in ((r - 1, c), (r, c - 1), (r - 1, c - 1)):  # they reach into this tile's first row/column
-                    if rc in self._drawn:
-                        self._dirty.setdefault(rc, int(m.tile_versions[rc]))
+                    if (rc[0] + r0, rc[1] + c0) in self._drawn:
+                        self._dirty.setdefault((rc[0] + r0, rc[1] + c0), int(m.tile_versions[rc]))
             self._seen = int(m.version)
         now = self.clock()
         if not self._dirty or now - self._last_flush < self.period:
@@ -212,13 +220,44 @@ class TerrainView:
         self._refill = now
         return self._flush(m, lock)
 
-    def _reset(self, key: tuple) -> None:
+    def _follow(self, m: Any) -> bool:
+        """Follow a move of the window (whole tiles): clear the tiles that left, redraw the far edges; False when
+        the map is elsewhere in a way no move explains (the view starts over)."""
+        import rerun as rr
+
+        if m.origin == self._origin:
+            return True
+        try:
+            dr, dc = shift_cells(self._origin, m.origin, m.resolution, m.tile_size)
+        except ValueError:
+            return False
+        ts = m.tile_size
+        self._origin = m.origin
+        self._offset = r0, c0 = self._offset[0] + dr // ts, self._offset[1] + dc // ts
+        th, tw = m.tile_grid_shape
+        stamp(self.rec)
+        for rc in list(self._drawn):
+            r, c = rc[0] - r0, rc[1] - c0
+            if 0 <= r < th and 0 <= c < tw:
+                if r == th - 1 or c == tw - 1:
+                    self._dirty.setdefault(rc, int(m.tile_versions[r, c]))
+                continue
+            self.rec.log(_path(rc), rr.Clear(recursive=False))
+            del self._drawn[rc]
+            self._drawn_at.pop(rc, None)
+        for rc in [k for k in self._dirty if not (0 <= k[0] - r0 < th and 0 <= k[1] - c0 < tw)]:
+            del self._dirty[rc]
+        return True
+
+    def _reset(self, key: tuple, origin: tuple[float, float]) -> None:
         import rerun as rr
 
         stamp(self.rec)
         for rc in self._drawn:
             self.rec.log(_path(rc), rr.Clear(recursive=False))
         self._map_key = key
+        self._origin = origin
+        self._offset = (0, 0)
         self._seen = 0
         self._dirty.clear()
         self._drawn.clear()
@@ -229,13 +268,19 @@ class TerrainView:
 
         stride = max(1, int(round(self.mesh_spacing / m.resolution)))
         logged = 0
+        r0, c0 = self._offset
         for rc in sorted(self._dirty, key=lambda k: self._drawn_at.get(k, -1.0)):
             if self._tokens <= 0:
                 break
+            r, c = rc[0] - r0, rc[1] - c0
             with lock:
-                mesh = tile_mesh(m, rc[0], rc[1], stride, self.color, self.z_range, normals=self.normals)
-                version = int(m.tile_versions[rc])
+                inside = 0 <= r < m.tile_grid_shape[0] and 0 <= c < m.tile_grid_shape[1]
+                if inside:
+                    mesh = tile_mesh(m, r, c, stride, self.color, self.z_range, normals=self.normals)
+                    version = int(m.tile_versions[r, c])
             del self._dirty[rc]
+            if not inside:  # the map was replaced meanwhile: its next update starts the view over
+                continue
             if not mesh_changed(self._drawn.get(rc), mesh.heights, self.min_change, self.min_new_fraction):
                 self.stats["tiles_skipped_unchanged"] += 1
                 continue

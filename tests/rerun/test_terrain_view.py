@@ -175,3 +175,40 @@ def test_the_view_is_configured_by_terrain_parameters():
         TerrainView.from_params(None, ParameterSet("t", {"terrain": {"rerun": {"color": "rainbow"}}}))
     with pytest.raises(ValueError, match="z_range"):
         TerrainView.from_params(None, ParameterSet("t", {"terrain": {"rerun": {"z_range": [1, 0]}}}))
+
+
+def test_a_moving_window_keeps_the_entities_of_the_tiles_that_stay_and_clears_the_rest(tmp_path):
+    """A rolling map moves in whole tiles: a tile that stays keeps its entity (world tile paths), the tiles that
+    leave are cleared and forgotten, so the view's state stays the window's size however far the map goes."""
+    rrd = tmp_path / "moving.rrd"
+    rec = rr.RecordingStream("footstep_test", recording_id="terrain-moving")
+    rec.save(str(rrd))
+    clock, lock = Clock(), threading.Lock()
+    view = TerrainView(rec, period=0.0, burst_bytes=1e9, bytes_per_s=1e9, clock=clock)
+    m = ElevationMap.empty(0.02, (0.0, 3.84), (0.0, 2.56), 64)  # 2 x 3 tiles
+    m.height[:] = 0.1
+    m.mark_changed((0, 128), (0, 192))
+    assert view.update(m, lock) == 6
+    drawn = set(view._drawn)
+    m.move((1.28, 0.0))  # one tile to +x: world tile column 0 leaves, column 3 comes in unknown
+    m.height[:, 128:] = 0.2  # the new column gets scanned
+    m.mark_changed((0, 128), (128, 192))
+    clock.t += 1.0
+    view.update(m, lock)
+    assert set(view._drawn) == {(r, c) for r in (0, 1) for c in (1, 2, 3)}
+    assert drawn - set(view._drawn) == {(0, 0), (1, 0)}
+    for k in range(2, 30):  # a long walk: the view holds at most the window's tiles
+        m.move((1.28 * k, 0.0))
+        m.height[:, 128:] = 0.1 * (k % 3)
+        m.mark_changed((0, 128), (128, 192))
+        clock.t += 1.0
+        view.update(m, lock)
+        assert len(view._drawn) <= 6 and len(view._dirty) <= 6
+    rec.flush()
+    rec.disconnect()
+    rows = rows_per_tile(rrd)
+    assert rows["/world/terrain/tiles/r0_c1"] == 1  # it stayed: never redrawn, whatever its window index became
+    assert "/world/terrain/tiles/r0_c31" in rows
+    cleared = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()
+               if any("Clear" in n for n in c.to_record_batch().schema.names)}
+    assert "/world/terrain/tiles/r0_c0" in cleared and "/world/terrain/tiles/r1_c20" in cleared
