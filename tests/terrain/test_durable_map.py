@@ -53,7 +53,7 @@ def test_kill_9_under_footstep_up_keeps_the_map(tmp_path):
 
         publish_scans(session, ns, 1, feet=(1.0, 0.0, 0.0))
         st = wait_status(session, ns, lambda s: s["scans_fused"] == 1)
-        assert st["version"] == before["version"] + 1
+        assert st["version"] == before["version"] + 1 + st["moves"]  # 1 m ahead the window may move first
         assert replica.wait_for_version(st["version"], 10, map_id=before["map_id"])
         assert replica.stats["resyncs"] == resyncs  # it went on from its version: no gap, no snapshot
         m = replica.snapshot()
