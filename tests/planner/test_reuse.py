@@ -44,3 +44,34 @@ def test_placements_are_reused_and_changed_tiles_placed_again(params, tmp_path):
     assert 0 < after.stats["placements_computed"] < reference.stats["placements_computed"]
     assert steps_of(after) == steps_of(reference)
     assert steps_of(after) != steps_of(first)
+
+
+def test_a_moved_window_replaces_the_placements_and_an_older_plan_checks_in_world_coordinates(params, tmp_path):
+    """A rolling map moves (same map id, a newer version, its origin whole tiles away): the planner's placement
+    store, indexed by the map's cells, starts over instead of reading placements of cells that moved; a plan made
+    before the move is checked after it at the same world positions."""
+    from services.planner import plan_checks
+
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(3.0, 0.0, 0.0), start=start, max_planning_time=1.0,
+                          first_solution_only=True)
+    world = World([ground(), box((1.6, 0.0, 0.05), (0.4, 1.6, 0.1))])
+    terrain = rasterize(world, 0.02, (-2.56, 5.12), (-2.56, 2.56))  # 64-cell tiles of 1.28 m
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    before = planner.plan(req, terrain)
+    assert before.ok and any(s.foot.pose.z > 0.09 for s in before.plan.steps)  # over the block
+
+    moved = terrain.copy()
+    assert moved.move((-1.28, -1.28))  # one tile ahead and to the left: cells behind and to the right dropped
+    assert moved.map_id == terrain.map_id and moved.version == terrain.version + 1
+    after = planner.plan(req, moved)
+    fresh = Planner(cache_dir=tmp_path)
+    fresh.load(params["default"])
+    reference = fresh.plan(req, moved)
+    assert after.ok and reference.ok and steps_of(after) == steps_of(reference)
+
+    check = plan_checks.update_plan(before.plan, moved, params["default"], ["3d", "validity"], planner=planner)
+    assert check["valid"], check["messages"]
+    assert [s.foot.pose.position.round(3).tolist() for s in check["plan"].steps] == \
+        [s.foot.pose.position.round(3).tolist() for s in before.plan.steps]
