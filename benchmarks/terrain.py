@@ -2,7 +2,9 @@
 
   fuse_ms                 one scan of 10k / 50k / 100k points (mixed scenario) through the default pipeline
                           (validate, ROI crop, voxel, outliers, surface support, veil, top-surface fusion,
-                          normals), into a map already holding earlier scans
+                          normals), into a map already holding earlier scans: the service's default map (the
+                          rolling 12 x 12 m window, whose re-centring check runs before each scan)
+  move_ms                 one move of that window by a tile (map layers and the fusion's state shifted)
   baseline_ms, fuse_ratio a fixed numpy pass over the same points (cell of each point, sort by cell, mean height
                           per cell), timed just before each fusion: this machine's speed at that moment, and
                           fusion as a multiple of it (the ratio means the same from run to run while the
@@ -41,8 +43,10 @@ from common.sim.lidar import DepthCamera, SpinningLidar, scan, sensor_pose_for_f
 from common.sim.worlds import make_world
 from common.terrain.terrain_map import ElevationMap
 from common.terrain.terrain_replica import TerrainReplica
+from services.terrain.config import load_config
 from services.terrain.pipeline import Pipeline
 from services.terrain.plugins import default_stages
+from services.terrain.rolling import RollingWindow
 
 NS = "bench_terrain"
 SIZES = {"10k": 10_000, "50k": 50_000, "100k": 100_000}
@@ -73,17 +77,28 @@ def baseline_pass(pts: np.ndarray, resolution: float = 0.02) -> np.ndarray:
     return sums / np.diff(np.r_[starts, len(k)])
 
 
+def default_map() -> tuple[ElevationMap, RollingWindow | None]:
+    """An empty map as the terrain service's defaults make it (rolling window, or the fixed one), and its window."""
+    params = load_config()[1]
+    window = RollingWindow.from_params(params)
+    res, tile = float(params.get("terrain/resolution", 0.02)), int(params.get("terrain/tile_size", 64))
+    if window is not None:
+        return window.empty_map(res, tile), window
+    return ElevationMap.empty(res, tuple(params.get("terrain/map/x_range")), tuple(params.get("terrain/map/y_range")),
+                              tile), None
+
+
 def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float], dict[str, dict[str, float]],
-                                   dict[str, dict[str, float]]]:
+                                   dict[str, dict[str, float]], dict[str, float]]:
     """(fuse_ms per size, update_bytes_per_scan of the 100k scans, baseline_ms per size, fuse_ratio per size:
-    each scan's fusion time over the baseline pass on the same points timed just before it)."""
+    each scan's fusion time over the baseline pass on the same points timed just before it, move_ms)."""
     from services.terrain.pipeline import warm_up
     warm_up()
     rng = np.random.default_rng(0)
     pool, origin = scan_pool(rng)
     out, sizes, base, ratio = {}, [], {}, {}
     for label, n in SIZES.items():
-        m = ElevationMap.empty(0.02, (-4.0, 12.0), (-6.0, 6.0))
+        m, window = default_map()
         pipe = Pipeline(default_stages())
         times, bases, ratios = [], [], []
         for i in range(runs + 3):
@@ -92,7 +107,7 @@ def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float]
             baseline_pass(pts)
             b = (time.perf_counter() - t0) * 1000.0
             before = m.version
-            rep = pipe.process(m, pts, origin, float(i), heading=0.0)
+            rep = pipe.process(m, pts, origin, float(i), heading=0.0, window=window)
             if i >= 3:
                 times.append(rep.duration_ms)
                 bases.append(b)
@@ -100,7 +115,13 @@ def bench_fuse(runs: int) -> tuple[dict[str, dict[str, float]], dict[str, float]
                 if n == 100_000:
                     sizes.append(len(codec.encode(m.tile_update(before))) / 1e6)
         out[label], base[label], ratio[label] = summary(times), summary(bases), summary(ratios)
-    return out, summary(sizes), base, ratio
+    moves = []
+    tile = m.tile_size * m.resolution
+    for i in range(runs):
+        t0 = time.perf_counter()
+        pipe.move(m, (m.origin[0] + (tile if i % 2 == 0 else -tile), m.origin[1]))
+        moves.append((time.perf_counter() - t0) * 1000.0)
+    return out, summary(sizes), base, ratio, summary(moves)
 
 
 def bench_flat_height() -> dict[str, float]:
@@ -257,7 +278,7 @@ def bench_publish_to_replica(runs: int) -> dict[str, float]:
         shutil.rmtree(state, ignore_errors=True)
 
 
-def print_fuse(args: argparse.Namespace, fuse: dict, base: dict, ratio: dict, flat: dict) -> None:
+def print_fuse(args: argparse.Namespace, fuse: dict, base: dict, ratio: dict, flat: dict, move: dict) -> None:
     """The table's head, its fusion rows (milliseconds, and beside them the multiple of the same run's baseline)
     and the flat world's height error."""
     print("terrain benchmark (2-core machine; reproduce: .venv/bin/python benchmarks/terrain.py"
@@ -268,6 +289,7 @@ def print_fuse(args: argparse.Namespace, fuse: dict, base: dict, ratio: dict, fl
         print(f"{'fuse ' + label + ' points (ms)':<34}{fuse[label]['median']:>10.1f}{fuse[label]['p95']:>10.1f}  "
               f"{ratio[label]['median']:>10.2f}{base[label]['median']:>12.2f}  {target}")
     print(f"{'flat height error (mm)':<34}{flat['median']:>10.2f}{flat['p95']:>10.2f}  {flat['cells']:>10d} cells")
+    print(f"{'window move by a tile (ms)':<34}{move['median']:>10.1f}{move['p95']:>10.1f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -276,19 +298,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=20, help="measurements per row (default: 20)")
     ap.add_argument("--fuse-only", action="store_true", help="only the fusion rows (with their baseline) and the flat height error")
     args = ap.parse_args(argv)
-    fuse, update_bytes, base, ratio = bench_fuse(args.runs)
+    fuse, update_bytes, base, ratio, move = bench_fuse(args.runs)
     flat = bench_flat_height()
     if args.fuse_only:
-        print_fuse(args, fuse, base, ratio, flat)
+        print_fuse(args, fuse, base, ratio, flat, move)
         if args.json:
-            print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "flat_height_mm": flat}))
+            print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "flat_height_mm": flat,
+                              "move_ms": move}))
         return 0
     ray = bench_raycast(args.runs)
     edges = bench_edges()
     lookups = bench_lookups()
     filters = bench_outlier_filters(args.runs)
     pub = bench_publish_to_replica(args.runs)
-    print_fuse(args, fuse, base, ratio, flat)
+    print_fuse(args, fuse, base, ratio, flat, move)
     print(f"{'update bytes per 100k scan (MB)':<34}{update_bytes['median']:>10.3f}{update_bytes['p95']:>10.3f}  <= 0.5 MB")
     print(f"{'publish to replica, 50k pts (ms)':<34}{pub['median']:>10.1f}{pub['p95']:>10.1f}  <= 50 ms")
     for name in ("depth", "lidar"):
@@ -303,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         label = f"outlier {name}, {filters['points'] // 1000}k voxels (ms)"
         print(f"{label:<34}{filters[name]['median']:>10.1f}{filters[name]['p95']:>10.1f}")
     if args.json:
-        print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "flat_height_mm": flat,
+        print(json.dumps({"fuse_ms": fuse, "baseline_ms": base, "fuse_ratio": ratio, "flat_height_mm": flat, "move_ms": move,
                           "update_bytes_per_scan": {k: round(v * 1e6) for k, v in update_bytes.items()},
                           "publish_to_replica_ms": pub, "raycast_ms": ray, "edges": edges, **lookups,
                           "outlier_filter_ms": filters}))
