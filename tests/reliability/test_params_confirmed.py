@@ -28,6 +28,9 @@ def test_every_shipped_set_satisfies_the_schema():
     ({"collision_check": {"num_angle_bins": 3.5}}, "integer"),
     ({"step_range": {"yaw": [0.1]}}, "2 items"),
     ({"step": 3}, "is a section"),
+    ({"terrain": {"map": {"mode": "wandering"}}}, "must be one of rolling, fixed"),
+    ({"terrain": {"map": {"size": [12.0, 0.0]}}}, "greater than 0"),
+    ({"terrain": {"map": {"recenter": -1.0}}}, "at least 0"),
 ])
 def test_schema_refuses_with_the_key_and_a_reason(change, needle):
     with pytest.raises(ServiceError) as e:
