@@ -48,7 +48,8 @@ def test_placements_are_reused_and_changed_tiles_placed_again(params, tmp_path):
 
 def test_a_moved_window_replaces_the_placements_and_an_older_plan_checks_in_world_coordinates(params, tmp_path):
     """A rolling map moves (same map id, a newer version, its origin whole tiles away): the planner's placement
-    store, indexed by the map's cells, starts over instead of reading placements of cells that moved; a plan made
+    store, indexed by world lattice cells with room round the map, goes on, placing again only near the tiles the
+    window newly covers and the cells it left, and plans as a planner that never saw the old window; a plan made
     before the move is checked after it at the same world positions."""
     from services.planner import plan_checks
 
@@ -70,6 +71,17 @@ def test_a_moved_window_replaces_the_placements_and_an_older_plan_checks_in_worl
     fresh.load(params["default"])
     reference = fresh.plan(req, moved)
     assert after.ok and reference.ok and steps_of(after) == steps_of(reference)
+    assert 0 < after.stats["placements_computed"] < reference.stats["placements_computed"]
+    assert after.stats["placements_reused"] > 0
+
+    # the cells the window left are unknown now: what a placement saw there before is not kept
+    gone = moved.copy()
+    gone.move((0.0, -1.28))  # one tile on: the start's cells (x < 0) leave the window
+    later = planner.plan(req, gone)
+    fresh = Planner(cache_dir=tmp_path)
+    fresh.load(params["default"])
+    assert later.ok and steps_of(later) == steps_of(fresh.plan(req, gone))
+    assert later.stats["placements_reused"] > 0
 
     check = plan_checks.update_plan(before.plan, moved, params["default"], ["3d", "validity"], planner=planner)
     assert check["valid"], check["messages"]

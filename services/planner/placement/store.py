@@ -45,14 +45,19 @@ class PlacementStore:
     A placement depends on the map near the foot, the terrain model and its parameters only, so a replan on
     the same map reuses every placement already computed; when the map changed (a later version of the same
     map id), only the cells near its changed tiles are placed again. Indexed by world lattice cell (x cell,
-    y cell, yaw bin) over the map's extent; the arrays are zero-allocated, so untouched cells cost no memory.
+    y cell, yaw bin) over the map's extent and ``SLACK_TILES`` of its tiles round it; the arrays are
+    zero-allocated, so untouched cells cost no memory. A rolling map's window moves in whole tiles (same map id,
+    a newer version): while it stays within the store's extent the store goes on, placing again the cells near
+    the tiles it newly covers (they changed) and near the cells it left (now unknown to the map).
     """
 
     MAX_CELLS = 64_000_000
+    SLACK_TILES = 2
 
     def __init__(self) -> None:
         self.key: tuple | None = None
         self.version = -1
+        self.origin: tuple[float, float] | None = None
 
     def attach(self, ctx: PlanningContext, model: TerrainModelPlugin, margin: float) -> tuple[int, int, int]:
         """Make the store fit this request (reset, invalidate changed tiles or keep); returns (ix0, iy0, width)
@@ -63,20 +68,12 @@ class PlacementStore:
             geo_key = ("flat", lat.cell, lat.bins, round(ctx.floor_z, 6)) + own
             ix0, iy0, w, h = lat.ix0, lat.iy0, lat.width, lat.height
         else:
-            (x0, x1), (y0, y1) = t.x_range, t.y_range
-            ix0, iy0 = int(np.floor(x0 / lat.cell)) - 2, int(np.floor(y0 / lat.cell)) - 2
-            ix1, iy1 = int(np.ceil(x1 / lat.cell)) + 3, int(np.ceil(y1 / lat.cell)) + 3
-            # the region reaches past the map round start feet standing off it: the store covers the region too
-            ix0, iy0 = min(ix0, lat.ix0), min(iy0, lat.iy0)
-            w, h = max(ix1, lat.ix0 + lat.width) - ix0, max(iy1, lat.iy0 + lat.height) - iy0
-            geo_key = (t.map_id, t.resolution, t.origin, t.shape, lat.cell, lat.bins, ix0, iy0, w, h)
-            if w * h * lat.bins > self.MAX_CELLS:  # a map too large to keep whole: this request's region only
-                ix0, iy0, w, h = lat.ix0, lat.iy0, lat.width, lat.height
-                geo_key = geo_key + own
+            geo_key, (ix0, iy0, w, h) = self._extent(t, lat)
         key = (geo_key, id(model), ctx.params.name, ctx.params.revision, ctx.params.plugin_set)
         version = int(getattr(t, "version", -1)) if t is not None else -1
         if key != self.key or (t is not None and version < self.version):
             self.key, self.version = key, version
+            self.origin = getattr(t, "origin", None)
             self.ix0, self.iy0, self.width, self.height, self.bins = ix0, iy0, w, h, lat.bins
             n = w * h * lat.bins
             # placed: the stamp (map version + 2) a cell's placement was computed at, 0 for none; dirty: per (x, y)
@@ -88,7 +85,48 @@ class PlacementStore:
         elif t is not None and version != self.version:
             since, self.version = self.version, version
             self._invalidate(t, lat.cell, margin, since)
+            if t.origin != self.origin:
+                self._forget_outside(t, lat.cell, margin)
+                self.origin = t.origin
         return self.ix0, self.iy0, self.width
+
+    def _extent(self, t, lat) -> tuple[tuple, tuple[int, int, int, int]]:
+        """(geometry key, (ix0, iy0, width, height)) of the store a request on map ``t`` needs: the current one when
+        it holds the map's extent (and the request's region: it reaches past the map round start feet standing off
+        it), else one that holds it with ``SLACK_TILES`` to spare, else the map's, else the request's region only."""
+        (x0, x1), (y0, y1) = t.x_range, t.y_range
+        nx0 = min(int(np.floor(x0 / lat.cell)) - 2, lat.ix0)
+        ny0 = min(int(np.floor(y0 / lat.cell)) - 2, lat.iy0)
+        nx1 = max(int(np.ceil(x1 / lat.cell)) + 3, lat.ix0 + lat.width)
+        ny1 = max(int(np.ceil(y1 / lat.cell)) + 3, lat.iy0 + lat.height)
+        base = (t.map_id, t.resolution, t.shape, t.tile_size, lat.cell, lat.bins)
+        held = self.key[0] if self.key is not None else ()
+        if held[:len(base)] == base and len(held) == len(base) + 4:
+            sx0, sy0, sw, sh = held[len(base):]
+            if sx0 <= nx0 and sy0 <= ny0 and nx1 <= sx0 + sw and ny1 <= sy0 + sh:
+                return held, (sx0, sy0, sw, sh)
+        slack = int(np.ceil(self.SLACK_TILES * t.tile_size * t.resolution / lat.cell))
+        for pad in (slack, 0):
+            ext = (nx0 - pad, ny0 - pad, nx1 - nx0 + 2 * pad, ny1 - ny0 + 2 * pad)
+            if ext[2] * ext[3] * lat.bins <= self.MAX_CELLS:
+                return base + ext, ext
+        own = ("request", lat.ix0, lat.iy0, lat.width, lat.height)  # a map too large to keep whole
+        return base + (lat.ix0, lat.iy0, lat.width, lat.height) + own, (lat.ix0, lat.iy0, lat.width, lat.height)
+
+    def _forget_outside(self, t, cell: float, margin: float) -> None:
+        """Forget placements whose sole may touch a cell outside the map's moved window (those cells are unknown
+        to the map now, whatever the placement saw there before)."""
+        dirty = self.dirty.reshape(self.height, self.width)
+        (x0, x1), (y0, y1) = t.x_range, t.y_range
+        c0 = min(max(int(np.ceil((x0 + margin) / cell)) - self.ix0, 0), self.width)
+        c1 = max(min(int(np.floor((x1 - margin) / cell)) - self.ix0 + 1, self.width), c0)
+        r0 = min(max(int(np.ceil((y0 + margin) / cell)) - self.iy0, 0), self.height)
+        r1 = max(min(int(np.floor((y1 - margin) / cell)) - self.iy0 + 1, self.height), r0)
+        stamp = self.stamp
+        dirty[:r0] = stamp
+        dirty[r1:] = stamp
+        dirty[:, :c0] = stamp
+        dirty[:, c1:] = stamp
 
     @property
     def stamp(self) -> int:
