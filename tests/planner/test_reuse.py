@@ -87,3 +87,35 @@ def test_a_moved_window_replaces_the_placements_and_an_older_plan_checks_in_worl
     assert check["valid"], check["messages"]
     assert [s.foot.pose.position.round(3).tolist() for s in check["plan"].steps] == \
         [s.foot.pose.position.round(3).tolist() for s in before.plan.steps]
+
+
+def test_placements_of_cells_a_moved_window_left_are_placed_again(params, tmp_path):
+    """Cells the window left are unknown to the map now: a placement kept from before the move would still call
+    them known ground."""
+    from services.planner.placement.store import PlacementCache, PlacementStore
+
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal = Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22)
+    terrain = rasterize(World([ground()]), 0.02, (-2.56, 5.12), (-2.56, 2.56))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    store = PlacementStore()
+    x = np.array([-0.30, -0.25, 1.0, 1.5])
+    y = np.array([0.0, 0.1, 0.0, 0.1])
+    yaw = np.zeros(4)
+
+    def place(t):
+        env = planner.environment(start, goal, t, shared=True)  # the plugins plans use, as plan() does
+        cache = PlacementCache(env.ctx, env.cache.model, store)
+        ix, iy, ib, inside = env.ctx.lattice.snap(x, y, yaw)
+        assert inside.all()
+        cx, cy, _ = env.ctx.lattice.positions(ix, iy, ib)
+        return cache.get(env.ctx.lattice.cell_key(ix, iy, ib), cx, cy, yaw), cache
+
+    before, _ = place(terrain)
+    assert before.valid.all()
+    moved = terrain.copy()
+    assert moved.move((0.0, -2.56))  # two tiles on: x < 0 leaves the window
+    after, cache = place(moved)
+    assert not after.valid[:2].any() and after.valid[2:].all()  # the cells that left: unknown, not kept as ground
+    assert cache.reused == 2  # the cells well inside the window kept their placements
