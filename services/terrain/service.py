@@ -118,7 +118,7 @@ class TerrainService:
             self.map = saved
             self._saved_key = (saved.map_id, int(saved.version))
             self.restored = {"from": str(path), "saved_at": saved_at, "cells": cells, "map_id": saved.map_id,
-                             "version": int(saved.version), "why": "--resume-map" if resume and age > window
+                             "version": int(saved.version), "origin": list(saved.origin), "why": "--resume-map" if resume and age > window
                              else f"saved {age:.0f} s ago, within terrain/resume_window ({window:g} s)"}
             log.info("terrain: map %s version %d (%d cells, saved %.0f s ago) continued from %s", saved.map_id,
                      saved.version, cells, age, path)
@@ -129,7 +129,7 @@ class TerrainService:
             log.error("terrain: could not keep the stale map %s as maps/previous: %s; starting empty", path, e)
             return
         self.snapshot = {"name": "previous", "path": str(kept), "saved_at": saved_at, "cells": cells,
-                         "map_id": saved.map_id, "version": int(saved.version)}
+                         "map_id": saved.map_id, "version": int(saved.version), "origin": list(saved.origin)}
         log.warning("terrain: the map in %s was saved %.0f s ago, past terrain/resume_window (%g s): starting "
                     "empty; it is kept as maps/previous (terrain/load {name: previous} or --resume-map brings "
                     "it back)", path, age, window)
@@ -333,7 +333,7 @@ class TerrainService:
             self.map = m
             self.restored = {"from": f"maps/{name}", "saved_at": self.store.saved_at(path) or time.time(),
                              "cells": messages.known_cells(m), "map_id": m.map_id, "version": int(m.version),
-                             "why": "terrain/load"}
+                             "origin": list(m.origin), "why": "terrain/load"}
         self._beat_now()
         return {"name": name, "version": int(m.version), "map_id": m.map_id}
 

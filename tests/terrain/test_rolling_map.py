@@ -131,7 +131,7 @@ def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router
         proc = start_terrain(router, ns, state_dir=state)
         st2 = wait_status(session, ns, lambda s: s["run_id"] != st["run_id"], timeout=60)
         assert (st2["map_id"], st2["version"], st2["origin"]) == (st["map_id"], st["version"], st["origin"])
-        assert st2["restored"] is not None
+        assert st2["restored"]["origin"] == st["origin"]  # provenance: where the restored window was
         assert np.allclose(query(session, ns, a)["height"], before["height"], rtol=0, atol=1e-9)
         scans.sent = 0
         st3 = scans.send(patch(8.0, 9.0, 2.0, 3.0), (8.5, 0.0))
