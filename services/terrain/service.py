@@ -118,7 +118,8 @@ class TerrainService:
             self.map = saved
             self._saved_key = (saved.map_id, int(saved.version))
             self.restored = {"from": str(path), "saved_at": saved_at, "cells": cells, "map_id": saved.map_id,
-                             "version": int(saved.version), "origin": list(saved.origin), "why": "--resume-map" if resume and age > window
+                             "version": int(saved.version), "origin": list(saved.origin),
+                             "why": "--resume-map" if resume and age > window
                              else f"saved {age:.0f} s ago, within terrain/resume_window ({window:g} s)"}
             log.info("terrain: map %s version %d (%d cells, saved %.0f s ago) continued from %s", saved.map_id,
                      saved.version, cells, age, path)
