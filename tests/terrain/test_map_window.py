@@ -122,3 +122,61 @@ def test_the_window_recentres_past_recenter_or_for_points_near_the_sensor_it_mis
     assert RollingWindow.from_params({"terrain/map/mode": "fixed"}) is None
     with pytest.raises(ValueError, match="mode"):
         RollingWindow.from_params({"terrain/map/mode": "wandering"})
+
+
+def test_a_replica_follows_a_moved_window_and_takes_the_snapshot_when_it_cannot(router):
+    """Over real Zenoh, a map server in this process: an update of a window moved by whole tiles is followed by
+    shifting; one whose origin is off the replica's tile grid (a map it cannot follow) makes it take the full
+    snapshot instead of refusing updates forever."""
+    import threading
+    import time
+
+    import zenoh
+
+    from common.model import codec
+    from common.terrain.terrain_replica import TerrainReplica
+
+    ns = "mwreplica"
+    served = {"map": random_map(3)}
+    lock = threading.Lock()
+
+    def on_map(q):
+        req, _ = codec.decode(q.payload.to_bytes(), str(q.encoding)) if q.payload is not None else ({}, None)
+        with lock:
+            m = served["map"]
+            since = int(req.get("since_version", 0)) if req.get("map_id") == m.map_id else 0
+            reply = m.tile_update(since if since <= m.version else 0)
+        q.reply(q.key_expr, codec.encode(reply), encoding=zenoh.Encoding(codec.ENCODING_MSGPACK))
+
+    session = router.session()
+    qable = session.declare_queryable(f"{ns}/terrain/map", on_map)
+    pub = session.declare_publisher(f"{ns}/terrain/update")
+    replica = TerrainReplica(session, ns, retry_interval=0.1)
+    try:
+        m = served["map"]
+        assert replica.wait_for_version(m.version, 10, map_id=m.map_id)
+        with lock:
+            before = m.version
+            m.move((TILE, 0.0))
+            pub.put(codec.encode(m.tile_update(before)))
+        assert replica.wait_for_version(m.version, 10, map_id=m.map_id)
+        assert replica.map.origin == m.origin and replica.stats["resyncs"] == 1
+        assert np.allclose(replica.map.height, m.height, atol=6e-4, equal_nan=True)
+
+        with lock:  # the same map id, its window set off the tile grid: no shift explains it
+            before = m.version
+            m.origin = (m.origin[0] + 0.01, m.origin[1])
+            m._place()
+            m.mark_changed((0, 1), (0, 1))
+            pub.put(codec.encode(m.tile_update(before)))
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and replica.map.origin != m.origin:
+            time.sleep(0.05)
+        assert replica.map.origin == m.origin and replica.version == m.version
+        assert replica.stats["resyncs"] >= 2
+        assert np.allclose(replica.map.height, m.height, atol=6e-4, equal_nan=True)
+    finally:
+        replica.close()
+        qable.undeclare()
+        pub.undeclare()
+        session.close()
