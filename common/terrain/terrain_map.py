@@ -52,6 +52,7 @@ class ElevationMap:
     map_id: str = field(default_factory=_new_map_id)
     tile_versions: np.ndarray | None = None
     cell_version: np.ndarray | None = None  # (H, W) int32: the map version that last changed each cell
+    rolling: bool = False  # a window that follows the robot (its service says so): what lies outside may come in
 
     def __post_init__(self) -> None:
         self.resolution = float(self.resolution)
@@ -88,7 +89,7 @@ class ElevationMap:
         """A deep copy (same map_id and version)."""
         return ElevationMap(self.resolution, self.origin, self.height.copy(), self.normal.copy(),
                             self.variance.copy(), self.stamp.copy(), self.version, self.tile_size,
-                            self.map_id, self.tile_versions.copy(), self.cell_version.copy())
+                            self.map_id, self.tile_versions.copy(), self.cell_version.copy(), self.rolling)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -319,10 +320,9 @@ class ElevationMap:
         (common.terrain.map_window.move_map); False when already there."""
         from common.terrain.map_window import move_map
         self._padded()
-        if not move_map(self, origin, stamp):
-            return False
+        moved = move_map(self, origin, stamp)
         self._place()
-        return True
+        return moved
 
     # ------------------------------------------------------------------ versioning and tiles
     def mark_changed(self, rows: tuple[int, int], cols: tuple[int, int]) -> int:
@@ -389,7 +389,7 @@ class ElevationMap:
             self.cell_version.reshape(-1)[flat] = int(update["version"])
             for row, col, v in d["tiles"]:
                 self.tile_versions[row, col] = v
-        self.version = int(update["version"])
+        self.version, self.rolling = int(update["version"]), bool(update.get("rolling", self.rolling))
         return self.version
 
     def _check_geometry(self, update: dict) -> None:

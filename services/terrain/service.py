@@ -244,7 +244,7 @@ class TerrainService:
         self.metrics["scans_fused"] += 1
         self.metrics["moves"] += int(st.get("moved", 0))
         if update is not None:
-            update.update(stamp=time.time(), run_id=self.run_id)
+            update.update(stamp=time.time(), run_id=self.run_id, rolling=self.window is not None)
             payload = codec.encode(update)
             self.svc.publisher("terrain/update").put(payload, encoding=zenoh.Encoding(codec.ENCODING_MSGPACK))
             self.metrics["last_update_bytes"] = len(payload)
@@ -265,7 +265,7 @@ class TerrainService:
             with self.lock:
                 beat = self.map.geometry()
                 beat.update(version=int(self.map.version), base_version=int(self.map.version), full=False,
-                            tiles=[], stamp=time.time(), run_id=self.run_id)
+                            tiles=[], stamp=time.time(), run_id=self.run_id, rolling=self.window is not None)
             self.svc.publish("terrain/update", beat)
         except Exception as e:
             log.debug("terrain: heartbeat failed: %s", e)
@@ -281,7 +281,7 @@ class TerrainService:
             if req.get("map_id") != m.map_id or since > m.version:
                 since = 0
             out = m.tile_update(since)
-        out.update(stamp=time.time(), run_id=self.run_id)
+        out.update(stamp=time.time(), run_id=self.run_id, rolling=self.window is not None)
         return out
 
     def _on_query(self, req: dict, query: zenoh.Query) -> dict:

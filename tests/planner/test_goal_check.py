@@ -99,6 +99,10 @@ def test_an_unreachable_goal_gets_its_reason_word_at_once(planner):
     assert (v[0].ok, v[0].code, v[0].reason_code, v[0].final) == (False, "NO_SOLUTION", "ENCLOSED", True), v[0]
     assert "enclosed" in v[0].reason and "max_step_height" in v[0].reason
     assert (v[1].reason_code, v[1].final) == ("OFF_MAP", True) and v[2].ok and v[2].reason_code == ""
+    rolling = pen.copy()
+    rolling.rolling = True  # a map that follows the robot: the goal's ground comes into it as the robot walks
+    off = check_goals(planner, rolling, start, [Pose.from_xyz_rpy(9.0, 0.0, 0.0)])[0]
+    assert (off.ok, off.reason_code, off.final) == (False, "OFF_MAP", False)
     boxed = rasterize(World([ground(), box((3.0, 0.0, 0.2), (0.3, 0.16, 0.4))]), 0.02, (-1.0, 5.0), (-2.0, 2.0))
     v = _timed_check(planner, boxed, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)])
     assert (v[0].code, v[0].reason_code, v[0].final) == ("INVALID_GOAL", "NO_FOOTHOLD", True), v[0]

@@ -121,6 +121,7 @@ def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router
         with replica.lock:
             rep = replica.map.copy()
         assert rep.origin == snap.origin == tuple(st["origin"]) and rep.version == snap.version
+        assert rep.rolling and snap.rolling  # the planner knows ground off this map may still come into it
         assert np.array_equal(np.isfinite(rep.height), np.isfinite(snap.height))
         assert np.allclose(rep.height, snap.height, atol=1e-6, equal_nan=True)
         assert np.allclose(rep.heights_at(a), before["height"], atol=0.0006)  # quantised to 1 mm
@@ -205,6 +206,7 @@ def test_fixed_mode_keeps_the_world_window(router, tmp_path):
         st = scans.send(patch(10.0, 14.0, -1.0, 1.0), (11.0, 0.0))  # past the window's end at x = 12
         assert st["moves"] == 0 and st["origin"] == [-4.0, -6.0] and st["outside_points"] > 0
         assert query(session, ns, [[3.5, 0.0], [11.5, 0.0], [12.5, 0.0]])["known"] == [True, True, False]
+        assert not snapshot(session, ns).rolling
     finally:
         if scans is not None:
             scans.close()

@@ -24,7 +24,7 @@ MAX_GOALS = 256
 
 #: Why a goal is refused (``reason_code``), and whether the reason is final: scans of unmapped ground cannot undo it.
 REASONS = {
-    "OFF_MAP": True,       # the goal lies outside the terrain map
+    "OFF_MAP": True,       # the goal lies outside the terrain map (not final when the map rolls with the robot)
     "TOO_FAR": False,      # the search region over start and goal is too large for one plan
     "UNMAPPED": False,     # the goal feet stand on ground not mapped (enough) yet
     "NO_FOOTHOLD": True,   # the mapped ground at the goal cannot carry a foot (support, intrusion, collision)
@@ -51,6 +51,12 @@ class GoalVerdict:
 def _refused(reason_code: str, reason: str, code: ErrorCode = ErrorCode.INVALID_GOAL,
              final: bool | None = None) -> GoalVerdict:
     return GoalVerdict(False, code.value, reason, reason_code, REASONS[reason_code] if final is None else final)
+
+
+def _final(reason_code: str, terrain: Any) -> bool:
+    """Whether a refusal for ``reason_code`` is final on this map: off a rolling map is not (the map follows the
+    robot, so the goal's ground comes into it as the robot walks)."""
+    return REASONS[reason_code] and not (reason_code == "OFF_MAP" and bool(getattr(terrain, "rolling", False)))
 
 
 def _off_map(terrain: Any, goal: Feet) -> bool:
@@ -95,7 +101,8 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
     for i, f in enumerate(feet):
         _, why = planner.search_region(params, start, f, terrain, mode)
         if why:
-            out[i] = _refused("OFF_MAP" if _off_map(terrain if mode == "3d" else None, f) else "TOO_FAR", why)
+            word = "OFF_MAP" if _off_map(terrain if mode == "3d" else None, f) else "TOO_FAR"
+            out[i] = _refused(word, why, final=_final(word, terrain))
         else:
             candidates.append(i)
     if not candidates:
@@ -113,8 +120,9 @@ def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet
             placed_feet[i] = Feet(to_foot(placed[0]), to_foot(placed[1]))
             out[i] = GoalVerdict(True)
         else:
-            out[i] = _refused(_placement_reason(env, terrain, feet[i], limits) if mode == "3d" and terrain is not None
-                              else "NO_FOOTHOLD", why)
+            word = _placement_reason(env, terrain, feet[i], limits) if mode == "3d" and terrain is not None \
+                else "NO_FOOTHOLD"
+            out[i] = _refused(word, why, final=_final(word, terrain))
     if connected:
         _check_connected(planner, terrain, start, placed_feet, out, mode)  # type: ignore[arg-type]
     first = out[0]
