@@ -179,8 +179,10 @@ def test_memory_stays_bounded_over_a_40_m_drive(router, tmp_path):
         assert max(rss[3:]) - rss[3] < 40.0, rss
         assert replica.wait_for_version(st["version"], 10, map_id=st["map_id"])
         with replica.lock:
-            assert replica.map.shape == (600, 600) and replica.map.origin == tuple(st["origin"])
-        assert replica.stats["resyncs"] + replica.stats["gaps"] <= 4
+            rep = replica.map.copy()
+        snap = snapshot(session, ns)
+        assert rep.shape == (600, 600) and rep.origin == snap.origin == tuple(st["origin"])
+        assert np.allclose(rep.height, snap.height, atol=1e-6, equal_nan=True)
     finally:
         if scans is not None:
             scans.close()
