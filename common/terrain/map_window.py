@@ -57,13 +57,16 @@ def uncovered(h: int, w: int, dr: int, dc: int) -> list[tuple[slice, slice]]:
 
 def centred_origin(origin: tuple[float, float], shape: tuple[int, int], resolution: float, tile_size: int,
                    x: float, y: float) -> tuple[float, float]:
-    """The origin, a whole number of tiles from ``origin``, whose window centre lies nearest (x, y)."""
+    """The origin, a whole number of tiles from ``origin``, whose window centre lies nearest (x, y) (on the world's
+    tile grid, k * tile, when ``origin`` is: moves never add up rounding errors)."""
     tile = tile_size * resolution
     h, w = shape
     out = []
     for o, n, p in ((origin[0], w, x), (origin[1], h, y)):
         k = int(np.floor((p - (o + 0.5 * n * resolution)) / tile + 0.5))
-        out.append(float(o + k * tile) if k else float(o))
+        grid = o / tile
+        on_grid = abs(grid - round(grid)) < 1e-9
+        out.append(float(o) if not k else float((round(grid) + k) * tile) if on_grid else float(o + k * tile))
     return out[0], out[1]
 
 
