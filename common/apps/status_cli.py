@@ -66,6 +66,7 @@ def gather(cx: Context, timeout: float = 2.0) -> dict[str, Any]:
     return {"namespace": cx.namespace, "services": services, "active": roles,
             "terrain": {"version": terrain.get("version"), "map_id": terrain.get("map_id"),
                         "known_cells": terrain.get("known_cells"), "scans_fused": terrain.get("scans_fused"),
+                        "mode": terrain.get("mode"), "origin": terrain.get("origin"),
                         "age": (now - updated) if updated > 0 else None,
                         "restored": _restore_record(terrain.get("restored")),
                         "snapshot": _restore_record(terrain.get("snapshot"))} if terrain else None,
@@ -108,6 +109,13 @@ def _restore_line(tr: dict[str, Any]) -> str:
     return "restored: none"
 
 
+def _window(tr: dict[str, Any]) -> str:
+    """Where the map's window is: a rolling one follows the robot, a fixed one stays."""
+    o = tr.get("origin")
+    where = f" from ({o[0]:.2f}, {o[1]:.2f})" if isinstance(o, list) and len(o) == 2 else ""
+    return f"{tr.get('mode') or 'fixed'} window{where}"
+
+
 def _age(seconds: float | None) -> str:
     if seconds is None:
         return "no update yet"
@@ -141,7 +149,8 @@ def render(st: dict[str, Any]) -> None:
     con.print(f"active parameter sets  {active}")
     tr = st["terrain"]
     con.print("terrain                " + (f"version {tr['version']}, {tr['known_cells']} known cells, "
-                                         f"{tr['scans_fused']} scans fused, updated {_age(tr['age'])}; "
+                                         f"{tr['scans_fused']} scans fused, updated {_age(tr['age'])}, "
+                                         f"{_window(tr)}; "
                                          f"{_restore_line(tr)}" if tr else "no answer"))
     pl = st["planner"]
     con.print("planner                " + (f"running {pl['running'] or '-'}, queued {len(pl['queued'] or [])}, "
