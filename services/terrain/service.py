@@ -36,6 +36,7 @@ from services.terrain.map_store import MapStore, load_map, save_map  # noqa: F40
 from services.terrain.pipeline import Pipeline, PointCloudError, warm_up
 from services.terrain.plugins import TerrainPlugin, register
 from services.terrain.rerun_view import TerrainView
+from services.terrain.rolling import RollingWindow
 
 log = logging.getLogger("footstep.terrain")
 
@@ -69,10 +70,13 @@ class TerrainService:
         self._pending_params: ParameterSet | None = None
         self.metrics = {"scans_received": 0, "scans_fused": 0, "dropped_scans": 0, "rejected_scans": 0,
                         "empty_scans": 0, "nonfinite_points": 0, "outside_points": 0, "last_error": "",
-                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0}
+                        "last_latency_ms": 0.0, "last_points_in": 0, "last_points_kept": 0, "updated": 0.0,
+                        "moves": 0}
         self.params = self.defaults
         self.pipeline: Pipeline | None = None
         self.map: ElevationMap | None = None
+        self.window: RollingWindow | None = None  # None: a fixed world window
+        self._sensor_xy = (0.0, 0.0)  # where the last scan was taken: a new rolling window is centred there
         self._apply_params(self.defaults)
         self.svc.running_set("terrain", self.defaults)
         self._restore(resume_map)
@@ -114,7 +118,8 @@ class TerrainService:
             self.map = saved
             self._saved_key = (saved.map_id, int(saved.version))
             self.restored = {"from": str(path), "saved_at": saved_at, "cells": cells, "map_id": saved.map_id,
-                             "version": int(saved.version), "why": "--resume-map" if resume and age > window
+                             "version": int(saved.version), "origin": list(saved.origin),
+                             "why": "--resume-map" if resume and age > window
                              else f"saved {age:.0f} s ago, within terrain/resume_window ({window:g} s)"}
             log.info("terrain: map %s version %d (%d cells, saved %.0f s ago) continued from %s", saved.map_id,
                      saved.version, cells, age, path)
@@ -125,7 +130,7 @@ class TerrainService:
             log.error("terrain: could not keep the stale map %s as maps/previous: %s; starting empty", path, e)
             return
         self.snapshot = {"name": "previous", "path": str(kept), "saved_at": saved_at, "cells": cells,
-                         "map_id": saved.map_id, "version": int(saved.version)}
+                         "map_id": saved.map_id, "version": int(saved.version), "origin": list(saved.origin)}
         log.warning("terrain: the map in %s was saved %.0f s ago, past terrain/resume_window (%g s): starting "
                     "empty; it is kept as maps/previous (terrain/load {name: previous} or --resume-map brings "
                     "it back)", path, age, window)
@@ -144,7 +149,8 @@ class TerrainService:
         return parse_plugin_set(sets[name], self.db, sets, name)
 
     def _apply_params(self, ps: ParameterSet) -> None:
-        """Load the set's plugins and parameters; a new resolution or extent starts a new (empty) map."""
+        """Load the set's plugins and parameters; a new resolution, tile size or extent (a fixed window's, or a
+        rolling one's size) starts a new (empty) map."""
         merged = ParameterSet(ps.name, deep_merge(self.defaults.data, ps.data), ps.revision)
         self.pm.load_set(self._plugin_set(merged.plugin_set), merged.plugin_set, merged)
         stages = self.pm.get_plugins(TerrainPlugin)
@@ -153,12 +159,17 @@ class TerrainService:
         xr = tuple(float(v) for v in merged.get("terrain/map/x_range", [-4.0, 12.0]))
         yr = tuple(float(v) for v in merged.get("terrain/map/y_range", [-6.0, 6.0]))
         tile = int(merged.get("terrain/tile_size", 64))
+        window = RollingWindow.from_params(merged)
         with self.lock:
             m = self.map
-            if m is None or abs(m.resolution - res) > 1e-12 or m.tile_size != tile \
+            if window is not None:
+                if m is None or not window.fits(m, res, tile):
+                    self.map = window.empty_map(res, tile, *self._sensor_xy)
+            elif m is None or abs(m.resolution - res) > 1e-12 or m.tile_size != tile \
                     or (m.x_range[0], m.y_range[0]) != (xr[0], yr[0]) \
                     or m.shape != ElevationMap.empty(res, xr, yr, tile).shape:
                 self.map = ElevationMap.empty(res, xr, yr, tile)
+            self.window = window
             self.pipeline = pipeline
             self.params = merged
         self.queue_size = max(1, int(merged.get("terrain/queue_size", 4)))
@@ -217,8 +228,9 @@ class TerrainService:
             with self.lock:
                 before = self.map.version
                 report = self.pipeline.process(self.map, points, msg["origin"], msg.get("stamp"),
-                                               messages.heading(msg), msg.get("footprint"))
-                update = self.map.tile_update(before) if report.result.changed else None
+                                               messages.heading(msg), msg.get("footprint"), self.window)
+                update = self.map.tile_update(before) if self.map.version != before else None
+                self._sensor_xy = (float(msg["origin"][0]), float(msg["origin"][1]))
         except (ServiceError, PointCloudError, ValueError, KeyError, TypeError) as e:
             self.metrics["rejected_scans"] += 1
             self.metrics["last_error"] = str(e)
@@ -230,8 +242,9 @@ class TerrainService:
         if report.points_in - int(st.get("nonfinite", 0)) == 0:
             self.metrics["empty_scans"] += 1
         self.metrics["scans_fused"] += 1
+        self.metrics["moves"] += int(st.get("moved", 0))
         if update is not None:
-            update.update(stamp=time.time(), run_id=self.run_id)
+            update.update(stamp=time.time(), run_id=self.run_id, rolling=self.window is not None)
             payload = codec.encode(update)
             self.svc.publisher("terrain/update").put(payload, encoding=zenoh.Encoding(codec.ENCODING_MSGPACK))
             self.metrics["last_update_bytes"] = len(payload)
@@ -252,7 +265,7 @@ class TerrainService:
             with self.lock:
                 beat = self.map.geometry()
                 beat.update(version=int(self.map.version), base_version=int(self.map.version), full=False,
-                            tiles=[], stamp=time.time(), run_id=self.run_id)
+                            tiles=[], stamp=time.time(), run_id=self.run_id, rolling=self.window is not None)
             self.svc.publish("terrain/update", beat)
         except Exception as e:
             log.debug("terrain: heartbeat failed: %s", e)
@@ -268,7 +281,7 @@ class TerrainService:
             if req.get("map_id") != m.map_id or since > m.version:
                 since = 0
             out = m.tile_update(since)
-        out.update(stamp=time.time(), run_id=self.run_id)
+        out.update(stamp=time.time(), run_id=self.run_id, rolling=self.window is not None)
         return out
 
     def _on_query(self, req: dict, query: zenoh.Query) -> dict:
@@ -321,7 +334,7 @@ class TerrainService:
             self.map = m
             self.restored = {"from": f"maps/{name}", "saved_at": self.store.saved_at(path) or time.time(),
                              "cells": messages.known_cells(m), "map_id": m.map_id, "version": int(m.version),
-                             "why": "terrain/load"}
+                             "origin": list(m.origin), "why": "terrain/load"}
         self._beat_now()
         return {"name": name, "version": int(m.version), "map_id": m.map_id}
 
@@ -380,7 +393,8 @@ class TerrainService:
             m = self.map
             st = dict(self.metrics, version=int(m.version), map_id=m.map_id, run_id=self.run_id,
                       saved_version=int(self.saved_version), maps=self.store.names(), resolution=m.resolution,
-                      shape=list(m.shape), known_cells=messages.known_cells(m),
+                      shape=list(m.shape), origin=list(m.origin), known_cells=messages.known_cells(m),
+                      mode="fixed" if self.window is None else "rolling",
                       restored=messages.aged(self.restored), snapshot=messages.aged(self.snapshot),
                       parameter_set=self.params.name, revision=int(self.params.revision),
                       plugin_set=self.pm.loaded_set, plugins=self.pm.names())

@@ -44,3 +44,78 @@ def test_placements_are_reused_and_changed_tiles_placed_again(params, tmp_path):
     assert 0 < after.stats["placements_computed"] < reference.stats["placements_computed"]
     assert steps_of(after) == steps_of(reference)
     assert steps_of(after) != steps_of(first)
+
+
+def test_a_moved_window_replaces_the_placements_and_an_older_plan_checks_in_world_coordinates(params, tmp_path):
+    """A rolling map moves (same map id, a newer version, its origin whole tiles away): the planner's placement
+    store, indexed by world lattice cells with room round the map, goes on, placing again only near the tiles the
+    window newly covers and the cells it left, and plans as a planner that never saw the old window; a plan made
+    before the move is checked after it at the same world positions."""
+    from services.planner import plan_checks
+
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(3.0, 0.0, 0.0), start=start, max_planning_time=1.0,
+                          first_solution_only=True)
+    world = World([ground(), box((1.6, 0.0, 0.05), (0.4, 1.6, 0.1))])
+    terrain = rasterize(world, 0.02, (-2.56, 5.12), (-2.56, 2.56))  # 64-cell tiles of 1.28 m
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    before = planner.plan(req, terrain)
+    assert before.ok and any(s.foot.pose.z > 0.09 for s in before.plan.steps)  # over the block
+
+    moved = terrain.copy()
+    assert moved.move((-1.28, -1.28))  # one tile ahead and to the left: cells behind and to the right dropped
+    assert moved.map_id == terrain.map_id and moved.version == terrain.version + 1
+    after = planner.plan(req, moved)
+    fresh = Planner(cache_dir=tmp_path)
+    fresh.load(params["default"])
+    reference = fresh.plan(req, moved)
+    assert after.ok and reference.ok and steps_of(after) == steps_of(reference)
+    assert 0 < after.stats["placements_computed"] < reference.stats["placements_computed"]
+    assert after.stats["placements_reused"] > 0
+
+    # the cells the window left are unknown now: what a placement saw there before is not kept
+    gone = moved.copy()
+    gone.move((0.0, -1.28))  # one tile on: the start's cells (x < 0) leave the window
+    later = planner.plan(req, gone)
+    fresh = Planner(cache_dir=tmp_path)
+    fresh.load(params["default"])
+    assert later.ok and steps_of(later) == steps_of(fresh.plan(req, gone))
+    assert later.stats["placements_reused"] > 0
+
+    check = plan_checks.update_plan(before.plan, moved, params["default"], ["3d", "validity"], planner=planner)
+    assert check["valid"], check["messages"]
+    assert [s.foot.pose.position.round(3).tolist() for s in check["plan"].steps] == \
+        [s.foot.pose.position.round(3).tolist() for s in before.plan.steps]
+
+
+def test_placements_of_cells_a_moved_window_left_are_placed_again(params, tmp_path):
+    """Cells the window left are unknown to the map now: a placement kept from before the move would still call
+    them known ground."""
+    from services.planner.placement.store import PlacementCache, PlacementStore
+
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal = Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22)
+    terrain = rasterize(World([ground()]), 0.02, (-2.56, 5.12), (-2.56, 2.56))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    store = PlacementStore()
+    x = np.array([-0.30, -0.25, 1.0, 1.5])
+    y = np.array([0.0, 0.1, 0.0, 0.1])
+    yaw = np.zeros(4)
+
+    def place(t):
+        env = planner.environment(start, goal, t, shared=True)  # the plugins plans use, as plan() does
+        cache = PlacementCache(env.ctx, env.cache.model, store)
+        ix, iy, ib, inside = env.ctx.lattice.snap(x, y, yaw)
+        assert inside.all()
+        cx, cy, _ = env.ctx.lattice.positions(ix, iy, ib)
+        return cache.get(env.ctx.lattice.cell_key(ix, iy, ib), cx, cy, yaw), cache
+
+    before, _ = place(terrain)
+    assert before.valid.all()
+    moved = terrain.copy()
+    assert moved.move((0.0, -2.56))  # two tiles on: x < 0 leaves the window
+    after, cache = place(moved)
+    assert not after.valid[:2].any() and after.valid[2:].all()  # the cells that left: unknown, not kept as ground
+    assert cache.reused == 2  # the cells well inside the window kept their placements
