@@ -51,6 +51,16 @@ parameters:
   search/region_margin: {type: number, min: 0, max: 100}
   search/max_states: {type: integer, min: 1, max: 100000000}
   search/compiled: {type: boolean}
+  body_path/cell_size: {type: number, min: 0.02, max: 1}
+  body_path/max_slope: {type: number, min: 0, max: 1.58}
+  body_path/max_step_height: {type: number, min: 0, max: 2}
+  body_path/unknown_cost: {type: number, min: 0, max: 100}
+  body_path/clearance: {type: number, min: 0, max: 5}
+  body_path/min_distance: {type: number, min: 0, max: 10000}
+  body_path/margin: {type: number, min: 0, max: 100}
+  body_path/max_cells: {type: integer, min: 100, max: 10000000}
+  informed_heuristic/body_path_weight: {type: number, min: 0, max: 100}
+  informed_heuristic/body_path_width: {type: number, exclusive_min: 0, max: 10}
   goal_tolerance/xy: {type: number, min: 0, max: 10}
   goal_tolerance/yaw: {type: number, min: 0, max: 3.15}
   start_tolerance/z: {type: number, min: 0, max: 1}

@@ -35,6 +35,8 @@ PAYLOADS: dict[str, list[str]] = {
     "params/active/{role}": ["param_set_message"],
     "params/applied/{service}": ["param_applied"],
     "robot/feet": ["feet"],
+    "planner/body_path": ["body_path_request", "body_path_result"],
+    "planner/body_path/result": ["body_path_result"],
 }
 CONSTRAINTS = ("minimum", "exclusiveMinimum", "maximum", "exclusiveMaximum", "minLength", "maxLength",
                "minItems", "maxItems", "pattern", "format", "default")

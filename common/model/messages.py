@@ -267,6 +267,8 @@ class StepPlanRequest:
     first_solution_only: bool = False
     goal_tolerance: dict[str, float] = field(default_factory=dict)
     data: dict[str, Any] = field(default_factory=dict)
+    waypoints: list[Pose] = field(default_factory=list)
+    body_path: list[Pose] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"id": self.id, "goal": self.goal.to_dict(), "start_foot": self.start_foot,
@@ -281,6 +283,10 @@ class StepPlanRequest:
             d["goal_tolerance"] = dict(self.goal_tolerance)
         if self.data:
             d["data"] = dict(self.data)
+        if self.waypoints:
+            d["waypoints"] = [p.to_dict() for p in self.waypoints]
+        if self.body_path:
+            d["body_path"] = [p.to_dict() for p in self.body_path]
         return d
 
     @classmethod
@@ -293,7 +299,9 @@ class StepPlanRequest:
                    max_planning_time=float(d.get("max_planning_time", 2.0)),
                    max_expansions=int(d.get("max_expansions", 0)), max_steps=int(d.get("max_steps", 0)),
                    first_solution_only=bool(d.get("first_solution_only", False)),
-                   goal_tolerance=dict(d.get("goal_tolerance", {})), data=dict(d.get("data", {})))
+                   goal_tolerance=dict(d.get("goal_tolerance", {})), data=dict(d.get("data", {})),
+                   waypoints=[Pose.from_dict(p) for p in d.get("waypoints") or []],
+                   body_path=[Pose.from_dict(p) for p in d.get("body_path") or []])
 
 
 @dataclass

@@ -75,6 +75,8 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
     "planner/stitch": _row(planner=_SERVE, operator=_QUERY),
     "planner/replan": _row(planner=_SERVE, operator=_QUERY),
     "planner/check_goal": _row(planner=_SERVE, operator=_QUERY),
+    "planner/body_path": _row(planner=_SERVE, operator=_QUERY),
+    "planner/body_path/result": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "planner/status": _row(planner=_SERVE, step_control=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
     "params/sets/{name}": _row(params=_SERVE, step_control=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
     "params/update": _row(params=_SERVE, operator=_QUERY),

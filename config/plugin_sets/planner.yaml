@@ -11,6 +11,7 @@ plugin_sets:
     upper_body_collision_check: none
     step_dynamics_post_process: none
     default_step_plan_msg: none
+    body_path: grid_body_path
   rtr:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -23,6 +24,7 @@ plugin_sets:
     upper_body_collision_check: none
     step_dynamics_post_process: none
     default_step_plan_msg: none
+    body_path: grid_body_path
   classic:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -34,6 +36,7 @@ plugin_sets:
     step_cost_heuristic: none
     step_dynamics_post_process: none
     default_step_plan_msg: none
+    body_path: grid_body_path
   planner_2d:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -46,6 +49,7 @@ plugin_sets:
     occupancy_grid_collision_check: none
     step_dynamics_post_process: none
     default_step_plan_msg: none
+    body_path: grid_body_path
   travel_time:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -56,6 +60,7 @@ plugin_sets:
     euclidean_heuristic: {params: {weight: 0.5}}
     step_dynamics_post_process: none
     default_step_plan_msg: none
+    body_path: grid_body_path
   thormang3:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -68,3 +73,4 @@ plugin_sets:
     upper_body_collision_check: none
     step_dynamics_post_process: none
     thormang3_step_plan_msg: none
+    body_path: grid_body_path

@@ -23,6 +23,7 @@ from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, S
 from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
+from services.planner import route
 from services.planner.core.plugin_types import (
     HeuristicPlugin,
     OccupancyGrid,
@@ -135,14 +136,23 @@ class Planner:
             params, plugins = self.params, self._snapshot
             if params is None or plugins is None:
                 return _failure(ErrorCode.INVALID_PARAMETERS, "no parameter set loaded (call load() first)")
-            try:
-                return self._plan(request, terrain, start, cancel, on_progress, on_solution, params, plugins)
-            except PlanningFailure as e:
-                return _failure(e.code, e.message)
-            except (ParameterError, PluginError) as e:
-                return _failure(ErrorCode.INVALID_PARAMETERS, str(e))
-            except ValueError as e:
-                return _failure(ErrorCode.INVALID_PARAMETERS, f"bad request or parameters: {e}")
+
+            def one(req: StepPlanRequest, feet: Feet | None,
+                    solution: Callable[[StepPlan, dict], None] | None) -> StepPlanResult:
+                try:
+                    return self._plan(req, terrain, feet, cancel, on_progress, solution, params, plugins)
+                except PlanningFailure as e:
+                    return _failure(e.code, e.message)
+                except (ParameterError, PluginError) as e:
+                    return _failure(ErrorCode.INVALID_PARAMETERS, str(e))
+                except ValueError as e:
+                    return _failure(ErrorCode.INVALID_PARAMETERS, f"bad request or parameters: {e}")
+
+            first = start if start is not None else request.start
+            if not request.waypoints or first is None:
+                return one(request, start, on_solution)
+            return route.plan_through(one, request, first, params.get_float("search/max_planning_time", 2.0),
+                                      cancel, on_solution)
 
     def _plan(self, request: StepPlanRequest, terrain: Any, start: Feet | None, cancel: threading.Event | None,
               on_progress: Callable[[dict], None] | None, on_solution: Callable[[StepPlan, dict], None] | None,
@@ -173,6 +183,8 @@ class Planner:
         ctx = PlanningContext(params=params, robot=robot, mode=mode, terrain=terrain, lattice=lattice, start=start,
                               goal=goal, goal_poses=placeholder, floor_z=floor_z)
         ctx.occupancy = occupancy_grids(request, ctx)
+        if request.body_path:
+            ctx.cache["body_path"] = np.array([[p.x, p.y] for p in request.body_path])
         for plug in plugins.all():
             plug.configure(params)
         limits = ContactLimits.from_params(params)

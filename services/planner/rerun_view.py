@@ -1,4 +1,5 @@
-"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings.
+"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings, and
+the latest body path (``world/plan/body_path``).
 
 Foot boxes take the foot size of the parameter set the plan was made with. Each step of
 ``world/plan/steps`` carries its index, cost, risk, support, valid and colliding as per-instance AnyValues,
@@ -17,6 +18,7 @@ from common.runtime.rerun_log import stamp
 DEFAULT_FOOT_SIZE = (0.26, 0.14)
 SOLE_HALF_THICKNESS = 0.01
 EXPANSION_LIFT = 0.01  # m above the terrain, so the points are not hidden in the surface
+BODY_PATH_LIFT = 0.05  # m above the path's ground, so the line shows over the foot boxes
 
 
 def risk_colors(risk: np.ndarray) -> np.ndarray:
@@ -98,6 +100,27 @@ class PlannerView:
                 self.rec.log(f"metrics/planner/{key}", rr.Scalars(float(stats[key])))
         self.rec.log("metrics/planner/steps", rr.Scalars(float(len(steps))))
         self.rec.log("metrics/planner/cost", rr.Scalars(float(plan.cost)))
+
+    def body_path(self, result: dict[str, Any]) -> None:
+        """The latest body path (``planner/body_path``'s reply) as a line a little above the ground: blue when
+        found, orange when it ends at the reached point nearest the goal (NO_PATH), labelled with why."""
+        if self.rec is None:
+            return
+        import rerun as rr
+        stamp(self.rec)
+        pts = [[p["position"][0], p["position"][1], p["position"][2] + BODY_PATH_LIFT] for p in result.get("path", [])]
+        if len(pts) < 2:
+            self.rec.log("world/plan/body_path", rr.Clear(recursive=False))
+            return
+        found = result.get("status") == "FOUND"
+        label = "body path" if found else f"NO_PATH {result.get('reason_code', '')}"
+        self.rec.log("world/plan/body_path", rr.LineStrips3D([pts], radii=0.015, colors=[[60, 160, 255] if found
+                                                                                          else [255, 140, 0]],
+                                                             labels=[label]),
+                     rr.AnyValues(length_m=float(result.get("length_m", 0.0)),
+                                  known_fraction=float(result.get("known_fraction", 0.0)),
+                                  reason=str(result.get("reason", ""))))
+        self.rec.log("metrics/planner/body_path_ms", rr.Scalars(float(result.get("elapsed_ms", 0.0))))
 
     def progress(self, p: dict[str, Any], request_id: str | None = None, terrain: Any | None = None) -> None:
         """Search progress: the recently expanded states on the terrain, the expansion count."""

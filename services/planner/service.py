@@ -24,7 +24,7 @@ from common.runtime.replies import Responder
 from common.runtime.service import Service
 from common.walking.reachability import ReachabilityModel
 from common.walking.stitching import stitch_plans
-from services.planner import plan_checks, replan
+from services.planner import plan_checks, replan, route
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
 from services.planner.set_loader import SetLoader
@@ -91,6 +91,7 @@ class PlannerService:
         self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
         self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
         self.svc.queryable("planner/check_goal", self.on_check_goal, schema="planner_check_goal", concurrent=True)
+        self.svc.queryable("planner/body_path", self.on_body_path, schema="body_path_request", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = self.svc.worker("planner-worker", self._work)
         follower = getattr(self.replica, "_thread", None)
@@ -394,6 +395,13 @@ class PlannerService:
     def on_check_goal(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         """The goal checks of a plan request for each candidate goal (beside a running plan: no queue)."""
         return goal_check.check_goal_reply(req, self.planner, self.terrain(), self.current_feet, self.params.name)
+
+    def on_body_path(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        """A body path (beside a running plan, no queue); the latest one is also published and drawn."""
+        out = route.body_path_reply(req, self.planner, self.terrain(), self.current_feet)
+        self.svc.publish("planner/body_path/result", out)
+        self.view.body_path(out)
+        return out
 
     def on_status(self, _req: Any, _q: Any) -> dict[str, Any]:
         with self._jobs_lock:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from common.model.errors import ErrorCode
-from common.model.messages import Feet, Step, StepPlan
+from common.model.messages import Feet, Pose, Step, StepPlan
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import Plugin
 from services.planner.core.state import FootPose, Lattice, StepBatch, clamp
@@ -222,6 +222,38 @@ class TerrainModelPlugin(PlannerPlugin):
         raise NotImplementedError
 
 
+@dataclass
+class BodyPath:
+    """A path for the robot's body (stance-centre poses, start first), or why there is none: ``status`` FOUND or
+    NO_PATH, ``reason_code`` one word (ENCLOSED, START_BLOCKED, GOAL_BLOCKED, OFF_MAP_LIMIT, TIMEOUT) and
+    ``reason`` a sentence; a NO_PATH path ends at the reached point nearest the goal."""
+
+    status: str
+    poses: list[Pose]
+    reason_code: str = ""
+    reason: str = ""
+    length_m: float = 0.0
+    known_fraction: float = 0.0
+    expansions: int = 0
+
+    @property
+    def found(self) -> bool:
+        return self.status == "FOUND"
+
+
+class BodyPathPlanner(PlannerPlugin):
+    """Finds a 2.5D path for the robot's body over the terrain, before and for the footstep search (one per set):
+    it gives navigation its sub-goals towards a far goal, and the footstep search its route. Called beside
+    plans, on a private copy configured with the request's parameter set; ``prepare`` is not called for it."""
+
+    singleton = True
+
+    def find(self, terrain: Any, start: Pose, goal: Pose, waypoints: list[Pose], max_time: float) -> BodyPath:
+        """The body path from ``start`` through ``waypoints`` in order to ``goal`` on ``terrain`` (None: no map),
+        answered within about ``max_time`` seconds."""
+        raise NotImplementedError
+
+
 PLUGIN_TYPES: tuple[type[PlannerPlugin], ...] = (
     StateGeneratorPlugin, ReachabilityPlugin, StepCostEstimatorPlugin, HeuristicPlugin, CollisionCheckPlugin,
-    PostProcessPlugin, StepPlanMsgPlugin, TerrainModelPlugin)
+    PostProcessPlugin, StepPlanMsgPlugin, TerrainModelPlugin, BodyPathPlanner)

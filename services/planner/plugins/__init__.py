@@ -7,6 +7,7 @@ from common.pluginlib.plugins import PluginDatabase
 def default_plugin_classes() -> list[type]:
     """Every default planner plugin class."""
     from services.planner.plugins import (
+        body_path,
         collision,
         heuristics,
         informed_heuristic,
@@ -18,7 +19,7 @@ def default_plugin_classes() -> list[type]:
         terrain_model,
     )
     mods = (state_generators, reachability, step_costs, heuristics, informed_heuristic, collision, post_process, step_plan_msg,
-            terrain_model)
+            terrain_model, body_path)
     return [c for m in mods for c in m.PLUGINS]
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.footholds_kernel import samples_fit
 from services.planner.heuristic.guide_kernel import guide
 from services.planner.plugins.collision_kernel import box_clear
@@ -35,4 +36,7 @@ def warm_up() -> None:
     pk.lookup(keys, 1, 1, 0, 0, 1, placed, np.ones(1, np.int32))
     pk.put(values, placed, keys, np.int32(1), one, np.ones(1, np.bool_), one, one, one, one, one)
     pk.gather(values, keys)
+    cost = np.ones((2, 2))
+    _, g, _, _, _ = body_path_kernel.astar(cost, 0, 3, 0.1, 1.0, 10)
+    body_path_kernel.shortcut(cost, np.array([0, 1], np.int64), np.array([0, 1], np.int64), g[[0, 3]], 0.1, 8)
     _WARM = True
