@@ -176,7 +176,7 @@ class Planner:
                 return _failure(code, f"the {what} feet have non-finite coordinates")
         mode = request.mode
         floor_z = 0.5 * (start.left.pose.z + start.right.pose.z)
-        lattice, why = self.search_region(params, start, goal, terrain, mode)
+        lattice, why = self.search_region(params, start, goal, terrain, mode, request.body_path)
         if why:
             return _failure(ErrorCode.INVALID_GOAL, why)
         placeholder = tuple(FootPose(i, 0.0, 0.0) for i in (0, 1))
@@ -342,11 +342,12 @@ class Planner:
         return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left),
                                    tol if heuristics else (0.05, 0.1))
 
-    def search_region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any,
-                      mode: str) -> tuple[Lattice | None, str | None]:
-        """The lattice a plan from ``start`` to ``goal`` searches, or why the goal is out of reach of one plan
-        (off the map, or a region larger than ``search/max_states``). Plan requests and goal checks share it."""
-        lattice = self._region(params, start, goal, terrain if mode == "3d" else None)
+    def search_region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any, mode: str,
+                      via: list[Pose] = ()) -> tuple[Lattice | None, str | None]:
+        """The lattice a plan from ``start`` to ``goal`` (round the body path ``via``) searches, or why the goal is
+        out of reach of one plan (off the map, or a region larger than ``search/max_states``). Plan requests and
+        goal checks share it."""
+        lattice = self._region(params, start, goal, terrain if mode == "3d" else None, via)
         if lattice is None:
             return None, "the goal lies outside the terrain map"
         max_states = params.get_int("search/max_states", 50_000_000)
@@ -355,11 +356,12 @@ class Planner:
                           f"than search/max_states = {max_states}")
         return lattice, None
 
-    def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
-        """The lattice over start and goal plus a margin (inside the map in 3D)."""
+    def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any,
+                via: list[Pose] = ()) -> Lattice | None:
+        """The lattice over start, goal and the points ``via`` plus a margin (inside the map in 3D)."""
         margin = params.get_float("search/region_margin", 1.5)
-        xs = [start.left.pose.x, start.right.pose.x, goal.left.pose.x, goal.right.pose.x]
-        ys = [start.left.pose.y, start.right.pose.y, goal.left.pose.y, goal.right.pose.y]
+        xs = [start.left.pose.x, start.right.pose.x, goal.left.pose.x, goal.right.pose.x, *(p.x for p in via)]
+        ys = [start.left.pose.y, start.right.pose.y, goal.left.pose.y, goal.right.pose.y, *(p.y for p in via)]
         x0, x1, y0, y1 = min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
         if terrain is not None:
             mx, my = terrain.x_range, terrain.y_range

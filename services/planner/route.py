@@ -56,6 +56,17 @@ def body_path_dict(path: BodyPath, rid: str, elapsed_s: float, terrain: Any, par
             "parameter_set": params.name, "expansions": int(path.expansions)}
 
 
+def _pose(d: dict[str, Any], where: str) -> Pose:
+    """A pose of the request; INVALID_REQUEST naming ``where`` when it has no unit quaternion or finite position."""
+    try:
+        p = Pose.from_dict(d)
+    except ValueError as e:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{where}: {e}", where) from None
+    if not np.all(np.isfinite(p.position)):
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{where}: the position must be finite", where)
+    return p
+
+
 def _start_pose(req: dict[str, Any], feet: Feet | None) -> Pose:
     given = req.get("start")
     if given is None:
@@ -63,7 +74,12 @@ def _start_pose(req: dict[str, Any], feet: Feet | None) -> Pose:
             raise ServiceError(ErrorCode.INVALID_START, "no start: the request has none and the robot's feet "
                                                         "(robot/feet) are not known yet", "/start")
         return feet.center()
-    return Feet.from_dict(given).center() if "left" in given else Pose.from_dict(given)
+    if "left" in given:
+        try:
+            return Feet.from_dict(given).center()
+        except ValueError as e:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, f"/start: {e}", "/start") from None
+    return _pose(given, "/start")
 
 
 def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet | None) -> dict[str, Any]:
@@ -79,14 +95,8 @@ def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet 
     if params is None:
         raise ServiceError(ErrorCode.INVALID_PARAMETERS, "the planner has no parameter set loaded")
     start = _start_pose(req, feet)
-    goal = Pose.from_dict(req["goal"])
-    waypoints = [Pose.from_dict(p) for p in req.get("waypoints") or []]
-    for i, p in enumerate([start, goal, *waypoints]):
-        if not np.all(np.isfinite(p.position)) or not np.isfinite(np.linalg.norm(p.orientation)) or \
-                np.linalg.norm(p.orientation) < 1e-6:
-            where = ("/start", "/goal")[i] if i < 2 else f"/waypoints/{i - 2}"
-            raise ServiceError(ErrorCode.INVALID_REQUEST, "a pose needs finite coordinates and a non-zero "
-                                                          "quaternion", where)
+    goal = _pose(req["goal"], "/goal")
+    waypoints = [_pose(p, f"/waypoints/{i}") for i, p in enumerate(req.get("waypoints") or [])]
     max_time = float(req.get("max_time", 0.2))
     path = body_planner(planner, params).find(terrain, start, goal, waypoints, max_time)
     return body_path_dict(path, str(req.get("id") or ""), time.monotonic() - t0, terrain, params)

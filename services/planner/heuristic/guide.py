@@ -93,6 +93,10 @@ class TerrainGuide:
     that. There T counts rotate-translate-rotate turns (face the path, then turn with it to the goal
     heading), so turning towards the goal heading before the path does gains nothing (walking forward is the
     robot's fast gait; these terms are not admissible and only shape the search).
+
+    A request that carries a body path (``StepPlanRequest.body_path``, from ``planner/body_path``) makes links off
+    it longer (``_off_path``: up to ``1 + body_path_weight`` beyond twice ``body_path_width``), so the guide, and
+    with it the search while epsilon > 1, follows the body path; the admissible heuristic ignores it.
     """
 
     def __init__(self, setting: Callable[[ParameterSet, str, Any], Any]):
@@ -130,6 +134,8 @@ class TerrainGuide:
         n = params.get("foot_contact_support/samples", [6, 4])
         self.sole_samples = (int(n[0]), int(n[1]))
         self.narrow_factor = min(max(1.0, max(xs) / max(max(ys) - sep, 1e-3)), 4.0)  # capped: a robot that hardly sidesteps still gets a sane path
+        self.path_weight = float(self.setting(params, "body_path_weight", 1.0))
+        self.path_width = float(self.setting(params, "body_path_width", 0.5))
 
     def prepare(self, ctx: PlanningContext) -> None:
         lat = ctx.lattice
@@ -143,6 +149,7 @@ class TerrainGuide:
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
         tall = np.where(ok, heights, -np.inf)
         slow = self._narrow_factor(self._body_room(ctx, heights, ok) if room is None else room.reshape(h, w))
+        slow = slow * self._off_path(ctx.cache.get("body_path"))
 
         def link(a: tuple[slice, slice], b: tuple[slice, slice], di: int, dj: int) -> tuple[np.ndarray, np.ndarray]:
             joined = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
@@ -163,6 +170,27 @@ class TerrainGuide:
                         for d, p in zip(dist, pred)] if self.heading_cost else None
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
+
+    def _off_path(self, path: np.ndarray | None) -> np.ndarray | np.float64:
+        """Per cell, how many times longer a link counts for being off the request's body path ((N, 2) x, y;
+        None: 1 everywhere): 1 within ``body_path_width`` of it, rising to ``1 + body_path_weight`` at twice that
+        distance, so the guide's distances lead along the path."""
+        if path is None or len(path) == 0 or self.path_weight <= 0.0:
+            return np.float64(1.0)
+        pts = [path[:1]]
+        for a, b in zip(path, path[1:]):
+            n = max(1, int(math.ceil(np.hypot(*(b - a)) / (0.5 * self.res))))
+            pts.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+        x, y = np.concatenate(pts).T
+        (x0, y0), (h, w) = self.grid.origin, self.grid.shape
+        inside = (x >= x0) & (x < x0 + w * self.res) & (y >= y0) & (y < y0 + h * self.res)
+        if not inside.any():
+            return np.float64(1.0)
+        r, c = self.grid.cells(x[inside], y[inside])
+        on = np.zeros(self.grid.shape, bool)
+        on[r, c] = True
+        dist = ndimage.distance_transform_edt(~on) * self.res
+        return 1.0 + self.path_weight * np.clip(dist / self.path_width - 1.0, 0.0, 1.0)
 
     @property
     def origin(self) -> tuple[float, float]:

@@ -52,8 +52,9 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
     Shaping, used only while epsilon > 1 (``shaping``): with ``guide`` on (the default), the former informed
     estimate (``TerrainGuide``: a generous step count and, with ``heading_cost`` > 0, a pull to face the path
     ``heading_distance`` ahead) raises the heuristic where it is higher, so first plans come in a few
-    expansions; the epsilon = 1 iteration orders by the admissible part alone. A start not connected to the
-    goal fails fast with NO_SOLUTION.
+    expansions; the epsilon = 1 iteration orders by the admissible part alone. A request's body path
+    (``StepPlanRequest.body_path``) steers only this shaping (the guide's distances lead along it), never the
+    admissible part. A start not connected to the goal fails fast with NO_SOLUTION.
 
     Compiled search: calls ``plugins/informed_heuristic_kernel.admissible`` too (one copy of the arithmetic).
     """

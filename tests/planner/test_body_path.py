@@ -1,0 +1,177 @@
+"""The body path: round a wall, NO_PATH with its reason at once for a goal in a pen, over unknown ground to a goal
+beyond the map, the compiled search equal to its reference, and plans through waypoints and along a body path."""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from common.model.errors import ServiceError
+from common.model.messages import Feet, Pose, StepPlanRequest
+from common.sim.solids import ramp
+from common.sim.worlds import World, box, ground, make_world, rasterize
+from services.planner import route
+from services.planner.heuristic import body_path_kernel
+from services.planner.heuristic.body_search import astar_reference, shortcut_reference
+from services.planner.heuristic.traversability import BodyLimits, traversability
+
+
+def ask(planner, terrain, goal, start=(0.0, 0.0), **kw) -> dict:
+    req = {"start": Pose.from_xyz_rpy(*start, 0.0).to_dict(), "goal": Pose.from_xyz_rpy(*goal, 0.0).to_dict(), **kw}
+    return route.body_path_reply(req, planner, terrain, None)
+
+
+def xy(out: dict) -> np.ndarray:
+    return np.array([p["position"][:2] for p in out["path"]])
+
+
+def along(points: np.ndarray, step: float = 0.02) -> np.ndarray:
+    """Points every ``step`` metres along a polyline."""
+    out = [points[:1]]
+    for a, b in zip(points, points[1:]):
+        n = max(1, int(math.ceil(np.hypot(*(b - a)) / step)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)
+
+
+@pytest.fixture(scope="module")
+def walled():
+    """A 1 m high wall across the way from (0, 0) to (4, 0), 3 m long."""
+    return rasterize(World([ground(), box((2.0, 0.0, 0.5), (0.1, 3.0, 1.0))]), 0.02, (-1.0, 5.0), (-3.0, 3.0))
+
+
+def test_the_body_path_goes_round_a_wall(planner, walled):
+    out = ask(planner, walled, (4.0, 0.0))
+    assert out["status"] == "FOUND" and out["reason_code"] == "", out
+    pts = along(xy(out))
+    assert np.allclose(pts[0], [0.0, 0.0]) and np.allclose(pts[-1], [4.0, 0.0])
+    crossing = pts[np.abs(pts[:, 0] - 2.0) < 0.05]
+    assert len(crossing) and np.abs(crossing[:, 1]).min() > 1.5 + 0.2, "it passes the wall's end with clearance"
+    z = walled.heights_at(pts)
+    assert np.nanmax(z) < 0.05, "no point of the path is on the wall"
+    assert 4.0 < out["length_m"] < 7.5 and out["known_fraction"] == 1.0
+    assert [p["position"][2] for p in out["path"]] == pytest.approx([0.0] * len(out["path"]), abs=1e-6)
+
+
+def test_a_goal_in_a_closed_pen_is_no_path_enclosed_at_once(planner):
+    pen = rasterize(make_world("pen_goal"), 0.02, (-4.0, 12.0), (-6.0, 6.0))
+    ask(planner, pen, (3.0, 0.0))  # compiled and warm
+    t0 = time.perf_counter()
+    out = ask(planner, pen, (3.0, 0.0))
+    took = time.perf_counter() - t0
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "ENCLOSED"), out
+    assert "enclosed" in out["reason"] and "max_step_height" in out["reason"]
+    end = xy(out)[-1]
+    outside = max(abs(end[0] - 3.0), abs(end[1])) > 0.8  # the pen's walls: 0.7 to 0.8 m from its centre
+    assert outside and np.hypot(end[0] - 3.0, end[1]) < 1.3, "the path ends at the reached point nearest the goal"
+    assert took < 0.1, took
+
+
+def test_a_goal_beyond_the_map_is_reached_over_unknown_ground(planner, flat_map):
+    out = ask(planner, flat_map, (9.0, 0.0))
+    assert out["status"] == "FOUND", out
+    assert 0.3 < out["known_fraction"] < 0.7 and out["length_m"] == pytest.approx(9.0, abs=0.05)
+
+
+def test_a_goal_on_a_steep_slope_a_block_top_and_bad_input_are_refused(planner):
+    steep = rasterize(World([ground(), ramp(2.0, 4.0, 2.0, 2.0)]), 0.02, (-1.0, 5.0), (-2.0, 2.0))  # 45 degrees
+    out = ask(planner, steep, (3.0, 0.0))
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "GOAL_BLOCKED"), out
+    assert "slopes over max_slope" in out["reason"]
+    block = rasterize(World([ground(), box((3.0, 0.0, 0.5), (1.0, 1.0, 1.0))]), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    out = ask(planner, block, (3.0, 0.0))
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "ENCLOSED"), "the block's top is ground closed in"
+    with pytest.raises(ServiceError, match="parameter set"):
+        ask(planner, block, (2.0, 0.0), parameter_set="no_such_set")
+    with pytest.raises(ServiceError, match="robot's feet"):
+        route.body_path_reply({"goal": Pose.from_xyz_rpy(1, 0, 0).to_dict()}, planner, block, None)
+    bad = {"goal": {"position": [1.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0, 0.0]}, "start": Pose().to_dict()}
+    with pytest.raises(ServiceError, match="goal: quaternion"):
+        route.body_path_reply(bad, planner, block, None)
+
+
+def test_waypoints_route_the_body_path_through_them(planner, flat_map):
+    wp = [Pose.from_xyz_rpy(1.0, 1.5, 0.0).to_dict(), Pose.from_xyz_rpy(3.0, -1.5, 0.0).to_dict()]
+    out = ask(planner, flat_map, (4.0, 0.0), waypoints=wp)
+    pts = along(xy(out))
+    for w in ((1.0, 1.5), (3.0, -1.5)):
+        assert np.hypot(pts[:, 0] - w[0], pts[:, 1] - w[1]).min() < 0.08, w
+
+
+def _random_cost(seed: int, shape=(40, 50)) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    cost = 1.0 + rng.random(shape) * 2.0
+    cost[rng.random(shape) < 0.25] = np.inf
+    return cost
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_search_and_shortcut_equal_their_references(seed):
+    cost = _random_cost(seed)
+    w = cost.shape[1]
+    free = np.flatnonzero(np.isfinite(cost.ravel()))
+    s, t = int(free[0]), int(free[-1])
+    for goal, budget in ((t, 10_000), (-1, 10_000), (t, 50)):
+        got = body_path_kernel.astar(cost, s, goal, 0.1, 1.0, budget)
+        want = astar_reference(cost, s, goal, 0.1, 1.0, budget)
+        assert got[0] == want[0] and got[3:] == want[3:]
+        assert np.array_equal(got[1], want[1]) and np.array_equal(got[2], want[2])
+    status, g, parent, best, _ = body_path_kernel.astar(cost, s, t, 0.1, 1.0, 10_000)
+    chain = [t if status == 1 else best]
+    while parent[chain[-1]] >= 0:
+        chain.append(int(parent[chain[-1]]))
+    cells = np.array(chain[::-1], np.int64)
+    rows, cols = cells // w, cells % w
+    keep = body_path_kernel.shortcut(cost, rows, cols, g[cells], 0.1, 80)
+    assert np.array_equal(keep, shortcut_reference(cost, rows, cols, g[cells], 0.1, 80))
+    assert keep[0] == 0 and keep[-1] == len(cells) - 1
+
+
+def test_traversability_marks_risers_slopes_and_unknown(params, flat_map):
+    stairs = rasterize(make_world("stairs"), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    lim = BodyLimits.from_params(params["default"])
+    layer = traversability(stairs, (-1.0, 5.0, -2.0, 2.0), lim)
+    r, c = layer.grid.cells(np.array([0.0, 2.0]), np.array([0.0, 0.0]))
+    assert not layer.blocked[r, c].any(), "a stair of 0.15 m risers is walkable for atlas"
+    small = traversability(stairs, (-1.0, 5.0, -2.0, 2.0), BodyLimits.from_params(params["small_humanoid"]))
+    assert small.core.sum() > layer.core.sum(), "its 0.05 m step height makes the risers block small_humanoid"
+    beyond = traversability(flat_map, (3.0, 8.0, -1.0, 1.0), lim)
+    assert beyond.known[:, :5].all() and not beyond.known[:, -5:].any()
+    assert np.isfinite(beyond.cost).all() and beyond.cost[:, -1].min() == pytest.approx(1.0 + lim.unknown_cost)
+
+
+def test_a_plan_with_two_waypoints_passes_both(planner, flat_map, start_feet):
+    waypoints = [Pose.from_xyz_rpy(1.0, 0.5, 0.0), Pose.from_xyz_rpy(2.0, -0.5, 0.0)]
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(3.0, 0.0, 0.0), start=start_feet, waypoints=waypoints,
+                                       max_planning_time=3.0, first_solution_only=True), flat_map)
+    assert res.ok, res.message
+    steps = res.plan.steps
+    assert [s.index for s in steps] == list(range(len(steps)))
+    assert all(a.foot.leg != b.foot.leg for a, b in zip(steps, steps[1:])), "the feet alternate across stretches"
+    reached = res.plan.data["waypoint_steps"]
+    assert len(reached) == 2 and reached[0] < reached[1] < len(steps) - 1
+    for w, i in zip(waypoints, reached):
+        mid = 0.5 * (steps[i].foot.pose.position[:2] + steps[i - 1].foot.pose.position[:2])
+        assert np.hypot(*(mid - w.position[:2])) < 0.1, (w.position, mid)
+    assert res.stats["expansions"] > 0 and len(res.stats["stretches"]) == 3
+
+
+def test_a_plan_request_may_carry_a_body_path_for_its_guide(planner, walled, start_feet):
+    out = ask(planner, walled, (4.0, 0.0))
+    path = [Pose.from_dict(p) for p in out["path"]]
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(4.0, 0.0, 0.0), start=start_feet, body_path=path,
+                          max_planning_time=5.0, first_solution_only=True)
+    res = planner.plan(req, walled)
+    assert res.ok, res.message
+    ys = [s.foot.pose.y for s in res.plan.steps]
+    assert max(np.abs(ys)) > 1.6, "the search region covers the body path, which leads round the wall's end"
+    assert StepPlanRequest.from_dict(req.to_dict()).body_path[1].x == pytest.approx(path[1].x)
+
+
+def test_the_start_may_be_given_as_feet(planner, walled):
+    feet = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    out = route.body_path_reply({"start": feet.to_dict(), "goal": Pose.from_xyz_rpy(1.0, 0.0, 0.0).to_dict()},
+                                planner, walled, None)
+    assert out["status"] == "FOUND" and out["terrain_version"] == walled.version
