@@ -11,6 +11,7 @@ ros2:
     points: /points                # sensor_msgs/PointCloud2 in -> terrain/points
     goal: /goal_pose               # geometry_msgs/PoseStamped in (RViz's "2D Goal Pose")
     path: footstep_plan            # nav_msgs/Path out: one pose per foot
+    body_path: footstep_body_path  # nav_msgs/Path out: the latest body path, stance-centre poses (latched)
     markers: footstep_markers      # visualization_msgs/MarkerArray out: feet coloured by risk (latched)
     walk_state: footstep_walk_state  # std_msgs/String out: step_control feedback as JSON
   action: plan_footsteps   # footstep_msgs/action/PlanFootsteps

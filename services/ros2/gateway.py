@@ -1,7 +1,7 @@
 """Translation between ROS 2 messages and the project's own, with no Zenoh and no planning in it.
 
 PointCloud2 becomes the terrain's points message, PoseStamped a StepPlanRequest, a StepPlan a nav_msgs/Path and a
-MarkerArray of foot boxes coloured by risk, step_control feedback the walk-state String, and the PlanFootsteps
+MarkerArray of foot boxes coloured by risk, a body path a nav_msgs/Path of its own, step_control feedback the walk-state String, and the PlanFootsteps
 action's goal, feedback and result map onto planner requests, feedback and results. Every message is built and
 serialised by rosbags (CDR); a message in another frame than the configured world frame is refused.
 """
@@ -44,6 +44,7 @@ class GatewayConfig:
     points_topic: str = "/points"
     goal_topic: str = "/goal_pose"
     path_topic: str = "footstep_plan"
+    body_path_topic: str = "footstep_body_path"
     markers_topic: str = "footstep_markers"
     walk_state_topic: str = "footstep_walk_state"
     action: str = "plan_footsteps"
@@ -58,7 +59,7 @@ class GatewayConfig:
         topics = d.pop("topics", {}) or {}
         known = {f for f in cls.__dataclass_fields__ if f != "extra"}
         kw = {k: d.pop(k) for k in list(d) if k in known}
-        for role in ("points", "goal", "path", "markers", "walk_state"):
+        for role in ("points", "goal", "path", "body_path", "markers", "walk_state"):
             if role in topics:
                 kw[f"{role}_topic"] = topics.pop(role)
         if "foot_size" in kw:
@@ -88,7 +89,7 @@ class GatewayConfig:
             raise ValueError(f"ros2/goal_action must be one of {', '.join(GOAL_ACTIONS)}, not {self.goal_action!r}")
         if not self.node or "/" in self.node:
             raise ValueError(f"ros2/node must be a plain node name, not {self.node!r}")
-        for name in (self.points_topic, self.goal_topic, self.path_topic, self.markers_topic,
+        for name in (self.points_topic, self.goal_topic, self.path_topic, self.body_path_topic, self.markers_topic,
                      self.walk_state_topic, self.action):
             if not name or not name.strip("/") or "//" in name or any(c in name for c in " %*$#?"):
                 raise ValueError(f"ros2: {name!r} is not a valid ROS topic or action name")
@@ -228,6 +229,14 @@ class Translator:
         hdr = self.header(stamp_ns)
         poses = [self.T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=self.pose(Pose.from_dict(s["foot"]["pose"])))
                  for s in plan.get("steps", [])]
+        return self.T[types.PATH](header=hdr, poses=poses)
+
+    def body_path_to_path(self, result: dict[str, Any], stamp_ns: int) -> Any:
+        """nav_msgs/Path of a body path (``planner/body_path/result``): one PoseStamped per stance-centre pose, from
+        the start to the goal (for NO_PATH: to the reached point nearest it), in the world frame."""
+        hdr = self.header(stamp_ns)
+        poses = [self.T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=self.pose(Pose.from_dict(p)))
+                 for p in result.get("path", [])]
         return self.T[types.PATH](header=hdr, poses=poses)
 
     def plan_to_markers(self, plan: dict[str, Any], stamp_ns: int) -> Any:

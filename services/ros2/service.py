@@ -3,7 +3,8 @@ and translates; the planner, step_control and terrain do the work, reached over 
 
 ROS side: PointCloud2 in (``/points``) goes to ``{ns}/terrain/points``; a PoseStamped on ``/goal_pose`` is planned
 (and walked, with ``goal_action: walk``); every plan goes out as a nav_msgs/Path and a latched MarkerArray; the
-walk's progress as a std_msgs/String of JSON; the PlanFootsteps action plans on request. Project side:
+walk's progress as a std_msgs/String of JSON; every body path (``planner/body_path/result``) as a latched
+nav_msgs/Path of its own; the PlanFootsteps action plans on request. Project side:
 ``{ns}/ros2/status`` answers the counters (clouds forwarded, samples dropped and why, goal latencies).
 """
 from __future__ import annotations
@@ -89,8 +90,10 @@ class Ros2Gateway:
         self._feet_centre: np.ndarray | None = None
         self._clouds, self._goals = LatestSlot(), LatestSlot()
         self._running_goal: str | None = None
-        self.stats: dict[str, Any] = {"clouds": 0, "goals": 0, "plans_published": 0, "last_goal": None}
+        self.stats: dict[str, Any] = {"clouds": 0, "goals": 0, "plans_published": 0, "body_paths_published": 0,
+                                      "last_goal": None}
         self.path_pub = self.node.publisher(cfg.path_topic, types.PATH, wire.QoS(depth=10))
+        self.body_path_pub = self.node.publisher(cfg.body_path_topic, types.PATH, wire.QOS_LATCHED)
         self.markers_pub = self.node.publisher(cfg.markers_topic, types.MARKERS, wire.QOS_LATCHED)
         self.state_pub = self.node.publisher(cfg.walk_state_topic, types.STRING, wire.QoS(depth=10))
         self.node.subscription(cfg.points_topic, types.POINTS, self._on_cloud, max_bytes=CLOUD_LIMIT,
@@ -99,6 +102,7 @@ class Ros2Gateway:
         self.action = PlanAction(self.node, self.tr, cfg.action, self._run_action_goal)
         svc.subscribe("robot/feet", self._on_feet)
         svc.subscribe("step_control/feedback", self._on_walk_feedback)
+        svc.subscribe("planner/body_path/result", self._on_body_path)
         svc.queryable("ros2/status", lambda _req, _q: self.status())
         svc.worker("ros2-clouds", self._cloud_loop, restart=True)
         svc.worker("ros2-goals", self._goal_loop, restart=True)
@@ -213,6 +217,11 @@ class Ros2Gateway:
         self.path_pub.put(self.tr.encode(self.tr.plan_to_path(plan, now), types.PATH))
         self.markers_pub.put(self.tr.encode(self.tr.plan_to_markers(plan, now), types.MARKERS))
         self.stats["plans_published"] += 1
+
+    def _on_body_path(self, result: Any) -> None:
+        """The latest body path as a nav_msgs/Path on its own topic (latched: a late RViz gets it too)."""
+        self.body_path_pub.put(self.tr.encode(self.tr.body_path_to_path(result, time.time_ns()), types.PATH))
+        self.stats["body_paths_published"] += 1
 
     def _on_feet(self, obj: Any) -> None:
         try:

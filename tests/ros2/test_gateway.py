@@ -108,6 +108,17 @@ def test_goals_in_another_frame_or_with_a_zero_quaternion_are_refused(tr, ros):
         tr.goal_to_request(nan)
 
 
+def test_a_body_path_becomes_a_path_of_stance_poses(tr):
+    from common.model.messages import Pose
+    result = {"status": "NO_PATH", "path": [Pose.from_xyz_rpy(x, 0.5 * x, 0.1, yaw=0.3).to_dict() for x in range(4)]}
+    path = tr.decode(tr.encode(tr.body_path_to_path(result, 5_000_000_123), types.PATH), types.PATH)
+    got = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in path.poses])
+    assert np.allclose(got, [(x, 0.5 * x, 0.1) for x in range(4)])
+    assert path.header.frame_id == "world" and (path.header.stamp.sec, path.header.stamp.nanosec) == (5, 123)
+    assert path.poses[0].pose.orientation.z == pytest.approx(np.sin(0.15))
+    assert GatewayConfig.from_dict({"ros2": {"topics": {"body_path": "bp"}}}).body_path_topic == "bp"
+
+
 def test_markers_are_coloured_by_risk_and_invalid_steps_are_red(tr):
     pose = {"position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]}
     plan = {"steps": [{"index": 2, "foot": {"leg": "left", "pose": pose}, "risk": 0.0},

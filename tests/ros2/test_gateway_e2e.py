@@ -104,6 +104,7 @@ def test_graph_tokens_parse_by_rmw_zenohs_rules(stack):
     assert {("MS", "/points", "sensor_msgs::msg::dds_::PointCloud2_"),
             ("MS", "/goal_pose", "geometry_msgs::msg::dds_::PoseStamped_"),
             ("MP", "/footstep_plan", "nav_msgs::msg::dds_::Path_"),
+            ("MP", "/footstep_body_path", "nav_msgs::msg::dds_::Path_"),
             ("MP", "/footstep_markers", "visualization_msgs::msg::dds_::MarkerArray_"),
             ("MP", "/footstep_walk_state", "std_msgs::msg::dds_::String_"),
             ("SS", "/plan_footsteps/_action/send_goal", f"{a}_SendGoal_"),
@@ -165,6 +166,24 @@ def test_a_goal_from_rviz_plans_publishes_and_walks(stack):
         assert {m.text for m in boxes} == {"left", "right"}
     finally:
         sub.undeclare()
+
+
+def test_a_body_path_goes_out_as_a_path_of_its_own(stack):
+    """Every body path the planner answers is forwarded as a latched nav_msgs/Path on its own topic; the footstep
+    plan's topic stays quiet."""
+    _, peer, client, _, _ = stack
+    bodies = peer.subscription("/footstep_body_path", types.PATH, wire.QOS_LATCHED)
+    plans = peer.subscription("/footstep_plan", types.PATH)
+    time.sleep(0.3)
+    out = client.request("planner/body_path", {"start": Pose.from_xyz_rpy(0.0, 0.0, 0.0).to_dict(),
+                                               "goal": Pose.from_xyz_rpy(6.0, 1.0, 0.0).to_dict()})
+    assert out["status"] == "FOUND", out
+    _, path = bodies.get(timeout=10)
+    assert len(path.poses) == len(out["path"]) and all(p.header.frame_id == "world" for p in path.poses)
+    end = path.poses[-1].pose.position
+    assert (end.x, end.y) == pytest.approx((6.0, 1.0), abs=1e-6)
+    assert plans.empty(), "a body path is not a footstep plan"
+    assert gateway_status(client)["body_paths_published"] >= 1
 
 
 def test_plan_footsteps_action(stack):
