@@ -15,7 +15,7 @@ from common.sim.worlds import World, box, ground, make_world, rasterize
 from services.planner import route
 from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.body_search import astar_reference, shortcut_reference
-from services.planner.heuristic.traversability import BodyLimits, traversability
+from services.planner.heuristic.traversability import BodyLimits, block_stats_reference, traversability
 
 
 def ask(planner, terrain, goal, start=(0.0, 0.0), **kw) -> dict:
@@ -127,6 +127,20 @@ def test_the_compiled_search_and_shortcut_equal_their_references(seed):
     keep = body_path_kernel.shortcut(cost, rows, cols, g[cells], 0.1, 80)
     assert np.array_equal(keep, shortcut_reference(cost, rows, cols, g[cells], 0.1, 80))
     assert keep[0] == 0 and keep[-1] == len(cells) - 1
+
+
+@pytest.mark.parametrize("first", [(0, 0), (-7, 13), (31, -4), (500, 0)])
+def test_the_compiled_block_statistics_equal_their_reference(first):
+    terrain = rasterize(make_world("mixed"), 0.02, (-1.0, 5.0), (-1.0, 1.0))
+    terrain.height[::7, ::3] = np.nan  # unknown cells inside blocks
+    terrain.normal[::5, ::11, 2] = np.nan
+    args = (terrain.height, terrain.normal[:, :, 2], *first, 5, 25, 70)
+    got, want = body_path_kernel.block_stats(*args), block_stats_reference(*args)
+    for a, b in zip(got[:3], want[:3]):
+        assert np.array_equal(a, b)
+    for a, b in zip(got[3:], want[3:]):
+        assert np.allclose(a, b, equal_nan=True, rtol=0, atol=1e-9)
+    assert (got[0] > 0).any() or first == (500, 0)
 
 
 def test_traversability_marks_risers_slopes_and_unknown(params, flat_map):

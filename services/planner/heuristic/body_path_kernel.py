@@ -156,3 +156,41 @@ def shortcut(cost, rows, cols, g, res, max_skip):
         m += 1
         i = j
     return keep[:m]
+
+
+@njit(cache=True)
+def block_stats(height, up, r_first, c_first, k, h, w):
+    """Per cell of an (h, w) grid of k x k map-cell blocks, cell (0, 0) starting at map cell (``r_first``,
+    ``c_first``): how many map cells are known, their lowest, highest and mean height and mean |normal z| (NaN
+    normals count as level). Blocks not wholly on the map stay unknown.
+
+    Reference: services.planner.heuristic.traversability:block_stats_reference"""
+    H, W = height.shape
+    n = np.zeros((h, w))
+    lo = np.full((h, w), np.inf)
+    hi = np.full((h, w), -np.inf)
+    mean = np.full((h, w), np.nan)
+    nz = np.ones((h, w))
+    for i in range(h):
+        r0 = r_first + i * k
+        if r0 < 0 or r0 + k > H:
+            continue
+        for j in range(w):
+            c0 = c_first + j * k
+            if c0 < 0 or c0 + k > W:
+                continue
+            cnt, s, su, a, b = 0, 0.0, 0.0, np.inf, -np.inf
+            for r in range(r0, r0 + k):
+                for c in range(c0, c0 + k):
+                    z = height[r, c]
+                    if math.isfinite(z):
+                        cnt += 1
+                        s += z
+                        a = min(a, z)
+                        b = max(b, z)
+                        u = abs(up[r, c])
+                        su += u if math.isfinite(u) else 1.0
+            if cnt:
+                n[i, j], lo[i, j], hi[i, j] = cnt, a, b
+                mean[i, j], nz[i, j] = s / cnt, su / cnt
+    return n, lo, hi, mean, nz

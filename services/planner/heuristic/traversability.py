@@ -22,6 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from common.pluginlib.params import ParameterSet
+from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 
 KNOWN_SHARE = 0.5  # of a cell's map cells with a height, for the cell to count as mapped
@@ -84,39 +85,49 @@ def aligned_grid(terrain: Any, bounds: tuple[float, float, float, float], cell_s
     return CellGrid((ox + c0 * side, oy + r0 * side), (max(1, r1 - r0), max(1, c1 - c0)), side), k
 
 
-def _blocks(terrain: Any, grid: CellGrid, k: int) -> tuple[np.ndarray, ...]:
-    """Per cell: known map cells, their lowest, highest and mean height and mean normal z (0 where none)."""
-    h, w = grid.shape
+def _first_cell(terrain: Any, grid: CellGrid) -> tuple[int, int]:
+    """The map row and column where the grid's cell (0, 0) starts."""
+    res = float(terrain.resolution)
+    return (int(round((grid.origin[1] - terrain.origin[1]) / res)),
+            int(round((grid.origin[0] - terrain.origin[0]) / res)))
+
+
+def block_stats_reference(height: np.ndarray, up: np.ndarray, r_first: int, c_first: int, k: int, h: int,
+                          w: int) -> tuple[np.ndarray, ...]:
+    """``body_path_kernel.block_stats`` in numpy: the blocks wholly on the map reshaped and reduced."""
+    H, W = height.shape
     n = np.zeros((h, w))
     lo, hi = np.full((h, w), np.inf), np.full((h, w), -np.inf)
-    mean, nz = np.zeros((h, w)), np.ones((h, w))
-    if terrain is None:
-        return n, lo, hi, mean, nz
-    res = float(terrain.resolution)
-    H, W = terrain.height.shape
-    c_first = int(round((grid.origin[0] - terrain.origin[0]) / res))
-    r_first = int(round((grid.origin[1] - terrain.origin[1]) / res))
-    # the cells that overlap the map, and the map cells they hold
+    mean, nz = np.full((h, w), np.nan), np.ones((h, w))
     gc0, gr0 = max(0, math.ceil(-c_first / k)), max(0, math.ceil(-r_first / k))
     gc1, gr1 = min(w, (W - c_first) // k), min(h, (H - r_first) // k)
     if gc1 <= gc0 or gr1 <= gr0:
         return n, lo, hi, mean, nz
-    mc0, mr0 = c_first + gc0 * k, r_first + gr0 * k
+    mr0, mc0 = r_first + gr0 * k, c_first + gc0 * k
     bh, bw = gr1 - gr0, gc1 - gc0
-    z = terrain.height[mr0:mr0 + bh * k, mc0:mc0 + bw * k].astype(np.float64)
-    up = np.abs(terrain.normal[mr0:mr0 + bh * k, mc0:mc0 + bw * k, 2]).astype(np.float64)
+    z = height[mr0:mr0 + bh * k, mc0:mc0 + bw * k].astype(np.float64)
+    u = np.abs(up[mr0:mr0 + bh * k, mc0:mc0 + bw * k]).astype(np.float64)
     known = np.isfinite(z)
-    up = np.where(known & np.isfinite(up), up, 1.0)
-    shape = (bh, k, bw, k)
-    sl = (slice(gr0, gr1), slice(gc0, gc1))
-    n[sl] = known.reshape(shape).sum(axis=(1, 3))
+    u = np.where(np.isfinite(u), u, 1.0)
+    shape, sl = (bh, k, bw, k), (slice(gr0, gr1), slice(gc0, gc1))
+    cnt = known.reshape(shape).sum(axis=(1, 3))
+    n[sl] = cnt
     lo[sl] = np.where(known, z, np.inf).reshape(shape).min(axis=(1, 3))
     hi[sl] = np.where(known, z, -np.inf).reshape(shape).max(axis=(1, 3))
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean[sl] = np.where(known, z, 0.0).reshape(shape).sum(axis=(1, 3)) / n[sl]
-        nz[sl] = np.where(known, up, 0.0).reshape(shape).sum(axis=(1, 3)) / n[sl]
-    nz = np.where(n > 0, nz, 1.0)
-    return n, lo, hi, np.where(n > 0, mean, np.nan), nz
+        mean[sl] = np.where(cnt > 0, np.where(known, z, 0.0).reshape(shape).sum(axis=(1, 3)) / cnt, np.nan)
+        nz[sl] = np.where(cnt > 0, np.where(known, u, 0.0).reshape(shape).sum(axis=(1, 3)) / cnt, 1.0)
+    return n, lo, hi, mean, nz
+
+
+def _blocks(terrain: Any, grid: CellGrid, k: int) -> tuple[np.ndarray, ...]:
+    """Per cell: known map cells, their lowest, highest and mean height (NaN where none) and mean normal z."""
+    h, w = grid.shape
+    if terrain is None:
+        return np.zeros((h, w)), np.full((h, w), np.inf), np.full((h, w), -np.inf), np.full((h, w), np.nan), \
+            np.ones((h, w))
+    r_first, c_first = _first_cell(terrain, grid)
+    return body_path_kernel.block_stats(terrain.height, terrain.normal[:, :, 2], r_first, c_first, k, h, w)
 
 
 def traversability(terrain: Any, bounds: tuple[float, float, float, float], limits: BodyLimits) -> Traversability:

@@ -23,9 +23,10 @@ class GridBodyPath(BodyPathPlanner):
     """A body path over ``heuristic/traversability`` cells (``body_path/cell_size``), found by A*
     (``heuristic/body_path_kernel.astar``, 8-connected) and straightened where a straight line costs no more.
 
-    The search area is the box round start, waypoints and goal widened by ``body_path/margin``; the map window
-    may cover only part of it (the rest is unknown, crossed at ``1 + unknown_cost`` per metre). An area of more
-    than ``body_path/max_cells`` cells is refused (OFF_MAP_LIMIT). When the open list empties, the reason says
+    The search area is the box round start, waypoints and goal widened by ``body_path/margin``, and the map window
+    too when both together hold at most ``body_path/max_cells`` cells; the map may cover only part of it (the rest
+    is unknown, crossed at ``1 + unknown_cost`` per metre). A box alone of more than ``body_path/max_cells`` cells
+    is refused (OFF_MAP_LIMIT). When the open list empties, the reason says
     whose ground is closed in: the goal's (ENCLOSED), the start's (START_BLOCKED), or neither inside the area
     (OFF_MAP_LIMIT: a way round may lie farther out). ``body_path/min_distance`` is the goal distance beyond which
     navigation walks along a body path (read by the navigation library, not here).
@@ -45,7 +46,12 @@ class GridBodyPath(BodyPathPlanner):
         xs, ys = [p.x for p in points], [p.y for p in points]
         bounds = (min(xs) - self.margin, max(xs) + self.margin, min(ys) - self.margin, max(ys) + self.margin)
         cell = self.limits.cell_size
-        cells = math.ceil((bounds[1] - bounds[0]) / cell) * math.ceil((bounds[3] - bounds[2]) / cell)
+        cells = _cells(bounds, cell)
+        if terrain is not None:  # the whole map window too, when both fit: a way round may use any mapped ground
+            (mx0, mx1), (my0, my1) = terrain.x_range, terrain.y_range
+            wider = (min(bounds[0], mx0), max(bounds[1], mx1), min(bounds[2], my0), max(bounds[3], my1))
+            if _cells(wider, cell) <= self.max_cells:
+                bounds, cells = wider, _cells(wider, cell)
         if cells > self.max_cells:
             return BodyPath("NO_PATH", [start], "OFF_MAP_LIMIT",
                             f"the search area round start and goal ({bounds[1] - bounds[0]:.1f} x "
@@ -131,6 +137,10 @@ class GridBodyPath(BodyPathPlanner):
         length = float(np.hypot(np.diff(x), np.diff(y)).sum())
         return BodyPath("FOUND" if found else "NO_PATH", poses, code, reason, length,
                         _known_share(layer, x, y), expansions)
+
+
+def _cells(bounds: tuple[float, float, float, float], cell: float) -> int:
+    return math.ceil((bounds[1] - bounds[0]) / cell) * math.ceil((bounds[3] - bounds[2]) / cell)
 
 
 def _known_share(layer: Traversability, x: np.ndarray, y: np.ndarray) -> float:
