@@ -12,7 +12,7 @@ from common.model.messages import Feet, Pose, StepPlanRequest
 from common.model.schemas import validate, validator
 
 
-@pytest.mark.parametrize("name", ["step_plan_request", "step_plan_result"])
+@pytest.mark.parametrize("name", ["step_plan_request", "step_plan_result", "body_path_request", "body_path_result"])
 def test_schema_is_valid_and_its_examples_validate(name):
     schema = json.load(open(f"schemas/{name}.json"))
     Draft202012Validator.check_schema(schema)
@@ -39,6 +39,15 @@ def test_request_forms_accepted_and_bad_ones_rejected(start_feet):
     no_leg = copy.deepcopy(feet_goal)
     del no_leg["goal"]["left"]["pose"]["position"]
     assert not v.is_valid(no_leg)
+
+
+def test_body_path_replies_validate(planner, flat_map):
+    from services.planner import route
+    v = validator("body_path_result")
+    for goal in (Pose.from_xyz_rpy(3.0, 1.0, 0.0), Pose.from_xyz_rpy(9.0, 0.0, 0.0)):
+        req = {"id": "b", "start": Pose().to_dict(), "goal": goal.to_dict(), "waypoints": [Pose.from_xyz_rpy(1, 1, 0).to_dict()]}
+        validator("body_path_request").validate(req)
+        v.validate(json.loads(json.dumps(route.body_path_reply(req, planner, flat_map, None))))
 
 
 def test_planner_results_validate(planner, flat_map, start_feet):
