@@ -189,3 +189,5 @@ def test_the_start_may_be_given_as_feet(planner, walled):
     out = route.body_path_reply({"start": feet.to_dict(), "goal": Pose.from_xyz_rpy(1.0, 0.0, 0.0).to_dict()},
                                 planner, walled, None)
     assert out["status"] == "FOUND" and out["terrain_version"] == walled.version
+    near = ask(planner, walled, (0.03, 0.02))  # the goal in the start's own cell
+    assert near["status"] == "FOUND" and xy(near).tolist() == [[0.0, 0.0], [0.03, 0.02]]

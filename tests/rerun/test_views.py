@@ -70,6 +70,23 @@ def test_plan_boxes_take_the_robots_foot_size_and_carry_step_values(tmp_path):
     assert expanded[0]["plan"] == 1  # the same request as the plan it led to
 
 
+def test_the_body_path_is_a_line_coloured_by_whether_it_was_found(tmp_path):
+    rrd = tmp_path / "body.rrd"
+    rec = recording(rrd)
+    view = PlannerView(rec)
+    path = [Pose.from_xyz_rpy(x, 0.0, 0.2).to_dict() for x in (0.0, 1.0, 2.5)]
+    view.body_path({"status": "FOUND", "reason_code": "", "path": path, "length_m": 2.5, "known_fraction": 0.5,
+                    "elapsed_ms": 7.0})
+    view.body_path({"status": "NO_PATH", "reason_code": "ENCLOSED", "reason": "the goal is enclosed", "path": path[:2],
+                    "length_m": 1.0, "known_fraction": 1.0, "elapsed_ms": 5.0})
+    rec.disconnect()
+    rows = [r for r in columns(rrd, "/world/plan/body_path") if r.get("LineStrips3D:strips")]
+    assert len(rows) == 2
+    assert rows[0]["LineStrips3D:strips"][0] == [pytest.approx([x, 0.0, 0.25]) for x in (0.0, 1.0, 2.5)]
+    assert rows[1]["LineStrips3D:labels"] == ["NO_PATH ENCLOSED"] and rows[1]["reason"] == ["the goal is enclosed"]
+    assert rows[0]["LineStrips3D:colors"] != rows[1]["LineStrips3D:colors"]
+
+
 def test_executed_steps_in_blocks_with_values_on_the_step_timeline(tmp_path):
     rrd = tmp_path / "step_control.rrd"
     rec = recording(rrd)

@@ -120,6 +120,8 @@ class GridBodyPath(BodyPathPlanner):
         cells' mean heights (the last known one over unknown ground), each heading along its next stretch."""
         grid = layer.grid
         found = code == ""
+        if found and len(rows) == 1:  # start and goal in one cell: still a path from the one to the other
+            rows, cols = rows * 2, cols * 2
         x = grid.origin[0] + (np.asarray(cols, float) + 0.5) * grid.res
         y = grid.origin[1] + (np.asarray(rows, float) + 0.5) * grid.res
         x[0], y[0] = points[0].x, points[0].y
