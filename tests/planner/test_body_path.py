@@ -69,6 +69,15 @@ def test_a_goal_in_a_closed_pen_is_no_path_enclosed_at_once(planner):
     assert took < 0.1, took
 
 
+def test_a_goal_below_a_cliff_across_the_map_has_no_path_within_it(planner):
+    """The plateau's cliff runs across the whole window: no way down inside it, and one may lie beyond the map."""
+    cliff = rasterize(make_world("cliff_goal"), 0.02, (-4.0, 12.0), (-6.0, 6.0))
+    out = ask(planner, cliff, (3.0, 0.0), start=(0.3, 0.0))
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "OFF_MAP_LIMIT"), out
+    assert "x -4.0 to 12.0 m" in out["reason"] and xy(out)[-1][0] < 1.8
+    assert out["elapsed_ms"] < 500
+
+
 def test_a_goal_beyond_the_map_is_reached_over_unknown_ground(planner, flat_map):
     out = ask(planner, flat_map, (9.0, 0.0))
     assert out["status"] == "FOUND", out

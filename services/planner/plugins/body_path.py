@@ -111,8 +111,10 @@ class GridBodyPath(BodyPathPlanner):
                                 f"{self._blocked_words()}, with {self.limits.clearance:.2f} m of clearance")
         if closed_in(layer, a):
             return "START_BLOCKED", f"the start is closed in on every side by {self._blocked_words()}"
-        return "OFF_MAP_LIMIT", (f"no way for the body within the search area ({self.margin:.1f} m round start and "
-                                 f"goal, body_path/margin); one may lie farther out")
+        (x0, y0), (h, w), res = layer.grid.origin, layer.grid.shape, layer.grid.res
+        return "OFF_MAP_LIMIT", (f"no way for the body within the search area, x {x0:.1f} to {x0 + w * res:.1f} m, "
+                                 f"y {y0:.1f} to {y0 + h * res:.1f} m (the map window and body_path/margin "
+                                 f"{self.margin:.1f} m round start and goal); one may lie farther out")
 
     def _answer(self, layer: Traversability, points: list[Pose], rows: list[int], cols: list[int], expansions: int,
                 code: str, reason: str) -> BodyPath:
