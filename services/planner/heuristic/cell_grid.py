@@ -25,6 +25,14 @@ def neighbour_offsets(radius_cells: float, primitive: bool = False) -> list[tupl
             and (not primitive or math.gcd(di, abs(dj)) == 1)]
 
 
+def offset_pairs(shape: tuple[int, int], di: int, dj: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+    """Slices ``a`` and ``b`` of a grid of ``shape`` such that ``grid[b]`` holds, cell for cell, the neighbours
+    ``di`` rows and ``dj`` columns on from ``grid[a]``."""
+    h, w = shape
+    return ((slice(0, h - di), slice(max(0, -dj), w - max(0, dj))),
+            (slice(di, h), slice(max(0, dj), w - max(0, -dj))))
+
+
 @dataclass(frozen=True)
 class CellGrid:
     """Square cells of side ``res``, ``shape`` (rows, columns) of them, cell (0, 0)'s lower-left corner at ``origin``."""
@@ -67,8 +75,7 @@ class CellGrid:
         idx = np.arange(h * w).reshape(h, w)
         rows, cols, weights = [], [], []
         for di, dj in offsets:
-            a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
-            b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
+            a, b = offset_pairs(self.shape, di, dj)
             joined, length = link(a, b, di, dj)
             rows.append(idx[a][joined])
             cols.append(idx[b][joined])

@@ -23,7 +23,7 @@ from scipy import ndimage
 
 from common.pluginlib.params import ParameterSet
 from services.planner.heuristic import body_path_kernel
-from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
+from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets, offset_pairs
 
 KNOWN_SHARE = 0.5  # of a cell's map cells with a height, for the cell to count as mapped
 NEAR_COST = 1.0  # extra cost per metre right at the clearance, falling to 0 at twice the clearance
@@ -142,8 +142,7 @@ def traversability(terrain: Any, bounds: tuple[float, float, float, float], limi
     h, w = grid.shape
     level = np.where(known, mean, np.nan)
     for di, dj in neighbour_offsets(1.5):  # a riser between two cells marks both
-        a = (slice(0, h - di), slice(max(0, -dj), w - max(0, dj)))
-        b = (slice(di, h), slice(max(0, dj), w - max(0, -dj)))
+        a, b = offset_pairs(grid.shape, di, dj)
         with np.errstate(invalid="ignore"):
             rise = np.abs(level[a] - level[b]) > limits.max_step_height
         core[a] |= rise

@@ -27,6 +27,7 @@ from scipy.sparse.csgraph import connected_components
 
 from common.model.messages import Feet
 from common.pluginlib.params import ParameterSet
+from services.planner.heuristic.cell_grid import neighbour_offsets, offset_pairs
 
 CELL = 0.06  # m: the grid the ground is looked at on (whole map cells, so a 10 cm wall fills its cells)
 MAX_BORDER = 400  # border cells of one unmapped stretch compared pairwise (evenly thinned beyond that)
@@ -82,19 +83,6 @@ def _grid(terrain: Any, bounds: tuple[float, float, float, float], max_dz: float
     return _Grid(terrain.origin[0] + c0 * res, terrain.origin[1] + r0 * res, k * res, hi, stand, ~known)
 
 
-def _offsets(radius: float) -> list[tuple[int, int]]:
-    """Half of the cell offsets within ``radius`` cells (the links are undirected)."""
-    r = int(math.floor(radius))
-    return [(di, dj) for di in range(0, r + 1) for dj in range(-r, r + 1)
-            if (di, dj) > (0, 0) and di * di + dj * dj <= radius * radius]
-
-
-def _pairs(shape: tuple[int, int], di: int, dj: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
-    h, w = shape
-    return ((slice(0, h - di), slice(max(0, -dj), w - max(0, dj))),
-            (slice(di, h), slice(max(0, dj), w - max(0, -dj))))
-
-
 def _steps(g: _Grid, reach: float, max_dz: float, clear: float) -> np.ndarray:
     """A label per cell: the mapped cells a foot can step between (one component per patch of ground)."""
     shape = g.top.shape
@@ -102,8 +90,8 @@ def _steps(g: _Grid, reach: float, max_dz: float, clear: float) -> np.ndarray:
     top = np.where(g.stand, g.top, np.nan)
     over = ndimage.maximum_filter(np.where(g.unknown, -np.inf, g.top), size=3, mode="nearest")  # a sole's width
     rows, cols = [], []
-    for di, dj in _offsets(reach / g.res):
-        a, b = _pairs(shape, di, dj)
+    for di, dj in neighbour_offsets(reach / g.res):
+        a, b = offset_pairs(shape, di, dj)
         with np.errstate(invalid="ignore"):
             link = g.stand[a] & g.stand[b] & (np.abs(top[a] - top[b]) <= max_dz)
         n = max(abs(di), abs(dj))
