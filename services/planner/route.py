@@ -102,6 +102,17 @@ def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet 
     return body_path_dict(path, str(req.get("id") or ""), time.monotonic() - t0, terrain, params)
 
 
+def path_between(path: list[Pose], start: Pose, goal: Pose) -> list[Pose]:
+    """The part of a body path between the vertices nearest ``start`` and nearest ``goal`` (a plan to a sub-goal
+    on a long path searches round that part only)."""
+    if not path:
+        return []
+    xy = np.array([[p.x, p.y] for p in path])
+    i = int(np.argmin(np.hypot(xy[:, 0] - start.x, xy[:, 1] - start.y)))
+    j = int(np.argmin(np.hypot(xy[:, 0] - goal.x, xy[:, 1] - goal.y)))
+    return path[min(i, j):max(i, j) + 1]
+
+
 def _stretch_goals(request: StepPlanRequest) -> list[Pose | Feet]:
     return [*request.waypoints, request.goal]
 

@@ -191,6 +191,11 @@ def test_a_plan_request_may_carry_a_body_path_for_its_guide(planner, walled, sta
     ys = [s.foot.pose.y for s in res.plan.steps]
     assert max(np.abs(ys)) > 1.6, "the search region covers the body path, which leads round the wall's end"
     assert StepPlanRequest.from_dict(req.to_dict()).body_path[1].x == pytest.approx(path[1].x)
+    far = path + [Pose.from_xyz_rpy(4.0, 30.0, 0.0), Pose.from_xyz_rpy(60.0, 30.0, 0.0)]  # it goes on, far away
+    near = StepPlanRequest(goal=Pose.from_xyz_rpy(1.0, 0.0, 0.0), start=start_feet, body_path=far,
+                           max_planning_time=5.0, first_solution_only=True)
+    assert planner.plan(near, walled).ok, "a sub-goal on a long body path searches round its own part of it"
+    assert route.path_between(far, Pose(), Pose.from_xyz_rpy(4.0, 0.0, 0.0)) == path
 
 
 def test_the_start_may_be_given_as_feet(planner, walled):
