@@ -106,7 +106,8 @@ def test_waypoints_route_the_body_path_through_them(planner, flat_map):
     out = ask(planner, flat_map, (4.0, 0.0), waypoints=wp)
     pts = along(xy(out))
     for w in ((1.0, 1.5), (3.0, -1.5)):
-        assert np.hypot(pts[:, 0] - w[0], pts[:, 1] - w[1]).min() < 0.08, w
+        assert np.hypot(pts[:, 0] - w[0], pts[:, 1] - w[1]).min() < 1e-9, w  # a vertex on each waypoint
+    assert out["path"][-1]["orientation"] == pytest.approx(Pose.from_xyz_rpy(4.0, 0.0, 0.0).to_dict()["orientation"])
 
 
 def _random_cost(seed: int, shape=(40, 50)) -> np.ndarray:

@@ -70,18 +70,23 @@ class GridBodyPath(BodyPathPlanner):
             layer.clear_round(*rc, self.limits.clearance)
             where.append(rc)
         rows, cols, expansions = [where[0][0]], [where[0][1]], 0
+        at = {0: points[0]}  # path vertex -> the exact point it stands for
         for i in range(1, len(points)):
             if time.monotonic() - t0 > max_time:
-                return self._answer(layer, points, rows, cols, expansions, "TIMEOUT",
-                                    f"the body path took longer than its {max_time:.2f} s")
+                return self._answer(layer, at, rows, cols, expansions, "TIMEOUT",
+                                    f"the body path took longer than its {max_time:.2f} s (before stretch {i})")
             seg = search(layer, where[i - 1], where[i], layer.cost.size)
             rows.extend(seg.rows[1:].tolist())
             cols.extend(seg.cols[1:].tolist())
             expansions += seg.expansions
             if seg.status != 1:
                 code, why = self._why_not(layer, where[i - 1], where[i], i == len(points) - 1)
-                return self._answer(layer, points, rows, cols, expansions, code, why)
-        return self._answer(layer, points, rows, cols, expansions, "", "")
+                return self._answer(layer, at, rows, cols, expansions, code, why)
+            if len(seg.rows) == 1:  # this point shares the last one's cell: a vertex of its own
+                rows.append(rows[-1])
+                cols.append(cols[-1])
+            at[len(rows) - 1] = points[i]
+        return self._answer(layer, at, rows, cols, expansions, "", "", points[-1].yaw)
 
     def _free_cell(self, layer: Traversability, p: Pose) -> tuple[int, int] | None:
         """The cell of ``p``, or the nearest cell within NUDGE that is no riser or slope itself."""
@@ -116,30 +121,27 @@ class GridBodyPath(BodyPathPlanner):
                                  f"y {y0:.1f} to {y0 + h * res:.1f} m (the map window and body_path/margin "
                                  f"{self.margin:.1f} m round start and goal); one may lie farther out")
 
-    def _answer(self, layer: Traversability, points: list[Pose], rows: list[int], cols: list[int], expansions: int,
-                code: str, reason: str) -> BodyPath:
-        """The path through the cells (``rows``, ``cols``) as poses: exact start (and goal, when reached), the
-        cells' mean heights (the last known one over unknown ground), each heading along its next stretch."""
+    def _answer(self, layer: Traversability, at: dict[int, Pose], rows: list[int], cols: list[int],
+                expansions: int, code: str, reason: str, goal_yaw: float | None = None) -> BodyPath:
+        """The path through the cells (``rows``, ``cols``) as poses: the exact start, waypoints and goal where it
+        reaches them (``at``: vertex -> point), the cells' mean heights elsewhere (the last known one over unknown ground), each
+        heading along its next stretch, the last the goal's heading (when reached)."""
         grid = layer.grid
-        found = code == ""
-        if found and len(rows) == 1:  # start and goal in one cell: still a path from the one to the other
-            rows, cols = rows * 2, cols * 2
         x = grid.origin[0] + (np.asarray(cols, float) + 0.5) * grid.res
         y = grid.origin[1] + (np.asarray(rows, float) + 0.5) * grid.res
-        x[0], y[0] = points[0].x, points[0].y
-        if found:
-            x[-1], y[-1] = points[-1].x, points[-1].y
         z = layer.height[np.asarray(rows), np.asarray(cols)].astype(float)
-        z[0] = points[0].position[2]
+        for i, p in at.items():
+            x[i], y[i] = p.x, p.y
+        z[0] = at[0].position[2]
         for i in range(1, len(z)):
             if not np.isfinite(z[i]):
                 z[i] = z[i - 1]
         yaw = np.arctan2(np.diff(y), np.diff(x)) if len(x) > 1 else np.zeros(0)
-        last = points[-1].yaw if found else (float(yaw[-1]) if len(yaw) else points[0].yaw)
+        last = goal_yaw if goal_yaw is not None else (float(yaw[-1]) if len(yaw) else at[0].yaw)
         yaw = np.append(yaw, last)
         poses = [Pose.from_xyz_rpy(float(a), float(b), float(c), yaw=float(t)) for a, b, c, t in zip(x, y, z, yaw)]
         length = float(np.hypot(np.diff(x), np.diff(y)).sum())
-        return BodyPath("FOUND" if found else "NO_PATH", poses, code, reason, length,
+        return BodyPath("FOUND" if code == "" else "NO_PATH", poses, code, reason, length,
                         _known_share(layer, x, y), expansions)
 
 
