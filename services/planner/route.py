@@ -29,9 +29,9 @@ MIN_STRETCH_TIME = 0.05
 def body_planner(planner: Any, params: ParameterSet) -> BodyPathPlanner:
     """A configured private body path planner of ``params``' plugin set (the loaded one's, copied, when it is
     the planner's set); INVALID_PARAMETERS when the set has none."""
-    snap = planner._snapshot
-    if params is planner.params and snap is not None and snap.body is not None:
-        plug = copy.copy(snap.body)
+    loaded = planner.manager.get_plugin(BodyPathPlanner) if params is planner.params else None
+    if loaded is not None:
+        plug = copy.copy(loaded)
     else:
         plug = None
         for desc in plugin_set(params.plugin_set, planner.db):
@@ -82,10 +82,12 @@ def _start_pose(req: dict[str, Any], feet: Feet | None) -> Pose:
     return _pose(given, "/start")
 
 
-def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet | None) -> dict[str, Any]:
-    """Answer one ``planner/body_path`` request (already schema-checked); ServiceError on bad input."""
+def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet | None,
+                    active: ParameterSet | None = None) -> dict[str, Any]:
+    """Answer one ``planner/body_path`` request (already schema-checked) with its parameter set, else ``active``
+    (default: the planner's loaded one); ServiceError on bad input."""
     t0 = time.monotonic()
-    params = planner.params
+    params = active if active is not None else planner.params
     name = req.get("parameter_set") or ""
     if name and (params is None or name != params.name):
         sets = parameter_sets()

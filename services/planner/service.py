@@ -398,7 +398,7 @@ class PlannerService:
 
     def on_body_path(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         """A body path (beside a running plan, no queue); the latest one is also published and drawn."""
-        out = route.body_path_reply(req, self.planner, self.terrain(), self.current_feet)
+        out = route.body_path_reply(req, self.planner, self.terrain(), self.current_feet, self.params)
         self.svc.publish("planner/body_path/result", out)
         self.view.body_path(out)
         return out

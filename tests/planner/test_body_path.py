@@ -55,6 +55,13 @@ def test_the_body_path_goes_round_a_wall(planner, walled):
     assert [p["position"][2] for p in out["path"]] == pytest.approx([0.0] * len(out["path"]), abs=1e-6)
 
 
+def test_another_parameter_set_uses_its_own_limits(planner, walled):
+    small = ask(planner, walled, (4.0, 0.0), parameter_set="small_humanoid")
+    atlas = ask(planner, walled, (4.0, 0.0))
+    assert small["parameter_set"] == "small_humanoid" and small["status"] == "FOUND"
+    assert small["expansions"] > 4 * atlas["expansions"], "its 4 cm cells are a finer grid than atlas's 10 cm"
+
+
 def test_a_goal_in_a_closed_pen_is_no_path_enclosed_at_once(planner):
     pen = rasterize(make_world("pen_goal"), 0.02, (-4.0, 12.0), (-6.0, 6.0))
     ask(planner, pen, (3.0, 0.0))  # compiled and warm
