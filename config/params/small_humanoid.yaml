@@ -46,10 +46,10 @@ parameter_sets:
       cell_size: 0.04
       max_slope: 0.25
       max_step_height: 0.05
-      unknown_cost: 1.0      # extra cost per metre over unmapped ground (the goal may lie beyond the map)
-      clearance: 0.10        # m from a riser or slope the body keeps (half its narrowest walking width)
-      min_distance: 1.5     # m: navigation walks along a body path to goals farther than this
-      margin: 1.0           # m round start, waypoints and goal: the bounded search area
+      unknown_cost: 1.0   # extra cost per metre over unmapped ground (the goal may lie beyond the map)
+      clearance: 0.10     # m from a riser or slope the body keeps (half its narrowest walking width)
+      min_distance: 1.5   # m: navigation walks along a body path to goals farther than this
+      margin: 1.0         # m round start, waypoints and goal: the bounded search area
       max_cells: 400000
     goal_tolerance: {xy: 0.03, yaw: 0.1}
     start_tolerance: {z: 0.03, intrusion: 0.015}
