@@ -189,7 +189,19 @@ def plan_through(plan_one: Callable[..., StepPlanResult], request: StepPlanReque
         if cancel is not None and cancel.is_set() and i < len(goals) - 1:
             return StepPlanResult(plan=join(done, request) if done else None, status=ErrorCode.CANCELLED,
                                   stats=stats, message=f"planning was cancelled after the stretch to {where}")
-    return StepPlanResult(plan=join(done, request), stats={**stats["stretches"][-1], **stats})
+    return StepPlanResult(plan=join(done, request), stats=_joined_stats(stats))
+
+
+def _joined_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The whole plan's stats: the last stretch's, with the sums and the all-of flags over every stretch."""
+    parts = stats["stretches"]
+    out = {**parts[-1], **stats}
+    for flag in ("proven_optimal", "optimal_in_search", "heuristic_admissible"):
+        out[flag] = all(bool(p.get(flag)) for p in parts)
+    first = parts[-1].get("time_to_first_solution")
+    out["time_to_first_solution"] = None if first is None else \
+        sum(float(p.get("planning_time", 0.0)) for p in parts[:-1]) + float(first)
+    return out
 
 
 def end_feet(plan: StepPlan) -> Feet:

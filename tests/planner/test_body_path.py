@@ -186,7 +186,9 @@ def test_a_plan_with_two_waypoints_passes_both(planner, flat_map, start_feet):
     for w, i in zip(waypoints, reached):
         mid = 0.5 * (steps[i].foot.pose.position[:2] + steps[i - 1].foot.pose.position[:2])
         assert np.hypot(*(mid - w.position[:2])) < 0.1, (w.position, mid)
-    assert res.stats["expansions"] > 0 and len(res.stats["stretches"]) == 3
+    parts = res.stats["stretches"]
+    assert len(parts) == 3 and res.stats["expansions"] == sum(p["expansions"] for p in parts)
+    assert res.stats["planning_time"] >= res.stats["time_to_first_solution"] > parts[0]["planning_time"]
 
 
 def test_a_plan_request_may_carry_a_body_path_for_its_guide(planner, walled, start_feet):
