@@ -117,25 +117,28 @@ def test_waypoints_route_the_body_path_through_them(planner, flat_map):
     assert out["path"][-1]["orientation"] == pytest.approx(Pose.from_xyz_rpy(4.0, 0.0, 0.0).to_dict()["orientation"])
 
 
-def _random_cost(seed: int, shape=(40, 50)) -> np.ndarray:
+def _random_layer(seed: int, shape=(40, 50)) -> tuple[np.ndarray, np.ndarray]:
+    """Costs (a quarter blocked) and levels (some unknown) of a random layer."""
     rng = np.random.default_rng(seed)
     cost = 1.0 + rng.random(shape) * 2.0
     cost[rng.random(shape) < 0.25] = np.inf
-    return cost
+    level = np.round(rng.random(shape) * 0.5, 1)
+    level[rng.random(shape) < 0.2] = np.nan
+    return cost, level
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_the_compiled_search_and_shortcut_equal_their_references(seed):
-    cost = _random_cost(seed)
+    cost, level = _random_layer(seed)
     w = cost.shape[1]
     free = np.flatnonzero(np.isfinite(cost.ravel()))
     s, t = int(free[0]), int(free[-1])
-    for goal, budget in ((t, 10_000), (-1, 10_000), (t, 50)):
-        got = body_path_kernel.astar(cost, s, goal, 0.1, 1.0, budget)
-        want = astar_reference(cost, s, goal, 0.1, 1.0, budget)
+    for goal, budget, dz in ((t, 10_000, 0.25), (-1, 10_000, 0.25), (t, 50, 0.25), (t, 10_000, 10.0)):
+        got = body_path_kernel.astar(cost, level, dz, s, goal, 0.1, 1.0, budget)
+        want = astar_reference(cost, level, dz, s, goal, 0.1, 1.0, budget)
         assert got[0] == want[0] and got[3:] == want[3:]
         assert np.array_equal(got[1], want[1]) and np.array_equal(got[2], want[2])
-    status, g, parent, best, _ = body_path_kernel.astar(cost, s, t, 0.1, 1.0, 10_000)
+    status, g, parent, best, _ = body_path_kernel.astar(cost, level, 10.0, s, t, 0.1, 1.0, 10_000)
     chain = [t if status == 1 else best]
     while parent[chain[-1]] >= 0:
         chain.append(int(parent[chain[-1]]))
@@ -151,7 +154,7 @@ def test_the_compiled_block_statistics_equal_their_reference(first):
     terrain = rasterize(make_world("mixed"), 0.02, (-1.0, 5.0), (-1.0, 1.0))
     terrain.height[::7, ::3] = np.nan  # unknown cells inside blocks
     terrain.normal[::5, ::11, 2] = np.nan
-    args = (terrain.height, terrain.normal[:, :, 2], *first, 5, 25, 70)
+    args = (terrain.height, terrain.normal[:, :, 2], *first, 5, 25, 70, 0.05)
     got, want = body_path_kernel.block_stats(*args), block_stats_reference(*args)
     for a, b in zip(got[:3], want[:3]):
         assert np.array_equal(a, b)
@@ -160,14 +163,31 @@ def test_the_compiled_block_statistics_equal_their_reference(first):
     assert (got[0] > 0).any() or first == (500, 0)
 
 
-def test_traversability_marks_risers_slopes_and_unknown(params, flat_map):
-    stairs = rasterize(make_world("stairs"), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+def test_stairs_are_climbed_by_the_robot_whose_steps_reach_them_only(planner, params):
+    stairs = rasterize(make_world("stairs"), 0.02, (-1.0, 7.0), (-3.0, 3.0))
+    goal = make_world("stairs").goal[:2]
+    atlas = ask(planner, stairs, goal)
+    assert atlas["status"] == "FOUND" and np.abs(along(xy(atlas))[:, 1]).max() < 0.3, "0.15 m risers: straight up"
+    small = ask(planner, stairs, goal, parameter_set="small_humanoid")  # its steps rise 0.05 m at most
+    assert (small["status"], small["reason_code"]) == ("NO_PATH", "ENCLOSED"), "the goal's floor is 0.15 m up"
+    end = small["path"][-1]["position"]
+    assert "0.05 m" in small["reason"] and abs(end[1]) > 1.5 and end[2] == pytest.approx(0.0), "beside the floor"
+    assert atlas["path"][-1]["position"][2] == pytest.approx(0.15)
+
+
+def test_stepping_stones_over_a_pit_are_crossed_and_the_pit_is_not(planner):
+    """The stones' tops are the level the feet walk at; the pit between and beside them is 0.5 m down."""
+    stones = rasterize(make_world("stepping_stones"), 0.02, (-1.0, 5.0), (-3.0, 3.0))
+    out = ask(planner, stones, make_world("stepping_stones").goal[:2])
+    assert out["status"] == "FOUND", out
+    pts = along(xy(out))
+    over = pts[(pts[:, 0] > 0.85) & (pts[:, 0] < 2.7)]
+    assert len(over) and np.abs(over[:, 1]).max() < 0.3 and out["length_m"] < 4.0, "along the stones"
+    assert (stones.heights_at(xy(out)) > -0.05).all(), "no vertex down in the pit"
+
+
+def test_unknown_ground_beyond_the_map_costs_more_and_blocks_nothing(params, flat_map):
     lim = BodyLimits.from_params(params["default"])
-    layer = traversability(stairs, (-1.0, 5.0, -2.0, 2.0), lim)
-    r, c = layer.grid.cells(np.array([0.0, 2.0]), np.array([0.0, 0.0]))
-    assert not layer.blocked[r, c].any(), "a stair of 0.15 m risers is walkable for atlas"
-    small = traversability(stairs, (-1.0, 5.0, -2.0, 2.0), BodyLimits.from_params(params["small_humanoid"]))
-    assert small.core.sum() > layer.core.sum(), "its 0.05 m step height makes the risers block small_humanoid"
     beyond = traversability(flat_map, (3.0, 8.0, -1.0, 1.0), lim)
     assert beyond.known[:, :5].all() and not beyond.known[:, -5:].any()
     assert np.isfinite(beyond.cost).all() and beyond.cost[:, -1].min() == pytest.approx(1.0 + lim.unknown_cost)

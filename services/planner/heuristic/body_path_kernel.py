@@ -51,10 +51,11 @@ def _pop(hf, hn, size):
 
 
 @njit(cache=True)
-def astar(cost, start, goal, res, min_cost, max_expansions):
+def astar(cost, level, max_dz, start, goal, res, min_cost, max_expansions):
     """A* from cell ``start`` to cell ``goal`` (row * columns + column; -1: none, explore everything) over
-    ``cost`` (per metre, inf: blocked), 8-connected, a diagonal only between two free orthogonal cells, an edge
-    costing its length times the mean of its two cells' costs, ordered by g + octile distance * ``min_cost``.
+    ``cost`` (per metre, inf: blocked), 8-connected, a diagonal only between two free orthogonal cells, no edge
+    between two cells whose ``level`` (NaN: unknown) differs by more than ``max_dz``, an edge costing its length
+    times the mean of its two cells' costs, ordered by g + octile distance * ``min_cost``.
     Returns (status: 1 found, 0 the open list emptied, -1 ``max_expansions`` reached; g per cell (inf: not
     reached); parent per cell (-1: none); the expanded cell nearest the goal; expansions).
 
@@ -62,6 +63,7 @@ def astar(cost, start, goal, res, min_cost, max_expansions):
     h, w = cost.shape
     n = h * w
     flat = cost.ravel()
+    top = level.ravel()
     g = np.full(n, np.inf)
     parent = np.full(n, -1, np.int64)
     closed = np.zeros(n, np.bool_)
@@ -97,7 +99,7 @@ def astar(cost, start, goal, res, min_cost, max_expansions):
             if vr < 0 or vr >= h or vc < 0 or vc >= w:
                 continue
             v = vr * w + vc
-            if closed[v] or not math.isfinite(flat[v]):
+            if closed[v] or not math.isfinite(flat[v]) or abs(top[u] - top[v]) > max_dz:
                 continue
             step = res
             if dr != 0 and dc != 0:
@@ -159,17 +161,18 @@ def shortcut(cost, rows, cols, g, res, max_skip):
 
 
 @njit(cache=True)
-def block_stats(height, up, r_first, c_first, k, h, w):
+def block_stats(height, up, r_first, c_first, k, h, w, max_dz):
     """Per cell of an (h, w) grid of k x k map-cell blocks, cell (0, 0) starting at map cell (``r_first``,
-    ``c_first``): how many map cells are known, their lowest, highest and mean height and mean |normal z| (NaN
-    normals count as level). Blocks not wholly on the map stay unknown.
+    ``c_first``): how many map cells are known, their lowest and highest height, the share of them on its top (at
+    most ``max_dz`` below the highest) and the top's mean |normal z| (NaN normals count as level). Blocks not
+    wholly on the map stay unknown (0 known, top share 0, normal z 1).
 
     Reference: services.planner.heuristic.traversability:block_stats_reference"""
     H, W = height.shape
     n = np.zeros((h, w))
     lo = np.full((h, w), np.inf)
     hi = np.full((h, w), -np.inf)
-    mean = np.full((h, w), np.nan)
+    share = np.zeros((h, w))
     nz = np.ones((h, w))
     for i in range(h):
         r0 = r_first + i * k
@@ -179,18 +182,24 @@ def block_stats(height, up, r_first, c_first, k, h, w):
             c0 = c_first + j * k
             if c0 < 0 or c0 + k > W:
                 continue
-            cnt, s, su, a, b = 0, 0.0, 0.0, np.inf, -np.inf
+            cnt, a, b = 0, np.inf, -np.inf
             for r in range(r0, r0 + k):
                 for c in range(c0, c0 + k):
                     z = height[r, c]
                     if math.isfinite(z):
                         cnt += 1
-                        s += z
                         a = min(a, z)
                         b = max(b, z)
+            if cnt == 0:
+                continue
+            top, su = 0, 0.0
+            for r in range(r0, r0 + k):
+                for c in range(c0, c0 + k):
+                    z = height[r, c]
+                    if math.isfinite(z) and z >= b - max_dz:
+                        top += 1
                         u = abs(up[r, c])
                         su += u if math.isfinite(u) else 1.0
-            if cnt:
-                n[i, j], lo[i, j], hi[i, j] = cnt, a, b
-                mean[i, j], nz[i, j] = s / cnt, su / cnt
-    return n, lo, hi, mean, nz
+            n[i, j], lo[i, j], hi[i, j] = cnt, a, b
+            share[i, j], nz[i, j] = top / cnt, su / top
+    return n, lo, hi, share, nz

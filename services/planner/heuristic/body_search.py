@@ -37,8 +37,8 @@ def search(layer: Traversability, start: tuple[int, int], goal: tuple[int, int],
     """The straightened cell path from ``start`` to ``goal`` (row, column) over the layer's free cells."""
     w = layer.cost.shape[1]
     s, t = start[0] * w + start[1], goal[0] * w + goal[1]
-    status, g, parent, best, expansions = body_path_kernel.astar(layer.cost, s, t, layer.grid.res,
-                                                                 _min_cost(layer), max_expansions)
+    status, g, parent, best, expansions = body_path_kernel.astar(layer.cost, layer.height, layer.max_dz, s, t,
+                                                                 layer.grid.res, _min_cost(layer), max_expansions)
     end = t if status == 1 else best
     chain = [end]
     while parent[chain[-1]] >= 0:
@@ -53,17 +53,18 @@ def closed_in(layer: Traversability, cell: tuple[int, int]) -> bool:
     """Whether the free ground reachable from ``cell`` stays clear of the layer's border (nothing beyond the
     search area can join it)."""
     w = layer.cost.shape[1]
-    _, g, _, _, _ = body_path_kernel.astar(layer.cost, cell[0] * w + cell[1], -1, layer.grid.res, 1.0,
-                                           layer.cost.size)
+    _, g, _, _, _ = body_path_kernel.astar(layer.cost, layer.height, layer.max_dz, cell[0] * w + cell[1], -1,
+                                           layer.grid.res, 1.0, layer.cost.size)
     reached = np.isfinite(g.reshape(layer.cost.shape))
     return not (reached[0].any() or reached[-1].any() or reached[:, 0].any() or reached[:, -1].any())
 
 
-def astar_reference(cost: np.ndarray, start: int, goal: int, res: float, min_cost: float,
-                    max_expansions: int) -> tuple[int, np.ndarray, np.ndarray, int, int]:
+def astar_reference(cost: np.ndarray, level: np.ndarray, max_dz: float, start: int, goal: int, res: float,
+                    min_cost: float, max_expansions: int) -> tuple[int, np.ndarray, np.ndarray, int, int]:
     """``body_path_kernel.astar`` with heapq: the same order (f, then cell), the same answer."""
     h, w = cost.shape
     flat = cost.ravel()
+    top = level.ravel()
     g = np.full(h * w, np.inf)
     parent = np.full(h * w, -1, np.int64)
     closed = np.zeros(h * w, bool)
@@ -93,7 +94,7 @@ def astar_reference(cost: np.ndarray, start: int, goal: int, res: float, min_cos
             if not (0 <= vr < h and 0 <= vc < w):
                 continue
             v = vr * w + vc
-            if closed[v] or not math.isfinite(flat[v]):
+            if closed[v] or not math.isfinite(flat[v]) or abs(top[u] - top[v]) > max_dz:
                 continue
             step = res
             if dr and dc:

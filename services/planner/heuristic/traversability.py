@@ -1,16 +1,20 @@
-"""The traversability layer a body path is found on: the elevation map in coarse cells, each free, blocked or
-unknown, and what it costs per metre to cross.
+"""The traversability layer a body path is found on: the elevation map in coarse cells, each with the level the
+feet walk at, free, blocked or unknown, and what it costs per metre to cross.
 
 A cell is a square block of whole map cells (``cell_size`` rounded to the map's resolution), so its statistics
-are exact over the map cells it holds; cells off the map are unknown. A cell is *blocked* when the robot's body
-cannot cross it:
-- a riser: its own known heights span more than ``max_step_height``, or its height differs by more than that
-  from a known neighbour's (of the eight round it), or
-- too steep: the mean tilt of its normals exceeds ``max_slope``, or
-- within ``clearance`` of such a cell (the body's half width).
+are exact over the map cells it holds; cells off the map are unknown. A cell's *level* is its highest known
+height: the top the feet stand on, so a gap narrower than a cell (between stepping stones) does not count. Two
+neighbouring cells whose levels differ by more than ``max_step_height`` are not joined (the body path's A*
+checks it per edge); a cell cannot be entered when
+- too little of it is top: under ``TOP_SHARE`` of its known map cells lie within ``max_step_height`` of its
+  highest one (a post, a wall's edge, a kerb too high to step up), or
+- too steep: the mean tilt of its top's normals exceeds ``max_slope``, or
+- within ``clearance`` (the body's half width) of an obstacle that rises more than ``max_step_height`` above it:
+  such a cell, or the high side of a level change (a wall; not the low side, so a path may keep to the edge of a
+  drop or cross stepping stones over a pit).
 A cell is *known* when at least ``KNOWN_SHARE`` of its map cells are. Known free cells cost 1 per metre; unknown
 cells, which may hold anything walkable (a goal may lie beyond the map), cost ``1 + unknown_cost``; free cells
-within twice the clearance of a blocked one cost up to ``NEAR_COST`` more, so the path keeps off walls.
+within twice the clearance of an obstacle cost up to ``NEAR_COST`` more, so the path keeps off walls.
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets, offset_pairs
 
 KNOWN_SHARE = 0.5  # of a cell's map cells with a height, for the cell to count as mapped
+TOP_SHARE = 0.3  # of a cell's known map cells on its top, for feet to stand in it
 NEAR_COST = 1.0  # extra cost per metre right at the clearance, falling to 0 at twice the clearance
 
 
@@ -50,8 +55,9 @@ class BodyLimits:
 
 @dataclass(frozen=True)
 class Traversability:
-    """Per cell of ``grid``: mean height (NaN: unknown), whether known, blocked, a riser or slope itself
-    (``core``), and the cost per metre of crossing it (inf where blocked)."""
+    """Per cell of ``grid``: the level (NaN: nothing known), whether known, blocked, whether it cannot be entered
+    for itself (``core``: too little top, too steep), the cost per metre of crossing it (inf where blocked), and
+    the largest level change between neighbours the body path crosses (``max_dz``)."""
 
     grid: CellGrid
     height: np.ndarray
@@ -60,10 +66,11 @@ class Traversability:
     blocked: np.ndarray
     cost: np.ndarray
     unknown_cost: float
+    max_dz: float
 
     def clear_round(self, r: int, c: int, radius: float) -> None:
         """Lift the clearance margin within ``radius`` of a cell (the robot stands there, or means to): cells
-        blocked only for being near a riser become free there, risers themselves stay."""
+        blocked only for being near an obstacle become free there, cells that cannot be entered stay."""
         k = int(math.ceil(radius / self.grid.res))
         h, w = self.blocked.shape
         rr, cc = np.mgrid[max(0, r - k):min(h, r + k + 1), max(0, c - k):min(w, c + k + 1)]
@@ -92,17 +99,17 @@ def _first_cell(terrain: Any, grid: CellGrid) -> tuple[int, int]:
             int(round((grid.origin[0] - terrain.origin[0]) / res)))
 
 
-def block_stats_reference(height: np.ndarray, up: np.ndarray, r_first: int, c_first: int, k: int, h: int,
-                          w: int) -> tuple[np.ndarray, ...]:
+def block_stats_reference(height: np.ndarray, up: np.ndarray, r_first: int, c_first: int, k: int, h: int, w: int,
+                          max_dz: float) -> tuple[np.ndarray, ...]:
     """``body_path_kernel.block_stats`` in numpy: the blocks wholly on the map reshaped and reduced."""
     H, W = height.shape
-    n = np.zeros((h, w))
+    n, share = np.zeros((h, w)), np.zeros((h, w))
     lo, hi = np.full((h, w), np.inf), np.full((h, w), -np.inf)
-    mean, nz = np.full((h, w), np.nan), np.ones((h, w))
+    nz = np.ones((h, w))
     gc0, gr0 = max(0, math.ceil(-c_first / k)), max(0, math.ceil(-r_first / k))
     gc1, gr1 = min(w, (W - c_first) // k), min(h, (H - r_first) // k)
     if gc1 <= gc0 or gr1 <= gr0:
-        return n, lo, hi, mean, nz
+        return n, lo, hi, share, nz
     mr0, mc0 = r_first + gr0 * k, c_first + gc0 * k
     bh, bw = gr1 - gr0, gc1 - gc0
     z = height[mr0:mr0 + bh * k, mc0:mc0 + bw * k].astype(np.float64)
@@ -111,45 +118,60 @@ def block_stats_reference(height: np.ndarray, up: np.ndarray, r_first: int, c_fi
     u = np.where(np.isfinite(u), u, 1.0)
     shape, sl = (bh, k, bw, k), (slice(gr0, gr1), slice(gc0, gc1))
     cnt = known.reshape(shape).sum(axis=(1, 3))
+    top_z = np.where(known, z, -np.inf).reshape(shape).max(axis=(1, 3))
+    on_top = known & (z >= np.repeat(np.repeat(top_z, k, axis=0), k, axis=1) - max_dz)
+    tops = on_top.reshape(shape).sum(axis=(1, 3))
     n[sl] = cnt
     lo[sl] = np.where(known, z, np.inf).reshape(shape).min(axis=(1, 3))
-    hi[sl] = np.where(known, z, -np.inf).reshape(shape).max(axis=(1, 3))
+    hi[sl] = top_z
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean[sl] = np.where(cnt > 0, np.where(known, z, 0.0).reshape(shape).sum(axis=(1, 3)) / cnt, np.nan)
-        nz[sl] = np.where(cnt > 0, np.where(known, u, 0.0).reshape(shape).sum(axis=(1, 3)) / cnt, 1.0)
-    return n, lo, hi, mean, nz
+        share[sl] = np.where(cnt > 0, tops / cnt, 0.0)
+        nz[sl] = np.where(tops > 0, np.where(on_top, u, 0.0).reshape(shape).sum(axis=(1, 3)) / tops, 1.0)
+    return n, lo, hi, share, nz
 
 
-def _blocks(terrain: Any, grid: CellGrid, k: int) -> tuple[np.ndarray, ...]:
-    """Per cell: known map cells, their lowest, highest and mean height (NaN where none) and mean normal z."""
+def _blocks(terrain: Any, grid: CellGrid, k: int, max_dz: float) -> tuple[np.ndarray, ...]:
+    """Per cell: known map cells, their lowest and highest height, the share on top and the top's normal z."""
     h, w = grid.shape
     if terrain is None:
-        return np.zeros((h, w)), np.full((h, w), np.inf), np.full((h, w), -np.inf), np.full((h, w), np.nan), \
+        return np.zeros((h, w)), np.full((h, w), np.inf), np.full((h, w), -np.inf), np.zeros((h, w)), \
             np.ones((h, w))
     r_first, c_first = _first_cell(terrain, grid)
-    return body_path_kernel.block_stats(terrain.height, terrain.normal[:, :, 2], r_first, c_first, k, h, w)
+    return body_path_kernel.block_stats(terrain.height, terrain.normal[:, :, 2], r_first, c_first, k, h, w, max_dz)
+
+
+def _disc(radius_cells: float) -> np.ndarray:
+    r = int(math.floor(radius_cells))
+    i, j = np.mgrid[-r:r + 1, -r:r + 1]
+    return i * i + j * j <= radius_cells * radius_cells + 1e-9
 
 
 def traversability(terrain: Any, bounds: tuple[float, float, float, float], limits: BodyLimits) -> Traversability:
     """The traversability layer over ``bounds`` (x0, x1, y0, y1) of ``terrain`` (None: all unknown)."""
     grid, k = aligned_grid(terrain, bounds, limits.cell_size)
-    n, lo, hi, mean, nz = _blocks(terrain, grid, k)
-    known = n >= KNOWN_SHARE * k * k
-    some = n > 0
-    with np.errstate(invalid="ignore"):
-        core = (some & (hi - lo > limits.max_step_height)) | (known & (np.arccos(np.clip(nz, -1.0, 1.0))
-                                                                       > limits.max_slope))
-    h, w = grid.shape
-    level = np.where(known, mean, np.nan)
-    for di, dj in neighbour_offsets(1.5):  # a riser between two cells marks both
+    dz = limits.max_step_height
+    n, lo, hi, share, nz = _blocks(terrain, grid, k, dz)
+    known, some = n >= KNOWN_SHARE * k * k, n > 0
+    level = np.where(some, hi, np.nan)
+    core = some & ((share < TOP_SHARE) | (np.arccos(np.clip(nz, -1.0, 1.0)) > limits.max_slope))
+    obstacle = core.copy()
+    for di, dj in neighbour_offsets(1.5):  # the high side of a level change no step climbs
         a, b = offset_pairs(grid.shape, di, dj)
         with np.errstate(invalid="ignore"):
-            rise = np.abs(level[a] - level[b]) > limits.max_step_height
-        core[a] |= rise
-        core[b] |= rise
-    room = ndimage.distance_transform_edt(~core) * grid.res if core.any() else np.full((h, w), np.inf)
-    blocked = core | (room < limits.clearance)
-    near = np.clip((2.0 * limits.clearance - room) / max(limits.clearance, 1e-9), 0.0, 1.0) * NEAR_COST
+            obstacle[a] |= level[a] - level[b] > dz
+            obstacle[b] |= level[b] - level[a] > dz
+    reach = _disc(limits.clearance / grid.res - 1e-9)
+    if obstacle.any() and reach.size > 1:
+        top = ndimage.maximum_filter(np.where(obstacle, hi, -np.inf), footprint=reach, mode="constant", cval=-np.inf)
+        floor = ndimage.minimum_filter(np.where(some, hi, np.inf), footprint=reach, mode="constant", cval=np.inf)
+        with np.errstate(invalid="ignore"):
+            under = top > np.where(some, level, floor) + dz  # an obstacle within reach rises above the cell
+    else:
+        under = np.zeros(grid.shape, bool)
+    blocked = core | under
+    wall = ndimage.distance_transform_edt(~under) * grid.res + limits.clearance if under.any() else \
+        np.full(grid.shape, np.inf)
+    near = np.clip((2.0 * limits.clearance - wall) / max(limits.clearance, 1e-9), 0.0, 1.0) * NEAR_COST
     cost = np.where(known, 1.0, 1.0 + limits.unknown_cost) + near
     cost = np.where(blocked, np.inf, cost)
-    return Traversability(grid, level, known, core, blocked, cost, limits.unknown_cost)
+    return Traversability(grid, level, known, core, blocked, cost, limits.unknown_cost, dz)
