@@ -138,15 +138,17 @@ def test_the_compiled_search_and_shortcut_equal_their_references(seed):
         want = astar_reference(cost, level, dz, s, goal, 0.1, 1.0, budget)
         assert got[0] == want[0] and got[3:] == want[3:]
         assert np.array_equal(got[1], want[1]) and np.array_equal(got[2], want[2])
-    status, g, parent, best, _ = body_path_kernel.astar(cost, level, 10.0, s, t, 0.1, 1.0, 10_000)
+    dz = 0.25
+    status, g, parent, best, _ = body_path_kernel.astar(cost, level, dz, s, t, 0.1, 1.0, 10_000)
     chain = [t if status == 1 else best]
     while parent[chain[-1]] >= 0:
         chain.append(int(parent[chain[-1]]))
     cells = np.array(chain[::-1], np.int64)
     rows, cols = cells // w, cells % w
-    keep = body_path_kernel.shortcut(cost, rows, cols, g[cells], 0.1, 80)
-    assert np.array_equal(keep, shortcut_reference(cost, rows, cols, g[cells], 0.1, 80))
-    assert keep[0] == 0 and keep[-1] == len(cells) - 1
+    for lv, d in ((level, dz), (np.zeros_like(level), 1.0)):
+        keep = body_path_kernel.shortcut(cost, lv, d, rows, cols, g[cells], 0.1, 80)
+        assert np.array_equal(keep, shortcut_reference(cost, lv, d, rows, cols, g[cells], 0.1, 80))
+        assert keep[0] == 0 and keep[-1] == len(cells) - 1
 
 
 @pytest.mark.parametrize("first", [(0, 0), (-7, 13), (31, -4), (500, 0)])
@@ -184,6 +186,15 @@ def test_stepping_stones_over_a_pit_are_crossed_and_the_pit_is_not(planner):
     over = pts[(pts[:, 0] > 0.85) & (pts[:, 0] < 2.7)]
     assert len(over) and np.abs(over[:, 1]).max() < 0.3 and out["length_m"] < 4.0, "along the stones"
     assert (stones.heights_at(xy(out)) > -0.05).all(), "no vertex down in the pit"
+
+
+@pytest.mark.parametrize("name", ["mixed", "stepping_stones", "l_corridor"])
+def test_scanned_courses_have_a_body_path_to_their_goal(planner, scanned_maps, name):
+    """On maps fused from simulated scans (noise, shadows, unscanned strips) every course a robot walks has one."""
+    world, terrain = scanned_maps(name)
+    out = ask(planner, terrain, world.goal[:2])
+    assert out["status"] == "FOUND", out
+    assert out["elapsed_ms"] < 100
 
 
 def test_unknown_ground_beyond_the_map_costs_more_and_blocks_nothing(params, flat_map):

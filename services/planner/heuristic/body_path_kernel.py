@@ -119,27 +119,31 @@ def astar(cost, level, max_dz, start, goal, res, min_cost, max_expansions):
 
 
 @njit(cache=True)
-def _segment_cost(cost, r0, c0, r1, c1, res):
+def _segment_cost(cost, level, max_dz, r0, c0, r1, c1, res):
     """Cost of the straight line between two cell centres, sampled every half cell (inf if it crosses a blocked
-    cell)."""
+    cell or a level change of more than ``max_dz`` between two samples)."""
     length = math.hypot(r1 - r0, c1 - c0)
     m = max(1, int(math.ceil(2.0 * length)))
     ds = length * res / m
     total = 0.0
+    last = level[r0, c0]
     for s in range(m):
         t = (s + 0.5) / m
         r = int(math.floor(r0 + 0.5 + t * (r1 - r0)))
         c = int(math.floor(c0 + 0.5 + t * (c1 - c0)))
         total += cost[r, c]
-        if not math.isfinite(total):
+        if not math.isfinite(total) or abs(level[r, c] - last) > max_dz:
             return np.inf
+        if math.isfinite(level[r, c]):
+            last = level[r, c]
     return total * ds
 
 
 @njit(cache=True)
-def shortcut(cost, rows, cols, g, res, max_skip):
+def shortcut(cost, level, max_dz, rows, cols, g, res, max_skip):
     """Indices of the cell path (``rows``, ``cols``, costs so far ``g``) kept when each kept cell is joined to the
-    farthest later one (at most ``max_skip`` on) that a straight line reaches at no more cost than the path.
+    farthest later one (at most ``max_skip`` on) that a straight line reaches at no more cost than the path, over
+    no level change of more than ``max_dz``.
 
     Reference: services.planner.heuristic.body_search:shortcut_reference"""
     n = len(rows)
@@ -151,7 +155,7 @@ def shortcut(cost, rows, cols, g, res, max_skip):
     while i < n - 1:
         j = i + 1
         for k in range(i + 2, min(n, i + max_skip + 1)):
-            if _segment_cost(cost, rows[i], cols[i], rows[k], cols[k], res) > g[k] - g[i] + 1e-9:
+            if _segment_cost(cost, level, max_dz, rows[i], cols[i], rows[k], cols[k], res) > g[k] - g[i] + 1e-9:
                 break
             j = k
         keep[m] = j

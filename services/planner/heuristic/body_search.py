@@ -45,7 +45,8 @@ def search(layer: Traversability, start: tuple[int, int], goal: tuple[int, int],
         chain.append(int(parent[chain[-1]]))
     cells = np.array(chain[::-1], np.int64)
     rows, cols = cells // w, cells % w
-    keep = body_path_kernel.shortcut(layer.cost, rows, cols, g[cells], layer.grid.res, MAX_SKIP)
+    keep = body_path_kernel.shortcut(layer.cost, layer.height, layer.max_dz, rows, cols, g[cells], layer.grid.res,
+                                     MAX_SKIP)
     return CellPath(int(status), rows[keep], cols[keep], float(g[end]), int(expansions))
 
 
@@ -112,24 +113,35 @@ def astar_reference(cost: np.ndarray, level: np.ndarray, max_dz: float, start: i
     return status, g, parent, best, expansions
 
 
-def segment_cost_reference(cost: np.ndarray, a: tuple[int, int], b: tuple[int, int], res: float) -> float:
-    """Cost of the straight line between two cell centres, sampled every half cell (inf across a blocked cell)."""
+def segment_cost_reference(cost: np.ndarray, level: np.ndarray, max_dz: float, a: tuple[int, int],
+                           b: tuple[int, int], res: float) -> float:
+    """Cost of the straight line between two cell centres, sampled every half cell (inf across a blocked cell or
+    a level change of more than ``max_dz`` between two samples)."""
     length = math.hypot(b[0] - a[0], b[1] - a[1])
     m = max(1, math.ceil(2.0 * length))
     t = (np.arange(m) + 0.5) / m
     r = np.floor(a[0] + 0.5 + t * (b[0] - a[0])).astype(int)
     c = np.floor(a[1] + 0.5 + t * (b[1] - a[1])).astype(int)
+    if not np.all(np.isfinite(cost[r, c])):
+        return math.inf
+    last = level[a]
+    for v in level[r, c]:  # each sample against the last known level before it
+        if abs(v - last) > max_dz:
+            return math.inf
+        if math.isfinite(v):
+            last = v
     return float(np.sum(cost[r, c]) * (length * res / m))
 
 
-def shortcut_reference(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray, g: np.ndarray, res: float,
-                       max_skip: int) -> np.ndarray:
+def shortcut_reference(cost: np.ndarray, level: np.ndarray, max_dz: float, rows: np.ndarray, cols: np.ndarray,
+                       g: np.ndarray, res: float, max_skip: int) -> np.ndarray:
     """``body_path_kernel.shortcut`` in numpy."""
     keep, i, n = [0], 0, len(rows)
     while i < n - 1:
         j = i + 1
         for k in range(i + 2, min(n, i + max_skip + 1)):
-            if segment_cost_reference(cost, (rows[i], cols[i]), (rows[k], cols[k]), res) > g[k] - g[i] + 1e-9:
+            if segment_cost_reference(cost, level, max_dz, (rows[i], cols[i]), (rows[k], cols[k]), res) > \
+                    g[k] - g[i] + 1e-9:
                 break
             j = k
         keep.append(j)

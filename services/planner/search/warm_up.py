@@ -38,6 +38,7 @@ def warm_up() -> None:
     pk.gather(values, keys)
     cost = np.ones((2, 2))
     _, g, _, _, _ = body_path_kernel.astar(cost, np.zeros((2, 2)), 0.2, 0, 3, 0.1, 1.0, 10)
-    body_path_kernel.shortcut(cost, np.array([0, 1], np.int64), np.array([0, 1], np.int64), g[[0, 3]], 0.1, 8)
+    body_path_kernel.shortcut(cost, np.zeros((2, 2)), 0.2, np.array([0, 1], np.int64), np.array([0, 1], np.int64),
+                              g[[0, 3]], 0.1, 8)
     body_path_kernel.block_stats(small.height, small.normal[:, :, 2], 0, 0, 5, 2, 2, 0.2)
     _WARM = True
