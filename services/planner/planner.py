@@ -23,6 +23,7 @@ from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, S
 from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
+from services.planner import route
 from services.planner.core.plugin_types import (
     HeuristicPlugin,
     OccupancyGrid,
@@ -135,14 +136,23 @@ class Planner:
             params, plugins = self.params, self._snapshot
             if params is None or plugins is None:
                 return _failure(ErrorCode.INVALID_PARAMETERS, "no parameter set loaded (call load() first)")
-            try:
-                return self._plan(request, terrain, start, cancel, on_progress, on_solution, params, plugins)
-            except PlanningFailure as e:
-                return _failure(e.code, e.message)
-            except (ParameterError, PluginError) as e:
-                return _failure(ErrorCode.INVALID_PARAMETERS, str(e))
-            except ValueError as e:
-                return _failure(ErrorCode.INVALID_PARAMETERS, f"bad request or parameters: {e}")
+
+            def one(req: StepPlanRequest, feet: Feet | None,
+                    solution: Callable[[StepPlan, dict], None] | None) -> StepPlanResult:
+                try:
+                    return self._plan(req, terrain, feet, cancel, on_progress, solution, params, plugins)
+                except PlanningFailure as e:
+                    return _failure(e.code, e.message)
+                except (ParameterError, PluginError) as e:
+                    return _failure(ErrorCode.INVALID_PARAMETERS, str(e))
+                except ValueError as e:
+                    return _failure(ErrorCode.INVALID_PARAMETERS, f"bad request or parameters: {e}")
+
+            first = start if start is not None else request.start
+            if not request.waypoints or first is None:
+                return one(request, start, on_solution)
+            return route.plan_through(one, request, first, params.get_float("search/max_planning_time", 2.0),
+                                      cancel, on_solution)
 
     def _plan(self, request: StepPlanRequest, terrain: Any, start: Feet | None, cancel: threading.Event | None,
               on_progress: Callable[[dict], None] | None, on_solution: Callable[[StepPlan, dict], None] | None,
@@ -166,13 +176,16 @@ class Planner:
                 return _failure(code, f"the {what} feet have non-finite coordinates")
         mode = request.mode
         floor_z = 0.5 * (start.left.pose.z + start.right.pose.z)
-        lattice, why = self.search_region(params, start, goal, terrain, mode)
+        lattice, why = self.search_region(params, start, goal, terrain, mode,
+                                          route.path_between(request.body_path, start.center(), goal.center()))
         if why:
             return _failure(ErrorCode.INVALID_GOAL, why)
         placeholder = tuple(FootPose(i, 0.0, 0.0) for i in (0, 1))
         ctx = PlanningContext(params=params, robot=robot, mode=mode, terrain=terrain, lattice=lattice, start=start,
                               goal=goal, goal_poses=placeholder, floor_z=floor_z)
         ctx.occupancy = occupancy_grids(request, ctx)
+        if request.body_path:
+            ctx.cache["body_path"] = np.array([[p.x, p.y] for p in request.body_path])
         for plug in plugins.all():
             plug.configure(params)
         limits = ContactLimits.from_params(params)
@@ -330,11 +343,12 @@ class Planner:
         return FootstepEnvironment(ctx, plugins, foot_pose(start.right), foot_pose(start.left),
                                    tol if heuristics else (0.05, 0.1))
 
-    def search_region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any,
-                      mode: str) -> tuple[Lattice | None, str | None]:
-        """The lattice a plan from ``start`` to ``goal`` searches, or why the goal is out of reach of one plan
-        (off the map, or a region larger than ``search/max_states``). Plan requests and goal checks share it."""
-        lattice = self._region(params, start, goal, terrain if mode == "3d" else None)
+    def search_region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any, mode: str,
+                      via: list[Pose] = ()) -> tuple[Lattice | None, str | None]:
+        """The lattice a plan from ``start`` to ``goal`` (round the body path ``via``) searches, or why the goal is
+        out of reach of one plan (off the map, or a region larger than ``search/max_states``). Plan requests and
+        goal checks share it."""
+        lattice = self._region(params, start, goal, terrain if mode == "3d" else None, via)
         if lattice is None:
             return None, "the goal lies outside the terrain map"
         max_states = params.get_int("search/max_states", 50_000_000)
@@ -343,11 +357,12 @@ class Planner:
                           f"than search/max_states = {max_states}")
         return lattice, None
 
-    def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any) -> Lattice | None:
-        """The lattice over start and goal plus a margin (inside the map in 3D)."""
+    def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any,
+                via: list[Pose] = ()) -> Lattice | None:
+        """The lattice over start, goal and the points ``via`` plus a margin (inside the map in 3D)."""
         margin = params.get_float("search/region_margin", 1.5)
-        xs = [start.left.pose.x, start.right.pose.x, goal.left.pose.x, goal.right.pose.x]
-        ys = [start.left.pose.y, start.right.pose.y, goal.left.pose.y, goal.right.pose.y]
+        xs = [start.left.pose.x, start.right.pose.x, goal.left.pose.x, goal.right.pose.x, *(p.x for p in via)]
+        ys = [start.left.pose.y, start.right.pose.y, goal.left.pose.y, goal.right.pose.y, *(p.y for p in via)]
         x0, x1, y0, y1 = min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
         if terrain is not None:
             mx, my = terrain.x_range, terrain.y_range
