@@ -277,6 +277,11 @@ def one_run(checkout: Path, name: str, case: Case, seed: int, args: argparse.Nam
         since = landings[-1].t if landings else observer.nav_first
         give_up = observer.nav_end - since if since is not None else None
     shutil.rmtree(state, ignore_errors=True)
+    with open(run_logs / "observed.jsonl", "w") as f:
+        for t, feet in observer.feet:
+            f.write(json.dumps({"t": t - t0, "feet": feet}) + "\n")
+        for t, fb in observer.feedback:
+            f.write(json.dumps({"t": t - t0, "feedback": fb}) + "\n")
     return {"reached": reached, "goal_error_m": error, "landings": judged["landings"], "invalid": judged["invalid"],
             "on_obstacle": judged["on_obstacle"], "faults": judged["faults"],
             "held_s": max(held_max(observer.feedback, observer.nav_end or end), float(rep.get("max_wait_s") or 0.0)),

@@ -42,6 +42,8 @@ parameters:
   foot_contact_support/refine_samples: {type: integers, items: 2, min: 1, max: 128}
   foot_contact_support/max_settle: {type: number, min: 0, max: 1}
   foot_contact_support/max_unknown: {type: number, min: 0, max: 1}
+  foot_contact_support/support_margin: {type: number, min: 0, max: 1}
+  foot_contact_support/collision_margin: {type: number, min: 0, max: 0.2}
   foot_contact_support/unknown_risk: {type: number, min: 0, max: 10}
   search/initial_epsilon: {type: number, min: 1, max: 1000}
   search/decrease_epsilon: {type: number, exclusive_min: 0, max: 1000}

@@ -211,17 +211,19 @@ class ElevationMap:
     # ------------------------------------------------------------------ foot placement
     def align_feet(self, x: Any, y: Any, yaw: Any, foot_size: tuple[float, float] = (0.26, 0.14),
                    clearance: float = 0.02, max_intrusion: float = 0.01,
-                   samples: tuple[int, int] = (6, 4)) -> FootPlacement:
+                   samples: tuple[int, int] = (6, 4), offsets: np.ndarray | None = None) -> FootPlacement:
         """Place N soles on the terrain: z (bilinear) and roll/pitch from the centre cell's normal at the given yaw,
-        then sample the tilted sole on a grid: terrain more than max_intrusion above a sample is an intrusion,
-        within clearance below it a contact; unknown cells count as unsupported and are reported separately."""
+        then sample the tilted sole on a grid (or at ``offsets``, (K, 2) sole-frame u, v): terrain more than
+        max_intrusion above a sample is an intrusion, within clearance below it a contact; unknown cells count as
+        unsupported and are reported separately."""
         from common.terrain.align_kernel import align_soles
         xs = np.ascontiguousarray(np.asarray(x, np.float64).reshape(-1))
         ys = np.ascontiguousarray(np.asarray(y, np.float64).reshape(-1))
         yaws = np.ascontiguousarray(np.broadcast_to(np.asarray(yaw, np.float64).reshape(-1), xs.shape))
         hf, nf = self._padded()
         h, w = self.shape
-        uv = _sole_offsets(float(foot_size[0]), float(foot_size[1]), int(samples[0]), int(samples[1]))
+        uv = _sole_offsets(float(foot_size[0]), float(foot_size[1]), int(samples[0]), int(samples[1])) \
+            if offsets is None else np.ascontiguousarray(offsets, np.float64)
         z, roll, pitch, n, support, intrusion, unknown, valid = align_soles(
             hf, nf, self._inv, float(self._off[0, 0]), float(self._off[1, 0]), w, h, self._stride, xs, ys, yaws, uv,
             float(clearance), float(max_intrusion))

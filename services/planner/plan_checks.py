@@ -39,7 +39,7 @@ def _sequence(plan: StepPlan) -> list[FootPose]:
 
 
 def _realign(env: FootstepEnvironment, fp: FootPose) -> tuple[FootPose, dict[str, float]]:
-    pl = env.p.terrain.place(env.ctx, np.array([fp.x]), np.array([fp.y]), np.array([fp.yaw]))
+    pl = env.p.terrain.place(env.ctx, np.array([fp.x]), np.array([fp.y]), np.array([fp.yaw]), margin=0.0)
     info = {"support": float(pl.support[0]), "unknown": float(pl.unknown[0]), "intrusion": float(pl.intrusion[0]),
             "known": bool(pl.valid[0])}
     if not pl.valid[0]:

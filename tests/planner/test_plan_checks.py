@@ -71,3 +71,40 @@ def test_checking_a_plan_leaves_the_plugins_of_a_running_plan_alone(planner, par
     for p, old in zip(shared, before, strict=True):
         changed = [k for k, v in vars(p).items() if k not in old or old[k] is not v]
         assert not changed, f"{p.name}: {changed}"
+
+
+
+def test_update_plan_rejects_a_sole_whose_corner_is_on_a_box(params):
+    """flat_late_box, seed 3: a right foot turned 11 degrees put its front corner 1.4 cm onto a 0.35 m box. The
+    contact samples (cell centres of a 6 x 4 grid, 2 cm in from the edge) all missed the box; the sole's outline
+    must find it. With the box 5 cm further on, the same step is fine."""
+    from common.model.messages import Feet, Foot, Step, StepPlan
+    yaw = -0.19635
+
+    def foot(leg: str, x: float, y: float) -> Foot:
+        return Foot(leg, Pose.from_xyz_rpy(x, y, 0.0, 0.0, 0.0, yaw))
+
+    plan = StepPlan(id="corner", start=Feet(foot("left", 1.36, 0.48), foot("right", 1.16, 0.16)),
+                    steps=[Step(index=0, foot=foot("right", 1.20, 0.26))])
+    for x, ok in ((1.45, False), (1.50, True)):
+        world = World([ground(), box((x, -0.03, 0.175), (0.30, 0.50, 0.35))])
+        out = plan_checks.update_plan(plan, rasterize(world, 0.02, (-1.5, 4.5), (-2.0, 2.0)), params["default"],
+                                      ["3d", "validity"])
+        assert out["valid"] is ok, (x, out["messages"])
+        if not ok:
+            assert "into the sole" in out["messages"]["0"]
+
+
+def test_plans_keep_their_margins_so_their_own_re_check_passes_after_the_map_moves(planner, params, start_feet):
+    """The search keeps terrain ``collision_margin`` clear of the soles and plans ``support_margin`` over the
+    minimal support: its plan past a box still passes the bare re-check when the box has grown by a map cell
+    towards the path, and no step is planned at the bare minimum."""
+    world = World([ground(), box((1.2, -0.45, 0.175), (0.30, 0.40, 0.35))])
+    near = rasterize(world, 0.02, (-1.5, 4.5), (-2.0, 2.0))
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.5, -0.12, 0.0), start=start_feet), near)
+    assert res.ok
+    limits = plan_checks.ContactLimits.from_params(params["default"])
+    assert all(s.support >= limits.planning().min_support - 1e-9 for s in res.plan.steps)
+    grown = rasterize(World([ground(), box((1.2, -0.44, 0.175), (0.30, 0.42, 0.35))]), 0.02, (-1.5, 4.5), (-2.0, 2.0))
+    out = plan_checks.update_plan(res.plan, grown, params["default"], ["3d", "validity"])
+    assert out["valid"], out["messages"]

@@ -213,12 +213,20 @@ class Placement:
     valid: np.ndarray
 
 
+#: ``TerrainModelPlugin.place``'s margin for feet the robot already stands on: the contact samples only.
+CONTACT_ONLY = -1.0
+
+
 class TerrainModelPlugin(PlannerPlugin):
     """Places feet on the world model: z, roll, pitch and ground contact (one per set)."""
 
     singleton = True
 
-    def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
+    def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+              margin: float | None = None) -> Placement:
+        """Soles at (x, y, yaw) on the terrain; ``margin``: how far round the sole terrain must stay clear (None:
+        the margin the search plans with; 0: the bare sole, for re-checks; ``CONTACT_ONLY``: no outline at all,
+        for feet the robot already stands on)."""
         raise NotImplementedError
 
 

@@ -5,7 +5,7 @@ computed once per request (through the TerrainModel plugin, in batches) and then
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -13,7 +13,7 @@ from common.model import geometry as geo
 from common.model.messages import Feet, Foot, Pose
 from common.pluginlib.params import ParameterSet
 from services.planner.core.lazy_array import lazy_zeros
-from services.planner.core.plugin_types import Placement, PlanningContext, TerrainModelPlugin
+from services.planner.core.plugin_types import CONTACT_ONLY, Placement, PlanningContext, TerrainModelPlugin
 from services.planner.core.state import LEG_NAMES, FootPose
 from services.planner.placement import store_kernels as placement_kernels
 
@@ -22,17 +22,27 @@ _FIELDS = ("z", "roll", "pitch", "support", "unknown", "intrusion")
 
 @dataclass
 class ContactLimits:
-    """When a placement can carry the robot."""
+    """When a placement can carry the robot. The search plans ``support_margin`` over ``min_support`` (and the
+    terrain model keeps terrain ``collision_margin`` clear of the sole's outline) so that a plan still passes the
+    bare checks (``plan_checks``) after the next scan moved an edge by a few millimetres."""
 
     min_support: float = 0.85
     max_intrusion: float = 0.01
     max_unknown: float = 0.25
+    support_margin: float = 0.05
+    collision_margin: float = 0.03
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ContactLimits:
         return cls(p.get_float("foot_contact_support/minimal_support", 0.85),
                    p.get_float("foot_contact_support/max_intrusion_z", 0.01),
-                   p.get_float("foot_contact_support/max_unknown", 0.25))
+                   p.get_float("foot_contact_support/max_unknown", 0.25),
+                   p.get_float("foot_contact_support/support_margin", 0.05),
+                   p.get_float("foot_contact_support/collision_margin", 0.03))
+
+    def planning(self) -> ContactLimits:
+        """The limits the search plans with: ``min_support`` raised by the margin (at most to 1)."""
+        return replace(self, min_support=min(self.min_support + self.support_margin, 1.0))
 
     def ok(self, pl: Placement) -> np.ndarray:
         return (pl.valid & (pl.support >= self.min_support) & (pl.intrusion <= self.max_intrusion)
@@ -134,7 +144,8 @@ class PlacementCache:
         self.model = model
         self.store = store if store is not None else PlacementStore()
         fx, fy = ctx.robot.foot_size
-        margin = 0.5 * float(np.hypot(fx, fy)) + 2 * ctx.lattice.cell
+        grown = 2 * ContactLimits.from_params(ctx.params).collision_margin  # the outline the terrain model checks
+        margin = 0.5 * float(np.hypot(fx + grown, fy + grown)) + 2 * ctx.lattice.cell
         ix0, iy0, width = self.store.attach(ctx, model, margin)
         lat = ctx.lattice
         # request cell key (iy * W + ix) * B + b  ->  store key ((iy + dy) * W' + ix + dx) * B + b
@@ -209,13 +220,15 @@ def to_foot(fp: FootPose) -> Foot:
     return Foot(LEG_NAMES[fp.leg], Pose(np.array([fp.x, fp.y, fp.z]), geo.quat_from_rpy(fp.roll, fp.pitch, fp.yaw)))
 
 
-def place_feet(ctx: PlanningContext, model: TerrainModelPlugin, feet: Feet) -> tuple[list[FootPose], Placement]:
-    """Both feet aligned to the terrain (x, y, yaw kept), with their placements."""
+def place_feet(ctx: PlanningContext, model: TerrainModelPlugin, feet: Feet,
+               margin: float | None = None) -> tuple[list[FootPose], Placement]:
+    """Both feet aligned to the terrain (x, y, yaw kept), with their placements (``margin``: as
+    ``TerrainModelPlugin.place``'s)."""
     fs = [feet.left, feet.right]
     x = np.array([f.pose.x for f in fs])
     y = np.array([f.pose.y for f in fs])
     yaw = np.array([f.pose.yaw for f in fs])
-    pl = model.place(ctx, x, y, yaw)
+    pl = model.place(ctx, x, y, yaw) if margin is None else model.place(ctx, x, y, yaw, margin=margin)
     out = [FootPose(i, float(x[i]), float(y[i]), float(pl.z[i]) if pl.valid[i] else float("nan"),
                     float(pl.roll[i]), float(pl.pitch[i]), float(yaw[i]), float(pl.support[i])) for i in range(2)]
     return out, pl
@@ -228,7 +241,7 @@ def check_start(ctx: PlanningContext, model: TerrainModelPlugin, start: Feet, li
         return None
     z_tol = ctx.params.get_float("start_tolerance/z", 0.05)
     intr_tol = ctx.params.get_float("start_tolerance/intrusion", 0.03)
-    _, pl = place_feet(ctx, model, start)
+    _, pl = place_feet(ctx, model, start, CONTACT_ONLY)
     for i, f in enumerate((start.left, start.right)):
         if not pl.valid[i]:
             continue

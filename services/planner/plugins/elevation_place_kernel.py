@@ -30,9 +30,10 @@ def _align_one(buf, x, y, yaw, uv, clearance, max_intrusion, lift):
 
 @njit(cache=True, nogil=True)
 def place_soles(buf, x, y, yaw, uv, uv_refine, refine, clearance, max_intrusion, max_settle, settle_step,
-                refine_lo, refine_hi, holes):
+                refine_lo, refine_hi, holes, rim):
     """(z, roll, pitch, support, unknown, intrusion, valid) of soles at (x, y, yaw); ``holes`` (K, 2): the offsets
-    tried, nearest first, for a sole whose centre cell has no height.
+    tried, nearest first, for a sole whose centre cell has no height; ``rim`` (R, 2): points round the sole's
+    outline whose terrain counts in the intrusion (none: only the contact samples do).
 
     Reference: services.planner.plugins.terrain_model:ElevationTerrainModel.place_reference"""
     n = x.size
@@ -48,14 +49,18 @@ def place_soles(buf, x, y, yaw, uv, uv_refine, refine, clearance, max_intrusion,
                     z, roll, pitch, sup, unk, intr, ok = _align_one(buf, px, py, yaw[i], uv, clearance,
                                                                     max_intrusion, 0.0)
                     break
+        edge = -np.inf
+        if ok and rim.shape[0]:
+            edge = _align_one(buf, px, py, yaw[i], rim, clearance, max_intrusion, 0.0)[5]
+            intr = max(intr, edge)
         lift = 0.0
         if ok and intr > max_intrusion and intr <= max_settle + max_intrusion:
             lift = math.ceil((intr - max_intrusion) / settle_step - 1e-9) * settle_step
             _, _, _, sup, unk, again, _ = _align_one(buf, px, py, yaw[i], uv, clearance, max_intrusion, lift)
-            intr = again - lift
+            intr = max(again, edge) - lift
         if refine and ok and sup > refine_lo and sup < refine_hi:
             _, _, _, sup, unk, again, _ = _align_one(buf, px, py, yaw[i], uv_refine, clearance, max_intrusion, lift)
-            intr = again - lift
+            intr = max(again, edge) - lift
         out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i] = z + lift, roll, pitch, sup, unk, intr
         valid[i] = ok
     return out, valid

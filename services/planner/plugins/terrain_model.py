@@ -7,6 +7,7 @@ from common.pluginlib.params import ParameterSet
 from common.terrain.terrain_map import _sole_offsets
 from services.planner.core.plugin_types import Placement, PlanningContext, TerrainModelPlugin
 from services.planner.core.state import clamp
+from services.planner.placement.store import ContactLimits
 from services.planner.plugins.elevation_place_kernel import place_soles
 
 
@@ -27,6 +28,20 @@ def hole_offsets(res: float, radius: float) -> np.ndarray:
     return np.ascontiguousarray(np.column_stack([ox[order], oy[order]]))
 
 
+def rim_offsets(length: float, width: float, margin: float, spacing: float) -> np.ndarray:
+    """(R, 2) sole-frame points round the outline of the sole grown by ``margin`` on every side, corners
+    included, at most ``spacing`` apart: where terrain must not rise into a sole (the contact samples sit at the
+    centres of their grid cells and miss a box that covers only a sole's edge)."""
+    a, b = length / 2 + margin, width / 2 + margin
+    nu = max(1, int(np.ceil(2 * a / spacing - 1e-9)))
+    nv = max(1, int(np.ceil(2 * b / spacing - 1e-9)))
+    u = np.linspace(-a, a, nu + 1)
+    v = np.linspace(-b, b, nv + 1)[1:-1]
+    pts = [np.column_stack([u, np.full_like(u, -b)]), np.column_stack([u, np.full_like(u, b)]),
+           np.column_stack([np.full_like(v, -a), v]), np.column_stack([np.full_like(v, a), v])]
+    return np.ascontiguousarray(np.concatenate(pts), np.float64)
+
+
 class ElevationTerrainModel(TerrainModelPlugin):
     """z at the sole centre, roll/pitch from the normal, ground-contact support of the tilted sole.
 
@@ -37,6 +52,8 @@ class ElevationTerrainModel(TerrainModelPlugin):
     on the highest points instead: it is lifted by that much and its contact is counted again. A sole whose
     centre cell alone has no height (scans leave single-cell holes at range) takes z and tilt from the nearest
     known cell within ``hole_radius`` of the centre, so a few missing samples never make a foothold unknown.
+    Terrain on the sole's outline counts in its intrusion too (``rim_offsets``, a map cell apart): grown by
+    ``foot_contact_support/collision_margin`` for planning, the bare outline for a re-check (``margin=0``).
 
     Compiled search: calls ``plugins/elevation_place_kernel.place_soles`` too (one copy of the arithmetic).
     """
@@ -55,24 +72,41 @@ class ElevationTerrainModel(TerrainModelPlugin):
         self.max_settle = params.get_float("foot_contact_support/max_settle", 0.02)
         self.settle_step = 0.005
         self.hole_radius = float(self.setting(params, "hole_radius", 0.03))
+        self.margin = ContactLimits.from_params(params).collision_margin
 
-    def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
+    def place(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+              margin: float | None = None) -> Placement:
         if ctx.terrain is None or ctx.mode == "2d":
             return flat_placement(len(x), ctx.floor_z)
-        args = self.kernel_inputs(ctx)
+        args = self.kernel_inputs(ctx, margin)
         if args is None:
-            return self.place_reference(ctx, x, y, yaw)
+            return self.place_reference(ctx, x, y, yaw, margin)
         f64 = lambda a: np.ascontiguousarray(a, np.float64)
-        buf, uv, uv_refine, refine, k, holes = args
+        buf, uv, uv_refine, refine, k, holes, rim = args
         out, valid = place_soles(buf, f64(x), f64(y), f64(yaw), uv, uv_refine, refine, k[0], k[1], k[2], k[3], k[4],
-                                 k[5], holes)
+                                 k[5], holes, rim)
         return Placement(z=out[0], roll=out[1], pitch=out[2], support=out[3], unknown=out[4], intrusion=out[5],
                          valid=valid)
 
-    def kernel_inputs(self, ctx: PlanningContext) -> tuple | None:
+    def rim(self, ctx: PlanningContext, margin: float | None = None) -> np.ndarray:
+        """The outline points of ``rim_offsets`` for this map (``margin`` None: the planning margin; negative,
+        as ``CONTACT_ONLY``: none)."""
+        m = self.margin if margin is None else float(margin)
+        if m < 0:
+            return np.zeros((0, 2))
+        res = float(ctx.terrain.resolution)
+        key = (res, self.size, m)
+        cache = self.__dict__.setdefault("_rims", {})
+        if key not in cache:
+            if len(cache) > 8:
+                cache.clear()
+            cache[key] = rim_offsets(self.size[0], self.size[1], m, res)
+        return cache[key]
+
+    def kernel_inputs(self, ctx: PlanningContext, margin: float | None = None) -> tuple | None:
         """What ``place_soles`` needs besides the soles: (map buffers, sample offsets, refined offsets, refine?,
-        (clearance, max intrusion, max settle, settle step, refine band low, high), hole offsets); None for a
-        terrain without ``sole_buffers``."""
+        (clearance, max intrusion, max settle, settle step, refine band low, high), hole offsets, rim points);
+        None for a terrain without ``sole_buffers``."""
         buffers = getattr(ctx.terrain, "sole_buffers", None)
         if buffers is None:
             return None
@@ -84,24 +118,41 @@ class ElevationTerrainModel(TerrainModelPlugin):
             self._uv_refine = _sole_offsets(self.size[0], self.size[1], *(self.refine or self.samples))
             self._holes = hole_offsets(res, self.hole_radius)
         k = np.array([self.clearance, self.intrusion, self.max_settle, self.settle_step, *self.refine_band], np.float64)
-        return buffers(), self._uv, self._uv_refine, self.refine is not None, k, self._holes
+        return buffers(), self._uv, self._uv_refine, self.refine is not None, k, self._holes, self.rim(ctx, margin)
 
-    def place_reference(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> Placement:
+    def place_reference(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                        margin: float | None = None) -> Placement:
         """``place`` in numpy, for any terrain with ``align_feet`` (the compiled form is checked against it)."""
         pl = self._align(ctx, x, y, yaw, self.samples, 0.0)
         if not pl.valid.all():
             x, y = self._fill_centre_holes(ctx, pl, x, y, yaw)
+        edge = self._rim_intrusion(ctx, pl, x, y, yaw, margin)
+        pl.intrusion = np.maximum(pl.intrusion, edge)
         lift = np.zeros(len(x))
         over = pl.valid & (pl.intrusion > self.intrusion) & (pl.intrusion <= self.max_settle + self.intrusion)
         if over.any():
             lift[over] = np.ceil((pl.intrusion[over] - self.intrusion) / self.settle_step - 1e-9) * self.settle_step
-            self._recount(ctx, pl, x, y, yaw, over, lift, self.samples)
+            self._recount(ctx, pl, x, y, yaw, over, lift, self.samples, edge)
         if self.refine is not None:
-            edge = pl.valid & (pl.support > self.refine_band[0]) & (pl.support < self.refine_band[1])
-            if edge.any():
-                self._recount(ctx, pl, x, y, yaw, edge, lift, self.refine)
+            near = pl.valid & (pl.support > self.refine_band[0]) & (pl.support < self.refine_band[1])
+            if near.any():
+                self._recount(ctx, pl, x, y, yaw, near, lift, self.refine, edge)
         pl.z = pl.z + lift
         return pl
+
+    def _rim_intrusion(self, ctx: PlanningContext, pl: Placement, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                       margin: float | None) -> np.ndarray:
+        """Per sole, how far terrain on its outline rises above it (-inf where the sole is not valid)."""
+        out = np.full(len(x), -np.inf)
+        if not pl.valid.any() or getattr(ctx.terrain, "resolution", None) is None:
+            return out
+        rim = self.rim(ctx, margin)
+        if not len(rim):
+            return out
+        fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance,
+                                    max_intrusion=self.intrusion, offsets=rim)
+        out[pl.valid] = np.where(np.isfinite(fp.max_intrusion), fp.max_intrusion, 0.0)[pl.valid]
+        return out
 
     def _fill_centre_holes(self, ctx: PlanningContext, pl: Placement, x: np.ndarray, y: np.ndarray,
                            yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -127,15 +178,16 @@ class ElevationTerrainModel(TerrainModelPlugin):
         return x, y
 
     def _recount(self, ctx: PlanningContext, pl: Placement, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
-                 mask: np.ndarray, lift: np.ndarray, samples: tuple[int, int]) -> None:
-        """Contact of the masked soles again, each ``lift`` above the terrain's centre height (grouped by lift)."""
+                 mask: np.ndarray, lift: np.ndarray, samples: tuple[int, int], edge: np.ndarray) -> None:
+        """Contact of the masked soles again, each ``lift`` above the terrain's centre height (grouped by lift);
+        ``edge``: the outline's intrusion at no lift."""
         idx = np.flatnonzero(mask)
         for d in np.unique(lift[idx]):
             sel = idx[lift[idx] == d]
             again = self._align(ctx, x[sel], y[sel], yaw[sel], samples, float(d))
             pl.support[sel] = again.support
             pl.unknown[sel] = again.unknown
-            pl.intrusion[sel] = again.intrusion - d
+            pl.intrusion[sel] = np.maximum(again.intrusion, edge[sel]) - d
 
     def _align(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
                samples: tuple[int, int], lift: float) -> Placement:

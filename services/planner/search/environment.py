@@ -111,7 +111,7 @@ class FootstepEnvironment:
         self.goal_key = self.size
         self.timer = Timer()
         self.cache = PlacementCache(ctx, plugins.terrain, store)
-        self.limits = ContactLimits.from_params(ctx.params)
+        self.limits = ContactLimits.from_params(ctx.params).planning()
         self.max_risk = ctx.params.get_float("search/max_risk", 1.0)
         self.tol_xy, self.tol_yaw = goal_tolerance
         ix, iy, ib, _ = self.lat.snap(start_stance.x, start_stance.y, start_stance.yaw)

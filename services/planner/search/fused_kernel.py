@@ -116,13 +116,13 @@ def heapify(hk, hh, hs, n):
 @njit(cache=True, nogil=True)
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
             incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
-            bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes):
+            bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes, prim):
     """ARA*'s ImprovePath (the inner loop of ``ARAStar.run``) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
     expansion meets unplaced cells: ``ctl[C_MISSES]`` of them are in ``miss_k``/``miss_x``), GROW (the heap or
     INCONS buffer is full) or LIMIT (``max_expansions`` reached). With ``ip[I_PLACE]`` (the elevation terrain
-    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``pholes``),
+    model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``prim``),
     with ``ip[I_FLAT]`` on its flat floor, and never returns NEED.
 
     Reference: services.planner.search.ara_star:ARAStar._improve"""
@@ -178,7 +178,8 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
                                       np.ones(n_miss, np.bool_), zero, zero, one, zero, -one)
             else:
                 out, valid = place_soles(pbuf, miss_x[0, :n_miss], miss_x[1, :n_miss], miss_x[2, :n_miss], puv,
-                                         puvr, ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes)
+                                         puvr, ip[I_REFINE] != 0, pk[0], pk[1], pk[2], pk[3], pk[4], pk[5], pholes,
+                                         prim)
                 placement_kernels.put(values, placed, keys, ip[I_STAMP], out[0], valid, out[1], out[2], out[3],
                                       out[4], out[5])
             ctl[C_PLACED] += n_miss

@@ -243,10 +243,11 @@ def _placement_inputs(env: Any, ip: np.ndarray) -> tuple:
         if flat:  # ``flat_placement``
             ip[fk.I_FLAT], ip[fk.I_STAMP] = 1, int(env.cache.stamp)
         buf = (np.zeros(1, np.float32), np.zeros((1, 3), np.float32), 0.0, 0.0, 0.0, 0, 0, 0)
-        return buf, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(6), np.zeros((0, 2))
-    buf, uv, uv_refine, refine, k, holes = got
+        return buf, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(6), np.zeros((0, 2)), np.zeros((0, 2))
+    buf, uv, uv_refine, refine, k, holes, rim = got
     ip[fk.I_PLACE], ip[fk.I_REFINE], ip[fk.I_STAMP] = 1, int(refine), int(env.cache.stamp)
     hf, nf, inv, offx, offy, w, h, stride = buf
     buf = (hf, nf, float(inv), float(offx), float(offy), int(w), int(h), int(stride))
     return (buf, np.ascontiguousarray(uv, np.float64), np.ascontiguousarray(uv_refine, np.float64),
-            np.ascontiguousarray(k, np.float64), np.ascontiguousarray(holes, np.float64))
+            np.ascontiguousarray(k, np.float64), np.ascontiguousarray(holes, np.float64),
+            np.ascontiguousarray(rim, np.float64))
