@@ -419,8 +419,10 @@ class PlannerService:
 
     def on_update_plan(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         plan = StepPlan.from_dict(req["plan"])
-        res = plan_checks.update_plan(plan, self.terrain(), self.params, req.get("modes", ["3d", "validity", "cost"]),
+        terrain = self.terrain()
+        res = plan_checks.update_plan(plan, terrain, self.params, req.get("modes", ["3d", "validity", "cost"]),
                                       planner=self.planner)
+        res["terrain_version"] = int(getattr(terrain, "version", -1)) if terrain is not None else -1
         return res
 
     def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:

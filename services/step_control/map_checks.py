@@ -3,9 +3,11 @@ the planner's own checks (``{ns}/planner/update_plan``, mode ``validity``: groun
 the cost estimators' limits), and the verdicts go to the walk so that the step gate sends no step the current map
 rejects (DESIGN section 18).
 
-Step control asks the planner over Zenoh (services never import each other) and first makes sure the planner's
-own map has reached the version to check (``{ns}/planner/status``). A walk's steps planned on the newest version
-need no check; the checks run on their own thread, as soon as a version arrives or new steps are queued.
+Step control asks the planner over Zenoh (services never import each other); the reply says which map version
+the planner checked, and a check on a map older than the one to check is asked again. The checks run on their
+own thread, as soon as a version arrives or new steps are queued: the few steps about to be sent first (a short
+check keeps up with a map that changes several times a second), on a lane of their own, so that a long check of
+the rest of the queue never keeps them waiting.
 """
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ log = logging.getLogger("footstep.step_control")
 
 #: Most queued steps one check sends (the ones further ahead are checked once these are).
 MAX_CHECKED = 24
+#: Steps about to be sent (from the first not started) that are checked on their own, before the rest.
+FRONT = 3
 
 
 #: ``check(plan, version) -> (checked version, {index: why invalid})``: the planner's checks of every step of
@@ -38,23 +42,30 @@ def planner_check(get: Callable[..., Any], timeout: Callable[[], float]) -> Plan
     def check(plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
         limit = timeout()
         deadline = time.monotonic() + limit
+        request = {"plan": plan.to_dict(), "modes": ["validity"]}
         while True:
-            status = get("planner/status", None, limit)
-            have = int(status.get("terrain_version", -1))
+            left = max(deadline - time.monotonic(), 0.1)
+            reply = get("planner/update_plan", request, left)
+            have = reply.get("terrain_version")
+            if have is None:  # a planner that does not say which map it checked
+                have = get("planner/status", None, left).get("terrain_version", -1)
+            have = int(have)
             if have >= version:
                 break
             if time.monotonic() >= deadline:
                 raise ServiceError(ErrorCode.TIMEOUT, f"the planner's map is at version {have}, not yet at {version}")
             time.sleep(0.01)
-        left = max(deadline - time.monotonic(), 0.1)
-        reply = get("planner/update_plan", {"plan": plan.to_dict(), "modes": ["validity"]}, left)
         bad = {int(k): str(v) for k, v in (reply.get("messages") or {}).items() if int(k) >= 0}
         return have, bad
     return check
 
 
+#: The two lanes of checks: the ``FRONT`` steps after the last one started, and every step after those.
+LANES = ("front", "rest")
+
+
 class QueueChecks:
-    """Keeps one WalkState's queued steps checked against the newest map version (``run`` is its thread)."""
+    """Keeps one WalkState's queued steps checked against the newest map version (``run`` is a thread per lane)."""
 
     def __init__(self, walk: WalkState, check: PlanCheck | None):
         self.walk = walk
@@ -71,16 +82,19 @@ class QueueChecks:
             w.terrain = (map_id, int(version))
             w.publish()
 
-    def _job(self) -> tuple[int, StepPlan, list[Step]] | None:
-        """(version, plan, steps) of the next check to run, or None when every step not started is checked."""
+    def _job(self, lane: str = "front") -> tuple[int, StepPlan, list[Step]] | None:
+        """(version, plan, steps) of the lane's next check, or None when every step of the lane is checked."""
         w = self.walk
         if self.check is None or not w.params.map_check or w.terrain is None or w.state not in WALKING:
             return None
         version = w.terrain[1]
+        edge = w.last_started + FRONT
         first = None
         for i in w.queue.indices():
-            if i <= w.last_started:
+            if i <= w.last_started or (lane == "rest" and i <= edge):
                 continue
+            if lane == "front" and i > edge:
+                break
             v = w.verdicts.get(i)
             step = w.queue.get(i)
             if step is not None and (v is None or not v.holds_for(step, version)):
@@ -88,17 +102,19 @@ class QueueChecks:
                 break
         if first is None:
             return None
-        steps = [s for s in (w.queue.get(i) for i in range(first, first + MAX_CHECKED)) if s is not None]
+        last = edge if lane == "front" else first + MAX_CHECKED - 1
+        steps = [s for s in (w.queue.get(i) for i in range(first, last + 1)) if s is not None]
         plan = StepPlan(id=f"step-control-check-{w.walk_id}", start=w.stance_before(first), steps=steps,
                         data={"mode": w.mode})
         return version, plan, steps
 
-    def run(self, stopping: Callable[[], bool]) -> None:
-        """Check whatever needs it, until ``stopping()``; a check that fails is retried and said in the feedback."""
+    def run(self, stopping: Callable[[], bool], lane: str = "front") -> None:
+        """Check whatever the lane has that needs it, until ``stopping()``; a check that fails is retried and said
+        in the feedback."""
         w = self.walk
         while not stopping():
             with w.cv:
-                job = self._job()
+                job = self._job(lane)
                 if job is None:
                     w.cv.wait(0.2)
                     continue
@@ -119,6 +135,9 @@ class QueueChecks:
                 w.check_ms = 1000.0 * (time.monotonic() - t0)
                 rejected = []
                 for s in steps:
+                    old = w.verdicts.get(s.index)
+                    if old is not None and old.holds_for(s, checked + 1):
+                        continue  # the other lane has it on a newer map
                     if w.queue.get(s.index) is not None and w.queue.get(s.index).to_dict() == s.to_dict():
                         w.verdicts[s.index] = Verdict(checked, s.index not in bad, bad.get(s.index, ""), s.to_dict())
                         if s.index in bad:

@@ -41,7 +41,7 @@ from common.walking.stitching import check_steps_reachable
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams, ReachabilityFor, shipped_reachability
 from services.step_control.journal import Journal
-from services.step_control.map_checks import PlanCheck, QueueChecks
+from services.step_control.map_checks import LANES, PlanCheck, QueueChecks
 from services.step_control.step_feeder import StepFeeder
 from services.step_control.step_gate import HoldStats
 from services.step_control.walk_feedback import WALKING, EventListener, Feedback, State
@@ -62,12 +62,14 @@ class StepExecutor:
         self._thread = threading.Thread(target=self._feeder.run, name="step-executor", daemon=True)
         self._thread.start()
         self.map_checks = QueueChecks(self.walk, plan_check)
-        self._checker: threading.Thread | None = None
+        self._checkers: list[threading.Thread] = []
         if plan_check is not None:
             self.walk.checks_available = True
-            self._checker = threading.Thread(target=self.map_checks.run, args=(lambda: self.walk.closed,),
-                                             name="step-map-checks", daemon=True)
-            self._checker.start()
+            for lane in LANES:
+                t = threading.Thread(target=self.map_checks.run, args=(lambda: self.walk.closed, lane),
+                                     name=f"step-map-checks-{lane}", daemon=True)
+                t.start()
+                self._checkers.append(t)
 
     # ----------------------------------------------------------------- configuration
 
@@ -304,8 +306,8 @@ class StepExecutor:
             self.walk.closed = True
             self.walk.cv.notify_all()
         self._thread.join(timeout=2.0)
-        if self._checker is not None:
-            self._checker.join(timeout=2.0)
+        for t in self._checkers:
+            t.join(timeout=2.0)
         if self.walk.plugin is not None:
             self.walk.plugin.close()
         if self.walk.journal is not None:

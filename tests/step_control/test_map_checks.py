@@ -127,3 +127,55 @@ def test_map_checks_off_walk_as_before(executor):
     ex.note_terrain("m", 3)
     ex.execute(straight_plan(4))
     assert ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5).state == "FINISHED"
+
+
+class SlowChecks(PlannerChecks):
+    """The planner's checks at ``per_step`` seconds a step, as a planner busy with a replan answers them."""
+
+    def __init__(self, per_step: float):
+        super().__init__()
+        self.per_step = per_step
+
+    def bump(self) -> int:
+        """A new map version with nothing changed (the next scan of the same ground)."""
+        with self.lock:
+            self.version += 1
+            self.map = self._raster()
+            return self.version
+
+    def __call__(self, plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
+        with self.lock:
+            terrain = self.map  # the map as the check starts: newer ones arrive while it runs
+        time.sleep(self.per_step * len(plan.steps))
+        res = plan_checks.update_plan(plan, terrain, self.params, ["validity"], planner=self.planner)
+        self.calls.append((terrain.version, [s.index for s in plan.steps]))
+        return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
+
+
+def test_the_steps_about_to_be_sent_are_checked_first_so_a_map_changing_faster_than_a_whole_check_holds_little(
+        executor):
+    """Map versions every 0.15 s and checks at 40 ms a step: a check of the whole queue (0.4 s) always ends on a
+    version already replaced, and the next step would wait for one that keeps up. The steps about to be sent are
+    checked first, on their own, and the walk barely holds."""
+    checks = SlowChecks(0.04)
+    ex, sim = executor(checks, max_hold=3.0)
+    ex.note_terrain("m", checks.version)
+    plan = straight_plan(12)
+    plan.terrain_version = checks.version
+    stop = threading.Event()
+
+    def scans() -> None:
+        while not stop.wait(0.15):
+            ex.note_terrain("m", checks.bump())
+    t = threading.Thread(target=scans, daemon=True)
+    ex.execute(plan)
+    t.start()
+    try:
+        end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 30)
+    finally:
+        stop.set()
+        t.join(2)
+    assert end.state == "FINISHED", end.message
+    assert end.holds["max_s"] < 0.5, end.holds
+    assert sorted(sim.executed) == list(range(12))
+    assert any(len(steps) <= 3 for _, steps in checks.calls)
