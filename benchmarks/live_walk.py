@@ -133,6 +133,7 @@ def one_run(checkout: Path, course: str, args: argparse.Namespace, log: Path, se
            "--state-dir", str(state), "--speed", str(args.speed)]
     if args.set != "default":
         cmd += ["--parameter-set", args.set]
+    cmd += [a for kv in args.step_control for a in ("--step-control", kv)]
     t0 = time.monotonic()
     out = run_demo(cmd + ["--json"] if (checkout / "common/walking/navigation.py").exists() else cmd, checkout, state,
                    log, args.timeout, course)
@@ -235,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="seconds a plan on a course's ground-truth map may take before the robot is taken to be "
                          "unable to walk it")
     ap.add_argument("--log-dir", default=None, help="keep each run's log here (default: a temporary directory)")
+    ap.add_argument("--step-control", action="append", default=[], metavar="KEY=VALUE",
+                    help="a step control setting for every demo (step_control/KEY), e.g. map_check=false")
     args = ap.parse_args(argv)
 
     stop_on_signals()

@@ -8,6 +8,7 @@ every replan in without stopping, then prints a summary (``--json``: and one JSO
 ``--sim KEY=VALUE`` sets the simulated robot's imperfections in step control's parameter set (under
 ``simulation/``, e.g. ``--sim landing/sigma=[0.01,0.035,0.0]``) and ``--seed`` seeds them and the simulated
 sensor (where a late box lands); a scenario such as ``flat_late_box`` makes the world itself change mid-walk.
+``--step-control KEY=VALUE`` sets step control's own settings (under ``step_control/``, e.g. ``map_check=false``).
 """
 from __future__ import annotations
 
@@ -95,10 +96,14 @@ class Demo:
     def perturb(self, simulation: dict[str, Any]) -> str | None:
         """Merge ``simulation`` (landing noise, slips, the seed) into step control's set; why not, if the params
         service refuses it (a step control that does not know the keys)."""
+        return self.merge({"simulation": simulation})
+
+    def merge(self, params: dict[str, Any]) -> str | None:
+        """Merge ``params`` (nested sections) into step control's set; why not, if the params service refuses."""
         cur = self.call("params/sets/step_control")
         try:
             self.call("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
-                                        "params": {"simulation": simulation}})
+                                        "params": params})
         except ServiceError as e:
             return e.message
         return None
@@ -140,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="a simulated imperfection in step control's set under simulation/, e.g. "
                         "landing/sigma=[0.01,0.035,0.0] or landing/bias=[0,0.01,0,0] (repeatable)")
+    p.add_argument("--step-control", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting of step control's set under step_control/, e.g. map_check=false")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the simulated imperfections (simulation/seed) and of the simulated sensor")
     return p
@@ -194,6 +201,12 @@ def main(argv: list[str] | None = None) -> int:
         refused = demo.perturb(simulation) if simulation else None
         if simulation:
             print(f"  simulation: {json.dumps(simulation)}" + (f" NOT applied: {refused}" if refused else ""),
+                  flush=True)
+        if args.step_control:
+            from services.step_control.service import parse_overrides
+            tuning = parse_overrides(args.step_control)
+            refused = demo.merge({"step_control": tuning})
+            print(f"  step control: {json.dumps(tuning)}" + (f" NOT applied: {refused}" if refused else ""),
                   flush=True)
         if args.parameter_set:
             from common.apps.params_cli import activate_set
