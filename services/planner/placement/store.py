@@ -29,16 +29,16 @@ class ContactLimits:
     min_support: float = 0.85
     max_intrusion: float = 0.01
     max_unknown: float = 0.25
-    support_margin: float = 0.05
-    collision_margin: float = 0.03
+    support_margin: float = 0.03
+    collision_margin: float = 0.02
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ContactLimits:
         return cls(p.get_float("foot_contact_support/minimal_support", 0.85),
                    p.get_float("foot_contact_support/max_intrusion_z", 0.01),
                    p.get_float("foot_contact_support/max_unknown", 0.25),
-                   p.get_float("foot_contact_support/support_margin", 0.05),
-                   p.get_float("foot_contact_support/collision_margin", 0.03))
+                   p.get_float("foot_contact_support/support_margin", 0.03),
+                   p.get_float("foot_contact_support/collision_margin", 0.02))
 
     def planning(self) -> ContactLimits:
         """The limits the search plans with: ``min_support`` raised by the margin (at most to 1)."""
