@@ -90,6 +90,7 @@ class PendingReplan:
         self.first_new = first_new
         self.result: Any = None
         self.error: str | None = None
+        self.rejected: int | None = None  # the queued step the map rejects that this replan goes round, if any
         self._done = threading.Event()
 
     def start(self, work: Callable[[], Any]) -> None:
@@ -121,6 +122,7 @@ class Replanner:
         self.gave_up = False
         self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
         self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
+        self.dead_ends: dict[int, int] = {}  # rejected step -> the earliest pivot a replan round it found no way from
         self._reach_checked_version = -2
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
@@ -132,6 +134,7 @@ class Replanner:
         self.pending = None
         self.last_off = -1
         self.done_key = None
+        self.dead_ends.clear()
 
     def _pause(self, rep: NavigationReport, before: int) -> None:
         if self.nav.paused_by_us:
@@ -230,7 +233,10 @@ class Replanner:
             pivot, t_sent, budget, stand = urgent.pivot, math.inf, self.cfg.hold_budget, False
             self.last_off = max(self.last_off, pivot)  # this replan re-anchors on the landing before the hold
         else:
-            pivot, t_sent = self._choose_pivot(fb, now, urgent.before)
+            before = urgent.before
+            if urgent.kind == "map" and before in self.dead_ends:
+                before = min(before, self.dead_ends[before])  # no way on from there: replan from an earlier step
+            pivot, t_sent = self._choose_pivot(fb, now, before)
             stand = False
             if pivot is None:
                 if urgent.kind == "landing":
@@ -244,6 +250,8 @@ class Replanner:
         self.done_key = urgent.key
         self.nav.event(rep, f"replanning from step {pivot} on the actual stance: {urgent.why}")
         self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
+        if urgent.kind == "map" and self.pending is not None:
+            self.pending.rejected = urgent.before
         if urgent.kind == "map" and stand:
             self._pause(rep, fc)
         return True
@@ -316,6 +324,7 @@ class Replanner:
         if pend.error is not None:
             self._failed(rep, f"replan from step {pend.pivot} failed: {pend.error}")
             return
+        self._note_dead_end(pend)
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
             self.done_key = None
             self._stop_holding_if_unreachable(rep)
@@ -373,6 +382,15 @@ class Replanner:
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
+
+    def _note_dead_end(self, pend: PendingReplan) -> None:
+        """A replan round a rejected step that found no first step at all from its pivot's stance: the next one
+        round that step starts earlier (the queued steps up to the pivot lead into a corner)."""
+        if pend.rejected is None or pend.result is None:
+            return
+        out = pend.result[2]
+        if out.plan is None and out.code == ErrorCode.NO_SOLUTION.value:
+            self.dead_ends[pend.rejected] = min(self.dead_ends.get(pend.rejected, pend.pivot), pend.pivot)
 
     def _stop_holding_if_unreachable(self, rep: NavigationReport) -> None:
         """While the robot stands held for a replan that brings nothing, ask whether the goal is beyond reach for

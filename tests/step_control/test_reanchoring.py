@@ -61,3 +61,55 @@ def test_what_calls_for_a_replan_now():
     assert urgent_replan({"first_changeable": 6, "landings": landings}, -1).key == ("landing", 3)
     assert urgent_replan({"first_changeable": 6, "landings": landings}, 3) is None
     assert urgent_replan({"first_changeable": 6, "landings": [dict(r, off=False) for r in landings]}, -1) is None
+
+
+class DeadEndLink:
+    """A navigation link whose planner finds no first step from any stance: it records where each replan
+    started (the x of the stance centre); every goal is accepted, and the walk stays paused."""
+
+    def __init__(self):
+        self.starts: list[float] = []
+        self.commands: list[str] = []
+
+    def map_version(self) -> int:
+        return 7
+
+    def check_goals(self, start, goals, mode, diagnose=False):
+        return [(True, "", "", True)] * len(goals)
+
+    def plan(self, start, goal, first_leg, budget, first_solution_only, mode):
+        from common.walking.navigation_link import PlanOutcome
+        self.starts.append(round(start.center().x, 3))
+        return PlanOutcome(None, "NO_SOLUTION", "none of the 180 first steps from the start is valid")
+
+    def command(self, command):
+        self.commands.append(command)
+        return {}
+
+
+def test_a_replan_round_a_rejected_step_that_finds_no_first_step_starts_earlier_next_time():
+    """flat_late_box seed 3: the map rejected step 16, the replan from step 15 (the first unsent one) found no
+    first step from beside the box, and every later one tried step 15 again for 30 s. After a dead end the next
+    replan round the same step starts at the last step sent, replacing the step that led into the corner."""
+    import time
+
+    from common.walking.walk_report import NavigationReport
+    link = DeadEndLink()
+    nav = Navigator(link, NavigationSettings(timeout=60))
+    plan = straight_plan(18)
+    nav.start, nav.steps = plan.start, {s.index: s for s in plan.steps}
+    rep = NavigationReport(goal=(5.0, 0.0, 0.0))
+    rp = nav.replanner
+    for version in (35, 36):
+        nav.fb = {"state": "PAUSED", "walk_id": 1, "last_performed": 13, "first_changeable": 15,
+                  "invalid_steps": [{"index": 16, "reason": "collides", "version": version}]}
+        rp.maybe_replan(Pose.from_xyz_rpy(5.0, 0, 0), rep, time.monotonic())
+        assert rp.pending is not None
+        deadline = time.monotonic() + 5
+        while not rp.pending.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        rp.maybe_replan(Pose.from_xyz_rpy(5.0, 0, 0), rep, time.monotonic())  # tends the finished replan
+        assert rp.pending is None
+    starts = [e for e in rep.events if e.startswith("replanning from step")]
+    assert starts[0].startswith("replanning from step 15") and starts[1].startswith("replanning from step 14"), starts
+    assert link.starts[0] > link.starts[-1]
