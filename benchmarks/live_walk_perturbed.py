@@ -11,6 +11,7 @@ change of ``robot/feet`` is a landing (the feet the robot reports: its actual fe
 else the planned ones), ``step_control/feedback`` gives the holds and, where it carries them, each step's planned
 and actual pose, ``step_control/navigation`` the moment the navigation ended. The sim sensor's log says when a
 late box appeared and where. ``walk_judge`` then judges every landing on the true terrain as it was then.
+With ``--log-dir``, each run's observed feet and feedback are kept in its ``observed.jsonl``.
 
 Columns: runs that reached the goal (the reported feet's centre within 0.05 m), the largest goal error, landings
 the true terrain rejects and landings on a late box (summed over the runs), the longest hold (the robot paused
