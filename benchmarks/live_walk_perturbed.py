@@ -11,6 +11,7 @@ change of ``robot/feet`` is a landing (the feet the robot reports: its actual fe
 else the planned ones), ``step_control/feedback`` gives the holds and, where it carries them, each step's planned
 and actual pose, ``step_control/navigation`` the moment the navigation ended. The sim sensor's log says when a
 late box appeared and where. ``walk_judge`` then judges every landing on the true terrain as it was then.
+With ``--log-dir``, each run's observed feet and feedback are kept in its ``observed.jsonl``.
 
 Columns: runs that reached the goal (the reported feet's centre within 0.05 m), the largest goal error, landings
 the true terrain rejects and landings on a late box (summed over the runs), the longest hold (the robot paused
@@ -277,6 +278,11 @@ def one_run(checkout: Path, name: str, case: Case, seed: int, args: argparse.Nam
         since = landings[-1].t if landings else observer.nav_first
         give_up = observer.nav_end - since if since is not None else None
     shutil.rmtree(state, ignore_errors=True)
+    with open(run_logs / "observed.jsonl", "w") as f:
+        for t, feet in observer.feet:
+            f.write(json.dumps({"t": t - t0, "feet": feet}) + "\n")
+        for t, fb in observer.feedback:
+            f.write(json.dumps({"t": t - t0, "feedback": fb}) + "\n")
     return {"reached": reached, "goal_error_m": error, "landings": judged["landings"], "invalid": judged["invalid"],
             "on_obstacle": judged["on_obstacle"], "faults": judged["faults"],
             "held_s": max(held_max(observer.feedback, observer.nav_end or end), float(rep.get("max_wait_s") or 0.0)),
