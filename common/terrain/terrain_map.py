@@ -70,7 +70,6 @@ class ElevationMap:
             raise ValueError("cell_version shape does not match the height grid")
         self._attach_padding()
 
-    # ------------------------------------------------------------------ construction
     @classmethod
     def empty(cls, resolution: float, x_range: tuple[float, float], y_range: tuple[float, float],
               tile_size: int = DEFAULT_TILE_SIZE) -> ElevationMap:
@@ -91,7 +90,6 @@ class ElevationMap:
                             self.variance.copy(), self.stamp.copy(), self.version, self.tile_size,
                             self.map_id, self.tile_versions.copy(), self.cell_version.copy(), self.rolling)
 
-    # ------------------------------------------------------------------ geometry
     @property
     def shape(self) -> tuple[int, int]:
         return self.height.shape
@@ -127,7 +125,6 @@ class ElevationMap:
         inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
         return r, c, inside
 
-    # ------------------------------------------------------------------ batch lookups
     def _padded(self) -> tuple[np.ndarray, np.ndarray]:
         """Flat views of the NaN-bordered height and normal buffers (re-attached if a layer was reassigned)."""
         if self.height.base is not self._hpad or self.normal.base is not self._npad:
@@ -214,7 +211,6 @@ class ElevationMap:
         hf, _ = self._padded()
         return np.isfinite(np.take(hf, self._cells(self._grid(_as_xy2(xy)))))
 
-    # ------------------------------------------------------------------ foot placement
     def align_feet(self, x: Any, y: Any, yaw: Any, foot_size: tuple[float, float] = (0.26, 0.14),
                    clearance: float = 0.02, max_intrusion: float = 0.01,
                    samples: tuple[int, int] = (6, 4), offsets: np.ndarray | None = None) -> FootPlacement:
@@ -276,7 +272,6 @@ class ElevationMap:
                              max_intrusion=np.fmax.reduce(diff, axis=0),
                              unknown_fraction=np.isnan(diff).sum(axis=0) * inv_count, valid_center=np.isfinite(z))
 
-    # ------------------------------------------------------------------ region queries
     def max_height_along_segment(self, p0: Any, p1: Any, width: float) -> np.ndarray:
         """(N,) highest known terrain in a band of the given width between two foot positions (NaN if none known)."""
         a = np.atleast_2d(np.asarray(p0, np.float64))[:, :2]
@@ -316,7 +311,6 @@ class ElevationMap:
             return float("nan"), float("nan"), 0
         return float(vals.min()), float(vals.max()), int(vals.size)
 
-    # ------------------------------------------------------------------ moving the window
     def move(self, origin: tuple[float, float], stamp: float = 0.0) -> bool:
         """Move the window to ``origin``, a whole number of tiles away, as grid_map's ``move()``
         (common.terrain.map_window.move_map); False when already there."""
@@ -326,7 +320,6 @@ class ElevationMap:
         self._place()
         return moved
 
-    # ------------------------------------------------------------------ versioning and tiles
     def mark_changed(self, rows: tuple[int, int], cols: tuple[int, int]) -> int:
         """Bump the version and stamp the tiles overlapping cell rows [r0, r1) x cols [c0, c1); returns it."""
         self.version += 1
@@ -417,7 +410,6 @@ class ElevationMap:
         m.apply_tiles(update)
         return m
 
-    # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict:
         """The whole map as a plain dict (arrays packed as {dtype, shape, data})."""
         from common.model.codec import pack_array
