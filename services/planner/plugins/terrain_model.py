@@ -89,8 +89,8 @@ class ElevationTerrainModel(TerrainModelPlugin):
                          valid=valid)
 
     def rim(self, ctx: PlanningContext, margin: float | None = None) -> np.ndarray:
-        """The outline points of ``rim_offsets`` for this map (``margin`` None: the planning margin; negative,
-        as ``CONTACT_ONLY``: none)."""
+        """The outline points of ``rim_offsets`` for this map (``margin`` None: the planning margin, with the bare
+        outline as well; negative, as ``CONTACT_ONLY``: none)."""
         m = self.margin if margin is None else float(margin)
         if m < 0:
             return np.zeros((0, 2))
@@ -100,7 +100,10 @@ class ElevationTerrainModel(TerrainModelPlugin):
         if key not in cache:
             if len(cache) > 8:
                 cache.clear()
-            cache[key] = rim_offsets(self.size[0], self.size[1], m, res)
+            pts = rim_offsets(self.size[0], self.size[1], m, res)
+            if m > 0:  # the bare outline too: a re-check (margin 0) then samples no cell that planning did not
+                pts = np.concatenate([pts, rim_offsets(self.size[0], self.size[1], 0.0, res)])
+            cache[key] = np.ascontiguousarray(pts, np.float64)
         return cache[key]
 
     def kernel_inputs(self, ctx: PlanningContext, margin: float | None = None) -> tuple | None:
