@@ -46,7 +46,7 @@ from live_walk import fmt, header, last_json, seed_state, stop_on_signals, warm_
 from live_walk_perturbed import GOAL_TOLERANCE, Observer, landings_from_feet
 from walk_judge import Limits, judge_walk
 
-from benchmarks.stats import p50, p95
+from benchmarks.stats import p50, p95, rss_mb
 
 SCENARIO = "long_trail"
 FIRST_METRE = 1.0
@@ -87,19 +87,6 @@ def centre(feet: dict[str, Any]) -> tuple[float, float]:
 
 def path_length(points: list[tuple[float, float]]) -> float:
     return float(sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(points, points[1:])))
-
-
-def rss_mb(pid: int | None) -> float | None:
-    """Resident memory of a process in MB (VmRSS of /proc/PID/status); None when it is gone."""
-    if pid is None:
-        return None
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
 
 
 class MemoryWatch:

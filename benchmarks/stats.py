@@ -6,6 +6,7 @@ a figure means the same in every table. Empty samples give None: a table prints 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -38,3 +39,16 @@ def percentile_ms(seconds: Sequence[float], q: float, digits: int = 2) -> float 
     """The ``q``-th percentile of samples in seconds, in milliseconds rounded to ``digits``; None when empty."""
     v = percentile(seconds, q)
     return None if v is None else round(1e3 * v, digits)
+
+
+def rss_mb(pid: int | None) -> float | None:
+    """Resident memory of a process in MB (VmRSS of /proc/PID/status); None when it is gone."""
+    if pid is None:
+        return None
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None

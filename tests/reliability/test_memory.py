@@ -5,20 +5,13 @@ import msgpack
 import pytest
 import zenoh
 
+from benchmarks.stats import rss_mb
 from tests.procs import Router, spawn, stop, wait_alive
 from tests.reliability.payloads import MSGPACK, big_bad, generic_bad, key_specific_bad, plan_request
 
 pytestmark = pytest.mark.timeout(240)
 NS = "rss"
 PLANNER_KEYS = ("planner/plan", "planner/edit_step", "planner/update_plan", "planner/stitch", "planner/replan")
-
-
-def rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS")
 
 
 def request_mix() -> list[tuple[str, bytes, str]]:

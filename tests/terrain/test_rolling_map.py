@@ -8,6 +8,7 @@ import pytest
 import yaml
 import zenoh
 
+from benchmarks.stats import rss_mb
 from common.model import codec
 from common.runtime.client import request_once
 from common.terrain.terrain_map import ElevationMap
@@ -144,14 +145,6 @@ def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router
         replica.close()
         stop(proc)
         session.close()
-
-
-def rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS")
 
 
 def test_memory_stays_bounded_over_a_40_m_drive(router, tmp_path):
