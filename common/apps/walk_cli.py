@@ -1,8 +1,11 @@
-"""``footstep walk [PLAN.json | --goal X Y YAW [--once]]``: walk to a goal (navigating) or walk a plan.
+"""``footstep walk [PLAN.json | [--via X,Y[,YAW] ...] --goal X Y YAW [--once]]``: walk to a goal (navigating) or
+walk a plan.
 
 ``--goal`` navigates (``common.walking.navigation``): it plans as far as the map reaches, replans while walking
 as the map grows and stitches every replan in, until the robot stands at the goal; a line shows the replans,
-waits and the distance still to go. ``--once`` plans one time and walks that plan. A PLAN.json is walked as is.
+waits and the distance still to go. Each ``--via`` is a waypoint the walk passes through on the way, in order,
+without stopping (one it cannot reach is reported missed, with the reason, and the walk goes on). ``--once``
+plans one time and walks that plan. A PLAN.json is walked as is.
 Ctrl-C while walking asks what to do: pause, stop, emergency stop, keep watching, or leave the robot walking.
 Without a terminal to ask on, Ctrl-C stops the walk (the step in flight finishes) and exits 130.
 """
@@ -196,17 +199,39 @@ def _send(cx: Context, command: str) -> None:
     print(f"{command.replace('_', ' ')}: step_control is {reply.get('state')}", file=sys.stderr, flush=True)
 
 
+def parse_via(texts: list[str] | None, yaw_deg: bool = False) -> list[tuple[float, float, float | None]]:
+    """The ``--via X,Y[,YAW]`` waypoints (YAW in radians, degrees with ``yaw_deg``; None when not given); a
+    CommandFailed (exit 2) naming the one that is not two or three numbers."""
+    import math
+    out: list[tuple[float, float, float | None]] = []
+    for k, text in enumerate(texts or []):
+        parts = [p.strip() for p in text.split(",")]
+        try:
+            nums = [float(p) for p in parts]
+        except ValueError:
+            nums = []
+        if len(nums) not in (2, 3) or not all(math.isfinite(v) for v in nums):
+            raise CommandFailed("INVALID_REQUEST", f"--via {text!r} (waypoint {k}) is not X,Y or X,Y,YAW: two or "
+                                "three numbers separated by commas, no spaces (e.g. --via 2,1 --via 4,0,1.57)",
+                                exit_code=2)
+        yaw = (math.radians(nums[2]) if yaw_deg else nums[2]) if len(nums) == 3 else None
+        out.append((nums[0], nums[1], yaw))
+    return out
+
+
 def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = "3d", time_budget: float = 2.0,
-             walk_timeout: float | None = None) -> tuple[dict[str, Any], int]:
-    """Walk to ``goal`` with the navigation library; its report, and the exit code."""
+             walk_timeout: float | None = None, via: list[str] | None = None) -> tuple[dict[str, Any], int]:
+    """Walk through the ``via`` waypoints to ``goal`` with the navigation library; its report, and the exit code."""
     import math
 
     from common.model.messages import Pose
     from common.walking.navigation import NavigationSettings, Navigator
+    from common.walking.waypoints import waypoint_poses
     from common.walking.zenoh_link import ZenohNavigationLink
 
     gx, gy, gyaw = goal
     pose = Pose.from_xyz_rpy(float(gx), float(gy), 0.0, yaw=math.radians(gyaw) if yaw_deg else float(gyaw))
+    waypoints = waypoint_poses(parse_via(via, yaw_deg), pose)
     settings = NavigationSettings(mode=plan_mode, first_budget=time_budget)
     if walk_timeout:
         settings.timeout = float(walk_timeout)
@@ -227,7 +252,7 @@ def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = 
 
     nav = Navigator(link, settings, say=lambda m: cx.say(f"  {m}"), on_progress=on_progress)
     try:
-        rep = nav.walk_to(pose, cx.stop)
+        rep = nav.walk_to(pose, cx.stop, waypoints)
     finally:
         link.close()
     nav_out = rep.to_dict()
@@ -240,6 +265,8 @@ def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = 
     if not cx.json:
         print(f"{rep.state}: {rep.line()}; {rep.walks} walk(s), ends "
               + (f"{rep.goal_error_m:.3f} m from the goal" if rep.goal_error_m is not None else "where unknown"))
+        for m in (rep.waypoints or {}).get("missed", []):
+            print(f"  waypoint {m['index']} missed ({m['reason_code']}): {m['reason']}")
     if rep.reached:
         return out, EXIT_OK
     if fb.get("state") == "FAILED":
@@ -250,9 +277,14 @@ def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = 
 
 
 def _check(plan_file: str | None = None, goal: Any = None, plan_mode: str = "3d", once: bool = False,
-           start: Any = None, params: str = "", separation: Any = None, first: bool = False, **_: Any) -> None:
+           start: Any = None, params: str = "", separation: Any = None, first: bool = False,
+           via: list[str] | None = None, **_: Any) -> None:
     if (plan_file is None) == (goal is None):
         raise CommandFailed("INVALID_REQUEST", "give either PLAN.json or --goal X Y YAW", exit_code=2)
+    if via and (goal is None or once):
+        raise CommandFailed("INVALID_REQUEST", "--via needs --goal X Y YAW and navigation (not --once, not a "
+                            "PLAN.json): the waypoints lie on the way to the goal", exit_code=2)
+    parse_via(via)
     if goal is not None and not once and (start is not None or params or separation is not None or first):
         raise CommandFailed("INVALID_REQUEST", "--start, --params, --separation and --first plan one time: add "
                             "--once (navigation plans from the robot's feet with the planner's active set)",
@@ -273,13 +305,18 @@ def walk(cx: Context,
              "--walk-timeout", metavar="S", min=0.1, help="give up following after S seconds (the walk goes on)")]
          = None,
          once: Annotated[bool, typer.Option(
-             "--once", help="with --goal: plan one time and walk that plan (no replanning)")] = False
+             "--once", help="with --goal: plan one time and walk that plan (no replanning)")] = False,
+         via: Annotated[list[str] | None, typer.Option(
+             "--via", metavar="X,Y[,YAW]",
+             help="a waypoint on the way to --goal (m, m, rad; degrees with --yaw-deg); repeat for more, passed in "
+                  "the order given, without stopping. Without YAW it faces the next waypoint (or the goal)")] = None
          ) -> tuple[dict[str, Any], int]:
-    """Walk to a goal, replanning as the map grows (--once: plan one time), or walk a saved plan."""
+    """Walk to a goal, through --via waypoints, replanning as the map grows (--once: plan one time), or walk a
+    saved plan."""
     out: dict[str, Any] = {}
     if plan_file is None and not once:
         return navigate(cx, goal, yaw_deg=yaw_deg, plan_mode=plan_mode, time_budget=time_budget,
-                        walk_timeout=walk_timeout)
+                        walk_timeout=walk_timeout, via=via)
     if plan_file is not None:
         plan = load_plan(plan_file)
     else:

@@ -21,6 +21,7 @@ class NavigationSettings:
     """How the loop plans and replans (defaults suit the shipped robots and the simulated controller)."""
 
     goal_tolerance: float = 0.05      # m: the walk reached the goal when the feet centre is this close
+    waypoint_tolerance: float = 0.1   # m: a waypoint is passed when the feet centre comes this close
     spacing: float = 0.1              # m between candidate goals on the line to the goal
     min_advance: float = 0.3          # m: a candidate nearer than this to the stance is no progress
     min_gain: float = 0.2             # m: a replan that gets no nearer than this to the goal than the plan is skipped

@@ -83,8 +83,9 @@ class PendingReplan:
     it was when the replan started), changing steps from ``first_new`` on (the pivot itself when it was not sent
     yet, else the step after it)."""
 
-    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int):
+    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int, leg: int = 0):
         self.pivot = pivot
+        self.leg = leg
         self.budget = budget
         self.pivot_step = pivot_step
         self.first_new = first_new
@@ -119,6 +120,7 @@ class Replanner:
         self.skipped_version = -2
         self.pending: PendingReplan | None = None
         self.gave_up = False
+        self.force = False                   # replan now whatever the map version (a waypoint planned through)
         self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
         self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
         self._reach_checked_version = -2
@@ -129,6 +131,7 @@ class Replanner:
     def new_walk(self) -> None:
         """A new walk starts: what the last one's replans knew is of no use to it."""
         self.gave_up = False
+        self.force = False
         self.pending = None
         self.last_off = -1
         self.done_key = None
@@ -156,8 +159,9 @@ class Replanner:
         that time."""
         fc = int(fb.get("first_changeable", 0))
         last = max(self.nav.steps) if before is None else min(max(self.nav.steps), before - 1)
+        first = fc if before is not None else max(fc, self.nav.wps.min_pivot())
         need = self._need()
-        for i in range(fc, last + 1):
+        for i in range(first, last + 1):
             if i not in self.nav.steps:
                 continue
             t = self.nav.clock.until_sent(i, fb, self.nav.steps, now)
@@ -202,15 +206,18 @@ class Replanner:
             self._stop_holding_if_unreachable(rep)
             return  # every step is sent: this walk ends at its last step
         pivot, t_sent = self._choose_pivot(fb, now)
-        if version == self.tried_version:
+        if version == self.tried_version and not self.force:
             # this map gave no replan: walk on as far as the queue goes, then stand before the last step until
             # the map grows (a replan can still be stitched at it)
             self._hold_before(rep, last, fb, now)
+            if self.nav.wps.remaining():  # a waypoint the standing robot sees is beyond reach is missed now
+                self._stop_holding_if_unreachable(rep)
             return
         self.tried_version = version
+        self.force = False
         if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
             pivot, t_sent = last, self.nav.clock.until_sent(last, fb, self.nav.steps, now)
-        self._launch(goal, pivot, t_sent, self._budget(t_sent), fc)
+        self._launch(goal, rep, pivot, t_sent, self._budget(t_sent), fc)
 
     def _replan_now(self, goal: Pose, rep: NavigationReport, fb: dict[str, Any], now: float, urgent: Urgent) -> bool:
         """Start the replan ``urgent`` calls for (True), or say why there is none to start (False)."""
@@ -219,7 +226,8 @@ class Replanner:
             self.last_off = urgent.key[1]
         if urgent.kind == "hold":
             feet = stance_after_landed(self.nav, urgent.pivot)
-            if distance(feet.center(), goal) <= self.cfg.goal_tolerance:
+            if self.nav.wps.leg_for(urgent.pivot) >= len(self.nav.wps.poses) and \
+                    distance(feet.center(), goal) <= self.cfg.goal_tolerance:
                 self.done_key = urgent.key
                 self.nav.event(rep, f"{urgent.why}; the robot stands at the goal: stopping the walk")
                 try:
@@ -243,14 +251,15 @@ class Replanner:
             return False
         self.done_key = urgent.key
         self.nav.event(rep, f"replanning from step {pivot} on the actual stance: {urgent.why}")
-        self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
+        self._launch(goal, rep, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
         if urgent.kind == "map" and stand:
             self._pause(rep, fc)
         return True
 
-    def _launch(self, goal: Pose, pivot: int, t_sent: float, budget: float, fc: int, fixed: bool = False,
-                forced: bool = False) -> None:
-        """Run a replan from the stance after step ``pivot`` (as the steps actually landed) on its own thread.
+    def _launch(self, goal: Pose, rep: NavigationReport, pivot: int, t_sent: float, budget: float, fc: int,
+                fixed: bool = False, forced: bool = False) -> None:
+        """Run a replan from the stance after step ``pivot`` (as the steps actually landed) on its own thread,
+        towards the waypoint a plan from there heads for (``Navigator.leg``), else ``goal``.
 
         ``fixed``: to the plan's own goal first (a held step: the same goal, from where the robot stands);
         ``forced``: even a goal no nearer than the plan's (the plan must change, not improve)."""
@@ -258,7 +267,10 @@ class Replanner:
         pivot_foot = pivot_step(self.nav.steps, pivot, self.nav.start)
         stance = stance_after_landed(self.nav, pivot)
         first_leg = other_leg(pivot_foot.foot.leg)
+        leg, goal = self.nav.leg(stance, goal, rep, pivot)
         plan_goal, plan_final = self.nav.plan_goal, self.nav.plan_final
+        if plan_goal is not None and self.nav.wps.leg_for(max(self.nav.steps)) != leg:
+            plan_goal, plan_final = None, False  # the plan heads for another waypoint: any progress is a gain
         cfg = self.cfg
 
         def work() -> tuple[Pose, bool, PlanOutcome] | None:
@@ -285,7 +297,7 @@ class Replanner:
                     return target, final, out
             return (target, final, out) if out is not None else None
 
-        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1)
+        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, leg)
         self.pending.start(work)
 
     def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
@@ -365,12 +377,12 @@ class Replanner:
             return
         self.nav.steps = {s.index: s for s in merged.steps}
         moved = float(np.linalg.norm(merged.transform.position[:2])) > 1e-3 or abs(merged.transform.yaw) > 1e-3
-        self.nav.plan_goal, self.nav.plan_final = (target if not out.partial else end_pose(new)), \
-            (final and not out.partial and not moved)
         rep.stitched += 1
         self.nav.event(rep, f"stitched a new plan at step {reply.get('pivot', pivot)} ({len(out.plan.steps)} steps, "
                              f"{1000 * out.round_trip_s:.0f} ms{', partial' if out.partial else ''}) towards "
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
+        self.nav.planned(rep, pend.leg, target if not out.partial else end_pose(new),
+                         final and not out.partial and not moved, max(self.nav.steps))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
 
@@ -383,10 +395,20 @@ class Replanner:
                 version == self._reach_checked_version:
             return
         self._reach_checked_version = version
-        goal = Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2])
+        wps = self.nav.wps
+        leg = wps.leg_for(max(self.nav.steps))
+        goal = wps.target(Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2]), leg)
         status = goal_status(self.link, stance_after(self.nav.steps, max(self.nav.steps), self.nav.start), goal,
                              self.cfg.mode)
         if status.ok or not status.final:
+            return
+        if leg < len(wps.poses):  # this waypoint, not the walk, is given up: plan on past it
+            if leg == wps.next:
+                self.nav.miss_waypoint(rep, status.reason_code, status.reason)
+                self.force = True
+            else:  # the robot has the waypoint before it still to pass: walk there, the next walk goes on
+                self.gave_up = True
+                self.nav.resume(rep, time.monotonic())
             return
         self.gave_up = True
         rep.unreachable = status.reason_code

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from common.model.errors import ServiceError
@@ -24,6 +24,7 @@ from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, Nav
 from common.walking.reanchoring import overlay_landings
 from common.walking.replanning import Replanner, WalkClock
 from common.walking.walk_report import NavigationReport
+from common.walking.waypoints import Waypoints
 
 
 class Navigator:
@@ -44,6 +45,9 @@ class Navigator:
         self.fb: dict[str, Any] = {}
         self.paused_by_us = False
         self._wait_started: float | None = None
+        self.wps = Waypoints([])
+        self._leg_checked: dict[int, int] = {}  # waypoint -> the map version the goal check last judged it on
+        self._observed = -2
         self.replanner = Replanner(self)
 
     # ------------------------------------------------------------------ helpers
@@ -77,19 +81,24 @@ class Navigator:
 
     # ------------------------------------------------------------------ the loop
 
-    def walk_to(self, goal: Pose, stop: threading.Event | None = None) -> NavigationReport:
-        """Walk until the feet centre is within ``goal_tolerance`` of ``goal`` (or it cannot, or ``stop`` is set)."""
+    def walk_to(self, goal: Pose, stop: threading.Event | None = None,
+                waypoints: Sequence[Pose] = ()) -> NavigationReport:
+        """Walk through ``waypoints`` in order (each passed within ``waypoint_tolerance``, or missed with its reason)
+        until the feet centre is within ``goal_tolerance`` of ``goal`` (or it cannot, or ``stop`` is set)."""
         stop = stop or threading.Event()
-        rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw])
+        self.wps = Waypoints(list(waypoints), self.cfg.waypoint_tolerance)
+        self._leg_checked = {}
+        rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw], waypoints=self.wps.report() if waypoints else None)
         t0 = time.monotonic()
         deadline = t0 + self.cfg.timeout
         try:
             while not stop.is_set() and time.monotonic() < deadline:
                 feet = self._feet(None)
+                self.observe(rep, feet)
                 rep.distance_to_go_m = distance(feet.center(), goal)
-                if rep.distance_to_go_m <= self.cfg.goal_tolerance:
+                if self.wps.resolved() and rep.distance_to_go_m <= self.cfg.goal_tolerance:
                     break
-                if rep.walks >= self.cfg.max_walks:
+                if rep.walks >= self.cfg.max_walks + len(self.wps.poses):
                     self.event(rep, f"gave up after {rep.walks} walks")
                     break
                 if not self._start_walk(feet, goal, rep, stop, deadline):
@@ -104,7 +113,8 @@ class Navigator:
                 feet = None
             rep.goal_error_m = distance(feet.center(), goal) if feet is not None else None
             rep.distance_to_go_m = rep.goal_error_m
-            rep.reached = rep.goal_error_m is not None and rep.goal_error_m <= self.cfg.goal_tolerance
+            rep.reached = rep.goal_error_m is not None and rep.goal_error_m <= self.cfg.goal_tolerance \
+                and self.wps.resolved()
             rep.duration_s = time.monotonic() - t0
             if stop.is_set():
                 rep.state = "STOPPED"
@@ -114,8 +124,60 @@ class Navigator:
                 rep.state = "FAILED"
             err = f"{rep.goal_error_m:.3f} m" if rep.goal_error_m is not None else "unknown distance"
             self.event(rep, f"navigation {rep.state.lower()}: {err} from the goal after "
-                            f"{rep.walks} walk(s), {rep.stitched} replan(s) stitched")
+                            f"{rep.walks} walk(s), {rep.stitched} replan(s) stitched" + self._waypoint_summary())
         return rep
+
+    # ------------------------------------------------------------------ waypoints
+
+    def _waypoint_summary(self) -> str:
+        if not self.wps.poses:
+            return ""
+        w = self.wps
+        return f"; waypoints: {len(w.done)} passed, {len(w.missed)} missed, {len(w.remaining())} left"
+
+    def observe(self, rep: NavigationReport, stance: Feet, performed: int | None = None) -> None:
+        """Mark the waypoints the robot's stance (as the feet landed) passed, or passed by too far."""
+        if self.wps.resolved():
+            return
+        missed = len(self.wps.missed)
+        for i in self.wps.observe(stance, performed):
+            self.event(rep, f"waypoint {i} ({self.wps.poses[i].x:.2f}, {self.wps.poses[i].y:.2f}) passed")
+        for m in self.wps.missed[missed:]:
+            self.event(rep, f"waypoint {m.index} missed ({m.reason_code}): {m.reason}")
+        rep.waypoints = self.wps.report()
+
+    def miss_waypoint(self, rep: NavigationReport, reason_code: str, reason: str) -> None:
+        """Give the next waypoint up with the reason; the walk goes on to the one after it (or the goal)."""
+        i = self.wps.miss(reason_code, reason)
+        rep.waypoints = self.wps.report()
+        self.event(rep, f"waypoint {i} missed ({self.wps.missed[-1].reason_code}): {reason}; going on")
+
+    def leg(self, stance: Feet, goal: Pose, rep: NavigationReport, pivot: int | None = None) -> tuple[int, Pose]:
+        """The waypoint (or, as ``len(waypoints)``, the goal) a plan from ``stance`` after step ``pivot`` heads for,
+        and its pose; a next waypoint the goal check says is beyond reach for good is missed at once (asked once
+        per map version)."""
+        while True:
+            leg = self.wps.leg_for(pivot)
+            if leg >= len(self.wps.poses):
+                return leg, goal
+            version = self.link.map_version()
+            if leg == self.wps.next and self._leg_checked.get(leg) != version:
+                self._leg_checked[leg] = version
+                status = goal_status(self.link, stance, self.wps.poses[leg], self.cfg.mode)
+                if not status.ok and status.final:
+                    self.miss_waypoint(rep, status.reason_code, status.reason)
+                    continue
+            return leg, self.wps.poses[leg]
+
+    def planned(self, rep: NavigationReport, leg: int, target: Pose, reached: bool, last_index: int) -> None:
+        """The walk's plan now heads for ``leg`` and ends at ``target`` (step ``last_index``; ``reached``: the plan
+        ends at the leg's pose). A plan through a waypoint goes on at once towards the next one."""
+        self.wps.planned(leg, reached, last_index)
+        self.plan_goal = target
+        self.plan_final = reached and leg >= len(self.wps.poses)
+        if reached and not self.plan_final:
+            self.replanner.force = True
+            self.event(rep, f"the plan reaches waypoint {leg} at step {last_index}: planning on from there")
 
     def _start_walk(self, feet: Feet, goal: Pose, rep: NavigationReport, stop: threading.Event,
                     deadline: float) -> bool:
@@ -124,10 +186,12 @@ class Navigator:
         standing_since = time.monotonic()
         wait_until = standing_since + self.cfg.max_wait
         last_failure = ""
-        beyond = self._beyond_reach(feet, goal) if rep.walks else False
+        self.wps.new_walk()
+        leg, target = self.leg(feet, goal, rep)
+        beyond = self._beyond_reach(feet, target) if rep.walks else False
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
             chosen = None
-            for cand in accepted_targets(self.link, self.cfg, feet, goal)[:MAX_TARGETS]:
+            for cand in accepted_targets(self.link, self.cfg, feet, target)[:MAX_TARGETS]:
                 if beyond and cand[1]:
                     continue  # the goal itself, which the goal check says no plan reaches: only nearer stances
                 out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
@@ -139,15 +203,25 @@ class Navigator:
                     self.event(rep, failure)
                 last_failure = failure
             if chosen is None:
-                if self._gave_up_unreachable(rep, feet, goal, time.monotonic() - standing_since, last_failure):
+                if leg < len(self.wps.poses):
+                    why = unreachable(self.link, self.cfg, feet, target, time.monotonic() - standing_since,
+                                      last_failure)
+                    if why is not None:  # this waypoint, not the walk, is given up
+                        self.miss_waypoint(rep, why.reason_code, why.reason)
+                        leg, target = self.leg(feet, goal, rep)
+                        standing_since, wait_until, last_failure = time.monotonic(), time.monotonic() + \
+                            self.cfg.max_wait, ""
+                        beyond = False
+                        continue
+                elif self._gave_up_unreachable(rep, feet, goal, time.monotonic() - standing_since, last_failure):
                     return False
                 self._publish(rep)
                 stop.wait(0.5)
                 continue
-            (target, final), plan = chosen
+            (end, final), plan = chosen
             partial = bool(plan.data.get("partial"))
             if partial:  # the planner's best so far when its time ran out: walk it, replan from it
-                target, final = end_pose(plan), False
+                end, final = end_pose(plan), False
             try:
                 reply = self.link.execute(plan, "new")
             except ServiceError as e:
@@ -159,17 +233,19 @@ class Navigator:
                 return False
             self.steps = {s.index: s.copy() for s in plan.steps}
             self.start = plan.start.copy() if plan.start is not None else feet.copy()
-            self.plan_goal, self.plan_final = target, final
             self.replanner.new_walk()  # a replan of the last walk still running is of no use to this one
+            self._observed = -2
+            self.planned(rep, leg, end, final, plan.steps[-1].index)
             self.paused_by_us = False
             self.clock = WalkClock(self.clock.ratio)
             self.fb = dict(reply.get("feedback") or {})
             rep.walk_id = int(reply.get("walk_id", -1))
             rep.walks += 1
             rep.state = "WALKING"
-            self.event(rep, f"walking: walk {rep.walk_id}, {len(plan.steps)} steps to ({target.x:.2f}, "
-                            f"{target.y:.2f})" + (" (a partial plan)" if partial else "")
-                            + (" (the goal)" if final else f", {distance(target, goal):.2f} m short of the goal"))
+            what = "the goal" if leg >= len(self.wps.poses) else f"waypoint {leg}"
+            self.event(rep, f"walking: walk {rep.walk_id}, {len(plan.steps)} steps to ({end.x:.2f}, "
+                            f"{end.y:.2f})" + (" (a partial plan)" if partial else "")
+                            + (f" ({what})" if final else f", {distance(end, target):.2f} m short of {what}"))
             return True
         if last_failure:
             self.event(rep, f"no plan from here to a stance ahead within {self.cfg.max_wait:g} s (last: "
@@ -208,6 +284,10 @@ class Navigator:
                 self.fb = fb
                 overlay_landings(self.steps, fb)
                 self.clock.observe(fb, self.steps, now)
+                done = int(fb.get("last_performed", -1))
+                if done != self._observed and done in self.steps and self.start is not None:
+                    self._observed = done
+                    self.observe(rep, stance_after(self.steps, done, self.start), done)
             fb = self.fb
             if fb.get("state") in ENDED:
                 self._end_wait(rep, now)

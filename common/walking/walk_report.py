@@ -6,7 +6,7 @@ from typing import Any
 
 #: the fields of a navigation's progress (``NavigationReport.progress``), which step control repeats in its feedback
 PROGRESS_FIELDS = ("state", "goal", "distance_to_go_m", "replans", "stitched", "refused", "failed", "skipped", "walks",
-                   "waits", "wait_s", "message")
+                   "waits", "wait_s", "message", "waypoints")
 
 
 @dataclass
@@ -33,6 +33,7 @@ class NavigationReport:
     walk_id: int = -1
     unreachable: str = ""             # why the goal was given up as beyond reach (the goal check's reason word)
     duration_s: float = 0.0
+    waypoints: dict[str, Any] | None = None  # {done, remaining, missed: [{index, reason_code, reason}]}; None: none
     events: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -46,6 +47,25 @@ class NavigationReport:
 
     def line(self) -> str:
         togo = f"{self.distance_to_go_m:.2f} m to go" if self.distance_to_go_m is not None else "distance unknown"
+        if self.waypoints:
+            w = self.waypoints
+            togo += (f"; waypoints {len(w['done'])} passed, {len(w['missed'])} missed, "
+                     f"{len(w['remaining'])} left")
         return (f"{self.state.lower()}: {togo}; replans {self.replans} (stitched {self.stitched}, refused "
                 f"{self.refused}, failed {self.failed}, skipped {self.skipped}); waits {self.waits} "
                 f"({self.wait_s:.2f} s)")
+
+
+def clean_waypoints(obj: Any, limit: int = 64) -> dict[str, Any] | None:
+    """A navigation's ``waypoints`` progress in the contract's form (plain values, at most ``limit`` of each), or
+    None when ``obj`` is not that form; for a service repeating a client's progress."""
+    if not isinstance(obj, dict):
+        return None
+    try:
+        done = [int(i) for i in obj.get("done", [])][:limit]
+        remaining = [int(i) for i in obj.get("remaining", [])][:limit]
+        missed = [{"index": int(m["index"]), "reason_code": str(m.get("reason_code", ""))[:40],
+                   "reason": str(m.get("reason", ""))[:200]} for m in obj.get("missed", [])][:limit]
+    except (KeyError, TypeError, ValueError):
+        return None
+    return {"done": done, "remaining": remaining, "missed": missed}

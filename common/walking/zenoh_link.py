@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -180,12 +180,13 @@ class ZenohNavigationLink:
 
 def walk_to(session: zenoh.Session, namespace: str, goal: Pose, *, settings: NavigationSettings | None = None,
             stop: threading.Event | None = None, say: Callable[[str], None] | None = None,
-            on_progress: Callable[[NavigationReport], None] | None = None) -> NavigationReport:
-    """Walk the robot of ``namespace`` to ``goal`` (a stance-centre pose in the world frame) and return what
-    happened. Blocks until the goal is reached, navigation gives up, or ``stop`` is set (the walk itself is
-    left to the caller to stop or pause; step control keeps it safe)."""
+            on_progress: Callable[[NavigationReport], None] | None = None,
+            waypoints: Sequence[Pose] = ()) -> NavigationReport:
+    """Walk the robot of ``namespace`` through ``waypoints`` to ``goal`` (stance-centre poses in the world frame)
+    and return what happened. Blocks until the goal is reached, navigation gives up, or ``stop`` is set (the walk
+    itself is left to the caller to stop or pause; step control keeps it safe)."""
     link = ZenohNavigationLink(session, namespace)
     try:
-        return Navigator(link, settings, say=say, on_progress=on_progress).walk_to(goal, stop)
+        return Navigator(link, settings, say=say, on_progress=on_progress).walk_to(goal, stop, waypoints)
     finally:
         link.close()

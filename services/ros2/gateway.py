@@ -257,10 +257,15 @@ class Translator:
             mesh_use_embedded_materials=False)
 
     def walk_state(self, feedback: dict[str, Any]) -> Any:
-        """std_msgs/String holding step_control's feedback as JSON (state, walk, indices, error)."""
+        """std_msgs/String holding step_control's feedback as JSON (state, walk, indices, error, and the navigation's
+        waypoints when it walks through any: done, remaining, missed)."""
         keys = ("state", "walk_id", "plan_id", "last_performed", "currently_executing", "first_changeable",
                 "queue_size", "stopped", "error_code", "message")
-        return self.T[types.STRING](data=json.dumps({k: feedback.get(k) for k in keys}, sort_keys=True))
+        out = {k: feedback.get(k) for k in keys}
+        waypoints = (feedback.get("navigation") or {}).get("waypoints")
+        if waypoints:
+            out["waypoints"] = waypoints
+        return self.T[types.STRING](data=json.dumps(out, sort_keys=True))
 
     # ------------------------------------------------------------ the PlanFootsteps action
 

@@ -41,11 +41,11 @@ def navigate(client: FootstepClient, walker: GoalWalker, request: StepPlanReques
     The one place the gateway walks. Walking goes through the live loop's navigation library (``walker``): it plans
     to the farthest stance on mapped ground and stitches replans in as the map grows, so a goal the sensor has not
     seen yet is walked to, not refused. ``on_plan(result)`` runs as soon as a plan exists (for a walk: when step
-    control took it). Raises ServiceError.
+    control took it). The request's ``waypoints`` are walked through on the way. Raises ServiceError.
     """
     if walk:
         goal = request.goal if isinstance(request.goal, Pose) else request.goal.center()
-        return walker.walk(goal, first_plan=on_plan)
+        return walker.walk(goal, first_plan=on_plan, waypoints=list(getattr(request, "waypoints", None) or []))
     result = client.plan(request, on_feedback=on_feedback)
     if on_plan is not None and result.get("ok", True) and (result.get("plan") or {}).get("steps"):
         on_plan(result)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from common.model.errors import ServiceError
@@ -78,9 +78,9 @@ class GoalWalker:
                 log.info("ros2: stopping the previous walk: %s", e.message)
 
     def walk(self, goal: Pose, first_plan: Callable[[dict[str, Any]], None] | None = None,
-             timeout: float = FIRST_PLAN_TIMEOUT) -> tuple[dict[str, Any], int]:
-        """Start walking to ``goal``; returns once step control took the first plan (the planner-result-like dict
-        and the walk id), or with the reason when navigation ended without one."""
+             timeout: float = FIRST_PLAN_TIMEOUT, waypoints: Sequence[Pose] = ()) -> tuple[dict[str, Any], int]:
+        """Start walking through ``waypoints`` to ``goal``; returns once step control took the first plan (the
+        planner-result-like dict and the walk id), or with the reason when navigation ended without one."""
         self.stop()
         first = threading.Event()
         got: dict[str, Any] = {}
@@ -102,7 +102,7 @@ class GoalWalker:
             link = ZenohNavigationLink(self.client.session, self.client.ns)
             try:
                 rep = Navigator(PublishingLink(link, on_executed), self.settings,
-                                say=lambda m: log.info("ros2: %s", m)).walk_to(goal, stop)
+                                say=lambda m: log.info("ros2: %s", m)).walk_to(goal, stop, waypoints)
                 self.last_report = rep
                 got.setdefault("report", rep)
             except Exception as e:  # reported as the goal's failure, never a dead worker

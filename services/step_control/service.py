@@ -27,7 +27,7 @@ from common.runtime.service import Service
 from common.runtime.state import service_dir, state_root
 from common.runtime.zenoh_session import add_session_args
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
-from common.walking.walk_report import PROGRESS_FIELDS
+from common.walking.walk_report import PROGRESS_FIELDS, clean_waypoints
 from services.step_control.controller_plugins import (
     SimulatedWalkingController,
     StepControllerPlugin,
@@ -183,6 +183,8 @@ class StepControlService:
                                             all(isinstance(x, (int, float)) for x in v)))}
         if isinstance(keep.get("message"), str):
             keep["message"] = keep["message"][:300]
+        if obj.get("waypoints") is not None:
+            keep["waypoints"] = clean_waypoints(obj["waypoints"])
         self.executor.set_navigation(keep)
 
     # ------------------------------------------------------------ publishing

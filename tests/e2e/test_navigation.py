@@ -1,5 +1,6 @@
 """Navigation through the real services: a goal beyond the first scan's view is walked in one walk, every
-replan stitched, and step control's feedback carries the navigation's progress."""
+replan stitched, and step control's feedback carries the navigation's progress; a walk through two waypoints
+passes both in order."""
 from __future__ import annotations
 
 import tempfile
@@ -10,11 +11,12 @@ import pytest
 
 from common.apps.launcher import Launcher
 from common.model import codec
-from common.model.messages import Pose
+from common.model.messages import Feet, Pose
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import open_session, session_options
 from common.walking.navigation_link import NavigationSettings
-from common.walking.zenoh_link import walk_to
+from common.walking.waypoints import waypoint_poses
+from common.walking.zenoh_link import ZenohNavigationLink, walk_to
 from tests.procs import STATE_ROOT
 
 
@@ -70,3 +72,40 @@ def test_walks_the_mixed_course_to_a_goal_it_could_not_see(stack):
     assert rep.wait_s <= 0.5, text
     assert seen and seen[-1]["state"] == "REACHED" and seen[-1]["stitched"] == rep.stitched, seen[-3:]
     assert any(s.get("distance_to_go_m") is not None for s in seen)
+
+
+@pytest.mark.timeout(180)
+def test_a_walk_through_two_waypoints_passes_both_and_ends_at_the_goal(stack):
+    launcher, session = stack
+    seen: list[dict] = []
+
+    def on_fb(s):
+        fb, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
+        if (fb.get("navigation") or {}).get("waypoints"):
+            seen.append(fb["navigation"]["waypoints"])
+
+    sub = session.declare_subscriber("navtest/step_control/feedback", on_fb)
+    lines: list[str] = []
+    try:
+        here = _feet(session).center()
+        goal = Pose.from_xyz_rpy(here.x + 2.4, here.y, 0.0)
+        via = waypoint_poses([(here.x + 0.8, here.y + 0.5), (here.x + 1.6, here.y - 0.4)], goal)
+        rep = walk_to(session, "navtest", goal, settings=NavigationSettings(timeout=120), say=lines.append,
+                      stop=threading.Event(), waypoints=via)
+    finally:
+        sub.undeclare()
+    text = "\n".join(lines)
+    assert rep.reached and rep.goal_error_m <= 0.05, text
+    assert rep.waypoints == {"done": [0, 1], "remaining": [], "missed": []}, text
+    assert rep.walks == 1, text  # through both without a new walk at either
+    passed = [line for line in lines if line.startswith("waypoint ")]
+    assert passed[0].startswith("waypoint 0") and passed[1].startswith("waypoint 1"), text
+    assert seen and seen[0]["remaining"][:1] == [0] and seen[-1]["done"] == [0, 1], seen[-3:]
+
+
+def _feet(session) -> Feet:
+    link = ZenohNavigationLink(session, "navtest")
+    try:
+        return link.feet()
+    finally:
+        link.close()
