@@ -45,7 +45,7 @@ def navigate(client: FootstepClient, walker: GoalWalker, request: StepPlanReques
     """
     if walk:
         goal = request.goal if isinstance(request.goal, Pose) else request.goal.center()
-        return walker.walk(goal, first_plan=on_plan, waypoints=list(getattr(request, "waypoints", None) or []))
+        return walker.walk(goal, first_plan=on_plan, waypoints=request.waypoints)
     result = client.plan(request, on_feedback=on_feedback)
     if on_plan is not None and result.get("ok", True) and (result.get("plan") or {}).get("steps"):
         on_plan(result)
