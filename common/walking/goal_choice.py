@@ -3,10 +3,12 @@ accepts, the stance a step sequence leaves the robot in, and when a goal is beyo
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
+from common.walking.body_route import route_candidates
 from common.walking.navigation_link import NavigationLink, NavigationSettings
 
 #: Most stretches of accepted stances one plan tries, farthest first, when the planner finds the farther cut off.
@@ -46,13 +48,16 @@ def stance_after(steps: dict[int, Step], index: int, start: Feet) -> Feet:
     return Feet(pivot, other) if pivot.leg == "left" else Feet(other, pivot)
 
 
-def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet,
-                     final: Pose) -> list[tuple[Pose, bool]]:
-    """One candidate per stretch of accepted stances on the line to the goal, farthest stretch first (its
-    farthest stance, and whether it is the goal). A stretch ends where the goal check refuses a stance (an
-    obstacle, unmapped ground): when the planner finds a stance cut off, the stances right behind it are
-    too, and the next stretch nearer is the one to try."""
-    cands = candidates(stance.center(), final, cfg.spacing, cfg.min_advance)
+def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet, final: Pose,
+                     route: Sequence[Pose] | None = None) -> list[tuple[Pose, bool]]:
+    """One candidate per stretch of accepted stances on the line to the goal (along ``route``, a body path, when
+    given), farthest stretch first (its farthest stance, and whether it is the goal). A stretch ends where the
+    goal check refuses a stance (an obstacle, unmapped ground): when the planner finds a stance cut off, the
+    stances right behind it are too, and the next stretch nearer is the one to try."""
+    if route:
+        cands = route_candidates(route, stance.center(), final, cfg.spacing, cfg.min_advance, cfg.route_horizon)
+    else:
+        cands = candidates(stance.center(), final, cfg.spacing, cfg.min_advance)
     verdicts = link.check_goals(stance, cands, cfg.mode)
     out: list[tuple[Pose, bool]] = []
     prev_ok = False

@@ -4,6 +4,7 @@ The Zenoh implementation of the link is ``common.walking.zenoh_link``; tests use
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -35,6 +36,10 @@ class NavigationSettings:
     timeout: float = 900.0            # s: the whole navigation
     mode: str = "3d"
     max_walks: int = 4                # walks started (a walk that ended short is followed by a new one)
+    body_path_distance: float | None = None  # m: farther goals are walked along a body path (None: the set's)
+    body_path_time: float = 0.2       # s: a body path query's search time (planner/body_path max_time)
+    body_path_interval: float = 1.0   # s: least time between two body path queries while walking
+    route_horizon: float = 8.0        # m along a body path: farthest candidate stance before its end
 
 
 @dataclass
@@ -47,6 +52,31 @@ class PlanOutcome:
     stats: dict[str, Any] = field(default_factory=dict)
     partial: bool = False
     round_trip_s: float = 0.0
+
+
+@dataclass
+class BodyPathAnswer:
+    """A ``planner/body_path`` reply (``schemas/body_path_result.json``) and how long the question took."""
+
+    status: str
+    path: list[Pose]
+    reason_code: str = ""
+    reason: str = ""
+    length_m: float = 0.0
+    known_fraction: float = 0.0
+    elapsed_ms: float = 0.0
+    terrain_version: int = -1
+    round_trip_s: float = 0.0
+
+    @property
+    def found(self) -> bool:
+        return self.status == "FOUND"
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], round_trip_s: float = 0.0) -> BodyPathAnswer:
+        return cls(str(d["status"]), [Pose.from_dict(p) for p in d.get("path") or []], str(d.get("reason_code", "")),
+                   str(d.get("reason", "")), float(d.get("length_m", 0.0)), float(d.get("known_fraction", 0.0)),
+                   float(d.get("elapsed_ms", 0.0)), int(d.get("terrain_version", -1)), round_trip_s)
 
 
 class NavigationLink(Protocol):
@@ -68,6 +98,14 @@ class NavigationLink(Protocol):
              mode: str) -> PlanOutcome: ...
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel: ...
+
+    def body_path(self, start: Feet, goal: Pose, waypoints: Sequence[Pose] = (),
+                  max_time: float = 0.2) -> BodyPathAnswer:
+        """The planner's body path from ``start`` through ``waypoints`` to ``goal`` (planner/body_path);
+        ServiceError when there is no answer in time or the request is refused."""
+
+    def body_path_distance(self) -> float:
+        """Metres beyond which a goal is walked along a body path (the active set's ``body_path/min_distance``)."""
 
     def execute(self, plan: StepPlan, mode: str) -> dict[str, Any]: ...
 

@@ -189,6 +189,7 @@ class Replanner:
         urgent = urgent_replan(fb, self.last_off)
         if urgent is not None and urgent.key != self.done_key and self._replan_now(goal, rep, fb, now, urgent):
             return
+        self.nav.refresh_route(rep, goal)
         version = self.link.map_version()
         if self.nav.plan_final:
             done = int(fb.get("last_performed", -1))
@@ -267,7 +268,9 @@ class Replanner:
         pivot_foot = pivot_step(self.nav.steps, pivot, self.nav.start)
         stance = stance_after_landed(self.nav, pivot)
         first_leg = other_leg(pivot_foot.foot.leg)
-        leg, goal = self.nav.leg(stance, goal, rep, pivot)
+        leg, target = self.nav.leg(stance, goal, rep, pivot)
+        route = self.nav.route_for(stance, goal, leg)
+        goal = target
         plan_goal, plan_final = self.nav.plan_goal, self.nav.plan_final
         if plan_goal is not None and self.nav.wps.leg_for(max(self.nav.steps)) != leg:
             plan_goal, plan_final = None, False  # the plan heads for another waypoint: any progress is a gain
@@ -281,7 +284,7 @@ class Replanner:
                 out = self.link.plan(stance, plan_goal, first_leg, budget, True, cfg.mode)
                 if out.plan is not None and out.plan.steps:
                     return plan_goal, plan_final, out
-            found = accepted_targets(self.link, cfg, stance, goal)
+            found = accepted_targets(self.link, cfg, stance, goal, route)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
             for k, (target, final) in enumerate(found[:MAX_TARGETS]):
@@ -400,7 +403,7 @@ class Replanner:
         goal = wps.target(Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2]), leg)
         status = goal_status(self.link, stance_after(self.nav.steps, max(self.nav.steps), self.nav.start), goal,
                              self.cfg.mode)
-        if status.ok or not status.final:
+        if status.ok or not status.final or self.nav.beyond_the_map(status, goal):
             return
         if leg < len(wps.poses):  # this waypoint, not the walk, is given up: plan on past it
             if leg == wps.next:

@@ -11,6 +11,7 @@ from typing import Any
 
 from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
+from common.walking.body_route import BodyRoute
 from common.walking.goal_choice import (
     MAX_TARGETS,
     accepted_targets,
@@ -46,8 +47,10 @@ class Navigator:
         self.paused_by_us = False
         self._wait_started: float | None = None
         self.wps = Waypoints([])
+        self.route = BodyRoute(link, self.cfg)
         self._leg_checked: dict[int, int] = {}  # waypoint -> the map version the goal check last judged it on
         self._observed = -2
+        self._asked = -2
         self.replanner = Replanner(self)
 
     # ------------------------------------------------------------------ helpers
@@ -87,6 +90,7 @@ class Navigator:
         until the feet centre is within ``goal_tolerance`` of ``goal`` (or it cannot, or ``stop`` is set)."""
         stop = stop or threading.Event()
         self.wps = Waypoints(list(waypoints), self.cfg.waypoint_tolerance)
+        self.route = BodyRoute(self.link, self.cfg)
         self._leg_checked = {}
         rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw], waypoints=self.wps.report() if waypoints else None)
         t0 = time.monotonic()
@@ -116,6 +120,7 @@ class Navigator:
             rep.reached = rep.goal_error_m is not None and rep.goal_error_m <= self.cfg.goal_tolerance \
                 and self.wps.resolved()
             rep.duration_s = time.monotonic() - t0
+            rep.body_path_ms = list(self.route.round_trips_ms)
             if stop.is_set():
                 rep.state = "STOPPED"
             elif rep.reached:
@@ -158,8 +163,15 @@ class Navigator:
         per map version)."""
         while True:
             leg = self.wps.leg_for(pivot)
+            walled = self.route.no_path(self.wps.target(goal, leg))
             if leg >= len(self.wps.poses):
-                return leg, goal
+                if walled is None:
+                    return leg, goal
+                self._give_up_goal(rep, walled, goal)
+                return leg, walled.path[-1].copy()
+            if walled is not None and leg == self.wps.next:
+                self.miss_waypoint(rep, walled.reason_code, walled.reason)
+                continue
             version = self.link.map_version()
             if leg == self.wps.next and self._leg_checked.get(leg) != version:
                 self._leg_checked[leg] = version
@@ -168,6 +180,55 @@ class Navigator:
                     self.miss_waypoint(rep, status.reason_code, status.reason)
                     continue
             return leg, self.wps.poses[leg]
+
+    # ------------------------------------------------------------------ the body path
+
+    def route_for(self, stance: Feet, goal: Pose, leg: int) -> list[Pose] | None:
+        """The body path a plan to ``leg`` follows: the latest one for it when the walk follows a body path there
+        (a far target) or it is walled off; None: the straight line."""
+        target = self.wps.target(goal, leg)
+        if self.route.no_path(target) is not None or self.route.wanted(stance, target):
+            return self.route.path_for(target)
+        return None
+
+    def refresh_route(self, rep: NavigationReport, goal: Pose) -> None:
+        """While walking: re-ask the body path as the map grows, when the walk follows one or the robot stands
+        held; a NO_PATH that came in since makes the walk replan for the path's end now."""
+        if self.plan_final or self.start is None or not self.steps:
+            return
+        target = self.wps.target(goal, self.wps.leg_for(max(self.steps)))
+        feet = stance_after(self.steps, max(self.steps), self.start)
+        if self.paused_by_us or self.route.wanted(feet, target):
+            self.route.refresh(self._feet(feet), target, self.link.map_version())
+        if self.route.news:
+            self.route.news = False
+            self.replanner.force = True
+
+    def _give_up_goal(self, rep: NavigationReport, walled: Any, goal: Pose) -> None:
+        """Say, once, that the body path finds the goal walled off and where the walk stops instead."""
+        if rep.unreachable:
+            return
+        rep.unreachable = walled.reason_code
+        end = walled.path[-1] if walled.path else None
+        where = f"({end.x:.2f}, {end.y:.2f}), {distance(end, goal):.2f} m from the goal" if end else "here"
+        self.event(rep, f"the goal cannot be reached ({walled.reason_code}): {walled.reason} (body path, answered "
+                        f"in {1000 * walled.round_trip_s:.0f} ms); stopping at the nearest reachable stance, {where}")
+
+    def _dead_end(self, rep: NavigationReport, feet: Feet, goal: Pose, leg: int, target: Pose) -> bool:
+        """Whether the robot already stands at the end of a walled-off goal's body path (no walk gets nearer)."""
+        if leg < len(self.wps.poses) or self.route.no_path(goal) is None:
+            return False
+        return distance(feet.center(), target) <= self.cfg.min_advance
+
+    def _ask_route(self, feet: Feet, goal: Pose, leg: int) -> bool:
+        """Ask the body path now (the robot stands) once per map version; True when it finds the target walled
+        off (the leg's target changes)."""
+        target = self.wps.target(goal, leg)
+        if self.route.no_path(target) is not None or self._asked == self.link.map_version():
+            return False
+        self._asked = self.link.map_version()
+        self.route.ask(feet, target)
+        return self.route.no_path(target) is not None
 
     def planned(self, rep: NavigationReport, leg: int, target: Pose, reached: bool, last_index: int) -> None:
         """The walk's plan now heads for ``leg`` and ends at ``target`` (step ``last_index``; ``reached``: the plan
@@ -188,10 +249,17 @@ class Navigator:
         last_failure = ""
         self.wps.new_walk()
         leg, target = self.leg(feet, goal, rep)
-        beyond = self._beyond_reach(feet, target) if rep.walks else False
+        if self.route.wanted(feet, target) and self._ask_route(feet, goal, leg):
+            leg, target = self.leg(feet, goal, rep)
+        beyond = self._beyond_reach(feet, target) if rep.walks and not rep.unreachable else False
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
+            if self._dead_end(rep, feet, goal, leg, target):
+                self.event(rep, f"the robot stands at the nearest reachable stance, {distance(feet.center(), goal):.2f}"
+                                " m from the goal: no walk gets nearer")
+                return False
             chosen = None
-            for cand in accepted_targets(self.link, self.cfg, feet, target)[:MAX_TARGETS]:
+            route = self.route_for(feet, goal, leg)
+            for cand in accepted_targets(self.link, self.cfg, feet, target, route)[:MAX_TARGETS]:
                 if beyond and cand[1]:
                     continue  # the goal itself, which the goal check says no plan reaches: only nearer stances
                 out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
@@ -203,6 +271,13 @@ class Navigator:
                     self.event(rep, failure)
                 last_failure = failure
             if chosen is None:
+                if self._ask_route(feet, goal, leg):  # walled off: head for the body path's end instead
+                    leg, target = self.leg(feet, goal, rep)
+                    beyond = False
+                    continue
+                if leg >= len(self.wps.poses) and rep.unreachable:
+                    self.event(rep, "no plan gets nearer the walled-off goal than here")
+                    return False
                 if leg < len(self.wps.poses):
                     why = unreachable(self.link, self.cfg, feet, target, time.monotonic() - standing_since,
                                       last_failure)
@@ -258,14 +333,20 @@ class Navigator:
         """Whether the goal check says, for good, that no plan from ``feet`` reaches the goal (after a walk that
         ended short: the next one then heads only for nearer stances, never into the goal's partial plans)."""
         status = goal_status(self.link, feet, goal, self.cfg.mode)
-        return not status.ok and status.final
+        return not status.ok and status.final and not self.beyond_the_map(status, goal)
+
+    def beyond_the_map(self, status: Any, goal: Pose) -> bool:
+        """Whether the goal check's final verdict is only that the goal lies off the map while a body path leads
+        there (walking along it brings the goal onto the map)."""
+        return status.reason_code == "OFF_MAP" and self.route.path_for(goal) is not None \
+            and self.route.no_path(goal) is None
 
     def _gave_up_unreachable(self, rep: NavigationReport, feet: Feet, goal: Pose, standing_s: float,
                              last_failure: str) -> bool:
         """Give the goal up, saying why, when the robot standing on ``feet`` can get no nearer and the goal check
         says it is beyond reach (``goal_choice.unreachable``); True if it did."""
         why = unreachable(self.link, self.cfg, feet, goal, standing_s, last_failure)
-        if why is None:
+        if why is None or self.beyond_the_map(why, goal):
             return False
         rep.unreachable = why.reason_code or "NO_PATH"
         self.event(rep, f"the goal cannot be reached ({rep.unreachable}): {why.reason}; stopping at the nearest "

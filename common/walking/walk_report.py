@@ -33,6 +33,7 @@ class NavigationReport:
     walk_id: int = -1
     unreachable: str = ""             # why the goal was given up as beyond reach (the goal check's reason word)
     duration_s: float = 0.0
+    body_path_ms: list[float] = field(default_factory=list)  # round trips of the body path queries
     waypoints: dict[str, Any] | None = None  # {done, remaining, missed: [{index, reason_code, reason}]}; None: none
     events: list[str] = field(default_factory=list)
 

@@ -19,8 +19,9 @@ from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
 from common.pluginlib.config import parameter_sets
+from common.pluginlib.params import ParameterSet
 from common.runtime.client import request_once
-from common.walking.navigation_link import NavigationSettings, PlanOutcome, error_outcome
+from common.walking.navigation_link import BodyPathAnswer, NavigationSettings, PlanOutcome, error_outcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
 from common.walking.walk_driver import Navigator
@@ -30,6 +31,10 @@ from common.walking.walk_report import NavigationReport
 PLAN_SLACK = 5.0
 #: Most navigation progress messages a second.
 REPORT_RATE = 5.0
+#: Seconds a body path query may take beyond its search time.
+BODY_PATH_SLACK = 1.0
+#: ``body_path/min_distance`` when the planner's set has none (the shipped sets' value).
+BODY_PATH_DISTANCE = 3.0
 
 
 class ZenohNavigationLink:
@@ -49,6 +54,7 @@ class ZenohNavigationLink:
                       session.declare_subscriber(self._key("step_control/feedback"), self._on_feedback),
                       session.declare_subscriber(self._key("terrain/update"), self._on_update)]
         self.reach = ReachabilitySets(params_fetcher(self.get), parameter_sets)
+        self._body_distance: float | None = None
 
     def _key(self, suffix: str) -> str:
         return f"{self.ns}/{suffix}"
@@ -150,6 +156,34 @@ class ZenohNavigationLink:
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel:
         return self.reach.model_for(plan)
+
+    def body_path(self, start: Feet, goal: Pose, waypoints: Sequence[Pose] = (),
+                  max_time: float = 0.2) -> BodyPathAnswer:
+        req: dict[str, Any] = {"id": f"nav-bp-{uuid.uuid4().hex[:8]}", "start": start.to_dict(),
+                               "goal": goal.to_dict(), "max_time": float(max_time)}
+        if waypoints:
+            req["waypoints"] = [p.to_dict() for p in waypoints]
+        timeout = max_time + BODY_PATH_SLACK
+        t0 = time.monotonic()
+        try:
+            obj = self.get("planner/body_path", req, timeout)
+        except ServiceError as e:
+            if e.code != ErrorCode.TIMEOUT:
+                raise
+            raise ServiceError(ErrorCode.TIMEOUT, f"no body path from {self._key('planner/body_path')} within "
+                                                  f"{timeout:g} s (is the planner up, with a body path planner in "
+                                                  f"its plugin set?): {e.message}") from None
+        return BodyPathAnswer.from_dict(obj, time.monotonic() - t0)
+
+    def body_path_distance(self) -> float:
+        if self._body_distance is None:
+            try:
+                reply = self.get("params/active/planner", timeout=2.0)
+                ps = ParameterSet.from_dict(reply.get("parameter_set", reply))
+                self._body_distance = float(ps.get("body_path/min_distance", BODY_PATH_DISTANCE))
+            except (ServiceError, AttributeError, KeyError, TypeError, ValueError):
+                return BODY_PATH_DISTANCE  # asked again next time: the params service may come up
+        return self._body_distance
 
     def execute(self, plan: StepPlan, mode: str) -> dict[str, Any]:
         return self.get("step_control/execute", {"plan": plan.to_dict(), "mode": mode}, 10.0)

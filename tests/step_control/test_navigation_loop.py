@@ -15,11 +15,12 @@ from common.pluginlib.params import ParameterSet
 from common.sim.worlds import make_world, rasterize
 from common.terrain.terrain_map import ElevationMap
 from common.walking.goal_choice import candidates, stance_after
-from common.walking.navigation_link import NavigationSettings, PlanOutcome
+from common.walking.navigation_link import BodyPathAnswer, NavigationSettings, PlanOutcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.replanning import WalkClock
 from common.walking.walk_driver import Navigator
 from services.planner.planner import Planner
+from services.planner.route import body_path_reply
 from services.planner.verdicts.goal_check import check_goals
 from services.step_control.controller_plugins import SimulatedWalkingController
 from services.step_control.executor_params import ExecutorParams
@@ -102,6 +103,17 @@ class InProcessLink:
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel:
         return ReachabilityModel.from_params(self.params)
+
+    def body_path(self, start, goal, waypoints=(), max_time=0.2) -> BodyPathAnswer:
+        with self.lock:
+            terrain = self._map()
+        t0 = time.monotonic()
+        reply = body_path_reply({"start": start.to_dict(), "goal": goal.to_dict(), "max_time": max_time,
+                                 "waypoints": [p.to_dict() for p in waypoints]}, self.planner, terrain, start)
+        return BodyPathAnswer.from_dict(reply, time.monotonic() - t0)
+
+    def body_path_distance(self) -> float:
+        return float(self.params.get("body_path/min_distance", 3.0))
 
     def execute(self, plan: StepPlan, mode: str) -> dict:
         return self.ex.execute(plan, mode)

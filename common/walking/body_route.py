@@ -1,0 +1,135 @@
+"""A walk's body path (``planner/body_path``): when a walk follows one (goals farther than the parameter set's
+``body_path/min_distance``, or off the map), the candidate stances along it, the path re-asked as the map grows
+(each new terrain version, at most every ``body_path_interval``), and NO_PATH: the target is walled off, so the
+walk heads for the path's end (the reachable stance nearest it) and gives the target up there.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from common.model.errors import ServiceError
+from common.model.messages import Feet, Pose
+from common.walking.navigation_link import BodyPathAnswer, NavigationLink, NavigationSettings
+
+#: reason words of a NO_PATH that a later, bigger map cannot undo soon enough to wait for (TIMEOUT is not one)
+GIVE_UP = ("ENCLOSED", "START_BLOCKED", "GOAL_BLOCKED", "OFF_MAP_LIMIT")
+
+
+def route_candidates(path: Sequence[Pose], origin: Pose, end: Pose, spacing: float, min_advance: float,
+                     horizon: float) -> list[Pose]:
+    """Stances along the polyline ``path`` like ``goal_choice.candidates`` along a line: ``end`` first, then every
+    ``spacing`` back along the path from at most ``horizon`` ahead of the point nearest ``origin`` to
+    ``min_advance`` ahead of it, each facing along the path."""
+    pts = np.array([[p.x, p.y] for p in path], dtype=float)
+    if len(pts) < 2:
+        return [end]
+    seg = pts[1:] - pts[:-1]
+    lens = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(lens)])
+    o = np.array([origin.x, origin.y])
+    t = np.clip(np.einsum("ij,ij->i", o - pts[:-1], seg) / np.maximum(lens ** 2, 1e-12), 0.0, 1.0)
+    near = np.hypot(*(pts[:-1] + t[:, None] * seg - o).T)
+    k = int(np.argmin(near))
+    s0, total = float(cum[k] + t[k] * lens[k]), float(cum[-1])
+    out = [end]
+    s = min(total - spacing, s0 + horizon)
+    while s >= s0 + min_advance - 1e-9:
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(lens) - 1)
+        f = (s - cum[i]) / max(lens[i], 1e-12)
+        x, y = pts[i] + f * seg[i]
+        out.append(Pose.from_xyz_rpy(float(x), float(y), end.z, yaw=math.atan2(seg[i][1], seg[i][0])))
+        s -= spacing
+    return out
+
+
+def _same(a: Pose, b: Pose) -> bool:
+    return abs(a.x - b.x) < 1e-6 and abs(a.y - b.y) < 1e-6
+
+
+class BodyRoute:
+    """The latest body path of one navigation towards one target, asked now (``ask``, the robot stands) or in
+    the background as the map grows (``refresh``); what it means for the walk (``path_for``, ``no_path``)."""
+
+    def __init__(self, link: NavigationLink, cfg: NavigationSettings):
+        self.link, self.cfg = link, cfg
+        self.answer: BodyPathAnswer | None = None
+        self.target: Pose | None = None
+        self.error = ""
+        self.round_trips_ms: list[float] = []
+        self.news = False  # a NO_PATH came in the background that the walk has not acted on yet
+        self._asked_version = -2
+        self._asked_at = -math.inf
+        self._busy = False
+        self._lock = threading.Lock()
+        self._distance: float | None = cfg.body_path_distance
+
+    def distance(self) -> float:
+        if self._distance is None:
+            self._distance = float(self.link.body_path_distance())
+        return self._distance
+
+    def wanted(self, stance: Feet, target: Pose) -> bool:
+        """Whether the walk to ``target`` follows a body path: a target farther than the set's distance."""
+        c = stance.center()
+        return math.hypot(target.x - c.x, target.y - c.y) > self.distance()
+
+    def ask(self, stance: Feet, target: Pose, version: int | None = None) -> BodyPathAnswer | None:
+        """The body path from ``stance`` to ``target`` now (None, with ``error`` said, when the planner gave none)."""
+        with self._lock:
+            self._asked_version = version if version is not None else self.link.map_version()
+            self._asked_at = time.monotonic()
+        try:
+            ans = self.link.body_path(stance, target, max_time=self.cfg.body_path_time)
+        except ServiceError as e:
+            self.error = e.message
+            return None
+        with self._lock:
+            self.round_trips_ms = (self.round_trips_ms + [1000.0 * ans.round_trip_s])[-200:]
+            if self.target is None or not _same(self.target, target) or self.answer is None or \
+                    self.answer.terrain_version <= ans.terrain_version:
+                self.answer, self.target, self.error = ans, target.copy(), ""
+        return ans
+
+    def refresh(self, stance: Feet, target: Pose, version: int) -> None:
+        """Ask again in the background when the map grew since the last question and the interval has passed."""
+        with self._lock:
+            if self._busy or version == self._asked_version or \
+                    time.monotonic() - self._asked_at < self.cfg.body_path_interval:
+                return
+            self._busy = True
+
+        def run() -> None:
+            try:
+                ans = self.ask(stance, target, version)
+                if ans is not None and self.no_path(target) is not None:
+                    self.news = True
+            finally:
+                with self._lock:
+                    self._busy = False
+        threading.Thread(target=run, name="navigation-body-path", daemon=True).start()
+
+    def _for(self, target: Pose) -> BodyPathAnswer | None:
+        with self._lock:
+            if self.answer is None or self.target is None or not _same(self.target, target):
+                return None
+            return self.answer
+
+    def path_for(self, target: Pose) -> list[Pose] | None:
+        """The latest body path to ``target`` (FOUND, or NO_PATH up to its reachable end), if any."""
+        ans = self._for(target)
+        return list(ans.path) if ans is not None and len(ans.path) >= 2 else None
+
+    def no_path(self, target: Pose) -> BodyPathAnswer | None:
+        """The latest answer for ``target`` when it says the target is walled off (a give-up reason word)."""
+        ans = self._for(target)
+        return ans if ans is not None and not ans.found and ans.reason_code in GIVE_UP else None
+
+    def end(self, target: Pose) -> Pose | None:
+        """Where a walk to a walled-off ``target`` stops: its NO_PATH path's end (None: no such answer)."""
+        ans = self.no_path(target)
+        return ans.path[-1].copy() if ans is not None and ans.path else None
