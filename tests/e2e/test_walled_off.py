@@ -1,0 +1,65 @@
+"""A goal walled off inside a closed pen, through the real services and the sim sensor: the body path query
+answers NO_PATH (ENCLOSED) within 0.5 s of the question, and the walk stops at the nearest reachable stance with
+that reason instead of standing and waiting for a map that will not change."""
+from __future__ import annotations
+
+import tempfile
+import threading
+import time
+
+import pytest
+
+from common.apps.launcher import Launcher
+from common.model.messages import Pose
+from common.runtime.client import FootstepClient
+from common.runtime.zenoh_session import open_session, session_options
+from common.walking.navigation_link import NavigationSettings
+from common.walking.zenoh_link import walk_to
+from tests.procs import STATE_ROOT
+
+NS = "walledtest"
+
+
+@pytest.fixture(scope="module")
+def stack():
+    state = tempfile.mkdtemp(prefix="walled-", dir=STATE_ROOT)
+    launcher = Launcher(NS, None, "off", state, f"{state}/logs")
+    launcher.start()
+    session = None
+    try:
+        missing = launcher.wait_ready(120.0)
+        assert not missing, f"services not up: {missing} (logs in {state}/logs)"
+        session = open_session(session_options(connect=launcher.endpoint, mode="client", namespace=NS))
+        client = FootstepClient(session, NS)
+        cur = client.request("params/sets/step_control")
+        client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
+                                         "params": {"simulation": {"speed_factor": 0.25}}})
+        launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", "pen_goal", "--rate", "5",
+                                    *launcher.common_flags()])
+        yield launcher, session
+    finally:
+        if session is not None:
+            session.close()
+        launcher.stop()
+
+
+@pytest.mark.timeout(240)
+def test_a_walled_off_goal_is_answered_in_time_and_the_walk_stops_saying_why(stack):
+    _launcher, session = stack
+    goal = Pose.from_xyz_rpy(3.0, 0.0, 0.0)
+    lines: list[str] = []
+    rep = walk_to(session, NS, goal, settings=NavigationSettings(timeout=150, body_path_distance=1.0),
+                  say=lines.append, stop=threading.Event())
+    text = "\n".join(lines)
+    assert not rep.reached and rep.unreachable == "ENCLOSED", text
+    said = [line for line in lines if line.startswith("the goal cannot be reached (ENCLOSED)")]
+    assert said and "body path, answered in" in said[0], text
+    assert rep.max_wait_s < 5.0, text  # not the 30 s of standing for a map that does not change
+    assert rep.goal_error_m is not None and 0.6 < rep.goal_error_m < 1.6, text  # before the pen's wall
+    client = FootstepClient(session, NS)
+    t0 = time.monotonic()
+    ans = client.request("planner/body_path", {"goal": goal.to_dict()}, timeout=2.0)
+    took = time.monotonic() - t0
+    assert ans["status"] == "NO_PATH" and ans["reason_code"] == "ENCLOSED", ans
+    assert took <= 0.5, f"the body path took {took:.3f} s to say NO_PATH"
+    assert max(rep.body_path_ms) <= 500.0, rep.body_path_ms
