@@ -25,17 +25,10 @@ def route_candidates(path: Sequence[Pose], origin: Pose, end: Pose, spacing: flo
     """Stances along the polyline ``path`` like ``goal_choice.candidates`` along a line: ``end`` first, then every
     ``spacing`` back along the path from at most ``horizon`` ahead of the point nearest ``origin`` to
     ``min_advance`` ahead of it, each facing along the path."""
-    pts = np.array([[p.x, p.y] for p in path], dtype=float)
-    if len(pts) < 2:
+    if len(path) < 2:
         return [end]
-    seg = pts[1:] - pts[:-1]
-    lens = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate([[0.0], np.cumsum(lens)])
-    o = np.array([origin.x, origin.y])
-    t = np.clip(np.einsum("ij,ij->i", o - pts[:-1], seg) / np.maximum(lens ** 2, 1e-12), 0.0, 1.0)
-    near = np.hypot(*(pts[:-1] + t[:, None] * seg - o).T)
-    k = int(np.argmin(near))
-    s0, total = float(cum[k] + t[k] * lens[k]), float(cum[-1])
+    pts, seg, lens, cum = _polyline(path)
+    s0, total = arc_position(path, origin), float(cum[-1])
     out = [end]
     s = min(total - spacing, s0 + horizon)
     while s >= s0 + min_advance - 1e-9:
@@ -45,6 +38,24 @@ def route_candidates(path: Sequence[Pose], origin: Pose, end: Pose, spacing: flo
         out.append(Pose.from_xyz_rpy(float(x), float(y), end.z, yaw=math.atan2(seg[i][1], seg[i][0])))
         s -= spacing
     return out
+
+
+def _polyline(path: Sequence[Pose]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    pts = np.array([[p.x, p.y] for p in path], dtype=float)
+    seg = pts[1:] - pts[:-1]
+    lens = np.hypot(seg[:, 0], seg[:, 1])
+    return pts, seg, lens, np.concatenate([[0.0], np.cumsum(lens)])
+
+
+def arc_position(path: Sequence[Pose], p: Pose) -> float:
+    """How far along the polyline ``path`` (metres from its start) the point nearest ``p`` lies."""
+    if len(path) < 2:
+        return 0.0
+    pts, seg, lens, cum = _polyline(path)
+    o = np.array([p.x, p.y])
+    t = np.clip(np.einsum("ij,ij->i", o - pts[:-1], seg) / np.maximum(lens ** 2, 1e-12), 0.0, 1.0)
+    k = int(np.argmin(np.hypot(*(pts[:-1] + t[:, None] * seg - o).T)))
+    return float(cum[k] + t[k] * lens[k])
 
 
 def _same(a: Pose, b: Pose) -> bool:
@@ -62,6 +73,7 @@ class BodyRoute:
         self.error = ""
         self.round_trips_ms: list[float] = []
         self.news = False  # a NO_PATH came in the background that the walk has not acted on yet
+        self.engaged = False  # the walk has tried stances along the body path: keep it fresh as the map grows
         self._asked_version = -2
         self._asked_at = -math.inf
         self._busy = False

@@ -3,12 +3,12 @@ accepts, the stance a step sequence leaves the robot in, and when a goal is beyo
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.body_route import route_candidates
+from common.walking.body_route import arc_position, route_candidates
 from common.walking.navigation_link import NavigationLink, NavigationSettings
 
 #: Most stretches of accepted stances one plan tries, farthest first, when the planner finds the farther cut off.
@@ -67,6 +67,36 @@ def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet
             out.append((cands[i], i == 0))
         prev_ok = ok
     return out
+
+
+def gaining(found: list[tuple[Pose, bool]], goal: Pose, plan_goal: Pose | None, min_gain: float,
+            route: Sequence[Pose] | None = None) -> list[tuple[Pose, bool]]:
+    """The targets, farthest first, up to the first that gets no nearer the goal than the plan's own goal by
+    ``min_gain`` (all without a plan goal): nearer in a straight line, or along ``route`` (a body path)."""
+    if plan_goal is None:
+        return list(found)
+    out = []
+    for target, final in found:
+        if not final:
+            if route:
+                if arc_position(route, target) < arc_position(route, plan_goal) + min_gain:
+                    break
+            elif distance(target, goal) > distance(plan_goal, goal) - min_gain:
+                break
+        out.append((target, final))
+    return out
+
+
+def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose, bool]], stance: Feet, goal: Pose,
+          route: Sequence[Pose] | None, gain_from: Pose | None, body: Any = None) -> Iterator[tuple[Pose, bool]]:
+    """The targets a plan tries in turn: the straight line's (``found``), then, for a far goal whose straight line
+    gives no plan, those along its body path (``route``; ``body``, its ``BodyRoute``, is then marked engaged)."""
+    yield from found[:MAX_TARGETS]
+    if route:
+        if body is not None:
+            body.engaged = True
+        along = accepted_targets(link, cfg, stance, goal, route)
+        yield from gaining(along, goal, gain_from, cfg.min_gain, route)[:MAX_TARGETS]
 
 
 def end_pose(plan: StepPlan) -> Pose:

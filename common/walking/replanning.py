@@ -20,7 +20,7 @@ import numpy as np
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, goal_status, stance_after
+from common.walking.goal_choice import accepted_targets, distance, end_pose, gaining, goal_status, stance_after, tries
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
 from common.walking.reanchoring import Urgent, overlay_landings, pivot_step, urgent_replan
 from common.walking.stitching import StitchError, stitch_steps
@@ -284,13 +284,12 @@ class Replanner:
                 out = self.link.plan(stance, plan_goal, first_leg, budget, True, cfg.mode)
                 if out.plan is not None and out.plan.steps:
                     return plan_goal, plan_final, out
-            found = accepted_targets(self.link, cfg, stance, goal, route)
+            gain_from = None if forced else plan_goal
+            found = gaining(accepted_targets(self.link, cfg, stance, goal), goal, gain_from, cfg.min_gain)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
-            for k, (target, final) in enumerate(found[:MAX_TARGETS]):
-                if not forced and not final and plan_goal is not None and \
-                        distance(target, goal) > distance(plan_goal, goal) - cfg.min_gain:
-                    break
+            for k, (target, final) in enumerate(tries(self.link, cfg, found, stance, goal, route, gain_from,
+                                                      self.nav.route)):
                 spent = time.monotonic() - t_check
                 left = budget if math.isinf(t_sent) else budget - spent
                 if k > 0 and left < cfg.min_budget:

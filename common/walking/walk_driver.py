@@ -13,12 +13,12 @@ from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
 from common.walking.body_route import BodyRoute
 from common.walking.goal_choice import (
-    MAX_TARGETS,
     accepted_targets,
     distance,
     end_pose,
     goal_status,
     stance_after,
+    tries,
     unreachable,
 )
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
@@ -198,7 +198,7 @@ class Navigator:
             return
         target = self.wps.target(goal, self.wps.leg_for(max(self.steps)))
         feet = stance_after(self.steps, max(self.steps), self.start)
-        if self.paused_by_us or self.route.wanted(feet, target):
+        if self.paused_by_us or (self.route.engaged and self.route.wanted(feet, target)):
             self.route.refresh(self._feet(feet), target, self.link.map_version())
         if self.route.news:
             self.route.news = False
@@ -258,8 +258,9 @@ class Navigator:
                                 " m from the goal: no walk gets nearer")
                 return False
             chosen = None
-            route = self.route_for(feet, goal, leg)
-            for cand in accepted_targets(self.link, self.cfg, feet, target, route)[:MAX_TARGETS]:
+            found = accepted_targets(self.link, self.cfg, feet, target)
+            for cand in tries(self.link, self.cfg, found, feet, target, self.route_for(feet, goal, leg), None,
+                              self.route):
                 if beyond and cand[1]:
                     continue  # the goal itself, which the goal check says no plan reaches: only nearer stances
                 out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
