@@ -16,8 +16,9 @@ from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose
 from common.walking.navigation_link import BodyPathAnswer, NavigationLink, NavigationSettings
 
-#: reason words of a NO_PATH that a later, bigger map cannot undo soon enough to wait for (TIMEOUT is not one)
-GIVE_UP = ("ENCLOSED", "START_BLOCKED", "GOAL_BLOCKED", "OFF_MAP_LIMIT")
+#: reason words of a NO_PATH that say the target is walled off (not TIMEOUT, nor OFF_MAP_LIMIT: a way may lie
+#: beyond the search area)
+GIVE_UP = ("ENCLOSED", "START_BLOCKED", "GOAL_BLOCKED")
 
 
 def route_candidates(path: Sequence[Pose], origin: Pose, end: Pose, spacing: float, min_advance: float,
@@ -72,7 +73,7 @@ class BodyRoute:
         self.target: Pose | None = None
         self.error = ""
         self.round_trips_ms: list[float] = []
-        self.news = False  # a NO_PATH came in the background that the walk has not acted on yet
+        self.news = False  # an answer came in the background that the walk has not looked at yet
         self.engaged = False  # the walk has tried stances along the body path: keep it fresh as the map grows
         self._asked_version = -2
         self._asked_at = -math.inf
@@ -117,8 +118,7 @@ class BodyRoute:
 
         def run() -> None:
             try:
-                ans = self.ask(stance, target, version)
-                if ans is not None and self.no_path(target) is not None:
+                if self.ask(stance, target, version) is not None:
                     self.news = True
             finally:
                 with self._lock:
@@ -132,9 +132,9 @@ class BodyRoute:
             return self.answer
 
     def path_for(self, target: Pose) -> list[Pose] | None:
-        """The latest body path to ``target`` (FOUND, or NO_PATH up to its reachable end), if any."""
+        """The latest body path found to ``target``, if any."""
         ans = self._for(target)
-        return list(ans.path) if ans is not None and len(ans.path) >= 2 else None
+        return list(ans.path) if ans is not None and ans.found and len(ans.path) >= 2 else None
 
     def no_path(self, target: Pose) -> BodyPathAnswer | None:
         """The latest answer for ``target`` when it says the target is walled off (a give-up reason word)."""

@@ -51,6 +51,7 @@ class Navigator:
         self._leg_checked: dict[int, int] = {}  # waypoint -> the map version the goal check last judged it on
         self._observed = -2
         self._asked = -2
+        self.stuck = False  # the footstep plans get no nearer: a body path's NO_PATH now gives the target up
         self.replanner = Replanner(self)
 
     # ------------------------------------------------------------------ helpers
@@ -91,6 +92,7 @@ class Navigator:
         stop = stop or threading.Event()
         self.wps = Waypoints(list(waypoints), self.cfg.waypoint_tolerance)
         self.route = BodyRoute(self.link, self.cfg)
+        self.stuck = False
         self._leg_checked = {}
         rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw], waypoints=self.wps.report() if waypoints else None)
         t0 = time.monotonic()
@@ -163,7 +165,7 @@ class Navigator:
         per map version)."""
         while True:
             leg = self.wps.leg_for(pivot)
-            walled = self.route.no_path(self.wps.target(goal, leg))
+            walled = self.route.no_path(self.wps.target(goal, leg)) if self.stuck else None
             if leg >= len(self.wps.poses):
                 if walled is None:
                     return leg, goal
@@ -184,25 +186,34 @@ class Navigator:
     # ------------------------------------------------------------------ the body path
 
     def route_for(self, stance: Feet, goal: Pose, leg: int) -> list[Pose] | None:
-        """The body path a plan to ``leg`` follows: the latest one for it when the walk follows a body path there
-        (a far target) or it is walled off; None: the straight line."""
+        """The body path a plan to ``leg`` may follow when the straight line gives none: the latest one found for
+        it, when it is a far target; None: the straight line only."""
         target = self.wps.target(goal, leg)
-        if self.route.no_path(target) is not None or self.route.wanted(stance, target):
-            return self.route.path_for(target)
-        return None
+        return self.route.path_for(target) if self.route.wanted(stance, target) else None
 
     def refresh_route(self, rep: NavigationReport, goal: Pose) -> None:
-        """While walking: re-ask the body path as the map grows, when the walk follows one or the robot stands
-        held; a NO_PATH that came in since makes the walk replan for the path's end now."""
+        """While walking: re-ask the body path as the map grows, once the walk has used one or while the robot
+        stands held; an answer that says NO_PATH, or comes while the robot stands held, makes the walk replan now."""
         if self.plan_final or self.start is None or not self.steps:
             return
         target = self.wps.target(goal, self.wps.leg_for(max(self.steps)))
         feet = stance_after(self.steps, max(self.steps), self.start)
-        if self.paused_by_us or (self.route.engaged and self.route.wanted(feet, target)):
+        held = self.paused_by_us and self._wait_started is not None and \
+            time.monotonic() - self._wait_started >= self.cfg.body_path_interval
+        if held or (self.route.engaged and self.route.wanted(feet, target)):
             self.route.refresh(self._feet(feet), target, self.link.map_version())
-        if self.route.news:
+        if self.route.news:  # walled off, or a way round, for the robot standing held: replan now
             self.route.news = False
-            self.replanner.force = True
+            if held:
+                self.stuck = True
+                walled = self.route.no_path(target)
+                if walled is not None and target is goal and walled.path and \
+                        distance(feet.center(), walled.path[-1]) <= 2 * self.cfg.min_advance:
+                    self._give_up_goal(rep, walled, goal)  # it stands about as near as it gets: end the walk here
+                    self.replanner.gave_up = True
+                    self.resume(rep, time.monotonic())
+                else:
+                    self.replanner.force = True
 
     def _give_up_goal(self, rep: NavigationReport, walled: Any, goal: Pose) -> None:
         """Say, once, that the body path finds the goal walled off and where the walk stops instead."""
@@ -216,18 +227,17 @@ class Navigator:
 
     def _dead_end(self, rep: NavigationReport, feet: Feet, goal: Pose, leg: int, target: Pose) -> bool:
         """Whether the robot already stands at the end of a walled-off goal's body path (no walk gets nearer)."""
-        if leg < len(self.wps.poses) or self.route.no_path(goal) is None:
+        if leg < len(self.wps.poses) or not self.stuck or self.route.no_path(goal) is None:
             return False
         return distance(feet.center(), target) <= self.cfg.min_advance
 
     def _ask_route(self, feet: Feet, goal: Pose, leg: int) -> bool:
-        """Ask the body path now (the robot stands) once per map version; True when it finds the target walled
-        off (the leg's target changes)."""
+        """Ask the body path now (the robot stands) once per map version; True when it says the target is walled
+        off."""
         target = self.wps.target(goal, leg)
-        if self.route.no_path(target) is not None or self._asked == self.link.map_version():
-            return False
-        self._asked = self.link.map_version()
-        self.route.ask(feet, target)
+        if self._asked != self.link.map_version():
+            self._asked = self.link.map_version()
+            self.route.ask(feet, target)
         return self.route.no_path(target) is not None
 
     def planned(self, rep: NavigationReport, leg: int, target: Pose, reached: bool, last_index: int) -> None:
@@ -249,8 +259,8 @@ class Navigator:
         last_failure = ""
         self.wps.new_walk()
         leg, target = self.leg(feet, goal, rep)
-        if self.route.wanted(feet, target) and self._ask_route(feet, goal, leg):
-            leg, target = self.leg(feet, goal, rep)
+        if self.route.wanted(feet, target):
+            self._ask_route(feet, goal, leg)
         beyond = self._beyond_reach(feet, target) if rep.walks and not rep.unreachable else False
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
             if self._dead_end(rep, feet, goal, leg, target):
@@ -272,7 +282,8 @@ class Navigator:
                     self.event(rep, failure)
                 last_failure = failure
             if chosen is None:
-                if self._ask_route(feet, goal, leg):  # walled off: head for the body path's end instead
+                self.stuck = True
+                if self._ask_route(feet, goal, leg) and not rep.unreachable:  # walled off: head for the path's end
                     leg, target = self.leg(feet, goal, rep)
                     beyond = False
                     continue
