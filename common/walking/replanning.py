@@ -20,7 +20,16 @@ import numpy as np
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.goal_choice import accepted_targets, distance, end_pose, gaining, goal_status, stance_after, tries
+from common.walking.goal_choice import (
+    MAX_TARGETS,
+    accepted_targets,
+    distance,
+    end_pose,
+    gaining,
+    goal_status,
+    stance_after,
+    tries,
+)
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
 from common.walking.reanchoring import Urgent, overlay_landings, pivot_step, urgent_replan
 from common.walking.stitching import StitchError, stitch_steps
@@ -288,14 +297,17 @@ class Replanner:
             found = gaining(accepted_targets(self.link, cfg, stance, goal), goal, gain_from, cfg.min_gain)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
+            straight = len(found[:MAX_TARGETS])
             for k, (target, final) in enumerate(tries(self.link, cfg, found, stance, goal, route, gain_from,
                                                       self.nav.route)):
+                if k < straight and out is not None and out.code != ErrorCode.NO_SOLUTION.value:
+                    continue  # the straight line's farther stance ran out of time: its nearer ones would too
                 spent = time.monotonic() - t_check
                 left = budget if math.isinf(t_sent) else budget - spent
                 if k > 0 and left < cfg.min_budget:
                     break
                 out = self.link.plan(stance, target, first_leg, max(left, cfg.min_budget), True, cfg.mode)
-                if out.plan is not None or out.code != ErrorCode.NO_SOLUTION.value:
+                if out.plan is not None or (out.code != ErrorCode.NO_SOLUTION.value and not route):
                     return target, final, out
             return (target, final, out) if out is not None else None
 

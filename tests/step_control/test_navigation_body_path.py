@@ -1,0 +1,42 @@
+"""Navigation along the body path, over the real planner (its body path stage too) and the real step executor in
+one process: stances along a polyline, and a dead end that only shows once the robot is in it walked around along
+the body path."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from common.model.messages import Pose
+from common.sim.solids import ground
+from common.sim.worlds import World, _wall, rasterize
+from common.walking.body_route import arc_position, route_candidates
+from common.walking.navigation_link import NavigationSettings
+from common.walking.walk_driver import Navigator
+from tests.step_control.test_navigation_loop import InProcessLink
+
+
+def test_stances_along_a_polyline_run_from_its_end_back_and_face_along_it():
+    path = [Pose.from_xyz_rpy(0, 0, 0), Pose.from_xyz_rpy(1.0, 0, 0), Pose.from_xyz_rpy(1.0, 1.0, 0)]
+    end = Pose.from_xyz_rpy(1.0, 1.0, 0.0, yaw=0.7)
+    c = route_candidates(path, Pose.from_xyz_rpy(0.2, 0.05, 0), end, 0.25, 0.3, 8.0)
+    assert c[0] is end and c[1].x == pytest.approx(1.0) and c[1].y == pytest.approx(0.75)
+    assert c[1].yaw == pytest.approx(math.pi / 2) and c[-1].yaw == pytest.approx(0.0)
+    assert arc_position(path, c[-1]) >= 0.2 + 0.3 - 1e-9  # no nearer than the minimum advance along the path
+    assert arc_position(path, Pose.from_xyz_rpy(1.3, 0.5, 0)) == pytest.approx(1.5)
+
+
+def test_a_dead_end_seen_late_is_walked_around_along_the_body_path():
+    link = InProcessLink(speed=0.5)
+    walls = [_wall(1.8, 0.6, 3.0, 0.6, 0.5), _wall(1.8, -0.6, 3.0, -0.6, 0.5), _wall(3.0, -0.65, 3.0, 0.65, 0.5)]
+    link.world = rasterize(World([ground(), *walls], "dead_end", goal=(4.5, 0, 0)), 0.02, (-1.0, 6.0), (-2.5, 2.5))
+    lines: list[str] = []
+    try:
+        rep = Navigator(link, NavigationSettings(timeout=120, body_path_distance=1.0),
+                        say=lines.append).walk_to(Pose.from_xyz_rpy(4.5, 0.0, 0.0))
+    finally:
+        link.close()
+    text = "\n".join(lines)
+    assert rep.reached and rep.goal_error_m <= 0.05, text
+    assert rep.body_path_ms and not rep.unreachable, text
+    assert rep.walks == 1 and rep.max_wait_s < 10.0, text  # not 30 s standing in the dead end, then a new walk
