@@ -278,8 +278,8 @@ class Translator:
                  valid=bool(step.get("valid", True)))
 
     def action_goal_to_request(self, goal: Any, request_id: str) -> StepPlanRequest:
-        """The StepPlanRequest of a PlanFootsteps goal; Refused for a wrong frame or start feet that are not one
-        LEFT and one RIGHT."""
+        """The StepPlanRequest of a PlanFootsteps goal, its waypoints too; Refused for a wrong frame or start feet
+        that are not one LEFT and one RIGHT."""
         start = None
         if len(goal.start):
             F = self.T["footstep_msgs/msg/Footstep"]
@@ -290,8 +290,12 @@ class Translator:
         budget = float(goal.max_planning_time)
         if not math.isfinite(budget) or budget < 0 or budget > 600:
             raise Refused("max_planning_time must be within [0, 600] s")
-        return self.goal_to_request(goal.goal, start, time_budget=budget or None,
-                                    max_expansions=int(goal.max_expansions), request_id=request_id)
+        request = self.goal_to_request(goal.goal, start, time_budget=budget or None,
+                                       max_expansions=int(goal.max_expansions), request_id=request_id)
+        for i, wp in enumerate(goal.waypoints):
+            self.check_frame(wp.header.frame_id, f"waypoint {i}")
+            request.waypoints.append(self.from_pose(wp.pose))
+        return request
 
     def action_feedback(self, fb: dict[str, Any], elapsed: float) -> Any:
         eps = fb.get("epsilon")

@@ -123,9 +123,17 @@ def test_action_goal_maps_start_feet_and_budget(tr, ros):
     T = ros.T
     F = T["footstep_msgs/msg/Footstep"]
     goal = T[f"{types.ACTION}_Goal"](goal=ros.pose_stamped(1.0, 0.0), start=[], max_planning_time=0.0,
-                                     max_expansions=500, execute=False)
+                                     max_expansions=500, execute=False, waypoints=[])
     req = tr.action_goal_to_request(goal, "g1")
     assert (req.id, req.start, req.max_planning_time, req.max_expansions) == ("g1", None, 2.0, 500)
+    assert req.waypoints == []
+    goal.waypoints = [ros.pose_stamped(0.5, 0.3), ros.pose_stamped(0.8, -0.2)]
+    req = tr.action_goal_to_request(goal, "g1w")
+    assert [(round(p.x, 3), round(p.y, 3)) for p in req.waypoints] == [(0.5, 0.3), (0.8, -0.2)]
+    goal.waypoints = [ros.pose_stamped(0.5, 0.3, frame="map")]
+    with pytest.raises(Refused, match="waypoint 0 is in frame 'map'"):
+        tr.action_goal_to_request(goal, "g1x")
+    goal.waypoints = []
     pose = ros.pose_stamped(0.0, 0.11).pose
     feet = [F(index=0, leg=F.LEFT, pose=pose, swing_height=0.0, step_duration=0.0, cost=0.0, risk=0.0, valid=True),
             F(index=1, leg=F.RIGHT, pose=ros.pose_stamped(0.0, -0.11).pose, swing_height=0.0, step_duration=0.0,

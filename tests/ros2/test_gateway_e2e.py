@@ -176,7 +176,7 @@ def test_plan_footsteps_action(stack):
     feedback = peer.subscription("/plan_footsteps/_action/feedback", f"{a}_FeedbackMessage")
     uuid = T["unique_identifier_msgs/msg/UUID"](uuid=np.arange(16, dtype=np.uint8))
     goal = T[f"{a}_Goal"](goal=peer.pose_stamped(0.8, 0.2), start=[], max_planning_time=1.0, max_expansions=0,
-                          execute=False)
+                          execute=False, waypoints=[])
     sent_att, resp, reply_att = send(T[f"{a}_SendGoal_Request"](goal_id=uuid, goal=goal))
     assert resp.accepted
     assert (reply_att.sequence, reply_att.gid) == (sent_att.sequence, sent_att.gid), "the reply echoes the request"
@@ -189,7 +189,7 @@ def test_plan_footsteps_action(stack):
     assert not feedback.empty(), "the planner's progress reaches the action's feedback topic"
     # a goal in another frame is rejected, and an unknown goal id has status UNKNOWN
     bad = T[f"{a}_Goal"](goal=peer.pose_stamped(0.8, 0.0, frame="map"), start=[], max_planning_time=1.0,
-                         max_expansions=0, execute=False)
+                         max_expansions=0, execute=False, waypoints=[])
     uuid2 = T["unique_identifier_msgs/msg/UUID"](uuid=np.full(16, 9, dtype=np.uint8))
     assert not send(T[f"{a}_SendGoal_Request"](goal_id=uuid2, goal=bad))[1].accepted
     assert result(T[f"{a}_GetResult_Request"](goal_id=uuid2))[1].status == 0
