@@ -13,6 +13,7 @@ from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
 from common.walking.body_route import BodyRoute
 from common.walking.goal_choice import (
+    GoalStatus,
     accepted_targets,
     distance,
     end_pose,
@@ -21,7 +22,7 @@ from common.walking.goal_choice import (
     tries,
     unreachable,
 )
-from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
+from common.walking.navigation_link import ENDED, RETRYABLE, BodyPathAnswer, NavigationLink, NavigationSettings
 from common.walking.reanchoring import overlay_landings
 from common.walking.replanning import Replanner, WalkClock
 from common.walking.walk_report import NavigationReport
@@ -215,7 +216,7 @@ class Navigator:
                 else:
                     self.replanner.force = True
 
-    def _give_up_goal(self, rep: NavigationReport, walled: Any, goal: Pose) -> None:
+    def _give_up_goal(self, rep: NavigationReport, walled: BodyPathAnswer, goal: Pose) -> None:
         """Say, once, that the body path finds the goal walled off and where the walk stops instead."""
         if rep.unreachable:
             return
@@ -347,7 +348,7 @@ class Navigator:
         status = goal_status(self.link, feet, goal, self.cfg.mode)
         return not status.ok and status.final and not self.beyond_the_map(status, goal)
 
-    def beyond_the_map(self, status: Any, goal: Pose) -> bool:
+    def beyond_the_map(self, status: GoalStatus, goal: Pose) -> bool:
         """Whether the goal check's final verdict is only that the goal lies off the map while a body path leads
         there (walking along it brings the goal onto the map)."""
         return status.reason_code == "OFF_MAP" and self.route.path_for(goal) is not None \
