@@ -16,10 +16,16 @@ The loop (DESIGN section 16), as pure logic over a small ``NavigationLink`` (the
 - every replan starts from the stance as the feet actually landed (step control's ``landings``), and a step
   step control holds, a queued step the newest map rejects and a landing off its plan are replanned for at
   once, whatever the plan's goal (DESIGN section 18).
+- the walk passes through waypoints in order without stopping (a plan that reaches one goes on from its last
+  step) and reports which are done, remaining and missed (with the reason);
+- a far goal (beyond the set's ``body_path/min_distance``) whose straight line gives no plan follows the planner's
+  body path (``planner/body_path``), re-asked as the map grows; when the plans are stuck and the body path says
+  NO_PATH, the walk stops at the reachable stance nearest the goal with that reason.
 
 The pieces: ``navigation_link`` (the link, the settings, a plan answer), ``goal_choice`` (where a plan heads),
 ``replanning`` (the replan loop and ``WalkClock``), ``reanchoring`` (the actual landings and what calls for a
-replan now), ``walk_driver`` (``Navigator``) and ``walk_report`` (``NavigationReport``). This module is the
+replan now), ``walk_driver`` (``Navigator``), ``walk_targets`` (the leg a plan heads for), ``waypoints``,
+``body_route`` (the body path and stances along it) and ``walk_report`` (``NavigationReport``). This module is the
 public entry: it names what a caller needs.
 """
 from __future__ import annotations
