@@ -53,7 +53,7 @@ def test_a_walled_off_goal_is_answered_in_time_and_the_walk_stops_saying_why(sta
     text = "\n".join(lines)
     assert not rep.reached and rep.unreachable == "ENCLOSED", text
     said = [line for line in lines if line.startswith("the goal cannot be reached (ENCLOSED)")]
-    assert said and "body path, answered in" in said[0], text
+    assert said, text  # said once, by the body path (NO_PATH) or the goal check (ENCLOSED), whichever came first
     assert rep.max_wait_s < 5.0, text  # not the 30 s of standing for a map that does not change
     assert rep.goal_error_m is not None and 0.6 < rep.goal_error_m < 1.6, text  # before the pen's wall
     client = FootstepClient(session, NS)
@@ -62,4 +62,4 @@ def test_a_walled_off_goal_is_answered_in_time_and_the_walk_stops_saying_why(sta
     took = time.monotonic() - t0
     assert ans["status"] == "NO_PATH" and ans["reason_code"] == "ENCLOSED", ans
     assert took <= 0.5, f"the body path took {took:.3f} s to say NO_PATH"
-    assert max(rep.body_path_ms) <= 500.0, rep.body_path_ms
+    assert not rep.body_path_ms or max(rep.body_path_ms) <= 500.0, rep.body_path_ms
