@@ -4,15 +4,20 @@ the body path."""
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 
+from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Pose
+from common.runtime.zenoh_session import open_session, session_options
 from common.sim.solids import ground
 from common.sim.worlds import World, _wall, rasterize
 from common.walking.body_route import arc_position, route_candidates
 from common.walking.navigation_link import NavigationSettings
 from common.walking.walk_driver import Navigator
+from common.walking.zenoh_link import ZenohNavigationLink
+from tests.step_control.sc_helpers import straight_plan
 from tests.step_control.test_navigation_loop import InProcessLink
 
 
@@ -40,3 +45,19 @@ def test_a_dead_end_seen_late_is_walked_around_along_the_body_path():
     assert rep.reached and rep.goal_error_m <= 0.05, text
     assert rep.body_path_ms and not rep.unreachable, text
     assert rep.walks == 1 and rep.max_wait_s < 10.0, text  # not 30 s standing in the dead end, then a new walk
+
+
+def test_the_zenoh_links_body_path_says_clearly_when_no_planner_answers():
+    session = open_session(session_options(mode="peer", namespace="nobody"))
+    link = ZenohNavigationLink(session, "nobody")
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(ServiceError) as err:
+            link.body_path(straight_plan(2).start, Pose.from_xyz_rpy(5.0, 0.0, 0.0), max_time=0.2)
+        took = time.monotonic() - t0
+    finally:
+        link.close()
+        session.close()
+    assert err.value.code == ErrorCode.TIMEOUT and "no body path from nobody/planner/body_path" in err.value.message
+    assert "is the planner up, with a body path planner in its plugin set?" in err.value.message
+    assert took <= 0.2 + 1.0 + 0.5  # never longer than its search time and the slack
