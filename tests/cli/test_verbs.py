@@ -62,6 +62,16 @@ def test_walk_to_a_goal_follows_it_to_finished(stack):
     assert out["last_performed"] == stack.walk_state()["last_performed"]
 
 
+def test_walk_via_a_waypoint_passes_it_and_reports_it_done(stack):
+    stack.wait_walk(idle)
+    gx, gy, gyaw = stack.ahead(1.2)
+    via = f"{float(gx) - 0.6:.3f},{float(gy) + 0.2:.3f}"
+    code, out = stack.cli_json("walk", "--via", via, "--goal", gx, gy, gyaw, *PLAN)
+    assert code == 0, out
+    assert out["navigation"]["reached"] and out["navigation"]["waypoints"] == {"done": [0], "remaining": [],
+                                                                              "missed": []}, out
+
+
 def test_walk_a_saved_plan(stack, tmp_path):
     stack.wait_walk(idle)
     r = stack.cli("plan", "--goal", *stack.ahead(0.5), *PLAN, "--json")
