@@ -29,9 +29,9 @@ MIN_STRETCH_TIME = 0.05
 def body_planner(planner: Any, params: ParameterSet) -> BodyPathPlanner:
     """A configured private body path planner of ``params``' plugin set (the loaded one's, copied, when it is
     the planner's set); INVALID_PARAMETERS when the set has none."""
-    snap = planner._snapshot
-    if params is planner.params and snap is not None and snap.body is not None:
-        plug = copy.copy(snap.body)
+    loaded = planner.manager.get_plugin(BodyPathPlanner) if params is planner.params else None
+    if loaded is not None:
+        plug = copy.copy(loaded)
     else:
         plug = None
         for desc in plugin_set(params.plugin_set, planner.db):
@@ -56,6 +56,17 @@ def body_path_dict(path: BodyPath, rid: str, elapsed_s: float, terrain: Any, par
             "parameter_set": params.name, "expansions": int(path.expansions)}
 
 
+def _pose(d: dict[str, Any], where: str) -> Pose:
+    """A pose of the request; INVALID_REQUEST naming ``where`` when it has no unit quaternion or finite position."""
+    try:
+        p = Pose.from_dict(d)
+    except ValueError as e:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{where}: {e}", where) from None
+    if not np.all(np.isfinite(p.position)):
+        raise ServiceError(ErrorCode.INVALID_REQUEST, f"{where}: the position must be finite", where)
+    return p
+
+
 def _start_pose(req: dict[str, Any], feet: Feet | None) -> Pose:
     given = req.get("start")
     if given is None:
@@ -63,13 +74,20 @@ def _start_pose(req: dict[str, Any], feet: Feet | None) -> Pose:
             raise ServiceError(ErrorCode.INVALID_START, "no start: the request has none and the robot's feet "
                                                         "(robot/feet) are not known yet", "/start")
         return feet.center()
-    return Feet.from_dict(given).center() if "left" in given else Pose.from_dict(given)
+    if "left" in given:
+        try:
+            return Feet.from_dict(given).center()
+        except ValueError as e:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, f"/start: {e}", "/start") from None
+    return _pose(given, "/start")
 
 
-def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet | None) -> dict[str, Any]:
-    """Answer one ``planner/body_path`` request (already schema-checked); ServiceError on bad input."""
+def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet | None,
+                    active: ParameterSet | None = None) -> dict[str, Any]:
+    """Answer one ``planner/body_path`` request (already schema-checked) with its parameter set, else ``active``
+    (default: the planner's loaded one); ServiceError on bad input."""
     t0 = time.monotonic()
-    params = planner.params
+    params = active if active is not None else planner.params
     name = req.get("parameter_set") or ""
     if name and (params is None or name != params.name):
         sets = parameter_sets()
@@ -79,17 +97,22 @@ def body_path_reply(req: dict[str, Any], planner: Any, terrain: Any, feet: Feet 
     if params is None:
         raise ServiceError(ErrorCode.INVALID_PARAMETERS, "the planner has no parameter set loaded")
     start = _start_pose(req, feet)
-    goal = Pose.from_dict(req["goal"])
-    waypoints = [Pose.from_dict(p) for p in req.get("waypoints") or []]
-    for i, p in enumerate([start, goal, *waypoints]):
-        if not np.all(np.isfinite(p.position)) or not np.isfinite(np.linalg.norm(p.orientation)) or \
-                np.linalg.norm(p.orientation) < 1e-6:
-            where = ("/start", "/goal")[i] if i < 2 else f"/waypoints/{i - 2}"
-            raise ServiceError(ErrorCode.INVALID_REQUEST, "a pose needs finite coordinates and a non-zero "
-                                                          "quaternion", where)
+    goal = _pose(req["goal"], "/goal")
+    waypoints = [_pose(p, f"/waypoints/{i}") for i, p in enumerate(req.get("waypoints") or [])]
     max_time = float(req.get("max_time", 0.2))
     path = body_planner(planner, params).find(terrain, start, goal, waypoints, max_time)
     return body_path_dict(path, str(req.get("id") or ""), time.monotonic() - t0, terrain, params)
+
+
+def path_between(path: list[Pose], start: Pose, goal: Pose) -> list[Pose]:
+    """The part of a body path between the vertices nearest ``start`` and nearest ``goal`` (a plan to a sub-goal
+    on a long path searches round that part only)."""
+    if not path:
+        return []
+    xy = np.array([[p.x, p.y] for p in path])
+    i = int(np.argmin(np.hypot(xy[:, 0] - start.x, xy[:, 1] - start.y)))
+    j = int(np.argmin(np.hypot(xy[:, 0] - goal.x, xy[:, 1] - goal.y)))
+    return path[min(i, j):max(i, j) + 1]
 
 
 def _stretch_goals(request: StepPlanRequest) -> list[Pose | Feet]:
@@ -166,7 +189,19 @@ def plan_through(plan_one: Callable[..., StepPlanResult], request: StepPlanReque
         if cancel is not None and cancel.is_set() and i < len(goals) - 1:
             return StepPlanResult(plan=join(done, request) if done else None, status=ErrorCode.CANCELLED,
                                   stats=stats, message=f"planning was cancelled after the stretch to {where}")
-    return StepPlanResult(plan=join(done, request), stats={**stats["stretches"][-1], **stats})
+    return StepPlanResult(plan=join(done, request), stats=_joined_stats(stats))
+
+
+def _joined_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The whole plan's stats: the last stretch's, with the sums and the all-of flags over every stretch."""
+    parts = stats["stretches"]
+    out = {**parts[-1], **stats}
+    for flag in ("proven_optimal", "optimal_in_search", "heuristic_admissible"):
+        out[flag] = all(bool(p.get(flag)) for p in parts)
+    first = parts[-1].get("time_to_first_solution")
+    out["time_to_first_solution"] = None if first is None else \
+        sum(float(p.get("planning_time", 0.0)) for p in parts[:-1]) + float(first)
+    return out
 
 
 def end_feet(plan: StepPlan) -> Feet:
