@@ -329,6 +329,15 @@ class Replanner:
         rep.failed += 1
         self.done_key = None  # the cause of an urgent replan is still there: try again
         self.nav.event(rep, text)
+        self._end_if_given_up(rep)
+
+    def _end_if_given_up(self, rep: NavigationReport) -> None:
+        """The goal was given up (walled off) and no replan gets nearer the stance the walk stops at: the walk ends
+        at its last step rather than standing for the map."""
+        if rep.unreachable and not self.gave_up:
+            self.gave_up = True
+            self.nav.event(rep, "no plan gets nearer the reachable stance: the walk ends at its last step")
+            self.nav.resume(rep, time.monotonic())
 
     def _tend_pending(self, rep: NavigationReport, now: float) -> None:
         """While a replan runs, keep the first step it changes from being sent (pause just before); when it is
@@ -345,6 +354,7 @@ class Replanner:
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
             self.done_key = None
             self._stop_holding_if_unreachable(rep)
+            self._end_if_given_up(rep)
             return
         target, final, out = pend.result
         pivot = pend.pivot
