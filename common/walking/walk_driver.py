@@ -23,7 +23,8 @@ from common.walking.goal_choice import (
 )
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
 from common.walking.reanchoring import overlay_landings
-from common.walking.replanning import Replanner, WalkClock
+from common.walking.replanning import Replanner
+from common.walking.walk_clock import WalkClock
 from common.walking.walk_report import NavigationReport
 from common.walking.walk_targets import WalkTargets
 from common.walking.waypoints import Waypoints

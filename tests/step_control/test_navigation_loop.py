@@ -17,7 +17,7 @@ from common.terrain.terrain_map import ElevationMap
 from common.walking.goal_choice import candidates, stance_after
 from common.walking.navigation_link import BodyPathAnswer, NavigationSettings, PlanOutcome
 from common.walking.reachability import ReachabilityModel
-from common.walking.replanning import WalkClock
+from common.walking.walk_clock import WalkClock
 from common.walking.walk_driver import Navigator
 from services.planner.planner import Planner
 from services.planner.route import body_path_reply
