@@ -166,6 +166,9 @@ class Replanner:
         last = max(self.nav.steps)
         if fc > last:
             self._stop_holding_if_unreachable(rep)
+            if self.nav.paused_by_us:  # held with every step sent (a pause that came too late): nothing to wait for
+                self.nav.event(rep, "every step is sent: the walk ends at its last step, the next starts from there")
+                self.nav.resume(rep, now)
             return  # every step is sent: this walk ends at its last step
         pivot, t_sent = self._choose_pivot(fb, now)
         if version == self.tried_version and not self.force:
