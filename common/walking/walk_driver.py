@@ -53,6 +53,7 @@ class Navigator(WalkTargets):
         self._leg_checked: dict[int, int] = {}  # waypoint -> the map version the goal check last judged it on
         self._observed = -2
         self._asked = -2
+        self._forced_in_wait = False
         self.stuck = False  # the footstep plans get no nearer: a body path's NO_PATH now gives the target up
         self.replanner = Replanner(self)
 
@@ -292,6 +293,7 @@ class Navigator(WalkTargets):
                 last_pub = now
 
     def _end_wait(self, rep: NavigationReport, now: float) -> None:
+        self._forced_in_wait = False
         if self._wait_started is not None:
             w = now - self._wait_started
             rep.wait_s += w

@@ -36,6 +36,7 @@ class WalkTargets:
     _wait_started: float | None
     _leg_checked: dict[int, int]
     _asked: int
+    _forced_in_wait: bool
 
     # ------------------------------------------------------------------ waypoints
 
@@ -105,6 +106,9 @@ class WalkTargets:
             time.monotonic() - self._wait_started >= self.cfg.body_path_interval
         if held or (self.route.engaged and self.route.wanted(feet, target)):
             self.route.refresh(self._feet(feet), target, self.link.map_version())
+        if held and not self._forced_in_wait and self.route.path_for(target) and self.route.wanted(feet, target):
+            self._forced_in_wait = True  # one more replan standing, on the same map: the body path's way may do
+            self.replanner.force = True
         if self.route.news:  # walled off, or a way round, for the robot standing held: replan now
             self.route.news = False
             if held:
