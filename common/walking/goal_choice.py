@@ -3,10 +3,12 @@ accepts, the stance a step sequence leaves the robot in, and when a goal is beyo
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
+from common.walking.body_route import arc_position, route_candidates
 from common.walking.navigation_link import NavigationLink, NavigationSettings
 
 #: Most stretches of accepted stances one plan tries, farthest first, when the planner finds the farther cut off.
@@ -46,13 +48,16 @@ def stance_after(steps: dict[int, Step], index: int, start: Feet) -> Feet:
     return Feet(pivot, other) if pivot.leg == "left" else Feet(other, pivot)
 
 
-def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet,
-                     final: Pose) -> list[tuple[Pose, bool]]:
-    """One candidate per stretch of accepted stances on the line to the goal, farthest stretch first (its
-    farthest stance, and whether it is the goal). A stretch ends where the goal check refuses a stance (an
-    obstacle, unmapped ground): when the planner finds a stance cut off, the stances right behind it are
-    too, and the next stretch nearer is the one to try."""
-    cands = candidates(stance.center(), final, cfg.spacing, cfg.min_advance)
+def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet, final: Pose,
+                     route: Sequence[Pose] | None = None) -> list[tuple[Pose, bool]]:
+    """One candidate per stretch of accepted stances on the line to the goal (along ``route``, a body path, when
+    given), farthest stretch first (its farthest stance, and whether it is the goal). A stretch ends where the
+    goal check refuses a stance (an obstacle, unmapped ground): when the planner finds a stance cut off, the
+    stances right behind it are too, and the next stretch nearer is the one to try."""
+    if route:
+        cands = route_candidates(route, stance.center(), final, cfg.spacing, cfg.min_advance, cfg.route_horizon)
+    else:
+        cands = candidates(stance.center(), final, cfg.spacing, cfg.min_advance)
     verdicts = link.check_goals(stance, cands, cfg.mode)
     out: list[tuple[Pose, bool]] = []
     prev_ok = False
@@ -62,6 +67,36 @@ def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet
             out.append((cands[i], i == 0))
         prev_ok = ok
     return out
+
+
+def gaining(found: list[tuple[Pose, bool]], goal: Pose, plan_goal: Pose | None, min_gain: float,
+            route: Sequence[Pose] | None = None) -> list[tuple[Pose, bool]]:
+    """The targets, farthest first, up to the first that gets no nearer the goal than the plan's own goal by
+    ``min_gain`` (all without a plan goal): nearer in a straight line, or along ``route`` (a body path)."""
+    if plan_goal is None:
+        return list(found)
+    out = []
+    for target, final in found:
+        if not final:
+            if route:
+                if arc_position(route, target) < arc_position(route, plan_goal) + min_gain:
+                    break
+            elif distance(target, goal) > distance(plan_goal, goal) - min_gain:
+                break
+        out.append((target, final))
+    return out
+
+
+def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose, bool]], stance: Feet, goal: Pose,
+          route: Sequence[Pose] | None, gain_from: Pose | None, body: Any = None) -> Iterator[tuple[Pose, bool]]:
+    """The targets a plan tries in turn: the straight line's (``found``), then, for a far goal whose straight line
+    gives no plan, those along its body path (``route``; ``body``, its ``BodyRoute``, is then marked engaged)."""
+    yield from found[:MAX_TARGETS]
+    if route:
+        if body is not None:
+            body.engaged = True
+        along = accepted_targets(link, cfg, stance, goal, route)
+        yield from gaining(along, goal, gain_from, cfg.min_gain, route)[:MAX_TARGETS]
 
 
 def end_pose(plan: StepPlan) -> Pose:

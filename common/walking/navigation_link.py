@@ -4,6 +4,7 @@ The Zenoh implementation of the link is ``common.walking.zenoh_link``; tests use
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -21,6 +22,7 @@ class NavigationSettings:
     """How the loop plans and replans (defaults suit the shipped robots and the simulated controller)."""
 
     goal_tolerance: float = 0.05      # m: the walk reached the goal when the feet centre is this close
+    waypoint_tolerance: float = 0.1   # m: a waypoint is passed when the feet centre comes this close
     spacing: float = 0.1              # m between candidate goals on the line to the goal
     min_advance: float = 0.3          # m: a candidate nearer than this to the stance is no progress
     min_gain: float = 0.2             # m: a replan that gets no nearer than this to the goal than the plan is skipped
@@ -34,6 +36,10 @@ class NavigationSettings:
     timeout: float = 900.0            # s: the whole navigation
     mode: str = "3d"
     max_walks: int = 4                # walks started (a walk that ended short is followed by a new one)
+    body_path_distance: float | None = None  # m: farther goals are walked along a body path (None: the set's)
+    body_path_time: float = 0.2       # s: a body path query's search time (planner/body_path max_time)
+    body_path_interval: float = 1.0   # s: least time between two body path queries while walking
+    route_horizon: float = 8.0        # m along a body path: farthest candidate stance before its end
 
 
 @dataclass
@@ -46,6 +52,31 @@ class PlanOutcome:
     stats: dict[str, Any] = field(default_factory=dict)
     partial: bool = False
     round_trip_s: float = 0.0
+
+
+@dataclass
+class BodyPathAnswer:
+    """A ``planner/body_path`` reply (``schemas/body_path_result.json``) and how long the question took."""
+
+    status: str
+    path: list[Pose]
+    reason_code: str = ""
+    reason: str = ""
+    length_m: float = 0.0
+    known_fraction: float = 0.0
+    elapsed_ms: float = 0.0
+    terrain_version: int = -1
+    round_trip_s: float = 0.0
+
+    @property
+    def found(self) -> bool:
+        return self.status == "FOUND"
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], round_trip_s: float = 0.0) -> BodyPathAnswer:
+        return cls(str(d["status"]), [Pose.from_dict(p) for p in d.get("path") or []], str(d.get("reason_code", "")),
+                   str(d.get("reason", "")), float(d.get("length_m", 0.0)), float(d.get("known_fraction", 0.0)),
+                   float(d.get("elapsed_ms", 0.0)), int(d.get("terrain_version", -1)), round_trip_s)
 
 
 class NavigationLink(Protocol):
@@ -67,6 +98,14 @@ class NavigationLink(Protocol):
              mode: str) -> PlanOutcome: ...
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel: ...
+
+    def body_path(self, start: Feet, goal: Pose, waypoints: Sequence[Pose] = (),
+                  max_time: float = 0.2) -> BodyPathAnswer:
+        """The planner's body path from ``start`` through ``waypoints`` to ``goal`` (planner/body_path);
+        ServiceError when there is no answer in time or the request is refused."""
+
+    def body_path_distance(self) -> float:
+        """Metres beyond which a goal is walked along a body path (the active set's ``body_path/min_distance``)."""
 
     def execute(self, plan: StepPlan, mode: str) -> dict[str, Any]: ...
 

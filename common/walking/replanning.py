@@ -1,4 +1,4 @@
-"""The replan loop of a walk: when each queued step will be sent (``WalkClock``), the pivot a replan starts from
+"""The replan loop of a walk: the pivot a replan starts from (timed by ``walk_clock.WalkClock``)
 and its budget, the replan running on its own thread, and stitching its plan in (DESIGN section 16).
 
 A replan starts from a pivot step not sent yet, chosen so that the time until it is sent covers the replan; it is
@@ -20,7 +20,16 @@ import numpy as np
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, goal_status, stance_after
+from common.walking.goal_choice import (
+    MAX_TARGETS,
+    accepted_targets,
+    distance,
+    end_pose,
+    gaining,
+    goal_status,
+    stance_after,
+    tries,
+)
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
 from common.walking.reanchoring import Urgent, overlay_landings, pivot_step, urgent_replan
 from common.walking.stitching import StitchError, stitch_steps
@@ -30,61 +39,14 @@ if TYPE_CHECKING:
     from common.walking.walk_driver import Navigator
 
 
-class WalkClock:
-    """When each queued step will be sent, from the feedback: the in-flight step's start and the observed pace
-    (real step time / planned step_duration, which a simulated controller scales by its speed factor)."""
-
-    def __init__(self, initial_ratio: float = 0.5):
-        self.ratio = initial_ratio
-        self.samples = 0
-        self.flight: tuple[int, float] | None = None  # (index, time it was seen sent)
-        self._performed: tuple[int, float] | None = None
-
-    def observe(self, fb: dict[str, Any], steps: dict[int, Step], now: float) -> None:
-        last_sent = int(fb.get("first_changeable", 0)) - 1
-        done = int(fb.get("last_performed", -1))
-        if last_sent > done and (self.flight is None or self.flight[0] != done + 1):
-            self.flight = (done + 1, now)
-        if self._performed is not None and done > self._performed[0] and done in steps:
-            period = (now - self._performed[1]) / max(done - self._performed[0], 1)
-            nominal = max(steps[done].step_duration, 1e-3)
-            sample = min(max(period / nominal, 0.02), 5.0)
-            self.ratio = sample if self.samples == 0 else 0.5 * self.ratio + 0.5 * sample
-            self.samples += 1
-        if self._performed is None or done != self._performed[0]:
-            self._performed = (done, now)
-
-    def restart(self) -> None:
-        """The robot stood still: the next step period says nothing about the pace."""
-        self._performed = None
-
-    def duration(self, step: Step) -> float:
-        return step.step_duration * self.ratio
-
-    def until_sent(self, index: int, fb: dict[str, Any], steps: dict[int, Step], now: float) -> float:
-        """Seconds until step ``index`` (not sent yet) is sent (lookahead 1: when the step before it is done)."""
-        if fb.get("state") == "PAUSED" or fb.get("pause_requested"):
-            return math.inf
-        fc = int(fb.get("first_changeable", 0))
-        done = int(fb.get("last_performed", -1))
-        if index < fc:
-            return -1.0
-        t = 0.0
-        if fc - 1 > done and self.flight is not None and self.flight[0] == fc - 1 and fc - 1 in steps:
-            t = max(0.0, self.flight[1] + self.duration(steps[fc - 1]) - now)
-        for i in range(fc, index):
-            if i in steps:
-                t += self.duration(steps[i])
-        return t
-
-
 class PendingReplan:
     """A replan running on its own thread, so the loop keeps watching the walk meanwhile: from ``pivot_step`` (as
     it was when the replan started), changing steps from ``first_new`` on (the pivot itself when it was not sent
     yet, else the step after it)."""
 
-    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int):
+    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int, leg: int = 0):
         self.pivot = pivot
+        self.leg = leg
         self.budget = budget
         self.pivot_step = pivot_step
         self.first_new = first_new
@@ -120,6 +82,7 @@ class Replanner:
         self.skipped_version = -2
         self.pending: PendingReplan | None = None
         self.gave_up = False
+        self.force = False                   # replan now whatever the map version (a waypoint planned through)
         self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
         self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
         self.dead_ends: dict[int, int] = {}  # rejected step -> the earliest pivot a replan round it found no way from
@@ -131,6 +94,7 @@ class Replanner:
     def new_walk(self) -> None:
         """A new walk starts: what the last one's replans knew is of no use to it."""
         self.gave_up = False
+        self.force = False
         self.pending = None
         self.last_off = -1
         self.done_key = None
@@ -159,8 +123,9 @@ class Replanner:
         that time."""
         fc = int(fb.get("first_changeable", 0))
         last = max(self.nav.steps) if before is None else min(max(self.nav.steps), before - 1)
+        first = fc if before is not None else max(fc, self.nav.wps.min_pivot())
         need = self._need()
-        for i in range(fc, last + 1):
+        for i in range(first, last + 1):
             if i not in self.nav.steps:
                 continue
             t = self.nav.clock.until_sent(i, fb, self.nav.steps, now)
@@ -188,6 +153,7 @@ class Replanner:
         urgent = urgent_replan(fb, self.last_off)
         if urgent is not None and urgent.key != self.done_key and self._replan_now(goal, rep, fb, now, urgent):
             return
+        self.nav.refresh_route(rep, goal)
         version = self.link.map_version()
         if self.nav.plan_final:
             done = int(fb.get("last_performed", -1))
@@ -203,17 +169,23 @@ class Replanner:
         last = max(self.nav.steps)
         if fc > last:
             self._stop_holding_if_unreachable(rep)
+            if self.nav.paused_by_us:  # held with every step sent (a pause that came too late): nothing to wait for
+                self.nav.event(rep, "every step is sent: the walk ends at its last step, the next starts from there")
+                self.nav.resume(rep, now)
             return  # every step is sent: this walk ends at its last step
         pivot, t_sent = self._choose_pivot(fb, now)
-        if version == self.tried_version:
+        if version == self.tried_version and not self.force:
             # this map gave no replan: walk on as far as the queue goes, then stand before the last step until
             # the map grows (a replan can still be stitched at it)
             self._hold_before(rep, last, fb, now)
+            if self.nav.wps.remaining():  # a waypoint the standing robot sees is beyond reach is missed now
+                self._stop_holding_if_unreachable(rep)
             return
         self.tried_version = version
+        self.force = False
         if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
             pivot, t_sent = last, self.nav.clock.until_sent(last, fb, self.nav.steps, now)
-        self._launch(goal, pivot, t_sent, self._budget(t_sent), fc)
+        self._launch(goal, rep, pivot, t_sent, self._budget(t_sent), fc)
 
     def _replan_now(self, goal: Pose, rep: NavigationReport, fb: dict[str, Any], now: float, urgent: Urgent) -> bool:
         """Start the replan ``urgent`` calls for (True), or say why there is none to start (False)."""
@@ -222,7 +194,8 @@ class Replanner:
             self.last_off = urgent.key[1]
         if urgent.kind == "hold":
             feet = stance_after_landed(self.nav, urgent.pivot)
-            if distance(feet.center(), goal) <= self.cfg.goal_tolerance:
+            if self.nav.wps.leg_for(urgent.pivot) >= len(self.nav.wps.poses) and \
+                    distance(feet.center(), goal) <= self.cfg.goal_tolerance:
                 self.done_key = urgent.key
                 self.nav.event(rep, f"{urgent.why}; the robot stands at the goal: stopping the walk")
                 try:
@@ -249,16 +222,17 @@ class Replanner:
             return False
         self.done_key = urgent.key
         self.nav.event(rep, f"replanning from step {pivot} on the actual stance: {urgent.why}")
-        self._launch(goal, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
+        self._launch(goal, rep, pivot, t_sent, budget, fc, fixed=urgent.fixed, forced=True)
         if urgent.kind == "map" and self.pending is not None:
             self.pending.rejected = urgent.before
         if urgent.kind == "map" and stand:
             self._pause(rep, fc)
         return True
 
-    def _launch(self, goal: Pose, pivot: int, t_sent: float, budget: float, fc: int, fixed: bool = False,
-                forced: bool = False) -> None:
-        """Run a replan from the stance after step ``pivot`` (as the steps actually landed) on its own thread.
+    def _launch(self, goal: Pose, rep: NavigationReport, pivot: int, t_sent: float, budget: float, fc: int,
+                fixed: bool = False, forced: bool = False) -> None:
+        """Run a replan from the stance after step ``pivot`` (as the steps actually landed) on its own thread,
+        towards the waypoint a plan from there heads for (``Navigator.leg``), else ``goal``.
 
         ``fixed``: to the plan's own goal first (a held step: the same goal, from where the robot stands);
         ``forced``: even a goal no nearer than the plan's (the plan must change, not improve)."""
@@ -266,7 +240,12 @@ class Replanner:
         pivot_foot = pivot_step(self.nav.steps, pivot, self.nav.start)
         stance = stance_after_landed(self.nav, pivot)
         first_leg = other_leg(pivot_foot.foot.leg)
+        leg, target = self.nav.leg(stance, goal, rep, pivot)
+        route = self.nav.route_for(stance, goal, leg)
+        goal = target
         plan_goal, plan_final = self.nav.plan_goal, self.nav.plan_final
+        if plan_goal is not None and self.nav.wps.leg_for(max(self.nav.steps)) != leg:
+            plan_goal, plan_final = None, False  # the plan heads for another waypoint: any progress is a gain
         cfg = self.cfg
 
         def work() -> tuple[Pose, bool, PlanOutcome] | None:
@@ -277,23 +256,25 @@ class Replanner:
                 out = self.link.plan(stance, plan_goal, first_leg, budget, True, cfg.mode)
                 if out.plan is not None and out.plan.steps:
                     return plan_goal, plan_final, out
-            found = accepted_targets(self.link, cfg, stance, goal)
+            gain_from = None if forced else plan_goal
+            found = gaining(accepted_targets(self.link, cfg, stance, goal), goal, gain_from, cfg.min_gain)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
-            for k, (target, final) in enumerate(found[:MAX_TARGETS]):
-                if not forced and not final and plan_goal is not None and \
-                        distance(target, goal) > distance(plan_goal, goal) - cfg.min_gain:
-                    break
+            straight = len(found[:MAX_TARGETS])
+            for k, (target, final) in enumerate(tries(self.link, cfg, found, stance, goal, route, gain_from,
+                                                      self.nav.route)):
+                if k < straight and out is not None and out.code != ErrorCode.NO_SOLUTION.value:
+                    continue  # the straight line's farther stance ran out of time: its nearer ones would too
                 spent = time.monotonic() - t_check
                 left = budget if math.isinf(t_sent) else budget - spent
                 if k > 0 and left < cfg.min_budget:
                     break
                 out = self.link.plan(stance, target, first_leg, max(left, cfg.min_budget), True, cfg.mode)
-                if out.plan is not None or out.code != ErrorCode.NO_SOLUTION.value:
+                if out.plan is not None or (out.code != ErrorCode.NO_SOLUTION.value and not route):
                     return target, final, out
             return (target, final, out) if out is not None else None
 
-        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1)
+        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, leg)
         self.pending.start(work)
 
     def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
@@ -311,6 +292,15 @@ class Replanner:
         rep.failed += 1
         self.done_key = None  # the cause of an urgent replan is still there: try again
         self.nav.event(rep, text)
+        self._end_if_given_up(rep)
+
+    def _end_if_given_up(self, rep: NavigationReport) -> None:
+        """The goal was given up (walled off) and no replan gets nearer the stance the walk stops at: the walk ends
+        at its last step rather than standing for the map."""
+        if rep.unreachable and not self.gave_up:
+            self.gave_up = True
+            self.nav.event(rep, "no plan gets nearer the reachable stance: the walk ends at its last step")
+            self.nav.resume(rep, time.monotonic())
 
     def _tend_pending(self, rep: NavigationReport, now: float) -> None:
         """While a replan runs, keep the first step it changes from being sent (pause just before); when it is
@@ -328,6 +318,7 @@ class Replanner:
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
             self.done_key = None
             self._stop_holding_if_unreachable(rep)
+            self._end_if_given_up(rep)
             return
         target, final, out = pend.result
         pivot = pend.pivot
@@ -374,12 +365,12 @@ class Replanner:
             return
         self.nav.steps = {s.index: s for s in merged.steps}
         moved = float(np.linalg.norm(merged.transform.position[:2])) > 1e-3 or abs(merged.transform.yaw) > 1e-3
-        self.nav.plan_goal, self.nav.plan_final = (target if not out.partial else end_pose(new)), \
-            (final and not out.partial and not moved)
         rep.stitched += 1
         self.nav.event(rep, f"stitched a new plan at step {reply.get('pivot', pivot)} ({len(out.plan.steps)} steps, "
                              f"{1000 * out.round_trip_s:.0f} ms{', partial' if out.partial else ''}) towards "
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
+        self.nav.planned(rep, pend.leg, target if not out.partial else end_pose(new),
+                         final and not out.partial and not moved, max(self.nav.steps))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
 
@@ -401,10 +392,20 @@ class Replanner:
                 version == self._reach_checked_version:
             return
         self._reach_checked_version = version
-        goal = Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2])
+        wps = self.nav.wps
+        leg = wps.leg_for(max(self.nav.steps))
+        goal = wps.target(Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2]), leg)
         status = goal_status(self.link, stance_after(self.nav.steps, max(self.nav.steps), self.nav.start), goal,
                              self.cfg.mode)
-        if status.ok or not status.final:
+        if status.ok or not status.final or self.nav.beyond_the_map(status, goal):
+            return
+        if leg < len(wps.poses):  # this waypoint, not the walk, is given up: plan on past it
+            if leg == wps.next:
+                self.nav.miss_waypoint(rep, status.reason_code, status.reason)
+                self.force = True
+            else:  # the robot has the waypoint before it still to pass: walk there, the next walk goes on
+                self.gave_up = True
+                self.nav.resume(rep, time.monotonic())
             return
         self.gave_up = True
         rep.unreachable = status.reason_code

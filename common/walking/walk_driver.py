@@ -6,27 +6,31 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, Step
+from common.walking.body_route import BodyRoute
 from common.walking.goal_choice import (
-    MAX_TARGETS,
     accepted_targets,
     distance,
     end_pose,
     goal_status,
     stance_after,
+    tries,
     unreachable,
 )
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
 from common.walking.reanchoring import overlay_landings
-from common.walking.replanning import Replanner, WalkClock
+from common.walking.replanning import Replanner
+from common.walking.walk_clock import WalkClock
 from common.walking.walk_report import NavigationReport
+from common.walking.walk_targets import WalkTargets
+from common.walking.waypoints import Waypoints
 
 
-class Navigator:
+class Navigator(WalkTargets):
     """Walks the robot to a goal through a NavigationLink; ``walk_to`` blocks until the walk ends."""
 
     def __init__(self, link: NavigationLink, settings: NavigationSettings | None = None,
@@ -44,6 +48,13 @@ class Navigator:
         self.fb: dict[str, Any] = {}
         self.paused_by_us = False
         self._wait_started: float | None = None
+        self.wps = Waypoints([])
+        self.route = BodyRoute(link, self.cfg)
+        self._leg_checked: dict[int, int] = {}  # waypoint -> the map version the goal check last judged it on
+        self._observed = -2
+        self._asked = -2
+        self._forced_in_wait = False
+        self.stuck = False  # the footstep plans get no nearer: a body path's NO_PATH now gives the target up
         self.replanner = Replanner(self)
 
     # ------------------------------------------------------------------ helpers
@@ -77,19 +88,26 @@ class Navigator:
 
     # ------------------------------------------------------------------ the loop
 
-    def walk_to(self, goal: Pose, stop: threading.Event | None = None) -> NavigationReport:
-        """Walk until the feet centre is within ``goal_tolerance`` of ``goal`` (or it cannot, or ``stop`` is set)."""
+    def walk_to(self, goal: Pose, stop: threading.Event | None = None,
+                waypoints: Sequence[Pose] = ()) -> NavigationReport:
+        """Walk through ``waypoints`` in order (each passed within ``waypoint_tolerance``, or missed with its reason)
+        until the feet centre is within ``goal_tolerance`` of ``goal`` (or it cannot, or ``stop`` is set)."""
         stop = stop or threading.Event()
-        rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw])
+        self.wps = Waypoints(list(waypoints), self.cfg.waypoint_tolerance)
+        self.route = BodyRoute(self.link, self.cfg)
+        self.stuck = False
+        self._leg_checked = {}
+        rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw], waypoints=self.wps.report() if waypoints else None)
         t0 = time.monotonic()
         deadline = t0 + self.cfg.timeout
         try:
             while not stop.is_set() and time.monotonic() < deadline:
                 feet = self._feet(None)
+                self.observe(rep, feet)
                 rep.distance_to_go_m = distance(feet.center(), goal)
-                if rep.distance_to_go_m <= self.cfg.goal_tolerance:
+                if self.wps.resolved() and rep.distance_to_go_m <= self.cfg.goal_tolerance:
                     break
-                if rep.walks >= self.cfg.max_walks:
+                if rep.walks >= self.cfg.max_walks + len(self.wps.poses):
                     self.event(rep, f"gave up after {rep.walks} walks")
                     break
                 if not self._start_walk(feet, goal, rep, stop, deadline):
@@ -104,8 +122,10 @@ class Navigator:
                 feet = None
             rep.goal_error_m = distance(feet.center(), goal) if feet is not None else None
             rep.distance_to_go_m = rep.goal_error_m
-            rep.reached = rep.goal_error_m is not None and rep.goal_error_m <= self.cfg.goal_tolerance
+            rep.reached = rep.goal_error_m is not None and rep.goal_error_m <= self.cfg.goal_tolerance \
+                and self.wps.resolved()
             rep.duration_s = time.monotonic() - t0
+            rep.body_path_ms = list(self.route.round_trips_ms)
             if stop.is_set():
                 rep.state = "STOPPED"
             elif rep.reached:
@@ -114,7 +134,7 @@ class Navigator:
                 rep.state = "FAILED"
             err = f"{rep.goal_error_m:.3f} m" if rep.goal_error_m is not None else "unknown distance"
             self.event(rep, f"navigation {rep.state.lower()}: {err} from the goal after "
-                            f"{rep.walks} walk(s), {rep.stitched} replan(s) stitched")
+                            f"{rep.walks} walk(s), {rep.stitched} replan(s) stitched" + self._waypoint_summary())
         return rep
 
     def _start_walk(self, feet: Feet, goal: Pose, rep: NavigationReport, stop: threading.Event,
@@ -124,10 +144,20 @@ class Navigator:
         standing_since = time.monotonic()
         wait_until = standing_since + self.cfg.max_wait
         last_failure = ""
-        beyond = self._beyond_reach(feet, goal) if rep.walks else False
+        self.wps.new_walk()
+        leg, target = self.leg(feet, goal, rep)
+        if self.route.wanted(feet, target):
+            self._ask_route(feet, goal, leg)
+        beyond = self._beyond_reach(feet, target) if rep.walks and not rep.unreachable else False
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
+            if self._dead_end(rep, feet, goal, leg, target):
+                self.event(rep, f"the robot stands at the nearest reachable stance, {distance(feet.center(), goal):.2f}"
+                                " m from the goal: no walk gets nearer")
+                return False
             chosen = None
-            for cand in accepted_targets(self.link, self.cfg, feet, goal)[:MAX_TARGETS]:
+            found = accepted_targets(self.link, self.cfg, feet, target)
+            for cand in tries(self.link, self.cfg, found, feet, target, self.route_for(feet, goal, leg), None,
+                              self.route):
                 if beyond and cand[1]:
                     continue  # the goal itself, which the goal check says no plan reaches: only nearer stances
                 out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
@@ -139,15 +169,33 @@ class Navigator:
                     self.event(rep, failure)
                 last_failure = failure
             if chosen is None:
-                if self._gave_up_unreachable(rep, feet, goal, time.monotonic() - standing_since, last_failure):
+                self.stuck = True
+                if self._ask_route(feet, goal, leg) and not rep.unreachable:  # walled off: head for the path's end
+                    leg, target = self.leg(feet, goal, rep)
+                    beyond = False
+                    continue
+                if leg >= len(self.wps.poses) and rep.unreachable:
+                    self.event(rep, "no plan gets nearer the walled-off goal than here")
+                    return False
+                if leg < len(self.wps.poses):
+                    why = unreachable(self.link, self.cfg, feet, target, time.monotonic() - standing_since,
+                                      last_failure)
+                    if why is not None:  # this waypoint, not the walk, is given up
+                        self.miss_waypoint(rep, why.reason_code, why.reason)
+                        leg, target = self.leg(feet, goal, rep)
+                        standing_since, wait_until, last_failure = time.monotonic(), time.monotonic() + \
+                            self.cfg.max_wait, ""
+                        beyond = False
+                        continue
+                elif self._gave_up_unreachable(rep, feet, goal, time.monotonic() - standing_since, last_failure):
                     return False
                 self._publish(rep)
                 stop.wait(0.5)
                 continue
-            (target, final), plan = chosen
+            (end, final), plan = chosen
             partial = bool(plan.data.get("partial"))
             if partial:  # the planner's best so far when its time ran out: walk it, replan from it
-                target, final = end_pose(plan), False
+                end, final = end_pose(plan), False
             try:
                 reply = self.link.execute(plan, "new")
             except ServiceError as e:
@@ -159,17 +207,19 @@ class Navigator:
                 return False
             self.steps = {s.index: s.copy() for s in plan.steps}
             self.start = plan.start.copy() if plan.start is not None else feet.copy()
-            self.plan_goal, self.plan_final = target, final
             self.replanner.new_walk()  # a replan of the last walk still running is of no use to this one
+            self._observed = -2
+            self.planned(rep, leg, end, final, plan.steps[-1].index)
             self.paused_by_us = False
             self.clock = WalkClock(self.clock.ratio)
             self.fb = dict(reply.get("feedback") or {})
             rep.walk_id = int(reply.get("walk_id", -1))
             rep.walks += 1
             rep.state = "WALKING"
-            self.event(rep, f"walking: walk {rep.walk_id}, {len(plan.steps)} steps to ({target.x:.2f}, "
-                            f"{target.y:.2f})" + (" (a partial plan)" if partial else "")
-                            + (" (the goal)" if final else f", {distance(target, goal):.2f} m short of the goal"))
+            what = "the goal" if leg >= len(self.wps.poses) else f"waypoint {leg}"
+            self.event(rep, f"walking: walk {rep.walk_id}, {len(plan.steps)} steps to ({end.x:.2f}, "
+                            f"{end.y:.2f})" + (" (a partial plan)" if partial else "")
+                            + (f" ({what})" if final else f", {distance(end, target):.2f} m short of {what}"))
             return True
         if last_failure:
             self.event(rep, f"no plan from here to a stance ahead within {self.cfg.max_wait:g} s (last: "
@@ -182,14 +232,14 @@ class Navigator:
         """Whether the goal check says, for good, that no plan from ``feet`` reaches the goal (after a walk that
         ended short: the next one then heads only for nearer stances, never into the goal's partial plans)."""
         status = goal_status(self.link, feet, goal, self.cfg.mode)
-        return not status.ok and status.final
+        return not status.ok and status.final and not self.beyond_the_map(status, goal)
 
     def _gave_up_unreachable(self, rep: NavigationReport, feet: Feet, goal: Pose, standing_s: float,
                              last_failure: str) -> bool:
         """Give the goal up, saying why, when the robot standing on ``feet`` can get no nearer and the goal check
         says it is beyond reach (``goal_choice.unreachable``); True if it did."""
         why = unreachable(self.link, self.cfg, feet, goal, standing_s, last_failure)
-        if why is None:
+        if why is None or self.beyond_the_map(why, goal):
             return False
         rep.unreachable = why.reason_code or "NO_PATH"
         self.event(rep, f"the goal cannot be reached ({rep.unreachable}): {why.reason}; stopping at the nearest "
@@ -208,6 +258,10 @@ class Navigator:
                 self.fb = fb
                 overlay_landings(self.steps, fb)
                 self.clock.observe(fb, self.steps, now)
+                done = int(fb.get("last_performed", -1))
+                if done != self._observed and done in self.steps and self.start is not None:
+                    self._observed = done
+                    self.observe(rep, stance_after(self.steps, done, self.start), done)
             fb = self.fb
             if fb.get("state") in ENDED:
                 self._end_wait(rep, now)
@@ -239,6 +293,7 @@ class Navigator:
                 last_pub = now
 
     def _end_wait(self, rep: NavigationReport, now: float) -> None:
+        self._forced_in_wait = False
         if self._wait_started is not None:
             w = now - self._wait_started
             rep.wait_s += w

@@ -266,10 +266,15 @@ class Translator:
             mesh_use_embedded_materials=False)
 
     def walk_state(self, feedback: dict[str, Any]) -> Any:
-        """std_msgs/String holding step_control's feedback as JSON (state, walk, indices, error)."""
+        """std_msgs/String holding step_control's feedback as JSON (state, walk, indices, error, and the navigation's
+        waypoints when it walks through any: done, remaining, missed)."""
         keys = ("state", "walk_id", "plan_id", "last_performed", "currently_executing", "first_changeable",
                 "queue_size", "stopped", "error_code", "message")
-        return self.T[types.STRING](data=json.dumps({k: feedback.get(k) for k in keys}, sort_keys=True))
+        out = {k: feedback.get(k) for k in keys}
+        waypoints = (feedback.get("navigation") or {}).get("waypoints")
+        if waypoints:
+            out["waypoints"] = waypoints
+        return self.T[types.STRING](data=json.dumps(out, sort_keys=True))
 
     # ------------------------------------------------------------ the PlanFootsteps action
 
@@ -282,8 +287,8 @@ class Translator:
                  valid=bool(step.get("valid", True)))
 
     def action_goal_to_request(self, goal: Any, request_id: str) -> StepPlanRequest:
-        """The StepPlanRequest of a PlanFootsteps goal; Refused for a wrong frame or start feet that are not one
-        LEFT and one RIGHT."""
+        """The StepPlanRequest of a PlanFootsteps goal, its waypoints too; Refused for a wrong frame or start feet
+        that are not one LEFT and one RIGHT."""
         start = None
         if len(goal.start):
             F = self.T["footstep_msgs/msg/Footstep"]
@@ -294,8 +299,12 @@ class Translator:
         budget = float(goal.max_planning_time)
         if not math.isfinite(budget) or budget < 0 or budget > 600:
             raise Refused("max_planning_time must be within [0, 600] s")
-        return self.goal_to_request(goal.goal, start, time_budget=budget or None,
-                                    max_expansions=int(goal.max_expansions), request_id=request_id)
+        request = self.goal_to_request(goal.goal, start, time_budget=budget or None,
+                                       max_expansions=int(goal.max_expansions), request_id=request_id)
+        for i, wp in enumerate(goal.waypoints):
+            self.check_frame(wp.header.frame_id, f"waypoint {i}")
+            request.waypoints.append(self.from_pose(wp.pose))
+        return request
 
     def action_feedback(self, fb: dict[str, Any], elapsed: float) -> Any:
         eps = fb.get("epsilon")
