@@ -95,7 +95,7 @@ def test_a_replan_round_a_rejected_step_that_finds_no_first_step_starts_earlier_
 
     from common.walking.walk_report import NavigationReport
     link = DeadEndLink()
-    nav = Navigator(link, NavigationSettings(timeout=60))
+    nav = Navigator(link, NavigationSettings(timeout=60, body_path_distance=float("inf")))  # no body path here
     plan = straight_plan(18)
     nav.start, nav.steps = plan.start, {s.index: s for s in plan.steps}
     rep = NavigationReport(goal=(5.0, 0.0, 0.0))
