@@ -8,7 +8,8 @@ demo: setup
 	.venv/bin/footstep demo --scenario mixed --rerun save demo.rrd
 
 test: setup
-	.venv/bin/python -m pytest -q -n 3 --dist loadscope
+	.venv/bin/python -m pytest -q -n 3 --dist loadscope -m "not serial"
+	.venv/bin/python -m pytest -q -m serial
 
 lint: setup
 	.venv/bin/ruff check .

@@ -19,6 +19,8 @@ from common.walking.waypoints import waypoint_poses
 from common.walking.zenoh_link import ZenohNavigationLink, walk_to
 from tests.procs import STATE_ROOT
 
+pytestmark = pytest.mark.serial  # asserts the live loop's waits / answer times: run alone
+
 
 @pytest.fixture(scope="module")
 def stack():

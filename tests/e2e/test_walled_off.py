@@ -19,6 +19,8 @@ from tests.procs import STATE_ROOT
 
 NS = "walledtest"
 
+pytestmark = pytest.mark.serial  # asserts the live loop's waits / answer times: run alone
+
 
 @pytest.fixture(scope="module")
 def stack():
