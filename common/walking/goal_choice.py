@@ -6,8 +6,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.navigation_link import NavigationLink, NavigationSettings
+from common.walking.navigation_link import NavigationLink, NavigationSettings, PlanOutcome
 
 #: Most stretches of accepted stances one plan tries, farthest first, when the planner finds the farther cut off.
 MAX_TARGETS = 4
@@ -110,3 +111,14 @@ def unreachable(link: NavigationLink, cfg: NavigationSettings, stance: Feet, goa
     if last_failure:
         return GoalStatus(False, f"no plan found: {last_failure}", "NO_PATH", False)
     return None
+
+
+def stance_invalid(out: PlanOutcome) -> GoalStatus | None:
+    """Why the robot cannot walk on from the stance a plan started from, when the planner says that stance cannot
+    be stood on (INVALID_START: a foot inside an obstacle or in the air on the current map), or None. Only a
+    stance of feet that really landed there makes it final: the robot cannot step anywhere from it, so the walk
+    ends at once saying so rather than retrying until a timeout."""
+    if out.plan is not None or out.code != ErrorCode.INVALID_START.value:
+        return None
+    return GoalStatus(False, f"the robot stands where the map says it cannot: {out.message}",
+                      ErrorCode.INVALID_START.value, True)

@@ -20,7 +20,15 @@ import numpy as np
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.goal_choice import MAX_TARGETS, accepted_targets, distance, end_pose, goal_status, stance_after
+from common.walking.goal_choice import (
+    MAX_TARGETS,
+    accepted_targets,
+    distance,
+    end_pose,
+    goal_status,
+    stance_after,
+    stance_invalid,
+)
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
 from common.walking.reanchoring import Urgent, overlay_landings, pivot_step, urgent_replan
 from common.walking.stitching import StitchError, stitch_steps
@@ -83,8 +91,9 @@ class PendingReplan:
     it was when the replan started), changing steps from ``first_new`` on (the pivot itself when it was not sent
     yet, else the step after it)."""
 
-    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int):
+    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int, landed: bool = False):
         self.pivot = pivot
+        self.landed = landed  # the pivot had landed when the replan started: it started from the actual stance
         self.budget = budget
         self.pivot_step = pivot_step
         self.first_new = first_new
@@ -123,6 +132,8 @@ class Replanner:
         self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
         self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
         self.dead_ends: dict[int, int] = {}  # rejected step -> the earliest pivot a replan round it found no way from
+        self.probe_landed = False            # a replan's stance was refused: replan from the landed feet alone next
+        self.stance_refused = False          # the planner refused the feet the robot stands on: the walk ends
         self._reach_checked_version = -2
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
@@ -134,6 +145,7 @@ class Replanner:
         self.pending = None
         self.last_off = -1
         self.done_key = None
+        self.probe_landed = self.stance_refused = False
         self.dead_ends.clear()
 
     def _pause(self, rep: NavigationReport, before: int) -> None:
@@ -184,6 +196,18 @@ class Replanner:
             return
         if self.pending is not None:
             self._tend_pending(rep, now)
+            return
+        if self.stance_refused:
+            return
+        done = int(fb.get("last_performed", -1))
+        if self.probe_landed and int(fb.get("first_changeable", 0)) - 1 == done and \
+                (done in self.nav.steps or done == min(self.nav.steps) - 1):
+            # nothing in flight: a replan from the feet as they landed tells whether the robot itself stands on
+            # ground the map refuses (a partly planned stance could not)
+            self.probe_landed = False
+            self.nav.event(rep, f"replanning from step {done} on the actual stance: the last replan's start stance "
+                                "was refused")
+            self._launch(goal, done, math.inf, self.cfg.hold_budget, done + 1, fixed=True, forced=True)
             return
         urgent = urgent_replan(fb, self.last_off)
         if urgent is not None and urgent.key != self.done_key and self._replan_now(goal, rep, fb, now, urgent):
@@ -275,8 +299,8 @@ class Replanner:
             t_check = time.monotonic()
             if fixed and plan_goal is not None:
                 out = self.link.plan(stance, plan_goal, first_leg, budget, True, cfg.mode)
-                if out.plan is not None and out.plan.steps:
-                    return plan_goal, plan_final, out
+                if (out.plan is not None and out.plan.steps) or stance_invalid(out) is not None:
+                    return plan_goal, plan_final, out  # a refused stance fails every target alike
             found = accepted_targets(self.link, cfg, stance, goal)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
@@ -293,7 +317,8 @@ class Replanner:
                     return target, final, out
             return (target, final, out) if out is not None else None
 
-        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1)
+        landed = pivot <= int(self.nav.fb.get("last_performed", -1))
+        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, landed)
         self.pending.start(work)
 
     def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
@@ -338,6 +363,8 @@ class Replanner:
             self._planning_s = (self._planning_s + [planning])[-10:]
             self._overhead_s = (self._overhead_s + [max(out.round_trip_s - planning, 0.0)])[-10:]
         if out.plan is None or not out.plan.steps:
+            if self._stance_refused(rep, pend, out):
+                return
             self._failed(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
             self._stop_holding_if_unreachable(rep)
             return
@@ -382,6 +409,26 @@ class Replanner:
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
+
+    def _stance_refused(self, rep: NavigationReport, pend: PendingReplan, out: PlanOutcome) -> bool:
+        """A replan the planner refused for its start stance: from feet that all landed, the walk ends here saying
+        why (True); from a stance with a planned foot, the next replan starts from the landed feet alone."""
+        why = stance_invalid(out)
+        if why is None:
+            return False
+        if not pend.landed:
+            self.probe_landed = True
+            return False
+        self.gave_up = self.stance_refused = True
+        rep.failed += 1
+        rep.unreachable = why.reason_code
+        self.nav.event(rep, f"the goal cannot be reached ({why.reason_code}): {why.reason} (after step "
+                            f"{pend.pivot}); stopping the walk")
+        try:
+            self.link.command("stop")
+        except ServiceError as e:
+            self.nav.event(rep, f"stop refused: {e.message}")
+        return True
 
     def _note_dead_end(self, pend: PendingReplan) -> None:
         """A replan round a rejected step that found no first step at all from its pivot's stance: the next one

@@ -18,6 +18,7 @@ from common.walking.goal_choice import (
     end_pose,
     goal_status,
     stance_after,
+    stance_invalid,
     unreachable,
 )
 from common.walking.navigation_link import ENDED, RETRYABLE, NavigationLink, NavigationSettings
@@ -134,6 +135,11 @@ class Navigator:
                 if out.plan is not None and out.plan.steps:
                     chosen = cand, out.plan
                     break
+                why = stance_invalid(out)  # planned from the robot's own feet: the stance it really stands on
+                if why is not None:
+                    rep.unreachable = why.reason_code
+                    self.event(rep, f"the goal cannot be reached ({why.reason_code}): {why.reason}")
+                    return False
                 failure = f"planning to ({cand[0].x:.2f}, {cand[0].y:.2f}) failed: {out.code} {out.message}"
                 if failure != last_failure:  # a retry that fails the same way is not news
                     self.event(rep, failure)

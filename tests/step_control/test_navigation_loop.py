@@ -19,6 +19,7 @@ from common.walking.navigation_link import NavigationSettings, PlanOutcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.replanning import WalkClock
 from common.walking.walk_driver import Navigator
+from services.planner import plan_checks
 from services.planner.planner import Planner
 from services.planner.verdicts.goal_check import check_goals
 from services.step_control.controller_plugins import SimulatedWalkingController
@@ -32,12 +33,14 @@ SIGHT = 1.6  # m of ground mapped ahead of the robot's feet
 class InProcessLink:
     """A NavigationLink over a Planner and a StepExecutor; the map is known up to SIGHT ahead of the robot."""
 
-    def __init__(self, speed: float, replan_delay: float = 0.0, controller: SimulatedWalkingController | None = None):
+    def __init__(self, speed: float, replan_delay: float = 0.0, controller: SimulatedWalkingController | None = None,
+                 map_checks: bool = False):
         self.params = parameter_sets()["default"]
         self.planner = Planner()
         self.planner.load(self.params)
         self.world = rasterize(make_world("flat"), 0.02, (-1.0, 6.0), (-1.5, 1.5))
-        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05))
+        self.map_checks = map_checks
+        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05), plan_check=self._check if map_checks else None)
         sim = controller or SimulatedWalkingController("sim")
         if controller is None:
             sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
@@ -63,7 +66,27 @@ class InProcessLink:
             height, normal, var = w.height.copy(), w.normal.copy(), w.variance.copy()
             height[hidden], normal[hidden], var[hidden] = np.nan, np.nan, np.nan
             self._current = ElevationMap(w.resolution, w.origin, height, normal, var, w.stamp.copy())
+            self._current.version = self.version
+            if self.map_checks:
+                self.ex.note_terrain("m", self.version)
         return self._current
+
+    def _check(self, plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
+        """Step control's check of queued steps: the planner's own update_plan on the newest map."""
+        with self.lock:
+            terrain = self._map()
+        res = plan_checks.update_plan(plan, terrain, self.params, ["validity"], planner=self.planner)
+        return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
+
+    def put_box(self, x0: float, x1: float, y0: float, y1: float, height: float) -> None:
+        """A box appears on the ground from now on (the next map version shows it)."""
+        with self.lock:
+            w = self.world
+            rows, cols = np.mgrid[0:w.shape[0], 0:w.shape[1]]
+            cx, cy = w.cell_centers(rows, cols)
+            inside = (cx >= x0) & (cx <= x1) & (cy >= y0) & (cy <= y1)
+            w.height[inside] = height
+            self._current = None
 
     def feet(self) -> Feet:
         return self.ex.feet()
@@ -179,3 +202,26 @@ def test_a_goal_the_planner_never_connects_ends_saying_why_once(link_factory):
     assert not rep.reached and rep.walks == 0, text
     assert sum(x.startswith("planning to (1.00, 0.00) failed: NO_SOLUTION") for x in lines) == 1, text
     assert "no plan from here to a stance ahead within 1.5 s (last: planning to (1.00, 0.00) failed" in text, text
+
+
+def test_a_robot_standing_on_an_obstacle_ends_the_walk_at_once_saying_why(link_factory):
+    """A box appears under the robot's feet and over the steps ahead: step control holds the steps the map rejects,
+    every replan from where the robot stands is refused (INVALID_START), and the walk ends within twice the
+    planning budget saying so, instead of retrying until the navigation's timeout."""
+    link = link_factory(speed=0.3, map_checks=True)
+    cfg = NavigationSettings(timeout=40)
+    lines: list[str] = []
+    out: dict = {}
+    nav = threading.Thread(target=lambda: out.update(rep=Navigator(link, cfg, say=lines.append).walk_to(
+        Pose.from_xyz_rpy(4.0, 0, 0))), daemon=True)
+    nav.start()
+    link.ex.wait_for(lambda f: f.last_performed >= 3, 30)
+    x = link.ex.feet().center().x
+    link.put_box(x - 0.3, x + 0.9, -0.5, 0.5, 0.35)
+    t_box = time.monotonic()
+    nav.join(cfg.timeout)
+    ended_s = time.monotonic() - t_box
+    rep, text = out["rep"], "\n".join(lines)
+    assert not rep.reached and rep.unreachable == "INVALID_START", text
+    assert ended_s < 2 * cfg.first_budget, text
+    assert "the robot stands where the map says it cannot" in text and "inside an obstacle" in text, text
