@@ -31,6 +31,8 @@ class NavigationSettings:
     standing_budget: float = 1.0      # s: a replan while the robot waits standing
     hold_budget: float = 0.5          # s: a replan for a step step control holds (the robot stands before it)
     max_wait: float = 30.0            # s: how long to stand waiting for the map before ending the walk short
+    max_hold: float = 1.0             # s: longest stand before the queue's last step for a farther stance; then
+                                      # the walk ends there (the next walk plans from standing)
     timeout: float = 900.0            # s: the whole navigation
     mode: str = "3d"
     max_walks: int = 4                # walks started (a walk that ended short is followed by a new one)

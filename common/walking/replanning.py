@@ -134,6 +134,7 @@ class Replanner:
         self.dead_ends: dict[int, int] = {}  # rejected step -> the earliest pivot a replan round it found no way from
         self.probe_landed = False            # a replan's stance was refused: replan from the landed feet alone next
         self.stance_refused = False          # the planner refused the feet the robot stands on: the walk ends
+        self._end_hold_since: float | None = None  # when the robot began to stand before the queue's last step
         self._reach_checked_version = -2
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
@@ -146,6 +147,7 @@ class Replanner:
         self.last_off = -1
         self.done_key = None
         self.probe_landed = self.stance_refused = False
+        self._end_hold_since = None
         self.dead_ends.clear()
 
     def _pause(self, rep: NavigationReport, before: int) -> None:
@@ -231,8 +233,8 @@ class Replanner:
         pivot, t_sent = self._choose_pivot(fb, now)
         if version == self.tried_version:
             # this map gave no replan: walk on as far as the queue goes, then stand before the last step until
-            # the map grows (a replan can still be stitched at it)
-            self._hold_before(rep, last, fb, now)
+            # the map grows (a replan can still be stitched at it), for max_hold at most
+            self._hold_at_end(rep, last, fb, now)
             return
         self.tried_version = version
         if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
@@ -332,6 +334,34 @@ class Replanner:
         if 0 <= self.nav.clock.until_sent(index, fb, self.nav.steps, now) <= self.cfg.margin:
             self._pause(rep, index)
 
+    def _hold_at_end(self, rep: NavigationReport, last: int, fb: dict[str, Any], now: float) -> None:
+        """Stand before the queue's last step while the map may still grow a farther stance, for ``max_hold`` at
+        most; then say so and let the walk end at its last step."""
+        if not self.nav.paused_by_us:
+            self._hold_before(rep, last, fb, now)
+            return
+        if self._end_hold_since is None:
+            self._end_hold_since = self.nav.standing_since() or now
+        elif now - self._end_hold_since > self.cfg.max_hold:
+            self.gave_up = True
+            assert self.nav.start is not None
+            short = distance(stance_after(self.nav.steps, last, self.nav.start).center(),
+                             Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0))
+            self.nav.event(rep, f"no replan brought a stance farther than the plan's end within "
+                                f"{self.cfg.max_hold:g} s: the walk ends at its last step, {short:.2f} m short of "
+                                "the goal")
+            self.nav.resume(rep, now)
+
+    def _walk_on(self, rep: NavigationReport, why: str) -> None:
+        """A replan that brought no plan while the robot stands paused for it: walk on with the queued steps (step
+        control still checks each before it is sent), saying why; a stand before the queue's last step is
+        ``_hold_at_end``'s to end."""
+        fc = int(self.nav.fb.get("first_changeable", 0))
+        if not self.nav.paused_by_us or self.gave_up or not self.nav.steps or fc >= max(self.nav.steps):
+            return
+        self.nav.event(rep, f"{why}: walking on with the queued steps")
+        self.nav.resume(rep, time.monotonic())
+
     def _failed(self, rep: NavigationReport, text: str) -> None:
         rep.failed += 1
         self.done_key = None  # the cause of an urgent replan is still there: try again
@@ -348,11 +378,14 @@ class Replanner:
         self.pending = None
         if pend.error is not None:
             self._failed(rep, f"replan from step {pend.pivot} failed: {pend.error}")
+            self._walk_on(rep, f"no replan from step {pend.pivot}")
             return
         self._note_dead_end(pend)
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
             self.done_key = None
             self._stop_holding_if_unreachable(rep)
+            self._walk_on(rep, f"the replan from step {pend.pivot} found no stance farther than the plan's end "
+                               "that the goal check accepts")
             return
         target, final, out = pend.result
         pivot = pend.pivot
@@ -367,6 +400,7 @@ class Replanner:
                 return
             self._failed(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
             self._stop_holding_if_unreachable(rep)
+            self._walk_on(rep, f"no plan from step {pivot}")
             return
         if out.partial:
             rep.partial_plans += 1
@@ -404,6 +438,7 @@ class Replanner:
         self.nav.plan_goal, self.nav.plan_final = (target if not out.partial else end_pose(new)), \
             (final and not out.partial and not moved)
         rep.stitched += 1
+        self._end_hold_since = None
         self.nav.event(rep, f"stitched a new plan at step {reply.get('pivot', pivot)} ({len(out.plan.steps)} steps, "
                              f"{1000 * out.round_trip_s:.0f} ms{', partial' if out.partial else ''}) towards "
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))

@@ -244,6 +244,10 @@ class Navigator:
                 self._publish(rep)
                 last_pub = now
 
+    def standing_since(self) -> float | None:
+        """When the robot began to stand paused for a replan (monotonic), or None while it walks."""
+        return self._wait_started
+
     def _end_wait(self, rep: NavigationReport, now: float) -> None:
         if self._wait_started is not None:
             w = now - self._wait_started

@@ -225,3 +225,32 @@ def test_a_robot_standing_on_an_obstacle_ends_the_walk_at_once_saying_why(link_f
     assert not rep.reached and rep.unreachable == "INVALID_START", text
     assert ended_s < 2 * cfg.first_budget, text
     assert "the robot stands where the map says it cannot" in text and "inside an obstacle" in text, text
+
+
+def test_a_replan_that_finds_no_farther_stance_never_leaves_the_robot_standing_for_long(link_factory):
+    """Once walking, the goal check accepts no stance ahead any more and takes its time saying so: a robot paused
+    for such a replan walks on with its queue at once, stands before the queue's last step for ``max_hold`` at most,
+    and every pause says why; it never stands until ``max_wait``."""
+    link = link_factory(speed=0.3)
+    cfg = NavigationSettings(timeout=60, max_wait=4.0, max_hold=1.0)
+    real_check = link.check_goals
+    walking = threading.Event()
+
+    def refusing(start, goals, mode, diagnose=False):
+        if not walking.is_set():
+            return real_check(start, goals, mode, diagnose)
+        time.sleep(0.35)  # a slow answer: the robot reaches the replan's pivot first and stands
+        return [(False, "unknown terrain under the goal")] * len(goals)
+    link.check_goals = refusing
+    lines: list[str] = []
+
+    def said(text: str) -> None:
+        lines.append(text)
+        if text.startswith("walking: walk 1"):
+            walking.set()
+    rep = Navigator(link, cfg, say=said).walk_to(Pose.from_xyz_rpy(4.0, 0, 0))
+    text = "\n".join(lines)
+    assert not rep.reached, text
+    assert rep.waits >= 1 and rep.max_wait_s <= cfg.max_hold + 0.5, text
+    assert "found no stance farther than the plan's end" in text, text
+    assert "no replan brought a stance farther than the plan's end within 1 s" in text, text
