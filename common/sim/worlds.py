@@ -272,18 +272,20 @@ LATE_BOX = (0.30, 0.50, 0.35)  # a box 0.35 m high, wide enough to cover both fe
 
 
 def _flat_late_box() -> World:
-    """Flat ground; after the second step a box appears on the path 1.45 m out, about three steps ahead."""
+    """Flat ground; after the second step a box appears on the path 2.2 m out, four steps ahead: the first step it
+    blocks starts three steps later, a step plus the map's latency budget (README, "Real robots") after it appears."""
     w = _flat()
     w.name = "flat_late_box"
-    w.late = [LateObstacle((1.45, 0.0), LATE_BOX, after_steps=2, jitter=0.04)]
+    w.late = [LateObstacle((2.2, 0.0), LATE_BOX, after_steps=2, jitter=0.04)]
     return w
 
 
 def _mixed_late_box() -> World:
-    """``mixed``; after the third step a box appears on the ramp's flat top, about four steps ahead."""
+    """``mixed``; after the first step a box appears on the ramp's flat top, four steps ahead: the first step it
+    blocks starts three steps later, a step plus the map's latency budget (README, "Real robots") after it appears."""
     w = _mixed()
     w.name = "mixed_late_box"
-    w.late = [LateObstacle((1.9, 0.0), (0.30, 0.45, 0.35), base=float(np.tan(PITCH_RAMP_ANGLE)), after_steps=3,
+    w.late = [LateObstacle((1.9, 0.0), (0.30, 0.45, 0.35), base=float(np.tan(PITCH_RAMP_ANGLE)), after_steps=1,
                            jitter=0.04)]
     return w
 
