@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import pytest
 
+from benchmarks.walk_judge import overlaps
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world, rasterize, rectangle
-from benchmarks.walk_judge import overlaps
 from services.planner.planner import Planner
 
 MAP_LATENCY_BUDGET_S = 0.5  # s: a box's appearance to the check verdict that rejects the steps on it (README)
