@@ -68,6 +68,9 @@ class NavigationLink(Protocol):
     def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
              mode: str) -> PlanOutcome: ...
 
+    def cancel_plans(self) -> None:
+        """Cancel this link's plan requests still running or queued (a replan made useless by a hold)."""
+
     def reachability(self, plan: StepPlan) -> ReachabilityModel: ...
 
     def execute(self, plan: StepPlan, mode: str) -> dict[str, Any]: ...

@@ -196,7 +196,7 @@ class Replanner:
         fb = self.nav.fb
         if not self.nav.steps or fb.get("state") not in ("ACTIVE", "PAUSED"):
             return
-        if self.pending is not None:
+        if self.pending is not None and not self._dropped_for_hold(rep, fb):
             self._tend_pending(rep, now)
             return
         if self.stance_refused:
@@ -240,6 +240,24 @@ class Replanner:
         if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
             pivot, t_sent = last, self.nav.clock.until_sent(last, fb, self.nav.steps, now)
         self._launch(goal, pivot, t_sent, self._budget(t_sent), fc)
+
+    def _dropped_for_hold(self, rep: NavigationReport, fb: dict[str, Any]) -> bool:
+        """Drop the replan running when step control holds a step it keeps (its pivot is later): the robot stands
+        at the held step until a replan replaces it, and the planner runs one plan at a time."""
+        pend, hold = self.pending, fb.get("hold")
+        if pend is None or not isinstance(hold, dict) or hold.get("kind") not in ("landing", "map"):
+            return False
+        held = int(hold.get("index", pend.first_new))
+        if held >= pend.first_new:
+            return False
+        self.pending = None
+        self.done_key = None
+        self.nav.event(rep, f"step {held} is held: the replan from step {pend.pivot}, which keeps it, is dropped")
+        try:
+            self.link.cancel_plans()
+        except ServiceError as e:
+            self.nav.event(rep, f"cancelling the dropped replan failed: {e.message}")
+        return True
 
     def _replan_now(self, goal: Pose, rep: NavigationReport, fb: dict[str, Any], now: float, urgent: Urgent) -> bool:
         """Start the replan ``urgent`` calls for (True), or say why there is none to start (False)."""

@@ -39,6 +39,7 @@ class ZenohNavigationLink:
         self.session = session
         self.ns = namespace.strip("/")
         self._lock = threading.Condition()
+        self._planning: set[str] = set()  # ids of this link's plan requests not answered yet
         self._feet: Feet | None = None
         self._fb: dict[str, Any] | None = None
         self._fb_new = False
@@ -141,12 +142,26 @@ class ZenohNavigationLink:
         req = StepPlanRequest(id=f"nav-{uuid.uuid4().hex[:8]}", goal=goal, start=start, start_foot=first_leg,
                               max_planning_time=budget, first_solution_only=first_solution_only, mode=mode)
         t0 = time.monotonic()
+        with self._lock:
+            self._planning.add(req.id)
         try:
             obj = self.get("planner/plan", req.to_dict(), budget + PLAN_SLACK)
         except ServiceError as e:
             return error_outcome(e, time.monotonic() - t0, (e.reply or {}).get("result"))
+        finally:
+            with self._lock:
+                self._planning.discard(req.id)
         return PlanOutcome(StepPlan.from_dict(obj["plan"]), stats=obj.get("stats", {}),
                            round_trip_s=time.monotonic() - t0)
+
+    def cancel_plans(self) -> None:
+        with self._lock:
+            ids = list(self._planning)
+        for rid in ids:
+            try:
+                self.get("planner/cancel", {"id": rid}, 1.0)
+            except ServiceError:  # answered meanwhile, or no planner: nothing to cancel
+                pass
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel:
         return self.reach.model_for(plan)

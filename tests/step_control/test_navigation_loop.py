@@ -34,7 +34,7 @@ class InProcessLink:
     """A NavigationLink over a Planner and a StepExecutor; the map is known up to SIGHT ahead of the robot."""
 
     def __init__(self, speed: float, replan_delay: float = 0.0, controller: SimulatedWalkingController | None = None,
-                 map_checks: bool = False):
+                 map_checks: bool = False, slow_unless_held: bool = False):
         self.params = parameter_sets()["default"]
         self.planner = Planner()
         self.planner.load(self.params)
@@ -46,6 +46,8 @@ class InProcessLink:
             sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
         self.ex.set_controller(sim)
         self.replan_delay = replan_delay
+        self.slow_unless_held = slow_unless_held  # delay only replans asked while step control holds no step
+        self.cancels = 0
         self.horizon = -1.0
         self.version = 0
         self._seq = -1
@@ -113,7 +115,7 @@ class InProcessLink:
         with self.lock:
             terrain = self._map()
         t0 = time.monotonic()
-        if first_solution_only and self.replan_delay:
+        if first_solution_only and self.replan_delay and not (self.slow_unless_held and self.ex.feedback().hold):
             time.sleep(self.replan_delay)  # a replan far slower than the walk
         res = self.planner.plan(StepPlanRequest(goal=goal, start=start, start_foot=first_leg, mode=mode,
                                                 max_planning_time=budget, first_solution_only=first_solution_only),
@@ -122,6 +124,9 @@ class InProcessLink:
         if res.ok:
             return PlanOutcome(res.plan, stats=res.stats, round_trip_s=t)
         return PlanOutcome(None, res.status.value, res.message, res.stats, round_trip_s=t)
+
+    def cancel_plans(self) -> None:  # an in-process plan runs to its end: counted only
+        self.cancels += 1
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel:
         return ReachabilityModel.from_params(self.params)
@@ -254,3 +259,20 @@ def test_a_replan_that_finds_no_farther_stance_never_leaves_the_robot_standing_f
     assert rep.waits >= 1 and rep.max_wait_s <= cfg.max_hold + 0.5, text
     assert "found no stance farther than the plan's end" in text, text
     assert "no replan brought a stance farther than the plan's end within 1 s" in text, text
+
+
+def test_a_held_step_drops_a_running_replan_that_keeps_it(link_factory):
+    """Every foot lands 7 cm to its own left, so step control holds the next step after each right landing. A
+    replan for the grown map, from a later pivot and slow, must not keep the held robot standing: it is dropped
+    (and cancelled) and the replan for the hold starts at once."""
+    sim = SimulatedWalkingController("sim")
+    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": 0.3, "landing": {"bias": [0.0, 0.07, 0.0, 0.0]}}}))
+    cfg = NavigationSettings(timeout=12)  # the walk need not end: it only has to meet holds
+    link = link_factory(speed=0.3, controller=sim, replan_delay=1.5, slow_unless_held=True)
+    lines: list[str] = []
+    Navigator(link, cfg, say=lines.append).walk_to(Pose.from_xyz_rpy(2.0, 0, 0))
+    text = "\n".join(lines)
+    holds = link.ex.feedback().holds
+    assert holds["count"] >= 1, text
+    assert "which keeps it, is dropped" in text and link.cancels >= 1, text
+    assert holds["max_s"] < link.replan_delay, (holds, text)
