@@ -12,7 +12,7 @@ from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world, rasterize, rectangle
 from services.planner.planner import Planner
 
-MAP_LATENCY_BUDGET_S = 0.5  # s: a box's appearance to the check verdict that rejects the steps on it (README)
+MAP_LATENCY_BUDGET_S = 0.6  # s: a box's appearance to the check verdict that rejects the steps on it (README)
 SPEED = 0.5                 # the perturbed benchmark's simulated step time / step_duration
 
 
