@@ -28,6 +28,7 @@ from common.walking.goal_choice import (
     gaining,
     goal_status,
     stance_after,
+    stance_invalid,
     tries,
 )
 from common.walking.navigation_link import ENDED, RETRYABLE, PlanOutcome
@@ -44,9 +45,11 @@ class PendingReplan:
     it was when the replan started), changing steps from ``first_new`` on (the pivot itself when it was not sent
     yet, else the step after it)."""
 
-    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int, leg: int = 0):
+    def __init__(self, pivot: int, budget: float, pivot_step: Step, first_new: int, leg: int = 0,
+                 landed: bool = False):
         self.pivot = pivot
         self.leg = leg
+        self.landed = landed  # the pivot had landed when the replan started: it started from the actual stance
         self.budget = budget
         self.pivot_step = pivot_step
         self.first_new = first_new
@@ -86,6 +89,9 @@ class Replanner:
         self.last_off = -1                   # the latest landing off its plan that a replan re-anchored on
         self.done_key: tuple | None = None   # the urgent cause last replanned for (not replanned twice)
         self.dead_ends: dict[int, int] = {}  # rejected step -> the earliest pivot a replan round it found no way from
+        self.probe_landed = False            # a replan's stance was refused: replan from the landed feet alone next
+        self.stance_refused = False          # the planner refused the feet the robot stands on: the walk ends
+        self._end_hold_since: float | None = None  # when the robot began to stand before the queue's last step
         self._reach_checked_version = -2
         self._check_s: list[float] = []      # recent goal-check round trips
         self._overhead_s: list[float] = []   # recent plan round trips less their planning time
@@ -98,6 +104,8 @@ class Replanner:
         self.pending = None
         self.last_off = -1
         self.done_key = None
+        self.probe_landed = self.stance_refused = False
+        self._end_hold_since = None
         self.dead_ends.clear()
 
     def _pause(self, rep: NavigationReport, before: int) -> None:
@@ -147,8 +155,20 @@ class Replanner:
         fb = self.nav.fb
         if not self.nav.steps or fb.get("state") not in ("ACTIVE", "PAUSED"):
             return
-        if self.pending is not None:
+        if self.pending is not None and not self._dropped_for_hold(rep, fb):
             self._tend_pending(rep, now)
+            return
+        if self.stance_refused:
+            return
+        done = int(fb.get("last_performed", -1))
+        if self.probe_landed and int(fb.get("first_changeable", 0)) - 1 == done and \
+                (done in self.nav.steps or done == min(self.nav.steps) - 1):
+            # nothing in flight: a replan from the feet as they landed tells whether the robot itself stands on
+            # ground the map refuses (a partly planned stance could not)
+            self.probe_landed = False
+            self.nav.event(rep, f"replanning from step {done} on the actual stance: the last replan's start stance "
+                                "was refused")
+            self._launch(goal, done, math.inf, self.cfg.hold_budget, done + 1, fixed=True, forced=True)
             return
         urgent = urgent_replan(fb, self.last_off)
         if urgent is not None and urgent.key != self.done_key and self._replan_now(goal, rep, fb, now, urgent):
@@ -176,8 +196,8 @@ class Replanner:
         pivot, t_sent = self._choose_pivot(fb, now)
         if version == self.tried_version and not self.force:
             # this map gave no replan: walk on as far as the queue goes, then stand before the last step until
-            # the map grows (a replan can still be stitched at it)
-            self._hold_before(rep, last, fb, now)
+            # the map grows (a replan can still be stitched at it), for max_hold at most
+            self._hold_at_end(rep, last, fb, now)
             if self.nav.wps.remaining():  # a waypoint the standing robot sees is beyond reach is missed now
                 self._stop_holding_if_unreachable(rep)
             return
@@ -186,6 +206,24 @@ class Replanner:
         if pivot is None:  # no unsent step leaves a replan time enough: the last one, and stand before it if need be
             pivot, t_sent = last, self.nav.clock.until_sent(last, fb, self.nav.steps, now)
         self._launch(goal, rep, pivot, t_sent, self._budget(t_sent), fc)
+
+    def _dropped_for_hold(self, rep: NavigationReport, fb: dict[str, Any]) -> bool:
+        """Drop the replan running when step control holds a step it keeps (its pivot is later): the robot stands
+        at the held step until a replan replaces it, and the planner runs one plan at a time."""
+        pend, hold = self.pending, fb.get("hold")
+        if pend is None or not isinstance(hold, dict) or hold.get("kind") not in ("landing", "map"):
+            return False
+        held = int(hold.get("index", pend.first_new))
+        if held >= pend.first_new:
+            return False
+        self.pending = None
+        self.done_key = None
+        self.nav.event(rep, f"step {held} is held: the replan from step {pend.pivot}, which keeps it, is dropped")
+        try:
+            self.link.cancel_plans()
+        except ServiceError as e:
+            self.nav.event(rep, f"cancelling the dropped replan failed: {e.message}")
+        return True
 
     def _replan_now(self, goal: Pose, rep: NavigationReport, fb: dict[str, Any], now: float, urgent: Urgent) -> bool:
         """Start the replan ``urgent`` calls for (True), or say why there is none to start (False)."""
@@ -254,8 +292,8 @@ class Replanner:
             t_check = time.monotonic()
             if fixed and plan_goal is not None:
                 out = self.link.plan(stance, plan_goal, first_leg, budget, True, cfg.mode)
-                if out.plan is not None and out.plan.steps:
-                    return plan_goal, plan_final, out
+                if (out.plan is not None and out.plan.steps) or stance_invalid(out) is not None:
+                    return plan_goal, plan_final, out  # a refused stance fails every target alike
             gain_from = None if forced else plan_goal
             found = gaining(accepted_targets(self.link, cfg, stance, goal), goal, gain_from, cfg.min_gain)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
@@ -274,7 +312,8 @@ class Replanner:
                     return target, final, out
             return (target, final, out) if out is not None else None
 
-        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, leg)
+        landed = pivot <= int(self.nav.fb.get("last_performed", -1))
+        self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, leg, landed)
         self.pending.start(work)
 
     def _hold_before(self, rep: NavigationReport, index: int, fb: dict[str, Any], now: float) -> None:
@@ -287,6 +326,34 @@ class Replanner:
             return
         if 0 <= self.nav.clock.until_sent(index, fb, self.nav.steps, now) <= self.cfg.margin:
             self._pause(rep, index)
+
+    def _hold_at_end(self, rep: NavigationReport, last: int, fb: dict[str, Any], now: float) -> None:
+        """Stand before the queue's last step while the map may still grow a farther stance, for ``max_hold`` at
+        most; then say so and let the walk end at its last step."""
+        if not self.nav.paused_by_us:
+            self._hold_before(rep, last, fb, now)
+            return
+        if self._end_hold_since is None:
+            self._end_hold_since = self.nav.standing_since() or now
+        elif now - self._end_hold_since > self.cfg.max_hold:
+            self.gave_up = True
+            assert self.nav.start is not None
+            short = distance(stance_after(self.nav.steps, last, self.nav.start).center(),
+                             Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0))
+            self.nav.event(rep, f"no replan brought a stance farther than the plan's end within "
+                                f"{self.cfg.max_hold:g} s: the walk ends at its last step, {short:.2f} m short of "
+                                "the goal")
+            self.nav.resume(rep, now)
+
+    def _walk_on(self, rep: NavigationReport, why: str) -> None:
+        """A replan that brought no plan while the robot stands paused for it: walk on with the queued steps (step
+        control still checks each before it is sent), saying why; a stand before the queue's last step is
+        ``_hold_at_end``'s to end."""
+        fc = int(self.nav.fb.get("first_changeable", 0))
+        if not self.nav.paused_by_us or self.gave_up or not self.nav.steps or fc >= max(self.nav.steps):
+            return
+        self.nav.event(rep, f"{why}: walking on with the queued steps")
+        self.nav.resume(rep, time.monotonic())
 
     def _failed(self, rep: NavigationReport, text: str) -> None:
         rep.failed += 1
@@ -313,12 +380,15 @@ class Replanner:
         self.pending = None
         if pend.error is not None:
             self._failed(rep, f"replan from step {pend.pivot} failed: {pend.error}")
+            self._walk_on(rep, f"no replan from step {pend.pivot}")
             return
         self._note_dead_end(pend)
         if pend.result is None:  # no farther stance accepted yet: nothing asked of the planner
             self.done_key = None
             self._stop_holding_if_unreachable(rep)
             self._end_if_given_up(rep)
+            self._walk_on(rep, f"the replan from step {pend.pivot} found no stance farther than the plan's end "
+                               "that the goal check accepts")
             return
         target, final, out = pend.result
         pivot = pend.pivot
@@ -329,8 +399,11 @@ class Replanner:
             self._planning_s = (self._planning_s + [planning])[-10:]
             self._overhead_s = (self._overhead_s + [max(out.round_trip_s - planning, 0.0)])[-10:]
         if out.plan is None or not out.plan.steps:
+            if self._stance_refused(rep, pend, out):
+                return
             self._failed(rep, f"replan from step {pivot} failed: {out.code} {out.message}")
             self._stop_holding_if_unreachable(rep)
+            self._walk_on(rep, f"no plan from step {pivot}")
             return
         if out.partial:
             rep.partial_plans += 1
@@ -366,6 +439,7 @@ class Replanner:
         self.nav.steps = {s.index: s for s in merged.steps}
         moved = float(np.linalg.norm(merged.transform.position[:2])) > 1e-3 or abs(merged.transform.yaw) > 1e-3
         rep.stitched += 1
+        self._end_hold_since = None
         self.nav.event(rep, f"stitched a new plan at step {reply.get('pivot', pivot)} ({len(out.plan.steps)} steps, "
                              f"{1000 * out.round_trip_s:.0f} ms{', partial' if out.partial else ''}) towards "
                              f"({target.x:.2f}, {target.y:.2f})" + (" (the goal)" if final and not out.partial else ""))
@@ -373,6 +447,26 @@ class Replanner:
                          final and not out.partial and not moved, max(self.nav.steps))
         if self.nav.paused_by_us:
             self.nav.resume(rep, time.monotonic())
+
+    def _stance_refused(self, rep: NavigationReport, pend: PendingReplan, out: PlanOutcome) -> bool:
+        """A replan the planner refused for its start stance: from feet that all landed, the walk ends here saying
+        why (True); from a stance with a planned foot, the next replan starts from the landed feet alone."""
+        why = stance_invalid(out)
+        if why is None:
+            return False
+        if not pend.landed:
+            self.probe_landed = True
+            return False
+        self.gave_up = self.stance_refused = True
+        rep.failed += 1
+        rep.unreachable = why.reason_code
+        self.nav.event(rep, f"the goal cannot be reached ({why.reason_code}): {why.reason} (after step "
+                            f"{pend.pivot}); stopping the walk")
+        try:
+            self.link.command("stop")
+        except ServiceError as e:
+            self.nav.event(rep, f"stop refused: {e.message}")
+        return True
 
     def _note_dead_end(self, pend: PendingReplan) -> None:
         """A replan round a rejected step that found no first step at all from its pivot's stance: the next one

@@ -18,6 +18,7 @@ from common.walking.goal_choice import (
     end_pose,
     goal_status,
     stance_after,
+    stance_invalid,
     tries,
     unreachable,
 )
@@ -164,6 +165,11 @@ class Navigator(WalkTargets):
                 if out.plan is not None and out.plan.steps:
                     chosen = cand, out.plan
                     break
+                why = stance_invalid(out)  # planned from the robot's own feet: the stance it really stands on
+                if why is not None:
+                    rep.unreachable = why.reason_code
+                    self.event(rep, f"the goal cannot be reached ({why.reason_code}): {why.reason}")
+                    return False
                 failure = f"planning to ({cand[0].x:.2f}, {cand[0].y:.2f}) failed: {out.code} {out.message}"
                 if failure != last_failure:  # a retry that fails the same way is not news
                     self.event(rep, failure)
@@ -291,6 +297,10 @@ class Navigator(WalkTargets):
                     rep.distance_to_go_m = distance(stance_after(self.steps, done, self.start).center(), goal)
                 self._publish(rep)
                 last_pub = now
+
+    def standing_since(self) -> float | None:
+        """When the robot began to stand paused for a replan (monotonic), or None while it walks."""
+        return self._wait_started
 
     def _end_wait(self, rep: NavigationReport, now: float) -> None:
         self._forced_in_wait = False

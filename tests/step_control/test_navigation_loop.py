@@ -19,6 +19,7 @@ from common.walking.navigation_link import BodyPathAnswer, NavigationSettings, P
 from common.walking.reachability import ReachabilityModel
 from common.walking.walk_clock import WalkClock
 from common.walking.walk_driver import Navigator
+from services.planner import plan_checks
 from services.planner.planner import Planner
 from services.planner.route import body_path_reply
 from services.planner.verdicts.goal_check import check_goals
@@ -33,17 +34,21 @@ SIGHT = 1.6  # m of ground mapped ahead of the robot's feet
 class InProcessLink:
     """A NavigationLink over a Planner and a StepExecutor; the map is known up to SIGHT ahead of the robot."""
 
-    def __init__(self, speed: float, replan_delay: float = 0.0, controller: SimulatedWalkingController | None = None):
+    def __init__(self, speed: float, replan_delay: float = 0.0, controller: SimulatedWalkingController | None = None,
+                 map_checks: bool = False, slow_unless_held: bool = False):
         self.params = parameter_sets()["default"]
         self.planner = Planner()
         self.planner.load(self.params)
         self.world = rasterize(make_world("flat"), 0.02, (-1.0, 6.0), (-1.5, 1.5))
-        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05))
+        self.map_checks = map_checks
+        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05), plan_check=self._check if map_checks else None)
         sim = controller or SimulatedWalkingController("sim")
         if controller is None:
             sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
         self.ex.set_controller(sim)
         self.replan_delay = replan_delay
+        self.slow_unless_held = slow_unless_held  # delay only replans asked while step control holds no step
+        self.cancels = 0
         self.horizon = -1.0
         self.version = 0
         self._seq = -1
@@ -64,7 +69,27 @@ class InProcessLink:
             height, normal, var = w.height.copy(), w.normal.copy(), w.variance.copy()
             height[hidden], normal[hidden], var[hidden] = np.nan, np.nan, np.nan
             self._current = ElevationMap(w.resolution, w.origin, height, normal, var, w.stamp.copy())
+            self._current.version = self.version
+            if self.map_checks:
+                self.ex.note_terrain("m", self.version)
         return self._current
+
+    def _check(self, plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
+        """Step control's check of queued steps: the planner's own update_plan on the newest map."""
+        with self.lock:
+            terrain = self._map()
+        res = plan_checks.update_plan(plan, terrain, self.params, ["validity"], planner=self.planner)
+        return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
+
+    def put_box(self, x0: float, x1: float, y0: float, y1: float, height: float) -> None:
+        """A box appears on the ground from now on (the next map version shows it)."""
+        with self.lock:
+            w = self.world
+            rows, cols = np.mgrid[0:w.shape[0], 0:w.shape[1]]
+            cx, cy = w.cell_centers(rows, cols)
+            inside = (cx >= x0) & (cx <= x1) & (cy >= y0) & (cy <= y1)
+            w.height[inside] = height
+            self._current = None
 
     def feet(self) -> Feet:
         return self.ex.feet()
@@ -91,7 +116,7 @@ class InProcessLink:
         with self.lock:
             terrain = self._map()
         t0 = time.monotonic()
-        if first_solution_only and self.replan_delay:
+        if first_solution_only and self.replan_delay and not (self.slow_unless_held and self.ex.feedback().hold):
             time.sleep(self.replan_delay)  # a replan far slower than the walk
         res = self.planner.plan(StepPlanRequest(goal=goal, start=start, start_foot=first_leg, mode=mode,
                                                 max_planning_time=budget, first_solution_only=first_solution_only),
@@ -100,6 +125,9 @@ class InProcessLink:
         if res.ok:
             return PlanOutcome(res.plan, stats=res.stats, round_trip_s=t)
         return PlanOutcome(None, res.status.value, res.message, res.stats, round_trip_s=t)
+
+    def cancel_plans(self) -> None:  # an in-process plan runs to its end: counted only
+        self.cancels += 1
 
     def reachability(self, plan: StepPlan) -> ReachabilityModel:
         return ReachabilityModel.from_params(self.params)
@@ -191,3 +219,72 @@ def test_a_goal_the_planner_never_connects_ends_saying_why_once(link_factory):
     assert not rep.reached and rep.walks == 0, text
     assert sum(x.startswith("planning to (1.00, 0.00) failed: NO_SOLUTION") for x in lines) == 1, text
     assert "no plan from here to a stance ahead within 1.5 s (last: planning to (1.00, 0.00) failed" in text, text
+
+
+def test_a_robot_standing_on_an_obstacle_ends_the_walk_at_once_saying_why(link_factory):
+    """A box appears under the robot's feet and over the steps ahead: step control holds the steps the map rejects,
+    every replan from where the robot stands is refused (INVALID_START), and the walk ends within twice the
+    planning budget saying so, instead of retrying until the navigation's timeout."""
+    link = link_factory(speed=0.3, map_checks=True)
+    cfg = NavigationSettings(timeout=40)
+    lines: list[str] = []
+    out: dict = {}
+    nav = threading.Thread(target=lambda: out.update(rep=Navigator(link, cfg, say=lines.append).walk_to(
+        Pose.from_xyz_rpy(4.0, 0, 0))), daemon=True)
+    nav.start()
+    link.ex.wait_for(lambda f: f.last_performed >= 3, 30)
+    x = link.ex.feet().center().x
+    link.put_box(x - 0.3, x + 0.9, -0.5, 0.5, 0.35)
+    t_box = time.monotonic()
+    nav.join(cfg.timeout)
+    ended_s = time.monotonic() - t_box
+    rep, text = out["rep"], "\n".join(lines)
+    assert not rep.reached and rep.unreachable == "INVALID_START", text
+    assert ended_s < 2 * cfg.first_budget, text
+    assert "the robot stands where the map says it cannot" in text and "inside an obstacle" in text, text
+
+
+def test_a_replan_that_finds_no_farther_stance_never_leaves_the_robot_standing_for_long(link_factory):
+    """Once walking, the goal check accepts no stance ahead any more and takes its time saying so: a robot paused
+    for such a replan walks on with its queue at once, stands before the queue's last step for ``max_hold`` at most,
+    and every pause says why; it never stands until ``max_wait``."""
+    link = link_factory(speed=0.3)
+    cfg = NavigationSettings(timeout=60, max_wait=4.0, max_hold=1.0)
+    real_check = link.check_goals
+    walking = threading.Event()
+
+    def refusing(start, goals, mode, diagnose=False):
+        if not walking.is_set():
+            return real_check(start, goals, mode, diagnose)
+        time.sleep(0.35)  # a slow answer: the robot reaches the replan's pivot first and stands
+        return [(False, "unknown terrain under the goal")] * len(goals)
+    link.check_goals = refusing
+    lines: list[str] = []
+
+    def said(text: str) -> None:
+        lines.append(text)
+        if text.startswith("walking: walk 1"):
+            walking.set()
+    rep = Navigator(link, cfg, say=said).walk_to(Pose.from_xyz_rpy(4.0, 0, 0))
+    text = "\n".join(lines)
+    assert not rep.reached, text
+    assert rep.waits >= 1 and rep.max_wait_s <= cfg.max_hold + 0.5, text
+    assert "found no stance farther than the plan's end" in text, text
+    assert "no replan brought a stance farther than the plan's end within 1 s" in text, text
+
+
+def test_a_held_step_drops_a_running_replan_that_keeps_it(link_factory):
+    """Every foot lands 7 cm to its own left, so step control holds the next step after each right landing. A
+    replan for the grown map, from a later pivot and slow, must not keep the held robot standing: it is dropped
+    (and cancelled) and the replan for the hold starts at once."""
+    sim = SimulatedWalkingController("sim")
+    sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": 0.3, "landing": {"bias": [0.0, 0.07, 0.0, 0.0]}}}))
+    cfg = NavigationSettings(timeout=12)  # the walk need not end: it only has to meet holds
+    link = link_factory(speed=0.3, controller=sim, replan_delay=1.5, slow_unless_held=True)
+    lines: list[str] = []
+    Navigator(link, cfg, say=lines.append).walk_to(Pose.from_xyz_rpy(2.0, 0, 0))
+    text = "\n".join(lines)
+    holds = link.ex.feedback().holds
+    assert holds["count"] >= 1, text
+    assert "which keeps it, is dropped" in text and link.cancels >= 1, text
+    assert holds["max_s"] < link.replan_delay, (holds, text)
