@@ -23,7 +23,7 @@ The loop (DESIGN section 16), as pure logic over a small ``NavigationLink`` (the
   NO_PATH, the walk stops at the reachable stance nearest the goal with that reason.
 
 The pieces: ``navigation_link`` (the link, the settings, a plan answer), ``goal_choice`` (where a plan heads),
-``replanning`` (the replan loop), ``walk_clock`` (``WalkClock``), ``reanchoring`` (the actual landings and what calls for a
+``replanning`` (the replan loop), ``replan_holds`` (its holds, stands and give-ups), ``walk_clock`` (``WalkClock``), ``reanchoring`` (the actual landings and what calls for a
 replan now), ``walk_driver`` (``Navigator``), ``walk_targets`` (the leg a plan heads for), ``waypoints``,
 ``body_route`` (the body path and stances along it) and ``walk_report`` (``NavigationReport``). This module is the
 public entry: it names what a caller needs.
