@@ -168,7 +168,7 @@ class Replanner(ReplanHolds):
             self.probe_landed = False
             self.nav.event(rep, f"replanning from step {done} on the actual stance: the last replan's start stance "
                                 "was refused")
-            self._launch(goal, done, math.inf, self.cfg.hold_budget, done + 1, fixed=True, forced=True)
+            self._launch(goal, rep, done, math.inf, self.cfg.hold_budget, done + 1, fixed=True, forced=True)
             return
         urgent = urgent_replan(fb, self.last_off)
         if urgent is not None and urgent.key != self.done_key and self._replan_now(goal, rep, fb, now, urgent):
