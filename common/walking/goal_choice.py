@@ -91,13 +91,20 @@ def gaining(found: list[tuple[Pose, bool]], goal: Pose, plan_goal: Pose | None, 
 def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose, bool]], stance: Feet, goal: Pose,
           route: Sequence[Pose] | None, gain_from: Pose | None, body: Any = None) -> Iterator[tuple[Pose, bool]]:
     """The targets a plan tries in turn: the straight line's (``found``), then, for a far goal whose straight line
-    gives no plan, those along its body path (``route``; ``body``, its ``BodyRoute``, is then marked engaged)."""
-    yield from found[:MAX_TARGETS]
+    gives no plan, those along its body path (``route``; ``body``, its ``BodyRoute``, is then marked engaged).
+    A goal farther than ``cfg.body_path_first`` tries the body path's first: on a long way the straight line
+    leads into walls and dead ends that the map does not show yet."""
+    c = stance.center()
+    first = bool(route) and math.hypot(goal.x - c.x, goal.y - c.y) > cfg.body_path_first
+    if not first:
+        yield from found[:MAX_TARGETS]
     if route:
         if body is not None:
             body.engaged = True
         along = accepted_targets(link, cfg, stance, goal, route)
         yield from gaining(along, goal, gain_from, cfg.min_gain, route)[:MAX_TARGETS]
+    if first:
+        yield from found[:MAX_TARGETS]
 
 
 def end_pose(plan: StepPlan) -> Pose:

@@ -19,7 +19,8 @@ The loop (DESIGN section 16), as pure logic over a small ``NavigationLink`` (the
 - the walk passes through waypoints in order without stopping (a plan that reaches one goes on from its last
   step) and reports which are done, remaining and missed (with the reason);
 - a far goal (beyond the set's ``body_path/min_distance``) whose straight line gives no plan follows the planner's
-  body path (``planner/body_path``), re-asked as the map grows; when the plans are stuck and the body path says
+  body path (``planner/body_path``), re-asked as the map grows; beyond ``body_path_first`` (8 m) the body path's
+  stances come first (the straight line to a goal round corners leads into walls); when the plans are stuck and the body path says
   NO_PATH, the walk stops at the reachable stance nearest the goal with that reason.
 
 The pieces: ``navigation_link`` (the link, the settings, a plan answer), ``goal_choice`` (where a plan heads),

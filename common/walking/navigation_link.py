@@ -39,6 +39,7 @@ class NavigationSettings:
     mode: str = "3d"
     max_walks: int = 4                # walks started (a walk that ended short is followed by a new one)
     body_path_distance: float | None = None  # m: farther goals are walked along a body path (None: the set's)
+    body_path_first: float = 8.0      # m: goals farther than this try the body path's stances before the line's
     body_path_time: float = 0.2       # s: a body path query's search time (planner/body_path max_time)
     body_path_interval: float = 1.0   # s: least time between two body path queries while walking
     route_horizon: float = 8.0        # m along a body path: farthest candidate stance before its end

@@ -1,0 +1,33 @@
+"""Which sub-goals a plan tries first: the straight line's for a near goal, the body path's for a far one.
+
+On long_trail the straight line to the goal 15 m off pulled the robot against the corridor's wall before the
+first corner, where no first step was free of it; following the body path from the start went round the corner."""
+from common.model.messages import Feet, Pose
+from common.walking.goal_choice import tries
+from common.walking.navigation_link import NavigationSettings
+
+
+class AcceptAll:
+    """A goal check that accepts every stance."""
+
+    def check_goals(self, start, goals, mode, diagnose=False):
+        return [(True, "", "", True)] * len(goals)
+
+
+def _order(goal_x: float) -> list[str]:
+    cfg = NavigationSettings(body_path_first=8.0)
+    stance = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.2)
+    goal = Pose.from_xyz_rpy(goal_x, 4.0, 0.0)
+    line = [(Pose.from_xyz_rpy(2.0, 0.8, 0.0), False)]
+    route = [Pose.from_xyz_rpy(x, 0.0, 0.0) for x in (0.0, 1.0, 2.0, 3.0)] + [goal]
+    return ["line" if t is line[0][0] else "path" for t, _ in tries(AcceptAll(), cfg, line, stance, goal, route, None)]
+
+
+def test_a_far_goal_tries_the_body_path_before_the_straight_line():
+    order = _order(15.0)
+    assert order[0] == "path" and order[-1] == "line", order
+
+
+def test_a_near_goal_tries_the_straight_line_first():
+    order = _order(5.0)
+    assert order[0] == "line" and "path" in order, order
