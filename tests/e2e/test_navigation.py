@@ -3,46 +3,25 @@ replan stitched, and step control's feedback carries the navigation's progress; 
 passes both in order."""
 from __future__ import annotations
 
-import tempfile
 import threading
 import time
 
 import pytest
 
-from common.apps.launcher import Launcher
 from common.model import codec
 from common.model.messages import Feet, Pose
-from common.runtime.client import FootstepClient
-from common.runtime.zenoh_session import open_session, session_options
 from common.walking.navigation_link import NavigationSettings
 from common.walking.waypoints import waypoint_poses
 from common.walking.zenoh_link import ZenohNavigationLink, walk_to
-from tests.procs import STATE_ROOT
+from tests.e2e.stacks import launched
 
 pytestmark = pytest.mark.serial  # asserts the live loop's waits / answer times: run alone
 
 
 @pytest.fixture(scope="module")
 def stack():
-    state = tempfile.mkdtemp(prefix="nav-", dir=STATE_ROOT)
-    launcher = Launcher("navtest", None, "off", state, f"{state}/logs")
-    launcher.start()
-    session = None
-    try:
-        missing = launcher.wait_ready(120.0)
-        assert not missing, f"services not up: {missing} (logs in {state}/logs)"
-        session = open_session(session_options(connect=launcher.endpoint, mode="client", namespace="navtest"))
-        client = FootstepClient(session, "navtest")
-        cur = client.request("params/sets/step_control")
-        client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
-                                         "params": {"simulation": {"speed_factor": 0.25}}})
-        launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", "mixed", "--rate", "5",
-                                    *launcher.common_flags()])
-        yield launcher, session
-    finally:
-        if session is not None:
-            session.close()
-        launcher.stop()
+    with launched("navtest", 0.25, "mixed") as up:
+        yield up
 
 
 @pytest.mark.timeout(180)

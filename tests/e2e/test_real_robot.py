@@ -7,7 +7,6 @@ The map comes from a sensor of the test's own (dense scans of the ground, and of
 from __future__ import annotations
 
 import math
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -22,11 +21,10 @@ from common.model import codec
 from common.model.messages import Feet, Pose
 from common.pluginlib.config import parameter_sets
 from common.runtime.client import FootstepClient
-from common.runtime.zenoh_session import open_session, session_options
 from common.walking.navigation_link import NavigationSettings
 from common.walking.walk_driver import Navigator
 from common.walking.zenoh_link import ZenohNavigationLink, walk_to
-from tests.procs import STATE_ROOT
+from tests.e2e.stacks import launched
 
 NS = "realrobot"
 AHEAD = 2.4  # m each test walks on from where the last one ended
@@ -141,30 +139,17 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def stack():
-    state = tempfile.mkdtemp(prefix="real-robot-", dir=STATE_ROOT)
-    launcher = Launcher(NS, None, "off", state, f"{state}/logs")
-    launcher.start()
-    session = sensor = None
-    try:
-        missing = launcher.wait_ready(120.0)
-        assert not missing, f"services not up: {missing} (logs in {state}/logs)"
-        session = open_session(session_options(connect=launcher.endpoint, mode="client", namespace=NS))
+    with launched(NS, 0.3) as (launcher, session):
         client = FootstepClient(session, NS)
-        cur = client.request("params/sets/step_control")
-        client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
-                                         "params": {"simulation": {"speed_factor": 0.3}}})
         sensor = GroundSensor(session)
-        deadline = time.monotonic() + 20.0
-        while client.request("terrain/status").get("known_cells", 0) < 20000:
-            assert time.monotonic() < deadline, "the test's scans did not make a map"
-            time.sleep(0.2)
-        yield Stack(launcher, session, client, sensor)
-    finally:
-        if sensor is not None:
+        try:
+            deadline = time.monotonic() + 20.0
+            while client.request("terrain/status").get("known_cells", 0) < 20000:
+                assert time.monotonic() < deadline, "the test's scans did not make a map"
+                time.sleep(0.2)
+            yield Stack(launcher, session, client, sensor)
+        finally:
             sensor.close()
-        if session is not None:
-            session.close()
-        launcher.stop()
 
 
 def _use(stack: Stack, set_name: str, controller: str) -> None:

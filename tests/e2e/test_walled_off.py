@@ -3,19 +3,16 @@ answers NO_PATH (ENCLOSED) within 0.5 s of the question, and the walk stops at t
 that reason instead of standing and waiting for a map that will not change."""
 from __future__ import annotations
 
-import tempfile
 import threading
 import time
 
 import pytest
 
-from common.apps.launcher import Launcher
 from common.model.messages import Pose
 from common.runtime.client import FootstepClient
-from common.runtime.zenoh_session import open_session, session_options
 from common.walking.navigation_link import NavigationSettings
 from common.walking.zenoh_link import walk_to
-from tests.procs import STATE_ROOT
+from tests.e2e.stacks import launched
 
 NS = "walledtest"
 
@@ -24,25 +21,8 @@ pytestmark = pytest.mark.serial  # asserts the live loop's waits / answer times:
 
 @pytest.fixture(scope="module")
 def stack():
-    state = tempfile.mkdtemp(prefix="walled-", dir=STATE_ROOT)
-    launcher = Launcher(NS, None, "off", state, f"{state}/logs")
-    launcher.start()
-    session = None
-    try:
-        missing = launcher.wait_ready(120.0)
-        assert not missing, f"services not up: {missing} (logs in {state}/logs)"
-        session = open_session(session_options(connect=launcher.endpoint, mode="client", namespace=NS))
-        client = FootstepClient(session, NS)
-        cur = client.request("params/sets/step_control")
-        client.request("params/update", {"name": "step_control", "revision": cur["revision"], "merge": True,
-                                         "params": {"simulation": {"speed_factor": 0.25}}})
-        launcher.add("sim_sensor", ["-m", "services.terrain.sim_sensor", "--scenario", "pen_goal", "--rate", "5",
-                                    *launcher.common_flags()])
-        yield launcher, session
-    finally:
-        if session is not None:
-            session.close()
-        launcher.stop()
+    with launched(NS, 0.25, "pen_goal") as up:
+        yield up
 
 
 @pytest.mark.timeout(240)
