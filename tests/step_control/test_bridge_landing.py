@@ -164,6 +164,7 @@ def _lookahead_bridge(sc, lookahead: int) -> None:
     sc.wait(lambda f: f["controller"] == "zenoh_bridge_controller", 10)
 
 
+@pytest.mark.serial  # times a walk of the simulated robot: flaky under the parallel pass's load
 def test_bridge_replaces_a_step_handed_ahead_until_the_controller_starts_it(step_control):
     sc = step_control()
     _lookahead_bridge(sc, 3)

@@ -221,6 +221,7 @@ def test_a_goal_the_planner_never_connects_ends_saying_why_once(link_factory):
     assert "no plan from here to a stance ahead within 1.5 s (last: planning to (1.00, 0.00) failed" in text, text
 
 
+@pytest.mark.serial  # times a walk of the simulated robot: flaky under the parallel pass's load
 def test_a_robot_standing_on_an_obstacle_ends_the_walk_at_once_saying_why(link_factory):
     """A box appears under the robot's feet and over the steps ahead: step control holds the steps the map rejects,
     every replan from where the robot stands is refused (INVALID_START), and the walk ends within twice the
