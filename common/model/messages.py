@@ -172,12 +172,33 @@ class Step:
     modified: bool = False
     support: float = 1.0
     data: dict[str, Any] = field(default_factory=dict)
+    swing_duration: float | None = None
+    transfer_duration: float | None = None
+    start_time: float = 0.0
+    swing_path: list[list[float]] = field(default_factory=list)
+    support_polygon: list[list[float]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        # step_duration is the whole step (swing, then the double support that follows it); a producer that
+        # gives only step_duration means all of it is swing.
+        if self.transfer_duration is None:
+            self.transfer_duration = 0.0 if self.swing_duration is None else max(
+                0.0, float(self.step_duration) - float(self.swing_duration))
+        if self.swing_duration is None:
+            self.swing_duration = max(0.0, float(self.step_duration) - float(self.transfer_duration))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"index": int(self.index), "foot": self.foot.to_dict(), "swing_height": float(self.swing_height),
-                "step_duration": float(self.step_duration), "cost": float(self.cost), "risk": float(self.risk),
-                "valid": bool(self.valid), "colliding": bool(self.colliding), "locked": bool(self.locked),
-                "modified": bool(self.modified), "support": float(self.support), "data": dict(self.data)}
+        d = {"index": int(self.index), "foot": self.foot.to_dict(), "swing_height": float(self.swing_height),
+             "step_duration": float(self.step_duration), "cost": float(self.cost), "risk": float(self.risk),
+             "valid": bool(self.valid), "colliding": bool(self.colliding), "locked": bool(self.locked),
+             "modified": bool(self.modified), "support": float(self.support), "data": dict(self.data),
+             "swing_duration": float(self.swing_duration), "transfer_duration": float(self.transfer_duration),
+             "start_time": float(self.start_time)}
+        if self.swing_path:
+            d["swing_path"] = [[float(v) for v in p] for p in self.swing_path]
+        if self.support_polygon:
+            d["support_polygon"] = [[float(v) for v in p] for p in self.support_polygon]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Step:
@@ -186,7 +207,12 @@ class Step:
                    cost=float(d.get("cost", 0.0)), risk=float(d.get("risk", 0.0)), valid=bool(d.get("valid", True)),
                    colliding=bool(d.get("colliding", False)), locked=bool(d.get("locked", False)),
                    modified=bool(d.get("modified", False)), support=float(d.get("support", 1.0)),
-                   data=dict(d.get("data", {})))
+                   data=dict(d.get("data", {})),
+                   swing_duration=None if d.get("swing_duration") is None else float(d["swing_duration"]),
+                   transfer_duration=None if d.get("transfer_duration") is None else float(d["transfer_duration"]),
+                   start_time=float(d.get("start_time", 0.0)),
+                   swing_path=[[float(v) for v in p] for p in d.get("swing_path", [])],
+                   support_polygon=[[float(v) for v in p] for p in d.get("support_polygon", [])])
 
     def copy(self) -> Step:
         s = Step.from_dict(self.to_dict())
@@ -208,9 +234,11 @@ class StepPlan:
     final_epsilon: float = float("nan")
     planning_time: float = 0.0
     data: dict[str, Any] = field(default_factory=dict)
+    total_duration: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"id": self.id, "steps": [s.to_dict() for s in self.steps], "cost": float(self.cost),
+                             "total_duration": float(self.total_duration),
                              "parameter_set": self.parameter_set, "parameter_revision": int(self.parameter_revision),
                              "terrain_version": int(self.terrain_version),
                              "final_epsilon": None if math.isnan(self.final_epsilon) else float(self.final_epsilon),
@@ -232,7 +260,8 @@ class StepPlan:
                    parameter_revision=int(d.get("parameter_revision", 0)),
                    terrain_version=int(d.get("terrain_version", -1)),
                    final_epsilon=float("nan") if eps is None else float(eps),
-                   planning_time=float(d.get("planning_time", 0.0)), data=dict(d.get("data", {})))
+                   planning_time=float(d.get("planning_time", 0.0)), data=dict(d.get("data", {})),
+                   total_duration=float(d.get("total_duration", 0.0)))
 
     def step(self, index: int) -> Step | None:
         """The step with the given index, or None."""
