@@ -107,15 +107,17 @@ def held_max(feedback: list[tuple[float, dict[str, Any]]], end: float | None = N
 
 
 def landing_errors(feedback: list[tuple[float, dict[str, Any]]]) -> list[float]:
-    """Per step, the distance between its planned and its actual landing, where the feedback's ``steps`` carry
-    both (``planned``, ``actual``: Foot dicts); empty for a step control that reports no pose."""
-    seen: dict[tuple[int, int], float] = {}
+    """Per step, the horizontal distance between its planned and its actual landing, from the feedback's
+    ``landings`` (``planned``, ``actual``: poses); empty for a step control that reports no landed pose."""
+    seen: dict[tuple[str, int], float] = {}
     for _, fb in feedback:
-        for s in fb.get("steps") or []:
+        for s in fb.get("landings") or []:
             plan, act = s.get("planned"), s.get("actual")
-            if isinstance(plan, dict) and isinstance(act, dict) and "pose" in plan and "pose" in act:
-                a, b = plan["pose"]["position"], act["pose"]["position"]
-                seen[(int(fb.get("walk_id", -1)), int(s.get("index", -1)))] = math.hypot(a[0] - b[0], a[1] - b[1])
+            if not s.get("reported", True) or not isinstance(plan, dict) or not isinstance(act, dict):
+                continue
+            a, b = plan.get("position"), act.get("position")
+            if a and b:
+                seen[(str(fb.get("walk_id", "")), int(s.get("index", -1)))] = math.hypot(a[0] - b[0], a[1] - b[1])
     return list(seen.values())
 
 

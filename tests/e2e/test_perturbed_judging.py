@@ -2,13 +2,17 @@
 box that had appeared, a stair edge, a riser too high), and the counts a case sums up."""
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from benchmarks.walk_judge import Appearance, Landing, Limits, judge_walk, on_boxes, overlaps, settle
 from common.sim.worlds import make_world, rectangle
+
+ROOT = Path(__file__).resolve().parents[2]
 
 LIMITS = Limits()
 
@@ -83,9 +87,12 @@ def test_the_benchmark_counts_landings_holds_and_sums_a_case():
     fb = [(0.0, {"state": "ACTIVE"}), (1.0, {"state": "PAUSED"}), (1.4, {"state": "ACTIVE", "hold": True}),
           (2.5, {"state": "ACTIVE"}), (3.0, {"state": "PAUSED"})]
     assert held_max(fb) == pytest.approx(1.5) and held_max(fb, end=5.0) == pytest.approx(2.0)
-    planned, actual = _foot(1.0, 0.11), _foot(1.0, 0.13)
-    fb = [(0.0, {"walk_id": 1, "steps": [{"index": 3, "planned": planned, "actual": actual}, {"index": 4}]})]
-    assert landing_errors(fb) == [pytest.approx(0.02)] and landing_errors([(0.0, {"steps": [{"index": 1}]})]) == []
+    example = json.loads((ROOT / "schemas" / "step_control_feedback.json").read_text())["examples"][0]
+    (landing,) = example["landings"]
+    want = math.hypot(*(a - b for a, b in zip(landing["planned"]["position"][:2], landing["actual"]["position"][:2])))
+    assert landing_errors([(0.0, example), (0.1, example)]) == [pytest.approx(want)]
+    unreported = dict(example, landings=[dict(landing, reported=False)])
+    assert landing_errors([(0.0, unreported)]) == [] and landing_errors([(0.0, {"steps": [{"index": 1}]})]) == []
     log = ('sim-sensor: flat_late_box at 5.0 Hz\nsim-sensor: appeared {"name": "late_box", "center": [1.45, 0.01, '
            '0.175], "size": [0.3, 0.5, 0.35], "yaw": 0.0, "steps": 2, "elapsed_s": 3.0}\n')
     (box,) = appearances(log)
