@@ -147,6 +147,7 @@ parameters:
   terrain/support/min_support: {type: integer, min: 0, max: 1000}
   terrain/support/wall_band: {type: number, exclusive_min: 0, max: 1}
   terrain/support/wall_fraction: {type: number, min: 0, max: 1}
+  terrain/support/wall_cut: {type: number, min: -10, max: 10}
   terrain/veil/jump: {type: number, min: 0, max: 1}
   terrain/veil/eps: {type: number, min: 0, max: 1}
   terrain/veil/footprint: {type: number, min: 0, max: 0.5}

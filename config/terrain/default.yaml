@@ -39,7 +39,8 @@ parameter_set:
       dz: 0.04                  # m of height difference that still confirms
       min_support: 2            # confirming cells (or the cell's own mapped height)
       wall_band: 0.05           # m; a cell whose points run 2 bands below its top, with under
-      wall_fraction: 0.35       #   this share of their weight in the top band, holds a wall face: dropped
+      wall_fraction: 0.35       #   this share of their weight in the top band, holds a wall face: dropped,
+                                #   unless its top reaches wall_cut (default roi z_max): a wall taller than the view
     veil:                       # mixed pixels behind depth discontinuities, returns from behind a surface
       jump: 0.02                # m an occluding surface must stand above the point
       eps: 0.02                 # m of ray clearance above that surface that still counts as grazing it

@@ -263,10 +263,11 @@ def _bbox(cells, w):
 
 
 @nb.njit(**_OPTS)
-def wall_cells(z, wts, cells, band, fraction):
+def wall_cells(z, wts, cells, band, fraction, keep_above):
     """Keep-mask without the cells that hold a wall face: points running more than 2 * band below the cell's
     top with less than `fraction` of the weight within `band` of it (a vertical side, spilled into the cell
-    beside an edge by range noise, would otherwise lend it the top's height).
+    beside an edge by range noise, would otherwise lend it the top's height). A face whose top reaches
+    `keep_above` rises past the sensor's crop: a wall taller than what is kept, which stays in the map.
     Reference: services.terrain.filter_reference:wall_cells"""
     n = len(cells)
     keep = np.ones(n, np.bool_)
@@ -276,7 +277,7 @@ def wall_cells(z, wts, cells, band, fraction):
         while e < n and cells[e] == cells[s]:
             e += 1
         top = z[e - 1]
-        if top - z[s] > 2.0 * band:
+        if top - z[s] > 2.0 * band and top < keep_above:
             sw = sw_all = 0.0
             for i in range(s, e):
                 sw_all += wts[i]

@@ -80,15 +80,17 @@ def _groups(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return start, np.r_[start[1:], len(cells)]
 
 
-def wall_cells(z: np.ndarray, wts: np.ndarray, cells: np.ndarray, band: float, fraction: float) -> np.ndarray:
+def wall_cells(z: np.ndarray, wts: np.ndarray, cells: np.ndarray, band: float, fraction: float,
+               keep_above: float = np.inf) -> np.ndarray:
     """filter_kernels.wall_cells: False in each cell spanning more than 2 * band whose top band holds less than
-    `fraction` of its weight."""
+    `fraction` of its weight, unless its top reaches `keep_above`."""
     if len(cells) == 0:
         return np.ones(0, np.bool_)
     start, end = _groups(cells)
     top = np.repeat(z[end - 1], end - start)
     near = np.add.reduceat(np.where(z >= top - band, wts, 0.0), start)
-    wall = (z[end - 1] - z[start] > 2.0 * band) & (near < fraction * np.add.reduceat(wts, start))
+    wall = ((z[end - 1] - z[start] > 2.0 * band) & (near < fraction * np.add.reduceat(wts, start))
+            & (z[end - 1] < keep_above))
     return ~np.repeat(wall, end - start)
 
 

@@ -196,17 +196,20 @@ def _sorted_by_cell(batch: PointBatch, m: ElevationMap) -> PointBatch:
 
 
 def remove_unsupported(batch: PointBatch, m: ElevationMap, radius: float = 0.04, dz: float = 0.04,
-                       min_support: int = 2, wall_band: float = 0.05, wall_fraction: float = 0.35) -> PointBatch:
+                       min_support: int = 2, wall_band: float = 0.05, wall_fraction: float = 0.35,
+                       wall_cut: float = np.inf) -> PointBatch:
     """Drop points that stand alone at their height (dust, spikes): a cell's top needs `min_support` cells
     within `radius` holding a point or a mapped height within `dz` of it (or its own mapped height there).
     First, cells that hold a wall face (filter_kernels.wall_cells) are dropped for this scan: their top is a side's
-    upper rim spilled beside an edge, not a surface."""
+    upper rim spilled beside an edge, not a surface. A face whose top comes within 2 * `wall_band` of `wall_cut`
+    (relative to the sensor, the crop's upper cut) is a wall rising out of view and stays: it is an obstacle."""
     if len(batch) == 0:
         return batch
     batch = _sorted_by_cell(batch, m)
     if wall_fraction > 0:
         walls = filter_kernels.wall_cells(np.ascontiguousarray(batch.xyz[2]), batch.weight_array(), batch.cells,
-                                   float(wall_band), float(wall_fraction))
+                                   float(wall_band), float(wall_fraction),
+                                   float(batch.origin[2]) + float(wall_cut) - 2.0 * float(wall_band))
         if not walls.all():
             n = len(batch)
             batch = batch.select(walls)

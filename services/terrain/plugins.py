@@ -91,14 +91,20 @@ class GridOutlierFilter(PointFilterPlugin):
 
 class SurfaceSupportFilter(PointFilterPlugin):
     """Drop points that no neighbouring cell confirms at their height (dust, spikes, spurious returns above the
-    surface), keeping the highest supported point of each cell, and the cells that hold a wall face."""
+    surface), keeping the highest supported point of each cell, and dropping the cells that hold a wall face
+    unless the face rises to the crop's upper cut (``wall_cut``, default the ROI's ``z_max``): a wall taller than
+    the sensor keeps."""
 
     section = "support"
 
     def filter(self, batch: P.PointBatch, m: ElevationMap) -> P.PointBatch:
+        cut = self.setting("wall_cut", None)
+        if cut is None:
+            gp = getattr(self, "_global", None)
+            cut = gp.get("terrain/roi/z_max", -0.2) if gp is not None else -0.2
         return P.remove_unsupported(batch, m, float(self.setting("radius", 0.04)), float(self.setting("dz", 0.04)),
                                     int(self.setting("min_support", 2)), float(self.setting("wall_band", 0.05)),
-                                    float(self.setting("wall_fraction", 0.35)))
+                                    float(self.setting("wall_fraction", 0.35)), float(cut))
 
 
 class VeilFilter(PointFilterPlugin):

@@ -211,9 +211,13 @@ def test_wall_and_support_masks_equal_the_numpy_statements(scans, voxels, band):
     pipeline.fuse_top_surface(m, _filtered(first, m))
     batch = _filtered(second, m) if voxels else pipeline._sorted_by_cell(second, m)
     z, wts = np.ascontiguousarray(batch.xyz[2]), batch.weight_array()
-    walls = filter_kernels.wall_cells(z, wts, batch.cells, band, 0.35)
+    walls = filter_kernels.wall_cells(z, wts, batch.cells, band, 0.35, np.inf)
     assert (~walls).sum() > 0
     np.testing.assert_array_equal(walls, filter_reference.wall_cells(z, wts, batch.cells, band, 0.35))
+    cut = float(np.median(z))
+    kept = filter_kernels.wall_cells(z, wts, batch.cells, band, 0.35, cut)
+    assert kept.sum() > walls.sum()
+    np.testing.assert_array_equal(kept, filter_reference.wall_cells(z, wts, batch.cells, band, 0.35, cut))
     for radius, min_support in ((2, 2), (1, 3)):
         got = filter_kernels.surface_support(z, batch.cells, m.height, radius, 0.04, min_support)
         assert (~got).sum() > 0
