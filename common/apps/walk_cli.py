@@ -256,7 +256,6 @@ def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = 
     finally:
         link.close()
     nav_out = rep.to_dict()
-    nav_out.pop("events", None)
     fb = nav.fb
     out = {k: fb.get(k) for k in ("walk_id", "plan_id", "state", "last_performed", "error_code", "message")}
     out["stopped"] = bool(fb.get("stopped"))
