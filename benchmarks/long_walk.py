@@ -250,13 +250,14 @@ def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any)
         feet = list(observer.feet)
         body = list(observer.body_path_ms)
     body += [float(v) for v in nav.get("body_path_ms") or []] if not body else []
-    error = None
+    error = end = None
     if feet:
         cx, cy = centre(feet[-1][1])
-        error = math.hypot(cx - world.goal[0], cy - world.goal[1])
+        error, end = math.hypot(cx - world.goal[0], cy - world.goal[1]), [round(cx, 3), round(cy, 3)]
     landings = landings_from_feet(feet)
     judged = judge_walk(world, landings, [], Limits.from_params(params))
-    return {"reached": error is not None and error <= GOAL_TOLERANCE, "goal_error_m": error,
+    return {"reached": error is not None and error <= GOAL_TOLERANCE, "goal_error_m": error, "end_xy": end,
+            "events": [str(e)[:200] for e in nav.get("events") or []][-8:],
             "distance_m": path_length([centre(f) for _, f in feet]), "duration_s": nav.get("duration_s"),
             "walks": nav.get("walks"), "wait_total_s": nav.get("wait_s"), "wait_max_s": nav.get("max_wait_s"),
             "replan_ms": [float(v) for v in nav.get("replan_ms") or []], "body_path_ms": body,
@@ -373,8 +374,11 @@ def main(argv: list[str] | None = None) -> int:
             r = one_run(k, args, logs, tables)
             runs.append(r)
             print(f"#   reached {r['reached']}, error {fmt(r.get('goal_error_m'), '.3f')} m, walked "
-                  f"{fmt(r.get('distance_m'), '.1f')} m, {r.get('error') or r.get('message', '')}",
-                  file=sys.stderr, flush=True)
+                  f"{fmt(r.get('distance_m'), '.1f')} m, ends at {r.get('end_xy')}, "
+                  f"{r.get('error') or r.get('message', '')}", file=sys.stderr, flush=True)
+            if not r.get("reached"):
+                for e in r.get("events", []):
+                    print(f"#     event: {e}", file=sys.stderr, flush=True)
             for f in r.get("faults", [])[:5]:
                 print(f"#     {f}", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
