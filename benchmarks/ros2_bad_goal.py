@@ -1,0 +1,132 @@
+"""What one bad goal costs the ROS 2 gateway: the issue-30 case, measured over a real router.
+
+A ROS node (tests/ros2/rospeer.py) feeds the flat world's scans as PointCloud2, then publishes a goal_pose at
+(1e12, -1e12) in the world frame, then, ``--gap`` s later, a valid goal ``--ahead`` m ahead of the robot. Reported:
+
+  bad_to_good_path_s  the valid goal's sample -> its nav_msgs/Path on /footstep_plan (a Path ending near it)
+  good_alone_path_s   a valid goal as far ahead sent alone first (no bad goal before it): the baseline
+  bad_goal_refused    what ros2/status says of the bad goal (refused counters, last error)
+
+Reproduce: .venv/bin/python benchmarks/ros2_bad_goal.py [--goal-action walk|plan] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import msgpack
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from common.model.codec import unpack_array
+from common.runtime.client import FootstepClient
+from services.ros2 import types, wire
+from services.terrain.sim_sensor import SimSensor
+from tests.procs import Router, spawn, stop, wait_alive
+from tests.ros2.rospeer import RosPeer
+
+NS = "bench_badgoal"
+DOMAIN = 12
+
+
+def wait_path(paths: queue.Queue, start_x: float, goal_x: float, timeout: float) -> float | None:
+    """Seconds until a Path whose last pose lies within 0.5 m of y = 0 and beyond ``start_x`` toward ``goal_x``."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            _, path = paths.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        end = path.poses[-1].pose.position if path.poses else None
+        if end is not None and abs(end.y) < 0.5 and start_x + 0.3 < end.x < goal_x + 0.5:
+            return time.monotonic() - t0
+    return None
+
+
+def standing_x(client: FootstepClient, feet: list, timeout: float = 90.0) -> float:
+    """Wait for the walk to end (FINISHED or FAILED, else stop it); the x of the robot's feet centre then."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        nav = client.request("ros2/status", {}).get("navigation") or {}
+        if nav.get("state") not in ("WALKING", "PLANNING"):
+            break
+        time.sleep(0.5)
+    else:
+        client.request("step_control/command", {"command": "stop"}, timeout=5.0)
+    time.sleep(1.0)
+    f = feet[-1]
+    return 0.5 * (f["left"]["pose"]["position"][0] + f["right"]["pose"]["position"][0])
+
+
+def run(goal_action: str, ahead: float, gap: float, timeout: float) -> dict:
+    router = Router()
+    flags = ["--connect", router.endpoint, "--namespace", NS]
+    names = [("params", []), ("terrain", []), ("planner", []), ("step_control", []),
+             ("ros2", ["--ros2-domain", str(DOMAIN), "--goal-action", goal_action])]
+    procs = {n: spawn(["-m", f"services.{n}", *flags, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for n, extra in names}
+    session = router.session()
+    feet: list = []
+    sub = session.declare_subscriber(f"{NS}/robot/feet", lambda s: feet.append(msgpack.unpackb(s.payload.to_bytes())))
+    try:
+        for n in procs:
+            wait_alive(session, f"{NS}/alive/{n}", timeout=120)
+        client = FootstepClient(session, NS)
+        peer = RosPeer(session, DOMAIN, name="bench_rviz")
+        clouds = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
+        sensor = SimSensor("flat")
+        for _ in range(8):
+            clouds(peer.cloud(unpack_array(sensor.step()["points"])))
+            time.sleep(0.15)
+        deadline = time.monotonic() + 30
+        while client.request("terrain/status", {}).get("version", 0) < 1 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)
+        paths = peer.subscription("/footstep_plan", types.PATH)
+        goals = peer.publisher("/goal_pose", types.POSE)
+        time.sleep(0.5)
+        x0 = standing_x(client, feet)
+        goals(peer.pose_stamped(x0 + ahead, 0.0))
+        alone = wait_path(paths, x0, x0 + ahead, timeout)
+        x1 = standing_x(client, feet)
+        while not paths.empty():
+            paths.get()
+        goals(peer.pose_stamped(1e12, -1e12))
+        time.sleep(gap)
+        t_bad = time.monotonic()
+        goals(peer.pose_stamped(x1 + ahead, 0.0))
+        after_bad = wait_path(paths, x1, x1 + ahead, timeout)
+        status = client.request("ros2/status", {})
+        bad = {"goals": status["goals"], "refused": {k: v for k, v in status["dropped"].items() if "refused" in k},
+               "goal_refusals": status.get("goal_refusals"), "waited_s": round(time.monotonic() - t_bad, 1)}
+        peer.close()
+        return {"goal_action": goal_action, "bad_to_good_path_s": None if after_bad is None else round(after_bad, 3),
+                "good_alone_path_s": None if alone is None else round(alone, 3), "bad_goal": bad}
+    finally:
+        sub.undeclare()
+        session.close()
+        for p in procs.values():
+            stop(p)
+        router.stop()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--goal-action", choices=("walk", "plan"), default="walk")
+    ap.add_argument("--ahead", type=float, default=2.0, help="m: the valid goal, straight ahead of the robot")
+    ap.add_argument("--gap", type=float, default=0.2, help="s between the bad goal and the valid one")
+    ap.add_argument("--timeout", type=float, default=60.0, help="s to wait for the valid goal's Path")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    out = run(args.goal_action, args.ahead, args.gap, args.timeout)
+    print(json.dumps(out) if args.json else "\n".join(f"  {k}: {v}" for k, v in out.items()))
+    return 0 if out["bad_to_good_path_s"] is not None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
