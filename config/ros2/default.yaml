@@ -5,7 +5,8 @@ ros2:
   namespace: /             # the node's namespace; relative topic names below live in it
   node: footstep           # the node name `ros2 node list` shows
   enclave: /
-  world_frame: world       # the only frame clouds and goals may be in; each pose of the plan is in it
+  world_frame: world       # the map frame: clouds and goals are brought into it with TF, every pose the gateway
+                           #   publishes is in it (a REP-105 tree's `map`: set `world_frame: map`)
   goal_action: walk        # a goal on the goal topic: walk (plan, then execute) or plan (publish the plan only)
   topics:
     points: /points                # sensor_msgs/PointCloud2 in -> terrain/points
@@ -16,5 +17,17 @@ ros2:
     walk_state: footstep_walk_state  # std_msgs/String out: step_control feedback as JSON
   action: plan_footsteps   # footstep_msgs/action/PlanFootsteps
   planning_time: 2.0       # s: the budget of a goal from the goal topic (and of an action goal that gives 0)
-  sensor_height: 1.6       # m above the feet centre: PointCloud2 has no sensor origin, the terrain needs one
+  sensor_height: 1.6       # m above the feet centre: the sensor origin of a world-frame cloud when TF cannot say
+  tf:
+    enabled: true          # read /tf and /tf_static; false: clouds and goals must be in world_frame
+    cache_s: 10.0          # s of dynamic transforms kept (tf2's default); an older cloud is refused
+    wait_s: 0.2            # s a cloud or goal waits for the transform at its stamp before it is refused
+    sensor_frame: ""       # a world-frame cloud's sensor origin: this frame's from TF ("": feet + sensor_height)
+    publish:               # TF out: the robot's feet as REP-120 frames on /tf
+      enabled: true
+      parent: ""           # their parent frame ("": world_frame; or e.g. odom, through TF's world -> odom)
+      left: l_sole
+      right: r_sole
+      stance: base_footprint
+      rate: 20.0           # Hz (and at once when a foot moved)
   foot_size: [0.26, 0.14, 0.02]   # m: the marker boxes

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from common.model.codec import pack_array
 from common.model.messages import Feet, Foot, Pose, StepPlanRequest
 from common.runtime import keyspace
 from services.ros2 import types, wire
+from services.ros2.tf_config import TfConfig
 
 GOAL_ACTIONS = ("walk", "plan")
 _FIELD_DTYPES = {7: "<f4", 8: "<f8"}  # PointField FLOAT32, FLOAT64: what x/y/z may be
@@ -99,6 +101,12 @@ class GatewayConfig:
             raise ValueError("ros2/planning_time must be within (0, 600] s")
         if len(self.foot_size) != 3 or not all(v > 0 for v in self.foot_size):
             raise ValueError("ros2/foot_size must be three positive lengths [x, y, z] in m")
+        self.tf  # noqa: B018 - raises ValueError for a bad ros2/tf
+
+    @property
+    def tf(self) -> TfConfig:
+        """The ``ros2/tf`` settings: TF in and the sole frames out."""
+        return TfConfig.from_dict(self.extra.get("tf"))
 
     def name(self, topic: str) -> str:
         """The fully qualified name of a topic, service or action of the gateway's node."""
@@ -116,6 +124,8 @@ class Translator:
         self.cfg = cfg
         self.ts = types.typestore(cfg.distro)
         self.T = self.ts.types
+        #: brings a goal from its frame into the world frame (``frames.FrameMapper``); None: the world frame only
+        self.frames: Any = None
 
     def warm_up(self) -> None:
         """Serialise and read one message of every type once: rosbags generates its (de)serialisers on first use,
@@ -127,7 +137,7 @@ class Translator:
                (self.action_feedback({}, 0.0), f"{types.ACTION}_Feedback")]
         for msg, type_name in out:
             self.decode(self.encode(msg, type_name), type_name)
-        for type_name in (types.POINTS, types.POSE):
+        for type_name in (types.POINTS, types.POSE, types.TF):
             self.ts.get_msgdef(type_name)
 
     # ------------------------------------------------------------ CDR
@@ -168,6 +178,16 @@ class Translator:
             raise Refused("the pose's quaternion is zero")
         return Pose(np.array(p, dtype=float), np.array([v / n for v in q], dtype=float))
 
+    def world_pose(self, msg: Any, what: str) -> Pose:
+        """The world-frame pose of a PoseStamped: through TF (``frames``) when the gateway reads it; Refused when its
+        frame cannot be brought into the world frame."""
+        pose = self.from_pose(msg.pose)
+        if self.frames is None:
+            self.check_frame(msg.header.frame_id, what)
+            return pose
+        st = msg.header.stamp
+        return self.frames.goal_pose(msg.header.frame_id, int(st.sec) * 1_000_000_000 + int(st.nanosec), pose, what)
+
     def check_frame(self, frame: str, what: str) -> None:
         want = self.cfg.world_frame
         if frame.lstrip("/") != want.lstrip("/"):
@@ -175,9 +195,12 @@ class Translator:
 
     # ------------------------------------------------------------ inputs
 
-    def cloud_to_points(self, msg: Any, origin: np.ndarray, seq: int = 0) -> dict[str, Any]:
-        """The terrain/points message of a PointCloud2 (x, y, z as float32 or float64 fields, any point layout)."""
-        self.check_frame(msg.header.frame_id, "the point cloud")
+    def cloud_to_points(self, msg: Any, origin: np.ndarray, seq: int = 0,
+                        to_world: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[str, Any]:
+        """The terrain/points message of a PointCloud2 (x, y, z as float32 or float64 fields, any point layout);
+        ``to_world`` maps the points of a cloud in another frame (without it the cloud must be in the world frame)."""
+        if to_world is None:
+            self.check_frame(msg.header.frame_id, "the point cloud")
         if msg.is_bigendian:
             raise Refused("big-endian point clouds are not supported")
         offsets = {}
@@ -209,6 +232,8 @@ class Translator:
         out_dtype = np.dtype(offsets["x"][1]) if same else np.dtype("<f8")
         pts = np.empty((rec.size, 3), dtype=out_dtype)
         pts[:, 0], pts[:, 1], pts[:, 2] = rec["x"], rec["y"], rec["z"]
+        if to_world is not None:
+            pts = to_world(pts)
         sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
         return {"points": pack_array(pts), "origin": [float(v) for v in origin], "stamp": sec + nsec * 1e-9,
                 "frame": "world", "sensor": "ros2", "seq": int(seq)}
@@ -216,8 +241,7 @@ class Translator:
     def goal_to_request(self, msg: Any, start: Feet | None = None, *, time_budget: float | None = None,
                         max_expansions: int = 0, request_id: str | None = None) -> StepPlanRequest:
         """A StepPlanRequest to a PoseStamped goal (the goal stance centre, as RViz's "2D Goal Pose" sets it)."""
-        self.check_frame(msg.header.frame_id, "the goal")
-        return StepPlanRequest(goal=self.from_pose(msg.pose), start=start,
+        return StepPlanRequest(goal=self.world_pose(msg, "the goal"), start=start,
                                id=request_id or f"ros2-{uuid.uuid4().hex[:12]}",
                                max_planning_time=float(time_budget or self.cfg.planning_time),
                                max_expansions=int(max_expansions))
@@ -302,8 +326,7 @@ class Translator:
         request = self.goal_to_request(goal.goal, start, time_budget=budget or None,
                                        max_expansions=int(goal.max_expansions), request_id=request_id)
         for i, wp in enumerate(goal.waypoints):
-            self.check_frame(wp.header.frame_id, f"waypoint {i}")
-            request.waypoints.append(self.from_pose(wp.pose))
+            request.waypoints.append(self.world_pose(wp, f"waypoint {i}"))
         return request
 
     def action_feedback(self, fb: dict[str, Any], elapsed: float) -> Any:

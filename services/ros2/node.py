@@ -85,7 +85,8 @@ class RosNode:
     def subscription(self, name: str, type_name: str, callback: Callable[[bytes, wire.Attachment], None], *,
                      max_bytes: int, qos: wire.QoS = wire.QOS_DEFAULT) -> Endpoint:
         """Subscribe to a topic; ``callback`` gets the CDR bytes of each sample that has an attachment and fits
-        ``max_bytes``. Anything else is dropped and counted (``counters``), never raised into Zenoh's thread."""
+        ``max_bytes``. Anything else is dropped and counted (``counters``), never raised into Zenoh's thread. A
+        transient-local one (``/tf_static``) also gets what publishers sent before it joined, from their caches."""
         ep = self.endpoint("MS", name, type_name, qos)
 
         def on_sample(s: zenoh.Sample) -> None:
@@ -102,7 +103,13 @@ class RosNode:
             except Exception as e:
                 self.count(f"{ep.name}: dropped (handler failed)", f"{type(e).__name__}: {e}")
 
-        self._entities.append(self.session.declare_subscriber(ep.key, on_sample))
+        if qos.transient_local:  # as rmw_zenoh: an AdvancedSubscriber that queries late publishers' caches
+            sub = zext.declare_advanced_subscriber(
+                self.session, ep.key, on_sample, subscriber_detection=True,
+                history=zext.HistoryConfig(detect_late_publishers=True, max_samples=max(1, qos.depth)))
+        else:
+            sub = self.session.declare_subscriber(ep.key, on_sample)
+        self._entities.append(sub)
         return ep
 
     def service(self, name: str, type_name: str, handler: Callable[[zenoh.Query, bytes, wire.Attachment], None], *,

@@ -13,6 +13,7 @@ import argparse
 import logging
 import threading
 import time
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -25,8 +26,13 @@ from common.runtime.service import Service
 from common.runtime.zenoh_session import options_from_args
 from services.ros2 import types, wire
 from services.ros2.action import PlanAction
+from services.ros2.frames import FrameMapper, Unresolved, transform_points
 from services.ros2.gateway import GatewayConfig, Refused, Translator
+from services.ros2.goal_limits import GoalGate
 from services.ros2.node import RosNode
+from services.ros2.tf_buffer import TransformBuffer
+from services.ros2.tf_listener import TfListener
+from services.ros2.tf_out import SoleFrames
 from services.ros2.walking import GoalWalker
 
 log = logging.getLogger("footstep.ros2")
@@ -87,11 +93,23 @@ class Ros2Gateway:
         self.walker = GoalWalker(self.client, lambda r: self.publish_plan(r["plan"]))
         self.node = RosNode(svc.session, domain=cfg.domain, namespace=cfg.namespace, name=cfg.node,
                             enclave=cfg.enclave, distro=cfg.distro)
+        self._feet: Feet | None = None
         self._feet_centre: np.ndarray | None = None
+        self.tf_cfg = cfg.tf
+        self.tf = TransformBuffer(self.tf_cfg.cache_s)
+        self.frames = FrameMapper(self.tf, cfg.world_frame, self.tf_cfg, cfg.sensor_height)
+        self.tf_in = TfListener(self.node, self.tr, self.tf, self.tf_cfg) if self.tf_cfg.enabled else None
+        if self.tf_in is not None:
+            self.tr.frames = self.frames
+        self.soles = SoleFrames(self.node, self.tr, self.tf_cfg, cfg.world_frame, self.tf) \
+            if self.tf_cfg.publish else None
+        self.gate = GoalGate(svc)
+        self.cloud_refusals: Counter[str] = Counter()
         self._clouds, self._goals = LatestSlot(), LatestSlot()
         self._running_goal: str | None = None
         self.stats: dict[str, Any] = {"clouds": 0, "goals": 0, "plans_published": 0, "body_paths_published": 0,
-                                      "last_goal": None}
+                                      "last_goal": None, "clouds_via_tf": 0, "clouds_origin_guessed": 0,
+                                      "last_cloud_refusal": None}
         self.path_pub = self.node.publisher(cfg.path_topic, types.PATH, wire.QoS(depth=10))
         self.body_path_pub = self.node.publisher(cfg.body_path_topic, types.PATH, wire.QOS_LATCHED)
         self.markers_pub = self.node.publisher(cfg.markers_topic, types.MARKERS, wire.QOS_LATCHED)
@@ -106,6 +124,8 @@ class Ros2Gateway:
         svc.queryable("ros2/status", lambda _req, _q: self.status())
         svc.worker("ros2-clouds", self._cloud_loop, restart=True)
         svc.worker("ros2-goals", self._goal_loop, restart=True)
+        if self.soles is not None:
+            svc.worker("ros2-tf-out", lambda: self.soles.run(lambda: self.svc.stopping), restart=True)
         log.info("ros2: node %s in namespace %s, domain %d (%s); clouds %s, goals %s (%s), action %s",
                  cfg.node, cfg.namespace, cfg.domain, cfg.distro, self.node.qualified(cfg.points_topic),
                  self.node.qualified(cfg.goal_topic), cfg.goal_action, self.node.qualified(cfg.action))
@@ -119,7 +139,13 @@ class Ros2Gateway:
         self._goals.put((time.monotonic(), data))
         running = self._running_goal
         if running is not None:  # a newer goal preempts the one being planned (not from Zenoh's own thread)
-            threading.Thread(target=self._cancel_plan, args=(running,), name="ros2-preempt", daemon=True).start()
+            threading.Thread(target=self._preempt, args=(running,), name="ros2-preempt", daemon=True).start()
+
+    def _preempt(self, request_id: str) -> None:
+        """End the goal still being planned: its plan request, and the navigation that waits for its first plan."""
+        self._cancel_plan(request_id)
+        if self.cfg.goal_action == "walk" and self._running_goal == request_id:
+            self.walker.stop()
 
     def _cancel_plan(self, request_id: str) -> None:
         try:
@@ -134,13 +160,29 @@ class Ros2Gateway:
                 continue
             _t, data = item
             try:
-                msg = self.tr.decode(data, types.POINTS)
-                points = self.tr.cloud_to_points(msg, self._origin(), seq=self.stats["clouds"])
+                points = self.cloud_points(self.tr.decode(data, types.POINTS))
             except Refused as e:
                 self.node.count("clouds refused", str(e))
+                if isinstance(e, Unresolved):
+                    self.cloud_refusals[e.kind] += 1
+                    self.stats["last_cloud_refusal"] = str(e)
                 continue
             self.svc.publish("terrain/points", points)
             self.stats["clouds"] += 1
+
+    def cloud_points(self, msg: Any) -> dict[str, Any]:
+        """The terrain/points message of a PointCloud2: through TF into the world frame at its stamp, with its true
+        sensor origin (``frames``); without TF in, a world-frame cloud with the guessed origin."""
+        seq = self.stats["clouds"]
+        if self.tf_in is None:
+            return self.tr.cloud_to_points(msg, self._origin(), seq=seq)
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        place = self.frames.place_cloud(msg.header.frame_id, stamp, self._feet_centre)
+        t = place.transform
+        points = self.tr.cloud_to_points(msg, place.origin, seq=seq,
+                                         to_world=None if t is None else (lambda p: transform_points(p, t)))
+        self.stats["clouds_via_tf" if place.origin_from == "tf" else "clouds_origin_guessed"] += 1
+        return points
 
     def _origin(self) -> np.ndarray:
         centre = self._feet_centre if self._feet_centre is not None else np.zeros(3)
@@ -158,7 +200,12 @@ class Ros2Gateway:
             request = self.tr.goal_to_request(self.tr.decode(data, types.POSE))
         except Refused as e:
             self.node.count("goals refused", str(e))
+            self.gate.refused(str(e), "frame" if isinstance(e, Unresolved) else "malformed")
             return self.stats["last_goal"]
+        why = self.gate.check(request, self._feet)
+        if why is not None:
+            self.node.count("goals refused", why)
+            return {"id": request.id, "action": self.cfg.goal_action, "ok": False, "error": f"INVALID_GOAL: {why}"}
         self.stats["goals"] += 1
         self._running_goal = request.id
         timing: dict[str, Any] = {"id": request.id, "action": self.cfg.goal_action}
@@ -191,6 +238,9 @@ class Ros2Gateway:
 
     def _run_action_goal(self, request: StepPlanRequest, execute: bool, on_feedback: Any,
                          cancel: threading.Event) -> tuple[dict[str, Any] | None, tuple[str, str] | None, int]:
+        why = self.gate.check(request, None if request.start is not None else self._feet)
+        if why is not None:
+            return None, ("INVALID_GOAL", why), -1
         done = threading.Event()
 
         def watch_cancel() -> None:
@@ -225,9 +275,14 @@ class Ros2Gateway:
 
     def _on_feet(self, obj: Any) -> None:
         try:
-            self._feet_centre = np.asarray(Feet.from_dict(obj.get("feet", obj)).center().position, dtype=float)
+            feet = Feet.from_dict(obj.get("feet", obj))
         except (KeyError, TypeError, ValueError, AttributeError):
             self.node.count("robot/feet unreadable", str(obj)[:120])
+            return
+        self._feet = feet
+        self._feet_centre = np.asarray(feet.center().position, dtype=float)
+        if self.soles is not None:
+            self.soles.update(feet)
 
     def _on_walk_feedback(self, obj: Any) -> None:
         self.state_pub.put(self.tr.encode(self.tr.walk_state(obj), types.STRING))
@@ -237,6 +292,10 @@ class Ros2Gateway:
         return {"node": self.node.node_token, "domain": self.cfg.domain, "distro": self.cfg.distro,
                 **self.stats, "clouds_replaced": self._clouds.replaced, "goals_replaced": self._goals.replaced,
                 "dropped": dict(self.node.counters), "health": self.svc.health(),
+                "cloud_refusals": dict(self.cloud_refusals), "goal_refusals": self.gate.status(),
+                "tf": {"frames": self.tf.frames() if len(self.tf) <= 64 else len(self.tf),
+                       "received": dict(self.tf_in.received) if self.tf_in else None,
+                       "sole_frames_sent": self.soles.sent if self.soles else None},
                 "navigation": self.walker.last_report.progress() if self.walker.last_report else None}
 
     def close(self) -> None:
