@@ -35,7 +35,21 @@ class RosMessages:
                                                x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))))
         return T[types.POSE](header=self.header(frame), pose=pose)
 
-    def cloud(self, points: np.ndarray, frame: str = WORLD, pad: int = 4) -> Any:
+    def tf_message(self, transforms: list[tuple[str, str, Any, Any, int]]) -> Any:
+        """A tf2_msgs/TFMessage of (parent, child, [x, y, z], [qx, qy, qz, qw], stamp_ns) transforms."""
+        T = self.T
+        out = []
+        for parent, child, t, q, stamp_ns in transforms:
+            sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+            hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
+                                           frame_id=parent)
+            tr = T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+            out.append(T["geometry_msgs/msg/TransformStamped"](header=hdr, child_frame_id=child, transform=tr))
+        return T[types.TF](transforms=out)
+
+    def cloud(self, points: np.ndarray, frame: str = WORLD, pad: int = 4, stamp_ns: int | None = None) -> Any:
         """A PointCloud2 of float32 x, y, z with ``pad`` bytes after each point (as drivers add intensity)."""
         T = self.T
         n = len(points)
@@ -44,7 +58,10 @@ class RosMessages:
         buf[:, :12] = np.ascontiguousarray(points, dtype="<f4").view(np.uint8).reshape(n, 12)
         F = T["sensor_msgs/msg/PointField"]
         fields = [F(name=c, offset=4 * i, datatype=F.FLOAT32, count=1) for i, c in enumerate("xyz")]
-        return T[types.POINTS](header=self.header(frame), height=1, width=n, fields=fields, is_bigendian=False,
+        header = self.header(frame)
+        if stamp_ns is not None:
+            header.stamp.sec, header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        return T[types.POINTS](header=header, height=1, width=n, fields=fields, is_bigendian=False,
                                point_step=step, row_step=step * n, data=buf.reshape(-1), is_dense=True)
 
 
@@ -68,7 +85,11 @@ class RosPeer(RosMessages):
 
     def publisher(self, name: str, type_name: str, qos: wire.QoS = wire.QOS_DEFAULT):
         key, seq = self._endpoint("MP", name, type_name, qos)
-        pub = self.session.declare_publisher(key)
+        if qos.transient_local:  # as rmw_zenoh: late subscribers get the cache (the session needs timestamping)
+            pub = zext.declare_advanced_publisher(self.session, key, cache=zext.CacheConfig(max(1, qos.depth)),
+                                                  publisher_detection=True)
+        else:
+            pub = self.session.declare_publisher(key)
         self._keep.append(pub)
 
         def put(msg: Any, attach: bool = True) -> None:
