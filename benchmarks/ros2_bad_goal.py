@@ -1,13 +1,15 @@
 """What one bad goal costs the ROS 2 gateway: the issue-30 case, measured over a real router.
 
 A ROS node (tests/ros2/rospeer.py) feeds the flat world's scans as PointCloud2, then publishes a goal_pose at
-(1e12, -1e12) in the world frame, then, ``--gap`` s later, a valid goal ``--ahead`` m ahead of the robot. Reported:
+(1e12, -1e12) in the world frame (or ``--bad X Y``), then, ``--gap`` s later, a valid goal ``--ahead`` m ahead of
+the robot. Reported:
 
   bad_to_good_path_s  the valid goal's sample -> its nav_msgs/Path on /footstep_plan (a Path ending near it)
   good_alone_path_s   a valid goal as far ahead sent alone first (no bad goal before it): the baseline
-  bad_goal_refused    what ros2/status says of the bad goal (refused counters, last error)
+  bad_goal            what ros2/status says of the bad goal (refused counters, the last reason)
 
-Reproduce: .venv/bin/python benchmarks/ros2_bad_goal.py [--goal-action walk|plan] [--json]
+Reproduce: .venv/bin/python benchmarks/ros2_bad_goal.py [--goal-action walk|plan] [--bad X Y] [--json]
+(a ``--bad`` goal within reach, away from the valid one, e.g. ``-40 40``, measures a preemption instead)
 """
 from __future__ import annotations
 
@@ -63,7 +65,7 @@ def standing_x(client: FootstepClient, feet: list, timeout: float = 90.0) -> flo
     return 0.5 * (f["left"]["pose"]["position"][0] + f["right"]["pose"]["position"][0])
 
 
-def run(goal_action: str, ahead: float, gap: float, timeout: float) -> dict:
+def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[float, float] = (1e12, -1e12)) -> dict:
     router = Router()
     flags = ["--connect", router.endpoint, "--namespace", NS]
     names = [("params", []), ("terrain", []), ("planner", []), ("step_control", []),
@@ -96,17 +98,17 @@ def run(goal_action: str, ahead: float, gap: float, timeout: float) -> dict:
         x1 = standing_x(client, feet)
         while not paths.empty():
             paths.get()
-        goals(peer.pose_stamped(1e12, -1e12))
+        goals(peer.pose_stamped(*bad))
         time.sleep(gap)
         t_bad = time.monotonic()
         goals(peer.pose_stamped(x1 + ahead, 0.0))
         after_bad = wait_path(paths, x1, x1 + ahead, timeout)
         status = client.request("ros2/status", {})
-        bad = {"goals": status["goals"], "refused": {k: v for k, v in status["dropped"].items() if "refused" in k},
+        told = {"goals": status["goals"], "refused": {k: v for k, v in status["dropped"].items() if "refused" in k},
                "goal_refusals": status.get("goal_refusals"), "waited_s": round(time.monotonic() - t_bad, 1)}
         peer.close()
-        return {"goal_action": goal_action, "bad_to_good_path_s": None if after_bad is None else round(after_bad, 3),
-                "good_alone_path_s": None if alone is None else round(alone, 3), "bad_goal": bad}
+        return {"goal_action": goal_action, "bad": list(bad), "bad_to_good_path_s": None if after_bad is None else round(after_bad, 3),
+                "good_alone_path_s": None if alone is None else round(alone, 3), "bad_goal": told}
     finally:
         sub.undeclare()
         session.close()
@@ -121,9 +123,11 @@ def main() -> int:
     ap.add_argument("--ahead", type=float, default=2.0, help="m: the valid goal, straight ahead of the robot")
     ap.add_argument("--gap", type=float, default=0.2, help="s between the bad goal and the valid one")
     ap.add_argument("--timeout", type=float, default=60.0, help="s to wait for the valid goal's Path")
+    ap.add_argument("--bad", type=float, nargs=2, default=(1e12, -1e12), metavar=("X", "Y"),
+                    help="the bad goal (default: the issue's (1e12, -1e12)); one within reach measures preemption")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = run(args.goal_action, args.ahead, args.gap, args.timeout)
+    out = run(args.goal_action, args.ahead, args.gap, args.timeout, tuple(args.bad))
     print(json.dumps(out) if args.json else "\n".join(f"  {k}: {v}" for k, v in out.items()))
     return 0 if out["bad_to_good_path_s"] is not None else 1
 
