@@ -29,5 +29,5 @@ ros2:
       left: l_sole
       right: r_sole
       stance: base_footprint
-      rate: 20.0           # Hz (and at once when a foot moved)
+      rate: 10.0           # Hz, as step control sends robot/feet (and at once when a foot moved)
   foot_size: [0.26, 0.14, 0.02]   # m: the marker boxes

@@ -23,15 +23,14 @@ class TfConfig:
     left: str = "l_sole"
     right: str = "r_sole"
     stance: str = "base_footprint"
-    rate: float = 20.0                  # Hz: the frames are sent this often (and at once when the feet move)
+    rate: float = 10.0                  # Hz: the frames are sent this often (and at once when the feet move)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> TfConfig:
         """The ``ros2/tf`` mapping; ValueError naming an unknown key or a value out of range."""
         d = dict(d or {})
-        pub = d.pop("publish", {}) or {}
-        if isinstance(pub, bool):
-            pub = {"enabled": pub}
+        pub = d.pop("publish", None)
+        pub = {"enabled": pub} if isinstance(pub, bool) else (pub or {})
         known = set(cls.__dataclass_fields__)
         kw = {k: d.pop(k) for k in list(d) if k in known}
         for k, v in dict(pub).items():
