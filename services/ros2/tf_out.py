@@ -37,6 +37,7 @@ class SoleFrames:
         self.pub = node.publisher(cfg.topic, types.TF, QOS_TF)
         self._feet: Feet | None = None
         self._sent: Feet | None = None
+        self._centre: tuple[Feet, Pose] | None = None
         self._moved = threading.Event()
         self._lock = threading.Lock()
         self.sent = 0
@@ -73,7 +74,7 @@ class SoleFrames:
 
     def message(self, feet: Feet, stamp_ns: int) -> Any:
         """The TFMessage of ``feet`` (world frame) under the parent frame, or None without a world -> parent transform."""
-        parent_from_world = Transform.identity()
+        parent_from_world = None
         if self.parent != self.world:
             try:
                 parent_from_world = self.buffer.lookup(self.parent, self.world, 0)
@@ -83,11 +84,16 @@ class SoleFrames:
         T = self.tr.T
         hdr = self.tr.header(stamp_ns, self.parent)
         out = []
+        if self._centre is None or self._centre[0] is not feet:  # the same feet are sent until they change
+            self._centre = (feet, feet.center())
         for child, pose in ((self.cfg.left, feet.left.pose), (self.cfg.right, feet.right.pose),
-                            (self.cfg.stance, feet.center())):
-            t = parent_from_world * _transform(pose)
-            x, y, z = (float(v) for v in t.translation)
-            qx, qy, qz, qw = (float(v) for v in t.rotation)
+                            (self.cfg.stance, self._centre[1])):
+            p, q = pose.position, pose.orientation
+            if parent_from_world is not None:
+                t = parent_from_world * _transform(pose)
+                p, q = t.translation, t.rotation
+            x, y, z = (float(v) for v in p)
+            qx, qy, qz, qw = (float(v) for v in q)
             out.append(T["geometry_msgs/msg/TransformStamped"](
                 header=hdr, child_frame_id=child,
                 transform=T["geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
