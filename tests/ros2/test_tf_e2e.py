@@ -130,10 +130,10 @@ def test_a_lidar_frame_cloud_through_tf_maps_like_the_world_frame_cloud(stack):
     time.sleep(0.5)  # the subscription reaches the router before the first cloud
     try:
         def in_lidar():
-            now = time.time_ns()
-            lidar = base_pose(now * 1e-9) * LIDAR_MOUNT
-            put(peer.cloud(lidar.inverse().apply(world), frame="lidar_link", stamp_ns=now))
-            forwarded.append(("sent", now, lidar.translation))
+            stamp = time.time_ns() - 100_000_000  # as a driver stamps a scan: when it began, a moment ago
+            lidar = base_pose(stamp * 1e-9) * LIDAR_MOUNT
+            put(peer.cloud(lidar.inverse().apply(world), frame="lidar_link", stamp_ns=stamp))
+            forwarded.append(("sent", stamp, lidar.translation))
 
         before = status(client)
         via_tf = map_of(client, in_lidar, "lidar_link")
@@ -142,7 +142,7 @@ def test_a_lidar_frame_cloud_through_tf_maps_like_the_world_frame_cloud(stack):
         # the origin that went with each cloud is the lidar's, from TF at the cloud's stamp (not a height guess)
         sent = [f for f in forwarded if isinstance(f, tuple)]
         got = [f for f in forwarded if isinstance(f, dict)]
-        assert len(got) == 3
+        assert len(got) == 3, (len(got), after)
         for (_, _, origin), msg in zip(sent, got):
             assert msg["origin"] == pytest.approx(origin, abs=1e-3)
         in_world = map_of(client, lambda: put(peer.cloud(world)), "world")
