@@ -50,31 +50,36 @@ def wait_path(paths: queue.Queue, start_x: float, goal_x: float, timeout: float)
     return None
 
 
-def standing_x(client: FootstepClient, feet: list, timeout: float = 90.0) -> float:
-    """Wait for the walk to end (FINISHED or FAILED, else stop it); the x of the robot's feet centre then."""
+def standing_x(client: FootstepClient, feet: list, walk: list, timeout: float = 90.0) -> float:
+    """Wait for step control to stand (its walk FINISHED or FAILED; stopped after ``timeout``); the x of the
+    robot's feet centre then."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        nav = client.request("ros2/status", {}).get("navigation") or {}
-        if nav.get("state") not in ("WALKING", "PLANNING"):
-            break
-        time.sleep(0.5)
-    else:
-        client.request("step_control/command", {"command": "stop"}, timeout=5.0)
     time.sleep(1.0)
+    while walk and walk[-1].get("state") in ("ACTIVE", "PAUSED"):
+        if time.monotonic() > deadline:
+            client.request("step_control/command", {"command": "stop"}, timeout=5.0)
+            break
+        time.sleep(0.2)
+    time.sleep(0.5)
     f = feet[-1]
     return 0.5 * (f["left"]["pose"]["position"][0] + f["right"]["pose"]["position"][0])
 
 
-def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[float, float] = (1e12, -1e12)) -> dict:
+def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[float, float] = (1e12, -1e12),
+        log_dir: str | None = None) -> dict:
     router = Router()
     flags = ["--connect", router.endpoint, "--namespace", NS]
     names = [("params", []), ("terrain", []), ("planner", []), ("step_control", []),
              ("ros2", ["--ros2-domain", str(DOMAIN), "--goal-action", goal_action])]
-    procs = {n: spawn(["-m", f"services.{n}", *flags, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    logs = {n: open(Path(log_dir) / f"{n}.log", "wb") if log_dir else subprocess.DEVNULL for n, _ in names}
+    procs = {n: spawn(["-m", f"services.{n}", *flags, *extra], stdout=logs[n], stderr=subprocess.STDOUT)
              for n, extra in names}
     session = router.session()
     feet: list = []
-    sub = session.declare_subscriber(f"{NS}/robot/feet", lambda s: feet.append(msgpack.unpackb(s.payload.to_bytes())))
+    walk: list = []
+    subs = [session.declare_subscriber(f"{NS}/robot/feet", lambda s: feet.append(msgpack.unpackb(s.payload.to_bytes()))),
+            session.declare_subscriber(f"{NS}/step_control/feedback",
+                                       lambda s: walk.append(msgpack.unpackb(s.payload.to_bytes())))]
     try:
         for n in procs:
             wait_alive(session, f"{NS}/alive/{n}", timeout=120)
@@ -92,10 +97,10 @@ def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[f
         paths = peer.subscription("/footstep_plan", types.PATH)
         goals = peer.publisher("/goal_pose", types.POSE)
         time.sleep(0.5)
-        x0 = standing_x(client, feet)
+        x0 = standing_x(client, feet, walk)
         goals(peer.pose_stamped(x0 + ahead, 0.0))
         alone = wait_path(paths, x0, x0 + ahead, timeout)
-        x1 = standing_x(client, feet)
+        x1 = standing_x(client, feet, walk)
         while not paths.empty():
             paths.get()
         goals(peer.pose_stamped(*bad))
@@ -110,7 +115,8 @@ def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[f
         return {"goal_action": goal_action, "bad": list(bad), "bad_to_good_path_s": None if after_bad is None else round(after_bad, 3),
                 "good_alone_path_s": None if alone is None else round(alone, 3), "bad_goal": told}
     finally:
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
         session.close()
         for p in procs.values():
             stop(p)
@@ -125,9 +131,10 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=60.0, help="s to wait for the valid goal's Path")
     ap.add_argument("--bad", type=float, nargs=2, default=(1e12, -1e12), metavar=("X", "Y"),
                     help="the bad goal (default: the issue's (1e12, -1e12)); one within reach measures preemption")
+    ap.add_argument("--logs", default=None, metavar="DIR", help="write each service's log to DIR/NAME.log")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = run(args.goal_action, args.ahead, args.gap, args.timeout, tuple(args.bad))
+    out = run(args.goal_action, args.ahead, args.gap, args.timeout, tuple(args.bad), args.logs)
     print(json.dumps(out) if args.json else "\n".join(f"  {k}: {v}" for k, v in out.items()))
     return 0 if out["bad_to_good_path_s"] is not None else 1
 
