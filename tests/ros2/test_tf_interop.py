@@ -31,7 +31,8 @@ def test_pyzeros_tf_publishers_and_lidar_cloud_map_like_the_world_cloud_and_read
         port = launcher.endpoint.rsplit(":", 1)[1]
         run = subprocess.run([PYTHON, str(ROOT / "scripts" / "ros2_interop_tf_pyzeros.py"), "--port", port,
                               "--namespace", NS, "--domain", str(DOMAIN)], capture_output=True, text=True,
-                             timeout=180, env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+                             timeout=180, cwd=state,  # pyzeros' CDR leaves a cache in its working directory
+                             env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
     finally:
         launcher.stop()
     assert run.returncode == 0, run.stdout + run.stderr
