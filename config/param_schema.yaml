@@ -34,7 +34,10 @@ parameters:
   step/swing_height: {type: number, min: 0, max: 1}
   step/max_swing_height: {type: number, min: 0, max: 2}
   step/duration: {type: number, exclusive_min: 0, max: 10}
-  step/sway_duration: {type: number, min: 0, max: 10}
+  step/transfer_duration: {type: number, min: 0, max: 10}
+  step/min_swing_duration: {type: number, exclusive_min: 0, max: 10}
+  step/max_swing_duration: {type: number, exclusive_min: 0, max: 10}
+  step/max_foot_speed: {type: number, exclusive_min: 0, max: 20}
   foot_contact_support/minimal_support: {type: number, min: 0, max: 1}
   foot_contact_support/max_intrusion_z: {type: number, min: 0, max: 1}
   foot_contact_support/max_ground_clearance: {type: number, min: 0, max: 1}

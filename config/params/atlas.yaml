@@ -24,8 +24,11 @@ parameter_sets:
     step:
       swing_height: 0.10
       max_swing_height: 0.35
-      duration: 0.63
-      sway_duration: 0.10
+      duration: 0.63            # nominal step time of the search's candidates (no cost reads it)
+      transfer_duration: 0.10   # s of double support after each touchdown (the original's sway_duration)
+      min_swing_duration: 0.40  # s: a planned swing takes its path length / max_foot_speed,
+      max_swing_duration: 1.50  #    clamped to these (common/walking/step_timing.py)
+      max_foot_speed: 1.30      # m/s of the sole along its swing path
     foot_contact_support:
       minimal_support: 0.85
       max_intrusion_z: 0.01
