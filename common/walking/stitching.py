@@ -3,8 +3,9 @@
 The new steps are moved by the rigid transform (x, y, z, yaw) that puts the new plan's pivot step onto the
 current one, each new step is checked to be reachable from the one before it (from the pivot on) with the
 reachability model of the plan's parameter set (``common.walking.reachability``, the planner's own rule), and
-the result replaces every current step after the pivot. Nothing is modified in place: on any error the caller's data is
-untouched and a ``StitchError`` names the step and the problem.
+the result replaces every current step after the pivot; start times run on from the first kept step's. Nothing
+is modified in place: on any error the caller's data is untouched and a ``StitchError`` names the step and the
+problem.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from common.model import geometry as geo
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Foot, Pose, Step, other_leg
 from common.walking.reachability import ReachabilityModel
+from common.walking.step_timing import TimingLimits, schedule, time_steps
 
 PIVOT_MATCH_XY = 0.05
 PIVOT_MATCH_YAW = 0.15
@@ -155,13 +157,17 @@ def stitch_steps(current: Mapping[int, Step], new_steps: Iterable[Step], first_c
         s.modified = s.index in current
     old_after = {i for i in current if i > pivot}
     new_after = {s.index for s in tail}
+    schedule(kept + tail, kept[0].start_time)
     return StitchResult(steps=kept + tail, transform=transform, pivot=pivot,
                         replaced=sorted(old_after & new_after), added=sorted(new_after - old_after),
                         removed=sorted(old_after - new_after))
 
 
-def stitch_plans(current: Any, new: Any, first_changeable: int, reach: ReachabilityModel | None) -> Any:
-    """A new StepPlan: ``new`` stitched onto ``current`` at the pivot; its goal moved by the same transform.
+def stitch_plans(current: Any, new: Any, first_changeable: int, reach: ReachabilityModel | None,
+                 timing: TimingLimits | None = None) -> Any:
+    """A new StepPlan: ``new`` stitched onto ``current`` at the pivot; its goal moved by the same transform; the
+    step after the pivot re-timed from where its foot now lifts off (with ``timing``), the start times and total
+    duration from the first step on.
 
     The operator's stitch: ``new`` may be made in any frame and start before the pivot.
     """
@@ -178,4 +184,8 @@ def stitch_plans(current: Any, new: Any, first_changeable: int, reach: Reachabil
     out.goal = goal
     out.steps = res.steps
     out.cost = float(sum(s.cost for s in res.steps))
+    if timing is not None:
+        time_steps(out.steps, out.start, timing, only={res.pivot + 1})
+    t0 = out.steps[0].start_time if out.steps else 0.0
+    out.total_duration = schedule(out.steps, t0) - t0
     return out

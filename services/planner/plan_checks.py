@@ -13,7 +13,9 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Foot, Pose, StepPlan
 from common.pluginlib.params import ParameterSet
+from common.walking.step_timing import TimingLimits, time_plan
 from services.planner.core.state import FootPose, StepBatch
+from services.planner.placement.contact_areas import fill_support_polygons
 from services.planner.placement.store import ContactLimits, foot_pose, to_foot
 from services.planner.planner import Planner
 from services.planner.search.environment import FootstepEnvironment
@@ -85,8 +87,9 @@ def _check(env: FootstepEnvironment, before: FootPose, stance: FootPose, after: 
 
 def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes: Iterable[str] = ("3d", "validity", "cost"),
                 planner: Planner | None = None) -> dict[str, Any]:
-    """Re-align the steps to the terrain ('3d'), recheck reachability and collision ('validity'), recompute
-    cost and risk ('cost') and swing heights ('swing'); returns {plan, valid, invalid_steps, messages, cost}."""
+    """Re-align the steps to the terrain ('3d', with their support polygons), recheck reachability and collision
+    ('validity'), recompute cost and risk ('cost') and swing heights ('swing'), and re-time the steps; returns
+    {plan, valid, invalid_steps, messages, cost}."""
     modes = set(modes)
     unknown = modes - set(MODES)
     if unknown:
@@ -121,16 +124,20 @@ def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes
             step.swing_height = max(step.swing_height, float(ev.swing_height[0]))
         if not valid:
             messages[step.index] = reason
+    if "3d" in modes and mode == "3d" and terrain is not None:
+        fill_support_polygons(env.ctx, env.p.terrain, out.steps)
     if "cost" in modes:
         out.cost = float(sum(s.cost for s in out.steps))
+    time_plan(out, TimingLimits.from_params(params))
     return {"plan": out, "valid": not messages, "invalid_steps": sorted(k for k in messages if k >= 0),
             "messages": {str(k): v for k, v in messages.items()}, "cost": out.cost}
 
 
 def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, params: ParameterSet,
               planner: Planner | None = None, realign: bool = True) -> dict[str, Any]:
-    """Move step ``index`` to ``new_pose`` (x, y, yaw; z/roll/pitch re-aligned to the terrain in 3D) and report
-    whether it and its neighbours are still valid: {plan, step, valid, neighbours: {index: valid}, messages}."""
+    """Move step ``index`` to ``new_pose`` (x, y, yaw; z/roll/pitch and support polygon re-aligned to the terrain in
+    3D), re-time the plan and report whether the step and its neighbours are still valid: {plan, step, valid,
+    neighbours: {index: valid}, messages}."""
     out = StepPlan.from_dict(plan.to_dict())
     pos = [i for i, s in enumerate(out.steps) if s.index == index]
     if not pos:
@@ -156,6 +163,7 @@ def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, p
             seq[j + 2] = after
             out.steps[j].foot = to_foot(after)
             out.steps[j].support = info["support"]
+            fill_support_polygons(env.ctx, env.p.terrain, [out.steps[j]])
         valid, colliding, reason, ev = _check(env, seq[j], seq[j + 1], after, info, {"validity", "cost"})
         s = out.steps[j]
         s.valid, s.colliding = valid, colliding
@@ -166,6 +174,7 @@ def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, p
             messages[s.index] = reason
         verdict[s.index] = valid
     out.cost = float(sum(s.cost for s in out.steps))
+    time_plan(out, TimingLimits.from_params(params))
     return {"plan": out, "step": out.steps[k], "valid": verdict.get(index, False),
             "neighbours": {str(i): v for i, v in verdict.items() if i != index},
             "messages": {str(i): m for i, m in messages.items()}}

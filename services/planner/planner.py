@@ -23,6 +23,7 @@ from common.model.messages import Feet, Pose, Step, StepPlan, StepPlanRequest, S
 from common.pluginlib.config import plugin_set
 from common.pluginlib.params import ParameterError, ParameterSet
 from common.pluginlib.plugins import LoadReport, PluginDatabase, PluginError, PluginManager
+from common.walking.step_timing import TimingLimits, time_plan
 from services.planner import route
 from services.planner.core.plugin_types import (
     HeuristicPlugin,
@@ -34,6 +35,7 @@ from services.planner.core.plugin_types import (
 from services.planner.core.state import LEG_NAMES, FootPose, Lattice, StepBatch, leg_index, other
 from services.planner.heuristic.cost_bound import combined as combined_cost_bound
 from services.planner.heuristic.step_table import StepSet, default_cache_dir
+from services.planner.placement.contact_areas import fill_support_polygons
 from services.planner.placement.feet_poses import feet_from_pose, first_moving_foot
 from services.planner.placement.store import (
     ContactLimits,
@@ -418,6 +420,8 @@ class Planner:
                         else -1, final_epsilon=eps, planning_time=elapsed)
         for plug in plugins.post:
             plan = plug.process_plan(env.ctx, plan)
+        fill_support_polygons(env.ctx, plugins.terrain, plan.steps)
+        time_plan(plan, TimingLimits.from_params(params))
         for s, before, stance in zip(plan.steps, befores, stances):
             s.data.pop("_before", None)
             if plugins.msg is not None:

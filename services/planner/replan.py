@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan, other_leg
+from common.walking.step_timing import TimingLimits, time_plan, time_steps
 
 
 @dataclass
@@ -67,8 +68,10 @@ def segment(plan: StepPlan, from_index: int | None, to_index: int | None, goal: 
     return Segment(start, target, first_leg, steps[:lo + 1], steps[hi + 1:], [s.index for s in inside])
 
 
-def merge(plan: StepPlan, seg: Segment, new_steps: list[Step]) -> StepPlan:
-    """``plan`` with the segment's steps replaced by ``new_steps`` and the rest renumbered consecutively."""
+def merge(plan: StepPlan, seg: Segment, new_steps: list[Step], timing: TimingLimits | None = None) -> StepPlan:
+    """``plan`` with the segment's steps replaced by ``new_steps`` and the rest renumbered consecutively; the first
+    kept step after them re-timed from where its foot now lifts off (with ``timing``), start times and the total
+    duration from the first step on."""
     first = seg.head[-1].index + 1 if seg.head else (plan.steps[0].index if plan.steps else 0)
     out = StepPlan.from_dict(plan.to_dict())
     merged = [s.copy() for s in seg.head]
@@ -86,4 +89,7 @@ def merge(plan: StepPlan, seg: Segment, new_steps: list[Step]) -> StepPlan:
     if isinstance(seg.goal, Feet) and not seg.tail:
         out.goal = seg.goal
     out.cost = float(sum(s.cost for s in merged))
+    if timing is not None and seg.tail:
+        time_steps(out.steps, out.start, timing, only={first + len(new_steps)})
+    time_plan(out, None)
     return out

@@ -20,6 +20,7 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult, other_leg
 from common.pluginlib.config import parameter_sets, plugin_set
 from common.pluginlib.params import ParameterSet
+from common.walking.step_timing import time_plan
 from services.planner.core.plugin_types import BodyPath, BodyPathPlanner
 
 #: the least search time one stretch of a plan through waypoints gets
@@ -143,7 +144,7 @@ def join(plans: list[StepPlan], request: StepPlanRequest) -> StepPlan:
                    final_epsilon=max(p.final_epsilon for p in plans),
                    planning_time=float(sum(p.planning_time for p in plans)), data=dict(last.data))
     out.data["waypoint_steps"] = reached[:len(request.waypoints)]
-    return out
+    return time_plan(out, None)
 
 
 def _relay(on_solution: Callable[[StepPlan, dict], None] | None, before: list[StepPlan],

@@ -23,6 +23,7 @@ from common.pluginlib.params import ParameterSet
 from common.runtime.replies import Responder
 from common.runtime.service import Service
 from common.walking.reachability import ReachabilityModel
+from common.walking.step_timing import TimingLimits
 from common.walking.stitching import stitch_plans
 from services.planner import plan_checks, replan, route
 from services.planner.planner import Planner
@@ -336,7 +337,8 @@ class PlannerService:
             self.view.plan(result.plan, result.stats, params_for_request)
         if result.ok and job.segment is not None and result.plan is not None:
             try:
-                merged = replan.merge(job.base_plan, job.segment, result.plan.steps)
+                merged = replan.merge(job.base_plan, job.segment, result.plan.steps,
+                                      TimingLimits.from_params(params_for_request))
             except ServiceError as e:
                 job.responder.error(e)
                 return
@@ -437,7 +439,8 @@ class PlannerService:
         current = StepPlan.from_dict(req["plan"])
         new = StepPlan.from_dict(req["new_plan"])
         reach = ReachabilityModel.from_params(self.params)
-        out = stitch_plans(current, new, int(req.get("pivot", new.steps[0].index if new.steps else 0)), reach)
+        out = stitch_plans(current, new, int(req.get("pivot", new.steps[0].index if new.steps else 0)), reach,
+                           TimingLimits.from_params(self.params))
         return {"plan": out.to_dict()}
 
     def run(self) -> None:

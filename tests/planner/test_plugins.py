@@ -225,12 +225,18 @@ def test_swing_height_clears_the_block_between_footholds(params):
 
 def test_step_plan_msg_plugins_fill_robot_data(params):
     ctx = make_ctx(params)
-    st = Step(0, Foot("left", Pose.from_xyz_rpy(1.0, 0.1, 0.05)), swing_height=0.12, step_duration=0.63)
+    right_half = [[0.13, -0.07], [0.13, 0.0], [-0.13, 0.0], [-0.13, -0.07]]  # supported: the sole's right half
+    st = Step(0, Foot("left", Pose.from_xyz_rpy(1.0, 0.1, 0.05, yaw=np.pi / 2)), swing_height=0.12,
+              step_duration=0.63, support_polygon=right_half)
     plan = StepPlan(steps=[st])
     d = configured(step_plan_msg.DefaultStepPlanMsg, params)
     d.fill_step(ctx, st, FootPose(LEFT, 0.6, 0.1), FootPose(RIGHT, 0.8, -0.1))
     d.fill_plan(ctx, plan)
-    assert st.data["lift_height"] == pytest.approx(0.17) and len(st.data["contact_hull"]) == 4
+    assert st.data["lift_height"] == pytest.approx(0.17)
+    hull = np.array(st.data["contact_hull"])  # the half polygon in the world: facing +y, its right half is at x >= 1
+    assert hull.shape == (4, 3) and hull[:, 2] == pytest.approx(0.05)
+    assert hull[:, 0].min() == pytest.approx(1.0) and hull[:, 0].max() == pytest.approx(1.07)
+    assert hull[:, 1].min() == pytest.approx(-0.03) and hull[:, 1].max() == pytest.approx(0.23)
     assert plan.data["robot"] == "atlas"
     t = configured(step_plan_msg.Thormang3StepPlanMsg, params)
     t.fill_step(ctx, st, FootPose(LEFT, 0.6, 0.1), FootPose(RIGHT, 0.8, -0.1))

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from common.model.errors import ErrorCode
-from common.model.messages import Feet, Pose, Step, StepPlan
+from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import Plugin
 from services.planner.core.state import FootPose, Lattice, StepBatch, clamp
@@ -228,6 +228,12 @@ class TerrainModelPlugin(PlannerPlugin):
         the margin the search plans with; 0: the bare sole, for re-checks; ``CONTACT_ONLY``: no outline at all,
         for feet the robot already stands on)."""
         raise NotImplementedError
+
+    def support_polygons(self, ctx: PlanningContext, feet: list[Foot]) -> list[list[list[float]]]:
+        """Per placed foot, the supported part of its sole in the foot frame (x forward, y left), counter-clockwise,
+        judged as ``place`` judges support; this default (a model that knows no better) gives the whole sole."""
+        from common.terrain.support_polygon import whole_sole
+        return [whole_sole(*ctx.robot.foot_size) for _ in feet]
 
 
 @dataclass

@@ -9,17 +9,20 @@ from services.planner.core.plugin_types import PlanningContext, StepPlanMsgPlugi
 from services.planner.core.state import FootPose
 
 
-def sole_corners(step: Step, size: tuple[float, float]) -> list[list[float]]:
-    """World corners of the sole (the ground-contact hull of a fully supported foot)."""
+def contact_hull(step: Step) -> list[list[float]]:
+    """World corners of the step's supported sole polygon (``support_polygon``, on the sole's plane)."""
+    if not step.support_polygon:
+        return []
     from common.model import geometry as geo
     r = geo.rot_matrix_from_quat(step.foot.pose.orientation)
-    hx, hy = 0.5 * size[0], 0.5 * size[1]
-    pts = np.array([[hx, hy, 0.0], [-hx, hy, 0.0], [-hx, -hy, 0.0], [hx, -hy, 0.0]]) @ r.T + step.foot.pose.position
+    poly = np.asarray(step.support_polygon, np.float64)
+    pts = np.column_stack([poly, np.zeros(len(poly))]) @ r.T + step.foot.pose.position
     return [[float(v) for v in p] for p in pts]
 
 
 class DefaultStepPlanMsg(StepPlanMsgPlugin):
-    """Swing and lift height, swing start, and the sole's contact hull for a generic walking controller."""
+    """Swing and lift height, swing start, and the supported sole's contact hull in the world for a generic walking
+    controller."""
 
     lookup_name = "default_step_plan_msg"
 
@@ -32,7 +35,7 @@ class DefaultStepPlanMsg(StepPlanMsgPlugin):
         step.data.update({"swing_height": float(step.swing_height),
                           "lift_height": float(step.swing_height + max(0.0, z - before.z)),
                           "swing_start": [before.x, before.y, before.z],
-                          "contact_hull": sole_corners(step, self.size)})
+                          "contact_hull": contact_hull(step)})
 
     def fill_plan(self, ctx: PlanningContext, plan: StepPlan) -> None:
         plan.data.update({"robot": self.robot, "mode": ctx.mode})

@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.model import geometry as geo
+from common.model.messages import Foot
 from common.pluginlib.params import ParameterSet
+from common.terrain.support_polygon import contact_polygon
 from common.terrain.terrain_map import _sole_offsets
 from services.planner.core.plugin_types import Placement, PlanningContext, TerrainModelPlugin
 from services.planner.core.state import clamp
@@ -87,6 +90,26 @@ class ElevationTerrainModel(TerrainModelPlugin):
                                  k[5], holes, rim)
         return Placement(z=out[0], roll=out[1], pitch=out[2], support=out[3], unknown=out[4], intrusion=out[5],
                          valid=valid)
+
+    def support_polygons(self, ctx: PlanningContext, feet: list[Foot]) -> list[list[list[float]]]:
+        """The convex hull of the sole cells whose sample is in contact, at each foot's pose (z, roll and pitch as
+        placed), on the samples ``place`` judges support with: the coarse grid, refined near an edge."""
+        contacts = getattr(ctx.terrain, "sole_contacts", None)
+        if contacts is None or ctx.mode == "2d" or not feet:
+            return super().support_polygons(ctx, feet)
+        pos = np.array([f.pose.position for f in feet], np.float64)
+        rot = geo.rot_matrix_from_quat(np.array([f.pose.orientation for f in feet], np.float64))
+        band = (self.clearance, self.intrusion)
+        contact, known = contacts(pos, rot, self.size, *band, samples=self.samples)
+        out = [contact_polygon(c, *self.size) for c in contact]
+        if self.refine is not None:
+            frac = contact.sum(axis=(1, 2)) / np.maximum(known.sum(axis=(1, 2)), 1)
+            near = np.flatnonzero((frac > self.refine_band[0]) & (frac < self.refine_band[1]))
+            if len(near):
+                fine, _ = contacts(pos[near], rot[near], self.size, *band, samples=self.refine)
+                for k, c in zip(near, fine):
+                    out[k] = contact_polygon(c, *self.size)
+        return out
 
     def rim(self, ctx: PlanningContext, margin: float | None = None) -> np.ndarray:
         """The outline points of ``rim_offsets`` for this map (``margin`` None: the planning margin, with the bare
