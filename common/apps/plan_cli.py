@@ -117,21 +117,28 @@ def request_plan(cx: Context, req: Any) -> dict[str, Any]:
 
 
 def format_plan(plan: dict[str, Any]) -> str:
-    """The plan's steps as a fixed-width table."""
+    """The plan's steps as a fixed-width table: pose, swing apex, timing (start, swing, transfer), swing path
+    points (0: the controller's own profile), cost, risk, support."""
     from common.model.messages import Pose
-    rows = ["  idx  leg        x       y       z     yaw   swing   cost   risk  support  valid"]
+    rows = ["  idx  leg        x       y       z     yaw   swing  start  swing_s  trans_s  path   cost   risk  "
+            "support  valid"]
     for s in plan.get("steps", []):
         pose = Pose.from_dict(s["foot"]["pose"])
+        swing_s = s.get("swing_duration", s.get("step_duration", 0))
         rows.append(f"  {s['index']:>3}  {s['foot']['leg']:<5} {pose.x:7.3f} {pose.y:7.3f} {pose.z:7.3f} {pose.yaw:7.3f}"
-                    f"  {s.get('swing_height', 0):6.3f} {s.get('cost', 0):6.3f} {s.get('risk', 0):6.3f}"
+                    f"  {s.get('swing_height', 0):6.3f} {s.get('start_time', 0):6.2f}  {swing_s:7.2f}"
+                    f"  {s.get('transfer_duration', 0):7.2f}  {len(s.get('swing_path', [])):>4}"
+                    f" {s.get('cost', 0):6.3f} {s.get('risk', 0):6.3f}"
                     f"  {s.get('support', 1):7.2f}  {'yes' if s.get('valid', True) else 'NO'}")
     return "\n".join(rows)
 
 
 def summary(result: dict[str, Any]) -> str:
-    """One line about a plan: steps, cost, epsilon, time, parameter set and terrain version."""
+    """One line about a plan: steps, cost, walking time, epsilon, planning time, parameter set and terrain version."""
     plan, stats = result["plan"], result.get("stats", {})
-    return (f"{len(plan['steps'])} steps, cost {fmt_num(plan.get('cost'))}, epsilon {fmt_num(plan.get('final_epsilon'), 2)}, "
+    walk = f", walk {fmt_num(plan.get('total_duration'), 2)} s" if plan.get("total_duration") else ""
+    return (f"{len(plan['steps'])} steps, cost {fmt_num(plan.get('cost'))}{walk}, "
+            f"epsilon {fmt_num(plan.get('final_epsilon'), 2)}, "
             f"planning {fmt_num(stats.get('planning_time'))} s, {stats.get('expansions', '?')} expansions, "
             f"parameter set {plan.get('parameter_set')} r{plan.get('parameter_revision')}, "
             f"terrain version {plan.get('terrain_version')}")

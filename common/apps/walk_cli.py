@@ -115,19 +115,29 @@ class WalkView:
             note += " (pause requested)"
         if fb.get("stop_requested"):
             note += " (stop requested)"
-        key = (done, note)
+        times = time_to_go(fb)
+        key = (done, note) if self.bar is None else (done, note, times)
         if key == self.last:
             return
         self.last = key
         if self.bar is not None:
-            self.bar.update(self.task, completed=done, description=note)
+            self.bar.update(self.task, completed=done, description=f"{note}  {times}" if times else note)
         else:
-            print(f"walk {fb.get('walk_id')}: {done}/{self.total} steps performed, {note}", file=sys.stderr, flush=True)
+            print(f"walk {fb.get('walk_id')}: {done}/{self.total} steps performed, {note}"
+                  + (f", {times}" if times else ""), file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.stop()
             self.bar = None
+
+
+def time_to_go(fb: dict[str, Any]) -> str:
+    """The feedback's time to the goal for people: ``~7.5 s to the goal, 4.1 s to go`` (empty when not told)."""
+    t = fb.get("timing") or {}
+    if "remaining_s" not in t:
+        return ""
+    return f"~{t.get('estimated_total_s', 0.0):.1f} s to the goal, {t['remaining_s']:.1f} s to go"
 
 
 def follow(cx: Context, walk_id: int, total: int, first: int, walk_timeout: float | None) -> dict[str, Any]:
@@ -244,7 +254,8 @@ def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = 
         if rep.walk_id >= 0:
             cx.extra["walk_id"] = rep.walk_id
             cx.extra["feedback"] = dict(nav.fb)
-        line = rep.line()
+        times = time_to_go(nav.fb) if rep.walk_id >= 0 else ""
+        line = rep.line() + (f"; this walk {times}" if times else "")
         now = time.monotonic()
         if line != last_line[1] and now - last_line[0] >= 1.0:
             last_line[:] = [now, line]
@@ -260,6 +271,7 @@ def navigate(cx: Context, goal: Any, *, yaw_deg: bool = False, plan_mode: str = 
     fb = nav.fb
     out = {k: fb.get(k) for k in ("walk_id", "plan_id", "state", "last_performed", "error_code", "message")}
     out["stopped"] = bool(fb.get("stopped"))
+    out["timing"] = dict(fb.get("timing") or {})
     out["steps"] = (max(nav.steps) - min(nav.steps) + 1) if nav.steps else 0
     out["navigation"] = nav_out
     if not cx.json:
@@ -335,14 +347,18 @@ def walk(cx: Context,
         total = len(plan["steps"])
         first_index = int(plan["steps"][0]["index"])
         cx.extra["feedback"] = reply.get("feedback", {})
+        planned = float(plan.get("total_duration") or 0.0)
         cx.say(f"walk {walk_id}: {'stitched into the running walk' if reply.get('stitched') else 'started'}, "
-               f"{total} steps {first_index}..{plan['steps'][-1]['index']}")
+               f"{total} steps {first_index}..{plan['steps'][-1]['index']}"
+               + (f", planned to take {planned:.1f} s" if planned > 0 else ""))
         fb = follow(cx, walk_id, total, first_index, walk_timeout)
     finally:
         cx.extra["follower"].close()
     out.update({k: fb.get(k) for k in ("walk_id", "plan_id", "state", "stopped", "last_performed", "error_code",
                                        "message")})
     out["steps"] = total
+    out["planned_duration_s"] = float(plan.get("total_duration") or 0.0)
+    out["timing"] = dict(fb.get("timing") or {})
     if fb.get("state") == "FAILED":
         code = EXIT_FAILED
         cx.say(f"walk {walk_id} FAILED at step {fb.get('last_performed')}: {fb.get('error_code')} {fb.get('message')}")
@@ -351,7 +367,9 @@ def walk(cx: Context,
         cx.say(f"walk {walk_id} stopped after step {fb.get('last_performed')}")
     else:
         code = EXIT_OK
-        cx.say(f"walk {walk_id} FINISHED: {total} steps")
+        took = out["timing"].get("elapsed_s")
+        cx.say(f"walk {walk_id} FINISHED: {total} steps" + (f" in {took:.1f} s" if took is not None else "")
+               + (f" (planned {out['planned_duration_s']:.1f} s)" if out["planned_duration_s"] > 0 else ""))
     if not cx.json:
         print(f"{out['state']}{' (stopped)' if out['stopped'] else ''}: walk {walk_id}, last step performed "
               f"{out['last_performed']} of {plan['steps'][-1]['index']}")

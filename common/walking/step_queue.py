@@ -6,7 +6,7 @@ The step controller keeps the steps still to be performed here; the planner's st
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from common.model.errors import ErrorCode
 from common.model.messages import Step
@@ -71,6 +71,11 @@ class StepQueue:
         """Copies of every queued step, by index."""
         with self._lock:
             return [self._steps[i].copy() for i in sorted(self._steps)]
+
+    def total(self, value: Callable[[Step], float]) -> float:
+        """The sum of ``value(step)`` over the queued steps (read in place: ``value`` must not change them)."""
+        with self._lock:
+            return float(sum(value(s) for s in self._steps.values()))
 
     def indices(self) -> list[int]:
         with self._lock:

@@ -1,5 +1,5 @@
 """What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings, and
-the latest body path (``world/plan/body_path``).
+the latest body path (``world/plan/body_path``), and each step's supported sole polygon (``world/plan/support``).
 
 Foot boxes take the foot size of the parameter set the plan was made with. Each step of
 ``world/plan/steps`` carries its index, cost, risk, support, valid and colliding as per-instance AnyValues,
@@ -19,6 +19,7 @@ DEFAULT_FOOT_SIZE = (0.26, 0.14)
 SOLE_HALF_THICKNESS = 0.01
 EXPANSION_LIFT = 0.01  # m above the terrain, so the points are not hidden in the surface
 BODY_PATH_LIFT = 0.05  # m above the path's ground, so the line shows over the foot boxes
+SUPPORT_LIFT = 0.002  # m above a foot box's top: the supported sole's outline
 
 
 def risk_colors(risk: np.ndarray) -> np.ndarray:
@@ -33,6 +34,19 @@ def foot_half_size(params: Any | None) -> tuple[float, float, float]:
     if params is not None:
         x, y = params.get_float("foot/size/x", x), params.get_float("foot/size/y", y)
     return 0.5 * x, 0.5 * y, SOLE_HALF_THICKNESS
+
+
+def support_outlines(steps: list[Any]) -> list[np.ndarray]:
+    """Per step with a support polygon, its closed outline in the world, just above the foot box's top."""
+    from common.model import geometry as geo
+    out = []
+    for s in steps:
+        if len(s.support_polygon) < 3:
+            continue
+        poly = np.asarray(s.support_polygon + s.support_polygon[:1], np.float64)
+        local = np.column_stack([poly, np.full(len(poly), SOLE_HALF_THICKNESS + SUPPORT_LIFT)])
+        out.append(local @ geo.rot_matrix_from_quat(s.foot.pose.orientation).T + s.foot.pose.position)
+    return out
 
 
 def expansion_points(recent: Any, terrain: Any | None) -> np.ndarray:
@@ -95,11 +109,25 @@ class PlannerView:
             self._boxes("world/plan/goal", [plan.goal.left, plan.goal.right], [[255, 200, 0]] * 2)
         if feet:
             self.rec.log("world/plan/path", rr.LineStrips3D([[f.pose.position for f in feet]], radii=0.005))
+        self._support(steps)
         for key in ("planning_time", "expansions", "time_to_first_solution"):
             if key in stats and stats[key] is not None:
                 self.rec.log(f"metrics/planner/{key}", rr.Scalars(float(stats[key])))
         self.rec.log("metrics/planner/steps", rr.Scalars(float(len(steps))))
         self.rec.log("metrics/planner/cost", rr.Scalars(float(plan.cost)))
+
+    def _support(self, steps: list[Any]) -> None:
+        """``world/plan/support``: each step's supported sole polygon on its foot box, white where the whole sole
+        has ground under it, orange where only part of it has."""
+        import rerun as rr
+        strips = support_outlines(steps)
+        if not strips:
+            self.rec.log("world/plan/support", rr.Clear(recursive=False))
+            return
+        drawn = [s for s in steps if len(s.support_polygon) >= 3]
+        colors = [[235, 235, 235] if s.support >= 0.999 else [255, 140, 0] for s in drawn]
+        self.rec.log("world/plan/support", rr.LineStrips3D(strips, radii=0.003, colors=colors),
+                     rr.AnyValues(index=[int(s.index) for s in drawn], support=[float(s.support) for s in drawn]))
 
     def body_path(self, result: dict[str, Any]) -> None:
         """The latest body path (``planner/body_path``'s reply) as a line a little above the ground: blue when

@@ -106,10 +106,13 @@ class StepControllerPlugin(Plugin):
 
 
 class SimulatedWalkingController(StepControllerPlugin):
-    """Walks in simulation: each step takes step_duration x speed_factor, a transfer (double support, the plugin's
-    ``transfer_share`` of it, 0.25) and then the swing; the foot lands with the landing error of
-    ``simulation/landing/*`` (``landing_noise``). A step handed over is replaced by a newer one of the same index
-    until its swing starts. Faults can be injected for tests.
+    """Walks in simulation: each step takes step_duration x speed_factor, its transfer (double support:
+    ``transfer_duration``, or the plugin's ``transfer_share`` of a step that has none, 0.25) and then its swing
+    (``swing_duration``), both scaled alike; the foot lands with the landing error of ``simulation/landing/*``
+    (``landing_noise``). The plan's transfer follows a touchdown; the simulation spends it before the swing instead
+    (the weight moving onto the stance foot), which keeps a step replaceable until then and the walk as long.
+    A step handed over is replaced by a newer one of the same index until its swing starts. Faults can be
+    injected for tests.
 
     Parameters (plugin params, overridden by ``simulation/*`` of the parameter set): ``speed_factor`` (1.0),
     ``fail_at_step`` (-1: never), ``hang_at_step`` (-1: never; that step is never reported done); and of the set
@@ -172,6 +175,13 @@ class SimulatedWalkingController(StepControllerPlugin):
     def expected_duration(self, step: Step) -> float:
         return float(step.step_duration) * self.speed_factor
 
+    def phases(self, step: Step) -> tuple[float, float]:
+        """Seconds of (transfer, swing) the simulation spends on ``step``: its own split of the step duration."""
+        total = self.expected_duration(step)
+        swing, transfer = float(step.swing_duration or 0.0), float(step.transfer_duration or 0.0)
+        share = transfer / (swing + transfer) if transfer > 0.0 and swing + transfer > 0.0 else self.transfer_share
+        return share * total, (1.0 - share) * total
+
     def stop(self, emergency: bool) -> None:
         if emergency:
             self._halt.set()
@@ -199,14 +209,14 @@ class SimulatedWalkingController(StepControllerPlugin):
             step = self._next()
             if step is None:
                 return
-            total = self.expected_duration(step)
-            halted = self._halt.wait(self.transfer_share * total)
+            transfer, _ = self.phases(step)
+            halted = self._halt.wait(transfer)
             with self._cv:
                 step = self._pending.pop(step.index, None)  # the newest version handed over, unless withdrawn
             if step is None or halted:
                 continue
             self.announce_start(step)
-            if self._halt.wait((1.0 - self.transfer_share) * total):
+            if self._halt.wait(self.phases(step)[1]):
                 continue
             if step.index in self.hang_at:
                 continue

@@ -178,6 +178,7 @@ class StepExecutor:
         self.walk.landings.clear()
         self.walk.navigation = {}
         self.walk.deadline = None
+        self.walk.began, self.walk.ended, self.walk.step_began = time.monotonic(), None, None
         self.walk.feet = feet
         self.walk.plugin.start_walk(feet)
         self.walk.emit("walk", {"walk_id": self.walk.walk_id, "steps": self.walk.queue.steps()})

@@ -141,7 +141,8 @@ class StepFeeder:
         w.sent_versions[step.index] = step.copy()
         w.last_sent = max(w.last_sent, step.index)
         if step.index == w.last_performed + 1 and w.deadline is None:
-            w.deadline = time.monotonic() + self._timeout_for(step)
+            w.step_began = time.monotonic()
+            w.deadline = w.step_began + self._timeout_for(step)
         w.plugin.execute_step(step)
         w.emit("sent", {"step": step, "replaced": replaced})
         w.publish(f"step {step.index} {'replaced' if replaced else 'sent'}")
@@ -181,7 +182,8 @@ class StepFeeder:
         for i in [i for i in w.sent_versions if i <= index]:
             del w.sent_versions[i]
         nxt = w.queue.get(index + 1)
-        w.deadline = time.monotonic() + self._timeout_for(nxt) if nxt is not None and \
+        w.step_began = time.monotonic()
+        w.deadline = w.step_began + self._timeout_for(nxt) if nxt is not None and \
             nxt.index <= w.last_sent else None
         w.emit("performed", {"step": step, "feet": w.feet.copy(), "landing": landing})
         w.publish(f"step {index} performed" + (f", landed {landing.position_error:.3f} m / "

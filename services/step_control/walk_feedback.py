@@ -51,6 +51,7 @@ class Feedback:
     holds: dict[str, Any] = field(default_factory=dict)
     terrain_version: int = -1
     invalid_steps: list[dict[str, Any]] = field(default_factory=list)
+    timing: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -16,7 +16,14 @@ from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
 from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED, Landing
 from services.step_control.step_gate import Hold, HoldStats, Verdict
-from services.step_control.walk_feedback import MAX_LANDINGS, MAX_STEP_STATUS, EventListener, Feedback, State
+from services.step_control.walk_feedback import (
+    MAX_LANDINGS,
+    MAX_STEP_STATUS,
+    WALKING,
+    EventListener,
+    Feedback,
+    State,
+)
 
 
 def standing_feet(separation: float = 0.22) -> Feet:
@@ -70,6 +77,9 @@ class WalkState:
         self.landed_reported: bool | None = None  # whether the latest performed step came with its landed pose
         self.navigation: dict[str, Any] = {}
         self.closed = False
+        self.began: float | None = None  # monotonic times: the walk's start and end, the in-flight step's start
+        self.ended: float | None = None
+        self.step_began: float | None = None
 
     def ack(self) -> dict[str, Any]:
         """A request's answer: accepted, with the state and the feedback."""
@@ -93,7 +103,24 @@ class WalkState:
                         hold=self.hold.to_dict() if self.hold is not None else None,
                         holds=self.hold_stats.to_dict(),
                         terrain_version=self.terrain[1] if self.terrain is not None else -1,
-                        invalid_steps=self.invalid_steps())
+                        invalid_steps=self.invalid_steps(), timing=self.timing())
+
+    def timing(self) -> dict[str, float]:
+        """Seconds walked, still to go (the queued steps as the controller takes them, less what the step in flight
+        has done) and their sum, the estimated time to the goal; empty before the first walk."""
+        if self.began is None or self.plugin is None:
+            return {}
+        now = time.monotonic()
+        left = 0.0
+        if self.ended is None and self.state in WALKING:
+            left = self.queue.total(self.plugin.expected_duration)
+            flying = self.queue.get(self.last_performed + 1) if self.in_flight() else None
+            if flying is not None and self.step_began is not None:
+                left -= min(now - self.step_began, self.plugin.expected_duration(flying))
+        elapsed = (self.ended if self.ended is not None else now) - self.began
+        left = max(left, 0.0)
+        return {"elapsed_s": elapsed, "remaining_s": left, "estimated_total_s": elapsed + left,
+                "eta": time.time() + left}
 
     def invalid_steps(self) -> list[dict[str, Any]]:
         """The queued steps not started that the newest check rejects, with why."""
@@ -210,6 +237,7 @@ class WalkState:
         self.requested, self.stopped, self.recovered = None, stopped, False
         self.error_code = code
         self.deadline = None
+        self.ended = time.monotonic()
         if self.journal is not None:
             self.journal.end(self.walk_id, state.value, message)
         self.set_state(state, message)
@@ -241,5 +269,6 @@ class WalkState:
             return
         self.recovered = True
         self.requested = None
+        self.began, self.ended = time.monotonic(), None
         self.message = (f"recovered walk {rec.walk_id} after a restart: last performed step {rec.last_performed}, "
                         f"{len(remaining)} steps left; send resume to continue")
