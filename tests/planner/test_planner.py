@@ -33,7 +33,9 @@ def test_every_scenario_gives_a_valid_plan(name, planner, scanned_maps, start_fe
     assert 1.0 <= plan.final_epsilon <= 1.1
     assert res.stats["optimal_in_search"] == (res.stats["search_status"] == "optimal")
     assert res.stats["proven_optimal"] is False  # the euclidean cost reads the swing foot's start
-    assert all(0.0 <= s.risk <= 1.0 and s.step_duration == pytest.approx(0.63) for s in plan.steps)
+    assert all(0.0 <= s.risk <= 1.0 and 0.4 <= s.swing_duration <= 1.5 for s in plan.steps)
+    assert all(s.step_duration == pytest.approx(s.swing_duration + 0.10) for s in plan.steps)  # atlas transfer
+    assert plan.total_duration == pytest.approx(sum(s.step_duration for s in plan.steps))
     assert plan.cost == pytest.approx(sum(s.cost for s in plan.steps))
     original = {"flat": 10, "pitch_ramp": 10, "chevron_hurdle": 13, "mixed": 14}[name]
     assert len(plan.steps) <= original + 2
