@@ -7,7 +7,32 @@ walking controller keeps its centre of pressure inside.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+
+from common.terrain.foot_placement import _sole_offsets
+
+
+def sole_contacts(terrain: Any, position: Any, rotation: Any, foot_size: tuple[float, float],
+                  clearance: float, max_intrusion: float, samples: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(contact, known), each (N, nx, ny), of the sole samples of N placed soles on an ElevationMap
+    (``position`` (N, 3), ``rotation`` (N, 3, 3) sole-to-world), by ``align_feet``'s rule: in contact where the
+    height of the cell under the sample lies within ``clearance`` below it and at most ``max_intrusion`` above;
+    an unknown cell, or one off the map, is no contact."""
+    pos = np.asarray(position, np.float64).reshape(-1, 3)
+    rot = np.asarray(rotation, np.float64).reshape(-1, 3, 3)
+    nx, ny = int(samples[0]), int(samples[1])
+    uv = _sole_offsets(float(foot_size[0]), float(foot_size[1]), nx, ny)
+    pts = np.einsum("nij,sj->nsi", rot[:, :, :2], uv) + pos[:, None, :]  # (N, S, 3)
+    r, c, inside = terrain.cell_index(pts[..., 0], pts[..., 1])
+    h, w = terrain.shape
+    height = np.where(inside, terrain.height[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)], np.nan)
+    diff = height - pts[..., 2]
+    with np.errstate(invalid="ignore"):
+        contact = (diff >= -clearance) & (diff <= max_intrusion)
+    shape = (len(pos), nx, ny)
+    return contact.reshape(shape), np.isfinite(diff).reshape(shape)
 
 
 def whole_sole(length: float, width: float) -> list[list[float]]:

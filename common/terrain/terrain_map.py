@@ -272,23 +272,6 @@ class ElevationMap:
                              max_intrusion=np.fmax.reduce(diff, axis=0),
                              unknown_fraction=np.isnan(diff).sum(axis=0) * inv_count, valid_center=np.isfinite(z))
 
-    def sole_contacts(self, position: Any, rotation: Any, foot_size: tuple[float, float] = (0.26, 0.14),
-                      clearance: float = 0.02, max_intrusion: float = 0.01,
-                      samples: tuple[int, int] = (6, 4)) -> tuple[np.ndarray, np.ndarray]:
-        """(contact, known), each (N, nx, ny), of the sole samples of N placed soles (``position`` (N, 3),
-        ``rotation`` (N, 3, 3) sole-to-world), by ``align_feet``'s rule: in contact where the cell under the sample
-        lies within ``clearance`` below it and at most ``max_intrusion`` above; an unknown cell is no contact."""
-        pos = np.asarray(position, np.float64).reshape(-1, 3)
-        rot = np.asarray(rotation, np.float64).reshape(-1, 3, 3)
-        nx, ny = int(samples[0]), int(samples[1])
-        uv = _sole_offsets(float(foot_size[0]), float(foot_size[1]), nx, ny)
-        pts = np.einsum("nij,sj->nsi", rot[:, :, :2], uv) + pos[:, None, :]  # (N, S, 3)
-        diff = self._nearest_heights(pts[..., 0].ravel(), pts[..., 1].ravel()).reshape(pts.shape[:2]) - pts[..., 2]
-        with np.errstate(invalid="ignore"):
-            contact = (diff >= -clearance) & (diff <= max_intrusion)
-        shape = (len(pos), nx, ny)
-        return contact.reshape(shape), np.isfinite(diff).reshape(shape)
-
     def max_height_along_segment(self, p0: Any, p1: Any, width: float) -> np.ndarray:
         """(N,) highest known terrain in a band of the given width between two foot positions (NaN if none known)."""
         a = np.atleast_2d(np.asarray(p0, np.float64))[:, :2]

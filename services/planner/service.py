@@ -438,9 +438,8 @@ class PlannerService:
     def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         current = StepPlan.from_dict(req["plan"])
         new = StepPlan.from_dict(req["new_plan"])
-        reach = ReachabilityModel.from_params(self.params)
-        out = stitch_plans(current, new, int(req.get("pivot", new.steps[0].index if new.steps else 0)), reach,
-                           TimingLimits.from_params(self.params))
+        pivot = int(req.get("pivot", new.steps[0].index if new.steps else 0))
+        out = stitch_plans(current, new, pivot, ReachabilityModel.from_params(self.params), TimingLimits.from_params(self.params))
         return {"plan": out.to_dict()}
 
     def run(self) -> None:

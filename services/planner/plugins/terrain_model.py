@@ -6,7 +6,7 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Foot
 from common.pluginlib.params import ParameterSet
-from common.terrain.support_polygon import contact_polygon
+from common.terrain.support_polygon import contact_polygon, sole_contacts
 from common.terrain.terrain_map import _sole_offsets
 from services.planner.core.plugin_types import Placement, PlanningContext, TerrainModelPlugin
 from services.planner.core.state import clamp
@@ -94,19 +94,18 @@ class ElevationTerrainModel(TerrainModelPlugin):
     def support_polygons(self, ctx: PlanningContext, feet: list[Foot]) -> list[list[list[float]]]:
         """The convex hull of the sole cells whose sample is in contact, at each foot's pose (z, roll and pitch as
         placed), on the samples ``place`` judges support with: the coarse grid, refined near an edge."""
-        contacts = getattr(ctx.terrain, "sole_contacts", None)
-        if contacts is None or ctx.mode == "2d" or not feet:
+        if getattr(ctx.terrain, "cell_index", None) is None or ctx.mode == "2d" or not feet:
             return super().support_polygons(ctx, feet)
         pos = np.array([f.pose.position for f in feet], np.float64)
         rot = geo.rot_matrix_from_quat(np.array([f.pose.orientation for f in feet], np.float64))
         band = (self.clearance, self.intrusion)
-        contact, known = contacts(pos, rot, self.size, *band, samples=self.samples)
+        contact, known = sole_contacts(ctx.terrain, pos, rot, self.size, *band, self.samples)
         out = [contact_polygon(c, *self.size) for c in contact]
         if self.refine is not None:
             frac = contact.sum(axis=(1, 2)) / np.maximum(known.sum(axis=(1, 2)), 1)
             near = np.flatnonzero((frac > self.refine_band[0]) & (frac < self.refine_band[1]))
             if len(near):
-                fine, _ = contacts(pos[near], rot[near], self.size, *band, samples=self.refine)
+                fine, _ = sole_contacts(ctx.terrain, pos[near], rot[near], self.size, *band, self.refine)
                 for k, c in zip(near, fine):
                     out[k] = contact_polygon(c, *self.size)
         return out
