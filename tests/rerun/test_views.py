@@ -115,3 +115,21 @@ def test_executed_steps_in_blocks_with_values_on_the_step_timeline(tmp_path):
     assert values[3]["Scalars:scalars"] == pytest.approx([0.3, 0.1, 0.9])
     executing = columns(rrd, "/world/robot/steps/executing")
     assert any(r.get("risk") == pytest.approx([0.1]) for r in executing)
+
+
+def test_each_steps_supported_sole_is_outlined_on_its_box(tmp_path):
+    rrd = tmp_path / "support.rrd"
+    rec = recording(rrd)
+    view = PlannerView(rec)
+    full, half = step(0, support=1.0), step(1, support=0.5)
+    full.support_polygon = [[0.13, -0.07], [0.13, 0.07], [-0.13, 0.07], [-0.13, -0.07]]
+    half.support_polygon = [[0.0, -0.07], [0.0, 0.07], [-0.13, 0.07], [-0.13, -0.07]]  # the rear half
+    view.plan(StepPlan(id="p", steps=[full, half, step(2)]), {})  # step 2 has no polygon: not drawn
+    rec.disconnect()
+    rows = [r for r in columns(rrd, "/world/plan/support") if r.get("LineStrips3D:strips")]
+    assert len(rows) == 1 and rows[0]["index"] == [0, 1] and rows[0]["support"] == pytest.approx([1.0, 0.5])
+    strips = [np.array(s) for s in rows[0]["LineStrips3D:strips"]]
+    assert [len(s) for s in strips] == [5, 5]  # closed outlines
+    assert strips[1][:, 0].max() == pytest.approx(0.25) and strips[1][:, 0].min() == pytest.approx(0.12)
+    assert strips[1][:, 2] == pytest.approx(0.012)  # on top of the box
+    assert rows[0]["LineStrips3D:colors"][0] != rows[0]["LineStrips3D:colors"][1]
