@@ -133,6 +133,8 @@ class StepControlView:
         self._queue_size = fb.queue_size
         stamp(self.rec)
         self.rec.log("metrics/step_control/queue_size", rr.Scalars(float(fb.queue_size)))
+        if "remaining_s" in (fb.timing or {}):
+            self.rec.log("metrics/step_control/time_to_go_s", rr.Scalars(float(fb.timing["remaining_s"])))
 
     def text(self, message: str, level: str = "INFO") -> None:
         if self.rec is None:

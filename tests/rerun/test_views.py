@@ -133,3 +133,16 @@ def test_each_steps_supported_sole_is_outlined_on_its_box(tmp_path):
     assert strips[1][:, 0].max() == pytest.approx(0.25) and strips[1][:, 0].min() == pytest.approx(0.12)
     assert strips[1][:, 2] == pytest.approx(0.012)  # on top of the box
     assert rows[0]["LineStrips3D:colors"][0] != rows[0]["LineStrips3D:colors"][1]
+
+
+def test_the_time_to_go_is_a_metric_per_step(tmp_path):
+    from types import SimpleNamespace
+    rrd = tmp_path / "togo.rrd"
+    rec = recording(rrd)
+    view = StepControlView(rec)
+    for queued, left in ((3, 2.5), (3, 2.4), (2, 1.6), (0, 0.0)):
+        view.feedback(SimpleNamespace(queue_size=queued, timing={"remaining_s": left}))
+    view.feedback(SimpleNamespace(queue_size=5, timing={}))  # before a walk: no figure
+    rec.disconnect()
+    values = [r["Scalars:scalars"] for r in columns(rrd, "/metrics/step_control/time_to_go_s") if r.get("Scalars:scalars")]
+    assert values == [pytest.approx([2.5]), pytest.approx([1.6]), pytest.approx([0.0])]
