@@ -130,3 +130,33 @@ def test_a_stitched_plan_runs_its_start_times_on_and_re_times_the_step_after_the
     assert out.steps[2].swing_duration == pytest.approx(fresh.swing_duration)
     assert out.steps[2].swing_duration > new.steps[1].swing_duration + 0.1  # 0.65 m of travel, not 0.1 m
 
+
+
+def test_a_replanned_segment_re_times_the_kept_step_after_it(params):
+    from services.planner.replan import merge, segment
+    lim = _limits(params, "default")
+    start = Feet(Foot("left", Pose.from_xyz_rpy(0, 0.11)), Foot("right", Pose.from_xyz_rpy(0, -0.11)))
+    steps = [Step(i, Foot("right" if i % 2 == 0 else "left", Pose.from_xyz_rpy(0.25 * (i + 1),
+                                                                              -0.11 if i % 2 == 0 else 0.11)))
+             for i in range(8)]
+    plan = time_plan(StepPlan(id="w", start=start, steps=steps), lim)
+    seg = segment(plan, 1, 5, None)
+    new = time_plan(StepPlan(start=seg.start, steps=[
+        Step(0, Foot("right", Pose.from_xyz_rpy(0.8, -0.11))), Step(1, Foot("left", Pose.from_xyz_rpy(1.1, 0.11))),
+        Step(2, Foot("right", Pose.from_xyz_rpy(1.0, -0.11))), Step(3, Foot("left", Pose.from_xyz_rpy(1.5, 0.11)))]),
+        lim)
+    out = merge(plan, seg, new.steps, lim)
+    assert_timed(out, lim)
+    fresh = Step(6, out.steps[6].foot.copy(), swing_height=out.steps[6].swing_height)
+    time_step(fresh, (1.0, -0.11, 0.0), lim)  # step 6 now lifts off at the new step 4's 1.0, not 1.25
+    assert out.steps[6].swing_duration == pytest.approx(fresh.swing_duration)
+    assert out.steps[6].swing_duration > plan.steps[6].swing_duration
+
+
+def test_a_plan_through_waypoints_is_timed_across_its_stretches(planner, params, flat_map, start_feet):
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(2.4, 0.0, 0.0), start=start_feet,
+                          waypoints=[Pose.from_xyz_rpy(1.2, 0.3, 0.0)], max_planning_time=4.0)
+    res = planner.plan(req, flat_map)
+    assert res.ok, res.message
+    assert res.plan.data["waypoint_steps"]
+    assert_timed(res.plan, _limits(params, "default"))
