@@ -247,8 +247,9 @@ def test_a_robot_standing_on_an_obstacle_ends_the_walk_at_once_saying_why(link_f
 
 def test_a_replan_that_finds_no_farther_stance_never_leaves_the_robot_standing_for_long(link_factory):
     """Once walking, the goal check accepts no stance ahead any more and takes its time saying so: a robot paused
-    for such a replan walks on with its queue at once, stands before the queue's last step for ``max_hold`` at most,
-    and every pause says why; it never stands until ``max_wait``."""
+    for such a replan walks on with its queue at once, stands before the queue's last step (or at its end, when
+    the pause comes after the last step was sent) for ``max_hold`` at most, and every pause says why; it never
+    stands until ``max_wait``."""
     link = link_factory(speed=0.3)
     cfg = NavigationSettings(timeout=60, max_wait=4.0, max_hold=1.0)
     real_check = link.check_goals
@@ -271,7 +272,10 @@ def test_a_replan_that_finds_no_farther_stance_never_leaves_the_robot_standing_f
     assert not rep.reached, text
     assert rep.waits >= 1 and rep.max_wait_s <= cfg.max_hold + 0.5, text
     assert "found no stance farther than the plan's end" in text, text
-    assert "no replan brought a stance farther than the plan's end within 1 s" in text, text
+    # it stands before the queue's last step for max_hold, or, when the pause comes after that step was sent, at
+    # the walk's end: either way not until max_wait
+    assert ("no replan brought a stance farther than the plan's end within 1 s" in text
+            or "every step is sent: the walk ends at its last step" in text), text
 
 
 def test_a_held_step_drops_a_running_replan_that_keeps_it(link_factory):
