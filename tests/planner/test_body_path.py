@@ -246,3 +246,22 @@ def test_the_start_may_be_given_as_feet(planner, walled):
     assert out["status"] == "FOUND" and out["terrain_version"] == walled.version
     near = ask(planner, walled, (0.03, 0.02))  # the goal in the start's own cell
     assert near["status"] == "FOUND" and xy(near).tolist() == [[0.0, 0.0], [0.03, 0.02]]
+
+
+def test_the_stances_along_a_scanned_body_path_pass_the_planners_goal_check(planner, scanned_maps):
+    """Navigation walks to stances along the body path: each must be one the planner accepts, so the path keeps
+    the upper body's half width from walls (what the upper-body check refuses), not only the feet's margin."""
+    from common.walking.body_route import route_candidates
+    from services.planner.placement.feet_poses import feet_from_pose
+    from services.planner.verdicts.goal_check import check_goals
+    world, terrain = scanned_maps("l_corridor")
+    start = Pose.from_xyz_rpy(0.0, 0.0, 0.0)
+    goal = Pose.from_xyz_rpy(*world.goal[:2], 0.0, yaw=world.goal[2])
+    out = ask(planner, terrain, (goal.x, goal.y))
+    assert out["status"] == "FOUND", out
+    path = [Pose.from_dict(p) for p in out["path"]]
+    cands = route_candidates(path, start, goal, 0.25, 0.5, 8.0)[1:]
+    verdicts = check_goals(planner, terrain, feet_from_pose(start, 0.22), cands)
+    refused = [(round(c.x, 2), round(c.y, 2), v.reason) for c, v in zip(cands, verdicts)
+               if not v.ok and v.reason_code == "NO_FOOTHOLD"]
+    assert len(cands) > 10 and not refused, refused

@@ -9,9 +9,12 @@ checks it per edge); a cell cannot be entered when
 - too little of it is top: under ``TOP_SHARE`` of its known map cells lie within ``max_step_height`` of its
   highest one (a post, a wall's edge, a kerb too high to step up), or
 - too steep: the mean tilt of its top's normals exceeds ``max_slope``, or
-- within ``clearance`` (the body's half width) of an obstacle that rises more than ``max_step_height`` above it:
+- within ``clearance`` (the feet's margin) of an obstacle that rises more than ``max_step_height`` above it:
   such a cell, or the high side of a level change (a wall; not the low side, so a path may keep to the edge of a
-  drop or cross stepping stones over a pit).
+  drop or cross stepping stones over a pit), or
+- within ``body_clearance`` (the upper body's half width, ``upper_body/size/y`` / 2) of an obstacle that rises
+  more than ``body_height`` (``upper_body/min_height``) above it: what the planner's upper-body check refuses
+  (a wall beside the path; a hurdle the feet step over is lower).
 A cell is *known* when at least ``KNOWN_SHARE`` of its map cells are. Known free cells cost 1 per metre; unknown
 cells, which may hold anything walkable (a goal may lie beyond the map), cost ``1 + unknown_cost``; free cells
 within twice the clearance of an obstacle cost up to ``NEAR_COST`` more, so the path keeps off walls.
@@ -43,6 +46,8 @@ class BodyLimits:
     max_step_height: float = 0.2
     unknown_cost: float = 1.0
     clearance: float = 0.25
+    body_clearance: float = 0.0
+    body_height: float = math.inf
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> BodyLimits:
@@ -50,7 +55,9 @@ class BodyLimits:
                    max_slope=p.get_float("body_path/max_slope", p.get_float("max_pitch", 0.35)),
                    max_step_height=p.get_float("body_path/max_step_height", p.get_float("max_step_height", 0.2)),
                    unknown_cost=p.get_float("body_path/unknown_cost", 1.0),
-                   clearance=p.get_float("body_path/clearance", 0.25))
+                   clearance=p.get_float("body_path/clearance", 0.25),
+                   body_clearance=0.5 * p.get_float("upper_body/size/y", 1.1),
+                   body_height=p.get_float("upper_body/min_height", 0.6))
 
 
 @dataclass(frozen=True)
@@ -146,6 +153,19 @@ def _disc(radius_cells: float) -> np.ndarray:
     return i * i + j * j <= radius_cells * radius_cells + 1e-9
 
 
+def _near_above(obstacle: np.ndarray, some: np.ndarray, level: np.ndarray, hi: np.ndarray, radius_cells: float,
+                rise: float) -> np.ndarray:
+    """Cells with an obstacle cell within ``radius_cells`` whose top rises more than ``rise`` above their level
+    (above the lowest level round them, for a cell with nothing known)."""
+    reach = _disc(radius_cells - 1e-9)
+    if not obstacle.any() or reach.size <= 1:
+        return np.zeros(obstacle.shape, bool)
+    top = ndimage.maximum_filter(np.where(obstacle, hi, -np.inf), footprint=reach, mode="constant", cval=-np.inf)
+    floor = ndimage.minimum_filter(np.where(some, hi, np.inf), footprint=reach, mode="constant", cval=np.inf)
+    with np.errstate(invalid="ignore"):
+        return top > np.where(some, level, floor) + rise
+
+
 def traversability(terrain: Any, bounds: tuple[float, float, float, float], limits: BodyLimits) -> Traversability:
     """The traversability layer over ``bounds`` (x0, x1, y0, y1) of ``terrain`` (None: all unknown)."""
     grid, k = aligned_grid(terrain, bounds, limits.cell_size)
@@ -160,14 +180,9 @@ def traversability(terrain: Any, bounds: tuple[float, float, float, float], limi
         with np.errstate(invalid="ignore"):
             obstacle[a] |= level[a] - level[b] > dz
             obstacle[b] |= level[b] - level[a] > dz
-    reach = _disc(limits.clearance / grid.res - 1e-9)
-    if obstacle.any() and reach.size > 1:
-        top = ndimage.maximum_filter(np.where(obstacle, hi, -np.inf), footprint=reach, mode="constant", cval=-np.inf)
-        floor = ndimage.minimum_filter(np.where(some, hi, np.inf), footprint=reach, mode="constant", cval=np.inf)
-        with np.errstate(invalid="ignore"):
-            under = top > np.where(some, level, floor) + dz  # an obstacle within reach rises above the cell
-    else:
-        under = np.zeros(grid.shape, bool)
+    under = _near_above(obstacle, some, level, hi, limits.clearance / grid.res, dz)
+    if limits.body_clearance > limits.clearance and math.isfinite(limits.body_height):
+        under |= _near_above(obstacle, some, level, hi, limits.body_clearance / grid.res, limits.body_height)
     blocked = core | under
     wall = ndimage.distance_transform_edt(~under) * grid.res + limits.clearance if under.any() else \
         np.full(grid.shape, np.inf)
