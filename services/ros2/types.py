@@ -22,6 +22,13 @@ from services.ros2.wire import HUMBLE_HASH
 PACKAGE_DIR = Path(__file__).resolve().parent / "footstep_msgs"
 HASH_FILE = PACKAGE_DIR / "type_hashes.json"
 ACTION = "footstep_msgs/action/PlanFootsteps"
+#: Nav2's walk action, served beside PlanFootsteps (its definition: ``nav2_msgs/action/NavigateToPose.action``).
+NAVIGATE = "nav2_msgs/action/NavigateToPose"
+NAV2_DIR = Path(__file__).resolve().parent / "nav2_msgs"
+NAV2_FILE = NAV2_DIR / "action" / "NavigateToPose.action"
+NAV2_HASH_FILE = NAV2_DIR / "type_hashes.json"
+#: Humble's NavigateToPose result, before Nav2 gave it error_code and error_msg (Iron on).
+NAV2_HUMBLE_RESULT = "std_msgs/Empty result"
 #: The standard types the gateway uses, by role.
 POINTS = "sensor_msgs/msg/PointCloud2"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -113,6 +120,12 @@ def _char_to_uint8(desc: Any) -> Any:
     return desc
 
 
+def navigate_definitions(distro: str = "jazzy") -> dict[str, Any]:
+    """``nav2_msgs/action/NavigateToPose`` and its derived types as ``distro``'s Nav2 defines them."""
+    goal, result, feedback = split_action(NAV2_FILE.read_text(encoding="utf-8"))
+    return action_definitions(NAVIGATE, goal, NAV2_HUMBLE_RESULT if distro == "humble" else result, feedback)
+
+
 def footstep_definitions() -> dict[str, Any]:
     """``footstep_msgs`` from the shipped package's ``.msg`` and ``.action`` files."""
     defs: dict[str, Any] = {}
@@ -125,12 +138,13 @@ def footstep_definitions() -> dict[str, Any]:
 
 @functools.cache
 def typestore(distro: str = "jazzy") -> Typestore:
-    """The distro's standard types plus footstep_msgs, CancelGoal and their service/action parts."""
+    """The distro's standard types plus footstep_msgs, NavigateToPose, CancelGoal and their service/action parts."""
     if distro not in DISTROS:
         raise ValueError(f"ROS 2 distro {distro!r} is not one of {', '.join(DISTROS)}")
     ts = get_typestore(DISTROS[distro])
     _fix_char(ts)
     defs = footstep_definitions()
+    defs.update(navigate_definitions(distro))
     defs.update(service_definitions(CANCEL, "action_msgs/msg/GoalInfo goal_info",
                                     "int8 ERROR_NONE=0\nint8 ERROR_REJECTED=1\nint8 ERROR_UNKNOWN_GOAL_ID=2\n"
                                     "int8 ERROR_GOAL_TERMINATED=3\nint8 return_code\n"
@@ -175,12 +189,20 @@ def footstep_hashes(distro: str = "jazzy") -> dict[str, str]:
     return {name: type_hash(name, distro) for name in sorted(footstep_definitions())}
 
 
-def write_hash_file(path: Path = HASH_FILE) -> None:
-    """Regenerate ``footstep_msgs/type_hashes.json`` (``python -m services.ros2.types``)."""
-    doc = {"generated_by": "python -m services.ros2.types", "type_hashes": footstep_hashes()}
+def navigate_hashes(distro: str = "jazzy") -> dict[str, str]:
+    """Every NavigateToPose type and its hash (Jazzy and Kilted agree), as its hash file lists them."""
+    return {name: type_hash(name, distro) for name in sorted(navigate_definitions(distro))}
+
+
+def write_hash_file(path: Path = HASH_FILE, hashes: dict[str, str] | None = None) -> None:
+    """Regenerate ``footstep_msgs/type_hashes.json`` (``python -m services.ros2.types``), or ``path`` with
+    ``hashes``."""
+    doc = {"generated_by": "python -m services.ros2.types", "type_hashes": footstep_hashes() if hashes is None
+           else hashes}
     path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":
     write_hash_file()
-    print(f"wrote {HASH_FILE}")
+    write_hash_file(NAV2_HASH_FILE, navigate_hashes())
+    print(f"wrote {HASH_FILE} and {NAV2_HASH_FILE}")

@@ -35,6 +35,15 @@ FIBONACCI = {
     "_GetResult_Event": "RIHS01_fe0aa5843ef10550a9b322aeeccd5b11e78bca05b3571cf6999c51bff30c1e23",
 }
 
+# nav2_msgs/action/NavigateToPose (Jazzy and Kilted fields), by rosidl_generator_type_description 4.6.6 (Jazzy
+# wheels) over services/ros2/nav2_msgs/action/NavigateToPose.action (scripts/ros2_rosidl_hashes.py)
+NAVIGATE = {
+    "": "RIHS01_a56dba8a3234a1215e610180dc703ae25bbf406dded8b54887891c9732857eab",
+    "_SendGoal": "RIHS01_a4fcb3bee1bf32e21a0e541a943b221aa0826996e2c98f079b47022b256f48b5",
+    "_GetResult": "RIHS01_c407920357d566771e8882b4ef4d1f1a84ee922d609920ccd57faa6d6e391dc5",
+    "_FeedbackMessage": "RIHS01_9d1f6fa2eb975ce733b419ac2e97b134d8ff92b6478b6559feed9a50bdfd82b3",
+}
+
 
 @pytest.mark.parametrize("name", sorted(GOLDEN))
 def test_standard_and_cancel_hashes_match_ros(name):
@@ -66,10 +75,25 @@ def test_shipped_hash_file_is_current():
                             f"{types.ACTION}_FeedbackMessage", "footstep_msgs/msg/Footstep"}
 
 
+@pytest.mark.parametrize("distro", ["jazzy", "kilted"])
+def test_navigate_to_pose_hashes_as_rosidl_does(distro):
+    got = {suffix: types.type_hash(f"{types.NAVIGATE}{suffix}", distro) for suffix in NAVIGATE}
+    assert got == NAVIGATE
+    fields = [name for name, _ in types.typestore(distro).fielddefs[f"{types.NAVIGATE}_Result"][1]]
+    assert fields == ["error_code", "error_msg"]
+
+
+def test_shipped_navigate_hash_file_is_current():
+    shipped = json.loads(types.NAV2_HASH_FILE.read_text())["type_hashes"]
+    assert shipped == types.navigate_hashes()
+    assert {f"{types.NAVIGATE}{s}" for s in NAVIGATE} <= set(shipped)
+
+
 def test_humble_writes_the_placeholder():
     assert types.type_hash(types.POSE, "humble") == "TypeHashNotSupported"
     ts = types.typestore("humble")  # Humble's own definitions; no service Event types (it has no service_msgs)
     assert f"{types.ACTION}_SendGoal_Request" in ts.fielddefs and f"{types.ACTION}_SendGoal_Event" not in ts.fielddefs
+    assert [n for n, _ in ts.fielddefs[f"{types.NAVIGATE}_Result"][1]] == ["result"]  # Humble's std_msgs/Empty
     Translator(GatewayConfig(distro="humble")).warm_up()  # every message the gateway writes serialises
     with pytest.raises(ValueError, match="distro"):
         types.typestore("rolling-ish")
