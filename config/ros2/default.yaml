@@ -15,6 +15,7 @@ ros2:
     markers: footstep_markers      # visualization_msgs/MarkerArray out: feet coloured by risk (latched)
     walk_state: footstep_walk_state  # std_msgs/String out: step_control feedback as JSON
   action: plan_footsteps   # footstep_msgs/action/PlanFootsteps
+  navigate_action: navigate_to_pose   # nav2_msgs/action/NavigateToPose: walk to a pose, Nav2-style
   planning_time: 2.0       # s: the budget of a goal from the goal topic (and of an action goal that gives 0)
   sensor_height: 1.6       # m above the feet centre: PointCloud2 has no sensor origin, the terrain needs one
   foot_size: [0.26, 0.14, 0.02]   # m: the marker boxes

@@ -1,9 +1,10 @@
-"""The PlanFootsteps action server, as rcl_action lays an action out on rmw_zenoh: three services
-(``<action>/_action/send_goal``, ``cancel_goal``, ``get_result``) and two topics (``feedback``, and ``status``
-transient local depth 1), five tokens in all, so ``ros2 action list`` and an action client see it.
+"""An action server as rcl_action lays an action out on rmw_zenoh: three services (``<action>/_action/send_goal``,
+``cancel_goal``, ``get_result``) and two topics (``feedback``, and ``status`` transient local depth 1), five tokens
+in all, so ``ros2 action list`` and an action client see it.
 
-It owns the goals' bookkeeping (UUIDs, status, results, get_result queries kept open until the result is ready);
-the planning itself is the callable it is given.
+``ActionServer`` owns the goals' bookkeeping (UUIDs, status, results, get_result queries kept open until the result
+is ready, cancel as CANCELING then the handler's end); what a goal does is its ``GoalHandler``'s: PlanFootsteps'
+(``plan_action``) and NavigateToPose's (``navigate_action``).
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import zenoh
@@ -27,11 +28,25 @@ UNKNOWN, ACCEPTED, EXECUTING, CANCELING, SUCCEEDED, CANCELED, ABORTED = range(7)
 TERMINAL = (SUCCEEDED, CANCELED, ABORTED)
 #: Goals whose results are kept for get_result; older finished goals are forgotten first.
 MAX_GOALS = 64
-#: Goals planning at once; more are rejected (the planner works on one request at a time anyway).
+#: Goals running at once; more are rejected (the planner works on one request at a time anyway).
 MAX_ACTIVE = 4
 REQUEST_LIMIT = 256 * 1024
 # rcl_action's QoS: services and feedback reliable volatile depth 10, status transient local depth 1
 SERVICE_QOS = wire.QoS(depth=10)
+
+
+class GoalHandler(Protocol):
+    """What one action's goals do; the server calls ``accept`` in the send_goal request and ``run`` in a thread."""
+
+    def accept(self, goal: Any, gid: bytes) -> Any:
+        """The job of a goal message; Refused (or ValueError) rejects the goal with that reason."""
+
+    def run(self, job: Any, feedback: Callable[[Any], None], cancel: threading.Event) -> tuple[int, Any]:
+        """Do the job: (SUCCEEDED, ABORTED or CANCELED, the result message); ``feedback`` publishes a Feedback
+        message; ``cancel`` is set when a client cancels the goal or the server closes."""
+
+    def failed(self, message: str) -> Any:
+        """The result message of a goal the server ends itself (its handler failed, the gateway stopped)."""
 
 
 @dataclass
@@ -39,29 +54,27 @@ class Goal:
     """One accepted goal and what its clients wait for."""
 
     uuid: bytes
-    request_id: str
     accepted_ns: int
     status: int = ACCEPTED
     result: Any = None
     waiting: list[tuple[zenoh.Query, wire.Attachment]] = field(default_factory=list)
     cancel: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+    ended_at: float | None = None  # monotonic, when its terminal status went out
 
 
-# run(request, execute, on_feedback, cancel) -> (planner result or None, (code, message) or None, walk id)
-GoalRunner = Callable[[Any, bool, Callable[[dict[str, Any]], None], threading.Event],
-                      tuple[dict[str, Any] | None, tuple[str, str] | None, int]]
+class ActionServer:
+    """Serves action ``action_type`` (``pkg/action/Name``) on ``name`` for ``node``, its goals run by ``handler``."""
 
-
-class PlanAction:
-    """Serves ``footstep_msgs/action/PlanFootsteps`` on ``name`` for ``node``."""
-
-    def __init__(self, node: RosNode, tr: Translator, name: str, run: GoalRunner):
-        self.node, self.tr, self.run = node, tr, run
+    def __init__(self, node: RosNode, tr: Translator, name: str, action_type: str, handler: GoalHandler):
+        self.node, self.tr, self.handler, self.a = node, tr, handler, action_type
         self.T = tr.T
+        self.name = name
         self._goals: OrderedDict[bytes, Goal] = OrderedDict()
         self._lock = threading.Lock()
+        self._closed = False
         base = f"{name}/_action"
-        a = types.ACTION
+        a = action_type
         node.service(f"{base}/send_goal", f"{a}_SendGoal", self._send_goal, max_bytes=REQUEST_LIMIT, qos=SERVICE_QOS)
         node.service(f"{base}/cancel_goal", types.CANCEL, self._cancel_goal, max_bytes=REQUEST_LIMIT, qos=SERVICE_QOS)
         node.service(f"{base}/get_result", f"{a}_GetResult", self._get_result, max_bytes=REQUEST_LIMIT, qos=SERVICE_QOS)
@@ -71,21 +84,23 @@ class PlanAction:
     # ------------------------------------------------------------ services
 
     def _send_goal(self, q: zenoh.Query, data: bytes, att: wire.Attachment) -> None:
-        a = types.ACTION
+        a = self.a
         req = self.tr.decode(data, f"{a}_SendGoal_Request")
         gid = bytes(np.asarray(req.goal_id.uuid, dtype=np.uint8))
         now = time.time_ns()
-        accepted, reason = True, ""
+        accepted, reason, job = True, "", None
         try:
-            request = self.tr.action_goal_to_request(req.goal, request_id=f"ros2-goal-{gid.hex()[:16]}")
+            job = self.handler.accept(req.goal, gid)
         except (Refused, ValueError) as e:
             accepted, reason = False, str(e)
         with self._lock:
             active = sum(1 for g in self._goals.values() if g.status not in TERMINAL)
-            if accepted and (gid in self._goals or active >= MAX_ACTIVE):
-                accepted, reason = False, "duplicate goal id" if gid in self._goals else f"{active} goals are running"
+            if accepted and (gid in self._goals or active >= MAX_ACTIVE or self._closed):
+                accepted = False
+                reason = ("duplicate goal id" if gid in self._goals else "the gateway is stopping" if self._closed
+                          else f"{active} goals are running")
             if accepted:
-                goal = Goal(gid, request.id, now)
+                goal = Goal(gid, now)
                 self._goals[gid] = goal
                 self._forget_old()
         sec, nsec = divmod(now, 1_000_000_000)
@@ -93,14 +108,15 @@ class PlanAction:
                                                 stamp=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec))
         self.node.reply(q, self.tr.encode(resp, f"{a}_SendGoal_Response"), att)
         if not accepted:
-            self.node.count("action: goals rejected", f"goal {gid.hex()}: {reason}")
+            self.node.count(f"{self.name}: goals rejected", f"goal {gid.hex()}: {reason}")
             return
         self._publish_status()
-        threading.Thread(target=self._execute, args=(goal, request, bool(req.goal.execute)),
-                         name=f"ros2-goal-{gid.hex()[:8]}", daemon=True).start()
+        goal.thread = threading.Thread(target=self._execute, args=(goal, job), name=f"ros2-goal-{gid.hex()[:8]}",
+                                       daemon=True)
+        goal.thread.start()
 
     def _get_result(self, q: zenoh.Query, data: bytes, att: wire.Attachment) -> None:
-        req = self.tr.decode(data, f"{types.ACTION}_GetResult_Request")
+        req = self.tr.decode(data, f"{self.a}_GetResult_Request")
         gid = bytes(np.asarray(req.goal_id.uuid, dtype=np.uint8))
         with self._lock:
             goal = self._goals.get(gid)
@@ -108,7 +124,7 @@ class PlanAction:
                 goal.waiting.append((q, att))  # answered when the goal ends
                 return
         if goal is None:
-            self._answer_result(q, att, UNKNOWN, self.tr.action_result(None, ("UNKNOWN_GOAL", "no such goal")))
+            self._answer_result(q, att, UNKNOWN, self.handler.failed("no such goal"))
         else:
             self._answer_result(q, att, goal.status, goal.result)
 
@@ -135,42 +151,39 @@ class PlanAction:
 
     # ------------------------------------------------------------ goals
 
-    def _execute(self, goal: Goal, request: Any, execute: bool) -> None:
-        started = time.monotonic()
+    def _execute(self, goal: Goal, job: Any) -> None:
         with self._lock:
             if goal.status == ACCEPTED:
                 goal.status = EXECUTING
         self._publish_status()
 
-        def on_feedback(fb: dict[str, Any]) -> None:
-            msg = self.T[f"{types.ACTION}_FeedbackMessage"](goal_id=self._uuid(goal.uuid),
-                                                            feedback=self.tr.action_feedback(fb, time.monotonic() - started))
-            self.feedback_pub.put(self.tr.encode(msg, f"{types.ACTION}_FeedbackMessage"))
+        def feedback(msg: Any) -> None:
+            fm = self.T[f"{self.a}_FeedbackMessage"](goal_id=self._uuid(goal.uuid), feedback=msg)
+            self.feedback_pub.put(self.tr.encode(fm, f"{self.a}_FeedbackMessage"))
 
         try:
-            result, error, walk_id = self.run(request, execute, on_feedback, goal.cancel)
-        except Exception as e:  # the runner's bug ends this goal, not the server
-            log.exception("ros2: PlanFootsteps goal %s failed", goal.uuid.hex())
-            result, error, walk_id = None, ("INTERNAL", f"{type(e).__name__}: {e}"), -1
-        msg = self.tr.action_result(result, error, walk_id)
-        if goal.cancel.is_set() and (error is None or error[0] in ("CANCELLED", "CANCELED")):
-            status = CANCELED if error is not None else SUCCEEDED
-        else:
-            status = SUCCEEDED if msg.status == "OK" else ABORTED
+            status, result = self.handler.run(job, feedback, goal.cancel)
+        except Exception as e:  # the handler's bug ends this goal, not the server
+            log.exception("ros2: %s goal %s failed", self.a, goal.uuid.hex())
+            status, result = ABORTED, self.handler.failed(f"{type(e).__name__}: {e}")
+        if status not in TERMINAL:
+            status, result = ABORTED, self.handler.failed(f"the goal ended in status {status}")
+        if self._closed and status == CANCELED:  # nobody cancelled it: the gateway went away
+            status, result = ABORTED, self.handler.failed("the gateway stopped")
         with self._lock:
-            goal.status, goal.result = status, msg
+            goal.status, goal.result = status, result
             waiting, goal.waiting = goal.waiting, []
         self._publish_status()
+        goal.ended_at = time.monotonic()
         for q, att in waiting:
             try:
-                self._answer_result(q, att, status, msg)
+                self._answer_result(q, att, status, result)
             except Exception as e:  # that client gave up waiting; the others still get their answer
-                self.node.count("action: result not delivered", f"{type(e).__name__}: {e}")
+                self.node.count(f"{self.name}: result not delivered", f"{type(e).__name__}: {e}")
 
     def _answer_result(self, q: zenoh.Query, att: wire.Attachment, status: int, result: Any) -> None:
-        a = types.ACTION
-        resp = self.T[f"{a}_GetResult_Response"](status=status, result=result)
-        self.node.reply(q, self.tr.encode(resp, f"{a}_GetResult_Response"), att)
+        resp = self.T[f"{self.a}_GetResult_Response"](status=status, result=result)
+        self.node.reply(q, self.tr.encode(resp, f"{self.a}_GetResult_Response"), att)
 
     def _forget_old(self) -> None:
         while len(self._goals) > MAX_GOALS:
@@ -194,15 +207,24 @@ class PlanAction:
         msg = self.T[types.STATUS](status_list=statuses)
         self.status_pub.put(self.tr.encode(msg, types.STATUS))
 
-    def close(self) -> None:
-        """Answer every waiting get_result (the server is going away) so no client waits for nothing."""
+    def close(self, timeout: float = 3.0) -> None:
+        """Cancel every running goal and let its handler end it (a walk stops), then answer whatever still waits
+        (the server is going away) so no client waits for nothing."""
+        with self._lock:
+            self._closed = True
+            running = [g for g in self._goals.values() if g.status not in TERMINAL]
+            for g in running:
+                g.cancel.set()
+        end = time.monotonic() + timeout
+        for g in running:
+            if g.thread is not None:
+                g.thread.join(max(0.0, end - time.monotonic()))
         with self._lock:
             pending = [(g, w) for g in self._goals.values() for w in g.waiting]
             for g in self._goals.values():
                 g.waiting = []
-                g.cancel.set()
         for _g, (q, att) in pending:
             try:
-                self._answer_result(q, att, ABORTED, self.tr.action_result(None, ("CANCELLED", "the gateway stopped")))
+                self._answer_result(q, att, ABORTED, self.handler.failed("the gateway stopped"))
             except Exception:
                 pass

@@ -48,6 +48,7 @@ class GatewayConfig:
     markers_topic: str = "footstep_markers"
     walk_state_topic: str = "footstep_walk_state"
     action: str = "plan_footsteps"
+    navigate_action: str = "navigate_to_pose"
     planning_time: float = 2.0
     sensor_height: float = 1.6
     foot_size: tuple[float, float, float] = (0.26, 0.14, 0.02)
@@ -90,7 +91,7 @@ class GatewayConfig:
         if not self.node or "/" in self.node:
             raise ValueError(f"ros2/node must be a plain node name, not {self.node!r}")
         for name in (self.points_topic, self.goal_topic, self.path_topic, self.body_path_topic, self.markers_topic,
-                     self.walk_state_topic, self.action):
+                     self.walk_state_topic, self.action, self.navigate_action):
             if not name or not name.strip("/") or "//" in name or any(c in name for c in " %*$#?"):
                 raise ValueError(f"ros2: {name!r} is not a valid ROS topic or action name")
         if not self.world_frame:

@@ -4,7 +4,8 @@ and translates; the planner, step_control and terrain do the work, reached over 
 ROS side: PointCloud2 in (``/points``) goes to ``{ns}/terrain/points``; a PoseStamped on ``/goal_pose`` is planned
 (and walked, with ``goal_action: walk``); every plan goes out as a nav_msgs/Path and a latched MarkerArray; the
 walk's progress as a std_msgs/String of JSON; every body path (``planner/body_path/result``) as a latched
-nav_msgs/Path of its own; the PlanFootsteps action plans on request. Project side:
+nav_msgs/Path of its own; the PlanFootsteps action plans (and walks) on request, Nav2's NavigateToPose walks.
+Project side:
 ``{ns}/ros2/status`` answers the counters (clouds forwarded, samples dropped and why, goal latencies).
 """
 from __future__ import annotations
@@ -24,10 +25,12 @@ from common.runtime.client import FootstepClient
 from common.runtime.service import Service
 from common.runtime.zenoh_session import options_from_args
 from services.ros2 import types, wire
-from services.ros2.action import PlanAction
+from services.ros2.action import ActionServer
 from services.ros2.gateway import GatewayConfig, Refused, Translator
+from services.ros2.navigate_action import NavigateToPoseGoals
 from services.ros2.node import RosNode
-from services.ros2.walking import GoalWalker
+from services.ros2.plan_action import PlanFootstepsGoals
+from services.ros2.walking import FIRST_PLAN_TIMEOUT, GoalWalker
 
 log = logging.getLogger("footstep.ros2")
 #: A PointCloud2 may carry up to the terrain's point limit at up to 48 bytes a point (x, y, z, rgb, normals, ...).
@@ -37,16 +40,22 @@ GOAL_LIMIT = 64 * 1024
 
 def navigate(client: FootstepClient, walker: GoalWalker, request: StepPlanRequest, walk: bool,
              on_plan: Any = None, on_feedback: Any = None) -> tuple[dict[str, Any], int]:
-    """Plan to ``request``'s goal, or with ``walk`` walk there: (planner result, walk id or -1).
+    """Plan to ``request``'s goal, or with ``walk`` start walking there: (planner result, walk id or -1), once a
+    plan exists (for a walk: once step control took the first one; the walk goes on, a newer goal stops it).
 
-    The one place the gateway walks. Walking goes through the live loop's navigation library (``walker``): it plans
-    to the farthest stance on mapped ground and stitches replans in as the map grows, so a goal the sensor has not
-    seen yet is walked to, not refused. ``on_plan(result)`` runs as soon as a plan exists (for a walk: when step
-    control took it). The request's ``waypoints`` are walked through on the way. Raises ServiceError.
+    Walking goes through the live loop's navigation library (``walker``): it plans to the farthest stance on mapped
+    ground and stitches replans in as the map grows, so a goal the sensor has not seen yet is walked to, not
+    refused. ``on_plan(result)`` runs for every plan (for a walk: each one step control took). The request's
+    ``waypoints`` are walked through on the way. Raises ServiceError.
     """
     if walk:
         goal = request.goal if isinstance(request.goal, Pose) else request.goal.center()
-        return walker.walk(goal, first_plan=on_plan, waypoints=request.waypoints)
+        w = walker.start(goal, request.waypoints, on_plan)
+        if w.wait_first(FIRST_PLAN_TIMEOUT):
+            return w.first_result, w.walk_id
+        out = w.outcome
+        why = out.message if out is not None else f"no plan reached step control in {FIRST_PLAN_TIMEOUT:.0f} s"
+        return {"ok": False, "status": out.code if out is not None else "NO_SOLUTION", "message": why}, -1
     result = client.plan(request, on_feedback=on_feedback)
     if on_plan is not None and result.get("ok", True) and (result.get("plan") or {}).get("steps"):
         on_plan(result)
@@ -99,16 +108,21 @@ class Ros2Gateway:
         self.node.subscription(cfg.points_topic, types.POINTS, self._on_cloud, max_bytes=CLOUD_LIMIT,
                                qos=wire.QOS_SENSOR)
         self.node.subscription(cfg.goal_topic, types.POSE, self._on_goal, max_bytes=GOAL_LIMIT)
-        self.action = PlanAction(self.node, self.tr, cfg.action, self._run_action_goal)
+        self.action = ActionServer(self.node, self.tr, cfg.action, types.ACTION,
+                                   PlanFootstepsGoals(self.tr, self.client, self.walker, self.publish_plan_result))
+        self.navigate = ActionServer(self.node, self.tr, cfg.navigate_action, types.NAVIGATE,
+                                     NavigateToPoseGoals(self.tr, self.walker,
+                                                         lambda msg: self.tr.goal_to_request(msg).goal))
         svc.subscribe("robot/feet", self._on_feet)
         svc.subscribe("step_control/feedback", self._on_walk_feedback)
         svc.subscribe("planner/body_path/result", self._on_body_path)
         svc.queryable("ros2/status", lambda _req, _q: self.status())
         svc.worker("ros2-clouds", self._cloud_loop, restart=True)
         svc.worker("ros2-goals", self._goal_loop, restart=True)
-        log.info("ros2: node %s in namespace %s, domain %d (%s); clouds %s, goals %s (%s), action %s",
+        log.info("ros2: node %s in namespace %s, domain %d (%s); clouds %s, goals %s (%s), actions %s and %s",
                  cfg.node, cfg.namespace, cfg.domain, cfg.distro, self.node.qualified(cfg.points_topic),
-                 self.node.qualified(cfg.goal_topic), cfg.goal_action, self.node.qualified(cfg.action))
+                 self.node.qualified(cfg.goal_topic), cfg.goal_action, self.node.qualified(cfg.action),
+                 self.node.qualified(cfg.navigate_action))
 
     # ------------------------------------------------------------ ROS in
 
@@ -119,7 +133,10 @@ class Ros2Gateway:
         self._goals.put((time.monotonic(), data))
         running = self._running_goal
         if running is not None:  # a newer goal preempts the one being planned (not from Zenoh's own thread)
-            threading.Thread(target=self._cancel_plan, args=(running,), name="ros2-preempt", daemon=True).start()
+            if self.cfg.goal_action == "walk":
+                self.walker.interrupt_planning()
+            else:
+                threading.Thread(target=self._cancel_plan, args=(running,), name="ros2-preempt", daemon=True).start()
 
     def _cancel_plan(self, request_id: str) -> None:
         try:
@@ -189,26 +206,6 @@ class Ros2Gateway:
             log.warning("ros2: goal %s failed: %s", request.id, timing.get("error"))
         return timing
 
-    def _run_action_goal(self, request: StepPlanRequest, execute: bool, on_feedback: Any,
-                         cancel: threading.Event) -> tuple[dict[str, Any] | None, tuple[str, str] | None, int]:
-        done = threading.Event()
-
-        def watch_cancel() -> None:
-            while not done.is_set():
-                if cancel.wait(0.1):
-                    self._cancel_plan(request.id)
-                    return
-
-        threading.Thread(target=watch_cancel, name="ros2-cancel", daemon=True).start()
-        try:
-            result, walk_id = navigate(self.client, self.walker, request, execute and not cancel.is_set(),
-                                       lambda r: self.publish_plan(r["plan"]), on_feedback)
-            return result, None, walk_id
-        except ServiceError as e:
-            return None, (e.code.value, e.message), -1
-        finally:
-            done.set()
-
     # ------------------------------------------------------------ project in, ROS out
 
     def publish_plan(self, plan: dict[str, Any]) -> None:
@@ -217,6 +214,9 @@ class Ros2Gateway:
         self.path_pub.put(self.tr.encode(self.tr.plan_to_path(plan, now), types.PATH))
         self.markers_pub.put(self.tr.encode(self.tr.plan_to_markers(plan, now), types.MARKERS))
         self.stats["plans_published"] += 1
+
+    def publish_plan_result(self, result: dict[str, Any]) -> None:
+        self.publish_plan(result["plan"])
 
     def _on_body_path(self, result: Any) -> None:
         """The latest body path as a nav_msgs/Path on its own topic (latched: a late RViz gets it too)."""
@@ -237,11 +237,18 @@ class Ros2Gateway:
         return {"node": self.node.node_token, "domain": self.cfg.domain, "distro": self.cfg.distro,
                 **self.stats, "clouds_replaced": self._clouds.replaced, "goals_replaced": self._goals.replaced,
                 "dropped": dict(self.node.counters), "health": self.svc.health(),
-                "navigation": self.walker.last_report.progress() if self.walker.last_report else None}
+                "navigation": rep.progress() if (rep := self._navigation_report()) else None}
+
+    def _navigation_report(self) -> Any:
+        w = self.walker.current
+        return (w.report if w is not None else None) or self.walker.last_report
 
     def close(self) -> None:
-        self.walker.stop(stop_walk=False)
+        """Stop the walk this gateway started (after the step in flight), end its goals, leave the ROS graph."""
+        self.walker.stop()
         self.action.close()
+        self.navigate.close()
+        self.walker.close()
         self.node.close()
 
 

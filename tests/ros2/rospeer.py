@@ -117,3 +117,54 @@ class RosPeer(RosMessages):
                 e.undeclare()
             except Exception:
                 pass
+
+
+class ActionClient:
+    """An rcl_action client of ``name`` (action type ``action``) on a RosPeer: the three service clients, the
+    feedback subscription, and every status array with the time it arrived (monotonic)."""
+
+    def __init__(self, peer: RosPeer, name: str, action: str):
+        self.peer, self.name, self.a = peer, name, action
+        self.T = peer.T
+        self._send = peer.client(f"{name}/_action/send_goal", f"{action}_SendGoal")
+        self._result = peer.client(f"{name}/_action/get_result", f"{action}_GetResult")
+        self._cancel = peer.client(f"{name}/_action/cancel_goal", types.CANCEL)
+        self.feedback = peer.subscription(f"{name}/_action/feedback", f"{action}_FeedbackMessage")
+        self.statuses: list[tuple[float, dict[bytes, int]]] = []
+        key, _ = peer._endpoint("MS", f"{name}/_action/status", types.STATUS, wire.QOS_LATCHED)
+
+        def on_status(s: zenoh.Sample) -> None:
+            msg = peer.ts.deserialize_cdr(s.payload.to_bytes(), types.STATUS)
+            self.statuses.append((time.monotonic(), {bytes(st.goal_info.goal_id.uuid): int(st.status)
+                                                     for st in msg.status_list}))
+
+        peer._keep.append(zext.declare_advanced_subscriber(peer.session, key, on_status,
+                                                           history=zext.HistoryConfig(detect_late_publishers=True),
+                                                           subscriber_detection=True))
+
+    def uuid(self, gid: bytes) -> Any:
+        return self.T["unique_identifier_msgs/msg/UUID"](uuid=np.frombuffer(gid, dtype=np.uint8).copy())
+
+    def send(self, goal: Any, gid: bytes | None = None) -> tuple[bytes, bool]:
+        """(goal id, accepted) of a goal message."""
+        gid = gid or np.random.default_rng().integers(0, 256, 16, dtype=np.uint8).tobytes()
+        _, resp, _ = self._send(self.T[f"{self.a}_SendGoal_Request"](goal_id=self.uuid(gid), goal=goal))
+        return gid, bool(resp.accepted)
+
+    def result(self, gid: bytes, timeout: float = 60.0) -> tuple[int, Any]:
+        """(status, result) once the goal ended."""
+        _, resp, _ = self._result(self.T[f"{self.a}_GetResult_Request"](goal_id=self.uuid(gid)), timeout=timeout)
+        return int(resp.status), resp.result
+
+    def cancel(self, gid: bytes) -> Any:
+        info = self.T["action_msgs/msg/GoalInfo"](goal_id=self.uuid(gid),
+                                                  stamp=self.T["builtin_interfaces/msg/Time"](sec=0, nanosec=0))
+        return self._cancel(self.T[f"{types.CANCEL}_Request"](goal_info=info))[1]
+
+    def status_times(self, gid: bytes) -> dict[int, float]:
+        """The first time each status of goal ``gid`` was seen."""
+        out: dict[int, float] = {}
+        for t, statuses in list(self.statuses):
+            if gid in statuses:
+                out.setdefault(statuses[gid], t)
+        return out

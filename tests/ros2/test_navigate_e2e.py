@@ -1,0 +1,316 @@
+"""NavigateToPose (and PlanFootsteps with ``execute``) through the real services under ``footstep up --ros2``: a ROS
+action client (tests/ros2/rospeer.py, rmw_zenoh's wire) sends goals, reads the feedback, cancels and preempts;
+step control's own feedback and the robot's feet say what the robot did. Timing tests are serial."""
+import os
+import re
+import subprocess
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from common.model.messages import Feet, Pose
+from common.runtime.client import FootstepClient
+from common.runtime.zenoh_session import open_session, session_options
+from services.ros2 import types, wire
+from tests.procs import free_port, spawn, stop
+from tests.ros2.rospeer import ActionClient, RosPeer
+
+NS = "r2nav"
+DOMAIN = 9
+SUCCEEDED, CANCELING, CANCELED, ABORTED = 4, 2, 5, 6
+
+
+class Robot:
+    """step_control's feedback and the robot's feet as they arrive (monotonic times)."""
+
+    def __init__(self, session):
+        self.feedback: list[tuple[float, dict]] = []
+        self.feet: list[tuple[float, Feet]] = []
+        self._subs = [session.declare_subscriber(f"{NS}/step_control/feedback", self._on_fb),
+                      session.declare_subscriber(f"{NS}/robot/feet", self._on_feet)]
+
+    def _on_fb(self, s):
+        self.feedback.append((time.monotonic(), msgpack.unpackb(s.payload.to_bytes())))
+
+    def _on_feet(self, s):
+        obj = msgpack.unpackb(s.payload.to_bytes())
+        self.feet.append((time.monotonic(), Feet.from_dict(obj.get("feet", obj))))
+
+    def centre(self) -> Pose:
+        return self.feet[-1][1].center()
+
+    def first(self, pred, after: float = 0.0):
+        """(time, feedback) of the first feedback after ``after`` that ``pred`` accepts, or None."""
+        return next(((t, f) for t, f in list(self.feedback) if t >= after and pred(f)), None)
+
+    def step_period(self, walk_id: int) -> float:
+        """The longest time between two steps landing in walk ``walk_id`` (what a step takes here)."""
+        times, last = [], None
+        for t, f in list(self.feedback):
+            if f.get("walk_id") == walk_id and f.get("last_performed") != last:
+                last = f.get("last_performed")
+                times.append(t)
+        gaps = np.diff(times)
+        return float(gaps.max()) if len(gaps) else 0.0
+
+    def close(self):
+        for s in self._subs:
+            s.undeclare()
+
+
+def flat_ground(stop_event, put, peer):
+    """A driver's world-frame cloud of flat ground around the start, once a second (the map grows nowhere else)."""
+    xs, ys = np.meshgrid(np.arange(-3.0, 5.0, 0.04), np.arange(-2.5, 2.5, 0.04))
+    pts = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+    while not stop_event.is_set():
+        put(peer.cloud(pts))
+        stop_event.wait(1.0)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    """``footstep up --ros2`` (router, four services, the gateway), flat ground mapped, a ROS node with both action
+    clients; yields (endpoint, session, peer, navigate client, plan client, robot, footstep client)."""
+    tmp = tmp_path_factory.mktemp("up-nav")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    proc = spawn(["-m", "common.apps.cli", "up", "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
+                  "--namespace", NS, "--log-dir", str(tmp / "logs")],
+                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    session = peer = robot = None
+    feeding = threading.Event()
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not any("Ctrl-C" in x for x in lines):
+            assert proc.poll() is None, "".join(lines)
+            time.sleep(0.2)
+        session = open_session(session_options(connect=ep, mode="client", namespace=NS))
+        peer = RosPeer(session, DOMAIN)
+        client = FootstepClient(session, NS)
+        robot = Robot(session)
+        put = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
+        threading.Thread(target=flat_ground, args=(feeding, put, peer), daemon=True).start()
+        deadline = time.monotonic() + 30
+        while client.request("terrain/status", {}, timeout=5.0).get("version", 0) < 1 or not robot.feet:
+            assert time.monotonic() < deadline, "no map or no feet"
+            time.sleep(0.2)
+        nav = ActionClient(peer, "/navigate_to_pose", types.NAVIGATE)
+        plan = ActionClient(peer, "/plan_footsteps", types.ACTION)
+        time.sleep(0.5)  # the subscriptions reach the gateway
+        yield ep, session, peer, nav, plan, robot, client
+    finally:
+        feeding.set()
+        for x in (robot, peer):
+            if x is not None:
+                x.close()
+        if session is not None:
+            session.close()
+        rc = stop(proc, timeout=30)
+    assert rc == 0, "".join(lines[-40:])
+    for name, pid in {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) pid (\d+)", "".join(lines))}.items():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        raise AssertionError(f"{name} (pid {pid}) outlived footstep up")
+
+
+def nav_goal(peer, x, y, yaw=0.0, frame="world", tree=""):
+    return peer.T[f"{types.NAVIGATE}_Goal"](pose=peer.pose_stamped(x, y, yaw, frame=frame), behavior_tree=tree)
+
+
+def ahead(robot, dx, dy=0.0):
+    c = robot.centre()
+    return c.x + dx, c.y + dy
+
+
+def wait_until(pred, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = pred()
+        if got:
+            return got
+        time.sleep(0.02)
+    raise AssertionError(f"{what} not within {timeout} s")
+
+
+def walking(robot, after, steps=2):
+    """The first feedback after ``after`` of a walk that has performed ``steps`` steps beyond its start."""
+    return robot.first(lambda f: f.get("state") == "ACTIVE" and f.get("last_performed", -1) >= 1 + steps, after)
+
+
+def test_navigate_to_pose_is_in_the_graph(stack):
+    _, session, _, _, _, _, _ = stack
+    tokens = [wire.parse_token(str(r.ok.key_expr)) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**",
+                                                                                    timeout=2.0) if r.ok]
+    ours = {(t.kind, t.name, t.type_name, t.type_hash) for t in tokens if t.node == "footstep"}
+    a, h = "nav2_msgs::action::dds_::NavigateToPose", types.type_hash
+    want = {("SS", "/navigate_to_pose/_action/send_goal", f"{a}_SendGoal_", h(f"{types.NAVIGATE}_SendGoal")),
+            ("SS", "/navigate_to_pose/_action/get_result", f"{a}_GetResult_", h(f"{types.NAVIGATE}_GetResult")),
+            ("SS", "/navigate_to_pose/_action/cancel_goal", "action_msgs::srv::dds_::CancelGoal_", h(types.CANCEL)),
+            ("MP", "/navigate_to_pose/_action/feedback", f"{a}_FeedbackMessage_",
+             h(f"{types.NAVIGATE}_FeedbackMessage")),
+            ("MP", "/navigate_to_pose/_action/status", "action_msgs::msg::dds_::GoalStatusArray_", h(types.STATUS))}
+    assert want <= ours
+
+
+def test_goals_the_gateway_cannot_walk_are_rejected(stack):
+    _, _, peer, nav, _, _, _ = stack
+    assert not nav.send(nav_goal(peer, 1.0, 0.0, frame="base_link"))[1]
+    assert not nav.send(nav_goal(peer, 1.0, 0.0, tree="<root/>"))[1]
+
+
+@pytest.mark.serial
+def test_a_reached_goal_succeeds_only_once_the_robot_stands_there(stack):
+    _, _, peer, nav, _, robot, _ = stack
+    gx, gy = ahead(robot, 1.2, 0.2)
+    t0 = time.monotonic()
+    gid, ok = nav.send(nav_goal(peer, gx, gy))
+    assert ok
+    status, result = nav.result(gid, timeout=60)
+    assert status == SUCCEEDED, (status, result.error_code, result.error_msg)
+    assert (result.error_code, result.error_msg) == (0, "")
+    t_ok = nav.status_times(gid)[SUCCEEDED]
+    finished = [(t, f) for t, f in robot.feedback if t0 <= t <= t_ok + 1.0 and f.get("state") == "FINISHED"]
+    assert finished, "no walk FINISHED"
+    t_fin = min(t for t, f in finished if f["walk_id"] == finished[-1][1]["walk_id"])
+    assert t_fin <= t_ok, "SUCCEEDED came before the walk FINISHED"
+    assert t_ok - t_fin <= 0.5, f"SUCCEEDED {t_ok - t_fin:.3f} s after FINISHED"
+    assert not any(st.get(gid) == SUCCEEDED for t, st in nav.statuses if t < t_fin)
+    c = robot.centre()
+    assert np.hypot(c.x - gx, c.y - gy) <= 0.06
+    print(f"FINISHED -> SUCCEEDED {1e3 * (t_ok - t_fin):.0f} ms")
+    fbs = []
+    while not nav.feedback.empty():
+        _, m = nav.feedback.get()
+        if bytes(m.goal_id.uuid) == gid:
+            fbs.append(m.feedback)
+    assert len(fbs) >= 3
+    assert all(f.current_pose.header.frame_id == "world" for f in fbs)
+    times = [f.navigation_time.sec + 1e-9 * f.navigation_time.nanosec for f in fbs]
+    assert times == sorted(times) and times[-1] > 0.5
+    assert fbs[0].distance_remaining > 1.0 and fbs[-1].distance_remaining < 0.3
+    assert max(f.estimated_time_remaining.sec + 1e-9 * f.estimated_time_remaining.nanosec for f in fbs) > 1.0
+    assert all(f.number_of_recoveries >= 0 for f in fbs)
+
+
+@pytest.mark.serial
+def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
+    _, _, peer, nav, _, robot, _ = stack
+    gx, gy = ahead(robot, 3.0)
+    t0 = time.monotonic()
+    gid, ok = nav.send(nav_goal(peer, gx, gy))
+    assert ok
+    _, fb = wait_until(lambda: walking(robot, t0, 3), 30, "the robot walking")
+    wid = fb["walk_id"]
+    t_cancel = time.monotonic()
+    resp = nav.cancel(gid)
+    assert resp.return_code == 0 and [bytes(g.goal_id.uuid) for g in resp.goals_canceling] == [gid]
+    status, result = nav.result(gid, timeout=30)
+    assert status == CANCELED, (status, result.error_msg)
+    seen = nav.status_times(gid)
+    assert CANCELING in seen and seen[CANCELING] <= seen[CANCELED]
+    latency = seen[CANCELED] - t_cancel
+    period = robot.step_period(wid)
+    assert latency <= period + 0.5, f"CANCELED {latency:.2f} s after the cancel; a step takes {period:.2f} s"
+    print(f"cancel -> CANCELED {1e3 * latency:.0f} ms (a step: {1e3 * period:.0f} ms)")
+    at_cancel = [f for t, f in robot.feedback if t <= t_cancel and f.get("walk_id") == wid][-1]
+    end = robot.first(lambda f: f.get("walk_id") == wid and f.get("state") == "FINISHED", t_cancel)
+    assert end is not None and end[1]["stopped"], "the walk did not end stopped"
+    assert end[1]["last_performed"] - at_cancel["last_performed"] <= 1, "more than the step in flight was walked"
+    feet_then = robot.feet[-1][1]
+    time.sleep(1.5)
+    assert robot.feet[-1][1].to_dict() == feet_then.to_dict(), "the feet still move after CANCELED"
+    assert not any(f.get("state") == "ACTIVE" for t, f in robot.feedback if t > seen[CANCELED])
+    assert np.hypot(robot.centre().x - gx, robot.centre().y - gy) > 0.5, "cancelled but walked to the goal anyway"
+
+
+@pytest.mark.serial
+def test_a_newer_goal_preempts_the_walking_one(stack):
+    _, _, peer, nav, _, robot, _ = stack
+    ax, ay = ahead(robot, 3.0)
+    t0 = time.monotonic()
+    first, ok = nav.send(nav_goal(peer, ax, ay))
+    assert ok
+    _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the first goal walking")
+    t_second = time.monotonic()
+    bx, by = ahead(robot, 0.6, 0.3)
+    second, ok = nav.send(nav_goal(peer, bx, by))
+    assert ok
+    status, result = nav.result(first, timeout=30)
+    assert status == ABORTED and "preempted" in result.error_msg, (status, result.error_msg)
+    status, result = nav.result(second, timeout=60)
+    assert status == SUCCEEDED, (status, result.error_code, result.error_msg)
+    c = robot.centre()
+    assert np.hypot(c.x - bx, c.y - by) <= 0.06
+    # one walk at a time: the first goal's walk ended (stopped) before another began
+    end = robot.first(lambda f: f.get("walk_id") == fb["walk_id"] and f.get("state") == "FINISHED", t_second)
+    later = robot.first(lambda f: f.get("walk_id", 0) > fb["walk_id"] and f.get("state") == "ACTIVE", t_second)
+    assert end is not None and later is not None and end[0] <= later[0]
+
+
+@pytest.mark.serial
+def test_plan_footsteps_with_execute_ends_when_the_robot_stands(stack):
+    _, _, peer, _, plan, robot, _ = stack
+    T = peer.T
+
+    def goal(x, y):
+        return T[f"{types.ACTION}_Goal"](goal=peer.pose_stamped(x, y), start=[], max_planning_time=1.0,
+                                         max_expansions=0, execute=True, waypoints=[])
+
+    gx, gy = ahead(robot, -0.8)
+    t0 = time.monotonic()
+    gid, ok = plan.send(goal(gx, gy))
+    assert ok
+    status, result = plan.result(gid, timeout=60)
+    assert status == SUCCEEDED and result.status == "OK" and result.walk_id >= 1, (status, result.message)
+    t_ok = plan.status_times(gid)[SUCCEEDED]
+    fin = robot.first(lambda f: f.get("walk_id") == result.walk_id and f.get("state") == "FINISHED", t0)
+    assert fin is not None and fin[0] <= t_ok <= fin[0] + 0.5
+    # cancel: the navigator's ids are what the planner and step control know; the walk stops, CANCELED
+    gx, gy = ahead(robot, 2.5)
+    t0 = time.monotonic()
+    gid, ok = plan.send(goal(gx, gy))
+    assert ok
+    _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the robot walking")
+    t_cancel = time.monotonic()
+    assert plan.cancel(gid).return_code == 0
+    status, result = plan.result(gid, timeout=30)
+    assert status == CANCELED, (status, result.status, result.message)
+    latency = plan.status_times(gid)[CANCELED] - t_cancel
+    assert latency <= robot.step_period(fb["walk_id"]) + 0.5
+    end = robot.first(lambda f: f.get("walk_id") == fb["walk_id"] and f.get("state") == "FINISHED", t_cancel)
+    assert end is not None and end[1]["stopped"]
+
+
+def test_closing_the_gateway_stops_the_walk_it_started(stack):
+    """A second gateway (its own ROS domain) walks the robot; stopping that process stops the walk."""
+    ep, session, _, _, _, robot, _ = stack
+    domain = DOMAIN + 1
+    gw = spawn(["-m", "services.ros2", "--connect", ep, "--namespace", NS, "--ros2-domain", str(domain)],
+               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peer = RosPeer(session, domain, name="second_client")
+    try:
+        nav = ActionClient(peer, "/navigate_to_pose", types.NAVIGATE)
+        wait_until(lambda: any(r.ok for r in session.liveliness().get(
+            f"@ros2_lv/{domain}/**/SS/**/navigate_to_pose*", timeout=1.0)), 60, "the second gateway")
+        time.sleep(0.5)
+        gx, gy = ahead(robot, 3.0)
+        t0 = time.monotonic()
+        gid, ok = nav.send(nav_goal(peer, gx, gy))
+        assert ok
+        _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the robot walking")
+        t_stop = time.monotonic()
+        assert stop(gw, timeout=20) == 0
+        end = wait_until(lambda: robot.first(lambda f: f.get("walk_id") == fb["walk_id"]
+                                             and f.get("state") == "FINISHED", t_stop), 10, "the walk stopped")
+        assert end[1]["stopped"]
+        assert np.hypot(robot.centre().x - gx, robot.centre().y - gy) > 0.5
+        assert nav.status_times(gid).get(ABORTED) is not None, "the goal was not ended before the gateway left"
+    finally:
+        peer.close()
+        stop(gw)
