@@ -161,6 +161,14 @@ class ActionClient:
                                                   stamp=self.T["builtin_interfaces/msg/Time"](sec=0, nanosec=0))
         return self._cancel(self.T[f"{types.CANCEL}_Request"](goal_info=info))[1]
 
+    def status_time(self, gid: bytes, status: int, timeout: float = 5.0) -> float:
+        """When status ``status`` of goal ``gid`` was first seen, waiting for it up to ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while status not in (seen := self.status_times(gid)):
+            assert time.monotonic() < deadline, f"goal {gid.hex()} never had status {status}; it had {seen}"
+            time.sleep(0.01)
+        return seen[status]
+
     def status_times(self, gid: bytes) -> dict[int, float]:
         """The first time each status of goal ``gid`` was seen."""
         out: dict[int, float] = {}

@@ -11,10 +11,12 @@ import msgpack
 import numpy as np
 import pytest
 
+from common.model.codec import unpack_array
 from common.model.messages import Feet, Pose
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import open_session, session_options
 from services.ros2 import types, wire
+from services.terrain.sim_sensor import SimSensor
 from tests.procs import free_port, spawn, stop
 from tests.ros2.rospeer import ActionClient, RosPeer
 
@@ -29,6 +31,7 @@ class Robot:
     def __init__(self, session):
         self.feedback: list[tuple[float, dict]] = []
         self.feet: list[tuple[float, Feet]] = []
+        self.raw_feet = None
         self._subs = [session.declare_subscriber(f"{NS}/step_control/feedback", self._on_fb),
                       session.declare_subscriber(f"{NS}/robot/feet", self._on_feet)]
 
@@ -37,6 +40,7 @@ class Robot:
 
     def _on_feet(self, s):
         obj = msgpack.unpackb(s.payload.to_bytes())
+        self.raw_feet = obj.get("feet", obj)
         self.feet.append((time.monotonic(), Feet.from_dict(obj.get("feet", obj))))
 
     def centre(self) -> Pose:
@@ -61,13 +65,15 @@ class Robot:
             s.undeclare()
 
 
-def flat_ground(stop_event, put, peer):
-    """A driver's world-frame cloud of flat ground around the start, once a second (the map grows nowhere else)."""
-    xs, ys = np.meshgrid(np.arange(-3.0, 5.0, 0.04), np.arange(-2.5, 2.5, 0.04))
-    pts = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+def head_sensors(stop_event, put, peer, robot):
+    """The simulated head sensors on the flat world, riding on the robot's feet, published as a driver's
+    PointCloud2 at 5 Hz."""
+    sensor = SimSensor("flat")
     while not stop_event.is_set():
-        put(peer.cloud(pts))
-        stop_event.wait(1.0)
+        if robot.raw_feet is not None:
+            sensor.set_feet(robot.raw_feet)
+        put(peer.cloud(unpack_array(sensor.step()["points"])))
+        stop_event.wait(0.2)
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +87,7 @@ def stack(tmp_path_factory):
                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
-    session = peer = robot = None
+    session = peer = robot = sensors = None
     feeding = threading.Event()
     try:
         deadline = time.monotonic() + 120
@@ -93,7 +99,8 @@ def stack(tmp_path_factory):
         client = FootstepClient(session, NS)
         robot = Robot(session)
         put = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
-        threading.Thread(target=flat_ground, args=(feeding, put, peer), daemon=True).start()
+        sensors = threading.Thread(target=head_sensors, args=(feeding, put, peer, robot), daemon=True)
+        sensors.start()
         deadline = time.monotonic() + 30
         while client.request("terrain/status", {}, timeout=5.0).get("version", 0) < 1 or not robot.feet:
             assert time.monotonic() < deadline, "no map or no feet"
@@ -104,6 +111,8 @@ def stack(tmp_path_factory):
         yield ep, session, peer, nav, plan, robot, client
     finally:
         feeding.set()
+        if sensors is not None:
+            sensors.join(5.0)
         for x in (robot, peer):
             if x is not None:
                 x.close()
@@ -174,7 +183,7 @@ def test_a_reached_goal_succeeds_only_once_the_robot_stands_there(stack):
     status, result = nav.result(gid, timeout=60)
     assert status == SUCCEEDED, (status, result.error_code, result.error_msg)
     assert (result.error_code, result.error_msg) == (0, "")
-    t_ok = nav.status_times(gid)[SUCCEEDED]
+    t_ok = nav.status_time(gid, SUCCEEDED)
     finished = [(t, f) for t, f in robot.feedback if t0 <= t <= t_ok + 1.0 and f.get("state") == "FINISHED"]
     assert finished, "no walk FINISHED"
     t_fin = min(t for t, f in finished if f["walk_id"] == finished[-1][1]["walk_id"])
@@ -212,9 +221,9 @@ def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
     assert resp.return_code == 0 and [bytes(g.goal_id.uuid) for g in resp.goals_canceling] == [gid]
     status, result = nav.result(gid, timeout=30)
     assert status == CANCELED, (status, result.error_msg)
-    seen = nav.status_times(gid)
-    assert CANCELING in seen and seen[CANCELING] <= seen[CANCELED]
-    latency = seen[CANCELED] - t_cancel
+    t_canceled = nav.status_time(gid, CANCELED)
+    assert nav.status_time(gid, CANCELING) <= t_canceled
+    latency = t_canceled - t_cancel
     period = robot.step_period(wid)
     assert latency <= period + 0.5, f"CANCELED {latency:.2f} s after the cancel; a step takes {period:.2f} s"
     print(f"cancel -> CANCELED {1e3 * latency:.0f} ms (a step: {1e3 * period:.0f} ms)")
@@ -225,7 +234,7 @@ def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
     feet_then = robot.feet[-1][1]
     time.sleep(1.5)
     assert robot.feet[-1][1].to_dict() == feet_then.to_dict(), "the feet still move after CANCELED"
-    assert not any(f.get("state") == "ACTIVE" for t, f in robot.feedback if t > seen[CANCELED])
+    assert not any(f.get("state") == "ACTIVE" for t, f in robot.feedback if t > t_canceled)
     assert np.hypot(robot.centre().x - gx, robot.centre().y - gy) > 0.5, "cancelled but walked to the goal anyway"
 
 
@@ -268,7 +277,7 @@ def test_plan_footsteps_with_execute_ends_when_the_robot_stands(stack):
     assert ok
     status, result = plan.result(gid, timeout=60)
     assert status == SUCCEEDED and result.status == "OK" and result.walk_id >= 1, (status, result.message)
-    t_ok = plan.status_times(gid)[SUCCEEDED]
+    t_ok = plan.status_time(gid, SUCCEEDED)
     fin = robot.first(lambda f: f.get("walk_id") == result.walk_id and f.get("state") == "FINISHED", t0)
     assert fin is not None and fin[0] <= t_ok <= fin[0] + 0.5
     # cancel: the navigator's ids are what the planner and step control know; the walk stops, CANCELED
@@ -281,23 +290,27 @@ def test_plan_footsteps_with_execute_ends_when_the_robot_stands(stack):
     assert plan.cancel(gid).return_code == 0
     status, result = plan.result(gid, timeout=30)
     assert status == CANCELED, (status, result.status, result.message)
-    latency = plan.status_times(gid)[CANCELED] - t_cancel
+    latency = plan.status_time(gid, CANCELED) - t_cancel
     assert latency <= robot.step_period(fb["walk_id"]) + 0.5
     end = robot.first(lambda f: f.get("walk_id") == fb["walk_id"] and f.get("state") == "FINISHED", t_cancel)
     assert end is not None and end[1]["stopped"]
 
 
-def test_closing_the_gateway_stops_the_walk_it_started(stack):
+def test_closing_the_gateway_stops_the_walk_it_started(stack, tmp_path):
     """A second gateway (its own ROS domain) walks the robot; stopping that process stops the walk."""
     ep, session, _, _, _, robot, _ = stack
     domain = DOMAIN + 1
+    log = open(tmp_path / "gateway.log", "wb")
     gw = spawn(["-m", "services.ros2", "--connect", ep, "--namespace", NS, "--ros2-domain", str(domain)],
-               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+               stdout=log, stderr=subprocess.STDOUT)
+    log.close()
     peer = RosPeer(session, domain, name="second_client")
     try:
         nav = ActionClient(peer, "/navigate_to_pose", types.NAVIGATE)
-        wait_until(lambda: any(r.ok for r in session.liveliness().get(
-            f"@ros2_lv/{domain}/**/SS/**/navigate_to_pose*", timeout=1.0)), 60, "the second gateway")
+        wait_until(lambda: any((t := wire.parse_token(str(r.ok.key_expr))).kind == "SS" and t.node == "footstep"
+                               and t.name == "/navigate_to_pose/_action/send_goal"
+                               for r in session.liveliness().get(f"@ros2_lv/{domain}/**", timeout=1.0) if r.ok),
+                   60, "the second gateway")
         time.sleep(0.5)
         gx, gy = ahead(robot, 3.0)
         t0 = time.monotonic()
@@ -310,7 +323,9 @@ def test_closing_the_gateway_stops_the_walk_it_started(stack):
                                              and f.get("state") == "FINISHED", t_stop), 10, "the walk stopped")
         assert end[1]["stopped"]
         assert np.hypot(robot.centre().x - gx, robot.centre().y - gy) > 0.5
-        assert nav.status_times(gid).get(ABORTED) is not None, "the goal was not ended before the gateway left"
+        nav.status_time(gid, ABORTED, timeout=0.0)  # the goal was ended before the gateway left
+    except AssertionError as e:
+        raise AssertionError(f"{e}\n--- the second gateway's log:\n{(tmp_path / 'gateway.log').read_text()[-3000:]}") from e
     finally:
         peer.close()
         stop(gw)
