@@ -354,14 +354,30 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_secure_ros2(directory: Path, domain: int | None) -> None:
+    """SystemExit unless ``directory`` holds the gateway's identity and its router lets it reach ROS domain
+    ``domain`` (default: the gateway's configured one)."""
+    from common.security.zenoh_configs import ros2_domains
+    if not (directory / "ros2.json5").exists():
+        raise SystemExit(f"footstep up: {directory} has no identity for the ROS 2 gateway (ros2.json5): it was made "
+                         f"before the gateway had one; run footstep secure init {directory} --force")
+    if domain is None:
+        from services.ros2.gateway import GatewayConfig
+        domain = GatewayConfig.load().domain
+    allowed = ros2_domains(directory / "router.json5")
+    if int(domain) not in allowed:
+        raise SystemExit(f"footstep up: the router of {directory} lets the gateway reach ROS domain(s) "
+                         f"{sorted(allowed) or 'none'}, not {domain}; run footstep secure init {directory} "
+                         f"--force --ros2-domain {domain}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.secure and args.ros2:
-        raise SystemExit("footstep up: --ros2 does not run under --secure yet (the gateway has no identity and the "
-                         "access rules do not cover ROS 2 keys); see docs/ros2.md")
     if args.secure:
         if not (Path(args.secure) / "router.json5").exists():
             raise SystemExit(f"footstep up: {args.secure} has no router.json5; run footstep secure init {args.secure}")
+        if args.ros2:
+            check_secure_ros2(Path(args.secure), args.ros2_domain)
         global _secure_default
         _secure_default = args.secure  # what the Launcher below runs under (the demo's launchers stay open)
         if not args.router_connect:

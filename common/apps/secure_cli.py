@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "on ENDPOINT and joins the first at the --connect endpoint, under the router certificate")
     i.add_argument("--namespace", action="append", default=[], metavar="NS",
                    help="namespace(s) the access rules cover, repeatable (default: footstep)")
+    i.add_argument("--ros2-domain", action="append", type=int, default=[], metavar="ID",
+                   help="ROS_DOMAIN_ID(s) whose ROS 2 graph the gateway and ROS nodes may use, repeatable "
+                        "(default: 0)")
     i.add_argument("--cert-path", default=None, metavar="PATH",
                    help="where the services will find DIR (e.g. /certs inside containers; default: DIR's "
                         "absolute path)")
@@ -65,7 +68,8 @@ def init(args: argparse.Namespace) -> int:
     cert_dir = Path(args.cert_path) if args.cert_path else directory.resolve()
     configs = zenoh_configs.write_all(directory, cert_dir, listen=args.listen or None, connect=args.connect or None,
                                       namespaces=[n.strip("/") for n in args.namespace] or None,
-                                      mesh_listen=args.mesh_listen or None)
+                                      mesh_listen=args.mesh_listen or None,
+                                      ros2_domains=args.ros2_domain or None)
     ca = issued[0]
     print(f"footstep secure: CA {ca.cert} (key {ca.key.name}, 0600), valid until {ca.not_after:%Y-%m-%d %H:%M} UTC"
           + (" (kept)" if args.rotate else ""))

@@ -106,6 +106,8 @@ KEYS: tuple[KeySpec, ...] = (
     KeySpec("step_control/feedback/json", "publisher", "step_control",
             "step_control/feedback as JSON, published while anyone subscribes", 4 * MIB),
     KeySpec("robot/feet/json", "publisher", "step_control", "robot/feet as JSON, published while anyone subscribes"),
+    KeySpec("ros2/status", "queryable", "ros2",
+            "the ROS 2 gateway's counters: clouds forwarded, goals, samples dropped and why, the last goal's timing"),
     KeySpec("info/{service}", "queryable", "each", "who a service is: version, pid, host, uptime"),
     KeySpec("alive/{service}", "liveliness token", "each", "who is up"),
 )

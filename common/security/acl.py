@@ -16,6 +16,11 @@ Rights, as seen by the router (which enforces them on the connection of the iden
 
 A ``{service}`` chunk of a key owned by "each" service becomes the identity's own name for the rights
 ``publish``, ``serve`` and ``token``: a service may say it is alive, or report what it applied, only as itself.
+
+The ROS 2 graph is outside the namespace: rmw_zenoh puts a domain's topics and services under ``<domain>/...``
+and its liveliness tokens under ``@ros2_lv/<domain>/...``. ``ROS_GRAPH`` gives the gateway (``ros2``) and the ROS
+nodes it serves (``rosnode``) every right on the domains a deployment names, and nobody else any: a viewer or an
+operator certificate sees nothing of the ROS graph, a ROS node's certificate nothing of the namespace.
 """
 from __future__ import annotations
 
@@ -47,6 +52,19 @@ _READ_TOPIC, _READ_QUERY = _SUB, _QUERY  # the same rights, named for the "every
 _NONE: tuple[str, ...] = ()
 
 
+#: identity -> rights on the ROS 2 graph of each domain the router is told about.
+ROS_GRAPH: dict[str, tuple[str, ...]] = {"ros2": RIGHTS, "rosnode": RIGHTS}
+
+
+def ros_graph_keys(domain: int) -> list[str]:
+    """The key expressions of ROS domain ``domain`` on rmw_zenoh: data keys, their AdvancedPublisher caches and
+    liveliness (``@adv`` is a verbatim chunk, which ``**`` never matches), and the graph's tokens."""
+    d = int(domain)
+    if not 0 <= d <= 232:
+        raise ValueError(f"a ROS domain id is within [0, 232], not {domain}")
+    return [f"{d}/**", f"{d}/**/@adv/**", f"@ros2_lv/{d}/**"]
+
+
 def _row(**rights: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
     """A table row: every identity, with nothing for those not named."""
     unknown = set(rights) - set(IDENTITIES)
@@ -56,48 +74,54 @@ def _row(**rights: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
 
 
 _FOLLOWERS = {"terrain": _SUB + _QUERY, "planner": _SUB + _QUERY, "step_control": _SUB + _QUERY}
+# the ROS 2 gateway: a client of the planner and step control like the CLI's walk, and a sensor feed like the robot
+_GATEWAY_QUERY = {"ros2": _QUERY}
 
 #: key suffix (as in the key space) -> identity -> rights.
 ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
-    "terrain/points": _row(terrain=_SUB, robot=_PUB, operator=_READ_TOPIC),
-    "terrain/update": _row(terrain=_PUB, planner=_SUB, step_control=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "terrain/points": _row(terrain=_SUB, robot=_PUB, ros2=_PUB, operator=_READ_TOPIC),
+    "terrain/update": _row(terrain=_PUB, planner=_SUB, step_control=_SUB, ros2=_SUB, operator=_READ_TOPIC,
+                           viewer=_READ_TOPIC),
     "terrain/map": _row(terrain=_SERVE, planner=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
     "terrain/query": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
     "terrain/save": _row(terrain=_SERVE, operator=_QUERY),
     "terrain/load": _row(terrain=_SERVE, operator=_QUERY),
     "terrain/clear": _row(terrain=_SERVE, operator=_QUERY),
     "terrain/status": _row(terrain=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
-    "planner/plan": _row(planner=_SERVE, operator=_QUERY),
-    "planner/feedback": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
-    "planner/cancel": _row(planner=_SERVE, operator=_QUERY),
+    "planner/plan": _row(planner=_SERVE, operator=_QUERY, **_GATEWAY_QUERY),
+    "planner/feedback": _row(planner=_PUB, ros2=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "planner/cancel": _row(planner=_SERVE, operator=_QUERY, **_GATEWAY_QUERY),
     "planner/edit_step": _row(planner=_SERVE, operator=_QUERY),
     "planner/update_plan": _row(planner=_SERVE, step_control=_QUERY, operator=_QUERY),
     "planner/stitch": _row(planner=_SERVE, operator=_QUERY),
     "planner/replan": _row(planner=_SERVE, operator=_QUERY),
-    "planner/check_goal": _row(planner=_SERVE, operator=_QUERY),
-    "planner/body_path": _row(planner=_SERVE, operator=_QUERY),
-    "planner/body_path/result": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "planner/check_goal": _row(planner=_SERVE, operator=_QUERY, **_GATEWAY_QUERY),
+    "planner/body_path": _row(planner=_SERVE, operator=_QUERY, **_GATEWAY_QUERY),
+    "planner/body_path/result": _row(planner=_PUB, ros2=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "planner/status": _row(planner=_SERVE, step_control=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
-    "params/sets/{name}": _row(params=_SERVE, step_control=_QUERY, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "params/sets/{name}": _row(params=_SERVE, step_control=_QUERY, ros2=_QUERY, operator=_READ_QUERY,
+                               viewer=_READ_QUERY),
     "params/update": _row(params=_SERVE, operator=_QUERY),
     "params/activate": _row(params=_SERVE, operator=_QUERY),
-    "params/active/{role}": _row(params=_PUB + _SERVE, **_FOLLOWERS, operator=_SUB + _QUERY, viewer=_SUB + _QUERY),
+    "params/active/{role}": _row(params=_PUB + _SERVE, **_FOLLOWERS, ros2=_QUERY, operator=_SUB + _QUERY,
+                                 viewer=_SUB + _QUERY),
     "params/applied/{service}": _row(**{s: _PUB + _SERVE for s in ("terrain", "planner", "step_control")},
                                      operator=_SUB + _QUERY, viewer=_SUB + _QUERY),
-    "step_control/execute": _row(step_control=_SERVE, operator=_QUERY),
-    "step_control/command": _row(step_control=_SERVE, operator=_QUERY),
+    "step_control/execute": _row(step_control=_SERVE, operator=_QUERY, **_GATEWAY_QUERY),
+    "step_control/command": _row(step_control=_SERVE, operator=_QUERY, **_GATEWAY_QUERY),
     "step_control/emergency_stop": _row(step_control=_SERVE, operator=_QUERY, robot=_QUERY),
     "step_control/status": _row(step_control=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
-    "step_control/navigation": _row(step_control=_SUB, operator=_PUB),
-    "step_control/feedback": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "step_control/navigation": _row(step_control=_SUB, operator=_PUB, ros2=_PUB),
+    "step_control/feedback": _row(step_control=_PUB, ros2=_SUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "step_control/bridge/step": _row(step_control=_PUB, robot=_SUB, operator=_READ_TOPIC),
     "step_control/bridge/stop": _row(step_control=_PUB, robot=_SUB, operator=_READ_TOPIC),
     "step_control/bridge/done": _row(robot=_PUB, step_control=_SUB, operator=_READ_TOPIC),
-    "robot/feet": _row(step_control=_PUB, robot=_PUB + _SUB, planner=_SUB, operator=_READ_TOPIC,
+    "robot/feet": _row(step_control=_PUB, robot=_PUB + _SUB, planner=_SUB, ros2=_SUB, operator=_READ_TOPIC,
                        viewer=_READ_TOPIC),
     "planner/feedback/json": _row(planner=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "step_control/feedback/json": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "robot/feet/json": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
+    "ros2/status": _row(ros2=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
     "info/{service}": _row(**{s: _SERVE for s in SERVICES}, operator=_READ_QUERY, viewer=_READ_QUERY),
     "alive/{service}": _row(**{s: ("token",) for s in SERVICES}, operator=("watch",), viewer=("watch",)),
 }
@@ -146,8 +170,10 @@ def _rule_id(identity: str, right: str) -> str:
     return f"{identity}-{right}"
 
 
-def access_control(namespaces: list[str] | tuple[str, ...] = ("footstep",)) -> dict[str, Any]:
-    """The router's ``access_control`` section: default deny, one subject per identity (by certificate CN)."""
+def access_control(namespaces: list[str] | tuple[str, ...] = ("footstep",),
+                   ros2_domains: list[int] | tuple[int, ...] = (0,)) -> dict[str, Any]:
+    """The router's ``access_control`` section: default deny, one subject per identity (by certificate CN); the
+    ROS 2 graph of ``ros2_domains`` for the identities of ``ROS_GRAPH``."""
     check_complete()
     rules: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -156,9 +182,11 @@ def access_control(namespaces: list[str] | tuple[str, ...] = ("footstep",)) -> d
         identity = subject["id"]
         ids = []
         for right, patterns in grants(identity).items():
-            if not patterns:
-                continue
             keys = sorted(f"{ns.strip('/')}/{p}" for ns in namespaces for p in patterns)
+            if right in ROS_GRAPH.get(identity, ()):
+                keys += [k for d in ros2_domains for k in ros_graph_keys(d)]
+            if not keys:
+                continue
             by_flow: dict[str, list[str]] = {}
             for message, flow in MESSAGES[right]:
                 by_flow.setdefault(flow, []).append(message)

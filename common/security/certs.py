@@ -17,8 +17,9 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-SERVICES = ("params", "terrain", "planner", "step_control")
-CLIENTS = ("operator", "viewer", "robot")
+SERVICES = ("params", "terrain", "planner", "step_control", "ros2")
+#: ``rosnode``: the ROS 2 nodes (rmw_zenoh) that talk to the gateway: RViz, a sensor driver, Nav2's clients
+CLIENTS = ("operator", "viewer", "robot", "rosnode")
 IDENTITIES = ("router", *SERVICES, *CLIENTS)
 DEFAULT_HOSTS = ("localhost", "127.0.0.1")
 CA_DAYS = 3650

@@ -28,22 +28,25 @@ def _tls(cert_dir: Path, name: str, listen: bool) -> dict[str, Any]:
     return tls
 
 
-def router_config(cert_dir: Path, listen: list[str], namespaces: list[str]) -> dict[str, Any]:
-    """The router: listens on TLS only (mutual TLS), access control default deny with the generated rules."""
+def router_config(cert_dir: Path, listen: list[str], namespaces: list[str],
+                  ros2_domains: list[int] | None = None) -> dict[str, Any]:
+    """The router: listens on TLS only (mutual TLS), access control default deny with the generated rules (the ROS 2
+    graph of ``ros2_domains``, default domain 0, for the gateway and the ROS nodes)."""
     return {
         "mode": "router",
         "listen": {"endpoints": list(listen)},
         "scouting": _NO_SCOUTING,
         "transport": {"link": {"protocols": ["tls"], "tls": _tls(cert_dir, "router", listen=True)}},
-        "access_control": acl.access_control(namespaces),
+        "access_control": acl.access_control(namespaces, list(ros2_domains or [0])),
         "plugins_loading": {"enabled": False},
     }
 
 
-def mesh_router_config(cert_dir: Path, listen: list[str], connect: list[str], namespaces: list[str]) -> dict[str, Any]:
+def mesh_router_config(cert_dir: Path, listen: list[str], connect: list[str], namespaces: list[str],
+                       ros2_domains: list[int] | None = None) -> dict[str, Any]:
     """A second router (the operator side of a mesh): its own listeners and access control for its own clients,
     joined to the first router over mutual TLS under the router certificate (``connect``)."""
-    cfg = router_config(cert_dir, listen, namespaces)
+    cfg = router_config(cert_dir, listen, namespaces, ros2_domains)
     cfg["connect"] = {"endpoints": list(connect)}
     return cfg
 
@@ -74,7 +77,7 @@ def _write(path: Path, header: str, cfg: dict[str, Any]) -> Path:
 
 def write_all(out_dir: Path, cert_dir: Path, *, listen: list[str] | None = None, connect: list[str] | None = None,
               namespaces: list[str] | None = None, names: tuple[str, ...] = IDENTITIES,
-              mesh_listen: list[str] | None = None) -> list[Path]:
+              mesh_listen: list[str] | None = None, ros2_domains: list[int] | None = None) -> list[Path]:
     """Write ``out_dir/NAME.json5`` for every identity; paths inside point at ``cert_dir``. With ``mesh_listen``,
     also ``mesh-router.json5``: a second router listening there and joined to the first (at ``connect``)."""
     connect = list(connect or [DEFAULT_ENDPOINT])
@@ -82,11 +85,20 @@ def write_all(out_dir: Path, cert_dir: Path, *, listen: list[str] | None = None,
     namespaces = list(namespaces or ["footstep"])
     written = []
     for name in names:
-        cfg = router_config(cert_dir, listen, namespaces) if name == "router" else client_config(cert_dir, name, connect)
+        cfg = router_config(cert_dir, listen, namespaces, ros2_domains) if name == "router" \
+            else client_config(cert_dir, name, connect)
         written.append(_write(out_dir / f"{name}.json5", _header(name), cfg))
     if mesh_listen:
         header = _header("router").replace("the router:", "a second router of a mesh (joined to the first over "
                                            "mutual TLS):")
         written.append(_write(out_dir / "mesh-router.json5", header,
-                              mesh_router_config(cert_dir, mesh_listen, connect, namespaces)))
+                              mesh_router_config(cert_dir, mesh_listen, connect, namespaces, ros2_domains)))
     return written
+
+
+def ros2_domains(router_file: Path) -> set[int]:
+    """The ROS 2 domains whose graph a router config written by ``write_all`` lets the gateway reach."""
+    text = "\n".join(line for line in router_file.read_text().splitlines() if not line.lstrip().startswith("//"))
+    rules = json.loads(text).get("access_control", {}).get("rules", [])
+    return {int(k.split("/")[1]) for r in rules for k in r.get("key_exprs", [])
+            if k.startswith("@ros2_lv/") and k.split("/")[1].isdigit()}

@@ -70,7 +70,7 @@ def test_the_router_section_is_default_deny_with_subjects_by_common_name_and_zen
     rule_ids = {r["id"] for r in ac["rules"]}
     assert all(set(p["rules"]) <= rule_ids for p in ac["policies"])
     plan_rules = [r for r in ac["rules"] if "footstep/planner/plan" in r["key_exprs"]]
-    assert {r["id"].split("-")[0] for r in plan_rules} == {"planner", "operator"}
+    assert {r["id"].split("-")[0] for r in plan_rules} == {"planner", "operator", "ros2"}
     assert any("atlas/footstep/planner/plan" in r["key_exprs"] for r in plan_rules)
     cfg = {"mode": "router", "listen": {"endpoints": ["tls/127.0.0.1:0"]}, "access_control": ac}
     zenoh.Config.from_json5(json.dumps(cfg))
@@ -80,3 +80,27 @@ def test_the_table_renders_one_line_per_key():
     md = acl.table_markdown().splitlines()
     assert len(md) == 2 + len(KEYS)
     assert "| `{ns}/step_control/emergency_stop` |" in "\n".join(md)
+
+
+def test_only_the_gateway_and_ros_nodes_reach_the_ros_graph_and_ros_nodes_nothing_else(tmp_path):
+    from common.security import certs, zenoh_configs
+    ac = acl.access_control(["footstep"], [0, 3])
+    by_identity: dict[str, set[str]] = {}
+    for r in ac["rules"]:
+        by_identity.setdefault(r["id"].split("-")[0], set()).update(r["key_exprs"])
+    ros = {"0/**", "0/**/@adv/**", "@ros2_lv/0/**", "3/**", "3/**/@adv/**", "@ros2_lv/3/**"}
+    for identity, keys in by_identity.items():
+        if identity in ("ros2", "rosnode"):
+            assert ros <= keys, identity
+        else:
+            assert not keys & ros, identity
+    assert by_identity["rosnode"] == ros, "a ROS node's certificate reaches nothing of the namespace"
+    assert {"footstep/ros2/status", "footstep/step_control/command", "footstep/alive/ros2"} <= by_identity["ros2"]
+    assert not any(k.startswith("footstep/params/update") or k.startswith("footstep/terrain/clear")
+                   for k in by_identity["ros2"])
+    with pytest.raises(ValueError, match="domain"):
+        acl.access_control(["footstep"], [300])
+    certs.init(tmp_path)
+    zenoh_configs.write_all(tmp_path, tmp_path, ros2_domains=[3])
+    assert zenoh_configs.ros2_domains(tmp_path / "router.json5") == {3}
+    assert (tmp_path / "ros2.json5").exists() and (tmp_path / "rosnode.json5").exists()
