@@ -28,7 +28,7 @@ import re
 from typing import Any
 
 from common.runtime.keyspace import KEYS
-from common.security.certs import IDENTITIES, SERVICES
+from common.security.certs import GATEWAYS, IDENTITIES, SERVICES
 
 RIGHTS = ("publish", "subscribe", "serve", "query", "token", "watch")
 _OWN = ("publish", "serve", "token")
@@ -122,8 +122,9 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
     "step_control/feedback/json": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "robot/feet/json": _row(step_control=_PUB, operator=_READ_TOPIC, viewer=_READ_TOPIC),
     "ros2/status": _row(ros2=_SERVE, operator=_READ_QUERY, viewer=_READ_QUERY),
-    "info/{service}": _row(**{s: _SERVE for s in SERVICES}, operator=_READ_QUERY, viewer=_READ_QUERY),
-    "alive/{service}": _row(**{s: ("token",) for s in SERVICES}, operator=("watch",), viewer=("watch",)),
+    "info/{service}": _row(**{s: _SERVE for s in (*SERVICES, *GATEWAYS)}, operator=_READ_QUERY, viewer=_READ_QUERY),
+    "alive/{service}": _row(**{s: ("token",) for s in (*SERVICES, *GATEWAYS)}, operator=("watch",),
+                            viewer=("watch",)),
 }
 
 

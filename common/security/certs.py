@@ -17,10 +17,12 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-SERVICES = ("params", "terrain", "planner", "step_control", "ros2")
+SERVICES = ("params", "terrain", "planner", "step_control")
+#: services that run beside the four on request (``footstep up --ros2``)
+GATEWAYS = ("ros2",)
 #: ``rosnode``: the ROS 2 nodes (rmw_zenoh) that talk to the gateway: RViz, a sensor driver, Nav2's clients
 CLIENTS = ("operator", "viewer", "robot", "rosnode")
-IDENTITIES = ("router", *SERVICES, *CLIENTS)
+IDENTITIES = ("router", *SERVICES, *GATEWAYS, *CLIENTS)
 DEFAULT_HOSTS = ("localhost", "127.0.0.1")
 CA_DAYS = 3650
 DEFAULT_DAYS = 365
