@@ -45,8 +45,9 @@ class GoalHandler(Protocol):
         """Do the job: (SUCCEEDED, ABORTED or CANCELED, the result message); ``feedback`` publishes a Feedback
         message; ``cancel`` is set when a client cancels the goal or the server closes."""
 
-    def failed(self, message: str) -> Any:
-        """The result message of a goal the server ends itself (its handler failed, the gateway stopped)."""
+    def failed(self, message: str, code: str = "INTERNAL") -> Any:
+        """The result message of a goal the server ends itself: its handler failed (INTERNAL), the gateway stopped
+        (CANCELLED), or a get_result for a goal it does not know (UNKNOWN_GOAL)."""
 
 
 @dataclass
@@ -124,7 +125,7 @@ class ActionServer:
                 goal.waiting.append((q, att))  # answered when the goal ends
                 return
         if goal is None:
-            self._answer_result(q, att, UNKNOWN, self.handler.failed("no such goal"))
+            self._answer_result(q, att, UNKNOWN, self.handler.failed("no such goal", "UNKNOWN_GOAL"))
         else:
             self._answer_result(q, att, goal.status, goal.result)
 
@@ -169,7 +170,7 @@ class ActionServer:
         if status not in TERMINAL:
             status, result = ABORTED, self.handler.failed(f"the goal ended in status {status}")
         if self._closed and status == CANCELED:  # nobody cancelled it: the gateway went away
-            status, result = ABORTED, self.handler.failed("the gateway stopped")
+            status, result = ABORTED, self.handler.failed("the gateway stopped", "CANCELLED")
         with self._lock:
             goal.status, goal.result = status, result
             waiting, goal.waiting = goal.waiting, []
@@ -225,6 +226,6 @@ class ActionServer:
                 g.waiting = []
         for _g, (q, att) in pending:
             try:
-                self._answer_result(q, att, ABORTED, self.handler.failed("the gateway stopped"))
+                self._answer_result(q, att, ABORTED, self.handler.failed("the gateway stopped", "CANCELLED"))
             except Exception:
                 pass

@@ -15,6 +15,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from common.model.messages import Pose
 from services.ros2 import types
 from services.ros2.action import ABORTED, CANCELED, SUCCEEDED
@@ -44,6 +46,19 @@ class NavigateToPoseGoals:
         self.tr, self.walker, self.goal_pose = tr, walker, goal_pose
         self.T = tr.T
         self._has_error_code = "error_code" in {n for n, _ in tr.ts.fielddefs[f"{types.NAVIGATE}_Result"][1]}
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Serialise the action's messages once: rosbags builds a type's serialiser on first use (tens of ms), which
+        the first goal's feedback and result should not pay."""
+        a = types.NAVIGATE
+        uuid = self.T["unique_identifier_msgs/msg/UUID"](uuid=np.zeros(16, dtype=np.uint8))
+        fb = self.T[f"{a}_Feedback"](current_pose=self.T[types.POSE](header=self.tr.header(0), pose=self.tr.pose(Pose())),
+                                     navigation_time=duration(self.T, 0.0), estimated_time_remaining=duration(self.T, 0.0),
+                                     number_of_recoveries=0, distance_remaining=0.0)
+        for msg, name in ((self.T[f"{a}_FeedbackMessage"](goal_id=uuid, feedback=fb), f"{a}_FeedbackMessage"),
+                          (self.T[f"{a}_GetResult_Response"](status=0, result=self.failed("")), f"{a}_GetResult_Response")):
+            self.tr.decode(self.tr.encode(msg, name), name)
 
     def accept(self, goal: Any, gid: bytes) -> Pose:
         if goal.behavior_tree.strip():
@@ -56,7 +71,7 @@ class NavigateToPoseGoals:
             return R(error_code=int(code), error_msg=message[:1000])
         return R(result=self.T["std_msgs/msg/Empty"]())  # Humble's NavigateToPose has no error fields
 
-    def failed(self, message: str) -> Any:
+    def failed(self, message: str, code: str = "INTERNAL") -> Any:
         return self.result(UNKNOWN, message)
 
     def feedback(self, walk: Walk, goal: Pose, started: float) -> Any:

@@ -29,8 +29,8 @@ class PlanFootstepsGoals:
     def accept(self, goal: Any, gid: bytes) -> tuple[StepPlanRequest, bool]:
         return self.tr.action_goal_to_request(goal, request_id=f"ros2-goal-{gid.hex()[:16]}"), bool(goal.execute)
 
-    def failed(self, message: str) -> Any:
-        return self.tr.action_result(None, ("CANCELLED" if "stopped" in message else "INTERNAL", message))
+    def failed(self, message: str, code: str = "INTERNAL") -> Any:
+        return self.tr.action_result(None, (code, message))
 
     def run(self, job: tuple[StepPlanRequest, bool], feedback: Callable[[Any], None],
             cancel: threading.Event) -> tuple[int, Any]:

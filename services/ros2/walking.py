@@ -135,6 +135,7 @@ class GatedLink:
             if self._walk.stopping.is_set():
                 raise ServiceError(ErrorCode.CANCELLED, f"the walk is being stopped ({self._walk.stop_reason})")
             reply = self._link.execute(plan, mode)
+            self._walk.took(reply)  # before the gate opens: a stop that follows knows there is a walk to stop
         self._walk.executed(plan, self._last_stats, reply)
         return reply
 
@@ -191,7 +192,7 @@ class Walk:
         finally:
             link.close()
         outcome.result = self.last_result
-        outcome.walk_id = self.walk_ids[-1] if self.walk_ids else -1
+        outcome.walk_id = self.walk_id
         outcome.report = self.report
         self.outcome = outcome
         w.last_report = self.report
@@ -223,12 +224,15 @@ class Walk:
     def _progress(self, rep: NavigationReport) -> None:
         self.report = rep
 
+    def took(self, reply: dict[str, Any]) -> None:
+        """Step control took a plan of this walk: note the walk it runs in (called under ``gate``)."""
+        wid = int(reply.get("walk_id", -1))
+        if not self.walk_ids or self.walk_ids[-1] != wid:
+            self.walk_ids.append(wid)
+
     def executed(self, plan: StepPlan, stats: dict[str, Any], reply: dict[str, Any]) -> None:
         """A plan step control took (the first of a walk or a stitched replan): kept, and handed to ``on_plan``."""
         result = {"ok": True, "plan": plan.to_dict(), "stats": stats}
-        wid = int(reply.get("walk_id", -1))
-        if wid >= 0 and (not self.walk_ids or self.walk_ids[-1] != wid):
-            self.walk_ids.append(wid)
         self.plans += 1
         self.last_result = result
         if not self.first_result:
@@ -244,7 +248,7 @@ class Walk:
 
     @property
     def walk_id(self) -> int:
-        return self.walk_ids[-1] if self.walk_ids else -1
+        return next((w for w in reversed(self.walk_ids) if w >= 0), -1)
 
     def steps(self) -> dict[int, Step]:
         """The walk's steps as step control has them (the first plan with every stitched replan merged in)."""
@@ -262,12 +266,17 @@ class Walk:
 
     def stop(self, reason: str, wait: bool = True, timeout: float = STANDING_TIMEOUT) -> float | None:
         """Stop the navigation and the walk it started (after the step in flight); with ``wait``, until step control
-        says the robot stands. Returns when it did (monotonic), or None."""
+        says the robot stands. Returns when it did (monotonic), or None. A walk already stopping (a preemption or the
+        gateway's close came first) is only waited for: its reason stands."""
         with self.gate:
-            if not self.stopping.is_set():
+            already = self.stopping.is_set()
+            if not already:
                 self.stop_reason = reason
                 self.stopping.set()
             started_walk = bool(self.walk_ids)
+        if already:
+            self._thread.join(STOP_JOIN if wait else 0.5)
+            return None
         if self._link is not None:
             self._link.cancel_plans()
         at: float | None = None
