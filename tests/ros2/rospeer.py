@@ -121,7 +121,8 @@ class RosPeer(RosMessages):
 
 class ActionClient:
     """An rcl_action client of ``name`` (action type ``action``) on a RosPeer: the three service clients, the
-    feedback subscription, and every status array with the time it arrived (monotonic)."""
+    feedback subscription, and every status array with the time it arrived (monotonic) and the time it was
+    published (its attachment's wall-clock stamp, s)."""
 
     def __init__(self, peer: RosPeer, name: str, action: str):
         self.peer, self.name, self.a = peer, name, action
@@ -131,12 +132,16 @@ class ActionClient:
         self._cancel = peer.client(f"{name}/_action/cancel_goal", types.CANCEL)
         self.feedback = peer.subscription(f"{name}/_action/feedback", f"{action}_FeedbackMessage")
         self.statuses: list[tuple[float, dict[bytes, int]]] = []
+        self.published: list[tuple[float, dict[bytes, int]]] = []
         key, _ = peer._endpoint("MS", f"{name}/_action/status", types.STATUS, wire.QOS_LATCHED)
 
         def on_status(s: zenoh.Sample) -> None:
+            now = time.monotonic()
+            att = wire.Attachment.parse(s.attachment.to_bytes() if s.attachment is not None else None)
             msg = peer.ts.deserialize_cdr(s.payload.to_bytes(), types.STATUS)
-            self.statuses.append((time.monotonic(), {bytes(st.goal_info.goal_id.uuid): int(st.status)
-                                                     for st in msg.status_list}))
+            statuses = {bytes(st.goal_info.goal_id.uuid): int(st.status) for st in msg.status_list}
+            self.statuses.append((now, statuses))
+            self.published.append((att.timestamp_ns * 1e-9, statuses))
 
         peer._keep.append(zext.declare_advanced_subscriber(peer.session, key, on_status,
                                                            history=zext.HistoryConfig(detect_late_publishers=True),
@@ -168,6 +173,10 @@ class ActionClient:
             assert time.monotonic() < deadline, f"goal {gid.hex()} never had status {status}; it had {seen}"
             time.sleep(0.01)
         return seen[status]
+
+    def published_at(self, gid: bytes, status: int) -> float | None:
+        """When (wall clock, s) the first status array with goal ``gid`` in ``status`` was published."""
+        return min((t for t, st in list(self.published) if st.get(gid) == status), default=None)
 
     def status_times(self, gid: bytes) -> dict[int, float]:
         """The first time each status of goal ``gid`` was seen."""

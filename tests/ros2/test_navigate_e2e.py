@@ -147,9 +147,20 @@ def wait_until(pred, timeout, what):
     raise AssertionError(f"{what} not within {timeout} s")
 
 
-def walking(robot, after, steps=2):
-    """The first feedback after ``after`` of a walk that has performed ``steps`` steps beyond its start."""
-    return robot.first(lambda f: f.get("state") == "ACTIVE" and f.get("last_performed", -1) >= 1 + steps, after)
+def at_goal(robot, x, y, tolerance=0.06):
+    """The feet centre is within ``tolerance`` of (x, y), once the last feet sample has come (it travels apart from
+    the action's status, so it may arrive a few ms after SUCCEEDED)."""
+    wait_until(lambda: np.hypot(robot.centre().x - x, robot.centre().y - y) <= tolerance, 1.0,
+               f"the feet centre ({robot.centre().x:.3f}, {robot.centre().y:.3f}) within {tolerance} m of the goal "
+               f"({x:.3f}, {y:.3f})")
+
+
+def walking(robot, after, steps=2, left=3):
+    """The first feedback after ``after`` of a walk that has performed ``steps`` steps beyond its start and has
+    ``left`` more to go (so the walk seen is still the one walking a moment later: navigation may end a walk short
+    and start the next)."""
+    return robot.first(lambda f: f.get("state") == "ACTIVE" and f.get("last_performed", -1) >= 1 + steps
+                       and f.get("queue_last", -1) - f.get("last_performed", -1) >= left, after)
 
 
 def test_navigate_to_pose_is_in_the_graph(stack):
@@ -186,13 +197,14 @@ def test_a_reached_goal_succeeds_only_once_the_robot_stands_there(stack):
     t_ok = nav.status_time(gid, SUCCEEDED)
     finished = [(t, f) for t, f in robot.feedback if t0 <= t <= t_ok + 1.0 and f.get("state") == "FINISHED"]
     assert finished, "no walk FINISHED"
-    t_fin = min(t for t, f in finished if f["walk_id"] == finished[-1][1]["walk_id"])
-    assert t_fin <= t_ok, "SUCCEEDED came before the walk FINISHED"
-    assert t_ok - t_fin <= 0.5, f"SUCCEEDED {t_ok - t_fin:.3f} s after FINISHED"
-    assert not any(st.get(gid) == SUCCEEDED for t, st in nav.statuses if t < t_fin)
-    c = robot.centre()
-    assert np.hypot(c.x - gx, c.y - gy) <= 0.06
-    print(f"FINISHED -> SUCCEEDED {1e3 * (t_ok - t_fin):.0f} ms")
+    fin = min((f for t, f in finished if f["walk_id"] == finished[-1][1]["walk_id"]), key=lambda f: f["seq"])
+    # publication times, both wall clock of this machine: step control's feedback stamp, the status's attachment
+    ok_at = nav.published_at(gid, SUCCEEDED)
+    assert ok_at >= fin["stamp"], "SUCCEEDED was published before the walk FINISHED"
+    assert ok_at - fin["stamp"] <= 0.5, f"SUCCEEDED {ok_at - fin['stamp']:.3f} s after FINISHED"
+    assert not fin["stopped"]
+    at_goal(robot, gx, gy)
+    print(f"FINISHED -> SUCCEEDED {1e3 * (ok_at - fin['stamp']):.0f} ms")
     fbs = []
     while not nav.feedback.empty():
         _, m = nav.feedback.get()
@@ -254,12 +266,11 @@ def test_a_newer_goal_preempts_the_walking_one(stack):
     assert status == ABORTED and "preempted" in result.error_msg, (status, result.error_msg)
     status, result = nav.result(second, timeout=60)
     assert status == SUCCEEDED, (status, result.error_code, result.error_msg)
-    c = robot.centre()
-    assert np.hypot(c.x - bx, c.y - by) <= 0.06
-    # one walk at a time: the first goal's walk ended (stopped) before another began
+    at_goal(robot, bx, by)
+    # one walk at a time: the first goal's walk ended (stopped) before another began, in step control's own order
     end = robot.first(lambda f: f.get("walk_id") == fb["walk_id"] and f.get("state") == "FINISHED", t_second)
     later = robot.first(lambda f: f.get("walk_id", 0) > fb["walk_id"] and f.get("state") == "ACTIVE", t_second)
-    assert end is not None and later is not None and end[0] <= later[0]
+    assert end is not None and later is not None and end[1]["stopped"] and end[1]["seq"] < later[1]["seq"]
 
 
 @pytest.mark.serial
@@ -277,9 +288,10 @@ def test_plan_footsteps_with_execute_ends_when_the_robot_stands(stack):
     assert ok
     status, result = plan.result(gid, timeout=60)
     assert status == SUCCEEDED and result.status == "OK" and result.walk_id >= 1, (status, result.message)
-    t_ok = plan.status_time(gid, SUCCEEDED)
+    plan.status_time(gid, SUCCEEDED)
     fin = robot.first(lambda f: f.get("walk_id") == result.walk_id and f.get("state") == "FINISHED", t0)
-    assert fin is not None and fin[0] <= t_ok <= fin[0] + 0.5
+    ok_at = plan.published_at(gid, SUCCEEDED)
+    assert fin is not None and fin[1]["stamp"] <= ok_at <= fin[1]["stamp"] + 0.5
     # cancel: the navigator's ids are what the planner and step control know; the walk stops, CANCELED
     gx, gy = ahead(robot, 2.5)
     t0 = time.monotonic()
