@@ -9,8 +9,8 @@ Run it against `footstep up --ros2`, with pyzeros installed in an environment of
     footstep up --ros2 --listen tcp/127.0.0.1:7461 &
     /tmp/pyzeros/bin/python scripts/ros2_interop_navigate.py --port 7461
 
-It maps flat ground (a PointCloud2 on /points), sends a goal 1 m ahead and waits for SUCCEEDED with feedback on the
-way; then a goal 3 m ahead, cancels it once the robot walks, and checks CANCELING, CANCELED and that the walk state
+It maps flat ground (a PointCloud2 on /points), sends a goal 1 m ahead of --start (where the robot stands; the
+origin after `footstep up`) and waits for SUCCEEDED with feedback on the way; then a goal 2.5 m further, cancels it once the robot walks, and checks CANCELING, CANCELED and that the walk state
 (/footstep_walk_state) ends stopped with the feet still. Prints one JSON line; exit 0 when every check held.
 Imports nothing of this project.
 """
@@ -151,7 +151,8 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
     clouds = pyzeros.Pub(PointCloud2, "/points")
     for c in (send, result, cancel):
         await asyncio.wait_for(c.wait_for_service(), 30)
-    xs, ys = np.meshgrid(np.arange(-1.0, 5.5, 0.01), np.arange(-1.2, 1.2, 0.01))
+    x0, y0 = args.start
+    xs, ys = np.meshgrid(np.arange(x0 - 1.0, x0 + 5.5, 0.01), np.arange(y0 - 1.2, y0 + 1.2, 0.01))
     pts = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1).astype("<f4")
     fields = [PointField(name=c, offset=4 * i, datatype=7, count=1) for i, c in enumerate("xyz")]
     for _ in range(5):
@@ -165,7 +166,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
 
     async def goal(x: float) -> bytes:
         gid = os.urandom(16)
-        pose = PoseStamped(header=header(), pose=Pose(position=Point(x=x, y=0.0, z=0.0),
+        pose = PoseStamped(header=header(), pose=Pose(position=Point(x=x, y=y0, z=0.0),
                                                       orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)))
         req = A["SendGoal"].Request(goal_id=A["UUID"](uuid=gid), goal=A["Goal"](pose=pose, behavior_tree=""))
         resp = await asyncio.wait_for(send.call_async(req), 10)
@@ -184,7 +185,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
     out["setup_s"] = round(time.monotonic() - t_start, 1)
     # 1: a goal 1 m ahead is SUCCEEDED, with feedback on the way
     t_first = time.monotonic()
-    first = await goal(1.0)
+    first = await goal(x0 + 1.0)
     await wait_status(first, SUCCEEDED, args.timeout)
     res = await asyncio.wait_for(result.call_async(A["GetResult"].Request(goal_id=A["UUID"](uuid=first))), 10)
     mine = [f for _, g, f in feedback if g == first]
@@ -192,7 +193,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                       "distance_first_last": [round(float(mine[0].distance_remaining), 3),
                                               round(float(mine[-1].distance_remaining), 3)] if mine else None}
     # 2: a goal 3 m ahead, cancelled once the robot walks
-    second = await goal(3.5)
+    second = await goal(x0 + 3.5)
     end = time.monotonic() + 30
     while True:  # walking: the feedback's distance shrank by 0.3 m
         mine = [f for _, g, f in feedback if g == second]
@@ -225,6 +226,8 @@ def main() -> int:
     p.add_argument("--port", type=int, default=7447)
     p.add_argument("--domain", type=int, default=0)
     p.add_argument("--action", default="/navigate_to_pose")
+    p.add_argument("--start", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
+                   help="where the robot's feet centre stands (world frame)")
     p.add_argument("--timeout", type=float, default=60.0)
     args = p.parse_args()
     import pyzeros

@@ -1,6 +1,5 @@
 """NavigateToPose against an independent rmw_zenoh implementation: scripts/ros2_interop_navigate.py (pyzeros, its
-own CDR and type hashes) reaches a goal, then cancels one and sees the robot stop, against a fresh
-``footstep up --ros2``. Optional: pyzeros is no dependency, so this runs only when FOOTSTEP_PYZEROS_PYTHON names a
+own CDR and type hashes) reaches a goal, then cancels one and sees the robot stop, under ``footstep up --ros2``. Optional: pyzeros is no dependency, so this runs only when FOOTSTEP_PYZEROS_PYTHON names a
 Python that has it (``python -m venv /tmp/pyzeros && /tmp/pyzeros/bin/pip install pyzeros``)."""
 import json
 import os
@@ -19,8 +18,10 @@ pytestmark = pytest.mark.skipif(not PYTHON or not Path(PYTHON).exists(),
 
 @pytest.mark.serial
 def test_a_pyzeros_navigate_to_pose_client_reaches_cancels_and_sees_the_robot_stop(stack):  # noqa: F811
-    ep = stack[0]
-    out = subprocess.run([PYTHON, str(SCRIPT), "--port", ep.rsplit(":", 1)[1], "--domain", str(DOMAIN)],
+    ep, robot = stack[0], stack[5]
+    c = robot.centre()
+    out = subprocess.run([PYTHON, str(SCRIPT), "--port", ep.rsplit(":", 1)[1], "--domain", str(DOMAIN),
+                          "--start", str(c.x), str(c.y)],
                          capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
