@@ -212,7 +212,7 @@ class Walk:
             return WalkOutcome("REACHED", rep.message, standing_at=at)
         if rep.unreachable:
             code = "UNREACHABLE"
-        elif fb.get("state") == "FAILED" and self.walk_ids and fb.get("walk_id") == self.walk_ids[-1]:
+        elif fb.get("state") == "FAILED" and self.walk_ids and fb.get("walk_id") == self.walk_id:
             code = "WALK_FAILED"
         elif rep.duration_s >= (self.walker.settings or NavigationSettings()).timeout:
             code = "TIMEOUT"
@@ -228,7 +228,7 @@ class Walk:
         """Step control took a plan of this walk: note the walk it runs in (called under ``gate``)."""
         wid = int(reply.get("walk_id", -1))
         if not self.walk_ids or self.walk_ids[-1] != wid:
-            self.walk_ids.append(wid)
+            self.walk_ids.append(wid)  # -1 (a reply without one) still says a plan reached step control
 
     def executed(self, plan: StepPlan, stats: dict[str, Any], reply: dict[str, Any]) -> None:
         """A plan step control took (the first of a walk or a stitched replan): kept, and handed to ``on_plan``."""
@@ -258,7 +258,7 @@ class Walk:
     def remaining_time(self) -> float:
         """Seconds of stepping left: the step durations of the steps not performed yet (the one in flight too)."""
         fb = self.walker.view.fb
-        if not self.walk_ids or fb.get("walk_id") != self.walk_ids[-1]:
+        if fb.get("walk_id") != self.walk_id:
             done = -1
         else:
             done = int(fb.get("last_performed", -1))
