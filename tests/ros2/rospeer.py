@@ -138,3 +138,71 @@ class RosPeer(RosMessages):
                 e.undeclare()
             except Exception:
                 pass
+
+
+class ActionClient:
+    """An rcl_action client of ``name`` (action type ``action``) on a RosPeer: the three service clients, the
+    feedback subscription, and every status array with the time it arrived (monotonic) and the time it was
+    published (its attachment's wall-clock stamp, s)."""
+
+    def __init__(self, peer: RosPeer, name: str, action: str):
+        self.peer, self.name, self.a = peer, name, action
+        self.T = peer.T
+        self._send = peer.client(f"{name}/_action/send_goal", f"{action}_SendGoal")
+        self._result = peer.client(f"{name}/_action/get_result", f"{action}_GetResult")
+        self._cancel = peer.client(f"{name}/_action/cancel_goal", types.CANCEL)
+        self.feedback = peer.subscription(f"{name}/_action/feedback", f"{action}_FeedbackMessage")
+        self.statuses: list[tuple[float, dict[bytes, int]]] = []
+        self.published: list[tuple[float, dict[bytes, int]]] = []
+        key, _ = peer._endpoint("MS", f"{name}/_action/status", types.STATUS, wire.QOS_LATCHED)
+
+        def on_status(s: zenoh.Sample) -> None:
+            now = time.monotonic()
+            att = wire.Attachment.parse(s.attachment.to_bytes() if s.attachment is not None else None)
+            msg = peer.ts.deserialize_cdr(s.payload.to_bytes(), types.STATUS)
+            statuses = {bytes(st.goal_info.goal_id.uuid): int(st.status) for st in msg.status_list}
+            self.statuses.append((now, statuses))
+            self.published.append((att.timestamp_ns * 1e-9, statuses))
+
+        peer._keep.append(zext.declare_advanced_subscriber(peer.session, key, on_status,
+                                                           history=zext.HistoryConfig(detect_late_publishers=True),
+                                                           subscriber_detection=True))
+
+    def uuid(self, gid: bytes) -> Any:
+        return self.T["unique_identifier_msgs/msg/UUID"](uuid=np.frombuffer(gid, dtype=np.uint8).copy())
+
+    def send(self, goal: Any, gid: bytes | None = None) -> tuple[bytes, bool]:
+        """(goal id, accepted) of a goal message."""
+        gid = gid or np.random.default_rng().integers(0, 256, 16, dtype=np.uint8).tobytes()
+        _, resp, _ = self._send(self.T[f"{self.a}_SendGoal_Request"](goal_id=self.uuid(gid), goal=goal))
+        return gid, bool(resp.accepted)
+
+    def result(self, gid: bytes, timeout: float = 60.0) -> tuple[int, Any]:
+        """(status, result) once the goal ended."""
+        _, resp, _ = self._result(self.T[f"{self.a}_GetResult_Request"](goal_id=self.uuid(gid)), timeout=timeout)
+        return int(resp.status), resp.result
+
+    def cancel(self, gid: bytes) -> Any:
+        info = self.T["action_msgs/msg/GoalInfo"](goal_id=self.uuid(gid),
+                                                  stamp=self.T["builtin_interfaces/msg/Time"](sec=0, nanosec=0))
+        return self._cancel(self.T[f"{types.CANCEL}_Request"](goal_info=info))[1]
+
+    def status_time(self, gid: bytes, status: int, timeout: float = 5.0) -> float:
+        """When status ``status`` of goal ``gid`` was first seen, waiting for it up to ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while status not in (seen := self.status_times(gid)):
+            assert time.monotonic() < deadline, f"goal {gid.hex()} never had status {status}; it had {seen}"
+            time.sleep(0.01)
+        return seen[status]
+
+    def published_at(self, gid: bytes, status: int) -> float | None:
+        """When (wall clock, s) the first status array with goal ``gid`` in ``status`` was published."""
+        return min((t for t, st in list(self.published) if st.get(gid) == status), default=None)
+
+    def status_times(self, gid: bytes) -> dict[int, float]:
+        """The first time each status of goal ``gid`` was seen."""
+        out: dict[int, float] = {}
+        for t, statuses in list(self.statuses):
+            if gid in statuses:
+                out.setdefault(statuses[gid], t)
+        return out
