@@ -184,6 +184,17 @@ def test_goals_the_gateway_cannot_walk_are_rejected(stack):
     assert not nav.send(nav_goal(peer, 1.0, 0.0, tree="<root/>"))[1]
 
 
+def test_a_goal_beyond_the_navigations_reach_ends_aborted_at_once_with_its_reason(stack):
+    _, _, peer, nav, _, _, _ = stack
+    t0 = time.monotonic()
+    gid, ok = nav.send(nav_goal(peer, 2000.0, 0.0))
+    assert ok
+    status, result = nav.result(gid, timeout=10)
+    assert time.monotonic() - t0 < 2.0
+    assert status == ABORTED and result.error_code == 204, (status, result.error_code, result.error_msg)
+    assert "beyond the navigation's reach" in result.error_msg
+
+
 @pytest.mark.serial
 def test_a_reached_goal_succeeds_only_once_the_robot_stands_there(stack):
     _, _, peer, nav, _, robot, _ = stack
