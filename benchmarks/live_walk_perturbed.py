@@ -162,6 +162,7 @@ class Observer:
         self.feedback: list[tuple[float, dict[str, Any]]] = []
         self.nav_first: float | None = None
         self.nav_end: float | None = None
+        self.nav_messages: list[str] = []  # the navigation's messages, as its progress said them
         self._session: Any = None
         self._subs: list[Any] = []
         self._stop = threading.Event()
@@ -220,6 +221,9 @@ class Observer:
         with self._lock:
             if self.nav_first is None:
                 self.nav_first = now
+            msg = progress.get("message") if isinstance(progress, dict) else None
+            if msg and (not self.nav_messages or self.nav_messages[-1] != msg):
+                self.nav_messages = (self.nav_messages + [str(msg)])[-20:]
             if isinstance(progress, dict) and progress.get("state") in FINAL_STATES and self.nav_end is None:
                 self.nav_end = now
 

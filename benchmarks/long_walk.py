@@ -257,7 +257,7 @@ def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any)
     landings = landings_from_feet(feet)
     judged = judge_walk(world, landings, [], Limits.from_params(params))
     return {"reached": error is not None and error <= GOAL_TOLERANCE, "goal_error_m": error, "end_xy": end,
-            "events": [str(e)[:200] for e in nav.get("events") or []][-8:],
+            "events": [str(e)[:200] for e in nav.get("events") or observer.nav_messages][-8:],
             "distance_m": path_length([centre(f) for _, f in feet]), "duration_s": nav.get("duration_s"),
             "walks": nav.get("walks"), "wait_total_s": nav.get("wait_s"), "wait_max_s": nav.get("max_wait_s"),
             "replan_ms": [float(v) for v in nav.get("replan_ms") or []], "body_path_ms": body,
