@@ -23,11 +23,9 @@ from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.footholds import could_stand
 
 
-def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.ndarray,
-                    lookahead: float) -> np.ndarray:
-    """(N,) heading from each node to the node ``lookahead`` metres further along its shortest path (NaN if none)."""
-    n = len(dist)
-    ahead = np.arange(n)
+def _carrot_ahead(dist: np.ndarray, pred: np.ndarray, lookahead: float) -> np.ndarray:
+    """(N,) the node ``lookahead`` metres further along each node's shortest path (itself at the goal or off it)."""
+    ahead = np.arange(len(dist))
     finite = np.where(np.isfinite(dist), dist, -np.inf)
     for _ in range(64):
         nxt = pred[ahead]
@@ -36,8 +34,46 @@ def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.n
         if not move.any():
             break
         ahead = np.where(move, nxt, ahead)
+    return ahead
+
+
+def _carrot_heading(dist: np.ndarray, pred: np.ndarray, cx: np.ndarray, cy: np.ndarray,
+                    lookahead: float) -> np.ndarray:
+    """(N,) heading from each node to the node ``lookahead`` metres further along its shortest path (NaN if none)."""
+    n = len(dist)
+    ahead = _carrot_ahead(dist, pred, lookahead)
     heading = np.arctan2(cy[ahead] - cy, cx[ahead] - cx)
     return np.where((ahead != np.arange(n)) & np.isfinite(dist), heading, np.nan)
+
+
+def standable_bearing(bearing: np.ndarray, normal: np.ndarray, max_pitch: float, max_roll: float) -> np.ndarray:
+    """Each bearing turned the least a sole must turn to stand within ``max_pitch`` and ``max_roll`` on ground of
+    unit ``normal`` (N, 3) (NaN bearings stay NaN; flat enough ground, or ground too steep at any heading, keeps
+    its bearing).
+
+    The sole's pitch is atan(tan(slope) cos(phi)) and its roll asin(sin(slope) sin(phi)), phi its heading off the
+    fall line (``align_soles``): on a slope over ``max_pitch`` it must face at least acos(tan(max_pitch) /
+    tan(slope)) off the fall line, over ``max_roll`` at most asin(sin(max_roll) / sin(slope)); the bearing is
+    turned to 0.1 rad inside a limit that binds. A bearing within 0.15 rad of the fall line turns to the left of it, so
+    noisy normals on one ramp pull one way."""
+    nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
+    horiz = np.hypot(nx, ny)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tan_s = horiz / nz
+        lo = np.arccos(np.clip(math.tan(max_pitch) / tan_s, 0.0, 1.0))
+        hi = np.arcsin(np.clip(math.sin(max_roll) / horiz, 0.0, 1.0))
+        fall = np.arctan2(ny, nx)
+        off = wrap_angle(bearing - fall)
+        line = np.where(off > 0.5 * math.pi, off - math.pi, np.where(off <= -0.5 * math.pi, off + math.pi, off))
+        # aim a tenth of a radian inside the range (normals vary, and the feet turn by whole yaw bins)
+        mid, feasible = 0.5 * (lo + hi), lo <= hi
+        lo = np.where(lo > 0.0, np.minimum(lo + 0.1, mid), lo)
+        hi = np.where(hi < 0.5 * math.pi, np.maximum(hi - 0.1, mid), hi)
+        u = np.abs(line)
+        side = np.where((line < 0.0) & ~((u < lo) & (u < 0.15)), -1.0, 1.0)
+        turn = side * np.clip(u, lo, hi) - line
+        fix = np.isfinite(bearing) & np.isfinite(tan_s) & (nz > 0) & feasible & (turn != 0.0)
+    return np.where(fix, wrap_angle(bearing + turn), bearing)
 
 
 def require_connected(ctx: PlanningContext, lookup_around: Callable[[int, float, float, float], float]) -> None:
@@ -90,7 +126,8 @@ class TerrainGuide:
     two feet's remaining turns, h = scale * (distance_cost / 2 * D + step_cost * (max(D / (2 max_step),
     T / max_turn) + steps that remain at least)) + diff_angle_cost * T, plus, when ``heading_cost`` > 0, a
     pull to face the point ``heading_distance`` ahead on the shortest path while the goal is farther than
-    that. There T counts rotate-translate-rotate turns (face the path, then turn with it to the goal
+    that (on ground steeper than the robot's pitch or roll limit, the heading a sole can stand at there:
+    ``_on_slopes``). There T counts rotate-translate-rotate turns (face the path, then turn with it to the goal
     heading), so turning towards the goal heading before the path does gains nothing (walking forward is the
     robot's fast gait; these terms are not admissible and only shape the search).
 
@@ -107,6 +144,8 @@ class TerrainGuide:
         self.edge = float(self.setting(params, "edge_length", 0.30))
         self.swing_clear = params.get_float("step/max_swing_height", 0.35) - 0.05
         self.max_dz = params.get_float("max_step_height", 0.20)
+        self.max_pitch = params.get_float("max_pitch", 0.35)
+        self.max_roll = params.get_float("max_roll", 0.35)
         xs = params.get_floats("step_range/x")
         self.step_cost = float(self.setting(params, "step_cost",
                                             params.get_float("const_step_cost_estimator/step_cost", 0.1)))
@@ -168,8 +207,38 @@ class TerrainGuide:
         self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
         self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
                         for d, p in zip(dist, pred)] if self.heading_cost else None
+        if self.heading is not None and ctx.terrain is not None and ctx.mode != "2d":
+            self.heading = self._on_slopes(ctx, gx.ravel(), gy.ravel(), ok, dist, pred)
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
+
+    def _on_slopes(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, ok: np.ndarray, dist: np.ndarray,
+                   pred: np.ndarray) -> list[np.ndarray]:
+        """The carrot headings turned, on ground too steep to face down or up, to the nearest heading a sole stands
+        at within the pitch and roll limits (``standable_bearing``). A cell before such ground (a step pair, half
+        the heading distance or the heading distance on along its path) takes that ground's normal, so the pull
+        turns the feet before the slope and keeps them turned over a short flat stretch between two slopes; a
+        cell without a carrot heading gets the bearing to the goal foot turned so."""
+        normal = np.full((len(x), 3), np.nan)
+        flat_ok = ok.ravel()
+        normal[flat_ok] = ctx.terrain.normals_at(np.column_stack([x[flat_ok], y[flat_ok]]))
+        with np.errstate(invalid="ignore"):
+            steep_here = np.abs(normal[:, 2]) < math.cos(min(self.max_pitch, self.max_roll))
+        out = []
+        for leg, heading in enumerate(self.heading):
+            steep = steep_here
+            g = ctx.goal_foot(leg)
+            b = heading.ravel()
+            b = np.where(np.isfinite(b), b, np.arctan2(g.y - y, g.x - x))
+            use = normal.copy()
+            for look in sorted({2.0 * self.max_step, 0.5 * self.heading_near, self.heading_near}):
+                ahead = _carrot_ahead(dist[leg], pred[leg], look)
+                take = ~steep & steep[ahead]
+                use[take] = normal[ahead[take]]
+                steep = steep | take
+            turned = standable_bearing(b, use, self.max_pitch, self.max_roll)
+            out.append(np.where(turned != b, turned, heading.ravel()).reshape(heading.shape))
+        return out
 
     def _off_path(self, path: np.ndarray | None) -> np.ndarray | np.float64:
         """Per cell, how many times longer a link counts for being off the request's body path ((N, 2) x, y;
