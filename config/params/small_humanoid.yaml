@@ -54,5 +54,5 @@ parameter_sets:
     goal_tolerance: {xy: 0.03, yaw: 0.1}
     start_tolerance: {z: 0.03, intrusion: 0.015}
     const_step_cost_estimator: {step_cost: 0.05}
-    informed_heuristic: {resolution: 0.04, edge_length: 0.12, step_cost: 0.05, heading_cost: 0.3}
+    informed_heuristic: {step_cost: 0.05, heading_cost: 0.3}   # its guide grid follows its 0.07 m sole and 0.15 m step
     euclidean_step_cost_estimator: {rotation_weight: 0.2}

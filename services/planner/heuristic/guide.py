@@ -117,7 +117,7 @@ class TerrainGuide:
 
     Cost-to-go over the terrain's traversable cells, computed once per request.
 
-    A coarse grid (``resolution``) samples the map; two known cells up to ``edge_length`` apart are linked
+    A coarse grid (``resolution``, by default from the sole's width) samples the map; two known cells up to ``edge_length`` apart are linked
     when their heights differ by at most the max step height (in 2D mode: when neither is occupied). Each link
     is longer by how much slower the robot walks where the terrain crowds its upper body (``_narrow_factor``),
     so the path keeps to the middle of corridors and swings wide round corners. A Dijkstra from each goal
@@ -140,8 +140,12 @@ class TerrainGuide:
         self.setting = setting
 
     def configure(self, params: ParameterSet) -> None:
-        self.res = float(self.setting(params, "resolution", 0.08))
-        self.edge = float(self.setting(params, "edge_length", 0.30))
+        # by default the grid follows the robot: cells of 4/7 of the sole's width, links of 0.8 of its longest step
+        # and at least three cells (so they run in 16 directions): atlas 0.08 m and 0.30 m, a kid-sized robot's
+        # 0.07 m sole and 0.15 m step 0.04 m and 0.12 m
+        self.res = float(self.setting(params, "resolution", round(params.get_float("foot/size/y", 0.14) * 4 / 7, 4)))
+        self.edge = float(self.setting(params, "edge_length", round(max(0.8 * max(params.get_floats("step_range/x")),
+                                                                        3.0 * self.res), 4)))
         self.swing_clear = params.get_float("step/max_swing_height", 0.35) - 0.05
         self.max_dz = params.get_float("max_step_height", 0.20)
         self.max_pitch = params.get_float("max_pitch", 0.35)
