@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from common.model.errors import ErrorCode
+from common.model.geometry import wrap_angle
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from common.pluginlib.plugins import PluginError
 from common.sim.worlds import World, box, ground, rasterize, step
@@ -303,3 +304,31 @@ def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tm
     seq = feet_sequence(res.plan)[1:]
     assert all(b.pose.relative_to(a.pose).x >= -1e-9 for a, b in zip(seq, seq[1:]))
     assert "forward_only" in res.stats["plugin_time"]
+
+
+def test_upper_body_bounds_over_the_lattice_window_answer_as_the_whole_map_does(params):
+    """The body check keeps bounds only over the map its request's lattice can reach; every box centred on that
+    lattice gets the whole map's answer, and a step off it (a plan check's) falls back to the whole map."""
+    posts = World([ground(), box((1.0, 0.45, 0.75), (0.2, 0.2, 1.5)), box((2.4, -0.9, 0.75), (0.2, 0.2, 1.5)),
+                   box((3.6, 1.2, 0.75), (0.2, 0.2, 1.5))])
+    terrain = rasterize(posts, 0.02, (-1.0, 6.0), (-2.0, 2.0))
+    ctx = make_ctx(params, terrain)
+    ctx.lattice = Lattice.covering(0.02, 32, (0.0, 3.0), (-1.0, 1.0))
+    ub = configured(collision.UpperBodyCollisionCheck, params)
+    ub.prepare(ctx)
+    assert ub._hpad.shape[1] < terrain.height.shape[1] + 2  # a window, not the whole map
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        st = FootPose(RIGHT, float(rng.uniform(0.2, 2.8)), float(rng.uniform(-0.8, 0.8)), yaw=float(rng.uniform(-3, 3)))
+        b = batch_of(rng.uniform([-0.2, 0.15, -0.3], [0.35, 0.35, 0.4], (40, 3)), stance=st)
+        inside = (b.x >= 0.0) & (b.x <= 3.0) & (b.y >= -1.0) & (b.y <= 1.0)
+        b = b.subset(inside)
+        yaw = st.yaw + 0.5 * wrap_angle(b.yaw - st.yaw)
+        c, s = np.cos(yaw), np.sin(yaw)
+        cx = 0.5 * (b.x + st.x) + c * ub.shift[0] - s * ub.shift[1]
+        cy = 0.5 * (b.y + st.y) + s * ub.shift[0] + c * ub.shift[1]
+        want = collision.boxes_clear_reference(terrain, cx, cy, yaw, ub._u, ub._v, 0.5 * (b.z + st.z) + ub.min_height)
+        assert np.array_equal(ub.free(ctx, b), want)
+    assert not ub._whole
+    off = batch_of([(0.0, 0.22, 0.0)], stance=FootPose(RIGHT, 3.6, 1.0))  # beside the third post, off the lattice
+    assert not ub.free(ctx, off)[0] and ub._whole

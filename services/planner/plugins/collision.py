@@ -95,24 +95,52 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         self.spacing = float(self.setting(params, "spacing", 0.1))
 
     def prepare(self, ctx: PlanningContext) -> None:
+        """The terrain bounds ``box_clear`` reads, over the part of the map a box between two feet on this request's
+        lattice can reach (``_cover``: where its centres lie): a body lower than the map's height range (a small
+        robot's) would otherwise pay for the whole map's bounds on every request."""
         t = ctx.terrain
+        self._flat, self._cover, self._whole = True, None, False
+        if t is None or ctx.mode == "2d":
+            return
+        lat, grow = ctx.lattice, float(np.hypot(*self.shift))
+        self._cover = (lat.ix0 * lat.cell - grow, (lat.ix0 + lat.width - 1) * lat.cell + grow,
+                       lat.iy0 * lat.cell - grow, (lat.iy0 + lat.height - 1) * lat.cell + grow)
+        self._bounds(t, self._cover)
+
+    def _bounds(self, t: Any, cover: tuple[float, float, float, float] | None) -> None:
+        """The bounds of the map window boxes centred within ``cover`` (x0, x1, y0, y1; None: the whole map) read."""
+        height, self._origin = self._window(t, cover)
         self._flat = True
-        if t is not None and ctx.mode != "2d" and np.isfinite(t.height).any():
-            self._flat = float(np.nanmax(t.height) - np.nanmin(t.height)) < self.min_height
+        if np.isfinite(height).any():
+            self._flat = float(np.nanmax(height) - np.nanmin(height)) < self.min_height
         if not self._flat:
-            self._hpad = np.pad(np.asarray(t.height, np.float64), 1, constant_values=np.nan)
+            self._hpad = np.pad(np.asarray(height, np.float64), 1, constant_values=np.nan)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
             u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), self.size, self.spacing)
             self._u, self._v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
             self._wmax, self._reach = collision_kernel.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
+
+    def _window(self, t: Any, cover: tuple[float, float, float, float] | None) -> tuple[np.ndarray, tuple[float, float]]:
+        """(heights, origin) of the map cells any sample of a box centred within ``cover`` can read (bilinear
+        neighbours included: its samples lie within half its diagonal of the centre); the whole map for None. Past
+        the map's edge the window ends where the map does."""
+        res = t.resolution
+        h, w = t.height.shape
+        if cover is None:
+            return t.height, (t.origin[0], t.origin[1])
+        reach = 0.5 * float(np.hypot(*self.size)) + 3.0 * res
+        x0, x1, y0, y1 = cover[0] - reach, cover[1] + reach, cover[2] - reach, cover[3] + reach
+        c0 = min(max(int(np.floor((x0 - t.origin[0]) / res)), 0), w)
+        c1 = min(max(int(np.ceil((x1 - t.origin[0]) / res)) + 1, c0), w)
+        r0 = min(max(int(np.floor((y0 - t.origin[1]) / res)), 0), h)
+        r1 = min(max(int(np.ceil((y1 - t.origin[1]) / res)) + 1, r0), h)
+        return t.height[r0:r1, c0:c1], (t.origin[0] + c0 * res, t.origin[1] + r0 * res)
 
     def reads_swing_start(self, ctx: PlanningContext) -> bool:
         return False
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         grid = ctx.occupancy.get("body")
-        if grid is None and self._flat:
-            return np.ones(len(batch), bool)
         st = batch.stance
         yaw = st.yaw + 0.5 * wrap_angle(batch.yaw - st.yaw)
         c, s = np.cos(yaw), np.sin(yaw)
@@ -122,10 +150,17 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing)
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
         t = ctx.terrain
+        if self._cover is not None and len(cx) and not self._whole:
+            x0, x1, y0, y1 = self._cover
+            if not (cx.min() >= x0 and cx.max() <= x1 and cy.min() >= y0 and cy.max() <= y1):
+                self._whole = True  # a step off the request's lattice (a plan check): the whole map's bounds
+                self._bounds(t, None)
+        if self._flat:
+            return np.ones(len(batch), bool)
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
-        return collision_kernel.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution, t.origin[0], t.origin[1],
-                                 np.ascontiguousarray(cx, np.float64), np.ascontiguousarray(cy, np.float64),
-                                 np.ascontiguousarray(yaw, np.float64), self._u, self._v, limit)
-
+        return collision_kernel.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution,
+                                          self._origin[0], self._origin[1], np.ascontiguousarray(cx, np.float64),
+                                          np.ascontiguousarray(cy, np.float64), np.ascontiguousarray(yaw, np.float64),
+                                          self._u, self._v, limit)
 
 PLUGINS = [FootCollisionCheck, OccupancyGridCollisionCheck, UpperBodyCollisionCheck]

@@ -153,7 +153,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         t = ctx.terrain
         ip[fk.I_BODY] = 1
         fp[[fk.P_BODY_X, fk.P_BODY_Y, fk.P_BODY_MIN]] = body.shift[0], body.shift[1], body.min_height
-        fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, t.origin[0], t.origin[1]
+        fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, body._origin[0], body._origin[1]
         hpad, bmax, wmax, bu, bv = body._hpad, body._bmax, body._wmax, body._u, body._v
         ip[fk.I_BODY_REACH] = body._reach
     dyn = np.zeros((1, 1), np.float32)
