@@ -23,9 +23,10 @@ from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.footholds import could_stand
 
 
-def _carrot_ahead(dist: np.ndarray, pred: np.ndarray, lookahead: float) -> np.ndarray:
-    """(N,) the node ``lookahead`` metres further along each node's shortest path (itself at the goal or off it)."""
-    ahead = np.arange(len(dist))
+def _carrot_ahead(dist: np.ndarray, pred: np.ndarray, lookahead: float, start: np.ndarray | None = None) -> np.ndarray:
+    """(N,) the node ``lookahead`` metres further along each node's shortest path (itself at the goal or off it),
+    walked on from ``start`` (nodes at most that far along each path: a shorter lookahead's answer)."""
+    ahead = np.arange(len(dist)) if start is None else start
     finite = np.where(np.isfinite(dist), dist, -np.inf)
     for _ in range(64):
         nxt = pred[ahead]
@@ -228,15 +229,17 @@ class TerrainGuide:
         normal[flat_ok] = ctx.terrain.normals_at(np.column_stack([x[flat_ok], y[flat_ok]]))
         with np.errstate(invalid="ignore"):
             steep_here = np.abs(normal[:, 2]) < math.cos(min(self.max_pitch, self.max_roll))
+        if not steep_here.any():
+            return self.heading
         out = []
         for leg, heading in enumerate(self.heading):
             steep = steep_here
             g = ctx.goal_foot(leg)
             b = heading.ravel()
             b = np.where(np.isfinite(b), b, np.arctan2(g.y - y, g.x - x))
-            use = normal.copy()
+            use, ahead = normal.copy(), None
             for look in sorted({2.0 * self.max_step, 0.5 * self.heading_near, self.heading_near}):
-                ahead = _carrot_ahead(dist[leg], pred[leg], look)
+                ahead = _carrot_ahead(dist[leg], pred[leg], look, ahead)
                 take = ~steep & steep[ahead]
                 use[take] = normal[ahead[take]]
                 steep = steep | take
