@@ -32,6 +32,7 @@ serves every goal; a foot off the lattice's cells or bins (the start feet) gets 
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -87,19 +88,25 @@ class StepSet:
 
         The move is o1 + R(d1) o2, o1 in the mirrored polygon, o2 in the polygon, d1 the other foot's turn: its
         length is convex in o1 and o2, so the largest is at polygon vertices (each grown by the tolerance)."""
-        poly = np.asarray(self.polygon, float)
-        d1 = np.linspace(-self.yaw_hi, -self.yaw_lo, 721)
-        c, s = np.cos(d1)[:, None, None], np.sin(d1)[:, None, None]
-        o1x, o1y = poly[None, :, None, 0], -poly[None, :, None, 1]
-        o2x, o2y = poly[None, None, :, 0], poly[None, None, :, 1]
-        r = np.hypot(o1x + c * o2x - s * o2y, o1y + s * o2x + c * o2y).max()
-        gap = float(np.hypot(poly[:, 0], poly[:, 1]).max()) * (d1[1] - d1[0])
-        return float(r) + 2.0 * (self.tolerance + RASTER_SLACK) + gap
+        return _pair_reach(self)
 
     @property
     def pair_turn(self) -> float:
         """Largest yaw change of one foot over two consecutive steps (its mirrored range plus its own)."""
         return self.yaw_hi - self.yaw_lo
+
+
+@functools.lru_cache(maxsize=16)
+def _pair_reach(steps: StepSet) -> float:
+    """``StepSet.pair_reach``, computed once per step set (every request builds its step set anew)."""
+    poly = np.asarray(steps.polygon, float)
+    d1 = np.linspace(-steps.yaw_hi, -steps.yaw_lo, 721)
+    c, s = np.cos(d1)[:, None, None], np.sin(d1)[:, None, None]
+    o1x, o1y = poly[None, :, None, 0], -poly[None, :, None, 1]
+    o2x, o2y = poly[None, None, :, 0], poly[None, None, :, 1]
+    r = np.hypot(o1x + c * o2x - s * o2y, o1y + s * o2x + c * o2y).max()
+    gap = float(np.hypot(poly[:, 0], poly[:, 1]).max()) * (d1[1] - d1[0])
+    return float(r) + 2.0 * (steps.tolerance + RASTER_SLACK) + gap
 
 
 @dataclass(frozen=True)
