@@ -35,6 +35,8 @@ parameters:
   step/max_swing_height: {type: number, min: 0, max: 2}
   step/duration: {type: number, exclusive_min: 0, max: 10}
   step/sway_duration: {type: number, min: 0, max: 10}
+  swing/clearance: {type: number, min: 0, max: 1}
+  swing/max_waypoints: {type: integer, min: 2, max: 4}
   foot_contact_support/minimal_support: {type: number, min: 0, max: 1}
   foot_contact_support/max_intrusion_z: {type: number, min: 0, max: 1}
   foot_contact_support/max_ground_clearance: {type: number, min: 0, max: 1}

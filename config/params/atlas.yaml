@@ -22,10 +22,13 @@ parameter_sets:
       cell_size: 0.02
       num_angle_bins: 32
     step:
-      swing_height: 0.10
+      swing_height: 0.05    # the flat apex: the swing planner raises it only where the terrain needs
       max_swing_height: 0.35
       duration: 0.63
       sway_duration: 0.10
+    swing:   # the swing planner (swept_sole_swing): the sole's box swept along the path clears the map by this
+      clearance: 0.05
+      max_waypoints: 4
     foot_contact_support:
       minimal_support: 0.85
       max_intrusion_z: 0.01

@@ -22,10 +22,13 @@ parameter_sets:
       cell_size: 0.01
       num_angle_bins: 32
     step:
-      swing_height: 0.04
+      swing_height: 0.04    # the flat apex: the swing planner raises it only where the terrain needs
       max_swing_height: 0.08
       duration: 0.4
       sway_duration: 0.05
+    swing:   # the swing planner (swept_sole_swing): the sole's box swept along the path clears the map by this
+      clearance: 0.04
+      max_waypoints: 4
     foot_contact_support:
       minimal_support: 0.85
       max_intrusion_z: 0.005

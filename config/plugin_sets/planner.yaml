@@ -12,6 +12,7 @@ plugin_sets:
     step_dynamics_post_process: none
     default_step_plan_msg: none
     body_path: grid_body_path
+    swing: swept_sole_swing
   rtr:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -25,6 +26,7 @@ plugin_sets:
     step_dynamics_post_process: none
     default_step_plan_msg: none
     body_path: grid_body_path
+    swing: swept_sole_swing
   classic:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -37,6 +39,7 @@ plugin_sets:
     step_dynamics_post_process: none
     default_step_plan_msg: none
     body_path: grid_body_path
+    swing: swept_sole_swing
   planner_2d:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -50,6 +53,7 @@ plugin_sets:
     step_dynamics_post_process: none
     default_step_plan_msg: none
     body_path: grid_body_path
+    swing: swept_sole_swing
   travel_time:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -61,6 +65,7 @@ plugin_sets:
     step_dynamics_post_process: none
     default_step_plan_msg: none
     body_path: grid_body_path
+    swing: swept_sole_swing
   thormang3:
     elevation_terrain_model: none
     reachability_state_generator: none
@@ -74,3 +79,4 @@ plugin_sets:
     step_dynamics_post_process: none
     thormang3_step_plan_msg: none
     body_path: grid_body_path
+    swing: swept_sole_swing

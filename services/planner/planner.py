@@ -418,6 +418,8 @@ class Planner:
                         else -1, final_epsilon=eps, planning_time=elapsed)
         for plug in plugins.post:
             plan = plug.process_plan(env.ctx, plan)
+        if plugins.swing is not None:
+            plan = plugins.swing.plan_swings(env.ctx, plan, befores)
         for s, before, stance in zip(plan.steps, befores, stances):
             s.data.pop("_before", None)
             if plugins.msg is not None:

@@ -262,6 +262,18 @@ class BodyPathPlanner(PlannerPlugin):
         raise NotImplementedError
 
 
+class SwingPlanner(PlannerPlugin):
+    """Plans the swinging foot's path of every step of a finished plan (one per set): ``Step.swing_path`` from
+    lift-off to touchdown and ``Step.swing_height``, its apex over the higher foothold. Called after the
+    post-processing plugins, before the step message plugin fills the robot's data."""
+
+    singleton = True
+
+    def plan_swings(self, ctx: PlanningContext, plan: StepPlan, before: list[FootPose]) -> StepPlan:
+        """Fill each step's swing; ``before[i]`` is where step i's swing foot starts."""
+        raise NotImplementedError
+
+
 PLUGIN_TYPES: tuple[type[PlannerPlugin], ...] = (
     StateGeneratorPlugin, ReachabilityPlugin, StepCostEstimatorPlugin, HeuristicPlugin, CollisionCheckPlugin,
-    PostProcessPlugin, StepPlanMsgPlugin, TerrainModelPlugin, BodyPathPlanner)
+    PostProcessPlugin, StepPlanMsgPlugin, TerrainModelPlugin, BodyPathPlanner, SwingPlanner)

@@ -16,10 +16,11 @@ def default_plugin_classes() -> list[type]:
         state_generators,
         step_costs,
         step_plan_msg,
+        swing,
         terrain_model,
     )
     mods = (state_generators, reachability, step_costs, heuristics, informed_heuristic, collision, post_process, step_plan_msg,
-            terrain_model, body_path)
+            terrain_model, body_path, swing)
     return [c for m in mods for c in m.PLUGINS]
 
 

@@ -31,6 +31,7 @@ from services.planner.core.plugin_types import (
     StateGeneratorPlugin,
     StepCostEstimatorPlugin,
     StepPlanMsgPlugin,
+    SwingPlanner,
     TerrainModelPlugin,
 )
 from services.planner.core.state import FootPose, StepBatch, other
@@ -56,17 +57,19 @@ class PluginSnapshot:
     msg: StepPlanMsgPlugin | None
     terrain: TerrainModelPlugin | None
     body: BodyPathPlanner | None = None
+    swing: SwingPlanner | None = None
 
     @classmethod
     def of(cls, m: PluginManager) -> PluginSnapshot:
         return cls(m.get_plugins(StateGeneratorPlugin), m.get_plugins(ReachabilityPlugin),
                    m.get_plugins(StepCostEstimatorPlugin), m.get_plugins(HeuristicPlugin),
                    m.get_plugins(CollisionCheckPlugin), m.get_plugins(PostProcessPlugin),
-                   m.get_plugin(StepPlanMsgPlugin), m.get_plugin(TerrainModelPlugin), m.get_plugin(BodyPathPlanner))
+                   m.get_plugin(StepPlanMsgPlugin), m.get_plugin(TerrainModelPlugin), m.get_plugin(BodyPathPlanner),
+                   m.get_plugin(SwingPlanner))
 
     def all(self) -> list[Any]:
         out = (self.generators + self.reachability + self.collisions + self.post + self.costs + self.heuristics
-               + [p for p in (self.msg, self.terrain, self.body) if p is not None])
+               + [p for p in (self.msg, self.terrain, self.body, self.swing) if p is not None])
         seen, uniq = set(), []
         for p in out:
             if id(p) not in seen:
@@ -84,7 +87,7 @@ class PluginSnapshot:
 
         return PluginSnapshot(*([own(p) for p in group] for group in (self.generators, self.reachability, self.costs,
                                                                      self.heuristics, self.collisions, self.post)),
-                              own(self.msg), own(self.terrain), own(self.body))
+                              own(self.msg), own(self.terrain), own(self.body), own(self.swing))
 
     def missing(self) -> list[str]:
         need = {"StateGeneratorPlugin": self.generators, "TerrainModelPlugin": self.terrain}

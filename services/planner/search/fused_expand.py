@@ -7,7 +7,7 @@ checks that both searches expand the same states and return the same plan):
   ``ElevationTerrainModel`` validity, ``StepBoundaryCost``, and the constant, euclidean and ground-contact costs;
 - ``_grids_clear``: ``FootCollisionCheck`` and ``OccupancyGridCollisionCheck``;
 - ``_clear``: ``UpperBodyCollisionCheck`` (``collision_kernel.box_clear``, shared) and
-  ``StepDynamicsPostProcess``'s swing limit (``post_process_kernel.band_max``, shared);
+  ``StepDynamicsPostProcess``'s swing limit (``swing_kernel.swept_top``, shared);
 - ``expand``: ``FootstepEnvironment.expand``, with ``InformedHeuristic`` (``informed_heuristic_kernel.admissible``,
   shared) and ``TerrainGuide`` (``guide_kernel.guide``, shared).
 A change to one of those plugins' rules belongs here too.
@@ -23,7 +23,7 @@ from services.planner.core.lattice_kernels import snap_unique
 from services.planner.core.numba_math import wrap_angle
 from services.planner.heuristic import guide_kernel
 from services.planner.placement import store_kernels as placement_kernels
-from services.planner.plugins import collision_kernel, informed_heuristic_kernel, post_process_kernel
+from services.planner.plugins import collision_kernel, informed_heuristic_kernel, swing_kernel
 from services.planner.search.fused_layout import (
     DX,
     DY,
@@ -76,6 +76,7 @@ from services.planner.search.fused_layout import (
     P_BODYG_RES,
     P_CELL,
     P_CONTACT_MIN,
+    P_DYN_HALF,
     P_DYN_OX,
     P_DYN_OY,
     P_DYN_RES,
@@ -342,11 +343,12 @@ def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
         for i in range(n):
             ok[i] = ok[i] and free[i]
     if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
-        bx, by, bz = bf[1], bf[2], bf[3]
-        top = post_process_kernel.band_max(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], bx, by,
-                               np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]))
+        bx, by, bz, byaw = bf[1], bf[2], bf[3], bf[6]
+        top = swing_kernel.swept_top(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], fp[P_DYN_HALF],
+                                     bx, by, byaw, np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]),
+                                     np.ascontiguousarray(b[YAW]))
         for i in range(n):
-            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN] if math.isfinite(top[i]) else 0.0
+            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN]
             ok[i] = ok[i] and max(fp[P_SWING], need) <= fp[P_MAX_SWING]
     return ok
 

@@ -48,7 +48,7 @@ COMPILED_RULES: dict[type, str] = {
     FootCollisionCheck: "search/fused_expand._grids_clear",
     OccupancyGridCollisionCheck: "search/fused_expand._grids_clear",
     UpperBodyCollisionCheck: "plugins/collision_kernel.box_clear",
-    StepDynamicsPostProcess: "plugins/post_process_kernel.band_max",
+    StepDynamicsPostProcess: "plugins/swing_kernel.swept_top",
     InformedHeuristic: "plugins/informed_heuristic_kernel.admissible",
     ElevationTerrainModel: "plugins/elevation_place_kernel.place_soles",
 }
@@ -161,11 +161,12 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     if post is not None:
         ip[fk.I_HAS_DYN] = 1
         fp[[fk.P_SWING, fk.P_MARGIN, fk.P_MAX_SWING]] = post.swing, post.margin, post.max_swing
-        if post._grid is not None:
+        g = post._grid
+        if g is not None:
             ip[fk.I_DYN_GRID] = 1
-            fp[[fk.P_DYN_OX, fk.P_DYN_OY, fk.P_DYN_RES, fk.P_DYN_STEP]] = (post._origin[0], post._origin[1],
-                                                                           post._res, post._step)
-            dyn = np.ascontiguousarray(post._grid, np.float32)
+            fp[[fk.P_DYN_OX, fk.P_DYN_OY, fk.P_DYN_RES, fk.P_DYN_STEP, fk.P_DYN_HALF]] = (g.origin[0], g.origin[1],
+                                                                                          g.res, g.ds, g.half)
+            dyn = np.ascontiguousarray(g.grid, np.float32)
     for c in p.costs:
         if isinstance(c, ConstStepCost):
             fp[fk.P_STEP_COST] = c.step_cost
