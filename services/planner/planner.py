@@ -289,6 +289,7 @@ class Planner:
                 ctx, params, f"no sequence of valid steps reaches the goal{extra} ({res.expansions} states expanded)",
                 not extra, env if res.expansions <= 1 else None), stats, partial)
         plan = self._build_plan(env, res.path, request, params, plugins, res.epsilon, elapsed)
+        stats["plugin_time"] = dict(env.timer.seconds)
         if res.status == "cancelled":
             return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",
                             stats, plan)
@@ -419,7 +420,9 @@ class Planner:
         for plug in plugins.post:
             plan = plug.process_plan(env.ctx, plan)
         if plugins.swing is not None:
+            t0 = time.perf_counter()
             plan = plugins.swing.plan_swings(env.ctx, plan, befores)
+            env.timer.add(plugins.swing.name, time.perf_counter() - t0)
         for s, before, stance in zip(plan.steps, befores, stances):
             s.data.pop("_before", None)
             if plugins.msg is not None:

@@ -15,9 +15,10 @@ class StepDynamicsPostProcess(PostProcessPlugin):
 
     The clearance is the swing planner's rule (``swing_clearance``: the sole's box swept from the start foothold
     to the candidate, turning evenly, over the map with unknown cells as obstacles); steps that would need more
-    than ``max_swing_height`` are rejected during the search, so the swing planner can clear every step kept.
+    than ``max_swing_height`` are rejected during the search, so the swing planner can clear every step kept. The
+    swing height it reports is a bound (``swing_kernel.swept_bound``); the swing planner's apex replaces it.
 
-    Compiled search: calls ``plugins/swing_kernel.swept_top`` too (one copy of the arithmetic).
+    Compiled search: calls ``plugins/swing_kernel.swept_within`` too (one copy of the arithmetic).
     """
 
     lookup_name = "step_dynamics_post_process"
@@ -37,6 +38,7 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         lat = ctx.lattice
         lo = (lat.ix0 * lat.cell, lat.iy0 * lat.cell)
         self._grid = clearance_grid(t, lo, (lo[0] + lat.width * lat.cell, lo[1] + lat.height * lat.cell), self.foot)
+        ctx.cache["swing_clearance"] = self._grid
 
     def required(self, top: np.ndarray, z0: np.ndarray | float, z1: np.ndarray) -> np.ndarray:
         """Swing height over the higher foothold that clears ``top`` by the margin (at least the default)."""
@@ -52,9 +54,11 @@ class StepDynamicsPostProcess(PostProcessPlugin):
             batch.swing_height[:] = self.swing
             return None
         b = batch.before
-        top = self._grid.swept_top(b.x, b.y, b.yaw, batch.x, batch.y, batch.yaw)
-        batch.swing_height[:] = self.required(top, b.z, batch.z)
-        return batch.swing_height <= self.max_swing
+        limit = np.maximum(b.z, batch.z) + self.max_swing - self.margin
+        ok = self._grid.within(b.x, b.y, b.yaw, batch.x, batch.y, batch.yaw, limit)
+        top = self._grid.swept_bound(b.x, b.y, b.yaw, batch.x, batch.y, batch.yaw)
+        batch.swing_height[:] = np.minimum(self.required(top, b.z, batch.z), max(self.max_swing, self.swing))
+        return ok & (self.swing <= self.max_swing)
 
     def process_plan(self, ctx: PlanningContext, plan: StepPlan) -> StepPlan:
         for s in plan.steps:

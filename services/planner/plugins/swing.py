@@ -58,8 +58,13 @@ class SweptSoleSwing(SwingPlanner):
         self.max_waypoints = int(self.setting(params, "max_waypoints", params.get_int("swing/max_waypoints", 4)))
 
     def _grid_for(self, ctx: PlanningContext, points: np.ndarray) -> ClearanceGrid:
+        """The request's grid when the in-search limit built one for this sole, else one round ``points``."""
+        g = ctx.cache.get("swing_clearance")
         lo, hi = points.min(axis=0), points.max(axis=0)
-        return clearance_grid(ctx.terrain, (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), self.foot)
+        if isinstance(g, ClearanceGrid) and g.foot == self.foot:
+            return g
+        return clearance_grid(ctx.terrain, (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), self.foot,
+                              with_bound=False)
 
     def plan_swings(self, ctx: PlanningContext, plan: StepPlan, before: list[FootPose]) -> StepPlan:
         if ctx.terrain is None or ctx.mode == "2d" or not plan.steps:

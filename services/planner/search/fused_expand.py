@@ -7,7 +7,7 @@ checks that both searches expand the same states and return the same plan):
   ``ElevationTerrainModel`` validity, ``StepBoundaryCost``, and the constant, euclidean and ground-contact costs;
 - ``_grids_clear``: ``FootCollisionCheck`` and ``OccupancyGridCollisionCheck``;
 - ``_clear``: ``UpperBodyCollisionCheck`` (``collision_kernel.box_clear``, shared) and
-  ``StepDynamicsPostProcess``'s swing limit (``swing_kernel.swept_top``, shared);
+  ``StepDynamicsPostProcess``'s swing limit (``swing_kernel.swept_within``, shared);
 - ``expand``: ``FootstepEnvironment.expand``, with ``InformedHeuristic`` (``informed_heuristic_kernel.admissible``,
   shared) and ``TerrainGuide`` (``guide_kernel.guide``, shared).
 A change to one of those plugins' rules belongs here too.
@@ -77,10 +77,12 @@ from services.planner.search.fused_layout import (
     P_CELL,
     P_CONTACT_MIN,
     P_DYN_HALF,
+    P_DYN_LEN,
     P_DYN_OX,
     P_DYN_OY,
     P_DYN_RES,
     P_DYN_STEP,
+    P_DYN_WID,
     P_EUC_ROT,
     P_EUC_W,
     P_FOOT_OX,
@@ -343,13 +345,16 @@ def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
         for i in range(n):
             ok[i] = ok[i] and free[i]
     if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
-        bx, by, bz, byaw = bf[1], bf[2], bf[3], bf[6]
-        top = swing_kernel.swept_top(dyn, fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP], fp[P_DYN_HALF],
-                                     bx, by, byaw, np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]),
-                                     np.ascontiguousarray(b[YAW]))
+        bz = bf[3]
+        lim = np.empty(n)
         for i in range(n):
-            need = top[i] - max(bz, b[Z, i]) + fp[P_MARGIN]
-            ok[i] = ok[i] and max(fp[P_SWING], need) <= fp[P_MAX_SWING]
+            lim[i] = max(bz, b[Z, i]) + fp[P_MAX_SWING] - fp[P_MARGIN]
+        clear = swing_kernel.swept_within(dyn[1], dyn[0], fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP],
+                                          fp[P_DYN_HALF], fp[P_DYN_LEN], fp[P_DYN_WID], bf[1], bf[2], bf[6],
+                                          np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]),
+                                          np.ascontiguousarray(b[YAW]), lim)
+        for i in range(n):
+            ok[i] = ok[i] and clear[i] and fp[P_SWING] <= fp[P_MAX_SWING]
     return ok
 
 

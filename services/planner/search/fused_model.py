@@ -48,7 +48,7 @@ COMPILED_RULES: dict[type, str] = {
     FootCollisionCheck: "search/fused_expand._grids_clear",
     OccupancyGridCollisionCheck: "search/fused_expand._grids_clear",
     UpperBodyCollisionCheck: "plugins/collision_kernel.box_clear",
-    StepDynamicsPostProcess: "plugins/swing_kernel.swept_top",
+    StepDynamicsPostProcess: "plugins/swing_kernel.swept_within",
     InformedHeuristic: "plugins/informed_heuristic_kernel.admissible",
     ElevationTerrainModel: "plugins/elevation_place_kernel.place_soles",
 }
@@ -156,7 +156,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, t.origin[0], t.origin[1]
         hpad, bmax, wmax, bu, bv = body._hpad, body._bmax, body._wmax, body._u, body._v
         ip[fk.I_BODY_REACH] = body._reach
-    dyn = np.zeros((1, 1), np.float32)
+    dyn = np.zeros((2, 1, 1), np.float32)
     post, _ = _one(p.post, StepDynamicsPostProcess, "")
     if post is not None:
         ip[fk.I_HAS_DYN] = 1
@@ -164,9 +164,9 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         g = post._grid
         if g is not None:
             ip[fk.I_DYN_GRID] = 1
-            fp[[fk.P_DYN_OX, fk.P_DYN_OY, fk.P_DYN_RES, fk.P_DYN_STEP, fk.P_DYN_HALF]] = (g.origin[0], g.origin[1],
-                                                                                          g.res, g.ds, g.half)
-            dyn = np.ascontiguousarray(g.grid, np.float32)
+            fp[[fk.P_DYN_OX, fk.P_DYN_OY, fk.P_DYN_RES, fk.P_DYN_STEP, fk.P_DYN_HALF, fk.P_DYN_LEN, fk.P_DYN_WID]] = (
+                g.origin[0], g.origin[1], g.res, g.ds, g.half, g.foot[0], g.foot[1])
+            dyn = np.ascontiguousarray(np.stack([g.near, g.bound]), np.float32)
     for c in p.costs:
         if isinstance(c, ConstStepCost):
             fp[fk.P_STEP_COST] = c.step_cost

@@ -8,7 +8,7 @@ from services.planner.heuristic.footholds_kernel import samples_fit
 from services.planner.heuristic.guide_kernel import guide
 from services.planner.plugins.collision_kernel import box_clear
 from services.planner.plugins.informed_heuristic_kernel import admissible
-from services.planner.plugins.swing_kernel import sole_tops, swept_top
+from services.planner.plugins.swing_kernel import sole_tops, swept_bound, swept_within
 
 _WARM = False
 
@@ -23,8 +23,10 @@ def warm_up() -> None:
                np.zeros(8, np.uint8), np.concatenate([[2.0, 0.0, 0.04, 1.0, 0.05, 0.1, 0.4, 0.4, 1.0, 1.0],
                                                       np.zeros(26)]), True, z2, z2, np.array([0.0, 0.0, 0.1]), 1000.0)
     guide(one, one, one, 0.0, 0.0, 0.0, z2, z2, True, 0.0, 0.0, 0.1, 0.0, 0.0, True, np.ones(10))
-    swept_top(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.03, 0.1, 0.0, 0.0, 0.0, one, one, one)
-    sole_tops(np.zeros((1, 1), np.float32), 0.0, 0.0, 0.02, 0.03, 0.1, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0)
+    g1 = np.zeros((1, 1), np.float32)
+    swept_within(g1, g1, 0.0, 0.0, 0.02, 0.03, 0.1, 0.26, 0.14, 0.0, 0.0, 0.0, one, one, one, one)
+    swept_bound(g1, 0.0, 0.0, 0.02, 0.03, 0.1, 0.26, 0.14, 0.0, 0.0, 0.0, one, one, one)
+    sole_tops(g1, 0.0, 0.0, 0.02, 0.03, 0.26, 0.14, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
     from common.terrain.terrain_map import ElevationMap
     small = ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2))
