@@ -12,8 +12,8 @@ straight up from and down to the footholds, inside the sole's own column: they a
 
 Columns: steps, swing collisions (steps whose sole goes below the world anywhere in flight), the minimum
 clearance in flight, the mean apex over flat ground (steps whose swept ground varies by under 1 cm and is all
-known to the map, since unknown cells count as obstacles: the path's top above it), the time swing planning adds to a plan (the swing planner, and the swept-sole grid the in-search
-limit reads; median, p95 and the median ratio to the plan's own planning time in the same run) and the plan's
+known to the map, since unknown cells count as obstacles: the path's top above it), the time swing planning adds to a plan (the swing planner's; median, p95 and the median ratio to
+the plan's own planning time in the same run) and the plan's
 duration (``total_duration``, else the sum of the step durations). The last line is JSON:
 {"courses": {NAME: {"steps", "swing_collisions", "min_clearance_m", "flat_apex_m", "added_ms": {"median", "p95"},
 "added_ratio", "plan_duration_s", "robots": {SET: {...the same per robot}}}}}.
@@ -35,13 +35,12 @@ from common.model.geometry import wrap_angle
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world
+from services.planner.core.plugin_types import SwingPlanner
 from services.planner.planner import Planner
 
 COURSES = ("chevron_hurdle", "stairs", "stepping_stones", "mixed")
 SETS = ("default", "thormang3", "small_humanoid")
 SPACING = 0.01
-#: the swing-planning entries of a plan's ``stats.plugin_time``: the swing planner and the in-search grid
-SWING_TIMERS = ("swing", "step_dynamics_post_process")
 
 
 def sole_points(foot: tuple[float, float], spacing: float = SPACING) -> np.ndarray:
@@ -108,10 +107,11 @@ def request(planner: Planner, world, budget: float) -> StepPlanRequest:
     return StepPlanRequest(goal=Pose.from_xyz_rpy(gx, gy, gz, 0.0, 0.0, gyaw), start=start, max_planning_time=budget)
 
 
-def added_seconds(stats: dict) -> float:
-    """What swing planning took in one plan: the swing planner and the in-search swing grid's preparation."""
-    times = stats.get("plugin_time", {})
-    return float(sum(times.get(k, 0.0) for k in SWING_TIMERS))
+def added_seconds(planner: Planner, stats: dict) -> float:
+    """What swing planning took in one plan: the set's swing planner (the in-search limit is part of the search,
+    whose time ``benchmarks/planning.py`` compares)."""
+    swing = planner.manager.get_plugin(SwingPlanner)
+    return float(stats.get("plugin_time", {}).get(swing.name, 0.0)) if swing is not None else 0.0
 
 
 def run_one(planner: Planner, world, terrain, runs: int, budget: float) -> dict:
@@ -122,7 +122,7 @@ def run_one(planner: Planner, world, terrain, runs: int, budget: float) -> dict:
         if not res.ok:
             return {"error": f"{res.status.value}: {res.message}"}
         plan = res.plan
-        added.append(added_seconds(res.stats))
+        added.append(added_seconds(planner, res.stats))
         ratio.append(added[-1] / max(res.stats["planning_time"], 1e-9))
     sweeps = swing_figures(world, terrain, plan, foot)
     gaps = np.concatenate([s["gap"] for s in sweeps]) if sweeps else np.zeros(0)

@@ -27,7 +27,7 @@ parameter_sets:
       duration: 1.0
       sway_duration: 0.0
     swing:   # the swing planner (swept_sole_swing): the sole's box swept along the path clears the map by this
-      clearance: 0.045   # 5 cm less the fused map's noise: the flat apex stays within 6 cm of the ground
+      clearance: 0.04   # 5 cm less the fused map's noise (its small steps see more of it): the flat apex stays within 6 cm
       max_waypoints: 4
     foot_contact_support:
       minimal_support: 0.85

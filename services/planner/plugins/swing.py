@@ -21,13 +21,13 @@ def swing_profile(tops: np.ndarray, z0: float, z1: float, clearance: float,
     touchdown. The foot rises straight up to ``clearance`` over what is under it, climbs only as steeply as the
     highest terrain ahead needs, crosses at the apex and comes down the same way; with fewer waypoints allowed it
     lifts (then also sets down) straight at the apex."""
-    need = np.asarray(tops, np.float64) + clearance
-    s = np.linspace(0.0, 1.0, len(need))
+    need = [float(t) + clearance for t in tops]
+    last = len(need) - 1
     za, zb = max(z0 + clearance, need[0]), max(z1 + clearance, need[-1])
-    apex = max(za, zb, float(need.max()))
-    up, down = need > za + 1e-6, need > zb + 1e-6
-    s1 = float(np.min(s[up] * (apex - za) / (need[up] - za))) if up.any() else 0.0
-    s2 = float(np.max(1.0 - (1.0 - s[down]) * (apex - zb) / (need[down] - zb))) if down.any() else 1.0
+    apex = max(za, zb, max(need))
+    s1 = min((k / last * (apex - za) / (n - za) for k, n in enumerate(need) if n > za + 1e-6), default=0.0)
+    s2 = max((1.0 - (1.0 - k / last) * (apex - zb) / (n - zb) for k, n in enumerate(need) if n > zb + 1e-6),
+             default=1.0)
     pts = [(0.0, za)]
     if apex > za + 1e-3 and s1 > 1e-3:
         pts.append((s1, apex))

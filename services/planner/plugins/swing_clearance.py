@@ -138,7 +138,7 @@ def _samples(g: ClearanceGrid, x0: float, y0: float, yaw0: float, x1: float, y1:
 
 def _box_tops(g: ClearanceGrid, px: np.ndarray, py: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     lu, lv = 0.5 * g.foot[0] + 0.5 * g.ds, 0.5 * g.foot[1] + 0.5 * g.ds
-    nu, nv = int(math.ceil(4 * lu / g.res)) + 1, int(math.ceil(4 * lv / g.res)) + 1
+    nu, nv = int(math.ceil(2 * lu / g.res)) + 1, int(math.ceil(2 * lv / g.res)) + 1
     u = -lu + 2 * lu * np.arange(nu) / (nu - 1)
     v = -lv + 2 * lv * np.arange(nv) / (nv - 1)
     uu, vv = (a.ravel() for a in np.meshgrid(u, v, indexing="ij"))

@@ -4,8 +4,8 @@ planner (``SweptSoleSwing``), so both judge a swing by one rule.
 
 A swing is sampled at most ``ds`` apart (every point of the sole, both ends included): the centre moves on the
 straight line between the footholds and the yaw turns evenly. At each sample the sole's box, grown by ``ds / 2``
-for the move to the next sample, is read on ``near`` (the map with unknown cells filled) at points at most half a
-cell apart: that is the rule. ``bound``, the same map dilated by a disc, answers the same question with
+for the move to the next sample, is read on ``near`` (the map with unknown cells filled) at points at most a cell
+apart: that is the rule. ``bound``, the same map dilated by a disc, answers the same question with
 ``AXIS_POINTS`` reads per sample and never less, so the search reads the box only where the bound alone would
 reject a step.
 """
@@ -42,7 +42,7 @@ def _read(grid, ox, oy, inv, px, py):
 def _box_top(near, ox, oy, res, px, py, yaw, length, width, grow):
     inv = 1.0 / res
     lu, lv = 0.5 * length + grow, 0.5 * width + grow
-    nu, nv = int(math.ceil(4.0 * lu / res)) + 1, int(math.ceil(4.0 * lv / res)) + 1
+    nu, nv = int(math.ceil(2.0 * lu / res)) + 1, int(math.ceil(2.0 * lv / res)) + 1
     c, s = math.cos(yaw), math.sin(yaw)
     best = -np.inf
     for a in range(nu):
