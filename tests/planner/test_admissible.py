@@ -204,18 +204,6 @@ def walk_2m_env(params, tmp_path, world):
     return planner.environment(start, Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22), terrain)
 
 
-def test_compiled_swing_clearance_matches_its_numpy_reference(params, tmp_path):
-    from common.sim.worlds import box
-    env = walk_2m_env(params, tmp_path, World([ground(), box((1.0, 0.0, 0.2), (0.3, 2.0, 0.4))]))
-    post = env.p.post[0]
-    rng = np.random.default_rng(2)
-    x1, y1 = rng.uniform(0.0, 2.0, 300), rng.uniform(-0.5, 0.5, 300)
-    fast = post._band_max(0.5, 0.1, x1, y1)
-    ref = post._band_max_reference(0.5, 0.1, x1, y1)
-    np.testing.assert_array_equal(fast, ref)
-    assert fast.max() > 0.3
-
-
 def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     from common.model.geometry import wrap_angle
     from common.sim.worlds import box

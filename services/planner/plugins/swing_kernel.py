@@ -23,7 +23,7 @@ AXIS_POINTS = 4
 
 
 @njit(cache=True, nogil=True)
-def sample_count(x0, y0, yaw0, x1, y1, yaw1, ds, reach):
+def _sample_count(x0, y0, yaw0, x1, y1, yaw1, ds, reach):
     """How many samples (both ends included) keep every point within ``reach`` of the sole's centre within ``ds``
     of where it was at the sample before."""
     move = math.hypot(x1 - x0, y1 - y0) + abs(wrap_angle(yaw1 - yaw0)) * reach
@@ -75,7 +75,7 @@ def sole_tops(near, ox, oy, res, ds, length, width, x0, y0, yaw0, x1, y1, yaw1):
 
     Reference: services.planner.plugins.swing_clearance:sole_tops_reference"""
     reach = math.hypot(0.5 * length, 0.5 * width) + 0.5 * ds
-    n = sample_count(x0, y0, yaw0, x1, y1, yaw1, ds, reach)
+    n = _sample_count(x0, y0, yaw0, x1, y1, yaw1, ds, reach)
     dyaw = wrap_angle(yaw1 - yaw0)
     out = np.empty(n)
     for k in range(n):
@@ -96,7 +96,7 @@ def swept_within(bound, near, ox, oy, res, ds, half, length, width, x0, y0, yaw0
     out = np.ones(m, np.bool_)
     reach = math.hypot(0.5 * length, 0.5 * width) + 0.5 * ds
     for i in range(m):
-        n = sample_count(x0, y0, yaw0, x1[i], y1[i], yaw1[i], ds, reach)
+        n = _sample_count(x0, y0, yaw0, x1[i], y1[i], yaw1[i], ds, reach)
         dyaw = wrap_angle(yaw1[i] - yaw0)
         lim = limit[i]
         for k in range(n):
@@ -120,7 +120,7 @@ def swept_bound(bound, ox, oy, res, ds, half, length, width, x0, y0, yaw0, x1, y
     out = np.empty(m)
     reach = math.hypot(0.5 * length, 0.5 * width) + 0.5 * ds
     for i in range(m):
-        n = sample_count(x0, y0, yaw0, x1[i], y1[i], yaw1[i], ds, reach)
+        n = _sample_count(x0, y0, yaw0, x1[i], y1[i], yaw1[i], ds, reach)
         dyaw = wrap_angle(yaw1[i] - yaw0)
         best = -np.inf
         for k in range(n):

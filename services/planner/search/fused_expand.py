@@ -345,10 +345,7 @@ def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
         for i in range(n):
             ok[i] = ok[i] and free[i]
     if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
-        bz = bf[3]
-        lim = np.empty(n)
-        for i in range(n):
-            lim[i] = max(bz, b[Z, i]) + fp[P_MAX_SWING] - fp[P_MARGIN]
+        lim = np.maximum(b[Z], bf[3]) + (fp[P_MAX_SWING] - fp[P_MARGIN])
         clear = swing_kernel.swept_within(dyn[1], dyn[0], fp[P_DYN_OX], fp[P_DYN_OY], fp[P_DYN_RES], fp[P_DYN_STEP],
                                           fp[P_DYN_HALF], fp[P_DYN_LEN], fp[P_DYN_WID], bf[1], bf[2], bf[6],
                                           np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]),
