@@ -1,5 +1,5 @@
-"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings, and
-the latest body path (``world/plan/body_path``).
+"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, each step's swing path
+(``world/plan/swings``), expansions, timings, and the latest body path (``world/plan/body_path``).
 
 Foot boxes take the foot size of the parameter set the plan was made with. Each step of
 ``world/plan/steps`` carries its index, cost, risk, support, valid and colliding as per-instance AnyValues,
@@ -19,6 +19,7 @@ DEFAULT_FOOT_SIZE = (0.26, 0.14)
 SOLE_HALF_THICKNESS = 0.01
 EXPANSION_LIFT = 0.01  # m above the terrain, so the points are not hidden in the surface
 BODY_PATH_LIFT = 0.05  # m above the path's ground, so the line shows over the foot boxes
+SWING_COLORS = {"left": [255, 120, 200], "right": [120, 220, 255]}
 
 
 def risk_colors(risk: np.ndarray) -> np.ndarray:
@@ -95,11 +96,25 @@ class PlannerView:
             self._boxes("world/plan/goal", [plan.goal.left, plan.goal.right], [[255, 200, 0]] * 2)
         if feet:
             self.rec.log("world/plan/path", rr.LineStrips3D([[f.pose.position for f in feet]], radii=0.005))
+        self._swings(steps)
         for key in ("planning_time", "expansions", "time_to_first_solution"):
             if key in stats and stats[key] is not None:
                 self.rec.log(f"metrics/planner/{key}", rr.Scalars(float(stats[key])))
         self.rec.log("metrics/planner/steps", rr.Scalars(float(len(steps))))
         self.rec.log("metrics/planner/cost", rr.Scalars(float(plan.cost)))
+
+    def _swings(self, steps: list[Any]) -> None:
+        """Each step's swing path as the sole centre's line, lift-off to touchdown, colored by leg and labelled
+        with the step's index and apex."""
+        import rerun as rr
+        swung = [s for s in steps if len(s.swing_path) >= 2]
+        if not swung:
+            self.rec.log("world/plan/swings", rr.Clear(recursive=False))
+            return
+        self.rec.log("world/plan/swings", rr.LineStrips3D(
+            [s.swing_path for s in swung], radii=0.004, colors=[SWING_COLORS[s.foot.leg] for s in swung],
+            labels=[f"{s.index}: {100 * s.swing_height:.0f} cm" for s in swung]),
+            rr.AnyValues(index=[int(s.index) for s in swung], swing_height=[float(s.swing_height) for s in swung]))
 
     def body_path(self, result: dict[str, Any]) -> None:
         """The latest body path (``planner/body_path``'s reply) as a line a little above the ground: blue when

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -240,7 +240,8 @@ class Translator:
         return self.T[types.PATH](header=hdr, poses=poses)
 
     def plan_to_markers(self, plan: dict[str, Any], stamp_ns: int) -> Any:
-        """A DELETEALL, then one box per step coloured green (risk 0) to red (risk 1; invalid steps red)."""
+        """A DELETEALL, then one box per step coloured green (risk 0) to red (risk 1; invalid steps red), and one
+        LINE_STRIP (namespace ``swing_paths``, the step's index) per step that carries a swing path."""
         M = self.T["visualization_msgs/msg/Marker"]
         hdr = self.header(stamp_ns)
         markers = [self._marker(hdr, 0, M.DELETEALL, None, (1.0, 1.0, 1.0), (0, 0, 0, 0))]
@@ -249,6 +250,13 @@ class Translator:
             risk = 1.0 if not s.get("valid", True) else min(1.0, max(0.0, float(s.get("risk", 0.0))))
             markers.append(self._marker(hdr, int(s["index"]), M.ADD, Pose.from_dict(s["foot"]["pose"]), (sx, sy, sz),
                                         (risk, 1.0 - risk, 0.0, 0.85), text=s["foot"]["leg"]))
+        for s in plan.get("steps", []):
+            if len(s.get("swing_path", [])) >= 2:
+                line = self._marker(hdr, int(s["index"]), M.ADD, None, (0.01, 0.0, 0.0),
+                                    (1.0, 0.5, 0.8, 1.0) if s["foot"]["leg"] == "left" else (0.5, 0.85, 1.0, 1.0))
+                P = self.T["geometry_msgs/msg/Point"]
+                markers.append(replace(line, ns="swing_paths", type=M.LINE_STRIP,
+                                       points=[P(x=float(x), y=float(y), z=float(z)) for x, y, z in s["swing_path"]]))
         return self.T[types.MARKERS](markers=markers)
 
     def _marker(self, hdr: Any, mid: int, action: int, pose: Pose | None, scale: tuple[float, float, float],

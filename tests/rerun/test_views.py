@@ -70,6 +70,23 @@ def test_plan_boxes_take_the_robots_foot_size_and_carry_step_values(tmp_path):
     assert expanded[0]["plan"] == 1  # the same request as the plan it led to
 
 
+def test_each_swing_path_is_drawn_as_the_foots_line(tmp_path):
+    rrd = tmp_path / "swings.rrd"
+    rec = recording(rrd)
+    view = PlannerView(rec)
+    steps = [step(0), step(1)]
+    steps[0].swing_path = [[0.0, 0.11, 0.0], [0.0, 0.11, 0.05], [0.0, 0.11, 0.05], [0.0, 0.11, 0.0]]
+    steps[0].swing_height = 0.05
+    view.plan(StepPlan(id="p1", steps=steps), {})
+    view.plan(StepPlan(id="p2", steps=[step(0)]), {})
+    rec.disconnect()
+    rows = columns(rrd, "/world/plan/swings")
+    drawn = [r for r in rows if r.get("LineStrips3D:strips")]
+    assert len(drawn) == 1 and drawn[0]["LineStrips3D:strips"][0] == [pytest.approx(p) for p in steps[0].swing_path]
+    assert drawn[0]["index"] == [0] and drawn[0]["LineStrips3D:labels"] == ["0: 5 cm"]
+    assert drawn[0]["row_id"] < rows[-1]["row_id"] and not rows[-1].get("LineStrips3D:strips")  # cleared after
+
+
 def test_the_body_path_is_a_line_coloured_by_whether_it_was_found(tmp_path):
     rrd = tmp_path / "body.rrd"
     rec = recording(rrd)

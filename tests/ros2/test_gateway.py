@@ -130,6 +130,19 @@ def test_markers_are_coloured_by_risk_and_invalid_steps_are_red(tr):
     assert (arr.markers[1].scale.x, arr.markers[1].scale.y) == (0.26, 0.14)
 
 
+def test_each_swing_path_is_a_line_strip_marker(tr):
+    pose = {"position": [0.3, 0.1, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]}
+    path = [[0.0, 0.1, 0.0], [0.0, 0.1, 0.05], [0.3, 0.1, 0.05], [0.3, 0.1, 0.0]]
+    plan = {"steps": [{"index": 0, "foot": {"leg": "left", "pose": pose}, "swing_path": path},
+                      {"index": 1, "foot": {"leg": "right", "pose": pose}}]}
+    arr = tr.decode(tr.encode(tr.plan_to_markers(plan, 0), types.MARKERS), types.MARKERS)
+    M = tr.T["visualization_msgs/msg/Marker"]
+    lines = [m for m in arr.markers if m.ns == "swing_paths"]
+    assert len(arr.markers) == 4 and len(lines) == 1
+    assert lines[0].type == M.LINE_STRIP and lines[0].id == 0 and lines[0].scale.x == pytest.approx(0.01)
+    assert np.allclose([[p.x, p.y, p.z] for p in lines[0].points], path)
+
+
 def test_action_goal_maps_start_feet_and_budget(tr, ros):
     T = ros.T
     F = T["footstep_msgs/msg/Footstep"]
