@@ -30,6 +30,14 @@ def _planner(params: ParameterSet, planner: Planner | None) -> Planner:
     return p
 
 
+def _replan_swings(env: FootstepEnvironment, plan: StepPlan, seq: list[FootPose], indices: Iterable[int]) -> None:
+    """Plan the swings of ``plan.steps[j]`` for each j in ``indices`` again (their footholds or starts moved), with
+    the set's swing planner (which marks a step it cannot clear invalid); without one they keep theirs."""
+    js = [j for j in indices if 0 <= j < len(plan.steps)]
+    if env.p.swing is not None and js:
+        env.p.swing.plan_swings(env.ctx, StepPlan(steps=[plan.steps[j] for j in js]), [seq[j] for j in js])
+
+
 def _sequence(plan: StepPlan) -> list[FootPose]:
     """Swing-before and stance feet in front of the steps: [start mover, start stander, step 0, step 1, ...]."""
     first = plan.steps[0].foot.leg if plan.steps else "left"
@@ -121,6 +129,11 @@ def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes
             step.swing_height = max(step.swing_height, float(ev.swing_height[0]))
         if not valid:
             messages[step.index] = reason
+    if "swing" in modes or "3d" in modes:
+        _replan_swings(env, out, seq, range(len(out.steps)))
+        for step in out.steps:
+            if not step.valid and step.index not in messages:
+                messages[step.index] = "no swing within step/max_swing_height clears the terrain"
     if "cost" in modes:
         out.cost = float(sum(s.cost for s in out.steps))
     return {"plan": out, "valid": not messages, "invalid_steps": sorted(k for k in messages if k >= 0),
@@ -165,6 +178,7 @@ def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, p
         else:
             messages[s.index] = reason
         verdict[s.index] = valid
+    _replan_swings(env, out, seq, (k, k + 2))
     out.cost = float(sum(s.cost for s in out.steps))
     return {"plan": out, "step": out.steps[k], "valid": verdict.get(index, False),
             "neighbours": {str(i): v for i, v in verdict.items() if i != index},

@@ -45,6 +45,9 @@ def test_edit_step_realigns_and_reports_neighbours(planner, params, planned):
     step = out["step"]
     assert step.modified and step.foot.pose.z == pytest.approx(0.1)
     assert set(out["neighbours"]) <= {str(st.index + 1), str(st.index + 2)}
+    assert step.swing_path[-1] == pytest.approx(step.foot.pose.position.tolist())  # its swing planned again
+    assert max(p[2] for p in step.swing_path) >= 0.1 + 0.04
+    assert out["plan"].steps[k + 2].swing_path[0] == pytest.approx(step.foot.pose.position.tolist())
     too_far = Pose.from_xyz_rpy(st.foot.pose.x + 1.2, st.foot.pose.y, 0.0)
     bad = plan_checks.edit_step(planned, st.index, too_far, terrain, params["default"], planner=planner)
     assert bad["valid"] is False and "reachable" in bad["messages"][str(st.index)]

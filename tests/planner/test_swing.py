@@ -153,3 +153,16 @@ def test_the_planner_walks_round_a_bar_no_allowed_swing_clears(planner):
         y = np.interp(0.6, xs if xs[0] < xs[1] else xs[::-1], ys if xs[0] < xs[1] else ys[::-1])
         assert y > 0.07 and f["gap"].min() >= 0.03
         assert max(p[2] for p in s.swing_path) < 0.35
+
+
+def test_the_swing_benchmark_runs_and_ends_on_its_json_line(capsys):
+    import json
+
+    from benchmarks import swing as bench
+    assert bench.main(["--quick"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    got = json.loads(lines[-1])["courses"]["chevron_hurdle"]
+    assert {"steps", "swing_collisions", "min_clearance_m", "flat_apex_m", "added_ms", "plan_duration_s"} <= set(got)
+    assert got["steps"] > 0 and got["swing_collisions"] == 0 and got["min_clearance_m"] >= 0.03
+    assert set(got["added_ms"]) == {"median", "p95"} and got["plan_duration_s"] > 0
+    assert any(line.startswith("chevron_hurdle  default") for line in lines)
