@@ -213,9 +213,14 @@ def test_swing_height_clears_the_block_between_footholds(params):
     b = batch_of([(0.3, 0.11, 0.0), (-0.2, 0.11, 0.0)], stance=stance, before=FootPose(LEFT, 0.7, 0.11))
     ok = pp.process_batch(ctx, b)
     assert ok.all()
-    assert b.swing_height[0] >= 0.2 + 0.05 - 1e-6
-    assert b.swing_height[1] == pytest.approx(0.10)
+    assert b.swing_height[0] >= 0.2 + pp.margin - 1e-6
+    assert b.swing_height[1] >= pp.swing  # during the search a bound; the finished plan's is exact
     assert (b.step_duration == 0.63).all()
+    start = Feet(Foot("left", Pose.from_xyz_rpy(0.7, 0.11, 0.0)), Foot("right", Pose.from_xyz_rpy(1.0, -0.11, 0.0)))
+    over, short = (pp.process_plan(ctx, StepPlan(start=start, steps=[Step(0, Foot("left", Pose.from_xyz_rpy(x, 0.0, 0.0)))]))
+                   for x in (1.3, 0.65))
+    assert over.steps[0].swing_height >= 0.2 + pp.margin - 1e-6
+    assert short.steps[0].swing_height == pytest.approx(pp.swing)
     tall = World([ground(), box((1.0, 0.0, 0.3), (0.1, 2.0, 0.6))])
     tctx = make_ctx(params, rasterize(tall, 0.02, (-1.0, 4.0), (-1.5, 1.5)))
     pp.prepare(tctx)

@@ -16,7 +16,8 @@ class StepDynamicsPostProcess(PostProcessPlugin):
     The clearance is the swing planner's rule (``swing_clearance``: the sole's box swept from the start foothold
     to the candidate, turning evenly, over the map with unknown cells as obstacles); steps that would need more
     than ``max_swing_height`` are rejected during the search, so the swing planner can clear every step kept. The
-    swing height it reports is a bound (``swing_kernel.swept_bound``); the swing planner's apex replaces it.
+    swing height it reports during the search is a bound (``swing_kernel.swept_bound``); a finished plan's is the
+    rule's own (``swing_kernel.sole_tops``), which the swing planner's apex then replaces.
 
     Compiled search: calls ``plugins/swing_kernel.swept_within`` too (one copy of the arithmetic).
     """
@@ -61,8 +62,14 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         return ok & (self.swing <= self.max_swing)
 
     def process_plan(self, ctx: PlanningContext, plan: StepPlan) -> StepPlan:
+        last = {"left": plan.start.left.pose, "right": plan.start.right.pose} if plan.start is not None else {}
         for s in plan.steps:
             s.step_duration = self.duration if s.step_duration <= 0 else s.step_duration
+            b, after = last.get(s.foot.leg), s.foot.pose
+            last[s.foot.leg] = after
+            if self._grid is not None and b is not None:
+                top = self._grid.tops(b.x, b.y, b.yaw, after.x, after.y, after.yaw).max()
+                s.swing_height = float(min(self.required(top, b.z, after.z), max(self.max_swing, self.swing)))
         return plan
 
 

@@ -61,7 +61,7 @@ class SweptSoleSwing(SwingPlanner):
         """The request's grid when the in-search limit built one for this sole, else one round ``points``."""
         g = ctx.cache.get("swing_clearance")
         lo, hi = points.min(axis=0), points.max(axis=0)
-        if isinstance(g, ClearanceGrid) and g.foot == self.foot:
+        if isinstance(g, ClearanceGrid) and g.foot == self.foot and g.covers(lo, hi):
             return g
         return clearance_grid(ctx.terrain, (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), self.foot,
                               with_bound=False)

@@ -36,6 +36,13 @@ class ClearanceGrid:
     def half(self) -> float:
         return axis_half(self.foot, self.ds)
 
+    def covers(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether every sole centred within the box ``lo``..``hi`` lies on the grid."""
+        r = math.hypot(*self.foot) + self.ds
+        top = (self.origin[0] + self.near.shape[1] * self.res, self.origin[1] + self.near.shape[0] * self.res)
+        return bool(lo[0] - r >= self.origin[0] and lo[1] - r >= self.origin[1] and hi[0] + r <= top[0]
+                    and hi[1] + r <= top[1])
+
     def tops(self, x0: float, y0: float, yaw0: float, x1: float, y1: float, yaw1: float) -> np.ndarray:
         """The highest terrain under the sole at each sample of the swing (``swing_kernel.sole_tops``)."""
         return swing_kernel.sole_tops(self.near, self.origin[0], self.origin[1], self.res, self.ds, self.foot[0],
