@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
@@ -21,7 +22,7 @@ def swing_profile(tops: np.ndarray, z0: float, z1: float, clearance: float,
     touchdown. The foot rises straight up to ``clearance`` over what is under it, climbs only as steeply as the
     highest terrain ahead needs, crosses at the apex and comes down the same way; with fewer waypoints allowed it
     lifts (then also sets down) straight at the apex."""
-    need = [float(t) + clearance for t in tops]
+    need = [t + clearance for t in np.asarray(tops, np.float64).tolist()]
     last = len(need) - 1
     za, zb = max(z0 + clearance, need[0]), max(z1 + clearance, need[-1])
     apex = max(za, zb, max(need))
@@ -72,8 +73,9 @@ class SweptSoleSwing(SwingPlanner):
         ends = np.array([[b.x, b.y] for b in before] + [s.foot.pose.position[:2] for s in plan.steps])
         grid = self._grid_for(ctx, ends)
         for step, b in zip(plan.steps, before):
-            x1, y1, z1 = step.foot.pose.position
-            yaw1 = step.foot.pose.yaw
+            x1, y1, z1 = step.foot.pose.position.tolist()
+            qx, qy, qz, qw = step.foot.pose.orientation.tolist()
+            yaw1 = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
             tops = grid.tops(b.x, b.y, b.yaw, x1, y1, yaw1)
             limit = max(b.z, z1) + self.max_swing - self.clearance
             if tops.max() > limit + 1e-6:
