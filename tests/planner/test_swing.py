@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.swing import sole_points, sweep
+from benchmarks.swing import resample, sole_points, sweep
 from common.model.messages import Pose, StepPlanRequest
 from common.sim.worlds import World, box, ground
 from services.planner.plugins import swing_clearance
@@ -102,8 +102,9 @@ def test_a_swing_clears_a_bar_between_two_footholds_on_a_fused_map(planner, bar_
         assert f["gap"].min() >= 0.03  # the sole clears the world itself, not only the map
         top = max(p[2] for p in s.swing_path)
         assert top >= 0.25 and s.swing_height == pytest.approx(top - max(s.swing_path[0][2], s.swing_path[-1][2]))
-        bar = [p for p in s.swing_path[1:-1] if abs(p[0] - 0.6) < 0.2]
-        assert bar and min(p[2] for p in bar) >= 0.25  # over the bar's 20 cm by at least 5 cm
+        pts = resample(np.array(s.swing_path[1:-1]))
+        over = pts[np.abs(pts[:, 0] - 0.6) <= 0.02 + FOOT[0] / 2]  # the sole (nearly straight ahead) above the bar
+        assert len(over) and over[:, 2].min() >= 0.25  # over the bar's 20 cm by at least 5 cm
 
 
 def test_flat_ground_swings_stay_low(planner):
