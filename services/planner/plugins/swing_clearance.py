@@ -14,7 +14,7 @@ from common.model.geometry import wrap_angle
 from services.planner.core.state import clamp
 from services.planner.plugins import swing_kernel
 
-#: swing samples at most this far apart (m, any point of the sole's axis); the dilation covers half of it
+#: swing samples at most this far apart (m, any point of the sole); the sole is read grown by half of it
 SAMPLE_SPACING = 0.02
 
 
