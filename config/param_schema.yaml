@@ -38,6 +38,8 @@ parameters:
   step/min_swing_duration: {type: number, exclusive_min: 0, max: 10}
   step/max_swing_duration: {type: number, exclusive_min: 0, max: 10}
   step/max_foot_speed: {type: number, exclusive_min: 0, max: 20}
+  swing/clearance: {type: number, min: 0, max: 1}
+  swing/max_waypoints: {type: integer, min: 2, max: 4}
   foot_contact_support/minimal_support: {type: number, min: 0, max: 1}
   foot_contact_support/max_intrusion_z: {type: number, min: 0, max: 1}
   foot_contact_support/max_ground_clearance: {type: number, min: 0, max: 1}

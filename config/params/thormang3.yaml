@@ -22,13 +22,16 @@ parameter_sets:
       cell_size: 0.01
       num_angle_bins: 64
     step:
-      swing_height: 0.10
+      swing_height: 0.05    # the flat apex: the swing planner raises it only where the terrain needs
       max_swing_height: 0.25
       duration: 1.0             # nominal step time of the search's candidates (no cost reads it)
       transfer_duration: 0.20   # s of double support after each touchdown (the original's sway_duration)
       min_swing_duration: 0.60  # s: a planned swing takes its path length / max_foot_speed,
       max_swing_duration: 1.60  #    clamped to these (common/walking/step_timing.py)
       max_foot_speed: 0.50      # m/s of the sole along its swing path
+    swing:   # the swing planner (swept_sole_swing): the sole's box swept along the path clears the map by this
+      clearance: 0.04   # 5 cm less the fused map's noise (its small steps see more of it): the flat apex stays within 6 cm
+      max_waypoints: 4
     foot_contact_support:
       minimal_support: 0.85
       max_intrusion_z: 0.01

@@ -291,6 +291,7 @@ class Planner:
                 ctx, params, f"no sequence of valid steps reaches the goal{extra} ({res.expansions} states expanded)",
                 not extra, env if res.expansions <= 1 else None), stats, partial)
         plan = self._build_plan(env, res.path, request, params, plugins, res.epsilon, elapsed)
+        stats["plugin_time"] = dict(env.timer.seconds)
         if res.status == "cancelled":
             return _failure(ErrorCode.CANCELLED, "planning was cancelled; the plan is the best found so far",
                             stats, plan)
@@ -420,6 +421,10 @@ class Planner:
                         else -1, final_epsilon=eps, planning_time=elapsed)
         for plug in plugins.post:
             plan = plug.process_plan(env.ctx, plan)
+        if plugins.swing is not None:
+            t0 = time.perf_counter()
+            plan = plugins.swing.plan_swings(env.ctx, plan, befores)
+            env.timer.add(plugins.swing.name, time.perf_counter() - t0)
         fill_support_polygons(env.ctx, plugins.terrain, plan.steps)
         time_plan(plan, TimingLimits.from_params(params))
         for s, before, stance in zip(plan.steps, befores, stances):

@@ -1,5 +1,6 @@
-"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, expansions, timings, and
-the latest body path (``world/plan/body_path``), and each step's supported sole polygon (``world/plan/support``).
+"""What the planner shows in Rerun: the plan as foot boxes colored by risk, start/goal, each step's swing path
+(``world/plan/swings``), expansions, timings, the latest body path (``world/plan/body_path``), and each step's
+supported sole polygon (``world/plan/support``).
 
 Foot boxes take the foot size of the parameter set the plan was made with. Each step of
 ``world/plan/steps`` carries its index, cost, risk, support, valid and colliding as per-instance AnyValues,
@@ -20,6 +21,7 @@ SOLE_HALF_THICKNESS = 0.01
 EXPANSION_LIFT = 0.01  # m above the terrain, so the points are not hidden in the surface
 BODY_PATH_LIFT = 0.05  # m above the path's ground, so the line shows over the foot boxes
 SUPPORT_LIFT = 0.002  # m above a foot box's top: the supported sole's outline
+SWING_COLORS = {"left": [255, 120, 200], "right": [120, 220, 255]}
 
 
 def risk_colors(risk: np.ndarray) -> np.ndarray:
@@ -110,6 +112,7 @@ class PlannerView:
         if feet:
             self.rec.log("world/plan/path", rr.LineStrips3D([[f.pose.position for f in feet]], radii=0.005))
         self._support(steps)
+        self._swings(steps)
         for key in ("planning_time", "expansions", "time_to_first_solution"):
             if key in stats and stats[key] is not None:
                 self.rec.log(f"metrics/planner/{key}", rr.Scalars(float(stats[key])))
@@ -128,6 +131,19 @@ class PlannerView:
         colors = [[235, 235, 235] if s.support >= 0.999 else [255, 140, 0] for s in drawn]
         self.rec.log("world/plan/support", rr.LineStrips3D(strips, radii=0.003, colors=colors),
                      rr.AnyValues(index=[int(s.index) for s in drawn], support=[float(s.support) for s in drawn]))
+
+    def _swings(self, steps: list[Any]) -> None:
+        """Each step's swing path as the sole centre's line, lift-off to touchdown, colored by leg and labelled
+        with the step's index and apex."""
+        import rerun as rr
+        swung = [s for s in steps if len(s.swing_path) >= 2]
+        if not swung:
+            self.rec.log("world/plan/swings", rr.Clear(recursive=False))
+            return
+        self.rec.log("world/plan/swings", rr.LineStrips3D(
+            [s.swing_path for s in swung], radii=0.004, colors=[SWING_COLORS[s.foot.leg] for s in swung],
+            labels=[f"{s.index}: {100 * s.swing_height:.0f} cm" for s in swung]),
+            rr.AnyValues(index=[int(s.index) for s in swung], swing_height=[float(s.swing_height) for s in swung]))
 
     def body_path(self, result: dict[str, Any]) -> None:
         """The latest body path (``planner/body_path``'s reply) as a line a little above the ground: blue when
