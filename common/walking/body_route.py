@@ -136,6 +136,16 @@ class BodyRoute:
         ans = self._for(target)
         return list(ans.path) if ans is not None and ans.found and len(ans.path) >= 2 else None
 
+    def describe(self, target: Pose) -> str:
+        """What the latest body path to ``target`` said, in a few words (for a walk that found no stance)."""
+        ans = self._for(target)
+        if ans is None:
+            return f"no body path: {self.error}" if self.error else "no body path asked"
+        if ans.found:
+            return f"body path {ans.length_m:.1f} m, {100 * ans.known_fraction:.0f} % mapped (map version " \
+                   f"{ans.terrain_version})"
+        return f"body path {ans.status} {ans.reason_code}: {ans.reason}"[:200]
+
     def no_path(self, target: Pose) -> BodyPathAnswer | None:
         """The latest answer for ``target`` when it says the target is walled off (a give-up reason word)."""
         ans = self._for(target)

@@ -231,7 +231,9 @@ class Navigator(WalkTargets):
             self.event(rep, f"no plan from here to a stance ahead within {self.cfg.max_wait:g} s (last: "
                             f"{last_failure})")
         else:
-            self.event(rep, "no stance ahead on mapped ground that the planner accepts as a goal")
+            self.event(rep, "no stance ahead on mapped ground that the planner accepts as a goal ("
+                            + (self.route.describe(target) if self.route.wanted(feet, target) else "straight line")
+                            + ")")
         return False
 
     def _beyond_reach(self, feet: Feet, goal: Pose) -> bool:
