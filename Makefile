@@ -1,5 +1,5 @@
 # The two set-up commands of the README: `make demo` and `make test` (each does all the set-up first).
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint interop bench clean
 
 setup:
 	./scripts/setup.sh
@@ -14,10 +14,17 @@ test: setup
 lint: setup
 	.venv/bin/ruff check .
 
+# The gateway against pyzeros, an rmw_zenoh implementation nobody here wrote (TF in and out, NavigateToPose):
+# outside `make test`, which they would slow by a minute or two.
+interop: setup
+	./scripts/setup_interop.sh
+	FOOTSTEP_PYZEROS_PYTHON=$(CURDIR)/.venv-interop/bin/python .venv/bin/python -m pytest -q -rs \
+		tests/ros2/test_tf_interop.py tests/ros2/test_navigate_interop.py
+
 bench: setup
 	.venv/bin/python benchmarks/terrain.py
 	.venv/bin/python benchmarks/planning.py
 	.venv/bin/python benchmarks/services.py
 
 clean:
-	rm -rf .venv var demo.rrd
+	rm -rf .venv .venv-interop var demo.rrd

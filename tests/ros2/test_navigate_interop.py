@@ -1,9 +1,10 @@
 """NavigateToPose against an independent rmw_zenoh implementation: scripts/ros2_interop_navigate.py (pyzeros, its
 own CDR and type hashes) reaches a goal, then cancels one and sees the robot stop, under ``footstep up --ros2``. Optional: pyzeros is no dependency, so this runs only when FOOTSTEP_PYZEROS_PYTHON names a
-Python that has it (``python -m venv /tmp/pyzeros && /tmp/pyzeros/bin/pip install pyzeros``)."""
+Python that has it: ``make interop`` (CI runs it) makes one in ``.venv-interop`` and runs this."""
 import json
 import os
 import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -22,7 +23,8 @@ def test_a_pyzeros_navigate_to_pose_client_reaches_cancels_and_sees_the_robot_st
     c = robot.centre()
     out = subprocess.run([PYTHON, str(SCRIPT), "--port", ep.rsplit(":", 1)[1], "--domain", str(DOMAIN),
                           "--start", str(c.x), str(c.y)],
-                         capture_output=True, text=True, timeout=240)
+                         capture_output=True, text=True, timeout=240,
+                         cwd=tempfile.mkdtemp(prefix="pyzeros-"))  # pyzeros compiles its CDR into a cache in cwd
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["ok"], got

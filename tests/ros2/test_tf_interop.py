@@ -1,7 +1,8 @@
 """TF against an independent rmw_zenoh implementation: pyzeros (its own CDR and type hashes) publishes /tf and
 /tf_static and a lidar_link cloud, and reads the sole frames back (scripts/ros2_interop_tf_pyzeros.py), through the
 launched services and gateway. pyzeros is not a dependency: the test runs when FOOTSTEP_PYZEROS_PYTHON names a
-Python that has it (``python -m venv /tmp/pz && /tmp/pz/bin/pip install pyzeros``), and is skipped otherwise."""
+Python that has it (``make interop``, which CI runs, makes one in ``.venv-interop`` and runs this), and is skipped
+otherwise."""
 import json
 import os
 import subprocess
