@@ -78,9 +78,14 @@ def pivot_transform(target: Pose, source: Pose) -> Pose:
 
 
 def apply_transform(transform: Pose, step: Step) -> Step:
-    """A copy of ``step`` with its foot pose moved by ``transform``."""
+    """A copy of ``step`` with its foot pose and its swing path (world points) moved by ``transform``; its support
+    polygon is in the foot's frame and moves with it."""
     out = step.copy()
     out.foot = Foot(step.foot.leg, transform.compose(step.foot.pose))
+    if out.swing_path:
+        ident = Pose().orientation
+        out.swing_path = [transform.compose(Pose(np.asarray(p, float), ident)).position.tolist()
+                          for p in out.swing_path]
     return out
 
 

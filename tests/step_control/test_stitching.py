@@ -56,6 +56,25 @@ def test_stitch_with_yaw_rotates_the_tail():
     assert s3.foot.pose.x == pytest.approx(1.0) and s3.foot.pose.yaw == pytest.approx(0.0, abs=1e-9)
 
 
+def test_a_stitched_step_keeps_its_swing_path_under_its_foot():
+    """The tail moves onto the queued pivot, and each step's swing path moves with it: it still starts above where
+    the foot lifts off and ends where it lands."""
+    q = StepQueue()
+    q.load(straight_plan(6).steps)
+    new = straight_plan(4, first_index=2, x0=10.0, y0=3.0)
+    prev = {}
+    for s in new.steps:
+        p = s.foot.pose
+        start = prev.get(s.foot.leg, (p.x - 0.5, p.y))
+        s.swing_path = [[start[0], start[1], 0.0], [start[0], start[1], 0.05], [p.x, p.y, 0.05], [p.x, p.y, 0.0]]
+        prev[s.foot.leg] = (p.x, p.y)
+    q.stitch(new.steps, first_changeable=2, reach=REACH)
+    for s in q.steps()[3:]:
+        end = s.swing_path[-1]
+        assert end[0] == pytest.approx(s.foot.pose.x) and end[1] == pytest.approx(s.foot.pose.y)
+        assert s.swing_path[1][2] == pytest.approx(0.05)
+
+
 def test_shorter_plan_drops_queued_steps_beyond_it():
     q = StepQueue()
     q.load(straight_plan(10).steps)
