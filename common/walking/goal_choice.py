@@ -3,6 +3,7 @@ accepts, the stance a step sequence leaves the robot in, and when a goal is beyo
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -50,11 +51,13 @@ def stance_after(steps: dict[int, Step], index: int, start: Feet) -> Feet:
 
 
 def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet, final: Pose,
-                     route: Sequence[Pose] | None = None) -> list[tuple[Pose, bool]]:
+                     route: Sequence[Pose] | None = None,
+                     refusals: Counter[str] | None = None) -> list[tuple[Pose, bool]]:
     """One candidate per stretch of accepted stances on the line to the goal (along ``route``, a body path, when
     given), farthest stretch first (its farthest stance, and whether it is the goal). A stretch ends where the
     goal check refuses a stance (an obstacle, unmapped ground): when the planner finds a stance cut off, the
-    stances right behind it are too, and the next stretch nearer is the one to try."""
+    stances right behind it are too, and the next stretch nearer is the one to try. ``refusals`` counts the goal
+    check's reasons for the stances it refuses (``refusal_summary`` says them)."""
     if route:
         cands = route_candidates(route, stance.center(), final, cfg.spacing, cfg.min_advance, cfg.route_horizon)
     else:
@@ -64,10 +67,21 @@ def accepted_targets(link: NavigationLink, cfg: NavigationSettings, stance: Feet
     prev_ok = False
     for i, verdict in enumerate(verdicts):
         ok = bool(verdict[0])
+        if not ok and refusals is not None:
+            refusals[str(verdict[1] if len(verdict) > 1 else "refused")[:100]] += 1
         if ok and not prev_ok:
             out.append((cands[i], i == 0))
         prev_ok = ok
     return out
+
+
+def refusal_summary(refusals: Counter[str], most: int = 2) -> str:
+    """How many candidate stances the goal check refused, and its commonest reasons."""
+    total = sum(refusals.values())
+    if not total:
+        return "no stance was checked"
+    top = "; ".join(f"{n} x {why}" for why, n in refusals.most_common(most))
+    return f"{total} stances refused: {top}"
 
 
 def gaining(found: list[tuple[Pose, bool]], goal: Pose, plan_goal: Pose | None, min_gain: float,
@@ -89,7 +103,8 @@ def gaining(found: list[tuple[Pose, bool]], goal: Pose, plan_goal: Pose | None, 
 
 
 def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose, bool]], stance: Feet, goal: Pose,
-          route: Sequence[Pose] | None, gain_from: Pose | None, body: Any = None) -> Iterator[tuple[Pose, bool]]:
+          route: Sequence[Pose] | None, gain_from: Pose | None, body: Any = None,
+          refusals: Counter[str] | None = None) -> Iterator[tuple[Pose, bool]]:
     """The targets a plan tries in turn: the straight line's (``found``), then, for a far goal whose straight line
     gives no plan, those along its body path (``route``; ``body``, its ``BodyRoute``, is then marked engaged).
     A goal farther than ``cfg.body_path_first`` tries the body path's first: on a long way the straight line
@@ -101,7 +116,7 @@ def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose,
     if route:
         if body is not None:
             body.engaged = True
-        along = accepted_targets(link, cfg, stance, goal, route)
+        along = accepted_targets(link, cfg, stance, goal, route, refusals)
         yield from gaining(along, goal, gain_from, cfg.min_gain, route)[:MAX_TARGETS]
     if first:
         yield from found[:MAX_TARGETS]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +27,7 @@ from common.walking.goal_choice import (
     distance,
     end_pose,
     gaining,
+    refusal_summary,
     stance_after,
     stance_invalid,
     tries,
@@ -56,6 +58,8 @@ class PendingReplan:
         self.result: Any = None
         self.error: str | None = None
         self.rejected: int | None = None  # the queued step the map rejects that this replan goes round, if any
+        self.refusals: Counter[str] = Counter()  # the goal check's reasons for the stances it refused
+        self.target: Pose | None = None  # where it heads (the goal, or the waypoint a plan from there heads for)
         self._done = threading.Event()
 
     def start(self, work: Callable[[], Any]) -> None:
@@ -285,6 +289,7 @@ class Replanner(ReplanHolds):
         if plan_goal is not None and self.nav.wps.leg_for(max(self.nav.steps)) != leg:
             plan_goal, plan_final = None, False  # the plan heads for another waypoint: any progress is a gain
         cfg = self.cfg
+        refusals: Counter[str] = Counter()
 
         def work() -> tuple[Pose, bool, PlanOutcome] | None:
             """The farthest accepted stance the planner connects to (a goal it finds cut off by unmapped or
@@ -295,12 +300,13 @@ class Replanner(ReplanHolds):
                 if (out.plan is not None and out.plan.steps) or stance_invalid(out) is not None:
                     return plan_goal, plan_final, out  # a refused stance fails every target alike
             gain_from = None if forced else plan_goal
-            found = gaining(accepted_targets(self.link, cfg, stance, goal), goal, gain_from, cfg.min_gain)
+            found = gaining(accepted_targets(self.link, cfg, stance, goal, None, refusals), goal, gain_from,
+                            cfg.min_gain)
             self._check_s = (self._check_s + [time.monotonic() - t_check])[-10:]
             out = None
             straight = len(found[:MAX_TARGETS])
             for k, (target, final) in enumerate(tries(self.link, cfg, found, stance, goal, route, gain_from,
-                                                      self.nav.route)):
+                                                      self.nav.route, refusals)):
                 if k < straight and out is not None and out.code != ErrorCode.NO_SOLUTION.value:
                     continue  # the straight line's farther stance ran out of time: its nearer ones would too
                 spent = time.monotonic() - t_check
@@ -314,6 +320,7 @@ class Replanner(ReplanHolds):
 
         landed = pivot <= int(self.nav.fb.get("last_performed", -1))
         self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, leg, landed)
+        self.pending.refusals, self.pending.target = refusals, goal
         self.pending.start(work)
 
     def _tend_pending(self, rep: NavigationReport, now: float) -> None:
@@ -335,7 +342,8 @@ class Replanner(ReplanHolds):
             self._stop_holding_if_unreachable(rep)
             self._end_if_given_up(rep)
             self._walk_on(rep, f"the replan from step {pend.pivot} found no stance farther than the plan's end "
-                               "that the goal check accepts")
+                               f"that the goal check accepts ({refusal_summary(pend.refusals)}; "
+                               f"{self.nav.route.describe(pend.target) if pend.target else 'no target'})")
             return
         target, final, out = pend.result
         pivot = pend.pivot

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -17,6 +18,7 @@ from common.walking.goal_choice import (
     distance,
     end_pose,
     goal_status,
+    refusal_summary,
     stance_after,
     stance_invalid,
     tries,
@@ -156,9 +158,10 @@ class Navigator(WalkTargets):
                                 " m from the goal: no walk gets nearer")
                 return False
             chosen = None
-            found = accepted_targets(self.link, self.cfg, feet, target)
+            refusals: Counter[str] = Counter()
+            found = accepted_targets(self.link, self.cfg, feet, target, None, refusals)
             for cand in tries(self.link, self.cfg, found, feet, target, self.route_for(feet, goal, leg), None,
-                              self.route):
+                              self.route, refusals):
                 if beyond and cand[1]:
                     continue  # the goal itself, which the goal check says no plan reaches: only nearer stances
                 out = self.link.plan(feet, cand[0], "auto", self.cfg.first_budget, False, self.cfg.mode)
@@ -231,7 +234,8 @@ class Navigator(WalkTargets):
             self.event(rep, f"no plan from here to a stance ahead within {self.cfg.max_wait:g} s (last: "
                             f"{last_failure})")
         else:
-            self.event(rep, "no stance ahead on mapped ground that the planner accepts as a goal ("
+            self.event(rep, f"no stance ahead on mapped ground that the planner accepts as a goal "
+                            f"({refusal_summary(refusals)}; "
                             + (self.route.describe(target) if self.route.wanted(feet, target) else "straight line")
                             + ")")
         return False

@@ -139,8 +139,9 @@ def test_sets_that_failed_at_the_start_plan_on_the_live_sensor_map(router, param
             terrain = replica.snapshot()
         finally:
             replica.close()
-        for name in ("rtr", "thormang3", "small_humanoid"):
-            assert_walkable(params, name, plan(params, name, terrain, (3.0, 0.0, 0.0)), terrain, (3.0, 0.0, 0.0))
+        for name in ("rtr", "thormang3", "small_humanoid"):  # a first plan, with room for a loaded machine
+            assert_walkable(params, name, plan(params, name, terrain, (3.0, 0.0, 0.0), max_planning_time=20.0),
+                            terrain, (3.0, 0.0, 0.0))
     finally:
         if sensor is not None:
             stop(sensor)

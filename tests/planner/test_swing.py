@@ -6,7 +6,8 @@ import pytest
 
 from benchmarks.swing import resample, sole_points, sweep
 from common.model.messages import Pose, StepPlanRequest
-from common.sim.worlds import World, box, ground
+from common.sim.worlds import World, box, ground, rasterize
+from services.planner.placement.feet_poses import feet_from_pose
 from services.planner.plugins import swing_clearance
 from services.planner.plugins.swing import swing_profile
 from services.terrain.build import build_map_from_scans
@@ -167,3 +168,17 @@ def test_the_swing_benchmark_runs_and_ends_on_its_json_line(capsys):
     assert got["steps"] > 0 and got["swing_collisions"] == 0 and got["min_clearance_m"] >= 0.03
     assert set(got["added_ms"]) == {"median", "p95"} and got["plan_duration_s"] > 0
     assert any(line.startswith("chevron_hurdle  default") for line in lines)
+
+
+def test_a_foot_standing_a_centimetre_from_a_wall_can_lift_off_and_step_back(planner):
+    """The swing rule reads the sole itself where the foot stands (its placement judged that column), so toes a
+    centimetre from a 0.5 m wall do not make every first step need a half-metre swing: the robot backs away."""
+    world = World([ground(), box((3.0, 0.0, 0.25), (0.1, 1.4, 0.5))], "wall_ahead")  # face at x = 2.95
+    terrain = rasterize(world, 0.02, (0.5, 4.0), (-1.5, 1.5))
+    sole = planner.params.get_float("foot/size/x", 0.26)
+    start_feet = feet_from_pose(Pose.from_xyz_rpy(2.95 - 0.5 * sole - 0.01, 0.0, 0.0), 0.22)
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.2, 0.0, 0.0, yaw=np.pi), start=start_feet,
+                                       max_planning_time=3.0, first_solution_only=True), terrain)
+    assert res.ok, res.message
+    assert all(s.valid for s in res.plan.steps)
+    assert all(max(p[2] for p in s.swing_path) < 0.35 for s in res.plan.steps)

@@ -143,14 +143,23 @@ def _samples(g: ClearanceGrid, x0: float, y0: float, yaw0: float, x1: float, y1:
     return x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, yaw0 + dyaw * t
 
 
-def _box_tops(g: ClearanceGrid, px: np.ndarray, py: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    lu, lv = 0.5 * g.foot[0] + 0.5 * g.ds, 0.5 * g.foot[1] + 0.5 * g.ds
+def _box_top_at(g: ClearanceGrid, px: np.ndarray, py: np.ndarray, yaw: np.ndarray, grow: float) -> np.ndarray:
+    lu, lv = 0.5 * g.foot[0] + grow, 0.5 * g.foot[1] + grow
     nu, nv = int(math.ceil(2 * lu / g.res)) + 1, int(math.ceil(2 * lv / g.res)) + 1
     u = -lu + 2 * lu * np.arange(nu) / (nu - 1)
     v = -lv + 2 * lv * np.arange(nv) / (nv - 1)
     uu, vv = (a.ravel() for a in np.meshgrid(u, v, indexing="ij"))
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     return _grid_read(g.near, g, px[:, None] + c * uu - s * vv, py[:, None] + s * uu + c * vv).max(axis=1)
+
+
+def _box_tops(g: ClearanceGrid, px: np.ndarray, py: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """The sole's box inset by half a cell at the two ends (where the foot stands), grown by half a sample spacing
+    between them."""
+    out = _box_top_at(g, px, py, yaw, 0.5 * g.ds)
+    ends = np.array([0, len(px) - 1])
+    out[ends] = _box_top_at(g, px[ends], py[ends], yaw[ends], -0.5 * g.res)
+    return out
 
 
 def _bound_tops(g: ClearanceGrid, px: np.ndarray, py: np.ndarray, yaw: np.ndarray) -> np.ndarray:

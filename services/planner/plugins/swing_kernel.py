@@ -3,9 +3,10 @@ Shared by the in-search swing limit (``StepDynamicsPostProcess``, ``fused_expand
 planner (``SweptSoleSwing``), so both judge a swing by one rule.
 
 A swing is sampled at most ``ds`` apart (every point of the sole, both ends included): the centre moves on the
-straight line between the footholds and the yaw turns evenly. At each sample the sole's box, grown by ``ds / 2``
-for the move to the next sample, is read on ``near`` (the map with unknown cells filled) at points at most a cell
-apart: that is the rule. ``bound``, the same map dilated by a disc, answers the same question with
+straight line between the footholds and the yaw turns evenly. At each sample between the ends the sole's box,
+grown by ``ds / 2`` for the move to the next sample, is read on ``near`` (the map with unknown cells filled) at
+points at most a cell apart; at the ends, where the foot stands (its placement already judged that column), the
+sole inset by half a cell (the cells it covers, not the ones its edge touches): that is the rule. A foot standing a centimetre from a wall can lift off. ``bound``, the same map dilated by a disc, answers the same question with
 ``AXIS_POINTS`` reads per sample and never less, so the search reads the box only where the bound alone would
 reject a step.
 """
@@ -81,7 +82,7 @@ def sole_tops(near, ox, oy, res, ds, length, width, x0, y0, yaw0, x1, y1, yaw1):
     for k in range(n):
         t = k / (n - 1)
         out[k] = _box_top(near, ox, oy, res, x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, yaw0 + dyaw * t, length, width,
-                          0.5 * ds)
+                          -0.5 * res if k == 0 or k == n - 1 else 0.5 * ds)
     return out
 
 
@@ -104,7 +105,8 @@ def swept_within(bound, near, ox, oy, res, ds, half, length, width, x0, y0, yaw0
             px, py, yaw = x0 + (x1[i] - x0) * t, y0 + (y1[i] - y0) * t, yaw0 + dyaw * t
             if _bound_top(bound, ox, oy, res, px, py, yaw, half) <= lim:
                 continue
-            if _box_top(near, ox, oy, res, px, py, yaw, length, width, 0.5 * ds) > lim:
+            if _box_top(near, ox, oy, res, px, py, yaw, length, width,
+                        -0.5 * res if k == 0 or k == n - 1 else 0.5 * ds) > lim:
                 out[i] = False
                 break
     return out
