@@ -195,6 +195,14 @@ def first_step_rejections(env: Any, params: ParameterSet) -> str | None:
             ok = plug.reachable(env.ctx, batch) if hasattr(plug, "reachable") else plug.free(env.ctx, batch)
             counts.append((int((~ok).sum()), f"are refused by {plug.name}"))
             batch = batch.subset(ok)
+        for plug in env.p.post:  # the swing limit: no swing within step/max_swing_height clears the terrain
+            if not len(batch):
+                break
+            ok = plug.process_batch(env.ctx, batch)
+            if ok is not None:
+                counts.append((int((~ok).sum()), f"are refused by {plug.name} (no swing within "
+                                                 "step/max_swing_height clears the terrain)"))
+                batch = batch.subset(ok)
         if len(batch):
             counts.append((len(batch) - len(env.evaluate(batch)), "cost too much risk (search/max_risk)"))
     parts = [f"{c} {why}" for c, why in counts if c]
