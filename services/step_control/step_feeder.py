@@ -143,6 +143,8 @@ class StepFeeder:
         if step.index == w.last_performed + 1 and w.deadline is None:
             w.step_began = time.monotonic()
             w.deadline = w.step_began + self._timeout_for(step)
+        elif step.index == w.last_performed + 1 and replaced:  # a longer step replaces it: its time counts
+            w.deadline = max(w.deadline, w.step_began + self._timeout_for(step))
         w.plugin.execute_step(step)
         w.emit("sent", {"step": step, "replaced": replaced})
         w.publish(f"step {step.index} {'replaced' if replaced else 'sent'}")
