@@ -25,12 +25,9 @@ import msgpack
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.model.codec import unpack_array
+from benchmarks.ros2_gateway import ros_peer_on_flat
 from common.runtime.client import FootstepClient
-from services.ros2 import types, wire
-from services.terrain.sim_sensor import SimSensor
 from tests.procs import Router, spawn, stop, wait_alive
-from tests.ros2.rospeer import RosPeer
 
 NS = "bench_badgoal"
 DOMAIN = 12
@@ -83,20 +80,7 @@ def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[f
     try:
         for n in procs:
             wait_alive(session, f"{NS}/alive/{n}", timeout=120)
-        client = FootstepClient(session, NS)
-        peer = RosPeer(session, DOMAIN, name="bench_rviz")
-        clouds = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
-        sensor = SimSensor("flat")
-        for _ in range(8):
-            clouds(peer.cloud(unpack_array(sensor.step()["points"])))
-            time.sleep(0.15)
-        deadline = time.monotonic() + 30
-        while client.request("terrain/status", {}).get("version", 0) < 1 and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)
-        paths = peer.subscription("/footstep_plan", types.PATH)
-        goals = peer.publisher("/goal_pose", types.POSE)
-        time.sleep(0.5)
+        client, peer, _clouds, paths, goals = ros_peer_on_flat(session, NS, DOMAIN)
         x0 = standing_x(client, feet, walk)
         goals(peer.pose_stamped(x0 + ahead, 0.0))
         alone = wait_path(paths, x0, x0 + ahead, timeout)

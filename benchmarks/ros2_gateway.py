@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -77,6 +78,26 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def ros_peer_on_flat(session, ns: str, domain: int) -> tuple[FootstepClient, RosPeer, Any, Any, Any]:
+    """A ROS peer (as RViz would be) on a gateway whose terrain has mapped the sim sensor's ``flat`` clouds, sent
+    over /points: (client, peer, its /points publisher, a /footstep_plan subscription, its /goal_pose publisher)."""
+    client = FootstepClient(session, ns)
+    peer = RosPeer(session, domain, name="bench_rviz")
+    clouds = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
+    sensor = SimSensor("flat")
+    for _ in range(8):
+        clouds(peer.cloud(unpack_array(sensor.step()["points"])))
+        time.sleep(0.15)
+    deadline = time.monotonic() + 30
+    while client.request("terrain/status", {}).get("version", 0) < 1 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    paths = peer.subscription("/footstep_plan", types.PATH)
+    goals = peer.publisher("/goal_pose", types.POSE)
+    time.sleep(0.5)
+    return client, peer, clouds, paths, goals
+
+
 def bench_live(runs: int, seconds: float) -> dict:
     router = Router()
     flags = ["--connect", router.endpoint, "--namespace", NS]
@@ -88,20 +109,7 @@ def bench_live(runs: int, seconds: float) -> dict:
     try:
         for n in procs:
             wait_alive(session, f"{NS}/alive/{n}", timeout=90)
-        client = FootstepClient(session, NS)
-        peer = RosPeer(session, DOMAIN, name="bench_rviz")
-        clouds = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
-        sensor = SimSensor("flat")
-        for _ in range(8):
-            clouds(peer.cloud(unpack_array(sensor.step()["points"])))
-            time.sleep(0.15)
-        deadline = time.monotonic() + 30
-        while client.request("terrain/status", {}).get("version", 0) < 1 and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)
-        paths = peer.subscription("/footstep_plan", types.PATH)
-        goals = peer.publisher("/goal_pose", types.POSE)
-        time.sleep(0.5)
+        client, peer, clouds, paths, goals = ros_peer_on_flat(session, NS, DOMAIN)
         e2e, plan_s, out_s, planning, direct = [], [], [], [], []
         for i in range(runs):
             x, y = 0.8 + 0.1 * (i % 3), 0.1 * ((i % 2) * 2 - 1)
