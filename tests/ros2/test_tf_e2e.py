@@ -23,6 +23,8 @@ from services.ros2.tf_buffer import Transform
 from services.ros2.tf_listener import QOS_TF, QOS_TF_STATIC
 from tests.procs import STATE_ROOT
 from tests.ros2.rospeer import RosPeer
+from tests.ros2.test_gateway_e2e import gateway_status as status
+from tests.ros2.test_gateway_e2e import wait_for
 
 NS = "r2tf"
 DOMAIN = 9
@@ -83,20 +85,6 @@ def stack():
         if session is not None:
             session.close()
         launcher.stop()
-
-
-def status(client):
-    return client.request("ros2/status", {}, timeout=5.0)
-
-
-def wait_for(predicate, timeout=20.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = predicate()
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"{what} not met within {timeout} s")
 
 
 def heights(client, xy):
