@@ -20,6 +20,7 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
+from common.runtime.heap import HeapTrims
 from common.runtime.replies import Responder
 from common.runtime.service import Service
 from common.walking.reachability import ReachabilityModel
@@ -81,6 +82,7 @@ class PlannerService:
         self._current: Job | None = None
         self._queued: collections.OrderedDict[str, Job] = collections.OrderedDict()
         self._jobs_lock = threading.Lock()
+        self.heap = HeapTrims()
         self.current_feet: Feet | None = None
         self.view = PlannerView(self.svc.rr)
         self.svc.subscribe("robot/feet", self._on_feet)
@@ -226,6 +228,8 @@ class PlannerService:
             finally:
                 with self._jobs_lock:
                     self._current = None
+            if self._jobs.empty():  # after the reply, and never between two waiting requests
+                self.heap.release()
 
     def _run(self, job: Job) -> None:
         """Plan one request with its parameter set (loaded for it, the active one restored after the reply)."""
@@ -413,6 +417,7 @@ class PlannerService:
                 "parameter_revision": self.params.revision, "plugin_set": self.params.plugin_set,
                 "plugins": self.planner.describe(),
                 "terrain_version": self.replica.version if self.replica is not None else -1,
+                "heap": self.heap.to_dict(),
                 "health": self.svc.health()}
 
     # -- operator interaction ---------------------------------------------------------------------------------

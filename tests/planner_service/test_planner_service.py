@@ -302,3 +302,18 @@ def test_3d_plan_before_the_first_terrain_map_waits_then_errs_clearly(stack):
     assert "res" in out, out
     assert out["res"]["plan"]["terrain_version"] == terrain.version
     assert out["res"]["stats"]["terrain_wait"] > 0
+
+
+def test_the_worker_gives_the_free_heap_back_after_a_plan(stack):
+    from common.runtime.heap import release_free_heap
+    if not release_free_heap():
+        pytest.skip("no glibc malloc_trim here")
+    _, client = stack
+    before = client.request("planner/status", timeout=5.0)["heap"]["trims"]
+    client.plan(request(id="heap-1", time=0.5))
+    deadline = time.monotonic() + 5.0
+    heap = client.request("planner/status", timeout=5.0)["heap"]
+    while heap["trims"] <= before and time.monotonic() < deadline:
+        time.sleep(0.05)
+        heap = client.request("planner/status", timeout=5.0)["heap"]
+    assert heap["trims"] > before and heap["last_ms"] < 200.0, heap
