@@ -9,7 +9,9 @@ into the terrain service's rolling 12 x 12 m window (``Pipeline.process`` with t
 service's does); the planner follows it as its replica does (the tile update applied to its own copy, copied
 first when a request was lent it). Then the planner answers what the navigation and step control ask: a body
 path to the trail's goal, a goal check, a plan (first solution, then every 4th stance a full one) from the
-stance to a sub-goal 2.5 m ahead along the centre line, and an update of that plan.
+stance to a sub-goal 2.5 m ahead along the centre line, and an update of that plan. ``--threads`` runs them where
+the service does (plans on one worker thread, the rest on a pool of 8); ``--release`` gives the free heap back after
+each plan, as the service's worker does (``common.runtime.heap``).
 
 Every ``every`` requests it prints the process's VmRSS, the placement store's resident pages, the step tables
 held, and with ``--trace`` tracemalloc's traced bytes and top allocation sites; the last line is one JSON object
@@ -34,6 +36,7 @@ sys.path[:0] = [str(ROOT)]
 
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.pluginlib.config import parameter_sets
+from common.runtime.heap import release_free_heap
 from common.sim.lidar import SpinningLidar, head_cameras, scan, sensor_pose_for_feet
 from common.sim.long_trail import CENTRE, GOAL
 from common.sim.worlds import make_world
@@ -92,7 +95,7 @@ def store_mb(planner: Planner) -> float:
 class Walk:
     """The terrain side (a rolling window fused from scans) and the planner side (its replica and requests)."""
 
-    def __init__(self, params_name: str = "default", threads: bool = False):
+    def __init__(self, params_name: str = "default", threads: bool = False, release: bool = False):
         _, terrain_params = load_config()
         self.world = make_world("long_trail")
         self.pipe = Pipeline(default_stages(terrain_params))
@@ -111,6 +114,7 @@ class Walk:
         self.requests = 0
         self.stamp = 0.0
         self.outcomes: dict[str, int] = {}
+        self.release = release
         self.pool = ThreadPoolExecutor(8, thread_name_prefix="q") if threads else None
         self.worker = ThreadPoolExecutor(1, thread_name_prefix="worker") if threads else None
 
@@ -148,6 +152,8 @@ class Walk:
                                                                   if full else 0.5, first_solution_only=not full),
                         terrain, on_progress=lambda p: None, on_solution=lambda plan, info: plan.to_dict())
         self.requests += 3
+        if self.release:
+            self.call(False, release_free_heap)
         code = res.status.value if res.status is not None else "OK"
         self.outcomes[code] = self.outcomes.get(code, 0) + 1
         if res.plan is not None:
@@ -171,9 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--limit", type=int, default=0, help="stop after this many stances (0: the whole trail)")
     ap.add_argument("--set", default="default", help="planner parameter set")
     ap.add_argument("--threads", action="store_true", help="run the requests on the service's threads")
+    ap.add_argument("--release", action="store_true", help="give the free heap back after each plan, as the "
+                                                           "planner service's worker does")
     args = ap.parse_args(argv)
 
-    walk = Walk(args.set, args.threads)
+    walk = Walk(args.set, args.threads, args.release)
     centre = np.asarray(CENTRE, float)
     length = float(np.hypot(*np.diff(centre, axis=0).T).sum())
     stances = np.arange(0.0, length - 0.5, args.spacing)

@@ -45,14 +45,17 @@ def release_free_heap() -> bool:
 
 @dataclass
 class HeapTrims:
-    """How often a service gave its free heap back, and how long that took (for its status)."""
+    """How often a service gave its free heap back, and how long that took (for its status); ``pending`` says
+    that memory was freed since (set by whoever freed it)."""
 
     count: int = 0
+    pending: bool = False
     last_ms: float = 0.0
     total_ms: float = 0.0
 
     def release(self) -> bool:
         """``release_free_heap`` once, counted and timed."""
+        self.pending = False
         t0 = time.perf_counter()
         if not release_free_heap():
             return False

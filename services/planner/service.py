@@ -90,16 +90,26 @@ class PlannerService:
         self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True)
         self.svc.queryable("planner/replan", self.on_replan, schema="planner_replan", deferred=True)
         self.svc.queryable("planner/cancel", self.on_cancel, schema="planner_cancel")
-        self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True)
-        self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
-        self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
-        self.svc.queryable("planner/check_goal", self.on_check_goal, schema="planner_check_goal", concurrent=True)
-        self.svc.queryable("planner/body_path", self.on_body_path, schema="body_path_request", concurrent=True)
+        self.svc.queryable("planner/edit_step", self._freeing(self.on_edit_step), schema="planner_edit_step", concurrent=True)
+        self.svc.queryable("planner/update_plan", self._freeing(self.on_update_plan), schema="planner_update_plan", concurrent=True)
+        self.svc.queryable("planner/stitch", self._freeing(self.on_stitch), schema="planner_stitch", concurrent=True)
+        self.svc.queryable("planner/check_goal", self._freeing(self.on_check_goal), schema="planner_check_goal", concurrent=True)
+        self.svc.queryable("planner/body_path", self._freeing(self.on_body_path), schema="body_path_request", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = self.svc.worker("planner-worker", self._work)
         follower = getattr(self.replica, "_thread", None)
         if follower is not None:
             self.svc.supervisor.watch("terrain-replica", follower)
+
+    def _freeing(self, handler: Any) -> Any:
+        """``handler``, after which the worker gives the free heap back once it is idle (a concurrent request's
+        arrays are freed on a pool thread, into that thread's malloc arena)."""
+        def run(req: Any, q: Any) -> Any:
+            try:
+                return handler(req, q)
+            finally:
+                self.heap.pending = True
+        return run
 
     # -- state kept from other services -----------------------------------------------------------------------
 
@@ -210,6 +220,8 @@ class PlannerService:
                 job = self._jobs.get(timeout=0.2)
             except queue.Empty:
                 self._apply_pending_params()
+                if self.heap.pending:  # what the concurrent requests freed since
+                    self.heap.release()
                 continue
             with self._jobs_lock:
                 self._queued.pop(job.request.id, None)

@@ -317,3 +317,20 @@ def test_the_worker_gives_the_free_heap_back_after_a_plan(stack):
         time.sleep(0.05)
         heap = client.request("planner/status", timeout=5.0)["heap"]
     assert heap["trims"] > before and heap["last_ms"] < 200.0, heap
+
+
+def test_the_idle_worker_gives_back_what_a_concurrent_request_freed(stack):
+    from common.runtime.heap import release_free_heap
+    if not release_free_heap():
+        pytest.skip("no glibc malloc_trim here")
+    _, client = stack
+    before = client.request("planner/status", timeout=5.0)["heap"]["trims"]
+    goal = Pose.from_xyz_rpy(1.0, 0.0, 0.0)
+    reply = client.request("planner/check_goal", {"start": start_feet().to_dict(), "goals": [goal.to_dict()],
+                                                  "mode": "2d"}, timeout=5.0)
+    assert reply["results"][0]["ok"], reply
+    deadline = time.monotonic() + 5.0
+    while (trims := client.request("planner/status", timeout=5.0)["heap"]["trims"]) <= before \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert trims > before
