@@ -27,3 +27,33 @@ def lazy_zeros(shape: int | tuple[int, ...], dtype: np.dtype | type) -> np.ndarr
     if hasattr(mmap, "MADV_NOHUGEPAGE"):
         buf.madvise(mmap.MADV_NOHUGEPAGE)
     return np.frombuffer(buf, dt, count).reshape(shape)
+
+
+
+def _mapping(a: np.ndarray) -> tuple[mmap.mmap, int] | None:
+    """(the anonymous mapping behind a ``lazy_zeros`` array or a view of it, the array's byte offset in it)."""
+    root, x = a, a.base
+    while isinstance(x, np.ndarray):
+        root, x = x, x.base
+    if isinstance(x, memoryview):
+        x = x.obj
+    if not isinstance(x, mmap.mmap):
+        return None
+    return x, a.__array_interface__["data"][0] - root.__array_interface__["data"][0]
+
+
+
+def release(a: np.ndarray, spans: list[tuple[int, int]]) -> None:
+    """Hand back to the system the whole pages of a ``lazy_zeros`` array's leading-axis entries [start, stop) of each
+    span: they read zero again and cost memory again only once written (entries on a page only partly in a span,
+    and a plain array, keep their values)."""
+    found = _mapping(a) if a.flags.c_contiguous else None
+    if found is None:
+        return
+    buf, offset = found
+    row, page = a.strides[0], mmap.PAGESIZE
+    for start, stop in spans:
+        lo = -(-(offset + max(int(start), 0) * row) // page) * page
+        hi = (offset + min(int(stop), a.shape[0]) * row) // page * page
+        if hi > lo:
+            buf.madvise(mmap.MADV_DONTNEED, lo, hi - lo)

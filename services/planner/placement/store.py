@@ -12,7 +12,7 @@ import numpy as np
 from common.model import geometry as geo
 from common.model.messages import Feet, Foot, Pose
 from common.pluginlib.params import ParameterSet
-from services.planner.core.lazy_array import lazy_zeros
+from services.planner.core.lazy_array import lazy_zeros, release
 from services.planner.core.plugin_types import CONTACT_ONLY, Placement, PlanningContext, TerrainModelPlugin
 from services.planner.core.state import LEG_NAMES, FootPose
 from services.planner.placement import store_kernels as placement_kernels
@@ -58,7 +58,8 @@ class PlacementStore:
     y cell, yaw bin) over the map's extent and ``SLACK_TILES`` of its tiles round it; the arrays are
     zero-allocated, so untouched cells cost no memory. A rolling map's window moves in whole tiles (same map id,
     a newer version): while it stays within the store's extent the store goes on, placing again the cells near
-    the tiles it newly covers (they changed) and near the cells it left (now unknown to the map).
+    the tiles it newly covers (they changed) and near the cells it left (now unknown to the map), whose memory it
+    gives back.
     """
 
     MAX_CELLS = 64_000_000
@@ -92,6 +93,7 @@ class PlacementStore:
             self.placed = lazy_zeros(n, np.int32)
             self.dirty = np.ones(w * h, np.int32)
             self.values = lazy_zeros((n, len(_FIELDS)), np.float32)
+            self._kept = (0, h, 0, w)  # the (rows, columns) box whose pages may be held
         elif t is not None and version != self.version:
             since, self.version = self.version, version
             self._invalidate(t, lat.cell, margin, since)
@@ -137,6 +139,21 @@ class PlacementStore:
         dirty[r1:] = stamp
         dirty[:, :c0] = stamp
         dirty[:, c1:] = stamp
+        self._release_outside(r0, r1, c0, c1)
+
+    def _release_outside(self, r0: int, r1: int, c0: int, c1: int) -> None:
+        """Give back the memory of the placements that left rows [r0, r1) x columns [c0, c1) since the last move
+        (forgotten: their pages read 'not placed' again), so the store keeps pages only for cells of the map's
+        current window however far it rolls."""
+        o0, o1, p0, p1 = self._kept
+        w, b = self.width, self.bins
+        spans = [(o0 * w, min(r0, o1) * w), (max(r1, o0) * w, o1 * w)]
+        for r in range(max(o0, r0), min(o1, r1)):
+            spans += [(r * w + p0, r * w + min(c0, p1)), (r * w + max(c1, p0), r * w + p1)]
+        spans = [(lo * b, hi * b) for lo, hi in spans if hi > lo]
+        release(self.placed, spans)
+        release(self.values, spans)
+        self._kept = (r0, r1, c0, c1)
 
     @property
     def stamp(self) -> int:
