@@ -119,3 +119,50 @@ def test_placements_of_cells_a_moved_window_left_are_placed_again(params, tmp_pa
     after, cache = place(moved)
     assert not after.valid[:2].any() and after.valid[2:].all()  # the cells that left: unknown, not kept as ground
     assert cache.reused == 2  # the cells well inside the window kept their placements
+
+
+def _resident_mb(arrays) -> float:
+    """MB of the pages of ``arrays``' mappings that are in memory (their Rss in /proc/self/smaps)."""
+    from pathlib import Path
+    spans = [(a.__array_interface__["data"][0], a.__array_interface__["data"][0] + a.nbytes) for a in arrays]
+    total, current = 0, None
+    for line in Path("/proc/self/smaps").read_text().splitlines():
+        head = line.split()[0]
+        if "-" in head and not head.endswith(":"):
+            current = tuple(int(v, 16) for v in head.split("-"))
+        elif head == "Rss:" and current is not None and any(lo < current[1] and current[0] < hi for lo, hi in spans):
+            total += int(line.split()[1])
+    return total / 1024.0
+
+
+def test_a_rolling_window_gives_back_the_memory_of_the_placements_it_left(params, tmp_path):
+    """The store keeps pages only for cells of the map's current window: what it placed behind the window before
+    the window moved on costs no memory after (so a long walk's store stays the size of its window)."""
+    from services.planner.placement.store import PlacementCache, PlacementStore
+
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    goal = Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22)
+    terrain = rasterize(World([ground()]), 0.02, (-2.56, 5.12), (-2.56, 2.56))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    store = PlacementStore()
+
+    def place(t, x0, x1):
+        """Every lattice state (all yaw bins) of x0 <= x < x1, |y| < 1 placed into the store."""
+        env = planner.environment(start, goal, t, shared=True)
+        cache = PlacementCache(env.ctx, env.cache.model, store)
+        lat = env.ctx.lattice
+        gx, gy, gb = np.meshgrid(np.arange(x0, x1, lat.cell), np.arange(-1.0, 1.0, lat.cell), np.arange(lat.bins),
+                                 indexing="ij")
+        ix, iy, ib, inside = lat.snap(gx.ravel(), gy.ravel(), gb.ravel() * lat.bin_size)
+        assert inside.all()
+        cx, cy, cyaw = lat.positions(ix, iy, ib)
+        cache.get(lat.cell_key(ix, iy, ib), cx, cy, cyaw)
+        return _resident_mb([store.placed, store.values])
+
+    behind = place(terrain, -1.5, -0.3)
+    assert behind > 4.0  # 60 x 100 cells x 32 bins of placements, 28 bytes each
+    moved = terrain.copy()
+    assert moved.move((0.0, -2.56))  # two tiles on: x < 0 leaves the window, the store goes on
+    ahead = place(moved, 0.5, 1.7)
+    assert store.placed.size and ahead < 1.3 * behind, (behind, ahead)  # not both blocks' pages
