@@ -20,6 +20,7 @@ from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest, StepPlanResult
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
+from common.runtime.heap import HeapTrims
 from common.runtime.replies import Responder
 from common.runtime.service import Service
 from common.walking.reachability import ReachabilityModel
@@ -81,6 +82,7 @@ class PlannerService:
         self._current: Job | None = None
         self._queued: collections.OrderedDict[str, Job] = collections.OrderedDict()
         self._jobs_lock = threading.Lock()
+        self.heap = HeapTrims()
         self.current_feet: Feet | None = None
         self.view = PlannerView(self.svc.rr)
         self.svc.subscribe("robot/feet", self._on_feet)
@@ -88,16 +90,26 @@ class PlannerService:
         self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True)
         self.svc.queryable("planner/replan", self.on_replan, schema="planner_replan", deferred=True)
         self.svc.queryable("planner/cancel", self.on_cancel, schema="planner_cancel")
-        self.svc.queryable("planner/edit_step", self.on_edit_step, schema="planner_edit_step", concurrent=True)
-        self.svc.queryable("planner/update_plan", self.on_update_plan, schema="planner_update_plan", concurrent=True)
-        self.svc.queryable("planner/stitch", self.on_stitch, schema="planner_stitch", concurrent=True)
-        self.svc.queryable("planner/check_goal", self.on_check_goal, schema="planner_check_goal", concurrent=True)
-        self.svc.queryable("planner/body_path", self.on_body_path, schema="body_path_request", concurrent=True)
+        self.svc.queryable("planner/edit_step", self._freeing(self.on_edit_step), schema="planner_edit_step", concurrent=True)
+        self.svc.queryable("planner/update_plan", self._freeing(self.on_update_plan), schema="planner_update_plan", concurrent=True)
+        self.svc.queryable("planner/stitch", self._freeing(self.on_stitch), schema="planner_stitch", concurrent=True)
+        self.svc.queryable("planner/check_goal", self._freeing(self.on_check_goal), schema="planner_check_goal", concurrent=True)
+        self.svc.queryable("planner/body_path", self._freeing(self.on_body_path), schema="body_path_request", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = self.svc.worker("planner-worker", self._work)
         follower = getattr(self.replica, "_thread", None)
         if follower is not None:
             self.svc.supervisor.watch("terrain-replica", follower)
+
+    def _freeing(self, handler: Any) -> Any:
+        """``handler``, after which the worker gives the free heap back once it is idle (a concurrent request's
+        arrays are freed on a pool thread, into that thread's malloc arena)."""
+        def run(req: Any, q: Any) -> Any:
+            try:
+                return handler(req, q)
+            finally:
+                self.heap.pending = True
+        return run
 
     # -- state kept from other services -----------------------------------------------------------------------
 
@@ -208,6 +220,8 @@ class PlannerService:
                 job = self._jobs.get(timeout=0.2)
             except queue.Empty:
                 self._apply_pending_params()
+                if self.heap.pending:  # what the concurrent requests freed since
+                    self.heap.release()
                 continue
             with self._jobs_lock:
                 self._queued.pop(job.request.id, None)
@@ -226,6 +240,8 @@ class PlannerService:
             finally:
                 with self._jobs_lock:
                     self._current = None
+            if self._jobs.empty():  # after the reply, and never between two waiting requests
+                self.heap.release()
 
     def _run(self, job: Job) -> None:
         """Plan one request with its parameter set (loaded for it, the active one restored after the reply)."""
@@ -413,6 +429,7 @@ class PlannerService:
                 "parameter_revision": self.params.revision, "plugin_set": self.params.plugin_set,
                 "plugins": self.planner.describe(),
                 "terrain_version": self.replica.version if self.replica is not None else -1,
+                "heap": self.heap.to_dict(),
                 "health": self.svc.health()}
 
     # -- operator interaction ---------------------------------------------------------------------------------
