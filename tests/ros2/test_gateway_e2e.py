@@ -159,10 +159,12 @@ def test_a_goal_from_rviz_plans_publishes_and_walks(stack):
             _, arr = markers.get(timeout=10)
         finally:
             late.close()
-        boxes = [m for m in arr.markers if m.action == 0]
+        boxes = [m for m in arr.markers if m.action == 0 and m.type == 1]  # a CUBE per step
+        swings = [m for m in arr.markers if m.action == 0 and m.type == 4]  # a LINE_STRIP per planned swing
         assert arr.markers[0].action == 3, "the first marker clears the previous plan"
-        assert len(boxes) == len(path.poses)
-        assert all(m.type == 1 and m.header.frame_id == "world" and 0 <= m.color.r <= 1 for m in boxes)
+        assert len(boxes) == len(path.poses) and len(boxes) + len(swings) == len(arr.markers) - 1
+        assert swings and all(len(m.points) >= 2 for m in swings)
+        assert all(m.header.frame_id == "world" and 0 <= m.color.r <= 1 for m in boxes)
         assert {m.text for m in boxes} == {"left", "right"}
     finally:
         sub.undeclare()
