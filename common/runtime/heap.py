@@ -11,7 +11,9 @@ import ctypes
 import ctypes.util
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 _lock = threading.Lock()
 _trim = None
@@ -64,6 +66,16 @@ class HeapTrims:
         self.last_ms = ms
         self.total_ms += ms
         return True
+
+    def marking(self, handler: Callable[..., Any]) -> Callable[..., Any]:
+        """``handler``, after which ``pending`` is set: what it freed (on a pool thread, into that thread's malloc
+        arena) is for the idle worker to give back."""
+        def run(*args: Any) -> Any:
+            try:
+                return handler(*args)
+            finally:
+                self.pending = True
+        return run
 
     def to_dict(self) -> dict[str, float | int]:
         return {"trims": self.count, "last_ms": round(self.last_ms, 2), "total_ms": round(self.total_ms, 1)}

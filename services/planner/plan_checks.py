@@ -11,9 +11,12 @@ from typing import Any
 import numpy as np
 
 from common.model import geometry as geo
+from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Foot, Pose, StepPlan
 from common.pluginlib.params import ParameterSet
+from common.walking.reachability import ReachabilityModel
 from common.walking.step_timing import TimingLimits, time_plan
+from common.walking.stitching import stitch_plans
 from services.planner.core.state import FootPose, StepBatch
 from services.planner.placement.contact_areas import fill_support_polygons
 from services.planner.placement.store import ContactLimits, foot_pose, to_foot
@@ -192,3 +195,29 @@ def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, p
     return {"plan": out, "step": out.steps[k], "valid": verdict.get(index, False),
             "neighbours": {str(i): v for i, v in verdict.items() if i != index},
             "messages": {str(i): m for i, m in messages.items()}}
+
+
+def edit_step_reply(req: dict[str, Any], terrain: Any, params: ParameterSet, planner: Planner | None) -> dict[str, Any]:
+    """``planner/edit_step``: the request's plan with step ``index`` moved to ``pose``, re-aligned and re-checked."""
+    plan = StepPlan.from_dict(req["plan"])
+    if plan.start is None:
+        raise ServiceError(ErrorCode.INVALID_REQUEST, "the plan has no start feet: a step is checked against the "
+                                                      "feet before it", "/plan/start")
+    return edit_step(plan, int(req["index"]), Pose.from_dict(req["pose"]), terrain, params, planner=planner)
+
+
+def update_plan_reply(req: dict[str, Any], terrain: Any, params: ParameterSet,
+                      planner: Planner | None) -> dict[str, Any]:
+    """``planner/update_plan``: the request's plan re-checked in its ``modes`` on ``terrain``, with its version."""
+    res = update_plan(StepPlan.from_dict(req["plan"]), terrain, params, req.get("modes", ["3d", "validity", "cost"]),
+                      planner=planner)
+    res["terrain_version"] = int(getattr(terrain, "version", -1)) if terrain is not None else -1
+    return res
+
+
+def stitch_reply(req: dict[str, Any], params: ParameterSet) -> dict[str, Any]:
+    """``planner/stitch``: ``new_plan`` moved onto ``plan`` at ``pivot`` (default its first step), re-timed."""
+    current, new = StepPlan.from_dict(req["plan"]), StepPlan.from_dict(req["new_plan"])
+    pivot = int(req.get("pivot", new.steps[0].index if new.steps else 0))
+    out = stitch_plans(current, new, pivot, ReachabilityModel.from_params(params), TimingLimits.from_params(params))
+    return {"plan": out.to_dict()}

@@ -23,9 +23,7 @@ from common.pluginlib.params import ParameterSet
 from common.runtime.heap import HeapTrims
 from common.runtime.replies import Responder
 from common.runtime.service import Service
-from common.walking.reachability import ReachabilityModel
 from common.walking.step_timing import TimingLimits
-from common.walking.stitching import stitch_plans
 from services.planner import plan_checks, replan, route
 from services.planner.planner import Planner
 from services.planner.rerun_view import PlannerView
@@ -90,26 +88,16 @@ class PlannerService:
         self.svc.queryable("planner/plan", self.on_plan, schema="step_plan_request", deferred=True)
         self.svc.queryable("planner/replan", self.on_replan, schema="planner_replan", deferred=True)
         self.svc.queryable("planner/cancel", self.on_cancel, schema="planner_cancel")
-        self.svc.queryable("planner/edit_step", self._freeing(self.on_edit_step), schema="planner_edit_step", concurrent=True)
-        self.svc.queryable("planner/update_plan", self._freeing(self.on_update_plan), schema="planner_update_plan", concurrent=True)
-        self.svc.queryable("planner/stitch", self._freeing(self.on_stitch), schema="planner_stitch", concurrent=True)
-        self.svc.queryable("planner/check_goal", self._freeing(self.on_check_goal), schema="planner_check_goal", concurrent=True)
-        self.svc.queryable("planner/body_path", self._freeing(self.on_body_path), schema="body_path_request", concurrent=True)
+        self.svc.queryable("planner/edit_step", self.heap.marking(self.on_edit_step), schema="planner_edit_step", concurrent=True)
+        self.svc.queryable("planner/update_plan", self.heap.marking(self.on_update_plan), schema="planner_update_plan", concurrent=True)
+        self.svc.queryable("planner/stitch", self.heap.marking(self.on_stitch), schema="planner_stitch", concurrent=True)
+        self.svc.queryable("planner/check_goal", self.heap.marking(self.on_check_goal), schema="planner_check_goal", concurrent=True)
+        self.svc.queryable("planner/body_path", self.heap.marking(self.on_body_path), schema="body_path_request", concurrent=True)
         self.svc.queryable("planner/status", self.on_status)
         self._worker = self.svc.worker("planner-worker", self._work)
         follower = getattr(self.replica, "_thread", None)
         if follower is not None:
             self.svc.supervisor.watch("terrain-replica", follower)
-
-    def _freeing(self, handler: Any) -> Any:
-        """``handler``, after which the worker gives the free heap back once it is idle (a concurrent request's
-        arrays are freed on a pool thread, into that thread's malloc arena)."""
-        def run(req: Any, q: Any) -> Any:
-            try:
-                return handler(req, q)
-            finally:
-                self.heap.pending = True
-        return run
 
     # -- state kept from other services -----------------------------------------------------------------------
 
@@ -435,29 +423,15 @@ class PlannerService:
     # -- operator interaction ---------------------------------------------------------------------------------
 
     def on_edit_step(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
-        plan = StepPlan.from_dict(req["plan"])
-        if plan.start is None:
-            raise ServiceError(ErrorCode.INVALID_REQUEST, "the plan has no start feet: a step is checked against "
-                                                          "the feet before it", "/plan/start")
-        res = plan_checks.edit_step(plan, int(req["index"]), Pose.from_dict(req["pose"]), self.terrain(),
-                                    self.params, planner=self.planner)
+        res = plan_checks.edit_step_reply(req, self.terrain(), self.params, self.planner)
         self.view.plan(res["plan"] if isinstance(res["plan"], StepPlan) else StepPlan.from_dict(res["plan"]), {})
         return res
 
     def on_update_plan(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
-        plan = StepPlan.from_dict(req["plan"])
-        terrain = self.terrain()
-        res = plan_checks.update_plan(plan, terrain, self.params, req.get("modes", ["3d", "validity", "cost"]),
-                                      planner=self.planner)
-        res["terrain_version"] = int(getattr(terrain, "version", -1)) if terrain is not None else -1
-        return res
+        return plan_checks.update_plan_reply(req, self.terrain(), self.params, self.planner)
 
     def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
-        current = StepPlan.from_dict(req["plan"])
-        new = StepPlan.from_dict(req["new_plan"])
-        pivot = int(req.get("pivot", new.steps[0].index if new.steps else 0))
-        out = stitch_plans(current, new, pivot, ReachabilityModel.from_params(self.params), TimingLimits.from_params(self.params))
-        return {"plan": out.to_dict()}
+        return plan_checks.stitch_reply(req, self.params)
 
     def run(self) -> None:
         try:

@@ -66,7 +66,7 @@ def test_every_key_survives_bad_payloads(stack):
     session, procs = stack
     table = {}
     for spec in keyspace.KEYS:
-        if spec.kind == "liveliness token":
+        if spec.kind == "liveliness token" or spec.owner == "ros2":  # no gateway in this stack (tests/ros2 fuzz it)
             continue
         suffix = spec.suffix
         for chunk, value in CONCRETE.items():
