@@ -58,6 +58,7 @@ class TrailObserver(Observer):
     def __init__(self, endpoint: str, namespace: str = "footstep"):
         super().__init__(endpoint, namespace)
         self.body_path_ms: list[float] = []
+        self.last_body_path: dict[str, Any] = {}
 
     def _run(self) -> None:
         super()._run()
@@ -66,11 +67,13 @@ class TrailObserver(Observer):
 
     def _on_path(self, sample: Any) -> None:
         try:
-            ms = float(self._decode(sample)["elapsed_ms"])
+            got = self._decode(sample)
+            ms = float(got["elapsed_ms"])
         except Exception:
             return
         with self._lock:
             self.body_path_ms.append(ms)
+            self.last_body_path = got
 
     def walked(self) -> float:
         """Metres the feet centre has moved so far, landing by landing."""
@@ -258,6 +261,7 @@ def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any)
     judged = judge_walk(world, landings, [], Limits.from_params(params))
     return {"reached": error is not None and error <= GOAL_TOLERANCE, "goal_error_m": error, "end_xy": end,
             "events": [str(e)[:200] for e in nav.get("events") or observer.nav_messages][-8:],
+            "last_body_path": _body_path_brief(observer.last_body_path),
             "distance_m": path_length([centre(f) for _, f in feet]), "duration_s": nav.get("duration_s"),
             "walks": nav.get("walks"), "wait_total_s": nav.get("wait_s"), "wait_max_s": nav.get("max_wait_s"),
             "replan_ms": [float(v) for v in nav.get("replan_ms") or []], "body_path_ms": body,
@@ -326,6 +330,16 @@ def passed(run: dict[str, Any]) -> str:
     return f"{len(wp.get('done', []))}/{given}" if given else "-"
 
 
+def _body_path_brief(bp: dict[str, Any]) -> str:
+    """The last body path the planner published, in a line: its status, why, and its corners (x, y)."""
+    if not bp:
+        return "none"
+    pts = [p.get("position", [0, 0])[:2] for p in bp.get("path") or []]
+    corners = " ".join(f"({x:.1f},{y:.1f})" for x, y in pts[:: max(1, len(pts) // 12)])
+    return (f"{bp.get('status')} {bp.get('reason_code') or ''} {str(bp.get('reason') or '')[:80]} "
+            f"known {bp.get('known_fraction')}: {corners}")
+
+
 def ended(run: dict[str, Any]) -> str:
     """How a run's navigation ended, short: its state, why the goal was given up, its message."""
     why = f" ({run['unreachable']})" if run.get("unreachable") else ""
@@ -379,6 +393,7 @@ def main(argv: list[str] | None = None) -> int:
             if not r.get("reached"):
                 for e in r.get("events", []):
                     print(f"#     event: {e}", file=sys.stderr, flush=True)
+                print(f"#     last body path: {r.get('last_body_path')}", file=sys.stderr, flush=True)
             for f in r.get("faults", [])[:5]:
                 print(f"#     {f}", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
