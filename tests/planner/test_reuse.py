@@ -89,16 +89,22 @@ def test_a_moved_window_replaces_the_placements_and_an_older_plan_checks_in_worl
         [s.foot.pose.position.round(3).tolist() for s in before.plan.steps]
 
 
-def test_placements_of_cells_a_moved_window_left_are_placed_again(params, tmp_path):
-    """Cells the window left are unknown to the map now: a placement kept from before the move would still call
-    them known ground."""
-    from services.planner.placement.store import PlacementCache, PlacementStore
-
+def _flat_window_case(params, tmp_path):
+    """Start and goal 2 m apart on flat ground in a map window, and a planner with the default set."""
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
     goal = Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22)
     terrain = rasterize(World([ground()]), 0.02, (-2.56, 5.12), (-2.56, 2.56))
     planner = Planner(cache_dir=tmp_path)
     planner.load(params["default"])
+    return start, goal, terrain, planner
+
+
+def test_placements_of_cells_a_moved_window_left_are_placed_again(params, tmp_path):
+    """Cells the window left are unknown to the map now: a placement kept from before the move would still call
+    them known ground."""
+    from services.planner.placement.store import PlacementCache, PlacementStore
+
+    start, goal, terrain, planner = _flat_window_case(params, tmp_path)
     store = PlacementStore()
     x = np.array([-0.30, -0.25, 1.0, 1.5])
     y = np.array([0.0, 0.1, 0.0, 0.1])
@@ -140,11 +146,7 @@ def test_a_rolling_window_gives_back_the_memory_of_the_placements_it_left(params
     the window moved on costs no memory after (so a long walk's store stays the size of its window)."""
     from services.planner.placement.store import PlacementCache, PlacementStore
 
-    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    goal = Feet.from_pose(Pose.from_xyz_rpy(2.0, 0.0, 0.0), 0.22)
-    terrain = rasterize(World([ground()]), 0.02, (-2.56, 5.12), (-2.56, 2.56))
-    planner = Planner(cache_dir=tmp_path)
-    planner.load(params["default"])
+    start, goal, terrain, planner = _flat_window_case(params, tmp_path)
     store = PlacementStore()
 
     def place(t, x0, x1):
