@@ -21,6 +21,8 @@ from services.terrain.sim_sensor import SimSensor
 from tests.procs import spawn, stop
 
 pytestmark = pytest.mark.timeout(120)
+# a put that waits rather than drops: under load Zenoh drops a multi-megabyte put sent with the default policy
+BLOCK = zenoh.CongestionControl.BLOCK
 
 
 class Lines:
@@ -156,12 +158,12 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
             b"\xc1garbage",
         ]
         for payload in bad:
-            session.put(key, payload)
+            session.put(key, payload, congestion_control=BLOCK)
             time.sleep(0.05)
         empty = {"dtype": "float32", "shape": [0, 3], "data": b""}
         harmless = [empty, np.full((50, 3), np.nan, np.float32), np.full((50, 3), 1e4, np.float32)]
         for pts in harmless:
-            session.put(key, codec.encode({"points": pts, "origin": origin}))
+            session.put(key, codec.encode({"points": pts, "origin": origin}), congestion_control=BLOCK)
             time.sleep(0.05)
         st = wait_status(session, ns, lambda s: s["rejected_scans"] + s["scans_fused"] == 10)
         assert st["rejected_scans"] == 7 and st["version"] == 0 and st["known_cells"] == 0
@@ -190,7 +192,7 @@ def test_bad_input_is_counted_and_the_service_keeps_answering(router, tmp_path):
         sensor = SimSensor("flat")
         msgs = [codec.encode(sensor.step()) for _ in range(12)]
         for payload in msgs:
-            session.put(key, payload)
+            session.put(key, payload, congestion_control=BLOCK)
         st = wait_status(session, ns, lambda s: s["scans_received"] == 22 and s["queued_scans"] == 0
                          and s["scans_fused"] + s["dropped_scans"] + s["rejected_scans"] == 22)
         assert st["dropped_scans"] > 0 and st["version"] > 0
