@@ -15,6 +15,8 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+import zenoh
+
 from common.model import codec
 from common.model.messages import Feet, Foot, Step
 from common.pluginlib.params import ParameterSet
@@ -277,7 +279,9 @@ class ZenohBridgeController(StepControllerPlugin):
         return float(step.step_duration) * self.time_factor
 
     def _put(self, suffix: str, obj: Any) -> None:
-        self.session.put(self.key(suffix), codec.encode(obj, self.fmt), encoding=codec.zenoh_encoding(self.fmt))
+        # a step command or a cancel must not be dropped when the link is congested: wait for room instead
+        self.session.put(self.key(suffix), codec.encode(obj, self.fmt), encoding=codec.zenoh_encoding(self.fmt),
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
     def execute_step(self, step: Step) -> None:
         with self._lock:

@@ -104,7 +104,7 @@ def test_every_key_survives_bad_payloads(stack):
     before = request_once(session, f"{NS}/terrain/status")["scans_fused"]
     sensor = SimSensor("flat")
     sensor.set_feet((0.0, 0.0, 0.0))
-    session.put(f"{NS}/terrain/points", codec.encode(sensor.step()))
+    session.put(f"{NS}/terrain/points", codec.encode(sensor.step()), congestion_control=zenoh.CongestionControl.BLOCK)
     deadline = time.monotonic() + 30
     while request_once(session, f"{NS}/terrain/status")["scans_fused"] <= before:
         assert time.monotonic() < deadline, "terrain stopped fusing after the fuzz"
