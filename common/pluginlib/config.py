@@ -13,11 +13,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from common.data_files import data_dir
 from common.pluginlib.params import ParameterSet, load_parameter_file, resolve_inheritance
 from common.pluginlib.plugins import PluginDatabase, PluginDescription, PluginError, parse_plugin_set
+from common.pluginlib.yaml_files import read_yaml
 
 ROLES = ("planner", "terrain", "step_control")
 ENV = "FOOTSTEP_CONFIG"
@@ -88,8 +87,7 @@ def raw_plugin_sets(root: Path | None = None) -> dict[str, dict[str, Any]]:
     for layer in _layers(root):
         own: dict[str, dict[str, Any]] = {}
         for path in sorted(layer.joinpath("plugin_sets").glob("*.yaml")):
-            with open(path, encoding="utf-8") as f:
-                doc = yaml.safe_load(f) or {}
+            doc = read_yaml(path) or {}
             for name, entries in (doc.get("plugin_sets") or {}).items():
                 if name in own:
                     raise PluginError(f"{path}: plugin set {name!r} is defined twice")

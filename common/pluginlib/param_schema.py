@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from common.model.errors import ErrorCode, ServiceError
+from common.pluginlib.yaml_files import read_yaml
 
 SCHEMA_FILE = "param_schema.yaml"
 _TYPES = ("number", "integer", "boolean", "string", "numbers", "integers", "strings")
@@ -159,8 +158,7 @@ def parse_schema(doc: dict[str, Any]) -> ParamSchema:
 
 @functools.lru_cache(maxsize=8)
 def _load(path: str, mtime: float) -> ParamSchema:
-    with open(path, encoding="utf-8") as f:
-        return parse_schema(yaml.safe_load(f) or {})
+    return parse_schema(read_yaml(path) or {})
 
 
 def load_schema(config_root: Path | None = None) -> ParamSchema | None:

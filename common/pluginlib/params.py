@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
+from common.pluginlib.yaml_files import read_yaml
 
 _MISSING = object()
 
@@ -146,8 +146,7 @@ def load_parameter_file(path: str | os.PathLike) -> list[ParameterSet]:
 
     A set may say ``inherit: other`` to start from another set of the same store.
     """
-    with open(path, encoding="utf-8") as f:
-        doc = yaml.safe_load(f) or {}
+    doc = read_yaml(path) or {}
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a mapping at the top level")
     if "parameter_sets" in doc:

@@ -17,9 +17,8 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any, TypeVar
 
-import yaml
-
 from common.pluginlib.params import ParameterSet, deep_merge
+from common.pluginlib.yaml_files import read_yaml
 
 ENTRY_POINT_GROUP = "footstep.plugins"
 T = TypeVar("T", bound="Plugin")
@@ -200,8 +199,7 @@ def _class_ref(ref: str, db: PluginDatabase, set_name: str) -> str:
 def load_plugin_sets(source: str | dict[str, Any], db: PluginDatabase) -> dict[str, list[PluginDescription]]:
     """Every plugin set of a YAML file (path or already parsed dict with a ``plugin_sets`` map)."""
     if isinstance(source, str):
-        with open(source, encoding="utf-8") as f:
-            doc = yaml.safe_load(f) or {}
+        doc = read_yaml(source) or {}
     else:
         doc = source
     sets = doc.get("plugin_sets", doc) or {}
