@@ -33,6 +33,8 @@ DEFAULT_CASES = 150
 leaf = (st.none() | st.booleans() | st.integers(min_value=-2 ** 70, max_value=2 ** 70)
         | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12) | st.binary(max_size=12)
         | st.sampled_from([1e308, -1e307, 2 ** 63, -1, 0, 1e6 + 1, "", "x" * 300, "left", "right", "3d", "*"]))
+# strategies are built once: hypothesis validates each new strategy object, which cost more than the draws
+KINDS = st.sampled_from(["seed", "mutate", "values"])
 values = st.recursive(leaf, lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c, max_size=4),
                       max_leaves=12)
 
@@ -51,7 +53,8 @@ def mutate(obj, data):
     """A copy of ``obj`` with 1-3 random parts replaced by random values or deleted."""
     obj = copy.deepcopy(obj)
     for _ in range(data.draw(st.integers(1, 3))):
-        p = data.draw(st.sampled_from(list(paths(obj))))
+        every = list(paths(obj))
+        p = every[data.draw(st.integers(0, len(every) - 1))]
         if not p:
             obj = data.draw(values)
             continue
@@ -144,8 +147,9 @@ def test_every_handler_survives_mutated_requests(services):
                   derandomize=not RANDOM, suppress_health_check=list(HealthCheck))
         @given(st.data())
         def run(data):
-            seed = data.draw(st.sampled_from(seeds))  # noqa: B023 (run() is called in this iteration)
-            req = data.draw(st.just(seed) | st.builds(lambda: None).map(lambda _: mutate(seed, data)) | values)
+            seed = seeds[data.draw(st.integers(0, len(seeds) - 1))]  # noqa: B023 (run() is called in this iteration)
+            kind = data.draw(KINDS)
+            req = seed if kind == "seed" else mutate(seed, data) if kind == "mutate" else data.draw(values)
             check(svc, suffix, tame(suffix, req))  # noqa: B023
 
         run()
