@@ -28,6 +28,9 @@ parameter_sets:
       map_check: true          # every new {ns}/terrain/update version re-checks the queued steps with the
                                # planner's own checks (planner/update_plan); a step it rejects is never sent
       map_check_timeout: 1.0   # s a check may take (the planner's map catching up, then the check)
+      map_check_lag: 0.5       # s: a step is sent on a verdict of a map version replaced less than this long
+                               # ago (the planner takes each version a few tenths of a second after step
+                               # control hears of it); 0: only on the newest version
     stitching:
       check_reachability: true # every step of a plan is checked with the reachability model (step polygon,
                                # yaw, height, tilt) of the parameter set it was planned with: the planner's rule

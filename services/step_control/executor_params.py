@@ -27,6 +27,7 @@ class ExecutorParams:
     max_hold: float = 30.0
     map_check: bool = True
     map_check_timeout: float = 1.0
+    map_check_lag: float = 0.5
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ExecutorParams:
@@ -42,13 +43,16 @@ class ExecutorParams:
                       p.get_floats("step_control/landing_tolerance", [0.04, 0.10, 0.04])),
                   max_hold=p.get_float("step_control/max_hold", 30.0),
                   map_check=p.get_bool("step_control/map_check", True),
-                  map_check_timeout=p.get_float("step_control/map_check_timeout", 1.0))
+                  map_check_timeout=p.get_float("step_control/map_check_timeout", 1.0),
+                  map_check_lag=p.get_float("step_control/map_check_lag", 0.5))
         if out.lookahead < 1:
             raise ValueError("step_control/lookahead must be >= 1")
         if out.timeout_factor <= 0 or out.timeout_margin < 0:
             raise ValueError("step_control/timeout_factor must be > 0 and timeout_margin >= 0")
         if not out.max_hold > 0 or not out.map_check_timeout > 0:
             raise ValueError("step_control/max_hold and step_control/map_check_timeout must be > 0 s")
+        if not 0.0 <= out.map_check_lag <= 5.0:
+            raise ValueError("step_control/map_check_lag must be within [0, 5] s")
         return out
 
 

@@ -4,7 +4,9 @@ the cost estimators' limits), and the verdicts go to the walk so that the step g
 rejects (DESIGN section 18).
 
 Step control asks the planner over Zenoh (services never import each other); the reply says which map version
-the planner checked, and a check on a map older than the one to check is asked again. The checks run on their
+the planner checked, the verdicts count as of that version, and a check on a map older than the newest one heard
+of is asked again until the planner has taken it (the step gate takes a verdict on a version replaced less than
+``step_control/map_check_lag`` ago). The checks run on their
 own thread, as soon as a version arrives or new steps are queued: the few steps about to be sent first (a short
 check keeps up with a map that changes several times a second), on a lane of their own, so that a long check of
 the rest of the queue never keeps them waiting.
@@ -16,7 +18,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from common.model.errors import ErrorCode, ServiceError
+from common.model.errors import ServiceError
 from common.model.messages import Step, StepPlan
 from services.step_control.step_gate import Verdict
 from services.step_control.walk_feedback import WALKING
@@ -31,8 +33,12 @@ FRONT = 3
 
 
 #: ``check(plan, version) -> (checked version, {index: why invalid})``: the planner's checks of every step of
-#: ``plan`` on a map of ``version`` or newer; ServiceError when they cannot be had.
+#: ``plan`` on the newest map it has, ``version`` or an older one while it has not taken ``version`` yet (the
+#: verdicts count as of the version checked); ServiceError when they cannot be had.
 PlanCheck = Callable[[StepPlan, int], tuple[int, dict[int, str]]]
+
+#: Seconds between checks while the planner's map is older than the newest version step control heard of.
+CATCH_UP_WAIT = 0.02
 
 
 def planner_check(get: Callable[..., Any], timeout: Callable[[], float]) -> PlanCheck:
@@ -41,22 +47,12 @@ def planner_check(get: Callable[..., Any], timeout: Callable[[], float]) -> Plan
 
     def check(plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
         limit = timeout()
-        deadline = time.monotonic() + limit
-        request = {"plan": plan.to_dict(), "modes": ["validity"]}
-        while True:
-            left = max(deadline - time.monotonic(), 0.1)
-            reply = get("planner/update_plan", request, left)
-            have = reply.get("terrain_version")
-            if have is None:  # a planner that does not say which map it checked
-                have = get("planner/status", None, left).get("terrain_version", -1)
-            have = int(have)
-            if have >= version:
-                break
-            if time.monotonic() >= deadline:
-                raise ServiceError(ErrorCode.TIMEOUT, f"the planner's map is at version {have}, not yet at {version}")
-            time.sleep(0.01)
+        reply = get("planner/update_plan", {"plan": plan.to_dict(), "modes": ["validity"]}, limit)
+        have = reply.get("terrain_version")
+        if have is None:  # a planner that does not say which map it checked
+            have = get("planner/status", None, limit).get("terrain_version", -1)
         bad = {int(k): str(v) for k, v in (reply.get("messages") or {}).items() if int(k) >= 0}
-        return have, bad
+        return int(have), bad
     return check
 
 
@@ -79,7 +75,9 @@ class QueueChecks:
                 return
             if w.terrain is not None and w.terrain[0] != map_id:
                 w.verdicts.clear()  # another map: its versions say nothing of the old one's
+                w.versions.clear()
             w.terrain = (map_id, int(version))
+            w.versions.hear(int(version))
             w.publish()
 
     def _job(self, lane: str = "front") -> tuple[int, StepPlan, list[Step]] | None:
@@ -144,3 +142,5 @@ class QueueChecks:
                             rejected.append(s.index)
                 w.publish(f"map version {checked} rejects queued step{'s' if len(rejected) > 1 else ''} "
                           f"{', '.join(map(str, rejected))}" if rejected else None)
+            if checked < version:  # the planner has not taken the newest version yet: ask again shortly
+                time.sleep(CATCH_UP_WAIT)

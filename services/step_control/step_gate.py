@@ -3,7 +3,8 @@
 A step is sent only if the robot's actual stance can reach it: the stance foot is where the step before it
 really landed (the planned pose while that step is still in flight), checked with the walk's reachability model
 (``common.walking.reachability``, the planner's rule); and, once step control knows a terrain version, only if
-the planner's own checks accept it on the newest version (``map_checks``). A step that fails holds the queue at
+the planner's own checks accept it on a version that was the newest one at most ``step_control/map_check_lag``
+seconds ago (``map_checks``, ``map_versions``). A step that fails holds the queue at
 it: nothing after it is sent, the robot stands, and the feedback's ``hold`` says which step and why until a
 stitched plan replaces it.
 """
@@ -100,10 +101,14 @@ class StepGate:
         if walk.terrain is not None and walk.params.map_check and walk.checks_available:
             version = walk.terrain[1]
             v = walk.verdicts.get(step.index)
-            if v is None or not v.holds_for(step, version):
+            if v is not None and v.key != step.to_dict():
+                v = None
+            age = walk.verdict_age(v) if v is not None else 0.0
+            if v is None or age > walk.params.map_check_lag:
                 walk.cv.notify_all()  # the map checks' thread takes it up at once
+                had = f" (its verdict is on version {v.version})" if v is not None else ""
                 error = f" ({walk.check_error})" if walk.check_error else ""
-                return MAP_CHECK, f"step {step.index} waits for its check against map version {version}{error}"
+                return MAP_CHECK, f"step {step.index} waits for its check against map version {version}{had}{error}"
             if not v.ok:
                 return MAP, f"map version {v.version} rejects step {step.index}: {v.reason}"
         return None

@@ -15,6 +15,7 @@ from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.journal import Journal
 from services.step_control.landings import NOT_YET, PLANNED_ONLY, REPORTED, Landing
+from services.step_control.map_versions import MapVersions
 from services.step_control.step_gate import Hold, HoldStats, Verdict
 from services.step_control.walk_feedback import (
     MAX_LANDINGS,
@@ -61,6 +62,7 @@ class WalkState:
         self.hold_stats = HoldStats()
         self.mode = "3d"
         self.terrain: tuple[str, int] | None = None  # (map id, version) of the newest terrain update seen
+        self.versions = MapVersions()  # when each version of that map was first heard
         self.verdicts: dict[int, Verdict] = {}
         self.checks_available = False  # a map check thread runs (the service's; none in a bare executor)
         self.check_error = ""
@@ -133,14 +135,21 @@ class WalkState:
         return out[:MAX_STEP_STATUS]
 
     def inherit_verdicts(self, steps: list[Step], terrain_version: int) -> None:
-        """Steps the planner just planned on map ``terrain_version`` passed its checks there: no check needed
-        unless the map is newer."""
+        """Steps the planner just planned on map ``terrain_version`` passed its checks there: a verdict on that
+        version (the gate takes it while that map is recent enough; a newer version is checked as ever)."""
         for s in steps:
             self.verdicts.pop(s.index, None)
-        if terrain_version < 0 or (self.terrain is not None and terrain_version < self.terrain[1]):
+        if terrain_version < 0:
             return
         for s in steps:
             self.verdicts[s.index] = Verdict(terrain_version, True, "", s.to_dict())
+
+    def verdict_age(self, verdict: Verdict) -> float:
+        """Seconds since the map ``verdict`` was made on was replaced by a newer version (0: it is the newest)."""
+        if self.terrain is None or verdict.version >= self.terrain[1]:
+            return 0.0
+        return self.versions.replaced_s(verdict.version)
+
     def in_flight(self) -> bool:
         """A step was sent and not performed yet (started, or handed ahead)."""
         return self.last_sent > self.last_performed

@@ -179,3 +179,72 @@ def test_the_steps_about_to_be_sent_are_checked_first_so_a_map_changing_faster_t
     assert end.holds["max_s"] < 0.5, end.holds
     assert sorted(sim.executed) == list(range(12))
     assert any(len(steps) <= 3 for _, steps in checks.calls)
+
+
+class LaggingChecks(SlowChecks):
+    """The planner's checks on its own map, which takes each version ``lag`` seconds after step control hears of
+    it (the update's transfer and fusion into the planner's replica)."""
+
+    def __init__(self, lag: float):
+        super().__init__(0.0)
+        self.lag = lag
+        self.maps: list[tuple[float, object]] = [(0.0, self.map)]
+
+    def bump(self) -> int:
+        version = super().bump()
+        with self.lock:
+            self.maps.append((time.monotonic(), self.map))
+        return version
+
+    def __call__(self, plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
+        with self.lock:
+            terrain = [m for t, m in self.maps if t <= time.monotonic() - self.lag][-1]
+        res = plan_checks.update_plan(plan, terrain, self.params, ["validity"], planner=self.planner)
+        self.calls.append((terrain.version, [s.index for s in plan.steps]))
+        return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
+
+
+def test_a_planner_whose_map_lags_each_version_by_a_quarter_second_holds_little_while_versions_come_faster(
+        executor):
+    """Versions every 0.1 s and a planner that takes each 0.25 s after step control hears of it: a verdict is
+    always two versions behind the newest. Wanting one on the newest version stood the robot for as long as the
+    map kept changing (here until max_hold failed the walk); a verdict on a version replaced less than
+    map_check_lag (0.5 s) ago sends each step at once."""
+    checks = LaggingChecks(0.25)
+    ex, sim = executor(checks, max_hold=3.0)
+    ex.note_terrain("m", checks.version)
+    plan = straight_plan(10)
+    stop = threading.Event()
+
+    def scans() -> None:
+        while not stop.wait(0.1):
+            ex.note_terrain("m", checks.bump())
+    t = threading.Thread(target=scans, daemon=True)
+    t.start()
+    time.sleep(0.4)  # the map already changes when the walk starts: the plan's own version is behind
+    plan.terrain_version = checks.version - 3
+    ex.execute(plan)
+    try:
+        end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 30)
+    finally:
+        stop.set()
+        t.join(2)
+    assert end.state == "FINISHED", end.message
+    assert end.holds["max_s"] < 0.5, end.holds
+    assert sorted(sim.executed) == list(range(10))
+    assert all(v < checks.version for v, _ in checks.calls[-3:])  # verdicts really were on older versions
+
+
+def test_a_verdict_on_a_version_replaced_longer_than_map_check_lag_ago_is_not_taken(executor):
+    """A planner stuck on an old map (no version for 1 s): its verdicts are not taken, the step waits for its
+    check on a recent one, saying which version it has one on."""
+    checks = LaggingChecks(5.0)
+    ex, sim = executor(checks, max_hold=0.8, map_check_lag=0.3)
+    ex.note_terrain("m", checks.version)
+    plan = straight_plan(6)
+    plan.terrain_version = checks.version
+    ex.note_terrain("m", checks.bump())
+    ex.execute(plan)
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FAILED" and "its verdict is on version 1" in end.message, end.message
+    assert max(sim.executed, default=-1) < 3
