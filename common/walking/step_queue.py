@@ -61,6 +61,14 @@ class StepQueue:
             self._steps = {s.index: s for s in kept}
             return res
 
+    def replace_step(self, step: Step) -> None:
+        """Put ``step`` in place of the queued step of its index and leg (KeyError when there is none)."""
+        with self._lock:
+            old = self._steps[step.index]
+            if old.foot.leg != step.foot.leg:
+                raise KeyError(f"step {step.index} moves the {old.foot.leg} foot, not the {step.foot.leg}")
+            self._steps[step.index] = step.copy()
+
     def get(self, index: int) -> Step | None:
         """A copy of the step with this index, or None."""
         with self._lock:

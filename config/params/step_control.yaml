@@ -23,6 +23,9 @@ parameter_sets:
       start_yaw_tolerance: 0.15
       landing_tolerance: [0.04, 0.10, 0.04]  # [position m, yaw rad, height m]: a landing this close to its plan
                                # is on plan; a farther one is reported off and the navigation re-anchors on it
+      max_adjustment: 0.03     # m: a step that the actual stance cannot reach by a little is moved this far at
+                               # most, to the nearest pose it can (and the next step from it), instead of holding
+                               # for a replan; the map check still accepts it first. 0: always hold
       max_hold: 30.0           # s: a step held (the actual stance cannot reach it, the map rejects it) that no
                                # stitched plan replaces within this long ends the walk FAILED, saying why
       map_check: true          # every new {ns}/terrain/update version re-checks the queued steps with the

@@ -2,8 +2,9 @@
 and done reports, times out a step not reported in time and ends the walk when the queue runs out or a request
 asks it to.
 
-Every step passes the ``StepGate`` before it is sent; one that fails holds the queue at it (the steps handed ahead
-from it on are withdrawn from a controller that can have them replaced) until a stitched plan replaces it, or
+Every step passes the ``StepGate`` before it is sent; one that the actual stance misses by a little is moved
+within reach (``step_adjust``); one that fails holds the queue at it (the steps handed ahead from it on are
+withdrawn from a controller that can have them replaced) until a stitched plan replaces it, or
 ``step_control/max_hold`` runs out and the walk fails saying why. A step handed ahead and replaced in the queue
 before the controller started it is sent again: the controller takes the newer one.
 """
@@ -12,9 +13,10 @@ from __future__ import annotations
 import time
 
 from common.model.errors import ErrorCode
-from common.model.messages import Foot, Step
+from common.model.messages import Foot, Step, other_leg
 from services.step_control.landings import Landing
-from services.step_control.step_gate import MAP_CHECK, StepGate, same_step
+from services.step_control.step_adjust import adjusted_step
+from services.step_control.step_gate import LANDING, MAP_CHECK, StepGate, same_step
 from services.step_control.walk_feedback import WALKING, State
 from services.step_control.walk_state import WalkState
 
@@ -25,6 +27,7 @@ class StepFeeder:
     def __init__(self, walk: WalkState):
         self.walk = walk
         self.gate = StepGate(walk)
+        self._adjusted: set[tuple[int, int]] = set()  # (walk, step) moved once already: not again
 
     def _timeout_for(self, step: Step) -> float:
         params = self.walk.params
@@ -116,6 +119,8 @@ class StepFeeder:
             if sent is None and w.requested is not None:
                 break
             why = self.gate.why_not(step)
+            if why is not None and why[0] == LANDING and sent is None and self._adjust(step):
+                continue  # moved within reach: the gate looks at it again (its map check comes first)
             if why is not None and why[0] == MAP_CHECK and sent is not None:
                 break  # handed on the last version's verdict: kept while the newest one's check is out
             if why is not None:
@@ -129,6 +134,29 @@ class StepFeeder:
             held = w.hold.index
             w.end_hold()
             w.publish(f"step {held} is no longer held")
+
+    def _adjust(self, step: Step) -> bool:
+        """Move ``step``, held because the foot before it landed off its plan, the least within
+        ``step_control/max_adjustment`` that the actual stance can reach (and the next step from it); False when
+        the stance foot is still in flight or no such move exists."""
+        w = self.walk
+        key = (w.walk_id, step.index)
+        if w.reach is None or step.index - 1 > w.last_performed or w.params.max_adjustment <= 0 or \
+                key in self._adjusted:
+            return False
+        stance = w.feet[other_leg(step.foot.leg)]
+        found = adjusted_step(step, stance, w.queue.get(step.index + 1), w.reach, w.params.max_adjustment)
+        if found is None:
+            return False
+        new, dist = found
+        self._adjusted.add(key)
+        w.queue.replace_step(new)
+        w.verdicts.pop(step.index, None)
+        if w.journal is not None:
+            w.journal.update(w.walk_id, [s.to_dict() for s in w.queue.steps() if s.index > w.last_performed])
+        w.emit("update", {"walk_id": w.walk_id, "steps": w.queue.steps(), "pivot": step.index - 1})
+        w.publish(f"step {step.index} moved {dist:.3f} m to be reachable from where step {step.index - 1} landed")
+        return True
 
     def _send(self, step: Step, replaced: bool) -> None:
         w = self.walk

@@ -132,3 +132,38 @@ def test_a_step_handed_ahead_that_becomes_unreachable_is_withdrawn(executor):
     end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5)
     assert end.state == "FAILED" and "held before step 1" in end.message
     assert [i for i, _ in ctrl.asked] == [0]  # step 1 was handed while step 0 swung, then taken back
+
+
+def test_a_landing_that_leaves_the_next_step_just_out_of_reach_moves_that_step_instead_of_holding(executor):
+    """Step 0 lands 4 cm toward the other foot: step 1, planned 0.22 m to the side, is 0.18 m from it, just under
+    the robot's 0.185 m. Step control moves step 1 the least that makes it reachable (and step 2 from it) and walks
+    on without waiting for a replan; nothing else of the plan changes."""
+    ctrl = ScriptedLandings({0: (0.0, -0.04)})
+    ex = executor(ctrl, max_hold=1.0)
+    plan = straight_plan(6)
+    ex.execute(plan)
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FINISHED" and end.last_performed == 5, end.message
+    assert end.holds["count"] == 0
+    sent = {s.index: s for s in ctrl.swung}
+    moved = sent[1].foot.pose.position - plan.steps[1].foot.pose.position
+    assert 0 < np.hypot(moved[0], moved[1]) <= 0.03 and moved[2] == 0.0
+    assert ex.feet().left.pose.y - sent[1].foot.pose.y >= 0.185 - 1e-6  # reachable from where step 0 landed
+    for i in (0, 2, 3, 4, 5):
+        assert sent[i].foot.pose.position == pytest.approx(plan.steps[i].foot.pose.position)
+
+
+def test_a_landing_too_far_off_to_move_the_next_step_still_holds_for_a_replan(executor):
+    ctrl = ScriptedLandings({0: (0.0, -0.07)})  # 3.5 cm out of reach: more than max_adjustment 0.03
+    ex = executor(ctrl, max_hold=0.5)
+    ex.execute(straight_plan(6))
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FAILED" and "held before step 1" in end.message
+    assert [i for i, _ in ctrl.asked] == [0]
+
+
+def test_max_adjustment_0_holds_as_before(executor):
+    ex = executor(ScriptedLandings({0: (0.0, -0.04)}), max_hold=0.4, max_adjustment=0.0)
+    ex.execute(straight_plan(6))
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FAILED" and "not reachable" in end.message
