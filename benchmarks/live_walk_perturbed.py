@@ -18,7 +18,10 @@ the true terrain rejects and landings on a late box (summed over the runs), the 
 mid-walk, or the navigation's longest wait for a replan), replans asked for / stitched / refused, the longest
 time from the last landing to the navigation's end when the goal was not reached, whether step control took the
 case's ``simulation`` settings (a step control without them walks unperturbed: the row says ``no``), the
-largest landing error step control reported (``-``: it reports none), and why the goal was given up.
+largest landing error step control reported (``-``: it reports none), and why the goal was given up. Each run's
+line on stderr (and the JSON's ``longest_hold``) says what its longest hold was: the step, the kinds it went
+through (``PAUSED``: the navigation stood the robot for a replan; ``landing``, ``map``, ``map_check``: step
+control held the step) and the first reason given.
 The last line is {"cases": {NAME: {"runs", "reached", "goal_error_m": {"max"}, "invalid_steps_executed",
 "steps_on_obstacle", "held_s": {"max"}, "replans", "stitched", "refused", "give_up_s", ...}}}.
 """
@@ -106,6 +109,34 @@ def held_max(feedback: list[tuple[float, dict[str, Any]]], end: float | None = N
     return longest
 
 
+def longest_hold(feedback: list[tuple[float, dict[str, Any]]], end: float | None = None) -> str:
+    """What the longest stretch ``held_max`` measures was: its length, the step and the kinds it went through
+    (``PAUSED``: the navigation stood the robot for a replan; ``landing``/``map``/``map_check``: step control's
+    hold) and the first reason given; empty when the walk never stood."""
+    best, cur = None, None
+    for t, fb in feedback:
+        hold = fb.get("hold") if isinstance(fb.get("hold"), dict) else None
+        paused = fb.get("state") == "PAUSED"
+        if paused or hold:
+            kind = "PAUSED" if paused else str(hold.get("kind", "hold"))
+            if cur is None:
+                why = str(hold.get("reason", "")) if hold else str(fb.get("message", ""))
+                cur = [t, t, [kind], why, int(fb.get("last_performed", -1))]
+            elif cur[2][-1] != kind:
+                cur[2].append(kind)
+            cur[1] = t
+        elif cur is not None:
+            cur[1] = t
+            best = cur if best is None or cur[1] - cur[0] > best[1] - best[0] else best
+            cur = None
+    if cur is not None:
+        cur[1] = end if end is not None else cur[1]
+        best = cur if best is None or cur[1] - cur[0] > best[1] - best[0] else best
+    if best is None:
+        return ""
+    return f"{best[1] - best[0]:.2f} s after step {best[4]}: {'>'.join(best[2])} ({best[3][:160]})"
+
+
 def landing_errors(feedback: list[tuple[float, dict[str, Any]]]) -> list[float]:
     """Per step, the horizontal distance between its planned and its actual landing, from the feedback's
     ``landings`` (``planned``, ``actual``: poses); empty for a step control that reports no landed pose."""
@@ -147,6 +178,8 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "landings": total("landings"), "perturbation_applied": all(r.get("applied", True) for r in runs),
             "landing_error_m": {"max": max(errors) if errors else None},
             "unreachable": sorted({r["unreachable"] for r in runs if r.get("unreachable")}),
+            "longest_hold": max((r for r in runs if r.get("longest_hold")), default={},
+                                key=lambda r: r.get("held_s") or 0.0).get("longest_hold", ""),
             "faults": [f for r in runs for f in r.get("faults", [])][:20]}
 
 
@@ -295,7 +328,8 @@ def one_run(checkout: Path, name: str, case: Case, seed: int, args: argparse.Nam
             "replans": rep.get("replans"), "stitched": rep.get("stitched"), "refused": rep.get("refused"),
             "give_up_s": give_up, "unreachable": rep.get("unreachable", ""),
             "applied": not case.simulation or bool((rep.get("simulation") or {}).get("applied")),
-            "landing_errors": landing_errors(observer.feedback), "wall_s": end - t0}
+            "landing_errors": landing_errors(observer.feedback), "wall_s": end - t0,
+            "longest_hold": longest_hold(observer.feedback, observer.nav_end or end)}
 
 
 def table(results: dict[str, dict[str, Any]]) -> list[str]:
@@ -347,6 +381,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"#   reached {r['reached']}, error {fmt(r['goal_error_m'], '.3f')} m, {r['landings']} landings, "
                       f"invalid {r['invalid']}, on box {r['on_obstacle']}, held {fmt(r['held_s'], '.2f')} s, "
                       f"give-up {fmt(r['give_up_s'], '.2f')} s {r['unreachable']}", file=sys.stderr, flush=True)
+                if r["longest_hold"]:
+                    print(f"#     longest hold {r['longest_hold']}", file=sys.stderr, flush=True)
                 for f in r["faults"][:5]:
                     print(f"#     {f}", file=sys.stderr, flush=True)
             results[name] = summarise(runs)

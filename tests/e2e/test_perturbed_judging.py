@@ -79,7 +79,14 @@ def _feet(lx: float, rx: float, ly: float = 0.11, ry: float = -0.11) -> dict:
 
 
 def test_the_benchmark_counts_landings_holds_and_sums_a_case():
-    from benchmarks.live_walk_perturbed import appearances, held_max, landing_errors, landings_from_feet, summarise
+    from benchmarks.live_walk_perturbed import (
+        appearances,
+        held_max,
+        landing_errors,
+        landings_from_feet,
+        longest_hold,
+        summarise,
+    )
     stream = [(0.0, _feet(0.0, 0.0)), (0.1, _feet(0.0, 0.0)), (0.4, _feet(0.3, 0.0)), (0.5, _feet(0.3, 0.0)),
               (0.8, _feet(0.3, 0.6))]
     lands = landings_from_feet(stream)
@@ -87,6 +94,13 @@ def test_the_benchmark_counts_landings_holds_and_sums_a_case():
     fb = [(0.0, {"state": "ACTIVE"}), (1.0, {"state": "PAUSED"}), (1.4, {"state": "ACTIVE", "hold": True}),
           (2.5, {"state": "ACTIVE"}), (3.0, {"state": "PAUSED"})]
     assert held_max(fb) == pytest.approx(1.5) and held_max(fb, end=5.0) == pytest.approx(2.0)
+    held = [(0.0, {"state": "ACTIVE", "last_performed": 3}),
+            (1.0, {"state": "ACTIVE", "last_performed": 3, "hold": {"kind": "landing", "reason": "not reachable"}}),
+            (1.5, {"state": "ACTIVE", "last_performed": 3, "hold": {"kind": "map_check", "reason": "waits"}}),
+            (2.2, {"state": "ACTIVE", "last_performed": 4}), (3.0, {"state": "PAUSED", "message": "paused"}),
+            (3.5, {"state": "ACTIVE"})]
+    assert longest_hold(held) == "1.20 s after step 3: landing>map_check (not reachable)"
+    assert longest_hold(fb[:1]) == ""
     example = json.loads((ROOT / "schemas" / "step_control_feedback.json").read_text())["examples"][0]
     (landing,) = example["landings"]
     want = math.hypot(*(a - b for a, b in zip(landing["planned"]["position"][:2], landing["actual"]["position"][:2])))
