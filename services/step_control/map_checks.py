@@ -131,7 +131,7 @@ class QueueChecks:
             with w.cv:
                 w.check_error = ""
                 w.check_ms = 1000.0 * (time.monotonic() - t0)
-                rejected = []
+                rejected, cleared = [], False
                 for s in steps:
                     old = w.verdicts.get(s.index)
                     if old is not None and old.holds_for(s, checked + 1):
@@ -140,7 +140,11 @@ class QueueChecks:
                         w.verdicts[s.index] = Verdict(checked, s.index not in bad, bad.get(s.index, ""), s.to_dict())
                         if s.index in bad:
                             rejected.append(s.index)
-                w.publish(f"map version {checked} rejects queued step{'s' if len(rejected) > 1 else ''} "
-                          f"{', '.join(map(str, rejected))}" if rejected else None)
+                        cleared |= old is not None and not old.ok and s.index not in bad
+                if rejected or cleared or checked >= version:
+                    w.publish(f"map version {checked} rejects queued step{'s' if len(rejected) > 1 else ''} "
+                              f"{', '.join(map(str, rejected))}" if rejected else None)
+                else:  # a check on a map the planner had not brought up to date yet: the gate may take it
+                    w.cv.notify_all()
             if checked < version:  # the planner has not taken the newest version yet: ask again shortly
                 time.sleep(CATCH_UP_WAIT)

@@ -1,5 +1,6 @@
 """The real robot through the real services: an outside walking controller on the shipped bridge set that lands
-every foot off its plan and says where, one that reports no pose, and a box put onto the queued steps mid-walk.
+every foot off its plan and says where, one that lands every foot toward the other one, one that reports no pose,
+a box put onto the queued steps mid-walk and a map that changes faster than the planner takes it.
 
 The map comes from a sensor of the test's own (dense scans of the ground, and of the box once it is there, on
 ``{ns}/terrain/points``), so the box is in the world exactly from the moment the test puts it there.
@@ -52,6 +53,7 @@ class GroundSensor:
     boxes: list[Box] = field(default_factory=list)
     stop: threading.Event = field(default_factory=threading.Event)
     x: float = 0.0
+    period: float = 0.2  # s between scans
 
     def __post_init__(self) -> None:
         self.pub = self.session.declare_publisher(f"{NS}/terrain/points")
@@ -86,7 +88,7 @@ class GroundSensor:
         return np.vstack([np.column_stack([x, y, z]), *parts]).astype(np.float32)
 
     def _run(self) -> None:
-        while not self.stop.wait(0.2):
+        while not self.stop.wait(self.period):
             msg = {"points": self._cloud(), "origin": [self.x, 0.0, 2.0], "orientation": [0.0, 0.0, 0.0, 1.0],
                    "stamp": time.time(), "frame": "world", "sensor": "test", "seq": self.seq}
             self.seq += 1
@@ -103,8 +105,10 @@ class OutsideController:
     """A walking controller outside the project on the bridge keys: plain zenoh + msgpack. Each step takes
     ``duration`` and lands ``lateral`` m to the foot's own left; ``report_pose`` says where in the done message."""
 
-    def __init__(self, session: zenoh.Session, lateral: float, report_pose: bool, duration: float = 0.06):
+    def __init__(self, session: zenoh.Session, lateral: float, report_pose: bool, duration: float = 0.06,
+                 inward: bool = False):
         self.session, self.lateral, self.report_pose, self.duration = session, lateral, report_pose, duration
+        self.inward = inward  # lateral is toward the other foot instead
         self.landed: dict[int, dict] = {}
         self.sub = session.declare_subscriber(f"{NS}/step_control/bridge/step", self._on_step)
 
@@ -117,8 +121,9 @@ class OutsideController:
         foot = m["step"]["foot"]
         yaw = 2.0 * math.atan2(foot["pose"]["orientation"][2], foot["pose"]["orientation"][3])
         pos = list(foot["pose"]["position"])
-        pos[0] -= self.lateral * math.sin(yaw)
-        pos[1] += self.lateral * math.cos(yaw)
+        lateral = -self.lateral if self.inward and foot["leg"] == "left" else self.lateral
+        pos[0] -= lateral * math.sin(yaw)
+        pos[1] += lateral * math.cos(yaw)
         landed = {"leg": foot["leg"], "pose": {"position": pos, "orientation": foot["pose"]["orientation"]}}
         self.landed[m["index"]] = landed
         done = {"index": m["index"], "ok": True, **({"foot": landed} if self.report_pose else {})}
@@ -298,3 +303,66 @@ def test_a_box_put_onto_the_queued_steps_mid_walk_is_never_stepped_on(stack):
         assert not box.covers(x, y, 0.01).any(), f"step {index} landed on the box at {p['position']}\n{text}"
     long = [h for h in holds.values() if h["held_s"] > 1.0 and (stuck is None or h["index"] <= stuck["last_performed"])]
     assert not long, f"{long}\n{text}"
+
+
+class HoldWatch:
+    """Every hold and message of step control's feedback while a test walks."""
+
+    def __init__(self, session: zenoh.Session):
+        self.holds: dict[tuple[int, float], dict] = {}
+        self.messages: list[str] = []
+        self.sub = session.declare_subscriber(f"{NS}/step_control/feedback", self._on_fb)
+
+    def _on_fb(self, s) -> None:
+        fb, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
+        if fb.get("hold"):
+            h = fb["hold"]
+            self.holds[(h["index"], h["since"])] = h
+        if fb.get("message") and (not self.messages or self.messages[-1] != fb["message"]):
+            self.messages.append(fb["message"])
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
+@pytest.mark.timeout(120)
+def test_feet_landing_2_5_cm_toward_the_other_foot_walk_on_without_holding_for_a_replan(stack):
+    """Every foot lands 2.5 cm toward the other one: the next step, planned 0.20-0.22 m to the side, is then just
+    out of reach. Step control moves it the least within reach (max_adjustment) instead of holding the robot for a
+    replan each time, and the walk still ends within 0.05 m of the goal."""
+    _use(stack, "step_control_bridge", "zenoh_bridge_controller")
+    ctrl = OutsideController(stack.session, lateral=0.025, report_pose=True, inward=True)
+    watch = HoldWatch(stack.session)
+    lines: list[str] = []
+    try:
+        rep = walk_to(stack.session, NS, _goal(stack), settings=NavigationSettings(timeout=60), say=lines.append)
+    finally:
+        ctrl.close()
+        watch.close()
+    text = "\n".join(lines + watch.messages)
+    assert rep.reached and rep.goal_error_m <= 0.05 and rep.walks == 1 and rep.refused == 0, text
+    assert any("moved" in m and "to be reachable" in m for m in watch.messages), text
+    landing = [h for h in watch.holds.values() if h["kind"] == "landing"]
+    assert not landing, f"{landing}\n{text}"
+
+
+@pytest.mark.timeout(120)
+def test_a_map_changing_faster_than_the_planner_takes_it_does_not_hold_the_robot(stack):
+    """Scans at 20 Hz: a new map version every few tens of ms, faster than the planner takes each one. A step
+    waiting for a verdict on the newest version stood as long as the map kept changing; a verdict on a version
+    replaced less than map_check_lag ago sends it, and no hold lasts a second."""
+    _use(stack, "step_control", "simulated_walking_controller")
+    watch = HoldWatch(stack.session)
+    stack.sensor.period = 0.05
+    lines: list[str] = []
+    try:
+        rep = walk_to(stack.session, NS, _goal(stack), settings=NavigationSettings(timeout=60), say=lines.append)
+        status = stack.client.request("step_control/status")
+    finally:
+        stack.sensor.period = 0.2
+        watch.close()
+    text = "\n".join(lines + watch.messages[-30:])
+    assert rep.reached and rep.walks == 1, text
+    assert status["feedback"]["terrain_version"] > 0
+    long = [h for h in watch.holds.values() if h["held_s"] > 1.0]
+    assert not long and status["feedback"]["holds"]["max_s"] <= 1.0, f"{long}\n{text}"
