@@ -111,6 +111,7 @@ parameters:
   step_control/map_check_timeout: {type: number, exclusive_min: 0, max: 60}
   step_control/map_check_lag: {type: number, min: 0, max: 5}
   step_control/max_adjustment: {type: number, min: 0, max: 0.1}
+  step_control/max_adjustment_yaw: {type: number, min: 0, max: 0.5}
   stitching/check_reachability: {type: boolean}
   reachability_polygon/tolerance: {type: number, min: 0, max: 0.2}
   terrain/resolution: {type: number, min: 0.005, max: 1}

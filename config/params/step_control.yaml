@@ -26,6 +26,7 @@ parameter_sets:
       max_adjustment: 0.03     # m: a step that the actual stance cannot reach by a little is moved this far at
                                # most, to the nearest pose it can (and the next step from it), instead of holding
                                # for a replan; the map check still accepts it first. 0: always hold
+      max_adjustment_yaw: 0.1  # rad the same step may be turned as well (a foot that landed turned)
       max_hold: 30.0           # s: a step held (the actual stance cannot reach it, the map rejects it) that no
                                # stitched plan replaces within this long ends the walk FAILED, saying why
       map_check: true          # every new {ns}/terrain/update version re-checks the queued steps with the

@@ -29,6 +29,7 @@ class ExecutorParams:
     map_check_timeout: float = 1.0
     map_check_lag: float = 0.5
     max_adjustment: float = 0.03
+    max_adjustment_yaw: float = 0.1
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ExecutorParams:
@@ -46,7 +47,8 @@ class ExecutorParams:
                   map_check=p.get_bool("step_control/map_check", True),
                   map_check_timeout=p.get_float("step_control/map_check_timeout", 1.0),
                   map_check_lag=p.get_float("step_control/map_check_lag", 0.5),
-                  max_adjustment=p.get_float("step_control/max_adjustment", 0.03))
+                  max_adjustment=p.get_float("step_control/max_adjustment", 0.03),
+                  max_adjustment_yaw=p.get_float("step_control/max_adjustment_yaw", 0.1))
         if out.lookahead < 1:
             raise ValueError("step_control/lookahead must be >= 1")
         if out.timeout_factor <= 0 or out.timeout_margin < 0:
@@ -57,6 +59,8 @@ class ExecutorParams:
             raise ValueError("step_control/map_check_lag must be within [0, 5] s")
         if not 0.0 <= out.max_adjustment <= 0.1:
             raise ValueError("step_control/max_adjustment must be within [0, 0.1] m")
+        if not 0.0 <= out.max_adjustment_yaw <= 0.5:
+            raise ValueError("step_control/max_adjustment_yaw must be within [0, 0.5] rad")
         return out
 
 

@@ -145,17 +145,20 @@ class StepFeeder:
                 key in self._adjusted:
             return False
         stance = w.feet[other_leg(step.foot.leg)]
-        found = adjusted_step(step, stance, w.queue.get(step.index + 1), w.reach, w.params.max_adjustment)
+        found = adjusted_step(step, stance, w.queue.get(step.index + 1), w.reach, w.params.max_adjustment,
+                              w.params.max_adjustment_yaw)
         if found is None:
             return False
-        new, dist = found
+        new, dist, turn = found
         self._adjusted.add(key)
         w.queue.replace_step(new)
         w.verdicts.pop(step.index, None)
         if w.journal is not None:
             w.journal.update(w.walk_id, [s.to_dict() for s in w.queue.steps() if s.index > w.last_performed])
         w.emit("update", {"walk_id": w.walk_id, "steps": w.queue.steps(), "pivot": step.index - 1})
-        w.publish(f"step {step.index} moved {dist:.3f} m to be reachable from where step {step.index - 1} landed")
+        turned = f" and turned {turn:+.2f} rad" if turn else ""
+        w.publish(f"step {step.index} moved {dist:.3f} m{turned} to be reachable from where step {step.index - 1} "
+                  "landed")
         return True
 
     def _send(self, step: Step, replaced: bool) -> None:

@@ -167,3 +167,31 @@ def test_max_adjustment_0_holds_as_before(executor):
     ex.execute(straight_plan(6))
     end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
     assert end.state == "FAILED" and "not reachable" in end.message
+
+
+class TurnedLandings(ScriptedLandings):
+    """Lands step ``i`` turned by ``turns[i]`` rad about its centre, every other step on its plan."""
+
+    def __init__(self, turns: dict[int, float]):
+        super().__init__({})
+        self.turns = turns
+
+    def land(self, step: Step) -> Foot:
+        foot = super().land(step)
+        yaw = foot.pose.yaw + self.turns.get(step.index, 0.0)
+        return Foot(foot.leg, Pose.from_xyz_rpy(foot.pose.x, foot.pose.y, foot.pose.z, yaw=yaw))
+
+
+def test_a_foot_that_lands_turned_turns_the_next_step_within_reach(executor):
+    """Step 1 turns out 0.28 rad; step 0 lands turned 0.15 rad the other way, which puts step 1 at 0.43 rad from it,
+    over the robot's 0.40. Step control turns step 1 by the few hundredths of a radian it needs."""
+    ctrl = TurnedLandings({0: 0.15})
+    ex = executor(ctrl, max_hold=1.0)
+    plan = straight_plan(4)
+    plan.steps[1].foot = Foot("right", Pose.from_xyz_rpy(plan.steps[1].foot.pose.x, -0.11, yaw=-0.28))
+    ex.execute(plan)
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FINISHED" and end.holds["count"] == 0, end.message
+    sent = {s.index: s for s in ctrl.swung}
+    assert -0.28 < sent[1].foot.pose.yaw <= -0.28 + 0.1
+    assert sent[1].foot.pose.position[:2] == pytest.approx(plan.steps[1].foot.pose.position[:2], abs=0.03)
