@@ -23,11 +23,18 @@ parameter_sets:
       start_yaw_tolerance: 0.15
       landing_tolerance: [0.04, 0.10, 0.04]  # [position m, yaw rad, height m]: a landing this close to its plan
                                # is on plan; a farther one is reported off and the navigation re-anchors on it
+      max_adjustment: 0.03     # m: a step that the actual stance cannot reach by a little is moved this far at
+                               # most, to the nearest pose it can (and the next step from it), instead of holding
+                               # for a replan; the map check still accepts it first. 0: always hold
+      max_adjustment_yaw: 0.1  # rad the same step may be turned as well (a foot that landed turned)
       max_hold: 30.0           # s: a step held (the actual stance cannot reach it, the map rejects it) that no
                                # stitched plan replaces within this long ends the walk FAILED, saying why
       map_check: true          # every new {ns}/terrain/update version re-checks the queued steps with the
                                # planner's own checks (planner/update_plan); a step it rejects is never sent
       map_check_timeout: 1.0   # s a check may take (the planner's map catching up, then the check)
+      map_check_lag: 0.5       # s: a step is sent on a verdict of a map version replaced less than this long
+                               # ago (the planner takes each version a few tenths of a second after step
+                               # control hears of it); 0: only on the newest version
     stitching:
       check_reachability: true # every step of a plan is checked with the reachability model (step polygon,
                                # yaw, height, tilt) of the parameter set it was planned with: the planner's rule

@@ -132,3 +132,66 @@ def test_a_step_handed_ahead_that_becomes_unreachable_is_withdrawn(executor):
     end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 5)
     assert end.state == "FAILED" and "held before step 1" in end.message
     assert [i for i, _ in ctrl.asked] == [0]  # step 1 was handed while step 0 swung, then taken back
+
+
+def test_a_landing_that_leaves_the_next_step_just_out_of_reach_moves_that_step_instead_of_holding(executor):
+    """Step 0 lands 4 cm toward the other foot: step 1, planned 0.22 m to the side, is 0.18 m from it, just under
+    the robot's 0.185 m. Step control moves step 1 the least that makes it reachable (and step 2 from it) and walks
+    on without waiting for a replan; nothing else of the plan changes."""
+    ctrl = ScriptedLandings({0: (0.0, -0.04)})
+    ex = executor(ctrl, max_hold=1.0)
+    plan = straight_plan(6)
+    ex.execute(plan)
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FINISHED" and end.last_performed == 5, end.message
+    assert end.holds["count"] == 0
+    sent = {s.index: s for s in ctrl.swung}
+    moved = sent[1].foot.pose.position - plan.steps[1].foot.pose.position
+    assert 0 < np.hypot(moved[0], moved[1]) <= 0.03 and moved[2] == 0.0
+    assert ex.feet().left.pose.y - sent[1].foot.pose.y >= 0.185 - 1e-6  # reachable from where step 0 landed
+    for i in (0, 2, 3, 4, 5):
+        assert sent[i].foot.pose.position == pytest.approx(plan.steps[i].foot.pose.position)
+
+
+def test_a_landing_too_far_off_to_move_the_next_step_still_holds_for_a_replan(executor):
+    ctrl = ScriptedLandings({0: (0.0, -0.07)})  # 3.5 cm out of reach: more than max_adjustment 0.03
+    ex = executor(ctrl, max_hold=0.5)
+    ex.execute(straight_plan(6))
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FAILED" and "held before step 1" in end.message
+    assert [i for i, _ in ctrl.asked] == [0]
+
+
+def test_max_adjustment_0_holds_as_before(executor):
+    ex = executor(ScriptedLandings({0: (0.0, -0.04)}), max_hold=0.4, max_adjustment=0.0)
+    ex.execute(straight_plan(6))
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FAILED" and "not reachable" in end.message
+
+
+class TurnedLandings(ScriptedLandings):
+    """Lands step ``i`` turned by ``turns[i]`` rad about its centre, every other step on its plan."""
+
+    def __init__(self, turns: dict[int, float]):
+        super().__init__({})
+        self.turns = turns
+
+    def land(self, step: Step) -> Foot:
+        foot = super().land(step)
+        yaw = foot.pose.yaw + self.turns.get(step.index, 0.0)
+        return Foot(foot.leg, Pose.from_xyz_rpy(foot.pose.x, foot.pose.y, foot.pose.z, yaw=yaw))
+
+
+def test_a_foot_that_lands_turned_turns_the_next_step_within_reach(executor):
+    """Step 1 turns out 0.28 rad; step 0 lands turned 0.15 rad the other way, which puts step 1 at 0.43 rad from it,
+    over the robot's 0.40. Step control turns step 1 by the few hundredths of a radian it needs."""
+    ctrl = TurnedLandings({0: 0.15})
+    ex = executor(ctrl, max_hold=1.0)
+    plan = straight_plan(4)
+    plan.steps[1].foot = Foot("right", Pose.from_xyz_rpy(plan.steps[1].foot.pose.x, -0.11, yaw=-0.28))
+    ex.execute(plan)
+    end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
+    assert end.state == "FINISHED" and end.holds["count"] == 0, end.message
+    sent = {s.index: s for s in ctrl.swung}
+    assert -0.28 < sent[1].foot.pose.yaw <= -0.28 + 0.1
+    assert sent[1].foot.pose.position[:2] == pytest.approx(plan.steps[1].foot.pose.position[:2], abs=0.03)
