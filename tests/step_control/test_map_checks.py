@@ -3,6 +3,7 @@ new map version rejects, never sends it, and walks on once a stitched plan goes 
 holds too, saying why."""
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -241,10 +242,11 @@ def test_a_verdict_on_a_version_replaced_longer_than_map_check_lag_ago_is_not_ta
     checks = LaggingChecks(5.0)
     ex, sim = executor(checks, max_hold=0.8, map_check_lag=0.3)
     ex.note_terrain("m", checks.version)
-    plan = straight_plan(6)
+    plan = straight_plan(12)
     plan.terrain_version = checks.version
     ex.note_terrain("m", checks.bump())
     ex.execute(plan)
     end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 10)
     assert end.state == "FAILED" and "its verdict is on version 1" in end.message, end.message
-    assert max(sim.executed, default=-1) < 3
+    # only the steps that start within the lag go: each takes 0.063 s (0.63 s at speed factor 0.1)
+    assert len(sim.executed) <= 1 + math.ceil(0.3 / (0.63 * 0.1)), sim.executed
