@@ -74,33 +74,33 @@ def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy,
 
 
 @nb.njit(**_OPTS)
-def _sort_group_by_z(order, z, s, e):
-    """Sort order[s:e] by z (insertion sort for the usual few points, argsort for crowded cells)."""
+def _sort_group_by_z(x, y, z, wt, s, e):
+    """Stably sort the points s..e of the gathered arrays by z (insertion sort for the usual few points, a
+    stable argsort for crowded cells)."""
     if e - s > _SMALL_GROUP:
-        seg = order[s:e].copy()
-        zs = np.empty(e - s)
-        for t in range(e - s):
-            zs[t] = z[seg[t]]
-        o = np.argsort(zs, kind="mergesort")
-        for t in range(e - s):
-            order[s + t] = seg[o[t]]
+        o = np.argsort(z[s:e], kind="mergesort")
+        for arr in (x, y, z, wt):
+            seg = arr[s:e][o]
+            arr[s:e] = seg
         return
     for a in range(s + 1, e):
-        v = order[a]
-        zv = z[v]
+        xv, yv, zv, wv = x[a], y[a], z[a], wt[a]
         b = a - 1
-        while b >= s and z[order[b]] > zv:
-            order[b + 1] = order[b]
+        while b >= s and z[b] > zv:
+            x[b + 1], y[b + 1], z[b + 1], wt[b + 1] = x[b], y[b], z[b], wt[b]
             b -= 1
-        order[b + 1] = v
+        x[b + 1], y[b + 1], z[b + 1], wt[b + 1] = xv, yv, zv, wv
 
 
 @nb.njit(**_OPTS)
-def _stable_order_by_cell(cell, m, kmin, kmax):
-    """Indices of the m points with cell >= 0, stably sorted by cell: a counting sort over the occupied range
-    of cell ids, or a merge sort when that range is much wider than the points (a sparse scan over a large
-    map, where zeroing and summing the counts would cost more than sorting)."""
+def _gather_by_cell(xyz, weights, has_weights, cell, m, kmin, kmax):
+    """(x, y, z, weight, cell) of the m points with cell >= 0, stably sorted by cell into contiguous arrays (so
+    the per-cell work after it reads memory in order): a counting sort over the occupied range of cell ids that
+    writes each point to its place, or a merge sort when that range is much wider than the points (a sparse scan
+    over a large map, where zeroing and summing the counts would cost more than sorting)."""
     n = len(cell)
+    gx, gy, gz, gw = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    gc = np.empty(m, np.int64)
     span = max(kmax - kmin + 1, 0)
     if span > 64 * m:
         valid = np.empty(m, np.int64)
@@ -112,20 +112,26 @@ def _stable_order_by_cell(cell, m, kmin, kmax):
         keys = np.empty(m, np.int64)
         for q in range(m):
             keys[q] = cell[valid[q]]
-        return valid[np.argsort(keys, kind="mergesort")]
+        order = valid[np.argsort(keys, kind="mergesort")]
+        for q in range(m):
+            p = order[q]
+            gx[q], gy[q], gz[q], gc[q] = xyz[0, p], xyz[1, p], xyz[2, p], cell[p]
+            gw[q] = weights[p] if has_weights else 1.0
+        return gx, gy, gz, gw, gc
     counts = np.zeros(span + 1, np.int64)
     for i in range(n):
         if cell[i] >= 0:
             counts[cell[i] - kmin + 1] += 1
     for k in range(span):
         counts[k + 1] += counts[k]
-    order = np.empty(m, np.int64)
     for i in range(n):
         k = cell[i]
         if k >= 0:
-            order[counts[k - kmin]] = i
+            q = counts[k - kmin]
             counts[k - kmin] += 1
-    return order
+            gx[q], gy[q], gz[q], gc[q] = xyz[0, i], xyz[1, i], xyz[2, i], k
+            gw[q] = weights[i] if has_weights else 1.0
+    return gx, gy, gz, gw, gc
 
 
 @nb.njit(**_OPTS)
@@ -152,9 +158,7 @@ def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
         if xyz[2, i] < zmin:
             zmin = xyz[2, i]
     m = n - outside
-    order = _stable_order_by_cell(cell, m, kmin, kmax)
-    z = xyz[2]
-    # walk the occupied cells in order (only where points landed: the counts array is not scanned again)
+    gx, gy, gz, gw, gc = _gather_by_cell(xyz, weights, has_weights, cell, m, kmin, kmax)
     out = np.empty((3, m))
     ow = np.empty(m)
     oc = np.empty(m, np.int64)
@@ -162,24 +166,23 @@ def voxel_grid(xyz, weights, has_weights, ox, oy, inv_res, h, w, leaf_z):
     inv_leaf = 1.0 / leaf_z
     s = 0
     while s < m:
-        k = cell[order[s]]
+        k = gc[s]
         e = s + 1
-        while e < m and cell[order[e]] == k:
+        while e < m and gc[e] == k:
             e += 1
-        _sort_group_by_z(order, z, s, e)
+        _sort_group_by_z(gx, gy, gz, gw, s, e)
         a = s
         while a < e:
-            iz = math.floor((z[order[a]] - zmin) * inv_leaf)
+            iz = math.floor((gz[a] - zmin) * inv_leaf)
             sx = sy = sz = sw = 0.0
             b = a
             while b < e:
-                p = order[b]
-                if math.floor((z[p] - zmin) * inv_leaf) != iz:
+                if math.floor((gz[b] - zmin) * inv_leaf) != iz:
                     break
-                wp = weights[p] if has_weights else 1.0
-                sx += xyz[0, p] * wp
-                sy += xyz[1, p] * wp
-                sz += z[p] * wp
+                wp = gw[b]
+                sx += gx[b] * wp
+                sy += gy[b] * wp
+                sz += gz[b] * wp
                 sw += wp
                 b += 1
             out[0, nv] = sx / sw
