@@ -88,6 +88,15 @@ class StepGate:
     def __init__(self, walk: WalkState):
         self.walk = walk
 
+    def _pace(self, step: Step) -> float:
+        """The controller's time for ``step`` over its planned duration, at most 1: a simulation that walks ten
+        times faster gets a tenth of the map-check lag, so no more steps go on a replaced map's verdict than a
+        robot walking in real time would send."""
+        plugin = self.walk.plugin
+        if plugin is None or step.step_duration <= 0:
+            return 1.0
+        return min(1.0, max(0.0, plugin.expected_duration(step) / float(step.step_duration)))
+
     def why_not(self, step: Step) -> tuple[str, str] | None:
         """(kind, reason) why ``step`` must not be sent now, or None."""
         walk = self.walk
@@ -104,7 +113,7 @@ class StepGate:
             if v is not None and v.key != step.to_dict():
                 v = None
             age = walk.verdict_age(v) if v is not None else 0.0
-            if v is None or age > walk.params.map_check_lag:
+            if v is None or age > walk.params.map_check_lag * self._pace(step):
                 walk.cv.notify_all()  # the map checks' thread takes it up at once
                 had = f" (its verdict is on version {v.version})" if v is not None else ""
                 error = f" ({walk.check_error})" if walk.check_error else ""

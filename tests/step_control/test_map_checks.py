@@ -206,15 +206,16 @@ class LaggingChecks(SlowChecks):
 
 
 def test_a_planner_whose_map_lags_each_version_by_a_quarter_second_holds_little_while_versions_come_faster(
-        executor):
+        executors):
     """Versions every 0.1 s and a planner that takes each 0.25 s after step control hears of it: a verdict is
     always two versions behind the newest. Wanting one on the newest version stood the robot for as long as the
     map kept changing (here until max_hold failed the walk); a verdict on a version replaced less than
-    map_check_lag (0.5 s) ago sends each step at once."""
+    map_check_lag (0.5 s) ago sends each step at once. The robot walks in real time (the lag is walking time)."""
     checks = LaggingChecks(0.25)
-    ex, sim = executor(checks, max_hold=3.0)
+    sim = simulated(speed_factor=1.0)
+    ex = executors(sim, ExecutorParams(timeout_margin=0.3, max_hold=3.0), plan_check=checks)
     ex.note_terrain("m", checks.version)
-    plan = straight_plan(10)
+    plan = straight_plan(6, duration=0.3)
     stop = threading.Event()
 
     def scans() -> None:
@@ -232,7 +233,7 @@ def test_a_planner_whose_map_lags_each_version_by_a_quarter_second_holds_little_
         t.join(2)
     assert end.state == "FINISHED", end.message
     assert end.holds["max_s"] < 0.5, end.holds
-    assert sorted(sim.executed) == list(range(10))
+    assert sorted(sim.executed) == list(range(6))
     assert all(v < checks.version for v, _ in checks.calls[-3:])  # verdicts really were on older versions
 
 
