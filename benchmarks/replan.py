@@ -1,31 +1,42 @@
-"""Replanning while walking, at library level: the mixed course, a map that grows from simulated scans.
+"""Replanning while walking, at library level: a course's map grows from simulated scans, as in the live loop.
 
-    python benchmarks/replan.py [--runs 5] [--json] [--scenario mixed] [--every 1.5] [--budget 1.0]
+    python benchmarks/replan.py [--runs 3] [--json] [--scenario mixed] [--every 0.5] [--scan-every 0.25]
+                                [--budget 1.0] [--profile 25]
 
-A simulated robot walks its plan, its head scanning every 0.5 m walked (the map, one map id, gets new
-versions); after each ``--every`` metres walked (or when the plan, which reaches only as far as the map did,
-is about to end) it replans towards the goal from the demo's stitching point: the step after the first
-changeable one, with the foot before it as the other stance foot, towards the farthest stance on the line to
-the goal whose feet stand on mapped ground (none 0.3 m ahead yet: no replan, the robot walks on). Each replan
-is a first-solution request to the same Planner, which keeps what the earlier requests built (placements of
-unchanged map tiles, the step table); the same request to a fresh Planner is timed beside it ("cold"). With --json the last line
-is {"replan_ms": {"median", "p95"}, "cold_ms": {"median", "p95"}, "replans": N}.
+A simulated robot walks its plan, its head scanning every ``--scan-every`` metres walked (the map, one map id,
+gets a new version per fused scan, a small delta, as the terrain service's 5 Hz scans give the live planner);
+after each ``--every`` metres walked (or when the plan is about to end) it replans towards the goal from the
+demo's stitching point: the step after the first changeable one, with the foot before it as the other stance
+foot, towards the farthest stance on the line to the goal whose feet stand on mapped ground (none 0.3 m ahead
+yet: the robot stands and scans again). Each replan is a first-solution request timed three ways:
+
+- ``changed``: the walking robot's Planner, whose last plan was on an older version of the map (the live case);
+- ``unchanged``: the same request again to that Planner, on the version it has just planned on (same-run baseline);
+- ``fresh``: a new Planner, prepared from scratch (its plan must equal the ``changed`` one: same steps, same cost).
+
+Each plan gets its own copy of the map (as the live replica lends a new object per version). With
+``--profile N`` the ``changed`` replans run under cProfile and its N costliest functions (cumulative) follow the
+table. With --json the last line is {"replan_ms": {"median", "p95"}, "unchanged_ms": ..., "fresh_ms": ...,
+"replans": N, "identical": N}.
 """
 from __future__ import annotations
 
 import argparse
+import cProfile
+import io
 import json
-import statistics
+import pstats
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 
-from benchmarks.stats import percentile
-from common.model.messages import Feet, Pose, StepPlanRequest, other_leg
+from benchmarks.stats import p50, p95
+from common.model.messages import Feet, Pose, StepPlanRequest, StepPlanResult, other_leg
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.sim import lidar
@@ -51,6 +62,7 @@ class ScannedMap:
         self.stamp = 0.0
 
     def scan(self, feet: Feet) -> None:
+        """One head scan from where the feet stand (each frame fused: a new map version each)."""
         pose = lidar.sensor_pose_for_feet(feet)
         for sensor, rev in self.frames:
             pts, origin = lidar.scan(self.world, pose, sensor, self.rng, revolution=rev)
@@ -75,8 +87,41 @@ def mapped_goal(m: ElevationMap, final: Pose, origin: Pose, sep: float) -> Pose 
     return None
 
 
-def walk(name: str, seed: int, every: float, budget: float, params) -> list[tuple[float, float]]:
-    """(replan ms, cold ms) of every replan on one walk of the course."""
+@dataclass
+class Timings:
+    """Milliseconds of each replan, three ways, and whether the warm and the fresh plan agree."""
+
+    changed: list[float] = field(default_factory=list)
+    unchanged: list[float] = field(default_factory=list)
+    fresh: list[float] = field(default_factory=list)
+    identical: int = 0
+    differ: list[str] = field(default_factory=list)
+
+
+def same_plan(a: StepPlanResult, b: StepPlanResult) -> bool:
+    """Both found a plan with the same footholds and the same cost."""
+    if not (a.ok and b.ok):
+        return a.ok == b.ok
+    pa = np.array([s.foot.pose.position for s in a.plan.steps])
+    pb = np.array([s.foot.pose.position for s in b.plan.steps])
+    return pa.shape == pb.shape and bool(np.allclose(pa, pb, atol=1e-9)) and abs(a.plan.cost - b.plan.cost) < 1e-9
+
+
+def timed(planner: Planner, rq: StepPlanRequest, terrain: ElevationMap,
+          prof: cProfile.Profile | None = None) -> tuple[StepPlanResult, float]:
+    if prof is not None:
+        prof.enable()
+    t0 = time.perf_counter()
+    res = planner.plan(rq, terrain)
+    ms = (time.perf_counter() - t0) * 1000
+    if prof is not None:
+        prof.disable()
+    return res, ms
+
+
+def walk(name: str, seed: int, args: argparse.Namespace, params: ParameterSet, out: Timings,
+         prof: cProfile.Profile | None) -> None:
+    """Walk one course with scans and replans, adding each replan's timings to ``out``."""
     world = make_world(name)
     sep = params.get_float("foot/separation", 0.22)
     planner = Planner()
@@ -91,87 +136,104 @@ def walk(name: str, seed: int, every: float, budget: float, params) -> list[tupl
     res = planner.plan(req, sm.map.copy())
     if not res.ok:
         print(f"# walk {seed}: first plan failed: {res.status.value}: {res.message}", file=sys.stderr)
-        return []
+        return
     steps = list(res.plan.steps)
-    out = []
-    walked, since_scan, last = 0.0, 0.0, np.zeros(2)
-    i = 0
-    while i < len(steps) - 3:
+    walked, since_scan, last, i, stood = 0.0, 0.0, np.zeros(2), 0, 0
+    while i < len(steps):
         s = steps[i]
         feet = Feet(s.foot, feet.right) if s.foot.leg == "left" else Feet(feet.left, s.foot)
         mid = 0.5 * (feet.left.pose.position[:2] + feet.right.pose.position[:2])
         d = float(np.linalg.norm(mid - last))
         walked, since_scan, last = walked + d, since_scan + d, np.array(mid)
         i += 1
-        if since_scan >= 0.5:  # the head keeps scanning while the robot walks
+        if since_scan >= args.scan_every:  # the head keeps scanning while the robot walks
             sm.scan(feet)
             since_scan = 0.0
-        if walked < every and i < len(steps) - 3:
+        near_end = i >= len(steps) - 2
+        if float(np.hypot(mid[0] - gx, mid[1] - gy)) < 0.1 or (walked < args.every and not near_end):
             continue
-        if i >= len(steps) - 2:
-            break
         walked = 0.0
-        # the demo's stitching point: the step after the first changeable one (the one after the executing one)
-        pivot_i = i + 1
+        pivot_i = min(i + 1, len(steps) - 1)  # the step after the first changeable one (or the plan's last)
         pivot, before = steps[pivot_i], steps[pivot_i - 1]
         stance = Feet(pivot.foot, before.foot) if pivot.foot.leg == "left" else Feet(before.foot, pivot.foot)
         origin = Pose(np.asarray(pivot.foot.pose.position), np.asarray(pivot.foot.pose.orientation))
         goal = mapped_goal(sm.map, final, origin, sep)
-        if goal is None:  # nothing mapped far enough ahead yet: walk on (and scan) along the current plan
+        if goal is None:
+            if near_end and stood < 3:  # the robot stands before the plan's end and scans again
+                sm.scan(feet)
+                stood += 1
+                i -= 1
             continue
+        stood = 0
         rq = StepPlanRequest(goal=goal, start=stance, start_foot=other_leg(pivot.foot.leg),
-                             max_planning_time=budget, first_solution_only=True)
-        fresh = Planner()
-        fresh.load(params)
-        timed = {}
-        # each on its own copy of the map (what one caches on it must not help the other), in alternating order
-        # (whichever runs first pays for cold CPU caches and fresh pages)
-        for who in (("warm", "cold") if len(out) % 2 == 0 else ("cold", "warm")):
-            terrain = sm.map.copy()
-            t0 = time.perf_counter()
-            res = (planner if who == "warm" else fresh).plan(rq, terrain)
-            timed[who] = (res, (time.perf_counter() - t0) * 1000)
-        (warm, warm_ms), (cold, cold_ms) = timed["warm"], timed["cold"]
+                             max_planning_time=args.budget, first_solution_only=True)
+        warm, warm_ms = timed(planner, rq, sm.map.copy(), prof)  # its last plan saw an older version
+        _, again_ms = timed(planner, rq, sm.map.copy())
+        fresh_planner = Planner()
+        fresh_planner.load(params)
+        cold, cold_ms = timed(fresh_planner, rq, sm.map.copy())
         if not warm.ok:
             print(f"# replan at step {pivot.index} failed: {warm.status.value}: {warm.message}", file=sys.stderr)
             continue
-        out.append((warm_ms, cold_ms if cold.ok else float("nan")))
+        out.changed.append(warm_ms)
+        out.unchanged.append(again_ms)
+        out.fresh.append(cold_ms)
+        if same_plan(warm, cold):
+            out.identical += 1
+        else:
+            out.differ.append(f"{name} seed {seed} step {pivot.index} (map version {sm.map.version})")
         steps = steps[:pivot_i + 1] + list(warm.plan.steps)
-    return out
 
 
-def _nan(v: float | None) -> float:
-    return float("nan") if v is None else v
+def _ms(v: float | None) -> str:
+    return f"{v:8.1f}ms" if v is not None else f"{'-':>10}"
+
+
+def _ratio(a: float | None, b: float | None) -> str:
+    return f"{a / b:8.2f}" if a is not None and b else f"{'-':>8}"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=5, help="walks, each with its own sensor noise")
+    ap.add_argument("--runs", type=int, default=3, help="walks, each with its own sensor noise")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--scenario", default="mixed")
-    ap.add_argument("--every", type=float, default=1.5, help="metres walked between replans")
+    ap.add_argument("--scenario", default="mixed", help="course, or several separated by commas")
+    ap.add_argument("--every", type=float, default=0.5, help="metres walked between replans")
+    ap.add_argument("--scan-every", type=float, default=0.25, help="metres walked between head scans")
     ap.add_argument("--budget", type=float, default=1.0, help="max planning time of a replan (s)")
     ap.add_argument("--parameter-set", default="default")
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="profile the changed-map replans and print their N costliest functions")
     args = ap.parse_args(argv)
     params = parameter_sets()[args.parameter_set]
-    rows: list[tuple[float, float]] = []
-    for run in range(args.runs):
-        rows += walk(args.scenario, run, args.every, args.budget, params)
-    warm = [w for w, _ in rows]
-    cold = [c for _, c in rows if np.isfinite(c)]
+    out = Timings()
+    prof = cProfile.Profile() if args.profile else None
+    for name in args.scenario.split(","):
+        for run in range(args.runs):
+            walk(name, run, args, params, out, prof)
     cmd = "python benchmarks/replan.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(f"# {cmd.strip()}  ({args.scenario}, replan every {args.every} m, {len(rows)} replans over {args.runs} "
-          "walks, map from scans)")
-    print(f"{'':<22}{'median':>10}{'p95':>10}")
-    print(f"{'replan (reusing)':<22}{statistics.median(warm) if warm else float('nan'):>8.1f}ms"
-          f"{_nan(percentile(warm, 95)):>8.1f}ms")
-    print(f"{'replan (fresh planner)':<22}{statistics.median(cold) if cold else float('nan'):>8.1f}ms"
-          f"{_nan(percentile(cold, 95)):>8.1f}ms")
+    n = len(out.changed)
+    print(f"# {cmd.strip()}  ({args.scenario}, replan every {args.every} m, scan every {args.scan_every} m, "
+          f"{n} replans over {args.runs} walks each)")
+    print(f"{'replan':<34}{'median':>10}{'p95':>10}{'med / unchanged':>17}{'p95 / unchanged':>17}")
+    base_med, base_hi = p50(out.unchanged), p95(out.unchanged)
+    for label, xs in (("map changed since the last plan", out.changed), ("map unchanged (same version)", out.unchanged),
+                      ("fresh planner (from scratch)", out.fresh)):
+        print(f"{label:<34}{_ms(p50(xs))}{_ms(p95(xs))}{_ratio(p50(xs), base_med):>17}{_ratio(p95(xs), base_hi):>17}")
+    print(f"changed-map plans identical to a fresh planner's: {out.identical}/{n}")
+    for d in out.differ:
+        print(f"  differs: {d}")
+    if prof is not None:
+        buf = io.StringIO()
+        pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(args.profile)
+        print(f"# cProfile of the {n} changed-map replans (cumulative)")
+        print("\n".join(line for line in buf.getvalue().splitlines() if line.strip())[:20000])
     if args.json:
-        print(json.dumps({"replan_ms": {"median": statistics.median(warm) if warm else None, "p95": percentile(warm, 95)},
-                          "cold_ms": {"median": statistics.median(cold) if cold else None, "p95": percentile(cold, 95)},
-                          "replans": len(rows)}))
-    return 0 if rows else 1
+        print(json.dumps({"replan_ms": {"median": p50(out.changed), "p95": p95(out.changed)},
+                          "unchanged_ms": {"median": base_med, "p95": base_hi},
+                          "fresh_ms": {"median": p50(out.fresh), "p95": p95(out.fresh)},
+                          "replans": n, "identical": out.identical}))
+    return 0 if n else 1
 
 
 if __name__ == "__main__":
