@@ -132,6 +132,29 @@ def test_compiled_placement_store_lookup_put_and_gather_match_their_numpy_refere
     assert 0.5 < want[-1].mean() < 1.0
 
 
+def test_compiled_placement_store_invalidation_matches_its_numpy_reference():
+    """Scattered cell changes over several versions, tiles cut by the map's edge, a store offset from the map:
+    the compiled invalidation stamps exactly the cells the numpy one does."""
+    from common.terrain.terrain_map import ElevationMap
+    from services.planner.placement import store_kernels
+    from services.planner.placement.store import invalidate_reference
+    rng = np.random.default_rng(14)
+    t = ElevationMap.empty(0.02, (-1.0, 2.3), (-0.7, 1.5), tile_size=16)
+    for _ in range(6):
+        rows, cols = rng.integers(0, t.shape[0], 40), rng.integers(0, t.shape[1], 40)
+        t.mark_cells_changed(rows, cols)
+    t.mark_changed((t.shape[0] - 3, t.shape[0]), (t.shape[1] - 5, t.shape[1]))
+    for since, (ix0, iy0) in ((2, (-60, -45)), (0, (-55, -40)), (6, (-60, -45))):
+        dirty = [np.ones((130, 190), np.int32) for _ in range(2)]
+        rows, cols = np.nonzero(t.tile_versions > since)
+        store_kernels.invalidate(dirty[0], np.column_stack([rows, cols]).astype(np.int64), t.cell_version, *t.shape,
+                                 since, t.tile_size, t.origin[0], t.origin[1], t.resolution, 0.19, 0.02, ix0, iy0,
+                                 np.int32(9))
+        invalidate_reference(dirty[1], t, 0.02, 0.19, since, ix0, iy0, 9)
+        np.testing.assert_array_equal(dirty[0], dirty[1])
+        assert 0.0 < (dirty[1] == 9).mean() < 1.0
+
+
 def test_compiled_heap_pops_in_the_order_heapq_does():
     """(key, h, state) entries with tied keys and tied h, pushed, heapified and popped: the order Python's heapq
     gives the tuples ``ARAStar`` pushes."""

@@ -163,31 +163,16 @@ class PlacementStore:
     def _invalidate(self, t, cell: float, margin: float, since: int) -> None:
         """Forget placements whose sole may touch a cell changed since the stored version: per changed tile, the
         box around the cells in it that changed (often a small part of the tile: the edge of a scan's view)."""
-        tiles = t.changed_tiles(since)
-        if not tiles:
+        rows, cols = np.nonzero(t.tile_versions > since)
+        if not len(rows):
             return
-        dirty = self.dirty.reshape(self.height, self.width)
-        stamp = self.stamp
         cv = getattr(t, "cell_version", None)
-        for row, col in tiles:
-            rs, cs = t.tile_slices(row, col)
-            ra, rb, ca, cb = rs.start, rs.stop, cs.start, cs.stop
-            if cv is not None:
-                newer = cv[rs, cs] > since
-                rr, cc = np.flatnonzero(newer.any(axis=1)), np.flatnonzero(newer.any(axis=0))
-                if not len(rr):
-                    continue
-                ra, rb, ca, cb = rs.start + rr[0], rs.start + rr[-1] + 1, cs.start + cc[0], cs.start + cc[-1] + 1
-            x0 = t.origin[0] + ca * t.resolution - margin
-            x1 = t.origin[0] + cb * t.resolution + margin
-            y0 = t.origin[1] + ra * t.resolution - margin
-            y1 = t.origin[1] + rb * t.resolution + margin
-            c0 = max(int(np.floor(x0 / cell)) - self.ix0, 0)
-            c1 = min(int(np.ceil(x1 / cell)) - self.ix0 + 1, self.width)
-            r0 = max(int(np.floor(y0 / cell)) - self.iy0, 0)
-            r1 = min(int(np.ceil(y1 / cell)) - self.iy0 + 1, self.height)
-            if c1 > c0 and r1 > r0:
-                dirty[r0:r1, c0:c1] = stamp
+        placement_kernels.invalidate(self.dirty.reshape(self.height, self.width),
+                                     np.column_stack([rows, cols]).astype(np.int64),
+                                     np.zeros((0, 0), np.int32) if cv is None else cv, *t.shape, int(since),
+                                     int(t.tile_size),
+                                     float(t.origin[0]), float(t.origin[1]), float(t.resolution), float(margin),
+                                     float(cell), int(self.ix0), int(self.iy0), np.int32(self.stamp))
 
 
 class PlacementCache:
@@ -237,6 +222,33 @@ class PlacementCache:
         rest, ib = divmod(int(cell_key), b)
         iy, ix = divmod(rest, self._req_w)
         return self.values[((iy + self._dy) * self._w + ix + self._dx) * b + ib]
+
+
+def invalidate_reference(dirty: np.ndarray, t, cell: float, margin: float, since: int, ix0: int, iy0: int,
+                         stamp: int) -> None:
+    """``store_kernels.invalidate`` in numpy: stamp the store's ``dirty`` (rows, columns) round the cells of map
+    ``t`` changed after ``since`` (per changed tile, the box of its changed cells grown by ``margin``)."""
+    height, width = dirty.shape
+    cv = getattr(t, "cell_version", None)
+    for row, col in t.changed_tiles(since):
+        rs, cs = t.tile_slices(row, col)
+        ra, rb, ca, cb = rs.start, rs.stop, cs.start, cs.stop
+        if cv is not None:
+            newer = cv[rs, cs] > since
+            rr, cc = np.flatnonzero(newer.any(axis=1)), np.flatnonzero(newer.any(axis=0))
+            if not len(rr):
+                continue
+            ra, rb, ca, cb = rs.start + rr[0], rs.start + rr[-1] + 1, cs.start + cc[0], cs.start + cc[-1] + 1
+        x0 = t.origin[0] + ca * t.resolution - margin
+        x1 = t.origin[0] + cb * t.resolution + margin
+        y0 = t.origin[1] + ra * t.resolution - margin
+        y1 = t.origin[1] + rb * t.resolution + margin
+        c0 = max(int(np.floor(x0 / cell)) - ix0, 0)
+        c1 = min(int(np.ceil(x1 / cell)) - ix0 + 1, width)
+        r0 = max(int(np.floor(y0 / cell)) - iy0, 0)
+        r1 = min(int(np.ceil(y1 / cell)) - iy0 + 1, height)
+        if c1 > c0 and r1 > r0:
+            dirty[r0:r1, c0:c1] = stamp
 
 
 def lookup_reference(ck: np.ndarray, bins: int, req_w: int, dx: int, dy: int, w: int, placed: np.ndarray,

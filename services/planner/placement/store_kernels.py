@@ -57,3 +57,39 @@ def gather(values, keys):
             out[f, i] = values[keys[i], f]
         valid[i] = math.isfinite(out[0, i])
     return out[0], out[1], out[2], out[3], out[4], out[5], valid
+
+
+@njit(cache=True, nogil=True)
+def invalidate(dirty, tiles, cv, mh, mw, since, ts, ox, oy, res, margin, cell, ix0, iy0, stamp):
+    """Stamp ``dirty`` (the store's (rows, columns) of lattice cells) over every cell whose sole may touch a map
+    cell changed after ``since``: per changed tile (``tiles``: (K, 2) row, column), the box round the cells in it
+    that changed (``cv``: the map's cell versions, (0, 0) for whole tiles), grown by ``margin`` metres; the map
+    has ``mh`` x ``mw`` cells.
+
+    Reference: services.planner.placement.store:invalidate_reference"""
+    height, width = dirty.shape
+    whole = cv.shape[0] == 0
+    for k in range(tiles.shape[0]):
+        ra, ca = tiles[k, 0] * ts, tiles[k, 1] * ts
+        rb, cb = min(ra + ts, mh), min(ca + ts, mw)
+        if not whole:
+            r_lo, r_hi, c_lo, c_hi = rb, ra - 1, cb, ca - 1
+            for r in range(ra, rb):
+                for c in range(ca, cb):
+                    if cv[r, c] > since:
+                        r_lo, r_hi = min(r_lo, r), max(r_hi, r)
+                        c_lo, c_hi = min(c_lo, c), max(c_hi, c)
+            if r_hi < r_lo:
+                continue
+            ra, rb, ca, cb = r_lo, r_hi + 1, c_lo, c_hi + 1
+        x0 = ox + ca * res - margin
+        x1 = ox + cb * res + margin
+        y0 = oy + ra * res - margin
+        y1 = oy + rb * res + margin
+        c0 = max(int(math.floor(x0 / cell)) - ix0, 0)
+        c1 = min(int(math.ceil(x1 / cell)) - ix0 + 1, width)
+        r0 = max(int(math.floor(y0 / cell)) - iy0, 0)
+        r1 = min(int(math.ceil(y1 / cell)) - iy0 + 1, height)
+        for r in range(r0, r1):
+            for c in range(c0, c1):
+                dirty[r, c] = stamp

@@ -39,6 +39,8 @@ def warm_up() -> None:
     pk.lookup(keys, 1, 1, 0, 0, 1, placed, np.ones(1, np.int32))
     pk.put(values, placed, keys, np.int32(1), one, np.ones(1, np.bool_), one, one, one, one, one)
     pk.gather(values, keys)
+    pk.invalidate(np.ones((2, 2), np.int32), np.zeros((1, 2), np.int64), np.zeros((2, 2), np.int32), 2, 2, 0, 64, 0.0,
+                  0.0, 0.02, 0.1, 0.02, 0, 0, np.int32(2))
     cost = np.ones((2, 2))
     _, g, _, _, _ = body_path_kernel.astar(cost, np.zeros((2, 2)), 0.2, 0, 3, 0.1, 1.0, 10)
     body_path_kernel.shortcut(cost, np.zeros((2, 2)), 0.2, np.array([0, 1], np.int64), np.array([0, 1], np.int64),
