@@ -67,7 +67,7 @@ class ScannedMap:
         for sensor, rev in self.frames:
             pts, origin = lidar.scan(self.world, pose, sensor, self.rng, revolution=rev)
             self.stamp += 0.1
-            self.pipe.process(self.map, pts, origin, self.stamp, pose.yaw)
+            self.pipe.process(self.map, pts, origin, self.stamp, pose.yaw, footprint=sensor.footprint)
 
 
 def mapped_goal(m: ElevationMap, final: Pose, origin: Pose, sep: float) -> Pose | None:

@@ -155,6 +155,47 @@ def test_compiled_placement_store_invalidation_matches_its_numpy_reference():
         assert 0.0 < (dirty[1] == 9).mean() < 1.0
 
 
+def test_compiled_grid_distances_match_the_scipy_graph_search_and_the_carrot_walk_its_numpy_reference(params):
+    """The admissible heuristic's terrain distance over a coarse grid with unknown cells and height steps, from
+    each goal foot's cells: the compiled search (``InformedHeuristic._dijkstra``) equals scipy's graph and Dijkstra
+    (``_dijkstra_reference``) to the bit; the guide's carrot walk along scipy predecessors equals its numpy
+    reference (``_carrot_ahead_reference``), from each node and from a shorter lookahead's answer."""
+    from types import SimpleNamespace
+
+    from scipy.sparse.csgraph import dijkstra
+
+    from services.planner.core.state import FootPose
+    from services.planner.heuristic import guide
+    from services.planner.heuristic.cell_grid import CellGrid
+    from services.planner.plugins.informed_heuristic import InformedHeuristic
+    rng = np.random.default_rng(15)
+    ih = InformedHeuristic("informed_heuristic", {})
+    ih.configure(params["default"])
+    ih.swing_reach, ih.tol_xy = 0.62, 0.05
+    grid = CellGrid((-0.4, -0.9), (23, 37), 0.15)
+    ok = rng.random(grid.shape) > 0.15
+    lo = np.round(rng.choice([0.0, 0.15, 0.3, 0.75], grid.shape) + rng.normal(0.0, 0.01, grid.shape), 3)
+    hi = lo + rng.uniform(0.0, 0.05, grid.shape)
+    lo, hi = np.where(ok, lo, 0.0), np.where(ok, hi, 0.0)
+    ctx = SimpleNamespace(goal_foot=lambda leg: (FootPose(0, 4.1, 1.2), FootPose(1, 4.1, 0.98))[leg])
+    got, want = ih._dijkstra(ctx, grid, lo, hi, ok), ih._dijkstra_reference(ctx, grid, lo, hi, ok)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert 0.3 < np.isfinite(b).mean() < 1.0 and np.isfinite(b).sum() > 200
+
+    def link(a, b, di, dj):
+        joined = ok[a] & ok[b] & (np.abs(lo[a] - lo[b]) <= 0.2)
+        return joined, np.full(int(joined.sum()), np.hypot(di, dj) * 0.15)
+    dist, pred = dijkstra(grid.graph([(0, 1), (1, -1), (1, 0), (1, 1)], link), directed=False,
+                          indices=[17 * 37 + 30], return_predecessors=True)
+    dist, pred = dist[0], pred[0]
+    short = guide._carrot_ahead(dist, pred, 0.4)
+    np.testing.assert_array_equal(short, guide._carrot_ahead_reference(dist, pred, 0.4))
+    far = guide._carrot_ahead(dist, pred, 1.1, short)
+    np.testing.assert_array_equal(far, guide._carrot_ahead_reference(dist, pred, 1.1, short.copy()))
+    assert (far != short).mean() > 0.3
+
+
 def test_compiled_heap_pops_in_the_order_heapq_does():
     """(key, h, state) entries with tied keys and tied h, pushed, heapified and popped: the order Python's heapq
     gives the tuples ``ARAStar`` pushes."""

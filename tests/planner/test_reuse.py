@@ -168,3 +168,97 @@ def test_a_rolling_window_gives_back_the_memory_of_the_placements_it_left(params
     assert moved.move((0.0, -2.56))  # two tiles on: x < 0 leaves the window, the store goes on
     ahead = place(moved, 0.5, 1.7)
     assert store.placed.size and ahead < 1.3 * behind, (behind, ahead)  # not both blocks' pages
+
+
+def _scanned(world, feet_x: list[float], seed: int = 3):
+    """A map of ``world`` fused scan after scan from the feet at each x (one map id, a version per frame), and
+    a function that fuses one more head scan into it (the live loop's small delta)."""
+    from common.pluginlib.params import ParameterSet
+    from common.sim import lidar
+    from common.terrain.terrain_map import ElevationMap
+    from services.terrain.pipeline import Pipeline
+    from services.terrain.plugins import default_stages
+
+    m = ElevationMap.empty(0.02, (-2.0, 6.0), (-2.5, 2.5))
+    pipe = Pipeline(default_stages(ParameterSet("replan", {})))
+    rng = np.random.default_rng(seed)
+    frames = [(lidar.SpinningLidar(), 0), (lidar.SpinningLidar(), 1)] + [(c, 0) for c in lidar.head_cameras()]
+    stamp = [0.0]
+
+    def scan(x: float) -> None:
+        pose = lidar.sensor_pose_for_feet(Feet.from_pose(Pose.from_xyz_rpy(x, 0.0, 0.0), 0.22))
+        for sensor, rev in frames:
+            pts, origin = lidar.scan(world, pose, sensor, rng, revolution=rev)
+            stamp[0] += 0.1
+            pipe.process(m, pts, origin, stamp[0], pose.yaw, footprint=sensor.footprint)
+    for x in feet_x:
+        scan(x)
+    return m, scan
+
+
+def test_a_replan_after_a_fused_scan_plans_as_a_planner_prepared_from_scratch(params, tmp_path):
+    """The live case: the robot's planner planned on one version of a scanned map, one more head scan is fused
+    (a new version: it rewrites the part of the map in view), and the next request is planned with what the
+    planner kept (its placement store, invalidated where the scan changed cells, not rebuilt; step tables). Its
+    plan is the one a planner that never saw the older version makes on the same map: same footholds, same cost."""
+    from common.sim.worlds import make_world
+
+    terrain, scan = _scanned(make_world("mixed"), [0.0, 0.6])
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.6, 0.0, 0.0), 0.22)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(2.0, 0.0, 0.0), start=start, start_foot="left",
+                          max_planning_time=5.0, first_solution_only=True)
+    assert planner.plan(req, terrain.copy()).ok
+    store = planner.placements.placed
+    for x in (0.8, 1.0):
+        before = terrain.version
+        scan(x)
+        assert terrain.version > before and 0.0 < (terrain.cell_version > before).mean() < 1.0
+        after = planner.plan(req, terrain.copy())
+        fresh = Planner(cache_dir=tmp_path)
+        fresh.load(params["default"])
+        reference = fresh.plan(req, terrain.copy())
+        assert after.ok and reference.ok
+        assert steps_of(after) == steps_of(reference)
+        assert [s.foot.pose.position.tolist() for s in after.plan.steps] == \
+            [s.foot.pose.position.tolist() for s in reference.plan.steps]
+        assert after.plan.cost == reference.plan.cost
+    assert planner.placements.placed is store  # invalidated in place, not reset
+
+
+def test_a_small_change_under_placed_cells_is_placed_again(params, tmp_path):
+    """A 12 cm bump of a few cells appears (a newer map version, a fraction of one tile) exactly where the first
+    plan put a foot. The cells the planner placed there before are placed again: its next plan keeps off the
+    bump as a fresh planner's does, while the old plan's foothold now cuts into the terrain (the kept answer
+    would be wrong)."""
+    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(2.0, 0.0, 0.0), start=start, max_planning_time=2.0,
+                          first_solution_only=True)
+    terrain = rasterize(World([ground()]), 0.02, (-1.5, 4.0), (-2.0, 2.0))
+    planner = Planner(cache_dir=tmp_path)
+    planner.load(params["default"])
+    first = planner.plan(req, terrain)
+    assert first.ok
+    foot = first.plan.steps[len(first.plan.steps) // 2].foot
+    changed = terrain.copy()
+    r, c, _ = changed.cell_index(np.array([foot.pose.x]), np.array([foot.pose.y]))
+    rows, cols = np.mgrid[int(r[0]) - 2:int(r[0]) + 3, int(c[0]) - 2:int(c[0]) + 3]
+    changed.height[rows, cols] += 0.12
+    changed.mark_cells_changed(rows.ravel(), cols.ravel())
+    assert len(changed.changed_tiles(terrain.version)) == 1
+    # the old foothold is no longer one: the terrain is 12 cm above its sole, and a sole set on the bump lacks support
+    assert changed.heights_at([[foot.pose.x, foot.pose.y]])[0] - foot.pose.z > 0.1
+    assert changed.align_feet([foot.pose.x], [foot.pose.y], [foot.pose.yaw]).support[0] < 0.85
+    after = planner.plan(req, changed)
+    fresh = Planner(cache_dir=tmp_path)
+    fresh.load(params["default"])
+    reference = fresh.plan(req, changed)
+    assert after.ok and reference.ok
+    assert steps_of(after) == steps_of(reference) != steps_of(first)
+    assert after.stats["placements_reused"] > 0
+    x0, y0 = changed.cell_centers(rows.min(), cols.min())
+    x1, y1 = changed.cell_centers(rows.max(), cols.max())
+    pos = np.array([s.foot.pose.position[:2] for s in after.plan.steps])
+    assert not np.any((pos[:, 0] > x0 - 0.05) & (pos[:, 0] < x1 + 0.05) & (pos[:, 1] > y0 - 0.05)
+                      & (pos[:, 1] < y1 + 0.05))

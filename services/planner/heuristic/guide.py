@@ -18,14 +18,23 @@ from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
 from services.planner.core.state import clamp, other
-from services.planner.heuristic import guide_kernel
+from services.planner.heuristic import grid_distance_kernel, guide_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.footholds import could_stand
 
 
 def _carrot_ahead(dist: np.ndarray, pred: np.ndarray, lookahead: float, start: np.ndarray | None = None) -> np.ndarray:
     """(N,) the node ``lookahead`` metres further along each node's shortest path (itself at the goal or off it),
-    walked on from ``start`` (nodes at most that far along each path: a shorter lookahead's answer)."""
+    walked on from ``start`` (nodes at most that far along each path: a shorter lookahead's answer); compiled:
+    ``grid_distance_kernel.carrot_ahead``, equal to ``_carrot_ahead_reference``."""
+    ahead = np.arange(len(dist), dtype=np.int64) if start is None else np.array(start, np.int64)
+    return grid_distance_kernel.carrot_ahead(np.ascontiguousarray(dist, np.float64),
+                                             np.ascontiguousarray(pred, np.int64), float(lookahead), ahead)
+
+
+def _carrot_ahead_reference(dist: np.ndarray, pred: np.ndarray, lookahead: float,
+                            start: np.ndarray | None = None) -> np.ndarray:
+    """``_carrot_ahead`` in numpy (up to 64 links along each path)."""
     ahead = np.arange(len(dist)) if start is None else start
     finite = np.where(np.isfinite(dist), dist, -np.inf)
     for _ in range(64):

@@ -16,6 +16,7 @@ from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.core.state import FootPose, other
+from services.planner.heuristic import grid_distance_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.cost_bound import CostBound
 from services.planner.heuristic.guide import TerrainGuide, clear_of, require_connected
@@ -201,7 +202,32 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
 
     def _dijkstra(self, ctx: PlanningContext, grid: CellGrid, lo: np.ndarray, hi: np.ndarray, ok: np.ndarray):
         """Shortest foot travel over cells linked when one step of the swing foot can join them: centres at most
-        swing reach + a cell diagonal apart, heights compatible; each link counts its length less a diagonal."""
+        swing reach + a cell diagonal apart, heights compatible; each link counts its length less a diagonal
+        (compiled: ``grid_distance_kernel.band_distances``, equal to ``_dijkstra_reference``)."""
+        res = grid.res
+        diag = res * math.sqrt(2.0)
+        offsets = neighbour_offsets((self.swing_reach + diag) / res)
+        lengths = np.array([max(math.hypot(di, dj) * res - diag, 1e-9) for di, dj in offsets], np.float64)
+        offs = np.array(offsets, np.int64).reshape(-1, 2)
+        ok_c, lo_c, hi_c = (np.ascontiguousarray(a) for a in (ok, np.asarray(lo, np.float64),
+                                                              np.asarray(hi, np.float64)))
+        return [grid_distance_kernel.band_distances(ok_c, lo_c, hi_c, offs, lengths, 2 * self.max_dz,
+                                                    self._sources(ctx, grid, ok, leg)).reshape(grid.shape)
+                for leg in (0, 1)]
+
+    def _sources(self, ctx: PlanningContext, grid: CellGrid, ok: np.ndarray, leg: int) -> np.ndarray:
+        """The flat cells a foot of ``leg`` may finish in (within the goal tolerance of its goal foot)."""
+        gx, gy = grid.centres()
+        g = ctx.goal_foot(leg)
+        near = ok & (np.hypot(gx - g.x, gy - g.y) <= self.tol_xy + grid.res * math.sqrt(2.0))
+        src = np.flatnonzero(near)
+        if not len(src):
+            raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
+        return src.astype(np.int64)
+
+    def _dijkstra_reference(self, ctx: PlanningContext, grid: CellGrid, lo: np.ndarray, hi: np.ndarray,
+                            ok: np.ndarray):
+        """``_dijkstra`` with a scipy graph and search (the compiled one is checked against it)."""
         res = grid.res
         diag = res * math.sqrt(2.0)
 
@@ -209,17 +235,8 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
             joined = ok[a] & ok[b] & (np.maximum(lo[b] - hi[a], lo[a] - hi[b]) <= 2 * self.max_dz)
             return joined, np.full(int(joined.sum()), max(math.hypot(di, dj) * res - diag, 1e-9))
         graph = grid.graph(neighbour_offsets((self.swing_reach + diag) / res), link)
-        gx, gy = grid.centres()
-        out = []
-        for leg in (0, 1):
-            g = ctx.goal_foot(leg)
-            near = ok & (np.hypot(gx - g.x, gy - g.y) <= self.tol_xy + diag)
-            src = np.flatnonzero(near)
-            if not len(src):
-                raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
-            d = dijkstra(graph, directed=False, indices=src, min_only=True)
-            out.append(d.reshape(grid.shape))
-        return out
+        return [dijkstra(graph, directed=False, indices=self._sources(ctx, grid, ok, leg), min_only=True)
+                .reshape(grid.shape) for leg in (0, 1)]
 
     def _lookup_around(self, leg: int, x: float, y: float, radius: float) -> float:
         return 0.0 if self.dist is None else self.grid.window_min(self.dist[leg], x, y, radius)

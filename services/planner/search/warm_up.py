@@ -41,6 +41,10 @@ def warm_up() -> None:
     pk.gather(values, keys)
     pk.invalidate(np.ones((2, 2), np.int32), np.zeros((1, 2), np.int64), np.zeros((2, 2), np.int32), 2, 2, 0, 64, 0.0,
                   0.0, 0.02, 0.1, 0.02, 0, 0, np.int32(2))
+    from services.planner.heuristic import grid_distance_kernel as gd
+    gd.band_distances(np.ones((2, 2), np.bool_), np.zeros((2, 2)), np.zeros((2, 2)), np.ones((1, 2), np.int64),
+                      one, 0.4, np.zeros(1, np.int64))
+    gd.carrot_ahead(np.zeros(1), np.full(1, -9999, np.int64), 0.5, np.zeros(1, np.int64))
     cost = np.ones((2, 2))
     _, g, _, _, _ = body_path_kernel.astar(cost, np.zeros((2, 2)), 0.2, 0, 3, 0.1, 1.0, 10)
     body_path_kernel.shortcut(cost, np.zeros((2, 2)), 0.2, np.array([0, 1], np.int64), np.array([0, 1], np.int64),

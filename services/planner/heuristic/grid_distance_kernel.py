@@ -1,0 +1,126 @@
+"""Compiled (numba) shortest distances over the coarse cell grids of the two terrain-aware cost-to-go pieces.
+
+Each request runs these from its goal feet, so they are per-request work: building a scipy graph and running its
+Dijkstra cost 10-50 ms a request, walking the grid's neighbour offsets in place costs well under one. A correct
+label-setting search yields the same distances whatever its heap (every label is the least ``d(u) + w`` over its
+neighbours), so ``band_distances`` equals the scipy search it replaces. The guide keeps scipy's search: its predecessors
+(which of several equally short ways in) come from scipy's heap, and ``carrot_ahead`` walks them.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_up(heap, pos, dist, i):
+    """Move the heap entry at ``i`` up to where its distance belongs (``pos``: each node's heap index)."""
+    node = heap[i]
+    d = dist[node]
+    while i > 0:
+        parent = (i - 1) >> 1
+        up = heap[parent]
+        if dist[up] <= d:
+            break
+        heap[i] = up
+        pos[up] = i
+        i = parent
+    heap[i] = node
+    pos[node] = i
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lower(heap, pos, dist, size, node, d):
+    """Set ``node``'s distance to ``d`` (below its current one), inserting it or moving it up; returns the size."""
+    dist[node] = d
+    i = pos[node]
+    if i < 0:
+        i = size
+        size += 1
+    heap[i] = node
+    _sift_up(heap, pos, dist, i)
+    return size
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pop(heap, pos, dist, size):
+    """Remove the node of least distance; returns (node, new size)."""
+    top = heap[0]
+    pos[top] = -2  # settled
+    size -= 1
+    if size > 0:
+        last = heap[size]
+        d = dist[last]
+        i = 0
+        while True:
+            child = 2 * i + 1
+            if child >= size:
+                break
+            if child + 1 < size and dist[heap[child + 1]] < dist[heap[child]]:
+                child += 1
+            if dist[heap[child]] >= d:
+                break
+            heap[i] = heap[child]
+            pos[heap[i]] = i
+            i = child
+        heap[i] = last
+        pos[last] = i
+    return top, size
+
+
+@njit(cache=True, nogil=True)
+def band_distances(ok, lo, hi, offsets, lengths, max_rise, sources):
+    """(rows * columns,) least distance from any of ``sources`` (flat cell indices) over cells linked at each of
+    ``offsets`` ((K, 2) rows, columns: half of them, the graph is undirected) with length ``lengths[k]``, where
+    both cells are ``ok`` and their height bands [``lo``, ``hi``] are at most ``max_rise`` apart (inf: no way).
+
+    Reference: services.planner.plugins.informed_heuristic:InformedHeuristic._dijkstra_reference"""
+    h, w = ok.shape
+    n = h * w
+    dist = np.full(n, np.inf)
+    heap = np.empty(n, np.int64)
+    pos = np.full(n, -1, np.int64)
+    size = 0
+    for s in sources:
+        if pos[s] == -1:
+            size = _lower(heap, pos, dist, size, s, 0.0)
+    k2 = offsets.shape[0]
+    dr = np.concatenate((offsets[:, 0], -offsets[:, 0]))
+    dc = np.concatenate((offsets[:, 1], -offsets[:, 1]))
+    step = np.concatenate((lengths, lengths))
+    okf, lof, hif = ok.ravel(), lo.ravel(), hi.ravel()
+    while size > 0:
+        u, size = _pop(heap, pos, dist, size)
+        d = dist[u]
+        r, c = u // w, u % w
+        lo_u, hi_u = lof[u], hif[u]
+        for j in range(2 * k2):
+            r2, c2 = r + dr[j], c + dc[j]
+            if r2 < 0 or r2 >= h or c2 < 0 or c2 >= w:
+                continue
+            v = r2 * w + c2
+            if pos[v] == -2 or not okf[v]:
+                continue
+            nd = d + step[j]
+            if nd < dist[v] and max(lof[v] - hi_u, lo_u - hif[v]) <= max_rise:
+                size = _lower(heap, pos, dist, size, v, nd)
+    return dist
+
+
+@njit(cache=True, nogil=True)
+def carrot_ahead(dist, pred, lookahead, ahead):
+    """Per node, the node ``lookahead`` metres further along its shortest path (``pred``), walked on from
+    ``ahead`` (at most 64 links); updates and returns ``ahead``.
+
+    Reference: services.planner.heuristic.guide:_carrot_ahead_reference"""
+    for i in range(dist.size):
+        fi = dist[i] if np.isfinite(dist[i]) else -np.inf
+        a = ahead[i]
+        for _ in range(64):
+            nxt = pred[a]
+            fa = dist[a] if np.isfinite(dist[a]) else -np.inf
+            if nxt < 0 or not (fi - fa < lookahead):
+                break
+            a = nxt
+        ahead[i] = a
+    return ahead
