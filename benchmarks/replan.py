@@ -16,8 +16,9 @@ yet: the robot stands and scans again). Each replan is a first-solution request 
 
 Each plan gets its own copy of the map (as the live replica lends a new object per version). With
 ``--profile N`` the ``changed`` replans run under cProfile and its N costliest functions (cumulative) follow the
-table. With --json the last line is {"replan_ms": {"median", "p95"}, "unchanged_ms": ..., "fresh_ms": ...,
-"replans": N, "identical": N}.
+table. Each is timed in wall and in the process's CPU time (the figure that other load on the machine inflates
+least). With --json the last line is {"replan_ms": {"median", "p95"}, "replan_cpu_ms": ..., "unchanged_ms": ...,
+"fresh_ms": ..., "replans": N, "identical": N}.
 """
 from __future__ import annotations
 
@@ -94,6 +95,9 @@ class Timings:
     changed: list[float] = field(default_factory=list)
     unchanged: list[float] = field(default_factory=list)
     fresh: list[float] = field(default_factory=list)
+    changed_cpu: list[float] = field(default_factory=list)  # the process's CPU time: what other load does not inflate
+    unchanged_cpu: list[float] = field(default_factory=list)
+    fresh_cpu: list[float] = field(default_factory=list)
     identical: int = 0
     differ: list[str] = field(default_factory=list)
 
@@ -108,15 +112,16 @@ def same_plan(a: StepPlanResult, b: StepPlanResult) -> bool:
 
 
 def timed(planner: Planner, rq: StepPlanRequest, terrain: ElevationMap,
-          prof: cProfile.Profile | None = None) -> tuple[StepPlanResult, float]:
+          prof: cProfile.Profile | None = None) -> tuple[StepPlanResult, float, float]:
+    """The result, wall and CPU milliseconds of one plan request."""
     if prof is not None:
         prof.enable()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = planner.plan(rq, terrain)
-    ms = (time.perf_counter() - t0) * 1000
+    ms, cpu = (time.perf_counter() - t0) * 1000, (time.process_time() - c0) * 1000
     if prof is not None:
         prof.disable()
-    return res, ms
+    return res, ms, cpu
 
 
 def walk(name: str, seed: int, args: argparse.Namespace, params: ParameterSet, out: Timings,
@@ -167,17 +172,20 @@ def walk(name: str, seed: int, args: argparse.Namespace, params: ParameterSet, o
         stood = 0
         rq = StepPlanRequest(goal=goal, start=stance, start_foot=other_leg(pivot.foot.leg),
                              max_planning_time=args.budget, first_solution_only=True)
-        warm, warm_ms = timed(planner, rq, sm.map.copy(), prof)  # its last plan saw an older version
-        _, again_ms = timed(planner, rq, sm.map.copy())
+        warm, warm_ms, warm_cpu = timed(planner, rq, sm.map.copy(), prof)  # its last plan saw an older version
+        _, again_ms, again_cpu = timed(planner, rq, sm.map.copy())
         fresh_planner = Planner()
         fresh_planner.load(params)
-        cold, cold_ms = timed(fresh_planner, rq, sm.map.copy())
+        cold, cold_ms, cold_cpu = timed(fresh_planner, rq, sm.map.copy())
         if not warm.ok:
             print(f"# replan at step {pivot.index} failed: {warm.status.value}: {warm.message}", file=sys.stderr)
             continue
         out.changed.append(warm_ms)
         out.unchanged.append(again_ms)
         out.fresh.append(cold_ms)
+        out.changed_cpu.append(warm_cpu)
+        out.unchanged_cpu.append(again_cpu)
+        out.fresh_cpu.append(cold_cpu)
         if same_plan(warm, cold):
             out.identical += 1
         else:
@@ -215,11 +223,14 @@ def main(argv: list[str] | None = None) -> int:
     n = len(out.changed)
     print(f"# {cmd.strip()}  ({args.scenario}, replan every {args.every} m, scan every {args.scan_every} m, "
           f"{n} replans over {args.runs} walks each)")
-    print(f"{'replan':<34}{'median':>10}{'p95':>10}{'med / unchanged':>17}{'p95 / unchanged':>17}")
+    print(f"{'replan':<34}{'median':>10}{'p95':>10}{'med / unchanged':>17}{'p95 / unchanged':>17}"
+          f"{'cpu median':>12}{'cpu p95':>10}")
     base_med, base_hi = p50(out.unchanged), p95(out.unchanged)
-    for label, xs in (("map changed since the last plan", out.changed), ("map unchanged (same version)", out.unchanged),
-                      ("fresh planner (from scratch)", out.fresh)):
-        print(f"{label:<34}{_ms(p50(xs))}{_ms(p95(xs))}{_ratio(p50(xs), base_med):>17}{_ratio(p95(xs), base_hi):>17}")
+    for label, xs, cpu in (("map changed since the last plan", out.changed, out.changed_cpu),
+                           ("map unchanged (same version)", out.unchanged, out.unchanged_cpu),
+                           ("fresh planner (from scratch)", out.fresh, out.fresh_cpu)):
+        print(f"{label:<34}{_ms(p50(xs))}{_ms(p95(xs))}{_ratio(p50(xs), base_med):>17}{_ratio(p95(xs), base_hi):>17}"
+              f"  {_ms(p50(cpu))}{_ms(p95(cpu))}")
     print(f"changed-map plans identical to a fresh planner's: {out.identical}/{n}")
     for d in out.differ:
         print(f"  differs: {d}")
@@ -230,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(line for line in buf.getvalue().splitlines() if line.strip())[:20000])
     if args.json:
         print(json.dumps({"replan_ms": {"median": p50(out.changed), "p95": p95(out.changed)},
+                          "replan_cpu_ms": {"median": p50(out.changed_cpu), "p95": p95(out.changed_cpu)},
                           "unchanged_ms": {"median": base_med, "p95": base_hi},
                           "fresh_ms": {"median": p50(out.fresh), "p95": p95(out.fresh)},
                           "replans": n, "identical": out.identical}))
