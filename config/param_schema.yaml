@@ -58,6 +58,7 @@ parameters:
   search/region_margin: {type: number, min: 0, max: 100}
   search/max_states: {type: integer, min: 1, max: 100000000}
   search/compiled: {type: boolean}
+  search/defer_cell: {type: number, min: 0, max: 10}
   body_path/cell_size: {type: number, min: 0.02, max: 1}
   body_path/max_slope: {type: number, min: 0, max: 1.58}
   body_path/max_step_height: {type: number, min: 0, max: 2}

@@ -172,6 +172,19 @@ class Lattice:
     def key(self, ix: np.ndarray, iy: np.ndarray, ib: np.ndarray, leg: int | np.ndarray) -> np.ndarray:
         return np.asarray(leg, np.int64) * self.cells_per_leg + self.cell_key(ix, iy, ib)
 
+    def coarse_key(self, key: int, factor: int) -> int:
+        """The coarse cell of a state key: its leg and yaw bin in the ``factor`` x ``factor`` block of cells
+        holding its cell (``factor`` 1: the state itself). Compiled: ``search/fused_kernel.coarse_key``."""
+        leg, ck = divmod(int(key), self.cells_per_leg)
+        rest, ib = divmod(ck, self.bins)
+        iy, ix = divmod(rest, self.width)
+        cw, ch = -(-self.width // factor), -(-self.height // factor)
+        return ((leg * ch + iy // factor) * cw + ix // factor) * self.bins + ib
+
+    def coarse_size(self, factor: int) -> int:
+        """Number of coarse cells (``coarse_key``) of both legs."""
+        return 2 * -(-self.width // factor) * -(-self.height // factor) * self.bins
+
     def decode(self, key: int) -> tuple[int, float, float, float, int]:
         """(leg, x, y, yaw, cell key) of a state key, yaw wrapped to [-pi, pi)."""
         leg, ck = divmod(int(key), self.cells_per_leg)

@@ -43,6 +43,7 @@ class ReachabilityStateGenerator(StateGeneratorPlugin):
     def prepare(self, ctx: PlanningContext) -> None:
         p = ctx.params
         spacing = float(self.setting(p, "sampling", p.get_float("step_range/sampling", 0.04)))
+        self.spacing = spacing
         key = (tuple(map(tuple, step_polygon(p))), yaw_limits(p), spacing, ctx.lattice.bin_size)
         if getattr(self, "_key", None) != key:
             self._key = key

@@ -4,6 +4,12 @@ The environment owns the graph: ``expand(state, parent, depth)`` returns success
 their heuristic values as arrays. Keys index flat arrays (g, parent, h, depth, closed stamp) allocated
 zeroed (lazily paged by the OS), so only touched states cost memory. The search tree is kept between
 epsilon iterations; states improved while closed wait in INCONS, as in Likhachev et al. (2003).
+
+While epsilon > 1 an environment with a ``defer_factor`` above 1 has one state expanded per coarse cell
+(``coarse_key``, -1: never deferred): a state whose coarse cell already had one expanded in the iteration waits
+in INCONS instead, so the inflated iterations do not flood every fine pose of a region the heuristic cannot tell
+apart (should OPEN run dry first, they go back onto it). Deferred states are open states: the measured bound counts them, and the
+iteration at epsilon 1, which defers nothing, searches them as A* does.
 """
 from __future__ import annotations
 
@@ -106,6 +112,10 @@ class ARAStar:
         self.recent = np.zeros(self.RECENT, np.int64)
         self.n_recent = 0
         self.expansions = 0
+        # while epsilon > 1, one expansion per coarse cell (``defer_factor``); the rest wait in INCONS
+        factor = getattr(env, "defer_factor", None)
+        self.defer = int(factor()) if callable(factor) else 1
+        self.coarse_iteration, self.coarse_done, self.undeferred = 0, set(), False
 
     def g(self, s: int) -> float:
         v = self.g1[s]
@@ -201,7 +211,15 @@ class ARAStar:
         lim, heap, incons = self.limits, self.heap, self.incons
         g1, hh, closed, depth, parent, sh = self.g1, self.h, self.closed, self.depth, self.parent, self.shape
         goal, deadline = self.goal, self.deadline
-        while heap:
+        factor = self.defer if eps > 1.0 else 1
+        if self.coarse_iteration != iteration:
+            self.coarse_iteration, self.coarse_done, self.undeferred = iteration, set(), False
+        while True:
+            if not heap and factor > 1 and not self.undeferred:
+                self._undefer(eps, shaped, iteration)
+                continue
+            if not heap:
+                return None
             g_goal = g1[goal] - 1.0 if g1[goal] > 0 else float("inf")
             if g_goal <= heap[0][0] + 1e-12:
                 return None
@@ -211,7 +229,13 @@ class ARAStar:
             gs = g1[s] - 1.0
             if key > gs + eps * (hh[s] + (sh[s] if shaped else 0.0)) + 1e-9:
                 continue
+            cs = self.env.coarse_key(s, factor) if factor > 1 and not self.undeferred and s != goal else -1
+            if cs >= 0 and cs in self.coarse_done:
+                incons.add(s)
+                continue
             closed[s] = iteration
+            if cs >= 0:
+                self.coarse_done.add(cs)
             now = time.perf_counter()
             if now > deadline:
                 heapq.heappush(heap, (key, h_s, s))
@@ -258,7 +282,17 @@ class ARAStar:
             if self.on_progress is not None and now >= self.next_progress:
                 self.next_progress = now + lim.progress_period
                 self.on_progress(self._progress(eps, best_cost, now - self.t0))
-        return None
+
+    def _undefer(self, eps: float, shaped: bool, iteration: int) -> None:
+        """The states deferred in this iteration (in INCONS, not closed) back onto OPEN, and no more deferring in
+        it: OPEN ran dry before the goal was reached."""
+        g1, hh, sh = self.g1, self.h, self.shape
+        back = [t for t in self.incons if self.closed[t] != iteration]
+        self.incons.difference_update(back)
+        for t in back:
+            g = g1[t] - 1.0
+            heapq.heappush(self.heap, (float(g + eps * (hh[t] + (sh[t] if shaped else 0.0))), float(hh[t]), t))
+        self.undeferred = True
 
     def _progress(self, eps: float, best: float, elapsed: float) -> dict:
         k = min(self.n_recent, self.RECENT)

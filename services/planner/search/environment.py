@@ -133,6 +133,23 @@ class FootstepEnvironment:
                         and getattr(h, "use_guide", True)]
         self.shapes = bool(self.shapers)
 
+    def defer_factor(self) -> int:
+        """Lattice cells across the coarse cell in which the search expands one state while epsilon > 1 (1: all).
+
+        ``search/defer_cell`` metres, by default the step set's sampling (the state generators', once prepared):
+        the successors of a state within one sampling of an expanded one interleave with that one's at the
+        sampling's spacing, so they add few new places to stand; such states wait in INCONS for the next
+        iteration, which epsilon 1 searches in full."""
+        spacing = [float(g.spacing) for g in self.p.generators if getattr(g, "spacing", None)]
+        default = min(spacing) if spacing else self.ctx.params.get_float("step_range/sampling", 0.04)
+        cell = self.ctx.params.get_float("search/defer_cell", default)
+        return max(1, int(round(cell / self.lat.cell)))
+
+    def coarse_key(self, key: int, factor: int) -> int:
+        """The coarse cell of a state (``Lattice.coarse_key``), or -1 for a state at the goal, which is never
+        deferred (the closing step is tried from it)."""
+        return -1 if self.at_goal(self.pose(key)) else self.lat.coarse_key(key, factor)
+
     def pose(self, key: int) -> FootPose:
         """The foot of a state (-1: the start's swing foot before its first step)."""
         if key == self.start_key:

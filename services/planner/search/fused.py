@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from services.planner.core.lazy_array import lazy_zeros
 from services.planner.search import fused_kernel as fk
 from services.planner.search import fused_layout as lay
 from services.planner.search.ara_star import ARAStar, SearchLimits
@@ -39,6 +40,8 @@ class FusedSearch(ARAStar):
         self.miss_x = np.empty((3, n))
         self.kernel_time = 0.0
         self.chunk = 64
+        factor = int(model.ip[lay.I_COARSE])
+        self.coarse = lazy_zeros(env.lat.coarse_size(factor) if factor > 1 else 1, np.int32)
 
     def _begin(self, key: float, h: float, state: int) -> None:
         self.computed_before = self.env.cache.computed
@@ -63,9 +66,11 @@ class FusedSearch(ARAStar):
         self.ctl[lay.C_INCONS] = 0
 
     def _grow(self, need: int) -> None:
-        """Room for ``need`` heap entries and as many INCONS states (doubling)."""
+        """Room for ``need`` heap entries, one more expansion's successors, and the INCONS states (the deferred
+        among them go back onto OPEN when it runs dry), doubling."""
         room = self.model.prims.shape[0] + 2
-        if self.hk.size < max(need, self.ctl[lay.C_HEAP] + room):
+        need = max(need, self.ctl[lay.C_HEAP] + room, self.ctl[lay.C_INCONS] + room)
+        if self.hk.size < need:
             cap = 2 * max(need, self.hk.size)
             for name in ("hk", "hv", "hs"):
                 old = getattr(self, name)
@@ -96,8 +101,8 @@ class FusedSearch(ARAStar):
             while True:
                 t0 = time.perf_counter()
                 r = fk.improve(ctl, self.fctl, iteration, shaped, self.chunk, int(lim.max_expansions), self.g1,
-                               self.parent, self.h, self.shape, self.depth, self.closed, self.hk, self.hv, self.hs,
-                               self.incons_buf, self.recent, self.miss_k, self.miss_x, *args)
+                               self.parent, self.h, self.shape, self.depth, self.closed, self.coarse, self.hk,
+                               self.hv, self.hs, self.incons_buf, self.recent, self.miss_k, self.miss_x, *args)
                 now = time.perf_counter()
                 self.kernel_time += now - t0
                 if r == lay.CHUNK:  # the next chunk sized to take SLICE seconds at this chunk's pace

@@ -374,6 +374,16 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 
 @njit(cache=True, nogil=True)
+def at_goal(st, fp, goal):
+    """Whether stance ``st`` is within the goal tolerance of its goal foot (the closing step is tried from it).
+
+    Reference: services.planner.search.environment:FootstepEnvironment.at_goal"""
+    sl = int(st[0])
+    return (math.hypot(st[1] - goal[sl, 1], st[2] - goal[sl, 2]) <= fp[P_TOL_XY]
+            and abs(wrap_angle(st[6] - goal[sl, 6])) <= fp[P_TOL_YAW])
+
+
+@njit(cache=True, nogil=True)
 def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv,
             dyn, grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
@@ -434,9 +444,7 @@ def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs
     for i in range(n):
         keys[i] = np.int64(b[KEY, i])
     sl = int(st[0])
-    at_goal = (math.hypot(st[1] - goal[sl, 1], st[2] - goal[sl, 2]) <= fp[P_TOL_XY]
-               and abs(wrap_angle(st[6] - goal[sl, 6])) <= fp[P_TOL_YAW])
-    if not at_goal:
+    if not at_goal(st, fp, goal):
         return keys[:n], cost, h, sh
     gl = 1 - sl
     cb = np.empty((ROWS, 1))

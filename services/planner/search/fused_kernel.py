@@ -16,8 +16,9 @@ from numba import njit
 
 from services.planner.placement import store_kernels as placement_kernels
 from services.planner.plugins.elevation_place_kernel import place_soles
-from services.planner.search.fused_expand import candidate_cells, expand, state_pose
+from services.planner.search.fused_expand import at_goal, candidate_cells, expand, state_pose
 from services.planner.search.fused_layout import (
+    C_DEFERRED,
     C_EXPANSIONS,
     C_HEAP,
     C_INCONS,
@@ -27,17 +28,22 @@ from services.planner.search.fused_layout import (
     C_PLACED,
     C_RECENT,
     C_SUCCESSORS,
+    C_UNDEFER,
     CHUNK,
     DONE,
     F_EPS,
     F_PARTIAL_H,
     GROW,
+    I_BINS,
+    I_COARSE,
     I_FLAT,
+    I_H,
     I_MAX_DEPTH,
     I_PLACE,
     I_REFINE,
     I_STAMP,
     I_USE_GUIDE,
+    I_W,
     LIMIT,
     NEED,
     P_FLOOR_Z,
@@ -114,8 +120,41 @@ def heapify(hk, hh, hs, n):
 
 
 @njit(cache=True, nogil=True)
-def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, hk, hv, hs,
-            incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
+def coarse_key(s, ip):
+    """The coarse cell of state ``s`` (``ip[I_COARSE]`` x ``ip[I_COARSE]`` lattice cells, one leg and yaw bin).
+
+    Reference: services.planner.core.state:Lattice.coarse_key"""
+    bins, w, h, f = ip[I_BINS], ip[I_W], ip[I_H], ip[I_COARSE]
+    cpl = bins * w * h
+    leg = s // cpl
+    rest, ib = divmod(s - leg * cpl, bins)
+    iy, ix = divmod(rest, w)
+    return ((leg * ((h + f - 1) // f) + iy // f) * ((w + f - 1) // f) + ix // f) * bins + ib
+
+
+@njit(cache=True, nogil=True)
+def _undefer(ctl, iteration, closed, g1, hh, sh, use_shape, eps, hk, hv, hs, n, incons):
+    """Move the states deferred in this iteration (in INCONS, not closed) back onto OPEN; returns the heap size.
+
+    Deferring then stops for the rest of the iteration (``ctl[C_UNDEFER]``)."""
+    ctl[C_UNDEFER] = iteration
+    kept = 0
+    for i in range(ctl[C_INCONS]):
+        t = incons[i]
+        if closed[t] == iteration:
+            incons[kept] = t
+            kept += 1
+        else:
+            g = g1[t] - 1.0
+            kv = g + eps * (hh[t] + sh[t]) if use_shape else g + eps * hh[t]
+            n = heap_push(hk, hv, hs, n, kv, hh[t], t)
+    ctl[C_INCONS] = kept
+    return n
+
+
+@njit(cache=True, nogil=True)
+def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, coarse, hk, hv,
+            hs, incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
             bmax, wmax, bu, bv, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes, prim):
     """ARA*'s ImprovePath (the inner loop of ``ARAStar.run``) for up to ``chunk`` expansions.
 
@@ -123,7 +162,10 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
     expansion meets unplaced cells: ``ctl[C_MISSES]`` of them are in ``miss_k``/``miss_x``), GROW (the heap or
     INCONS buffer is full) or LIMIT (``max_expansions`` reached). With ``ip[I_PLACE]`` (the elevation terrain
     model) it places unplaced cells itself with that plugin's compiled ``place_soles`` (``pbuf`` to ``prim``),
-    with ``ip[I_FLAT]`` on its flat floor, and never returns NEED.
+    with ``ip[I_FLAT]`` on its flat floor, and never returns NEED. While epsilon > 1 it expands one state per
+    coarse cell (``coarse_key``; ``coarse`` holds the iteration that expanded one): the others go to INCONS
+    (``ctl[C_DEFERRED]`` counts them), and back onto OPEN should OPEN run dry (``_undefer``). A state at the goal,
+    from which the closing step is tried, is never deferred.
 
     Reference: services.planner.search.ara_star:ARAStar._improve"""
     goal_key = g1.size - 1
@@ -131,7 +173,15 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
     n = ctl[C_HEAP]
     made = 0
     room = prims.shape[0] + 2
+    use_shape = shaped and ip[I_USE_GUIDE] != 0
     while True:
+        defer = ip[I_COARSE] > 1 and eps > 1.0 and ctl[C_UNDEFER] != iteration
+        if n == 0 and defer and ctl[C_INCONS]:
+            if ctl[C_INCONS] + room > hk.size:
+                ctl[C_HEAP] = n
+                return GROW
+            n = _undefer(ctl, iteration, closed, g1, hh, sh, use_shape, eps, hk, hv, hs, n, incons)
+            continue
         if n == 0:
             ctl[C_HEAP] = n
             return DONE
@@ -152,6 +202,15 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
         gs = g1[s] - 1.0
         if key > gs + eps * (hh[s] + (sh[s] if shaped else 0.0)) + 1e-9:
             n = heap_pop(hk, hv, hs, n)
+            continue
+        cs = -1
+        if defer and s != goal_key and not at_goal(state_pose(s, fp, ip, start, values), fp, goal):
+            cs = coarse_key(s, ip)
+        if cs >= 0 and coarse[cs] == iteration:
+            n = heap_pop(hk, hv, hs, n)
+            incons[ctl[C_INCONS]] = s
+            ctl[C_INCONS] += 1
+            ctl[C_DEFERRED] += 1
             continue
         if max_expansions and ctl[C_EXPANSIONS] >= max_expansions:
             ctl[C_HEAP] = n
@@ -189,6 +248,8 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
             return NEED
         n = heap_pop(hk, hv, hs, n)
         closed[s] = iteration
+        if cs >= 0:
+            coarse[cs] = iteration
         ctl[C_EXPANSIONS] += 1
         made += 1
         recent[ctl[C_RECENT] % recent.size] = s
@@ -204,7 +265,6 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
         ctl[C_LOOKUPS] += wk.size
         if ip[I_MAX_DEPTH] and d + 1 > ip[I_MAX_DEPTH]:
             continue
-        use_shape = shaped and ip[I_USE_GUIDE] != 0
         for i in range(succ.size):
             t = succ[i]
             newg = gs + cost[i]

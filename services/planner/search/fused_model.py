@@ -182,6 +182,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     fp[[fk.P_TOL_XY, fk.P_TOL_YAW, fk.P_REACH]] = env.tol_xy, env.tol_yaw, env.reach
     ip[fk.I_MAX_STEPS], ip[fk.I_MAX_DEPTH] = env.max_steps, max_depth
     ip[fk.I_START_KEY] = env.start_key
+    ip[fk.I_COARSE] = env.defer_factor()
     heur = p.heuristics[0]
     gdist, ghead, gk = np.zeros((2, 1, 1)), np.zeros((2, 1, 1)), np.zeros(10)
     if env.shapes:
