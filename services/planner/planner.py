@@ -257,7 +257,7 @@ class Planner:
         s0 = env.shaping(stance.leg, one(stance.x), one(stance.y), one(stance.z), one(stance.yaw), swing)
         res = search.run(env.start_key, -1, h0, float(s0[0]) if s0 is not None else 0.0)
         elapsed = time.perf_counter() - t_start
-        stats = {"expansions": res.expansions, "successors_evaluated": env.successors,
+        stats = {"expansions": res.expansions, "deferred": res.deferred, "successors_evaluated": env.successors,
                  "time_to_first_solution": None if res.time_to_first_solution is None
                  else res.started_at - t_start + res.time_to_first_solution,
                  "final_epsilon": res.epsilon if res.path else None, "planning_time": elapsed,

@@ -41,7 +41,7 @@ def counted(fn: Callable, loops: dict[str, int], name: str) -> Callable:
 
 def same_plan(a, b) -> None:
     assert a.status == b.status, (a.message, b.message)
-    for key in ("expansions", "successors_evaluated", "placements_computed", "search_status"):
+    for key in ("expansions", "deferred", "successors_evaluated", "placements_computed", "search_status"):
         assert a.stats[key] == b.stats[key], key
     assert a.stats["final_epsilon"] == pytest.approx(b.stats["final_epsilon"], abs=1e-9)
     pa = np.array([s.foot.pose.position for s in a.plan.steps])
@@ -77,6 +77,7 @@ def test_compiled_search_matches_python_search_on_scanned_maps(params, scanned_m
     assert fused.stats["search_kernel"] == "compiled"
     assert py.stats["search_kernel"].startswith("python")
     assert py.stats["expansions"] > 100
+    assert py.stats["deferred"] > 0  # every shipped set's sampling is two lattice cells: epsilon > 1 defers
     same_plan(py, fused)
 
 

@@ -61,6 +61,7 @@ class SearchResult:
     best_partial: list[int] | None = None
     epsilon_times: list[tuple[float, float, float]] = field(default_factory=list)
     started_at: float = 0.0
+    deferred: int = 0
 
 
 def measured_bound(g_goal: float, states: np.ndarray, g1: np.ndarray, hh: np.ndarray) -> tuple[np.ndarray, float]:
@@ -116,6 +117,7 @@ class ARAStar:
         factor = getattr(env, "defer_factor", None)
         self.defer = int(factor()) if callable(factor) else 1
         self.coarse_iteration, self.coarse_done, self.undeferred = 0, set(), False
+        self.deferred = 0
 
     def g(self, s: int) -> float:
         v = self.g1[s]
@@ -186,7 +188,7 @@ class ARAStar:
                             expansions=self.expansions, time_to_first_solution=first,
                             elapsed=time.perf_counter() - t0, solutions=solutions,
                             best_partial=self.path_to(self.best_partial) if best_path is None else None,
-                            epsilon_times=eps_times, started_at=t0)
+                            epsilon_times=eps_times, started_at=t0, deferred=self.deferred)
 
     def _begin(self, key: float, h: float, state: int) -> None:
         """OPEN holds the start alone; INCONS is empty."""
@@ -232,6 +234,7 @@ class ARAStar:
             cs = self.env.coarse_key(s, factor) if factor > 1 and not self.undeferred and s != goal else -1
             if cs >= 0 and cs in self.coarse_done:
                 incons.add(s)
+                self.deferred += 1
                 continue
             closed[s] = iteration
             if cs >= 0:

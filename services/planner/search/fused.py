@@ -131,6 +131,7 @@ class FusedSearch(ARAStar):
         """Counters the kernel keeps, where ``ARAStar`` and the environment keep them."""
         ctl = self.ctl
         self.expansions = int(ctl[lay.C_EXPANSIONS])
+        self.deferred = int(ctl[lay.C_DEFERRED])
         self.n_recent = int(ctl[lay.C_RECENT])
         self.best_partial, self.best_partial_h = int(ctl[lay.C_PARTIAL]), float(self.fctl[lay.F_PARTIAL_H])
         self.env.successors = int(ctl[lay.C_SUCCESSORS])
