@@ -44,7 +44,6 @@ from services.planner.search.fused_layout import (
     I_IX0,
     I_IY0,
     I_MAX_STEPS,
-    I_START_KEY,
     I_STORE_DX,
     I_STORE_DY,
     I_STORE_W,
@@ -111,7 +110,6 @@ from services.planner.search.fused_layout import (
     P_STEP_COST,
     P_SWING,
     P_TOL_XY,
-    P_TOL_YAW,
     P_UNKNOWN_RISK,
     P_YAW_HI,
     P_YAW_LO,
@@ -126,27 +124,7 @@ from services.planner.search.fused_layout import (
     Y,
     Z,
 )
-
-
-@njit(cache=True, nogil=True)
-def state_pose(key, fp, ip, start, values):
-    """(leg, x, y, z, roll, pitch, yaw, support) of a state.
-
-    Reference: services.planner.search.environment:FootstepEnvironment.pose"""
-    if key == ip[I_START_KEY]:
-        return start[0, 0], start[0, 1], start[0, 2], start[0, 3], start[0, 4], start[0, 5], start[0, 6], start[0, 7]
-    if key < 0:
-        return start[1, 0], start[1, 1], start[1, 2], start[1, 3], start[1, 4], start[1, 5], start[1, 6], start[1, 7]
-    bins, w = ip[I_BINS], ip[I_W]
-    cpl = bins * w * ip[I_H]
-    leg = key // cpl
-    ck = key - leg * cpl
-    rest, ib = divmod(ck, bins)
-    iy, ix = divmod(rest, w)
-    wk = ((iy + ip[I_STORE_DY]) * ip[I_STORE_W] + ix + ip[I_STORE_DX]) * bins + ib
-    yaw = wrap_angle(ib * fp[P_BIN])
-    return (float(leg), (ix + ip[I_IX0]) * fp[P_CELL], (iy + ip[I_IY0]) * fp[P_CELL], float(values[wk, 0]),
-            float(values[wk, 1]), float(values[wk, 2]), yaw, float(values[wk, 3]))
+from services.planner.search.fused_state import at_goal
 
 
 @njit(cache=True, nogil=True)
@@ -371,16 +349,6 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
     if not math.isfinite(bearing):
         bearing = math.atan2(gy - y, gx - x)
     return d, turn + far * (abs(wrap_angle(bearing - yaw)) + abs(wrap_angle(gyaw - bearing)) - turn)
-
-
-@njit(cache=True, nogil=True)
-def at_goal(st, fp, goal):
-    """Whether stance ``st`` is within the goal tolerance of its goal foot (the closing step is tried from it).
-
-    Reference: services.planner.search.environment:FootstepEnvironment.at_goal"""
-    sl = int(st[0])
-    return (math.hypot(st[1] - goal[sl, 1], st[2] - goal[sl, 2]) <= fp[P_TOL_XY]
-            and abs(wrap_angle(st[6] - goal[sl, 6])) <= fp[P_TOL_YAW])
 
 
 @njit(cache=True, nogil=True)

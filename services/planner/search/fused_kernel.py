@@ -16,7 +16,7 @@ from numba import njit
 
 from services.planner.placement import store_kernels as placement_kernels
 from services.planner.plugins.elevation_place_kernel import place_soles
-from services.planner.search.fused_expand import at_goal, candidate_cells, expand, state_pose
+from services.planner.search.fused_expand import candidate_cells, expand
 from services.planner.search.fused_layout import (
     C_DEFERRED,
     C_EXPANSIONS,
@@ -48,6 +48,7 @@ from services.planner.search.fused_layout import (
     NEED,
     P_FLOOR_Z,
 )
+from services.planner.search.fused_state import at_goal, state_pose
 
 
 @njit(cache=True, nogil=True)
