@@ -75,8 +75,7 @@ def roi_mask(xyz, ox, oy, oz, use_ellipse, ch, sh, fwd, radius, lateral, cx, cy,
 
 @nb.njit(**_OPTS)
 def _sort_group_by_z(x, y, z, wt, s, e):
-    """Stably sort the points s..e of the gathered arrays by z (insertion sort for the usual few points, a
-    stable argsort for crowded cells)."""
+    """Stably sort the gathered points s..e by z (insertion sort for the usual few, merge sort when crowded)."""
     if e - s > _SMALL_GROUP:
         o = np.argsort(z[s:e], kind="mergesort")
         for arr in (x, y, z, wt):
@@ -94,10 +93,9 @@ def _sort_group_by_z(x, y, z, wt, s, e):
 
 @nb.njit(**_OPTS)
 def _gather_by_cell(xyz, weights, has_weights, cell, m, kmin, kmax):
-    """(x, y, z, weight, cell) of the m points with cell >= 0, stably sorted by cell into contiguous arrays (so
-    the per-cell work after it reads memory in order): a counting sort over the occupied range of cell ids that
-    writes each point to its place, or a merge sort when that range is much wider than the points (a sparse scan
-    over a large map, where zeroing and summing the counts would cost more than sorting)."""
+    """(x, y, z, weight, cell) of the m points with cell >= 0 stably sorted by cell into contiguous arrays (read
+    in order after it): a counting sort over the occupied cell ids, or a merge sort when their range is much
+    wider than the points (a sparse scan over a large map, where the counts would cost more than sorting)."""
     n = len(cell)
     gx, gy, gz, gw = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     gc = np.empty(m, np.int64)
@@ -109,10 +107,7 @@ def _gather_by_cell(xyz, weights, has_weights, cell, m, kmin, kmax):
             if cell[i] >= 0:
                 valid[q] = i
                 q += 1
-        keys = np.empty(m, np.int64)
-        for q in range(m):
-            keys[q] = cell[valid[q]]
-        order = valid[np.argsort(keys, kind="mergesort")]
+        order = valid[np.argsort(cell[valid], kind="mergesort")]
         for q in range(m):
             p = order[q]
             gx[q], gy[q], gz[q], gc[q] = xyz[0, p], xyz[1, p], xyz[2, p], cell[p]
