@@ -76,19 +76,53 @@ def test_a_goal_in_a_closed_pen_is_no_path_enclosed_at_once(planner):
     assert took < 0.1, took
 
 
-def test_a_goal_below_a_cliff_across_the_map_has_no_path_within_it(planner):
-    """The plateau's cliff runs across the whole window: no way down inside it, and one may lie beyond the map."""
+def test_a_goal_below_a_cliff_has_no_path_on_a_fixed_map_and_a_way_past_a_rolling_windows_open_edge(planner):
+    """The plateau's cliff closes it on three sides; its fourth edge (x -4) is the map's. Nothing lies beyond a
+    fixed map: the goal is cut off within it. Beyond a rolling window the ground is unknown, so a way may lead
+    out past that edge (the robot would see the rest when it got there); with the whole plateau in the window the
+    start is closed in."""
     cliff = rasterize(make_world("cliff_goal"), 0.02, (-4.0, 12.0), (-6.0, 6.0))
     out = ask(planner, cliff, (3.0, 0.0), start=(0.3, 0.0))
-    assert (out["status"], out["reason_code"]) == ("NO_PATH", "OFF_MAP_LIMIT"), out
-    assert "x -4.0 to 12.0 m" in out["reason"] and xy(out)[-1][0] < 1.8
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "ENCLOSED"), out
+    assert "x -4.0 to 12.0 m" in out["reason"] and "fixed map" in out["reason"] and xy(out)[-1][0] < 1.8
     assert out["elapsed_ms"] < 500
+    rolling = cliff.copy()
+    rolling.rolling = True
+    out = ask(planner, rolling, (3.0, 0.0), start=(0.3, 0.0))
+    assert out["status"] == "FOUND" and xy(out)[:, 0].min() < -4.0 and out["known_fraction"] < 0.9, out
+    whole = rasterize(make_world("cliff_goal"), 0.02, (-6.0, 6.0), (-6.0, 6.0))
+    whole.rolling = True
+    out = ask(planner, whole, (3.0, 0.0), start=(0.3, 0.0))
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "START_BLOCKED"), out
+    assert out["elapsed_ms"] < 500 and xy(out)[-1][0] < 1.8
 
 
-def test_a_goal_beyond_the_map_is_reached_over_unknown_ground(planner, flat_map):
-    out = ask(planner, flat_map, (9.0, 0.0))
+def test_a_goal_beyond_a_rolling_map_is_reached_over_unknown_ground_and_beyond_a_fixed_one_refused(planner, flat_map):
+    rolling = flat_map.copy()
+    rolling.rolling = True
+    out = ask(planner, rolling, (9.0, 0.0))
     assert out["status"] == "FOUND", out
     assert 0.3 < out["known_fraction"] < 0.7 and out["length_m"] == pytest.approx(9.0, abs=0.05)
+    out = ask(planner, flat_map, (9.0, 0.0))
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "GOAL_BLOCKED"), out
+    assert "off the fixed map" in out["reason"]
+
+
+def test_a_dead_end_whose_way_out_leaves_the_rolling_window_has_a_body_path_past_its_edge(planner):
+    """long_trail's dead end seen from its cap: the window's edge (x 20.5) cuts leg D's corridor, too narrow
+    there for the body's clearance; the way back out runs past the edge, over ground the robot saw before."""
+    from common.sim.long_trail import long_trail
+    world = long_trail()
+    trail = rasterize(world, 0.02, (20.5, 32.5), (0.0, 12.0))
+    trail.rolling = True
+    out = ask(planner, trail, world.goal[:2], start=(26.0, 5.6))
+    assert out["status"] == "FOUND", out
+    pts = along(xy(out))
+    assert pts[:, 0].min() < 20.5 and pts[:, 1].max() > 7.0, "back up the dead end and out past the window's edge"
+    assert out["elapsed_ms"] < 100
+    fixed = trail.copy()
+    fixed.rolling = False
+    assert ask(planner, fixed, world.goal[:2], start=(26.0, 5.6))["reason_code"] == "ENCLOSED"
 
 
 def test_a_goal_on_a_steep_slope_a_block_top_and_bad_input_are_refused(planner):

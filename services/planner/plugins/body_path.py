@@ -23,13 +23,16 @@ class GridBodyPath(BodyPathPlanner):
     """A body path over ``heuristic/traversability`` cells (``body_path/cell_size``), found by A*
     (``heuristic/body_path_kernel.astar``, 8-connected) and straightened where a straight line costs no more.
 
-    The search area is the box round start, waypoints and goal widened by ``body_path/margin``, and the map window
-    too when both together hold at most ``body_path/max_cells`` cells; the map may cover only part of it (the rest
-    is unknown, crossed at ``1 + unknown_cost`` per metre). A box alone of more than ``body_path/max_cells`` cells
-    is refused (OFF_MAP_LIMIT). When the open list empties, the reason says
-    whose ground is closed in: the goal's (ENCLOSED), the start's (START_BLOCKED), or neither inside the area
-    (OFF_MAP_LIMIT: a way round may lie farther out). ``body_path/min_distance`` is the goal distance beyond which
-    navigation walks along a body path (read by the navigation library, not here).
+    The search area is the box round start, waypoints and goal widened by ``body_path/margin``, joined with the map
+    window when both together hold at most ``body_path/max_cells`` cells (a box alone of more is refused,
+    OFF_MAP_LIMIT). What lies beyond the window depends on the map (``search_area``): a rolling map's window follows
+    the robot, so the ground past its edges is unknown but may well be walked (the robot sees it when it gets
+    there): the area reaches ``margin`` past the window and crosses it at ``1 + unknown_cost`` per metre. Nothing
+    beyond a fixed map is ever mapped or walked: a point off it is refused and the area ends at its edge.
+    When the open list empties, the reason says whose ground is closed in: the goal's (ENCLOSED; on a fixed map
+    also by the map's edge), the start's (START_BLOCKED), or neither inside the area (OFF_MAP_LIMIT: a way round
+    may lie farther out). ``body_path/min_distance`` is the goal distance beyond which navigation walks along a
+    body path (read by the navigation library, not here).
     """
 
     lookup_name = "grid_body_path"
@@ -44,20 +47,23 @@ class GridBodyPath(BodyPathPlanner):
         t0 = time.monotonic()
         points = [start, *waypoints, goal]
         xs, ys = [p.x for p in points], [p.y for p in points]
-        bounds = (min(xs) - self.margin, max(xs) + self.margin, min(ys) - self.margin, max(ys) + self.margin)
-        cell = self.limits.cell_size
-        cells = _cells(bounds, cell)
-        if terrain is not None:  # the whole map window too, when both fit: a way round may use any mapped ground
-            (mx0, mx1), (my0, my1) = terrain.x_range, terrain.y_range
-            wider = (min(bounds[0], mx0), max(bounds[1], mx1), min(bounds[2], my0), max(bounds[3], my1))
-            if _cells(wider, cell) <= self.max_cells:
-                bounds, cells = wider, _cells(wider, cell)
-        if cells > self.max_cells:
+        box = (min(xs) - self.margin, max(xs) + self.margin, min(ys) - self.margin, max(ys) + self.margin)
+        fixed = terrain is not None and not bool(getattr(terrain, "rolling", False))
+        if fixed:
+            off = next((i for i, p in enumerate(points) if not _on_map(terrain, p)), None)
+            if off is not None:
+                return self._off_fixed_map(terrain, points, off, start)
+        area = search_area(terrain, box, self.margin, self.limits.cell_size, self.max_cells)
+        if area is None:
+            cells = _cells(box, self.limits.cell_size)
             return BodyPath("NO_PATH", [start], "OFF_MAP_LIMIT",
-                            f"the search area round start and goal ({bounds[1] - bounds[0]:.1f} x "
-                            f"{bounds[3] - bounds[2]:.1f} m) holds {cells} cells of {cell:.2f} m, more than "
-                            f"body_path/max_cells = {self.max_cells}")
+                            f"the search area round start and goal ({box[1] - box[0]:.1f} x "
+                            f"{box[3] - box[2]:.1f} m) holds {cells} cells of {self.limits.cell_size:.2f} m, more "
+                            f"than body_path/max_cells = {self.max_cells}")
+        bounds, open_edge = area
         layer = traversability(terrain, bounds, self.limits)
+        if fixed:
+            _block_off_map(layer, terrain)
         where = []
         for i, p in enumerate(points):
             rc = self._free_cell(layer, p)
@@ -80,7 +86,7 @@ class GridBodyPath(BodyPathPlanner):
             cols.extend(seg.cols[1:].tolist())
             expansions += seg.expansions
             if seg.status != 1:
-                code, why = self._why_not(layer, where[i - 1], where[i], i == len(points) - 1)
+                code, why = self._why_not(layer, where[i - 1], where[i], i == len(points) - 1, open_edge)
                 return self._answer(layer, at, rows, cols, expansions, code, why)
             if len(seg.rows) == 1:  # this point shares the last one's cell: a vertex of its own
                 rows.append(rows[-1])
@@ -108,8 +114,10 @@ class GridBodyPath(BodyPathPlanner):
         return (f"ground the body cannot cross (risers over {self.robot}'s body_path max_step_height "
                 f"{lim.max_step_height:.2f} m or slopes over max_slope {lim.max_slope:.2f} rad)")
 
-    def _why_not(self, layer: Traversability, a: tuple[int, int], b: tuple[int, int], last: bool) -> tuple[str, str]:
-        """The reason word and sentence of a search whose open list emptied between cells ``a`` and ``b``."""
+    def _why_not(self, layer: Traversability, a: tuple[int, int], b: tuple[int, int], last: bool,
+                 open_edge: bool) -> tuple[str, str]:
+        """The reason word and sentence of a search whose open list emptied between cells ``a`` and ``b``
+        (``open_edge``: ground beyond the layer's edge may join it)."""
         what = "the goal" if last else "the waypoint"
         if closed_in(layer, b):
             return "ENCLOSED", (f"{what} is enclosed: its ground is closed in on every side by "
@@ -117,9 +125,24 @@ class GridBodyPath(BodyPathPlanner):
         if closed_in(layer, a):
             return "START_BLOCKED", f"the start is closed in on every side by {self._blocked_words()}"
         (x0, y0), (h, w), res = layer.grid.origin, layer.grid.shape, layer.grid.res
-        return "OFF_MAP_LIMIT", (f"no way for the body within the search area, x {x0:.1f} to {x0 + w * res:.1f} m, "
-                                 f"y {y0:.1f} to {y0 + h * res:.1f} m (the map window and body_path/margin "
-                                 f"{self.margin:.1f} m round start and goal); one may lie farther out")
+        where = f"x {x0:.1f} to {x0 + w * res:.1f} m, y {y0:.1f} to {y0 + h * res:.1f} m"
+        if not open_edge:
+            return "ENCLOSED", (f"{what} is cut off from the start within the fixed map ({where}; nothing beyond a "
+                                f"fixed map is walked) by {self._blocked_words()}, with "
+                                f"{self.limits.clearance:.2f} m of clearance")
+        return "OFF_MAP_LIMIT", (f"no way for the body within the search area, {where} (body_path/margin "
+                                 f"{self.margin:.1f} m round start and goal and past a rolling map's window); one "
+                                 f"may lie farther out")
+
+    def _off_fixed_map(self, terrain: Any, points: list[Pose], i: int, start: Pose) -> BodyPath:
+        """NO_PATH for point ``i`` off a fixed map: nothing beyond a fixed map is ever mapped, so never walked."""
+        (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
+        p = points[i]
+        code = "START_BLOCKED" if i == 0 else "GOAL_BLOCKED"
+        what = "the start" if i == 0 else "the goal" if i == len(points) - 1 else f"waypoint {i - 1}"
+        return BodyPath("NO_PATH", [start], code,
+                        f"{what} ({p.x:.2f}, {p.y:.2f}) lies off the fixed map (x {x0:.1f} to {x1:.1f} m, y "
+                        f"{y0:.1f} to {y1:.1f} m; terrain/map/mode fixed): nothing beyond it is walked")
 
     def _answer(self, layer: Traversability, at: dict[int, Pose], rows: list[int], cols: list[int],
                 expansions: int, code: str, reason: str, goal_yaw: float | None = None) -> BodyPath:
@@ -145,8 +168,50 @@ class GridBodyPath(BodyPathPlanner):
                         _known_share(layer, x, y), expansions)
 
 
-def _cells(bounds: tuple[float, float, float, float], cell: float) -> int:
+Bounds = tuple[float, float, float, float]
+
+
+def search_area(terrain: Any, box: Bounds, margin: float, cell: float, max_cells: int) -> tuple[Bounds, bool] | None:
+    """The bounds (x0, x1, y0, y1) a body path searches, and whether ground beyond them may join its (an *open*
+    edge: a way may lie farther out); None when even ``box`` holds more than ``max_cells`` cells.
+
+    The widest that fits of: a rolling map's window grown by ``margin`` (ground past it may be walked) joined
+    with ``box``, then the window and ``box``, then ``box``; a fixed map's window (its edge is closed: nothing
+    lies beyond), then ``box`` cut to it (open: the rest of the map lies beyond)."""
+    if terrain is None:
+        return (box, True) if _cells(box, cell) <= max_cells else None
+    (mx0, mx1), (my0, my1) = terrain.x_range, terrain.y_range
+    if bool(getattr(terrain, "rolling", False)):
+        grown = (mx0 - margin, mx1 + margin, my0 - margin, my1 + margin)
+        tries = [_union(grown, box), _union((mx0, mx1, my0, my1), box), box]
+    else:
+        tries = [(mx0, mx1, my0, my1), (max(box[0], mx0), min(box[1], mx1), max(box[2], my0), min(box[3], my1))]
+    for i, b in enumerate(tries):
+        if _cells(b, cell) <= max_cells:
+            return b, not (i == 0 and len(tries) == 2)
+    return None
+
+
+def _union(a: Bounds, b: Bounds) -> Bounds:
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
+
+
+def _cells(bounds: Bounds, cell: float) -> int:
     return math.ceil((bounds[1] - bounds[0]) / cell) * math.ceil((bounds[3] - bounds[2]) / cell)
+
+
+def _on_map(terrain: Any, p: Pose) -> bool:
+    (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
+    return x0 <= p.x < x1 and y0 <= p.y < y1
+
+
+def _block_off_map(layer: Traversability, terrain: Any) -> None:
+    """Close the cells whose centre lies off a fixed map (a layer aligned outward may overhang it by a cell)."""
+    (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
+    cx, cy = layer.grid.centres()
+    off = (cx < x0) | (cx >= x1) | (cy < y0) | (cy >= y1)
+    layer.blocked[off] = True
+    layer.cost[off] = np.inf
 
 
 def _known_share(layer: Traversability, x: np.ndarray, y: np.ndarray) -> float:
