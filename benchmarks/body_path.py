@@ -59,6 +59,7 @@ def library(planner: Planner, runs: int) -> dict[str, dict]:
     out = {}
     for name, (make, goal) in SCENARIOS.items():
         terrain = rasterize(make(), 0.02, *WINDOW)
+        terrain.rolling = True  # the live map follows the robot: ground past its window may be walked
         req = _query((0.0, 0.0), goal)
         route.body_path_reply(req, planner, terrain, None)  # kernels loaded
         times, reply = [], None
