@@ -122,7 +122,7 @@ class ReplanHolds:
         goal = wps.target(Pose.from_xyz_rpy(rep.goal[0], rep.goal[1], 0.0, yaw=rep.goal[2]), leg)
         status = goal_status(self.link, stance_after(self.nav.steps, max(self.nav.steps), self.nav.start), goal,
                              self.cfg.mode)
-        if status.ok or not status.final or self.nav.beyond_the_map(status, goal):
+        if status.ok or not status.final or self.nav.body_path_leads_there(status, goal):
             return
         if leg < len(wps.poses):  # this waypoint, not the walk, is given up: plan on past it
             if leg == wps.next:

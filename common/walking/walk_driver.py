@@ -244,14 +244,14 @@ class Navigator(WalkTargets):
         """Whether the goal check says, for good, that no plan from ``feet`` reaches the goal (after a walk that
         ended short: the next one then heads only for nearer stances, never into the goal's partial plans)."""
         status = goal_status(self.link, feet, goal, self.cfg.mode)
-        return not status.ok and status.final and not self.beyond_the_map(status, goal)
+        return not status.ok and status.final and not self.body_path_leads_there(status, goal)
 
     def _gave_up_unreachable(self, rep: NavigationReport, feet: Feet, goal: Pose, standing_s: float,
                              last_failure: str) -> bool:
         """Give the goal up, saying why, when the robot standing on ``feet`` can get no nearer and the goal check
         says it is beyond reach (``goal_choice.unreachable``); True if it did."""
         why = unreachable(self.link, self.cfg, feet, goal, standing_s, last_failure)
-        if why is None or self.beyond_the_map(why, goal):
+        if why is None or self.body_path_leads_there(why, goal):
             return False
         rep.unreachable = why.reason_code or "NO_PATH"
         self.event(rep, f"the goal cannot be reached ({rep.unreachable}): {why.reason}; stopping at the nearest "

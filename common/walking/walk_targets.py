@@ -82,7 +82,7 @@ class WalkTargets:
             if leg == self.wps.next and self._leg_checked.get(leg) != version:
                 self._leg_checked[leg] = version
                 status = goal_status(self.link, stance, self.wps.poses[leg], self.cfg.mode)
-                if not status.ok and status.final:
+                if not status.ok and status.final and not self.body_path_leads_there(status, self.wps.poses[leg]):
                     self.miss_waypoint(rep, status.reason_code, status.reason)
                     continue
             return leg, self.wps.poses[leg]
@@ -157,9 +157,10 @@ class WalkTargets:
             self.replanner.force = True
             self.event(rep, f"the plan reaches waypoint {leg} at step {last_index}: planning on from there")
 
-    def beyond_the_map(self, status: GoalStatus, goal: Pose) -> bool:
-        """Whether the goal check's final verdict is only that the goal lies off the map while a body path leads
-        there (walking along it brings the goal onto the map)."""
-        return status.reason_code == "OFF_MAP" and self.route.path_for(goal) is not None \
+    def body_path_leads_there(self, status: GoalStatus, goal: Pose) -> bool:
+        """Whether the goal check's final verdict is only that the goal lies off the map, or cut off within the
+        footstep search's region round stance and goal (NO_PATH), while a body path, which searches the whole map
+        and past a rolling window's edges, leads there: walking along it brings the goal onto the map, or round
+        the wall between (a dead end seen late: its way out runs back, outside that region)."""
+        return status.reason_code in ("OFF_MAP", "NO_PATH") and self.route.path_for(goal) is not None \
             and self.route.no_path(goal) is None
-

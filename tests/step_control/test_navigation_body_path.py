@@ -1,6 +1,7 @@
 """Navigation along the body path, over the real planner (its body path stage too) and the real step executor in
-one process: stances along a polyline, and a dead end that only shows once the robot is in it walked around along
-the body path."""
+one process: stances along a polyline, a dead end that only shows once the robot is in it walked around along
+the body path, and a goal the footstep search finds cut off near a dead end's cap not given up while the body path
+leads out."""
 from __future__ import annotations
 
 import math
@@ -9,14 +10,17 @@ import time
 import pytest
 
 from common.model.errors import ErrorCode, ServiceError
-from common.model.messages import Pose
+from common.model.messages import Feet, Pose
 from common.runtime.zenoh_session import open_session, session_options
 from common.sim.solids import ground
 from common.sim.worlds import World, _wall, rasterize
 from common.walking.body_route import arc_position, route_candidates
+from common.walking.goal_choice import goal_status
 from common.walking.navigation_link import NavigationSettings
 from common.walking.walk_driver import Navigator
+from common.walking.walk_report import NavigationReport
 from common.walking.zenoh_link import ZenohNavigationLink
+from services.planner.verdicts.goal_check import check_goals
 from tests.step_control.sc_helpers import straight_plan
 from tests.step_control.test_navigation_loop import InProcessLink
 
@@ -61,3 +65,44 @@ def test_the_zenoh_links_body_path_says_clearly_when_no_planner_answers():
     assert err.value.code == ErrorCode.TIMEOUT and "no body path from nobody/planner/body_path" in err.value.message
     assert "is the planner up, with a body path planner in its plugin set?" in err.value.message
     assert took <= 0.2 + 1.0 + 0.5  # never longer than its search time and the slack
+
+
+class SeeingLink(InProcessLink):
+    """The in-process link over a map that shows the whole world at once, whose goal check diagnoses."""
+
+    def _map(self):
+        if self._current is None:
+            self.version += 1
+            self._current = self.world.copy()
+            self._current.version = self.version
+        return self._current
+
+    def check_goals(self, start, goals, mode, diagnose=False):
+        with self.lock:
+            terrain = self._map()
+        return [(v.ok, v.reason, v.reason_code, v.final) for v in
+                check_goals(self.planner, terrain, start, goals, mode, connected=True, diagnose=diagnose)]
+
+
+def test_a_goal_cut_off_within_the_footstep_region_is_not_given_up_while_the_body_path_leads_out():
+    """At the cap of a dead end whose mouth lies outside the footstep search's region round stance and goal, the
+    goal check finds the goal cut off for good within that region; the body path, searching the whole map, leads
+    back out and round, so the walk does not give the goal up there (it did: long_trail's dead end)."""
+    link = SeeingLink(speed=0.5)
+    walls = [_wall(0.5, 0.6, 3.5, 0.6, 0.5), _wall(0.5, -0.6, 3.5, -0.6, 0.5), _wall(3.5, -0.65, 3.5, 0.65, 0.5)]
+    link.world = rasterize(World([ground(), *walls], "long_dead_end", goal=(4.5, 0, 0)), 0.02, (-1.0, 6.0),
+                           (-2.5, 2.5))
+    goal, cap = Pose.from_xyz_rpy(4.5, 0.0, 0.0), Pose.from_xyz_rpy(3.0, 0.0, 0.0)
+    feet = Feet.from_pose(cap, 0.22)
+    try:
+        nav = Navigator(link, NavigationSettings(body_path_distance=1.0))
+        status = goal_status(link, feet, goal, "3d")
+        assert (status.ok, status.reason_code, status.final) == (False, "NO_PATH", True), status
+        assert not nav.body_path_leads_there(status, goal), "no body path asked yet"
+        ans = nav.route.ask(feet, goal)
+        assert ans is not None and ans.found and min(p.x for p in ans.path) < 0.5, ans
+        rep = NavigationReport(goal=[goal.x, goal.y, goal.yaw])
+        assert nav.body_path_leads_there(status, goal)
+        assert not nav._gave_up_unreachable(rep, feet, goal, 10.0, "") and not rep.unreachable
+    finally:
+        link.close()
