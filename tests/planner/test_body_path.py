@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from common.model.errors import ServiceError
 from common.model.messages import Feet, Pose, StepPlanRequest
@@ -15,7 +16,13 @@ from common.sim.worlds import World, box, ground, make_world, rasterize
 from services.planner import route
 from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.body_search import astar_reference, shortcut_reference
-from services.planner.heuristic.traversability import BodyLimits, block_stats_reference, traversability
+from services.planner.heuristic.traversability import (
+    BodyLimits,
+    _disc,
+    block_stats_reference,
+    disc_filter,
+    traversability,
+)
 
 
 def ask(planner, terrain, goal, start=(0.0, 0.0), **kw) -> dict:
@@ -197,6 +204,19 @@ def test_the_compiled_block_statistics_equal_their_reference(first):
     for a, b in zip(got[3:], want[3:]):
         assert np.allclose(a, b, equal_nan=True, rtol=0, atol=1e-9)
     assert (got[0] > 0).any() or first == (500, 0)
+
+
+@pytest.mark.parametrize("radius", [1.0, 2.5 - 1e-9, 2.5, 5.5 - 1e-9, 6.25])
+def test_the_disc_filter_by_rows_equals_the_footprint_filter(radius):
+    rng = np.random.default_rng(int(radius * 10))
+    v = rng.random((37, 53))
+    v[rng.random(v.shape) < 0.3] = np.inf
+    high = np.where(np.isinf(v), -np.inf, v)
+    disc = _disc(radius)
+    assert np.array_equal(disc_filter(high, radius, True),
+                          ndimage.maximum_filter(high, footprint=disc, mode="constant", cval=-np.inf))
+    assert np.array_equal(disc_filter(v, radius, False),
+                          ndimage.minimum_filter(v, footprint=disc, mode="constant", cval=np.inf))
 
 
 def test_stairs_are_climbed_by_the_robot_whose_steps_reach_them_only(planner, params):

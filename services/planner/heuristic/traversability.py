@@ -153,15 +153,35 @@ def _disc(radius_cells: float) -> np.ndarray:
     return i * i + j * j <= radius_cells * radius_cells + 1e-9
 
 
+def disc_filter(values: np.ndarray, radius_cells: float, highest: bool) -> np.ndarray:
+    """``ndimage.maximum_filter`` (``highest``) or ``minimum_filter`` of ``values`` over the disc footprint
+    ``_disc(radius_cells)``, outside the grid taken as -inf (+inf for the minimum), computed as the extreme over the
+    disc's rows: the disc is the union of the centred rectangles of half height ``i`` and half width
+    ``floor(sqrt(r² - i²))``, each a separable filter (several times faster than the footprint's own)."""
+    r = int(math.floor(radius_cells))
+    pick, fill = (np.maximum, -np.inf) if highest else (np.minimum, np.inf)
+    run = ndimage.maximum_filter if highest else ndimage.minimum_filter
+    out = None
+    last = -1
+    for i in range(r, -1, -1):
+        half = int(math.floor(math.sqrt(max(radius_cells * radius_cells + 1e-9 - i * i, 0.0))))
+        if half == last:
+            continue
+        last = half
+        part = run(values, size=(2 * i + 1, 2 * half + 1), mode="constant", cval=fill)
+        out = part if out is None else pick(out, part)
+    return out
+
+
 def _near_above(obstacle: np.ndarray, some: np.ndarray, level: np.ndarray, hi: np.ndarray, radius_cells: float,
                 rise: float) -> np.ndarray:
     """Cells with an obstacle cell within ``radius_cells`` whose top rises more than ``rise`` above their level
     (above the lowest level round them, for a cell with nothing known)."""
-    reach = _disc(radius_cells - 1e-9)
-    if not obstacle.any() or reach.size <= 1:
+    radius_cells -= 1e-9
+    if not obstacle.any() or _disc(radius_cells).size <= 1:
         return np.zeros(obstacle.shape, bool)
-    top = ndimage.maximum_filter(np.where(obstacle, hi, -np.inf), footprint=reach, mode="constant", cval=-np.inf)
-    floor = ndimage.minimum_filter(np.where(some, hi, np.inf), footprint=reach, mode="constant", cval=np.inf)
+    top = disc_filter(np.where(obstacle, hi, -np.inf), radius_cells, True)
+    floor = disc_filter(np.where(some, hi, np.inf), radius_cells, False)
     with np.errstate(invalid="ignore"):
         return top > np.where(some, level, floor) + rise
 
