@@ -65,7 +65,8 @@ def _same(a: Pose, b: Pose) -> bool:
 
 class BodyRoute:
     """The latest body path of one navigation towards one target, asked now (``ask``, the robot stands) or in
-    the background as the map grows (``refresh``); what it means for the walk (``path_for``, ``no_path``)."""
+    the background as the map grows (``refresh``); what it means for the walk (``path_for``, ``no_path``). An
+    answer that ran out of time (TIMEOUT, a loaded planner) keeps the last path found to the same target."""
 
     def __init__(self, link: NavigationLink, cfg: NavigationSettings):
         self.link, self.cfg = link, cfg
@@ -103,8 +104,10 @@ class BodyRoute:
             return None
         with self._lock:
             self.round_trips_ms = (self.round_trips_ms + [1000.0 * ans.round_trip_s])[-200:]
-            if self.target is None or not _same(self.target, target) or self.answer is None or \
-                    self.answer.terrain_version <= ans.terrain_version:
+            same = self.target is not None and _same(self.target, target) and self.answer is not None
+            if same and ans.reason_code == "TIMEOUT" and self.answer.found:
+                return ans  # out of time says nothing of the way: the last path found still leads there
+            if not same or self.answer.terrain_version <= ans.terrain_version:
                 self.answer, self.target, self.error = ans, target.copy(), ""
         return ans
 

@@ -319,3 +319,12 @@ def test_the_stances_along_a_scanned_body_path_pass_the_planners_goal_check(plan
     refused = [(round(c.x, 2), round(c.y, 2), v.reason) for c, v in zip(cands, verdicts)
                if not v.ok and v.reason_code == "NO_FOOTHOLD"]
     assert len(cands) > 10 and not refused, refused
+
+
+def test_the_first_stretch_is_searched_whatever_the_time_and_the_rest_only_within_it(planner, walled):
+    """A loaded planner may build its layer slower than ``max_time``: the path to one goal is still searched (the
+    layer is paid for, the search bounded by its cells); stretches after the first stop at ``max_time``."""
+    out = ask(planner, walled, (4.0, 0.0), max_time=0.0)
+    assert out["status"] == "FOUND", out
+    out = ask(planner, walled, (4.0, 0.0), max_time=0.0, waypoints=[Pose.from_xyz_rpy(1.0, 1.0, 0.0).to_dict()])
+    assert (out["status"], out["reason_code"]) == ("NO_PATH", "TIMEOUT") and "before stretch 2" in out["reason"]

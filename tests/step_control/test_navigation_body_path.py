@@ -14,9 +14,9 @@ from common.model.messages import Feet, Pose
 from common.runtime.zenoh_session import open_session, session_options
 from common.sim.solids import ground
 from common.sim.worlds import World, _wall, rasterize
-from common.walking.body_route import arc_position, route_candidates
+from common.walking.body_route import BodyRoute, arc_position, route_candidates
 from common.walking.goal_choice import goal_status
-from common.walking.navigation_link import NavigationSettings
+from common.walking.navigation_link import BodyPathAnswer, NavigationSettings
 from common.walking.walk_driver import Navigator
 from common.walking.walk_report import NavigationReport
 from common.walking.zenoh_link import ZenohNavigationLink
@@ -106,3 +106,33 @@ def test_a_goal_cut_off_within_the_footstep_region_is_not_given_up_while_the_bod
         assert not nav._gave_up_unreachable(rep, feet, goal, 10.0, "") and not rep.unreachable
     finally:
         link.close()
+
+
+class CannedBodyPaths:
+    """The body path part of a NavigationLink, answering from a list."""
+
+    def __init__(self, answers: list[BodyPathAnswer]):
+        self.answers = answers
+
+    def body_path(self, start, goal, waypoints=(), max_time=0.2) -> BodyPathAnswer:
+        return self.answers.pop(0)
+
+    def map_version(self) -> int:
+        return 1
+
+
+def test_a_body_path_out_of_time_keeps_the_last_path_found_to_the_same_target():
+    goal = Pose.from_xyz_rpy(5.0, 0.0, 0.0)
+    way = [Pose.from_xyz_rpy(0.0, 0.0, 0.0), Pose.from_xyz_rpy(2.0, 1.0, 0.0), goal]
+    found = BodyPathAnswer("FOUND", way, terrain_version=3)
+    late = BodyPathAnswer("NO_PATH", way[:1], "TIMEOUT", "the body path took longer", terrain_version=4)
+    walled = BodyPathAnswer("NO_PATH", way[:2], "ENCLOSED", "the goal is enclosed", terrain_version=5)
+    route = BodyRoute(CannedBodyPaths([found, late, late, walled]), NavigationSettings(body_path_distance=1.0))
+    feet = Feet.from_pose(way[0], 0.22)
+    route.ask(feet, goal)
+    assert route.ask(feet, goal).reason_code == "TIMEOUT"
+    assert route.path_for(goal) == way and route.no_path(goal) is None
+    assert route.ask(feet, Pose.from_xyz_rpy(6.0, 0.0, 0.0)).reason_code == "TIMEOUT"
+    assert route.path_for(Pose.from_xyz_rpy(6.0, 0.0, 0.0)) is None, "another target's answer replaces it"
+    route.ask(feet, goal)
+    assert route.path_for(goal) is None and route.no_path(goal) is walled

@@ -31,8 +31,9 @@ class GridBodyPath(BodyPathPlanner):
     beyond a fixed map is ever mapped or walked: a point off it is refused and the area ends at its edge.
     When the open list empties, the reason says whose ground is closed in: the goal's (ENCLOSED; on a fixed map
     also by the map's edge), the start's (START_BLOCKED), or neither inside the area (OFF_MAP_LIMIT: a way round
-    may lie farther out). ``body_path/min_distance`` is the goal distance beyond which navigation walks along a
-    body path (read by the navigation library, not here).
+    may lie farther out). ``max_time`` is checked between stretches (TIMEOUT), never before the first: the layer is
+    built by then, and one search over it is bounded by its cells. ``body_path/min_distance`` is the goal distance
+    beyond which navigation walks along a body path (read by the navigation library, not here).
     """
 
     lookup_name = "grid_body_path"
@@ -78,7 +79,7 @@ class GridBodyPath(BodyPathPlanner):
         rows, cols, expansions = [where[0][0]], [where[0][1]], 0
         at = {0: points[0]}  # path vertex -> the exact point it stands for
         for i in range(1, len(points)):
-            if time.monotonic() - t0 > max_time:
+            if i > 1 and time.monotonic() - t0 > max_time:
                 return self._answer(layer, at, rows, cols, expansions, "TIMEOUT",
                                     f"the body path took longer than its {max_time:.2f} s (before stretch {i})")
             seg = search(layer, where[i - 1], where[i], layer.cost.size)
