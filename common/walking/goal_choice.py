@@ -108,8 +108,12 @@ def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose,
     """The targets a plan tries in turn: the straight line's (``found``), then, for a far goal whose straight line
     gives no plan, those along its body path (``route``; ``body``, its ``BodyRoute``, is then marked engaged).
     A goal farther than ``cfg.body_path_first`` tries the body path's first: on a long way the straight line
-    leads into walls and dead ends that the map does not show yet."""
+    leads into walls and dead ends that the map does not show yet. With a body path, a stance on the straight
+    line counts only when it lies farther along the path (``along_route``): leaving a dead end, the line's stances
+    lie back inside it, nearer the goal as the crow flies, and would turn the walk round."""
     c = stance.center()
+    if route:
+        found = along_route(found, route, c, gain_from, cfg)
     first = bool(route) and math.hypot(goal.x - c.x, goal.y - c.y) > cfg.body_path_first
     if not first:
         yield from found[:MAX_TARGETS]
@@ -120,6 +124,16 @@ def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose,
         yield from gaining(along, goal, gain_from, cfg.min_gain, route)[:MAX_TARGETS]
     if first:
         yield from found[:MAX_TARGETS]
+
+
+def along_route(found: list[tuple[Pose, bool]], route: Sequence[Pose], origin: Pose, gain_from: Pose | None,
+                cfg: NavigationSettings) -> list[tuple[Pose, bool]]:
+    """The targets (the goal itself always) that lie at least ``min_advance`` farther along ``route`` than
+    ``origin``, and ``min_gain`` farther than ``gain_from`` (the plan's own goal) when given."""
+    least = arc_position(route, origin) + cfg.min_advance
+    if gain_from is not None:
+        least = max(least, arc_position(route, gain_from) + cfg.min_gain)
+    return [(t, final) for t, final in found if final or arc_position(route, t) >= least - 1e-9]
 
 
 def end_pose(plan: StepPlan) -> Pose:

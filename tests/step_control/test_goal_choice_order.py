@@ -31,3 +31,19 @@ def test_a_far_goal_tries_the_body_path_before_the_straight_line():
 def test_a_near_goal_tries_the_straight_line_first():
     order = _order(5.0)
     assert order[0] == "line" and "path" in order, order
+
+
+def test_leaving_a_dead_end_the_straight_lines_stances_back_inside_it_are_not_tried():
+    """The robot walks back out of a dead end along its body path; the straight line to the goal behind the dead
+    end's wall runs back into it, nearer the goal as the crow flies but behind the robot along the path."""
+    cfg = NavigationSettings(body_path_first=8.0)
+    stance = Feet.from_pose(Pose.from_xyz_rpy(24.0, 8.0, 0.0, yaw=3.14), 0.2)
+    goal = Pose.from_xyz_rpy(30.0, 4.0, 0.0)
+    route = [Pose.from_xyz_rpy(x, y, 0.0) for x, y in ((24.0, 8.0), (20.0, 8.0), (20.0, 0.0), (30.0, 0.0))] + [goal]
+    inside = (Pose.from_xyz_rpy(26.5, 6.3, 0.0), False)
+    ahead = (Pose.from_xyz_rpy(21.0, 8.0, 0.0), False)
+    got = [id(t) for t, _ in tries(AcceptAll(), cfg, [inside, ahead, (goal, True)], stance, goal, route, None)]
+    assert id(inside[0]) not in got and id(ahead[0]) in got and id(goal) in got, got
+    plan_goal = Pose.from_xyz_rpy(20.5, 8.0, 0.0)
+    got = [id(t) for t, _ in tries(AcceptAll(), cfg, [ahead], stance, goal, route, plan_goal)]
+    assert id(ahead[0]) not in got, "no farther along the path than the plan's own goal"
