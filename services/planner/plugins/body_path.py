@@ -173,24 +173,24 @@ Bounds = tuple[float, float, float, float]
 
 
 def search_area(terrain: Any, box: Bounds, margin: float, cell: float, max_cells: int) -> tuple[Bounds, bool] | None:
-    """The bounds (x0, x1, y0, y1) a body path searches, and whether ground beyond them may join its (an *open*
-    edge: a way may lie farther out); None when even ``box`` holds more than ``max_cells`` cells.
+    """The bounds (x0, x1, y0, y1) a body path searches, and whether their edge is *open* (ground beyond it may
+    join the ground inside: a way may lie farther out); None when even ``box`` holds more than ``max_cells``.
 
     The widest that fits of: a rolling map's window grown by ``margin`` (ground past it may be walked) joined
-    with ``box``, then the window and ``box``, then ``box``; a fixed map's window (its edge is closed: nothing
-    lies beyond), then ``box`` cut to it (open: the rest of the map lies beyond)."""
+    with ``box``, then the window and ``box``, then ``box``; a fixed map's window (closed: nothing lies beyond
+    it), then ``box`` cut to it (open: the rest of the map lies beyond)."""
     if terrain is None:
-        return (box, True) if _cells(box, cell) <= max_cells else None
-    (mx0, mx1), (my0, my1) = terrain.x_range, terrain.y_range
-    if bool(getattr(terrain, "rolling", False)):
-        grown = (mx0 - margin, mx1 + margin, my0 - margin, my1 + margin)
-        tries = [_union(grown, box), _union((mx0, mx1, my0, my1), box), box]
+        tries = [(box, True)]
     else:
-        tries = [(mx0, mx1, my0, my1), (max(box[0], mx0), min(box[1], mx1), max(box[2], my0), min(box[3], my1))]
-    for i, b in enumerate(tries):
-        if _cells(b, cell) <= max_cells:
-            return b, not (i == 0 and len(tries) == 2)
-    return None
+        (mx0, mx1), (my0, my1) = terrain.x_range, terrain.y_range
+        window = (mx0, mx1, my0, my1)
+        if bool(getattr(terrain, "rolling", False)):
+            grown = (mx0 - margin, mx1 + margin, my0 - margin, my1 + margin)
+            tries = [(_union(grown, box), True), (_union(window, box), True), (box, True)]
+        else:
+            cut = (max(box[0], mx0), min(box[1], mx1), max(box[2], my0), min(box[3], my1))
+            tries = [(window, False), (cut, True)]
+    return next(((b, edge) for b, edge in tries if _cells(b, cell) <= max_cells), None)
 
 
 def _union(a: Bounds, b: Bounds) -> Bounds:
