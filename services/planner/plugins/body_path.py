@@ -207,10 +207,12 @@ def _on_map(terrain: Any, p: Pose) -> bool:
 
 
 def _block_off_map(layer: Traversability, terrain: Any) -> None:
-    """Close the cells whose centre lies off a fixed map (a layer aligned outward may overhang it by a cell)."""
+    """Close the cells whose centre lies off a fixed map (a layer aligned outward may overhang it by a cell), for
+    good: as cells that cannot be entered, which no start's clearance reopens nor a nudge lands on."""
     (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
     cx, cy = layer.grid.centres()
     off = (cx < x0) | (cx >= x1) | (cy < y0) | (cy >= y1)
+    layer.core[off] = True
     layer.blocked[off] = True
     layer.cost[off] = np.inf
 
