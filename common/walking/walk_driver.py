@@ -10,7 +10,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from common.model.errors import ServiceError
+from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step
 from common.walking.body_route import BodyRoute
 from common.walking.goal_choice import (
@@ -152,6 +152,7 @@ class Navigator(WalkTargets):
         if self.route.wanted(feet, target):
             self._ask_route(feet, goal, leg)
         beyond = self._beyond_reach(feet, target) if rep.walks and not rep.unreachable else False
+        restarts = 0
         while not stop.is_set() and time.monotonic() < min(deadline, wait_until):
             if self._dead_end(rep, feet, goal, leg, target):
                 self.event(rep, f"the robot stands at the nearest reachable stance, {distance(feet.center(), goal):.2f}"
@@ -209,7 +210,9 @@ class Navigator(WalkTargets):
                 reply = self.link.execute(plan, "new")
             except ServiceError as e:
                 self.event(rep, f"step control refused the plan: {e.message} ({e.code.value})")
-                if e.code in RETRYABLE:
+                moved = e.code == ErrorCode.INVALID_START and restarts < 2  # planned from feet read before a landing
+                if e.code in RETRYABLE or moved:
+                    restarts += moved
                     stop.wait(0.5)
                     feet = self._feet(feet)
                     continue

@@ -136,3 +136,29 @@ def test_a_body_path_out_of_time_keeps_the_last_path_found_to_the_same_target():
     assert route.path_for(Pose.from_xyz_rpy(6.0, 0.0, 0.0)) is None, "another target's answer replaces it"
     route.ask(feet, goal)
     assert route.path_for(goal) is None and route.no_path(goal) is walled
+
+
+class MovedOnceLink(InProcessLink):
+    """Step control refuses the first plan as starting from feet the robot has moved since (INVALID_START)."""
+
+    refused = 0
+
+    def execute(self, plan, mode):
+        if not self.refused:
+            self.refused += 1
+            raise ServiceError(ErrorCode.INVALID_START, "the plan starts with the left foot at (0.0, 0.0, 0.0) but "
+                                                        "the robot's left foot is at (0.4, 0.0, 0.0)")
+        return super().execute(plan, mode)
+
+
+def test_a_plan_step_control_refuses_for_feet_moved_since_is_planned_again_from_the_feet_now():
+    link = MovedOnceLink(speed=0.5)
+    lines: list[str] = []
+    try:
+        rep = Navigator(link, NavigationSettings(timeout=60, body_path_distance=10.0),
+                        say=lines.append).walk_to(Pose.from_xyz_rpy(1.0, 0.0, 0.0))
+    finally:
+        link.close()
+    text = "\n".join(lines)
+    assert link.refused == 1 and "step control refused the plan" in text, text
+    assert rep.reached and rep.walks == 1, text
