@@ -19,6 +19,9 @@ from common.walking.navigation_link import BodyPathAnswer, NavigationLink, Navig
 #: reason words of a NO_PATH that say the target is walled off (not TIMEOUT, nor OFF_MAP_LIMIT: a way may lie
 #: beyond the search area)
 GIVE_UP = ("ENCLOSED", "START_BLOCKED", "GOAL_BLOCKED")
+#: s: least search time of a body path through the way out's point (two stretches; the planner checks its time
+#: between them)
+VIA_TIME = 1.0
 
 
 def route_candidates(path: Sequence[Pose], origin: Pose, end: Pose, spacing: float, min_advance: float,
@@ -66,7 +69,8 @@ def _same(a: Pose, b: Pose) -> bool:
 class BodyRoute:
     """The latest body path of one navigation towards one target, asked now (``ask``, the robot stands) or in
     the background as the map grows (``refresh``); what it means for the walk (``path_for``, ``no_path``). An
-    answer that ran out of time (TIMEOUT, a loaded planner) keeps the last path found to the same target."""
+    answer that ran out of time (TIMEOUT, a loaded planner) keeps the last path found to the same target. A walk
+    that was stuck keeps its way out (``escape``, ``via``)."""
 
     def __init__(self, link: NavigationLink, cfg: NavigationSettings):
         self.link, self.cfg = link, cfg
@@ -81,6 +85,7 @@ class BodyRoute:
         self._busy = False
         self._lock = threading.Lock()
         self._distance: float | None = cfg.body_path_distance
+        self.escape: tuple[Pose, list[Pose]] | None = None  # (target, path): the way the walk leaves a dead end by
 
     def distance(self) -> float:
         if self._distance is None:
@@ -92,26 +97,71 @@ class BodyRoute:
         c = stance.center()
         return math.hypot(target.x - c.x, target.y - c.y) > self.distance()
 
-    def ask(self, stance: Feet, target: Pose, version: int | None = None) -> BodyPathAnswer | None:
-        """The body path from ``stance`` to ``target`` now (None, with ``error`` said, when the planner gave none)."""
+    def ask(self, stance: Feet, target: Pose, version: int | None = None,
+            commit: bool = False) -> BodyPathAnswer | None:
+        """The body path from ``stance`` to ``target`` now (None, with ``error`` said, when the planner gave none).
+
+        ``commit`` (the walk is stuck: a dead end seen late) keeps the path found as the way the walk leaves by:
+        later questions go through its point ``route_horizon`` ahead (``via``) while that gives a path, so that a
+        dead end whose cap the rolling window has dropped behind the robot does not draw the walk back in."""
         with self._lock:
             self._asked_version = version if version is not None else self.link.map_version()
             self._asked_at = time.monotonic()
+        via = self.via(stance, target)
+        if via is not None:
+            ans = self._query(stance, target, [via], max(self.cfg.body_path_time, VIA_TIME))
+            if ans is None:
+                return None
+            if ans.found or ans.reason_code == "TIMEOUT":
+                self._take(ans, target, True)
+                return ans
+            with self._lock:
+                self.escape = None  # the way out is closed now: the free answer says where to go
+        ans = self._query(stance, target, [], self.cfg.body_path_time)
+        if ans is not None:
+            self._take(ans, target, commit)
+        return ans
+
+    def _query(self, stance: Feet, target: Pose, via: list[Pose], max_time: float) -> BodyPathAnswer | None:
         try:
-            ans = self.link.body_path(stance, target, max_time=self.cfg.body_path_time)
+            ans = self.link.body_path(stance, target, via, max_time=max_time)
         except ServiceError as e:
             self.error = e.message
             return None
         with self._lock:
             self.round_trips_ms = (self.round_trips_ms + [1000.0 * ans.round_trip_s])[-200:]
-            same = self.target is not None and _same(self.target, target) and self.answer is not None
-            if same and ans.reason_code == "TIMEOUT" and self.answer.found:
-                return ans  # out of time says nothing of the way: the last path found still leads there
-            if not same or self.answer.terrain_version <= ans.terrain_version:
-                self.answer, self.target, self.error = ans, target.copy(), ""
         return ans
 
-    def refresh(self, stance: Feet, target: Pose, version: int) -> None:
+    def _take(self, ans: BodyPathAnswer, target: Pose, commit: bool) -> None:
+        """Keep ``ans`` as the latest answer for ``target`` (and, ``commit`` and found, as the way the walk leaves by)."""
+        with self._lock:
+            same = self.target is not None and _same(self.target, target) and self.answer is not None
+            if same and ans.reason_code == "TIMEOUT" and self.answer.found:
+                return  # out of time says nothing of the way: the last path found still leads there
+            if not same or self.answer.terrain_version <= ans.terrain_version:
+                self.answer, self.target, self.error = ans, target.copy(), ""
+            if commit and ans.found and len(ans.path) >= 2:
+                self.escape = (target.copy(), list(ans.path))
+
+    def via(self, stance: Feet, target: Pose) -> Pose | None:
+        """The point ``route_horizon`` ahead of ``stance`` along the way the walk leaves by, for ``target``; None
+        without one, or once the robot is within that of its end (the way is then let go)."""
+        with self._lock:
+            if self.escape is None or not _same(self.escape[0], target):
+                return None
+            path = self.escape[1]
+        _, seg, lens, cum = _polyline(path)
+        s = arc_position(path, stance.center()) + self.cfg.route_horizon
+        if s >= float(cum[-1]) - 1e-9:
+            with self._lock:
+                self.escape = None
+            return None
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(lens) - 1)
+        f = (s - cum[i]) / max(lens[i], 1e-12)
+        x, y = path[i].x + f * seg[i][0], path[i].y + f * seg[i][1]
+        return Pose.from_xyz_rpy(float(x), float(y), path[i].z, yaw=math.atan2(seg[i][1], seg[i][0]))
+
+    def refresh(self, stance: Feet, target: Pose, version: int, commit: bool = False) -> None:
         """Ask again in the background when the map grew since the last question and the interval has passed."""
         with self._lock:
             if self._busy or version == self._asked_version or \
@@ -121,7 +171,7 @@ class BodyRoute:
 
         def run() -> None:
             try:
-                if self.ask(stance, target, version) is not None:
+                if self.ask(stance, target, version, commit) is not None:
                     self.news = True
             finally:
                 with self._lock:

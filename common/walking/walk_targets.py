@@ -105,7 +105,7 @@ class WalkTargets:
         held = self.paused_by_us and self._wait_started is not None and \
             time.monotonic() - self._wait_started >= self.cfg.body_path_interval
         if held or (self.route.engaged and self.route.wanted(feet, target)):
-            self.route.refresh(self._feet(feet), target, self.link.map_version())
+            self.route.refresh(self._feet(feet), target, self.link.map_version(), commit=held or self.stuck)
         if held and not self._forced_in_wait and self.route.path_for(target) and self.route.wanted(feet, target):
             self._forced_in_wait = True  # one more replan standing, on the same map: the body path's way may do
             self.replanner.force = True
@@ -144,7 +144,7 @@ class WalkTargets:
         target = self.wps.target(goal, leg)
         if self._asked != self.link.map_version():
             self._asked = self.link.map_version()
-            self.route.ask(feet, target)
+            self.route.ask(feet, target, commit=self.stuck)
         return self.route.no_path(target) is not None
 
     def planned(self, rep: NavigationReport, leg: int, target: Pose, reached: bool, last_index: int) -> None:

@@ -162,3 +162,38 @@ def test_a_plan_step_control_refuses_for_feet_moved_since_is_planned_again_from_
     text = "\n".join(lines)
     assert link.refused == 1 and "step control refused the plan" in text, text
     assert rep.reached and rep.walks == 1, text
+
+
+class RecordedBodyPaths(CannedBodyPaths):
+    """Canned body paths that record the waypoints each question went through."""
+
+    def __init__(self, answers: list[BodyPathAnswer]):
+        super().__init__(answers)
+        self.vias: list[list[tuple[float, float]]] = []
+
+    def body_path(self, start, goal, waypoints=(), max_time=0.2) -> BodyPathAnswer:
+        self.vias.append([(round(p.x, 2), round(p.y, 2)) for p in waypoints])
+        return super().body_path(start, goal, waypoints, max_time)
+
+
+def test_a_stuck_walk_keeps_its_way_out_of_a_dead_end_while_that_way_stays_open():
+    """Out of long_trail's dead end the rolling window drops its cap, and the free body path leads back in: after
+    the walk was stuck, each question goes through the way out's point route_horizon ahead while that gives a
+    path; once it does not, the free answer is taken and the way out let go."""
+    goal = Pose.from_xyz_rpy(30.0, 4.0, 0.0)
+    out = [Pose.from_xyz_rpy(x, y, 0.0) for x, y in ((26.0, 5.6), (26.0, 8.0), (20.0, 8.0), (20.0, 0.0),
+                                                     (30.0, 0.0))] + [goal]
+    back_in = BodyPathAnswer("FOUND", [Pose.from_xyz_rpy(20.0, 6.0, 0.0), Pose.from_xyz_rpy(26.0, 8.0, 0.0), goal],
+                             terrain_version=3)
+    through = BodyPathAnswer("FOUND", [Pose.from_xyz_rpy(20.0, 6.0, 0.0), Pose.from_xyz_rpy(20.0, 0.0, 0.0), goal],
+                             terrain_version=3)
+    closed = BodyPathAnswer("NO_PATH", out[:1], "GOAL_BLOCKED", "waypoint 0 is on ground the body cannot cross",
+                            terrain_version=4)
+    link = RecordedBodyPaths([BodyPathAnswer("FOUND", out, terrain_version=2), through, closed, back_in])
+    route = BodyRoute(link, NavigationSettings(body_path_distance=1.0, route_horizon=8.0))
+    route.ask(Feet.from_pose(out[0], 0.22), goal, commit=True)
+    at_d = Feet.from_pose(Pose.from_xyz_rpy(20.0, 6.0, 0.0), 0.22)  # 10.4 m along the way out
+    assert route.ask(at_d, goal) is through and route.path_for(goal) == through.path  # the way out from now
+    assert link.vias[1] == [(22.0, 0.0)], link.vias  # 8 m on along the way out: down leg D, not back in
+    route.ask(at_d, goal)
+    assert link.vias[2:] == [[(21.86, 0.74)], []] and route.path_for(goal) == back_in.path and route.escape is None
