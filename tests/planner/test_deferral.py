@@ -16,6 +16,8 @@ class CoarseGrid(Grid):
     """``Grid`` with steps of up to two cells each way, its states grouped in ``factor`` x ``factor`` blocks of
     cells for deferral (a block no wider than a step, as the step set's sampling is)."""
 
+    reach = 2
+
     def __init__(self, factor: int, **kw):
         super().__init__(**kw)
         self.factor = factor
@@ -28,23 +30,6 @@ class CoarseGrid(Grid):
             return -1
         x, y = self.xy(k)
         return (y // factor) * -(-self.w // factor) + x // factor
-
-    def expand(self, s, parent, depth):
-        self.expanded.append(s)
-        if s == self.size:
-            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-        if s == self.target:
-            return np.array([self.size]), np.array([0.0]), np.array([0.0])
-        x, y = self.xy(s)
-        keys, costs = [], []
-        for dx in range(-2, 3):
-            for dy in range(-2, 3):
-                nx, ny = x + dx, y + dy
-                if (dx or dy) and 0 <= nx < self.w and 0 <= ny < self.h and (nx, ny) not in self.walls:
-                    keys.append(ny * self.w + nx)
-                    costs.append(float(np.hypot(dx, dy)))
-        k = np.array(keys, np.int64)
-        return k, np.array(costs), np.array([self.hval(int(v)) for v in k])
 
 
 def thick(cells: list[tuple[int, int]]) -> list[tuple[int, int]]:

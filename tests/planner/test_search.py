@@ -9,7 +9,10 @@ from services.planner.search.ara_star import ARAStar, SearchLimits
 
 
 class Grid:
-    """An 8-connected W x H grid with walls; the goal key is ``size`` (reached from cell ``target``)."""
+    """An 8-connected W x H grid with walls; the goal key is ``size`` (reached from cell ``target``). A step moves
+    up to ``reach`` cells each way."""
+
+    reach = 1
 
     def __init__(self, w=30, h=30, walls=(), target=None):
         self.w, self.h = w, h
@@ -34,8 +37,8 @@ class Grid:
             return np.array([self.size]), np.array([0.0]), np.array([0.0])
         x, y = self.xy(s)
         keys, costs = [], []
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
+        for dx in range(-self.reach, self.reach + 1):
+            for dy in range(-self.reach, self.reach + 1):
                 nx, ny = x + dx, y + dy
                 if (dx or dy) and 0 <= nx < self.w and 0 <= ny < self.h and (nx, ny) not in self.walls:
                     keys.append(ny * self.w + nx)

@@ -153,6 +153,30 @@ class SlowChecks(PlannerChecks):
         return terrain.version, {int(k): v for k, v in res["messages"].items() if int(k) >= 0}
 
 
+def walk_while_the_map_changes(ex, checks, plan, period: float, lead_s: float = 0.0, plan_behind: int | None = None):
+    """Walk ``plan`` while a new map version comes every ``period`` s, from ``lead_s`` before the walk (the plan
+    then made ``plan_behind`` versions before the newest); the walk's last feedback."""
+    stop = threading.Event()
+
+    def scans() -> None:
+        while not stop.wait(period):
+            ex.note_terrain("m", checks.bump())
+    t = threading.Thread(target=scans, daemon=True)
+    if lead_s:
+        t.start()
+        time.sleep(lead_s)
+    if plan_behind is not None:
+        plan.terrain_version = checks.version - plan_behind
+    ex.execute(plan)
+    if not lead_s:
+        t.start()
+    try:
+        return ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 30)
+    finally:
+        stop.set()
+        t.join(2)
+
+
 def test_the_steps_about_to_be_sent_are_checked_first_so_a_map_changing_faster_than_a_whole_check_holds_little(
         executor):
     """Map versions every 0.15 s and checks at 40 ms a step: a check of the whole queue (0.4 s) always ends on a
@@ -163,19 +187,7 @@ def test_the_steps_about_to_be_sent_are_checked_first_so_a_map_changing_faster_t
     ex.note_terrain("m", checks.version)
     plan = straight_plan(12)
     plan.terrain_version = checks.version
-    stop = threading.Event()
-
-    def scans() -> None:
-        while not stop.wait(0.15):
-            ex.note_terrain("m", checks.bump())
-    t = threading.Thread(target=scans, daemon=True)
-    ex.execute(plan)
-    t.start()
-    try:
-        end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 30)
-    finally:
-        stop.set()
-        t.join(2)
+    end = walk_while_the_map_changes(ex, checks, plan, 0.15)
     assert end.state == "FINISHED", end.message
     assert end.holds["max_s"] < 0.5, end.holds
     assert sorted(sim.executed) == list(range(12))
@@ -216,21 +228,8 @@ def test_a_planner_whose_map_lags_each_version_by_a_quarter_second_holds_little_
     ex = executors(sim, ExecutorParams(timeout_margin=0.3, max_hold=3.0), plan_check=checks)
     ex.note_terrain("m", checks.version)
     plan = straight_plan(6, duration=0.3)
-    stop = threading.Event()
-
-    def scans() -> None:
-        while not stop.wait(0.1):
-            ex.note_terrain("m", checks.bump())
-    t = threading.Thread(target=scans, daemon=True)
-    t.start()
-    time.sleep(0.4)  # the map already changes when the walk starts: the plan's own version is behind
-    plan.terrain_version = checks.version - 3
-    ex.execute(plan)
-    try:
-        end = ex.wait_for(lambda f: f.state in ("FINISHED", "FAILED"), 30)
-    finally:
-        stop.set()
-        t.join(2)
+    # the map already changes when the walk starts: the plan's own version is three behind
+    end = walk_while_the_map_changes(ex, checks, plan, 0.1, lead_s=0.4, plan_behind=3)
     assert end.state == "FINISHED", end.message
     assert end.holds["max_s"] < 0.5, end.holds
     assert sorted(sim.executed) == list(range(6))
