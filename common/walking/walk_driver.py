@@ -89,6 +89,20 @@ class Navigator(WalkTargets):
                     return fallback
         return self.link.feet()
 
+    def _feet_after_walk(self) -> Feet:
+        """The feet once ``robot/feet`` shows where the ended walk's last step landed (the walk's FINISHED feedback
+        can overtake it, and a walk planned from the feet before would start two steps back): 1 s at most."""
+        feet = self._feet(None)
+        done = int(self.fb.get("last_performed", -1))
+        if done not in self.steps or self.start is None:
+            return feet
+        landed = stance_after(self.steps, done, self.start)
+        until = time.monotonic() + 1.0
+        while distance(feet.center(), landed.center()) > 0.02 and time.monotonic() < until:
+            time.sleep(0.02)
+            feet = self._feet(None)
+        return feet
+
     # ------------------------------------------------------------------ the loop
 
     def walk_to(self, goal: Pose, stop: threading.Event | None = None,
@@ -105,7 +119,7 @@ class Navigator(WalkTargets):
         deadline = t0 + self.cfg.timeout
         try:
             while not stop.is_set() and time.monotonic() < deadline:
-                feet = self._feet(None)
+                feet = self._feet_after_walk() if rep.walks else self._feet(None)
                 self.observe(rep, feet)
                 rep.distance_to_go_m = distance(feet.center(), goal)
                 if self.wps.resolved() and rep.distance_to_go_m <= self.cfg.goal_tolerance:
@@ -120,7 +134,7 @@ class Navigator(WalkTargets):
                     break
         finally:
             try:
-                feet = self.link.feet()
+                feet = self._feet_after_walk() if rep.walks else self.link.feet()
             except ServiceError:
                 feet = None
             rep.goal_error_m = distance(feet.center(), goal) if feet is not None else None
