@@ -13,13 +13,19 @@ def steps_of(res):
              round(float(s.foot.pose.z), 3)) for s in res.plan.steps]
 
 
-def test_placements_are_reused_and_changed_tiles_placed_again(params, tmp_path):
+def flat_case(params, tmp_path, goal_x: float, budget: float):
+    """A default-set planner, a first-solution request from the origin to ``goal_x`` and a flat map."""
     start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    req = StepPlanRequest(goal=Pose.from_xyz_rpy(3.5, 0.0, 0.0), start=start, max_planning_time=1.0,
+    req = StepPlanRequest(goal=Pose.from_xyz_rpy(goal_x, 0.0, 0.0), start=start, max_planning_time=budget,
                           first_solution_only=True)
     terrain = rasterize(World([ground()]), 0.02, (-1.5, 4.0), (-2.0, 2.0))
     planner = Planner(cache_dir=tmp_path)
     planner.load(params["default"])
+    return planner, req, terrain
+
+
+def test_placements_are_reused_and_changed_tiles_placed_again(params, tmp_path):
+    planner, req, terrain = flat_case(params, tmp_path, 3.5, 1.0)
     first = planner.plan(req, terrain)
     again = planner.plan(req, terrain)
     assert first.ok and again.ok
@@ -232,12 +238,7 @@ def test_a_small_change_under_placed_cells_is_placed_again(params, tmp_path):
     plan put a foot. The cells the planner placed there before are placed again: its next plan keeps off the
     bump as a fresh planner's does, while the old plan's foothold now cuts into the terrain (the kept answer
     would be wrong)."""
-    start = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.22)
-    req = StepPlanRequest(goal=Pose.from_xyz_rpy(2.0, 0.0, 0.0), start=start, max_planning_time=2.0,
-                          first_solution_only=True)
-    terrain = rasterize(World([ground()]), 0.02, (-1.5, 4.0), (-2.0, 2.0))
-    planner = Planner(cache_dir=tmp_path)
-    planner.load(params["default"])
+    planner, req, terrain = flat_case(params, tmp_path, 2.0, 2.0)
     first = planner.plan(req, terrain)
     assert first.ok
     foot = first.plan.steps[len(first.plan.steps) // 2].foot

@@ -35,17 +35,21 @@ def test_stances_along_a_polyline_run_from_its_end_back_and_face_along_it():
     assert arc_position(path, Pose.from_xyz_rpy(1.3, 0.5, 0)) == pytest.approx(1.5)
 
 
+def walk_and_close(link, settings: NavigationSettings, goal_x: float) -> tuple[NavigationReport, str]:
+    """Walk ``link``'s robot to (goal_x, 0) and close the link; the report and what the walk said."""
+    lines: list[str] = []
+    try:
+        rep = Navigator(link, settings, say=lines.append).walk_to(Pose.from_xyz_rpy(goal_x, 0.0, 0.0))
+    finally:
+        link.close()
+    return rep, "\n".join(lines)
+
+
 def test_a_dead_end_seen_late_is_walked_around_along_the_body_path():
     link = InProcessLink(speed=0.5)
     walls = [_wall(1.8, 0.6, 3.0, 0.6, 0.5), _wall(1.8, -0.6, 3.0, -0.6, 0.5), _wall(3.0, -0.65, 3.0, 0.65, 0.5)]
     link.world = rasterize(World([ground(), *walls], "dead_end", goal=(4.5, 0, 0)), 0.02, (-1.0, 6.0), (-2.5, 2.5))
-    lines: list[str] = []
-    try:
-        rep = Navigator(link, NavigationSettings(timeout=120, body_path_distance=1.0),
-                        say=lines.append).walk_to(Pose.from_xyz_rpy(4.5, 0.0, 0.0))
-    finally:
-        link.close()
-    text = "\n".join(lines)
+    rep, text = walk_and_close(link, NavigationSettings(timeout=120, body_path_distance=1.0), 4.5)
     assert rep.reached and rep.goal_error_m <= 0.05, text
     assert rep.body_path_ms and not rep.unreachable, text
     assert rep.max_wait_s < 10.0, text  # not 30 s standing in the dead end (one walk here; two on a loaded machine)
@@ -153,13 +157,7 @@ class MovedOnceLink(InProcessLink):
 
 def test_a_plan_step_control_refuses_for_feet_moved_since_is_planned_again_from_the_feet_now():
     link = MovedOnceLink(speed=0.5)
-    lines: list[str] = []
-    try:
-        rep = Navigator(link, NavigationSettings(timeout=60, body_path_distance=10.0),
-                        say=lines.append).walk_to(Pose.from_xyz_rpy(1.0, 0.0, 0.0))
-    finally:
-        link.close()
-    text = "\n".join(lines)
+    rep, text = walk_and_close(link, NavigationSettings(timeout=60, body_path_distance=10.0), 1.0)
     assert link.refused == 1 and "step control refused the plan" in text, text
     assert rep.reached and rep.walks == 1, text
 
