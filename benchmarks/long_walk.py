@@ -241,10 +241,21 @@ def one_run(k: int, args: argparse.Namespace, logs: Path, tables: Path) -> dict[
         if session is not None:
             session.close()
         launcher.stop()
+        keep_for_diagnosis(state, run_logs, observer)
         shutil.rmtree(state, ignore_errors=True)
     out["terrain_rss_mb"] = memory.span(1) if memory else {"start": None, "end": None}
     out["planner_rss_mb"] = memory.span(2) if memory else {"start": None, "end": None}
     return out
+
+
+def keep_for_diagnosis(state: Path, run_logs: Path, observer: TrailObserver) -> None:
+    """Keep what a run leaves to read afterwards: the terrain service's last saved map and the feet the simulator
+    reported, landing by landing (``feet.json``)."""
+    for saved in state.glob("*/terrain/map.fmap"):
+        shutil.copy2(saved, run_logs / "map.fmap")
+    with observer._lock:
+        feet = [f for _, f in observer.feet]
+    (run_logs / "feet.json").write_text(json.dumps(feet))
 
 
 def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any) -> dict[str, Any]:

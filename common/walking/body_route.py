@@ -53,13 +53,25 @@ def _polyline(path: Sequence[Pose]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
 
 def arc_position(path: Sequence[Pose], p: Pose) -> float:
     """How far along the polyline ``path`` (metres from its start) the point nearest ``p`` lies."""
+    return _nearest(path, p)[0]
+
+
+def route_offset(path: Sequence[Pose], p: Pose) -> float:
+    """How far ``p`` lies from the polyline ``path`` (metres to its nearest point; from the only point of a
+    one-point path)."""
+    return _nearest(path, p)[1]
+
+
+def _nearest(path: Sequence[Pose], p: Pose) -> tuple[float, float]:
+    """(arc position, distance) of the point of ``path`` nearest ``p``."""
     if len(path) < 2:
-        return 0.0
+        return 0.0, (math.hypot(p.x - path[0].x, p.y - path[0].y) if path else 0.0)
     pts, seg, lens, cum = _polyline(path)
     o = np.array([p.x, p.y])
     t = np.clip(np.einsum("ij,ij->i", o - pts[:-1], seg) / np.maximum(lens ** 2, 1e-12), 0.0, 1.0)
-    k = int(np.argmin(np.hypot(*(pts[:-1] + t[:, None] * seg - o).T)))
-    return float(cum[k] + t[k] * lens[k])
+    gap = np.hypot(*(pts[:-1] + t[:, None] * seg - o).T)
+    k = int(np.argmin(gap))
+    return float(cum[k] + t[k] * lens[k]), float(gap[k])
 
 
 def _same(a: Pose, b: Pose) -> bool:

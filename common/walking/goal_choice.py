@@ -10,7 +10,7 @@ from typing import Any
 
 from common.model.errors import ErrorCode
 from common.model.messages import Feet, Pose, Step, StepPlan, other_leg
-from common.walking.body_route import arc_position, route_candidates
+from common.walking.body_route import arc_position, route_candidates, route_offset
 from common.walking.navigation_link import NavigationLink, NavigationSettings, PlanOutcome
 
 #: Most stretches of accepted stances one plan tries, farthest first, when the planner finds the farther cut off.
@@ -129,11 +129,14 @@ def tries(link: NavigationLink, cfg: NavigationSettings, found: list[tuple[Pose,
 def along_route(found: list[tuple[Pose, bool]], route: Sequence[Pose], origin: Pose, gain_from: Pose | None,
                 cfg: NavigationSettings) -> list[tuple[Pose, bool]]:
     """The targets (the goal itself always) that lie at least ``min_advance`` farther along ``route`` than
-    ``origin``, and ``min_gain`` farther than ``gain_from`` (the plan's own goal) when given."""
+    ``origin``, ``min_gain`` farther than ``gain_from`` (the plan's own goal) when given, and within
+    ``route_offset`` of it: the body path keeps the body clear of walls, and a stance on the straight line far off
+    it (cutting a corner) stands where the map has not shown the wall yet, so its plan is refused once it does."""
     least = arc_position(route, origin) + cfg.min_advance
     if gain_from is not None:
         least = max(least, arc_position(route, gain_from) + cfg.min_gain)
-    return [(t, final) for t, final in found if final or arc_position(route, t) >= least - 1e-9]
+    return [(t, final) for t, final in found
+            if final or (arc_position(route, t) >= least - 1e-9 and route_offset(route, t) <= cfg.route_offset)]
 
 
 def end_pose(plan: StepPlan) -> Pose:

@@ -43,6 +43,7 @@ class NavigationSettings:
     body_path_time: float = 0.2       # s: a body path query's search time (planner/body_path max_time)
     body_path_interval: float = 1.0   # s: least time between two body path queries while walking
     route_horizon: float = 8.0        # m along a body path: farthest candidate stance before its end
+    route_offset: float = 0.3         # m: farthest a straight-line stance may lie off the body path
 
 
 @dataclass

@@ -18,7 +18,7 @@ def _order(goal_x: float) -> list[str]:
     cfg = NavigationSettings(body_path_first=8.0)
     stance = Feet.from_pose(Pose.from_xyz_rpy(0.0, 0.0, 0.0), 0.2)
     goal = Pose.from_xyz_rpy(goal_x, 4.0, 0.0)
-    line = [(Pose.from_xyz_rpy(2.0, 0.8, 0.0), False)]
+    line = [(Pose.from_xyz_rpy(2.0, 0.2, 0.0), False)]
     route = [Pose.from_xyz_rpy(x, 0.0, 0.0) for x in (0.0, 1.0, 2.0, 3.0)] + [goal]
     return ["line" if t is line[0][0] else "path" for t, _ in tries(AcceptAll(), cfg, line, stance, goal, route, None)]
 
@@ -47,3 +47,16 @@ def test_leaving_a_dead_end_the_straight_lines_stances_back_inside_it_are_not_tr
     plan_goal = Pose.from_xyz_rpy(20.5, 8.0, 0.0)
     got = [id(t) for t, _ in tries(AcceptAll(), cfg, [ahead], stance, goal, route, plan_goal)]
     assert id(ahead[0]) not in got, "no farther along the path than the plan's own goal"
+
+
+def test_a_straight_line_stance_far_off_the_body_path_is_not_tried():
+    """Cutting the corner towards a goal round it, the straight line's stance stands 0.79 m off the corridor's
+    centre, 0.21 m from a wall the map has not shown yet: its plan is refused as soon as the wall is seen."""
+    cfg = NavigationSettings(body_path_first=8.0)
+    stance = Feet.from_pose(Pose.from_xyz_rpy(24.8, 0.0, 0.0), 0.2)
+    goal = Pose.from_xyz_rpy(30.0, 4.0, 0.0)
+    route = [Pose.from_xyz_rpy(x, y, 0.0) for x, y in ((24.8, 0.0), (30.0, 0.0))] + [goal]
+    cut = (Pose.from_xyz_rpy(25.78, 0.79, 0.0), False)
+    near = (Pose.from_xyz_rpy(25.9, 0.2, 0.0), False)
+    got = [id(t) for t, _ in tries(AcceptAll(), cfg, [cut, near, (goal, True)], stance, goal, route, None)]
+    assert id(cut[0]) not in got and id(near[0]) in got and id(goal) in got, got
