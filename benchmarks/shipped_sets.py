@@ -13,7 +13,9 @@ robot does: every ``--every`` metres the plan's feet walked, a first-solution re
 stitching point (the step after the next, with the foot before it) to the goal, to the same Planner (which keeps
 what earlier requests built, as the service does). A second table gives, per set and scenario, the first plan's
 time to its first solution and the replans' median and p95, each beside the default set's on the same scenario
-in the same run as a ratio (the default set is added when not asked for); the JSON then also has
+in the same run as a ratio (the default set is added when not asked for), and a third where the replans' time goes
+(``profile_table``: expansions, search ms per expansion, shares of search and preparation, successors per
+expansion, placements reused; each replan's figures are in the JSON's replans rows); the JSON then also has
 {"speed": {SET: {SCENARIO: {first_ms, replans, replan_ms: {median, p95}, expansions: {median, p95}, ratio:
 {first, median, p95}}}}}.
 """
@@ -103,8 +105,46 @@ def replans_along(planner: Planner, plan, req: StepPlanRequest, terrain, every: 
         t0 = time.perf_counter()
         res = planner.plan(rq, terrain)
         out.append({"ms": 1000.0 * (time.perf_counter() - t0), "expansions": res.stats.get("expansions"),
-                    "ok": res.ok, "steps": len(res.plan.steps) if res.ok else None})
+                    "ok": res.ok, "steps": len(res.plan.steps) if res.ok else None, **where_time_goes(res.stats)})
     return out
+
+
+def where_time_goes(st: dict) -> dict:
+    """A replan's search and preparation ms, the guide's and heuristic's preparation ms (``informed_heuristic``
+    holds both), successors per expansion and placements computed and reused, from its stats."""
+    plugin = st.get("plugin_time") or {}
+    return {"search_ms": 1000.0 * st.get("search_time", 0.0), "prep_ms": 1000.0 * st.get("preparation_time", 0.0),
+            "heuristic_prep_ms": 1000.0 * plugin.get("informed_heuristic", 0.0),
+            "successors": st.get("successors_evaluated"), "placed": st.get("placements_computed"),
+            "reused": st.get("placements_reused")}
+
+
+def profile_table(out: dict[str, dict[str, dict]]) -> str:
+    """Per set and scenario, the replans' medians: expansions, search ms per expansion, the search's, the
+    preparation's and the heuristic's preparation share of the replan, successors per expansion, placements reused."""
+    lines = ["| set | scenario | expansions | search ms / expansion | search % | preparation % | heuristic prep % | "
+             "successors / expansion | placements reused % |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def med(rows: list[dict], f) -> float | None:
+        vals = [f(r) for r in rows if r.get("expansions")]
+        return p50(vals) if vals else None
+
+    def num(v: float | None, spec: str) -> str:
+        return "-" if v is None else format(v, spec)
+    for name, by_scenario in out.items():
+        for scenario, r in by_scenario.items():
+            rows = [x for x in r.get("replans", []) if x["ok"] and "search_ms" in x]
+            if not rows:
+                continue
+            lines.append("| " + " | ".join([
+                name, scenario, num(med(rows, lambda x: x["expansions"]), ".0f"),
+                num(med(rows, lambda x: x["search_ms"] / x["expansions"]), ".3f"),
+                num(med(rows, lambda x: 100.0 * x["search_ms"] / x["ms"]), ".0f"),
+                num(med(rows, lambda x: 100.0 * x["prep_ms"] / x["ms"]), ".0f"),
+                num(med(rows, lambda x: 100.0 * x["heuristic_prep_ms"] / x["ms"]), ".0f"),
+                num(med(rows, lambda x: x["successors"] / x["expansions"]), ".0f"),
+                num(med(rows, lambda x: 100.0 * x["reused"] / max(x["placed"] + x["reused"], 1)), ".0f")]) + " |")
+    return "\n".join(lines)
 
 
 def speed_rows(out: dict[str, dict[str, dict]]) -> dict[str, dict[str, dict]]:
@@ -192,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     if speed is not None:
         print()
         print(speed_table(speed))
+        print()
+        print(profile_table(out))
     if args.json:
         print(json.dumps({"sets": out, **({"speed": speed} if speed is not None else {})}))
     return 0
