@@ -250,7 +250,9 @@ def test_step_plan_msg_plugins_fill_robot_data(params):
     assert st.data["foot_z_swap"] == 0.12 and st.data["abs_step_time"] == pytest.approx(3.2 + 0.63)
 
 
-def test_terrain_model_places_feet_and_reports_unknown_apart(params):
+def test_terrain_model_places_feet_and_counts_unknown_as_no_support(params):
+    """Support is the share of the whole sole in contact: a sole half over unscanned ground is half supported
+    (past a drop edge the sensor sees nothing), and its unknown share is reported apart as a risk too."""
     world = World([ground(), step(1.0, 3.0, 0.1, (-2.0, 2.0))])
     terrain = rasterize(world, 0.02, (-1.0, 4.0), (-1.5, 1.5))
     terrain.height[:, :60] = np.nan  # x < 0.2 unknown
@@ -259,7 +261,7 @@ def test_terrain_model_places_feet_and_reports_unknown_apart(params):
     pl = tm.place(ctx, np.array([2.0, 1.0, 0.2, -2.0]), np.zeros(4), np.zeros(4))
     assert pl.z[0] == pytest.approx(0.1) and pl.support[0] == 1.0
     assert 0.3 < pl.support[1] < 0.7 or pl.intrusion[1] > 0.01
-    assert 0.3 < pl.unknown[2] < 0.7 and pl.support[2] == pytest.approx(1.0)
+    assert 0.3 < pl.unknown[2] < 0.7 and pl.support[2] == pytest.approx(1.0 - pl.unknown[2])
     assert not pl.valid[3]
     flat = tm.place(make_ctx(params, None, mode="2d"), np.zeros(2), np.zeros(2), np.zeros(2))
     assert flat.valid.all() and (flat.support == 1.0).all()

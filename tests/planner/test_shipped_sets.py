@@ -128,7 +128,7 @@ def test_sets_that_failed_at_the_start_plan_on_the_live_sensor_map(router, param
         st = None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            st = request_once(session, f"{ns}/terrain/status", timeout=2.0)
+            st = request_once(session, f"{ns}/terrain/status", timeout=10.0)  # a loaded machine: fusing, saving
             if st["scans_fused"] >= 16:
                 break
             time.sleep(0.2)

@@ -22,8 +22,7 @@ def _align_one(buf, x, y, yaw, uv, clearance, max_intrusion, lift):
     z, roll, pitch, _, sup, intr, unk, valid = align_soles(
         hf, nf, inv, offx, offy, w, h, stride, np.array([x]), np.array([y]), np.array([yaw]), uv, clearance - lift,
         max_intrusion + lift)
-    known = max(1.0 - unk[0], 1e-9)
-    support = min(max(sup[0] / known, 0.0), 1.0) if valid[0] else 0.0
+    support = min(max(sup[0], 0.0), 1.0) if valid[0] else 0.0
     intrusion = intr[0] if math.isfinite(intr[0]) else 0.0
     return z[0], roll[0], pitch[0], support, unk[0], intrusion, valid[0]
 

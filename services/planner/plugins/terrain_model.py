@@ -48,8 +48,9 @@ def rim_offsets(length: float, width: float, margin: float, spacing: float) -> n
 class ElevationTerrainModel(TerrainModelPlugin):
     """z at the sole centre, roll/pitch from the normal, ground-contact support of the tilted sole.
 
-    ``support`` is the fraction of the *known* sole samples in contact; the unknown fraction is reported
-    apart so it can be a risk of its own. Soles near an edge (support between minimal_support - 0.15 and
+    ``support`` is the fraction of the whole sole in contact: an unknown sample supports nothing (past a drop
+    edge the sensor sees no ground, and a sole counted on its known part alone stood 30 % over the drop). The
+    unknown fraction is reported apart as well, a risk of its own. Soles near an edge (support between minimal_support - 0.15 and
     0.95 on the coarse ``samples``) are re-sampled with ``refine_samples``, as the original did. A sole
     that terrain pokes into by less than ``max_settle`` beyond the allowed intrusion (map noise, grit) rests
     on the highest points instead: it is lifted by that much and its contact is counted again. A sole whose
@@ -99,10 +100,10 @@ class ElevationTerrainModel(TerrainModelPlugin):
         pos = np.array([f.pose.position for f in feet], np.float64)
         rot = geo.rot_matrix_from_quat(np.array([f.pose.orientation for f in feet], np.float64))
         band = (self.clearance, self.intrusion)
-        contact, known = sole_contacts(ctx.terrain, pos, rot, self.size, *band, self.samples)
+        contact, _ = sole_contacts(ctx.terrain, pos, rot, self.size, *band, self.samples)
         out = [contact_polygon(c, *self.size) for c in contact]
         if self.refine is not None:
-            frac = contact.sum(axis=(1, 2)) / np.maximum(known.sum(axis=(1, 2)), 1)
+            frac = contact.sum(axis=(1, 2)) / max(contact[0].size, 1)
             near = np.flatnonzero((frac > self.refine_band[0]) & (frac < self.refine_band[1]))
             if len(near):
                 fine, _ = sole_contacts(ctx.terrain, pos[near], rot[near], self.size, *band, self.refine)
@@ -219,8 +220,7 @@ class ElevationTerrainModel(TerrainModelPlugin):
         """align_feet with the sole ``lift`` above the terrain's centre height (contact band shifted with it)."""
         fp = ctx.terrain.align_feet(x, y, yaw, foot_size=self.size, clearance=self.clearance - lift,
                                     max_intrusion=self.intrusion + lift, samples=samples)
-        known = np.maximum(1.0 - fp.unknown_fraction, 1e-9)
-        support = np.where(fp.valid_center, clamp(fp.support / known, 0.0, 1.0), 0.0)
+        support = np.where(fp.valid_center, clamp(fp.support, 0.0, 1.0), 0.0)
         intrusion = np.where(np.isfinite(fp.max_intrusion), fp.max_intrusion, 0.0)
         return Placement(z=fp.z, roll=fp.roll, pitch=fp.pitch, support=support,
                          unknown=np.asarray(fp.unknown_fraction, float).copy(), intrusion=intrusion,
