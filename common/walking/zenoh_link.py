@@ -21,6 +21,7 @@ from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.runtime.client import request_once
+from common.runtime.teardown import release_all
 from common.walking.navigation_link import BodyPathAnswer, NavigationSettings, PlanOutcome, error_outcome
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets, params_fetcher
@@ -216,15 +217,7 @@ class ZenohNavigationLink:
                              encoding=zenoh.Encoding(codec.zenoh_encoding(codec.MSGPACK)))
 
     def close(self) -> None:
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
-        try:
-            self._report_pub.undeclare()
-        except Exception:
-            pass
+        release_all([*self._subs, self._report_pub])
 
 
 def walk_to(session: zenoh.Session, namespace: str, goal: Pose, *, settings: NavigationSettings | None = None,

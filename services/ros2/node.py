@@ -19,6 +19,7 @@ import zenoh.ext as zext
 
 from common.model.errors import ServiceError
 from common.runtime import guard
+from common.runtime.teardown import release_all
 from services.ros2 import types, wire
 
 log = logging.getLogger("footstep.ros2")
@@ -156,11 +157,7 @@ class RosNode:
             log.warning("ros2: %s (%d so far): %s", what, n, detail)
 
     def close(self) -> None:
-        for e in reversed(self._entities):
-            try:
-                e.undeclare()
-            except Exception:
-                pass
+        release_all(reversed(self._entities))
         self._entities.clear()
 
 

@@ -23,6 +23,7 @@ from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan
 from common.runtime.client import FootstepClient
+from common.runtime.teardown import release_all
 from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome
 from common.walking.zenoh_link import ZenohNavigationLink
 
@@ -106,11 +107,7 @@ class StepControlView:
                 self._cv.wait(left)
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        release_all(self._subs)
 
 
 class GatedLink:

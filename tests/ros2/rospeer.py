@@ -11,6 +11,7 @@ import numpy as np
 import zenoh
 import zenoh.ext as zext
 
+from common.runtime.teardown import release_all
 from services.ros2 import types, wire
 
 WORLD = "world"
@@ -133,11 +134,7 @@ class RosPeer(RosMessages):
         return call
 
     def close(self) -> None:
-        for e in reversed(self._keep):
-            try:
-                e.undeclare()
-            except Exception:
-                pass
+        release_all(reversed(self._keep))
 
 
 class ActionClient:

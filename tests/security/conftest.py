@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from common.runtime.teardown import release_all
 from common.runtime.zenoh_session import SessionOptions, open_session
 from common.security import certs, zenoh_configs
 from tests.procs import free_port, spawn, stop, wait_alive, wait_port
@@ -54,11 +55,7 @@ class SecureDeployment:
         return s
 
     def close(self) -> None:
-        for s in self.sessions:
-            try:
-                s.close()
-            except Exception:
-                pass
+        release_all(self.sessions, "close")
         for p in reversed(self.procs):
             stop(p)
 
