@@ -1,6 +1,6 @@
 """Judge a walk by where its feet landed, against the simulator's ground truth (not against the map).
 
-A landing is a foot pose (x, y, z, yaw, roll, pitch) the robot reported on ``robot/feet``. Its sole, a rigid
+A landing is a foot (the project's ``Foot``: leg and pose) the robot reported on ``robot/feet``. Its sole, a rigid
 rectangle of the robot's foot size, is settled onto the true terrain (``World.height``) at its own tilt: it rests
 on the highest ground beneath it. The landing is invalid when, on that true terrain:
 - ground rises into the sole: it settles more than ``max_ground_clearance`` plus ``HEIGHT_SLACK`` above where
@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from common.model import geometry as geo
+from common.model.messages import Foot, Pose
 from common.sim.worlds import Polytope, World, box, rectangle
+from common.walking.reachability import ReachabilityModel
 
 HEIGHT_SLACK = 0.01    # m
 SUPPORT_SLACK = 0.10   # share of the sole
@@ -31,43 +33,43 @@ SOLE_SAMPLES = (13, 7)  # along and across the sole: 2 cm apart for a 0.26 x 0.1
 
 @dataclass
 class Limits:
-    """What a landing must satisfy: the robot's foot and limits, from its planner parameter set."""
+    """What a landing must satisfy: the robot's foot and limits, read from its planner parameter set by the
+    planner's own readers (``Robot``, ``ContactLimits``, ``ReachabilityModel``), so judge and planner agree."""
 
-    foot: tuple[float, float] = (0.26, 0.14)
-    min_support: float = 0.85
-    clearance: float = 0.02
-    max_step_height: float = 0.20
-    max_roll: float = 0.35
-    max_pitch: float = 0.35
+    foot: tuple[float, float]
+    min_support: float
+    clearance: float
+    max_step_height: float
+    max_roll: float
+    max_pitch: float
 
     @classmethod
     def from_params(cls, p: Any) -> Limits:
-        return cls((p.get_float("foot/size/x", 0.26), p.get_float("foot/size/y", 0.14)),
-                   p.get_float("foot_contact_support/minimal_support", 0.85),
+        from services.planner.core.plugin_types import Robot
+        from services.planner.placement.store import ContactLimits
+        rule = ReachabilityModel.from_params(p)
+        return cls(Robot.from_params(p).foot_size, ContactLimits.from_params(p).min_support,
                    p.get_float("foot_contact_support/max_ground_clearance", 0.02),
-                   p.get_float("max_step_height", 0.20), p.get_float("max_roll", 0.35), p.get_float("max_pitch", 0.35))
+                   rule.max_dz, rule.max_roll, rule.max_pitch)
 
 
 @dataclass
 class Landing:
-    """One foot put down: its pose as the robot reported it, and its place in the walk (1: the first landing)."""
+    """One foot put down: the foot as the robot reported it, and its place in the walk (1: the first landing)."""
 
-    leg: str
-    x: float
-    y: float
-    z: float
-    yaw: float
-    roll: float = 0.0
-    pitch: float = 0.0
+    foot: Foot
     number: int = 1
     t: float = 0.0
 
     @classmethod
+    def at(cls, leg: str, x: float, y: float, z: float, yaw: float, number: int = 1) -> Landing:
+        """A level landing of ``leg`` at (x, y, z) facing ``yaw``."""
+        return cls(Foot(leg, Pose.from_xyz_rpy(x, y, z, yaw=yaw)), number)
+
+    @classmethod
     def from_foot(cls, foot: dict[str, Any], number: int = 1, t: float = 0.0) -> Landing:
         """From the project's Foot form ``{leg, pose: {position, orientation}}``."""
-        px, py, pz = (float(v) for v in foot["pose"]["position"][:3])
-        roll, pitch, yaw = (float(a) for a in geo.rpy_from_quat(foot["pose"]["orientation"]))
-        return cls(str(foot.get("leg", "")), px, py, pz, yaw, roll, pitch, number, t)
+        return cls(Foot.from_dict(foot), number, t)
 
 
 @dataclass
@@ -86,9 +88,11 @@ def _sole(land: Landing, foot: tuple[float, float]) -> tuple[np.ndarray, np.ndar
     u = np.linspace(-foot[0] / 2, foot[0] / 2, SOLE_SAMPLES[0])
     v = np.linspace(-foot[1] / 2, foot[1] / 2, SOLE_SAMPLES[1])
     uu, vv = (a.ravel() for a in np.meshgrid(u, v))
-    rise = -uu * math.sin(land.pitch) + vv * math.sin(land.roll)  # small-angle plane of the tilted sole
-    dx, dy = geo.rotate_2d(uu, vv, land.yaw)
-    return land.x + dx, land.y + dy, rise
+    pose = land.foot.pose
+    roll, pitch, yaw = pose.rpy
+    rise = -uu * math.sin(pitch) + vv * math.sin(roll)  # small-angle plane of the tilted sole
+    dx, dy = geo.rotate_2d(uu, vv, yaw)
+    return pose.x + dx, pose.y + dy, rise
 
 
 def settle(world: World, land: Landing, limits: Limits) -> Verdict:
@@ -98,18 +102,19 @@ def settle(world: World, land: Landing, limits: Limits) -> Verdict:
     if not np.isfinite(h).any():
         return Verdict(land, float("nan"), 0.0, ["no ground under the sole"])
     h = np.where(np.isfinite(h), h, -np.inf)
-    plane = land.z + rise
+    pose = land.foot.pose
+    plane = pose.z + rise
     lift = float(np.max(h - plane))  # how far the sole must rise to rest on the highest ground beneath it
     gap = plane + lift - h
     support = float(np.mean(gap <= limits.clearance + HEIGHT_SLACK))
-    out = Verdict(land, land.z + lift, support)
+    out = Verdict(land, pose.z + lift, support)
     if lift > limits.clearance + HEIGHT_SLACK:
         out.faults.append(f"ground {lift:.3f} m into the sole")
     if support < limits.min_support - SUPPORT_SLACK:
         out.faults.append(f"support {support:.2f}")
     bear = gap <= limits.clearance + HEIGHT_SLACK
     if bear.sum() >= 3:
-        du, dv = geo.rotate_2d(x - land.x, y - land.y, -land.yaw)
+        du, dv = geo.rotate_2d(x - pose.x, y - pose.y, -pose.yaw)
         a = np.column_stack([du[bear], dv[bear], np.ones(int(bear.sum()))])
         coef, *_ = np.linalg.lstsq(a, h[bear], rcond=None)
         pitch, roll = abs(math.atan(coef[0])), abs(math.atan(coef[1]))
@@ -158,7 +163,8 @@ class Appearance:
 
 def on_boxes(land: Landing, boxes: list[Appearance], foot: tuple[float, float]) -> bool:
     """Whether the sole overlaps one of the boxes seen from above."""
-    sole = rectangle(land.x, land.y, foot[0], foot[1], land.yaw)
+    pose = land.foot.pose
+    sole = rectangle(pose.x, pose.y, foot[0], foot[1], pose.yaw)
     return any(overlaps(sole, b.corners()) for b in boxes)
 
 
@@ -171,15 +177,16 @@ def judge_walk(world: World, landings: list[Landing], appeared: list[Appearance]
         there = [a for a in appeared if land.number > a.after_landings]
         truth = World(world.parts + [a.part() for a in there], world.name, world.goal) if there else world
         v = settle(truth, land, limits)
-        other = [z for leg, z in last.items() if leg != land.leg]
+        leg = land.foot.leg
+        other = [z for side, z in last.items() if side != leg]
         if other and math.isfinite(v.settled_z) and abs(v.settled_z - other[0]) > limits.max_step_height + HEIGHT_SLACK:
             v.faults.append(f"{abs(v.settled_z - other[0]):.2f} m from the other foot's height")
         v.on_obstacle = on_boxes(land, there, limits.foot)
         if math.isfinite(v.settled_z):
-            last[land.leg] = v.settled_z
+            last[leg] = v.settled_z
         invalid += bool(v.faults)
         on_box += v.on_obstacle
         if v.faults or v.on_obstacle:
-            lines.append(f"landing {land.number} ({land.leg} at {land.x:.2f}, {land.y:.2f}): "
+            lines.append(f"landing {land.number} ({leg} at {land.foot.pose.x:.2f}, {land.foot.pose.y:.2f}): "
                          + ", ".join(v.faults + (["on the late box"] if v.on_obstacle else [])))
     return {"landings": len(landings), "invalid": invalid, "on_obstacle": on_box, "faults": lines}

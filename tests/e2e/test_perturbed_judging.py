@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from benchmarks.walk_judge import Appearance, Landing, Limits, judge_walk, on_boxes, overlaps, settle
+from common.pluginlib.config import parameter_sets
 from common.sim.worlds import make_world, rectangle
 
 ROOT = Path(__file__).resolve().parents[2]
 
-LIMITS = Limits()
+LIMITS = Limits.from_params(parameter_sets()["default"])
 
 
 def _foot(x: float, y: float, z: float = 0.0, yaw: float = 0.0, leg: str = "left") -> dict:
@@ -24,20 +25,20 @@ def _foot(x: float, y: float, z: float = 0.0, yaw: float = 0.0, leg: str = "left
 
 def test_a_landing_reads_its_pose_from_the_foot_form():
     land = Landing.from_foot(_foot(1.0, 0.2, 0.05, yaw=0.5, leg="right"), number=3)
-    assert (land.leg, land.number) == ("right", 3)
-    assert (land.x, land.y, land.z) == pytest.approx((1.0, 0.2, 0.05)) and land.yaw == pytest.approx(0.5)
-    assert land.roll == pytest.approx(0.0, abs=1e-12) and land.pitch == pytest.approx(0.0, abs=1e-12)
+    assert (land.foot.leg, land.number) == ("right", 3)
+    assert list(land.foot.pose.position) == pytest.approx([1.0, 0.2, 0.05])
+    assert list(land.foot.pose.rpy) == pytest.approx([0.0, 0.0, 0.5], abs=1e-12)
 
 
 def test_a_foot_flat_on_the_ground_is_valid_and_one_over_a_stair_edge_is_not():
-    flat = settle(make_world("flat"), Landing("left", 1.0, 0.11, 0.0, 0.3), LIMITS)
+    flat = settle(make_world("flat"), Landing.at("left", 1.0, 0.11, 0.0, 0.3), LIMITS)
     assert flat.faults == [] and flat.support == 1.0 and flat.settled_z == pytest.approx(0.0)
     stairs = make_world("stairs")  # the first riser (0.15 m) at x 0.6
-    half = settle(stairs, Landing("left", 0.6, 0.11, 0.15, 0.0), LIMITS)
+    half = settle(stairs, Landing.at("left", 0.6, 0.11, 0.15, 0.0), LIMITS)
     assert any(f.startswith("support") for f in half.faults), half
-    tread = settle(stairs, Landing("left", 0.75, 0.11, 0.15, 0.0), LIMITS)
+    tread = settle(stairs, Landing.at("left", 0.75, 0.11, 0.15, 0.0), LIMITS)
     assert tread.faults == [], tread
-    low = settle(stairs, Landing("left", 0.75, 0.11, 0.0, 0.0), LIMITS)  # planned at ground level, a tread under it
+    low = settle(stairs, Landing.at("left", 0.75, 0.11, 0.0, 0.0), LIMITS)  # planned at ground level, a tread under it
     assert low.faults and "into the sole" in low.faults[0] and low.settled_z == pytest.approx(0.15)
 
 
@@ -54,10 +55,10 @@ def test_a_walk_over_a_late_box_counts_the_landings_after_it_appeared():
     box = world.late[0]
     cx, cy, cz = box.center(seed=1)
     appeared = [Appearance((cx, cy, cz), box.size, box.yaw, after_landings=2)]
-    landings = [Landing("left", cx, cy + 0.11, 0.0, 0.0, number=2),        # before the box: fine
-                Landing("right", cx - 0.6, cy - 0.11, 0.0, 0.0, number=3),  # clear of it
-                Landing("left", cx, cy + 0.11, 0.0, 0.0, number=4),         # on it
-                Landing("right", cx + 0.2, cy - 0.11, 0.0, 0.0, number=5)]  # its heel over the box's far edge
+    landings = [Landing.at("left", cx, cy + 0.11, 0.0, 0.0, number=2),        # before the box: fine
+                Landing.at("right", cx - 0.6, cy - 0.11, 0.0, 0.0, number=3),  # clear of it
+                Landing.at("left", cx, cy + 0.11, 0.0, 0.0, number=4),         # on it
+                Landing.at("right", cx + 0.2, cy - 0.11, 0.0, 0.0, number=5)]  # its heel over the box's far edge
     res = judge_walk(world, landings, appeared, LIMITS)
     assert (res["landings"], res["on_obstacle"], res["invalid"]) == (4, 2, 2), res["faults"]
     assert res["faults"][0].startswith("landing 4") and "on the late box" in res["faults"][0]
@@ -66,11 +67,11 @@ def test_a_walk_over_a_late_box_counts_the_landings_after_it_appeared():
 
 def test_a_riser_between_the_feet_higher_than_the_robot_steps_is_counted():
     stairs = make_world("stairs")
-    ok = judge_walk(stairs, [Landing("left", 0.3, 0.11, 0.0, 0.0, number=1),
-                             Landing("right", 0.75, -0.11, 0.15, 0.0, number=2)], [], LIMITS)
+    ok = judge_walk(stairs, [Landing.at("left", 0.3, 0.11, 0.0, 0.0, number=1),
+                             Landing.at("right", 0.75, -0.11, 0.15, 0.0, number=2)], [], LIMITS)
     assert ok["invalid"] == 0, ok["faults"]
-    tall = judge_walk(stairs, [Landing("left", 0.3, 0.11, 0.0, 0.0, number=1),
-                               Landing("right", 1.05, -0.11, 0.30, 0.0, number=2)], [], LIMITS)
+    tall = judge_walk(stairs, [Landing.at("left", 0.3, 0.11, 0.0, 0.0, number=1),
+                               Landing.at("right", 1.05, -0.11, 0.30, 0.0, number=2)], [], LIMITS)
     assert tall["invalid"] == 1 and "other foot" in tall["faults"][0]
 
 
@@ -90,7 +91,7 @@ def test_the_benchmark_counts_landings_holds_and_sums_a_case():
     stream = [(0.0, _feet(0.0, 0.0)), (0.1, _feet(0.0, 0.0)), (0.4, _feet(0.3, 0.0)), (0.5, _feet(0.3, 0.0)),
               (0.8, _feet(0.3, 0.6))]
     lands = landings_from_feet(stream)
-    assert [(x.leg, x.number, x.x, x.t) for x in lands] == [("left", 1, 0.3, 0.4), ("right", 2, 0.6, 0.8)]
+    assert [(x.foot.leg, x.number, x.foot.pose.x, x.t) for x in lands] == [("left", 1, 0.3, 0.4), ("right", 2, 0.6, 0.8)]
     fb = [(0.0, {"state": "ACTIVE"}), (1.0, {"state": "PAUSED"}), (1.4, {"state": "ACTIVE", "hold": True}),
           (2.5, {"state": "ACTIVE"}), (3.0, {"state": "PAUSED"})]
     assert held_max(fb) == pytest.approx(1.5) and held_max(fb, end=5.0) == pytest.approx(2.0)
