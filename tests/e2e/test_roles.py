@@ -1,20 +1,10 @@
 """Activating a parameter set through the params service reaches the service of that role, without a restart."""
-import time
 
 from common.runtime.client import FootstepClient
+from tests.polling import wait_until
 from tests.procs import spawn, stop, wait_alive
 
 NS = "roles"
-
-
-def _until(fn, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = fn()
-        if v:
-            return v
-        time.sleep(0.1)
-    return fn()
 
 
 def test_terrain_and_step_control_follow_their_roles(router, tmp_path):
@@ -27,17 +17,17 @@ def test_terrain_and_step_control_follow_their_roles(router, tmp_path):
         for name in ("params", "terrain", "step_control"):
             wait_alive(session, f"{NS}/alive/{name}")
         client = FootstepClient(session, NS)
-        assert _until(lambda: client.request("terrain/status")["parameter_set"] == "terrain")
+        assert wait_until(lambda: client.request("terrain/status")["parameter_set"] == "terrain")
         client.request("params/activate", {"role": "terrain", "name": "terrain_coarse"})
-        st = _until(lambda: (s := client.request("terrain/status"))["resolution"] == 0.04 and s)
+        st = wait_until(lambda: (s := client.request("terrain/status"))["resolution"] == 0.04 and s)
         assert st and st["parameter_set"] == "terrain_coarse" and st["plugin_set"] == "terrain_default"
         client.request("params/activate", {"role": "terrain", "name": "terrain_no_outlier"})
-        st = _until(lambda: "outlier_filter" not in (s := client.request("terrain/status"))["plugins"]
+        st = wait_until(lambda: "outlier_filter" not in (s := client.request("terrain/status"))["plugins"]
                     and s["resolution"] == 0.02 and s)
         assert st and st["parameter_set"] == "terrain_no_outlier"
 
         client.request("params/activate", {"role": "step_control", "name": "step_control_bridge"})
-        fb = _until(lambda: (f := client.request("step_control/command", {"command": "status"})["feedback"])
+        fb = wait_until(lambda: (f := client.request("step_control/command", {"command": "status"})["feedback"])
                     .get("controller") == "zenoh_bridge_controller" and f)
         assert fb, client.request("step_control/command", {"command": "status"})
     finally:

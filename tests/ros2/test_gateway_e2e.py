@@ -3,10 +3,6 @@
 the way RViz does, and sees the robot walk, the Path and the latched MarkerArray, the walk state, the graph tokens,
 and the PlanFootsteps action; samples without an attachment or in another frame are dropped and counted."""
 import json
-import os
-import re
-import subprocess
-import threading
 import time
 
 import msgpack
@@ -19,8 +15,10 @@ from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import open_session, session_options
 from services.ros2 import types, wire
 from services.terrain.sim_sensor import SimSensor
-from tests.procs import free_port, spawn, stop
+from tests.polling import wait_until
+from tests.procs import free_port, stop
 from tests.ros2.rospeer import RosPeer
+from tests.up_process import assert_none_outlived, start_up, started_pids, wait_running
 
 NS = "r2e2e"
 DOMAIN = 7
@@ -34,17 +32,11 @@ def stack(tmp_path_factory):
     # no --state-dir: the services keep their state under the test session's own FOOTSTEP_STATE_DIR
     # (tests/procs.py), which holds the planner's prebuilt step tables; without them its start can outlast the
     # launcher's 60 s wait on a loaded machine
-    proc = spawn(["-m", "common.apps.cli", "up", "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
-                  "--namespace", NS, "--log-dir", str(tmp / "logs")],
-                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(l) for l in proc.stdout], daemon=True).start()
+    proc, lines = start_up("--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep, "--namespace", NS,
+                           "--log-dir", str(tmp / "logs"))
     session = None
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not any("Ctrl-C" in l for l in lines):
-            assert proc.poll() is None, "".join(lines)
-            time.sleep(0.2)
+        wait_running(proc, lines, 120)
         session = open_session(session_options(connect=ep, mode="client", namespace=NS))
         peer = RosPeer(session, DOMAIN)
         yield session, peer, FootstepClient(session, NS), lines, tmp
@@ -54,27 +46,11 @@ def stack(tmp_path_factory):
             session.close()
         rc = stop(proc, timeout=30)
     assert rc == 0, "".join(lines)
-    pids = {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) pid (\d+)", "".join(lines))}
-    for name, pid in pids.items():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            continue
-        raise AssertionError(f"{name} (pid {pid}) outlived footstep up")
+    assert_none_outlived(started_pids("".join(lines)))
 
 
 def gateway_status(client):
     return client.request("ros2/status", {}, timeout=5.0)
-
-
-def wait_for(predicate, timeout=20.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = predicate()
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"{what} not met within {timeout} s")
 
 
 def feed_scans(peer, client, count=8):
@@ -86,7 +62,7 @@ def feed_scans(peer, client, count=8):
         msg = sensor.step()
         put(peer.cloud(unpack_array(msg["points"])))
         time.sleep(0.15)
-    return wait_for(lambda: client.request("terrain/status", {}, timeout=5.0).get("version", 0) > 0, 20,
+    return wait_until(lambda: client.request("terrain/status", {}, timeout=5.0).get("version", 0) > 0, 20,
                     "a terrain map from the PointCloud2 scans")
 
 
@@ -94,7 +70,7 @@ def test_graph_tokens_parse_by_rmw_zenohs_rules(stack):
     session, _, _, lines, tmp = stack
     assert "up: params, terrain, planner, step_control, ros2" in "".join(lines), "".join(lines)
     assert f"domain {DOMAIN}" in (tmp / "logs" / "ros2.log").read_text()
-    tokens = wait_for(lambda: [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**",
+    tokens = wait_until(lambda: [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**",
                                                                                      timeout=2.0) if r.ok], 10, "tokens")
     parsed = [wire.parse_token(t) for t in tokens]  # raises on any that rmw_zenoh would drop
     ours = [t for t in parsed if t.node == "footstep"]
@@ -122,7 +98,7 @@ def test_samples_without_attachment_or_in_another_frame_are_dropped_and_counted(
     before = gateway_status(client)
     goal(peer.pose_stamped(1.0, 0.0), attach=False)
     peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)(peer.cloud(np.zeros((10, 3)), frame="base_link"))
-    after = wait_for(lambda: (s := gateway_status(client))["dropped"].get("clouds refused") and s, 10, "refused cloud")
+    after = wait_until(lambda: (s := gateway_status(client))["dropped"].get("clouds refused") and s, 10, "refused cloud")
     dropped = after["dropped"]
     assert dropped.get("/goal_pose: dropped (no valid attachment)", 0) == \
         before["dropped"].get("/goal_pose: dropped (no valid attachment)", 0) + 1
@@ -146,9 +122,9 @@ def test_a_goal_from_rviz_plans_publishes_and_walks(stack):
         assert len(path.poses) >= 4 and all(p.header.frame_id == "world" for p in path.poses)
         last = path.poses[-1].pose.position
         assert abs(last.x - 1.0) < 0.2 and abs(last.y) < 0.3
-        wait_for(lambda: any(f.get("state") == "FINISHED" and f.get("walk_id") for f in feedback), 30, "walk FINISHED")
+        wait_until(lambda: any(f.get("state") == "FINISHED" and f.get("walk_id") for f in feedback), 30, "walk FINISHED")
         states = []
-        wait_for(lambda: (states.append(json.loads(state.get(timeout=5)[1].data)) or
+        wait_until(lambda: (states.append(json.loads(state.get(timeout=5)[1].data)) or
                           states[-1]["state"] == "FINISHED"), 20, "walk state FINISHED on the ROS topic")
         timing = gateway_status(client)["last_goal"]
         assert timing["ok"] and timing["walk_id"] >= 1, timing

@@ -1,8 +1,7 @@
 """NavigateToPose (and PlanFootsteps with ``execute``) through the real services under ``footstep up --ros2``: a ROS
 action client (tests/ros2/rospeer.py, rmw_zenoh's wire) sends goals, reads the feedback, cancels and preempts;
 step control's own feedback and the robot's feet say what the robot did. Timing tests are serial."""
-import os
-import re
+import functools
 import subprocess
 import threading
 import time
@@ -17,8 +16,10 @@ from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import open_session, session_options
 from services.ros2 import types, wire
 from services.terrain.sim_sensor import SimSensor
+from tests import polling
 from tests.procs import free_port, spawn, stop
 from tests.ros2.rospeer import ActionClient, RosPeer
+from tests.up_process import assert_none_outlived, start_up, started_pids, wait_running
 
 NS = "r2nav"
 DOMAIN = 9
@@ -82,18 +83,12 @@ def stack(tmp_path_factory):
     clients; yields (endpoint, session, peer, navigate client, plan client, robot, footstep client)."""
     tmp = tmp_path_factory.mktemp("up-nav")
     ep = f"tcp/127.0.0.1:{free_port()}"
-    proc = spawn(["-m", "common.apps.cli", "up", "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
-                  "--namespace", NS, "--log-dir", str(tmp / "logs")],
-                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    proc, lines = start_up("--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep, "--namespace", NS,
+                           "--log-dir", str(tmp / "logs"))
     session = peer = robot = sensors = None
     feeding = threading.Event()
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not any("Ctrl-C" in x for x in lines):
-            assert proc.poll() is None, "".join(lines)
-            time.sleep(0.2)
+        wait_running(proc, lines, 120)
         session = open_session(session_options(connect=ep, mode="client", namespace=NS))
         peer = RosPeer(session, DOMAIN)
         client = FootstepClient(session, NS)
@@ -120,12 +115,7 @@ def stack(tmp_path_factory):
             session.close()
         rc = stop(proc, timeout=30)
     assert rc == 0, "".join(lines[-40:])
-    for name, pid in {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) pid (\d+)", "".join(lines))}.items():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            continue
-        raise AssertionError(f"{name} (pid {pid}) outlived footstep up")
+    assert_none_outlived(started_pids("".join(lines)))
 
 
 def nav_goal(peer, x, y, yaw=0.0, frame="world", tree=""):
@@ -137,14 +127,8 @@ def ahead(robot, dx, dy=0.0):
     return c.x + dx, c.y + dy
 
 
-def wait_until(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = pred()
-        if got:
-            return got
-        time.sleep(0.02)
-    raise AssertionError(f"{what} not within {timeout} s")
+#: Polled every 20 ms: a step takes about 0.6 s, and the tests time what the robot does within one.
+wait_until = functools.partial(polling.wait_until, period=0.02)
 
 
 def at_goal(robot, x, y, tolerance=0.06):

@@ -21,10 +21,10 @@ from common.runtime.zenoh_session import open_session, session_options
 from services.ros2 import types, wire
 from services.ros2.tf_buffer import Transform
 from services.ros2.tf_listener import QOS_TF, QOS_TF_STATIC
+from tests.polling import wait_until
 from tests.procs import STATE_ROOT
 from tests.ros2.rospeer import RosPeer
 from tests.ros2.test_gateway_e2e import gateway_status as status
-from tests.ros2.test_gateway_e2e import wait_for
 
 NS = "r2tf"
 DOMAIN = 9
@@ -101,7 +101,7 @@ def map_of(client, send, what):
     for _ in range(3):
         send()
         time.sleep(0.4)
-    wait_for(lambda: client.request("terrain/status", {}, timeout=5.0).get("version", 0) > version, 30,
+    wait_until(lambda: client.request("terrain/status", {}, timeout=5.0).get("version", 0) > version, 30,
              f"the terrain fused the {what} clouds")
     time.sleep(2.0)  # the last of the three fused too
     xs, ys = np.meshgrid(np.arange(-0.4, 2.8, 0.05), np.arange(-1.0, 1.0, 0.05))
@@ -154,11 +154,11 @@ def test_clouds_with_unknown_or_too_old_tf_are_refused_and_counted(stack):
     put = peer.publisher("/points", types.POINTS, wire.QOS_SENSOR)
     before = status(client)
     put(peer.cloud(np.zeros((50, 3)), frame="camera_link"))
-    after = wait_for(lambda: (s := status(client))["cloud_refusals"].get("no TF", 0) >
+    after = wait_until(lambda: (s := status(client))["cloud_refusals"].get("no TF", 0) >
                      before["cloud_refusals"].get("no TF", 0) and s, 10, "a refused cloud")
     assert "camera_link" in after["last_cloud_refusal"] and "not in the TF tree" in after["last_cloud_refusal"]
     put(peer.cloud(np.zeros((50, 3)), frame="lidar_link", stamp_ns=time.time_ns() - 30 * 1_000_000_000))
-    after = wait_for(lambda: (s := status(client))["cloud_refusals"].get("TF too old", 0) >
+    after = wait_until(lambda: (s := status(client))["cloud_refusals"].get("TF too old", 0) >
                      before["cloud_refusals"].get("TF too old", 0) and s, 10, "a cloud too old for TF")
     assert "ros2/tf/cache_s" in after["last_cloud_refusal"]
     assert after["clouds"] == before["clouds"], "no refused cloud reaches the terrain"
@@ -178,7 +178,7 @@ def test_the_sole_frames_are_read_back_from_tf(stack):
             for ts in msg.transforms:
                 if ts.child_frame_id in ("l_sole", "r_sole", "base_footprint"):
                     got[ts.child_frame_id] = ts
-        wait_for(lambda: feet, 5, "robot/feet")
+        wait_until(lambda: feet, 5, "robot/feet")
     finally:
         sub.undeclare()
     assert set(got) == {"l_sole", "r_sole", "base_footprint"}

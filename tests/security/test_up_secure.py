@@ -1,10 +1,6 @@
 """``footstep up --secure DIR``: the router speaks TLS only and each service runs under its own certificate."""
 from __future__ import annotations
 
-import subprocess
-import threading
-import time
-
 import pytest
 import zenoh
 
@@ -12,8 +8,9 @@ from common.model.errors import ServiceError
 from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import SessionOptions, open_session
 from common.security import certs, zenoh_configs
-from tests.procs import free_port, spawn, stop
+from tests.procs import free_port, stop
 from tests.security.conftest import raw_client
+from tests.up_process import start_up, wait_running
 
 
 def test_up_secure_runs_every_service_under_its_identity(tmp_path):
@@ -21,18 +18,12 @@ def test_up_secure_runs_every_service_under_its_identity(tmp_path):
     certs.init(d)
     zenoh_configs.write_all(d, d.resolve())
     ep = f"tls/127.0.0.1:{free_port()}"
-    proc = spawn(["-m", "common.apps.cli", "up", "--secure", str(d), "--listen", ep, "--namespace", "footstep",
-                  "--state-dir", str(tmp_path / "state")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                 text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    proc, lines = start_up("--secure", str(d), "--listen", ep, "--namespace", "footstep",
+                           "--state-dir", str(tmp_path / "state"))
     sessions = []
     try:
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and not any("Ctrl-C" in x for x in lines):
-            assert proc.poll() is None, "".join(lines)
-            time.sleep(0.2)
-        assert "up: params, terrain, planner, step_control" in "".join(lines), "".join(lines)
+        text = wait_running(proc, lines, 90)
+        assert "up: params, terrain, planner, step_control" in text, text
 
         with pytest.raises(zenoh.ZError):  # the loopback default (plain TCP, no certificate) is not let in
             raw_client(ep.replace("tls/", "tcp/"), None)

@@ -3,7 +3,6 @@ certificate maps, plans and walks through it, and nobody else gets anything of t
 from __future__ import annotations
 
 import subprocess
-import threading
 import time
 
 import pytest
@@ -17,6 +16,7 @@ from tests.procs import free_port, spawn, stop
 from tests.ros2.rospeer import ActionClient, RosPeer
 from tests.ros2.test_gateway_e2e import feed_scans
 from tests.security.conftest import raw_client
+from tests.up_process import start_up, wait_running
 
 DOMAIN = 5
 NS = "footstep"
@@ -32,19 +32,13 @@ def test_up_secure_ros2_serves_ros_nodes_only(tmp_path):
     ep = f"tls/127.0.0.1:{free_port()}"
     certs.init(d)
     zenoh_configs.write_all(d, d.resolve(), listen=[ep], connect=[ep], ros2_domains=[DOMAIN])
-    proc = spawn(["-m", "common.apps.cli", "up", "--secure", str(d), "--ros2", "--ros2-domain", str(DOMAIN),
-                  "--listen", ep, "--namespace", NS, "--state-dir", str(tmp_path / "state")],
-                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    proc, lines = start_up("--secure", str(d), "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
+                           "--namespace", NS, "--state-dir", str(tmp_path / "state"))
     sessions: list[zenoh.Session] = []
     peer = None
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not any("Ctrl-C" in x for x in lines):
-            assert proc.poll() is None, "".join(lines)
-            time.sleep(0.2)
-        assert "up: params, terrain, planner, step_control, ros2" in "".join(lines), "".join(lines)
+        text = wait_running(proc, lines, 120)
+        assert "up: params, terrain, planner, step_control, ros2" in text, text
 
         def session(identity: str) -> zenoh.Session:
             s = open_session(SessionOptions(connect=[ep], zenoh_config=str(d / f"{identity}.json5")))
