@@ -12,7 +12,7 @@ from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.state_machine import StepExecutor
 from tests.procs import spawn, stop, wait_alive
-from tests.step_control.sc_helpers import call
+from tests.step_control.sc_helpers import call, closed_after
 
 _ns = itertools.count()
 
@@ -89,42 +89,23 @@ class ServiceProc:
 
 @pytest.fixture
 def step_control(router, tmp_path):
-    made: list[ServiceProc] = []
-
     def make(*extra: str, journal=None) -> ServiceProc:
-        sp = ServiceProc(router, tmp_path, list(extra), f"sc{next(_ns)}/footstep", journal)
-        made.append(sp)
-        return sp
-    yield make
-    for sp in made:
-        sp.close()
+        return ServiceProc(router, tmp_path, list(extra), f"sc{next(_ns)}/footstep", journal)
+    yield from closed_after(make)
 
 
 @pytest.fixture
 def executors():
     """In-process StepExecutors on a given controller, closed after the test."""
-    made = []
-
     def make(controller: StepControllerPlugin, params: ExecutorParams, **kw) -> StepExecutor:
         ex = StepExecutor(params, **kw)
         ex.set_controller(controller)
-        made.append(ex)
         return ex
-    yield make
-    for ex in made:
-        ex.close()
+    yield from closed_after(make)
 
 
 @pytest.fixture
 def link_factory():
     """In-process navigation links (tests/step_control/test_navigation_loop.InProcessLink), closed after the test."""
     from tests.step_control.test_navigation_loop import InProcessLink
-    made = []
-
-    def make(**kw):
-        link = InProcessLink(**kw)
-        made.append(link)
-        return link
-    yield make
-    for link in made:
-        link.close()
+    yield from closed_after(InProcessLink)

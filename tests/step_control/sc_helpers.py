@@ -1,9 +1,14 @@
 """Test helpers for the step controller: straight-walk plans with alternating legs."""
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from common.pluginlib.params import ParameterSet
 from services.step_control.controller_plugins import SimulatedWalkingController
+
+T = TypeVar("T")
 
 STRIDE = 0.25
 SEPARATION = 0.22
@@ -52,3 +57,16 @@ def call(session, key: str, request, timeout: float = 5.0, raw: bytes | None = N
     except Exception:
         import json
         return False, json.loads(body)
+
+
+def closed_after(make: Callable[..., T]) -> Iterator[Callable[..., T]]:
+    """A fixture body: yields a factory that keeps what ``make`` builds, and closes each after the test."""
+    made: list[Any] = []
+
+    def keep(*args: Any, **kwargs: Any) -> T:
+        thing = make(*args, **kwargs)
+        made.append(thing)
+        return thing
+    yield keep
+    for thing in made:
+        thing.close()

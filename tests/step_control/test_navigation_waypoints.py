@@ -10,6 +10,7 @@ import pytest
 from common.model.messages import Pose
 from common.walking.navigation_link import NavigationSettings
 from common.walking.walk_driver import Navigator
+from common.walking.walk_report import NavigationReport
 from common.walking.waypoints import Waypoints, waypoint_poses
 from tests.e2e.test_perturbed_unreachable import DiagnosingLink
 from tests.step_control import test_navigation_loop
@@ -32,17 +33,23 @@ def test_an_anchored_waypoint_sends_replans_past_it_only_from_its_step_on():
     assert w.leg_for() == 0 and w.min_pivot() == -1
 
 
-def test_a_walk_through_two_waypoints_passes_both_in_one_walk():
-    link = InProcessLink(speed=0.2)
+def _walk_through(link: InProcessLink, via: list[tuple[float, float]], goal: Pose) -> tuple[NavigationReport, str]:
+    """A walk of ``link``'s robot to ``goal`` through the waypoints ``via`` (link closed after), asserted to reach
+    the goal; its report and what the navigation said."""
     lines: list[str] = []
-    goal = Pose.from_xyz_rpy(4.0, 0.0, 0.0)
-    via = waypoint_poses([(1.5, 0.4), (3.0, -0.3)], goal)
     try:
-        rep = Navigator(link, NavigationSettings(timeout=120), say=lines.append).walk_to(goal, waypoints=via)
+        rep = Navigator(link, NavigationSettings(timeout=120), say=lines.append).walk_to(
+            goal, waypoints=waypoint_poses(via, goal))
     finally:
         link.close()
     text = "\n".join(lines)
     assert rep.reached and rep.goal_error_m <= 0.05, text
+    return rep, text
+
+
+def test_a_walk_through_two_waypoints_passes_both_in_one_walk():
+    link = InProcessLink(speed=0.2)
+    rep, text = _walk_through(link, [(1.5, 0.4), (3.0, -0.3)], Pose.from_xyz_rpy(4.0, 0.0, 0.0))
     assert rep.waypoints == {"done": [0, 1], "remaining": [], "missed": []}, text
     assert rep.walks == 1 and rep.waits == 0, text  # through both without stopping
     assert link.reports[-1]["waypoints"]["done"] == [0, 1]
@@ -50,16 +57,7 @@ def test_a_walk_through_two_waypoints_passes_both_in_one_walk():
 
 def test_a_waypoint_in_a_closed_pen_is_missed_with_its_reason_and_the_walk_goes_on(monkeypatch):
     monkeypatch.setattr(test_navigation_loop, "SIGHT", 2.6)  # the pen's far wall is mapped from before it
-    link = DiagnosingLink(speed=0.2)
-    lines: list[str] = []
-    goal = Pose.from_xyz_rpy(1.7, -0.3, 0.0)
-    via = waypoint_poses([(1.0, 0.3), (3.0, 0.0)], goal)
-    try:
-        rep = Navigator(link, NavigationSettings(timeout=120), say=lines.append).walk_to(goal, waypoints=via)
-    finally:
-        link.close()
-    text = "\n".join(lines)
-    assert rep.reached and rep.goal_error_m <= 0.05, text
+    rep, text = _walk_through(DiagnosingLink(speed=0.2), [(1.0, 0.3), (3.0, 0.0)], Pose.from_xyz_rpy(1.7, -0.3, 0.0))
     w = rep.waypoints
     assert w["done"] == [0] and w["remaining"] == [] and [m["index"] for m in w["missed"]] == [1], text
     assert w["missed"][0]["reason_code"] == "ENCLOSED" and w["missed"][0]["reason"], text

@@ -121,11 +121,17 @@ def test_soft_stop_finishes_current_step(run):
     assert fb.stopped and fb.last_performed == executing and sim.executed[-1] == executing
 
 
-def test_stop_while_paused_finishes(run):
+def _paused(run, steps: int):
+    """A slow executor paused in a walk of ``steps`` straight steps."""
     ex, _, _ = run(speed=0.1)
-    ex.execute(straight_plan(10))
+    ex.execute(straight_plan(steps))
     ex.pause()
     ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    return ex
+
+
+def test_stop_while_paused_finishes(run):
+    ex = _paused(run, 10)
     ex.stop()
     assert ex.state == State.FINISHED and ex.feedback().stopped
 
@@ -177,10 +183,7 @@ def test_continuous_walking_update_while_active(run):
 
 
 def test_refused_update_leaves_walk_untouched(run):
-    ex, _, _ = run(speed=0.1)
-    ex.execute(straight_plan(8))
-    ex.pause()
-    ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    ex = _paused(run, 8)
     before = [s.to_dict() for s in ex.queued_steps()]
     fc = ex.feedback().first_changeable
     bad_leg = "right" if fc % 2 == 0 else "left"
@@ -249,10 +252,7 @@ def test_journal_stays_bounded_and_recovers_after_compaction(tmp_path):
 
 
 def test_emergency_stop_while_paused_fails_the_walk(run):
-    ex, _, _ = run(speed=0.1)
-    ex.execute(straight_plan(6))
-    ex.pause()
-    ex.wait_for(lambda f: f.state == "PAUSED", 5)
+    ex = _paused(run, 6)
     ex.emergency_stop()
     assert ex.state == State.FAILED and ex.feedback().error_code == "CANCELLED"
 
