@@ -3,8 +3,10 @@ replan stitched, and step control's feedback carries the navigation's progress; 
 passes both in order."""
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
+from collections.abc import Iterator
 
 import pytest
 
@@ -24,9 +26,9 @@ def stack():
         yield up
 
 
-@pytest.mark.timeout(180)
-def test_walks_the_mixed_course_to_a_goal_it_could_not_see(stack):
-    launcher, session = stack
+@contextlib.contextmanager
+def _navigation_progress(session) -> Iterator[list[dict]]:
+    """The navigation progress that step control's feedback carries, recorded while the block runs."""
     seen: list[dict] = []
 
     def on_fb(s):
@@ -35,15 +37,22 @@ def test_walks_the_mixed_course_to_a_goal_it_could_not_see(stack):
             seen.append(fb["navigation"])
 
     sub = session.declare_subscriber("navtest/step_control/feedback", on_fb)
-    lines: list[str] = []
     try:
+        yield seen
+    finally:
+        sub.undeclare()
+
+
+@pytest.mark.timeout(180)
+def test_walks_the_mixed_course_to_a_goal_it_could_not_see(stack):
+    launcher, session = stack
+    lines: list[str] = []
+    with _navigation_progress(session) as seen:
         rep = walk_to(session, "navtest", Pose.from_xyz_rpy(5.0, 0.0, 0.0), settings=NavigationSettings(timeout=120),
                       say=lines.append, stop=threading.Event())
         deadline = time.monotonic() + 3.0
         while time.monotonic() < deadline and not (seen and seen[-1]["state"] == "REACHED"):
             time.sleep(0.05)
-    finally:
-        sub.undeclare()
     text = "\n".join(lines)
     assert rep.reached and rep.goal_error_m <= 0.05, text
     assert "short of the goal" in lines[0] or any("short of the goal" in line for line in lines), \
@@ -58,23 +67,14 @@ def test_walks_the_mixed_course_to_a_goal_it_could_not_see(stack):
 @pytest.mark.timeout(180)
 def test_a_walk_through_two_waypoints_passes_both_and_ends_at_the_goal(stack):
     launcher, session = stack
-    seen: list[dict] = []
-
-    def on_fb(s):
-        fb, _ = codec.decode(s.payload.to_bytes(), str(s.encoding))
-        if (fb.get("navigation") or {}).get("waypoints"):
-            seen.append(fb["navigation"]["waypoints"])
-
-    sub = session.declare_subscriber("navtest/step_control/feedback", on_fb)
     lines: list[str] = []
-    try:
+    with _navigation_progress(session) as progress:
         here = _feet(session).center()
         goal = Pose.from_xyz_rpy(here.x + 2.4, here.y, 0.0)
         via = waypoint_poses([(here.x + 0.8, here.y + 0.5), (here.x + 1.6, here.y - 0.4)], goal)
         rep = walk_to(session, "navtest", goal, settings=NavigationSettings(timeout=120), say=lines.append,
                       stop=threading.Event(), waypoints=via)
-    finally:
-        sub.undeclare()
+    seen = [p["waypoints"] for p in progress if p.get("waypoints")]
     text = "\n".join(lines)
     assert rep.reached and rep.goal_error_m <= 0.05, text
     assert rep.waypoints == {"done": [0, 1], "remaining": [], "missed": []}, text
