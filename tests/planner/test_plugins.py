@@ -11,6 +11,7 @@ from common.model.geometry import wrap_angle
 from common.model.messages import Feet, Foot, Pose, Step, StepPlan
 from common.pluginlib.plugins import PluginError
 from common.sim.worlds import World, box, ground, rasterize, step
+from common.terrain.terrain_map import ElevationMap
 from services.planner.core.plugin_types import OccupancyGrid, PlanningContext, PlanningFailure, Robot
 from services.planner.core.state import LEFT, RIGHT, FootPose, Lattice, StepBatch
 from services.planner.plugins import (
@@ -35,6 +36,11 @@ def make_ctx(params, terrain=None, mode="3d", goal=(3.0, 0.0, 0.0), occupancy=No
     lat = Lattice.covering(0.02, 32, (-1.0, 4.0), (-1.5, 1.5))
     return PlanningContext(params=ps, robot=Robot.from_params(ps), mode=mode, terrain=terrain, lattice=lat,
                            start=start, goal=goal_feet, goal_poses=gp, occupancy=occupancy or {})
+
+
+def terrain_of(world: World) -> ElevationMap:
+    """``world`` rasterized at 2 cm over make_ctx's lattice window (x -1..4 m, y -1.5..1.5 m)."""
+    return rasterize(world, 0.02, (-1.0, 4.0), (-1.5, 1.5))
 
 
 def batch_of(steps, leg=LEFT, stance=None, before=None, z=None, roll=None, pitch=None, support=None):
@@ -152,7 +158,7 @@ def test_euclidean_and_step_cost_heuristics(params):
 
 def test_informed_heuristic_bounds_travel_and_detects_a_disconnected_goal(params):
     x, y = np.array([0.5]), np.array([0.11])
-    flat_ctx = make_ctx(params, rasterize(World([ground()]), 0.02, (-1.0, 4.0), (-1.5, 1.5)))
+    flat_ctx = make_ctx(params, terrain_of(World([ground()])))
     h_flat = configured(informed_heuristic.InformedHeuristic, params)
     h_flat.prepare(flat_ctx)
     straight = h_flat.estimate(flat_ctx, LEFT, x, y, np.zeros(1), np.zeros(1), FootPose(RIGHT, 0.5, -0.11))
@@ -161,7 +167,7 @@ def test_informed_heuristic_bounds_travel_and_detects_a_disconnected_goal(params
     assert travel + 0.1 * 6 <= straight[0] <= travel + 0.1 * 14
     assert h_flat.admissible(flat_ctx) is False  # no planner: the step set and cost bound were not declared
     cliff = World([ground(), step(2.0, 4.5, 0.6, (-3.0, 3.0))])
-    cctx = make_ctx(params, rasterize(cliff, 0.02, (-1.0, 4.0), (-1.5, 1.5)))
+    cctx = make_ctx(params, terrain_of(cliff))
     with pytest.raises(PlanningFailure) as err:
         configured(informed_heuristic.InformedHeuristic, params).prepare(cctx)
     assert err.value.code == ErrorCode.NO_SOLUTION
@@ -188,8 +194,7 @@ def test_foot_and_cell_collision_checks(params):
 
 def test_upper_body_check_against_terrain_and_grid(params):
     pillar = World([ground(), box((1.0, 0.7, 0.75), (0.2, 0.2, 1.5))])
-    terrain = rasterize(pillar, 0.02, (-1.0, 4.0), (-1.5, 1.5))
-    ctx = make_ctx(params, terrain)
+    ctx = make_ctx(params, terrain_of(pillar))
     ub = configured(collision.UpperBodyCollisionCheck, params)
     ub.prepare(ctx)
     near = batch_of([(0.0, 0.22, 0.0)], stance=FootPose(RIGHT, 1.0, 0.0))
@@ -206,8 +211,7 @@ def test_upper_body_check_against_terrain_and_grid(params):
 
 def test_swing_height_clears_the_block_between_footholds(params):
     hurdle = World([ground(), box((1.0, 0.0, 0.1), (0.1, 2.0, 0.2))])
-    terrain = rasterize(hurdle, 0.02, (-1.0, 4.0), (-1.5, 1.5))
-    ctx = make_ctx(params, terrain)
+    ctx = make_ctx(params, terrain_of(hurdle))
     pp = configured(post_process.StepDynamicsPostProcess, params)
     pp.prepare(ctx)
     stance = FootPose(RIGHT, 1.0, -0.11)
@@ -223,7 +227,7 @@ def test_swing_height_clears_the_block_between_footholds(params):
     assert over.steps[0].swing_height >= 0.2 + pp.margin - 1e-6
     assert short.steps[0].swing_height == pytest.approx(pp.swing)
     tall = World([ground(), box((1.0, 0.0, 0.3), (0.1, 2.0, 0.6))])
-    tctx = make_ctx(params, rasterize(tall, 0.02, (-1.0, 4.0), (-1.5, 1.5)))
+    tctx = make_ctx(params, terrain_of(tall))
     pp.prepare(tctx)
     b2 = batch_of([(0.3, 0.11, 0.0)], stance=stance, before=FootPose(LEFT, 0.7, 0.11))
     assert not pp.process_batch(tctx, b2)[0]
@@ -252,7 +256,7 @@ def test_step_plan_msg_plugins_fill_robot_data(params):
 
 def test_terrain_model_places_feet_and_reports_unknown_apart(params):
     world = World([ground(), step(1.0, 3.0, 0.1, (-2.0, 2.0))])
-    terrain = rasterize(world, 0.02, (-1.0, 4.0), (-1.5, 1.5))
+    terrain = terrain_of(world)
     terrain.height[:, :60] = np.nan  # x < 0.2 unknown
     ctx = make_ctx(params, terrain)
     tm = configured(terrain_model.ElevationTerrainModel, params)
@@ -267,8 +271,7 @@ def test_terrain_model_places_feet_and_reports_unknown_apart(params):
 
 def test_soles_over_an_edge_are_resampled_finely(params):
     world = World([ground(), step(1.0, 3.0, 0.1, (-2.0, 2.0))])
-    terrain = rasterize(world, 0.02, (-1.0, 4.0), (-1.5, 1.5))
-    ctx = make_ctx(params, terrain)
+    ctx = make_ctx(params, terrain_of(world))
     coarse = configured(terrain_model.ElevationTerrainModel, params,
                         override={"foot_contact_support": {"refine_samples": []}})
     fine = configured(terrain_model.ElevationTerrainModel, params)
@@ -280,8 +283,7 @@ def test_soles_over_an_edge_are_resampled_finely(params):
 
 
 def test_soles_settle_on_small_bumps_but_not_on_obstacles(params):
-    ctx_for = lambda h: make_ctx(params, rasterize(World([ground(), box((1.1, 0.0, h / 2), (0.04, 0.04, h))]),
-                                                   0.02, (-1.0, 4.0), (-1.5, 1.5)))
+    ctx_for = lambda h: make_ctx(params, terrain_of(World([ground(), box((1.1, 0.0, h / 2), (0.04, 0.04, h))])))
     tm = configured(terrain_model.ElevationTerrainModel, params)
     rigid = configured(terrain_model.ElevationTerrainModel, params,
                        override={"foot_contact_support": {"max_settle": 0.0}})
@@ -308,7 +310,7 @@ def test_third_party_plugin_from_a_plugin_set_needs_no_planner_change(params, tm
     p = Planner()
     p.load(params["default"].merged({"plugin_set": "no_right_turns"}))
     start = Feet.from_pose(Pose.from_xyz_rpy(0, 0, 0), 0.22)
-    flat = rasterize(World([ground()]), 0.02, (-1.0, 4.0), (-1.5, 1.5))
+    flat = terrain_of(World([ground()]))
     res = p.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.0, 0.0, 0.0), start=start), flat)
     assert res.ok
     from tests.planner.validity import feet_sequence
