@@ -7,7 +7,7 @@ import numpy as np
 
 from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
-from services.planner.core.plugin_types import CollisionCheckPlugin, PlanningContext
+from services.planner.core.plugin_types import CollisionCheckPlugin, OccupancyGrid, PlanningContext
 from services.planner.core.state import StepBatch
 from services.planner.plugins import collision_kernel
 
@@ -34,7 +34,26 @@ def boxes_clear_reference(terrain: Any, cx: np.ndarray, cy: np.ndarray, yaw: np.
         return ~(h > np.asarray(limit)[:, None]).any(axis=1)
 
 
-class FootCollisionCheck(CollisionCheckPlugin):
+class _FootGridCheck:
+    """What the checks of the landing foot against the foot-level occupancy grid share: every step is free
+    without one, and where the swing started does not matter (a mixin, so a plugin's described types stay its
+    own)."""
+
+    def reads_swing_start(self, ctx: PlanningContext) -> bool:
+        return False
+
+    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        grid = ctx.occupancy.get("foot")
+        if grid is None:
+            return np.ones(len(batch), bool)
+        return self.free_on(grid, batch)
+
+    def free_on(self, grid: OccupancyGrid, batch: StepBatch) -> np.ndarray:
+        """(N,) bool: each step of ``batch`` is clear of ``grid``."""
+        raise NotImplementedError
+
+
+class FootCollisionCheck(_FootGridCheck, CollisionCheckPlugin):
     """The sole rectangle must not touch an occupied cell of the foot-level grid (no grid: free).
 
     Compiled search: restated in ``search/fused_expand._grids_clear``; a change to this rule goes there too.
@@ -46,19 +65,13 @@ class FootCollisionCheck(CollisionCheckPlugin):
         self.size = (params.get_float("foot/size/x", 0.26), params.get_float("foot/size/y", 0.14))
         self.outside = bool(self.setting(params, "outside_occupied", False))
 
-    def reads_swing_start(self, ctx: PlanningContext) -> bool:
-        return False
-
-    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
-        grid = ctx.occupancy.get("foot")
-        if grid is None:
-            return np.ones(len(batch), bool)
+    def free_on(self, grid: OccupancyGrid, batch: StepBatch) -> np.ndarray:
         px, py = rectangle_samples(batch.x, batch.y, batch.yaw, self.size, grid.resolution)
         hit = grid.occupied_at(px.ravel(), py.ravel(), self.outside).reshape(px.shape)
         return ~hit.any(axis=1)
 
 
-class OccupancyGridCollisionCheck(CollisionCheckPlugin):
+class OccupancyGridCollisionCheck(_FootGridCheck, CollisionCheckPlugin):
     """The original's grid-map check: the cell under the foot centre is free; outside the grid is not.
 
     Compiled search: restated in ``search/fused_expand._grids_clear``; a change to this rule goes there too.
@@ -66,13 +79,7 @@ class OccupancyGridCollisionCheck(CollisionCheckPlugin):
 
     lookup_name = "occupancy_grid_collision_check"
 
-    def reads_swing_start(self, ctx: PlanningContext) -> bool:
-        return False
-
-    def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
-        grid = ctx.occupancy.get("foot")
-        if grid is None:
-            return np.ones(len(batch), bool)
+    def free_on(self, grid: OccupancyGrid, batch: StepBatch) -> np.ndarray:
         return ~grid.occupied_at(batch.x, batch.y, True)
 
 
