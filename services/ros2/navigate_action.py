@@ -99,16 +99,7 @@ class NavigateToPoseGoals:
         if why is not None:  # ComputePathToPose's GOAL_OUTSIDE_MAP: the goal cannot be planned to at all
             return ABORTED, self.result(GOAL_OUTSIDE_MAP, f"INVALID_GOAL: {why}")
         walk = self.walker.start(goal)
-        last = 0.0
-        while not walk.done.wait(0.02):
-            if cancel.is_set():
-                walk.stop(WALK_CANCELED)
-                break
-            if time.monotonic() - last >= FEEDBACK_PERIOD:
-                last = time.monotonic()
-                feedback(self.feedback(walk, goal, started))
-        walk.done.wait(3.0)
-        out = walk.outcome
+        out = walk.follow(cancel, lambda: feedback(self.feedback(walk, goal, started)), FEEDBACK_PERIOD, 0.02)
         if out is not None and not out.reached and out.state != WALK_CANCELED:
             feedback(self.feedback(walk, goal, started))
         return self.ending(out)

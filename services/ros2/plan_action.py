@@ -80,16 +80,8 @@ class PlanFootstepsGoals:
               started: float) -> tuple[int, Any]:
         goal = request.goal if isinstance(request.goal, Pose) else request.goal.center()
         walk = self.walker.start(goal, request.waypoints)
-        last = 0.0
-        while not walk.done.wait(0.05):
-            if cancel.is_set():
-                walk.stop(WALK_CANCELED)
-                break
-            if time.monotonic() - last >= FEEDBACK_PERIOD:
-                last = time.monotonic()
-                feedback(self.tr.action_feedback({}, last - started))
-        walk.done.wait(3.0)
-        out = walk.outcome
+        out = walk.follow(cancel, lambda: feedback(self.tr.action_feedback({}, time.monotonic() - started)),
+                          FEEDBACK_PERIOD, 0.05)
         if out is None:
             return ABORTED, self.tr.action_result(walk.last_result, ("INTERNAL", "the navigation did not end"),
                                                   walk.walk_id)

@@ -291,6 +291,20 @@ class Walk:
         self._thread.join(STOP_JOIN if wait else 0.5)
         return at
 
+    def follow(self, cancel: threading.Event, tick: Callable[[], None], period: float, poll: float) -> WalkOutcome | None:
+        """Wait for the walk to end as an action goal does: stopped (CANCELED) once ``cancel`` is set, ``tick()``
+        every ``period`` s meanwhile (checked every ``poll`` s), then up to STOP_JOIN s for its outcome."""
+        last = 0.0
+        while not self.done.wait(poll):
+            if cancel.is_set():
+                self.stop(CANCELED)
+                break
+            if time.monotonic() - last >= period:
+                last = time.monotonic()
+                tick()
+        self.done.wait(STOP_JOIN)
+        return self.outcome
+
     def wait_first(self, timeout: float) -> bool:
         """Wait until step control took the first plan or the navigation ended; True if a plan was taken."""
         self.first.wait(timeout)
