@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
+from common.runtime.service_main import serve
 from common.runtime.zenoh_session import add_session_args
 
 
@@ -22,11 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s planner %(levelname)s %(message)s")
-    from services.planner.service import PlannerService
-    PlannerService(args).run()
-    return 0
+    return serve("planner", build_parser(), "services.planner.service:PlannerService", argv)
 
 
 if __name__ == "__main__":
