@@ -12,6 +12,18 @@ NORMAL_SCALE = 32767.0
 
 
 @nb.njit(**_OPTS)
+def _span(tile, ts, n):
+    """How many of a tile's ``ts`` rows (or columns) lie within a map ``n`` cells long: the last tile's are cut."""
+    return max(0, min(ts, n - tile * ts))
+
+
+@nb.njit(**_OPTS)
+def _sent(r, c, since, only_known, height, cell_version):
+    """Whether cell (r, c) goes in the update: changed after version ``since`` (and known, with ``only_known``)."""
+    return cell_version[r, c] > since and (not only_known or math.isfinite(height[r, c]))
+
+
+@nb.njit(**_OPTS)
 def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_version, step):
     """The changed cells of tiles (tr, tc) in update order: (counts, mask bytes, base, q, qn, sigma, stamps,
     wide): `wide` flags the tiles whose heights span more than int16 steps (the caller coarsens their step).
@@ -22,15 +34,10 @@ def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_
     nbytes = (ts * ts + 7) // 8
     counts = np.zeros(nt, np.int64)
     for t in range(nt):
-        for i in range(ts):
+        for i in range(_span(tr[t], ts, h)):
             r = tr[t] * ts + i
-            if r >= h:
-                break
-            for j in range(ts):
-                c = tc[t] * ts + j
-                if c >= w:
-                    break
-                if cell_version[r, c] > since and (not only_known or math.isfinite(height[r, c])):
+            for j in range(_span(tc[t], ts, w)):
+                if _sent(r, tc[t] * ts + j, since, only_known, height, cell_version):
                     counts[t] += 1
     n = counts.sum()
     mask = np.zeros((nt, nbytes), np.uint8)
@@ -46,17 +53,13 @@ def gather(tr, tc, ts, since, only_known, height, normal, variance, stamp, cell_
     for t in range(nt):
         lo, hi = np.iinfo(np.int64).max, np.iinfo(np.int64).min
         start = at
-        for i in range(ts):
+        for i in range(_span(tr[t], ts, h)):
             r = tr[t] * ts + i
-            if r >= h:
-                break
-            for j in range(ts):
+            for j in range(_span(tc[t], ts, w)):
                 c = tc[t] * ts + j
-                if c >= w:
-                    break
-                hv = height[r, c]
-                if not (cell_version[r, c] > since and (not only_known or math.isfinite(hv))):
+                if not _sent(r, c, since, only_known, height, cell_version):
                     continue
+                hv = height[r, c]
                 k = i * ts + j
                 mask[t, k >> 3] |= np.uint8(128 >> (k & 7))
                 known[at] = math.isfinite(hv)
