@@ -223,8 +223,12 @@ class Observer:
 
     @staticmethod
     def _decode(sample: Any) -> Any:
+        """The sample's message; None for one that does not decode (a torn or foreign sample is ignored)."""
         from common.model import codec
-        return codec.decode(sample.payload.to_bytes(), str(sample.encoding))[0]
+        try:
+            return codec.decode(sample.payload.to_bytes(), str(sample.encoding))[0]
+        except Exception:
+            return None
 
     def _on_feet(self, sample: Any) -> None:
         try:
@@ -237,18 +241,14 @@ class Observer:
             self.feet.append((time.monotonic(), feet))
 
     def _on_feedback(self, sample: Any) -> None:
-        try:
-            fb = self._decode(sample)
-        except Exception:
-            return
+        fb = self._decode(sample)
         if isinstance(fb, dict):
             with self._lock:
                 self.feedback.append((time.monotonic(), fb))
 
     def _on_navigation(self, sample: Any) -> None:
-        try:
-            progress = self._decode(sample)
-        except Exception:
+        progress = self._decode(sample)
+        if progress is None:
             return
         now = time.monotonic()
         with self._lock:
