@@ -91,7 +91,7 @@ def service(runs: int) -> list[float]:
     """Round-trip seconds of the pen's body path query through a router, the terrain service and the planner."""
     from common.runtime.client import FootstepClient
     from services.terrain.map_store import save_map
-    from tests.procs import Router, spawn, stop, wait_alive
+    from tests.procs import Router, spawn, stop_stack, wait_alive
     state = Path(tempfile.mkdtemp(prefix="body-path-bench-"))
     save_map(rasterize(make_world("pen_goal"), 0.02, (-4.0, 12.0), (-6.0, 6.0)), state / "map.fmap")
     router = Router()
@@ -117,10 +117,7 @@ def service(runs: int) -> list[float]:
             assert reply["reason_code"] == "ENCLOSED", reply
         return times
     finally:
-        session.close()
-        for p in procs:
-            stop(p)
-        router.stop()
+        stop_stack(session, procs, router)
 
 
 def main() -> None:

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.ros2_gateway import ros_peer_on_flat
 from common.runtime.client import FootstepClient
-from tests.procs import Router, spawn, stop, wait_alive
+from tests.procs import Router, spawn, stop_stack, wait_alive
 
 NS = "bench_badgoal"
 DOMAIN = 12
@@ -101,10 +101,7 @@ def run(goal_action: str, ahead: float, gap: float, timeout: float, bad: tuple[f
     finally:
         for sub in subs:
             sub.undeclare()
-        session.close()
-        for p in procs.values():
-            stop(p)
-        router.stop()
+        stop_stack(session, procs.values(), router)
 
 
 def main() -> int:

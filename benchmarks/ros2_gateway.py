@@ -36,7 +36,7 @@ from common.runtime.client import FootstepClient
 from services.ros2 import types, wire
 from services.ros2.gateway import GatewayConfig, Translator
 from services.terrain.sim_sensor import SimSensor
-from tests.procs import Router, spawn, stop, wait_alive
+from tests.procs import Router, spawn, stop_stack, wait_alive
 from tests.ros2.rospeer import RosMessages, RosPeer
 
 NS = "bench_ros2"
@@ -155,10 +155,7 @@ def bench_live(runs: int, seconds: float) -> dict:
                 "goal_direct_plan_round_trip_ms": summary(direct, 3),
                 "goal_overhead_ms": round(statistics.median(e2e) - statistics.median(direct), 1)}
     finally:
-        session.close()
-        for p in procs.values():
-            stop(p)
-        router.stop()
+        stop_stack(session, procs.values(), router)
 
 
 def main() -> int:

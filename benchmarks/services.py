@@ -29,7 +29,7 @@ from benchmarks.stats import p95
 from common.apps.params_cli import AppliedReports
 from common.model.messages import Feet, Pose, StepPlanRequest
 from common.runtime.client import FootstepClient
-from tests.procs import Router, spawn, stop, wait_alive
+from tests.procs import Router, spawn, stop, stop_stack, wait_alive
 from tests.reliability.load import concurrent_plans
 
 NS = "bench"
@@ -176,10 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         reports.close()
         load = concurrent_plans(client, plan_request((1.0, 0.0, 0.0)) | {"max_planning_time": 2.0}, args.load)
     finally:
-        session.close()
-        for p in procs:
-            stop(p)
-        router.stop()
+        stop_stack(session, procs, router)
     out = {"zenoh_overhead_ms": {"median": statistics.median(overhead), "p95": p95(overhead)},
            "activate_to_plan_ms": {"median": statistics.median(swaps), "p95": p95(swaps)}, "load": load,
            "activate_to_applied_ms": {"median": statistics.median(confirmed) if confirmed else None,

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import zenoh
@@ -81,6 +82,15 @@ class Router:
 
     def stop(self) -> None:
         stop(self.proc)
+
+
+def stop_stack(session: zenoh.Session, procs: Iterable[subprocess.Popen], router: Router) -> None:
+    """Tear a service stack down in the order that lets each part go cleanly: the client session, the services,
+    then the router they connect through."""
+    session.close()
+    for proc in procs:
+        stop(proc)
+    router.stop()
 
 
 def wait_alive(session: zenoh.Session, key: str, timeout: float = 20.0) -> None:
