@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from common.apps.launcher import Launcher, last_error_line
+from common.apps.launcher import Child, Launcher, last_error_line
 from tests.procs import free_port, spawn, stop
 
 pytestmark = pytest.mark.timeout(150)
@@ -31,17 +31,24 @@ def test_last_error_line_is_the_exception_line():
     assert last_error_line(["all fine"]) is None
 
 
-def test_crash_loop_backs_off_and_names_the_last_error():
-    said: list[tuple[float, str]] = []
-    la = Launcher("bo", "tcp/127.0.0.1:1", say=lambda m: said.append((time.monotonic(), m)))
+def _restarts(la: Launcher, name: str, code: str, starts: int) -> Child:
+    """Run ``python -c CODE`` under the launcher until it was started ``starts`` times (12 s at most), then stop
+    the launcher; the child, with its start times."""
     try:
-        child = la.add("crasher", ["-c", CRASH])
+        child = la.add(name, ["-c", code])
         la.watch()
         deadline = time.monotonic() + 12
-        while len(child.spawned_at) < 6 and time.monotonic() < deadline:
+        while len(child.spawned_at) < starts and time.monotonic() < deadline:
             time.sleep(0.05)
     finally:
         la.stop()
+    return child
+
+
+def test_crash_loop_backs_off_and_names_the_last_error():
+    said: list[tuple[float, str]] = []
+    la = Launcher("bo", "tcp/127.0.0.1:1", say=lambda m: said.append((time.monotonic(), m)))
+    child = _restarts(la, "crasher", CRASH, 6)
     starts = child.spawned_at
     gaps = [b - a for a, b in zip(starts, starts[1:])]
     print("spawn times:", [round(t - starts[0], 2) for t in starts], "gaps:", [round(g, 2) for g in gaps])
@@ -58,14 +65,7 @@ def test_backoff_resets_after_a_healthy_run():
     said: list[str] = []
     la = Launcher("bo2", "tcp/127.0.0.1:1", say=said.append)
     la.healthy_after = 0.5
-    try:
-        child = la.add("flaky", ["-c", "import time, sys; time.sleep(0.8); sys.exit(1)"])
-        la.watch()
-        deadline = time.monotonic() + 12
-        while len(child.spawned_at) < 4 and time.monotonic() < deadline:
-            time.sleep(0.05)
-    finally:
-        la.stop()
+    _restarts(la, "flaky", "import time, sys; time.sleep(0.8); sys.exit(1)", 4)
     delays = [float(m.group(1)) for text in said for m in [re.search(r"restarting it in ([\d.]+) s", text)] if m]
     assert len(delays) >= 3 and set(delays) == {0.0}, said
     assert not any("crash-looping" in t for t in said)
