@@ -147,6 +147,16 @@ def walking(robot, after, steps=2, left=3):
                        and f.get("queue_last", -1) - f.get("last_performed", -1) >= left, after)
 
 
+def walking_goal(client, goal, robot, steps=2, what="the robot walking"):
+    """Send ``goal`` on the action ``client`` and wait (30 s at most) until the robot walks it (``walking``); the
+    goal's id and that feedback."""
+    t0 = time.monotonic()
+    gid, ok = client.send(goal)
+    assert ok
+    _, fb = wait_until(lambda: walking(robot, t0, steps), 30, what)
+    return gid, fb
+
+
 def test_navigate_to_pose_is_in_the_graph(stack):
     _, session, _, _, _, _, _ = stack
     tokens = [wire.parse_token(str(r.ok.key_expr)) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**",
@@ -218,10 +228,7 @@ def test_a_reached_goal_succeeds_only_once_the_robot_stands_there(stack):
 def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
     _, _, peer, nav, _, robot, _ = stack
     gx, gy = ahead(robot, 3.0)
-    t0 = time.monotonic()
-    gid, ok = nav.send(nav_goal(peer, gx, gy))
-    assert ok
-    _, fb = wait_until(lambda: walking(robot, t0, 3), 30, "the robot walking")
+    gid, fb = walking_goal(nav, nav_goal(peer, gx, gy), robot, 3)
     wid = fb["walk_id"]
     t_cancel = time.monotonic()
     resp = nav.cancel(gid)
@@ -248,11 +255,7 @@ def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
 @pytest.mark.serial
 def test_a_newer_goal_preempts_the_walking_one(stack):
     _, _, peer, nav, _, robot, _ = stack
-    ax, ay = ahead(robot, 3.0)
-    t0 = time.monotonic()
-    first, ok = nav.send(nav_goal(peer, ax, ay))
-    assert ok
-    _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the first goal walking")
+    first, fb = walking_goal(nav, nav_goal(peer, *ahead(robot, 3.0)), robot, what="the first goal walking")
     t_second = time.monotonic()
     bx, by = ahead(robot, 0.6, 0.3)
     second, ok = nav.send(nav_goal(peer, bx, by))
@@ -288,11 +291,7 @@ def test_plan_footsteps_with_execute_ends_when_the_robot_stands(stack):
     ok_at = plan.published_at(gid, SUCCEEDED)
     assert fin is not None and fin[1]["stamp"] <= ok_at <= fin[1]["stamp"] + 0.5
     # cancel: the navigator's ids are what the planner and step control know; the walk stops, CANCELED
-    gx, gy = ahead(robot, 2.5)
-    t0 = time.monotonic()
-    gid, ok = plan.send(goal(gx, gy))
-    assert ok
-    _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the robot walking")
+    gid, fb = walking_goal(plan, goal(*ahead(robot, 2.5)), robot)
     t_cancel = time.monotonic()
     assert plan.cancel(gid).return_code == 0
     status, result = plan.result(gid, timeout=30)
@@ -320,10 +319,7 @@ def test_closing_the_gateway_stops_the_walk_it_started(stack, tmp_path):
                    60, "the second gateway")
         time.sleep(0.5)
         gx, gy = ahead(robot, 3.0)
-        t0 = time.monotonic()
-        gid, ok = nav.send(nav_goal(peer, gx, gy))
-        assert ok
-        _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the robot walking")
+        gid, fb = walking_goal(nav, nav_goal(peer, gx, gy), robot)
         t_stop = time.monotonic()
         assert stop(gw, timeout=20) == 0
         end = wait_until(lambda: robot.first(lambda f: f.get("walk_id") == fb["walk_id"]
