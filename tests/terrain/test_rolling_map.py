@@ -35,6 +35,25 @@ def patch(x0, x1, y0, y1, spacing=0.02):
     return np.column_stack([xx.ravel(), yy.ravel(), ground(xx.ravel(), yy.ravel())])
 
 
+class Rig:
+    """A terrain service on the router with a client session, the planner's replica of its map (``replica``)
+    and, once the test sets it, a scan publisher; ``close`` takes them down, the publisher first."""
+
+    def __init__(self, router, ns, *flags, state_dir, replica=True):
+        self.session = router.session()
+        self.replica = TerrainReplica(self.session, ns) if replica else None
+        self.proc = start_terrain(router, ns, *flags, state_dir=state_dir)
+        self.scans: Scans | None = None
+
+    def close(self) -> None:
+        if self.scans is not None:
+            self.scans.close()
+        if self.replica is not None:
+            self.replica.close()
+        stop(self.proc)
+        self.session.close()
+
+
 class Scans:
     """Publishes point clouds on terrain/points and waits until the service has fused each one."""
 
@@ -78,12 +97,10 @@ def area_a():
 def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router, tmp_path):
     ns = "roll1"
     state = tmp_path / "state"
-    session = router.session()
-    replica = TerrainReplica(session, ns)
-    proc = start_terrain(router, ns, state_dir=state)
-    scans = None
+    rig = Rig(router, ns, state_dir=state)
+    session, replica = rig.session, rig.replica
     try:
-        scans = Scans(session, ns)
+        scans = rig.scans = Scans(session, ns)
         st0 = wait_status(session, ns)
         assert st0["mode"] == "rolling" and st0["shape"] == [600, 600]  # 12 x 12 m at 2 cm
         # the window starts centred on the world origin, on the world's tile grid
@@ -129,8 +146,8 @@ def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router
         assert replica.stats["gaps"] == 0 and replica.stats["resyncs"] == 1  # only its first snapshot
 
         # a restart continues the moved map at its origin, with its heights
-        stop(proc)
-        proc = start_terrain(router, ns, state_dir=state)
+        stop(rig.proc)
+        rig.proc = start_terrain(router, ns, state_dir=state)
         st2 = wait_status(session, ns, lambda s: s["run_id"] != st["run_id"], timeout=60)
         assert (st2["map_id"], st2["version"], st2["origin"]) == (st["map_id"], st["version"], st["origin"])
         assert st2["restored"]["origin"] == st["origin"]  # provenance: where the restored window was
@@ -140,21 +157,15 @@ def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router
         assert st3["moves"] == 0 and st3["origin"] == st["origin"]  # the restored window still fits the robot
         assert replica.wait_for_version(st3["version"], 10, map_id=st["map_id"])
     finally:
-        if scans is not None:
-            scans.close()
-        replica.close()
-        stop(proc)
-        session.close()
+        rig.close()
 
 
 def test_memory_stays_bounded_over_a_40_m_drive(router, tmp_path):
     ns = "roll2"
-    session = router.session()
-    replica = TerrainReplica(session, ns)
-    proc = start_terrain(router, ns, state_dir=tmp_path / "state")
-    scans = None
+    rig = Rig(router, ns, state_dir=tmp_path / "state")
+    session, replica, proc = rig.session, rig.replica, rig.proc
     try:
-        scans = Scans(session, ns)
+        scans = rig.scans = Scans(session, ns)
         rss, shapes = [], set()
         for i, px in enumerate(np.arange(0.0, 40.01, 0.25)):
             pts = patch(px - 2.0, px + 3.5, -2.5, 2.5, spacing=0.04)
@@ -177,11 +188,7 @@ def test_memory_stays_bounded_over_a_40_m_drive(router, tmp_path):
         assert rep.shape == (600, 600) and rep.origin == snap.origin == tuple(st["origin"])
         assert np.allclose(rep.height, snap.height, atol=1e-6, equal_nan=True)
     finally:
-        if scans is not None:
-            scans.close()
-        replica.close()
-        stop(proc)
-        session.close()
+        rig.close()
 
 
 def test_fixed_mode_keeps_the_world_window(router, tmp_path):
@@ -190,11 +197,10 @@ def test_fixed_mode_keeps_the_world_window(router, tmp_path):
     cfg["parameter_set"]["terrain"]["map"]["mode"] = "fixed"
     cfg_path = tmp_path / "terrain.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
-    session = router.session()
-    proc = start_terrain(router, ns, "--config", str(cfg_path), state_dir=tmp_path / "state")
-    scans = None
+    rig = Rig(router, ns, "--config", str(cfg_path), state_dir=tmp_path / "state", replica=False)
+    session = rig.session
     try:
-        scans = Scans(session, ns)
+        scans = rig.scans = Scans(session, ns)
         st = wait_status(session, ns)
         assert st["mode"] == "fixed" and st["origin"] == [-4.0, -6.0] and st["shape"] == [600, 800]
         scans.send(patch(2.9, 4.5, -1.0, 1.0), (0.0, 0.0))
@@ -203,7 +209,4 @@ def test_fixed_mode_keeps_the_world_window(router, tmp_path):
         assert query(session, ns, [[3.5, 0.0], [11.5, 0.0], [12.5, 0.0]])["known"] == [True, True, False]
         assert not snapshot(session, ns).rolling
     finally:
-        if scans is not None:
-            scans.close()
-        stop(proc)
-        session.close()
+        rig.close()
