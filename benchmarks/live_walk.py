@@ -28,6 +28,7 @@ e.g. small_humanoid's 5 cm steps against the stairs) does not walk it: the table
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import os
@@ -39,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +53,19 @@ def seed_state(state: Path, seed: Path) -> None:
     src = seed / "planner" / "tables"
     if src.is_dir():
         shutil.copytree(src, state / "planner" / "tables", dirs_exist_ok=True)
+
+
+@contextlib.contextmanager
+def demo_state(checkout: Path, prefix: str) -> Iterator[Path]:
+    """A throw-away state directory the demos of ``checkout`` start from: seeded with the step tables of this
+    run's own state (``FOOTSTEP_STATE_DIR``, else ./var: ``seed_state``), warmed up (``warm_up``), removed after."""
+    seed = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        seed_state(seed, Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))))
+        warm_up(checkout, seed)
+        yield seed
+    finally:
+        shutil.rmtree(seed, ignore_errors=True)
 
 
 def warm_up(checkout: Path, seed: Path) -> None:
@@ -247,31 +262,27 @@ def main(argv: list[str] | None = None) -> int:
     courses = [c for c in args.courses.split(",") if c]
     results: dict[str, Any] = {}
     t_all = time.monotonic()
-    seed = Path(tempfile.mkdtemp(prefix="live-walk-seed-"))
-    seed_state(seed, Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))))
     try:
-        warm_up(checkout, seed)
-        for course in courses:
-            why = ground_truth(course, args.set, args.gt_budget)
-            if why is not None:
-                print(f"# {course}: not walkable by {args.set} ({why[:160]})", file=sys.stderr, flush=True)
-                results[course] = {"walkable": False, "why": why}
-                continue
-            runs = []
-            for k in range(args.runs):
-                print(f"# {course} run {k + 1}/{args.runs} ...", file=sys.stderr, flush=True)
-                r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log", seed)
-                runs.append(r)
-                print(f"#   reached {r.get('reached')}, error {fmt(r.get('goal_error_m'), '.3f')} m, walks "
-                      f"{r.get('walks')}, replans {r.get('replans')} (stitched {r.get('stitched')}, refused "
-                      f"{r.get('refused')}, failed {r.get('failed')}), wait {fmt(r.get('wait_s'), '.2f')} s, "
-                      f"{fmt(r.get('duration_s'), '.0f')} s", file=sys.stderr, flush=True)
-            results[course] = summarise(runs)
+        with demo_state(checkout, "live-walk-seed-") as seed:
+            for course in courses:
+                why = ground_truth(course, args.set, args.gt_budget)
+                if why is not None:
+                    print(f"# {course}: not walkable by {args.set} ({why[:160]})", file=sys.stderr, flush=True)
+                    results[course] = {"walkable": False, "why": why}
+                    continue
+                runs = []
+                for k in range(args.runs):
+                    print(f"# {course} run {k + 1}/{args.runs} ...", file=sys.stderr, flush=True)
+                    r = one_run(checkout, course, args, logs / f"{course}-{k + 1}.log", seed)
+                    runs.append(r)
+                    print(f"#   reached {r.get('reached')}, error {fmt(r.get('goal_error_m'), '.3f')} m, walks "
+                          f"{r.get('walks')}, replans {r.get('replans')} (stitched {r.get('stitched')}, refused "
+                          f"{r.get('refused')}, failed {r.get('failed')}), wait {fmt(r.get('wait_s'), '.2f')} s, "
+                          f"{fmt(r.get('duration_s'), '.0f')} s", file=sys.stderr, flush=True)
+                results[course] = summarise(runs)
     except KeyboardInterrupt:
         print("# interrupted: every demo was stopped", file=sys.stderr)
         return 130
-    finally:
-        shutil.rmtree(seed, ignore_errors=True)
     print(header("live_walk.py", argv, f"checkout {checkout}, set {args.set}, speed {args.speed}, logs {logs}", t_all))
     print(f"{'course':<16}{'reached':>8}{'err max':>9}{'walks':>6}{'replans':>8}{'stitch':>7}{'refuse':>7}"
           f"{'fail':>5}{'skip':>5}{'wait s':>7}{'rp med':>8}{'rp p95':>8}{'dur s':>7}{'wall s':>7}")

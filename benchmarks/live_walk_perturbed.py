@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import shutil
 import sys
 import tempfile
@@ -43,7 +42,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 
-from live_walk import fmt, header, last_json, run_demo, seed_state, stop_on_signals, warm_up
+from live_walk import demo_state, fmt, header, last_json, run_demo, seed_state, stop_on_signals
 from walk_judge import Appearance, Landing, Limits, judge_walk
 
 GOAL_TOLERANCE = 0.05  # m: NavigationSettings.goal_tolerance
@@ -366,31 +365,27 @@ def main(argv: list[str] | None = None) -> int:
     checkout = Path(args.checkout).resolve()
     logs = Path(args.log_dir or tempfile.mkdtemp(prefix="perturbed-logs-"))
     logs.mkdir(parents=True, exist_ok=True)
-    tables = Path(tempfile.mkdtemp(prefix="perturbed-seed-"))
-    seed_state(tables, Path(os.environ.get("FOOTSTEP_STATE_DIR", str(ROOT / "var"))))
     results: dict[str, Any] = {}
     t_all = time.monotonic()
     try:
-        warm_up(checkout, tables)
-        for name in names:
-            runs = []
-            for seed in seeds:
-                print(f"# {name} seed {seed} ...", file=sys.stderr, flush=True)
-                r = one_run(checkout, name, CASES[name], seed, args, logs, tables)
-                runs.append(r)
-                print(f"#   reached {r['reached']}, error {fmt(r['goal_error_m'], '.3f')} m, {r['landings']} landings, "
-                      f"invalid {r['invalid']}, on box {r['on_obstacle']}, held {fmt(r['held_s'], '.2f')} s, "
-                      f"give-up {fmt(r['give_up_s'], '.2f')} s {r['unreachable']}", file=sys.stderr, flush=True)
-                if r["longest_hold"]:
-                    print(f"#     longest hold {r['longest_hold']}", file=sys.stderr, flush=True)
-                for f in r["faults"][:5]:
-                    print(f"#     {f}", file=sys.stderr, flush=True)
-            results[name] = summarise(runs)
+        with demo_state(checkout, "perturbed-seed-") as tables:
+            for name in names:
+                runs = []
+                for seed in seeds:
+                    print(f"# {name} seed {seed} ...", file=sys.stderr, flush=True)
+                    r = one_run(checkout, name, CASES[name], seed, args, logs, tables)
+                    runs.append(r)
+                    print(f"#   reached {r['reached']}, error {fmt(r['goal_error_m'], '.3f')} m, {r['landings']} landings, "
+                          f"invalid {r['invalid']}, on box {r['on_obstacle']}, held {fmt(r['held_s'], '.2f')} s, "
+                          f"give-up {fmt(r['give_up_s'], '.2f')} s {r['unreachable']}", file=sys.stderr, flush=True)
+                    if r["longest_hold"]:
+                        print(f"#     longest hold {r['longest_hold']}", file=sys.stderr, flush=True)
+                    for f in r["faults"][:5]:
+                        print(f"#     {f}", file=sys.stderr, flush=True)
+                results[name] = summarise(runs)
     except KeyboardInterrupt:
         print("# interrupted: every demo was stopped", file=sys.stderr)
         return 130
-    finally:
-        shutil.rmtree(tables, ignore_errors=True)
     print(header("live_walk_perturbed.py", argv if argv is not None else sys.argv[1:],
                  f"checkout {checkout}, set {args.set}, speed {args.speed}, seeds {','.join(map(str, seeds))}, "
                  f"logs {logs}", t_all))
