@@ -9,9 +9,9 @@ from __future__ import annotations
 import copy
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from common.pluginlib.yaml_files import read_yaml
 
@@ -139,6 +139,36 @@ class ParameterSet:
 
 
 _MISSING_SENTINEL = object()
+
+
+T = TypeVar("T")
+
+
+def setting(key: str, default: Any) -> Any:
+    """A dataclass field that ``read_settings`` reads from parameter ``key``, ``default`` when the set lacks it.
+    The default's type picks the getter, so a float setting's default is written ``1.0``, not ``1``."""
+    return field(default=default, metadata={"param": key})
+
+
+def read_settings(cls: type[T], params: ParameterSet, **given: Any) -> T:
+    """Dataclass ``cls`` with every ``setting`` field read from ``params`` by the getter of its default's type
+    (bool, int, float, str), and the fields in ``given`` (or not settings) as given or their defaults."""
+    getters = {bool: params.get_bool, int: params.get_int, float: params.get_float, str: params.get_str}
+    values = dict(given)
+    for f in fields(cls):  # type: ignore[arg-type]
+        key = f.metadata.get("param")
+        if key is not None and f.name not in given and f.default is not MISSING:
+            values[f.name] = getters[type(f.default)](key, f.default)
+    return cls(**values)
+
+
+class FromParams:
+    """A settings dataclass that a parameter set fills: ``from_params`` reads its ``setting`` fields."""
+
+    @classmethod
+    def from_params(cls: type[T], params: ParameterSet) -> T:
+        """The settings of ``params`` (the field defaults for the keys it lacks)."""
+        return read_settings(cls, params)
 
 
 def load_parameter_file(path: str | os.PathLike) -> list[ParameterSet]:

@@ -6,49 +6,36 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from common.model.messages import StepPlan
-from common.pluginlib.params import ParameterSet
+from common.pluginlib.params import FromParams, ParameterSet, read_settings, setting
 from common.walking.reachability import ReachabilityModel
 from common.walking.reachability_sets import ReachabilitySets
 from services.step_control.landings import LandingTolerance
 
 
 @dataclass
-class ExecutorParams:
+class ExecutorParams(FromParams):
     """Timing and safety settings of the executor (``step_control/*`` and ``stitching/*`` of the parameter set)."""
 
-    lookahead: int = 1
-    timeout_factor: float = 2.0
-    timeout_margin: float = 0.5
-    max_queue: int = 10000
-    check_reachability: bool = True
-    start_tolerance: float = 0.05
-    start_yaw_tolerance: float = 0.15
+    lookahead: int = setting("step_control/lookahead", 1)
+    timeout_factor: float = setting("step_control/timeout_factor", 2.0)
+    timeout_margin: float = setting("step_control/timeout_margin", 0.5)
+    max_queue: int = setting("step_control/max_queue", 10000)
+    check_reachability: bool = setting("stitching/check_reachability", True)
+    start_tolerance: float = setting("step_control/start_tolerance", 0.05)
+    start_yaw_tolerance: float = setting("step_control/start_yaw_tolerance", 0.15)
     landing_tolerance: LandingTolerance = field(default_factory=LandingTolerance)
-    max_hold: float = 30.0
-    map_check: bool = True
-    map_check_timeout: float = 1.0
-    map_check_lag: float = 0.5
-    max_adjustment: float = 0.03
-    max_adjustment_yaw: float = 0.1
+    max_hold: float = setting("step_control/max_hold", 30.0)
+    map_check: bool = setting("step_control/map_check", True)
+    map_check_timeout: float = setting("step_control/map_check_timeout", 1.0)
+    map_check_lag: float = setting("step_control/map_check_lag", 0.5)
+    max_adjustment: float = setting("step_control/max_adjustment", 0.03)
+    max_adjustment_yaw: float = setting("step_control/max_adjustment_yaw", 0.1)
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> ExecutorParams:
         """Read and check the settings; ValueError names a bad one."""
-        out = cls(lookahead=p.get_int("step_control/lookahead", 1),
-                  timeout_factor=p.get_float("step_control/timeout_factor", 2.0),
-                  timeout_margin=p.get_float("step_control/timeout_margin", 0.5),
-                  max_queue=p.get_int("step_control/max_queue", 10000),
-                  check_reachability=p.get_bool("stitching/check_reachability", True),
-                  start_tolerance=p.get_float("step_control/start_tolerance", 0.05),
-                  start_yaw_tolerance=p.get_float("step_control/start_yaw_tolerance", 0.15),
-                  landing_tolerance=LandingTolerance.from_list(
-                      p.get_floats("step_control/landing_tolerance", [0.04, 0.10, 0.04])),
-                  max_hold=p.get_float("step_control/max_hold", 30.0),
-                  map_check=p.get_bool("step_control/map_check", True),
-                  map_check_timeout=p.get_float("step_control/map_check_timeout", 1.0),
-                  map_check_lag=p.get_float("step_control/map_check_lag", 0.5),
-                  max_adjustment=p.get_float("step_control/max_adjustment", 0.03),
-                  max_adjustment_yaw=p.get_float("step_control/max_adjustment_yaw", 0.1))
+        out = read_settings(cls, p, landing_tolerance=LandingTolerance.from_list(
+            p.get_floats("step_control/landing_tolerance", [0.04, 0.10, 0.04])))
         if out.lookahead < 1:
             raise ValueError("step_control/lookahead must be >= 1")
         if out.timeout_factor <= 0 or out.timeout_margin < 0:

@@ -11,7 +11,7 @@ import numpy as np
 
 from common.model import geometry as geo
 from common.model.messages import Feet, Foot, Pose
-from common.pluginlib.params import ParameterSet
+from common.pluginlib.params import FromParams, setting
 from services.planner.core.lazy_array import lazy_zeros, release
 from services.planner.core.plugin_types import CONTACT_ONLY, Placement, PlanningContext, TerrainModelPlugin
 from services.planner.core.state import LEG_NAMES, FootPose
@@ -21,24 +21,16 @@ _FIELDS = ("z", "roll", "pitch", "support", "unknown", "intrusion")
 
 
 @dataclass
-class ContactLimits:
+class ContactLimits(FromParams):
     """When a placement can carry the robot. The search plans ``support_margin`` over ``min_support`` (and the
     terrain model keeps terrain ``collision_margin`` clear of the sole's outline) so that a plan still passes the
     bare checks (``plan_checks``) after the next scan moved an edge by a few millimetres."""
 
-    min_support: float = 0.85
-    max_intrusion: float = 0.01
-    max_unknown: float = 0.25
-    support_margin: float = 0.03
-    collision_margin: float = 0.02
-
-    @classmethod
-    def from_params(cls, p: ParameterSet) -> ContactLimits:
-        return cls(p.get_float("foot_contact_support/minimal_support", 0.85),
-                   p.get_float("foot_contact_support/max_intrusion_z", 0.01),
-                   p.get_float("foot_contact_support/max_unknown", 0.25),
-                   p.get_float("foot_contact_support/support_margin", 0.03),
-                   p.get_float("foot_contact_support/collision_margin", 0.02))
+    min_support: float = setting("foot_contact_support/minimal_support", 0.85)
+    max_intrusion: float = setting("foot_contact_support/max_intrusion_z", 0.01)
+    max_unknown: float = setting("foot_contact_support/max_unknown", 0.25)
+    support_margin: float = setting("foot_contact_support/support_margin", 0.03)
+    collision_margin: float = setting("foot_contact_support/collision_margin", 0.02)
 
     def planning(self) -> ContactLimits:
         """The limits the search plans with: ``min_support`` raised by the margin (at most to 1)."""
