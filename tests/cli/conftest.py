@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from tests.polling import wait_until
 from tests.procs import ROOT, Router, spawn, stop, wait_alive
 
 NS = "clitest"
@@ -62,14 +63,7 @@ class Stack:
         return FootstepClient(self.session, NS).request("step_control/command", {"command": "status"})["feedback"]
 
     def wait_walk(self, predicate, timeout: float = 20.0) -> dict:
-        deadline = time.monotonic() + timeout
-        fb: dict = {}
-        while time.monotonic() < deadline:
-            fb = self.walk_state()
-            if predicate(fb):
-                return fb
-            time.sleep(0.05)
-        raise TimeoutError(f"walk state never matched; last {fb}")
+        return wait_until(self.walk_state, timeout, "walk state", 0.05, accept=predicate)
 
 
 @pytest.fixture(scope="package")

@@ -11,6 +11,7 @@ import pytest
 from services.step_control.controller_plugins import StepControllerPlugin
 from services.step_control.executor_params import ExecutorParams
 from services.step_control.state_machine import StepExecutor
+from tests.polling import wait_until
 from tests.procs import spawn, stop, wait_alive
 from tests.step_control.sc_helpers import call, closed_after
 
@@ -68,13 +69,7 @@ class ServiceProc:
         return reply["feedback"]
 
     def wait(self, predicate, timeout: float = 15.0) -> dict:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            fb = self.status()
-            if predicate(fb):
-                return fb
-            time.sleep(0.02)
-        raise TimeoutError(f"condition not met; last feedback {self.status()}")
+        return wait_until(self.status, timeout, "feedback", 0.02, accept=predicate)
 
     def stop(self) -> None:
         if self.proc is not None:
