@@ -23,6 +23,7 @@ from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, Step, StepPlan
 from common.runtime.client import FootstepClient
+from common.runtime.teardown import release_all
 from common.walking.navigation import NavigationReport, NavigationSettings, Navigator, PlanOutcome
 from common.walking.zenoh_link import ZenohNavigationLink
 
@@ -106,11 +107,7 @@ class StepControlView:
                 self._cv.wait(left)
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        release_all(self._subs)
 
 
 class GatedLink:
@@ -293,6 +290,20 @@ class Walk:
                 log.info("ros2: stopping walk %d: %s", self.walk_id, e.message)
         self._thread.join(STOP_JOIN if wait else 0.5)
         return at
+
+    def follow(self, cancel: threading.Event, tick: Callable[[], None], period: float, poll: float) -> WalkOutcome | None:
+        """Wait for the walk to end as an action goal does: stopped (CANCELED) once ``cancel`` is set, ``tick()``
+        every ``period`` s meanwhile (checked every ``poll`` s), then up to STOP_JOIN s for its outcome."""
+        last = 0.0
+        while not self.done.wait(poll):
+            if cancel.is_set():
+                self.stop(CANCELED)
+                break
+            if time.monotonic() - last >= period:
+                last = time.monotonic()
+                tick()
+        self.done.wait(STOP_JOIN)
+        return self.outcome
 
     def wait_first(self, timeout: float) -> bool:
         """Wait until step control took the first plan or the navigation ended; True if a plan was taken."""

@@ -1,8 +1,7 @@
 """NavigateToPose (and PlanFootsteps with ``execute``) through the real services under ``footstep up --ros2``: a ROS
 action client (tests/ros2/rospeer.py, rmw_zenoh's wire) sends goals, reads the feedback, cancels and preempts;
 step control's own feedback and the robot's feet say what the robot did. Timing tests are serial."""
-import os
-import re
+import functools
 import subprocess
 import threading
 import time
@@ -17,8 +16,10 @@ from common.runtime.client import FootstepClient
 from common.runtime.zenoh_session import open_session, session_options
 from services.ros2 import types, wire
 from services.terrain.sim_sensor import SimSensor
+from tests import polling
 from tests.procs import free_port, spawn, stop
 from tests.ros2.rospeer import ActionClient, RosPeer
+from tests.up_process import assert_none_outlived, start_up, started_pids, wait_running
 
 NS = "r2nav"
 DOMAIN = 9
@@ -82,18 +83,12 @@ def stack(tmp_path_factory):
     clients; yields (endpoint, session, peer, navigate client, plan client, robot, footstep client)."""
     tmp = tmp_path_factory.mktemp("up-nav")
     ep = f"tcp/127.0.0.1:{free_port()}"
-    proc = spawn(["-m", "common.apps.cli", "up", "--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep,
-                  "--namespace", NS, "--log-dir", str(tmp / "logs")],
-                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    proc, lines = start_up("--ros2", "--ros2-domain", str(DOMAIN), "--listen", ep, "--namespace", NS,
+                           "--log-dir", str(tmp / "logs"))
     session = peer = robot = sensors = None
     feeding = threading.Event()
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not any("Ctrl-C" in x for x in lines):
-            assert proc.poll() is None, "".join(lines)
-            time.sleep(0.2)
+        wait_running(proc, lines, 120)
         session = open_session(session_options(connect=ep, mode="client", namespace=NS))
         peer = RosPeer(session, DOMAIN)
         client = FootstepClient(session, NS)
@@ -120,12 +115,7 @@ def stack(tmp_path_factory):
             session.close()
         rc = stop(proc, timeout=30)
     assert rc == 0, "".join(lines[-40:])
-    for name, pid in {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) pid (\d+)", "".join(lines))}.items():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            continue
-        raise AssertionError(f"{name} (pid {pid}) outlived footstep up")
+    assert_none_outlived(started_pids("".join(lines)))
 
 
 def nav_goal(peer, x, y, yaw=0.0, frame="world", tree=""):
@@ -137,14 +127,8 @@ def ahead(robot, dx, dy=0.0):
     return c.x + dx, c.y + dy
 
 
-def wait_until(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = pred()
-        if got:
-            return got
-        time.sleep(0.02)
-    raise AssertionError(f"{what} not within {timeout} s")
+#: Polled every 20 ms: a step takes about 0.6 s, and the tests time what the robot does within one.
+wait_until = functools.partial(polling.wait_until, period=0.02)
 
 
 def at_goal(robot, x, y, tolerance=0.06):
@@ -161,6 +145,16 @@ def walking(robot, after, steps=2, left=3):
     and start the next)."""
     return robot.first(lambda f: f.get("state") == "ACTIVE" and f.get("last_performed", -1) >= 1 + steps
                        and f.get("queue_last", -1) - f.get("last_performed", -1) >= left, after)
+
+
+def walking_goal(client, goal, robot, steps=2, what="the robot walking"):
+    """Send ``goal`` on the action ``client`` and wait (30 s at most) until the robot walks it (``walking``); the
+    goal's id and that feedback."""
+    t0 = time.monotonic()
+    gid, ok = client.send(goal)
+    assert ok
+    _, fb = wait_until(lambda: walking(robot, t0, steps), 30, what)
+    return gid, fb
 
 
 def test_navigate_to_pose_is_in_the_graph(stack):
@@ -234,10 +228,7 @@ def test_a_reached_goal_succeeds_only_once_the_robot_stands_there(stack):
 def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
     _, _, peer, nav, _, robot, _ = stack
     gx, gy = ahead(robot, 3.0)
-    t0 = time.monotonic()
-    gid, ok = nav.send(nav_goal(peer, gx, gy))
-    assert ok
-    _, fb = wait_until(lambda: walking(robot, t0, 3), 30, "the robot walking")
+    gid, fb = walking_goal(nav, nav_goal(peer, gx, gy), robot, 3)
     wid = fb["walk_id"]
     t_cancel = time.monotonic()
     resp = nav.cancel(gid)
@@ -264,11 +255,7 @@ def test_cancel_stops_the_robot_after_the_step_in_flight(stack):
 @pytest.mark.serial
 def test_a_newer_goal_preempts_the_walking_one(stack):
     _, _, peer, nav, _, robot, _ = stack
-    ax, ay = ahead(robot, 3.0)
-    t0 = time.monotonic()
-    first, ok = nav.send(nav_goal(peer, ax, ay))
-    assert ok
-    _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the first goal walking")
+    first, fb = walking_goal(nav, nav_goal(peer, *ahead(robot, 3.0)), robot, what="the first goal walking")
     t_second = time.monotonic()
     bx, by = ahead(robot, 0.6, 0.3)
     second, ok = nav.send(nav_goal(peer, bx, by))
@@ -304,11 +291,7 @@ def test_plan_footsteps_with_execute_ends_when_the_robot_stands(stack):
     ok_at = plan.published_at(gid, SUCCEEDED)
     assert fin is not None and fin[1]["stamp"] <= ok_at <= fin[1]["stamp"] + 0.5
     # cancel: the navigator's ids are what the planner and step control know; the walk stops, CANCELED
-    gx, gy = ahead(robot, 2.5)
-    t0 = time.monotonic()
-    gid, ok = plan.send(goal(gx, gy))
-    assert ok
-    _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the robot walking")
+    gid, fb = walking_goal(plan, goal(*ahead(robot, 2.5)), robot)
     t_cancel = time.monotonic()
     assert plan.cancel(gid).return_code == 0
     status, result = plan.result(gid, timeout=30)
@@ -336,10 +319,7 @@ def test_closing_the_gateway_stops_the_walk_it_started(stack, tmp_path):
                    60, "the second gateway")
         time.sleep(0.5)
         gx, gy = ahead(robot, 3.0)
-        t0 = time.monotonic()
-        gid, ok = nav.send(nav_goal(peer, gx, gy))
-        assert ok
-        _, fb = wait_until(lambda: walking(robot, t0, 2), 30, "the robot walking")
+        gid, fb = walking_goal(nav, nav_goal(peer, gx, gy), robot)
         t_stop = time.monotonic()
         assert stop(gw, timeout=20) == 0
         end = wait_until(lambda: robot.first(lambda f: f.get("walk_id") == fb["walk_id"]
