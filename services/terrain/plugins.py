@@ -13,6 +13,7 @@ import numpy as np
 from common.pluginlib.params import ParameterSet
 from common.pluginlib.plugins import Plugin, PluginDatabase
 from common.terrain.terrain_map import ElevationMap
+from services.terrain import normals as N
 from services.terrain import pipeline as P
 
 
@@ -181,11 +182,11 @@ class PlaneFitNormals(MapUpdatePlugin):
 
     def initialize(self, global_params: ParameterSet) -> None:
         super().initialize(global_params)
-        self.state = P.NormalsState()
+        self.state = N.NormalsState()
 
     def update(self, m: ElevationMap, result: P.FusionResult) -> None:
         if result.changed and (result.moved is None or result.moved.size):
-            P.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
+            N.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
                                int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
                                float(self.setting("edge_rms", 0.01)), result.moved,
                                float(self.setting("noise", 0.002)), float(self.setting("min_spread", 0.25)),

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from common.terrain.terrain_map import ElevationMap
-from services.terrain.pipeline import estimate_normals
+from services.terrain.normals import estimate_normals
 
 RAMP = np.deg2rad(15.0)
 
