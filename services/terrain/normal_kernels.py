@@ -180,8 +180,9 @@ def _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, ti
 
 @nb.njit(**_OPTS)
 def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
-               min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree):
-    """plane_normals over the box of cells [r0, r1) x [c0, c1) and the changed cells given (all when none)."""
+               min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, listed):
+    """plane_normals over the box of cells [r0, r1) x [c0, c1) and the changed cells given (all when none), or
+    (listed) refit_cells over the cells given in the box."""
     hh, ww = height.shape
     k2 = 2 * k
     reach = 2 * k2
@@ -192,7 +193,8 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
     ref = _first_known(zr)  # moments about it keep their precision
     if not math.isfinite(ref):
         return 0
-    visit = _visits(zr, level, changed, e0, f0, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k2, reach, ww)
+    visit = _visits(zr, level, changed, e0, f0, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k2, reach, ww, listed)
+    need = _read_by_refit(visit, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k)
     slots = 2 * reach + 2
     t = np.zeros((slots, we + 1, 10))
     rows_in = 0  # summed-area rows 0..rows_in are in the ring
@@ -228,12 +230,10 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
             s = _ring_slot(tag, done, 0, g, k, he, empty)
             sa, sb = max(g - k, 0) % slots, min(g + k + 1, he) % slots
             for j in range(jc0, jc1):
-                if _read_by_refit(visit, g, j, k, he, we):
+                if need[g, j]:  # a fit no refitted cell reads is neither made nor read
                     ok, fa, fb, zq, s2, q = window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res,
                                                         res2, det_min, min_cells)
                     _keep_fit(fits, 0, s, pad + j, ok, fa, fb, zq, s2, q, q_min)
-                else:
-                    _keep_fit(fits, 0, s, pad + j, False, 0.0, 0.0, 0.0, np.inf, 0.0, q_min)
         cnt += _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, tile_versions, tile_size,
                           tile_col, version, e0, f0, c0, c1, he, we, k, k2, slots, pad, empty, n0, res, res2, det_min,
                           min_cells, q_min, kink2, noise2, agree, edge_band, rms2, tol)
@@ -251,12 +251,18 @@ def _first_known(zr):
 
 
 @nb.njit(**_OPTS)
-def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww):
+def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww, listed):
     """Per cell of the box zr (at e0, f0 in the map): _REFIT or _UNKNOWN where rows i0..i1, columns j0..j1 hold
-    a cell a changed cell lies within 2k of, or within 4k of unless its level is 0 (all when none is given),
-    and _SKIP elsewhere."""
+    a cell a changed cell lies within 2k of, or within 4k of unless its level is 0 (all when none is given), or
+    (listed) a cell of `changed` itself, and _SKIP elsewhere."""
     he, we = zr.shape
     visit = np.zeros((he, we), np.uint8)
+    if listed:
+        for q in range(changed.size):
+            i, j = changed[q] // ww - e0, changed[q] % ww - f0
+            if i0 <= i < i1 and j0 <= j < j1:
+                visit[i, j] = _REFIT if math.isfinite(zr[i, j]) else _UNKNOWN
+        return visit
     anywhere = changed.size == 0
     near = np.zeros((1, 1), np.int32)
     if not anywhere:
@@ -286,15 +292,21 @@ def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww):
     return visit
 
 
-@nb.njit(inline="always", **_OPTS)
-def _read_by_refit(visit, g, h, k, he, we):
-    """Whether a refitted cell has the radius-k window centred on (g, h) among its candidates."""
-    for dr in range(-k, k + 1, k):
-        for dc in range(-k, k + 1, k):
-            u, v = g + dr, h + dc
-            if 0 <= u < he and 0 <= v < we and visit[u, v] == _REFIT:
-                return True
-    return False
+@nb.njit(**_OPTS)
+def _read_by_refit(visit, i0, i1, j0, j1, k):
+    """Per cell of the box: whether a refitted cell (in rows i0..i1, columns j0..j1) has the radius-k window
+    centred on it among its candidates."""
+    he, we = visit.shape
+    need = np.zeros((he, we), np.bool_)
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            if visit[i, j] == _REFIT:
+                for dr in range(-k, k + 1, k):
+                    for dc in range(-k, k + 1, k):
+                        g, h = i + dr, j + dc
+                        if 0 <= g < he and 0 <= h < we:
+                            need[g, h] = True
+    return need
 
 
 @nb.njit(**_OPTS)
@@ -324,22 +336,43 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
     Reference: services.terrain.normal_reference:plane_normals"""
     if changed.size == 0:
         return _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1,
-                          k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree)
+                          k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, False)
+    return _refit_groups(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1,
+                         k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, 4 * k,
+                         False)
+
+
+@nb.njit(**_OPTS)
+def refit_cells(height, normal, level, cell_version, tile_versions, tile_size, version, cells, k, res, min_cells,
+                edge_band, edge_rms, tol, noise, min_spread, kink, agree):
+    """plane_normals of exactly the cells given (flat ids): what a full refit gives them, in place, with the same
+    writes; no other cell is written. A refit policy (refit_policy_kernels.stale_cells) picks them.
+
+    Reference: services.terrain.normal_reference:refit_cells"""
     hh, ww = height.shape
-    reach = 4 * k
-    group, groups = _groups(changed, hh, ww, 2 * reach)
+    return _refit_groups(height, normal, level, cell_version, tile_versions, tile_size, version, 0, hh, 0, ww, k,
+                         res, min_cells, edge_band, edge_rms, tol, cells, noise, min_spread, kink, agree, 0, True)
+
+
+@nb.njit(**_OPTS)
+def _refit_groups(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
+                  min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, grow, listed):
+    """_refit_box over a box around each group of the changed cells (grown by `grow` cells, within
+    [r0, r1) x [c0, c1)); returns how many normals moved."""
+    hh, ww = height.shape
+    group, groups = _groups(changed, hh, ww, 8 * k)
     cnt = 0
     for q in range(groups):
         members = changed[group == q]
         g0, g1, h0, h1 = hh, -1, ww, -1
         for m in members:
             g0, g1, h0, h1 = min(g0, m // ww), max(g1, m // ww), min(h0, m % ww), max(h1, m % ww)
-        b0, b1 = max(g0 - reach, r0), min(g1 + reach + 1, r1)
-        d0, d1 = max(h0 - reach, c0), min(h1 + reach + 1, c1)
+        b0, b1 = max(g0 - grow, r0), min(g1 + grow + 1, r1)
+        d0, d1 = max(h0 - grow, c0), min(h1 + grow + 1, c1)
         if b0 < b1 and d0 < d1:
             cnt += _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, b0, b1, d0,
                               d1, k, res, min_cells, edge_band, edge_rms, tol, members, noise, min_spread, kink,
-                              agree)
+                              agree, listed)
     return cnt
 
 
