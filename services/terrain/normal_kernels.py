@@ -180,9 +180,8 @@ def _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, ti
 
 @nb.njit(**_OPTS)
 def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
-               min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, listed):
-    """plane_normals over the box of cells [r0, r1) x [c0, c1) and the changed cells given (all when none), or
-    (listed) refit_cells over the cells given in the box."""
+               min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree):
+    """plane_normals over the box of cells [r0, r1) x [c0, c1) and the changed cells given (all when none)."""
     hh, ww = height.shape
     k2 = 2 * k
     reach = 2 * k2
@@ -193,7 +192,7 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
     ref = _first_known(zr)  # moments about it keep their precision
     if not math.isfinite(ref):
         return 0
-    visit = _visits(zr, level, changed, e0, f0, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k2, reach, ww, listed)
+    visit = _visits(zr, level, changed, e0, f0, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k2, reach, ww)
     need = _read_by_refit(visit, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k)
     slots = 2 * reach + 2
     t = np.zeros((slots, we + 1, 10))
@@ -251,18 +250,12 @@ def _first_known(zr):
 
 
 @nb.njit(**_OPTS)
-def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww, listed):
+def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww):
     """Per cell of the box zr (at e0, f0 in the map): _REFIT or _UNKNOWN where rows i0..i1, columns j0..j1 hold
-    a cell a changed cell lies within 2k of, or within 4k of unless its level is 0 (all when none is given), or
-    (listed) a cell of `changed` itself, and _SKIP elsewhere."""
+    a cell a changed cell lies within 2k of, or within 4k of unless its level is 0 (all when none is given),
+    and _SKIP elsewhere."""
     he, we = zr.shape
     visit = np.zeros((he, we), np.uint8)
-    if listed:
-        for q in range(changed.size):
-            i, j = changed[q] // ww - e0, changed[q] % ww - f0
-            if i0 <= i < i1 and j0 <= j < j1:
-                visit[i, j] = _REFIT if math.isfinite(zr[i, j]) else _UNKNOWN
-        return visit
     anywhere = changed.size == 0
     near = np.zeros((1, 1), np.int32)
     if not anywhere:
@@ -336,43 +329,22 @@ def plane_normals(height, normal, level, cell_version, tile_versions, tile_size,
     Reference: services.terrain.normal_reference:plane_normals"""
     if changed.size == 0:
         return _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1,
-                          k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, False)
-    return _refit_groups(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1,
-                         k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, 4 * k,
-                         False)
-
-
-@nb.njit(**_OPTS)
-def refit_cells(height, normal, level, cell_version, tile_versions, tile_size, version, cells, k, res, min_cells,
-                edge_band, edge_rms, tol, noise, min_spread, kink, agree):
-    """plane_normals of exactly the cells given (flat ids): what a full refit gives them, in place, with the same
-    writes; no other cell is written. A refit policy (refit_policy_kernels.stale_cells) picks them.
-
-    Reference: services.terrain.normal_reference:refit_cells"""
+                          k, res, min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree)
     hh, ww = height.shape
-    return _refit_groups(height, normal, level, cell_version, tile_versions, tile_size, version, 0, hh, 0, ww, k,
-                         res, min_cells, edge_band, edge_rms, tol, cells, noise, min_spread, kink, agree, 0, True)
-
-
-@nb.njit(**_OPTS)
-def _refit_groups(height, normal, level, cell_version, tile_versions, tile_size, version, r0, r1, c0, c1, k, res,
-                  min_cells, edge_band, edge_rms, tol, changed, noise, min_spread, kink, agree, grow, listed):
-    """_refit_box over a box around each group of the changed cells (grown by `grow` cells, within
-    [r0, r1) x [c0, c1)); returns how many normals moved."""
-    hh, ww = height.shape
-    group, groups = _groups(changed, hh, ww, 8 * k)
+    reach = 4 * k
+    group, groups = _groups(changed, hh, ww, 2 * reach)
     cnt = 0
     for q in range(groups):
         members = changed[group == q]
         g0, g1, h0, h1 = hh, -1, ww, -1
         for m in members:
             g0, g1, h0, h1 = min(g0, m // ww), max(g1, m // ww), min(h0, m % ww), max(h1, m % ww)
-        b0, b1 = max(g0 - grow, r0), min(g1 + grow + 1, r1)
-        d0, d1 = max(h0 - grow, c0), min(h1 + grow + 1, c1)
+        b0, b1 = max(g0 - reach, r0), min(g1 + reach + 1, r1)
+        d0, d1 = max(h0 - reach, c0), min(h1 + reach + 1, c1)
         if b0 < b1 and d0 < d1:
             cnt += _refit_box(height, normal, level, cell_version, tile_versions, tile_size, version, b0, b1, d0,
                               d1, k, res, min_cells, edge_band, edge_rms, tol, members, noise, min_spread, kink,
-                              agree, listed)
+                              agree)
     return cnt
 
 

@@ -132,7 +132,13 @@ def plane_normals(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cel
     hh, ww = height.shape
     k2, reach = 2 * k, 4 * k
     e0, e1, f0, f1 = max(r0 - reach, 0), min(r1 + reach, hh), max(c0 - reach, 0), min(c1 + reach, ww)
-    he, we = e1 - e0, f1 - f0
+    zr = height[e0:e1, f0:f1].astype(np.float64)
+    known = np.isfinite(zr)
+    if not known.any():
+        return 0
+    ref = zr[known][0]
+    he, we = zr.shape
+    sat = moment_tables(zr, ref)
     target = np.zeros((he, we), bool)
     target[r0 - e0:r1 - e0, c0 - f0:c1 - f0] = True
     if changed.size:
@@ -142,40 +148,6 @@ def plane_normals(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cel
         np.add.at(marks, (rr[inside], cc[inside]), 1.0)
         lv_box = level[e0:e1, f0:f1]
         target &= (_box_count(marks, k2) > 0) | ((_box_count(marks, reach) > 0) & (lv_box != 0))
-    return _refit_target(height, normal, level, cell_version, tile_versions, tile_size, version, e0, e1, f0, f1,
-                         target, k, res, min_cells, edge_band, edge_rms, tol, noise, min_spread, kink, agree)
-
-
-def refit_cells(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cell_version: np.ndarray,
-                tile_versions: np.ndarray, tile_size: int, version: int, cells: np.ndarray, k: int, res: float,
-                min_cells: int, edge_band: float, edge_rms: float, tol: float, noise: float, min_spread: float,
-                kink: float, agree: float) -> int:
-    """normal_kernels.refit_cells: the cells given refitted as in one full refit (one box around them all)."""
-    if cells.size == 0:
-        return 0
-    hh, ww = height.shape
-    rows, cols = cells // ww, cells % ww
-    reach = 4 * k
-    e0, e1 = max(int(rows.min()) - reach, 0), min(int(rows.max()) + 1 + reach, hh)
-    f0, f1 = max(int(cols.min()) - reach, 0), min(int(cols.max()) + 1 + reach, ww)
-    target = np.zeros((e1 - e0, f1 - f0), bool)
-    target[rows - e0, cols - f0] = True
-    return _refit_target(height, normal, level, cell_version, tile_versions, tile_size, version, e0, e1, f0, f1,
-                         target, k, res, min_cells, edge_band, edge_rms, tol, noise, min_spread, kink, agree)
-
-
-def _refit_target(height: np.ndarray, normal: np.ndarray, level: np.ndarray, cell_version: np.ndarray,
-                  tile_versions: np.ndarray, tile_size: int, version: int, e0: int, e1: int, f0: int, f1: int,
-                  target: np.ndarray, k: int, res: float, min_cells: int, edge_band: float, edge_rms: float,
-                  tol: float, noise: float, min_spread: float, kink: float, agree: float) -> int:
-    """Refit the cells `target` marks in the box [e0, e1) x [f0, f1) (which holds every cell they read)."""
-    k2 = 2 * k
-    zr = height[e0:e1, f0:f1].astype(np.float64)
-    known = np.isfinite(zr)
-    if not known.any():
-        return 0
-    ref = zr[known][0]
-    sat = moment_tables(zr, ref)
     i, j = np.nonzero(target & known)
     three = box_sums(sat, i, j, 1)
     zc, uc, vc = three[6] / three[0], three[1] / three[0], three[2] / three[0]

@@ -14,7 +14,7 @@ import numpy as np
 from common.terrain.map_window import shift_cells, shift_grid
 from common.terrain.terrain_map import ElevationMap
 from services.terrain import filter_kernels, fusion_kernels
-from services.terrain.normals import NormalsState, estimate_normals, refit_stale_normals
+from services.terrain.normals import estimate_normals
 
 MAX_POINTS_DEFAULT = 2_000_000
 _NONE_F, _NONE_I = np.empty(0), np.empty(0, np.int64)  # what a kernel gets for a batch's absent weights or cells
@@ -383,5 +383,4 @@ def warm_up() -> float:
         result = fuse_top_surface(m, batch)
         estimate_normals(m, result.rows, result.cols, cells=result.moved)
         estimate_normals(m, result.rows, result.cols)
-        refit_stale_normals(m, result.moved, NormalsState())
     return time.perf_counter() - t0

@@ -185,12 +185,13 @@ class PlaneFitNormals(MapUpdatePlugin):
         self.state = N.NormalsState()
 
     def update(self, m: ElevationMap, result: P.FusionResult) -> None:
-        if result.changed and result.moved is not None and result.moved.size:
-            N.refit_stale_normals(m, result.moved, self.state, float(self.setting("radius", 0.07)),
-                                  int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
-                                  float(self.setting("edge_rms", 0.01)), float(self.setting("noise", 0.002)),
-                                  float(self.setting("min_spread", 0.25)), float(self.setting("kink", 1.5)),
-                                  float(self.setting("agree", 2.0)), float(self.setting("refit_tilt", N.REFIT_TILT)))
+        if result.changed and (result.moved is None or result.moved.size):
+            N.estimate_normals(m, result.rows, result.cols, float(self.setting("radius", 0.07)),
+                               int(self.setting("min_cells", 6)), float(self.setting("edge_band", 0.04)),
+                               float(self.setting("edge_rms", 0.01)), result.moved,
+                               float(self.setting("noise", 0.002)), float(self.setting("min_spread", 0.25)),
+                               float(self.setting("kink", 1.5)), float(self.setting("agree", 2.0)),
+                               level=self.state.for_map(m))
 
     def moved(self, m: ElevationMap, dr: int, dc: int) -> None:
         self.state.follow(m, dr, dc)
