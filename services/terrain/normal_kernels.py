@@ -193,6 +193,7 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
     if not math.isfinite(ref):
         return 0
     visit = _visits(zr, level, changed, e0, f0, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k2, reach, ww)
+    need = _read_by_refit(visit, r0 - e0, r1 - e0, c0 - f0, c1 - f0, k)
     slots = 2 * reach + 2
     t = np.zeros((slots, we + 1, 10))
     rows_in = 0  # summed-area rows 0..rows_in are in the ring
@@ -228,12 +229,10 @@ def _refit_box(height, normal, level, cell_version, tile_versions, tile_size, ve
             s = _ring_slot(tag, done, 0, g, k, he, empty)
             sa, sb = max(g - k, 0) % slots, min(g + k + 1, he) % slots
             for j in range(jc0, jc1):
-                if _read_by_refit(visit, g, j, k, he, we):
+                if need[g, j]:  # a fit no refitted cell reads is neither made nor read
                     ok, fa, fb, zq, s2, q = window_fit(t, sa, sb, max(j - k, 0), min(j + k + 1, we), g, j, res,
                                                         res2, det_min, min_cells)
                     _keep_fit(fits, 0, s, pad + j, ok, fa, fb, zq, s2, q, q_min)
-                else:
-                    _keep_fit(fits, 0, s, pad + j, False, 0.0, 0.0, 0.0, np.inf, 0.0, q_min)
         cnt += _refit_row(i, zr, t, fits, tag, done, visit, normal, level, cell_version, tile_versions, tile_size,
                           tile_col, version, e0, f0, c0, c1, he, we, k, k2, slots, pad, empty, n0, res, res2, det_min,
                           min_cells, q_min, kink2, noise2, agree, edge_band, rms2, tol)
@@ -286,15 +285,21 @@ def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww):
     return visit
 
 
-@nb.njit(inline="always", **_OPTS)
-def _read_by_refit(visit, g, h, k, he, we):
-    """Whether a refitted cell has the radius-k window centred on (g, h) among its candidates."""
-    for dr in range(-k, k + 1, k):
-        for dc in range(-k, k + 1, k):
-            u, v = g + dr, h + dc
-            if 0 <= u < he and 0 <= v < we and visit[u, v] == _REFIT:
-                return True
-    return False
+@nb.njit(**_OPTS)
+def _read_by_refit(visit, i0, i1, j0, j1, k):
+    """Per cell of the box: whether a refitted cell (in rows i0..i1, columns j0..j1) has the radius-k window
+    centred on it among its candidates."""
+    he, we = visit.shape
+    need = np.zeros((he, we), np.bool_)
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            if visit[i, j] == _REFIT:
+                for dr in range(-k, k + 1, k):
+                    for dc in range(-k, k + 1, k):
+                        g, h = i + dr, j + dc
+                        if 0 <= g < he and 0 <= h < we:
+                            need[g, h] = True
+    return need
 
 
 @nb.njit(**_OPTS)
