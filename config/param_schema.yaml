@@ -22,6 +22,7 @@ parameters:
   upper_body/origin_shift/x: {type: number, min: -2, max: 2}
   upper_body/origin_shift/y: {type: number, min: -2, max: 2}
   upper_body/min_height: {type: number, min: 0, max: 5}
+  upper_body/margin: {type: number, min: 0, max: 0.5}
   step_range/x: {type: numbers, min_items: 3, min: -2, max: 2}
   step_range/y: {type: numbers, min_items: 3, min: -2, max: 2}
   step_range/yaw: {type: numbers, items: 2, min: -3.15, max: 3.15}

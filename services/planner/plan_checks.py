@@ -88,9 +88,9 @@ def _check(env: FootstepEnvironment, before: FootPose, stance: FootPose, after: 
                 return False, False, f"not reachable from the step before ({plug.name})", b
     if "validity" in modes or "collision" in modes:
         for plug in env.p.collisions:
-            if not plug.free(ctx, b).all():
+            if not plug.recheck_free(ctx, b).all():
                 return False, True, f"collides ({plug.name})", b
-    ev = env.evaluate(b)
+    ev = env.evaluate(b, recheck=True)
     if not len(ev):
         return False, False, "rejected by a post-process or cost estimator (too risky or too high a swing)", b
     return True, False, "", ev

@@ -216,16 +216,19 @@ def test_compiled_upper_body_check_matches_the_terrain_lookup(params, tmp_path):
     stance = FootPose(1, 0.8, 0.0, 0.0, 0.0, 0.0, 0.3)
     x, y, yaw = rng.uniform(0.3, 1.6, n), rng.uniform(-0.4, 0.6, n), rng.uniform(-0.5, 0.8, n)
     b = StepBatch.build(0, stance, stance, x, y, yaw, np.zeros(n), np.zeros(n), np.zeros(n))
-    fast = body.free(env.ctx, b)
     mid = stance.yaw + 0.5 * wrap_angle(yaw - stance.yaw)
     c, s = np.cos(mid), np.sin(mid)
     cx = 0.5 * (x + stance.x) + c * body.shift[0] - s * body.shift[1]
     cy = 0.5 * (y + stance.y) + s * body.shift[0] + c * body.shift[1]
-    px, py = rectangle_samples(cx, cy, mid, body.size, body.spacing)
-    h = env.ctx.terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
-    with np.errstate(invalid="ignore"):
-        ref = ~(h > body.min_height).any(axis=1)
-    assert (fast == ref).mean() > 0.99 and (~ref).sum() > 20
+    refs = []
+    for fast, size in ((body.free(env.ctx, b), body.planning_size), (body.recheck_free(env.ctx, b), body.size)):
+        px, py = rectangle_samples(cx, cy, mid, size, body.spacing)
+        h = env.ctx.terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
+        with np.errstate(invalid="ignore"):
+            ref = ~(h > body.min_height).any(axis=1)
+        assert (fast == ref).mean() > 0.99 and (~ref).sum() > 20
+        refs.append(ref)
+    assert (refs[1] & ~refs[0]).sum() > 5  # the planning margin refuses boxes the bare re-check lets through
 
 
 def test_step_table_turns_by_whole_lattice_bins(params, tmp_path):

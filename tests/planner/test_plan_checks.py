@@ -111,3 +111,17 @@ def test_plans_keep_their_margins_so_their_own_re_check_passes_after_the_map_mov
     grown = rasterize(World([ground(), box((1.2, -0.44, 0.175), (0.30, 0.42, 0.35))]), 0.02, (-1.5, 4.5), (-2.0, 2.0))
     out = plan_checks.update_plan(res.plan, grown, params["default"], ["3d", "validity"])
     assert out["valid"], out["messages"]
+
+
+def test_a_plan_past_a_pillar_keeps_the_body_margin_so_its_re_check_passes_when_the_pillar_looks_nearer(
+        planner, params, start_feet):
+    """The search keeps ``upper_body/margin`` between the upper-body box and a tall obstacle, and the re-check
+    tests the bare box: a queued step planned past a pillar stays valid when a newer scan shows the pillar a map
+    cell nearer (on long_trail a step beside a corridor wall was refused so, and the robot stood there for good)."""
+    def pillar(face_y: float):
+        return rasterize(World([ground(), box((1.5, face_y + 0.2, 1.0), (0.4, 0.4, 2.0))]), 0.02, (-1.5, 4.5),
+                         (-2.0, 2.0))
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(3.0, 0.0, 0.0), start=start_feet), pillar(0.54))
+    assert res.ok, res.message
+    out = plan_checks.update_plan(res.plan, pillar(0.52), params["default"], ["3d", "validity"])
+    assert out["valid"], out["messages"]

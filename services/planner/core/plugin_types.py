@@ -38,6 +38,7 @@ class Robot:
     step_duration: float = 0.63
     upper_body_size: tuple[float, float] = (0.7, 1.1)
     upper_body_shift: tuple[float, float] = (-0.1, 0.0)
+    upper_body_margin: float = 0.03  # m kept round the upper-body box when planning (a re-check tests it bare)
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> Robot:
@@ -47,7 +48,8 @@ class Robot:
                    step_duration=p.get_float("step/duration", 0.63),
                    upper_body_size=(p.get_float("upper_body/size/x", 0.7), p.get_float("upper_body/size/y", 1.1)),
                    upper_body_shift=(p.get_float("upper_body/origin_shift/x", -0.1),
-                                     p.get_float("upper_body/origin_shift/y", 0.0)))
+                                     p.get_float("upper_body/origin_shift/y", 0.0)),
+                   upper_body_margin=p.get_float("upper_body/margin", 0.03))
 
 
 @dataclass
@@ -174,6 +176,12 @@ class CollisionCheckPlugin(PlannerPlugin):
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
         """(N,) bool: True where the step is collision-free."""
         raise NotImplementedError
+
+    def recheck_free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        """``free`` for steps already planned, against a newer map (step control's re-check, an edited plan): a
+        check that plans with a safety margin drops it here, so a plan stays valid until the map moves by more
+        than the margin. The same as ``free`` unless a plugin says otherwise."""
+        return self.free(ctx, batch)
 
 
 class PostProcessPlugin(PlannerPlugin):

@@ -7,7 +7,7 @@ import numpy as np
 
 from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
-from services.planner.core.plugin_types import CollisionCheckPlugin, OccupancyGrid, PlanningContext
+from services.planner.core.plugin_types import CollisionCheckPlugin, OccupancyGrid, PlanningContext, Robot
 from services.planner.core.state import StepBatch
 from services.planner.plugins import collision_kernel
 
@@ -87,7 +87,9 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
     """The upper-body box, centred between the feet with the wrap-safe mean yaw, must be clear.
 
     Against the body-level occupancy grid when there is one, else against the terrain: nothing inside the
-    box footprint may rise more than ``min_height`` above the feet.
+    box footprint may rise more than ``min_height`` above the feet. Plans keep ``upper_body/margin`` round the
+    box (``free``); a re-check against a newer map tests the bare box (``recheck_free``), so a wall that a new
+    scan shows a centimetre nearer does not refuse a queued step planned beside it.
 
     Compiled search: calls ``plugins/collision_kernel.box_clear`` too (one copy of the arithmetic).
     """
@@ -100,6 +102,8 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
                       params.get_float("upper_body/origin_shift/y", 0.0))
         self.min_height = float(self.setting(params, "min_height", params.get_float("upper_body/min_height", 0.6)))
         self.spacing = float(self.setting(params, "spacing", 0.1))
+        m = Robot.from_params(params).upper_body_margin
+        self.planning_size = (self.size[0] + 2 * m, self.size[1] + 2 * m)
 
     def prepare(self, ctx: PlanningContext) -> None:
         """The terrain bounds ``box_clear`` reads, over the part of the map a box between two feet on this request's
@@ -123,9 +127,15 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         if not self._flat:
             self._hpad = np.pad(np.asarray(height, np.float64), 1, constant_values=np.nan)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
-            u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), self.size, self.spacing)
-            self._u, self._v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
-            self._wmax, self._reach = collision_kernel.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
+            self._u, self._v, self._wmax, self._reach = self._box(self.planning_size, t.resolution)
+            self._bare = self._box(self.size, t.resolution)
+
+    def _box(self, size: tuple[float, float], res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """(u, v, window maxima, reach) of ``box_clear`` for a box of ``size`` over the prepared bounds."""
+        u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), size, self.spacing)
+        u, v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+        wmax, reach = collision_kernel.box_window_max(self._bmax, u, v, 1.0 / res)
+        return u, v, wmax, reach
 
     def _window(self, t: Any, cover: tuple[float, float, float, float] | None) -> tuple[np.ndarray, tuple[float, float]]:
         """(heights, origin) of the map cells any sample of a box centred within ``cover`` can read (bilinear
@@ -135,7 +145,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         h, w = t.height.shape
         if cover is None:
             return t.height, (t.origin[0], t.origin[1])
-        reach = 0.5 * float(np.hypot(*self.size)) + 3.0 * res
+        reach = 0.5 * float(np.hypot(*self.planning_size)) + 3.0 * res
         x0, x1, y0, y1 = cover[0] - reach, cover[1] + reach, cover[2] - reach, cover[3] + reach
         c0 = min(max(int(np.floor((x0 - t.origin[0]) / res)), 0), w)
         c1 = min(max(int(np.ceil((x1 - t.origin[0]) / res)) + 1, c0), w)
@@ -147,6 +157,13 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         return False
 
     def free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        return self._clear(ctx, batch, bare=False)
+
+    def recheck_free(self, ctx: PlanningContext, batch: StepBatch) -> np.ndarray:
+        return self._clear(ctx, batch, bare=True)
+
+    def _clear(self, ctx: PlanningContext, batch: StepBatch, bare: bool) -> np.ndarray:
+        """The box (bare, or grown by the planning margin) clear for each step of ``batch``."""
         grid = ctx.occupancy.get("body")
         st = batch.stance
         yaw = st.yaw + 0.5 * wrap_angle(batch.yaw - st.yaw)
@@ -154,7 +171,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         cx = 0.5 * (batch.x + st.x) + c * self.shift[0] - s * self.shift[1]
         cy = 0.5 * (batch.y + st.y) + s * self.shift[0] + c * self.shift[1]
         if grid is not None:
-            px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing)
+            px, py = rectangle_samples(cx, cy, yaw, self.size if bare else self.planning_size, self.spacing)
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
         t = ctx.terrain
         if self._cover is not None and len(cx) and not self._whole:
@@ -164,10 +181,12 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
                 self._bounds(t, None)
         if self._flat:
             return np.ones(len(batch), bool)
+        u, v, wmax, reach = self._bare if bare else (self._u, self._v, self._wmax, self._reach)
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
-        return collision_kernel.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution,
+        return collision_kernel.box_clear(self._hpad, self._bmax, wmax, reach, 1.0 / t.resolution,
                                           self._origin[0], self._origin[1], np.ascontiguousarray(cx, np.float64),
                                           np.ascontiguousarray(cy, np.float64), np.ascontiguousarray(yaw, np.float64),
-                                          self._u, self._v, limit)
+                                          u, v, limit)
+
 
 PLUGINS = [FootCollisionCheck, OccupancyGridCollisionCheck, UpperBodyCollisionCheck]

@@ -173,10 +173,11 @@ class FootstepEnvironment:
         return (math.hypot(f.x - g.x, f.y - g.y) <= self.tol_xy
                 and abs(float(wrap_angle(f.yaw - g.yaw))) <= self.tol_yaw)
 
-    def evaluate(self, batch: StepBatch, prefiltered: bool = False) -> StepBatch:
+    def evaluate(self, batch: StepBatch, prefiltered: bool = False, recheck: bool = False) -> StepBatch:
         """Reachability, collision, post-processing and costs over a batch; returns the valid candidates.
 
-        ``prefiltered``: the terrain-free reachability rules already ran (in ``candidates``)."""
+        ``prefiltered``: the terrain-free reachability rules already ran (in ``candidates``); ``recheck``: the
+        steps are planned already, so the collision checks drop their planning margins (``recheck_free``)."""
         ctx, clock, t = self.ctx, time.perf_counter, self.timer
         reach = self.post_reach if prefiltered else self.p.reachability
         for group in (reach, self.p.collisions):
@@ -184,7 +185,8 @@ class FootstepEnvironment:
                 if not len(batch):
                     return batch
                 t0 = clock()
-                ok = plug.reachable(ctx, batch) if group is reach else plug.free(ctx, batch)
+                ok = plug.reachable(ctx, batch) if group is reach else \
+                    (plug.recheck_free(ctx, batch) if recheck else plug.free(ctx, batch))
                 t.add(plug.name, clock() - t0)
                 if not ok.all():
                     batch = batch.subset(ok)

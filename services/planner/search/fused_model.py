@@ -229,7 +229,7 @@ def _grid_inputs(env: Any, fp: np.ndarray, ip: np.ndarray, body: Any) -> tuple:
         ip[fk.I_BODY_GRID] = 1
         fp[[fk.P_BODYG_OX, fk.P_BODYG_OY, fk.P_BODYG_RES]] = grid.origin[0], grid.origin[1], grid.resolution
         fp[[fk.P_BODY_X, fk.P_BODY_Y]] = body.shift[0], body.shift[1]
-        u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), body.size, body.spacing)
+        u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), body.planning_size, body.spacing)
         out[4], out[5] = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
     return tuple(out)
 
