@@ -7,9 +7,13 @@ setup:
 demo: setup
 	.venv/bin/footstep demo --scenario mixed --rerun save demo.rrd
 
+# The serial pass collects only the files that name the marker (tests/conftest.py refuses a serial test marked
+# any other way): collecting the whole suite again to run 13 tests took 16 s of its 85.
+SERIAL_FILES = $(shell grep -rlE 'pytest\.mark\.serial' tests --include='test_*.py')
+
 test: setup
 	.venv/bin/python -m pytest -q -n 3 --dist loadscope -m "not serial"
-	.venv/bin/python -m pytest -q -m serial
+	.venv/bin/python -m pytest -q -m serial $(SERIAL_FILES)
 
 lint: setup
 	.venv/bin/ruff check .
