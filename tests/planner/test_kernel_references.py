@@ -87,6 +87,14 @@ def _sources(where: tuple[str, ...]) -> tuple[Source, ...]:
     return tuple(_parse(p, ROOT) for p in paths)
 
 
+@cache
+def _njit_sources() -> tuple[Source, ...]:
+    """The files of services/ and common/ whose text names ``njit``, the only ones that can hold a kernel: the
+    kernels are listed at collection, in every pytest process, and parsing all 200 files there took 2.4 s."""
+    return tuple(_parse(p, ROOT) for d in PACKAGES for p in sorted((ROOT / d).rglob("*.py"))
+                 if "__pycache__" not in p.parts and "njit" in p.read_text())
+
+
 def _is_njit(expr: ast.AST) -> bool:
     f = expr.func if isinstance(expr, ast.Call) else expr
     return (isinstance(f, ast.Name) and f.id == "njit") or (isinstance(f, ast.Attribute) and f.attr == "njit")
@@ -122,7 +130,7 @@ def _doc_comment(src: Source, node: ast.AST) -> str:
 def kernels() -> dict[str, Kernel]:
     """Every njit function of services/ and common/, by ``module:name``."""
     found: dict[str, Kernel] = {}
-    for src in _sources(PACKAGES):
+    for src in _njit_sources():
         for node in src.tree.body:
             if isinstance(node, ast.FunctionDef) and any(_is_njit(d) for d in node.decorator_list):
                 k = Kernel(src.module, node.name, ast.get_docstring(node) or "", src)
