@@ -14,12 +14,21 @@ NS = "rss"
 PLANNER_KEYS = ("planner/plan", "planner/edit_step", "planner/update_plan", "planner/stitch", "planner/replan")
 
 
+def budgeted(key: str, req: dict) -> dict:
+    """``req`` with a 0.05 s planning budget when it names none: a 3D request with no terrain service waits half
+    its budget for a map before its error reply, and the default second made the replan to a far goal wait 0.5 s
+    of each round (28 s of the test); the reply is the same INVALID_TERRAIN_MODEL."""
+    if key in ("planner/plan", "planner/replan") and "max_planning_time" not in req:
+        return {**req, "max_planning_time": 0.05}
+    return req
+
+
 def request_mix() -> list[tuple[str, bytes, str]]:
     """One round: every generic bad payload on every planner key, the key-specific ones, a good plan, and
     one large payload (the large ones take turns)."""
     spec = key_specific_bad()
     items = [(k, b, e) for k in PLANNER_KEYS for b, e in generic_bad()]
-    items += [(k, msgpack.packb(v), MSGPACK) for k in PLANNER_KEYS for v in spec.get(k, [])]
+    items += [(k, msgpack.packb(budgeted(k, v)), MSGPACK) for k in PLANNER_KEYS for v in spec.get(k, [])]
     items.append(("planner/plan", msgpack.packb(plan_request()), MSGPACK))
     return items
 
