@@ -61,17 +61,26 @@ def test_feet_from_a_pose_and_the_first_foot():
 
 def test_loading_builds_the_table_a_goal_between_two_yaw_bins_needs(params, flat_map, start_feet, tmp_path,
                                                                     monkeypatch):
-    """Such a goal once built its own step table (about 1.2 s) inside the request's budget."""
+    """Such a goal once built its own step table (about 1.2 s) inside the request's budget.
+
+    The load reads the default set's tables from the shared cache (setup builds them; computing them took 50 s of
+    a loaded run); the requests then find on disk nothing the load did not put in memory, as in a cache directory
+    of their own."""
     from common.model.messages import Pose, StepPlanRequest
     from services.planner.heuristic import step_table, table_cache
     from services.planner.planner import Planner
     monkeypatch.setattr(table_cache, "_TABLES", {})
-    planner = Planner(cache_dir=tmp_path)
+    planner = Planner()
     planner.load(params["default"])
 
     def refuse(spec):
         raise AssertionError(f"a request built a step table (goal bins {spec.goal_bins})")
     monkeypatch.setattr(step_table, "compute", refuse)
+    load_or_compute = step_table.StepTable.load_or_compute
+
+    def only_what_the_load_holds(spec, cache_dir, compute_missing=True):
+        return load_or_compute(spec, tmp_path, compute_missing)
+    monkeypatch.setattr(step_table.StepTable, "load_or_compute", staticmethod(only_what_the_load_holds))
     half_bin = 3.141592653589793 / 32
     for yaw in (0.0, half_bin - 0.0005, -half_bin + 0.0005):
         res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(1.2, 0.0, 0.0, 0.0, 0.0, yaw), start=start_feet,
