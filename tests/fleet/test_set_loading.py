@@ -1,7 +1,9 @@
 """Caches are not state: a planner with an empty state directory finds the shipped step tables in the shared cache;
 a request for a set whose tables are not built yet says what it waits for and is answered within its budget
 plus 1 s (BUSY with retry_after, or the plan), never after the 30 s a build takes."""
+import shutil
 import time
+from pathlib import Path
 
 import pytest
 
@@ -40,6 +42,29 @@ def follow_feedback(session, ns):
     return sub, got
 
 
+def tables_of(set_name: str) -> list[str]:
+    """The file names of the step tables ``set_name``'s load reads (from the shared cache, where setup built them)."""
+    from services.planner.heuristic import step_table, table_cache
+    from services.planner.planner import Planner
+    names: list[str] = []
+    load_or_compute = step_table.StepTable.load_or_compute
+
+    def record(spec, cache_dir, compute_missing=True):
+        names.append(f"step_table-{spec.key()}.npy")
+        return load_or_compute(spec, cache_dir, compute_missing)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(table_cache, "_TABLES", {})
+        mp.setattr(step_table.StepTable, "load_or_compute", staticmethod(record))
+        Planner().load(parameter_sets()[set_name])
+    return names
+
+
+def copy_tables_of(set_name: str, into: Path) -> None:
+    into.mkdir(parents=True, exist_ok=True)
+    for name in tables_of(set_name):
+        shutil.copy2(default_cache_dir() / name, into / name)
+
+
 def test_empty_state_dir_finds_the_shipped_tables(router, tmp_path):
     ns = "tables"
     cache = default_cache_dir()
@@ -66,10 +91,13 @@ def test_empty_state_dir_finds_the_shipped_tables(router, tmp_path):
 def test_a_set_that_is_not_loaded_is_answered_within_its_budget_with_feedback(router, tmp_path):
     ns = "coldset"
     empty_cache = tmp_path / "cache"
-    # no step tables, but the compiled kernels the rest of the suite shares: this test is about tables, and
-    # compiling every kernel again would only add a minute
+    # no step tables of thormang3, but the compiled kernels the rest of the suite shares and the start set's
+    # tables: this test is about loading another set, and compiling every kernel again would add a minute,
+    # building the start set's tables at start 12 s
     empty_cache.mkdir()
     (empty_cache / "numba").symlink_to(cache_root() / "numba", target_is_directory=True)
+    copy_tables_of("default", empty_cache / "step_tables")
+    assert not set(tables_of("thormang3")) & {p.name for p in (empty_cache / "step_tables").iterdir()}
     proc = spawn(["-m", "services.planner", "--connect", router.endpoint, "--namespace", ns],
                  env={"FOOTSTEP_CACHE_DIR": str(empty_cache)})
     session = router.session()
