@@ -4,6 +4,7 @@ The property: whatever arrives, the answer is a reply or an error reply whose co
 means a bug of ours), within a bounded time, and the service goes on serving.
 """
 import copy
+import functools
 import json
 import os
 
@@ -169,30 +170,38 @@ MAX_SINGLE = 600
 
 def single_mutations(seed):
     """Every one-place change of ``seed``: each field deleted, each part replaced by each nasty value, each
-    list emptied or grown."""
+    list emptied or grown; as (kind, make), ``make()`` building the changed copy, so that a sample of them
+    copies only what it takes (copying all of them was a third of the sweep's time)."""
     for p in list(paths(seed))[1:]:
+        parent = seed
+        for k in p[:-1]:
+            parent = parent[k]
+        target = parent[p[-1]]
         for op in ["delete", "empty", "grow"] + list(range(len(NASTY))):
-            obj = copy.deepcopy(seed)
-            parent = obj
-            for k in p[:-1]:
-                parent = parent[k]
-            target = parent[p[-1]]
-            if op == "delete":
-                if not isinstance(parent, dict):
-                    continue
-                del parent[p[-1]]
-                obj = ("delete", obj)
-            elif op == "empty":
-                if not isinstance(target, (list, dict)):
-                    continue
-                parent[p[-1]] = type(target)()
-            elif op == "grow":
-                if not isinstance(target, list) or not target:
-                    continue
-                target.append(copy.deepcopy(target[-1]))
-            else:
-                parent[p[-1]] = copy.deepcopy(NASTY[op])
-            yield obj if isinstance(obj, tuple) else ("change", obj)
+            if op == "delete" and not isinstance(parent, dict):
+                continue
+            if op == "empty" and not isinstance(target, (list, dict)):
+                continue
+            if op == "grow" and (not isinstance(target, list) or not target):
+                continue
+            yield ("delete" if op == "delete" else "change"), functools.partial(changed, seed, p, op)
+
+
+def changed(seed, p, op):
+    """A copy of ``seed`` with the part at path ``p`` deleted, emptied, grown or replaced by ``NASTY[op]``."""
+    obj = copy.deepcopy(seed)
+    parent = obj
+    for k in p[:-1]:
+        parent = parent[k]
+    if op == "delete":
+        del parent[p[-1]]
+    elif op == "empty":
+        parent[p[-1]] = type(parent[p[-1]])()
+    elif op == "grow":
+        parent[p[-1]].append(copy.deepcopy(parent[p[-1]][-1]))
+    else:
+        parent[p[-1]] = copy.deepcopy(NASTY[op])
+    return obj
 
 
 def test_every_handler_survives_every_single_field_change(services):
@@ -204,8 +213,8 @@ def test_every_handler_survives_every_single_field_change(services):
         cases = [m for kind, m in muts if kind == "delete"]  # every missing field, the others sampled
         rest = [m for kind, m in muts if kind != "delete"]
         cases += random.Random(suffix).sample(rest, min(len(rest), max(0, MAX_SINGLE - len(cases))))
-        for req in cases:
-            check(svc, suffix, tame(suffix, req))
+        for make in cases:
+            check(svc, suffix, tame(suffix, make()))
     print("\nsingle-change sweep (cases / ok / error replies / INTERNAL):")
     for suffix, c in sorted(COUNTS.items()):
         print(f"  {suffix:<26} {c['cases']:>5} {c['ok']:>5} {c['errors']:>5} {c['internal']:>3}")
