@@ -11,9 +11,11 @@ demo: setup
 # any other way): collecting the whole suite again to run 13 tests took 16 s of its 85.
 SERIAL_FILES = $(shell grep -rlE 'pytest\.mark\.serial' tests --include='test_*.py')
 
+# Bytecode on for the tests even where the environment turns it off: each of the four pytest processes and every
+# service a test starts would otherwise compile the same modules again (about 15 s of the suite).
 test: setup
-	.venv/bin/python -m pytest -q -n 3 --dist loadscope -m "not serial"
-	.venv/bin/python -m pytest -q -m serial $(SERIAL_FILES)
+	PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q -n 3 --dist loadscope -m "not serial"
+	PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q -m serial $(SERIAL_FILES)
 
 lint: setup
 	.venv/bin/ruff check .
