@@ -125,3 +125,15 @@ def test_a_plan_past_a_pillar_keeps_the_body_margin_so_its_re_check_passes_when_
     assert res.ok, res.message
     out = plan_checks.update_plan(res.plan, pillar(0.52), params["default"], ["3d", "validity"])
     assert out["valid"], out["messages"]
+
+
+def test_a_robot_the_map_shows_a_cell_into_a_wall_still_gets_a_first_step_away_from_it(planner, start_feet):
+    """A newer scan shows the corridor's wall 5 cm inside the box the robot's body fills: the body stands there,
+    so that is the sensor's error at the wall's face. The plan from that stance steps away from the wall instead of
+    finding no first step at all (long_trail's walks ended so, standing beside a wall for good)."""
+    wall = rasterize(World([ground(), box((2.0, 0.6 + 0.1, 1.0), (6.0, 0.2, 2.0))]), 0.02, (-1.5, 4.5),
+                     (-2.0, 2.0))
+    start = start_feet.__class__.from_pose(Pose.from_xyz_rpy(0.0, 0.1, 0.0), 0.22)
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.5, -0.2, 0.0), start=start), wall)
+    assert res.ok, res.message
+    assert max(s.foot.pose.y for s in res.plan.steps[2:]) < 0.1, "the walk moves away from the wall"

@@ -113,6 +113,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         self._flat, self._cover, self._whole = True, None, False
         if t is None or ctx.mode == "2d":
             return
+        self._now = self._body_at(ctx.start)
         lat, grow = ctx.lattice, float(np.hypot(*self.shift))
         self._cover = (lat.ix0 * lat.cell - grow, (lat.ix0 + lat.width - 1) * lat.cell + grow,
                        lat.iy0 * lat.cell - grow, (lat.iy0 + lat.height - 1) * lat.cell + grow)
@@ -126,9 +127,41 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._flat = float(np.nanmax(height) - np.nanmin(height)) < self.min_height
         if not self._flat:
             self._hpad = np.pad(np.asarray(height, np.float64), 1, constant_values=np.nan)
+            self._clear_body_now(t.resolution)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
             self._u, self._v, self._wmax, self._reach = self._box(self.planning_size, t.resolution)
             self._bare = self._box(self.size, t.resolution)
+
+    def _body_at(self, feet: Any) -> tuple[float, float, float] | None:
+        """(x, y, yaw) of the bare box over a stance (None without one), placed as for a step."""
+        if feet is None:
+            return None
+        a, b = feet.left.pose, feet.right.pose
+        yaw = a.yaw + 0.5 * float(wrap_angle(b.yaw - a.yaw))
+        c, s = np.cos(yaw), np.sin(yaw)
+        return (0.5 * (a.x + b.x) + c * self.shift[0] - s * self.shift[1],
+                0.5 * (a.y + b.y) + s * self.shift[0] + c * self.shift[1], yaw)
+
+    def _clear_body_now(self, res: float) -> None:
+        """Forget the map inside the box the robot's body fills at the request's start (one cell wider): the body
+        stands there, so what the map holds there is the sensor's error at a wall's face, or the robot itself.
+        Without this a stance that a newer map shows a cell into a wall has no first step, not even one away."""
+        if getattr(self, "_now", None) is None:
+            return
+        x, y, yaw = self._now
+        half = 0.5 * np.hypot(*self.size) + res
+        c0 = max(int(np.floor((x - half - self._origin[0]) / res)), 0)
+        r0 = max(int(np.floor((y - half - self._origin[1]) / res)), 0)
+        c1 = min(int(np.ceil((x + half - self._origin[0]) / res)) + 1, self._hpad.shape[1] - 2)
+        r1 = min(int(np.ceil((y + half - self._origin[1]) / res)) + 1, self._hpad.shape[0] - 2)
+        if c1 <= c0 or r1 <= r0:
+            return
+        cx = self._origin[0] + (np.arange(c0, c1) + 0.5) * res - x
+        cy = self._origin[1] + (np.arange(r0, r1) + 0.5) * res - y
+        u = np.cos(yaw) * cx[None, :] + np.sin(yaw) * cy[:, None]
+        v = -np.sin(yaw) * cx[None, :] + np.cos(yaw) * cy[:, None]
+        inside = (np.abs(u) <= 0.5 * self.size[0] + res) & (np.abs(v) <= 0.5 * self.size[1] + res)
+        self._hpad[r0 + 1:r1 + 1, c0 + 1:c1 + 1][inside] = np.nan
 
     def _box(self, size: tuple[float, float], res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """(u, v, window maxima, reach) of ``box_clear`` for a box of ``size`` over the prepared bounds."""
