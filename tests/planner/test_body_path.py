@@ -66,7 +66,7 @@ def test_another_parameter_set_uses_its_own_limits(planner, walled):
     small = ask(planner, walled, (4.0, 0.0), parameter_set="small_humanoid")
     atlas = ask(planner, walled, (4.0, 0.0))
     assert small["parameter_set"] == "small_humanoid" and small["status"] == "FOUND"
-    assert small["expansions"] > 3 * atlas["expansions"], "its 4 cm cells are a finer grid than atlas's 10 cm"
+    assert small["expansions"] > 4 * atlas["expansions"], "its 4 cm cells are a finer grid than atlas's 10 cm"
 
 
 def test_a_goal_in_a_closed_pen_is_no_path_enclosed_at_once(planner):

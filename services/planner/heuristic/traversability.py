@@ -12,7 +12,7 @@ checks it per edge); a cell cannot be entered when
 - within ``clearance`` (the feet's margin) of an obstacle that rises more than ``max_step_height`` above it:
   such a cell, or the high side of a level change (a wall; not the low side, so a path may keep to the edge of a
   drop or cross stepping stones over a pit), or
-- within ``body_clearance`` (the upper body's half width, ``upper_body/size/y`` / 2, plus ``upper_body/margin``) of an obstacle that rises
+- within ``body_clearance`` (the upper body's half width, ``upper_body/size/y`` / 2) of an obstacle that rises
   more than ``body_height`` (``upper_body/min_height``) above it: what the planner's upper-body check refuses
   (a wall beside the path; a hurdle the feet step over is lower).
 A cell is *known* when at least ``KNOWN_SHARE`` of its map cells are. Known free cells cost 1 per metre; unknown
@@ -29,7 +29,6 @@ import numpy as np
 from scipy import ndimage
 
 from common.pluginlib.params import ParameterSet
-from services.planner.core.plugin_types import Robot
 from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets, offset_pairs
 
@@ -57,7 +56,7 @@ class BodyLimits:
                    max_step_height=p.get_float("body_path/max_step_height", p.get_float("max_step_height", 0.2)),
                    unknown_cost=p.get_float("body_path/unknown_cost", 1.0),
                    clearance=p.get_float("body_path/clearance", 0.25),
-                   body_clearance=0.5 * p.get_float("upper_body/size/y", 1.1) + Robot.from_params(p).upper_body_margin,
+                   body_clearance=0.5 * p.get_float("upper_body/size/y", 1.1),
                    body_height=p.get_float("upper_body/min_height", 0.6))
 
 
