@@ -134,6 +134,7 @@ class SimulatedWalkingController(StepControllerPlugin):
         self.noise = LandingNoise()
         self._rng = landing_rng(0)
         self._pending: dict[int, Step] = {}
+        self._started = -1  # the highest index whose swing began: a later message for it or below is too late
         self._cv = threading.Condition()
         self._closed = False
         self._halt = threading.Event()
@@ -161,9 +162,13 @@ class SimulatedWalkingController(StepControllerPlugin):
     def start_walk(self, feet: Feet) -> None:
         super().start_walk(feet)
         self._halt.clear()
+        with self._cv:
+            self._started = -1
 
     def execute_step(self, step: Step) -> None:
         with self._cv:
+            if step.index <= self._started:
+                return  # its swing began already: a newer version cannot replace it, and it is not walked twice
             if len(self._pending) >= 1000 and step.index not in self._pending:
                 raise RuntimeError("the simulated controller holds 1000 steps already")
             self._pending[step.index] = step.copy()
@@ -215,6 +220,8 @@ class SimulatedWalkingController(StepControllerPlugin):
             halted = self._halt.wait(transfer)
             with self._cv:
                 step = self._pending.pop(step.index, None)  # the newest version handed over, unless withdrawn
+                if step is not None and not halted:
+                    self._started = max(self._started, step.index)
             if step is None or halted:
                 continue
             self.announce_start(step)

@@ -79,3 +79,37 @@ def test_a_controller_that_reports_no_pose_keeps_the_planned_feet_and_says_so(ex
     assert fb.last_performed == 3 and fb.landed_poses == PLANNED_ONLY
     assert ex.feet().right.pose.y == pytest.approx(-0.11) and ex.feet().right.pose.x == pytest.approx(1.0)
     assert all(not r["reported"] and r["error"]["position_m"] == 0.0 for r in fb.landings)
+
+
+def test_the_simulated_controller_walks_a_started_step_once_whatever_comes_for_it_later():
+    """The bridge protocol: a newer message for a step whose swing began replaces nothing. A step handed again just
+    after its start (step control withdrew it before the start reached it, then sent its replan's version) is not
+    walked a second time, so the next step's report does not wait a whole step behind the copy."""
+    sim = simulated(speed_factor=0.05)
+    plan = straight_plan(2)
+    reports: list[int] = []
+    started = threading.Event()
+
+    def on_start(index: int) -> None:
+        if index == 0:
+            moved = plan.steps[0].copy()
+            moved.foot.pose.position[1] += 0.05
+            sim.execute_step(moved)  # too late: step 0 is in its swing
+            started.set()
+    done = threading.Event()
+
+    def on_report(index, ok, message, foot) -> None:
+        reports.append(index)
+        if index == 1:
+            done.set()
+    sim.attach(on_report, on_start=on_start)
+    sim.start_walk(plan.start)
+    sim.execute_step(plan.steps[0])
+    assert started.wait(5.0)
+    sim.execute_step(plan.steps[1])
+    assert done.wait(5.0)
+    time_left = threading.Event()
+    time_left.wait(0.2)
+    sim.close()
+    assert reports == [0, 1], reports
+    assert sim.executed == [0, 1], sim.executed
