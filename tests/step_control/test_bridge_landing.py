@@ -181,10 +181,14 @@ def test_bridge_replaces_a_step_handed_ahead_until_the_controller_starts_it(step
             s.foot.pose.position[1] += 0.02
         ok, reply = sc.execute(new)
         assert ok and reply["stitched"], reply
+        # the controller may start step fc between the feedback and the update: step control then stitches after
+        # it, and the steps still handed over (fc + 1 and fc + 2 at the least) are the ones replaced
+        pivot = int(reply["pivot"])
+        assert pivot <= fc, reply
         end = sc.wait(lambda f: f["state"] in ("FINISHED", "FAILED"), 10)
         assert end["state"] == "FINISHED", end["message"]
         started = dict(ctrl.started)
-        moved = [i for i in range(fc, fc + 5) if i in started]
+        moved = [i for i in range(pivot + 1, fc + 5) if i in started]
         assert moved and all(started[i] == pytest.approx((0.11 if i % 2 == 0 else -0.11) + 0.02) for i in moved)
         assert sorted(started) == list(range(fc + 5))  # every step started once, in order
     finally:
