@@ -150,7 +150,7 @@ def test_emergency_stop_halts_now(run):
 
 
 def test_step_failure_fails_the_walk(run):
-    ex, sim, _ = run()
+    ex, sim, _ = run(params=ExecutorParams(timeout_margin=2.0))  # a loaded CI machine timed out step 1 at 0.2 s
     sim.inject_fault("fail", 3)
     ex.execute(straight_plan(6))
     fb = ex.wait_for(lambda f: f.state == "FAILED", 5)
