@@ -128,11 +128,15 @@ def test_a_lidar_frame_cloud_through_tf_maps_like_the_world_frame_cloud(stack):
         after = status(client)
         assert after["clouds_via_tf"] - before["clouds_via_tf"] == 3, after
         # the origin that went with each cloud is the lidar's, from TF at the cloud's stamp (not a height guess)
-        sent = [f for f in forwarded if isinstance(f, tuple)]
+        # (this test's own subscriber may miss a cloud on a loaded machine: sensor data is sent best-effort, so
+        # each cloud it got is matched to the one sent by its stamp)
+        sent = {stamp: origin for f in forwarded if isinstance(f, tuple) for _, stamp, origin in [f]}
         got = [f for f in forwarded if isinstance(f, dict)]
-        assert len(got) == 3, (len(got), after)
-        for (_, _, origin), msg in zip(sent, got):
-            assert msg["origin"] == pytest.approx(origin, abs=1e-3)
+        assert len(got) >= 2, (len(got), after)
+        for msg in got:
+            stamp = min(sent, key=lambda ns: abs(ns * 1e-9 - float(msg["stamp"])))
+            assert abs(stamp * 1e-9 - float(msg["stamp"])) < 1e-3, (msg["stamp"], sorted(sent))
+            assert msg["origin"] == pytest.approx(sent[stamp], abs=1e-3)
         in_world = map_of(client, lambda: put(peer.cloud(world)), "world")
     finally:
         sub.undeclare()
