@@ -130,17 +130,25 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._clear_body_now(t.resolution)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
             self._u, self._v, self._wmax, self._reach = self._box(self.planning_size, t.resolution)
-            self._bare = self._box(self.size, t.resolution)
+            self._bare = None  # the bare box's bounds: only a re-check needs them (``_clear``)
 
     def _body_at(self, feet: Any) -> tuple[float, float, float] | None:
         """(x, y, yaw) of the bare box over a stance (None without one), placed as for a step."""
         if feet is None:
             return None
         a, b = feet.left.pose, feet.right.pose
-        yaw = a.yaw + 0.5 * float(wrap_angle(b.yaw - a.yaw))
+        x, y, yaw = self._centre(np.array([a.x]), np.array([a.y]), np.array([a.yaw]), np.array([b.x]),
+                                 np.array([b.y]), np.array([b.yaw]))
+        return float(x[0]), float(y[0]), float(yaw[0])
+
+    def _centre(self, ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, bx: np.ndarray, by: np.ndarray,
+                byaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, y, yaw) of the box between two feet: their mid-point shifted by ``upper_body/origin_shift`` along the
+        wrap-safe mean yaw."""
+        yaw = ayaw + 0.5 * wrap_angle(byaw - ayaw)
         c, s = np.cos(yaw), np.sin(yaw)
-        return (0.5 * (a.x + b.x) + c * self.shift[0] - s * self.shift[1],
-                0.5 * (a.y + b.y) + s * self.shift[0] + c * self.shift[1], yaw)
+        return (0.5 * (ax + bx) + c * self.shift[0] - s * self.shift[1],
+                0.5 * (ay + by) + s * self.shift[0] + c * self.shift[1], yaw)
 
     def _clear_body_now(self, res: float) -> None:
         """Forget the map inside the box the robot's body fills at the request's start (one cell wider): the body
@@ -199,10 +207,8 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         """The box (bare, or grown by the planning margin) clear for each step of ``batch``."""
         grid = ctx.occupancy.get("body")
         st = batch.stance
-        yaw = st.yaw + 0.5 * wrap_angle(batch.yaw - st.yaw)
-        c, s = np.cos(yaw), np.sin(yaw)
-        cx = 0.5 * (batch.x + st.x) + c * self.shift[0] - s * self.shift[1]
-        cy = 0.5 * (batch.y + st.y) + s * self.shift[0] + c * self.shift[1]
+        cx, cy, yaw = self._centre(np.asarray(st.x, float), np.asarray(st.y, float), np.asarray(st.yaw, float),
+                                   batch.x, batch.y, batch.yaw)
         if grid is not None:
             px, py = rectangle_samples(cx, cy, yaw, self.size if bare else self.planning_size, self.spacing)
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
@@ -214,6 +220,8 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
                 self._bounds(t, None)
         if self._flat:
             return np.ones(len(batch), bool)
+        if bare and self._bare is None:
+            self._bare = self._box(self.size, t.resolution)
         u, v, wmax, reach = self._bare if bare else (self._u, self._v, self._wmax, self._reach)
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
         return collision_kernel.box_clear(self._hpad, self._bmax, wmax, reach, 1.0 / t.resolution,
