@@ -11,10 +11,11 @@ the service did; one it cannot follow is answered with a full snapshot.
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import zenoh
@@ -39,6 +40,7 @@ class TerrainReplica:
         self.lock = threading.RLock()
         self._map: ElevationMap | None = None
         self._lent = False  # the live map was handed out by shared_snapshot(): copy it before changing it
+        self._readers = 0   # leases (``lease``) of the live map not returned yet: copy it before changing it
         self._changed = threading.Condition(self.lock)
         self._pending: collections.deque = collections.deque(maxlen=max_pending)
         self._overflow = False
@@ -87,11 +89,33 @@ class TerrainReplica:
                 self._lent = True
             return self._map
 
+    @contextlib.contextmanager
+    def lease(self) -> Iterator[ElevationMap | None]:
+        """The current map without copying it, for as long as the ``with`` block runs (None before the first sync):
+        an update that comes meanwhile is applied to a copy, which then becomes the live map, so the reader's map
+        never changes under it. A map no reader holds is updated in place: no copy of the whole map per update."""
+        with self.lock:
+            m = self._map
+            if m is not None:
+                self._readers += 1
+        try:
+            yield m
+        finally:
+            if m is not None:
+                with self.lock:
+                    if self._map is m:
+                        self._readers -= 1
+
+    def _held(self) -> bool:
+        """Whether a reader may be reading the live map (hold ``lock``)."""
+        return self._lent or self._readers > 0
+
     def _own(self) -> ElevationMap:
-        """The live map, copied first if it was lent out since its last change (hold ``lock``)."""
-        if self._lent:
+        """The live map, copied first if a reader may hold it (hold ``lock``)."""
+        if self._held():
             self._map = self._map.copy()
             self._lent = False
+            self._readers = 0
         return self._map
 
     def wait_for_version(self, version: int, timeout: float = 5.0, map_id: str | None = None) -> bool:
@@ -173,15 +197,39 @@ class TerrainReplica:
                 self.stats["gaps"] += 1
                 self._need_resync = True
                 return
-            try:
-                self._own().apply_tiles(update)
-            except ValueError as e:
-                log.info("terrain replica: %s; taking a full snapshot", e)
-                self._need_resync = self._full_resync = True
-                return
-            self.stats["updates_applied"] += 1
-            self._changed.notify_all()
+            in_place = not self._held()
+            if in_place:
+                if not self._apply(m, update):
+                    return
+                self._swap(m)
+        if in_place:
+            self._notify()
+            return
+        # a reader holds the live map: the update goes into a copy made outside the lock (this thread alone writes
+        # the map, so it cannot change meanwhile), and requests never wait for a copy of the whole map
+        fresh = m.copy()
+        if not self._apply(fresh, update):
+            return
+        with self.lock:
+            self._swap(fresh)
         self._notify()
+
+    def _apply(self, m: ElevationMap, update: dict[str, Any]) -> bool:
+        """Write ``update`` into ``m``; False (and a full snapshot asked for) when it does not fit the map."""
+        try:
+            m.apply_tiles(update)
+        except ValueError as e:
+            log.info("terrain replica: %s; taking a full snapshot", e)
+            self._need_resync = self._full_resync = True
+            return False
+        return True
+
+    def _swap(self, m: ElevationMap) -> None:
+        """``m`` (updated) is the live map now, lent to nobody yet (hold ``lock``)."""
+        if m is not self._map:
+            self._map, self._lent, self._readers = m, False, 0
+        self.stats["updates_applied"] += 1
+        self._changed.notify_all()
 
     def _resync(self) -> None:
         with self.lock:

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import logging
 import queue
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -114,16 +116,20 @@ class PlannerService:
             return None
         return TerrainReplica(self.svc.session, self.svc.ns)
 
-    def terrain(self) -> Any:
-        """The latest terrain map (None before the first one arrives).
+    @contextlib.contextmanager
+    def terrain(self) -> Iterator[Any]:
+        """The latest terrain map while the ``with`` block runs (None before the first one arrives).
 
-        Plans only read it, so it is the replica's own map, lent without a copy (a copy of a 16 x 12 m map costs
-        30-50 ms, which a request would wait for after every map change): the replica copies it before it next
-        changes it, on its own thread.
+        Requests only read it, so it is the replica's own map, leased without a copy (a copy of a 16 x 12 m map
+        costs 30-50 ms, which a request would wait for after every map change): an update that comes during the
+        block goes into a copy on the replica's thread; one that comes while no request holds the map is applied
+        in place, without a copy.
         """
         if self.replica is None:
-            return None
-        return self.replica.shared_snapshot()
+            yield None
+            return
+        with self.replica.lease() as m:
+            yield m
 
     def _on_feet(self, obj: Any) -> None:
         try:
@@ -299,9 +305,14 @@ class PlannerService:
         return False
 
     def _plan(self, job: Job, params_for_request: ParameterSet) -> None:
+        waited = self._wait_for_first_map(job, params_for_request)
+        with self.terrain() as terrain:
+            self._plan_on(job, params_for_request, terrain, waited)
+
+    def _plan_on(self, job: Job, params_for_request: ParameterSet, terrain: Any, waited: float) -> None:
+        """Plan ``job`` on ``terrain`` (held for the whole request) and answer it."""
         req = job.request
         start = req.start or self.current_feet
-        terrain, waited = self._terrain_for(job, params_for_request)
         if terrain is None and req.mode == "3d":
             err = ServiceError(ErrorCode.CANCELLED, f"request {req.id} was cancelled while waiting for the terrain "
                                "map") if job.cancel.is_set() else ServiceError(
@@ -360,17 +371,16 @@ class PlannerService:
                                               "status": result.status.value if result.status else None,
                                               "stats": result.stats}, json_twin=True)
 
-    def _terrain_for(self, job: Job, params: ParameterSet) -> tuple[Any, float]:
-        """The map a request plans on, and the seconds spent waiting for it.
+    def _wait_for_first_map(self, job: Job, params: ParameterSet) -> float:
+        """The seconds a request waited for the planner's first map.
 
         A 3D request that arrives before the replica's first sync (the planner has just started) waits up to half
         its own budget for the terrain service's snapshot, so it neither plans on an empty map nor overruns; the
         search then gets what is left of the budget.
         """
-        terrain = self.terrain()
         req = job.request
-        if terrain is not None or req.mode != "3d" or self.replica is None:
-            return terrain, 0.0
+        if req.mode != "3d" or self.replica is None or self.replica.version >= 0:
+            return 0.0
         budget = req.max_planning_time if req.max_planning_time > 0 else params.get_float(
             "search/max_planning_time", 2.0)
         t0 = time.monotonic()
@@ -380,11 +390,10 @@ class PlannerService:
             if left <= 0 or self.replica.wait_for_map(min(left, 0.05)):
                 break
         waited = time.monotonic() - t0
-        terrain = self.terrain()
-        if terrain is not None:
+        if self.replica.version >= 0:
             req.max_planning_time = max(budget - waited, 1e-3)
             log.info("planner: request %s waited %.2f s for the first terrain map", req.id, waited)
-        return terrain, waited
+        return waited
 
     def on_cancel(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         rid = req["id"]
@@ -400,11 +409,13 @@ class PlannerService:
 
     def on_check_goal(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         """The goal checks of a plan request for each candidate goal (beside a running plan: no queue)."""
-        return goal_check.check_goal_reply(req, self.planner, self.terrain(), self.current_feet, self.params.name)
+        with self.terrain() as terrain:
+            return goal_check.check_goal_reply(req, self.planner, terrain, self.current_feet, self.params.name)
 
     def on_body_path(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         """A body path (beside a running plan, no queue); the latest one is also published and drawn."""
-        out = route.body_path_reply(req, self.planner, self.terrain(), self.current_feet, self.params)
+        with self.terrain() as terrain:
+            out = route.body_path_reply(req, self.planner, terrain, self.current_feet, self.params)
         self.svc.publish("planner/body_path/result", out)
         self.view.body_path(out)
         return out
@@ -423,12 +434,14 @@ class PlannerService:
     # -- operator interaction ---------------------------------------------------------------------------------
 
     def on_edit_step(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
-        res = plan_checks.edit_step_reply(req, self.terrain(), self.params, self.planner)
+        with self.terrain() as terrain:
+            res = plan_checks.edit_step_reply(req, terrain, self.params, self.planner)
         self.view.plan(res["plan"] if isinstance(res["plan"], StepPlan) else StepPlan.from_dict(res["plan"]), {})
         return res
 
     def on_update_plan(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
-        return plan_checks.update_plan_reply(req, self.terrain(), self.params, self.planner)
+        with self.terrain() as terrain:
+            return plan_checks.update_plan_reply(req, terrain, self.params, self.planner)
 
     def on_stitch(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
         return plan_checks.stitch_reply(req, self.params)
