@@ -62,7 +62,9 @@ class PendingReplan:
         self.target: Pose | None = None  # where it heads (the goal, or the waypoint a plan from there heads for)
         self._done = threading.Event()
 
-    def start(self, work: Callable[[], Any]) -> None:
+    def start(self, work: Callable[[], Any], on_done: Callable[[], None] | None = None) -> None:
+        """Run ``work`` on a thread of its own; ``on_done`` (if given) is called once it is done, so the loop
+        stitches its plan at once rather than at its next feedback."""
         def run() -> None:
             try:
                 self.result = work()
@@ -72,6 +74,8 @@ class PendingReplan:
                 self.error = f"{type(e).__name__}: {e}"
             finally:
                 self._done.set()
+                if on_done is not None:
+                    on_done()
         threading.Thread(target=run, name="navigation-replan", daemon=True).start()
 
     def done(self) -> bool:
@@ -321,7 +325,7 @@ class Replanner(ReplanHolds):
         landed = pivot <= int(self.nav.fb.get("last_performed", -1))
         self.pending = PendingReplan(pivot, budget, pivot_foot, pivot if pivot >= fc else pivot + 1, leg, landed)
         self.pending.refusals, self.pending.target = refusals, goal
-        self.pending.start(work)
+        self.pending.start(work, getattr(self.link, "wake", None))
 
     def _tend_pending(self, rep: NavigationReport, now: float) -> None:
         """While a replan runs, keep the first step it changes from being sent (pause just before); when it is

@@ -49,6 +49,7 @@ class ZenohNavigationLink:
         self._feet: Feet | None = None
         self._fb: dict[str, Any] | None = None
         self._fb_new = False
+        self._woken = False  # wake() was called: feedback() returns at once, with None if none is new
         self._updates = 0
         self._last_report = 0.0
         self._report_pub = session.declare_publisher(self._key("step_control/navigation"))
@@ -119,11 +120,20 @@ class ZenohNavigationLink:
         with self._lock:
             while not self._fb_new:
                 left = end - time.monotonic()
-                if left <= 0:
+                if left <= 0 or self._woken:
+                    self._woken = False
                     return None
                 self._lock.wait(left)
+            self._woken = False
             self._fb_new = False
             return dict(self._fb or {})
+
+    def wake(self) -> None:
+        """End the wait of ``feedback`` now (a replan finished: the loop stitches it without waiting for the next
+        feedback)."""
+        with self._lock:
+            self._woken = True
+            self._lock.notify_all()
 
     def latest_feedback(self) -> dict[str, Any]:
         """The newest step_control feedback received (empty before the first), without waiting."""
