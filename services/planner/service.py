@@ -53,6 +53,8 @@ MIN_SEARCH_TIME = 0.05
 QUICK_LOAD = 5.0
 #: Seconds before a request's budget ends at which a wait for its parameter set gives up, to answer in time.
 ANSWER_MARGIN = 0.2
+#: Longest a plan check waits for the map version it asks for (then it checks on the newest map there is).
+VERSION_WAIT = 0.25
 
 
 def hang_limit(max_planning_time: float) -> float:
@@ -440,6 +442,11 @@ class PlannerService:
         return res
 
     def on_update_plan(self, req: dict[str, Any], _q: Any) -> dict[str, Any]:
+        """The plan re-checked; a check that asks for a map version the replica has not taken yet (step control's
+        checks of the queued steps) waits for it, woken by the replica, rather than being asked again and again."""
+        want = req.get("terrain_version")
+        if want is not None and self.replica is not None:
+            self.replica.wait_for_version(int(want), VERSION_WAIT)
         with self.terrain() as terrain:
             return plan_checks.update_plan_reply(req, terrain, self.params, self.planner)
 

@@ -3,9 +3,10 @@ the planner's own checks (``{ns}/planner/update_plan``, mode ``validity``: groun
 the cost estimators' limits), and the verdicts go to the walk so that the step gate sends no step the current map
 rejects (DESIGN section 18).
 
-Step control asks the planner over Zenoh (services never import each other); the reply says which map version
-the planner checked, the verdicts count as of that version, and a check on a map older than the newest one heard
-of is asked again until the planner has taken it (the step gate takes a verdict on a version replaced less than
+Step control asks the planner over Zenoh (services never import each other) for a check on the newest version
+heard of; a planner whose map is older waits for it (woken by its replica, a quarter of a second at most), the
+reply says which map version the planner checked, the verdicts count as of that version, and a check it could
+only make on an older map is asked again (the step gate takes a verdict on a version replaced less than
 ``step_control/map_check_lag`` ago). The checks run on their
 own thread, as soon as a version arrives or new steps are queued: the few steps about to be sent first (a short
 check keeps up with a map that changes several times a second), on a lane of their own, so that a long check of
@@ -37,7 +38,8 @@ FRONT = 3
 #: verdicts count as of the version checked); ServiceError when they cannot be had.
 PlanCheck = Callable[[StepPlan, int], tuple[int, dict[int, str]]]
 
-#: Seconds between checks while the planner's map is older than the newest version step control heard of.
+#: Seconds between checks while the planner's map is older than the newest version step control heard of (the
+#: planner waits for that version itself first: only a planner that could not take it in time is asked again).
 CATCH_UP_WAIT = 0.02
 
 
@@ -47,7 +49,8 @@ def planner_check(get: Callable[..., Any], timeout: Callable[[], float]) -> Plan
 
     def check(plan: StepPlan, version: int) -> tuple[int, dict[int, str]]:
         limit = timeout()
-        reply = get("planner/update_plan", {"plan": plan.to_dict(), "modes": ["validity"]}, limit)
+        reply = get("planner/update_plan", {"plan": plan.to_dict(), "modes": ["validity"], "terrain_version": version},
+                    limit)
         have = reply.get("terrain_version")
         if have is None:  # a planner that does not say which map it checked
             have = get("planner/status", None, limit).get("terrain_version", -1)
