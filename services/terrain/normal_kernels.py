@@ -288,17 +288,22 @@ def _visits(zr, level, changed, e0, f0, i0, i1, j0, j1, k2, reach, ww):
 @nb.njit(**_OPTS)
 def _read_by_refit(visit, i0, i1, j0, j1, k):
     """Per cell of the box: whether a refitted cell (in rows i0..i1, columns j0..j1) has the radius-k window
-    centred on it among its candidates."""
+    centred on it among its candidates, i.e. lies 0 or k cells from it in each axis: marked a row, then a column
+    at a time (two passes over the box instead of nine scattered writes per refitted cell)."""
     he, we = visit.shape
-    need = np.zeros((he, we), np.bool_)
+    across = np.zeros((he + 2 * k, we), np.bool_)  # row i + k: a refitted cell in row i at the column or k aside
     for i in range(i0, i1):
-        for j in range(j0, j1):
-            if visit[i, j] == _REFIT:
-                for dr in range(-k, k + 1, k):
-                    for dc in range(-k, k + 1, k):
-                        g, h = i + dr, j + dc
-                        if 0 <= g < he and 0 <= h < we:
-                            need[g, h] = True
+        for h in range(we):
+            a = visit[i, h] == _REFIT
+            if h >= k:
+                a = a | (visit[i, h - k] == _REFIT)
+            if h + k < we:
+                a = a | (visit[i, h + k] == _REFIT)
+            across[i + k, h] = a
+    need = np.empty((he, we), np.bool_)
+    for g in range(he):
+        for h in range(we):
+            need[g, h] = across[g, h] | across[g + k, h] | across[g + 2 * k, h]
     return need
 
 
