@@ -91,41 +91,68 @@ def _sort_group_by_z(x, y, z, wt, s, e):
         x[b + 1], y[b + 1], z[b + 1], wt[b + 1] = xv, yv, zv, wv
 
 
+_DIGIT = 11  # bits per pass of the radix sort by cell: 2048 buckets, two passes for a map of 4 million cells
+_COUNTING_SPAN = 8  # cell ids ranging over at most this many times the points: a counting sort over them
+
+
+@nb.njit(**_OPTS)
+def _radix_sort(order, key, span):
+    """`order` stably sorted by `key` (keys in 0..span), _DIGIT bits a pass (both arrays are overwritten)."""
+    m = len(order)
+    buckets = 1 << _DIGIT
+    order2, key2 = np.empty(m, np.int64), np.empty(m, np.int64)
+    shift = 0
+    while shift == 0 or (span - 1) >> shift > 0:
+        counts = np.zeros(buckets + 1, np.int64)
+        for q in range(m):
+            counts[((key[q] >> shift) & (buckets - 1)) + 1] += 1
+        for d in range(buckets):
+            counts[d + 1] += counts[d]
+        for q in range(m):
+            d = (key[q] >> shift) & (buckets - 1)
+            r = counts[d]
+            counts[d] = r + 1
+            order2[r], key2[r] = order[q], key[q]
+        order, order2, key, key2 = order2, order, key2, key
+        shift += _DIGIT
+    return order
+
+
 @nb.njit(**_OPTS)
 def _gather_by_cell(xyz, weights, has_weights, cell, m, kmin, kmax):
     """(x, y, z, weight, cell) of the m points with cell >= 0 stably sorted by cell into contiguous arrays (read
-    in order after it): a counting sort over the occupied cell ids, or a merge sort when their range is much
-    wider than the points (a sparse scan over a large map, where the counts would cost more than sorting)."""
+    in order after it): a counting sort over the occupied cell ids when they range over few more cells than
+    there are points, else a least-significant-digit radix sort (small bucket counts however wide the ids range:
+    a sparse scan on a large map, where counts over the whole range would cost more than the points do)."""
     n = len(cell)
-    gx, gy, gz, gw = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-    gc = np.empty(m, np.int64)
-    span = max(kmax - kmin + 1, 0)
-    if span > 64 * m:
-        valid = np.empty(m, np.int64)
+    span = max(kmax - kmin + 1, 1)
+    order = np.empty(m, np.int64)
+    if span <= _COUNTING_SPAN * m:
+        counts = np.zeros(span + 1, np.int64)
+        for i in range(n):
+            if cell[i] >= 0:
+                counts[cell[i] - kmin + 1] += 1
+        for k in range(span):
+            counts[k + 1] += counts[k]
+        for i in range(n):
+            k = cell[i]
+            if k >= 0:
+                order[counts[k - kmin]] = i
+                counts[k - kmin] += 1
+    else:
+        key = np.empty(m, np.int64)
         q = 0
         for i in range(n):
             if cell[i] >= 0:
-                valid[q] = i
+                order[q], key[q] = i, cell[i] - kmin
                 q += 1
-        order = valid[np.argsort(cell[valid], kind="mergesort")]
-        for q in range(m):
-            p = order[q]
-            gx[q], gy[q], gz[q], gc[q] = xyz[0, p], xyz[1, p], xyz[2, p], cell[p]
-            gw[q] = weights[p] if has_weights else 1.0
-        return gx, gy, gz, gw, gc
-    counts = np.zeros(span + 1, np.int64)
-    for i in range(n):
-        if cell[i] >= 0:
-            counts[cell[i] - kmin + 1] += 1
-    for k in range(span):
-        counts[k + 1] += counts[k]
-    for i in range(n):
-        k = cell[i]
-        if k >= 0:
-            q = counts[k - kmin]
-            counts[k - kmin] += 1
-            gx[q], gy[q], gz[q], gc[q] = xyz[0, i], xyz[1, i], xyz[2, i], k
-            gw[q] = weights[i] if has_weights else 1.0
+        order = _radix_sort(order, key, span)
+    gx, gy, gz, gw = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    gc = np.empty(m, np.int64)
+    for q in range(m):
+        p = order[q]
+        gx[q], gy[q], gz[q], gc[q] = xyz[0, p], xyz[1, p], xyz[2, p], cell[p]
+        gw[q] = weights[p] if has_weights else 1.0
     return gx, gy, gz, gw, gc
 
 
