@@ -258,3 +258,21 @@ def test_fuse_cells_writes_what_the_numpy_fusion_writes(scans):
         for g, w in ((got.stamp, want.stamp), (got.cell_version, want.cell_version),
                      (got.tile_versions, want.tile_versions), *zip(*states)):
             np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("cells, points", [(60, 5000), (2000, 500), (5000, 300)])
+def test_voxel_grid_sorts_by_cell_as_the_reference_over_dense_and_sparse_cell_ranges(cells, points):
+    """Points over a map of cells x cells: ids ranging over fewer than 8 per point (the counting sort), over
+    thousands per point (the radix sort: two passes, and three for 25 million cells), with ties in z."""
+    rng = np.random.default_rng(cells)
+    xyz = np.vstack([rng.uniform(-0.05, 1.05, (2, points)) * cells * 0.02,  # some off the map
+                     rng.integers(0, 6, points) * 0.01]).astype(np.float64)
+    xyz[:, points // 2:] = xyz[:, :points - points // 2]  # repeated points: ties within a cell
+    for with_weights in (False, True):
+        w = rng.integers(1, 4, points).astype(np.float64) if with_weights else np.empty(0)
+        args = (np.ascontiguousarray(xyz), w, with_weights, 0.0, 0.0, 50.0, cells, cells, 0.02)
+        got, want = filter_kernels.voxel_grid(*args), filter_reference.voxel_grid(*args)
+        assert got[3] == want[3] > 0
+        np.testing.assert_array_equal(got[2], want[2])
+        np.testing.assert_array_equal(got[1], want[1])
+        np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
