@@ -263,9 +263,10 @@ def grid_neighbors(xyz, weights, has_weights, cell_size, max_cells):
 
 @nb.njit(**_OPTS)
 def _cell_ranges(cells, r0, c0, bh, bw, w):
-    """start/end index of each bbox cell's points in a cell-sorted batch (-1 where it has none)."""
-    start = np.full((bh, bw), -1, np.int64)
-    end = np.full((bh, bw), -1, np.int64)
+    """start/end index of each bbox cell's points in a cell-sorted batch (start -1 where it has none, and end
+    unset: only the bbox's few occupied cells are written, so the rest is not filled twice)."""
+    start = np.full((bh, bw), -1, np.int32)
+    end = np.empty((bh, bw), np.int32)
     n = len(cells)
     for i in range(n):
         r = cells[i] // w - r0
