@@ -1,4 +1,5 @@
-"""Plain numpy specifications of the compiled point filters in filter_kernels, which tests hold them equal to."""
+"""Plain numpy specifications of the compiled point filters in filter_kernels and voxel_kernels, which tests hold
+them equal to."""
 from __future__ import annotations
 
 import numpy as np
@@ -33,7 +34,7 @@ def roi_mask(xyz: np.ndarray, ox: float, oy: float, oz: float, use_ellipse: bool
 
 def voxel_grid(xyz: np.ndarray, weights: np.ndarray, has_weights: bool, ox: float, oy: float, inv_res: float,
                h: int, w: int, leaf_z: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """filter_kernels.voxel_grid: the weighted centroid of each (map cell, leaf_z slice above the lowest point on the
+    """voxel_kernels.voxel_grid: the weighted centroid of each (map cell, leaf_z slice above the lowest point on the
     map) voxel, sorted by (cell, z), with the summed weights, the cells and how many points fell off the map."""
     c = np.floor((xyz[0] - ox) * inv_res)
     r = np.floor((xyz[1] - oy) * inv_res)

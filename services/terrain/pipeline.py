@@ -13,7 +13,7 @@ import numpy as np
 
 from common.terrain.map_window import shift_cells, shift_grid
 from common.terrain.terrain_map import ElevationMap
-from services.terrain import filter_kernels, fusion_kernels
+from services.terrain import filter_kernels, fusion_kernels, voxel_kernels
 from services.terrain.normals import estimate_normals
 
 MAX_POINTS_DEFAULT = 2_000_000
@@ -158,7 +158,7 @@ def voxel_filter(batch: PointBatch, m: ElevationMap, leaf_z: float = 0.02) -> Po
         return batch
     has_w = batch.weights is not None
     w = batch.weights if has_w else np.empty(0)
-    cent, sw, cells, outside = filter_kernels.voxel_grid(batch.xyz, w, has_w, m.origin[0], m.origin[1],
+    cent, sw, cells, outside = voxel_kernels.voxel_grid(batch.xyz, w, has_w, m.origin[0], m.origin[1],
                                                   1.0 / m.resolution, m.shape[0], m.shape[1], float(leaf_z))
     if outside:
         batch.stats["outside_map"] = batch.stats.get("outside_map", 0) + int(outside)

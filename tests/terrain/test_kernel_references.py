@@ -14,6 +14,7 @@ from services.terrain import (
     normal_reference,
     pipeline,
     plane_fit_kernels,
+    voxel_kernels,
 )
 
 RAMP = np.deg2rad(15.0)
@@ -182,7 +183,7 @@ def test_voxel_grid_averages_what_the_numpy_grouping_averages(scans, with_weight
     rng = np.random.default_rng(1)
     w = rng.integers(1, 4, len(batch)).astype(np.float64) if with_weights else np.empty(0)
     args = (batch.xyz, w, with_weights, m.origin[0], m.origin[1], 1.0 / m.resolution, m.shape[0], m.shape[1], 0.02)
-    got, want = filter_kernels.voxel_grid(*args), filter_reference.voxel_grid(*args)
+    got, want = voxel_kernels.voxel_grid(*args), filter_reference.voxel_grid(*args)
     assert got[3] == want[3] > 0 and len(got[2]) > 1000
     np.testing.assert_array_equal(got[2], want[2])
     np.testing.assert_array_equal(got[1], want[1])
@@ -271,7 +272,7 @@ def test_voxel_grid_sorts_by_cell_as_the_reference_over_dense_and_sparse_cell_ra
     for with_weights in (False, True):
         w = rng.integers(1, 4, points).astype(np.float64) if with_weights else np.empty(0)
         args = (np.ascontiguousarray(xyz), w, with_weights, 0.0, 0.0, 50.0, cells, cells, 0.02)
-        got, want = filter_kernels.voxel_grid(*args), filter_reference.voxel_grid(*args)
+        got, want = voxel_kernels.voxel_grid(*args), filter_reference.voxel_grid(*args)
         assert got[3] == want[3] > 0
         np.testing.assert_array_equal(got[2], want[2])
         np.testing.assert_array_equal(got[1], want[1])
