@@ -3,8 +3,10 @@
 Each request runs these from its goal feet, so they are per-request work: building a scipy graph and running its
 Dijkstra cost 10-50 ms a request, walking the grid's neighbour offsets in place costs well under one. A correct
 label-setting search yields the same distances whatever its heap (every label is the least ``d(u) + w`` over its
-neighbours), so ``band_distances`` equals the scipy search it replaces. The guide keeps scipy's search: its predecessors
-(which of several equally short ways in) come from scipy's heap, and ``carrot_ahead`` walks them.
+neighbours), so ``band_distances`` and ``guide_distances`` equal the scipy searches they replace, to the bit. The
+guide's predecessors (which of several equally short ways in) may differ from scipy's where two ways in are equally
+short to the bit and their cells equally far: each is the first one settled, and the heaps order such ties
+differently; ``carrot_ahead`` walks them.
 """
 from __future__ import annotations
 
@@ -105,6 +107,77 @@ def band_distances(ok, lo, hi, offsets, lengths, max_rise, sources):
             if nd < dist[v] and max(lof[v] - hi_u, lo_u - hif[v]) <= max_rise:
                 size = _lower(heap, pos, dist, size, v, nd)
     return dist
+
+
+@njit(cache=True, nogil=True)
+def _guide_links(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz, swing_clear):
+    """(rows * columns, K) length of the link from each cell to the cell ``offsets[k]`` on (inf: none)."""
+    h, w = ok.shape
+    k2 = offsets.shape[0]
+    out = np.full((h * w, k2), np.inf)
+    for r in range(h):
+        for c in range(w):
+            if not ok[r, c]:
+                continue
+            for k in range(k2):
+                r2, c2 = r + offsets[k, 0], c + offsets[k, 1]
+                if r2 < 0 or r2 >= h or c2 < 0 or c2 >= w or not ok[r2, c2]:
+                    continue
+                if abs(heights[r, c] - heights[r2, c2]) > max_dz:
+                    continue
+                top = max(heights[r, c], heights[r2, c2]) + swing_clear
+                clear = True
+                for m in range(n_mid[k]):
+                    if not tall[r + mids[k, m, 0], c + mids[k, m, 1]] <= top:
+                        clear = False
+                        break
+                if clear:
+                    out[r * w + c, k] = base[k] * (slow[r, c] + slow[r2, c2])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def guide_distances(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz, swing_clear, sources):
+    """(len(sources), rows * columns) least distance from each flat cell of ``sources`` and each cell's
+    predecessor on its shortest path (-9999: none, as scipy's), over cells linked at each of ``offsets`` ((K, 2)
+    rows, columns: half of them, the graph is undirected) where both cells are ``ok``, their ``heights`` differ
+    by at most ``max_dz`` and each cell the link passes over (``mids[k, :n_mid[k]]``, offsets from the link's
+    first cell) is no higher in ``tall`` than ``swing_clear`` above the higher end; a link at offset k is
+    ``base[k] * (slow[a] + slow[b])`` long.
+
+    Reference: services.planner.heuristic.guide:TerrainGuide._distances_reference"""
+    h, w = ok.shape
+    n = h * w
+    links = _guide_links(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz, swing_clear)
+    k2 = offsets.shape[0]
+    dist = np.full((len(sources), n), np.inf)
+    pred = np.full((len(sources), n), -9999, np.int64)
+    heap = np.empty(n, np.int64)
+    for i in range(len(sources)):
+        di, pi = dist[i], pred[i]
+        pos = np.full(n, -1, np.int64)
+        size = _lower(heap, pos, di, 0, sources[i], 0.0)
+        while size > 0:
+            u, size = _pop(heap, pos, di, size)
+            d = di[u]
+            r, c = u // w, u % w
+            for k in range(k2):
+                dr, dc = offsets[k, 0], offsets[k, 1]
+                r2, c2 = r + dr, c + dc
+                if 0 <= r2 < h and 0 <= c2 < w:
+                    v = r2 * w + c2
+                    nd = d + links[u, k]
+                    if nd < di[v] and pos[v] != -2:
+                        size = _lower(heap, pos, di, size, v, nd)
+                        pi[v] = u
+                r2, c2 = r - dr, c - dc
+                if 0 <= r2 < h and 0 <= c2 < w:
+                    v = r2 * w + c2
+                    nd = d + links[v, k]
+                    if nd < di[v] and pos[v] != -2:
+                        size = _lower(heap, pos, di, size, v, nd)
+                        pi[v] = u
+    return dist, pred
 
 
 @njit(cache=True, nogil=True)
