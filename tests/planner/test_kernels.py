@@ -226,6 +226,42 @@ def test_compiled_guide_distances_match_the_scipy_graph_search_and_its_predecess
     assert (pred == want_pred).mean() > 0.95
 
 
+def test_compiled_block_reductions_match_their_numpy_references(params):
+    """The swing clearance's bound over blocks (``block_reach_max``: with -inf, inf and NaN cells, grids not a
+    whole number of blocks) and the admissible heuristic's height bands per coarse cell (``_height_bands``: of a
+    map with unknown patches and cells, coarse cells reaching off the map on every side) equal their numpy
+    references to the bit."""
+    from common.terrain.terrain_map import ElevationMap
+    from services.planner.plugins.informed_heuristic import InformedHeuristic
+    from services.planner.plugins.swing_clearance import block_reach_max, block_reach_max_reference
+    rng = np.random.default_rng(31)
+    for shape, k, dtype in (((251, 275), 7, np.float32), ((40, 33), 6, np.float64), ((5, 9), 1, np.float32),
+                            ((13, 4), 20, np.float64)):
+        a = rng.normal(0.0, 1.0, shape).astype(dtype)
+        a[rng.random(shape) < 0.1] = -np.inf
+        a[rng.random(shape) < 0.02] = np.inf
+        for nan in (False, True):
+            if nan:
+                a[rng.random(shape) < 0.005] = np.nan
+            got, want = block_reach_max(a, k), block_reach_max_reference(a, k)
+            assert got.dtype == want.dtype
+            np.testing.assert_array_equal(got, want)
+    ih = InformedHeuristic("informed_heuristic", {})
+    ih.configure(params["default"])
+    t = ElevationMap.empty(0.02, (-1.0, 3.0), (-1.5, 1.5))
+    H, W = t.height.shape
+    known = (rng.random((H // 10 + 1, W // 10 + 1)) < 0.7).repeat(10, 0).repeat(10, 1)[:H, :W]
+    known &= rng.random((H, W)) < 0.9
+    t.height[known] = rng.normal(0.1, 0.2, int(known.sum())).astype(np.float32)
+    assert 0.05 < np.isnan(t.height).mean() < 0.95
+    for r0, c0, h, w, k in ((-3, -2, 40, 30, 7), (H // 7 - 5, W // 7 - 4, 12, 9, 7), (10, 20, 50, 60, 3)):
+        got, want = ih._height_bands(t, r0, c0, h, w, k), ih._height_bands_reference(t, r0, c0, h, w, k)
+        for g, x in zip(got, want, strict=True):
+            assert g.dtype == x.dtype
+            np.testing.assert_array_equal(g, x)
+        assert 0.0 < want[2].mean() < 1.0
+
+
 def test_compiled_heap_pops_in_the_order_heapq_does():
     """(key, h, state) entries with tied keys and tied h, pushed, heapified and popped: the order Python's heapq
     gives the tuples ``ARAStar`` pushes."""

@@ -16,7 +16,7 @@ from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import HeuristicPlugin, PlanningContext, PlanningFailure
 from services.planner.core.state import FootPose, other
-from services.planner.heuristic import grid_distance_kernel
+from services.planner.heuristic import block_kernel, grid_distance_kernel
 from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
 from services.planner.heuristic.cost_bound import CostBound
 from services.planner.heuristic.guide import TerrainGuide, clear_of, require_connected
@@ -175,7 +175,12 @@ class InformedHeuristic(StepTableBound, HeuristicPlugin):
                 round(self.swing_reach, 4), round(self.tol_xy, 4))
 
     def _height_bands(self, t, r0: int, c0: int, h: int, w: int, k: int):
-        """Per coarse cell of k x k map cells: lowest and highest known height, and whether any is known."""
+        """Per coarse cell of k x k map cells: lowest and highest known height, and whether any is known
+        (compiled: ``block_kernel.height_bands``, equal to ``_height_bands_reference``)."""
+        return block_kernel.height_bands(t.height, int(r0), int(c0), int(h), int(w), int(k), float(self.settle))
+
+    def _height_bands_reference(self, t, r0: int, c0: int, h: int, w: int, k: int):
+        """``_height_bands`` in numpy."""
         H, W = t.height.shape
         block = np.full((h * k, w * k), np.nan)
         r_lo, c_lo = r0 * k, c0 * k

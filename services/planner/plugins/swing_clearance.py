@@ -12,6 +12,7 @@ import numpy as np
 
 from common.model.geometry import wrap_angle
 from services.planner.core.state import clamp
+from services.planner.heuristic import block_kernel
 from services.planner.plugins import swing_kernel
 
 #: swing samples at most this far apart (m, any point of the sole); the sole is read grown by half of it
@@ -83,7 +84,13 @@ def part_reach(foot: tuple[float, float], ds: float = SAMPLE_SPACING) -> float:
 
 def block_reach_max(a: np.ndarray, k: int) -> np.ndarray:
     """The highest value of ``a`` over the 3 x 3 blocks of ``k`` x ``k`` cells round each cell's block: a bound on
-    the highest value within ``k`` cells of it, at the cost of a few numpy passes."""
+    the highest value within ``k`` cells of it, in two passes (compiled: ``block_kernel.block_reach_max``, equal
+    to ``block_reach_max_reference``)."""
+    return block_kernel.block_reach_max(np.ascontiguousarray(a), int(k))
+
+
+def block_reach_max_reference(a: np.ndarray, k: int) -> np.ndarray:
+    """``block_reach_max`` in numpy passes."""
     h, w = a.shape
     hb, wb = -(-h // k), -(-w // k)
     pad = np.full((hb * k, wb * k), -np.inf, a.dtype)
