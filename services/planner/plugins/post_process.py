@@ -62,13 +62,18 @@ class StepDynamicsPostProcess(PostProcessPlugin):
         return ok & (self.swing <= self.max_swing)
 
     def process_plan(self, ctx: PlanningContext, plan: StepPlan) -> StepPlan:
-        last = {"left": plan.start.left.pose, "right": plan.start.right.pose} if plan.start is not None else {}
+        # each foot's last pose and its yaw (read once: a step's end is the next step's start)
+        last = {f.leg: (f.pose, f.pose.yaw) for f in (plan.start.left, plan.start.right)} \
+            if plan.start is not None else {}
         for s in plan.steps:
             s.step_duration = self.duration if s.step_duration <= 0 else s.step_duration
-            b, after = last.get(s.foot.leg), s.foot.pose
-            last[s.foot.leg] = after
-            if self._grid is not None and b is not None:
-                top = self._grid.tops(b.x, b.y, b.yaw, after.x, after.y, after.yaw).max()
+            before, after = last.get(s.foot.leg), s.foot.pose
+            if self._grid is None:
+                continue
+            last[s.foot.leg] = (after, after.yaw)
+            if before is not None:
+                b, yaw0 = before
+                top = self._grid.tops(b.x, b.y, yaw0, after.x, after.y, last[s.foot.leg][1]).max()
                 s.swing_height = float(min(self.required(top, b.z, after.z), max(self.max_swing, self.swing)))
         return plan
 
