@@ -79,3 +79,21 @@ def test_contact_polygon_is_the_hull_of_the_supported_cells():
     poly = contact_polygon(c, *SOLE)
     assert len(poly) == 6 and polygon_area(poly) > 0
     assert contact_polygon(np.ones((6, 4), bool), *SOLE) == whole_sole(*SOLE)
+
+
+def test_the_planner_keeps_each_contact_patterns_hull_and_hands_out_fresh_lists():
+    """``terrain_model.support_polygon`` (each pattern's hull worked out once) gives ``contact_polygon``'s answer
+    for random contact grids of both sample sizes, and a caller editing its polygon leaves the next one intact."""
+    from services.planner.plugins.terrain_model import support_polygon
+    rng = np.random.default_rng(28)
+    for shape in ((6, 4), (12, 8)):
+        for share in (0.2, 0.6, 0.95, 1.0, 0.0):
+            for _ in range(20):
+                c = rng.random(shape) < share
+                want = contact_polygon(c, *SOLE)
+                assert support_polygon(c, *SOLE) == want
+                got = support_polygon(c, *SOLE)
+                if got:
+                    got[0][0] = 99.0
+                    got.append([0.0, 0.0])
+                assert support_polygon(c, *SOLE) == want

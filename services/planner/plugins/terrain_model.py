@@ -1,6 +1,8 @@
 """Terrain models: feet on the elevation map (3D) or on a flat floor (2D)."""
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from common.model import geometry as geo
@@ -12,6 +14,19 @@ from services.planner.core.plugin_types import Placement, PlanningContext, Terra
 from services.planner.core.state import clamp
 from services.planner.placement.store import ContactLimits
 from services.planner.plugins.elevation_place_kernel import place_soles
+
+
+@lru_cache(maxsize=4096)
+def _polygon_of(bits: bytes, nx: int, ny: int, length: float, width: float) -> tuple[tuple[float, float], ...]:
+    """``contact_polygon`` of one contact pattern (its flags' bytes), kept: a plan's soles repeat a few patterns."""
+    contact = np.frombuffer(bits, np.bool_).reshape(nx, ny)
+    return tuple((x, y) for x, y in contact_polygon(contact, length, width))
+
+
+def support_polygon(contact: np.ndarray, length: float, width: float) -> list[list[float]]:
+    """``contact_polygon`` of an (nx, ny) contact grid, each pattern's hull worked out once per process."""
+    c = np.ascontiguousarray(contact, np.bool_)
+    return [[x, y] for x, y in _polygon_of(c.tobytes(), *c.shape, float(length), float(width))]
 
 
 def flat_placement(n: int, z: float) -> Placement:
@@ -101,14 +116,14 @@ class ElevationTerrainModel(TerrainModelPlugin):
         rot = geo.rot_matrix_from_quat(np.array([f.pose.orientation for f in feet], np.float64))
         band = (self.clearance, self.intrusion)
         contact, _ = sole_contacts(ctx.terrain, pos, rot, self.size, *band, self.samples)
-        out = [contact_polygon(c, *self.size) for c in contact]
+        out = [support_polygon(c, *self.size) for c in contact]
         if self.refine is not None:
             frac = contact.sum(axis=(1, 2)) / max(contact[0].size, 1)
             near = np.flatnonzero((frac > self.refine_band[0]) & (frac < self.refine_band[1]))
             if len(near):
                 fine, _ = sole_contacts(ctx.terrain, pos[near], rot[near], self.size, *band, self.refine)
                 for k, c in zip(near, fine):
-                    out[k] = contact_polygon(c, *self.size)
+                    out[k] = support_polygon(c, *self.size)
         return out
 
     def rim(self, ctx: PlanningContext, margin: float | None = None) -> np.ndarray:
