@@ -178,8 +178,8 @@ class Planner:
                 return _failure(code, f"the {what} feet have non-finite coordinates")
         mode = request.mode
         floor_z = 0.5 * (start.left.pose.z + start.right.pose.z)
-        lattice, why = self.search_region(params, start, goal, terrain, mode,
-                                          route.path_between(request.body_path, start.center(), goal.center()))
+        via = route.path_between(request.body_path, start.center(), goal.center()) if request.body_path else []
+        lattice, why = self.search_region(params, start, goal, terrain, mode, via)
         if why:
             return _failure(ErrorCode.INVALID_GOAL, why)
         placeholder = tuple(FootPose(i, 0.0, 0.0) for i in (0, 1))
