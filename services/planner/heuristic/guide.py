@@ -237,7 +237,7 @@ class TerrainGuide:
         offs = np.array(offsets, np.int64).reshape(-1, 2)
         hc = np.ascontiguousarray(heights, np.float64)
         tall = np.where(ok, hc, -np.inf)
-        okc, sc = np.ascontiguousarray(ok), np.ascontiguousarray(np.broadcast_to(slow, ok.shape), np.float64)
+        okc, sc = np.ascontiguousarray(ok), np.ascontiguousarray(np.broadcast_to(slow, ok.shape), np.float64).copy()
         return grid_distance_kernel.guide_distances(hc, tall, okc, sc, offs, base, mids, n_mid, self.max_dz,
                                                     self.swing_clear, np.array(sources, np.int64))
 

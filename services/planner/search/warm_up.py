@@ -44,6 +44,13 @@ def warm_up() -> None:
     from services.planner.heuristic import grid_distance_kernel as gd
     gd.band_distances(np.ones((2, 2), np.bool_), np.zeros((2, 2)), np.zeros((2, 2)), np.ones((1, 2), np.int64),
                       one, 0.4, np.zeros(1, np.int64))
+    gd.guide_distances(np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2), np.bool_), np.ones((2, 2)),
+                       np.ones((1, 2), np.int64), one, np.zeros((1, 1, 2), np.int64), np.zeros(1, np.int64), 0.2, 0.3,
+                       np.zeros(2, np.int64))
+    from services.planner.heuristic import block_kernel
+    block_kernel.block_reach_max(g1, 2)
+    block_kernel.block_reach_max(np.zeros((1, 1)), 2)
+    block_kernel.height_bands(small.height, 0, 0, 2, 2, 3, 0.02)
     gd.carrot_ahead(np.zeros(1), np.full(1, -9999, np.int64), 0.5, np.zeros(1, np.int64))
     cost = np.ones((2, 2))
     _, g, _, _, _ = body_path_kernel.astar(cost, np.zeros((2, 2)), 0.2, 0, 3, 0.1, 1.0, 10)
