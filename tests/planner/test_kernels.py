@@ -198,25 +198,27 @@ def test_compiled_grid_distances_match_the_scipy_graph_search_and_the_carrot_wal
 
 def test_compiled_guide_distances_match_the_scipy_graph_search_and_its_predecessors_are_shortest_ways_in(params):
     """The guide's path lengths over a coarse grid with unknown cells, height steps, walls to swing over and a
-    slowness per cell, from both goal feet's cells: the compiled search (``TerrainGuide._distances``) equals
-    scipy's graph and Dijkstra (``_distances_reference``) to the bit, and each cell's predecessor is a way in
-    exactly that short (nearly always scipy's own; only exact ties may pick the other)."""
+    slowness per cell, from both goal feet's cells: the compiled search (``guide_graph.distances``) equals scipy's
+    graph and Dijkstra (``distances_reference``) to the bit, and each cell's predecessor is a way in exactly that
+    short (nearly always scipy's own; only exact ties may pick the other)."""
+    from services.planner.heuristic import guide_graph
     from services.planner.heuristic.cell_grid import CellGrid
     from services.planner.heuristic.guide import TerrainGuide
     rng = np.random.default_rng(27)
     g = TerrainGuide(lambda p, name, default: default)
     g.configure(params["default"])
-    g.grid = CellGrid((-0.4, -0.9), (31, 44), g.res)
-    ok = rng.random(g.grid.shape) > 0.1
-    heights = np.round(rng.choice([0.0, 0.0, 0.15, 0.3, 0.6], g.grid.shape) + rng.normal(0.0, 0.01, g.grid.shape), 3)
+    grid = CellGrid((-0.4, -0.9), (31, 44), g.res)
+    ok = rng.random(grid.shape) > 0.1
+    heights = np.round(rng.choice([0.0, 0.0, 0.15, 0.3, 0.6], grid.shape) + rng.normal(0.0, 0.01, grid.shape), 3)
     heights = np.where(ok, heights, 0.0)
-    slow = np.where(rng.random(g.grid.shape) < 0.3, rng.uniform(1.0, 3.0, g.grid.shape), 1.0)
+    slow = np.where(rng.random(grid.shape) < 0.3, rng.uniform(1.0, 3.0, grid.shape), 1.0)
     sources = [int(np.flatnonzero(ok)[40]), int(np.flatnonzero(ok)[-60])]
-    dist, pred = g._distances(heights, ok, slow, sources)
-    want, want_pred = g._distances_reference(heights, ok, slow, sources)
+    args = (grid, heights, ok, slow, sources, g.edge, g.max_dz, g.swing_clear)
+    dist, pred = guide_graph.distances(*args)
+    want, want_pred = guide_graph.distances_reference(*args)
     np.testing.assert_array_equal(dist, want)
-    assert 0.3 < np.isfinite(want).mean() < 1.0
-    _, w = g.grid.shape
+    assert 0.3 < np.isfinite(want).mean() < 1.0 and guide_graph.links(g.res, g.edge)[3].max() >= 2
+    _, w = grid.shape
     for d, p, src in zip(dist, pred, sources, strict=True):
         reached = np.flatnonzero(np.isfinite(d) & (np.arange(d.size) != src))
         assert (p[src] == -9999) and (p[~np.isfinite(d)] == -9999).all()

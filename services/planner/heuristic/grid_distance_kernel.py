@@ -145,7 +145,7 @@ def guide_distances(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz,
     first cell) is no higher in ``tall`` than ``swing_clear`` above the higher end; a link at offset k is
     ``base[k] * (slow[a] + slow[b])`` long.
 
-    Reference: services.planner.heuristic.guide:TerrainGuide._distances_reference"""
+    Reference: services.planner.heuristic.guide_graph:distances_reference"""
     h, w = ok.shape
     n = h * w
     links = _guide_links(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz, swing_clear)

@@ -11,15 +11,14 @@ from typing import Any
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
 from services.planner.core.state import clamp, other
-from services.planner.heuristic import grid_distance_kernel, guide_kernel
-from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
+from services.planner.heuristic import grid_distance_kernel, guide_graph, guide_kernel
+from services.planner.heuristic.cell_grid import CellGrid
 from services.planner.heuristic.footholds import could_stand
 
 
@@ -205,7 +204,8 @@ class TerrainGuide:
         sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
         if any(s is None for s in sources):
             raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
-        dist, pred = self._distances(heights, ok, slow, sources)
+        dist, pred = guide_graph.distances(self.grid, heights, ok, slow, sources, self.edge, self.max_dz,
+                                           self.swing_clear)
         self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
         self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
                         for d, p in zip(dist, pred)] if self.heading_cost else None
@@ -213,52 +213,6 @@ class TerrainGuide:
             self.heading = self._on_slopes(ctx, gx.ravel(), gy.ravel(), ok, dist, pred)
         self.goal_feet = ctx.goal_poses
         require_connected(ctx, self._lookup_around)
-
-    def _links(self) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray, np.ndarray]:
-        """The grid's links: half of the offsets (one per direction), each one's length per unit of slowness, and
-        the cells each passes over (offsets from its first cell, ``n_mid`` of them per link)."""
-        offsets = neighbour_offsets(self.edge / self.res, primitive=True)
-        base = np.array([math.hypot(di, dj) * self.res * 0.5 for di, dj in offsets], np.float64)
-        most = max([max(abs(di), abs(dj)) for di, dj in offsets] + [1])
-        mids = np.zeros((len(offsets), most, 2), np.int64)
-        n_mid = np.zeros(len(offsets), np.int64)
-        for k, (di, dj) in enumerate(offsets):
-            n = max(abs(di), abs(dj))
-            for m in range(1, n):
-                mids[k, m - 1] = (int(round(m * di / n)), int(round(m * dj / n)))
-            n_mid[k] = max(n - 1, 0)
-        return offsets, base, mids, n_mid
-
-    def _distances(self, heights: np.ndarray, ok: np.ndarray, slow: np.ndarray,
-                   sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """(2, N) path lengths from each goal foot's cell ``sources`` over the grid's links, and each cell's
-        predecessor (compiled: ``grid_distance_kernel.guide_distances``, equal to ``_distances_reference``)."""
-        offsets, base, mids, n_mid = self._links()
-        offs = np.array(offsets, np.int64).reshape(-1, 2)
-        hc = np.ascontiguousarray(heights, np.float64)
-        tall = np.where(ok, hc, -np.inf)
-        okc, sc = np.ascontiguousarray(ok), np.ascontiguousarray(np.broadcast_to(slow, ok.shape), np.float64).copy()
-        return grid_distance_kernel.guide_distances(hc, tall, okc, sc, offs, base, mids, n_mid, self.max_dz,
-                                                    self.swing_clear, np.array(sources, np.int64))
-
-    def _distances_reference(self, heights: np.ndarray, ok: np.ndarray, slow: np.ndarray,
-                             sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """``_distances`` with a scipy graph and search (the compiled one is checked against it)."""
-        h, w = ok.shape
-        tall = np.where(ok, heights, -np.inf)
-        slow = np.broadcast_to(slow, ok.shape)
-
-        def link(a: tuple[slice, slice], b: tuple[slice, slice], di: int, dj: int) -> tuple[np.ndarray, np.ndarray]:
-            joined = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
-            top = np.maximum(heights[a], heights[b]) + self.swing_clear
-            n_mid = max(abs(di), abs(dj))
-            for k in range(1, n_mid):  # the cells an edge passes over must be low enough to swing a foot over
-                si, sj = int(round(k * di / n_mid)), int(round(k * dj / n_mid))
-                mid = (slice(si, h - di + si), slice(max(0, -dj) + sj, w - max(0, dj) + sj))
-                joined &= tall[mid] <= top
-            return joined, math.hypot(di, dj) * self.res * 0.5 * (slow[a][joined] + slow[b][joined])
-        graph = self.grid.graph(neighbour_offsets(self.edge / self.res, primitive=True), link)
-        return dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
 
     def _on_slopes(self, ctx: PlanningContext, x: np.ndarray, y: np.ndarray, ok: np.ndarray, dist: np.ndarray,
                    pred: np.ndarray) -> list[np.ndarray]:
