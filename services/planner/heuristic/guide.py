@@ -11,15 +11,14 @@ from typing import Any
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse.csgraph import dijkstra
 
 from common.model.errors import ErrorCode
 from common.model.geometry import wrap_angle
 from common.pluginlib.params import ParameterSet
 from services.planner.core.plugin_types import PlanningContext, PlanningFailure
 from services.planner.core.state import clamp, other
-from services.planner.heuristic import grid_distance_kernel, guide_kernel
-from services.planner.heuristic.cell_grid import CellGrid, neighbour_offsets
+from services.planner.heuristic import grid_distance_kernel, guide_graph, guide_kernel
+from services.planner.heuristic.cell_grid import CellGrid
 from services.planner.heuristic.footholds import could_stand
 
 
@@ -200,24 +199,13 @@ class TerrainGuide:
         gx, gy = np.meshgrid(x0 + np.arange(w) * self.res, y0 + np.arange(h) * self.res)
         heights, ok, room = self._sample(ctx, gx.ravel(), gy.ravel())
         heights, ok = heights.reshape(h, w), ok.reshape(h, w)
-        tall = np.where(ok, heights, -np.inf)
         slow = self._narrow_factor(self._body_room(ctx, heights, ok) if room is None else room.reshape(h, w))
         slow = slow * self._off_path(ctx.cache.get("body_path"))
-
-        def link(a: tuple[slice, slice], b: tuple[slice, slice], di: int, dj: int) -> tuple[np.ndarray, np.ndarray]:
-            joined = ok[a] & ok[b] & (np.abs(heights[a] - heights[b]) <= self.max_dz)
-            top = np.maximum(heights[a], heights[b]) + self.swing_clear
-            n_mid = max(abs(di), abs(dj))
-            for k in range(1, n_mid):  # the cells an edge passes over must be low enough to swing a foot over
-                si, sj = int(round(k * di / n_mid)), int(round(k * dj / n_mid))
-                mid = (slice(si, h - di + si), slice(max(0, -dj) + sj, w - max(0, dj) + sj))
-                joined &= tall[mid] <= top
-            return joined, math.hypot(di, dj) * self.res * 0.5 * (slow[a][joined] + slow[b][joined])
-        graph = self.grid.graph(neighbour_offsets(self.edge / self.res, primitive=True), link)
         sources = [self._nearest_ok(ctx.goal_foot(leg).x, ctx.goal_foot(leg).y, ok) for leg in (0, 1)]
         if any(s is None for s in sources):
             raise PlanningFailure(ErrorCode.INVALID_GOAL, "the goal is not on traversable terrain")
-        dist, pred = dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
+        dist, pred = guide_graph.distances(self.grid, heights, ok, slow, sources, self.edge, self.max_dz,
+                                           self.swing_clear)
         self.dist = [ndimage.minimum_filter(d.reshape(h, w), size=3, mode="nearest") for d in dist]
         self.heading = [_carrot_heading(d, p, gx.ravel(), gy.ravel(), self.heading_near).reshape(h, w)
                         for d, p in zip(dist, pred)] if self.heading_cost else None
