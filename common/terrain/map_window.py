@@ -84,10 +84,14 @@ def window_origin(size: tuple[float, float], resolution: float, tile_size: int, 
 def move_map(m: Any, origin: tuple[float, float], stamp: float = 0.0) -> bool:
     """Move an ElevationMap's window to ``origin`` in place: the data stays fixed in the world, cells that leave
     are dropped, newly covered cells are unknown (stamped ``stamp``) and carry the new version, so incremental
-    updates since any older version carry them too. Bumps the version; False (nothing done) when already there."""
+    updates since any older version carry them too; a map with a ``memory`` (common.terrain.ground_memory) folds the
+cells that leave into it first. Bumps the version; False (nothing done) when already there."""
     dr, dc = shift_cells(m.origin, origin, m.resolution, m.tile_size)
     if dr == 0 and dc == 0:
         return False
+    memory = getattr(m, "memory", None)
+    if memory is not None:
+        memory.remember(m, dr, dc)
     m.version += 1
     v, ts = m.version, m.tile_size
     for layer, fill in ((m.height, np.nan), (m.normal, np.nan), (m.variance, np.nan), (m.stamp, stamp),

@@ -53,6 +53,7 @@ class ElevationMap:
     tile_versions: np.ndarray | None = None
     cell_version: np.ndarray | None = None  # (H, W) int32: the map version that last changed each cell
     rolling: bool = False  # a window that follows the robot (its service says so): what lies outside may come in
+    memory: Any = field(default=None, repr=False, compare=False)  # a GroundMemory of the cells moves dropped
 
     def __post_init__(self) -> None:
         self.resolution = float(self.resolution)
@@ -88,7 +89,8 @@ class ElevationMap:
         """A deep copy (same map_id and version)."""
         return ElevationMap(self.resolution, self.origin, self.height.copy(), self.normal.copy(),
                             self.variance.copy(), self.stamp.copy(), self.version, self.tile_size,
-                            self.map_id, self.tile_versions.copy(), self.cell_version.copy(), self.rolling)
+                            self.map_id, self.tile_versions.copy(), self.cell_version.copy(), self.rolling,
+                            None if self.memory is None else self.memory.copy())
 
     @property
     def shape(self) -> tuple[int, int]:

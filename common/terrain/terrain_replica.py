@@ -6,7 +6,9 @@ The planner (or any client) keeps one per process: ``TerrainReplica(session, "fo
 keeps its map_id and versions but has a new ``run_id``: a replica at its version goes on without a resync; one
 that is ahead (updates lost in a crash) takes a full snapshot. A rolling map's window moves in whole tiles: an
 update (or an incremental snapshot) with another origin shifts the replica's arrays first (ElevationMap.move), as
-the service did; one it cannot follow is answered with a full snapshot.
+the service did; one it cannot follow is answered with a full snapshot. A replica made with ``remember`` keeps a
+coarse memory of the cells a moving window drops (common.terrain.ground_memory), across full snapshots of the
+same map, for a body path over ground the window has left.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from typing import Any
 import zenoh
 
 from common.model import codec
+from common.terrain.ground_memory import GroundMemory
 from common.terrain.terrain_map import ElevationMap
 
 log = logging.getLogger("footstep.terrain_replica")
@@ -30,12 +33,13 @@ class TerrainReplica:
 
     def __init__(self, session: zenoh.Session, namespace: str = "footstep", *, query_timeout: float = 5.0,
                  retry_interval: float = 0.5, max_pending: int = 64,
-                 on_update: Callable[[ElevationMap], None] | None = None):
+                 on_update: Callable[[ElevationMap], None] | None = None, remember: bool = False):
         self.session = session
         self.ns = namespace.strip("/")
         self.query_timeout = query_timeout
         self.retry_interval = retry_interval
         self.on_update = on_update
+        self.remember = remember
         self.lock = threading.RLock()
         self._map: ElevationMap | None = None
         self._lent = False  # the live map was handed out by shared_snapshot(): copy it before changing it
@@ -207,13 +211,25 @@ class TerrainReplica:
                         self._full_resync = True
                         return
             else:
-                self._map = ElevationMap.from_update(reply)
+                self._map = self._with_memory(ElevationMap.from_update(reply), m)
                 self._lent = False
             self._run_id = reply.get("run_id", self._run_id)
             self.stats["resyncs"] += 1
             self._need_resync = self._full_resync = False
             self._changed.notify_all()
         self._notify()
+
+    def _with_memory(self, new: ElevationMap, old: ElevationMap | None) -> ElevationMap:
+        """``new`` with the old map's ground memory when it is the same map (a fresh one when not), if remembering."""
+        if not self.remember:
+            return new
+        if old is not None and old.map_id == new.map_id and old.memory is not None \
+                and abs(old.resolution - new.resolution) <= 1e-12:
+            new.memory = old.memory if not self._lent else old.memory.copy()
+        else:
+            (x0, x1), (y0, y1) = new.x_range, new.y_range
+            new.memory = GroundMemory.around(0.5 * (x0 + x1), 0.5 * (y0 + y1), new.resolution)
+        return new
 
     def _query(self, request: dict[str, Any]) -> dict[str, Any] | None:
         replies = self.session.get(self._key("terrain/map"), payload=codec.encode(request),

@@ -112,7 +112,7 @@ class PlannerService:
             from common.terrain.terrain_replica import TerrainReplica
         except ImportError:
             return None
-        return TerrainReplica(self.svc.session, self.svc.ns)
+        return TerrainReplica(self.svc.session, self.svc.ns, remember=True)
 
     def terrain(self) -> Any:
         """The latest terrain map (None before the first one arrives).

@@ -41,7 +41,7 @@ class Rig:
 
     def __init__(self, router, ns, *flags, state_dir, replica=True):
         self.session = router.session()
-        self.replica = TerrainReplica(self.session, ns) if replica else None
+        self.replica = TerrainReplica(self.session, ns, remember=True) if replica else None
         self.proc = start_terrain(router, ns, *flags, state_dir=state_dir)
         self.scans: Scans | None = None
 
@@ -144,6 +144,11 @@ def test_the_window_follows_the_sensor_and_keeps_its_heights_across_moves(router
         assert np.allclose(rep.height, snap.height, atol=1e-6, equal_nan=True)
         assert np.allclose(rep.heights_at(a), before["height"], atol=0.0006)  # quantised to 1 mm
         assert replica.stats["gaps"] == 0 and replica.stats["resyncs"] == 1  # only its first snapshot
+        # it remembers, coarsely, the strip behind the start that the window dropped: what the body path reads there
+        share, low, top, _ = rep.memory.blocks_at(np.array([-1.55]), np.array([0.05]), rep.resolution)
+        truth = ground(np.arange(-1.59, -1.5, 0.02)[:, None], np.arange(0.01, 0.1, 0.02)[None, :])
+        assert share[0] == 1.0 and low[0] <= truth.min() + 0.001 and top[0] >= truth.max() - 0.001
+        assert top[0] - low[0] < 0.02
 
         # a restart continues the moved map at its origin, with its heights
         stop(rig.proc)
@@ -186,6 +191,8 @@ def test_memory_stays_bounded_over_a_40_m_drive(router, tmp_path):
             rep = replica.map.copy()
         snap = snapshot(session, ns)
         assert rep.shape == (600, 600) and rep.origin == snap.origin == tuple(st["origin"])
+        assert rep.memory.shape == (480, 480)  # the coarse memory of the dropped ground is bounded too
+        assert abs(rep.memory.origin[0] + 24.0 - 40.0) <= 12.0 + 0.1
         assert np.allclose(rep.height, snap.height, atol=1e-6, equal_nan=True)
     finally:
         rig.close()

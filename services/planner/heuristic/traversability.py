@@ -144,7 +144,29 @@ def _blocks(terrain: Any, grid: CellGrid, k: int, max_dz: float) -> tuple[np.nda
         return np.zeros((h, w)), np.full((h, w), np.inf), np.full((h, w), -np.inf), np.zeros((h, w)), \
             np.ones((h, w))
     r_first, c_first = _first_cell(terrain, grid)
-    return body_path_kernel.block_stats(terrain.height, terrain.normal[:, :, 2], r_first, c_first, k, h, w, max_dz)
+    stats = body_path_kernel.block_stats(terrain.height, terrain.normal[:, :, 2], r_first, c_first, k, h, w, max_dz)
+    memory = getattr(terrain, "memory", None)
+    return stats if memory is None else _remembered(stats, memory, grid, k, float(terrain.resolution))
+
+
+def _remembered(stats: tuple[np.ndarray, ...], memory: Any, grid: CellGrid, k: int,
+                res: float) -> tuple[np.ndarray, ...]:
+    """``_blocks``' statistics with the cells the map knows nothing of taken from its ground memory
+    (common.terrain.ground_memory: what the rolling window showed there before it moved on); a remembered cell
+    counts as all top (the memory keeps no per-map-cell heights), so only its level, slope and known share say."""
+    n, lo, hi, share, nz = stats
+    empty = n == 0
+    if not empty.any():
+        return stats
+    x, y = grid.centres()
+    m_share, m_lo, m_hi, m_nz = memory.blocks_at(x[empty], y[empty], res)
+    got = m_share > 0
+    where = tuple(a[got] for a in np.nonzero(empty))
+    n, lo, hi, share, nz = (a.copy() for a in stats)
+    n[where] = m_share[got] * k * k
+    lo[where], hi[where] = m_lo[got], m_hi[got]
+    share[where], nz[where] = 1.0, m_nz[got]
+    return n, lo, hi, share, nz
 
 
 def _disc(radius_cells: float) -> np.ndarray:
