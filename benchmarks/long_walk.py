@@ -59,6 +59,9 @@ class TrailObserver(Observer):
         super().__init__(endpoint, namespace)
         self.body_path_ms: list[float] = []
         self.last_body_path: dict[str, Any] = {}
+        self.log: list[str] = []  # every navigation message and body path answer, timed, for events.txt
+        self._last_message = ""
+        self._t0 = time.monotonic()
 
     def _run(self) -> None:
         super()._run()
@@ -74,6 +77,16 @@ class TrailObserver(Observer):
         with self._lock:
             self.body_path_ms.append(ms)
             self.last_body_path = got
+            self.log.append(f"{time.monotonic() - self._t0:8.2f} body path {_body_path_brief(got)}")
+
+    def _on_navigation(self, sample: Any) -> None:
+        super()._on_navigation(sample)
+        progress = self._decode(sample)
+        msg = progress.get("message") if isinstance(progress, dict) else None
+        with self._lock:
+            if msg and msg != self._last_message:
+                self._last_message = msg
+                self.log.append(f"{time.monotonic() - self._t0:8.2f} {msg}")
 
     def walked(self) -> float:
         """Metres the feet centre has moved so far, landing by landing."""
@@ -250,12 +263,15 @@ def one_run(k: int, args: argparse.Namespace, logs: Path, tables: Path) -> dict[
 
 def keep_for_diagnosis(state: Path, run_logs: Path, observer: TrailObserver) -> None:
     """Keep what a run leaves to read afterwards: the terrain service's last saved map and the feet the simulator
-    reported, landing by landing (``feet.json``)."""
+    reported, landing by landing (``feet.json``), and every navigation message and body path answer, timed
+(``events.txt``)."""
     for saved in state.glob("*/terrain/map.fmap"):
         shutil.copy2(saved, run_logs / "map.fmap")
     with observer._lock:
         feet = [f for _, f in observer.feet]
+        log = list(observer.log)
     (run_logs / "feet.json").write_text(json.dumps(feet))
+    (run_logs / "events.txt").write_text("\n".join(log) + "\n")
 
 
 def judge(world: Any, nav: dict[str, Any], observer: TrailObserver, params: Any) -> dict[str, Any]:

@@ -38,7 +38,7 @@ class Robot:
     step_duration: float = 0.63
     upper_body_size: tuple[float, float] = (0.7, 1.1)
     upper_body_shift: tuple[float, float] = (-0.1, 0.0)
-    upper_body_margin: float = 0.03  # m kept round the upper-body box when planning (a re-check tests it bare)
+    upper_body_margin: float = 0.08  # m kept round the upper-body box when planning (a re-check tests it bare)
 
     @classmethod
     def from_params(cls, p: ParameterSet) -> Robot:
@@ -49,7 +49,7 @@ class Robot:
                    upper_body_size=(p.get_float("upper_body/size/x", 0.7), p.get_float("upper_body/size/y", 1.1)),
                    upper_body_shift=(p.get_float("upper_body/origin_shift/x", -0.1),
                                      p.get_float("upper_body/origin_shift/y", 0.0)),
-                   upper_body_margin=p.get_float("upper_body/margin", 0.03))
+                   upper_body_margin=p.get_float("upper_body/margin", 0.08))
 
 
 @dataclass

@@ -89,7 +89,10 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
     Against the body-level occupancy grid when there is one, else against the terrain: nothing inside the
     box footprint may rise more than ``min_height`` above the feet. Plans keep ``upper_body/margin`` round the
     box (``free``); a re-check against a newer map tests the bare box (``recheck_free``), so a wall that a new
-    scan shows a centimetre nearer does not refuse a queued step planned beside it.
+    scan shows a few centimetres nearer does not refuse a queued step planned beside it. Against the terrain, a
+    step from the request's start stance is checked bare too: the body stands there already (``_clear_body_now``
+    forgets the map inside it), and a margin round it would refuse every first step of a robot that a newer map
+    shows within the margin of a wall, even the steps away from it.
 
     Compiled search: calls ``plugins/collision_kernel.box_clear`` too (one copy of the arithmetic).
     """
@@ -110,10 +113,11 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         lattice can reach (``_cover``: where its centres lie): a body lower than the map's height range (a small
         robot's) would otherwise pay for the whole map's bounds on every request."""
         t = ctx.terrain
-        self._flat, self._cover, self._whole = True, None, False
+        self._flat, self._cover, self._whole, self._start = True, None, False, None
         if t is None or ctx.mode == "2d":
             return
         self._now = self._body_at(ctx.start)
+        self._start = _poses(ctx.start)
         lat, grow = ctx.lattice, float(np.hypot(*self.shift))
         self._cover = (lat.ix0 * lat.cell - grow, (lat.ix0 + lat.width - 1) * lat.cell + grow,
                        lat.iy0 * lat.cell - grow, (lat.iy0 + lat.height - 1) * lat.cell + grow)
@@ -130,7 +134,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._clear_body_now(t.resolution)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
             self._u, self._v, self._wmax, self._reach = self._box(self.planning_size, t.resolution)
-            self._bare = None  # the bare box's bounds: only a re-check needs them (``_clear``)
+            self._bu, self._bv = self._samples(self.size)  # the bare box, bounded by the grown box's ``_wmax``
 
     def _body_at(self, feet: Any) -> tuple[float, float, float] | None:
         """(x, y, yaw) of the bare box over a stance (None without one), placed as for a step."""
@@ -171,10 +175,15 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         inside = (np.abs(u) <= 0.5 * self.size[0] + res) & (np.abs(v) <= 0.5 * self.size[1] + res)
         self._hpad[r0 + 1:r1 + 1, c0 + 1:c1 + 1][inside] = np.nan
 
-    def _box(self, size: tuple[float, float], res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-        """(u, v, window maxima, reach) of ``box_clear`` for a box of ``size`` over the prepared bounds."""
+    def _samples(self, size: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """Sample offsets (u, v) of a box of ``size`` round its centre, in its frame."""
         u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), size, self.spacing)
-        u, v = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+        return np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+
+    def _box(self, size: tuple[float, float], res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """(u, v, window maxima, reach) of ``box_clear`` for a box of ``size`` over the prepared bounds: the
+        maxima bound any smaller box at the same centre too."""
+        u, v = self._samples(size)
         wmax, reach = collision_kernel.box_window_max(self._bmax, u, v, 1.0 / res)
         return u, v, wmax, reach
 
@@ -220,14 +229,26 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
                 self._bounds(t, None)
         if self._flat:
             return np.ones(len(batch), bool)
-        if bare and self._bare is None:
-            self._bare = self._box(self.size, t.resolution)
-        u, v, wmax, reach = self._bare if bare else (self._u, self._v, self._wmax, self._reach)
+        bare = bare or _poses_of(batch) == self._start
+        u, v = (self._bu, self._bv) if bare else (self._u, self._v)
+        wmax, reach = self._wmax, self._reach
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
         return collision_kernel.box_clear(self._hpad, self._bmax, wmax, reach, 1.0 / t.resolution,
                                           self._origin[0], self._origin[1], np.ascontiguousarray(cx, np.float64),
                                           np.ascontiguousarray(cy, np.float64), np.ascontiguousarray(yaw, np.float64),
                                           u, v, limit)
+
+
+def _poses(feet: Any) -> frozenset | None:
+    """The (x, y, yaw) of both feet of a stance (None without one), to know a step from it."""
+    if feet is None:
+        return None
+    return frozenset((float(f.pose.x), float(f.pose.y), float(f.pose.yaw)) for f in (feet.left, feet.right))
+
+
+def _poses_of(batch: StepBatch) -> frozenset:
+    """``_poses`` of the stance a batch of steps is taken from: its stance foot and the foot that moves."""
+    return frozenset((float(f.x), float(f.y), float(f.yaw)) for f in (batch.stance, batch.before))
 
 
 PLUGINS = [FootCollisionCheck, OccupancyGridCollisionCheck, UpperBodyCollisionCheck]

@@ -303,7 +303,7 @@ def _grids_clear(b, st, fp, ip, grids, ok):
 @njit(cache=True, nogil=True)
 def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
     """Which columns pass the collision checks and the swing clearance (``evaluate``'s collision and
-    post-processing plugins)."""
+    post-processing plugins); ``bu``, ``bv``: the upper-body box's samples (bare for a step from the start)."""
     n = b.shape[1]
     ok = np.ones(n, np.bool_)
     if n and (ip[I_FOOT_GRID] or ip[I_CENTRE_GRID] or ip[I_BODY_GRID]):
@@ -356,7 +356,8 @@ def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs
             dyn, grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
     from its candidates (``candidate_cells``, every cell placed), less the successors whose g it would not lower
-    (the search skips those: they need no heuristic).
+    (the search skips those: they need no heuristic). ``bu``, ``bv``: the upper-body box's samples, grown by the
+    planning margin or, for the start stance's steps, bare (``UpperBodyCollisionCheck._clear``).
 
     Reference: services.planner.search.environment:FootstepEnvironment.expand"""
     leg = 1 - int(st[0])

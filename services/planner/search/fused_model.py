@@ -70,6 +70,8 @@ class FusedModel:
     wmax: np.ndarray
     bu: np.ndarray
     bv: np.ndarray
+    bu0: np.ndarray  # the bare upper-body box's samples, for the start stance's steps
+    bv0: np.ndarray
     dyn: np.ndarray
     adm: tuple
     gdist: np.ndarray
@@ -80,7 +82,7 @@ class FusedModel:
 
     def args(self, placed: np.ndarray, dirty: np.ndarray, values: np.ndarray) -> tuple:
         return (self.fp, self.ip, self.start, self.goal, self.prims, placed, dirty, values, self.costs, self.raster,
-                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.dyn, self.grids, self.adm, self.gdist,
+                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.bu0, self.bv0, self.dyn, self.grids, self.adm, self.gdist,
                 self.ghead, self.gk, *self.place)
 
 
@@ -147,6 +149,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         fp[[fk.P_RTR_SEP, fk.P_RTR_TOL, fk.P_RTR_SHIFT, fk.P_RTR_EPS]] = (rtr.sep, rtr.tol, rtr.max_rot_shift,
                                                                          rtr.yaw_eps)
     hpad, bmax, wmax, bu, bv = np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(1), np.zeros(1)
+    bu0, bv0 = bu, bv
     body, _ = _one(p.collisions, UpperBodyCollisionCheck, "")
     grids = _grid_inputs(env, fp, ip, body)
     if body is not None and ctx.occupancy.get("body") is None and not body._flat:
@@ -155,6 +158,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         fp[[fk.P_BODY_X, fk.P_BODY_Y, fk.P_BODY_MIN]] = body.shift[0], body.shift[1], body.min_height
         fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, body._origin[0], body._origin[1]
         hpad, bmax, wmax, bu, bv = body._hpad, body._bmax, body._wmax, body._u, body._v
+        bu0, bv0 = body._bu, body._bv
         ip[fk.I_BODY_REACH] = body._reach
     dyn = np.zeros((2, 1, 1), np.float32)
     post, _ = _one(p.post, StepDynamicsPostProcess, "")
@@ -202,7 +206,8 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
     return FusedModel(fp, ip, start, goal, prims, costs, raster, np.ascontiguousarray(hpad, np.float64),
                       np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(wmax, np.float64),
                       np.ascontiguousarray(bu, np.float64),
-                      np.ascontiguousarray(bv, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids,
+                      np.ascontiguousarray(bv, np.float64), np.ascontiguousarray(bu0, np.float64),
+                      np.ascontiguousarray(bv0, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids,
                       place)
 
 
