@@ -42,6 +42,14 @@ def _registry() -> Registry:
 
 
 @functools.cache
+def max_items(name: str, field: str) -> int:
+    """The ``maxItems`` of array ``field`` of ``schemas/<name>.json``: a client splits a longer list into requests
+    of at most this many, from the schema itself rather than a copy of its number."""
+    with open(schema_path(name), encoding="utf-8") as f:
+        return int(json.load(f)["properties"][field]["maxItems"])
+
+
+@functools.cache
 def validator(name: str) -> Draft202012Validator:
     """A cached validator for ``schemas/<name>.json``."""
     with open(schema_path(name), encoding="utf-8") as f:

@@ -18,6 +18,7 @@ import zenoh
 from common.model import codec
 from common.model.errors import ErrorCode, ServiceError
 from common.model.messages import Feet, Pose, StepPlan, StepPlanRequest
+from common.model.schemas import max_items
 from common.pluginlib.config import parameter_sets
 from common.pluginlib.params import ParameterSet
 from common.runtime.client import request_once
@@ -136,13 +137,20 @@ class ZenohNavigationLink:
 
     def check_goals(self, start: Feet, goals: list[Pose], mode: str,
                     diagnose: bool = False) -> list[tuple[bool, str, str, bool]]:
-        try:
-            obj = self.get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in goals],
-                                                  "mode": mode, "connected": True, "diagnose": diagnose}, 5.0)
-        except ServiceError as e:
-            return [(False, e.message, "", False)] * len(goals)
-        return [(bool(r.get("ok")), str(r.get("reason", "")), str(r.get("reason_code", "")), bool(r.get("final")))
-                for r in obj.get("results", [])]
+        """The planner's verdicts, asked in requests of at most the schema's ``maxItems`` goals each."""
+        most = max_items("planner_check_goal", "goals")
+        out: list[tuple[bool, str, str, bool]] = []
+        for i in range(0, len(goals), most):
+            part = goals[i:i + most]
+            try:
+                obj = self.get("planner/check_goal", {"start": start.to_dict(), "goals": [g.to_dict() for g in part],
+                                                      "mode": mode, "connected": True, "diagnose": diagnose}, 5.0)
+            except ServiceError as e:
+                out += [(False, e.message, "", False)] * len(part)
+                continue
+            out += [(bool(r.get("ok")), str(r.get("reason", "")), str(r.get("reason_code", "")),
+                     bool(r.get("final"))) for r in obj.get("results", [])]
+        return out
 
     def plan(self, start: Feet, goal: Pose, first_leg: str, budget: float, first_solution_only: bool,
              mode: str) -> PlanOutcome:

@@ -90,3 +90,24 @@ def _feet(session) -> Feet:
         return link.feet()
     finally:
         link.close()
+
+
+@pytest.mark.timeout(120)
+def test_a_goal_check_of_more_stances_than_one_request_may_carry_answers_every_one(stack):
+    """A straight line of candidate stances to a goal 30 m away is longer than planner/check_goal's maxItems:
+    long_trail's walk was told 290 x "/goals: value fails 'maxItems'" and found no stance ahead."""
+    from common.model.schemas import max_items
+    from common.walking.zenoh_link import ZenohNavigationLink
+
+    _launcher, session = stack
+    link = ZenohNavigationLink(session, "navtest")
+    try:
+        start = link.feet()
+        most = max_items("planner_check_goal", "goals")
+        goals = [Pose.from_xyz_rpy(0.1 * (i + 1), 0.0, 0.0) for i in range(most + 44)]
+        verdicts = link.check_goals(start, goals, "3d")
+        assert len(verdicts) == len(goals)
+        assert not [v for v in verdicts if "maxItems" in v[1]], verdicts[:3]
+        assert verdicts[-1][2] == "OFF_MAP", verdicts[-1]  # checked against the map, as the first ones were
+    finally:
+        link.close()
