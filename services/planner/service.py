@@ -116,7 +116,7 @@ class PlannerService:
             from common.terrain.terrain_replica import TerrainReplica
         except ImportError:
             return None
-        return TerrainReplica(self.svc.session, self.svc.ns)
+        return TerrainReplica(self.svc.session, self.svc.ns, remember=True)
 
     @contextlib.contextmanager
     def terrain(self) -> Iterator[Any]:
