@@ -260,7 +260,7 @@ class TerrainReplica:
                         return
             else:
                 self._map = self._with_memory(ElevationMap.from_update(reply), m)
-                self._lent = False
+                self._lent, self._readers = False, 0  # the old map's leases end on the old map
             self._run_id = reply.get("run_id", self._run_id)
             self.stats["resyncs"] += 1
             self._need_resync = self._full_resync = False
@@ -273,7 +273,7 @@ class TerrainReplica:
             return new
         if old is not None and old.map_id == new.map_id and old.memory is not None \
                 and abs(old.resolution - new.resolution) <= 1e-12:
-            new.memory = old.memory if not self._lent else old.memory.copy()
+            new.memory = old.memory.copy() if self._held() else old.memory  # a reader may read the old one
         else:
             (x0, x1), (y0, y1) = new.x_range, new.y_range
             new.memory = GroundMemory.around(0.5 * (x0 + x1), 0.5 * (y0 + y1), new.resolution)
