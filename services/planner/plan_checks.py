@@ -51,6 +51,11 @@ def _sequence(plan: StepPlan) -> list[FootPose]:
     return [foot_pose(start[first]), foot_pose(start[stand])] + [foot_pose(s.foot, s.support) for s in plan.steps]
 
 
+def _footholds(seq: list[FootPose]) -> list[tuple[float, float]]:
+    """(x, y) of every foot a check of ``seq`` reads: the start feet and each step (the swing starts among them)."""
+    return [(f.x, f.y) for f in seq]
+
+
 def _realign(env: FootstepEnvironment, fp: FootPose) -> tuple[FootPose, dict[str, float]]:
     pl = env.p.terrain.place(env.ctx, np.array([fp.x]), np.array([fp.y]), np.array([fp.yaw]), margin=0.0)
     info = {"support": float(pl.support[0]), "unknown": float(pl.unknown[0]), "intrusion": float(pl.intrusion[0]),
@@ -97,10 +102,11 @@ def _check(env: FootstepEnvironment, before: FootPose, stance: FootPose, after: 
 
 
 def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes: Iterable[str] = ("3d", "validity", "cost"),
-                planner: Planner | None = None) -> dict[str, Any]:
+                planner: Planner | None = None, compact: bool = True) -> dict[str, Any]:
     """Re-align the steps to the terrain ('3d', with their support polygons), recheck reachability and collision
     ('validity'), recompute cost and risk ('cost') and swing heights ('swing'), and re-time the steps; returns
-    {plan, valid, invalid_steps, messages, cost}."""
+    {plan, valid, invalid_steps, messages, cost}. The plugins prepare over the steps' box (``compact``) or, as a
+    plan would, over the search region round the plan's start and goal."""
     modes = set(modes)
     unknown = modes - set(MODES)
     if unknown:
@@ -111,8 +117,8 @@ def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes
     mode = str(out.data.get("mode", "3d"))
     pl = _planner(params, planner)
     goal = out.goal or out.start
-    env = pl.environment(out.start, goal, terrain, mode)
     seq = _sequence(out)
+    env = pl.environment(out.start, goal, terrain, mode, around=_footholds(seq) if compact else None)
     messages: dict[int, str] = {}
     ok, why = out.is_consistent()
     if not ok:
@@ -150,10 +156,10 @@ def update_plan(plan: StepPlan, terrain: Any | None, params: ParameterSet, modes
 
 
 def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, params: ParameterSet,
-              planner: Planner | None = None, realign: bool = True) -> dict[str, Any]:
+              planner: Planner | None = None, realign: bool = True, compact: bool = True) -> dict[str, Any]:
     """Move step ``index`` to ``new_pose`` (x, y, yaw; z/roll/pitch and support polygon re-aligned to the terrain in
     3D), re-time the plan and report whether the step and its neighbours are still valid: {plan, step, valid,
-    neighbours: {index: valid}, messages}."""
+    neighbours: {index: valid}, messages}. ``compact`` as for ``update_plan``."""
     out = StepPlan.from_dict(plan.to_dict())
     pos = [i for i, s in enumerate(out.steps) if s.index == index]
     if not pos:
@@ -165,8 +171,8 @@ def edit_step(plan: StepPlan, index: int, new_pose: Pose, terrain: Any | None, p
     step.modified = True
     mode = str(out.data.get("mode", "3d"))
     pl = _planner(params, planner)
-    env = pl.environment(out.start, out.goal or out.start, terrain, mode)
     seq = _sequence(out)
+    env = pl.environment(out.start, out.goal or out.start, terrain, mode, around=_footholds(seq) if compact else None)
     messages: dict[int, str] = {}
     verdict: dict[int, bool] = {}
     for j in (k, k + 1, k + 2):

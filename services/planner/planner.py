@@ -56,6 +56,10 @@ from services.planner.verdicts import failure_reasons
 
 log = logging.getLogger("footstep.planner")
 
+#: Metres round the footholds of a plan check that its lattice covers (the plugins pad what they read themselves:
+#: a sole's or a body box's reach round the centres on the lattice).
+CHECK_MARGIN = 0.1
+
 
 def _failure(code: ErrorCode, message: str, stats: dict[str, Any] | None = None,
              plan: StepPlan | None = None) -> StepPlanResult:
@@ -311,10 +315,13 @@ class Planner:
 
     def environment(self, start: Feet, goal: Feet, terrain: Any | None, mode: str = "3d",
                     occupancy: dict[str, OccupancyGrid] | None = None,
-                    heuristics: bool = False, shared: bool = False) -> FootstepEnvironment:
+                    heuristics: bool = False, shared: bool = False,
+                    around: list[tuple[float, float]] | None = None) -> FootstepEnvironment:
         """A configured expansion environment without a search (for checking and editing plans; with
         ``heuristics`` also the heuristics, prepared as for a plan). It runs on private copies of the plugins, so
-        it may run beside a plan; ``shared`` prepares the shared instances (the warm-up, under the plan lock)."""
+        it may run beside a plan; ``shared`` prepares the shared instances (the warm-up, under the plan lock).
+        ``around``: the (x, y) of the footholds a plan check reads; the lattice, and so what the plugins prepare,
+        then covers only them and the start (``CHECK_MARGIN`` round them), not a search region to the goal."""
         params, plugins = self.params, self._snapshot
         if params is None or plugins is None:
             raise PluginError("no parameter set loaded (call load() first)")
@@ -325,7 +332,11 @@ class Planner:
                                    feet.left.pose.orientation, feet.right.pose.orientation])
             if not np.all(np.isfinite(vals)):
                 raise ValueError(f"the {what} feet have non-finite coordinates")
-        lattice = self._region(params, start, goal, None)
+        if around is not None:
+            lattice = self._region(params, start, start, None, [Pose.from_xyz_rpy(x, y, 0.0) for x, y in around],
+                                   CHECK_MARGIN)
+        else:
+            lattice = self._region(params, start, goal, None)
         max_states = params.get_int("search/max_states", 50_000_000)
         if lattice.size > max_states:
             raise ValueError(f"the plan spans too large a region: {lattice.size} states over its start and goal, "
@@ -361,9 +372,10 @@ class Planner:
         return lattice, None
 
     def _region(self, params: ParameterSet, start: Feet, goal: Feet, terrain: Any,
-                via: list[Pose] = ()) -> Lattice | None:
-        """The lattice over start, goal and the points ``via`` plus a margin (inside the map in 3D)."""
-        margin = params.get_float("search/region_margin", 1.5)
+                via: list[Pose] = (), margin: float | None = None) -> Lattice | None:
+        """The lattice over start, goal and the points ``via`` plus a margin (``search/region_margin`` unless given;
+        inside the map in 3D)."""
+        margin = params.get_float("search/region_margin", 1.5) if margin is None else margin
         xs = [start.left.pose.x, start.right.pose.x, goal.left.pose.x, goal.right.pose.x, *(p.x for p in via)]
         ys = [start.left.pose.y, start.right.pose.y, goal.left.pose.y, goal.right.pose.y, *(p.y for p in via)]
         x0, x1, y0, y1 = min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
