@@ -9,6 +9,7 @@ each run once over the surviving arrays. ``Planner`` (planner.py) builds it; bot
 from __future__ import annotations
 
 import copy
+import functools
 import logging
 import math
 import time
@@ -115,7 +116,7 @@ class FootstepEnvironment:
         self.size = self.lat.size
         self.goal_key = self.size
         self.timer = Timer()
-        self.cache = PlacementCache(ctx, plugins.terrain, store)
+        self._store = store
         self.limits = ContactLimits.from_params(ctx.params).planning()
         self.max_risk = ctx.params.get_float("search/max_risk", 1.0)
         self.tol_xy, self.tol_yaw = goal_tolerance
@@ -132,6 +133,12 @@ class FootstepEnvironment:
         self.shapers = [h for h in plugins.heuristics if callable(getattr(h, "shaping", None))
                         and getattr(h, "use_guide", True)]
         self.shapes = bool(self.shapers)
+
+    @functools.cached_property
+    def cache(self) -> PlacementCache:
+        """The request's placements, fitted to the store on first use: a plan check, which places its footholds
+        through the terrain model itself, never pays for fitting a store to the map."""
+        return PlacementCache(self.ctx, self.p.terrain, self._store)
 
     def defer_factor(self) -> int:
         """Lattice cells across the coarse cell in which the search expands one state while epsilon > 1 (1: all).
