@@ -56,9 +56,9 @@ from services.planner.verdicts import failure_reasons
 
 log = logging.getLogger("footstep.planner")
 
-#: Metres round the footholds of a plan check that its lattice covers (the plugins pad what they read themselves:
+#: Metres round the footholds of a plan check that its lattice covers, a cell (the plugins pad what they read themselves:
 #: a sole's or a body box's reach round the centres on the lattice).
-CHECK_MARGIN = 0.1
+CHECK_MARGIN = 0.02
 
 
 def _failure(code: ErrorCode, message: str, stats: dict[str, Any] | None = None,
