@@ -79,3 +79,22 @@ def test_a_check_over_the_steps_box_gives_the_verdicts_of_a_check_over_the_searc
     assert checked > 100
     for why in ("collides", "ground contact", "not reachable from the step before"):
         assert any(r.startswith(why) for r in reasons), (why, reasons)
+
+
+def test_a_step_far_from_the_checks_start_is_judged_on_the_map_under_it(planner, params, flat_map, start_feet):
+    """The swing of a queued step 3.6 m from the check's start crosses a hurdle higher than any swing: the check
+    rejects it. Prepared over the search region round the start of a check without a goal (step control's, 1.5 m
+    round the start), that swing was read off the clearance grid's clamped edge, the bare ground, and passed."""
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(4.0, 0.0, 0.0), start=start_feet), flat_map)
+    assert res.ok, res.message
+    rights = [s for s in res.plan.steps if s.foot.leg == "right" and s.foot.pose.x > 2.8]
+    a, b = rights[0], rights[1]
+    x = 0.5 * (a.foot.pose.x + b.foot.pose.x)
+    assert b.foot.pose.x - a.foot.pose.x > 0.26 + 0.08, "the hurdle fits between the two footholds"
+    hurdle = box((x, -0.13, 0.225), (0.04, 0.14, 0.45))
+    changed = rasterize(World([ground(), hurdle]), 0.02, (-1.5, 4.5), (-2.0, 2.0))
+    queued = StepPlan.from_dict(res.plan.to_dict())
+    queued.goal = None
+    out = plan_checks.update_plan(queued, changed, params["default"], ["validity"], planner=planner)
+    assert out["invalid_steps"] == [b.index], out["messages"]
+    assert "too high a swing" in out["messages"][str(b.index)]
