@@ -342,7 +342,7 @@ def test_upper_body_bounds_over_the_lattice_window_answer_as_the_whole_map_does(
         c, s = np.cos(yaw), np.sin(yaw)
         cx = 0.5 * (b.x + st.x) + c * ub.shift[0] - s * ub.shift[1]
         cy = 0.5 * (b.y + st.y) + s * ub.shift[0] + c * ub.shift[1]
-        want = collision.boxes_clear_reference(terrain, cx, cy, yaw, ub._u, ub._v, 0.5 * (b.z + st.z) + ub.min_height)
+        want = collision.boxes_clear_reference(terrain, cx, cy, yaw, *ub.box_bounds(bare=False)[:2], 0.5 * (b.z + st.z) + ub.min_height)
         assert np.array_equal(ub.free(ctx, b), want)
     assert not ub._whole
     off = batch_of([(0.0, 0.22, 0.0)], stance=FootPose(RIGHT, 3.6, 1.0))  # beside the third post, off the lattice

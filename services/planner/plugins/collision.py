@@ -129,8 +129,8 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._hpad = np.pad(np.asarray(height, np.float64), 1, constant_values=np.nan)
             self._clear_body_now(t.resolution)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
-            self._u, self._v, self._wmax, self._reach = self._box(self.planning_size, t.resolution)
-            self._bare = None  # the bare box's bounds: only a re-check needs them (``_clear``)
+            self._res = float(t.resolution)
+            self._planned = self._bare = None  # built on first use (``box_bounds``)
 
     def _body_at(self, feet: Any) -> tuple[float, float, float] | None:
         """(x, y, yaw) of the bare box over a stance (None without one), placed as for a step."""
@@ -178,6 +178,18 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         wmax, reach = collision_kernel.box_window_max(self._bmax, u, v, 1.0 / res)
         return u, v, wmax, reach
 
+    def box_bounds(self, bare: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """``_box`` of the bare box (re-checks) or of the box grown by the planning margin (plans, the compiled search)
+        over the prepared bounds, built when first asked for: a plan check reads only the bare one, a plan only the
+        grown one."""
+        if bare:
+            if self._bare is None:
+                self._bare = self._box(self.size, self._res)
+            return self._bare
+        if self._planned is None:
+            self._planned = self._box(self.planning_size, self._res)
+        return self._planned
+
     def _window(self, t: Any, cover: tuple[float, float, float, float] | None) -> tuple[np.ndarray, tuple[float, float]]:
         """(heights, origin) of the map cells any sample of a box centred within ``cover`` can read (bilinear
         neighbours included: its samples lie within half its diagonal of the centre); the whole map for None. Past
@@ -220,9 +232,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
                 self._bounds(t, None)
         if self._flat:
             return np.ones(len(batch), bool)
-        if bare and self._bare is None:
-            self._bare = self._box(self.size, t.resolution)
-        u, v, wmax, reach = self._bare if bare else (self._u, self._v, self._wmax, self._reach)
+        u, v, wmax, reach = self.box_bounds(bare)
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
         return collision_kernel.box_clear(self._hpad, self._bmax, wmax, reach, 1.0 / t.resolution,
                                           self._origin[0], self._origin[1], np.ascontiguousarray(cx, np.float64),

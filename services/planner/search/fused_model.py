@@ -154,8 +154,8 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         ip[fk.I_BODY] = 1
         fp[[fk.P_BODY_X, fk.P_BODY_Y, fk.P_BODY_MIN]] = body.shift[0], body.shift[1], body.min_height
         fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, body._origin[0], body._origin[1]
-        hpad, bmax, wmax, bu, bv = body._hpad, body._bmax, body._wmax, body._u, body._v
-        ip[fk.I_BODY_REACH] = body._reach
+        bu, bv, wmax, ip[fk.I_BODY_REACH] = body.box_bounds(bare=False)
+        hpad, bmax = body._hpad, body._bmax
     dyn = np.zeros((2, 1, 1), np.float32)
     post, _ = _one(p.post, StepDynamicsPostProcess, "")
     if post is not None:
