@@ -7,13 +7,16 @@ A plan is made on a map fused from simulated scans of ``--scenario`` (or on a sa
 run's ``map.fmap``, between ``--start`` and ``--goal``); every run of ``--steps`` queued steps of it is then checked
 as step control asks (from the stance before its first step), alternately with the plugins prepared over the
 search region round the start (``region``, the path before) and over the checked steps' box (``compact``), and
-the two verdicts compared. It prints per-check milliseconds of both, their ratio and the load average, and last a
-JSON line {"steps": {N: {"region_ms", "compact_ms", "ratio", "checks", "identical"}}, "load": L}.
+the two verdicts compared (a step further from the start than the search region reaches, 1.5 m and the plugins'
+pads, was read off the clamped edges of the region's grids). It prints per-check milliseconds of both, their ratio,
+how far from the start the nearest step with differing verdicts lies, and the load average, and last a JSON line
+{"steps": {N: {"region_ms", "compact_ms", "ratio", "checks", "identical", "differ_nearest_m"}}, "load": L}.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -82,6 +85,7 @@ def main() -> None:
         n = min(n, len(plan.steps))
         times: dict[bool, list[float]] = {False: [], True: []}
         same = checks = 0
+        differ: list[float] = []  # how far from the check's start each step whose verdicts differ lies
         for w in windows(plan, n):
             for _ in range(args.repeat):
                 outs = {}
@@ -91,12 +95,19 @@ def main() -> None:
                                                             compact=compact)
                     times[compact].append(1000.0 * (time.perf_counter() - t0))
                 checks += 1
-                same += outs[False]["messages"] == outs[True]["messages"]
+                a, b = outs[False]["messages"], outs[True]["messages"]
+                same += a == b
+                centre = w.start.center()
+                for s in w.steps:
+                    if a.get(str(s.index)) != b.get(str(s.index)):
+                        differ.append(math.hypot(s.foot.pose.x - centre.x, s.foot.pose.y - centre.y))
         region, compact = p50(times[False]), p50(times[True])
         report[str(n)] = {"region_ms": round(region, 2), "compact_ms": round(compact, 2),
-                          "ratio": round(region / compact, 2), "checks": checks, "identical": same}
+                          "ratio": round(region / compact, 2), "checks": checks, "identical": same,
+                          "differ_nearest_m": round(min(differ), 2) if differ else None}
+        far = f", the others differ only on steps {min(differ):.2f} m or more from the start" if differ else ""
         print(f"{n:3d} steps: region {region:7.2f} ms  compact {compact:7.2f} ms  ratio {region / compact:5.2f}  "
-              f"({checks} checks, {same} identical verdicts)")
+              f"({checks} checks, {same} with identical verdicts{far})")
     load = os.getloadavg()[0]
     print(f"load average {load:.2f}")
     print(json.dumps({"steps": report, "load": round(load, 2)}))
