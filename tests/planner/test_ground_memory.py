@@ -71,3 +71,19 @@ def test_the_memory_says_what_the_map_showed_the_last_time_and_stays_bounded():
     cx = mem.origin[0] + 0.5 * shape[1] * mem.cell
     assert abs(cx - (m.origin[0] + 3.2)) <= 0.25 * shape[1] * mem.cell + 1e-9
     assert np.isnan(mem.blocks_at(np.array([0.05]), np.array([0.05]), m.resolution)[2][0]), "the start is forgotten"
+
+
+def test_remembered_ground_steers_a_body_path_but_never_alone_says_there_is_no_way(planner):
+    """A goal in a pen the window saw and left: the memory closes it in, but what it shows is old (the pen may be
+    open now), so the answer is the way over the ground the map no longer holds, not NO_PATH."""
+    pen = World([ground(), box((-2.0, 0.0, 0.5), (0.1, 2.5, 1.0)), box((0.0, 0.0, 0.5), (0.1, 2.5, 1.0)),
+                 box((-1.0, 1.2, 0.5), (2.0, 0.1, 1.0)), box((-1.0, -1.2, 0.5), (2.0, 0.1, 1.0))])
+    remembered = walked_away(pen, 5, True)
+    out = ask(planner, remembered, (-1.0, 0.0), start=(6.0, 0.0))
+    assert out["status"] == "FOUND", out
+    assert np.allclose(along(xy(out))[-1], (-1.0, 0.0))
+    # the same pen in the window itself is seen now: no way, at once
+    seen = rasterize(pen, 0.02, (-3.2, 3.2), (-3.2, 3.2))
+    seen.rolling = True
+    out = ask(planner, seen, (-1.0, 0.0), start=(2.0, 0.0))
+    assert out["status"] == "NO_PATH" and out["reason_code"] == "ENCLOSED", out

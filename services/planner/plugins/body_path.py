@@ -3,6 +3,7 @@ the goal, with IHMC's rule for giving up (NO_PATH as soon as the open list empti
 cell nearest the goal) and a word for why."""
 from __future__ import annotations
 
+import copy
 import math
 import time
 from typing import Any
@@ -45,6 +46,18 @@ class GridBodyPath(BodyPathPlanner):
         self.robot = params.name
 
     def find(self, terrain: Any, start: Pose, goal: Pose, waypoints: list[Pose], max_time: float) -> BodyPath:
+        """The body path; a rolling map's ground memory (common.terrain.ground_memory) only steers it: what the
+        memory shows is old, so a NO_PATH it makes is asked again without it, and only the map's own ground
+        (seen now) or a search without the memory answers that no way exists."""
+        path = self._find(terrain, start, goal, waypoints, max_time)
+        if path.status != "NO_PATH" or getattr(terrain, "memory", None) is None:
+            return path
+        forgetful = copy.copy(terrain)
+        forgetful.memory = None
+        again = self._find(forgetful, start, goal, waypoints, max_time)
+        return again if again.status != "NO_PATH" else path
+
+    def _find(self, terrain: Any, start: Pose, goal: Pose, waypoints: list[Pose], max_time: float) -> BodyPath:
         t0 = time.monotonic()
         points = [start, *waypoints, goal]
         xs, ys = [p.x for p in points], [p.y for p in points]
