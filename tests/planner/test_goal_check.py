@@ -113,6 +113,18 @@ def test_an_unreachable_goal_gets_its_reason_word_at_once(planner):
     assert "cut off" in v[0].reason
 
 
+def test_a_goal_foot_short_of_support_only_by_unscanned_ground_is_unmapped_not_final(planner):
+    """The mixed demo's goal foot lay 17 % over cells not scanned yet (support 0.83): that is ground a scan may yet
+    show, so the verdict stays open (UNMAPPED), where a foot over a real hole is refused for good."""
+    start = Feet.from_pose(Pose.from_xyz_rpy(1.2, 0.0, 0.0), 0.22)
+    flat = rasterize(World([ground()]), 0.02, (-1.0, 5.0), (-2.0, 2.0))
+    r, c = np.mgrid[0:flat.shape[0], 0:flat.shape[1]]
+    x, y = flat.cell_centers(r, c)
+    flat.height[(x > 3.08) & (y < 0.0)] = np.nan  # the far end of the right goal foot (x 2.87 .. 3.13)
+    v = check_goals(planner, flat, start, [Pose.from_xyz_rpy(3.0, 0.0, 0.0)])[0]
+    assert (v.ok, v.reason_code, v.final) == (False, "UNMAPPED", False), v
+
+
 def test_unmapped_ground_leaves_the_verdict_open_and_diagnose_sees_past_a_near_edge(planner):
     """A goal on ground not scanned yet is refused, not for good; a cliff seen only from afar might still be a
     slope. At the cliff's edge the connectivity check counts the start as on both sides: ``diagnose`` does not."""

@@ -68,11 +68,15 @@ def _off_map(terrain: Any, goal: Feet) -> bool:
 
 
 def _placement_reason(env: Any, terrain: Any, goal: Feet, limits: ContactLimits) -> str:
-    """The reason word of a goal its placement or collision check refused: off the map, unmapped or no foothold."""
+    """The reason word of a goal its placement or collision check refused: off the map, unmapped or no foothold.
+    A sole whose support falls short only by ground not scanned yet is unmapped (unknown cells support nothing,
+    but a scan may show them to), not without a foothold for good."""
     _, pl = place_feet(env.ctx, env.p.terrain, goal)
     if not pl.valid.all():
         return "OFF_MAP" if _off_map(terrain, goal) else "UNMAPPED"
-    return "UNMAPPED" if (pl.unknown > limits.max_unknown).any() else "NO_FOOTHOLD"
+    short = pl.support < limits.min_support
+    unmapped = (pl.unknown > limits.max_unknown) | (short & (pl.support + pl.unknown >= limits.min_support))
+    return "UNMAPPED" if unmapped.any() else "NO_FOOTHOLD"
 
 
 def check_goals(planner: Any, terrain: Any, start: Feet, goals: list[Pose | Feet], mode: str = "3d",
