@@ -77,7 +77,8 @@ def grids(entry):
 def clear():
     g = ip.copy()
     g[S["I_BODY"]] = 1
-    ok = fused_expand._clear(b, st, st, fp, g, hpad, high, high, one, one, np.zeros((2, 1, 1), np.float32),
+    ok = fused_expand._clear(b, st, st, fp, g, hpad, high, high, one, one, np.array([0.0, 0.0, 0.0, -1.0, -1.0]),
+                             np.zeros((2, 1, 1), np.float32),
                              (z, z, one, one, one, one))
     return bool(ok[0])
 

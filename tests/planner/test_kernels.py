@@ -22,7 +22,7 @@ def test_upper_body_block_bound_gives_the_same_answer_as_interpolating_every_sam
     u, v = (a.ravel() for a in np.meshgrid(np.linspace(-0.35, 0.35, 8), np.linspace(-0.55, 0.55, 12)))
     limit = rng.uniform(0.0, 1.5, n)
     u, v = np.ascontiguousarray(u), np.ascontiguousarray(v)
-    args = (50.0, -0.01, -0.01, cx, cy, yaw, u, v, limit)
+    args = (50.0, -0.01, -0.01, cx, cy, yaw, u, v, limit, collision_kernel.NO_EXCLUSION)
     wmax, r = collision_kernel.box_window_max(bmax, u, v, 50.0)
     bounded = collision_kernel.box_clear(hpad, bmax, wmax, r, *args)
     no_window = np.full_like(bmax, np.inf)
@@ -83,11 +83,16 @@ def test_compiled_upper_body_check_matches_its_numpy_reference():
     n = 3000
     cx, cy = rng.uniform(-0.7, 1.5, n), rng.uniform(-0.5, 1.3, n)
     yaw, limit = rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.05, 1.3, n)
-    got = collision_kernel.box_clear(hpad, bmax, wmax, r, 1.0 / m.resolution, m.origin[0], m.origin[1], cx, cy, yaw,
-                                     u, v, limit)
+    common = (hpad, bmax, wmax, r, 1.0 / m.resolution, m.origin[0], m.origin[1], cx, cy, yaw, u, v, limit)
+    got = collision_kernel.box_clear(*common, collision_kernel.NO_EXCLUSION)
     want = boxes_clear_reference(m, cx, cy, yaw, u, v, limit)
     np.testing.assert_array_equal(got, want)
     assert 0.2 < want.mean() < 0.9
+    # leaving out a box over part of the wall (where the body stands now) clears some boxes, the same in both
+    ex = np.array([0.26, 0.4, 0.3, 0.15, 0.2])
+    got_ex = collision_kernel.box_clear(*common, ex)
+    np.testing.assert_array_equal(got_ex, boxes_clear_reference(m, cx, cy, yaw, u, v, limit, ex))
+    assert (got_ex & ~got).any() and not (got & ~got_ex).any()
 
 
 def _store(rng, w=23, h=17, bins=8):
@@ -296,3 +301,33 @@ def test_compiled_heap_pops_in_the_order_heapq_does():
     ref = list(entries)
     heapq.heapify(ref)
     assert list(zip(hk.tolist(), hv.tolist(), hs.tolist())) == ref  # the very same layout as heapq's
+
+
+def test_a_box_grown_by_the_planning_margin_and_found_clear_is_clear_bare_too():
+    """Plans check the box grown by ``upper_body/margin``, re-checks the bare box: every bare sample must be one of
+    the grown box's, or a thin post between the grown grid's samples passes the plan and fails its re-check (a
+    long_trail plan's own re-check refused 3 of its steps so, on the map it was planned on)."""
+    from services.planner.plugins.collision import box_offsets, rectangle_samples
+    rng = np.random.default_rng(5)
+    height = np.zeros((200, 200))
+    posts = rng.integers(0, 200, (300, 2))
+    height[posts[:, 0], posts[:, 1]] = 1.0  # one-cell posts
+    hpad = np.pad(height, 1, constant_values=np.nan)
+    bmax = collision_kernel.cell_block_max(hpad)
+    n = 4000
+    cx, cy, yaw = rng.uniform(0.5, 3.5, n), rng.uniform(0.5, 3.5, n), rng.uniform(-np.pi, np.pi, n)
+    limit = np.full(n, 0.6)
+    size, spacing, margin = (0.7, 1.1), 0.1, 0.08
+    gu, gv = box_offsets(size, spacing, margin)
+    wmax, r = collision_kernel.box_window_max(bmax, gu, gv, 50.0)
+
+    def clear(u, v):
+        return collision_kernel.box_clear(hpad, bmax, wmax, r, 50.0, 0.0, 0.0, cx, cy, yaw, u, v, limit,
+                                          collision_kernel.NO_EXCLUSION)
+
+    grown, bare = clear(gu, gv), clear(*box_offsets(size, spacing))
+    assert not (grown & ~bare).any() and (bare & ~grown).any() and grown.any()
+    u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), (size[0] + 2 * margin, size[1] + 2 * margin),
+                             spacing)
+    own_grid = clear(np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0]))
+    assert (own_grid & ~bare).any(), "a grid of the grown box's own misses posts the bare grid hits"

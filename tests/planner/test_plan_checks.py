@@ -137,3 +137,24 @@ def test_a_robot_the_map_shows_a_cell_into_a_wall_still_gets_a_first_step_away_f
     res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.5, -0.2, 0.0), start=start), wall)
     assert res.ok, res.message
     assert max(s.foot.pose.y for s in res.plan.steps[2:]) < 0.1, "the walk moves away from the wall"
+
+
+def test_a_plan_from_a_stance_the_map_shows_in_a_wall_passes_its_checks_from_every_later_stance(planner, params,
+                                                                                                start_feet):
+    """Only the steps from the start stance leave out the map inside the body's box there: a later step that
+    crossed that box would pass the plan but fail step control's check of the queue from a later stance, on the
+    very map it was planned on (long_trail's walks were held so, replanning again and again)."""
+    from common.model.messages import StepPlan
+    from common.walking.goal_choice import stance_after
+
+    wall = rasterize(World([ground(), box((2.0, 0.6 + 0.1, 1.0), (6.0, 0.2, 2.0))]), 0.02, (-1.5, 4.5),
+                     (-2.0, 2.0))
+    start = start_feet.__class__.from_pose(Pose.from_xyz_rpy(0.0, 0.1, 0.0), 0.22)
+    res = planner.plan(StepPlanRequest(goal=Pose.from_xyz_rpy(2.5, -0.2, 0.0), start=start), wall)
+    assert res.ok, res.message
+    steps = {s.index: s for s in res.plan.steps}
+    for k in sorted(steps)[1:]:
+        rest = StepPlan(id="queue", start=stance_after(steps, k - 1, start),
+                        steps=[steps[i] for i in sorted(steps) if i >= k], data={"mode": "3d"})
+        out = plan_checks.update_plan(rest, wall, params["default"], ("validity",), planner=planner)
+        assert out["valid"], (k, out["messages"])

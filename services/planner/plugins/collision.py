@@ -23,13 +23,32 @@ def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tup
     return cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v
 
 
+def box_offsets(size: tuple[float, float], spacing: float, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Sample offsets (u, v), in the box's frame, of a box of ``size`` grown by ``margin`` on every side: the bare
+    box's grid (``rectangle_samples``) plus a row and a column of samples at the grown edges, so that a grown box
+    found clear is clear at every sample of the bare one too (a grid of its own could pass between a thin post's
+    samples that the bare grid hits)."""
+    axes = []
+    for half, n in ((0.5 * size[0], max(2, int(np.ceil(size[0] / spacing)) + 1)),
+                    (0.5 * size[1], max(2, int(np.ceil(size[1] / spacing)) + 1))):
+        a = np.linspace(-half, half, n)
+        axes.append(np.concatenate([[-half - margin], a, [half + margin]]) if margin > 0 else a)
+    u, v = np.meshgrid(axes[0], axes[1], indexing="ij")
+    return np.ascontiguousarray(u.ravel()), np.ascontiguousarray(v.ravel())
+
+
 def boxes_clear_reference(terrain: Any, cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, u: np.ndarray, v: np.ndarray,
-                          limit: np.ndarray) -> np.ndarray:
+                          limit: np.ndarray, ex: np.ndarray = collision_kernel.NO_EXCLUSION) -> np.ndarray:
     """``collision_kernel.box_clear`` in numpy: per box (centre cx, cy, heading yaw), no terrain
-    (``ElevationMap.heights_at``) above its ``limit`` at any sample (offsets u, v in the box's frame)."""
+    (``ElevationMap.heights_at``) above its ``limit`` at any sample (offsets u, v in the box's frame) outside the
+    box ``ex``."""
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     px, py = cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v
     h = terrain.heights_at(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
+    if ex[3] >= 0.0:
+        ec, es = np.cos(ex[2]), np.sin(ex[2])
+        du, dv = px - ex[0], py - ex[1]
+        h = np.where((np.abs(ec * du + es * dv) <= ex[3]) & (np.abs(-es * du + ec * dv) <= ex[4]), -np.inf, h)
     with np.errstate(invalid="ignore"):
         return ~(h > np.asarray(limit)[:, None]).any(axis=1)
 
@@ -90,9 +109,10 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
     box footprint may rise more than ``min_height`` above the feet. Plans keep ``upper_body/margin`` round the
     box (``free``); a re-check against a newer map tests the bare box (``recheck_free``), so a wall that a new
     scan shows a few centimetres nearer does not refuse a queued step planned beside it. Against the terrain, a
-    step from the request's start stance is checked bare too: the body stands there already (``_clear_body_now``
-    forgets the map inside it), and a margin round it would refuse every first step of a robot that a newer map
-    shows within the margin of a wall, even the steps away from it.
+    step from the request's start stance is checked bare, and without the map inside the box the body fills now
+    (one cell wider): the body stands there, so what the map holds there is the sensor's error at a wall's face,
+    and a robot that a newer map shows a cell into a wall still has a first step away from it. Every later step
+    is checked on the whole map, as a re-check from a later stance checks it.
 
     Compiled search: calls ``plugins/collision_kernel.box_clear`` too (one copy of the arithmetic).
     """
@@ -106,6 +126,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         self.min_height = float(self.setting(params, "min_height", params.get_float("upper_body/min_height", 0.6)))
         self.spacing = float(self.setting(params, "spacing", 0.1))
         m = Robot.from_params(params).upper_body_margin
+        self.margin = m
         self.planning_size = (self.size[0] + 2 * m, self.size[1] + 2 * m)
 
     def prepare(self, ctx: PlanningContext) -> None:
@@ -131,10 +152,11 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
             self._flat = float(np.nanmax(height) - np.nanmin(height)) < self.min_height
         if not self._flat:
             self._hpad = np.pad(np.asarray(height, np.float64), 1, constant_values=np.nan)
-            self._clear_body_now(t.resolution)
+            self._ex = self._body_box(t.resolution)
             self._bmax = collision_kernel.cell_block_max(self._hpad)
-            self._u, self._v, self._wmax, self._reach = self._box(self.planning_size, t.resolution)
-            self._bu, self._bv = self._samples(self.size)  # the bare box, bounded by the grown box's ``_wmax``
+            self._u, self._v = box_offsets(self.size, self.spacing, self.margin)
+            self._wmax, self._reach = collision_kernel.box_window_max(self._bmax, self._u, self._v, 1.0 / t.resolution)
+            self._bu, self._bv = box_offsets(self.size, self.spacing)  # bounded by the grown box's ``_wmax`` too
 
     def _body_at(self, feet: Any) -> tuple[float, float, float] | None:
         """(x, y, yaw) of the bare box over a stance (None without one), placed as for a step."""
@@ -154,38 +176,13 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         return (0.5 * (ax + bx) + c * self.shift[0] - s * self.shift[1],
                 0.5 * (ay + by) + s * self.shift[0] + c * self.shift[1], yaw)
 
-    def _clear_body_now(self, res: float) -> None:
-        """Forget the map inside the box the robot's body fills at the request's start (one cell wider): the body
-        stands there, so what the map holds there is the sensor's error at a wall's face, or the robot itself.
-        Without this a stance that a newer map shows a cell into a wall has no first step, not even one away."""
+    def _body_box(self, res: float) -> np.ndarray:
+        """``box_clear``'s ``ex``: the box the robot's body fills at the request's start, one cell wider (none
+        without a start)."""
         if getattr(self, "_now", None) is None:
-            return
+            return collision_kernel.NO_EXCLUSION
         x, y, yaw = self._now
-        half = 0.5 * np.hypot(*self.size) + res
-        c0 = max(int(np.floor((x - half - self._origin[0]) / res)), 0)
-        r0 = max(int(np.floor((y - half - self._origin[1]) / res)), 0)
-        c1 = min(int(np.ceil((x + half - self._origin[0]) / res)) + 1, self._hpad.shape[1] - 2)
-        r1 = min(int(np.ceil((y + half - self._origin[1]) / res)) + 1, self._hpad.shape[0] - 2)
-        if c1 <= c0 or r1 <= r0:
-            return
-        cx = self._origin[0] + (np.arange(c0, c1) + 0.5) * res - x
-        cy = self._origin[1] + (np.arange(r0, r1) + 0.5) * res - y
-        u = np.cos(yaw) * cx[None, :] + np.sin(yaw) * cy[:, None]
-        v = -np.sin(yaw) * cx[None, :] + np.cos(yaw) * cy[:, None]
-        inside = (np.abs(u) <= 0.5 * self.size[0] + res) & (np.abs(v) <= 0.5 * self.size[1] + res)
-        self._hpad[r0 + 1:r1 + 1, c0 + 1:c1 + 1][inside] = np.nan
-
-    def _samples(self, size: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-        """Sample offsets (u, v) of a box of ``size`` round its centre, in its frame."""
-        u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), size, self.spacing)
-        return np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
-
-    def _box(self, size: tuple[float, float], res: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-        """(u, v, window maxima, reach) of ``box_clear`` for a box of ``size`` over the prepared bounds: the
-        maxima bound any smaller box at the same centre too."""
-        u, v = self._samples(size)
-        wmax, reach = collision_kernel.box_window_max(self._bmax, u, v, 1.0 / res)
-        return u, v, wmax, reach
+        return np.array([x, y, yaw, 0.5 * self.size[0] + res, 0.5 * self.size[1] + res])
 
     def _window(self, t: Any, cover: tuple[float, float, float, float] | None) -> tuple[np.ndarray, tuple[float, float]]:
         """(heights, origin) of the map cells any sample of a box centred within ``cover`` can read (bilinear
@@ -219,7 +216,9 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         cx, cy, yaw = self._centre(np.asarray(st.x, float), np.asarray(st.y, float), np.asarray(st.yaw, float),
                                    batch.x, batch.y, batch.yaw)
         if grid is not None:
-            px, py = rectangle_samples(cx, cy, yaw, self.size if bare else self.planning_size, self.spacing)
+            u, v = box_offsets(self.size, self.spacing, 0.0 if bare else self.margin)
+            c, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+            px, py = cx[:, None] + c * u - sn * v, cy[:, None] + sn * u + c * v
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
         t = ctx.terrain
         if self._cover is not None and len(cx) and not self._whole:
@@ -229,14 +228,14 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
                 self._bounds(t, None)
         if self._flat:
             return np.ones(len(batch), bool)
-        bare = bare or _poses_of(batch) == self._start
-        u, v = (self._bu, self._bv) if bare else (self._u, self._v)
-        wmax, reach = self._wmax, self._reach
+        first = _poses_of(batch) == self._start
+        u, v = (self._bu, self._bv) if bare or first else (self._u, self._v)
+        ex = self._ex if first else collision_kernel.NO_EXCLUSION
         limit = np.ascontiguousarray(0.5 * (batch.z + st.z) + self.min_height, np.float64)
-        return collision_kernel.box_clear(self._hpad, self._bmax, wmax, reach, 1.0 / t.resolution,
+        return collision_kernel.box_clear(self._hpad, self._bmax, self._wmax, self._reach, 1.0 / t.resolution,
                                           self._origin[0], self._origin[1], np.ascontiguousarray(cx, np.float64),
                                           np.ascontiguousarray(cy, np.float64), np.ascontiguousarray(yaw, np.float64),
-                                          u, v, limit)
+                                          u, v, limit, ex)
 
 
 def _poses(feet: Any) -> frozenset | None:

@@ -46,12 +46,17 @@ def box_window_max(bmax: np.ndarray, u: np.ndarray, v: np.ndarray, inv: float) -
     return ndimage.maximum_filter(bmax, size=2 * r + 1, mode="nearest"), r
 
 
+#: ``box_clear``'s ``ex`` that leaves out nothing
+NO_EXCLUSION = np.array([0.0, 0.0, 0.0, -1.0, -1.0])
+
+
 @njit(cache=True)
-def box_clear(hpad, bmax, wmax, r, inv, ox, oy, cx, cy, yaw, u, v, limit):
+def box_clear(hpad, bmax, wmax, r, inv, ox, oy, cx, cy, yaw, u, v, limit, ex):
     """Per box (centre cx, cy, heading yaw, sample offsets u, v in its frame): no sampled terrain above
     ``limit`` (the upper-body check against the terrain). ``wmax`` (``box_window_max``) bounds a whole box
     away from the map's edges with one read, ``bmax`` (``cell_block_max``) each sample; only samples whose
-    bound exceeds the limit are interpolated, so the answer is the same.
+    bound exceeds the limit are interpolated, so the answer is the same. Samples inside the box ``ex`` (x, y,
+    yaw, half length, half width; a negative half length: none) are left out: where the body stands now.
 
     Reference: services.planner.plugins.collision:boxes_clear_reference"""
     m = len(cx)
@@ -64,8 +69,13 @@ def box_clear(hpad, bmax, wmax, r, inv, ox, oy, cx, cy, yaw, u, v, limit):
         if gx - r >= 0 and gx + r <= w and gy - r >= 0 and gy + r <= h and wmax[gy, gx] <= lim:
             continue
         c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        ec, es = math.cos(ex[2]), math.sin(ex[2])
         for k in range(len(u)):
             px, py = cx[i] + c * u[k] - s * v[k], cy[i] + s * u[k] + c * v[k]
+            if ex[3] >= 0.0:
+                du, dv = px - ex[0], py - ex[1]
+                if abs(ec * du + es * dv) <= ex[3] and abs(-es * du + ec * dv) <= ex[4]:
+                    continue
             bx = int(math.floor((px - ox) * inv + 0.5))
             by = int(math.floor((py - oy) * inv + 0.5))
             bx = w if bx < 0 or bx > w else bx

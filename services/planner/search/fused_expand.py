@@ -301,9 +301,10 @@ def _grids_clear(b, st, fp, ip, grids, ok):
 
 
 @njit(cache=True, nogil=True)
-def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
+def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, ex, dyn, grids):
     """Which columns pass the collision checks and the swing clearance (``evaluate``'s collision and
-    post-processing plugins); ``bu``, ``bv``: the upper-body box's samples (bare for a step from the start)."""
+    post-processing plugins); ``bu``, ``bv``: the upper-body box's samples and ``ex`` the box its check leaves out
+    (for a step from the start: the bare box, and the body's box there)."""
     n = b.shape[1]
     ok = np.ones(n, np.bool_)
     if n and (ip[I_FOOT_GRID] or ip[I_CENTRE_GRID] or ip[I_BODY_GRID]):
@@ -319,7 +320,7 @@ def _clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids):
             cyaw[i] = yaw
             lim[i] = 0.5 * (b[Z, i] + sz) + fp[P_BODY_MIN]
         free = collision_kernel.box_clear(hpad, bmax, wmax, ip[I_BODY_REACH], fp[P_BODY_INV], fp[P_BODY_OX], fp[P_BODY_OY],
-                                 cx, cy, cyaw, bu, bv, lim)
+                                 cx, cy, cyaw, bu, bv, lim, ex)
         for i in range(n):
             ok[i] = ok[i] and free[i]
     if n and ip[I_HAS_DYN] and ip[I_DYN_GRID]:
@@ -353,11 +354,12 @@ def _guide_other(leg, x, y, yaw, goal, gdist, ghead, fp, ip, gk):
 
 @njit(cache=True, nogil=True)
 def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster, hpad, bmax, wmax, bu, bv,
-            dyn, grids, adm, gdist, ghead, gk):
+            ex, dyn, grids, adm, gdist, ghead, gk):
     """(successor keys, costs, heuristics, shaping) of stance ``st`` (placed after ``bf``, reached at cost ``gs``)
     from its candidates (``candidate_cells``, every cell placed), less the successors whose g it would not lower
-    (the search skips those: they need no heuristic). ``bu``, ``bv``: the upper-body box's samples, grown by the
-    planning margin or, for the start stance's steps, bare (``UpperBodyCollisionCheck._clear``).
+    (the search skips those: they need no heuristic). ``bu``, ``bv``, ``ex``: the upper-body box's samples, grown
+    by the planning margin, and nothing left out, or for the start stance's steps the bare box's and the body's
+    box there (``UpperBodyCollisionCheck._clear``).
 
     Reference: services.planner.search.environment:FootstepEnvironment.expand"""
     leg = 1 - int(st[0])
@@ -395,7 +397,7 @@ def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs
         better[i] = cur == 0.0 or gs + cost[i] + 1.0 < cur - 1e-12
     idx = np.flatnonzero(better)
     b, cost = b[:, idx], cost[idx]
-    idx = np.flatnonzero(_clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids))
+    idx = np.flatnonzero(_clear(b, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, ex, dyn, grids))
     b, cost = b[:, idx], cost[idx]
     n = b.shape[1]
     bx, by, byaw = np.ascontiguousarray(b[X]), np.ascontiguousarray(b[Y]), np.ascontiguousarray(b[YAW])
@@ -421,7 +423,7 @@ def expand(st, bf, depth, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs
     cb[PITCH, 0], cb[YAW, 0], cb[SUP, 0], cb[UNK, 0], cb[INTR, 0] = goal[gl, 5], goal[gl, 6], goal[gl, 7], 0.0, -1.0
     _relative(cb, st[1], st[2], st[6], st[3], 1.0 if gl == 0 else -1.0)
     cb, ccost = _reach_and_cost(cb, False, st, bf, gl, fp, ip, costs, raster)
-    if cb.shape[1] == 0 or not _clear(cb, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, dyn, grids)[0]:
+    if cb.shape[1] == 0 or not _clear(cb, st, bf, fp, ip, hpad, bmax, wmax, bu, bv, ex, dyn, grids)[0]:
         return keys[:n], cost, h, sh
     keys[n] = 2 * cpl
     return keys, np.append(cost, ccost[0]), np.append(h, 0.0), np.append(sh, 0.0)

@@ -157,7 +157,7 @@ def _undefer(ctl, iteration, closed, g1, hh, sh, use_shape, eps, hk, hv, hs, n, 
 @njit(cache=True, nogil=True)
 def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh, sh, depth, closed, coarse, hk, hv,
             hs, incons, recent, miss_k, miss_x, fp, ip, start, goal, prims, placed, dirty, values, costs, raster, hpad,
-            bmax, wmax, bu, bv, bu0, bv0, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes, prim):
+            bmax, wmax, bu, bv, bu0, bv0, exs, dyn, grids, adm, gdist, ghead, gk, pbuf, puv, puvr, pk, pholes, prim):
     """ARA*'s ImprovePath (the inner loop of ``ARAStar.run``) for up to ``chunk`` expansions.
 
     Returns DONE (no open state can improve the goal), CHUNK (``chunk`` expansions made), NEED (the next
@@ -261,10 +261,10 @@ def improve(ctl, fctl, iteration, shaped, chunk, max_expansions, g1, parent, hh,
             fctl[F_PARTIAL_H] = h_s
         d = depth[s]
         bf = state_pose(parent[s], fp, ip, start, values)
-        first = s == ip[I_START_KEY]  # the start stance's steps: the upper body's box bare
+        first = s == ip[I_START_KEY]  # the start stance's steps: the upper body's box bare, the body's box left out
         succ, cost, hsucc, ssucc = expand(st, bf, d, gs, g1, ck, x, y, yaw, wk, fp, ip, goal, values, costs, raster,
-                                           hpad, bmax, wmax, bu0 if first else bu, bv0 if first else bv, dyn, grids,
-                                           adm, gdist, ghead, gk)
+                                           hpad, bmax, wmax, bu0 if first else bu, bv0 if first else bv,
+                                           exs[1] if first else exs[0], dyn, grids, adm, gdist, ghead, gk)
         ctl[C_SUCCESSORS] += m
         ctl[C_LOOKUPS] += wk.size
         if ip[I_MAX_DEPTH] and d + 1 > ip[I_MAX_DEPTH]:

@@ -12,10 +12,12 @@ from typing import Any
 
 import numpy as np
 
+from services.planner.plugins import collision_kernel
 from services.planner.plugins.collision import (
     FootCollisionCheck,
     OccupancyGridCollisionCheck,
     UpperBodyCollisionCheck,
+    box_offsets,
     rectangle_samples,
 )
 from services.planner.plugins.informed_heuristic import InformedHeuristic
@@ -72,6 +74,7 @@ class FusedModel:
     bv: np.ndarray
     bu0: np.ndarray  # the bare upper-body box's samples, for the start stance's steps
     bv0: np.ndarray
+    exs: np.ndarray  # (2, 5) what the box check leaves out: nothing (row 0), the body's box at the start (row 1)
     dyn: np.ndarray
     adm: tuple
     gdist: np.ndarray
@@ -82,7 +85,7 @@ class FusedModel:
 
     def args(self, placed: np.ndarray, dirty: np.ndarray, values: np.ndarray) -> tuple:
         return (self.fp, self.ip, self.start, self.goal, self.prims, placed, dirty, values, self.costs, self.raster,
-                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.bu0, self.bv0, self.dyn, self.grids, self.adm, self.gdist,
+                self.hpad, self.bmax, self.wmax, self.bu, self.bv, self.bu0, self.bv0, self.exs, self.dyn, self.grids, self.adm, self.gdist,
                 self.ghead, self.gk, *self.place)
 
 
@@ -150,6 +153,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
                                                                          rtr.yaw_eps)
     hpad, bmax, wmax, bu, bv = np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(1), np.zeros(1)
     bu0, bv0 = bu, bv
+    exs = np.stack([collision_kernel.NO_EXCLUSION, collision_kernel.NO_EXCLUSION])
     body, _ = _one(p.collisions, UpperBodyCollisionCheck, "")
     grids = _grid_inputs(env, fp, ip, body)
     if body is not None and ctx.occupancy.get("body") is None and not body._flat:
@@ -159,6 +163,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
         fp[[fk.P_BODY_INV, fk.P_BODY_OX, fk.P_BODY_OY]] = 1.0 / t.resolution, body._origin[0], body._origin[1]
         hpad, bmax, wmax, bu, bv = body._hpad, body._bmax, body._wmax, body._u, body._v
         bu0, bv0 = body._bu, body._bv
+        exs = np.stack([collision_kernel.NO_EXCLUSION, body._ex])
         ip[fk.I_BODY_REACH] = body._reach
     dyn = np.zeros((2, 1, 1), np.float32)
     post, _ = _one(p.post, StepDynamicsPostProcess, "")
@@ -207,7 +212,7 @@ def fused_model(env: Any, max_depth: int) -> FusedModel | None:
                       np.ascontiguousarray(bmax, np.float64), np.ascontiguousarray(wmax, np.float64),
                       np.ascontiguousarray(bu, np.float64),
                       np.ascontiguousarray(bv, np.float64), np.ascontiguousarray(bu0, np.float64),
-                      np.ascontiguousarray(bv0, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids,
+                      np.ascontiguousarray(bv0, np.float64), np.ascontiguousarray(exs, np.float64), dyn, tuple(heur._kernel_args), gdist, ghead, gk, grids,
                       place)
 
 
@@ -234,8 +239,7 @@ def _grid_inputs(env: Any, fp: np.ndarray, ip: np.ndarray, body: Any) -> tuple:
         ip[fk.I_BODY_GRID] = 1
         fp[[fk.P_BODYG_OX, fk.P_BODYG_OY, fk.P_BODYG_RES]] = grid.origin[0], grid.origin[1], grid.resolution
         fp[[fk.P_BODY_X, fk.P_BODY_Y]] = body.shift[0], body.shift[1]
-        u, v = rectangle_samples(np.zeros(1), np.zeros(1), np.zeros(1), body.planning_size, body.spacing)
-        out[4], out[5] = np.ascontiguousarray(u[0]), np.ascontiguousarray(v[0])
+        out[4], out[5] = box_offsets(body.size, body.spacing, body.margin)
     return tuple(out)
 
 

@@ -27,7 +27,8 @@ def warm_up() -> None:
     swept_within(g1, g1, 0.0, 0.0, 0.02, 0.03, 0.1, 0.26, 0.14, 0.0, 0.0, 0.0, one, one, one, one)
     swept_bound(g1, 0.0, 0.0, 0.02, 0.03, 0.1, 0.26, 0.14, 0.0, 0.0, 0.0, one, one, one)
     sole_tops(g1, 0.0, 0.0, 0.02, 0.03, 0.26, 0.14, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0)
-    box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one)
+    box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one,
+              np.array([0.0, 0.0, 0.0, -1.0, -1.0]))
     from common.terrain.terrain_map import ElevationMap
     small = ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2))
     small.align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
