@@ -120,13 +120,9 @@ class PlannerService:
 
     @contextlib.contextmanager
     def terrain(self) -> Iterator[Any]:
-        """The latest terrain map while the ``with`` block runs (None before the first one arrives).
-
-        Requests only read it, so it is the replica's own map, leased without a copy (a copy of a 16 x 12 m map
-        costs 30-50 ms, which a request would wait for after every map change): an update that comes during the
-        block goes into a copy on the replica's thread; one that comes while no request holds the map is applied
-        in place, without a copy.
-        """
+        """The latest terrain map while the ``with`` block runs (None before the first one): the replica's own map,
+        leased without a copy (``TerrainReplica.lease``: an update meanwhile goes into a copy), since requests
+        only read it and a whole copy costs 30-50 ms."""
         if self.replica is None:
             yield None
             return
@@ -252,16 +248,17 @@ class PlannerService:
             if req.max_planning_time > 0:  # loading it counts against the request's budget
                 req.max_planning_time = max(req.max_planning_time - (time.monotonic() - t0), MIN_SEARCH_TIME)
         try:
-            self._plan(job, params_for_request)
+            waited = self._wait_for_first_map(job, params_for_request)
+            with self.terrain() as terrain:
+                self._plan_on(job, params_for_request, terrain, waited)
         finally:
             if params_for_request is not self.params:
                 self.planner.load(self.params)
 
     def _wait_for_set(self, job: Job, ps: ParameterSet) -> bool:
-        """Whether ``ps`` is ready to plan with. A set not loaded yet is loaded in the background (into the shared
-        step-table cache) while the request's feedback says what it waits for and about how long; the request waits
-        at most its budget: True when the load finished in time (the budget left is what the search gets), else
-        the request is answered BUSY with ``retry_after`` (or the load's error) and False."""
+        """Whether ``ps`` is ready to plan with. A set not loaded yet loads in the background (into the shared step
+        table cache), the feedback saying what the request waits for and how long, for at most its budget: True
+        when it loaded in time (the search gets what is left), else False, answered BUSY (or the load's error)."""
         if self.loader.ready(ps):
             return True
         req = job.request
@@ -305,11 +302,6 @@ class PlannerService:
         self.svc.publish("planner/feedback", {"id": req.id, "done": True, "ok": False, "status": err.code.value,
                                               "stats": {"set_wait": time.monotonic() - t0}}, json_twin=True)
         return False
-
-    def _plan(self, job: Job, params_for_request: ParameterSet) -> None:
-        waited = self._wait_for_first_map(job, params_for_request)
-        with self.terrain() as terrain:
-            self._plan_on(job, params_for_request, terrain, waited)
 
     def _plan_on(self, job: Job, params_for_request: ParameterSet, terrain: Any, waited: float) -> None:
         """Plan ``job`` on ``terrain`` (held for the whole request) and answer it."""
@@ -374,11 +366,8 @@ class PlannerService:
                                               "stats": result.stats}, json_twin=True)
 
     def _wait_for_first_map(self, job: Job, params: ParameterSet) -> float:
-        """The seconds a request waited for the planner's first map.
-
-        A 3D request that arrives before the replica's first sync (the planner has just started) waits up to half
-        its own budget for the terrain service's snapshot, so it neither plans on an empty map nor overruns; the
-        search then gets what is left of the budget.
+        """The seconds a request waited for the planner's first map: a 3D request before the replica's first sync
+        waits up to half its budget for the snapshot (no plan on an empty map, no overrun), the search gets the rest.
         """
         req = job.request
         if req.mode != "3d" or self.replica is None or self.replica.version >= 0:
