@@ -22,6 +22,11 @@ def idle(fb: dict) -> bool:
 
 def test_status_says_who_runs_what(stack):
     code, st = stack.cli_json("status")
+    for _ in range(5):  # on a loaded machine a service just up may answer after the CLI's 2 s: it says so, as None
+        if st.get("terrain") is not None and st.get("planner") is not None:
+            break
+        time.sleep(1.0)
+        code, st = stack.cli_json("status")
     assert code == 0, st
     for name in SERVICES:
         s = st["services"][name]
