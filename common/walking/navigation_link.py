@@ -30,7 +30,7 @@ class NavigationSettings:
     max_budget: float = 1.0           # s: most a replan may take
     min_budget: float = 0.25          # s: least a replan gets (a new map version costs the planner ~0.1 s to prepare)
     margin: float = 0.15              # s: kept between a replan's deadline and the pivot step being sent
-    standing_budget: float = 1.0      # s: a replan while the robot waits standing
+    standing_budget: float = 0.7      # s: a replan while the robot stands (its goal check and stitch: under 1 s)
     hold_budget: float = 0.5          # s: a replan for a step step control holds (the robot stands before it)
     max_wait: float = 30.0            # s: how long to stand waiting for the map before ending the walk short
     max_hold: float = 1.0             # s: longest stand before the queue's last step for a farther stance; then
