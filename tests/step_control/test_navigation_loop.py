@@ -41,7 +41,10 @@ class InProcessLink:
         self.planner.load(self.params)
         self.world = rasterize(make_world("flat"), 0.02, (-1.0, 6.0), (-1.5, 1.5))
         self.map_checks = map_checks
-        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05), plan_check=self._check if map_checks else None)
+        # the planner shares this process (and its GIL) with the simulated controller: on a loaded machine a long
+        # plan can hold a step's report past the default 0.5 s of margin, which is not what these tests judge
+        self.ex = StepExecutor(ExecutorParams(start_tolerance=0.05, timeout_margin=2.0),
+                               plan_check=self._check if map_checks else None)
         sim = controller or SimulatedWalkingController("sim")
         if controller is None:
             sim.initialize(ParameterSet("t", {"simulation": {"speed_factor": speed}}))
