@@ -189,8 +189,10 @@ def test_activating_rtr_mid_stream_fails_nothing_and_switches_policy(stack):
     t.join(20)
     client.request("params/activate", {"role": "planner", "name": "default"})
     assert not errors, errors
-    after = [c for c in counts if c[0] > t_act + 0.5]
-    assert after and all(c[2] == "rtr" for c in after)
+    first = next((i for i, c in enumerate(counts) if c[2] == "rtr"), None)
+    assert first is not None and counts[first][0] < t_act + 2.0, counts  # swapped between two requests, soon
+    after = counts[first:]  # and never back: every plan from then on is rtr's
+    assert all(c[2] == "rtr" for c in after), after
     assert all(c[1] > base for c in after), (base, after)
 
 
