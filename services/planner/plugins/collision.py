@@ -13,19 +13,17 @@ from services.planner.plugins import collision_kernel
 
 
 def rectangle_samples(cx: np.ndarray, cy: np.ndarray, yaw: np.ndarray, size: tuple[float, float],
-                      spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """(N, K) world x, y of a grid over N yawed rectangles, edges included, at most ``spacing`` apart."""
-    nx = max(2, int(np.ceil(size[0] / spacing)) + 1)
-    ny = max(2, int(np.ceil(size[1] / spacing)) + 1)
-    u, v = np.meshgrid(np.linspace(-0.5, 0.5, nx) * size[0], np.linspace(-0.5, 0.5, ny) * size[1], indexing="ij")
-    u, v = u.ravel()[None, :], v.ravel()[None, :]
+                      spacing: float, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) world x, y of a grid over N yawed rectangles, edges included, at most ``spacing`` apart
+    (``box_offsets``, grown by ``margin``)."""
+    u, v = box_offsets(size, spacing, margin)
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    return cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v
+    return cx[:, None] + c * u[None, :] - s * v[None, :], cy[:, None] + s * u[None, :] + c * v[None, :]
 
 
 def box_offsets(size: tuple[float, float], spacing: float, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Sample offsets (u, v), in the box's frame, of a box of ``size`` grown by ``margin`` on every side: the bare
-    box's grid (``rectangle_samples``) plus a row and a column of samples at the grown edges, so that a grown box
+    box's grid (edges included, at most ``spacing`` apart) plus a row and a column of samples at the grown edges, so that a grown box
     found clear is clear at every sample of the bare one too (a grid of its own could pass between a thin post's
     samples that the bare grid hits)."""
     axes = []
@@ -216,9 +214,7 @@ class UpperBodyCollisionCheck(CollisionCheckPlugin):
         cx, cy, yaw = self._centre(np.asarray(st.x, float), np.asarray(st.y, float), np.asarray(st.yaw, float),
                                    batch.x, batch.y, batch.yaw)
         if grid is not None:
-            u, v = box_offsets(self.size, self.spacing, 0.0 if bare else self.margin)
-            c, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-            px, py = cx[:, None] + c * u - sn * v, cy[:, None] + sn * u + c * v
+            px, py = rectangle_samples(cx, cy, yaw, self.size, self.spacing, 0.0 if bare else self.margin)
             return ~grid.occupied_at(px.ravel(), py.ravel(), False).reshape(px.shape).any(axis=1)
         t = ctx.terrain
         if self._cover is not None and len(cx) and not self._whole:

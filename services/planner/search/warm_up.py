@@ -6,7 +6,7 @@ import numpy as np
 from services.planner.heuristic import body_path_kernel
 from services.planner.heuristic.footholds_kernel import samples_fit
 from services.planner.heuristic.guide_kernel import guide
-from services.planner.plugins.collision_kernel import box_clear
+from services.planner.plugins.collision_kernel import NO_EXCLUSION, box_clear
 from services.planner.plugins.informed_heuristic_kernel import admissible
 from services.planner.plugins.swing_kernel import sole_tops, swept_bound, swept_within
 
@@ -28,7 +28,7 @@ def warm_up() -> None:
     swept_bound(g1, 0.0, 0.0, 0.02, 0.03, 0.1, 0.26, 0.14, 0.0, 0.0, 0.0, one, one, one)
     sole_tops(g1, 0.0, 0.0, 0.02, 0.03, 0.26, 0.14, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0)
     box_clear(np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 50.0, 0.0, 0.0, one, one, one, one, one, one,
-              np.array([0.0, 0.0, 0.0, -1.0, -1.0]))
+              NO_EXCLUSION)
     from common.terrain.terrain_map import ElevationMap
     small = ElevationMap.empty(0.02, (0.0, 0.2), (0.0, 0.2))
     small.align_feet([0.1], [0.1], [0.0])  # the sole placement kernel
