@@ -136,6 +136,15 @@ def _guide_links(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz, sw
     return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _relax(heap, pos, dist, pred, size, u, v, nd):
+    """Lower ``v``'s distance to ``nd`` through ``u`` when that is shorter and ``v`` is not settled; the heap's size."""
+    if nd < dist[v] and pos[v] != -2:
+        size = _lower(heap, pos, dist, size, v, nd)
+        pred[v] = u
+    return size
+
+
 @njit(cache=True, nogil=True)
 def guide_distances(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz, swing_clear, sources):
     """(len(sources), rows * columns) least distance from each flat cell of ``sources`` and each cell's
@@ -166,17 +175,11 @@ def guide_distances(heights, tall, ok, slow, offsets, base, mids, n_mid, max_dz,
                 r2, c2 = r + dr, c + dc
                 if 0 <= r2 < h and 0 <= c2 < w:
                     v = r2 * w + c2
-                    nd = d + links[u, k]
-                    if nd < di[v] and pos[v] != -2:
-                        size = _lower(heap, pos, di, size, v, nd)
-                        pi[v] = u
+                    size = _relax(heap, pos, di, pi, size, u, v, d + links[u, k])
                 r2, c2 = r - dr, c - dc
                 if 0 <= r2 < h and 0 <= c2 < w:
                     v = r2 * w + c2
-                    nd = d + links[v, k]
-                    if nd < di[v] and pos[v] != -2:
-                        size = _lower(heap, pos, di, size, v, nd)
-                        pi[v] = u
+                    size = _relax(heap, pos, di, pi, size, u, v, d + links[v, k])
     return dist, pred
 
 
